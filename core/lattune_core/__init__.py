@@ -1,0 +1,44 @@
+"""lattune's engine: re-simulate a lateral MPC planner along a recorded drive and tune its weights.
+
+No UI package is imported here: the engine runs headless, in a pipeline, or under any front end.
+"""
+
+from importlib.metadata import PackageNotFoundError, version
+
+from .closed_loop import ClosedLoopRun, closed_loop
+from .drive import DriveLog
+from .errors import ConfigError, DriveLogError, LattuneError, SolverError
+from .planner import Planner
+from .problem import TuningProblem
+from .reference import ReferencePath
+from .settings import P0, P_MAX, P_MIN, WEIGHT_NAMES, PlannerSettings, WeightBounds
+from .tuning import IterationInfo, TuningResult, available_tuners, tune
+
+try:
+    __version__ = version("lattune-core")
+except PackageNotFoundError:  # running from a source tree without installation
+    __version__ = "0.0.0+unknown"
+
+__all__ = [
+    "P0",
+    "P_MAX",
+    "P_MIN",
+    "WEIGHT_NAMES",
+    "ClosedLoopRun",
+    "ConfigError",
+    "DriveLog",
+    "DriveLogError",
+    "IterationInfo",
+    "LattuneError",
+    "Planner",
+    "PlannerSettings",
+    "ReferencePath",
+    "SolverError",
+    "TuningProblem",
+    "TuningResult",
+    "WeightBounds",
+    "__version__",
+    "available_tuners",
+    "closed_loop",
+    "tune",
+]

@@ -1,0 +1,60 @@
+"""A recorded drive: the expert's lateral motion along a reference path.
+
+This is the in-memory form that the closed loop and the tuners consume; reading
+and writing MCAP lives in :mod:`lattune_core.logformat`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .reference import ReferencePath
+
+
+@dataclass(frozen=True, eq=False)
+class DriveLog:
+    """Samples k = 0..n-1 of a drive.
+
+    ``t`` is seconds since the first sample; ``s`` the arc length of the
+    vehicle's base point along the reference (m), ``v`` the speed (m/s), ``d``
+    the lateral offset (m, left positive), ``theta`` the heading (rad) and
+    ``kappa`` the curvature (1/m). ``references[reference_index[k]]`` is the
+    reference path that applies at sample k (the latest published at or before
+    it).
+    """
+
+    t: np.ndarray
+    s: np.ndarray
+    v: np.ndarray
+    d: np.ndarray
+    theta: np.ndarray
+    kappa: np.ndarray
+    references: tuple[ReferencePath, ...]
+    reference_index: np.ndarray
+    metadata: Mapping[str, str] = field(default_factory=dict)
+    source: str | None = None
+    start_time_ns: int = 0
+    notes: tuple[str, ...] = ()
+
+    @property
+    def n_samples(self) -> int:
+        return len(self.t)
+
+    @property
+    def duration_s(self) -> float:
+        return float(self.t[-1] - self.t[0])
+
+    @property
+    def dt(self) -> np.ndarray:
+        """Interval from each sample to the next (n-1 values)."""
+        return np.diff(self.t)
+
+    def reference_at(self, k: int) -> ReferencePath:
+        return self.references[int(self.reference_index[k])]
+
+    def measured_states(self) -> np.ndarray:
+        """C y_d: recorded [d, θ, κ, 0] per sample, shape (n, 4)."""
+        return np.column_stack([self.d, self.theta, self.kappa, np.zeros_like(self.d)])

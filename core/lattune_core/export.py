@@ -1,0 +1,130 @@
+"""What leaves lattune: the result document (JSON, with provenance) and ROS 2 parameters.
+
+The JSON is the contract of ``--batch --out`` and of the app's export; both
+write through :func:`write_result`, atomically, never over an existing file
+unless asked to.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+import yaml
+
+from . import __version__
+from .atomic import atomic_write
+from .config import TuningConfig
+from .drive import DriveLog
+from .errors import LattuneError
+from .logformat import file_sha256
+from .settings import weights_dict
+from .tuning import TuningResult
+
+
+class ExportError(LattuneError):
+    """The result could not be written; any earlier file at the path is intact."""
+
+
+def _finite(value: Any) -> Any:
+    """JSON has no inf/NaN; a non-finite number becomes null."""
+    if isinstance(value, float) and not np.isfinite(value):
+        return None
+    if isinstance(value, Mapping):
+        return {k: _finite(v) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return [_finite(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _finite(value.tolist())
+    if isinstance(value, np.floating | np.integer):
+        return _finite(value.item())
+    return value
+
+
+def log_provenance(drive: DriveLog) -> dict[str, Any]:
+    path = drive.source
+    return {
+        "path": path,
+        "sha256": file_sha256(path) if path and Path(path).is_file() else None,
+        "samples": drive.n_samples,
+        "duration_s": drive.duration_s,
+    }
+
+
+def result_document(
+    result: TuningResult, drives: Sequence[DriveLog], config: TuningConfig
+) -> dict[str, Any]:
+    """The result as the JSON document described in the README."""
+    if not np.all(np.isfinite(result.weights)):
+        raise ExportError("refusing to export non-finite weights")
+    logs = [log_provenance(drive) for drive in drives]
+    doc: dict[str, Any] = {
+        "weights": weights_dict(result.weights),
+        "initial_weights": weights_dict(result.initial_weights),
+        "cost_initial": result.cost_initial,
+        "cost_final": result.cost_final,
+        "deviations": {"initial": result.deviations_initial, "final": result.deviations_final},
+        "tuner": result.method,
+        "iterations": result.iterations,
+        "evaluations": result.evaluations,
+        "interrupted": result.interrupted,
+        "message": result.message,
+        "wall_s": result.wall_s,
+        "log": logs[0] if len(logs) == 1 else logs,
+        "config": {
+            **config.to_dict(),
+            "tuner": result.method,
+            "tuner_options": dict(result.options),
+        },
+        "details": dict(result.extra),
+        "version": __version__,
+    }
+    return _finite(doc)
+
+
+def ros2_parameters(weights: np.ndarray, node: str = "lateral_planner") -> str:
+    """The weights as a ROS 2 parameter file for ``node``."""
+    return yaml.safe_dump(
+        {node: {"ros__parameters": weights_dict(weights)}},
+        sort_keys=False,
+        default_flow_style=False,
+    )
+
+
+def write_result(
+    path: str | os.PathLike[str],
+    result: TuningResult,
+    drives: Sequence[DriveLog],
+    config: TuningConfig,
+    *,
+    force: bool = False,
+    node: str = "lateral_planner",
+) -> Path:
+    """Write ``.json`` (the result document) or ``.yaml``/``.yml`` (ROS 2 parameters)."""
+    target = Path(path)
+    suffix = target.suffix.lower()
+    if suffix == ".json":
+        text = json.dumps(result_document(result, drives, config), indent=2) + "\n"
+    elif suffix in (".yaml", ".yml"):
+        if not np.all(np.isfinite(result.weights)):
+            raise ExportError("refusing to export non-finite weights")
+        text = ros2_parameters(result.weights, node)
+    else:
+        raise ExportError(f"{target}: choose a .json (result) or .yaml (ROS 2 parameters) file")
+
+    def write(stream: IO[bytes]) -> None:
+        stream.write(text.encode())
+
+    try:
+        atomic_write(target, write, overwrite=force)
+    except FileExistsError:
+        raise ExportError(
+            f"{target}: exists already; choose another name or force overwrite"
+        ) from None
+    except OSError as exc:
+        raise ExportError(f"{target}: cannot write: {exc.strerror or exc}") from None
+    return target

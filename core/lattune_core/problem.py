@@ -1,0 +1,83 @@
+"""What to tune: drives, planner settings, weight bounds, and which weights are free.
+
+The MPC's solution is unchanged when all five weights are scaled by one factor,
+so a drive fixes the weights only up to scale; ``fixed`` names weights held at
+their start values to pin that scale down (empty: the paper's all-five
+parametrisation).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .bounds import TanhBounds
+from .closed_loop import ClosedLoopRun, closed_loop
+from .drive import DriveLog
+from .errors import ConfigError
+from .settings import WEIGHT_NAMES, PlannerSettings, WeightBounds
+
+
+@dataclass(frozen=True, eq=False)
+class TuningProblem:
+    drives: tuple[DriveLog, ...]
+    settings: PlannerSettings = field(default_factory=PlannerSettings)
+    bounds: WeightBounds = field(default_factory=WeightBounds)
+    backend: str = "casadi"
+    fixed: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        if isinstance(self.drives, DriveLog):
+            object.__setattr__(self, "drives", (self.drives,))
+        object.__setattr__(self, "drives", tuple(self.drives))
+        if not self.drives:
+            raise ConfigError("a tuning problem needs at least one drive")
+        unknown = [name for name in self.fixed if name not in WEIGHT_NAMES]
+        if unknown:
+            raise ConfigError(f"cannot hold unknown weight(s) {unknown}; names are {WEIGHT_NAMES}")
+        if len(set(self.fixed)) == len(WEIGHT_NAMES):
+            raise ConfigError("all five weights are held fixed: nothing left to tune")
+
+    @property
+    def transform(self) -> TanhBounds:
+        return TanhBounds(self.bounds.p_min, self.bounds.p_max)
+
+    @property
+    def free_mask(self) -> np.ndarray:
+        return np.array([name not in self.fixed for name in WEIGHT_NAMES])
+
+    @property
+    def n_samples(self) -> int:
+        return sum(drive.n_samples for drive in self.drives)
+
+    def weights_from_free(self, q: np.ndarray) -> np.ndarray:
+        """Full weights p from the free coordinates q (p̃ of the free weights)."""
+        p_tilde = self.transform.to_free(self.bounds.p0)
+        p_tilde[self.free_mask] = q
+        p = self.transform.to_weights(p_tilde)
+        p[~self.free_mask] = self.bounds.p0[~self.free_mask]
+        return p
+
+    def free_from_weights(self, p: np.ndarray) -> np.ndarray:
+        return self.transform.to_free(p)[self.free_mask]
+
+    def evaluate(
+        self, weights: np.ndarray, should_stop: Callable[[], bool] | None = None
+    ) -> list[ClosedLoopRun]:
+        """One closed-loop run per drive with ``weights``: a pure function of its inputs."""
+        return [
+            closed_loop(
+                drive, self.settings, weights, backend=self.backend, should_stop=should_stop
+            )
+            for drive in self.drives
+        ]
+
+
+def total_cost(runs: Sequence[ClosedLoopRun]) -> float:
+    return float(sum(run.cost for run in runs))
+
+
+def total_deviations(runs: Sequence[ClosedLoopRun]) -> dict[str, float]:
+    return {key: float(sum(run.deviations[key] for run in runs)) for key in ("d", "theta", "kappa")}

@@ -1,0 +1,86 @@
+"""Planner settings and weight bounds, with the paper's defaults.
+
+Weights p = [w_d, w_θ, w_κ, w_κ̇, w_u]: Q = diag(w_d, w_θ, w_κ, w_κ̇) on the
+state error and w_u on u² in the planner's cost.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .errors import ConfigError
+
+WEIGHT_NAMES: tuple[str, ...] = ("w_d", "w_theta", "w_kappa", "w_kappa_dot", "w_u")
+P0 = np.array([3.443, 0.535, 0.535, 0.03, 2.26e-6])
+P_MIN = np.full(5, 1e-6)
+P_MAX = np.array([1e5, 1e5, 1e5, 1e5, 1e-3])
+
+
+@dataclass(frozen=True)
+class PlannerSettings:
+    """The MPC's horizon N, step Ts (s), state bounds x_min/x_max and input bounds u_min/u_max."""
+
+    horizon: int = 20
+    ts: float = 0.3
+    x_min: tuple[float, float, float, float] = (-2.0, -1000.0, -0.04, -0.15)
+    x_max: tuple[float, float, float, float] = (2.0, 1000.0, 0.04, 0.15)
+    u_min: float = -0.07
+    u_max: float = 0.07
+    soft_penalty: float = 1e6
+
+    def __post_init__(self) -> None:
+        if int(self.horizon) != self.horizon or self.horizon < 1:
+            raise ConfigError(f"planner horizon N must be a positive integer, got {self.horizon}")
+        if not (np.isfinite(self.ts) and self.ts > 0):
+            raise ConfigError(
+                f"planner step Ts must be a positive number of seconds, got {self.ts}"
+            )
+        if len(self.x_min) != 4 or len(self.x_max) != 4:
+            raise ConfigError(
+                "state bounds x_min and x_max need 4 values each: d, theta, kappa, kappa_dot"
+            )
+        for lo, hi, name in zip(
+            self.x_min, self.x_max, ("d", "theta", "kappa", "kappa_dot"), strict=True
+        ):
+            if not lo < hi:
+                raise ConfigError(
+                    f"state bound for {name}: x_min ({lo}) must be below x_max ({hi})"
+                )
+        if not (np.isfinite(self.soft_penalty) and self.soft_penalty > 0):
+            raise ConfigError(f"soft_penalty must be a positive number, got {self.soft_penalty}")
+        if not self.u_min < self.u_max:
+            raise ConfigError(
+                f"input bounds: u_min ({self.u_min}) must be below u_max ({self.u_max})"
+            )
+
+
+@dataclass(frozen=True)
+class WeightBounds:
+    """Start weights p₀ and bounds p_min ≤ p ≤ p_max, validated so a tuner can trust them."""
+
+    p0: np.ndarray = field(default_factory=lambda: P0.copy())
+    p_min: np.ndarray = field(default_factory=lambda: P_MIN.copy())
+    p_max: np.ndarray = field(default_factory=lambda: P_MAX.copy())
+
+    def __post_init__(self) -> None:
+        for attr in ("p0", "p_min", "p_max"):
+            arr = np.asarray(getattr(self, attr), dtype=float)
+            if arr.shape != (5,):
+                raise ConfigError(f"{attr} needs 5 values ({', '.join(WEIGHT_NAMES)})")
+            object.__setattr__(self, attr, arr)
+        for i, name in enumerate(WEIGHT_NAMES):
+            lo, start, hi = self.p_min[i], self.p0[i], self.p_max[i]
+            if not np.all(np.isfinite([lo, start, hi])):
+                raise ConfigError(f"{name}: start and bounds must be finite numbers")
+            if lo <= 0:
+                raise ConfigError(f"{name}: lower bound must be positive, got {lo:g}")
+            if not lo < start < hi:
+                raise ConfigError(
+                    f"{name}: need lower < start < upper, got {lo:g} < {start:g} < {hi:g}"
+                )
+
+
+def weights_dict(p: np.ndarray) -> dict[str, float]:
+    return {name: float(value) for name, value in zip(WEIGHT_NAMES, p, strict=True)}

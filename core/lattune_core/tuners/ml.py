@@ -1,0 +1,77 @@
+"""Maximum likelihood: maximise −ln J over p̃ with SciPy (BFGS).
+
+With Gaussian residuals of unknown common variance σ², the profile
+log-likelihood is −(M/2) ln J + const (M residuals), so maximising −ln J is the
+ML estimate. Its covariance follows from the Gauss–Newton information:
+Cov(p̃) = σ² (JᵣᵀJᵣ)⁻¹ with σ² = J/M, mapped to p by the tanh Jacobian.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.optimize import minimize
+
+from ..settings import WEIGHT_NAMES
+from ..tuning import TuningSession, register_tuner
+
+
+@dataclass(frozen=True)
+class MaximumLikelihoodOptions:
+    max_iter: int = 200
+    gtol: float = 1e-5
+    fd_step: float = 1e-4
+    covariance: bool = True
+
+    def __post_init__(self) -> None:
+        if self.max_iter < 1:
+            raise ValueError("max_iter must be at least 1")
+        if not self.gtol > 0 or not self.fd_step > 0:
+            raise ValueError("gtol and fd_step must be positive")
+
+
+def covariance_report(session: TuningSession, q: np.ndarray, step: float) -> dict[str, Any]:
+    """Gauss–Newton covariance of the free weights at q, in p̃ and in p."""
+    jac = session.residual_jacobian(q, step=step)
+    r = session.residuals(q)
+    sigma2 = float(r @ r) / r.size
+    info = jac.T @ jac
+    cov_q = sigma2 * np.linalg.pinv(info)
+    p = session.problem.weights_from_free(q)
+    free = session.problem.free_mask
+    dp = session.problem.transform.jacobian(session.problem.transform.to_free(p))[free]
+    cov_p = cov_q * dp[:, None] * dp[None, :]
+    names = [n for n, f in zip(WEIGHT_NAMES, free, strict=True) if f]
+    return {
+        "covariance_names": names,
+        "covariance_p_tilde": cov_q.tolist(),
+        "covariance_weights": cov_p.tolist(),
+        "std_weights": {n: float(np.sqrt(max(cov_p[i, i], 0.0))) for i, n in enumerate(names)},
+    }
+
+
+@register_tuner("ml", "maximum likelihood (paper): maximise −ln J, BFGS", MaximumLikelihoodOptions)
+def run(session: TuningSession, opts: MaximumLikelihoodOptions) -> tuple[str, dict[str, Any]]:
+    def objective(q: np.ndarray) -> float:
+        cost = session.cost(q)
+        return float(np.log(cost)) if np.isfinite(cost) and cost > 0 else float("inf")
+
+    def gradient(q: np.ndarray) -> np.ndarray:
+        cost = session.cost(q)
+        return session.gradient(q, step=opts.fd_step) / cost
+
+    def on_iteration(intermediate_result: Any) -> None:
+        session.report(float(np.exp(intermediate_result.fun)), intermediate_result.x)
+
+    res = minimize(
+        objective,
+        session.q0,
+        jac=gradient,
+        method="BFGS",
+        callback=on_iteration,
+        options={"maxiter": opts.max_iter, "gtol": opts.gtol},
+    )
+    extra = covariance_report(session, session.best_q, opts.fd_step) if opts.covariance else {}
+    return f"BFGS: {res.message}", extra

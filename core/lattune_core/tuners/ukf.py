@@ -1,0 +1,107 @@
+"""Simultaneous state and weight estimation with FilterPy's unscented Kalman filter.
+
+The filter's state is [x, p̃] (x = [d, θ, κ, κ̇]); the weights are constant in
+the process model and the state moves by one closed-loop planner step with them.
+Measurements are C y_d = [d, θ, κ, 0]. Process noise Q_e = blkdiag(Q_J, μ_e I),
+measurement noise R_e, initial covariance P₀. The weight estimate is evaluated
+by full closed-loop runs at ``checkpoints`` points of each pass; the best is kept.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
+
+from ..closed_loop import closed_loop_step
+from ..cost import Q_J
+from ..tuning import TuningSession, register_tuner
+
+
+@dataclass(frozen=True)
+class UnscentedKalmanOptions:
+    passes: int = 1
+    mu_e: float = 1e-8
+    r_e: tuple[float, float, float, float] = (0.0052, 0.0052, 0.0039, 0.0001)
+    p0: float = 1.0
+    alpha: float = 0.1
+    beta: float = 2.0
+    kappa: float = 0.0
+    checkpoints: int = 10
+
+    def __post_init__(self) -> None:
+        if self.passes < 1 or self.checkpoints < 1:
+            raise ValueError("passes and checkpoints must be at least 1")
+        if not (self.mu_e > 0 and self.p0 > 0 and self.alpha > 0):
+            raise ValueError("mu_e, p0 and alpha must be positive")
+        if len(self.r_e) != 4 or min(self.r_e) <= 0:
+            raise ValueError("r_e needs 4 positive variances: d, theta, kappa, kappa_dot")
+
+
+class _BatchedUKF(UnscentedKalmanFilter):
+    """FilterPy's UKF with the process model applied to all sigma points at once."""
+
+    def compute_process_sigmas(self, dt: float, fx: Any = None, **fx_args: Any) -> None:
+        sigmas = self.points_fn.sigma_points(self.x, self.P)
+        self.sigmas_f = (fx or self.fx)(sigmas, dt, **fx_args)
+
+
+@register_tuner(
+    "ukf", "unscented Kalman filter on [x, p̃] (paper), FilterPy", UnscentedKalmanOptions
+)
+def run(session: TuningSession, opts: UnscentedKalmanOptions) -> tuple[str, dict[str, Any]]:
+    problem = session.problem
+    nq = session.dim
+    sigma_failures = 0
+
+    def fx(sigmas: np.ndarray, _dt: float, drive: Any, k: int) -> np.ndarray:
+        nonlocal sigma_failures
+        weights = np.array([problem.weights_from_free(s[4:]) for s in sigmas])
+        nxt, failed = closed_loop_step(
+            drive, problem.settings, k, sigmas[:, :4], weights, backend=problem.backend
+        )
+        sigma_failures += int(failed.sum())
+        return np.column_stack([nxt, sigmas[:, 4:]])
+
+    def hx(state: np.ndarray) -> np.ndarray:
+        return state[:4]
+
+    points = MerweScaledSigmaPoints(4 + nq, alpha=opts.alpha, beta=opts.beta, kappa=opts.kappa)
+    ukf = _BatchedUKF(dim_x=4 + nq, dim_z=4, dt=1.0, hx=hx, fx=fx, points=points)
+    q = session.q0.copy()
+    total = problem.n_samples * opts.passes
+    done = 0
+    for _ in range(opts.passes):
+        for drive in problem.drives:
+            ukf.x = np.concatenate([[drive.d[0], drive.theta[0], drive.kappa[0], 0.0], q])
+            if done == 0:
+                ukf.P = np.eye(4 + nq) * opts.p0
+            else:
+                ukf.P[:4, :4] = np.eye(4) * opts.p0
+                ukf.P[:4, 4:] = ukf.P[4:, :4] = 0.0
+            ukf.Q = np.diag(np.concatenate([Q_J, np.full(nq, opts.mu_e)]))
+            ukf.R = np.diag(opts.r_e)
+            marks = set(np.linspace(0, drive.n_samples - 2, opts.checkpoints + 1)[1:].astype(int))
+            measured = drive.measured_states()
+            for k in range(drive.n_samples - 1):
+                try:
+                    ukf.predict(drive=drive, k=k)
+                    ukf.update(measured[k + 1])
+                except np.linalg.LinAlgError:
+                    return (
+                        f"the filter's covariance lost positive definiteness at sample {k + 1}",
+                        {"sigma_failures": sigma_failures},
+                    )
+                done += 1
+                if k in marks:
+                    q = ukf.x[4:].copy()
+                    session.report(session.cost(q), q, progress=done / total)
+                elif k % 16 == 0:
+                    session.check_stop()
+            q = ukf.x[4:].copy()
+    return (
+        f"filtered {opts.passes} pass(es) over {problem.n_samples} samples",
+        {"sigma_failures": sigma_failures, "final_covariance_p_tilde": ukf.P[4:, 4:].tolist()},
+    )
