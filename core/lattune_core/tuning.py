@@ -38,6 +38,7 @@ class IterationInfo:
     evaluations: int
     elapsed_s: float
     progress: float | None = None
+    best_runs: tuple[ClosedLoopRun, ...] = ()
 
 
 Callback = Callable[[IterationInfo], None]
@@ -172,6 +173,7 @@ class TuningSession:
                     evaluations=self.evaluations,
                     elapsed_s=time.perf_counter() - self.started,
                     progress=progress,
+                    best_runs=tuple(self.best_runs),
                 )
             )
         self.check_stop()
