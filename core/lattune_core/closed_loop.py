@@ -80,6 +80,14 @@ def initial_state(drive: DriveLog) -> np.ndarray:
     return np.array([drive.d[0], drive.theta[0], drive.kappa[0], 0.0])
 
 
+def held_heading(drive: DriveLog, settings: PlannerSettings, k: int) -> float:
+    """The reference heading z the step from sample k to k+1 holds (see PlannerSettings)."""
+    s = float(drive.s[k])
+    if settings.heading_hold == "midstep":
+        s = 0.5 * (s + float(drive.s[k + 1]))
+    return float(drive.reference_at(k).sample(np.array([s]))[0][0])
+
+
 def horizon_note(drive: DriveLog, settings: PlannerSettings) -> tuple[str, ...]:
     """Say once where the horizon first runs past the end of the reference."""
     reach = drive.s + drive.v * settings.ts * settings.horizon
@@ -119,8 +127,7 @@ def _run_reference(
             failure = f"sample {k} (t = {drive.t[k]:.2f} s): {exc}"
             return Trace(states, inputs, np.flatnonzero(softened), failure)
         a, b, e = discretize(v, float(dt[k]))
-        z = ref.sample(np.array([s]))[0][0]
-        x = a @ x + b * plan.u[0] + e * z
+        x = a @ x + b * plan.u[0] + e * held_heading(drive, settings, k)
         states[k + 1] = x
         inputs[k] = plan.u[0]
         softened[k] = plan.softened
@@ -134,7 +141,7 @@ def _step_reference(
     ref = drive.reference_at(k)
     v, s = float(drive.v[k]), float(drive.s[k])
     a, b, e = discretize(v, float(drive.dt[k]))
-    z = ref.sample(np.array([s]))[0][0]
+    z = held_heading(drive, settings, k)
     out = np.empty_like(states)
     failed = np.zeros(len(states), dtype=bool)
     for i, (x, w) in enumerate(zip(states, weights, strict=True)):
@@ -154,8 +161,28 @@ class Backend:
     step: Callable[..., tuple[np.ndarray, np.ndarray]]
 
 
+def _run_fast(
+    drive: DriveLog,
+    settings: PlannerSettings,
+    weights: np.ndarray,
+    should_stop: Callable[[], bool] | None,
+) -> Trace:
+    from . import fast  # numba loads on first use, so ``import lattune_core`` stays quick
+
+    return fast.run(drive, settings, weights, should_stop)
+
+
+def _step_fast(
+    drive: DriveLog, settings: PlannerSettings, k: int, states: np.ndarray, weights: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    from . import fast
+
+    return fast.step(drive, settings, k, states, weights)
+
+
 BACKENDS: dict[str, Backend] = {
     "casadi": Backend(run=_run_reference, step=_step_reference),
+    "fast": Backend(run=_run_fast, step=_step_fast),
 }
 
 

@@ -60,12 +60,16 @@ def prediction_matrices(
 def horizon_reference(
     reference: ReferencePath, s: float, v: float, settings: PlannerSettings
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Z = θ_r(s_n), n = 0…N−1, and R = x_r,1…x_r,N stacked (4N), at s_n = s + n v Ts."""
+    """Z (the headings θ_r each step holds) and R = x_r,1…x_r,N stacked (4N), s_n = s + n v Ts."""
     n_steps = settings.horizon
     s_pred = s + v * settings.ts * np.arange(n_steps + 1)
     theta, kappa, dkappa = reference.sample(s_pred)
     r = np.column_stack([np.zeros(n_steps), theta[1:], kappa[1:], v * dkappa[1:]]).ravel()
-    return theta[:-1], r
+    if settings.heading_hold == "midstep":
+        z = reference.sample(s_pred[:-1] + 0.5 * v * settings.ts)[0]
+    else:
+        z = theta[:-1]
+    return z, r
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,16 @@ P_MAX = np.array([1e5, 1e5, 1e5, 1e5, 1e-3])
 
 @dataclass(frozen=True)
 class PlannerSettings:
-    """The MPC's horizon N, step Ts (s), state bounds x_min/x_max and input bounds u_min/u_max."""
+    """The MPC's horizon N, step Ts (s), state bounds x_min/x_max, input bounds u_min/u_max.
+
+    ``soft_penalty`` prices the slack of softened state bounds (only used where the
+    hard QP is infeasible). ``heading_hold`` says which reference heading z = θ_r
+    a step holds: ``"midstep"``, θ_r halfway along the step, which is exact for a
+    heading that changes linearly along the step (straights, arcs); or
+    ``"base"``, θ_r at the step's start as in the paper, which on a curve of
+    curvature κ makes each step drift by v²T²κ/2 and leaves the closed loop
+    offset outward by an amount no choice of weights removes.
+    """
 
     horizon: int = 20
     ts: float = 0.3
@@ -29,6 +38,7 @@ class PlannerSettings:
     u_min: float = -0.07
     u_max: float = 0.07
     soft_penalty: float = 1e6
+    heading_hold: str = "midstep"
 
     def __post_init__(self) -> None:
         if int(self.horizon) != self.horizon or self.horizon < 1:
@@ -48,6 +58,10 @@ class PlannerSettings:
                 raise ConfigError(
                     f"state bound for {name}: x_min ({lo}) must be below x_max ({hi})"
                 )
+        if self.heading_hold not in ("midstep", "base"):
+            raise ConfigError(
+                f"heading_hold must be 'midstep' or 'base', got {self.heading_hold!r}"
+            )
         if not (np.isfinite(self.soft_penalty) and self.soft_penalty > 0):
             raise ConfigError(f"soft_penalty must be a positive number, got {self.soft_penalty}")
         if not self.u_min < self.u_max:

@@ -1,0 +1,65 @@
+"""Levenberg–Marquardt / Gauss–Newton on the residuals of J with SciPy's ``least_squares``.
+
+J = ‖r(p̃)‖² with r the √Q_J-weighted deviations of every sample, so a
+Gauss–Newton step needs only the residual Jacobian ∂r/∂p̃, which the fast
+backend computes exactly through the closed loop (five sensitivities in one
+run). One iteration is one Jacobian evaluation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from ..tuning import TuningSession, register_tuner
+
+
+@dataclass(frozen=True)
+class LevenbergMarquardtOptions:
+    method: str = "lm"
+    max_nfev: int = 100
+    ftol: float = 1e-8
+    xtol: float = 1e-8
+    gtol: float = 1e-8
+    gradient: str = "exact"
+    fd_step: float = 1e-4
+
+    def __post_init__(self) -> None:
+        if self.method not in ("lm", "trf", "dogbox"):
+            raise ValueError("method must be 'lm' (MINPACK), 'trf' or 'dogbox'")
+        if self.max_nfev < 1:
+            raise ValueError("max_nfev must be at least 1")
+        if self.gradient not in ("exact", "central"):
+            raise ValueError("gradient must be 'exact' or 'central'")
+        if min(self.ftol, self.xtol, self.gtol, self.fd_step) <= 0:
+            raise ValueError("ftol, xtol, gtol and fd_step must be positive")
+
+
+@register_tuner(
+    "lm", "Levenberg–Marquardt on the residuals (SciPy least_squares), exact Jacobian",
+    LevenbergMarquardtOptions,
+)  # fmt: skip
+def run(session: TuningSession, opts: LevenbergMarquardtOptions) -> tuple[str, dict[str, Any]]:
+    def residuals(q: np.ndarray) -> np.ndarray:
+        r = session.residuals(q)
+        # least_squares cannot step over a failed run; a large finite residual makes it back off
+        return r if np.all(np.isfinite(r)) else np.full_like(r, 1e6)
+
+    def jacobian(q: np.ndarray) -> np.ndarray:
+        session.report(session.cost(q), q)
+        return session.residual_jacobian(q, method=opts.gradient, step=opts.fd_step)
+
+    res = least_squares(
+        residuals,
+        session.q0,
+        jac=jacobian,
+        method=opts.method,
+        max_nfev=opts.max_nfev,
+        ftol=opts.ftol,
+        xtol=opts.xtol,
+        gtol=opts.gtol,
+    )
+    return f"least_squares ({opts.method}): {res.message}", {"nfev": int(res.nfev)}

@@ -1,0 +1,3 @@
+from lattune_tui.cli import main
+
+raise SystemExit(main())

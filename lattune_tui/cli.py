@@ -1,0 +1,112 @@
+"""The ``lattune-tui`` command: open the app, or tune headless with ``--batch``.
+
+``lattune-tui [LOG]`` opens the Textual app; ``lattune-tui --batch LOG --out FILE``
+tunes without it and never imports Textual, so it runs in a pipeline or over a
+plain SSH session. Errors the user can fix are one line on stderr, exit code 2.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from lattune_core import __version__
+from lattune_core.config import TuningConfig, load_config
+from lattune_core.errors import LattuneError
+from lattune_core.export import ExportError
+
+from .batch import EXIT_FAILURE, EXIT_USAGE, BatchError, run_batch
+
+cli = typer.Typer(add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None)
+
+
+def _config(path: Path | None, tuner: str | None, backend: str | None) -> TuningConfig:
+    import dataclasses
+
+    from lattune_core.config import config_from_dict
+
+    config = load_config(path) if path is not None else TuningConfig()
+    if tuner is not None or backend is not None:
+        data = config.to_dict()
+        if tuner is not None:
+            data["tuner"] = tuner
+        config = config_from_dict(data)
+        if backend is not None:
+            config = dataclasses.replace(config, backend=backend)
+    return config
+
+
+def _backend_names() -> list[str]:
+    from lattune_core.closed_loop import BACKENDS
+
+    return sorted(BACKENDS)
+
+
+@cli.command()
+def command(
+    log: Annotated[Path | None, typer.Argument(help="drive log (.mcap) to open in the app")] = None,
+    batch: Annotated[
+        Path | None, typer.Option("--batch", metavar="LOG", help="tune LOG headless, no UI")
+    ] = None,
+    tuner: Annotated[str | None, typer.Option(help="tuner name (see --list-tuners)")] = None,
+    out: Annotated[
+        Path | None, typer.Option(help="result file: .json (with provenance) or .yaml (ROS 2)")
+    ] = None,
+    config: Annotated[Path | None, typer.Option(help="TOML config (as saved by the app)")] = None,
+    max_iter: Annotated[
+        int | None, typer.Option("--max-iter", metavar="K", help="stop after K iterations")
+    ] = None,
+    backend: Annotated[str | None, typer.Option(help="planner backend")] = None,
+    force: Annotated[bool, typer.Option(help="overwrite an existing --out file")] = False,
+    list_tuners: Annotated[bool, typer.Option("--list-tuners", help="list tuners, exit")] = False,
+    version: Annotated[bool, typer.Option("--version", help="print the version, exit")] = False,
+) -> None:
+    """Tune a lateral MPC planner's cost weights from a recorded expert drive."""
+    if version:
+        print(f"lattune-tui {__version__}")
+        return
+    if list_tuners:
+        from lattune_core import available_tuners
+
+        for name, spec in sorted(available_tuners().items()):
+            print(f"{name:6} {spec.summary}")
+        return
+    if backend is not None and backend not in _backend_names():
+        raise BatchError(f"--backend {backend}: choose from {', '.join(_backend_names())}")
+    try:
+        settings = _config(config, tuner, backend)
+    except LattuneError as exc:
+        raise BatchError(str(exc)) from None
+    if batch is not None:
+        if log is not None:
+            raise BatchError("give the log either as --batch LOG or as LOG, not both")
+        if out is None:
+            raise BatchError("--batch needs --out FILE (.json or .yaml)")
+        raise typer.Exit(run_batch(batch, out, settings, max_iter=max_iter, force=force))
+    from .app import run_app
+
+    raise typer.Exit(run_app(log, settings if config or tuner or backend else None))
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point: map every outcome to the documented exit codes."""
+    command = typer.main.get_command(cli)
+    try:
+        result = command.main(args=argv, prog_name="lattune-tui", standalone_mode=False)
+    except typer.Exit as exc:
+        return int(exc.exit_code)
+    except typer.TyperException as exc:
+        print(f"lattune-tui: {exc.format_message()}", file=sys.stderr)
+        return EXIT_USAGE
+    except typer.Abort:
+        return 130
+    except BatchError as exc:
+        print(f"lattune-tui: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except ExportError as exc:
+        print(f"lattune-tui: {exc}", file=sys.stderr)
+        return EXIT_FAILURE
+    return result if isinstance(result, int) else 0

@@ -1,0 +1,46 @@
+"""Shared fixtures: the sample logs, the third-party corpora, the fastest available backend."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from lattune_core.logformat import load_drive_log
+
+ROOT = Path(__file__).resolve().parents[1]
+SAMPLES = ROOT / "sample_logs"
+SHARED = ROOT.parent / "shared" / "data"
+
+
+def fastest_backend() -> str:
+    from lattune_core.closed_loop import BACKENDS
+
+    return "fast" if "fast" in BACKENDS else "casadi"
+
+
+@pytest.fixture(scope="session")
+def test_track_path() -> Path:
+    return SAMPLES / "test_track.mcap"
+
+
+@pytest.fixture(scope="session")
+def planted_path() -> Path:
+    return SAMPLES / "planted.mcap"
+
+
+@pytest.fixture(scope="session")
+def test_track(test_track_path: Path):
+    return load_drive_log(test_track_path)
+
+
+@pytest.fixture(scope="session")
+def planted(planted_path: Path):
+    return load_drive_log(planted_path)
+
+
+@pytest.fixture(scope="session")
+def shared_data() -> Path:
+    if not SHARED.is_dir():
+        pytest.skip(f"third-party corpora not found at {SHARED} (../shared is absent)")
+    return SHARED

@@ -1,0 +1,175 @@
+"""The ``--batch`` contract: output keys, exit codes, no FILE on bad input, Ctrl-C."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from lattune_core import P_MAX, P_MIN, WEIGHT_NAMES
+from lattune_core.logformat import file_sha256
+
+from conftest import fastest_backend
+
+KEYS = {
+    "weights", "initial_weights", "cost_initial", "cost_final", "deviations", "tuner",
+    "iterations", "evaluations", "interrupted", "log", "config", "version",
+}  # fmt: skip
+
+
+def lattune(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "lattune_tui", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        stdin=subprocess.DEVNULL,
+    )
+
+
+@pytest.fixture(scope="module")
+def batch_json(tmp_path_factory: pytest.TempPathFactory, test_track_path: Path):
+    out = tmp_path_factory.mktemp("batch") / "result.json"
+    proc = lattune(
+        "--batch", str(test_track_path), "--tuner", "gd", "--out", str(out),
+        "--max-iter", "2", "--backend", fastest_backend(),
+    )  # fmt: skip
+    return proc, out
+
+
+def test_batch_writes_the_documented_json(batch_json, test_track_path: Path) -> None:
+    proc, out = batch_json
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(out.read_text())
+    assert set(doc) >= KEYS
+    for key in ("weights", "initial_weights"):
+        assert list(doc[key]) == list(WEIGHT_NAMES)
+    for i, name in enumerate(WEIGHT_NAMES):
+        assert P_MIN[i] <= doc["weights"][name] <= P_MAX[i]
+    assert doc["cost_final"] < doc["cost_initial"]
+    for part in ("initial", "final"):
+        assert set(doc["deviations"][part]) == {"d", "theta", "kappa"}
+    total = sum(doc["deviations"]["final"].values())
+    assert total == pytest.approx(doc["cost_final"], rel=1e-6)
+    assert doc["tuner"] == "gd" and doc["iterations"] == 2 and doc["interrupted"] is False
+    assert doc["evaluations"] > doc["iterations"]
+    assert doc["log"]["sha256"] == file_sha256(test_track_path)
+    assert doc["log"]["samples"] > 100 and doc["log"]["duration_s"] > 10
+    config = doc["config"]
+    assert config["planner"]["horizon"] == 20 and config["planner"]["ts"] == 0.3
+    assert config["tuner_options"]["learning_rate"] == 0.002
+    assert isinstance(doc["version"], str) and doc["version"]
+
+
+def test_batch_prints_the_paper_tables_and_plain_progress(batch_json) -> None:
+    proc, _ = batch_json
+    for label in ("w_d", "w_u", "Σ Δd²", "Σ Δθ²", "Σ Δκ²", "cost J"):
+        assert label in proc.stdout
+    assert "iteration 1" in proc.stderr and "best" in proc.stderr
+    assert "\x1b[" not in proc.stderr  # not a terminal: plain lines, no escape codes
+
+
+def test_yaml_is_a_ros2_parameter_file(tmp_path: Path, test_track_path: Path) -> None:
+    out = tmp_path / "weights.yaml"
+    proc = lattune(
+        "--batch", str(test_track_path), "--tuner", "gd", "--out", str(out),
+        "--max-iter", "1", "--backend", fastest_backend(),
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    params = yaml.safe_load(out.read_text())
+    (node,) = params.values()
+    assert list(node["ros__parameters"]) == list(WEIGHT_NAMES)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--batch", "missing.mcap"], "missing.mcap"),
+        (["--batch", "{log}", "--tuner", "nope"], "unknown tuner"),
+        (["--batch", "{log}", "--config", "{bad_config}"], "w_d"),
+        (["--batch", "{log}", "--config", "{missing}"], "cannot read config"),
+        (["--batch", "{log}", "--backend", "gpu"], "--backend"),
+        (["--batch", "{log}", "--max-iter", "zero"], "max-iter"),
+        (["--batch", "{bad_log}"], "not a lattune drive log"),
+    ],
+)
+def test_bad_input_is_one_line_exit_2_and_no_file(
+    tmp_path: Path, test_track_path: Path, args: list[str], message: str
+) -> None:
+    bad_config = tmp_path / "bad.toml"
+    bad_config.write_text("[weights.lower]\nw_d = 10.0\n")  # above the start value 3.443
+    bad_log = tmp_path / "other.mcap"
+    bad_log.write_bytes((Path(__file__).parent / "test_cli.py").read_bytes())
+    out = tmp_path / "result.json"
+    values = {
+        "log": str(test_track_path),
+        "bad_config": str(bad_config),
+        "missing": str(tmp_path / "nope.toml"),
+        "bad_log": str(bad_log),
+    }
+    proc = lattune(*[a.format(**values) for a in args], "--out", str(out))
+    assert proc.returncode == 2, proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1 and message in lines[0], proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert not out.exists()
+
+
+def test_existing_output_is_refused_without_force(tmp_path: Path, test_track_path: Path) -> None:
+    out = tmp_path / "result.json"
+    out.write_text("keep me")
+    proc = lattune("--batch", str(test_track_path), "--out", str(out), "--max-iter", "1")
+    assert proc.returncode == 2 and "--force" in proc.stderr
+    assert out.read_text() == "keep me"
+
+
+def test_ctrl_c_writes_the_best_weights_and_exits_130(
+    tmp_path: Path, test_track_path: Path
+) -> None:
+    out = tmp_path / "result.json"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "lattune_tui", "--batch", str(test_track_path), "--tuner", "gd",
+         "--out", str(out), "--backend", fastest_backend()],
+        stderr=subprocess.PIPE, stdout=subprocess.PIPE, text=True, stdin=subprocess.DEVNULL,
+    )  # fmt: skip
+    assert proc.stderr is not None
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline:
+        line = proc.stderr.readline()
+        if line.startswith("iteration"):
+            break
+        assert line or proc.poll() is None, "batch ended before its first iteration"
+    proc.send_signal(signal.SIGINT)
+    _, rest = proc.communicate(timeout=240)
+    assert proc.returncode == 130, rest
+    doc = json.loads(out.read_text())
+    assert doc["interrupted"] is True
+    assert doc["cost_final"] <= doc["cost_initial"]
+    assert doc["iterations"] >= 1
+
+
+@pytest.mark.skipif(os.name != "posix", reason="signals")
+def test_second_ctrl_c_exits_at_once(tmp_path: Path, test_track_path: Path) -> None:
+    out = tmp_path / "result.json"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "lattune_tui", "--batch", str(test_track_path), "--tuner", "ukf",
+         "--out", str(out), "--backend", "casadi"],
+        stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True, stdin=subprocess.DEVNULL,
+    )  # fmt: skip
+    assert proc.stderr is not None
+    while not proc.stderr.readline().startswith("tuning"):
+        assert proc.poll() is None
+    # Both arrive during the initial closed-loop run (about a second with CasADi), which a
+    # first Ctrl-C lets finish; the second must not wait for it: exit at once, no file.
+    proc.send_signal(signal.SIGINT)
+    time.sleep(0.1)
+    proc.send_signal(signal.SIGINT)
+    assert proc.wait(timeout=20) == 130
+    assert not out.exists()

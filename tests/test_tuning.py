@@ -1,0 +1,101 @@
+"""Tuners: each lowers the cost from p₀, keeps the best, honours stop and limits; planted weights."""
+
+from __future__ import annotations
+
+import threading
+
+import numpy as np
+import pytest
+
+from lattune_core import P0, TuningProblem, WeightBounds, available_tuners, tune
+from lattune_core.bounds import TanhBounds
+from lattune_core.closed_loop import closed_loop
+from lattune_core.errors import ConfigError
+from lattune_core.settings import P_MAX, P_MIN, WEIGHT_NAMES, PlannerSettings
+from lattune_core.tuning import IterationInfo
+
+from conftest import fastest_backend
+
+BUDGET = {"gd": {"max_iter": 3}, "ml": {"max_iter": 3}, "ukf": {"checkpoints": 4}}
+
+
+def planted_weights(drive) -> np.ndarray:
+    return np.array([float(drive.metadata[f"planted_{name}"]) for name in WEIGHT_NAMES])
+
+
+def test_registry_lists_the_paper_tuners() -> None:
+    assert {"gd", "ukf", "ml"} <= set(available_tuners())
+
+
+def test_unknown_tuner_and_option_are_refused(test_track) -> None:
+    problem = TuningProblem(test_track)
+    with pytest.raises(ConfigError, match="unknown tuner"):
+        tune(problem, "simplex")
+    with pytest.raises(ConfigError, match="learning_rat"):
+        tune(problem, "gd", {"learning_rat": 1.0})
+
+
+def test_tanh_substitution_round_trips_and_stays_inside() -> None:
+    t = TanhBounds(P_MIN, P_MAX)
+    np.testing.assert_allclose(t.to_weights(t.to_free(P0)), P0, rtol=1e-9)
+    for q in (-50.0, 50.0):
+        p = t.to_weights(np.full(5, q))
+        assert np.all(p >= P_MIN) and np.all(p <= P_MAX)
+
+
+@pytest.mark.parametrize("method", ["gd", "ml", "ukf"])
+def test_each_tuner_lowers_the_cost_on_the_test_track(test_track, method: str) -> None:
+    problem = TuningProblem(test_track, backend=fastest_backend())
+    seen: list[IterationInfo] = []
+    result = tune(problem, method, BUDGET[method], callback=seen.append)
+    assert result.cost_final < result.cost_initial
+    assert np.all(result.weights >= P_MIN) and np.all(result.weights <= P_MAX)
+    assert np.all(np.isfinite(result.weights))
+    # the reported best is the real closed-loop cost of the reported weights
+    rerun = closed_loop(test_track, problem.settings, result.weights, backend=problem.backend)
+    assert rerun.cost == pytest.approx(result.cost_final, rel=1e-9)
+    assert seen and [i.iteration for i in seen] == list(range(1, len(seen) + 1))
+    assert all(b.best_cost >= a.best_cost for a, b in zip(seen[1:], seen, strict=False))
+    assert result.evaluations >= len(seen)
+
+
+def test_reference_backend_gradient_step_lowers_the_cost(test_track) -> None:
+    """The paper's path end to end: CasADi planner, numerical gradient, one GD step."""
+    problem = TuningProblem(test_track, backend="casadi")
+    result = tune(problem, "gd", {"max_iter": 1, "gradient": "central"})
+    assert result.cost_final < result.cost_initial
+    assert result.evaluations == 1 + 10 + 1
+
+
+def test_planted_weights_are_recovered_to_the_noise_floor(planted) -> None:
+    backend = fastest_backend()
+    floor = closed_loop(planted, PlannerSettings(), planted_weights(planted), backend=backend).cost
+    problem = TuningProblem(planted, backend=backend)
+    best = min(tune(problem, m).cost_final for m in ("ml", "lm") if m in available_tuners())
+    assert best <= 2.0 * floor
+
+
+def test_stop_event_keeps_the_best_so_far(test_track) -> None:
+    stop = threading.Event()
+
+    def on_iteration(info: IterationInfo) -> None:
+        if info.iteration == 2:
+            stop.set()
+
+    problem = TuningProblem(test_track, backend=fastest_backend())
+    result = tune(problem, "gd", callback=on_iteration, stop=stop)
+    assert result.interrupted
+    assert result.iterations == 2
+    assert result.cost_final <= result.cost_initial
+
+
+def test_iteration_limit_applies_to_every_tuner(test_track) -> None:
+    problem = TuningProblem(test_track, backend=fastest_backend())
+    result = tune(problem, "ukf", max_iter=2)
+    assert result.iterations == 2 and not result.interrupted
+    assert "iteration limit" in result.message
+
+
+def test_bad_bounds_are_refused_with_the_reason() -> None:
+    with pytest.raises(ConfigError, match="w_theta: need lower < start < upper"):
+        WeightBounds(p0=P0, p_min=np.array([1e-6, 1.0, 1e-6, 1e-6, 1e-6]), p_max=P_MAX)
