@@ -97,7 +97,7 @@ def test_yaml_is_a_ros2_parameter_file(tmp_path: Path, test_track_path: Path) ->
         (["--batch", "{log}", "--config", "{missing}"], "cannot read config"),
         (["--batch", "{log}", "--backend", "gpu"], "--backend"),
         (["--batch", "{log}", "--max-iter", "zero"], "max-iter"),
-        (["--batch", "{bad_log}"], "not a lattune drive log"),
+        (["--batch", "{bad_log}"], "not a valid MCAP file"),
     ],
 )
 def test_bad_input_is_one_line_exit_2_and_no_file(
@@ -172,4 +172,12 @@ def test_second_ctrl_c_exits_at_once(tmp_path: Path, test_track_path: Path) -> N
     time.sleep(0.1)
     proc.send_signal(signal.SIGINT)
     assert proc.wait(timeout=20) == 130
+    assert not out.exists()
+
+
+def test_a_foreign_mcap_file_is_not_a_drive_log(tmp_path: Path, shared_data: Path) -> None:
+    out = tmp_path / "result.json"
+    proc = lattune("--batch", str(shared_data / "rosbag2-mcap" / "talker.mcap"), "--out", str(out))
+    assert proc.returncode == 2
+    assert "not a lattune drive log" in proc.stderr and len(proc.stderr.splitlines()) == 1
     assert not out.exists()

@@ -61,10 +61,10 @@ def test_each_tuner_lowers_the_cost_on_the_test_track(test_track, method: str) -
 
 def test_reference_backend_gradient_step_lowers_the_cost(test_track) -> None:
     """The paper's path end to end: CasADi planner, numerical gradient, one GD step."""
-    problem = TuningProblem(test_track, backend="casadi")
-    result = tune(problem, "gd", {"max_iter": 1, "gradient": "central"})
+    problem = TuningProblem(test_track, backend="casadi", fixed=())
+    result = tune(problem, "gd", {"max_iter": 1, "gradient": "central", "step_rule": "fixed"})
     assert result.cost_final < result.cost_initial
-    assert result.evaluations == 1 + 10 + 1
+    assert result.evaluations == 1 + 10 + 1  # start, central differences of 5 weights, step
 
 
 def test_planted_weights_are_recovered_to_the_noise_floor(planted) -> None:
@@ -83,7 +83,7 @@ def test_stop_event_keeps_the_best_so_far(test_track) -> None:
             stop.set()
 
     problem = TuningProblem(test_track, backend=fastest_backend())
-    result = tune(problem, "gd", callback=on_iteration, stop=stop)
+    result = tune(problem, "gd", {"tolerance": 0.0}, callback=on_iteration, stop=stop)
     assert result.interrupted
     assert result.iterations == 2
     assert result.cost_final <= result.cost_initial

@@ -220,7 +220,13 @@ def closed_loop(
 ) -> ClosedLoopRun:
     """Run the planner with ``weights`` along ``drive``; see the module docstring."""
     weights = np.asarray(weights, dtype=float)
-    trace = _backend(backend).run(drive, settings, weights, should_stop)
+    return run_from_trace(
+        drive, settings, _backend(backend).run(drive, settings, weights, should_stop)
+    )
+
+
+def run_from_trace(drive: DriveLog, settings: PlannerSettings, trace: Trace) -> ClosedLoopRun:
+    """The run, its cost and notes from a backend's trace (also for batched runs)."""
     notes = horizon_note(drive, settings) + softening_note(drive, trace.softened)
     if trace.failure is not None or not np.all(np.isfinite(trace.states)):
         return ClosedLoopRun(

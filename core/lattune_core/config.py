@@ -4,8 +4,8 @@ Every setting has the paper's default, so an empty file is a valid config; a
 saved config lists everything, so a result can be reproduced from it.
 
     tuner = "gd"
-    backend = "casadi"
-    fixed = []                     # weights held at their start values
+    backend = "fast"               # or "casadi", the reference planner
+    fixed = ["w_u"]                # weights held at their start values ([] = all five free)
     [planner]   horizon, ts, x_min, x_max, u_min, u_max, soft_penalty
     [weights.start] / [weights.lower] / [weights.upper]   w_d, w_theta, w_kappa, w_kappa_dot, w_u
     [tuners.gd] / [tuners.ukf] / ...   options of each tuner
@@ -25,10 +25,10 @@ import tomli_w
 
 from .atomic import atomic_write
 from .errors import ConfigError, LattuneError
-from .settings import WEIGHT_NAMES, PlannerSettings, WeightBounds, weights_dict
+from .settings import HELD_DEFAULT, WEIGHT_NAMES, PlannerSettings, WeightBounds, weights_dict
 from .tuning import available_tuners, make_options
 
-BACKEND_DEFAULT = "casadi"
+BACKEND_DEFAULT = "fast"
 
 
 @dataclass(frozen=True)
@@ -39,7 +39,7 @@ class TuningConfig:
     bounds: WeightBounds = field(default_factory=WeightBounds)
     tuner: str = "gd"
     backend: str = BACKEND_DEFAULT
-    fixed: tuple[str, ...] = ()
+    fixed: tuple[str, ...] = HELD_DEFAULT
     tuner_options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
 
     def options_for(self, method: str) -> Any:
@@ -123,8 +123,8 @@ def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
         make_options(name, options)
     tuner = data.get("tuner", "gd")
     if tuner not in registry:
-        raise ConfigError(f"tuner = {tuner!r}: no such tuner; known: {', '.join(sorted(registry))}")
-    fixed = tuple(data.get("fixed", ()))
+        raise ConfigError(f"unknown tuner {tuner!r}; choose from {', '.join(sorted(registry))}")
+    fixed = tuple(data.get("fixed", HELD_DEFAULT))
     bad = [f for f in fixed if f not in WEIGHT_NAMES]
     if bad:
         raise ConfigError(f"fixed: unknown weight(s) {', '.join(map(str, bad))}")

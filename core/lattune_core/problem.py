@@ -2,8 +2,8 @@
 
 The MPC's solution is unchanged when all five weights are scaled by one factor,
 so a drive fixes the weights only up to scale; ``fixed`` names weights held at
-their start values to pin that scale down (empty: the paper's all-five
-parametrisation).
+their start values to pin that scale down (default w_u; empty: the paper's
+all-five parametrisation, whose optimum is a whole ray of equal cost).
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from .bounds import TanhBounds
 from .closed_loop import ClosedLoopRun, closed_loop
 from .drive import DriveLog
 from .errors import ConfigError
-from .settings import WEIGHT_NAMES, PlannerSettings, WeightBounds
+from .settings import HELD_DEFAULT, WEIGHT_NAMES, PlannerSettings, WeightBounds
 
 
 @dataclass(frozen=True, eq=False)
@@ -25,8 +25,8 @@ class TuningProblem:
     drives: tuple[DriveLog, ...]
     settings: PlannerSettings = field(default_factory=PlannerSettings)
     bounds: WeightBounds = field(default_factory=WeightBounds)
-    backend: str = "casadi"
-    fixed: tuple[str, ...] = ()
+    backend: str = "fast"
+    fixed: tuple[str, ...] = HELD_DEFAULT
 
     def __post_init__(self) -> None:
         if isinstance(self.drives, DriveLog):

@@ -16,6 +16,10 @@ WEIGHT_NAMES: tuple[str, ...] = ("w_d", "w_theta", "w_kappa", "w_kappa_dot", "w_
 P0 = np.array([3.443, 0.535, 0.535, 0.03, 2.26e-6])
 P_MIN = np.full(5, 1e-6)
 P_MAX = np.array([1e5, 1e5, 1e5, 1e5, 1e-3])
+# The MPC ignores a common factor on all five weights, so tuning holds one at its start
+# value. w_u by default: its bounds span 3 decades (the others 11), so pinning it costs
+# the least room, and it is the weight a drive determines worst.
+HELD_DEFAULT: tuple[str, ...] = ("w_u",)
 
 
 @dataclass(frozen=True)

@@ -14,15 +14,16 @@ from __future__ import annotations
 import dataclasses
 import threading
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from .closed_loop import ClosedLoopRun, Stopped
-from .cost import residuals
+from .closed_loop import ClosedLoopRun, Stopped, run_from_trace
+from .cost import Q_J, residuals
 from .errors import ConfigError
+from .identifiability import identifiability
 from .problem import TuningProblem, total_cost, total_deviations
 
 
@@ -96,6 +97,7 @@ class TuningSession:
         self.best_runs: list[ClosedLoopRun] = []
         self.failures: list[str] = []
         self._memo: dict[bytes, list[ClosedLoopRun]] = {}
+        self._sens_memo: dict[bytes, list[np.ndarray]] = {}
 
     @property
     def dim(self) -> int:
@@ -115,9 +117,14 @@ class TuningSession:
             return self._memo[key]
         weights = self.problem.weights_from_free(q)
         runs = self.problem.evaluate(weights, should_stop=self.stop.is_set if stoppable else None)
+        self._record(q, runs)
+        return runs
+
+    def _record(self, q: np.ndarray, runs: list[ClosedLoopRun]) -> None:
+        """Book one evaluation per drive at q: memo, count, failures, best."""
         if len(self._memo) >= 64:
             self._memo.pop(next(iter(self._memo)))
-        self._memo[key] = runs
+        self._memo[q.tobytes()] = runs
         self.evaluations += len(runs)
         cost = total_cost(runs)
         for run in runs:
@@ -125,14 +132,46 @@ class TuningSession:
                 self.failures.append(run.failure)
         if np.isfinite(cost) and cost < self.best_cost:
             self.best_cost, self.best_q, self.best_runs = cost, q.copy(), runs
-        return runs
+
+    def runs_many(self, qs: Sequence[np.ndarray]) -> list[list[ClosedLoopRun]]:
+        """Runs at many q (finite differences, sigma points, multi-start), batched in one
+        compiled pass per drive on the fast backend; each counts like :meth:`runs`."""
+        self.check_stop()
+        qs = [np.asarray(q, dtype=float) for q in qs]
+        if self.problem.backend != "fast":
+            return [self.runs(q) for q in qs]
+        from . import fast
+
+        todo = list({q.tobytes(): q for q in qs if q.tobytes() not in self._memo}.values())
+        found = {q.tobytes(): self._memo[q.tobytes()] for q in qs if q.tobytes() in self._memo}
+        if todo:
+            problem = self.problem
+            weights = np.array([problem.weights_from_free(q) for q in todo])
+            traces = [
+                fast.run_many(drive, problem.settings, weights, should_stop=self.stop.is_set)
+                for drive in problem.drives
+            ]
+            for j, q in enumerate(todo):
+                runs = [
+                    run_from_trace(drive, problem.settings, per_drive[j])
+                    for drive, per_drive in zip(problem.drives, traces, strict=True)
+                ]
+                self._record(q, runs)
+                found[q.tobytes()] = runs
+        return [found[q.tobytes()] for q in qs]
 
     def cost(self, q: np.ndarray) -> float:
         return total_cost(self.runs(q))
 
+    def costs(self, qs: Sequence[np.ndarray]) -> np.ndarray:
+        """J at many q in one batched pass (see :meth:`runs_many`)."""
+        return np.array([total_cost(runs) for runs in self.runs_many(qs)])
+
     def residuals(self, q: np.ndarray) -> np.ndarray:
         """Stacked √Q_J-weighted residuals of all drives, so that J = ‖r‖²."""
-        runs = self.runs(q)
+        return self._stacked_residuals(self.runs(q))
+
+    def _stacked_residuals(self, runs: list[ClosedLoopRun]) -> np.ndarray:
         return np.concatenate(
             [
                 residuals(run.states, drive)
@@ -140,23 +179,79 @@ class TuningSession:
             ]
         )
 
-    def gradient(self, q: np.ndarray, step: float = 1e-4) -> np.ndarray:
-        """∇_q J by central differences (2·dim closed-loop runs per drive)."""
-        grad = np.empty(self.dim)
-        for i in range(self.dim):
-            e = np.zeros(self.dim)
-            e[i] = step
-            grad[i] = (self.cost(q + e) - self.cost(q - e)) / (2 * step)
-        return grad
+    def exact_gradients(self, method: str) -> bool:
+        """Whether gradients asked for with ``method`` come from exact sensitivities."""
+        if method not in ("exact", "central"):
+            raise ConfigError(f"gradient method must be 'exact' or 'central', got {method!r}")
+        return method == "exact" and self.problem.backend == "fast"
 
-    def residual_jacobian(self, q: np.ndarray, step: float = 1e-4) -> np.ndarray:
-        """∂r/∂q by central differences."""
-        cols = []
+    def _sensitivities(self, q: np.ndarray) -> tuple[list[ClosedLoopRun], list[np.ndarray]]:
+        """Runs at q with dxₜ/dq (n×4×dim per drive): one evaluation per drive.
+
+        dp/dq is the tanh substitution's Jacobian for the free weights (the fixed ones
+        do not move); the runs go through the same bookkeeping as :meth:`runs`.
+        """
+        self.check_stop()
+        q = np.asarray(q, dtype=float)
+        key = q.tobytes()
+        if key in self._sens_memo and key in self._memo:
+            return self._memo[key], self._sens_memo[key]
+        from . import fast
+
+        problem = self.problem
+        free = problem.free_mask
+        p_tilde = problem.transform.to_free(problem.bounds.p0)
+        p_tilde[free] = q
+        dp_dq = problem.transform.jacobian(p_tilde)[free]
+        weights = problem.weights_from_free(q)
+        runs, sens = [], []
+        for drive in problem.drives:
+            trace, dx_dp = fast.run_with_sensitivities(
+                drive, problem.settings, weights, should_stop=self.stop.is_set
+            )
+            runs.append(run_from_trace(drive, problem.settings, trace))
+            sens.append(dx_dp[:, :, free] * dp_dq)
+        self._record(q, runs)
+        if len(self._sens_memo) >= 4:
+            self._sens_memo.pop(next(iter(self._sens_memo)))
+        self._sens_memo[key] = sens
+        return runs, sens
+
+    def gradient(self, q: np.ndarray, step: float = 1e-4, *, method: str = "exact") -> np.ndarray:
+        """∇_q J: exact through the closed loop's forward sensitivities on the fast backend
+        (one evaluation per drive), else by central differences (2·dim runs per drive)."""
+        if self.exact_gradients(method):
+            runs, sens = self._sensitivities(q)
+            grad = np.zeros(self.dim)
+            for run, drive, s in zip(runs, self.problem.drives, sens, strict=True):
+                err = (run.states - drive.measured_states()) * Q_J
+                grad += 2.0 * np.einsum("tc,tcj->j", err, s)
+            return grad if np.isfinite(total_cost(runs)) else np.full(self.dim, np.nan)
+        costs = self.costs(self._central_points(q, step))
+        return (costs[0::2] - costs[1::2]) / (2 * step)
+
+    def residual_jacobian(
+        self, q: np.ndarray, step: float = 1e-4, *, method: str = "exact"
+    ) -> np.ndarray:
+        """∂r/∂q, exact on the fast backend (see :meth:`gradient`), else by central differences."""
+        if self.exact_gradients(method):
+            _, sens = self._sensitivities(q)
+            scale = np.sqrt(Q_J)[None, :, None]
+            return np.vstack([(s * scale).reshape(-1, self.dim) for s in sens])
+        runs = self.runs_many(self._central_points(q, step))
+        res = [self._stacked_residuals(r) for r in runs]
+        return np.column_stack(
+            [(res[2 * i] - res[2 * i + 1]) / (2 * step) for i in range(self.dim)]
+        )
+
+    def _central_points(self, q: np.ndarray, step: float) -> list[np.ndarray]:
+        """q + step·eᵢ, q − step·eᵢ for each free coordinate i, in that order."""
+        points = []
         for i in range(self.dim):
             e = np.zeros(self.dim)
             e[i] = step
-            cols.append((self.residuals(q + e) - self.residuals(q - e)) / (2 * step))
-        return np.column_stack(cols)
+            points += [q + e, q - e]
+        return points
 
     def report(self, cost: float, q: np.ndarray, progress: float | None = None) -> None:
         """Record one iteration and tell the callback; then honour a stop request."""
@@ -276,6 +371,12 @@ def tune(
     except IterationLimit:
         message = f"stopped at the iteration limit ({max_iter})"
     weights = problem.weights_from_free(session.best_q)
+    extra = {
+        **extra,
+        "identifiability": identifiability(
+            problem.drives, problem.settings, weights, problem.free_mask
+        ),
+    }
     if session.failures:
         extra = {
             **extra,

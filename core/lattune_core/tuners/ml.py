@@ -3,7 +3,9 @@
 With Gaussian residuals of unknown common variance σ², the profile
 log-likelihood is −(M/2) ln J + const (M residuals), so maximising −ln J is the
 ML estimate. Its covariance follows from the Gauss–Newton information:
-Cov(p̃) = σ² (JᵣᵀJᵣ)⁻¹ with σ² = J/M, mapped to p by the tanh Jacobian.
+Cov(p̃) = σ² (JᵣᵀJᵣ)⁻¹ with σ² = J/M, mapped to p by the tanh Jacobian. Gradient
+and Jacobian are exact on the fast backend (``gradient`` = "exact"), else central
+differences of step ``fd_step``.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ from ..tuning import TuningSession, register_tuner
 class MaximumLikelihoodOptions:
     max_iter: int = 200
     gtol: float = 1e-5
+    gradient: str = "exact"
     fd_step: float = 1e-4
     covariance: bool = True
 
@@ -30,11 +33,15 @@ class MaximumLikelihoodOptions:
             raise ValueError("max_iter must be at least 1")
         if not self.gtol > 0 or not self.fd_step > 0:
             raise ValueError("gtol and fd_step must be positive")
+        if self.gradient not in ("exact", "central"):
+            raise ValueError("gradient must be 'exact' or 'central'")
 
 
-def covariance_report(session: TuningSession, q: np.ndarray, step: float) -> dict[str, Any]:
+def covariance_report(
+    session: TuningSession, q: np.ndarray, step: float, method: str = "exact"
+) -> dict[str, Any]:
     """Gauss–Newton covariance of the free weights at q, in p̃ and in p."""
-    jac = session.residual_jacobian(q, step=step)
+    jac = session.residual_jacobian(q, method=method, step=step)
     r = session.residuals(q)
     sigma2 = float(r @ r) / r.size
     info = jac.T @ jac
@@ -55,12 +62,15 @@ def covariance_report(session: TuningSession, q: np.ndarray, step: float) -> dic
 @register_tuner("ml", "maximum likelihood (paper): maximise −ln J, BFGS", MaximumLikelihoodOptions)
 def run(session: TuningSession, opts: MaximumLikelihoodOptions) -> tuple[str, dict[str, Any]]:
     def objective(q: np.ndarray) -> float:
+        if session.exact_gradients(opts.gradient):
+            # one run with sensitivities costs 1.1 runs and leaves the gradient memoised
+            session.gradient(q, method=opts.gradient)
         cost = session.cost(q)
         return float(np.log(cost)) if np.isfinite(cost) and cost > 0 else float("inf")
 
     def gradient(q: np.ndarray) -> np.ndarray:
         cost = session.cost(q)
-        return session.gradient(q, step=opts.fd_step) / cost
+        return session.gradient(q, method=opts.gradient, step=opts.fd_step) / cost
 
     def on_iteration(intermediate_result: Any) -> None:
         session.report(float(np.exp(intermediate_result.fun)), intermediate_result.x)
@@ -73,5 +83,9 @@ def run(session: TuningSession, opts: MaximumLikelihoodOptions) -> tuple[str, di
         callback=on_iteration,
         options={"maxiter": opts.max_iter, "gtol": opts.gtol},
     )
-    extra = covariance_report(session, session.best_q, opts.fd_step) if opts.covariance else {}
+    extra = (
+        covariance_report(session, session.best_q, opts.fd_step, opts.gradient)
+        if opts.covariance
+        else {}
+    )
     return f"BFGS: {res.message}", extra

@@ -5,6 +5,12 @@ the process model and the state moves by one closed-loop planner step with them.
 Measurements are C y_d = [d, θ, κ, 0]. Process noise Q_e = blkdiag(Q_J, μ_e I),
 measurement noise R_e, initial covariance P₀. The weight estimate is evaluated
 by full closed-loop runs at ``checkpoints`` points of each pass; the best is kept.
+
+Sigma points are Merwe's scaled points; the paper does not give their
+parameters. With α = 1 (spread √n σ) one pass over the test track takes the
+weights from J = 51.9 to 36.4; with α = 0.1 the parameter sigma points sit so
+close together that a single 80 ms step cannot tell them apart and the weights
+do not move.
 """
 
 from __future__ import annotations
@@ -26,7 +32,7 @@ class UnscentedKalmanOptions:
     mu_e: float = 1e-8
     r_e: tuple[float, float, float, float] = (0.0052, 0.0052, 0.0039, 0.0001)
     p0: float = 1.0
-    alpha: float = 0.1
+    alpha: float = 1.0
     beta: float = 2.0
     kappa: float = 0.0
     checkpoints: int = 10

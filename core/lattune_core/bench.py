@@ -1,0 +1,281 @@
+"""Benchmark: ``python -m lattune_core.bench [--quick] [--json FILE]``.
+
+Measures, on the sample logs and on this machine, what the engine's speed
+targets are about: per-step and per-run time of both planner backends, exact
+vs central-difference gradients, one UKF pass, every tuner from p₀ to its own
+stop, and how a closed-loop run scales with drive length (time and peak memory,
+each length in a fresh process so the peaks do not mix). Timings are medians of
+repeated runs; numba's compilation is done before any timing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import statistics
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import __version__
+from .closed_loop import closed_loop
+from .cost import Q_J
+from .drive import DriveLog
+from .logformat import load_drive_log
+from .problem import TuningProblem
+from .reference import ReferencePath
+from .settings import P0, PlannerSettings
+from .tuning import available_tuners, tune
+
+SAMPLES = Path(__file__).resolve().parents[2] / "sample_logs"
+SETTINGS = PlannerSettings()
+
+
+def median_time(fn: Callable[[], object], repeats: int) -> float:
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times)
+
+
+def exact_gradient(drive: DriveLog, weights: np.ndarray) -> np.ndarray:
+    """dJ/dp from one run with forward sensitivities: 2 Σₜ (xₜ − C y)ᵀ Q_J Sₜ."""
+    from . import fast
+
+    trace, sens = fast.run_with_sensitivities(drive, SETTINGS, weights)
+    err = (trace.states - drive.measured_states()) * Q_J
+    return 2.0 * np.einsum("tc,tcp->p", err, sens)
+
+
+def central_gradient(drive: DriveLog, weights: np.ndarray, rel_step: float) -> np.ndarray:
+    """dJ/dp by central differences with relative steps (10 runs)."""
+    grad = np.empty(5)
+    for i in range(5):
+        h = rel_step * weights[i]
+        up, down = weights.copy(), weights.copy()
+        up[i] += h
+        down[i] -= h
+        cost_up = closed_loop(drive, SETTINGS, up, backend="fast").cost
+        cost_down = closed_loop(drive, SETTINGS, down, backend="fast").cost
+        grad[i] = (cost_up - cost_down) / (2 * h)
+    return grad
+
+
+def bench_backends(drive: DriveLog, quick: bool) -> dict[str, Any]:
+    n_steps = drive.n_samples - 1
+    ref_run = median_time(
+        lambda: closed_loop(drive, SETTINGS, P0, backend="casadi"), 1 if quick else 3
+    )
+    fast_run = median_time(
+        lambda: closed_loop(drive, SETTINGS, P0, backend="fast"), 5 if quick else 20
+    )
+    a = closed_loop(drive, SETTINGS, P0, backend="casadi")
+    b = closed_loop(drive, SETTINGS, P0, backend="fast")
+    return {
+        "samples": drive.n_samples,
+        "reference_run_s": ref_run,
+        "fast_run_s": fast_run,
+        "reference_us_per_step": 1e6 * ref_run / n_steps,
+        "fast_us_per_step": 1e6 * fast_run / n_steps,
+        "speedup": ref_run / fast_run,
+        "max_abs_d_difference_m": float(np.max(np.abs(a.states[:, 0] - b.states[:, 0]))),
+        "cost_rel_difference": abs(a.cost - b.cost) / a.cost,
+    }
+
+
+def bench_gradient(drive: DriveLog, quick: bool) -> dict[str, Any]:
+    repeats = 3 if quick else 10
+    run_s = median_time(lambda: closed_loop(drive, SETTINGS, P0, backend="fast"), repeats)
+    exact_s = median_time(lambda: exact_gradient(drive, P0), repeats)
+    fd_s = median_time(lambda: central_gradient(drive, P0, 1e-6), max(1, repeats // 3))
+    exact = exact_gradient(drive, P0)
+    fd = central_gradient(drive, P0, 1e-6)
+    return {
+        "exact_s": exact_s,
+        "central_difference_s": fd_s,
+        "exact_over_run": exact_s / run_s,
+        "central_over_run": fd_s / run_s,
+        "exact": exact.tolist(),
+        "central": fd.tolist(),
+        "max_rel_error": float(np.max(np.abs(exact - fd) / np.maximum(np.abs(fd), 1e-300))),
+    }
+
+
+def bench_batched(drive: DriveLog, quick: bool) -> dict[str, Any]:
+    from . import fast
+
+    rng = np.random.default_rng(0)
+    weights = P0 * np.exp(rng.normal(0.0, 0.5, size=(19, 5)))
+    repeats = 1 if quick else 3
+    separate = median_time(lambda: [fast.run(drive, SETTINGS, w) for w in weights], repeats)
+    one_thread = median_time(lambda: fast.run_many(drive, SETTINGS, weights, threads=1), repeats)
+    batched = median_time(lambda: fast.run_many(drive, SETTINGS, weights), repeats)
+    return {
+        "weight_sets": len(weights),
+        "separate_s": separate,
+        "batched_one_thread_s": one_thread,
+        "batched_s": batched,
+        "speedup": separate / batched,
+    }
+
+
+def bench_tuners(drive: DriveLog, backend: str, methods: list[str]) -> dict[str, Any]:
+    out = {}
+    for method in methods:
+        result = tune(TuningProblem(drive, backend=backend), method)
+        out[method] = {
+            "wall_s": result.wall_s,
+            "evaluations": result.evaluations,
+            "iterations": result.iterations,
+            "cost_initial": result.cost_initial,
+            "cost_final": result.cost_final,
+            "message": result.message,
+        }
+    return out
+
+
+def repeat_drive(drive: DriveLog, times: int) -> DriveLog:
+    """The drive driven ``times`` times around a road made of its reference laid end to end."""
+    ref = drive.references[0]
+    length, turn = ref.s[-1] - ref.s[0], ref.theta[-1] - ref.theta[0]
+    span = drive.t[-1] + float(np.median(drive.dt))
+    laps = range(times)
+    s_ref = np.concatenate(
+        [ref.s[:-1] + j * length for j in laps] + [ref.s[-1:] + (times - 1) * length]
+    )
+    th_ref = np.concatenate(
+        [ref.theta[:-1] + j * turn for j in laps] + [ref.theta[-1:] + (times - 1) * turn]
+    )
+    k_ref = np.concatenate([ref.kappa[:-1] for _ in laps] + [ref.kappa[-1:]])
+    lap = lambda a, off: np.concatenate([a + j * off for j in laps])  # noqa: E731
+    return dataclasses.replace(
+        drive,
+        t=lap(drive.t, span),
+        s=lap(drive.s, length),
+        v=np.tile(drive.v, times),
+        d=np.tile(drive.d, times),
+        theta=lap(drive.theta, turn),
+        kappa=np.tile(drive.kappa, times),
+        references=(ReferencePath(s_ref, th_ref, k_ref),),
+        reference_index=np.zeros(drive.n_samples * times, dtype=int),
+    )
+
+
+_SCALING_CHILD = """
+import json, resource, sys, time
+from lattune_core.bench import SETTINGS, repeat_drive, SAMPLES
+from lattune_core.closed_loop import closed_loop
+from lattune_core.logformat import load_drive_log
+from lattune_core.settings import P0
+drive = repeat_drive(load_drive_log(SAMPLES / "test_track.mcap"), int(sys.argv[1]))
+closed_loop(drive, SETTINGS, P0, backend="fast")
+before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+start = time.perf_counter()
+run = closed_loop(drive, SETTINGS, P0, backend="fast")
+elapsed = time.perf_counter() - start
+peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+print(json.dumps({"samples": drive.n_samples, "run_s": elapsed, "peak_mb": peak / 1024,
+                  "baseline_mb": before / 1024, "cost": run.cost}))
+"""
+
+
+def bench_scaling(factors: list[int]) -> dict[str, Any]:
+    out = {}
+    for factor in factors:
+        proc = subprocess.run(
+            [sys.executable, "-c", _SCALING_CHILD, str(factor)],
+            capture_output=True, text=True, check=True,
+        )  # fmt: skip
+        out[str(factor)] = json.loads(proc.stdout.strip().splitlines()[-1])
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m lattune_core.bench", description=__doc__)
+    parser.add_argument("--quick", action="store_true", help="fewer repeats, no reference tuners")
+    parser.add_argument("--json", type=Path, help="also write the figures to this file")
+    args = parser.parse_args(argv)
+    test_track = load_drive_log(SAMPLES / "test_track.mcap")
+    planted = load_drive_log(SAMPLES / "planted.mcap")
+    closed_loop(test_track, SETTINGS, P0, backend="fast")  # compile before timing
+    report: dict[str, Any] = {"version": __version__, "quick": args.quick}
+    print("backends …", file=sys.stderr)
+    report["backends"] = {
+        "test_track": bench_backends(test_track, args.quick),
+        "planted": bench_backends(planted, args.quick),
+    }
+    tt = report["backends"]["test_track"]
+    report["backend_speedup"] = tt["speedup"]
+    report["fast_us_per_step"] = tt["fast_us_per_step"]
+    print("gradients …", file=sys.stderr)
+    report["gradient"] = bench_gradient(test_track, args.quick)
+    report["gradient_over_run"] = report["gradient"]["exact_over_run"]
+    report["gradient_fd_rel_error"] = report["gradient"]["max_rel_error"]
+    print("batched evaluation …", file=sys.stderr)
+    report["batched"] = bench_batched(test_track, args.quick)
+    print("UKF pass …", file=sys.stderr)
+    ukf = tune(TuningProblem(test_track, backend="fast"), "ukf", {"passes": 1, "checkpoints": 1})
+    report["ukf_pass_s"] = ukf.wall_s
+    print("tuners …", file=sys.stderr)
+    methods = sorted(available_tuners())
+    report["tune"] = bench_tuners(test_track, "fast", methods)
+    report["tune_planted"] = bench_tuners(planted, "fast", methods)
+    print("scaling …", file=sys.stderr)
+    report["scaling"] = bench_scaling([1, 4, 16] if args.quick else [1, 4, 16, 48])
+    print_report(report)
+    if args.json:
+        args.json.write_text(json.dumps(report, indent=2) + "\n")
+    return 0
+
+
+def report_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
+    """The figures as (measure, value) rows, for the table in the README."""
+    tt, g, b = r["backends"]["test_track"], r["gradient"], r["batched"]
+    rows = [
+        ("CasADi reference: per run, per step",
+         f"{tt['reference_run_s']:.3f} s, {tt['reference_us_per_step']:.0f} µs"),
+        ("fast backend: per run, per step",
+         f"{1e3 * tt['fast_run_s']:.1f} ms, {tt['fast_us_per_step']:.1f} µs"),
+        ("backend speedup (reference / fast, per run)", f"{r['backend_speedup']:.0f}×"),
+        ("fast vs reference: max |Δd|, relative ΔJ",
+         f"{tt['max_abs_d_difference_m']:.1e} m, {tt['cost_rel_difference']:.1e}"),
+        ("exact gradient of 5 weights: time, over one run",
+         f"{1e3 * g['exact_s']:.1f} ms, {g['exact_over_run']:.2f}×"),
+        ("central-difference gradient: time, over one run",
+         f"{1e3 * g['central_difference_s']:.0f} ms, {g['central_over_run']:.1f}×"),
+        ("exact vs central difference: max relative error", f"{g['max_rel_error']:.1e}"),
+        (f"{b['weight_sets']} weight sets: separate, batched (1 thread), batched",
+         f"{b['separate_s']:.2f} s, {b['batched_one_thread_s']:.2f} s, {b['batched_s']:.2f} s"),
+        ("one UKF pass (19 sigma points)", f"{r['ukf_pass_s']:.2f} s"),
+    ]  # fmt: skip
+    for key, log in (("tune", "test_track"), ("tune_planted", "planted")):
+        for method, t in r[key].items():
+            rows.append(
+                (f"{method} on {log}: wall, evaluations, cost",
+                 f"{t['wall_s']:.2f} s, {t['evaluations']}, "
+                 f"{t['cost_initial']:.4g} → {t['cost_final']:.4g}")
+            )  # fmt: skip
+    for factor, sc in r["scaling"].items():
+        rows.append(
+            (f"drive ×{factor} ({sc['samples']} samples): run, peak memory",
+             f"{sc['run_s']:.3f} s, {sc['peak_mb']:.0f} MB")
+        )  # fmt: skip
+    return rows
+
+
+def print_report(r: dict[str, Any]) -> None:
+    print("| measure | value |\n|---|---|")
+    for label, value in report_rows(r):
+        print(f"| {label} | {value} |".replace("|Δd|", "\\|Δd\\|"))
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,404 @@
+"""The fast planner backend: the same closed loop as the CasADi reference, compiled with numba.
+
+Each sample's QP is condensed in v-scaled form and solved by a warm-started dual
+active-set method in compiled code (see :mod:`.kernels`); a whole run, and the
+forward sensitivities S = dx/dp through it, are one compiled call. Where that
+solver finds a QP infeasible or cannot certify its answer, that one step is
+taken by the reference planner instead, so the softened-bound fallback and its
+report in ``Trace.softened`` are exactly the reference's.
+
+Public: :func:`run` and :func:`step` (the backend), :func:`run_many` (many weight
+sets in one pass), :func:`run_with_sensitivities` (the trace and dx/dp) and
+:func:`solve_qp` (one QP, with its active set and multipliers).
+"""
+
+from __future__ import annotations
+
+import os
+import threading
+import weakref
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from functools import lru_cache
+
+import numpy as np
+
+from ..closed_loop import Stopped, Trace, held_heading, initial_state, reference_planner
+from ..drive import DriveLog
+from ..errors import SolverError
+from ..model import discretize
+from ..planner import horizon_reference
+from ..reference import ReferencePath
+from ..settings import PlannerSettings
+from . import kernels
+from .fallback import step_derivative
+
+__all__ = ["FastPlan", "run", "run_many", "run_with_sensitivities", "solve_qp", "step"]
+
+
+@lru_cache(maxsize=16)
+def constants(settings: PlannerSettings) -> kernels.Consts:
+    """Γ̄ (Γ at v = 1) as Toeplitz columns, M_c = Γ̄_cᵀΓ̄_c, and Γ̄'s cumulative row sums."""
+    n = settings.horizon
+    a, b, _ = discretize(1.0, settings.ts)
+    gbar = np.empty((4, n))
+    col = b.copy()
+    for m in range(n):
+        gbar[:, m] = col
+        col = a @ col
+    idx = np.arange(n)
+    lag = idx[:, None] - idx[None, :]
+    mats = np.empty((4, n, n))
+    for c in range(4):
+        toeplitz = np.where(lag >= 0, gbar[c][np.clip(lag, 0, None)], 0.0)
+        mats[c] = toeplitz.T @ toeplitz
+    return kernels.Consts(
+        toeplitz=np.stack(
+            [
+                gbar,
+                np.cumsum(np.maximum(gbar, 0.0), axis=1),
+                np.cumsum(np.minimum(gbar, 0.0), axis=1),
+            ]
+        ),
+        mats=mats,
+        bounds=np.array(
+            [*settings.x_min, *settings.x_max, settings.u_min, settings.u_max, settings.ts],
+            dtype=float,
+        ),
+    )
+
+
+@dataclass(frozen=True, eq=False)
+class DriveData:
+    """What the compiled loop reads per sample, independent of the weights: v, Δt, the
+    horizon's held headings Z (n×N) and references x_r,1…x_r,N (n×N×4), each step's
+    held heading z (n−1), and x₀, all taken from the reference's own functions."""
+
+    v: np.ndarray
+    dt: np.ndarray
+    zh: np.ndarray
+    rh: np.ndarray
+    zs: np.ndarray
+    x0: np.ndarray
+
+
+_DRIVE_DATA: weakref.WeakKeyDictionary[DriveLog, dict[PlannerSettings, DriveData]] = (
+    weakref.WeakKeyDictionary()
+)
+_DRIVE_LOCK = threading.Lock()
+
+
+def drive_data(drive: DriveLog, settings: PlannerSettings) -> DriveData:
+    """The weight-independent per-sample data, computed once per drive and settings."""
+    with _DRIVE_LOCK:
+        cached = _DRIVE_DATA.setdefault(drive, {}).get(settings)
+    if cached is not None:
+        return cached
+    n, horizon = drive.n_samples, settings.horizon
+    zh = np.empty((n, horizon))
+    rh = np.empty((n, horizon, 4))
+    for k in range(n):
+        z, r = horizon_reference(
+            drive.reference_at(k), float(drive.s[k]), float(drive.v[k]), settings
+        )
+        zh[k], rh[k] = z, r.reshape(horizon, 4)
+    data = DriveData(
+        v=np.asarray(drive.v, dtype=float),
+        dt=np.asarray(drive.dt, dtype=float),
+        zh=zh,
+        rh=rh,
+        zs=np.array([held_heading(drive, settings, k) for k in range(n - 1)]),
+        x0=initial_state(drive),
+    )
+    with _DRIVE_LOCK:
+        _DRIVE_DATA.setdefault(drive, {})[settings] = data
+    return data
+
+
+def _usable_cpus() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+class _Runs:
+    """m closed-loop runs of one drive advancing together: compiled stretches between
+    the steps that the reference planner has to take."""
+
+    def __init__(
+        self, drive: DriveLog, settings: PlannerSettings, weights: np.ndarray, sens: bool
+    ) -> None:
+        self.drive, self.settings, self.want_sens = drive, settings, sens
+        self.data = drive_data(drive, settings)
+        self.consts = constants(settings)
+        self.weights = np.ascontiguousarray(np.atleast_2d(weights), dtype=float)
+        m, n, horizon = len(self.weights), drive.n_samples, settings.horizon
+        self.states = np.full((m, n, 4), np.nan)
+        self.states[:, 0] = self.data.x0
+        self.inputs = np.full((m, n - 1), np.nan)
+        self.sens = np.full((m, n if sens else 1, 4, 5), np.nan)
+        self.sens[:, 0] = 0.0
+        self.softened = np.zeros((m, n - 1), dtype=bool)
+        self.failure: list[str | None] = [None] * m
+        self.kstart = np.zeros(m, dtype=np.int64)
+        self.warm = np.zeros((m, horizon), dtype=np.int64)
+        self.nwarm = np.zeros(m, dtype=np.int64)
+        self.status = np.zeros(m, dtype=np.int64)
+
+    def advance(self, chunk: slice) -> None:
+        """Run sets ``chunk`` in compiled code until each ends or needs the reference."""
+        d = self.data
+        kernels.closed_loops(
+            self.kstart[chunk],
+            self.states[chunk],
+            self.inputs[chunk],
+            self.sens[chunk],
+            self.want_sens,
+            d.v,
+            d.dt,
+            d.zh,
+            d.rh,
+            d.zs,
+            self.weights[chunk],
+            self.consts,
+            kernels.make_work(self.settings.horizon),
+            self.warm[chunk],
+            self.nwarm[chunk],
+            self.status[chunk],
+        )
+
+    def reference_step(self, i: int) -> None:
+        """Take step kstart[i] of set i with the reference planner (soft bounds if needed)."""
+        drive, k = self.drive, int(self.kstart[i])
+        x, p = self.states[i, k], self.weights[i]
+        ref = drive.reference_at(k)
+        v, s = float(drive.v[k]), float(drive.s[k])
+        try:
+            plan = reference_planner(self.settings).solve(x, v, s, ref, p)
+        except SolverError as exc:
+            self.failure[i] = f"sample {k} (t = {drive.t[k]:.2f} s): {exc}"
+            self.kstart[i] = drive.n_samples - 1
+            return
+        a, b, e = discretize(v, float(self.data.dt[k]))
+        self.states[i, k + 1] = a @ x + b * plan.u[0] + e * self.data.zs[k]
+        self.inputs[i, k] = plan.u[0]
+        self.softened[i, k] = plan.softened
+        if self.want_sens:
+            du_dx, du_dp = step_derivative(x, v, s, ref, p, self.settings, plan)
+            sk = self.sens[i, k]
+            self.sens[i, k + 1] = a @ sk + np.outer(b, du_dx @ sk + du_dp)
+        self.kstart[i] = k + 1
+
+    def finish(
+        self, should_stop: Callable[[], bool] | None, threads: int = 1
+    ) -> list[tuple[Trace, np.ndarray]]:
+        """Advance all sets to the end (compiled stretches split over ``threads``, the
+        reference's steps in this thread) and return each set's trace and dx/dp."""
+        m, last = len(self.weights), self.drive.n_samples - 1
+        size = -(-m // threads)
+        chunks = [slice(lo, lo + size) for lo in range(0, m, size)]
+        pool = ThreadPoolExecutor(len(chunks)) if len(chunks) > 1 else None
+        try:
+            while True:
+                if should_stop is not None and should_stop():
+                    raise Stopped
+                if pool is None:
+                    self.advance(chunks[0])
+                else:
+                    list(pool.map(self.advance, chunks))
+                pending = np.flatnonzero(self.kstart < last)
+                if pending.size == 0:
+                    break
+                for i in pending:
+                    self.reference_step(int(i))
+        finally:
+            if pool is not None:
+                pool.shutdown()
+        return [
+            (
+                Trace(
+                    self.states[i],
+                    self.inputs[i],
+                    np.flatnonzero(self.softened[i]),
+                    self.failure[i],
+                ),
+                self.sens[i],
+            )
+            for i in range(m)
+        ]
+
+
+def run(
+    drive: DriveLog,
+    settings: PlannerSettings,
+    weights: np.ndarray,
+    should_stop: Callable[[], bool] | None = None,
+) -> Trace:
+    """One closed-loop run (the backend's ``run``)."""
+    return _Runs(drive, settings, weights, sens=False).finish(should_stop)[0][0]
+
+
+def run_with_sensitivities(
+    drive: DriveLog,
+    settings: PlannerSettings,
+    weights: np.ndarray,
+    should_stop: Callable[[], bool] | None = None,
+) -> tuple[Trace, np.ndarray]:
+    """The run and its forward sensitivities dxₜ/dp (n×4×5), exact on each QP's active set.
+
+    The states are bit-for-bit those of :func:`run`. After a failure the
+    sensitivities are NaN like the states.
+    """
+    return _Runs(drive, settings, weights, sens=True).finish(should_stop)[0]
+
+
+def run_many(
+    drive: DriveLog,
+    settings: PlannerSettings,
+    weights: np.ndarray,
+    should_stop: Callable[[], bool] | None = None,
+    *,
+    threads: int | None = None,
+) -> list[Trace]:
+    """Runs for many weight sets (m×5) in one pass, split over ``threads`` (default: all CPUs).
+
+    The compiled code releases the GIL; each trace equals that of :func:`run`.
+    """
+    weights = np.atleast_2d(np.asarray(weights, dtype=float))
+    threads = max(1, min(len(weights), threads or _usable_cpus()))
+    runs = _Runs(drive, settings, weights, sens=False).finish(should_stop, threads)
+    return [trace for trace, _ in runs]
+
+
+_STEP_WARM: weakref.WeakKeyDictionary[
+    DriveLog, dict[tuple[PlannerSettings, int], tuple[np.ndarray, np.ndarray]]
+] = weakref.WeakKeyDictionary()
+
+
+def step(
+    drive: DriveLog, settings: PlannerSettings, k: int, states: np.ndarray, weights: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Advance m states from sample k with their own weights in one compiled call.
+
+    This is the compiled closed loop on the two-sample window k, k+1. Working sets
+    are kept between calls for the same drive and number of pairs (the UKF's sigma
+    points, sample after sample) as warm starts; the solution does not depend on
+    them. Pairs whose QP needs the reference planner take it; pairs where that
+    fails too are marked failed, with input zero.
+    """
+    states = np.atleast_2d(np.asarray(states, dtype=float))
+    weights = np.ascontiguousarray(np.atleast_2d(weights), dtype=float)
+    m, horizon = len(states), settings.horizon
+    d = drive_data(drive, settings)
+    warm_by_size = _STEP_WARM.setdefault(drive, {})
+    if (settings, m) not in warm_by_size:
+        warm_by_size[settings, m] = (
+            np.zeros((m, horizon), dtype=np.int64),
+            np.zeros(m, dtype=np.int64),
+        )
+    warm, nwarm = warm_by_size[settings, m]
+    window = np.empty((m, 2, 4))
+    window[:, 0] = states
+    kstart = np.zeros(m, dtype=np.int64)
+    kernels.closed_loops(
+        kstart,
+        window,
+        np.empty((m, 1)),
+        np.empty((m, 1, 4, 5)),
+        False,
+        d.v[k : k + 2],
+        d.dt[k : k + 1],
+        d.zh[k : k + 1],
+        d.rh[k : k + 1],
+        d.zs[k : k + 1],
+        weights,
+        constants(settings),
+        kernels.make_work(horizon),
+        warm,
+        nwarm,
+        np.empty(m, dtype=np.int64),
+    )
+    out = window[:, 1]
+    failed = np.zeros(m, dtype=bool)
+    pending = np.flatnonzero(kstart == 0)
+    if pending.size:
+        planner = reference_planner(settings)
+        ref = drive.reference_at(k)
+        v, s = float(drive.v[k]), float(drive.s[k])
+        a, b, e = discretize(v, float(d.dt[k]))
+        for i in pending:
+            try:
+                u = planner.solve(states[i], v, s, ref, weights[i]).u[0]
+            except SolverError:
+                failed[i], u = True, 0.0
+            out[i] = a @ states[i] + b * u + e * d.zs[k]
+    return out, failed
+
+
+@dataclass(frozen=True)
+class FastPlan:
+    """One QP's solution: U, predicted states X (N×4), the active constraints and multipliers.
+
+    ``active`` names constraints as ("u", n, side) or (state index c, n, side),
+    side −1 lower and +1 upper; ``multipliers`` λ ≥ 0 satisfy H U + g = Σ λᵢ cᵢ
+    with cᵢ = −side · (row of the constraint in U), i.e. the outward normal negated.
+    ``status`` is "optimal", "infeasible" or "numerical".
+    """
+
+    u: np.ndarray
+    x: np.ndarray
+    active: tuple[tuple[str | int, int, int], ...]
+    multipliers: np.ndarray
+    status: str
+
+
+_STATUS = {
+    kernels.OPTIMAL: "optimal",
+    kernels.INFEASIBLE: "infeasible",
+    kernels.NUMERICAL: "numerical",
+}
+
+
+def solve_qp(
+    x0: np.ndarray,
+    v: float,
+    s: float,
+    reference: ReferencePath,
+    weights: np.ndarray,
+    settings: PlannerSettings,
+) -> FastPlan:
+    """Solve the planner's QP from x₀ at arc length s with the compiled solver (cold start)."""
+    horizon = settings.horizon
+    z, r = horizon_reference(reference, s, v, settings)
+    w = kernels.make_work(horizon)
+    warm = np.zeros(horizon, dtype=np.int64)
+    status, m = kernels.plan(
+        np.asarray(x0, dtype=float),
+        float(v),
+        np.ascontiguousarray(z),
+        r.reshape(horizon, 4),
+        np.asarray(weights, dtype=float),
+        constants(settings),
+        w,
+        warm,
+        0,
+    )
+    if status != kernels.OPTIMAL:
+        nan = np.full(horizon, np.nan)
+        return FastPlan(nan, np.full((horizon, 4), np.nan), (), np.empty(0), _STATUS[int(status)])
+    act, dsc, cnu = w.iv[kernels.ACT], w.fv[kernels.DSC], w.fv[kernels.CNU]
+    uact = w.fv[kernels.UACT]
+    active, mult = [], []
+    for i in range(m):
+        ci, gid = int(act[i]), int(warm[i])
+        if ci < 2 * horizon:
+            active.append(("u", ci % horizon, -1 if ci < horizon else 1))
+            mult.append(uact[i] / dsc[ci % horizon])
+        else:
+            row = gid - (2 if gid < 6 * horizon else 6) * horizon
+            active.append((row % 4, row // 4, -1 if gid < 6 * horizon else 1))
+            mult.append(uact[i] / cnu[ci - 2 * horizon])
+    u, xp = w.fv[kernels.U, :horizon].copy(), w.sx[kernels.XP].copy()
+    return FastPlan(u, xp, tuple(active), np.array(mult), "optimal")

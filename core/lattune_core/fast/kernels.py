@@ -1,0 +1,859 @@
+"""The compiled planner: condensed QP in v-scaled form, dual active-set solve, adjoint derivative.
+
+All compiled code lives in this one file because numba's on-disk cache watches
+only the file of each cached function: split files could pair new code with a
+stale cache.
+
+Condensing. With S(v) = diag(v², v, 1, 1), A(v) = S Ā S⁻¹ and B(v) = S B̄ where
+Ā, B̄ are the matrices at v = 1, so the rows of Γ for state c are s_c·Γ̄_c with
+Γ̄_c the lower-triangular Toeplitz matrix of (Āᵐ B̄)_c. Hence
+
+    H = 2(w_d v⁴ M_d + w_θ v² M_θ + w_κ M_κ + w_κ̇ M_κ̇ + w_u I),  M_c = Γ̄_cᵀ Γ̄_c,
+
+four constant N×N matrices per Ts, and Γ U, Γᵀ y are Toeplitz sums.
+
+Solving. The QP is solved in the reference's Jacobi-scaled variables x = U/D,
+D = diag(H)^(-1/2), by the Goldfarb–Idnani dual active-set method, warm-started
+from the previous sample's working set. Each working set is factorised afresh
+(N is small): box constraints fix their input, the active state rows go through
+a Householder QR of their normals (null-space method) and the reduced Hessian
+ZᵀGZ through Cholesky, which stays accurate although H has a condition number of
+about 1e12. The final working set is re-solved exactly (like the reference's
+``polish_on_active_set``), its KKT conditions are checked before the answer is
+used, and one step of iterative refinement with the KKT residual formed in
+double-double (exact FMA products) makes U accurate to about ε|U| rather than
+cond(H)·ε ≈ 1e-5: J is then smooth in p down to ~1e-13, so that central
+differences and line searches see its slope, not rounding noise. State rows
+that cannot bind for any input in the box are dropped (θ's ±1000 rad, and most
+others); a row that cannot be met for any input proves the QP infeasible. All
+constraints are written aᵢᵀx ≥ bᵢ with ‖aᵢ‖ = 1.
+
+Derivative. On the final working set, u₀ is differentiated through the KKT
+system with one adjoint solve, H ŷ = e₀ + Σ μ̂ᵢ cᵢ, cᵢᵀŷ = 0: then
+du₀ = −ŷᵀ(∂H U + ∂g) − Σ μ̂ᵢ ∂βᵢ, which is −2 (Γ_c ŷ)ᵀ(X_c − R_c) for the four
+state weights, −2 ŷᵀU for w_u, and a Horner sum over Aⁿ for x₀.
+
+Constraint indices within one QP: j < N is Uⱼ ≥ u_min, N ≤ i < 2N is U_{i−N} ≤
+u_max, 2N + k is candidate state row k. Global ids (kept between samples) use
+2N + r for the lower and 6N + r for the upper bound of state row r = 4n + c.
+"""
+
+from __future__ import annotations
+
+from collections import namedtuple
+
+import numpy as np
+from llvmlite import ir
+from numba import njit, types
+from numba.extending import intrinsic
+
+OPTIMAL, INFEASIBLE, NUMERICAL = 0, 1, 2
+
+_DEP_FACTOR = 1e-10  # a unit normal with less left after projection is dependent
+_DEP_ADD = 1e-9  # the dual method does not add a normal with less than this left
+_FEAS = 1e-9  # primal tolerance, times 1 + |bound| in physical units
+_NEG = 1e-12  # warm start: multipliers below −_NEG·scale leave the working set
+_KKT_DUAL = 1e-7  # final check on multipliers, relative (as in the reference's polish)
+
+# Compiled functions take few, packed arrays: numba's compile time grows with every
+# array passed, and per call every array costs a reference count.
+Consts = namedtuple("Consts", "toeplitz mats bounds")
+Consts.__doc__ = """Per-settings data: ``toeplitz`` (3×4×N) holds Γ̄'s Toeplitz columns and the
+positive and negative parts of its cumulative row sums, ``mats`` (4×N×N) M_c, and
+``bounds`` x_min (4), x_max (4), u_min, u_max, Ts."""
+
+Work = namedtuple("Work", "fm fv iv ca sx")
+Work.__doc__ = """Scratch of one QP solve, allocated once per run: N×N matrices ``fm``, float
+vectors ``fv``, int vectors ``iv`` (rows named by the constants below), candidate
+row normals ``ca`` (8N×N), and N×4 state-shaped ``sx`` (free response, predicted X,
+double-double scratch)."""
+
+# fm: scaled Hessian G, Householder vectors, R, QᵀG_FF Q, Cholesky factor of ZᵀG Z
+_G, _VR, _RR, _GT, _LO = range(5)
+# fv: scaled gradient q, D, candidate rows' b, tolerance, ν; scaled input bounds and their
+# tolerance; working-set multipliers; iterate, step, step multipliers, step gradient; U;
+# derivative; fixed inputs' values; Householder β; scratch; last solve's multipliers;
+# zeros; refinement: row residuals (by candidate) and stationarity residual
+(_Q, _DSC, _CB, _CTOL, _CNU, _LBT, _UBT, _BTOL, _UACT, _X, _Z, _R, _QD, _U, _DERIV,
+ _XFIX, _BETA, _T, _XI, _UG, _UB, _ZERO, _RHO, _RES) = range(24)  # fmt: skip
+# iv: candidates' global ids, global id → candidate, working set, fixed inputs (±1),
+# free inputs F, general rows' positions in the working set, candidate in working set
+_CID, _CMAP, _ACT, _FIXED, _FIDX, _GEN, _INACT = range(7)
+# sx: free response, predicted X, X − R in double-double (hi, lo), double-double scratch
+_FREE, _XP, _XDH, _XDL, _ACH, _ACL = range(6)
+ACT, DSC, CNU, UACT, U, XP = _ACT, _DSC, _CNU, _UACT, _U, _XP  # read by solve_qp
+
+
+def make_work(n: int) -> Work:
+    """Scratch for an N-input QP (at most 8N candidate state rows)."""
+    iv = np.zeros((7, 10 * n), dtype=np.int64)
+    iv[_CMAP] = -1
+    return Work(
+        fm=np.zeros((5, n, n)),
+        fv=np.zeros((24, 8 * n)),
+        iv=iv,
+        ca=np.zeros((8 * n, n)),
+        sx=np.zeros((6, n, 4)),
+    )
+
+
+@njit(cache=True)
+def _cholesky(m: np.ndarray, off: int, n: int, lo: np.ndarray) -> bool:
+    """Lower Cholesky factor of m[off:off+n, off:off+n] into lo; False if not positive definite."""
+    for j in range(n):
+        s = m[off + j, off + j]
+        for k in range(j):
+            s -= lo[j, k] * lo[j, k]
+        if not s > 0.0:
+            return False
+        d = np.sqrt(s)
+        lo[j, j] = d
+        for i in range(j + 1, n):
+            s = m[off + i, off + j]
+            for k in range(j):
+                s -= lo[i, k] * lo[j, k]
+            lo[i, j] = s / d
+    return True
+
+
+@njit(cache=True)
+def _cholesky_solve(lo: np.ndarray, n: int, b: np.ndarray, off: int) -> None:
+    """b[off:off+n] ← (L Lᵀ)⁻¹ b[off:off+n]."""
+    for i in range(n):
+        s = b[off + i]
+        for k in range(i):
+            s -= lo[i, k] * b[off + k]
+        b[off + i] = s / lo[i, i]
+    for i in range(n - 1, -1, -1):
+        s = b[off + i]
+        for k in range(i + 1, n):
+            s -= lo[k, i] * b[off + k]
+        b[off + i] = s / lo[i, i]
+
+
+@njit(cache=True)
+def _reflect(vr: np.ndarray, beta: np.ndarray, k: int, nf: int, y: np.ndarray) -> None:
+    """y[k:nf] ← (I − β vvᵀ) y[k:nf] with the k-th Householder vector."""
+    s = 0.0
+    for i in range(k, nf):
+        s += vr[i, k] * y[i]
+    s *= beta[k]
+    for i in range(k, nf):
+        y[i] -= s * vr[i, k]
+
+
+@intrinsic
+def _fma(typingctx, a, b, c):
+    """a·b + c with one rounding (llvm.fma; libm's exact fma where the CPU has none)."""
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        f64 = ir.DoubleType()
+        fnty = ir.FunctionType(f64, [f64, f64, f64])
+        fn = builder.module.declare_intrinsic("llvm.fma", [f64], fnty)
+        return builder.call(fn, args)
+
+    return sig, codegen
+
+
+@njit(cache=True)
+def _two_sum(a: float, b: float) -> tuple[float, float]:
+    """s + e = a + b exactly (Knuth)."""
+    s = a + b
+    bb = s - a
+    return s, (a - (s - bb)) + (b - bb)
+
+
+@njit(cache=True)
+def _dd_acc(hi: float, lo: float, a: float, x: float) -> tuple[float, float]:
+    """(hi, lo) + a·x in double-double: the product exactly by FMA, the sum by two_sum."""
+    p = a * x
+    s, err = _two_sum(hi, p)
+    return s, lo + err + _fma(a, x, -p)
+
+
+@njit(cache=True)
+def _factor(m: int, n: int, w: Work) -> tuple[int, int, int]:
+    """Factorise the working set act[:m]; returns (status, nf, mg).
+
+    status −1: ok; k ≥ 0: act[k] is a general row dependent on the others; −2:
+    the reduced Hessian is not positive definite.
+    """
+    act, fixed, fidx, gen = w.iv[_ACT], w.iv[_FIXED], w.iv[_FIDX], w.iv[_GEN]
+    vr, rr, gt, beta, ca = w.fm[_VR], w.fm[_RR], w.fm[_GT], w.fv[_BETA], w.ca
+    lbt, ubt, xfix = w.fv[_LBT], w.fv[_UBT], w.fv[_XFIX]
+    fixed[:] = 0
+    mg = np.int64(0)  # counters start non-literal: a literal 0 would make numba compile
+    for i in range(m):  # every callee a second time for it
+        ci = act[i]
+        if ci < n:
+            fixed[ci] = 1
+            xfix[ci] = lbt[ci]
+        elif ci < 2 * n:
+            fixed[ci - n] = -1
+            xfix[ci - n] = ubt[ci - n]
+        else:
+            gen[mg] = i
+            mg += 1
+    nf = np.int64(0)
+    for j in range(n):
+        if fixed[j] == 0:
+            fidx[nf] = j
+            nf += 1
+    if mg > nf:
+        return gen[nf], nf, mg
+    # Householder QR of C_Fᵀ: the active row normals restricted to the free inputs.
+    for k in range(mg):
+        row = act[gen[k]] - 2 * n
+        for i in range(nf):
+            vr[i, k] = ca[row, fidx[i]]
+    for k in range(mg):
+        norm = 0.0
+        for i in range(k, nf):
+            norm += vr[i, k] * vr[i, k]
+        norm = np.sqrt(norm)
+        if norm <= _DEP_FACTOR:
+            return gen[k], nf, mg
+        alpha = -norm if vr[k, k] >= 0.0 else norm
+        rr[k, k] = alpha
+        vr[k, k] -= alpha
+        beta[k] = 1.0 / (norm * abs(vr[k, k]))
+        for col in range(k + 1, mg):
+            _reflect(vr, beta, k, nf, vr[:, col])
+            rr[k, col] = vr[k, col]
+            vr[k, col] = 0.0
+    g = w.fm[_G]
+    for i in range(nf):
+        for j in range(nf):
+            gt[i, j] = g[fidx[i], fidx[j]]
+    for k in range(mg):
+        for j in range(nf):
+            _reflect(vr, beta, k, nf, gt[:, j])
+        for i in range(nf):
+            _reflect(vr, beta, k, nf, gt[i, :])
+    if not _cholesky(gt, mg, nf - mg, w.fm[_LO]):
+        return -2, nf, mg
+    return -1, nf, mg
+
+
+@njit(cache=True)
+def _solve(
+    nf: int, mg: int, n: int, q: np.ndarray, b: np.ndarray, xb: np.ndarray, x: np.ndarray, w: Work
+) -> float:
+    """The equality QP on the factorised working set into x, multipliers into UG, UB.
+
+    min ½xᵀGx + qᵀx with the working set held as equalities: active rows k at
+    aₖᵀx = b[k] (b indexed by candidate row), fixed inputs at xb. Multipliers make
+    Gx + q = Σ uᵢaᵢ. Returns ‖Zᵀq_F‖, zero when q_F is a combination of the
+    active normals.
+    """
+    act, fixed, fidx, gen = w.iv[_ACT], w.iv[_FIXED], w.iv[_FIDX], w.iv[_GEN]
+    g, vr, rr, gt, lo = w.fm[_G], w.fm[_VR], w.fm[_RR], w.fm[_GT], w.fm[_LO]
+    t, xi, ug, ub, beta = w.fv[_T], w.fv[_XI], w.fv[_UG], w.fv[_UB], w.fv[_BETA]
+    ca = w.ca
+    for ii in range(nf):
+        j = fidx[ii]
+        s = q[j]
+        for i in range(n):
+            if fixed[i] != 0:
+                s += g[j, i] * xb[i]
+        t[ii] = s
+    for k in range(mg):
+        _reflect(vr, beta, k, nf, t)
+    znorm = 0.0
+    for i in range(mg, nf):
+        znorm += t[i] * t[i]
+    for k in range(mg):  # Rᵀ y = b − C_B x_B
+        row = act[gen[k]] - 2 * n
+        s = b[row]
+        for i in range(n):
+            if fixed[i] != 0:
+                s -= ca[row, i] * xb[i]
+        for ll in range(k):
+            s -= rr[ll, k] * xi[ll]
+        xi[k] = s / rr[k, k]
+    for i in range(mg, nf):
+        s = t[i]
+        for ll in range(mg):
+            s += gt[i, ll] * xi[ll]
+        xi[i] = -s
+    _cholesky_solve(lo, nf - mg, xi, mg)
+    for k in range(mg):  # R u = (QᵀGQ ξ + Qᵀq)[:mg]
+        s = t[k]
+        for i in range(nf):
+            s += gt[k, i] * xi[i]
+        ug[k] = s
+    for k in range(mg - 1, -1, -1):
+        s = ug[k]
+        for ll in range(k + 1, mg):
+            s -= rr[k, ll] * ug[ll]
+        ug[k] = s / rr[k, k]
+    for k in range(mg - 1, -1, -1):
+        _reflect(vr, beta, k, nf, xi)
+    for i in range(n):
+        x[i] = 0.0 if fixed[i] == 0 else xb[i]
+    for ii in range(nf):
+        x[fidx[ii]] = xi[ii]
+    for j in range(n):
+        if fixed[j] != 0:
+            s = q[j]
+            for i in range(n):
+                s += g[j, i] * x[i]
+            for k in range(mg):
+                s -= ug[k] * ca[act[gen[k]] - 2 * n, j]
+            ub[j] = fixed[j] * s
+    return np.sqrt(znorm)
+
+
+@njit(cache=True)
+def _gather(m: int, n: int, act: np.ndarray, ug: np.ndarray, ub: np.ndarray, out: np.ndarray):
+    """The last solve's multipliers in the working set's order."""
+    k = 0
+    for i in range(m):
+        ci = act[i]
+        if ci < 2 * n:
+            out[i] = ub[ci % n]
+        else:
+            out[i] = ug[k]
+            k += 1
+
+
+@njit(cache=True)
+def _slack(ci: int, x: np.ndarray, n: int, w: Work) -> float:
+    """aᵢᵀx − bᵢ of constraint i: negative when it is violated."""
+    if ci < n:
+        return x[ci] - w.fv[_LBT, ci]
+    if ci < 2 * n:
+        return w.fv[_UBT, ci - n] - x[ci - n]
+    row = ci - 2 * n
+    s = -w.fv[_CB, row]
+    for j in range(n):
+        s += w.ca[row, j] * x[j]
+    return s
+
+
+@njit(cache=True)
+def _most_violated(nc: int, n: int, factor: float, w: Work) -> int:
+    """The constraint with the most negative slack beyond factor × its tolerance, or −1."""
+    x, lbt, ubt, btol = w.fv[_X], w.fv[_LBT], w.fv[_UBT], w.fv[_BTOL]
+    cb, ctol, ca = w.fv[_CB], w.fv[_CTOL], w.ca
+    fixed, inact = w.iv[_FIXED], w.iv[_INACT]
+    p, worst = -1, 0.0
+    for j in range(n):
+        if fixed[j] == 0:
+            s = x[j] - lbt[j]
+            if s < -factor * btol[j] and s < worst:
+                p, worst = j, s
+            s = ubt[j] - x[j]
+            if s < -factor * btol[j] and s < worst:
+                p, worst = n + j, s
+    for k in range(nc):
+        if inact[k] == 0:
+            s = -cb[k]
+            for j in range(n):
+                s += ca[k, j] * x[j]
+            if s < -factor * ctol[k] and s < worst:
+                p, worst = 2 * n + k, s
+    return p
+
+
+@njit(cache=True)
+def _remove(i: int, m: int, n: int, act: np.ndarray, uact: np.ndarray, inact: np.ndarray) -> int:
+    if act[i] >= 2 * n:
+        inact[act[i] - 2 * n] = 0
+    for k in range(i, m - 1):
+        act[k] = act[k + 1]
+        uact[k] = uact[k + 1]
+    return m - 1
+
+
+@njit(cache=True)
+def _negative(m: int, uact: np.ndarray, tol: float) -> int:
+    """The most negative multiplier below −tol·max(1, |u|), or −1."""
+    scale = 1.0
+    for i in range(m):
+        scale = max(scale, abs(uact[i]))
+    drop, worst = -1, -tol * scale
+    for i in range(m):
+        if uact[i] < worst:
+            drop, worst = i, uact[i]
+    return drop
+
+
+@njit(cache=True)
+def _ratio_test(m: int, uact: np.ndarray, r: np.ndarray) -> tuple[float, int]:
+    """The longest step t ≤ ∞ before a multiplier uᵢ + t rᵢ reaches zero, and which."""
+    t1, drop = np.inf, np.int64(-1)
+    for i in range(m):
+        if r[i] < 0.0:
+            ratio = uact[i] / -r[i]
+            if ratio < t1:
+                t1, drop = ratio, i
+    return t1, drop
+
+
+@njit(cache=True)
+def dual_active_set(nc: int, m: int, n: int, w: Work) -> tuple[int, int]:
+    """Goldfarb–Idnani on the scaled QP from the working set act[:m]; returns (status, m).
+
+    On OPTIMAL, X is the exact solution on the final working set act[:m], UACT its
+    multipliers, the factorisation is that of act[:m], and the KKT conditions
+    hold. INFEASIBLE: a violated constraint is a combination of the active
+    normals and no multiplier can make way for it.
+    """
+    act, inact = w.iv[_ACT], w.iv[_INACT]
+    q, uact, x, z, r, qd = w.fv[_Q], w.fv[_UACT], w.fv[_X], w.fv[_Z], w.fv[_R], w.fv[_QD]
+    ug, ub, ca, cb, xfix, zero = w.fv[_UG], w.fv[_UB], w.ca, w.fv[_CB], w.fv[_XFIX], w.fv[_ZERO]
+    inact[:nc] = 0
+    for i in range(m):
+        if act[i] >= 2 * n:
+            inact[act[i] - 2 * n] = 1
+    # Warm start: drop dependent rows and negative multipliers until dual feasible.
+    while True:
+        st, nf, mg = _factor(m, n, w)
+        if st >= 0:
+            m = _remove(st, m, n, act, uact, inact)
+            continue
+        if st == -2:
+            return NUMERICAL, m
+        _solve(nf, mg, n, q, cb, xfix, x, w)
+        _gather(m, n, act, ug, ub, uact)
+        drop = _negative(m, uact, _NEG)
+        if drop < 0:
+            break
+        m = _remove(drop, m, n, act, uact, inact)
+    budget = 10 * (2 * n + nc) + 20
+    while budget > 0:
+        p = _most_violated(nc, n, 1.0, w)
+        if p < 0:
+            _solve(nf, mg, n, q, cb, xfix, x, w)  # exact on the final working set
+            _gather(m, n, act, ug, ub, uact)
+            certain = _negative(m, uact, _KKT_DUAL) < 0 and _most_violated(nc, n, 10.0, w) < 0
+            return (OPTIMAL if certain else NUMERICAL), m
+        up = 0.0
+        while budget > 0:
+            budget -= 1
+            qd[:] = 0.0
+            if p < n:
+                qd[p] = -1.0
+            elif p < 2 * n:
+                qd[p - n] = 1.0
+            else:
+                for j in range(n):
+                    qd[j] = -ca[p - 2 * n, j]
+            znorm = _solve(nf, mg, n, qd, zero, zero, z, w)
+            _gather(m, n, act, ug, ub, r)  # r = du/dt of the working set's multipliers
+            t1, drop = _ratio_test(m, uact, r)
+            full = False
+            if znorm <= _DEP_ADD:
+                if drop < 0:
+                    return INFEASIBLE, m
+                step = t1
+            else:
+                zn = 0.0
+                for j in range(n):
+                    zn -= qd[j] * z[j]
+                t2 = -_slack(p, x, n, w) / zn
+                full = t2 <= t1
+                step = t2 if full else t1
+                for j in range(n):
+                    x[j] += step * z[j]
+            for i in range(m):
+                uact[i] += step * r[i]
+            up += step
+            if full:
+                act[m] = p
+                uact[m] = up
+                if p >= 2 * n:
+                    inact[p - 2 * n] = 1
+                m += 1
+            else:
+                m = _remove(drop, m, n, act, uact, inact)
+            st, nf, mg = _factor(m, n, w)
+            if st != -1:
+                return NUMERICAL, m
+            if full:
+                break
+    return NUMERICAL, m
+
+
+@njit(cache=True)
+def _toeplitz_apply(gb: np.ndarray, s: float, u: np.ndarray, n: int, out: np.ndarray) -> None:
+    """out += s Γ̄_c u for one state c (gb its Toeplitz column, out its column of X)."""
+    for i in range(n):
+        acc = 0.0
+        for j in range(i + 1):
+            acc += gb[i - j] * u[j]
+        out[i] += s * acc
+
+
+@njit(cache=True)
+def condense(
+    x0: np.ndarray, v: float, zh: np.ndarray, rh: np.ndarray, wts: np.ndarray, c: Consts, w: Work
+) -> int:
+    """Build the scaled QP and its candidate state rows in w; returns their number, or −1
+    when a state row cannot be met by any input in the box (the QP is infeasible)."""
+    n = zh.shape[0]
+    g, free, ca, mats, gb = w.fm[_G], w.sx[_FREE], w.ca, c.mats, c.toeplitz[0]
+    dsc, q, cb, ctol, cnu, cid = (
+        w.fv[_DSC],
+        w.fv[_Q],
+        w.fv[_CB],
+        w.fv[_CTOL],
+        w.fv[_CNU],
+        w.iv[_CID],
+    )
+    xlo, xhi, ulo, uhi, ts = c.bounds[0:4], c.bounds[4:8], c.bounds[8], c.bounds[9], c.bounds[10]
+    vt = v * ts
+    a01, a02, a03 = vt, vt * vt / 2, vt * vt * ts / 6
+    a12, a13, a23 = vt, vt * ts / 2, ts
+    f0, f1, f2, f3 = x0[0], x0[1], x0[2], x0[3]
+    for i in range(n):  # free response x_{i+1} = A x_i + E z_i (U = 0)
+        f0 = f0 + a01 * f1 + a02 * f2 + a03 * f3 - vt * zh[i]
+        f1 = f1 + a12 * f2 + a13 * f3
+        f2 = f2 + a23 * f3
+        free[i, 0], free[i, 1], free[i, 2], free[i, 3] = f0, f1, f2, f3
+    s0, s1 = v * v, v
+    cw0, cw1 = 2.0 * wts[0] * s0 * s0, 2.0 * wts[1] * s1 * s1
+    cw2, cw3 = 2.0 * wts[2], 2.0 * wts[3]
+    for i in range(n):
+        for j in range(i, n):
+            h = cw0 * mats[0, i, j] + cw1 * mats[1, i, j]
+            g[i, j] = h + cw2 * mats[2, i, j] + cw3 * mats[3, i, j]
+        g[i, i] += 2.0 * wts[4]
+    for i in range(n):
+        dsc[i] = 1.0 / np.sqrt(g[i, i])
+    for i in range(n):
+        for j in range(i, n):
+            g[i, j] *= dsc[i] * dsc[j]
+            g[j, i] = g[i, j]
+    sc = (s0, s1, 1.0, 1.0)
+    for j in range(n):  # g = 2 Σ_c w_c s_c Γ̄_cᵀ (free_c − r_c), scaled by D
+        acc = 0.0
+        for k in range(4):
+            sub = 0.0
+            for i in range(j, n):
+                sub += gb[k, i - j] * (free[i, k] - rh[i, k])
+            acc += 2.0 * wts[k] * sc[k] * sub
+        q[j] = acc * dsc[j]
+    btol = _FEAS * (1.0 + max(abs(ulo), abs(uhi)))
+    for j in range(n):
+        w.fv[_LBT, j] = ulo / dsc[j]
+        w.fv[_UBT, j] = uhi / dsc[j]
+        w.fv[_BTOL, j] = btol / dsc[j]
+    nc = 0
+    for i in range(n):
+        for k in range(4):
+            s = sc[k]
+            pos, neg = c.toeplitz[1, k, i], c.toeplitz[2, k, i]
+            if s < 0.0:
+                pos, neg = neg, pos
+            hi = free[i, k] + s * (uhi * pos + ulo * neg)
+            lo = free[i, k] + s * (ulo * pos + uhi * neg)
+            if lo > xhi[k] or hi < xlo[k]:
+                return -1
+            for side in range(2):
+                sign = 1.0 if side == 0 else -1.0
+                bound = xlo[k] if side == 0 else xhi[k]
+                if (side == 0 and lo >= bound) or (side == 1 and hi <= bound):
+                    continue  # cannot bind for any input in the box
+                nu = 0.0
+                for j in range(i + 1):
+                    aj = sign * s * gb[k, i - j] * dsc[j]
+                    ca[nc, j] = aj
+                    nu += aj * aj
+                nu = np.sqrt(nu)
+                for j in range(i + 1):
+                    ca[nc, j] /= nu
+                for j in range(i + 1, n):
+                    ca[nc, j] = 0.0
+                cb[nc] = sign * (bound - free[i, k]) / nu
+                ctol[nc] = _FEAS * (1.0 + abs(bound)) / nu
+                cnu[nc] = nu
+                cid[nc] = (2 if side == 0 else 6) * n + 4 * i + k
+                nc += 1
+    return nc
+
+
+@njit(cache=True)
+def _refine(m: int, nf: int, mg: int, n: int, v: float, rh: np.ndarray, wts: np.ndarray,
+            c: Consts, w: Work) -> None:  # fmt: skip
+    """One step of iterative refinement of U and the multipliers on the final working set.
+
+    The KKT residual is formed in double-double (H U + g as 2Σ_c p_c s_c Γ̄_cᵀ(X_c − R_c)
+    + 2w_u U, X − R and the active rows' β − cᵀU exactly), so the corrected U is
+    accurate to about ε|U| instead of cond(H)·ε: J is then a smooth function of p
+    down to ~1e-13, which finite differences and line searches need.
+    """
+    u, dsc, fixed, act, gen = w.fv[_U], w.fv[_DSC], w.iv[_FIXED], w.iv[_ACT], w.iv[_GEN]
+    uact, cnu, cid, res, rho = w.fv[_UACT], w.fv[_CNU], w.iv[_CID], w.fv[_RES], w.fv[_RHO]
+    gb, ulo, uhi = c.toeplitz[0], c.bounds[8], c.bounds[9]
+    for j in range(n):
+        u[j] = dsc[j] * w.fv[_X, j] if fixed[j] == 0 else (ulo if fixed[j] > 0 else uhi)
+    sc = (v * v, v, 1.0, 1.0)
+    xh, xl, ah, al = w.sx[_XDH], w.sx[_XDL], w.sx[_ACH], w.sx[_ACL]
+    ah[:] = 0.0
+    al[:] = 0.0
+    for k in range(4):  # X − R = (free − R) + s_c Γ̄_c U
+        for j in range(n):
+            for i in range(j, n):
+                ah[i, k], al[i, k] = _dd_acc(ah[i, k], al[i, k], gb[k, i - j], u[j])
+        for i in range(n):
+            hi, lo = _two_sum(w.sx[_FREE, i, k], -rh[i, k])
+            hi, lo = _dd_acc(hi, lo, sc[k], ah[i, k])
+            xh[i, k], xl[i, k] = hi, lo + sc[k] * al[i, k]
+    res_hi, res_lo = w.fv[_T], w.fv[_XI]  # residual r = Σλc − (HU + g) in double-double
+    for j in range(n):
+        res_hi[j], res_lo[j] = _dd_acc(0.0, 0.0, -2.0 * wts[4], u[j])
+    ah[:] = 0.0
+    al[:] = 0.0
+    for k in range(4):
+        for i in range(n):
+            for j in range(i + 1):
+                ah[j, k], al[j, k] = _dd_acc(ah[j, k], al[j, k], gb[k, i - j], xh[i, k])
+                al[j, k] += gb[k, i - j] * xl[i, k]
+        beta = -2.0 * wts[k] * sc[k]
+        for j in range(n):
+            res_hi[j], res_lo[j] = _dd_acc(res_hi[j], res_lo[j], beta, ah[j, k])
+            res_lo[j] += beta * al[j, k]
+    for kk in range(mg):
+        i = gen[kk]
+        row = act[i] - 2 * n
+        lower = cid[row] < 6 * n
+        rid = cid[row] - (2 if lower else 6) * n
+        r, cc = rid // 4, rid % 4
+        sign = 1.0 if lower else -1.0
+        coef = sign * sc[cc] * uact[i] / cnu[row]
+        for j in range(r + 1):
+            res_hi[j], res_lo[j] = _dd_acc(res_hi[j], res_lo[j], coef, gb[cc, r - j])
+        bound = c.bounds[cc] if lower else c.bounds[4 + cc]
+        bh, bl = _two_sum(bound, -rh[r, cc])
+        rho[row] = sign * ((bh - xh[r, cc]) + (bl - xl[r, cc])) / cnu[row]
+    for i in range(m):  # the input bounds' terms λⱼσⱼeⱼ (λ unscaled: u/Dⱼ)
+        if act[i] < 2 * n:
+            j = act[i] % n
+            res_hi[j], res_lo[j] = _two_sum(res_hi[j], fixed[j] * uact[i] / dsc[j])
+    for j in range(n):
+        res[j] = -dsc[j] * (res_hi[j] + res_lo[j])
+    z, zero, r_ = w.fv[_Z], w.fv[_ZERO], w.fv[_R]
+    _solve(nf, mg, n, res, rho, zero, z, w)
+    for j in range(n):
+        if fixed[j] == 0:
+            u[j] += dsc[j] * z[j]
+    _gather(m, n, act, w.fv[_UG], w.fv[_UB], r_)
+    for i in range(m):
+        uact[i] += r_[i]
+
+
+@njit(cache=True)
+def plan(
+    x0: np.ndarray,
+    v: float,
+    zh: np.ndarray,
+    rh: np.ndarray,
+    wts: np.ndarray,
+    c: Consts,
+    w: Work,
+    warm: np.ndarray,
+    nwarm: int,
+) -> tuple[int, int]:
+    """Solve one planner QP from x₀; returns (status, size of the new working set).
+
+    warm[:nwarm] holds the previous working set (global ids) and receives the new
+    one. On OPTIMAL, U holds the refined inputs, XP the predicted states, UACT the
+    multipliers, and the factorisation is that of the final working set (for
+    ``derivative``).
+    """
+    n = zh.shape[0]
+    nc = condense(x0, v, zh, rh, wts, c, w)
+    if nc < 0:
+        return INFEASIBLE, 0
+    cmap, cid, act = w.iv[_CMAP], w.iv[_CID], w.iv[_ACT]
+    for k in range(nc):
+        cmap[cid[k]] = k
+    # Any warm start is valid (the solution does not depend on it), but it must not name
+    # an input twice nor a row twice: skip those, and rows that cannot bind now.
+    taken = w.iv[_FIXED]
+    taken[:n] = 0
+    m = np.int64(0)
+    for i in range(nwarm):
+        gid = warm[i]
+        if 0 <= gid < 2 * n:
+            if taken[gid % n] == 0 and m < n:
+                taken[gid % n] = 1
+                act[m] = gid
+                m += 1
+        elif 0 <= gid < 10 * n and cmap[gid] >= 0 and m < n:
+            act[m] = 2 * n + cmap[gid]
+            cmap[gid] = -1
+            m += 1
+    for k in range(nc):
+        cmap[cid[k]] = -1
+    status, m = dual_active_set(nc, m, n, w)
+    if status != OPTIMAL:
+        return status, 0
+    mg = np.int64(0)
+    for i in range(m):
+        ci = act[i]
+        warm[i] = ci if ci < 2 * n else cid[ci - 2 * n]
+        mg += ci >= 2 * n
+    _refine(m, n - (m - mg), mg, n, v, rh, wts, c, w)
+    u, xp = w.fv[_U], w.sx[_XP]
+    xp[:] = w.sx[_FREE]
+    sc = (v * v, v, 1.0, 1.0)
+    for k in range(4):
+        _toeplitz_apply(c.toeplitz[0, k], sc[k], u, n, xp[:, k])
+    return OPTIMAL, m
+
+
+@njit(cache=True)
+def derivative(
+    m: int, n: int, v: float, rh: np.ndarray, wts: np.ndarray, c: Consts, w: Work
+) -> None:
+    """DERIV = [du₀/dx₀, du₀/dp] on the factorised final working set (one adjoint solve)."""
+    deriv, fixed, act = w.fv[_DERIV], w.iv[_FIXED], w.iv[_ACT]
+    deriv[:] = 0.0
+    if fixed[0] != 0:
+        return  # u₀ sits on its bound: locally constant
+    nf, mg = np.int64(0), np.int64(0)
+    for j in range(n):
+        if fixed[j] == 0:
+            nf += 1
+    for i in range(m):
+        if act[i] >= 2 * n:
+            mg += 1
+    qd, y, dsc, u = w.fv[_QD], w.fv[_Z], w.fv[_DSC], w.fv[_U]
+    qd[:] = 0.0
+    qd[0] = -1.0
+    _solve(nf, mg, n, qd, w.fv[_ZERO], w.fv[_ZERO], y, w)
+    d0 = dsc[0]
+    yhat = w.fv[_R]  # scratch: ŷ = D₀ D y
+    for j in range(n):
+        yhat[j] = d0 * dsc[j] * y[j]
+    gy = w.sx[_FREE]  # scratch (the free response is done with): Γŷ
+    gy[:] = 0.0
+    sc = (v * v, v, 1.0, 1.0)
+    for k in range(4):
+        _toeplitz_apply(c.toeplitz[0, k], sc[k], yhat, n, gy[:, k])
+    xp = w.sx[_XP]
+    for k in range(4):
+        acc = 0.0
+        for i in range(n):
+            acc += gy[i, k] * (xp[i, k] - rh[i, k])
+        deriv[4 + k] = -2.0 * acc
+    acc = 0.0
+    for j in range(n):
+        acc += yhat[j] * u[j]
+    deriv[8] = -2.0 * acc
+    # du₀/dx₀ = Σₙ wₙᵀ Aⁿ⁺¹ with wₙ = −2 Q (Γŷ)ₙ + Σ_{active rows at n} σ μ̂ e_c
+    for i in range(n):
+        for k in range(4):
+            gy[i, k] *= -2.0 * wts[k]
+    gen, cid, cnu, ug = w.iv[_GEN], w.iv[_CID], w.fv[_CNU], w.fv[_UG]
+    for kk in range(mg):
+        row = act[gen[kk]] - 2 * n
+        lower = cid[row] < 6 * n
+        rid = cid[row] - (2 if lower else 6) * n
+        gy[rid // 4, rid % 4] += (1.0 if lower else -1.0) * d0 * ug[kk] / cnu[row]
+    ts = c.bounds[10]
+    vt = v * ts
+    a01, a02, a03 = vt, vt * vt / 2, vt * vt * ts / 6
+    a12, a13, a23 = vt, vt * ts / 2, ts
+    h0, h1, h2, h3 = 0.0, 0.0, 0.0, 0.0
+    for i in range(n - 1, -1, -1):  # Horner: h ← Aᵀ(h + wᵢ)
+        h0, h1, h2, h3 = h0 + gy[i, 0], h1 + gy[i, 1], h2 + gy[i, 2], h3 + gy[i, 3]
+        h0, h1, h2, h3 = (
+            h0,
+            a01 * h0 + h1,
+            a02 * h0 + a12 * h1 + h2,
+            a03 * h0 + a13 * h1 + a23 * h2 + h3,
+        )
+    deriv[0], deriv[1], deriv[2], deriv[3] = h0, h1, h2, h3
+
+
+@njit(cache=True)
+def _step_matrices(v: float, t: float, a: np.ndarray, b: np.ndarray, e: np.ndarray) -> None:
+    """A, B, E of the exact zero-order-hold step over t into a, b, e (as ``model.discretize``)."""
+    v2 = v * v
+    a[:] = 0.0
+    for i in range(4):
+        a[i, i] = 1.0
+    a[0, 1] = v * t
+    a[0, 2] = v2 * t**2 / 2
+    a[0, 3] = v2 * t**3 / 6
+    a[1, 2] = v * t
+    a[1, 3] = v * t**2 / 2
+    a[2, 3] = t
+    b[0], b[1], b[2], b[3] = v2 * t**4 / 24, v * t**3 / 6, t**2 / 2, t
+    e[0], e[1], e[2], e[3] = -v * t, 0.0, 0.0, 0.0
+
+
+@njit(cache=True)
+def _propagate(
+    a: np.ndarray, b: np.ndarray, du: np.ndarray, s: np.ndarray, out: np.ndarray
+) -> None:
+    """out = A S + B (∂u₀/∂x₀ S + ∂u₀/∂p)."""
+    for col in range(5):
+        dv = du[4 + col]
+        for r in range(4):
+            dv += du[r] * s[r, col]
+        for r in range(4):
+            acc = b[r] * dv
+            for kk in range(4):
+                acc += a[r, kk] * s[kk, col]
+            out[r, col] = acc
+
+
+@njit(cache=True, nogil=True)
+def closed_loops(
+    kstart: np.ndarray,
+    states: np.ndarray,
+    inputs: np.ndarray,
+    sens: np.ndarray,
+    want_sens: bool,
+    v: np.ndarray,
+    dt: np.ndarray,
+    zh: np.ndarray,
+    rh: np.ndarray,
+    zs: np.ndarray,
+    wts: np.ndarray,
+    c: Consts,
+    w: Work,
+    warm: np.ndarray,
+    nwarm: np.ndarray,
+    status: np.ndarray,
+) -> None:
+    """Closed-loop runs for m weight sets (m×5), set i from sample kstart[i] on.
+
+    A run stops at the first sample whose QP is not solved OPTIMAL: kstart[i] is
+    left there and status[i] tells why (the caller takes that step with the
+    reference planner and calls again); finished runs get kstart[i] = n − 1.
+    Sensitivities S = dx/dp (m×n×4×5) follow S⁺ = A S + B(∂u₀/∂x₀ S + ∂u₀/∂p).
+    """
+    n_steps, horizon = v.shape[0] - 1, zh.shape[1]
+    a, b, e = np.empty((4, 4)), np.empty(4), np.empty(4)
+    for i in range(wts.shape[0]):
+        status[i] = OPTIMAL
+        p = wts[i]
+        k = kstart[i]
+        while k < n_steps:
+            x = states[i, k]
+            st, m = plan(x, v[k], zh[k], rh[k], p, c, w, warm[i], nwarm[i])
+            nwarm[i] = m
+            if st != OPTIMAL:
+                status[i] = st
+                nwarm[i] = 0
+                break
+            _step_matrices(v[k], dt[k], a, b, e)
+            u0 = w.fv[_U, 0]
+            for r in range(4):
+                acc = b[r] * u0 + e[r] * zs[k]
+                for col in range(4):
+                    acc += a[r, col] * x[col]
+                states[i, k + 1, r] = acc
+            inputs[i, k] = u0
+            if want_sens:
+                derivative(m, horizon, v[k], rh[k], p, c, w)
+                _propagate(a, b, w.fv[_DERIV], sens[i, k], sens[i, k + 1])
+            k += 1
+        kstart[i] = k

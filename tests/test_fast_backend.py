@@ -1,0 +1,238 @@
+"""The fast (numba) backend against the CasADi reference on the sample logs.
+
+Trajectories and costs agree to 1e−6 at p₀ and where input and state bounds are
+active; single QPs agree and satisfy their KKT conditions; exact gradients agree
+with central differences; batched runs equal separate ones; an infeasible start
+is softened exactly where the reference softens it, and says so.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from lattune_core import fast
+from lattune_core.closed_loop import closed_loop, closed_loop_step, reference_planner
+from lattune_core.cost import Q_J, tracking_cost
+from lattune_core.drive import DriveLog
+from lattune_core.errors import ConfigError
+from lattune_core.planner import condense, prediction_matrices
+from lattune_core.problem import TuningProblem
+from lattune_core.reference import ReferencePath
+from lattune_core.settings import P0, PlannerSettings
+from lattune_core.tuning import TuningSession, tune
+
+DEFAULT = PlannerSettings()
+# Tight input and κ̇ bounds with a 1.6 m start offset: the input bounds bind in hundreds of
+# QPs along either log (u₀ itself at times), the κ̇ rows in dozens, and nothing is softened.
+ACTIVE = PlannerSettings(
+    x_min=(-2.0, -1000.0, -0.04, -0.01),
+    x_max=(2.0, 1000.0, 0.04, 0.01),
+    u_min=-0.03,
+    u_max=0.03,
+)
+ACTIVE_OFFSET = 1.6
+INFEASIBLE_OFFSET = 2.2  # beyond |d| ≤ 2 m: the first steps' QPs have no solution
+
+
+def starting_at(drive: DriveLog, d0: float) -> DriveLog:
+    """The drive with its first recorded offset (the closed loop's start) set to d0."""
+    d = drive.d.copy()
+    d[0] = d0
+    return dataclasses.replace(drive, d=d)
+
+
+@pytest.fixture(scope="module", params=["test_track", "planted"])
+def log(request: pytest.FixtureRequest) -> DriveLog:
+    return request.getfixturevalue(request.param)
+
+
+@pytest.fixture(scope="module", params=["p0", "active"])
+def case(request: pytest.FixtureRequest, log: DriveLog) -> tuple[DriveLog, PlannerSettings]:
+    if request.param == "p0":
+        return log, DEFAULT
+    return starting_at(log, ACTIVE_OFFSET), ACTIVE
+
+
+def test_importing_the_engine_does_not_load_numba() -> None:
+    code = "import sys, lattune_core.closed_loop; print('numba' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+
+
+def test_condensed_matrices_scale_with_v_as_claimed() -> None:
+    """Γ's rows are v²·, v·, 1·, 1·(Γ at v = 1), so H is a sum of four constant matrices."""
+    n = DEFAULT.horizon
+    consts = fast.constants(DEFAULT)
+    straight = ReferencePath(s=np.array([0.0, 1e3]), theta=np.zeros(2), kappa=np.zeros(2))
+    _, gamma1, _ = prediction_matrices(1.0, DEFAULT.ts, n)
+    for v in (3.0, 14.0, 27.5):
+        _, gamma, _ = prediction_matrices(v, DEFAULT.ts, n)
+        scale = np.tile([v * v, v, 1.0, 1.0], n)
+        np.testing.assert_allclose(gamma, scale[:, None] * gamma1, rtol=1e-13, atol=0.0)
+        weights = np.array([3.0, 0.5, 0.7, 0.04, 2e-6])
+        h = condense(np.zeros(4), v, 0.0, straight, weights, DEFAULT).h
+        s2 = np.array([v**4, v**2, 1.0, 1.0])
+        h_sum = 2 * np.einsum("c,cij->ij", weights[:4] * s2, consts.mats) + 2 * weights[4] * np.eye(
+            n
+        )
+        np.testing.assert_allclose(h_sum, h, rtol=1e-12, atol=1e-12 * np.abs(h).max())
+
+
+def test_trajectory_and_cost_match_the_reference(case: tuple[DriveLog, PlannerSettings]) -> None:
+    drive, settings = case
+    ref = closed_loop(drive, settings, P0, backend="casadi")
+    run = closed_loop(drive, settings, P0, backend="fast")
+    assert ref.ok and run.ok
+    assert np.abs(run.states[:, 0] - ref.states[:, 0]).max() <= 1e-6
+    assert abs(run.cost - ref.cost) <= 1e-6 * ref.cost
+    np.testing.assert_array_equal(run.softened, ref.softened)
+    if settings is ACTIVE:
+        assert np.isclose(np.abs(run.inputs).max(), ACTIVE.u_max)  # u₀ itself saturates
+
+
+def test_single_qps_match_the_reference_and_satisfy_kkt(log: DriveLog) -> None:
+    """QPs along the active-bounds run where state rows bind: fast vs reference, and KKT."""
+    drive, settings = starting_at(log, ACTIVE_OFFSET), ACTIVE
+    trace = fast.run(drive, settings, P0)
+    planner = reference_planner(settings)
+    checked = 0
+    for k in range(drive.n_samples - 1):
+        x0, v, s, ref = trace.states[k], float(drive.v[k]), float(drive.s[k]), drive.reference_at(k)
+        sol = fast.solve_qp(x0, v, s, ref, P0, settings)
+        if not any(kind != "u" for kind, _, _ in sol.active):
+            continue
+        assert any(kind == "u" for kind, _, _ in sol.active)
+        qp = condense(x0, v, s, ref, P0, settings)
+        plan = planner.solve_qp(qp, P0)
+        assert abs(sol.u[0] - plan.u[0]) <= 1e-9
+        np.testing.assert_allclose(sol.x, plan.x, rtol=0.0, atol=1e-8)
+        # KKT: H U + g = Σ λᵢ cᵢ, λ ≥ 0, feasible, active constraints met with equality
+        normals = []
+        for kind, n, side in sol.active:
+            row = np.eye(len(sol.u))[n] if kind == "u" else qp.gmat[4 * n + kind]
+            normals.append(-side * row)
+            value = sol.u[n] if kind == "u" else row @ sol.u
+            bound = (
+                (settings.u_max if side > 0 else settings.u_min)
+                if kind == "u"
+                else (qp.ub_a if side > 0 else qp.lb_a)[4 * n + kind]
+            )
+            assert abs(value - bound) <= 1e-12 * (1.0 + abs(bound))
+        assert np.all(sol.multipliers >= 0.0)
+        stationarity = qp.h @ sol.u + qp.g - np.array(normals).T @ sol.multipliers
+        assert np.abs(stationarity).max() <= 1e-9 * np.abs(qp.g).max()
+        ax = qp.gmat @ sol.u
+        assert np.all(ax >= qp.lb_a - 1e-12) and np.all(ax <= qp.ub_a + 1e-12)
+        assert np.all(np.abs(sol.u) <= settings.u_max + 1e-15)
+        checked += 1
+        if checked == 3:
+            break
+    assert checked == 3
+
+
+def _log_gradient(drive: DriveLog, settings: PlannerSettings, p: np.ndarray) -> np.ndarray:
+    """p ⊙ ∇_p J from the forward sensitivities."""
+    trace, sens = fast.run_with_sensitivities(drive, settings, p)
+    err = (trace.states - drive.measured_states()) * Q_J
+    return 2.0 * np.einsum("tc,tcj->j", err, sens) * p
+
+
+def test_exact_gradient_matches_central_differences(log: DriveLog) -> None:
+    """Where input and state bounds are active; in log-weights (step 1e−3), the coordinates
+    the tanh substitution acts like. J is smooth there down to ~1e−13 (the solver refines
+    every QP), so the differences resolve even w_u's slope of ~1e−7."""
+    drive = starting_at(log, ACTIVE_OFFSET)
+    exact = _log_gradient(drive, ACTIVE, P0)
+    h = 1e-3
+    central = np.empty(5)
+    for i in range(5):
+        up, down = P0.copy(), P0.copy()
+        up[i] *= np.exp(h)
+        down[i] *= np.exp(-h)
+        j_up = tracking_cost(fast.run(drive, ACTIVE, up).states, drive)
+        j_down = tracking_cost(fast.run(drive, ACTIVE, down).states, drive)
+        central[i] = (j_up - j_down) / (2 * h)
+    assert np.all(np.abs(exact - central) <= 1e-4 * np.linalg.norm(exact))
+    # the planner ignores a common factor on all weights, so J is flat along log p + c·1
+    assert abs(exact.sum()) <= 1e-6 * np.linalg.norm(exact)
+
+
+def test_session_gradient_and_jacobian_are_exact_and_count_one_run(log: DriveLog) -> None:
+    problem = TuningProblem(log, backend="fast", fixed=("w_u",))
+    session = TuningSession(problem)
+    q = session.q0 + 0.05
+    exact = session.gradient(q)
+    assert session.evaluations == 1
+    assert session.best_cost == pytest.approx(
+        problem.evaluate(problem.weights_from_free(q))[0].cost
+    )
+    central = session.gradient(q, method="central", step=1e-3)
+    assert exact.shape == (4,)
+    np.testing.assert_allclose(exact, central, rtol=0, atol=1e-4 * np.linalg.norm(exact))
+    jac = session.residual_jacobian(q)
+    r = session.residuals(q)
+    np.testing.assert_allclose(2 * jac.T @ r, exact, rtol=1e-12, atol=1e-15)
+
+
+def test_casadi_sessions_fall_back_to_central_differences(planted: DriveLog) -> None:
+    fixed = ("w_theta", "w_kappa", "w_kappa_dot", "w_u")
+    session = TuningSession(TuningProblem(planted, backend="casadi", fixed=fixed))
+    session.gradient(session.q0, method="exact")
+    assert session.evaluations == 2  # q ± step along the one free weight
+    for method in ("gd", "ml"):
+        with pytest.raises(ConfigError, match="gradient must be"):
+            tune(session.problem, method, {"gradient": "forward"})
+
+
+def test_batched_runs_equal_separate_runs(log: DriveLog) -> None:
+    drive = starting_at(log, ACTIVE_OFFSET)
+    weights = P0 * np.array(
+        [[1, 1, 1, 1, 1], [4, 1, 1, 1, 1], [1, 3, 1, 1, 1], [1, 1, 0.2, 5, 1], [1, 1, 1, 1, 8]]
+    )
+    separate = [fast.run(drive, ACTIVE, w) for w in weights]
+    for threads in (1, 2):
+        batched = fast.run_many(drive, ACTIVE, weights, threads=threads)
+        for one, many in zip(separate, batched, strict=True):
+            np.testing.assert_array_equal(one.states, many.states)
+            np.testing.assert_array_equal(one.softened, many.softened)
+    session = TuningSession(TuningProblem(drive, settings=ACTIVE, backend="fast"))
+    qs = [session.problem.free_from_weights(w) for w in weights]
+    np.testing.assert_array_equal(session.costs(qs), [session.cost(q) for q in qs])
+
+
+def test_batched_step_matches_the_reference_step(log: DriveLog) -> None:
+    """The UKF's process model: all sigma points of a sample in one call, some infeasible."""
+    rng = np.random.default_rng(7)
+    k = 40
+    x = np.array([log.d[k], log.theta[k], log.kappa[k], 0.0])
+    states = x + rng.normal(scale=[0.3, 0.002, 2e-4, 1e-3], size=(11, 4))
+    states[0, 0] = INFEASIBLE_OFFSET + 0.5
+    weights = P0 * np.exp(rng.normal(scale=0.5, size=(11, 5)))
+    for _ in range(2):  # the second call starts warm from the first's working sets
+        fast_next, fast_failed = closed_loop_step(log, DEFAULT, k, states, weights, backend="fast")
+        ref_next, ref_failed = closed_loop_step(log, DEFAULT, k, states, weights, backend="casadi")
+        np.testing.assert_allclose(fast_next, ref_next, rtol=0, atol=1e-8)
+        assert not fast_failed.any() and not ref_failed.any()
+
+
+def test_an_infeasible_start_is_softened_and_reported(planted: DriveLog) -> None:
+    drive = starting_at(planted, INFEASIBLE_OFFSET)
+    x0 = np.array([drive.d[0], drive.theta[0], drive.kappa[0], 0.0])
+    sol = fast.solve_qp(
+        x0, float(drive.v[0]), float(drive.s[0]), drive.reference_at(0), P0, DEFAULT
+    )
+    assert sol.status == "infeasible"
+    ref = closed_loop(drive, DEFAULT, P0, backend="casadi")
+    run = closed_loop(drive, DEFAULT, P0, backend="fast")
+    assert run.ok and run.softened.size > 0
+    np.testing.assert_array_equal(run.softened, ref.softened)
+    assert any("softened" in note for note in run.notes)
+    assert np.abs(run.states[:, 0] - ref.states[:, 0]).max() <= 1e-6
+    assert abs(run.cost - ref.cost) <= 1e-6 * ref.cost
+    gradient = _log_gradient(drive, DEFAULT, P0)
+    assert np.all(np.isfinite(gradient)) and abs(gradient.sum()) <= 1e-6 * np.linalg.norm(gradient)
