@@ -8,9 +8,10 @@ default ``"armijo"`` therefore starts from α, doubles the step after every
 accepted one and halves it until J falls by at least 1e−4·αₖ|∇J|² (a
 backtracking line search), which reaches the same kind of minimum in tens of
 iterations; the ε rule applies to it once the search has had to cut a step back
-(before that a small |ΔJ| only means the step is still small). With ``per_parameter_lr`` each weight's step is divided by its
-running RMS gradient (RMSprop), because the cost's sensitivity to the five
-weights differs by decades and one α cannot suit them all.
+(before that a small |ΔJ| only means the step is still small). With
+``per_parameter_lr`` each weight's step is divided by its running RMS gradient
+(RMSprop), because the cost's sensitivity to the five weights differs by
+decades and one α cannot suit them all.
 
 ``gradient`` = "exact" differentiates the closed loop (fast backend; the casadi
 backend falls back to "central", the paper's central differences of step ``fd_step``).
