@@ -23,26 +23,21 @@ from .batch import EXIT_FAILURE, EXIT_USAGE, BatchError, run_batch
 cli = typer.Typer(add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None)
 
 
-def _config(path: Path | None, tuner: str | None, backend: str | None) -> TuningConfig:
-    import dataclasses
-
+def _config(
+    path: Path | None, tuner: str | None, backend: str | None, hold: list[str] | None
+) -> TuningConfig:
+    """The config file (or the defaults) with the command line's choices on top."""
     from lattune_core.config import config_from_dict
 
     config = load_config(path) if path is not None else TuningConfig()
-    if tuner is not None or backend is not None:
-        data = config.to_dict()
-        if tuner is not None:
-            data["tuner"] = tuner
-        config = config_from_dict(data)
-        if backend is not None:
-            config = dataclasses.replace(config, backend=backend)
-    return config
-
-
-def _backend_names() -> list[str]:
-    from lattune_core.closed_loop import BACKENDS
-
-    return sorted(BACKENDS)
+    data = config.to_dict()
+    if tuner is not None:
+        data["tuner"] = tuner
+    if backend is not None:
+        data["backend"] = backend
+    if hold is not None:
+        data["fixed"] = [] if hold == ["none"] else hold
+    return config_from_dict(data)
 
 
 @cli.command()
@@ -59,7 +54,15 @@ def command(
     max_iter: Annotated[
         int | None, typer.Option("--max-iter", metavar="K", help="stop after K iterations")
     ] = None,
-    backend: Annotated[str | None, typer.Option(help="planner backend")] = None,
+    backend: Annotated[str | None, typer.Option(help="planner backend: fast or casadi")] = None,
+    hold: Annotated[
+        list[str] | None,
+        typer.Option(
+            metavar="WEIGHT",
+            help="weight held at its start value to fix the scale (default w_u; "
+            "repeat for more; 'none' frees all five as in the paper)",
+        ),
+    ] = None,
     force: Annotated[bool, typer.Option(help="overwrite an existing --out file")] = False,
     list_tuners: Annotated[bool, typer.Option("--list-tuners", help="list tuners, exit")] = False,
     version: Annotated[bool, typer.Option("--version", help="print the version, exit")] = False,
@@ -74,10 +77,8 @@ def command(
         for name, spec in sorted(available_tuners().items()):
             print(f"{name:6} {spec.summary}")
         return
-    if backend is not None and backend not in _backend_names():
-        raise BatchError(f"--backend {backend}: choose from {', '.join(_backend_names())}")
     try:
-        settings = _config(config, tuner, backend)
+        settings = _config(config, tuner, backend, hold)
     except LattuneError as exc:
         raise BatchError(str(exc)) from None
     if batch is not None:
@@ -88,7 +89,7 @@ def command(
         raise typer.Exit(run_batch(batch, out, settings, max_iter=max_iter, force=force))
     from .app import run_app
 
-    raise typer.Exit(run_app(log, settings if config or tuner or backend else None))
+    raise typer.Exit(run_app(log, settings if config or tuner or backend or hold else None))
 
 
 def main(argv: list[str] | None = None) -> int:

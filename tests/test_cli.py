@@ -76,6 +76,28 @@ def test_batch_prints_the_paper_tables_and_plain_progress(batch_json) -> None:
     assert "\x1b[" not in proc.stderr  # not a terminal: plain lines, no escape codes
 
 
+def test_hold_none_tunes_all_five_weights_as_in_the_paper(tmp_path: Path, test_track_path: Path):
+    out = tmp_path / "r.json"
+    proc = lattune(
+        "--batch", str(test_track_path), "--tuner", "lm", "--out", str(out), "--max-iter", "2",
+        "--hold", "none",
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(out.read_text())
+    assert doc["config"]["fixed"] == []
+    assert doc["weights"]["w_u"] != doc["initial_weights"]["w_u"]
+
+
+def test_by_default_w_u_holds_the_scale(batch_json) -> None:
+    _, out = batch_json
+    doc = json.loads(out.read_text())
+    assert doc["config"]["fixed"] == ["w_u"]
+    assert doc["weights"]["w_u"] == doc["initial_weights"]["w_u"]
+    ident = doc["details"]["identifiability"]
+    assert ident["scale_direction_alignment"] > 0.999  # the undetermined direction: scale
+    assert set(ident["std_error"]) == {"w_d", "w_theta", "w_kappa", "w_kappa_dot"}
+
+
 def test_yaml_is_a_ros2_parameter_file(tmp_path: Path, test_track_path: Path) -> None:
     out = tmp_path / "weights.yaml"
     proc = lattune(
@@ -95,7 +117,8 @@ def test_yaml_is_a_ros2_parameter_file(tmp_path: Path, test_track_path: Path) ->
         (["--batch", "{log}", "--tuner", "nope"], "unknown tuner"),
         (["--batch", "{log}", "--config", "{bad_config}"], "w_d"),
         (["--batch", "{log}", "--config", "{missing}"], "cannot read config"),
-        (["--batch", "{log}", "--backend", "gpu"], "--backend"),
+        (["--batch", "{log}", "--backend", "gpu"], "unknown backend"),
+        (["--batch", "{log}", "--hold", "w_x"], "w_x"),
         (["--batch", "{log}", "--max-iter", "zero"], "max-iter"),
         (["--batch", "{bad_log}"], "not a valid MCAP file"),
     ],

@@ -24,6 +24,7 @@ import numpy as np
 import tomli_w
 
 from .atomic import atomic_write
+from .closed_loop import BACKENDS
 from .errors import ConfigError, LattuneError
 from .settings import HELD_DEFAULT, WEIGHT_NAMES, PlannerSettings, WeightBounds, weights_dict
 from .tuning import available_tuners, make_options
@@ -124,6 +125,9 @@ def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
     tuner = data.get("tuner", "gd")
     if tuner not in registry:
         raise ConfigError(f"unknown tuner {tuner!r}; choose from {', '.join(sorted(registry))}")
+    backend = str(data.get("backend", BACKEND_DEFAULT))
+    if backend not in BACKENDS:
+        raise ConfigError(f"unknown backend {backend!r}; choose from {', '.join(sorted(BACKENDS))}")
     fixed = tuple(data.get("fixed", HELD_DEFAULT))
     bad = [f for f in fixed if f not in WEIGHT_NAMES]
     if bad:
@@ -132,7 +136,7 @@ def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
         planner=planner,
         bounds=bounds,
         tuner=tuner,
-        backend=str(data.get("backend", BACKEND_DEFAULT)),
+        backend=backend,
         fixed=fixed,
         tuner_options={name: dict(options) for name, options in tuners.items()},
     )
