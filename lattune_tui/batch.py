@@ -24,7 +24,7 @@ from lattune_core import WEIGHT_NAMES, TuningProblem, tune
 from lattune_core.config import TuningConfig
 from lattune_core.errors import LattuneError
 from lattune_core.export import write_result
-from lattune_core.logformat import load_drive_log
+from lattune_core.logformat import load_drive_segments
 from lattune_core.tuning import IterationInfo, TuningResult
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -94,9 +94,7 @@ def _install_interrupt(stop: threading.Event, console: Console) -> None:
         if stop.is_set():
             os._exit(EXIT_INTERRUPTED)
         stop.set()
-        console.print(
-            "interrupted: stopping with the best weights so far (Ctrl-C again: quit now)"
-        )
+        console.print("interrupted: stopping with the best weights so far (Ctrl-C again: quit now)")
 
     signal.signal(signal.SIGINT, handler)
 
@@ -108,14 +106,15 @@ def run_batch(
     *,
     max_iter: int | None = None,
     force: bool = False,
+    use_intact: bool = False,
 ) -> int:
     """Tune ``config.tuner`` on ``log`` and write ``out``; returns the exit code."""
     err = Console(stderr=True, highlight=False)
     check_output_path(out, force)
     try:
-        drive = load_drive_log(log)
+        drives = load_drive_segments(log, use_intact=use_intact)
         problem = TuningProblem(
-            drives=(drive,),
+            drives=tuple(drives),
             settings=config.planner,
             bounds=config.bounds,
             backend=config.backend,
@@ -124,13 +123,16 @@ def run_batch(
         options = config.options_for(config.tuner)
     except LattuneError as exc:
         raise BatchError(str(exc)) from None
-    for note in drive.notes:
-        err.print(f"note: {note}")
+    for note in dict.fromkeys(note for drive in drives for note in drive.notes):
+        err.print(f"note: {note}", markup=False)
     stop = threading.Event()
     _install_interrupt(stop, err)
+    parts = f" in {len(drives)} segments" if len(drives) > 1 else ""
     err.print(
-        f"tuning {log} ({drive.n_samples} samples, {drive.duration_s:.1f} s) with "
-        f"{config.tuner} on the {config.backend} backend"
+        f"tuning {log} ({problem.n_samples} samples, "
+        f"{sum(d.duration_s for d in drives):.1f} s{parts}) with "
+        f"{config.tuner} on the {config.backend} backend",
+        markup=False,
     )
     try:
         result = tune(
@@ -146,7 +148,7 @@ def run_batch(
     finally:
         signal.signal(signal.SIGINT, signal.default_int_handler)
     for note in dict.fromkeys(n for run in result.runs_final for n in run.notes):
-        err.print(f"note: {note}")
+        err.print(f"note: {note}", markup=False)
     Console().print(results_table(result))
     write_result(out, result, problem.drives, config, force=force)
     err.print(

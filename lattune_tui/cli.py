@@ -64,6 +64,10 @@ def command(
         ),
     ] = None,
     force: Annotated[bool, typer.Option(help="overwrite an existing --out file")] = False,
+    use_intact: Annotated[
+        bool,
+        typer.Option("--use-intact", help="tune on the intact parts of a log damaged mid-file"),
+    ] = False,
     list_tuners: Annotated[bool, typer.Option("--list-tuners", help="list tuners, exit")] = False,
     version: Annotated[bool, typer.Option("--version", help="print the version, exit")] = False,
 ) -> None:
@@ -86,7 +90,9 @@ def command(
             raise BatchError("give the log either as --batch LOG or as LOG, not both")
         if out is None:
             raise BatchError("--batch needs --out FILE (.json or .yaml)")
-        raise typer.Exit(run_batch(batch, out, settings, max_iter=max_iter, force=force))
+        raise typer.Exit(
+            run_batch(batch, out, settings, max_iter=max_iter, force=force, use_intact=use_intact)
+        )
     from .app import run_app
 
     raise typer.Exit(run_app(log, settings if config or tuner or backend or hold else None))

@@ -44,3 +44,8 @@ def shared_data() -> Path:
     if not SHARED.is_dir():
         pytest.skip(f"third-party corpora not found at {SHARED} (../shared is absent)")
     return SHARED
+
+
+@pytest.fixture(scope="session")
+def bad_logs() -> Path:
+    return ROOT / "tests" / "bad_logs"

@@ -204,3 +204,35 @@ def test_a_foreign_mcap_file_is_not_a_drive_log(tmp_path: Path, shared_data: Pat
     assert proc.returncode == 2
     assert "not a lattune drive log" in proc.stderr and len(proc.stderr.splitlines()) == 1
     assert not out.exists()
+
+
+def test_a_truncated_log_is_tuned_on_what_was_recovered(tmp_path: Path, bad_logs: Path) -> None:
+    out = tmp_path / "r.json"
+    proc = lattune(
+        "--batch", str(bad_logs / "truncated.mcap"), "--out", str(out), "--max-iter", "1"
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert "recovered 70 complete samples" in proc.stderr
+    doc = json.loads(out.read_text())
+    assert doc["log"]["samples"] == 70
+    assert any("truncated at byte" in note for note in doc["log"]["notes"])
+
+
+def test_a_log_damaged_mid_file_needs_use_intact(tmp_path: Path, bad_logs: Path) -> None:
+    out = tmp_path / "r.json"
+    log = str(bad_logs / "crc_mismatch.mcap")
+    proc = lattune("--batch", log, "--out", str(out), "--max-iter", "1")
+    assert proc.returncode == 2 and "t = 3.200…4.720 s" in proc.stderr
+    assert "--use-intact" in proc.stderr and not out.exists()
+    proc = lattune("--batch", log, "--out", str(out), "--max-iter", "1", "--use-intact")
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(out.read_text())["log"]["segments"] == 2
+
+
+def test_a_gap_splits_the_drive_into_segments_tuned_together(tmp_path: Path, bad_logs: Path):
+    out = tmp_path / "r.json"
+    proc = lattune("--batch", str(bad_logs / "gap.mcap"), "--out", str(out), "--max-iter", "1")
+    assert proc.returncode == 0, proc.stderr
+    assert "in 2 segments" in proc.stderr
+    doc = json.loads(out.read_text())
+    assert doc["log"]["segments"] == 2 and doc["evaluations"] % 2 == 0

@@ -8,6 +8,10 @@ from typing import Any
 
 import numpy as np
 import pytest
+from mcap.records import Channel, Chunk, Header, Message, Schema
+from mcap.stream_reader import StreamReader
+from mcap.writer import Writer
+
 from lattune_core.drive import DriveLog
 from lattune_core.errors import DriveLogError
 from lattune_core.logformat import (
@@ -22,9 +26,6 @@ from lattune_core.logformat import (
     write_drive_log,
 )
 from lattune_core.reference import ReferencePath
-from mcap.records import Channel, Chunk, Header, Message, Schema
-from mcap.stream_reader import StreamReader
-from mcap.writer import Writer
 
 ROSBAG_DIR = Path(__file__).parents[1].parent / "shared" / "data" / "rosbag2-mcap"
 START_NS = 1_700_000_000_000_000_000
@@ -417,7 +418,12 @@ def test_truncated_and_corrupt_files(tmp_path: Path) -> None:
 
     truncated = tmp_path / "truncated.mcap"
     truncated.write_bytes(data[: len(data) // 2])
-    assert "truncated" in refuse(truncated)
+    recovered = load_drive_log(truncated)  # the complete samples before the end (bad_logs.md)
+    assert 10 < recovered.n_samples < 40
+    assert recovered.notes[0].startswith(f"{truncated}: truncated at byte {len(data) // 2} ")
+    early = tmp_path / "early.mcap"
+    early.write_bytes(data[: data.index(b'"theta"') + 300])  # inside the first samples
+    assert "truncated" in refuse(early)
 
     corrupt = tmp_path / "corrupt.mcap"
     at = data.index(b'"theta"')  # inside the uncompressed chunk: its CRC no longer matches

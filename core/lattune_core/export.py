@@ -45,14 +45,24 @@ def _finite(value: Any) -> Any:
     return value
 
 
-def log_provenance(drive: DriveLog) -> dict[str, Any]:
-    path = drive.source
-    return {
-        "path": path,
-        "sha256": file_sha256(path) if path and Path(path).is_file() else None,
-        "samples": drive.n_samples,
-        "duration_s": drive.duration_s,
-    }
+def log_provenance(drives: Sequence[DriveLog]) -> dict[str, Any] | list[dict[str, Any]]:
+    """Which file(s) the result was tuned on; segments of one file are summed into one entry."""
+    by_source: dict[str | None, list[DriveLog]] = {}
+    for drive in drives:
+        by_source.setdefault(drive.source, []).append(drive)
+    entries = []
+    for path, parts in by_source.items():
+        entries.append(
+            {
+                "path": path,
+                "sha256": file_sha256(path) if path and Path(path).is_file() else None,
+                "samples": sum(d.n_samples for d in parts),
+                "duration_s": sum(d.duration_s for d in parts),
+                "segments": len(parts),
+                "notes": list(dict.fromkeys(n for d in parts for n in d.notes)),
+            }
+        )
+    return entries[0] if len(entries) == 1 else entries
 
 
 def result_document(
@@ -61,7 +71,6 @@ def result_document(
     """The result as the JSON document described in the README."""
     if not np.all(np.isfinite(result.weights)):
         raise ExportError("refusing to export non-finite weights")
-    logs = [log_provenance(drive) for drive in drives]
     doc: dict[str, Any] = {
         "weights": weights_dict(result.weights),
         "initial_weights": weights_dict(result.initial_weights),
@@ -74,7 +83,7 @@ def result_document(
         "interrupted": result.interrupted,
         "message": result.message,
         "wall_s": result.wall_s,
-        "log": logs[0] if len(logs) == 1 else logs,
+        "log": log_provenance(drives),
         "config": {
             **config.to_dict(),
             "tuner": result.method,

@@ -4,24 +4,33 @@ A drive log holds the expert's samples on ``/lattune/vehicle``, the reference
 path on ``/lattune/reference`` and free-text ``lattune`` metadata; see
 ``docs/drive_log_format.md``. Loading refuses anything unusable with one
 :class:`DriveLogError` naming file, channel and sample, because a tuning run on
-a silently repaired log would tune against data nobody recorded. Writing is
+a silently repaired log would tune against data nobody recorded. The few repairs
+it does make (the samples before a truncation, the intact parts of a damaged file
+when asked, segments split at gaps and standstills) are each reported in
+``DriveLog.notes``; ``docs/bad_logs.md`` lists every case. Writing is
 byte-for-byte reproducible so that a generated log can be identified by its hash.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import math
 import os
-from collections.abc import Iterator, Mapping, Sequence
+import stat
+import struct
+import sys
+import zlib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any, Literal
 
+import lz4.frame
 import numpy as np
-from mcap.exceptions import EndOfFile, InvalidMagic, RecordLengthLimitExceeded
-from mcap.records import Channel, McapRecord, Message, Metadata
-from mcap.stream_reader import StreamReader
+import zstandard
+from mcap.opcode import Opcode
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
@@ -29,6 +38,14 @@ from .atomic import atomic_write
 from .drive import DriveLog
 from .errors import DriveLogError
 from .reference import ReferencePath
+from .repair import (
+    MIN_SEGMENT_DURATION,
+    MIN_SEGMENT_SAMPLES,
+    SplitPlan,
+    enough_to_tune,
+    plan_segments,
+    segment,
+)
 
 VEHICLE_TOPIC = "/lattune/vehicle"
 REFERENCE_TOPIC = "/lattune/reference"
@@ -49,6 +66,9 @@ _COMPRESSION = {
 }
 _MAX_LOG_TIME_NS = 2**63 - 1  # times are held as int64 ns
 _CHANNELS_NAMED = 5  # how many foreign channels a "not a drive log" message lists
+# Beyond these a value is no measurement of a car on a road but a unit or encoding error.
+MAX_ABS_D = 100.0  # m
+MAX_ABS_KAPPA = 1.0  # 1/m, a turn radius of 1 m
 
 _NUMBER = {"type": "number"}
 VEHICLE_SCHEMA: dict[str, Any] = {
@@ -85,6 +105,26 @@ REFERENCE_SCHEMA: dict[str, Any] = {
 
 class _Bad(Exception):
     """A problem with one message or array; the caller adds file, channel and sample."""
+
+
+_SHOWN_CHARS = 40  # how much of a name taken from the file a message quotes
+_FIELDS_NAMED = 8  # how many fields a "field is missing" message lists
+
+
+def _shown(text: str) -> str:
+    """Text from the file (a topic, a field name) made safe for a one-line message.
+
+    Control characters would break the line and a long name would drown the
+    message, so such text appears as a shortened Python literal instead.
+    """
+    if len(text) > _SHOWN_CHARS or not text.isprintable():
+        return _quoted(text)
+    return text
+
+
+def _quoted(text: str) -> str:
+    """Text from the file as a Python literal, shortened: one line whatever it holds."""
+    return repr(text[:_SHOWN_CHARS]) + ("…" if len(text) > _SHOWN_CHARS else "")
 
 
 # --------------------------------------------------------------------------- validation
@@ -166,6 +206,15 @@ def _validate(
                 f"{source}: {_sample_where(k, log_ns)}: field '{name}' is not finite "
                 f"({float(columns[name][k])})"
             )
+    for name, limit, unit in (("d", MAX_ABS_D, "m"), ("kappa", MAX_ABS_KAPPA, "1/m")):
+        bad = np.flatnonzero(np.abs(columns[name]) > limit)
+        if bad.size:
+            k = int(bad[0])
+            raise DriveLogError(
+                f"{source}: {_sample_where(k, log_ns)}: field '{name}' is "
+                f"{float(columns[name][k])!r} {unit}, beyond ±{limit:g} {unit}: not a plausible "
+                "value (a unit or encoding error?)"
+            )
     v = columns["v"]
     bad = np.flatnonzero(v < 0)
     if bad.size:
@@ -179,10 +228,19 @@ def _validate(
     bad = np.flatnonzero((s < s_min) | (s > s_max))
     if bad.size:
         k = int(bad[0])
-        raise DriveLogError(
+        j = int(reference_index[k])
+        outside = (
             f"{source}: {_sample_where(k, log_ns)}: s={float(s[k])!r} m lies outside reference "
-            f"{int(reference_index[k])}, which covers s={float(s_min[k])!r}..{float(s_max[k])!r} m"
+            f"{j}, which covers s={float(s_min[k])!r}..{float(s_max[k])!r} m"
         )
+        if s[k] > s_max[k]:
+            uses = np.flatnonzero(reference_index == j)
+            far = int(uses[np.argmax(s[uses])])
+            outside += (
+                f": the reference is shorter than the drive, which goes on to s={float(s[far])!r} "
+                f"m at sample {far} (t={(int(log_ns[far]) - int(log_ns[0])) / 1e9:.3f} s)"
+            )
+        raise DriveLogError(outside)
     for key, value in metadata.items():
         if not isinstance(key, str) or not isinstance(value, str):
             raise DriveLogError(
@@ -221,6 +279,7 @@ def _build_drive(
     references: Sequence[ReferencePath],
     reference_index: np.ndarray,
     metadata: Mapping[str, str],
+    notes: tuple[str, ...] = (),
 ) -> DriveLog:
     _validate(source, log_ns, columns, references, reference_index, metadata)
     return DriveLog(
@@ -230,6 +289,7 @@ def _build_drive(
         metadata=dict(metadata),
         source=source,
         start_time_ns=int(log_ns[0]),
+        notes=notes,
         **columns,
     )
 
@@ -309,6 +369,412 @@ def _float_reference(source: str, j: int, reference: ReferencePath) -> Reference
         raise DriveLogError(f"{source}: channel {REFERENCE_TOPIC}, reference {j}: {bad}") from None
 
 
+# --------------------------------------------------------------------------- reading MCAP
+#
+# The file is read as a stream of records by this reader rather than by the mcap
+# library's: a crashed logger's file must be readable up to the byte where it ends,
+# a damaged chunk must not hide the chunks after it, and no declared size may make
+# the loader allocate more than LoadLimits allows, none of which the library's
+# readers offer. Only the records a drive log needs are decoded; the summary
+# section after DataEnd is never needed, because every message is in the data section.
+
+
+@dataclass(frozen=True)
+class LoadLimits:
+    """Caps that keep a broken or hostile file from taking unbounded memory or time.
+
+    ``max_record_bytes`` bounds every record the loader holds in memory (a message,
+    channel, metadata or chunk record) and every chunk's decompressed contents;
+    ``max_decompressed_bytes`` bounds the sum over all compressed chunks. Both are
+    checked against the sizes a file declares before anything is read or
+    decompressed, and decompression stops one byte past a chunk's declared size, so
+    a header that lies cannot inflate either. Raise them for recordings with bigger
+    chunks; peak memory is about three times ``max_record_bytes`` plus the drive's
+    own messages.
+    """
+
+    max_record_bytes: int = 64 * 2**20
+    max_decompressed_bytes: int = 2**30
+
+    def __post_init__(self) -> None:
+        for name in ("max_record_bytes", "max_decompressed_bytes"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
+                raise ValueError(f"LoadLimits.{name} must be a positive int, not {value!r}")
+
+
+_MAGIC = b"\x89MCAP0\r\n"
+_RECORD_HEAD = struct.Struct("<BQ")  # opcode, length of the body that follows
+_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log_time, publish_time
+_CHUNK_HEAD = struct.Struct("<QQQI")  # message start/end time, uncompressed size and CRC
+_CHANNEL_HEAD = struct.Struct("<HH")  # channel id, schema id
+_U32 = struct.Struct("<I")
+_U64 = struct.Struct("<Q")
+# Records read into memory (and so bounded by max_record_bytes); others are skipped in blocks.
+_HELD = frozenset({Opcode.CHANNEL, Opcode.MESSAGE, Opcode.CHUNK, Opcode.METADATA, Opcode.DATA_END})
+_SKIP_BLOCK = 1 << 20
+_ZSTD_WINDOW = (1 << 10, 1 << 31)  # the window sizes zstd accepts as a cap
+
+
+class _Malformed(Exception):
+    """Bytes that do not parse as the record they claim to be; the caller says where."""
+
+
+def _record_name(opcode: int) -> str:
+    try:
+        return Opcode(opcode).name.lower().replace("_", " ") + " record"
+    except ValueError:
+        return f"record with opcode 0x{opcode:02x}"
+
+
+def _string(data: bytes, pos: int, stop: int) -> tuple[str, int]:
+    """The length-prefixed UTF-8 string at ``pos`` and the position after it."""
+    if pos + 4 > stop:
+        raise _Malformed("a string's length runs past the end of the record")
+    (length,) = _U32.unpack_from(data, pos)
+    pos += 4
+    if pos + length > stop:
+        raise _Malformed(f"a {length}-byte string runs past the end of the record")
+    try:
+        return data[pos : pos + length].decode("utf-8"), pos + length
+    except UnicodeDecodeError as exc:
+        raise _Malformed(f"a string is not UTF-8 ({exc.reason})") from None
+
+
+def _channel(data: bytes, pos: int, stop: int) -> tuple[int, str, str]:
+    """Channel id, topic and message encoding of the channel record body data[pos:stop]."""
+    if pos + _CHANNEL_HEAD.size > stop:
+        raise _Malformed("the channel record is too short")
+    channel_id, _schema_id = _CHANNEL_HEAD.unpack_from(data, pos)
+    topic, pos = _string(data, pos + _CHANNEL_HEAD.size, stop)
+    encoding, _ = _string(data, pos, stop)
+    return channel_id, topic, encoding
+
+
+def _message(data: bytes, pos: int, stop: int) -> tuple[int, int, bytes]:
+    """Channel id, log_time and payload of the message record body data[pos:stop]."""
+    if pos + _MESSAGE_HEAD.size > stop:
+        raise _Malformed("the message record is too short")
+    channel_id, _sequence, log_time, _publish_time = _MESSAGE_HEAD.unpack_from(data, pos)
+    return channel_id, log_time, data[pos + _MESSAGE_HEAD.size : stop]
+
+
+def _metadata(data: bytes) -> tuple[str, dict[str, str]]:
+    """Name and entries of a metadata record body."""
+    name, pos = _string(data, 0, len(data))
+    if pos + 4 > len(data):
+        raise _Malformed("the metadata record is too short")
+    (length,) = _U32.unpack_from(data, pos)
+    pos += 4
+    end = pos + length
+    if end > len(data):
+        raise _Malformed(f"its {length}-byte map runs past the end of the record")
+    entries = {}
+    while pos < end:
+        key, pos = _string(data, pos, end)
+        value, pos = _string(data, pos, end)
+        entries[key] = value
+    return name, entries
+
+
+_Parsed = tuple[int, int, Any]  # (opcode, channel id, log_time and payload or topic and encoding)
+
+
+def _chunk_records(data: bytes, parsed: list[_Parsed]) -> None:
+    """Append the channel and message records in a chunk's decompressed contents to ``parsed``.
+
+    Raises _Malformed at the first record that does not parse or is cut off; what was
+    parsed before it stays in ``parsed`` (the prefix a truncated chunk can still give).
+    """
+    pos, end = 0, len(data)
+    while pos < end:
+        if pos + _RECORD_HEAD.size > end:
+            raise _Malformed(f"the record at chunk byte {pos} is cut off")
+        opcode, length = _RECORD_HEAD.unpack_from(data, pos)
+        body = pos + _RECORD_HEAD.size
+        stop = body + length
+        if stop > end:
+            raise _Malformed(f"the {_record_name(opcode)} at chunk byte {pos} is cut off")
+        if opcode == Opcode.MESSAGE:
+            channel_id, log_time, payload = _message(data, body, stop)
+            parsed.append((opcode, channel_id, (log_time, payload)))
+        elif opcode == Opcode.CHANNEL:
+            channel_id, topic, encoding = _channel(data, body, stop)
+            parsed.append((opcode, channel_id, (topic, encoding)))
+        elif opcode == 0:
+            raise _Malformed(f"chunk byte {pos} holds the reserved opcode 0x00")
+        pos = stop
+
+
+def _decompress(
+    compression: str, data: bytes | memoryview, size: int, limits: LoadLimits
+) -> tuple[bytes, str | None]:
+    """At most ``size`` + 1 bytes of ``data`` decompressed, and what stopped it early, if anything.
+
+    Reading one byte past the declared size is how a lying header shows itself without
+    inflating the rest of a bomb. Input that simply ends (a truncated chunk) stops
+    without an error; whatever decompressed until then is returned either way.
+    """
+    if compression == "":
+        return bytes(data), None
+    parts: list[bytes] = []
+    got = 0
+    try:
+        if compression == "zstd":
+            window = min(max(limits.max_record_bytes, _ZSTD_WINDOW[0]), _ZSTD_WINDOW[1])
+            reader = zstandard.ZstdDecompressor(max_window_size=window).stream_reader(
+                data, read_across_frames=True
+            )
+            while got <= size and (part := reader.read(min(size + 1 - got, _SKIP_BLOCK))):
+                parts.append(part)
+                got += len(part)
+        elif compression == "lz4":
+            decompressor = lz4.frame.LZ4FrameDecompressor()
+            part = decompressor.decompress(data, max_length=min(size + 1, _SKIP_BLOCK))
+            while part:
+                parts.append(part)
+                got += len(part)
+                if got > size or decompressor.eof or decompressor.needs_input:
+                    break
+                part = decompressor.decompress(b"", max_length=min(size + 1 - got, _SKIP_BLOCK))
+        else:
+            return b"", (
+                f"its compression {_quoted(compression)} is not supported (zstd, lz4 or none)"
+            )
+    except (zstandard.ZstdError, RuntimeError) as exc:  # lz4 reports corrupt frames as RuntimeError
+        return b"".join(parts), f"it does not decompress ({compression}: {exc})"
+    return b"".join(parts), None
+
+
+@dataclass(frozen=True)
+class _Damage:
+    """A part of the file whose messages are lost; ``samples_before`` intact samples precede it.
+
+    ``samples_before`` is None where the damage cannot be located (a data-section CRC).
+    """
+
+    what: str
+    reason: str
+    samples_before: int | None
+    log_times: tuple[int, int] | None = None  # as the chunk header declares them
+
+
+class _Scan:
+    """One pass over a file: our channels' messages, the metadata, and what was lost or missing."""
+
+    def __init__(self, source: str, size: int, limits: LoadLimits) -> None:
+        self.source = source
+        self.size = size
+        self.limits = limits
+        self.channels: dict[int, tuple[str, str]] = {}  # id → (topic, message encoding)
+        self.vehicle: list[tuple[int, bytes]] = []
+        self.reference: list[tuple[int, bytes]] = []
+        self._route: dict[int, list[tuple[int, bytes]]] = {}
+        self.metadata: dict[str, str] = {}
+        self.damage: list[_Damage] = []
+        self.truncation: str | None = None  # where and how the file ends without a footer
+        self.unterminated = False  # the data section is complete but the footer is missing
+        self.decompressed = 0
+
+    def topics(self) -> list[str]:
+        return list(dict.fromkeys(topic for topic, _ in self.channels.values()))
+
+    def _add_channel(self, channel_id: int, topic: str, encoding: str) -> None:
+        self.channels[channel_id] = (topic, encoding)
+        if topic == VEHICLE_TOPIC:
+            self._route[channel_id] = self.vehicle
+        elif topic == REFERENCE_TOPIC:
+            self._route[channel_id] = self.reference
+        else:
+            self._route.pop(channel_id, None)
+
+    def _add_message(self, channel_id: int, log_time: int, payload: bytes) -> None:
+        target = self._route.get(channel_id)
+        if target is not None:
+            target.append((log_time, payload))
+
+    def _damaged(self, what: str, reason: str, log_times: tuple[int, int] | None = None) -> None:
+        self.damage.append(_Damage(what, reason, len(self.vehicle), log_times))
+
+    def _too_big(self, what: str, declared: int, of: str = "") -> None:
+        limit = self.limits.max_record_bytes
+        raise DriveLogError(
+            f"{self.source}: the {what} declares {declared} bytes{of}, more than "
+            f"LoadLimits.max_record_bytes ({limit} bytes) allows: a corrupt size, or pass "
+            "limits=LoadLimits(max_record_bytes=...) to read bigger records"
+        )
+
+    def read(self, stream: IO[bytes]) -> None:
+        """Read the data section record by record, until DataEnd, the footer or the damage."""
+        magic = stream.read(len(_MAGIC))
+        if magic != _MAGIC:
+            if _MAGIC.startswith(magic):
+                raise DriveLogError(
+                    f"{self.source}: not a valid MCAP file: it ends early (truncated, or still "
+                    "being written)"
+                )
+            raise DriveLogError(
+                f"{self.source}: not a valid MCAP file: it does not start (or end) with the MCAP "
+                "magic bytes"
+            )
+        stream.seek(max(self.size - len(_MAGIC), len(_MAGIC)))
+        complete = stream.read(len(_MAGIC)) == _MAGIC  # a finished file ends with the magic
+        stream.seek(len(_MAGIC))
+        pos, crc = len(_MAGIC), zlib.crc32(_MAGIC)
+        while True:
+            crc_before = crc
+            head = stream.read(_RECORD_HEAD.size)
+            if len(head) < _RECORD_HEAD.size:
+                where = f"inside a record header at byte {pos}" if head else "after a whole record"
+                self._truncated(pos, complete, where)
+                return
+            opcode, length = _RECORD_HEAD.unpack(head)
+            crc = zlib.crc32(head, crc)
+            body_at = pos + _RECORD_HEAD.size
+            if opcode == 0:  # reserved; where a record should start, it means zeros or garbage
+                if not complete and _only_zeros(stream):
+                    self.truncation = (
+                        f"truncated at byte {pos} (no footer; the remaining {self.size - pos} "
+                        "bytes are zeros)"
+                    )
+                else:
+                    self._damaged(f"the file from byte {pos} on", "it holds no valid record there")
+                return
+            if opcode in _HELD and length > self.limits.max_record_bytes:
+                self._too_big(f"{_record_name(opcode)} at byte {pos}", length)
+            if length > self.size - body_at:
+                if complete:
+                    self._damaged(
+                        f"the file from byte {pos} on",
+                        f"the {_record_name(opcode)} there declares {length} bytes, more than "
+                        f"the {self.size - body_at} left in the file",
+                    )
+                    return
+                if opcode == Opcode.CHUNK:
+                    self._chunk(stream.read(self.size - body_at), pos, complete=False)
+                self._truncated(pos, complete, f"inside a {_record_name(opcode)} from byte {pos}")
+                return
+            if opcode == Opcode.FOOTER:
+                return
+            if opcode not in _HELD:
+                crc = _skip(stream, length, crc)
+            else:
+                body = stream.read(length)
+                if len(body) < length:  # the file shrank while being read
+                    self._truncated(pos, False, f"inside a {_record_name(opcode)} from byte {pos}")
+                    return
+                if opcode == Opcode.DATA_END:
+                    self._data_end(body, crc_before)
+                    self.unterminated = not complete
+                    return
+                crc = zlib.crc32(body, crc)
+                self._record(opcode, body, pos)
+            pos = body_at + length
+
+    def _truncated(self, pos: int, complete: bool, where: str) -> None:
+        if complete:  # the end is there, so the records before it are what is broken
+            self._damaged(f"the file from byte {pos} on", "a record there is cut off")
+        else:
+            self.truncation = f"truncated at byte {self.size} (no footer; {where})"
+
+    def _record(self, opcode: int, body: bytes, pos: int) -> None:
+        if opcode == Opcode.CHUNK:
+            self._chunk(body, pos, complete=True)
+            return
+        try:
+            if opcode == Opcode.MESSAGE:
+                self._add_message(*_message(body, 0, len(body)))
+            elif opcode == Opcode.CHANNEL:
+                self._add_channel(*_channel(body, 0, len(body)))
+            else:
+                name, entries = _metadata(body)
+                if name == METADATA_NAME:
+                    self.metadata.update(entries)
+        except _Malformed as bad:
+            self._damaged(f"the {_record_name(opcode)} at byte {pos}", str(bad))
+
+    def _data_end(self, body: bytes, crc: int) -> None:
+        stored = _U32.unpack_from(body)[0] if len(body) >= _U32.size else 0
+        if stored and stored != crc and not self.damage:  # damage found already explains it
+            reason = (
+                f"crc validation failed (stored {stored:#010x}, computed {crc:#010x}); the "
+                "damage is in bytes no chunk CRC covers, so which samples it hit is unknown"
+            )
+            self.damage.append(_Damage("the data section", reason, None))
+
+    def _chunk(self, body: bytes, pos: int, *, complete: bool) -> None:
+        """Decode a chunk: a whole one must check out entirely, a cut-off one gives its prefix."""
+        what = f"chunk at byte {pos}"
+        try:
+            start, end, size, stored_crc = _CHUNK_HEAD.unpack_from(body)
+            compression, at = _string(body, _CHUNK_HEAD.size, len(body))
+            (length,) = _U64.unpack_from(body, at)
+        except (struct.error, _Malformed):
+            if complete:
+                self._damaged(what, "its header is cut off or malformed")
+            return  # a chunk cut off inside its header has nothing to recover
+        at += _U64.size
+        if size > self.limits.max_record_bytes:
+            self._too_big(what, size, " once decompressed")
+        if compression:
+            if self.decompressed + size > self.limits.max_decompressed_bytes:
+                raise DriveLogError(
+                    f"{self.source}: the {what} would decompress to {size} more bytes, beyond "
+                    f"the {self.limits.max_decompressed_bytes} bytes "
+                    "LoadLimits.max_decompressed_bytes allows for the whole file: a "
+                    "decompression bomb, or pass limits=LoadLimits(max_decompressed_bytes=...)"
+                )
+            self.decompressed += size
+        data, error = _decompress(
+            compression, memoryview(body)[at : at + length], size, self.limits
+        )
+        parsed: list[_Parsed] = []
+        if complete:
+            if error is None and at + length > len(body):
+                error = f"its {length} bytes of records run past the end of the record"
+            if error is None and len(data) != size:
+                more = "more" if len(data) > size else f"only {len(data)}"
+                error = f"it decompresses to {more} than its declared {size} bytes"
+            crc = zlib.crc32(data) if error is None and stored_crc else stored_crc
+            if crc != stored_crc:
+                error = f"crc validation failed (stored {stored_crc:#010x}, computed {crc:#010x})"
+            if error is None:
+                try:
+                    _chunk_records(data, parsed)
+                except _Malformed as bad:
+                    error = str(bad)
+            if error is not None:
+                self._damaged(what, error, (start, end))
+                return
+        else:
+            with contextlib.suppress(_Malformed):  # the cut-off record ends the usable prefix
+                _chunk_records(data, parsed)
+        for opcode, channel_id, fields in parsed:
+            if opcode == Opcode.MESSAGE:
+                self._add_message(channel_id, *fields)
+            else:
+                self._add_channel(channel_id, *fields)
+
+
+def _skip(stream: IO[bytes], length: int, crc: int) -> int:
+    """Read past a record the loader does not need, in bounded blocks; the updated CRC."""
+    while length > 0:
+        block = stream.read(min(length, _SKIP_BLOCK))
+        if not block:
+            break
+        crc = zlib.crc32(block, crc)
+        length -= len(block)
+    return crc
+
+
+def _only_zeros(stream: IO[bytes]) -> bool:
+    """Whether the rest of the file is zero bytes, as a preallocated file left by a crash is."""
+    while block := stream.read(_SKIP_BLOCK):
+        if block.count(0) != len(block):
+            return False
+    return True
+
+
 # --------------------------------------------------------------------------- loading
 
 
@@ -321,6 +787,11 @@ def _json_object(data: bytes) -> dict[str, Any]:
         raise _Bad(f"payload is not valid JSON ({exc.msg} at char {exc.pos})") from None
     except RecursionError:
         raise _Bad("payload is not valid JSON (nested too deeply)") from None
+    except ValueError:  # Python refuses integers longer than sys.get_int_max_str_digits()
+        raise _Bad(
+            f"payload is not valid JSON (an integer of more than {sys.get_int_max_str_digits()} "
+            "digits)"
+        ) from None
     if not isinstance(value, dict):
         raise _Bad(f"payload is a JSON {type(value).__name__}, expected a JSON object")
     return value
@@ -339,11 +810,16 @@ def _number(value: Any, what: str) -> float:
         return math.copysign(math.inf, value)
 
 
+def _listed(names: Sequence[str], shown: int) -> str:
+    """The first ``shown`` names, made safe, and how many more there are."""
+    more = len(names) - shown
+    return ", ".join(_shown(n) for n in names[:shown]) + (f" and {more} more" if more > 0 else "")
+
+
 def _field(obj: dict[str, Any], name: str) -> Any:
     if name not in obj:
-        raise _Bad(
-            f"field '{name}' is missing (fields present: {', '.join(sorted(obj)) or 'none'})"
-        )
+        present = _listed(sorted(obj), _FIELDS_NAMED) or "none"
+        raise _Bad(f"field '{name}' is missing (fields present: {present})")
     return obj[name]
 
 
@@ -366,88 +842,6 @@ def _reference_path(data: bytes) -> ReferencePath:
     if problem:
         raise _Bad(problem)
     return ReferencePath(**arrays)
-
-
-def _records(stream: IO[bytes], source: str, size: int) -> Iterator[McapRecord]:
-    """The file's records in order; whatever the mcap library raises becomes a DriveLogError.
-
-    The streaming reader is used on purpose: the indexed reader trips (KeyError) on
-    valid files whose summary does not repeat the channel records.
-    """
-    # A record cannot be longer than the file; a corrupt length then fails fast
-    # instead of asking for gigabytes.
-    records = iter(StreamReader(stream, validate_crcs=True, record_size_limit=size).records)
-    while True:
-        try:
-            record = next(records)
-        except StopIteration:
-            return
-        except Exception as exc:  # KeyError, struct.error, CRC ValueError, zstd/lz4 errors, ...
-            raise DriveLogError(f"{source}: not a valid MCAP file: {_describe(exc)}") from None
-        yield record
-
-
-def _describe(exc: Exception) -> str:
-    if isinstance(exc, InvalidMagic):
-        return "it does not start (or end) with the MCAP magic bytes"
-    if isinstance(exc, EndOfFile):
-        return "it ends early (truncated, or still being written)"
-    if isinstance(exc, RecordLengthLimitExceeded):
-        return f"a record runs past the end of the file (truncated, or a corrupt length): {exc}"
-    return f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
-
-
-class _Scan:
-    """What one pass over the file collects: our channels' messages and metadata."""
-
-    def __init__(self) -> None:
-        self.channels: dict[int, Channel] = {}
-        self.vehicle: list[tuple[int, bytes]] = []
-        self.reference: list[tuple[int, bytes]] = []
-        self.metadata: dict[str, str] = {}
-
-    def add(self, record: McapRecord) -> None:
-        if isinstance(record, Channel):
-            self.channels[record.id] = record
-        elif isinstance(record, Message):
-            channel = self.channels.get(record.channel_id)
-            if channel is not None and channel.topic == VEHICLE_TOPIC:
-                self.vehicle.append((record.log_time, record.data))
-            elif channel is not None and channel.topic == REFERENCE_TOPIC:
-                self.reference.append((record.log_time, record.data))
-        elif isinstance(record, Metadata) and record.name == METADATA_NAME:
-            self.metadata.update(record.metadata)
-
-    def topics(self) -> list[str]:
-        return list(dict.fromkeys(channel.topic for channel in self.channels.values()))
-
-
-def _check_channels(scan: _Scan, source: str) -> None:
-    topics = scan.topics()
-    if VEHICLE_TOPIC not in topics:
-        if topics:
-            named = ", ".join(topics[:_CHANNELS_NAMED])
-            more = len(topics) - _CHANNELS_NAMED
-            has = f"it has {named}" + (f" and {more} more" if more > 0 else "")
-        else:
-            has = "it has no channels"
-        raise DriveLogError(
-            f"{source}: not a lattune drive log: no channel {VEHICLE_TOPIC} ({has})"
-        )
-    if REFERENCE_TOPIC not in topics:
-        raise DriveLogError(
-            f"{source}: channel {REFERENCE_TOPIC} is missing; a drive log needs its reference path"
-        )
-    for channel in scan.channels.values():
-        if channel.topic in (VEHICLE_TOPIC, REFERENCE_TOPIC) and (
-            channel.message_encoding != MessageEncoding.JSON
-        ):
-            raise DriveLogError(
-                f"{source}: channel {channel.topic}: message encoding is "
-                f"'{channel.message_encoding}', expected '{MessageEncoding.JSON}'"
-            )
-    if not scan.reference:
-        raise DriveLogError(f"{source}: channel {REFERENCE_TOPIC} has no messages")
 
 
 def _parse_references(scan: _Scan, source: str) -> tuple[np.ndarray, list[ReferencePath]]:
@@ -494,32 +888,157 @@ def _assign_references(
     return references, np.cumsum(new, dtype=np.int64) - 1
 
 
-def load_drive_log(path: str | os.PathLike[str]) -> DriveLog:
-    """Read and validate a drive log; any problem is one DriveLogError naming file, channel, sample.
-
-    Messages on other channels are ignored, so a drive log may live inside a bigger recording.
-    """
+def _scan(path: str | os.PathLike[str], limits: LoadLimits) -> _Scan:
+    """Read the file the user named (and nothing else) into a _Scan."""
     source = str(path)
-    scan = _Scan()
     try:
         with open(path, "rb") as stream:
-            size = os.fstat(stream.fileno()).st_size
-            for record in _records(stream, source, size):
-                scan.add(record)
+            info = os.fstat(stream.fileno())
+            if not stat.S_ISREG(info.st_mode):
+                raise DriveLogError(f"{source}: cannot read: not a regular file")
+            scan = _Scan(source, info.st_size, limits)
+            scan.read(stream)
     except OSError as exc:
         raise DriveLogError(f"{source}: cannot read: {exc.strerror or exc}") from None
-    _check_channels(scan, source)
+    return scan
 
-    n = len(scan.vehicle)
-    log_ns = np.empty(n, dtype=np.int64)
-    values = np.empty((len(VEHICLE_FIELDS), n), dtype=np.float64)
-    for k, (log_time, data) in enumerate(scan.vehicle):
-        if log_time > _MAX_LOG_TIME_NS:
+
+def _check_vehicle_channel(scan: _Scan) -> None:
+    topics = scan.topics()
+    if VEHICLE_TOPIC in topics or (not topics and scan.truncation):
+        return  # a file cut off before its channels is reported as truncated, not as foreign
+    has = f"it has {_listed(topics, _CHANNELS_NAMED)}" if topics else "it has no channels"
+    unread = ""
+    if scan.damage:
+        unread = f"; part of it is unreadable: {scan.damage[0].what} is damaged"
+        unread += f" ({scan.damage[0].reason})"
+    elif scan.truncation:
+        unread = f"; it is {scan.truncation}"
+    raise DriveLogError(
+        f"{scan.source}: not a lattune drive log: no channel {VEHICLE_TOPIC} ({has}){unread}"
+    )
+
+
+def _check_channels(scan: _Scan) -> None:
+    source = scan.source
+    topics = scan.topics()
+    if REFERENCE_TOPIC not in topics:
+        raise DriveLogError(
+            f"{source}: channel {REFERENCE_TOPIC} is missing; a drive log needs its reference path"
+        )
+    for topic, encoding in scan.channels.values():
+        if topic in (VEHICLE_TOPIC, REFERENCE_TOPIC) and encoding != MessageEncoding.JSON:
             raise DriveLogError(
-                f"{source}: channel {VEHICLE_TOPIC}, sample {k} (log_time {log_time} ns): "
-                f"log_time is beyond {_MAX_LOG_TIME_NS} ns"
+                f"{source}: channel {topic}: message encoding is {_quoted(encoding)}, "
+                f"expected '{MessageEncoding.JSON}'"
             )
-        log_ns[k] = log_time
+    if not scan.reference:
+        raise DriveLogError(f"{source}: channel {REFERENCE_TOPIC} has no messages")
+
+
+def _sample_times(scan: _Scan) -> np.ndarray:
+    """The vehicle messages' log_time as int64 ns (a u64 beyond int64 is refused)."""
+    log_ns = np.array([log_time for log_time, _ in scan.vehicle], dtype=np.uint64)
+    beyond = np.flatnonzero(log_ns > _MAX_LOG_TIME_NS)
+    if beyond.size:
+        k = int(beyond[0])
+        raise DriveLogError(
+            f"{scan.source}: channel {VEHICLE_TOPIC}, sample {k} (log_time {int(log_ns[k])} ns): "
+            f"log_time is beyond {_MAX_LOG_TIME_NS} ns"
+        )
+    return log_ns.astype(np.int64)
+
+
+def _intact_sample(k: int, log_ns: np.ndarray) -> str:
+    return f"{k} (t={(int(log_ns[k]) - int(log_ns[0])) / 1e9:.3f} s)"
+
+
+def _damage_text(damage: _Damage, log_ns: np.ndarray) -> str:
+    """What is damaged, why, and which times it held: by its header and by the samples around it."""
+    text = f"{damage.what} is damaged: {damage.reason}"
+    n, k = len(log_ns), damage.samples_before
+    if damage.log_times is not None:
+        first, last = damage.log_times
+        span = f"log_time {first}..{last} ns"
+        if n:
+            t0 = int(log_ns[0])
+            span += f", t = {(first - t0) / 1e9:.3f}…{(last - t0) / 1e9:.3f} s"
+        text += f"; it held {span}"
+    if k is None:
+        return text
+    if not n:
+        return text + "; no sample survives"
+    if k == 0:
+        return text + f", before intact sample {_intact_sample(0, log_ns)}"
+    if k >= n:
+        return text + f", after intact sample {_intact_sample(n - 1, log_ns)}"
+    return text + (
+        f", between intact samples {_intact_sample(k - 1, log_ns)} and {_intact_sample(k, log_ns)}"
+    )
+
+
+def _refuse_damage(scan: _Scan, log_ns: np.ndarray) -> None:
+    """Without use_intact, damage is the first thing to report: it may explain everything else."""
+    if scan.damage:
+        more = len(scan.damage) - 1
+        raise DriveLogError(
+            f"{scan.source}: {_damage_text(scan.damage[0], log_ns)}"
+            + (f" (and {more} more damaged part(s))" if more else "")
+            + "; refusing to tune on a damaged log: use the intact parts with "
+            "--use-intact (use_intact=True in Python)"
+        )
+
+
+def _recovery_notes(scan: _Scan, log_ns: np.ndarray) -> list[str]:
+    """Notes on what was skipped or missing; a DriveLogError if too little is left."""
+    source = scan.source
+    notes = [
+        f"{source}: use_intact: {_damage_text(damage, log_ns)}; "
+        + (
+            "its samples are left out"
+            if damage.samples_before is not None
+            else "tuning on it as is"
+        )
+        for damage in scan.damage
+    ]
+    t = (log_ns - log_ns[0]) / 1e9 if len(log_ns) else np.zeros(0)
+    if scan.truncation:
+        if not enough_to_tune(t):
+            have = (
+                f"only {len(t)} complete sample(s), t = 0.00…{t[-1]:.2f} s"
+                if len(t)
+                else f"no complete sample on {VEHICLE_TOPIC}"
+            )
+            raise DriveLogError(
+                f"{source}: {scan.truncation}: {have}: too little to tune on (a drive needs at "
+                f"least {MIN_SEGMENT_SAMPLES} samples over {MIN_SEGMENT_DURATION:g} s)"
+            )
+        notes.append(
+            f"{source}: {scan.truncation}: recovered {len(t)} complete samples, "
+            f"t = {t[0]:.2f}…{t[-1]:.2f} s"
+        )
+    elif scan.unterminated:
+        notes.append(
+            f"{source}: the file ends at byte {scan.size} without the MCAP footer (truncated "
+            "after the data section, so every message is intact)"
+        )
+    return notes
+
+
+def _load_whole(
+    path: str | os.PathLike[str], use_intact: bool, limits: LoadLimits | None
+) -> DriveLog:
+    """The validated drive as recorded, with notes on any recovery; not yet split."""
+    scan = _scan(path, limits or LoadLimits())
+    source = scan.source
+    log_ns = _sample_times(scan)
+    if not use_intact:
+        _refuse_damage(scan, log_ns)
+    _check_vehicle_channel(scan)
+    notes = _recovery_notes(scan, log_ns)
+    _check_channels(scan)
+    values = np.empty((len(VEHICLE_FIELDS), len(log_ns)), dtype=np.float64)
+    for k, (_, data) in enumerate(scan.vehicle):
         try:
             values[:, k] = _vehicle_sample(data)
         except _Bad as bad:
@@ -527,7 +1046,83 @@ def load_drive_log(path: str | os.PathLike[str]) -> DriveLog:
     ref_ns, paths = _parse_references(scan, source)
     references, reference_index = _assign_references(scan, ref_ns, paths, log_ns)
     columns = dict(zip(VEHICLE_FIELDS, values, strict=True))
-    return _build_drive(source, log_ns, columns, references, reference_index, scan.metadata)
+    return _build_drive(
+        source, log_ns, columns, references, reference_index, scan.metadata, tuple(notes)
+    )
+
+
+def _listing(items: Sequence[str], shown: int = 3) -> str:
+    more = len(items) - shown
+    return "; ".join(items[:shown]) + (f"; and {more} more" if more > 0 else "")
+
+
+def _split(drive: DriveLog) -> tuple[list[DriveLog], SplitPlan]:
+    """The drive's segments (see :mod:`lattune_core.repair`), each noting how it was cut."""
+    source = drive.source
+    plan = plan_segments(drive.t, drive.v)
+    if not plan.cuts:
+        return [drive], plan
+    cut_notes = [cut.note for cut in plan.cuts] + [f"dropped {text}" for text in plan.dropped]
+    if not plan.segments:
+        raise DriveLogError(
+            f"{source}: channel {VEHICLE_TOPIC}: nothing is left to tune on once the log is "
+            f"split: {_listing(cut_notes)}"
+        )
+    notes = (*drive.notes, *(f"{source}: {note}" for note in cut_notes))
+    n = len(plan.segments)
+    segments = [
+        segment(
+            drive,
+            start,
+            stop,
+            (
+                *notes,
+                f"{source}: segment {i} of {n}: samples {start}..{stop - 1} of the log, "
+                f"t = {drive.t[start]:.3f}…{drive.t[stop - 1]:.3f} s",
+            ),
+        )
+        for i, (start, stop) in enumerate(plan.segments, 1)
+    ]
+    return segments, plan
+
+
+def load_drive_segments(
+    path: str | os.PathLike[str], *, use_intact: bool = False, limits: LoadLimits | None = None
+) -> list[DriveLog]:
+    """The drive log split into the segments that can be tuned on, each a DriveLog with notes.
+
+    A drive is split at gaps longer than 5 × its median sample interval and where
+    the vehicle stands still (v < 0.1 m/s) for more than 1 s; pieces shorter than 2
+    samples or 1 s are dropped. Each segment's ``notes`` say how the log was cut,
+    and which part of it the segment is; a log without such places is one segment
+    without notes. ``use_intact`` and ``limits`` are as for :func:`load_drive_log`.
+    """
+    return _split(_load_whole(path, use_intact, limits))[0]
+
+
+def load_drive_log(
+    path: str | os.PathLike[str], *, use_intact: bool = False, limits: LoadLimits | None = None
+) -> DriveLog:
+    """Read and validate a drive log; any problem is one DriveLogError naming file, channel, sample.
+
+    Messages on other channels are ignored, so a drive log may live inside a bigger
+    recording. A truncated file (no footer) gives the complete samples before the
+    end, with a note saying so, if they are enough to tune on. Damaged parts are
+    refused unless ``use_intact``, which skips them with a note. A drive that has to
+    be split (see :func:`load_drive_segments`) is refused, naming where; one that
+    only loses a standstill at its start or end is returned as its one segment.
+    ``limits`` bounds memory (see :class:`LoadLimits`).
+    """
+    segments, plan = _split(_load_whole(path, use_intact, limits))
+    if len(segments) > 1:
+        cut = plan.cuts[0]
+        more = f" and {len(plan.cuts) - 1} more place(s)" if len(plan.cuts) > 1 else ""
+        raise DriveLogError(
+            f"{segments[0].source}: channel {VEHICLE_TOPIC}: the drive has to be split into "
+            f"{len(segments)} segments, at {cut.text}{more}; load_drive_segments() gives "
+            "the segments to tune on"
+        )
+    return segments[0]
 
 
 # --------------------------------------------------------------------------- writing
