@@ -55,14 +55,14 @@ def exact_gradient(drive: DriveLog, weights: np.ndarray) -> np.ndarray:
     return 2.0 * np.einsum("tc,tcp->p", err, sens)
 
 
-def central_gradient(drive: DriveLog, weights: np.ndarray, rel_step: float) -> np.ndarray:
-    """dJ/dp by central differences with relative steps (10 runs)."""
+def central_gradient(drive: DriveLog, weights: np.ndarray, log_step: float) -> np.ndarray:
+    """dJ/dp by central differences in log p (10 runs): pᵢ·e^{±h}, divided out to dJ/dpᵢ."""
     grad = np.empty(5)
     for i in range(5):
-        h = rel_step * weights[i]
         up, down = weights.copy(), weights.copy()
-        up[i] += h
-        down[i] -= h
+        up[i] *= np.exp(log_step)
+        down[i] *= np.exp(-log_step)
+        h = (up[i] - down[i]) / 2
         cost_up = closed_loop(drive, SETTINGS, up, backend="fast").cost
         cost_down = closed_loop(drive, SETTINGS, down, backend="fast").cost
         grad[i] = (cost_up - cost_down) / (2 * h)
@@ -95,9 +95,11 @@ def bench_gradient(drive: DriveLog, quick: bool) -> dict[str, Any]:
     repeats = 3 if quick else 10
     run_s = median_time(lambda: closed_loop(drive, SETTINGS, P0, backend="fast"), repeats)
     exact_s = median_time(lambda: exact_gradient(drive, P0), repeats)
-    fd_s = median_time(lambda: central_gradient(drive, P0, 1e-6), max(1, repeats // 3))
+    fd_s = median_time(lambda: central_gradient(drive, P0, 1e-3), max(1, repeats // 3))
     exact = exact_gradient(drive, P0)
-    fd = central_gradient(drive, P0, 1e-6)
+    fd = central_gradient(drive, P0, 1e-3)
+    # compare in log-weight coordinates, p·dJ/dp, where all five components are commensurate
+    exact_log, fd_log = exact * P0, fd * P0
     return {
         "exact_s": exact_s,
         "central_difference_s": fd_s,
@@ -105,7 +107,8 @@ def bench_gradient(drive: DriveLog, quick: bool) -> dict[str, Any]:
         "central_over_run": fd_s / run_s,
         "exact": exact.tolist(),
         "central": fd.tolist(),
-        "max_rel_error": float(np.max(np.abs(exact - fd) / np.maximum(np.abs(fd), 1e-300))),
+        "max_rel_error": float(np.max(np.abs(exact_log - fd_log)) / np.max(np.abs(fd_log))),
+        "component_rel_error": (np.abs(exact - fd) / np.maximum(np.abs(fd), 1e-300)).tolist(),
     }
 
 
@@ -251,7 +254,8 @@ def report_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
          f"{1e3 * g['exact_s']:.1f} ms, {g['exact_over_run']:.2f}×"),
         ("central-difference gradient: time, over one run",
          f"{1e3 * g['central_difference_s']:.0f} ms, {g['central_over_run']:.1f}×"),
-        ("exact vs central difference: max relative error", f"{g['max_rel_error']:.1e}"),
+        ("exact vs central difference (log p): max error / max component",
+         f"{g['max_rel_error']:.1e}"),
         (f"{b['weight_sets']} weight sets: separate, batched (1 thread), batched",
          f"{b['separate_s']:.2f} s, {b['batched_one_thread_s']:.2f} s, {b['batched_s']:.2f} s"),
         ("one UKF pass (19 sigma points)", f"{r['ukf_pass_s']:.2f} s"),
