@@ -1,0 +1,172 @@
+"""Write the tuned weights to a file: the result document (JSON) or ROS 2 parameters (YAML).
+
+The JSON is the same document ``lattune --batch`` writes, provenance included,
+because both go through the engine's ``export.write_result``: written atomically,
+and never over an existing file unless the user confirms it here.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import ClassVar
+
+from textual import on
+from textual.app import ComposeResult
+from textual.binding import Binding, BindingType
+from textual.containers import Horizontal, Vertical, VerticalScroll
+from textual.screen import Screen
+from textual.widgets import Footer, Header, Input, Label, RadioButton, RadioSet, Static
+
+from lattune_core import DriveLog, TuningResult
+from lattune_core.config import TuningConfig
+from lattune_core.export import ExportError, result_document, ros2_parameters, write_result
+
+from ..format import display_path
+from ..widgets.toggles import TickRadio
+from .confirm import ConfirmScreen
+
+NODE_DEFAULT = "lateral_planner"
+
+
+def default_path(drive: DriveLog, method: str) -> Path:
+    """``<log name>-<tuner>.json`` in the working directory."""
+    stem = Path(drive.source).stem if drive.source else "drive"
+    return Path(f"{stem}-{method}.json")
+
+
+class ExportScreen(Screen[Path | None]):
+    """Choose a format and a path, see what will be written, write it."""
+
+    HELP = """\
+**JSON**: the result document with provenance (log path and SHA-256, config, tuner
+options, costs, deviations, messages), exactly what `lattune --batch --out` writes.
+**YAML**: a ROS 2 parameter file with the tuned weights under the node you name.
+
+The format follows the file's extension; **Ctrl+T** switches it. **Ctrl+S** (or
+Enter in the path) writes the file atomically; an existing file is replaced only
+after you confirm. Escape goes back without writing.
+"""
+
+    BINDINGS: ClassVar[list[BindingType]] = [
+        Binding("ctrl+s", "write", "Write", id="export.write"),
+        Binding("ctrl+t", "toggle_format", "JSON/YAML", id="export.format"),
+        Binding("escape", "cancel", "Cancel", id="export.cancel"),
+    ]
+
+    def __init__(self, result: TuningResult, drive: DriveLog, config: TuningConfig) -> None:
+        super().__init__()
+        self.result = result
+        self.drive = drive
+        self.config = config
+
+    def compose(self) -> ComposeResult:
+        yield Header()
+        with Vertical(id="export-form") as form:
+            form.border_title = "Export"
+            with RadioSet(id="format", compact=True):
+                yield TickRadio("JSON result (as --batch)", value=True, id="format-json")
+                yield TickRadio("ROS 2 parameters YAML", id="format-yaml")
+            with Horizontal(classes="form-row"):
+                yield Label("path", classes="form-label")
+                yield Input(
+                    str(default_path(self.drive, self.result.method)),
+                    compact=True,
+                    select_on_focus=False,
+                    id="export-path",
+                )
+            with Horizontal(classes="form-row", id="node-row"):
+                yield Label("ROS 2 node", classes="form-label")
+                yield Input(NODE_DEFAULT, compact=True, select_on_focus=False, id="export-node")
+            yield Static("", id="export-status", markup=False)
+        with VerticalScroll(id="preview-box") as preview:
+            preview.border_title = "Will be written"
+            yield Static("", id="preview", markup=False)
+        yield Footer()
+
+    def on_mount(self) -> None:
+        self.sub_title = f"Export · {self.result.method}"
+        self.query_one("#export-path", Input).focus()
+        self._status("Enter or Ctrl+S writes; an existing file is replaced only if you say so.")
+        self._sync()
+
+    def _path(self) -> Path:
+        return Path(self.query_one("#export-path", Input).value.strip()).expanduser()
+
+    def _node(self) -> str:
+        return self.query_one("#export-node", Input).value.strip() or NODE_DEFAULT
+
+    def _is_yaml(self) -> bool:
+        return self._path().suffix.lower() in (".yaml", ".yml")
+
+    def _preview(self) -> str:
+        if self._is_yaml():
+            return ros2_parameters(self.result.weights, self._node())
+        try:
+            document = result_document(self.result, [self.drive], self.config)
+        except ExportError as exc:
+            return str(exc)
+        return json.dumps(document, indent=2)
+
+    def _sync(self) -> None:
+        """Match the format buttons, the node field and the preview to the path's extension."""
+        yaml = self._is_yaml()
+        # Press the one that applies; the RadioSet releases the other.
+        self.query_one("#format-yaml" if yaml else "#format-json", RadioButton).value = True
+        self.query_one("#node-row").display = yaml
+        self.query_one("#preview", Static).update(self._preview())
+
+    @on(Input.Changed)
+    def _edited(self) -> None:
+        self._sync()
+
+    @on(RadioSet.Changed)
+    def _format_chosen(self, event: RadioSet.Changed) -> None:
+        want_yaml = event.pressed.id == "format-yaml"
+        if want_yaml != self._is_yaml():
+            self._set_suffix(".yaml" if want_yaml else ".json")
+
+    def _set_suffix(self, suffix: str) -> None:
+        path = self._path()
+        field = self.query_one("#export-path", Input)
+        field.value = str(path.with_suffix(suffix) if path.name else Path(f"weights{suffix}"))
+
+    def action_toggle_format(self) -> None:
+        self._set_suffix(".json" if self._is_yaml() else ".yaml")
+
+    def action_cancel(self) -> None:
+        self.dismiss(None)
+
+    @on(Input.Submitted)
+    def _submitted(self) -> None:
+        self.action_write()
+
+    def action_write(self) -> None:
+        path = self._path()
+        if path.exists():
+            self.app.push_screen(
+                ConfirmScreen("Overwrite?", f"{display_path(path)} exists. Replace it?"),
+                lambda yes: (
+                    self._write(path, force=True)
+                    if yes
+                    else self._status("not written: the existing file is kept", error=True)
+                ),
+            )
+            return
+        self._write(path, force=False)
+
+    def _write(self, path: Path, *, force: bool) -> None:
+        try:
+            written = write_result(
+                path, self.result, [self.drive], self.config, force=force, node=self._node()
+            )
+        except ExportError as exc:
+            self._status(str(exc), error=True)
+            return
+        self.notify(f"wrote {display_path(written)}", title="Exported")
+        self.dismiss(written)
+
+    def _status(self, text: str, *, error: bool = False) -> None:
+        status = self.query_one("#export-status", Static)
+        status.update(text)
+        status.set_class(error, "-error")

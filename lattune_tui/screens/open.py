@@ -1,0 +1,139 @@
+"""Choose a drive log: a directory tree of .mcap files, the recently opened ones, or a typed path.
+
+A log that cannot be loaded leaves the user here with the loader's message, so
+the next file is one key away.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from pathlib import Path
+from typing import ClassVar
+
+from textual.app import ComposeResult
+from textual.binding import Binding, BindingType
+from textual.containers import Container
+from textual.screen import Screen
+from textual.widgets import DirectoryTree, Footer, Header, Input, OptionList, Static
+from textual.widgets.option_list import Option
+
+from ..format import display_path
+from ..messages import LogChosen
+
+
+def tree_title(root: Path) -> str:
+    where = display_path(root)
+    return f"Drive logs in {'the working directory' if where == '.' else where}"
+
+
+class LogTree(DirectoryTree):
+    """Directories and .mcap files only, with plain-text icons that line up in any terminal."""
+
+    ICON_NODE = "▸ "
+    ICON_NODE_EXPANDED = "▾ "
+    ICON_FILE = "  "
+    BINDINGS: ClassVar[list[BindingType]] = [
+        Binding("backspace", "parent", "Parent dir", id="open.parent"),
+    ]
+
+    def filter_paths(self, paths: Iterable[Path]) -> Iterable[Path]:
+        return [
+            p
+            for p in paths
+            if not p.name.startswith(".") and (p.is_dir() or p.suffix.lower() == ".mcap")
+        ]
+
+    def action_parent(self) -> None:
+        """Re-root the tree one directory up."""
+        self.path = Path(self.path).expanduser().resolve().parent
+        self.border_title = tree_title(self.path)
+
+
+class OpenScreen(Screen[None]):
+    """The first screen: where the drive log comes from."""
+
+    HELP = """\
+Pick a drive log (`.mcap`) to tune on.
+
+- **Tree**: arrow keys move, Enter opens a file or a folder, Backspace goes up a folder.
+- **Recent**: the logs you opened before, most recent first.
+- **Path**: type a file path (or a folder, to show it in the tree) and press Enter.
+
+A file that is not a usable drive log shows the loader's reason below; nothing is lost.
+"""
+
+    BINDINGS: ClassVar[list[BindingType]] = [
+        Binding("escape", "app.resume", "Back to drive", id="open.resume"),
+        Binding("ctrl+g", "focus_path", "Type a path", id="open.path"),
+    ]
+
+    def __init__(self, root: Path, recent: list[Path]) -> None:
+        super().__init__()
+        self.root = root
+        self.recent = recent
+
+    def compose(self) -> ComposeResult:
+        yield Header()
+        with Container(id="open-body"):
+            root = self.root.expanduser().resolve()
+            tree = LogTree(root, id="tree")
+            tree.border_title = tree_title(root)
+            yield tree
+            recent = OptionList(id="recent", compact=True)
+            recent.border_title = "Recent"
+            yield recent
+        yield Input(placeholder="or type a path to a .mcap file and press Enter", id="path")
+        yield Static("", id="open-status")
+        yield Footer()
+
+    def on_mount(self) -> None:
+        self.sub_title = "Open a drive log"
+        self.set_recent(self.recent)
+        self.query_one("#tree").focus()
+
+    def set_recent(self, recent: list[Path]) -> None:
+        """Show ``recent``; files that are gone are listed but cannot be chosen."""
+        self.recent = recent
+        options = self.query_one("#recent", OptionList)
+        options.clear_options()
+        if not recent:
+            options.add_option(Option("no recent logs yet", disabled=True))
+        for path in recent:
+            label = display_path(path)
+            exists = path.is_file()
+            options.add_option(
+                Option(label if exists else f"{label} (missing)", id=str(path), disabled=not exists)
+            )
+
+    def show_status(self, text: str, *, error: bool = False) -> None:
+        status = self.query_one("#open-status", Static)
+        status.update(text)
+        status.set_class(error, "-error")
+        status.border_title = "Cannot open this log" if error else None
+        status.display = bool(text)
+
+    def action_focus_path(self) -> None:
+        self.query_one("#path", Input).focus()
+
+    def on_directory_tree_file_selected(self, event: DirectoryTree.FileSelected) -> None:
+        event.stop()
+        self.post_message(LogChosen(Path(event.path)))
+
+    def on_option_list_option_selected(self, event: OptionList.OptionSelected) -> None:
+        event.stop()
+        if event.option.id is not None:
+            self.post_message(LogChosen(Path(event.option.id)))
+
+    def on_input_submitted(self, event: Input.Submitted) -> None:
+        event.stop()
+        text = event.value.strip()
+        if not text:
+            return
+        path = Path(text).expanduser()
+        if path.is_dir():
+            tree = self.query_one("#tree", LogTree)
+            tree.path = path.resolve()
+            tree.border_title = tree_title(tree.path)
+            tree.focus()
+            return
+        self.post_message(LogChosen(path))

@@ -1,0 +1,1 @@
+"""The app's own widgets: plots, forms and tables."""

@@ -1,0 +1,208 @@
+"""A form for any options dataclass, built from its fields and type hints.
+
+A tuner registered with the engine brings its options as a dataclass of int,
+float, bool and tuple fields; this form turns each field into an input, so a
+new tuner gets its settings form without any change to the app. The planner
+settings use the same form. Values are checked as you type: first each field's
+syntax here, then the dataclass's own ``__post_init__`` rules, whose message is
+shown as is.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import typing
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from textual.app import ComposeResult
+from textual.containers import Grid
+from textual.message import Message
+from textual.widget import Widget
+from textual.widgets import Checkbox, Input, Label, Static
+
+from lattune_core.errors import LattuneError
+
+from ..format import exact
+from .toggles import TickBox
+
+
+@dataclass(frozen=True)
+class FormField:
+    """One dataclass field as the form sees it: its Python kind and, for tuples, items."""
+
+    name: str
+    kind: type
+    item: type = float
+
+
+def form_fields(options_type: type) -> list[FormField]:
+    """The fields of ``options_type`` with their types resolved from the annotations."""
+    hints = typing.get_type_hints(options_type)
+    fields = []
+    for field in dataclasses.fields(options_type):
+        hint = hints[field.name]
+        origin = typing.get_origin(hint)
+        if origin is tuple:
+            items = [a for a in typing.get_args(hint) if a is not Ellipsis]
+            fields.append(FormField(field.name, tuple, items[0] if items else float))
+        elif hint in (bool, int, float):
+            fields.append(FormField(field.name, hint))
+        else:
+            fields.append(FormField(field.name, str))
+    return fields
+
+
+def parse_scalar(kind: type, text: str) -> Any:
+    """``text`` as an int, a finite float or a string, or a ValueError saying why not."""
+    text = text.strip()
+    if not text:
+        raise ValueError("needs a value")
+    if kind is int:
+        try:
+            return int(text)
+        except ValueError:
+            raise ValueError(f"{text!r} is not a whole number") from None
+    if kind is float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise ValueError(f"{text!r} is not a number") from None
+        if not math.isfinite(value):
+            raise ValueError(f"{text!r} is not a finite number")
+        return value
+    return text
+
+
+def parse_field(field: FormField, text: str) -> Any:
+    """An input's text as the field's value; tuples are comma- or space-separated."""
+    if field.kind is tuple:
+        parts = [p for p in text.replace(",", " ").split() if p]
+        if not parts:
+            raise ValueError("needs comma-separated values")
+        return tuple(parse_scalar(field.item, p) for p in parts)
+    return parse_scalar(field.kind, text)
+
+
+def show_value(value: Any) -> str:
+    """A field's value as input text that parses back to the same value."""
+    if isinstance(value, tuple):
+        return ", ".join(exact(v) for v in value)
+    return exact(value)
+
+
+class OptionsForm(Widget):
+    """Labelled inputs for the fields of ``options_type``, starting from ``values``."""
+
+    @dataclass
+    class Changed(Message):
+        """A field was edited; ``form.problem`` says whether the form is valid."""
+
+        form: OptionsForm
+
+        @property
+        def control(self) -> OptionsForm:
+            return self.form
+
+    def __init__(
+        self,
+        options_type: type,
+        values: Any,
+        *,
+        labels: Mapping[str, str] | None = None,
+        id: str | None = None,
+    ) -> None:
+        super().__init__(id=id)
+        self.options_type = options_type
+        self.fields = form_fields(options_type)
+        self._initial = values
+        self._labels = dict(labels or {})
+        self.problem: str | None = None
+
+    def _input_id(self, name: str) -> str:
+        return f"{self.id}--{name}"
+
+    def compose(self) -> ComposeResult:
+        with Grid(classes="form-grid"):
+            for field in self.fields:
+                value = getattr(self._initial, field.name)
+                yield Label(self._labels.get(field.name, field.name), classes="form-label")
+                if field.kind is bool:
+                    yield TickBox(value=bool(value), compact=True, id=self._input_id(field.name))
+                else:
+                    yield Input(
+                        show_value(value),
+                        compact=True,
+                        select_on_focus=False,
+                        id=self._input_id(field.name),
+                    )
+        yield Static("", classes="form-status")
+
+    def on_mount(self) -> None:
+        self._check()
+
+    def set_values(self, values: Any) -> None:
+        """Show the fields of ``values`` (an instance of the options type)."""
+        for field in self.fields:
+            value = getattr(values, field.name)
+            widget = self.query_one(f"#{self._input_id(field.name)}")
+            if isinstance(widget, Checkbox):
+                widget.value = bool(value)
+            elif isinstance(widget, Input):
+                widget.value = show_value(value)
+        self._check()
+
+    def values(self) -> dict[str, Any]:
+        """The parsed field values; ValueError names the first bad field."""
+        out: dict[str, Any] = {}
+        for field in self.fields:
+            widget = self.query_one(f"#{self._input_id(field.name)}")
+            if isinstance(widget, Checkbox):
+                out[field.name] = widget.value
+            elif isinstance(widget, Input):
+                try:
+                    out[field.name] = parse_field(field, widget.value)
+                except ValueError as exc:
+                    raise ValueError(f"{field.name}: {exc}") from None
+        return out
+
+    def build(self) -> Any:
+        """An instance of the options type, or ValueError with the reason it is refused."""
+        values = self.values()
+        try:
+            return self.options_type(**values)
+        except (TypeError, ValueError, LattuneError) as exc:
+            raise ValueError(str(exc)) from None
+
+    def _check(self) -> None:
+        problem = None
+        for field in self.fields:
+            widget = self.query_one(f"#{self._input_id(field.name)}")
+            if isinstance(widget, Input):
+                try:
+                    parse_field(field, widget.value)
+                    widget.remove_class("-error")
+                except ValueError as exc:
+                    widget.add_class("-error")
+                    problem = problem or f"{field.name}: {exc}"
+        if problem is None:
+            try:
+                self.build()
+            except ValueError as exc:
+                problem = str(exc)
+        self.problem = problem
+        status = self.query_one(".form-status", Static)
+        status.update(f"✗ {problem}" if problem else "")
+        status.display = problem is not None
+
+    def on_input_changed(self, event: Input.Changed) -> None:
+        event.stop()
+        self._check()
+        self.post_message(self.Changed(self))
+
+    def on_checkbox_changed(self, event: Checkbox.Changed) -> None:
+        event.stop()
+        self._check()
+        self.post_message(self.Changed(self))

@@ -1,0 +1,478 @@
+"""The app driven by its keys, on the sample logs and the real engine (fastest backend).
+
+Each test waits for the app's own workers (loading, tuning) to finish or reach
+a state before it looks, so the outcome does not depend on the machine's speed.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import dataclasses
+import functools
+import json
+import threading
+import time
+from collections.abc import Callable, Coroutine
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+from textual.pilot import Pilot
+from textual.widgets import Input, Select
+
+import lattune_core.tuning as tuning
+import lattune_tui.screens.run as run_module
+from lattune_core import WEIGHT_NAMES, available_tuners
+from lattune_core.config import TuningConfig, load_config, save_config
+from lattune_core.errors import ConfigError
+from lattune_core.logformat import load_drive_log
+from lattune_tui.app import LattuneApp
+from lattune_tui.cli import main as cli_main
+from lattune_tui.recent import RecentFiles
+from lattune_tui.screens.confirm import ConfirmScreen
+from lattune_tui.screens.drive import DriveScreen
+from lattune_tui.screens.export import ExportScreen
+from lattune_tui.screens.help import HelpScreen
+from lattune_tui.screens.open import LogTree, OpenScreen
+from lattune_tui.screens.path_prompt import PathPrompt
+from lattune_tui.screens.results import ResultsScreen
+from lattune_tui.screens.run import RunScreen
+from lattune_tui.screens.setup import SetupScreen
+from lattune_tui.widgets.plot import Plot
+
+from conftest import SAMPLES, fastest_backend
+
+SIZE = (80, 24)
+
+
+def sync(test: Callable[..., Coroutine[Any, Any, None]]) -> Callable[..., None]:
+    """Run an async test in its own event loop (no pytest plugin needed)."""
+
+    @functools.wraps(test)
+    def run(*args: Any, **kwargs: Any) -> None:
+        asyncio.run(test(*args, **kwargs))
+
+    return run
+
+
+async def until(pilot: Pilot, ready: Callable[[], bool], what: str, timeout: float = 120) -> None:
+    """Let the app run until ``ready()``; fail with ``what`` after ``timeout`` seconds."""
+    deadline = time.monotonic() + timeout
+    while not ready():
+        if time.monotonic() > deadline:
+            raise AssertionError(f"timed out waiting for {what}; screen is {pilot.app.screen}")
+        await pilot.pause(0.05)
+    await pilot.pause()
+
+
+def make_app(tmp_path: Path, log: Path | None = None, **config: Any) -> LattuneApp:
+    return LattuneApp(
+        log,
+        TuningConfig(backend=fastest_backend(), **config),
+        start_dir=SAMPLES,
+        recent=RecentFiles(tmp_path / "state"),
+    )
+
+
+async def type_into(pilot: Pilot, selector: str, text: str) -> None:
+    """Replace the text of the input ``selector`` as a user would: End, Ctrl+U, type."""
+    pilot.app.screen.query_one(selector, Input).focus()
+    await pilot.press("end", "ctrl+u", *text)
+
+
+async def choose(pilot: Pilot, selector: str, value: str) -> None:
+    """Pick ``value`` in a Select as a user would: open it, type its name, Enter."""
+    select = pilot.app.screen.query_one(selector, Select)
+    select.focus()
+    await pilot.press("enter", *value, "enter")
+    await until(pilot, lambda: select.value == value, f"{selector} = {value}", timeout=5)
+
+
+async def open_setup(pilot: Pilot) -> SetupScreen:
+    app = pilot.app
+    await until(pilot, lambda: isinstance(app.screen, DriveScreen), "the drive summary")
+    await pilot.press("s")
+    await until(pilot, lambda: isinstance(app.screen, SetupScreen), "the set-up")
+    await pilot.pause()
+    return app.screen
+
+
+async def run_to_results(pilot: Pilot) -> ResultsScreen:
+    app = pilot.app
+    await pilot.press("ctrl+r")
+    await until(pilot, lambda: isinstance(app.screen, ResultsScreen), "the results")
+    await pilot.pause()  # let the new screen finish mounting before the test may exit
+    return app.screen
+
+
+def spy_on_run_screens(monkeypatch: pytest.MonkeyPatch) -> list[RunScreen]:
+    """The run screens the app shows, kept for a look after they have been replaced."""
+    screens: list[RunScreen] = []
+    on_mount = RunScreen.on_mount
+
+    def spy(self: RunScreen) -> None:
+        screens.append(self)
+        on_mount(self)
+
+    monkeypatch.setattr(RunScreen, "on_mount", spy)
+    return screens
+
+
+@sync
+async def test_open_change_bound_run_see_cost_fall_export(tmp_path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    runs = spy_on_run_screens(monkeypatch)
+    app = make_app(tmp_path)
+    async with app.run_test(size=SIZE) as pilot:
+        tree = app.screen.query_one(LogTree)
+        await until(pilot, lambda: len(tree.root.children) == 2, "the directory tree")
+        await pilot.press("down", "down", "enter")  # planted.mcap, then test_track.mcap
+        setup = await open_setup(pilot)
+        assert Path(setup.drive.source).name == "test_track.mcap"
+        await type_into(pilot, "#w_d-upper", "1000")
+        await choose(pilot, "#tuner", "ml")
+        await type_into(pilot, "#max-iter", "2")
+        results = await run_to_results(pilot)
+        (run,) = runs
+        assert run.start_run is not None and run.history[0][0] == 0
+        assert [h[0] for h in run.history[1:]] == [1, 2]
+        result = results.result
+        assert result.method == "ml" and result.iterations == 2 and not result.interrupted
+        assert result.cost_final < 0.9 * result.cost_initial  # the cost falls
+        assert results.config.bounds.p_max[0] == 1000
+        await pilot.press("e")
+        await until(pilot, lambda: isinstance(app.screen, ExportScreen), "the export screen")
+        await pilot.press("ctrl+s")
+        await until(pilot, lambda: isinstance(app.screen, ResultsScreen), "back to the results")
+        document = json.loads((tmp_path / "test_track-ml.json").read_text())
+        assert document["weights"] == dict(zip(WEIGHT_NAMES, result.weights.tolist(), strict=True))
+        assert document["config"]["weights"]["upper"]["w_d"] == 1000
+        assert document["tuner"] == "ml" and document["interrupted"] is False
+        assert app.screen.exported == Path("test_track-ml.json")
+    assert RecentFiles(tmp_path / "state").load()[0] == SAMPLES.resolve() / "test_track.mcap"
+
+
+@pytest.mark.parametrize("name", list(available_tuners()))
+@sync
+async def test_every_registered_tuner_runs_from_the_app(tmp_path, planted_path, name) -> None:
+    app = make_app(tmp_path, planted_path)
+    async with app.run_test(size=SIZE) as pilot:
+        setup = await open_setup(pilot)
+        await choose(pilot, "#tuner", name)
+        assert setup.query_one(f"#tuner-{name}").display
+        await type_into(pilot, "#max-iter", "1")
+        results = await run_to_results(pilot)
+        assert results.result.method == name
+        assert results.result.cost_final <= results.result.cost_initial
+        assert app.session.config.tuner == name
+
+
+@sync
+async def test_stop_mid_run_keeps_the_best_weights(tmp_path, monkeypatch, test_track_path) -> None:
+    monkeypatch.chdir(tmp_path)
+    app = make_app(tmp_path, test_track_path)
+    async with app.run_test(size=SIZE) as pilot:
+        await open_setup(pilot)
+        await type_into(pilot, "#tuner-gd--tolerance", "0")  # never converges by itself
+        await pilot.press("ctrl+r")
+        await until(pilot, lambda: isinstance(app.screen, RunScreen), "the run screen")
+        run = app.screen
+        await until(pilot, lambda: run.latest is not None, "the first iteration")
+        await pilot.press("s")
+        await until(pilot, lambda: isinstance(app.screen, ResultsScreen), "the results")
+        result = app.screen.result
+        assert result.interrupted and "stopped by the user" in result.message
+        assert result.cost_final <= result.cost_initial
+        assert result.iterations >= 1
+        assert "interrupted" in str(app.screen.query_one("#results-summary").render())
+        await pilot.press("e")
+        await until(pilot, lambda: isinstance(app.screen, ExportScreen), "the export screen")
+        await pilot.press("ctrl+t")  # JSON -> YAML
+        assert app.screen.query_one("#export-path", Input).value == "test_track-gd.yaml"
+        assert app.screen.query_one("#format-yaml").value
+        assert not app.screen.query_one("#format-json").value
+        await pilot.press("ctrl+s")
+        await until(pilot, lambda: isinstance(app.screen, ResultsScreen), "back to the results")
+    params = yaml.safe_load((tmp_path / "test_track-gd.yaml").read_text())
+    written = params["lateral_planner"]["ros__parameters"]
+    assert list(written.values()) == pytest.approx(result.weights.tolist(), rel=1e-12)
+
+
+@sync
+async def test_a_bad_file_shows_the_loaders_message_in_place(tmp_path, planted_path) -> None:
+    bad = tmp_path / "broken.mcap"
+    bad.write_bytes(b"this is not an MCAP file")
+    with pytest.raises(Exception) as raised:
+        load_drive_log(bad)
+    app = make_app(tmp_path, bad)
+    async with app.run_test(size=SIZE) as pilot:
+        screen = app.screen
+        assert isinstance(screen, OpenScreen)
+        status = screen.query_one("#open-status")
+        await until(pilot, lambda: "loading" not in str(status.render()), "the load to fail")
+        assert str(raised.value) in str(status.render())
+        assert status.has_class("-error") and status.display
+        screen.query_one("#path", Input).focus()
+        await pilot.press(*str(planted_path), "enter")
+        await until(pilot, lambda: isinstance(app.screen, DriveScreen), "the good file")
+        assert not status.display
+
+
+@sync
+async def test_a_lower_bound_above_the_upper_one_is_refused(tmp_path, planted_path) -> None:
+    app = make_app(tmp_path, planted_path)
+    async with app.run_test(size=SIZE) as pilot:
+        setup = await open_setup(pilot)
+        await type_into(pilot, "#w_theta-lower", "200000")
+        status = str(setup.query_one("#weights-status").render())
+        assert "w_theta: lower (200000) must be below upper (100000)" in status
+        assert setup.query_one("#w_theta-lower").has_class("-error")
+        assert setup.query_one("#w_theta-upper").has_class("-error")
+        assert "w_theta: lower" in str(setup.query_one("#setup-status").render())
+        await pilot.press("ctrl+r")
+        await pilot.pause(0.2)
+        assert app.screen is setup
+        await type_into(pilot, "#w_theta-lower", "0.001")
+        assert not setup.query_one("#w_theta-lower").has_class("-error")
+        assert "ready" in str(setup.query_one("#setup-status").render())
+
+
+@sync
+async def test_leaving_the_setup_keeps_its_edits(tmp_path, planted_path, test_track_path) -> None:
+    app = make_app(tmp_path, planted_path)
+    async with app.run_test(size=SIZE) as pilot:
+        await open_setup(pilot)
+        await type_into(pilot, "#w_d-start", "4.5")
+        await type_into(pilot, "#max-iter", "7")
+        await pilot.press("escape")
+        await until(pilot, lambda: isinstance(app.screen, DriveScreen), "the drive summary")
+        setup = await open_setup(pilot)
+        assert setup.query_one("#w_d-start", Input).value == "4.5"
+        await pilot.press("escape")  # and another log starts from the same set-up
+        await until(pilot, lambda: isinstance(app.screen, DriveScreen), "the drive summary")
+        await pilot.press("o")
+        await until(pilot, lambda: isinstance(app.screen, OpenScreen), "the open screen")
+        app.screen.query_one("#path", Input).focus()
+        await pilot.press(*str(test_track_path), "enter")
+        setup = await open_setup(pilot)
+        assert Path(setup.drive.source).name == "test_track.mcap"
+        assert setup.query_one("#w_d-start", Input).value == "4.5"
+        assert setup.query_one("#max-iter", Input).value == "7"
+
+
+@sync
+async def test_export_onto_an_existing_file_asks_first(tmp_path, monkeypatch, planted_path) -> None:
+    monkeypatch.chdir(tmp_path)
+    target = tmp_path / "planted-gd.json"
+    target.write_text("keep me\n")
+    app = make_app(tmp_path, planted_path)
+    async with app.run_test(size=SIZE) as pilot:
+        await open_setup(pilot)
+        await type_into(pilot, "#max-iter", "1")
+        results = await run_to_results(pilot)
+        await pilot.press("e")
+        await until(pilot, lambda: isinstance(app.screen, ExportScreen), "the export screen")
+        export = app.screen
+        await pilot.press("ctrl+s")
+        await until(pilot, lambda: isinstance(app.screen, ConfirmScreen), "the overwrite question")
+        await pilot.press("n")
+        await until(pilot, lambda: app.screen is export, "back to the export screen")
+        assert target.read_text() == "keep me\n"
+        assert "existing file is kept" in str(export.query_one("#export-status").render())
+        await pilot.press("ctrl+s")
+        await until(pilot, lambda: isinstance(app.screen, ConfirmScreen), "the question again")
+        await pilot.press("y")
+        await until(pilot, lambda: isinstance(app.screen, ResultsScreen), "the results")
+    document = json.loads(target.read_text())
+    assert list(document["weights"].values()) == results.result.weights.tolist()
+
+
+@sync
+async def test_config_saved_by_the_app_is_what_batch_reads(tmp_path, planted_path) -> None:
+    saved = tmp_path / "lattune.toml"
+    app = make_app(tmp_path, planted_path)
+    async with app.run_test(size=SIZE) as pilot:
+        setup = await open_setup(pilot)
+        await type_into(pilot, "#w_kappa-start", "0.25")
+        await choose(pilot, "#tuner", "ukf")
+        await type_into(pilot, "#tuner-ukf--checkpoints", "4")
+        await type_into(pilot, "#planner--horizon", "15")
+        setup.query_one("#w_kappa_dot-hold").focus()
+        await pilot.press("space")
+        held = set(TuningConfig().fixed) ^ {"w_kappa_dot"}
+        await pilot.press("ctrl+s")
+        await until(pilot, lambda: isinstance(app.screen, PathPrompt), "the path prompt")
+        await type_into(pilot, "#prompt-path", str(saved))
+        await pilot.press("enter")
+        await until(pilot, saved.is_file, "the saved config")
+        config = load_config(saved)
+        assert config.tuner == "ukf" and config.backend == fastest_backend()
+        assert config.bounds.p0[2] == 0.25
+        assert config.fixed == tuple(name for name in WEIGHT_NAMES if name in held)
+        assert config.planner.horizon == 15 and config.options_for("ukf").checkpoints == 4
+        # and back: a config written elsewhere shows up in every field
+        other = tmp_path / "other.toml"
+        save_config(other, dataclasses.replace(config, tuner="gd", fixed=()))
+        await pilot.press("ctrl+l")
+        await until(pilot, lambda: isinstance(app.screen, PathPrompt), "the path prompt")
+        await type_into(pilot, "#prompt-path", str(other))
+        await pilot.press("enter")
+        await until(pilot, lambda: setup.query_one("#tuner", Select).value == "gd", "the load")
+        assert setup.query_one("#w_kappa-start", Input).value == "0.25"
+        assert setup.query_one("#planner--horizon", Input).value == "15"
+    out = tmp_path / "batch.json"
+    assert cli_main(["--batch", str(planted_path), "--config", str(saved), "--out", str(out),
+                     "--max-iter", "1"]) == 0  # fmt: skip
+    document = json.loads(out.read_text())
+    assert document["tuner"] == "ukf" and document["config"]["planner"]["horizon"] == 15
+
+
+@sync
+async def test_help_and_palette_offer_every_action(tmp_path, planted_path) -> None:
+    app = make_app(tmp_path, planted_path)
+    async with app.run_test(size=SIZE) as pilot:
+        await until(pilot, lambda: isinstance(app.screen, DriveScreen), "the drive summary")
+        titles = [command.title for command in app.get_system_commands(app.screen)]
+        assert {"Set up", "Open log", "Help", "Quit"} <= set(titles)
+        await pilot.press("question_mark")
+        await until(pilot, lambda: isinstance(app.screen, HelpScreen), "help")
+        actions = {description for _, description in app.screen.rows}
+        assert {"Set up", "Open log", "Help"} <= actions
+        await pilot.press("escape")
+        await until(pilot, lambda: isinstance(app.screen, DriveScreen), "help to close")
+        setup = await open_setup(pilot)
+        await pilot.press("f1")  # ? would be typed into the focused input
+        await until(pilot, lambda: isinstance(app.screen, HelpScreen), "help on the set-up")
+        assert ("^r", "Run") in app.screen.rows
+        await pilot.press("escape")
+        await until(pilot, lambda: app.screen is setup, "help to close")
+
+
+@sync
+async def test_the_layout_follows_the_terminal_size(tmp_path, planted_path) -> None:
+    app = make_app(tmp_path, planted_path)
+    async with app.run_test(size=SIZE) as pilot:
+        setup = await open_setup(pilot)
+        assert setup.has_class("-narrow")
+        await pilot.resize_terminal(130, 40)
+        await until(pilot, lambda: setup.has_class("-wide"), "the wide layout", timeout=5)
+        main = setup.query_one("#setup-main")
+        planner = setup.query_one("#planner-box")
+        assert planner.region.x > main.region.x and planner.region.y == main.region.y
+
+
+@dataclass(frozen=True)
+class DummyOptions:
+    """Options of a tuner the app has never heard of."""
+
+    steps: int = 2
+    shrink: float = 0.5
+    note: str = "hello"
+    flags: tuple[float, float] = (1.0, 2.0)
+    loud: bool = False
+
+
+def dummy_run(session: tuning.TuningSession, opts: DummyOptions) -> tuple[str, dict[str, Any]]:
+    q = session.q0.copy()
+    for _ in range(opts.steps):
+        q = q * opts.shrink
+        session.report(session.cost(q), q)
+    return f"dummy done ({opts.note})", {"shrink": opts.shrink}
+
+
+@sync
+async def test_a_newly_registered_tuner_appears_and_runs(tmp_path, monkeypatch, planted_path):
+    spec = tuning.TunerSpec(
+        "dummy", "a tuner added after the app was written", DummyOptions, dummy_run
+    )
+    monkeypatch.setitem(tuning.TUNERS, "dummy", spec)
+    app = make_app(tmp_path, planted_path)
+    async with app.run_test(size=SIZE) as pilot:
+        setup = await open_setup(pilot)
+        await choose(pilot, "#tuner", "dummy")
+        form = setup.query_one("#tuner-dummy")
+        assert {i.id for i in form.query(Input)} == {
+            "tuner-dummy--steps", "tuner-dummy--shrink", "tuner-dummy--note", "tuner-dummy--flags"
+        }  # fmt: skip
+        await type_into(pilot, "#tuner-dummy--steps", "3")
+        await type_into(pilot, "#tuner-dummy--note", "from the form")
+        results = await run_to_results(pilot)
+        assert results.result.method == "dummy" and results.result.iterations == 3
+        assert results.result.message == "dummy done (from the form)"
+        assert "shrink: 0.5" in str(results.query_one("#results-notes-text").render())
+
+
+def fake_tune(count: int, *, block: bool = False) -> Callable[..., Any]:
+    """A stand-in for the engine's tune that reports ``count`` iterations at once."""
+
+    def run(problem, method, options, callback, stop: threading.Event, max_iter):
+        drive = problem.drives[0]
+        start = run_module.closed_loop(drive, problem.settings, problem.bounds.p0, backend="fast")
+        weights = problem.bounds.p0
+        for i in range(1, count + 1):
+            callback(tuning.IterationInfo(i, 10.0 / i, weights, 10.0 / i, weights, i, 0.1 * i))
+        if block:
+            stop.wait(30)
+        if method == "broken":
+            raise ConfigError("the planner fails with the start weights: sample 3 (t = 0.30 s)")
+        return tuning.TuningResult(
+            method, weights, weights, start.cost, start.cost, start.deviations, start.deviations,
+            count, count, stop.is_set(), "fake", 0.1, [], [start], [start], {},
+        )  # fmt: skip
+
+    return run
+
+
+@sync
+async def test_progress_is_coalesced_into_few_redraws(tmp_path, monkeypatch, planted_path) -> None:
+    monkeypatch.setattr(run_module, "tune", fake_tune(2000, block=True))
+    redraws = []
+    original = RunScreen.redraw
+    monkeypatch.setattr(RunScreen, "redraw", lambda self: (redraws.append(1), original(self)))
+    app = make_app(tmp_path, planted_path)
+    async with app.run_test(size=SIZE) as pilot:
+        await open_setup(pilot)
+        await pilot.press("ctrl+r")
+        await until(pilot, lambda: isinstance(app.screen, RunScreen), "the run screen")
+        run = app.screen
+        await until(pilot, lambda: run.shown_iteration == 2000, "the last iteration drawn")
+        assert len(run.history) == 2001  # every iteration is kept for the cost plot...
+        assert len(redraws) < 40  # ...but drawn a few times a second, not 2000 times
+        plot = run.query_one("#plot-cost", Plot)
+        await pilot.press("l")
+        assert plot.log_y
+        await pilot.press("s")
+        await until(pilot, lambda: isinstance(app.screen, ResultsScreen), "the results")
+        assert app.screen.result.interrupted
+
+
+@sync
+async def test_a_failing_run_is_reported_and_left(tmp_path, monkeypatch, planted_path) -> None:
+    monkeypatch.setattr(run_module, "tune", fake_tune(0))
+    monkeypatch.setitem(tuning.TUNERS, "broken", dataclasses.replace(tuning.TUNERS["gd"]))
+    app = make_app(tmp_path, planted_path, tuner="broken")
+    async with app.run_test(size=SIZE) as pilot:
+        setup = await open_setup(pilot)
+        await pilot.press("ctrl+r")
+        await until(pilot, lambda: isinstance(app.screen, RunScreen), "the run screen")
+        run = app.screen
+        await until(pilot, lambda: run.failed is not None, "the failure")
+        await pilot.pause(0.3)
+        assert "planner fails with the start weights" in str(run.query_one("#run-status").render())
+        await pilot.press("escape")
+        await until(pilot, lambda: app.screen is setup, "back to the set-up")
+
+
+@sync
+async def test_no_color_plots_tell_series_apart_by_marker(tmp_path, monkeypatch, planted_path):
+    monkeypatch.setenv("NO_COLOR", "1")
+    app = make_app(tmp_path, planted_path)
+    async with app.run_test(size=SIZE) as pilot:
+        await until(pilot, lambda: isinstance(app.screen, DriveScreen), "the drive summary")
+        await pilot.pause()
+        assert app.no_color
+        text = str(app.screen.query_one("#plot-d", Plot).render())
+        assert "• recorded" in text and text.count("•") > 20
+        assert "⣿" not in text and not any("\u2800" <= c <= "\u28ff" for c in text)

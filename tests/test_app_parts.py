@@ -1,0 +1,183 @@
+"""The app's pure pieces: decimation, ticks, field parsing and validation, the recent list."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lattune_core import IterationInfo
+from lattune_tui.format import change, display_path, duration, exact, number
+from lattune_tui.recent import LIMIT, RecentFiles, state_dir
+from lattune_tui.screens.run import time_left
+from lattune_tui.screens.setup import parse_max_iter
+from lattune_tui.widgets.options_form import form_fields, parse_field, show_value
+from lattune_tui.widgets.plot import decimate, log_ticks, nice_ticks, tick_labels
+from lattune_tui.widgets.weights_editor import row_problems
+
+
+def test_decimate_keeps_peaks_ends_and_order() -> None:
+    x = np.arange(1000, dtype=float)
+    y = np.sin(x / 30)
+    y[517] = 5.0
+    dx, dy = decimate(x, y, 40)
+    assert len(dx) <= 2 * 40 + 2
+    assert dx[0] == 0 and dx[-1] == 999
+    assert 5.0 in dy
+    assert np.all(np.diff(dx) > 0)
+
+
+def test_decimate_drops_non_finite_and_keeps_short_series() -> None:
+    x = np.arange(6, dtype=float)
+    y = np.array([1.0, np.nan, 3.0, np.inf, 5.0, 6.0])
+    dx, dy = decimate(x, y, 40)
+    assert dx.tolist() == [0.0, 2.0, 4.0, 5.0]
+    assert dy.tolist() == [1.0, 3.0, 5.0, 6.0]
+
+
+@pytest.mark.parametrize(
+    ("lo", "hi", "count", "labels"),
+    [
+        (0.0, 75.12, 6, ["0", "20", "40", "60"]),
+        (-0.4, 0.567, 4, ["-0.25", "0.00", "0.25", "0.50"]),
+        (-0.004, 0.0179, 4, ["0.000", "0.005", "0.010", "0.015"]),
+        (1.0, 12.0, 5, ["2", "4", "6", "8", "10", "12"]),
+    ],
+)
+def test_ticks_are_round_and_labelled_alike(lo, hi, count, labels) -> None:
+    assert tick_labels(nice_ticks(lo, hi, count)) == labels
+
+
+def test_ticks_of_a_nearly_flat_series_stay_distinct() -> None:
+    labels = tick_labels(nice_ticks(0.3, 0.30001, 3))
+    assert len(set(labels)) == len(labels)
+
+
+def test_log_ticks_are_decades_when_the_range_spans_them() -> None:
+    assert log_ticks(0.05, 105.0, 4) == [0.1, 1.0, 10.0, 100.0]
+    assert log_ticks(80.0, 105.0, 4) == [80.0, 90.0, 100.0]
+
+
+def test_numbers_and_durations_read_short() -> None:
+    assert number(51.9454) == "51.95"
+    assert number(2.26e-6) == "2.26e-6"
+    assert number(float("inf")) == "inf"
+    assert exact(100000.0) == "100000"
+    assert exact(0.1 + 0.2) == repr(0.1 + 0.2)
+    assert duration(42.13) == "42.1 s"
+    assert duration(185) == "3m05s"
+    assert duration(7800) == "2h10m"
+    assert change(100.0, 75.0) == "-25.0%"
+
+
+def test_display_path_is_relative_inside_the_working_directory(tmp_path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    assert display_path(tmp_path / "a" / "b.mcap") == "a/b.mcap"
+    assert display_path("rel.mcap") == "rel.mcap"
+
+
+@dataclass(frozen=True)
+class NewTunerOptions:
+    """The kind of options a tuner registered tomorrow might bring."""
+
+    steps: int = 3
+    rate: float = 0.5
+    verbose: bool = False
+    noise: tuple[float, float] = (0.1, 0.2)
+    mode: str = "fast"
+
+
+def test_form_fields_follow_the_type_hints_of_any_options_dataclass() -> None:
+    kinds = {f.name: f.kind for f in form_fields(NewTunerOptions)}
+    assert kinds == {"steps": int, "rate": float, "verbose": bool, "noise": tuple, "mode": str}
+
+
+def test_fields_parse_back_what_they_show() -> None:
+    fields = {f.name: f for f in form_fields(NewTunerOptions)}
+    options = NewTunerOptions()
+    for name in ("steps", "rate", "noise", "mode"):
+        value = getattr(options, name)
+        assert parse_field(fields[name], show_value(value)) == value
+
+
+@pytest.mark.parametrize(
+    ("name", "text", "reason"),
+    [
+        ("steps", "2.5", "not a whole number"),
+        ("rate", "fast", "not a number"),
+        ("rate", "inf", "not a finite number"),
+        ("noise", "", "needs comma-separated values"),
+    ],
+)
+def test_bad_field_text_says_why(name, text, reason) -> None:
+    field = next(f for f in form_fields(NewTunerOptions) if f.name == name)
+    with pytest.raises(ValueError, match=reason):
+        parse_field(field, text)
+
+
+@pytest.mark.parametrize(
+    ("texts", "problem"),
+    [
+        ({"start": "1", "lower": "0.1", "upper": "10"}, None),
+        ({"start": "1", "lower": "20", "upper": "10"}, "w_d: lower (20) must be below upper (10)"),
+        ({"start": "0.01", "lower": "0.1", "upper": "10"}, "start (0.01) must be above lower"),
+        ({"start": "11", "lower": "0.1", "upper": "10"}, "start (11) must be below upper (10)"),
+        ({"start": "-1", "lower": "0.1", "upper": "10"}, "w_d start: must be positive"),
+        ({"start": "x", "lower": "0.1", "upper": "10"}, "w_d start: not a number"),
+    ],
+)
+def test_weight_rows_are_checked_cell_and_row_wise(texts, problem) -> None:
+    problems, bad = row_problems("w_d", texts)
+    if problem is None:
+        assert problems == [] and bad == set()
+    else:
+        assert any(problem in p for p in problems), problems
+        assert bad
+
+
+def test_max_iter_is_blank_or_a_positive_whole_number() -> None:
+    assert parse_max_iter(" ") is None
+    assert parse_max_iter("3") == 3
+    for text in ("0", "1.5"):
+        with pytest.raises(ValueError, match="max iterations"):
+            parse_max_iter(text)
+
+
+def info(iteration: int, elapsed: float, progress: float | None = None) -> IterationInfo:
+    w = np.ones(5)
+    return IterationInfo(iteration, 1.0, w, 1.0, w, 10, elapsed, progress)
+
+
+def test_time_left_uses_progress_else_the_iteration_limit() -> None:
+    assert time_left(info(2, 30.0, progress=0.25), None) == "≈ 1m30s left"
+    assert time_left(info(2, 30.0), 10) == "≤ 2m00s left"
+    assert time_left(info(2, 30.0), None) == "time left unknown"
+
+
+def test_state_dir_follows_the_override_then_xdg(monkeypatch, tmp_path) -> None:
+    monkeypatch.setenv("LATTUNE_STATE_DIR", str(tmp_path / "o"))
+    assert state_dir() == tmp_path / "o"
+    monkeypatch.delenv("LATTUNE_STATE_DIR")
+    monkeypatch.setenv("XDG_STATE_HOME", str(tmp_path / "x"))
+    assert state_dir() == tmp_path / "x" / "lattune"
+
+
+def test_recent_files_most_recent_first_deduplicated_and_bounded(tmp_path: Path) -> None:
+    recent = RecentFiles(tmp_path / "state")
+    for i in range(LIMIT + 3):
+        recent.add(tmp_path / f"{i}.mcap")
+    entries = recent.add(tmp_path / "4.mcap")
+    assert entries[0] == (tmp_path / "4.mcap").resolve()
+    assert len(entries) == LIMIT == len(set(entries))
+    assert recent.load() == entries
+    assert json.loads((tmp_path / "state" / "recent.json").read_text())["recent"][0].endswith(
+        "4.mcap"
+    )
+
+
+def test_a_broken_recent_file_is_ignored(tmp_path: Path) -> None:
+    (tmp_path / "recent.json").write_text("{not json")
+    assert RecentFiles(tmp_path).load() == []

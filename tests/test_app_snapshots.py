@@ -1,0 +1,259 @@
+"""Snapshots of every screen at 80×24 and 120×40.
+
+Deterministic by construction: the sample log is opened by a path relative to
+the repository, the recent list is fixed, the run screen is fed a fixed sequence
+of iterations by a stand-in for the engine and its clock is frozen, results are
+made up from the drive itself, and no text cursor blinks. Update the baselines
+with ``pytest tests/test_app_snapshots.py --snapshot-update`` and look at them.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import threading
+import time
+from collections.abc import Awaitable, Callable
+from pathlib import Path
+
+import numpy as np
+import pytest
+from textual.pilot import Pilot
+from textual.widgets import Input
+
+import lattune_tui.screens.run as run_module
+from lattune_core import P0, WEIGHT_NAMES, ClosedLoopRun, DriveLog, IterationInfo, TuningResult
+from lattune_core.config import TuningConfig
+from lattune_core.tuners.gd import GradientDescentOptions
+from lattune_tui.app import LattuneApp
+from lattune_tui.messages import RunRequest
+from lattune_tui.recent import RecentFiles
+from lattune_tui.screens.drive import DriveScreen
+from lattune_tui.screens.export import ExportScreen
+from lattune_tui.screens.help import HelpScreen
+from lattune_tui.screens.open import LogTree
+from lattune_tui.screens.results import ResultsScreen
+from lattune_tui.screens.run import RunScreen
+from lattune_tui.screens.setup import SetupScreen
+
+ROOT = Path(__file__).resolve().parents[1]
+LOG = Path("sample_logs/test_track.mcap")
+SIZES = pytest.mark.parametrize("size", [(80, 24), (120, 40)], ids=["80x24", "120x40"])
+HELD = np.isin(WEIGHT_NAMES, TuningConfig().fixed)
+TUNED = np.where(HELD, P0, [5.121, 0.4127, 0.6083, 0.02514, 3.08e-6])
+SOFTENED = "state bounds softened at 3 of 939 steps (samples 412…414, t = 32.96…33.12 s)"
+
+
+async def until(pilot: Pilot, ready: Callable[[], bool], timeout: float = 60) -> None:
+    deadline = time.monotonic() + timeout
+    while not ready():
+        assert time.monotonic() < deadline, f"timed out; screen is {pilot.app.screen}"
+        await pilot.pause(0.05)
+
+
+async def settle(pilot: Pilot) -> None:
+    """No blinking cursors, nothing pending: the screen as it will stay."""
+    await pilot.pause()
+    for screen in pilot.app.screen_stack:
+        for field in screen.query(Input):
+            field.cursor_blink = False
+    await pilot.pause()
+
+
+def run_of(drive: DriveLog, d_gain: float, kappa_gain: float, cost: float, notes=()):
+    """A made-up closed-loop run that looks like the planner's: a smoothed recording."""
+    smooth = np.convolve(drive.d, np.ones(31) / 31, mode="same")
+    states = np.column_stack(
+        [d_gain * smooth, drive.theta, kappa_gain * drive.kappa, np.zeros(drive.n_samples)]
+    )
+    deviations = {"d": cost * 0.9991, "theta": cost * 6.3e-4, "kappa": cost * 5.3e-6}
+    return ClosedLoopRun(
+        states, np.zeros(drive.n_samples - 1), cost, deviations, np.array([]), notes
+    )
+
+
+def made_up(drive: DriveLog) -> tuple[ClosedLoopRun, list[IterationInfo], TuningResult]:
+    """A start run, four iterations and their result, the same on every machine."""
+    start = run_of(drive, 0.35, 0.85, 51.95)
+    tuned = run_of(drive, 0.8, 0.97, 36.33, (SOFTENED,))
+    costs = [47.1, 42.8, 39.02, 36.33]
+    infos = []
+    for i, cost in enumerate(costs, start=1):
+        weights = P0 + (TUNED - P0) * i / len(costs)
+        evaluations, elapsed = 1 + 11 * i, 13.7 * i
+        infos.append(
+            IterationInfo(i, cost, weights, cost, weights, evaluations, elapsed, None, (tuned,))
+        )
+    result = TuningResult(
+        method="gd",
+        weights=TUNED,
+        initial_weights=P0.copy(),
+        cost_initial=start.cost,
+        cost_final=tuned.cost,
+        deviations_initial=start.deviations,
+        deviations_final=tuned.deviations,
+        iterations=len(costs),
+        evaluations=45,
+        interrupted=False,
+        message="stopped at the iteration limit (4)",
+        wall_s=55.1,
+        history=[(info.iteration, info.cost, info.best_cost) for info in infos],
+        runs_initial=[start],
+        runs_final=[tuned],
+        options=dataclasses.asdict(GradientDescentOptions()),
+        extra={"failed_evaluations": 0},
+    )
+    return start, infos, result
+
+
+@pytest.fixture
+def state(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
+    """Run from the repository with a fixed recent list and a frozen run clock."""
+    monkeypatch.chdir(ROOT)
+    monkeypatch.setattr(RunScreen, "clock", staticmethod(lambda: 0.0))
+    directory = tmp_path / "state"
+    directory.mkdir()
+    recent = [str(ROOT / "sample_logs" / "planted.mcap"), "/nowhere/2024-09-14-track-day.mcap"]
+    (directory / "recent.json").write_text(json.dumps({"recent": recent}))
+    return directory
+
+
+def app_for(state: Path, log: Path | None = LOG, start_dir: Path = Path("sample_logs")):
+    return LattuneApp(log, TuningConfig(), start_dir=start_dir, recent=RecentFiles(state))
+
+
+async def drive_loaded(pilot: Pilot) -> None:
+    await until(pilot, lambda: isinstance(pilot.app.screen, DriveScreen))
+
+
+@SIZES
+def test_open(snap_compare, state, size) -> None:
+    async def run_before(pilot: Pilot) -> None:
+        tree = pilot.app.screen.query_one(LogTree)
+        await until(pilot, lambda: len(tree.root.children) == 2)
+        await settle(pilot)
+
+    assert snap_compare(app_for(state, log=None), terminal_size=size, run_before=run_before)
+
+
+@SIZES
+def test_error_bad_file(snap_compare, tmp_path, monkeypatch, size) -> None:
+    (tmp_path / "logs").mkdir()
+    monkeypatch.chdir(tmp_path / "logs")
+    Path("broken.mcap").write_bytes(b"\x89MCAP0\r\n then the recording stops")
+
+    async def run_before(pilot: Pilot) -> None:
+        status = pilot.app.screen.query_one("#open-status")
+        await until(pilot, lambda: status.has_class("-error"))
+        tree = pilot.app.screen.query_one(LogTree)
+        await until(pilot, lambda: len(tree.root.children) == 1)
+        await settle(pilot)
+
+    app = app_for(tmp_path / "fresh-state", log=Path("broken.mcap"), start_dir=Path("."))
+    assert snap_compare(app, terminal_size=size, run_before=run_before)
+
+
+@SIZES
+def test_drive_summary(snap_compare, state, size) -> None:
+    async def run_before(pilot: Pilot) -> None:
+        await drive_loaded(pilot)
+        await settle(pilot)
+
+    assert snap_compare(app_for(state), terminal_size=size, run_before=run_before)
+
+
+async def to_setup(pilot: Pilot) -> None:
+    await drive_loaded(pilot)
+    await pilot.press("s")
+    await until(pilot, lambda: isinstance(pilot.app.screen, SetupScreen))
+
+
+@SIZES
+def test_setup(snap_compare, state, size) -> None:
+    async def run_before(pilot: Pilot) -> None:
+        await to_setup(pilot)
+        await settle(pilot)
+
+    assert snap_compare(app_for(state), terminal_size=size, run_before=run_before)
+
+
+@SIZES
+def test_setup_invalid_bounds(snap_compare, state, size) -> None:
+    async def run_before(pilot: Pilot) -> None:
+        await to_setup(pilot)
+        pilot.app.screen.query_one("#w_d-lower", Input).focus()
+        await pilot.press("end", "ctrl+u", *"1e6")
+        await settle(pilot)
+
+    assert snap_compare(app_for(state), terminal_size=size, run_before=run_before)
+
+
+@SIZES
+def test_help(snap_compare, state, size) -> None:
+    async def run_before(pilot: Pilot) -> None:
+        await to_setup(pilot)
+        await pilot.press("f1")
+        await until(pilot, lambda: isinstance(pilot.app.screen, HelpScreen))
+        await settle(pilot)
+
+    assert snap_compare(app_for(state), terminal_size=size, run_before=run_before)
+
+
+@SIZES
+def test_run_in_progress(snap_compare, state, monkeypatch, size) -> None:
+    """Three iterations in, the tuner still working (the stand-in waits to be stopped)."""
+    made: dict[str, object] = {}
+
+    def closed_loop(drive, settings, weights, *, backend, should_stop):
+        made.update(zip(("start", "infos", "result"), made_up(drive), strict=True))
+        return made["start"]
+
+    def tune(problem, method, options, callback, stop: threading.Event, max_iter):
+        for info in made["infos"][:3]:
+            callback(info)
+        stop.wait(60)
+        return made["result"]
+
+    monkeypatch.setattr(run_module, "closed_loop", closed_loop)
+    monkeypatch.setattr(run_module, "tune", tune)
+
+    async def run_before(pilot: Pilot) -> None:
+        app = pilot.app
+        await drive_loaded(pilot)
+        app.push_screen(RunScreen(RunRequest(app.session.drive, app.session.config, 10)))
+        await until(pilot, lambda: getattr(app.screen, "shown_iteration", 0) == 3)
+        await settle(pilot)
+
+    assert snap_compare(app_for(state), terminal_size=size, run_before=run_before)
+
+
+def on_results(then: Callable[[Pilot], Awaitable[None]]) -> Callable[[Pilot], Awaitable[None]]:
+    """Open the made-up results, then do ``then``."""
+
+    async def run_before(pilot: Pilot) -> None:
+        app = pilot.app
+        await drive_loaded(pilot)
+        drive = app.session.drive
+        app.push_screen(ResultsScreen(made_up(drive)[2], drive, app.session.config))
+        await until(pilot, lambda: isinstance(app.screen, ResultsScreen))
+        await then(pilot)
+        await settle(pilot)
+
+    return run_before
+
+
+@SIZES
+def test_results(snap_compare, state, size) -> None:
+    async def nothing(pilot: Pilot) -> None:
+        pass
+
+    assert snap_compare(app_for(state), terminal_size=size, run_before=on_results(nothing))
+
+
+@SIZES
+def test_export(snap_compare, state, size) -> None:
+    async def export(pilot: Pilot) -> None:
+        await pilot.press("e")
+        await until(pilot, lambda: isinstance(pilot.app.screen, ExportScreen))
+
+    assert snap_compare(app_for(state), terminal_size=size, run_before=on_results(export))
