@@ -1,0 +1,48 @@
+"""Fill the README's result tables from a benchmark JSON (python -m lattune_core.bench --json)."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from lattune_core.bench import report_rows
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def tuner_table(report: dict) -> str:
+    lines = [
+        "| tuner | log | cost initial → final | lower by | evaluations | wall |",
+        "|---|---|---|---|---|---|",
+    ]
+    for key, log in (("tune", "test_track"), ("tune_planted", "planted")):
+        for method, t in report[key].items():
+            drop = 1 - t["cost_final"] / t["cost_initial"]
+            lines.append(
+                f"| {method} | {log} | {t['cost_initial']:.4g} → {t['cost_final']:.4g} | "
+                f"{100 * drop:.0f} % | {t['evaluations']} | {t['wall_s']:.1f} s |"
+            )
+    return "\n".join(lines)
+
+
+def bench_table(report: dict) -> str:
+    rows = ["| measure | value |", "|---|---|"]
+    rows += [f"| {a} | {b} |".replace("|Δd|", "\\|Δd\\|") for a, b in report_rows(report)]
+    return "\n".join(rows)
+
+
+def main() -> None:
+    report = json.loads(Path(sys.argv[1]).read_text())
+    readme = ROOT / "README.md"
+    text = readme.read_text()
+    for marker, table in (("TUNER_TABLE", tuner_table(report)), ("BENCH_TABLE", bench_table(report))):
+        start, end = f"<!-- {marker} -->", f"<!-- /{marker} -->"
+        head, rest = text.split(start)
+        _, tail = rest.split(end)
+        text = f"{head}{start}\n{table}\n{end}{tail}"
+    readme.write_text(text)
+
+
+if __name__ == "__main__":
+    main()
