@@ -36,7 +36,8 @@ def main() -> None:
     report = json.loads(Path(sys.argv[1]).read_text())
     readme = ROOT / "README.md"
     text = readme.read_text()
-    for marker, table in (("TUNER_TABLE", tuner_table(report)), ("BENCH_TABLE", bench_table(report))):
+    tables = {"TUNER_TABLE": tuner_table(report), "BENCH_TABLE": bench_table(report)}
+    for marker, table in tables.items():
         start, end = f"<!-- {marker} -->", f"<!-- /{marker} -->"
         head, rest = text.split(start)
         _, tail = rest.split(end)

@@ -25,6 +25,6 @@ def test_discretisation_is_the_matrix_exponential(v: float, T: float) -> None:
 
 def test_straight_driving_keeps_a_parallel_offset() -> None:
     # Heading equal to the reference heading and no curvature: d stays where it is.
-    a, b, e = discretize(20.0, 0.3)
+    a, _, e = discretize(20.0, 0.3)
     x = np.array([0.5, 0.1, 0.0, 0.0])
     np.testing.assert_allclose(a @ x + e * 0.1, x)

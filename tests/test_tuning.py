@@ -1,4 +1,4 @@
-"""Tuners: each lowers the cost from p₀, keeps the best, honours stop and limits; planted weights."""
+"""Tuners lower the cost from p₀, keep the best, honour stop and limits; the planted log."""
 
 from __future__ import annotations
 
