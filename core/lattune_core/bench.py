@@ -130,10 +130,29 @@ def bench_batched(drive: DriveLog, quick: bool) -> dict[str, Any]:
     }
 
 
-def bench_tuners(drive: DriveLog, backend: str, methods: list[str]) -> dict[str, Any]:
+# The paper's way: CasADi planner, numerical gradients, fixed gd step, all five weights free.
+PAPER_STYLE: dict[str, dict[str, Any]] = {
+    "gd": {"gradient": "central", "step_rule": "fixed"},
+    "ml": {"gradient": "central"},
+    "ukf": {},
+}
+
+
+def bench_tuners(
+    drive: DriveLog,
+    backend: str,
+    methods: list[str],
+    options: dict[str, dict[str, Any]] | None = None,
+    fixed: tuple[str, ...] | None = None,
+) -> dict[str, Any]:
     out = {}
     for method in methods:
-        result = tune(TuningProblem(drive, backend=backend), method)
+        problem = (
+            TuningProblem(drive, backend=backend)
+            if fixed is None
+            else TuningProblem(drive, backend=backend, fixed=fixed)
+        )
+        result = tune(problem, method, (options or {}).get(method))
         out[method] = {
             "wall_s": result.wall_s,
             "evaluations": result.evaluations,
@@ -231,6 +250,13 @@ def main(argv: list[str] | None = None) -> int:
     methods = sorted(available_tuners())
     report["tune"] = bench_tuners(test_track, "fast", methods)
     report["tune_planted"] = bench_tuners(planted, "fast", methods)
+    if not args.quick:
+        print("paper-style tuners on the CasADi reference (minutes) …", file=sys.stderr)
+        report["tune_reference_paper_style"] = bench_tuners(
+            test_track, "casadi", sorted(PAPER_STYLE), PAPER_STYLE, fixed=()
+        )
+        best = min(t["cost_final"] for t in report["tune_reference_paper_style"].values())
+        report["best_reference_paper_style_cost"] = best
     print("scaling …", file=sys.stderr)
     report["scaling"] = bench_scaling([1, 4, 16] if args.quick else [1, 4, 16, 48])
     print_report(report)
@@ -267,6 +293,12 @@ def report_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
                  f"{t['wall_s']:.2f} s, {t['evaluations']}, "
                  f"{t['cost_initial']:.4g} → {t['cost_final']:.4g}")
             )  # fmt: skip
+    for method, t in r.get("tune_reference_paper_style", {}).items():
+        rows.append(
+            (f"{method}, paper-style on the CasADi reference (test_track): wall, evaluations, cost",
+             f"{t['wall_s']:.1f} s, {t['evaluations']}, "
+             f"{t['cost_initial']:.4g} → {t['cost_final']:.4g}")
+        )  # fmt: skip
     for factor, sc in r["scaling"].items():
         rows.append(
             (f"drive ×{factor} ({sc['samples']} samples): run, peak memory",
