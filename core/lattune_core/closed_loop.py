@@ -91,7 +91,8 @@ def held_heading(drive: DriveLog, settings: PlannerSettings, k: int) -> float:
 def horizon_note(drive: DriveLog, settings: PlannerSettings) -> tuple[str, ...]:
     """Say once where the horizon first runs past the end of the reference."""
     reach = drive.s + drive.v * settings.ts * settings.horizon
-    ends = np.array([drive.reference_at(k).s[-1] for k in range(drive.n_samples)])
+    # one lookup per reference, not per sample: this runs with every closed-loop run
+    ends = np.array([ref.s[-1] for ref in drive.references])[drive.reference_index]
     past = np.flatnonzero(reach > ends)
     if past.size == 0:
         return ()
