@@ -59,6 +59,15 @@ class _Progress:
             print(line, file=sys.stderr, flush=True)
 
 
+def stderr_console() -> Console:
+    """Rich on a terminal; whole lines when piped, so a pipeline can grep them.
+
+    Rich wraps at 80 columns when it cannot ask a terminal, which split messages with
+    long paths across lines in CI logs.
+    """
+    return Console(stderr=True, highlight=False, soft_wrap=not sys.stderr.isatty())
+
+
 def check_output_path(out: Path, force: bool) -> None:
     """Refuse before tuning what would fail after it: no FILE on bad input."""
     if out.suffix.lower() not in (".json", ".yaml", ".yml"):
@@ -109,7 +118,7 @@ def run_batch(
     use_intact: bool = False,
 ) -> int:
     """Tune ``config.tuner`` on ``log`` and write ``out``; returns the exit code."""
-    err = Console(stderr=True, highlight=False)
+    err = stderr_console()
     check_output_path(out, force)
     try:
         drives = load_drive_segments(log, use_intact=use_intact)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -230,9 +231,15 @@ def test_a_log_damaged_mid_file_needs_use_intact(tmp_path: Path, bad_logs: Path)
 
 
 def test_a_gap_splits_the_drive_into_segments_tuned_together(tmp_path: Path, bad_logs: Path):
+    # A long path, as in CI checkouts: piped messages must stay one line each.
+    deep = tmp_path / ("a_rather_long_directory_name_" * 3)
+    deep.mkdir()
+    log = deep / "gap.mcap"
+    shutil.copyfile(bad_logs / "gap.mcap", log)
     out = tmp_path / "r.json"
-    proc = lattune("--batch", str(bad_logs / "gap.mcap"), "--out", str(out), "--max-iter", "1")
+    proc = lattune("--batch", str(log), "--out", str(out), "--max-iter", "1")
     assert proc.returncode == 0, proc.stderr
-    assert "in 2 segments" in proc.stderr
+    tuning = [line for line in proc.stderr.splitlines() if line.startswith("tuning ")]
+    assert len(tuning) == 1 and tuning[0].endswith(" in 2 segments) with gd on the fast backend")
     doc = json.loads(out.read_text())
     assert doc["log"]["segments"] == 2 and doc["evaluations"] % 2 == 0
