@@ -8,6 +8,7 @@ as variables and the model as equality constraints, solved by quadprog
 import numpy as np
 import pytest
 import quadprog
+from scipy.optimize import nnls
 
 from lattune_core.model import discretize
 from lattune_core.planner import Planner, condense, horizon_reference
@@ -141,3 +142,52 @@ def test_infeasible_start_is_softened_not_failed(planner: Planner) -> None:
     assert plan.softened
     assert np.all(np.isfinite(plan.u))
     assert np.all(plan.u <= SETTINGS.u_max + 1e-12) and np.all(plan.u >= SETTINGS.u_min - 1e-12)
+
+
+# Starts outside the state bounds: off the road, and the UKF's sigma points (κ five times
+# its bound, heading off), where a hot-started solver used to fail or depend on history.
+INFEASIBLE = [
+    (np.array([3.0, 0.0, 0.0, 0.0]), 20.0, 50.0),
+    (start(0.3, 200.0, 0.02, 0.19), 25.0, 200.0),
+    (start(-2.6, 430.0, -0.1, -0.12), 12.0, 430.0),
+]
+
+
+def softened_kkt_residual(x0, v, s, weights, u: np.ndarray) -> float:
+    """Relative stationarity residual of the softened QP at U, with ε_c the largest violation
+    of state component c, over multipliers λ ≥ 0 (non-negative least squares) of the
+    constraints active there, written aᵢᵀy ≥ bᵢ in y = [U, ε]:
+    min ½UᵀHU + gᵀU + ρ(εᵀε + Σε) s.t. x_min − ε ≤ x ≤ x_max + ε, ε ≥ 0, u_min ≤ U ≤ u_max."""
+    qp = condense(x0, v, s, curve(), weights, SETTINGS)
+    n = len(u)
+    rho = SETTINGS.soft_penalty * float(np.max(weights))
+    gx = qp.gmat @ u
+    comp = np.arange(len(gx)) % 4
+    viol = np.maximum(qp.lb_a - gx, gx - qp.ub_a)
+    eps = np.array([max(0.0, viol[comp == c].max()) for c in range(4)])
+    grad = np.concatenate([qp.h @ u + qp.g, rho * (2.0 * eps + 1.0)])
+    sel = np.eye(4)[comp]
+    eye = np.eye(n + 4)
+    tol = 1e-9 * (1.0 + np.abs(gx) + eps[comp])  # ε reaches hundreds of metres here
+    normals = [
+        np.hstack([qp.gmat, sel])[np.abs(gx + eps[comp] - qp.lb_a) <= tol],
+        np.hstack([-qp.gmat, sel])[np.abs(qp.ub_a + eps[comp] - gx) <= tol],
+        eye[:n][u <= qp.lb + 1e-9 * np.abs(qp.lb)],
+        -eye[:n][u >= qp.ub - 1e-9 * np.abs(qp.ub)],
+        eye[n:][eps <= 0.0],
+    ]
+    a = np.vstack(normals)
+    dsc = 1.0 / np.sqrt(np.concatenate([np.diag(qp.h), np.full(4, 2.0 * rho)]))
+    _, residual = nnls((a * dsc[None, :]).T, grad * dsc)
+    return residual / np.linalg.norm(grad * dsc)
+
+
+def test_softened_plan_is_the_softened_qps_optimum_whatever_came_before() -> None:
+    planner = Planner(SETTINGS)
+    first = [planner.solve(x0, v, s, curve(), P0) for x0, v, s in INFEASIBLE]
+    again = [planner.solve(x0, v, s, curve(), P0) for x0, v, s in reversed(INFEASIBLE)][::-1]
+    for (x0, v, s), plan, repeat in zip(INFEASIBLE, first, again, strict=True):
+        assert plan.softened
+        np.testing.assert_array_equal(plan.u, repeat.u)
+        assert np.all(plan.u >= SETTINGS.u_min - 1e-12) and np.all(plan.u <= SETTINGS.u_max + 1e-12)
+        assert softened_kkt_residual(x0, v, s, P0, plan.u) <= 1e-7

@@ -23,6 +23,7 @@ from functools import lru_cache
 
 import casadi as ca
 import numpy as np
+import quadprog
 
 from .errors import SolverError
 from .model import N_STATES, discretize
@@ -220,20 +221,33 @@ class Planner:
     When the state bounds make the QP infeasible (a drive that starts outside
     them, a sensor spike), it solves again with the state bounds softened by one
     slack per state component, penalised by ``soft_penalty`` · max(w) · (ε² + ε)
-    so that the penalty keeps its meaning when all weights are scaled.
+    so that the penalty keeps its meaning when all weights are scaled. That QP is
+    solved by quadprog (Goldfarb–Idnani, no state between calls), not qpOASES: a
+    hot-started qpOASES failed on 334 of 400 softened QPs met by the UKF's sigma
+    points, where a cold start failed on 2, so its answer depended on the previous
+    solve; quadprog solved all 400, agreeing with the cold qpOASES to 6e−14.
     """
 
     def __init__(self, settings: PlannerSettings) -> None:
         self.settings = settings
         n = settings.horizon
-        m = N_STATES * n
-        self._solver = _qpoases("lattune_mpc", n, m)
-        self._soft_solver = _qpoases("lattune_mpc_soft", n + N_STATES, 2 * m)
+        self._solver = _qpoases("lattune_mpc", n, N_STATES * n)
 
     def solve(
-        self, x0: np.ndarray, v: float, s: float, reference: ReferencePath, weights: np.ndarray
+        self,
+        x0: np.ndarray,
+        v: float,
+        s: float,
+        reference: ReferencePath,
+        weights: np.ndarray,
+        *,
+        infeasible: str | None = None,
     ) -> Plan:
+        """Plan from x₀. ``infeasible`` (why) says the caller has already proved the hard QP
+        infeasible, so the softened QP is solved straight away."""
         qp = condense(x0, v, s, reference, weights, self.settings)
+        if infeasible is not None:
+            return self.solve_softened(qp, weights, infeasible)
         return self.solve_qp(qp, weights)
 
     def solve_qp(self, qp: CondensedQP, weights: np.ndarray | None = None) -> Plan:
@@ -249,7 +263,7 @@ class Planner:
         )
         stats = self._solver.stats()
         if not stats.get("success", False):
-            return self._solve_soft(qp, scale, weights, str(stats.get("return_status", "failure")))
+            return self.solve_softened(qp, weights, str(stats.get("return_status", "failure")))
         u_scaled = np.asarray(sol["x"]).ravel()
         polished = polish_on_active_set(
             qp, scale, u_scaled, np.asarray(sol["lam_a"]).ravel(), np.asarray(sol["lam_x"]).ravel()
@@ -258,55 +272,59 @@ class Planner:
         x = (qp.free + qp.gmat @ u).reshape(-1, N_STATES)
         return Plan(u=u, x=x)
 
-    def _solve_soft(
-        self, qp: CondensedQP, scale: np.ndarray, weights: np.ndarray | None, why: str
-    ) -> Plan:
-        n = len(scale)
-        m = len(qp.lb_a)
+    def solve_softened(self, qp: CondensedQP, weights: np.ndarray | None, why: str) -> Plan:
+        """The QP with softened state bounds; ``why`` the hard QP failed (for the message)."""
+        n = len(qp.lb)
+        scale = 1.0 / np.sqrt(np.diag(qp.h))
         rho = self.settings.soft_penalty * (1.0 if weights is None else float(np.max(weights)))
         # slacks scaled like the inputs: ε = ε̃ / √(2ρ), so the Hessian keeps a unit diagonal
         eps_scale = 1.0 / np.sqrt(2.0 * rho)
         h = np.eye(n + N_STATES)
         h[:n, :n] = qp.h * scale[:, None] * scale[None, :]
         g = np.concatenate([qp.g * scale, np.full(N_STATES, rho * eps_scale)])
-        sel = np.tile(np.eye(N_STATES), (m // N_STATES, 1)) * eps_scale
         gm = qp.gmat * scale[None, :]
-        a = np.block([[gm, sel], [gm, -sel]])
-        big = 1e20
-        sol = self._soft_solver(
-            h=h,
-            g=g,
-            a=a,
-            lba=np.concatenate([qp.lb_a, np.full(m, -big)]),
-            uba=np.concatenate([np.full(m, big), qp.ub_a]),
-            lbx=np.concatenate([qp.lb / scale, np.zeros(N_STATES)]),
-            ubx=np.concatenate([qp.ub / scale, np.full(N_STATES, big)]),
+        lo, hi = qp.lb / scale, qp.ub / scale
+        # rows that no input in the box can violate stay slack whatever ε is: leave them out
+        row_min = np.minimum(gm * lo, gm * hi).sum(axis=1)
+        row_max = np.maximum(gm * lo, gm * hi).sum(axis=1)
+        low = np.flatnonzero(row_min < qp.lb_a)
+        high = np.flatnonzero(row_max > qp.ub_a)
+        sel = np.eye(N_STATES)[np.arange(len(qp.lb_a)) % N_STATES] * eps_scale
+        eye = np.eye(n + N_STATES)
+        rows = np.vstack(
+            [
+                np.hstack([gm[low], sel[low]]),  # Γ_r U + ε_c ≥ x_min − free
+                np.hstack([-gm[high], sel[high]]),  # −Γ_r U + ε_c ≥ free − x_max
+                eye[:n],
+                -eye[:n],
+                eye[n:],  # ε ≥ 0
+            ]
         )
-        stats = self._soft_solver.stats()
-        if not stats.get("success", False):
+        bound = np.concatenate([qp.lb_a[low], -qp.ub_a[high], lo, -hi, np.zeros(N_STATES)])
+        try:
+            y = quadprog.solve_qp(h, -g, rows.T, bound)[0]
+        except ValueError as exc:  # quadprog: "matrix G is not positive definite" and kin
             return self._solve_input_bounds_only(
-                qp, scale, f"{why}; with softened state bounds: {stats.get('return_status')}"
+                qp, scale, f"{why}; with softened state bounds: {exc}"
             )
-        u = np.asarray(sol["x"]).ravel()[:n] * scale
+        # quadprog meets the bounds of the scaled inputs to rounding; unscaled, clip that away
+        u = np.clip(y[:n] * scale, qp.lb, qp.ub)
         x = (qp.free + qp.gmat @ u).reshape(-1, N_STATES)
         return Plan(u=u, x=x, softened=True)
 
     def _solve_input_bounds_only(self, qp: CondensedQP, scale: np.ndarray, why: str) -> Plan:
-        """Last resort far outside the state bounds, where even the softened QP defeats
-        qpOASES numerically: plan with the input bounds alone."""
-        sol = self._solver(
-            h=qp.h * scale[:, None] * scale[None, :],
-            g=qp.g * scale,
-            a=qp.gmat * scale[None, :],
-            lba=-np.inf,
-            uba=np.inf,
-            lbx=qp.lb / scale,
-            ubx=qp.ub / scale,
-        )
-        stats = self._solver.stats()
-        if not stats.get("success", False):
-            raise SolverError(
-                f"qpOASES: {why}; with input bounds only: {stats.get('return_status')}"
-            )
-        u = np.asarray(sol["x"]).ravel() * scale
+        """Last resort, where even the softened QP defeats the solver numerically: plan
+        with the input bounds alone."""
+        n = len(scale)
+        eye = np.eye(n)
+        try:
+            u_scaled = quadprog.solve_qp(
+                qp.h * scale[:, None] * scale[None, :],
+                -qp.g * scale,
+                np.vstack([eye, -eye]).T,
+                np.concatenate([qp.lb / scale, -qp.ub / scale]),
+            )[0]
+        except ValueError as exc:
+            raise SolverError(f"{why}; with input bounds only: {exc}") from None
+        u = np.clip(u_scaled * scale, qp.lb, qp.ub)
         return Plan(u=u, x=(qp.free + qp.gmat @ u).reshape(-1, N_STATES), softened=True)

@@ -4,7 +4,8 @@ Each sample's QP is condensed in v-scaled form and solved by a warm-started dual
 active-set method in compiled code (see :mod:`.kernels`); a whole run, and the
 forward sensitivities S = dx/dp through it, are one compiled call. Where that
 solver finds a QP infeasible or cannot certify its answer, that one step is
-taken by the reference planner instead, so the softened-bound fallback and its
+taken by the reference planner instead (straight to its softened QP when the
+compiled solver proved infeasibility), so the softened-bound fallback and its
 report in ``Trace.softened`` are exactly the reference's.
 
 Public: :func:`run` and :func:`step` (the backend), :func:`run_many` (many weight
@@ -123,6 +124,12 @@ def _usable_cpus() -> int:
         return os.cpu_count() or 1
 
 
+def _proved(status: int) -> str | None:
+    """The reference need not try a QP again that the compiled solver proved infeasible
+    (a state row no input in the box can meet, or the dual method's certificate)."""
+    return "infeasible (compiled solver's certificate)" if status == kernels.INFEASIBLE else None
+
+
 class _Runs:
     """m closed-loop runs of one drive advancing together: compiled stretches between
     the steps that the reference planner has to take."""
@@ -176,7 +183,9 @@ class _Runs:
         ref = drive.reference_at(k)
         v, s = float(drive.v[k]), float(drive.s[k])
         try:
-            plan = reference_planner(self.settings).solve(x, v, s, ref, p)
+            plan = reference_planner(self.settings).solve(
+                x, v, s, ref, p, infeasible=_proved(int(self.status[i]))
+            )
         except SolverError as exc:
             self.failure[i] = f"sample {k} (t = {drive.t[k]:.2f} s): {exc}"
             self.kstart[i] = drive.n_samples - 1
@@ -302,6 +311,7 @@ def step(
     window = np.empty((m, 2, 4))
     window[:, 0] = states
     kstart = np.zeros(m, dtype=np.int64)
+    status = np.empty(m, dtype=np.int64)
     kernels.closed_loops(
         kstart,
         window,
@@ -318,7 +328,7 @@ def step(
         kernels.make_work(horizon),
         warm,
         nwarm,
-        np.empty(m, dtype=np.int64),
+        status,
     )
     out = window[:, 1]
     failed = np.zeros(m, dtype=bool)
@@ -330,7 +340,9 @@ def step(
         a, b, e = discretize(v, float(d.dt[k]))
         for i in pending:
             try:
-                u = planner.solve(states[i], v, s, ref, weights[i]).u[0]
+                u = planner.solve(
+                    states[i], v, s, ref, weights[i], infeasible=_proved(int(status[i]))
+                ).u[0]
             except SolverError:
                 failed[i], u = True, 0.0
             out[i] = a @ states[i] + b * u + e * d.zs[k]

@@ -3,7 +3,7 @@ compiled solver could not certify), for the forward sensitivities.
 
 The reference's answer U is given; the derivative of its u₀ with respect to
 θ = (x₀, p) comes from the KKT system of the QP that produced it, on the
-constraints active at U: the hard QP, the softened QP of ``Planner._solve_soft``
+constraints active at U: the hard QP, the softened QP of ``Planner.solve_softened``
 (inputs and one slack ε_c per state component, penalty ρ(ε² + ε) with
 ρ = soft_penalty · max p), or its last resort with the input bounds alone. Which
 one produced U is told by which one's KKT conditions U satisfies.
