@@ -138,6 +138,12 @@ PAPER_STYLE: dict[str, dict[str, Any]] = {
 }
 
 
+# gd past the saddle plateau where its line search stops (docs/method.md)
+GD_VARIANTS: dict[str, dict[str, Any]] = {
+    "gd (bb, ε = 0, K = 200)": {"step_rule": "bb", "tolerance": 0.0, "max_iter": 200},
+}
+
+
 def bench_tuners(
     drive: DriveLog,
     backend: str,
@@ -249,6 +255,12 @@ def main(argv: list[str] | None = None) -> int:
     print("tuners …", file=sys.stderr)
     methods = sorted(available_tuners())
     report["tune"] = bench_tuners(test_track, "fast", methods)
+    report["tune"].update(
+        {
+            name: bench_tuners(test_track, "fast", ["gd"], {"gd": opts})["gd"]
+            for name, opts in GD_VARIANTS.items()
+        }
+    )
     report["tune_planted"] = bench_tuners(planted, "fast", methods)
     if not args.quick:
         print("paper-style tuners on the CasADi reference (minutes) …", file=sys.stderr)

@@ -13,6 +13,15 @@ iterations; the ε rule applies to it once the search has had to cut a step back
 (RMSprop), because the cost's sensitivity to the five weights differs by
 decades and one α cannot suit them all.
 
+On the test track both stop at J ≈ 36.33 on a saddle plateau: there |∇J| ≈ 0.004,
+the Hessian in p̃ has eigenvalues from −1e−3 to 65, so a step that the stiff
+direction allows gains ~1e−7 along the flat ones and the ε rule ends the run.
+``"bb"`` takes Barzilai–Borwein steps αₖ = sᵀs / sᵀy (s = Δp̃, y = Δ∇J, the
+curvature seen along the last step) with a non-monotone line search against the
+highest of the last ten costs (Raydan 1997): it crosses the plateau and, with
+``tolerance = 0`` and K = 200, reaches J = 34.63. Being non-monotone, its ε rule
+compares the best cost with the best of ten iterations before.
+
 ``gradient`` = "exact" differentiates the closed loop (fast backend; the casadi
 backend falls back to "central", the paper's central differences of step ``fd_step``).
 """
@@ -46,14 +55,25 @@ class GradientDescentOptions:
             raise ValueError("tolerance must be non-negative")
         if not self.fd_step > 0:
             raise ValueError("fd_step must be positive")
-        if self.step_rule not in ("armijo", "fixed"):
-            raise ValueError("step_rule must be 'armijo' (line search) or 'fixed' (the paper's)")
+        if self.step_rule not in ("armijo", "fixed", "bb"):
+            raise ValueError(
+                "step_rule must be 'armijo' (line search), 'fixed' (the paper's) "
+                "or 'bb' (Barzilai-Borwein)"
+            )
+        if self.step_rule == "bb" and self.per_parameter_lr:
+            raise ValueError("per_parameter_lr does not combine with step_rule 'bb'")
         if self.gradient not in ("exact", "central"):
             raise ValueError("gradient must be 'exact' or 'central'")
 
 
+_BB_MEMORY = 10  # iterations the non-monotone line search and its ε rule look back
+_BB_RANGE = (1e-10, 1e3)  # Barzilai–Borwein steps are kept inside this range
+
+
 @register_tuner("gd", "gradient descent (paper), line search or fixed rate", GradientDescentOptions)
 def run(session: TuningSession, opts: GradientDescentOptions) -> tuple[str, dict[str, Any]]:
+    if opts.step_rule == "bb":
+        return _run_barzilai_borwein(session, opts)
     q = session.q0.copy()
     cost = session.best_cost
     mean_sq = np.zeros_like(q)
@@ -91,4 +111,44 @@ def run(session: TuningSession, opts: GradientDescentOptions) -> tuple[str, dict
         if settled and abs(cost - new_cost) < opts.tolerance:
             return f"converged: |ΔJ| = {abs(cost - new_cost):.3g} < ε = {opts.tolerance:g}", {}
         cost = new_cost
+    return f"stopped after K = {opts.max_iter} iterations", {}
+
+
+def _run_barzilai_borwein(
+    session: TuningSession, opts: GradientDescentOptions
+) -> tuple[str, dict[str, Any]]:
+    q = session.q0.copy()
+    costs = [session.best_cost]
+    rate = opts.learning_rate
+    grad = session.gradient(q, method=opts.gradient, step=opts.fd_step)
+    for k in range(opts.max_iter):
+        if not np.all(np.isfinite(grad)):
+            return "stopped: the gradient is not finite (a planner run failed nearby)", {}
+        slope = float(grad @ grad)
+        ceiling = max(costs[-_BB_MEMORY:])
+        new_cost = session.cost(q - rate * grad)
+        while rate > 1e-12 and not (
+            np.isfinite(new_cost) and new_cost <= ceiling - 1e-4 * rate * slope
+        ):
+            rate /= 2
+            new_cost = session.cost(q - rate * grad)
+        if not np.isfinite(new_cost):
+            return "stopped: every step along the gradient makes the planner fail", {}
+        step = -rate * grad
+        q = q + step
+        costs.append(new_cost)
+        session.report(new_cost, q)
+        new_grad = session.gradient(q, method=opts.gradient, step=opts.fd_step)
+        curvature = float(step @ (new_grad - grad))
+        # along negative curvature the quadratic model has no minimum: step out boldly
+        rate = float(step @ step) / curvature if curvature > 0 else 10.0 * rate
+        rate = min(max(rate, _BB_RANGE[0]), _BB_RANGE[1])
+        grad = new_grad
+        if k >= _BB_MEMORY:
+            gain = min(costs[:-_BB_MEMORY]) - min(costs)
+            if gain < opts.tolerance:
+                return (
+                    f"converged: the best J fell by {gain:.3g} < ε = {opts.tolerance:g} "
+                    f"over the last {_BB_MEMORY} iterations"
+                ), {}
     return f"stopped after K = {opts.max_iter} iterations", {}
