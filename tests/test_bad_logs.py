@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from lattune_core.drive import DriveLog
-from lattune_core.errors import DriveLogError
+from lattune_core.errors import DamagedLogError, DriveLogError
 from lattune_core.logformat import (
     LoadLimits,
     load_drive_log,
@@ -218,6 +218,11 @@ USE_INTACT = "refusing to tune on a damaged log: use the intact parts with --use
 @pytest.mark.parametrize("name", sorted(DAMAGED_CHUNK))
 def test_damaged_chunk_names_its_time_range_and_the_option(name: str) -> None:
     message = refusal(name)
+    with pytest.raises(DamagedLogError) as info:  # so that an app can offer the intact parts
+        load_drive_log(bad(name))
+    assert info.value.damage == str(info.value).removesuffix(
+        ": use the intact parts with --use-intact (use_intact=True in Python)"
+    )
     assert message.startswith(f"chunk at byte 4585 is damaged: {DAMAGED_CHUNK[name]}"), message
     assert message.endswith(f"; {CHUNK_2}; {USE_INTACT} (use_intact=True in Python)"), message
 

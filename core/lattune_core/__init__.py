@@ -7,7 +7,7 @@ from importlib.metadata import PackageNotFoundError, version
 
 from .closed_loop import ClosedLoopRun, closed_loop
 from .drive import DriveLog
-from .errors import ConfigError, DriveLogError, LattuneError, SolverError
+from .errors import ConfigError, DamagedLogError, DriveLogError, LattuneError, SolverError
 from .planner import Planner
 from .problem import TuningProblem
 from .reference import ReferencePath
@@ -26,6 +26,7 @@ __all__ = [
     "WEIGHT_NAMES",
     "ClosedLoopRun",
     "ConfigError",
+    "DamagedLogError",
     "DriveLog",
     "DriveLogError",
     "IterationInfo",

@@ -9,6 +9,18 @@ class DriveLogError(LattuneError):
     """A file that is not a usable lattune drive log; the message names file, channel, sample."""
 
 
+class DamagedLogError(DriveLogError):
+    """A drive log with damaged parts, refused until the caller asks for its intact parts.
+
+    ``damage`` says what is damaged and where, without the how-to that ends the
+    message, so that an app can offer its own way to use the intact parts.
+    """
+
+    def __init__(self, damage: str, how_to: str) -> None:
+        super().__init__(f"{damage}: {how_to}")
+        self.damage = damage
+
+
 class ConfigError(LattuneError):
     """A configuration value that is missing, malformed or out of range."""
 

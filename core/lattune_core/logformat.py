@@ -36,7 +36,7 @@ from mcap.writer import CompressionType, Writer
 
 from .atomic import atomic_write
 from .drive import DriveLog
-from .errors import DriveLogError
+from .errors import DamagedLogError, DriveLogError
 from .reference import ReferencePath
 from .repair import (
     MIN_SEGMENT_DURATION,
@@ -981,11 +981,11 @@ def _refuse_damage(scan: _Scan, log_ns: np.ndarray) -> None:
     """Without use_intact, damage is the first thing to report: it may explain everything else."""
     if scan.damage:
         more = len(scan.damage) - 1
-        raise DriveLogError(
+        raise DamagedLogError(
             f"{scan.source}: {_damage_text(scan.damage[0], log_ns)}"
             + (f" (and {more} more damaged part(s))" if more else "")
-            + "; refusing to tune on a damaged log: use the intact parts with "
-            "--use-intact (use_intact=True in Python)"
+            + "; refusing to tune on a damaged log",
+            "use the intact parts with --use-intact (use_intact=True in Python)",
         )
 
 
