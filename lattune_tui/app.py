@@ -2,6 +2,8 @@
 
 The app holds what outlives a screen (the loaded drive, the last config) and
 moves between the screens; all tuning is the engine's, run from the run screen.
+A log is opened as ``lattune --batch`` opens it: split into segments where it has
+gaps or standstills, and, only when the user asks, without its damaged parts.
 """
 
 from __future__ import annotations
@@ -20,8 +22,8 @@ from textual.worker import get_current_worker
 
 from lattune_core import DriveLog, available_tuners
 from lattune_core.config import TuningConfig
-from lattune_core.errors import DriveLogError
-from lattune_core.logformat import load_drive_log
+from lattune_core.errors import DamagedLogError, DriveLogError
+from lattune_core.logformat import load_drive_segments
 
 from .format import display_path
 from .messages import DriveLoaded, DriveLoadFailed, LogChosen, RunRequested
@@ -40,7 +42,7 @@ class Session:
     """What the user has chosen so far; kept across screens and runs."""
 
     config: TuningConfig = field(default_factory=TuningConfig)
-    drive: DriveLog | None = None
+    drives: tuple[DriveLog, ...] = ()
     max_iter: int | None = None
 
 
@@ -87,15 +89,19 @@ class LattuneApp(App[None]):
             self.pop_screen()
         return self.screen
 
-    def load(self, path: Path) -> None:
-        self._open_screen().show_status(f"loading {display_path(path)} …")
-        self._load_in_background(path)
+    def load(self, path: Path, *, use_intact: bool = False) -> None:
+        parts = " (its intact parts)" if use_intact else ""
+        self._open_screen().show_status(f"loading {display_path(path)}{parts} …")
+        self._load_in_background(path, use_intact)
 
     @work(thread=True, exit_on_error=False, exclusive=True, group="load")
-    def _load_in_background(self, path: Path) -> None:
+    def _load_in_background(self, path: Path, use_intact: bool) -> None:
         """A big recording takes a while to scan; the UI stays live meanwhile."""
         try:
-            message: DriveLoaded | DriveLoadFailed = DriveLoaded(path, load_drive_log(path))
+            drives = tuple(load_drive_segments(path, use_intact=use_intact))
+            message: DriveLoaded | DriveLoadFailed = DriveLoaded(path, drives)
+        except DamagedLogError as exc:  # the app offers its own key for the intact parts
+            message = DriveLoadFailed(path, exc.damage, damaged=True)
         except DriveLogError as exc:
             message = DriveLoadFailed(path, str(exc))
         except Exception as exc:  # a bad file must never take the app down
@@ -104,11 +110,11 @@ class LattuneApp(App[None]):
             self.post_message(message)
 
     def on_log_chosen(self, message: LogChosen) -> None:
-        self.load(message.path)
+        self.load(message.path, use_intact=message.use_intact)
 
     def on_drive_loaded(self, message: DriveLoaded) -> None:
         session = self.session
-        session.drive = message.drive
+        session.drives = message.drives
         screen = self._open_screen()
         screen.show_status("")
         screen.set_recent(self.recent.add(message.path))
@@ -120,17 +126,18 @@ class LattuneApp(App[None]):
             if request is not None:
                 session.config, session.max_iter = request.config, request.max_iter
             self.uninstall_screen(SETUP)
-        self.install_screen(SetupScreen(message.drive, session.config, session.max_iter), SETUP)
-        self.push_screen(DriveScreen(message.drive))
+        self.install_screen(SetupScreen(message.drives, session.config, session.max_iter), SETUP)
+        self.push_screen(DriveScreen(message.drives))
 
     def on_drive_load_failed(self, message: DriveLoadFailed) -> None:
-        self._open_screen().show_status(message.error, error=True)
+        damaged = message.path if message.damaged else None
+        self._open_screen().show_status(message.error, error=True, damaged=damaged)
 
     # ------------------------------------------------------------------ navigation
 
     def check_action(self, action: str, parameters: tuple[object, ...]) -> bool | None:
         if action == "resume":
-            return self.session.drive is not None
+            return bool(self.session.drives)
         if action == "setup":
             return self.is_screen_installed(SETUP)
         return True
@@ -140,8 +147,8 @@ class LattuneApp(App[None]):
         self._open_screen().query_one("#tree").focus()
 
     def action_resume(self) -> None:
-        if self.session.drive is not None:
-            self.push_screen(DriveScreen(self.session.drive))
+        if self.session.drives:
+            self.push_screen(DriveScreen(self.session.drives))
 
     def action_setup(self) -> None:
         if self.is_screen_installed(SETUP):

@@ -13,39 +13,44 @@ from lattune_core.config import TuningConfig
 
 @dataclass
 class LogChosen(Message):
-    """The user picked a file to open."""
+    """The user picked a file to open; ``use_intact`` after agreeing to skip its damaged parts."""
 
     path: Path
+    use_intact: bool = False
 
 
 @dataclass
 class DriveLoaded(Message):
-    """A drive log was read and validated."""
+    """A drive log was read and validated: its segments, one unless it had to be split."""
 
     path: Path
-    drive: DriveLog
+    drives: tuple[DriveLog, ...]
 
 
 @dataclass
 class DriveLoadFailed(Message):
-    """A drive log could not be used; ``error`` is the loader's message, ready to show."""
+    """A drive log could not be used; ``error`` is the loader's message, ready to show.
+
+    ``damaged``: the file is damaged in places and its intact parts could be used.
+    """
 
     path: Path
     error: str
+    damaged: bool = False
 
 
 @dataclass(frozen=True, eq=False)
 class RunRequest:
-    """What to tune: one drive, a validated config, and the run's iteration limit."""
+    """What to tune: the drive's segments, a validated config, and the run's iteration limit."""
 
-    drive: DriveLog
+    drives: tuple[DriveLog, ...]
     config: TuningConfig
     max_iter: int | None
 
     def problem(self) -> TuningProblem:
         config = self.config
         return TuningProblem(
-            drives=(self.drive,),
+            drives=self.drives,
             settings=config.planner,
             bounds=config.bounds,
             backend=config.backend,
@@ -68,9 +73,9 @@ class RunRequested(Message):
 
 @dataclass
 class StartRunReady(Message):
-    """The closed loop with the start weights, for the 'start' curves."""
+    """The closed loop with the start weights on each segment, for the 'start' curves."""
 
-    run: ClosedLoopRun
+    runs: tuple[ClosedLoopRun, ...]
 
 
 @dataclass

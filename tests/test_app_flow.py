@@ -9,6 +9,7 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import functools
+import io
 import json
 import threading
 import time
@@ -19,8 +20,9 @@ from typing import Any
 
 import pytest
 import yaml
+from rich.console import Console
 from textual.pilot import Pilot
-from textual.widgets import Input, Select
+from textual.widgets import Input, Select, Static
 
 import lattune_core.tuning as tuning
 import lattune_tui.screens.run as run_module
@@ -30,6 +32,7 @@ from lattune_core.errors import ConfigError
 from lattune_core.logformat import load_drive_log
 from lattune_tui.app import LattuneApp
 from lattune_tui.cli import main as cli_main
+from lattune_tui.format import number
 from lattune_tui.recent import RecentFiles
 from lattune_tui.screens.confirm import ConfirmScreen
 from lattune_tui.screens.drive import DriveScreen
@@ -130,13 +133,13 @@ async def test_open_change_bound_run_see_cost_fall_export(tmp_path, monkeypatch)
         await until(pilot, lambda: len(tree.root.children) == 2, "the directory tree")
         await pilot.press("down", "down", "enter")  # planted.mcap, then test_track.mcap
         setup = await open_setup(pilot)
-        assert Path(setup.drive.source).name == "test_track.mcap"
+        assert Path(setup.drives[0].source).name == "test_track.mcap"
         await type_into(pilot, "#w_d-upper", "1000")
         await choose(pilot, "#tuner", "ml")
         await type_into(pilot, "#max-iter", "2")
         results = await run_to_results(pilot)
         (run,) = runs
-        assert run.start_run is not None and run.history[0][0] == 0
+        assert len(run.start_runs) == 1 and run.history[0][0] == 0
         assert [h[0] for h in run.history[1:]] == [1, 2]
         result = results.result
         assert result.method == "ml" and result.iterations == 2 and not result.interrupted
@@ -214,10 +217,94 @@ async def test_a_bad_file_shows_the_loaders_message_in_place(tmp_path, planted_p
         await until(pilot, lambda: "loading" not in str(status.render()), "the load to fail")
         assert str(raised.value) in str(status.render())
         assert status.has_class("-error") and status.display
+        assert screen.damaged is None  # not damage: nothing to offer but another file
+        assert "Use intact parts" not in footer_actions(pilot)
         screen.query_one("#path", Input).focus()
         await pilot.press(*str(planted_path), "enter")
         await until(pilot, lambda: isinstance(app.screen, DriveScreen), "the good file")
         assert not status.display
+
+
+def plain(static: Static) -> str:
+    """What a Static shows (a rich table too), as plain words separated by single spaces."""
+    console = Console(width=120, record=True, file=io.StringIO())
+    console.print(static.content)
+    return " ".join(console.export_text().split())
+
+
+def footer_actions(pilot: Pilot) -> set[str]:
+    """The descriptions of the keys the footer shows now."""
+    return {key.description for key in pilot.app.screen.query("FooterKey")}
+
+
+@sync
+async def test_a_log_with_a_gap_is_tuned_on_both_segments(tmp_path, monkeypatch, bad_logs):
+    monkeypatch.chdir(tmp_path)
+    runs = spy_on_run_screens(monkeypatch)
+    app = make_app(tmp_path, bad_logs / "gap.mcap")
+    async with app.run_test(size=SIZE) as pilot:
+        await until(pilot, lambda: isinstance(app.screen, DriveScreen), "the drive summary")
+        drive = app.screen
+        assert len(drive.drives) == 2 == len(app.session.drives)
+        summary = plain(drive.query_one("#summary", Static))
+        # totals over the segments: 3.92 s and 50 samples on either side of the gap
+        assert "segments 2 duration 7.84 s samples 100 interval 0.08 s" in summary
+        notes = str(drive.query_one("#drive-notes-text").render())
+        assert "split at a gap of 2.080 s between sample 49 (t=3.920 s)" in notes
+        assert "segment 2 of 2: samples 50..99 of the log" in notes
+        assert "gap.mcap" not in notes  # the summary names the file once
+        setup = await open_setup(pilot)
+        assert setup.drives == app.session.drives
+        await type_into(pilot, "#max-iter", "1")
+        results = await run_to_results(pilot)
+        (run,) = runs
+        assert len(run.start_runs) == 2
+        assert run.history[0][1] == sum(r.cost for r in run.start_runs)
+        result = results.result
+        assert len(result.runs_initial) == 2 == len(result.runs_final)
+        assert result.cost_initial == pytest.approx(run.history[0][1], rel=1e-12)
+        assert result.cost_final <= result.cost_initial
+        deviations = plain(results.query_one("#results-deviations", Static))
+        assert f"cost J {number(result.cost_initial)} " in deviations
+        assert "sums over the 2 segments" in deviations
+        assert "segment 2 of 2" in str(results.query_one("#results-notes-text").render())
+        await pilot.press("e")
+        await until(pilot, lambda: isinstance(app.screen, ExportScreen), "the export screen")
+        await pilot.press("ctrl+s")
+        await until(pilot, lambda: isinstance(app.screen, ResultsScreen), "back to the results")
+    document = json.loads((tmp_path / "gap-gd.json").read_text())
+    log = document["log"]
+    assert log["segments"] == 2 and log["samples"] == 100
+    assert log["duration_s"] == pytest.approx(7.84)
+    assert any("split at a gap of 2.080 s" in note for note in log["notes"])
+    assert document["cost_initial"] == pytest.approx(result.cost_initial, rel=1e-12)
+
+
+@sync
+async def test_a_damaged_log_is_opened_without_its_damage_only_when_asked(tmp_path, bad_logs):
+    app = make_app(tmp_path, bad_logs / "crc_mismatch.mcap")
+    async with app.run_test(size=SIZE) as pilot:
+        screen = app.screen
+        status = screen.query_one("#open-status")
+        await until(pilot, lambda: status.has_class("-error"), "the load to fail")
+        text = str(status.render())
+        assert "chunk at byte 4585 is damaged: crc validation failed" in text
+        assert "between intact samples 39 (t=3.120 s) and 40 (t=4.800 s)" in text
+        assert "refusing to tune on a damaged log" in text
+        assert "use_intact" not in text and "--use-intact" not in text and "Python" not in text
+        assert "^o: tune on the intact parts only" in text
+        await until(pilot, lambda: "Use intact parts" in footer_actions(pilot), "the footer key")
+        assert app.session.drives == ()  # nothing is loaded until the user asks
+        await pilot.press("ctrl+o")
+        await until(pilot, lambda: isinstance(app.screen, DriveScreen), "the intact parts")
+        assert len(app.screen.drives) == 2
+        notes = str(app.screen.query_one("#drive-notes-text").render())
+        assert "chunk at byte 4585 is damaged" in notes and "its samples are left out" in notes
+        assert "segment 2 of 2: samples 40..79 of the log" in notes
+        assert screen.damaged is None and not status.display
+        await pilot.press("o")
+        await until(pilot, lambda: app.screen is screen, "the open screen")
+        assert "Use intact parts" not in footer_actions(pilot)
 
 
 @sync
@@ -257,7 +344,7 @@ async def test_leaving_the_setup_keeps_its_edits(tmp_path, planted_path, test_tr
         app.screen.query_one("#path", Input).focus()
         await pilot.press(*str(test_track_path), "enter")
         setup = await open_setup(pilot)
-        assert Path(setup.drive.source).name == "test_track.mcap"
+        assert Path(setup.drives[0].source).name == "test_track.mcap"
         assert setup.query_one("#w_d-start", Input).value == "4.5"
         assert setup.query_one("#max-iter", Input).value == "7"
 

@@ -5,17 +5,23 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
 
 from lattune_core import IterationInfo
+from lattune_core.errors import DamagedLogError, DriveLogError
+from lattune_core.logformat import load_drive_log, load_drive_segments
 from lattune_tui.format import change, display_path, duration, exact, number
 from lattune_tui.recent import LIMIT, RecentFiles, state_dir
+from lattune_tui.screens.drive import drive_notes, drive_summary
+from lattune_tui.screens.results import result_notes
 from lattune_tui.screens.run import time_left
 from lattune_tui.screens.setup import parse_max_iter
+from lattune_tui.series import drive_series
 from lattune_tui.widgets.options_form import form_fields, parse_field, show_value
-from lattune_tui.widgets.plot import decimate, log_ticks, nice_ticks, tick_labels
+from lattune_tui.widgets.plot import decimate, log_ticks, nice_ticks, pieces, tick_labels
 from lattune_tui.widgets.weights_editor import row_problems
 
 
@@ -36,6 +42,66 @@ def test_decimate_drops_non_finite_and_keeps_short_series() -> None:
     dx, dy = decimate(x, y, 40)
     assert dx.tolist() == [0.0, 2.0, 4.0, 5.0]
     assert dy.tolist() == [1.0, 3.0, 5.0, 6.0]
+
+
+def test_a_nan_breaks_a_line_into_pieces() -> None:
+    x = np.arange(7, dtype=float)
+    y = np.array([np.nan, 1.0, 2.0, np.nan, np.nan, 5.0, 6.0])
+    assert [(px.tolist(), py.tolist()) for px, py in pieces(x, y)] == [
+        ([1.0, 2.0], [1.0, 2.0]),
+        ([5.0, 6.0], [5.0, 6.0]),
+    ]
+    assert len(pieces(x, np.ones(7))) == 1 and pieces(x, np.full(7, np.nan)) == []
+
+
+def test_segments_are_plotted_on_the_recordings_clock_with_a_break(bad_logs) -> None:
+    segments = load_drive_segments(bad_logs / "gap.mcap")
+    d, kappa = drive_series(segments)
+    (recorded,) = d
+    (first_x, first_y), (second_x, second_y) = pieces(recorded.x, recorded.y)
+    assert first_x[-1] == pytest.approx(3.92) and second_x[0] == pytest.approx(6.0)
+    assert np.concatenate([first_y, second_y]).tolist() == [
+        v for drive in segments for v in drive.d.tolist()
+    ]
+    assert len(pieces(kappa[0].x, kappa[0].y)) == 2
+
+
+def test_a_single_segment_log_is_summarised_and_plotted_as_before(planted) -> None:
+    d, _ = drive_series([planted])
+    assert np.array_equal(d[0].x, planted.t) and np.array_equal(d[0].y, planted.d)
+    assert [label for label, _ in drive_summary([planted])][:3] == ["file", "duration", "samples"]
+
+
+def test_the_summary_of_a_split_log_totals_its_segments(bad_logs) -> None:
+    segments = load_drive_segments(bad_logs / "gap.mcap")
+    facts = dict(drive_summary(segments))
+    assert facts["segments"] == "2" and facts["samples"] == "100"
+    assert facts["duration"] == "7.84 s" and facts["interval"] == "0.08 s"
+    assert facts["reference"] == "300 m"  # one path, shared by both segments
+    notes = drive_notes(segments)
+    assert len(notes) == 3 and notes[0].startswith("split at a gap of 2.080 s")
+
+
+def test_run_notes_of_a_split_log_name_their_segment(bad_logs) -> None:
+    segments = load_drive_segments(bad_logs / "gap.mcap")
+    softened = SimpleNamespace(notes=("state bounds softened at 1 of 49 steps (t = 0.8 s)",))
+    quiet = SimpleNamespace(notes=())
+    result = SimpleNamespace(runs_final=[quiet, softened], runs_initial=[quiet, quiet], extra={})
+    notes = result_notes(result, segments)
+    assert notes[:3] == drive_notes(segments)
+    assert notes[3:] == ["segment 2: state bounds softened at 1 of 49 steps (t = 0.8 s)"]
+
+
+def test_only_a_damaged_file_is_offered_its_intact_parts(bad_logs) -> None:
+    with pytest.raises(DamagedLogError) as raised:
+        load_drive_log(bad_logs / "crc_mismatch.mcap")
+    damage = raised.value.damage
+    assert damage.endswith("refusing to tune on a damaged log") and "use_intact" not in damage
+    assert str(raised.value).startswith(damage) and "--use-intact" in str(raised.value)
+    for name in ("gap", "not_mcap"):
+        with pytest.raises(DriveLogError) as raised:
+            load_drive_log(bad_logs / f"{name}.mcap")
+        assert not isinstance(raised.value, DamagedLogError)
 
 
 @pytest.mark.parametrize(

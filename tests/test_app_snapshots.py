@@ -1,7 +1,7 @@
-"""Snapshots of every screen at 80×24 and 120×40.
+"""Snapshots of every screen at 80×24 and 120×40, and of a log split into segments.
 
-Deterministic by construction: the sample log is opened by a path relative to
-the repository, the recent list is fixed, the run screen is fed a fixed sequence
+Deterministic by construction: the logs are opened by paths relative to the
+repository, the recent list is fixed, the run screen is fed a fixed sequence
 of iterations by a stand-in for the engine and its clock is frozen, results are
 made up from the drive itself, and no text cursor blinks. Update the baselines
 with ``pytest tests/test_app_snapshots.py --snapshot-update`` and look at them.
@@ -162,6 +162,17 @@ def test_drive_summary(snap_compare, state, size) -> None:
     assert snap_compare(app_for(state), terminal_size=size, run_before=run_before)
 
 
+def test_drive_summary_split_log(snap_compare, state) -> None:
+    """A log split at a gap: totals over both segments, the loader's notes, a break in the plots."""
+
+    async def run_before(pilot: Pilot) -> None:
+        await drive_loaded(pilot)
+        await settle(pilot)
+
+    app = app_for(state, log=Path("tests/bad_logs/gap.mcap"))
+    assert snap_compare(app, terminal_size=(80, 24), run_before=run_before)
+
+
 async def to_setup(pilot: Pilot) -> None:
     await drive_loaded(pilot)
     await pilot.press("s")
@@ -220,7 +231,7 @@ def test_run_in_progress(snap_compare, state, monkeypatch, size) -> None:
     async def run_before(pilot: Pilot) -> None:
         app = pilot.app
         await drive_loaded(pilot)
-        app.push_screen(RunScreen(RunRequest(app.session.drive, app.session.config, 10)))
+        app.push_screen(RunScreen(RunRequest(app.session.drives, app.session.config, 10)))
         await until(pilot, lambda: getattr(app.screen, "shown_iteration", 0) == 3)
         await settle(pilot)
 
@@ -233,8 +244,8 @@ def on_results(then: Callable[[Pilot], Awaitable[None]]) -> Callable[[Pilot], Aw
     async def run_before(pilot: Pilot) -> None:
         app = pilot.app
         await drive_loaded(pilot)
-        drive = app.session.drive
-        app.push_screen(ResultsScreen(made_up(drive)[2], drive, app.session.config))
+        drives = app.session.drives
+        app.push_screen(ResultsScreen(made_up(drives[0])[2], drives, app.session.config))
         await until(pilot, lambda: isinstance(app.screen, ResultsScreen))
         await then(pilot)
         await settle(pilot)

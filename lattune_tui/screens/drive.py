@@ -1,11 +1,14 @@
 """What was loaded: a summary of the drive log and its recorded d and κ, before setting up a run.
 
 Seeing the duration, the sample interval and the curves first catches the wrong
-file or a broken recording before any tuning time is spent on it.
+file or a broken recording before any tuning time is spent on it. A log the
+loader had to split (at gaps or standstills) is summed over its segments, and
+the loader's notes say where it was cut and what was left out.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import ClassVar
 
 import numpy as np
@@ -24,30 +27,52 @@ from ..series import drive_series
 from ..widgets.plot import Plot
 
 
-def drive_summary(drive: DriveLog) -> list[tuple[str, str]]:
-    """The facts about a drive that tell whether it is the one to tune on."""
-    dt = drive.dt
+def drive_summary(drives: Sequence[DriveLog]) -> list[tuple[str, str]]:
+    """The facts about a drive that tell whether it is the one to tune on, over all its segments.
+
+    The intervals are those within segments: a gap the loader cut out is not a sample interval.
+    """
+    dt = np.concatenate([drive.dt for drive in drives])
     interval = f"{number(float(np.mean(dt)), 3)} s"
     if np.ptp(dt) > 1e-6 * float(np.mean(dt)):
         interval += f" ({number(float(dt.min()), 3)}…{number(float(dt.max()), 3)})"
-    lengths = [ref.length for ref in drive.references]
+    # Segments keep the loader's reference objects, so one path used by two is counted once.
+    paths = {id(ref): ref for drive in drives for ref in drive.references}
+    lengths = [ref.length for ref in paths.values()]
     reference = f"{number(lengths[0], 5)} m"
     if len(lengths) > 1:
         reference = f"{len(lengths)} paths, {number(min(lengths), 5)}…{number(max(lengths), 5)} m"
-    v_lo, v_hi = float(drive.v.min()), float(drive.v.max())
+    v = np.concatenate([drive.v for drive in drives])
+    d = np.concatenate([drive.d for drive in drives])
+    kappa = np.concatenate([drive.kappa for drive in drives])
+    v_lo, v_hi = float(v.min()), float(v.max())
+    segments = [("segments", str(len(drives)))] if len(drives) > 1 else []
     return [
-        ("file", display_path(drive.source or "")),
-        ("duration", f"{number(drive.duration_s, 4)} s"),
-        ("samples", str(drive.n_samples)),
+        ("file", display_path(drives[0].source or "")),
+        *segments,
+        ("duration", f"{number(sum(drive.duration_s for drive in drives), 4)} s"),
+        ("samples", str(sum(drive.n_samples for drive in drives))),
         ("interval", interval),
         (
             "speed",
             f"{number(v_lo, 3)}…{number(v_hi, 3)} m/s ({v_lo * 3.6:.0f}…{v_hi * 3.6:.0f} km/h)",
         ),
-        ("max |d|", f"{number(float(np.abs(drive.d).max()), 3)} m"),
-        ("max |κ|", f"{number(float(np.abs(drive.kappa).max()), 3)} 1/m"),
+        ("max |d|", f"{number(float(np.abs(d).max()), 3)} m"),
+        ("max |κ|", f"{number(float(np.abs(kappa).max()), 3)} 1/m"),
         ("reference", reference),
     ]
+
+
+def drive_notes(drives: Sequence[DriveLog]) -> list[str]:
+    """The loader's notes, each once (every segment repeats those about the whole file).
+
+    Without the file's path that starts each of them: the screen names the file already.
+    """
+    return list(
+        dict.fromkeys(
+            note.removeprefix(f"{drive.source}: ") for drive in drives for note in drive.notes
+        )
+    )
 
 
 class DriveScreen(Screen[None]):
@@ -57,6 +82,10 @@ class DriveScreen(Screen[None]):
 The drive log you opened: its length, sampling and ranges, the recording's
 metadata, and the recorded lateral offset **d** and curvature **κ** over time.
 
+A log with gaps (the sensors dropped out) or standstills is split into
+*segments*: the figures are totals over them, the notes say where the log was
+cut, and the plots break where a stretch was left out. A run tunes on all of them.
+
 Press **s** (or Enter) to set up the tuning run, **o** to open another log.
 """
 
@@ -65,9 +94,9 @@ Press **s** (or Enter) to set up the tuning run, **o** to open another log.
         Binding("o", "app.browse", "Open log", id="drive.open"),
     ]
 
-    def __init__(self, drive: DriveLog) -> None:
+    def __init__(self, drives: Sequence[DriveLog]) -> None:
         super().__init__()
-        self.drive = drive
+        self.drives = tuple(drives)
 
     def compose(self) -> ComposeResult:
         yield Header()
@@ -78,27 +107,31 @@ Press **s** (or Enter) to set up the tuning run, **o** to open another log.
             with VerticalScroll(id="metadata") as metadata:
                 metadata.border_title = "Metadata"
                 yield Static(id="metadata-text")
+        with VerticalScroll(id="drive-notes"):
+            yield Static(id="drive-notes-text", markup=False)
         with Container(classes="plots"):
             yield Plot("d [m]", x_unit="s", id="plot-d")
             yield Plot("κ [1/m]", x_unit="s", id="plot-kappa")
         yield Footer()
 
     def on_mount(self) -> None:
-        drive = self.drive
+        drives = self.drives
+        drive = drives[0]
         self.sub_title = display_path(drive.source or "")
         table = Table.grid(padding=(0, 1))
         table.add_column(style="bold", no_wrap=True)
         table.add_column()
-        for label, value in drive_summary(drive):
+        for label, value in drive_summary(drives):
             table.add_row(label, value)
-        for note in drive.notes:
-            table.add_row("note", note)
         self.query_one("#summary", Static).update(table)
+        notes = drive_notes(drives)
+        self.query_one("#drive-notes-text", Static).update("\n".join(f"• {n}" for n in notes))
+        self.query_one("#drive-notes").display = bool(notes)
         meta = Text()
         for key, value in sorted(drive.metadata.items()):
             meta.append(key, style="bold").append(f" {value}\n")
         meta.rstrip()
         self.query_one("#metadata-text", Static).update(meta if drive.metadata else "(none)")
-        d, kappa = drive_series(drive)
+        d, kappa = drive_series(drives)
         self.query_one("#plot-d", Plot).set_series(d)
         self.query_one("#plot-kappa", Plot).set_series(kappa)

@@ -1,13 +1,15 @@
 """Write the tuned weights to a file: the result document (JSON) or ROS 2 parameters (YAML).
 
 The JSON is the same document ``lattune --batch`` writes, provenance included,
-because both go through the engine's ``export.write_result``: written atomically,
-and never over an existing file unless the user confirms it here.
+because both go through the engine's ``export.write_result``, with every segment
+the drive was tuned on: written atomically, and never over an existing file unless
+the user confirms it here.
 """
 
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import ClassVar
 
@@ -29,9 +31,10 @@ from .confirm import ConfirmScreen
 NODE_DEFAULT = "lateral_planner"
 
 
-def default_path(drive: DriveLog, method: str) -> Path:
+def default_path(drives: Sequence[DriveLog], method: str) -> Path:
     """``<log name>-<tuner>.json`` in the working directory."""
-    stem = Path(drive.source).stem if drive.source else "drive"
+    source = drives[0].source
+    stem = Path(source).stem if source else "drive"
     return Path(f"{stem}-{method}.json")
 
 
@@ -54,10 +57,12 @@ after you confirm. Escape goes back without writing.
         Binding("escape", "cancel", "Cancel", id="export.cancel"),
     ]
 
-    def __init__(self, result: TuningResult, drive: DriveLog, config: TuningConfig) -> None:
+    def __init__(
+        self, result: TuningResult, drives: Sequence[DriveLog], config: TuningConfig
+    ) -> None:
         super().__init__()
         self.result = result
-        self.drive = drive
+        self.drives = tuple(drives)
         self.config = config
 
     def compose(self) -> ComposeResult:
@@ -70,7 +75,7 @@ after you confirm. Escape goes back without writing.
             with Horizontal(classes="form-row"):
                 yield Label("path", classes="form-label")
                 yield Input(
-                    str(default_path(self.drive, self.result.method)),
+                    str(default_path(self.drives, self.result.method)),
                     compact=True,
                     select_on_focus=False,
                     id="export-path",
@@ -103,7 +108,7 @@ after you confirm. Escape goes back without writing.
         if self._is_yaml():
             return ros2_parameters(self.result.weights, self._node())
         try:
-            document = result_document(self.result, [self.drive], self.config)
+            document = result_document(self.result, self.drives, self.config)
         except ExportError as exc:
             return str(exc)
         return json.dumps(document, indent=2)
@@ -158,7 +163,7 @@ after you confirm. Escape goes back without writing.
     def _write(self, path: Path, *, force: bool) -> None:
         try:
             written = write_result(
-                path, self.result, [self.drive], self.config, force=force, node=self._node()
+                path, self.result, self.drives, self.config, force=force, node=self._node()
             )
         except ExportError as exc:
             self._status(str(exc), error=True)

@@ -1,7 +1,8 @@
 """Choose a drive log: a directory tree of .mcap files, the recently opened ones, or a typed path.
 
 A log that cannot be loaded leaves the user here with the loader's message, so
-the next file is one key away.
+the next file is one key away. A damaged one can be opened without its damaged
+parts, but only when the user asks for that: its key appears with the message.
 """
 
 from __future__ import annotations
@@ -24,6 +25,10 @@ from ..messages import LogChosen
 def tree_title(root: Path) -> str:
     where = display_path(root)
     return f"Drive logs in {'the working directory' if where == '.' else where}"
+
+
+# A key that no field types, so it works wherever the focus is.
+USE_INTACT = Binding("ctrl+o", "use_intact", "Use intact parts", id="open.use_intact")
 
 
 class LogTree(DirectoryTree):
@@ -60,17 +65,22 @@ Pick a drive log (`.mcap`) to tune on.
 - **Path**: type a file path (or a folder, to show it in the tree) and press Enter.
 
 A file that is not a usable drive log shows the loader's reason below; nothing is lost.
+A file that is damaged in places can still be tuned on without them: **Ctrl+O**
+(*Use intact parts*) opens it again, leaving the damaged parts out, and the
+drive summary notes what was left out.
 """
 
     BINDINGS: ClassVar[list[BindingType]] = [
         Binding("escape", "app.resume", "Back to drive", id="open.resume"),
         Binding("ctrl+g", "focus_path", "Type a path", id="open.path"),
+        USE_INTACT,
     ]
 
     def __init__(self, root: Path, recent: list[Path]) -> None:
         super().__init__()
         self.root = root
         self.recent = recent
+        self.damaged: Path | None = None
 
     def compose(self) -> ComposeResult:
         yield Header()
@@ -105,12 +115,28 @@ A file that is not a usable drive log shows the loader's reason below; nothing i
                 Option(label if exists else f"{label} (missing)", id=str(path), disabled=not exists)
             )
 
-    def show_status(self, text: str, *, error: bool = False) -> None:
+    def show_status(self, text: str, *, error: bool = False, damaged: Path | None = None) -> None:
+        """Show ``text``; ``damaged``: the file it is about can be opened without its damage."""
+        self.damaged = damaged
+        self.refresh_bindings()
+        if damaged is not None:
+            key = self.app.get_key_display(USE_INTACT)
+            text += f"\n{key}: tune on the intact parts only; what is left out is noted."
         status = self.query_one("#open-status", Static)
         status.update(text)
         status.set_class(error, "-error")
         status.border_title = "Cannot open this log" if error else None
         status.display = bool(text)
+
+    def check_action(self, action: str, parameters: tuple[object, ...]) -> bool | None:
+        if action == "use_intact":
+            return self.damaged is not None
+        return True
+
+    def action_use_intact(self) -> None:
+        """Open the damaged file again, this time leaving its damaged parts out."""
+        if self.damaged is not None:
+            self.post_message(LogChosen(self.damaged, use_intact=True))
 
     def action_focus_path(self) -> None:
         self.query_one("#path", Input).focus()

@@ -3,12 +3,13 @@
 Start against tuned weights, the squared deviations from the recording and the
 cost, what the tuner said when it stopped, and every note the engine left (for
 example softened state bounds), so the engineer can judge the weights before
-exporting them for the car.
+exporting them for the car. A log tuned in segments shows the engine's totals over
+all of them, and its plots cover every segment.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -27,13 +28,17 @@ from ..format import change, display_path, duration, number, plural
 from ..series import drive_series
 from ..widgets.plot import Plot
 from ..widgets.weights_table import WeightsTable
+from .drive import drive_notes
 from .export import ExportScreen
 
 DEVIATIONS = (("d", "Σ Δd²"), ("theta", "Σ Δθ²"), ("kappa", "Σ Δκ²"))
 
 
-def deviations_table(result: TuningResult) -> Table:
-    """Table II: squared deviations from the recording and the cost, start against tuned."""
+def deviations_table(result: TuningResult, segments: int = 1) -> Table:
+    """Table II: squared deviations from the recording and the cost, start against tuned.
+
+    The engine sums them over the drive's segments; the caption says so when there are several.
+    """
     table = Table(box=None, padding=(0, 0, 0, 1), show_edge=False)
     table.add_column("", no_wrap=True)
     for title in ("start", "tuned", "change"):
@@ -45,6 +50,9 @@ def deviations_table(result: TuningResult) -> Table:
     rows.append(("cost J", result.cost_initial, result.cost_final))
     for label, before, after in rows:
         table.add_row(label, number(before), number(after), change(before, after))
+    if segments > 1:
+        table.caption = f"sums over the {segments} segments"
+        table.caption_justify = "left"
     return table
 
 
@@ -67,11 +75,17 @@ def detail_lines(extra: Mapping[str, Any], prefix: str = "") -> list[str]:
     return lines
 
 
-def result_notes(result: TuningResult, drive: DriveLog) -> list[str]:
-    """The notes of the drive and of the final run, then the tuner's details, each once."""
-    notes = list(drive.notes)
-    for run in (*result.runs_final, *result.runs_initial):
-        notes += [n for n in run.notes if n not in notes]
+def result_notes(result: TuningResult, drives: Sequence[DriveLog]) -> list[str]:
+    """The notes of the drive and of the final runs, then the tuner's details, each once.
+
+    A run's samples and times are its segment's own, so with several segments its notes
+    say which one they are about.
+    """
+    notes = drive_notes(drives)
+    for runs in (result.runs_final, result.runs_initial):
+        for i, run in enumerate(runs, 1):
+            where = f"segment {i}: " if len(drives) > 1 else ""
+            notes += [where + n for n in run.notes if where + n not in notes]
     return notes + detail_lines(result.extra)
 
 
@@ -96,10 +110,12 @@ another log.
         Binding("o", "app.browse", "Open log", id="results.open"),
     ]
 
-    def __init__(self, result: TuningResult, drive: DriveLog, config: TuningConfig) -> None:
+    def __init__(
+        self, result: TuningResult, drives: Sequence[DriveLog], config: TuningConfig
+    ) -> None:
         super().__init__()
         self.result = result
-        self.drive = drive
+        self.drives = tuple(drives)
         self.config = config
         self.exported: Path | None = None
 
@@ -110,7 +126,8 @@ another log.
             weights = WeightsTable(id="results-weights")
             weights.border_title = "Weights (Table I)"
             yield weights
-            deviations = Static(deviations_table(self.result), id="results-deviations")
+            table = deviations_table(self.result, len(self.drives))
+            deviations = Static(table, id="results-deviations")
             deviations.border_title = "Deviations (Table II)"
             yield deviations
         with VerticalScroll(id="results-notes"):
@@ -122,16 +139,15 @@ another log.
 
     def on_mount(self) -> None:
         result = self.result
-        self.sub_title = f"Results · {result.method} · {display_path(self.drive.source or '')}"
+        log = display_path(self.drives[0].source or "")
+        self.sub_title = f"Results · {result.method} · {log}"
         self.query_one(WeightsTable).show(
             {"start": result.initial_weights, "tuned": result.weights}, held=self.config.fixed
         )
-        notes = result_notes(result, self.drive)
+        notes = result_notes(result, self.drives)
         self.query_one("#results-notes-text", Static).update("\n".join(f"• {n}" for n in notes))
         self.query_one("#results-notes").display = bool(notes)
-        start = result.runs_initial[0] if result.runs_initial else None
-        tuned = result.runs_final[0] if result.runs_final else None
-        d, kappa = drive_series(self.drive, start, tuned, "tuned")
+        d, kappa = drive_series(self.drives, result.runs_initial, result.runs_final, "tuned")
         self.query_one("#plot-d", Plot).set_series(d)
         self.query_one("#plot-kappa", Plot).set_series(kappa)
         self._show_summary()
@@ -157,4 +173,4 @@ another log.
                 self.exported = path
                 self._show_summary()
 
-        self.app.push_screen(ExportScreen(self.result, self.drive, self.config), done)
+        self.app.push_screen(ExportScreen(self.result, self.drives, self.config), done)

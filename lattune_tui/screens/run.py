@@ -32,6 +32,7 @@ from lattune_core import (
     tune,
 )
 from lattune_core.closed_loop import Stopped
+from lattune_core.problem import total_cost
 
 from ..format import change, display_path, duration, number, plural
 from ..messages import (
@@ -85,7 +86,7 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
         super().__init__()
         self.request = request
         self.stop_event = threading.Event()
-        self.start_run: ClosedLoopRun | None = None
+        self.start_runs: tuple[ClosedLoopRun, ...] = ()  # one per segment, once known
         self.latest: IterationInfo | None = None
         self.history: list[tuple[int, float, float]] = []
         self.failed: str | None = None
@@ -110,7 +111,7 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
 
     def on_mount(self) -> None:
         config = self.request.config
-        log = display_path(self.request.drive.source or "")
+        log = display_path(self.request.drives[0].source or "")
         self.sub_title = f"Tuning · {config.tuner} · {log}"
         self.set_interval(REDRAW_S, self.flush)
         self.flush()
@@ -125,12 +126,15 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
         request = self.request
         config = request.config
         try:
-            start = closed_loop(
-                request.drive,
-                config.planner,
-                config.bounds.p0,
-                backend=config.backend,
-                should_stop=self.stop_event.is_set,
+            start = tuple(
+                closed_loop(
+                    drive,
+                    config.planner,
+                    config.bounds.p0,
+                    backend=config.backend,
+                    should_stop=self.stop_event.is_set,
+                )
+                for drive in request.drives
             )
         except Stopped:
             self.post_message(TuningCancelled())
@@ -171,8 +175,9 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
         plot.log_y = not plot.log_y
 
     def on_start_run_ready(self, message: StartRunReady) -> None:
-        self.start_run = message.run
-        self.history.append((0, message.run.cost, message.run.cost))
+        self.start_runs = message.runs
+        cost = total_cost(message.runs)
+        self.history.append((0, cost, cost))
         self._dirty = True
 
     def on_tuning_progress(self, message: TuningProgress) -> None:
@@ -206,7 +211,7 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
             self.redraw()
         if self.result is not None and self.is_current:
             request = self.request
-            self.app.switch_screen(ResultsScreen(self.result, request.drive, request.config))
+            self.app.switch_screen(ResultsScreen(self.result, request.drives, request.config))
             return
         status = self._status()
         if status != self._status_text:
@@ -225,8 +230,8 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
                     Series("best", its, np.array([h[2] for h in self.history]), "success", "+"),
                 ]
             )
-        best = info.best_runs[0] if info is not None and info.best_runs else None
-        d, kappa = drive_series(request.drive, self.start_run, best)
+        best = info.best_runs if info is not None else ()
+        d, kappa = drive_series(request.drives, self.start_runs, best)
         self.query_one("#plot-d", Plot).set_series(d)
         self.query_one("#plot-kappa", Plot).set_series(kappa)
         self.query_one(WeightsTable).show(
@@ -252,15 +257,15 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
         elif info is None:
             state = (
                 "closed loop with the start weights… (a backend may compile on first use)"
-                if self.start_run is None
+                if not self.start_runs
                 else "waiting for the first iteration…"
             )
         else:
             state = time_left(info, self.request.iteration_limit())
+        start_cost = total_cost(self.start_runs) if self.start_runs else float("nan")
         if info is None:
-            start = "" if self.start_run is None else f" · start J {number(self.start_run.cost)}"
+            start = f" · start J {number(start_cost)}" if self.start_runs else ""
             return f"{head} · {running}{start}\n{state}"
-        start_cost = self.start_run.cost if self.start_run is not None else float("nan")
         limit = self.request.iteration_limit()
         of = f"/{limit}" if limit is not None else ""
         return (

@@ -7,6 +7,7 @@ from the engine's registry, so a newly registered tuner shows up here unchanged.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import ClassVar
 
@@ -81,13 +82,13 @@ config file that `lattune --batch --config` reads, **Ctrl+L** loads one,
 
     def __init__(
         self,
-        drive: DriveLog,
+        drives: Sequence[DriveLog],
         config: TuningConfig,
         max_iter: int | None,
         config_path: Path | None = None,
     ) -> None:
         super().__init__()
-        self.drive = drive
+        self.drives = tuple(drives)
         self.config = config
         self.max_iter = max_iter
         self.config_path = config_path
@@ -147,7 +148,7 @@ config file that `lattune --batch --config` reads, **Ctrl+L** loads one,
         return OptionsForm(spec.options, self.config.options_for(name), id=f"tuner-{name}")
 
     def on_mount(self) -> None:
-        self.sub_title = f"Set up · {display_path(self.drive.source or '')}"
+        self.sub_title = f"Set up · {display_path(self.drives[0].source or '')}"
         self.query_one("#weights-grid Input").focus()
         self._show_status()
 
@@ -192,7 +193,7 @@ config file that `lattune --batch --config` reads, **Ctrl+L** loads one,
                 fixed=editor.fixed(),
                 tuner_options=self._tuner_options(),
             )
-            request = RunRequest(self.drive, config, max_iter)
+            request = RunRequest(self.drives, config, max_iter)
             request.problem()  # the engine's own checks, e.g. not all weights held
         except (ValueError, LattuneError) as exc:
             return None, [str(exc)]

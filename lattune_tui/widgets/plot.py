@@ -1,7 +1,8 @@
 """An ASCII line chart drawn by plotext at the widget's size, cheap enough to redraw live.
 
 Series are decimated to the plot's width before plotext sees them (a 1000-sample
-drive in a 40-column plot draws 160 points, not 1000), and the text is cached
+drive in a 40-column plot draws 160 points, not 1000), a NaN breaks a line (a
+drive split into segments is not joined across its gaps), and the text is cached
 until the data, the size, the scale or the theme changes, so a redraw over a slow
 SSH link sends only what changed. Colours come from the Textual theme; with
 ``NO_COLOR`` each series gets its own marker character instead.
@@ -56,6 +57,15 @@ def decimate(x: np.ndarray, y: np.ndarray, buckets: int) -> tuple[np.ndarray, np
             keep += [lo + int(np.argmin(chunk)), lo + int(np.argmax(chunk))]
     index = np.unique(keep)
     return x[index], y[index]
+
+
+def pieces(x: np.ndarray, y: np.ndarray) -> list[tuple[np.ndarray, np.ndarray]]:
+    """The runs of finite points, in order: each is drawn as a line of its own."""
+    x = np.asarray(x, dtype=float)
+    y = np.asarray(y, dtype=float)
+    finite = np.concatenate(([0], np.isfinite(x) & np.isfinite(y), [0])).astype(np.int8)
+    edges = np.flatnonzero(np.diff(finite))
+    return [(x[lo:hi], y[lo:hi]) for lo, hi in zip(edges[::2], edges[1::2], strict=True)]
 
 
 def nice_ticks(lo: float, hi: float, count: int) -> list[float]:
@@ -163,7 +173,12 @@ class Plot(Widget):
     def _build(self, width: int, height: int) -> Text:
         legend = self._legend()
         legend.truncate(width, overflow="ellipsis")
-        data = [(s, *decimate(s.x, s.y, width * 2)) for s in self._series]
+        data = []
+        for series in self._series:  # each piece gets its share of the width's points
+            parts = pieces(series.x, series.y)
+            total = sum(len(x) for x, _ in parts)
+            for x, y in parts:
+                data.append((series, *decimate(x, y, max(1, width * 2 * len(x) // total))))
         if self.log_y:  # drawn as log10(y) on a linear axis with labels in y
             data = [(s, x[y > 0], np.log10(y[y > 0])) for s, x, y in data]
         data = [(s, x, y) for s, x, y in data if len(x)]
