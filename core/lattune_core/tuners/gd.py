@@ -18,9 +18,10 @@ the Hessian in p̃ has eigenvalues from −1e−3 to 65, so a step that the stif
 direction allows gains ~1e−7 along the flat ones and the ε rule ends the run.
 ``"bb"`` takes Barzilai–Borwein steps αₖ = sᵀs / sᵀy (s = Δp̃, y = Δ∇J, the
 curvature seen along the last step) with a non-monotone line search against the
-highest of the last ten costs (Raydan 1997): it crosses the plateau and, with
-``tolerance = 0`` and K = 200, reaches J = 34.63. Being non-monotone, its ε rule
-compares the best cost with the best of ten iterations before.
+highest of the last ten costs (Raydan 1997): with ``tolerance = 0`` it leaves the
+plateau for J = 34.63, after 117 to 260 iterations depending on rounding-level
+differences in the start. Being non-monotone, its ε rule compares the best cost
+with the best of ten iterations before.
 
 ``gradient`` = "exact" differentiates the closed loop (fast backend; the casadi
 backend falls back to "central", the paper's central differences of step ``fd_step``).
