@@ -113,11 +113,11 @@ def run_batch(
     out: Path,
     config: TuningConfig,
     *,
-    max_iter: int | None = None,
     force: bool = False,
     use_intact: bool = False,
 ) -> int:
-    """Tune ``config.tuner`` on ``log`` and write ``out``; returns the exit code."""
+    """Tune ``config.tuner`` on ``log`` (at most ``config.max_iter`` iterations) and write
+    ``out``; returns the exit code."""
     err = stderr_console()
     check_output_path(out, force)
     try:
@@ -127,7 +127,7 @@ def run_batch(
             settings=config.planner,
             bounds=config.bounds,
             backend=config.backend,
-            fixed=config.fixed,
+            held=config.held,
         )
         options = config.options_for(config.tuner)
     except LattuneError as exc:
@@ -150,7 +150,7 @@ def run_batch(
             options,
             callback=_Progress(err),
             stop=stop,
-            max_iter=max_iter,
+            max_iter=config.max_iter,
         )
     except LattuneError as exc:
         raise BatchError(str(exc)) from None

@@ -13,7 +13,7 @@ from typing import Annotated
 
 import typer
 
-from lattune_core import __version__
+from lattune_core import WEIGHT_NAMES, __version__
 from lattune_core.config import TuningConfig, load_config
 from lattune_core.errors import LattuneError
 from lattune_core.export import ExportError
@@ -23,8 +23,26 @@ from .batch import EXIT_FAILURE, EXIT_USAGE, BatchError, run_batch
 cli = typer.Typer(add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None)
 
 
+def _check_options(batch: Path | None, max_iter: int | None, hold: list[str] | None) -> None:
+    """Refuse what the user typed wrongly, naming the option, before anything else happens."""
+    if batch is not None and str(batch).startswith("-"):
+        raise BatchError(f"--batch needs the drive log: --batch LOG --out FILE (got {batch})")
+    if max_iter is not None and max_iter < 1:
+        raise BatchError(f"--max-iter must be at least 1, got {max_iter}")
+    for name in hold or ():
+        if name not in WEIGHT_NAMES and not (name == "none" and hold == ["none"]):
+            raise BatchError(
+                f"--hold {name}: no such weight; choose from {', '.join(WEIGHT_NAMES)}, "
+                "or 'none' alone"
+            )
+
+
 def _config(
-    path: Path | None, tuner: str | None, backend: str | None, hold: list[str] | None
+    path: Path | None,
+    tuner: str | None,
+    backend: str | None,
+    hold: list[str] | None,
+    max_iter: int | None,
 ) -> TuningConfig:
     """The config file (or the defaults) with the command line's choices on top."""
     from lattune_core.config import config_from_dict
@@ -36,7 +54,9 @@ def _config(
     if backend is not None:
         data["backend"] = backend
     if hold is not None:
-        data["fixed"] = [] if hold == ["none"] else hold
+        data["held"] = [] if hold == ["none"] else hold
+    if max_iter is not None:
+        data["max_iter"] = max_iter
     return config_from_dict(data)
 
 
@@ -52,7 +72,8 @@ def command(
     ] = None,
     config: Annotated[Path | None, typer.Option(help="TOML config (as saved by the app)")] = None,
     max_iter: Annotated[
-        int | None, typer.Option("--max-iter", metavar="K", help="stop after K iterations")
+        int | None,
+        typer.Option("--max-iter", metavar="K", help="stop after K iterations (over the config's)"),
     ] = None,
     backend: Annotated[str | None, typer.Option(help="planner backend: fast or casadi")] = None,
     hold: Annotated[
@@ -81,8 +102,9 @@ def command(
         for name, spec in sorted(available_tuners().items()):
             print(f"{name:6} {spec.summary}")
         return
+    _check_options(batch, max_iter, hold)
     try:
-        settings = _config(config, tuner, backend, hold)
+        settings = _config(config, tuner, backend, hold, max_iter)
     except LattuneError as exc:
         raise BatchError(str(exc)) from None
     if batch is not None:
@@ -90,12 +112,11 @@ def command(
             raise BatchError("give the log either as --batch LOG or as LOG, not both")
         if out is None:
             raise BatchError("--batch needs --out FILE (.json or .yaml)")
-        raise typer.Exit(
-            run_batch(batch, out, settings, max_iter=max_iter, force=force, use_intact=use_intact)
-        )
+        raise typer.Exit(run_batch(batch, out, settings, force=force, use_intact=use_intact))
     from .app import run_app
 
-    raise typer.Exit(run_app(log, settings if config or tuner or backend or hold else None))
+    chosen = config or tuner or backend or hold or max_iter
+    raise typer.Exit(run_app(log, settings if chosen else None))
 
 
 def main(argv: list[str] | None = None) -> int:

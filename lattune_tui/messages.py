@@ -54,7 +54,7 @@ class RunRequest:
             settings=config.planner,
             bounds=config.bounds,
             backend=config.backend,
-            fixed=config.fixed,
+            held=config.held,
         )
 
     def iteration_limit(self) -> int | None:

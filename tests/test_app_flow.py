@@ -388,7 +388,7 @@ async def test_config_saved_by_the_app_is_what_batch_reads(tmp_path, planted_pat
         await type_into(pilot, "#planner--horizon", "15")
         setup.query_one("#w_kappa_dot-hold").focus()
         await pilot.press("space")
-        held = set(TuningConfig().fixed) ^ {"w_kappa_dot"}
+        held = set(TuningConfig().held) ^ {"w_kappa_dot"}
         await pilot.press("ctrl+s")
         await until(pilot, lambda: isinstance(app.screen, PathPrompt), "the path prompt")
         await type_into(pilot, "#prompt-path", str(saved))
@@ -397,11 +397,11 @@ async def test_config_saved_by_the_app_is_what_batch_reads(tmp_path, planted_pat
         config = load_config(saved)
         assert config.tuner == "ukf" and config.backend == fastest_backend()
         assert config.bounds.p0[2] == 0.25
-        assert config.fixed == tuple(name for name in WEIGHT_NAMES if name in held)
+        assert config.held == tuple(name for name in WEIGHT_NAMES if name in held)
         assert config.planner.horizon == 15 and config.options_for("ukf").checkpoints == 4
         # and back: a config written elsewhere shows up in every field
         other = tmp_path / "other.toml"
-        save_config(other, dataclasses.replace(config, tuner="gd", fixed=()))
+        save_config(other, dataclasses.replace(config, tuner="gd", held=()))
         await pilot.press("ctrl+l")
         await until(pilot, lambda: isinstance(app.screen, PathPrompt), "the path prompt")
         await type_into(pilot, "#prompt-path", str(other))

@@ -39,7 +39,7 @@ from lattune_tui.screens.setup import SetupScreen
 ROOT = Path(__file__).resolve().parents[1]
 LOG = Path("sample_logs/test_track.mcap")
 SIZES = pytest.mark.parametrize("size", [(80, 24), (120, 40)], ids=["80x24", "120x40"])
-HELD = np.isin(WEIGHT_NAMES, TuningConfig().fixed)
+HELD = np.isin(WEIGHT_NAMES, TuningConfig().held)
 TUNED = np.where(HELD, P0, [5.121, 0.4127, 0.6083, 0.02514, 3.08e-6])
 SOFTENED = "state bounds softened at 3 of 939 steps (samples 412…414, t = 32.96…33.12 s)"
 

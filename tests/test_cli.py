@@ -85,14 +85,14 @@ def test_hold_none_tunes_all_five_weights_as_in_the_paper(tmp_path: Path, test_t
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     doc = json.loads(out.read_text())
-    assert doc["config"]["fixed"] == []
+    assert doc["config"]["held"] == []
     assert doc["weights"]["w_u"] != doc["initial_weights"]["w_u"]
 
 
 def test_by_default_w_u_holds_the_scale(batch_json) -> None:
     _, out = batch_json
     doc = json.loads(out.read_text())
-    assert doc["config"]["fixed"] == ["w_u"]
+    assert doc["config"]["held"] == ["w_u"]
     assert doc["weights"]["w_u"] == doc["initial_weights"]["w_u"]
     ident = doc["details"]["identifiability"]
     assert ident["scale_direction_alignment"] > 0.999  # the undetermined direction: scale
@@ -119,9 +119,15 @@ def test_yaml_is_a_ros2_parameter_file(tmp_path: Path, test_track_path: Path) ->
         (["--batch", "{log}", "--config", "{bad_config}"], "w_d"),
         (["--batch", "{log}", "--config", "{missing}"], "cannot read config"),
         (["--batch", "{log}", "--backend", "gpu"], "unknown backend"),
-        (["--batch", "{log}", "--hold", "w_x"], "w_x"),
+        (["--batch", "{log}", "--hold", "w_x"], "--hold w_x"),
+        (["--batch", "{log}", "--hold", "w_u", "--hold", "none"], "--hold none"),
         (["--batch", "{log}", "--max-iter", "zero"], "max-iter"),
+        (["--batch", "{log}", "--max-iter", "-5"], "--max-iter must be at least 1"),
+        (["--batch", "--tuner", "lm"], "--batch needs the drive log"),
         (["--batch", "{bad_log}"], "not a valid MCAP file"),
+        (["--batch", "{log}", "--config", "{words_for_bounds}"], "planner.x_min[0]"),
+        (["--batch", "{log}", "--config", "{float_horizon}"], "planner.horizon must be an int"),
+        (["--batch", "{log}", "--config", "{held_and_fixed}"], "not both"),
     ],
 )
 def test_bad_input_is_one_line_exit_2_and_no_file(
@@ -138,12 +144,22 @@ def test_bad_input_is_one_line_exit_2_and_no_file(
         "missing": str(tmp_path / "nope.toml"),
         "bad_log": str(bad_log),
     }
+    for name, text in BAD_CONFIGS.items():
+        (tmp_path / f"{name}.toml").write_text(text)
+        values[name] = str(tmp_path / f"{name}.toml")
     proc = lattune(*[a.format(**values) for a in args], "--out", str(out))
     assert proc.returncode == 2, proc.stderr
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and message in lines[0], proc.stderr
-    assert "Traceback" not in proc.stderr
+    assert "Traceback" not in proc.stderr and proc.stdout == ""
     assert not out.exists()
+
+
+BAD_CONFIGS = {
+    "words_for_bounds": '[planner]\nx_min = ["a", -1000.0, -0.04, -0.15]\n',
+    "float_horizon": "[planner]\nhorizon = 20.0\n",
+    "held_and_fixed": 'held = ["w_u"]\nfixed = ["w_u"]\n',
+}
 
 
 def test_existing_output_is_refused_without_force(tmp_path: Path, test_track_path: Path) -> None:

@@ -163,7 +163,7 @@ def test_exact_gradient_matches_central_differences(log: DriveLog) -> None:
 
 
 def test_session_gradient_and_jacobian_are_exact_and_count_one_run(log: DriveLog) -> None:
-    problem = TuningProblem(log, backend="fast", fixed=("w_u",))
+    problem = TuningProblem(log, backend="fast", held=("w_u",))
     session = TuningSession(problem)
     q = session.q0 + 0.05
     exact = session.gradient(q)
@@ -180,8 +180,8 @@ def test_session_gradient_and_jacobian_are_exact_and_count_one_run(log: DriveLog
 
 
 def test_casadi_sessions_fall_back_to_central_differences(planted: DriveLog) -> None:
-    fixed = ("w_theta", "w_kappa", "w_kappa_dot", "w_u")
-    session = TuningSession(TuningProblem(planted, backend="casadi", fixed=fixed))
+    held = ("w_theta", "w_kappa", "w_kappa_dot", "w_u")
+    session = TuningSession(TuningProblem(planted, backend="casadi", held=held))
     session.gradient(session.q0, method="exact")
     assert session.evaluations == 2  # q ± step along the one free weight
     for method in ("gd", "ml"):

@@ -76,7 +76,7 @@ def test_barzilai_borwein_steps_cross_the_plateau_where_the_line_search_stops(te
 
 def test_reference_backend_gradient_step_lowers_the_cost(test_track) -> None:
     """The paper's path end to end: CasADi planner, numerical gradient, one GD step."""
-    problem = TuningProblem(test_track, backend="casadi", fixed=())
+    problem = TuningProblem(test_track, backend="casadi", held=())
     result = tune(problem, "gd", {"max_iter": 1, "gradient": "central", "step_rule": "fixed"})
     assert result.cost_final < result.cost_initial
     assert result.evaluations == 1 + 10 + 1  # start, central differences of 5 weights, step

@@ -149,14 +149,14 @@ def bench_tuners(
     backend: str,
     methods: list[str],
     options: dict[str, dict[str, Any]] | None = None,
-    fixed: tuple[str, ...] | None = None,
+    held: tuple[str, ...] | None = None,
 ) -> dict[str, Any]:
     out = {}
     for method in methods:
         problem = (
             TuningProblem(drive, backend=backend)
-            if fixed is None
-            else TuningProblem(drive, backend=backend, fixed=fixed)
+            if held is None
+            else TuningProblem(drive, backend=backend, held=held)
         )
         result = tune(problem, method, (options or {}).get(method))
         out[method] = {
@@ -265,7 +265,7 @@ def main(argv: list[str] | None = None) -> int:
     if not args.quick:
         print("paper-style tuners on the CasADi reference (minutes) …", file=sys.stderr)
         report["tune_reference_paper_style"] = bench_tuners(
-            test_track, "casadi", sorted(PAPER_STYLE), PAPER_STYLE, fixed=()
+            test_track, "casadi", sorted(PAPER_STYLE), PAPER_STYLE, held=()
         )
         best = min(t["cost_final"] for t in report["tune_reference_paper_style"].values())
         report["best_reference_paper_style_cost"] = best

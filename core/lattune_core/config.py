@@ -1,11 +1,13 @@
 """The settings of a tuning run as one TOML file, shared by ``--batch --config`` and the app.
 
 Every setting has the paper's default, so an empty file is a valid config; a
-saved config lists everything, so a result can be reproduced from it.
+saved config lists everything, so a result can be reproduced from it. Values are
+checked against the dataclasses' type hints (:func:`lattune_core.options.coerce`).
 
     tuner = "gd"
     backend = "fast"               # or "casadi", the reference planner
-    fixed = ["w_u"]                # weights held at their start values ([] = all five free)
+    held = ["w_u"]                 # weights held at their start values ([] = all five free)
+    max_iter = 50                  # the run's iteration cap (absent: none; --max-iter overrides)
     [planner]   horizon, ts, x_min, x_max, u_min, u_max, soft_penalty
     [weights.start] / [weights.lower] / [weights.upper]   w_d, w_theta, w_kappa, w_kappa_dot, w_u
     [tuners.gd] / [tuners.ukf] / ...   options of each tuner
@@ -26,6 +28,7 @@ import tomli_w
 from .atomic import atomic_write
 from .closed_loop import BACKENDS
 from .errors import ConfigError, LattuneError
+from .options import coerce, coerce_value
 from .settings import HELD_DEFAULT, WEIGHT_NAMES, PlannerSettings, WeightBounds, weights_dict
 from .tuning import available_tuners, make_options
 
@@ -40,8 +43,9 @@ class TuningConfig:
     bounds: WeightBounds = field(default_factory=WeightBounds)
     tuner: str = "gd"
     backend: str = BACKEND_DEFAULT
-    fixed: tuple[str, ...] = HELD_DEFAULT
+    held: tuple[str, ...] = HELD_DEFAULT
     tuner_options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    max_iter: int | None = None
 
     def options_for(self, method: str) -> Any:
         """The options dataclass of ``method``: defaults overridden by this config."""
@@ -59,7 +63,8 @@ class TuningConfig:
         return {
             "tuner": self.tuner,
             "backend": self.backend,
-            "fixed": list(self.fixed),
+            "held": list(self.held),
+            **({} if self.max_iter is None else {"max_iter": self.max_iter}),
             "planner": planner,
             "weights": {
                 "start": weights_dict(self.bounds.p0),
@@ -86,23 +91,38 @@ def _weights(table: Any, default: np.ndarray, where: str) -> np.ndarray:
     out = default.copy()
     for i, name in enumerate(WEIGHT_NAMES):
         if name in table:
-            value = table[name]
-            if isinstance(value, bool) or not isinstance(value, int | float):
-                raise ConfigError(f"{where}.{name} must be a number, got {value!r}")
-            out[i] = float(value)
+            out[i] = coerce_value(float, table[name], f"{where}.{name}")
     return out
+
+
+def _held(data: Mapping[str, Any]) -> tuple[str, ...]:
+    """The ``held`` weights; the old key ``fixed`` is read too, but not both at once."""
+    if "held" in data and "fixed" in data:
+        raise ConfigError("give the held weights as 'held' (or the old 'fixed'), not both")
+    key = "fixed" if "fixed" in data else "held"
+    held = coerce_value(tuple[str, ...], data.get(key, list(HELD_DEFAULT)), key)
+    bad = [name for name in held if name not in WEIGHT_NAMES]
+    if bad:
+        raise ConfigError(
+            f"{key}: unknown weight(s) {', '.join(bad)}; names are {', '.join(WEIGHT_NAMES)}"
+        )
+    return held
+
+
+def _max_iter(data: Mapping[str, Any]) -> int | None:
+    value = coerce_value(int | None, data.get("max_iter"), "max_iter")
+    if value is not None and value < 1:
+        raise ConfigError(f"max_iter must be at least 1, got {value}")
+    return value
 
 
 def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
     """Validate and build a config; unknown keys are refused so typos do not pass silently."""
-    known = {"tuner", "backend", "fixed", "planner", "weights", "tuners"}
+    known = {"tuner", "backend", "held", "fixed", "max_iter", "planner", "weights", "tuners"}
     unknown = sorted(set(data) - known)
     if unknown:
         raise ConfigError(f"unknown config key(s): {', '.join(unknown)}")
-    try:
-        planner = PlannerSettings(**_planner_args(data.get("planner", {})))
-    except TypeError as exc:
-        raise ConfigError(f"[planner]: {exc}") from None
+    planner = coerce(PlannerSettings, data.get("planner", {}), "planner")
     weights = data.get("weights", {})
     if not isinstance(weights, Mapping) or set(weights) - {"start", "lower", "upper"}:
         raise ConfigError("[weights] takes the tables start, lower and upper")
@@ -123,33 +143,20 @@ def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
             )
         make_options(name, options)
     tuner = data.get("tuner", "gd")
-    if tuner not in registry:
+    if not isinstance(tuner, str) or tuner not in registry:
         raise ConfigError(f"unknown tuner {tuner!r}; choose from {', '.join(sorted(registry))}")
-    backend = str(data.get("backend", BACKEND_DEFAULT))
-    if backend not in BACKENDS:
+    backend = data.get("backend", BACKEND_DEFAULT)
+    if not isinstance(backend, str) or backend not in BACKENDS:
         raise ConfigError(f"unknown backend {backend!r}; choose from {', '.join(sorted(BACKENDS))}")
-    fixed = tuple(data.get("fixed", HELD_DEFAULT))
-    bad = [f for f in fixed if f not in WEIGHT_NAMES]
-    if bad:
-        raise ConfigError(f"fixed: unknown weight(s) {', '.join(map(str, bad))}")
     return TuningConfig(
         planner=planner,
         bounds=bounds,
         tuner=tuner,
         backend=backend,
-        fixed=fixed,
+        held=_held(data),
         tuner_options={name: dict(options) for name, options in tuners.items()},
+        max_iter=_max_iter(data),
     )
-
-
-def _planner_args(table: Any) -> dict[str, Any]:
-    if not isinstance(table, Mapping):
-        raise ConfigError("[planner] must be a table")
-    args = dict(table)
-    for key in ("x_min", "x_max"):
-        if key in args:
-            args[key] = tuple(float(v) for v in args[key])
-    return args
 
 
 def load_config(path: str | os.PathLike[str]) -> TuningConfig:

@@ -1,7 +1,7 @@
 """What to tune: drives, planner settings, weight bounds, and which weights are free.
 
 The MPC's solution is unchanged when all five weights are scaled by one factor,
-so a drive fixes the weights only up to scale; ``fixed`` names weights held at
+so a drive fixes the weights only up to scale; ``held`` names weights kept at
 their start values to pin that scale down (default w_u; empty: the paper's
 all-five parametrisation, whose optimum is a whole ray of equal cost).
 """
@@ -26,7 +26,7 @@ class TuningProblem:
     settings: PlannerSettings = field(default_factory=PlannerSettings)
     bounds: WeightBounds = field(default_factory=WeightBounds)
     backend: str = "fast"
-    fixed: tuple[str, ...] = HELD_DEFAULT
+    held: tuple[str, ...] = HELD_DEFAULT
 
     def __post_init__(self) -> None:
         if isinstance(self.drives, DriveLog):
@@ -34,11 +34,11 @@ class TuningProblem:
         object.__setattr__(self, "drives", tuple(self.drives))
         if not self.drives:
             raise ConfigError("a tuning problem needs at least one drive")
-        unknown = [name for name in self.fixed if name not in WEIGHT_NAMES]
+        unknown = [name for name in self.held if name not in WEIGHT_NAMES]
         if unknown:
             raise ConfigError(f"cannot hold unknown weight(s) {unknown}; names are {WEIGHT_NAMES}")
-        if len(set(self.fixed)) == len(WEIGHT_NAMES):
-            raise ConfigError("all five weights are held fixed: nothing left to tune")
+        if len(set(self.held)) == len(WEIGHT_NAMES):
+            raise ConfigError("all five weights are held: nothing left to tune")
 
     @property
     def transform(self) -> TanhBounds:
@@ -46,7 +46,7 @@ class TuningProblem:
 
     @property
     def free_mask(self) -> np.ndarray:
-        return np.array([name not in self.fixed for name in WEIGHT_NAMES])
+        return np.array([name not in self.held for name in WEIGHT_NAMES])
 
     @property
     def n_samples(self) -> int:

@@ -7,6 +7,7 @@ state error and w_u on u² in the planner's cost.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 
@@ -35,14 +36,24 @@ class PlannerSettings:
     offset outward by an amount no choice of weights removes.
     """
 
-    horizon: int = 20
-    ts: float = 0.3
-    x_min: tuple[float, float, float, float] = (-2.0, -1000.0, -0.04, -0.15)
-    x_max: tuple[float, float, float, float] = (2.0, 1000.0, 0.04, 0.15)
-    u_min: float = -0.07
-    u_max: float = 0.07
-    soft_penalty: float = 1e6
-    heading_hold: str = "midstep"
+    horizon: int = field(default=20, metadata={"help": "N: steps the planner looks ahead"})
+    ts: float = field(default=0.3, metadata={"help": "Ts: the planner's step in seconds"})
+    x_min: tuple[float, float, float, float] = field(
+        default=(-2.0, -1000.0, -0.04, -0.15),
+        metadata={"help": "lower state bounds of d, θ, κ, κ̇"},
+    )
+    x_max: tuple[float, float, float, float] = field(
+        default=(2.0, 1000.0, 0.04, 0.15), metadata={"help": "upper state bounds of d, θ, κ, κ̇"}
+    )
+    u_min: float = field(default=-0.07, metadata={"help": "lower bound of the input u = κ̈"})
+    u_max: float = field(default=0.07, metadata={"help": "upper bound of the input u = κ̈"})
+    soft_penalty: float = field(
+        default=1e6, metadata={"help": "price of the slack where hard state bounds are infeasible"}
+    )
+    heading_hold: Literal["midstep", "base"] = field(
+        default="midstep",
+        metadata={"help": "midstep: θ_r halfway along a step (exact on arcs); base: the paper's"},
+    )
 
     def __post_init__(self) -> None:
         if int(self.horizon) != self.horizon or self.horizon < 1:

@@ -24,6 +24,7 @@ from .closed_loop import ClosedLoopRun, Stopped, run_from_trace
 from .cost import Q_J, residuals
 from .errors import ConfigError
 from .identifiability import identifiability
+from .options import coerce
 from .problem import TuningProblem, total_cost, total_deviations
 
 
@@ -188,7 +189,7 @@ class TuningSession:
     def _sensitivities(self, q: np.ndarray) -> tuple[list[ClosedLoopRun], list[np.ndarray]]:
         """Runs at q with dxₜ/dq (n×4×dim per drive): one evaluation per drive.
 
-        dp/dq is the tanh substitution's Jacobian for the free weights (the fixed ones
+        dp/dq is the tanh substitution's Jacobian for the free weights (the held ones
         do not move); the runs go through the same bookkeeping as :meth:`runs`.
         """
         self.check_stop()
@@ -313,23 +314,13 @@ def available_tuners() -> dict[str, TunerSpec]:
 
 
 def make_options(method: str, options: Mapping[str, Any] | Any | None) -> Any:
-    """The tuner's options dataclass from a mapping (unknown keys refused) or as given."""
+    """The tuner's options dataclass as given, or coerced from a mapping (see :func:`coerce`)."""
     spec = _spec(method)
     if options is None:
         return spec.options()
     if isinstance(options, spec.options):
         return options
-    known = {f.name for f in dataclasses.fields(spec.options)}
-    unknown = sorted(set(options) - known)
-    if unknown:
-        raise ConfigError(
-            f"unknown option(s) for tuner {method!r}: {', '.join(unknown)}; "
-            f"known: {', '.join(sorted(known))}"
-        )
-    try:
-        return spec.options(**dict(options))
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"tuner {method!r}: {exc}") from None
+    return coerce(spec.options, options, f"tuners.{method}")
 
 
 def _spec(method: str) -> TunerSpec:

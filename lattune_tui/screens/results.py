@@ -142,7 +142,7 @@ another log.
         log = display_path(self.drives[0].source or "")
         self.sub_title = f"Results · {result.method} · {log}"
         self.query_one(WeightsTable).show(
-            {"start": result.initial_weights, "tuned": result.weights}, held=self.config.fixed
+            {"start": result.initial_weights, "tuned": result.weights}, held=self.config.held
         )
         notes = result_notes(result, self.drives)
         self.query_one("#results-notes-text", Static).update("\n".join(f"• {n}" for n in notes))

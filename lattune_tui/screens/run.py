@@ -240,7 +240,7 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
                 "best": None if info is None else info.best_weights,
                 "last": None if info is None else info.weights,
             },
-            held=request.config.fixed,
+            held=request.config.held,
         )
         self.shown_iteration = 0 if info is None else info.iteration
 

@@ -102,7 +102,7 @@ config file that `lattune --batch --config` reads, **Ctrl+L** loads one,
         yield Header()
         with VerticalScroll(id="setup"):
             with Vertical(id="setup-main"):
-                editor = WeightsEditor(config.bounds, config.fixed, id="weights")
+                editor = WeightsEditor(config.bounds, config.held, id="weights")
                 editor.border_title = "Weights"
                 yield editor
                 with Vertical(id="tuner-box") as box:
@@ -190,7 +190,7 @@ config file that `lattune --batch --config` reads, **Ctrl+L** loads one,
                 bounds=editor.bounds(),
                 tuner=str(self.query_one("#tuner", Select).value),
                 backend=backend,
-                fixed=editor.fixed(),
+                held=editor.held(),
                 tuner_options=self._tuner_options(),
             )
             request = RunRequest(self.drives, config, max_iter)
@@ -208,7 +208,7 @@ config file that `lattune --batch --config` reads, **Ctrl+L** loads one,
             status.update(f"✗ {problems[0]}{more}")
         else:
             config = request.config
-            free = 5 - len(config.fixed)
+            free = 5 - len(config.held)
             status.update(
                 f"✓ ready: {config.tuner} on {config.backend}, {free} free weights; Ctrl+R runs"
             )
@@ -286,7 +286,7 @@ config file that `lattune --batch --config` reads, **Ctrl+L** loads one,
     def apply(self, config: TuningConfig) -> None:
         """Show ``config`` in every field."""
         self.config = config
-        self.query_one(WeightsEditor).set_values(config.bounds, config.fixed)
+        self.query_one(WeightsEditor).set_values(config.bounds, config.held)
         self.query_one("#planner", OptionsForm).set_values(config.planner)
         for where, form in self._forms().items():
             if where.startswith("tuners."):

@@ -77,10 +77,10 @@ class WeightsEditor(Widget):
         def control(self) -> WeightsEditor:
             return self.editor
 
-    def __init__(self, bounds: WeightBounds, fixed: tuple[str, ...], *, id: str | None = None):
+    def __init__(self, bounds: WeightBounds, held: tuple[str, ...], *, id: str | None = None):
         super().__init__(id=id)
         self._bounds = bounds
-        self._fixed = fixed
+        self._held = held
         self.problems: list[str] = []
 
     def compose(self) -> ComposeResult:
@@ -97,7 +97,7 @@ class WeightsEditor(Widget):
                         id=f"{name}-{column}",
                     )
                 yield TickBox(
-                    value=name in self._fixed,
+                    value=name in self._held,
                     compact=True,
                     id=f"{name}-hold",
                     tooltip="hold this weight at its start value",
@@ -111,11 +111,11 @@ class WeightsEditor(Widget):
     def on_mount(self) -> None:
         self._check()
 
-    def set_values(self, bounds: WeightBounds, fixed: tuple[str, ...]) -> None:
+    def set_values(self, bounds: WeightBounds, held: tuple[str, ...]) -> None:
         for i, name in enumerate(WEIGHT_NAMES):
             for column, values in zip(COLUMNS, self._arrays(bounds), strict=True):
                 self.query_one(f"#{name}-{column}", Input).value = exact(float(values[i]))
-            self.query_one(f"#{name}-hold", Checkbox).value = name in fixed
+            self.query_one(f"#{name}-hold", Checkbox).value = name in held
         self._check()
 
     def _texts(self, name: str) -> dict[str, str]:
@@ -143,7 +143,7 @@ class WeightsEditor(Widget):
         }
         return WeightBounds(p0=columns["start"], p_min=columns["lower"], p_max=columns["upper"])
 
-    def fixed(self) -> tuple[str, ...]:
+    def held(self) -> tuple[str, ...]:
         return tuple(n for n in WEIGHT_NAMES if self.query_one(f"#{n}-hold", Checkbox).value)
 
     def on_input_changed(self, event: Input.Changed) -> None:

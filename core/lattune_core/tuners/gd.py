@@ -29,8 +29,8 @@ backend falls back to "central", the paper's central differences of step ``fd_st
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, field
+from typing import Any, Literal
 
 import numpy as np
 
@@ -39,13 +39,28 @@ from ..tuning import TuningSession, register_tuner
 
 @dataclass(frozen=True)
 class GradientDescentOptions:
-    max_iter: int = 10_000
-    learning_rate: float = 0.002
-    tolerance: float = 0.001
-    step_rule: str = "armijo"
-    per_parameter_lr: bool = False
-    gradient: str = "exact"
-    fd_step: float = 1e-4
+    max_iter: int = field(default=10_000, metadata={"help": "K: at most this many iterations"})
+    learning_rate: float = field(
+        default=0.002, metadata={"help": "α: the step, or the line search's first step"}
+    )
+    tolerance: float = field(
+        default=0.001, metadata={"help": "ε: stop once an iteration lowers J by less than this"}
+    )
+    step_rule: Literal["armijo", "fixed", "bb"] = field(
+        default="armijo",
+        metadata={
+            "help": "armijo: line search; fixed: the paper's constant α; "
+            "bb: Barzilai–Borwein steps (crosses flat plateaus)"
+        },
+    )
+    per_parameter_lr: bool = field(
+        default=False, metadata={"help": "divide each weight's step by its RMS gradient (RMSprop)"}
+    )
+    gradient: Literal["exact", "central"] = field(
+        default="exact",
+        metadata={"help": "exact: through the closed loop (fast backend); central: differences"},
+    )
+    fd_step: float = field(default=1e-4, metadata={"help": "step in p̃ of the central differences"})
 
     def __post_init__(self) -> None:
         if self.max_iter < 1:

@@ -11,8 +11,8 @@ where MINPACK's ``lm`` stops at 0.046.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, field
+from typing import Any, Literal
 
 import numpy as np
 from scipy.optimize import least_squares
@@ -22,13 +22,19 @@ from ..tuning import TuningSession, register_tuner
 
 @dataclass(frozen=True)
 class LevenbergMarquardtOptions:
-    method: str = "trf"
-    max_nfev: int = 100
-    ftol: float = 1e-8
-    xtol: float = 1e-8
-    gtol: float = 1e-8
-    gradient: str = "exact"
-    fd_step: float = 1e-4
+    method: Literal["trf", "lm", "dogbox"] = field(
+        default="trf",
+        metadata={"help": "trf: trust region (default); lm: MINPACK; dogbox: dogleg in a box"},
+    )
+    max_nfev: int = field(default=100, metadata={"help": "at most this many residual evaluations"})
+    ftol: float = field(default=1e-8, metadata={"help": "stop when J changes relatively less"})
+    xtol: float = field(default=1e-8, metadata={"help": "stop when p̃ changes relatively less"})
+    gtol: float = field(default=1e-8, metadata={"help": "stop when the gradient is this small"})
+    gradient: Literal["exact", "central"] = field(
+        default="exact",
+        metadata={"help": "exact: Jacobian through the closed loop; central: differences"},
+    )
+    fd_step: float = field(default=1e-4, metadata={"help": "step in p̃ of the central differences"})
 
     def __post_init__(self) -> None:
         if self.method not in ("lm", "trf", "dogbox"):

@@ -10,8 +10,8 @@ differences of step ``fd_step``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, field
+from typing import Any, Literal
 
 import numpy as np
 from scipy.optimize import minimize
@@ -22,11 +22,18 @@ from ..tuning import TuningSession, register_tuner
 
 @dataclass(frozen=True)
 class MaximumLikelihoodOptions:
-    max_iter: int = 200
-    gtol: float = 1e-5
-    gradient: str = "exact"
-    fd_step: float = 1e-4
-    covariance: bool = True
+    max_iter: int = field(default=200, metadata={"help": "at most this many BFGS iterations"})
+    gtol: float = field(
+        default=1e-5, metadata={"help": "stop when the gradient of −ln J is this small"}
+    )
+    gradient: Literal["exact", "central"] = field(
+        default="exact",
+        metadata={"help": "exact: through the closed loop (fast backend); central: differences"},
+    )
+    fd_step: float = field(default=1e-4, metadata={"help": "step in p̃ of the central differences"})
+    covariance: bool = field(
+        default=True, metadata={"help": "report the weights' Gauss–Newton covariance"}
+    )
 
     def __post_init__(self) -> None:
         if self.max_iter < 1:

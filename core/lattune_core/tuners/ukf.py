@@ -15,7 +15,7 @@ do not move.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -28,14 +28,25 @@ from ..tuning import TuningSession, register_tuner
 
 @dataclass(frozen=True)
 class UnscentedKalmanOptions:
-    passes: int = 1
-    mu_e: float = 1e-8
-    r_e: tuple[float, float, float, float] = (0.0052, 0.0052, 0.0039, 0.0001)
-    p0: float = 1.0
-    alpha: float = 1.0
-    beta: float = 2.0
-    kappa: float = 0.0
-    checkpoints: int = 10
+    passes: int = field(default=1, metadata={"help": "passes of the filter over the drive(s)"})
+    mu_e: float = field(
+        default=1e-8, metadata={"help": "μ_e: process noise of the weights (how fast they move)"}
+    )
+    r_e: tuple[float, float, float, float] = field(
+        default=(0.0052, 0.0052, 0.0039, 0.0001),
+        metadata={"help": "R_e: measurement noise variances of d, θ, κ, κ̇"},
+    )
+    p0: float = field(default=1.0, metadata={"help": "P₀: initial covariance (times I)"})
+    alpha: float = field(
+        default=1.0, metadata={"help": "α: spread of Merwe's sigma points (1: √n σ)"}
+    )
+    beta: float = field(
+        default=2.0, metadata={"help": "β: prior knowledge of the distribution (2: Gaussian)"}
+    )
+    kappa: float = field(default=0.0, metadata={"help": "κ: secondary sigma-point scaling"})
+    checkpoints: int = field(
+        default=10, metadata={"help": "full closed-loop evaluations of the estimate per pass"}
+    )
 
     def __post_init__(self) -> None:
         if self.passes < 1 or self.checkpoints < 1:
