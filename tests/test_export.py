@@ -16,6 +16,7 @@ from lattune_core import TuningProblem, tune
 from lattune_core.atomic import atomic_write
 from lattune_core.config import TuningConfig
 from lattune_core.export import ExportError, write_result
+from lattune_core.logformat import file_sha256, load_drive_segments
 
 
 @pytest.fixture(scope="module")
@@ -79,3 +80,21 @@ def test_non_finite_weights_are_never_exported(tmp_path: Path, result, planted) 
         with pytest.raises(ExportError, match="non-finite"):
             write_result(tmp_path / name, bad, [planted], TuningConfig())
     assert not list(tmp_path.iterdir())
+
+
+@pytest.mark.parametrize("name", ["good.mcap", "truncated.mcap", "crc_mismatch.mcap", "gap.mcap"])
+def test_the_drive_carries_the_hash_of_the_bytes_loaded(bad_logs: Path, name: str) -> None:
+    drives = load_drive_segments(bad_logs / name, use_intact=True)
+    assert {d.sha256 for d in drives} == {file_sha256(bad_logs / name)}
+
+
+def test_the_result_names_the_log_as_loaded_not_as_it_is_at_export(
+    tmp_path: Path, planted_path: Path, result
+) -> None:
+    log = tmp_path / "drive.mcap"
+    log.write_bytes(planted_path.read_bytes())
+    (drive,) = load_drive_segments(log)
+    loaded = file_sha256(log)
+    log.write_bytes(b"changed after loading")
+    doc = json.loads(write_result(tmp_path / "r.json", result, [drive], TuningConfig()).read_text())
+    assert doc["log"]["sha256"] == loaded != file_sha256(log)

@@ -23,7 +23,9 @@ class DriveLog:
     the lateral offset (m, left positive), ``theta`` the heading (rad) and
     ``kappa`` the curvature (1/m). ``references[reference_index[k]]`` is the
     reference path that applies at sample k (the latest published at or before
-    it).
+    it). ``sha256`` is the hex SHA-256 of the log file's bytes as the loader read
+    them (None for a drive built in memory), so a result names the file it came from
+    even if the file changes later.
     """
 
     t: np.ndarray
@@ -38,6 +40,7 @@ class DriveLog:
     source: str | None = None
     start_time_ns: int = 0
     notes: tuple[str, ...] = ()
+    sha256: str | None = None
 
     @property
     def n_samples(self) -> int:

@@ -21,7 +21,6 @@ from .atomic import atomic_write
 from .config import TuningConfig
 from .drive import DriveLog
 from .errors import LattuneError
-from .logformat import file_sha256
 from .settings import weights_dict
 from .tuning import TuningResult
 
@@ -55,7 +54,7 @@ def log_provenance(drives: Sequence[DriveLog]) -> dict[str, Any] | list[dict[str
         entries.append(
             {
                 "path": path,
-                "sha256": file_sha256(path) if path and Path(path).is_file() else None,
+                "sha256": parts[0].sha256,
                 "samples": sum(d.n_samples for d in parts),
                 "duration_s": sum(d.duration_s for d in parts),
                 "segments": len(parts),

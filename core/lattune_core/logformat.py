@@ -280,6 +280,7 @@ def _build_drive(
     reference_index: np.ndarray,
     metadata: Mapping[str, str],
     notes: tuple[str, ...] = (),
+    sha256: str | None = None,
 ) -> DriveLog:
     _validate(source, log_ns, columns, references, reference_index, metadata)
     return DriveLog(
@@ -290,6 +291,7 @@ def _build_drive(
         source=source,
         start_time_ns=int(log_ns[0]),
         notes=notes,
+        sha256=sha256,
         **columns,
     )
 
@@ -575,6 +577,7 @@ class _Scan:
         self.truncation: str | None = None  # where and how the file ends without a footer
         self.unterminated = False  # the data section is complete but the footer is missing
         self.decompressed = 0
+        self.sha256: str | None = None  # of the file's bytes as this scan read them
 
     def topics(self) -> list[str]:
         return list(dict.fromkeys(topic for topic, _ in self.channels.values()))
@@ -888,16 +891,52 @@ def _assign_references(
     return references, np.cumsum(new, dtype=np.int64) - 1
 
 
+class _HashingReader:
+    """A file opened for reading that hashes its bytes in order as the loader reads them.
+
+    Reads past the hashed prefix (the check of the file's last bytes) are not
+    hashed; :meth:`hexdigest` hashes whatever the loader did not read from the
+    same open file, so the digest is of the bytes this one opening saw.
+    """
+
+    def __init__(self, stream: IO[bytes]) -> None:
+        self._stream = stream
+        self._digest = hashlib.sha256()
+        self._hashed = 0
+
+    def read(self, size: int = -1) -> bytes:
+        pos = self._stream.tell()
+        data = self._stream.read(size)
+        if pos <= self._hashed < pos + len(data):
+            self._digest.update(data[self._hashed - pos :])
+            self._hashed = pos + len(data)
+        return data
+
+    def seek(self, offset: int, whence: int = os.SEEK_SET) -> int:
+        return self._stream.seek(offset, whence)
+
+    def tell(self) -> int:
+        return self._stream.tell()
+
+    def hexdigest(self) -> str:
+        self._stream.seek(self._hashed)
+        while self.read(1 << 20):
+            pass
+        return self._digest.hexdigest()
+
+
 def _scan(path: str | os.PathLike[str], limits: LoadLimits) -> _Scan:
-    """Read the file the user named (and nothing else) into a _Scan."""
+    """Read the file the user named (and nothing else) into a _Scan, hashing it on the way."""
     source = str(path)
     try:
-        with open(path, "rb") as stream:
-            info = os.fstat(stream.fileno())
+        with open(path, "rb") as raw:
+            info = os.fstat(raw.fileno())
             if not stat.S_ISREG(info.st_mode):
                 raise DriveLogError(f"{source}: cannot read: not a regular file")
             scan = _Scan(source, info.st_size, limits)
+            stream = _HashingReader(raw)
             scan.read(stream)
+            scan.sha256 = stream.hexdigest()
     except OSError as exc:
         raise DriveLogError(f"{source}: cannot read: {exc.strerror or exc}") from None
     return scan
@@ -1047,7 +1086,14 @@ def _load_whole(
     references, reference_index = _assign_references(scan, ref_ns, paths, log_ns)
     columns = dict(zip(VEHICLE_FIELDS, values, strict=True))
     return _build_drive(
-        source, log_ns, columns, references, reference_index, scan.metadata, tuple(notes)
+        source,
+        log_ns,
+        columns,
+        references,
+        reference_index,
+        scan.metadata,
+        tuple(notes),
+        sha256=scan.sha256,
     )
 
 
