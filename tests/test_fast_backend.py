@@ -9,6 +9,7 @@ is softened exactly where the reference softens it, and says so.
 from __future__ import annotations
 
 import dataclasses
+import os
 import subprocess
 import sys
 
@@ -160,6 +161,44 @@ def test_exact_gradient_matches_central_differences(log: DriveLog) -> None:
     assert np.all(np.abs(exact - central) <= 1e-4 * np.linalg.norm(exact))
     # the planner ignores a common factor on all weights, so J is flat along log p + c·1
     assert abs(exact.sum()) <= 1e-6 * np.linalg.norm(exact)
+
+
+@pytest.mark.parametrize("horizon", [1, 2])
+def test_short_horizons_match_the_reference(planted: DriveLog, horizon: int) -> None:
+    """N = 1 and 2 (the kernel's scratch is sized for its 9 derivative entries too); Ts = 1 s
+    keeps such a short-sighted loop stable on the planted log."""
+    settings = PlannerSettings(horizon=horizon, ts=1.0)
+    ref = closed_loop(planted, settings, P0, backend="casadi")
+    run = closed_loop(planted, settings, P0, backend="fast")
+    assert ref.ok and run.ok and run.softened.size == 0
+    assert np.abs(run.states - ref.states).max() <= 1e-6
+    assert abs(run.cost - ref.cost) <= 1e-6 * ref.cost
+    exact = _log_gradient(planted, settings, P0)
+    h = 1e-4  # J is steeper here than at N = 20: a smaller step keeps truncation below 1e-4
+    central = np.array(
+        [
+            (
+                tracking_cost(fast.run(planted, settings, P0 * np.exp(h * e)).states, planted)
+                - tracking_cost(fast.run(planted, settings, P0 * np.exp(-h * e)).states, planted)
+            )
+            / (2 * h)
+            for e in np.eye(5)
+        ]
+    )
+    assert np.all(np.abs(exact - central) <= 1e-4 * np.linalg.norm(exact))
+
+
+def test_short_horizon_kernels_stay_in_bounds_under_numba_boundscheck(tmp_path) -> None:
+    """The short-horizon tests again, compiled with bounds checks (an own cache, so the
+    checked code is compiled here and never reused elsewhere)."""
+    env = {**os.environ, "NUMBA_BOUNDSCHECK": "1", "NUMBA_CACHE_DIR": str(tmp_path)}
+    proc = subprocess.run(
+        [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", __file__,
+         "-k", "test_short_horizons_match_the_reference"],
+        capture_output=True, text=True, env=env, timeout=600,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
+    assert "2 passed" in proc.stdout
 
 
 def test_session_gradient_and_jacobian_are_exact_and_count_one_run(log: DriveLog) -> None:

@@ -85,12 +85,12 @@ ACT, DSC, CNU, UACT, U, XP = _ACT, _DSC, _CNU, _UACT, _U, _XP  # read by solve_q
 
 
 def make_work(n: int) -> Work:
-    """Scratch for an N-input QP (at most 8N candidate state rows)."""
+    """Scratch for an N-input QP (at most 8N candidate state rows, 9 derivative entries)."""
     iv = np.zeros((7, 10 * n), dtype=np.int64)
     iv[_CMAP] = -1
     return Work(
         fm=np.zeros((5, n, n)),
-        fv=np.zeros((24, 8 * n)),
+        fv=np.zeros((24, max(8 * n, 9))),  # 8N candidate rows; DERIV has 9 entries
         iv=iv,
         ca=np.zeros((8 * n, n)),
         sx=np.zeros((6, n, 4)),
