@@ -2,8 +2,9 @@
 
 With Gaussian residuals of unknown common variance σ², the profile
 log-likelihood is −(M/2) ln J + const (M residuals), so maximising −ln J is the
-ML estimate. Its covariance follows from the Gauss–Newton information:
-Cov(p̃) = σ² (JᵣᵀJᵣ)⁻¹ with σ² = J/M, mapped to p by the tanh Jacobian. Gradient
+ML estimate. Its covariance is the Gauss–Newton one of
+:func:`~lattune_core.identifiability.gauss_newton_covariance` (∞ where the drive
+does not determine a weight), mapped to p̃ and p. Gradient
 and Jacobian are exact on the fast backend (``gradient`` = "exact"), else central
 differences of step ``fd_step``.
 """
@@ -16,6 +17,7 @@ from typing import Any, Literal
 import numpy as np
 from scipy.optimize import minimize
 
+from ..identifiability import gauss_newton_covariance, informative_rows
 from ..settings import WEIGHT_NAMES
 from ..tuning import TuningSession, register_tuner
 
@@ -47,22 +49,28 @@ class MaximumLikelihoodOptions:
 def covariance_report(
     session: TuningSession, q: np.ndarray, step: float, method: str = "exact"
 ) -> dict[str, Any]:
-    """Gauss–Newton covariance of the free weights at q, in p̃ and in p."""
+    """Gauss–Newton covariance of the free weights at q, in p̃ and in p.
+
+    Computed in log p by :func:`gauss_newton_covariance` (∂r/∂log p = ∂r/∂p̃ · dp̃/dlog p),
+    like the identifiability report: ∞ for weights the drive does not determine.
+    """
+    problem = session.problem
     jac = session.residual_jacobian(q, method=method, step=step)
     r = session.residuals(q)
-    sigma2 = float(r @ r) / r.size
-    info = jac.T @ jac
-    cov_q = sigma2 * np.linalg.pinv(info)
-    p = session.problem.weights_from_free(q)
-    free = session.problem.free_mask
-    dp = session.problem.transform.jacobian(session.problem.transform.to_free(p))[free]
-    cov_p = cov_q * dp[:, None] * dp[None, :]
+    p = problem.weights_from_free(q)
+    free = problem.free_mask
+    dp = problem.transform.jacobian(problem.transform.to_free(p))[free]
+    q_per_log = np.divide(p[free], dp, out=np.zeros_like(dp), where=dp > 0)  # dp̃/dlog p
+    cov = gauss_newton_covariance(r, jac * q_per_log, informative_rows(problem.drives))
+    with np.errstate(invalid="ignore"):
+        cov_q = np.nan_to_num(cov.matrix / np.outer(q_per_log, q_per_log), nan=np.inf)
+    cov_p = cov.matrix * np.outer(p[free], p[free])
     names = [n for n, f in zip(WEIGHT_NAMES, free, strict=True) if f]
     return {
         "covariance_names": names,
         "covariance_p_tilde": cov_q.tolist(),
         "covariance_weights": cov_p.tolist(),
-        "std_weights": {n: float(np.sqrt(max(cov_p[i, i], 0.0))) for i, n in enumerate(names)},
+        "std_weights": dict(zip(names, (p[free] * cov.std_error).tolist(), strict=True)),
     }
 
 

@@ -1,0 +1,94 @@
+"""One Gauss–Newton covariance: undetermined weights come out undetermined, never best."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from lattune_core import TuningProblem, tune
+from lattune_core.identifiability import (
+    gauss_newton_covariance,
+    identifiability,
+    informative_rows,
+)
+from lattune_core.settings import WEIGHT_NAMES, PlannerSettings
+
+from conftest import fastest_backend
+
+
+def test_a_null_direction_makes_its_weights_undetermined_and_leaves_the_rest_exact() -> None:
+    rng = np.random.default_rng(0)
+    a = rng.normal(size=(200, 3))
+    # θ₂ and θ₃ enter only as θ₂ + θ₃: the direction (0, 0, 1, −1) is null
+    jac = np.column_stack([a[:, 0], a[:, 1], a[:, 2], a[:, 2]])
+    r = rng.normal(scale=0.1, size=200)
+    cov = gauss_newton_covariance(r, jac)
+    assert cov.rank == 3
+    np.testing.assert_array_equal(cov.determined, [True, True, False, False])
+    assert np.all(np.isinf(cov.std_error[2:])) and np.all(np.isfinite(cov.std_error[:2]))
+    # the determined ones: as ordinary least squares on the identifiable reparametrisation
+    reduced = a
+    sigma2 = float(r @ r) / (200 - 3)
+    expected = np.sqrt(np.diag(sigma2 * np.linalg.inv(reduced.T @ reduced))[:2])
+    np.testing.assert_allclose(cov.std_error[:2], expected, rtol=1e-10)
+    assert cov.sigma2 == pytest.approx(sigma2)
+
+
+def test_rows_that_measure_nothing_do_not_shrink_sigma2() -> None:
+    rng = np.random.default_rng(1)
+    jac = rng.normal(size=(100, 2))
+    r = rng.normal(size=100)
+    padded_jac = np.vstack([jac, np.zeros((300, 2))])
+    padded_r = np.concatenate([r, np.zeros(300)])
+    rows = np.arange(400) < 100
+    a = gauss_newton_covariance(r, jac)
+    b = gauss_newton_covariance(padded_r, padded_jac, rows)
+    assert b.rows == 100 and b.sigma2 == pytest.approx(a.sigma2)
+    np.testing.assert_allclose(b.std_error, a.std_error)
+
+
+def test_informative_rows_are_the_measured_channels_after_the_start(planted) -> None:
+    rows = informative_rows([planted]).reshape(-1, 4)
+    assert not rows[0].any() and not rows[:, 3].any() and rows[1:, :3].all()
+
+
+@pytest.fixture(scope="module")
+def test_track_lm(test_track):
+    return tune(TuningProblem(test_track, backend=fastest_backend()), "lm")
+
+
+def test_a_weight_the_drive_cannot_determine_comes_out_undetermined(test_track_lm) -> None:
+    """lm on the test track: the drive determines two directions of the four free weights,
+    and w_kappa alone is one of the null directions; pinv used to give it the smallest
+    standard error of all (9.7e-10)."""
+    report = test_track_lm.extra["identifiability"]
+    assert report["rank"] == 2
+    assert "w_kappa" in report["not_identifiable"]
+    assert report["std_error_log"]["w_kappa"] == np.inf
+    for name in report["not_identifiable"]:
+        assert report["std_error"][name] == np.inf
+    eigenvalues = np.array(report["eigenvalues"])
+    assert np.sum(eigenvalues > 1e-6 * eigenvalues[0]) == 2
+
+
+def test_holding_none_never_makes_a_weight_look_better_determined(planted) -> None:
+    """Freeing the scale adds the null direction log p + c·1: every weight loses its
+    standard error; with w_u held they are all finite on the planted log."""
+    settings = PlannerSettings()
+    weights = tune(TuningProblem(planted, backend=fastest_backend()), "lm").weights
+    held = identifiability([planted], settings, weights, np.array(WEIGHT_NAMES) != "w_u")
+    free = identifiability([planted], settings, weights, np.ones(5, dtype=bool))
+    assert held["not_identifiable"] == [] and held["rank"] == 4
+    assert all(np.isfinite(v) for v in held["std_error_log"].values())
+    assert free["not_identifiable"] == list(WEIGHT_NAMES)
+    for name, se in held["std_error_log"].items():
+        assert free["std_error_log"][name] >= se
+
+
+def test_ml_reports_the_same_covariance_as_the_identifiability_report(planted) -> None:
+    result = tune(TuningProblem(planted, backend=fastest_backend()), "ml")
+    report = identifiability(
+        [planted], PlannerSettings(), result.weights, np.array(WEIGHT_NAMES) != "w_u"
+    )
+    for name, std in result.extra["std_weights"].items():
+        assert std == pytest.approx(report["std_error"][name], rel=1e-6)
