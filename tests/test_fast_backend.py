@@ -143,21 +143,26 @@ def _log_gradient(drive: DriveLog, settings: PlannerSettings, p: np.ndarray) -> 
     return 2.0 * np.einsum("tc,tcj->j", err, sens) * p
 
 
+def _central_log_gradient(
+    drive: DriveLog, settings: PlannerSettings, p: np.ndarray, h: float
+) -> np.ndarray:
+    """Central differences of J in log p (step h)."""
+
+    def cost(weights: np.ndarray) -> float:
+        return tracking_cost(fast.run(drive, settings, weights).states, drive)
+
+    return np.array(
+        [(cost(p * np.exp(h * e)) - cost(p * np.exp(-h * e))) / (2 * h) for e in np.eye(5)]
+    )
+
+
 def test_exact_gradient_matches_central_differences(log: DriveLog) -> None:
     """Where input and state bounds are active; in log-weights (step 1e−3), the coordinates
     the tanh substitution acts like. J is smooth there down to ~1e−13 (the solver refines
     every QP), so the differences resolve even w_u's slope of ~1e−7."""
     drive = starting_at(log, ACTIVE_OFFSET)
     exact = _log_gradient(drive, ACTIVE, P0)
-    h = 1e-3
-    central = np.empty(5)
-    for i in range(5):
-        up, down = P0.copy(), P0.copy()
-        up[i] *= np.exp(h)
-        down[i] *= np.exp(-h)
-        j_up = tracking_cost(fast.run(drive, ACTIVE, up).states, drive)
-        j_down = tracking_cost(fast.run(drive, ACTIVE, down).states, drive)
-        central[i] = (j_up - j_down) / (2 * h)
+    central = _central_log_gradient(drive, ACTIVE, P0, 1e-3)
     assert np.all(np.abs(exact - central) <= 1e-4 * np.linalg.norm(exact))
     # the planner ignores a common factor on all weights, so J is flat along log p + c·1
     assert abs(exact.sum()) <= 1e-6 * np.linalg.norm(exact)
@@ -174,17 +179,8 @@ def test_short_horizons_match_the_reference(planted: DriveLog, horizon: int) -> 
     assert np.abs(run.states - ref.states).max() <= 1e-6
     assert abs(run.cost - ref.cost) <= 1e-6 * ref.cost
     exact = _log_gradient(planted, settings, P0)
-    h = 1e-4  # J is steeper here than at N = 20: a smaller step keeps truncation below 1e-4
-    central = np.array(
-        [
-            (
-                tracking_cost(fast.run(planted, settings, P0 * np.exp(h * e)).states, planted)
-                - tracking_cost(fast.run(planted, settings, P0 * np.exp(-h * e)).states, planted)
-            )
-            / (2 * h)
-            for e in np.eye(5)
-        ]
-    )
+    # J is steeper here than at N = 20: a smaller step keeps the truncation below 1e-4
+    central = _central_log_gradient(planted, settings, P0, 1e-4)
     assert np.all(np.abs(exact - central) <= 1e-4 * np.linalg.norm(exact))
 
 
@@ -274,4 +270,8 @@ def test_an_infeasible_start_is_softened_and_reported(planted: DriveLog) -> None
     assert np.abs(run.states[:, 0] - ref.states[:, 0]).max() <= 1e-6
     assert abs(run.cost - ref.cost) <= 1e-6 * ref.cost
     gradient = _log_gradient(drive, DEFAULT, P0)
-    assert np.all(np.isfinite(gradient)) and abs(gradient.sum()) <= 1e-6 * np.linalg.norm(gradient)
+    assert abs(gradient.sum()) <= 1e-6 * np.linalg.norm(gradient)
+    # through the softened steps too; their QPs (quadprog) are solved less finely, so the
+    # step is 1e-3 (they agree to ~5e-6 of |∇J| there, and smaller steps resolve only noise)
+    central = _central_log_gradient(drive, DEFAULT, P0, 1e-3)
+    assert np.all(np.abs(gradient - central) <= 1e-4 * np.linalg.norm(gradient))
