@@ -1,7 +1,8 @@
 """Headless tuning: ``lattune-tui --batch LOG``. Imports the engine and rich, never Textual.
 
 Progress goes to stderr (a rich live line on a terminal, plain throttled lines
-otherwise); the paper-style tables go to stdout; the result file is written
+otherwise); the paper-style tables go to stdout, then the diagnosis's warnings and
+explanations (:mod:`lattune_core.diagnosis`); the result file is written
 atomically. The first Ctrl-C asks the tuner to stop and keeps the best weights
 (exit 130); a second one exits at once.
 """
@@ -159,6 +160,11 @@ def run_batch(
     for note in dict.fromkeys(n for run in result.runs_final for n in run.notes):
         err.print(f"note: {note}", markup=False)
     Console().print(results_table(result))
+    if result.diagnosis is not None:  # whole lines, unwrapped, so that a pipeline can grep them
+        for text in result.diagnosis.warnings:
+            print(f"warning: {text}")
+        for text in result.diagnosis.explanations:
+            print(text)
     write_result(out, result, problem.drives, config, force=force)
     err.print(
         f"{result.message}; {result.iterations} iterations, {result.evaluations} closed-loop runs, "

@@ -162,6 +162,26 @@ BAD_CONFIGS = {
 }
 
 
+def test_batch_explains_the_weights_and_the_yaml_says_where_they_come_from(
+    tmp_path: Path, planted_path: Path
+) -> None:
+    config = tmp_path / "narrow.toml"
+    config.write_text("[weights.lower]\nw_d = 1e-5\n")  # above the planted w_d (2.2e-6)
+    out = tmp_path / "weights.yaml"
+    proc = lattune(
+        "--batch", str(planted_path), "--tuner", "lm", "--config", str(config), "--out", str(out),
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    after_tables = proc.stdout[proc.stdout.index("cost J") :]
+    assert "warning: w_d = 1e-05 is on its lower bound (1e-05)" in after_tables
+    assert "matters most" in after_tables and "fits within 1 % of the cost" in after_tables
+    text = out.read_text()
+    assert f"# log: {planted_path} (sha256 {file_sha256(planted_path)})" in text
+    assert "# warning: w_d = 1e-05 is on its lower bound" in text
+    (node,) = yaml.safe_load(text).values()
+    assert list(node["ros__parameters"]) == list(WEIGHT_NAMES)
+
+
 def test_existing_output_is_refused_without_force(tmp_path: Path, test_track_path: Path) -> None:
     out = tmp_path / "result.json"
     out.write_text("keep me")
@@ -207,9 +227,11 @@ def test_second_ctrl_c_exits_at_once(tmp_path: Path, test_track_path: Path) -> N
     while not proc.stderr.readline().startswith("tuning"):
         assert proc.poll() is None
     # Both arrive during the initial closed-loop run (about a second with CasADi), which a
-    # first Ctrl-C lets finish; the second must not wait for it: exit at once, no file.
+    # first Ctrl-C lets finish; the second, sent once the first is acknowledged, must not
+    # wait for it: exit at once, no file.
     proc.send_signal(signal.SIGINT)
-    time.sleep(0.1)
+    while not proc.stderr.readline().startswith("interrupted: stopping"):
+        assert proc.poll() is None
     proc.send_signal(signal.SIGINT)
     assert proc.wait(timeout=20) == 130
     assert not out.exists()

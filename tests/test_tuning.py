@@ -16,7 +16,13 @@ from lattune_core.tuning import IterationInfo
 
 from conftest import fastest_backend
 
-BUDGET = {"gd": {"max_iter": 3}, "ml": {"max_iter": 3}, "ukf": {"checkpoints": 4}}
+BUDGET = {
+    "gd": {"max_iter": 3},
+    "lm": {"max_nfev": 4},
+    "ml": {"max_iter": 3},
+    "ukf": {"checkpoints": 4},
+}
+TUNERS = sorted(available_tuners())
 
 
 def planted_weights(drive) -> np.ndarray:
@@ -43,11 +49,11 @@ def test_tanh_substitution_round_trips_and_stays_inside() -> None:
         assert np.all(p >= P_MIN) and np.all(p <= P_MAX)
 
 
-@pytest.mark.parametrize("method", ["gd", "ml", "ukf"])
+@pytest.mark.parametrize("method", TUNERS)
 def test_each_tuner_lowers_the_cost_on_the_test_track(test_track, method: str) -> None:
     problem = TuningProblem(test_track, backend=fastest_backend())
     seen: list[IterationInfo] = []
-    result = tune(problem, method, BUDGET[method], callback=seen.append)
+    result = tune(problem, method, BUDGET.get(method), callback=seen.append)
     assert result.cost_final < result.cost_initial
     assert np.all(result.weights >= P_MIN) and np.all(result.weights <= P_MAX)
     assert np.all(np.isfinite(result.weights))
@@ -104,11 +110,13 @@ def test_stop_event_keeps_the_best_so_far(test_track) -> None:
     assert result.cost_final <= result.cost_initial
 
 
-def test_iteration_limit_applies_to_every_tuner(test_track) -> None:
+@pytest.mark.parametrize("method", TUNERS)
+def test_iteration_limit_applies_to_every_tuner(test_track, method: str) -> None:
     problem = TuningProblem(test_track, backend=fastest_backend())
-    result = tune(problem, "ukf", max_iter=2)
+    result = tune(problem, method, max_iter=2)
     assert result.iterations == 2 and not result.interrupted
     assert "iteration limit" in result.message
+    assert len(result.history) == 2
 
 
 def test_bad_bounds_are_refused_with_the_reason() -> None:

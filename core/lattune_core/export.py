@@ -89,18 +89,39 @@ def result_document(
             "tuner_options": dict(result.options),
         },
         "details": dict(result.extra),
+        "warnings": list(result.diagnosis.warnings) if result.diagnosis else [],
+        "diagnosis": result.diagnosis.to_dict() if result.diagnosis else None,
         "version": __version__,
     }
     return _finite(doc)
 
 
-def ros2_parameters(weights: np.ndarray, node: str = "lateral_planner") -> str:
-    """The weights as a ROS 2 parameter file for ``node``."""
-    return yaml.safe_dump(
+def ros2_parameters(
+    weights: np.ndarray, node: str = "lateral_planner", comments: Sequence[str] = ()
+) -> str:
+    """The weights as a ROS 2 parameter file for ``node``, after ``comments`` (one line each)."""
+    header = "".join(f"# {' '.join(line.split())}\n" for line in comments)
+    return header + yaml.safe_dump(
         {node: {"ros__parameters": weights_dict(weights)}},
         sort_keys=False,
         default_flow_style=False,
     )
+
+
+def yaml_comments(result: TuningResult, drives: Sequence[DriveLog]) -> list[str]:
+    """Provenance and the diagnosis's warnings, as the ROS 2 file's comment lines."""
+    lines = [f"tuned by lattune {__version__} with {result.method}"]
+    logs = log_provenance(drives)
+    for entry in logs if isinstance(logs, list) else [logs]:
+        lines.append(f"log: {entry['path']} (sha256 {entry['sha256']})")
+    lines.append(
+        f"cost J: {result.cost_initial:.6g} -> {result.cost_final:.6g} "
+        f"({100 * result.improvement:.1f} % lower), {result.iterations} iterations"
+        + (", stopped early" if result.interrupted else "")
+    )
+    if result.diagnosis is not None:
+        lines += [f"warning: {text}" for text in result.diagnosis.warnings]
+    return lines
 
 
 def write_result(
@@ -120,7 +141,7 @@ def write_result(
     elif suffix in (".yaml", ".yml"):
         if not np.all(np.isfinite(result.weights)):
             raise ExportError("refusing to export non-finite weights")
-        text = ros2_parameters(result.weights, node)
+        text = ros2_parameters(result.weights, node, yaml_comments(result, drives))
     else:
         raise ExportError(f"{target}: choose a .json (result) or .yaml (ROS 2 parameters) file")
 

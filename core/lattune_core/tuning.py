@@ -22,6 +22,7 @@ import numpy as np
 
 from .closed_loop import ClosedLoopRun, Stopped, run_from_trace
 from .cost import Q_J, residuals
+from .diagnosis import Diagnosis, closed_loop_costs, diagnose
 from .errors import ConfigError
 from .identifiability import identifiability
 from .options import coerce
@@ -67,6 +68,7 @@ class TuningResult:
     runs_final: list[ClosedLoopRun]
     options: Mapping[str, Any]
     extra: Mapping[str, Any] = field(default_factory=dict)
+    diagnosis: Diagnosis | None = None
 
     @property
     def improvement(self) -> float:
@@ -362,11 +364,16 @@ def tune(
     except IterationLimit:
         message = f"stopped at the iteration limit ({max_iter})"
     weights = problem.weights_from_free(session.best_q)
+    wall_s = time.perf_counter() - session.started
+    explained = time.perf_counter()
+    ident, diagnosis, notes = _explain(
+        problem, weights, cost_initial, session.best_cost, session.stop
+    )
     extra = {
         **extra,
-        "identifiability": identifiability(
-            problem.drives, problem.settings, weights, problem.free_mask
-        ),
+        "identifiability": ident,
+        **notes,
+        "explain_s": time.perf_counter() - explained,
     }
     if session.failures:
         extra = {
@@ -386,10 +393,44 @@ def tune(
         evaluations=session.evaluations,
         interrupted=interrupted,
         message=message,
-        wall_s=time.perf_counter() - session.started,
+        wall_s=wall_s,
         history=session.history,
         runs_initial=runs_initial,
         runs_final=session.best_runs,
         options=dataclasses.asdict(opts),
         extra=extra,
+        diagnosis=diagnosis,
     )
+
+
+def _explain(
+    problem: TuningProblem,
+    weights: np.ndarray,
+    cost_initial: float,
+    cost_final: float,
+    stop: threading.Event,
+) -> tuple[dict[str, Any], Diagnosis | None, dict[str, Any]]:
+    """Identifiability report and diagnosis of a finished run, never at the cost of its result.
+
+    After a Stop no further closed-loop run is made: the report is left out, and the
+    diagnosis says only what needs no runs (bounds, noise). A failure of either is
+    recorded in the returned notes instead of raised.
+    """
+    notes: dict[str, Any] = {}
+    if stop.is_set():
+        ident: dict[str, Any] = {"available": False, "reason": "not computed: the run was stopped"}
+    else:
+        try:
+            ident = identifiability(
+                problem.drives, problem.settings, weights, problem.free_mask, stop.is_set
+            )
+        except Stopped:
+            ident = {"available": False, "reason": "not computed: stopped during the report"}
+        except Exception as exc:  # a report must never discard the result
+            ident = {"available": False, "reason": f"failed: {type(exc).__name__}: {exc}"}
+    costs = closed_loop_costs(problem, stop.is_set)
+    try:
+        diagnosis = diagnose(problem, weights, cost_initial, cost_final, ident, costs)
+    except Exception as exc:  # as above
+        diagnosis, notes["diagnosis_failed"] = None, f"{type(exc).__name__}: {exc}"
+    return ident, diagnosis, notes
