@@ -15,11 +15,12 @@ do not move.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
+from filterpy.kalman import MerweScaledSigmaPoints, unscented_transform
 
 from ..closed_loop import closed_loop_step
 from ..cost import Q_J
@@ -57,12 +58,34 @@ class UnscentedKalmanOptions:
             raise ValueError("r_e needs 4 positive variances: d, theta, kappa, kappa_dot")
 
 
-class _BatchedUKF(UnscentedKalmanFilter):
-    """FilterPy's UKF with the process model applied to all sigma points at once."""
+class _BatchedUKF:
+    """The unscented Kalman filter's predict and update, as FilterPy's
+    ``UnscentedKalmanFilter`` does them, with the process model applied to all sigma
+    points at once; built on FilterPy's public sigma points and unscented transform."""
 
-    def compute_process_sigmas(self, dt: float, fx: Any = None, **fx_args: Any) -> None:
-        sigmas = self.points_fn.sigma_points(self.x, self.P)
-        self.sigmas_f = (fx or self.fx)(sigmas, dt, **fx_args)
+    def __init__(self, points: MerweScaledSigmaPoints, fx: Callable[..., np.ndarray]) -> None:
+        self.points, self.fx = points, fx
+        self.x = np.zeros(points.n)
+        self.P = np.eye(points.n)
+        self.Q = np.eye(points.n)
+        self.R = np.eye(4)
+        self.sigmas_f = np.zeros((points.num_sigmas(), points.n))
+
+    def predict(self, **fx_args: Any) -> None:
+        """Sigma points through the process model; prior x, P; sigma points of the prior."""
+        sigmas = self.fx(self.points.sigma_points(self.x, self.P), **fx_args)
+        self.x, self.P = unscented_transform(sigmas, self.points.Wm, self.points.Wc, self.Q)
+        self.sigmas_f = self.points.sigma_points(self.x, self.P)
+
+    def update(self, z: np.ndarray) -> None:
+        """Measurement h(x) = x[:4]: the Kalman gain from the sigma points' cross-covariance."""
+        wm, wc = self.points.Wm, self.points.Wc
+        sigmas_h = self.sigmas_f[:, :4]
+        zp, s = unscented_transform(sigmas_h, wm, wc, self.R)
+        pxz = ((self.sigmas_f - self.x) * wc[:, None]).T @ (sigmas_h - zp)
+        gain = pxz @ np.linalg.inv(s)
+        self.x = self.x + gain @ (z - zp)
+        self.P = self.P - gain @ s @ gain.T
 
 
 @register_tuner(
@@ -73,7 +96,7 @@ def run(session: TuningSession, opts: UnscentedKalmanOptions) -> tuple[str, dict
     nq = session.dim
     sigma_failures = 0
 
-    def fx(sigmas: np.ndarray, _dt: float, drive: Any, k: int) -> np.ndarray:
+    def fx(sigmas: np.ndarray, drive: Any, k: int) -> np.ndarray:
         nonlocal sigma_failures
         weights = np.array([problem.weights_from_free(s[4:]) for s in sigmas])
         nxt, failed = closed_loop_step(
@@ -82,11 +105,8 @@ def run(session: TuningSession, opts: UnscentedKalmanOptions) -> tuple[str, dict
         sigma_failures += int(failed.sum())
         return np.column_stack([nxt, sigmas[:, 4:]])
 
-    def hx(state: np.ndarray) -> np.ndarray:
-        return state[:4]
-
     points = MerweScaledSigmaPoints(4 + nq, alpha=opts.alpha, beta=opts.beta, kappa=opts.kappa)
-    ukf = _BatchedUKF(dim_x=4 + nq, dim_z=4, dt=1.0, hx=hx, fx=fx, points=points)
+    ukf = _BatchedUKF(points, fx)
     q = session.q0.copy()
     total = problem.n_samples * opts.passes
     done = 0
