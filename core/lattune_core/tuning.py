@@ -343,7 +343,9 @@ def tune(
     """Tune ``problem`` with the registered tuner ``method``; see the module docstring.
 
     ``max_iter`` caps the iterations of any tuner (the CLI's ``--max-iter``), on
-    top of the tuner's own stopping rules.
+    top of the tuner's own stopping rules. The result carries the identifiability
+    report (``extra``) and the :class:`~lattune_core.diagnosis.Diagnosis` at the
+    best weights; neither can discard the result, and neither runs after a Stop.
     """
     spec = _spec(method)
     opts = make_options(method, options)
