@@ -23,7 +23,7 @@ from textual.worker import get_current_worker
 from lattune_core import DriveLog, available_tuners
 from lattune_core.config import TuningConfig
 from lattune_core.errors import DamagedLogError, DriveLogError
-from lattune_core.logformat import load_drive_segments
+from lattune_core.io import load
 
 from .format import display_path
 from .messages import DriveLoaded, DriveLoadFailed, LogChosen, RunRequested
@@ -98,7 +98,7 @@ class LattuneApp(App[None]):
     def _load_in_background(self, path: Path, use_intact: bool) -> None:
         """A big recording takes a while to scan; the UI stays live meanwhile."""
         try:
-            drives = tuple(load_drive_segments(path, use_intact=use_intact))
+            drives = tuple(load(path, use_intact=use_intact))
             message: DriveLoaded | DriveLoadFailed = DriveLoaded(path, drives)
         except DamagedLogError as exc:  # the app offers its own key for the intact parts
             message = DriveLoadFailed(path, exc.damage, damaged=True)

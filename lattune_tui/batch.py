@@ -24,7 +24,7 @@ from lattune_core import WEIGHT_NAMES, TuningProblem, tune
 from lattune_core.config import TuningConfig
 from lattune_core.errors import LattuneError
 from lattune_core.export import write_result
-from lattune_core.logformat import load_drive_segments
+from lattune_core.io import load
 from lattune_core.tuning import IterationInfo, TuningResult
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -121,7 +121,7 @@ def run_batch(
     err = stderr_console()
     check_output_path(out, force)
     try:
-        drives = load_drive_segments(log, use_intact=use_intact)
+        drives = load(log, use_intact=use_intact)
         problem = TuningProblem(
             drives=tuple(drives),
             settings=config.planner,

@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from lattune_core.logformat import file_sha256
+from lattune_core.io import file_sha256
 from lattune_core.samples import write_sample_logs
 
 DEFAULT_OUT = Path(__file__).resolve().parents[1] / "sample_logs"

@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from lattune_core.logformat import load_drive_log
+from lattune_core.io import load_drive_log
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLES = ROOT / "sample_logs"

@@ -29,7 +29,7 @@ import lattune_tui.screens.run as run_module
 from lattune_core import WEIGHT_NAMES, available_tuners
 from lattune_core.config import TuningConfig, load_config, save_config
 from lattune_core.errors import ConfigError
-from lattune_core.logformat import load_drive_log
+from lattune_core.io import load_drive_log
 from lattune_tui.app import LattuneApp
 from lattune_tui.cli import main as cli_main
 from lattune_tui.format import number

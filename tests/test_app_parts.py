@@ -12,7 +12,7 @@ import pytest
 
 from lattune_core import IterationInfo
 from lattune_core.errors import DamagedLogError, DriveLogError
-from lattune_core.logformat import load_drive_log, load_drive_segments
+from lattune_core.io import load_drive_log, load_drive_segments
 from lattune_tui.format import change, display_path, duration, exact, number
 from lattune_tui.recent import LIMIT, RecentFiles, state_dir
 from lattune_tui.screens.drive import drive_notes, drive_summary

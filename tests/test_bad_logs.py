@@ -20,12 +20,7 @@ import pytest
 
 from lattune_core.drive import DriveLog
 from lattune_core.errors import DamagedLogError, DriveLogError
-from lattune_core.logformat import (
-    LoadLimits,
-    load_drive_log,
-    load_drive_segments,
-    write_drive_log,
-)
+from lattune_core.io import LoadLimits, load_drive_log, load_drive_segments, write_drive_log
 from lattune_core.repair import SplitPlan, plan_segments
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -15,7 +15,7 @@ import pytest
 import yaml
 
 from lattune_core import P_MAX, P_MIN, WEIGHT_NAMES
-from lattune_core.logformat import file_sha256
+from lattune_core.io import file_sha256
 
 from conftest import fastest_backend
 

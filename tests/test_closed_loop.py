@@ -3,7 +3,7 @@
 import numpy as np
 
 from lattune_core import P0, PlannerSettings, ReferencePath, closed_loop
-from lattune_core.logformat import drive_from_arrays
+from lattune_core.io import drive_from_arrays
 
 
 def test_horizon_past_the_reference_end_is_noted_once() -> None:

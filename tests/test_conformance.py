@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import itertools
 import json
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -21,15 +22,9 @@ from mcap.writer import CompressionType, Writer
 
 from lattune_core.drive import DriveLog
 from lattune_core.errors import DriveLogError
-from lattune_core.logformat import (
-    REFERENCE_TOPIC,
-    VEHICLE_FIELDS,
-    VEHICLE_TOPIC,
-    LoadLimits,
-    _Scan,
-    load_drive_log,
-    load_drive_segments,
-)
+from lattune_core.io import load_drive_log, load_drive_segments
+from lattune_core.io.mcap_container import scan_file
+from lattune_core.io.validate import REFERENCE_TOPIC, VEHICLE_FIELDS, VEHICLE_TOPIC
 
 NOT_A_DRIVE_LOG = f"not a lattune drive log: no channel {VEHICLE_TOPIC} (it has "
 
@@ -66,22 +61,30 @@ def expected_data_section(path: Path) -> tuple[dict[int, tuple[str, str]], list[
     return channels, messages
 
 
-class _EveryMessage(_Scan):
-    """The loader's scan, keeping the messages of every channel instead of only ours."""
+class _EveryTopic(Mapping[str, Callable[[int, bytes], None]]):
+    """A topic → sink mapping that routes every topic to one sink."""
 
-    def _add_channel(self, channel_id: int, topic: str, encoding: str) -> None:
-        super()._add_channel(channel_id, topic, encoding)
-        self._route[channel_id] = self.vehicle
+    def __init__(self, sink: Callable[[int, bytes], None]) -> None:
+        self._sink = sink
+
+    def __getitem__(self, topic: str) -> Callable[[int, bytes], None]:
+        return self._sink
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(())
+
+    def __len__(self) -> int:
+        return 0
 
 
 def test_reader_sees_what_the_conformance_suite_lists(shared_data: Path) -> None:
     for path in conformance_files(shared_data):
         channels, messages = expected_data_section(path)
-        scan = _EveryMessage(str(path), path.stat().st_size, LoadLimits())
-        with open(path, "rb") as stream:
-            scan.read(stream)
-        assert scan.channels == channels, path.name
-        assert scan.vehicle == messages, path.name
+        seen: list[tuple[int, bytes]] = []
+        scan = scan_file(path, _EveryTopic(lambda t, data, seen=seen: seen.append((t, data))))
+        read = {i: (c.topic, c.message_encoding) for i, c in scan.channels.items()}
+        assert read == channels, path.name
+        assert seen == messages, path.name
         assert not scan.damage and scan.truncation is None and not scan.unterminated, path.name
 
 

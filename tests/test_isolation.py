@@ -24,7 +24,7 @@ def test_engine_imports_no_ui_package() -> None:
     modules = top_level(
         loaded_modules(
             "import lattune_core, lattune_core.config, lattune_core.export, "
-            "lattune_core.logformat, lattune_core.tuners\n"
+            "lattune_core.io, lattune_core.tuners\n"
             "lattune_core.available_tuners()"
         )
     )

@@ -26,14 +26,8 @@ from mcap.writer import CompressionType, Writer
 
 from lattune_core.drive import DriveLog
 from lattune_core.errors import DriveLogError
-from lattune_core.logformat import (
-    REFERENCE_TOPIC,
-    VEHICLE_FIELDS,
-    VEHICLE_TOPIC,
-    load_drive_log,
-    load_drive_segments,
-    write_drive_log,
-)
+from lattune_core.io import load_drive_log, load_drive_segments, write_drive_log
+from lattune_core.io.validate import REFERENCE_TOPIC, VEHICLE_FIELDS, VEHICLE_TOPIC
 
 ROOT = Path(__file__).resolve().parents[1]
 MAGIC = b"\x89MCAP0\r\n"

@@ -14,17 +14,10 @@ from mcap.writer import Writer
 
 from lattune_core.drive import DriveLog
 from lattune_core.errors import DriveLogError
-from lattune_core.logformat import (
-    REFERENCE_SCHEMA_NAME,
-    REFERENCE_TOPIC,
-    VEHICLE_SCHEMA_NAME,
-    VEHICLE_TOPIC,
-    WRITER_LIBRARY,
-    drive_from_arrays,
-    file_sha256,
-    load_drive_log,
-    write_drive_log,
-)
+from lattune_core.io import drive_from_arrays, file_sha256, load_drive_log, write_drive_log
+from lattune_core.io.lattune_layout import REFERENCE_SCHEMA_NAME, VEHICLE_SCHEMA_NAME
+from lattune_core.io.validate import REFERENCE_TOPIC, VEHICLE_TOPIC
+from lattune_core.io.write import WRITER_LIBRARY
 from lattune_core.reference import ReferencePath
 
 ROSBAG_DIR = Path(__file__).parents[1].parent / "shared" / "data" / "rosbag2-mcap"

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lattune_core.logformat import load_drive_log
+from lattune_core.io import load_drive_log
 from lattune_core.samples import PLANTED_WEIGHTS, SAMPLE_LOGS, write_sample_logs
 from lattune_core.settings import WEIGHT_NAMES
 

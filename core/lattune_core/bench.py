@@ -27,7 +27,7 @@ from . import __version__
 from .closed_loop import closed_loop
 from .cost import Q_J
 from .drive import DriveLog
-from .logformat import load_drive_log
+from .io import load_drive_log
 from .problem import TuningProblem
 from .reference import ReferencePath
 from .settings import P0, PlannerSettings
@@ -201,7 +201,7 @@ _SCALING_CHILD = """
 import json, resource, sys, time
 from lattune_core.bench import SETTINGS, repeat_drive, SAMPLES
 from lattune_core.closed_loop import closed_loop
-from lattune_core.logformat import load_drive_log
+from lattune_core.io import load_drive_log
 from lattune_core.settings import P0
 drive = repeat_drive(load_drive_log(SAMPLES / "test_track.mcap"), int(sys.argv[1]))
 closed_loop(drive, SETTINGS, P0, backend="fast")

@@ -1,7 +1,7 @@
 """A recorded drive: the expert's lateral motion along a reference path.
 
 This is the in-memory form that the closed loop and the tuners consume; reading
-and writing MCAP lives in :mod:`lattune_core.logformat`.
+and writing files lives in :mod:`lattune_core.io`.
 """
 
 from __future__ import annotations

@@ -21,7 +21,7 @@ from .atomic import atomic_write
 from .config import TuningConfig
 from .drive import DriveLog
 from .errors import LattuneError
-from .logformat import file_sha256
+from .io import file_sha256
 from .settings import weights_dict
 from .tuning import TuningResult
 

@@ -11,17 +11,20 @@ described so that the user sees exactly what was left out.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
 import numpy as np
 
 from .drive import DriveLog
+from .errors import DriveLogError
 
 GAP_FACTOR = 5.0  # a gap is an interval longer than this many median intervals
 STANDSTILL_SPEED = 0.1  # m/s; slower counts as standing still
 STANDSTILL_DURATION = 1.0  # s; standing still for longer than this is cut out
 MIN_SEGMENT_SAMPLES = 2  # a piece of a drive with fewer samples is dropped
 MIN_SEGMENT_DURATION = 1.0  # s; a piece of a drive that is shorter is dropped
+SAMPLES_CHANNEL = "/lattune/vehicle"  # how refusals name the samples, whatever file they came from
 
 
 @dataclass(frozen=True)
@@ -152,3 +155,38 @@ def segment(drive: DriveLog, start: int, stop: int, notes: tuple[str, ...]) -> D
         metadata=dict(drive.metadata),
         notes=notes,
     )
+
+
+def _listing(items: Sequence[str], shown: int = 3) -> str:
+    more = len(items) - shown
+    return "; ".join(items[:shown]) + (f"; and {more} more" if more > 0 else "")
+
+
+def split_drive(drive: DriveLog) -> tuple[list[DriveLog], SplitPlan]:
+    """The drive's segments (see :mod:`lattune_core.repair`), each noting how it was cut."""
+    source = drive.source
+    plan = plan_segments(drive.t, drive.v)
+    if not plan.cuts:
+        return [drive], plan
+    cut_notes = [cut.note for cut in plan.cuts] + [f"dropped {text}" for text in plan.dropped]
+    if not plan.segments:
+        raise DriveLogError(
+            f"{source}: channel {SAMPLES_CHANNEL}: nothing is left to tune on once the log is "
+            f"split: {_listing(cut_notes)}"
+        )
+    notes = (*drive.notes, *(f"{source}: {note}" for note in cut_notes))
+    n = len(plan.segments)
+    segments = [
+        segment(
+            drive,
+            start,
+            stop,
+            (
+                *notes,
+                f"{source}: segment {i} of {n}: samples {start}..{stop - 1} of the log, "
+                f"t = {drive.t[start]:.3f}…{drive.t[stop - 1]:.3f} s",
+            ),
+        )
+        for i, (start, stop) in enumerate(plan.segments, 1)
+    ]
+    return segments, plan

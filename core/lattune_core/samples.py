@@ -33,7 +33,7 @@ import numpy as np
 
 from .closed_loop import closed_loop
 from .drive import DriveLog
-from .logformat import drive_from_arrays, write_drive_log
+from .io import drive_from_arrays, write_drive_log
 from .model import discretize
 from .reference import ReferencePath
 from .settings import WEIGHT_NAMES, PlannerSettings

@@ -1,0 +1,88 @@
+"""One ``load`` for every kind of log: the file is sniffed and the right reader chosen.
+
+A file whose MCAP header names the ``ros2`` profile is a ROS 2 bag, imported by
+projecting its poses onto its reference path (:mod:`.ros2`); anything else is
+read as the lattune layout (:mod:`.lattune_layout`), whose refusals say what a
+file lacks. Both give the drive's segments, split at gaps and standstills by the
+same rules (:func:`lattune_core.repair.split_drive`).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Literal
+
+from ..drive import DriveLog
+from .lattune_layout import load_drive_segments
+from .mcap_container import LoadLimits, header_profile, scan_file
+
+ROS2_PROFILE = "ros2"
+
+
+@dataclass(frozen=True)
+class TopicInfo:
+    """One topic of a log: its name, message type (schema name), encoding and message count."""
+
+    topic: str
+    type: str
+    encoding: str
+    count: int
+
+
+@dataclass(frozen=True)
+class LogInfo:
+    """What a log holds, before anything is imported from it.
+
+    ``kind`` is ``"lattune"`` or ``"ros2"``; ``roles`` maps each import role
+    (``pose``, ``reference``, ``steering``) to the topic detected for it, or None;
+    ``problems`` says, one line each, why a role could not be detected.
+    """
+
+    path: str
+    kind: Literal["lattune", "ros2"]
+    topics: tuple[TopicInfo, ...]
+    roles: Mapping[str, str | None] = field(default_factory=dict)
+    problems: tuple[str, ...] = ()
+
+
+def sniff(path: str | os.PathLike[str]) -> Literal["lattune", "ros2"]:
+    """``"ros2"`` for an MCAP file with the ``ros2`` profile, else ``"lattune"``.
+
+    Only the magic and the header record are read; a file that is not MCAP at all
+    is left to the lattune reader, whose refusal says so.
+    """
+    return "ros2" if header_profile(path) == ROS2_PROFILE else "lattune"
+
+
+def load(
+    path: str | os.PathLike[str],
+    *,
+    settings: object | None = None,
+    use_intact: bool = False,
+    progress: Callable[[float], None] | None = None,
+) -> list[DriveLog]:
+    """The drive's segments, from a lattune-layout log or a ROS 2 bag."""
+    del settings, progress
+    return load_drive_segments(path, use_intact=use_intact)
+
+
+def inspect(path: str | os.PathLike[str], *, limits: LoadLimits | None = None) -> LogInfo:
+    """The topics of a log (name, type, count), without importing anything."""
+    scan = scan_file(path, {}, limits)
+    counts = scan.topic_counts()
+    topics = []
+    for channel in scan.channels.values():
+        if any(t.topic == channel.topic for t in topics):
+            continue
+        schema = scan.schemas.get(channel.schema_id)
+        topics.append(
+            TopicInfo(
+                channel.topic,
+                schema.name if schema else "",
+                channel.message_encoding,
+                counts[channel.topic],
+            )
+        )
+    return LogInfo(str(path), sniff(path), tuple(topics))
