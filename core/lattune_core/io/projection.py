@@ -1,0 +1,242 @@
+"""Geometry of the ROS 2 import, on plain arrays: a reference polyline and poses projected on it.
+
+A recorded reference is a list of map points (a ``nav_msgs/Path``, stitched
+trajectory snapshots, a CSV centre line). :func:`path_geometry` drops repeated
+points, interpolates the rest with a cubic spline in chord length, and resamples
+it by arc length; heading θ_r(s) and curvature κ_r(s) come from the spline's
+derivatives, κ_r smoothed with a Gaussian along s so that map noise does not
+become curvature noise. :func:`project` then gives each pose its arc length s,
+signed lateral offset d (left positive) and heading error, searching near the
+previous match (a window along s and a heading gate) so that a route that
+crosses or revisits itself, or a closed track whose centre line overlaps its
+start, never makes s jump. Coordinates are taken relative to an origin, so map
+coordinates of 10⁶ m (UTM) keep their millimetres.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.interpolate import CubicSpline
+from scipy.ndimage import gaussian_filter1d
+
+DUPLICATE_M = 1e-6  # points closer than this to the previous one are the same point
+MIN_DISTINCT_POINTS = 3
+STEP_M = 0.1  # arc-length spacing of the resampled polyline
+SMOOTHING_M = 2.0  # σ of the Gaussian that smooths κ_r along s
+HEADING_GATE = np.pi / 2  # a match must point within this of the pose's heading
+WINDOW_M = 5.0  # the search window's half-width along s, plus twice the distance moved
+START_TOLERANCE_M = 1.0  # a start candidate this much farther than the nearest still counts
+
+
+class GeometryError(ValueError):
+    """A reference that cannot be a path (too few distinct points, not finite)."""
+
+
+def wrap(angle: np.ndarray) -> np.ndarray:
+    """Angles into [-π, π)."""
+    return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
+
+
+@dataclass(frozen=True, eq=False)
+class PathGeometry:
+    """A reference resampled by arc length: points relative to ``origin``, θ_r, κ_r.
+
+    ``s`` starts at 0 at the reference's first point and is uniform (``STEP_M``)
+    but for the last interval.
+    """
+
+    origin: tuple[float, float]
+    s: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    theta: np.ndarray
+    kappa: np.ndarray
+
+    @property
+    def length(self) -> float:
+        return float(self.s[-1])
+
+
+def distinct_points(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The points with each repetition of the previous point dropped."""
+    keep = np.ones(len(x), dtype=bool)
+    keep[1:] = np.hypot(np.diff(x), np.diff(y)) > DUPLICATE_M
+    return x[keep], y[keep]
+
+
+def path_geometry(
+    x: np.ndarray,
+    y: np.ndarray,
+    *,
+    origin: tuple[float, float] | None = None,
+    step: float = STEP_M,
+    smoothing: float = SMOOTHING_M,
+) -> PathGeometry:
+    """The reference through map points ``x``, ``y`` (float64, any size), resampled by arc length.
+
+    ``origin`` (default: the first point) is subtracted before anything else.
+    Raises GeometryError for fewer than 3 distinct points or non-finite values.
+    """
+    x = np.asarray(x, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
+        raise GeometryError("has a point that is not finite")
+    if len(x) == 0:
+        raise GeometryError("has no points")
+    ox, oy = origin if origin is not None else (float(x[0]), float(y[0]))
+    px, py = distinct_points(x - ox, y - oy)
+    if len(px) < MIN_DISTINCT_POINTS:
+        raise GeometryError(
+            f"has {len(px)} distinct point(s) of {len(x)}; a reference needs at least "
+            f"{MIN_DISTINCT_POINTS}"
+        )
+    chord = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(px), np.diff(py)))])
+    spline = CubicSpline(chord, np.column_stack([px, py]))
+    # Arc length of the spline from a fine evaluation, then a uniform grid in it.
+    fine_u = np.linspace(0.0, chord[-1], max(4 * int(chord[-1] / step), 8 * len(px)) + 1)
+    fine = spline(fine_u)
+    fine_s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(fine, axis=0).T))])
+    length = float(fine_s[-1])
+    s = np.arange(0.0, length, step)
+    if length - s[-1] < step / 2 and len(s) > 1:
+        s = s[:-1]
+    s = np.append(s, length)
+    u = np.interp(s, fine_s, fine_u)
+    points, first, second = spline(u), spline(u, 1), spline(u, 2)
+    theta = np.unwrap(np.arctan2(first[:, 1], first[:, 0]))
+    cross = first[:, 0] * second[:, 1] - first[:, 1] * second[:, 0]
+    kappa = cross / np.hypot(first[:, 0], first[:, 1]) ** 3
+    if smoothing > 0:
+        kappa = gaussian_filter1d(kappa, smoothing / step, mode="nearest")
+    return PathGeometry((ox, oy), s, points[:, 0], points[:, 1], theta, kappa)
+
+
+@dataclass(frozen=True, eq=False)
+class Projection:
+    """Per pose: arc length, signed offset (left positive), heading error, where it lies.
+
+    ``beyond`` is -1 for a pose before the reference's start, +1 past its end, 0 on
+    it; ``theta`` is the pose's heading in the reference's heading frame
+    (θ_r(s) + heading error), ``recovered`` marks poses found by a new global search.
+    """
+
+    s: np.ndarray
+    d: np.ndarray
+    heading_error: np.ndarray
+    theta: np.ndarray
+    beyond: np.ndarray
+    recovered: np.ndarray
+
+
+def _foot(path: PathGeometry, i: int, px: float, py: float) -> tuple[float, float, int]:
+    """Arc length, signed offset and side (-1, 0, +1 beyond an end) of the foot point near i.
+
+    The foot is found on the chords either side of point i, then refined on the
+    arc the chord stands for (heading interpolated along it, bulge κ t (1 - t) ℓ² / 2),
+    so that the polyline's corners cost no accuracy on a curve.
+    """
+    n = len(path.s)
+    best: tuple[float, float, float, int] | None = None
+    for j in (i - 1, i):
+        if j < 0 or j + 1 >= n:
+            continue
+        ax, ay = path.x[j], path.y[j]
+        ex, ey = path.x[j + 1] - ax, path.y[j + 1] - ay
+        chord = float(np.hypot(ex, ey))
+        t = ((px - ax) * ex + (py - ay) * ey) / (chord * chord)
+        side = -1 if t < 0 and j == 0 else 1 if t > 1 and j + 1 == n - 1 else 0
+        if side:  # beyond an end: along the straight extension of the end chord
+            signed = (ex * (py - ay) - ey * (px - ax)) / chord
+            dist = abs(signed) + abs(t - min(max(t, 0.0), 1.0)) * chord
+            arc = path.s[j] + t * (path.s[j + 1] - path.s[j])
+        else:
+            seg = path.s[j + 1] - path.s[j]
+            kappa = (path.kappa[j] + path.kappa[j + 1]) / 2
+            theta0, turn = path.theta[j], path.theta[j + 1] - path.theta[j]
+            for _ in range(3):
+                t = min(max(t, 0.0), 1.0)
+                bulge = -kappa * t * (1 - t) * seg * seg / 2  # along the chord's left normal
+                cx = ax + t * ex - bulge * ey / chord
+                cy = ay + t * ey + bulge * ex / chord
+                tx, ty = np.cos(theta0 + t * turn), np.sin(theta0 + t * turn)
+                t += ((px - cx) * tx + (py - cy) * ty) / seg
+            t = min(max(t, 0.0), 1.0)
+            signed = tx * (py - cy) - ty * (px - cx)
+            dist = float(np.hypot(px - cx, py - cy))
+            arc = path.s[j] + t * seg
+        if best is None or dist < best[0]:
+            best = (dist, arc, signed, side)
+    assert best is not None
+    return best[1], best[2], best[3]
+
+
+def _candidates(
+    path: PathGeometry, lo: int, hi: int, px: float, py: float, yaw: float
+) -> np.ndarray:
+    """Distances from the pose to points lo..hi-1, with points failing the heading gate at inf."""
+    dist = np.hypot(path.x[lo:hi] - px, path.y[lo:hi] - py)
+    gate = np.abs(wrap(path.theta[lo:hi] - yaw)) > HEADING_GATE
+    return np.where(gate, np.inf, dist)
+
+
+def _global(path: PathGeometry, px: float, py: float, yaw: float) -> int:
+    """The first point along s among those nearly as near as the nearest, heading-gated."""
+    dist = _candidates(path, 0, len(path.s), px, py, yaw)
+    if not np.isfinite(dist).any():
+        dist = np.hypot(path.x - px, path.y - py)
+    near = np.flatnonzero(dist <= dist.min() + START_TOLERANCE_M)
+    # Of several stretches that pass near (a closed track's overlap), the first one along s.
+    breaks = np.flatnonzero(np.diff(near) > 1)
+    run = near[: breaks[0] + 1] if breaks.size else near
+    return int(run[np.argmin(dist[run])])
+
+
+def project(
+    path: PathGeometry,
+    x: np.ndarray,
+    y: np.ndarray,
+    yaw: np.ndarray,
+    *,
+    recover_m: float = 10.0,
+) -> Projection:
+    """Project poses (map x, y and heading yaw, in the path's frame) onto ``path`` in order.
+
+    The first pose is found by a global search; each next one within a window
+    along s around the previous match (``WINDOW_M`` plus twice the distance
+    moved), among points whose heading is within ``HEADING_GATE`` of the pose's.
+    When the window has no such point within ``recover_m``, a global search
+    starts again (marked in ``recovered``).
+    """
+    ox, oy = path.origin
+    px_all = np.asarray(x, dtype=np.float64) - ox
+    py_all = np.asarray(y, dtype=np.float64) - oy
+    yaw = np.asarray(yaw, dtype=np.float64)
+    n = len(px_all)
+    s = np.empty(n)
+    d = np.empty(n)
+    beyond = np.zeros(n, dtype=np.int8)
+    recovered = np.zeros(n, dtype=bool)
+    step = float(path.s[1] - path.s[0]) if len(path.s) > 1 else STEP_M
+    i = -1
+    for k in range(n):
+        px, py = float(px_all[k]), float(py_all[k])
+        if i < 0:
+            i = _global(path, px, py, float(yaw[k]))
+            recovered[k] = k > 0
+        else:
+            moved = float(np.hypot(px - px_all[k - 1], py - py_all[k - 1]))
+            half = int((WINDOW_M + 2 * moved) / step) + 1
+            lo, hi = max(i - half, 0), min(i + half + 1, len(path.s))
+            dist = _candidates(path, lo, hi, px, py, float(yaw[k]))
+            j = int(np.argmin(dist))
+            if dist[j] > recover_m:
+                i = _global(path, px, py, float(yaw[k]))
+                recovered[k] = True
+            else:
+                i = lo + j
+        s[k], d[k], beyond[k] = _foot(path, i, px, py)
+    theta_r = np.interp(s, path.s, path.theta)
+    heading_error = wrap(yaw - theta_r)
+    return Projection(s, d, heading_error, theta_r + heading_error, beyond, recovered)

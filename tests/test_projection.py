@@ -1,0 +1,131 @@
+"""The projection of poses onto a reference, on plain arrays: exact cases and s that never jumps."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lattune_core.io.projection import GeometryError, path_geometry, project, wrap
+
+UTM = (691_234.5, 5_334_567.25)  # an east/north pair of the size UTM coordinates have
+
+
+def circle(radius: float, arc: float, spacing: float, centre=(0.0, 0.0)):
+    phi = np.arange(0.0, arc, spacing / radius)
+    return centre[0] + radius * np.sin(phi), centre[1] - radius * np.cos(phi) + radius
+
+
+def test_straight_line_gives_offset_heading_and_s() -> None:
+    x = UTM[0] + np.arange(0.0, 101.0, 5.0)
+    path = path_geometry(x, np.full_like(x, UTM[1]))
+    assert path.length == pytest.approx(100.0, abs=1e-9)
+    np.testing.assert_allclose(path.theta, 0.0, atol=1e-12)
+    np.testing.assert_allclose(path.kappa, 0.0, atol=1e-12)
+    px = UTM[0] + np.array([10.0, 20.0, 30.25])
+    py = UTM[1] + np.array([1.5, -0.75, 0.0])
+    got = project(path, px, py, np.array([0.1, -0.2, 0.0]))
+    np.testing.assert_allclose(got.s, [10.0, 20.0, 30.25], atol=1e-9)
+    np.testing.assert_allclose(got.d, [1.5, -0.75, 0.0], atol=1e-9)  # left positive
+    np.testing.assert_allclose(got.heading_error, [0.1, -0.2, 0.0], atol=1e-12)
+    assert not got.beyond.any()
+
+
+def test_circle_gives_exact_offset_and_curvature() -> None:
+    radius = 50.0
+    x, y = circle(radius, 1.5 * np.pi, 1.0, UTM)
+    path = path_geometry(x, y)
+    assert path.length == pytest.approx(radius * (len(x) - 1) / radius * 1.0, rel=1e-3)
+    inner = slice(len(path.s) // 10, -len(path.s) // 10)  # the spline's ends aside
+    np.testing.assert_allclose(path.kappa[inner], 1 / radius, rtol=1e-5)
+    # Poses 1.25 m inside (left of a left turn) and 0.5 m outside, heading along the circle.
+    phi = np.linspace(0.3, 4.0, 40)
+    for offset in (1.25, -0.5):
+        r = radius - offset
+        px = UTM[0] + r * np.sin(phi)
+        py = UTM[1] + radius - r * np.cos(phi)
+        got = project(path, px, py, phi + 0.01)
+        np.testing.assert_allclose(got.d, offset, atol=1e-5)
+        np.testing.assert_allclose(got.s, radius * phi, atol=1e-4)
+        np.testing.assert_allclose(got.heading_error, 0.01, atol=1e-6)
+        np.testing.assert_allclose(np.interp(got.s, path.s, path.kappa), 1 / radius, rtol=1e-5)
+
+
+def test_poses_beyond_either_end_are_reported() -> None:
+    x = np.arange(0.0, 51.0, 1.0)
+    path = path_geometry(x, np.zeros_like(x))
+    got = project(path, np.array([-3.0, -1.0, 0.5, 25.0, 49.5, 52.0]), np.zeros(6), np.zeros(6))
+    np.testing.assert_array_equal(got.beyond, [-1, -1, 0, 0, 0, 1])
+    np.testing.assert_allclose(got.s, [-3.0, -1.0, 0.5, 25.0, 49.5, 52.0], atol=1e-9)
+
+
+def test_duplicate_points_are_dropped_and_degenerate_paths_refused() -> None:
+    x = np.repeat(np.arange(0.0, 20.0, 2.0), 3)
+    path = path_geometry(x, np.zeros_like(x))
+    assert path.length == pytest.approx(18.0)
+    with pytest.raises(GeometryError, match=r"has 1 distinct point\(s\) of 4; a reference needs"):
+        path_geometry(np.ones(4), np.ones(4))
+    with pytest.raises(GeometryError, match="has 2 distinct point"):
+        path_geometry(np.array([0.0, 1.0, 1.0]), np.zeros(3))
+    with pytest.raises(GeometryError, match="not finite"):
+        path_geometry(np.array([0.0, np.nan, 2.0]), np.zeros(3))
+
+
+def _drive_along(path_x, path_y, spacing: float, offset: float):
+    """Poses every ``spacing`` m along a path, ``offset`` m to its left, with its heading."""
+    path = path_geometry(path_x, path_y)
+    s = np.arange(0.5, path.length - 0.5, spacing)
+    x = np.interp(s, path.s, path.x) + path.origin[0]
+    y = np.interp(s, path.s, path.y) + path.origin[1]
+    theta = np.interp(s, path.s, path.theta)
+    return path, s, x - offset * np.sin(theta), y + offset * np.cos(theta), theta
+
+
+def test_closed_track_overlapping_its_start_never_jumps(shared_data: Path) -> None:
+    track = np.loadtxt(shared_data / "racetracks" / "tracks" / "Monza.csv", delimiter=",")
+    # The centre line goes round once and on over its first 300 m again.
+    lap = np.hypot(*np.diff(track[:, :2], axis=0).T)
+    again = int(np.searchsorted(np.cumsum(lap), 300.0))
+    xy = np.vstack([track[:, :2], track[: again + 1, :2]]) + UTM
+    path, s, x, y, yaw = _drive_along(xy[:, 0], xy[:, 1], 2.0, 0.4)
+    got = project(path, x, y, yaw)
+    assert np.all(np.diff(got.s) > 0)
+    np.testing.assert_allclose(got.s, s, atol=0.05)
+    np.testing.assert_allclose(got.d, 0.4, atol=0.02)
+    assert not got.recovered.any()
+
+
+def test_route_crossing_itself_never_jumps() -> None:
+    # A figure eight: the route crosses itself at the origin, at right angles.
+    phi = np.linspace(0.0, 2 * np.pi, 400)
+    xy = np.column_stack([100 * np.sin(phi), 60 * np.sin(2 * phi)]) + UTM
+    path, s, x, y, yaw = _drive_along(xy[:, 0], xy[:, 1], 1.0, -0.3)
+    got = project(path, x, y, yaw)
+    assert np.all(np.diff(got.s) > 0)
+    np.testing.assert_allclose(got.s, s, atol=0.05)
+    np.testing.assert_allclose(got.d, -0.3, atol=0.02)
+
+
+def test_a_lost_match_is_found_again_by_a_global_search() -> None:
+    # Out 200 m, a U-turn of radius 15 m, back 200 m: a pose that jumps across to the
+    # way back is beyond the continuity window, so a global search finds it.
+    phi = np.linspace(0.0, np.pi, 60)[1:-1]
+    x = np.concatenate([np.arange(0.0, 201.0), 200 + 15 * np.sin(phi), np.arange(200.0, -1, -1)])
+    y = np.concatenate([np.zeros(201), 15 - 15 * np.cos(phi), np.full(201, 30.0)])
+    path = path_geometry(x, y)
+    got = project(
+        path,
+        np.array([99.0, 100.0, 100.0, 99.0]),
+        np.array([0, 0, 30.0, 30.0]),
+        np.array([0.0, 0.0, np.pi, np.pi]),
+    )
+    back = path.length - 100.0
+    np.testing.assert_allclose(got.s, [99.0, 100.0, back, back + 1], atol=0.01)
+    np.testing.assert_array_equal(got.recovered, [False, False, True, False])
+
+
+def test_wrap() -> None:
+    np.testing.assert_allclose(
+        wrap(np.array([3 * np.pi, -3.5 * np.pi, 0.5])), [-np.pi, 0.5 * np.pi, 0.5]
+    )
