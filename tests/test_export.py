@@ -16,7 +16,7 @@ from lattune_core import TuningProblem, tune
 from lattune_core.atomic import atomic_write
 from lattune_core.config import TuningConfig
 from lattune_core.export import ExportError, write_result
-from lattune_core.logformat import file_sha256, load_drive_segments
+from lattune_core.io import file_sha256, load_drive_segments
 
 
 @pytest.fixture(scope="module")
