@@ -16,11 +16,11 @@ import numpy as np
 import pytest
 
 from lattune_core import fast
-from lattune_core.closed_loop import closed_loop, closed_loop_step, reference_planner
+from lattune_core.closed_loop import closed_loop, closed_loop_step
 from lattune_core.cost import Q_J, tracking_cost
 from lattune_core.drive import DriveLog
 from lattune_core.errors import ConfigError
-from lattune_core.planner import condense, prediction_matrices
+from lattune_core.planner import condense, prediction_matrices, reference_planner
 from lattune_core.problem import TuningProblem
 from lattune_core.reference import ReferencePath
 from lattune_core.settings import P0, PlannerSettings
@@ -167,7 +167,7 @@ def test_session_gradient_and_jacobian_are_exact_and_count_one_run(log: DriveLog
     session = TuningSession(problem)
     q = session.q0 + 0.05
     exact = session.gradient(q)
-    assert session.evaluations == 1
+    assert session.nfev == 1 and session.njev == 1
     assert session.best_cost == pytest.approx(
         problem.evaluate(problem.weights_from_free(q))[0].cost
     )
@@ -183,7 +183,7 @@ def test_casadi_sessions_fall_back_to_central_differences(planted: DriveLog) -> 
     fixed = ("w_theta", "w_kappa", "w_kappa_dot", "w_u")
     session = TuningSession(TuningProblem(planted, backend="casadi", fixed=fixed))
     session.gradient(session.q0, method="exact")
-    assert session.evaluations == 2  # q ± step along the one free weight
+    assert session.nfev == 2  # q ± step along the one free weight
     for method in ("gd", "ml"):
         with pytest.raises(ConfigError, match="gradient must be"):
             tune(session.problem, method, {"gradient": "forward"})

@@ -24,12 +24,10 @@ import numpy as np
 import tomli_w
 
 from .atomic import atomic_write
-from .closed_loop import BACKENDS
+from .backends import BACKENDS, DEFAULT_BACKEND
 from .errors import ConfigError, LattuneError
 from .settings import HELD_DEFAULT, WEIGHT_NAMES, PlannerSettings, WeightBounds, weights_dict
 from .tuning import available_tuners, make_options
-
-BACKEND_DEFAULT = "fast"
 
 
 @dataclass(frozen=True)
@@ -39,7 +37,7 @@ class TuningConfig:
     planner: PlannerSettings = field(default_factory=PlannerSettings)
     bounds: WeightBounds = field(default_factory=WeightBounds)
     tuner: str = "gd"
-    backend: str = BACKEND_DEFAULT
+    backend: str = DEFAULT_BACKEND
     fixed: tuple[str, ...] = HELD_DEFAULT
     tuner_options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
 
@@ -125,7 +123,7 @@ def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
     tuner = data.get("tuner", "gd")
     if tuner not in registry:
         raise ConfigError(f"unknown tuner {tuner!r}; choose from {', '.join(sorted(registry))}")
-    backend = str(data.get("backend", BACKEND_DEFAULT))
+    backend = str(data.get("backend", DEFAULT_BACKEND))
     if backend not in BACKENDS:
         raise ConfigError(f"unknown backend {backend!r}; choose from {', '.join(sorted(BACKENDS))}")
     fixed = tuple(data.get("fixed", HELD_DEFAULT))

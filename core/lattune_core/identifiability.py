@@ -11,38 +11,34 @@ Cov(log p_free) = σ² (Jᵣ,freeᵀ Jᵣ,free)⁻¹, se(pᵢ) ≈ pᵢ·√Cov_
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
-from .drive import DriveLog
-from .settings import WEIGHT_NAMES, PlannerSettings
+from .cost import Q_J
+from .evaluate import Evaluator
+from .settings import WEIGHT_NAMES
 
 
 def residual_jacobian_log(
-    drives: Sequence[DriveLog], settings: PlannerSettings, weights: np.ndarray
+    evaluator: Evaluator, weights: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Residuals r and ∂r/∂log p (M×5) over all drives, exact, from the fast backend."""
-    from . import fast
-    from .cost import Q_J, residuals
-
-    rows, jac = [], []
-    for drive in drives:
-        trace, sens = fast.run_with_sensitivities(drive, settings, weights)
-        rows.append(residuals(trace.states, drive))
-        jac.append((sens * np.sqrt(Q_J)[None, :, None]).reshape(-1, 5) * weights[None, :])
-    return np.concatenate(rows), np.vstack(jac)
+    """Residuals r and ∂r/∂log p (M×5) over the evaluator's drives, exact."""
+    evaluation = evaluator.evaluate(np.asarray(weights, dtype=float), sensitivities=True)[0]
+    scale = np.sqrt(Q_J)[None, :, None]
+    jac = [(s * scale).reshape(-1, 5) * weights[None, :] for s in evaluation.sensitivities or ()]
+    return evaluation.residuals, np.vstack(jac)
 
 
-def identifiability(
-    drives: Sequence[DriveLog],
-    settings: PlannerSettings,
-    weights: np.ndarray,
-    free: np.ndarray,
-) -> dict[str, Any]:
-    """Eigen-directions of the Gauss–Newton Hessian in log p and standard errors at ``weights``."""
-    r, jac = residual_jacobian_log(drives, settings, weights)
+def identifiability(evaluator: Evaluator, weights: np.ndarray, free: np.ndarray) -> dict[str, Any]:
+    """Eigen-directions of the Gauss–Newton Hessian in log p and standard errors at ``weights``
+    on the evaluator's drives."""
+    if not evaluator.has_sensitivities:
+        return {
+            "available": False,
+            "reason": f"the {evaluator.backend.name} backend computes no sensitivities",
+        }
+    r, jac = residual_jacobian_log(evaluator, weights)
     if not (np.all(np.isfinite(r)) and np.all(np.isfinite(jac))):
         return {"available": False, "reason": "a closed-loop run failed at these weights"}
     hess = 2.0 * jac.T @ jac

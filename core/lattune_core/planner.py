@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import os
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import lru_cache
@@ -25,10 +25,13 @@ import casadi as ca
 import numpy as np
 import quadprog
 
+from .backends import Backend
+from .drive import DriveLog
 from .errors import SolverError
 from .model import N_STATES, discretize
 from .reference import ReferencePath
 from .settings import PlannerSettings
+from .sim import Stopped, Trace, advance, held_heading, initial_state
 
 
 @lru_cache(maxsize=256)
@@ -328,3 +331,63 @@ class Planner:
             raise SolverError(f"{why}; with input bounds only: {exc}") from None
         u = np.clip(u_scaled * scale, qp.lb, qp.ub)
         return Plan(u=u, x=(qp.free + qp.gmat @ u).reshape(-1, N_STATES), softened=True)
+
+
+@lru_cache(maxsize=8)
+def reference_planner(settings: PlannerSettings) -> Planner:
+    """One CasADi planner per settings: building the solver costs more than a solve."""
+    return Planner(settings)
+
+
+def run_reference(
+    drive: DriveLog,
+    settings: PlannerSettings,
+    weights: np.ndarray,
+    should_stop: Callable[[], bool] | None = None,
+) -> Trace:
+    """One closed-loop run with the CasADi reference planner (the ``casadi`` backend's run)."""
+    planner = reference_planner(settings)
+    n = drive.n_samples
+    states = np.full((n, 4), np.nan)
+    inputs = np.full(n - 1, np.nan)
+    softened = np.zeros(n - 1, dtype=bool)
+    x = initial_state(drive)
+    states[0] = x
+    dt = drive.dt
+    for k in range(n - 1):
+        if should_stop is not None and k % 64 == 0 and should_stop():
+            raise Stopped
+        ref = drive.reference_at(k)
+        v, s = float(drive.v[k]), float(drive.s[k])
+        try:
+            plan = planner.solve(x, v, s, ref, weights)
+        except SolverError as exc:
+            failure = f"sample {k} (t = {drive.t[k]:.2f} s): {exc}"
+            return Trace(states, inputs, np.flatnonzero(softened), failure)
+        x = advance(x, plan.u[0], v, float(dt[k]), held_heading(drive, settings, k))
+        states[k + 1] = x
+        inputs[k] = plan.u[0]
+        softened[k] = plan.softened
+    return Trace(states, inputs, np.flatnonzero(softened))
+
+
+def step_reference(
+    drive: DriveLog, settings: PlannerSettings, k: int, states: np.ndarray, weights: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """One closed-loop step for many (x, p) pairs; failed QPs apply u = 0 and are marked."""
+    planner = reference_planner(settings)
+    ref = drive.reference_at(k)
+    v, s, dt = float(drive.v[k]), float(drive.s[k]), float(drive.dt[k])
+    z = held_heading(drive, settings, k)
+    out = np.empty_like(states)
+    failed = np.zeros(len(states), dtype=bool)
+    for i, (x, w) in enumerate(zip(states, weights, strict=True)):
+        try:
+            u = planner.solve(x, v, s, ref, w).u[0]
+        except SolverError:
+            failed[i], u = True, 0.0
+        out[i] = advance(x, u, v, dt, z)
+    return out, failed
+
+
+BACKEND = Backend(name="casadi", run=run_reference, step=step_reference)

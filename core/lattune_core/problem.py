@@ -13,11 +13,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .backends import DEFAULT_BACKEND
 from .bounds import TanhBounds
-from .closed_loop import ClosedLoopRun, closed_loop
 from .drive import DriveLog
 from .errors import ConfigError
+from .evaluate import Evaluator, SerialEvaluator
 from .settings import HELD_DEFAULT, WEIGHT_NAMES, PlannerSettings, WeightBounds
+from .sim import ClosedLoopRun
 
 
 @dataclass(frozen=True, eq=False)
@@ -25,7 +27,7 @@ class TuningProblem:
     drives: tuple[DriveLog, ...]
     settings: PlannerSettings = field(default_factory=PlannerSettings)
     bounds: WeightBounds = field(default_factory=WeightBounds)
-    backend: str = "fast"
+    backend: str = DEFAULT_BACKEND
     fixed: tuple[str, ...] = HELD_DEFAULT
 
     def __post_init__(self) -> None:
@@ -64,15 +66,15 @@ class TuningProblem:
         return self.transform.to_free(p)[self.free_mask]
 
     def evaluate(
-        self, weights: np.ndarray, should_stop: Callable[[], bool] | None = None
+        self,
+        weights: np.ndarray,
+        should_stop: Callable[[], bool] | None = None,
+        evaluator: Evaluator | None = None,
     ) -> list[ClosedLoopRun]:
         """One closed-loop run per drive with ``weights``: a pure function of its inputs."""
-        return [
-            closed_loop(
-                drive, self.settings, weights, backend=self.backend, should_stop=should_stop
-            )
-            for drive in self.drives
-        ]
+        evaluator = evaluator or SerialEvaluator()
+        evaluator.prepare(self.drives, self.settings, self.backend)
+        return list(evaluator.evaluate(weights, should_stop=should_stop)[0].runs)
 
 
 def total_cost(runs: Sequence[ClosedLoopRun]) -> float:

@@ -299,7 +299,7 @@ def build_planted(seed: int = PLANTED_SEED) -> DriveLog:
     start = np.column_stack([np.zeros_like(t), theta_r, kappa_r])
     start[0, 0] = PLANTED_OFFSET
     noise_free = _recorded(t, s, v, start, reference, {})
-    run = closed_loop(noise_free, PlannerSettings(), PLANTED_WEIGHTS)
+    run = closed_loop(noise_free, PlannerSettings(), PLANTED_WEIGHTS, backend="casadi")
     if run.failure is not None:
         raise RuntimeError(f"planted drive: the planner failed at {run.failure}")
     measured = run.states[:, :3] + PLANTED_NOISE.sample(t, rng)

@@ -12,6 +12,7 @@ that a UI can cancel within one closed-loop run.
 from __future__ import annotations
 
 import dataclasses
+import enum
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -20,11 +21,22 @@ from typing import Any
 
 import numpy as np
 
-from .closed_loop import ClosedLoopRun, Stopped, run_from_trace
-from .cost import Q_J, residuals
+from .cost import Q_J
 from .errors import ConfigError
+from .evaluate import Evaluation, Evaluator, SerialEvaluator, make_evaluator
 from .identifiability import identifiability
-from .problem import TuningProblem, total_cost, total_deviations
+from .problem import TuningProblem, total_deviations
+from .sim import ClosedLoopRun, Stopped
+
+
+class Status(enum.IntEnum):
+    """Why a tuner ended (``TuningResult.status``); only ``DONE`` is a success."""
+
+    DONE = 0  # the tuner's own stopping rule (converged, or its passes are complete)
+    ITERATION_LIMIT = 1  # max_iter (the caller's or the tuner's own)
+    BUDGET = 2  # the budget of closed-loop runs is spent
+    STOPPED = 3  # the stop event was set
+    FAILED = 4  # the tuner could not go on (failed planner runs, no descent found)
 
 
 @dataclass(frozen=True)
@@ -47,7 +59,14 @@ Callback = Callable[[IterationInfo], None]
 
 @dataclass(frozen=True, eq=False)
 class TuningResult:
-    """The outcome: best weights found, with the initial and final closed-loop runs."""
+    """The outcome, shaped like ``scipy.optimize.OptimizeResult``: best weights found, why the
+    tuner ended (``status``, ``success``, ``message``), its counts and the closed-loop runs.
+
+    ``nit`` counts iterations, which mean the same for every tuner: accepted updates of
+    the tuner's current weights, each reported to the callback with its cost. ``nfev``
+    counts closed-loop runs (one per drive and weight set, sensitivity runs included),
+    ``njev`` the weight sets at which sensitivities (a gradient or Jacobian) were taken.
+    """
 
     method: str
     weights: np.ndarray
@@ -56,10 +75,11 @@ class TuningResult:
     cost_final: float
     deviations_initial: dict[str, float]
     deviations_final: dict[str, float]
-    iterations: int
-    evaluations: int
-    interrupted: bool
+    status: Status
     message: str
+    nit: int
+    nfev: int
+    njev: int
     wall_s: float
     history: list[tuple[int, float, float]]
     runs_initial: list[ClosedLoopRun]
@@ -68,13 +88,46 @@ class TuningResult:
     extra: Mapping[str, Any] = field(default_factory=dict)
 
     @property
+    def success(self) -> bool:
+        return self.status == Status.DONE
+
+    @property
+    def interrupted(self) -> bool:
+        return self.status == Status.STOPPED
+
+    @property
+    def iterations(self) -> int:
+        """``nit`` under the result document's name."""
+        return self.nit
+
+    @property
+    def evaluations(self) -> int:
+        """``nfev`` under the result document's name."""
+        return self.nfev
+
+    @property
     def improvement(self) -> float:
         """Relative cost reduction, 0…1."""
         return 1.0 - self.cost_final / self.cost_initial if self.cost_initial > 0 else 0.0
 
+    @property
+    def costs_initial(self) -> np.ndarray:
+        """J per drive at the start weights."""
+        return np.array([run.cost for run in self.runs_initial])
+
+    @property
+    def costs_final(self) -> np.ndarray:
+        """J per drive at the tuned weights."""
+        return np.array([run.cost for run in self.runs_final])
+
 
 class TuningSession:
-    """The tuner's view of a problem in free coordinates q, with bookkeeping."""
+    """The tuner's view of a problem in free coordinates q, with bookkeeping.
+
+    Every evaluation goes through ``evaluator`` (prepared here with the problem's
+    drives); the session memoises recent evaluations by q, counts them, and keeps
+    the best.
+    """
 
     def __init__(
         self,
@@ -82,13 +135,17 @@ class TuningSession:
         callback: Callback | None = None,
         stop: threading.Event | None = None,
         max_iter: int | None = None,
+        evaluator: Evaluator | None = None,
     ) -> None:
         self.problem = problem
         self.max_iter = max_iter
         self.callback = callback
         self.stop = stop or threading.Event()
-        self.evaluations = 0
-        self.iterations = 0
+        self.evaluator = evaluator or SerialEvaluator()
+        self.evaluator.prepare(problem.drives, problem.settings, problem.backend)
+        self.nfev = 0
+        self.njev = 0
+        self.nit = 0
         self.started = time.perf_counter()
         self.history: list[tuple[int, float, float]] = []
         self.q0 = problem.free_from_weights(problem.bounds.p0)
@@ -96,8 +153,8 @@ class TuningSession:
         self.best_q = self.q0.copy()
         self.best_runs: list[ClosedLoopRun] = []
         self.failures: list[str] = []
-        self._memo: dict[bytes, list[ClosedLoopRun]] = {}
-        self._sens_memo: dict[bytes, list[np.ndarray]] = {}
+        self._memo: dict[bytes, Evaluation] = {}
+        self._sens_memo: dict[bytes, Evaluation] = {}
 
     @property
     def dim(self) -> int:
@@ -107,139 +164,112 @@ class TuningSession:
         if self.stop.is_set():
             raise Stopped
 
-    def runs(self, q: np.ndarray, *, stoppable: bool = True) -> list[ClosedLoopRun]:
-        """Closed-loop runs at q; every evaluation counts and may become the best."""
+    def evaluations_of(
+        self, qs: Sequence[np.ndarray], *, sensitivities: bool = False, stoppable: bool = True
+    ) -> list[Evaluation]:
+        """Evaluations at many q in one batch through the evaluator; each new one counts
+        and may become the best, repeated ones come from the memo."""
         if stoppable:
             self.check_stop()
-        q = np.asarray(q, dtype=float)
-        key = q.tobytes()
-        if key in self._memo:
-            return self._memo[key]
-        weights = self.problem.weights_from_free(q)
-        runs = self.problem.evaluate(weights, should_stop=self.stop.is_set if stoppable else None)
-        self._record(q, runs)
-        return runs
+        qs = [np.asarray(q, dtype=float) for q in qs]
+        memo = self._sens_memo if sensitivities else self._memo
+        todo = list({q.tobytes(): q for q in qs if q.tobytes() not in memo}.values())
+        if todo:
+            weights = np.array([self.problem.weights_from_free(q) for q in todo])
+            done = self.evaluator.evaluate(
+                weights,
+                sensitivities=sensitivities,
+                should_stop=self.stop.is_set if stoppable else None,
+            )
+            for q, evaluation in zip(todo, done, strict=True):
+                self._record(q, evaluation, sensitivities)
+        return [memo[q.tobytes()] for q in qs]
 
-    def _record(self, q: np.ndarray, runs: list[ClosedLoopRun]) -> None:
+    def _record(self, q: np.ndarray, evaluation: Evaluation, sensitivities: bool) -> None:
         """Book one evaluation per drive at q: memo, count, failures, best."""
-        if len(self._memo) >= 64:
-            self._memo.pop(next(iter(self._memo)))
-        self._memo[q.tobytes()] = runs
-        self.evaluations += len(runs)
-        cost = total_cost(runs)
-        for run in runs:
+        key = q.tobytes()
+        memos = [self._memo] + ([self._sens_memo] if sensitivities else [])
+        for memo, size in zip(memos, (64, 4), strict=False):
+            if len(memo) >= size:
+                memo.pop(next(iter(memo)))
+            memo[key] = evaluation
+        self.nfev += len(evaluation.per_drive)
+        self.njev += int(sensitivities)
+        for run in evaluation.runs:
             if run.failure is not None:
                 self.failures.append(run.failure)
+        cost = evaluation.cost
         if np.isfinite(cost) and cost < self.best_cost:
-            self.best_cost, self.best_q, self.best_runs = cost, q.copy(), runs
+            self.best_cost, self.best_q, self.best_runs = cost, q.copy(), list(evaluation.runs)
+
+    def runs(self, q: np.ndarray, *, stoppable: bool = True) -> list[ClosedLoopRun]:
+        """Closed-loop runs at q, one per drive."""
+        return list(self.evaluations_of([q], stoppable=stoppable)[0].runs)
 
     def runs_many(self, qs: Sequence[np.ndarray]) -> list[list[ClosedLoopRun]]:
-        """Runs at many q (finite differences, sigma points, multi-start), batched in one
-        compiled pass per drive on the fast backend; each counts like :meth:`runs`."""
-        self.check_stop()
-        qs = [np.asarray(q, dtype=float) for q in qs]
-        if self.problem.backend != "fast":
-            return [self.runs(q) for q in qs]
-        from . import fast
-
-        todo = list({q.tobytes(): q for q in qs if q.tobytes() not in self._memo}.values())
-        found = {q.tobytes(): self._memo[q.tobytes()] for q in qs if q.tobytes() in self._memo}
-        if todo:
-            problem = self.problem
-            weights = np.array([problem.weights_from_free(q) for q in todo])
-            traces = [
-                fast.run_many(drive, problem.settings, weights, should_stop=self.stop.is_set)
-                for drive in problem.drives
-            ]
-            for j, q in enumerate(todo):
-                runs = [
-                    run_from_trace(drive, problem.settings, per_drive[j])
-                    for drive, per_drive in zip(problem.drives, traces, strict=True)
-                ]
-                self._record(q, runs)
-                found[q.tobytes()] = runs
-        return [found[q.tobytes()] for q in qs]
+        """Runs at many q (finite differences, sigma points, populations) in one batch."""
+        return [list(e.runs) for e in self.evaluations_of(qs)]
 
     def cost(self, q: np.ndarray) -> float:
-        return total_cost(self.runs(q))
+        return self.evaluations_of([q])[0].cost
 
     def costs(self, qs: Sequence[np.ndarray]) -> np.ndarray:
-        """J at many q in one batched pass (see :meth:`runs_many`)."""
-        return np.array([total_cost(runs) for runs in self.runs_many(qs)])
+        """J at many q in one batch (see :meth:`evaluations_of`)."""
+        return np.array([e.cost for e in self.evaluations_of(qs)])
 
     def residuals(self, q: np.ndarray) -> np.ndarray:
         """Stacked √Q_J-weighted residuals of all drives, so that J = ‖r‖²."""
-        return self._stacked_residuals(self.runs(q))
+        return self.evaluations_of([q])[0].residuals
 
-    def _stacked_residuals(self, runs: list[ClosedLoopRun]) -> np.ndarray:
-        return np.concatenate(
-            [
-                residuals(run.states, drive)
-                for run, drive in zip(runs, self.problem.drives, strict=True)
-            ]
-        )
+    def step(
+        self, drive: int, k: int, states: np.ndarray, weights: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """One closed-loop step of drive ``drive`` from sample k for many (x, p) pairs."""
+        return self.evaluator.step(drive, k, states, weights)
 
     def exact_gradients(self, method: str) -> bool:
         """Whether gradients asked for with ``method`` come from exact sensitivities."""
         if method not in ("exact", "central"):
             raise ConfigError(f"gradient method must be 'exact' or 'central', got {method!r}")
-        return method == "exact" and self.problem.backend == "fast"
+        return method == "exact" and self.evaluator.has_sensitivities
 
-    def _sensitivities(self, q: np.ndarray) -> tuple[list[ClosedLoopRun], list[np.ndarray]]:
-        """Runs at q with dxₜ/dq (n×4×dim per drive): one evaluation per drive.
+    def _sensitivities(self, q: np.ndarray) -> tuple[Evaluation, list[np.ndarray]]:
+        """The evaluation at q with dxₜ/dq (n×4×dim per drive): one run per drive.
 
-        dp/dq is the tanh substitution's Jacobian for the free weights (the fixed ones
-        do not move); the runs go through the same bookkeeping as :meth:`runs`.
+        dp/dq is the tanh substitution's Jacobian for the free weights (the held ones
+        do not move).
         """
-        self.check_stop()
-        q = np.asarray(q, dtype=float)
-        key = q.tobytes()
-        if key in self._sens_memo and key in self._memo:
-            return self._memo[key], self._sens_memo[key]
-        from . import fast
-
         problem = self.problem
+        evaluation = self.evaluations_of([q], sensitivities=True)[0]
         free = problem.free_mask
         p_tilde = problem.transform.to_free(problem.bounds.p0)
-        p_tilde[free] = q
+        p_tilde[free] = np.asarray(q, dtype=float)
         dp_dq = problem.transform.jacobian(p_tilde)[free]
-        weights = problem.weights_from_free(q)
-        runs, sens = [], []
-        for drive in problem.drives:
-            trace, dx_dp = fast.run_with_sensitivities(
-                drive, problem.settings, weights, should_stop=self.stop.is_set
-            )
-            runs.append(run_from_trace(drive, problem.settings, trace))
-            sens.append(dx_dp[:, :, free] * dp_dq)
-        self._record(q, runs)
-        if len(self._sens_memo) >= 4:
-            self._sens_memo.pop(next(iter(self._sens_memo)))
-        self._sens_memo[key] = sens
-        return runs, sens
+        return evaluation, [s[:, :, free] * dp_dq for s in evaluation.sensitivities or ()]
 
     def gradient(self, q: np.ndarray, step: float = 1e-4, *, method: str = "exact") -> np.ndarray:
-        """∇_q J: exact through the closed loop's forward sensitivities on the fast backend
-        (one evaluation per drive), else by central differences (2·dim runs per drive)."""
+        """∇_q J: exact through the closed loop's forward sensitivities where the backend
+        has them (one run per drive), else by central differences (2·dim runs per drive)."""
         if self.exact_gradients(method):
-            runs, sens = self._sensitivities(q)
+            evaluation, sens = self._sensitivities(q)
             grad = np.zeros(self.dim)
-            for run, drive, s in zip(runs, self.problem.drives, sens, strict=True):
+            for run, drive, s in zip(evaluation.runs, self.problem.drives, sens, strict=True):
                 err = (run.states - drive.measured_states()) * Q_J
                 grad += 2.0 * np.einsum("tc,tcj->j", err, s)
-            return grad if np.isfinite(total_cost(runs)) else np.full(self.dim, np.nan)
+            return grad if np.isfinite(evaluation.cost) else np.full(self.dim, np.nan)
         costs = self.costs(self._central_points(q, step))
         return (costs[0::2] - costs[1::2]) / (2 * step)
 
     def residual_jacobian(
         self, q: np.ndarray, step: float = 1e-4, *, method: str = "exact"
     ) -> np.ndarray:
-        """∂r/∂q, exact on the fast backend (see :meth:`gradient`), else by central differences."""
+        """∂r/∂q, exact where the backend has sensitivities (see :meth:`gradient`), else by
+        central differences."""
         if self.exact_gradients(method):
             _, sens = self._sensitivities(q)
             scale = np.sqrt(Q_J)[None, :, None]
             return np.vstack([(s * scale).reshape(-1, self.dim) for s in sens])
-        runs = self.runs_many(self._central_points(q, step))
-        res = [self._stacked_residuals(r) for r in runs]
+        res = [e.residuals for e in self.evaluations_of(self._central_points(q, step))]
         return np.column_stack(
             [(res[2 * i] - res[2 * i + 1]) / (2 * step) for i in range(self.dim)]
         )
@@ -255,24 +285,24 @@ class TuningSession:
 
     def report(self, cost: float, q: np.ndarray, progress: float | None = None) -> None:
         """Record one iteration and tell the callback; then honour a stop request."""
-        self.iterations += 1
-        self.history.append((self.iterations, float(cost), self.best_cost))
+        self.nit += 1
+        self.history.append((self.nit, float(cost), self.best_cost))
         if self.callback is not None:
             self.callback(
                 IterationInfo(
-                    iteration=self.iterations,
+                    iteration=self.nit,
                     cost=float(cost),
                     weights=self.problem.weights_from_free(q),
                     best_cost=self.best_cost,
                     best_weights=self.problem.weights_from_free(self.best_q),
-                    evaluations=self.evaluations,
+                    evaluations=self.nfev,
                     elapsed_s=time.perf_counter() - self.started,
                     progress=progress,
                     best_runs=tuple(self.best_runs),
                 )
             )
         self.check_stop()
-        if self.max_iter is not None and self.iterations >= self.max_iter:
+        if self.max_iter is not None and self.nit >= self.max_iter:
             raise IterationLimit
 
 
@@ -280,7 +310,8 @@ class IterationLimit(Exception):
     """Raised by :meth:`TuningSession.report` once the caller's iteration limit is reached."""
 
 
-TunerRun = Callable[[TuningSession, Any], tuple[str, dict[str, Any]]]
+# a tuner returns why it ended, a message in words, and extra details for the result
+TunerRun = Callable[[TuningSession, Any], tuple[Status, str, dict[str, Any]]]
 
 
 @dataclass(frozen=True)
@@ -346,37 +377,55 @@ def tune(
     callback: Callback | None = None,
     stop: threading.Event | None = None,
     max_iter: int | None = None,
+    evaluator: Evaluator | None = None,
 ) -> TuningResult:
     """Tune ``problem`` with the registered tuner ``method``; see the module docstring.
 
     ``max_iter`` caps the iterations of any tuner (the CLI's ``--max-iter``), on
-    top of the tuner's own stopping rules.
+    top of the tuner's own stopping rules. ``evaluator`` runs the closed loops
+    (default: a :class:`~.evaluate.ThreadedEvaluator` over every usable CPU, closed
+    at the end; one passed in stays open for the caller).
     """
     spec = _spec(method)
     opts = make_options(method, options)
     if max_iter is not None and max_iter < 1:
         raise ConfigError(f"max_iter must be at least 1, got {max_iter}")
-    session = TuningSession(problem, callback=callback, stop=stop, max_iter=max_iter)
-    interrupted = False
+    owned = evaluator is None
+    evaluator = evaluator or make_evaluator("threads")
+    try:
+        return _tune(problem, method, spec, opts, callback, stop, max_iter, evaluator)
+    finally:
+        if owned:
+            evaluator.close()
+
+
+def _tune(
+    problem: TuningProblem,
+    method: str,
+    spec: TunerSpec,
+    opts: Any,
+    callback: Callback | None,
+    stop: threading.Event | None,
+    max_iter: int | None,
+    evaluator: Evaluator,
+) -> TuningResult:
+    session = TuningSession(
+        problem, callback=callback, stop=stop, max_iter=max_iter, evaluator=evaluator
+    )
     extra: dict[str, Any] = {}
     runs_initial = session.runs(session.q0, stoppable=False)
-    cost_initial = total_cost(runs_initial)
+    cost_initial = session.best_cost
     if not np.isfinite(cost_initial):
         reasons = "; ".join(r.failure or "" for r in runs_initial if r.failure)
         raise ConfigError(f"the planner fails with the start weights: {reasons}")
     try:
-        message, extra = spec.run(session, opts)
+        status, message, extra = spec.run(session, opts)
     except Stopped:
-        interrupted, message = True, "stopped by the user; best weights so far kept"
+        status, message = Status.STOPPED, "stopped by the user; best weights so far kept"
     except IterationLimit:
-        message = f"stopped at the iteration limit ({max_iter})"
+        status, message = Status.ITERATION_LIMIT, f"stopped at the iteration limit ({max_iter})"
     weights = problem.weights_from_free(session.best_q)
-    extra = {
-        **extra,
-        "identifiability": identifiability(
-            problem.drives, problem.settings, weights, problem.free_mask
-        ),
-    }
+    extra = {**extra, "identifiability": identifiability(evaluator, weights, problem.free_mask)}
     if session.failures:
         extra = {
             **extra,
@@ -391,10 +440,11 @@ def tune(
         cost_final=session.best_cost,
         deviations_initial=total_deviations(runs_initial),
         deviations_final=total_deviations(session.best_runs),
-        iterations=session.iterations,
-        evaluations=session.evaluations,
-        interrupted=interrupted,
+        status=status,
         message=message,
+        nit=session.nit,
+        nfev=session.nfev,
+        njev=session.njev,
         wall_s=time.perf_counter() - session.started,
         history=session.history,
         runs_initial=runs_initial,

@@ -18,6 +18,7 @@ from __future__ import annotations
 import os
 import threading
 import weakref
+from collections import OrderedDict
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -25,17 +26,28 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..closed_loop import Stopped, Trace, held_heading, initial_state, reference_planner
+from ..backends import Backend
 from ..drive import DriveLog
 from ..errors import SolverError
 from ..model import discretize
-from ..planner import horizon_reference
+from ..planner import horizon_reference, reference_planner
 from ..reference import ReferencePath
 from ..settings import PlannerSettings
+from ..sim import Stopped, Trace, advance, content_id, held_heading, initial_state
 from . import kernels
 from .fallback import step_derivative
 
-__all__ = ["FastPlan", "run", "run_many", "run_with_sensitivities", "solve_qp", "step"]
+__all__ = [
+    "BACKEND",
+    "FastPlan",
+    "drive_data",
+    "run",
+    "run_many",
+    "run_many_with_sensitivities",
+    "run_with_sensitivities",
+    "solve_qp",
+    "step",
+]
 
 
 @lru_cache(maxsize=16)
@@ -84,18 +96,25 @@ class DriveData:
     x0: np.ndarray
 
 
-_DRIVE_DATA: weakref.WeakKeyDictionary[DriveLog, dict[PlannerSettings, DriveData]] = (
-    weakref.WeakKeyDictionary()
+# Keyed by the drive's content id, so a copy or an unpickled drive finds its data: every
+# entry lives while anyone holds it (an evaluator holds its drives'), the last few anyway.
+_DRIVE_DATA: weakref.WeakValueDictionary[tuple[str, PlannerSettings], DriveData] = (
+    weakref.WeakValueDictionary()
 )
+_RECENT: OrderedDict[tuple[str, PlannerSettings], DriveData] = OrderedDict()
+_RECENT_SIZE = 8
 _DRIVE_LOCK = threading.Lock()
 
 
 def drive_data(drive: DriveLog, settings: PlannerSettings) -> DriveData:
-    """The weight-independent per-sample data, computed once per drive and settings."""
+    """The weight-independent per-sample data, computed once per drive content and settings."""
+    key = (content_id(drive), settings)
     with _DRIVE_LOCK:
-        cached = _DRIVE_DATA.setdefault(drive, {}).get(settings)
-    if cached is not None:
-        return cached
+        cached = _DRIVE_DATA.get(key)
+        if cached is not None:
+            _RECENT[key] = cached
+            _RECENT.move_to_end(key)
+            return cached
     n, horizon = drive.n_samples, settings.horizon
     zh = np.empty((n, horizon))
     rh = np.empty((n, horizon, 4))
@@ -113,7 +132,11 @@ def drive_data(drive: DriveLog, settings: PlannerSettings) -> DriveData:
         x0=initial_state(drive),
     )
     with _DRIVE_LOCK:
-        _DRIVE_DATA.setdefault(drive, {})[settings] = data
+        data = _DRIVE_DATA.setdefault(key, data)
+        _RECENT[key] = data
+        _RECENT.move_to_end(key)
+        while len(_RECENT) > _RECENT_SIZE:
+            _RECENT.popitem(last=False)
     return data
 
 
@@ -281,6 +304,20 @@ def run_many(
     return [trace for trace, _ in runs]
 
 
+def run_many_with_sensitivities(
+    drive: DriveLog,
+    settings: PlannerSettings,
+    weights: np.ndarray,
+    should_stop: Callable[[], bool] | None = None,
+    *,
+    threads: int = 1,
+) -> list[tuple[Trace, np.ndarray]]:
+    """:func:`run_with_sensitivities` for many weight sets (m×5) in one pass."""
+    weights = np.atleast_2d(np.asarray(weights, dtype=float))
+    threads = max(1, min(len(weights), threads))
+    return _Runs(drive, settings, weights, sens=True).finish(should_stop, threads)
+
+
 _STEP_WARM: weakref.WeakKeyDictionary[
     DriveLog, dict[tuple[PlannerSettings, int], tuple[np.ndarray, np.ndarray]]
 ] = weakref.WeakKeyDictionary()
@@ -337,7 +374,6 @@ def step(
         planner = reference_planner(settings)
         ref = drive.reference_at(k)
         v, s = float(drive.v[k]), float(drive.s[k])
-        a, b, e = discretize(v, float(d.dt[k]))
         for i in pending:
             try:
                 u = planner.solve(
@@ -345,7 +381,7 @@ def step(
                 ).u[0]
             except SolverError:
                 failed[i], u = True, 0.0
-            out[i] = a @ states[i] + b * u + e * d.zs[k]
+            out[i] = advance(states[i], u, v, float(d.dt[k]), float(d.zs[k]))
     return out, failed
 
 
@@ -414,3 +450,24 @@ def solve_qp(
             mult.append(uact[i] / cnu[ci - 2 * horizon])
     u, xp = w.fv[kernels.U, :horizon].copy(), w.sx[kernels.XP].copy()
     return FastPlan(u, xp, tuple(active), np.array(mult), "optimal")
+
+
+def _run_many_in_this_thread(
+    drive: DriveLog,
+    settings: PlannerSettings,
+    weights: np.ndarray,
+    should_stop: Callable[[], bool] | None,
+) -> list[Trace]:
+    """The backend's ``run_many``: the evaluator, not the backend, spreads work over threads."""
+    return run_many(drive, settings, weights, should_stop, threads=1)
+
+
+BACKEND = Backend(
+    name="fast",
+    run=run,
+    run_many=_run_many_in_this_thread,
+    sensitivities=run_many_with_sensitivities,
+    step=step,
+    prepare=drive_data,
+    threadsafe=True,
+)

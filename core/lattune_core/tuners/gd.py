@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from ..tuning import TuningSession, register_tuner
+from ..tuning import Status, TuningSession, register_tuner
 
 
 @dataclass(frozen=True)
@@ -67,12 +67,14 @@ class GradientDescentOptions:
             raise ValueError("gradient must be 'exact' or 'central'")
 
 
+_NO_GRADIENT = "stopped: the gradient is not finite (a planner run failed nearby)"
+_NO_STEP = "stopped: every step along the gradient makes the planner fail"
 _BB_MEMORY = 10  # iterations the non-monotone line search and its ε rule look back
 _BB_RANGE = (1e-10, 1e3)  # Barzilai–Borwein steps are kept inside this range
 
 
 @register_tuner("gd", "gradient descent (paper), line search or fixed rate", GradientDescentOptions)
-def run(session: TuningSession, opts: GradientDescentOptions) -> tuple[str, dict[str, Any]]:
+def run(session: TuningSession, opts: GradientDescentOptions) -> tuple[Status, str, dict[str, Any]]:
     if opts.step_rule == "bb":
         return _run_barzilai_borwein(session, opts)
     q = session.q0.copy()
@@ -82,7 +84,7 @@ def run(session: TuningSession, opts: GradientDescentOptions) -> tuple[str, dict
     for k in range(opts.max_iter):
         grad = session.gradient(q, method=opts.gradient, step=opts.fd_step)
         if not np.all(np.isfinite(grad)):
-            return "stopped: the gradient is not finite (a planner run failed nearby)", {}
+            return Status.FAILED, _NO_GRADIENT, {}
         if opts.per_parameter_lr:
             mean_sq = grad * grad if k == 0 else 0.9 * mean_sq + 0.1 * grad * grad
             direction = grad / (np.sqrt(mean_sq) + 1e-12)
@@ -99,7 +101,7 @@ def run(session: TuningSession, opts: GradientDescentOptions) -> tuple[str, dict
             rate /= 2
             new_cost = session.cost(q - rate * direction)
         if not np.isfinite(new_cost):
-            return "stopped: every step along the gradient makes the planner fail", {}
+            return Status.FAILED, _NO_STEP, {}
         q = q - rate * direction
         if armijo:
             rate *= 2
@@ -110,21 +112,25 @@ def run(session: TuningSession, opts: GradientDescentOptions) -> tuple[str, dict
         # that the step is small; the ε rule applies once a step had to be cut back.
         settled = not armijo or rate / 2 < tried
         if settled and abs(cost - new_cost) < opts.tolerance:
-            return f"converged: |ΔJ| = {abs(cost - new_cost):.3g} < ε = {opts.tolerance:g}", {}
+            return (
+                Status.DONE,
+                f"converged: |ΔJ| = {abs(cost - new_cost):.3g} < ε = {opts.tolerance:g}",
+                {},
+            )
         cost = new_cost
-    return f"stopped after K = {opts.max_iter} iterations", {}
+    return Status.ITERATION_LIMIT, f"stopped after K = {opts.max_iter} iterations", {}
 
 
 def _run_barzilai_borwein(
     session: TuningSession, opts: GradientDescentOptions
-) -> tuple[str, dict[str, Any]]:
+) -> tuple[Status, str, dict[str, Any]]:
     q = session.q0.copy()
     costs = [session.best_cost]
     rate = opts.learning_rate
     grad = session.gradient(q, method=opts.gradient, step=opts.fd_step)
     for k in range(opts.max_iter):
         if not np.all(np.isfinite(grad)):
-            return "stopped: the gradient is not finite (a planner run failed nearby)", {}
+            return Status.FAILED, _NO_GRADIENT, {}
         slope = float(grad @ grad)
         ceiling = max(costs[-_BB_MEMORY:])
         new_cost = session.cost(q - rate * grad)
@@ -134,7 +140,7 @@ def _run_barzilai_borwein(
             rate /= 2
             new_cost = session.cost(q - rate * grad)
         if not np.isfinite(new_cost):
-            return "stopped: every step along the gradient makes the planner fail", {}
+            return Status.FAILED, _NO_STEP, {}
         step = -rate * grad
         q = q + step
         costs.append(new_cost)
@@ -149,7 +155,9 @@ def _run_barzilai_borwein(
             gain = min(costs[:-_BB_MEMORY]) - min(costs)
             if gain < opts.tolerance:
                 return (
+                    Status.DONE,
                     f"converged: the best J fell by {gain:.3g} < ε = {opts.tolerance:g} "
-                    f"over the last {_BB_MEMORY} iterations"
-                ), {}
-    return f"stopped after K = {opts.max_iter} iterations", {}
+                    f"over the last {_BB_MEMORY} iterations",
+                    {},
+                )
+    return Status.ITERATION_LIMIT, f"stopped after K = {opts.max_iter} iterations", {}

@@ -3,8 +3,9 @@
 J = ‖r(p̃)‖² with r the √Q_J-weighted deviations of every sample, so a
 Gauss–Newton step needs only the residual Jacobian ∂r/∂p̃, which the fast
 backend computes exactly through the closed loop (five sensitivities in one
-run). One iteration is one Jacobian evaluation. SciPy's trust-region
-reflective method (``trf``, Levenberg–Marquardt-like steps in a trust region)
+run). One iteration is one accepted step (SciPy's callback; for MINPACK's ``lm``,
+which has none, each Jacobian after the first, taken at an accepted point).
+SciPy's trust-region reflective method (``trf``, Levenberg–Marquardt-like steps in a trust region)
 is the default: on the planted log it reaches the noise floor (J = 0.0127),
 where MINPACK's ``lm`` stops at 0.046.
 """
@@ -17,7 +18,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import least_squares
 
-from ..tuning import TuningSession, register_tuner
+from ..tuning import Status, TuningSession, register_tuner
 
 
 @dataclass(frozen=True)
@@ -45,15 +46,25 @@ class LevenbergMarquardtOptions:
     "lm", "Levenberg–Marquardt on the residuals (SciPy least_squares), exact Jacobian",
     LevenbergMarquardtOptions,
 )  # fmt: skip
-def run(session: TuningSession, opts: LevenbergMarquardtOptions) -> tuple[str, dict[str, Any]]:
+def run(
+    session: TuningSession, opts: LevenbergMarquardtOptions
+) -> tuple[Status, str, dict[str, Any]]:
+    jacobians = 0
+
     def residuals(q: np.ndarray) -> np.ndarray:
         r = session.residuals(q)
         # least_squares cannot step over a failed run; a large finite residual makes it back off
         return r if np.all(np.isfinite(r)) else np.full_like(r, 1e6)
 
     def jacobian(q: np.ndarray) -> np.ndarray:
-        session.report(session.cost(q), q)
+        nonlocal jacobians
+        jacobians += 1
+        if opts.method == "lm" and jacobians > 1:
+            session.report(session.cost(q), q)
         return session.residual_jacobian(q, method=opts.gradient, step=opts.fd_step)
+
+    def accepted(intermediate_result: Any) -> None:
+        session.report(session.cost(intermediate_result.x), intermediate_result.x)
 
     res = least_squares(
         residuals,
@@ -64,5 +75,7 @@ def run(session: TuningSession, opts: LevenbergMarquardtOptions) -> tuple[str, d
         ftol=opts.ftol,
         xtol=opts.xtol,
         gtol=opts.gtol,
+        callback=None if opts.method == "lm" else accepted,
     )
-    return f"least_squares ({opts.method}): {res.message}", {"nfev": int(res.nfev)}
+    status = Status.DONE if res.status > 0 else Status.BUDGET if res.status == 0 else Status.FAILED
+    return status, f"least_squares ({opts.method}): {res.message}", {"nfev": int(res.nfev)}

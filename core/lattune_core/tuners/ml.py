@@ -17,7 +17,7 @@ import numpy as np
 from scipy.optimize import minimize
 
 from ..settings import WEIGHT_NAMES
-from ..tuning import TuningSession, register_tuner
+from ..tuning import Status, TuningSession, register_tuner
 
 
 @dataclass(frozen=True)
@@ -60,7 +60,9 @@ def covariance_report(
 
 
 @register_tuner("ml", "maximum likelihood (paper): maximise −ln J, BFGS", MaximumLikelihoodOptions)
-def run(session: TuningSession, opts: MaximumLikelihoodOptions) -> tuple[str, dict[str, Any]]:
+def run(
+    session: TuningSession, opts: MaximumLikelihoodOptions
+) -> tuple[Status, str, dict[str, Any]]:
     def objective(q: np.ndarray) -> float:
         if session.exact_gradients(opts.gradient):
             # one run with sensitivities costs 1.1 runs and leaves the gradient memoised
@@ -88,4 +90,6 @@ def run(session: TuningSession, opts: MaximumLikelihoodOptions) -> tuple[str, di
         if opts.covariance
         else {}
     )
-    return f"BFGS: {res.message}", extra
+    # BFGS: 0 converged, 1 maxiter, 2 precision loss (no descent found), 3 NaN
+    status = {0: Status.DONE, 1: Status.ITERATION_LIMIT}.get(res.status, Status.FAILED)
+    return status, f"BFGS: {res.message}", extra

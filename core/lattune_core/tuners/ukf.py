@@ -21,9 +21,9 @@ from typing import Any
 import numpy as np
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
-from ..closed_loop import closed_loop_step
 from ..cost import Q_J
-from ..tuning import TuningSession, register_tuner
+from ..sim import initial_state
+from ..tuning import Status, TuningSession, register_tuner
 
 
 @dataclass(frozen=True)
@@ -57,17 +57,15 @@ class _BatchedUKF(UnscentedKalmanFilter):
 @register_tuner(
     "ukf", "unscented Kalman filter on [x, p̃] (paper), FilterPy", UnscentedKalmanOptions
 )
-def run(session: TuningSession, opts: UnscentedKalmanOptions) -> tuple[str, dict[str, Any]]:
+def run(session: TuningSession, opts: UnscentedKalmanOptions) -> tuple[Status, str, dict[str, Any]]:
     problem = session.problem
     nq = session.dim
     sigma_failures = 0
 
-    def fx(sigmas: np.ndarray, _dt: float, drive: Any, k: int) -> np.ndarray:
+    def fx(sigmas: np.ndarray, _dt: float, drive: int, k: int) -> np.ndarray:
         nonlocal sigma_failures
         weights = np.array([problem.weights_from_free(s[4:]) for s in sigmas])
-        nxt, failed = closed_loop_step(
-            drive, problem.settings, k, sigmas[:, :4], weights, backend=problem.backend
-        )
+        nxt, failed = session.step(drive, k, sigmas[:, :4], weights)
         sigma_failures += int(failed.sum())
         return np.column_stack([nxt, sigmas[:, 4:]])
 
@@ -80,8 +78,8 @@ def run(session: TuningSession, opts: UnscentedKalmanOptions) -> tuple[str, dict
     total = problem.n_samples * opts.passes
     done = 0
     for _ in range(opts.passes):
-        for drive in problem.drives:
-            ukf.x = np.concatenate([[drive.d[0], drive.theta[0], drive.kappa[0], 0.0], q])
+        for index, drive in enumerate(problem.drives):
+            ukf.x = np.concatenate([initial_state(drive), q])
             if done == 0:
                 ukf.P = np.eye(4 + nq) * opts.p0
             else:
@@ -93,10 +91,11 @@ def run(session: TuningSession, opts: UnscentedKalmanOptions) -> tuple[str, dict
             measured = drive.measured_states()
             for k in range(drive.n_samples - 1):
                 try:
-                    ukf.predict(drive=drive, k=k)
+                    ukf.predict(drive=index, k=k)
                     ukf.update(measured[k + 1])
                 except np.linalg.LinAlgError:
                     return (
+                        Status.FAILED,
                         f"the filter's covariance lost positive definiteness at sample {k + 1}",
                         {"sigma_failures": sigma_failures},
                     )
@@ -108,6 +107,7 @@ def run(session: TuningSession, opts: UnscentedKalmanOptions) -> tuple[str, dict
                     session.check_stop()
             q = ukf.x[4:].copy()
     return (
+        Status.DONE,
         f"filtered {opts.passes} pass(es) over {problem.n_samples} samples",
         {"sigma_failures": sigma_failures, "final_covariance_p_tilde": ukf.P[4:, 4:].tolist()},
     )

@@ -1,0 +1,91 @@
+"""The backend protocol: how a planner implementation runs the closed loop, and the registry.
+
+A backend is a :class:`Backend` record of functions, each optional but ``run``:
+
+- ``run(drive, settings, weights, should_stop) -> Trace``: one closed-loop run;
+- ``run_many(drive, settings, weights (m×5), should_stop) -> list[Trace]``: m runs
+  in one pass, each trace equal to that of ``run`` (default: ``run`` m times);
+- ``sensitivities(drive, settings, weights (m×5), should_stop) -> list[(Trace, dx/dp)]``:
+  runs with their forward sensitivities (n×4×5), for exact gradients;
+- ``step(drive, settings, k, states (m×4), weights (m×5)) -> (next states, failed)``:
+  one closed-loop step for many (x, p) pairs, the UKF's process model;
+- ``prepare(drive, settings) -> object``: the weight-independent per-drive data,
+  computed once; whoever holds the returned object keeps it cached.
+
+``threadsafe`` says that runs may go on in several threads at once.
+
+The registry names a module per backend, imported only when the backend is first
+asked for, so a CasADi run never imports numba.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .drive import DriveLog
+from .settings import PlannerSettings
+from .sim import Trace
+
+StopCheck = Callable[[], bool] | None
+
+
+@dataclass(frozen=True)
+class Backend:
+    """One planner implementation (see the module docstring for each function's contract)."""
+
+    name: str
+    run: Callable[[DriveLog, PlannerSettings, np.ndarray, StopCheck], Trace]
+    run_many: Callable[[DriveLog, PlannerSettings, np.ndarray, StopCheck], list[Trace]] | None = (
+        None
+    )
+    sensitivities: (
+        Callable[[DriveLog, PlannerSettings, np.ndarray, StopCheck], list[tuple[Trace, np.ndarray]]]
+        | None
+    ) = None
+    step: (
+        Callable[
+            [DriveLog, PlannerSettings, int, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]
+        ]
+        | None
+    ) = None
+    prepare: Callable[[DriveLog, PlannerSettings], Any] | None = None
+    threadsafe: bool = False  # runs may go on in several threads at once (and release the GIL)
+
+    def runs(
+        self,
+        drive: DriveLog,
+        settings: PlannerSettings,
+        weights: np.ndarray,
+        should_stop: StopCheck = None,
+    ) -> list[Trace]:
+        """m runs (weights m×5) by ``run_many`` where the backend has it, else one by one."""
+        weights = np.atleast_2d(np.asarray(weights, dtype=float))
+        if self.run_many is not None:
+            return self.run_many(drive, settings, weights, should_stop)
+        return [self.run(drive, settings, w, should_stop) for w in weights]
+
+
+# name -> module whose ``BACKEND`` implements it (imported on first use)
+BACKENDS: dict[str, str] = {
+    "casadi": "lattune_core.planner",
+    "fast": "lattune_core.fast",
+}
+DEFAULT_BACKEND = "fast"
+
+
+def register_backend(name: str, module: str) -> None:
+    """Make the backend ``module.BACKEND`` available as ``name``."""
+    BACKENDS[name] = module
+
+
+def get_backend(name: str) -> Backend:
+    try:
+        module = BACKENDS[name]
+    except KeyError:
+        raise ValueError(f"unknown backend {name!r}; choose from {sorted(BACKENDS)}") from None
+    return importlib.import_module(module).BACKEND

@@ -1,0 +1,156 @@
+"""What every planner backend shares: the closed loop's step, its trace and its run.
+
+A closed-loop run starts from the first recorded state with κ̇ = 0. At every
+recorded sample k the planner is solved from the simulated state xₖ with the
+reference ahead of the recorded sₖ and speed vₖ, and its first input u₀ is
+applied until the next sample: x⁺ = A x + B u + E z, the exact discretisation
+over t_{k+1} − t_k with vₖ and the held reference heading z. Longitudinal motion
+(s, v) is replayed from the recording, so a run is a pure function of (drive,
+planner settings, weights). This module sits below both backends (the CasADi
+reference in :mod:`.planner`, the compiled one in :mod:`.fast`) and imports
+neither.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import threading
+import weakref
+from dataclasses import dataclass
+
+import numpy as np
+
+from .cost import deviations, tracking_cost
+from .drive import DriveLog
+from .model import discretize
+from .settings import PlannerSettings
+
+
+class Stopped(Exception):
+    """Raised inside a run when the caller asked to stop; the run's result is discarded."""
+
+
+@dataclass(frozen=True, eq=False)
+class Trace:
+    """What a backend returns: states, inputs, where the state bounds were softened, failure."""
+
+    states: np.ndarray
+    inputs: np.ndarray
+    softened: np.ndarray
+    failure: str | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class ClosedLoopRun:
+    """Simulated states xₜ (n×4) and applied inputs (n−1), the cost J and its parts.
+
+    A run whose QP failed has ``failure`` set, ``cost`` = +inf and the states up
+    to the failure (NaN after it), so a tuner can back off instead of crashing.
+    """
+
+    states: np.ndarray
+    inputs: np.ndarray
+    cost: float
+    deviations: dict[str, float]
+    softened: np.ndarray
+    notes: tuple[str, ...] = ()
+    failure: str | None = None
+
+    @property
+    def ok(self) -> bool:
+        return self.failure is None
+
+
+def initial_state(drive: DriveLog) -> np.ndarray:
+    return np.array([drive.d[0], drive.theta[0], drive.kappa[0], 0.0])
+
+
+def held_heading(drive: DriveLog, settings: PlannerSettings, k: int) -> float:
+    """The reference heading z the step from sample k to k+1 holds (see PlannerSettings)."""
+    s = float(drive.s[k])
+    if settings.heading_hold == "midstep":
+        s = 0.5 * (s + float(drive.s[k + 1]))
+    return float(drive.reference_at(k).sample(np.array([s]))[0][0])
+
+
+def advance(x: np.ndarray, u: float, v: float, dt: float, z: float) -> np.ndarray:
+    """The step x⁺ = A x + B u + E z over dt at speed v (the compiled kernel's is the same)."""
+    a, b, e = discretize(v, dt)
+    return a @ x + b * u + e * z
+
+
+def softening_note(drive: DriveLog, softened: np.ndarray) -> tuple[str, ...]:
+    """Say how often and where the QP needed softened state bounds."""
+    if softened.size == 0:
+        return ()
+    first, last = int(softened[0]), int(softened[-1])
+    return (
+        f"state bounds softened at {softened.size} of {drive.n_samples - 1} steps "
+        f"(samples {first}…{last}, t = {drive.t[first]:.2f}…{drive.t[last]:.2f} s)",
+    )
+
+
+def horizon_note(drive: DriveLog, settings: PlannerSettings) -> tuple[str, ...]:
+    """Say once where the horizon first runs past the end of the reference."""
+    reach = drive.s + drive.v * settings.ts * settings.horizon
+    # one lookup per reference, not per sample: this runs with every closed-loop run
+    ends = np.array([ref.s[-1] for ref in drive.references])[drive.reference_index]
+    past = np.flatnonzero(reach > ends)
+    if past.size == 0:
+        return ()
+    k = int(past[0])
+    return (
+        f"the planner's horizon runs past the end of the reference from sample {k} "
+        f"(t = {drive.t[k]:.2f} s); the reference is extended straight there",
+    )
+
+
+def run_from_trace(drive: DriveLog, settings: PlannerSettings, trace: Trace) -> ClosedLoopRun:
+    """The run, its cost and notes from a backend's trace (also for batched runs)."""
+    notes = horizon_note(drive, settings) + softening_note(drive, trace.softened)
+    if trace.failure is not None or not np.all(np.isfinite(trace.states)):
+        return ClosedLoopRun(
+            states=trace.states,
+            inputs=trace.inputs,
+            cost=float("inf"),
+            deviations={"d": float("inf"), "theta": float("inf"), "kappa": float("inf")},
+            softened=trace.softened,
+            notes=notes,
+            failure=trace.failure or "the simulated state became non-finite",
+        )
+    return ClosedLoopRun(
+        states=trace.states,
+        inputs=trace.inputs,
+        cost=tracking_cost(trace.states, drive),
+        deviations=deviations(trace.states, drive),
+        softened=trace.softened,
+        notes=notes,
+    )
+
+
+_CONTENT_IDS: weakref.WeakKeyDictionary[DriveLog, str] = weakref.WeakKeyDictionary()
+_CONTENT_LOCK = threading.Lock()
+
+
+def content_id(drive: DriveLog) -> str:
+    """A hash of what a closed-loop run reads from the drive (samples and references).
+
+    Two drives with equal arrays have the same id, so per-drive precomputation
+    keyed by it survives a copy, a pickle round trip or a second load of the file.
+    """
+    with _CONTENT_LOCK:
+        known = _CONTENT_IDS.get(drive)
+    if known is not None:
+        return known
+    digest = hashlib.blake2b(digest_size=16)
+    arrays = [drive.t, drive.s, drive.v, drive.d, drive.theta, drive.kappa, drive.reference_index]
+    for ref in drive.references:
+        arrays += [ref.s, ref.theta, ref.kappa]
+    for array in arrays:
+        a = np.ascontiguousarray(array)
+        digest.update(f"{a.dtype.str}{a.shape}".encode())
+        digest.update(a.tobytes())
+    key = digest.hexdigest()
+    with _CONTENT_LOCK:
+        _CONTENT_IDS[drive] = key
+    return key

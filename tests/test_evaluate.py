@@ -1,0 +1,77 @@
+"""The evaluation seam: serial and threaded evaluators agree bit for bit; caches by content."""
+
+from __future__ import annotations
+
+import pickle
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from lattune_core import fast
+from lattune_core.evaluate import SerialEvaluator, ThreadedEvaluator, make_evaluator
+from lattune_core.problem import TuningProblem
+from lattune_core.settings import P0, PlannerSettings
+from lattune_core.sim import content_id
+from lattune_core.tuning import TuningSession
+
+SETTINGS = PlannerSettings()
+
+
+def test_threaded_and_serial_give_identical_costs_and_gradients(planted, test_track) -> None:
+    drives = (planted, test_track, planted)
+    rng = np.random.default_rng(3)
+    weights = P0 * np.exp(rng.normal(0.0, 0.5, size=(5, 5)))
+    out = {}
+    for evaluator in (SerialEvaluator(), ThreadedEvaluator(threads=3)):
+        with evaluator:
+            evaluator.prepare(drives, SETTINGS, "fast")
+            plain = evaluator.evaluate(weights)
+            sens = evaluator.evaluate(weights[:2], sensitivities=True)
+            problem = TuningProblem(drives)
+            session = TuningSession(problem, evaluator=evaluator)
+            q = session.q0 + 0.1
+            out[evaluator.name] = (plain, sens, session.gradient(q), session.cost(q))
+    (p1, s1, g1, c1), (p2, s2, g2, c2) = out["serial"], out["threads"]
+    assert [e.cost for e in p1] == [e.cost for e in p2]
+    for a, b in zip(p1 + s1, p2 + s2, strict=True):
+        np.testing.assert_array_equal(a.costs, b.costs)
+        np.testing.assert_array_equal(a.residuals, b.residuals)
+    for a, b in zip(s1, s2, strict=True):
+        for x, y in zip(a.sensitivities, b.sensitivities, strict=True):
+            np.testing.assert_array_equal(x, y)
+    np.testing.assert_array_equal(g1, g2)
+    assert c1 == c2
+    # the campaign's cost is the sum of the drives' costs in their order
+    assert p1[0].cost == p1[0].costs[0] + p1[0].costs[1] + p1[0].costs[2]
+
+
+def test_per_drive_data_is_cached_by_content_not_identity(planted) -> None:
+    copy = pickle.loads(pickle.dumps(planted))
+    assert copy is not planted and content_id(copy) == content_id(planted)
+    assert fast.drive_data(copy, SETTINGS) is fast.drive_data(planted, SETTINGS)
+    shifted = pickle.loads(pickle.dumps(planted))
+    shifted.d[0] += 1e-9
+    assert content_id(shifted) != content_id(planted)
+
+
+def test_unknown_evaluator_is_refused() -> None:
+    with pytest.raises(ValueError, match="unknown evaluator 'mpi'"):
+        make_evaluator("mpi")
+
+
+def test_a_casadi_tuning_run_never_imports_numba(planted_path) -> None:
+    code = (
+        "import sys\n"
+        "from lattune_core import TuningProblem, tune\n"
+        "from lattune_core.logformat import load_drive_log\n"
+        f"drive = load_drive_log({str(planted_path)!r})\n"
+        "problem = TuningProblem(drive, backend='casadi', fixed=('w_theta', 'w_kappa', "
+        "'w_kappa_dot', 'w_u'))\n"
+        "result = tune(problem, 'gd', {'gradient': 'central', 'max_iter': 1})\n"
+        "assert result.nfev > 1\n"
+        "print('numba' in sys.modules)"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip().splitlines()[-1] == "False"
