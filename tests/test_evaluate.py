@@ -75,3 +75,12 @@ def test_a_casadi_tuning_run_never_imports_numba(planted_path) -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip().splitlines()[-1] == "False"
+
+
+def test_closed_loop_and_tuning_problem_default_to_the_same_backend(planted) -> None:
+    import inspect
+
+    from lattune_core.closed_loop import closed_loop
+
+    default = inspect.signature(closed_loop).parameters["backend"].default
+    assert default == TuningProblem(planted).backend == "fast"

@@ -114,3 +114,31 @@ def test_iteration_limit_applies_to_every_tuner(test_track) -> None:
 def test_bad_bounds_are_refused_with_the_reason() -> None:
     with pytest.raises(ConfigError, match="w_theta: need lower < start < upper"):
         WeightBounds(p0=P0, p_min=np.array([1e-6, 1.0, 1e-6, 1e-6, 1e-6]), p_max=P_MAX)
+
+
+@pytest.mark.parametrize("method", ["gd", "lm", "ml", "ukf"])
+def test_one_iteration_is_one_accepted_update_for_every_tuner(planted, method: str) -> None:
+    """With max_iter = 1 every tuner moves once and reports that move (not the start).
+
+    The UKF's move is its estimate at the first checkpoint, which need not cost less
+    than the start (a filter does not descend); the best-so-far rule then keeps p₀."""
+    from lattune_core.tuning import Status
+
+    problem = TuningProblem(planted, backend=fastest_backend())
+    seen: list[IterationInfo] = []
+    result = tune(problem, method, max_iter=1, callback=seen.append)
+    assert result.status == Status.ITERATION_LIMIT and not result.success
+    assert result.nit == 1 and [i.iteration for i in seen] == [1]
+    assert not np.array_equal(seen[0].weights, result.initial_weights)
+    assert result.nfev >= 2 and result.njev >= (1 if method != "ukf" else 0)
+    if method != "ukf":
+        assert seen[0].cost < result.cost_initial  # the reported point is the accepted one
+        assert result.cost_final == seen[0].cost
+
+
+def test_a_converged_tuner_reports_success(planted) -> None:
+    from lattune_core.tuning import Status
+
+    result = tune(TuningProblem(planted, backend=fastest_backend()), "lm")
+    assert result.success and result.status == Status.DONE
+    assert result.nit == len(result.history) and result.nfev > result.nit

@@ -75,7 +75,7 @@ def run(
         return session.gradient(q, method=opts.gradient, step=opts.fd_step) / cost
 
     def on_iteration(intermediate_result: Any) -> None:
-        session.report(float(np.exp(intermediate_result.fun)), intermediate_result.x)
+        session.report(session.cost(intermediate_result.x), intermediate_result.x)
 
     res = minimize(
         objective,
