@@ -25,6 +25,7 @@ import lattune_tui.screens.run as run_module
 from lattune_core import P0, WEIGHT_NAMES, ClosedLoopRun, DriveLog, IterationInfo, TuningResult
 from lattune_core.config import TuningConfig
 from lattune_core.tuners.gd import GradientDescentOptions
+from lattune_core.tuning import Status
 from lattune_tui.app import LattuneApp
 from lattune_tui.messages import RunRequest
 from lattune_tui.recent import RecentFiles
@@ -92,10 +93,11 @@ def made_up(drive: DriveLog) -> tuple[ClosedLoopRun, list[IterationInfo], Tuning
         cost_final=tuned.cost,
         deviations_initial=start.deviations,
         deviations_final=tuned.deviations,
-        iterations=len(costs),
-        evaluations=45,
-        interrupted=False,
+        status=Status.ITERATION_LIMIT,
         message="stopped at the iteration limit (4)",
+        nit=len(costs),
+        nfev=45,
+        njev=len(costs),
         wall_s=55.1,
         history=[(info.iteration, info.cost, info.best_cost) for info in infos],
         runs_initial=[start],
