@@ -29,7 +29,7 @@ import lattune_tui.screens.run as run_module
 from lattune_core import WEIGHT_NAMES, available_tuners
 from lattune_core.config import TuningConfig, load_config, save_config
 from lattune_core.errors import ConfigError
-from lattune_core.logformat import load_drive_log
+from lattune_core.io import load_drive_log
 from lattune_tui.app import LattuneApp
 from lattune_tui.cli import main as cli_main
 from lattune_tui.format import number
@@ -461,12 +461,14 @@ class DummyOptions:
     loud: bool = False
 
 
-def dummy_run(session: tuning.TuningSession, opts: DummyOptions) -> tuple[str, dict[str, Any]]:
+def dummy_run(
+    session: tuning.TuningSession, opts: DummyOptions
+) -> tuple[tuning.Status, str, dict[str, Any]]:
     q = session.q0.copy()
     for _ in range(opts.steps):
         q = q * opts.shrink
         session.report(session.cost(q), q)
-    return f"dummy done ({opts.note})", {"shrink": opts.shrink}
+    return tuning.Status.DONE, f"dummy done ({opts.note})", {"shrink": opts.shrink}
 
 
 @sync
@@ -505,8 +507,12 @@ def fake_tune(count: int, *, block: bool = False) -> Callable[..., Any]:
         if method == "broken":
             raise ConfigError("the planner fails with the start weights: sample 3 (t = 0.30 s)")
         return tuning.TuningResult(
-            method, weights, weights, start.cost, start.cost, start.deviations, start.deviations,
-            count, count, stop.is_set(), "fake", 0.1, [], [start], [start], {},
+            method=method, weights=weights, initial_weights=weights,
+            cost_initial=start.cost, cost_final=start.cost,
+            deviations_initial=start.deviations, deviations_final=start.deviations,
+            status=tuning.Status.STOPPED if stop.is_set() else tuning.Status.DONE,
+            message="fake", nit=count, nfev=count, njev=0, wall_s=0.1, history=[],
+            runs_initial=[start], runs_final=[start], options={},
         )  # fmt: skip
 
     return run

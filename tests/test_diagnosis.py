@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 import yaml
 
-from lattune_core import P0, TuningProblem, WeightBounds, fast, tune
+from lattune_core import P0, TuningProblem, WeightBounds, evaluate, tune
 from lattune_core.closed_loop import closed_loop
 from lattune_core.config import TuningConfig
 from lattune_core.diagnosis import BUDGET
 from lattune_core.export import write_result
-from lattune_core.logformat import load_drive_segments
+from lattune_core.io import load_drive_segments
 from lattune_core.settings import P_MAX, P_MIN, WEIGHT_NAMES, PlannerSettings
 from lattune_core.tuning import IterationInfo
 
@@ -110,16 +110,15 @@ def test_without_a_report_the_diagnosis_still_warns_and_checks(planted, monkeypa
 
 def test_after_a_stop_no_further_closed_loop_run_is_made(test_track, monkeypatch) -> None:
     stop = threading.Event()
-    after_stop: list[str] = []
-    for name in ("run_with_sensitivities", "run_many", "run"):
-        original = getattr(fast, name)
+    after_stop: list[bool] = []  # sensitivities? for each evaluation asked for after the stop
+    original = evaluate.evaluate_drive
 
-        def counted(*args, _original=original, _name=name, **kwargs):
-            if stop.is_set():
-                after_stop.append(_name)
-            return _original(*args, **kwargs)
+    def counted(*args, **kwargs):
+        if stop.is_set():
+            after_stop.append(kwargs.get("sensitivities", False))
+        return original(*args, **kwargs)
 
-        monkeypatch.setattr(fast, name, counted)
+    monkeypatch.setattr(evaluate, "evaluate_drive", counted)
 
     def on_iteration(info: IterationInfo) -> None:
         stop.set()

@@ -6,14 +6,23 @@ import numpy as np
 import pytest
 
 from lattune_core import TuningProblem, tune
+from lattune_core.evaluate import SerialEvaluator
 from lattune_core.identifiability import (
     gauss_newton_covariance,
     identifiability,
     informative_rows,
 )
 from lattune_core.settings import WEIGHT_NAMES, PlannerSettings
+from lattune_core.tuners.ml import covariance_report
+from lattune_core.tuning import TuningSession
 
 from conftest import fastest_backend
+
+
+def evaluator_on(drive) -> SerialEvaluator:
+    evaluator = SerialEvaluator()
+    evaluator.prepare([drive], PlannerSettings(), "fast")
+    return evaluator
 
 
 def test_a_null_direction_makes_its_weights_undetermined_and_leaves_the_rest_exact() -> None:
@@ -71,13 +80,13 @@ def test_a_weight_the_drive_cannot_determine_comes_out_undetermined(test_track_l
     assert np.sum(eigenvalues > 1e-6 * eigenvalues[0]) == 2
 
 
-def test_holding_none_never_makes_a_weight_look_better_determined(planted) -> None:
+def test_holding_none_never_makes_a_weight_look_better_determined(planted, planted_lm) -> None:
     """Freeing the scale adds the null direction log p + c·1: every weight loses its
     standard error; with w_u held they are all finite on the planted log."""
-    settings = PlannerSettings()
-    weights = tune(TuningProblem(planted, backend=fastest_backend()), "lm").weights
-    held = identifiability([planted], settings, weights, np.array(WEIGHT_NAMES) != "w_u")
-    free = identifiability([planted], settings, weights, np.ones(5, dtype=bool))
+    weights = planted_lm.weights
+    on_planted = evaluator_on(planted)
+    held = identifiability(on_planted, weights, np.array(WEIGHT_NAMES) != "w_u")
+    free = identifiability(on_planted, weights, np.ones(5, dtype=bool))
     assert held["not_identifiable"] == [] and held["rank"] == 4
     assert all(np.isfinite(v) for v in held["std_error_log"].values())
     assert free["not_identifiable"] == list(WEIGHT_NAMES)
@@ -85,10 +94,24 @@ def test_holding_none_never_makes_a_weight_look_better_determined(planted) -> No
         assert free["std_error_log"][name] >= se
 
 
-def test_ml_reports_the_same_covariance_as_the_identifiability_report(planted) -> None:
-    result = tune(TuningProblem(planted, backend=fastest_backend()), "ml")
-    report = identifiability(
-        [planted], PlannerSettings(), result.weights, np.array(WEIGHT_NAMES) != "w_u"
-    )
-    for name, std in result.extra["std_weights"].items():
-        assert std == pytest.approx(report["std_error"][name], rel=1e-6)
+@pytest.fixture(scope="module")
+def planted_lm(planted):
+    return tune(TuningProblem(planted, backend=fastest_backend()), "lm")
+
+
+def test_ml_reports_the_same_covariance_as_the_identifiability_report(planted, planted_lm):
+    """At the lm optimum on the planted log, where all four free weights are determined."""
+    problem = TuningProblem(planted, backend=fastest_backend())
+    session = TuningSession(problem)
+    report = covariance_report(session, problem.free_from_weights(planted_lm.weights), 1e-4)
+    ident = planted_lm.extra["identifiability"]
+    assert ident["not_identifiable"] == []
+    for name, std in report["std_weights"].items():
+        assert np.isfinite(std) and std == pytest.approx(ident["std_error"][name], rel=1e-6)
+    # Cov(p) = D Cov(p̃) D with D = dp/dp̃, the tanh substitution's Jacobian
+    cov_q = np.array(report["covariance_p_tilde"])
+    cov_p = np.array(report["covariance_weights"])
+    dp = problem.transform.jacobian(problem.transform.to_free(planted_lm.weights))[
+        problem.free_mask
+    ]
+    np.testing.assert_allclose(cov_q * np.outer(dp, dp), cov_p, rtol=1e-8)

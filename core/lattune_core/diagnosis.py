@@ -24,10 +24,11 @@ from typing import Any
 
 import numpy as np
 
-from .closed_loop import BACKENDS, Stopped, closed_loop, run_from_trace
+from .evaluate import Evaluator
 from .identifiability import informative_rows
 from .problem import TuningProblem
 from .settings import WEIGHT_NAMES
+from .sim import Stopped
 
 NEAR_BOUND = 0.03  # share of log(p_max/p_min) within which a weight is "near" a bound
 ON_BOUND = 1e-3  # ... and "on" it
@@ -55,29 +56,14 @@ class Diagnosis:
         }
 
 
-def closed_loop_costs(problem: TuningProblem, should_stop: Callable[[], bool]) -> Costs:
-    """J of many weight sets (m×5) over the problem's drives, batched on the fast backend
-    (the reference backend without it); raises Stopped, before any run once stopped."""
+def evaluator_costs(evaluator: Evaluator, should_stop: Callable[[], bool]) -> Costs:
+    """J of many weight sets (m×5) on the evaluator's drives, in one batch; raises Stopped
+    (before any run once stopped)."""
 
     def costs(weights: np.ndarray) -> np.ndarray:
         if should_stop():
             raise Stopped
-        total = np.zeros(len(weights))
-        for drive in problem.drives:
-            if "fast" in BACKENDS:
-                from . import fast
-
-                traces = fast.run_many(drive, problem.settings, weights, should_stop)
-                runs = [run_from_trace(drive, problem.settings, t) for t in traces]
-            else:
-                runs = [
-                    closed_loop(
-                        drive, problem.settings, w, backend=problem.backend, should_stop=should_stop
-                    )
-                    for w in weights
-                ]
-            total += [run.cost for run in runs]
-        return total
+        return np.array([e.cost for e in evaluator.evaluate(weights, should_stop=should_stop)])
 
     return costs
 

@@ -20,8 +20,10 @@ from typing import Any
 
 import numpy as np
 
+from .cost import Q_J
 from .drive import DriveLog
-from .settings import WEIGHT_NAMES, PlannerSettings
+from .evaluate import Evaluator
+from .settings import WEIGHT_NAMES
 
 # A direction whose singular value is below RANK_RTOL × the largest is a null direction:
 # its standard error would be over 10⁶ times the best determined one's, and the exact
@@ -92,39 +94,37 @@ def informative_rows(drives: Sequence[DriveLog]) -> np.ndarray:
 
 
 def residual_jacobian_log(
-    drives: Sequence[DriveLog],
-    settings: PlannerSettings,
-    weights: np.ndarray,
-    should_stop: Callable[[], bool] | None = None,
+    evaluator: Evaluator, weights: np.ndarray, should_stop: Callable[[], bool] | None = None
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Residuals r and ∂r/∂log p (M×5) over all drives, exact, from the fast backend."""
-    from . import fast
-    from .cost import Q_J, residuals
-
-    rows, jac = [], []
-    for drive in drives:
-        trace, sens = fast.run_with_sensitivities(drive, settings, weights, should_stop)
-        rows.append(residuals(trace.states, drive))
-        jac.append((sens * np.sqrt(Q_J)[None, :, None]).reshape(-1, 5) * weights[None, :])
-    return np.concatenate(rows), np.vstack(jac)
+    """Residuals r and ∂r/∂log p (M×5) over the evaluator's drives, exact."""
+    weights = np.asarray(weights, dtype=float)
+    evaluation = evaluator.evaluate(weights, sensitivities=True, should_stop=should_stop)[0]
+    scale = np.sqrt(Q_J)[None, :, None]
+    jac = [(s * scale).reshape(-1, 5) * weights[None, :] for s in evaluation.sensitivities or ()]
+    return evaluation.residuals, np.vstack(jac)
 
 
 def identifiability(
-    drives: Sequence[DriveLog],
-    settings: PlannerSettings,
+    evaluator: Evaluator,
     weights: np.ndarray,
     free: np.ndarray,
     should_stop: Callable[[], bool] | None = None,
 ) -> dict[str, Any]:
-    """Eigen-directions of the Gauss–Newton Hessian in log p and standard errors at ``weights``.
+    """Eigen-directions of the Gauss–Newton Hessian in log p and standard errors at ``weights``
+    on the evaluator's drives.
 
     ``std_error`` / ``std_error_log`` are ∞ for the weights listed in
-    ``not_identifiable``; ``null_directions`` are the free weights' null space in log p.
+    ``not_identifiable``; ``null_directions`` span the free weights' null space in log p.
     """
-    r, jac = residual_jacobian_log(drives, settings, weights, should_stop)
+    if not evaluator.has_sensitivities:
+        return {
+            "available": False,
+            "reason": f"the {evaluator.backend.name} backend computes no sensitivities",
+        }
+    r, jac = residual_jacobian_log(evaluator, weights, should_stop)
     if not (np.all(np.isfinite(r)) and np.all(np.isfinite(jac))):
         return {"available": False, "reason": "a closed-loop run failed at these weights"}
-    return identifiability_report(r, jac, weights, free, informative_rows(drives))
+    return identifiability_report(r, jac, weights, free, informative_rows(evaluator.drives))
 
 
 def identifiability_report(

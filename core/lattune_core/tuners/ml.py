@@ -19,7 +19,7 @@ from scipy.optimize import minimize
 
 from ..identifiability import gauss_newton_covariance, informative_rows
 from ..settings import WEIGHT_NAMES
-from ..tuning import TuningSession, register_tuner
+from ..tuning import Status, TuningSession, register_tuner
 
 
 @dataclass(frozen=True)
@@ -62,8 +62,9 @@ def covariance_report(
     dp = problem.transform.jacobian(problem.transform.to_free(p))[free]
     q_per_log = np.divide(p[free], dp, out=np.zeros_like(dp), where=dp > 0)  # dp̃/dlog p
     cov = gauss_newton_covariance(r, jac * q_per_log, informative_rows(problem.drives))
-    with np.errstate(invalid="ignore"):
-        cov_q = np.nan_to_num(cov.matrix / np.outer(q_per_log, q_per_log), nan=np.inf)
+    with np.errstate(invalid="ignore"):  # ∞·0 for a weight pinned on its bound: ∞
+        cov_q = cov.matrix * np.outer(q_per_log, q_per_log)
+    cov_q[np.isnan(cov_q)] = np.inf
     cov_p = cov.matrix * np.outer(p[free], p[free])
     names = [n for n, f in zip(WEIGHT_NAMES, free, strict=True) if f]
     return {
@@ -75,7 +76,9 @@ def covariance_report(
 
 
 @register_tuner("ml", "maximum likelihood (paper): maximise −ln J, BFGS", MaximumLikelihoodOptions)
-def run(session: TuningSession, opts: MaximumLikelihoodOptions) -> tuple[str, dict[str, Any]]:
+def run(
+    session: TuningSession, opts: MaximumLikelihoodOptions
+) -> tuple[Status, str, dict[str, Any]]:
     def objective(q: np.ndarray) -> float:
         if session.exact_gradients(opts.gradient):
             # one run with sensitivities costs 1.1 runs and leaves the gradient memoised
@@ -88,7 +91,7 @@ def run(session: TuningSession, opts: MaximumLikelihoodOptions) -> tuple[str, di
         return session.gradient(q, method=opts.gradient, step=opts.fd_step) / cost
 
     def on_iteration(intermediate_result: Any) -> None:
-        session.report(float(np.exp(intermediate_result.fun)), intermediate_result.x)
+        session.report(session.cost(intermediate_result.x), intermediate_result.x)
 
     res = minimize(
         objective,
@@ -103,4 +106,6 @@ def run(session: TuningSession, opts: MaximumLikelihoodOptions) -> tuple[str, di
         if opts.covariance
         else {}
     )
-    return f"BFGS: {res.message}", extra
+    # BFGS: 0 converged, 1 maxiter, 2 precision loss (no descent found), 3 NaN
+    status = {0: Status.DONE, 1: Status.ITERATION_LIMIT}.get(res.status, Status.FAILED)
+    return status, f"BFGS: {res.message}", extra
