@@ -97,6 +97,16 @@ def test_a_failing_report_never_discards_the_result(test_track, monkeypatch) -> 
     assert result.diagnosis is None and result.extra["diagnosis_failed"] == "RuntimeError: singular"
 
 
+def test_a_run_that_did_not_move_says_so(test_track) -> None:
+    stop = threading.Event()
+    stop.set()  # stopped before the tuner's first step
+    result = tune(TuningProblem(test_track, backend=fastest_backend()), "lm", stop=stop)
+    assert result.cost_final == result.cost_initial
+    assert "The tuning did not lower the cost: the start weights are kept." in (
+        result.diagnosis.warnings
+    )
+
+
 def test_without_a_report_the_diagnosis_still_warns_and_checks(planted, monkeypatch) -> None:
     def broken(*args, **kwargs):
         raise RuntimeError("singular")

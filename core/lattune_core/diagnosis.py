@@ -224,7 +224,9 @@ def _noise(
     expected, gain = k * sigma2, cost_initial - cost_final
     below = bool(gain < expected)
     warnings = []
-    if below:
+    if gain <= 0:
+        warnings.append("The tuning did not lower the cost: the start weights are kept.")
+    elif below:
         warnings.append(
             f"The tuning lowered the cost by {_fmt(gain)} ({100 * gain / cost_initial:.2g} %), "
             f"less than fitting {k} free weights to noise alone would (about {k}·σ² = "
