@@ -271,7 +271,12 @@ def diagnose(
             values = None
     warnings, bounds = _bounds(problem, p, w)
     explanations: list[str] = []
-    if ident.get("available") and ident["rank"] < k:
+    if not ident.get("available"):
+        explanations.append(
+            "Which weights this drive determines is not known: "
+            f"{ident.get('reason', 'no identifiability report')}."
+        )
+    elif ident["rank"] < k:
         explanations.append(
             f"This drive determines {ident['rank']} of the {k} directions of the free weights; "
             f"along the other {k - ident['rank']} the cost does not change."

@@ -470,28 +470,23 @@ def _explain(
 ) -> tuple[dict[str, Any], Diagnosis | None, dict[str, Any]]:
     """Identifiability report and diagnosis of a finished run, never at the cost of its result.
 
-    They evaluate through ``evaluator``, or through the fast backend when its backend
-    has no sensitivities (the reference planner: the fast one agrees with it to 1e−6).
-    After a Stop no further closed-loop run is made: the report is left out, and the
-    diagnosis says only what needs no runs (bounds, noise). A failure of either is
-    recorded in the returned notes instead of raised.
+    Both evaluate through ``evaluator``. A backend without sensitivities (the
+    CasADi reference) gets no report and no checked ranges: they would take about
+    60 reference runs, or the compiled planner that a reference run must not need;
+    the diagnosis then says what needs no runs (bounds, noise). After a Stop no
+    further closed-loop run is made either. A failure of either is recorded in the
+    returned notes instead of raised.
     """
     notes: dict[str, Any] = {}
     ident: dict[str, Any] = {"available": False, "reason": "not computed: the run was stopped"}
-    diagnosis, explainer = None, evaluator
+    diagnosis = None
     try:
-        if not evaluator.has_sensitivities:
-            explainer = SerialEvaluator()
-            explainer.prepare(problem.drives, problem.settings, "fast")
         if not stop.is_set():
-            ident = _identifiability(explainer, weights, problem.free_mask, stop)
-        costs = evaluator_costs(explainer, stop.is_set)
+            ident = _identifiability(evaluator, weights, problem.free_mask, stop)
+        costs = evaluator_costs(evaluator, stop.is_set) if evaluator.has_sensitivities else None
         diagnosis = diagnose(problem, weights, cost_initial, cost_final, ident, costs)
     except Exception as exc:  # a diagnosis must never discard the result
         notes["diagnosis_failed"] = f"{type(exc).__name__}: {exc}"
-    finally:
-        if explainer is not evaluator:
-            explainer.close()
     return ident, diagnosis, notes
 
 
