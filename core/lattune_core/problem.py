@@ -21,6 +21,8 @@ from .evaluate import Evaluator, SerialEvaluator
 from .settings import HELD_DEFAULT, WEIGHT_NAMES, PlannerSettings, WeightBounds
 from .sim import ClosedLoopRun
 
+_UNIT_EDGE = 1e-9  # u this close to 0 or 1 would put a weight on its bound
+
 
 @dataclass(frozen=True, eq=False)
 class TuningProblem:
@@ -64,6 +66,26 @@ class TuningProblem:
 
     def free_from_weights(self, p: np.ndarray) -> np.ndarray:
         return self.transform.to_free(p)[self.free_mask]
+
+    def free_from_unit(self, u: np.ndarray) -> np.ndarray:
+        """Free coordinates q from u ∈ (0, 1)ᵏ spread log-uniformly inside the bounds.
+
+        This is where global search and spread starts live: log w = log w_min +
+        u·(log w_max − log w_min) for each free weight; u is kept off 0 and 1.
+        """
+        lo, hi = np.log(self.bounds.p_min), np.log(self.bounds.p_max)
+        free = self.free_mask
+        u = np.clip(np.asarray(u, dtype=float), _UNIT_EDGE, 1.0 - _UNIT_EDGE)
+        p = self.bounds.p0.copy()
+        p[free] = np.exp(lo[free] + u * (hi[free] - lo[free]))
+        return self.free_from_weights(p)
+
+    def unit_from_free(self, q: np.ndarray) -> np.ndarray:
+        """The inverse of :meth:`free_from_unit`."""
+        lo, hi = np.log(self.bounds.p_min), np.log(self.bounds.p_max)
+        free = self.free_mask
+        p = self.weights_from_free(q)
+        return np.clip((np.log(p[free]) - lo[free]) / (hi[free] - lo[free]), 0.0, 1.0)
 
     def evaluate(
         self,

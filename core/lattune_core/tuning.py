@@ -26,6 +26,7 @@ from .errors import ConfigError
 from .evaluate import Evaluation, Evaluator, SerialEvaluator, make_evaluator
 from .identifiability import identifiability
 from .problem import TuningProblem, total_deviations
+from .settings import weights_dict
 from .sim import ClosedLoopRun, Stopped
 
 
@@ -378,25 +379,139 @@ def tune(
     stop: threading.Event | None = None,
     max_iter: int | None = None,
     evaluator: Evaluator | None = None,
+    starts: int = 0,
+    seed: int = 0,
 ) -> TuningResult:
     """Tune ``problem`` with the registered tuner ``method``; see the module docstring.
 
     ``max_iter`` caps the iterations of any tuner (the CLI's ``--max-iter``), on
     top of the tuner's own stopping rules. ``evaluator`` runs the closed loops
     (default: a :class:`~.evaluate.ThreadedEvaluator` over every usable CPU, closed
-    at the end; one passed in stays open for the caller).
+    at the end; one passed in stays open for the caller). ``starts`` = N > 0 runs
+    the tuner also from N starts spread over the bounds (see :func:`spread_starts`,
+    seeded by ``seed``); the best result wins and every start is reported in
+    ``extra["starts"]``; ``max_iter`` then applies to each start.
     """
     spec = _spec(method)
     opts = make_options(method, options)
     if max_iter is not None and max_iter < 1:
         raise ConfigError(f"max_iter must be at least 1, got {max_iter}")
+    if starts < 0:
+        raise ConfigError(f"starts must be 0 or more, got {starts}")
     owned = evaluator is None
     evaluator = evaluator or make_evaluator("threads")
     try:
+        if starts:
+            return _tune_from_starts(
+                problem, method, spec, opts, callback, stop, max_iter, evaluator, starts, seed
+            )
         return _tune(problem, method, spec, opts, callback, stop, max_iter, evaluator)
     finally:
         if owned:
             evaluator.close()
+
+
+def spread_starts(problem: TuningProblem, n: int, seed: int = 0) -> np.ndarray:
+    """n start weight sets (n×5) spread log-uniformly over the bounds by a scrambled Sobol
+    sequence (seeded, so reproducible); held weights keep their start values."""
+    from scipy.stats import qmc
+
+    sobol = qmc.Sobol(int(problem.free_mask.sum()), scramble=True, seed=seed)
+    units = sobol.random_base2(max(0, int(np.ceil(np.log2(n)))))[:n]
+    return np.array([problem.weights_from_free(problem.free_from_unit(u)) for u in units])
+
+
+class _StartsCallback:
+    """Relays each start's iterations as one run: numbered on, with the best over all starts."""
+
+    def __init__(self, callback: Callback | None) -> None:
+        self.callback, self.offset, self.evaluations = callback, 0, 0
+        self.best_cost, self.best_weights = float("inf"), np.full(5, np.nan)
+        self.best_runs: tuple[ClosedLoopRun, ...] = ()
+
+    def __call__(self, info: IterationInfo) -> None:
+        if info.best_cost < self.best_cost:
+            self.best_cost, self.best_weights = info.best_cost, info.best_weights
+            self.best_runs = info.best_runs
+        if self.callback is not None:
+            self.callback(
+                dataclasses.replace(
+                    info,
+                    iteration=self.offset + info.iteration,
+                    evaluations=self.evaluations + info.evaluations,
+                    best_cost=self.best_cost,
+                    best_weights=self.best_weights,
+                    best_runs=self.best_runs,
+                )
+            )
+
+    def finished(self, result: TuningResult) -> None:
+        self.offset += result.nit
+        self.evaluations += result.nfev
+
+
+def _tune_from_starts(
+    problem: TuningProblem,
+    method: str,
+    spec: TunerSpec,
+    opts: Any,
+    callback: Callback | None,
+    stop: threading.Event | None,
+    max_iter: int | None,
+    evaluator: Evaluator,
+    starts: int,
+    seed: int,
+) -> TuningResult:
+    started = time.perf_counter()
+    relay = _StartsCallback(callback)
+    points = np.vstack([problem.bounds.p0, spread_starts(problem, starts, seed)])
+    results: list[TuningResult] = []
+    report: list[dict[str, Any]] = []
+    for i, point in enumerate(points):
+        bounds = dataclasses.replace(problem.bounds, p0=point)
+        one = dataclasses.replace(problem, bounds=bounds)
+        try:
+            result = _tune(one, method, spec, opts, relay, stop, max_iter, evaluator)
+        except ConfigError as exc:  # the planner fails at this start
+            report.append({"start": i, "initial_weights": weights_dict(point), "error": str(exc)})
+            if i == 0:
+                raise
+            continue
+        relay.finished(result)
+        results.append(result)
+        report.append(
+            {
+                "start": i,
+                "initial_weights": weights_dict(point),
+                "weights": weights_dict(result.weights),
+                "cost_initial": result.cost_initial,
+                "cost": result.cost_final,
+                "nit": result.nit,
+                "nfev": result.nfev,
+                "message": result.message,
+            }
+        )
+        if result.status == Status.STOPPED:
+            break
+    first = results[0]
+    best = min(results, key=lambda r: r.cost_final)
+    index = next(e["start"] for e in report if e.get("weights") == weights_dict(best.weights))
+    stopped = any(r.status == Status.STOPPED for r in results)
+    return dataclasses.replace(
+        best,
+        initial_weights=first.initial_weights,
+        cost_initial=first.cost_initial,
+        deviations_initial=first.deviations_initial,
+        runs_initial=first.runs_initial,
+        status=Status.STOPPED if stopped else best.status,
+        message=f"best of {len(results)} starts (start {index}): {best.message}",
+        nit=sum(r.nit for r in results),
+        nfev=sum(r.nfev for r in results),
+        njev=sum(r.njev for r in results),
+        wall_s=time.perf_counter() - started,
+        history=[h for r in results for h in r.history],
+        extra={**best.extra, "starts": report, "best_start": index, "seed": seed},
+    )
 
 
 def _tune(

@@ -1,5 +1,5 @@
 """The built-in tuners; importing this package registers them by name."""
 
-from . import gd, lm, ml, ukf
+from . import cmaes, de, gd, lm, ml, ukf
 
-__all__ = ["gd", "lm", "ml", "ukf"]
+__all__ = ["cmaes", "de", "gd", "lm", "ml", "ukf"]

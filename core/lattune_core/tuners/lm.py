@@ -49,6 +49,13 @@ class LevenbergMarquardtOptions:
 def run(
     session: TuningSession, opts: LevenbergMarquardtOptions
 ) -> tuple[Status, str, dict[str, Any]]:
+    return least_squares_from(session, session.q0, opts)
+
+
+def least_squares_from(
+    session: TuningSession, q0: np.ndarray, opts: LevenbergMarquardtOptions
+) -> tuple[Status, str, dict[str, Any]]:
+    """``least_squares`` on the session's residuals from q0 (also the global tuners' polish)."""
     jacobians = 0
 
     def residuals(q: np.ndarray) -> np.ndarray:
@@ -68,7 +75,7 @@ def run(
 
     res = least_squares(
         residuals,
-        session.q0,
+        q0,
         jac=jacobian,
         method=opts.method,
         max_nfev=opts.max_nfev,

@@ -1,0 +1,372 @@
+"""Campaigns: one weight set tuned on many drives and proved on drives it never saw.
+
+A campaign is a list of drives, each with a group (vehicle, route, day; by
+default its log file, so the segments of one log stay together) and a role,
+``train`` or ``validation``. The tuning cost is the sum of J over the training
+drives, as the paper's J is a sum over samples; every drive's J is also reported
+per sample, so drives of different length and noise compare.
+
+- :func:`read_manifest`, :func:`expand_logs`: logs from files, directories (every
+  ``.mcap``) and manifests (TOML ``[[drive]]`` tables or CSV with a ``path``
+  column, optional ``group`` and ``role``);
+- :func:`validation_report`: J at the start and tuned weights on the validation
+  drives, and the generalisation gap (validation J per sample over train J per
+  sample, both at the tuned weights);
+- :func:`fold_splits`, :func:`cross_validate`: group-aware K-fold, each fold tuned
+  from the same start, with the spread of the tuned log-weights across folds;
+- :func:`read_weights`, :func:`evaluate_weights`: a weight set from a result or
+  a ROS 2 parameter file, scored per drive without tuning.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import tomllib
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+import numpy as np
+import yaml
+
+from .drive import DriveLog
+from .errors import ConfigError
+from .evaluate import Evaluation, Evaluator
+from .settings import WEIGHT_NAMES, PlannerSettings, weights_dict
+from .sim import ClosedLoopRun
+
+Role = Literal["train", "validation"]
+ROLES: tuple[Role, ...] = ("train", "validation")
+MANIFEST_SUFFIXES = (".toml", ".csv")
+
+
+@dataclass(frozen=True)
+class LogEntry:
+    """One log of a campaign as named on the command line or in a manifest."""
+
+    path: Path
+    group: str | None = None
+    role: Role = "train"
+
+
+@dataclass(frozen=True, eq=False)
+class CampaignDrive:
+    """One drive (a log, or one segment of it) with its place in the campaign."""
+
+    drive: DriveLog
+    path: str
+    group: str
+    role: Role
+    sha256: str | None = None
+    segment: int = 0
+
+
+def _entry(row: dict[str, Any], base: Path, where: str, role: Role) -> LogEntry:
+    if not isinstance(row.get("path"), str) or not row["path"]:
+        raise ConfigError(f"{where}: every drive needs a path")
+    path = Path(row["path"])
+    path = path if path.is_absolute() else base / path
+    if not path.is_file():
+        raise ConfigError(f"{where}: names {path}, which does not exist")
+    given = row.get("role") or role
+    if given not in ROLES:
+        raise ConfigError(f"{where}: role {given!r} of {path}: choose train or validation")
+    group = row.get("group")
+    return LogEntry(path, str(group) if group not in (None, "") else None, given)
+
+
+def read_manifest(path: Path, role: Role = "train") -> list[LogEntry]:
+    """The logs a manifest names, relative paths taken from the manifest's directory."""
+    base = path.parent
+    try:
+        if path.suffix.lower() == ".toml":
+            with open(path, "rb") as stream:
+                rows = tomllib.load(stream).get("drive", [])
+            if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
+                raise ConfigError(f"{path}: a manifest lists its drives as [[drive]] tables")
+        else:
+            with open(path, newline="") as stream:
+                rows = list(csv.DictReader(stream))
+    except OSError as exc:
+        raise ConfigError(f"{path}: cannot read manifest: {exc.strerror or exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{path}: not valid TOML: {exc}") from None
+    if not rows:
+        raise ConfigError(f"{path}: the manifest names no drives")
+    return [_entry(dict(r), base, f"{path} drive {i + 1}", role) for i, r in enumerate(rows)]
+
+
+def expand_logs(paths: Sequence[Path], role: Role = "train") -> list[LogEntry]:
+    """Logs from files, directories (every ``.mcap`` in it, sorted) and manifests."""
+    out: list[LogEntry] = []
+    for path in paths:
+        if path.is_dir():
+            found = sorted(path.glob("*.mcap"))
+            if not found:
+                raise ConfigError(f"{path}: the directory holds no .mcap log")
+            out += [LogEntry(p, None, role) for p in found]
+        elif path.suffix.lower() in MANIFEST_SUFFIXES:
+            out += read_manifest(path, role)
+        elif path.is_file():
+            out.append(LogEntry(path, None, role))
+        else:
+            raise ConfigError(f"{path}: no such log")
+    return out
+
+
+def check_entries(entries: Sequence[LogEntry]) -> list[LogEntry]:
+    """Refuse a log named twice with different roles; drop repeats of the same role."""
+    seen: dict[Path, LogEntry] = {}
+    for entry in entries:
+        key = entry.path.resolve()
+        if key in seen and seen[key].role != entry.role:
+            raise ConfigError(f"{entry.path}: given both for training and for validation")
+        seen.setdefault(key, entry)
+    kept = list(seen.values())
+    if not any(e.role == "train" for e in kept):
+        raise ConfigError("the campaign has no training drive")
+    return kept
+
+
+def load_campaign(
+    entries: Sequence[LogEntry],
+    load: Callable[[Path], list[DriveLog]],
+    sha256: Callable[[Path], str | None],
+) -> list[CampaignDrive]:
+    """Every log's segments as campaign drives, in the order given."""
+    drives = []
+    for entry in check_entries(entries):
+        digest = sha256(entry.path)
+        for j, drive in enumerate(load(entry.path)):
+            drives.append(
+                CampaignDrive(
+                    drive=drive,
+                    path=str(entry.path),
+                    group=entry.group or str(entry.path),
+                    role=entry.role,
+                    sha256=digest,
+                    segment=j,
+                )
+            )
+    return drives
+
+
+def drive_entries(
+    drives: Sequence[CampaignDrive],
+    runs_initial: Sequence[ClosedLoopRun],
+    runs_final: Sequence[ClosedLoopRun],
+) -> list[dict[str, Any]]:
+    """The ``drives`` section: one entry per drive with its J at the start and tuned weights."""
+    out = []
+    for d, start, tuned in zip(drives, runs_initial, runs_final, strict=True):
+        out.append(
+            {
+                "path": d.path,
+                "segment": d.segment,
+                "sha256": d.sha256,
+                "samples": d.drive.n_samples,
+                "duration_s": d.drive.duration_s,
+                "group": d.group,
+                "role": d.role,
+                "cost_initial": start.cost,
+                "cost_final": tuned.cost,
+                "cost_per_sample": tuned.cost / d.drive.n_samples,
+                "deviations": tuned.deviations,
+            }
+        )
+    return out
+
+
+def evaluate_on(
+    evaluator: Evaluator,
+    drives: Sequence[CampaignDrive],
+    settings: PlannerSettings,
+    backend: str,
+    weights: np.ndarray,
+) -> list[Evaluation]:
+    """Weight sets (m×5) on ``drives`` through ``evaluator`` (prepared for them here)."""
+    evaluator.prepare([d.drive for d in drives], settings, backend)
+    return evaluator.evaluate(np.atleast_2d(weights))
+
+
+def _per_sample(cost: float, drives: Sequence[CampaignDrive]) -> float:
+    return cost / sum(d.drive.n_samples for d in drives)
+
+
+def validation_report(
+    evaluator: Evaluator,
+    train: Sequence[CampaignDrive],
+    validation: Sequence[CampaignDrive],
+    settings: PlannerSettings,
+    backend: str,
+    start: np.ndarray,
+    tuned: np.ndarray,
+    train_cost_final: float,
+) -> dict[str, Any]:
+    """J of the start and tuned weights on the validation drives, and the generalisation gap."""
+    at_start, at_tuned = evaluate_on(evaluator, validation, settings, backend, [start, tuned])
+    val_per_sample = _per_sample(at_tuned.cost, validation)
+    train_per_sample = _per_sample(train_cost_final, train)
+    return {
+        "cost_initial": at_start.cost,
+        "cost_final": at_tuned.cost,
+        "cost_per_sample_final": val_per_sample,
+        "train_cost_per_sample_final": train_per_sample,
+        "gap": val_per_sample / train_per_sample if train_per_sample > 0 else float("inf"),
+        "drives": drive_entries(validation, at_start.runs, at_tuned.runs),
+    }
+
+
+def fold_splits(
+    groups: Sequence[str], samples: Sequence[int], k: int, seed: int
+) -> list[list[int]]:
+    """K folds of drive indices, whole groups each, for validation in turn.
+
+    Groups are shuffled with ``seed``, then placed, largest first, into the fold
+    with the fewest samples so far, so folds are balanced in samples and the
+    split is the same for the same seed.
+    """
+    names = list(dict.fromkeys(groups))
+    if k < 2:
+        raise ConfigError(f"--folds needs K ≥ 2, got {k}")
+    if k > len(names):
+        raise ConfigError(
+            f"--folds {k}: the training drives form only {len(names)} group(s); "
+            "a fold needs at least one whole group"
+        )
+    size = {g: sum(n for gg, n in zip(groups, samples, strict=True) if gg == g) for g in names}
+    order = [names[i] for i in np.random.default_rng(seed).permutation(len(names))]
+    order.sort(key=lambda g: -size[g])  # stable: equal sizes keep the shuffled order
+    load = [0] * k
+    member: dict[str, int] = {}
+    for g in order:
+        fold = int(np.argmin(load))
+        member[g] = fold
+        load[fold] += size[g]
+    return [[i for i, g in enumerate(groups) if member[g] == f] for f in range(k)]
+
+
+def log_weight_spread(weights: Sequence[np.ndarray]) -> dict[str, Any]:
+    """How far the folds' tuned weights scatter: per weight, std and range of log₁₀ w."""
+    logs = np.log10(np.array(weights))
+    return {
+        "std_log10": weights_dict(logs.std(axis=0)),
+        "range_log10": weights_dict(logs.max(axis=0) - logs.min(axis=0)),
+    }
+
+
+@dataclass(frozen=True)
+class FoldOutcome:
+    """What :func:`cross_validate` needs from tuning one fold."""
+
+    weights: np.ndarray
+    cost_initial: float
+    cost_final: float
+
+
+def cross_validate(
+    train: Sequence[CampaignDrive],
+    k: int,
+    seed: int,
+    tune_on: Callable[[Sequence[CampaignDrive]], FoldOutcome],
+    evaluator: Evaluator,
+    settings: PlannerSettings,
+    backend: str,
+    start: np.ndarray,
+) -> dict[str, Any]:
+    """Tune on K−1 folds, validate on the one left out, for each fold; the ``folds`` section."""
+    splits = fold_splits([d.group for d in train], [d.drive.n_samples for d in train], k, seed)
+    folds, tuned = [], []
+    for f, held_out in enumerate(splits):
+        fit = [d for i, d in enumerate(train) if i not in held_out]
+        val = [train[i] for i in held_out]
+        outcome = tune_on(fit)
+        tuned.append(outcome.weights)
+        report = validation_report(
+            evaluator, fit, val, settings, backend, start, outcome.weights, outcome.cost_final
+        )
+        folds.append(
+            {
+                "fold": f + 1,
+                "train": sorted({d.path for d in fit}),
+                "validation": sorted({d.path for d in val}),
+                "groups_validation": sorted({d.group for d in val}),
+                "weights": weights_dict(outcome.weights),
+                "train_cost_initial": outcome.cost_initial,
+                "train_cost_final": outcome.cost_final,
+                "validation_cost_initial": report["cost_initial"],
+                "validation_cost_final": report["cost_final"],
+                "gap": report["gap"],
+            }
+        )
+    return {"k": k, "seed": seed, "folds": folds, "spread": log_weight_spread(tuned)}
+
+
+def read_weights(path: Path) -> np.ndarray:
+    """The five weights of a ``.json`` result (its ``weights``) or a ROS 2 ``.yaml`` file."""
+    suffix = path.suffix.lower()
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ConfigError(f"--evaluate {path}: cannot read: {exc.strerror or exc}") from None
+    try:
+        if suffix == ".json":
+            doc = json.loads(text)
+            table = doc.get("weights") if isinstance(doc, dict) else None
+        elif suffix in (".yaml", ".yml"):
+            doc = yaml.safe_load(text)
+            nodes = list(doc.values()) if isinstance(doc, dict) else []
+            params = (
+                nodes[0].get("ros__parameters") if nodes and isinstance(nodes[0], dict) else None
+            )
+            table = params
+        else:
+            raise ConfigError(f"--evaluate {path}: give a .json result or a .yaml parameter file")
+    except (json.JSONDecodeError, yaml.YAMLError) as exc:
+        raise ConfigError(f"--evaluate {path}: cannot parse: {exc}") from None
+    if not isinstance(table, dict):
+        raise ConfigError(f"--evaluate {path}: no weights found")
+    missing = [n for n in WEIGHT_NAMES if n not in table]
+    if missing:
+        raise ConfigError(f"--evaluate {path}: missing weight(s) {', '.join(missing)}")
+    values = []
+    for name in WEIGHT_NAMES:
+        value = table[name]
+        ok = isinstance(value, int | float) and not isinstance(value, bool)
+        if not ok or not np.isfinite(value) or value <= 0:
+            raise ConfigError(
+                f"--evaluate {path}: {name} = {value!r} is not a finite positive number"
+            )
+        values.append(float(value))
+    return np.array(values)
+
+
+def evaluate_weights(
+    evaluator: Evaluator,
+    drives: Sequence[CampaignDrive],
+    settings: PlannerSettings,
+    backend: str,
+    weights: np.ndarray,
+) -> dict[str, Any]:
+    """The cost and deviations of one weight set per drive, and their sums (no tuning)."""
+    (evaluation,) = evaluate_on(evaluator, drives, settings, backend, weights)
+    entries = []
+    for d, run in zip(drives, evaluation.runs, strict=True):
+        entries.append(
+            {
+                "path": d.path,
+                "segment": d.segment,
+                "sha256": d.sha256,
+                "samples": d.drive.n_samples,
+                "duration_s": d.drive.duration_s,
+                "group": d.group,
+                "role": d.role,
+                "cost": run.cost,
+                "cost_per_sample": run.cost / d.drive.n_samples,
+                "deviations": run.deviations,
+                "failure": run.failure,
+            }
+        )
+    return {"weights": weights_dict(weights), "cost": evaluation.cost, "drives": entries}

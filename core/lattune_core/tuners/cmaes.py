@@ -1,0 +1,97 @@
+"""CMA-ES with IPOP restarts (the ``cma`` package), polished by ``lm``.
+
+A global search: each generation samples weight sets from a Gaussian whose
+covariance adapts to the cost's landscape; when a run converges or stalls it
+restarts from a random point with the population doubled (IPOP, Auger & Hansen
+2005), which trades speed for a wider view. It searches u ∈ [0, 1]ᵏ, each free
+weight log-uniform inside its bounds (:meth:`TuningProblem.free_from_unit`), and
+hands each generation to the evaluator as one batch. One iteration is one
+generation, its best member the current weights. It ends when the budget of
+closed-loop runs would be exceeded by one more generation or after ``restarts``
+restarts; then ``lm`` with exact gradients polishes the best point.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import cma
+import numpy as np
+
+from ..tuning import Status, TuningSession, register_tuner
+from .de import _FAILED_COST, polish
+
+
+@dataclass(frozen=True)
+class CmaesOptions:
+    max_evaluations: int = field(
+        default=3000, metadata={"help": "budget of closed-loop runs for the search (per drive)"}
+    )
+    sigma0: float = field(
+        default=0.25, metadata={"help": "initial step, as a fraction of each log-weight range"}
+    )
+    popsize: int = field(
+        default=0, metadata={"help": "first population (0: CMA-ES's default 4 + 3 ln k)"}
+    )
+    restarts: int = field(
+        default=4, metadata={"help": "IPOP restarts, each with the population doubled"}
+    )
+    seed: int = field(default=0, metadata={"help": "random seed: the same seed, the same search"})
+    polish: bool = field(
+        default=True, metadata={"help": "polish the best point with lm (exact gradients)"}
+    )
+    polish_max_nfev: int = field(
+        default=50, metadata={"help": "the polish's budget of residual evaluations"}
+    )
+
+    def __post_init__(self) -> None:
+        if self.max_evaluations < 1 or self.polish_max_nfev < 1:
+            raise ValueError("max_evaluations and polish_max_nfev must be at least 1")
+        if not 0 < self.sigma0 <= 1:
+            raise ValueError("sigma0 must be in (0, 1]")
+        if self.popsize < 0 or self.restarts < 0:
+            raise ValueError("popsize and restarts must not be negative")
+
+
+@register_tuner("cmaes", "CMA-ES with IPOP restarts (cma), global, lm polish", CmaesOptions)
+def run(session: TuningSession, opts: CmaesOptions) -> tuple[Status, str, dict[str, Any]]:
+    problem = session.problem
+    k = session.dim
+    per_set = len(problem.drives)
+    rng = np.random.default_rng(opts.seed)
+    start = problem.unit_from_free(session.q0)
+    popsize = opts.popsize or 4 + int(3 * np.log(k))
+    ends: list[str] = []
+    budget_hit = False
+    for restart in range(opts.restarts + 1):
+        es = cma.CMAEvolutionStrategy(
+            start,
+            opts.sigma0,
+            {
+                "bounds": [0.0, 1.0],
+                "popsize": popsize,
+                "seed": int(rng.integers(1, 2**31 - 1)),
+                "verbose": -9,
+            },
+        )
+        while not es.stop():
+            if session.nfev + popsize * per_set > opts.max_evaluations:
+                budget_hit = True
+                break
+            units = es.ask()
+            j = session.costs([problem.free_from_unit(u) for u in units])
+            es.tell(units, np.where(np.isfinite(j), j, _FAILED_COST).tolist())
+            q = problem.free_from_unit(units[int(np.argmin(j))])
+            session.report(session.cost(q), q)
+        if budget_hit:
+            break
+        ends.append(", ".join(f"{key}" for key in es.stop()))
+        if restart < opts.restarts:
+            start, popsize = rng.uniform(0.0, 1.0, k), 2 * popsize
+    status = Status.BUDGET if budget_hit else Status.DONE
+    search = f"CMA-ES: {len(ends)} run(s) ended ({'; '.join(ends) or 'none'})" + (
+        ", budget of closed-loop runs spent" if budget_hit else ""
+    )
+    tail, extra = polish(session, opts.polish, opts.polish_max_nfev)
+    return status, search + tail, {"restarts_done": len(ends), **extra}

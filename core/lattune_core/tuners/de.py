@@ -1,0 +1,134 @@
+"""Differential evolution (SciPy's ``differential_evolution``), polished by ``lm``.
+
+A global search: a population of weight sets spread over the bounds evolves by
+mutation and crossover, so it is not trapped where a local tuner's gradient
+vanishes. It searches u ∈ (0, 1)ᵏ, each free weight log-uniform inside its
+bounds (:meth:`TuningProblem.free_from_unit`), and hands each generation to the
+evaluator as one batch (``vectorized=True``), so the closed-loop runs of a
+generation go on in parallel. One iteration is one generation, its best member
+the current weights. The search ends when the population has converged (SciPy's
+``tol``) or the budget of closed-loop runs would be exceeded by one more
+generation; then ``lm`` with exact gradients polishes the best point.
+
+On the sample test track from p₀ (w_u held) it reaches J = 30.06 in about
+1500 runs (seeds 0 and 1; 23 generations of 60, then the polish), the basin
+that every local tuner misses (they stop at 34.63 or above); CMA-ES reaches
+31.5 with the same budget. With Sobol initialisation and a population of 40
+(rounded to 64) it converged to the 34.63 basin instead: the Latin hypercube
+start and the larger population are what find the better basin.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+from scipy.optimize import differential_evolution
+
+from ..tuning import Status, TuningSession, register_tuner
+from .lm import LevenbergMarquardtOptions, least_squares_from
+
+# a failed closed-loop run is the worst of costs, but finite so that the population statistics stay
+_FAILED_COST = 1e12
+
+
+@dataclass(frozen=True)
+class DifferentialEvolutionOptions:
+    max_evaluations: int = field(
+        default=2000, metadata={"help": "budget of closed-loop runs for the search (per drive)"}
+    )
+    popsize: int = field(
+        default=15, metadata={"help": "population size per free weight (SciPy's popsize)"}
+    )
+    strategy: Literal["best1bin", "rand1bin", "currenttobest1bin", "best2bin", "rand2bin"] = field(
+        default="best1bin", metadata={"help": "SciPy's mutation strategy"}
+    )
+    mutation: tuple[float, float] = field(
+        default=(0.5, 1.0), metadata={"help": "differential weight, dithered in this range"}
+    )
+    recombination: float = field(default=0.7, metadata={"help": "crossover probability"})
+    tol: float = field(
+        default=0.01, metadata={"help": "stop when the population's cost spread is this small"}
+    )
+    init: Literal["latinhypercube", "sobol", "halton", "random"] = field(
+        default="latinhypercube", metadata={"help": "how the first population covers the bounds"}
+    )
+    seed: int = field(default=0, metadata={"help": "random seed: the same seed, the same search"})
+    polish: bool = field(
+        default=True, metadata={"help": "polish the best point with lm (exact gradients)"}
+    )
+    polish_max_nfev: int = field(
+        default=50, metadata={"help": "the polish's budget of residual evaluations"}
+    )
+
+    def __post_init__(self) -> None:
+        if self.max_evaluations < 1 or self.popsize < 1 or self.polish_max_nfev < 1:
+            raise ValueError("max_evaluations, popsize and polish_max_nfev must be at least 1")
+        if not (0 <= self.mutation[0] <= self.mutation[1] < 2):
+            raise ValueError("mutation must be (low, high) with 0 ≤ low ≤ high < 2")
+        if not 0 <= self.recombination <= 1 or not self.tol >= 0:
+            raise ValueError("recombination must be in [0, 1] and tol non-negative")
+
+
+def polish(session: TuningSession, enabled: bool, max_nfev: int) -> tuple[str, dict[str, Any]]:
+    """``lm`` from the best point so far, exact gradients; its message for the result."""
+    if not enabled:
+        return "", {}
+    before = session.best_cost
+    _, message, extra = least_squares_from(
+        session, session.best_q, LevenbergMarquardtOptions(max_nfev=max_nfev)
+    )
+    return (
+        f"; lm polish {before:.6g} → {session.best_cost:.6g} ({message})",
+        {"polish": {"cost_before": before, "cost_after": session.best_cost, **extra}},
+    )
+
+
+@register_tuner(
+    "de", "differential evolution (SciPy), global, lm polish", DifferentialEvolutionOptions
+)
+def run(
+    session: TuningSession, opts: DifferentialEvolutionOptions
+) -> tuple[Status, str, dict[str, Any]]:
+    problem = session.problem
+    k = session.dim
+    per_set = len(problem.drives)
+    population = opts.popsize * k  # SciPy rounds it up to a power of 2 for Sobol init
+    budget_hit = False
+
+    def costs(units: np.ndarray) -> np.ndarray:
+        nonlocal population
+        population = units.shape[1]
+        qs = [problem.free_from_unit(u) for u in units.T]
+        j = session.costs(qs)
+        return np.where(np.isfinite(j), j, _FAILED_COST)
+
+    def generation(intermediate_result: Any) -> bool:
+        nonlocal budget_hit
+        q = problem.free_from_unit(intermediate_result.x)
+        session.report(session.cost(q), q)
+        budget_hit = session.nfev + population * per_set > opts.max_evaluations
+        return budget_hit
+
+    res = differential_evolution(
+        costs,
+        [(0.0, 1.0)] * k,
+        strategy=opts.strategy,
+        maxiter=max(1, opts.max_evaluations // (population * per_set)),
+        popsize=opts.popsize,
+        tol=opts.tol,
+        mutation=opts.mutation,
+        recombination=opts.recombination,
+        rng=np.random.default_rng(opts.seed),
+        callback=generation,
+        polish=False,
+        init=opts.init,
+        x0=problem.unit_from_free(session.q0),
+        updating="deferred",
+        vectorized=True,
+    )
+    status = Status.BUDGET if budget_hit else Status.DONE if res.success else Status.ITERATION_LIMIT
+    search = f"differential evolution: {res.message} after {res.nit} generations"
+    tail, extra = polish(session, opts.polish, opts.polish_max_nfev)
+    return status, search + tail, {"generations": int(res.nit), **extra}
