@@ -1,4 +1,9 @@
-"""Headless tuning: ``lattune-tui --batch LOG``. Imports the engine and rich, never Textual.
+"""Headless tuning: ``lattune-tui --batch LOG…``. Imports the engine and rich, never Textual.
+
+Several logs form a campaign (see :mod:`lattune_core.campaign`): the tuner
+minimises the sum of J over the training drives; ``--validate`` drives are
+scored at the start and tuned weights, ``--folds K`` cross-validates, and
+``--evaluate WEIGHTS`` scores a weight set per drive without tuning.
 
 Progress goes to stderr (a rich live line on a terminal, plain throttled lines
 otherwise); the paper-style tables go to stdout; the result file is written
@@ -21,10 +26,23 @@ from rich.console import Console
 from rich.table import Table
 
 from lattune_core import WEIGHT_NAMES, TuningProblem, tune
+from lattune_core.campaign import (
+    CampaignDrive,
+    FoldOutcome,
+    cross_validate,
+    drive_entries,
+    evaluate_weights,
+    expand_logs,
+    fold_splits,
+    load_campaign,
+    read_weights,
+    validation_report,
+)
 from lattune_core.config import TuningConfig
 from lattune_core.errors import LattuneError
-from lattune_core.export import write_result
-from lattune_core.logformat import load_drive_segments
+from lattune_core.evaluate import Evaluator, make_evaluator
+from lattune_core.export import write_document, write_result
+from lattune_core.logformat import file_sha256, load_drive_segments
 from lattune_core.tuning import IterationInfo, TuningResult
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -108,61 +126,217 @@ def _install_interrupt(stop: threading.Event, console: Console) -> None:
     signal.signal(signal.SIGINT, handler)
 
 
+def drives_table(entries: list[dict], title: str, costs: dict[str, str]) -> Table:
+    """One row per drive: log (and segment), role, group, samples, its J (``costs``: column
+    label -> entry key) and J per sample at the last of them."""
+    table = Table(title=title, show_edge=False)
+    names = [
+        Path(e["path"]).name + (f" #{e['segment'] + 1}" if e["segment"] else "") for e in entries
+    ]
+    table.add_column("drive", no_wrap=True, min_width=max(len(n) for n in names))
+    for name in ("role", "group", "samples", *costs, "J/sample"):
+        table.add_column(name, justify="left" if name in ("role", "group") else "right")
+    for name, e in zip(names, entries, strict=True):
+        group = "" if e["group"] == e["path"] else e["group"]
+        values = [f"{e[key]:.6g}" for key in costs.values()]
+        table.add_row(
+            name, e["role"], group, str(e["samples"]), *values, f"{e['cost_per_sample']:.4g}"
+        )
+    return table
+
+
+def folds_table(folds: dict) -> Table:
+    table = Table(
+        title=f"{folds['k']}-fold cross-validation (seed {folds['seed']})", show_edge=False
+    )
+    for name in ("fold", "validation", "train J", "validation J", "gap"):
+        table.add_column(name, justify="left" if name == "validation" else "right")
+    for f in folds["folds"]:
+        table.add_row(
+            str(f["fold"]),
+            ", ".join(Path(p).name for p in f["validation"]),
+            f"{f['train_cost_final']:.6g}",
+            f"{f['validation_cost_final']:.6g}",
+            f"{f['gap']:.3g}",
+        )
+    spread = folds["spread"]["range_log10"]
+    table.add_section()
+    table.add_row("", "spread of log10 w: " + ", ".join(f"{n} {spread[n]:.2g}" for n in spread))
+    return table
+
+
+def _load(
+    logs: list[Path], validate: list[Path], use_intact: bool
+) -> tuple[list[CampaignDrive], list[CampaignDrive]]:
+    entries = expand_logs(logs, "train") + expand_logs(validate, "validation")
+    drives = load_campaign(
+        entries,
+        load=lambda path: load_drive_segments(path, use_intact=use_intact),
+        sha256=file_sha256,
+    )
+    return [d for d in drives if d.role == "train"], [d for d in drives if d.role == "validation"]
+
+
 def run_batch(
-    log: Path,
-    out: Path,
+    logs: list[Path],
+    out: Path | None,
     config: TuningConfig,
     *,
+    validate: list[Path] | None = None,
+    folds: int | None = None,
+    seed: int = 0,
+    evaluate: Path | None = None,
+    starts: int = 0,
+    evaluator: str = "threads",
     max_iter: int | None = None,
     force: bool = False,
     use_intact: bool = False,
 ) -> int:
-    """Tune ``config.tuner`` on ``log`` and write ``out``; returns the exit code."""
-    err = stderr_console()
-    check_output_path(out, force)
+    """Tune ``config.tuner`` on the campaign of ``logs`` (or only score ``evaluate``) and write
+    ``out``; returns the exit code."""
+    if out is not None:
+        check_output_path(out, force)
+    if evaluate is not None and out is not None and out.suffix.lower() != ".json":
+        raise BatchError(f"--out {out}: --evaluate writes a .json report")
     try:
-        drives = load_drive_segments(log, use_intact=use_intact)
+        weights = read_weights(evaluate) if evaluate is not None else None
+        train, held_out = _load(logs, validate or [], use_intact)
         problem = TuningProblem(
-            drives=tuple(drives),
+            drives=tuple(d.drive for d in train),
             settings=config.planner,
             bounds=config.bounds,
             backend=config.backend,
             fixed=config.fixed,
         )
         options = config.options_for(config.tuner)
-    except LattuneError as exc:
+        if folds is not None:  # refuse a bad K before any tuning
+            fold_splits([d.group for d in train], [d.drive.n_samples for d in train], folds, seed)
+        pool = make_evaluator(evaluator)
+    except (LattuneError, ValueError) as exc:
         raise BatchError(str(exc)) from None
+    with pool:
+        if weights is not None:
+            return _evaluate_only(pool, train + held_out, config, weights, out, force)
+        return _tune_campaign(
+            pool, train, held_out, problem, config, options, out, force, folds, seed, starts,
+            max_iter,
+        )  # fmt: skip
+
+
+def _evaluate_only(
+    pool: Evaluator,
+    drives: list[CampaignDrive],
+    config: TuningConfig,
+    weights,
+    out: Path | None,
+    force: bool,
+) -> int:
+    report = evaluate_weights(pool, drives, config.planner, config.backend, weights)
+    Console().print(drives_table(report["drives"], "lattune · evaluate", {"J": "cost"}))
+    print(f"cost J (sum over {len(drives)} drives): {report['cost']:.6g}")
+    if out is not None:
+        write_document(out, {"evaluate": report, "config": config.to_dict()}, force=force)
+        stderr_console().print(f"wrote {out}", markup=False)
+    return EXIT_OK
+
+
+def _tune_campaign(
+    pool: Evaluator,
+    train: list[CampaignDrive],
+    held_out: list[CampaignDrive],
+    problem: TuningProblem,
+    config: TuningConfig,
+    options,
+    out: Path | None,
+    force: bool,
+    folds: int | None,
+    seed: int,
+    starts: int,
+    max_iter: int | None,
+) -> int:
+    err = stderr_console()
+    drives = problem.drives
     for note in dict.fromkeys(note for drive in drives for note in drive.notes):
         err.print(f"note: {note}", markup=False)
     stop = threading.Event()
     _install_interrupt(stop, err)
-    parts = f" in {len(drives)} segments" if len(drives) > 1 else ""
+    logs = sorted({d.path for d in train})
+    parts = f" in {len(drives)} drives" if len(drives) > 1 else ""
     err.print(
-        f"tuning {log} ({problem.n_samples} samples, "
+        f"tuning {', '.join(logs)} ({problem.n_samples} samples, "
         f"{sum(d.duration_s for d in drives):.1f} s{parts}) with "
         f"{config.tuner} on the {config.backend} backend",
         markup=False,
     )
-    try:
-        result = tune(
-            problem,
+
+    def run(p: TuningProblem) -> TuningResult:
+        return tune(
+            p,
             config.tuner,
             options,
             callback=_Progress(err),
             stop=stop,
             max_iter=max_iter,
+            evaluator=pool,
+            starts=starts,
+            seed=seed,
         )
+
+    sections: dict = {}
+    try:
+        if folds is not None:
+
+            def tune_on(fit: list[CampaignDrive]) -> FoldOutcome:
+                err.print(f"fold: tuning on {len(fit)} of {len(train)} drives", markup=False)
+                fold = run(TuningProblem(tuple(d.drive for d in fit), *_same(problem)))
+                return FoldOutcome(fold.weights, fold.cost_initial, fold.cost_final)
+
+            sections["folds"] = cross_validate(
+                train, folds, seed, tune_on, pool, problem.settings, problem.backend,
+                problem.bounds.p0,
+            )  # fmt: skip
+        result = run(problem)
+        entries = drive_entries(train, result.runs_initial, result.runs_final)
+        if held_out:
+            report = validation_report(
+                pool, train, held_out, problem.settings, problem.backend,
+                result.initial_weights, result.weights, result.cost_final,
+            )  # fmt: skip
+            entries += report.pop("drives")
+            sections["validation"] = report
     except LattuneError as exc:
         raise BatchError(str(exc)) from None
     finally:
         signal.signal(signal.SIGINT, signal.default_int_handler)
-    for note in dict.fromkeys(n for run in result.runs_final for n in run.notes):
+    sections["drives"] = entries
+    if "starts" in result.extra:
+        sections["starts"] = result.extra["starts"]
+    for note in dict.fromkeys(n for run_ in result.runs_final for n in run_.notes):
         err.print(f"note: {note}", markup=False)
-    Console().print(results_table(result))
-    write_result(out, result, problem.drives, config, force=force)
+    console = Console()
+    console.print(results_table(result))
+    if len(entries) > 1:
+        console.print(
+            drives_table(entries, "drives", {"J start": "cost_initial", "J tuned": "cost_final"})
+        )
+    if held_out:
+        v = sections["validation"]
+        console.print(
+            f"validation J {v['cost_initial']:.6g} → {v['cost_final']:.6g}; "
+            f"generalisation gap (validation J/sample over train J/sample) {v['gap']:.3g}"
+        )
+    if folds is not None:
+        console.print(folds_table(sections["folds"]))
+    if out is not None:
+        write_result(out, result, drives, config, force=force, sections=sections)
     err.print(
-        f"{result.message}; {result.iterations} iterations, {result.evaluations} closed-loop runs, "
+        f"{result.message}; {result.nit} iterations, {result.nfev} closed-loop runs, "
         f"{result.wall_s:.1f} s; cost {result.cost_initial:.6g} → {result.cost_final:.6g} "
-        f"({100 * result.improvement:.1f} % lower); wrote {out}"
+        f"({100 * result.improvement:.1f} % lower)" + (f"; wrote {out}" if out else "")
     )
     return EXIT_INTERRUPTED if result.interrupted else EXIT_OK
+
+
+def _same(problem: TuningProblem) -> tuple:
+    """The problem's settings, bounds, backend and held weights, for a fold's problem."""
+    return problem.settings, problem.bounds, problem.backend, problem.fixed

@@ -2,7 +2,9 @@
 
 ``lattune-tui [LOG]`` opens the Textual app; ``lattune-tui --batch LOG --out FILE``
 tunes without it and never imports Textual, so it runs in a pipeline or over a
-plain SSH session. Errors the user can fix are one line on stderr, exit code 2.
+plain SSH session. ``--batch`` may be repeated, and takes directories and
+manifests: a campaign (``--validate``, ``--folds``, ``--evaluate``, ``--starts``).
+Errors the user can fix are one line on stderr, exit code 2.
 """
 
 from __future__ import annotations
@@ -44,8 +46,42 @@ def _config(
 def command(
     log: Annotated[Path | None, typer.Argument(help="drive log (.mcap) to open in the app")] = None,
     batch: Annotated[
-        Path | None, typer.Option("--batch", metavar="LOG", help="tune LOG headless, no UI")
+        list[Path] | None,
+        typer.Option(
+            "--batch",
+            metavar="LOG",
+            help="tune headless, no UI, on LOG (repeat for a campaign; a directory = every "
+            ".mcap in it; a .toml/.csv manifest: path, group, role)",
+        ),
     ] = None,
+    validate: Annotated[
+        list[Path] | None,
+        typer.Option(
+            "--validate", metavar="LOG", help="drive(s) held out of tuning, scored (repeat)"
+        ),
+    ] = None,
+    folds: Annotated[
+        int | None,
+        typer.Option(
+            "--folds", metavar="K", help="K-fold cross-validation over the training drives' groups"
+        ),
+    ] = None,
+    evaluate: Annotated[
+        Path | None,
+        typer.Option(
+            "--evaluate",
+            metavar="WEIGHTS",
+            help="no tuning: score the weights of a .json result or .yaml file per drive",
+        ),
+    ] = None,
+    starts: Annotated[
+        int,
+        typer.Option("--starts", metavar="N", help="also tune from N starts spread in log space"),
+    ] = 0,
+    seed: Annotated[int, typer.Option(help="seed of --starts and --folds")] = 0,
+    evaluator: Annotated[
+        str, typer.Option(help="how closed-loop runs are evaluated: threads or serial")
+    ] = "threads",
     tuner: Annotated[str | None, typer.Option(help="tuner name (see --list-tuners)")] = None,
     out: Annotated[
         Path | None, typer.Option(help="result file: .json (with provenance) or .yaml (ROS 2)")
@@ -88,11 +124,26 @@ def command(
     if batch is not None:
         if log is not None:
             raise BatchError("give the log either as --batch LOG or as LOG, not both")
-        if out is None:
+        if out is None and evaluate is None:
             raise BatchError("--batch needs --out FILE (.json or .yaml)")
         raise typer.Exit(
-            run_batch(batch, out, settings, max_iter=max_iter, force=force, use_intact=use_intact)
+            run_batch(
+                batch,
+                out,
+                settings,
+                validate=validate,
+                folds=folds,
+                seed=seed,
+                evaluate=evaluate,
+                starts=starts,
+                evaluator=evaluator,
+                max_iter=max_iter,
+                force=force,
+                use_intact=use_intact,
+            )
         )
+    if validate or folds is not None or evaluate is not None or starts:
+        raise BatchError("--validate, --folds, --evaluate and --starts go with --batch")
     from .app import run_app
 
     raise typer.Exit(run_app(log, settings if config or tuner or backend or hold else None))

@@ -66,9 +66,16 @@ def log_provenance(drives: Sequence[DriveLog]) -> dict[str, Any] | list[dict[str
 
 
 def result_document(
-    result: TuningResult, drives: Sequence[DriveLog], config: TuningConfig
+    result: TuningResult,
+    drives: Sequence[DriveLog],
+    config: TuningConfig,
+    sections: Mapping[str, Any] | None = None,
 ) -> dict[str, Any]:
-    """The result as the JSON document described in the README."""
+    """The result as the JSON document described in the README.
+
+    ``sections`` adds the campaign's top-level keys (``drives``, ``validation``,
+    ``folds``, ``starts``); the other keys are sums over the training drives.
+    """
     if not np.all(np.isfinite(result.weights)):
         raise ExportError("refusing to export non-finite weights")
     doc: dict[str, Any] = {
@@ -97,6 +104,7 @@ def result_document(
         },
         "details": dict(result.extra),
         "version": __version__,
+        **(sections or {}),
     }
     return _finite(doc)
 
@@ -118,19 +126,31 @@ def write_result(
     *,
     force: bool = False,
     node: str = "lateral_planner",
+    sections: Mapping[str, Any] | None = None,
 ) -> Path:
     """Write ``.json`` (the result document) or ``.yaml``/``.yml`` (ROS 2 parameters)."""
     target = Path(path)
     suffix = target.suffix.lower()
     if suffix == ".json":
-        text = json.dumps(result_document(result, drives, config), indent=2) + "\n"
+        text = json.dumps(result_document(result, drives, config, sections), indent=2) + "\n"
     elif suffix in (".yaml", ".yml"):
         if not np.all(np.isfinite(result.weights)):
             raise ExportError("refusing to export non-finite weights")
         text = ros2_parameters(result.weights, node)
     else:
         raise ExportError(f"{target}: choose a .json (result) or .yaml (ROS 2 parameters) file")
+    return _write_text(target, text, force)
 
+
+def write_document(
+    path: str | os.PathLike[str], document: Mapping[str, Any], *, force: bool = False
+) -> Path:
+    """Write a JSON document (e.g. an ``--evaluate`` report) the same atomic way."""
+    doc = {**_finite(dict(document)), "version": __version__}
+    return _write_text(Path(path), json.dumps(doc, indent=2) + "\n", force)
+
+
+def _write_text(target: Path, text: str, force: bool) -> Path:
     def write(stream: IO[bytes]) -> None:
         stream.write(text.encode())
 
