@@ -122,6 +122,11 @@ def test_yaml_is_a_ros2_parameter_file(tmp_path: Path, test_track_path: Path) ->
         (["--batch", "{log}", "--hold", "w_x"], "w_x"),
         (["--batch", "{log}", "--max-iter", "zero"], "max-iter"),
         (["--batch", "{bad_log}"], "not a valid MCAP file"),
+        (["--batch", "{manifest}"], "gone.mcap, which does not exist"),
+        (["--batch", "{log}", "--validate", "{log}"], "both for training and for validation"),
+        (["--batch", "{log}", "--folds", "2"], "only 1 group"),
+        (["--batch", "{log}", "--evaluate", "{few_weights}"], "missing weight(s) w_theta"),
+        (["--batch", "{log}", "--evaluate", "{inf_weights}"], "w_d = inf is not a finite"),
     ],
 )
 def test_bad_input_is_one_line_exit_2_and_no_file(
@@ -132,11 +137,20 @@ def test_bad_input_is_one_line_exit_2_and_no_file(
     bad_log = tmp_path / "other.mcap"
     bad_log.write_bytes((Path(__file__).parent / "test_cli.py").read_bytes())
     out = tmp_path / "result.json"
+    manifest = tmp_path / "campaign.toml"
+    manifest.write_text(f'[[drive]]\npath = "{test_track_path}"\n[[drive]]\npath = "gone.mcap"\n')
+    few = tmp_path / "few.json"
+    few.write_text('{"weights": {"w_d": 1.0}}')
+    inf = tmp_path / "inf.yaml"
+    inf.write_text("n:\n  ros__parameters:\n" + "".join(f"    {w}: .inf\n" for w in WEIGHT_NAMES))
     values = {
         "log": str(test_track_path),
         "bad_config": str(bad_config),
         "missing": str(tmp_path / "nope.toml"),
         "bad_log": str(bad_log),
+        "manifest": str(manifest),
+        "few_weights": str(few),
+        "inf_weights": str(inf),
     }
     proc = lattune(*[a.format(**values) for a in args], "--out", str(out))
     assert proc.returncode == 2, proc.stderr

@@ -224,9 +224,9 @@ def fold_splits(
 ) -> list[list[int]]:
     """K folds of drive indices, whole groups each, for validation in turn.
 
-    Groups are shuffled with ``seed``, then placed, largest first, into the fold
-    with the fewest samples so far, so folds are balanced in samples and the
-    split is the same for the same seed.
+    Groups are shuffled with ``seed`` and placed in that order into the fold with
+    the fewest samples so far, so folds stay near balanced in samples, differ
+    between seeds and are the same for the same seed.
     """
     names = list(dict.fromkeys(groups))
     if k < 2:
@@ -238,7 +238,6 @@ def fold_splits(
         )
     size = {g: sum(n for gg, n in zip(groups, samples, strict=True) if gg == g) for g in names}
     order = [names[i] for i in np.random.default_rng(seed).permutation(len(names))]
-    order.sort(key=lambda g: -size[g])  # stable: equal sizes keep the shuffled order
     load = [0] * k
     member: dict[str, int] = {}
     for g in order:

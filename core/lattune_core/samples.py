@@ -24,6 +24,7 @@ cannot change the bytes of the files.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass
@@ -287,37 +288,104 @@ PLANTED_OFFSET = 0.5
 PLANTED_NOISE = SensorNoise(white=(0.005, 0.0005, 3e-5))
 
 
-def build_planted(seed: int = PLANTED_SEED) -> DriveLog:
-    """The planner driving :data:`PLANTED_WEIGHTS` from ``PLANTED_OFFSET`` m left of the road."""
-    rng = np.random.default_rng(seed)
-    reference = clothoid_road(PLANTED_ROAD)
-    t = np.arange(PLANTED_SAMPLES) * PLANTED_DT
-    v = np.round(speed_profile(t, *PLANTED_SPEED), _DECIMALS["v"])
+def planted_drive(
+    reference: ReferencePath,
+    t: np.ndarray,
+    speed: tuple[float, Sequence[tuple[float, float, float]]],
+    offset: float,
+    weights: np.ndarray,
+    noise: SensorNoise,
+    rng: np.random.Generator,
+    *,
+    backend: str = "casadi",
+) -> tuple[DriveLog, np.ndarray]:
+    """The planner with ``weights`` driving ``reference`` from ``offset`` m left of it, and
+    the sensor noise of ``noise`` on what it records; also the noise-free states."""
+    v = np.round(speed_profile(t, *speed), _DECIMALS["v"])
     s = np.round(_integrate(t, v), _DECIMALS["s"])
     theta_r, kappa_r, _ = reference.sample(s)
     # The closed loop reads only the first sample (its initial state) and s, v.
     start = np.column_stack([np.zeros_like(t), theta_r, kappa_r])
-    start[0, 0] = PLANTED_OFFSET
+    start[0, 0] = offset
     noise_free = _recorded(t, s, v, start, reference, {})
-    run = closed_loop(noise_free, PlannerSettings(), PLANTED_WEIGHTS, backend="casadi")
+    run = closed_loop(noise_free, PlannerSettings(), weights, backend=backend)
     if run.failure is not None:
         raise RuntimeError(f"planted drive: the planner failed at {run.failure}")
-    measured = run.states[:, :3] + PLANTED_NOISE.sample(t, rng)
-    metadata = {
+    measured = run.states[:, :3] + noise.sample(t, rng)
+    return _recorded(t, s, v, measured, reference, {}), run.states
+
+
+def _planted_metadata(seed: int, track: str, offset: float, weights: np.ndarray) -> dict[str, str]:
+    return {
         "vehicle": VEHICLE,
-        "track": "S-curve chicane: R 120 m left, R 100 m right, R 150 m left, R 90 m right "
-        "(clothoid transitions), 50 to 72 km/h",
+        "track": track,
         "driver": "the lattune MPC planner itself with planted weights (default planner settings)",
         "generator": "lattune_core.samples",
         "seed": str(seed),
-        "planted_initial_offset_d": repr(PLANTED_OFFSET),
+        "planted_initial_offset_d": repr(offset),
         **{
-            f"planted_{name}": repr(float(w))
-            for name, w in zip(WEIGHT_NAMES, PLANTED_WEIGHTS, strict=True)
+            f"planted_{name}": repr(float(w)) for name, w in zip(WEIGHT_NAMES, weights, strict=True)
         },
         **PLANTED_NOISE.metadata(),
     }
-    return _recorded(t, s, v, measured, reference, metadata)
+
+
+def build_planted(seed: int = PLANTED_SEED) -> DriveLog:
+    """The planner driving :data:`PLANTED_WEIGHTS` from ``PLANTED_OFFSET`` m left of the road."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(PLANTED_SAMPLES) * PLANTED_DT
+    drive, _ = planted_drive(
+        clothoid_road(PLANTED_ROAD),
+        t,
+        PLANTED_SPEED,
+        PLANTED_OFFSET,
+        PLANTED_WEIGHTS,
+        PLANTED_NOISE,
+        rng,
+    )
+    track = (
+        "S-curve chicane: R 120 m left, R 100 m right, R 150 m left, R 90 m right "
+        "(clothoid transitions), 50 to 72 km/h"
+    )
+    return dataclasses.replace(
+        drive, metadata=_planted_metadata(seed, track, PLANTED_OFFSET, PLANTED_WEIGHTS)
+    )
+
+
+def random_road(rng: np.random.Generator, length: float) -> ReferencePath:
+    """Straights and arcs (R 80…400 m, either side) joined by 40 m clothoids, ``length`` m on."""
+    pieces: list[tuple[float, float]] = [(60.0, 0.0)]
+    while sum(p[0] for p in pieces) < length:
+        kappa = float(rng.choice([-1.0, 1.0]) / rng.uniform(80.0, 400.0))
+        arc, straight = float(rng.integers(40, 120)), float(rng.integers(30, 150))
+        pieces += [(40.0, kappa), (arc, kappa), (40.0, 0.0), (straight, 0.0)]
+    return clothoid_road(pieces)
+
+
+def build_planted_campaign(
+    n_drives: int = 3,
+    duration_s: float = 60.0,
+    seed: int = PLANTED_SEED,
+    weights: np.ndarray = PLANTED_WEIGHTS,
+    *,
+    backend: str = "fast",
+) -> list[DriveLog]:
+    """``n_drives`` drives of the planner with one weight set, each on its own random road at
+    its own speeds (36…80 km/h) from its own offset, with the planted log's sensor noise."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(round(duration_s / PLANTED_DT) + 1) * PLANTED_DT
+    drives = []
+    for i in range(n_drives):
+        v0, v1 = rng.uniform(10.0, 22.0, size=2)
+        speed = (float(v0), ((float(rng.uniform(5.0, 0.5 * duration_s)), 8.0, float(v1)),))
+        offset = float(rng.uniform(-0.6, 0.6))
+        road = random_road(rng, max(v0, v1) * duration_s + 250.0)
+        drive, _ = planted_drive(
+            road, t, speed, offset, weights, PLANTED_NOISE, rng, backend=backend
+        )
+        metadata = _planted_metadata(seed, f"random road {i + 1} of {n_drives}", offset, weights)
+        drives.append(dataclasses.replace(drive, metadata=metadata))
+    return drives
 
 
 SAMPLE_LOGS: dict[str, Callable[[], DriveLog]] = {
