@@ -1,0 +1,92 @@
+"""Global search: from a far start de, cmaes and --starts find the planted basin, lm does not."""
+
+from __future__ import annotations
+
+import itertools
+import threading
+
+import numpy as np
+import pytest
+
+from lattune_core import TuningProblem, WeightBounds, tune
+from lattune_core.closed_loop import closed_loop
+from lattune_core.evaluate import ThreadedEvaluator
+from lattune_core.settings import P_MAX, P_MIN, WEIGHT_NAMES, PlannerSettings
+from lattune_core.tuners import GLOBAL_DEFAULT
+from lattune_core.tuning import IterationInfo, Status
+
+FAR = np.array([1e4, 1e-5, 1e-5, 1e-5, 2e-6])
+LOCAL_BEST_ON_TEST_TRACK = 34.63  # where lm, ml and gd (bb) stop from p0
+
+
+@pytest.fixture(scope="module")
+def far_problem(planted) -> TuningProblem:
+    return TuningProblem(planted, bounds=WeightBounds(p0=FAR))
+
+
+@pytest.fixture(scope="module")
+def floor(planted) -> float:
+    weights = np.array([float(planted.metadata[f"planted_{n}"]) for n in WEIGHT_NAMES])
+    return closed_loop(planted, PlannerSettings(), weights).cost
+
+
+def test_lm_alone_stays_at_the_far_start(far_problem) -> None:
+    result = tune(far_problem, "lm")
+    assert result.cost_final == result.cost_initial
+
+
+@pytest.mark.parametrize(
+    ("method", "options", "starts"),
+    [("de", {"max_evaluations": 600}, 0), ("cmaes", {"max_evaluations": 600}, 0), ("lm", {}, 4)],
+)
+def test_global_search_from_the_far_start_reaches_the_planted_cost(
+    far_problem, floor: float, method: str, options: dict, starts: int
+) -> None:
+    seen: list[IterationInfo] = []
+    with ThreadedEvaluator() as evaluator:
+        result = tune(
+            far_problem, method, options, callback=seen.append, evaluator=evaluator, starts=starts
+        )
+    assert result.cost_final <= 1.05 * floor < result.cost_initial
+    assert np.all(result.weights > P_MIN) and np.all(result.weights < P_MAX)
+    assert [i.iteration for i in seen] == list(range(1, result.nit + 1))
+    assert all(b.best_cost <= a.best_cost for a, b in itertools.pairwise(seen))
+    if starts:
+        report = result.extra["starts"]
+        assert len(report) == starts + 1 and report[0]["cost"] == report[0]["cost_initial"]
+        assert result.cost_final == min(s["cost"] for s in report)
+    else:
+        assert result.nfev <= 600 + 60 + 200  # the budget, one generation over at most, polish
+
+
+def test_the_default_global_method_beats_the_local_tuners_on_the_test_track(test_track) -> None:
+    with ThreadedEvaluator() as evaluator:
+        result = tune(
+            TuningProblem(test_track), GLOBAL_DEFAULT, {"max_evaluations": 600}, evaluator=evaluator
+        )
+    assert result.cost_final < LOCAL_BEST_ON_TEST_TRACK
+    assert result.status == Status.BUDGET and "polish" in result.message
+
+
+def test_starts_are_reproducible_with_a_seed(far_problem) -> None:
+    from lattune_core.tuning import spread_starts
+
+    a, b = spread_starts(far_problem, 5, seed=3), spread_starts(far_problem, 5, seed=3)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, spread_starts(far_problem, 5, seed=4))
+    assert np.all(a[:, -1] == FAR[-1])  # the held weight keeps its start
+
+
+@pytest.mark.parametrize("method", ["de", "cmaes"])
+def test_global_tuners_honour_stop_and_max_iter(far_problem, method: str) -> None:
+    stop = threading.Event()
+
+    def on_iteration(info: IterationInfo) -> None:
+        if info.iteration == 2:
+            stop.set()
+
+    result = tune(far_problem, method, callback=on_iteration, stop=stop)
+    assert result.status == Status.STOPPED and result.nit == 2
+    assert result.cost_final <= result.cost_initial
+    capped = tune(far_problem, method, max_iter=3)
+    assert capped.status == Status.ITERATION_LIMIT and capped.nit == 3
