@@ -27,10 +27,13 @@ from . import __version__
 from .closed_loop import closed_loop
 from .cost import Q_J
 from .drive import DriveLog
+from .evaluate import SerialEvaluator, ThreadedEvaluator
 from .logformat import load_drive_log
 from .problem import TuningProblem
 from .reference import ReferencePath
-from .settings import P0, PlannerSettings
+from .samples import build_planted_campaign
+from .settings import P0, WEIGHT_NAMES, PlannerSettings, WeightBounds
+from .tuners import GLOBAL_DEFAULT
 from .tuning import available_tuners, tune
 
 SAMPLES = Path(__file__).resolve().parents[2] / "sample_logs"
@@ -170,6 +173,64 @@ def bench_tuners(
     return out
 
 
+GLOBAL_TUNERS = ("cmaes", "de")  # measured in their own section, from a far start
+FAR_START = np.array([1e4, 1e-5, 1e-5, 1e-5, 2e-6])
+
+
+def bench_campaign(quick: bool) -> dict[str, Any]:
+    """One evaluation of a generated campaign (20 drives of 60 s), serial and threaded."""
+    drives = build_planted_campaign(20, 60.0, seed=20261215)
+    repeats = 1 if quick else 3
+    with SerialEvaluator() as serial, ThreadedEvaluator() as threaded:
+        for evaluator in (serial, threaded):
+            evaluator.prepare(drives, SETTINGS, "fast")
+            evaluator.evaluate(P0)  # per-drive data and compilation before timing
+        serial_s = median_time(lambda: serial.evaluate(P0), repeats)
+        threaded_s = median_time(lambda: threaded.evaluate(P0), repeats)
+        threads = threaded.threads
+        same = serial.evaluate(P0)[0].cost == threaded.evaluate(P0)[0].cost
+    return {
+        "drives": len(drives),
+        "samples": sum(d.n_samples for d in drives),
+        "threads": threads,
+        "serial_s": serial_s,
+        "threaded_s": threaded_s,
+        "parallel_efficiency": serial_s / (threaded_s * threads),
+        "costs_identical": same,
+    }
+
+
+def _global_run(problem: TuningProblem, method: str, options: dict, starts: int = 0) -> dict:
+    with ThreadedEvaluator() as evaluator:
+        result = tune(problem, method, options, evaluator=evaluator, starts=starts)
+    return {
+        "method": method,
+        "evaluations": result.nfev,
+        "wall_s": result.wall_s,
+        "cost_initial": result.cost_initial,
+        "cost_final": result.cost_final,
+        "message": result.message,
+    }
+
+
+def bench_global(planted: DriveLog, test_track: DriveLog) -> dict[str, Any]:
+    """From the far start on the planted drive: cmaes, de, lm from 8 starts; and the default
+    global method from p₀ on the test track."""
+    planted_weights = np.array([float(planted.metadata[f"planted_{n}"]) for n in WEIGHT_NAMES])
+    floor = closed_loop(planted, SETTINGS, planted_weights).cost
+    far = TuningProblem(planted, bounds=WeightBounds(p0=FAR_START))
+    out: dict[str, Any] = {"planted_cost": floor}
+    for name, method, options, starts in (
+        ("cmaes", "cmaes", {"max_evaluations": 1500}, 0),
+        ("de", "de", {"max_evaluations": 1500}, 0),
+        ("starts", "lm", {}, 8),
+    ):
+        out[name] = _global_run(far, method, options, starts)
+        out[name]["over_planted"] = out[name]["cost_final"] / floor
+    out["test_track"] = _global_run(TuningProblem(test_track), GLOBAL_DEFAULT, {})
+    return out
+
+
 def repeat_drive(drive: DriveLog, times: int) -> DriveLog:
     """The drive driven ``times`` times around a road made of its reference laid end to end."""
     ref = drive.references[0]
@@ -230,11 +291,22 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m lattune_core.bench", description=__doc__)
     parser.add_argument("--quick", action="store_true", help="fewer repeats, no reference tuners")
     parser.add_argument("--json", type=Path, help="also write the figures to this file")
+    parser.add_argument(
+        "--only", choices=["campaign", "global"], help="run only this section (and print JSON)"
+    )
     args = parser.parse_args(argv)
     test_track = load_drive_log(SAMPLES / "test_track.mcap")
     planted = load_drive_log(SAMPLES / "planted.mcap")
     closed_loop(test_track, SETTINGS, P0, backend="fast")  # compile before timing
     report: dict[str, Any] = {"version": __version__, "quick": args.quick}
+    if args.only is not None:
+        section = (
+            bench_campaign(args.quick)
+            if args.only == "campaign"
+            else bench_global(planted, test_track)
+        )
+        print(json.dumps({args.only: section}, indent=2))
+        return 0
     print("backends …", file=sys.stderr)
     report["backends"] = {
         "test_track": bench_backends(test_track, args.quick),
@@ -253,7 +325,7 @@ def main(argv: list[str] | None = None) -> int:
     ukf = tune(TuningProblem(test_track, backend="fast"), "ukf", {"passes": 1, "checkpoints": 1})
     report["ukf_pass_s"] = ukf.wall_s
     print("tuners …", file=sys.stderr)
-    methods = sorted(available_tuners())
+    methods = sorted(set(available_tuners()) - set(GLOBAL_TUNERS))
     report["tune"] = bench_tuners(test_track, "fast", methods)
     report["tune"].update(
         {
@@ -269,6 +341,10 @@ def main(argv: list[str] | None = None) -> int:
         )
         best = min(t["cost_final"] for t in report["tune_reference_paper_style"].values())
         report["best_reference_paper_style_cost"] = best
+    print("campaign …", file=sys.stderr)
+    report["campaign"] = bench_campaign(args.quick)
+    print("global search (minutes) …", file=sys.stderr)
+    report["global"] = bench_global(planted, test_track)
     print("scaling …", file=sys.stderr)
     report["scaling"] = bench_scaling([1, 4, 16] if args.quick else [1, 4, 16, 48])
     print_report(report)
@@ -311,6 +387,27 @@ def report_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
              f"{t['wall_s']:.1f} s, {t['evaluations']}, "
              f"{t['cost_initial']:.4g} → {t['cost_final']:.4g}")
         )  # fmt: skip
+    c = r["campaign"]
+    rows.append(
+        (f"campaign of {c['drives']} drives ({c['samples']} samples): one evaluation serial, "
+         f"threaded ({c['threads']} threads), parallel efficiency",
+         f"{c['serial_s']:.2f} s, {c['threaded_s']:.2f} s, {c['parallel_efficiency']:.2f}")
+    )  # fmt: skip
+    g = r["global"]
+    for name in ("cmaes", "de", "starts"):
+        t = g[name]
+        label = "lm from 8 spread starts" if name == "starts" else name
+        rows.append(
+            (f"{label} on planted from the far start: evaluations, wall, cost (over planted)",
+             f"{t['evaluations']}, {t['wall_s']:.1f} s, {t['cost_final']:.4g} "
+             f"({t['over_planted']:.3f}×)")
+        )  # fmt: skip
+    t = g["test_track"]
+    rows.append(
+        (f"{t['method']} (default global) on test_track from p₀: evaluations, wall, cost",
+         f"{t['evaluations']}, {t['wall_s']:.1f} s, "
+         f"{t['cost_initial']:.4g} → {t['cost_final']:.4g}")
+    )  # fmt: skip
     for factor, sc in r["scaling"].items():
         rows.append(
             (f"drive ×{factor} ({sc['samples']} samples): run, peak memory",

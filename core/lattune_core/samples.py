@@ -403,3 +403,27 @@ def write_sample_logs(out_dir: str | os.PathLike[str]) -> list[Path]:
         write_drive_log(out / name, build())
         written.append(out / name)
     return written
+
+
+CAMPAIGN_DAYS = 3  # groups of the example campaign, two drives each; the last one validates
+CAMPAIGN_SEED = 20261215
+
+
+def write_planted_campaign(
+    out_dir: str | os.PathLike[str], duration_s: float = 60.0, seed: int = CAMPAIGN_SEED
+) -> Path:
+    """The example campaign: six planted drives on random roads, two per day, and a
+    ``manifest.toml`` giving each its day as group and the last day the validation role."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    drives = build_planted_campaign(2 * CAMPAIGN_DAYS, duration_s, seed)
+    lines = []
+    for i, drive in enumerate(drives):
+        day = i // 2 + 1
+        name = f"day{day}_drive{i % 2 + 1}.mcap"
+        write_drive_log(out / name, drive)
+        role = "validation" if day == CAMPAIGN_DAYS else "train"
+        lines.append(f'[[drive]]\npath = "{name}"\ngroup = "day{day}"\nrole = "{role}"\n')
+    manifest = out / "manifest.toml"
+    manifest.write_text("\n".join(lines))
+    return manifest
