@@ -159,10 +159,20 @@ def folds_table(folds: dict) -> Table:
             f"{f['validation_cost_final']:.6g}",
             f"{f['gap']:.3g}",
         )
-    spread = folds["spread"]["range_log10"]
-    table.add_section()
-    table.add_row("", "spread of log10 w: " + ", ".join(f"{n} {spread[n]:.2g}" for n in spread))
     return table
+
+
+def spread_line(folds: dict) -> str:
+    """How far the folds' tuned weights lie apart, in decades per weight."""
+    spread = folds["spread"]["range_log10"]
+    return "spread of the folds' tuned weights (decades): " + ", ".join(
+        f"{name} {value:.2g}" for name, value in spread.items()
+    )
+
+
+def stdout_console() -> Console:
+    """Rich on a terminal; 120 columns when piped, so the per-drive tables fit whole."""
+    return Console(width=None if sys.stdout.isatty() else 120)
 
 
 def _load(
@@ -232,7 +242,7 @@ def _evaluate_only(
     force: bool,
 ) -> int:
     report = evaluate_weights(pool, drives, config.planner, config.backend, weights)
-    Console().print(drives_table(report["drives"], "lattune · evaluate", {"J": "cost"}))
+    stdout_console().print(drives_table(report["drives"], "lattune · evaluate", {"J": "cost"}))
     print(f"cost J (sum over {len(drives)} drives): {report['cost']:.6g}")
     if out is not None:
         write_document(out, {"evaluate": report, "config": config.to_dict()}, force=force)
@@ -313,7 +323,7 @@ def _tune_campaign(
         sections["starts"] = result.extra["starts"]
     for note in dict.fromkeys(n for run_ in result.runs_final for n in run_.notes):
         err.print(f"note: {note}", markup=False)
-    console = Console()
+    console = stdout_console()
     console.print(results_table(result))
     if len(entries) > 1:
         console.print(
@@ -327,6 +337,7 @@ def _tune_campaign(
         )
     if folds is not None:
         console.print(folds_table(sections["folds"]))
+        console.print(spread_line(sections["folds"]), highlight=False)
     if out is not None:
         write_result(out, result, drives, config, force=force, sections=sections)
     err.print(

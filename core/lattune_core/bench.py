@@ -289,7 +289,9 @@ def bench_scaling(factors: list[int]) -> dict[str, Any]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m lattune_core.bench", description=__doc__)
-    parser.add_argument("--quick", action="store_true", help="fewer repeats, no reference tuners")
+    parser.add_argument(
+        "--quick", action="store_true", help="fewer repeats, no reference tuners, no global search"
+    )
     parser.add_argument("--json", type=Path, help="also write the figures to this file")
     parser.add_argument(
         "--only", choices=["campaign", "global"], help="run only this section (and print JSON)"
@@ -343,8 +345,9 @@ def main(argv: list[str] | None = None) -> int:
         report["best_reference_paper_style_cost"] = best
     print("campaign …", file=sys.stderr)
     report["campaign"] = bench_campaign(args.quick)
-    print("global search (minutes) …", file=sys.stderr)
-    report["global"] = bench_global(planted, test_track)
+    if not args.quick:
+        print("global search (minutes) …", file=sys.stderr)
+        report["global"] = bench_global(planted, test_track)
     print("scaling …", file=sys.stderr)
     report["scaling"] = bench_scaling([1, 4, 16] if args.quick else [1, 4, 16, 48])
     print_report(report)
@@ -387,13 +390,25 @@ def report_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
              f"{t['wall_s']:.1f} s, {t['evaluations']}, "
              f"{t['cost_initial']:.4g} → {t['cost_final']:.4g}")
         )  # fmt: skip
-    c = r["campaign"]
-    rows.append(
-        (f"campaign of {c['drives']} drives ({c['samples']} samples): one evaluation serial, "
-         f"threaded ({c['threads']} threads), parallel efficiency",
-         f"{c['serial_s']:.2f} s, {c['threaded_s']:.2f} s, {c['parallel_efficiency']:.2f}")
-    )  # fmt: skip
-    g = r["global"]
+    if "campaign" in r:
+        c = r["campaign"]
+        rows.append(
+            (f"campaign of {c['drives']} drives ({c['samples']} samples): one evaluation serial, "
+             f"threaded ({c['threads']} threads), parallel efficiency",
+             f"{c['serial_s']:.2f} s, {c['threaded_s']:.2f} s, {c['parallel_efficiency']:.2f}")
+        )  # fmt: skip
+    if "global" in r:
+        rows += global_rows(r["global"])
+    for factor, sc in r["scaling"].items():
+        rows.append(
+            (f"drive ×{factor} ({sc['samples']} samples): run, peak memory",
+             f"{sc['run_s']:.3f} s, {sc['peak_mb']:.0f} MB")
+        )  # fmt: skip
+    return rows
+
+
+def global_rows(g: dict[str, Any]) -> list[tuple[str, str]]:
+    rows = []
     for name in ("cmaes", "de", "starts"):
         t = g[name]
         label = "lm from 8 spread starts" if name == "starts" else name
@@ -408,11 +423,6 @@ def report_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
          f"{t['evaluations']}, {t['wall_s']:.1f} s, "
          f"{t['cost_initial']:.4g} → {t['cost_final']:.4g}")
     )  # fmt: skip
-    for factor, sc in r["scaling"].items():
-        rows.append(
-            (f"drive ×{factor} ({sc['samples']} samples): run, peak memory",
-             f"{sc['run_s']:.3f} s, {sc['peak_mb']:.0f} MB")
-        )  # fmt: skip
     return rows
 
 
