@@ -42,7 +42,7 @@ from lattune_core.config import TuningConfig
 from lattune_core.errors import LattuneError
 from lattune_core.evaluate import Evaluator, make_evaluator
 from lattune_core.export import write_document, write_result
-from lattune_core.logformat import file_sha256, load_drive_segments
+from lattune_core.io import load
 from lattune_core.tuning import IterationInfo, TuningResult
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -181,8 +181,7 @@ def _load(
     entries = expand_logs(logs, "train") + expand_logs(validate, "validation")
     drives = load_campaign(
         entries,
-        load=lambda path: load_drive_segments(path, use_intact=use_intact),
-        sha256=file_sha256,
+        load=lambda path: load(path, use_intact=use_intact),
     )
     return [d for d in drives if d.role == "train"], [d for d in drives if d.role == "validation"]
 
@@ -198,12 +197,11 @@ def run_batch(
     evaluate: Path | None = None,
     starts: int = 0,
     evaluator: str = "threads",
-    max_iter: int | None = None,
     force: bool = False,
     use_intact: bool = False,
 ) -> int:
-    """Tune ``config.tuner`` on the campaign of ``logs`` (or only score ``evaluate``) and write
-    ``out``; returns the exit code."""
+    """Tune ``config.tuner`` on the campaign of ``logs`` (at most ``config.max_iter``
+    iterations; or only score ``evaluate``) and write ``out``; returns the exit code."""
     if out is not None:
         check_output_path(out, force)
     if evaluate is not None and out is not None and out.suffix.lower() != ".json":
@@ -216,7 +214,7 @@ def run_batch(
             settings=config.planner,
             bounds=config.bounds,
             backend=config.backend,
-            fixed=config.fixed,
+            held=config.held,
         )
         options = config.options_for(config.tuner)
         if folds is not None:  # refuse a bad K before any tuning
@@ -228,8 +226,7 @@ def run_batch(
         if weights is not None:
             return _evaluate_only(pool, train + held_out, config, weights, out, force)
         return _tune_campaign(
-            pool, train, held_out, problem, config, options, out, force, folds, seed, starts,
-            max_iter,
+            pool, train, held_out, problem, config, options, out, force, folds, seed, starts
         )  # fmt: skip
 
 
@@ -262,7 +259,6 @@ def _tune_campaign(
     folds: int | None,
     seed: int,
     starts: int,
-    max_iter: int | None,
 ) -> int:
     err = stderr_console()
     drives = problem.drives
@@ -286,7 +282,7 @@ def _tune_campaign(
             options,
             callback=_Progress(err),
             stop=stop,
-            max_iter=max_iter,
+            max_iter=config.max_iter,
             evaluator=pool,
             starts=starts,
             seed=seed,
@@ -350,4 +346,4 @@ def _tune_campaign(
 
 def _same(problem: TuningProblem) -> tuple:
     """The problem's settings, bounds, backend and held weights, for a fold's problem."""
-    return problem.settings, problem.bounds, problem.backend, problem.fixed
+    return problem.settings, problem.bounds, problem.backend, problem.held

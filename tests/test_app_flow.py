@@ -29,7 +29,7 @@ import lattune_tui.screens.run as run_module
 from lattune_core import WEIGHT_NAMES, available_tuners
 from lattune_core.config import TuningConfig, load_config, save_config
 from lattune_core.errors import ConfigError
-from lattune_core.logformat import load_drive_log
+from lattune_core.io import load_drive_log
 from lattune_tui.app import LattuneApp
 from lattune_tui.cli import main as cli_main
 from lattune_tui.format import number
@@ -388,7 +388,7 @@ async def test_config_saved_by_the_app_is_what_batch_reads(tmp_path, planted_pat
         await type_into(pilot, "#planner--horizon", "15")
         setup.query_one("#w_kappa_dot-hold").focus()
         await pilot.press("space")
-        held = set(TuningConfig().fixed) ^ {"w_kappa_dot"}
+        held = set(TuningConfig().held) ^ {"w_kappa_dot"}
         await pilot.press("ctrl+s")
         await until(pilot, lambda: isinstance(app.screen, PathPrompt), "the path prompt")
         await type_into(pilot, "#prompt-path", str(saved))
@@ -397,11 +397,11 @@ async def test_config_saved_by_the_app_is_what_batch_reads(tmp_path, planted_pat
         config = load_config(saved)
         assert config.tuner == "ukf" and config.backend == fastest_backend()
         assert config.bounds.p0[2] == 0.25
-        assert config.fixed == tuple(name for name in WEIGHT_NAMES if name in held)
+        assert config.held == tuple(name for name in WEIGHT_NAMES if name in held)
         assert config.planner.horizon == 15 and config.options_for("ukf").checkpoints == 4
         # and back: a config written elsewhere shows up in every field
         other = tmp_path / "other.toml"
-        save_config(other, dataclasses.replace(config, tuner="gd", fixed=()))
+        save_config(other, dataclasses.replace(config, tuner="gd", held=()))
         await pilot.press("ctrl+l")
         await until(pilot, lambda: isinstance(app.screen, PathPrompt), "the path prompt")
         await type_into(pilot, "#prompt-path", str(other))
@@ -461,12 +461,14 @@ class DummyOptions:
     loud: bool = False
 
 
-def dummy_run(session: tuning.TuningSession, opts: DummyOptions) -> tuple[str, dict[str, Any]]:
+def dummy_run(
+    session: tuning.TuningSession, opts: DummyOptions
+) -> tuple[tuning.Status, str, dict[str, Any]]:
     q = session.q0.copy()
     for _ in range(opts.steps):
         q = q * opts.shrink
         session.report(session.cost(q), q)
-    return f"dummy done ({opts.note})", {"shrink": opts.shrink}
+    return tuning.Status.DONE, f"dummy done ({opts.note})", {"shrink": opts.shrink}
 
 
 @sync
@@ -505,8 +507,12 @@ def fake_tune(count: int, *, block: bool = False) -> Callable[..., Any]:
         if method == "broken":
             raise ConfigError("the planner fails with the start weights: sample 3 (t = 0.30 s)")
         return tuning.TuningResult(
-            method, weights, weights, start.cost, start.cost, start.deviations, start.deviations,
-            count, count, stop.is_set(), "fake", 0.1, [], [start], [start], {},
+            method=method, weights=weights, initial_weights=weights,
+            cost_initial=start.cost, cost_final=start.cost,
+            deviations_initial=start.deviations, deviations_final=start.deviations,
+            status=tuning.Status.STOPPED if stop.is_set() else tuning.Status.DONE,
+            message="fake", nit=count, nfev=count, njev=0, wall_s=0.1, history=[],
+            runs_initial=[start], runs_final=[start], options={},
         )  # fmt: skip
 
     return run

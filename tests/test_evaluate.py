@@ -65,9 +65,9 @@ def test_a_casadi_tuning_run_never_imports_numba(planted_path) -> None:
     code = (
         "import sys\n"
         "from lattune_core import TuningProblem, tune\n"
-        "from lattune_core.logformat import load_drive_log\n"
+        "from lattune_core.io import load_drive_log\n"
         f"drive = load_drive_log({str(planted_path)!r})\n"
-        "problem = TuningProblem(drive, backend='casadi', fixed=('w_theta', 'w_kappa', "
+        "problem = TuningProblem(drive, backend='casadi', held=('w_theta', 'w_kappa', "
         "'w_kappa_dot', 'w_u'))\n"
         "result = tune(problem, 'gd', {'gradient': 'central', 'max_iter': 1})\n"
         "assert result.nfev > 1\n"

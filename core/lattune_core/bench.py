@@ -28,7 +28,7 @@ from .closed_loop import closed_loop
 from .cost import Q_J
 from .drive import DriveLog
 from .evaluate import SerialEvaluator, ThreadedEvaluator
-from .logformat import load_drive_log
+from .io import load_drive_log
 from .problem import TuningProblem
 from .reference import ReferencePath
 from .samples import build_planted_campaign
@@ -152,14 +152,14 @@ def bench_tuners(
     backend: str,
     methods: list[str],
     options: dict[str, dict[str, Any]] | None = None,
-    fixed: tuple[str, ...] | None = None,
+    held: tuple[str, ...] | None = None,
 ) -> dict[str, Any]:
     out = {}
     for method in methods:
         problem = (
             TuningProblem(drive, backend=backend)
-            if fixed is None
-            else TuningProblem(drive, backend=backend, fixed=fixed)
+            if held is None
+            else TuningProblem(drive, backend=backend, held=held)
         )
         result = tune(problem, method, (options or {}).get(method))
         out[method] = {
@@ -262,7 +262,7 @@ _SCALING_CHILD = """
 import json, resource, sys, time
 from lattune_core.bench import SETTINGS, repeat_drive, SAMPLES
 from lattune_core.closed_loop import closed_loop
-from lattune_core.logformat import load_drive_log
+from lattune_core.io import load_drive_log
 from lattune_core.settings import P0
 drive = repeat_drive(load_drive_log(SAMPLES / "test_track.mcap"), int(sys.argv[1]))
 closed_loop(drive, SETTINGS, P0, backend="fast")
@@ -339,7 +339,7 @@ def main(argv: list[str] | None = None) -> int:
     if not args.quick:
         print("paper-style tuners on the CasADi reference (minutes) …", file=sys.stderr)
         report["tune_reference_paper_style"] = bench_tuners(
-            test_track, "casadi", sorted(PAPER_STYLE), PAPER_STYLE, fixed=()
+            test_track, "casadi", sorted(PAPER_STYLE), PAPER_STYLE, held=()
         )
         best = min(t["cost_final"] for t in report["tune_reference_paper_style"].values())
         report["best_reference_paper_style_cost"] = best

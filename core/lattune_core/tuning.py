@@ -25,6 +25,7 @@ from .cost import Q_J
 from .errors import ConfigError
 from .evaluate import Evaluation, Evaluator, SerialEvaluator, make_evaluator
 from .identifiability import identifiability
+from .options import coerce
 from .problem import TuningProblem, total_deviations
 from .settings import weights_dict
 from .sim import ClosedLoopRun, Stopped
@@ -345,23 +346,13 @@ def available_tuners() -> dict[str, TunerSpec]:
 
 
 def make_options(method: str, options: Mapping[str, Any] | Any | None) -> Any:
-    """The tuner's options dataclass from a mapping (unknown keys refused) or as given."""
+    """The tuner's options dataclass as given, or coerced from a mapping (see :func:`coerce`)."""
     spec = _spec(method)
     if options is None:
         return spec.options()
     if isinstance(options, spec.options):
         return options
-    known = {f.name for f in dataclasses.fields(spec.options)}
-    unknown = sorted(set(options) - known)
-    if unknown:
-        raise ConfigError(
-            f"unknown option(s) for tuner {method!r}: {', '.join(unknown)}; "
-            f"known: {', '.join(sorted(known))}"
-        )
-    try:
-        return spec.options(**dict(options))
-    except (TypeError, ValueError) as exc:
-        raise ConfigError(f"tuner {method!r}: {exc}") from None
+    return coerce(spec.options, options, f"tuners.{method}")
 
 
 def _spec(method: str) -> TunerSpec:
