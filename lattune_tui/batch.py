@@ -267,7 +267,8 @@ def _tune_campaign(
     stop = threading.Event()
     _install_interrupt(stop, err)
     logs = sorted({d.path for d in train})
-    parts = f" in {len(drives)} drives" if len(drives) > 1 else ""
+    kind = "segments" if len(logs) == 1 else "drives"  # one log split, or many logs
+    parts = f" in {len(drives)} {kind}" if len(drives) > 1 else ""
     err.print(
         f"tuning {', '.join(logs)} ({problem.n_samples} samples, "
         f"{sum(d.duration_s for d in drives):.1f} s{parts}) with "
