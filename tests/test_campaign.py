@@ -153,3 +153,27 @@ def test_evaluate_gives_the_per_drive_costs_of_a_tuning_run(tmp_path: Path, camp
     with SerialEvaluator() as evaluator:
         direct = evaluate_weights(evaluator, campaign, SETTINGS, "fast", weights)
     assert [e["cost"] for e in direct["drives"]] == [e["cost_final"] for e in doc["drives"]]
+
+
+def test_starts_and_validation_reach_the_result_document(tmp_path: Path, campaign) -> None:
+    paths = []
+    for d in campaign:
+        write_drive_log(tmp_path / d.path, d.drive)
+        paths.append(str(tmp_path / d.path))
+    out = tmp_path / "r.json"
+    proc = _lattune(
+        "--batch", paths[0], "--batch", paths[1], "--validate", paths[2], "--tuner", "lm",
+        "--max-iter", "2", "--starts", "2", "--seed", "5", "--out", str(out),
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(out.read_text())
+    assert [s["start"] for s in doc["starts"]] == [0, 1, 2]
+    assert doc["cost_final"] == min(s["cost"] for s in doc["starts"])
+    assert [e["role"] for e in doc["drives"]] == ["train", "train", "validation"]
+    val = doc["validation"]
+    assert val["cost_final"] == doc["drives"][2]["cost_final"]
+    assert val["gap"] == pytest.approx(
+        (val["cost_final"] / doc["drives"][2]["samples"])
+        / (doc["cost_final"] / (doc["drives"][0]["samples"] + doc["drives"][1]["samples"]))
+    )
+    assert "generalisation gap" in proc.stdout

@@ -55,6 +55,7 @@ def test_global_search_from_the_far_start_reaches_the_planted_cost(
         report = result.extra["starts"]
         assert len(report) == starts + 1 and report[0]["cost"] == report[0]["cost_initial"]
         assert result.cost_final == min(s["cost"] for s in report)
+        assert [h[0] for h in result.history] == list(range(1, result.nit + 1))
     else:
         assert result.nfev <= 600 + 60 + 200  # the budget, one generation over at most, polish
 

@@ -80,9 +80,8 @@ class Evaluation:
     @property
     def sensitivities(self) -> tuple[np.ndarray, ...] | None:
         """dxₜ/dp (n×4×5) per drive, when the evaluation asked for them."""
-        if any(d.sensitivities is None for d in self.per_drive):
-            return None
-        return tuple(d.sensitivities for d in self.per_drive)  # type: ignore[misc]
+        sens = tuple(d.sensitivities for d in self.per_drive)
+        return None if any(s is None for s in sens) else sens  # type: ignore[return-value]
 
 
 def evaluate_drive(
@@ -190,7 +189,8 @@ class SerialEvaluator(Evaluator):
         # holding the per-drive data keeps it in the backend's cache while this evaluator lives
         self._prepared = [prep(d, settings) for d in self.drives] if prep is not None else []
 
-    def _chunks(self, m: int) -> int:
+    def _chunks(self) -> int:
+        """Into how many slices a batch of weight sets is cut per drive."""
         return 1
 
     def _map(self, fn: Callable[[Any], list[DriveResult]], jobs: Iterable[Any]) -> list[Any]:
@@ -201,7 +201,7 @@ class SerialEvaluator(Evaluator):
     ) -> list[Evaluation]:
         weights = np.atleast_2d(np.asarray(weights, dtype=float))
         m = len(weights)
-        size = -(-m // max(1, min(m, self._chunks(m))))
+        size = -(-m // max(1, min(m, self._chunks())))
         jobs = [(i, lo) for i in range(len(self.drives)) for lo in range(0, m, size)]
 
         def job(item: tuple[int, int]) -> list[DriveResult]:
@@ -238,7 +238,7 @@ class ThreadedEvaluator(SerialEvaluator):
         self.threads = max(1, threads or usable_cpus())
         self._pool = ThreadPoolExecutor(self.threads) if self.threads > 1 else None
 
-    def _chunks(self, m: int) -> int:
+    def _chunks(self) -> int:
         if not self.drives or not self.backend.threadsafe:
             return 1
         return -(-self.threads // len(self.drives))

@@ -441,6 +441,18 @@ class _StartsCallback:
         self.evaluations += result.nfev
 
 
+def _joined_history(results: Sequence[TuningResult]) -> list[tuple[int, float, float]]:
+    """The starts' histories one after another, numbered on, best cost over all so far."""
+    out: list[tuple[int, float, float]] = []
+    best = float("inf")
+    for result in results:
+        offset = len(out)
+        for iteration, cost, best_here in result.history:
+            best = min(best, best_here)
+            out.append((offset + iteration, cost, best))
+    return out
+
+
 def _tune_from_starts(
     problem: TuningProblem,
     method: str,
@@ -457,6 +469,7 @@ def _tune_from_starts(
     relay = _StartsCallback(callback)
     points = np.vstack([problem.bounds.p0, spread_starts(problem, starts, seed)])
     results: list[TuningResult] = []
+    indices: list[int] = []
     report: list[dict[str, Any]] = []
     for i, point in enumerate(points):
         bounds = dataclasses.replace(problem.bounds, p0=point)
@@ -470,6 +483,7 @@ def _tune_from_starts(
             continue
         relay.finished(result)
         results.append(result)
+        indices.append(i)
         report.append(
             {
                 "start": i,
@@ -485,8 +499,8 @@ def _tune_from_starts(
         if result.status == Status.STOPPED:
             break
     first = results[0]
-    best = min(results, key=lambda r: r.cost_final)
-    index = next(e["start"] for e in report if e.get("weights") == weights_dict(best.weights))
+    at = min(range(len(results)), key=lambda j: results[j].cost_final)
+    best, index = results[at], indices[at]
     stopped = any(r.status == Status.STOPPED for r in results)
     return dataclasses.replace(
         best,
@@ -500,7 +514,7 @@ def _tune_from_starts(
         nfev=sum(r.nfev for r in results),
         njev=sum(r.njev for r in results),
         wall_s=time.perf_counter() - started,
-        history=[h for r in results for h in r.history],
+        history=_joined_history(results),
         extra={**best.extra, "starts": report, "best_start": index, "seed": seed},
     )
 
