@@ -37,7 +37,7 @@ def test_lm_alone_stays_at_the_far_start(far_problem) -> None:
 
 @pytest.mark.parametrize(
     ("method", "options", "starts"),
-    [("de", {"max_evaluations": 600}, 0), ("cmaes", {"max_evaluations": 600}, 0), ("lm", {}, 4)],
+    [("de", {"max_evaluations": 400}, 0), ("cmaes", {"max_evaluations": 400}, 0), ("lm", {}, 4)],
 )
 def test_global_search_from_the_far_start_reaches_the_planted_cost(
     far_problem, floor: float, method: str, options: dict, starts: int
@@ -57,7 +57,7 @@ def test_global_search_from_the_far_start_reaches_the_planted_cost(
         assert result.cost_final == min(s["cost"] for s in report)
         assert [h[0] for h in result.history] == list(range(1, result.nit + 1))
     else:
-        assert result.nfev <= 600 + 60 + 200  # the budget, one generation over at most, polish
+        assert result.nfev <= 400 + 60 + 200  # the budget, one generation over at most, polish
 
 
 def test_the_default_global_method_beats_the_local_tuners_on_the_test_track(test_track) -> None:

@@ -90,8 +90,9 @@ def run(session: TuningSession, opts: CmaesOptions) -> tuple[Status, str, dict[s
         if restart < opts.restarts:
             start, popsize = rng.uniform(0.0, 1.0, k), 2 * popsize
     status = Status.BUDGET if budget_hit else Status.DONE
-    search = f"CMA-ES: {len(ends)} run(s) ended ({'; '.join(ends) or 'none'})" + (
-        ", budget of closed-loop runs spent" if budget_hit else ""
-    )
+    ended = f"{len(ends)} of {opts.restarts + 1} runs ended by their own rule"
+    search = f"CMA-ES: {ended}" + (f" ({'; '.join(ends)})" if ends else "")
+    if budget_hit:
+        search += ", then the budget of closed-loop runs was spent"
     tail, extra = polish(session, opts.polish, opts.polish_max_nfev)
     return status, search + tail, {"restarts_done": len(ends), **extra}
