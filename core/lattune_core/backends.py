@@ -70,17 +70,13 @@ class Backend:
         return [self.run(drive, settings, w, should_stop) for w in weights]
 
 
-# name -> module whose ``BACKEND`` implements it (imported on first use)
+# name -> module whose ``BACKEND`` implements it (imported on first use); a new backend adds
+# itself here
 BACKENDS: dict[str, str] = {
     "casadi": "lattune_core.planner",
     "fast": "lattune_core.fast",
 }
 DEFAULT_BACKEND = "fast"
-
-
-def register_backend(name: str, module: str) -> None:
-    """Make the backend ``module.BACKEND`` available as ``name``."""
-    BACKENDS[name] = module
 
 
 def get_backend(name: str) -> Backend:
