@@ -84,3 +84,33 @@ def test_closed_loop_and_tuning_problem_default_to_the_same_backend(planted) -> 
 
     default = inspect.signature(closed_loop).parameters["backend"].default
     assert default == TuningProblem(planted).backend == "fast"
+
+
+class CountingEvaluator(SerialEvaluator):
+    """Counts the closed-loop runs and steps that pass through it."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.runs = 0
+        self.steps = 0
+
+    def evaluate(self, weights, *, sensitivities=False, should_stop=None):
+        out = super().evaluate(weights, sensitivities=sensitivities, should_stop=should_stop)
+        self.runs += len(out) * len(self.drives)
+        return out
+
+    def step(self, drive, k, states, weights):
+        self.steps += 1
+        return super().step(drive, k, states, weights)
+
+
+@pytest.mark.parametrize("method", ["gd", "lm", "ml", "ukf", "de", "cmaes"])
+def test_every_tuner_evaluates_through_the_evaluator(planted, method: str) -> None:
+    from lattune_core.tuning import tune
+
+    evaluator = CountingEvaluator()
+    options = {"max_evaluations": 60} if method in ("de", "cmaes") else None
+    result = tune(TuningProblem(planted), method, options, max_iter=2, evaluator=evaluator)
+    # every run the result counts went through the evaluator; identifiability's one more
+    assert result.nfev > 0 and evaluator.runs >= result.nfev + 1
+    assert (evaluator.steps > 0) == (method == "ukf")
