@@ -55,6 +55,8 @@ def test_weights_tuned_on_two_planted_roads_fit_the_third(campaign) -> None:
     assert report["drives"][0]["role"] == "validation"
     # the campaign's cost is the sum over its drives, and each drive's J is reported
     assert result.cost_final == pytest.approx(float(np.sum(result.costs_final)), rel=1e-12)
+    n = [d.drive.n_samples for d in train]
+    np.testing.assert_allclose(result.costs_per_sample, result.costs_final / n, rtol=1e-15)
     assert 0.5 < report["gap"] < 2.0
 
 

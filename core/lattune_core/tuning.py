@@ -122,6 +122,11 @@ class TuningResult:
         """J per drive at the tuned weights."""
         return np.array([run.cost for run in self.runs_final])
 
+    @property
+    def costs_per_sample(self) -> np.ndarray:
+        """J per sample of each drive at the tuned weights, so drives of any length compare."""
+        return np.array([run.cost / len(run.states) for run in self.runs_final])
+
 
 class TuningSession:
     """The tuner's view of a problem in free coordinates q, with bookkeeping.
