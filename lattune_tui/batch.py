@@ -277,7 +277,7 @@ def _tune_campaign(
         markup=False,
     )
 
-    def run(p: TuningProblem) -> TuningResult:
+    def run(p: TuningProblem, explain: bool = True) -> TuningResult:
         return tune(
             p,
             config.tuner,
@@ -288,6 +288,7 @@ def _tune_campaign(
             evaluator=pool,
             starts=starts,
             seed=seed,
+            explain=explain,
         )
 
     sections: dict = {}
@@ -296,7 +297,7 @@ def _tune_campaign(
 
             def tune_on(fit: list[CampaignDrive]) -> FoldOutcome:
                 err.print(f"fold: tuning on {len(fit)} of {len(train)} drives", markup=False)
-                fold = run(TuningProblem(tuple(d.drive for d in fit), *_same(problem)))
+                fold = run(TuningProblem(tuple(d.drive for d in fit), *_same(problem)), False)
                 return FoldOutcome(fold.weights, fold.cost_initial, fold.cost_final)
 
             sections["folds"] = cross_validate(

@@ -379,6 +379,7 @@ def tune(
     evaluator: Evaluator | None = None,
     starts: int = 0,
     seed: int = 0,
+    explain: bool = True,
 ) -> TuningResult:
     """Tune ``problem`` with the registered tuner ``method``; see the module docstring.
 
@@ -391,6 +392,8 @@ def tune(
     ``extra["starts"]``; ``max_iter`` then applies to each start. The result carries the
     identifiability report (``extra``) and the :class:`~lattune_core.diagnosis.Diagnosis`
     at the best weights; neither can discard the result, and neither runs after a Stop.
+    ``explain=False`` leaves both out (about 60 runs), for a caller that only wants
+    the weights, such as one fold of a cross-validation.
     """
     spec = _spec(method)
     opts = make_options(method, options)
@@ -403,9 +406,12 @@ def tune(
     try:
         if starts:
             return _tune_from_starts(
-                problem, method, spec, opts, callback, stop, max_iter, evaluator, starts, seed
-            )
-        return _tune(problem, method, spec, opts, callback, stop, max_iter, evaluator)
+                problem, method, spec, opts, callback, stop, max_iter, evaluator, starts, seed,
+                explain,
+            )  # fmt: skip
+        return _tune(
+            problem, method, spec, opts, callback, stop, max_iter, evaluator, explain=explain
+        )
     finally:
         if owned:
             evaluator.close()
@@ -473,6 +479,7 @@ def _tune_from_starts(
     evaluator: Evaluator,
     starts: int,
     seed: int,
+    explain: bool,
 ) -> TuningResult:
     started = time.perf_counter()
     stop = stop or threading.Event()  # one for every start and the diagnosis after them
@@ -527,7 +534,7 @@ def _tune_from_starts(
         history=_joined_history(results),
         extra={**best.extra, "starts": report, "best_start": index, "seed": seed},
     )
-    return _explained(joined, problem, stop, evaluator)
+    return _explained(joined, problem, stop, evaluator) if explain else joined
 
 
 def _tune(
