@@ -12,10 +12,12 @@
 from .lattune_layout import load_drive_log, load_drive_segments
 from .load import LogInfo, inspect, load
 from .mcap_container import LoadLimits, file_sha256
+from .ros2 import ImportSettings
 from .validate import build_drive, drive_from_arrays
 from .write import write_drive_log
 
 __all__ = [
+    "ImportSettings",
     "LoadLimits",
     "LogInfo",
     "build_drive",

@@ -17,6 +17,7 @@ from typing import Literal
 from ..drive import DriveLog
 from .lattune_layout import load_drive_segments
 from .mcap_container import LoadLimits, header_profile, scan_file
+from .ros2 import ImportSettings, Topic, detect_roles, import_bag
 
 ROS2_PROFILE = "ros2"
 
@@ -59,30 +60,57 @@ def sniff(path: str | os.PathLike[str]) -> Literal["lattune", "ros2"]:
 def load(
     path: str | os.PathLike[str],
     *,
-    settings: object | None = None,
+    settings: ImportSettings | None = None,
     use_intact: bool = False,
     progress: Callable[[float], None] | None = None,
 ) -> list[DriveLog]:
-    """The drive's segments, from a lattune-layout log or a ROS 2 bag."""
-    del settings, progress
+    """The drive's segments, from a lattune-layout log or a ROS 2 bag.
+
+    ``settings`` say how a bag is imported (ignored for a lattune-layout log);
+    ``progress`` is told the fraction done, from 0 to 1, while a bag is imported.
+    Any refusal is one :class:`DriveLogError` line naming the file.
+    """
+    if sniff(path) == "ros2":
+        return import_bag(path, settings, use_intact=use_intact, progress=progress)
     return load_drive_segments(path, use_intact=use_intact)
 
 
-def inspect(path: str | os.PathLike[str], *, limits: LoadLimits | None = None) -> LogInfo:
-    """The topics of a log (name, type, count), without importing anything."""
+def inspect(
+    path: str | os.PathLike[str],
+    settings: ImportSettings | None = None,
+    *,
+    limits: LoadLimits | None = None,
+) -> LogInfo:
+    """The topics of a log (name, type, message count) and, for a bag, the roles detected.
+
+    ``settings`` name topics the user chose; the others are detected by type.
+    """
     scan = scan_file(path, {}, limits)
+    kind = sniff(path)
     counts = scan.topic_counts()
-    topics = []
+    topics: dict[str, TopicInfo] = {}
     for channel in scan.channels.values():
-        if any(t.topic == channel.topic for t in topics):
-            continue
         schema = scan.schemas.get(channel.schema_id)
-        topics.append(
+        topics.setdefault(
+            channel.topic,
             TopicInfo(
                 channel.topic,
                 schema.name if schema else "",
                 channel.message_encoding,
                 counts[channel.topic],
-            )
+            ),
         )
-    return LogInfo(str(path), sniff(path), tuple(topics))
+    if kind != "ros2":
+        return LogInfo(str(path), kind, tuple(topics.values()))
+    roles = detect_roles(
+        str(path),
+        [Topic(t.topic, t.type, t.count) for t in topics.values()],
+        settings or ImportSettings(),
+    )
+    return LogInfo(
+        str(path),
+        kind,
+        tuple(topics.values()),
+        {role: topic.name if topic else None for role, topic in roles.topics.items()},
+        tuple(roles.problems.values()),
+    )

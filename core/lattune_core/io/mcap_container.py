@@ -269,9 +269,15 @@ class Scan:
     """One pass over a file: the routed messages, the container's records, what was lost."""
 
     def __init__(
-        self, source: str, size: int, limits: LoadLimits, sinks: Mapping[str, Sink]
+        self,
+        source: str,
+        size: int,
+        limits: LoadLimits,
+        sinks: Mapping[str, Sink],
+        progress: Callable[[float], None] | None = None,
     ) -> None:
         self.source = source
+        self._progress = progress
         self.size = size
         self.limits = limits
         self.profile: str | None = None  # from the header record
@@ -410,6 +416,8 @@ class Scan:
                 except _Malformed as bad:
                     self._damaged(f"the {record_name(opcode)} at byte {pos}", str(bad))
             pos = body_at + length
+            if self._progress is not None:
+                self._progress(pos / self.size)
 
     def _truncated(self, pos: int, complete: bool, where: str) -> None:
         if complete:  # the end is there, so the records before it are what is broken
@@ -500,16 +508,23 @@ def _only_zeros(stream: IO[bytes]) -> bool:
 
 
 def scan_file(
-    path: str | os.PathLike[str], sinks: Mapping[str, Sink], limits: LoadLimits | None = None
+    path: str | os.PathLike[str],
+    sinks: Mapping[str, Sink],
+    limits: LoadLimits | None = None,
+    *,
+    progress: Callable[[float], None] | None = None,
 ) -> Scan:
-    """Read the file the user named (and nothing else), routing ``sinks``' topics to them."""
+    """Read the file the user named (and nothing else), routing ``sinks``' topics to them.
+
+    ``progress`` is told the fraction of the file read after each record.
+    """
     source = str(path)
     try:
         with open(path, "rb") as stream:
             info = os.fstat(stream.fileno())
             if not stat.S_ISREG(info.st_mode):
                 raise DriveLogError(f"{source}: cannot read: not a regular file")
-            scan = Scan(source, info.st_size, limits or LoadLimits(), sinks)
+            scan = Scan(source, info.st_size, limits or LoadLimits(), sinks, progress)
             scan.read(stream)
     except OSError as exc:
         raise DriveLogError(f"{source}: cannot read: {exc.strerror or exc}") from None

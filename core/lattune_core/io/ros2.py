@@ -1,0 +1,678 @@
+"""Import a drive from a ROS 2 bag: the ego's poses projected onto a recorded reference path.
+
+A bag recorded by ``ros2 bag record -s mcap`` holds CDR messages with their
+``ros2msg`` schemas. The importer picks the topics by message type (or as the
+user says), decodes only those with rosbags' CDR deserializer from the schema
+text embedded in the bag, and turns them into the engine's ordinary drive:
+
+- pose: ``nav_msgs/msg/Odometry`` (speed and yaw rate as recorded), or
+  ``geometry_msgs/msg/PoseStamped`` / ``PoseWithCovarianceStamped`` (speed and yaw
+  rate by differences of the poses);
+- reference: ``nav_msgs/msg/Path`` or ``autoware_planning_msgs/msg/Trajectory``
+  (also ``autoware_auto_planning_msgs``), published once or as receding snapshots,
+  stitched into one path so that the reference at a pose is the latest snapshot
+  at or before it; or a CSV file of map points;
+- curvature: yaw rate / speed (gated below ``min_speed``), or tan(δ)/L from an
+  ``autoware_vehicle_msgs/msg/SteeringReport`` with a wheelbase.
+
+The poses are put on the planner's cycle (``rate_hz``, never upsampled),
+projected onto the reference (:mod:`.projection`), and split at gaps and
+standstills exactly as lattune-layout logs are. Every refusal is one line.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+from mcap.records import Channel, Schema
+from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
+
+from ..drive import DriveLog
+from ..errors import DamagedLogError, DriveLogError
+from ..reference import ReferencePath
+from ..repair import split_drive
+from .mcap_container import LoadLimits, Scan, file_sha256, scan_file, shown
+from .projection import GeometryError, PathGeometry, path_geometry, project
+from .validate import build_drive
+
+ODOMETRY = "nav_msgs/msg/Odometry"
+POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
+POSE_COVARIANCE = "geometry_msgs/msg/PoseWithCovarianceStamped"
+PATH = "nav_msgs/msg/Path"
+TRAJECTORY = "autoware_planning_msgs/msg/Trajectory"
+TRAJECTORY_AUTO = "autoware_auto_planning_msgs/msg/Trajectory"
+STEERING = "autoware_vehicle_msgs/msg/SteeringReport"
+STEERING_AUTO = "autoware_auto_vehicle_msgs/msg/SteeringReport"
+# Per role, the accepted types by rank: a lower rank is preferred, equal ranks are ambiguous.
+ROLE_TYPES: dict[str, dict[str, int]] = {
+    "pose": {ODOMETRY: 0, POSE_STAMPED: 1, POSE_COVARIANCE: 1},
+    "reference": {PATH: 0, TRAJECTORY: 0, TRAJECTORY_AUTO: 0},
+    "steering": {STEERING: 0, STEERING_AUTO: 0},
+}
+ROLE_OPTION = {"pose": "--pose-topic", "reference": "--reference-topic", "steering": None}
+REFERENCE_STEP_M = 1.0  # arc-length spacing of the drive's reference path
+_TOPICS_NAMED = 6
+
+
+@dataclass(frozen=True)
+class ImportSettings:
+    """How a ROS 2 bag becomes a drive; empty strings mean "detect by message type"."""
+
+    pose_topic: str = field(
+        default="", metadata={"help": "topic of the ego pose (Odometry or PoseStamped); '' detects"}
+    )
+    reference_topic: str = field(
+        default="", metadata={"help": "topic of the reference (Path or Trajectory); '' detects"}
+    )
+    reference_csv: str = field(
+        default="", metadata={"help": "CSV file of the reference's map points (x,y columns)"}
+    )
+    steering_topic: str = field(
+        default="", metadata={"help": "topic of the SteeringReport; '' detects"}
+    )
+    curvature: Literal["yaw_rate", "steering"] = field(
+        default="yaw_rate",
+        metadata={"help": "curvature from yaw rate / speed, or tan(steering angle) / wheelbase"},
+    )
+    wheelbase: float = field(
+        default=0.0, metadata={"help": "wheelbase in m, for curvature from steering"}
+    )
+    rate_hz: float = field(
+        default=10.0, metadata={"help": "planner cycle in Hz the poses are resampled to (never up)"}
+    )
+    min_speed: float = field(
+        default=0.5, metadata={"help": "m/s below which yaw rate / speed is no curvature"}
+    )
+    max_distance: float = field(
+        default=20.0, metadata={"help": "m: poses farther from the reference are refused"}
+    )
+    smoothing: float = field(
+        default=2.0, metadata={"help": "m: σ of the Gaussian smoothing the reference's curvature"}
+    )
+
+    def __post_init__(self) -> None:
+        for name in ("rate_hz", "min_speed", "max_distance", "smoothing", "wheelbase"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float) or value < 0:
+                raise ValueError(f"ImportSettings.{name} must be a number ≥ 0, not {value!r}")
+        if self.rate_hz <= 0:
+            raise ValueError(f"ImportSettings.rate_hz must be positive, not {self.rate_hz!r}")
+        if self.curvature not in ("yaw_rate", "steering"):
+            raise ValueError(
+                f"ImportSettings.curvature must be 'yaw_rate' or 'steering', not {self.curvature!r}"
+            )
+
+
+@dataclass(frozen=True)
+class Topic:
+    name: str
+    type: str
+    count: int
+
+    def __str__(self) -> str:
+        plural = "" if self.count == 1 else "s"
+        return f"{shown(self.name)} ({shown(self.type)}, {self.count} message{plural})"
+
+
+def bag_topics(scan: Scan) -> list[Topic]:
+    """Every topic of the bag with its type (schema name) and message count."""
+    counts = scan.topic_counts()
+    seen: dict[str, Topic] = {}
+    for channel in scan.channels.values():
+        if channel.topic not in seen:
+            schema = scan.schemas.get(channel.schema_id)
+            seen[channel.topic] = Topic(channel.topic, schema.name if schema else "", 0)
+    return [Topic(t.name, t.type, counts[t.name]) for t in seen.values()]
+
+
+def _listing(topics: Sequence[Topic]) -> str:
+    more = len(topics) - _TOPICS_NAMED
+    text = ", ".join(str(t) for t in topics[:_TOPICS_NAMED])
+    return (text + (f" and {more} more" if more > 0 else "")) or "no topics"
+
+
+def _types_text(role: str) -> str:
+    names = list(ROLE_TYPES[role])
+    return ", ".join(names[:-1]) + " or " + names[-1]
+
+
+@dataclass(frozen=True)
+class Roles:
+    """The topic chosen for each role (None: none found), and why a role has none."""
+
+    topics: dict[str, Topic | None]
+    problems: dict[str, str]
+    detected: tuple[str, ...]  # the roles found by type rather than named by the user
+
+
+def detect_roles(source: str, topics: Sequence[Topic], settings: ImportSettings) -> Roles:
+    """The topics for pose, reference and steering: as named in ``settings``, else by type."""
+    chosen: dict[str, Topic | None] = {}
+    problems: dict[str, str] = {}
+    detected = []
+    by_name = {t.name: t for t in topics}
+    named = {
+        "pose": settings.pose_topic,
+        "reference": settings.reference_topic,
+        "steering": settings.steering_topic,
+    }
+    for role, types in ROLE_TYPES.items():
+        name = named[role]
+        option = ROLE_OPTION[role] or f"[import] {role}_topic"
+        if role == "reference" and settings.reference_csv and not name:
+            chosen[role] = None
+            continue
+        if name:
+            topic = by_name.get(name)
+            if topic is None:
+                problems[role] = (
+                    f"{source}: {option} {shown(name)}: no such topic (it has {_listing(topics)})"
+                )
+            elif topic.type not in types:
+                problems[role] = (
+                    f"{source}: {option} {shown(name)}: its type {shown(topic.type)} is no "
+                    f"{role} type ({_types_text(role)})"
+                )
+            chosen[role] = topic if role not in problems else None
+            continue
+        candidates = [t for t in topics if t.type in types]
+        chosen[role] = None
+        if not candidates:
+            continue
+        best = min(types[t.type] for t in candidates)
+        top = [t for t in candidates if types[t.type] == best]
+        if len(top) > 1:
+            problems[role] = (
+                f"{source}: {len(top)} {role} topics of equal rank: "
+                + ", ".join(str(t) for t in top)
+                + f"; pick one with {option} T"
+            )
+            continue
+        chosen[role] = top[0]
+        detected.append(role)
+    if chosen.get("pose") is None and "pose" not in problems:
+        problems["pose"] = (
+            f"{source}: no pose topic: looked for {_types_text('pose')} (it has {_listing(topics)})"
+        )
+    if chosen.get("reference") is None and not settings.reference_csv:
+        problems.setdefault(
+            "reference",
+            f"{source}: no reference path: looked for {_types_text('reference')}; give the "
+            "reference as a CSV of map points with --reference FILE.csv",
+        )
+    return Roles(chosen, problems, tuple(detected))
+
+
+# --------------------------------------------------------------------------- decoding
+
+
+class _Decoder:
+    """rosbags' CDR deserializer for one channel, from the schema the bag carries."""
+
+    def __init__(self, source: str, topic: str, schema: Schema | None) -> None:
+        where = f"{source}: topic {shown(topic)}"
+        if schema is None:
+            raise DriveLogError(f"{where}: has no schema to decode its messages with")
+        self.type = schema.name
+        self.where = where
+        try:
+            text = schema.data.decode("utf-8")
+            if schema.encoding == "ros2msg":
+                types = get_types_from_msg(text, schema.name)
+            elif schema.encoding == "ros2idl":
+                types = {}
+                for part in text.split("=" * 80 + "\n")[1:]:
+                    types.update(get_types_from_idl(part.split("\n", 1)[1]))
+            else:
+                raise DriveLogError(
+                    f"{where}: schema encoding {shown(schema.encoding)} is not ros2msg or ros2idl"
+                )
+        except DriveLogError:
+            raise
+        except Exception as exc:
+            kind = "IDL" if schema.encoding == "ros2idl" else "ros2msg"
+            raise DriveLogError(
+                f"{where}: the {kind} schema of {shown(schema.name)} cannot be read by the "
+                f"decoder ({type(exc).__name__}: {str(exc)[:80]})"
+            ) from None
+        self._store = get_typestore(Stores.EMPTY)
+        try:
+            self._store.register(types)
+        except Exception as exc:
+            raise DriveLogError(
+                f"{where}: the schema of {shown(schema.name)} cannot be read by the decoder "
+                f"({type(exc).__name__}: {str(exc)[:80]})"
+            ) from None
+        if schema.name not in self._store.types:
+            raise DriveLogError(f"{where}: the schema does not define {shown(schema.name)}")
+        self.count = 0
+
+    def __call__(self, log_time: int, data: bytes) -> Any:
+        k = self.count
+        self.count += 1
+        try:
+            return self._store.deserialize_cdr(data, self.type)
+        except Exception as exc:
+            raise DriveLogError(
+                f"{self.where}, message {k} (log_time {log_time} ns): does not decode as "
+                f"{shown(self.type)} ({type(exc).__name__}: {str(exc)[:60]})"
+            ) from None
+
+
+def _yaw(q: Any) -> float:
+    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+
+
+class _Poses:
+    """Decoded poses: log_time, x, y, yaw and, from Odometry, speed and yaw rate."""
+
+    def __init__(self, decoder: _Decoder) -> None:
+        self.decode = decoder
+        self.rows: list[tuple[int, float, float, float, float, float]] = []
+        self.frame: str | None = None
+
+    def __call__(self, log_time: int, data: bytes) -> None:
+        msg = self.decode(log_time, data)
+        if self.frame is None:
+            self.frame = msg.header.frame_id
+        if self.decode.type == ODOMETRY:
+            pose, twist = msg.pose.pose, msg.twist.twist
+            v, w = twist.linear.x, twist.angular.z
+        else:
+            pose = msg.pose.pose if self.decode.type == POSE_COVARIANCE else msg.pose
+            v = w = math.nan
+        p = pose.position
+        self.rows.append((log_time, p.x, p.y, _yaw(pose.orientation), v, w))
+
+    def latest(self) -> tuple[float, float] | None:
+        return (self.rows[-1][1], self.rows[-1][2]) if self.rows else None
+
+
+class Stitcher:
+    """Receding reference snapshots stitched into one path, as they arrive.
+
+    Snapshot j applies from its time until the next one's. When snapshot j + 1
+    arrives, the path so far is cut at the point of snapshot j nearest the ego
+    (the latest pose at or before that time), and snapshot j + 1 goes on from
+    there, from its first point ahead of the cut. Only the current snapshot is
+    held whole, so memory grows with the path, not with the snapshots.
+    """
+
+    def __init__(self) -> None:
+        self._done: list[np.ndarray] = []
+        self._current: np.ndarray | None = None
+        self._start = 0
+        self.snapshots = 0
+
+    def add(self, points: np.ndarray, ego: tuple[float, float] | None) -> None:
+        """``points`` (n×2 map x, y) of the next snapshot; ``ego`` the latest pose, if any."""
+        self.snapshots += 1
+        if len(points) == 0:
+            return
+        if self._current is None:
+            self._current, self._start = points, 0
+            return
+        if self._current.shape == points.shape and np.array_equal(self._current, points):
+            return  # republished unchanged
+        at = np.asarray(ego) if ego is not None else points[0]
+        tail = self._current[self._start :]
+        cut = self._start + int(np.argmin(np.hypot(*(tail - at).T)))
+        self._done.append(self._current[self._start : cut + 1])
+        end = self._current[cut]
+        # The new snapshot's first point ahead of the cut, along its own direction.
+        heading = np.diff(points, axis=0, append=points[-1:] + (points[-1:] - points[-2:-1]))
+        ahead = np.einsum("ij,ij->i", points - end, heading) > 0
+        first = int(np.argmax(ahead)) if ahead.any() else len(points)
+        self._current, self._start = points, first
+
+    def path(self) -> np.ndarray:
+        """The stitched map points (n×2)."""
+        parts = [*self._done]
+        if self._current is not None:
+            parts.append(self._current[self._start :])
+        return np.concatenate(parts) if parts else np.zeros((0, 2))
+
+
+class _References:
+    """Decoded Path or Trajectory messages, stitched; the first header.frame_id."""
+
+    def __init__(self, decoder: _Decoder, poses: _Poses) -> None:
+        self.decode = decoder
+        self.poses = poses
+        self.stitcher = Stitcher()
+        self.frame: str | None = None
+
+    def __call__(self, log_time: int, data: bytes) -> None:
+        msg = self.decode(log_time, data)
+        if self.frame is None:
+            self.frame = msg.header.frame_id
+        items = msg.poses if self.decode.type == PATH else msg.points
+        points = np.array(
+            [(item.pose.position.x, item.pose.position.y) for item in items], dtype=np.float64
+        ).reshape(-1, 2)
+        self.stitcher.add(points, self.poses.latest())
+
+
+class _Steering:
+    def __init__(self, decoder: _Decoder) -> None:
+        self.decode = decoder
+        self.rows: list[tuple[int, float]] = []
+
+    def __call__(self, log_time: int, data: bytes) -> None:
+        self.rows.append((log_time, float(self.decode(log_time, data).steering_tire_angle)))
+
+
+# --------------------------------------------------------------------------- CSV reference
+
+
+def read_reference_csv(path: str | os.PathLike[str]) -> np.ndarray:
+    """Map points (n×2) from a CSV: ``x,y`` columns (or ``x_m,y_m``), more allowed, ``#`` comments.
+
+    Without a header line naming x and y, the first two columns are x and y.
+    """
+    where = str(path)
+    try:
+        with open(path, newline="", encoding="utf-8") as stream:
+            rows = [
+                (n, row)
+                for n, row in enumerate(csv.reader(stream), 1)
+                if row and not row[0].lstrip().startswith("#") and any(c.strip() for c in row)
+            ]
+    except OSError as exc:
+        raise DriveLogError(
+            f"{where}: cannot read the reference CSV: {exc.strerror or exc}"
+        ) from None
+    except (UnicodeDecodeError, csv.Error) as exc:
+        raise DriveLogError(f"{where}: not a CSV text file ({exc})") from None
+    columns = (0, 1)
+    if rows and not _numeric(rows[0][1][0]):
+        names = [c.strip().lower() for c in rows[0][1]]
+        found = [_column(names, ("x", "x_m")), _column(names, ("y", "y_m"))]
+        if None in found:
+            raise DriveLogError(
+                f"{where}: line {rows[0][0]}: the header names no x and y columns "
+                f"(it has {', '.join(shown(n) for n in names)})"
+            )
+        columns = (found[0], found[1])  # type: ignore[assignment]
+        rows = rows[1:]
+    points = np.empty((len(rows), 2))
+    for k, (line, row) in enumerate(rows):
+        for c, column in enumerate(columns):
+            if column >= len(row) or not _numeric(row[column]):
+                value = shown(row[column].strip()) if column < len(row) else "nothing"
+                raise DriveLogError(
+                    f"{where}: line {line}: column {column + 1} holds {value}, not a number"
+                )
+            points[k, c] = float(row[column])
+    if not np.all(np.isfinite(points)):
+        line = rows[int(np.flatnonzero(~np.isfinite(points).all(axis=1))[0])][0]
+        raise DriveLogError(f"{where}: line {line}: a coordinate is not finite")
+    return points
+
+
+def _numeric(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _column(names: list[str], wanted: tuple[str, ...]) -> int | None:
+    return next((i for i, name in enumerate(names) if name in wanted), None)
+
+
+# --------------------------------------------------------------------------- the import
+
+
+def resample(t_ns: np.ndarray, rate_hz: float) -> np.ndarray:
+    """Indices of the samples nearest a grid at ``rate_hz`` from the first: never more samples."""
+    period = 1e9 / rate_hz
+    grid = t_ns[0] + period * np.arange(int((t_ns[-1] - t_ns[0]) / period) + 1)
+    right = np.clip(np.searchsorted(t_ns, grid), 1, len(t_ns) - 1)
+    left = right - 1
+    nearer = np.where(grid - t_ns[left] <= t_ns[right] - grid, left, right)
+    return np.unique(nearer)
+
+
+def _curvature_from_yaw_rate(v: np.ndarray, w: np.ndarray, min_speed: float) -> np.ndarray:
+    """ω / v where the vehicle moves at least ``min_speed``; interpolated across the rest."""
+    moving = v >= min_speed
+    if not moving.any():
+        return np.zeros_like(v)
+    kappa = np.zeros_like(v)
+    kappa[moving] = w[moving] / v[moving]
+    index = np.arange(len(v))
+    return np.interp(index, index[moving], kappa[moving])
+
+
+def _differences(t_ns: np.ndarray, x: np.ndarray, y: np.ndarray, yaw: np.ndarray):
+    """Speed and yaw rate of poses without twist: central differences of position and heading."""
+    t = (t_ns - t_ns[0]) / 1e9
+    vx, vy = np.gradient(x, t), np.gradient(y, t)
+    heading = np.unwrap(yaw)
+    forward = vx * np.cos(heading) + vy * np.sin(heading)
+    return np.maximum(forward, 0.0), np.gradient(heading, t)
+
+
+def import_bag(
+    path: str | os.PathLike[str],
+    settings: ImportSettings | None = None,
+    *,
+    use_intact: bool = False,
+    limits: LoadLimits | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> list[DriveLog]:
+    """The bag's drive as segments, each a validated DriveLog with provenance and notes."""
+    settings = settings or ImportSettings()
+    source = str(path)
+    report = progress or (lambda _fraction: None)
+    first = scan_file(path, {}, limits, progress=lambda f: report(0.3 * f))
+    topics = bag_topics(first)
+    roles = detect_roles(source, topics, settings)
+    for role in ("pose", "reference", "steering"):
+        if role in roles.problems:
+            raise DriveLogError(roles.problems[role])
+    if settings.curvature == "steering":
+        if roles.topics["steering"] is None:
+            raise DriveLogError(
+                f"{source}: curvature from steering needs a steering topic: looked for "
+                f"{_types_text('steering')}"
+            )
+        if settings.wheelbase <= 0:
+            raise DriveLogError(
+                f"{source}: curvature from steering needs the wheelbase ([import] wheelbase, m)"
+            )
+    channels = {c.topic: c for c in first.channels.values()}
+
+    def decoder(role: str) -> _Decoder:
+        topic = roles.topics[role]
+        assert topic is not None
+        channel: Channel = channels[topic.name]
+        return _Decoder(source, topic.name, first.schemas.get(channel.schema_id))
+
+    poses = _Poses(decoder("pose"))
+    sinks: dict[str, Callable[[int, bytes], None]] = {roles.topics["pose"].name: poses}  # type: ignore[union-attr]
+    references = None
+    if roles.topics["reference"] is not None:
+        references = _References(decoder("reference"), poses)
+        sinks[roles.topics["reference"].name] = references
+    steering = None
+    if settings.curvature == "steering":
+        steering = _Steering(decoder("steering"))
+        sinks[roles.topics["steering"].name] = steering  # type: ignore[union-attr]
+    scan = scan_file(path, sinks, limits, progress=lambda f: report(0.3 + 0.6 * f))
+    if scan.damage and not use_intact:
+        damage = scan.damage[0]
+        raise DamagedLogError(
+            f"{source}: {damage.what} is damaged: {damage.reason}; refusing to tune on a damaged "
+            "log",
+            "use the intact parts with --use-intact (use_intact=True in Python)",
+        )
+    notes = [
+        f"{source}: use_intact: {d.what} is damaged ({d.reason}); left out" for d in scan.damage
+    ]
+    if scan.truncation:
+        notes.append(f"{source}: {scan.truncation}: imported the complete messages before it")
+    for role in roles.detected:
+        topic = roles.topics[role]
+        if role != "steering" or steering is not None:
+            notes.append(f"{source}: {role}: {topic}, detected by its type")
+
+    if references is not None:
+        reference_points = references.stitcher.path()
+        reference_frame = f"'{shown(references.frame or '')}'"
+        reference_name = f"{roles.topics['reference'].name}"  # type: ignore[union-attr]
+        if references.stitcher.snapshots > 1:
+            notes.append(
+                f"{source}: reference: {references.stitcher.snapshots} snapshots stitched into "
+                "one path"
+            )
+    else:
+        reference_points = read_reference_csv(settings.reference_csv)
+        reference_frame = "the CSV file's (unnamed)"
+        reference_name = settings.reference_csv
+    drive = _drive(source, settings, poses, steering, reference_points, reference_frame, notes)
+    metadata = {
+        "imported_from": source,
+        "imported_sha256": file_sha256(path),
+        "importer": "lattune_core.io.ros2",
+        "import_pose_topic": str(roles.topics["pose"]),
+        "import_reference": (
+            str(roles.topics["reference"]) if references is not None else reference_name
+        ),
+        "import_rate_hz": repr(float(settings.rate_hz)),
+        "import_settings": json.dumps(asdict(settings), sort_keys=True),
+    }
+    if steering is not None:
+        metadata["import_steering_topic"] = str(roles.topics["steering"])
+    report(1.0)
+    drive = build_drive(
+        source,
+        drive["log_ns"],
+        drive["columns"],
+        [drive["reference"]],
+        np.zeros(len(drive["log_ns"]), dtype=np.int64),
+        metadata,
+        tuple(drive["notes"]),
+    )
+    return split_drive(drive)[0]
+
+
+def _drive(
+    source: str,
+    settings: ImportSettings,
+    poses: _Poses,
+    steering: _Steering | None,
+    reference_points: np.ndarray,
+    reference_frame: str,
+    notes: list[str],
+) -> dict[str, Any]:
+    """The drive's columns, reference and notes from the decoded messages."""
+    if len(poses.rows) < 2:
+        raise DriveLogError(
+            f"{source}: pose topic has {len(poses.rows)} message(s); a drive needs at least 2"
+        )
+    rows = np.array(sorted(poses.rows, key=lambda r: r[0]), dtype=object)
+    t_ns = rows[:, 0].astype(np.int64)
+    keep = np.concatenate([[True], np.diff(t_ns) > 0])
+    rows, t_ns = rows[keep], t_ns[keep]
+    x, y, yaw, v, w = (rows[:, c].astype(np.float64) for c in range(1, 6))
+    if np.isnan(v).all():
+        v, w = _differences(t_ns, x, y, yaw)
+    reversing = int(np.count_nonzero(v < -0.1))
+    v = np.maximum(v, 0.0)
+    if reversing:
+        notes.append(f"{source}: {reversing} pose(s) reversing (v < -0.1 m/s): speed taken as 0")
+    if steering is not None:
+        st = np.array(sorted(steering.rows), dtype=np.float64).reshape(-1, 2)
+        if len(st) == 0:
+            raise DriveLogError(f"{source}: the steering topic has no messages")
+        delta = np.interp(t_ns.astype(np.float64), st[:, 0], st[:, 1])
+        kappa = np.tan(delta) / settings.wheelbase
+    else:
+        kappa = _curvature_from_yaw_rate(v, w, settings.min_speed)
+    pick = resample(t_ns, settings.rate_hz)
+    raw_rate = (len(t_ns) - 1) / ((t_ns[-1] - t_ns[0]) / 1e9) if t_ns[-1] > t_ns[0] else 0.0
+    if len(pick) < len(t_ns):
+        notes.append(
+            f"{source}: poses at {raw_rate:.1f} Hz resampled to the planner's "
+            f"{settings.rate_hz:g} Hz: {len(pick)} of {len(t_ns)} samples"
+        )
+    t_ns, x, y, yaw, v, kappa = t_ns[pick], x[pick], y[pick], yaw[pick], v[pick], kappa[pick]
+    try:
+        geometry = path_geometry(
+            reference_points[:, 0], reference_points[:, 1], smoothing=settings.smoothing
+        )
+    except GeometryError as bad:
+        raise DriveLogError(f"{source}: the reference path {bad}") from None
+    projection = project(geometry, x, y, yaw)
+    distance = np.abs(projection.d)
+    far = float(np.median(distance))
+    if far > settings.max_distance:
+        raise DriveLogError(
+            f"{source}: the poses are {far:.0f} m from the reference: different frames? "
+            f"(poses in '{shown(poses.frame or '')}', reference in {reference_frame})"
+        )
+    inside = projection.beyond == 0
+    _note_beyond(source, t_ns, projection.beyond, notes)
+    if projection.recovered.any():
+        k = int(np.flatnonzero(projection.recovered)[0])
+        notes.append(
+            f"{source}: the match on the reference was lost and found again by a global search "
+            f"at {np.count_nonzero(projection.recovered)} pose(s), first at "
+            f"t={(t_ns[k] - t_ns[0]) / 1e9:.3f} s"
+        )
+    if np.count_nonzero(inside) < 2:
+        raise DriveLogError(
+            f"{source}: fewer than 2 poses lie along the reference (of {len(inside)}); the "
+            "reference does not cover the drive"
+        )
+    notes.append(
+        f"{source}: max |d| {float(distance[inside].max()):.3f} m from the reference "
+        f"({geometry.length:.1f} m long)"
+    )
+    columns = {
+        "s": projection.s[inside],
+        "v": v[inside],
+        "d": projection.d[inside],
+        "theta": projection.theta[inside],
+        "kappa": kappa[inside],
+    }
+    return {
+        "log_ns": t_ns[inside],
+        "columns": columns,
+        "reference": drive_reference(geometry),
+        "notes": notes,
+    }
+
+
+def drive_reference(geometry: PathGeometry, step: float = REFERENCE_STEP_M) -> ReferencePath:
+    """The drive's θ_r(s), κ_r(s) from the geometry, at ``step`` m (and its end)."""
+    s = np.arange(0.0, geometry.length, step)
+    if geometry.length - s[-1] < step / 2 and len(s) > 1:
+        s = s[:-1]
+    s = np.append(s, geometry.length)
+    return ReferencePath(
+        s=s,
+        theta=np.interp(s, geometry.s, geometry.theta),
+        kappa=np.interp(s, geometry.s, geometry.kappa),
+    )
+
+
+def _note_beyond(source: str, t_ns: np.ndarray, beyond: np.ndarray, notes: list[str]) -> None:
+    for side, where in ((-1, "before the start"), (1, "past the end")):
+        out = np.flatnonzero(beyond == side)
+        if out.size:
+            first, last = (t_ns[out[[0, -1]]] - t_ns[0]) / 1e9
+            notes.append(
+                f"{source}: {out.size} pose(s) lie {where} of the reference, t = "
+                f"{first:.3f}…{last:.3f} s: left out"
+            )
