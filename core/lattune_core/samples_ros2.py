@@ -84,6 +84,7 @@ def track_points(csv_path: str | os.PathLike[str], length_m: float, start_m: flo
 class SimulatedDrive:
     """A drive in Frenet coordinates along ``geometry`` and its global poses at ``t_ns``."""
 
+    points: np.ndarray  # the road's map points (n×2), as a Path or a CSV would give them
     geometry: PathGeometry
     frenet: DriveLog  # the twin: the same drive as a lattune-layout drive
     t_ns: np.ndarray
@@ -101,6 +102,7 @@ def simulate(
     duration_s: float,
     origin: tuple[float, float] = (0.0, 0.0),
     start_offset: float = 0.5,
+    start_s: float = 2.0,
     seed: int = 1,
 ) -> SimulatedDrive:
     """The planner driving :data:`PLANTED_WEIGHTS` along the road through ``points``.
@@ -117,7 +119,7 @@ def simulate(
     t = np.arange(n) / rate_hz
     v = speed_profile(t, 16.0, ((5.0, 8.0, 22.0), (duration_s * 0.6, 6.0, 17.0)))
     v = v + 0.05 * np.sin(0.7 * t + rng.uniform(0, 6))
-    s = 2.0 + np.concatenate([[0.0], np.cumsum(np.diff(t) * (v[1:] + v[:-1]) / 2)])
+    s = start_s + np.concatenate([[0.0], np.cumsum(np.diff(t) * (v[1:] + v[:-1]) / 2)])
     theta_r, kappa_r, _ = reference.sample(s)
     start = np.column_stack([np.zeros(n), theta_r, kappa_r])
     start[0, 0] = start_offset
@@ -135,7 +137,7 @@ def simulate(
     x = geometry.origin[0] + cx - d * np.sin(heading)
     y = geometry.origin[1] + cy + d * np.cos(heading)
     t_ns = START_NS + np.rint(t * 1e9).astype(np.int64)
-    return SimulatedDrive(geometry, frenet, t_ns, x, y, theta, v, v * kappa)
+    return SimulatedDrive(xy, geometry, frenet, t_ns, x, y, theta, v, v * kappa)
 
 
 class BagWriter:
@@ -246,22 +248,15 @@ def _headings(xy: np.ndarray) -> np.ndarray:
     return np.arctan2(step[:, 1], step[:, 0])
 
 
-def write_nav2_bag(
-    directory: Path, drive: SimulatedDrive, plan_spacing: float = 1.0, frame_offset: float = 0.0
-) -> Path:
-    """``/odom`` at the drive's rate and one ``/plan`` Path of the road, Nav2 style.
-
-    ``frame_offset`` shifts the poses (a wrong frame) without changing their frame name.
-    """
-    g = drive.geometry
-    s = np.arange(0.0, g.length, plan_spacing)
-    xy = np.column_stack([np.interp(s, g.s, g.x), np.interp(s, g.s, g.y)]) + np.asarray(g.origin)
+def write_nav2_bag(directory: Path, drive: SimulatedDrive) -> Path:
+    """``/odom`` at the drive's rate and one ``/plan`` Path of the road's points, Nav2 style."""
+    xy = drive.points
     with BagWriter(directory) as bag:
         odom = bag.topic("/odom", "nav_msgs/msg/Odometry")
         plan = bag.topic("/plan", "nav_msgs/msg/Path")
         bag.write(plan, drive.t_ns[0] - 1_000_000, bag.path(drive.t_ns[0], xy))
         for log_ns, x, y, yaw, v, w in _rows(drive):
-            bag.write(odom, log_ns, bag.odometry(log_ns, x + frame_offset, y, yaw, v, w, "odom"))
+            bag.write(odom, log_ns, bag.odometry(log_ns, x, y, yaw, v, w, "odom"))
     return bag.file
 
 
@@ -281,11 +276,11 @@ def _rows(drive: SimulatedDrive) -> Iterator[tuple[int, float, float, float, flo
 class GnssInsNoise:
     """Localisation error of a GNSS/INS: white plus slowly drifting position, heading, rates."""
 
-    position: float = 0.02  # m, white
-    position_drift: float = 0.03  # m, AR(1) over drift_time
-    yaw: float = 0.0015  # rad
-    speed: float = 0.02  # m/s
-    yaw_rate: float = 0.002  # rad/s
+    position: float = 0.01  # m, white
+    position_drift: float = 0.01  # m, AR(1) over drift_time
+    yaw: float = 0.0005  # rad
+    speed: float = 0.01  # m/s
+    yaw_rate: float = 0.0005  # rad/s
     drift_time: float = 5.0  # s
 
 

@@ -40,7 +40,7 @@ from ..reference import ReferencePath
 from ..repair import split_drive
 from .mcap_container import LoadLimits, Scan, file_sha256, scan_file, shown
 from .projection import GeometryError, PathGeometry, path_geometry, project
-from .validate import build_drive
+from .validate import MAX_ABS_KAPPA, build_drive
 
 ODOMETRY = "nav_msgs/msg/Odometry"
 POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
@@ -240,7 +240,7 @@ class _Decoder:
             kind = "IDL" if schema.encoding == "ros2idl" else "ros2msg"
             raise DriveLogError(
                 f"{where}: the {kind} schema of {shown(schema.name)} cannot be read by the "
-                f"decoder ({type(exc).__name__}: {str(exc)[:80]})"
+                f"decoder ({type(exc).__name__}: {_one_line(exc, 80)})"
             ) from None
         self._store = get_typestore(Stores.EMPTY)
         try:
@@ -248,7 +248,7 @@ class _Decoder:
         except Exception as exc:
             raise DriveLogError(
                 f"{where}: the schema of {shown(schema.name)} cannot be read by the decoder "
-                f"({type(exc).__name__}: {str(exc)[:80]})"
+                f"({type(exc).__name__}: {_one_line(exc, 80)})"
             ) from None
         if schema.name not in self._store.types:
             raise DriveLogError(f"{where}: the schema does not define {shown(schema.name)}")
@@ -262,8 +262,14 @@ class _Decoder:
         except Exception as exc:
             raise DriveLogError(
                 f"{self.where}, message {k} (log_time {log_time} ns): does not decode as "
-                f"{shown(self.type)} ({type(exc).__name__}: {str(exc)[:60]})"
+                f"{shown(self.type)} ({type(exc).__name__}: {_one_line(exc, 60)})"
             ) from None
+
+
+def _one_line(exc: Exception, chars: int) -> str:
+    """An exception's text on one line, shortened: a parser's message may span several."""
+    text = " ".join(str(exc).split())
+    return text[:chars] + ("…" if len(text) > chars else "")
 
 
 def _yaw(q: Any) -> float:
@@ -623,6 +629,15 @@ def _drive(
         )
     inside = projection.beyond == 0
     _note_beyond(source, t_ns, projection.beyond, notes)
+    tight = np.abs(kappa) > MAX_ABS_KAPPA
+    if tight.any():
+        first = (t_ns[np.flatnonzero(tight)[0]] - t_ns[0]) / 1e9
+        notes.append(
+            f"{source}: {np.count_nonzero(tight)} pose(s) turn tighter than |κ| = "
+            f"{MAX_ABS_KAPPA:g} 1/m (a radius under {1 / MAX_ABS_KAPPA:g} m, no manoeuvre the "
+            f"lateral model covers), first at t={first:.3f} s: left out"
+        )
+        inside &= ~tight
     if projection.recovered.any():
         k = int(np.flatnonzero(projection.recovered)[0])
         notes.append(

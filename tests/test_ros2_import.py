@@ -1,0 +1,351 @@
+"""Tuning straight from a ROS 2 bag: real rosbag2 files in, the ordinary drive out.
+
+The bags are written by rosbags' rosbag2 writer (QoS metadata and ros2msg schemas
+as ``ros2 bag record -s mcap`` writes them) from drives simulated along the real
+circuits of ``../shared/data/racetracks``; these tests skip where it is absent.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lattune_core import TuningProblem, tune
+from lattune_core.closed_loop import closed_loop
+from lattune_core.errors import DriveLogError
+from lattune_core.io import ImportSettings, inspect, load
+from lattune_core.io.ros2 import Stitcher, read_reference_csv
+from lattune_core.samples import PLANTED_WEIGHTS
+from lattune_core.samples_ros2 import (
+    UTM_ORIGIN,
+    BagWriter,
+    SimulatedDrive,
+    simulate,
+    track_points,
+    write_autoware_bag,
+    write_nav2_bag,
+)
+from lattune_core.settings import P0, PlannerSettings
+
+SETTINGS = PlannerSettings()
+
+
+def cost(drives, weights) -> float:
+    return sum(closed_loop(d, SETTINGS, weights, backend="fast").cost for d in drives)
+
+
+@pytest.fixture(scope="module")
+def tracks(shared_data: Path) -> Path:
+    return shared_data / "racetracks" / "tracks"
+
+
+@pytest.fixture(scope="module")
+def twin(tracks: Path) -> SimulatedDrive:
+    return simulate(track_points(tracks / "Monza.csv", 1200.0, 100.0), rate_hz=10, duration_s=30)
+
+
+@pytest.fixture(scope="module")
+def nav2_bag(twin: SimulatedDrive, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return write_nav2_bag(tmp_path_factory.mktemp("bags") / "nav2", twin)
+
+
+# --------------------------------------------------------------------------- the twin
+
+
+def test_twin_bag_imports_to_the_frenet_drive(twin: SimulatedDrive, nav2_bag: Path) -> None:
+    (drive,) = load(nav2_bag)
+    frenet = twin.frenet
+    assert drive.n_samples == frenet.n_samples
+    np.testing.assert_array_equal(drive.t, frenet.t)
+    np.testing.assert_allclose(drive.s, frenet.s, atol=2e-3)
+    np.testing.assert_allclose(drive.d, frenet.d, atol=2e-3)  # a few millimetres
+    theta_r = drive.references[0].sample(drive.s)[0]
+    twin_theta_r = frenet.references[0].sample(frenet.s)[0]
+    np.testing.assert_allclose(drive.theta - theta_r, frenet.theta - twin_theta_r, atol=1e-3)
+    np.testing.assert_allclose(drive.kappa, frenet.kappa, atol=1e-6)
+    assert cost([drive], P0) == pytest.approx(cost([frenet], P0), rel=0.01)
+
+
+def test_twin_tunes_to_the_same_cost(twin: SimulatedDrive, nav2_bag: Path) -> None:
+    imported = tune(TuningProblem(drives=tuple(load(nav2_bag))), "lm", max_iter=15)
+    original = tune(TuningProblem(drives=(twin.frenet,)), "lm", max_iter=15)
+    assert imported.cost_final == pytest.approx(original.cost_final, rel=0.01)
+    assert imported.cost_final < 0.5 * imported.cost_initial  # the tuning did something
+
+
+def test_provenance_and_notes(nav2_bag: Path) -> None:
+    (drive,) = load(nav2_bag, settings=ImportSettings(rate_hz=5.0))
+    meta = drive.metadata
+    assert meta["imported_from"] == str(nav2_bag)
+    assert len(meta["imported_sha256"]) == 64
+    assert meta["import_pose_topic"] == "/odom (nav_msgs/msg/Odometry, 301 messages)"
+    assert meta["import_reference"] == "/plan (nav_msgs/msg/Path, 1 message)"
+    assert meta["import_rate_hz"] == "5.0"
+    assert '"rate_hz": 5.0' in meta["import_settings"]
+    assert drive.n_samples == 151  # 10 Hz odometry on a 5 Hz cycle: every other sample
+    notes = [note.removeprefix(f"{nav2_bag}: ") for note in drive.notes]
+    assert notes[:2] == [
+        "pose: /odom (nav_msgs/msg/Odometry, 301 messages), detected by its type",
+        "reference: /plan (nav_msgs/msg/Path, 1 message), detected by its type",
+    ]
+    assert "poses at 10.0 Hz resampled to the planner's 5 Hz: 151 of 301 samples" in notes
+
+
+def test_the_rate_never_upsamples(nav2_bag: Path) -> None:
+    (drive,) = load(nav2_bag, settings=ImportSettings(rate_hz=50.0))
+    assert drive.n_samples == 301
+
+
+def test_inspect_lists_topics_and_roles(nav2_bag: Path) -> None:
+    info = inspect(nav2_bag)
+    assert info.kind == "ros2"
+    assert [(t.topic, t.type, t.count) for t in info.topics] == [
+        ("/odom", "nav_msgs/msg/Odometry", 301),
+        ("/plan", "nav_msgs/msg/Path", 1),
+    ]
+    assert info.roles == {"pose": "/odom", "reference": "/plan", "steering": None}
+    assert info.problems == ()
+
+
+# --------------------------------------------------------------------------- Autoware style
+
+
+def test_autoware_bag_tunes_to_the_planted_cost(
+    tracks: Path, tmp_path_factory: pytest.TempPathFactory
+) -> None:
+    """Snapshots at 10 Hz, odometry at 30 Hz with GNSS/INS noise, UTM-sized coordinates."""
+    points = track_points(tracks / "Silverstone.csv", 1000.0)
+    drive = simulate(points, rate_hz=10, duration_s=30, origin=UTM_ORIGIN, start_offset=1.0)
+    bag = write_autoware_bag(tmp_path_factory.mktemp("bags") / "autoware", drive)
+    drives = load(bag)
+    notes = [note.removeprefix(f"{bag}: ") for note in drives[0].notes]
+    assert "reference: 301 snapshots stitched into one path" in notes
+    assert "poses at 30.0 Hz resampled to the planner's 10 Hz: 300 of 901 samples" in notes
+    planted = cost(drives, PLANTED_WEIGHTS)
+    assert cost(drives, P0) > 2 * planted  # p₀ is far off, so reaching it means something
+    result = tune(TuningProblem(drives=tuple(drives)), "lm", max_iter=30)
+    assert result.cost_final <= 1.05 * planted
+
+
+# --------------------------------------------------------------------------- s never jumps
+
+
+def test_closed_track_overlapping_its_start(
+    tracks: Path, tmp_path_factory: pytest.TempPathFactory
+) -> None:
+    """The centre line goes once round Monza and 300 m on; the drive crosses the start."""
+    loop = np.loadtxt(tracks / "Monza.csv", delimiter=",", usecols=(0, 1))
+    lap = float(np.hypot(*np.diff(np.vstack([loop, loop[:1]]), axis=0).T).sum())
+    points = track_points(tracks / "Monza.csv", lap + 300.0)
+    drive = simulate(points, rate_hz=10, duration_s=20, start_s=lap - 200.0)
+    bag = write_nav2_bag(tmp_path_factory.mktemp("bags") / "overlap", drive)
+    (imported,) = load(bag)
+    assert np.all(np.diff(imported.s) > 0)
+    assert imported.s[0] > lap - 201 and imported.s[-1] > lap + 100
+    np.testing.assert_allclose(imported.s, drive.frenet.s, atol=2e-3)
+
+
+def test_route_crossing_itself(tmp_path_factory: pytest.TempPathFactory) -> None:
+    phi = np.linspace(0.0, 2 * np.pi, 600)
+    points = np.column_stack([150 * np.sin(phi), 90 * np.sin(2 * phi)])  # a figure eight
+    drive = simulate(points, rate_hz=10, duration_s=30, origin=UTM_ORIGIN)
+    bag = write_nav2_bag(tmp_path_factory.mktemp("bags") / "eight", drive)
+    (imported,) = load(bag)
+    assert np.all(np.diff(imported.s) > 0)
+    np.testing.assert_allclose(imported.s, drive.frenet.s, atol=2e-3)
+    np.testing.assert_allclose(imported.d, drive.frenet.d, atol=2e-3)
+
+
+def test_stitched_snapshots_follow_the_latest() -> None:
+    stitcher = Stitcher()
+    line = np.column_stack([np.arange(0.0, 50.0), np.zeros(50)])
+    stitcher.add(line, None)
+    # A replanned snapshot 0.5 m to the left from x = 19 on; the ego is at x = 20.
+    stitcher.add(line[19:] + np.array([0.0, 0.5]), (20.0, 0.0))
+    path = stitcher.path()
+    assert np.all(np.diff(path[:, 0]) > 0)
+    np.testing.assert_array_equal(path[:21, 1], 0.0)
+    np.testing.assert_array_equal(path[21:, 1], 0.5)
+    stitcher.add(line[19:] + np.array([0.0, 0.5]), (21.0, 0.0))  # republished unchanged
+    np.testing.assert_array_equal(stitcher.path(), path)
+
+
+# --------------------------------------------------------------------------- bad input
+
+
+def refusal(path: Path, **settings: object) -> str:
+    with pytest.raises(DriveLogError) as info:
+        load(path, settings=ImportSettings(**settings))  # type: ignore[arg-type]
+    message = str(info.value)
+    assert "\n" not in message and message.startswith(f"{path}: "), message
+    return message.removeprefix(f"{path}: ")
+
+
+@pytest.fixture(scope="module")
+def bad_bags(twin: SimulatedDrive, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    out = tmp_path_factory.mktemp("bad")
+    bags = {}
+    with BagWriter(out / "far") as bag:  # a straight plan in 'map', poses 480 m off in 'odom'
+        plan = bag.topic("/plan", "nav_msgs/msg/Path")
+        odom = bag.topic("/odom", "nav_msgs/msg/Odometry")
+        line = np.column_stack([np.arange(0.0, 500.0, 5.0), np.zeros(100)])
+        bag.write(plan, twin.t_ns[0], bag.path(twin.t_ns[0], line))
+        for k, log_ns in enumerate(twin.t_ns[:50].tolist()):
+            bag.write(odom, log_ns, bag.odometry(log_ns, 10 + 1.5 * k, 480.0, 0.0, 15, 0, "odom"))
+    bags["far"] = bag.file
+    short = replace(twin, t_ns=twin.t_ns[:20], x=twin.x[:20], y=twin.y[:20])
+    for name in ("odom_only", "plan_only", "two_odom", "degenerate", "garbage", "idl"):
+        with BagWriter(out / name) as bag:
+            odom = bag.topic("/odom", "nav_msgs/msg/Odometry") if name != "plan_only" else None
+            if name == "two_odom":
+                second = bag.topic("/odom_ekf", "nav_msgs/msg/Odometry")
+            if name in ("plan_only", "degenerate", "garbage", "idl"):
+                plan = bag.topic("/plan", "nav_msgs/msg/Path")
+                xy = short.points[:50] if name != "degenerate" else np.ones((40, 2))
+                bag.write(plan, short.t_ns[0], bag.path(short.t_ns[0], xy))
+            if name == "idl":
+                broken = bag.writer.add_connection(
+                    "/pose",
+                    "geometry_msgs/msg/PoseStamped",
+                    msgdef="=" * 80 + "\nIDL: x\nstruct {",
+                    rihs01="RIHS01_" + "0" * 64,
+                )
+                bag.raw(broken, short.t_ns[0], b"\x00\x01\x00\x00")
+            for k, log_ns in enumerate(short.t_ns.tolist()):
+                if odom is not None and name != "garbage":
+                    message = bag.odometry(log_ns, short.x[k], short.y[k], short.yaw[k], 15.0, 0.0)
+                    bag.write(odom, log_ns, message)
+                    if name == "two_odom":
+                        bag.write(second, log_ns, message)
+                elif odom is not None:
+                    bag.raw(odom, log_ns, b"\x00\x01\x00\x00\xff")
+        bags[name] = bag.file
+    return bags
+
+
+def test_no_reference(bad_bags: dict[str, Path]) -> None:
+    assert refusal(bad_bags["odom_only"]) == (
+        "no reference path: looked for nav_msgs/msg/Path, autoware_planning_msgs/msg/Trajectory "
+        "or autoware_auto_planning_msgs/msg/Trajectory; give the reference as a CSV of map "
+        "points with --reference FILE.csv"
+    )
+
+
+def test_no_pose(bad_bags: dict[str, Path]) -> None:
+    assert refusal(bad_bags["plan_only"]) == (
+        "no pose topic: looked for nav_msgs/msg/Odometry, geometry_msgs/msg/PoseStamped or "
+        "geometry_msgs/msg/PoseWithCovarianceStamped (it has /plan (nav_msgs/msg/Path, "
+        "1 message))"
+    )
+
+
+def test_ambiguous_pose(bad_bags: dict[str, Path]) -> None:
+    assert refusal(bad_bags["two_odom"], reference_csv="unused.csv") == (
+        "2 pose topics of equal rank: /odom (nav_msgs/msg/Odometry, 20 messages), /odom_ekf "
+        "(nav_msgs/msg/Odometry, 20 messages); pick one with --pose-topic T"
+    )
+
+
+def test_far_from_the_reference(bad_bags: dict[str, Path]) -> None:
+    assert refusal(bad_bags["far"]) == (
+        "the poses are 480 m from the reference: different frames? (poses in 'odom', "
+        "reference in 'map')"
+    )
+
+
+def test_degenerate_reference(bad_bags: dict[str, Path]) -> None:
+    assert refusal(bad_bags["degenerate"]) == (
+        "the reference path has 1 distinct point(s) of 40; a reference needs at least 3"
+    )
+
+
+def test_wrong_type_and_missing_topic(bad_bags: dict[str, Path]) -> None:
+    assert refusal(bad_bags["degenerate"], pose_topic="/plan") == (
+        "--pose-topic /plan: its type nav_msgs/msg/Path is no pose type (nav_msgs/msg/Odometry, "
+        "geometry_msgs/msg/PoseStamped or geometry_msgs/msg/PoseWithCovarianceStamped)"
+    )
+    assert refusal(bad_bags["degenerate"], reference_topic="/path") == (
+        "--reference-topic /path: no such topic (it has /odom (nav_msgs/msg/Odometry, "
+        "20 messages), /plan (nav_msgs/msg/Path, 1 message))"
+    )
+
+
+def test_message_that_does_not_decode(bad_bags: dict[str, Path]) -> None:
+    message = refusal(bad_bags["garbage"])
+    assert message.startswith(
+        "topic /odom, message 0 (log_time 1700000000000000000 ns): does not decode as "
+        "nav_msgs/msg/Odometry ("
+    ), message
+
+
+def test_idl_schema_the_decoder_cannot_read(bad_bags: dict[str, Path]) -> None:
+    message = refusal(bad_bags["idl"], pose_topic="/pose")
+    assert message.startswith(
+        "topic /pose: the IDL schema of geometry_msgs/msg/PoseStamped cannot be read by the "
+        "decoder ("
+    ), message
+
+
+def test_third_party_bags_are_refused_cleanly(shared_data: Path) -> None:
+    files = sorted((shared_data / "rosbag2-mcap").glob("*.mcap"))
+    files += sorted((shared_data / "mcap-conformance").glob("*/*.mcap"))
+    assert len(files) == 7 + 416
+    for path in files:
+        with pytest.raises(DriveLogError) as info:
+            load(path)
+        message = str(info.value)
+        assert message.startswith(f"{path}: ") and "\n" not in message, message
+    talker = shared_data / "rosbag2-mcap" / "talker.mcap"
+    assert refusal(talker).startswith("no pose topic: looked for nav_msgs/msg/Odometry")
+
+
+def test_real_nav2_bag_without_reference(shared_data: Path) -> None:
+    bag = shared_data / "ros2-real" / "nav2_turtlebot.mcap"
+    assert refusal(bag).startswith("no reference path: looked for nav_msgs/msg/Path")
+
+
+def test_real_nav2_bag_with_a_reference_csv(shared_data: Path, tmp_path: Path) -> None:
+    """The TurtleBot's own /amcl_pose track, every 0.5 m, as its reference CSV."""
+    bag = shared_data / "ros2-real" / "nav2_turtlebot.mcap"
+    odom = load_odometry_track(bag)
+    csv = tmp_path / "route.csv"
+    csv.write_text(
+        "# the route, map frame\nx,y,speed\n" + "".join(f"{x},{y},0.5\n" for x, y in odom)
+    )
+    drives = load(bag, settings=ImportSettings(reference_csv=str(csv), min_speed=0.1))
+    assert drives and all(d.n_samples >= 2 for d in drives)
+    for drive in drives:  # slow, turning on the spot at times, but s never jumps
+        assert np.abs(np.diff(drive.s)).max() < 0.5
+        assert np.abs(drive.d).max() < 0.5
+    assert drives[0].metadata["import_reference"] == str(csv)
+
+
+def load_odometry_track(bag: Path) -> np.ndarray:
+    """The /odom positions of a bag every 0.5 m, through the importer's own decoding."""
+    from lattune_core.io.mcap_container import scan_file
+    from lattune_core.io.ros2 import _Decoder, _Poses
+
+    first = scan_file(bag, {})
+    channel = next(c for c in first.channels.values() if c.topic == "/odom")
+    poses = _Poses(_Decoder(str(bag), "/odom", first.schemas[channel.schema_id]))
+    scan_file(bag, {"/odom": poses})
+    xy = np.array([(x, y) for _, x, y, *_ in poses.rows])
+    step = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
+    return xy[np.unique(np.searchsorted(step, np.arange(0.0, step[-1], 0.5)))]
+
+
+def test_reference_csv_format(tmp_path: Path) -> None:
+    path = tmp_path / "ref.csv"
+    path.write_text("# centre line\n# x_m,y_m\n1.5,2.5,9\n3.0,4.0,9\n\n5,6,9\n")
+    np.testing.assert_array_equal(read_reference_csv(path), [[1.5, 2.5], [3.0, 4.0], [5, 6]])
+    path.write_text("id,y_m,x_m\n0,1,2\n1,3,4\n")
+    np.testing.assert_array_equal(read_reference_csv(path), [[2, 1], [4, 3]])
+    path.write_text("a,b\n0,1\n")
+    with pytest.raises(DriveLogError, match=r"line 1: the header names no x and y columns"):
+        read_reference_csv(path)
+    path.write_text("1,2\n3,oops\n")
+    with pytest.raises(DriveLogError, match=r"ref.csv: line 2: column 2 holds oops, not a number"):
+        read_reference_csv(path)
