@@ -24,7 +24,8 @@ from lattune_core import WEIGHT_NAMES, TuningProblem, tune
 from lattune_core.config import TuningConfig
 from lattune_core.errors import LattuneError
 from lattune_core.export import write_result
-from lattune_core.io import load
+from lattune_core.io import load, write_drive_log
+from lattune_core.io.ros2 import import_drive
 from lattune_core.tuning import IterationInfo, TuningResult
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -121,7 +122,7 @@ def run_batch(
     err = stderr_console()
     check_output_path(out, force)
     try:
-        drives = load(log, use_intact=use_intact)
+        drives = load(log, settings=config.import_settings, use_intact=use_intact)
         problem = TuningProblem(
             drives=tuple(drives),
             settings=config.planner,
@@ -166,3 +167,34 @@ def run_batch(
         f"({100 * result.improvement:.1f} % lower); wrote {out}"
     )
     return EXIT_INTERRUPTED if result.interrupted else EXIT_OK
+
+
+def run_convert(
+    bag: Path, out: Path, config: TuningConfig, *, force: bool = False, use_intact: bool = False
+) -> int:
+    """Write the drive imported from ``bag`` to ``out`` in the lattune layout; the exit code.
+
+    The drive is written whole (a later load splits it by the same rules), with the
+    import's provenance in its metadata.
+    """
+    if out.suffix.lower() != ".mcap":
+        raise BatchError(f"--out {out}: a converted drive is a lattune log: choose a .mcap file")
+    if out.exists() and not force:
+        raise BatchError(f"--out {out}: exists already; pass --force to overwrite it")
+    parent = out.parent if str(out.parent) else Path(".")
+    if not parent.is_dir():
+        raise BatchError(f"--out {out}: directory {parent} does not exist")
+    try:
+        drive = import_drive(bag, config.import_settings, use_intact=use_intact)
+        write_drive_log(out, drive)
+    except LattuneError as exc:
+        raise BatchError(str(exc)) from None
+    err = stderr_console()
+    for note in drive.notes:
+        err.print(f"note: {note}", markup=False)
+    err.print(
+        f"wrote {out}: {drive.n_samples} samples, {drive.duration_s:.1f} s, reference "
+        f"{drive.references[0].length:.1f} m",
+        markup=False,
+    )
+    return EXIT_OK

@@ -1,15 +1,19 @@
-"""The ``lattune-tui`` command: open the app, or tune headless with ``--batch``.
+"""The ``lattune-tui`` command: open the app, tune headless with ``--batch``, or ``--convert``.
 
 ``lattune-tui [LOG]`` opens the Textual app; ``lattune-tui --batch LOG --out FILE``
 tunes without it and never imports Textual, so it runs in a pipeline or over a
-plain SSH session. Errors the user can fix are one line on stderr, exit code 2.
+plain SSH session; ``lattune-tui --convert BAG --out drive.mcap`` writes a ROS 2
+bag's imported drive as a lattune-layout log. A LOG may be a lattune-layout log
+or a ROS 2 bag (``--pose-topic``, ``--reference-topic``, ``--reference``,
+``--rate`` say how a bag is imported). Errors the user can fix are one line on
+stderr, exit code 2.
 """
 
 from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Any
 
 import typer
 
@@ -18,13 +22,17 @@ from lattune_core.config import TuningConfig, load_config
 from lattune_core.errors import LattuneError
 from lattune_core.export import ExportError
 
-from .batch import EXIT_FAILURE, EXIT_USAGE, BatchError, run_batch
+from .batch import EXIT_FAILURE, EXIT_USAGE, BatchError, run_batch, run_convert
 
 cli = typer.Typer(add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None)
 
 
 def _config(
-    path: Path | None, tuner: str | None, backend: str | None, hold: list[str] | None
+    path: Path | None,
+    tuner: str | None,
+    backend: str | None,
+    hold: list[str] | None,
+    imports: dict[str, Any],
 ) -> TuningConfig:
     """The config file (or the defaults) with the command line's choices on top."""
     from lattune_core.config import config_from_dict
@@ -37,6 +45,7 @@ def _config(
         data["backend"] = backend
     if hold is not None:
         data["fixed"] = [] if hold == ["none"] else hold
+    data["import"].update({key: value for key, value in imports.items() if value is not None})
     return config_from_dict(data)
 
 
@@ -68,6 +77,29 @@ def command(
         bool,
         typer.Option("--use-intact", help="tune on the intact parts of a log damaged mid-file"),
     ] = False,
+    convert: Annotated[
+        Path | None,
+        typer.Option(
+            "--convert", metavar="BAG", help="write BAG's imported drive to --out (.mcap), no UI"
+        ),
+    ] = None,
+    pose_topic: Annotated[
+        str | None, typer.Option("--pose-topic", metavar="T", help="ROS 2 bag: the pose topic")
+    ] = None,
+    reference_topic: Annotated[
+        str | None,
+        typer.Option("--reference-topic", metavar="T", help="ROS 2 bag: the reference topic"),
+    ] = None,
+    reference: Annotated[
+        Path | None,
+        typer.Option(
+            "--reference", metavar="FILE.csv", help="ROS 2 bag: the reference as x,y map points"
+        ),
+    ] = None,
+    rate: Annotated[
+        float | None,
+        typer.Option("--rate", metavar="HZ", help="ROS 2 bag: planner cycle (default 10 Hz)"),
+    ] = None,
     list_tuners: Annotated[bool, typer.Option("--list-tuners", help="list tuners, exit")] = False,
     version: Annotated[bool, typer.Option("--version", help="print the version, exit")] = False,
 ) -> None:
@@ -81,10 +113,22 @@ def command(
         for name, spec in sorted(available_tuners().items()):
             print(f"{name:6} {spec.summary}")
         return
+    imports = {
+        "pose_topic": pose_topic,
+        "reference_topic": reference_topic,
+        "reference_csv": str(reference) if reference is not None else None,
+        "rate_hz": rate,
+    }
     try:
-        settings = _config(config, tuner, backend, hold)
+        settings = _config(config, tuner, backend, hold, imports)
     except LattuneError as exc:
         raise BatchError(str(exc)) from None
+    if convert is not None:
+        if batch is not None or log is not None:
+            raise BatchError("--convert BAG takes no other log")
+        if out is None:
+            raise BatchError("--convert needs --out FILE.mcap")
+        raise typer.Exit(run_convert(convert, out, settings, force=force, use_intact=use_intact))
     if batch is not None:
         if log is not None:
             raise BatchError("give the log either as --batch LOG or as LOG, not both")
@@ -95,7 +139,8 @@ def command(
         )
     from .app import run_app
 
-    raise typer.Exit(run_app(log, settings if config or tuner or backend or hold else None))
+    chosen = config or tuner or backend or hold or any(v is not None for v in imports.values())
+    raise typer.Exit(run_app(log, settings if chosen else None))
 
 
 def main(argv: list[str] | None = None) -> int:

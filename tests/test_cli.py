@@ -203,8 +203,21 @@ def test_a_foreign_mcap_file_is_not_a_drive_log(tmp_path: Path, shared_data: Pat
     out = tmp_path / "result.json"
     proc = lattune("--batch", str(shared_data / "rosbag2-mcap" / "talker.mcap"), "--out", str(out))
     assert proc.returncode == 2
-    assert "not a lattune drive log" in proc.stderr and len(proc.stderr.splitlines()) == 1
+    assert "no pose topic" in proc.stderr and len(proc.stderr.splitlines()) == 1
     assert not out.exists()
+    proc = lattune(
+        "--batch",
+        str(
+            shared_data
+            / "mcap-conformance"
+            / "OneMessage"
+            / "OneMessage-ch-chx-mx-pad-rch-rsh-st-sum.mcap"
+        ),
+        "--out",
+        str(out),
+    )
+    assert proc.returncode == 2
+    assert "not a lattune drive log" in proc.stderr and len(proc.stderr.splitlines()) == 1
 
 
 def test_a_truncated_log_is_tuned_on_what_was_recovered(tmp_path: Path, bad_logs: Path) -> None:

@@ -9,6 +9,8 @@ saved config lists everything, so a result can be reproduced from it.
     [planner]   horizon, ts, x_min, x_max, u_min, u_max, soft_penalty
     [weights.start] / [weights.lower] / [weights.upper]   w_d, w_theta, w_kappa, w_kappa_dot, w_u
     [tuners.gd] / [tuners.ukf] / ...   options of each tuner
+    [import]    how a ROS 2 bag is imported: pose_topic, reference_topic, reference_csv,
+                steering_topic, curvature, wheelbase, rate_hz, min_speed, max_distance, smoothing
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import os
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import IO, Any
+from typing import IO, Any, Literal, get_args, get_origin, get_type_hints
 
 import numpy as np
 import tomli_w
@@ -26,6 +28,7 @@ import tomli_w
 from .atomic import atomic_write
 from .closed_loop import BACKENDS
 from .errors import ConfigError, LattuneError
+from .io.ros2 import ImportSettings
 from .settings import HELD_DEFAULT, WEIGHT_NAMES, PlannerSettings, WeightBounds, weights_dict
 from .tuning import available_tuners, make_options
 
@@ -42,6 +45,7 @@ class TuningConfig:
     backend: str = BACKEND_DEFAULT
     fixed: tuple[str, ...] = HELD_DEFAULT
     tuner_options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    import_settings: ImportSettings = field(default_factory=ImportSettings)
 
     def options_for(self, method: str) -> Any:
         """The options dataclass of ``method``: defaults overridden by this config."""
@@ -70,6 +74,7 @@ class TuningConfig:
                 name: _plain(dataclasses.asdict(self.options_for(name)))
                 for name in sorted(available_tuners())
             },
+            "import": dataclasses.asdict(self.import_settings),
         }
 
 
@@ -95,7 +100,7 @@ def _weights(table: Any, default: np.ndarray, where: str) -> np.ndarray:
 
 def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
     """Validate and build a config; unknown keys are refused so typos do not pass silently."""
-    known = {"tuner", "backend", "fixed", "planner", "weights", "tuners"}
+    known = {"tuner", "backend", "fixed", "planner", "weights", "tuners", "import"}
     unknown = sorted(set(data) - known)
     if unknown:
         raise ConfigError(f"unknown config key(s): {', '.join(unknown)}")
@@ -139,7 +144,35 @@ def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
         backend=backend,
         fixed=fixed,
         tuner_options={name: dict(options) for name, options in tuners.items()},
+        import_settings=import_settings(data.get("import", {})),
     )
+
+
+def import_settings(table: Any, where: str = "import") -> ImportSettings:
+    """The ``[import]`` table as ImportSettings: each value of its field's type, names checked."""
+    if not isinstance(table, Mapping):
+        raise ConfigError(f"[{where}] must be a table")
+    hints = get_type_hints(ImportSettings)
+    unknown = sorted(set(table) - set(hints))
+    if unknown:
+        raise ConfigError(
+            f"[{where}]: unknown key(s) {', '.join(map(str, unknown))}; known: " + ", ".join(hints)
+        )
+    for key, value in table.items():
+        hint = hints[key]
+        if get_origin(hint) is Literal:
+            if value not in get_args(hint):
+                choices = ", ".join(repr(c) for c in get_args(hint))
+                raise ConfigError(f"{where}.{key} must be one of {choices}, got {value!r}")
+        elif hint is float:
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise ConfigError(f"{where}.{key} must be a number, got {value!r}")
+        elif not isinstance(value, hint):
+            raise ConfigError(f"{where}.{key} must be {hint.__name__}, got {value!r}")
+    try:
+        return ImportSettings(**{k: float(v) if hints[k] is float else v for k, v in table.items()})
+    except ValueError as exc:
+        raise ConfigError(f"[{where}]: {exc}") from None
 
 
 def _planner_args(table: Any) -> dict[str, Any]:

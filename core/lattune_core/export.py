@@ -52,16 +52,18 @@ def log_provenance(drives: Sequence[DriveLog]) -> dict[str, Any] | list[dict[str
         by_source.setdefault(drive.source, []).append(drive)
     entries = []
     for path, parts in by_source.items():
-        entries.append(
-            {
-                "path": path,
-                "sha256": file_sha256(path) if path and Path(path).is_file() else None,
-                "samples": sum(d.n_samples for d in parts),
-                "duration_s": sum(d.duration_s for d in parts),
-                "segments": len(parts),
-                "notes": list(dict.fromkeys(n for d in parts for n in d.notes)),
-            }
-        )
+        entry = {
+            "path": path,
+            "sha256": file_sha256(path) if path and Path(path).is_file() else None,
+            "samples": sum(d.n_samples for d in parts),
+            "duration_s": sum(d.duration_s for d in parts),
+            "segments": len(parts),
+            "notes": list(dict.fromkeys(n for d in parts for n in d.notes)),
+        }
+        imported = {k: v for k, v in parts[0].metadata.items() if k.startswith("import")}
+        if imported:  # a drive imported from a ROS 2 bag: topics, rate, settings
+            entry["import"] = imported
+        entries.append(entry)
     return entries[0] if len(entries) == 1 else entries
 
 

@@ -476,7 +476,20 @@ def import_bag(
     limits: LoadLimits | None = None,
     progress: Callable[[float], None] | None = None,
 ) -> list[DriveLog]:
-    """The bag's drive as segments, each a validated DriveLog with provenance and notes."""
+    """The bag's drive as segments, split at gaps and standstills as any log is."""
+    drive = import_drive(path, settings, use_intact=use_intact, limits=limits, progress=progress)
+    return split_drive(drive)[0]
+
+
+def import_drive(
+    path: str | os.PathLike[str],
+    settings: ImportSettings | None = None,
+    *,
+    use_intact: bool = False,
+    limits: LoadLimits | None = None,
+    progress: Callable[[float], None] | None = None,
+) -> DriveLog:
+    """The bag's whole drive, a validated DriveLog with provenance and notes, not yet split."""
     settings = settings or ImportSettings()
     source = str(path)
     report = progress or (lambda _fraction: None)
@@ -560,7 +573,7 @@ def import_bag(
     if steering is not None:
         metadata["import_steering_topic"] = str(roles.topics["steering"])
     report(1.0)
-    drive = build_drive(
+    return build_drive(
         source,
         drive["log_ns"],
         drive["columns"],
@@ -569,7 +582,6 @@ def import_bag(
         metadata,
         tuple(drive["notes"]),
     )
-    return split_drive(drive)[0]
 
 
 def _drive(
