@@ -349,3 +349,17 @@ def test_reference_csv_format(tmp_path: Path) -> None:
     path.write_text("1,2\n3,oops\n")
     with pytest.raises(DriveLogError, match=r"ref.csv: line 2: column 2 holds oops, not a number"):
         read_reference_csv(path)
+
+
+def test_fixture_bags_are_real_rosbag2_and_reproducible(
+    twin: SimulatedDrive, nav2_bag: Path, tmp_path: Path
+) -> None:
+    from lattune_core.io.mcap_container import scan_file
+
+    scan = scan_file(nav2_bag, {})
+    assert scan.profile == "ros2"
+    assert {s.encoding for s in scan.schemas.values()} == {"ros2msg"}
+    assert all("offered_qos_profiles" in c.metadata for c in scan.channels.values())
+    assert (nav2_bag.parent / "metadata.yaml").is_file()
+    again = write_nav2_bag(tmp_path / "nav2", twin)
+    assert again.read_bytes() == nav2_bag.read_bytes()

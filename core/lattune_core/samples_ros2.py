@@ -345,3 +345,30 @@ def write_autoware_bag(
                 bag.write(plan, log_ns, bag.trajectory(log_ns, xy, float(v[k])))
             bag.write(odom, log_ns, bag.odometry(log_ns, x[k], y[k], yaw[k], v[k], w[k]))
     return bag.file
+
+
+def write_sample_bags(
+    out_dir: str | os.PathLike[str], tracks: str | os.PathLike[str]
+) -> list[Path]:
+    """The example bags (and the Frenet twin) on the circuits in ``tracks``, into ``out_dir``.
+
+    ``nav2_twin``: Monza, /odom + /plan, with ``nav2_twin_frenet.mcap`` the same
+    drive as a lattune-layout log; ``autoware``: Silverstone in UTM coordinates,
+    noisy 30 Hz odometry and 200-point trajectory snapshots at 10 Hz.
+    """
+    from .io import write_drive_log
+
+    out, tracks = Path(out_dir), Path(tracks)
+    out.mkdir(parents=True, exist_ok=True)
+    twin = simulate(track_points(tracks / "Monza.csv", 1200.0, 100.0), rate_hz=10, duration_s=30)
+    nav2 = write_nav2_bag(out / "nav2_twin", twin)
+    write_drive_log(out / "nav2_twin_frenet.mcap", twin.frenet)
+    drive = simulate(
+        track_points(tracks / "Silverstone.csv", 1000.0),
+        rate_hz=10,
+        duration_s=30,
+        origin=UTM_ORIGIN,
+        start_offset=1.0,
+    )
+    autoware = write_autoware_bag(out / "autoware", drive)
+    return [nav2, out / "nav2_twin_frenet.mcap", autoware]

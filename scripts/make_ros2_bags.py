@@ -1,0 +1,31 @@
+"""Write the example ROS 2 bags: ``python scripts/make_ros2_bags.py [--out DIR] [--tracks DIR]``.
+
+Each bag is a rosbag2 directory (metadata.yaml and one MCAP file) written by
+rosbags' rosbag2 writer from a drive simulated along a real circuit; see
+``lattune_core.samples_ros2``. The same inputs give the same bytes.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from lattune_core.io import file_sha256
+from lattune_core.samples_ros2 import write_sample_bags
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--out", type=Path, default=Path("ros2_bags"))
+    parser.add_argument(
+        "--tracks", type=Path, default=ROOT.parent / "shared" / "data" / "racetracks" / "tracks"
+    )
+    args = parser.parse_args()
+    for path in write_sample_bags(args.out, args.tracks):
+        print(f"{path}  {path.stat().st_size} bytes  sha256 {file_sha256(path)}")
+
+
+if __name__ == "__main__":
+    main()
