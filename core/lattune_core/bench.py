@@ -4,8 +4,9 @@ Measures, on the sample logs and on this machine, what the engine's speed
 targets are about: per-step and per-run time of both planner backends, exact
 vs central-difference gradients, one UKF pass, every tuner from p₀ to its own
 stop, and how a closed-loop run scales with drive length (time and peak memory,
-each length in a fresh process so the peaks do not mix). Timings are medians of
-repeated runs; numba's compilation is done before any timing.
+each length in a fresh process so the peaks do not mix), and the import of a
+ROS 2 bag per recorded hour (``--only import`` runs that section alone).
+Timings are medians of repeated runs; numba's compilation is done before any timing.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import json
 import statistics
 import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -226,11 +228,81 @@ def bench_scaling(factors: list[int]) -> dict[str, Any]:
     return out
 
 
+_IMPORT_CHILD = """
+import json, sys, time, tracemalloc
+from lattune_core.io import load
+start = time.perf_counter()
+drives = load(sys.argv[1])
+elapsed = time.perf_counter() - start
+del drives
+tracemalloc.start()
+drives = load(sys.argv[1])
+_, peak = tracemalloc.get_traced_memory()
+print(json.dumps({"import_s": elapsed, "peak_mb": peak / 2**20,
+                  "samples": sum(d.n_samples for d in drives)}))
+"""
+
+
+def bench_road(length_m: float) -> np.ndarray:
+    """Map points every metre of a winding road: κ(s) = 0.008 sin(2π s / 600 m)."""
+    s = np.arange(0.0, length_m, 1.0)
+    heading = np.cumsum(0.008 * np.sin(2 * np.pi * s / 600.0))
+    return np.column_stack([np.cumsum(np.cos(heading)), np.cumsum(np.sin(heading))])
+
+
+def bench_import(minutes: float) -> dict[str, Any]:
+    """Import of an Autoware-style bag: odometry at 50 Hz, 200-point snapshots at 10 Hz.
+
+    The bag is written first (not timed); the import runs in a fresh process, once
+    timed and once under tracemalloc for its peak allocation (numpy's included).
+    The time is scaled to one recorded hour.
+    """
+    from .samples_ros2 import UTM_ORIGIN, simulate, write_autoware_bag
+
+    duration = 60.0 * minutes
+    drive = simulate(
+        bench_road(25.0 * duration + 500.0), rate_hz=10, duration_s=duration, origin=UTM_ORIGIN
+    )
+    with tempfile.TemporaryDirectory() as tmp:
+        bag = write_autoware_bag(Path(tmp) / "bench", drive, odometry_hz=50.0)
+        proc = subprocess.run(
+            [sys.executable, "-c", _IMPORT_CHILD, str(bag)],
+            capture_output=True, text=True, check=True,
+        )  # fmt: skip
+        out = json.loads(proc.stdout.strip().splitlines()[-1])
+        out["bag_mb"] = bag.stat().st_size / 2**20
+    out["recorded_s"] = duration
+    out["s_per_hour"] = out["import_s"] * 3600.0 / duration
+    return out
+
+
+def import_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
+    i = r["import"]
+    return [
+        (f"ROS 2 bag import ({i['recorded_s']:.0f} s recorded, {i['bag_mb']:.1f} MB): "
+         "per recorded hour, peak memory",
+         f"{i['s_per_hour']:.1f} s, {i['peak_mb']:.0f} MB")
+    ]  # fmt: skip
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m lattune_core.bench", description=__doc__)
     parser.add_argument("--quick", action="store_true", help="fewer repeats, no reference tuners")
     parser.add_argument("--json", type=Path, help="also write the figures to this file")
+    parser.add_argument("--only", choices=["import"], help="run this section alone")
     args = parser.parse_args(argv)
+    import_minutes = 1.0 if args.quick else 5.0
+    if args.only == "import":
+        report = {"version": __version__, "quick": args.quick}
+        report["import"] = bench_import(import_minutes)
+        report["import.s_per_hour"] = report["import"]["s_per_hour"]
+        report["import.peak_mb"] = report["import"]["peak_mb"]
+        print("| measure | value |\n|---|---|")
+        for label, value in import_rows(report):
+            print(f"| {label} | {value} |")
+        if args.json:
+            args.json.write_text(json.dumps(report, indent=2) + "\n")
+        return 0
     test_track = load_drive_log(SAMPLES / "test_track.mcap")
     planted = load_drive_log(SAMPLES / "planted.mcap")
     closed_loop(test_track, SETTINGS, P0, backend="fast")  # compile before timing
@@ -271,6 +343,10 @@ def main(argv: list[str] | None = None) -> int:
         report["best_reference_paper_style_cost"] = best
     print("scaling …", file=sys.stderr)
     report["scaling"] = bench_scaling([1, 4, 16] if args.quick else [1, 4, 16, 48])
+    print("ROS 2 bag import …", file=sys.stderr)
+    report["import"] = bench_import(import_minutes)
+    report["import.s_per_hour"] = report["import"]["s_per_hour"]
+    report["import.peak_mb"] = report["import"]["peak_mb"]
     print_report(report)
     if args.json:
         args.json.write_text(json.dumps(report, indent=2) + "\n")
@@ -316,6 +392,8 @@ def report_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
             (f"drive ×{factor} ({sc['samples']} samples): run, peak memory",
              f"{sc['run_s']:.3f} s, {sc['peak_mb']:.0f} MB")
         )  # fmt: skip
+    if "import" in r:
+        rows += import_rows(r)
     return rows
 
 
