@@ -110,6 +110,60 @@ def test_inspect_lists_topics_and_roles(nav2_bag: Path) -> None:
     assert info.problems == ()
 
 
+def write_twin(directory: Path, twin: SimulatedDrive, pose_type: str, wheelbase: float = 0.0):
+    """The twin's poses as ``pose_type`` (and, with a wheelbase, its steering angles)."""
+    with BagWriter(directory) as bag:
+        plan = bag.topic("/plan", "nav_msgs/msg/Path")
+        pose = bag.topic("/pose", pose_type)
+        steering = bag.topic("/steering", "autoware_vehicle_msgs/msg/SteeringReport")
+        bag.write(plan, twin.t_ns[0], bag.path(twin.t_ns[0], twin.points))
+        report = bag.types["autoware_vehicle_msgs/msg/SteeringReport"]
+        for k, log_ns in enumerate(twin.t_ns.tolist()):
+            x, y, yaw = twin.x[k], twin.y[k], twin.yaw[k]
+            if pose_type == "geometry_msgs/msg/PoseStamped":
+                bag.write(pose, log_ns, bag.pose_stamped(log_ns, x, y, yaw))
+            else:
+                v, w = twin.v[k], twin.yaw_rate[k]
+                bag.write(pose, log_ns, bag.odometry(log_ns, x, y, yaw, v, w))
+            angle = np.arctan(twin.frenet.kappa[k] * wheelbase)
+            bag.write(
+                steering,
+                log_ns,
+                report(stamp=bag.header(log_ns, "").stamp, steering_tire_angle=angle),
+            )
+    return bag.file
+
+
+def test_poses_without_twist_get_speed_and_yaw_rate_by_differences(
+    twin: SimulatedDrive, tmp_path: Path
+) -> None:
+    bag = write_twin(tmp_path / "pose_stamped", twin, "geometry_msgs/msg/PoseStamped")
+    (drive,) = load(bag)
+    frenet = twin.frenet
+    np.testing.assert_allclose(drive.d, frenet.d, atol=2e-3)
+    inner = slice(1, -1)  # one-sided differences at the ends
+    np.testing.assert_allclose(drive.v[inner], frenet.v[inner], rtol=2e-3)
+    np.testing.assert_allclose(drive.kappa[inner], frenet.kappa[inner], atol=2e-4)
+
+
+def test_curvature_from_steering(twin: SimulatedDrive, tmp_path: Path) -> None:
+    bag = write_twin(tmp_path / "steering", twin, "nav_msgs/msg/Odometry", wheelbase=2.8)
+    settings = ImportSettings(curvature="steering", wheelbase=2.8)
+    (drive,) = load(bag, settings=settings)
+    # float32 angles on the wire: κ to a few 1e-8 1/m
+    np.testing.assert_allclose(drive.kappa, twin.frenet.kappa, atol=1e-6)
+    assert drive.metadata["import_steering_topic"].startswith("/steering (autoware_vehicle_msgs")
+    assert refusal(bag, curvature="steering") == (
+        "curvature from steering needs the wheelbase ([import] wheelbase, m)"
+    )
+
+
+def test_progress_is_reported_up_to_one(nav2_bag: Path) -> None:
+    seen: list[float] = []
+    load(nav2_bag, progress=seen.append)
+    assert seen[-1] == 1.0 and seen == sorted(seen) and len(seen) > 3
+
+
 # --------------------------------------------------------------------------- Autoware style
 
 
