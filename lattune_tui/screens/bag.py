@@ -1,0 +1,211 @@
+"""A ROS 2 bag before it is imported: its topics, the roles detected, and the user's choice.
+
+A bag holds many topics; which one is the ego pose and which the reference is
+detected by message type, but the user sees the candidates (with their types
+and message counts) and can change them, or name a reference CSV, before the
+import runs. The import runs in a worker with a progress bar, so a long bag
+never freezes the screen; a refusal is shown here, in place.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from pathlib import Path
+from typing import ClassVar
+
+from textual import work
+from textual.app import ComposeResult
+from textual.binding import Binding, BindingType
+from textual.containers import Grid, VerticalScroll
+from textual.message import Message
+from textual.screen import Screen
+from textual.widgets import DataTable, Footer, Header, Input, Label, ProgressBar, Select, Static
+from textual.worker import get_current_worker
+
+from lattune_core import DriveLog
+from lattune_core.errors import DriveLogError
+from lattune_core.io import ImportSettings, LogInfo, inspect, load
+from lattune_core.io.ros2 import ROLE_TYPES
+
+from ..format import display_path
+from ..messages import DriveLoaded, DriveLoadFailed
+
+NONE = ""  # the Select value for "no topic" (detection then finds none)
+
+
+@dataclass
+class ImportSettingsChosen(Message):
+    """The user chose how to import ``path``; the import starts with these settings."""
+
+    path: Path
+    settings: ImportSettings
+
+
+def role_options(info: LogInfo, role: str) -> list[tuple[str, str]]:
+    """(label, topic) of the topics whose type suits ``role``, preferred types first."""
+    ranks = ROLE_TYPES[role]
+    fitting = sorted((t for t in info.topics if t.type in ranks), key=lambda t: ranks[t.type])
+    return [(f"{t.topic}  ({t.type}, {t.count})", t.topic) for t in fitting]
+
+
+class BagScreen(Screen[None]):
+    """The topics of a ROS 2 bag and the import's roles and rate, then the import."""
+
+    @dataclass
+    class Inspected(Message):
+        """The bag's topics and detected roles (``info``), or why they cannot be read."""
+
+        info: LogInfo | None
+        error: str | None
+
+    DEFAULT_CSS = """
+    BagScreen #bag-topics { height: auto; max-height: 12; border: round $primary; }
+    BagScreen #bag-roles { margin: 1 0; grid-rows: 3; }
+    BagScreen #bag-status { height: auto; margin: 0 1; }
+    """
+
+    HELP = """\
+A ROS 2 bag: its topics with their message types and counts, and the topics
+chosen for each role of the import, detected by message type.
+
+- **pose**: the ego's Odometry (or PoseStamped) topic;
+- **reference**: the reference path (Path or Autoware Trajectory), or a **CSV**
+  file of x,y map points instead;
+- **steering**: a SteeringReport, used only for curvature from steering;
+- **rate**: the planner's cycle in Hz the poses are resampled to.
+
+Press **Ctrl+R** to import with these choices; a refusal is shown below. The
+drive summary follows, with max |d|, so a wrong reference shows before tuning.
+"""
+
+    BINDINGS: ClassVar[list[BindingType]] = [
+        Binding("ctrl+r", "import", "Import", id="bag.import"),
+        Binding("escape", "app.pop_screen", "Back", id="bag.back"),
+    ]
+
+    def __init__(self, path: Path, settings: ImportSettings | None = None) -> None:
+        super().__init__()
+        self.path = path
+        self.settings = settings or ImportSettings()
+        self.info: LogInfo | None = None
+
+    def compose(self) -> ComposeResult:
+        yield Header()
+        with VerticalScroll(id="bag"):
+            topics: DataTable[str] = DataTable(id="bag-topics", cursor_type="row")
+            topics.border_title = "Topics"
+            yield topics
+            with Grid(id="bag-roles", classes="form-grid"):
+                for role in ROLE_TYPES:
+                    yield Label(role, classes="form-label")
+                    yield Select[str]([], id=f"bag-{role}", prompt="(none)", allow_blank=True)
+                yield Label("reference CSV", classes="form-label")
+                yield Input(self.settings.reference_csv, id="bag-csv", placeholder="x,y file")
+                yield Label("rate [Hz]", classes="form-label")
+                yield Input(repr(self.settings.rate_hz), id="bag-rate", type="number")
+            yield Static(id="bag-status", markup=False)
+            yield ProgressBar(id="bag-progress", total=1.0, show_eta=False)
+        yield Footer()
+
+    def on_mount(self) -> None:
+        self.sub_title = display_path(self.path)
+        self.query_one("#bag-topics", DataTable).add_columns("topic", "type", "messages")
+        self.query_one("#bag-progress").display = False
+        self.show_status(f"reading the topics of {display_path(self.path)} …")
+        self._inspect()
+
+    @work(thread=True, exit_on_error=False, exclusive=True, group="bag-inspect")
+    def _inspect(self) -> None:
+        try:
+            message = self.Inspected(inspect(self.path, self.settings), None)
+        except DriveLogError as exc:
+            message = self.Inspected(None, str(exc))
+        self.post_message(message)
+
+    def on_bag_screen_inspected(self, message: Inspected) -> None:
+        if message.info is None:
+            self.show_status(message.error or "", error=True)
+            return
+        self.info = info = message.info
+        table = self.query_one("#bag-topics", DataTable)
+        for topic in info.topics:
+            table.add_row(topic.topic, topic.type, str(topic.count), key=topic.topic)
+        for role in ROLE_TYPES:
+            select = self.query_one(f"#bag-{role}", Select)
+            select.set_options(role_options(info, role))
+            chosen = info.roles.get(role)
+            if chosen:
+                select.value = chosen
+        self.show_status("\n".join(info.problems), error=bool(info.problems))
+
+    def show_status(self, text: str, *, error: bool = False) -> None:
+        status = self.query_one("#bag-status", Static)
+        status.update(text)
+        status.set_class(error, "-error")
+        status.display = bool(text)
+
+    def chosen_settings(self) -> ImportSettings:
+        """The settings with the screen's choices: topics, CSV, rate (ValueError if invalid)."""
+        values = {}
+        for role in ROLE_TYPES:
+            value = self.query_one(f"#bag-{role}", Select).value
+            values[f"{role}_topic"] = value if isinstance(value, str) else NONE
+        csv = self.query_one("#bag-csv", Input).value.strip()
+        if csv:
+            values["reference_csv"], values["reference_topic"] = csv, NONE
+        else:
+            values["reference_csv"] = NONE
+        rate = self.query_one("#bag-rate", Input).value.strip()
+        try:
+            values["rate_hz"] = float(rate)
+        except ValueError:
+            raise ValueError(f"rate: {rate!r} is not a number of Hz") from None
+        return dataclasses.replace(self.settings, **values)
+
+    def action_import(self) -> None:
+        try:
+            settings = self.chosen_settings()
+        except ValueError as exc:
+            self.show_status(str(exc), error=True)
+            return
+        self.settings = settings
+        self.post_message(ImportSettingsChosen(self.path, settings))
+        self.show_status(f"importing {display_path(self.path)} …")
+        bar = self.query_one("#bag-progress", ProgressBar)
+        bar.update(progress=0.0)
+        bar.display = True
+        self._import(settings)
+
+    @work(thread=True, exit_on_error=False, exclusive=True, group="bag-import")
+    def _import(self, settings: ImportSettings) -> None:
+        worker = get_current_worker()
+        bar = self.query_one("#bag-progress", ProgressBar)
+        last = [0.0]
+
+        def progress(fraction: float) -> None:
+            if fraction - last[0] >= 0.01 or fraction >= 1.0:
+                last[0] = fraction
+                self.app.call_from_thread(bar.update, progress=fraction)
+
+        try:
+            drives: tuple[DriveLog, ...] = tuple(
+                load(self.path, settings=settings, progress=progress)
+            )
+            message: DriveLoaded | DriveLoadFailed = DriveLoaded(self.path, drives)
+        except DriveLogError as exc:
+            message = DriveLoadFailed(self.path, str(exc))
+        except Exception as exc:  # a bad bag must never take the app down
+            message = DriveLoadFailed(self.path, f"{self.path}: cannot import: {exc!r}")
+        if not worker.is_cancelled:
+            self.post_message(message)
+
+    def on_drive_load_failed(self, message: DriveLoadFailed) -> None:
+        """A refusal is shown here, in place, and the choices stay to be changed."""
+        self.query_one("#bag-progress").display = False
+        self.show_status(message.error, error=True)
+        message.stop()
+
+    def on_drive_loaded(self, message: DriveLoaded) -> None:
+        self.query_one("#bag-progress").display = False
+        self.show_status("")

@@ -1,0 +1,145 @@
+"""The bag screen, pushed on its own: topics, detected roles, the user's choice, the import."""
+
+from __future__ import annotations
+
+import asyncio
+import functools
+from pathlib import Path
+
+import numpy as np
+import pytest
+from textual.app import App
+from textual.message import Message
+from textual.widgets import DataTable, Input, ProgressBar, Select, Static
+
+from lattune_core.io import ImportSettings
+from lattune_core.samples_ros2 import BagWriter, simulate, write_nav2_bag
+from lattune_tui.messages import DriveLoaded
+from lattune_tui.screens.bag import BagScreen, ImportSettingsChosen
+
+
+class Host(App[None]):
+    """Pushes the bag screen and keeps the messages it sends up."""
+
+    def __init__(self, path: Path, settings: ImportSettings | None = None) -> None:
+        super().__init__()
+        self.path, self.settings = path, settings
+        self.seen: list[Message] = []
+
+    def on_mount(self) -> None:
+        self.push_screen(BagScreen(self.path, self.settings))
+
+    def on_import_settings_chosen(self, message: ImportSettingsChosen) -> None:
+        self.seen.append(message)
+
+    def on_drive_loaded(self, message: DriveLoaded) -> None:
+        self.seen.append(message)
+
+
+@pytest.fixture(scope="module")
+def bags(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    s = np.arange(0.0, 600.0, 2.0)
+    heading = np.clip((s - 150.0) / 150.0, 0.0, 1.5)
+    step = np.diff(s, prepend=0.0)
+    road = np.column_stack([np.cumsum(step * np.cos(heading)), np.cumsum(step * np.sin(heading))])
+    out = tmp_path_factory.mktemp("app_bag")
+    drive = simulate(road, rate_hz=10, duration_s=15)
+    nav2 = write_nav2_bag(out / "nav2", drive)
+    with BagWriter(out / "two") as bag:  # two odometry topics, no reference
+        first = bag.topic("/odom", "nav_msgs/msg/Odometry")
+        second = bag.topic("/odom_ekf", "nav_msgs/msg/Odometry")
+        for k, log_ns in enumerate(drive.t_ns.tolist()):
+            msg = bag.odometry(log_ns, drive.x[k], drive.y[k], drive.yaw[k], drive.v[k], 0.0)
+            bag.write(first, log_ns, msg)
+            bag.write(second, log_ns, msg)
+    csv = out / "road.csv"
+    csv.write_text("x,y\n" + "".join(f"{x},{y}\n" for x, y in road))
+    return {"nav2": nav2, "two": bag.file, "csv": csv}
+
+
+def status_text(screen: BagScreen) -> str:
+    return str(screen.query_one("#bag-status", Static).render())
+
+
+async def settle(pilot, app: Host, until) -> None:
+    for _ in range(400):
+        await pilot.pause(0.02)
+        if until():
+            return
+    raise AssertionError("the screen did not get there")
+
+
+def run(test):
+    """Run an async test in its own event loop (no pytest plugin needed)."""
+
+    @functools.wraps(test)
+    def wrapper(*args, **kwargs):
+        asyncio.run(test(*args, **kwargs))
+
+    return wrapper
+
+
+@run
+async def test_topics_and_detected_roles_then_import(bags: dict[str, Path]) -> None:
+    app = Host(bags["nav2"])
+    async with app.run_test(size=(100, 40)) as pilot:
+        screen = app.screen
+        assert isinstance(screen, BagScreen)
+        await settle(pilot, app, lambda: screen.info is not None)
+        table = screen.query_one("#bag-topics", DataTable)
+        assert [table.get_row_at(i) for i in range(table.row_count)] == [
+            ["/odom", "nav_msgs/msg/Odometry", "151"],
+            ["/plan", "nav_msgs/msg/Path", "1"],
+        ]
+        assert screen.query_one("#bag-pose", Select).value == "/odom"
+        assert screen.query_one("#bag-reference", Select).value == "/plan"
+        screen.query_one("#bag-rate", Input).value = "5"
+        await pilot.press("ctrl+r")
+        await settle(pilot, app, lambda: any(isinstance(m, DriveLoaded) for m in app.seen))
+        chosen, loaded = app.seen
+        assert isinstance(chosen, ImportSettingsChosen)
+        assert chosen.settings.pose_topic == "/odom" and chosen.settings.rate_hz == 5.0
+        assert isinstance(loaded, DriveLoaded) and loaded.drives[0].n_samples == 76
+        assert screen.query_one("#bag-progress", ProgressBar).progress == 1.0
+
+
+@run
+async def test_ambiguous_roles_are_shown_and_a_choice_imports(bags: dict[str, Path]) -> None:
+    app = Host(bags["two"])
+    async with app.run_test(size=(100, 40)) as pilot:
+        screen = app.screen
+        await settle(pilot, app, lambda: screen.info is not None)
+        status = str(screen.query_one("#bag-status", Static).render())
+        assert "2 pose topics of equal rank: /odom (nav_msgs/msg/Odometry, 151 messages)" in status
+        assert "no reference path" in status
+        pose = screen.query_one("#bag-pose", Select)
+        assert pose.is_blank()
+        await pilot.press("ctrl+r")  # nothing chosen: refused in place
+        # The import's own refusal replaces the two problems inspect() found.
+        await settle(
+            pilot, app, lambda: status_text(screen).endswith("pick one with --pose-topic T")
+        )
+        assert status_text(screen).startswith(f"{bags['two']}: 2 pose topics of equal rank")
+        assert not any(isinstance(m, DriveLoaded) for m in app.seen)
+        pose.value = "/odom_ekf"
+        screen.query_one("#bag-csv", Input).value = str(bags["csv"])
+        await pilot.press("ctrl+r")
+        await settle(pilot, app, lambda: any(isinstance(m, DriveLoaded) for m in app.seen))
+        loaded = app.seen[-1]
+        assert isinstance(loaded, DriveLoaded)
+        assert loaded.drives[0].metadata["import_pose_topic"].startswith("/odom_ekf ")
+
+
+@run
+async def test_a_bad_rate_is_refused_in_place(bags: dict[str, Path]) -> None:
+    app = Host(bags["nav2"])
+    async with app.run_test(size=(100, 40)) as pilot:
+        screen = app.screen
+        await settle(pilot, app, lambda: screen.info is not None)
+        screen.query_one("#bag-rate", Input).value = "fast"
+        await pilot.press("ctrl+r")
+        await pilot.pause(0.05)
+        assert "rate: 'fast' is not a number of Hz" in str(
+            screen.query_one("#bag-status", Static).render()
+        )
+        assert app.seen == []
