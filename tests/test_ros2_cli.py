@@ -114,7 +114,7 @@ def test_import_table_round_trips_and_is_checked(tmp_path: Path) -> None:
         config_from_dict({"import": {"rate_hz": "fast"}})
     with pytest.raises(ConfigError, match=r"import.curvature must be one of 'yaw_rate', 'steer"):
         config_from_dict({"import": {"curvature": "gps"}})
-    with pytest.raises(ConfigError, match=r"\[import\]: unknown key\(s\) rate; known: pose_topic"):
+    with pytest.raises(ConfigError, match=r"^import: unknown option\(s\) rate; known: pose_topic"):
         config_from_dict({"import": {"rate": 10}})
-    with pytest.raises(ConfigError, match=r"\[import\]: ImportSettings.rate_hz must be positive"):
+    with pytest.raises(ConfigError, match=r"^import: ImportSettings.rate_hz must be positive"):
         config_from_dict({"import": {"rate_hz": 0}})

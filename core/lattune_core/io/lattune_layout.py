@@ -343,7 +343,16 @@ def drive_from_scan(
     references, reference_index = _assign_references(reference, ref_ns, paths, log_ns)
     columns = dict(zip(VEHICLE_FIELDS, values, strict=True))
     metadata = scan.metadata.get(METADATA_NAME, {})
-    return build_drive(source, log_ns, columns, references, reference_index, metadata, tuple(notes))
+    return build_drive(
+        source,
+        log_ns,
+        columns,
+        references,
+        reference_index,
+        metadata,
+        tuple(notes),
+        sha256=scan.sha256,
+    )
 
 
 def load_drive_segments(

@@ -289,6 +289,7 @@ class Scan:
         self.truncation: str | None = None  # where and how the file ends without a footer
         self.unterminated = False  # the data section is complete but the footer is missing
         self.decompressed = 0
+        self.sha256: str | None = None  # of the file's bytes as this scan read them
         self._sinks = sinks
         self._route: dict[int, Sink] = {}
 
@@ -507,6 +508,40 @@ def _only_zeros(stream: IO[bytes]) -> bool:
     return True
 
 
+class _HashingReader:
+    """A file opened for reading that hashes its bytes in order as the loader reads them.
+
+    Reads past the hashed prefix (the check of the file's last bytes) are not
+    hashed; :meth:`hexdigest` hashes whatever the loader did not read from the
+    same open file, so the digest is of the bytes this one opening saw.
+    """
+
+    def __init__(self, stream: IO[bytes]) -> None:
+        self._stream = stream
+        self._digest = hashlib.sha256()
+        self._hashed = 0
+
+    def read(self, size: int = -1) -> bytes:
+        pos = self._stream.tell()
+        data = self._stream.read(size)
+        if pos <= self._hashed < pos + len(data):
+            self._digest.update(data[self._hashed - pos :])
+            self._hashed = pos + len(data)
+        return data
+
+    def seek(self, offset: int, whence: int = os.SEEK_SET) -> int:
+        return self._stream.seek(offset, whence)
+
+    def tell(self) -> int:
+        return self._stream.tell()
+
+    def hexdigest(self) -> str:
+        self._stream.seek(self._hashed)
+        while self.read(1 << 20):
+            pass
+        return self._digest.hexdigest()
+
+
 def scan_file(
     path: str | os.PathLike[str],
     sinks: Mapping[str, Sink],
@@ -514,18 +549,21 @@ def scan_file(
     *,
     progress: Callable[[float], None] | None = None,
 ) -> Scan:
-    """Read the file the user named (and nothing else), routing ``sinks``' topics to them.
+    """Read the file the user named (and nothing else), routing ``sinks``' topics to them,
+    and hash it on the way.
 
     ``progress`` is told the fraction of the file read after each record.
     """
     source = str(path)
     try:
-        with open(path, "rb") as stream:
-            info = os.fstat(stream.fileno())
+        with open(path, "rb") as raw:
+            info = os.fstat(raw.fileno())
             if not stat.S_ISREG(info.st_mode):
                 raise DriveLogError(f"{source}: cannot read: not a regular file")
             scan = Scan(source, info.st_size, limits or LoadLimits(), sinks, progress)
+            stream = _HashingReader(raw)
             scan.read(stream)
+            scan.sha256 = stream.hexdigest()
     except OSError as exc:
         raise DriveLogError(f"{source}: cannot read: {exc.strerror or exc}") from None
     return scan

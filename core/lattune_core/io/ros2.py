@@ -38,7 +38,7 @@ from ..drive import DriveLog
 from ..errors import DamagedLogError, DriveLogError
 from ..reference import ReferencePath
 from ..repair import split_drive
-from .mcap_container import LoadLimits, Scan, file_sha256, scan_file, shown
+from .mcap_container import LoadLimits, Scan, scan_file, shown
 from .projection import GeometryError, PathGeometry, path_geometry, project
 from .validate import MAX_ABS_KAPPA, build_drive
 
@@ -528,6 +528,8 @@ def import_drive(
         steering = _Steering(decoder("steering"))
         sinks[roles.topics["steering"].name] = steering  # type: ignore[union-attr]
     scan = scan_file(path, sinks, limits, progress=lambda f: report(0.3 + 0.6 * f))
+    if scan.sha256 != first.sha256:
+        raise DriveLogError(f"{source}: the file changed while it was being imported")
     if scan.damage and not use_intact:
         damage = scan.damage[0]
         raise DamagedLogError(
@@ -561,7 +563,7 @@ def import_drive(
     drive = _drive(source, settings, poses, steering, reference_points, reference_frame, notes)
     metadata = {
         "imported_from": source,
-        "imported_sha256": file_sha256(path),
+        "imported_sha256": scan.sha256 or "",
         "importer": "lattune_core.io.ros2",
         "import_pose_topic": str(roles.topics["pose"]),
         "import_reference": (
@@ -581,6 +583,7 @@ def import_drive(
         np.zeros(len(drive["log_ns"]), dtype=np.int64),
         metadata,
         tuple(drive["notes"]),
+        sha256=scan.sha256,
     )
 
 

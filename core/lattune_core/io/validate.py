@@ -184,6 +184,7 @@ def build_drive(
     reference_index: np.ndarray,
     metadata: Mapping[str, str],
     notes: tuple[str, ...] = (),
+    sha256: str | None = None,
 ) -> DriveLog:
     """The validated drive: ``log_ns`` are int64 ns, ``columns`` the float64 vehicle fields.
 
@@ -199,6 +200,7 @@ def build_drive(
         source=source,
         start_time_ns=int(log_ns[0]),
         notes=notes,
+        sha256=sha256,
         **columns,
     )
 
