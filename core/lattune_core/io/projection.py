@@ -15,6 +15,7 @@ coordinates of 10⁶ m (UTM) keep their millimetres.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -142,30 +143,31 @@ def _foot(path: PathGeometry, i: int, px: float, py: float) -> tuple[float, floa
     for j in (i - 1, i):
         if j < 0 or j + 1 >= n:
             continue
-        ax, ay = path.x[j], path.y[j]
-        ex, ey = path.x[j + 1] - ax, path.y[j + 1] - ay
-        chord = float(np.hypot(ex, ey))
+        ax, ay = path.x[j].item(), path.y[j].item()
+        ex, ey = path.x[j + 1].item() - ax, path.y[j + 1].item() - ay
+        s0, seg = path.s[j].item(), path.s[j + 1].item() - path.s[j].item()
+        chord = math.hypot(ex, ey)
         t = ((px - ax) * ex + (py - ay) * ey) / (chord * chord)
         side = -1 if t < 0 and j == 0 else 1 if t > 1 and j + 1 == n - 1 else 0
         if side:  # beyond an end: along the straight extension of the end chord
             signed = (ex * (py - ay) - ey * (px - ax)) / chord
             dist = abs(signed) + abs(t - min(max(t, 0.0), 1.0)) * chord
-            arc = path.s[j] + t * (path.s[j + 1] - path.s[j])
+            arc = s0 + t * seg
         else:
-            seg = path.s[j + 1] - path.s[j]
-            kappa = (path.kappa[j] + path.kappa[j + 1]) / 2
-            theta0, turn = path.theta[j], path.theta[j + 1] - path.theta[j]
+            kappa = (path.kappa[j].item() + path.kappa[j + 1].item()) / 2
+            theta0 = path.theta[j].item()
+            turn = path.theta[j + 1].item() - theta0
             for _ in range(3):
                 t = min(max(t, 0.0), 1.0)
                 bulge = -kappa * t * (1 - t) * seg * seg / 2  # along the chord's left normal
                 cx = ax + t * ex - bulge * ey / chord
                 cy = ay + t * ey + bulge * ex / chord
-                tx, ty = np.cos(theta0 + t * turn), np.sin(theta0 + t * turn)
+                tx, ty = math.cos(theta0 + t * turn), math.sin(theta0 + t * turn)
                 t += ((px - cx) * tx + (py - cy) * ty) / seg
             t = min(max(t, 0.0), 1.0)
             signed = tx * (py - cy) - ty * (px - cx)
-            dist = float(np.hypot(px - cx, py - cy))
-            arc = path.s[j] + t * seg
+            dist = math.hypot(px - cx, py - cy)
+            arc = s0 + t * seg
         if best is None or dist < best[0]:
             best = (dist, arc, signed, side)
     assert best is not None
@@ -226,7 +228,7 @@ def project(
             i = _global(path, px, py, float(yaw[k]))
             recovered[k] = k > 0
         else:
-            moved = float(np.hypot(px - px_all[k - 1], py - py_all[k - 1]))
+            moved = math.hypot(px - px_all[k - 1], py - py_all[k - 1])
             half = int((WINDOW_M + 2 * moved) / step) + 1
             lo, hi = max(i - half, 0), min(i + half + 1, len(path.s))
             dist = _candidates(path, lo, hi, px, py, float(yaw[k]))
