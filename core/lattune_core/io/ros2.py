@@ -26,6 +26,7 @@ import csv
 import json
 import math
 import os
+from array import array
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
@@ -277,12 +278,19 @@ def _yaw(q: Any) -> float:
 
 
 class _Poses:
-    """Decoded poses: log_time, x, y, yaw and, from Odometry, speed and yaw rate."""
+    """Decoded poses: log_time, x, y, yaw and, from Odometry, speed and yaw rate.
+
+    Held as packed columns (8 bytes a value), so a long recording's poses stay small.
+    """
 
     def __init__(self, decoder: _Decoder) -> None:
         self.decode = decoder
-        self.rows: list[tuple[int, float, float, float, float, float]] = []
+        self.log_ns = array("q")
+        self.columns = tuple(array("d") for _ in range(5))  # x, y, yaw, v, yaw rate
         self.frame: str | None = None
+
+    def __len__(self) -> int:
+        return len(self.log_ns)
 
     def __call__(self, log_time: int, data: bytes) -> None:
         msg = self.decode(log_time, data)
@@ -295,10 +303,20 @@ class _Poses:
             pose = msg.pose.pose if self.decode.type == POSE_COVARIANCE else msg.pose
             v = w = math.nan
         p = pose.position
-        self.rows.append((log_time, p.x, p.y, _yaw(pose.orientation), v, w))
+        self.log_ns.append(log_time)
+        for column, value in zip(
+            self.columns, (p.x, p.y, _yaw(pose.orientation), v, w), strict=True
+        ):
+            column.append(value)
 
     def latest(self) -> tuple[float, float] | None:
-        return (self.rows[-1][1], self.rows[-1][2]) if self.rows else None
+        return (self.columns[0][-1], self.columns[1][-1]) if self.log_ns else None
+
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        """log_ns (int64) and the five columns (float64), sorted by time."""
+        log_ns = np.frombuffer(self.log_ns, dtype=np.int64)
+        order = np.argsort(log_ns, kind="stable")
+        return (log_ns[order], *(np.frombuffer(c, dtype=np.float64)[order] for c in self.columns))
 
 
 class Stitcher:
@@ -330,7 +348,7 @@ class Stitcher:
         at = np.asarray(ego) if ego is not None else points[0]
         tail = self._current[self._start :]
         cut = self._start + int(np.argmin(np.hypot(*(tail - at).T)))
-        self._done.append(self._current[self._start : cut + 1])
+        self._done.append(self._current[self._start : cut + 1].copy())  # not a view of it all
         end = self._current[cut]
         # The new snapshot's first point ahead of the cut, along its own direction.
         heading = np.diff(points, axis=0, append=points[-1:] + (points[-1:] - points[-2:-1]))
@@ -597,15 +615,14 @@ def _drive(
     notes: list[str],
 ) -> dict[str, Any]:
     """The drive's columns, reference and notes from the decoded messages."""
-    if len(poses.rows) < 2:
+    if len(poses) < 2:
         raise DriveLogError(
-            f"{source}: pose topic has {len(poses.rows)} message(s); a drive needs at least 2"
+            f"{source}: pose topic has {len(poses)} message(s); a drive needs at least 2"
         )
-    rows = np.array(sorted(poses.rows, key=lambda r: r[0]), dtype=object)
-    t_ns = rows[:, 0].astype(np.int64)
+    t_ns, *columns = poses.arrays()
     keep = np.concatenate([[True], np.diff(t_ns) > 0])
-    rows, t_ns = rows[keep], t_ns[keep]
-    x, y, yaw, v, w = (rows[:, c].astype(np.float64) for c in range(1, 6))
+    t_ns = t_ns[keep]
+    x, y, yaw, v, w = (column[keep] for column in columns)
     if np.isnan(v).all():
         v, w = _differences(t_ns, x, y, yaw)
     reversing = int(np.count_nonzero(v < -0.1))
