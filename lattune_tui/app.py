@@ -98,7 +98,8 @@ class LattuneApp(App[None]):
     def _load_in_background(self, path: Path, use_intact: bool) -> None:
         """A big recording takes a while to scan; the UI stays live meanwhile."""
         try:
-            drives = tuple(load(path, use_intact=use_intact))
+            settings = self.session.config.import_settings  # how a ROS 2 bag is imported
+            drives = tuple(load(path, settings=settings, use_intact=use_intact))
             message: DriveLoaded | DriveLoadFailed = DriveLoaded(path, drives)
         except DamagedLogError as exc:  # the app offers its own key for the intact parts
             message = DriveLoadFailed(path, exc.damage, damaged=True)

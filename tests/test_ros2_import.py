@@ -184,6 +184,31 @@ def test_autoware_bag_tunes_to_the_planted_cost(
     assert result.cost_final <= 1.05 * planted
 
 
+def test_older_autoware_auto_trajectory(twin: SimulatedDrive, tmp_path: Path) -> None:
+    """autoware_auto_planning_msgs, republished every second from 20 m behind the ego."""
+    with BagWriter(tmp_path / "auto") as bag:
+        odom = bag.topic("/localization/kinematic_state", "nav_msgs/msg/Odometry")
+        plan = bag.topic("/trajectory", "autoware_auto_planning_msgs/msg/Trajectory")
+        g = twin.geometry
+        for k, log_ns in enumerate(twin.t_ns.tolist()):
+            if k % 10 == 0:
+                along = np.arange(max(twin.frenet.s[k] - 20.0, 0.0), g.length, 2.0)[:200]
+                xy = np.column_stack([np.interp(along, g.s, g.x), np.interp(along, g.s, g.y)])
+                snapshot = bag.trajectory(
+                    log_ns, xy + g.origin, 20.0, package="autoware_auto_planning_msgs"
+                )
+                bag.write(plan, log_ns, snapshot)
+            message = bag.odometry(
+                log_ns, twin.x[k], twin.y[k], twin.yaw[k], twin.v[k], twin.yaw_rate[k]
+            )
+            bag.write(odom, log_ns, message)
+    (drive,) = load(bag.file)
+    assert drive.metadata["import_reference"].startswith(
+        "/trajectory (autoware_auto_planning_msgs/msg/Trajectory, 31 messages)"
+    )
+    np.testing.assert_allclose(drive.d, twin.frenet.d[: drive.n_samples], atol=0.01)
+
+
 # --------------------------------------------------------------------------- s never jumps
 
 

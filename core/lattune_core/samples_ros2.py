@@ -51,6 +51,13 @@ autoware_planning_msgs/TrajectoryPoint[] points
 float32 steering_tire_angle
 """,
 }
+# The older autoware_auto_* packages define the same fields under their own names.
+AUTOWARE_MSGS["autoware_auto_planning_msgs/msg/TrajectoryPoint"] = AUTOWARE_MSGS[
+    "autoware_planning_msgs/msg/TrajectoryPoint"
+]
+AUTOWARE_MSGS["autoware_auto_planning_msgs/msg/Trajectory"] = """std_msgs/Header header
+autoware_auto_planning_msgs/TrajectoryPoint[] points
+"""
 UTM_ORIGIN = (691_234.5, 5_334_567.25)  # m east, north: the size of real UTM coordinates
 START_NS = 1_700_000_000_000_000_000
 
@@ -220,10 +227,17 @@ class BagWriter:
         ]
         return self.types["nav_msgs/msg/Path"](header=self.header(log_ns, frame), poses=poses)
 
-    def trajectory(self, log_ns: int, xy: np.ndarray, speed: float, frame: str = "map") -> Any:
+    def trajectory(
+        self,
+        log_ns: int,
+        xy: np.ndarray,
+        speed: float,
+        frame: str = "map",
+        package: str = "autoware_planning_msgs",
+    ) -> Any:
         T = self.types
         heading = _headings(xy)
-        point = T["autoware_planning_msgs/msg/TrajectoryPoint"]
+        point = T[f"{package}/msg/TrajectoryPoint"]
         duration = T["builtin_interfaces/msg/Duration"]
         points = [
             point(
@@ -238,9 +252,7 @@ class BagWriter:
             )
             for (px, py), h in zip(xy, heading, strict=True)
         ]
-        return T["autoware_planning_msgs/msg/Trajectory"](
-            header=self.header(log_ns, frame), points=points
-        )
+        return T[f"{package}/msg/Trajectory"](header=self.header(log_ns, frame), points=points)
 
 
 def _headings(xy: np.ndarray) -> np.ndarray:

@@ -41,20 +41,20 @@ Sink = Callable[[int, bytes], None]  # receives (log_time ns, payload) of one me
 _SHOWN_CHARS = 40  # how much of a name taken from the file a message quotes
 
 
-def shown(text: str) -> str:
+def shown(text: str, chars: int = _SHOWN_CHARS) -> str:
     """Text from the file (a topic, a field name) made safe for a one-line message.
 
     Control characters would break the line and a long name would drown the
-    message, so such text appears as a shortened Python literal instead.
+    message, so such text appears as a Python literal shortened to ``chars``.
     """
-    if len(text) > _SHOWN_CHARS or not text.isprintable():
-        return quoted(text)
+    if len(text) > chars or not text.isprintable():
+        return quoted(text, chars)
     return text
 
 
-def quoted(text: str) -> str:
+def quoted(text: str, chars: int = _SHOWN_CHARS) -> str:
     """Text from the file as a Python literal, shortened: one line whatever it holds."""
-    return repr(text[:_SHOWN_CHARS]) + ("…" if len(text) > _SHOWN_CHARS else "")
+    return repr(text[:chars]) + ("…" if len(text) > chars else "")
 
 
 def listed(names: Sequence[str], shown_count: int) -> str:

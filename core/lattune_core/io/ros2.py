@@ -60,6 +60,7 @@ ROLE_TYPES: dict[str, dict[str, int]] = {
 ROLE_OPTION = {"pose": "--pose-topic", "reference": "--reference-topic", "steering": None}
 REFERENCE_STEP_M = 1.0  # arc-length spacing of the drive's reference path
 _TOPICS_NAMED = 6
+_TYPE_CHARS = 80  # ROS type names run longer than topics: autoware_auto_vehicle_msgs/…
 
 
 @dataclass(frozen=True)
@@ -111,6 +112,11 @@ class ImportSettings:
             )
 
 
+def _type(name: str) -> str:
+    """A message type's name from the file, made safe for a message (types run long)."""
+    return shown(name, _TYPE_CHARS)
+
+
 @dataclass(frozen=True)
 class Topic:
     name: str
@@ -119,7 +125,7 @@ class Topic:
 
     def __str__(self) -> str:
         plural = "" if self.count == 1 else "s"
-        return f"{shown(self.name)} ({shown(self.type)}, {self.count} message{plural})"
+        return f"{shown(self.name)} ({_type(self.type)}, {self.count} message{plural})"
 
 
 def bag_topics(scan: Scan) -> list[Topic]:
@@ -178,7 +184,7 @@ def detect_roles(source: str, topics: Sequence[Topic], settings: ImportSettings)
                 )
             elif topic.type not in types:
                 problems[role] = (
-                    f"{source}: {option} {shown(name)}: its type {shown(topic.type)} is no "
+                    f"{source}: {option} {shown(name)}: its type {_type(topic.type)} is no "
                     f"{role} type ({_types_text(role)})"
                 )
             chosen[role] = topic if role not in problems else None
@@ -240,7 +246,7 @@ class _Decoder:
         except Exception as exc:
             kind = "IDL" if schema.encoding == "ros2idl" else "ros2msg"
             raise DriveLogError(
-                f"{where}: the {kind} schema of {shown(schema.name)} cannot be read by the "
+                f"{where}: the {kind} schema of {_type(schema.name)} cannot be read by the "
                 f"decoder ({type(exc).__name__}: {_one_line(exc, 80)})"
             ) from None
         self._store = get_typestore(Stores.EMPTY)
@@ -248,11 +254,11 @@ class _Decoder:
             self._store.register(types)
         except Exception as exc:
             raise DriveLogError(
-                f"{where}: the schema of {shown(schema.name)} cannot be read by the decoder "
+                f"{where}: the schema of {_type(schema.name)} cannot be read by the decoder "
                 f"({type(exc).__name__}: {_one_line(exc, 80)})"
             ) from None
         if schema.name not in self._store.types:
-            raise DriveLogError(f"{where}: the schema does not define {shown(schema.name)}")
+            raise DriveLogError(f"{where}: the schema does not define {_type(schema.name)}")
         self.count = 0
 
     def __call__(self, log_time: int, data: bytes) -> Any:
@@ -263,7 +269,7 @@ class _Decoder:
         except Exception as exc:
             raise DriveLogError(
                 f"{self.where}, message {k} (log_time {log_time} ns): does not decode as "
-                f"{shown(self.type)} ({type(exc).__name__}: {_one_line(exc, 60)})"
+                f"{_type(self.type)} ({type(exc).__name__}: {_one_line(exc, 60)})"
             ) from None
 
 
