@@ -17,11 +17,11 @@ import numpy as np
 import pytest
 
 from lattune_core import fast
-from lattune_core.closed_loop import closed_loop, closed_loop_step, reference_planner
+from lattune_core.closed_loop import closed_loop, closed_loop_step
 from lattune_core.cost import Q_J, tracking_cost
 from lattune_core.drive import DriveLog
 from lattune_core.errors import ConfigError
-from lattune_core.planner import condense, prediction_matrices
+from lattune_core.planner import condense, prediction_matrices, reference_planner
 from lattune_core.problem import TuningProblem
 from lattune_core.reference import ReferencePath
 from lattune_core.settings import P0, PlannerSettings
@@ -143,21 +143,26 @@ def _log_gradient(drive: DriveLog, settings: PlannerSettings, p: np.ndarray) -> 
     return 2.0 * np.einsum("tc,tcj->j", err, sens) * p
 
 
+def _central_log_gradient(
+    drive: DriveLog, settings: PlannerSettings, p: np.ndarray, h: float
+) -> np.ndarray:
+    """Central differences of J in log p (step h)."""
+
+    def cost(weights: np.ndarray) -> float:
+        return tracking_cost(fast.run(drive, settings, weights).states, drive)
+
+    return np.array(
+        [(cost(p * np.exp(h * e)) - cost(p * np.exp(-h * e))) / (2 * h) for e in np.eye(5)]
+    )
+
+
 def test_exact_gradient_matches_central_differences(log: DriveLog) -> None:
     """Where input and state bounds are active; in log-weights (step 1e−3), the coordinates
     the tanh substitution acts like. J is smooth there down to ~1e−13 (the solver refines
     every QP), so the differences resolve even w_u's slope of ~1e−7."""
     drive = starting_at(log, ACTIVE_OFFSET)
     exact = _log_gradient(drive, ACTIVE, P0)
-    h = 1e-3
-    central = np.empty(5)
-    for i in range(5):
-        up, down = P0.copy(), P0.copy()
-        up[i] *= np.exp(h)
-        down[i] *= np.exp(-h)
-        j_up = tracking_cost(fast.run(drive, ACTIVE, up).states, drive)
-        j_down = tracking_cost(fast.run(drive, ACTIVE, down).states, drive)
-        central[i] = (j_up - j_down) / (2 * h)
+    central = _central_log_gradient(drive, ACTIVE, P0, 1e-3)
     assert np.all(np.abs(exact - central) <= 1e-4 * np.linalg.norm(exact))
     # the planner ignores a common factor on all weights, so J is flat along log p + c·1
     assert abs(exact.sum()) <= 1e-6 * np.linalg.norm(exact)
@@ -174,17 +179,8 @@ def test_short_horizons_match_the_reference(planted: DriveLog, horizon: int) -> 
     assert np.abs(run.states - ref.states).max() <= 1e-6
     assert abs(run.cost - ref.cost) <= 1e-6 * ref.cost
     exact = _log_gradient(planted, settings, P0)
-    h = 1e-4  # J is steeper here than at N = 20: a smaller step keeps truncation below 1e-4
-    central = np.array(
-        [
-            (
-                tracking_cost(fast.run(planted, settings, P0 * np.exp(h * e)).states, planted)
-                - tracking_cost(fast.run(planted, settings, P0 * np.exp(-h * e)).states, planted)
-            )
-            / (2 * h)
-            for e in np.eye(5)
-        ]
-    )
+    # J is steeper here than at N = 20: a smaller step keeps the truncation below 1e-4
+    central = _central_log_gradient(planted, settings, P0, 1e-4)
     assert np.all(np.abs(exact - central) <= 1e-4 * np.linalg.norm(exact))
 
 
@@ -206,7 +202,7 @@ def test_session_gradient_and_jacobian_are_exact_and_count_one_run(log: DriveLog
     session = TuningSession(problem)
     q = session.q0 + 0.05
     exact = session.gradient(q)
-    assert session.evaluations == 1
+    assert session.nfev == 1 and session.njev == 1
     assert session.best_cost == pytest.approx(
         problem.evaluate(problem.weights_from_free(q))[0].cost
     )
@@ -222,7 +218,7 @@ def test_casadi_sessions_fall_back_to_central_differences(planted: DriveLog) -> 
     held = ("w_theta", "w_kappa", "w_kappa_dot", "w_u")
     session = TuningSession(TuningProblem(planted, backend="casadi", held=held))
     session.gradient(session.q0, method="exact")
-    assert session.evaluations == 2  # q ± step along the one free weight
+    assert session.nfev == 2  # q ± step along the one free weight
     for method in ("gd", "ml"):
         with pytest.raises(ConfigError, match="gradient must be"):
             tune(session.problem, method, {"gradient": "forward"})
@@ -274,4 +270,8 @@ def test_an_infeasible_start_is_softened_and_reported(planted: DriveLog) -> None
     assert np.abs(run.states[:, 0] - ref.states[:, 0]).max() <= 1e-6
     assert abs(run.cost - ref.cost) <= 1e-6 * ref.cost
     gradient = _log_gradient(drive, DEFAULT, P0)
-    assert np.all(np.isfinite(gradient)) and abs(gradient.sum()) <= 1e-6 * np.linalg.norm(gradient)
+    assert abs(gradient.sum()) <= 1e-6 * np.linalg.norm(gradient)
+    # through the softened steps too; their QPs (quadprog) are solved less finely, so the
+    # step is 1e-3 (they agree to ~5e-6 of |∇J| there, and smaller steps resolve only noise)
+    central = _central_log_gradient(drive, DEFAULT, P0, 1e-3)
+    assert np.all(np.abs(gradient - central) <= 1e-4 * np.linalg.norm(gradient))

@@ -16,7 +16,13 @@ from lattune_core.tuning import IterationInfo
 
 from conftest import fastest_backend
 
-BUDGET = {"gd": {"max_iter": 3}, "ml": {"max_iter": 3}, "ukf": {"checkpoints": 4}}
+BUDGET = {
+    "gd": {"max_iter": 3},
+    "lm": {"max_nfev": 4},
+    "ml": {"max_iter": 3},
+    "ukf": {"checkpoints": 4},
+}
+TUNERS = sorted(available_tuners())
 
 
 def planted_weights(drive) -> np.ndarray:
@@ -43,11 +49,11 @@ def test_tanh_substitution_round_trips_and_stays_inside() -> None:
         assert np.all(p >= P_MIN) and np.all(p <= P_MAX)
 
 
-@pytest.mark.parametrize("method", ["gd", "ml", "ukf"])
+@pytest.mark.parametrize("method", TUNERS)
 def test_each_tuner_lowers_the_cost_on_the_test_track(test_track, method: str) -> None:
     problem = TuningProblem(test_track, backend=fastest_backend())
     seen: list[IterationInfo] = []
-    result = tune(problem, method, BUDGET[method], callback=seen.append)
+    result = tune(problem, method, BUDGET.get(method), callback=seen.append)
     assert result.cost_final < result.cost_initial
     assert np.all(result.weights >= P_MIN) and np.all(result.weights <= P_MAX)
     assert np.all(np.isfinite(result.weights))
@@ -104,13 +110,43 @@ def test_stop_event_keeps_the_best_so_far(test_track) -> None:
     assert result.cost_final <= result.cost_initial
 
 
-def test_iteration_limit_applies_to_every_tuner(test_track) -> None:
+@pytest.mark.parametrize("method", TUNERS)
+def test_iteration_limit_applies_to_every_tuner(test_track, method: str) -> None:
     problem = TuningProblem(test_track, backend=fastest_backend())
-    result = tune(problem, "ukf", max_iter=2)
+    result = tune(problem, method, max_iter=2)
     assert result.iterations == 2 and not result.interrupted
     assert "iteration limit" in result.message
+    assert len(result.history) == 2
 
 
 def test_bad_bounds_are_refused_with_the_reason() -> None:
     with pytest.raises(ConfigError, match="w_theta: need lower < start < upper"):
         WeightBounds(p0=P0, p_min=np.array([1e-6, 1.0, 1e-6, 1e-6, 1e-6]), p_max=P_MAX)
+
+
+@pytest.mark.parametrize("method", ["gd", "lm", "ml", "ukf"])
+def test_one_iteration_is_one_accepted_update_for_every_tuner(planted, method: str) -> None:
+    """With max_iter = 1 every tuner moves once and reports that move (not the start).
+
+    The UKF's move is its estimate at the first checkpoint, which need not cost less
+    than the start (a filter does not descend); the best-so-far rule then keeps p₀."""
+    from lattune_core.tuning import Status
+
+    problem = TuningProblem(planted, backend=fastest_backend())
+    seen: list[IterationInfo] = []
+    result = tune(problem, method, max_iter=1, callback=seen.append)
+    assert result.status == Status.ITERATION_LIMIT and not result.success
+    assert result.nit == 1 and [i.iteration for i in seen] == [1]
+    assert not np.array_equal(seen[0].weights, result.initial_weights)
+    assert result.nfev >= 2 and result.njev >= (1 if method != "ukf" else 0)
+    if method != "ukf":
+        assert seen[0].cost < result.cost_initial  # the reported point is the accepted one
+        assert result.cost_final == seen[0].cost
+
+
+def test_a_converged_tuner_reports_success(planted) -> None:
+    from lattune_core.tuning import Status
+
+    result = tune(TuningProblem(planted, backend=fastest_backend()), "lm")
+    assert result.success and result.status == Status.DONE
+    assert result.nit == len(result.history) and result.nfev > result.nit

@@ -28,14 +28,12 @@ import numpy as np
 import tomli_w
 
 from .atomic import atomic_write
-from .closed_loop import BACKENDS
+from .backends import BACKENDS, DEFAULT_BACKEND
 from .errors import ConfigError, LattuneError
 from .io.ros2 import ImportSettings
 from .options import coerce, coerce_value
 from .settings import HELD_DEFAULT, WEIGHT_NAMES, PlannerSettings, WeightBounds, weights_dict
 from .tuning import available_tuners, make_options
-
-BACKEND_DEFAULT = "fast"
 
 
 @dataclass(frozen=True)
@@ -45,7 +43,7 @@ class TuningConfig:
     planner: PlannerSettings = field(default_factory=PlannerSettings)
     bounds: WeightBounds = field(default_factory=WeightBounds)
     tuner: str = "gd"
-    backend: str = BACKEND_DEFAULT
+    backend: str = DEFAULT_BACKEND
     held: tuple[str, ...] = HELD_DEFAULT
     tuner_options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     max_iter: int | None = None
@@ -152,7 +150,7 @@ def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
     tuner = data.get("tuner", "gd")
     if not isinstance(tuner, str) or tuner not in registry:
         raise ConfigError(f"unknown tuner {tuner!r}; choose from {', '.join(sorted(registry))}")
-    backend = data.get("backend", BACKEND_DEFAULT)
+    backend = data.get("backend", DEFAULT_BACKEND)
     if not isinstance(backend, str) or backend not in BACKENDS:
         raise ConfigError(f"unknown backend {backend!r}; choose from {', '.join(sorted(BACKENDS))}")
     return TuningConfig(

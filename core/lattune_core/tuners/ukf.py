@@ -15,15 +15,16 @@ do not move.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
+from filterpy.kalman import MerweScaledSigmaPoints, unscented_transform
 
-from ..closed_loop import closed_loop_step
 from ..cost import Q_J
-from ..tuning import TuningSession, register_tuner
+from ..sim import initial_state
+from ..tuning import Status, TuningSession, register_tuner
 
 
 @dataclass(frozen=True)
@@ -57,42 +58,59 @@ class UnscentedKalmanOptions:
             raise ValueError("r_e needs 4 positive variances: d, theta, kappa, kappa_dot")
 
 
-class _BatchedUKF(UnscentedKalmanFilter):
-    """FilterPy's UKF with the process model applied to all sigma points at once."""
+class _BatchedUKF:
+    """The unscented Kalman filter's predict and update, as FilterPy's
+    ``UnscentedKalmanFilter`` does them, with the process model applied to all sigma
+    points at once; built on FilterPy's public sigma points and unscented transform."""
 
-    def compute_process_sigmas(self, dt: float, fx: Any = None, **fx_args: Any) -> None:
-        sigmas = self.points_fn.sigma_points(self.x, self.P)
-        self.sigmas_f = (fx or self.fx)(sigmas, dt, **fx_args)
+    def __init__(self, points: MerweScaledSigmaPoints, fx: Callable[..., np.ndarray]) -> None:
+        self.points, self.fx = points, fx
+        self.x = np.zeros(points.n)
+        self.P = np.eye(points.n)
+        self.Q = np.eye(points.n)
+        self.R = np.eye(4)
+        self.sigmas_f = np.zeros((points.num_sigmas(), points.n))
+
+    def predict(self, **fx_args: Any) -> None:
+        """Sigma points through the process model; prior x, P; sigma points of the prior."""
+        sigmas = self.fx(self.points.sigma_points(self.x, self.P), **fx_args)
+        self.x, self.P = unscented_transform(sigmas, self.points.Wm, self.points.Wc, self.Q)
+        self.sigmas_f = self.points.sigma_points(self.x, self.P)
+
+    def update(self, z: np.ndarray) -> None:
+        """Measurement h(x) = x[:4]: the Kalman gain from the sigma points' cross-covariance."""
+        wm, wc = self.points.Wm, self.points.Wc
+        sigmas_h = self.sigmas_f[:, :4]
+        zp, s = unscented_transform(sigmas_h, wm, wc, self.R)
+        pxz = ((self.sigmas_f - self.x) * wc[:, None]).T @ (sigmas_h - zp)
+        gain = pxz @ np.linalg.inv(s)
+        self.x = self.x + gain @ (z - zp)
+        self.P = self.P - gain @ s @ gain.T
 
 
 @register_tuner(
     "ukf", "unscented Kalman filter on [x, p̃] (paper), FilterPy", UnscentedKalmanOptions
 )
-def run(session: TuningSession, opts: UnscentedKalmanOptions) -> tuple[str, dict[str, Any]]:
+def run(session: TuningSession, opts: UnscentedKalmanOptions) -> tuple[Status, str, dict[str, Any]]:
     problem = session.problem
     nq = session.dim
     sigma_failures = 0
 
-    def fx(sigmas: np.ndarray, _dt: float, drive: Any, k: int) -> np.ndarray:
+    def fx(sigmas: np.ndarray, drive: int, k: int) -> np.ndarray:
         nonlocal sigma_failures
         weights = np.array([problem.weights_from_free(s[4:]) for s in sigmas])
-        nxt, failed = closed_loop_step(
-            drive, problem.settings, k, sigmas[:, :4], weights, backend=problem.backend
-        )
+        nxt, failed = session.step(drive, k, sigmas[:, :4], weights)
         sigma_failures += int(failed.sum())
         return np.column_stack([nxt, sigmas[:, 4:]])
 
-    def hx(state: np.ndarray) -> np.ndarray:
-        return state[:4]
-
     points = MerweScaledSigmaPoints(4 + nq, alpha=opts.alpha, beta=opts.beta, kappa=opts.kappa)
-    ukf = _BatchedUKF(dim_x=4 + nq, dim_z=4, dt=1.0, hx=hx, fx=fx, points=points)
+    ukf = _BatchedUKF(points, fx)
     q = session.q0.copy()
     total = problem.n_samples * opts.passes
     done = 0
     for _ in range(opts.passes):
-        for drive in problem.drives:
-            ukf.x = np.concatenate([[drive.d[0], drive.theta[0], drive.kappa[0], 0.0], q])
+        for index, drive in enumerate(problem.drives):
+            ukf.x = np.concatenate([initial_state(drive), q])
             if done == 0:
                 ukf.P = np.eye(4 + nq) * opts.p0
             else:
@@ -104,10 +122,11 @@ def run(session: TuningSession, opts: UnscentedKalmanOptions) -> tuple[str, dict
             measured = drive.measured_states()
             for k in range(drive.n_samples - 1):
                 try:
-                    ukf.predict(drive=drive, k=k)
+                    ukf.predict(drive=index, k=k)
                     ukf.update(measured[k + 1])
                 except np.linalg.LinAlgError:
                     return (
+                        Status.FAILED,
                         f"the filter's covariance lost positive definiteness at sample {k + 1}",
                         {"sigma_failures": sigma_failures},
                     )
@@ -119,6 +138,7 @@ def run(session: TuningSession, opts: UnscentedKalmanOptions) -> tuple[str, dict
                     session.check_stop()
             q = ukf.x[4:].copy()
     return (
+        Status.DONE,
         f"filtered {opts.passes} pass(es) over {problem.n_samples} samples",
         {"sigma_failures": sigma_failures, "final_covariance_p_tilde": ukf.P[4:, 4:].tolist()},
     )
