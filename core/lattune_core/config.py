@@ -11,6 +11,8 @@ checked against the dataclasses' type hints (:func:`lattune_core.options.coerce`
     [planner]   horizon, ts, x_min, x_max, u_min, u_max, soft_penalty
     [weights.start] / [weights.lower] / [weights.upper]   w_d, w_theta, w_kappa, w_kappa_dot, w_u
     [tuners.gd] / [tuners.ukf] / ...   options of each tuner
+    [import]    how a ROS 2 bag is imported: pose_topic, reference_topic, reference_csv,
+                steering_topic, curvature, wheelbase, rate_hz, min_speed, max_distance, smoothing
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ import tomli_w
 from .atomic import atomic_write
 from .backends import BACKENDS, DEFAULT_BACKEND
 from .errors import ConfigError, LattuneError
+from .io.ros2 import ImportSettings
 from .options import coerce, coerce_value
 from .settings import HELD_DEFAULT, WEIGHT_NAMES, PlannerSettings, WeightBounds, weights_dict
 from .tuning import available_tuners, make_options
@@ -44,6 +47,7 @@ class TuningConfig:
     held: tuple[str, ...] = HELD_DEFAULT
     tuner_options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     max_iter: int | None = None
+    import_settings: ImportSettings = field(default_factory=ImportSettings)
 
     def options_for(self, method: str) -> Any:
         """The options dataclass of ``method``: defaults overridden by this config."""
@@ -73,6 +77,7 @@ class TuningConfig:
                 name: _plain(dataclasses.asdict(self.options_for(name)))
                 for name in sorted(available_tuners())
             },
+            "import": dataclasses.asdict(self.import_settings),
         }
 
 
@@ -116,7 +121,9 @@ def _max_iter(data: Mapping[str, Any]) -> int | None:
 
 def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
     """Validate and build a config; unknown keys are refused so typos do not pass silently."""
-    known = {"tuner", "backend", "held", "fixed", "max_iter", "planner", "weights", "tuners"}
+    known = {
+        "tuner", "backend", "held", "fixed", "max_iter", "planner", "weights", "tuners", "import"
+    }  # fmt: skip
     unknown = sorted(set(data) - known)
     if unknown:
         raise ConfigError(f"unknown config key(s): {', '.join(unknown)}")
@@ -154,6 +161,7 @@ def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
         held=_held(data),
         tuner_options={name: dict(options) for name, options in tuners.items()},
         max_iter=_max_iter(data),
+        import_settings=coerce(ImportSettings, data.get("import", {}), "import"),
     )
 
 
