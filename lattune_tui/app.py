@@ -1,15 +1,20 @@
 """The lattune terminal app: open a drive log, set up a run, watch it tune, export the weights.
 
-The app holds what outlives a screen (the loaded drive, the last config) and
-moves between the screens; all tuning is the engine's, run from the run screen.
-A log is opened as ``lattune --batch`` opens it: split into segments where it has
-gaps or standstills, and, only when the user asks, without its damaged parts.
+The app owns the :class:`~.session.Session` (the open log, the draft config, the
+runs) and is its only writer: screens render it and post messages, handled
+here, to change it. The screen stack is always the open screen at the bottom,
+then the drive summary, then whatever the user went on to (set-up, run,
+results, history), so going to a place means popping back to its base and
+pushing a fresh screen built from the session.
+A log is opened as ``lattune-tui --batch`` opens it: split into segments where it
+has gaps or standstills, and, only when the user asks, without its damaged parts.
 """
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Iterable
-from dataclasses import dataclass, field
+from datetime import UTC, datetime
 from functools import partial
 from pathlib import Path
 from typing import ClassVar
@@ -20,30 +25,34 @@ from textual.binding import Binding, BindingType
 from textual.screen import Screen
 from textual.worker import get_current_worker
 
-from lattune_core import DriveLog, available_tuners
+from lattune_core import available_tuners
+from lattune_core.closed_loop import BACKENDS
 from lattune_core.config import TuningConfig
 from lattune_core.errors import DamagedLogError, DriveLogError
-from lattune_core.logformat import load_drive_segments
+from lattune_core.logformat import file_sha256, load_drive_segments
 
-from .format import display_path
-from .messages import DriveLoaded, DriveLoadFailed, LogChosen, RunRequested
+from .format import display_path, plural
+from .history import History, RunRecord
+from .messages import (
+    DraftEdited,
+    DriveLoaded,
+    DriveLoadFailed,
+    Exported,
+    LogChosen,
+    RunEnded,
+    StartFrom,
+)
 from .recent import RecentFiles
+from .screens.confirm import ConfirmScreen
 from .screens.drive import DriveScreen
 from .screens.help import HelpScreen, user_bindings
+from .screens.history import HistoryScreen
 from .screens.open import OpenScreen
+from .screens.results import ResultsScreen
 from .screens.run import RunScreen
 from .screens.setup import SetupScreen
-
-SETUP = "setup"
-
-
-@dataclass
-class Session:
-    """What the user has chosen so far; kept across screens and runs."""
-
-    config: TuningConfig = field(default_factory=TuningConfig)
-    drives: tuple[DriveLog, ...] = ()
-    max_iter: int | None = None
+from .session import Session
+from .warmup import compile_fast_planner
 
 
 class LattuneApp(App[None]):
@@ -53,7 +62,11 @@ class LattuneApp(App[None]):
     CSS_PATH = "app.tcss"
     HORIZONTAL_BREAKPOINTS: ClassVar[list[tuple[int, str]]] = [(0, "-narrow"), (110, "-wide")]
     BINDINGS: ClassVar[list[BindingType]] = [
-        Binding("question_mark,f1", "help", "Help", key_display="?/F1", id="app.help"),
+        # Priority: checked before the focused input, which would type the "?" otherwise.
+        Binding(
+            "question_mark,f1", "help", "Help", key_display="?/F1", id="app.help", priority=True
+        ),
+        Binding("ctrl+q", "quit", "Quit", show=False, priority=True, id="app.quit"),
     ]
 
     def __init__(
@@ -63,16 +76,23 @@ class LattuneApp(App[None]):
         *,
         start_dir: Path | None = None,
         recent: RecentFiles | None = None,
+        history: History | None = None,
     ) -> None:
         super().__init__()
         self.session = Session(config=config or TuningConfig())
         self.initial_log = log
         self.start_dir = start_dir or Path.cwd()
         self.recent = recent or RecentFiles()
+        self.history = history or History()
+        self.planner_ready = threading.Event()  # the fast planner is compiled (or loaded)
 
     async def on_mount(self) -> None:
         await self.push_screen(OpenScreen(self.start_dir, self.recent.load()))
         self._import_tuners()
+        if "fast" in BACKENDS:
+            self._compile_planner()
+        else:
+            self.planner_ready.set()
         if self.initial_log is not None:
             self.load(self.initial_log)
 
@@ -81,13 +101,39 @@ class LattuneApp(App[None]):
         """Importing the tuners (SciPy, FilterPy) takes seconds: done before the set-up needs it."""
         available_tuners()
 
-    # ------------------------------------------------------------------ opening a log
+    @work(thread=True, exit_on_error=False, group="compile")
+    def _compile_planner(self) -> None:
+        """numba's compilation (~20 s after installing, 1 s from its cache), done at start."""
+        try:
+            compile_fast_planner()
+        finally:  # a failure shows up, with its reason, in the run that needs the planner
+            self.planner_ready.set()
+
+    # ------------------------------------------------------------------ the screen stack
+
+    def _back_to(self, kind: type[Screen[object]]) -> bool:
+        """Pop screens until one of ``kind`` is on top; False (nothing popped) if none is open."""
+        if not any(isinstance(screen, kind) for screen in self.screen_stack):
+            return False
+        while not isinstance(self.screen, kind):
+            self.pop_screen()
+        return True
 
     def _open_screen(self) -> OpenScreen:
         """Back to the open screen at the bottom of the stack, closing everything above."""
-        while not isinstance(self.screen, OpenScreen):
-            self.pop_screen()
+        self._back_to(OpenScreen)
+        assert isinstance(self.screen, OpenScreen)
         return self.screen
+
+    def _to_drive(self) -> None:
+        """The drive summary of the open log on top, and nothing above it."""
+        if not self._back_to(DriveScreen):
+            self.push_screen(DriveScreen(self.session.drives))
+
+    def run_in_progress(self) -> bool:
+        return any(isinstance(s, RunScreen) and s.running for s in self.screen_stack)
+
+    # ------------------------------------------------------------------ opening a log
 
     def load(self, path: Path, *, use_intact: bool = False) -> None:
         parts = " (its intact parts)" if use_intact else ""
@@ -99,7 +145,7 @@ class LattuneApp(App[None]):
         """A big recording takes a while to scan; the UI stays live meanwhile."""
         try:
             drives = tuple(load_drive_segments(path, use_intact=use_intact))
-            message: DriveLoaded | DriveLoadFailed = DriveLoaded(path, drives)
+            message: DriveLoaded | DriveLoadFailed = DriveLoaded(path, drives, file_sha256(path))
         except DamagedLogError as exc:  # the app offers its own key for the intact parts
             message = DriveLoadFailed(path, exc.damage, damaged=True)
         except DriveLogError as exc:
@@ -114,32 +160,79 @@ class LattuneApp(App[None]):
 
     def on_drive_loaded(self, message: DriveLoaded) -> None:
         session = self.session
-        session.drives = message.drives
+        runs = self.history.load(message.sha256)
+        session.open(message.path, message.drives, message.sha256, runs)
         screen = self._open_screen()
         screen.show_status("")
         screen.set_recent(self.recent.add(message.path))
-        # One set-up screen per drive, kept while the drive is open, so that leaving it
-        # (Escape, or a look at the summary) loses no edits; a new drive starts from them.
-        if self.is_screen_installed(SETUP):
-            previous = self.get_screen(SETUP)
-            request, _ = previous.collect() if isinstance(previous, SetupScreen) else (None, [])
-            if request is not None:
-                session.config, session.max_iter = request.config, request.max_iter
-            self.uninstall_screen(SETUP)
-        self.install_screen(SetupScreen(message.drives, session.config, session.max_iter), SETUP)
         self.push_screen(DriveScreen(message.drives))
+        if runs:
+            self.notify(
+                f"{plural(len(runs), 'earlier run')} of this log: h shows them", title="History"
+            )
+        if session.problems:
+            self.notify(
+                f"The set-up's last edit is not valid ({session.problems[0]}); "
+                "its last valid settings are used.",
+                title="Set-up",
+                severity="warning",
+            )
 
     def on_drive_load_failed(self, message: DriveLoadFailed) -> None:
         damaged = message.path if message.damaged else None
         self._open_screen().show_status(message.error, error=True, damaged=damaged)
 
+    # ------------------------------------------------------------------ the session's changes
+
+    def on_draft_edited(self, message: DraftEdited) -> None:
+        self.session.edit(message.config, message.max_iter, message.problems)
+
+    def on_run_requested(self) -> None:
+        try:
+            request = self.session.request()
+        except ValueError as exc:
+            self.notify(str(exc), title="Cannot run yet", severity="error")
+            return
+        ready = self.planner_ready if request.config.backend == "fast" else None
+        self.push_screen(RunScreen(request, ready))
+
+    def on_run_ended(self, message: RunEnded) -> None:
+        session, result = self.session, message.result
+        record = RunRecord.of(
+            result,
+            message.request,
+            log=str(session.log),
+            sha256=session.sha256 or "",
+            number=session.next_number(),
+            started=datetime.now(UTC),
+        )
+        session.add_run(record)
+        problem = self.history.add(record)
+        if problem is not None:
+            self.notify(f"run not kept in the history: {problem}", severity="warning")
+        self.switch_screen(
+            ResultsScreen(
+                result, message.request.drives, message.request.config, session.export_dir
+            )
+        )
+
+    def on_exported(self, message: Exported) -> None:
+        self.session.exported(message.path)
+
+    def on_start_from(self, message: StartFrom) -> None:
+        kept = self.session.start_from(message.record)
+        note = f"; outside the bounds, so not taken: {', '.join(kept)}" if kept else ""
+        self.notify(
+            f"the set-up starts from run {message.record.number}'s weights{note}",
+            title="Start weights",
+        )
+        self.action_setup()
+
     # ------------------------------------------------------------------ navigation
 
     def check_action(self, action: str, parameters: tuple[object, ...]) -> bool | None:
-        if action == "resume":
+        if action in ("resume", "setup", "history"):
             return bool(self.session.drives)
-        if action == "setup":
-            return self.is_screen_installed(SETUP)
         return True
 
     def action_browse(self) -> None:
@@ -148,37 +241,60 @@ class LattuneApp(App[None]):
 
     def action_resume(self) -> None:
         if self.session.drives:
-            self.push_screen(DriveScreen(self.session.drives))
+            self._to_drive()
 
     def action_setup(self) -> None:
-        if self.is_screen_installed(SETUP):
-            self.push_screen(SETUP)
+        if self.session.drives:
+            self._to_drive()
+            self.push_screen(SetupScreen(self.session))
 
-    def on_run_requested(self, message: RunRequested) -> None:
-        self.session.config = message.request.config
-        self.session.max_iter = message.request.max_iter
-        self.push_screen(RunScreen(message.request))
+    def action_history(self) -> None:
+        if self.session.drives and not isinstance(self.screen, HistoryScreen):
+            self.push_screen(HistoryScreen(self.session))
+
+    async def action_quit(self) -> None:
+        """Ask first when quitting would lose a run in progress or a result not exported."""
+        losing = []
+        if self.run_in_progress():
+            losing.append("a run is in progress")
+        if self.session.unexported:
+            n = self.session.unexported
+            losing.append(f"{plural(n, 'result')} not exported (kept in the history)")
+        if not losing:
+            self.exit()
+            return
+        if isinstance(self.screen, ConfirmScreen):
+            return
+        self.push_screen(
+            ConfirmScreen("Quit?", f"{'; '.join(losing).capitalize()}. Quit anyway?"),
+            lambda yes: self.exit() if yes else None,
+        )
 
     # ------------------------------------------------------------------ help and palette
 
     def action_help(self) -> None:
-        if not isinstance(self.screen, HelpScreen):
+        if isinstance(self.screen, HelpScreen):
+            self.screen.dismiss()
+        else:
             self.push_screen(HelpScreen(self.screen))
 
     def get_system_commands(self, screen: Screen[object]) -> Iterable[SystemCommand]:
-        """Every action the keys can do on the screen, then Textual's own (theme, quit, …)."""
+        """Every action the keys can do on the screen, then Textual's own (theme, …), once each."""
         seen: set[str] = set()
         for active in user_bindings(screen):
             binding = active.binding
             if binding.action in seen or not active.enabled or "command_palette" in binding.action:
                 continue
             seen.add(binding.action)
+            seen.add(binding.description)
             yield SystemCommand(
                 binding.description,
                 f"{binding.tooltip or binding.description} (key: {self.get_key_display(binding)})",
                 partial(self.run_action, binding.action, active.node),
             )
-        yield from super().get_system_commands(screen)
+        for command in super().get_system_commands(screen):
+            if command.title not in seen:
+                yield command
 
 
 def run_app(log: Path | None = None, config: TuningConfig | None = None) -> int:

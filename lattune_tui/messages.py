@@ -1,4 +1,8 @@
-"""Messages between the engine's worker threads and the screens, as small dataclasses."""
+"""Messages between the engine's worker threads, the screens and the app, as small dataclasses.
+
+Screens change the session only by posting one of these to the app (they bubble
+up from the screen); the app's handlers are the only writers of the session.
+"""
 
 from __future__ import annotations
 
@@ -9,6 +13,8 @@ from textual.message import Message
 
 from lattune_core import ClosedLoopRun, DriveLog, IterationInfo, TuningProblem, TuningResult
 from lattune_core.config import TuningConfig
+
+from .history import RunRecord
 
 
 @dataclass
@@ -21,10 +27,14 @@ class LogChosen(Message):
 
 @dataclass
 class DriveLoaded(Message):
-    """A drive log was read and validated: its segments, one unless it had to be split."""
+    """A drive log was read and validated: its segments, one unless it had to be split.
+
+    ``sha256`` is the hash of the file's bytes, the key of its run history.
+    """
 
     path: Path
     drives: tuple[DriveLog, ...]
+    sha256: str
 
 
 @dataclass
@@ -65,10 +75,28 @@ class RunRequest:
 
 
 @dataclass
-class RunRequested(Message):
-    """The set-up screen has a valid request and wants it tuned."""
+class DraftEdited(Message):
+    """The set-up's fields changed: the config they make, or what is wrong with them.
 
-    request: RunRequest
+    ``config`` is None while ``problems`` is not empty; the session keeps the last
+    valid draft and the problems, so nothing is lost or taken silently.
+    """
+
+    config: TuningConfig | None
+    max_iter: int | None
+    problems: tuple[str, ...] = ()
+
+
+@dataclass
+class RunRequested(Message):
+    """Tune the session's draft on the session's drives."""
+
+
+@dataclass
+class StartFrom(Message):
+    """Make a stored run's weights (and its settings) the draft, and go to the set-up."""
+
+    record: RunRecord
 
 
 @dataclass
@@ -95,3 +123,26 @@ class TuningFinished(Message):
 @dataclass
 class TuningCancelled(Message):
     """Stopped before the tuner began, so there is no result to show."""
+
+
+@dataclass
+class RunEnded(Message):
+    """A run's result is ready to be kept in the history and shown (posted by the run screen)."""
+
+    request: RunRequest
+    result: TuningResult
+
+
+@dataclass
+class Exported(Message):
+    """A result was written to ``path``."""
+
+    path: Path
+
+
+@dataclass
+class RunsReplayed(Message):
+    """The closed loop of a stored run's weights on each segment, for the comparison's plots."""
+
+    index: int
+    runs: tuple[ClosedLoopRun, ...]

@@ -1,7 +1,7 @@
-"""The d and κ curves every screen plots: recorded, with the start weights, with the best ones.
+"""The curves every screen plots: d and κ (recorded, start, best) and the cost per iteration.
 
 One place decides their labels, colours and NO_COLOR markers, so the drive,
-run and results screens read the same way. A log split into segments is drawn
+run, results and comparison screens read the same way. A log split into segments is drawn
 on the recording's clock, with a break (a NaN) where a gap or a standstill was
 cut out, so no line is drawn across a stretch that was never tuned on.
 """
@@ -9,6 +9,7 @@ cut out, so no line is drawn across a stretch that was never tuned on.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -28,23 +29,64 @@ def joined(parts: Sequence[np.ndarray]) -> np.ndarray:
     return np.concatenate([np.append(part, np.nan) for part in parts])[:-1]
 
 
+@dataclass(frozen=True, eq=False)
+class Curves:
+    """The closed-loop runs (one per segment) to draw as one labelled line in d and in κ."""
+
+    label: str
+    runs: Sequence[ClosedLoopRun]
+    color: str
+    marker: str
+
+
+def curves(
+    drives: Sequence[DriveLog], named: Sequence[Curves]
+) -> tuple[list[Series], list[Series]]:
+    """The d and κ series of the recording, then of each set of runs that is known."""
+    t = joined(recording_time(drives))
+    d = [Series("recorded", t, joined([drive.d for drive in drives]), "foreground", "•")]
+    kappa = [Series("recorded", t, joined([drive.kappa for drive in drives]), "foreground", "•")]
+    for line in named:
+        if line.runs:
+            d.append(
+                Series(
+                    line.label,
+                    t,
+                    joined([r.states[:, 0] for r in line.runs]),
+                    line.color,
+                    line.marker,
+                )
+            )
+            kappa.append(
+                Series(
+                    line.label,
+                    t,
+                    joined([r.states[:, 2] for r in line.runs]),
+                    line.color,
+                    line.marker,
+                )
+            )
+    return d, kappa
+
+
 def drive_series(
     drives: Sequence[DriveLog],
     start: Sequence[ClosedLoopRun] = (),
     best: Sequence[ClosedLoopRun] = (),
     best_label: str = "best",
 ) -> tuple[list[Series], list[Series]]:
-    """The d and κ series of the recording and of the runs that are known (one per segment)."""
-    t = joined(recording_time(drives))
-    d = [Series("recorded", t, joined([drive.d for drive in drives]), "foreground", "•")]
-    kappa = [Series("recorded", t, joined([drive.kappa for drive in drives]), "foreground", "•")]
-    for runs, label, color, marker in (
-        (start, "start", "warning", "·"),
-        (best, best_label, "success", "+"),
-    ):
-        if runs:
-            d.append(Series(label, t, joined([run.states[:, 0] for run in runs]), color, marker))
-            kappa.append(
-                Series(label, t, joined([run.states[:, 2] for run in runs]), color, marker)
-            )
-    return d, kappa
+    """The d and κ series of the recording, the start weights' runs and the best ones."""
+    return curves(
+        drives, [Curves("start", start, "warning", "·"), Curves(best_label, best, "success", "+")]
+    )
+
+
+def cost_series(history: Sequence[tuple[int, float, float]]) -> list[Series]:
+    """The cost of each iteration and the best so far, from (iteration, cost, best) rows."""
+    if not history:
+        return []
+    its = np.array([h[0] for h in history], dtype=float)
+    return [
+        Series("cost", its, np.array([h[1] for h in history]), "primary", "·"),
+        Series("best", its, np.array([h[2] for h in history]), "success", "+"),
+    ]

@@ -1,6 +1,6 @@
 """Write the tuned weights to a file: the result document (JSON) or ROS 2 parameters (YAML).
 
-The JSON is the same document ``lattune --batch`` writes, provenance included,
+The JSON is the same document ``lattune-tui --batch`` writes, provenance included,
 because both go through the engine's ``export.write_result``, with every segment
 the drive was tuned on: written atomically, and never over an existing file unless
 the user confirms it here.
@@ -25,17 +25,29 @@ from lattune_core.config import TuningConfig
 from lattune_core.export import ExportError, result_document, ros2_parameters, write_result
 
 from ..format import display_path
+from ..widgets.field import Field
 from ..widgets.toggles import TickRadio
 from .confirm import ConfirmScreen
 
 NODE_DEFAULT = "lateral_planner"
 
 
-def default_path(drives: Sequence[DriveLog], method: str) -> Path:
-    """``<log name>-<tuner>.json`` in the working directory."""
-    source = drives[0].source
-    stem = Path(source).stem if source else "drive"
-    return Path(f"{stem}-{method}.json")
+def default_path(drives: Sequence[DriveLog], method: str, directory: Path | None = None) -> Path:
+    """``<log name>-<tuner>.json`` in ``directory`` (the last one used), else next to the log.
+
+    The first name not taken yet (``-2``, ``-3``, … appended), so that a second run's
+    export does not start on top of the first one's file.
+    """
+    source = Path(drives[0].source) if drives[0].source else None
+    stem = source.stem if source is not None else "drive"
+    if directory is None:
+        directory = source.parent if source is not None else Path()
+    path = directory / f"{stem}-{method}.json"
+    number = 2
+    while path.exists():
+        path = directory / f"{stem}-{method}-{number}.json"
+        number += 1
+    return path
 
 
 class ExportScreen(Screen[Path | None]):
@@ -43,12 +55,13 @@ class ExportScreen(Screen[Path | None]):
 
     HELP = """\
 **JSON**: the result document with provenance (log path and SHA-256, config, tuner
-options, costs, deviations, messages), exactly what `lattune --batch --out` writes.
+options, costs, deviations, messages), exactly what `lattune-tui --batch --out` writes.
 **YAML**: a ROS 2 parameter file with the tuned weights under the node you name.
 
-The format follows the file's extension; **Ctrl+T** switches it. **Ctrl+S** (or
-Enter in the path) writes the file atomically; an existing file is replaced only
-after you confirm. Escape goes back without writing.
+The path starts next to the log (or in the folder of the last export), named after
+the log and the tuner. The format follows the file's extension; **Ctrl+T**
+switches it. **Ctrl+S** (or Enter in the path) writes the file atomically; an
+existing file is replaced only after you confirm. Escape goes back without writing.
 """
 
     BINDINGS: ClassVar[list[BindingType]] = [
@@ -58,12 +71,17 @@ after you confirm. Escape goes back without writing.
     ]
 
     def __init__(
-        self, result: TuningResult, drives: Sequence[DriveLog], config: TuningConfig
+        self,
+        result: TuningResult,
+        drives: Sequence[DriveLog],
+        config: TuningConfig,
+        directory: Path | None = None,
     ) -> None:
         super().__init__()
         self.result = result
         self.drives = tuple(drives)
         self.config = config
+        self.directory = directory
 
     def compose(self) -> ComposeResult:
         yield Header()
@@ -74,15 +92,15 @@ after you confirm. Escape goes back without writing.
                 yield TickRadio("ROS 2 parameters YAML", id="format-yaml")
             with Horizontal(classes="form-row"):
                 yield Label("path", classes="form-label")
-                yield Input(
-                    str(default_path(self.drives, self.result.method)),
+                yield Field(
+                    display_path(default_path(self.drives, self.result.method, self.directory)),
                     compact=True,
                     select_on_focus=False,
                     id="export-path",
                 )
             with Horizontal(classes="form-row", id="node-row"):
                 yield Label("ROS 2 node", classes="form-label")
-                yield Input(NODE_DEFAULT, compact=True, select_on_focus=False, id="export-node")
+                yield Field(NODE_DEFAULT, compact=True, select_on_focus=False, id="export-node")
             yield Static("", id="export-status", markup=False)
         with VerticalScroll(id="preview-box") as preview:
             preview.border_title = "Will be written"

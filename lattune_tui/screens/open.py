@@ -20,6 +20,7 @@ from textual.widgets.option_list import Option
 
 from ..format import display_path
 from ..messages import LogChosen
+from ..widgets.field import Field
 
 
 def tree_title(root: Path) -> str:
@@ -92,7 +93,7 @@ drive summary notes what was left out.
             recent = OptionList(id="recent", compact=True)
             recent.border_title = "Recent"
             yield recent
-        yield Input(placeholder="or type a path to a .mcap file and press Enter", id="path")
+        yield Field(placeholder="or type a path to a .mcap file and press Enter", id="path")
         yield Static("", id="open-status")
         yield Footer()
 

@@ -11,6 +11,8 @@ from textual.containers import Vertical
 from textual.screen import ModalScreen
 from textual.widgets import Footer, Input, Static
 
+from ..widgets.field import Field
+
 
 class PathPrompt(ModalScreen[Path | None]):
     """Dismissed with the typed path (``~`` expanded) on Enter, None on Escape."""
@@ -30,7 +32,7 @@ class PathPrompt(ModalScreen[Path | None]):
     def compose(self) -> ComposeResult:
         with Vertical(id="dialog") as dialog:
             dialog.border_title = self.title_text
-            yield Input(self.value, id="prompt-path", select_on_focus=False)
+            yield Field(self.value, id="prompt-path", select_on_focus=False)
             yield Static(self.hint, id="prompt-hint", markup=False)
         yield Footer()
 

@@ -4,7 +4,11 @@ The engine runs on a worker thread and reports through its callback; the
 callback only posts a small message. The screen keeps the latest iteration and
 the cost history, and redraws on a timer at most four times a second when
 something changed, so a fast backend cannot flood the terminal (or a slow SSH
-link) and keys are answered at once.
+link) and keys are answered at once. A run on the fast backend first waits for
+the app's compilation of the planner (started with the app); Stop then returns
+at once, saying that the run did not start. When the tuner returns, the screen
+hands the result to the app (:class:`~..messages.RunEnded`), which keeps it in
+the history and shows it.
 """
 
 from __future__ import annotations
@@ -14,7 +18,6 @@ import time
 from collections.abc import Callable
 from typing import ClassVar
 
-import numpy as np
 from textual import work
 from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
@@ -36,16 +39,16 @@ from lattune_core.problem import total_cost
 
 from ..format import change, display_path, duration, number, plural
 from ..messages import (
+    RunEnded,
     RunRequest,
     StartRunReady,
     TuningCancelled,
     TuningFinished,
     TuningProgress,
 )
-from ..series import drive_series
-from ..widgets.plot import Plot, Series
+from ..series import cost_series, drive_series
+from ..widgets.plot import Plot
 from ..widgets.weights_table import WeightsTable
-from .results import ResultsScreen
 
 REDRAW_S = 0.25
 
@@ -82,9 +85,10 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
 
     clock: Callable[[], float] = staticmethod(time.monotonic)
 
-    def __init__(self, request: RunRequest) -> None:
+    def __init__(self, request: RunRequest, planner_ready: threading.Event | None = None) -> None:
         super().__init__()
         self.request = request
+        self.planner_ready = planner_ready  # None: nothing to wait for
         self.stop_event = threading.Event()
         self.start_runs: tuple[ClosedLoopRun, ...] = ()  # one per segment, once known
         self.latest: IterationInfo | None = None
@@ -95,6 +99,7 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
         self._dirty = True
         self._status_text = ""
         self._started = self.clock()
+        self._handed_over = False
 
     def compose(self) -> ComposeResult:
         yield Header()
@@ -125,6 +130,11 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
         """Runs off the UI thread; everything it learns goes out as a message."""
         request = self.request
         config = request.config
+        ready = self.planner_ready
+        while ready is not None and not ready.wait(0.05):
+            if self.stop_event.is_set():
+                self.post_message(TuningCancelled())
+                return
         try:
             start = tuple(
                 closed_loop(
@@ -193,7 +203,7 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
         self._dirty = True
 
     def on_tuning_cancelled(self) -> None:
-        self.notify("stopped before the first iteration: no result", title="Run stopped")
+        self.notify("stopped before the run started: no result", title="Run stopped")
         self.dismiss()
 
     def on_worker_state_changed(self, event: Worker.StateChanged) -> None:
@@ -209,9 +219,9 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
         """The timer's tick: redraw what changed; once the tuner has returned, show the results."""
         if self._dirty:
             self.redraw()
-        if self.result is not None and self.is_current:
-            request = self.request
-            self.app.switch_screen(ResultsScreen(self.result, request.drives, request.config))
+        if self.result is not None and self.is_current and not self._handed_over:
+            self._handed_over = True
+            self.post_message(RunEnded(self.request, self.result))
             return
         status = self._status()
         if status != self._status_text:
@@ -223,13 +233,7 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
         self._dirty = False
         request, info = self.request, self.latest
         if self.history:
-            its = np.array([h[0] for h in self.history], dtype=float)
-            self.query_one("#plot-cost", Plot).set_series(
-                [
-                    Series("cost", its, np.array([h[1] for h in self.history]), "primary", "·"),
-                    Series("best", its, np.array([h[2] for h in self.history]), "success", "+"),
-                ]
-            )
+            self.query_one("#plot-cost", Plot).set_series(cost_series(self.history))
         best = info.best_runs if info is not None else ()
         d, kappa = drive_series(request.drives, self.start_runs, best)
         self.query_one("#plot-d", Plot).set_series(d)
@@ -252,11 +256,14 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
         if self.failed is not None:
             failed = escape(self.failed)
             return f"{head} · [b $error]failed[/]: {failed}\nEscape goes back to the set-up."
+        waiting = self.planner_ready is not None and not self.planner_ready.is_set()
         if self.stop_event.is_set():
             state = "[b]stopping…[/b] the best weights so far are kept"
+        elif waiting:
+            state = "compiling the fast planner (once after installing, about 20 s)…"
         elif info is None:
             state = (
-                "closed loop with the start weights… (a backend may compile on first use)"
+                "closed loop with the start weights…"
                 if not self.start_runs
                 else "waiting for the first iteration…"
             )
@@ -269,8 +276,8 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
         limit = self.request.iteration_limit()
         of = f"/{limit}" if limit is not None else ""
         return (
-            f"{head} · iteration {info.iteration}{of} · "
-            f"{plural(info.evaluations, 'run')} · {duration(info.elapsed_s)} · {state}\n"
+            f"{head} · {running} · iteration {info.iteration}{of} · "
+            f"{plural(info.evaluations, 'run')} · {state}\n"
             f"best J {number(info.best_cost)} (start {number(start_cost)}, "
-            f"{change(start_cost, info.best_cost)}) · last J {number(info.cost)} · {running}"
+            f"{change(start_cost, info.best_cost)}) · last J {number(info.cost)}"
         )

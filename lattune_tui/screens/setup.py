@@ -1,13 +1,15 @@
 """Set up a tuning run: weights and bounds, the tuner and its settings, the planner, the backend.
 
-Everything here is the config file that ``lattune --batch --config`` reads, and
-can be loaded from and saved to it. The tuner list and each tuner's settings come
-from the engine's registry, so a newly registered tuner shows up here unchanged.
+Everything here is the config file that ``lattune-tui --batch --config`` reads,
+and can be loaded from and saved to it. The tuner list and each tuner's settings
+come from the engine's registry, so a newly registered tuner shows up here
+unchanged. The screen starts from the session's draft and posts every edit to
+the app (:class:`~..messages.DraftEdited`), valid or not, so the draft never
+depends on this screen being open.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
 from pathlib import Path
 from typing import ClassVar
 
@@ -18,13 +20,15 @@ from textual.containers import Grid, Vertical, VerticalScroll
 from textual.screen import Screen
 from textual.widgets import ContentSwitcher, Footer, Header, Input, Label, Select, Static
 
-from lattune_core import DriveLog, PlannerSettings, available_tuners
+from lattune_core import PlannerSettings, available_tuners
 from lattune_core.closed_loop import BACKENDS
 from lattune_core.config import TuningConfig, load_config, save_config
 from lattune_core.errors import LattuneError
 
 from ..format import display_path
-from ..messages import RunRequest, RunRequested
+from ..messages import DraftEdited, RunRequest, RunRequested
+from ..session import Session
+from ..widgets.field import Field
 from ..widgets.options_form import OptionsForm
 from ..widgets.weights_editor import WeightsEditor
 from .confirm import ConfirmScreen
@@ -39,7 +43,7 @@ PLANNER_LABELS = {
     "u_max": "u_max",
     "soft_penalty": "soft penalty",
 }
-CONFIG_HINT = "A TOML config: the same file that `lattune --batch --config FILE` reads."
+CONFIG_HINT = "A TOML config: the same file that `lattune-tui --batch --config FILE` reads."
 
 
 def parse_max_iter(text: str) -> int | None:
@@ -67,30 +71,36 @@ Everything a tuning run needs besides the drive.
 - **Tuner**: the method and its own settings; **max iterations** caps any tuner.
 - **Planner**: horizon N, step Ts, state bounds (d, θ, κ, κ̇) and input bounds.
 
-Tab / Shift+Tab move between fields; every field is checked as you type and the
-reason for a refusal is shown under its section. **Ctrl+S** saves all of it as the
-config file that `lattune --batch --config` reads, **Ctrl+L** loads one,
-**Ctrl+R** starts the run.
+Tab / Shift+Tab move between fields, **F2**, **F3** and **F4** jump to the weights,
+the tuner and the planner; every field is checked as you type and the reason for
+a refusal is shown under its section. **Ctrl+S** saves all of it as the config
+file that `lattune-tui --batch --config` reads, **Ctrl+L** loads one, **F5** resets
+everything to the defaults, **Ctrl+R** starts the run. Leaving keeps the edits for
+the next run and the next log (an invalid field is not kept: you are told).
 """
 
     BINDINGS: ClassVar[list[BindingType]] = [
         Binding("ctrl+r", "run", "Run", id="setup.run"),
         Binding("ctrl+s", "save_config", "Save config", id="setup.save"),
         Binding("ctrl+l", "load_config", "Load config", id="setup.load"),
-        Binding("escape", "app.pop_screen", "Back", id="setup.back"),
+        Binding("f2", "section('weights')", "Weights", id="setup.weights"),
+        Binding("f3", "section('tuner')", "Tuner", id="setup.tuner"),
+        Binding("f4", "section('planner')", "Planner", id="setup.planner"),
+        Binding("f5", "reset", "Defaults", id="setup.reset"),
+        Binding("escape", "back", "Back", id="setup.back"),
     ]
 
-    def __init__(
-        self,
-        drives: Sequence[DriveLog],
-        config: TuningConfig,
-        max_iter: int | None,
-        config_path: Path | None = None,
-    ) -> None:
+    SECTIONS: ClassVar[dict[str, str]] = {
+        "weights": "#weights-grid Input",
+        "tuner": "#tuner",
+        "planner": "#planner Input",
+    }
+
+    def __init__(self, session: Session, config_path: Path | None = None) -> None:
         super().__init__()
-        self.drives = tuple(drives)
-        self.config = config
-        self.max_iter = max_iter
+        self.drives = session.drives
+        self.config = session.config
+        self.max_iter = session.max_iter
         self.config_path = config_path
         self.tuners = available_tuners()
 
@@ -125,7 +135,7 @@ config file that `lattune --batch --config` reads, **Ctrl+L** loads one,
                             id="backend",
                         )
                         yield Label("max iterations", classes="form-label")
-                        yield Input(
+                        yield Field(
                             "" if self.max_iter is None else str(self.max_iter),
                             placeholder="none: the tuner's own stopping rule",
                             compact=True,
@@ -200,7 +210,15 @@ config file that `lattune --batch --config` reads, **Ctrl+L** loads one,
         return request, []
 
     def _show_status(self) -> None:
+        """Show whether the fields make a run, and tell the app what they make."""
         request, problems = self.collect()
+        self.post_message(
+            DraftEdited(
+                None if request is None else request.config,
+                None if request is None else request.max_iter,
+                tuple(problems),
+            )
+        )
         status = self.query_one("#setup-status", Static)
         status.set_class(bool(problems), "-error")
         if request is None:
@@ -234,7 +252,32 @@ config file that `lattune --batch --config` reads, **Ctrl+L** loads one,
         if request is None:
             self.notify("\n".join(problems), title="Cannot run yet", severity="error")
             return
-        self.post_message(RunRequested(request))
+        self.post_message(RunRequested())
+
+    def action_back(self) -> None:
+        _, problems = self.collect()
+        if problems:
+            self.notify(
+                f"{problems[0]}: not kept; the last valid settings stay.",
+                title="Set-up",
+                severity="warning",
+            )
+        self.dismiss()
+
+    def action_section(self, name: str) -> None:
+        self.query(self.SECTIONS[name]).first().focus()
+
+    def action_reset(self) -> None:
+        def reset(yes: bool | None) -> None:
+            if yes:
+                self.apply(TuningConfig(backend=self.config.backend))
+                self.query_one("#max-iter", Input).value = ""
+                self.notify("every setting is back at its default", title="Set-up")
+
+        self.app.push_screen(
+            ConfirmScreen("Reset?", "Put every weight, bound and setting back to its default?"),
+            reset,
+        )
 
     def action_save_config(self) -> None:
         request, problems = self.collect()

@@ -26,6 +26,7 @@ from textual.widgets import Checkbox, Input, Label, Static
 from lattune_core.errors import LattuneError
 
 from ..format import exact
+from .field import Field
 from .toggles import TickBox
 
 
@@ -132,7 +133,7 @@ class OptionsForm(Widget):
                 if field.kind is bool:
                     yield TickBox(value=bool(value), compact=True, id=self._input_id(field.name))
                 else:
-                    yield Input(
+                    yield Field(
                         show_value(value),
                         compact=True,
                         select_on_focus=False,

@@ -20,6 +20,7 @@ from textual.widgets import Checkbox, Input, Label, Static
 from lattune_core import WEIGHT_NAMES, WeightBounds
 
 from ..format import exact
+from .field import Field
 from .toggles import TickBox
 
 COLUMNS = ("start", "lower", "upper")
@@ -90,7 +91,7 @@ class WeightsEditor(Widget):
             for i, name in enumerate(WEIGHT_NAMES):
                 yield Label(name, classes="weights-name")
                 for column, values in zip(COLUMNS, self._arrays(self._bounds), strict=True):
-                    yield Input(
+                    yield Field(
                         exact(float(values[i])),
                         compact=True,
                         select_on_focus=False,

@@ -1,0 +1,176 @@
+"""Every finished or stopped run, kept per drive log in the state directory across restarts.
+
+A log is known by the SHA-256 of its bytes, so a renamed or moved file keeps its
+runs and a changed one starts afresh. Each log's runs are one JSON file,
+``history/<sha256>.json``, rewritten atomically when a run is added. A run keeps
+what a comparison needs without the engine's objects: the whole config (planner
+settings, bounds, held weights, backend, tuner options), both weight vectors,
+costs, deviations and the cost per iteration. A closed-loop run is a pure function
+of drive, settings and weights, so its curves are recomputed from these when shown.
+Like the recent list, history is state: an unreadable file is ignored, not fatal.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import math
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, field
+from datetime import datetime
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from lattune_core import TuningResult
+from lattune_core.atomic import atomic_write
+from lattune_core.config import TuningConfig, config_from_dict
+
+from .recent import state_dir
+
+if TYPE_CHECKING:
+    from .messages import RunRequest
+
+DIRECTORY = "history"
+
+
+def _diagnosis_lines(result: TuningResult, kind: str) -> tuple[str, ...]:
+    """The result's diagnosis sentences of one kind (warnings or explanations), if any."""
+    return tuple(getattr(getattr(result, "diagnosis", None), kind, ()))
+
+
+@dataclass(frozen=True)
+class RunRecord:
+    """One run as kept: enough to list it, compare it, and start again from its weights."""
+
+    number: int
+    started: str  # ISO 8601, UTC, to the second
+    log: str
+    sha256: str
+    tuner: str
+    config: Mapping[str, Any]  # TuningConfig.to_dict() of the run
+    max_iter: int | None
+    initial_weights: tuple[float, ...]
+    weights: tuple[float, ...]
+    cost_initial: float
+    cost_final: float
+    deviations_initial: Mapping[str, float]
+    deviations_final: Mapping[str, float]
+    iterations: int
+    evaluations: int
+    wall_s: float
+    interrupted: bool
+    message: str
+    options: Mapping[str, Any] = field(default_factory=dict)
+    history: tuple[tuple[int, float, float], ...] = ()
+    warnings: tuple[str, ...] = ()
+    explanations: tuple[str, ...] = ()
+
+    @classmethod
+    def of(
+        cls,
+        result: TuningResult,
+        request: RunRequest,
+        *,
+        log: str,
+        sha256: str,
+        number: int,
+        started: datetime,
+    ) -> RunRecord:
+        return cls(
+            number=number,
+            started=started.isoformat(timespec="seconds"),
+            log=log,
+            sha256=sha256,
+            tuner=result.method,
+            config={**request.config.to_dict(), "tuner": result.method},
+            max_iter=request.max_iter,
+            initial_weights=tuple(float(w) for w in result.initial_weights),
+            weights=tuple(float(w) for w in result.weights),
+            cost_initial=float(result.cost_initial),
+            cost_final=float(result.cost_final),
+            deviations_initial={k: float(v) for k, v in result.deviations_initial.items()},
+            deviations_final={k: float(v) for k, v in result.deviations_final.items()},
+            iterations=int(result.iterations),
+            evaluations=int(result.evaluations),
+            wall_s=float(result.wall_s),
+            interrupted=bool(result.interrupted),
+            message=result.message,
+            options=dict(result.options),
+            history=tuple((int(i), float(c), float(b)) for i, c, b in result.history),
+            warnings=_diagnosis_lines(result, "warnings"),
+            explanations=_diagnosis_lines(result, "explanations"),
+        )
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> RunRecord:
+        """The record as saved; KeyError/TypeError/ValueError for one that is not."""
+        values = dict(data)
+        for key in ("initial_weights", "weights", "warnings", "explanations"):
+            values[key] = tuple(values.get(key, ()))
+        values["history"] = tuple(tuple(h) for h in values.get("history", ()))
+        record = cls(**values)
+        if len(record.weights) != 5 or len(record.initial_weights) != 5:
+            raise ValueError("a run needs five weights")
+        return record
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+    def tuning_config(self) -> TuningConfig:
+        """The run's settings as a config (LattuneError if this version cannot read them)."""
+        return config_from_dict(self.config)
+
+    @property
+    def weights_array(self) -> np.ndarray:
+        return np.array(self.weights)
+
+    @property
+    def change(self) -> float:
+        """Relative change of the cost, −1…0 for a run that lowered it."""
+        if not (self.cost_initial > 0 and math.isfinite(self.cost_final)):
+            return float("nan")
+        return self.cost_final / self.cost_initial - 1.0
+
+
+class History:
+    """The runs of each log, oldest first, in ``<state dir>/history``."""
+
+    def __init__(self, directory: Path | None = None) -> None:
+        self.directory = (directory or state_dir()) / DIRECTORY
+
+    def _file(self, sha256: str) -> Path:
+        return self.directory / f"{sha256}.json"
+
+    def load(self, sha256: str) -> list[RunRecord]:
+        """The log's runs; entries this version cannot read are left out (and kept on disk)."""
+        try:
+            data = json.loads(self._file(sha256).read_text(encoding="utf-8"))
+        except (OSError, ValueError):
+            return []
+        entries = data.get("runs") if isinstance(data, dict) else None
+        records = []
+        for entry in entries if isinstance(entries, list) else []:
+            with contextlib.suppress(KeyError, TypeError, ValueError):
+                records.append(RunRecord.from_dict(entry))
+        return records
+
+    def add(self, record: RunRecord) -> str | None:
+        """Append ``record`` to its log's file; the reason if it could not be saved."""
+        path = self._file(record.sha256)
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+            runs = data["runs"] if isinstance(data, dict) and isinstance(data["runs"], list) else []
+        except (OSError, ValueError, KeyError):
+            runs = []
+        text = json.dumps(
+            {"log": record.log, "sha256": record.sha256, "runs": [*runs, record.to_dict()]},
+            indent=1,
+        )
+        try:
+            self.directory.mkdir(parents=True, exist_ok=True)
+            atomic_write(path, lambda stream: stream.write(text.encode() + b"\n"))
+        except OSError as exc:
+            return f"{path}: {exc.strerror or exc}"
+        return None

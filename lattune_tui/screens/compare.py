@@ -1,0 +1,174 @@
+"""Two kept runs side by side: their weights, Table II, and d and κ of both over the recording.
+
+A run is stored without its closed-loop trajectories; they are recomputed here
+on a worker thread from the run's own planner settings and weights (a run is a
+pure function of drive, settings and weights), so the curves are those the run
+found, on the drive that is open (the same file: the history is kept per SHA-256).
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import numpy as np
+from rich.table import Table
+from textual import work
+from textual.app import ComposeResult
+from textual.binding import Binding, BindingType
+from textual.containers import Container, Horizontal, VerticalScroll
+from textual.screen import Screen
+from textual.widgets import Footer, Header, Static, TabbedContent, TabPane
+from textual.worker import Worker, WorkerState
+
+from lattune_core import ClosedLoopRun, closed_loop
+
+from ..format import change, display_path, duration, number
+from ..history import RunRecord
+from ..messages import RunsReplayed, StartFrom
+from ..series import Curves, curves
+from ..session import Session
+from ..widgets.plot import Plot, Series
+from ..widgets.weights_table import WeightsTable
+
+DEVIATIONS = (("d", "Σ Δd²"), ("theta", "Σ Δθ²"), ("kappa", "Σ Δκ²"))
+STYLES = (("warning", "·"), ("success", "+"))  # run a, run b: colour and NO_COLOR marker
+
+
+def label(record: RunRecord) -> str:
+    return f"#{record.number} {record.tuner}"
+
+
+def comparison_table(a: RunRecord, b: RunRecord) -> Table:
+    """Table II for both runs (start is a's), then what each run cost."""
+    table = Table(box=None, padding=(0, 0, 0, 1), show_edge=False)
+    table.add_column("", no_wrap=True)
+    for title in ("start", label(a), label(b), "b vs a"):
+        table.add_column(title, justify="right", no_wrap=True)
+    rows = [
+        (name, a.deviations_initial[key], a.deviations_final[key], b.deviations_final[key])
+        for key, name in DEVIATIONS
+    ]
+    rows.append(("cost J", a.cost_initial, a.cost_final, b.cost_final))
+    for name, start, first, second in rows:
+        table.add_row(name, number(start), number(first), number(second), change(first, second))
+    table.add_section()
+    table.add_row("iterations", "", str(a.iterations), str(b.iterations), "")
+    table.add_row("closed-loop runs", "", str(a.evaluations), str(b.evaluations), "")
+    table.add_row("time", "", duration(a.wall_s), duration(b.wall_s), "")
+    if a.cost_initial != b.cost_initial:
+        table.caption = f"{label(b)} started at J {number(b.cost_initial)}"
+        table.caption_justify = "left"
+    return table
+
+
+class CompareScreen(Screen[None]):
+    """Run a against run b, a being the older."""
+
+    HELP = """\
+Two runs of this log side by side. **1 Tables**: the start weights and both runs'
+tuned weights (Table I), the squared deviations and the cost of both (Table II),
+and what each run took. **2 d, κ**: the recording and the planner with each run's
+weights over the whole drive (recomputed from the stored settings). **3 Cost**: the
+best cost per iteration of both runs. **a** or **b** makes that run's weights the
+start of the set-up. Escape goes back to the history.
+"""
+
+    BINDINGS: ClassVar[list[BindingType]] = [
+        Binding("a", "start_from(0)", "Start from a", id="compare.start_a"),
+        Binding("b", "start_from(1)", "Start from b", id="compare.start_b"),
+        Binding("escape", "app.pop_screen", "Back", id="compare.back"),
+        Binding("1", "pane('tables')", "Tables", show=False, id="compare.tables"),
+        Binding("2", "pane('plots')", "d, κ", show=False, id="compare.plots"),
+        Binding("3", "pane('cost')", "Cost", show=False, id="compare.cost"),
+    ]
+
+    def __init__(self, session: Session, a: RunRecord, b: RunRecord) -> None:
+        super().__init__()
+        self.drives = session.drives
+        self.log = session.log
+        self.records = (a, b)
+        self.replayed: list[tuple[ClosedLoopRun, ...] | None] = [None, None]
+
+    def compose(self) -> ComposeResult:
+        a, b = self.records
+        yield Header()
+        yield Static(
+            f"[b]a[/b] = {label(a)} ({a.started[:16].replace('T', ' ')})   "
+            f"[b]b[/b] = {label(b)} ({b.started[:16].replace('T', ' ')})",
+            id="compare-summary",
+        )
+        with TabbedContent(id="compare-panes"):
+            with TabPane("1 Tables", id="tables"), VerticalScroll(), Horizontal():
+                weights = WeightsTable(id="compare-weights")
+                weights.border_title = "Weights (Table I)"
+                yield weights
+                deviations = Static(comparison_table(a, b), id="compare-deviations")
+                deviations.border_title = "Deviations (Table II)"
+                yield deviations
+            with TabPane("2 d, κ", id="plots"), Container(classes="plots"):
+                yield Plot("d [m]", x_unit="s", id="plot-d")
+                yield Plot("κ [1/m]", x_unit="s", id="plot-kappa")
+            with TabPane("3 Cost", id="cost"):
+                yield Plot("best J", x_unit="it.", id="plot-cost")
+        yield Footer()
+
+    def on_mount(self) -> None:
+        a, b = self.records
+        self.sub_title = f"Compare · {display_path(self.log or '')}"
+        held = tuple(a.config.get("held", a.config.get("fixed", ())))
+        columns = {"start": a.initial_weights, label(a): a.weights, label(b): b.weights}
+        if b.initial_weights != a.initial_weights:
+            columns = {
+                "start a": a.initial_weights,
+                label(a): a.weights,
+                "start b": b.initial_weights,
+                label(b): b.weights,
+            }
+        self.query_one(WeightsTable).show(
+            {name: np.array(w) for name, w in columns.items()}, held=held
+        )
+        series = []
+        for record, (color, marker) in zip(self.records, STYLES, strict=True):
+            its = np.array([0.0, *(h[0] for h in record.history)])
+            best = np.array([record.cost_initial, *(h[2] for h in record.history)])
+            series.append(Series(label(record), its, best, color, marker))
+        self.query_one("#plot-cost", Plot).set_series(series)
+        self._show_curves()
+        for index, record in enumerate(self.records):
+            self.replay(index, record)
+
+    @work(thread=True, exit_on_error=False, group="replay")
+    def replay(self, index: int, record: RunRecord) -> None:
+        """The closed loop with the run's weights and settings on every segment."""
+        config = record.tuning_config()
+        runs = tuple(
+            closed_loop(drive, config.planner, record.weights_array, backend=config.backend)
+            for drive in self.drives
+        )
+        self.post_message(RunsReplayed(index, runs))
+
+    def on_runs_replayed(self, message: RunsReplayed) -> None:
+        self.replayed[message.index] = message.runs
+        self._show_curves()
+
+    def on_worker_state_changed(self, event: Worker.StateChanged) -> None:
+        if event.state == WorkerState.ERROR:
+            self.notify(f"cannot recompute the run: {event.worker.error}", severity="error")
+
+    def _show_curves(self) -> None:
+        named = [
+            Curves(label(record), runs, color, marker)
+            for record, runs, (color, marker) in zip(
+                self.records, self.replayed, STYLES, strict=True
+            )
+            if runs is not None
+        ]
+        d, kappa = curves(self.drives, named)
+        self.query_one("#plot-d", Plot).set_series(d)
+        self.query_one("#plot-kappa", Plot).set_series(kappa)
+
+    def action_pane(self, pane: str) -> None:
+        self.query_one(TabbedContent).active = pane
+
+    def action_start_from(self, index: int) -> None:
+        self.post_message(StartFrom(self.records[index]))

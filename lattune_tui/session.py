@@ -1,0 +1,93 @@
+"""The app's state: the open log, the draft config of the next run, and the runs of this log.
+
+One object, owned by the app, is the single source of truth. Screens read it to
+draw themselves and post messages (:mod:`.messages`) to change it; only the
+app's handlers call the methods here, so no screen ever reads another screen's
+widgets and a screen that was never shown cannot lose or hide an edit.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from lattune_core import WEIGHT_NAMES, DriveLog, WeightBounds
+from lattune_core.config import TuningConfig
+
+from .history import RunRecord
+from .messages import RunRequest
+
+
+@dataclass
+class Session:
+    """What the user has chosen and done so far; kept across screens, logs and runs.
+
+    ``config`` and ``max_iter`` are the last valid draft; ``problems`` says what is
+    wrong with the fields as they are now (empty when they match the draft).
+    ``runs`` are the open log's, oldest first; ``unexported`` counts the runs of this
+    app session that finished after the last export, ``export_dir`` is where the
+    last export went.
+    """
+
+    config: TuningConfig = field(default_factory=TuningConfig)
+    max_iter: int | None = None
+    problems: tuple[str, ...] = ()
+    log: Path | None = None
+    sha256: str | None = None
+    drives: tuple[DriveLog, ...] = ()
+    runs: list[RunRecord] = field(default_factory=list)
+    unexported: int = 0
+    export_dir: Path | None = None
+
+    def open(self, path: Path, drives: tuple[DriveLog, ...], sha256: str, runs: list[RunRecord]):
+        """A new log is open: its segments and its stored runs; the draft carries over."""
+        self.log, self.drives, self.sha256, self.runs = path, drives, sha256, runs
+
+    def edit(self, config: TuningConfig | None, max_iter: int | None, problems: tuple[str, ...]):
+        """The set-up's fields as they are: a valid draft replaces the last one."""
+        self.problems = problems
+        if config is not None and not problems:
+            self.config, self.max_iter = config, max_iter
+
+    def request(self) -> RunRequest:
+        """The next run, or ValueError saying what stops it."""
+        if not self.drives:
+            raise ValueError("no drive log is open")
+        if self.problems:
+            raise ValueError(self.problems[0])
+        return RunRequest(self.drives, self.config, self.max_iter)
+
+    def next_number(self) -> int:
+        return max((run.number for run in self.runs), default=0) + 1
+
+    def add_run(self, record: RunRecord) -> None:
+        self.runs.append(record)
+        self.unexported += 1
+
+    def exported(self, path: Path) -> None:
+        self.export_dir = path.expanduser().absolute().parent
+        self.unexported = 0
+
+    def start_from(self, record: RunRecord) -> tuple[str, ...]:
+        """The draft starts at the run's tuned weights; its bounds and the rest stay.
+
+        Returns the weights left at their old start because the run's value is not
+        strictly inside the draft's bounds (the bounds were changed since).
+        """
+        bounds = self.config.bounds
+        weights = record.weights_array
+        inside = (weights > bounds.p_min) & (weights < bounds.p_max)
+        start = np.where(inside, weights, bounds.p0)
+        self.config = dataclasses.replace(
+            self.config, bounds=WeightBounds(p0=start, p_min=bounds.p_min, p_max=bounds.p_max)
+        )
+        self.problems = ()
+        return tuple(name for name, ok in zip(WEIGHT_NAMES, inside, strict=True) if not ok)
+
+    def reset(self) -> None:
+        """The paper's defaults for everything, the backend in use kept."""
+        self.config = TuningConfig(backend=self.config.backend)
+        self.max_iter, self.problems = None, ()
