@@ -11,6 +11,7 @@ import dataclasses
 import functools
 import io
 import json
+import shutil
 import threading
 import time
 from collections.abc import Callable, Coroutine
@@ -33,6 +34,7 @@ from lattune_core.logformat import load_drive_log
 from lattune_tui.app import LattuneApp
 from lattune_tui.cli import main as cli_main
 from lattune_tui.format import number
+from lattune_tui.history import History
 from lattune_tui.recent import RecentFiles
 from lattune_tui.screens.confirm import ConfirmScreen
 from lattune_tui.screens.drive import DriveScreen
@@ -70,13 +72,25 @@ async def until(pilot: Pilot, ready: Callable[[], bool], what: str, timeout: flo
     await pilot.pause()
 
 
-def make_app(tmp_path: Path, log: Path | None = None, **config: Any) -> LattuneApp:
+def make_app(
+    tmp_path: Path, log: Path | None = None, start_dir: Path = SAMPLES, **config: Any
+) -> LattuneApp:
     return LattuneApp(
         log,
         TuningConfig(backend=fastest_backend(), **config),
-        start_dir=SAMPLES,
+        start_dir=start_dir,
         recent=RecentFiles(tmp_path / "state"),
+        history=History(tmp_path / "state"),
     )
+
+
+def copy_logs(tmp_path: Path) -> Path:
+    """The sample logs in a folder of their own, where exports land beside them."""
+    folder = tmp_path / "logs"
+    folder.mkdir()
+    for log in SAMPLES.glob("*.mcap"):
+        shutil.copyfile(log, folder / log.name)
+    return folder
 
 
 async def type_into(pilot: Pilot, selector: str, text: str) -> None:
@@ -127,7 +141,8 @@ def spy_on_run_screens(monkeypatch: pytest.MonkeyPatch) -> list[RunScreen]:
 async def test_open_change_bound_run_see_cost_fall_export(tmp_path, monkeypatch) -> None:
     monkeypatch.chdir(tmp_path)
     runs = spy_on_run_screens(monkeypatch)
-    app = make_app(tmp_path)
+    logs = copy_logs(tmp_path)
+    app = make_app(tmp_path, start_dir=logs)
     async with app.run_test(size=SIZE) as pilot:
         tree = app.screen.query_one(LogTree)
         await until(pilot, lambda: len(tree.root.children) == 2, "the directory tree")
@@ -147,14 +162,19 @@ async def test_open_change_bound_run_see_cost_fall_export(tmp_path, monkeypatch)
         assert results.config.bounds.p_max[0] == 1000
         await pilot.press("e")
         await until(pilot, lambda: isinstance(app.screen, ExportScreen), "the export screen")
+        assert app.screen.query_one("#export-path", Input).value == "logs/test_track-ml.json"
         await pilot.press("ctrl+s")
         await until(pilot, lambda: isinstance(app.screen, ResultsScreen), "back to the results")
-        document = json.loads((tmp_path / "test_track-ml.json").read_text())
+        document = json.loads((logs / "test_track-ml.json").read_text())  # next to the log
         assert document["weights"] == dict(zip(WEIGHT_NAMES, result.weights.tolist(), strict=True))
         assert document["config"]["weights"]["upper"]["w_d"] == 1000
         assert document["tuner"] == "ml" and document["interrupted"] is False
-        assert app.screen.exported == Path("test_track-ml.json")
-    assert RecentFiles(tmp_path / "state").load()[0] == SAMPLES.resolve() / "test_track.mcap"
+        assert app.screen.exported == Path("logs/test_track-ml.json")
+        assert app.session.unexported == 0 and app.session.export_dir == logs
+        await pilot.press("e")  # the next export starts beside the last, under a free name
+        await until(pilot, lambda: isinstance(app.screen, ExportScreen), "the export screen")
+        assert app.screen.query_one("#export-path", Input).value == "logs/test_track-ml-2.json"
+    assert RecentFiles(tmp_path / "state").load()[0] == logs.resolve() / "test_track.mcap"
 
 
 @pytest.mark.parametrize("name", list(available_tuners()))
@@ -165,17 +185,22 @@ async def test_every_registered_tuner_runs_from_the_app(tmp_path, planted_path, 
         setup = await open_setup(pilot)
         await choose(pilot, "#tuner", name)
         assert setup.query_one(f"#tuner-{name}").display
-        await type_into(pilot, "#max-iter", "1")
+        # Two iterations lower the cost for most tuners; the UKF's first checkpoints may
+        # not, so it runs its one pass over the drive (3 s on planted).
+        await type_into(pilot, "#max-iter", "" if name == "ukf" else "2")
         results = await run_to_results(pilot)
-        assert results.result.method == name
-        assert results.result.cost_final <= results.result.cost_initial
+        result = results.result
+        assert result.method == name
+        assert result.iterations > 0 and result.evaluations > 1  # it did some work...
+        assert result.cost_final < result.cost_initial  # ...and it found better weights
         assert app.session.config.tuner == name
 
 
 @sync
-async def test_stop_mid_run_keeps_the_best_weights(tmp_path, monkeypatch, test_track_path) -> None:
+async def test_stop_mid_run_keeps_the_best_weights(tmp_path, monkeypatch) -> None:
     monkeypatch.chdir(tmp_path)
-    app = make_app(tmp_path, test_track_path)
+    logs = copy_logs(tmp_path)
+    app = make_app(tmp_path, logs / "test_track.mcap")
     async with app.run_test(size=SIZE) as pilot:
         await open_setup(pilot)
         await type_into(pilot, "#tuner-gd--tolerance", "0")  # never converges by itself
@@ -193,12 +218,12 @@ async def test_stop_mid_run_keeps_the_best_weights(tmp_path, monkeypatch, test_t
         await pilot.press("e")
         await until(pilot, lambda: isinstance(app.screen, ExportScreen), "the export screen")
         await pilot.press("ctrl+t")  # JSON -> YAML
-        assert app.screen.query_one("#export-path", Input).value == "test_track-gd.yaml"
+        assert app.screen.query_one("#export-path", Input).value == "logs/test_track-gd.yaml"
         assert app.screen.query_one("#format-yaml").value
         assert not app.screen.query_one("#format-json").value
         await pilot.press("ctrl+s")
         await until(pilot, lambda: isinstance(app.screen, ResultsScreen), "back to the results")
-    params = yaml.safe_load((tmp_path / "test_track-gd.yaml").read_text())
+    params = yaml.safe_load((logs / "test_track-gd.yaml").read_text())
     written = params["lateral_planner"]["ros__parameters"]
     assert list(written.values()) == pytest.approx(result.weights.tolist(), rel=1e-12)
 
@@ -241,7 +266,8 @@ def footer_actions(pilot: Pilot) -> set[str]:
 async def test_a_log_with_a_gap_is_tuned_on_both_segments(tmp_path, monkeypatch, bad_logs):
     monkeypatch.chdir(tmp_path)
     runs = spy_on_run_screens(monkeypatch)
-    app = make_app(tmp_path, bad_logs / "gap.mcap")
+    shutil.copyfile(bad_logs / "gap.mcap", tmp_path / "gap.mcap")
+    app = make_app(tmp_path, tmp_path / "gap.mcap")
     async with app.run_test(size=SIZE) as pilot:
         await until(pilot, lambda: isinstance(app.screen, DriveScreen), "the drive summary")
         drive = app.screen
@@ -362,6 +388,7 @@ async def test_export_onto_an_existing_file_asks_first(tmp_path, monkeypatch, pl
         await pilot.press("e")
         await until(pilot, lambda: isinstance(app.screen, ExportScreen), "the export screen")
         export = app.screen
+        await type_into(pilot, "#export-path", str(target))
         await pilot.press("ctrl+s")
         await until(pilot, lambda: isinstance(app.screen, ConfirmScreen), "the overwrite question")
         await pilot.press("n")
@@ -430,11 +457,20 @@ async def test_help_and_palette_offer_every_action(tmp_path, planted_path) -> No
         await pilot.press("escape")
         await until(pilot, lambda: isinstance(app.screen, DriveScreen), "help to close")
         setup = await open_setup(pilot)
-        await pilot.press("f1")  # ? would be typed into the focused input
+        field = setup.focused
+        assert isinstance(field, Input) and field.value == "3.443"
+        await pilot.press("question_mark")  # opens help, and is not typed into the field
         await until(pilot, lambda: isinstance(app.screen, HelpScreen), "help on the set-up")
         assert ("^r", "Run") in app.screen.rows
+        await pilot.press("question_mark")
+        await until(pilot, lambda: app.screen is setup, "help to close")
+        assert field.value == "3.443" and setup.focused is field
+        await pilot.press("f1")
+        await until(pilot, lambda: isinstance(app.screen, HelpScreen), "help by F1")
         await pilot.press("escape")
         await until(pilot, lambda: app.screen is setup, "help to close")
+        titles = [command.title for command in app.get_system_commands(app.screen)]
+        assert titles.count("Quit") == 1
 
 
 @sync
@@ -514,7 +550,13 @@ def fake_tune(count: int, *, block: bool = False) -> Callable[..., Any]:
 
 @sync
 async def test_progress_is_coalesced_into_few_redraws(tmp_path, monkeypatch, planted_path) -> None:
+    """2000 iterations arrive between two ticks of the redraw timer: they are drawn once.
+
+    The timer is stopped (an interval no test outlasts) and ticked by hand, so the
+    count does not depend on the machine's speed.
+    """
     monkeypatch.setattr(run_module, "tune", fake_tune(2000, block=True))
+    monkeypatch.setattr(run_module, "REDRAW_S", 3600.0)
     redraws = []
     original = RunScreen.redraw
     monkeypatch.setattr(RunScreen, "redraw", lambda self: (redraws.append(1), original(self)))
@@ -524,13 +566,18 @@ async def test_progress_is_coalesced_into_few_redraws(tmp_path, monkeypatch, pla
         await pilot.press("ctrl+r")
         await until(pilot, lambda: isinstance(app.screen, RunScreen), "the run screen")
         run = app.screen
-        await until(pilot, lambda: run.shown_iteration == 2000, "the last iteration drawn")
-        assert len(run.history) == 2001  # every iteration is kept for the cost plot...
-        assert len(redraws) < 40  # ...but drawn a few times a second, not 2000 times
+        await until(pilot, lambda: len(run.history) == 2001, "every iteration to arrive")
+        assert len(redraws) == 1 and run.shown_iteration == 0  # only the first draw, at mount
+        run.flush()  # one tick of the timer
+        assert len(redraws) == 2 and run.shown_iteration == 2000
+        run.flush()  # nothing new: nothing drawn
+        assert len(redraws) == 2
         plot = run.query_one("#plot-cost", Plot)
         await pilot.press("l")
         assert plot.log_y
         await pilot.press("s")
+        await until(pilot, lambda: run.result is not None, "the stopped result")
+        run.flush()
         await until(pilot, lambda: isinstance(app.screen, ResultsScreen), "the results")
         assert app.screen.result.interrupted
 

@@ -85,7 +85,7 @@ start of the set-up. Escape goes back to the history.
     def __init__(self, session: Session, a: RunRecord, b: RunRecord) -> None:
         super().__init__()
         self.drives = session.drives
-        self.log = session.log
+        self.log_path = session.log
         self.records = (a, b)
         self.replayed: list[tuple[ClosedLoopRun, ...] | None] = [None, None]
 
@@ -98,7 +98,11 @@ start of the set-up. Escape goes back to the history.
             id="compare-summary",
         )
         with TabbedContent(id="compare-panes"):
-            with TabPane("1 Tables", id="tables"), VerticalScroll(), Horizontal():
+            with (
+                TabPane("1 Tables", id="tables"),
+                VerticalScroll(),
+                Horizontal(id="compare-tables"),
+            ):
                 weights = WeightsTable(id="compare-weights")
                 weights.border_title = "Weights (Table I)"
                 yield weights
@@ -114,7 +118,7 @@ start of the set-up. Escape goes back to the history.
 
     def on_mount(self) -> None:
         a, b = self.records
-        self.sub_title = f"Compare · {display_path(self.log or '')}"
+        self.sub_title = f"Compare · {display_path(self.log_path or '')}"
         held = tuple(a.config.get("held", a.config.get("fixed", ())))
         columns = {"start": a.initial_weights, label(a): a.weights, label(b): b.weights}
         if b.initial_weights != a.initial_weights:
