@@ -6,23 +6,17 @@ a state before it looks, so the outcome does not depend on the machine's speed.
 
 from __future__ import annotations
 
-import asyncio
 import dataclasses
-import functools
-import io
 import json
 import shutil
 import threading
-import time
-from collections.abc import Callable, Coroutine
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import pytest
 import yaml
-from rich.console import Console
-from textual.pilot import Pilot
 from textual.widgets import Input, Select, Static
 
 import lattune_core.tuning as tuning
@@ -31,10 +25,8 @@ from lattune_core import WEIGHT_NAMES, available_tuners
 from lattune_core.config import TuningConfig, load_config, save_config
 from lattune_core.errors import ConfigError
 from lattune_core.logformat import load_drive_log
-from lattune_tui.app import LattuneApp
 from lattune_tui.cli import main as cli_main
 from lattune_tui.format import number
-from lattune_tui.history import History
 from lattune_tui.recent import RecentFiles
 from lattune_tui.screens.confirm import ConfirmScreen
 from lattune_tui.screens.drive import DriveScreen
@@ -44,84 +36,22 @@ from lattune_tui.screens.open import LogTree, OpenScreen
 from lattune_tui.screens.path_prompt import PathPrompt
 from lattune_tui.screens.results import ResultsScreen
 from lattune_tui.screens.run import RunScreen
-from lattune_tui.screens.setup import SetupScreen
 from lattune_tui.widgets.plot import Plot
 
-from conftest import SAMPLES, fastest_backend
-
-SIZE = (80, 24)
-
-
-def sync(test: Callable[..., Coroutine[Any, Any, None]]) -> Callable[..., None]:
-    """Run an async test in its own event loop (no pytest plugin needed)."""
-
-    @functools.wraps(test)
-    def run(*args: Any, **kwargs: Any) -> None:
-        asyncio.run(test(*args, **kwargs))
-
-    return run
-
-
-async def until(pilot: Pilot, ready: Callable[[], bool], what: str, timeout: float = 120) -> None:
-    """Let the app run until ``ready()``; fail with ``what`` after ``timeout`` seconds."""
-    deadline = time.monotonic() + timeout
-    while not ready():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}; screen is {pilot.app.screen}")
-        await pilot.pause(0.05)
-    await pilot.pause()
-
-
-def make_app(
-    tmp_path: Path, log: Path | None = None, start_dir: Path = SAMPLES, **config: Any
-) -> LattuneApp:
-    return LattuneApp(
-        log,
-        TuningConfig(backend=fastest_backend(), **config),
-        start_dir=start_dir,
-        recent=RecentFiles(tmp_path / "state"),
-        history=History(tmp_path / "state"),
-    )
-
-
-def copy_logs(tmp_path: Path) -> Path:
-    """The sample logs in a folder of their own, where exports land beside them."""
-    folder = tmp_path / "logs"
-    folder.mkdir()
-    for log in SAMPLES.glob("*.mcap"):
-        shutil.copyfile(log, folder / log.name)
-    return folder
-
-
-async def type_into(pilot: Pilot, selector: str, text: str) -> None:
-    """Replace the text of the input ``selector`` as a user would: End, Ctrl+U, type."""
-    pilot.app.screen.query_one(selector, Input).focus()
-    await pilot.press("end", "ctrl+u", *text)
-
-
-async def choose(pilot: Pilot, selector: str, value: str) -> None:
-    """Pick ``value`` in a Select as a user would: open it, type its name, Enter."""
-    select = pilot.app.screen.query_one(selector, Select)
-    select.focus()
-    await pilot.press("enter", *value, "enter")
-    await until(pilot, lambda: select.value == value, f"{selector} = {value}", timeout=5)
-
-
-async def open_setup(pilot: Pilot) -> SetupScreen:
-    app = pilot.app
-    await until(pilot, lambda: isinstance(app.screen, DriveScreen), "the drive summary")
-    await pilot.press("s")
-    await until(pilot, lambda: isinstance(app.screen, SetupScreen), "the set-up")
-    await pilot.pause()
-    return app.screen
-
-
-async def run_to_results(pilot: Pilot) -> ResultsScreen:
-    app = pilot.app
-    await pilot.press("ctrl+r")
-    await until(pilot, lambda: isinstance(app.screen, ResultsScreen), "the results")
-    await pilot.pause()  # let the new screen finish mounting before the test may exit
-    return app.screen
+from conftest import fastest_backend
+from pilot_helpers import (
+    SIZE,
+    choose,
+    copy_logs,
+    footer_actions,
+    make_app,
+    open_setup,
+    plain,
+    run_to_results,
+    sync,
+    type_into,
+    until,
+)
 
 
 def spy_on_run_screens(monkeypatch: pytest.MonkeyPatch) -> list[RunScreen]:
@@ -248,18 +178,6 @@ async def test_a_bad_file_shows_the_loaders_message_in_place(tmp_path, planted_p
         await pilot.press(*str(planted_path), "enter")
         await until(pilot, lambda: isinstance(app.screen, DriveScreen), "the good file")
         assert not status.display
-
-
-def plain(static: Static) -> str:
-    """What a Static shows (a rich table too), as plain words separated by single spaces."""
-    console = Console(width=120, record=True, file=io.StringIO())
-    console.print(static.content)
-    return " ".join(console.export_text().split())
-
-
-def footer_actions(pilot: Pilot) -> set[str]:
-    """The descriptions of the keys the footer shows now."""
-    return {key.description for key in pilot.app.screen.query("FooterKey")}
 
 
 @sync

@@ -87,13 +87,14 @@ A log with gaps (the sensors dropped out) or standstills is split into
 cut, and the plots break where a stretch was left out. A run tunes on all of them.
 
 Press **s** (or Enter) to set up the tuning run, **h** for the runs kept for this
-log, **o** to open another log.
+log, **o** (or Escape) to open another log.
 """
 
     BINDINGS: ClassVar[list[BindingType]] = [
         Binding("s,enter", "app.setup", "Set up", id="drive.setup"),
         Binding("h", "app.history", "History", id="drive.history"),
         Binding("o", "app.browse", "Open log", id="drive.open"),
+        Binding("escape", "app.browse", "Back", show=False, id="drive.back"),
     ]
 
     def __init__(self, drives: Sequence[DriveLog]) -> None:

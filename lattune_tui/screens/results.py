@@ -121,13 +121,14 @@ log scale). **1**–**4** switch between them. An *interrupted* run keeps the be
 weights found before it was stopped. Every run is kept in the history (**h**).
 
 **e** exports the result (JSON with provenance, as `lattune-tui --batch` writes it,
-or a ROS 2 parameter file), **t** goes back to the set-up to tune again, **o** opens
+or a ROS 2 parameter file), **t** (or Escape) goes back to the set-up to tune again, **o** opens
 another log.
 """
 
     BINDINGS: ClassVar[list[BindingType]] = [
         Binding("e", "export", "Export", id="results.export"),
         Binding("t", "app.setup", "Tune again", id="results.again"),
+        Binding("escape", "app.setup", "Back", show=False, id="results.back"),
         Binding("h", "app.history", "History", id="results.history"),
         Binding("o", "app.browse", "Open log", id="results.open"),
         Binding("l", "log_scale", "Log cost", show=False, id="results.log"),

@@ -203,7 +203,7 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
         self._dirty = True
 
     def on_tuning_cancelled(self) -> None:
-        self.notify("stopped before the run started: no result", title="Run stopped")
+        self.notify("the run did not start, so there is no result", title="Run stopped")
         self.dismiss()
 
     def on_worker_state_changed(self, event: Worker.StateChanged) -> None:
