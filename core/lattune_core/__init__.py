@@ -14,10 +14,18 @@ from .reference import ReferencePath
 from .settings import P0, P_MAX, P_MIN, WEIGHT_NAMES, PlannerSettings, WeightBounds
 from .tuning import IterationInfo, TuningResult, available_tuners, tune
 
-try:
-    __version__ = version("lattune-core")
-except PackageNotFoundError:  # running from a source tree without installation
-    __version__ = "0.0.0+unknown"
+
+def _version() -> str:
+    """The engine's own distribution, or the app's, which ships the engine inside it."""
+    for distribution in ("lattune-core", "lattune-tui"):
+        try:
+            return version(distribution)
+        except PackageNotFoundError:
+            continue
+    return "0.0.0+unknown"  # running from a source tree without installation
+
+
+__version__ = _version()
 
 __all__ = [
     "P0",

@@ -1,0 +1,81 @@
+"""Random sequences of the app's keys never crash it (hypothesis, through Pilot, on real logs).
+
+Each example opens a sample log in a fresh app (its own state directory) and
+presses up to 30 keys drawn from every binding the screens offer, plus the keys
+that move and answer; the app must still be running, with its screens intact.
+Runs are capped at two iterations (a reset to the defaults lifts the cap: the
+tuners then stop by their own rules, a few seconds at most on these logs).
+``LATTUNE_APP_SEQUENCES=N`` runs N sequences instead of the CI's 50.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import tempfile
+from pathlib import Path
+
+from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import strategies as st
+
+from lattune_core.config import TuningConfig
+from lattune_tui.app import LattuneApp
+from lattune_tui.history import History
+from lattune_tui.recent import RecentFiles
+from lattune_tui.screens.drive import DriveScreen
+from lattune_tui.screens.open import OpenScreen
+
+from conftest import fastest_backend
+from pilot_helpers import copy_logs, until
+
+SEQUENCES = int(os.environ.get("LATTUNE_APP_SEQUENCES", "50"))
+
+# Every screen's bindings (drive, set-up, run, results, export, history, compare,
+# dialogs), the help keys, and the keys that move, type and answer. Left out: the
+# ones that leave the app or open Textual's own palette (whose Quit would end it).
+KEYS = [
+    *"seothcwabl1234ynx",
+    "space", "enter", "escape", "tab", "shift+tab", "up", "down", "backspace",
+    "ctrl+r", "ctrl+s", "ctrl+l", "ctrl+t", "ctrl+g", "ctrl+o",
+    "f1", "question_mark", "f2", "f3", "f4", "f5",
+]  # fmt: skip
+
+
+async def press_all(logs: Path, state: Path, keys: list[str]) -> None:
+    app = LattuneApp(
+        logs / "planted.mcap",
+        TuningConfig(backend=fastest_backend()),
+        start_dir=logs,
+        recent=RecentFiles(state),
+        history=History(state),
+    )
+    app.session.max_iter = 2
+    async with app.run_test(size=(80, 24)) as pilot:
+        await until(pilot, lambda: isinstance(app.screen, DriveScreen), "the drive summary")
+        for key in keys:
+            await pilot.press(key)
+            assert app.is_running, f"the app stopped after {key!r} in {keys}"
+        await pilot.pause()
+        assert app.is_running and app.return_code is None, keys
+        assert isinstance(app.screen_stack[1], OpenScreen), keys  # above Textual's default
+        assert app.session.drives  # a log is still open
+
+
+def test_random_key_sequences_never_crash_the_app(tmp_path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)  # a saved config or screenshot lands here
+    logs = copy_logs(tmp_path)  # exports land beside the log
+
+    @settings(
+        max_examples=SEQUENCES,
+        deadline=None,
+        derandomize=True,
+        suppress_health_check=[HealthCheck.too_slow],
+        database=None,
+        phases=[Phase.generate],  # each assertion names its keys; shrinking took minutes
+    )
+    @given(st.lists(st.sampled_from(KEYS), min_size=1, max_size=30))
+    def sequence(keys: list[str]) -> None:
+        with tempfile.TemporaryDirectory() as state:
+            asyncio.run(press_all(logs, Path(state), keys))
+
+    sequence()

@@ -1,0 +1,116 @@
+"""The repository installs like a tool: the root wheel carries the app and the engine.
+
+The wheel is built from the working tree without build isolation (the test
+environment's setuptools, no download) and installed with ``--no-deps
+--no-index`` into a fresh virtual environment, so nothing touches the network.
+The fresh environment gets the dependencies (numpy, textual, …) through one
+``.pth`` file naming the test environment's site-packages: a ``.pth`` line only
+appends that directory to ``sys.path``, it does not run the ``.pth`` files in it,
+so the editable install of this checkout stays invisible and ``lattune_tui`` and
+``lattune_core`` can only come from the wheel (the test checks where they load from).
+"""
+
+from __future__ import annotations
+
+import site
+import subprocess
+import sys
+import tomllib
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from conftest import ROOT
+
+
+def build_wheel(source: Path, out: Path) -> Path:
+    subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "pip",
+            "wheel",
+            "-q",
+            "--no-deps",
+            "--no-build-isolation",
+            "--no-index",
+            "-w",
+            str(out),
+            str(source),
+        ],
+        check=True,
+        capture_output=True,
+        cwd=out,
+    )
+    (wheel,) = out.glob("*.whl")
+    return wheel
+
+
+@pytest.fixture(scope="module")
+def root_wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return build_wheel(ROOT, tmp_path_factory.mktemp("wheel"))
+
+
+def test_the_root_wheel_ships_the_app_and_the_whole_engine(root_wheel) -> None:
+    names = set(zipfile.ZipFile(root_wheel).namelist())
+    engine = {
+        f"lattune_core/{path.relative_to(ROOT / 'core' / 'lattune_core').as_posix()}"
+        for path in (ROOT / "core" / "lattune_core").rglob("*.py")
+    }
+    assert engine <= names  # every module and subpackage of the engine
+    assert {"lattune_tui/app.py", "lattune_tui/app.tcss", "lattune_tui/screens/history.py"} <= names
+
+
+def test_the_engine_alone_still_installs_without_the_app(tmp_path) -> None:
+    names = zipfile.ZipFile(build_wheel(ROOT / "core", tmp_path)).namelist()
+    assert any(n.startswith("lattune_core/") for n in names)
+    assert not any(n.startswith("lattune_tui/") for n in names)
+
+
+def test_the_app_declares_every_dependency_of_the_engine_it_ships() -> None:
+    def requirements(pyproject: Path) -> set[str]:
+        return set(tomllib.loads(pyproject.read_text())["project"]["dependencies"])
+
+    assert requirements(ROOT / "core" / "pyproject.toml") <= requirements(ROOT / "pyproject.toml")
+
+
+def test_lattune_tui_runs_from_the_wheel_in_a_clean_venv(root_wheel, tmp_path) -> None:
+    venv = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
+    python = venv / "bin" / "python"
+    subprocess.run(
+        [python, "-m", "pip", "install", "-q", "--no-deps", "--no-index", str(root_wheel)],
+        check=True,
+        capture_output=True,
+    )
+    venv_site = Path(
+        subprocess.run(
+            [python, "-c", "import sysconfig; print(sysconfig.get_path('purelib'))"],
+            check=True,
+            capture_output=True,
+            text=True,
+        ).stdout.strip()
+    )
+    (venv_site / "dependencies.pth").write_text("\n".join(site.getsitepackages()) + "\n")
+    version = subprocess.run(
+        [venv / "bin" / "lattune-tui", "--version"],
+        check=True,
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
+    assert version.stdout.strip() == "lattune-tui 0.1.0"
+    where = subprocess.run(
+        [
+            python,
+            "-c",
+            "import lattune_core, lattune_tui; print(lattune_core.__file__); "
+            "print(lattune_tui.__file__)",
+        ],
+        check=True,
+        capture_output=True,
+        text=True,
+        cwd=tmp_path,
+    )
+    assert all(Path(line).is_relative_to(venv) for line in where.stdout.split())
