@@ -7,6 +7,8 @@ parts, but only when the user asks for that: its key appears with the message.
 
 from __future__ import annotations
 
+import os
+import time
 from collections.abc import Iterable
 from pathlib import Path
 from typing import ClassVar
@@ -15,8 +17,10 @@ from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Container
 from textual.screen import Screen
-from textual.widgets import DirectoryTree, Footer, Header, Input, OptionList, Static
+from textual.widgets import DirectoryTree, Footer, Header, Input, OptionList, Static, Tree
+from textual.widgets.directory_tree import DirEntry
 from textual.widgets.option_list import Option
+from textual.widgets.tree import TreeNode
 
 from ..format import display_path
 from ..messages import LogChosen
@@ -32,8 +36,45 @@ def tree_title(root: Path) -> str:
 USE_INTACT = Binding("ctrl+o", "use_intact", "Use intact parts", id="open.use_intact")
 
 
+LOG_SUFFIX = ".mcap"
+SEARCH_DEPTH = 3  # folders below a folder that are looked into for a log
+SEARCH_ENTRIES = 5000  # entries looked at per folder before it is shown anyway
+
+
+def holds_logs(directory: Path, depth: int = SEARCH_DEPTH) -> bool:
+    """Whether ``directory`` has a drive log in it or in a folder ``depth`` levels below.
+
+    The search is bounded: a folder too big to look through is shown rather than hidden.
+    """
+    budget = SEARCH_ENTRIES
+    level = [directory]
+    for _ in range(depth + 1):
+        below = []
+        for folder in level:
+            try:
+                with os.scandir(folder) as entries:
+                    for entry in entries:
+                        budget -= 1
+                        if budget < 0:
+                            return True
+                        if entry.name.startswith("."):
+                            continue
+                        if entry.is_dir():
+                            below.append(Path(entry.path))
+                        elif entry.name.lower().endswith(LOG_SUFFIX):
+                            return True
+            except OSError:
+                continue
+        level = below
+    return False
+
+
 class LogTree(DirectoryTree):
-    """Directories and .mcap files only, with plain-text icons that line up in any terminal."""
+    """Drive logs and the folders that hold some, with plain-text icons for any terminal.
+
+    An expanded folder is scrolled into view with its contents, so that at 80×24 the
+    files it holds are on the screen.
+    """
 
     ICON_NODE = "▸ "
     ICON_NODE_EXPANDED = "▾ "
@@ -43,11 +84,26 @@ class LogTree(DirectoryTree):
     ]
 
     def filter_paths(self, paths: Iterable[Path]) -> Iterable[Path]:
+        """Runs on the tree's loading thread, so looking into folders does not block the UI."""
         return [
             p
             for p in paths
-            if not p.name.startswith(".") and (p.is_dir() or p.suffix.lower() == ".mcap")
+            if not p.name.startswith(".")
+            and (p.suffix.lower() == LOG_SUFFIX if not p.is_dir() else holds_logs(p))
         ]
+
+    def on_tree_node_expanded(self, event: Tree.NodeExpanded[DirEntry]) -> None:
+        self._show_when_loaded(event.node, time.monotonic() + 2.0)
+
+    def _show_when_loaded(self, node: TreeNode[DirEntry], deadline: float) -> None:
+        """Once the folder's entries are in the tree, scroll so that they all show."""
+        if not node.children and time.monotonic() < deadline:
+            self.set_timer(0.05, lambda: self._show_when_loaded(node, deadline))
+            return
+        last = node.line + len(node.children)
+        height = self.scrollable_content_region.height
+        if node.line >= 0 and last >= self.scroll_y + height:
+            self.scroll_to(y=min(node.line, last - height + 1), animate=False)
 
     def action_parent(self) -> None:
         """Re-root the tree one directory up."""
@@ -93,7 +149,9 @@ drive summary notes what was left out.
             recent = OptionList(id="recent", compact=True)
             recent.border_title = "Recent"
             yield recent
-        yield Field(placeholder="or type a path to a .mcap file and press Enter", id="path")
+        yield Field(
+            placeholder="or type a path to a .mcap file and press Enter", compact=True, id="path"
+        )
         yield Static("", id="open-status")
         yield Footer()
 
