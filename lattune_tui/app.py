@@ -29,7 +29,7 @@ from lattune_core import available_tuners
 from lattune_core.closed_loop import BACKENDS
 from lattune_core.config import TuningConfig
 from lattune_core.errors import DamagedLogError, DriveLogError
-from lattune_core.logformat import file_sha256, load_drive_segments
+from lattune_core.io import file_sha256, load
 
 from .format import display_path, plural
 from .history import History, RunRecord
@@ -144,8 +144,9 @@ class LattuneApp(App[None]):
     def _load_in_background(self, path: Path, use_intact: bool) -> None:
         """A big recording takes a while to scan; the UI stays live meanwhile."""
         try:
-            drives = tuple(load_drive_segments(path, use_intact=use_intact))
-            message: DriveLoaded | DriveLoadFailed = DriveLoaded(path, drives, file_sha256(path))
+            drives = tuple(load(path, use_intact=use_intact))
+            sha256 = drives[0].sha256 or file_sha256(path)  # the loader hashes what it read
+            message: DriveLoaded | DriveLoadFailed = DriveLoaded(path, drives, sha256)
         except DamagedLogError as exc:  # the app offers its own key for the intact parts
             message = DriveLoadFailed(path, exc.damage, damaged=True)
         except DriveLogError as exc:
@@ -185,7 +186,7 @@ class LattuneApp(App[None]):
     # ------------------------------------------------------------------ the session's changes
 
     def on_draft_edited(self, message: DraftEdited) -> None:
-        self.session.edit(message.config, message.max_iter, message.problems)
+        self.session.edit(message.config, message.problems)
 
     def on_run_requested(self) -> None:
         try:

@@ -24,7 +24,7 @@ from lattune_core import WEIGHT_NAMES, TuningProblem, tune
 from lattune_core.config import TuningConfig
 from lattune_core.errors import LattuneError
 from lattune_core.export import write_result
-from lattune_core.logformat import load_drive_segments
+from lattune_core.io import load
 from lattune_core.tuning import IterationInfo, TuningResult
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -113,21 +113,21 @@ def run_batch(
     out: Path,
     config: TuningConfig,
     *,
-    max_iter: int | None = None,
     force: bool = False,
     use_intact: bool = False,
 ) -> int:
-    """Tune ``config.tuner`` on ``log`` and write ``out``; returns the exit code."""
+    """Tune ``config.tuner`` on ``log`` (at most ``config.max_iter`` iterations) and write
+    ``out``; returns the exit code."""
     err = stderr_console()
     check_output_path(out, force)
     try:
-        drives = load_drive_segments(log, use_intact=use_intact)
+        drives = load(log, use_intact=use_intact)
         problem = TuningProblem(
             drives=tuple(drives),
             settings=config.planner,
             bounds=config.bounds,
             backend=config.backend,
-            fixed=config.fixed,
+            held=config.held,
         )
         options = config.options_for(config.tuner)
     except LattuneError as exc:
@@ -150,7 +150,7 @@ def run_batch(
             options,
             callback=_Progress(err),
             stop=stop,
-            max_iter=max_iter,
+            max_iter=config.max_iter,
         )
     except LattuneError as exc:
         raise BatchError(str(exc)) from None

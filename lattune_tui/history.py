@@ -85,7 +85,7 @@ class RunRecord:
             sha256=sha256,
             tuner=result.method,
             config={**request.config.to_dict(), "tuner": result.method},
-            max_iter=request.max_iter,
+            max_iter=request.config.max_iter,
             initial_weights=tuple(float(w) for w in result.initial_weights),
             weights=tuple(float(w) for w in result.weights),
             cost_initial=float(result.cost_initial),

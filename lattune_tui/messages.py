@@ -51,11 +51,10 @@ class DriveLoadFailed(Message):
 
 @dataclass(frozen=True, eq=False)
 class RunRequest:
-    """What to tune: the drive's segments, a validated config, and the run's iteration limit."""
+    """What to tune: the drive's segments and a validated config (its ``max_iter`` caps the run)."""
 
     drives: tuple[DriveLog, ...]
     config: TuningConfig
-    max_iter: int | None
 
     def problem(self) -> TuningProblem:
         config = self.config
@@ -64,13 +63,13 @@ class RunRequest:
             settings=config.planner,
             bounds=config.bounds,
             backend=config.backend,
-            fixed=config.fixed,
+            held=config.held,
         )
 
     def iteration_limit(self) -> int | None:
         """The lower of the run's limit and the tuner's own ``max_iter`` option, if any."""
         own = getattr(self.config.options_for(self.config.tuner), "max_iter", None)
-        limits = [n for n in (self.max_iter, own) if isinstance(n, int)]
+        limits = [n for n in (self.config.max_iter, own) if isinstance(n, int)]
         return min(limits) if limits else None
 
 
@@ -83,7 +82,6 @@ class DraftEdited(Message):
     """
 
     config: TuningConfig | None
-    max_iter: int | None
     problems: tuple[str, ...] = ()
 
 

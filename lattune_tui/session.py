@@ -25,7 +25,7 @@ from .messages import RunRequest
 class Session:
     """What the user has chosen and done so far; kept across screens, logs and runs.
 
-    ``config`` and ``max_iter`` are the last valid draft; ``problems`` says what is
+    ``config`` is the last valid draft (its ``max_iter`` caps the run); ``problems`` says what is
     wrong with the fields as they are now (empty when they match the draft).
     ``runs`` are the open log's, oldest first; ``unexported`` counts the runs of this
     app session that finished after the last export, ``export_dir`` is where the
@@ -33,7 +33,6 @@ class Session:
     """
 
     config: TuningConfig = field(default_factory=TuningConfig)
-    max_iter: int | None = None
     problems: tuple[str, ...] = ()
     log: Path | None = None
     sha256: str | None = None
@@ -46,11 +45,11 @@ class Session:
         """A new log is open: its segments and its stored runs; the draft carries over."""
         self.log, self.drives, self.sha256, self.runs = path, drives, sha256, runs
 
-    def edit(self, config: TuningConfig | None, max_iter: int | None, problems: tuple[str, ...]):
+    def edit(self, config: TuningConfig | None, problems: tuple[str, ...]) -> None:
         """The set-up's fields as they are: a valid draft replaces the last one."""
         self.problems = problems
         if config is not None and not problems:
-            self.config, self.max_iter = config, max_iter
+            self.config = config
 
     def request(self) -> RunRequest:
         """The next run, or ValueError saying what stops it."""
@@ -58,7 +57,7 @@ class Session:
             raise ValueError("no drive log is open")
         if self.problems:
             raise ValueError(self.problems[0])
-        return RunRequest(self.drives, self.config, self.max_iter)
+        return RunRequest(self.drives, self.config)
 
     def next_number(self) -> int:
         return max((run.number for run in self.runs), default=0) + 1
@@ -86,8 +85,3 @@ class Session:
         )
         self.problems = ()
         return tuple(name for name, ok in zip(WEIGHT_NAMES, inside, strict=True) if not ok)
-
-    def reset(self) -> None:
-        """The paper's defaults for everything, the backend in use kept."""
-        self.config = TuningConfig(backend=self.config.backend)
-        self.max_iter, self.problems = None, ()

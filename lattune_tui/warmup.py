@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from lattune_core import P0, PlannerSettings, ReferencePath
-from lattune_core.logformat import drive_from_arrays
+from lattune_core.io import drive_from_arrays
 
 
 def compile_fast_planner() -> None:

@@ -24,7 +24,7 @@ import lattune_tui.screens.run as run_module
 from lattune_core import WEIGHT_NAMES, available_tuners
 from lattune_core.config import TuningConfig, load_config, save_config
 from lattune_core.errors import ConfigError
-from lattune_core.logformat import load_drive_log
+from lattune_core.io import load_drive_log
 from lattune_tui.cli import main as cli_main
 from lattune_tui.format import number
 from lattune_tui.recent import RecentFiles
@@ -331,9 +331,10 @@ async def test_config_saved_by_the_app_is_what_batch_reads(tmp_path, planted_pat
         await choose(pilot, "#tuner", "ukf")
         await type_into(pilot, "#tuner-ukf--checkpoints", "4")
         await type_into(pilot, "#planner--horizon", "15")
+        await type_into(pilot, "#max-iter", "3")
         setup.query_one("#w_kappa_dot-hold").focus()
         await pilot.press("space")
-        held = set(TuningConfig().fixed) ^ {"w_kappa_dot"}
+        held = set(TuningConfig().held) ^ {"w_kappa_dot"}
         await pilot.press("ctrl+s")
         await until(pilot, lambda: isinstance(app.screen, PathPrompt), "the path prompt")
         await type_into(pilot, "#prompt-path", str(saved))
@@ -342,11 +343,12 @@ async def test_config_saved_by_the_app_is_what_batch_reads(tmp_path, planted_pat
         config = load_config(saved)
         assert config.tuner == "ukf" and config.backend == fastest_backend()
         assert config.bounds.p0[2] == 0.25
-        assert config.fixed == tuple(name for name in WEIGHT_NAMES if name in held)
+        assert config.held == tuple(name for name in WEIGHT_NAMES if name in held)
         assert config.planner.horizon == 15 and config.options_for("ukf").checkpoints == 4
+        assert config.max_iter == 3
         # and back: a config written elsewhere shows up in every field
         other = tmp_path / "other.toml"
-        save_config(other, dataclasses.replace(config, tuner="gd", fixed=()))
+        save_config(other, dataclasses.replace(config, tuner="gd", held=(), max_iter=9))
         await pilot.press("ctrl+l")
         await until(pilot, lambda: isinstance(app.screen, PathPrompt), "the path prompt")
         await type_into(pilot, "#prompt-path", str(other))
@@ -354,6 +356,9 @@ async def test_config_saved_by_the_app_is_what_batch_reads(tmp_path, planted_pat
         await until(pilot, lambda: setup.query_one("#tuner", Select).value == "gd", "the load")
         assert setup.query_one("#w_kappa-start", Input).value == "0.25"
         assert setup.query_one("#planner--horizon", Input).value == "15"
+        assert setup.query_one("#max-iter", Input).value == "9"
+        assert not any(setup.query_one(f"#{name}-hold").value for name in WEIGHT_NAMES)
+        assert app.session.config.to_dict() == load_config(other).to_dict()  # all of it
     out = tmp_path / "batch.json"
     assert cli_main(["--batch", str(planted_path), "--config", str(saved), "--out", str(out),
                      "--max-iter", "1"]) == 0  # fmt: skip
@@ -415,12 +420,14 @@ class DummyOptions:
     loud: bool = False
 
 
-def dummy_run(session: tuning.TuningSession, opts: DummyOptions) -> tuple[str, dict[str, Any]]:
+def dummy_run(
+    session: tuning.TuningSession, opts: DummyOptions
+) -> tuple[tuning.Status, str, dict[str, Any]]:
     q = session.q0.copy()
     for _ in range(opts.steps):
         q = q * opts.shrink
         session.report(session.cost(q), q)
-    return f"dummy done ({opts.note})", {"shrink": opts.shrink}
+    return tuning.Status.DONE, f"dummy done ({opts.note})", {"shrink": opts.shrink}
 
 
 @sync
@@ -459,8 +466,12 @@ def fake_tune(count: int, *, block: bool = False) -> Callable[..., Any]:
         if method == "broken":
             raise ConfigError("the planner fails with the start weights: sample 3 (t = 0.30 s)")
         return tuning.TuningResult(
-            method, weights, weights, start.cost, start.cost, start.deviations, start.deviations,
-            count, count, stop.is_set(), "fake", 0.1, [], [start], [start], {},
+            method=method, weights=weights, initial_weights=weights,
+            cost_initial=start.cost, cost_final=start.cost,
+            deviations_initial=start.deviations, deviations_final=start.deviations,
+            status=tuning.Status.STOPPED if stop.is_set() else tuning.Status.DONE,
+            message="fake", nit=count, nfev=count, njev=0, wall_s=0.1, history=[],
+            runs_initial=[start], runs_final=[start], options={},
         )  # fmt: skip
 
     return run

@@ -44,12 +44,11 @@ KEYS = [
 async def press_all(logs: Path, state: Path, keys: list[str]) -> None:
     app = LattuneApp(
         logs / "planted.mcap",
-        TuningConfig(backend=fastest_backend()),
+        TuningConfig(backend=fastest_backend(), max_iter=2),
         start_dir=logs,
         recent=RecentFiles(state),
         history=History(state),
     )
-    app.session.max_iter = 2
     async with app.run_test(size=(80, 24)) as pilot:
         await until(pilot, lambda: isinstance(app.screen, DriveScreen), "the drive summary")
         for key in keys:

@@ -25,6 +25,7 @@ import lattune_tui.screens.run as run_module
 from lattune_core import P0, WEIGHT_NAMES, ClosedLoopRun, DriveLog, IterationInfo, TuningResult
 from lattune_core.config import TuningConfig
 from lattune_core.tuners.gd import GradientDescentOptions
+from lattune_core.tuning import Status
 from lattune_tui.app import LattuneApp
 from lattune_tui.messages import RunRequest
 from lattune_tui.recent import RecentFiles
@@ -39,7 +40,7 @@ from lattune_tui.screens.setup import SetupScreen
 ROOT = Path(__file__).resolve().parents[1]
 LOG = Path("sample_logs/test_track.mcap")
 SIZES = pytest.mark.parametrize("size", [(80, 24), (120, 40)], ids=["80x24", "120x40"])
-HELD = np.isin(WEIGHT_NAMES, TuningConfig().fixed)
+HELD = np.isin(WEIGHT_NAMES, TuningConfig().held)
 TUNED = np.where(HELD, P0, [5.121, 0.4127, 0.6083, 0.02514, 3.08e-6])
 SOFTENED = "state bounds softened at 3 of 939 steps (samples 412…414, t = 32.96…33.12 s)"
 
@@ -92,10 +93,11 @@ def made_up(drive: DriveLog) -> tuple[ClosedLoopRun, list[IterationInfo], Tuning
         cost_final=tuned.cost,
         deviations_initial=start.deviations,
         deviations_final=tuned.deviations,
-        iterations=len(costs),
-        evaluations=45,
-        interrupted=False,
+        status=Status.ITERATION_LIMIT,
         message="stopped at the iteration limit (4)",
+        nit=len(costs),
+        nfev=45,
+        njev=len(costs),
         wall_s=55.1,
         history=[(info.iteration, info.cost, info.best_cost) for info in infos],
         runs_initial=[start],
@@ -231,7 +233,8 @@ def test_run_in_progress(snap_compare, state, monkeypatch, size) -> None:
     async def run_before(pilot: Pilot) -> None:
         app = pilot.app
         await drive_loaded(pilot)
-        app.push_screen(RunScreen(RunRequest(app.session.drives, app.session.config, 10)))
+        config = dataclasses.replace(app.session.config, max_iter=10)
+        app.push_screen(RunScreen(RunRequest(app.session.drives, config)))
         await until(pilot, lambda: getattr(app.screen, "shown_iteration", 0) == 3)
         await settle(pilot)
 

@@ -119,7 +119,7 @@ start of the set-up. Escape goes back to the history.
     def on_mount(self) -> None:
         a, b = self.records
         self.sub_title = f"Compare · {display_path(self.log_path or '')}"
-        held = tuple(a.config.get("held", a.config.get("fixed", ())))
+        held = tuple(a.config.get("held", ()))
         columns = {"start": a.initial_weights, label(a): a.weights, label(b): b.weights}
         if b.initial_weights != a.initial_weights:
             columns = {

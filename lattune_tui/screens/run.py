@@ -156,7 +156,7 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
             options=config.options_for(config.tuner),
             callback=lambda info: self.post_message(TuningProgress(info)),
             stop=self.stop_event,
-            max_iter=request.max_iter,
+            max_iter=request.config.max_iter,
         )
         self.post_message(TuningFinished(result))
 
@@ -244,7 +244,7 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
                 "best": None if info is None else info.best_weights,
                 "last": None if info is None else info.weights,
             },
-            held=request.config.fixed,
+            held=request.config.held,
         )
         self.shown_iteration = 0 if info is None else info.iteration
 

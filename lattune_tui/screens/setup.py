@@ -100,7 +100,6 @@ the next run and the next log (an invalid field is not kept: you are told).
         super().__init__()
         self.drives = session.drives
         self.config = session.config
-        self.max_iter = session.max_iter
         self.config_path = config_path
         self.tuners = available_tuners()
 
@@ -112,7 +111,7 @@ the next run and the next log (an invalid field is not kept: you are told).
         yield Header()
         with VerticalScroll(id="setup"):
             with Vertical(id="setup-main"):
-                editor = WeightsEditor(config.bounds, config.fixed, id="weights")
+                editor = WeightsEditor(config.bounds, config.held, id="weights")
                 editor.border_title = "Weights"
                 yield editor
                 with Vertical(id="tuner-box") as box:
@@ -136,7 +135,7 @@ the next run and the next log (an invalid field is not kept: you are told).
                         )
                         yield Label("max iterations", classes="form-label")
                         yield Field(
-                            "" if self.max_iter is None else str(self.max_iter),
+                            "" if config.max_iter is None else str(config.max_iter),
                             placeholder="none: the tuner's own stopping rule",
                             compact=True,
                             select_on_focus=False,
@@ -200,10 +199,11 @@ the next run and the next log (an invalid field is not kept: you are told).
                 bounds=editor.bounds(),
                 tuner=str(self.query_one("#tuner", Select).value),
                 backend=backend,
-                fixed=editor.fixed(),
+                held=editor.held(),
+                max_iter=max_iter,
                 tuner_options=self._tuner_options(),
             )
-            request = RunRequest(self.drives, config, max_iter)
+            request = RunRequest(self.drives, config)
             request.problem()  # the engine's own checks, e.g. not all weights held
         except (ValueError, LattuneError) as exc:
             return None, [str(exc)]
@@ -212,13 +212,7 @@ the next run and the next log (an invalid field is not kept: you are told).
     def _show_status(self) -> None:
         """Show whether the fields make a run, and tell the app what they make."""
         request, problems = self.collect()
-        self.post_message(
-            DraftEdited(
-                None if request is None else request.config,
-                None if request is None else request.max_iter,
-                tuple(problems),
-            )
-        )
+        self.post_message(DraftEdited(None if request is None else request.config, tuple(problems)))
         status = self.query_one("#setup-status", Static)
         status.set_class(bool(problems), "-error")
         if request is None:
@@ -226,7 +220,7 @@ the next run and the next log (an invalid field is not kept: you are told).
             status.update(f"✗ {problems[0]}{more}")
         else:
             config = request.config
-            free = 5 - len(config.fixed)
+            free = 5 - len(config.held)
             status.update(
                 f"✓ ready: {config.tuner} on {config.backend}, {free} free weights; Ctrl+R runs"
             )
@@ -271,7 +265,6 @@ the next run and the next log (an invalid field is not kept: you are told).
         def reset(yes: bool | None) -> None:
             if yes:
                 self.apply(TuningConfig(backend=self.config.backend))
-                self.query_one("#max-iter", Input).value = ""
                 self.notify("every setting is back at its default", title="Set-up")
 
         self.app.push_screen(
@@ -329,12 +322,13 @@ the next run and the next log (an invalid field is not kept: you are told).
     def apply(self, config: TuningConfig) -> None:
         """Show ``config`` in every field."""
         self.config = config
-        self.query_one(WeightsEditor).set_values(config.bounds, config.fixed)
+        self.query_one(WeightsEditor).set_values(config.bounds, config.held)
         self.query_one("#planner", OptionsForm).set_values(config.planner)
         for where, form in self._forms().items():
             if where.startswith("tuners."):
                 form.set_values(config.options_for(where.removeprefix("tuners.")))
         self.query_one("#tuner", Select).value = config.tuner
+        self.query_one("#max-iter", Input).value = str(config.max_iter or "")
         backend = self.query_one("#backend", Select)
         if config.backend in BACKENDS:
             backend.value = config.backend

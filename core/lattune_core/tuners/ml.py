@@ -10,23 +10,30 @@ differences of step ``fd_step``.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, field
+from typing import Any, Literal
 
 import numpy as np
 from scipy.optimize import minimize
 
 from ..settings import WEIGHT_NAMES
-from ..tuning import TuningSession, register_tuner
+from ..tuning import Status, TuningSession, register_tuner
 
 
 @dataclass(frozen=True)
 class MaximumLikelihoodOptions:
-    max_iter: int = 200
-    gtol: float = 1e-5
-    gradient: str = "exact"
-    fd_step: float = 1e-4
-    covariance: bool = True
+    max_iter: int = field(default=200, metadata={"help": "at most this many BFGS iterations"})
+    gtol: float = field(
+        default=1e-5, metadata={"help": "stop when the gradient of −ln J is this small"}
+    )
+    gradient: Literal["exact", "central"] = field(
+        default="exact",
+        metadata={"help": "exact: through the closed loop (fast backend); central: differences"},
+    )
+    fd_step: float = field(default=1e-4, metadata={"help": "step in p̃ of the central differences"})
+    covariance: bool = field(
+        default=True, metadata={"help": "report the weights' Gauss–Newton covariance"}
+    )
 
     def __post_init__(self) -> None:
         if self.max_iter < 1:
@@ -60,7 +67,9 @@ def covariance_report(
 
 
 @register_tuner("ml", "maximum likelihood (paper): maximise −ln J, BFGS", MaximumLikelihoodOptions)
-def run(session: TuningSession, opts: MaximumLikelihoodOptions) -> tuple[str, dict[str, Any]]:
+def run(
+    session: TuningSession, opts: MaximumLikelihoodOptions
+) -> tuple[Status, str, dict[str, Any]]:
     def objective(q: np.ndarray) -> float:
         if session.exact_gradients(opts.gradient):
             # one run with sensitivities costs 1.1 runs and leaves the gradient memoised
@@ -73,7 +82,7 @@ def run(session: TuningSession, opts: MaximumLikelihoodOptions) -> tuple[str, di
         return session.gradient(q, method=opts.gradient, step=opts.fd_step) / cost
 
     def on_iteration(intermediate_result: Any) -> None:
-        session.report(float(np.exp(intermediate_result.fun)), intermediate_result.x)
+        session.report(session.cost(intermediate_result.x), intermediate_result.x)
 
     res = minimize(
         objective,
@@ -88,4 +97,6 @@ def run(session: TuningSession, opts: MaximumLikelihoodOptions) -> tuple[str, di
         if opts.covariance
         else {}
     )
-    return f"BFGS: {res.message}", extra
+    # BFGS: 0 converged, 1 maxiter, 2 precision loss (no descent found), 3 NaN
+    status = {0: Status.DONE, 1: Status.ITERATION_LIMIT}.get(res.status, Status.FAILED)
+    return status, f"BFGS: {res.message}", extra

@@ -15,27 +15,38 @@ do not move.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 from filterpy.kalman import MerweScaledSigmaPoints, UnscentedKalmanFilter
 
-from ..closed_loop import closed_loop_step
 from ..cost import Q_J
-from ..tuning import TuningSession, register_tuner
+from ..sim import initial_state
+from ..tuning import Status, TuningSession, register_tuner
 
 
 @dataclass(frozen=True)
 class UnscentedKalmanOptions:
-    passes: int = 1
-    mu_e: float = 1e-8
-    r_e: tuple[float, float, float, float] = (0.0052, 0.0052, 0.0039, 0.0001)
-    p0: float = 1.0
-    alpha: float = 1.0
-    beta: float = 2.0
-    kappa: float = 0.0
-    checkpoints: int = 10
+    passes: int = field(default=1, metadata={"help": "passes of the filter over the drive(s)"})
+    mu_e: float = field(
+        default=1e-8, metadata={"help": "μ_e: process noise of the weights (how fast they move)"}
+    )
+    r_e: tuple[float, float, float, float] = field(
+        default=(0.0052, 0.0052, 0.0039, 0.0001),
+        metadata={"help": "R_e: measurement noise variances of d, θ, κ, κ̇"},
+    )
+    p0: float = field(default=1.0, metadata={"help": "P₀: initial covariance (times I)"})
+    alpha: float = field(
+        default=1.0, metadata={"help": "α: spread of Merwe's sigma points (1: √n σ)"}
+    )
+    beta: float = field(
+        default=2.0, metadata={"help": "β: prior knowledge of the distribution (2: Gaussian)"}
+    )
+    kappa: float = field(default=0.0, metadata={"help": "κ: secondary sigma-point scaling"})
+    checkpoints: int = field(
+        default=10, metadata={"help": "full closed-loop evaluations of the estimate per pass"}
+    )
 
     def __post_init__(self) -> None:
         if self.passes < 1 or self.checkpoints < 1:
@@ -57,17 +68,15 @@ class _BatchedUKF(UnscentedKalmanFilter):
 @register_tuner(
     "ukf", "unscented Kalman filter on [x, p̃] (paper), FilterPy", UnscentedKalmanOptions
 )
-def run(session: TuningSession, opts: UnscentedKalmanOptions) -> tuple[str, dict[str, Any]]:
+def run(session: TuningSession, opts: UnscentedKalmanOptions) -> tuple[Status, str, dict[str, Any]]:
     problem = session.problem
     nq = session.dim
     sigma_failures = 0
 
-    def fx(sigmas: np.ndarray, _dt: float, drive: Any, k: int) -> np.ndarray:
+    def fx(sigmas: np.ndarray, _dt: float, drive: int, k: int) -> np.ndarray:
         nonlocal sigma_failures
         weights = np.array([problem.weights_from_free(s[4:]) for s in sigmas])
-        nxt, failed = closed_loop_step(
-            drive, problem.settings, k, sigmas[:, :4], weights, backend=problem.backend
-        )
+        nxt, failed = session.step(drive, k, sigmas[:, :4], weights)
         sigma_failures += int(failed.sum())
         return np.column_stack([nxt, sigmas[:, 4:]])
 
@@ -80,8 +89,8 @@ def run(session: TuningSession, opts: UnscentedKalmanOptions) -> tuple[str, dict
     total = problem.n_samples * opts.passes
     done = 0
     for _ in range(opts.passes):
-        for drive in problem.drives:
-            ukf.x = np.concatenate([[drive.d[0], drive.theta[0], drive.kappa[0], 0.0], q])
+        for index, drive in enumerate(problem.drives):
+            ukf.x = np.concatenate([initial_state(drive), q])
             if done == 0:
                 ukf.P = np.eye(4 + nq) * opts.p0
             else:
@@ -93,10 +102,11 @@ def run(session: TuningSession, opts: UnscentedKalmanOptions) -> tuple[str, dict
             measured = drive.measured_states()
             for k in range(drive.n_samples - 1):
                 try:
-                    ukf.predict(drive=drive, k=k)
+                    ukf.predict(drive=index, k=k)
                     ukf.update(measured[k + 1])
                 except np.linalg.LinAlgError:
                     return (
+                        Status.FAILED,
                         f"the filter's covariance lost positive definiteness at sample {k + 1}",
                         {"sigma_failures": sigma_failures},
                     )
@@ -108,6 +118,7 @@ def run(session: TuningSession, opts: UnscentedKalmanOptions) -> tuple[str, dict
                     session.check_stop()
             q = ukf.x[4:].copy()
     return (
+        Status.DONE,
         f"filtered {opts.passes} pass(es) over {problem.n_samples} samples",
         {"sigma_failures": sigma_failures, "final_covariance_p_tilde": ukf.P[4:, 4:].tolist()},
     )
