@@ -11,9 +11,9 @@ import json
 import shutil
 import threading
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import pytest
 import yaml
@@ -413,11 +413,12 @@ async def test_the_layout_follows_the_terminal_size(tmp_path, planted_path) -> N
 class DummyOptions:
     """Options of a tuner the app has never heard of."""
 
-    steps: int = 2
+    steps: int = field(default=2, metadata={"help": "how many steps to take"})
     shrink: float = 0.5
     note: str = "hello"
     flags: tuple[float, float] = (1.0, 2.0)
     loud: bool = False
+    mood: Literal["calm", "wild"] = field(default="calm", metadata={"help": "how it steps"})
 
 
 def dummy_run(
@@ -444,11 +445,22 @@ async def test_a_newly_registered_tuner_appears_and_runs(tmp_path, monkeypatch, 
         assert {i.id for i in form.query(Input)} == {
             "tuner-dummy--steps", "tuner-dummy--shrink", "tuner-dummy--note", "tuner-dummy--flags"
         }  # fmt: skip
+        mood = form.query_one("#tuner-dummy--mood", Select)  # a choice: its values, no typing
+        assert [str(option[0]) for option in mood._options] == ["calm", "wild"]
+        helps = [str(h.render()) for h in form.query(".option-help")]
+        assert "how many steps to take" in helps and "how it steps" in helps  # beside each
+        await pilot.press("question_mark")
+        await until(pilot, lambda: isinstance(app.screen, HelpScreen), "help")
+        assert "**mood** (calm / wild): how it steps" in app.screen.topic  # and in help
+        await pilot.press("escape")
+        await until(pilot, lambda: app.screen is setup, "the set-up")
         await type_into(pilot, "#tuner-dummy--steps", "3")
         await type_into(pilot, "#tuner-dummy--note", "from the form")
+        await choose(pilot, "#tuner-dummy--mood", "wild")
         results = await run_to_results(pilot)
         assert results.result.method == "dummy" and results.result.iterations == 3
         assert results.result.message == "dummy done (from the form)"
+        assert results.result.options["mood"] == "wild"
         assert "shrink: 0.5" in str(results.query_one("#results-notes-text").render())
 
 

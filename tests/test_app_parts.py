@@ -13,6 +13,7 @@ import pytest
 from lattune_core import IterationInfo
 from lattune_core.errors import DamagedLogError, DriveLogError
 from lattune_core.io import load_drive_log, load_drive_segments
+from lattune_core.options import option_specs
 from lattune_tui.format import change, display_path, duration, exact, number
 from lattune_tui.recent import LIMIT, RecentFiles, state_dir
 from lattune_tui.screens.drive import drive_notes, drive_summary
@@ -20,7 +21,7 @@ from lattune_tui.screens.results import result_notes
 from lattune_tui.screens.run import time_left
 from lattune_tui.screens.setup import parse_max_iter
 from lattune_tui.series import drive_series
-from lattune_tui.widgets.options_form import form_fields, parse_field, show_value
+from lattune_tui.widgets.options_form import option_help, parse_field, show_value
 from lattune_tui.widgets.plot import decimate, log_ticks, nice_ticks, pieces, tick_labels
 from lattune_tui.widgets.weights_editor import row_problems
 
@@ -157,12 +158,12 @@ class NewTunerOptions:
 
 
 def test_form_fields_follow_the_type_hints_of_any_options_dataclass() -> None:
-    kinds = {f.name: f.kind for f in form_fields(NewTunerOptions)}
+    kinds = {f.name: f.kind for f in option_specs(NewTunerOptions)}
     assert kinds == {"steps": int, "rate": float, "verbose": bool, "noise": tuple, "mode": str}
 
 
 def test_fields_parse_back_what_they_show() -> None:
-    fields = {f.name: f for f in form_fields(NewTunerOptions)}
+    fields = {f.name: f for f in option_specs(NewTunerOptions)}
     options = NewTunerOptions()
     for name in ("steps", "rate", "noise", "mode"):
         value = getattr(options, name)
@@ -179,7 +180,7 @@ def test_fields_parse_back_what_they_show() -> None:
     ],
 )
 def test_bad_field_text_says_why(name, text, reason) -> None:
-    field = next(f for f in form_fields(NewTunerOptions) if f.name == name)
+    field = next(f for f in option_specs(NewTunerOptions) if f.name == name)
     with pytest.raises(ValueError, match=reason):
         parse_field(field, text)
 
@@ -247,3 +248,14 @@ def test_recent_files_most_recent_first_deduplicated_and_bounded(tmp_path: Path)
 def test_a_broken_recent_file_is_ignored(tmp_path: Path) -> None:
     (tmp_path / "recent.json").write_text("{not json")
     assert RecentFiles(tmp_path).load() == []
+
+
+def test_every_tuners_options_are_explained_in_the_set_ups_help() -> None:
+    from lattune_core import available_tuners
+
+    for name, spec in available_tuners().items():
+        text = option_help(spec.options)
+        for option in option_specs(spec.options):
+            assert option.help, f"{name}.{option.name} has no help"
+            values = f" ({' / '.join(option.choices)})" if option.choices else ""
+            assert f"- **{option.name}**{values}: {option.help}" in text

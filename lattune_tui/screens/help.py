@@ -50,7 +50,8 @@ class HelpScreen(ModalScreen[None]):
 
     def __init__(self, screen: Screen[object]) -> None:
         super().__init__()
-        self.topic = getattr(screen, "HELP", None) or ""
+        topic = getattr(screen, "help_topic", None)  # a screen whose help depends on its state
+        self.topic = topic() if callable(topic) else getattr(screen, "HELP", None) or ""
         self.rows = key_rows(screen)
         self.screen_name = screen.sub_title or screen.app.title
 

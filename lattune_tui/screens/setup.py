@@ -29,7 +29,7 @@ from ..format import display_path
 from ..messages import DraftEdited, RunRequest, RunRequested
 from ..session import Session
 from ..widgets.field import Field
-from ..widgets.options_form import OptionsForm
+from ..widgets.options_form import OptionsForm, option_help
 from ..widgets.weights_editor import WeightsEditor
 from .confirm import ConfirmScreen
 from .path_prompt import PathPrompt
@@ -43,6 +43,8 @@ PLANNER_LABELS = {
     "u_max": "u_max",
     "soft_penalty": "soft penalty",
 }
+BACKEND_HELP = "fast: the compiled planner; casadi: the reference (slow, for checks)"
+MAX_ITER_HELP = "caps any tuner's iterations; blank: the tuner's own stopping rule"
 CONFIG_HINT = "A TOML config: the same file that `lattune-tui --batch --config FILE` reads."
 
 
@@ -116,15 +118,17 @@ the next run and the next log (an invalid field is not kept: you are told).
                 yield editor
                 with Vertical(id="tuner-box") as box:
                     box.border_title = "Tuner"
-                    with Grid(classes="form-grid"):
+                    with Grid(classes="options-grid"):
                         yield Label("tuner", classes="form-label")
                         yield Select(
-                            [(f"{n}: {s.summary}", n) for n, s in self.tuners.items()],
+                            [(name, name) for name in self.tuners],
                             value=config.tuner,
                             allow_blank=False,
                             compact=True,
                             id="tuner",
                         )
+                        summary = self.tuners[config.tuner].summary
+                        yield Static(summary, id="tuner-help", classes="option-help")
                         yield Label("backend", classes="form-label")
                         yield Select(
                             [(b, b) for b in backends],
@@ -133,14 +137,16 @@ the next run and the next log (an invalid field is not kept: you are told).
                             compact=True,
                             id="backend",
                         )
+                        yield Static(BACKEND_HELP, classes="option-help")
                         yield Label("max iterations", classes="form-label")
                         yield Field(
                             "" if config.max_iter is None else str(config.max_iter),
-                            placeholder="none: the tuner's own stopping rule",
+                            placeholder="none",
                             compact=True,
                             select_on_focus=False,
                             id="max-iter",
                         )
+                        yield Static(MAX_ITER_HELP, classes="option-help")
                     with ContentSwitcher(initial=f"tuner-{config.tuner}", id="tuner-options"):
                         yield self._tuner_form(config.tuner)
             with Vertical(id="planner-box") as planner:
@@ -150,6 +156,16 @@ the next run and the next log (an invalid field is not kept: you are told).
                 )
         yield Static("", id="setup-status")
         yield Footer()
+
+    def help_topic(self) -> str:
+        """The screen's help, then every option of the chosen tuner and of the planner."""
+        tuner = str(self.query_one("#tuner", Select).value)
+        return (
+            f"{self.HELP}\n**max iterations**: {MAX_ITER_HELP}; **backend**: {BACKEND_HELP}.\n\n"
+            f"### {tuner}: {self.tuners[tuner].summary}\n\n"
+            f"{option_help(self.tuners[tuner].options)}\n\n"
+            f"### Planner\n\n{option_help(PlannerSettings, PLANNER_LABELS)}\n"
+        )
 
     def _tuner_form(self, name: str) -> OptionsForm:
         """The settings form of tuner ``name``; forms are built when first shown."""
@@ -239,6 +255,7 @@ the next run and the next log (an invalid field is not kept: you are told).
         if not switcher.query_children(f"#tuner-{name}"):
             await switcher.mount(self._tuner_form(name))
         switcher.current = f"tuner-{name}"
+        self.query_one("#tuner-help", Static).update(self.tuners[name].summary)
         self._show_status()
 
     def action_run(self) -> None:

@@ -1,18 +1,18 @@
-"""A form for any options dataclass, built from its fields and type hints.
+"""A form for any options dataclass, built from the engine's description of its fields.
 
-A tuner registered with the engine brings its options as a dataclass of int,
-float, bool and tuple fields; this form turns each field into an input, so a
-new tuner gets its settings form without any change to the app. The planner
-settings use the same form. Values are checked as you type: first each field's
-syntax here, then the dataclass's own ``__post_init__`` rules, whose message is
-shown as is.
+A tuner registered with the engine brings its options as a dataclass whose
+fields say what they are (:func:`lattune_core.options.option_specs`): a
+``Literal`` choice becomes a select listing its values, a bool a check box,
+numbers and tuples an input, and each field's one-line help is shown beside it.
+So a new tuner gets its settings form, and its help, without any change to the
+app. The planner settings use the same form. Values are checked as you type:
+first each field's syntax here, then the dataclass's own ``__post_init__``
+rules, whose message is shown as is.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
-import typing
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -21,39 +21,24 @@ from textual.app import ComposeResult
 from textual.containers import Grid
 from textual.message import Message
 from textual.widget import Widget
-from textual.widgets import Checkbox, Input, Label, Static
+from textual.widgets import Checkbox, Input, Label, Select, Static
 
 from lattune_core.errors import LattuneError
+from lattune_core.options import OptionSpec, option_specs
 
 from ..format import exact
 from .field import Field
 from .toggles import TickBox
 
 
-@dataclass(frozen=True)
-class FormField:
-    """One dataclass field as the form sees it: its Python kind and, for tuples, items."""
-
-    name: str
-    kind: type
-    item: type = float
-
-
-def form_fields(options_type: type) -> list[FormField]:
-    """The fields of ``options_type`` with their types resolved from the annotations."""
-    hints = typing.get_type_hints(options_type)
-    fields = []
-    for field in dataclasses.fields(options_type):
-        hint = hints[field.name]
-        origin = typing.get_origin(hint)
-        if origin is tuple:
-            items = [a for a in typing.get_args(hint) if a is not Ellipsis]
-            fields.append(FormField(field.name, tuple, items[0] if items else float))
-        elif hint in (bool, int, float):
-            fields.append(FormField(field.name, hint))
-        else:
-            fields.append(FormField(field.name, str))
-    return fields
+def option_help(options_type: type, labels: Mapping[str, str] | None = None) -> str:
+    """The options of ``options_type`` as a Markdown list: name, allowed values, help."""
+    lines = []
+    for spec in option_specs(options_type):
+        name = (labels or {}).get(spec.name, spec.name)
+        values = f" ({' / '.join(map(str, spec.choices))})" if spec.choices else ""
+        lines.append(f"- **{name}**{values}: {spec.help or 'no description'}")
+    return "\n".join(lines)
 
 
 def parse_scalar(kind: type, text: str) -> Any:
@@ -77,13 +62,13 @@ def parse_scalar(kind: type, text: str) -> Any:
     return text
 
 
-def parse_field(field: FormField, text: str) -> Any:
+def parse_field(field: OptionSpec, text: str) -> Any:
     """An input's text as the field's value; tuples are comma- or space-separated."""
     if field.kind is tuple:
         parts = [p for p in text.replace(",", " ").split() if p]
         if not parts:
             raise ValueError("needs comma-separated values")
-        return tuple(parse_scalar(field.item, p) for p in parts)
+        return tuple(parse_scalar(field.item or float, p) for p in parts)
     return parse_scalar(field.kind, text)
 
 
@@ -117,7 +102,7 @@ class OptionsForm(Widget):
     ) -> None:
         super().__init__(id=id)
         self.options_type = options_type
-        self.fields = form_fields(options_type)
+        self.fields = option_specs(options_type)
         self._initial = values
         self._labels = dict(labels or {})
         self.problem: str | None = None
@@ -126,11 +111,19 @@ class OptionsForm(Widget):
         return f"{self.id}--{name}"
 
     def compose(self) -> ComposeResult:
-        with Grid(classes="form-grid"):
+        with Grid(classes="options-grid"):
             for field in self.fields:
                 value = getattr(self._initial, field.name)
                 yield Label(self._labels.get(field.name, field.name), classes="form-label")
-                if field.kind is bool:
+                if field.choices is not None:
+                    yield Select(
+                        [(str(choice), choice) for choice in field.choices],
+                        value=value,
+                        allow_blank=False,
+                        compact=True,
+                        id=self._input_id(field.name),
+                    )
+                elif field.kind is bool:
                     yield TickBox(value=bool(value), compact=True, id=self._input_id(field.name))
                 else:
                     yield Field(
@@ -139,6 +132,7 @@ class OptionsForm(Widget):
                         select_on_focus=False,
                         id=self._input_id(field.name),
                     )
+                yield Static(field.help, classes="option-help", markup=False)
         yield Static("", classes="form-status")
 
     def on_mount(self) -> None:
@@ -151,6 +145,8 @@ class OptionsForm(Widget):
             widget = self.query_one(f"#{self._input_id(field.name)}")
             if isinstance(widget, Checkbox):
                 widget.value = bool(value)
+            elif isinstance(widget, Select):
+                widget.value = value
             elif isinstance(widget, Input):
                 widget.value = show_value(value)
         self._check()
@@ -160,7 +156,7 @@ class OptionsForm(Widget):
         out: dict[str, Any] = {}
         for field in self.fields:
             widget = self.query_one(f"#{self._input_id(field.name)}")
-            if isinstance(widget, Checkbox):
+            if isinstance(widget, Checkbox | Select):
                 out[field.name] = widget.value
             elif isinstance(widget, Input):
                 try:
@@ -204,6 +200,11 @@ class OptionsForm(Widget):
         self.post_message(self.Changed(self))
 
     def on_checkbox_changed(self, event: Checkbox.Changed) -> None:
+        event.stop()
+        self._check()
+        self.post_message(self.Changed(self))
+
+    def on_select_changed(self, event: Select.Changed) -> None:
         event.stop()
         self._check()
         self.post_message(self.Changed(self))
