@@ -128,7 +128,7 @@ class LattuneApp(App[None]):
     def _to_drive(self) -> None:
         """The drive summary of the open log on top, and nothing above it."""
         if not self._back_to(DriveScreen):
-            self.push_screen(DriveScreen(self.session.drives))
+            self.push_screen(DriveScreen(self.session.drives, len(self.session.runs)))
 
     def run_in_progress(self) -> bool:
         return any(isinstance(s, RunScreen) and s.running for s in self.screen_stack)
@@ -166,11 +166,7 @@ class LattuneApp(App[None]):
         screen = self._open_screen()
         screen.show_status("")
         screen.set_recent(self.recent.add(message.path))
-        self.push_screen(DriveScreen(message.drives))
-        if runs:
-            self.notify(
-                f"{plural(len(runs), 'earlier run')} of this log: h shows them", title="History"
-            )
+        self.push_screen(DriveScreen(message.drives, len(runs)))
         if session.problems:
             self.notify(
                 f"The set-up's last edit is not valid ({session.problems[0]}); "

@@ -21,17 +21,22 @@ import pytest
 from textual.pilot import Pilot
 from textual.widgets import Input
 
+import lattune_tui.screens.compare as compare_module
 import lattune_tui.screens.run as run_module
 from lattune_core import P0, WEIGHT_NAMES, ClosedLoopRun, DriveLog, IterationInfo, TuningResult
 from lattune_core.config import TuningConfig
+from lattune_core.io import file_sha256
 from lattune_core.tuners.gd import GradientDescentOptions
 from lattune_core.tuning import Status
 from lattune_tui.app import LattuneApp
+from lattune_tui.history import History, RunRecord
 from lattune_tui.messages import RunRequest
 from lattune_tui.recent import RecentFiles
+from lattune_tui.screens.compare import CompareScreen
 from lattune_tui.screens.drive import DriveScreen
 from lattune_tui.screens.export import ExportScreen
 from lattune_tui.screens.help import HelpScreen
+from lattune_tui.screens.history import HistoryScreen
 from lattune_tui.screens.open import LogTree
 from lattune_tui.screens.results import ResultsScreen
 from lattune_tui.screens.run import RunScreen
@@ -121,7 +126,13 @@ def state(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
 
 
 def app_for(state: Path, log: Path | None = LOG, start_dir: Path = Path("sample_logs")):
-    return LattuneApp(log, TuningConfig(), start_dir=start_dir, recent=RecentFiles(state))
+    return LattuneApp(
+        log,
+        TuningConfig(),
+        start_dir=start_dir,
+        recent=RecentFiles(state),
+        history=History(state),
+    )
 
 
 async def drive_loaded(pilot: Pilot) -> None:
@@ -271,3 +282,109 @@ def test_export(snap_compare, state, size) -> None:
         await until(pilot, lambda: isinstance(pilot.app.screen, ExportScreen))
 
     assert snap_compare(app_for(state), terminal_size=size, run_before=on_results(export))
+
+
+def kept_runs(state: Path) -> list[RunRecord]:
+    """Two runs of the test-track log in the history, as an earlier session left them."""
+    sha256 = file_sha256(ROOT / LOG)
+    lm_weights = np.where(HELD, P0, [0.002987, 4.43, 0.0001966, 10500.0, 2.26e-6])
+    runs = []
+    for number, (tuner, weights, cost, its, stopped) in enumerate(
+        [("lm", lm_weights, 34.63, 24, False), ("gd", TUNED, 36.33, 4, True)], start=1
+    ):
+        history = [
+            (i, 51.95 - (51.95 - cost) * i / its, 51.95 - (51.95 - cost) * i / its)
+            for i in range(1, its + 1)
+        ]
+        runs.append(
+            RunRecord(
+                number=number,
+                started=f"2026-12-14T09:{10 * number:02d}:00+00:00",
+                log=str(ROOT / LOG),
+                sha256=sha256,
+                tuner=tuner,
+                config={**TuningConfig().to_dict(), "tuner": tuner},
+                max_iter=None,
+                initial_weights=tuple(P0.tolist()),
+                weights=tuple(weights.tolist()),
+                cost_initial=51.95,
+                cost_final=cost,
+                deviations_initial={"d": 51.91, "theta": 0.03252, "kappa": 0.0002732},
+                deviations_final={"d": cost - 0.02, "theta": 0.01423, "kappa": 9.174e-5},
+                iterations=its,
+                evaluations=2 * its + 11,
+                wall_s=1.4 * number,
+                interrupted=stopped,
+                message="stopped by the user" if stopped else "converged",
+                history=tuple(history),
+                warnings=("w_kappa_dot ended 0.2 % (in log scale) below its upper bound 1e5",)
+                if tuner == "lm"
+                else (),
+            )
+        )
+    history_store = History(state)
+    for run in runs:
+        history_store.add(run)
+    return runs
+
+
+async def to_history(pilot: Pilot) -> None:
+    await drive_loaded(pilot)
+    await pilot.press("h")
+    await until(pilot, lambda: isinstance(pilot.app.screen, HistoryScreen))
+
+
+@SIZES
+def test_history(snap_compare, state, size) -> None:
+    kept_runs(state)
+
+    async def run_before(pilot: Pilot) -> None:
+        await to_history(pilot)
+        await pilot.press("down", "space", "up")  # run 1 marked, run 2 highlighted
+        await settle(pilot)
+
+    assert snap_compare(app_for(state), terminal_size=size, run_before=run_before)
+
+
+def compare_on(pane: str) -> Callable[[Pilot], Awaitable[None]]:
+    async def run_before(pilot: Pilot) -> None:
+        await to_history(pilot)
+        await pilot.press("space", "down", "c")
+        await until(pilot, lambda: isinstance(pilot.app.screen, CompareScreen))
+        screen = pilot.app.screen
+        await until(pilot, lambda: None not in screen.replayed)
+        await pilot.press(pane)
+        await settle(pilot)
+
+    return run_before
+
+
+@pytest.fixture
+def replayed(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The comparison's closed loops made up from the drive, the same on every machine."""
+
+    def closed_loop(drive, settings, weights, *, backend):
+        gain = 0.8 if weights[0] == TUNED[0] else 0.6
+        return run_of(drive, gain, 0.97, 36.0)
+
+    monkeypatch.setattr(compare_module, "closed_loop", closed_loop)
+
+
+@SIZES
+def test_compare_tables(snap_compare, state, replayed, size) -> None:
+    kept_runs(state)
+    assert snap_compare(app_for(state), terminal_size=size, run_before=compare_on("1"))
+
+
+@SIZES
+def test_compare_plots(snap_compare, state, replayed, size) -> None:
+    kept_runs(state)
+    assert snap_compare(app_for(state), terminal_size=size, run_before=compare_on("2"))
+
+
+@SIZES
+def test_results_cost(snap_compare, state, size) -> None:
+    async def cost_pane(pilot: Pilot) -> None:
+        await pilot.press("4")
+
+    assert snap_compare(app_for(state), terminal_size=size, run_before=on_results(cost_pane))

@@ -22,7 +22,7 @@ from textual.widgets import Footer, Header, Static
 
 from lattune_core import DriveLog
 
-from ..format import display_path, number
+from ..format import display_path, number, plural
 from ..series import drive_series
 from ..widgets.plot import Plot
 
@@ -97,9 +97,10 @@ log, **o** (or Escape) to open another log.
         Binding("escape", "app.browse", "Back", show=False, id="drive.back"),
     ]
 
-    def __init__(self, drives: Sequence[DriveLog]) -> None:
+    def __init__(self, drives: Sequence[DriveLog], kept_runs: int = 0) -> None:
         super().__init__()
         self.drives = tuple(drives)
+        self.kept_runs = kept_runs  # runs of this log in the history
 
     def compose(self) -> ComposeResult:
         yield Header()
@@ -126,6 +127,8 @@ log, **o** (or Escape) to open another log.
         table.add_column()
         for label, value in drive_summary(drives):
             table.add_row(label, value)
+        if self.kept_runs:
+            table.add_row("history", f"{plural(self.kept_runs, 'run')} kept (h shows them)")
         self.query_one("#summary", Static).update(table)
         notes = drive_notes(drives)
         self.query_one("#drive-notes-text", Static).update("\n".join(f"• {n}" for n in notes))

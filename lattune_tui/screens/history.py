@@ -72,8 +72,8 @@ weights of the set-up and goes there. Escape goes back.
     def on_mount(self) -> None:
         self.sub_title = f"History · {display_path(self.session.log or '')}"
         table = self.query_one(DataTable)
+        table.add_column("", width=1)  # the mark
         for label in (
-            "",
             "#",
             "started (UTC)",
             "tuner",
