@@ -35,11 +35,6 @@ if TYPE_CHECKING:
 DIRECTORY = "history"
 
 
-def _diagnosis_lines(result: TuningResult, kind: str) -> tuple[str, ...]:
-    """The result's diagnosis sentences of one kind (warnings or explanations), if any."""
-    return tuple(getattr(getattr(result, "diagnosis", None), kind, ()))
-
-
 @dataclass(frozen=True)
 class RunRecord:
     """One run as kept: enough to list it, compare it, and start again from its weights."""
@@ -99,8 +94,8 @@ class RunRecord:
             message=result.message,
             options=dict(result.options),
             history=tuple((int(i), float(c), float(b)) for i, c, b in result.history),
-            warnings=_diagnosis_lines(result, "warnings"),
-            explanations=_diagnosis_lines(result, "explanations"),
+            warnings=result.diagnosis.warnings if result.diagnosis else (),
+            explanations=result.diagnosis.explanations if result.diagnosis else (),
         )
 
     @classmethod

@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from .cost import Q_J
+from .diagnosis import Diagnosis, diagnose, evaluator_costs
 from .errors import ConfigError
 from .evaluate import Evaluation, Evaluator, SerialEvaluator, make_evaluator
 from .identifiability import identifiability
@@ -87,6 +88,7 @@ class TuningResult:
     runs_final: list[ClosedLoopRun]
     options: Mapping[str, Any]
     extra: Mapping[str, Any] = field(default_factory=dict)
+    diagnosis: Diagnosis | None = None
 
     @property
     def success(self) -> bool:
@@ -375,7 +377,9 @@ def tune(
     ``max_iter`` caps the iterations of any tuner (the CLI's ``--max-iter``), on
     top of the tuner's own stopping rules. ``evaluator`` runs the closed loops
     (default: a :class:`~.evaluate.ThreadedEvaluator` over every usable CPU, closed
-    at the end; one passed in stays open for the caller).
+    at the end; one passed in stays open for the caller). The result carries the
+    identifiability report (``extra``) and the :class:`~lattune_core.diagnosis.Diagnosis`
+    at the best weights; neither can discard the result, and neither runs after a Stop.
     """
     spec = _spec(method)
     opts = make_options(method, options)
@@ -416,7 +420,17 @@ def _tune(
     except IterationLimit:
         status, message = Status.ITERATION_LIMIT, f"stopped at the iteration limit ({max_iter})"
     weights = problem.weights_from_free(session.best_q)
-    extra = {**extra, "identifiability": identifiability(evaluator, weights, problem.free_mask)}
+    wall_s = time.perf_counter() - session.started
+    explained = time.perf_counter()
+    ident, diagnosis, notes = _explain(
+        problem, weights, cost_initial, session.best_cost, session.stop, evaluator
+    )
+    extra = {
+        **extra,
+        "identifiability": ident,
+        **notes,
+        "explain_s": time.perf_counter() - explained,
+    }
     if session.failures:
         extra = {
             **extra,
@@ -436,10 +450,53 @@ def _tune(
         nit=session.nit,
         nfev=session.nfev,
         njev=session.njev,
-        wall_s=time.perf_counter() - session.started,
+        wall_s=wall_s,
         history=session.history,
         runs_initial=runs_initial,
         runs_final=session.best_runs,
         options=dataclasses.asdict(opts),
         extra=extra,
+        diagnosis=diagnosis,
     )
+
+
+def _explain(
+    problem: TuningProblem,
+    weights: np.ndarray,
+    cost_initial: float,
+    cost_final: float,
+    stop: threading.Event,
+    evaluator: Evaluator,
+) -> tuple[dict[str, Any], Diagnosis | None, dict[str, Any]]:
+    """Identifiability report and diagnosis of a finished run, never at the cost of its result.
+
+    Both evaluate through ``evaluator``. A backend without sensitivities (the
+    CasADi reference) gets no report and no checked ranges: they would take about
+    60 reference runs, or the compiled planner that a reference run must not need;
+    the diagnosis then says what needs no runs (bounds, noise). After a Stop no
+    further closed-loop run is made either. A failure of either is recorded in the
+    returned notes instead of raised.
+    """
+    notes: dict[str, Any] = {}
+    ident: dict[str, Any] = {"available": False, "reason": "not computed: the run was stopped"}
+    diagnosis = None
+    try:
+        if not stop.is_set():
+            ident = _identifiability(evaluator, weights, problem.free_mask, stop)
+        costs = evaluator_costs(evaluator, stop.is_set) if evaluator.has_sensitivities else None
+        diagnosis = diagnose(problem, weights, cost_initial, cost_final, ident, costs)
+    except Exception as exc:  # a diagnosis must never discard the result
+        notes["diagnosis_failed"] = f"{type(exc).__name__}: {exc}"
+    return ident, diagnosis, notes
+
+
+def _identifiability(
+    evaluator: Evaluator, weights: np.ndarray, free: np.ndarray, stop: threading.Event
+) -> dict[str, Any]:
+    """The identifiability report, or why there is none; never raises."""
+    try:
+        return identifiability(evaluator, weights, free, stop.is_set)
+    except Stopped:
+        return {"available": False, "reason": "not computed: stopped during the report"}
+    except Exception as exc:  # a report must never discard the result
+        return {"available": False, "reason": f"failed: {type(exc).__name__}: {exc}"}

@@ -22,7 +22,13 @@ from textual.widgets import Footer, Header, Input, Label, RadioButton, RadioSet,
 
 from lattune_core import DriveLog, TuningResult
 from lattune_core.config import TuningConfig
-from lattune_core.export import ExportError, result_document, ros2_parameters, write_result
+from lattune_core.export import (
+    ExportError,
+    result_document,
+    ros2_parameters,
+    write_result,
+    yaml_comments,
+)
 
 from ..format import display_path
 from ..widgets.field import Field
@@ -124,7 +130,8 @@ existing file is replaced only after you confirm. Escape goes back without writi
 
     def _preview(self) -> str:
         if self._is_yaml():
-            return ros2_parameters(self.result.weights, self._node())
+            comments = yaml_comments(self.result, self.drives)
+            return ros2_parameters(self.result.weights, self._node(), comments)
         try:
             document = result_document(self.result, self.drives, self.config)
         except ExportError as exc:

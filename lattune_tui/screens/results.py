@@ -101,9 +101,9 @@ def diagnosis_text(warnings: Sequence[str], explanations: Sequence[str]) -> str:
 
 
 def diagnosis_of(result: TuningResult) -> tuple[tuple[str, ...], tuple[str, ...]]:
-    """The result's warnings and explanations (empty for an engine without a diagnosis)."""
-    diagnosis = getattr(result, "diagnosis", None)
-    return tuple(getattr(diagnosis, "warnings", ())), tuple(getattr(diagnosis, "explanations", ()))
+    """The result's warnings and explanations (none when the diagnosis could not be made)."""
+    diagnosis = result.diagnosis
+    return (diagnosis.warnings, diagnosis.explanations) if diagnosis is not None else ((), ())
 
 
 class ResultsScreen(Screen[None]):
