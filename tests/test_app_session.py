@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 from textual.pilot import Pilot
-from textual.widgets import Input, Select, Static
+from textual.widgets import Input, Select, Static, TabbedContent
 
 from lattune_core import WEIGHT_NAMES
 from lattune_tui.format import exact, number
@@ -300,3 +300,25 @@ async def test_quit_without_anything_to_lose_quits_at_once(tmp_path) -> None:
         await until(pilot, lambda: isinstance(app.screen, DriveScreen), "the summary")
         await pilot.press("ctrl+q")
         await until(pilot, lambda: not app.is_running, "the app to quit")
+
+
+@sync
+async def test_a_result_on_a_bound_is_explained_in_words(tmp_path) -> None:
+    app = make_app(tmp_path, SAMPLE / "test_track.mcap")
+    async with app.run_test(size=SIZE) as pilot:
+        await open_setup(pilot)
+        await type_into(pilot, "#w_d-lower", "1")  # lm drives w_d down to 0.003 otherwise
+        results = await tune(pilot, "lm", max_iter="5")
+        (warning, *_) = results.result.diagnosis.warnings
+        assert "w_d" in warning and "lower bound" in warning
+        summary = str(results.query_one("#results-warning").render())
+        assert "1 warning" in summary and "near its lower bound" in summary
+        await pilot.press("2")
+        await until(
+            pilot,
+            lambda: results.query_one(TabbedContent).active == "explained",
+            "the explanations",
+        )
+        text = str(results.query_one("#results-diagnosis").render())
+        assert "near its lower bound" in text and "is not determined by this drive" in text
+        assert app.session.runs[-1].warnings == results.result.diagnosis.warnings

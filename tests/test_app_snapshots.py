@@ -25,6 +25,7 @@ import lattune_tui.screens.compare as compare_module
 import lattune_tui.screens.run as run_module
 from lattune_core import P0, WEIGHT_NAMES, ClosedLoopRun, DriveLog, IterationInfo, TuningResult
 from lattune_core.config import TuningConfig
+from lattune_core.diagnosis import Diagnosis
 from lattune_core.io import file_sha256
 from lattune_core.tuners.gd import GradientDescentOptions
 from lattune_core.tuning import Status
@@ -388,3 +389,33 @@ def test_results_cost(snap_compare, state, size) -> None:
         await pilot.press("4")
 
     assert snap_compare(app_for(state), terminal_size=size, run_before=on_results(cost_pane))
+
+
+EXPLAINED = Diagnosis(
+    warnings=(
+        "w_kappa_dot = 9.6e4 is near its upper bound (1e5), where the tuner drifted because the "
+        "drive does not determine it: hold w_kappa_dot at a value you trust.",
+    ),
+    explanations=(
+        "This drive determines 2 of the 4 directions of the free weights; along the other 2 the "
+        "cost does not change.",
+        "w_kappa_dot is not determined by this drive: anything from 1e-3 to 1e2 fits within 1 % "
+        "of the cost, with w_d moving along.",
+        "w_d matters most: changing it by 10 % alone raises the cost by 0.29 %.",
+    ),
+)
+
+
+@SIZES
+def test_results_explained(snap_compare, state, size) -> None:
+    async def run_before(pilot: Pilot) -> None:
+        app = pilot.app
+        await drive_loaded(pilot)
+        drives = app.session.drives
+        result = dataclasses.replace(made_up(drives[0])[2], diagnosis=EXPLAINED)
+        app.push_screen(ResultsScreen(result, drives, app.session.config))
+        await until(pilot, lambda: isinstance(app.screen, ResultsScreen))
+        await pilot.press("2")
+        await settle(pilot)
+
+    assert snap_compare(app_for(state), terminal_size=size, run_before=run_before)

@@ -156,6 +156,12 @@ another log.
     def compose(self) -> ComposeResult:
         yield Header()
         yield Static("", id="results-summary")
+        if self.warnings:
+            yield Static(
+                f"[b]⚠ {plural(len(self.warnings), 'warning')} (pane 2)[/b]: "
+                f"{escape(self.warnings[0])}",
+                id="results-warning",
+            )
         with TabbedContent(id="results-panes"):
             with TabPane("1 Tables", id="tables"), VerticalScroll():
                 with Horizontal(id="results-tables"):
@@ -212,11 +218,6 @@ another log.
             f"J {number(result.cost_initial)} → [b]{number(result.cost_final)}[/b] "
             f"({change(result.cost_initial, result.cost_final)}) · {escape(result.message)}",
         ]
-        if self.warnings:
-            lines.append(
-                f"[b $text-warning]⚠ {plural(len(self.warnings), 'warning')}[/]: "
-                f"{escape(self.warnings[0])}{' (2: all)' if len(self.warnings) > 1 else ''}"
-            )
         if self.exported is not None:
             lines.append(f"exported to [b]{escape(display_path(self.exported))}[/b]")
         self.query_one("#results-summary", Static).update("\n".join(lines))
