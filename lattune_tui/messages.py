@@ -1,4 +1,8 @@
-"""Messages between the engine's worker threads and the screens, as small dataclasses."""
+"""Messages between the engine's worker threads, the screens and the app, as small dataclasses.
+
+Screens change the session only by posting one of these to the app (they bubble
+up from the screen); the app's handlers are the only writers of the session.
+"""
 
 from __future__ import annotations
 
@@ -9,6 +13,8 @@ from textual.message import Message
 
 from lattune_core import ClosedLoopRun, DriveLog, IterationInfo, TuningProblem, TuningResult
 from lattune_core.config import TuningConfig
+
+from .history import RunRecord
 
 
 @dataclass
@@ -21,10 +27,18 @@ class LogChosen(Message):
 
 @dataclass
 class DriveLoaded(Message):
-    """A drive log was read and validated: its segments, one unless it had to be split."""
+    """A drive log was read and validated: its segments, one unless it had to be split.
+
+    ``sha256`` is the hash of the file's bytes, the key of its run history.
+    """
 
     path: Path
     drives: tuple[DriveLog, ...]
+
+    @property
+    def sha256(self) -> str:
+        """The loader hashes the bytes it read; a drive made in memory has no file to hash."""
+        return self.drives[0].sha256 or ""
 
 
 @dataclass
@@ -41,11 +55,10 @@ class DriveLoadFailed(Message):
 
 @dataclass(frozen=True, eq=False)
 class RunRequest:
-    """What to tune: the drive's segments, a validated config, and the run's iteration limit."""
+    """What to tune: the drive's segments and a validated config (its ``max_iter`` caps the run)."""
 
     drives: tuple[DriveLog, ...]
     config: TuningConfig
-    max_iter: int | None
 
     def problem(self) -> TuningProblem:
         config = self.config
@@ -60,15 +73,32 @@ class RunRequest:
     def iteration_limit(self) -> int | None:
         """The lower of the run's limit and the tuner's own ``max_iter`` option, if any."""
         own = getattr(self.config.options_for(self.config.tuner), "max_iter", None)
-        limits = [n for n in (self.max_iter, own) if isinstance(n, int)]
+        limits = [n for n in (self.config.max_iter, own) if isinstance(n, int)]
         return min(limits) if limits else None
 
 
 @dataclass
-class RunRequested(Message):
-    """The set-up screen has a valid request and wants it tuned."""
+class DraftEdited(Message):
+    """The set-up's fields changed: the config they make, or what is wrong with them.
 
-    request: RunRequest
+    ``config`` is None while ``problems`` is not empty; the session keeps the last
+    valid draft and the problems, so nothing is lost or taken silently.
+    """
+
+    config: TuningConfig | None
+    problems: tuple[str, ...] = ()
+
+
+@dataclass
+class RunRequested(Message):
+    """Tune the session's draft on the session's drives."""
+
+
+@dataclass
+class StartFrom(Message):
+    """Make a stored run's weights (and its settings) the draft, and go to the set-up."""
+
+    record: RunRecord
 
 
 @dataclass
@@ -95,3 +125,26 @@ class TuningFinished(Message):
 @dataclass
 class TuningCancelled(Message):
     """Stopped before the tuner began, so there is no result to show."""
+
+
+@dataclass
+class RunEnded(Message):
+    """A run's result is ready to be kept in the history and shown (posted by the run screen)."""
+
+    request: RunRequest
+    result: TuningResult
+
+
+@dataclass
+class Exported(Message):
+    """A result was written to ``path``."""
+
+    path: Path
+
+
+@dataclass
+class RunsReplayed(Message):
+    """The closed loop of a stored run's weights on each segment, for the comparison's plots."""
+
+    index: int
+    runs: tuple[ClosedLoopRun, ...]

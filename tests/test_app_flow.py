@@ -6,22 +6,17 @@ a state before it looks, so the outcome does not depend on the machine's speed.
 
 from __future__ import annotations
 
-import asyncio
 import dataclasses
-import functools
-import io
 import json
+import shutil
 import threading
-import time
-from collections.abc import Callable, Coroutine
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import pytest
 import yaml
-from rich.console import Console
-from textual.pilot import Pilot
 from textual.widgets import Input, Select, Static
 
 import lattune_core.tuning as tuning
@@ -30,7 +25,6 @@ from lattune_core import WEIGHT_NAMES, available_tuners
 from lattune_core.config import TuningConfig, load_config, save_config
 from lattune_core.errors import ConfigError
 from lattune_core.io import load_drive_log
-from lattune_tui.app import LattuneApp
 from lattune_tui.cli import main as cli_main
 from lattune_tui.format import number
 from lattune_tui.recent import RecentFiles
@@ -42,72 +36,22 @@ from lattune_tui.screens.open import LogTree, OpenScreen
 from lattune_tui.screens.path_prompt import PathPrompt
 from lattune_tui.screens.results import ResultsScreen
 from lattune_tui.screens.run import RunScreen
-from lattune_tui.screens.setup import SetupScreen
 from lattune_tui.widgets.plot import Plot
 
-from conftest import SAMPLES, fastest_backend
-
-SIZE = (80, 24)
-
-
-def sync(test: Callable[..., Coroutine[Any, Any, None]]) -> Callable[..., None]:
-    """Run an async test in its own event loop (no pytest plugin needed)."""
-
-    @functools.wraps(test)
-    def run(*args: Any, **kwargs: Any) -> None:
-        asyncio.run(test(*args, **kwargs))
-
-    return run
-
-
-async def until(pilot: Pilot, ready: Callable[[], bool], what: str, timeout: float = 120) -> None:
-    """Let the app run until ``ready()``; fail with ``what`` after ``timeout`` seconds."""
-    deadline = time.monotonic() + timeout
-    while not ready():
-        if time.monotonic() > deadline:
-            raise AssertionError(f"timed out waiting for {what}; screen is {pilot.app.screen}")
-        await pilot.pause(0.05)
-    await pilot.pause()
-
-
-def make_app(tmp_path: Path, log: Path | None = None, **config: Any) -> LattuneApp:
-    return LattuneApp(
-        log,
-        TuningConfig(backend=fastest_backend(), **config),
-        start_dir=SAMPLES,
-        recent=RecentFiles(tmp_path / "state"),
-    )
-
-
-async def type_into(pilot: Pilot, selector: str, text: str) -> None:
-    """Replace the text of the input ``selector`` as a user would: End, Ctrl+U, type."""
-    pilot.app.screen.query_one(selector, Input).focus()
-    await pilot.press("end", "ctrl+u", *text)
-
-
-async def choose(pilot: Pilot, selector: str, value: str) -> None:
-    """Pick ``value`` in a Select as a user would: open it, type its name, Enter."""
-    select = pilot.app.screen.query_one(selector, Select)
-    select.focus()
-    await pilot.press("enter", *value, "enter")
-    await until(pilot, lambda: select.value == value, f"{selector} = {value}", timeout=5)
-
-
-async def open_setup(pilot: Pilot) -> SetupScreen:
-    app = pilot.app
-    await until(pilot, lambda: isinstance(app.screen, DriveScreen), "the drive summary")
-    await pilot.press("s")
-    await until(pilot, lambda: isinstance(app.screen, SetupScreen), "the set-up")
-    await pilot.pause()
-    return app.screen
-
-
-async def run_to_results(pilot: Pilot) -> ResultsScreen:
-    app = pilot.app
-    await pilot.press("ctrl+r")
-    await until(pilot, lambda: isinstance(app.screen, ResultsScreen), "the results")
-    await pilot.pause()  # let the new screen finish mounting before the test may exit
-    return app.screen
+from conftest import fastest_backend
+from pilot_helpers import (
+    SIZE,
+    choose,
+    copy_logs,
+    footer_actions,
+    make_app,
+    open_setup,
+    plain,
+    run_to_results,
+    sync,
+    type_into,
+    until,
+)
 
 
 def spy_on_run_screens(monkeypatch: pytest.MonkeyPatch) -> list[RunScreen]:
@@ -127,7 +71,8 @@ def spy_on_run_screens(monkeypatch: pytest.MonkeyPatch) -> list[RunScreen]:
 async def test_open_change_bound_run_see_cost_fall_export(tmp_path, monkeypatch) -> None:
     monkeypatch.chdir(tmp_path)
     runs = spy_on_run_screens(monkeypatch)
-    app = make_app(tmp_path)
+    logs = copy_logs(tmp_path)
+    app = make_app(tmp_path, start_dir=logs)
     async with app.run_test(size=SIZE) as pilot:
         tree = app.screen.query_one(LogTree)
         await until(pilot, lambda: len(tree.root.children) == 2, "the directory tree")
@@ -147,14 +92,19 @@ async def test_open_change_bound_run_see_cost_fall_export(tmp_path, monkeypatch)
         assert results.config.bounds.p_max[0] == 1000
         await pilot.press("e")
         await until(pilot, lambda: isinstance(app.screen, ExportScreen), "the export screen")
+        assert app.screen.query_one("#export-path", Input).value == "logs/test_track-ml.json"
         await pilot.press("ctrl+s")
         await until(pilot, lambda: isinstance(app.screen, ResultsScreen), "back to the results")
-        document = json.loads((tmp_path / "test_track-ml.json").read_text())
+        document = json.loads((logs / "test_track-ml.json").read_text())  # next to the log
         assert document["weights"] == dict(zip(WEIGHT_NAMES, result.weights.tolist(), strict=True))
         assert document["config"]["weights"]["upper"]["w_d"] == 1000
         assert document["tuner"] == "ml" and document["interrupted"] is False
-        assert app.screen.exported == Path("test_track-ml.json")
-    assert RecentFiles(tmp_path / "state").load()[0] == SAMPLES.resolve() / "test_track.mcap"
+        assert app.screen.exported == Path("logs/test_track-ml.json")
+        assert app.session.unexported == 0 and app.session.export_dir == logs
+        await pilot.press("e")  # the next export starts beside the last, under a free name
+        await until(pilot, lambda: isinstance(app.screen, ExportScreen), "the export screen")
+        assert app.screen.query_one("#export-path", Input).value == "logs/test_track-ml-2.json"
+    assert RecentFiles(tmp_path / "state").load()[0] == logs.resolve() / "test_track.mcap"
 
 
 @pytest.mark.parametrize("name", list(available_tuners()))
@@ -165,17 +115,22 @@ async def test_every_registered_tuner_runs_from_the_app(tmp_path, planted_path, 
         setup = await open_setup(pilot)
         await choose(pilot, "#tuner", name)
         assert setup.query_one(f"#tuner-{name}").display
-        await type_into(pilot, "#max-iter", "1")
+        # Two iterations lower the cost for most tuners; the UKF's first checkpoints may
+        # not, so it runs its one pass over the drive (3 s on planted).
+        await type_into(pilot, "#max-iter", "" if name == "ukf" else "2")
         results = await run_to_results(pilot)
-        assert results.result.method == name
-        assert results.result.cost_final <= results.result.cost_initial
+        result = results.result
+        assert result.method == name
+        assert result.iterations > 0 and result.evaluations > 1  # it did some work...
+        assert result.cost_final < result.cost_initial  # ...and it found better weights
         assert app.session.config.tuner == name
 
 
 @sync
-async def test_stop_mid_run_keeps_the_best_weights(tmp_path, monkeypatch, test_track_path) -> None:
+async def test_stop_mid_run_keeps_the_best_weights(tmp_path, monkeypatch) -> None:
     monkeypatch.chdir(tmp_path)
-    app = make_app(tmp_path, test_track_path)
+    logs = copy_logs(tmp_path)
+    app = make_app(tmp_path, logs / "test_track.mcap")
     async with app.run_test(size=SIZE) as pilot:
         await open_setup(pilot)
         await type_into(pilot, "#tuner-gd--tolerance", "0")  # never converges by itself
@@ -193,12 +148,12 @@ async def test_stop_mid_run_keeps_the_best_weights(tmp_path, monkeypatch, test_t
         await pilot.press("e")
         await until(pilot, lambda: isinstance(app.screen, ExportScreen), "the export screen")
         await pilot.press("ctrl+t")  # JSON -> YAML
-        assert app.screen.query_one("#export-path", Input).value == "test_track-gd.yaml"
+        assert app.screen.query_one("#export-path", Input).value == "logs/test_track-gd.yaml"
         assert app.screen.query_one("#format-yaml").value
         assert not app.screen.query_one("#format-json").value
         await pilot.press("ctrl+s")
         await until(pilot, lambda: isinstance(app.screen, ResultsScreen), "back to the results")
-    params = yaml.safe_load((tmp_path / "test_track-gd.yaml").read_text())
+    params = yaml.safe_load((logs / "test_track-gd.yaml").read_text())
     written = params["lateral_planner"]["ros__parameters"]
     assert list(written.values()) == pytest.approx(result.weights.tolist(), rel=1e-12)
 
@@ -225,23 +180,12 @@ async def test_a_bad_file_shows_the_loaders_message_in_place(tmp_path, planted_p
         assert not status.display
 
 
-def plain(static: Static) -> str:
-    """What a Static shows (a rich table too), as plain words separated by single spaces."""
-    console = Console(width=120, record=True, file=io.StringIO())
-    console.print(static.content)
-    return " ".join(console.export_text().split())
-
-
-def footer_actions(pilot: Pilot) -> set[str]:
-    """The descriptions of the keys the footer shows now."""
-    return {key.description for key in pilot.app.screen.query("FooterKey")}
-
-
 @sync
 async def test_a_log_with_a_gap_is_tuned_on_both_segments(tmp_path, monkeypatch, bad_logs):
     monkeypatch.chdir(tmp_path)
     runs = spy_on_run_screens(monkeypatch)
-    app = make_app(tmp_path, bad_logs / "gap.mcap")
+    shutil.copyfile(bad_logs / "gap.mcap", tmp_path / "gap.mcap")
+    app = make_app(tmp_path, tmp_path / "gap.mcap")
     async with app.run_test(size=SIZE) as pilot:
         await until(pilot, lambda: isinstance(app.screen, DriveScreen), "the drive summary")
         drive = app.screen
@@ -362,6 +306,7 @@ async def test_export_onto_an_existing_file_asks_first(tmp_path, monkeypatch, pl
         await pilot.press("e")
         await until(pilot, lambda: isinstance(app.screen, ExportScreen), "the export screen")
         export = app.screen
+        await type_into(pilot, "#export-path", str(target))
         await pilot.press("ctrl+s")
         await until(pilot, lambda: isinstance(app.screen, ConfirmScreen), "the overwrite question")
         await pilot.press("n")
@@ -386,6 +331,7 @@ async def test_config_saved_by_the_app_is_what_batch_reads(tmp_path, planted_pat
         await choose(pilot, "#tuner", "ukf")
         await type_into(pilot, "#tuner-ukf--checkpoints", "4")
         await type_into(pilot, "#planner--horizon", "15")
+        await type_into(pilot, "#max-iter", "3")
         setup.query_one("#w_kappa_dot-hold").focus()
         await pilot.press("space")
         held = set(TuningConfig().held) ^ {"w_kappa_dot"}
@@ -399,9 +345,10 @@ async def test_config_saved_by_the_app_is_what_batch_reads(tmp_path, planted_pat
         assert config.bounds.p0[2] == 0.25
         assert config.held == tuple(name for name in WEIGHT_NAMES if name in held)
         assert config.planner.horizon == 15 and config.options_for("ukf").checkpoints == 4
+        assert config.max_iter == 3
         # and back: a config written elsewhere shows up in every field
         other = tmp_path / "other.toml"
-        save_config(other, dataclasses.replace(config, tuner="gd", held=()))
+        save_config(other, dataclasses.replace(config, tuner="gd", held=(), max_iter=9))
         await pilot.press("ctrl+l")
         await until(pilot, lambda: isinstance(app.screen, PathPrompt), "the path prompt")
         await type_into(pilot, "#prompt-path", str(other))
@@ -409,6 +356,9 @@ async def test_config_saved_by_the_app_is_what_batch_reads(tmp_path, planted_pat
         await until(pilot, lambda: setup.query_one("#tuner", Select).value == "gd", "the load")
         assert setup.query_one("#w_kappa-start", Input).value == "0.25"
         assert setup.query_one("#planner--horizon", Input).value == "15"
+        assert setup.query_one("#max-iter", Input).value == "9"
+        assert not any(setup.query_one(f"#{name}-hold").value for name in WEIGHT_NAMES)
+        assert app.session.config.to_dict() == load_config(other).to_dict()  # all of it
     out = tmp_path / "batch.json"
     assert cli_main(["--batch", str(planted_path), "--config", str(saved), "--out", str(out),
                      "--max-iter", "1"]) == 0  # fmt: skip
@@ -430,11 +380,20 @@ async def test_help_and_palette_offer_every_action(tmp_path, planted_path) -> No
         await pilot.press("escape")
         await until(pilot, lambda: isinstance(app.screen, DriveScreen), "help to close")
         setup = await open_setup(pilot)
-        await pilot.press("f1")  # ? would be typed into the focused input
+        field = setup.focused
+        assert isinstance(field, Input) and field.value == "3.443"
+        await pilot.press("question_mark")  # opens help, and is not typed into the field
         await until(pilot, lambda: isinstance(app.screen, HelpScreen), "help on the set-up")
         assert ("^r", "Run") in app.screen.rows
+        await pilot.press("question_mark")
+        await until(pilot, lambda: app.screen is setup, "help to close")
+        assert field.value == "3.443" and setup.focused is field
+        await pilot.press("f1")
+        await until(pilot, lambda: isinstance(app.screen, HelpScreen), "help by F1")
         await pilot.press("escape")
         await until(pilot, lambda: app.screen is setup, "help to close")
+        titles = [command.title for command in app.get_system_commands(app.screen)]
+        assert titles.count("Quit") == 1
 
 
 @sync
@@ -454,11 +413,12 @@ async def test_the_layout_follows_the_terminal_size(tmp_path, planted_path) -> N
 class DummyOptions:
     """Options of a tuner the app has never heard of."""
 
-    steps: int = 2
+    steps: int = field(default=2, metadata={"help": "how many steps to take"})
     shrink: float = 0.5
     note: str = "hello"
     flags: tuple[float, float] = (1.0, 2.0)
     loud: bool = False
+    mood: Literal["calm", "wild"] = field(default="calm", metadata={"help": "how it steps"})
 
 
 def dummy_run(
@@ -485,11 +445,22 @@ async def test_a_newly_registered_tuner_appears_and_runs(tmp_path, monkeypatch, 
         assert {i.id for i in form.query(Input)} == {
             "tuner-dummy--steps", "tuner-dummy--shrink", "tuner-dummy--note", "tuner-dummy--flags"
         }  # fmt: skip
+        mood = form.query_one("#tuner-dummy--mood", Select)  # a choice: its values, no typing
+        assert [str(option[0]) for option in mood._options] == ["calm", "wild"]
+        helps = [str(h.render()) for h in form.query(".option-help")]
+        assert "how many steps to take" in helps and "how it steps" in helps  # beside each
+        await pilot.press("question_mark")
+        await until(pilot, lambda: isinstance(app.screen, HelpScreen), "help")
+        assert "**mood** (calm / wild): how it steps" in app.screen.topic  # and in help
+        await pilot.press("escape")
+        await until(pilot, lambda: app.screen is setup, "the set-up")
         await type_into(pilot, "#tuner-dummy--steps", "3")
         await type_into(pilot, "#tuner-dummy--note", "from the form")
+        await choose(pilot, "#tuner-dummy--mood", "wild")
         results = await run_to_results(pilot)
         assert results.result.method == "dummy" and results.result.iterations == 3
         assert results.result.message == "dummy done (from the form)"
+        assert results.result.options["mood"] == "wild"
         assert "shrink: 0.5" in str(results.query_one("#results-notes-text").render())
 
 
@@ -520,7 +491,13 @@ def fake_tune(count: int, *, block: bool = False) -> Callable[..., Any]:
 
 @sync
 async def test_progress_is_coalesced_into_few_redraws(tmp_path, monkeypatch, planted_path) -> None:
+    """2000 iterations arrive between two ticks of the redraw timer: they are drawn once.
+
+    The timer is stopped (an interval no test outlasts) and ticked by hand, so the
+    count does not depend on the machine's speed.
+    """
     monkeypatch.setattr(run_module, "tune", fake_tune(2000, block=True))
+    monkeypatch.setattr(run_module, "REDRAW_S", 3600.0)
     redraws = []
     original = RunScreen.redraw
     monkeypatch.setattr(RunScreen, "redraw", lambda self: (redraws.append(1), original(self)))
@@ -530,13 +507,18 @@ async def test_progress_is_coalesced_into_few_redraws(tmp_path, monkeypatch, pla
         await pilot.press("ctrl+r")
         await until(pilot, lambda: isinstance(app.screen, RunScreen), "the run screen")
         run = app.screen
-        await until(pilot, lambda: run.shown_iteration == 2000, "the last iteration drawn")
-        assert len(run.history) == 2001  # every iteration is kept for the cost plot...
-        assert len(redraws) < 40  # ...but drawn a few times a second, not 2000 times
+        await until(pilot, lambda: len(run.history) == 2001, "every iteration to arrive")
+        assert len(redraws) == 1 and run.shown_iteration == 0  # only the first draw, at mount
+        run.flush()  # one tick of the timer
+        assert len(redraws) == 2 and run.shown_iteration == 2000
+        run.flush()  # nothing new: nothing drawn
+        assert len(redraws) == 2
         plot = run.query_one("#plot-cost", Plot)
         await pilot.press("l")
         assert plot.log_y
         await pilot.press("s")
+        await until(pilot, lambda: run.result is not None, "the stopped result")
+        run.flush()
         await until(pilot, lambda: isinstance(app.screen, ResultsScreen), "the results")
         assert app.screen.result.interrupted
 

@@ -22,7 +22,7 @@ from textual.widgets import Footer, Header, Static
 
 from lattune_core import DriveLog
 
-from ..format import display_path, number
+from ..format import display_path, number, plural
 from ..series import drive_series
 from ..widgets.plot import Plot
 
@@ -86,17 +86,21 @@ A log with gaps (the sensors dropped out) or standstills is split into
 *segments*: the figures are totals over them, the notes say where the log was
 cut, and the plots break where a stretch was left out. A run tunes on all of them.
 
-Press **s** (or Enter) to set up the tuning run, **o** to open another log.
+Press **s** (or Enter) to set up the tuning run, **h** for the runs kept for this
+log, **o** (or Escape) to open another log.
 """
 
     BINDINGS: ClassVar[list[BindingType]] = [
         Binding("s,enter", "app.setup", "Set up", id="drive.setup"),
+        Binding("h", "app.history", "History", id="drive.history"),
         Binding("o", "app.browse", "Open log", id="drive.open"),
+        Binding("escape", "app.browse", "Back", show=False, id="drive.back"),
     ]
 
-    def __init__(self, drives: Sequence[DriveLog]) -> None:
+    def __init__(self, drives: Sequence[DriveLog], kept_runs: int = 0) -> None:
         super().__init__()
         self.drives = tuple(drives)
+        self.kept_runs = kept_runs  # runs of this log in the history
 
     def compose(self) -> ComposeResult:
         yield Header()
@@ -123,6 +127,8 @@ Press **s** (or Enter) to set up the tuning run, **o** to open another log.
         table.add_column()
         for label, value in drive_summary(drives):
             table.add_row(label, value)
+        if self.kept_runs:
+            table.add_row("history", f"{plural(self.kept_runs, 'run')} kept (h shows them)")
         self.query_one("#summary", Static).update(table)
         notes = drive_notes(drives)
         self.query_one("#drive-notes-text", Static).update("\n".join(f"• {n}" for n in notes))
