@@ -24,7 +24,11 @@ cli = typer.Typer(add_completion=False, pretty_exceptions_enable=False, rich_mar
 
 
 def _config(
-    path: Path | None, tuner: str | None, backend: str | None, hold: list[str] | None
+    path: Path | None,
+    tuner: str | None,
+    backend: str | None,
+    hold: list[str] | None,
+    dask: str | None = None,
 ) -> TuningConfig:
     """The config file (or the defaults) with the command line's choices on top."""
     from lattune_core.config import config_from_dict
@@ -37,6 +41,10 @@ def _config(
         data["backend"] = backend
     if hold is not None:
         data["fixed"] = [] if hold == ["none"] else hold
+    if dask is not None:
+        from lattune_core.compute import parse_dask
+
+        data["dask"] = parse_dask(dask).address
     return config_from_dict(data)
 
 
@@ -63,6 +71,14 @@ def command(
             "repeat for more; 'none' frees all five as in the paper)",
         ),
     ] = None,
+    dask: Annotated[
+        str | None,
+        typer.Option(
+            metavar="ADDRESS",
+            help="evaluate on a Dask cluster: tcp://host:8786, a scheduler file, "
+            "or local:N (start N local workers, closed at the end)",
+        ),
+    ] = None,
     force: Annotated[bool, typer.Option(help="overwrite an existing --out file")] = False,
     use_intact: Annotated[
         bool,
@@ -82,7 +98,7 @@ def command(
             print(f"{name:6} {spec.summary}")
         return
     try:
-        settings = _config(config, tuner, backend, hold)
+        settings = _config(config, tuner, backend, hold, dask)
     except LattuneError as exc:
         raise BatchError(str(exc)) from None
     if batch is not None:
@@ -95,7 +111,7 @@ def command(
         )
     from .app import run_app
 
-    raise typer.Exit(run_app(log, settings if config or tuner or backend or hold else None))
+    raise typer.Exit(run_app(log, settings if config or tuner or backend or hold or dask else None))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -6,6 +6,7 @@ saved config lists everything, so a result can be reproduced from it.
     tuner = "gd"
     backend = "fast"               # or "casadi", the reference planner
     fixed = ["w_u"]                # weights held at their start values ([] = all five free)
+    dask = "local:2"               # on Dask: local:N, tcp://host:8786 or a scheduler file
     [planner]   horizon, ts, x_min, x_max, u_min, u_max, soft_penalty
     [weights.start] / [weights.lower] / [weights.upper]   w_d, w_theta, w_kappa, w_kappa_dot, w_u
     [tuners.gd] / [tuners.ukf] / ...   options of each tuner
@@ -25,6 +26,7 @@ import tomli_w
 
 from .atomic import atomic_write
 from .closed_loop import BACKENDS
+from .compute import parse_dask
 from .errors import ConfigError, LattuneError
 from .settings import HELD_DEFAULT, WEIGHT_NAMES, PlannerSettings, WeightBounds, weights_dict
 from .tuning import available_tuners, make_options
@@ -42,6 +44,7 @@ class TuningConfig:
     backend: str = BACKEND_DEFAULT
     fixed: tuple[str, ...] = HELD_DEFAULT
     tuner_options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    dask: str | None = None
 
     def options_for(self, method: str) -> Any:
         """The options dataclass of ``method``: defaults overridden by this config."""
@@ -60,6 +63,7 @@ class TuningConfig:
             "tuner": self.tuner,
             "backend": self.backend,
             "fixed": list(self.fixed),
+            **({} if self.dask is None else {"dask": self.dask}),
             "planner": planner,
             "weights": {
                 "start": weights_dict(self.bounds.p0),
@@ -95,7 +99,7 @@ def _weights(table: Any, default: np.ndarray, where: str) -> np.ndarray:
 
 def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
     """Validate and build a config; unknown keys are refused so typos do not pass silently."""
-    known = {"tuner", "backend", "fixed", "planner", "weights", "tuners"}
+    known = {"tuner", "backend", "fixed", "dask", "planner", "weights", "tuners"}
     unknown = sorted(set(data) - known)
     if unknown:
         raise ConfigError(f"unknown config key(s): {', '.join(unknown)}")
@@ -139,6 +143,7 @@ def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
         backend=backend,
         fixed=fixed,
         tuner_options={name: dict(options) for name, options in tuners.items()},
+        dask=None if data.get("dask") is None else parse_dask(data["dask"], "dask").address,
     )
 
 
