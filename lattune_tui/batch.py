@@ -21,8 +21,10 @@ from rich.console import Console
 from rich.table import Table
 
 from lattune_core import WEIGHT_NAMES, TuningProblem, tune
+from lattune_core.compute import ClusterLost
 from lattune_core.config import TuningConfig
 from lattune_core.errors import LattuneError
+from lattune_core.evaluate import Evaluator
 from lattune_core.export import write_result
 from lattune_core.logformat import load_drive_segments
 from lattune_core.tuning import IterationInfo, TuningResult
@@ -134,6 +136,7 @@ def run_batch(
         raise BatchError(str(exc)) from None
     for note in dict.fromkeys(note for drive in drives for note in drive.notes):
         err.print(f"note: {note}", markup=False)
+    evaluator = _evaluator(config, err)
     stop = threading.Event()
     _install_interrupt(stop, err)
     parts = f" in {len(drives)} segments" if len(drives) > 1 else ""
@@ -151,10 +154,16 @@ def run_batch(
             callback=_Progress(err),
             stop=stop,
             max_iter=max_iter,
+            evaluator=evaluator,
         )
+    except ClusterLost as exc:
+        err.print(f"lattune-tui: {exc}; nothing was written", markup=False)
+        return EXIT_FAILURE
     except LattuneError as exc:
         raise BatchError(str(exc)) from None
     finally:
+        if evaluator is not None:
+            evaluator.close()
         signal.signal(signal.SIGINT, signal.default_int_handler)
     for note in dict.fromkeys(n for run in result.runs_final for n in run.notes):
         err.print(f"note: {note}", markup=False)
@@ -165,4 +174,26 @@ def run_batch(
         f"{result.wall_s:.1f} s; cost {result.cost_initial:.6g} → {result.cost_final:.6g} "
         f"({100 * result.improvement:.1f} % lower); wrote {out}"
     )
+    if "cluster_lost" in result.extra:
+        return EXIT_FAILURE
     return EXIT_INTERRUPTED if result.interrupted else EXIT_OK
+
+
+def _evaluator(config: TuningConfig, err: Console) -> Evaluator | None:
+    """The Dask evaluator when the config asks for one (Dask is imported only then)."""
+    if config.dask is None:
+        return None
+    from lattune_core.evaluate import make_evaluator
+
+    err.print(f"Dask: connecting to {config.dask} …", markup=False)
+    try:
+        evaluator = make_evaluator("dask", address=config.dask)
+    except LattuneError as exc:
+        raise BatchError(str(exc)) from None
+    info = evaluator.describe()
+    err.print(
+        f"Dask: {info['workers']} workers, {info['threads']} threads at {info['address']}; "
+        f"warm-up {info['warm_up_s']:.1f} s",
+        markup=False,
+    )
+    return evaluator

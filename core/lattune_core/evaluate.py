@@ -165,6 +165,11 @@ class Evaluator(ABC):
             raise ValueError(f"the {self.backend.name} backend has no single-step function")
         return self.backend.step(self.drives[drive], self.settings, k, states, weights)
 
+    def describe(self) -> dict[str, Any]:
+        """Where the evaluations run, for the result's ``compute``: kind, address, workers,
+        threads, and the seconds a warm-up took before the first evaluation (None: none)."""
+        return {"kind": self.name, "address": None, "workers": 1, "threads": 1, "warm_up_s": None}
+
     def close(self) -> None:  # noqa: B027  (most evaluators hold nothing to release)
         """Release what the evaluator holds (threads, workers)."""
 
@@ -248,6 +253,9 @@ class ThreadedEvaluator(SerialEvaluator):
             return super()._map(fn, jobs)
         return list(self._pool.map(fn, jobs))
 
+    def describe(self) -> dict[str, Any]:
+        return {**super().describe(), "threads": self.threads}
+
     def close(self) -> None:
         if self._pool is not None:
             self._pool.shutdown()
@@ -258,6 +266,7 @@ class ThreadedEvaluator(SerialEvaluator):
 EVALUATORS: dict[str, str] = {
     "serial": "lattune_core.evaluate:SerialEvaluator",
     "threads": "lattune_core.evaluate:ThreadedEvaluator",
+    "dask": "lattune_core.evaluate_dask:DaskEvaluator",  # needs lattune-core[dask]
 }
 
 

@@ -1,5 +1,12 @@
 """Closed-loop evaluation on a Dask distributed cluster (``--dask``); imported only when asked for.
 
+:class:`DaskEvaluator` is the :class:`~.evaluate.Evaluator` that every tuner
+already uses, with its closed loops on a cluster: the drives go to the workers once
+per tuning (scattered in shards), each evaluation sends only the weight sets, one
+task per shard with the whole batch, and the per-drive results come back to be
+summed here in the drives' order, so serial, threaded and Dask runs agree bit for
+bit. The UKF's single steps stay on this machine (:meth:`Evaluator.step`).
+
 :class:`DaskCompute` joins a running scheduler (an address or a scheduler file) or
 starts a ``LocalCluster`` of single-threaded worker processes on 127.0.0.1, waits
 for workers, and warms the compiled planner up on every one of them before the
@@ -13,21 +20,27 @@ workers it still needs to finish cleanly.
 from __future__ import annotations
 
 import contextlib
+import math
 import signal
 import statistics
 import threading
 import time
-from collections.abc import Iterator
+import uuid
+from asyncio import CancelledError
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from distributed import Client, LocalCluster
+from distributed import Client, Event, Future, KilledWorker, LocalCluster, wait
 
-from .compute import ClusterUnreachable, DaskTarget
+from .backends import Backend, get_backend
+from .compute import ClusterLost, ClusterUnreachable, DaskTarget, parse_dask
 from .drive import DriveLog
+from .evaluate import DriveResult, Evaluation, Evaluator, StopCheck, assemble, evaluate_drive
 from .reference import ReferencePath
 from .settings import P0, PlannerSettings
+from .sim import Stopped, content_id
 
 WORKER_WAIT_S = 60.0  # how long a joined scheduler may take to show its first worker
 
@@ -92,6 +105,7 @@ class DaskCompute:
         self.client: Client | None = None
         self.warm_up_s = 0.0
         self.step_s = 0.0
+        self.info: dict[str, Any] = {}
 
     def __enter__(self) -> DaskCompute:
         try:
@@ -145,6 +159,15 @@ class DaskCompute:
             ) from None
         self.warm_up_s = max(r["warm_up_s"] for r in reports)
         self.step_s = statistics.median(r["step_s"] for r in reports)
+        threads = self.nthreads()
+        self.info = {
+            "kind": "dask",
+            "address": target.address if target.kind != "local" else self.client.scheduler.address,
+            "local_cluster": target.kind == "local",
+            "workers": len(threads),
+            "threads": sum(threads.values()),
+            "warm_up_s": self.warm_up_s,
+        }
 
     def close(self) -> None:
         """Release the client, and the local cluster if this run started it."""
@@ -161,19 +184,243 @@ class DaskCompute:
         return dict(self.client.nthreads())
 
     def describe(self) -> dict[str, Any]:
-        """Where the run ran: the JSON result's ``compute``."""
-        threads = self.nthreads()
-        scheduler = self.client.scheduler.address if self.client is not None else None
-        return {
-            "kind": "dask",
-            "address": self.target.address if self.target.kind != "local" else scheduler,
-            "local_cluster": self.target.kind == "local",
-            "workers": len(threads),
-            "threads": sum(threads.values()),
-            "warm_up_s": self.warm_up_s,
-        }
+        """Where the run ran, as it was when warmed up: the JSON result's ``compute``."""
+        return dict(self.info)
 
 
 def _one_line(exc: BaseException) -> str:
     text = " ".join(str(exc).split())
     return text or type(exc).__name__
+
+
+# ---------------------------------------------------------------------------- the evaluator
+
+SHARD_S = 0.3  # work per task for one weight set: the scheduler's few ms per task stay small
+POLL_S = 0.05  # how often the client looks at a stop request while tasks run
+STOP_CHECK_S = 0.05  # how often a worker asks whether the run was stopped, between drives
+WORKER_CHECK_S = 1.0  # how often the client asks the scheduler whether any worker is left
+MAX_RESUBMITS = 3  # per shard and evaluation, after its worker or its drives were lost
+
+
+def shard_bounds(samples: Sequence[int], threads: int, step_s: float, target_s: float) -> list[int]:
+    """Edges of contiguous shards of drives (drives i with edges[j] ≤ i < edges[j+1]).
+
+    As many shards as the work of one weight set needs at ``target_s`` each (at
+    ``step_s`` per sample), at least one per worker thread while drives last;
+    drives are never split, and shards balance their samples.
+    """
+    n_drives = len(samples)
+    work = float(sum(samples)) * step_s
+    count = max(math.ceil(work / target_s), min(n_drives, threads), 1)
+    count = min(count, n_drives)
+    cum = np.cumsum(samples)
+    edges = [0]
+    for k in range(1, count):
+        edge = int(np.searchsorted(cum, cum[-1] * k / count, side="left")) + 1
+        edges.append(min(max(edge, edges[-1] + 1), n_drives - (count - k)))
+    edges.append(n_drives)
+    return edges
+
+
+class _Shard:
+    """Drives that one task evaluates, as they live on a worker.
+
+    Pickled, it carries only the drives, settings and backend name; on the worker
+    the backend's per-drive data is prepared at first use and held here, so it stays
+    in the backend's cache (keyed by content) for as long as the shard is kept.
+    """
+
+    def __init__(
+        self, drives: tuple[DriveLog, ...], settings: PlannerSettings, backend: str
+    ) -> None:
+        self.drives, self.settings, self.backend_name = drives, settings, backend
+        self._prepared: list[Any] | None = None
+        self._lock = threading.Lock()
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (_Shard, (self.drives, self.settings, self.backend_name))
+
+    def backend(self) -> Backend:
+        backend = get_backend(self.backend_name)
+        with self._lock:
+            if self._prepared is None:
+                prep = backend.prepare
+                self._prepared = [prep(d, self.settings) for d in self.drives] if prep else []
+        return backend
+
+
+class _StopRequested:
+    """The worker's stop check: the run's Dask event, asked at most every STOP_CHECK_S."""
+
+    def __init__(self, event: str) -> None:
+        self.event = Event(event)
+        self.asked = time.monotonic()
+
+    def __call__(self) -> bool:
+        now = time.monotonic()
+        if now - self.asked < STOP_CHECK_S:
+            return False
+        self.asked = now
+        return self.event.is_set()
+
+
+def evaluate_shard(
+    shard: _Shard, weights: np.ndarray, sensitivities: bool, stop_event: str
+) -> list[list[DriveResult]]:
+    """The task: every weight set (m×5) on every drive of the shard, drive after drive."""
+    backend = shard.backend()
+    should_stop = _StopRequested(stop_event)
+    return [
+        evaluate_drive(
+            backend,
+            drive,
+            shard.settings,
+            weights,
+            sensitivities=sensitivities,
+            should_stop=should_stop,
+        )
+        for drive in shard.drives
+    ]
+
+
+class DaskEvaluator(Evaluator):
+    """Evaluations on a Dask cluster (``address``: a ``--dask`` value), behind :class:`Evaluator`.
+
+    :meth:`prepare` cuts the drives into shards of about ``shard_s`` seconds of work
+    and scatters each shard to the workers once; :meth:`evaluate` then sends only
+    the weight sets: one task per shard with the whole batch, the per-drive results
+    assembled here in the drives' order, so costs and gradients equal the serial
+    evaluator's bit for bit. A task whose worker dies is run again elsewhere by the
+    scheduler; a shard whose drives were lost with a worker is scattered again from
+    here and its task resubmitted. With no worker left for ``lost_s`` seconds the
+    evaluation ends with :class:`ClusterLost`. A stop request cancels the tasks and
+    sets an event that the workers check between drives.
+    """
+
+    name = "dask"
+
+    def __init__(
+        self,
+        address: str,
+        *,
+        shard_s: float = SHARD_S,
+        lost_s: float = 30.0,
+        worker_wait_s: float = WORKER_WAIT_S,
+    ) -> None:
+        super().__init__()
+        self.shard_s, self.lost_s = shard_s, lost_s
+        self.compute = DaskCompute(parse_dask(address), worker_wait_s=worker_wait_s)
+        self.compute.__enter__()
+        self.client: Client = self.compute.client  # type: ignore[assignment]
+        self.stop_event = f"lattune-stop-{uuid.uuid4().hex}"
+        self._event = Event(self.stop_event, client=self.client)
+        self._key: tuple[Any, ...] | None = None
+        self.edges: list[int] = [0]
+        self._shards: list[Future] = []
+
+    def prepare(self, drives: Sequence[DriveLog], settings: PlannerSettings, backend: str) -> None:
+        super().prepare(drives, settings, backend)
+        key = (tuple(content_id(d) for d in self.drives), settings, backend)
+        if key == self._key:
+            return
+        threads = sum(self.compute.nthreads().values())
+        self.edges = shard_bounds(
+            [d.n_samples for d in self.drives], threads, self.compute.step_s, self.shard_s
+        )
+        self._release_shards()
+        self._shards = [self._scatter(j) for j in range(len(self.edges) - 1)]
+        self._key = key
+
+    def _scatter(self, j: int) -> Future:
+        lo, hi = self.edges[j], self.edges[j + 1]
+        shard = _Shard(self.drives[lo:hi], self.settings, self.backend.name)
+        return self.client.scatter(shard, hash=False)
+
+    def _submit(self, j: int, weights: np.ndarray, sensitivities: bool) -> Future:
+        return self.client.submit(
+            evaluate_shard,
+            self._shards[j],
+            weights,
+            sensitivities,
+            self.stop_event,
+            key=f"lattune-shard-{j}-{uuid.uuid4().hex}",
+        )
+
+    def evaluate(
+        self, weights: np.ndarray, *, sensitivities: bool = False, should_stop: StopCheck = None
+    ) -> list[Evaluation]:
+        weights = np.atleast_2d(np.asarray(weights, dtype=float))
+        if self._event.is_set():
+            self._event.clear()
+        pending = {j: self._submit(j, weights, sensitivities) for j in range(len(self._shards))}
+        results: dict[int, list[list[DriveResult]]] = {}
+        resubmits = dict.fromkeys(pending, 0)
+        workerless_since: float | None = None
+        looked = time.monotonic()
+        try:
+            while pending:
+                # a cancelled future (its drives lost with a worker) is handled below
+                with contextlib.suppress(TimeoutError, CancelledError):
+                    wait(list(pending.values()), timeout=POLL_S, return_when="FIRST_COMPLETED")
+                for j, future in list(pending.items()):
+                    if future.status == "pending":
+                        continue
+                    if future.status == "finished":
+                        results[j] = future.result()
+                        del pending[j]
+                        continue
+                    self._raise_if_genuine(future)
+                    resubmits[j] += 1
+                    if resubmits[j] > MAX_RESUBMITS:
+                        raise ClusterLost(
+                            f"the Dask cluster keeps losing the drives of shard {j} "
+                            f"({_one_line(_failure(future))})"
+                        )
+                    self._shards[j] = self._scatter(j)
+                    pending[j] = self._submit(j, weights, sensitivities)
+                if should_stop is not None and should_stop():
+                    self._event.set()
+                    raise Stopped
+                now = time.monotonic()
+                if pending and now - looked >= WORKER_CHECK_S:
+                    looked = now
+                    if self.client.scheduler_info(n_workers=1)["workers"]:
+                        workerless_since = None
+                    elif workerless_since is None:
+                        workerless_since = now
+                    elif now - workerless_since > self.lost_s:
+                        raise ClusterLost(
+                            f"the Dask cluster at {self.compute.target.address} "
+                            f"lost all its workers (none for {self.lost_s:.0f} s)"
+                        )
+        finally:
+            if pending:
+                self.client.cancel(list(pending.values()))
+        per_drive = [r for j in range(len(self._shards)) for r in results[j]]
+        return assemble(weights, per_drive)
+
+    @staticmethod
+    def _raise_if_genuine(future: Future) -> None:
+        """Re-raise what the evaluation itself raised; a lost worker or lost data is not that."""
+        if future.status == "error":
+            exc = future.exception()
+            if not isinstance(exc, KilledWorker):
+                raise exc
+
+    def _release_shards(self) -> None:
+        if self._shards:
+            self.client.cancel(self._shards)
+            self._shards = []
+
+    def describe(self) -> dict[str, Any]:
+        return self.compute.describe()
+
+    def close(self) -> None:
+        if self.compute.client is not None:
+            with contextlib.suppress(Exception):
+                self._release_shards()
+        self.compute.close()
+
+
+def _failure(future: Future) -> BaseException | str:
+    return future.exception() if future.status == "error" else future.status

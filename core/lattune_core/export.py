@@ -89,6 +89,7 @@ def result_document(
             "tuner": result.method,
             "tuner_options": dict(result.options),
         },
+        "compute": dict(result.compute),
         "details": dict(result.extra),
         "version": __version__,
     }

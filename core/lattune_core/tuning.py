@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from .compute import ClusterLost
 from .cost import Q_J
 from .errors import ConfigError
 from .evaluate import Evaluation, Evaluator, SerialEvaluator, make_evaluator
@@ -86,6 +87,7 @@ class TuningResult:
     runs_final: list[ClosedLoopRun]
     options: Mapping[str, Any]
     extra: Mapping[str, Any] = field(default_factory=dict)
+    compute: Mapping[str, Any] = field(default_factory=dict)  # Evaluator.describe()
 
     @property
     def success(self) -> bool:
@@ -424,8 +426,13 @@ def _tune(
         status, message = Status.STOPPED, "stopped by the user; best weights so far kept"
     except IterationLimit:
         status, message = Status.ITERATION_LIMIT, f"stopped at the iteration limit ({max_iter})"
+    except ClusterLost as exc:
+        # like a stop: the best weights so far are the result; nothing is left to evaluate on
+        status, message = Status.STOPPED, f"{exc}; best weights so far kept"
+        extra = {**extra, "cluster_lost": str(exc)}
     weights = problem.weights_from_free(session.best_q)
-    extra = {**extra, "identifiability": identifiability(evaluator, weights, problem.free_mask)}
+    if "cluster_lost" not in extra:
+        extra = {**extra, "identifiability": identifiability(evaluator, weights, problem.free_mask)}
     if session.failures:
         extra = {
             **extra,
@@ -451,4 +458,5 @@ def _tune(
         runs_final=session.best_runs,
         options=dataclasses.asdict(opts),
         extra=extra,
+        compute=evaluator.describe(),
     )
