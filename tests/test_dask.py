@@ -9,20 +9,33 @@ is stopped by it, within a bounded time, and checked gone with psutil.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import json
 import os
+import signal
+import socket
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
 import psutil
 import pytest
 
+from lattune_core import DriveLog, PlannerSettings, TuningProblem, tune
 from lattune_core.compute import ClusterUnreachable, DaskTarget, parse_dask
 from lattune_core.config import config_from_dict
 from lattune_core.errors import ConfigError
+from lattune_core.evaluate import SerialEvaluator, ThreadedEvaluator
+from lattune_core.settings import P0
+from lattune_core.sim import Stopped
+from lattune_core.tuning import TuningSession
+
+dask_eval = pytest.importorskip("lattune_core.evaluate_dask")
+DaskEvaluator, shard_bounds = dask_eval.DaskEvaluator, dask_eval.shard_bounds
 
 CORE = Path(__file__).resolve().parents[1] / "core"
 START_S = 60.0  # bound on a cluster's start on a loaded 2-core machine
@@ -244,3 +257,256 @@ def test_an_unreachable_scheduler_is_one_clear_error(tmp_path: Path) -> None:
 
     with pytest.raises(ClusterUnreachable, match="no such scheduler file"):
         DaskCompute(parse_dask(str(tmp_path / "missing.json"))).open()
+
+
+# ---------------------------------------------------------------------------- evaluation
+
+SETTINGS = PlannerSettings()
+
+
+@pytest.fixture(scope="module")
+def campaign(planted, test_track) -> tuple[DriveLog, ...]:
+    """Four drives of three lengths: enough for several shards, small enough to be quick."""
+    short = dataclasses.replace(
+        planted,
+        **{k: getattr(planted, k)[:200] for k in ("t", "s", "v", "d", "theta", "kappa")},
+        reference_index=planted.reference_index[:200],
+    )
+    return (planted, test_track, short, planted)
+
+
+def test_shards_balance_samples_and_never_split_a_drive() -> None:
+    assert shard_bounds([100] * 10, threads=2, step_s=1e-3, target_s=0.25) == [0, 3, 5, 8, 10]
+    assert shard_bounds([100] * 10, threads=2, step_s=1e-6, target_s=0.3) == [0, 5, 10]
+    assert shard_bounds([100] * 3, threads=8, step_s=1e-6, target_s=0.3) == [0, 1, 2, 3]
+    assert shard_bounds([1000, 10, 10, 10], threads=2, step_s=1e-6, target_s=1.0) == [0, 1, 4]
+
+
+def test_serial_threaded_and_dask_give_identical_costs_and_gradients(
+    local_cluster, campaign
+) -> None:
+    weights = P0 * np.exp(np.random.default_rng(3).normal(0.0, 0.5, size=(4, 5)))
+    out = {}
+    for evaluator in (SerialEvaluator(), ThreadedEvaluator(threads=2), _dask(local_cluster)):
+        evaluator.prepare(campaign, SETTINGS, "fast")
+        plain = evaluator.evaluate(weights)
+        sens = evaluator.evaluate(weights[:2], sensitivities=True)
+        session = TuningSession(TuningProblem(campaign), evaluator=evaluator)
+        q = session.q0 + 0.1
+        out[evaluator.name] = (plain, sens, session.gradient(q), session.residual_jacobian(q))
+    assert len(out["dask"][0][0].per_drive) == len(campaign)
+    for name in ("threads", "dask"):
+        (p1, s1, g1, j1), (p2, s2, g2, j2) = out["serial"], out[name]
+        assert [e.cost for e in p1 + s1] == [e.cost for e in p2 + s2], name
+        for a, b in zip(p1 + s1, p2 + s2, strict=True):
+            np.testing.assert_array_equal(a.costs, b.costs)
+            np.testing.assert_array_equal(a.residuals, b.residuals)
+        for a, b in zip(s1, s2, strict=True):
+            for x, y in zip(a.sensitivities, b.sensitivities, strict=True):
+                np.testing.assert_array_equal(x, y)
+        np.testing.assert_array_equal(g1, g2)
+        np.testing.assert_array_equal(j1, j2)
+
+
+def _dask(compute) -> DaskEvaluator:
+    """A DaskEvaluator on the module's running local cluster (joined by its address)."""
+    return DaskEvaluator(compute.describe()["address"], lost_s=5.0)
+
+
+def test_workers_keep_their_drives_and_find_their_data_by_content(local_cluster, campaign):
+    evaluator = _dask(local_cluster)
+    evaluator.prepare(campaign, SETTINGS, "fast")
+    shards = list(evaluator._shards)
+    evaluator.evaluate(P0)
+    evaluator.prepare(campaign, SETTINGS, "fast")  # the same drives again: nothing re-sent
+    assert evaluator._shards == shards
+    evaluator.evaluate(2 * P0)
+    hits = evaluator.client.run(_shards_hit_their_cache)
+    found = [hit for per_worker in hits.values() for hit in per_worker]
+    assert found and all(found)
+    evaluator.close()
+
+
+def _shards_hit_their_cache(dask_worker) -> list[bool]:
+    """On a worker: does a pickled copy of each held drive find the data prepared for it?"""
+    import pickle
+
+    from lattune_core import fast
+
+    hits = []
+    for value in list(dask_worker.data.values()):
+        if type(value).__name__ == "_Shard" and value._prepared is not None:
+            for drive, data in zip(value.drives, value._prepared, strict=True):
+                copy = pickle.loads(pickle.dumps(drive))
+                hits.append(fast.drive_data(copy, value.settings) is data)
+    return hits
+
+
+def test_a_stop_cancels_the_tasks_and_the_next_evaluation_runs(local_cluster, campaign) -> None:
+    evaluator = _dask(local_cluster)
+    evaluator.prepare(campaign, SETTINGS, "fast")
+    weights = P0 * np.exp(np.random.default_rng(5).normal(0.0, 0.5, size=(20, 5)))
+    asked = []
+
+    def should_stop() -> bool:
+        asked.append(1)
+        return len(asked) > 2
+
+    with pytest.raises(Stopped):
+        evaluator.evaluate(weights, should_stop=should_stop)
+    _wait_for(lambda: not any(evaluator.client.processing().values()), "the tasks' end", 30)
+    assert evaluator.evaluate(P0)[0].cost == serial_cost(campaign, P0)
+    evaluator.close()
+
+
+def serial_cost(drives: tuple[DriveLog, ...], weights: np.ndarray) -> float:
+    evaluator = SerialEvaluator()
+    evaluator.prepare(drives, SETTINGS, "fast")
+    return evaluator.evaluate(weights)[0].cost
+
+
+TUNE_OPTIONS = {"lm": {"max_nfev": 8}, "gd": {"max_iter": 3}, "ml": {"max_iter": 2}}
+
+
+@pytest.fixture(scope="module")
+def serial_results(campaign) -> dict[str, object]:
+    return {
+        method: tune(TuningProblem(campaign), method, options, evaluator=SerialEvaluator())
+        for method, options in TUNE_OPTIONS.items()
+    }
+
+
+@pytest.mark.parametrize("method", sorted(TUNE_OPTIONS))
+def test_tuned_on_a_local_cluster_equals_the_serial_result(
+    local_cluster, campaign, serial_results, method: str
+) -> None:
+    with _dask(local_cluster) as evaluator:
+        result = tune(TuningProblem(campaign), method, TUNE_OPTIONS[method], evaluator=evaluator)
+    expected = serial_results[method]
+    np.testing.assert_array_equal(result.weights, expected.weights)
+    assert (result.cost_final, result.nit, result.nfev) == (
+        expected.cost_final,
+        expected.nit,
+        expected.nfev,
+    )
+    assert result.compute["kind"] == "dask" and result.compute["workers"] == 2
+    assert expected.compute["kind"] == "serial"
+
+
+def test_killing_a_worker_mid_tuning_gives_the_same_weights(
+    local_cluster, campaign, serial_results
+) -> None:
+    """One worker process is killed while an iteration's tasks run: its task and the drives
+    it held are computed elsewhere, and the tuning ends where the serial one does."""
+    with _dask(local_cluster) as evaluator:
+        pids = evaluator.client.run(os.getpid)
+        victim = psutil.Process(sorted(pids.values())[0])
+        killed = []
+
+        def kill_during_the_next_iteration(info) -> None:
+            if info.iteration == 2:
+                timer = threading.Timer(0.02, lambda: killed.append(victim.kill()))
+                timer.start()
+
+        result = tune(
+            TuningProblem(campaign),
+            "lm",
+            TUNE_OPTIONS["lm"],
+            evaluator=evaluator,
+            callback=kill_during_the_next_iteration,
+        )
+    assert killed and not victim.is_running()
+    expected = serial_results["lm"]
+    np.testing.assert_array_equal(result.weights, expected.weights)
+    assert (result.cost_final, result.nfev) == (expected.cost_final, expected.nfev)
+    local_cluster.client.wait_for_workers(2, timeout=START_S)  # the nanny's new worker
+
+
+# ---------------------------------------------------------------------------- the command
+
+
+def lattune(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "lattune_tui", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        stdin=subprocess.DEVNULL,
+        env={**os.environ, **(env or {})},
+    )
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def test_an_unreachable_scheduler_is_one_line_exit_2_nothing_written(
+    tmp_path: Path, planted_path
+) -> None:
+    out = tmp_path / "r.json"
+    address = f"tcp://127.0.0.1:{free_port()}"  # nothing listens there
+    proc = lattune(
+        "--batch", str(planted_path), "--out", str(out), "--tuner", "lm", "--dask", address,
+        env={"DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "2s"},
+    )  # fmt: skip
+    assert proc.returncode == 2, proc.stderr
+    errors = [line for line in proc.stderr.splitlines() if line.startswith("lattune-tui:")]
+    assert len(errors) == 1 and f"--dask {address}: cannot reach the Dask scheduler" in errors[0]
+    assert "Traceback" not in proc.stderr
+    assert not out.exists()
+
+
+def test_the_command_tunes_on_a_running_scheduler(
+    dask_processes, tmp_path: Path, planted_path, planted
+) -> None:
+    out = tmp_path / "r.json"
+    address = dask_processes["address"]
+    proc = lattune(
+        "--batch", str(planted_path), "--out", str(out), "--tuner", "lm", "--max-iter", "2",
+        "--dask", address,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(out.read_text())
+    assert doc["compute"]["kind"] == "dask" and doc["compute"]["address"] == address
+    assert doc["compute"]["workers"] == 2 and doc["compute"]["warm_up_s"] > 0
+    assert doc["config"]["dask"] == address
+    serial = tune(TuningProblem(planted), "lm", max_iter=2, evaluator=SerialEvaluator())
+    assert list(doc["weights"].values()) == serial.weights.tolist()
+    assert doc["cost_final"] == serial.cost_final
+
+
+def test_ctrl_c_during_a_dask_run_writes_the_best_weights_and_releases_the_cluster(
+    tmp_path: Path, test_track_path
+) -> None:
+    """SIGINT to the whole process group, as a terminal's Ctrl-C sends it."""
+    out = tmp_path / "r.json"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "lattune_tui", "--batch", str(test_track_path), "--out", str(out),
+         "--tuner", "gd", "--max-iter", "400", "--dask", "local:2"],
+        stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        start_new_session=True,
+    )  # fmt: skip
+    try:
+        tree = [psutil.Process(proc.pid)]
+        for line in proc.stderr:
+            if line.startswith("iteration 1"):
+                break
+        else:
+            pytest.fail("the run ended before its first iteration")
+        tree += psutil.Process(proc.pid).children(recursive=True)
+        assert len(tree) >= 3  # the command and its two worker processes at least
+        os.killpg(proc.pid, signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(10)
+    assert proc.returncode == 130, stderr
+    doc = json.loads(out.read_text())
+    assert doc["interrupted"] is True and doc["compute"]["kind"] == "dask"
+    assert doc["cost_final"] <= doc["cost_initial"]
+    assert "cost J" in stdout
+    _, alive = psutil.wait_procs(tree, timeout=15)
+    assert not alive, f"processes left running: {alive}"

@@ -26,8 +26,8 @@ import statistics
 import threading
 import time
 import uuid
-from asyncio import CancelledError
 from collections.abc import Iterator, Sequence
+from concurrent.futures import CancelledError
 from pathlib import Path
 from typing import Any
 
@@ -249,6 +249,12 @@ class _Shard:
         return backend
 
 
+def prepare_shard(shard: _Shard) -> int:
+    """A task: prepare the backend's per-drive data of the shard where it lives."""
+    shard.backend()
+    return len(shard.drives)
+
+
 class _StopRequested:
     """The worker's stop check: the run's Dask event, asked at most every STOP_CHECK_S."""
 
@@ -312,10 +318,10 @@ class DaskEvaluator(Evaluator):
         self.compute = DaskCompute(parse_dask(address), worker_wait_s=worker_wait_s)
         self.compute.__enter__()
         self.client: Client = self.compute.client  # type: ignore[assignment]
-        self.stop_event = f"lattune-stop-{uuid.uuid4().hex}"
-        self._event = Event(self.stop_event, client=self.client)
+        self._new_stop_event()
         self._key: tuple[Any, ...] | None = None
         self.edges: list[int] = [0]
+        self.prepare_s = 0.0  # the last prepare(): scattering the drives and their set-up
         self._shards: list[Future] = []
 
     def prepare(self, drives: Sequence[DriveLog], settings: PlannerSettings, backend: str) -> None:
@@ -328,7 +334,11 @@ class DaskEvaluator(Evaluator):
             [d.n_samples for d in self.drives], threads, self.compute.step_s, self.shard_s
         )
         self._release_shards()
+        start = time.perf_counter()
         self._shards = [self._scatter(j) for j in range(len(self.edges) - 1)]
+        # the per-drive data, on the workers that hold the drives, before the first iteration
+        self.client.gather(self.client.map(prepare_shard, self._shards, pure=False))
+        self.prepare_s = time.perf_counter() - start
         self._key = key
 
     def _scatter(self, j: int) -> Future:
@@ -350,8 +360,6 @@ class DaskEvaluator(Evaluator):
         self, weights: np.ndarray, *, sensitivities: bool = False, should_stop: StopCheck = None
     ) -> list[Evaluation]:
         weights = np.atleast_2d(np.asarray(weights, dtype=float))
-        if self._event.is_set():
-            self._event.clear()
         pending = {j: self._submit(j, weights, sensitivities) for j in range(len(self._shards))}
         results: dict[int, list[list[DriveResult]]] = {}
         resubmits = dict.fromkeys(pending, 0)
@@ -379,7 +387,7 @@ class DaskEvaluator(Evaluator):
                     self._shards[j] = self._scatter(j)
                     pending[j] = self._submit(j, weights, sensitivities)
                 if should_stop is not None and should_stop():
-                    self._event.set()
+                    self._stop_tasks()
                     raise Stopped
                 now = time.monotonic()
                 if pending and now - looked >= WORKER_CHECK_S:
@@ -398,6 +406,16 @@ class DaskEvaluator(Evaluator):
                 self.client.cancel(list(pending.values()))
         per_drive = [r for j in range(len(self._shards)) for r in results[j]]
         return assemble(weights, per_drive)
+
+    def _new_stop_event(self) -> None:
+        self.stop_event = f"lattune-stop-{uuid.uuid4().hex}"
+        self._event = Event(self.stop_event, client=self.client)
+
+    def _stop_tasks(self) -> None:
+        """Tell the running tasks to stop (they check between drives); the next evaluation's
+        tasks get an event of their own, so this one stays set for the tasks still running."""
+        self._event.set()
+        self._new_stop_event()
 
     @staticmethod
     def _raise_if_genuine(future: Future) -> None:
