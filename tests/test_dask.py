@@ -365,7 +365,13 @@ def serial_cost(drives: tuple[DriveLog, ...], weights: np.ndarray) -> float:
     return evaluator.evaluate(weights)[0].cost
 
 
-TUNE_OPTIONS = {"lm": {"max_nfev": 8}, "gd": {"max_iter": 3}, "ml": {"max_iter": 2}}
+TUNE_OPTIONS = {
+    "lm": {"max_nfev": 8},
+    "gd": {"max_iter": 3},
+    "ml": {"max_iter": 2},
+    # a population of 8 per generation, each generation one batch of tasks
+    "cmaes": {"max_evaluations": 120, "polish_max_nfev": 3},
+}
 
 
 @pytest.fixture(scope="module")
