@@ -158,11 +158,11 @@ def _wait_for(predicate, what: str, timeout: float = START_S) -> None:
         time.sleep(0.1)
 
 
-@pytest.fixture(scope="module")
-def dask_processes(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, str]]:
-    """``dask scheduler`` and two ``dask worker`` processes on 127.0.0.1, free ports (port 0,
-    the bound address read back from the scheduler file), workers importing this tree."""
-    work = tmp_path_factory.mktemp("dask")
+@contextlib.contextmanager
+def dask_processes_cluster(work: Path, n_workers: int) -> Iterator[dict[str, object]]:
+    """``dask scheduler`` and ``n_workers`` ``dask worker`` processes (no nanny) on 127.0.0.1,
+    free ports (port 0, the bound address read back from the scheduler file), the workers
+    importing this tree; all stopped and checked gone at the end."""
     scheduler_file = work / "scheduler.json"
     env = {
         **os.environ,
@@ -184,7 +184,7 @@ def dask_processes(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[st
     try:
         start([*dask, "scheduler", "--port", "0", *common], "scheduler")
         _wait_for(scheduler_file.is_file, "the scheduler's start")
-        for i in range(2):
+        for i in range(n_workers):
             start(
                 [*dask, "worker", *common, "--nthreads", "1", "--memory-limit", "1GiB",
                  "--no-nanny", "--name", f"w{i}", "--local-directory", str(work)],
@@ -192,7 +192,7 @@ def dask_processes(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[st
             )  # fmt: skip
         address = json.loads(scheduler_file.read_text())["address"]
         assert address.startswith("tcp://127.0.0.1:")
-        yield {"address": address, "scheduler_file": str(scheduler_file)}
+        yield {"address": address, "scheduler_file": str(scheduler_file), "workers": procs[1:]}
     finally:
         # workers first, while their scheduler still answers their goodbye
         workers, scheduler = procs[1:], procs[:1]
@@ -200,6 +200,12 @@ def dask_processes(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[st
         stop_all([p for proc in scheduler for p in [proc, *_children(proc)]])
         for log in logs:
             log.close()
+
+
+@pytest.fixture(scope="module")
+def dask_processes(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, object]]:
+    with dask_processes_cluster(tmp_path_factory.mktemp("dask"), n_workers=2) as cluster:
+        yield cluster
 
 
 def _children(proc: psutil.Process) -> list[psutil.Process]:
@@ -516,3 +522,33 @@ def test_ctrl_c_during_a_dask_run_writes_the_best_weights_and_releases_the_clust
     assert "cost J" in stdout
     _, alive = psutil.wait_procs(tree, timeout=15)
     assert not alive, f"processes left running: {alive}"
+
+
+def test_a_cluster_that_loses_all_its_workers_ends_the_run_with_exit_1(
+    tmp_path: Path, test_track_path
+) -> None:
+    """The only worker is killed mid-run: the best weights so far are written, interrupted,
+    with a message that says so, and the command exits 1."""
+    out = tmp_path / "r.json"
+    with dask_processes_cluster(tmp_path, n_workers=1) as cluster:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "lattune_tui", "--batch", str(test_track_path), "--out",
+             str(out), "--tuner", "gd", "--max-iter", "400", "--dask", cluster["address"]],
+            stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            env={**os.environ, "DASK_DISTRIBUTED__SCHEDULER__NO_WORKERS_TIMEOUT": "1s"},
+        )  # fmt: skip
+        try:
+            for line in proc.stderr:
+                if line.startswith("iteration 1"):
+                    break
+            cluster["workers"][0].kill()
+            _, stderr = proc.communicate(timeout=120)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait(10)
+    assert proc.returncode == 1, stderr
+    assert "lost all its workers" in stderr and "Traceback" not in stderr
+    doc = json.loads(out.read_text())
+    assert doc["interrupted"] is True and "lost all its workers" in doc["message"]
+    assert doc["cost_final"] <= doc["cost_initial"]

@@ -31,8 +31,11 @@ from concurrent.futures import CancelledError
 from pathlib import Path
 from typing import Any
 
+import dask.config
 import numpy as np
+from dask.utils import parse_timedelta
 from distributed import Client, Event, Future, KilledWorker, LocalCluster, wait
+from distributed.scheduler import NoValidWorkerError, NoWorkerError
 
 from .backends import Backend, get_backend
 from .compute import ClusterLost, ClusterUnreachable, DaskTarget, parse_dask
@@ -299,7 +302,8 @@ class DaskEvaluator(Evaluator):
     evaluator's bit for bit. A task whose worker dies is run again elsewhere by the
     scheduler; a shard whose drives were lost with a worker is scattered again from
     here and its task resubmitted. With no worker left for ``lost_s`` seconds the
-    evaluation ends with :class:`ClusterLost`. A stop request cancels the tasks and
+    evaluation ends with :class:`ClusterLost` (default: Dask's
+    ``distributed.scheduler.no-workers-timeout``, else 30 s). A stop request cancels the tasks and
     sets an event that the workers check between drives.
     """
 
@@ -310,11 +314,11 @@ class DaskEvaluator(Evaluator):
         address: str,
         *,
         shard_s: float = SHARD_S,
-        lost_s: float = 30.0,
+        lost_s: float | None = None,
         worker_wait_s: float = WORKER_WAIT_S,
     ) -> None:
         super().__init__()
-        self.shard_s, self.lost_s = shard_s, lost_s
+        self.shard_s, self.lost_s = shard_s, lost_s or _no_workers_timeout()
         self.compute = DaskCompute(parse_dask(address), worker_wait_s=worker_wait_s)
         self.compute.__enter__()
         self.client: Client = self.compute.client  # type: ignore[assignment]
@@ -360,22 +364,40 @@ class DaskEvaluator(Evaluator):
         self, weights: np.ndarray, *, sensitivities: bool = False, should_stop: StopCheck = None
     ) -> list[Evaluation]:
         weights = np.atleast_2d(np.asarray(weights, dtype=float))
+        try:
+            results = self._gather(weights, sensitivities, should_stop)
+        except (OSError, TimeoutError) as exc:  # the scheduler itself is gone
+            raise ClusterLost(
+                f"lost contact with the Dask scheduler at {self.compute.target.address}: "
+                f"{_one_line(exc)}"
+            ) from None
+        per_drive = [r for j in range(len(self._shards)) for r in results[j]]
+        return assemble(weights, per_drive)
+
+    def _gather(
+        self, weights: np.ndarray, sensitivities: bool, should_stop: StopCheck
+    ) -> dict[int, list[list[DriveResult]]]:
+        """Every shard's results, by shard: tasks submitted, watched, resubmitted if lost."""
         pending = {j: self._submit(j, weights, sensitivities) for j in range(len(self._shards))}
+        lost: set[int] = set()  # shards whose task and drives went with a worker
         results: dict[int, list[list[DriveResult]]] = {}
         resubmits = dict.fromkeys(pending, 0)
         workerless_since: float | None = None
         looked = time.monotonic()
         try:
-            while pending:
-                # a cancelled future (its drives lost with a worker) is handled below
-                with contextlib.suppress(TimeoutError, CancelledError):
-                    wait(list(pending.values()), timeout=POLL_S, return_when="FIRST_COMPLETED")
+            while pending or lost:
+                if pending:
+                    # a cancelled future (its drives lost with a worker) is handled below
+                    with contextlib.suppress(TimeoutError, CancelledError):
+                        wait(list(pending.values()), timeout=POLL_S, return_when="FIRST_COMPLETED")
+                else:
+                    time.sleep(POLL_S)
                 for j, future in list(pending.items()):
                     if future.status == "pending":
                         continue
+                    del pending[j]
                     if future.status == "finished":
                         results[j] = future.result()
-                        del pending[j]
                         continue
                     self._raise_if_genuine(future)
                     resubmits[j] += 1
@@ -384,16 +406,19 @@ class DaskEvaluator(Evaluator):
                             f"the Dask cluster keeps losing the drives of shard {j} "
                             f"({_one_line(_failure(future))})"
                         )
-                    self._shards[j] = self._scatter(j)
-                    pending[j] = self._submit(j, weights, sensitivities)
+                    lost.add(j)
                 if should_stop is not None and should_stop():
                     self._stop_tasks()
                     raise Stopped
                 now = time.monotonic()
-                if pending and now - looked >= WORKER_CHECK_S:
+                if lost or now - looked >= WORKER_CHECK_S:
                     looked = now
                     if self.client.scheduler_info(n_workers=1)["workers"]:
                         workerless_since = None
+                        for j in sorted(lost):
+                            self._shards[j] = self._scatter(j)
+                            pending[j] = self._submit(j, weights, sensitivities)
+                        lost.clear()
                     elif workerless_since is None:
                         workerless_since = now
                     elif now - workerless_since > self.lost_s:
@@ -404,8 +429,7 @@ class DaskEvaluator(Evaluator):
         finally:
             if pending:
                 self.client.cancel(list(pending.values()))
-        per_drive = [r for j in range(len(self._shards)) for r in results[j]]
-        return assemble(weights, per_drive)
+        return results
 
     def _new_stop_event(self) -> None:
         self.stop_event = f"lattune-stop-{uuid.uuid4().hex}"
@@ -417,11 +441,16 @@ class DaskEvaluator(Evaluator):
         self._event.set()
         self._new_stop_event()
 
-    @staticmethod
-    def _raise_if_genuine(future: Future) -> None:
-        """Re-raise what the evaluation itself raised; a lost worker or lost data is not that."""
+    def _raise_if_genuine(self, future: Future) -> None:
+        """Re-raise what the evaluation itself raised; a lost worker or lost data is not that,
+        and a scheduler that gave up waiting for workers has lost them all."""
         if future.status == "error":
             exc = future.exception()
+            if isinstance(exc, NoWorkerError | NoValidWorkerError):
+                raise ClusterLost(
+                    f"the Dask cluster at {self.compute.target.address} lost all its workers "
+                    "(its scheduler's no-workers-timeout passed)"
+                )
             if not isinstance(exc, KilledWorker):
                 raise exc
 
@@ -438,6 +467,13 @@ class DaskEvaluator(Evaluator):
             with contextlib.suppress(Exception):
                 self._release_shards()
         self.compute.close()
+
+
+def _no_workers_timeout() -> float:
+    """How long an evaluation waits with no worker left: Dask's own setting for that,
+    ``distributed.scheduler.no-workers-timeout``, where it is set, else 30 s."""
+    value = dask.config.get("distributed.scheduler.no-workers-timeout", None)
+    return parse_timedelta(value) if value is not None else 30.0
 
 
 def _failure(future: Future) -> BaseException | str:
