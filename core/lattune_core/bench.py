@@ -4,7 +4,8 @@ Measures, on the sample logs and on this machine, what the engine's speed
 targets are about: per-step and per-run time of both planner backends, exact
 vs central-difference gradients, one UKF pass, every tuner from p₀ to its own
 stop, and how a closed-loop run scales with drive length (time and peak memory,
-each length in a fresh process so the peaks do not mix). Timings are medians of
+each length in a fresh process so the peaks do not mix), and one evaluation of a fleet
+of 200 drives serial, threaded and on Dask (:mod:`.bench_fleet`). Timings are medians of
 repeated runs; numba's compilation is done before any timing.
 """
 
@@ -24,6 +25,8 @@ from typing import Any
 import numpy as np
 
 from . import __version__
+from .bench_fleet import bench_fleet
+from .bench_fleet import report_rows as fleet_rows
 from .closed_loop import closed_loop
 from .cost import Q_J
 from .drive import DriveLog
@@ -271,6 +274,8 @@ def main(argv: list[str] | None = None) -> int:
         report["best_reference_paper_style_cost"] = best
     print("scaling …", file=sys.stderr)
     report["scaling"] = bench_scaling([1, 4, 16] if args.quick else [1, 4, 16, 48])
+    print("fleet (serial, threaded, Dask local:2) …", file=sys.stderr)
+    report["fleet"] = bench_fleet(args.quick, log=lambda line: print(line, file=sys.stderr))
     print_report(report)
     if args.json:
         args.json.write_text(json.dumps(report, indent=2) + "\n")
@@ -316,6 +321,8 @@ def report_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
             (f"drive ×{factor} ({sc['samples']} samples): run, peak memory",
              f"{sc['run_s']:.3f} s, {sc['peak_mb']:.0f} MB")
         )  # fmt: skip
+    if "fleet" in r:
+        rows += fleet_rows(r["fleet"])
     return rows
 
 

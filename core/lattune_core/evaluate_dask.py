@@ -275,11 +275,13 @@ class _StopRequested:
 
 def evaluate_shard(
     shard: _Shard, weights: np.ndarray, sensitivities: bool, stop_event: str
-) -> list[list[DriveResult]]:
-    """The task: every weight set (m×5) on every drive of the shard, drive after drive."""
+) -> tuple[list[list[DriveResult]], float]:
+    """The task: every weight set (m×5) on every drive of the shard, drive after drive;
+    with the seconds that took on the worker."""
+    start = time.perf_counter()
     backend = shard.backend()
     should_stop = _StopRequested(stop_event)
-    return [
+    results = [
         evaluate_drive(
             backend,
             drive,
@@ -290,6 +292,7 @@ def evaluate_shard(
         )
         for drive in shard.drives
     ]
+    return results, time.perf_counter() - start
 
 
 class DaskEvaluator(Evaluator):
@@ -326,6 +329,7 @@ class DaskEvaluator(Evaluator):
         self._key: tuple[Any, ...] | None = None
         self.edges: list[int] = [0]
         self.prepare_s = 0.0  # the last prepare(): scattering the drives and their set-up
+        self.task_s = 0.0  # the last evaluation: seconds its tasks ran on the workers, summed
         self._shards: list[Future] = []
 
     def prepare(self, drives: Sequence[DriveLog], settings: PlannerSettings, backend: str) -> None:
@@ -364,6 +368,7 @@ class DaskEvaluator(Evaluator):
         self, weights: np.ndarray, *, sensitivities: bool = False, should_stop: StopCheck = None
     ) -> list[Evaluation]:
         weights = np.atleast_2d(np.asarray(weights, dtype=float))
+        self.task_s = 0.0
         try:
             results = self._gather(weights, sensitivities, should_stop)
         except (OSError, TimeoutError) as exc:  # the scheduler itself is gone
@@ -397,7 +402,8 @@ class DaskEvaluator(Evaluator):
                         continue
                     del pending[j]
                     if future.status == "finished":
-                        results[j] = future.result()
+                        results[j], seconds = future.result()
+                        self.task_s += seconds
                         continue
                     self._raise_if_genuine(future)
                     resubmits[j] += 1
