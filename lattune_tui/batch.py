@@ -43,7 +43,7 @@ from lattune_core.config import TuningConfig
 from lattune_core.errors import LattuneError
 from lattune_core.evaluate import Evaluator, make_evaluator
 from lattune_core.export import write_document, write_result
-from lattune_core.logformat import file_sha256, load_drive_segments
+from lattune_core.io import load
 from lattune_core.tuning import IterationInfo, TuningResult
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -160,10 +160,20 @@ def folds_table(folds: dict) -> Table:
             f"{f['validation_cost_final']:.6g}",
             f"{f['gap']:.3g}",
         )
-    spread = folds["spread"]["range_log10"]
-    table.add_section()
-    table.add_row("", "spread of log10 w: " + ", ".join(f"{n} {spread[n]:.2g}" for n in spread))
     return table
+
+
+def spread_line(folds: dict) -> str:
+    """How far the folds' tuned weights lie apart, in decades per weight."""
+    spread = folds["spread"]["range_log10"]
+    return "spread of the folds' tuned weights (decades): " + ", ".join(
+        f"{name} {value:.2g}" for name, value in spread.items()
+    )
+
+
+def stdout_console() -> Console:
+    """Rich on a terminal; 120 columns when piped, so the per-drive tables fit whole."""
+    return Console(width=None if sys.stdout.isatty() else 120)
 
 
 def _load(
@@ -172,8 +182,7 @@ def _load(
     entries = expand_logs(logs, "train") + expand_logs(validate, "validation")
     drives = load_campaign(
         entries,
-        load=lambda path: load_drive_segments(path, use_intact=use_intact),
-        sha256=file_sha256,
+        load=lambda path: load(path, use_intact=use_intact),
     )
     return [d for d in drives if d.role == "train"], [d for d in drives if d.role == "validation"]
 
@@ -189,12 +198,11 @@ def run_batch(
     evaluate: Path | None = None,
     starts: int = 0,
     evaluator: str = "threads",
-    max_iter: int | None = None,
     force: bool = False,
     use_intact: bool = False,
 ) -> int:
-    """Tune ``config.tuner`` on the campaign of ``logs`` (or only score ``evaluate``) and write
-    ``out``; returns the exit code."""
+    """Tune ``config.tuner`` on the campaign of ``logs`` (at most ``config.max_iter``
+    iterations; or only score ``evaluate``) and write ``out``; returns the exit code."""
     if out is not None:
         check_output_path(out, force)
     if evaluate is not None and out is not None and out.suffix.lower() != ".json":
@@ -207,7 +215,7 @@ def run_batch(
             settings=config.planner,
             bounds=config.bounds,
             backend=config.backend,
-            fixed=config.fixed,
+            held=config.held,
         )
         options = config.options_for(config.tuner)
         if folds is not None:  # refuse a bad K before any tuning
@@ -220,8 +228,7 @@ def run_batch(
             if weights is not None:
                 return _evaluate_only(pool, train + held_out, config, weights, out, force)
             return _tune_campaign(
-                pool, train, held_out, problem, config, options, out, force, folds, seed,
-                starts, max_iter,
+                pool, train, held_out, problem, config, options, out, force, folds, seed, starts
             )  # fmt: skip
         except ClusterLost as exc:
             stderr_console().print(f"lattune-tui: {exc}; nothing was written", markup=False)
@@ -257,7 +264,7 @@ def _evaluate_only(
     force: bool,
 ) -> int:
     report = evaluate_weights(pool, drives, config.planner, config.backend, weights)
-    Console().print(drives_table(report["drives"], "lattune · evaluate", {"J": "cost"}))
+    stdout_console().print(drives_table(report["drives"], "lattune · evaluate", {"J": "cost"}))
     print(f"cost J (sum over {len(drives)} drives): {report['cost']:.6g}")
     if out is not None:
         write_document(out, {"evaluate": report, "config": config.to_dict()}, force=force)
@@ -277,7 +284,6 @@ def _tune_campaign(
     folds: int | None,
     seed: int,
     starts: int,
-    max_iter: int | None,
 ) -> int:
     err = stderr_console()
     drives = problem.drives
@@ -301,7 +307,7 @@ def _tune_campaign(
             options,
             callback=_Progress(err),
             stop=stop,
-            max_iter=max_iter,
+            max_iter=config.max_iter,
             evaluator=pool,
             starts=starts,
             seed=seed,
@@ -340,7 +346,7 @@ def _tune_campaign(
         sections["starts"] = result.extra["starts"]
     for note in dict.fromkeys(n for run_ in result.runs_final for n in run_.notes):
         err.print(f"note: {note}", markup=False)
-    console = Console()
+    console = stdout_console()
     console.print(results_table(result))
     if len(entries) > 1:
         console.print(
@@ -354,6 +360,7 @@ def _tune_campaign(
         )
     if folds is not None:
         console.print(folds_table(sections["folds"]))
+        console.print(spread_line(sections["folds"]), highlight=False)
     if out is not None:
         write_result(out, result, drives, config, force=force, sections=sections)
     err.print(
@@ -368,4 +375,4 @@ def _tune_campaign(
 
 def _same(problem: TuningProblem) -> tuple:
     """The problem's settings, bounds, backend and held weights, for a fold's problem."""
-    return problem.settings, problem.bounds, problem.backend, problem.fixed
+    return problem.settings, problem.bounds, problem.backend, problem.held

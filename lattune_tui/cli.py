@@ -15,7 +15,7 @@ from typing import Annotated
 
 import typer
 
-from lattune_core import __version__
+from lattune_core import WEIGHT_NAMES, __version__
 from lattune_core.config import TuningConfig, load_config
 from lattune_core.errors import LattuneError
 from lattune_core.export import ExportError
@@ -25,12 +25,28 @@ from .batch import EXIT_FAILURE, EXIT_USAGE, BatchError, run_batch
 cli = typer.Typer(add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None)
 
 
+def _check_options(batch: list[Path] | None, max_iter: int | None, hold: list[str] | None) -> None:
+    """Refuse what the user typed wrongly, naming the option, before anything else happens."""
+    for log in batch or ():
+        if str(log).startswith("-"):
+            raise BatchError(f"--batch needs the drive log: --batch LOG --out FILE (got {log})")
+    if max_iter is not None and max_iter < 1:
+        raise BatchError(f"--max-iter must be at least 1, got {max_iter}")
+    for name in hold or ():
+        if name not in WEIGHT_NAMES and not (name == "none" and hold == ["none"]):
+            raise BatchError(
+                f"--hold {name}: no such weight; choose from {', '.join(WEIGHT_NAMES)}, "
+                "or 'none' alone"
+            )
+
+
 def _config(
     path: Path | None,
     tuner: str | None,
     backend: str | None,
     hold: list[str] | None,
-    dask: str | None = None,
+    max_iter: int | None,
+    dask: str | None,
 ) -> TuningConfig:
     """The config file (or the defaults) with the command line's choices on top."""
     from lattune_core.config import config_from_dict
@@ -42,7 +58,9 @@ def _config(
     if backend is not None:
         data["backend"] = backend
     if hold is not None:
-        data["fixed"] = [] if hold == ["none"] else hold
+        data["held"] = [] if hold == ["none"] else hold
+    if max_iter is not None:
+        data["max_iter"] = max_iter
     if dask is not None:
         from lattune_core.compute import parse_dask
 
@@ -99,7 +117,8 @@ def command(
     ] = None,
     config: Annotated[Path | None, typer.Option(help="TOML config (as saved by the app)")] = None,
     max_iter: Annotated[
-        int | None, typer.Option("--max-iter", metavar="K", help="stop after K iterations")
+        int | None,
+        typer.Option("--max-iter", metavar="K", help="stop after K iterations (over the config's)"),
     ] = None,
     backend: Annotated[str | None, typer.Option(help="planner backend: fast or casadi")] = None,
     hold: Annotated[
@@ -136,8 +155,9 @@ def command(
         for name, spec in sorted(available_tuners().items()):
             print(f"{name:6} {spec.summary}")
         return
+    _check_options(batch, max_iter, hold)
     try:
-        settings = _config(config, tuner, backend, hold, dask)
+        settings = _config(config, tuner, backend, hold, max_iter, dask)
     except LattuneError as exc:
         raise BatchError(str(exc)) from None
     if batch is not None:
@@ -156,7 +176,6 @@ def command(
                 evaluate=evaluate,
                 starts=starts,
                 evaluator=evaluator,
-                max_iter=max_iter,
                 force=force,
                 use_intact=use_intact,
             )
@@ -165,7 +184,8 @@ def command(
         raise BatchError("--validate, --folds, --evaluate and --starts go with --batch")
     from .app import run_app
 
-    raise typer.Exit(run_app(log, settings if config or tuner or backend or hold or dask else None))
+    chosen = config or tuner or backend or hold or max_iter or dask
+    raise typer.Exit(run_app(log, settings if chosen else None))
 
 
 def main(argv: list[str] | None = None) -> int:

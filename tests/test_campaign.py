@@ -24,7 +24,7 @@ from lattune_core.campaign import (
 from lattune_core.closed_loop import closed_loop
 from lattune_core.errors import ConfigError
 from lattune_core.evaluate import SerialEvaluator
-from lattune_core.logformat import write_drive_log
+from lattune_core.io import write_drive_log
 from lattune_core.samples import PLANTED_WEIGHTS, build_planted_campaign
 from lattune_core.settings import P0, WEIGHT_NAMES, PlannerSettings
 

@@ -30,7 +30,7 @@ import numpy as np
 
 from .drive import DriveLog
 from .evaluate import Evaluator, SerialEvaluator, ThreadedEvaluator, make_evaluator
-from .logformat import load_drive_log
+from .io import load_drive_log
 from .settings import P0, PlannerSettings
 
 SAMPLES = Path(__file__).resolve().parents[2] / "sample_logs"

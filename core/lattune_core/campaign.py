@@ -59,7 +59,6 @@ class CampaignDrive:
     path: str
     group: str
     role: Role
-    sha256: str | None = None
     segment: int = 0
 
 
@@ -131,14 +130,11 @@ def check_entries(entries: Sequence[LogEntry]) -> list[LogEntry]:
 
 
 def load_campaign(
-    entries: Sequence[LogEntry],
-    load: Callable[[Path], list[DriveLog]],
-    sha256: Callable[[Path], str | None],
+    entries: Sequence[LogEntry], load: Callable[[Path], list[DriveLog]]
 ) -> list[CampaignDrive]:
     """Every log's segments as campaign drives, in the order given."""
     drives = []
     for entry in check_entries(entries):
-        digest = sha256(entry.path)
         for j, drive in enumerate(load(entry.path)):
             drives.append(
                 CampaignDrive(
@@ -146,7 +142,6 @@ def load_campaign(
                     path=str(entry.path),
                     group=entry.group or str(entry.path),
                     role=entry.role,
-                    sha256=digest,
                     segment=j,
                 )
             )
@@ -165,7 +160,7 @@ def drive_entries(
             {
                 "path": d.path,
                 "segment": d.segment,
-                "sha256": d.sha256,
+                "sha256": d.drive.sha256,
                 "samples": d.drive.n_samples,
                 "duration_s": d.drive.duration_s,
                 "group": d.group,
@@ -357,7 +352,7 @@ def evaluate_weights(
             {
                 "path": d.path,
                 "segment": d.segment,
-                "sha256": d.sha256,
+                "sha256": d.drive.sha256,
                 "samples": d.drive.n_samples,
                 "duration_s": d.drive.duration_s,
                 "group": d.group,
