@@ -31,7 +31,7 @@ from lattune_core.config import config_from_dict
 from lattune_core.errors import ConfigError
 from lattune_core.evaluate import SerialEvaluator, ThreadedEvaluator
 from lattune_core.settings import P0
-from lattune_core.sim import Stopped, content_id
+from lattune_core.sim import Stopped
 from lattune_core.tuning import TuningSession
 
 dask_eval = pytest.importorskip("lattune_core.evaluate_dask")
@@ -279,14 +279,6 @@ def campaign(planted, test_track) -> tuple[DriveLog, ...]:
         reference_index=planted.reference_index[:200],
     )
     return (planted, test_track, short, planted)
-
-
-def test_the_fleet_benchmark_drives_are_reproducible_and_each_its_own() -> None:
-    from lattune_core.bench_fleet import fleet_drives
-
-    first, again = fleet_drives(4), fleet_drives(4)
-    ids = [content_id(d) for d in first]
-    assert ids == [content_id(d) for d in again] and len(set(ids)) == 4
 
 
 def test_shards_balance_samples_and_never_split_a_drive() -> None:

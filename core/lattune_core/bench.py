@@ -297,7 +297,9 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--json", type=Path, help="also write the figures to this file")
     parser.add_argument(
-        "--only", choices=["campaign", "global"], help="run only this section (and print JSON)"
+        "--only",
+        choices=["campaign", "global", "fleet"],
+        help="run only this section (and print JSON)",
     )
     args = parser.parse_args(argv)
     test_track = load_drive_log(SAMPLES / "test_track.mcap")
@@ -305,11 +307,12 @@ def main(argv: list[str] | None = None) -> int:
     closed_loop(test_track, SETTINGS, P0, backend="fast")  # compile before timing
     report: dict[str, Any] = {"version": __version__, "quick": args.quick}
     if args.only is not None:
-        section = (
-            bench_campaign(args.quick)
-            if args.only == "campaign"
-            else bench_global(planted, test_track)
-        )
+        sections = {
+            "campaign": lambda: bench_campaign(args.quick),
+            "global": lambda: bench_global(planted, test_track),
+            "fleet": lambda: bench_fleet(args.quick, log=lambda s: print(s, file=sys.stderr)),
+        }
+        section = sections[args.only]()
         print(json.dumps({args.only: section}, indent=2))
         return 0
     print("backends …", file=sys.stderr)

@@ -1,22 +1,21 @@
 """The fleet benchmark: one evaluation of a generated campaign, serial, threaded and on Dask.
 
 ``fleet`` in ``python -m lattune_core.bench``; alone: ``python -m lattune_core.bench_fleet
-[--quick] [--json FILE]``. 200 drives made from the two sample logs (each with its own
-seeded sensor noise, so that every drive has its own content and its own per-drive set-up)
-are evaluated at p₀: in this thread, on a thread per CPU, and on a ``local:2`` Dask
-cluster (drives scattered once; the time is per iteration after that). The Dask
-overhead per iteration is its wall time beyond its tasks' own run time (as the workers
-measure it) spread evenly over the workers: scheduling, transfer, waiting. From the
-per-sample time and that overhead the section projects one evaluation of 1000
-one-hour drives on 100 workers, taking the overhead as growing with the samples whose
-results come back (mostly their transfer): an estimate, not a measurement.
+[--quick] [--json FILE]`` (or ``python -m lattune_core.bench --only fleet``). A generated
+campaign of 200 drives of 60 s, each on its own random road, is evaluated at p₀: in this
+thread, on a thread per CPU, and on a ``local:2`` Dask cluster (drives scattered once;
+the time is per iteration after that). The Dask overhead per iteration is its wall time
+beyond its tasks' own run time (as the workers measure it) spread evenly over the
+workers: scheduling, transfer, waiting. From the per-sample time and that overhead the
+section projects one evaluation of 1000 one-hour drives on 100 workers, taking the
+overhead as growing with the samples whose results come back (mostly their transfer):
+an estimate, not a measurement.
 Dask is imported only when this section runs.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import pickle
 import statistics
@@ -26,36 +25,20 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from .drive import DriveLog
 from .evaluate import Evaluator, SerialEvaluator, ThreadedEvaluator, make_evaluator
-from .io import load_drive_log
+from .samples import build_planted_campaign
 from .settings import P0, PlannerSettings
 
-SAMPLES = Path(__file__).resolve().parents[2] / "sample_logs"
-FLEET_DRIVES = 200
+FLEET_DRIVES, FLEET_SEED = 200, 20261216
 DASK_WORKERS = 2
 PROJECTED_DRIVES, PROJECTED_HOURS, PROJECTED_WORKERS = 1000, 1.0, 100
 
 
-def fleet_drives(count: int = FLEET_DRIVES, seed: int = 0) -> list[DriveLog]:
-    """``count`` drives alternating between the sample logs, each with its own seeded noise
-    on d (5 mm) and θ (0.5 mrad): the same roads, a different recording every time."""
-    bases = [load_drive_log(SAMPLES / "planted.mcap"), load_drive_log(SAMPLES / "test_track.mcap")]
-    rng = np.random.default_rng(seed)
-    drives = []
-    for i in range(count):
-        base = bases[i % len(bases)]
-        drives.append(
-            dataclasses.replace(
-                base,
-                d=base.d + rng.normal(0.0, 0.005, base.n_samples),
-                theta=base.theta + rng.normal(0.0, 0.0005, base.n_samples),
-                source=f"fleet/{i:04d}",
-            )
-        )
-    return drives
+def fleet_drives(count: int = FLEET_DRIVES, seed: int = FLEET_SEED) -> list[DriveLog]:
+    """The generated campaign: ``count`` drives of 60 s, each on its own random road
+    (the campaign section's generator, :func:`~.samples.build_planted_campaign`)."""
+    return build_planted_campaign(count, 60.0, seed=seed)
 
 
 def _time_evaluations(
