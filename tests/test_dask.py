@@ -492,7 +492,8 @@ def test_the_command_tunes_on_a_running_scheduler(
 def test_ctrl_c_during_a_dask_run_writes_the_best_weights_and_releases_the_cluster(
     tmp_path: Path, test_track_path
 ) -> None:
-    """SIGINT to the whole process group, as a terminal's Ctrl-C sends it."""
+    """SIGINT to the whole process group, as a terminal's Ctrl-C sends it, after one worker
+    was killed and restarted by its nanny."""
     out = tmp_path / "r.json"
     proc = subprocess.Popen(
         [sys.executable, "-m", "lattune_tui", "--batch", str(test_track_path), "--out", str(out),
@@ -507,8 +508,11 @@ def test_ctrl_c_during_a_dask_run_writes_the_best_weights_and_releases_the_clust
                 break
         else:
             pytest.fail("the run ended before its first iteration")
+        workers = _worker_processes(proc.pid)
+        assert len(workers) == 2
+        workers[0].kill()  # its nanny starts another one: that one must ignore Ctrl-C too
+        _wait_for(lambda: len(_worker_processes(proc.pid)) == 2, "the worker's restart")
         tree += psutil.Process(proc.pid).children(recursive=True)
-        assert len(tree) >= 3  # the command and its two worker processes at least
         os.killpg(proc.pid, signal.SIGINT)
         stdout, stderr = proc.communicate(timeout=120)
     finally:
@@ -516,12 +520,23 @@ def test_ctrl_c_during_a_dask_run_writes_the_best_weights_and_releases_the_clust
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait(10)
     assert proc.returncode == 130, stderr
+    assert "KeyboardInterrupt" not in stderr and "Traceback" not in stderr, stderr
     doc = json.loads(out.read_text())
     assert doc["interrupted"] is True and doc["compute"]["kind"] == "dask"
     assert doc["cost_final"] <= doc["cost_initial"]
     assert "cost J" in stdout
     _, alive = psutil.wait_procs(tree, timeout=15)
     assert not alive, f"processes left running: {alive}"
+
+
+def _worker_processes(pid: int) -> list[psutil.Process]:
+    """The local cluster's worker processes under the command ``pid``, oldest first."""
+    found = [
+        p
+        for p in psutil.Process(pid).children(recursive=True)
+        if "--multiprocessing-fork" in _cmdline(p) and p.is_running()
+    ]
+    return sorted(found, key=lambda p: p.create_time())
 
 
 def test_a_cluster_that_loses_all_its_workers_ends_the_run_with_exit_1(

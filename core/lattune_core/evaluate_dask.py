@@ -11,10 +11,10 @@ bit. The UKF's single steps stay on this machine (:meth:`Evaluator.step`).
 starts a ``LocalCluster`` of single-threaded worker processes on 127.0.0.1, waits
 for workers, and warms the compiled planner up on every one of them before the
 first iteration (numba compiles, or loads its on-disk cache, once per worker
-process), reporting the time that takes. A local cluster's processes ignore
-SIGINT, so that Ctrl-C in a terminal (which signals the whole process group)
-reaches only the tuner, which stops and keeps its best weights, and not the
-workers it still needs to finish cleanly.
+process), reporting the time that takes. A local cluster's workers ignore
+SIGINT (:func:`dask_setup`), so that Ctrl-C in a terminal (which signals the
+whole process group) reaches only the tuner, which stops and keeps its best
+weights, and not the workers it still needs to finish cleanly.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ import statistics
 import threading
 import time
 import uuid
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from concurrent.futures import CancelledError
 from pathlib import Path
 from typing import Any
@@ -85,17 +85,13 @@ def warm_up() -> dict[str, float]:
     return {"warm_up_s": compiled, "step_s": step_s}
 
 
-@contextlib.contextmanager
-def _sigint_ignored() -> Iterator[None]:
-    """Child processes started inside inherit SIGINT ignored (it survives exec)."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGINT, previous)
+def dask_setup(worker: object) -> None:
+    """Run by each worker of a local cluster as it starts (it preloads this module), a
+    worker that its nanny restarts too: ignore SIGINT, which a terminal's Ctrl-C sends to
+    the whole process group, so that only the tuner hears it, stops and keeps its best
+    weights, while the workers it still needs stay up until it releases them."""
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 class DaskCompute:
@@ -125,14 +121,14 @@ class DaskCompute:
         target = self.target
         where = f"--dask {target.address}"
         if target.kind == "local":
-            with _sigint_ignored():
-                self.cluster = LocalCluster(
-                    n_workers=target.n_workers,
-                    threads_per_worker=1,
-                    processes=True,
-                    host="127.0.0.1",
-                    dashboard_address=None,
-                )
+            self.cluster = LocalCluster(
+                n_workers=target.n_workers,
+                threads_per_worker=1,
+                processes=True,
+                host="127.0.0.1",
+                dashboard_address=None,
+                preload=[__name__],  # dask_setup: the workers ignore SIGINT
+            )
             self.client = Client(self.cluster)
         else:
             if target.kind == "scheduler_file" and not Path(target.address).is_file():
