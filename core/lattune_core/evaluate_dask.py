@@ -300,10 +300,10 @@ class DaskEvaluator(Evaluator):
     assembled here in the drives' order, so costs and gradients equal the serial
     evaluator's bit for bit. A task whose worker dies is run again elsewhere by the
     scheduler; a shard whose drives were lost with a worker is scattered again from
-    here and its task resubmitted. With no worker left for ``lost_s`` seconds the
-    evaluation ends with :class:`ClusterLost` (default: Dask's
-    ``distributed.scheduler.no-workers-timeout``, else 30 s). A stop request cancels the tasks and
-    sets an event that the workers check between drives.
+    here and its task resubmitted. With no worker left for ``lost_s`` seconds (default:
+    Dask's ``distributed.scheduler.no-workers-timeout``, else 30 s) the evaluation ends
+    with :class:`ClusterLost`. A stop request cancels the tasks and sets an event that
+    the workers check between drives.
     """
 
     name = "dask"
