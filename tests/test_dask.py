@@ -405,6 +405,25 @@ def test_tuned_on_a_local_cluster_equals_the_serial_result(
     assert expected.compute["kind"] == "serial"
 
 
+def _sigint_disposition() -> str:
+    return "ignored" if signal.getsignal(signal.SIGINT) == signal.SIG_IGN else "handled"
+
+
+def test_local_workers_ignore_sigint_a_restarted_one_too(local_cluster) -> None:
+    """So that a terminal's Ctrl-C, sent to the whole process group, reaches only the tuner."""
+    client = local_cluster.client
+    assert set(client.run(_sigint_disposition).values()) == {"ignored"}
+    victim, pid = sorted(client.run(os.getpid).items())[0]
+    psutil.Process(pid).kill()
+
+    def replaced() -> bool:  # its nanny started a new one, which the scheduler knows
+        workers = client.scheduler_info()["workers"]
+        return len(workers) == 2 and victim not in workers
+
+    _wait_for(replaced, "the worker's restart")
+    assert set(client.run(_sigint_disposition).values()) == {"ignored"}
+
+
 def test_killing_a_worker_mid_tuning_gives_the_same_weights(
     local_cluster, campaign, serial_results
 ) -> None:
@@ -492,8 +511,7 @@ def test_the_command_tunes_on_a_running_scheduler(
 def test_ctrl_c_during_a_dask_run_writes_the_best_weights_and_releases_the_cluster(
     tmp_path: Path, test_track_path
 ) -> None:
-    """SIGINT to the whole process group, as a terminal's Ctrl-C sends it, after one worker
-    was killed and restarted by its nanny."""
+    """SIGINT to the whole process group, as a terminal's Ctrl-C sends it."""
     out = tmp_path / "r.json"
     proc = subprocess.Popen(
         [sys.executable, "-m", "lattune_tui", "--batch", str(test_track_path), "--out", str(out),
@@ -508,11 +526,8 @@ def test_ctrl_c_during_a_dask_run_writes_the_best_weights_and_releases_the_clust
                 break
         else:
             pytest.fail("the run ended before its first iteration")
-        workers = _worker_processes(proc.pid)
-        assert len(workers) == 2
-        workers[0].kill()  # its nanny starts another one: that one must ignore Ctrl-C too
-        _wait_for(lambda: len(_worker_processes(proc.pid)) == 2, "the worker's restart")
         tree += psutil.Process(proc.pid).children(recursive=True)
+        assert len(tree) >= 3  # the command and its two worker processes at least
         os.killpg(proc.pid, signal.SIGINT)
         stdout, stderr = proc.communicate(timeout=120)
     finally:
@@ -527,16 +542,6 @@ def test_ctrl_c_during_a_dask_run_writes_the_best_weights_and_releases_the_clust
     assert "cost J" in stdout
     _, alive = psutil.wait_procs(tree, timeout=15)
     assert not alive, f"processes left running: {alive}"
-
-
-def _worker_processes(pid: int) -> list[psutil.Process]:
-    """The local cluster's worker processes under the command ``pid``, oldest first."""
-    found = [
-        p
-        for p in psutil.Process(pid).children(recursive=True)
-        if "--multiprocessing-fork" in _cmdline(p) and p.is_running()
-    ]
-    return sorted(found, key=lambda p: p.create_time())
 
 
 def test_a_cluster_that_loses_all_its_workers_ends_the_run_with_exit_1(
