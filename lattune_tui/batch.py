@@ -6,7 +6,8 @@ scored at the start and tuned weights, ``--folds K`` cross-validates, and
 ``--evaluate WEIGHTS`` scores a weight set per drive without tuning.
 
 Progress goes to stderr (a rich live line on a terminal, plain throttled lines
-otherwise); the paper-style tables go to stdout; the result file is written
+otherwise); the paper-style tables go to stdout, then the diagnosis's warnings and
+explanations (:mod:`lattune_core.diagnosis`); the result file is written
 atomically. The first Ctrl-C asks the tuner to stop and keeps the best weights
 (exit 130); a second one exits at once.
 """
@@ -362,6 +363,11 @@ def _tune_campaign(
     if folds is not None:
         console.print(folds_table(sections["folds"]))
         console.print(spread_line(sections["folds"]), highlight=False)
+    if result.diagnosis is not None:  # whole lines, unwrapped, so that a pipeline can grep them
+        for text in result.diagnosis.warnings:
+            print(f"warning: {text}")
+        for text in result.diagnosis.explanations:
+            print(text)
     if out is not None:
         write_result(out, result, drives, config, force=force, sections=sections)
     err.print(

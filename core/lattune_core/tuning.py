@@ -23,6 +23,7 @@ import numpy as np
 
 from .compute import ClusterLost
 from .cost import Q_J
+from .diagnosis import Diagnosis, diagnose, evaluator_costs
 from .errors import ConfigError
 from .evaluate import Evaluation, Evaluator, SerialEvaluator, make_evaluator
 from .identifiability import identifiability
@@ -89,6 +90,7 @@ class TuningResult:
     runs_final: list[ClosedLoopRun]
     options: Mapping[str, Any]
     extra: Mapping[str, Any] = field(default_factory=dict)
+    diagnosis: Diagnosis | None = None
     compute: Mapping[str, Any] = field(default_factory=dict)  # Evaluator.describe()
 
     @property
@@ -123,6 +125,11 @@ class TuningResult:
     def costs_final(self) -> np.ndarray:
         """J per drive at the tuned weights."""
         return np.array([run.cost for run in self.runs_final])
+
+    @property
+    def costs_per_sample(self) -> np.ndarray:
+        """J per sample of each drive at the tuned weights, so drives of any length compare."""
+        return np.array([run.cost / len(run.states) for run in self.runs_final])
 
 
 class TuningSession:
@@ -383,7 +390,9 @@ def tune(
     at the end; one passed in stays open for the caller). ``starts`` = N > 0 runs
     the tuner also from N starts spread over the bounds (see :func:`spread_starts`,
     seeded by ``seed``); the best result wins and every start is reported in
-    ``extra["starts"]``; ``max_iter`` then applies to each start.
+    ``extra["starts"]``; ``max_iter`` then applies to each start. The result carries the
+    identifiability report (``extra``) and the :class:`~lattune_core.diagnosis.Diagnosis`
+    at the best weights; neither can discard the result, and neither runs after a Stop.
     """
     spec = _spec(method)
     opts = make_options(method, options)
@@ -468,6 +477,7 @@ def _tune_from_starts(
     seed: int,
 ) -> TuningResult:
     started = time.perf_counter()
+    stop = stop or threading.Event()  # one for every start and the diagnosis after them
     relay = _StartsCallback(callback)
     points = np.vstack([problem.bounds.p0, spread_starts(problem, starts, seed)])
     results: list[TuningResult] = []
@@ -477,7 +487,7 @@ def _tune_from_starts(
         bounds = dataclasses.replace(problem.bounds, p0=point)
         one = dataclasses.replace(problem, bounds=bounds)
         try:
-            result = _tune(one, method, spec, opts, relay, stop, max_iter, evaluator)
+            result = _tune(one, method, spec, opts, relay, stop, max_iter, evaluator, explain=False)
         except ConfigError as exc:  # the planner fails at this start
             report.append({"start": i, "initial_weights": weights_dict(point), "error": str(exc)})
             if i == 0:
@@ -504,7 +514,8 @@ def _tune_from_starts(
     at = min(range(len(results)), key=lambda j: results[j].cost_final)
     best, index = results[at], indices[at]
     stopped = any(r.status == Status.STOPPED for r in results)
-    return dataclasses.replace(
+    lost = [r.extra["cluster_lost"] for r in results if "cluster_lost" in r.extra]
+    joined = dataclasses.replace(
         best,
         initial_weights=first.initial_weights,
         cost_initial=first.cost_initial,
@@ -517,8 +528,17 @@ def _tune_from_starts(
         njev=sum(r.njev for r in results),
         wall_s=time.perf_counter() - started,
         history=_joined_history(results),
-        extra={**best.extra, "starts": report, "best_start": index, "seed": seed},
+        extra={
+            **best.extra,
+            **({"cluster_lost": lost[0]} if lost else {}),
+            "starts": report,
+            "best_start": index,
+            "seed": seed,
+        },
     )
+    if lost:  # nothing is left to explain it on
+        return joined
+    return _explained(joined, problem, stop, evaluator)
 
 
 def _tune(
@@ -530,6 +550,8 @@ def _tune(
     stop: threading.Event | None,
     max_iter: int | None,
     evaluator: Evaluator,
+    *,
+    explain: bool = True,
 ) -> TuningResult:
     session = TuningSession(
         problem, callback=callback, stop=stop, max_iter=max_iter, evaluator=evaluator
@@ -551,15 +573,14 @@ def _tune(
         status, message = Status.STOPPED, f"{exc}; best weights so far kept"
         extra = {**extra, "cluster_lost": str(exc)}
     weights = problem.weights_from_free(session.best_q)
-    if "cluster_lost" not in extra:
-        extra = {**extra, "identifiability": identifiability(evaluator, weights, problem.free_mask)}
+    wall_s = time.perf_counter() - session.started
     if session.failures:
         extra = {
             **extra,
             "failed_evaluations": len(session.failures),
             "first_failure": session.failures[0],
         }
-    return TuningResult(
+    result = TuningResult(
         method=method,
         weights=weights,
         initial_weights=problem.bounds.p0.copy(),
@@ -572,7 +593,7 @@ def _tune(
         nit=session.nit,
         nfev=session.nfev,
         njev=session.njev,
-        wall_s=time.perf_counter() - session.started,
+        wall_s=wall_s,
         history=session.history,
         runs_initial=runs_initial,
         runs_final=session.best_runs,
@@ -580,3 +601,65 @@ def _tune(
         extra=extra,
         compute=evaluator.describe(),
     )
+    if not explain or "cluster_lost" in extra:  # a lost cluster: nothing to explain it on
+        return result
+    return _explained(result, problem, session.stop, evaluator)
+
+
+def _explained(
+    result: TuningResult, problem: TuningProblem, stop: threading.Event, evaluator: Evaluator
+) -> TuningResult:
+    """``result`` with the identifiability report and the diagnosis at its weights."""
+    started = time.perf_counter()
+    ident, diagnosis, notes = _explain(
+        problem, result.weights, result.cost_initial, result.cost_final, stop, evaluator
+    )
+    extra = {
+        **result.extra,
+        "identifiability": ident,
+        **notes,
+        "explain_s": time.perf_counter() - started,
+    }
+    return dataclasses.replace(result, extra=extra, diagnosis=diagnosis)
+
+
+def _explain(
+    problem: TuningProblem,
+    weights: np.ndarray,
+    cost_initial: float,
+    cost_final: float,
+    stop: threading.Event,
+    evaluator: Evaluator,
+) -> tuple[dict[str, Any], Diagnosis | None, dict[str, Any]]:
+    """Identifiability report and diagnosis of a finished run, never at the cost of its result.
+
+    Both evaluate through ``evaluator``. A backend without sensitivities (the
+    CasADi reference) gets no report and no checked ranges: they would take about
+    60 reference runs, or the compiled planner that a reference run must not need;
+    the diagnosis then says what needs no runs (bounds, noise). After a Stop no
+    further closed-loop run is made either. A failure of either is recorded in the
+    returned notes instead of raised.
+    """
+    notes: dict[str, Any] = {}
+    ident: dict[str, Any] = {"available": False, "reason": "not computed: the run was stopped"}
+    diagnosis = None
+    try:
+        if not stop.is_set():
+            ident = _identifiability(evaluator, weights, problem.free_mask, stop)
+        costs = evaluator_costs(evaluator, stop.is_set) if evaluator.has_sensitivities else None
+        diagnosis = diagnose(problem, weights, cost_initial, cost_final, ident, costs)
+    except Exception as exc:  # a diagnosis must never discard the result
+        notes["diagnosis_failed"] = f"{type(exc).__name__}: {exc}"
+    return ident, diagnosis, notes
+
+
+def _identifiability(
+    evaluator: Evaluator, weights: np.ndarray, free: np.ndarray, stop: threading.Event
+) -> dict[str, Any]:
+    """The identifiability report, or why there is none; never raises."""
+    try:
+        return identifiability(evaluator, weights, free, stop.is_set)
+    except Stopped:
+        return {"available": False, "reason": "not computed: stopped during the report"}
+    except Exception as exc:  # a report must never discard the result
+        return {"available": False, "reason": f"failed: {type(exc).__name__}: {exc}"}
