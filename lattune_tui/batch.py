@@ -44,7 +44,8 @@ from lattune_core.config import TuningConfig
 from lattune_core.errors import LattuneError
 from lattune_core.evaluate import Evaluator, make_evaluator
 from lattune_core.export import write_document, write_result
-from lattune_core.io import load
+from lattune_core.io import load, write_drive_log
+from lattune_core.io.ros2 import import_drive
 from lattune_core.tuning import IterationInfo, TuningResult
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
@@ -178,12 +179,12 @@ def stdout_console() -> Console:
 
 
 def _load(
-    logs: list[Path], validate: list[Path], use_intact: bool
+    logs: list[Path], validate: list[Path], config: TuningConfig, use_intact: bool
 ) -> tuple[list[CampaignDrive], list[CampaignDrive]]:
     entries = expand_logs(logs, "train") + expand_logs(validate, "validation")
     drives = load_campaign(
         entries,
-        load=lambda path: load(path, use_intact=use_intact),
+        load=lambda path: load(path, settings=config.import_settings, use_intact=use_intact),
     )
     return [d for d in drives if d.role == "train"], [d for d in drives if d.role == "validation"]
 
@@ -210,7 +211,7 @@ def run_batch(
         raise BatchError(f"--out {out}: --evaluate writes a .json report")
     try:
         weights = read_weights(evaluate) if evaluate is not None else None
-        train, held_out = _load(logs, validate or [], use_intact)
+        train, held_out = _load(logs, validate or [], config, use_intact)
         problem = TuningProblem(
             drives=tuple(d.drive for d in train),
             settings=config.planner,
@@ -302,7 +303,7 @@ def _tune_campaign(
         markup=False,
     )
 
-    def run(p: TuningProblem) -> TuningResult:
+    def run(p: TuningProblem, explain: bool = True) -> TuningResult:
         return tune(
             p,
             config.tuner,
@@ -313,6 +314,7 @@ def _tune_campaign(
             evaluator=pool,
             starts=starts,
             seed=seed,
+            explain=explain,
         )
 
     sections: dict = {}
@@ -321,7 +323,7 @@ def _tune_campaign(
 
             def tune_on(fit: list[CampaignDrive]) -> FoldOutcome:
                 err.print(f"fold: tuning on {len(fit)} of {len(train)} drives", markup=False)
-                fold = run(TuningProblem(tuple(d.drive for d in fit), *_same(problem)))
+                fold = run(TuningProblem(tuple(d.drive for d in fit), *_same(problem)), False)
                 return FoldOutcome(fold.weights, fold.cost_initial, fold.cost_final)
 
             sections["folds"] = cross_validate(
@@ -383,3 +385,34 @@ def _tune_campaign(
 def _same(problem: TuningProblem) -> tuple:
     """The problem's settings, bounds, backend and held weights, for a fold's problem."""
     return problem.settings, problem.bounds, problem.backend, problem.held
+
+
+def run_convert(
+    bag: Path, out: Path, config: TuningConfig, *, force: bool = False, use_intact: bool = False
+) -> int:
+    """Write the drive imported from ``bag`` to ``out`` in the lattune layout; the exit code.
+
+    The drive is written whole (a later load splits it by the same rules), with the
+    import's provenance in its metadata.
+    """
+    if out.suffix.lower() != ".mcap":
+        raise BatchError(f"--out {out}: a converted drive is a lattune log: choose a .mcap file")
+    if out.exists() and not force:
+        raise BatchError(f"--out {out}: exists already; pass --force to overwrite it")
+    parent = out.parent if str(out.parent) else Path(".")
+    if not parent.is_dir():
+        raise BatchError(f"--out {out}: directory {parent} does not exist")
+    try:
+        drive = import_drive(bag, config.import_settings, use_intact=use_intact)
+        write_drive_log(out, drive)
+    except LattuneError as exc:
+        raise BatchError(str(exc)) from None
+    err = stderr_console()
+    for note in drive.notes:
+        err.print(f"note: {note}", markup=False)
+    err.print(
+        f"wrote {out}: {drive.n_samples} samples, {drive.duration_s:.1f} s, reference "
+        f"{drive.references[0].length:.1f} m",
+        markup=False,
+    )
+    return EXIT_OK

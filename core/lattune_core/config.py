@@ -12,6 +12,8 @@ checked against the dataclasses' type hints (:func:`lattune_core.options.coerce`
     [planner]   horizon, ts, x_min, x_max, u_min, u_max, soft_penalty
     [weights.start] / [weights.lower] / [weights.upper]   w_d, w_theta, w_kappa, w_kappa_dot, w_u
     [tuners.gd] / [tuners.ukf] / ...   options of each tuner
+    [import]    how a ROS 2 bag is imported: pose_topic, reference_topic, reference_csv,
+                steering_topic, curvature, wheelbase, rate_hz, min_speed, max_distance, smoothing
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from .atomic import atomic_write
 from .backends import BACKENDS, DEFAULT_BACKEND
 from .compute import parse_dask
 from .errors import ConfigError, LattuneError
+from .io.ros2 import ImportSettings
 from .options import coerce, coerce_value
 from .settings import HELD_DEFAULT, WEIGHT_NAMES, PlannerSettings, WeightBounds, weights_dict
 from .tuning import available_tuners, make_options
@@ -46,6 +49,7 @@ class TuningConfig:
     held: tuple[str, ...] = HELD_DEFAULT
     tuner_options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     max_iter: int | None = None
+    import_settings: ImportSettings = field(default_factory=ImportSettings)
     dask: str | None = None  # where the closed loops run: a --dask value (None: this machine)
 
     def options_for(self, method: str) -> Any:
@@ -77,6 +81,7 @@ class TuningConfig:
                 name: _plain(dataclasses.asdict(self.options_for(name)))
                 for name in sorted(available_tuners())
             },
+            "import": dataclasses.asdict(self.import_settings),
         }
 
 
@@ -126,7 +131,8 @@ def _dask(data: Mapping[str, Any]) -> str | None:
 def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
     """Validate and build a config; unknown keys are refused so typos do not pass silently."""
     known = {
-        "tuner", "backend", "held", "fixed", "max_iter", "dask", "planner", "weights", "tuners"
+        "tuner", "backend", "held", "fixed", "max_iter", "dask", "planner", "weights", "tuners",
+        "import",
     }  # fmt: skip
     unknown = sorted(set(data) - known)
     if unknown:
@@ -165,6 +171,7 @@ def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
         held=_held(data),
         tuner_options={name: dict(options) for name, options in tuners.items()},
         max_iter=_max_iter(data),
+        import_settings=coerce(ImportSettings, data.get("import", {}), "import"),
         dask=_dask(data),
     )
 
