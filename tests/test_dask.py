@@ -266,6 +266,7 @@ def test_an_unreachable_scheduler_is_one_clear_error(tmp_path: Path) -> None:
 
 
 # ---------------------------------------------------------------------------- evaluation
+# (tunings here skip the report and diagnosis after the run: equality is about the tuning)
 
 SETTINGS = PlannerSettings()
 
@@ -383,7 +384,9 @@ TUNE_OPTIONS = {
 @pytest.fixture(scope="module")
 def serial_results(campaign) -> dict[str, object]:
     return {
-        method: tune(TuningProblem(campaign), method, options, evaluator=SerialEvaluator())
+        method: tune(
+            TuningProblem(campaign), method, options, evaluator=SerialEvaluator(), explain=False
+        )
         for method, options in TUNE_OPTIONS.items()
     }
 
@@ -393,7 +396,13 @@ def test_tuned_on_a_local_cluster_equals_the_serial_result(
     local_cluster, campaign, serial_results, method: str
 ) -> None:
     with _dask(local_cluster) as evaluator:
-        result = tune(TuningProblem(campaign), method, TUNE_OPTIONS[method], evaluator=evaluator)
+        result = tune(
+            TuningProblem(campaign),
+            method,
+            TUNE_OPTIONS[method],
+            evaluator=evaluator,
+            explain=False,
+        )
     expected = serial_results[method]
     np.testing.assert_array_equal(result.weights, expected.weights)
     assert (result.cost_final, result.nit, result.nfev) == (
@@ -445,6 +454,7 @@ def test_killing_a_worker_mid_tuning_gives_the_same_weights(
             TUNE_OPTIONS["lm"],
             evaluator=evaluator,
             callback=kill_during_the_next_iteration,
+            explain=False,
         )
     assert killed and not victim.is_running()
     expected = serial_results["lm"]
