@@ -39,6 +39,7 @@ from lattune_core.campaign import (
     read_weights,
     validation_report,
 )
+from lattune_core.compute import ClusterLost
 from lattune_core.config import TuningConfig
 from lattune_core.errors import LattuneError
 from lattune_core.evaluate import Evaluator, make_evaluator
@@ -221,15 +222,39 @@ def run_batch(
         options = config.options_for(config.tuner)
         if folds is not None:  # refuse a bad K before any tuning
             fold_splits([d.group for d in train], [d.drive.n_samples for d in train], folds, seed)
-        pool = make_evaluator(evaluator)
+        pool = _evaluator(config, evaluator)
     except (LattuneError, ValueError) as exc:
         raise BatchError(str(exc)) from None
     with pool:
-        if weights is not None:
-            return _evaluate_only(pool, train + held_out, config, weights, out, force)
-        return _tune_campaign(
-            pool, train, held_out, problem, config, options, out, force, folds, seed, starts
-        )  # fmt: skip
+        try:
+            if weights is not None:
+                return _evaluate_only(pool, train + held_out, config, weights, out, force)
+            return _tune_campaign(
+                pool, train, held_out, problem, config, options, out, force, folds, seed, starts
+            )  # fmt: skip
+        except ClusterLost as exc:
+            stderr_console().print(f"lattune-tui: {exc}; nothing was written", markup=False)
+            return EXIT_FAILURE
+
+
+def _evaluator(config: TuningConfig, name: str) -> Evaluator:
+    """The evaluator by name, or on Dask where the config says so (Dask imported only then)."""
+    if config.dask is None:
+        if name == "dask":
+            raise BatchError("--evaluator dask needs --dask ADDRESS (or local:N)")
+        return make_evaluator(name)
+    if name not in ("threads", "dask"):
+        raise BatchError(f"--dask {config.dask} evaluates on Dask, not with --evaluator {name}")
+    err = stderr_console()
+    err.print(f"Dask: connecting to {config.dask} …", markup=False)
+    evaluator = make_evaluator("dask", address=config.dask)
+    info = evaluator.describe()
+    err.print(
+        f"Dask: {info['workers']} workers, {info['threads']} threads at {info['address']}; "
+        f"warm-up {info['warm_up_s']:.1f} s",
+        markup=False,
+    )
+    return evaluator
 
 
 def _evaluate_only(
@@ -314,6 +339,8 @@ def _tune_campaign(
             )  # fmt: skip
             entries += report.pop("drives")
             sections["validation"] = report
+    except ClusterLost:
+        raise
     except LattuneError as exc:
         raise BatchError(str(exc)) from None
     finally:
@@ -350,6 +377,8 @@ def _tune_campaign(
         f"{result.wall_s:.1f} s; cost {result.cost_initial:.6g} → {result.cost_final:.6g} "
         f"({100 * result.improvement:.1f} % lower)" + (f"; wrote {out}" if out else "")
     )
+    if "cluster_lost" in result.extra:
+        return EXIT_FAILURE
     return EXIT_INTERRUPTED if result.interrupted else EXIT_OK
 
 

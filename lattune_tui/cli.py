@@ -50,6 +50,7 @@ def _config(
     hold: list[str] | None,
     max_iter: int | None,
     imports: dict[str, Any],
+    dask: str | None,
 ) -> TuningConfig:
     """The config file (or the defaults) with the command line's choices on top."""
     from lattune_core.config import config_from_dict
@@ -65,6 +66,10 @@ def _config(
     if max_iter is not None:
         data["max_iter"] = max_iter
     data["import"].update({key: value for key, value in imports.items() if value is not None})
+    if dask is not None:
+        from lattune_core.compute import parse_dask
+
+        data["dask"] = parse_dask(dask).address
     return config_from_dict(data)
 
 
@@ -106,7 +111,10 @@ def command(
     ] = 0,
     seed: Annotated[int, typer.Option(help="seed of --starts and --folds")] = 0,
     evaluator: Annotated[
-        str, typer.Option(help="how closed-loop runs are evaluated: threads or serial")
+        str,
+        typer.Option(
+            help="how closed-loop runs are evaluated: threads or serial (--dask: on a cluster)"
+        ),
     ] = "threads",
     tuner: Annotated[str | None, typer.Option(help="tuner name (see --list-tuners)")] = None,
     out: Annotated[
@@ -124,6 +132,14 @@ def command(
             metavar="WEIGHT",
             help="weight held at its start value to fix the scale (default w_u; "
             "repeat for more; 'none' frees all five as in the paper)",
+        ),
+    ] = None,
+    dask: Annotated[
+        str | None,
+        typer.Option(
+            metavar="ADDRESS",
+            help="evaluate on a Dask cluster: tcp://host:8786, a scheduler file, "
+            "or local:N (start N local workers, closed at the end)",
         ),
     ] = None,
     force: Annotated[bool, typer.Option(help="overwrite an existing --out file")] = False,
@@ -175,7 +191,7 @@ def command(
         "rate_hz": rate,
     }
     try:
-        settings = _config(config, tuner, backend, hold, max_iter, imports)
+        settings = _config(config, tuner, backend, hold, max_iter, imports, dask)
     except LattuneError as exc:
         raise BatchError(str(exc)) from None
     if convert is not None:
@@ -208,7 +224,7 @@ def command(
         raise BatchError("--validate, --folds, --evaluate and --starts go with --batch")
     from .app import run_app
 
-    chosen = config or tuner or backend or hold or max_iter
+    chosen = config or tuner or backend or hold or max_iter or dask
     chosen = chosen or any(v is not None for v in imports.values())
     raise typer.Exit(run_app(log, settings if chosen else None))
 

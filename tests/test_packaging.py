@@ -75,6 +75,14 @@ def test_the_app_declares_every_dependency_of_the_engine_it_ships() -> None:
     assert requirements(ROOT / "core" / "pyproject.toml") <= requirements(ROOT / "pyproject.toml")
 
 
+def test_the_app_offers_the_engines_dask_extra_and_tests_with_it() -> None:
+    def extras(pyproject: Path) -> dict[str, list[str]]:
+        return tomllib.loads(pyproject.read_text())["project"]["optional-dependencies"]
+
+    engine, app = extras(ROOT / "core" / "pyproject.toml"), extras(ROOT / "pyproject.toml")
+    assert app["dask"] == engine["dask"] and set(engine["dask"]) <= set(app["test"])
+
+
 def test_lattune_tui_runs_from_the_wheel_in_a_clean_venv(root_wheel, tmp_path) -> None:
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)

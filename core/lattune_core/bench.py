@@ -4,9 +4,11 @@ Measures, on the sample logs and on this machine, what the engine's speed
 targets are about: per-step and per-run time of both planner backends, exact
 vs central-difference gradients, one UKF pass, every tuner from p₀ to its own
 stop, and how a closed-loop run scales with drive length (time and peak memory,
-each length in a fresh process so the peaks do not mix), and the import of a
-ROS 2 bag per recorded hour (``--only import`` runs that section alone).
-Timings are medians of repeated runs; numba's compilation is done before any timing.
+each length in a fresh process so the peaks do not mix), the import of a
+ROS 2 bag per recorded hour (``--only import`` runs that section alone), and one
+evaluation of a fleet of 200 drives serial, threaded and on Dask (:mod:`.bench_fleet`,
+``--only fleet``). Timings are medians of repeated runs; numba's compilation is done
+before any timing.
 """
 
 from __future__ import annotations
@@ -26,6 +28,8 @@ from typing import Any
 import numpy as np
 
 from . import __version__
+from .bench_fleet import bench_fleet
+from .bench_fleet import report_rows as fleet_rows
 from .closed_loop import closed_loop
 from .cost import Q_J
 from .drive import DriveLog
@@ -354,7 +358,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", type=Path, help="also write the figures to this file")
     parser.add_argument(
         "--only",
-        choices=["campaign", "global", "import"],
+        choices=["campaign", "global", "import", "fleet"],
         help="run only this section (and print JSON)",
     )
     args = parser.parse_args(argv)
@@ -375,11 +379,12 @@ def main(argv: list[str] | None = None) -> int:
     closed_loop(test_track, SETTINGS, P0, backend="fast")  # compile before timing
     report: dict[str, Any] = {"version": __version__, "quick": args.quick}
     if args.only is not None:
-        section = (
-            bench_campaign(args.quick)
-            if args.only == "campaign"
-            else bench_global(planted, test_track)
-        )
+        sections = {
+            "campaign": lambda: bench_campaign(args.quick),
+            "global": lambda: bench_global(planted, test_track),
+            "fleet": lambda: bench_fleet(args.quick, log=lambda s: print(s, file=sys.stderr)),
+        }
+        section = sections[args.only]()
         print(json.dumps({args.only: section}, indent=2))
         return 0
     print("backends …", file=sys.stderr)
@@ -427,6 +432,8 @@ def main(argv: list[str] | None = None) -> int:
     report["import"] = bench_import(import_minutes)
     report["import.s_per_hour"] = report["import"]["s_per_hour"]
     report["import.peak_mb"] = report["import"]["peak_mb"]
+    print("fleet (serial, threaded, Dask local:2) …", file=sys.stderr)
+    report["fleet"] = bench_fleet(args.quick, log=lambda line: print(line, file=sys.stderr))
     print_report(report)
     if args.json:
         args.json.write_text(json.dumps(report, indent=2) + "\n")
@@ -483,6 +490,8 @@ def report_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
         )  # fmt: skip
     if "import" in r:
         rows += import_rows(r)
+    if "fleet" in r:
+        rows += fleet_rows(r["fleet"])
     return rows
 
 

@@ -8,6 +8,7 @@ checked against the dataclasses' type hints (:func:`lattune_core.options.coerce`
     backend = "fast"               # or "casadi", the reference planner
     held = ["w_u"]                 # weights held at their start values ([] = all five free)
     max_iter = 50                  # the run's iteration cap (absent: none; --max-iter overrides)
+    dask = "local:2"               # on Dask: local:N, tcp://host:8786 or a scheduler file
     [planner]   horizon, ts, x_min, x_max, u_min, u_max, soft_penalty
     [weights.start] / [weights.lower] / [weights.upper]   w_d, w_theta, w_kappa, w_kappa_dot, w_u
     [tuners.gd] / [tuners.ukf] / ...   options of each tuner
@@ -29,6 +30,7 @@ import tomli_w
 
 from .atomic import atomic_write
 from .backends import BACKENDS, DEFAULT_BACKEND
+from .compute import parse_dask
 from .errors import ConfigError, LattuneError
 from .io.ros2 import ImportSettings
 from .options import coerce, coerce_value
@@ -48,6 +50,7 @@ class TuningConfig:
     tuner_options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     max_iter: int | None = None
     import_settings: ImportSettings = field(default_factory=ImportSettings)
+    dask: str | None = None  # where the closed loops run: a --dask value (None: this machine)
 
     def options_for(self, method: str) -> Any:
         """The options dataclass of ``method``: defaults overridden by this config."""
@@ -67,6 +70,7 @@ class TuningConfig:
             "backend": self.backend,
             "held": list(self.held),
             **({} if self.max_iter is None else {"max_iter": self.max_iter}),
+            **({} if self.dask is None else {"dask": self.dask}),
             "planner": planner,
             "weights": {
                 "start": weights_dict(self.bounds.p0),
@@ -119,10 +123,16 @@ def _max_iter(data: Mapping[str, Any]) -> int | None:
     return value
 
 
+def _dask(data: Mapping[str, Any]) -> str | None:
+    value = coerce_value(str | None, data.get("dask"), "dask")
+    return None if value is None else parse_dask(value, "dask").address
+
+
 def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
     """Validate and build a config; unknown keys are refused so typos do not pass silently."""
     known = {
-        "tuner", "backend", "held", "fixed", "max_iter", "planner", "weights", "tuners", "import"
+        "tuner", "backend", "held", "fixed", "max_iter", "dask", "planner", "weights", "tuners",
+        "import",
     }  # fmt: skip
     unknown = sorted(set(data) - known)
     if unknown:
@@ -162,6 +172,7 @@ def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
         tuner_options={name: dict(options) for name, options in tuners.items()},
         max_iter=_max_iter(data),
         import_settings=coerce(ImportSettings, data.get("import", {}), "import"),
+        dask=_dask(data),
     )
 
 

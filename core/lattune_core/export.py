@@ -103,6 +103,7 @@ def result_document(
             "tuner": result.method,
             "tuner_options": dict(result.options),
         },
+        "compute": dict(result.compute),
         "details": dict(result.extra),
         "warnings": list(result.diagnosis.warnings) if result.diagnosis else [],
         "diagnosis": result.diagnosis.to_dict() if result.diagnosis else None,

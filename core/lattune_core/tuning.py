@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from .compute import ClusterLost
 from .cost import Q_J
 from .diagnosis import Diagnosis, diagnose, evaluator_costs
 from .errors import ConfigError
@@ -90,6 +91,7 @@ class TuningResult:
     options: Mapping[str, Any]
     extra: Mapping[str, Any] = field(default_factory=dict)
     diagnosis: Diagnosis | None = None
+    compute: Mapping[str, Any] = field(default_factory=dict)  # Evaluator.describe()
 
     @property
     def success(self) -> bool:
@@ -519,6 +521,7 @@ def _tune_from_starts(
     at = min(range(len(results)), key=lambda j: results[j].cost_final)
     best, index = results[at], indices[at]
     stopped = any(r.status == Status.STOPPED for r in results)
+    lost = [r.extra["cluster_lost"] for r in results if "cluster_lost" in r.extra]
     joined = dataclasses.replace(
         best,
         initial_weights=first.initial_weights,
@@ -532,9 +535,17 @@ def _tune_from_starts(
         njev=sum(r.njev for r in results),
         wall_s=time.perf_counter() - started,
         history=_joined_history(results),
-        extra={**best.extra, "starts": report, "best_start": index, "seed": seed},
+        extra={
+            **best.extra,
+            **({"cluster_lost": lost[0]} if lost else {}),
+            "starts": report,
+            "best_start": index,
+            "seed": seed,
+        },
     )
-    return _explained(joined, problem, stop, evaluator) if explain else joined
+    if not explain or lost:  # a lost cluster: nothing is left to explain it on
+        return joined
+    return _explained(joined, problem, stop, evaluator)
 
 
 def _tune(
@@ -564,6 +575,10 @@ def _tune(
         status, message = Status.STOPPED, "stopped by the user; best weights so far kept"
     except IterationLimit:
         status, message = Status.ITERATION_LIMIT, f"stopped at the iteration limit ({max_iter})"
+    except ClusterLost as exc:
+        # like a stop: the best weights so far are the result; nothing is left to evaluate on
+        status, message = Status.STOPPED, f"{exc}; best weights so far kept"
+        extra = {**extra, "cluster_lost": str(exc)}
     weights = problem.weights_from_free(session.best_q)
     wall_s = time.perf_counter() - session.started
     if session.failures:
@@ -591,8 +606,11 @@ def _tune(
         runs_final=session.best_runs,
         options=dataclasses.asdict(opts),
         extra=extra,
+        compute=evaluator.describe(),
     )
-    return _explained(result, problem, session.stop, evaluator) if explain else result
+    if not explain or "cluster_lost" in extra:  # a lost cluster: nothing to explain it on
+        return result
+    return _explained(result, problem, session.stop, evaluator)
 
 
 def _explained(

@@ -1,0 +1,584 @@
+"""Dask: the --dask setting, real clusters on 127.0.0.1, and no Dask import unless asked for.
+
+Two clusters, both started and stopped here: a ``dask scheduler`` with two ``dask
+worker`` processes (the ``--dask tcp://…`` and scheduler-file paths), and the
+``local:2`` LocalCluster that the engine starts itself. Every process a test starts
+is stopped by it, within a bounded time, and checked gone with psutil.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import psutil
+import pytest
+
+from lattune_core import DriveLog, PlannerSettings, TuningProblem, tune
+from lattune_core.compute import ClusterUnreachable, DaskTarget, parse_dask
+from lattune_core.config import config_from_dict
+from lattune_core.errors import ConfigError
+from lattune_core.evaluate import SerialEvaluator, ThreadedEvaluator
+from lattune_core.settings import P0
+from lattune_core.sim import Stopped
+from lattune_core.tuning import TuningSession
+
+dask_eval = pytest.importorskip("lattune_core.evaluate_dask")
+DaskEvaluator, shard_bounds = dask_eval.DaskEvaluator, dask_eval.shard_bounds
+
+CORE = Path(__file__).resolve().parents[1] / "core"
+START_S = 60.0  # bound on a cluster's start on a loaded 2-core machine
+
+
+def stop_all(procs: list[psutil.Process], timeout: float = 20.0) -> None:
+    """Terminate, then kill what is left; fail if anything still runs after that."""
+    for proc in procs:
+        with contextlib.suppress(psutil.NoSuchProcess):
+            proc.terminate()
+    _, alive = psutil.wait_procs(procs, timeout=timeout)
+    for proc in alive:
+        with contextlib.suppress(psutil.NoSuchProcess):
+            proc.kill()
+    _, alive = psutil.wait_procs(alive, timeout=5)
+    assert not alive, f"processes left running: {alive}"
+
+
+def descendants() -> set[psutil.Process]:
+    """This process's children, less multiprocessing's resource tracker: one per interpreter,
+    started with the first worker process and ended with this interpreter, not a cluster's."""
+    return {
+        p
+        for p in psutil.Process().children(recursive=True)
+        if "multiprocessing.resource_tracker" not in " ".join(_cmdline(p))
+    }
+
+
+def _cmdline(proc: psutil.Process) -> list[str]:
+    try:
+        return proc.cmdline()
+    except psutil.Error:
+        return []
+
+
+def assert_no_new_processes(before: set[psutil.Process], timeout: float = 15.0) -> None:
+    new = [p for p in descendants() - before if p.is_running()]
+    _, alive = psutil.wait_procs(new, timeout=timeout)
+    assert not alive, f"processes left running: {alive}"
+
+
+# ---------------------------------------------------------------------------- the setting
+
+
+@pytest.mark.parametrize(
+    ("text", "target"),
+    [
+        ("local:2", DaskTarget("local", "local:2", 2)),
+        (" local:12 ", DaskTarget("local", "local:12", 12)),
+        ("tcp://127.0.0.1:8786", DaskTarget("address", "tcp://127.0.0.1:8786")),
+        ("tls://scheduler.example:8786/", DaskTarget("address", "tls://scheduler.example:8786")),
+        ("tcp://[::1]:8786", DaskTarget("address", "tcp://[::1]:8786")),
+        ("/shared/scheduler.json", DaskTarget("scheduler_file", "/shared/scheduler.json")),
+    ],
+)
+def test_dask_setting_is_read(text: str, target: DaskTarget) -> None:
+    assert parse_dask(text) == target
+
+
+@pytest.mark.parametrize(
+    ("text", "words"),
+    [
+        ("local:0", "N ≥ 1"),
+        ("local:two", "N ≥ 1"),
+        ("local", "N ≥ 1"),
+        ("tcp://127.0.0.1", "SCHEME://HOST:PORT"),
+        ("http://127.0.0.1:8786", "SCHEME://HOST:PORT"),
+        ("tcp://127.0.0.1:99999", "out of range"),
+        ("  ", "local:N"),
+    ],
+)
+def test_malformed_dask_setting_is_one_clear_error(text: str, words: str) -> None:
+    with pytest.raises(ConfigError, match="--dask") as err:
+        parse_dask(text)
+    assert words in str(err.value) and "\n" not in str(err.value)
+
+
+def test_config_carries_the_dask_setting() -> None:
+    config = config_from_dict({"dask": "local:3"})
+    assert config.dask == "local:3"
+    assert config_from_dict(config.to_dict()).dask == "local:3"
+    assert "dask" not in config_from_dict({}).to_dict()
+    with pytest.raises(ConfigError, match="dask"):
+        config_from_dict({"dask": "local:none"})
+
+
+# ---------------------------------------------------------------------------- no import
+
+
+def loaded_modules(code: str) -> set[str]:
+    script = code + "\nimport json, sys\nprint(json.dumps(sorted(sys.modules)))"
+    out = subprocess.run(
+        [sys.executable, "-c", script], capture_output=True, text=True, check=True, timeout=300
+    )
+    return {m.split(".")[0] for m in json.loads(out.stdout.strip().splitlines()[-1])}
+
+
+def test_nothing_about_dask_is_imported_unless_asked_for(tmp_path: Path, test_track_path) -> None:
+    out = tmp_path / "r.json"
+    code = (
+        "import lattune_core, lattune_core.config, lattune_core.compute, lattune_core.tuners\n"
+        "from lattune_tui.cli import main\n"
+        f"rc = main(['--batch', {str(test_track_path)!r}, '--out', {str(out)!r}, "
+        "'--tuner', 'lm', '--max-iter', '1'])\n"
+        "assert rc == 0, rc"
+    )
+    modules = loaded_modules(code)
+    assert out.is_file() and "lattune_core" in modules
+    assert not modules & {"dask", "distributed"}
+
+
+# ---------------------------------------------------------------------------- clusters
+
+
+def _wait_for(predicate, what: str, timeout: float = START_S) -> None:
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"{what} did not happen within {timeout:.0f} s")
+        time.sleep(0.1)
+
+
+@contextlib.contextmanager
+def dask_processes_cluster(work: Path, n_workers: int) -> Iterator[dict[str, object]]:
+    """``dask scheduler`` and ``n_workers`` ``dask worker`` processes (no nanny) on 127.0.0.1,
+    free ports (port 0, the bound address read back from the scheduler file), the workers
+    importing this tree; all stopped and checked gone at the end."""
+    scheduler_file = work / "scheduler.json"
+    env = {
+        **os.environ,
+        "PYTHONPATH": os.pathsep.join(filter(None, [str(CORE), os.environ.get("PYTHONPATH")])),
+    }
+    dask = [sys.executable, "-m", "dask"]
+    common = ["--scheduler-file", str(scheduler_file), "--host", "127.0.0.1", "--no-dashboard"]
+    procs: list[psutil.Process] = []
+    logs = []
+
+    def start(args: list[str], name: str) -> None:
+        log = open(work / f"{name}.log", "w")  # noqa: SIM115  (closed below)
+        logs.append(log)
+        popen = subprocess.Popen(
+            args, env=env, cwd=work, stdin=subprocess.DEVNULL, stdout=log, stderr=log
+        )
+        procs.append(psutil.Process(popen.pid))
+
+    try:
+        start([*dask, "scheduler", "--port", "0", *common], "scheduler")
+        _wait_for(scheduler_file.is_file, "the scheduler's start")
+        for i in range(n_workers):
+            start(
+                [*dask, "worker", *common, "--nthreads", "1", "--memory-limit", "1GiB",
+                 "--no-nanny", "--name", f"w{i}", "--local-directory", str(work)],
+                f"worker{i}",
+            )  # fmt: skip
+        address = json.loads(scheduler_file.read_text())["address"]
+        assert address.startswith("tcp://127.0.0.1:")
+        yield {"address": address, "scheduler_file": str(scheduler_file), "workers": procs[1:]}
+    finally:
+        # workers first, while their scheduler still answers their goodbye
+        workers, scheduler = procs[1:], procs[:1]
+        stop_all([p for proc in workers for p in [proc, *_children(proc)]])
+        stop_all([p for proc in scheduler for p in [proc, *_children(proc)]])
+        for log in logs:
+            log.close()
+
+
+@pytest.fixture(scope="module")
+def dask_processes(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, object]]:
+    with dask_processes_cluster(tmp_path_factory.mktemp("dask"), n_workers=2) as cluster:
+        yield cluster
+
+
+def _children(proc: psutil.Process) -> list[psutil.Process]:
+    try:
+        return proc.children(recursive=True)
+    except psutil.NoSuchProcess:
+        return []
+
+
+@pytest.fixture(scope="module")
+def local_cluster() -> Iterator[object]:
+    """``local:2``: LocalCluster(processes=True, n_workers=2, threads_per_worker=1), started
+    by the engine on 127.0.0.1, warmed up; its processes checked gone afterwards."""
+    from lattune_core.evaluate_dask import DaskCompute
+
+    before = descendants()
+    with DaskCompute(parse_dask("local:2")) as compute:
+        yield compute
+    assert_no_new_processes(before)
+
+
+def test_a_local_cluster_is_started_warmed_up_and_described(local_cluster) -> None:
+    info = local_cluster.describe()
+    assert info["kind"] == "dask" and info["local_cluster"] is True
+    assert info["address"].startswith("tcp://127.0.0.1:")
+    assert info["workers"] == 2 and info["threads"] == 2
+    assert info["warm_up_s"] > 0
+
+
+@pytest.mark.parametrize("how", ["address", "scheduler_file"])
+def test_a_running_scheduler_is_joined(dask_processes, how: str) -> None:
+    from lattune_core.evaluate_dask import DaskCompute
+
+    with DaskCompute(parse_dask(dask_processes[how])) as compute:
+        compute.client.wait_for_workers(2, timeout=START_S)
+        info = compute.describe()
+        paths = compute.client.run(_lattune_core_path)
+    assert info["address"] == dask_processes[how] and info["local_cluster"] is False
+    assert info["workers"] == 2 and info["threads"] == 2 and info["warm_up_s"] > 0
+    assert set(paths.values()) == {str(CORE / "lattune_core")}
+
+
+def _lattune_core_path() -> str:
+    import lattune_core
+
+    return str(Path(lattune_core.__file__).parent)
+
+
+# the workers cannot import this test module: ship its one worker function by value
+__import__("cloudpickle").register_pickle_by_value(sys.modules[__name__])
+
+
+def test_an_unreachable_scheduler_is_one_clear_error(tmp_path: Path) -> None:
+    from lattune_core.evaluate_dask import DaskCompute
+
+    with pytest.raises(ClusterUnreachable, match="no such scheduler file"):
+        DaskCompute(parse_dask(str(tmp_path / "missing.json"))).open()
+
+
+# ---------------------------------------------------------------------------- evaluation
+# (tunings here skip the report and diagnosis after the run: equality is about the tuning)
+
+SETTINGS = PlannerSettings()
+
+
+@pytest.fixture(scope="module")
+def campaign(planted, test_track) -> tuple[DriveLog, ...]:
+    """Four drives of three lengths: enough for several shards, small enough to be quick."""
+    short = dataclasses.replace(
+        planted,
+        **{k: getattr(planted, k)[:200] for k in ("t", "s", "v", "d", "theta", "kappa")},
+        reference_index=planted.reference_index[:200],
+    )
+    return (planted, test_track, short, planted)
+
+
+def test_shards_balance_samples_and_never_split_a_drive() -> None:
+    assert shard_bounds([100] * 10, threads=2, step_s=1e-3, target_s=0.25) == [0, 3, 5, 8, 10]
+    assert shard_bounds([100] * 10, threads=2, step_s=1e-6, target_s=0.3) == [0, 5, 10]
+    assert shard_bounds([100] * 3, threads=8, step_s=1e-6, target_s=0.3) == [0, 1, 2, 3]
+    assert shard_bounds([1000, 10, 10, 10], threads=2, step_s=1e-6, target_s=1.0) == [0, 1, 4]
+
+
+def test_serial_threaded_and_dask_give_identical_costs_and_gradients(
+    local_cluster, campaign
+) -> None:
+    weights = P0 * np.exp(np.random.default_rng(3).normal(0.0, 0.5, size=(4, 5)))
+    out = {}
+    for evaluator in (SerialEvaluator(), ThreadedEvaluator(threads=2), _dask(local_cluster)):
+        evaluator.prepare(campaign, SETTINGS, "fast")
+        plain = evaluator.evaluate(weights)
+        sens = evaluator.evaluate(weights[:2], sensitivities=True)
+        session = TuningSession(TuningProblem(campaign), evaluator=evaluator)
+        q = session.q0 + 0.1
+        out[evaluator.name] = (plain, sens, session.gradient(q), session.residual_jacobian(q))
+    assert len(out["dask"][0][0].per_drive) == len(campaign)
+    for name in ("threads", "dask"):
+        (p1, s1, g1, j1), (p2, s2, g2, j2) = out["serial"], out[name]
+        assert [e.cost for e in p1 + s1] == [e.cost for e in p2 + s2], name
+        for a, b in zip(p1 + s1, p2 + s2, strict=True):
+            np.testing.assert_array_equal(a.costs, b.costs)
+            np.testing.assert_array_equal(a.residuals, b.residuals)
+        for a, b in zip(s1, s2, strict=True):
+            for x, y in zip(a.sensitivities, b.sensitivities, strict=True):
+                np.testing.assert_array_equal(x, y)
+        np.testing.assert_array_equal(g1, g2)
+        np.testing.assert_array_equal(j1, j2)
+
+
+def _dask(compute) -> DaskEvaluator:
+    """A DaskEvaluator on the module's running local cluster (joined by its address)."""
+    return DaskEvaluator(compute.describe()["address"], lost_s=5.0)
+
+
+def test_workers_keep_their_drives_and_find_their_data_by_content(local_cluster, campaign):
+    evaluator = _dask(local_cluster)
+    evaluator.prepare(campaign, SETTINGS, "fast")
+    shards = list(evaluator._shards)
+    evaluator.evaluate(P0)
+    evaluator.prepare(campaign, SETTINGS, "fast")  # the same drives again: nothing re-sent
+    assert evaluator._shards == shards
+    evaluator.evaluate(2 * P0)
+    hits = evaluator.client.run(_shards_hit_their_cache)
+    found = [hit for per_worker in hits.values() for hit in per_worker]
+    assert found and all(found)
+    evaluator.close()
+
+
+def _shards_hit_their_cache(dask_worker) -> list[bool]:
+    """On a worker: does a pickled copy of each held drive find the data prepared for it?"""
+    import pickle
+
+    from lattune_core import fast
+
+    hits = []
+    for value in list(dask_worker.data.values()):
+        if type(value).__name__ == "_Shard" and value._prepared is not None:
+            for drive, data in zip(value.drives, value._prepared, strict=True):
+                copy = pickle.loads(pickle.dumps(drive))
+                hits.append(fast.drive_data(copy, value.settings) is data)
+    return hits
+
+
+def test_a_stop_cancels_the_tasks_and_the_next_evaluation_runs(local_cluster, campaign) -> None:
+    evaluator = _dask(local_cluster)
+    evaluator.prepare(campaign, SETTINGS, "fast")
+    weights = P0 * np.exp(np.random.default_rng(5).normal(0.0, 0.5, size=(20, 5)))
+    asked = []
+
+    def should_stop() -> bool:
+        asked.append(1)
+        return len(asked) > 2
+
+    with pytest.raises(Stopped):
+        evaluator.evaluate(weights, should_stop=should_stop)
+    _wait_for(lambda: not any(evaluator.client.processing().values()), "the tasks' end", 30)
+    assert evaluator.evaluate(P0)[0].cost == serial_cost(campaign, P0)
+    evaluator.close()
+
+
+def serial_cost(drives: tuple[DriveLog, ...], weights: np.ndarray) -> float:
+    evaluator = SerialEvaluator()
+    evaluator.prepare(drives, SETTINGS, "fast")
+    return evaluator.evaluate(weights)[0].cost
+
+
+TUNE_OPTIONS = {
+    "lm": {"max_nfev": 8},
+    "gd": {"max_iter": 3},
+    "ml": {"max_iter": 2},
+    # a population of 8 per generation, each generation one batch of tasks
+    "cmaes": {"max_evaluations": 120, "polish_max_nfev": 3},
+}
+
+
+@pytest.fixture(scope="module")
+def serial_results(campaign) -> dict[str, object]:
+    return {
+        method: tune(
+            TuningProblem(campaign), method, options, evaluator=SerialEvaluator(), explain=False
+        )
+        for method, options in TUNE_OPTIONS.items()
+    }
+
+
+@pytest.mark.parametrize("method", sorted(TUNE_OPTIONS))
+def test_tuned_on_a_local_cluster_equals_the_serial_result(
+    local_cluster, campaign, serial_results, method: str
+) -> None:
+    with _dask(local_cluster) as evaluator:
+        result = tune(
+            TuningProblem(campaign),
+            method,
+            TUNE_OPTIONS[method],
+            evaluator=evaluator,
+            explain=False,
+        )
+    expected = serial_results[method]
+    np.testing.assert_array_equal(result.weights, expected.weights)
+    assert (result.cost_final, result.nit, result.nfev) == (
+        expected.cost_final,
+        expected.nit,
+        expected.nfev,
+    )
+    assert result.compute["kind"] == "dask" and result.compute["workers"] == 2
+    assert expected.compute["kind"] == "serial"
+
+
+def _sigint_disposition() -> str:
+    return "ignored" if signal.getsignal(signal.SIGINT) == signal.SIG_IGN else "handled"
+
+
+def test_local_workers_ignore_sigint_a_restarted_one_too(local_cluster) -> None:
+    """So that a terminal's Ctrl-C, sent to the whole process group, reaches only the tuner."""
+    client = local_cluster.client
+    assert set(client.run(_sigint_disposition).values()) == {"ignored"}
+    victim, pid = sorted(client.run(os.getpid).items())[0]
+    psutil.Process(pid).kill()
+
+    def replaced() -> bool:  # its nanny started a new one, which the scheduler knows
+        workers = client.scheduler_info()["workers"]
+        return len(workers) == 2 and victim not in workers
+
+    _wait_for(replaced, "the worker's restart")
+    assert set(client.run(_sigint_disposition).values()) == {"ignored"}
+
+
+def test_killing_a_worker_mid_tuning_gives_the_same_weights(
+    local_cluster, campaign, serial_results
+) -> None:
+    """One worker process is killed while an iteration's tasks run: its task and the drives
+    it held are computed elsewhere, and the tuning ends where the serial one does."""
+    with _dask(local_cluster) as evaluator:
+        pids = evaluator.client.run(os.getpid)
+        victim = psutil.Process(sorted(pids.values())[0])
+        killed = []
+
+        def kill_during_the_next_iteration(info) -> None:
+            if info.iteration == 2:
+                timer = threading.Timer(0.02, lambda: killed.append(victim.kill()))
+                timer.start()
+
+        result = tune(
+            TuningProblem(campaign),
+            "lm",
+            TUNE_OPTIONS["lm"],
+            evaluator=evaluator,
+            callback=kill_during_the_next_iteration,
+            explain=False,
+        )
+    assert killed and not victim.is_running()
+    expected = serial_results["lm"]
+    np.testing.assert_array_equal(result.weights, expected.weights)
+    assert (result.cost_final, result.nfev) == (expected.cost_final, expected.nfev)
+    local_cluster.client.wait_for_workers(2, timeout=START_S)  # the nanny's new worker
+
+
+# ---------------------------------------------------------------------------- the command
+
+
+def lattune(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "lattune_tui", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        stdin=subprocess.DEVNULL,
+        env={**os.environ, **(env or {})},
+    )
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return sock.getsockname()[1]
+
+
+def test_an_unreachable_scheduler_is_one_line_exit_2_nothing_written(
+    tmp_path: Path, planted_path
+) -> None:
+    out = tmp_path / "r.json"
+    address = f"tcp://127.0.0.1:{free_port()}"  # nothing listens there
+    proc = lattune(
+        "--batch", str(planted_path), "--out", str(out), "--tuner", "lm", "--dask", address,
+        env={"DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT": "2s"},
+    )  # fmt: skip
+    assert proc.returncode == 2, proc.stderr
+    errors = [line for line in proc.stderr.splitlines() if line.startswith("lattune-tui:")]
+    assert len(errors) == 1 and f"--dask {address}: cannot reach the Dask scheduler" in errors[0]
+    assert "Traceback" not in proc.stderr
+    assert not out.exists()
+
+
+def test_the_command_tunes_on_a_running_scheduler(
+    dask_processes, tmp_path: Path, planted_path, planted
+) -> None:
+    out = tmp_path / "r.json"
+    address = dask_processes["address"]
+    proc = lattune(
+        "--batch", str(planted_path), "--out", str(out), "--tuner", "lm", "--max-iter", "2",
+        "--dask", address,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(out.read_text())
+    assert doc["compute"]["kind"] == "dask" and doc["compute"]["address"] == address
+    assert doc["compute"]["workers"] == 2 and doc["compute"]["warm_up_s"] > 0
+    assert doc["config"]["dask"] == address
+    serial = tune(TuningProblem(planted), "lm", max_iter=2, evaluator=SerialEvaluator())
+    assert list(doc["weights"].values()) == serial.weights.tolist()
+    assert doc["cost_final"] == serial.cost_final
+
+
+def test_ctrl_c_during_a_dask_run_writes_the_best_weights_and_releases_the_cluster(
+    tmp_path: Path, test_track_path
+) -> None:
+    """SIGINT to the whole process group, as a terminal's Ctrl-C sends it."""
+    out = tmp_path / "r.json"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "lattune_tui", "--batch", str(test_track_path), "--out", str(out),
+         "--tuner", "gd", "--max-iter", "400", "--dask", "local:2"],
+        stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+        start_new_session=True,
+    )  # fmt: skip
+    try:
+        tree = [psutil.Process(proc.pid)]
+        for line in proc.stderr:
+            if line.startswith("iteration 1"):
+                break
+        else:
+            pytest.fail("the run ended before its first iteration")
+        tree += psutil.Process(proc.pid).children(recursive=True)
+        assert len(tree) >= 3  # the command and its two worker processes at least
+        os.killpg(proc.pid, signal.SIGINT)
+        stdout, stderr = proc.communicate(timeout=120)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait(10)
+    assert proc.returncode == 130, stderr
+    assert "KeyboardInterrupt" not in stderr and "Traceback" not in stderr, stderr
+    doc = json.loads(out.read_text())
+    assert doc["interrupted"] is True and doc["compute"]["kind"] == "dask"
+    assert doc["cost_final"] <= doc["cost_initial"]
+    assert "cost J" in stdout
+    _, alive = psutil.wait_procs(tree, timeout=15)
+    assert not alive, f"processes left running: {alive}"
+
+
+def test_a_cluster_that_loses_all_its_workers_ends_the_run_with_exit_1(
+    tmp_path: Path, test_track_path
+) -> None:
+    """The only worker is killed mid-run: the best weights so far are written, interrupted,
+    with a message that says so, and the command exits 1."""
+    out = tmp_path / "r.json"
+    with dask_processes_cluster(tmp_path, n_workers=1) as cluster:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "lattune_tui", "--batch", str(test_track_path), "--out",
+             str(out), "--tuner", "gd", "--max-iter", "400", "--dask", cluster["address"]],
+            stdin=subprocess.DEVNULL, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+            env={**os.environ, "DASK_DISTRIBUTED__SCHEDULER__NO_WORKERS_TIMEOUT": "1s"},
+        )  # fmt: skip
+        try:
+            for line in proc.stderr:
+                if line.startswith("iteration 1"):
+                    break
+            cluster["workers"][0].kill()
+            _, stderr = proc.communicate(timeout=120)
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait(10)
+    assert proc.returncode == 1, stderr
+    assert "lost all its workers" in stderr and "Traceback" not in stderr
+    doc = json.loads(out.read_text())
+    assert doc["interrupted"] is True and "lost all its workers" in doc["message"]
+    assert doc["cost_final"] <= doc["cost_initial"]
