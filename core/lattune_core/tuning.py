@@ -28,6 +28,7 @@ from .evaluate import Evaluation, Evaluator, SerialEvaluator, make_evaluator
 from .identifiability import identifiability
 from .options import coerce
 from .problem import TuningProblem, total_deviations
+from .settings import weights_dict
 from .sim import ClosedLoopRun, Stopped
 
 
@@ -122,6 +123,11 @@ class TuningResult:
     def costs_final(self) -> np.ndarray:
         """J per drive at the tuned weights."""
         return np.array([run.cost for run in self.runs_final])
+
+    @property
+    def costs_per_sample(self) -> np.ndarray:
+        """J per sample of each drive at the tuned weights, so drives of any length compare."""
+        return np.array([run.cost / len(run.states) for run in self.runs_final])
 
 
 class TuningSession:
@@ -371,13 +377,18 @@ def tune(
     stop: threading.Event | None = None,
     max_iter: int | None = None,
     evaluator: Evaluator | None = None,
+    starts: int = 0,
+    seed: int = 0,
 ) -> TuningResult:
     """Tune ``problem`` with the registered tuner ``method``; see the module docstring.
 
     ``max_iter`` caps the iterations of any tuner (the CLI's ``--max-iter``), on
     top of the tuner's own stopping rules. ``evaluator`` runs the closed loops
     (default: a :class:`~.evaluate.ThreadedEvaluator` over every usable CPU, closed
-    at the end; one passed in stays open for the caller). The result carries the
+    at the end; one passed in stays open for the caller). ``starts`` = N > 0 runs
+    the tuner also from N starts spread over the bounds (see :func:`spread_starts`,
+    seeded by ``seed``); the best result wins and every start is reported in
+    ``extra["starts"]``; ``max_iter`` then applies to each start. The result carries the
     identifiability report (``extra``) and the :class:`~lattune_core.diagnosis.Diagnosis`
     at the best weights; neither can discard the result, and neither runs after a Stop.
     """
@@ -385,13 +396,138 @@ def tune(
     opts = make_options(method, options)
     if max_iter is not None and max_iter < 1:
         raise ConfigError(f"max_iter must be at least 1, got {max_iter}")
+    if starts < 0:
+        raise ConfigError(f"starts must be 0 or more, got {starts}")
     owned = evaluator is None
     evaluator = evaluator or make_evaluator("threads")
     try:
+        if starts:
+            return _tune_from_starts(
+                problem, method, spec, opts, callback, stop, max_iter, evaluator, starts, seed
+            )
         return _tune(problem, method, spec, opts, callback, stop, max_iter, evaluator)
     finally:
         if owned:
             evaluator.close()
+
+
+def spread_starts(problem: TuningProblem, n: int, seed: int = 0) -> np.ndarray:
+    """n start weight sets (n×5) spread log-uniformly over the bounds by a scrambled Sobol
+    sequence (seeded, so reproducible); held weights keep their start values."""
+    from scipy.stats import qmc
+
+    sobol = qmc.Sobol(int(problem.free_mask.sum()), scramble=True, seed=seed)
+    units = sobol.random_base2(max(0, int(np.ceil(np.log2(n)))))[:n]
+    return np.array([problem.weights_from_free(problem.free_from_unit(u)) for u in units])
+
+
+class _StartsCallback:
+    """Relays each start's iterations as one run: numbered on, with the best over all starts."""
+
+    def __init__(self, callback: Callback | None) -> None:
+        self.callback, self.offset, self.evaluations = callback, 0, 0
+        self.best_cost, self.best_weights = float("inf"), np.full(5, np.nan)
+        self.best_runs: tuple[ClosedLoopRun, ...] = ()
+
+    def __call__(self, info: IterationInfo) -> None:
+        if info.best_cost < self.best_cost:
+            self.best_cost, self.best_weights = info.best_cost, info.best_weights
+            self.best_runs = info.best_runs
+        if self.callback is not None:
+            self.callback(
+                dataclasses.replace(
+                    info,
+                    iteration=self.offset + info.iteration,
+                    evaluations=self.evaluations + info.evaluations,
+                    best_cost=self.best_cost,
+                    best_weights=self.best_weights,
+                    best_runs=self.best_runs,
+                )
+            )
+
+    def finished(self, result: TuningResult) -> None:
+        self.offset += result.nit
+        self.evaluations += result.nfev
+
+
+def _joined_history(results: Sequence[TuningResult]) -> list[tuple[int, float, float]]:
+    """The starts' histories one after another, numbered on, best cost over all so far."""
+    out: list[tuple[int, float, float]] = []
+    best = float("inf")
+    for result in results:
+        offset = len(out)
+        for iteration, cost, best_here in result.history:
+            best = min(best, best_here)
+            out.append((offset + iteration, cost, best))
+    return out
+
+
+def _tune_from_starts(
+    problem: TuningProblem,
+    method: str,
+    spec: TunerSpec,
+    opts: Any,
+    callback: Callback | None,
+    stop: threading.Event | None,
+    max_iter: int | None,
+    evaluator: Evaluator,
+    starts: int,
+    seed: int,
+) -> TuningResult:
+    started = time.perf_counter()
+    stop = stop or threading.Event()  # one for every start and the diagnosis after them
+    relay = _StartsCallback(callback)
+    points = np.vstack([problem.bounds.p0, spread_starts(problem, starts, seed)])
+    results: list[TuningResult] = []
+    indices: list[int] = []
+    report: list[dict[str, Any]] = []
+    for i, point in enumerate(points):
+        bounds = dataclasses.replace(problem.bounds, p0=point)
+        one = dataclasses.replace(problem, bounds=bounds)
+        try:
+            result = _tune(one, method, spec, opts, relay, stop, max_iter, evaluator, explain=False)
+        except ConfigError as exc:  # the planner fails at this start
+            report.append({"start": i, "initial_weights": weights_dict(point), "error": str(exc)})
+            if i == 0:
+                raise
+            continue
+        relay.finished(result)
+        results.append(result)
+        indices.append(i)
+        report.append(
+            {
+                "start": i,
+                "initial_weights": weights_dict(point),
+                "weights": weights_dict(result.weights),
+                "cost_initial": result.cost_initial,
+                "cost": result.cost_final,
+                "nit": result.nit,
+                "nfev": result.nfev,
+                "message": result.message,
+            }
+        )
+        if result.status == Status.STOPPED:
+            break
+    first = results[0]
+    at = min(range(len(results)), key=lambda j: results[j].cost_final)
+    best, index = results[at], indices[at]
+    stopped = any(r.status == Status.STOPPED for r in results)
+    joined = dataclasses.replace(
+        best,
+        initial_weights=first.initial_weights,
+        cost_initial=first.cost_initial,
+        deviations_initial=first.deviations_initial,
+        runs_initial=first.runs_initial,
+        status=Status.STOPPED if stopped else best.status,
+        message=f"best of {len(results)} starts (start {index}): {best.message}",
+        nit=sum(r.nit for r in results),
+        nfev=sum(r.nfev for r in results),
+        njev=sum(r.njev for r in results),
+        wall_s=time.perf_counter() - started,
+        history=_joined_history(results),
+        extra={**best.extra, "starts": report, "best_start": index, "seed": seed},
+    )
+    return _explained(joined, problem, stop, evaluator)
 
 
 def _tune(
@@ -403,6 +539,8 @@ def _tune(
     stop: threading.Event | None,
     max_iter: int | None,
     evaluator: Evaluator,
+    *,
+    explain: bool = True,
 ) -> TuningResult:
     session = TuningSession(
         problem, callback=callback, stop=stop, max_iter=max_iter, evaluator=evaluator
@@ -421,23 +559,13 @@ def _tune(
         status, message = Status.ITERATION_LIMIT, f"stopped at the iteration limit ({max_iter})"
     weights = problem.weights_from_free(session.best_q)
     wall_s = time.perf_counter() - session.started
-    explained = time.perf_counter()
-    ident, diagnosis, notes = _explain(
-        problem, weights, cost_initial, session.best_cost, session.stop, evaluator
-    )
-    extra = {
-        **extra,
-        "identifiability": ident,
-        **notes,
-        "explain_s": time.perf_counter() - explained,
-    }
     if session.failures:
         extra = {
             **extra,
             "failed_evaluations": len(session.failures),
             "first_failure": session.failures[0],
         }
-    return TuningResult(
+    result = TuningResult(
         method=method,
         weights=weights,
         initial_weights=problem.bounds.p0.copy(),
@@ -456,8 +584,25 @@ def _tune(
         runs_final=session.best_runs,
         options=dataclasses.asdict(opts),
         extra=extra,
-        diagnosis=diagnosis,
     )
+    return _explained(result, problem, session.stop, evaluator) if explain else result
+
+
+def _explained(
+    result: TuningResult, problem: TuningProblem, stop: threading.Event, evaluator: Evaluator
+) -> TuningResult:
+    """``result`` with the identifiability report and the diagnosis at its weights."""
+    started = time.perf_counter()
+    ident, diagnosis, notes = _explain(
+        problem, result.weights, result.cost_initial, result.cost_final, stop, evaluator
+    )
+    extra = {
+        **result.extra,
+        "identifiability": ident,
+        **notes,
+        "explain_s": time.perf_counter() - started,
+    }
+    return dataclasses.replace(result, extra=extra, diagnosis=diagnosis)
 
 
 def _explain(
@@ -470,28 +615,23 @@ def _explain(
 ) -> tuple[dict[str, Any], Diagnosis | None, dict[str, Any]]:
     """Identifiability report and diagnosis of a finished run, never at the cost of its result.
 
-    They evaluate through ``evaluator``, or through the fast backend when its backend
-    has no sensitivities (the reference planner: the fast one agrees with it to 1e−6).
-    After a Stop no further closed-loop run is made: the report is left out, and the
-    diagnosis says only what needs no runs (bounds, noise). A failure of either is
-    recorded in the returned notes instead of raised.
+    Both evaluate through ``evaluator``. A backend without sensitivities (the
+    CasADi reference) gets no report and no checked ranges: they would take about
+    60 reference runs, or the compiled planner that a reference run must not need;
+    the diagnosis then says what needs no runs (bounds, noise). After a Stop no
+    further closed-loop run is made either. A failure of either is recorded in the
+    returned notes instead of raised.
     """
     notes: dict[str, Any] = {}
     ident: dict[str, Any] = {"available": False, "reason": "not computed: the run was stopped"}
-    diagnosis, explainer = None, evaluator
+    diagnosis = None
     try:
-        if not evaluator.has_sensitivities:
-            explainer = SerialEvaluator()
-            explainer.prepare(problem.drives, problem.settings, "fast")
         if not stop.is_set():
-            ident = _identifiability(explainer, weights, problem.free_mask, stop)
-        costs = evaluator_costs(explainer, stop.is_set)
+            ident = _identifiability(evaluator, weights, problem.free_mask, stop)
+        costs = evaluator_costs(evaluator, stop.is_set) if evaluator.has_sensitivities else None
         diagnosis = diagnose(problem, weights, cost_initial, cost_final, ident, costs)
     except Exception as exc:  # a diagnosis must never discard the result
         notes["diagnosis_failed"] = f"{type(exc).__name__}: {exc}"
-    finally:
-        if explainer is not evaluator:
-            explainer.close()
     return ident, diagnosis, notes
 
 
