@@ -95,16 +95,9 @@ def path_geometry(
         )
     chord = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(px), np.diff(py)))])
     spline = CubicSpline(chord, np.column_stack([px, py]))
-    # Arc length of the spline from a fine evaluation, then a uniform grid in it.
-    fine_u = np.linspace(0.0, chord[-1], max(4 * int(chord[-1] / step), 8 * len(px)) + 1)
-    fine = spline(fine_u)
-    fine_s = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(fine, axis=0).T))])
-    length = float(fine_s[-1])
-    s = np.arange(0.0, length, step)
-    if length - s[-1] < step / 2 and len(s) > 1:
-        s = s[:-1]
-    s = np.append(s, length)
-    u = np.interp(s, fine_s, fine_u)
+    s, u = _arc_length_grid(
+        spline, float(chord[-1]), max(4 * int(chord[-1] / step), 8 * len(px)), step
+    )
     points, first, second = spline(u), spline(u, 1), spline(u, 2)
     theta = np.unwrap(np.arctan2(first[:, 1], first[:, 0]))
     cross = first[:, 0] * second[:, 1] - first[:, 1] * second[:, 0]
@@ -112,6 +105,35 @@ def path_geometry(
     if smoothing > 0:
         kappa = gaussian_filter1d(kappa, smoothing / step, mode="nearest")
     return PathGeometry((ox, oy), s, points[:, 0], points[:, 1], theta, kappa)
+
+
+_BLOCK = 1 << 16  # spline evaluations at a time while measuring arc length
+
+
+def _arc_length_grid(
+    spline: CubicSpline, total_u: float, n_fine: int, step: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Arc lengths s every ``step`` from 0 (the last interval ≥ step / 2, then the end) and
+    the spline parameter u at each.
+
+    The length is measured on ``n_fine`` chords of the spline, evaluated a block at a
+    time, so a long route's geometry needs memory for its grid, not for the fine chords.
+    """
+    s_parts, u_parts = [], []
+    offset, k = 0.0, 0
+    for lo in range(0, n_fine, _BLOCK):
+        fine_u = total_u * np.arange(lo, min(lo + _BLOCK, n_fine) + 1) / n_fine
+        fine = spline(fine_u)
+        fine_s = offset + np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(fine, axis=0).T))])
+        stop = int(fine_s[-1] // step) + 1  # grid points k·step ≤ the block's end
+        targets = step * np.arange(k, stop)
+        s_parts.append(targets)
+        u_parts.append(np.interp(targets, fine_s, fine_u))
+        offset, k = float(fine_s[-1]), stop
+    s, u = np.concatenate(s_parts), np.concatenate(u_parts)
+    keep = s < offset - step / 2 if len(s) > 1 else s < offset  # the end is appended below
+    keep[0] = True
+    return np.append(s[keep], offset), np.append(u[keep], total_u)
 
 
 @dataclass(frozen=True, eq=False)
