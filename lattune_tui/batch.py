@@ -181,10 +181,9 @@ def _load(
     logs: list[Path], validate: list[Path], config: TuningConfig, use_intact: bool
 ) -> tuple[list[CampaignDrive], list[CampaignDrive]]:
     entries = expand_logs(logs, "train") + expand_logs(validate, "validation")
-    settings = config.import_settings  # how the ROS 2 bags among the logs are imported
     drives = load_campaign(
         entries,
-        load=lambda path: load(path, settings=settings, use_intact=use_intact),
+        load=lambda path: load(path, settings=config.import_settings, use_intact=use_intact),
     )
     return [d for d in drives if d.role == "train"], [d for d in drives if d.role == "validation"]
 
@@ -279,7 +278,7 @@ def _tune_campaign(
         markup=False,
     )
 
-    def run(p: TuningProblem) -> TuningResult:
+    def run(p: TuningProblem, explain: bool = True) -> TuningResult:
         return tune(
             p,
             config.tuner,
@@ -290,6 +289,7 @@ def _tune_campaign(
             evaluator=pool,
             starts=starts,
             seed=seed,
+            explain=explain,
         )
 
     sections: dict = {}
@@ -298,7 +298,7 @@ def _tune_campaign(
 
             def tune_on(fit: list[CampaignDrive]) -> FoldOutcome:
                 err.print(f"fold: tuning on {len(fit)} of {len(train)} drives", markup=False)
-                fold = run(TuningProblem(tuple(d.drive for d in fit), *_same(problem)))
+                fold = run(TuningProblem(tuple(d.drive for d in fit), *_same(problem)), False)
                 return FoldOutcome(fold.weights, fold.cost_initial, fold.cost_final)
 
             sections["folds"] = cross_validate(
@@ -353,6 +353,11 @@ def _tune_campaign(
     return EXIT_INTERRUPTED if result.interrupted else EXIT_OK
 
 
+def _same(problem: TuningProblem) -> tuple:
+    """The problem's settings, bounds, backend and held weights, for a fold's problem."""
+    return problem.settings, problem.bounds, problem.backend, problem.held
+
+
 def run_convert(
     bag: Path, out: Path, config: TuningConfig, *, force: bool = False, use_intact: bool = False
 ) -> int:
@@ -382,8 +387,3 @@ def run_convert(
         markup=False,
     )
     return EXIT_OK
-
-
-def _same(problem: TuningProblem) -> tuple:
-    """The problem's settings, bounds, backend and held weights, for a fold's problem."""
-    return problem.settings, problem.bounds, problem.backend, problem.held

@@ -4,10 +4,10 @@
 tunes without it and never imports Textual, so it runs in a pipeline or over a
 plain SSH session. ``--batch`` may be repeated, and takes directories and
 manifests: a campaign (``--validate``, ``--folds``, ``--evaluate``, ``--starts``).
-``lattune-tui --convert BAG --out drive.mcap`` writes a ROS 2 bag's imported
-drive as a lattune-layout log. A LOG may be a lattune-layout log or a ROS 2 bag
-(``--pose-topic``, ``--reference-topic``, ``--reference``, ``--rate`` say how a
-bag is imported). Errors the user can fix are one line on stderr, exit code 2.
+A LOG may be a lattune-layout log or a ROS 2 bag (``--pose-topic``,
+``--reference-topic``, ``--reference``, ``--rate`` say how a bag is imported);
+``lattune-tui --convert BAG --out drive.mcap`` writes a bag's imported drive as a
+lattune-layout log. Errors the user can fix are one line on stderr, exit code 2.
 """
 
 from __future__ import annotations
