@@ -363,16 +363,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
     import_minutes = 1.0 if args.quick else 5.0
-    if args.only == "import":
-        report = {"version": __version__, "quick": args.quick}
-        report["import"] = bench_import(import_minutes)
-        report["import.s_per_hour"] = report["import"]["s_per_hour"]
-        report["import.peak_mb"] = report["import"]["peak_mb"]
-        print("| measure | value |\n|---|---|")
-        for label, value in import_rows(report):
-            print(f"| {label} | {value} |")
-        if args.json:
-            args.json.write_text(json.dumps(report, indent=2) + "\n")
+    if args.only == "import":  # needs neither the sample logs nor a compiled planner
+        print(json.dumps({"import": bench_import(import_minutes)}, indent=2))
         return 0
     test_track = load_drive_log(SAMPLES / "test_track.mcap")
     planted = load_drive_log(SAMPLES / "planted.mcap")
