@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 
 from .cost import Q_J
+from .diagnosis import Diagnosis, diagnose, evaluator_costs
 from .errors import ConfigError
 from .evaluate import Evaluation, Evaluator, SerialEvaluator, make_evaluator
 from .identifiability import identifiability
@@ -88,6 +89,7 @@ class TuningResult:
     runs_final: list[ClosedLoopRun]
     options: Mapping[str, Any]
     extra: Mapping[str, Any] = field(default_factory=dict)
+    diagnosis: Diagnosis | None = None
 
     @property
     def success(self) -> bool:
@@ -383,10 +385,12 @@ def tune(
     ``max_iter`` caps the iterations of any tuner (the CLI's ``--max-iter``), on
     top of the tuner's own stopping rules. ``evaluator`` runs the closed loops
     (default: a :class:`~.evaluate.ThreadedEvaluator` over every usable CPU, closed
-    at the end; one passed in stays open for the caller). ``starts`` = N > 0 runs
-    the tuner also from N starts spread over the bounds (see :func:`spread_starts`,
-    seeded by ``seed``); the best result wins and every start is reported in
-    ``extra["starts"]``; ``max_iter`` then applies to each start.
+    at the end; one passed in stays open for the caller). The result carries the
+    identifiability report (``extra``) and the :class:`~lattune_core.diagnosis.Diagnosis`
+    at the best weights; neither can discard the result, and neither runs after a Stop.
+    ``starts`` = N > 0 runs the tuner also from N starts spread over the bounds (see
+    :func:`spread_starts`, seeded by ``seed``); the best result wins and every start
+    is reported in ``extra["starts"]``; ``max_iter`` then applies to each start.
     """
     spec = _spec(method)
     opts = make_options(method, options)
@@ -480,7 +484,7 @@ def _tune_from_starts(
         bounds = dataclasses.replace(problem.bounds, p0=point)
         one = dataclasses.replace(problem, bounds=bounds)
         try:
-            result = _tune(one, method, spec, opts, relay, stop, max_iter, evaluator)
+            result = _tune(one, method, spec, opts, relay, stop, max_iter, evaluator, False)
         except ConfigError as exc:  # the planner fails at this start
             report.append({"start": i, "initial_weights": weights_dict(point), "error": str(exc)})
             if i == 0:
@@ -507,6 +511,13 @@ def _tune_from_starts(
     at = min(range(len(results)), key=lambda j: results[j].cost_final)
     best, index = results[at], indices[at]
     stopped = any(r.status == Status.STOPPED for r in results)
+    explained = time.perf_counter()  # only the winner is explained
+    evaluator.prepare(problem.drives, problem.settings, problem.backend)
+    ident, diagnosis, notes = _explain(
+        problem, best.weights, first.cost_initial, best.cost_final,
+        stop or threading.Event(), evaluator,
+    )  # fmt: skip
+    explain = {"identifiability": ident, **notes, "explain_s": time.perf_counter() - explained}
     return dataclasses.replace(
         best,
         initial_weights=first.initial_weights,
@@ -520,7 +531,8 @@ def _tune_from_starts(
         njev=sum(r.njev for r in results),
         wall_s=time.perf_counter() - started,
         history=_joined_history(results),
-        extra={**best.extra, "starts": report, "best_start": index, "seed": seed},
+        extra={**best.extra, **explain, "starts": report, "best_start": index, "seed": seed},
+        diagnosis=diagnosis,
     )
 
 
@@ -533,7 +545,9 @@ def _tune(
     stop: threading.Event | None,
     max_iter: int | None,
     evaluator: Evaluator,
+    explain: bool = True,
 ) -> TuningResult:
+    """One tuner run; ``explain`` adds the identifiability report and the diagnosis."""
     session = TuningSession(
         problem, callback=callback, stop=stop, max_iter=max_iter, evaluator=evaluator
     )
@@ -550,7 +564,19 @@ def _tune(
     except IterationLimit:
         status, message = Status.ITERATION_LIMIT, f"stopped at the iteration limit ({max_iter})"
     weights = problem.weights_from_free(session.best_q)
-    extra = {**extra, "identifiability": identifiability(evaluator, weights, problem.free_mask)}
+    wall_s = time.perf_counter() - session.started
+    diagnosis = None
+    if explain:
+        explained = time.perf_counter()
+        ident, diagnosis, notes = _explain(
+            problem, weights, cost_initial, session.best_cost, session.stop, evaluator
+        )
+        extra = {
+            **extra,
+            "identifiability": ident,
+            **notes,
+            "explain_s": time.perf_counter() - explained,
+        }
     if session.failures:
         extra = {
             **extra,
@@ -570,10 +596,53 @@ def _tune(
         nit=session.nit,
         nfev=session.nfev,
         njev=session.njev,
-        wall_s=time.perf_counter() - session.started,
+        wall_s=wall_s,
         history=session.history,
         runs_initial=runs_initial,
         runs_final=session.best_runs,
         options=dataclasses.asdict(opts),
         extra=extra,
+        diagnosis=diagnosis,
     )
+
+
+def _explain(
+    problem: TuningProblem,
+    weights: np.ndarray,
+    cost_initial: float,
+    cost_final: float,
+    stop: threading.Event,
+    evaluator: Evaluator,
+) -> tuple[dict[str, Any], Diagnosis | None, dict[str, Any]]:
+    """Identifiability report and diagnosis of a finished run, never at the cost of its result.
+
+    Both evaluate through ``evaluator``. A backend without sensitivities (the
+    CasADi reference) gets no report and no checked ranges: they would take about
+    60 reference runs, or the compiled planner that a reference run must not need;
+    the diagnosis then says what needs no runs (bounds, noise). After a Stop no
+    further closed-loop run is made either. A failure of either is recorded in the
+    returned notes instead of raised.
+    """
+    notes: dict[str, Any] = {}
+    ident: dict[str, Any] = {"available": False, "reason": "not computed: the run was stopped"}
+    diagnosis = None
+    try:
+        if not stop.is_set():
+            ident = _identifiability(evaluator, weights, problem.free_mask, stop)
+        costs = evaluator_costs(evaluator, stop.is_set) if evaluator.has_sensitivities else None
+        diagnosis = diagnose(problem, weights, cost_initial, cost_final, ident, costs)
+    except Exception as exc:  # a diagnosis must never discard the result
+        notes["diagnosis_failed"] = f"{type(exc).__name__}: {exc}"
+    return ident, diagnosis, notes
+
+
+def _identifiability(
+    evaluator: Evaluator, weights: np.ndarray, free: np.ndarray, stop: threading.Event
+) -> dict[str, Any]:
+    """The identifiability report, or why there is none; never raises."""
+    try:
+        return identifiability(evaluator, weights, free, stop.is_set)
+    except Stopped:
+        return {"available": False, "reason": "not computed: stopped during the report"}
+    except Exception as exc:  # a report must never discard the result
+        return {"available": False, "reason": f"failed: {type(exc).__name__}: {exc}"}
