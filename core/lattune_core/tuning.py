@@ -379,18 +379,21 @@ def tune(
     evaluator: Evaluator | None = None,
     starts: int = 0,
     seed: int = 0,
+    explain: bool = True,
 ) -> TuningResult:
     """Tune ``problem`` with the registered tuner ``method``; see the module docstring.
 
     ``max_iter`` caps the iterations of any tuner (the CLI's ``--max-iter``), on
     top of the tuner's own stopping rules. ``evaluator`` runs the closed loops
     (default: a :class:`~.evaluate.ThreadedEvaluator` over every usable CPU, closed
-    at the end; one passed in stays open for the caller). The result carries the
+    at the end; one passed in stays open for the caller). ``starts`` = N > 0 runs
+    the tuner also from N starts spread over the bounds (see :func:`spread_starts`,
+    seeded by ``seed``); the best result wins and every start is reported in
+    ``extra["starts"]``; ``max_iter`` then applies to each start. The result carries the
     identifiability report (``extra``) and the :class:`~lattune_core.diagnosis.Diagnosis`
     at the best weights; neither can discard the result, and neither runs after a Stop.
-    ``starts`` = N > 0 runs the tuner also from N starts spread over the bounds (see
-    :func:`spread_starts`, seeded by ``seed``); the best result wins and every start
-    is reported in ``extra["starts"]``; ``max_iter`` then applies to each start.
+    ``explain=False`` leaves both out (about 60 runs), for a caller that only wants
+    the weights, such as one fold of a cross-validation.
     """
     spec = _spec(method)
     opts = make_options(method, options)
@@ -403,9 +406,12 @@ def tune(
     try:
         if starts:
             return _tune_from_starts(
-                problem, method, spec, opts, callback, stop, max_iter, evaluator, starts, seed
-            )
-        return _tune(problem, method, spec, opts, callback, stop, max_iter, evaluator)
+                problem, method, spec, opts, callback, stop, max_iter, evaluator, starts, seed,
+                explain,
+            )  # fmt: skip
+        return _tune(
+            problem, method, spec, opts, callback, stop, max_iter, evaluator, explain=explain
+        )
     finally:
         if owned:
             evaluator.close()
@@ -473,8 +479,10 @@ def _tune_from_starts(
     evaluator: Evaluator,
     starts: int,
     seed: int,
+    explain: bool,
 ) -> TuningResult:
     started = time.perf_counter()
+    stop = stop or threading.Event()  # one for every start and the diagnosis after them
     relay = _StartsCallback(callback)
     points = np.vstack([problem.bounds.p0, spread_starts(problem, starts, seed)])
     results: list[TuningResult] = []
@@ -484,7 +492,7 @@ def _tune_from_starts(
         bounds = dataclasses.replace(problem.bounds, p0=point)
         one = dataclasses.replace(problem, bounds=bounds)
         try:
-            result = _tune(one, method, spec, opts, relay, stop, max_iter, evaluator, False)
+            result = _tune(one, method, spec, opts, relay, stop, max_iter, evaluator, explain=False)
         except ConfigError as exc:  # the planner fails at this start
             report.append({"start": i, "initial_weights": weights_dict(point), "error": str(exc)})
             if i == 0:
@@ -511,14 +519,7 @@ def _tune_from_starts(
     at = min(range(len(results)), key=lambda j: results[j].cost_final)
     best, index = results[at], indices[at]
     stopped = any(r.status == Status.STOPPED for r in results)
-    explained = time.perf_counter()  # only the winner is explained
-    evaluator.prepare(problem.drives, problem.settings, problem.backend)
-    ident, diagnosis, notes = _explain(
-        problem, best.weights, first.cost_initial, best.cost_final,
-        stop or threading.Event(), evaluator,
-    )  # fmt: skip
-    explain = {"identifiability": ident, **notes, "explain_s": time.perf_counter() - explained}
-    return dataclasses.replace(
+    joined = dataclasses.replace(
         best,
         initial_weights=first.initial_weights,
         cost_initial=first.cost_initial,
@@ -531,9 +532,9 @@ def _tune_from_starts(
         njev=sum(r.njev for r in results),
         wall_s=time.perf_counter() - started,
         history=_joined_history(results),
-        extra={**best.extra, **explain, "starts": report, "best_start": index, "seed": seed},
-        diagnosis=diagnosis,
+        extra={**best.extra, "starts": report, "best_start": index, "seed": seed},
     )
+    return _explained(joined, problem, stop, evaluator) if explain else joined
 
 
 def _tune(
@@ -545,9 +546,9 @@ def _tune(
     stop: threading.Event | None,
     max_iter: int | None,
     evaluator: Evaluator,
+    *,
     explain: bool = True,
 ) -> TuningResult:
-    """One tuner run; ``explain`` adds the identifiability report and the diagnosis."""
     session = TuningSession(
         problem, callback=callback, stop=stop, max_iter=max_iter, evaluator=evaluator
     )
@@ -565,25 +566,13 @@ def _tune(
         status, message = Status.ITERATION_LIMIT, f"stopped at the iteration limit ({max_iter})"
     weights = problem.weights_from_free(session.best_q)
     wall_s = time.perf_counter() - session.started
-    diagnosis = None
-    if explain:
-        explained = time.perf_counter()
-        ident, diagnosis, notes = _explain(
-            problem, weights, cost_initial, session.best_cost, session.stop, evaluator
-        )
-        extra = {
-            **extra,
-            "identifiability": ident,
-            **notes,
-            "explain_s": time.perf_counter() - explained,
-        }
     if session.failures:
         extra = {
             **extra,
             "failed_evaluations": len(session.failures),
             "first_failure": session.failures[0],
         }
-    return TuningResult(
+    result = TuningResult(
         method=method,
         weights=weights,
         initial_weights=problem.bounds.p0.copy(),
@@ -602,8 +591,25 @@ def _tune(
         runs_final=session.best_runs,
         options=dataclasses.asdict(opts),
         extra=extra,
-        diagnosis=diagnosis,
     )
+    return _explained(result, problem, session.stop, evaluator) if explain else result
+
+
+def _explained(
+    result: TuningResult, problem: TuningProblem, stop: threading.Event, evaluator: Evaluator
+) -> TuningResult:
+    """``result`` with the identifiability report and the diagnosis at its weights."""
+    started = time.perf_counter()
+    ident, diagnosis, notes = _explain(
+        problem, result.weights, result.cost_initial, result.cost_final, stop, evaluator
+    )
+    extra = {
+        **result.extra,
+        "identifiability": ident,
+        **notes,
+        "explain_s": time.perf_counter() - started,
+    }
+    return dataclasses.replace(result, extra=extra, diagnosis=diagnosis)
 
 
 def _explain(

@@ -41,20 +41,20 @@ Sink = Callable[[int, bytes], None]  # receives (log_time ns, payload) of one me
 _SHOWN_CHARS = 40  # how much of a name taken from the file a message quotes
 
 
-def shown(text: str) -> str:
+def shown(text: str, chars: int = _SHOWN_CHARS) -> str:
     """Text from the file (a topic, a field name) made safe for a one-line message.
 
     Control characters would break the line and a long name would drown the
-    message, so such text appears as a shortened Python literal instead.
+    message, so such text appears as a Python literal shortened to ``chars``.
     """
-    if len(text) > _SHOWN_CHARS or not text.isprintable():
-        return quoted(text)
+    if len(text) > chars or not text.isprintable():
+        return quoted(text, chars)
     return text
 
 
-def quoted(text: str) -> str:
+def quoted(text: str, chars: int = _SHOWN_CHARS) -> str:
     """Text from the file as a Python literal, shortened: one line whatever it holds."""
-    return repr(text[:_SHOWN_CHARS]) + ("…" if len(text) > _SHOWN_CHARS else "")
+    return repr(text[:chars]) + ("…" if len(text) > chars else "")
 
 
 def listed(names: Sequence[str], shown_count: int) -> str:
@@ -269,9 +269,15 @@ class Scan:
     """One pass over a file: the routed messages, the container's records, what was lost."""
 
     def __init__(
-        self, source: str, size: int, limits: LoadLimits, sinks: Mapping[str, Sink]
+        self,
+        source: str,
+        size: int,
+        limits: LoadLimits,
+        sinks: Mapping[str, Sink],
+        progress: Callable[[float], None] | None = None,
     ) -> None:
         self.source = source
+        self._progress = progress
         self.size = size
         self.limits = limits
         self.profile: str | None = None  # from the header record
@@ -411,6 +417,8 @@ class Scan:
                 except _Malformed as bad:
                     self._damaged(f"the {record_name(opcode)} at byte {pos}", str(bad))
             pos = body_at + length
+            if self._progress is not None:
+                self._progress(pos / self.size)
 
     def _truncated(self, pos: int, complete: bool, where: str) -> None:
         if complete:  # the end is there, so the records before it are what is broken
@@ -535,17 +543,24 @@ class _HashingReader:
 
 
 def scan_file(
-    path: str | os.PathLike[str], sinks: Mapping[str, Sink], limits: LoadLimits | None = None
+    path: str | os.PathLike[str],
+    sinks: Mapping[str, Sink],
+    limits: LoadLimits | None = None,
+    *,
+    progress: Callable[[float], None] | None = None,
 ) -> Scan:
     """Read the file the user named (and nothing else), routing ``sinks``' topics to them,
-    and hash it on the way."""
+    and hash it on the way.
+
+    ``progress`` is told the fraction of the file read after each record.
+    """
     source = str(path)
     try:
         with open(path, "rb") as raw:
             info = os.fstat(raw.fileno())
             if not stat.S_ISREG(info.st_mode):
                 raise DriveLogError(f"{source}: cannot read: not a regular file")
-            scan = Scan(source, info.st_size, limits or LoadLimits(), sinks)
+            scan = Scan(source, info.st_size, limits or LoadLimits(), sinks, progress)
             stream = _HashingReader(raw)
             scan.read(stream)
             scan.sha256 = stream.hexdigest()
