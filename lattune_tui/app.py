@@ -29,7 +29,7 @@ from lattune_core import available_tuners
 from lattune_core.closed_loop import BACKENDS
 from lattune_core.config import TuningConfig
 from lattune_core.errors import DamagedLogError, DriveLogError
-from lattune_core.io import file_sha256, load
+from lattune_core.io import load
 
 from .format import display_path, plural
 from .history import History, RunRecord
@@ -144,9 +144,9 @@ class LattuneApp(App[None]):
     def _load_in_background(self, path: Path, use_intact: bool) -> None:
         """A big recording takes a while to scan; the UI stays live meanwhile."""
         try:
-            drives = tuple(load(path, use_intact=use_intact))
-            sha256 = drives[0].sha256 or file_sha256(path)  # the loader hashes what it read
-            message: DriveLoaded | DriveLoadFailed = DriveLoaded(path, drives, sha256)
+            settings = self.session.config.import_settings  # how a ROS 2 bag is imported
+            drives = tuple(load(path, settings=settings, use_intact=use_intact))
+            message: DriveLoaded | DriveLoadFailed = DriveLoaded(path, drives)
         except DamagedLogError as exc:  # the app offers its own key for the intact parts
             message = DriveLoadFailed(path, exc.damage, damaged=True)
         except DriveLogError as exc:
@@ -161,8 +161,9 @@ class LattuneApp(App[None]):
 
     def on_drive_loaded(self, message: DriveLoaded) -> None:
         session = self.session
-        runs = self.history.load(message.sha256)
-        session.open(message.path, message.drives, message.sha256, runs)
+        sha256 = message.drives[0].sha256
+        runs = self.history.load(sha256) if sha256 else []
+        session.open(message.path, message.drives, sha256, runs)
         screen = self._open_screen()
         screen.show_status("")
         screen.set_recent(self.recent.add(message.path))
@@ -204,7 +205,7 @@ class LattuneApp(App[None]):
             started=datetime.now(UTC),
         )
         session.add_run(record)
-        problem = self.history.add(record)
+        problem = self.history.add(record) if session.sha256 else "the log has no SHA-256"
         if problem is not None:
             self.notify(f"run not kept in the history: {problem}", severity="warning")
         self.switch_screen(

@@ -29,12 +29,11 @@ class LogChosen(Message):
 class DriveLoaded(Message):
     """A drive log was read and validated: its segments, one unless it had to be split.
 
-    ``sha256`` is the hash of the file's bytes, the key of its run history.
+    The loader hashed what it read (``DriveLog.sha256``): the key of the log's run history.
     """
 
     path: Path
     drives: tuple[DriveLog, ...]
-    sha256: str
 
 
 @dataclass

@@ -41,7 +41,9 @@ class Session:
     unexported: int = 0
     export_dir: Path | None = None
 
-    def open(self, path: Path, drives: tuple[DriveLog, ...], sha256: str, runs: list[RunRecord]):
+    def open(
+        self, path: Path, drives: tuple[DriveLog, ...], sha256: str | None, runs: list[RunRecord]
+    ) -> None:
         """A new log is open: its segments and its stored runs; the draft carries over."""
         self.log, self.drives, self.sha256, self.runs = path, drives, sha256, runs
 
