@@ -30,10 +30,12 @@ from lattune_core.closed_loop import BACKENDS
 from lattune_core.config import TuningConfig
 from lattune_core.errors import DamagedLogError, DriveLogError
 from lattune_core.io import load
+from lattune_core.io.load import sniff
 
 from .format import display_path, plural
 from .history import History, RunRecord
 from .messages import (
+    BagChosen,
     DraftEdited,
     DriveLoaded,
     DriveLoadFailed,
@@ -43,6 +45,7 @@ from .messages import (
     StartFrom,
 )
 from .recent import RecentFiles
+from .screens.bag import BagScreen, ImportSettingsChosen
 from .screens.confirm import ConfirmScreen
 from .screens.drive import DriveScreen
 from .screens.help import HelpScreen, user_bindings
@@ -143,10 +146,13 @@ class LattuneApp(App[None]):
     @work(thread=True, exit_on_error=False, exclusive=True, group="load")
     def _load_in_background(self, path: Path, use_intact: bool) -> None:
         """A big recording takes a while to scan; the UI stays live meanwhile."""
+        message: DriveLoaded | DriveLoadFailed | BagChosen
         try:
-            settings = self.session.config.import_settings  # how a ROS 2 bag is imported
-            drives = tuple(load(path, settings=settings, use_intact=use_intact))
-            message: DriveLoaded | DriveLoadFailed = DriveLoaded(path, drives)
+            if sniff(path) == "ros2":  # the user sees its topics and roles first
+                message = BagChosen(path)
+            else:
+                drives = tuple(load(path, use_intact=use_intact))
+                message = DriveLoaded(path, drives)
         except DamagedLogError as exc:  # the app offers its own key for the intact parts
             message = DriveLoadFailed(path, exc.damage, damaged=True)
         except DriveLogError as exc:
@@ -175,6 +181,14 @@ class LattuneApp(App[None]):
                 title="Set-up",
                 severity="warning",
             )
+
+    def on_bag_chosen(self, message: BagChosen) -> None:
+        self._open_screen().show_status("")
+        self.push_screen(BagScreen(message.path, self.session.config.import_settings))
+
+    def on_import_settings_chosen(self, message: ImportSettingsChosen) -> None:
+        """The bag screen's choice is part of the draft, saved with the config like the rest."""
+        self.session.choose_import(message.settings)
 
     def on_drive_load_failed(self, message: DriveLoadFailed) -> None:
         damaged = message.path if message.damaged else None

@@ -37,6 +37,13 @@ class DriveLoaded(Message):
 
 
 @dataclass
+class BagChosen(Message):
+    """The chosen file is a ROS 2 bag: its topics' roles are chosen before it is imported."""
+
+    path: Path
+
+
+@dataclass
 class DriveLoadFailed(Message):
     """A drive log could not be used; ``error`` is the loader's message, ready to show.
 

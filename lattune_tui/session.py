@@ -16,6 +16,7 @@ import numpy as np
 
 from lattune_core import WEIGHT_NAMES, DriveLog, WeightBounds
 from lattune_core.config import TuningConfig
+from lattune_core.io import ImportSettings
 
 from .history import RunRecord
 from .messages import RunRequest
@@ -52,6 +53,10 @@ class Session:
         self.problems = problems
         if config is not None and not problems:
             self.config = config
+
+    def choose_import(self, settings: ImportSettings) -> None:
+        """How ROS 2 bags are imported (the bag screen's choice), kept in the config."""
+        self.config = dataclasses.replace(self.config, import_settings=settings)
 
     def request(self) -> RunRequest:
         """The next run, or ValueError saying what stops it."""

@@ -12,13 +12,16 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 from textual.pilot import Pilot
 from textual.widgets import Input, Select, Static, TabbedContent
 
 from lattune_core import WEIGHT_NAMES
+from lattune_core.samples_ros2 import simulate, write_nav2_bag
 from lattune_tui.format import exact, number
 from lattune_tui.history import History
+from lattune_tui.screens.bag import BagScreen
 from lattune_tui.screens.compare import CompareScreen
 from lattune_tui.screens.confirm import ConfirmScreen
 from lattune_tui.screens.drive import DriveScreen
@@ -322,3 +325,23 @@ async def test_a_result_on_a_bound_is_explained_in_words(tmp_path) -> None:
         text = str(results.query_one("#results-diagnosis").render())
         assert "near its lower bound" in text and "is not determined by this drive" in text
         assert app.session.runs[-1].warnings == results.result.diagnosis.warnings
+
+
+@sync
+async def test_a_ros2_bag_opens_through_its_import_screen_and_keeps_its_runs(tmp_path) -> None:
+    s = np.arange(0.0, 600.0, 2.0)
+    heading = np.clip((s - 150.0) / 150.0, 0.0, 1.5)
+    step = np.diff(s, prepend=0.0)
+    road = np.column_stack([np.cumsum(step * np.cos(heading)), np.cumsum(step * np.sin(heading))])
+    bag = write_nav2_bag(tmp_path / "nav2", simulate(road, rate_hz=10, duration_s=15))
+    app = make_app(tmp_path, bag)
+    async with app.run_test(size=SIZE) as pilot:
+        await until(pilot, lambda: isinstance(app.screen, BagScreen), "the bag's topics")
+        await pilot.press("ctrl+r")  # import with the detected roles
+        await until(pilot, lambda: isinstance(app.screen, DriveScreen), "the imported drive")
+        assert app.session.log == bag and app.session.sha256
+        assert app.session.config.import_settings.pose_topic == "/odom"
+        await tune(pilot, "lm")
+        assert app.session.config.import_settings.pose_topic == "/odom"  # the set-up kept it
+    (kept,) = History(tmp_path / "state").load(app.session.sha256)
+    assert kept.config["import"]["pose_topic"] == "/odom"

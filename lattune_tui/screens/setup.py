@@ -10,6 +10,7 @@ depends on this screen being open.
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import ClassVar
 
@@ -210,7 +211,9 @@ the next run and the next log (an invalid field is not kept: you are told).
         if problems:
             return None, problems
         try:
-            config = TuningConfig(
+            # Settings this screen does not show (how bags are imported, …) stay as they were.
+            config = dataclasses.replace(
+                self.config,
                 planner=self.query_one("#planner", OptionsForm).build(),
                 bounds=editor.bounds(),
                 tuner=str(self.query_one("#tuner", Select).value),
