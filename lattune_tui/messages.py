@@ -29,16 +29,18 @@ class LogChosen(Message):
 class DriveLoaded(Message):
     """A drive log was read and validated: its segments, one unless it had to be split.
 
-    ``sha256`` is the hash of the file's bytes, the key of its run history.
+    The loader hashed what it read (``DriveLog.sha256``): the key of the log's run history.
     """
 
     path: Path
     drives: tuple[DriveLog, ...]
 
-    @property
-    def sha256(self) -> str:
-        """The loader hashes the bytes it read; a drive made in memory has no file to hash."""
-        return self.drives[0].sha256 or ""
+
+@dataclass
+class BagChosen(Message):
+    """The chosen file is a ROS 2 bag: its topics' roles are chosen before it is imported."""
+
+    path: Path
 
 
 @dataclass

@@ -16,6 +16,7 @@ import numpy as np
 
 from lattune_core import WEIGHT_NAMES, DriveLog, WeightBounds
 from lattune_core.config import TuningConfig
+from lattune_core.io import ImportSettings
 
 from .history import RunRecord
 from .messages import RunRequest
@@ -41,7 +42,9 @@ class Session:
     unexported: int = 0
     export_dir: Path | None = None
 
-    def open(self, path: Path, drives: tuple[DriveLog, ...], sha256: str, runs: list[RunRecord]):
+    def open(
+        self, path: Path, drives: tuple[DriveLog, ...], sha256: str | None, runs: list[RunRecord]
+    ) -> None:
         """A new log is open: its segments and its stored runs; the draft carries over."""
         self.log, self.drives, self.sha256, self.runs = path, drives, sha256, runs
 
@@ -50,6 +53,10 @@ class Session:
         self.problems = problems
         if config is not None and not problems:
             self.config = config
+
+    def choose_import(self, settings: ImportSettings) -> None:
+        """How ROS 2 bags are imported (the bag screen's choice), kept in the config."""
+        self.config = dataclasses.replace(self.config, import_settings=settings)
 
     def request(self) -> RunRequest:
         """The next run, or ValueError saying what stops it."""

@@ -30,6 +30,7 @@ from lattune_core.io.ros2 import ROLE_TYPES
 
 from ..format import display_path
 from ..messages import DriveLoaded, DriveLoadFailed
+from ..widgets.field import Field
 
 NONE = ""  # the Select value for "no topic" (detection then finds none)
 
@@ -101,9 +102,9 @@ drive summary follows, with max |d|, so a wrong reference shows before tuning.
                     yield Label(role, classes="form-label")
                     yield Select[str]([], id=f"bag-{role}", prompt="(none)", allow_blank=True)
                 yield Label("reference CSV", classes="form-label")
-                yield Input(self.settings.reference_csv, id="bag-csv", placeholder="x,y file")
+                yield Field(self.settings.reference_csv, id="bag-csv", placeholder="x,y file")
                 yield Label("rate [Hz]", classes="form-label")
-                yield Input(repr(self.settings.rate_hz), id="bag-rate", type="number")
+                yield Field(repr(self.settings.rate_hz), id="bag-rate", type="number")
             yield Static(id="bag-status", markup=False)
             yield ProgressBar(id="bag-progress", total=1.0, show_eta=False)
         yield Footer()
