@@ -26,9 +26,10 @@ from textual.screen import Screen
 from textual.worker import get_current_worker
 
 from lattune_core import available_tuners
+from lattune_core.campaign import MANIFEST_SUFFIXES, CampaignDrive, expand_logs, load_campaign
 from lattune_core.closed_loop import BACKENDS
 from lattune_core.config import TuningConfig
-from lattune_core.errors import DamagedLogError, DriveLogError
+from lattune_core.errors import DamagedLogError, DriveLogError, LattuneError
 from lattune_core.io import load
 from lattune_core.io.load import sniff
 
@@ -36,6 +37,8 @@ from .format import display_path, plural
 from .history import History, RunRecord
 from .messages import (
     BagChosen,
+    CampaignChosen,
+    CampaignLoaded,
     DraftEdited,
     DriveLoaded,
     DriveLoadFailed,
@@ -54,7 +57,7 @@ from .screens.open import OpenScreen
 from .screens.results import ResultsScreen
 from .screens.run import RunScreen
 from .screens.setup import SetupScreen
-from .session import Session
+from .session import Session, campaign_key, single_log
 from .warmup import compile_fast_planner
 
 
@@ -131,7 +134,7 @@ class LattuneApp(App[None]):
     def _to_drive(self) -> None:
         """The drive summary of the open log on top, and nothing above it."""
         if not self._back_to(DriveScreen):
-            self.push_screen(DriveScreen(self.session.drives, len(self.session.runs)))
+            self.push_screen(DriveScreen(self.session.campaign, len(self.session.runs)))
 
     def run_in_progress(self) -> bool:
         return any(isinstance(s, RunScreen) and s.running for s in self.screen_stack)
@@ -163,17 +166,53 @@ class LattuneApp(App[None]):
             self.post_message(message)
 
     def on_log_chosen(self, message: LogChosen) -> None:
-        self.load(message.path, use_intact=message.use_intact)
+        if message.path.is_dir() or message.path.suffix.lower() in MANIFEST_SUFFIXES:
+            self.load_campaign((message.path,))
+        else:
+            self.load(message.path, use_intact=message.use_intact)
+
+    def on_campaign_chosen(self, message: CampaignChosen) -> None:
+        self.load_campaign(message.paths)
+
+    def load_campaign(self, paths: tuple[Path, ...]) -> None:
+        """Several logs (files, a directory of logs, a manifest) read as one campaign."""
+        what = display_path(paths[0]) if len(paths) == 1 else plural(len(paths), "log")
+        self._open_screen().show_status(f"loading {what} …")
+        self._load_campaign_in_background(paths)
+
+    @work(thread=True, exit_on_error=False, exclusive=True, group="load")
+    def _load_campaign_in_background(self, paths: tuple[Path, ...]) -> None:
+        settings = self.session.config.import_settings
+        source = paths[0] if len(paths) == 1 else paths[0].parent
+        message: CampaignLoaded | DriveLoadFailed
+        try:
+            entries = expand_logs(list(paths))
+            drives = load_campaign(entries, load=lambda p: load(p, settings=settings))
+            message = CampaignLoaded(source, tuple(drives))
+        except LattuneError as exc:  # a bad log, a manifest naming a missing file, …
+            message = DriveLoadFailed(source, str(exc))
+        except Exception as exc:  # a bad file must never take the app down
+            message = DriveLoadFailed(source, f"{source}: cannot load: {exc!r}")
+        if not get_current_worker().is_cancelled:
+            self.post_message(message)
 
     def on_drive_loaded(self, message: DriveLoaded) -> None:
+        self._opened(message.path, single_log(message.path, message.drives))
+
+    def on_campaign_loaded(self, message: CampaignLoaded) -> None:
+        self._opened(message.source, message.drives)
+
+    def _opened(self, path: Path, campaign: tuple[CampaignDrive, ...]) -> None:
+        """A log or campaign is read: the session holds it, its summary is shown."""
         session = self.session
-        sha256 = message.drives[0].sha256
+        sha256 = campaign_key(campaign)
         runs = self.history.load(sha256) if sha256 else []
-        session.open(message.path, message.drives, sha256, runs)
+        session.open(path, campaign, sha256, runs)
         screen = self._open_screen()
         screen.show_status("")
-        screen.set_recent(self.recent.add(message.path))
-        self.push_screen(DriveScreen(message.drives, len(runs)))
+        screen.clear_marks()
+        screen.set_recent(self.recent.add(path))
+        self.push_screen(DriveScreen(campaign, len(runs)))
         if session.problems:
             self.notify(
                 f"The set-up's last edit is not valid ({session.problems[0]}); "
@@ -223,9 +262,7 @@ class LattuneApp(App[None]):
         if problem is not None:
             self.notify(f"run not kept in the history: {problem}", severity="warning")
         self.switch_screen(
-            ResultsScreen(
-                result, message.request.drives, message.request.config, session.export_dir
-            )
+            ResultsScreen(result, message.request, message.sections, session.export_dir)
         )
 
     def on_exported(self, message: Exported) -> None:

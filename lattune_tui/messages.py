@@ -8,10 +8,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from textual.message import Message
 
 from lattune_core import ClosedLoopRun, DriveLog, IterationInfo, TuningProblem, TuningResult
+from lattune_core.campaign import CampaignDrive
 from lattune_core.config import TuningConfig
 
 from .history import RunRecord
@@ -37,6 +39,24 @@ class DriveLoaded(Message):
 
 
 @dataclass
+class CampaignChosen(Message):
+    """The user picked several logs at once: files, a directory of logs or a manifest."""
+
+    paths: tuple[Path, ...]
+
+
+@dataclass
+class CampaignLoaded(Message):
+    """Every log of a campaign was read: its drives (segments) with their group and role.
+
+    ``source`` names what was opened (the directory, the manifest, or the first file).
+    """
+
+    source: Path
+    drives: tuple[CampaignDrive, ...]
+
+
+@dataclass
 class BagChosen(Message):
     """The chosen file is a ROS 2 bag: its topics' roles are chosen before it is imported."""
 
@@ -57,10 +77,26 @@ class DriveLoadFailed(Message):
 
 @dataclass(frozen=True, eq=False)
 class RunRequest:
-    """What to tune: the drive's segments and a validated config (its ``max_iter`` caps the run)."""
+    """What to tune: the campaign's drives and a validated config (its ``max_iter`` caps the run).
 
-    drives: tuple[DriveLog, ...]
+    The tuner sees the training drives; the validation drives are scored after the run.
+    """
+
+    campaign: tuple[CampaignDrive, ...]
     config: TuningConfig
+
+    @property
+    def train(self) -> tuple[CampaignDrive, ...]:
+        return tuple(d for d in self.campaign if d.role == "train")
+
+    @property
+    def validation(self) -> tuple[CampaignDrive, ...]:
+        return tuple(d for d in self.campaign if d.role == "validation")
+
+    @property
+    def drives(self) -> tuple[DriveLog, ...]:
+        """The training drives, as the tuner gets them."""
+        return tuple(d.drive for d in self.train)
 
     def problem(self) -> TuningProblem:
         config = self.config
@@ -119,9 +155,27 @@ class TuningProgress(Message):
 
 @dataclass
 class TuningFinished(Message):
-    """The tuner returned: converged, at its limit, or stopped with the best weights so far."""
+    """The tuner returned: converged, at its limit, or stopped with the best weights so far.
+
+    ``sections``: the campaign's keys of the result document (``drives``, ``validation``).
+    """
 
     result: TuningResult
+    sections: dict[str, Any]
+
+
+@dataclass
+class TuningFailed(Message):
+    """The run could not start or go on (the cluster unreachable or lost): shown in place."""
+
+    error: str
+
+
+@dataclass
+class ComputeReady(Message):
+    """Where the closed loops run (``Evaluator.describe()``), once the evaluator is up."""
+
+    compute: dict[str, Any]
 
 
 @dataclass
@@ -135,6 +189,7 @@ class RunEnded(Message):
 
     request: RunRequest
     result: TuningResult
+    sections: dict[str, Any]
 
 
 @dataclass

@@ -1,4 +1,8 @@
-"""The app's state: the open log, the draft config of the next run, and the runs of this log.
+"""The app's state: the open log(s), the draft config of the next run, and their runs.
+
+A single log is a campaign of one log (its segments, all for training); a
+campaign opened from several files, a directory or a manifest keeps each drive's
+group and role, and its runs are kept under one key made from its logs' hashes.
 
 One object, owned by the app, is the single source of truth. Screens read it to
 draw themselves and post messages (:mod:`.messages`) to change it; only the
@@ -9,12 +13,15 @@ widgets and a screen that was never shown cannot lose or hide an edit.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from lattune_core import WEIGHT_NAMES, DriveLog, WeightBounds
+from lattune_core.campaign import CampaignDrive
 from lattune_core.config import TuningConfig
 from lattune_core.io import ImportSettings
 
@@ -28,25 +35,40 @@ class Session:
 
     ``config`` is the last valid draft (its ``max_iter`` caps the run); ``problems`` says what is
     wrong with the fields as they are now (empty when they match the draft).
-    ``runs`` are the open log's, oldest first; ``unexported`` counts the runs of this
-    app session that finished after the last export, ``export_dir`` is where the
-    last export went.
+    ``log`` names what was opened (a log, a directory of logs or a manifest), ``campaign``
+    its drives with their roles. ``runs`` are the open log's (or campaign's), oldest first;
+    ``unexported`` counts the runs of this app session that finished after the last
+    export, ``export_dir`` is where the last export went.
     """
 
     config: TuningConfig = field(default_factory=TuningConfig)
     problems: tuple[str, ...] = ()
     log: Path | None = None
     sha256: str | None = None
-    drives: tuple[DriveLog, ...] = ()
+    campaign: tuple[CampaignDrive, ...] = ()
     runs: list[RunRecord] = field(default_factory=list)
     unexported: int = 0
     export_dir: Path | None = None
 
+    @property
+    def drives(self) -> tuple[DriveLog, ...]:
+        """The training drives: what a run tunes on."""
+        return tuple(d.drive for d in self.campaign if d.role == "train")
+
+    @property
+    def logs(self) -> int:
+        """How many log files the campaign reads (one for a single log, however split)."""
+        return len({d.path for d in self.campaign})
+
     def open(
-        self, path: Path, drives: tuple[DriveLog, ...], sha256: str | None, runs: list[RunRecord]
+        self,
+        path: Path,
+        campaign: tuple[CampaignDrive, ...],
+        sha256: str | None,
+        runs: list[RunRecord],
     ) -> None:
-        """A new log is open: its segments and its stored runs; the draft carries over."""
-        self.log, self.drives, self.sha256, self.runs = path, drives, sha256, runs
+        """A new log or campaign is open: its drives and stored runs; the draft carries over."""
+        self.log, self.campaign, self.sha256, self.runs = path, campaign, sha256, runs
 
     def edit(self, config: TuningConfig | None, problems: tuple[str, ...]) -> None:
         """The set-up's fields as they are: a valid draft replaces the last one."""
@@ -64,7 +86,7 @@ class Session:
             raise ValueError("no drive log is open")
         if self.problems:
             raise ValueError(self.problems[0])
-        return RunRequest(self.drives, self.config)
+        return RunRequest(self.campaign, self.config)
 
     def next_number(self) -> int:
         return max((run.number for run in self.runs), default=0) + 1
@@ -92,3 +114,26 @@ class Session:
         )
         self.problems = ()
         return tuple(name for name, ok in zip(WEIGHT_NAMES, inside, strict=True) if not ok)
+
+
+def single_log(path: Path, drives: Sequence[DriveLog]) -> tuple[CampaignDrive, ...]:
+    """One log's segments as a campaign: all for training, one group."""
+    return tuple(
+        CampaignDrive(drive=d, path=str(path), group=str(path), role="train", segment=j)
+        for j, d in enumerate(drives)
+    )
+
+
+def campaign_key(campaign: Sequence[CampaignDrive]) -> str | None:
+    """The key of a campaign's run history: its logs' hashes with their roles, in any order.
+
+    A single log keeps its own SHA-256 (its runs are found whichever way it was opened);
+    None when a log has no hash.
+    """
+    hashes = {(d.drive.sha256, d.role) for d in campaign}
+    if any(sha is None for sha, _ in hashes):
+        return None
+    if len(hashes) == 1:
+        return next(iter(hashes))[0]
+    text = "\n".join(sorted(f"{role} {sha}" for sha, role in hashes))
+    return hashlib.sha256(text.encode()).hexdigest()

@@ -21,7 +21,7 @@ from textual.widgets import Input, Select, Static
 
 import lattune_core.tuning as tuning
 import lattune_tui.screens.run as run_module
-from lattune_core import WEIGHT_NAMES, available_tuners
+from lattune_core import WEIGHT_NAMES, available_tuners, closed_loop
 from lattune_core.config import TuningConfig, load_config, save_config
 from lattune_core.errors import ConfigError
 from lattune_core.io import load_drive_log
@@ -467,9 +467,9 @@ async def test_a_newly_registered_tuner_appears_and_runs(tmp_path, monkeypatch, 
 def fake_tune(count: int, *, block: bool = False) -> Callable[..., Any]:
     """A stand-in for the engine's tune that reports ``count`` iterations at once."""
 
-    def run(problem, method, options, callback, stop: threading.Event, max_iter):
+    def run(problem, method, options, callback, stop: threading.Event, max_iter, evaluator):
         drive = problem.drives[0]
-        start = run_module.closed_loop(drive, problem.settings, problem.bounds.p0, backend="fast")
+        start = closed_loop(drive, problem.settings, problem.bounds.p0, backend="fast")
         weights = problem.bounds.p0
         for i in range(1, count + 1):
             callback(tuning.IterationInfo(i, 10.0 / i, weights, 10.0 / i, weights, i, 0.1 * i))

@@ -26,6 +26,7 @@ import lattune_tui.screens.run as run_module
 from lattune_core import P0, WEIGHT_NAMES, ClosedLoopRun, DriveLog, IterationInfo, TuningResult
 from lattune_core.config import TuningConfig
 from lattune_core.diagnosis import Diagnosis
+from lattune_core.evaluate import DriveResult, Evaluation, SerialEvaluator
 from lattune_core.io import file_sha256
 from lattune_core.tuners.gd import GradientDescentOptions
 from lattune_core.tuning import Status
@@ -229,24 +230,28 @@ def test_run_in_progress(snap_compare, state, monkeypatch, size) -> None:
     """Three iterations in, the tuner still working (the stand-in waits to be stopped)."""
     made: dict[str, object] = {}
 
-    def closed_loop(drive, settings, weights, *, backend, should_stop):
-        made.update(zip(("start", "infos", "result"), made_up(drive), strict=True))
-        return made["start"]
+    class MadeUpEvaluator(SerialEvaluator):
+        def describe(self):
+            return {**super().describe(), "kind": "threads", "threads": 2}
 
-    def tune(problem, method, options, callback, stop: threading.Event, max_iter):
+        def evaluate(self, weights, *, sensitivities=False, should_stop=None):
+            made.update(zip(("start", "infos", "result"), made_up(self.drives[0]), strict=True))
+            return [Evaluation(np.asarray(weights), (DriveResult(made["start"], np.zeros(1)),))]
+
+    def tune(problem, method, options, callback, stop: threading.Event, max_iter, evaluator):
         for info in made["infos"][:3]:
             callback(info)
         stop.wait(60)
         return made["result"]
 
-    monkeypatch.setattr(run_module, "closed_loop", closed_loop)
+    monkeypatch.setattr(run_module, "make_run_evaluator", lambda dask: MadeUpEvaluator())
     monkeypatch.setattr(run_module, "tune", tune)
 
     async def run_before(pilot: Pilot) -> None:
         app = pilot.app
         await drive_loaded(pilot)
         config = dataclasses.replace(app.session.config, max_iter=10)
-        app.push_screen(RunScreen(RunRequest(app.session.drives, config)))
+        app.push_screen(RunScreen(RunRequest(app.session.campaign, config)))
         await until(pilot, lambda: getattr(app.screen, "shown_iteration", 0) == 3)
         await settle(pilot)
 
@@ -259,8 +264,9 @@ def on_results(then: Callable[[Pilot], Awaitable[None]]) -> Callable[[Pilot], Aw
     async def run_before(pilot: Pilot) -> None:
         app = pilot.app
         await drive_loaded(pilot)
-        drives = app.session.drives
-        app.push_screen(ResultsScreen(made_up(drives[0])[2], drives, app.session.config))
+        request = app.session.request()
+        result = made_up(request.drives[0])[2]
+        app.push_screen(ResultsScreen(result, request, {}))
         await until(pilot, lambda: isinstance(app.screen, ResultsScreen))
         await then(pilot)
         await settle(pilot)
@@ -411,9 +417,8 @@ def test_results_explained(snap_compare, state, size) -> None:
     async def run_before(pilot: Pilot) -> None:
         app = pilot.app
         await drive_loaded(pilot)
-        drives = app.session.drives
-        result = dataclasses.replace(made_up(drives[0])[2], diagnosis=EXPLAINED)
-        app.push_screen(ResultsScreen(result, drives, app.session.config))
+        result = dataclasses.replace(made_up(app.session.drives[0])[2], diagnosis=EXPLAINED)
+        app.push_screen(ResultsScreen(result, app.session.request(), {}))
         await until(pilot, lambda: isinstance(app.screen, ResultsScreen))
         await pilot.press("2")
         await settle(pilot)

@@ -1,5 +1,8 @@
 """What was loaded: a summary of the drive log and its recorded d and κ, before setting up a run.
 
+A campaign of several logs is a table of its drives instead (duration, samples,
+speed range, max |d|, role, group), and the plots show the drive under the cursor.
+
 Seeing the duration, the sample interval and the curves first catches the wrong
 file or a broken recording before any tuning time is spent on it. A log the
 loader had to split (at gaps or standstills) is summed over its segments, and
@@ -9,6 +12,7 @@ the loader's notes say where it was cut and what was left out.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from pathlib import Path
 from typing import ClassVar
 
 import numpy as np
@@ -18,9 +22,10 @@ from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Container, Horizontal, VerticalScroll
 from textual.screen import Screen
-from textual.widgets import Footer, Header, Static
+from textual.widgets import DataTable, Footer, Header, Static
 
 from lattune_core import DriveLog
+from lattune_core.campaign import CampaignDrive
 
 from ..format import display_path, number, plural
 from ..series import drive_series
@@ -63,6 +68,46 @@ def drive_summary(drives: Sequence[DriveLog]) -> list[tuple[str, str]]:
     ]
 
 
+def drive_name(drive: CampaignDrive) -> str:
+    """The log's file name, and the segment's number when the log was split."""
+    return Path(drive.path).name + (f" #{drive.segment + 1}" if drive.segment else "")
+
+
+def drive_rows(campaign: Sequence[CampaignDrive]) -> list[tuple[str, ...]]:
+    """One row per drive of a campaign: what tells the drives apart, and what each is for."""
+    rows = []
+    for d in campaign:
+        drive = d.drive
+        group = "" if d.group == d.path else d.group  # by default a log is its own group
+        rows.append(
+            (
+                drive_name(d),
+                f"{number(drive.duration_s, 4)} s",
+                str(drive.n_samples),
+                f"{number(float(drive.v.min()), 3)}…{number(float(drive.v.max()), 3)}",
+                number(float(np.abs(drive.d).max()), 3),
+                d.role,
+                group,
+            )
+        )
+    return rows
+
+
+DRIVE_COLUMNS = ("drive", "duration", "samples", "speed m/s", "max |d| m", "role", "group")
+TEXT_COLUMNS = ("drive", "role", "group")
+
+
+def campaign_summary(campaign: Sequence[CampaignDrive]) -> str:
+    """One line: how many logs and drives, how long, how many for validation."""
+    logs = len({d.path for d in campaign})
+    validation = [d for d in campaign if d.role == "validation"]
+    total = sum(d.drive.duration_s for d in campaign)
+    line = f"{plural(logs, 'log')}, {plural(len(campaign), 'drive')}, {number(total, 4)} s"
+    if validation:
+        line += f"; {len(validation)} for validation (scored after the run, never tuned on)"
+    return line
+
+
 def drive_notes(drives: Sequence[DriveLog]) -> list[str]:
     """The loader's notes, each once (every segment repeats those about the whole file).
 
@@ -86,6 +131,10 @@ A log with gaps (the sensors dropped out) or standstills is split into
 *segments*: the figures are totals over them, the notes say where the log was
 cut, and the plots break where a stretch was left out. A run tunes on all of them.
 
+A *campaign* (several logs) is a table of its drives: duration, samples, speed
+range, max |d|, its role (*train*: tuned on; *validation*: only scored after the
+run) and its group; the plots show the drive under the cursor (arrow keys).
+
 Press **s** (or Enter) to set up the tuning run, **h** for the runs kept for this
 log, **o** (or Escape) to open another log.
 """
@@ -97,13 +146,18 @@ log, **o** (or Escape) to open another log.
         Binding("escape", "app.browse", "Back", show=False, id="drive.back"),
     ]
 
-    def __init__(self, drives: Sequence[DriveLog], kept_runs: int = 0) -> None:
+    def __init__(self, campaign: Sequence[CampaignDrive], kept_runs: int = 0) -> None:
         super().__init__()
-        self.drives = tuple(drives)
+        self.campaign = tuple(campaign)
+        self.drives = tuple(d.drive for d in self.campaign)
         self.kept_runs = kept_runs  # runs of this log in the history
+        self.many = len({d.path for d in self.campaign}) > 1
 
     def compose(self) -> ComposeResult:
         yield Header()
+        if self.many:
+            yield Static(id="campaign-summary")
+            yield DataTable(cursor_type="row", zebra_stripes=True, id="drives")
         with Horizontal(id="drive-top"):
             summary = Static(id="summary")
             summary.border_title = "Drive"
@@ -119,6 +173,48 @@ log, **o** (or Escape) to open another log.
         yield Footer()
 
     def on_mount(self) -> None:
+        if self.many:
+            self._show_campaign()
+        else:
+            self._show_log()
+
+    def _show_campaign(self) -> None:
+        self.query_one("#drive-top").display = False
+        self.sub_title = f"Campaign · {plural(len(self.campaign), 'drive')}"
+        line = campaign_summary(self.campaign)
+        if self.kept_runs:
+            line += f" · {plural(self.kept_runs, 'run')} kept (h shows them)"
+        self.query_one("#campaign-summary", Static).update(line)
+        table = self.query_one("#drives", DataTable)
+        for name in DRIVE_COLUMNS:
+            table.add_column(Text(name, justify="left" if name in TEXT_COLUMNS else "right"))
+        for row in drive_rows(self.campaign):
+            table.add_row(
+                *(
+                    Text(c, justify="left" if n in TEXT_COLUMNS else "right")
+                    for n, c in zip(DRIVE_COLUMNS, row, strict=True)
+                )
+            )
+        notes = drive_notes(self.drives)
+        self.query_one("#drive-notes-text", Static).update("\n".join(f"• {n}" for n in notes))
+        self.query_one("#drive-notes").display = bool(notes)
+        table.focus()
+        self._plot(0)
+
+    def on_data_table_row_highlighted(self, event: DataTable.RowHighlighted) -> None:
+        self._plot(event.cursor_row)
+
+    def _plot(self, index: int) -> None:
+        """d and κ of one drive of the campaign (a single log: of all its segments)."""
+        drives = (self.drives[index],) if self.many else self.drives
+        d, kappa = drive_series(drives)
+        plot_d = self.query_one("#plot-d", Plot)
+        if self.many:
+            plot_d.title = f"d [m] · {drive_name(self.campaign[index])}"
+        plot_d.set_series(d)
+        self.query_one("#plot-kappa", Plot).set_series(kappa)
+
+    def _show_log(self) -> None:
         drives = self.drives
         drive = drives[0]
         self.sub_title = display_path(drive.source or "")
@@ -138,6 +234,4 @@ log, **o** (or Escape) to open another log.
             meta.append(key, style="bold").append(f" {value}\n")
         meta.rstrip()
         self.query_one("#metadata-text", Static).update(meta if drive.metadata else "(none)")
-        d, kappa = drive_series(drives)
-        self.query_one("#plot-d", Plot).set_series(d)
-        self.query_one("#plot-kappa", Plot).set_series(kappa)
+        self._plot(0)

@@ -9,9 +9,9 @@ the user confirms it here.
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import ClassVar
+from typing import Any, ClassVar
 
 from textual import on
 from textual.app import ComposeResult
@@ -82,12 +82,14 @@ existing file is replaced only after you confirm. Escape goes back without writi
         drives: Sequence[DriveLog],
         config: TuningConfig,
         directory: Path | None = None,
+        sections: Mapping[str, Any] | None = None,
     ) -> None:
         super().__init__()
         self.result = result
         self.drives = tuple(drives)
         self.config = config
         self.directory = directory
+        self.sections = sections  # the campaign's keys: drives, validation
 
     def compose(self) -> ComposeResult:
         yield Header()
@@ -133,7 +135,7 @@ existing file is replaced only after you confirm. Escape goes back without writi
             comments = yaml_comments(self.result, self.drives)
             return ros2_parameters(self.result.weights, self._node(), comments)
         try:
-            document = result_document(self.result, self.drives, self.config)
+            document = result_document(self.result, self.drives, self.config, self.sections)
         except ExportError as exc:
             return str(exc)
         return json.dumps(document, indent=2)
@@ -188,7 +190,13 @@ existing file is replaced only after you confirm. Escape goes back without writi
     def _write(self, path: Path, *, force: bool) -> None:
         try:
             written = write_result(
-                path, self.result, self.drives, self.config, force=force, node=self._node()
+                path,
+                self.result,
+                self.drives,
+                self.config,
+                force=force,
+                node=self._node(),
+                sections=self.sections,
             )
         except ExportError as exc:
             self._status(str(exc), error=True)

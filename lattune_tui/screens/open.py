@@ -1,5 +1,9 @@
 """Choose a drive log: a directory tree of .mcap files, the recently opened ones, or a typed path.
 
+Several logs open at once as a campaign: mark files in the tree (**m**) and open
+the marked ones (**c**), open every log of a folder (**d**), or open a manifest
+(a ``.toml`` or ``.csv`` naming the logs, with their groups and roles).
+
 A log that cannot be loaded leaves the user here with the loader's message, so
 the next file is one key away. A damaged one can be opened without its damaged
 parts, but only when the user asks for that: its key appears with the message.
@@ -13,6 +17,8 @@ from collections.abc import Iterable
 from pathlib import Path
 from typing import ClassVar
 
+from rich.style import Style
+from rich.text import Text
 from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Container
@@ -22,8 +28,10 @@ from textual.widgets.directory_tree import DirEntry
 from textual.widgets.option_list import Option
 from textual.widgets.tree import TreeNode
 
-from ..format import display_path
-from ..messages import LogChosen
+from lattune_core.campaign import MANIFEST_SUFFIXES
+
+from ..format import display_path, plural
+from ..messages import CampaignChosen, LogChosen
 from ..widgets.field import Field
 
 
@@ -37,6 +45,7 @@ USE_INTACT = Binding("ctrl+o", "use_intact", "Use intact parts", id="open.use_in
 
 
 LOG_SUFFIX = ".mcap"
+MANIFEST_PEEK = 4096  # bytes of a .toml/.csv read to tell a manifest from another file
 SEARCH_DEPTH = 3  # folders below a folder that are looked into for a log
 SEARCH_ENTRIES = 5000  # entries looked at per folder before it is shown anyway
 
@@ -69,11 +78,37 @@ def holds_logs(directory: Path, depth: int = SEARCH_DEPTH) -> bool:
     return False
 
 
+def is_manifest(path: Path) -> bool:
+    """Whether ``path`` looks like a campaign manifest: TOML ``[[drive]]`` tables, or a CSV
+    whose header names a ``path`` column (a config file is a .toml too, and is not shown)."""
+    suffix = path.suffix.lower()
+    if suffix not in MANIFEST_SUFFIXES:
+        return False
+    try:
+        with open(path, encoding="utf-8", errors="replace") as stream:
+            head = stream.read(MANIFEST_PEEK)
+    except OSError:
+        return False
+    if suffix == ".toml":
+        return "[[drive]]" in head
+    header = head.splitlines()[0] if head else ""
+    return "path" in [column.strip().lower() for column in header.split(",")]
+
+
+def shown(path: Path) -> bool:
+    """A log, a manifest, or a folder holding logs; never a hidden entry."""
+    if path.name.startswith("."):
+        return False
+    if path.is_dir():
+        return holds_logs(path)
+    return path.suffix.lower() == LOG_SUFFIX or is_manifest(path)
+
+
 class LogTree(DirectoryTree):
-    """Drive logs and the folders that hold some, with plain-text icons for any terminal.
+    """Drive logs, manifests and the folders that hold logs, with plain-text icons for any terminal.
 
     An expanded folder is scrolled into view with its contents, so that at 80×24 the
-    files it holds are on the screen.
+    files it holds are on the screen. Marked logs (``marked``, in the order marked) show a tick.
     """
 
     ICON_NODE = "▸ "
@@ -81,16 +116,66 @@ class LogTree(DirectoryTree):
     ICON_FILE = "  "
     BINDINGS: ClassVar[list[BindingType]] = [
         Binding("backspace", "parent", "Parent dir", id="open.parent"),
+        Binding("m", "mark", "Mark", id="open.mark"),
+        Binding("c", "open_marked", "Open marked", id="open.marked"),
+        Binding("d", "open_folder", "Open folder", id="open.folder"),
     ]
+
+    def __init__(self, path: Path, *, id: str | None = None) -> None:
+        super().__init__(path, id=id)
+        self.marked: list[Path] = []
 
     def filter_paths(self, paths: Iterable[Path]) -> Iterable[Path]:
         """Runs on the tree's loading thread, so looking into folders does not block the UI."""
-        return [
-            p
-            for p in paths
-            if not p.name.startswith(".")
-            and (p.suffix.lower() == LOG_SUFFIX if not p.is_dir() else holds_logs(p))
-        ]
+        return [p for p in paths if shown(p)]
+
+    def render_label(self, node: TreeNode[DirEntry], base_style: Style, style: Style) -> Text:
+        label = super().render_label(node, base_style, style)
+        if node.data is not None and Path(node.data.path) in self.marked:
+            return Text("✓", style="bold") + label[1:]
+        return label
+
+    def check_action(self, action: str, parameters: tuple[object, ...]) -> bool | None:
+        if action == "open_marked":
+            return bool(self.marked)
+        return True
+
+    def action_mark(self) -> None:
+        """Mark the log under the cursor for a campaign, or unmark it."""
+        node = self.cursor_node
+        if node is None or node.data is None or node.allow_expand:
+            return
+        path = Path(node.data.path)
+        if path.suffix.lower() != LOG_SUFFIX:
+            self.notify("only drive logs (.mcap) can be marked", severity="warning")
+            return
+        if path in self.marked:
+            self.marked.remove(path)
+        else:
+            self.marked.append(path)
+        node.refresh()
+        self.refresh_bindings()
+        self.border_subtitle = f"{plural(len(self.marked), 'log')} marked" if self.marked else None
+
+    def clear_marks(self) -> None:
+        self.marked.clear()
+        self.border_subtitle = None
+        self.refresh()
+        self.refresh_bindings()
+
+    def action_open_marked(self) -> None:
+        if self.marked:
+            self.post_message(CampaignChosen(tuple(self.marked)))
+
+    def action_open_folder(self) -> None:
+        """Every log in the folder under the cursor (or holding the file under it)."""
+        node = self.cursor_node
+        if node is None or node.data is None:
+            folder = Path(self.path)
+        else:
+            path = Path(node.data.path)
+            folder = path if node.allow_expand else path.parent
+        self.post_message(CampaignChosen((folder,)))
 
     def on_tree_node_expanded(self, event: Tree.NodeExpanded[DirEntry]) -> None:
         self._show_when_loaded(event.node, time.monotonic() + 2.0)
@@ -115,9 +200,13 @@ class OpenScreen(Screen[None]):
     """The first screen: where the drive log comes from."""
 
     HELP = """\
-Pick a drive log (`.mcap`) to tune on.
+Pick a drive log (`.mcap`) to tune on, or several as a campaign.
 
 - **Tree**: arrow keys move, Enter opens a file or a folder, Backspace goes up a folder.
+  **m** marks a log, **c** opens the marked logs as one campaign, **d** opens every log
+  of the folder under the cursor. A *manifest* (`.toml` with `[[drive]]` tables, or `.csv`
+  with a `path` column; optional `group` and `role` = `train` / `validation`) opens the
+  campaign it names.
 - **Recent**: the logs you opened before, most recent first.
 - **Path**: type a file path (or a folder, to show it in the tree) and press Enter.
 
@@ -150,7 +239,9 @@ drive summary notes what was left out.
             recent.border_title = "Recent"
             yield recent
         yield Field(
-            placeholder="or type a path to a .mcap file and press Enter", compact=True, id="path"
+            placeholder="or type a path to a .mcap file or a manifest and press Enter",
+            compact=True,
+            id="path",
         )
         yield Static("", id="open-status")
         yield Footer()
@@ -191,6 +282,10 @@ drive summary notes what was left out.
         if action == "use_intact":
             return self.damaged is not None
         return True
+
+    def clear_marks(self) -> None:
+        """The marked logs were opened (or another log was): start the next choice afresh."""
+        self.query_one("#tree", LogTree).clear_marks()
 
     def action_use_intact(self) -> None:
         """Open the damaged file again, this time leaving its damaged parts out."""

@@ -7,7 +7,8 @@ exporting them for the car. A log tuned in segments shows the engine's totals ov
 all of them, and its plots cover every segment. The engine's diagnosis (weights on
 a bound, weights the drive does not determine, a gain within the noise) is shown
 in words. Tables, explanations, d/κ and the cost per iteration are panes of their
-own, so each gets the whole screen at 80×24.
+own, so each gets the whole screen at 80×24. A campaign adds a pane with J per
+drive, training and validation, and the generalisation gap.
 """
 
 from __future__ import annotations
@@ -25,15 +26,15 @@ from textual.screen import Screen
 from textual.widgets import Footer, Header, Static, TabbedContent, TabPane
 
 from lattune_core import DriveLog, TuningResult
-from lattune_core.config import TuningConfig
 
 from ..format import change, display_path, duration, number, plural
-from ..messages import Exported
+from ..messages import Exported, RunRequest
 from ..series import cost_series, drive_series
 from ..widgets.plot import Plot
 from ..widgets.weights_table import WeightsTable
-from .drive import drive_notes
+from .drive import drive_name, drive_notes
 from .export import ExportScreen
+from .run import compute_text
 
 DEVIATIONS = (("d", "Σ Δd²"), ("theta", "Σ Δθ²"), ("kappa", "Σ Δκ²"))
 
@@ -58,6 +59,45 @@ def deviations_table(result: TuningResult, segments: int = 1) -> Table:
         table.caption = f"sums over the {segments} segments"
         table.caption_justify = "left"
     return table
+
+
+def drives_table(entries: Sequence[Mapping[str, Any]]) -> Table:
+    """J per drive at the start and tuned weights, and J per sample (training drives first)."""
+    table = Table(box=None, padding=(0, 0, 0, 1), show_edge=False)
+    table.add_column("drive", no_wrap=True)
+    table.add_column("role", no_wrap=True)
+    for title in ("J start", "J tuned", "change", "J/sample"):
+        table.add_column(title, justify="right", no_wrap=True)
+    for e in entries:
+        name = Path(e["path"]).name + (f" #{e['segment'] + 1}" if e["segment"] else "")
+        table.add_row(
+            name,
+            e["role"],
+            number(e["cost_initial"]),
+            number(e["cost_final"]),
+            change(e["cost_initial"], e["cost_final"]),
+            number(e["cost_per_sample"], 3),
+        )
+    return table
+
+
+def gap_text(sections: Mapping[str, Any]) -> str:
+    """The validation's sums and the generalisation gap, in words."""
+    validation = sections.get("validation")
+    if validation is None:
+        return (
+            "No validation drives: give a drive the role validation (a manifest's role column) "
+            "to see how the weights do on drives they were not tuned on."
+        )
+    gap = validation["gap"]
+    return (
+        f"validation J {number(validation['cost_initial'])} → "
+        f"[b]{number(validation['cost_final'])}[/b] "
+        f"({change(validation['cost_initial'], validation['cost_final'])}); "
+        f"generalisation gap [b]{number(gap, 3)}[/b] "
+        "(validation J per sample over training J per sample, at the tuned weights; "
+        "near 1: the weights do as well on drives they never saw)"
+    )
 
 
 def detail_lines(extra: Mapping[str, Any], prefix: str = "") -> list[str]:
@@ -117,8 +157,11 @@ means: weights that ended on or near a bound, weights this drive does not
 determine (and the range that fits as well), which weight matters most, and a gain
 too small to tell from noise. **d, κ** shows the recording, the planner with the
 start weights and with the tuned weights; **Cost** the cost per iteration (**l**:
-log scale). **1**–**4** switch between them. An *interrupted* run keeps the best
-weights found before it was stopped. Every run is kept in the history (**h**).
+log scale). **1**–**4** switch between them. A campaign has **5 Drives**: J per drive
+(training and validation) at the start and tuned weights, J per sample, and the
+generalisation gap; its d, κ pane shows one training drive at a time (**n**: next).
+An *interrupted* run keeps the best weights found before it was stopped. Every run
+is kept in the history (**h**).
 
 **e** exports the result (JSON with provenance, as `lattune-tui --batch` writes it,
 or a ROS 2 parameter file), **t** (or Escape) goes back to the set-up to tune again, **o** opens
@@ -136,19 +179,25 @@ another log.
         Binding("2", "pane('explained')", "Explained", show=False, id="results.explained"),
         Binding("3", "pane('plots')", "d, κ", show=False, id="results.plots"),
         Binding("4", "pane('cost')", "Cost", show=False, id="results.cost"),
+        Binding("5", "pane('drives')", "Drives", show=False, id="results.drives"),
+        Binding("n", "next_drive", "Next drive", id="results.drive"),
     ]
 
     def __init__(
         self,
         result: TuningResult,
-        drives: Sequence[DriveLog],
-        config: TuningConfig,
+        request: RunRequest,
+        sections: Mapping[str, Any],
         export_dir: Path | None = None,
     ) -> None:
         super().__init__()
         self.result = result
-        self.drives = tuple(drives)
-        self.config = config
+        self.request = request
+        self.sections = dict(sections)  # the result document's campaign keys
+        self.drives: tuple[DriveLog, ...] = request.drives
+        self.config = request.config
+        self.many = len({d.path for d in request.campaign}) > 1
+        self.shown = 0  # the training drive whose d and κ are plotted (campaigns)
         self.export_dir = export_dir
         self.exported: Path | None = None
         self.warnings, self.explanations = diagnosis_of(result)
@@ -181,11 +230,18 @@ another log.
                 yield Plot("κ [1/m]", x_unit="s", id="plot-kappa")
             with TabPane("4 Cost", id="cost"):
                 yield Plot("cost J", x_unit="it.", id="plot-cost")
+            if self.many:
+                with TabPane("5 Drives", id="drives"), VerticalScroll():
+                    table = Static(drives_table(self.sections["drives"]), id="results-drives-table")
+                    table.border_title = "J per drive"
+                    yield table
+                    yield Static(gap_text(self.sections), id="results-gap")
         yield Footer()
 
     def on_mount(self) -> None:
         result = self.result
-        log = display_path(self.drives[0].source or "")
+        train = self.request.train
+        log = plural(len(train), "drive") if self.many else display_path(train[0].path)
         self.sub_title = f"Results · {result.method} · {log}"
         self.query_one(WeightsTable).show(
             {"start": result.initial_weights, "tuned": result.weights}, held=self.config.held
@@ -193,12 +249,36 @@ another log.
         notes = result_notes(result, self.drives)
         self.query_one("#results-notes-text", Static).update("\n".join(f"• {n}" for n in notes))
         self.query_one("#results-notes-text").display = bool(notes)
-        d, kappa = drive_series(self.drives, result.runs_initial, result.runs_final, "tuned")
-        self.query_one("#plot-d", Plot).set_series(d)
-        self.query_one("#plot-kappa", Plot).set_series(kappa)
+        self._show_curves()
         history = [(0, result.cost_initial, result.cost_initial), *result.history]
         self.query_one("#plot-cost", Plot).set_series(cost_series(history))
         self._show_summary()
+
+    def _show_curves(self) -> None:
+        """d and κ recorded, start and tuned: every segment of a log, one drive of a campaign."""
+        result, drives = self.result, self.drives
+        start, tuned = result.runs_initial, result.runs_final
+        plot_d = self.query_one("#plot-d", Plot)
+        if self.many:
+            i = self.shown
+            drives, start, tuned = drives[i : i + 1], start[i : i + 1], tuned[i : i + 1]
+            train = self.request.train
+            plot_d.title = f"d [m] · {i + 1}/{len(train)} {drive_name(train[i])}"
+        d, kappa = drive_series(drives, start, tuned, "tuned")
+        plot_d.set_series(d)
+        self.query_one("#plot-kappa", Plot).set_series(kappa)
+
+    def check_action(self, action: str, parameters: tuple[object, ...]) -> bool | None:
+        if action == "next_drive":
+            return self.many
+        if action == "pane" and parameters == ("drives",):
+            return self.many
+        return True
+
+    def action_next_drive(self) -> None:
+        self.shown = (self.shown + 1) % len(self.drives)
+        self._show_curves()
+        self.action_pane("plots")
 
     def action_pane(self, pane: str) -> None:
         self.query_one(TabbedContent).active = pane
@@ -210,8 +290,9 @@ another log.
     def _show_summary(self) -> None:
         result = self.result
         state = "[b $warning]interrupted[/]" if result.interrupted else "[b $success]finished[/]"
+        where = f" · {escape(compute_text(dict(result.compute)))}" if result.compute else ""
         lines = [
-            f"{state} · [b]{result.method}[/b] on {self.config.backend} · "
+            f"{state} · [b]{result.method}[/b] on {self.config.backend}{where} · "
             f"{plural(result.iterations, 'iteration')} · "
             f"{plural(result.evaluations, 'closed-loop run')} · "
             f"{duration(result.wall_s)}",
@@ -229,5 +310,5 @@ another log.
                 self.post_message(Exported(path))
                 self._show_summary()
 
-        screen = ExportScreen(self.result, self.drives, self.config, self.export_dir)
+        screen = ExportScreen(self.result, self.drives, self.config, self.export_dir, self.sections)
         self.app.push_screen(screen, done)

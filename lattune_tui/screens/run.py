@@ -9,6 +9,13 @@ the app's compilation of the planner (started with the app); Stop then returns
 at once, saying that the run did not start. When the tuner returns, the screen
 hands the result to the app (:class:`~..messages.RunEnded`), which keeps it in
 the history and shows it.
+
+The worker also makes the evaluator the run's closed loops go through: threads on
+this machine, or a Dask cluster when the set-up names one (starting or reaching
+it, and warming the workers up, takes seconds, so never on the UI thread). A
+cluster that cannot be reached or is lost is said in place. A campaign's
+validation drives are scored with the tuned weights before the results show; the
+plots show one training drive at a time (**n** picks the next).
 """
 
 from __future__ import annotations
@@ -16,7 +23,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
-from typing import ClassVar
+from typing import Any, ClassVar
 
 from textual import work
 from textual.app import ComposeResult
@@ -27,30 +34,74 @@ from textual.screen import Screen
 from textual.widgets import Footer, Header, Static
 from textual.worker import Worker, WorkerState
 
-from lattune_core import (
-    ClosedLoopRun,
-    IterationInfo,
-    TuningResult,
-    closed_loop,
-    tune,
-)
+from lattune_core import ClosedLoopRun, IterationInfo, TuningResult, tune
+from lattune_core.campaign import drive_entries, validation_report
 from lattune_core.closed_loop import Stopped
+from lattune_core.errors import LattuneError
+from lattune_core.evaluate import Evaluator, make_evaluator
 from lattune_core.problem import total_cost
 
 from ..format import change, display_path, duration, number, plural
 from ..messages import (
+    ComputeReady,
     RunEnded,
     RunRequest,
     StartRunReady,
     TuningCancelled,
+    TuningFailed,
     TuningFinished,
     TuningProgress,
 )
 from ..series import cost_series, drive_series
 from ..widgets.plot import Plot
 from ..widgets.weights_table import WeightsTable
+from .drive import drive_name
 
 REDRAW_S = 0.25
+
+
+def compute_text(compute: dict[str, Any]) -> str:
+    """Where the closed loops run, in a few words (``Evaluator.describe()``)."""
+    if compute.get("kind") == "dask":
+        where = "a local Dask cluster" if compute.get("local_cluster") else "Dask"
+        warm = compute.get("warm_up_s")
+        warm_text = f", warm-up {duration(warm)}" if isinstance(warm, float) else ""
+        workers = plural(int(compute.get("workers", 0)), "worker")
+        return f"{where} at {compute.get('address')}: {workers}{warm_text}"
+    return f"{plural(int(compute.get('threads', 1)), 'thread')} here"
+
+
+def make_run_evaluator(dask: str | None) -> Evaluator:
+    """Threads on this machine, or the Dask cluster ``dask`` names (connected or started here)."""
+    return make_evaluator("threads") if dask is None else make_evaluator("dask", address=dask)
+
+
+def campaign_sections(
+    evaluator: Evaluator, request: RunRequest, result: TuningResult
+) -> dict[str, Any]:
+    """The result document's ``validation`` and ``drives``, as ``--batch`` writes them.
+
+    The validation drives are scored at the start and tuned weights; not after the
+    cluster was lost (there is nothing left to score them on).
+    """
+    config = request.config
+    entries = drive_entries(request.train, result.runs_initial, result.runs_final)
+    sections: dict[str, Any] = {}
+    if request.validation and "cluster_lost" not in result.extra:
+        report = validation_report(
+            evaluator,
+            request.train,
+            request.validation,
+            config.planner,
+            config.backend,
+            result.initial_weights,
+            result.weights,
+            result.cost_final,
+        )
+        entries += report.pop("drives")
+        sections["validation"] = report
+    sections["drives"] = entries
+    return sections
 
 
 def time_left(info: IterationInfo, limit: int | None) -> str:
@@ -72,7 +123,8 @@ weights comes closer to the recorded drive; the d and κ plots show the recordin
 the planner with the start weights, and with the best weights so far.
 
 **s** (or Escape) stops the run and keeps the best weights found so far; the
-results follow at once. **l** switches the cost plot to a log scale.
+results follow at once. **l** switches the cost plot to a log scale. For a campaign
+J is the sum over its training drives, and **n** shows the next drive's d and κ.
 *Runs* counts the closed-loop runs of the planner along the whole drive. Time left
 is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
 """
@@ -80,6 +132,7 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
     BINDINGS: ClassVar[list[BindingType]] = [
         Binding("s,escape", "stop", "Stop", id="run.stop"),
         Binding("l", "log_scale", "Log cost", id="run.log"),
+        Binding("n", "next_drive", "Next drive", id="run.drive"),
         Binding("escape", "back", "Back", id="run.back"),
     ]
 
@@ -94,7 +147,11 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
         self.latest: IterationInfo | None = None
         self.history: list[tuple[int, float, float]] = []
         self.failed: str | None = None
+        self.compute: dict[str, Any] | None = None  # where the closed loops run, once known
+        self.shown = 0  # the training drive whose d and κ are plotted (campaigns)
+        self.many = len({d.path for d in request.train}) > 1
         self.result: TuningResult | None = None
+        self.sections: dict[str, Any] = {}
         self.shown_iteration = -1
         self._dirty = True
         self._status_text = ""
@@ -116,7 +173,8 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
 
     def on_mount(self) -> None:
         config = self.request.config
-        log = display_path(self.request.drives[0].source or "")
+        train = self.request.train
+        log = plural(len(train), "drive") if self.many else display_path(train[0].path)
         self.sub_title = f"Tuning · {config.tuner} · {log}"
         self.set_interval(REDRAW_S, self.flush)
         self.flush()
@@ -136,29 +194,31 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
                 self.post_message(TuningCancelled())
                 return
         try:
-            start = tuple(
-                closed_loop(
-                    drive,
-                    config.planner,
-                    config.bounds.p0,
-                    backend=config.backend,
-                    should_stop=self.stop_event.is_set,
-                )
-                for drive in request.drives
+            evaluator = make_run_evaluator(config.dask)
+        except LattuneError as exc:  # the cluster cannot be reached or started
+            self.post_message(TuningFailed(str(exc)))
+            return
+        try:
+            self.post_message(ComputeReady(evaluator.describe()))
+            evaluator.prepare(request.drives, config.planner, config.backend)
+            (start,) = evaluator.evaluate(config.bounds.p0, should_stop=self.stop_event.is_set)
+            self.post_message(StartRunReady(start.runs))
+            result = tune(
+                request.problem(),
+                method=config.tuner,
+                options=config.options_for(config.tuner),
+                callback=lambda info: self.post_message(TuningProgress(info)),
+                stop=self.stop_event,
+                max_iter=request.config.max_iter,
+                evaluator=evaluator,
             )
+            self.post_message(TuningFinished(result, campaign_sections(evaluator, request, result)))
         except Stopped:
             self.post_message(TuningCancelled())
-            return
-        self.post_message(StartRunReady(start))
-        result = tune(
-            request.problem(),
-            method=config.tuner,
-            options=config.options_for(config.tuner),
-            callback=lambda info: self.post_message(TuningProgress(info)),
-            stop=self.stop_event,
-            max_iter=request.config.max_iter,
-        )
-        self.post_message(TuningFinished(result))
+        except LattuneError as exc:  # the cluster lost every worker outside the tuner
+            self.post_message(TuningFailed(str(exc)))
+        finally:
+            evaluator.close()
 
     @property
     def running(self) -> bool:
@@ -169,6 +229,8 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
             return self.running
         if action == "back":
             return self.failed is not None
+        if action == "next_drive":
+            return self.many
         return True
 
     def action_stop(self) -> None:
@@ -183,6 +245,22 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
     def action_log_scale(self) -> None:
         plot = self.query_one("#plot-cost", Plot)
         plot.log_y = not plot.log_y
+
+    def action_next_drive(self) -> None:
+        self.shown = (self.shown + 1) % len(self.request.train)
+        self._dirty = True
+        self.flush()
+
+    def on_compute_ready(self, message: ComputeReady) -> None:
+        self.compute = message.compute
+        self._status_text = ""  # the status names where the run goes on
+
+    def on_tuning_failed(self, message: TuningFailed) -> None:
+        self.failed = message.error
+        self.notify(self.failed, title="Tuning failed", severity="error")
+        self._dirty = True
+        self.refresh_bindings()
+        self.flush()
 
     def on_start_run_ready(self, message: StartRunReady) -> None:
         self.start_runs = message.runs
@@ -200,6 +278,7 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
         # The next tick shows the results: the screen is mounted by then, even for a run
         # that ended at once, and its last iterations have been drawn.
         self.result = message.result
+        self.sections = message.sections
         self._dirty = True
 
     def on_tuning_cancelled(self) -> None:
@@ -221,7 +300,7 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
             self.redraw()
         if self.result is not None and self.is_current and not self._handed_over:
             self._handed_over = True
-            self.post_message(RunEnded(self.request, self.result))
+            self.post_message(RunEnded(self.request, self.result, self.sections))
             return
         status = self._status()
         if status != self._status_text:
@@ -235,8 +314,15 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
         if self.history:
             self.query_one("#plot-cost", Plot).set_series(cost_series(self.history))
         best = info.best_runs if info is not None else ()
-        d, kappa = drive_series(request.drives, self.start_runs, best)
-        self.query_one("#plot-d", Plot).set_series(d)
+        drives, start = request.drives, self.start_runs
+        plot_d = self.query_one("#plot-d", Plot)
+        if self.many:  # one drive of the campaign at a time
+            i = self.shown
+            drives, start, best = drives[i : i + 1], start[i : i + 1], best[i : i + 1]
+            train = request.train
+            plot_d.title = f"d [m] · {i + 1}/{len(train)} {drive_name(train[i])}"
+        d, kappa = drive_series(drives, start, best)
+        plot_d.set_series(d)
         self.query_one("#plot-kappa", Plot).set_series(kappa)
         self.query_one(WeightsTable).show(
             {
@@ -253,6 +339,8 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
         seconds = int(self.clock() - self._started)
         running = f"running {seconds // 60}:{seconds % 60:02d}"
         head = f"[b]{config.tuner}[/b] on {config.backend}"
+        if self.compute is not None:
+            head += f" · {escape(compute_text(self.compute))}"
         if self.failed is not None:
             failed = escape(self.failed)
             return f"{head} · [b $error]failed[/]: {failed}\nEscape goes back to the set-up."
@@ -261,6 +349,8 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
             state = "[b]stopping…[/b] the best weights so far are kept"
         elif waiting:
             state = "compiling the fast planner (once after installing, about 20 s)…"
+        elif self.compute is None and config.dask is not None:
+            state = f"connecting to Dask at {escape(config.dask)} (start and warm-up take seconds)…"
         elif info is None:
             state = (
                 "closed loop with the start weights…"
@@ -275,9 +365,19 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
             return f"{head} · {running}{start}\n{state}"
         limit = self.request.iteration_limit()
         of = f"/{limit}" if limit is not None else ""
+        over = f" over {plural(len(self.request.train), 'drive')}" if self.many else ""
         return (
             f"{head} · {running} · iteration {info.iteration}{of} · "
             f"{plural(info.evaluations, 'run')} · {state}\n"
-            f"best J {number(info.best_cost)} (start {number(start_cost)}, "
+            f"best J{over} {number(info.best_cost)} (start {number(start_cost)}, "
             f"{change(start_cost, info.best_cost)}) · last J {number(info.cost)}"
+            f"{self._drive_cost(info)}"
         )
+
+    def _drive_cost(self, info: IterationInfo) -> str:
+        """The shown drive's own J at the start and best weights (campaigns only)."""
+        i = self.shown
+        if not self.many or len(info.best_runs) <= i or len(self.start_runs) <= i:
+            return ""
+        start, best = self.start_runs[i].cost, info.best_runs[i].cost
+        return f" · drive {i + 1}: {number(start)} → {number(best)}"

@@ -101,6 +101,7 @@ the next run and the next log (an invalid field is not kept: you are told).
 
     def __init__(self, session: Session, config_path: Path | None = None) -> None:
         super().__init__()
+        self.campaign = session.campaign
         self.drives = session.drives
         self.config = session.config
         self.config_path = config_path
@@ -222,7 +223,7 @@ the next run and the next log (an invalid field is not kept: you are told).
                 max_iter=max_iter,
                 tuner_options=self._tuner_options(),
             )
-            request = RunRequest(self.drives, config)
+            request = RunRequest(self.campaign, config)
             request.problem()  # the engine's own checks, e.g. not all weights held
         except (ValueError, LattuneError) as exc:
             return None, [str(exc)]
