@@ -148,30 +148,35 @@ def load_campaign(
     return drives
 
 
+def _identity(d: CampaignDrive) -> dict[str, Any]:
+    """Which drive an entry is about: file, segment, hash, size, group and role."""
+    return {
+        "path": d.path,
+        "segment": d.segment,
+        "sha256": d.drive.sha256,
+        "samples": d.drive.n_samples,
+        "duration_s": d.drive.duration_s,
+        "group": d.group,
+        "role": d.role,
+    }
+
+
 def drive_entries(
     drives: Sequence[CampaignDrive],
     runs_initial: Sequence[ClosedLoopRun],
     runs_final: Sequence[ClosedLoopRun],
 ) -> list[dict[str, Any]]:
     """The ``drives`` section: one entry per drive with its J at the start and tuned weights."""
-    out = []
-    for d, start, tuned in zip(drives, runs_initial, runs_final, strict=True):
-        out.append(
-            {
-                "path": d.path,
-                "segment": d.segment,
-                "sha256": d.drive.sha256,
-                "samples": d.drive.n_samples,
-                "duration_s": d.drive.duration_s,
-                "group": d.group,
-                "role": d.role,
-                "cost_initial": start.cost,
-                "cost_final": tuned.cost,
-                "cost_per_sample": tuned.cost / d.drive.n_samples,
-                "deviations": tuned.deviations,
-            }
-        )
-    return out
+    return [
+        {
+            **_identity(d),
+            "cost_initial": start.cost,
+            "cost_final": tuned.cost,
+            "cost_per_sample": tuned.cost / d.drive.n_samples,
+            "deviations": tuned.deviations,
+        }
+        for d, start, tuned in zip(drives, runs_initial, runs_final, strict=True)
+    ]
 
 
 def evaluate_on(
@@ -346,21 +351,14 @@ def evaluate_weights(
 ) -> dict[str, Any]:
     """The cost and deviations of one weight set per drive, and their sums (no tuning)."""
     (evaluation,) = evaluate_on(evaluator, drives, settings, backend, weights)
-    entries = []
-    for d, run in zip(drives, evaluation.runs, strict=True):
-        entries.append(
-            {
-                "path": d.path,
-                "segment": d.segment,
-                "sha256": d.drive.sha256,
-                "samples": d.drive.n_samples,
-                "duration_s": d.drive.duration_s,
-                "group": d.group,
-                "role": d.role,
-                "cost": run.cost,
-                "cost_per_sample": run.cost / d.drive.n_samples,
-                "deviations": run.deviations,
-                "failure": run.failure,
-            }
-        )
+    entries = [
+        {
+            **_identity(d),
+            "cost": run.cost,
+            "cost_per_sample": run.cost / d.drive.n_samples,
+            "deviations": run.deviations,
+            "failure": run.failure,
+        }
+        for d, run in zip(drives, evaluation.runs, strict=True)
+    ]
     return {"weights": weights_dict(weights), "cost": evaluation.cost, "drives": entries}
