@@ -93,6 +93,11 @@ def check_output_path(out: Path, force: bool) -> None:
     """Refuse before tuning what would fail after it: no FILE on bad input."""
     if out.suffix.lower() not in (".json", ".yaml", ".yml"):
         raise BatchError(f"--out {out}: choose a .json (result) or .yaml (ROS 2 parameters) file")
+    check_writable(out, force)
+
+
+def check_writable(out: Path, force: bool) -> None:
+    """``out`` may be written: new (or ``force``), in a directory that exists and is writable."""
     if out.exists() and not force:
         raise BatchError(f"--out {out}: exists already; pass --force to overwrite it")
     parent = out.parent if str(out.parent) else Path(".")
@@ -397,11 +402,7 @@ def run_convert(
     """
     if out.suffix.lower() != ".mcap":
         raise BatchError(f"--out {out}: a converted drive is a lattune log: choose a .mcap file")
-    if out.exists() and not force:
-        raise BatchError(f"--out {out}: exists already; pass --force to overwrite it")
-    parent = out.parent if str(out.parent) else Path(".")
-    if not parent.is_dir():
-        raise BatchError(f"--out {out}: directory {parent} does not exist")
+    check_writable(out, force)
     try:
         drive = import_drive(bag, config.import_settings, use_intact=use_intact)
         write_drive_log(out, drive)
