@@ -10,14 +10,14 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from lattune_core import IterationInfo
+from lattune_core import IterationInfo, TuningProblem, tune
 from lattune_core.errors import DamagedLogError, DriveLogError
 from lattune_core.io import load_drive_log, load_drive_segments
 from lattune_core.options import option_specs
 from lattune_tui.format import change, display_path, duration, exact, number
 from lattune_tui.recent import LIMIT, RecentFiles, state_dir
 from lattune_tui.screens.drive import drive_notes, drive_summary
-from lattune_tui.screens.results import result_notes
+from lattune_tui.screens.results import detail_lines, result_notes
 from lattune_tui.screens.run import time_left
 from lattune_tui.screens.setup import parse_max_iter
 from lattune_tui.series import drive_series
@@ -91,6 +91,15 @@ def test_run_notes_of_a_split_log_name_their_segment(bad_logs) -> None:
     notes = result_notes(result, segments)
     assert notes[:3] == drive_notes(segments)
     assert notes[3:] == ["segment 2: state bounds softened at 1 of 49 steps (t = 0.8 s)"]
+
+
+def test_the_notes_leave_the_identifiability_numbers_to_the_explained_pane(planted) -> None:
+    result = tune(TuningProblem(planted), "lm", max_iter=2)
+    assert result.extra["identifiability"]["available"]
+    raw = detail_lines(result.extra)
+    assert any(line.startswith("identifiability.") for line in raw)  # what it used to list
+    notes = result_notes(result, [planted])
+    assert not any(n.startswith(("identifiability", "explain_s")) for n in notes)
 
 
 def test_only_a_damaged_file_is_offered_its_intact_parts(bad_logs) -> None:

@@ -60,6 +60,10 @@ def deviations_table(result: TuningResult, segments: int = 1) -> Table:
     return table
 
 
+# The Explained pane says what these mean in words; their numbers stay in the JSON.
+IN_WORDS = ("identifiability", "explain_s")
+
+
 def detail_lines(extra: Mapping[str, Any], prefix: str = "") -> list[str]:
     """The tuner's extra findings that read as one line each; matrices stay in the JSON."""
     lines = []
@@ -90,7 +94,8 @@ def result_notes(result: TuningResult, drives: Sequence[DriveLog]) -> list[str]:
         for i, run in enumerate(runs, 1):
             where = f"segment {i}: " if len(drives) > 1 else ""
             notes += [where + n for n in run.notes if where + n not in notes]
-    return notes + detail_lines(result.extra)
+    said = {k: v for k, v in result.extra.items() if k not in IN_WORDS}
+    return notes + detail_lines(said)
 
 
 def diagnosis_text(warnings: Sequence[str], explanations: Sequence[str]) -> str:
