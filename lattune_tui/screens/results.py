@@ -100,6 +100,10 @@ def gap_text(sections: Mapping[str, Any]) -> str:
     )
 
 
+# The Explained pane says what these mean in words; their numbers stay in the JSON.
+IN_WORDS = ("identifiability", "explain_s")
+
+
 def detail_lines(extra: Mapping[str, Any], prefix: str = "") -> list[str]:
     """The tuner's extra findings that read as one line each; matrices stay in the JSON."""
     lines = []
@@ -130,7 +134,8 @@ def result_notes(result: TuningResult, drives: Sequence[DriveLog]) -> list[str]:
         for i, run in enumerate(runs, 1):
             where = f"segment {i}: " if len(drives) > 1 else ""
             notes += [where + n for n in run.notes if where + n not in notes]
-    return notes + detail_lines(result.extra)
+    said = {k: v for k, v in result.extra.items() if k not in IN_WORDS}
+    return notes + detail_lines(said)
 
 
 def diagnosis_text(warnings: Sequence[str], explanations: Sequence[str]) -> str:
