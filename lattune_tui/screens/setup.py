@@ -23,6 +23,7 @@ from textual.widgets import ContentSwitcher, Footer, Header, Input, Label, Selec
 
 from lattune_core import PlannerSettings, available_tuners
 from lattune_core.closed_loop import BACKENDS
+from lattune_core.compute import parse_dask
 from lattune_core.config import TuningConfig, load_config, save_config
 from lattune_core.errors import LattuneError
 
@@ -46,6 +47,18 @@ PLANNER_LABELS = {
 }
 BACKEND_HELP = "fast: the compiled planner; casadi: the reference (slow, for checks)"
 MAX_ITER_HELP = "caps any tuner's iterations; blank: the tuner's own stopping rule"
+COMPUTE_HELP = (
+    "where the closed loops run: blank for this machine's threads, local:N for N Dask "
+    "workers started here, tcp://host:8786 or a scheduler file for a running cluster"
+)
+
+
+def parse_compute(text: str) -> str | None:
+    """The run's ``dask`` setting: blank for this machine, else a checked ``--dask`` value."""
+    text = text.strip()
+    return None if not text else parse_dask(text, "compute").address
+
+
 CONFIG_HINT = "A TOML config: the same file that `lattune-tui --batch --config FILE` reads."
 
 
@@ -71,7 +84,9 @@ Everything a tuning run needs besides the drive.
 
 - **Weights**: start value and bounds of each weight; *hold* keeps a weight at its start
   (the planner ignores a common scale of all five, so holding one pins the scale).
-- **Tuner**: the method and its own settings; **max iterations** caps any tuner.
+- **Tuner**: the method and its own settings; **max iterations** caps any tuner;
+  **compute** says where the closed loops run (this machine, or a Dask cluster:
+  `local:N` starts one here, `tcp://host:8786` or a scheduler file reaches a running one).
 - **Planner**: horizon N, step Ts, state bounds (d, θ, κ, κ̇) and input bounds.
 
 Tab / Shift+Tab move between fields, **F2**, **F3** and **F4** jump to the weights,
@@ -149,6 +164,15 @@ the next run and the next log (an invalid field is not kept: you are told).
                             id="max-iter",
                         )
                         yield Static(MAX_ITER_HELP, classes="option-help")
+                        yield Label("compute", classes="form-label")
+                        yield Field(
+                            config.dask or "",
+                            placeholder="this machine (threads)",
+                            compact=True,
+                            select_on_focus=False,
+                            id="compute",
+                        )
+                        yield Static(COMPUTE_HELP, classes="option-help")
                     with ContentSwitcher(initial=f"tuner-{config.tuner}", id="tuner-options"):
                         yield self._tuner_form(config.tuner)
             with Vertical(id="planner-box") as planner:
@@ -163,7 +187,8 @@ the next run and the next log (an invalid field is not kept: you are told).
         """The screen's help, then every option of the chosen tuner and of the planner."""
         tuner = str(self.query_one("#tuner", Select).value)
         return (
-            f"{self.HELP}\n**max iterations**: {MAX_ITER_HELP}; **backend**: {BACKEND_HELP}.\n\n"
+            f"{self.HELP}\n**max iterations**: {MAX_ITER_HELP}; **backend**: {BACKEND_HELP}; "
+            f"**compute**: {COMPUTE_HELP}.\n\n"
             f"### {tuner}: {self.tuners[tuner].summary}\n\n"
             f"{option_help(self.tuners[tuner].options)}\n\n"
             f"### Planner\n\n{option_help(PlannerSettings, PLANNER_LABELS)}\n"
@@ -206,6 +231,11 @@ the next run and the next log (an invalid field is not kept: you are told).
             max_iter = parse_max_iter(self.query_one("#max-iter", Input).value)
         except ValueError as exc:
             problems.append(str(exc))
+        dask = None
+        try:
+            dask = parse_compute(self.query_one("#compute", Input).value)
+        except LattuneError as exc:
+            problems.append(str(exc))
         backend = str(self.query_one("#backend", Select).value)
         if backend not in BACKENDS:
             problems.append(f"backend {backend!r} is not available; choose {sorted(BACKENDS)}")
@@ -221,6 +251,7 @@ the next run and the next log (an invalid field is not kept: you are told).
                 backend=backend,
                 held=editor.held(),
                 max_iter=max_iter,
+                dask=dask,
                 tuner_options=self._tuner_options(),
             )
             request = RunRequest(self.campaign, config)
@@ -241,13 +272,16 @@ the next run and the next log (an invalid field is not kept: you are told).
         else:
             config = request.config
             free = 5 - len(config.held)
+            where = f" on Dask {config.dask}" if config.dask else ""
             status.update(
-                f"✓ ready: {config.tuner} on {config.backend}, {free} free weights; Ctrl+R runs"
+                f"✓ ready: {config.tuner} on {config.backend}{where}, {free} free weights; "
+                "Ctrl+R runs"
             )
 
     @on(WeightsEditor.Changed)
     @on(OptionsForm.Changed)
     @on(Input.Changed, "#max-iter")
+    @on(Input.Changed, "#compute")
     @on(Select.Changed, "#backend")
     def _changed(self) -> None:
         self._show_status()
@@ -350,6 +384,7 @@ the next run and the next log (an invalid field is not kept: you are told).
                 form.set_values(config.options_for(where.removeprefix("tuners.")))
         self.query_one("#tuner", Select).value = config.tuner
         self.query_one("#max-iter", Input).value = str(config.max_iter or "")
+        self.query_one("#compute", Input).value = config.dask or ""
         backend = self.query_one("#backend", Select)
         if config.backend in BACKENDS:
             backend.value = config.backend
