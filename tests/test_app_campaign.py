@@ -225,8 +225,8 @@ async def test_compute_on_a_local_dask_cluster_from_the_setup(tmp_path, planted_
         await pilot.press("ctrl+r")
         await until(pilot, lambda: isinstance(app.screen, RunScreen), "the run screen")
         run = app.screen
-        await until(pilot, lambda: run.compute is not None, "the cluster", timeout=180)
-        assert "local Dask cluster" in str(run.query_one("#run-status", Static).render())
+        status = run.query_one("#run-status", Static)
+        await until(pilot, lambda: "local Dask cluster" in str(status.render()), "the cluster", 180)
         await until(pilot, lambda: isinstance(app.screen, ResultsScreen), "the results", 180)
         result = app.screen.result
         assert result.compute["kind"] == "dask" and result.compute["workers"] == 1

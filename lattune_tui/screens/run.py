@@ -20,9 +20,12 @@ plots show one training drive at a time (**n** picks the next).
 
 from __future__ import annotations
 
+import contextlib
+import sys
 import threading
 import time
 from collections.abc import Callable
+from multiprocessing import resource_tracker
 from typing import Any, ClassVar
 
 from textual import work
@@ -72,8 +75,18 @@ def compute_text(compute: dict[str, Any]) -> str:
 
 
 def make_run_evaluator(dask: str | None) -> Evaluator:
-    """Threads on this machine, or the Dask cluster ``dask`` names (connected or started here)."""
-    return make_evaluator("threads") if dask is None else make_evaluator("dask", address=dask)
+    """Threads on this machine, or the Dask cluster ``dask`` names (connected or started here).
+
+    Textual captures ``sys.stderr`` with a stand-in whose ``fileno()`` is -1, and
+    multiprocessing's resource tracker hands that descriptor to its own process, which
+    refuses it; a local cluster's workers would not start. So the tracker is started
+    first, with the real stderr.
+    """
+    if dask is None:
+        return make_evaluator("threads")
+    with contextlib.redirect_stderr(sys.__stderr__):
+        resource_tracker.ensure_running()
+    return make_evaluator("dask", address=dask)
 
 
 def campaign_sections(
