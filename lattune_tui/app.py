@@ -100,7 +100,7 @@ class LattuneApp(App[None]):
         else:
             self.planner_ready.set()
         if self.initial_log is not None:
-            self.load(self.initial_log)
+            self.open_path(self.initial_log)
 
     @work(thread=True, exit_on_error=False, group="import")
     def _import_tuners(self) -> None:
@@ -166,10 +166,14 @@ class LattuneApp(App[None]):
             self.post_message(message)
 
     def on_log_chosen(self, message: LogChosen) -> None:
-        if message.path.is_dir() or message.path.suffix.lower() in MANIFEST_SUFFIXES:
-            self.load_campaign((message.path,))
+        self.open_path(message.path, use_intact=message.use_intact)
+
+    def open_path(self, path: Path, *, use_intact: bool = False) -> None:
+        """A log, or a campaign from a directory of logs or a manifest."""
+        if path.is_dir() or path.suffix.lower() in MANIFEST_SUFFIXES:
+            self.load_campaign((path,))
         else:
-            self.load(message.path, use_intact=message.use_intact)
+            self.load(path, use_intact=use_intact)
 
     def on_campaign_chosen(self, message: CampaignChosen) -> None:
         self.load_campaign(message.paths)

@@ -75,7 +75,10 @@ def _config(
 
 @cli.command()
 def command(
-    log: Annotated[Path | None, typer.Argument(help="drive log (.mcap) to open in the app")] = None,
+    log: Annotated[
+        Path | None,
+        typer.Argument(help="drive log (.mcap), folder of logs or manifest to open in the app"),
+    ] = None,
     batch: Annotated[
         list[Path] | None,
         typer.Option(

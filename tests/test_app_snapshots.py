@@ -24,10 +24,12 @@ from textual.widgets import Input
 import lattune_tui.screens.compare as compare_module
 import lattune_tui.screens.run as run_module
 from lattune_core import P0, WEIGHT_NAMES, ClosedLoopRun, DriveLog, IterationInfo, TuningResult
+from lattune_core.campaign import drive_entries
 from lattune_core.config import TuningConfig
 from lattune_core.diagnosis import Diagnosis
 from lattune_core.evaluate import DriveResult, Evaluation, SerialEvaluator
-from lattune_core.io import file_sha256
+from lattune_core.io import file_sha256, write_drive_log
+from lattune_core.samples import build_planted_campaign
 from lattune_core.tuners.gd import GradientDescentOptions
 from lattune_core.tuning import Status
 from lattune_tui.app import LattuneApp
@@ -424,3 +426,60 @@ def test_results_explained(snap_compare, state, size) -> None:
         await settle(pilot)
 
     assert snap_compare(app_for(state), terminal_size=size, run_before=run_before)
+
+
+@pytest.fixture
+def campaign_dir(tmp_path: Path) -> Path:
+    """Three short planted drives and a manifest (two for training, one validates)."""
+    folder = tmp_path / "campaign"
+    folder.mkdir()
+    for i, drive in enumerate(build_planted_campaign(3, 12.0, seed=7), start=1):
+        write_drive_log(folder / f"road{i}.mcap", drive)
+    (folder / "manifest.csv").write_text(
+        "path,group,role\nroad1.mcap,day1,train\nroad2.mcap,day2,train\n"
+        "road3.mcap,day3,validation\n"
+    )
+    return folder
+
+
+@SIZES
+def test_campaign_drive_table(snap_compare, state, campaign_dir, size) -> None:
+    async def run_before(pilot: Pilot) -> None:
+        await until(pilot, lambda: isinstance(pilot.app.screen, DriveScreen))
+        await settle(pilot)
+
+    app = app_for(state, log=campaign_dir / "manifest.csv")
+    assert snap_compare(app, terminal_size=size, run_before=run_before)
+
+
+@SIZES
+def test_campaign_results_per_drive(snap_compare, state, campaign_dir, size) -> None:
+    """Made-up runs on each training drive and a made-up validation: the Drives pane."""
+
+    async def run_before(pilot: Pilot) -> None:
+        app = pilot.app
+        await until(pilot, lambda: isinstance(app.screen, DriveScreen))
+        request = app.session.request()
+        made = [made_up(drive) for drive in request.drives]
+        result = dataclasses.replace(
+            made[0][2],
+            runs_initial=[m[0] for m in made],
+            runs_final=[m[2].runs_final[0] for m in made],
+        )
+        entries = drive_entries(request.train, result.runs_initial, result.runs_final)
+        validation = request.validation
+        runs = [run_of(d.drive, 0.8, 0.97, 12.5) for d in validation]
+        entries += drive_entries(
+            validation, [run_of(d.drive, 0.35, 0.85, 17.0) for d in validation], runs
+        )
+        sections = {
+            "validation": {"cost_initial": 17.0, "cost_final": 12.5, "gap": 1.042},
+            "drives": entries,
+        }
+        app.push_screen(ResultsScreen(result, request, sections))
+        await until(pilot, lambda: isinstance(app.screen, ResultsScreen))
+        await pilot.press("5")
+        await settle(pilot)
+
+    app = app_for(state, log=campaign_dir / "manifest.csv")
+    assert snap_compare(app, terminal_size=size, run_before=run_before)
