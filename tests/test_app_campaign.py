@@ -127,6 +127,8 @@ async def test_a_manifest_campaign_is_tuned_on_its_training_drives_and_validated
 
         await pilot.press("e")  # the same document as --batch: drives and validation
         await until(pilot, lambda: isinstance(app.screen, ExportScreen), "the export screen")
+        path = app.screen.query_one("#export-path", Input).value
+        assert path.endswith(f"{roads.name}/{roads.name}-gd.json")  # named after their folder
         out = tmp_path / "campaign.json"
         await type_into(pilot, "#export-path", str(out))
         await pilot.press("ctrl+s")

@@ -108,14 +108,18 @@ def campaign_summary(campaign: Sequence[CampaignDrive]) -> str:
     return line
 
 
-def drive_notes(drives: Sequence[DriveLog]) -> list[str]:
+def drive_notes(drives: Sequence[DriveLog], *, named: bool = False) -> list[str]:
     """The loader's notes, each once (every segment repeats those about the whole file).
 
-    Without the file's path that starts each of them: the screen names the file already.
+    Without the file's path that starts each of them: the screen names the file already;
+    ``named`` (a campaign of several logs): with the file's name instead.
     """
     return list(
         dict.fromkeys(
-            note.removeprefix(f"{drive.source}: ") for drive in drives for note in drive.notes
+            (f"{Path(drive.source or '').name}: " if named else "")
+            + note.removeprefix(f"{drive.source}: ")
+            for drive in drives
+            for note in drive.notes
         )
     )
 
@@ -195,7 +199,7 @@ log, **o** (or Escape) to open another log.
                     for n, c in zip(DRIVE_COLUMNS, row, strict=True)
                 )
             )
-        notes = drive_notes(self.drives)
+        notes = drive_notes(self.drives, named=True)
         self.query_one("#drive-notes-text", Static).update("\n".join(f"• {n}" for n in notes))
         self.query_one("#drive-notes").display = bool(notes)
         table.focus()
@@ -203,6 +207,10 @@ log, **o** (or Escape) to open another log.
 
     def on_data_table_row_highlighted(self, event: DataTable.RowHighlighted) -> None:
         self._plot(event.cursor_row)
+
+    def on_data_table_row_selected(self) -> None:
+        """Enter on the table sets up the run, as it does on a single log's summary."""
+        self.app.action_setup()
 
     def _plot(self, index: int) -> None:
         """d and κ of one drive of the campaign (a single log: of all its segments)."""

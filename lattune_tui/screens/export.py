@@ -9,6 +9,7 @@ the user confirms it here.
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, ClassVar
@@ -41,13 +42,20 @@ NODE_DEFAULT = "lateral_planner"
 def default_path(drives: Sequence[DriveLog], method: str, directory: Path | None = None) -> Path:
     """``<log name>-<tuner>.json`` in ``directory`` (the last one used), else next to the log.
 
-    The first name not taken yet (``-2``, ``-3``, … appended), so that a second run's
+    A campaign of several logs is named after the folder that holds them all. The
+    first name not taken yet (``-2``, ``-3``, … appended), so that a second run's
     export does not start on top of the first one's file.
     """
-    source = Path(drives[0].source) if drives[0].source else None
-    stem = source.stem if source is not None else "drive"
+    sources = sorted({Path(d.source) for d in drives if d.source})
+    if len(sources) > 1:
+        folder = Path(os.path.commonpath([s.parent for s in sources]))
+        stem, here = folder.name or "campaign", folder
+    elif sources:
+        stem, here = sources[0].stem, sources[0].parent
+    else:
+        stem, here = "drive", Path()
     if directory is None:
-        directory = source.parent if source is not None else Path()
+        directory = here
     path = directory / f"{stem}-{method}.json"
     number = 2
     while path.exists():

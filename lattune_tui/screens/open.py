@@ -252,7 +252,8 @@ drive summary notes what was left out.
         self.query_one("#tree").focus()
 
     def set_recent(self, recent: list[Path]) -> None:
-        """Show ``recent``; files that are gone are listed but cannot be chosen."""
+        """Show ``recent`` (logs, folders of logs, manifests); those gone are listed but
+        cannot be chosen."""
         self.recent = recent
         options = self.query_one("#recent", OptionList)
         options.clear_options()
@@ -260,7 +261,7 @@ drive summary notes what was left out.
             options.add_option(Option("no recent logs yet", disabled=True))
         for path in recent:
             label = display_path(path)
-            exists = path.is_file()
+            exists = path.exists()
             options.add_option(
                 Option(label if exists else f"{label} (missing)", id=str(path), disabled=not exists)
             )

@@ -39,10 +39,11 @@ from .run import compute_text
 DEVIATIONS = (("d", "Σ Δd²"), ("theta", "Σ Δθ²"), ("kappa", "Σ Δκ²"))
 
 
-def deviations_table(result: TuningResult, segments: int = 1) -> Table:
+def deviations_table(result: TuningResult, segments: int = 1, parts: str = "segments") -> Table:
     """Table II: squared deviations from the recording and the cost, start against tuned.
 
-    The engine sums them over the drive's segments; the caption says so when there are several.
+    The engine sums them over the drive's segments (a campaign's training drives:
+    ``parts``); the caption says so when there are several.
     """
     table = Table(box=None, padding=(0, 0, 0, 1), show_edge=False)
     table.add_column("", no_wrap=True)
@@ -56,7 +57,7 @@ def deviations_table(result: TuningResult, segments: int = 1) -> Table:
     for label, before, after in rows:
         table.add_row(label, number(before), number(after), change(before, after))
     if segments > 1:
-        table.caption = f"sums over the {segments} segments"
+        table.caption = f"sums over the {segments} {parts}"
         table.caption_justify = "left"
     return table
 
@@ -123,16 +124,20 @@ def detail_lines(extra: Mapping[str, Any], prefix: str = "") -> list[str]:
     return lines
 
 
-def result_notes(result: TuningResult, drives: Sequence[DriveLog]) -> list[str]:
+def result_notes(
+    result: TuningResult, drives: Sequence[DriveLog], names: Sequence[str] | None = None
+) -> list[str]:
     """The notes of the drive and of the final runs, then the tuner's details, each once.
 
     A run's samples and times are its segment's own, so with several segments its notes
     say which one they are about.
     """
-    notes = drive_notes(drives)
+    notes = drive_notes(drives, named=names is not None)
     for runs in (result.runs_final, result.runs_initial):
         for i, run in enumerate(runs, 1):
             where = f"segment {i}: " if len(drives) > 1 else ""
+            if names is not None:  # a campaign's drives go by their logs' names
+                where = f"{names[i - 1]}: "
             notes += [where + n for n in run.notes if where + n not in notes]
     said = {k: v for k, v in result.extra.items() if k not in IN_WORDS}
     return notes + detail_lines(said)
@@ -222,7 +227,8 @@ another log.
                     weights = WeightsTable(id="results-weights")
                     weights.border_title = "Weights (Table I)"
                     yield weights
-                    table = deviations_table(self.result, len(self.drives))
+                    parts = "training drives" if self.many else "segments"
+                    table = deviations_table(self.result, len(self.drives), parts)
                     deviations = Static(table, id="results-deviations")
                     deviations.border_title = "Deviations (Table II)"
                     yield deviations
@@ -251,7 +257,8 @@ another log.
         self.query_one(WeightsTable).show(
             {"start": result.initial_weights, "tuned": result.weights}, held=self.config.held
         )
-        notes = result_notes(result, self.drives)
+        names = [drive_name(d) for d in self.request.train] if self.many else None
+        notes = result_notes(result, self.drives, names)
         self.query_one("#results-notes-text", Static).update("\n".join(f"• {n}" for n in notes))
         self.query_one("#results-notes-text").display = bool(notes)
         self._show_curves()
@@ -295,15 +302,16 @@ another log.
     def _show_summary(self) -> None:
         result = self.result
         state = "[b $warning]interrupted[/]" if result.interrupted else "[b $success]finished[/]"
-        where = f" · {escape(compute_text(dict(result.compute)))}" if result.compute else ""
         lines = [
-            f"{state} · [b]{result.method}[/b] on {self.config.backend}{where} · "
+            f"{state} · [b]{result.method}[/b] on {self.config.backend} · "
             f"{plural(result.iterations, 'iteration')} · "
             f"{plural(result.evaluations, 'closed-loop run')} · "
             f"{duration(result.wall_s)}",
             f"J {number(result.cost_initial)} → [b]{number(result.cost_final)}[/b] "
             f"({change(result.cost_initial, result.cost_final)}) · {escape(result.message)}",
         ]
+        if result.compute.get("kind") == "dask":  # on this machine's threads goes unsaid
+            lines.append(f"ran on {escape(compute_text(dict(result.compute)))}")
         if self.exported is not None:
             lines.append(f"exported to [b]{escape(display_path(self.exported))}[/b]")
         self.query_one("#results-summary", Static).update("\n".join(lines))

@@ -352,7 +352,7 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
         seconds = int(self.clock() - self._started)
         running = f"running {seconds // 60}:{seconds % 60:02d}"
         head = f"[b]{config.tuner}[/b] on {config.backend}"
-        if self.compute is not None:
+        if self.compute is not None and self.compute.get("kind") == "dask":
             head += f" · {escape(compute_text(self.compute))}"
         if self.failed is not None:
             failed = escape(self.failed)

@@ -47,10 +47,7 @@ PLANNER_LABELS = {
 }
 BACKEND_HELP = "fast: the compiled planner; casadi: the reference (slow, for checks)"
 MAX_ITER_HELP = "caps any tuner's iterations; blank: the tuner's own stopping rule"
-COMPUTE_HELP = (
-    "where the closed loops run: blank for this machine's threads, local:N for N Dask "
-    "workers started here, tcp://host:8786 or a scheduler file for a running cluster"
-)
+COMPUTE_HELP = "blank: here; local:N: N Dask workers here; tcp://host:port or a scheduler file"
 
 
 def parse_compute(text: str) -> str | None:
@@ -117,6 +114,7 @@ the next run and the next log (an invalid field is not kept: you are told).
     def __init__(self, session: Session, config_path: Path | None = None) -> None:
         super().__init__()
         self.campaign = session.campaign
+        self.opened = session.log  # the log, folder of logs or manifest that was opened
         self.drives = session.drives
         self.config = session.config
         self.config_path = config_path
@@ -167,7 +165,7 @@ the next run and the next log (an invalid field is not kept: you are told).
                         yield Label("compute", classes="form-label")
                         yield Field(
                             config.dask or "",
-                            placeholder="this machine (threads)",
+                            placeholder="this machine",
                             compact=True,
                             select_on_focus=False,
                             id="compute",
@@ -200,7 +198,7 @@ the next run and the next log (an invalid field is not kept: you are told).
         return OptionsForm(spec.options, self.config.options_for(name), id=f"tuner-{name}")
 
     def on_mount(self) -> None:
-        self.sub_title = f"Set up · {display_path(self.drives[0].source or '')}"
+        self.sub_title = f"Set up · {display_path(self.opened or '')}"
         self.query_one("#weights-grid Input").focus()
         self._show_status()
 
