@@ -55,11 +55,6 @@ class Session:
         """The training drives: what a run tunes on."""
         return tuple(d.drive for d in self.campaign if d.role == "train")
 
-    @property
-    def logs(self) -> int:
-        """How many log files the campaign reads (one for a single log, however split)."""
-        return len({d.path for d in self.campaign})
-
     def open(
         self,
         path: Path,

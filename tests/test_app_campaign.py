@@ -4,20 +4,23 @@ tuned on its training drives and scored on its validation drives; where the clos
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
 import pytest
 from textual.widgets import DataTable, Input, Static, TabbedContent
 
-from lattune_core.io import write_drive_log
+from lattune_core.campaign import expand_logs, load_campaign
+from lattune_core.io import load, write_drive_log
 from lattune_core.samples import build_planted_campaign
 from lattune_tui.screens.drive import DriveScreen
 from lattune_tui.screens.export import ExportScreen
-from lattune_tui.screens.open import LogTree, OpenScreen
+from lattune_tui.screens.open import LogTree, OpenScreen, is_manifest
 from lattune_tui.screens.results import ResultsScreen
 from lattune_tui.screens.run import RunScreen
 from lattune_tui.screens.setup import SetupScreen
+from lattune_tui.session import campaign_key, single_log
 
 from pilot_helpers import (
     SIZE,
@@ -67,7 +70,10 @@ async def drive_screen(pilot, logs: int) -> DriveScreen:
     app = pilot.app
     await until(
         pilot,
-        lambda: isinstance(app.screen, DriveScreen) and app.session.logs == logs,
+        lambda: (
+            isinstance(app.screen, DriveScreen)
+            and len({d.path for d in app.session.campaign}) == logs
+        ),
         f"the drive summary of {logs} log(s)",
     )
     await pilot.pause()
@@ -270,3 +276,30 @@ async def test_a_global_tuner_shows_its_progress_and_options(tmp_path, planted_p
         results = app.screen
         assert run.latest is not None and run.latest.iteration >= 1  # progress was shown
         assert results.result.method == "cmaes" and results.result.evaluations > 1
+
+
+def test_a_campaigns_history_key_is_its_logs_and_roles_in_any_order(roads) -> None:
+    drives = load_campaign(expand_logs([roads / "manifest.toml"]), load=load)
+    key = campaign_key(drives)
+    assert key == campaign_key(drives[::-1]) and len(key) == 64
+    as_train = [dataclasses.replace(d, role="train") for d in drives]
+    assert campaign_key(as_train) != key  # another role, another campaign
+    single = single_log(roads / "road1.mcap", [drives[0].drive])
+    assert campaign_key(single) == drives[0].drive.sha256  # a single log keeps its runs
+    unhashed = dataclasses.replace(drives[0].drive, sha256=None)
+    assert campaign_key([dataclasses.replace(drives[0], drive=unhashed), *drives[1:]]) is None
+
+
+def test_only_manifests_show_beside_the_logs(tmp_path) -> None:
+    (tmp_path / "lattune.toml").write_text('tuner = "lm"\n')
+    (tmp_path / "m.toml").write_text('[[drive]]\npath = "a.mcap"\n')
+    (tmp_path / "m.csv").write_text("group, path\nday1,a.mcap\n")
+    (tmp_path / "other.csv").write_text("time,value\n1,2\n")
+    assert [
+        is_manifest(tmp_path / n) for n in ("lattune.toml", "m.toml", "m.csv", "other.csv")
+    ] == [
+        False,
+        True,
+        True,
+        False,
+    ]

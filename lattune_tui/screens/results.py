@@ -34,7 +34,7 @@ from ..widgets.plot import Plot
 from ..widgets.weights_table import WeightsTable
 from .drive import drive_name, drive_notes
 from .export import ExportScreen
-from .run import compute_text
+from .run import compute_text, on_dask
 
 DEVIATIONS = (("d", "Σ Δd²"), ("theta", "Σ Δθ²"), ("kappa", "Σ Δκ²"))
 
@@ -310,7 +310,7 @@ another log.
             f"J {number(result.cost_initial)} → [b]{number(result.cost_final)}[/b] "
             f"({change(result.cost_initial, result.cost_final)}) · {escape(result.message)}",
         ]
-        if result.compute.get("kind") == "dask":  # on this machine's threads goes unsaid
+        if on_dask(dict(result.compute)):  # on this machine's threads goes unsaid
             lines.append(f"ran on {escape(compute_text(dict(result.compute)))}")
         if self.exported is not None:
             lines.append(f"exported to [b]{escape(display_path(self.exported))}[/b]")

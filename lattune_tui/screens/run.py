@@ -63,15 +63,17 @@ from .drive import drive_name
 REDRAW_S = 0.25
 
 
+def on_dask(compute: dict[str, Any]) -> bool:
+    return compute.get("kind") == "dask"
+
+
 def compute_text(compute: dict[str, Any]) -> str:
-    """Where the closed loops run, in a few words (``Evaluator.describe()``)."""
-    if compute.get("kind") == "dask":
-        where = "a local Dask cluster" if compute.get("local_cluster") else "Dask"
-        warm = compute.get("warm_up_s")
-        warm_text = f", warm-up {duration(warm)}" if isinstance(warm, float) else ""
-        workers = plural(int(compute.get("workers", 0)), "worker")
-        return f"{where} at {compute.get('address')}: {workers}{warm_text}"
-    return f"{plural(int(compute.get('threads', 1)), 'thread')} here"
+    """Which Dask cluster the closed loops run on, in a few words (``Evaluator.describe()``)."""
+    where = "a local Dask cluster" if compute.get("local_cluster") else "Dask"
+    warm = compute.get("warm_up_s")
+    warm_text = f", warm-up {duration(warm)}" if isinstance(warm, float) else ""
+    workers = plural(int(compute.get("workers", 0)), "worker")
+    return f"{where} at {compute.get('address')}: {workers}{warm_text}"
 
 
 def make_run_evaluator(dask: str | None) -> Evaluator:
@@ -352,7 +354,7 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
         seconds = int(self.clock() - self._started)
         running = f"running {seconds // 60}:{seconds % 60:02d}"
         head = f"[b]{config.tuner}[/b] on {config.backend}"
-        if self.compute is not None and self.compute.get("kind") == "dask":
+        if self.compute is not None and on_dask(self.compute):  # this machine goes unsaid
             head += f" · {escape(compute_text(self.compute))}"
         if self.failed is not None:
             failed = escape(self.failed)
