@@ -83,8 +83,11 @@ async def choose(pilot: Pilot, selector: str, value: str) -> None:
     """Pick ``value`` in a Select as a user would: open it, type its name, Enter."""
     select = pilot.app.screen.query_one(selector, Select)
     select.focus()
-    await pilot.press("enter", *value, "enter")
-    await until(pilot, lambda: select.value == value, f"{selector} = {value}", timeout=5)
+    await pilot.press("enter")
+    # typed before the list is open, the name would go nowhere (seen on a loaded machine)
+    await until(pilot, lambda: select.expanded, f"{selector} open")
+    await pilot.press(*value, "enter")
+    await until(pilot, lambda: select.value == value, f"{selector} = {value}")
 
 
 async def open_setup(pilot: Pilot) -> SetupScreen:
