@@ -6,7 +6,9 @@ a damaged chunk must not hide the chunks after it, and no declared size may make
 the loader allocate more than LoadLimits allows, none of which the library's
 readers offer. The framing (opcode, length, chunk contents) and the decompression
 are done here; each record's body is parsed by the mcap package's own record
-classes, over a stream that refuses to read past the record. The summary section
+classes, over a stream that refuses to read past the record, except the message
+record's four fixed fields, unpacked in place (a bag holds tens of thousands of
+messages; see :func:`_message`). The summary section
 after DataEnd is never needed, because every message is in the data section.
 
 A scan routes the messages of the topics it is given to their sinks (a callable
@@ -104,7 +106,7 @@ _HELD = frozenset(
         Opcode.DATA_END,
     }
 )
-_MESSAGE_HEAD_BYTES = 22  # channel id, sequence, log_time, publish_time
+_MESSAGE_HEAD = struct.Struct("<HIQQ")  # channel id, sequence, log_time, publish_time
 _SKIP_BLOCK = 1 << 20
 _ZSTD_WINDOW = (1 << 10, 1 << 31)  # the window sizes zstd accepts as a cap
 
@@ -143,12 +145,10 @@ class _RecordStream(ReadDataStream):
 
 def _parse(opcode: int, body: bytes) -> Header | Schema | Channel | Message | Metadata:
     """The mcap record class instance of a whole record body."""
+    if opcode == Opcode.MESSAGE:
+        return _message(body, 0, len(body))
     stream = _RecordStream(io.BytesIO(body))
     try:
-        if opcode == Opcode.MESSAGE:
-            if len(body) < _MESSAGE_HEAD_BYTES:
-                raise _Malformed("the message record is too short")
-            return Message.read(stream, len(body))
         reader = {
             Opcode.HEADER: Header.read,
             Opcode.SCHEMA: Schema.read,
@@ -158,6 +158,25 @@ def _parse(opcode: int, body: bytes) -> Header | Schema | Channel | Message | Me
         return reader(stream)
     except UnicodeDecodeError as exc:
         raise _Malformed(f"a string is not UTF-8 ({exc.reason})") from None
+
+
+def _message(data: bytes, start: int, stop: int) -> Message:
+    """The message record whose body is ``data[start:stop]``: four fixed fields, then the payload.
+
+    The one record a bag holds tens of thousands of, so it is read by one struct
+    unpack in place (the fields Message.read reads, in its order) rather than field by
+    field through a stream over a copy of the body.
+    """
+    if stop - start < _MESSAGE_HEAD.size:
+        raise _Malformed("the message record is too short")
+    channel_id, sequence, log_time, publish_time = _MESSAGE_HEAD.unpack_from(data, start)
+    return Message(
+        channel_id=channel_id,
+        log_time=log_time,
+        data=data[start + _MESSAGE_HEAD.size : stop],
+        publish_time=publish_time,
+        sequence=sequence,
+    )
 
 
 class _Window(io.RawIOBase):
@@ -241,7 +260,9 @@ def _chunk_records(data: bytes, parsed: list[_InChunk]) -> None:
         stop = body + length
         if stop > end:
             raise _Malformed(f"the {record_name(opcode)} at chunk byte {pos} is cut off")
-        if opcode in (Opcode.MESSAGE, Opcode.CHANNEL, Opcode.SCHEMA):
+        if opcode == Opcode.MESSAGE:
+            parsed.append((opcode, _message(data, body, stop)))
+        elif opcode in (Opcode.CHANNEL, Opcode.SCHEMA):
             parsed.append((opcode, _parse(opcode, data[body:stop])))
         elif opcode == 0:
             raise _Malformed(f"chunk byte {pos} holds the reserved opcode 0x00")

@@ -22,12 +22,14 @@ standstills exactly as lattune-layout logs are. Every refusal is one line.
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import gc
 import json
 import math
 import os
 from array import array
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
 from typing import Any, Literal
 
@@ -273,6 +275,25 @@ class _Decoder:
             ) from None
 
 
+@contextlib.contextmanager
+def _collector_paused() -> Iterator[None]:
+    """Python's cyclic garbage collector off while the messages are decoded, then as it was.
+
+    rosbags builds about a thousand small objects per 200-point trajectory snapshot,
+    none in a cycle, all freed by reference counting as soon as the snapshot's x, y
+    are taken; the collector, triggered by every 700 allocations, only scans them in
+    vain, which costs 10-15 % of an import. Nothing the import keeps grows meanwhile
+    beyond the packed columns and the stitched path, so memory stays as bounded.
+    """
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
+
+
 def _one_line(exc: Exception, chars: int) -> str:
     """An exception's text on one line, shortened: a parser's message may span several."""
     text = " ".join(str(exc).split())
@@ -384,9 +405,11 @@ class _References:
         if self.frame is None:
             self.frame = msg.header.frame_id
         items = msg.poses if self.decode.type == PATH else msg.points
+        # x and y as two flat lists: a third faster than a tuple per point (200 a snapshot).
+        positions = [item.pose.position for item in items]
         points = np.array(
-            [(item.pose.position.x, item.pose.position.y) for item in items], dtype=np.float64
-        ).reshape(-1, 2)
+            [[p.x for p in positions], [p.y for p in positions]], dtype=np.float64
+        ).T.reshape(-1, 2)
         self.stitcher.add(points, self.poses.latest())
 
 
@@ -551,7 +574,8 @@ def import_drive(
     if settings.curvature == "steering":
         steering = _Steering(decoder("steering"))
         sinks[roles.topics["steering"].name] = steering  # type: ignore[union-attr]
-    scan = scan_file(path, sinks, limits, progress=lambda f: report(0.3 + 0.6 * f))
+    with _collector_paused():
+        scan = scan_file(path, sinks, limits, progress=lambda f: report(0.3 + 0.6 * f))
     if scan.sha256 != first.sha256:
         raise DriveLogError(f"{source}: the file changed while it was being imported")
     if scan.damage and not use_intact:
