@@ -16,8 +16,8 @@ import pytest
 from lattune_core import TuningProblem, tune
 from lattune_core.closed_loop import closed_loop
 from lattune_core.errors import DriveLogError
-from lattune_core.io import ImportSettings, inspect, load
-from lattune_core.io.ros2 import Stitcher, read_reference_csv
+from lattune_core.io import ImportSettings, inspect, load, ros2
+from lattune_core.io.ros2 import TRAJECTORY, Stitcher, read_reference_csv
 from lattune_core.samples import PLANTED_WEIGHTS
 from lattune_core.samples_ros2 import (
     UTM_ORIGIN,
@@ -207,6 +207,41 @@ def test_older_autoware_auto_trajectory(twin: SimulatedDrive, tmp_path: Path) ->
         "/trajectory (autoware_auto_planning_msgs/msg/Trajectory, 31 messages)"
     )
     np.testing.assert_allclose(drive.d, twin.frenet.d[: drive.n_samples], atol=0.01)
+
+
+def test_a_trajectory_republished_unchanged_is_not_decoded_again(
+    twin: SimulatedDrive, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A snapshot sent again with only a new stamp is counted, not decoded: the same drive."""
+    xy = twin.points[:300]
+    with BagWriter(tmp_path / "again") as bag:
+        odom = bag.topic("/odom", "nav_msgs/msg/Odometry")
+        plan = bag.topic("/trajectory", TRAJECTORY)
+        for k, log_ns in enumerate(twin.t_ns.tolist()):
+            if k % 10 == 0:  # every second; a new one (a point shorter) every 10 s
+                bag.write(plan, log_ns, bag.trajectory(log_ns, xy[k // 100 :], 20.0))
+            message = bag.odometry(
+                log_ns, twin.x[k], twin.y[k], twin.yaw[k], twin.v[k], twin.yaw_rate[k]
+            )
+            bag.write(odom, log_ns, message)
+    decoded: list[str] = []
+    decode = ros2._Decoder.__call__
+
+    def counting(self: ros2._Decoder, log_time: int, data: bytes):
+        decoded.append(self.type)
+        return decode(self, log_time, data)
+
+    monkeypatch.setattr(ros2._Decoder, "__call__", counting)
+    (drive,) = load(bag.file)
+    assert decoded.count(TRAJECTORY) == 4  # at 0, 10, 20 and 30 s
+    assert any("31 snapshots stitched" in note for note in drive.notes)
+    monkeypatch.setattr(ros2._Decoder, "after_header", lambda self, data: None)
+    decoded.clear()
+    (every,) = load(bag.file)
+    assert decoded.count(TRAJECTORY) == 31
+    assert drive.notes == every.notes
+    for name in ("t", "s", "v", "d", "theta", "kappa"):
+        np.testing.assert_array_equal(getattr(drive, name), getattr(every, name))
 
 
 # --------------------------------------------------------------------------- s never jumps

@@ -35,6 +35,7 @@ from typing import Any, Literal
 
 import numpy as np
 from mcap.records import Channel, Schema
+from rosbags.interfaces import Nodetype
 from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
 
 from ..drive import DriveLog
@@ -262,6 +263,33 @@ class _Decoder:
         if schema.name not in self._store.types:
             raise DriveLogError(f"{where}: the schema does not define {_type(schema.name)}")
         self.count = 0
+        header = self._store.fielddefs[schema.name][1][:1]  # the first field, if a message
+        self._header = (
+            self._store.get_msgdef(header[0][1][1])
+            if header and header[0][1][0] == Nodetype.NAME
+            else None
+        )
+
+    def after_header(self, data: bytes) -> tuple[bytes, int, bytes] | None:
+        """What decodes to the fields after the first (the header): None if unknown.
+
+        The encapsulation, the alignment where the rest starts and its bytes; two
+        messages with equal ones decode to equal fields after the header. rosbags
+        decodes only the header to find where it ends.
+        """
+        if self._header is None or data[:2] not in (b"\x00\x00", b"\x00\x01"):
+            return None
+        header = self._header
+        read = header.deserialize_cdr_le if data[1] else header.deserialize_cdr_be
+        try:
+            _, end = read(memoryview(data)[4:], 0, header.cls, self._store)
+        except Exception:
+            return None  # the whole decode says what is wrong
+        return data[:4], end % 8, data[4 + end :]
+
+    def skip(self) -> None:
+        """Count a message that needs no decoding, so later messages keep their index."""
+        self.count += 1
 
     def __call__(self, log_time: int, data: bytes) -> Any:
         k = self.count
@@ -362,6 +390,10 @@ class Stitcher:
         self._start = 0
         self.snapshots = 0
 
+    def unchanged(self) -> None:
+        """Count a snapshot known to repeat the previous one's points, as add() would."""
+        self.snapshots += 1
+
     def add(self, points: np.ndarray, ego: tuple[float, float] | None) -> None:
         """``points`` (n×2 map x, y) of the next snapshot; ``ego`` the latest pose, if any."""
         self.snapshots += 1
@@ -392,15 +424,27 @@ class Stitcher:
 
 
 class _References:
-    """Decoded Path or Trajectory messages, stitched; the first header.frame_id."""
+    """Decoded Path or Trajectory messages, stitched; the first header.frame_id.
+
+    A snapshot republished unchanged (a planner at standstill, a Nav2 plan sent
+    again) differs from the previous one only in its header, so when the bytes
+    after the header are the same it is counted without being decoded.
+    """
 
     def __init__(self, decoder: _Decoder, poses: _Poses) -> None:
         self.decode = decoder
         self.poses = poses
         self.stitcher = Stitcher()
         self.frame: str | None = None
+        self._previous: tuple[bytes, int, bytes] | None = None
 
     def __call__(self, log_time: int, data: bytes) -> None:
+        rest = self.decode.after_header(data)
+        if rest is not None and rest == self._previous:
+            self.decode.skip()
+            self.stitcher.unchanged()
+            return
+        self._previous = rest
         msg = self.decode(log_time, data)
         if self.frame is None:
             self.frame = msg.header.frame_id
