@@ -263,12 +263,12 @@ class _Decoder:
         if schema.name not in self._store.types:
             raise DriveLogError(f"{where}: the schema does not define {_type(schema.name)}")
         self.count = 0
-        header = self._store.fielddefs[schema.name][1][:1]  # the first field, if a message
-        self._header = (
-            self._store.get_msgdef(header[0][1][1])
-            if header and header[0][1][0] == Nodetype.NAME
-            else None
-        )
+        fields = self._store.fielddefs[schema.name][1]
+        kind, name = fields[0][1] if fields else (None, None)
+        try:  # the first field's decoder, if it is a message (the header)
+            self._header = self._store.get_msgdef(name) if kind == Nodetype.NAME else None
+        except Exception:
+            self._header = None  # then every message is decoded whole, which says what fails
 
     def after_header(self, data: bytes) -> tuple[bytes, int, bytes] | None:
         """What decodes to the fields after the first (the header): None if unknown.
@@ -426,9 +426,10 @@ class Stitcher:
 class _References:
     """Decoded Path or Trajectory messages, stitched; the first header.frame_id.
 
-    A snapshot republished unchanged (a planner at standstill, a Nav2 plan sent
-    again) differs from the previous one only in its header, so when the bytes
-    after the header are the same it is counted without being decoded.
+    A snapshot republished unchanged (a planner at standstill sending its last
+    trajectory again) differs from the previous one only in its header, so when
+    the bytes after the header are the same it is counted without being decoded.
+    (A Nav2 Path's poses carry stamps of their own, so its copies rarely match.)
     """
 
     def __init__(self, decoder: _Decoder, poses: _Poses) -> None:
