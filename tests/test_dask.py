@@ -285,6 +285,8 @@ def campaign(planted, test_track) -> tuple[DriveLog, ...]:
 def test_shards_balance_samples_and_never_split_a_drive() -> None:
     assert shard_bounds([100] * 10, threads=2, step_s=1e-3, target_s=0.25) == [0, 3, 5, 8, 10]
     assert shard_bounds([100] * 10, threads=2, step_s=1e-6, target_s=0.3) == [0, 5, 10]
+    # 2.1 s of work at 0.3 s a shard: 8 shards, not 7, so both threads get 4 rounds
+    assert len(shard_bounds([600] * 200, threads=2, step_s=1.75e-5, target_s=0.3)) - 1 == 8
     assert shard_bounds([100] * 3, threads=8, step_s=1e-6, target_s=0.3) == [0, 1, 2, 3]
     assert shard_bounds([1000, 10, 10, 10], threads=2, step_s=1e-6, target_s=1.0) == [0, 1, 4]
 

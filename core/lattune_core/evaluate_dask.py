@@ -205,12 +205,15 @@ def shard_bounds(samples: Sequence[int], threads: int, step_s: float, target_s: 
     """Edges of contiguous shards of drives (drives i with edges[j] ≤ i < edges[j+1]).
 
     As many shards as the work of one weight set needs at ``target_s`` each (at
-    ``step_s`` per sample), at least one per worker thread while drives last;
-    drives are never split, and shards balance their samples.
+    ``step_s`` per sample), rounded up to a whole number per worker thread so that
+    no thread is left with an extra round (7 shards on 2 threads take 4 rounds, 8
+    take 4 of shorter ones), while drives last; drives are never split, and shards
+    balance their samples.
     """
     n_drives = len(samples)
     work = float(sum(samples)) * step_s
-    count = max(math.ceil(work / target_s), min(n_drives, threads), 1)
+    threads = max(threads, 1)
+    count = threads * max(math.ceil(work / target_s / threads), 1)
     count = min(count, n_drives)
     cum = np.cumsum(samples)
     edges = [0]
