@@ -9,9 +9,10 @@ the user confirms it here.
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+import os
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import ClassVar
+from typing import Any, ClassVar
 
 from textual import on
 from textual.app import ComposeResult
@@ -41,13 +42,20 @@ NODE_DEFAULT = "lateral_planner"
 def default_path(drives: Sequence[DriveLog], method: str, directory: Path | None = None) -> Path:
     """``<log name>-<tuner>.json`` in ``directory`` (the last one used), else next to the log.
 
-    The first name not taken yet (``-2``, ``-3``, … appended), so that a second run's
+    A campaign of several logs is named after the folder that holds them all. The
+    first name not taken yet (``-2``, ``-3``, … appended), so that a second run's
     export does not start on top of the first one's file.
     """
-    source = Path(drives[0].source) if drives[0].source else None
-    stem = source.stem if source is not None else "drive"
+    sources = sorted({Path(d.source) for d in drives if d.source})
+    if len(sources) > 1:
+        folder = Path(os.path.commonpath([s.parent for s in sources]))
+        stem, here = folder.name or "campaign", folder
+    elif sources:
+        stem, here = sources[0].stem, sources[0].parent
+    else:
+        stem, here = "drive", Path()
     if directory is None:
-        directory = source.parent if source is not None else Path()
+        directory = here
     path = directory / f"{stem}-{method}.json"
     number = 2
     while path.exists():
@@ -82,12 +90,14 @@ existing file is replaced only after you confirm. Escape goes back without writi
         drives: Sequence[DriveLog],
         config: TuningConfig,
         directory: Path | None = None,
+        sections: Mapping[str, Any] | None = None,
     ) -> None:
         super().__init__()
         self.result = result
         self.drives = tuple(drives)
         self.config = config
         self.directory = directory
+        self.sections = sections  # the campaign's keys: drives, validation
 
     def compose(self) -> ComposeResult:
         yield Header()
@@ -133,7 +143,7 @@ existing file is replaced only after you confirm. Escape goes back without writi
             comments = yaml_comments(self.result, self.drives)
             return ros2_parameters(self.result.weights, self._node(), comments)
         try:
-            document = result_document(self.result, self.drives, self.config)
+            document = result_document(self.result, self.drives, self.config, self.sections)
         except ExportError as exc:
             return str(exc)
         return json.dumps(document, indent=2)
@@ -188,7 +198,13 @@ existing file is replaced only after you confirm. Escape goes back without writi
     def _write(self, path: Path, *, force: bool) -> None:
         try:
             written = write_result(
-                path, self.result, self.drives, self.config, force=force, node=self._node()
+                path,
+                self.result,
+                self.drives,
+                self.config,
+                force=force,
+                node=self._node(),
+                sections=self.sections,
             )
         except ExportError as exc:
             self._status(str(exc), error=True)
