@@ -25,6 +25,7 @@ from lattune_tui.history import History
 from lattune_tui.recent import RecentFiles
 from lattune_tui.screens.drive import DriveScreen
 from lattune_tui.screens.results import ResultsScreen
+from lattune_tui.screens.run import RunScreen
 from lattune_tui.screens.setup import SetupScreen
 
 from conftest import SAMPLES, fastest_backend
@@ -50,6 +51,24 @@ async def until(pilot: Pilot, ready: Callable[[], bool], what: str, timeout: flo
             raise AssertionError(f"timed out waiting for {what}; screen is {pilot.app.screen}")
         await pilot.pause(0.05)
     await pilot.pause()
+
+
+def watch_runs(app: LattuneApp) -> list[RunScreen]:
+    """Every run screen ``app`` pushes from now on, kept after a quick run replaced it.
+
+    A run that ends between two polls is already showing its results, so waiting
+    for ``app.screen`` to be a run screen would miss it.
+    """
+    seen: list[RunScreen] = []
+    push = app.push_screen
+
+    def recording(screen: Any, *args: Any, **kwargs: Any) -> Any:
+        if isinstance(screen, RunScreen):
+            seen.append(screen)
+        return push(screen, *args, **kwargs)
+
+    app.push_screen = recording  # type: ignore[method-assign]
+    return seen
 
 
 def make_app(

@@ -33,6 +33,7 @@ from pilot_helpers import (
     sync,
     type_into,
     until,
+    watch_runs,
 )
 
 ROADS = ("road1.mcap", "road2.mcap", "road3.mcap")
@@ -269,11 +270,10 @@ async def test_a_global_tuner_shows_its_progress_and_options(tmp_path, planted_p
         assert "budget of closed-loop runs" in setup.help_topic()
         await type_into(pilot, "#tuner-cmaes--max_evaluations", "30")
         await type_into(pilot, "#max-iter", "2")
+        runs = watch_runs(app)
         await pilot.press("ctrl+r")
-        await until(pilot, lambda: isinstance(app.screen, RunScreen), "the run screen")
-        run = app.screen
         await until(pilot, lambda: isinstance(app.screen, ResultsScreen), "the results")
-        results = app.screen
+        results, (run,) = app.screen, runs
         assert run.latest is not None and run.latest.iteration >= 1  # progress was shown
         assert results.result.method == "cmaes" and results.result.evaluations > 1
 
