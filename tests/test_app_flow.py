@@ -467,7 +467,9 @@ async def test_a_newly_registered_tuner_appears_and_runs(tmp_path, monkeypatch, 
 def fake_tune(count: int, *, block: bool = False) -> Callable[..., Any]:
     """A stand-in for the engine's tune that reports ``count`` iterations at once."""
 
-    def run(problem, method, options, callback, stop: threading.Event, max_iter, evaluator):
+    def run(
+        problem, method, options, callback, stop: threading.Event, max_iter, evaluator, best_runs
+    ):
         drive = problem.drives[0]
         start = closed_loop(drive, problem.settings, problem.bounds.p0, backend="fast")
         weights = problem.bounds.p0

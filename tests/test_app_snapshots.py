@@ -27,7 +27,7 @@ from lattune_core import P0, WEIGHT_NAMES, ClosedLoopRun, DriveLog, IterationInf
 from lattune_core.campaign import drive_entries
 from lattune_core.config import TuningConfig
 from lattune_core.diagnosis import Diagnosis
-from lattune_core.evaluate import DriveResult, Evaluation, SerialEvaluator
+from lattune_core.evaluate import COST, DriveResult, Evaluation, SerialEvaluator, Want
 from lattune_core.io import file_sha256, write_drive_log
 from lattune_core.samples import build_planted_campaign
 from lattune_core.tuners.gd import GradientDescentOptions
@@ -236,11 +236,14 @@ def test_run_in_progress(snap_compare, state, monkeypatch, size) -> None:
         def describe(self):
             return {**super().describe(), "kind": "threads", "threads": 2}
 
-        def evaluate(self, weights, *, sensitivities=False, should_stop=None):
+        def evaluate(self, weights, *, want=COST, should_stop=None):
             made.update(zip(("start", "infos", "result"), made_up(self.drives[0]), strict=True))
-            return [Evaluation(np.asarray(weights), (DriveResult(made["start"], np.zeros(1)),))]
+            start = DriveResult(made["start"].cost, run=made["start"])
+            return [Evaluation(np.asarray(weights), (start,), Want(runs=True))]
 
-    def tune(problem, method, options, callback, stop: threading.Event, max_iter, evaluator):
+    def tune(
+        problem, method, options, callback, stop: threading.Event, max_iter, evaluator, best_runs
+    ):
         for info in made["infos"][:3]:
             callback(info)
         stop.wait(60)

@@ -29,7 +29,7 @@ from lattune_core import DriveLog, PlannerSettings, TuningProblem, tune
 from lattune_core.compute import ClusterUnreachable, DaskTarget, parse_dask
 from lattune_core.config import config_from_dict
 from lattune_core.errors import ConfigError
-from lattune_core.evaluate import SerialEvaluator, ThreadedEvaluator
+from lattune_core.evaluate import GRADIENT, JACOBIAN, RUNS, SerialEvaluator, ThreadedEvaluator
 from lattune_core.settings import P0
 from lattune_core.sim import Stopped
 from lattune_core.tuning import TuningSession
@@ -298,8 +298,8 @@ def test_serial_threaded_and_dask_give_identical_costs_and_gradients(
     out = {}
     for evaluator in (SerialEvaluator(), ThreadedEvaluator(threads=2), _dask(local_cluster)):
         evaluator.prepare(campaign, SETTINGS, "fast")
-        plain = evaluator.evaluate(weights)
-        sens = evaluator.evaluate(weights[:2], sensitivities=True)
+        plain = evaluator.evaluate(weights, want=RUNS)
+        sens = evaluator.evaluate(weights[:2], want=JACOBIAN | GRADIENT)
         session = TuningSession(TuningProblem(campaign), evaluator=evaluator)
         q = session.q0 + 0.1
         out[evaluator.name] = (plain, sens, session.gradient(q), session.residual_jacobian(q))
@@ -311,8 +311,8 @@ def test_serial_threaded_and_dask_give_identical_costs_and_gradients(
             np.testing.assert_array_equal(a.costs, b.costs)
             np.testing.assert_array_equal(a.residuals, b.residuals)
         for a, b in zip(s1, s2, strict=True):
-            for x, y in zip(a.sensitivities, b.sensitivities, strict=True):
-                np.testing.assert_array_equal(x, y)
+            np.testing.assert_array_equal(a.jacobian, b.jacobian)
+            np.testing.assert_array_equal(a.gradient, b.gradient)
         np.testing.assert_array_equal(g1, g2)
         np.testing.assert_array_equal(j1, j2)
 

@@ -120,12 +120,12 @@ def test_without_a_report_the_diagnosis_still_warns_and_checks(planted, monkeypa
 
 def test_after_a_stop_no_further_closed_loop_run_is_made(test_track, monkeypatch) -> None:
     stop = threading.Event()
-    after_stop: list[bool] = []  # sensitivities? for each evaluation asked for after the stop
+    after_stop: list[evaluate.Want] = []  # what each evaluation after the stop asked for
     original = evaluate.evaluate_drive
 
     def counted(*args, **kwargs):
         if stop.is_set():
-            after_stop.append(kwargs.get("sensitivities", False))
+            after_stop.append(kwargs.get("want", evaluate.COST))
         return original(*args, **kwargs)
 
     monkeypatch.setattr(evaluate, "evaluate_drive", counted)
@@ -136,7 +136,9 @@ def test_after_a_stop_no_further_closed_loop_run_is_made(test_track, monkeypatch
     problem = TuningProblem(test_track, backend=fastest_backend())
     result = tune(problem, "gd", callback=on_iteration, stop=stop)
     assert result.interrupted and result.iterations == 1
-    assert after_stop == []
+    # only the runs at the best weights, once, for the result (the line search kept costs)
+    assert after_stop == [evaluate.RUNS]
+    assert sum(run.cost for run in result.runs_final) == result.cost_final
     assert result.extra["identifiability"]["reason"] == "not computed: the run was stopped"
     assert not result.diagnosis.details["checked"]
     assert "not checked: the run was stopped" in result.diagnosis.explanations[-1]

@@ -10,7 +10,16 @@ import numpy as np
 import pytest
 
 from lattune_core import fast
-from lattune_core.evaluate import SerialEvaluator, ThreadedEvaluator, make_evaluator
+from lattune_core.evaluate import (
+    COST,
+    GRADIENT,
+    JACOBIAN,
+    RUNS,
+    SerialEvaluator,
+    ThreadedEvaluator,
+    Want,
+    make_evaluator,
+)
 from lattune_core.problem import TuningProblem
 from lattune_core.settings import P0, PlannerSettings
 from lattune_core.sim import content_id
@@ -27,8 +36,8 @@ def test_threaded_and_serial_give_identical_costs_and_gradients(planted, test_tr
     for evaluator in (SerialEvaluator(), ThreadedEvaluator(threads=3)):
         with evaluator:
             evaluator.prepare(drives, SETTINGS, "fast")
-            plain = evaluator.evaluate(weights)
-            sens = evaluator.evaluate(weights[:2], sensitivities=True)
+            plain = evaluator.evaluate(weights, want=RUNS)
+            sens = evaluator.evaluate(weights[:2], want=JACOBIAN | GRADIENT)
             problem = TuningProblem(drives)
             session = TuningSession(problem, evaluator=evaluator)
             q = session.q0 + 0.1
@@ -39,8 +48,8 @@ def test_threaded_and_serial_give_identical_costs_and_gradients(planted, test_tr
         np.testing.assert_array_equal(a.costs, b.costs)
         np.testing.assert_array_equal(a.residuals, b.residuals)
     for a, b in zip(s1, s2, strict=True):
-        for x, y in zip(a.sensitivities, b.sensitivities, strict=True):
-            np.testing.assert_array_equal(x, y)
+        np.testing.assert_array_equal(a.jacobian, b.jacobian)
+        np.testing.assert_array_equal(a.gradient, b.gradient)
     np.testing.assert_array_equal(g1, g2)
     assert c1 == c2
     # the campaign's cost is the sum of the drives' costs in their order
@@ -94,8 +103,8 @@ class CountingEvaluator(SerialEvaluator):
         self.runs = 0
         self.steps = 0
 
-    def evaluate(self, weights, *, sensitivities=False, should_stop=None):
-        out = super().evaluate(weights, sensitivities=sensitivities, should_stop=should_stop)
+    def evaluate(self, weights, *, want=COST, should_stop=None):
+        out = super().evaluate(weights, want=want, should_stop=should_stop)
         self.runs += len(out) * len(self.drives)
         return out
 
@@ -114,3 +123,79 @@ def test_every_tuner_evaluates_through_the_evaluator(planted, method: str) -> No
     # every run the result counts went through the evaluator; identifiability's one more
     assert result.nfev > 0 and evaluator.runs >= result.nfev + 1
     assert (evaluator.steps > 0) == (method == "ukf")
+
+
+def test_an_evaluation_brings_back_only_what_was_asked_for(planted, test_track) -> None:
+    """A cost weighs the same on a short and a long drive; the states come only when asked."""
+    assert planted.n_samples != test_track.n_samples
+    sizes: dict[str, list[int]] = {"cost": [], "gradient": [], "runs": []}
+    for drive in (planted, test_track):
+        with SerialEvaluator() as evaluator:
+            evaluator.prepare([drive], SETTINGS, "fast")
+            for name, want in (("cost", COST), ("gradient", GRADIENT), ("runs", RUNS)):
+                (evaluation,) = evaluator.evaluate(P0, want=want)
+                sizes[name].append(len(pickle.dumps(evaluation.per_drive)))
+            (lean,) = evaluator.evaluate(P0)
+            with pytest.raises(ValueError, match="did not ask for the residuals"):
+                _ = lean.residuals
+            with pytest.raises(ValueError, match="did not ask for the runs"):
+                _ = lean.runs
+    assert sizes["cost"][0] == sizes["cost"][1] < 300  # J and no failure, for any length
+    assert sizes["gradient"][0] == sizes["gradient"][1] < sizes["cost"][0] + 300
+    short, long = sizes["runs"]
+    assert long / short > 0.9 * test_track.n_samples / planted.n_samples  # grows with samples
+
+
+def test_each_drives_gradient_is_two_residuals_times_its_jacobian(planted, test_track) -> None:
+    weights = P0 * np.exp(np.random.default_rng(5).normal(0.0, 0.3, size=(2, 5)))
+    with ThreadedEvaluator(threads=2) as evaluator:
+        evaluator.prepare([planted, test_track], SETTINGS, "fast")
+        both = evaluator.evaluate(weights, want=JACOBIAN | GRADIENT)
+        lean = evaluator.evaluate(weights, want=GRADIENT)
+    for full, alone in zip(both, lean, strict=True):
+        np.testing.assert_allclose(full.gradient, 2.0 * full.residuals @ full.jacobian, rtol=1e-10)
+        np.testing.assert_array_equal(full.gradient, alone.gradient)
+        assert full.cost == alone.cost
+
+
+class WantsEvaluator(SerialEvaluator):
+    """Records what each evaluation asked for, and for how many weight sets."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.asked: list[tuple[int, Want]] = []
+
+    def evaluate(self, weights, *, want=COST, should_stop=None):
+        self.asked.append((len(np.atleast_2d(weights)), want))
+        return super().evaluate(weights, want=want, should_stop=should_stop)
+
+
+@pytest.mark.parametrize("best_runs", [False, True])
+def test_a_population_brings_back_costs_and_the_best_runs_are_made_once(
+    planted, best_runs: bool
+) -> None:
+    from lattune_core.tuning import tune
+
+    evaluator = WantsEvaluator()
+    infos = []
+    result = tune(
+        TuningProblem(planted),
+        "cmaes",
+        {"max_evaluations": 40, "seed": 1},
+        callback=infos.append,
+        max_iter=3,
+        evaluator=evaluator,
+        explain=False,
+        best_runs=best_runs,
+    )
+    populations = [want for m, want in evaluator.asked if m > 1]
+    assert populations and all(want == COST for want in populations)
+    assert result.runs_final and sum(r.cost for r in result.runs_final) == result.cost_final
+    for info in infos:
+        if best_runs:
+            assert sum(r.cost for r in info.best_runs) == info.best_cost
+        else:
+            assert info.best_runs == ()
+    # without a UI, runs at the start and once at the best weights at the end, if it moved
+    runs_asked = sum(1 for _, want in evaluator.asked if want.runs)
+    assert (runs_asked <= 2) if not best_runs else (runs_asked >= 2)

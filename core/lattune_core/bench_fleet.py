@@ -4,11 +4,14 @@
 [--quick] [--json FILE]`` (or ``python -m lattune_core.bench --only fleet``). A generated
 campaign of 200 drives of 60 s, each on its own random road, is evaluated at p₀: in this
 thread, on a thread per CPU, and on a ``local:2`` Dask cluster (drives scattered once;
-the time is per iteration after that). The Dask overhead per iteration is its wall time
-beyond its tasks' own run time (as the workers measure it) spread evenly over the
-workers: scheduling, transfer, waiting. From the per-sample time and that overhead the
-section projects one evaluation of 1000 one-hour drives on 100 workers, taking the
-overhead as growing with the samples whose results come back (mostly their transfer):
+the time is per iteration after that). An evaluation brings back the costs only, as a
+population's does (:data:`~.evaluate.COST`); the section also weighs what comes back
+per drive for a cost and for a gradient, and per sample for a whole run. The Dask
+overhead per iteration is its wall time beyond its tasks' own run time (as the workers
+measure it) spread evenly over the workers: scheduling, transfer, waiting. From the
+per-sample time and that overhead the section projects one evaluation of 1000 one-hour
+drives on 100 workers, taking the overhead as growing with the number of tasks (each
+one-hour drive is a task of its own; the scheduler handles tasks one after another):
 an estimate, not a measurement.
 Dask is imported only when this section runs.
 """
@@ -26,7 +29,15 @@ from pathlib import Path
 from typing import Any
 
 from .drive import DriveLog
-from .evaluate import Evaluator, SerialEvaluator, ThreadedEvaluator, make_evaluator
+from .evaluate import (
+    COST,
+    GRADIENT,
+    RUNS,
+    Evaluator,
+    SerialEvaluator,
+    ThreadedEvaluator,
+    make_evaluator,
+)
 from .samples import build_planted_campaign
 from .settings import P0, PlannerSettings
 
@@ -72,8 +83,11 @@ def bench_fleet(quick: bool, log: Callable[[str], None] = print) -> dict[str, An
             if name == "threaded":
                 out["threads"] = evaluator.describe()["threads"]
             else:  # what one weight set's results weigh when they come back from workers
-                per_drive = list(evaluator.evaluate(P0)[0].per_drive)
-                out["result_bytes_per_sample"] = len(pickle.dumps(per_drive)) / samples
+                for want, key, per in ((COST, "cost", len(drives)), (GRADIENT, "gradient",
+                                       len(drives)), (RUNS, "run", samples)):  # fmt: skip
+                    per_drive = list(evaluator.evaluate(P0, want=want)[0].per_drive)
+                    unit = "drive" if per == len(drives) else "sample"
+                    out[f"{key}_bytes_per_{unit}"] = len(pickle.dumps(per_drive)) / per
     log(f"fleet: dask local:{DASK_WORKERS} …")
     start = time.perf_counter()
     with make_evaluator("dask", address=f"local:{DASK_WORKERS}") as evaluator:
@@ -99,7 +113,8 @@ def bench_fleet(quick: bool, log: Callable[[str], None] = print) -> dict[str, An
     hour_samples = PROJECTED_HOURS * 3600.0 * rate
     total = PROJECTED_DRIVES * hour_samples
     compute = total * per_sample / PROJECTED_WORKERS
-    overhead = max(out["dask_overhead_s"], 0.0) * total / samples
+    tasks = PROJECTED_DRIVES  # a one-hour drive is more than a shard's work: a task of its own
+    overhead = max(out["dask_overhead_s"], 0.0) / out["dask_tasks"] * tasks
     out["projection"] = {
         "drives": PROJECTED_DRIVES,
         "hours_each": PROJECTED_HOURS,
@@ -108,7 +123,10 @@ def bench_fleet(quick: bool, log: Callable[[str], None] = print) -> dict[str, An
         "compute_s": compute,
         "overhead_s": overhead,
         "evaluation_s": compute + overhead,
-        "result_gb": total * out["result_bytes_per_sample"] / 1e9,
+        "tasks": tasks,
+        "cost_result_mb": PROJECTED_DRIVES * out["cost_bytes_per_drive"] / 1e6,
+        "gradient_result_mb": PROJECTED_DRIVES * out["gradient_bytes_per_drive"] / 1e6,
+        "run_result_gb": total * out["run_bytes_per_sample"] / 1e9,
     }
     return out
 
@@ -128,8 +146,11 @@ def report_rows(fleet: dict[str, Any]) -> list[tuple[str, str]]:
         (f"projected: {p['drives']} one-hour drives on {p['workers']} workers, per evaluation",
          f"{p['evaluation_s']:.1f} s ({p['compute_s']:.1f} s closed loops, "
          f"{p['overhead_s']:.1f} s overhead; {p['per_drive_s']:.2f} s per drive)"),
-        ("projected: results coming back per evaluation (per weight set)",
-         f"{p['result_gb']:.1f} GB ({fleet['result_bytes_per_sample']:.0f} bytes per sample)"),
+        ("projected: results coming back per weight set: cost, gradient; whole runs",
+         f"{p['cost_result_mb']:.2f} MB, {p['gradient_result_mb']:.2f} MB "
+         f"({fleet['cost_bytes_per_drive']:.0f}, {fleet['gradient_bytes_per_drive']:.0f} "
+         f"bytes per drive); {p['run_result_gb']:.1f} GB "
+         f"({fleet['run_bytes_per_sample']:.0f} bytes per sample)"),
     ]  # fmt: skip
 
 

@@ -33,7 +33,7 @@ import yaml
 
 from .drive import DriveLog
 from .errors import ConfigError
-from .evaluate import Evaluation, Evaluator
+from .evaluate import RUNS, Evaluation, Evaluator
 from .settings import WEIGHT_NAMES, PlannerSettings, weights_dict
 from .sim import ClosedLoopRun
 
@@ -188,7 +188,7 @@ def evaluate_on(
 ) -> list[Evaluation]:
     """Weight sets (m×5) on ``drives`` through ``evaluator`` (prepared for them here)."""
     evaluator.prepare([d.drive for d in drives], settings, backend)
-    return evaluator.evaluate(np.atleast_2d(weights))
+    return evaluator.evaluate(np.atleast_2d(weights), want=RUNS)
 
 
 def _per_sample(cost: float, drives: Sequence[CampaignDrive]) -> float:

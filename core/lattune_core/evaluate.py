@@ -4,10 +4,14 @@ Every closed-loop evaluation of the tuners, identifiability and campaigns goes
 through an evaluator: :meth:`Evaluator.prepare` registers the drives, planner
 settings and backend once (so a distributed evaluator can ship and cache each
 drive on its workers once), then :meth:`Evaluator.evaluate` takes a batch of
-weight sets (m×5) and returns one :class:`Evaluation` per set: the run, the
-residuals and, when asked, the sensitivities dx/dp on every drive, in the
-drives' order. Costs are summed over drives in that fixed order, so every
-evaluator returns the same numbers bit for bit.
+weight sets (m×5) and returns one :class:`Evaluation` per set, in the drives'
+order. What comes back per drive is what the caller asks for (:class:`Want`):
+always the cost J, and only if asked the residuals, the gradient ∂J/∂p, the
+residuals' Jacobian ∂r/∂p, or the whole closed-loop run. Each is reduced where
+the run was made (on a worker, for a cluster), so a population of costs weighs
+a few bytes per drive instead of the 72 bytes per sample of the states. Terms
+are summed over drives in that fixed order, so every evaluator returns the same
+numbers bit for bit.
 
 Here: :class:`SerialEvaluator` (this thread) and :class:`ThreadedEvaluator`
 (a thread pool; the compiled planner releases the GIL). Work is split into
@@ -31,21 +35,86 @@ from typing import Any
 import numpy as np
 
 from .backends import Backend, get_backend
-from .cost import residuals
+from .cost import Q_J, residuals
 from .drive import DriveLog
 from .settings import PlannerSettings
 from .sim import ClosedLoopRun, Stopped, run_from_trace
 
 StopCheck = Callable[[], bool] | None
 
+_SQRT_QJ = np.sqrt(Q_J)
+
+
+@dataclass(frozen=True)
+class Want:
+    """What an evaluation sends back per drive besides J and whether the planner failed."""
+
+    residuals: bool = False  # r = √Q_J (xₜ − C y_d,ₜ), so that J = ‖r‖²
+    gradient: bool = False  # ∂J/∂p (5)
+    jacobian: bool = False  # ∂r/∂p (rows of r × 5)
+    runs: bool = False  # the closed-loop run itself: states, inputs, deviations
+
+    @property
+    def sensitivities(self) -> bool:
+        """Whether the closed loop must carry its forward sensitivities dxₜ/dp."""
+        return self.gradient or self.jacobian
+
+    def __or__(self, other: Want) -> Want:
+        return Want(*(a or b for a, b in zip(self.flags(), other.flags(), strict=True)))
+
+    def within(self, other: Want) -> bool:
+        """Whether an evaluation that had ``other`` holds everything this asks for."""
+        return all(b or not a for a, b in zip(self.flags(), other.flags(), strict=True))
+
+    def flags(self) -> tuple[bool, bool, bool, bool]:
+        return (self.residuals, self.gradient, self.jacobian, self.runs)
+
+
+COST = Want()
+RESIDUALS = Want(residuals=True)
+GRADIENT = Want(gradient=True)
+JACOBIAN = Want(residuals=True, jacobian=True)
+RUNS = Want(residuals=True, runs=True)
+
 
 @dataclass(frozen=True, eq=False)
 class DriveResult:
-    """One weight set on one drive: the run, its residuals r (J = ‖r‖²), and dx/dp if asked."""
+    """One weight set on one drive, reduced to what was asked for (see :class:`Want`)."""
 
-    run: ClosedLoopRun
-    residuals: np.ndarray
-    sensitivities: np.ndarray | None = None
+    cost: float
+    failure: str | None = None
+    residuals: np.ndarray | None = None
+    gradient: np.ndarray | None = None
+    jacobian: np.ndarray | None = None
+    run: ClosedLoopRun | None = None
+
+    @classmethod
+    def of(
+        cls,
+        run: ClosedLoopRun,
+        drive: DriveLog,
+        want: Want,
+        sensitivities: np.ndarray | None = None,
+    ) -> DriveResult:
+        """Reduce ``run`` (and dxₜ/dp, n×4×5, when computed) to what ``want`` asks for."""
+        r = residuals(run.states, drive) if want.residuals or want.gradient else None
+        gradient = jacobian = None
+        if want.sensitivities:
+            if sensitivities is None:
+                raise ValueError("the gradient and the Jacobian need the sensitivities")
+            dr_dp = sensitivities * _SQRT_QJ[None, :, None]
+            if want.gradient:  # ∂J/∂p = 2 rᵀ ∂r/∂p
+                gradient = 2.0 * np.einsum("tc,tcj->j", r.reshape(dr_dp.shape[:2]), dr_dp)
+            if want.jacobian:
+                jacobian = dr_dp.reshape(-1, sensitivities.shape[-1])
+        return cls(
+            cost=run.cost,
+            failure=run.failure,
+            residuals=r if want.residuals else None,
+            gradient=gradient,
+            jacobian=jacobian,
+            run=run if want.runs else None,
+        )
 
 
 @dataclass(frozen=True, eq=False)
@@ -54,34 +123,53 @@ class Evaluation:
 
     weights: np.ndarray
     per_drive: tuple[DriveResult, ...]
+    want: Want = COST
 
-    @property
-    def runs(self) -> tuple[ClosedLoopRun, ...]:
-        return tuple(d.run for d in self.per_drive)
+    def _parts(self, name: str) -> list[Any]:
+        """Each drive's ``name`` (a :class:`Want` flag), which must have been asked for."""
+        if not getattr(self.want, name):
+            raise ValueError(f"this evaluation did not ask for the {name}")
+        field = "run" if name == "runs" else name
+        return [getattr(d, field) for d in self.per_drive]
 
     @property
     def costs(self) -> np.ndarray:
         """J per drive."""
-        return np.array([d.run.cost for d in self.per_drive])
+        return np.array([d.cost for d in self.per_drive])
 
     @property
     def cost(self) -> float:
         """The campaign's J: the sum over drives, always in the drives' order."""
         total = 0.0
         for d in self.per_drive:
-            total += d.run.cost
+            total += d.cost
         return total
+
+    @property
+    def failures(self) -> tuple[str, ...]:
+        return tuple(d.failure for d in self.per_drive if d.failure is not None)
+
+    @property
+    def runs(self) -> tuple[ClosedLoopRun, ...]:
+        return tuple(self._parts("runs"))
 
     @property
     def residuals(self) -> np.ndarray:
         """All drives' residuals stacked in the drives' order."""
-        return np.concatenate([d.residuals for d in self.per_drive])
+        return np.concatenate(self._parts("residuals"))
 
     @property
-    def sensitivities(self) -> tuple[np.ndarray, ...] | None:
-        """dxₜ/dp (n×4×5) per drive, when the evaluation asked for them."""
-        sens = tuple(d.sensitivities for d in self.per_drive)
-        return None if any(s is None for s in sens) else sens  # type: ignore[return-value]
+    def gradient(self) -> np.ndarray:
+        """∂J/∂p of the campaign's J: the drives' terms summed in the drives' order."""
+        total = np.zeros(5)
+        for g in self._parts("gradient"):
+            total = total + g
+        return total
+
+    @property
+    def jacobian(self) -> np.ndarray:
+        """∂r/∂p (rows of :attr:`residuals` × 5), the drives stacked in their order."""
+        return np.vstack(self._parts("jacobian"))
 
 
 def evaluate_drive(
@@ -90,30 +178,31 @@ def evaluate_drive(
     settings: PlannerSettings,
     weights: np.ndarray,
     *,
-    sensitivities: bool = False,
+    want: Want = COST,
     should_stop: StopCheck = None,
 ) -> list[DriveResult]:
     """m weight sets (m×5) on one drive: the unit of work of every evaluator."""
     if should_stop is not None and should_stop():
         raise Stopped
     weights = np.atleast_2d(np.asarray(weights, dtype=float))
-    if sensitivities:
+    if want.sensitivities:
         if backend.sensitivities is None:
             raise ValueError(f"the {backend.name} backend computes no sensitivities")
         pairs = backend.sensitivities(drive, settings, weights, should_stop)
     else:
         pairs = [(trace, None) for trace in backend.runs(drive, settings, weights, should_stop)]
-    out = []
-    for trace, sens in pairs:
-        run = run_from_trace(drive, settings, trace)
-        out.append(DriveResult(run, residuals(run.states, drive), sens))
-    return out
+    return [
+        DriveResult.of(run_from_trace(drive, settings, trace), drive, want, sens)
+        for trace, sens in pairs
+    ]
 
 
-def assemble(weights: np.ndarray, per_drive: Sequence[Sequence[DriveResult]]) -> list[Evaluation]:
+def assemble(
+    weights: np.ndarray, per_drive: Sequence[Sequence[DriveResult]], want: Want = COST
+) -> list[Evaluation]:
     """Evaluations per weight set from per-drive results (``per_drive[i][j]``: drive i, set j)."""
     return [
-        Evaluation(np.array(w), tuple(results[j] for results in per_drive))
+        Evaluation(np.array(w), tuple(results[j] for results in per_drive), want)
         for j, w in enumerate(np.atleast_2d(weights))
     ]
 
@@ -152,9 +241,9 @@ class Evaluator(ABC):
 
     @abstractmethod
     def evaluate(
-        self, weights: np.ndarray, *, sensitivities: bool = False, should_stop: StopCheck = None
+        self, weights: np.ndarray, *, want: Want = COST, should_stop: StopCheck = None
     ) -> list[Evaluation]:
-        """One :class:`Evaluation` per row of ``weights`` (m×5), in order."""
+        """One :class:`Evaluation` per row of ``weights`` (m×5), in order, holding ``want``."""
 
     def step(
         self, drive: int, k: int, states: np.ndarray, weights: np.ndarray
@@ -202,7 +291,7 @@ class SerialEvaluator(Evaluator):
         return [fn(job) for job in jobs]
 
     def evaluate(
-        self, weights: np.ndarray, *, sensitivities: bool = False, should_stop: StopCheck = None
+        self, weights: np.ndarray, *, want: Want = COST, should_stop: StopCheck = None
     ) -> list[Evaluation]:
         weights = np.atleast_2d(np.asarray(weights, dtype=float))
         m = len(weights)
@@ -216,7 +305,7 @@ class SerialEvaluator(Evaluator):
                 self.drives[i],
                 self.settings,
                 weights[lo : lo + size],
-                sensitivities=sensitivities,
+                want=want,
                 should_stop=should_stop,
             )
 
@@ -224,7 +313,7 @@ class SerialEvaluator(Evaluator):
         per_drive: list[list[DriveResult]] = [[] for _ in self.drives]
         for (i, _), results in zip(jobs, done, strict=True):
             per_drive[i].extend(results)
-        return assemble(weights, per_drive)
+        return assemble(weights, per_drive, want)
 
 
 class ThreadedEvaluator(SerialEvaluator):

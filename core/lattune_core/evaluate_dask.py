@@ -3,7 +3,8 @@
 :class:`DaskEvaluator` is the :class:`~.evaluate.Evaluator` that every tuner
 already uses, with its closed loops on a cluster: the drives go to the workers once
 per tuning (scattered in shards), each evaluation sends only the weight sets, one
-task per shard with the whole batch, and the per-drive results come back to be
+task per shard with the whole batch, and the per-drive results, reduced on the
+workers to what the caller asked for (costs, residuals, gradients), come back to be
 summed here in the drives' order, so serial, threaded and Dask runs agree bit for
 bit. The UKF's single steps stay on this machine (:meth:`Evaluator.step`).
 
@@ -40,7 +41,16 @@ from distributed.scheduler import NoValidWorkerError, NoWorkerError
 from .backends import Backend, get_backend
 from .compute import ClusterLost, ClusterUnreachable, DaskTarget, parse_dask
 from .drive import DriveLog
-from .evaluate import DriveResult, Evaluation, Evaluator, StopCheck, assemble, evaluate_drive
+from .evaluate import (
+    COST,
+    DriveResult,
+    Evaluation,
+    Evaluator,
+    StopCheck,
+    Want,
+    assemble,
+    evaluate_drive,
+)
 from .reference import ReferencePath
 from .settings import P0, PlannerSettings
 from .sim import Stopped, content_id
@@ -273,10 +283,10 @@ class _StopRequested:
 
 
 def evaluate_shard(
-    shard: _Shard, weights: np.ndarray, sensitivities: bool, stop_event: str
+    shard: _Shard, weights: np.ndarray, want: Want, stop_event: str
 ) -> tuple[list[list[DriveResult]], float]:
-    """The task: every weight set (m×5) on every drive of the shard, drive after drive;
-    with the seconds that took on the worker."""
+    """The task: every weight set (m×5) on every drive of the shard, drive after drive,
+    each reduced on the worker to what ``want`` asks for; with the seconds that took."""
     start = time.perf_counter()
     backend = shard.backend()
     should_stop = _StopRequested(stop_event)
@@ -286,7 +296,7 @@ def evaluate_shard(
             drive,
             shard.settings,
             weights,
-            sensitivities=sensitivities,
+            want=want,
             should_stop=should_stop,
         )
         for drive in shard.drives
@@ -353,36 +363,36 @@ class DaskEvaluator(Evaluator):
         shard = _Shard(self.drives[lo:hi], self.settings, self.backend.name)
         return self.client.scatter(shard, hash=False)
 
-    def _submit(self, j: int, weights: np.ndarray, sensitivities: bool) -> Future:
+    def _submit(self, j: int, weights: np.ndarray, want: Want) -> Future:
         return self.client.submit(
             evaluate_shard,
             self._shards[j],
             weights,
-            sensitivities,
+            want,
             self.stop_event,
             key=f"lattune-shard-{j}-{uuid.uuid4().hex}",
         )
 
     def evaluate(
-        self, weights: np.ndarray, *, sensitivities: bool = False, should_stop: StopCheck = None
+        self, weights: np.ndarray, *, want: Want = COST, should_stop: StopCheck = None
     ) -> list[Evaluation]:
         weights = np.atleast_2d(np.asarray(weights, dtype=float))
         self.task_s = 0.0
         try:
-            results = self._gather(weights, sensitivities, should_stop)
+            results = self._gather(weights, want, should_stop)
         except (OSError, TimeoutError) as exc:  # the scheduler itself is gone
             raise ClusterLost(
                 f"lost contact with the Dask scheduler at {self.compute.target.address}: "
                 f"{_one_line(exc)}"
             ) from None
         per_drive = [r for j in range(len(self._shards)) for r in results[j]]
-        return assemble(weights, per_drive)
+        return assemble(weights, per_drive, want)
 
     def _gather(
-        self, weights: np.ndarray, sensitivities: bool, should_stop: StopCheck
+        self, weights: np.ndarray, want: Want, should_stop: StopCheck
     ) -> dict[int, list[list[DriveResult]]]:
         """Every shard's results, by shard: tasks submitted, watched, resubmitted if lost."""
-        pending = {j: self._submit(j, weights, sensitivities) for j in range(len(self._shards))}
+        pending = {j: self._submit(j, weights, want) for j in range(len(self._shards))}
         lost: set[int] = set()  # shards whose task and drives went with a worker
         results: dict[int, list[list[DriveResult]]] = {}
         resubmits = dict.fromkeys(pending, 0)
@@ -422,7 +432,7 @@ class DaskEvaluator(Evaluator):
                         workerless_since = None
                         for j in sorted(lost):
                             self._shards[j] = self._scatter(j)
-                            pending[j] = self._submit(j, weights, sensitivities)
+                            pending[j] = self._submit(j, weights, want)
                         lost.clear()
                     elif workerless_since is None:
                         workerless_since = now

@@ -20,9 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from .cost import Q_J
 from .drive import DriveLog
-from .evaluate import Evaluator
+from .evaluate import JACOBIAN, Evaluator
 from .settings import WEIGHT_NAMES
 
 # A direction whose singular value is below RANK_RTOL × the largest is a null direction:
@@ -98,10 +97,8 @@ def residual_jacobian_log(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Residuals r and ∂r/∂log p (M×5) over the evaluator's drives, exact."""
     weights = np.asarray(weights, dtype=float)
-    evaluation = evaluator.evaluate(weights, sensitivities=True, should_stop=should_stop)[0]
-    scale = np.sqrt(Q_J)[None, :, None]
-    jac = [(s * scale).reshape(-1, 5) * weights[None, :] for s in evaluation.sensitivities or ()]
-    return evaluation.residuals, np.vstack(jac)
+    evaluation = evaluator.evaluate(weights, want=JACOBIAN, should_stop=should_stop)[0]
+    return evaluation.residuals, evaluation.jacobian * weights[None, :]
 
 
 def identifiability(

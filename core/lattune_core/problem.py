@@ -17,7 +17,7 @@ from .backends import DEFAULT_BACKEND
 from .bounds import TanhBounds
 from .drive import DriveLog
 from .errors import ConfigError
-from .evaluate import Evaluator, SerialEvaluator
+from .evaluate import RUNS, Evaluator, SerialEvaluator
 from .settings import HELD_DEFAULT, WEIGHT_NAMES, PlannerSettings, WeightBounds
 from .sim import ClosedLoopRun
 
@@ -96,7 +96,7 @@ class TuningProblem:
         """One closed-loop run per drive with ``weights``: a pure function of its inputs."""
         evaluator = evaluator or SerialEvaluator()
         evaluator.prepare(self.drives, self.settings, self.backend)
-        return list(evaluator.evaluate(weights, should_stop=should_stop)[0].runs)
+        return list(evaluator.evaluate(weights, want=RUNS, should_stop=should_stop)[0].runs)
 
 
 def total_cost(runs: Sequence[ClosedLoopRun]) -> float:

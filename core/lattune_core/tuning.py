@@ -22,10 +22,20 @@ from typing import Any
 import numpy as np
 
 from .compute import ClusterLost
-from .cost import Q_J
 from .diagnosis import Diagnosis, diagnose, evaluator_costs
 from .errors import ConfigError
-from .evaluate import Evaluation, Evaluator, SerialEvaluator, make_evaluator
+from .evaluate import (
+    COST,
+    GRADIENT,
+    JACOBIAN,
+    RESIDUALS,
+    RUNS,
+    Evaluation,
+    Evaluator,
+    SerialEvaluator,
+    Want,
+    make_evaluator,
+)
 from .identifiability import identifiability
 from .options import coerce
 from .problem import TuningProblem, total_deviations
@@ -147,6 +157,7 @@ class TuningSession:
         stop: threading.Event | None = None,
         max_iter: int | None = None,
         evaluator: Evaluator | None = None,
+        best_runs: bool = False,
     ) -> None:
         self.problem = problem
         self.max_iter = max_iter
@@ -154,6 +165,9 @@ class TuningSession:
         self.stop = stop or threading.Event()
         self.evaluator = evaluator or SerialEvaluator()
         self.evaluator.prepare(problem.drives, problem.settings, problem.backend)
+        # whether each reported iteration carries the best weights' runs (a UI plots them):
+        # then single weight sets come back whole, and a best found in a batch is run again
+        self.report_runs = best_runs
         self.nfev = 0
         self.njev = 0
         self.nit = 0
@@ -162,7 +176,7 @@ class TuningSession:
         self.q0 = problem.free_from_weights(problem.bounds.p0)
         self.best_cost = float("inf")
         self.best_q = self.q0.copy()
-        self.best_runs: list[ClosedLoopRun] = []
+        self._best: Evaluation | None = None
         self.failures: list[str] = []
         self._memo: dict[bytes, Evaluation] = {}
         self._sens_memo: dict[bytes, Evaluation] = {}
@@ -176,61 +190,78 @@ class TuningSession:
             raise Stopped
 
     def evaluations_of(
-        self, qs: Sequence[np.ndarray], *, sensitivities: bool = False, stoppable: bool = True
+        self, qs: Sequence[np.ndarray], *, want: Want = COST, stoppable: bool = True
     ) -> list[Evaluation]:
-        """Evaluations at many q in one batch through the evaluator; each new one counts
-        and may become the best, repeated ones come from the memo."""
+        """Evaluations at many q in one batch through the evaluator, each holding ``want``;
+        each new one counts and may become the best, repeated ones come from the memo."""
         if stoppable:
             self.check_stop()
         qs = [np.asarray(q, dtype=float) for q in qs]
-        memo = self._sens_memo if sensitivities else self._memo
-        todo = list({q.tobytes(): q for q in qs if q.tobytes() not in memo}.values())
+        if self.report_runs and len(qs) == 1:
+            want = want | RUNS
+        memo = self._sens_memo if want.sensitivities else self._memo
+
+        def known(key: bytes) -> bool:
+            return key in memo and want.within(memo[key].want)
+
+        todo = list({q.tobytes(): q for q in qs if not known(q.tobytes())}.values())
         if todo:
             weights = np.array([self.problem.weights_from_free(q) for q in todo])
             done = self.evaluator.evaluate(
-                weights,
-                sensitivities=sensitivities,
-                should_stop=self.stop.is_set if stoppable else None,
+                weights, want=want, should_stop=self.stop.is_set if stoppable else None
             )
             for q, evaluation in zip(todo, done, strict=True):
-                self._record(q, evaluation, sensitivities)
+                self._record(q, evaluation)
         return [memo[q.tobytes()] for q in qs]
 
-    def _record(self, q: np.ndarray, evaluation: Evaluation, sensitivities: bool) -> None:
+    def _record(self, q: np.ndarray, evaluation: Evaluation) -> None:
         """Book one evaluation per drive at q: memo, count, failures, best."""
         key = q.tobytes()
+        sensitivities = evaluation.want.sensitivities
         memos = [self._memo] + ([self._sens_memo] if sensitivities else [])
         for memo, size in zip(memos, (64, 4), strict=False):
-            if len(memo) >= size:
+            if key not in memo and len(memo) >= size:
                 memo.pop(next(iter(memo)))
             memo[key] = evaluation
         self.nfev += len(evaluation.per_drive)
         self.njev += int(sensitivities)
-        for run in evaluation.runs:
-            if run.failure is not None:
-                self.failures.append(run.failure)
+        self.failures.extend(evaluation.failures)
         cost = evaluation.cost
         if np.isfinite(cost) and cost < self.best_cost:
-            self.best_cost, self.best_q, self.best_runs = cost, q.copy(), list(evaluation.runs)
+            self.best_cost, self.best_q, self._best = cost, q.copy(), evaluation
+
+    @property
+    def best_has_runs(self) -> bool:
+        """Whether the best evaluation so far kept its runs (else :meth:`best_runs` runs)."""
+        return self._best is not None and self._best.want.runs
+
+    def best_runs(self) -> list[ClosedLoopRun]:
+        """The closed-loop runs at the best weights so far, one per drive.
+
+        An evaluation that kept only costs (a population's) is run again here with
+        its runs, once, not counted among the tuner's evaluations and not stoppable.
+        """
+        if self._best is None:
+            return []
+        if not self._best.want.runs:
+            weights = self.problem.weights_from_free(self.best_q)
+            self._best = self.evaluator.evaluate(weights, want=RUNS)[0]
+        return list(self._best.runs)
 
     def runs(self, q: np.ndarray, *, stoppable: bool = True) -> list[ClosedLoopRun]:
         """Closed-loop runs at q, one per drive."""
-        return list(self.evaluations_of([q], stoppable=stoppable)[0].runs)
-
-    def runs_many(self, qs: Sequence[np.ndarray]) -> list[list[ClosedLoopRun]]:
-        """Runs at many q (finite differences, sigma points, populations) in one batch."""
-        return [list(e.runs) for e in self.evaluations_of(qs)]
+        return list(self.evaluations_of([q], want=RUNS, stoppable=stoppable)[0].runs)
 
     def cost(self, q: np.ndarray) -> float:
         return self.evaluations_of([q])[0].cost
 
     def costs(self, qs: Sequence[np.ndarray]) -> np.ndarray:
-        """J at many q in one batch (see :meth:`evaluations_of`)."""
+        """J at many q in one batch (see :meth:`evaluations_of`); only costs come back."""
         return np.array([e.cost for e in self.evaluations_of(qs)])
 
     def residuals(self, q: np.ndarray) -> np.ndarray:
         """Stacked √Q_J-weighted residuals of all drives, so that J = ‖r‖²."""
-        return self.evaluations_of([q])[0].residuals
+        return self.evaluations_of([q], want=RESIDUALS)[0].residuals
 
     def step(
         self, drive: int, k: int, states: np.ndarray, weights: np.ndarray
@@ -244,30 +275,15 @@ class TuningSession:
             raise ConfigError(f"gradient method must be 'exact' or 'central', got {method!r}")
         return method == "exact" and self.evaluator.has_sensitivities
 
-    def _sensitivities(self, q: np.ndarray) -> tuple[Evaluation, list[np.ndarray]]:
-        """The evaluation at q with dxₜ/dq (n×4×dim per drive): one run per drive.
-
-        dp/dq is the tanh substitution's Jacobian for the free weights (the held ones
-        do not move).
-        """
-        problem = self.problem
-        evaluation = self.evaluations_of([q], sensitivities=True)[0]
-        free = problem.free_mask
-        p_tilde = problem.transform.to_free(problem.bounds.p0)
-        p_tilde[free] = np.asarray(q, dtype=float)
-        dp_dq = problem.transform.jacobian(p_tilde)[free]
-        return evaluation, [s[:, :, free] * dp_dq for s in evaluation.sensitivities or ()]
-
     def gradient(self, q: np.ndarray, step: float = 1e-4, *, method: str = "exact") -> np.ndarray:
         """∇_q J: exact through the closed loop's forward sensitivities where the backend
-        has them (one run per drive), else by central differences (2·dim runs per drive)."""
+        has them (one run per drive, each drive's ∂J/∂p summed where it ran), else by
+        central differences (2·dim runs per drive)."""
         if self.exact_gradients(method):
-            evaluation, sens = self._sensitivities(q)
-            grad = np.zeros(self.dim)
-            for run, drive, s in zip(evaluation.runs, self.problem.drives, sens, strict=True):
-                err = (run.states - drive.measured_states()) * Q_J
-                grad += 2.0 * np.einsum("tc,tcj->j", err, s)
-            return grad if np.isfinite(evaluation.cost) else np.full(self.dim, np.nan)
+            evaluation = self.evaluations_of([q], want=GRADIENT)[0]
+            if not np.isfinite(evaluation.cost):
+                return np.full(self.dim, np.nan)
+            return evaluation.gradient[self.problem.free_mask] * self._jacobian_of_p(q)
         costs = self.costs(self._central_points(q, step))
         return (costs[0::2] - costs[1::2]) / (2 * step)
 
@@ -277,13 +293,21 @@ class TuningSession:
         """∂r/∂q, exact where the backend has sensitivities (see :meth:`gradient`), else by
         central differences."""
         if self.exact_gradients(method):
-            _, sens = self._sensitivities(q)
-            scale = np.sqrt(Q_J)[None, :, None]
-            return np.vstack([(s * scale).reshape(-1, self.dim) for s in sens])
-        res = [e.residuals for e in self.evaluations_of(self._central_points(q, step))]
+            evaluation = self.evaluations_of([q], want=JACOBIAN)[0]
+            return evaluation.jacobian[:, self.problem.free_mask] * self._jacobian_of_p(q)
+        res = [
+            e.residuals for e in self.evaluations_of(self._central_points(q, step), want=RESIDUALS)
+        ]
         return np.column_stack(
             [(res[2 * i] - res[2 * i + 1]) / (2 * step) for i in range(self.dim)]
         )
+
+    def _jacobian_of_p(self, q: np.ndarray) -> np.ndarray:
+        """dp/dq for the free weights at q: the tanh substitution's Jacobian (diagonal)."""
+        problem = self.problem
+        p_tilde = problem.transform.to_free(problem.bounds.p0)
+        p_tilde[problem.free_mask] = np.asarray(q, dtype=float)
+        return problem.transform.jacobian(p_tilde)[problem.free_mask]
 
     def _central_points(self, q: np.ndarray, step: float) -> list[np.ndarray]:
         """q + step·eᵢ, q − step·eᵢ for each free coordinate i, in that order."""
@@ -309,7 +333,7 @@ class TuningSession:
                     evaluations=self.nfev,
                     elapsed_s=time.perf_counter() - self.started,
                     progress=progress,
-                    best_runs=tuple(self.best_runs),
+                    best_runs=tuple(self.best_runs()) if self.report_runs else (),
                 )
             )
         self.check_stop()
@@ -382,6 +406,7 @@ def tune(
     starts: int = 0,
     seed: int = 0,
     explain: bool = True,
+    best_runs: bool = False,
 ) -> TuningResult:
     """Tune ``problem`` with the registered tuner ``method``; see the module docstring.
 
@@ -395,7 +420,10 @@ def tune(
     identifiability report (``extra``) and the :class:`~lattune_core.diagnosis.Diagnosis`
     at the best weights; neither can discard the result, and neither runs after a Stop.
     ``explain=False`` leaves both out (about 60 runs), for a caller that only wants
-    the weights, such as one fold of a cross-validation.
+    the weights, such as one fold of a cross-validation. ``best_runs=True`` gives each
+    :class:`IterationInfo` the best weights' closed-loop runs, for a UI that plots them;
+    without it the evaluations bring back only what the tuner sums (costs, residuals,
+    gradients), and the runs are made once, at the best weights, at the end.
     """
     spec = _spec(method)
     opts = make_options(method, options)
@@ -409,11 +437,12 @@ def tune(
         if starts:
             return _tune_from_starts(
                 problem, method, spec, opts, callback, stop, max_iter, evaluator, starts, seed,
-                explain,
+                explain, best_runs,
             )  # fmt: skip
         return _tune(
-            problem, method, spec, opts, callback, stop, max_iter, evaluator, explain=explain
-        )
+            problem, method, spec, opts, callback, stop, max_iter, evaluator,
+            explain=explain, best_runs=best_runs,
+        )  # fmt: skip
     finally:
         if owned:
             evaluator.close()
@@ -482,6 +511,7 @@ def _tune_from_starts(
     starts: int,
     seed: int,
     explain: bool,
+    best_runs: bool,
 ) -> TuningResult:
     started = time.perf_counter()
     stop = stop or threading.Event()  # one for every start and the diagnosis after them
@@ -494,7 +524,10 @@ def _tune_from_starts(
         bounds = dataclasses.replace(problem.bounds, p0=point)
         one = dataclasses.replace(problem, bounds=bounds)
         try:
-            result = _tune(one, method, spec, opts, relay, stop, max_iter, evaluator, explain=False)
+            result = _tune(
+                one, method, spec, opts, relay, stop, max_iter, evaluator,
+                explain=False, best_runs=best_runs,
+            )  # fmt: skip
         except ConfigError as exc:  # the planner fails at this start
             report.append({"start": i, "initial_weights": weights_dict(point), "error": str(exc)})
             if i == 0:
@@ -559,9 +592,15 @@ def _tune(
     evaluator: Evaluator,
     *,
     explain: bool = True,
+    best_runs: bool = False,
 ) -> TuningResult:
     session = TuningSession(
-        problem, callback=callback, stop=stop, max_iter=max_iter, evaluator=evaluator
+        problem,
+        callback=callback,
+        stop=stop,
+        max_iter=max_iter,
+        evaluator=evaluator,
+        best_runs=best_runs,
     )
     extra: dict[str, Any] = {}
     runs_initial = session.runs(session.q0, stoppable=False)
@@ -580,6 +619,7 @@ def _tune(
         status, message = Status.STOPPED, f"{exc}; best weights so far kept"
         extra = {**extra, "cluster_lost": str(exc)}
     weights = problem.weights_from_free(session.best_q)
+    runs_final = _final_runs(session, "cluster_lost" in extra)
     wall_s = time.perf_counter() - session.started
     if session.failures:
         extra = {
@@ -594,7 +634,7 @@ def _tune(
         cost_initial=cost_initial,
         cost_final=session.best_cost,
         deviations_initial=total_deviations(runs_initial),
-        deviations_final=total_deviations(session.best_runs),
+        deviations_final=total_deviations(runs_final),
         status=status,
         message=message,
         nit=session.nit,
@@ -603,7 +643,7 @@ def _tune(
         wall_s=wall_s,
         history=session.history,
         runs_initial=runs_initial,
-        runs_final=session.best_runs,
+        runs_final=runs_final,
         options=dataclasses.asdict(opts),
         extra=extra,
         compute=evaluator.describe(),
@@ -611,6 +651,18 @@ def _tune(
     if not explain or "cluster_lost" in extra:  # a lost cluster: nothing to explain it on
         return result
     return _explained(result, problem, session.stop, evaluator)
+
+
+def _final_runs(session: TuningSession, cluster_lost: bool) -> list[ClosedLoopRun]:
+    """The runs at the best weights, made again here when the evaluator has lost its
+    cluster: the drives are on this machine too, and the best weights must be written."""
+    if not cluster_lost or session.best_has_runs:
+        return session.best_runs()
+    problem = session.problem
+    with make_evaluator("threads") as local:
+        local.prepare(problem.drives, problem.settings, problem.backend)
+        weights = problem.weights_from_free(session.best_q)
+        return list(local.evaluate(weights, want=RUNS)[0].runs)
 
 
 def _explained(

@@ -41,7 +41,7 @@ from lattune_core import ClosedLoopRun, IterationInfo, TuningResult, tune
 from lattune_core.campaign import drive_entries, validation_report
 from lattune_core.closed_loop import Stopped
 from lattune_core.errors import LattuneError
-from lattune_core.evaluate import Evaluator, make_evaluator
+from lattune_core.evaluate import RUNS, Evaluator, make_evaluator
 from lattune_core.problem import total_cost
 
 from ..format import change, display_path, duration, number, plural
@@ -216,7 +216,9 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
         try:
             self.post_message(ComputeReady(evaluator.describe()))
             evaluator.prepare(request.drives, config.planner, config.backend)
-            (start,) = evaluator.evaluate(config.bounds.p0, should_stop=self.stop_event.is_set)
+            (start,) = evaluator.evaluate(
+                config.bounds.p0, want=RUNS, should_stop=self.stop_event.is_set
+            )
             self.post_message(StartRunReady(start.runs))
             result = tune(
                 request.problem(),
@@ -226,6 +228,7 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
                 stop=self.stop_event,
                 max_iter=request.config.max_iter,
                 evaluator=evaluator,
+                best_runs=True,  # the plots show the best weights' runs as they improve
             )
             self.post_message(TuningFinished(result, campaign_sections(evaluator, request, result)))
         except Stopped:
