@@ -374,38 +374,36 @@ def serial_cost(drives: tuple[DriveLog, ...], weights: np.ndarray) -> float:
     return evaluator.evaluate(weights)[0].cost
 
 
-TUNE_OPTIONS = {
-    "lm": {"max_nfev": 8},
-    "gd": {"max_iter": 3},
-    "ml": {"max_iter": 2},
+# case -> (tuner, options, starts)
+TUNE_CASES = {
+    "lm": ("lm", {"max_nfev": 8}, 0),
+    "gd": ("gd", {"max_iter": 3}, 0),
+    "ml": ("ml", {"max_iter": 2}, 0),
     # a population of 8 per generation, each generation one batch of tasks
-    "cmaes": {"max_evaluations": 120, "polish_max_nfev": 3},
+    "cmaes": ("cmaes", {"max_evaluations": 120, "polish_max_nfev": 3}, 0),
+    # three starts at once, their evaluations in the same tasks
+    "lm-starts": ("lm", {"max_nfev": 4}, 2),
 }
+
+
+def _tuned(campaign, case: str, evaluator) -> object:
+    method, options, starts = TUNE_CASES[case]
+    problem = TuningProblem(campaign)
+    return tune(problem, method, options, evaluator=evaluator, explain=False, starts=starts)
 
 
 @pytest.fixture(scope="module")
 def serial_results(campaign) -> dict[str, object]:
-    return {
-        method: tune(
-            TuningProblem(campaign), method, options, evaluator=SerialEvaluator(), explain=False
-        )
-        for method, options in TUNE_OPTIONS.items()
-    }
+    return {case: _tuned(campaign, case, SerialEvaluator()) for case in TUNE_CASES}
 
 
-@pytest.mark.parametrize("method", sorted(TUNE_OPTIONS))
+@pytest.mark.parametrize("case", sorted(TUNE_CASES))
 def test_tuned_on_a_local_cluster_equals_the_serial_result(
-    local_cluster, campaign, serial_results, method: str
+    local_cluster, campaign, serial_results, case: str
 ) -> None:
     with _dask(local_cluster) as evaluator:
-        result = tune(
-            TuningProblem(campaign),
-            method,
-            TUNE_OPTIONS[method],
-            evaluator=evaluator,
-            explain=False,
-        )
-    expected = serial_results[method]
+        result = _tuned(campaign, case, evaluator)
+    expected = serial_results[case]
     np.testing.assert_array_equal(result.weights, expected.weights)
     assert (result.cost_final, result.nit, result.nfev) == (
         expected.cost_final,
@@ -453,7 +451,7 @@ def test_killing_a_worker_mid_tuning_gives_the_same_weights(
         result = tune(
             TuningProblem(campaign),
             "lm",
-            TUNE_OPTIONS["lm"],
+            TUNE_CASES["lm"][1],
             evaluator=evaluator,
             callback=kill_during_the_next_iteration,
             explain=False,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import pickle
 import subprocess
 import sys
@@ -21,7 +22,7 @@ from lattune_core.evaluate import (
     make_evaluator,
 )
 from lattune_core.problem import TuningProblem
-from lattune_core.settings import P0, PlannerSettings
+from lattune_core.settings import P0, WEIGHT_NAMES, PlannerSettings, weights_dict
 from lattune_core.sim import content_id
 from lattune_core.tuning import TuningSession
 
@@ -199,3 +200,46 @@ def test_a_population_brings_back_costs_and_the_best_runs_are_made_once(
     # without a UI, runs at the start and once at the best weights at the end, if it moved
     runs_asked = sum(1 for _, want in evaluator.asked if want.runs)
     assert (runs_asked <= 2) if not best_runs else (runs_asked >= 2)
+
+
+def test_starts_run_at_once_and_each_ends_where_it_would_alone(planted) -> None:
+    """lm from three starts: their single evaluations go to the evaluator together, and
+    every start's weights are bit for bit those of the same start tuned alone."""
+    from lattune_core.tuning import tune
+
+    problem = TuningProblem(planted)
+    evaluator = WantsEvaluator()
+    together = tune(
+        problem, "lm", {"max_nfev": 6}, evaluator=evaluator, starts=2, seed=4, explain=False
+    )
+    assert max(m for m, _ in evaluator.asked) >= 2  # lm alone asks for one weight set at a time
+    for start in together.extra["starts"]:
+        alone_problem = dataclasses.replace(
+            problem,
+            bounds=dataclasses.replace(
+                problem.bounds, p0=np.array([start["initial_weights"][n] for n in WEIGHT_NAMES])
+            ),
+        )
+        alone = tune(
+            alone_problem, "lm", {"max_nfev": 6}, evaluator=SerialEvaluator(), explain=False
+        )
+        assert start["weights"] == weights_dict(alone.weights)
+        assert (start["cost"], start["nit"], start["nfev"]) == (
+            alone.cost_final,
+            alone.nit,
+            alone.nfev,
+        )
+
+
+def test_a_batching_evaluator_takes_only_its_own_drives(planted, test_track) -> None:
+    from lattune_core.evaluate import BatchingEvaluator
+
+    with SerialEvaluator() as inner:
+        inner.prepare([planted], SETTINGS, "fast")
+        batched = BatchingEvaluator(inner, parties=1)
+        batched.prepare([planted], SETTINGS, "fast")
+        with pytest.raises(ValueError, match="share its drives"):
+            batched.prepare([test_track], SETTINGS, "fast")
+        (alone,) = inner.evaluate(P0)
+        (via,) = batched.evaluate(P0)
+        assert via.cost == alone.cost and batched.batches == 1

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import importlib
 import os
+import threading
 from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
@@ -349,6 +350,109 @@ class ThreadedEvaluator(SerialEvaluator):
         if self._pool is not None:
             self._pool.shutdown()
             self._pool = None
+
+
+class BatchingEvaluator(Evaluator):
+    """Evaluations asked for at once by several tuners, each in its own thread, sent to
+    ``inner`` together: the starts of a multi-start run go in the same tasks.
+
+    Each of ``parties`` threads calls :meth:`evaluate` as usual and waits; once every
+    party still running has asked (or :meth:`leave` has said it ended), the last one to
+    arrive sends the requests to ``inner``, one batch per kind of :class:`Want`, in the
+    parties' order, and hands each its evaluations. Each weight set's result does not
+    depend on the batch it went in, so every party gets what it would have alone.
+    ``inner`` is prepared by the caller and stays open; the parties' :meth:`prepare`
+    calls must name its drives, settings and backend.
+    """
+
+    name = "batched"
+
+    def __init__(self, inner: Evaluator, parties: int) -> None:
+        super().__init__()
+        self.inner, self._active = inner, parties
+        self.drives, self.settings, self._backend = inner.drives, inner.settings, inner.backend
+        self._cond = threading.Condition()
+        self._asked: dict[int, tuple[np.ndarray, Want, StopCheck]] = {}
+        self._answers: dict[int, list[Evaluation] | BaseException] = {}
+        self._sending = False
+        self.batches = 0  # batches sent to ``inner``, for the benchmark and tests
+
+    def prepare(self, drives: Sequence[DriveLog], settings: PlannerSettings, backend: str) -> None:
+        same = len(drives) == len(self.drives) and all(
+            a is b for a, b in zip(drives, self.drives, strict=True)
+        )
+        if not (same and settings == self.settings and backend == self.backend.name):
+            raise ValueError("a batching evaluator's parties must share its drives and settings")
+
+    def evaluate(
+        self, weights: np.ndarray, *, want: Want = COST, should_stop: StopCheck = None
+    ) -> list[Evaluation]:
+        ticket = threading.get_ident()
+        with self._cond:
+            self._asked[ticket] = (
+                np.atleast_2d(np.asarray(weights, dtype=float)),
+                want,
+                should_stop,
+            )
+            self._send_if_all_asked()
+            while ticket not in self._answers:
+                self._cond.wait()
+            answer = self._answers.pop(ticket)
+        if isinstance(answer, BaseException):
+            raise answer
+        return answer
+
+    def leave(self) -> None:
+        """The calling party ends: the others no longer wait for it."""
+        with self._cond:
+            self._active -= 1
+            self._send_if_all_asked()
+
+    def _send_if_all_asked(self) -> None:
+        """With the lock held: if every running party waits, evaluate their requests
+        (lock released meanwhile; the parties all wait, so nothing else arrives)."""
+        if self._sending or not self._asked or len(self._asked) < self._active:
+            return
+        asked, self._asked, self._sending = self._asked, {}, True
+        self._cond.release()
+        try:
+            answers = self._evaluate_together(asked)
+        finally:
+            self._cond.acquire()
+            self._sending = False
+        self._answers.update(answers)
+        self._cond.notify_all()
+
+    def _evaluate_together(
+        self, asked: dict[int, tuple[np.ndarray, Want, StopCheck]]
+    ) -> dict[int, list[Evaluation] | BaseException]:
+        answers: dict[int, list[Evaluation] | BaseException] = {}
+        for want in dict.fromkeys(w for _, w, _ in asked.values()):
+            tickets = [t for t, (_, w, _) in asked.items() if w == want]
+            checks = [asked[t][2] for t in tickets]
+            # a request that must not be stopped (a start's first runs) keeps its batch going
+            stop = None if any(c is None for c in checks) else checks[0]
+            try:
+                done = self.inner.evaluate(
+                    np.vstack([asked[t][0] for t in tickets]), want=want, should_stop=stop
+                )
+                self.batches += 1
+            except BaseException as exc:  # every party of the batch hears it
+                answers.update(dict.fromkeys(tickets, exc))
+                continue
+            at = 0
+            for t in tickets:
+                m = len(asked[t][0])
+                answers[t], at = done[at : at + m], at + m
+        return answers
+
+    def step(
+        self, drive: int, k: int, states: np.ndarray, weights: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        return self.inner.step(drive, k, states, weights)
+
+    def describe(self) -> dict[str, Any]:
+        return self.inner.describe()
 
 
 # name -> "module:Class" of an Evaluator taking keyword options (imported on first use)

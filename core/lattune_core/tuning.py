@@ -16,6 +16,7 @@ import enum
 import threading
 import time
 from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -30,6 +31,7 @@ from .evaluate import (
     JACOBIAN,
     RESIDUALS,
     RUNS,
+    BatchingEvaluator,
     Evaluation,
     Evaluator,
     SerialEvaluator,
@@ -459,32 +461,39 @@ def spread_starts(problem: TuningProblem, n: int, seed: int = 0) -> np.ndarray:
 
 
 class _StartsCallback:
-    """Relays each start's iterations as one run: numbered on, with the best over all starts."""
+    """Relays the starts' iterations as one run. They arrive from the starts' threads in
+    any order: numbered on as they arrive, with every start's evaluations and the best
+    over all starts so far."""
 
-    def __init__(self, callback: Callback | None) -> None:
-        self.callback, self.offset, self.evaluations = callback, 0, 0
+    def __init__(self, callback: Callback | None, starts: int) -> None:
+        self.callback = callback
+        self.lock = threading.Lock()
+        self.iterations = 0
+        self.evaluations = [0] * starts
         self.best_cost, self.best_weights = float("inf"), np.full(5, np.nan)
         self.best_runs: tuple[ClosedLoopRun, ...] = ()
 
-    def __call__(self, info: IterationInfo) -> None:
-        if info.best_cost < self.best_cost:
-            self.best_cost, self.best_weights = info.best_cost, info.best_weights
-            self.best_runs = info.best_runs
-        if self.callback is not None:
-            self.callback(
-                dataclasses.replace(
-                    info,
-                    iteration=self.offset + info.iteration,
-                    evaluations=self.evaluations + info.evaluations,
-                    best_cost=self.best_cost,
-                    best_weights=self.best_weights,
-                    best_runs=self.best_runs,
-                )
-            )
+    def for_start(self, start: int) -> Callback:
+        return lambda info: self.relay(start, info)
 
-    def finished(self, result: TuningResult) -> None:
-        self.offset += result.nit
-        self.evaluations += result.nfev
+    def relay(self, start: int, info: IterationInfo) -> None:
+        with self.lock:
+            self.iterations += 1
+            self.evaluations[start] = info.evaluations
+            if info.best_cost < self.best_cost:
+                self.best_cost, self.best_weights = info.best_cost, info.best_weights
+                self.best_runs = info.best_runs
+            if self.callback is not None:
+                self.callback(
+                    dataclasses.replace(
+                        info,
+                        iteration=self.iterations,
+                        evaluations=sum(self.evaluations),
+                        best_cost=self.best_cost,
+                        best_weights=self.best_weights,
+                        best_runs=self.best_runs,
+                    )
+                )
 
 
 def _joined_history(results: Sequence[TuningResult]) -> list[tuple[int, float, float]]:
@@ -513,27 +522,44 @@ def _tune_from_starts(
     explain: bool,
     best_runs: bool,
 ) -> TuningResult:
+    """Every start at once, one thread each, their evaluations sent together (one batch
+    per kind, see :class:`~.evaluate.BatchingEvaluator`); each start's result is the one
+    it would reach alone, and the starts are reported in their order."""
     started = time.perf_counter()
     stop = stop or threading.Event()  # one for every start and the diagnosis after them
-    relay = _StartsCallback(callback)
     points = np.vstack([problem.bounds.p0, spread_starts(problem, starts, seed)])
-    results: list[TuningResult] = []
-    indices: list[int] = []
-    report: list[dict[str, Any]] = []
-    for i, point in enumerate(points):
-        bounds = dataclasses.replace(problem.bounds, p0=point)
+    relay = _StartsCallback(callback, len(points))
+    evaluator.prepare(problem.drives, problem.settings, problem.backend)
+    (at_p0,) = evaluator.evaluate(problem.bounds.p0, want=RUNS)
+    if not np.isfinite(at_p0.cost):  # as a single start would say, before any other start
+        reasons = "; ".join(at_p0.failures)
+        raise ConfigError(f"the planner fails with the start weights: {reasons}")
+    batched = BatchingEvaluator(evaluator, len(points))
+
+    def one_start(i: int) -> TuningResult | ConfigError:
+        bounds = dataclasses.replace(problem.bounds, p0=points[i])
         one = dataclasses.replace(problem, bounds=bounds)
         try:
-            result = _tune(
-                one, method, spec, opts, relay, stop, max_iter, evaluator,
+            return _tune(
+                one, method, spec, opts, relay.for_start(i), stop, max_iter, batched,
                 explain=False, best_runs=best_runs,
             )  # fmt: skip
         except ConfigError as exc:  # the planner fails at this start
-            report.append({"start": i, "initial_weights": weights_dict(point), "error": str(exc)})
-            if i == 0:
-                raise
+            return exc
+        finally:
+            batched.leave()
+
+    with ThreadPoolExecutor(len(points), thread_name_prefix="lattune-start") as pool:
+        outcomes = list(pool.map(one_start, range(len(points))))
+    results: list[TuningResult] = []
+    indices: list[int] = []
+    report: list[dict[str, Any]] = []
+    for i, (point, result) in enumerate(zip(points, outcomes, strict=True)):
+        if isinstance(result, ConfigError):
+            report.append(
+                {"start": i, "initial_weights": weights_dict(point), "error": str(result)}
+            )
             continue
-        relay.finished(result)
         results.append(result)
         indices.append(i)
         report.append(
@@ -548,8 +574,6 @@ def _tune_from_starts(
                 "message": result.message,
             }
         )
-        if result.status == Status.STOPPED:
-            break
     first = results[0]
     at = min(range(len(results)), key=lambda j: results[j].cost_final)
     best, index = results[at], indices[at]
