@@ -383,6 +383,8 @@ TUNE_CASES = {
     "cmaes": ("cmaes", {"max_evaluations": 120, "polish_max_nfev": 3}, 0),
     # three starts at once, their evaluations in the same tasks
     "lm-starts": ("lm", {"max_nfev": 4}, 2),
+    # the filter's stretches of samples on the workers that hold the drives
+    "ukf": ("ukf", {"checkpoints": 2}, 0),
 }
 
 
@@ -412,6 +414,20 @@ def test_tuned_on_a_local_cluster_equals_the_serial_result(
     )
     assert result.compute["kind"] == "dask" and result.compute["workers"] == 2
     assert expected.compute["kind"] == "serial"
+
+
+def test_the_ukf_filters_on_the_workers_not_here(
+    local_cluster, campaign, serial_results, monkeypatch
+) -> None:
+    from lattune_core import evaluate
+
+    def here(*_args, **_kwargs):
+        raise AssertionError("a stretch of samples was filtered on this machine")
+
+    monkeypatch.setattr(evaluate.Evaluator, "run_on", here)
+    with _dask(local_cluster) as evaluator:
+        result = _tuned(campaign, "ukf", evaluator)
+    assert result.cost_final == serial_results["ukf"].cost_final
 
 
 def _sigint_disposition() -> str:

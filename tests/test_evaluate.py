@@ -109,9 +109,9 @@ class CountingEvaluator(SerialEvaluator):
         self.runs += len(out) * len(self.drives)
         return out
 
-    def step(self, drive, k, states, weights):
+    def run_on(self, drive, task, *args, should_stop=None):
         self.steps += 1
-        return super().step(drive, k, states, weights)
+        return super().run_on(drive, task, *args, should_stop=should_stop)
 
 
 @pytest.mark.parametrize("method", ["gd", "lm", "ml", "ukf", "de", "cmaes"])

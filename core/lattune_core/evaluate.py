@@ -31,7 +31,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -42,6 +42,7 @@ from .settings import PlannerSettings
 from .sim import ClosedLoopRun, Stopped, run_from_trace
 
 StopCheck = Callable[[], bool] | None
+T = TypeVar("T")
 
 _SQRT_QJ = np.sqrt(Q_J)
 
@@ -246,13 +247,13 @@ class Evaluator(ABC):
     ) -> list[Evaluation]:
         """One :class:`Evaluation` per row of ``weights`` (m×5), in order, holding ``want``."""
 
-    def step(
-        self, drive: int, k: int, states: np.ndarray, weights: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """One closed-loop step from sample k of drive ``drive`` for m (x, p) pairs, here."""
-        if self.backend.step is None:
-            raise ValueError(f"the {self.backend.name} backend has no single-step function")
-        return self.backend.step(self.drives[drive], self.settings, k, states, weights)
+    def run_on(
+        self, drive: int, task: Callable[..., T], *args: Any, should_stop: StopCheck = None
+    ) -> T:
+        """``task(backend, drive, settings, *args, should_stop=…)`` where drive ``drive``
+        lives: here, or on the worker that holds it (the UKF's stretches of samples).
+        ``task`` must be a module-level function, so that a worker can import it."""
+        return task(self.backend, self.drives[drive], self.settings, *args, should_stop=should_stop)
 
     def describe(self) -> dict[str, Any]:
         """Where the evaluations run, for the result's ``compute``: kind, address, workers,
@@ -375,6 +376,7 @@ class BatchingEvaluator(Evaluator):
         self._asked: dict[int, tuple[np.ndarray, Want, StopCheck]] = {}
         self._answers: dict[int, list[Evaluation] | BaseException] = {}
         self._sending = False
+        self._run_on = threading.Lock()
         self.batches = 0  # batches sent to ``inner``, for the benchmark and tests
 
     def prepare(self, drives: Sequence[DriveLog], settings: PlannerSettings, backend: str) -> None:
@@ -446,10 +448,11 @@ class BatchingEvaluator(Evaluator):
                 answers[t], at = done[at : at + m], at + m
         return answers
 
-    def step(
-        self, drive: int, k: int, states: np.ndarray, weights: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        return self.inner.step(drive, k, states, weights)
+    def run_on(
+        self, drive: int, task: Callable[..., T], *args: Any, should_stop: StopCheck = None
+    ) -> T:
+        with self._run_on:  # one at a time: the compiled step keeps warm starts per drive
+            return self.inner.run_on(drive, task, *args, should_stop=should_stop)
 
     def describe(self) -> dict[str, Any]:
         return self.inner.describe()

@@ -6,7 +6,8 @@ per tuning (scattered in shards), each evaluation sends only the weight sets, on
 task per shard with the whole batch, and the per-drive results, reduced on the
 workers to what the caller asked for (costs, residuals, gradients), come back to be
 summed here in the drives' order, so serial, threaded and Dask runs agree bit for
-bit. The UKF's single steps stay on this machine (:meth:`Evaluator.step`).
+bit. The UKF's stretches of samples run on the worker that holds their drive
+(:meth:`Evaluator.run_on`), so only the filter's state travels.
 
 :class:`DaskCompute` joins a running scheduler (an address or a scheduler file) or
 starts a ``LocalCluster`` of single-threaded worker processes on 127.0.0.1, waits
@@ -27,7 +28,7 @@ import statistics
 import threading
 import time
 import uuid
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from concurrent.futures import CancelledError
 from pathlib import Path
 from typing import Any
@@ -47,6 +48,7 @@ from .evaluate import (
     Evaluation,
     Evaluator,
     StopCheck,
+    T,
     Want,
     assemble,
     evaluate_drive,
@@ -304,6 +306,19 @@ def evaluate_shard(
     return results, time.perf_counter() - start
 
 
+def run_on_shard(
+    shard: _Shard, index: int, task: Callable[..., Any], args: tuple[Any, ...], stop_event: str
+) -> Any:
+    """The task of :meth:`DaskEvaluator.run_on`: ``task`` on drive ``index`` of the shard."""
+    return task(
+        shard.backend(),
+        shard.drives[index],
+        shard.settings,
+        *args,
+        should_stop=_StopRequested(stop_event),
+    )
+
+
 class DaskEvaluator(Evaluator):
     """Evaluations on a Dask cluster (``address``: a ``--dask`` value), behind :class:`Evaluator`.
 
@@ -378,23 +393,52 @@ class DaskEvaluator(Evaluator):
     ) -> list[Evaluation]:
         weights = np.atleast_2d(np.asarray(weights, dtype=float))
         self.task_s = 0.0
+        shards = range(len(self._shards))
+        results = self._gather(shards, lambda j: self._submit(j, weights, want), should_stop)
+        per_drive = []
+        for j in shards:
+            drives, seconds = results[j]
+            per_drive.extend(drives)
+            self.task_s += seconds
+        return assemble(weights, per_drive, want)
+
+    def run_on(
+        self, drive: int, task: Callable[..., T], *args: Any, should_stop: StopCheck = None
+    ) -> T:
+        j = int(np.searchsorted(self.edges, drive, side="right")) - 1
+        index = drive - self.edges[j]
+
+        def submit(j: int) -> Future:
+            return self.client.submit(
+                run_on_shard,
+                self._shards[j],
+                index,
+                task,
+                args,
+                self.stop_event,
+                key=f"lattune-run-on-{j}-{uuid.uuid4().hex}",
+            )
+
+        return self._gather([j], submit, should_stop)[j]
+
+    def _gather(
+        self, shards: Sequence[int], submit: Callable[[int], Future], should_stop: StopCheck
+    ) -> dict[int, Any]:
+        """Each shard's task's value, by shard: submitted, watched, resubmitted if lost."""
         try:
-            results = self._gather(weights, want, should_stop)
+            return self._watch(shards, submit, should_stop)
         except (OSError, TimeoutError) as exc:  # the scheduler itself is gone
             raise ClusterLost(
                 f"lost contact with the Dask scheduler at {self.compute.target.address}: "
                 f"{_one_line(exc)}"
             ) from None
-        per_drive = [r for j in range(len(self._shards)) for r in results[j]]
-        return assemble(weights, per_drive, want)
 
-    def _gather(
-        self, weights: np.ndarray, want: Want, should_stop: StopCheck
-    ) -> dict[int, list[list[DriveResult]]]:
-        """Every shard's results, by shard: tasks submitted, watched, resubmitted if lost."""
-        pending = {j: self._submit(j, weights, want) for j in range(len(self._shards))}
+    def _watch(
+        self, shards: Sequence[int], submit: Callable[[int], Future], should_stop: StopCheck
+    ) -> dict[int, Any]:
+        pending = {j: submit(j) for j in shards}
         lost: set[int] = set()  # shards whose task and drives went with a worker
-        results: dict[int, list[list[DriveResult]]] = {}
+        results: dict[int, Any] = {}
         resubmits = dict.fromkeys(pending, 0)
         workerless_since: float | None = None
         looked = time.monotonic()
@@ -411,8 +455,7 @@ class DaskEvaluator(Evaluator):
                         continue
                     del pending[j]
                     if future.status == "finished":
-                        results[j], seconds = future.result()
-                        self.task_s += seconds
+                        results[j] = future.result()
                         continue
                     self._raise_if_genuine(future)
                     resubmits[j] += 1
@@ -432,7 +475,7 @@ class DaskEvaluator(Evaluator):
                         workerless_since = None
                         for j in sorted(lost):
                             self._shards[j] = self._scatter(j)
-                            pending[j] = self._submit(j, weights, want)
+                            pending[j] = submit(j)
                         lost.clear()
                     elif workerless_since is None:
                         workerless_since = now

@@ -18,7 +18,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -43,6 +43,8 @@ from .options import coerce
 from .problem import TuningProblem, total_deviations
 from .settings import weights_dict
 from .sim import ClosedLoopRun, Stopped
+
+T = TypeVar("T")
 
 
 class Status(enum.IntEnum):
@@ -265,11 +267,10 @@ class TuningSession:
         """Stacked √Q_J-weighted residuals of all drives, so that J = ‖r‖²."""
         return self.evaluations_of([q], want=RESIDUALS)[0].residuals
 
-    def step(
-        self, drive: int, k: int, states: np.ndarray, weights: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """One closed-loop step of drive ``drive`` from sample k for many (x, p) pairs."""
-        return self.evaluator.step(drive, k, states, weights)
+    def run_on(self, drive: int, task: Callable[..., T], *args: Any) -> T:
+        """``task`` where drive ``drive`` lives (see :meth:`Evaluator.run_on`), stoppable."""
+        self.check_stop()
+        return self.evaluator.run_on(drive, task, *args, should_stop=self.stop.is_set)
 
     def exact_gradients(self, method: str) -> bool:
         """Whether gradients asked for with ``method`` come from exact sensitivities."""

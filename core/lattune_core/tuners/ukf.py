@@ -5,6 +5,8 @@ the process model and the state moves by one closed-loop planner step with them.
 Measurements are C y_d = [d, θ, κ, 0]. Process noise Q_e = blkdiag(Q_J, μ_e I),
 measurement noise R_e, initial covariance P₀. The weight estimate is evaluated
 by full closed-loop runs at ``checkpoints`` points of each pass; the best is kept.
+Between two checkpoints the filter runs where the drive lives (:func:`filter_samples`
+through the evaluator), so on a cluster only its state travels.
 
 Sigma points are Merwe's scaled points; the paper does not give their
 parameters. With α = 1 (spread √n σ) one pass over the test track takes the
@@ -15,6 +17,7 @@ do not move.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -22,8 +25,13 @@ from typing import Any
 import numpy as np
 from filterpy.kalman import MerweScaledSigmaPoints, unscented_transform
 
+from ..backends import Backend
+from ..bounds import TanhBounds
 from ..cost import Q_J
-from ..sim import initial_state
+from ..drive import DriveLog
+from ..evaluate import StopCheck
+from ..settings import PlannerSettings
+from ..sim import Stopped, initial_state
 from ..tuning import Status, TuningSession, register_tuner
 
 
@@ -88,57 +96,127 @@ class _BatchedUKF:
         self.P = self.P - gain @ s @ gain.T
 
 
+@dataclass(frozen=True)
+class FreeWeights:
+    """p from p̃ of the free weights (the held ones keep their start): the problem's
+    :meth:`~.problem.TuningProblem.weights_from_free` without its drives, to ship."""
+
+    transform: TanhBounds
+    p0: np.ndarray
+    free: np.ndarray
+
+    def __call__(self, q: np.ndarray) -> np.ndarray:
+        """Weights (m×5) for free coordinates q (m×k)."""
+        p_tilde = np.tile(self.transform.to_free(self.p0), (len(q), 1))
+        p_tilde[:, self.free] = q
+        p = np.array([self.transform.to_weights(row) for row in p_tilde])
+        p[:, ~self.free] = self.p0[~self.free]
+        return p
+
+
+@dataclass(frozen=True)
+class FilterSegment:
+    """The filter's state before (or after) a stretch of samples, and what it needs."""
+
+    x: np.ndarray
+    P: np.ndarray
+    Q: np.ndarray
+    R: np.ndarray
+    sigma_failures: int = 0
+    failed_at: int | None = None  # the sample where the covariance lost positive definiteness
+
+
+def filter_samples(
+    backend: Backend,
+    drive: DriveLog,
+    settings: PlannerSettings,
+    state: FilterSegment,
+    k0: int,
+    k1: int,
+    sigma: tuple[float, float, float],
+    weights_of: FreeWeights,
+    *,
+    should_stop: StopCheck = None,
+) -> FilterSegment:
+    """Predict and update over samples k0 < k ≤ k1 of ``drive``, where the drive lives.
+
+    Run through :meth:`~.evaluate.Evaluator.run_on`: on a cluster, on the worker that
+    holds the drive, so only the filter's state (x, P) goes back and forth, once per
+    checkpoint, and every sample's sigma points go in one compiled step.
+    """
+    if backend.step is None:
+        raise ValueError(f"the {backend.name} backend has no single-step function")
+    alpha, beta, kappa = sigma
+    points = MerweScaledSigmaPoints(len(state.x), alpha=alpha, beta=beta, kappa=kappa)
+    failures = state.sigma_failures
+
+    def fx(sigmas: np.ndarray, k: int) -> np.ndarray:
+        nonlocal failures
+        nxt, failed = backend.step(drive, settings, k, sigmas[:, :4], weights_of(sigmas[:, 4:]))
+        failures += int(failed.sum())
+        return np.column_stack([nxt, sigmas[:, 4:]])
+
+    ukf = _BatchedUKF(points, fx)
+    ukf.x, ukf.P, ukf.Q, ukf.R = state.x.copy(), state.P.copy(), state.Q, state.R
+    measured = drive.measured_states()
+    for k in range(k0, k1):
+        try:
+            ukf.predict(k=k)
+            ukf.update(measured[k + 1])
+        except np.linalg.LinAlgError:
+            return dataclasses.replace(state, sigma_failures=failures, failed_at=k + 1)
+        if k % 16 == 0 and should_stop is not None and should_stop():
+            raise Stopped
+    return dataclasses.replace(state, x=ukf.x, P=ukf.P, sigma_failures=failures)
+
+
 @register_tuner(
     "ukf", "unscented Kalman filter on [x, p̃] (paper), FilterPy", UnscentedKalmanOptions
 )
 def run(session: TuningSession, opts: UnscentedKalmanOptions) -> tuple[Status, str, dict[str, Any]]:
     problem = session.problem
     nq = session.dim
-    sigma_failures = 0
-
-    def fx(sigmas: np.ndarray, drive: int, k: int) -> np.ndarray:
-        nonlocal sigma_failures
-        weights = np.array([problem.weights_from_free(s[4:]) for s in sigmas])
-        nxt, failed = session.step(drive, k, sigmas[:, :4], weights)
-        sigma_failures += int(failed.sum())
-        return np.column_stack([nxt, sigmas[:, 4:]])
-
-    points = MerweScaledSigmaPoints(4 + nq, alpha=opts.alpha, beta=opts.beta, kappa=opts.kappa)
-    ukf = _BatchedUKF(points, fx)
+    weights_of = FreeWeights(problem.transform, problem.bounds.p0, problem.free_mask)
+    sigma = (opts.alpha, opts.beta, opts.kappa)
     q = session.q0.copy()
     total = problem.n_samples * opts.passes
     done = 0
+    state = FilterSegment(
+        x=np.zeros(4 + nq),
+        P=np.eye(4 + nq) * opts.p0,
+        Q=np.diag(np.concatenate([Q_J, np.full(nq, opts.mu_e)])),
+        R=np.diag(opts.r_e),
+    )
     for _ in range(opts.passes):
         for index, drive in enumerate(problem.drives):
-            ukf.x = np.concatenate([initial_state(drive), q])
-            if done == 0:
-                ukf.P = np.eye(4 + nq) * opts.p0
-            else:
-                ukf.P[:4, :4] = np.eye(4) * opts.p0
-                ukf.P[:4, 4:] = ukf.P[4:, :4] = 0.0
-            ukf.Q = np.diag(np.concatenate([Q_J, np.full(nq, opts.mu_e)]))
-            ukf.R = np.diag(opts.r_e)
-            marks = set(np.linspace(0, drive.n_samples - 2, opts.checkpoints + 1)[1:].astype(int))
-            measured = drive.measured_states()
-            for k in range(drive.n_samples - 1):
-                try:
-                    ukf.predict(drive=index, k=k)
-                    ukf.update(measured[k + 1])
-                except np.linalg.LinAlgError:
+            P = state.P.copy()
+            if done:  # the weights' covariance carries over; the vehicle's state starts again
+                P[:4, :4] = np.eye(4) * opts.p0
+                P[:4, 4:] = P[4:, :4] = 0.0
+            state = dataclasses.replace(state, x=np.concatenate([initial_state(drive), q]), P=P)
+            marks = np.linspace(0, drive.n_samples - 2, opts.checkpoints + 1)[1:].astype(int)
+            k0 = 0
+            for mark in sorted(set(marks.tolist())):
+                state = session.run_on(
+                    index, filter_samples, state, k0, mark + 1, sigma, weights_of
+                )
+                if state.failed_at is not None:
                     return (
                         Status.FAILED,
-                        f"the filter's covariance lost positive definiteness at sample {k + 1}",
-                        {"sigma_failures": sigma_failures},
+                        "the filter's covariance lost positive definiteness at sample "
+                        f"{state.failed_at}",
+                        {"sigma_failures": state.sigma_failures},
                     )
-                done += 1
-                if k in marks:
-                    q = ukf.x[4:].copy()
-                    session.report(session.cost(q), q, progress=done / total)
-                elif k % 16 == 0:
-                    session.check_stop()
-            q = ukf.x[4:].copy()
+                done += mark + 1 - k0
+                k0 = mark + 1
+                q = state.x[4:].copy()
+                session.report(session.cost(q), q, progress=done / total)
+            q = state.x[4:].copy()
     return (
         Status.DONE,
         f"filtered {opts.passes} pass(es) over {problem.n_samples} samples",
-        {"sigma_failures": sigma_failures, "final_covariance_p_tilde": ukf.P[4:, 4:].tolist()},
+        {
+            "sigma_failures": state.sigma_failures,
+            "final_covariance_p_tilde": state.P[4:, 4:].tolist(),
+        },
     )
