@@ -122,6 +122,8 @@ def write_twin(directory: Path, twin: SimulatedDrive, pose_type: str, wheelbase:
             x, y, yaw = twin.x[k], twin.y[k], twin.yaw[k]
             if pose_type == "geometry_msgs/msg/PoseStamped":
                 bag.write(pose, log_ns, bag.pose_stamped(log_ns, x, y, yaw))
+            elif pose_type == "geometry_msgs/msg/PoseWithCovarianceStamped":
+                bag.write(pose, log_ns, bag.pose_with_covariance(log_ns, x, y, yaw))
             else:
                 v, w = twin.v[k], twin.yaw_rate[k]
                 bag.write(pose, log_ns, bag.odometry(log_ns, x, y, yaw, v, w))
@@ -134,13 +136,21 @@ def write_twin(directory: Path, twin: SimulatedDrive, pose_type: str, wheelbase:
     return bag.file
 
 
+@pytest.mark.parametrize(
+    "pose_type", ["geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/PoseWithCovarianceStamped"]
+)
 def test_poses_without_twist_get_speed_and_yaw_rate_by_differences(
-    twin: SimulatedDrive, tmp_path: Path
+    twin: SimulatedDrive, tmp_path: Path, pose_type: str
 ) -> None:
-    bag = write_twin(tmp_path / "pose_stamped", twin, "geometry_msgs/msg/PoseStamped")
+    """The only ego-motion topic is a pose (AMCL's /amcl_pose, a GNSS pose): v, ω by differences."""
+    bag = write_twin(tmp_path / "pose", twin, pose_type)
     (drive,) = load(bag)
+    assert drive.metadata["import_pose_topic"] == f"/pose ({pose_type}, 301 messages)"
     frenet = twin.frenet
     np.testing.assert_allclose(drive.d, frenet.d, atol=2e-3)
+    theta_r = drive.references[0].sample(drive.s)[0]
+    twin_theta_r = frenet.references[0].sample(frenet.s)[0]
+    np.testing.assert_allclose(drive.theta - theta_r, frenet.theta - twin_theta_r, atol=1e-3)
     inner = slice(1, -1)  # one-sided differences at the ends
     np.testing.assert_allclose(drive.v[inner], frenet.v[inner], rtol=2e-3)
     np.testing.assert_allclose(drive.kappa[inner], frenet.kappa[inner], atol=2e-4)

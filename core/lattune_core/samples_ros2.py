@@ -219,6 +219,15 @@ class BagWriter:
             header=self.header(log_ns, frame), pose=self.pose(x, y, yaw)
         )
 
+    def pose_with_covariance(self, log_ns: int, x, y, yaw, frame: str = "map") -> Any:
+        T = self.types
+        return T["geometry_msgs/msg/PoseWithCovarianceStamped"](
+            header=self.header(log_ns, frame),
+            pose=T["geometry_msgs/msg/PoseWithCovariance"](
+                pose=self.pose(x, y, yaw), covariance=np.diag([0.01, 0.01, 0, 0, 0, 0.001]).ravel()
+            ),
+        )
+
     def path(self, log_ns: int, xy: np.ndarray, frame: str = "map") -> Any:
         heading = _headings(xy)
         poses = [
