@@ -283,6 +283,67 @@ def test_route_crossing_itself(tmp_path_factory: pytest.TempPathFactory) -> None
     np.testing.assert_allclose(imported.d, drive.frenet.d, atol=2e-3)
 
 
+def write_replanning(directory: Path, twin: SimulatedDrive, again: str = "") -> Path:
+    """A Nav2 planner replanning /plan at 1 Hz: 150 m of the road from the ego's last point.
+
+    ``again``: every plan is also republished unchanged half a second later, with
+    the top header's stamp new (``"header"``) or every stamp new (``"stamps"``).
+    """
+    points = twin.points
+    with BagWriter(directory) as bag:
+        odom = bag.topic("/odom", "nav_msgs/msg/Odometry")
+        plan = bag.topic("/plan", "nav_msgs/msg/Path")
+        for k, log_ns in enumerate(twin.t_ns.tolist()):
+            message = bag.odometry(
+                log_ns, twin.x[k], twin.y[k], twin.yaw[k], twin.v[k], twin.yaw_rate[k]
+            )
+            bag.write(odom, log_ns, message)
+            if k % 10 == 0:
+                near = np.hypot(points[:, 0] - twin.x[k], points[:, 1] - twin.y[k])
+                first = int(np.argmin(near)) - 1  # the road's point behind the ego
+                xy = points[max(first, 0) : first + 31]
+                bag.write(plan, log_ns + 1, bag.path(log_ns, xy))
+            elif k % 10 == 5 and again:
+                sent = bag.path(log_ns - 500_000_000 if again == "header" else log_ns, xy)
+                sent = type(sent)(header=bag.header(log_ns, "map"), poses=sent.poses)
+                bag.write(plan, log_ns + 1, sent)
+    return bag.file
+
+
+def test_a_replanned_path_is_stitched_into_one_reference(
+    twin: SimulatedDrive, tmp_path: Path
+) -> None:
+    """Each plan covers 150 m of a 600 m drive; together they are the road the twin drove."""
+    bag = write_replanning(tmp_path / "replan", twin)
+    (drive,) = load(bag)
+    notes = [note.removeprefix(f"{bag}: ") for note in drive.notes]
+    assert "reference: 31 snapshots stitched into one path" in notes
+    assert drive.n_samples == twin.frenet.n_samples
+    assert np.all(np.diff(drive.s) > 0)
+    np.testing.assert_allclose(np.diff(drive.s), np.diff(twin.frenet.s), atol=1e-3)
+    np.testing.assert_allclose(drive.s, twin.frenet.s, atol=2e-3)
+    np.testing.assert_allclose(drive.d, twin.frenet.d, atol=2e-3)
+    theta_r = drive.references[0].sample(drive.s)[0]
+    twin_theta_r = twin.frenet.references[0].sample(twin.frenet.s)[0]
+    np.testing.assert_allclose(drive.theta - theta_r, twin.frenet.theta - twin_theta_r, atol=1e-3)
+    np.testing.assert_allclose(drive.kappa, twin.frenet.kappa, atol=1e-6)
+
+
+@pytest.mark.parametrize("again", ["header", "stamps"])
+def test_a_path_republished_unchanged_changes_nothing(
+    twin: SimulatedDrive, tmp_path: Path, again: str
+) -> None:
+    """The same plan sent again (a new header, or new stamps throughout): the same drive."""
+    (once,) = load(write_replanning(tmp_path / "once", twin))
+    bag = write_replanning(tmp_path / "twice", twin, again)
+    (twice,) = load(bag)
+    assert any("61 snapshots stitched" in note for note in twice.notes)
+    for name in ("t", "s", "v", "d", "theta", "kappa"):
+        np.testing.assert_array_equal(getattr(twice, name), getattr(once, name))
+    np.testing.assert_array_equal(twice.references[0].s, once.references[0].s)
+    np.testing.assert_array_equal(twice.references[0].kappa, once.references[0].kappa)
+
+
 def test_stitched_snapshots_follow_the_latest() -> None:
     stitcher = Stitcher()
     line = np.column_stack([np.arange(0.0, 50.0), np.zeros(50)])
@@ -295,6 +356,35 @@ def test_stitched_snapshots_follow_the_latest() -> None:
     np.testing.assert_array_equal(path[21:, 1], 0.5)
     stitcher.add(line[19:] + np.array([0.0, 0.5]), (21.0, 0.0))  # republished unchanged
     np.testing.assert_array_equal(stitcher.path(), path)
+
+
+def test_stitching_a_plan_that_loops_back_past_the_ego() -> None:
+    """A plan round a loop passes the ego twice: it is cut where the ego is, not a lap on."""
+    phi = np.arange(0.0, 2 * np.pi + 0.3, 0.05)
+    r = 20.0 - 0.1 * phi  # a spiral: the second pass runs 0.6 m inside the first
+    loop = np.column_stack([r * np.sin(phi), 20 - r * np.cos(phi)])  # starts at (0, 0)
+    stitcher = Stitcher()
+    stitcher.add(loop, None)
+    # The ego 3 m on, 0.8 m left: nearer the second pass (0.24 m) than the first (0.56 m).
+    stitcher.add(loop[3:] + np.array([0.0, 0.6]), (3.0, 0.8))
+    path = stitcher.path()
+    steps = np.hypot(*np.diff(path, axis=0).T)
+    assert steps.max() < 1.1 and len(path) < len(loop) + 2  # one lap, no jump back
+    np.testing.assert_array_equal(path[:4], loop[:4])
+
+
+def test_stitching_short_and_stale_snapshots() -> None:
+    """A one-point plan, and a plan wholly behind the ego: kept in order, nothing breaks."""
+    line = np.column_stack([np.arange(0.0, 50.0), np.zeros(50)])
+    stitcher = Stitcher()
+    stitcher.add(line[:30], None)
+    stitcher.add(line[5:15], (20.0, 0.0))  # late: all of it behind the ego at x = 20
+    stitcher.add(line[40:41], (22.0, 0.0))  # one point ahead
+    stitcher.add(line[41:], (25.0, 0.0))
+    path = stitcher.path()
+    assert stitcher.snapshots == 4
+    np.testing.assert_array_equal(path[:, 0], np.r_[0:21, 40:50])
+    assert np.all(np.diff(path[:, 0]) > 0)
 
 
 # --------------------------------------------------------------------------- bad input

@@ -43,7 +43,13 @@ from ..errors import DamagedLogError, DriveLogError
 from ..reference import ReferencePath
 from ..repair import split_drive
 from .mcap_container import LoadLimits, Scan, scan_file, shown
-from .projection import GeometryError, PathGeometry, path_geometry, project
+from .projection import (
+    START_TOLERANCE_M,
+    GeometryError,
+    PathGeometry,
+    path_geometry,
+    project,
+)
 from .validate import MAX_ABS_KAPPA, build_drive
 
 ODOMETRY = "nav_msgs/msg/Odometry"
@@ -382,6 +388,12 @@ class Stitcher:
     (the latest pose at or before that time), and snapshot j + 1 goes on from
     there, from its first point ahead of the cut. Only the current snapshot is
     held whole, so memory grows with the path, not with the snapshots.
+
+    "Nearest" is the nearest of the first stretch along the snapshot that comes
+    within ``START_TOLERANCE_M`` of the nearest distance, so that a plan round a
+    loop, which passes the ego again a lap on, is cut where the ego is. A
+    snapshot with no point ahead of the cut (a late one, wholly behind the ego)
+    adds nothing; the next one goes on from the same cut.
     """
 
     def __init__(self) -> None:
@@ -404,16 +416,24 @@ class Stitcher:
             return
         if self._current.shape == points.shape and np.array_equal(self._current, points):
             return  # republished unchanged
-        at = np.asarray(ego) if ego is not None else points[0]
         tail = self._current[self._start :]
-        cut = self._start + int(np.argmin(np.hypot(*(tail - at).T)))
-        self._done.append(self._current[self._start : cut + 1].copy())  # not a view of it all
-        end = self._current[cut]
-        # The new snapshot's first point ahead of the cut, along its own direction.
-        heading = np.diff(points, axis=0, append=points[-1:] + (points[-1:] - points[-2:-1]))
-        ahead = np.einsum("ij,ij->i", points - end, heading) > 0
-        first = int(np.argmax(ahead)) if ahead.any() else len(points)
-        self._current, self._start = points, first
+        if len(tail):
+            at = np.asarray(ego) if ego is not None else points[0]
+            cut = self._start + _first_nearest(tail, at)
+            self._done.append(self._current[self._start : cut + 1].copy())  # not a view of it all
+        end = self._done[-1][-1]
+        j = _first_nearest(points, end)
+        # The new snapshot's first point ahead of the cut, along its own direction there
+        # (for a snapshot of one point, the direction from the cut to it).
+        if len(points) == 1:
+            direction = points[0] - end
+        elif j + 1 < len(points):
+            direction = points[j + 1] - points[j]
+        else:
+            direction = points[j] - points[j - 1]
+        if np.dot(points[j] - end, direction) <= 0:
+            j += 1
+        self._current, self._start = points, j
 
     def path(self) -> np.ndarray:
         """The stitched map points (n×2)."""
@@ -421,6 +441,15 @@ class Stitcher:
         if self._current is not None:
             parts.append(self._current[self._start :])
         return np.concatenate(parts) if parts else np.zeros((0, 2))
+
+
+def _first_nearest(points: np.ndarray, at: np.ndarray) -> int:
+    """The point nearest ``at`` in the first stretch of ``points`` nearly as near as the nearest."""
+    dist = np.hypot(points[:, 0] - at[0], points[:, 1] - at[1])
+    near = np.flatnonzero(dist <= dist.min() + START_TOLERANCE_M)
+    breaks = np.flatnonzero(np.diff(near) > 1)
+    run = near[: breaks[0] + 1] if breaks.size else near
+    return int(run[np.argmin(dist[run])])
 
 
 class _References:
