@@ -168,6 +168,60 @@ def test_curvature_from_steering(twin: SimulatedDrive, tmp_path: Path) -> None:
     )
 
 
+def write_jittered(directory: Path, twin: SimulatedDrive, stamps: str = "regular") -> Path:
+    """The twin's /odom received 2-45 ms late (log time jitters), its header stamps as asked.
+
+    ``stamps``: ``"regular"`` the measurement times (10 Hz exactly), ``"zero"`` unset
+    (a driver that leaves them 0), ``"backwards"`` regular but two of them swapped.
+    """
+    rng = np.random.default_rng(3)
+    delay = rng.integers(2_000_000, 45_000_000, len(twin.t_ns))
+    stamp_ns = twin.t_ns.copy()
+    if stamps == "backwards":
+        stamp_ns[[100, 101]] = stamp_ns[[101, 100]]
+    with BagWriter(directory) as bag:
+        plan = bag.topic("/plan", "nav_msgs/msg/Path")
+        odom = bag.topic("/odom", "nav_msgs/msg/Odometry")
+        bag.write(plan, twin.t_ns[0], bag.path(twin.t_ns[0], twin.points))
+        for k, log_ns in enumerate((twin.t_ns + delay).tolist()):
+            stamp = 0 if stamps == "zero" else int(stamp_ns[k])
+            x, y, yaw, v, w = twin.x[k], twin.y[k], twin.yaw[k], twin.v[k], twin.yaw_rate[k]
+            bag.write(odom, log_ns, bag.odometry(stamp, x, y, yaw, v, w))
+    return bag.file
+
+
+def test_poses_are_timed_by_their_header_stamp(twin: SimulatedDrive, tmp_path: Path) -> None:
+    """The recorder's log time is the receive time; the stamp is when the pose was measured."""
+    bag = write_jittered(tmp_path / "jitter", twin)
+    (drive,) = load(bag)
+    assert drive.metadata["import_time"] == "header.stamp"
+    assert not any("log time" in note for note in drive.notes)
+    np.testing.assert_array_equal(drive.t, twin.frenet.t)  # 10 Hz exactly, not jittered
+    np.testing.assert_allclose(drive.d, twin.frenet.d, atol=2e-3)
+    np.testing.assert_allclose(drive.kappa, twin.frenet.kappa, atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("stamps", "why"),
+    [
+        ("zero", "301 of 301 are zero"),
+        ("backwards", "they go back in time at 1 message(s), first at message 101 (by 100.000 ms)"),
+    ],
+)
+def test_unusable_header_stamps_fall_back_to_log_time(
+    twin: SimulatedDrive, tmp_path: Path, stamps: str, why: str
+) -> None:
+    bag = write_jittered(tmp_path / stamps, twin, stamps)
+    (drive,) = load(bag)
+    assert drive.metadata["import_time"] == "log_time"
+    assert (
+        f"{bag}: poses timed by their log time (when the recorder received them), not their "
+        f"header.stamp: {why}"
+    ) in drive.notes
+    assert np.abs(np.diff(drive.t) - 0.1).max() > 0.01  # the receive times' jitter
+    np.testing.assert_allclose(drive.d, twin.frenet.d[: drive.n_samples], atol=2e-3)
+
+
 def test_progress_is_reported_up_to_one(nav2_bag: Path) -> None:
     seen: list[float] = []
     load(nav2_bag, progress=seen.append)

@@ -339,7 +339,7 @@ def _yaw(q: Any) -> float:
 
 
 class _Poses:
-    """Decoded poses: log_time, x, y, yaw and, from Odometry, speed and yaw rate.
+    """Decoded poses: log_time, header.stamp, x, y, yaw and, from Odometry, speed and yaw rate.
 
     Held as packed columns (8 bytes a value), so a long recording's poses stay small.
     """
@@ -347,6 +347,7 @@ class _Poses:
     def __init__(self, decoder: _Decoder) -> None:
         self.decode = decoder
         self.log_ns = array("q")
+        self.stamp_ns = array("q")
         self.columns = tuple(array("d") for _ in range(5))  # x, y, yaw, v, yaw rate
         self.frame: str | None = None
 
@@ -365,6 +366,8 @@ class _Poses:
             v = w = math.nan
         p = pose.position
         self.log_ns.append(log_time)
+        stamp = msg.header.stamp
+        self.stamp_ns.append(stamp.sec * 1_000_000_000 + stamp.nanosec)
         for column, value in zip(
             self.columns, (p.x, p.y, _yaw(pose.orientation), v, w), strict=True
         ):
@@ -374,10 +377,16 @@ class _Poses:
         return (self.columns[0][-1], self.columns[1][-1]) if self.log_ns else None
 
     def arrays(self) -> tuple[np.ndarray, ...]:
-        """log_ns (int64) and the five columns (float64), sorted by time."""
+        """log_ns (int64) and the five columns (float64), sorted by log time."""
         log_ns = np.frombuffer(self.log_ns, dtype=np.int64)
         order = np.argsort(log_ns, kind="stable")
         return (log_ns[order], *(np.frombuffer(c, dtype=np.float64)[order] for c in self.columns))
+
+    def stamps(self) -> np.ndarray:
+        """The header stamps (int64 ns) in the order of :meth:`arrays` (by log time)."""
+        log_ns = np.frombuffer(self.log_ns, dtype=np.int64)
+        order = np.argsort(log_ns, kind="stable")
+        return np.frombuffer(self.stamp_ns, dtype=np.int64)[order]
 
 
 class Stitcher:
@@ -488,12 +497,35 @@ class _References:
 
 
 class _Steering:
+    """Steering angles with their log time and their own ``stamp`` (the report has no header)."""
+
     def __init__(self, decoder: _Decoder) -> None:
         self.decode = decoder
-        self.rows: list[tuple[int, float]] = []
+        self.rows: list[tuple[int, int, float]] = []
 
     def __call__(self, log_time: int, data: bytes) -> None:
-        self.rows.append((log_time, float(self.decode(log_time, data).steering_tire_angle)))
+        msg = self.decode(log_time, data)
+        stamp = msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec
+        self.rows.append((log_time, stamp, float(msg.steering_tire_angle)))
+
+
+def _stamp_problem(stamps: np.ndarray) -> str | None:
+    """Why header stamps (in log-time order) cannot time the messages; None if they can.
+
+    They can when every one is set (non-zero) and none goes back in time
+    (repeats are repeated measurements, dropped like repeated log times).
+    """
+    zero = int(np.count_nonzero(stamps == 0))
+    if zero:
+        return f"{zero} of {len(stamps)} are zero"
+    back = np.flatnonzero(np.diff(stamps) < 0)
+    if back.size:
+        k = int(back[0]) + 1
+        return (
+            f"they go back in time at {back.size} message(s), first at message {k} "
+            f"(by {(stamps[k - 1] - stamps[k]) / 1e6:.3f} ms)"
+        )
+    return None
 
 
 # --------------------------------------------------------------------------- CSV reference
@@ -692,6 +724,7 @@ def import_drive(
             str(roles.topics["reference"]) if references is not None else reference_name
         ),
         "import_rate_hz": repr(float(settings.rate_hz)),
+        "import_time": drive["time_base"],
         "import_settings": json.dumps(asdict(settings), sort_keys=True),
     }
     if steering is not None:
@@ -724,6 +757,26 @@ def _drive(
             f"{source}: pose topic has {len(poses)} message(s); a drive needs at least 2"
         )
     t_ns, *columns = poses.arrays()
+    stamps = poses.stamps()
+    problem = _stamp_problem(stamps)
+    if steering is not None:
+        if not steering.rows:
+            raise DriveLogError(f"{source}: the steering topic has no messages")
+        rows = sorted(steering.rows)
+        steering_ns = np.array([row[:2] for row in rows], dtype=np.int64)  # log time, stamp
+        angles = np.array([row[2] for row in rows], dtype=np.float64)
+        steering_problem = _stamp_problem(steering_ns[:, 1])
+        if problem is None and steering_problem is not None:
+            problem = f"the steering reports' stamps cannot be used: {steering_problem}"
+    if problem is None:
+        time_base = "header.stamp"
+        t_ns = stamps
+    else:
+        time_base = "log_time"
+        notes.append(
+            f"{source}: poses timed by their log time (when the recorder received them), not "
+            f"their header.stamp: {problem}"
+        )
     keep = np.concatenate([[True], np.diff(t_ns) > 0])
     t_ns = t_ns[keep]
     x, y, yaw, v, w = (column[keep] for column in columns)
@@ -734,10 +787,11 @@ def _drive(
     if reversing:
         notes.append(f"{source}: {reversing} pose(s) reversing (v < -0.1 m/s): speed taken as 0")
     if steering is not None:
-        st = np.array(sorted(steering.rows), dtype=np.float64).reshape(-1, 2)
-        if len(st) == 0:
-            raise DriveLogError(f"{source}: the steering topic has no messages")
-        delta = np.interp(t_ns.astype(np.float64), st[:, 0], st[:, 1])
+        at = steering_ns[:, 1 if time_base == "header.stamp" else 0]
+        # Times relative to the first pose: float64 holds a 10⁹ s clock only to ~0.2 µs.
+        delta = np.interp(
+            (t_ns - t_ns[0]).astype(np.float64), (at - t_ns[0]).astype(np.float64), angles
+        )
         kappa = np.tan(delta) / settings.wheelbase
     else:
         kappa = _curvature_from_yaw_rate(v, w, settings.min_speed)
@@ -802,6 +856,7 @@ def _drive(
         "columns": columns,
         "reference": drive_reference(geometry),
         "notes": notes,
+        "time_base": time_base,
     }
 
 
