@@ -31,12 +31,14 @@ import os
 from array import array
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
+from operator import attrgetter
 from typing import Any, Literal
 
 import numpy as np
 from mcap.records import Channel, Schema
 from rosbags.interfaces import Nodetype
 from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
+from rosbags.typesys.store import Typestore
 
 from ..drive import DriveLog
 from ..errors import DamagedLogError, DriveLogError
@@ -269,6 +271,16 @@ class _Decoder:
         if schema.name not in self._store.types:
             raise DriveLogError(f"{where}: the schema does not define {_type(schema.name)}")
         self.count = 0
+        self.flat = False
+        self._decode_as = schema.name
+        try:
+            flat = _flattened(self._store, schema.name)
+            self._store.register(flat)
+        except Exception:
+            pass  # decoded nested, as the schema has it: as right, only slower
+        else:
+            self.flat = True
+            self._decode_as = _FLAT_PREFIX + schema.name
         fields = self._store.fielddefs[schema.name][1]
         kind, name = fields[0][1] if fields else (None, None)
         try:  # the first field's decoder, if it is a message (the header)
@@ -297,16 +309,66 @@ class _Decoder:
         """Count a message that needs no decoding, so later messages keep their index."""
         self.count += 1
 
+    def getter(self, *paths: str) -> Callable[[Any], Any]:
+        """Reads the fields at dotted ``paths`` (``pose.pose.position.x``) of a decoded message
+        (or of an element of a decoded sequence of messages): a value, or a tuple for several."""
+        return attrgetter(*(path.replace(".", _FLAT_JOIN) if self.flat else path for path in paths))
+
     def __call__(self, log_time: int, data: bytes) -> Any:
         k = self.count
         self.count += 1
         try:
-            return self._store.deserialize_cdr(data, self.type)
+            return self._store.deserialize_cdr(data, self._decode_as)
         except Exception as exc:
             raise DriveLogError(
                 f"{self.where}, message {k} (log_time {log_time} ns): does not decode as "
                 f"{_type(self.type)} ({type(exc).__name__}: {_one_line(exc, 60)})"
             ) from None
+
+
+_FLAT_PREFIX = "lattune_flat/msg/"
+_FLAT_JOIN = "__"  # ROS 2 field names never hold two underscores in a row
+
+
+def _flattened(store: Typestore, name: str) -> dict[str, Any]:
+    """Type definitions for rosbags in which ``name``'s nested messages are inlined.
+
+    The same bytes decode to the same values, in fewer and flatter objects: CDR
+    aligns every primitive to its own size and adds nothing around a nested
+    message (rosbags aligns a nested message as its first field, and after it
+    as its last), so ``pose.position.x`` inlined as the field ``pose__position__x``
+    sits at the very same offset, and rosbags, not lattune, still computes every
+    offset. A message inside a sequence or an array becomes a flattened type of
+    its own (a ``TrajectoryPoint`` of 15 primitives instead of four objects), so a
+    200-point trajectory snapshot decodes in ~0.4 of the time. The flattened
+    types are registered under ``lattune_flat/msg/…`` beside the bag's own.
+    """
+    flat: dict[str, Any] = {}
+
+    def inline(typename: str, prefix: str) -> list[tuple[str, Any]]:
+        fields = []
+        for field_name, desc in store.fielddefs[typename][1]:
+            kind, rest = desc
+            if kind == Nodetype.NAME:
+                fields += inline(rest, prefix + field_name + _FLAT_JOIN)
+                continue
+            if kind in (Nodetype.ARRAY, Nodetype.SEQUENCE) and rest[0][0] == Nodetype.NAME:
+                desc = (kind, ((Nodetype.NAME, define(rest[0][1])), rest[1]))
+            fields.append((prefix + field_name, desc))
+        return fields
+
+    def define(typename: str) -> str:
+        flat_name = _FLAT_PREFIX + typename
+        if flat_name not in flat:
+            flat[flat_name] = ([], [])  # placeholder: a type cannot contain itself
+            fields = inline(typename, "")
+            if len({field for field, _ in fields}) != len(fields):
+                raise ValueError(f"{typename}: flattened field names collide")
+            flat[flat_name] = ([], fields)
+        return flat_name
+
+    define(name)
+    return flat
 
 
 @contextlib.contextmanager
@@ -334,10 +396,6 @@ def _one_line(exc: Exception, chars: int) -> str:
     return text[:chars] + ("…" if len(text) > chars else "")
 
 
-def _yaw(q: Any) -> float:
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
-
-
 class _Poses:
     """Decoded poses: log_time, header.stamp, x, y, yaw and, from Odometry, speed and yaw rate.
 
@@ -350,6 +408,15 @@ class _Poses:
         self.stamp_ns = array("q")
         self.columns = tuple(array("d") for _ in range(5))  # x, y, yaw, v, yaw rate
         self.frame: str | None = None
+        self._frame = decoder.getter("header.frame_id")
+        pose = "pose" if decoder.type == POSE_STAMPED else "pose.pose"
+        fields = ["header.stamp.sec", "header.stamp.nanosec"]
+        fields += [f"{pose}.position.{a}" for a in "xy"]
+        fields += [f"{pose}.orientation.{a}" for a in "xyzw"]
+        self._twist = decoder.type == ODOMETRY
+        if self._twist:
+            fields += ["twist.twist.linear.x", "twist.twist.angular.z"]
+        self._fields = decoder.getter(*fields)
 
     def __len__(self) -> int:
         return len(self.log_ns)
@@ -357,21 +424,21 @@ class _Poses:
     def __call__(self, log_time: int, data: bytes) -> None:
         msg = self.decode(log_time, data)
         if self.frame is None:
-            self.frame = msg.header.frame_id
-        if self.decode.type == ODOMETRY:
-            pose, twist = msg.pose.pose, msg.twist.twist
-            v, w = twist.linear.x, twist.angular.z
+            self.frame = self._frame(msg)
+        if self._twist:
+            sec, nanosec, x, y, qx, qy, qz, qw, v, w = self._fields(msg)
         else:
-            pose = msg.pose.pose if self.decode.type == POSE_COVARIANCE else msg.pose
+            sec, nanosec, x, y, qx, qy, qz, qw = self._fields(msg)
             v = w = math.nan
-        p = pose.position
+        yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
         self.log_ns.append(log_time)
-        stamp = msg.header.stamp
-        self.stamp_ns.append(stamp.sec * 1_000_000_000 + stamp.nanosec)
-        for column, value in zip(
-            self.columns, (p.x, p.y, _yaw(pose.orientation), v, w), strict=True
-        ):
-            column.append(value)
+        self.stamp_ns.append(sec * 1_000_000_000 + nanosec)
+        columns = self.columns
+        columns[0].append(x)
+        columns[1].append(y)
+        columns[2].append(yaw)
+        columns[3].append(v)
+        columns[4].append(w)
 
     def latest(self) -> tuple[float, float] | None:
         return (self.columns[0][-1], self.columns[1][-1]) if self.log_ns else None
@@ -476,6 +543,10 @@ class _References:
         self.stitcher = Stitcher()
         self.frame: str | None = None
         self._previous: tuple[bytes, int, bytes] | None = None
+        self._frame = decoder.getter("header.frame_id")
+        self._items = decoder.getter("poses" if decoder.type == PATH else "points")
+        self._x = decoder.getter("pose.position.x")
+        self._y = decoder.getter("pose.position.y")
 
     def __call__(self, log_time: int, data: bytes) -> None:
         rest = self.decode.after_header(data)
@@ -486,12 +557,11 @@ class _References:
         self._previous = rest
         msg = self.decode(log_time, data)
         if self.frame is None:
-            self.frame = msg.header.frame_id
-        items = msg.poses if self.decode.type == PATH else msg.points
-        # x and y as two flat lists: a third faster than a tuple per point (200 a snapshot).
-        positions = [item.pose.position for item in items]
+            self.frame = self._frame(msg)
+        items = self._items(msg)
+        # x and y as two flat lists: faster than a tuple per point (200 a snapshot).
         points = np.array(
-            [[p.x for p in positions], [p.y for p in positions]], dtype=np.float64
+            [list(map(self._x, items)), list(map(self._y, items))], dtype=np.float64
         ).T.reshape(-1, 2)
         self.stitcher.add(points, self.poses.latest())
 
@@ -502,11 +572,11 @@ class _Steering:
     def __init__(self, decoder: _Decoder) -> None:
         self.decode = decoder
         self.rows: list[tuple[int, int, float]] = []
+        self._fields = decoder.getter("stamp.sec", "stamp.nanosec", "steering_tire_angle")
 
     def __call__(self, log_time: int, data: bytes) -> None:
-        msg = self.decode(log_time, data)
-        stamp = msg.stamp.sec * 1_000_000_000 + msg.stamp.nanosec
-        self.rows.append((log_time, stamp, float(msg.steering_tire_angle)))
+        sec, nanosec, angle = self._fields(self.decode(log_time, data))
+        self.rows.append((log_time, sec * 1_000_000_000 + nanosec, float(angle)))
 
 
 def _stamp_problem(stamps: np.ndarray) -> str | None:
