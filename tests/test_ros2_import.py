@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mcap.records import Schema
 
 from lattune_core import TuningProblem, tune
 from lattune_core.closed_loop import closed_loop
@@ -220,6 +221,47 @@ def test_unusable_header_stamps_fall_back_to_log_time(
     ) in drive.notes
     assert np.abs(np.diff(drive.t) - 0.1).max() > 0.01  # the receive times' jitter
     np.testing.assert_allclose(drive.d, twin.frenet.d[: drive.n_samples], atol=2e-3)
+
+
+def test_the_summary_spares_a_read_and_never_decides(
+    nav2_bag: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Roles from the summary section: one read. No summary, or a stale one naming a wrong
+    type: read as the data section says, to the very same drive."""
+    reads: list[list[str]] = []
+    scan_file = ros2.scan_file
+
+    def counted(path, sinks, *args, **kwargs):
+        reads.append(sorted(sinks))
+        return scan_file(path, sinks, *args, **kwargs)
+
+    monkeypatch.setattr(ros2, "scan_file", counted)
+    (drive,) = load(nav2_bag)
+    assert reads == [["/odom", "/plan"]]
+    hint = ros2.summary_hint(nav2_bag)
+    assert hint is not None
+    odom = next(c for c in hint.channels.values() if c.topic == "/odom")
+    text, _ = BagWriter(nav2_bag.parent / "unused").store.generate_msgdef(
+        "geometry_msgs/msg/PoseStamped", ros_version=2
+    )
+    pose_stamped = Schema(
+        id=odom.schema_id,
+        name="geometry_msgs/msg/PoseStamped",
+        encoding="ros2msg",
+        data=text.encode(),
+    )
+    stale = replace(hint, schemas=hint.schemas | {odom.schema_id: pose_stamped})
+    for given, expected in ((None, [[], ["/odom", "/plan"]]), (stale, None)):
+        reads.clear()
+        monkeypatch.setattr(ros2, "summary_hint", lambda *args, given=given: given)
+        (again,) = load(nav2_bag)
+        if expected is not None:
+            assert reads == expected
+        else:  # the stale type fails to decode, or decodes and is then found wrong
+            assert reads[0] == ["/odom", "/plan"] and reads[-2:] == [[], ["/odom", "/plan"]]
+        assert again.notes == drive.notes and again.metadata == drive.metadata
+        for name in ("t", "s", "v", "d", "theta", "kappa"):
+            np.testing.assert_array_equal(getattr(again, name), getattr(drive, name))
 
 
 def test_progress_is_reported_up_to_one(nav2_bag: Path) -> None:

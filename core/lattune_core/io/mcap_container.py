@@ -34,6 +34,7 @@ import zstandard
 from mcap.data_stream import ReadDataStream
 from mcap.exceptions import EndOfFile
 from mcap.opcode import Opcode
+from mcap.reader import SeekingReader
 from mcap.records import Channel, Chunk, Header, Message, Metadata, Schema
 
 from ..errors import DriveLogError
@@ -588,6 +589,41 @@ def scan_file(
     except OSError as exc:
         raise DriveLogError(f"{source}: cannot read: {exc.strerror or exc}") from None
     return scan
+
+
+@dataclass(frozen=True)
+class SummaryHint:
+    """What a finished file's summary section says it holds: a hint, not the data.
+
+    The summary is written by the recorder when it closes the file, so it can be
+    absent, stale or wrong; whatever a hint is used for must be checked against
+    the data section, which :func:`scan_file` reads.
+    """
+
+    channels: dict[int, Channel]
+    schemas: dict[int, Schema]
+    counts: dict[int, int]  # channel id → messages, from the Statistics record
+
+
+def summary_hint(
+    path: str | os.PathLike[str], limits: LoadLimits | None = None
+) -> SummaryHint | None:
+    """The channels, schemas and message counts of the file's summary section, parsed by
+    the mcap package (records no bigger than ``LoadLimits.max_record_bytes``); None if
+    the file has no usable summary (none written, cut off, malformed, no statistics)."""
+    limit = (limits or LoadLimits()).max_record_bytes
+    try:
+        with open(path, "rb") as stream:
+            summary = SeekingReader(stream, record_size_limit=limit).get_summary()
+    except Exception:  # any way a summary can be unusable: then there is no hint
+        return None
+    if summary is None or summary.statistics is None or not summary.channels:
+        return None
+    return SummaryHint(
+        dict(summary.channels),
+        dict(summary.schemas),
+        dict(summary.statistics.channel_message_counts),
+    )
 
 
 _HEADER_MAX_BYTES = 1 << 16  # a header record holds two short strings

@@ -44,7 +44,7 @@ from ..drive import DriveLog
 from ..errors import DamagedLogError, DriveLogError
 from ..reference import ReferencePath
 from ..repair import split_drive
-from .mcap_container import LoadLimits, Scan, scan_file, shown
+from .mcap_container import LoadLimits, Scan, SummaryHint, scan_file, shown, summary_hint
 from .projection import (
     START_TOLERANCE_M,
     GeometryError,
@@ -141,13 +141,25 @@ class Topic:
 
 def bag_topics(scan: Scan) -> list[Topic]:
     """Every topic of the bag with its type (schema name) and message count."""
-    counts = scan.topic_counts()
+    return _topics(scan.channels, scan.schemas, scan.topic_counts())
+
+
+def _topics(
+    channels: dict[int, Channel], schemas: dict[int, Schema], counts: dict[str, int]
+) -> list[Topic]:
     seen: dict[str, Topic] = {}
-    for channel in scan.channels.values():
+    for channel in channels.values():
         if channel.topic not in seen:
-            schema = scan.schemas.get(channel.schema_id)
+            schema = schemas.get(channel.schema_id)
             seen[channel.topic] = Topic(channel.topic, schema.name if schema else "", 0)
-    return [Topic(t.name, t.type, counts[t.name]) for t in seen.values()]
+    return [Topic(t.name, t.type, counts.get(t.name, 0)) for t in seen.values()]
+
+
+def _hint_topics(hint: SummaryHint) -> list[Topic]:
+    counts: dict[str, int] = {}
+    for channel_id, channel in hint.channels.items():
+        counts[channel.topic] = counts.get(channel.topic, 0) + hint.counts.get(channel_id, 0)
+    return _topics(hint.channels, hint.schemas, counts)
 
 
 def _listing(topics: Sequence[Topic]) -> str:
@@ -521,11 +533,13 @@ class Stitcher:
 
 def _first_nearest(points: np.ndarray, at: np.ndarray) -> int:
     """The point nearest ``at`` in the first stretch of ``points`` nearly as near as the nearest."""
-    dist = np.hypot(points[:, 0] - at[0], points[:, 1] - at[1])
-    near = np.flatnonzero(dist <= dist.min() + START_TOLERANCE_M)
-    breaks = np.flatnonzero(np.diff(near) > 1)
-    run = near[: breaks[0] + 1] if breaks.size else near
-    return int(run[np.argmin(dist[run])])
+    dx, dy = points[:, 0] - at[0], points[:, 1] - at[1]
+    dist2 = dx * dx + dy * dy
+    reach = math.sqrt(float(dist2.min())) + START_TOLERANCE_M
+    near = dist2 <= reach * reach
+    start = int(near.argmax())
+    stop = start + int(near[start:].argmin()) if not near[start:].all() else len(near)
+    return start + int(dist2[start:stop].argmin())
 
 
 class _References:
@@ -715,45 +729,43 @@ def import_drive(
     """The bag's whole drive, a validated DriveLog with provenance and notes, not yet split."""
     settings = settings or ImportSettings()
     source = str(path)
-    report = progress or (lambda _fraction: None)
-    first = scan_file(path, {}, limits, progress=lambda f: report(0.3 * f))
-    topics = bag_topics(first)
-    roles = detect_roles(source, topics, settings)
-    for role in ("pose", "reference", "steering"):
-        if role in roles.problems:
-            raise DriveLogError(roles.problems[role])
-    if settings.curvature == "steering":
-        if roles.topics["steering"] is None:
-            raise DriveLogError(
-                f"{source}: curvature from steering needs a steering topic: looked for "
-                f"{_types_text('steering')}"
-            )
-        if settings.wheelbase <= 0:
-            raise DriveLogError(
-                f"{source}: curvature from steering needs the wheelbase ([import] wheelbase, m)"
-            )
-    channels = {c.topic: c for c in first.channels.values()}
+    done = [0.0]
 
-    def decoder(role: str) -> _Decoder:
-        topic = roles.topics[role]
-        assert topic is not None
-        channel: Channel = channels[topic.name]
-        return _Decoder(source, topic.name, first.schemas.get(channel.schema_id))
+    def report(fraction: float) -> None:  # never backwards, even when read again
+        if progress is not None and fraction >= done[0]:
+            done[0] = fraction
+            progress(fraction)
 
-    poses = _Poses(decoder("pose"))
-    sinks: dict[str, Callable[[int, bytes], None]] = {roles.topics["pose"].name: poses}  # type: ignore[union-attr]
-    references = None
-    if roles.topics["reference"] is not None:
-        references = _References(decoder("reference"), poses)
-        sinks[roles.topics["reference"].name] = references
-    steering = None
-    if settings.curvature == "steering":
-        steering = _Steering(decoder("steering"))
-        sinks[roles.topics["steering"].name] = steering  # type: ignore[union-attr]
-    with _collector_paused():
-        scan = scan_file(path, sinks, limits, progress=lambda f: report(0.3 + 0.6 * f))
-    if scan.sha256 != first.sha256:
-        raise DriveLogError(f"{source}: the file changed while it was being imported")
+    # The roles from the summary section, if the file has one, so that the data is read
+    # once; the data section read then has the last word: if its topics choose otherwise,
+    # or the reading fails (a stale summary can name a wrong type), the bag is imported
+    # the long way, roles from a first read, and a refusal comes from that one.
+    read: tuple[Scan, _Poses, _References | None, _Steering | None] | None = None
+    hint = summary_hint(path, limits)
+    if hint is not None:
+        with contextlib.suppress(DriveLogError):
+            roles = detect_roles(source, _hint_topics(hint), settings)
+            _check_roles(source, roles, settings)
+            read = _read(
+                source, path, roles, hint.channels, hint.schemas, settings, limits, report, 0.0
+            )
+            scan = read[0]
+            actual = detect_roles(source, bag_topics(scan), settings)
+            if actual.problems or _chosen(actual, scan.channels, scan.schemas) != _chosen(
+                roles, hint.channels, hint.schemas
+            ):
+                read = None
+            roles = actual  # the message counts as read
+    if read is None:
+        first = scan_file(path, {}, limits, progress=lambda f: report(0.3 * f))
+        roles = detect_roles(source, bag_topics(first), settings)
+        _check_roles(source, roles, settings)
+        read = _read(
+            source, path, roles, first.channels, first.schemas, settings, limits, report, 0.3
+        )
+        if read[0].sha256 != first.sha256:
+            raise DriveLogError(f"{source}: the file changed while it was being imported")
+    scan, poses, references, steering = read
     if scan.damage and not use_intact:
         damage = scan.damage[0]
         raise DamagedLogError(
@@ -810,6 +822,73 @@ def import_drive(
         tuple(drive["notes"]),
         sha256=scan.sha256,
     )
+
+
+def _check_roles(source: str, roles: Roles, settings: ImportSettings) -> None:
+    """Refuse a bag whose roles have a problem, or that cannot give the curvature asked for."""
+    for role in ("pose", "reference", "steering"):
+        if role in roles.problems:
+            raise DriveLogError(roles.problems[role])
+    if settings.curvature == "steering":
+        if roles.topics["steering"] is None:
+            raise DriveLogError(
+                f"{source}: curvature from steering needs a steering topic: looked for "
+                f"{_types_text('steering')}"
+            )
+        if settings.wheelbase <= 0:
+            raise DriveLogError(
+                f"{source}: curvature from steering needs the wheelbase ([import] wheelbase, m)"
+            )
+
+
+def _chosen(
+    roles: Roles, channels: dict[int, Channel], schemas: dict[int, Schema]
+) -> list[tuple[str, str, str, bytes] | None]:
+    """Per role, the topic read and the schema it is decoded with (name, encoding, text)."""
+    by_topic = {c.topic: c for c in channels.values()}
+    chosen: list[tuple[str, str, str, bytes] | None] = []
+    for topic in roles.topics.values():
+        schema = schemas.get(by_topic[topic.name].schema_id) if topic is not None else None
+        chosen.append(None if topic is None else (topic.name, topic.type, *_schema_key(schema)))
+    return chosen
+
+
+def _schema_key(schema: Schema | None) -> tuple[str, bytes]:
+    return (schema.encoding, schema.data) if schema is not None else ("", b"")
+
+
+def _read(
+    source: str,
+    path: str | os.PathLike[str],
+    roles: Roles,
+    channels: dict[int, Channel],
+    schemas: dict[int, Schema],
+    settings: ImportSettings,
+    limits: LoadLimits | None,
+    report: Callable[[float], None],
+    start: float,
+) -> tuple[Scan, _Poses, _References | None, _Steering | None]:
+    """One read of the file decoding the roles' topics: the scan and what was decoded."""
+    by_topic = {c.topic: c for c in channels.values()}
+
+    def decoder(role: str) -> _Decoder:
+        topic = roles.topics[role]
+        assert topic is not None
+        return _Decoder(source, topic.name, schemas.get(by_topic[topic.name].schema_id))
+
+    poses = _Poses(decoder("pose"))
+    sinks: dict[str, Callable[[int, bytes], None]] = {roles.topics["pose"].name: poses}  # type: ignore[union-attr]
+    references = None
+    if roles.topics["reference"] is not None:
+        references = _References(decoder("reference"), poses)
+        sinks[roles.topics["reference"].name] = references
+    steering = None
+    if settings.curvature == "steering":
+        steering = _Steering(decoder("steering"))
+        sinks[roles.topics["steering"].name] = steering  # type: ignore[union-attr]
+    with _collector_paused():
+        scan = scan_file(path, sinks, limits, progress=lambda f: report(start + (0.9 - start) * f))
+    return scan, poses, references, steering
 
 
 def _drive(
