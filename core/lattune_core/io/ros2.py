@@ -542,6 +542,9 @@ def _first_nearest(points: np.ndarray, at: np.ndarray) -> int:
     return start + int(dist2[start:stop].argmin())
 
 
+_TAIL_BYTES = 64  # a snapshot's last bytes: its last points, which a new plan changes
+
+
 class _References:
     """Decoded Path or Trajectory messages, stitched; the first header.frame_id.
 
@@ -549,6 +552,8 @@ class _References:
     trajectory again) differs from the previous one only in its header, so when
     the bytes after the header are the same it is counted without being decoded.
     (A Nav2 Path's poses carry stamps of their own, so its copies rarely match.)
+    Only a message as long as the previous one, ending in the same bytes, can be
+    such a copy; for any other the header is not even looked at.
     """
 
     def __init__(self, decoder: _Decoder, poses: _Poses) -> None:
@@ -556,19 +561,31 @@ class _References:
         self.poses = poses
         self.stitcher = Stitcher()
         self.frame: str | None = None
-        self._previous: tuple[bytes, int, bytes] | None = None
+        self._previous: bytes | None = None
+        self._previous_rest: tuple[bytes, int, bytes] | None = None
         self._frame = decoder.getter("header.frame_id")
         self._items = decoder.getter("poses" if decoder.type == PATH else "points")
         self._x = decoder.getter("pose.position.x")
         self._y = decoder.getter("pose.position.y")
 
     def __call__(self, log_time: int, data: bytes) -> None:
-        rest = self.decode.after_header(data)
-        if rest is not None and rest == self._previous:
-            self.decode.skip()
-            self.stitcher.unchanged()
-            return
-        self._previous = rest
+        previous = self._previous
+        if (
+            previous is not None
+            and len(previous) == len(data)
+            and previous[-_TAIL_BYTES:] == data[-_TAIL_BYTES:]
+        ):
+            if self._previous_rest is None:
+                self._previous_rest = self.decode.after_header(previous)
+            rest = self.decode.after_header(data)
+            if rest is not None and rest == self._previous_rest:
+                self.decode.skip()
+                self.stitcher.unchanged()
+                return
+            self._previous_rest = rest
+        else:
+            self._previous_rest = None  # found when needed
+        self._previous = data
         msg = self.decode(log_time, data)
         if self.frame is None:
             self.frame = self._frame(msg)
