@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from mcap.records import Schema
 
 from lattune_core import TuningProblem, tune
 from lattune_core.closed_loop import closed_loop
@@ -122,6 +123,8 @@ def write_twin(directory: Path, twin: SimulatedDrive, pose_type: str, wheelbase:
             x, y, yaw = twin.x[k], twin.y[k], twin.yaw[k]
             if pose_type == "geometry_msgs/msg/PoseStamped":
                 bag.write(pose, log_ns, bag.pose_stamped(log_ns, x, y, yaw))
+            elif pose_type == "geometry_msgs/msg/PoseWithCovarianceStamped":
+                bag.write(pose, log_ns, bag.pose_with_covariance(log_ns, x, y, yaw))
             else:
                 v, w = twin.v[k], twin.yaw_rate[k]
                 bag.write(pose, log_ns, bag.odometry(log_ns, x, y, yaw, v, w))
@@ -134,13 +137,21 @@ def write_twin(directory: Path, twin: SimulatedDrive, pose_type: str, wheelbase:
     return bag.file
 
 
+@pytest.mark.parametrize(
+    "pose_type", ["geometry_msgs/msg/PoseStamped", "geometry_msgs/msg/PoseWithCovarianceStamped"]
+)
 def test_poses_without_twist_get_speed_and_yaw_rate_by_differences(
-    twin: SimulatedDrive, tmp_path: Path
+    twin: SimulatedDrive, tmp_path: Path, pose_type: str
 ) -> None:
-    bag = write_twin(tmp_path / "pose_stamped", twin, "geometry_msgs/msg/PoseStamped")
+    """The only ego-motion topic is a pose (AMCL's /amcl_pose, a GNSS pose): v, ω by differences."""
+    bag = write_twin(tmp_path / "pose", twin, pose_type)
     (drive,) = load(bag)
+    assert drive.metadata["import_pose_topic"] == f"/pose ({pose_type}, 301 messages)"
     frenet = twin.frenet
     np.testing.assert_allclose(drive.d, frenet.d, atol=2e-3)
+    theta_r = drive.references[0].sample(drive.s)[0]
+    twin_theta_r = frenet.references[0].sample(frenet.s)[0]
+    np.testing.assert_allclose(drive.theta - theta_r, frenet.theta - twin_theta_r, atol=1e-3)
     inner = slice(1, -1)  # one-sided differences at the ends
     np.testing.assert_allclose(drive.v[inner], frenet.v[inner], rtol=2e-3)
     np.testing.assert_allclose(drive.kappa[inner], frenet.kappa[inner], atol=2e-4)
@@ -156,6 +167,101 @@ def test_curvature_from_steering(twin: SimulatedDrive, tmp_path: Path) -> None:
     assert refusal(bag, curvature="steering") == (
         "curvature from steering needs the wheelbase ([import] wheelbase, m)"
     )
+
+
+def write_jittered(directory: Path, twin: SimulatedDrive, stamps: str = "regular") -> Path:
+    """The twin's /odom received 2-45 ms late (log time jitters), its header stamps as asked.
+
+    ``stamps``: ``"regular"`` the measurement times (10 Hz exactly), ``"zero"`` unset
+    (a driver that leaves them 0), ``"backwards"`` regular but two of them swapped.
+    """
+    rng = np.random.default_rng(3)
+    delay = rng.integers(2_000_000, 45_000_000, len(twin.t_ns))
+    stamp_ns = twin.t_ns.copy()
+    if stamps == "backwards":
+        stamp_ns[[100, 101]] = stamp_ns[[101, 100]]
+    with BagWriter(directory) as bag:
+        plan = bag.topic("/plan", "nav_msgs/msg/Path")
+        odom = bag.topic("/odom", "nav_msgs/msg/Odometry")
+        bag.write(plan, twin.t_ns[0], bag.path(twin.t_ns[0], twin.points))
+        for k, log_ns in enumerate((twin.t_ns + delay).tolist()):
+            stamp = 0 if stamps == "zero" else int(stamp_ns[k])
+            x, y, yaw, v, w = twin.x[k], twin.y[k], twin.yaw[k], twin.v[k], twin.yaw_rate[k]
+            bag.write(odom, log_ns, bag.odometry(stamp, x, y, yaw, v, w))
+    return bag.file
+
+
+def test_poses_are_timed_by_their_header_stamp(twin: SimulatedDrive, tmp_path: Path) -> None:
+    """The recorder's log time is the receive time; the stamp is when the pose was measured."""
+    bag = write_jittered(tmp_path / "jitter", twin)
+    (drive,) = load(bag)
+    assert drive.metadata["import_time"] == "header.stamp"
+    assert not any("log time" in note for note in drive.notes)
+    np.testing.assert_array_equal(drive.t, twin.frenet.t)  # 10 Hz exactly, not jittered
+    np.testing.assert_allclose(drive.d, twin.frenet.d, atol=2e-3)
+    np.testing.assert_allclose(drive.kappa, twin.frenet.kappa, atol=1e-6)
+
+
+@pytest.mark.parametrize(
+    ("stamps", "why"),
+    [
+        ("zero", "301 of 301 are zero"),
+        ("backwards", "they go back in time at 1 message(s), first at message 101 (by 100.000 ms)"),
+    ],
+)
+def test_unusable_header_stamps_fall_back_to_log_time(
+    twin: SimulatedDrive, tmp_path: Path, stamps: str, why: str
+) -> None:
+    bag = write_jittered(tmp_path / stamps, twin, stamps)
+    (drive,) = load(bag)
+    assert drive.metadata["import_time"] == "log_time"
+    assert (
+        f"{bag}: poses timed by their log time (when the recorder received them), not their "
+        f"header.stamp: {why}"
+    ) in drive.notes
+    assert np.abs(np.diff(drive.t) - 0.1).max() > 0.01  # the receive times' jitter
+    np.testing.assert_allclose(drive.d, twin.frenet.d[: drive.n_samples], atol=2e-3)
+
+
+def test_the_summary_spares_a_read_and_never_decides(
+    nav2_bag: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Roles from the summary section: one read. No summary, or a stale one naming a wrong
+    type: read as the data section says, to the very same drive."""
+    reads: list[list[str]] = []
+    scan_file = ros2.scan_file
+
+    def counted(path, sinks, *args, **kwargs):
+        reads.append(sorted(sinks))
+        return scan_file(path, sinks, *args, **kwargs)
+
+    monkeypatch.setattr(ros2, "scan_file", counted)
+    (drive,) = load(nav2_bag)
+    assert reads == [["/odom", "/plan"]]
+    hint = ros2.summary_hint(nav2_bag)
+    assert hint is not None
+    odom = next(c for c in hint.channels.values() if c.topic == "/odom")
+    text, _ = BagWriter(nav2_bag.parent / "unused").store.generate_msgdef(
+        "geometry_msgs/msg/PoseStamped", ros_version=2
+    )
+    pose_stamped = Schema(
+        id=odom.schema_id,
+        name="geometry_msgs/msg/PoseStamped",
+        encoding="ros2msg",
+        data=text.encode(),
+    )
+    stale = replace(hint, schemas=hint.schemas | {odom.schema_id: pose_stamped})
+    for given, expected in ((None, [[], ["/odom", "/plan"]]), (stale, None)):
+        reads.clear()
+        monkeypatch.setattr(ros2, "summary_hint", lambda *args, given=given: given)
+        (again,) = load(nav2_bag)
+        if expected is not None:
+            assert reads == expected
+        else:  # the stale type fails to decode, or decodes and is then found wrong
+            assert reads[0] == ["/odom", "/plan"] and reads[-2:] == [[], ["/odom", "/plan"]]
+        assert again.notes == drive.notes and again.metadata == drive.metadata
+        for name in ("t", "s", "v", "d", "theta", "kappa"):
+            np.testing.assert_array_equal(getattr(again, name), getattr(drive, name))
 
 
 def test_progress_is_reported_up_to_one(nav2_bag: Path) -> None:
@@ -273,6 +379,67 @@ def test_route_crossing_itself(tmp_path_factory: pytest.TempPathFactory) -> None
     np.testing.assert_allclose(imported.d, drive.frenet.d, atol=2e-3)
 
 
+def write_replanning(directory: Path, twin: SimulatedDrive, again: str = "") -> Path:
+    """A Nav2 planner replanning /plan at 1 Hz: 150 m of the road from the ego's last point.
+
+    ``again``: every plan is also republished unchanged half a second later, with
+    the top header's stamp new (``"header"``) or every stamp new (``"stamps"``).
+    """
+    points = twin.points
+    with BagWriter(directory) as bag:
+        odom = bag.topic("/odom", "nav_msgs/msg/Odometry")
+        plan = bag.topic("/plan", "nav_msgs/msg/Path")
+        for k, log_ns in enumerate(twin.t_ns.tolist()):
+            message = bag.odometry(
+                log_ns, twin.x[k], twin.y[k], twin.yaw[k], twin.v[k], twin.yaw_rate[k]
+            )
+            bag.write(odom, log_ns, message)
+            if k % 10 == 0:
+                near = np.hypot(points[:, 0] - twin.x[k], points[:, 1] - twin.y[k])
+                first = int(np.argmin(near)) - 1  # the road's point behind the ego
+                xy = points[max(first, 0) : first + 31]
+                bag.write(plan, log_ns + 1, bag.path(log_ns, xy))
+            elif k % 10 == 5 and again:
+                sent = bag.path(log_ns - 500_000_000 if again == "header" else log_ns, xy)
+                sent = type(sent)(header=bag.header(log_ns, "map"), poses=sent.poses)
+                bag.write(plan, log_ns + 1, sent)
+    return bag.file
+
+
+def test_a_replanned_path_is_stitched_into_one_reference(
+    twin: SimulatedDrive, tmp_path: Path
+) -> None:
+    """Each plan covers 150 m of a 600 m drive; together they are the road the twin drove."""
+    bag = write_replanning(tmp_path / "replan", twin)
+    (drive,) = load(bag)
+    notes = [note.removeprefix(f"{bag}: ") for note in drive.notes]
+    assert "reference: 31 snapshots stitched into one path" in notes
+    assert drive.n_samples == twin.frenet.n_samples
+    assert np.all(np.diff(drive.s) > 0)
+    np.testing.assert_allclose(np.diff(drive.s), np.diff(twin.frenet.s), atol=1e-3)
+    np.testing.assert_allclose(drive.s, twin.frenet.s, atol=2e-3)
+    np.testing.assert_allclose(drive.d, twin.frenet.d, atol=2e-3)
+    theta_r = drive.references[0].sample(drive.s)[0]
+    twin_theta_r = twin.frenet.references[0].sample(twin.frenet.s)[0]
+    np.testing.assert_allclose(drive.theta - theta_r, twin.frenet.theta - twin_theta_r, atol=1e-3)
+    np.testing.assert_allclose(drive.kappa, twin.frenet.kappa, atol=1e-6)
+
+
+@pytest.mark.parametrize("again", ["header", "stamps"])
+def test_a_path_republished_unchanged_changes_nothing(
+    twin: SimulatedDrive, tmp_path: Path, again: str
+) -> None:
+    """The same plan sent again (a new header, or new stamps throughout): the same drive."""
+    (once,) = load(write_replanning(tmp_path / "once", twin))
+    bag = write_replanning(tmp_path / "twice", twin, again)
+    (twice,) = load(bag)
+    assert any("61 snapshots stitched" in note for note in twice.notes)
+    for name in ("t", "s", "v", "d", "theta", "kappa"):
+        np.testing.assert_array_equal(getattr(twice, name), getattr(once, name))
+    np.testing.assert_array_equal(twice.references[0].s, once.references[0].s)
+    np.testing.assert_array_equal(twice.references[0].kappa, once.references[0].kappa)
+
+
 def test_stitched_snapshots_follow_the_latest() -> None:
     stitcher = Stitcher()
     line = np.column_stack([np.arange(0.0, 50.0), np.zeros(50)])
@@ -285,6 +452,35 @@ def test_stitched_snapshots_follow_the_latest() -> None:
     np.testing.assert_array_equal(path[21:, 1], 0.5)
     stitcher.add(line[19:] + np.array([0.0, 0.5]), (21.0, 0.0))  # republished unchanged
     np.testing.assert_array_equal(stitcher.path(), path)
+
+
+def test_stitching_a_plan_that_loops_back_past_the_ego() -> None:
+    """A plan round a loop passes the ego twice: it is cut where the ego is, not a lap on."""
+    phi = np.arange(0.0, 2 * np.pi + 0.3, 0.05)
+    r = 20.0 - 0.1 * phi  # a spiral: the second pass runs 0.6 m inside the first
+    loop = np.column_stack([r * np.sin(phi), 20 - r * np.cos(phi)])  # starts at (0, 0)
+    stitcher = Stitcher()
+    stitcher.add(loop, None)
+    # The ego 3 m on, 0.8 m left: nearer the second pass (0.24 m) than the first (0.56 m).
+    stitcher.add(loop[3:] + np.array([0.0, 0.6]), (3.0, 0.8))
+    path = stitcher.path()
+    steps = np.hypot(*np.diff(path, axis=0).T)
+    assert steps.max() < 1.1 and len(path) < len(loop) + 2  # one lap, no jump back
+    np.testing.assert_array_equal(path[:4], loop[:4])
+
+
+def test_stitching_short_and_stale_snapshots() -> None:
+    """A one-point plan, and a plan wholly behind the ego: kept in order, nothing breaks."""
+    line = np.column_stack([np.arange(0.0, 50.0), np.zeros(50)])
+    stitcher = Stitcher()
+    stitcher.add(line[:30], None)
+    stitcher.add(line[5:15], (20.0, 0.0))  # late: all of it behind the ego at x = 20
+    stitcher.add(line[40:41], (22.0, 0.0))  # one point ahead
+    stitcher.add(line[41:], (25.0, 0.0))
+    path = stitcher.path()
+    assert stitcher.snapshots == 4
+    np.testing.assert_array_equal(path[:, 0], np.r_[0:21, 40:50])
+    assert np.all(np.diff(path[:, 0]) > 0)
 
 
 # --------------------------------------------------------------------------- bad input

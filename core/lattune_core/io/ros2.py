@@ -31,19 +31,27 @@ import os
 from array import array
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
+from operator import attrgetter
 from typing import Any, Literal
 
 import numpy as np
 from mcap.records import Channel, Schema
 from rosbags.interfaces import Nodetype
 from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
+from rosbags.typesys.store import Typestore
 
 from ..drive import DriveLog
 from ..errors import DamagedLogError, DriveLogError
 from ..reference import ReferencePath
 from ..repair import split_drive
-from .mcap_container import LoadLimits, Scan, scan_file, shown
-from .projection import GeometryError, PathGeometry, path_geometry, project
+from .mcap_container import LoadLimits, Scan, SummaryHint, scan_file, shown, summary_hint
+from .projection import (
+    START_TOLERANCE_M,
+    GeometryError,
+    PathGeometry,
+    path_geometry,
+    project,
+)
 from .validate import MAX_ABS_KAPPA, build_drive
 
 ODOMETRY = "nav_msgs/msg/Odometry"
@@ -133,13 +141,25 @@ class Topic:
 
 def bag_topics(scan: Scan) -> list[Topic]:
     """Every topic of the bag with its type (schema name) and message count."""
-    counts = scan.topic_counts()
+    return _topics(scan.channels, scan.schemas, scan.topic_counts())
+
+
+def _topics(
+    channels: dict[int, Channel], schemas: dict[int, Schema], counts: dict[str, int]
+) -> list[Topic]:
     seen: dict[str, Topic] = {}
-    for channel in scan.channels.values():
+    for channel in channels.values():
         if channel.topic not in seen:
-            schema = scan.schemas.get(channel.schema_id)
+            schema = schemas.get(channel.schema_id)
             seen[channel.topic] = Topic(channel.topic, schema.name if schema else "", 0)
-    return [Topic(t.name, t.type, counts[t.name]) for t in seen.values()]
+    return [Topic(t.name, t.type, counts.get(t.name, 0)) for t in seen.values()]
+
+
+def _hint_topics(hint: SummaryHint) -> list[Topic]:
+    counts: dict[str, int] = {}
+    for channel_id, channel in hint.channels.items():
+        counts[channel.topic] = counts.get(channel.topic, 0) + hint.counts.get(channel_id, 0)
+    return _topics(hint.channels, hint.schemas, counts)
 
 
 def _listing(topics: Sequence[Topic]) -> str:
@@ -263,6 +283,16 @@ class _Decoder:
         if schema.name not in self._store.types:
             raise DriveLogError(f"{where}: the schema does not define {_type(schema.name)}")
         self.count = 0
+        self.flat = False
+        self._decode_as = schema.name
+        try:
+            flat = _flattened(self._store, schema.name)
+            self._store.register(flat)
+        except Exception:
+            pass  # decoded nested, as the schema has it: as right, only slower
+        else:
+            self.flat = True
+            self._decode_as = _FLAT_PREFIX + schema.name
         fields = self._store.fielddefs[schema.name][1]
         kind, name = fields[0][1] if fields else (None, None)
         try:  # the first field's decoder, if it is a message (the header)
@@ -291,16 +321,66 @@ class _Decoder:
         """Count a message that needs no decoding, so later messages keep their index."""
         self.count += 1
 
+    def getter(self, *paths: str) -> Callable[[Any], Any]:
+        """Reads the fields at dotted ``paths`` (``pose.pose.position.x``) of a decoded message
+        (or of an element of a decoded sequence of messages): a value, or a tuple for several."""
+        return attrgetter(*(path.replace(".", _FLAT_JOIN) if self.flat else path for path in paths))
+
     def __call__(self, log_time: int, data: bytes) -> Any:
         k = self.count
         self.count += 1
         try:
-            return self._store.deserialize_cdr(data, self.type)
+            return self._store.deserialize_cdr(data, self._decode_as)
         except Exception as exc:
             raise DriveLogError(
                 f"{self.where}, message {k} (log_time {log_time} ns): does not decode as "
                 f"{_type(self.type)} ({type(exc).__name__}: {_one_line(exc, 60)})"
             ) from None
+
+
+_FLAT_PREFIX = "lattune_flat/msg/"
+_FLAT_JOIN = "__"  # ROS 2 field names never hold two underscores in a row
+
+
+def _flattened(store: Typestore, name: str) -> dict[str, Any]:
+    """Type definitions for rosbags in which ``name``'s nested messages are inlined.
+
+    The same bytes decode to the same values, in fewer and flatter objects: CDR
+    aligns every primitive to its own size and adds nothing around a nested
+    message (rosbags aligns a nested message as its first field, and after it
+    as its last), so ``pose.position.x`` inlined as the field ``pose__position__x``
+    sits at the very same offset, and rosbags, not lattune, still computes every
+    offset. A message inside a sequence or an array becomes a flattened type of
+    its own (a ``TrajectoryPoint`` of 15 primitives instead of four objects), so a
+    200-point trajectory snapshot decodes in ~0.4 of the time. The flattened
+    types are registered under ``lattune_flat/msg/…`` beside the bag's own.
+    """
+    flat: dict[str, Any] = {}
+
+    def inline(typename: str, prefix: str) -> list[tuple[str, Any]]:
+        fields = []
+        for field_name, desc in store.fielddefs[typename][1]:
+            kind, rest = desc
+            if kind == Nodetype.NAME:
+                fields += inline(rest, prefix + field_name + _FLAT_JOIN)
+                continue
+            if kind in (Nodetype.ARRAY, Nodetype.SEQUENCE) and rest[0][0] == Nodetype.NAME:
+                desc = (kind, ((Nodetype.NAME, define(rest[0][1])), rest[1]))
+            fields.append((prefix + field_name, desc))
+        return fields
+
+    def define(typename: str) -> str:
+        flat_name = _FLAT_PREFIX + typename
+        if flat_name not in flat:
+            flat[flat_name] = ([], [])  # placeholder: a type cannot contain itself
+            fields = inline(typename, "")
+            if len({field for field, _ in fields}) != len(fields):
+                raise ValueError(f"{typename}: flattened field names collide")
+            flat[flat_name] = ([], fields)
+        return flat_name
+
+    define(name)
+    return flat
 
 
 @contextlib.contextmanager
@@ -328,12 +408,8 @@ def _one_line(exc: Exception, chars: int) -> str:
     return text[:chars] + ("…" if len(text) > chars else "")
 
 
-def _yaw(q: Any) -> float:
-    return math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
-
-
 class _Poses:
-    """Decoded poses: log_time, x, y, yaw and, from Odometry, speed and yaw rate.
+    """Decoded poses: log_time, header.stamp, x, y, yaw and, from Odometry, speed and yaw rate.
 
     Held as packed columns (8 bytes a value), so a long recording's poses stay small.
     """
@@ -341,8 +417,18 @@ class _Poses:
     def __init__(self, decoder: _Decoder) -> None:
         self.decode = decoder
         self.log_ns = array("q")
+        self.stamp_ns = array("q")
         self.columns = tuple(array("d") for _ in range(5))  # x, y, yaw, v, yaw rate
         self.frame: str | None = None
+        self._frame = decoder.getter("header.frame_id")
+        pose = "pose" if decoder.type == POSE_STAMPED else "pose.pose"
+        fields = ["header.stamp.sec", "header.stamp.nanosec"]
+        fields += [f"{pose}.position.{a}" for a in "xy"]
+        fields += [f"{pose}.orientation.{a}" for a in "xyzw"]
+        self._twist = decoder.type == ODOMETRY
+        if self._twist:
+            fields += ["twist.twist.linear.x", "twist.twist.angular.z"]
+        self._fields = decoder.getter(*fields)
 
     def __len__(self) -> int:
         return len(self.log_ns)
@@ -350,28 +436,36 @@ class _Poses:
     def __call__(self, log_time: int, data: bytes) -> None:
         msg = self.decode(log_time, data)
         if self.frame is None:
-            self.frame = msg.header.frame_id
-        if self.decode.type == ODOMETRY:
-            pose, twist = msg.pose.pose, msg.twist.twist
-            v, w = twist.linear.x, twist.angular.z
+            self.frame = self._frame(msg)
+        if self._twist:
+            sec, nanosec, x, y, qx, qy, qz, qw, v, w = self._fields(msg)
         else:
-            pose = msg.pose.pose if self.decode.type == POSE_COVARIANCE else msg.pose
+            sec, nanosec, x, y, qx, qy, qz, qw = self._fields(msg)
             v = w = math.nan
-        p = pose.position
+        yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
         self.log_ns.append(log_time)
-        for column, value in zip(
-            self.columns, (p.x, p.y, _yaw(pose.orientation), v, w), strict=True
-        ):
-            column.append(value)
+        self.stamp_ns.append(sec * 1_000_000_000 + nanosec)
+        columns = self.columns
+        columns[0].append(x)
+        columns[1].append(y)
+        columns[2].append(yaw)
+        columns[3].append(v)
+        columns[4].append(w)
 
     def latest(self) -> tuple[float, float] | None:
         return (self.columns[0][-1], self.columns[1][-1]) if self.log_ns else None
 
     def arrays(self) -> tuple[np.ndarray, ...]:
-        """log_ns (int64) and the five columns (float64), sorted by time."""
+        """log_ns (int64) and the five columns (float64), sorted by log time."""
         log_ns = np.frombuffer(self.log_ns, dtype=np.int64)
         order = np.argsort(log_ns, kind="stable")
         return (log_ns[order], *(np.frombuffer(c, dtype=np.float64)[order] for c in self.columns))
+
+    def stamps(self) -> np.ndarray:
+        """The header stamps (int64 ns) in the order of :meth:`arrays` (by log time)."""
+        log_ns = np.frombuffer(self.log_ns, dtype=np.int64)
+        order = np.argsort(log_ns, kind="stable")
+        return np.frombuffer(self.stamp_ns, dtype=np.int64)[order]
 
 
 class Stitcher:
@@ -382,6 +476,12 @@ class Stitcher:
     (the latest pose at or before that time), and snapshot j + 1 goes on from
     there, from its first point ahead of the cut. Only the current snapshot is
     held whole, so memory grows with the path, not with the snapshots.
+
+    "Nearest" is the nearest of the first stretch along the snapshot that comes
+    within ``START_TOLERANCE_M`` of the nearest distance, so that a plan round a
+    loop, which passes the ego again a lap on, is cut where the ego is. A
+    snapshot with no point ahead of the cut (a late one, wholly behind the ego)
+    adds nothing; the next one goes on from the same cut.
     """
 
     def __init__(self) -> None:
@@ -404,16 +504,24 @@ class Stitcher:
             return
         if self._current.shape == points.shape and np.array_equal(self._current, points):
             return  # republished unchanged
-        at = np.asarray(ego) if ego is not None else points[0]
         tail = self._current[self._start :]
-        cut = self._start + int(np.argmin(np.hypot(*(tail - at).T)))
-        self._done.append(self._current[self._start : cut + 1].copy())  # not a view of it all
-        end = self._current[cut]
-        # The new snapshot's first point ahead of the cut, along its own direction.
-        heading = np.diff(points, axis=0, append=points[-1:] + (points[-1:] - points[-2:-1]))
-        ahead = np.einsum("ij,ij->i", points - end, heading) > 0
-        first = int(np.argmax(ahead)) if ahead.any() else len(points)
-        self._current, self._start = points, first
+        if len(tail):
+            at = np.asarray(ego) if ego is not None else points[0]
+            cut = self._start + _first_nearest(tail, at)
+            self._done.append(self._current[self._start : cut + 1].copy())  # not a view of it all
+        end = self._done[-1][-1]
+        j = _first_nearest(points, end)
+        # The new snapshot's first point ahead of the cut, along its own direction there
+        # (for a snapshot of one point, the direction from the cut to it).
+        if len(points) == 1:
+            direction = points[0] - end
+        elif j + 1 < len(points):
+            direction = points[j + 1] - points[j]
+        else:
+            direction = points[j] - points[j - 1]
+        if np.dot(points[j] - end, direction) <= 0:
+            j += 1
+        self._current, self._start = points, j
 
     def path(self) -> np.ndarray:
         """The stitched map points (n×2)."""
@@ -423,6 +531,20 @@ class Stitcher:
         return np.concatenate(parts) if parts else np.zeros((0, 2))
 
 
+def _first_nearest(points: np.ndarray, at: np.ndarray) -> int:
+    """The point nearest ``at`` in the first stretch of ``points`` nearly as near as the nearest."""
+    dx, dy = points[:, 0] - at[0], points[:, 1] - at[1]
+    dist2 = dx * dx + dy * dy
+    reach = math.sqrt(float(dist2.min())) + START_TOLERANCE_M
+    near = dist2 <= reach * reach
+    start = int(near.argmax())
+    stop = start + int(near[start:].argmin()) if not near[start:].all() else len(near)
+    return start + int(dist2[start:stop].argmin())
+
+
+_TAIL_BYTES = 64  # a snapshot's last bytes: its last points, which a new plan changes
+
+
 class _References:
     """Decoded Path or Trajectory messages, stitched; the first header.frame_id.
 
@@ -430,6 +552,8 @@ class _References:
     trajectory again) differs from the previous one only in its header, so when
     the bytes after the header are the same it is counted without being decoded.
     (A Nav2 Path's poses carry stamps of their own, so its copies rarely match.)
+    Only a message as long as the previous one, ending in the same bytes, can be
+    such a copy; for any other the header is not even looked at.
     """
 
     def __init__(self, decoder: _Decoder, poses: _Poses) -> None:
@@ -437,34 +561,72 @@ class _References:
         self.poses = poses
         self.stitcher = Stitcher()
         self.frame: str | None = None
-        self._previous: tuple[bytes, int, bytes] | None = None
+        self._previous: bytes | None = None
+        self._previous_rest: tuple[bytes, int, bytes] | None = None
+        self._frame = decoder.getter("header.frame_id")
+        self._items = decoder.getter("poses" if decoder.type == PATH else "points")
+        self._x = decoder.getter("pose.position.x")
+        self._y = decoder.getter("pose.position.y")
 
     def __call__(self, log_time: int, data: bytes) -> None:
-        rest = self.decode.after_header(data)
-        if rest is not None and rest == self._previous:
-            self.decode.skip()
-            self.stitcher.unchanged()
-            return
-        self._previous = rest
+        previous = self._previous
+        if (
+            previous is not None
+            and len(previous) == len(data)
+            and previous[-_TAIL_BYTES:] == data[-_TAIL_BYTES:]
+        ):
+            if self._previous_rest is None:
+                self._previous_rest = self.decode.after_header(previous)
+            rest = self.decode.after_header(data)
+            if rest is not None and rest == self._previous_rest:
+                self.decode.skip()
+                self.stitcher.unchanged()
+                return
+            self._previous_rest = rest
+        else:
+            self._previous_rest = None  # found when needed
+        self._previous = data
         msg = self.decode(log_time, data)
         if self.frame is None:
-            self.frame = msg.header.frame_id
-        items = msg.poses if self.decode.type == PATH else msg.points
-        # x and y as two flat lists: a third faster than a tuple per point (200 a snapshot).
-        positions = [item.pose.position for item in items]
+            self.frame = self._frame(msg)
+        items = self._items(msg)
+        # x and y as two flat lists: faster than a tuple per point (200 a snapshot).
         points = np.array(
-            [[p.x for p in positions], [p.y for p in positions]], dtype=np.float64
+            [list(map(self._x, items)), list(map(self._y, items))], dtype=np.float64
         ).T.reshape(-1, 2)
         self.stitcher.add(points, self.poses.latest())
 
 
 class _Steering:
+    """Steering angles with their log time and their own ``stamp`` (the report has no header)."""
+
     def __init__(self, decoder: _Decoder) -> None:
         self.decode = decoder
-        self.rows: list[tuple[int, float]] = []
+        self.rows: list[tuple[int, int, float]] = []
+        self._fields = decoder.getter("stamp.sec", "stamp.nanosec", "steering_tire_angle")
 
     def __call__(self, log_time: int, data: bytes) -> None:
-        self.rows.append((log_time, float(self.decode(log_time, data).steering_tire_angle)))
+        sec, nanosec, angle = self._fields(self.decode(log_time, data))
+        self.rows.append((log_time, sec * 1_000_000_000 + nanosec, float(angle)))
+
+
+def _stamp_problem(stamps: np.ndarray) -> str | None:
+    """Why header stamps (in log-time order) cannot time the messages; None if they can.
+
+    They can when every one is set (non-zero) and none goes back in time
+    (repeats are repeated measurements, dropped like repeated log times).
+    """
+    zero = int(np.count_nonzero(stamps == 0))
+    if zero:
+        return f"{zero} of {len(stamps)} are zero"
+    back = np.flatnonzero(np.diff(stamps) < 0)
+    if back.size:
+        k = int(back[0]) + 1
+        return (
+            f"they go back in time at {back.size} message(s), first at message {k} "
+            f"(by {(stamps[k - 1] - stamps[k]) / 1e6:.3f} ms)"
+        )
+    return None
 
 
 # --------------------------------------------------------------------------- CSV reference
@@ -584,45 +746,43 @@ def import_drive(
     """The bag's whole drive, a validated DriveLog with provenance and notes, not yet split."""
     settings = settings or ImportSettings()
     source = str(path)
-    report = progress or (lambda _fraction: None)
-    first = scan_file(path, {}, limits, progress=lambda f: report(0.3 * f))
-    topics = bag_topics(first)
-    roles = detect_roles(source, topics, settings)
-    for role in ("pose", "reference", "steering"):
-        if role in roles.problems:
-            raise DriveLogError(roles.problems[role])
-    if settings.curvature == "steering":
-        if roles.topics["steering"] is None:
-            raise DriveLogError(
-                f"{source}: curvature from steering needs a steering topic: looked for "
-                f"{_types_text('steering')}"
-            )
-        if settings.wheelbase <= 0:
-            raise DriveLogError(
-                f"{source}: curvature from steering needs the wheelbase ([import] wheelbase, m)"
-            )
-    channels = {c.topic: c for c in first.channels.values()}
+    done = [0.0]
 
-    def decoder(role: str) -> _Decoder:
-        topic = roles.topics[role]
-        assert topic is not None
-        channel: Channel = channels[topic.name]
-        return _Decoder(source, topic.name, first.schemas.get(channel.schema_id))
+    def report(fraction: float) -> None:  # never backwards, even when read again
+        if progress is not None and fraction >= done[0]:
+            done[0] = fraction
+            progress(fraction)
 
-    poses = _Poses(decoder("pose"))
-    sinks: dict[str, Callable[[int, bytes], None]] = {roles.topics["pose"].name: poses}  # type: ignore[union-attr]
-    references = None
-    if roles.topics["reference"] is not None:
-        references = _References(decoder("reference"), poses)
-        sinks[roles.topics["reference"].name] = references
-    steering = None
-    if settings.curvature == "steering":
-        steering = _Steering(decoder("steering"))
-        sinks[roles.topics["steering"].name] = steering  # type: ignore[union-attr]
-    with _collector_paused():
-        scan = scan_file(path, sinks, limits, progress=lambda f: report(0.3 + 0.6 * f))
-    if scan.sha256 != first.sha256:
-        raise DriveLogError(f"{source}: the file changed while it was being imported")
+    # The roles from the summary section, if the file has one, so that the data is read
+    # once; the data section read then has the last word: if its topics choose otherwise,
+    # or the reading fails (a stale summary can name a wrong type), the bag is imported
+    # the long way, roles from a first read, and a refusal comes from that one.
+    read: tuple[Scan, _Poses, _References | None, _Steering | None] | None = None
+    hint = summary_hint(path, limits)
+    if hint is not None:
+        with contextlib.suppress(DriveLogError):
+            roles = detect_roles(source, _hint_topics(hint), settings)
+            _check_roles(source, roles, settings)
+            read = _read(
+                source, path, roles, hint.channels, hint.schemas, settings, limits, report, 0.0
+            )
+            scan = read[0]
+            actual = detect_roles(source, bag_topics(scan), settings)
+            if actual.problems or _chosen(actual, scan.channels, scan.schemas) != _chosen(
+                roles, hint.channels, hint.schemas
+            ):
+                read = None
+            roles = actual  # the message counts as read
+    if read is None:
+        first = scan_file(path, {}, limits, progress=lambda f: report(0.3 * f))
+        roles = detect_roles(source, bag_topics(first), settings)
+        _check_roles(source, roles, settings)
+        read = _read(
+            source, path, roles, first.channels, first.schemas, settings, limits, report, 0.3
+        )
+        if read[0].sha256 != first.sha256:
+            raise DriveLogError(f"{source}: the file changed while it was being imported")
+    scan, poses, references, steering = read
     if scan.damage and not use_intact:
         damage = scan.damage[0]
         raise DamagedLogError(
@@ -663,6 +823,7 @@ def import_drive(
             str(roles.topics["reference"]) if references is not None else reference_name
         ),
         "import_rate_hz": repr(float(settings.rate_hz)),
+        "import_time": drive["time_base"],
         "import_settings": json.dumps(asdict(settings), sort_keys=True),
     }
     if steering is not None:
@@ -680,6 +841,73 @@ def import_drive(
     )
 
 
+def _check_roles(source: str, roles: Roles, settings: ImportSettings) -> None:
+    """Refuse a bag whose roles have a problem, or that cannot give the curvature asked for."""
+    for role in ("pose", "reference", "steering"):
+        if role in roles.problems:
+            raise DriveLogError(roles.problems[role])
+    if settings.curvature == "steering":
+        if roles.topics["steering"] is None:
+            raise DriveLogError(
+                f"{source}: curvature from steering needs a steering topic: looked for "
+                f"{_types_text('steering')}"
+            )
+        if settings.wheelbase <= 0:
+            raise DriveLogError(
+                f"{source}: curvature from steering needs the wheelbase ([import] wheelbase, m)"
+            )
+
+
+def _chosen(
+    roles: Roles, channels: dict[int, Channel], schemas: dict[int, Schema]
+) -> list[tuple[str, str, str, bytes] | None]:
+    """Per role, the topic read and the schema it is decoded with (name, encoding, text)."""
+    by_topic = {c.topic: c for c in channels.values()}
+    chosen: list[tuple[str, str, str, bytes] | None] = []
+    for topic in roles.topics.values():
+        schema = schemas.get(by_topic[topic.name].schema_id) if topic is not None else None
+        chosen.append(None if topic is None else (topic.name, topic.type, *_schema_key(schema)))
+    return chosen
+
+
+def _schema_key(schema: Schema | None) -> tuple[str, bytes]:
+    return (schema.encoding, schema.data) if schema is not None else ("", b"")
+
+
+def _read(
+    source: str,
+    path: str | os.PathLike[str],
+    roles: Roles,
+    channels: dict[int, Channel],
+    schemas: dict[int, Schema],
+    settings: ImportSettings,
+    limits: LoadLimits | None,
+    report: Callable[[float], None],
+    start: float,
+) -> tuple[Scan, _Poses, _References | None, _Steering | None]:
+    """One read of the file decoding the roles' topics: the scan and what was decoded."""
+    by_topic = {c.topic: c for c in channels.values()}
+
+    def decoder(role: str) -> _Decoder:
+        topic = roles.topics[role]
+        assert topic is not None
+        return _Decoder(source, topic.name, schemas.get(by_topic[topic.name].schema_id))
+
+    poses = _Poses(decoder("pose"))
+    sinks: dict[str, Callable[[int, bytes], None]] = {roles.topics["pose"].name: poses}  # type: ignore[union-attr]
+    references = None
+    if roles.topics["reference"] is not None:
+        references = _References(decoder("reference"), poses)
+        sinks[roles.topics["reference"].name] = references
+    steering = None
+    if settings.curvature == "steering":
+        steering = _Steering(decoder("steering"))
+        sinks[roles.topics["steering"].name] = steering  # type: ignore[union-attr]
+    with _collector_paused():
+        scan = scan_file(path, sinks, limits, progress=lambda f: report(start + (0.9 - start) * f))
+    return scan, poses, references, steering
+
+
 def _drive(
     source: str,
     settings: ImportSettings,
@@ -695,6 +923,26 @@ def _drive(
             f"{source}: pose topic has {len(poses)} message(s); a drive needs at least 2"
         )
     t_ns, *columns = poses.arrays()
+    stamps = poses.stamps()
+    problem = _stamp_problem(stamps)
+    if steering is not None:
+        if not steering.rows:
+            raise DriveLogError(f"{source}: the steering topic has no messages")
+        rows = sorted(steering.rows)
+        steering_ns = np.array([row[:2] for row in rows], dtype=np.int64)  # log time, stamp
+        angles = np.array([row[2] for row in rows], dtype=np.float64)
+        steering_problem = _stamp_problem(steering_ns[:, 1])
+        if problem is None and steering_problem is not None:
+            problem = f"the steering reports' stamps cannot be used: {steering_problem}"
+    if problem is None:
+        time_base = "header.stamp"
+        t_ns = stamps
+    else:
+        time_base = "log_time"
+        notes.append(
+            f"{source}: poses timed by their log time (when the recorder received them), not "
+            f"their header.stamp: {problem}"
+        )
     keep = np.concatenate([[True], np.diff(t_ns) > 0])
     t_ns = t_ns[keep]
     x, y, yaw, v, w = (column[keep] for column in columns)
@@ -705,10 +953,11 @@ def _drive(
     if reversing:
         notes.append(f"{source}: {reversing} pose(s) reversing (v < -0.1 m/s): speed taken as 0")
     if steering is not None:
-        st = np.array(sorted(steering.rows), dtype=np.float64).reshape(-1, 2)
-        if len(st) == 0:
-            raise DriveLogError(f"{source}: the steering topic has no messages")
-        delta = np.interp(t_ns.astype(np.float64), st[:, 0], st[:, 1])
+        at = steering_ns[:, 1 if time_base == "header.stamp" else 0]
+        # Times relative to the first pose: float64 holds a 10⁹ s clock only to ~0.2 µs.
+        delta = np.interp(
+            (t_ns - t_ns[0]).astype(np.float64), (at - t_ns[0]).astype(np.float64), angles
+        )
         kappa = np.tan(delta) / settings.wheelbase
     else:
         kappa = _curvature_from_yaw_rate(v, w, settings.min_speed)
@@ -773,6 +1022,7 @@ def _drive(
         "columns": columns,
         "reference": drive_reference(geometry),
         "notes": notes,
+        "time_base": time_base,
     }
 
 
