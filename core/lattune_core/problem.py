@@ -24,6 +24,24 @@ from .sim import ClosedLoopRun
 _UNIT_EDGE = 1e-9  # u this close to 0 or 1 would put a weight on its bound
 
 
+@dataclass(frozen=True)
+class FreeWeights:
+    """Full weights p from free coordinates q: p̃ of the free weights set in p̃(p₀),
+    back through the tanh substitution; the held weights keep their start values."""
+
+    transform: TanhBounds
+    p0: np.ndarray
+    free: np.ndarray
+
+    def __call__(self, q: np.ndarray) -> np.ndarray:
+        """Weights (m×5) for free coordinates q (m×k)."""
+        p_tilde = np.tile(self.transform.to_free(self.p0), (len(q), 1))
+        p_tilde[:, self.free] = q
+        p = np.array([self.transform.to_weights(row) for row in p_tilde])
+        p[:, ~self.free] = self.p0[~self.free]
+        return p
+
+
 @dataclass(frozen=True, eq=False)
 class TuningProblem:
     drives: tuple[DriveLog, ...]
@@ -56,13 +74,14 @@ class TuningProblem:
     def n_samples(self) -> int:
         return sum(drive.n_samples for drive in self.drives)
 
+    @property
+    def free_weights(self) -> FreeWeights:
+        """q ↦ p without the drives: small enough to ship to a worker."""
+        return FreeWeights(self.transform, self.bounds.p0, self.free_mask)
+
     def weights_from_free(self, q: np.ndarray) -> np.ndarray:
         """Full weights p from the free coordinates q (p̃ of the free weights)."""
-        p_tilde = self.transform.to_free(self.bounds.p0)
-        p_tilde[self.free_mask] = q
-        p = self.transform.to_weights(p_tilde)
-        p[~self.free_mask] = self.bounds.p0[~self.free_mask]
-        return p
+        return self.free_weights(np.atleast_2d(q))[0]
 
     def free_from_weights(self, p: np.ndarray) -> np.ndarray:
         return self.transform.to_free(p)[self.free_mask]

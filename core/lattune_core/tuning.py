@@ -533,8 +533,7 @@ def _tune_from_starts(
     evaluator.prepare(problem.drives, problem.settings, problem.backend)
     (at_p0,) = evaluator.evaluate(problem.bounds.p0, want=RUNS)
     if not np.isfinite(at_p0.cost):  # as a single start would say, before any other start
-        reasons = "; ".join(at_p0.failures)
-        raise ConfigError(f"the planner fails with the start weights: {reasons}")
+        raise _fails_at_start(at_p0.failures)
     batched = BatchingEvaluator(evaluator, len(points))
 
     def one_start(i: int) -> TuningResult | ConfigError:
@@ -631,8 +630,7 @@ def _tune(
     runs_initial = session.runs(session.q0, stoppable=False)
     cost_initial = session.best_cost
     if not np.isfinite(cost_initial):
-        reasons = "; ".join(r.failure or "" for r in runs_initial if r.failure)
-        raise ConfigError(f"the planner fails with the start weights: {reasons}")
+        raise _fails_at_start([r.failure for r in runs_initial if r.failure])
     try:
         status, message, extra = spec.run(session, opts)
     except Stopped:
@@ -676,6 +674,10 @@ def _tune(
     if not explain or "cluster_lost" in extra:  # a lost cluster: nothing to explain it on
         return result
     return _explained(result, problem, session.stop, evaluator)
+
+
+def _fails_at_start(failures: Sequence[str]) -> ConfigError:
+    return ConfigError(f"the planner fails with the start weights: {'; '.join(failures)}")
 
 
 def _final_runs(session: TuningSession, cluster_lost: bool) -> list[ClosedLoopRun]:

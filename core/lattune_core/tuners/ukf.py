@@ -26,10 +26,10 @@ import numpy as np
 from filterpy.kalman import MerweScaledSigmaPoints, unscented_transform
 
 from ..backends import Backend
-from ..bounds import TanhBounds
 from ..cost import Q_J
 from ..drive import DriveLog
 from ..evaluate import StopCheck
+from ..problem import FreeWeights
 from ..settings import PlannerSettings
 from ..sim import Stopped, initial_state
 from ..tuning import Status, TuningSession, register_tuner
@@ -97,24 +97,6 @@ class _BatchedUKF:
 
 
 @dataclass(frozen=True)
-class FreeWeights:
-    """p from p̃ of the free weights (the held ones keep their start): the problem's
-    :meth:`~.problem.TuningProblem.weights_from_free` without its drives, to ship."""
-
-    transform: TanhBounds
-    p0: np.ndarray
-    free: np.ndarray
-
-    def __call__(self, q: np.ndarray) -> np.ndarray:
-        """Weights (m×5) for free coordinates q (m×k)."""
-        p_tilde = np.tile(self.transform.to_free(self.p0), (len(q), 1))
-        p_tilde[:, self.free] = q
-        p = np.array([self.transform.to_weights(row) for row in p_tilde])
-        p[:, ~self.free] = self.p0[~self.free]
-        return p
-
-
-@dataclass(frozen=True)
 class FilterSegment:
     """The filter's state before (or after) a stretch of samples, and what it needs."""
 
@@ -176,7 +158,7 @@ def filter_samples(
 def run(session: TuningSession, opts: UnscentedKalmanOptions) -> tuple[Status, str, dict[str, Any]]:
     problem = session.problem
     nq = session.dim
-    weights_of = FreeWeights(problem.transform, problem.bounds.p0, problem.free_mask)
+    weights_of = problem.free_weights
     sigma = (opts.alpha, opts.beta, opts.kappa)
     q = session.q0.copy()
     total = problem.n_samples * opts.passes
