@@ -91,6 +91,7 @@ async def test_topics_and_detected_roles_then_import(bags: dict[str, Path]) -> N
             ["/odom", "nav_msgs/msg/Odometry", "151"],
             ["/plan", "nav_msgs/msg/Path", "1"],
         ]
+        assert table.border_subtitle == "counts from the file's summary"
         assert screen.query_one("#bag-pose", Select).value == "/odom"
         assert screen.query_one("#bag-reference", Select).value == "/plan"
         screen.query_one("#bag-rate", Input).value = "5"

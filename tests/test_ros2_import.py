@@ -7,6 +7,7 @@ circuits of ``../shared/data/racetracks``; these tests skip where it is absent.
 
 from __future__ import annotations
 
+import importlib
 from dataclasses import replace
 from pathlib import Path
 
@@ -109,6 +110,32 @@ def test_inspect_lists_topics_and_roles(nav2_bag: Path) -> None:
     ]
     assert info.roles == {"pose": "/odom", "reference": "/plan", "steering": None}
     assert info.problems == ()
+    assert info.counted == "summary"
+
+
+def test_inspect_reads_the_summary_only_and_a_cut_off_bag_whole(
+    nav2_bag: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A finished bag's topics and counts come from its summary section without a read of
+    the data; a bag cut off before its summary is read whole, counting what is there."""
+    load_module = importlib.import_module("lattune_core.io.load")  # the name is the function's
+    whole = inspect(nav2_bag)
+
+    def no_read(*args, **kwargs):
+        raise AssertionError("inspect() read the data section")
+
+    with monkeypatch.context() as patched:
+        patched.setattr(load_module, "scan_file", no_read)
+        assert inspect(nav2_bag) == whole
+    data = nav2_bag.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) * 2 // 3])
+    info = inspect(cut)
+    assert info.counted == "read" and info.kind == "ros2"
+    assert [t.topic for t in info.topics] == ["/odom", "/plan"]
+    odom = info.topics[0].count
+    assert 0 < odom < 301, odom
+    assert info.roles == whole.roles
 
 
 def write_twin(directory: Path, twin: SimulatedDrive, pose_type: str, wheelbase: float = 0.0):

@@ -130,6 +130,9 @@ drive summary follows, with max |d|, so a wrong reference shows before tuning.
             return
         self.info = info = message.info
         table = self.query_one("#bag-topics", DataTable)
+        table.border_subtitle = (
+            "counts from the file's summary" if info.counted == "summary" else "counted in the file"
+        )
         for topic in info.topics:
             table.add_row(topic.topic, topic.type, str(topic.count), key=topic.topic)
         for role in ROLE_TYPES:

@@ -16,7 +16,7 @@ from typing import Literal
 
 from ..drive import DriveLog
 from .lattune_layout import load_drive_segments
-from .mcap_container import LoadLimits, header_profile, scan_file
+from .mcap_container import LoadLimits, header_profile, scan_file, summary_hint
 from .ros2 import ImportSettings, Topic, detect_roles, import_bag
 
 ROS2_PROFILE = "ros2"
@@ -39,6 +39,9 @@ class LogInfo:
     ``kind`` is ``"lattune"`` or ``"ros2"``; ``roles`` maps each import role
     (``pose``, ``reference``, ``steering``) to the topic detected for it, or None;
     ``problems`` says, one line each, why a role could not be detected.
+    ``counted`` says where the topics and counts come from: the file's
+    ``"summary"`` section (written by the recorder as it closed the file), or a
+    ``"read"`` of the whole data section when there is no usable summary.
     """
 
     path: str
@@ -46,6 +49,7 @@ class LogInfo:
     topics: tuple[TopicInfo, ...]
     roles: Mapping[str, str | None] = field(default_factory=dict)
     problems: tuple[str, ...] = ()
+    counted: Literal["summary", "read"] = "read"
 
 
 def sniff(path: str | os.PathLike[str]) -> Literal["lattune", "ros2"]:
@@ -84,24 +88,37 @@ def inspect(
     """The topics of a log (name, type, message count) and, for a bag, the roles detected.
 
     ``settings`` name topics the user chose; the others are detected by type.
+    A finished recording's summary section lists its channels, schemas and
+    message counts, so only that is read (a long bag opens at once); a file
+    without one (cut off, or written without it) is read whole. The import
+    checks the data section either way.
     """
-    scan = scan_file(path, {}, limits)
+    hint = summary_hint(path, limits)
+    counted: Literal["summary", "read"]
+    if hint is not None:
+        channels, schemas, counts, counted = (
+            hint.channels, hint.schemas, hint.topic_counts(), "summary"
+        )  # fmt: skip
+    else:
+        scan = scan_file(path, {}, limits)
+        channels, schemas, counts, counted = (
+            scan.channels, scan.schemas, scan.topic_counts(), "read"
+        )  # fmt: skip
     kind = sniff(path)
-    counts = scan.topic_counts()
     topics: dict[str, TopicInfo] = {}
-    for channel in scan.channels.values():
-        schema = scan.schemas.get(channel.schema_id)
+    for channel in channels.values():
+        schema = schemas.get(channel.schema_id)
         topics.setdefault(
             channel.topic,
             TopicInfo(
                 channel.topic,
                 schema.name if schema else "",
                 channel.message_encoding,
-                counts[channel.topic],
+                counts.get(channel.topic, 0),
             ),
         )
     if kind != "ros2":
-        return LogInfo(str(path), kind, tuple(topics.values()))
+        return LogInfo(str(path), kind, tuple(topics.values()), counted=counted)
     roles = detect_roles(
         str(path),
         [Topic(t.topic, t.type, t.count) for t in topics.values()],
@@ -113,4 +130,5 @@ def inspect(
         tuple(topics.values()),
         {role: topic.name if topic else None for role, topic in roles.topics.items()},
         tuple(roles.problems.values()),
+        counted,
     )

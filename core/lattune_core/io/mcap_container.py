@@ -604,6 +604,13 @@ class SummaryHint:
     schemas: dict[int, Schema]
     counts: dict[int, int]  # channel id → messages, from the Statistics record
 
+    def topic_counts(self) -> dict[str, int]:
+        """Messages per topic (channels sharing a topic are summed), as the summary says."""
+        counts = dict.fromkeys((channel.topic for channel in self.channels.values()), 0)
+        for channel_id, channel in self.channels.items():
+            counts[channel.topic] += self.counts.get(channel_id, 0)
+        return counts
+
 
 def summary_hint(
     path: str | os.PathLike[str], limits: LoadLimits | None = None

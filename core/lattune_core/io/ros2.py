@@ -156,10 +156,7 @@ def _topics(
 
 
 def _hint_topics(hint: SummaryHint) -> list[Topic]:
-    counts: dict[str, int] = {}
-    for channel_id, channel in hint.channels.items():
-        counts[channel.topic] = counts.get(channel.topic, 0) + hint.counts.get(channel_id, 0)
-    return _topics(hint.channels, hint.schemas, counts)
+    return _topics(hint.channels, hint.schemas, hint.topic_counts())
 
 
 def _listing(topics: Sequence[Topic]) -> str:
