@@ -161,13 +161,21 @@ def _foot(path: PathGeometry, i: int, px: float, py: float) -> tuple[float, floa
     so that the polyline's corners cost no accuracy on a curve.
     """
     n = len(path.s)
+    lo = max(i - 1, 0)  # the points either side of i, as Python floats: one call per array
+    xs, ys, ss = (
+        path.x[lo : i + 2].tolist(),
+        path.y[lo : i + 2].tolist(),
+        path.s[lo : i + 2].tolist(),
+    )
+    kappas, thetas = path.kappa[lo : i + 2].tolist(), path.theta[lo : i + 2].tolist()
     best: tuple[float, float, float, int] | None = None
     for j in (i - 1, i):
         if j < 0 or j + 1 >= n:
             continue
-        ax, ay = path.x[j].item(), path.y[j].item()
-        ex, ey = path.x[j + 1].item() - ax, path.y[j + 1].item() - ay
-        s0, seg = path.s[j].item(), path.s[j + 1].item() - path.s[j].item()
+        a = j - lo
+        ax, ay = xs[a], ys[a]
+        ex, ey = xs[a + 1] - ax, ys[a + 1] - ay
+        s0, seg = ss[a], ss[a + 1] - ss[a]
         chord = math.hypot(ex, ey)
         t = ((px - ax) * ex + (py - ay) * ey) / (chord * chord)
         side = -1 if t < 0 and j == 0 else 1 if t > 1 and j + 1 == n - 1 else 0
@@ -176,9 +184,9 @@ def _foot(path: PathGeometry, i: int, px: float, py: float) -> tuple[float, floa
             dist = abs(signed) + abs(t - min(max(t, 0.0), 1.0)) * chord
             arc = s0 + t * seg
         else:
-            kappa = (path.kappa[j].item() + path.kappa[j + 1].item()) / 2
-            theta0 = path.theta[j].item()
-            turn = path.theta[j + 1].item() - theta0
+            kappa = (kappas[a] + kappas[a + 1]) / 2
+            theta0 = thetas[a]
+            turn = thetas[a + 1] - theta0
             for _ in range(3):
                 t = min(max(t, 0.0), 1.0)
                 bulge = -kappa * t * (1 - t) * seg * seg / 2  # along the chord's left normal
@@ -244,19 +252,20 @@ def project(
     recovered = np.zeros(n, dtype=bool)
     step = float(path.s[1] - path.s[0]) if len(path.s) > 1 else STEP_M
     i = -1
+    xs, ys, yaws = px_all.tolist(), py_all.tolist(), yaw.tolist()  # floats: cheaper one by one
     for k in range(n):
-        px, py = float(px_all[k]), float(py_all[k])
+        px, py, heading = xs[k], ys[k], yaws[k]
         if i < 0:
-            i = _global(path, px, py, float(yaw[k]))
+            i = _global(path, px, py, heading)
             recovered[k] = k > 0
         else:
-            moved = math.hypot(px - px_all[k - 1], py - py_all[k - 1])
+            moved = math.hypot(px - xs[k - 1], py - ys[k - 1])
             half = int((WINDOW_M + 2 * moved) / step) + 1
             lo, hi = max(i - half, 0), min(i + half + 1, len(path.s))
-            dist = _candidates(path, lo, hi, px, py, float(yaw[k]))
-            j = int(np.argmin(dist))
+            dist = _candidates(path, lo, hi, px, py, heading)
+            j = int(dist.argmin())
             if dist[j] > recover_m:
-                i = _global(path, px, py, float(yaw[k]))
+                i = _global(path, px, py, heading)
                 recovered[k] = True
             else:
                 i = lo + j

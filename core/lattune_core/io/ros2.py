@@ -530,12 +530,13 @@ class Stitcher:
 
 def _first_nearest(points: np.ndarray, at: np.ndarray) -> int:
     """The point nearest ``at`` in the first stretch of ``points`` nearly as near as the nearest."""
-    dx, dy = points[:, 0] - at[0], points[:, 1] - at[1]
-    dist2 = dx * dx + dy * dy
+    offset = points - at
+    dist2 = np.einsum("ij,ij->i", offset, offset)
     reach = math.sqrt(float(dist2.min())) + START_TOLERANCE_M
     near = dist2 <= reach * reach
     start = int(near.argmax())
-    stop = start + int(near[start:].argmin()) if not near[start:].all() else len(near)
+    length = int(near[start:].argmin())  # near[start] holds: 0 only if the rest is all near
+    stop = start + length if length else len(near)
     return start + int(dist2[start:stop].argmin())
 
 
@@ -587,10 +588,11 @@ class _References:
         if self.frame is None:
             self.frame = self._frame(msg)
         items = self._items(msg)
-        # x and y as two flat lists: faster than a tuple per point (200 a snapshot).
-        points = np.array(
-            [list(map(self._x, items)), list(map(self._y, items))], dtype=np.float64
-        ).T.reshape(-1, 2)
+        # x and y each straight into its column: no list or tuple per point (200 a snapshot).
+        n = len(items)
+        points = np.empty((n, 2))
+        points[:, 0] = np.fromiter(map(self._x, items), np.float64, n)
+        points[:, 1] = np.fromiter(map(self._y, items), np.float64, n)
         self.stitcher.add(points, self.poses.latest())
 
 
