@@ -296,14 +296,16 @@ def bench_scaling(factors: list[int]) -> dict[str, Any]:
 _IMPORT_CHILD = """
 import json, sys, time, tracemalloc
 from lattune_core.io import load
-start = time.perf_counter()
-drives = load(sys.argv[1])
-elapsed = time.perf_counter() - start
-del drives
+times = []
+for _ in range(int(sys.argv[2])):
+    start = time.perf_counter()
+    drives = load(sys.argv[1])
+    times.append(time.perf_counter() - start)
+    del drives
 tracemalloc.start()
 drives = load(sys.argv[1])
 _, peak = tracemalloc.get_traced_memory()
-print(json.dumps({"import_s": elapsed, "peak_mb": peak / 2**20,
+print(json.dumps({"import_runs_s": times, "peak_mb": peak / 2**20,
                   "samples": sum(d.n_samples for d in drives)}))
 """
 
@@ -315,12 +317,14 @@ def bench_road(length_m: float) -> np.ndarray:
     return np.column_stack([np.cumsum(np.cos(heading)), np.cumsum(np.sin(heading))])
 
 
-def bench_import(minutes: float) -> dict[str, Any]:
+def bench_import(minutes: float, repeats: int = 3) -> dict[str, Any]:
     """Import of an Autoware-style bag: odometry at 50 Hz, 200-point snapshots at 10 Hz.
 
-    The bag is written first (not timed); the import runs in a fresh process, once
-    timed and once under tracemalloc for its peak allocation (numpy's included).
-    The time is scaled to one recorded hour.
+    The bag is written first (not timed); the import runs ``repeats`` times in a
+    fresh process, then once under tracemalloc for its peak allocation (numpy's
+    included). ``s_per_hour`` is the median run scaled to one recorded hour; the
+    recording is minutes long, so that the ~30 ms an import costs whatever its
+    length (schemas parsed, decoders generated) is not scaled up with it.
     """
     from .samples_ros2 import UTM_ORIGIN, simulate, write_autoware_bag
 
@@ -331,13 +335,16 @@ def bench_import(minutes: float) -> dict[str, Any]:
     with tempfile.TemporaryDirectory() as tmp:
         bag = write_autoware_bag(Path(tmp) / "bench", drive, odometry_hz=50.0)
         proc = subprocess.run(
-            [sys.executable, "-c", _IMPORT_CHILD, str(bag)],
+            [sys.executable, "-c", _IMPORT_CHILD, str(bag), str(repeats)],
             capture_output=True, text=True, check=True,
         )  # fmt: skip
         out = json.loads(proc.stdout.strip().splitlines()[-1])
         out["bag_mb"] = bag.stat().st_size / 2**20
+    runs = out["import_runs_s"]
+    out["import_s"] = float(np.median(runs))
     out["recorded_s"] = duration
     out["s_per_hour"] = out["import_s"] * 3600.0 / duration
+    out["s_per_hour_best"] = min(runs) * 3600.0 / duration
     return out
 
 
@@ -345,7 +352,7 @@ def import_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
     i = r["import"]
     return [
         (f"ROS 2 bag import ({i['recorded_s']:.0f} s recorded, {i['bag_mb']:.1f} MB): "
-         "per recorded hour, peak memory",
+         f"per recorded hour (median of {len(i['import_runs_s'])}), peak memory",
          f"{i['s_per_hour']:.1f} s, {i['peak_mb']:.0f} MB")
     ]  # fmt: skip
 
@@ -362,7 +369,7 @@ def main(argv: list[str] | None = None) -> int:
         help="run only this section (and print JSON)",
     )
     args = parser.parse_args(argv)
-    import_minutes = 1.0 if args.quick else 5.0
+    import_minutes = 5.0 if args.quick else 20.0
     if args.only == "import":  # needs neither the sample logs nor a compiled planner
         print(json.dumps({"import": bench_import(import_minutes)}, indent=2))
         return 0

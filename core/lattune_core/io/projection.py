@@ -98,16 +98,26 @@ def path_geometry(
     s, u = _arc_length_grid(
         spline, float(chord[-1]), max(4 * int(chord[-1] / step), 8 * len(px)), step
     )
-    points, first, second = spline(u), spline(u, 1), spline(u, 2)
-    theta = np.unwrap(np.arctan2(first[:, 1], first[:, 0]))
-    cross = first[:, 0] * second[:, 1] - first[:, 1] * second[:, 0]
-    kappa = cross / np.hypot(first[:, 0], first[:, 1]) ** 3
+    # Position, heading and curvature a block at a time: a long route's geometry needs
+    # memory for its five columns, not for the spline's three derivatives at every point.
+    n = len(u)
+    gx, gy, heading, kappa = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    for lo in range(0, n, _BLOCK):
+        part = slice(lo, lo + _BLOCK)
+        points, first, second = spline(u[part]), spline(u[part], 1), spline(u[part], 2)
+        gx[part], gy[part] = points[:, 0], points[:, 1]
+        heading[part] = np.arctan2(first[:, 1], first[:, 0])
+        cross = first[:, 0] * second[:, 1] - first[:, 1] * second[:, 0]
+        kappa[part] = cross / np.hypot(first[:, 0], first[:, 1]) ** 3
+    del u
+    theta = np.unwrap(heading)
+    del heading
     if smoothing > 0:
         kappa = gaussian_filter1d(kappa, smoothing / step, mode="nearest")
-    return PathGeometry((ox, oy), s, points[:, 0], points[:, 1], theta, kappa)
+    return PathGeometry((ox, oy), s, gx, gy, theta, kappa)
 
 
-_BLOCK = 1 << 16  # spline evaluations at a time while measuring arc length
+_BLOCK = 1 << 13  # spline evaluations at a time: their temporaries stay ~1 MB
 
 
 def _arc_length_grid(
