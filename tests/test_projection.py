@@ -129,3 +129,21 @@ def test_wrap() -> None:
     np.testing.assert_allclose(
         wrap(np.array([3 * np.pi, -3.5 * np.pi, 0.5])), [-np.pi, 0.5 * np.pi, 0.5]
     )
+
+
+def test_a_long_route_in_blocks_is_the_route_at_once(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Five laps of a spiral (16 blocks of 2048 points): heading unwrapped across every
+    block seam, and each column as computed in one block."""
+    from lattune_core.io import projection
+
+    t = np.linspace(0.0, 10 * np.pi, 4000)
+    x, y = 6.9e5 + 100.0 * np.cos(t), 5.3e6 + 100.0 * np.sin(t) + 2.0 * t
+    monkeypatch.setattr(projection, "_BLOCK", 1 << 20)
+    whole = path_geometry(x, y)
+    monkeypatch.setattr(projection, "_BLOCK", 1 << 11)
+    blocks = path_geometry(x, y)
+    assert len(blocks.s) == len(whole.s) > 15 * (1 << 11)
+    for name in ("s", "x", "y", "theta", "kappa"):
+        np.testing.assert_allclose(getattr(blocks, name), getattr(whole, name), rtol=0, atol=1e-9)
+    assert np.all(np.diff(blocks.theta) > 0)  # counter-clockwise throughout: no 2π seam
+    assert blocks.theta[-1] - blocks.theta[0] == pytest.approx(10 * np.pi, abs=0.05)

@@ -99,19 +99,26 @@ def path_geometry(
         spline, float(chord[-1]), max(4 * int(chord[-1] / step), 8 * len(px)), step
     )
     # Position, heading and curvature a block at a time: a long route's geometry needs
-    # memory for its five columns, not for the spline's three derivatives at every point.
+    # memory for its five columns, not for the spline's three derivatives (nor
+    # np.unwrap's temporaries) at every point. Each block is unwrapped from the last
+    # heading before it, then offset by the turns unwrapped so far.
     n = len(u)
-    gx, gy, heading, kappa = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    gx, gy, theta, kappa = np.empty(n), np.empty(n), np.empty(n), np.empty(n)
+    last: tuple[float, float] | None = None  # the previous block's last raw and unwrapped heading
     for lo in range(0, n, _BLOCK):
-        part = slice(lo, lo + _BLOCK)
+        part = slice(lo, min(lo + _BLOCK, n))
         points, first, second = spline(u[part]), spline(u[part], 1), spline(u[part], 2)
         gx[part], gy[part] = points[:, 0], points[:, 1]
-        heading[part] = np.arctan2(first[:, 1], first[:, 0])
+        heading = np.arctan2(first[:, 1], first[:, 0])
+        if last is None:
+            theta[part] = np.unwrap(heading)
+        else:
+            raw, unwrapped = last
+            theta[part] = np.unwrap(np.concatenate([[raw], heading]))[1:] + (unwrapped - raw)
+        last = float(heading[-1]), float(theta[part.stop - 1])
         cross = first[:, 0] * second[:, 1] - first[:, 1] * second[:, 0]
         kappa[part] = cross / np.hypot(first[:, 0], first[:, 1]) ** 3
     del u
-    theta = np.unwrap(heading)
-    del heading
     if smoothing > 0:
         kappa = gaussian_filter1d(kappa, smoothing / step, mode="nearest")
     return PathGeometry((ox, oy), s, gx, gy, theta, kappa)
