@@ -144,3 +144,19 @@ async def test_a_bad_rate_is_refused_in_place(bags: dict[str, Path]) -> None:
             screen.query_one("#bag-status", Static).render()
         )
         assert app.seen == []
+
+
+def test_an_imported_drive_summary_names_its_farthest_pose(
+    bags: dict[str, Path], test_track_path: Path
+) -> None:
+    """Beside max |d| (of the poses kept), how far the farthest pose of the bag lies from
+    the reference; a lattune-layout log has no such row."""
+    from lattune_core.io import load
+    from lattune_tui.screens.drive import drive_summary
+
+    (drive,) = load(bags["nav2"])
+    facts = dict(drive_summary([drive]))
+    farthest = float(drive.metadata["import_farthest_m"])
+    assert facts["farthest pose"] == f"{farthest:.3g} m from the reference"
+    assert farthest >= float(np.abs(drive.d).max())
+    assert "farthest pose" not in dict(drive_summary(load(test_track_path)))

@@ -472,8 +472,17 @@ def test_killing_a_worker_mid_tuning_gives_the_same_weights(
             callback=kill_during_the_next_iteration,
             explain=False,
         )
-    assert killed and not victim.is_running()
+    assert killed
+
+    def reaped() -> bool:  # killed, and gone or a zombie its nanny has yet to reap
+        try:
+            return victim.status() == psutil.STATUS_ZOMBIE
+        except psutil.NoSuchProcess:
+            return True
+
+    _wait_for(reaped, "the killed worker's end")
     expected = serial_results["lm"]
+    assert result.status == expected.status, result.message  # not a lost cluster, say
     np.testing.assert_array_equal(result.weights, expected.weights)
     assert (result.cost_final, result.nfev) == (expected.cost_final, expected.nfev)
     local_cluster.client.wait_for_workers(2, timeout=START_S)  # the nanny's new worker

@@ -96,6 +96,29 @@ def test_provenance_and_notes(nav2_bag: Path) -> None:
     assert "poses at 10.0 Hz resampled to the planner's 5 Hz: 151 of 301 samples" in notes
 
 
+def test_the_farthest_pose_counts_those_beyond_the_reference(
+    twin: SimulatedDrive, tmp_path: Path
+) -> None:
+    """A plan covering only the middle of the drive: the poses beyond its ends are left out
+    of the drive, and the farthest of them, from the plan's nearer end, is in the provenance."""
+    ego = np.array([twin.x[-len(twin.x) // 5], twin.y[-len(twin.y) // 5]])  # 4/5 of the way
+    first, last = 40, int(np.hypot(*(twin.points - ego).T).argmin())
+    part = replace(twin, points=twin.points[first:last])
+    (drive,) = load(write_nav2_bag(tmp_path / "partial", part))
+    a, b = part.points[:-1], part.points[1:]  # the plan's chords
+    poses = np.column_stack([twin.x, twin.y])[:, None, :]
+    t = np.clip(np.einsum("pij,ij->pi", poses - a, b - a) / np.sum((b - a) ** 2, axis=1), 0, 1)
+    nearest = a + t[..., None] * (b - a)
+    to_plan = np.hypot(*(poses - nearest).transpose(2, 0, 1)).min(axis=1)
+    farthest = float(drive.metadata["import_farthest_m"])
+    assert farthest > 5 * float(np.abs(drive.d).max())  # far beyond the ends, not along it
+    assert farthest == pytest.approx(float(to_plan.max()), abs=0.05)
+    notes = " ".join(drive.notes)
+    assert "lie before the start of the reference" in notes
+    assert "lie past the end of the reference" in notes
+    assert f"the farthest pose, left out or not, {farthest:.3f} m" in notes
+
+
 def test_the_rate_never_upsamples(nav2_bag: Path) -> None:
     (drive,) = load(nav2_bag, settings=ImportSettings(rate_hz=50.0))
     assert drive.n_samples == 301

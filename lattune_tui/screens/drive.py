@@ -52,6 +52,14 @@ def drive_summary(drives: Sequence[DriveLog]) -> list[tuple[str, str]]:
     kappa = np.concatenate([drive.kappa for drive in drives])
     v_lo, v_hi = float(v.min()), float(v.max())
     segments = [("segments", str(len(drives)))] if len(drives) > 1 else []
+    # An imported bag's poses include those left out (beyond the reference's ends):
+    # the farthest of them says whether the reference is the right one.
+    imported = [
+        float(d.metadata["import_farthest_m"]) for d in drives if "import_farthest_m" in d.metadata
+    ]
+    farthest = (
+        [("farthest pose", f"{number(max(imported), 3)} m from the reference")] if imported else []
+    )
     return [
         ("file", display_path(drives[0].source or "")),
         *segments,
@@ -63,6 +71,7 @@ def drive_summary(drives: Sequence[DriveLog]) -> list[tuple[str, str]]:
             f"{number(v_lo, 3)}…{number(v_hi, 3)} m/s ({v_lo * 3.6:.0f}…{v_hi * 3.6:.0f} km/h)",
         ),
         ("max |d|", f"{number(float(np.abs(d).max()), 3)} m"),
+        *farthest,
         ("max |κ|", f"{number(float(np.abs(kappa).max()), 3)} 1/m"),
         ("reference", reference),
     ]

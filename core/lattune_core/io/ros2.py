@@ -49,6 +49,7 @@ from .projection import (
     START_TOLERANCE_M,
     GeometryError,
     PathGeometry,
+    Projection,
     path_geometry,
     project,
 )
@@ -823,6 +824,7 @@ def import_drive(
         ),
         "import_rate_hz": repr(float(settings.rate_hz)),
         "import_time": drive["time_base"],
+        "import_farthest_m": repr(drive["farthest"]),
         "import_settings": json.dumps(asdict(settings), sort_keys=True),
     }
     if steering is not None:
@@ -1005,9 +1007,11 @@ def _drive(
             f"{source}: fewer than 2 poses lie along the reference (of {len(inside)}); the "
             "reference does not cover the drive"
         )
+    farthest = float(_distances(geometry, projection, x, y).max())
     notes.append(
         f"{source}: max |d| {float(distance[inside].max()):.3f} m from the reference "
-        f"({geometry.length:.1f} m long)"
+        f"({geometry.length:.1f} m long); the farthest pose, left out or not, "
+        f"{farthest:.3f} m"
     )
     columns = {
         "s": projection.s[inside],
@@ -1022,7 +1026,21 @@ def _drive(
         "reference": drive_reference(geometry),
         "notes": notes,
         "time_base": time_base,
+        "farthest": farthest,
     }
+
+
+def _distances(
+    geometry: PathGeometry, projection: Projection, x: np.ndarray, y: np.ndarray
+) -> np.ndarray:
+    """Each pose's distance from the reference: |d| along it, to the nearer end beyond it."""
+    distance = np.abs(projection.d)
+    out = np.flatnonzero(projection.beyond)
+    if out.size:
+        end = np.where(projection.beyond[out] < 0, 0, len(geometry.s) - 1)
+        ox, oy = geometry.origin
+        distance[out] = np.hypot(x[out] - ox - geometry.x[end], y[out] - oy - geometry.y[end])
+    return distance
 
 
 def drive_reference(geometry: PathGeometry, step: float = REFERENCE_STEP_M) -> ReferencePath:
