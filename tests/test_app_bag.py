@@ -99,8 +99,10 @@ async def test_topics_and_detected_roles_then_import(bags: dict[str, Path]) -> N
         await settle(pilot, app, lambda: any(isinstance(m, DriveLoaded) for m in app.seen))
         chosen, loaded = app.seen
         assert isinstance(chosen, ImportSettingsChosen)
-        assert chosen.settings.pose_topic == "/odom" and chosen.settings.rate_hz == 5.0
+        # As detected: left to detection, so the next bag's topics are detected afresh.
+        assert chosen.settings.pose_topic == "" and chosen.settings.rate_hz == 5.0
         assert isinstance(loaded, DriveLoaded) and loaded.drives[0].n_samples == 76
+        assert loaded.drives[0].metadata["import_pose_topic"].startswith("/odom ")
         assert screen.query_one("#bag-progress", ProgressBar).progress == 1.0
 
 

@@ -18,7 +18,7 @@ from textual.pilot import Pilot
 from textual.widgets import Input, Select, Static, TabbedContent
 
 from lattune_core import WEIGHT_NAMES
-from lattune_core.samples_ros2 import simulate, write_nav2_bag
+from lattune_core.samples_ros2 import simulate, write_autoware_bag, write_nav2_bag
 from lattune_tui.format import exact, number
 from lattune_tui.history import History
 from lattune_tui.screens.bag import BagScreen
@@ -329,19 +329,40 @@ async def test_a_result_on_a_bound_is_explained_in_words(tmp_path) -> None:
 
 @sync
 async def test_a_ros2_bag_opens_through_its_import_screen_and_keeps_its_runs(tmp_path) -> None:
+    """A bag imported with its detected roles, tuned, then a second bag whose topics have
+    other names: detected afresh, not refused for the first bag's topics."""
     s = np.arange(0.0, 600.0, 2.0)
     heading = np.clip((s - 150.0) / 150.0, 0.0, 1.5)
     step = np.diff(s, prepend=0.0)
     road = np.column_stack([np.cumsum(step * np.cos(heading)), np.cumsum(step * np.sin(heading))])
-    bag = write_nav2_bag(tmp_path / "nav2", simulate(road, rate_hz=10, duration_s=15))
+    drive = simulate(road, rate_hz=10, duration_s=15)
+    bag = write_nav2_bag(tmp_path / "nav2", drive)
+    autoware = write_autoware_bag(tmp_path / "autoware", drive, odometry_hz=30.0)
     app = make_app(tmp_path, bag)
     async with app.run_test(size=SIZE) as pilot:
         await until(pilot, lambda: isinstance(app.screen, BagScreen), "the bag's topics")
         await pilot.press("ctrl+r")  # import with the detected roles
         await until(pilot, lambda: isinstance(app.screen, DriveScreen), "the imported drive")
         assert app.session.log == bag and app.session.sha256
-        assert app.session.config.import_settings.pose_topic == "/odom"
+        first = app.session.sha256
+        assert app.session.drives[0].metadata["import_pose_topic"].startswith("/odom ")
+        assert app.session.config.import_settings.pose_topic == ""  # still "detect"
         await tune(pilot, "lm")
-        assert app.session.config.import_settings.pose_topic == "/odom"  # the set-up kept it
-    (kept,) = History(tmp_path / "state").load(app.session.sha256)
-    assert kept.config["import"]["pose_topic"] == "/odom"
+        app.action_browse()
+        await until(pilot, lambda: isinstance(app.screen, OpenScreen), "the open screen")
+        await pilot.press("ctrl+g")
+        await type_into(pilot, "#path", str(autoware))
+        await pilot.press("enter")
+        await until(
+            pilot,
+            lambda: isinstance(app.screen, BagScreen) and app.screen.info is not None,
+            "the second bag's topics",
+        )
+        assert app.screen.info.problems == ()
+        await pilot.press("ctrl+r")
+        await until(pilot, lambda: isinstance(app.screen, DriveScreen), "the second drive")
+        assert app.session.log == autoware
+        pose = app.session.drives[0].metadata["import_pose_topic"]
+        assert pose.startswith("/localization/kinematic_state ")
+    (kept,) = History(tmp_path / "state").load(first)
+    assert kept.config["import"]["pose_topic"] == ""

@@ -150,11 +150,20 @@ drive summary follows, with max |d|, so a wrong reference shows before tuning.
         status.display = bool(text)
 
     def chosen_settings(self) -> ImportSettings:
-        """The settings with the screen's choices: topics, CSV, rate (ValueError if invalid)."""
+        """The settings with the screen's choices: topics, CSV, rate (ValueError if invalid).
+
+        A topic left as detected stays "detect" (``""``) in the settings, so the next
+        bag, whose topics may have other names, is detected afresh; only a choice
+        the user made (or the config named) is kept as a topic name.
+        """
         values = {}
+        detected = self.info.roles if self.info is not None else {}
         for role in ROLE_TYPES:
             value = self.query_one(f"#bag-{role}", Select).value
-            values[f"{role}_topic"] = value if isinstance(value, str) else NONE
+            topic = value if isinstance(value, str) else NONE
+            if not getattr(self.settings, f"{role}_topic") and topic == detected.get(role):
+                topic = NONE
+            values[f"{role}_topic"] = topic
         csv = self.query_one("#bag-csv", Input).value.strip()
         if csv:
             values["reference_csv"], values["reference_topic"] = csv, NONE
