@@ -54,8 +54,9 @@ def source(app) -> str:
     return Path(app.session.drives[0].source).name
 
 
-async def open_log(pilot: Pilot, path: Path) -> None:
-    """From any screen: o (or the open screen's own keys), type the path, Enter."""
+async def open_log(pilot: Pilot, path: Path, *, opened=None) -> None:
+    """From any screen: o (or the open screen's own keys), type the path, Enter; then wait
+    for ``opened()`` (default: the log's drive summary)."""
     app = pilot.app
     if not isinstance(app.screen, OpenScreen):
         app.action_browse()
@@ -63,11 +64,12 @@ async def open_log(pilot: Pilot, path: Path) -> None:
     await pilot.press("ctrl+g")
     await type_into(pilot, "#path", str(path))
     await pilot.press("enter")
-    await until(
-        pilot,
-        lambda: isinstance(app.screen, DriveScreen) and source(app) == path.name,
-        f"{path.name} to open",
-    )
+    if opened is None:
+
+        def opened() -> bool:
+            return isinstance(app.screen, DriveScreen) and source(app) == path.name
+
+    await until(pilot, opened, f"{path.name} to open")
 
 
 async def tune(pilot: Pilot, tuner: str, max_iter: str = "2") -> ResultsScreen:
@@ -348,15 +350,10 @@ async def test_a_ros2_bag_opens_through_its_import_screen_and_keeps_its_runs(tmp
         assert app.session.drives[0].metadata["import_pose_topic"].startswith("/odom ")
         assert app.session.config.import_settings.pose_topic == ""  # still "detect"
         await tune(pilot, "lm")
-        app.action_browse()
-        await until(pilot, lambda: isinstance(app.screen, OpenScreen), "the open screen")
-        await pilot.press("ctrl+g")
-        await type_into(pilot, "#path", str(autoware))
-        await pilot.press("enter")
-        await until(
+        await open_log(
             pilot,
-            lambda: isinstance(app.screen, BagScreen) and app.screen.info is not None,
-            "the second bag's topics",
+            autoware,
+            opened=lambda: isinstance(app.screen, BagScreen) and app.screen.info is not None,
         )
         assert app.screen.info.problems == ()
         await pilot.press("ctrl+r")
