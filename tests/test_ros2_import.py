@@ -692,7 +692,7 @@ def load_odometry_track(bag: Path) -> np.ndarray:
     channel = next(c for c in first.channels.values() if c.topic == "/odom")
     poses = _Poses(_Decoder(str(bag), "/odom", first.schemas[channel.schema_id]))
     scan_file(bag, {"/odom": poses})
-    _, x, y, *_ = poses.arrays()
+    _, _, x, y, *_ = poses.arrays()
     xy = np.column_stack([x, y])
     step = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(xy, axis=0).T))])
     return xy[np.unique(np.searchsorted(step, np.arange(0.0, step[-1], 0.5)))]

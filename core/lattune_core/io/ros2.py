@@ -454,16 +454,12 @@ class _Poses:
         return (self.columns[0][-1], self.columns[1][-1]) if self.log_ns else None
 
     def arrays(self) -> tuple[np.ndarray, ...]:
-        """log_ns (int64) and the five columns (float64), sorted by log time."""
+        """log_ns and header stamps (int64 ns), then the five columns (float64), by log time."""
         log_ns = np.frombuffer(self.log_ns, dtype=np.int64)
         order = np.argsort(log_ns, kind="stable")
-        return (log_ns[order], *(np.frombuffer(c, dtype=np.float64)[order] for c in self.columns))
-
-    def stamps(self) -> np.ndarray:
-        """The header stamps (int64 ns) in the order of :meth:`arrays` (by log time)."""
-        log_ns = np.frombuffer(self.log_ns, dtype=np.int64)
-        order = np.argsort(log_ns, kind="stable")
-        return np.frombuffer(self.stamp_ns, dtype=np.int64)[order]
+        stamp_ns = np.frombuffer(self.stamp_ns, dtype=np.int64)
+        columns = (np.frombuffer(c, dtype=np.float64)[order] for c in self.columns)
+        return (log_ns[order], stamp_ns[order], *columns)
 
 
 class Stitcher:
@@ -923,8 +919,7 @@ def _drive(
         raise DriveLogError(
             f"{source}: pose topic has {len(poses)} message(s); a drive needs at least 2"
         )
-    t_ns, *columns = poses.arrays()
-    stamps = poses.stamps()
+    t_ns, stamps, *columns = poses.arrays()
     problem = _stamp_problem(stamps)
     if steering is not None:
         if not steering.rows:
