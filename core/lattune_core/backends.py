@@ -2,14 +2,15 @@
 
 A backend is a :class:`Backend` record of functions, each optional but ``run``:
 
-- ``run(drive, settings, weights, should_stop) -> Trace``: one closed-loop run;
-- ``run_many(drive, settings, weights (m×5), should_stop) -> list[Trace]``: m runs
+- ``run(drive, sim, theta, should_stop) -> Trace``: one closed-loop run of the
+  :class:`~.sim.Simulation` ``sim`` with parameters θ (P, see ``sim.parameter_names``);
+- ``run_many(drive, sim, theta (m×P), should_stop) -> list[Trace]``: m runs
   in one pass, each trace equal to that of ``run`` (default: ``run`` m times);
-- ``sensitivities(drive, settings, weights (m×5), should_stop) -> list[(Trace, dx/dp)]``:
-  runs with their forward sensitivities (n×4×5), for exact gradients;
-- ``step(drive, settings, k, states (m×4), weights (m×5)) -> (next states, failed)``:
-  one closed-loop step for many (x, p) pairs, the UKF's process model;
-- ``prepare(drive, settings) -> object``: the weight-independent per-drive data,
+- ``sensitivities(drive, sim, theta (m×P), should_stop) -> list[(Trace, dx/dθ)]``:
+  runs with their forward sensitivities (n×4×P), for exact gradients;
+- ``step(drive, sim, k, states (m×4), theta (m×P)) -> (next states, failed)``:
+  one closed-loop step for many (x, θ) pairs, the UKF's process model (ideal plant);
+- ``prepare(drive, sim) -> object``: the weight-independent per-drive data,
   computed once; whoever holds the returned object keeps it cached.
 
 ``threadsafe`` says that runs may go on in several threads at once.
@@ -28,8 +29,7 @@ from typing import Any
 import numpy as np
 
 from .drive import DriveLog
-from .settings import PlannerSettings
-from .sim import Trace
+from .sim import Simulation, Trace
 
 StopCheck = Callable[[], bool] | None
 
@@ -39,27 +39,27 @@ class Backend:
     """One planner implementation (see the module docstring for each function's contract)."""
 
     name: str
-    run: Callable[[DriveLog, PlannerSettings, np.ndarray, StopCheck], Trace]
-    run_many: Callable[[DriveLog, PlannerSettings, np.ndarray, StopCheck], list[Trace]] | None = (
+    run: Callable[[DriveLog, Simulation, np.ndarray, StopCheck], Trace]
+    run_many: Callable[[DriveLog, Simulation, np.ndarray, StopCheck], list[Trace]] | None = (
         None
     )
     sensitivities: (
-        Callable[[DriveLog, PlannerSettings, np.ndarray, StopCheck], list[tuple[Trace, np.ndarray]]]
+        Callable[[DriveLog, Simulation, np.ndarray, StopCheck], list[tuple[Trace, np.ndarray]]]
         | None
     ) = None
     step: (
         Callable[
-            [DriveLog, PlannerSettings, int, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]
+            [DriveLog, Simulation, int, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]
         ]
         | None
     ) = None
-    prepare: Callable[[DriveLog, PlannerSettings], Any] | None = None
+    prepare: Callable[[DriveLog, Simulation], Any] | None = None
     threadsafe: bool = False  # runs may go on in several threads at once (and release the GIL)
 
     def runs(
         self,
         drive: DriveLog,
-        settings: PlannerSettings,
+        settings: Simulation,
         weights: np.ndarray,
         should_stop: StopCheck = None,
     ) -> list[Trace]:

@@ -1,7 +1,7 @@
 """The planner re-simulated in closed loop along a recorded drive: the one-run public API.
 
-See :mod:`.sim` for what a run is (a pure function of drive, planner settings
-and weights) and :mod:`.backends` for the implementations; tuners and campaigns
+See :mod:`.sim` for what a run is (a pure function of drive, simulation
+and parameters) and :mod:`.backends` for the implementations; tuners and campaigns
 evaluate many runs through :mod:`.evaluate` instead.
 """
 
@@ -14,7 +14,7 @@ import numpy as np
 from .backends import BACKENDS, DEFAULT_BACKEND, get_backend
 from .drive import DriveLog
 from .settings import PlannerSettings
-from .sim import ClosedLoopRun, Stopped, run_from_trace
+from .sim import ClosedLoopRun, Simulation, Stopped, run_from_trace
 
 # BACKENDS and Stopped are what callers of one run need besides the functions
 __all__ = ["BACKENDS", "ClosedLoopRun", "Stopped", "closed_loop", "closed_loop_step"]
@@ -22,14 +22,14 @@ __all__ = ["BACKENDS", "ClosedLoopRun", "Stopped", "closed_loop", "closed_loop_s
 
 def closed_loop_step(
     drive: DriveLog,
-    settings: PlannerSettings,
+    settings: PlannerSettings | Simulation,
     k: int,
     states: np.ndarray,
     weights: np.ndarray,
     *,
     backend: str = DEFAULT_BACKEND,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Advance m states (m×4) from sample k to k+1, each planned with its own weights (m×5).
+    """Advance m states (m×4) from sample k to k+1, each planned with its own θ (m×P).
 
     Returns the next states and a mask of the pairs whose QP failed (their input
     was taken as zero): the UKF's process model, batched over sigma points.
@@ -37,18 +37,20 @@ def closed_loop_step(
     step = get_backend(backend).step
     if step is None:
         raise ValueError(f"the {backend} backend has no single-step function")
-    return step(drive, settings, k, np.atleast_2d(states), np.atleast_2d(weights))
+    return step(drive, Simulation.of(settings), k, np.atleast_2d(states), np.atleast_2d(weights))
 
 
 def closed_loop(
     drive: DriveLog,
-    settings: PlannerSettings,
+    settings: PlannerSettings | Simulation,
     weights: np.ndarray,
     *,
     backend: str = DEFAULT_BACKEND,
     should_stop: Callable[[], bool] | None = None,
 ) -> ClosedLoopRun:
-    """Run the planner with ``weights`` along ``drive``; see :mod:`.sim`."""
+    """Run the planner with ``weights`` (θ) along ``drive``; see :mod:`.sim`. Planner
+    settings alone simulate the ideal plant with constant weights."""
+    sim = Simulation.of(settings)
     weights = np.asarray(weights, dtype=float)
-    trace = get_backend(backend).run(drive, settings, weights, should_stop)
-    return run_from_trace(drive, settings, trace)
+    trace = get_backend(backend).run(drive, sim, weights, should_stop)
+    return run_from_trace(drive, sim, trace)

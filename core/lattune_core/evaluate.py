@@ -1,17 +1,17 @@
 """One way to evaluate weight sets on a set of drives: the :class:`Evaluator`.
 
 Every closed-loop evaluation of the tuners, identifiability and campaigns goes
-through an evaluator: :meth:`Evaluator.prepare` registers the drives, planner
-settings and backend once (so a distributed evaluator can ship and cache each
-drive on its workers once), then :meth:`Evaluator.evaluate` takes a batch of
-weight sets (m×5) and returns one :class:`Evaluation` per set, in the drives'
-order. What comes back per drive is what the caller asks for (:class:`Want`):
-always the cost J, and only if asked the residuals, the gradient ∂J/∂p, the
-residuals' Jacobian ∂r/∂p, or the whole closed-loop run. Each is reduced where
-the run was made (on a worker, for a cluster), so a population of costs weighs
-a few bytes per drive instead of the 72 bytes per sample of the states. Terms
-are summed over drives in that fixed order, so every evaluator returns the same
-numbers bit for bit.
+through an evaluator: :meth:`Evaluator.prepare` registers the drives, the
+:class:`~.sim.Simulation` (planner settings, plant, schedule) and backend once (so a
+distributed evaluator can ship and cache each drive on its workers once), then
+:meth:`Evaluator.evaluate` takes a batch of parameter sets θ (m×P) and returns one
+:class:`Evaluation` per set, in the drives' order. What comes back per drive is what
+the caller asks for (:class:`Want`): always the cost J, and only if asked the
+residuals, the gradient ∂J/∂θ, the residuals' Jacobian ∂r/∂θ, or the whole closed-
+loop run. Each is reduced where the run was made (on a worker, for a cluster), so a
+population of costs weighs a few bytes per drive instead of the 72 bytes per sample
+of the states. Terms are summed over drives in that fixed order, so every evaluator
+returns the same numbers bit for bit.
 
 Here: :class:`SerialEvaluator` (this thread) and :class:`ThreadedEvaluator`
 (a thread pool; the compiled planner releases the GIL). Work is split into
@@ -39,7 +39,7 @@ from .backends import Backend, get_backend
 from .cost import Q_J, residuals
 from .drive import DriveLog
 from .settings import PlannerSettings
-from .sim import ClosedLoopRun, Stopped, run_from_trace
+from .sim import ClosedLoopRun, Simulation, Stopped, run_from_trace
 
 StopCheck = Callable[[], bool] | None
 T = TypeVar("T")
@@ -52,8 +52,8 @@ class Want:
     """What an evaluation sends back per drive besides J and whether the planner failed."""
 
     residuals: bool = False  # r = √Q_J (xₜ − C y_d,ₜ), so that J = ‖r‖²
-    gradient: bool = False  # ∂J/∂p (5)
-    jacobian: bool = False  # ∂r/∂p (rows of r × 5)
+    gradient: bool = False  # ∂J/∂θ (P)
+    jacobian: bool = False  # ∂r/∂θ (rows of r × P)
     runs: bool = False  # the closed-loop run itself: states, inputs, deviations
 
     @property
@@ -98,7 +98,7 @@ class DriveResult:
         want: Want,
         sensitivities: np.ndarray | None = None,
     ) -> DriveResult:
-        """Reduce ``run`` (and dxₜ/dp, n×4×5, when computed) to what ``want`` asks for."""
+        """Reduce ``run`` (and dxₜ/dθ, n×4×P, when computed) to what ``want`` asks for."""
         r = residuals(run.states, drive) if want.residuals or want.gradient else None
         gradient = jacobian = None
         if want.sensitivities:
@@ -162,39 +162,39 @@ class Evaluation:
 
     @property
     def gradient(self) -> np.ndarray:
-        """∂J/∂p of the campaign's J: the drives' terms summed in the drives' order."""
-        total = np.zeros(5)
+        """∂J/∂θ of the campaign's J: the drives' terms summed in the drives' order."""
+        total = np.zeros(len(self.weights))
         for g in self._parts("gradient"):
             total = total + g
         return total
 
     @property
     def jacobian(self) -> np.ndarray:
-        """∂r/∂p (rows of :attr:`residuals` × 5), the drives stacked in their order."""
+        """∂r/∂θ (rows of :attr:`residuals` × P), the drives stacked in their order."""
         return np.vstack(self._parts("jacobian"))
 
 
 def evaluate_drive(
     backend: Backend,
     drive: DriveLog,
-    settings: PlannerSettings,
+    sim: Simulation,
     weights: np.ndarray,
     *,
     want: Want = COST,
     should_stop: StopCheck = None,
 ) -> list[DriveResult]:
-    """m weight sets (m×5) on one drive: the unit of work of every evaluator."""
+    """m parameter sets (m×P) on one drive: the unit of work of every evaluator."""
     if should_stop is not None and should_stop():
         raise Stopped
     weights = np.atleast_2d(np.asarray(weights, dtype=float))
     if want.sensitivities:
         if backend.sensitivities is None:
             raise ValueError(f"the {backend.name} backend computes no sensitivities")
-        pairs = backend.sensitivities(drive, settings, weights, should_stop)
+        pairs = backend.sensitivities(drive, sim, weights, should_stop)
     else:
-        pairs = [(trace, None) for trace in backend.runs(drive, settings, weights, should_stop)]
+        pairs = [(trace, None) for trace in backend.runs(drive, sim, weights, should_stop)]
     return [
-        DriveResult.of(run_from_trace(drive, settings, trace), drive, want, sens)
+        DriveResult.of(run_from_trace(drive, sim, trace), drive, want, sens)
         for trace, sens in pairs
     ]
 
@@ -223,7 +223,7 @@ class Evaluator(ABC):
 
     def __init__(self) -> None:
         self.drives: tuple[DriveLog, ...] = ()
-        self.settings = PlannerSettings()
+        self.sim = Simulation()
         self._backend: Backend | None = None
 
     @property
@@ -232,9 +232,12 @@ class Evaluator(ABC):
             raise RuntimeError("the evaluator has no drives yet: call prepare() first")
         return self._backend
 
-    def prepare(self, drives: Sequence[DriveLog], settings: PlannerSettings, backend: str) -> None:
-        """Register the drives, settings and backend that :meth:`evaluate` works on."""
-        self.drives, self.settings = tuple(drives), settings
+    def prepare(
+        self, drives: Sequence[DriveLog], sim: Simulation | PlannerSettings, backend: str
+    ) -> None:
+        """Register the drives, simulation and backend that :meth:`evaluate` works on
+        (planner settings alone: the ideal plant with constant weights)."""
+        self.drives, self.sim = tuple(drives), Simulation.of(sim)
         self._backend = get_backend(backend)
 
     @property
@@ -245,15 +248,15 @@ class Evaluator(ABC):
     def evaluate(
         self, weights: np.ndarray, *, want: Want = COST, should_stop: StopCheck = None
     ) -> list[Evaluation]:
-        """One :class:`Evaluation` per row of ``weights`` (m×5), in order, holding ``want``."""
+        """One :class:`Evaluation` per row of ``weights`` (θ, m×P), in order, holding ``want``."""
 
     def run_on(
         self, drive: int, task: Callable[..., T], *args: Any, should_stop: StopCheck = None
     ) -> T:
-        """``task(backend, drive, settings, *args, should_stop=…)`` where drive ``drive``
+        """``task(backend, drive, sim, *args, should_stop=…)`` where drive ``drive``
         lives: here, or on the worker that holds it (the UKF's stretches of samples).
         ``task`` must be a module-level function, so that a worker can import it."""
-        return task(self.backend, self.drives[drive], self.settings, *args, should_stop=should_stop)
+        return task(self.backend, self.drives[drive], self.sim, *args, should_stop=should_stop)
 
     def describe(self) -> dict[str, Any]:
         """Where the evaluations run, for the result's ``compute``: kind, address, workers,
@@ -279,11 +282,13 @@ class SerialEvaluator(Evaluator):
         super().__init__()
         self._prepared: list[Any] = []
 
-    def prepare(self, drives: Sequence[DriveLog], settings: PlannerSettings, backend: str) -> None:
-        super().prepare(drives, settings, backend)
+    def prepare(
+        self, drives: Sequence[DriveLog], sim: Simulation | PlannerSettings, backend: str
+    ) -> None:
+        super().prepare(drives, sim, backend)
         prep = self.backend.prepare
         # holding the per-drive data keeps it in the backend's cache while this evaluator lives
-        self._prepared = [prep(d, settings) for d in self.drives] if prep is not None else []
+        self._prepared = [prep(d, self.sim) for d in self.drives] if prep is not None else []
 
     def _chunks(self) -> int:
         """Into how many slices a batch of weight sets is cut per drive."""
@@ -305,7 +310,7 @@ class SerialEvaluator(Evaluator):
             return evaluate_drive(
                 self.backend,
                 self.drives[i],
-                self.settings,
+                self.sim,
                 weights[lo : lo + size],
                 want=want,
                 should_stop=should_stop,
@@ -371,7 +376,7 @@ class BatchingEvaluator(Evaluator):
     def __init__(self, inner: Evaluator, parties: int) -> None:
         super().__init__()
         self.inner, self._active = inner, parties
-        self.drives, self.settings, self._backend = inner.drives, inner.settings, inner.backend
+        self.drives, self.sim, self._backend = inner.drives, inner.sim, inner.backend
         self._cond = threading.Condition()
         self._asked: dict[int, tuple[np.ndarray, Want, StopCheck]] = {}
         self._answers: dict[int, list[Evaluation] | BaseException] = {}
@@ -379,11 +384,13 @@ class BatchingEvaluator(Evaluator):
         self._run_on = threading.Lock()
         self.batches = 0  # batches sent to ``inner``, for the benchmark and tests
 
-    def prepare(self, drives: Sequence[DriveLog], settings: PlannerSettings, backend: str) -> None:
+    def prepare(
+        self, drives: Sequence[DriveLog], sim: Simulation | PlannerSettings, backend: str
+    ) -> None:
         same = len(drives) == len(self.drives) and all(
             a is b for a, b in zip(drives, self.drives, strict=True)
         )
-        if not (same and settings == self.settings and backend == self.backend.name):
+        if not (same and Simulation.of(sim) == self.sim and backend == self.backend.name):
             raise ValueError("a batching evaluator's parties must share its drives and settings")
 
     def evaluate(

@@ -55,7 +55,7 @@ from .evaluate import (
 )
 from .reference import ReferencePath
 from .settings import P0, PlannerSettings
-from .sim import Stopped, content_id
+from .sim import Simulation, Stopped, content_id
 
 WORKER_WAIT_S = 60.0  # how long a joined scheduler may take to show its first worker
 
@@ -239,27 +239,27 @@ def shard_bounds(samples: Sequence[int], threads: int, step_s: float, target_s: 
 class _Shard:
     """Drives that one task evaluates, as they live on a worker.
 
-    Pickled, it carries only the drives, settings and backend name; on the worker
+    Pickled, it carries only the drives, simulation and backend name; on the worker
     the backend's per-drive data is prepared at first use and held here, so it stays
     in the backend's cache (keyed by content) for as long as the shard is kept.
     """
 
     def __init__(
-        self, drives: tuple[DriveLog, ...], settings: PlannerSettings, backend: str
+        self, drives: tuple[DriveLog, ...], sim: Simulation, backend: str
     ) -> None:
-        self.drives, self.settings, self.backend_name = drives, settings, backend
+        self.drives, self.sim, self.backend_name = drives, sim, backend
         self._prepared: list[Any] | None = None
         self._lock = threading.Lock()
 
     def __reduce__(self) -> tuple[Any, ...]:
-        return (_Shard, (self.drives, self.settings, self.backend_name))
+        return (_Shard, (self.drives, self.sim, self.backend_name))
 
     def backend(self) -> Backend:
         backend = get_backend(self.backend_name)
         with self._lock:
             if self._prepared is None:
                 prep = backend.prepare
-                self._prepared = [prep(d, self.settings) for d in self.drives] if prep else []
+                self._prepared = [prep(d, self.sim) for d in self.drives] if prep else []
         return backend
 
 
@@ -296,7 +296,7 @@ def evaluate_shard(
         evaluate_drive(
             backend,
             drive,
-            shard.settings,
+            shard.sim,
             weights,
             want=want,
             should_stop=should_stop,
@@ -313,7 +313,7 @@ def run_on_shard(
     return task(
         shard.backend(),
         shard.drives[index],
-        shard.settings,
+        shard.sim,
         *args,
         should_stop=_StopRequested(stop_event),
     )
@@ -356,9 +356,11 @@ class DaskEvaluator(Evaluator):
         self.task_s = 0.0  # the last evaluation: seconds its tasks ran on the workers, summed
         self._shards: list[Future] = []
 
-    def prepare(self, drives: Sequence[DriveLog], settings: PlannerSettings, backend: str) -> None:
-        super().prepare(drives, settings, backend)
-        key = (tuple(content_id(d) for d in self.drives), settings, backend)
+    def prepare(
+        self, drives: Sequence[DriveLog], sim: Simulation | PlannerSettings, backend: str
+    ) -> None:
+        super().prepare(drives, sim, backend)
+        key = (tuple(content_id(d) for d in self.drives), self.sim, backend)
         if key == self._key:
             return
         threads = sum(self.compute.nthreads().values())
@@ -375,7 +377,7 @@ class DaskEvaluator(Evaluator):
 
     def _scatter(self, j: int) -> Future:
         lo, hi = self.edges[j], self.edges[j + 1]
-        shard = _Shard(self.drives[lo:hi], self.settings, self.backend.name)
+        shard = _Shard(self.drives[lo:hi], self.sim, self.backend.name)
         return self.client.scatter(shard, hash=False)
 
     def _submit(self, j: int, weights: np.ndarray, want: Want) -> Future:

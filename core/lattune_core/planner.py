@@ -26,12 +26,13 @@ import numpy as np
 import quadprog
 
 from .backends import Backend
+from .components import plants
 from .drive import DriveLog
 from .errors import SolverError
 from .model import N_STATES, discretize
 from .reference import ReferencePath
 from .settings import PlannerSettings
-from .sim import Stopped, Trace, advance, held_heading, initial_state
+from .sim import Simulation, Stopped, Trace, advance, held_heading, initial_state
 
 
 @lru_cache(maxsize=256)
@@ -341,13 +342,26 @@ def reference_planner(settings: PlannerSettings) -> Planner:
 
 def run_reference(
     drive: DriveLog,
-    settings: PlannerSettings,
-    weights: np.ndarray,
+    sim: Simulation | PlannerSettings,
+    theta: np.ndarray,
     should_stop: Callable[[], bool] | None = None,
 ) -> Trace:
-    """One closed-loop run with the CasADi reference planner (the ``casadi`` backend's run)."""
+    """One closed-loop run with the CasADi reference planner (the ``casadi`` backend's run).
+
+    The weights at each sample come from the simulation's schedule, and the step from
+    its plant (:mod:`.components.plants`), both written here again from their
+    definitions rather than shared with the compiled backend's arrays.
+    """
+    sim = Simulation.of(sim)
+    settings = sim.planner
     planner = reference_planner(settings)
+    theta = np.asarray(theta, dtype=float)
+    plant = sim.plant_for(theta)
     n = drive.n_samples
+    hats = sim.schedule.hats(drive.v)
+    weights = sim.schedule.per_sample(theta[None, :], hats, len(sim.weight_names))[0]
+    zs = np.array([held_heading(drive, settings, k) for k in range(n - 1)])
+    lag = None if plant.ideal else plant.prepare(drive, zs)
     states = np.full((n, 4), np.nan)
     inputs = np.full(n - 1, np.nan)
     softened = np.zeros(n - 1, dtype=bool)
@@ -360,22 +374,33 @@ def run_reference(
         ref = drive.reference_at(k)
         v, s = float(drive.v[k]), float(drive.s[k])
         try:
-            plan = planner.solve(x, v, s, ref, weights)
+            plan = planner.solve(x, v, s, ref, weights[k if len(weights) > 1 else 0])
         except SolverError as exc:
             failure = f"sample {k} (t = {drive.t[k]:.2f} s): {exc}"
             return Trace(states, inputs, np.flatnonzero(softened), failure)
-        x = advance(x, plan.u[0], v, float(dt[k]), held_heading(drive, settings, k))
-        states[k + 1] = x
         inputs[k] = plan.u[0]
+        if lag is None:
+            x = advance(x, plan.u[0], v, float(dt[k]), float(zs[k]))
+        else:
+            x = plants.advance(lag, k, float(dt[k]), v, float(zs[k]), x, states, inputs)
+        states[k + 1] = x
         softened[k] = plan.softened
     return Trace(states, inputs, np.flatnonzero(softened))
 
 
 def step_reference(
-    drive: DriveLog, settings: PlannerSettings, k: int, states: np.ndarray, weights: np.ndarray
+    drive: DriveLog, sim: Simulation | PlannerSettings, k: int, states: np.ndarray,
+    theta: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """One closed-loop step for many (x, p) pairs; failed QPs apply u = 0 and are marked."""
+    """One closed-loop step for many (x, θ) pairs (ideal plant); failed QPs apply u = 0
+    and are marked."""
+    sim = Simulation.of(sim)
+    if not sim.plant.ideal:
+        raise ValueError("a single closed-loop step needs the ideal plant")
+    settings = sim.planner
     planner = reference_planner(settings)
+    hats = sim.schedule.hats(drive.v[k : k + 1])
+    weights = sim.schedule.per_sample(theta, hats, len(sim.weight_names))[:, 0]
     ref = drive.reference_at(k)
     v, s, dt = float(drive.v[k]), float(drive.s[k]), float(drive.dt[k])
     z = held_heading(drive, settings, k)

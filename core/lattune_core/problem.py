@@ -1,9 +1,11 @@
-"""What to tune: drives, planner settings, weight bounds, and which weights are free.
+"""What to tune: drives, the simulation (planner settings, plant, schedule), the bounds of
+the parameters θ, and which of them are free.
 
 The MPC's solution is unchanged when all five weights are scaled by one factor,
-so a drive fixes the weights only up to scale; ``held`` names weights kept at
-their start values to pin that scale down (default w_u; empty: the paper's
-all-five parametrisation, whose optimum is a whole ray of equal cost).
+so a drive fixes the weights only up to scale; ``held`` names parameters kept at
+their start values to pin that scale down (default w_u, at every knot of a
+schedule; empty: the paper's all-five parametrisation, whose optimum is a whole
+ray of equal cost). A weight's name holds it at every knot, ``w_u@15`` one knot.
 """
 
 from __future__ import annotations
@@ -15,26 +17,50 @@ import numpy as np
 
 from .backends import DEFAULT_BACKEND
 from .bounds import TanhBounds
+from .components.parameters import CONSTANT, Schedule
+from .components.plants import IDEAL, Plant
 from .drive import DriveLog
 from .errors import ConfigError
 from .evaluate import RUNS, Evaluator, SerialEvaluator
 from .settings import HELD_DEFAULT, WEIGHT_NAMES, PlannerSettings, WeightBounds
-from .sim import ClosedLoopRun
+from .sim import ClosedLoopRun, Simulation
+
+
+def expand_bounds(bounds: WeightBounds, sim: Simulation) -> WeightBounds:
+    """Bounds over θ from the five weights' (each weight's at every knot) and the plant's
+    tuned parameters (start: the plant's value; bounds: :data:`.plants.TUNABLE`)."""
+    if bounds.names == sim.parameter_names:
+        return bounds
+    if bounds.names != sim.weight_names:
+        raise ConfigError(
+            f"bounds name {list(bounds.names)}, but the parameters are {list(sim.parameter_names)}"
+        )
+    k = sim.schedule.knots
+    tuned = sim.plant.tuned
+    plant_lo = [lo for lo, _ in sim.plant_bounds()]
+    plant_hi = [hi for _, hi in sim.plant_bounds()]
+    return WeightBounds(
+        p0=np.concatenate([np.repeat(bounds.p0, k), [getattr(sim.plant, n) for n in tuned]]),
+        p_min=np.concatenate([np.repeat(bounds.p_min, k), plant_lo]),
+        p_max=np.concatenate([np.repeat(bounds.p_max, k), plant_hi]),
+        names=sim.parameter_names,
+        log=(True,) * (len(bounds.names) * k) + (False,) * len(tuned),
+    )
 
 _UNIT_EDGE = 1e-9  # u this close to 0 or 1 would put a weight on its bound
 
 
 @dataclass(frozen=True)
 class FreeWeights:
-    """Full weights p from free coordinates q: p̃ of the free weights set in p̃(p₀),
-    back through the tanh substitution; the held weights keep their start values."""
+    """Full parameters θ from free coordinates q: p̃ of the free entries set in p̃(θ₀),
+    back through the tanh substitution; the held entries keep their start values."""
 
     transform: TanhBounds
     p0: np.ndarray
     free: np.ndarray
 
     def __call__(self, q: np.ndarray) -> np.ndarray:
-        """Weights (m×5) for free coordinates q (m×k)."""
+        """Parameters (m×P) for free coordinates q (m×k)."""
         p_tilde = np.tile(self.transform.to_free(self.p0), (len(q), 1))
         p_tilde[:, self.free] = q
         p = np.array([self.transform.to_weights(row) for row in p_tilde])
@@ -49,6 +75,8 @@ class TuningProblem:
     bounds: WeightBounds = field(default_factory=WeightBounds)
     backend: str = DEFAULT_BACKEND
     held: tuple[str, ...] = HELD_DEFAULT
+    plant: Plant = IDEAL
+    schedule: Schedule = CONSTANT
 
     def __post_init__(self) -> None:
         if isinstance(self.drives, DriveLog):
@@ -56,11 +84,28 @@ class TuningProblem:
         object.__setattr__(self, "drives", tuple(self.drives))
         if not self.drives:
             raise ConfigError("a tuning problem needs at least one drive")
-        unknown = [name for name in self.held if name not in WEIGHT_NAMES]
+        object.__setattr__(self, "bounds", expand_bounds(self.bounds, self.simulation))
+        names = self.names
+        unknown = [
+            name for name in self.held if name not in names and name not in WEIGHT_NAMES
+        ]
         if unknown:
-            raise ConfigError(f"cannot hold unknown weight(s) {unknown}; names are {WEIGHT_NAMES}")
-        if len(set(self.held)) == len(WEIGHT_NAMES):
-            raise ConfigError("all five weights are held: nothing left to tune")
+            raise ConfigError(f"cannot hold unknown parameter(s) {unknown}; names are {names}")
+        if not self.free_mask.any():
+            raise ConfigError("every parameter is held: nothing left to tune")
+
+    @property
+    def simulation(self) -> Simulation:
+        return Simulation(self.settings, self.plant, self.schedule)
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """θ's entry names (the weights, per knot when scheduled, then tuned plant parameters)."""
+        return self.bounds.names
+
+    @property
+    def log_mask(self) -> np.ndarray:
+        return np.array(self.bounds.log)
 
     @property
     def transform(self) -> TanhBounds:
@@ -68,7 +113,9 @@ class TuningProblem:
 
     @property
     def free_mask(self) -> np.ndarray:
-        return np.array([name not in self.held for name in WEIGHT_NAMES])
+        """Entries not held: a weight's name holds it at every knot of a schedule."""
+        held = set(self.held)
+        return np.array([n not in held and n.split("@")[0] not in held for n in self.names])
 
     @property
     def n_samples(self) -> int:
@@ -80,7 +127,7 @@ class TuningProblem:
         return FreeWeights(self.transform, self.bounds.p0, self.free_mask)
 
     def weights_from_free(self, q: np.ndarray) -> np.ndarray:
-        """Full weights p from the free coordinates q (p̃ of the free weights)."""
+        """Full parameters θ from the free coordinates q (p̃ of the free entries)."""
         return self.free_weights(np.atleast_2d(q))[0]
 
     def free_from_weights(self, p: np.ndarray) -> np.ndarray:
@@ -90,21 +137,32 @@ class TuningProblem:
         """Free coordinates q from u ∈ (0, 1)ᵏ spread log-uniformly inside the bounds.
 
         This is where global search and spread starts live: log w = log w_min +
-        u·(log w_max − log w_min) for each free weight; u is kept off 0 and 1.
+        u·(log w_max − log w_min) for each free weight (linear in u for a plant's
+        dead time or lag); u is kept off 0 and 1.
         """
-        lo, hi = np.log(self.bounds.p_min), np.log(self.bounds.p_max)
+        lo, hi = self._unit_scale()
         free = self.free_mask
         u = np.clip(np.asarray(u, dtype=float), _UNIT_EDGE, 1.0 - _UNIT_EDGE)
-        p = self.bounds.p0.copy()
-        p[free] = np.exp(lo[free] + u * (hi[free] - lo[free]))
-        return self.free_from_weights(p)
+        p = self._scaled(self.bounds.p0)
+        p[free] = lo[free] + u * (hi[free] - lo[free])
+        return self.free_from_weights(self._unscaled(p))
 
     def unit_from_free(self, q: np.ndarray) -> np.ndarray:
         """The inverse of :meth:`free_from_unit`."""
-        lo, hi = np.log(self.bounds.p_min), np.log(self.bounds.p_max)
+        lo, hi = self._unit_scale()
         free = self.free_mask
-        p = self.weights_from_free(q)
-        return np.clip((np.log(p[free]) - lo[free]) / (hi[free] - lo[free]), 0.0, 1.0)
+        p = self._scaled(self.weights_from_free(q))
+        return np.clip((p[free] - lo[free]) / (hi[free] - lo[free]), 0.0, 1.0)
+
+    def _scaled(self, p: np.ndarray) -> np.ndarray:
+        """θ in the coordinates the unit cube spreads evenly: log for weights."""
+        return np.where(self.log_mask, np.log(np.where(self.log_mask, p, 1.0)), p)
+
+    def _unscaled(self, y: np.ndarray) -> np.ndarray:
+        return np.where(self.log_mask, np.exp(np.where(self.log_mask, y, 0.0)), y)
+
+    def _unit_scale(self) -> tuple[np.ndarray, np.ndarray]:
+        return self._scaled(self.bounds.p_min), self._scaled(self.bounds.p_max)
 
     def evaluate(
         self,
@@ -114,7 +172,7 @@ class TuningProblem:
     ) -> list[ClosedLoopRun]:
         """One closed-loop run per drive with ``weights``: a pure function of its inputs."""
         evaluator = evaluator or SerialEvaluator()
-        evaluator.prepare(self.drives, self.settings, self.backend)
+        evaluator.prepare(self.drives, self.simulation, self.backend)
         return list(evaluator.evaluate(weights, want=RUNS, should_stop=should_stop)[0].runs)
 
 

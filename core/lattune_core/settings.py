@@ -87,29 +87,46 @@ class PlannerSettings:
 
 @dataclass(frozen=True)
 class WeightBounds:
-    """Start weights p₀ and bounds p_min ≤ p ≤ p_max, validated so a tuner can trust them."""
+    """Start values p₀ and bounds p_min ≤ p ≤ p_max of the tuned parameters θ, by ``names``,
+    validated so a tuner can trust them.
+
+    The default is the paper planner's five constant weights. ``log`` says which
+    entries are searched in log space (the weights: their lower bound must be
+    positive); the others (a plant's dead time or lag) may have 0 as lower bound.
+    """
 
     p0: np.ndarray = field(default_factory=lambda: P0.copy())
     p_min: np.ndarray = field(default_factory=lambda: P_MIN.copy())
     p_max: np.ndarray = field(default_factory=lambda: P_MAX.copy())
+    names: tuple[str, ...] = WEIGHT_NAMES
+    log: tuple[bool, ...] = ()
 
     def __post_init__(self) -> None:
+        names = tuple(self.names)
+        object.__setattr__(self, "names", names)
+        object.__setattr__(self, "log", tuple(self.log) or (True,) * len(names))
+        if len(self.log) != len(names):
+            raise ConfigError("log needs one flag per parameter")
         for attr in ("p0", "p_min", "p_max"):
             arr = np.asarray(getattr(self, attr), dtype=float)
-            if arr.shape != (5,):
-                raise ConfigError(f"{attr} needs 5 values ({', '.join(WEIGHT_NAMES)})")
+            if arr.shape != (len(names),):
+                raise ConfigError(f"{attr} needs {len(names)} values ({', '.join(names)})")
             object.__setattr__(self, attr, arr)
-        for i, name in enumerate(WEIGHT_NAMES):
+        for i, name in enumerate(names):
             lo, start, hi = self.p_min[i], self.p0[i], self.p_max[i]
             if not np.all(np.isfinite([lo, start, hi])):
                 raise ConfigError(f"{name}: start and bounds must be finite numbers")
-            if lo <= 0:
+            if self.log[i] and lo <= 0:
                 raise ConfigError(f"{name}: lower bound must be positive, got {lo:g}")
             if not lo < start < hi:
                 raise ConfigError(
                     f"{name}: need lower < start < upper, got {lo:g} < {start:g} < {hi:g}"
                 )
 
+    def values(self, which: str = "p0") -> dict[str, float]:
+        """``p0``, ``p_min`` or ``p_max`` by name."""
+        return {n: float(v) for n, v in zip(self.names, getattr(self, which), strict=True)}
 
-def weights_dict(p: np.ndarray) -> dict[str, float]:
-    return {name: float(value) for name, value in zip(WEIGHT_NAMES, p, strict=True)}
+
+def weights_dict(p: np.ndarray, names: tuple[str, ...] = WEIGHT_NAMES) -> dict[str, float]:
+    return {name: float(value) for name, value in zip(names, p, strict=True)}

@@ -1,12 +1,13 @@
-"""What every planner backend shares: the closed loop's step, its trace and its run.
+"""What every planner backend shares: what is simulated, the closed loop's step, trace and run.
 
 A closed-loop run starts from the first recorded state with κ̇ = 0. At every
 recorded sample k the planner is solved from the simulated state xₖ with the
 reference ahead of the recorded sₖ and speed vₖ, and its first input u₀ is
 applied until the next sample: x⁺ = A x + B u + E z, the exact discretisation
-over t_{k+1} − t_k with vₖ and the held reference heading z. Longitudinal motion
+over t_{k+1} − t_k with vₖ and the held reference heading z on the ``ideal``
+plant, or the plant's own map (:mod:`.components.plants`). Longitudinal motion
 (s, v) is replayed from the recording, so a run is a pure function of (drive,
-planner settings, weights). This module sits below both backends (the CasADi
+:class:`Simulation`, parameters θ). This module sits below both backends (the CasADi
 reference in :mod:`.planner`, the compiled one in :mod:`.fast`) and imports
 neither.
 """
@@ -16,14 +17,58 @@ from __future__ import annotations
 import hashlib
 import threading
 import weakref
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
+from .components.parameters import CONSTANT, Schedule
+from .components.plants import IDEAL, TUNABLE, Plant
 from .cost import deviations, tracking_cost
 from .drive import DriveLog
 from .model import discretize
-from .settings import PlannerSettings
+from .settings import WEIGHT_NAMES, PlannerSettings
+
+
+@dataclass(frozen=True)
+class Simulation:
+    """What a closed-loop run simulates besides the drive and θ: the paper planner with its
+    settings, the plant it drives and the parameterisation θ → p_k.
+
+    θ is laid out as the schedule's weights (:mod:`.components.parameters`) followed
+    by the plant's tuned parameters (``plant.tuned``, in that order).
+    """
+
+    planner: PlannerSettings = field(default_factory=PlannerSettings)
+    plant: Plant = IDEAL
+    schedule: Schedule = CONSTANT
+
+    @classmethod
+    def of(cls, settings: PlannerSettings | Simulation) -> Simulation:
+        """A simulation from planner settings alone (ideal plant, constant weights)."""
+        return settings if isinstance(settings, Simulation) else cls(planner=settings)
+
+    @property
+    def weight_names(self) -> tuple[str, ...]:
+        return WEIGHT_NAMES
+
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        """θ's entry names."""
+        return self.schedule.names(self.weight_names) + self.plant.tuned
+
+    @property
+    def n_weight_entries(self) -> int:
+        return len(self.weight_names) * self.schedule.knots
+
+    def plant_for(self, theta: np.ndarray) -> Plant:
+        """The plant with θ's tuned plant parameters (one parameter set θ)."""
+        if not self.plant.tuned:
+            return self.plant
+        tail = np.asarray(theta, dtype=float)[self.n_weight_entries :]
+        return self.plant.with_values(dict(zip(self.plant.tuned, map(float, tail), strict=True)))
+
+    def plant_bounds(self) -> list[tuple[float, float]]:
+        return [TUNABLE[name] for name in self.plant.tuned]
 
 
 class Stopped(Exception):
@@ -90,9 +135,9 @@ def softening_note(drive: DriveLog, softened: np.ndarray) -> tuple[str, ...]:
     )
 
 
-def horizon_note(drive: DriveLog, settings: PlannerSettings) -> tuple[str, ...]:
+def horizon_note(drive: DriveLog, sim: Simulation) -> tuple[str, ...]:
     """Say once where the horizon first runs past the end of the reference."""
-    reach = drive.s + drive.v * settings.ts * settings.horizon
+    reach = drive.s + drive.v * sim.planner.ts * sim.planner.horizon
     # one lookup per reference, not per sample: this runs with every closed-loop run
     ends = np.array([ref.s[-1] for ref in drive.references])[drive.reference_index]
     past = np.flatnonzero(reach > ends)
@@ -105,9 +150,9 @@ def horizon_note(drive: DriveLog, settings: PlannerSettings) -> tuple[str, ...]:
     )
 
 
-def run_from_trace(drive: DriveLog, settings: PlannerSettings, trace: Trace) -> ClosedLoopRun:
+def run_from_trace(drive: DriveLog, sim: Simulation, trace: Trace) -> ClosedLoopRun:
     """The run, its cost and notes from a backend's trace (also for batched runs)."""
-    notes = horizon_note(drive, settings) + softening_note(drive, trace.softened)
+    notes = horizon_note(drive, sim) + softening_note(drive, trace.softened)
     if trace.failure is not None or not np.all(np.isfinite(trace.states)):
         return ClosedLoopRun(
             states=trace.states,

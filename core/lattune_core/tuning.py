@@ -168,7 +168,7 @@ class TuningSession:
         self.callback = callback
         self.stop = stop or threading.Event()
         self.evaluator = evaluator or SerialEvaluator()
-        self.evaluator.prepare(problem.drives, problem.settings, problem.backend)
+        self.evaluator.prepare(problem.drives, problem.simulation, problem.backend)
         # whether each reported iteration carries the best weights' runs (a UI plots them):
         # then single weight sets come back whole, and a best found in a batch is run again
         self.report_runs = best_runs
@@ -530,7 +530,7 @@ def _tune_from_starts(
     stop = stop or threading.Event()  # one for every start and the diagnosis after them
     points = np.vstack([problem.bounds.p0, spread_starts(problem, starts, seed)])
     relay = _StartsCallback(callback, len(points))
-    evaluator.prepare(problem.drives, problem.settings, problem.backend)
+    evaluator.prepare(problem.drives, problem.simulation, problem.backend)
     (at_p0,) = evaluator.evaluate(problem.bounds.p0, want=RUNS)
     if not np.isfinite(at_p0.cost):  # as a single start would say, before any other start
         raise _fails_at_start(at_p0.failures)
@@ -687,7 +687,7 @@ def _final_runs(session: TuningSession, cluster_lost: bool) -> list[ClosedLoopRu
         return session.best_runs()
     problem = session.problem
     with make_evaluator("threads") as local:
-        local.prepare(problem.drives, problem.settings, problem.backend)
+        local.prepare(problem.drives, problem.simulation, problem.backend)
         weights = problem.weights_from_free(session.best_q)
         return list(local.evaluate(weights, want=RUNS)[0].runs)
 

@@ -27,13 +27,14 @@ from functools import lru_cache
 import numpy as np
 
 from ..backends import Backend
+from ..components import plants
 from ..drive import DriveLog
 from ..errors import SolverError
 from ..model import discretize
 from ..planner import horizon_reference, reference_planner
 from ..reference import ReferencePath
 from ..settings import PlannerSettings
-from ..sim import Stopped, Trace, advance, content_id, held_heading, initial_state
+from ..sim import Simulation, Stopped, Trace, content_id, held_heading, initial_state
 from . import kernels
 from .fallback import step_derivative
 
@@ -106,8 +107,9 @@ _RECENT_SIZE = 8
 _DRIVE_LOCK = threading.Lock()
 
 
-def drive_data(drive: DriveLog, settings: PlannerSettings) -> DriveData:
+def drive_data(drive: DriveLog, settings: PlannerSettings | Simulation) -> DriveData:
     """The weight-independent per-sample data, computed once per drive content and settings."""
+    settings = Simulation.of(settings).planner
     key = (content_id(drive), settings)
     with _DRIVE_LOCK:
         cached = _DRIVE_DATA.get(key)
@@ -153,29 +155,93 @@ def _proved(status: int) -> str | None:
     return "infeasible (compiled solver's certificate)" if status == kernels.INFEASIBLE else None
 
 
+_NO_PLANT = kernels.PlantArrays(
+    0,
+    np.zeros((1, 3, 3)),
+    np.zeros((1, 1, 3, 3)),
+    np.full((1, 1), -1, dtype=np.int64),
+    np.zeros((1, 3)),
+    float("inf"),
+)
+_PLANT_DATA: weakref.WeakValueDictionary[tuple[str, PlannerSettings, plants.Plant], object] = (
+    weakref.WeakValueDictionary()
+)
+
+
+@dataclass(frozen=True, eq=False)
+class _PlantEntry:
+    """A plant's per-step maps as the compiled loop takes them (cached like DriveData)."""
+
+    data: plants.PlantData
+    arrays: kernels.PlantArrays
+
+
+def plant_data(drive: DriveLog, sim: Simulation, plant: plants.Plant) -> _PlantEntry | None:
+    """The plant's weight-independent per-step maps (None for the ideal plant)."""
+    if plant.ideal:
+        return None
+    key = (content_id(drive), sim.planner, plant)
+    with _DRIVE_LOCK:
+        cached = _PLANT_DATA.get(key)
+    if cached is not None:
+        return cached  # type: ignore[return-value]
+    data = plant.prepare(drive, drive_data(drive, sim).zs)
+    entry = _PlantEntry(
+        data,
+        kernels.PlantArrays(1, data.f, data.g, data.src, data.const, data.rate_limit),
+    )
+    with _DRIVE_LOCK:
+        entry = _PLANT_DATA.setdefault(key, entry)  # type: ignore[assignment]
+        _RECENT[("plant", *key)] = entry  # type: ignore[index]
+        while len(_RECENT) > _RECENT_SIZE:
+            _RECENT.popitem(last=False)
+    return entry
+
+
 class _Runs:
-    """m closed-loop runs of one drive advancing together: compiled stretches between
-    the steps that the reference planner has to take."""
+    """m closed-loop runs of one drive and one plant advancing together: compiled stretches
+    between the steps that the reference planner has to take."""
 
     def __init__(
-        self, drive: DriveLog, settings: PlannerSettings, weights: np.ndarray, sens: bool
+        self,
+        drive: DriveLog,
+        sim: Simulation,
+        theta: np.ndarray,
+        sens: bool,
+        plant: plants.Plant | None = None,
     ) -> None:
-        self.drive, self.settings, self.want_sens = drive, settings, sens
-        self.data = drive_data(drive, settings)
-        self.consts = constants(settings)
-        self.weights = np.ascontiguousarray(np.atleast_2d(weights), dtype=float)
-        m, n, horizon = len(self.weights), drive.n_samples, settings.horizon
+        self.drive, self.sim, self.want_sens = drive, sim, sens
+        self.settings = sim.planner
+        self.data = drive_data(drive, sim)
+        self.consts = constants(self.settings)
+        theta = np.atleast_2d(np.asarray(theta, dtype=float))
+        self.plant = plant_data(drive, sim, plant or sim.plant_for(theta[0]))
+        schedule, nw = sim.schedule, len(sim.weight_names)
+        hats = schedule.hats(drive.v)
+        self.weights = np.ascontiguousarray(schedule.per_sample(theta, hats, nw))
+        self.factors = np.ascontiguousarray(
+            schedule.factors(theta, self.weights, hats, nw)
+            if sens
+            else np.ones((len(theta), 1, nw, schedule.knots))
+        )
+        m, n, horizon = len(theta), drive.n_samples, self.settings.horizon
+        p = sim.n_weight_entries
         self.states = np.full((m, n, 4), np.nan)
         self.states[:, 0] = self.data.x0
         self.inputs = np.full((m, n - 1), np.nan)
-        self.sens = np.full((m, n if sens else 1, 4, 5), np.nan)
+        self.sens = np.full((m, n if sens else 1, 4, p), np.nan)
         self.sens[:, 0] = 0.0
+        lagged_sens = sens and self.plant is not None
+        self.dus = np.full((m, n if lagged_sens else 1, p if lagged_sens else 1), np.nan)
         self.softened = np.zeros((m, n - 1), dtype=bool)
         self.failure: list[str | None] = [None] * m
         self.kstart = np.zeros(m, dtype=np.int64)
         self.warm = np.zeros((m, horizon), dtype=np.int64)
         self.nwarm = np.zeros(m, dtype=np.int64)
         self.status = np.zeros(m, dtype=np.int64)
+
+    def weights_at(self, i: int, k: int) -> np.ndarray:
+        return self.weights[i, k if self.weights.shape[1] > 1 else 0]
 
     def advance(self, chunk: slice) -> None:
         """Run sets ``chunk`` in compiled code until each ends or needs the reference."""
@@ -192,19 +258,22 @@ class _Runs:
             d.rh,
             d.zs,
             self.weights[chunk],
+            self.factors[chunk],
             self.consts,
             kernels.make_work(self.settings.horizon),
             self.warm[chunk],
             self.nwarm[chunk],
             self.status[chunk],
+            _NO_PLANT if self.plant is None else self.plant.arrays,
+            self.dus[chunk],
         )
 
     def reference_step(self, i: int) -> None:
         """Take step kstart[i] of set i with the reference planner (soft bounds if needed)."""
         drive, k = self.drive, int(self.kstart[i])
-        x, p = self.states[i, k], self.weights[i]
+        x, p = self.states[i, k], self.weights_at(i, k)
         ref = drive.reference_at(k)
-        v, s = float(drive.v[k]), float(drive.s[k])
+        v, s, dt = float(drive.v[k]), float(drive.s[k]), float(self.data.dt[k])
         try:
             plan = reference_planner(self.settings).solve(
                 x, v, s, ref, p, infeasible=_proved(int(self.status[i]))
@@ -213,21 +282,35 @@ class _Runs:
             self.failure[i] = f"sample {k} (t = {drive.t[k]:.2f} s): {exc}"
             self.kstart[i] = drive.n_samples - 1
             return
-        a, b, e = discretize(v, float(self.data.dt[k]))
-        self.states[i, k + 1] = a @ x + b * plan.u[0] + e * self.data.zs[k]
         self.inputs[i, k] = plan.u[0]
         self.softened[i, k] = plan.softened
+        z = float(self.data.zs[k])
+        if self.plant is None:
+            a, b, e = discretize(v, dt)
+            self.states[i, k + 1] = a @ x + b * plan.u[0] + e * z
+        else:
+            self.states[i, k + 1] = plants.advance(
+                self.plant.data, k, dt, v, z, x, self.states[i], self.inputs[i]
+            )
         if self.want_sens:
             du_dx, du_dp = step_derivative(x, v, s, ref, p, self.settings, plan)
             sk = self.sens[i, k]
-            self.sens[i, k + 1] = a @ sk + np.outer(b, du_dx @ sk + du_dp)
+            fac = self.factors[i, k if self.factors.shape[1] > 1 else 0]
+            dus = du_dx @ sk + (du_dp[:, None] * fac).ravel()
+            if self.plant is None:
+                self.sens[i, k + 1] = a @ sk + np.outer(b, dus)
+            else:
+                self.dus[i, k] = dus
+                self.sens[i, k + 1] = plants.advance_sensitivity(
+                    self.plant.data, k, dt, v, x, self.states[i, k + 1], self.sens[i], self.dus[i]
+                )
         self.kstart[i] = k + 1
 
     def finish(
         self, should_stop: Callable[[], bool] | None, threads: int = 1
     ) -> list[tuple[Trace, np.ndarray]]:
         """Advance all sets to the end (compiled stretches split over ``threads``, the
-        reference's steps in this thread) and return each set's trace and dx/dp."""
+        reference's steps in this thread) and return each set's trace and dx/dθ."""
         m, last = len(self.weights), self.drive.n_samples - 1
         size = -(-m // threads)
         chunks = [slice(lo, lo + size) for lo in range(0, m, size)]
@@ -262,60 +345,108 @@ class _Runs:
         ]
 
 
+# relative step of the central differences for tuned plant parameters (delay, τ)
+_PLANT_STEP = 1e-5
+
+
+def _by_plant(
+    drive: DriveLog,
+    sim: Simulation,
+    theta: np.ndarray,
+    sens: bool,
+    should_stop: Callable[[], bool] | None,
+    threads: int,
+) -> list[tuple[Trace, np.ndarray]]:
+    """Runs of many parameter sets, grouped by the plant each one's θ names.
+
+    The derivatives by tuned plant parameters (the last columns of dx/dθ) are
+    central differences of whole runs, since F and G depend on T_d and τ through
+    the breakpoints of the delayed commands; those by the weights are exact.
+    """
+    theta = np.atleast_2d(np.asarray(theta, dtype=float))
+    if not sim.plant.tuned:
+        return _Runs(drive, sim, theta, sens).finish(should_stop, threads)
+    out: list[tuple[Trace, np.ndarray] | None] = [None] * len(theta)
+    groups: dict[plants.Plant, list[int]] = {}
+    for i, row in enumerate(theta):
+        groups.setdefault(sim.plant_for(row), []).append(i)
+    for plant, rows in groups.items():
+        done = _Runs(drive, sim, theta[rows], sens, plant).finish(should_stop, threads)
+        for i, pair in zip(rows, done, strict=True):
+            out[i] = pair
+    if sens:
+        nw = sim.n_weight_entries
+        for i, row in enumerate(theta):
+            trace, dx = out[i]  # type: ignore[misc]
+            columns = []
+            for c in range(len(sim.plant.tuned)):
+                h = _PLANT_STEP * max(1.0, abs(row[nw + c]))
+                runs = []
+                for sign in (1.0, -1.0):
+                    shifted = row.copy()
+                    shifted[nw + c] += sign * h
+                    plant = sim.plant_for(shifted)
+                    runs.append(_Runs(drive, sim, shifted, False, plant).finish(should_stop)[0][0])
+                columns.append((runs[0].states - runs[1].states) / (2.0 * h))
+            full = np.concatenate([dx, np.stack(columns, axis=-1)], axis=-1)
+            out[i] = (trace, full)
+    return out  # type: ignore[return-value]
+
+
 def run(
     drive: DriveLog,
-    settings: PlannerSettings,
-    weights: np.ndarray,
+    sim: Simulation | PlannerSettings,
+    theta: np.ndarray,
     should_stop: Callable[[], bool] | None = None,
 ) -> Trace:
     """One closed-loop run (the backend's ``run``)."""
-    return _Runs(drive, settings, weights, sens=False).finish(should_stop)[0][0]
+    return _by_plant(drive, Simulation.of(sim), theta, False, should_stop, 1)[0][0]
 
 
 def run_with_sensitivities(
     drive: DriveLog,
-    settings: PlannerSettings,
-    weights: np.ndarray,
+    sim: Simulation | PlannerSettings,
+    theta: np.ndarray,
     should_stop: Callable[[], bool] | None = None,
 ) -> tuple[Trace, np.ndarray]:
-    """The run and its forward sensitivities dxₜ/dp (n×4×5), exact on each QP's active set.
+    """The run and its forward sensitivities dxₜ/dθ (n×4×P), exact on each QP's active set.
 
     The states are bit-for-bit those of :func:`run`. After a failure the
     sensitivities are NaN like the states.
     """
-    return _Runs(drive, settings, weights, sens=True).finish(should_stop)[0]
+    return _by_plant(drive, Simulation.of(sim), theta, True, should_stop, 1)[0]
 
 
 def run_many(
     drive: DriveLog,
-    settings: PlannerSettings,
-    weights: np.ndarray,
+    sim: Simulation | PlannerSettings,
+    theta: np.ndarray,
     should_stop: Callable[[], bool] | None = None,
     *,
     threads: int | None = None,
 ) -> list[Trace]:
-    """Runs for many weight sets (m×5) in one pass, split over ``threads`` (default: all CPUs).
+    """Runs for many parameter sets (m×P) in one pass, split over ``threads`` (default: all CPUs).
 
     The compiled code releases the GIL; each trace equals that of :func:`run`.
     """
-    weights = np.atleast_2d(np.asarray(weights, dtype=float))
-    threads = max(1, min(len(weights), threads or _usable_cpus()))
-    runs = _Runs(drive, settings, weights, sens=False).finish(should_stop, threads)
+    theta = np.atleast_2d(np.asarray(theta, dtype=float))
+    threads = max(1, min(len(theta), threads or _usable_cpus()))
+    runs = _by_plant(drive, Simulation.of(sim), theta, False, should_stop, threads)
     return [trace for trace, _ in runs]
 
 
 def run_many_with_sensitivities(
     drive: DriveLog,
-    settings: PlannerSettings,
-    weights: np.ndarray,
+    sim: Simulation | PlannerSettings,
+    theta: np.ndarray,
     should_stop: Callable[[], bool] | None = None,
     *,
     threads: int = 1,
 ) -> list[tuple[Trace, np.ndarray]]:
-    """:func:`run_with_sensitivities` for many weight sets (m×5) in one pass."""
-    weights = np.atleast_2d(np.asarray(weights, dtype=float))
-    threads = max(1, min(len(weights), threads))
-    return _Runs(drive, settings, weights, sens=True).finish(should_stop, threads)
+    """:func:`run_with_sensitivities` for many parameter sets (m×P) in one pass."""
+    theta = np.atleast_2d(np.asarray(theta, dtype=float))
+    threads = max(1, min(len(theta), threads))
+    return _by_plant(drive, Simulation.of(sim), theta, True, should_stop, threads)
 
 
 _STEP_WARM: weakref.WeakKeyDictionary[
@@ -324,18 +455,26 @@ _STEP_WARM: weakref.WeakKeyDictionary[
 
 
 def step(
-    drive: DriveLog, settings: PlannerSettings, k: int, states: np.ndarray, weights: np.ndarray
+    drive: DriveLog, sim: Simulation | PlannerSettings, k: int, states: np.ndarray,
+    theta: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Advance m states from sample k with their own weights in one compiled call.
+    """Advance m states from sample k with their own parameters θ in one compiled call.
 
-    This is the compiled closed loop on the two-sample window k, k+1. Working sets
-    are kept between calls for the same drive and number of pairs (the UKF's sigma
-    points, sample after sample) as warm starts; the solution does not depend on
-    them. Pairs whose QP needs the reference planner take it; pairs where that
-    fails too are marked failed, with input zero.
+    This is the compiled closed loop on the two-sample window k, k+1 (ideal plant
+    only: a delayed plant's step depends on earlier commands, not on x alone).
+    Working sets are kept between calls for the same drive and number of pairs (the
+    UKF's sigma points, sample after sample) as warm starts; the solution does not
+    depend on them. Pairs whose QP needs the reference planner take it; pairs where
+    that fails too are marked failed, with input zero.
     """
+    sim = Simulation.of(sim)
+    if not sim.plant.ideal:
+        raise ValueError("a single closed-loop step needs the ideal plant")
+    settings = sim.planner
     states = np.atleast_2d(np.asarray(states, dtype=float))
-    weights = np.ascontiguousarray(np.atleast_2d(weights), dtype=float)
+    nw = len(sim.weight_names)
+    hats = sim.schedule.hats(drive.v[k : k + 1])
+    weights = np.ascontiguousarray(sim.schedule.per_sample(theta, hats, nw)[:, 0])
     m, horizon = len(states), settings.horizon
     d = drive_data(drive, settings)
     warm_by_size = _STEP_WARM.setdefault(drive, {})
@@ -360,12 +499,15 @@ def step(
         d.zh[k : k + 1],
         d.rh[k : k + 1],
         d.zs[k : k + 1],
-        weights,
+        weights[:, None, :],
+        np.ones((m, 1, 5, 1)),
         constants(settings),
         kernels.make_work(horizon),
         warm,
         nwarm,
         status,
+        _NO_PLANT,
+        np.empty((m, 1, 1)),
     )
     out = window[:, 1]
     failed = np.zeros(m, dtype=bool)
@@ -381,7 +523,8 @@ def step(
                 ).u[0]
             except SolverError:
                 failed[i], u = True, 0.0
-            out[i] = advance(states[i], u, v, float(d.dt[k]), float(d.zs[k]))
+            a, b, e = discretize(v, float(d.dt[k]))
+            out[i] = a @ states[i] + b * u + e * float(d.zs[k])
     return out, failed
 
 
@@ -468,6 +611,6 @@ BACKEND = Backend(
     run_many=_run_many_in_this_thread,
     sensitivities=run_many_with_sensitivities,
     step=step,
-    prepare=drive_data,
+    prepare=lambda drive, sim: (drive_data(drive, sim), plant_data(drive, sim, sim.plant)),
     threadsafe=True,
 )

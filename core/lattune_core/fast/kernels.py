@@ -62,6 +62,10 @@ Consts.__doc__ = """Per-settings data: ``toeplitz`` (3×4×N) holds Γ̄'s Toepl
 positive and negative parts of its cumulative row sums, ``mats`` (4×N×N) M_c, and
 ``bounds`` x_min (4), x_max (4), u_min, u_max, Ts."""
 
+PlantArrays = namedtuple("PlantArrays", "kind f g src const rate")
+PlantArrays.__doc__ = """The plant for the compiled loop: ``kind`` 0 ideal (the other fields empty),
+1 delay_lag with the per-step maps of ``components.plants.PlantData``."""
+
 Work = namedtuple("Work", "fm fv iv ca sx")
 Work.__doc__ = """Scratch of one QP solve, allocated once per run: N×N matrices ``fm``, float
 vectors ``fv``, int vectors ``iv`` (rows named by the constants below), candidate
@@ -789,19 +793,90 @@ def _step_matrices(v: float, t: float, a: np.ndarray, b: np.ndarray, e: np.ndarr
 
 
 @njit(cache=True)
+def _input_sensitivity(du: np.ndarray, s: np.ndarray, fac: np.ndarray, out: np.ndarray) -> None:
+    """out = dU₀/dθ = ∂u₀/∂x₀ S + ∂u₀/∂p · ∂p/∂θ, θ entry c·K + j scaling weight c by fac[c, j]."""
+    knots = fac.shape[1]
+    for c in range(5):
+        for j in range(knots):
+            col = c * knots + j
+            dv = du[4 + c] * fac[c, j]
+            for r in range(4):
+                dv += du[r] * s[r, col]
+            out[col] = dv
+
+
+@njit(cache=True)
 def _propagate(
-    a: np.ndarray, b: np.ndarray, du: np.ndarray, s: np.ndarray, out: np.ndarray
+    a: np.ndarray, b: np.ndarray, dv: np.ndarray, s: np.ndarray, out: np.ndarray
 ) -> None:
-    """out = A S + B (∂u₀/∂x₀ S + ∂u₀/∂p)."""
-    for col in range(5):
-        dv = du[4 + col]
+    """out = A S + B dU₀/dθ (the ideal plant)."""
+    for col in range(dv.shape[0]):
         for r in range(4):
-            dv += du[r] * s[r, col]
-        for r in range(4):
-            acc = b[r] * dv
+            acc = b[r] * dv[col]
             for kk in range(4):
                 acc += a[r, kk] * s[kk, col]
             out[r, col] = acc
+
+
+@njit(cache=True)
+def _plant_step(
+    i: int, k: int, x: np.ndarray, dt: float, v: float, z: float, states: np.ndarray,
+    inputs: np.ndarray, pf: np.ndarray, pg: np.ndarray, psrc: np.ndarray, pc: np.ndarray,
+    rate: float, out: np.ndarray,
+) -> bool:
+    """The delay_lag plant's step (``components.plants.advance``); True where the rate
+    limit binds."""
+    for r in range(3):
+        acc = pc[k, r]
+        for cc in range(3):
+            acc += pf[k, r, cc] * x[cc]
+        for lidx in range(psrc.shape[1]):
+            j = psrc[k, lidx]
+            if j >= 0:
+                acc += (
+                    pg[k, lidx, r, 0] * states[i, j, 2]
+                    + pg[k, lidx, r, 1] * states[i, j, 3]
+                    + pg[k, lidx, r, 2] * inputs[i, j]
+                )
+        out[r] = acc
+    out[3] = x[3] + dt * inputs[i, k]
+    limit = rate * dt
+    if abs(out[2] - x[2]) > limit:
+        y1 = x[2] + (limit if out[2] > x[2] else -limit)
+        out[0] = x[0] + dt * v * (x[1] - z) + v * v * dt * dt * (2.0 * x[2] + y1) / 6.0
+        out[1] = x[1] + v * dt * (x[2] + y1) / 2.0
+        out[2] = y1
+        return True
+    return False
+
+
+@njit(cache=True)
+def _plant_sensitivity(
+    i: int, k: int, dt: float, v: float, limited: bool, sens: np.ndarray, dus: np.ndarray,
+    pf: np.ndarray, pg: np.ndarray, psrc: np.ndarray,
+) -> None:
+    """sens[i, k+1] through the delay_lag plant's map (``plants.advance_sensitivity``)."""
+    sk, out = sens[i, k], sens[i, k + 1]
+    for col in range(dus.shape[2]):
+        if limited:
+            out[2, col] = sk[2, col]
+            out[1, col] = sk[1, col] + v * dt * sk[2, col]
+            out[0, col] = sk[0, col] + dt * v * sk[1, col] + v * v * dt * dt * 0.5 * sk[2, col]
+        else:
+            for r in range(3):
+                acc = 0.0
+                for cc in range(3):
+                    acc += pf[k, r, cc] * sk[cc, col]
+                for lidx in range(psrc.shape[1]):
+                    j = psrc[k, lidx]
+                    if j >= 0:
+                        acc += (
+                            pg[k, lidx, r, 0] * sens[i, j, 2, col]
+                            + pg[k, lidx, r, 1] * sens[i, j, 3, col]
+                            + pg[k, lidx, r, 2] * dus[i, j, col]
+                        )
+                out[r, col] = acc
+        out[3, col] = sk[3, col] + dt * dus[i, k, col]
 
 
 @njit(cache=True, nogil=True)
@@ -817,26 +892,38 @@ def closed_loops(
     rh: np.ndarray,
     zs: np.ndarray,
     wts: np.ndarray,
+    fac: np.ndarray,
     c: Consts,
     w: Work,
     warm: np.ndarray,
     nwarm: np.ndarray,
     status: np.ndarray,
+    plant: PlantArrays,
+    dus: np.ndarray,
 ) -> None:
-    """Closed-loop runs for m weight sets (m×5), set i from sample kstart[i] on.
+    """Closed-loop runs for m parameter sets, set i from sample kstart[i] on.
 
+    ``wts`` (m×n×5, or m×1×5 for constant weights) are the weights at each sample,
+    ``fac`` (m×n×5×K, or m×1×5×K) their derivatives by θ (see ``components.parameters``).
     A run stops at the first sample whose QP is not solved OPTIMAL: kstart[i] is
     left there and status[i] tells why (the caller takes that step with the
     reference planner and calls again); finished runs get kstart[i] = n − 1.
-    Sensitivities S = dx/dp (m×n×4×5) follow S⁺ = A S + B(∂u₀/∂x₀ S + ∂u₀/∂p).
+    Sensitivities S = dx/dθ (m×n×4×P) follow S⁺ = A S + B dU₀/dθ on the ideal plant,
+    and the plant's own map on ``delay_lag`` (``plant.kind`` 1), which keeps each
+    step's dU₀/dθ in ``dus`` (m×n×P) for the commands the delay reaches back to.
     """
     n_steps, horizon = v.shape[0] - 1, zh.shape[1]
     a, b, e = np.empty((4, 4)), np.empty(4), np.empty(4)
+    scheduled = wts.shape[1] > 1
+    lagged = plant.kind == 1
+    dv = np.empty(sens.shape[3])
+    nxt = np.empty(4)
     for i in range(wts.shape[0]):
         status[i] = OPTIMAL
-        p = wts[i]
         k = kstart[i]
         while k < n_steps:
+            ks = k if scheduled else 0
+            p = wts[i, ks]
             x = states[i, k]
             st, m = plan(x, v[k], zh[k], rh[k], p, c, w, warm[i], nwarm[i])
             nwarm[i] = m
@@ -844,16 +931,31 @@ def closed_loops(
                 status[i] = st
                 nwarm[i] = 0
                 break
-            _step_matrices(v[k], dt[k], a, b, e)
             u0 = w.fv[_U, 0]
-            for r in range(4):
-                acc = b[r] * u0 + e[r] * zs[k]
-                for col in range(4):
-                    acc += a[r, col] * x[col]
-                states[i, k + 1, r] = acc
             inputs[i, k] = u0
             if want_sens:
                 derivative(m, horizon, v[k], rh[k], p, c, w)
-                _propagate(a, b, w.fv[_DERIV], sens[i, k], sens[i, k + 1])
+                _input_sensitivity(w.fv[_DERIV], sens[i, k], fac[i, ks], dv)
+            if lagged:
+                limited = _plant_step(
+                    i, k, x, dt[k], v[k], zs[k], states, inputs, plant.f, plant.g, plant.src,
+                    plant.const, plant.rate, nxt,
+                )
+                for r in range(4):
+                    states[i, k + 1, r] = nxt[r]
+                if want_sens:
+                    dus[i, k] = dv
+                    _plant_sensitivity(
+                        i, k, dt[k], v[k], limited, sens, dus, plant.f, plant.g, plant.src
+                    )
+            else:
+                _step_matrices(v[k], dt[k], a, b, e)
+                for r in range(4):
+                    acc = b[r] * u0 + e[r] * zs[k]
+                    for col in range(4):
+                        acc += a[r, col] * x[col]
+                    states[i, k + 1, r] = acc
+                if want_sens:
+                    _propagate(a, b, dv, sens[i, k], sens[i, k + 1])
             k += 1
         kstart[i] = k

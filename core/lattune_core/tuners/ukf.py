@@ -28,10 +28,10 @@ from filterpy.kalman import MerweScaledSigmaPoints, unscented_transform
 from ..backends import Backend
 from ..cost import Q_J
 from ..drive import DriveLog
+from ..errors import ConfigError
 from ..evaluate import StopCheck
 from ..problem import FreeWeights
-from ..settings import PlannerSettings
-from ..sim import Stopped, initial_state
+from ..sim import Simulation, Stopped, initial_state
 from ..tuning import Status, TuningSession, register_tuner
 
 
@@ -111,7 +111,7 @@ class FilterSegment:
 def filter_samples(
     backend: Backend,
     drive: DriveLog,
-    settings: PlannerSettings,
+    sim: Simulation,
     state: FilterSegment,
     k0: int,
     k1: int,
@@ -134,7 +134,7 @@ def filter_samples(
 
     def fx(sigmas: np.ndarray, k: int) -> np.ndarray:
         nonlocal failures
-        nxt, failed = backend.step(drive, settings, k, sigmas[:, :4], weights_of(sigmas[:, 4:]))
+        nxt, failed = backend.step(drive, sim, k, sigmas[:, :4], weights_of(sigmas[:, 4:]))
         failures += int(failed.sum())
         return np.column_stack([nxt, sigmas[:, 4:]])
 
@@ -157,6 +157,11 @@ def filter_samples(
 )
 def run(session: TuningSession, opts: UnscentedKalmanOptions) -> tuple[Status, str, dict[str, Any]]:
     problem = session.problem
+    if not problem.plant.ideal:
+        raise ConfigError(
+            "the ukf filters [x, p̃] sample by sample, which needs the ideal plant: a delayed"
+            " plant's next state depends on earlier commands too; use gd, lm, ml, de or cmaes"
+        )
     nq = session.dim
     weights_of = problem.free_weights
     sigma = (opts.alpha, opts.beta, opts.kappa)

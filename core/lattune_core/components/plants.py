@@ -1,0 +1,260 @@
+"""Plants: what a component drives in the re-simulation.
+
+``ideal``: the component's own prediction model (the paper's: x⁺ = A x + B u + E z).
+
+``delay_lag``: the component commands a curvature profile, which reaches the
+road through a dead time T_d, a first-order lag τ and a rate limit r:
+
+    κ_c(t) = the command issued at the last sample t_j ≤ t,
+             κ_c,j + κ̇_c,j (t − t_j) + u_j (t − t_j)²/2 (the paper planner's plan from its
+             measured state: x_j = [d, θ, κ_a, κ̇_c] and its input u_j),
+    τ κ̇_a(t) + κ_a(t) = κ_c(t − T_d),     |κ̇_a| ≤ r,
+    θ̇ = v κ_a,   ḋ = v (θ − θ_r),          v replayed from the recording.
+
+Before the first sample the command is the recorded κ₀ held. Between samples
+the delayed command is a sequence of quadratic pieces (one per command it
+spans), and the lag driven by a quadratic has the closed form
+κ_a = q(t) + (κ_a(0) − q(0)) e^{−t/τ} with q = p − τ p′ + τ² p″, so each step is an
+exact linear map of [d, θ, κ_a] and the commands it spans:
+
+    [d, θ, κ_a]⁺ = F_k [d, θ, κ_a] + Σ_l G_k,l c_{j(k,l)} + e_k z_k + g_pre,k,
+
+c_j = [κ_c,j, κ̇_c,j, u_j]. F, G, e depend on the recording's times and speeds and
+on T_d and τ only, so they are computed once per drive (:meth:`Plant.prepare`),
+and a run (states, and its sensitivities through the same maps) stays one
+compiled pass. The component's own memory κ̇_c evolves as in its model,
+κ̇_c⁺ = κ̇_c + Δt u. With T_d = τ = 0 every step equals the ideal one to rounding.
+
+The rate limit, where it binds, holds κ_a to r·Δt per step and takes it as a ramp
+over the step for θ and d (it acts at the recorded sample rate).
+"""
+
+from __future__ import annotations
+
+import itertools
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..drive import DriveLog
+from ..errors import ConfigError
+
+PLANTS = ("ideal", "delay_lag")
+# plant parameters that can be tuned, with their bounds (s)
+TUNABLE: dict[str, tuple[float, float]] = {"delay_s": (0.0, 1.0), "tau_s": (0.0, 2.0)}
+
+
+@dataclass(frozen=True)
+class Plant:
+    """The re-simulated vehicle: ``model`` and, for ``delay_lag``, its actuator.
+
+    ``tuned`` names plant parameters tuned with the weights (``delay_s``, ``tau_s``);
+    their values here are the start values.
+    """
+
+    model: str = "ideal"
+    delay_s: float = field(default=0.0, metadata={"help": "dead time T_d of the actuator (s)"})
+    tau_s: float = field(default=0.0, metadata={"help": "first-order lag τ of the actuator (s)"})
+    rate_limit: float = field(
+        default=float("inf"), metadata={"help": "largest |κ̇| the actuator reaches (1/(m·s))"}
+    )
+    tuned: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "tuned", tuple(self.tuned))
+        if self.model not in PLANTS:
+            raise ConfigError(f"unknown plant {self.model!r}; choose from {list(PLANTS)}")
+        for name in ("delay_s", "tau_s"):
+            value = float(getattr(self, name))
+            if not (np.isfinite(value) and value >= 0):
+                raise ConfigError(f"plant {name} must be a number ≥ 0 s, got {value:g}")
+            object.__setattr__(self, name, value)
+        if not float(self.rate_limit) > 0:
+            raise ConfigError(f"plant rate_limit must be positive, got {self.rate_limit:g}")
+        object.__setattr__(self, "rate_limit", float(self.rate_limit))
+        if self.model == "ideal" and (self.delay_s or self.tau_s or self.tuned):
+            raise ConfigError(
+                "the ideal plant has no dead time or lag: set plant model = \"delay_lag\""
+            )
+        for name in self.tuned:
+            if name not in TUNABLE:
+                raise ConfigError(
+                    f"cannot tune plant parameter {name!r}; tunable: {sorted(TUNABLE)}"
+                )
+            lo, hi = TUNABLE[name]
+            if not lo < getattr(self, name) < hi:
+                raise ConfigError(
+                    f"plant {name} is tuned from its value, which must lie in ({lo:g}, {hi:g}) s,"
+                    f" got {getattr(self, name):g}"
+                )
+
+    @property
+    def ideal(self) -> bool:
+        return self.model == "ideal"
+
+    def with_values(self, values: dict[str, float]) -> Plant:
+        """The same plant with some parameters replaced (a tuned delay or τ)."""
+        fields = {"delay_s": self.delay_s, "tau_s": self.tau_s, **values}
+        return Plant(self.model, fields["delay_s"], fields["tau_s"], self.rate_limit, self.tuned)
+
+    def describe(self) -> dict[str, object]:
+        out: dict[str, object] = {"model": self.model}
+        if not self.ideal:
+            out |= {"delay_s": self.delay_s, "tau_s": self.tau_s, "rate_limit": self.rate_limit}
+        if self.tuned:
+            out["tuned"] = list(self.tuned)
+        return out
+
+    def prepare(self, drive: DriveLog, zs: np.ndarray) -> PlantData:
+        """The per-step maps F, G, e (module docstring) for this drive; zs the held headings."""
+        return _delay_lag_maps(drive, zs, self.delay_s, self.tau_s, self.rate_limit)
+
+
+IDEAL = Plant()
+
+
+@dataclass(frozen=True, eq=False)
+class PlantData:
+    """Per step k: F (n−1×3×3), G (n−1×L×3×3) for the commands src (n−1×L, −1: none),
+    the constant part (e z + the held pre-start command, n−1×3) and the rate limit."""
+
+    f: np.ndarray
+    g: np.ndarray
+    src: np.ndarray
+    const: np.ndarray
+    rate_limit: float
+
+
+def _ex(h: float, tau: float) -> tuple[float, float, float]:
+    """e^{−h/τ}, E₁ = ∫₀ʰ e^{−s/τ} ds and E₂ = ∫₀ʰ∫₀ˢ e^{−r/τ} dr ds, stable for all h/τ."""
+    if tau == 0.0:
+        return 0.0, 0.0, 0.0
+    x = h / tau
+    decay = np.exp(-x)
+    e1 = -tau * np.expm1(-x)
+    if x < 0.5:  # x + expm1(−x) = x²/2 − x³/6 + …: sum the series, no cancellation
+        term, e2s = x * x / 2.0, 0.0
+        for i in range(3, 20):
+            e2s += term
+            term *= -x / i
+        e2 = tau * tau * e2s
+    else:
+        e2 = tau * tau * (x + np.expm1(-x))
+    return decay, e1, e2
+
+
+def _piece(h: float, v: float, tau: float, t0: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Φ (3×3), Ψ (3×3) and ε (3) of one stretch of length h over which a command
+    c = [κ_c, κ̇_c, u], t0 seconds into its piece, drives the lag and the kinematics."""
+    decay, e1, e2 = _ex(h, tau)
+    # the command over the stretch, p(s) = p0 + p1 s + p2 s²/2, from c: p = T c
+    t_mat = np.array([[1.0, t0, t0 * t0 / 2.0], [0.0, 1.0, t0], [0.0, 0.0, 1.0]])
+    # q = p − τ p′ + τ² p″ (the lag's particular solution), as q = M p
+    m_mat = np.array([[1.0, -tau, tau * tau], [0.0, 1.0, -tau], [0.0, 0.0, 1.0]])
+    # from q and A₀ = κ_a(0) − q₀: κ_a(h), ∫κ_a and ∬κ_a
+    poly_y = np.array([1.0, h, h * h / 2.0])
+    poly_i1 = np.array([h, h * h / 2.0, h**3 / 6.0])
+    poly_i2 = np.array([h * h / 2.0, h**3 / 6.0, h**4 / 24.0])
+    q_of_c = m_mat @ t_mat
+    e0 = np.array([1.0, 0.0, 0.0])
+    # each of κ_a(h), I₁, I₂ = a·q + b·A₀ with A₀ = y0 − e0·q
+    y_c = (poly_y - decay * e0) @ q_of_c
+    i1_c = (poly_i1 - e1 * e0) @ q_of_c
+    i2_c = (poly_i2 - e2 * e0) @ q_of_c
+    phi = np.array(
+        [
+            [1.0, v * h, v * v * e2],  # d⁺ = d + v θ h + v² I₂ − v z h
+            [0.0, 1.0, v * e1],  # θ⁺ = θ + v I₁
+            [0.0, 0.0, decay],  # κ_a⁺
+        ]
+    )
+    psi = np.vstack([v * v * i2_c, v * i1_c, y_c])
+    eps = np.array([-v * h, 0.0, 0.0])
+    return phi, psi, eps
+
+
+def _delay_lag_maps(
+    drive: DriveLog, zs: np.ndarray, delay: float, tau: float, rate_limit: float
+) -> PlantData:
+    t, v = np.asarray(drive.t, dtype=float), np.asarray(drive.v, dtype=float)
+    n = len(t)
+    steps: list[list[tuple[int, np.ndarray]]] = []
+    fs = np.empty((n - 1, 3, 3))
+    consts = np.empty((n - 1, 3))
+    pre = np.array([float(drive.kappa[0]), 0.0, 0.0])
+    for k in range(n - 1):
+        lo, hi = t[k] - delay, t[k + 1] - delay  # the command times this step sees
+        # breakpoints: command starts t_j inside (lo, hi)
+        first = int(np.searchsorted(t, lo, side="right")) - 1  # command active at lo (−1: pre)
+        cuts = [lo]
+        j = first + 1
+        while j < n - 1 and t[j] < hi:
+            cuts.append(t[j])
+            j += 1
+        cuts.append(hi)
+        f = np.eye(3)
+        contrib: list[tuple[int, np.ndarray]] = []
+        const = np.zeros(3)
+        for piece, (a, b) in enumerate(itertools.pairwise(cuts)):
+            src = first + piece
+            t0 = a - t[src] if src >= 0 else 0.0
+            phi, psi, eps = _piece(b - a, float(v[k]), tau, t0)
+            f = phi @ f
+            contrib = [(s, phi @ g) for s, g in contrib]
+            const = phi @ const + eps * float(zs[k])
+            if src >= 0:
+                contrib.append((src, psi))
+            else:
+                const = const + psi @ pre
+        fs[k], consts[k] = f, const
+        steps.append(contrib)
+    width = max(1, max(len(c) for c in steps))
+    gs = np.zeros((n - 1, width, 3, 3))
+    src = np.full((n - 1, width), -1, dtype=np.int64)
+    for k, contrib in enumerate(steps):
+        for lidx, (s, g) in enumerate(contrib):
+            gs[k, lidx], src[k, lidx] = g, s
+    return PlantData(f=fs, g=gs, src=src, const=consts, rate_limit=rate_limit)
+
+
+def advance(
+    data: PlantData, k: int, dt: float, v: float, z: float, x: np.ndarray,
+    states: np.ndarray, inputs: np.ndarray,
+) -> np.ndarray:
+    """x_{k+1} from x_k = ``x`` with the commands so far (states[:k+1], inputs[:k+1])."""
+    out = np.empty(4)
+    out[:3] = data.f[k] @ x[:3] + data.const[k]
+    for lidx, j in enumerate(data.src[k]):
+        if j >= 0:
+            c = np.array([states[j, 2], states[j, 3], inputs[j]])
+            out[:3] += data.g[k, lidx] @ c
+    out[3] = x[3] + dt * inputs[k]
+    limit = data.rate_limit * dt
+    if abs(out[2] - x[2]) > limit:
+        y1 = x[2] + np.sign(out[2] - x[2]) * limit
+        out[0] = x[0] + dt * v * (x[1] - z) + v * v * dt * dt * (2.0 * x[2] + y1) / 6.0
+        out[1] = x[1] + v * dt * (x[2] + y1) / 2.0
+        out[2] = y1
+    return out
+
+
+def advance_sensitivity(
+    data: PlantData, k: int, dt: float, v: float, x: np.ndarray, x_next: np.ndarray,
+    sens: np.ndarray, dus: np.ndarray,
+) -> np.ndarray:
+    """dx_{k+1}/dθ (4×P) through the same map as :func:`advance` (``dus`` the inputs' dU/dθ)."""
+    out = np.empty_like(sens[k])
+    limited = abs(x_next[2] - x[2]) > data.rate_limit * dt * (1.0 - 1e-12)
+    if limited:
+        sk = sens[k]
+        out[2] = sk[2]
+        out[1] = sk[1] + v * dt * sk[2]
+        out[0] = sk[0] + dt * v * sk[1] + v * v * dt * dt * 0.5 * sk[2]
+    else:
+        out[:3] = data.f[k] @ sens[k, :3]
+        for lidx, j in enumerate(data.src[k]):
+            if j >= 0:
+                dc = np.vstack([sens[j, 2], sens[j, 3], dus[j]])
+                out[:3] += data.g[k, lidx] @ dc
+    out[3] = sens[k, 3] + dt * dus[k]
+    return out
