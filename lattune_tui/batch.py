@@ -26,7 +26,7 @@ from types import FrameType
 from rich.console import Console
 from rich.table import Table
 
-from lattune_core import WEIGHT_NAMES, TuningProblem, tune
+from lattune_core import TuningProblem, tune
 from lattune_core.campaign import (
     CampaignDrive,
     FoldOutcome,
@@ -113,7 +113,7 @@ def results_table(result: TuningResult) -> Table:
     table.add_column("")
     table.add_column("start", justify="right")
     table.add_column("tuned", justify="right")
-    for i, name in enumerate(WEIGHT_NAMES):
+    for i, name in enumerate(result.names):
         table.add_row(name, f"{result.initial_weights[i]:.6g}", f"{result.weights[i]:.6g}")
     table.add_section()
     for key, label in (("d", "Σ Δd²"), ("theta", "Σ Δθ²"), ("kappa", "Σ Δκ²")):
@@ -217,13 +217,7 @@ def run_batch(
     try:
         weights = read_weights(evaluate) if evaluate is not None else None
         train, held_out = _load(logs, validate or [], config, use_intact)
-        problem = TuningProblem(
-            drives=tuple(d.drive for d in train),
-            settings=config.planner,
-            bounds=config.bounds,
-            backend=config.backend,
-            held=config.held,
-        )
+        problem = config.problem(tuple(d.drive for d in train))
         options = config.options_for(config.tuner)
         if folds is not None:  # refuse a bad K before any tuning
             fold_splits([d.group for d in train], [d.drive.n_samples for d in train], folds, seed)

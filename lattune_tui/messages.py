@@ -100,13 +100,7 @@ class RunRequest:
 
     def problem(self) -> TuningProblem:
         config = self.config
-        return TuningProblem(
-            drives=self.drives,
-            settings=config.planner,
-            bounds=config.bounds,
-            backend=config.backend,
-            held=config.held,
-        )
+        return config.problem(self.drives)
 
     def iteration_limit(self) -> int | None:
         """The lower of the run's limit and the tuner's own ``max_iter`` option, if any."""

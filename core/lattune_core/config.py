@@ -4,12 +4,16 @@ Every setting has the paper's default, so an empty file is a valid config; a
 saved config lists everything, so a result can be reproduced from it. Values are
 checked against the dataclasses' type hints (:func:`lattune_core.options.coerce`).
 
+    component = "paper_mpc"        # what is tuned (the paper's planner; the only one so far)
     tuner = "gd"
     backend = "fast"               # or "casadi", the reference planner
     held = ["w_u"]                 # weights held at their start values ([] = all five free)
     max_iter = 50                  # the run's iteration cap (absent: none; --max-iter overrides)
     dask = "local:2"               # on Dask: local:N, tcp://host:8786 or a scheduler file
     [planner]   horizon, ts, x_min, x_max, u_min, u_max, soft_penalty
+    [plant]     model = "ideal" | "delay_lag", delay_s, tau_s, rate_limit, tuned = ["delay_s"]
+    [schedule]  speeds = [5.0, 15.0, 27.0] (m/s; absent: constant weights)
+    [schedule.start]   w_d = [5.0, 0.5, 0.02] (one value per knot, or one for all)
     [weights.start] / [weights.lower] / [weights.upper]   w_d, w_theta, w_kappa, w_kappa_dot, w_u
     [tuners.gd] / [tuners.ukf] / ...   options of each tuner
     [import]    how a ROS 2 bag is imported: pose_topic, reference_topic, reference_csv,
@@ -30,12 +34,19 @@ import tomli_w
 
 from .atomic import atomic_write
 from .backends import BACKENDS, DEFAULT_BACKEND
+from .components.parameters import CONSTANT, Schedule
+from .components.plants import IDEAL, Plant
 from .compute import parse_dask
+from .drive import DriveLog
 from .errors import ConfigError, LattuneError
 from .io.ros2 import ImportSettings
 from .options import coerce, coerce_value
+from .problem import TuningProblem, expand_bounds
 from .settings import HELD_DEFAULT, WEIGHT_NAMES, PlannerSettings, WeightBounds, weights_dict
+from .sim import Simulation
 from .tuning import available_tuners, make_options
+
+COMPONENTS = ("paper_mpc",)
 
 
 @dataclass(frozen=True)
@@ -51,6 +62,38 @@ class TuningConfig:
     max_iter: int | None = None
     import_settings: ImportSettings = field(default_factory=ImportSettings)
     dask: str | None = None  # where the closed loops run: a --dask value (None: this machine)
+    component: str = "paper_mpc"
+    plant: Plant = IDEAL
+    schedule: Schedule = CONSTANT
+    # per-knot start values of scheduled weights ([schedule.start]); others start at bounds.p0
+    schedule_start: Mapping[str, tuple[float, ...]] = field(default_factory=dict)
+
+    def simulation(self) -> Simulation:
+        return Simulation(self.planner, self.plant, self.schedule)
+
+    def problem(self, drives: tuple[DriveLog, ...]) -> TuningProblem:
+        """The tuning problem of this config on ``drives``."""
+        return TuningProblem(
+            drives=drives,
+            settings=self.planner,
+            bounds=self.parameter_bounds(),
+            backend=self.backend,
+            held=self.held,
+            plant=self.plant,
+            schedule=self.schedule,
+        )
+
+    def parameter_bounds(self) -> WeightBounds:
+        """Start values and bounds over θ: the weights at every knot, then the tuned plant
+        parameters, with the per-knot starts of ``[schedule.start]``."""
+        bounds = expand_bounds(self.bounds, self.simulation())
+        if not self.schedule_start:
+            return bounds
+        p0 = bounds.p0.copy()
+        for name, values in self.schedule_start.items():
+            for speed, value in zip(self.schedule.speeds, values, strict=True):
+                p0[bounds.names.index(f"{name}@{speed:g}")] = value
+        return WeightBounds(p0, bounds.p_min, bounds.p_max, bounds.names, bounds.log)
 
     def options_for(self, method: str) -> Any:
         """The options dataclass of ``method``: defaults overridden by this config."""
@@ -65,13 +108,25 @@ class TuningConfig:
         """Every setting, the tuners' defaults included, as plain TOML/JSON values."""
         planner = dataclasses.asdict(self.planner)
         planner["x_min"], planner["x_max"] = list(planner["x_min"]), list(planner["x_max"])
+        schedule: dict[str, Any] = {}
+        if self.schedule.speeds:
+            schedule = {"speeds": list(self.schedule.speeds)}
+            if self.schedule_start:
+                schedule["start"] = {k: list(v) for k, v in self.schedule_start.items()}
+        plant = {k: v for k, v in dataclasses.asdict(self.plant).items() if k != "tuned"}
+        plant["tuned"] = list(self.plant.tuned)
+        if not np.isfinite(plant["rate_limit"]):
+            del plant["rate_limit"]  # TOML has inf, but the default needs no line
         return {
+            "component": self.component,
             "tuner": self.tuner,
             "backend": self.backend,
             "held": list(self.held),
             **({} if self.max_iter is None else {"max_iter": self.max_iter}),
             **({} if self.dask is None else {"dask": self.dask}),
             "planner": planner,
+            "plant": plant,
+            **({"schedule": schedule} if schedule else {}),
             "weights": {
                 "start": weights_dict(self.bounds.p0),
                 "lower": weights_dict(self.bounds.p_min),
@@ -108,12 +163,53 @@ def _held(data: Mapping[str, Any]) -> tuple[str, ...]:
         raise ConfigError("give the held weights as 'held' (or the old 'fixed'), not both")
     key = "fixed" if "fixed" in data else "held"
     held = coerce_value(tuple[str, ...], data.get(key, list(HELD_DEFAULT)), key)
-    bad = [name for name in held if name not in WEIGHT_NAMES]
+    bad = [name for name in held if name.split("@")[0] not in WEIGHT_NAMES]
     if bad:
         raise ConfigError(
             f"{key}: unknown weight(s) {', '.join(bad)}; names are {', '.join(WEIGHT_NAMES)}"
         )
     return held
+
+
+def _plant(table: Any) -> Plant:
+    """``[plant]``: its model and, for delay_lag, the actuator (see :mod:`.components.plants`)."""
+    if not isinstance(table, Mapping):
+        raise ConfigError("[plant] must be a table: model, delay_s, tau_s, rate_limit, tuned")
+    values = dict(table)
+    if "model" in values and not isinstance(values["model"], str):
+        raise ConfigError('plant.model must be a string: "ideal" or "delay_lag"')
+    return coerce(Plant, values, "plant")
+
+
+def _schedule(table: Any) -> tuple[Schedule, dict[str, tuple[float, ...]]]:
+    """``[schedule]``: the speed knots and the per-knot start values of ``[schedule.start]``."""
+    if not isinstance(table, Mapping) or set(table) - {"speeds", "start"}:
+        raise ConfigError("[schedule] takes speeds (m/s) and the table start")
+    speeds = coerce_value(tuple[float, ...], table.get("speeds", []), "schedule.speeds")
+    schedule = Schedule(speeds)
+    start = table.get("start", {})
+    if not isinstance(start, Mapping):
+        raise ConfigError(f"schedule.start must be a table of {', '.join(WEIGHT_NAMES)}")
+    if start and not schedule.speeds:
+        raise ConfigError("schedule.start needs schedule.speeds, the knots its values are at")
+    unknown = sorted(set(start) - set(WEIGHT_NAMES))
+    if unknown:
+        raise ConfigError(
+            f"schedule.start: unknown weight(s) {', '.join(unknown)} of component paper_mpc"
+        )
+    out: dict[str, tuple[float, ...]] = {}
+    for name, value in start.items():
+        where = f"schedule.start.{name}"
+        if isinstance(value, list | tuple):
+            values = coerce_value(tuple[float, ...], list(value), where)
+            if len(values) != len(speeds):
+                raise ConfigError(
+                    f"{where}: {len(values)} values for {len(speeds)} knots {list(speeds)}"
+                )
+        else:
+            values = (coerce_value(float, value, where),) * len(speeds)
+        out[name] = values
+    return schedule, out
 
 
 def _max_iter(data: Mapping[str, Any]) -> int | None:
@@ -132,12 +228,17 @@ def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
     """Validate and build a config; unknown keys are refused so typos do not pass silently."""
     known = {
         "tuner", "backend", "held", "fixed", "max_iter", "dask", "planner", "weights", "tuners",
-        "import",
+        "import", "component", "plant", "schedule",
     }  # fmt: skip
     unknown = sorted(set(data) - known)
     if unknown:
         raise ConfigError(f"unknown config key(s): {', '.join(unknown)}")
+    component = coerce_value(str, data.get("component", "paper_mpc"), "component")
+    if component not in COMPONENTS:
+        raise ConfigError(f"unknown component {component!r}; choose from {', '.join(COMPONENTS)}")
     planner = coerce(PlannerSettings, data.get("planner", {}), "planner")
+    plant = _plant(data.get("plant", {}))
+    schedule, schedule_start = _schedule(data.get("schedule", {}))
     weights = data.get("weights", {})
     if not isinstance(weights, Mapping) or set(weights) - {"start", "lower", "upper"}:
         raise ConfigError("[weights] takes the tables start, lower and upper")
@@ -173,6 +274,10 @@ def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
         max_iter=_max_iter(data),
         import_settings=coerce(ImportSettings, data.get("import", {}), "import"),
         dask=_dask(data),
+        component=component,
+        plant=plant,
+        schedule=schedule,
+        schedule_start=schedule_start,
     )
 
 

@@ -27,7 +27,6 @@ import numpy as np
 from .evaluate import Evaluator
 from .identifiability import informative_rows
 from .problem import TuningProblem
-from .settings import WEIGHT_NAMES
 from .sim import Stopped
 
 NEAR_BOUND = 0.03  # share of log(p_max/p_min) within which a weight is "near" a bound
@@ -91,7 +90,7 @@ def _free(problem: TuningProblem, p: np.ndarray, ident: Mapping[str, Any], j: fl
     """Directions to check: the profile Cov[:, i]/Cov_ii of a determined weight (reach
     √(0.01 J Cov_ii/σ²)), the null-space projection of eᵢ of an undetermined one."""
     free = problem.free_mask
-    names = [n for n, f in zip(WEIGHT_NAMES, free, strict=True) if f]
+    names = [n for n, f in zip(problem.names, free, strict=True) if f]
     k = len(names)
     dirs, determined, reach = np.eye(k), np.zeros(k, dtype=bool), np.full(k, np.inf)
     undetermined: frozenset[str] = frozenset()

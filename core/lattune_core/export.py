@@ -21,7 +21,7 @@ from .atomic import atomic_write
 from .config import TuningConfig
 from .drive import DriveLog
 from .errors import LattuneError
-from .settings import weights_dict
+from .settings import WEIGHT_NAMES, weights_dict
 from .tuning import TuningResult
 
 
@@ -80,8 +80,11 @@ def result_document(
     if not np.all(np.isfinite(result.weights)):
         raise ExportError("refusing to export non-finite weights")
     doc: dict[str, Any] = {
-        "weights": weights_dict(result.weights),
-        "initial_weights": weights_dict(result.initial_weights),
+        "weights": weights_dict(result.weights, result.names),
+        "initial_weights": weights_dict(result.initial_weights, result.names),
+        "component": "paper_mpc",
+        "plant": dict(result.simulation.get("plant", {"model": "ideal"})),
+        "parameters": parameters_section(result),
         "cost_initial": result.cost_initial,
         "cost_final": result.cost_final,
         "deviations": {"initial": result.deviations_initial, "final": result.deviations_final},
@@ -113,13 +116,39 @@ def result_document(
     return _finite(doc)
 
 
+def parameters_section(result: TuningResult) -> dict[str, Any]:
+    """Each weight's tuned value, or its values at the schedule's speed knots, and the
+    tuned plant parameters: the result's ``parameters``."""
+    speeds = list(result.simulation.get("schedule", {}).get("speeds", []))
+    values = result.parameters
+    out: dict[str, Any] = {"schedule": "speed_schedule" if speeds else "constant"}
+    if speeds:
+        out["speeds"] = speeds
+        out["weights"] = {w: [values[f"{w}@{v:g}"] for v in speeds] for w in WEIGHT_NAMES}
+    else:
+        out["weights"] = {w: values[w] for w in WEIGHT_NAMES}
+    out["plant"] = {n: v for n, v in values.items() if "@" not in n and n not in WEIGHT_NAMES}
+    return out
+
+
 def ros2_parameters(
-    weights: np.ndarray, node: str = "lateral_planner", comments: Sequence[str] = ()
+    result_or_weights: TuningResult | np.ndarray,
+    node: str = "lateral_planner",
+    comments: Sequence[str] = (),
 ) -> str:
-    """The weights as a ROS 2 parameter file for ``node``, after ``comments`` (one line each)."""
+    """The weights as a ROS 2 parameter file for ``node``, after ``comments`` (one line each):
+    one value per weight, or per scheduled weight an array over ``schedule_speeds``."""
     header = "".join(f"# {' '.join(line.split())}\n" for line in comments)
+    if isinstance(result_or_weights, np.ndarray):
+        params: dict[str, Any] = weights_dict(result_or_weights)
+    else:
+        section = parameters_section(result_or_weights)
+        params = dict(section["weights"])
+        if "speeds" in section:
+            params["schedule_speeds"] = section["speeds"]
+        params |= section["plant"]
     return header + yaml.safe_dump(
-        {node: {"ros__parameters": weights_dict(weights)}},
+        {node: {"ros__parameters": params}},
         sort_keys=False,
         default_flow_style=False,
     )
@@ -159,7 +188,7 @@ def write_result(
     elif suffix in (".yaml", ".yml"):
         if not np.all(np.isfinite(result.weights)):
             raise ExportError("refusing to export non-finite weights")
-        text = ros2_parameters(result.weights, node, yaml_comments(result, drives))
+        text = ros2_parameters(result, node, yaml_comments(result, drives))
     else:
         raise ExportError(f"{target}: choose a .json (result) or .yaml (ROS 2 parameters) file")
     return _write_text(target, text, force)

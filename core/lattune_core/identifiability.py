@@ -121,20 +121,27 @@ def identifiability(
     r, jac = residual_jacobian_log(evaluator, weights, should_stop)
     if not (np.all(np.isfinite(r)) and np.all(np.isfinite(jac))):
         return {"available": False, "reason": "a closed-loop run failed at these weights"}
-    return identifiability_report(r, jac, weights, free, informative_rows(evaluator.drives))
+    return identifiability_report(
+        r, jac, weights, free, informative_rows(evaluator.drives), evaluator.sim.parameter_names
+    )
 
 
 def identifiability_report(
-    r: np.ndarray, jac: np.ndarray, weights: np.ndarray, free: np.ndarray, informative: np.ndarray
+    r: np.ndarray,
+    jac: np.ndarray,
+    weights: np.ndarray,
+    free: np.ndarray,
+    informative: np.ndarray,
+    all_names: tuple[str, ...] = WEIGHT_NAMES,
 ) -> dict[str, Any]:
-    """The report of :func:`identifiability` from residuals and ∂r/∂log p (M×5)."""
+    """The report of :func:`identifiability` from residuals and ∂r/∂log p (M×P)."""
     rows = jac[informative]
     values, vectors = np.linalg.eigh(2.0 * rows.T @ rows)
     order = np.argsort(values)[::-1]
     values, vectors = values[order], vectors[:, order]
-    scale = np.ones(5) / np.sqrt(5.0)
+    scale = np.ones(len(all_names)) / np.sqrt(len(all_names))
     cov = gauss_newton_covariance(r, jac[:, free], informative)
-    names = [n for n, f in zip(WEIGHT_NAMES, free, strict=True) if f]
+    names = [n for n, f in zip(all_names, free, strict=True) if f]
     p_free = weights[free]
     return {
         "available": True,

@@ -362,11 +362,12 @@ def run_reference(
     weights = sim.schedule.per_sample(theta[None, :], hats, len(sim.weight_names))[0]
     zs = np.array([held_heading(drive, settings, k) for k in range(n - 1)])
     lag = None if plant.ideal else plant.prepare(drive, zs)
-    states = np.full((n, 4), np.nan)
+    states = np.full((n, 4), np.nan)  # the planner's: [d, θ, κ_p, κ̇_p] on a delay_lag plant
+    vehicle = np.full((n, 4), np.nan)  # what the vehicle did: [d, θ, κ_a, κ̇_a]
     inputs = np.full(n - 1, np.nan)
     softened = np.zeros(n - 1, dtype=bool)
     x = initial_state(drive)
-    states[0] = x
+    states[0] = vehicle[0] = x
     dt = drive.dt
     for k in range(n - 1):
         if should_stop is not None and k % 64 == 0 and should_stop():
@@ -377,19 +378,26 @@ def run_reference(
             plan = planner.solve(x, v, s, ref, weights[k if len(weights) > 1 else 0])
         except SolverError as exc:
             failure = f"sample {k} (t = {drive.t[k]:.2f} s): {exc}"
-            return Trace(states, inputs, np.flatnonzero(softened), failure)
+            return Trace(vehicle, inputs, np.flatnonzero(softened), failure)
         inputs[k] = plan.u[0]
         if lag is None:
             x = advance(x, plan.u[0], v, float(dt[k]), float(zs[k]))
+            vehicle[k + 1] = x
         else:
-            x = plants.advance(lag, k, float(dt[k]), v, float(zs[k]), x, states, inputs)
+            x, actual = plants.advance(
+                lag, k, float(dt[k]), v, float(zs[k]), x, vehicle[k, 2:], states, inputs
+            )
+            vehicle[k + 1] = [x[0], x[1], *actual]
         states[k + 1] = x
         softened[k] = plan.softened
-    return Trace(states, inputs, np.flatnonzero(softened))
+    return Trace(vehicle, inputs, np.flatnonzero(softened))
 
 
 def step_reference(
-    drive: DriveLog, sim: Simulation | PlannerSettings, k: int, states: np.ndarray,
+    drive: DriveLog,
+    sim: Simulation | PlannerSettings,
+    k: int,
+    states: np.ndarray,
     theta: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """One closed-loop step for many (x, θ) pairs (ideal plant); failed QPs apply u = 0

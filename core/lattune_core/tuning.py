@@ -41,7 +41,7 @@ from .evaluate import (
 from .identifiability import identifiability
 from .options import coerce
 from .problem import TuningProblem, total_deviations
-from .settings import weights_dict
+from .settings import WEIGHT_NAMES, weights_dict
 from .sim import ClosedLoopRun, Stopped
 
 T = TypeVar("T")
@@ -106,6 +106,13 @@ class TuningResult:
     extra: Mapping[str, Any] = field(default_factory=dict)
     diagnosis: Diagnosis | None = None
     compute: Mapping[str, Any] = field(default_factory=dict)  # Evaluator.describe()
+    names: tuple[str, ...] = WEIGHT_NAMES  # θ's entry names (TuningProblem.names)
+    simulation: Mapping[str, Any] = field(default_factory=dict)  # plant and schedule
+
+    @property
+    def parameters(self) -> dict[str, float]:
+        """The tuned θ by name."""
+        return weights_dict(self.weights, self.names)
 
     @property
     def success(self) -> bool:
@@ -557,7 +564,11 @@ def _tune_from_starts(
     for i, (point, result) in enumerate(zip(points, outcomes, strict=True)):
         if isinstance(result, ConfigError):
             report.append(
-                {"start": i, "initial_weights": weights_dict(point), "error": str(result)}
+                {
+                    "start": i,
+                    "initial_weights": weights_dict(point, problem.names),
+                    "error": str(result),
+                }
             )
             continue
         results.append(result)
@@ -565,8 +576,8 @@ def _tune_from_starts(
         report.append(
             {
                 "start": i,
-                "initial_weights": weights_dict(point),
-                "weights": weights_dict(result.weights),
+                "initial_weights": weights_dict(point, problem.names),
+                "weights": weights_dict(result.weights, problem.names),
                 "cost_initial": result.cost_initial,
                 "cost": result.cost_final,
                 "nit": result.nit,
@@ -670,6 +681,11 @@ def _tune(
         options=dataclasses.asdict(opts),
         extra=extra,
         compute=evaluator.describe(),
+        names=problem.names,
+        simulation={
+            "plant": problem.plant.describe(),
+            "schedule": problem.schedule.describe(),
+        },
     )
     if not explain or "cluster_lost" in extra:  # a lost cluster: nothing to explain it on
         return result

@@ -141,7 +141,7 @@ existing file is replaced only after you confirm. Escape goes back without writi
     def _preview(self) -> str:
         if self._is_yaml():
             comments = yaml_comments(self.result, self.drives)
-            return ros2_parameters(self.result.weights, self._node(), comments)
+            return ros2_parameters(self.result, self._node(), comments)
         try:
             document = result_document(self.result, self.drives, self.config, self.sections)
         except ExportError as exc:

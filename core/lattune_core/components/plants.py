@@ -5,25 +5,28 @@
 ``delay_lag``: the component commands a curvature profile, which reaches the
 road through a dead time T_d, a first-order lag τ and a rate limit r:
 
-    κ_c(t) = the command issued at the last sample t_j ≤ t,
-             κ_c,j + κ̇_c,j (t − t_j) + u_j (t − t_j)²/2 (the paper planner's plan from its
-             measured state: x_j = [d, θ, κ_a, κ̇_c] and its input u_j),
+    κ_c(t) = κ_p,j + κ̇_p,j (t − t_j) + u_j (t − t_j)²/2 for t_j ≤ t < t_{j+1}: the
+             plan made at sample j, from the plan's own curvature κ_p and rate κ̇_p
+             there (trajectory stitching, as production planners do: planning κ
+             from the measured one would restart each plan from where the wheels
+             were T_d ago), and from the measured d and θ,
     τ κ̇_a(t) + κ_a(t) = κ_c(t − T_d),     |κ̇_a| ≤ r,
     θ̇ = v κ_a,   ḋ = v (θ − θ_r),          v replayed from the recording.
 
+The plan's κ_p, κ̇_p evolve as in the planner's model (κ̇_p⁺ = κ̇_p + Δt u, …); the
+vehicle's d, θ, κ_a and κ̇_a are what the run reports and the cost compares.
 Before the first sample the command is the recorded κ₀ held. Between samples
 the delayed command is a sequence of quadratic pieces (one per command it
 spans), and the lag driven by a quadratic has the closed form
-κ_a = q(t) + (κ_a(0) − q(0)) e^{−t/τ} with q = p − τ p′ + τ² p″, so each step is an
-exact linear map of [d, θ, κ_a] and the commands it spans:
+κ_a = q(t) + (κ_a(0) − q(0)) e^{−t/τ} with q = p − τ p′ + τ² p″, so each step is
+an exact linear map of the vehicle's ξ = [d, θ, κ_a, κ̇_a] and the commands it spans:
 
-    [d, θ, κ_a]⁺ = F_k [d, θ, κ_a] + Σ_l G_k,l c_{j(k,l)} + e_k z_k + g_pre,k,
+    ξ⁺ = F_k ξ + Σ_l G_k,l c_{j(k,l)} + e_k z_k + g_pre,k,     c_j = [κ_p,j, κ̇_p,j, u_j].
 
-c_j = [κ_c,j, κ̇_c,j, u_j]. F, G, e depend on the recording's times and speeds and
-on T_d and τ only, so they are computed once per drive (:meth:`Plant.prepare`),
-and a run (states, and its sensitivities through the same maps) stays one
-compiled pass. The component's own memory κ̇_c evolves as in its model,
-κ̇_c⁺ = κ̇_c + Δt u. With T_d = τ = 0 every step equals the ideal one to rounding.
+F, G, e depend on the recording's times and speeds and on T_d and τ only, so
+they are computed once per drive (:meth:`Plant.prepare`), and a run (states, and
+its sensitivities through the same maps) stays one compiled pass. With
+T_d = τ = 0 every step equals the ideal one to rounding.
 
 The rate limit, where it binds, holds κ_a to r·Δt per step and takes it as a ramp
 over the step for θ and d (it acts at the recorded sample rate).
@@ -74,7 +77,7 @@ class Plant:
         object.__setattr__(self, "rate_limit", float(self.rate_limit))
         if self.model == "ideal" and (self.delay_s or self.tau_s or self.tuned):
             raise ConfigError(
-                "the ideal plant has no dead time or lag: set plant model = \"delay_lag\""
+                'the ideal plant has no dead time or lag: set plant model = "delay_lag"'
             )
         for name in self.tuned:
             if name not in TUNABLE:
@@ -115,8 +118,8 @@ IDEAL = Plant()
 
 @dataclass(frozen=True, eq=False)
 class PlantData:
-    """Per step k: F (n−1×3×3), G (n−1×L×3×3) for the commands src (n−1×L, −1: none),
-    the constant part (e z + the held pre-start command, n−1×3) and the rate limit."""
+    """Per step k: F (n−1×4×4), G (n−1×L×4×3) for the commands src (n−1×L, −1: none),
+    the constant part (e z + the held pre-start command, n−1×4) and the rate limit."""
 
     f: np.ndarray
     g: np.ndarray
@@ -144,8 +147,9 @@ def _ex(h: float, tau: float) -> tuple[float, float, float]:
 
 
 def _piece(h: float, v: float, tau: float, t0: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Φ (3×3), Ψ (3×3) and ε (3) of one stretch of length h over which a command
-    c = [κ_c, κ̇_c, u], t0 seconds into its piece, drives the lag and the kinematics."""
+    """Φ (4×4), Ψ (4×3) and ε (4) of one stretch of length h over which a command
+    c = [κ, κ̇, u], t0 seconds into its piece, drives the lag and the kinematics; the
+    fourth row is the actuator's rate κ̇_a at the stretch's end."""
     decay, e1, e2 = _ex(h, tau)
     # the command over the stretch, p(s) = p0 + p1 s + p2 s²/2, from c: p = T c
     t_mat = np.array([[1.0, t0, t0 * t0 / 2.0], [0.0, 1.0, t0], [0.0, 0.0, 1.0]])
@@ -159,17 +163,20 @@ def _piece(h: float, v: float, tau: float, t0: float) -> tuple[np.ndarray, np.nd
     e0 = np.array([1.0, 0.0, 0.0])
     # each of κ_a(h), I₁, I₂ = a·q + b·A₀ with A₀ = y0 − e0·q
     y_c = (poly_y - decay * e0) @ q_of_c
+    rate_decay = decay / tau if tau > 0 else 0.0  # κ̇_a = q₁ + q₂ s − A₀ e^{−s/τ}/τ
+    rate_c = (np.array([0.0, 1.0, h]) + rate_decay * e0) @ q_of_c
     i1_c = (poly_i1 - e1 * e0) @ q_of_c
     i2_c = (poly_i2 - e2 * e0) @ q_of_c
     phi = np.array(
         [
-            [1.0, v * h, v * v * e2],  # d⁺ = d + v θ h + v² I₂ − v z h
-            [0.0, 1.0, v * e1],  # θ⁺ = θ + v I₁
-            [0.0, 0.0, decay],  # κ_a⁺
+            [1.0, v * h, v * v * e2, 0.0],  # d⁺ = d + v θ h + v² I₂ − v z h
+            [0.0, 1.0, v * e1, 0.0],  # θ⁺ = θ + v I₁
+            [0.0, 0.0, decay, 0.0],  # κ_a⁺
+            [0.0, 0.0, -rate_decay, 0.0],  # κ̇_a⁺: from κ_a(0), never from the old rate
         ]
     )
-    psi = np.vstack([v * v * i2_c, v * i1_c, y_c])
-    eps = np.array([-v * h, 0.0, 0.0])
+    psi = np.vstack([v * v * i2_c, v * i1_c, y_c, rate_c])
+    eps = np.array([-v * h, 0.0, 0.0, 0.0])
     return phi, psi, eps
 
 
@@ -179,8 +186,8 @@ def _delay_lag_maps(
     t, v = np.asarray(drive.t, dtype=float), np.asarray(drive.v, dtype=float)
     n = len(t)
     steps: list[list[tuple[int, np.ndarray]]] = []
-    fs = np.empty((n - 1, 3, 3))
-    consts = np.empty((n - 1, 3))
+    fs = np.empty((n - 1, 4, 4))
+    consts = np.empty((n - 1, 4))
     pre = np.array([float(drive.kappa[0]), 0.0, 0.0])
     for k in range(n - 1):
         lo, hi = t[k] - delay, t[k + 1] - delay  # the command times this step sees
@@ -192,9 +199,9 @@ def _delay_lag_maps(
             cuts.append(t[j])
             j += 1
         cuts.append(hi)
-        f = np.eye(3)
+        f = np.eye(4)
         contrib: list[tuple[int, np.ndarray]] = []
-        const = np.zeros(3)
+        const = np.zeros(4)
         for piece, (a, b) in enumerate(itertools.pairwise(cuts)):
             src = first + piece
             t0 = a - t[src] if src >= 0 else 0.0
@@ -209,7 +216,7 @@ def _delay_lag_maps(
         fs[k], consts[k] = f, const
         steps.append(contrib)
     width = max(1, max(len(c) for c in steps))
-    gs = np.zeros((n - 1, width, 3, 3))
+    gs = np.zeros((n - 1, width, 4, 3))
     src = np.full((n - 1, width), -1, dtype=np.int64)
     for k, contrib in enumerate(steps):
         for lidx, (s, g) in enumerate(contrib):
@@ -218,43 +225,69 @@ def _delay_lag_maps(
 
 
 def advance(
-    data: PlantData, k: int, dt: float, v: float, z: float, x: np.ndarray,
-    states: np.ndarray, inputs: np.ndarray,
-) -> np.ndarray:
-    """x_{k+1} from x_k = ``x`` with the commands so far (states[:k+1], inputs[:k+1])."""
-    out = np.empty(4)
-    out[:3] = data.f[k] @ x[:3] + data.const[k]
+    data: PlantData,
+    k: int,
+    dt: float,
+    v: float,
+    z: float,
+    x: np.ndarray,
+    actual: np.ndarray,
+    states: np.ndarray,
+    inputs: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The planner's state x_{k+1} = [d, θ, κ_p, κ̇_p] and the vehicle's [κ_a, κ̇_a] at
+    k+1, from x_k = ``x``, ``actual`` at k and the commands so far (states, inputs to k)."""
+    xi = np.array([x[0], x[1], actual[0], actual[1]])
+    out = data.f[k] @ xi + data.const[k]
     for lidx, j in enumerate(data.src[k]):
         if j >= 0:
             c = np.array([states[j, 2], states[j, 3], inputs[j]])
-            out[:3] += data.g[k, lidx] @ c
-    out[3] = x[3] + dt * inputs[k]
+            out += data.g[k, lidx] @ c
     limit = data.rate_limit * dt
     if abs(out[2] - x[2]) > limit:
-        y1 = x[2] + np.sign(out[2] - x[2]) * limit
+        sign = np.sign(out[2] - x[2])
+        y1 = x[2] + sign * limit
         out[0] = x[0] + dt * v * (x[1] - z) + v * v * dt * dt * (2.0 * x[2] + y1) / 6.0
         out[1] = x[1] + v * dt * (x[2] + y1) / 2.0
         out[2] = y1
-    return out
+        out[3] = sign * data.rate_limit
+    u = inputs[k]
+    plan = np.array([out[0], out[1], x[2] + dt * x[3] + dt * dt / 2.0 * u, x[3] + dt * u])
+    return plan, out[2:]
 
 
 def advance_sensitivity(
-    data: PlantData, k: int, dt: float, v: float, x: np.ndarray, x_next: np.ndarray,
-    sens: np.ndarray, dus: np.ndarray,
-) -> np.ndarray:
-    """dx_{k+1}/dθ (4×P) through the same map as :func:`advance` (``dus`` the inputs' dU/dθ)."""
-    out = np.empty_like(sens[k])
-    limited = abs(x_next[2] - x[2]) > data.rate_limit * dt * (1.0 - 1e-12)
+    data: PlantData,
+    k: int,
+    dt: float,
+    v: float,
+    limited: bool,
+    sens: np.ndarray,
+    sens_actual: np.ndarray,
+    dus: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """d/dθ of :func:`advance`'s two results (4×P, 2×P), from the planner's states' and
+    the vehicle's sensitivities to k and the inputs' dU/dθ (``dus``)."""
+    xi = np.vstack([sens[k, :2], sens_actual[k]])
+    out = np.empty_like(xi)
     if limited:
-        sk = sens[k]
-        out[2] = sk[2]
-        out[1] = sk[1] + v * dt * sk[2]
-        out[0] = sk[0] + dt * v * sk[1] + v * v * dt * dt * 0.5 * sk[2]
+        out[2] = xi[2]
+        out[1] = xi[1] + v * dt * xi[2]
+        out[0] = xi[0] + dt * v * xi[1] + v * v * dt * dt * 0.5 * xi[2]
+        out[3] = 0.0
     else:
-        out[:3] = data.f[k] @ sens[k, :3]
+        out[:] = data.f[k] @ xi
         for lidx, j in enumerate(data.src[k]):
             if j >= 0:
                 dc = np.vstack([sens[j, 2], sens[j, 3], dus[j]])
-                out[:3] += data.g[k, lidx] @ dc
-    out[3] = sens[k, 3] + dt * dus[k]
-    return out
+                out += data.g[k, lidx] @ dc
+    sk = sens[k]
+    plan = np.vstack(
+        [out[0], out[1], sk[2] + dt * sk[3] + dt * dt / 2.0 * dus[k], sk[3] + dt * dus[k]]
+    )
+    return plan, out[2:]
+
+
+def rate_limited(data: PlantData, k: int, dt: float, before: float, after: float) -> bool:
+    """Whether the rate limit bound κ_a on step k (``advance`` moved it by exactly r·Δt)."""
+    return abs(after - before) >= data.rate_limit * dt * (1.0 - 1e-12)

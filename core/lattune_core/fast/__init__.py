@@ -157,10 +157,10 @@ def _proved(status: int) -> str | None:
 
 _NO_PLANT = kernels.PlantArrays(
     0,
-    np.zeros((1, 3, 3)),
-    np.zeros((1, 1, 3, 3)),
+    np.zeros((1, 4, 4)),
+    np.zeros((1, 1, 4, 3)),
     np.full((1, 1), -1, dtype=np.int64),
-    np.zeros((1, 3)),
+    np.zeros((1, 4)),
     float("inf"),
 )
 _PLANT_DATA: weakref.WeakValueDictionary[tuple[str, PlannerSettings, plants.Plant], object] = (
@@ -231,8 +231,14 @@ class _Runs:
         self.inputs = np.full((m, n - 1), np.nan)
         self.sens = np.full((m, n if sens else 1, 4, p), np.nan)
         self.sens[:, 0] = 0.0
-        lagged_sens = sens and self.plant is not None
+        lagged = self.plant is not None
+        lagged_sens = sens and lagged
         self.dus = np.full((m, n if lagged_sens else 1, p if lagged_sens else 1), np.nan)
+        # the vehicle's κ_a, κ̇_a on a delay_lag plant (the planner's κ_p, κ̇_p are in states)
+        self.actual = np.full((m, n if lagged else 1, 2), np.nan)
+        self.actual[:, 0] = self.data.x0[2], 0.0
+        self.sens_actual = np.full((m, n if lagged_sens else 1, 2, p), np.nan)
+        self.sens_actual[:, 0] = 0.0
         self.softened = np.zeros((m, n - 1), dtype=bool)
         self.failure: list[str | None] = [None] * m
         self.kstart = np.zeros(m, dtype=np.int64)
@@ -266,6 +272,8 @@ class _Runs:
             self.status[chunk],
             _NO_PLANT if self.plant is None else self.plant.arrays,
             self.dus[chunk],
+            self.actual[chunk],
+            self.sens_actual[chunk],
         )
 
     def reference_step(self, i: int) -> None:
@@ -289,8 +297,10 @@ class _Runs:
             a, b, e = discretize(v, dt)
             self.states[i, k + 1] = a @ x + b * plan.u[0] + e * z
         else:
-            self.states[i, k + 1] = plants.advance(
-                self.plant.data, k, dt, v, z, x, self.states[i], self.inputs[i]
+            data = self.plant.data
+            before = self.actual[i, k, 0]
+            self.states[i, k + 1], self.actual[i, k + 1] = plants.advance(
+                data, k, dt, v, z, x, self.actual[i, k], self.states[i], self.inputs[i]
             )
         if self.want_sens:
             du_dx, du_dp = step_derivative(x, v, s, ref, p, self.settings, plan)
@@ -301,8 +311,9 @@ class _Runs:
                 self.sens[i, k + 1] = a @ sk + np.outer(b, dus)
             else:
                 self.dus[i, k] = dus
-                self.sens[i, k + 1] = plants.advance_sensitivity(
-                    self.plant.data, k, dt, v, x, self.states[i, k + 1], self.sens[i], self.dus[i]
+                limited = plants.rate_limited(data, k, dt, before, self.actual[i, k + 1, 0])
+                self.sens[i, k + 1], self.sens_actual[i, k + 1] = plants.advance_sensitivity(
+                    data, k, dt, v, limited, self.sens[i], self.sens_actual[i], self.dus[i]
                 )
         self.kstart[i] = k + 1
 
@@ -334,15 +345,24 @@ class _Runs:
         return [
             (
                 Trace(
-                    self.states[i],
+                    self._vehicle(self.states[i], self.actual[i]),
                     self.inputs[i],
                     np.flatnonzero(self.softened[i]),
                     self.failure[i],
                 ),
-                self.sens[i],
+                self._vehicle(self.sens[i], self.sens_actual[i]),
             )
             for i in range(m)
         ]
+
+    def _vehicle(self, planner: np.ndarray, actual: np.ndarray) -> np.ndarray:
+        """What the vehicle did: the planner's d and θ with, on a delay_lag plant, the
+        vehicle's own κ_a and κ̇_a in place of the plan's (states or sensitivities)."""
+        if self.plant is None or planner.shape[0] != actual.shape[0]:
+            return planner
+        out = planner.copy()
+        out[:, 2:4] = actual
+        return out
 
 
 # relative step of the central differences for tuned plant parameters (delay, τ)
@@ -455,7 +475,10 @@ _STEP_WARM: weakref.WeakKeyDictionary[
 
 
 def step(
-    drive: DriveLog, sim: Simulation | PlannerSettings, k: int, states: np.ndarray,
+    drive: DriveLog,
+    sim: Simulation | PlannerSettings,
+    k: int,
+    states: np.ndarray,
     theta: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Advance m states from sample k with their own parameters θ in one compiled call.
@@ -508,6 +531,8 @@ def step(
         status,
         _NO_PLANT,
         np.empty((m, 1, 1)),
+        np.empty((m, 1, 2)),
+        np.empty((m, 1, 2, 1)),
     )
     out = window[:, 1]
     failed = np.zeros(m, dtype=bool)

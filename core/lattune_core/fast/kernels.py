@@ -821,15 +821,16 @@ def _propagate(
 @njit(cache=True)
 def _plant_step(
     i: int, k: int, x: np.ndarray, dt: float, v: float, z: float, states: np.ndarray,
-    inputs: np.ndarray, pf: np.ndarray, pg: np.ndarray, psrc: np.ndarray, pc: np.ndarray,
-    rate: float, out: np.ndarray,
+    inputs: np.ndarray, actual: np.ndarray, plant: PlantArrays, out: np.ndarray,
 ) -> bool:
-    """The delay_lag plant's step (``components.plants.advance``); True where the rate
-    limit binds."""
-    for r in range(3):
-        acc = pc[k, r]
-        for cc in range(3):
-            acc += pf[k, r, cc] * x[cc]
+    """The vehicle's ξ = [d, θ, κ_a, κ̇_a] at k+1 into ``out`` on the delay_lag plant
+    (``components.plants.advance``); True where the rate limit binds."""
+    pf, pg, psrc = plant.f, plant.g, plant.src
+    xi = (x[0], x[1], actual[i, k, 0], actual[i, k, 1])
+    for r in range(4):
+        acc = plant.const[k, r]
+        for cc in range(4):
+            acc += pf[k, r, cc] * xi[cc]
         for lidx in range(psrc.shape[1]):
             j = psrc[k, lidx]
             if j >= 0:
@@ -839,34 +840,41 @@ def _plant_step(
                     + pg[k, lidx, r, 2] * inputs[i, j]
                 )
         out[r] = acc
-    out[3] = x[3] + dt * inputs[i, k]
+    rate = plant.rate
     limit = rate * dt
-    if abs(out[2] - x[2]) > limit:
-        y1 = x[2] + (limit if out[2] > x[2] else -limit)
-        out[0] = x[0] + dt * v * (x[1] - z) + v * v * dt * dt * (2.0 * x[2] + y1) / 6.0
-        out[1] = x[1] + v * dt * (x[2] + y1) / 2.0
+    if abs(out[2] - xi[2]) > limit:
+        up = out[2] > xi[2]
+        y1 = xi[2] + (limit if up else -limit)
+        out[0] = x[0] + dt * v * (x[1] - z) + v * v * dt * dt * (2.0 * xi[2] + y1) / 6.0
+        out[1] = x[1] + v * dt * (xi[2] + y1) / 2.0
         out[2] = y1
+        out[3] = rate if up else -rate
         return True
     return False
 
 
 @njit(cache=True)
 def _plant_sensitivity(
-    i: int, k: int, dt: float, v: float, limited: bool, sens: np.ndarray, dus: np.ndarray,
-    pf: np.ndarray, pg: np.ndarray, psrc: np.ndarray,
+    i: int, k: int, dt: float, v: float, limited: bool, sens: np.ndarray,
+    sens_actual: np.ndarray, dus: np.ndarray, plant: PlantArrays,
 ) -> None:
-    """sens[i, k+1] through the delay_lag plant's map (``plants.advance_sensitivity``)."""
-    sk, out = sens[i, k], sens[i, k + 1]
+    """The vehicle's d, θ, κ_a, κ̇_a sensitivities at k+1 through the delay_lag plant's map
+    (``plants.advance_sensitivity``) into sens[i, k+1, :2] and sens_actual[i, k+1]."""
+    pf, pg, psrc = plant.f, plant.g, plant.src
+    sk, ak = sens[i, k], sens_actual[i, k]
+    out = np.empty(4)
     for col in range(dus.shape[2]):
+        xi = (sk[0, col], sk[1, col], ak[0, col], ak[1, col])
         if limited:
-            out[2, col] = sk[2, col]
-            out[1, col] = sk[1, col] + v * dt * sk[2, col]
-            out[0, col] = sk[0, col] + dt * v * sk[1, col] + v * v * dt * dt * 0.5 * sk[2, col]
+            out[2] = xi[2]
+            out[1] = xi[1] + v * dt * xi[2]
+            out[0] = xi[0] + dt * v * xi[1] + v * v * dt * dt * 0.5 * xi[2]
+            out[3] = 0.0
         else:
-            for r in range(3):
+            for r in range(4):
                 acc = 0.0
-                for cc in range(3):
-                    acc += pf[k, r, cc] * sk[cc, col]
+                for cc in range(4):
+                    acc += pf[k, r, cc] * xi[cc]
                 for lidx in range(psrc.shape[1]):
                     j = psrc[k, lidx]
                     if j >= 0:
@@ -875,8 +883,9 @@ def _plant_sensitivity(
                             + pg[k, lidx, r, 1] * sens[i, j, 3, col]
                             + pg[k, lidx, r, 2] * dus[i, j, col]
                         )
-                out[r, col] = acc
-        out[3, col] = sk[3, col] + dt * dus[i, k, col]
+                out[r] = acc
+        sens[i, k + 1, 0, col], sens[i, k + 1, 1, col] = out[0], out[1]
+        sens_actual[i, k + 1, 0, col], sens_actual[i, k + 1, 1, col] = out[2], out[3]
 
 
 @njit(cache=True, nogil=True)
@@ -900,6 +909,8 @@ def closed_loops(
     status: np.ndarray,
     plant: PlantArrays,
     dus: np.ndarray,
+    actual: np.ndarray,
+    sens_actual: np.ndarray,
 ) -> None:
     """Closed-loop runs for m parameter sets, set i from sample kstart[i] on.
 
@@ -909,8 +920,10 @@ def closed_loops(
     left there and status[i] tells why (the caller takes that step with the
     reference planner and calls again); finished runs get kstart[i] = n − 1.
     Sensitivities S = dx/dθ (m×n×4×P) follow S⁺ = A S + B dU₀/dθ on the ideal plant,
-    and the plant's own map on ``delay_lag`` (``plant.kind`` 1), which keeps each
-    step's dU₀/dθ in ``dus`` (m×n×P) for the commands the delay reaches back to.
+    and the plant's own map on ``delay_lag`` (``plant.kind`` 1): there ``states`` are
+    the planner's [d, θ, κ_p, κ̇_p], ``actual`` (m×n×2) the vehicle's κ_a, κ̇_a with
+    their sensitivities in ``sens_actual``, and ``dus`` (m×n×P) keeps each step's
+    dU₀/dθ for the commands the delay reaches back to.
     """
     n_steps, horizon = v.shape[0] - 1, zh.shape[1]
     a, b, e = np.empty((4, 4)), np.empty(4), np.empty(4)
@@ -936,20 +949,30 @@ def closed_loops(
             if want_sens:
                 derivative(m, horizon, v[k], rh[k], p, c, w)
                 _input_sensitivity(w.fv[_DERIV], sens[i, k], fac[i, ks], dv)
+            _step_matrices(v[k], dt[k], a, b, e)
             if lagged:
                 limited = _plant_step(
-                    i, k, x, dt[k], v[k], zs[k], states, inputs, plant.f, plant.g, plant.src,
-                    plant.const, plant.rate, nxt,
+                    i, k, x, dt[k], v[k], zs[k], states, inputs, actual, plant, nxt
                 )
-                for r in range(4):
-                    states[i, k + 1, r] = nxt[r]
+                for r in range(2, 4):  # the plan's κ_p, κ̇_p: the planner's own model
+                    acc = b[r] * u0 + e[r] * zs[k]
+                    for col in range(4):
+                        acc += a[r, col] * x[col]
+                    states[i, k + 1, r] = acc
+                states[i, k + 1, 0], states[i, k + 1, 1] = nxt[0], nxt[1]
+                actual[i, k + 1, 0], actual[i, k + 1, 1] = nxt[2], nxt[3]
                 if want_sens:
                     dus[i, k] = dv
                     _plant_sensitivity(
-                        i, k, dt[k], v[k], limited, sens, dus, plant.f, plant.g, plant.src
+                        i, k, dt[k], v[k], limited, sens, sens_actual, dus, plant
                     )
+                    for col in range(dv.shape[0]):
+                        for r in range(2, 4):
+                            acc = b[r] * dv[col]
+                            for kk in range(4):
+                                acc += a[r, kk] * sens[i, k, kk, col]
+                            sens[i, k + 1, r, col] = acc
             else:
-                _step_matrices(v[k], dt[k], a, b, e)
                 for r in range(4):
                     acc = b[r] * u0 + e[r] * zs[k]
                     for col in range(4):

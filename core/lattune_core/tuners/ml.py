@@ -18,7 +18,6 @@ import numpy as np
 from scipy.optimize import minimize
 
 from ..identifiability import gauss_newton_covariance, informative_rows
-from ..settings import WEIGHT_NAMES
 from ..tuning import Status, TuningSession, register_tuner
 
 
@@ -66,7 +65,7 @@ def covariance_report(
         cov_q = cov.matrix * np.outer(q_per_log, q_per_log)
     cov_q[np.isnan(cov_q)] = np.inf
     cov_p = cov.matrix * np.outer(p[free], p[free])
-    names = [n for n, f in zip(WEIGHT_NAMES, free, strict=True) if f]
+    names = [n for n, f in zip(problem.names, free, strict=True) if f]
     return {
         "covariance_names": names,
         "covariance_p_tilde": cov_q.tolist(),

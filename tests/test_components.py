@@ -1,0 +1,219 @@
+"""Plants and parameterisations: the delay_lag plant's exact maps, speed schedules, both
+backends agreeing, exact sensitivities through both, and their config's bad input."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+from lattune_core import fast
+from lattune_core.closed_loop import closed_loop
+from lattune_core.components.parameters import Schedule
+from lattune_core.components.plants import Plant
+from lattune_core.config import config_from_dict
+from lattune_core.cost import Q_J, tracking_cost
+from lattune_core.drive import DriveLog
+from lattune_core.errors import ConfigError
+from lattune_core.settings import P0, PlannerSettings
+from lattune_core.sim import Simulation
+
+SETTINGS = PlannerSettings()
+# small enough for the paper planner's default weights to stay stable on the samples: it
+# has no dead-time compensation, and on test_track its default weights oscillate (±0.3 m)
+# behind a 0.1 s dead time and diverge behind 0.3 s
+GENTLE = Plant("delay_lag", delay_s=0.03, tau_s=0.02)
+
+
+def test_zero_delay_and_lag_is_the_ideal_plant(test_track: DriveLog) -> None:
+    ideal = closed_loop(test_track, SETTINGS, P0)
+    for backend in ("fast", "casadi"):
+        run = closed_loop(test_track, Simulation(SETTINGS, Plant("delay_lag")), P0, backend=backend)
+        reference = (
+            ideal if backend == "fast" else closed_loop(test_track, SETTINGS, P0, backend="casadi")
+        )
+        assert np.abs(run.states - reference.states).max() <= 1e-9
+        assert abs(run.cost - reference.cost) <= 1e-9 * reference.cost
+
+
+def test_delay_lag_maps_match_an_ode_of_the_delayed_lagged_command() -> None:
+    """Random quadratic commands through the per-step maps against scipy's integration of
+    τ κ̇_a + κ_a = κ_c(t − T_d), θ̇ = v κ_a, ḋ = v (θ − z); the rate row against κ̇_a."""
+    rng = np.random.default_rng(4)
+    t = np.cumsum(np.r_[0.0, rng.uniform(0.05, 0.12, 30)])
+    v, z, delay, tau = 12.0, 0.03, 0.17, 0.21
+    commands = rng.normal(0.0, 0.01, (len(t), 3))
+    kappa0 = 0.004
+    drive = DriveLog(
+        t=t, s=v * t, v=np.full(len(t), v), d=np.zeros(len(t)), theta=np.zeros(len(t)),
+        kappa=np.full(len(t), kappa0), references=(), reference_index=np.zeros(len(t), int),
+    )  # fmt: skip
+    data = Plant("delay_lag", delay, tau).prepare(drive, np.full(len(t) - 1, z))
+
+    def command(time: float) -> float:
+        if time < 0:
+            return kappa0
+        j = min(int(np.searchsorted(t, time, side="right")) - 1, len(t) - 1)
+        c, s = commands[j], time - t[j]
+        return c[0] + c[1] * s + c[2] * s * s / 2
+
+    def rhs(time: float, y: np.ndarray) -> list[float]:
+        return [v * (y[1] - z), v * y[2], (command(time - delay) - y[2]) / tau]
+
+    x = np.array([0.1, 0.01, kappa0, 0.0])
+    for k in range(len(t) - 1):
+        nxt = data.f[k] @ x + data.const[k]
+        for lidx, j in enumerate(data.src[k]):
+            if j >= 0:
+                nxt += data.g[k, lidx] @ commands[j]
+        x = nxt
+    sol = solve_ivp(rhs, (0.0, t[-1]), [0.1, 0.01, kappa0], rtol=1e-11, atol=1e-13,
+                    max_step=0.002)  # fmt: skip
+    assert np.abs(x[:3] - sol.y[:, -1]).max() <= 1e-8
+    assert abs(x[3] - (command(t[-1] - delay) - x[2]) / tau) <= 1e-9
+
+
+@pytest.mark.parametrize(
+    "sim",
+    [
+        Simulation(SETTINGS, GENTLE),
+        Simulation(SETTINGS, schedule=Schedule((18.0, 21.0, 24.0))),
+        Simulation(SETTINGS, GENTLE, Schedule((18.0, 24.0))),
+    ],
+    ids=["delay_lag", "schedule", "both"],
+)
+def test_compiled_and_reference_backends_agree(test_track: DriveLog, sim: Simulation) -> None:
+    theta = sim.schedule.expand(P0, 5)
+    theta = theta * np.exp(np.random.default_rng(2).normal(0.0, 0.3, len(theta)))
+    run = closed_loop(test_track, sim, theta, backend="fast")
+    ref = closed_loop(test_track, sim, theta, backend="casadi")
+    assert run.ok and ref.ok
+    # as close as the two backends' QP solutions allow on the ideal plant (~1e-9)
+    assert abs(run.cost - ref.cost) <= 1e-8 * ref.cost
+    assert np.abs(run.states - ref.states).max() <= 1e-6
+
+
+def _log_gradient(drive: DriveLog, sim: Simulation, theta: np.ndarray) -> np.ndarray:
+    trace, sens = fast.run_with_sensitivities(drive, sim, theta)
+    err = (trace.states - drive.measured_states()) * Q_J
+    return 2.0 * np.einsum("tc,tcj->j", err, sens) * theta
+
+
+def _central_log_gradient(
+    drive: DriveLog, sim: Simulation, theta: np.ndarray, h: float
+) -> np.ndarray:
+    def cost(values: np.ndarray) -> float:
+        return tracking_cost(fast.run(drive, sim, values).states, drive)
+
+    return np.array(
+        [
+            (cost(theta * np.exp(h * e)) - cost(theta * np.exp(-h * e))) / (2 * h)
+            for e in np.eye(len(theta))
+        ]
+    )
+
+
+@pytest.mark.parametrize(
+    "sim",
+    [
+        Simulation(SETTINGS, GENTLE),
+        Simulation(SETTINGS, schedule=Schedule((5.0, 10.0, 15.0))),
+    ],
+    ids=["delay_lag", "schedule"],
+)
+def test_exact_sensitivities_match_central_differences(planted: DriveLog, sim: Simulation) -> None:
+    """Through the plant's maps and the schedule's log-linear interpolation, as the
+    paper planner's own test does (log-θ, step 1e−4, relative to the gradient's norm)."""
+    theta = sim.schedule.expand(P0, 5)
+    exact = _log_gradient(planted, sim, theta)
+    central = _central_log_gradient(planted, sim, theta, 1e-4)
+    assert np.all(np.abs(exact - central) <= 1e-4 * np.linalg.norm(exact))
+
+
+@pytest.mark.parametrize("name", ["delay_s", "tau_s"])
+def test_a_tuned_plant_parameter_gets_its_derivative(planted: DriveLog, name: str) -> None:
+    """dx/dT_d and dx/dτ (central differences of whole runs inside the backend, step 1e−5)
+    against differences five times narrower."""
+    sim = Simulation(SETTINGS, Plant("delay_lag", 0.03, 0.02, tuned=(name,)))
+    start = getattr(sim.plant, name)
+    theta = np.r_[P0, start]
+    _, sens = fast.run_with_sensitivities(planted, sim, theta)
+    assert sens.shape == (planted.n_samples, 4, 6)
+    h = 2e-6
+    up = fast.run(planted, sim, np.r_[P0, start + h]).states
+    down = fast.run(planted, sim, np.r_[P0, start - h]).states
+    narrow = (up - down) / (2 * h)
+    assert np.abs(sens[..., 5] - narrow).max() <= 1e-3 * np.abs(narrow).max()
+
+
+def test_schedule_interpolates_log_linearly_and_holds_outside() -> None:
+    schedule = Schedule((5.0, 15.0))
+    theta = np.r_[np.repeat(P0[:4], 2), 1e-4, 1e-6]
+    theta[0], theta[1] = 1.0, 100.0  # w_d: 1 at 5 m/s, 100 at 15 m/s
+    v = np.array([0.0, 5.0, 10.0, 15.0, 40.0])
+    w = schedule.per_sample(theta, schedule.hats(v), 5)[0]
+    assert np.allclose(w[:, 0], [1.0, 1.0, 10.0, 100.0, 100.0])
+    assert np.allclose(w[:, 4], [1e-4, 1e-4, 1e-5, 1e-6, 1e-6])
+    assert np.allclose(schedule.coverage(v), [2.5, 2.5])
+    assert schedule.names(("w_d",)) == ("w_d@5", "w_d@15")
+
+
+@pytest.mark.parametrize(
+    ("table", "message"),
+    [
+        ({"schedule": {"speeds": [15.0, 5.0]}}, "strictly increasing"),
+        ({"schedule": {"speeds": [5.0, 15.0], "start": {"w_d": [1.0]}}}, "1 values for 2 knots"),
+        ({"schedule": {"start": {"w_d": 1.0}}}, "needs schedule.speeds"),
+        ({"plant": {"model": "delay_lag", "delay_s": -0.1}}, "delay_s must be a number ≥ 0"),
+        ({"plant": {"model": "delay_lag", "tau_s": -1.0}}, "tau_s must be a number ≥ 0"),
+        ({"plant": {"model": "ackermann"}}, "unknown plant 'ackermann'"),
+        ({"component": "apollo_lqr"}, "unknown component 'apollo_lqr'"),
+        ({"weights": {"start": {"weight_lat_error": 0.1}}}, "unknown weight(s) weight_lat_error"),
+        (
+            {"schedule": {"speeds": [5.0, 9.0], "start": {"weight_lat_error": 1.0}}},
+            "of component paper_mpc",
+        ),
+    ],  # fmt: skip
+)
+def test_bad_component_plant_and_schedule_settings_say_what_is_wrong(
+    table: dict, message: str
+) -> None:
+    with pytest.raises(ConfigError, match=None) as caught:
+        config_from_dict(table)
+    assert message in str(caught.value)
+
+
+def test_batch_refuses_a_bad_schedule_with_exit_2_and_writes_nothing(
+    tmp_path: Path, test_track_path: Path
+) -> None:
+    config = tmp_path / "bad.toml"
+    config.write_text("[schedule]\nspeeds = [20.0, 10.0]\n")
+    out = tmp_path / "out.json"
+    proc = subprocess.run(
+        [sys.executable, "-m", "lattune_tui", "--batch", str(test_track_path), "--config",
+         str(config), "--out", str(out)],
+        capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL,
+    )  # fmt: skip
+    assert proc.returncode == 2
+    assert "strictly increasing" in proc.stderr and "Traceback" not in proc.stderr
+    assert not out.exists()
+
+
+def test_a_scheduled_config_round_trips_and_builds_its_problem(test_track: DriveLog) -> None:
+    config = config_from_dict(
+        {
+            "plant": {"model": "delay_lag", "delay_s": 0.01, "tau_s": 0.005},
+            "schedule": {"speeds": [18.0, 24.0], "start": {"w_d": [5.0, 0.5]}},
+        }
+    )
+    again = config_from_dict(config.to_dict())
+    assert again.plant == config.plant and again.schedule == config.schedule
+    problem = again.problem((test_track,))
+    assert problem.names[:2] == ("w_d@18", "w_d@24")
+    assert problem.bounds.p0[:2].tolist() == [5.0, 0.5]
+    # w_u is held at both knots by default: one weight per knot fixes that knot's scale
+    assert problem.free_mask.tolist() == [True] * 8 + [False, False]
