@@ -177,7 +177,7 @@ def test_schedule_interpolates_log_linearly_and_holds_outside() -> None:
             {"schedule": {"speeds": [5.0, 9.0], "start": {"weight_lat_error": 1.0}}},
             "of component paper_mpc",
         ),
-    ],  # fmt: skip
+    ],
 )
 def test_bad_component_plant_and_schedule_settings_say_what_is_wrong(
     table: dict, message: str
