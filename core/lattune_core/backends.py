@@ -40,17 +40,13 @@ class Backend:
 
     name: str
     run: Callable[[DriveLog, Simulation, np.ndarray, StopCheck], Trace]
-    run_many: Callable[[DriveLog, Simulation, np.ndarray, StopCheck], list[Trace]] | None = (
-        None
-    )
+    run_many: Callable[[DriveLog, Simulation, np.ndarray, StopCheck], list[Trace]] | None = None
     sensitivities: (
         Callable[[DriveLog, Simulation, np.ndarray, StopCheck], list[tuple[Trace, np.ndarray]]]
         | None
     ) = None
     step: (
-        Callable[
-            [DriveLog, Simulation, int, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]
-        ]
+        Callable[[DriveLog, Simulation, int, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
         | None
     ) = None
     prepare: Callable[[DriveLog, Simulation], Any] | None = None

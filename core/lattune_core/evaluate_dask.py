@@ -244,9 +244,7 @@ class _Shard:
     in the backend's cache (keyed by content) for as long as the shard is kept.
     """
 
-    def __init__(
-        self, drives: tuple[DriveLog, ...], sim: Simulation, backend: str
-    ) -> None:
+    def __init__(self, drives: tuple[DriveLog, ...], sim: Simulation, backend: str) -> None:
         self.drives, self.sim, self.backend_name = drives, sim, backend
         self._prepared: list[Any] | None = None
         self._lock = threading.Lock()

@@ -47,6 +47,7 @@ def expand_bounds(bounds: WeightBounds, sim: Simulation) -> WeightBounds:
         log=(True,) * (len(bounds.names) * k) + (False,) * len(tuned),
     )
 
+
 _UNIT_EDGE = 1e-9  # u this close to 0 or 1 would put a weight on its bound
 
 
@@ -86,9 +87,7 @@ class TuningProblem:
             raise ConfigError("a tuning problem needs at least one drive")
         object.__setattr__(self, "bounds", expand_bounds(self.bounds, self.simulation))
         names = self.names
-        unknown = [
-            name for name in self.held if name not in names and name not in WEIGHT_NAMES
-        ]
+        unknown = [name for name in self.held if name not in names and name not in WEIGHT_NAMES]
         if unknown:
             raise ConfigError(f"cannot hold unknown parameter(s) {unknown}; names are {names}")
         if not self.free_mask.any():

@@ -820,8 +820,17 @@ def _propagate(
 
 @njit(cache=True)
 def _plant_step(
-    i: int, k: int, x: np.ndarray, dt: float, v: float, z: float, states: np.ndarray,
-    inputs: np.ndarray, actual: np.ndarray, plant: PlantArrays, out: np.ndarray,
+    i: int,
+    k: int,
+    x: np.ndarray,
+    dt: float,
+    v: float,
+    z: float,
+    states: np.ndarray,
+    inputs: np.ndarray,
+    actual: np.ndarray,
+    plant: PlantArrays,
+    out: np.ndarray,
 ) -> bool:
     """The vehicle's ξ = [d, θ, κ_a, κ̇_a] at k+1 into ``out`` on the delay_lag plant
     (``components.plants.advance``); True where the rate limit binds."""
@@ -855,8 +864,15 @@ def _plant_step(
 
 @njit(cache=True)
 def _plant_sensitivity(
-    i: int, k: int, dt: float, v: float, limited: bool, sens: np.ndarray,
-    sens_actual: np.ndarray, dus: np.ndarray, plant: PlantArrays,
+    i: int,
+    k: int,
+    dt: float,
+    v: float,
+    limited: bool,
+    sens: np.ndarray,
+    sens_actual: np.ndarray,
+    dus: np.ndarray,
+    plant: PlantArrays,
 ) -> None:
     """The vehicle's d, θ, κ_a, κ̇_a sensitivities at k+1 through the delay_lag plant's map
     (``plants.advance_sensitivity``) into sens[i, k+1, :2] and sens_actual[i, k+1]."""
@@ -963,9 +979,7 @@ def closed_loops(
                 actual[i, k + 1, 0], actual[i, k + 1, 1] = nxt[2], nxt[3]
                 if want_sens:
                     dus[i, k] = dv
-                    _plant_sensitivity(
-                        i, k, dt[k], v[k], limited, sens, sens_actual, dus, plant
-                    )
+                    _plant_sensitivity(i, k, dt[k], v[k], limited, sens, sens_actual, dus, plant)
                     for col in range(dv.shape[0]):
                         for r in range(2, 4):
                             acc = b[r] * dv[col]
