@@ -217,3 +217,31 @@ def test_a_scheduled_config_round_trips_and_builds_its_problem(test_track: Drive
     assert problem.bounds.p0[:2].tolist() == [5.0, 0.5]
     # w_u is held at both knots by default: one weight per knot fixes that knot's scale
     assert problem.free_mask.tolist() == [True] * 8 + [False, False]
+
+
+def test_the_plant_samples_are_told_apart_by_the_right_model(tmp_path: Path) -> None:
+    """The sample generators' drives (README's examples): the planted parameters with the
+    right model explain each drive far better than with the constant, ideal model."""
+    from lattune_core import samples_plants as sp
+    from lattune_core.io import load_drive_log
+    from lattune_core.problem import TuningProblem
+
+    paths = sp.write_plant_samples(tmp_path)
+    assert [p.name for p in paths] == [
+        "speed1.mcap", "speed2.mcap", "speed3.mcap", "manifest.toml", "delay_drive.mcap",
+    ]  # fmt: skip
+    campaign = tuple(load_drive_log(p) for p in paths[:3])
+    scheduled = TuningProblem(campaign, schedule=Schedule(sp.SCHEDULE_SPEEDS))
+    j_planted = sum(r.cost for r in scheduled.evaluate(sp.SCHEDULED_THETA))
+    # the recorded noise alone: 601 samples × 3 drives × (σ_d² + σ_θ² + σ_κ²)
+    floor = 3 * 601 * (0.01**2 + 0.001**2 + 1e-5**2)
+    assert 0.9 * floor < j_planted < 1.1 * floor
+    at_knot = {n: float(v) for n, v in zip(scheduled.names, sp.SCHEDULED_THETA, strict=True)}
+    middle = np.array([at_knot[f"{w}@15"] for w in ("w_d", "w_theta", "w_kappa", "w_kappa_dot",
+                                                     "w_u")])  # fmt: skip
+    j_constant = sum(r.cost for r in TuningProblem(campaign).evaluate(middle))
+    assert j_constant > 1.3 * j_planted
+    delay = load_drive_log(paths[-1])
+    right = TuningProblem((delay,), plant=sp.DELAY_PLANT).evaluate(sp.DELAY_WEIGHTS)[0].cost
+    ideal = TuningProblem((delay,)).evaluate(sp.DELAY_WEIGHTS)[0].cost
+    assert ideal > 10 * right

@@ -38,6 +38,7 @@ from .io import drive_from_arrays, write_drive_log
 from .model import discretize
 from .reference import ReferencePath
 from .settings import WEIGHT_NAMES, PlannerSettings
+from .sim import Simulation
 
 TEST_TRACK_SEED = 20240914
 PLANTED_SEED = 20240915
@@ -298,9 +299,11 @@ def planted_drive(
     rng: np.random.Generator,
     *,
     backend: str = "casadi",
+    sim: Simulation | None = None,
 ) -> tuple[DriveLog, np.ndarray]:
-    """The planner with ``weights`` driving ``reference`` from ``offset`` m left of it, and
-    the sensor noise of ``noise`` on what it records; also the noise-free states."""
+    """The planner with ``weights`` (θ of ``sim``: default planner settings, ideal plant,
+    constant weights) driving ``reference`` from ``offset`` m left of it, and the sensor
+    noise of ``noise`` on what it records; also the noise-free states."""
     v = np.round(speed_profile(t, *speed), _DECIMALS["v"])
     s = np.round(_integrate(t, v), _DECIMALS["s"])
     theta_r, kappa_r, _ = reference.sample(s)
@@ -308,7 +311,7 @@ def planted_drive(
     start = np.column_stack([np.zeros_like(t), theta_r, kappa_r])
     start[0, 0] = offset
     noise_free = _recorded(t, s, v, start, reference, {})
-    run = closed_loop(noise_free, PlannerSettings(), weights, backend=backend)
+    run = closed_loop(noise_free, sim or PlannerSettings(), weights, backend=backend)
     if run.failure is not None:
         raise RuntimeError(f"planted drive: the planner failed at {run.failure}")
     measured = run.states[:, :3] + noise.sample(t, rng)

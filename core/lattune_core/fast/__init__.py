@@ -401,13 +401,15 @@ def _by_plant(
             columns = []
             for c in range(len(sim.plant.tuned)):
                 h = _PLANT_STEP * max(1.0, abs(row[nw + c]))
+                # central, or forward where the parameter is within a step of 0
+                low = -h if row[nw + c] >= h else 0.0
                 runs = []
-                for sign in (1.0, -1.0):
+                for shift in (h, low):
                     shifted = row.copy()
-                    shifted[nw + c] += sign * h
+                    shifted[nw + c] += shift
                     plant = sim.plant_for(shifted)
                     runs.append(_Runs(drive, sim, shifted, False, plant).finish(should_stop)[0][0])
-                columns.append((runs[0].states - runs[1].states) / (2.0 * h))
+                columns.append((runs[0].states - runs[1].states) / (h - low))
             full = np.concatenate([dx, np.stack(columns, axis=-1)], axis=-1)
             out[i] = (trace, full)
     return out  # type: ignore[return-value]
