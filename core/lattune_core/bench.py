@@ -31,6 +31,8 @@ from . import __version__
 from .bench_fleet import bench_fleet
 from .bench_fleet import report_rows as fleet_rows
 from .closed_loop import closed_loop
+from .components.parameters import Schedule
+from .components.plants import Plant
 from .cost import Q_J
 from .drive import DriveLog
 from .evaluate import SerialEvaluator, ThreadedEvaluator
@@ -39,6 +41,7 @@ from .problem import TuningProblem
 from .reference import ReferencePath
 from .samples import build_planted_campaign
 from .settings import P0, WEIGHT_NAMES, PlannerSettings, WeightBounds
+from .sim import Simulation
 from .tuners import GLOBAL_DEFAULT
 from .tuning import available_tuners, tune
 
@@ -119,6 +122,43 @@ def bench_gradient(drive: DriveLog, quick: bool) -> dict[str, Any]:
         "max_rel_error": float(np.max(np.abs(exact_log - fd_log)) / np.max(np.abs(fd_log))),
         "component_rel_error": (np.abs(exact - fd) / np.maximum(np.abs(fd), 1e-300)).tolist(),
     }
+
+
+# the plant and schedule timed against the ideal plant with constant weights (issue goals:
+# delay_lag ≤ 1.3×, a 3-knot schedule ≤ 1.1×, a gradient ≤ 1.3× a run of the same model)
+BENCH_PLANT = Plant("delay_lag", delay_s=0.03, tau_s=0.02)
+BENCH_SCHEDULE = Schedule((18.0, 21.0, 24.0))
+
+
+def bench_models(drive: DriveLog, quick: bool) -> dict[str, Any]:
+    """µs per closed-loop step and gradient/run ratios of each plant and parameterisation."""
+    from . import fast
+
+    repeats = 5 if quick else 20
+    n_steps = drive.n_samples - 1
+    models = {
+        "ideal": Simulation(SETTINGS),
+        "delay_lag": Simulation(SETTINGS, BENCH_PLANT),
+        "schedule_3_knots": Simulation(SETTINGS, schedule=BENCH_SCHEDULE),
+    }
+    out: dict[str, Any] = {"plant": BENCH_PLANT.describe(), "speeds": list(BENCH_SCHEDULE.speeds)}
+    for name, sim in models.items():
+        theta = sim.schedule.expand(P0, len(P0))
+        fast.run(drive, sim, theta)  # compile and cache the per-drive data first
+        fast.run_with_sensitivities(drive, sim, theta)
+        run_s = median_time(lambda sim=sim, theta=theta: fast.run(drive, sim, theta), repeats)
+        grad_s = median_time(
+            lambda sim=sim, theta=theta: fast.run_with_sensitivities(drive, sim, theta), repeats
+        )
+        out[name] = {
+            "us_per_step": 1e6 * run_s / n_steps,
+            "gradient_us_per_step": 1e6 * grad_s / n_steps,
+            "gradient_over_run": grad_s / run_s,
+        }
+    ideal = out["ideal"]["us_per_step"]
+    out["delay_lag_over_ideal"] = out["delay_lag"]["us_per_step"] / ideal
+    out["schedule_over_constant"] = out["schedule_3_knots"]["us_per_step"] / ideal
+    return out
 
 
 def bench_batched(drive: DriveLog, quick: bool) -> dict[str, Any]:
@@ -365,7 +405,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", type=Path, help="also write the figures to this file")
     parser.add_argument(
         "--only",
-        choices=["campaign", "global", "import", "fleet"],
+        choices=["campaign", "global", "import", "fleet", "models"],
         help="run only this section (and print JSON)",
     )
     args = parser.parse_args(argv)
@@ -382,6 +422,7 @@ def main(argv: list[str] | None = None) -> int:
             "campaign": lambda: bench_campaign(args.quick),
             "global": lambda: bench_global(planted, test_track),
             "fleet": lambda: bench_fleet(args.quick, log=lambda s: print(s, file=sys.stderr)),
+            "models": lambda: bench_models(test_track, args.quick),
         }
         section = sections[args.only]()
         print(json.dumps({args.only: section}, indent=2))
@@ -398,6 +439,8 @@ def main(argv: list[str] | None = None) -> int:
     report["gradient"] = bench_gradient(test_track, args.quick)
     report["gradient_over_run"] = report["gradient"]["exact_over_run"]
     report["gradient_fd_rel_error"] = report["gradient"]["max_rel_error"]
+    print("plants and schedules …", file=sys.stderr)
+    report["models"] = bench_models(test_track, args.quick)
     print("batched evaluation …", file=sys.stderr)
     report["batched"] = bench_batched(test_track, args.quick)
     print("UKF pass …", file=sys.stderr)
