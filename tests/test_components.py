@@ -158,7 +158,6 @@ def test_schedule_interpolates_log_linearly_and_holds_outside() -> None:
     w = schedule.per_sample(theta, schedule.hats(v), 5)[0]
     assert np.allclose(w[:, 0], [1.0, 1.0, 10.0, 100.0, 100.0])
     assert np.allclose(w[:, 4], [1e-4, 1e-4, 1e-5, 1e-6, 1e-6])
-    assert np.allclose(schedule.coverage(v), [2.5, 2.5])
     assert schedule.names(("w_d",)) == ("w_d@5", "w_d@15")
 
 
@@ -245,3 +244,14 @@ def test_the_plant_samples_are_told_apart_by_the_right_model(tmp_path: Path) -> 
     right = TuningProblem((delay,), plant=sp.DELAY_PLANT).evaluate(sp.DELAY_WEIGHTS)[0].cost
     ideal = TuningProblem((delay,)).evaluate(sp.DELAY_WEIGHTS)[0].cost
     assert ideal > 10 * right
+
+
+def test_a_knot_without_samples_near_it_is_reported(test_track: DriveLog) -> None:
+    from lattune_core.diagnosis import knot_warnings
+    from lattune_core.problem import TuningProblem
+
+    near = TuningProblem((test_track,), schedule=Schedule((18.0, 24.0)))
+    assert knot_warnings(near) == []
+    far = TuningProblem((test_track,), schedule=Schedule((18.0, 24.0, 40.0)))
+    (warning,) = knot_warnings(far)
+    assert "40 m/s has almost no samples" in warning and "16.7 to 25 m/s" in warning

@@ -242,6 +242,30 @@ def _noise(
     }
 
 
+# a knot nearest (hat ≥ ½) to fewer samples than this has "no samples near it"
+_KNOT_SAMPLES = 10
+
+
+def knot_warnings(problem: TuningProblem) -> list[str]:
+    """A warning for each speed knot that too few samples of the drives act on: its weights
+    are then tuned on almost nothing, whatever the identifiability numbers say."""
+    speeds = problem.schedule.speeds
+    if not speeds:
+        return []
+    v = np.concatenate([d.v for d in problem.drives])
+    nearest = (problem.schedule.hats(v) >= 0.5).sum(axis=0)
+    out = []
+    for speed, samples in zip(speeds, nearest, strict=True):
+        if samples < _KNOT_SAMPLES:
+            out.append(
+                f"The knot at {speed:g} m/s has almost no samples near it ({samples} nearer to it"
+                f" than to any other knot; the drives span {v.min():.3g} to {v.max():.3g} m/s):"
+                " its weights are not determined by these drives; hold them or add drives at"
+                " that speed."
+            )
+    return out
+
+
 def diagnose(
     problem: TuningProblem,
     weights: np.ndarray,
@@ -269,6 +293,7 @@ def diagnose(
         except Stopped:
             values = None
     warnings, bounds = _bounds(problem, p, w)
+    warnings = warnings + knot_warnings(problem)
     explanations: list[str] = []
     if not ident.get("available"):
         explanations.append(

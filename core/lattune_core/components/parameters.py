@@ -97,10 +97,6 @@ class Schedule:
         knots = np.atleast_2d(theta)[:, : n_weights * self.knots].reshape(m, n_weights, -1)
         return hats[None, :, None, :] * per_sample[:, :, :, None] / knots[:, None, :, :]
 
-    def coverage(self, v: np.ndarray) -> np.ndarray:
-        """How much of the drive each knot's value acts on: Σₖ φⱼ(vₖ) (K)."""
-        return self.hats(v).sum(axis=0)
-
     def describe(self) -> dict[str, object]:
         return {"kind": self.kind, "speeds": list(self.speeds)}
 
