@@ -23,7 +23,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from lattune_core import TuningResult
+from lattune_core import WEIGHT_NAMES, TuningResult
 from lattune_core.atomic import atomic_write
 from lattune_core.config import TuningConfig, config_from_dict
 
@@ -61,6 +61,8 @@ class RunRecord:
     history: tuple[tuple[int, float, float], ...] = ()
     warnings: tuple[str, ...] = ()
     explanations: tuple[str, ...] = ()
+    # θ's entry names; records written before parameters had names hold the five weights
+    names: tuple[str, ...] = WEIGHT_NAMES
 
     @classmethod
     def of(
@@ -96,6 +98,7 @@ class RunRecord:
             history=tuple((int(i), float(c), float(b)) for i, c, b in result.history),
             warnings=result.diagnosis.warnings if result.diagnosis else (),
             explanations=result.diagnosis.explanations if result.diagnosis else (),
+            names=tuple(result.names),
         )
 
     @classmethod
@@ -104,10 +107,12 @@ class RunRecord:
         values = dict(data)
         for key in ("initial_weights", "weights", "warnings", "explanations"):
             values[key] = tuple(values.get(key, ()))
+        values["names"] = tuple(values.get("names", WEIGHT_NAMES))
         values["history"] = tuple(tuple(h) for h in values.get("history", ()))
         record = cls(**values)
-        if len(record.weights) != 5 or len(record.initial_weights) != 5:
-            raise ValueError("a run needs five weights")
+        n = len(record.names)
+        if len(record.weights) != n or len(record.initial_weights) != n:
+            raise ValueError(f"a run needs one value per parameter ({n})")
         return record
 
     def to_dict(self) -> dict[str, Any]:

@@ -128,8 +128,9 @@ start of the set-up. Escape goes back to the history.
                 "start b": b.initial_weights,
                 label(b): b.weights,
             }
+        names = max((r.names for r in self.records), key=len)
         self.query_one(WeightsTable).show(
-            {name: np.array(w) for name, w in columns.items()}, held=held
+            {name: np.array(w) for name, w in columns.items()}, held=held, names=names
         )
         series = []
         for record, (color, marker) in zip(self.records, STYLES, strict=True):

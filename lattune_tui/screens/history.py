@@ -15,8 +15,6 @@ from textual.markup import escape
 from textual.screen import Screen
 from textual.widgets import DataTable, Footer, Header, Static
 
-from lattune_core import WEIGHT_NAMES
-
 from ..format import display_path, duration, number
 from ..history import RunRecord
 from ..messages import StartFrom
@@ -121,7 +119,7 @@ weights of the set-up and goes there. Escape goes back.
         if record is None:
             return
         weights = " ".join(
-            f"{name} {number(w)}" for name, w in zip(WEIGHT_NAMES, record.weights, strict=True)
+            f"{name} {number(w)}" for name, w in zip(record.names, record.weights, strict=True)
         )
         lines = [
             f"[b]#{record.number} {record.tuner}[/b] · {escape(record.message)}",

@@ -255,7 +255,9 @@ another log.
         log = plural(len(train), "drive") if self.many else display_path(train[0].path)
         self.sub_title = f"Results · {result.method} · {log}"
         self.query_one(WeightsTable).show(
-            {"start": result.initial_weights, "tuned": result.weights}, held=self.config.held
+            {"start": result.initial_weights, "tuned": result.weights},
+            held=self.config.held,
+            names=result.names,
         )
         names = [drive_name(d) for d in self.request.train] if self.many else None
         notes = result_notes(result, self.drives, names)

@@ -342,13 +342,15 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
         d, kappa = drive_series(drives, start, best)
         plot_d.set_series(d)
         self.query_one("#plot-kappa", Plot).set_series(kappa)
+        bounds = request.config.parameter_bounds()
         self.query_one(WeightsTable).show(
             {
-                "start": request.config.bounds.p0,
+                "start": bounds.p0,
                 "best": None if info is None else info.best_weights,
                 "last": None if info is None else info.weights,
             },
             held=request.config.held,
+            names=bounds.names,
         )
         self.shown_iteration = 0 if info is None else info.iteration
 
