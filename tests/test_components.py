@@ -255,3 +255,17 @@ def test_a_knot_without_samples_near_it_is_reported(test_track: DriveLog) -> Non
     far = TuningProblem((test_track,), schedule=Schedule((18.0, 24.0, 40.0)))
     (warning,) = knot_warnings(far)
     assert "40 m/s has almost no samples" in warning and "16.7 to 25 m/s" in warning
+
+
+def test_a_tuned_plant_parameter_is_near_a_bound_only_linearly(planted: DriveLog) -> None:
+    """A dead time of 0.06 s in (0, 1) s is in the middle, not near both ends (its lower
+    bound of 0 has no logarithm); 0.999 s is near the upper one."""
+    from lattune_core.diagnosis import diagnose
+    from lattune_core.problem import TuningProblem
+
+    problem = TuningProblem((planted,), plant=Plant("delay_lag", 0.03, 0.02, tuned=("delay_s",)))
+    middle = diagnose(problem, np.r_[P0, 0.06], 1.0, 0.5, {}, None)
+    assert not [w for w in middle.warnings if "delay_s" in w]
+    edge = diagnose(problem, np.r_[P0, 0.999], 1.0, 0.5, {}, None)
+    (warning,) = [w for w in edge.warnings if "delay_s" in w]
+    assert "upper bound (1)" in warning

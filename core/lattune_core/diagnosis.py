@@ -86,6 +86,12 @@ class _Free:
     reach: np.ndarray  # quadratic estimate of the 1 % reach along dirs[i] (log p)
 
 
+def _log(values: np.ndarray) -> np.ndarray:
+    """log, with −∞ for a bound of 0 (a plant's dead time or lag) and no warning."""
+    with np.errstate(divide="ignore"):
+        return np.log(values)
+
+
 def _free(problem: TuningProblem, p: np.ndarray, ident: Mapping[str, Any], j: float) -> _Free:
     """Directions to check: the profile Cov[:, i]/Cov_ii of a determined weight (reach
     √(0.01 J Cov_ii/σ²)), the null-space projection of eᵢ of an undetermined one."""
@@ -112,8 +118,8 @@ def _free(problem: TuningProblem, p: np.ndarray, ident: Mapping[str, Any], j: fl
         names=names,
         index=np.flatnonzero(free),
         log_p=np.log(p[free]),
-        lo=np.log(problem.bounds.p_min[free]),
-        hi=np.log(problem.bounds.p_max[free]),
+        lo=_log(problem.bounds.p_min[free]),
+        hi=_log(problem.bounds.p_max[free]),
         dirs=dirs,
         determined=determined,
         undetermined=undetermined,
@@ -200,8 +206,13 @@ def _bound_warning(
 def _bounds(
     problem: TuningProblem, p: np.ndarray, w: _Free
 ) -> tuple[list[str], list[dict[str, Any]]]:
-    """(a): free weights within NEAR_BOUND of a bound, in log p."""
-    position = (w.log_p - w.lo) / (w.hi - w.lo)
+    """(a): free parameters within NEAR_BOUND of a bound, in log p (linearly for a plant's
+    dead time or lag, whose lower bound is 0)."""
+    b = problem.bounds
+    linear = ~problem.log_mask[w.index]
+    lo, hi = b.p_min[w.index], b.p_max[w.index]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        position = np.where(linear, (p[w.index] - lo) / (hi - lo), (w.log_p - w.lo) / (w.hi - w.lo))
     warnings, found = [], []
     for i, (name, g) in enumerate(zip(w.names, w.index, strict=True)):
         for side, gap in (("upper", 1.0 - position[i]), ("lower", position[i])):
