@@ -14,6 +14,7 @@ atomically. The first Ctrl-C asks the tuner to stop and keeps the best weights
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import signal
 import sys
@@ -215,7 +216,8 @@ def run_batch(
     if evaluate is not None and out is not None and out.suffix.lower() != ".json":
         raise BatchError(f"--out {out}: --evaluate writes a .json report")
     try:
-        weights = read_weights(evaluate) if evaluate is not None else None
+        names = config.parameter_bounds().names
+        weights = read_weights(evaluate, names) if evaluate is not None else None
         train, held_out = _load(logs, validate or [], config, use_intact)
         problem = config.problem(tuple(d.drive for d in train))
         options = config.options_for(config.tuner)
@@ -264,7 +266,7 @@ def _evaluate_only(
     out: Path | None,
     force: bool,
 ) -> int:
-    report = evaluate_weights(pool, drives, config.planner, config.backend, weights)
+    report = evaluate_weights(pool, drives, config.simulation(), config.backend, weights)
     stdout_console().print(drives_table(report["drives"], "lattune · evaluate", {"J": "cost"}))
     print(f"cost J (sum over {len(drives)} drives): {report['cost']:.6g}")
     if out is not None:
@@ -322,18 +324,18 @@ def _tune_campaign(
 
             def tune_on(fit: list[CampaignDrive]) -> FoldOutcome:
                 err.print(f"fold: tuning on {len(fit)} of {len(train)} drives", markup=False)
-                fold = run(TuningProblem(tuple(d.drive for d in fit), *_same(problem)), False)
+                fold = run(dataclasses.replace(problem, drives=tuple(d.drive for d in fit)), False)
                 return FoldOutcome(fold.weights, fold.cost_initial, fold.cost_final)
 
             sections["folds"] = cross_validate(
-                train, folds, seed, tune_on, pool, problem.settings, problem.backend,
+                train, folds, seed, tune_on, pool, problem.simulation, problem.backend,
                 problem.bounds.p0,
             )  # fmt: skip
         result = run(problem)
         entries = drive_entries(train, result.runs_initial, result.runs_final)
         if held_out:
             report = validation_report(
-                pool, train, held_out, problem.settings, problem.backend,
+                pool, train, held_out, problem.simulation, problem.backend,
                 result.initial_weights, result.weights, result.cost_final,
             )  # fmt: skip
             entries += report.pop("drives")
@@ -379,11 +381,6 @@ def _tune_campaign(
     if "cluster_lost" in result.extra:
         return EXIT_FAILURE
     return EXIT_INTERRUPTED if result.interrupted else EXIT_OK
-
-
-def _same(problem: TuningProblem) -> tuple:
-    """The problem's settings, bounds, backend and held weights, for a fold's problem."""
-    return problem.settings, problem.bounds, problem.backend, problem.held
 
 
 def run_convert(

@@ -36,10 +36,11 @@ def _check_options(batch: list[Path] | None, max_iter: int | None, hold: list[st
     if max_iter is not None and max_iter < 1:
         raise BatchError(f"--max-iter must be at least 1, got {max_iter}")
     for name in hold or ():
-        if name not in WEIGHT_NAMES and not (name == "none" and hold == ["none"]):
+        weight = name.split("@")[0]  # w_u@15: one knot of a speed schedule
+        if weight not in WEIGHT_NAMES and not (name == "none" and hold == ["none"]):
             raise BatchError(
-                f"--hold {name}: no such weight; choose from {', '.join(WEIGHT_NAMES)}, "
-                "or 'none' alone"
+                f"--hold {name}: no such weight; choose from {', '.join(WEIGHT_NAMES)} "
+                "(w@v: one knot of a schedule), or 'none' alone"
             )
 
 

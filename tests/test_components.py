@@ -269,3 +269,74 @@ def test_a_tuned_plant_parameter_is_near_a_bound_only_linearly(planted: DriveLog
     edge = diagnose(problem, np.r_[P0, 0.999], 1.0, 0.5, {}, None)
     (warning,) = [w for w in edge.warnings if "delay_s" in w]
     assert "upper bound (1)" in warning
+
+
+def _lattune(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "lattune_tui", *map(str, args)],
+        capture_output=True, text=True, timeout=600, stdin=subprocess.DEVNULL,
+    )  # fmt: skip
+
+
+def test_a_scheduled_result_and_its_config_score_again_with_evaluate(
+    tmp_path: Path, planted_path: Path
+) -> None:
+    """The YAML (arrays over schedule_speeds), the JSON and the config TOML of a scheduled
+    run all give --evaluate the same parameters, so the same cost as the run's."""
+    import json
+
+    config = tmp_path / "scheduled.toml"
+    config.write_text(
+        "[schedule]\nspeeds = [14.0, 20.0]\n[schedule.start]\nw_d = [5.0, 1.0]\n"
+        '[plant]\nmodel = "delay_lag"\ndelay_s = 0.03\ntau_s = 0.02\n'
+    )
+    yaml_out, json_out = tmp_path / "tuned.yaml", tmp_path / "tuned.json"
+    for out in (yaml_out, json_out):
+        proc = _lattune("--batch", planted_path, "--config", config, "--tuner", "lm",
+                        "--max-iter", "3", "--out", out)  # fmt: skip
+        assert proc.returncode == 0, proc.stderr
+    tuned = json.loads(json_out.read_text())
+    assert tuned["parameters"]["speeds"] == [14.0, 20.0]
+    assert tuned["plant"]["model"] == "delay_lag"
+    assert len(tuned["parameters"]["weights"]["w_d"]) == 2
+    costs = []
+    for source in (yaml_out, json_out, config):
+        report = tmp_path / f"eval-{source.suffix[1:]}.json"
+        proc = _lattune("--batch", planted_path, "--config", config, "--evaluate", source,
+                        "--out", report)  # fmt: skip
+        assert proc.returncode == 0, proc.stderr
+        costs.append(json.loads(report.read_text())["evaluate"]["cost"])
+    assert costs[0] == pytest.approx(tuned["cost_final"], rel=1e-9)
+    assert costs[1] == pytest.approx(tuned["cost_final"], rel=1e-9)
+    assert costs[2] == pytest.approx(tuned["cost_initial"], rel=1e-9)
+
+
+def test_folds_and_validation_keep_the_schedule_and_the_plant(
+    tmp_path: Path, planted_path: Path, test_track_path: Path
+) -> None:
+    import json
+
+    config = tmp_path / "model.toml"
+    config.write_text(
+        '[schedule]\nspeeds = [15.0, 20.0]\n[plant]\nmodel = "delay_lag"\ndelay_s = 0.03\n'
+    )
+    out = tmp_path / "campaign.json"
+    held_out = tmp_path / "held_out.mcap"
+    held_out.write_bytes(planted_path.read_bytes())
+    proc = _lattune("--batch", planted_path, "--batch", test_track_path, "--validate",
+                    held_out, "--folds", "2", "--config", config, "--tuner", "lm",
+                    "--max-iter", "2", "--out", out)  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(out.read_text())
+    assert set(doc["folds"]["folds"][0]["weights"]) >= {"w_d@15", "w_d@20"}
+    assert "w_kappa@20" in doc["folds"]["spread"]["std_log10"]
+    # the validation drive is scored on the same model: at the start weights its J is
+    # the planted drive's J at the start on the delay_lag plant with the schedule
+    problem = config_from_dict(
+        {"schedule": {"speeds": [15.0, 20.0]}, "plant": {"model": "delay_lag", "delay_s": 0.03}}
+    )
+    from lattune_core.io import load_drive_log
+
+    start = problem.problem((load_drive_log(held_out),))
+    expected = start.evaluate(start.bounds.p0)[0].cost
+    assert doc["validation"]["cost_initial"] == pytest.approx(expected, rel=1e-9)

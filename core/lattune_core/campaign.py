@@ -34,8 +34,8 @@ import yaml
 from .drive import DriveLog
 from .errors import ConfigError
 from .evaluate import RUNS, Evaluation, Evaluator
-from .settings import WEIGHT_NAMES, PlannerSettings, weights_dict
-from .sim import ClosedLoopRun
+from .settings import WEIGHT_NAMES, weights_dict
+from .sim import ClosedLoopRun, Simulation
 
 Role = Literal["train", "validation"]
 ROLES: tuple[Role, ...] = ("train", "validation")
@@ -182,12 +182,12 @@ def drive_entries(
 def evaluate_on(
     evaluator: Evaluator,
     drives: Sequence[CampaignDrive],
-    settings: PlannerSettings,
+    sim: Simulation,
     backend: str,
     weights: np.ndarray,
 ) -> list[Evaluation]:
-    """Weight sets (m×5) on ``drives`` through ``evaluator`` (prepared for them here)."""
-    evaluator.prepare([d.drive for d in drives], settings, backend)
+    """Parameter sets (m×P) on ``drives`` through ``evaluator`` (prepared for them here)."""
+    evaluator.prepare([d.drive for d in drives], sim, backend)
     return evaluator.evaluate(np.atleast_2d(weights), want=RUNS)
 
 
@@ -199,14 +199,14 @@ def validation_report(
     evaluator: Evaluator,
     train: Sequence[CampaignDrive],
     validation: Sequence[CampaignDrive],
-    settings: PlannerSettings,
+    sim: Simulation,
     backend: str,
     start: np.ndarray,
     tuned: np.ndarray,
     train_cost_final: float,
 ) -> dict[str, Any]:
     """J of the start and tuned weights on the validation drives, and the generalisation gap."""
-    at_start, at_tuned = evaluate_on(evaluator, validation, settings, backend, [start, tuned])
+    at_start, at_tuned = evaluate_on(evaluator, validation, sim, backend, [start, tuned])
     val_per_sample = _per_sample(at_tuned.cost, validation)
     train_per_sample = _per_sample(train_cost_final, train)
     return {
@@ -247,12 +247,14 @@ def fold_splits(
     return [[i for i, g in enumerate(groups) if member[g] == f] for f in range(k)]
 
 
-def log_weight_spread(weights: Sequence[np.ndarray]) -> dict[str, Any]:
-    """How far the folds' tuned weights scatter: per weight, std and range of log₁₀ w."""
+def log_weight_spread(
+    weights: Sequence[np.ndarray], names: tuple[str, ...] = WEIGHT_NAMES
+) -> dict[str, Any]:
+    """How far the folds' tuned weights scatter: per parameter, std and range of log₁₀ w."""
     logs = np.log10(np.array(weights))
     return {
-        "std_log10": weights_dict(logs.std(axis=0)),
-        "range_log10": weights_dict(logs.max(axis=0) - logs.min(axis=0)),
+        "std_log10": weights_dict(logs.std(axis=0), names),
+        "range_log10": weights_dict(logs.max(axis=0) - logs.min(axis=0), names),
     }
 
 
@@ -271,7 +273,7 @@ def cross_validate(
     seed: int,
     tune_on: Callable[[Sequence[CampaignDrive]], FoldOutcome],
     evaluator: Evaluator,
-    settings: PlannerSettings,
+    sim: Simulation,
     backend: str,
     start: np.ndarray,
 ) -> dict[str, Any]:
@@ -284,7 +286,7 @@ def cross_validate(
         outcome = tune_on(fit)
         tuned.append(outcome.weights)
         report = validation_report(
-            evaluator, fit, val, settings, backend, start, outcome.weights, outcome.cost_final
+            evaluator, fit, val, sim, backend, start, outcome.weights, outcome.cost_final
         )
         folds.append(
             {
@@ -292,7 +294,7 @@ def cross_validate(
                 "train": sorted({d.path for d in fit}),
                 "validation": sorted({d.path for d in val}),
                 "groups_validation": sorted({d.group for d in val}),
-                "weights": weights_dict(outcome.weights),
+                "weights": weights_dict(outcome.weights, sim.parameter_names),
                 "train_cost_initial": outcome.cost_initial,
                 "train_cost_final": outcome.cost_final,
                 "validation_cost_initial": report["cost_initial"],
@@ -300,16 +302,29 @@ def cross_validate(
                 "gap": report["gap"],
             }
         )
-    return {"k": k, "seed": seed, "folds": folds, "spread": log_weight_spread(tuned)}
+    spread = log_weight_spread(tuned, sim.parameter_names)
+    return {"k": k, "seed": seed, "folds": folds, "spread": spread}
 
 
-def read_weights(path: Path) -> np.ndarray:
-    """The five weights of a ``.json`` result (its ``weights``) or a ROS 2 ``.yaml`` file."""
+def read_weights(path: Path, names: tuple[str, ...] = WEIGHT_NAMES) -> np.ndarray:
+    """The parameters ``names`` (θ) of a ``.json`` result (its ``weights``), a ROS 2 ``.yaml``
+    file (a scheduled weight as an array over its ``schedule_speeds``) or a config ``.toml``
+    (its start values, scheduled or not)."""
     suffix = path.suffix.lower()
     try:
         text = path.read_text()
     except OSError as exc:
         raise ConfigError(f"--evaluate {path}: cannot read: {exc.strerror or exc}") from None
+    if suffix == ".toml":
+        from .config import load_config  # the config module builds on this one
+
+        bounds = load_config(path).parameter_bounds()
+        if bounds.names != names:
+            raise ConfigError(
+                f"--evaluate {path}: its parameters {list(bounds.names)} are not this run's"
+                f" {list(names)}"
+            )
+        return bounds.p0
     try:
         if suffix == ".json":
             doc = json.loads(text)
@@ -320,18 +335,20 @@ def read_weights(path: Path) -> np.ndarray:
             params = (
                 nodes[0].get("ros__parameters") if nodes and isinstance(nodes[0], dict) else None
             )
-            table = params
+            table = _per_knot(params)
         else:
-            raise ConfigError(f"--evaluate {path}: give a .json result or a .yaml parameter file")
+            raise ConfigError(
+                f"--evaluate {path}: give a .json result, a .yaml parameter file or a .toml config"
+            )
     except (json.JSONDecodeError, yaml.YAMLError) as exc:
         raise ConfigError(f"--evaluate {path}: cannot parse: {exc}") from None
     if not isinstance(table, dict):
         raise ConfigError(f"--evaluate {path}: no weights found")
-    missing = [n for n in WEIGHT_NAMES if n not in table]
+    missing = [n for n in names if n not in table]
     if missing:
         raise ConfigError(f"--evaluate {path}: missing weight(s) {', '.join(missing)}")
     values = []
-    for name in WEIGHT_NAMES:
+    for name in names:
         value = table[name]
         ok = isinstance(value, int | float) and not isinstance(value, bool)
         if not ok or not np.isfinite(value) or value <= 0:
@@ -342,15 +359,30 @@ def read_weights(path: Path) -> np.ndarray:
     return np.array(values)
 
 
+def _per_knot(params: Any) -> Any:
+    """A ROS 2 parameter table with its scheduled weights (arrays over ``schedule_speeds``)
+    spread into ``w@v`` entries, as θ names them; other tables unchanged."""
+    if not isinstance(params, dict) or "schedule_speeds" not in params:
+        return params
+    speeds = params["schedule_speeds"]
+    out = {k: v for k, v in params.items() if not isinstance(v, list)}
+    for key, values in params.items():
+        if isinstance(values, list) and key != "schedule_speeds":
+            if len(values) != len(speeds):
+                raise ConfigError(f"{key}: {len(values)} values for {len(speeds)} schedule_speeds")
+            out |= {f"{key}@{float(v):g}": x for v, x in zip(speeds, values, strict=True)}
+    return out
+
+
 def evaluate_weights(
     evaluator: Evaluator,
     drives: Sequence[CampaignDrive],
-    settings: PlannerSettings,
+    sim: Simulation,
     backend: str,
     weights: np.ndarray,
 ) -> dict[str, Any]:
     """The cost and deviations of one weight set per drive, and their sums (no tuning)."""
-    (evaluation,) = evaluate_on(evaluator, drives, settings, backend, weights)
+    (evaluation,) = evaluate_on(evaluator, drives, sim, backend, weights)
     entries = [
         {
             **_identity(d),
@@ -361,4 +393,5 @@ def evaluate_weights(
         }
         for d, run in zip(drives, evaluation.runs, strict=True)
     ]
-    return {"weights": weights_dict(weights), "cost": evaluation.cost, "drives": entries}
+    names = sim.parameter_names
+    return {"weights": weights_dict(weights, names), "cost": evaluation.cost, "drives": entries}

@@ -107,7 +107,7 @@ def campaign_sections(
             evaluator,
             request.train,
             request.validation,
-            config.planner,
+            config.simulation(),
             config.backend,
             result.initial_weights,
             result.weights,
