@@ -47,3 +47,38 @@ async def test_a_scheduled_run_behind_a_delay_is_shown_kept_and_read_back(tmp_pa
         await pilot.pause()
         details = str(again.screen.query_one("#history-details").content)
         assert "w_d@18" in details and "w_kappa_dot@24" in details
+
+
+@sync
+async def test_the_setup_grows_a_start_column_per_knot_and_runs_the_model(tmp_path) -> None:
+    """Knots typed on the set-up rebuild the weights table (@18, @24), a start typed at
+    one knot reaches the run, and the plant chosen there drives the re-simulation."""
+    from textual.widgets import Input
+
+    from lattune_tui.widgets.weights_editor import WeightsEditor
+
+    app = make_app(tmp_path, SAMPLES / "test_track.mcap")
+    async with app.run_test(size=SIZE) as pilot:
+        setup = await open_setup(pilot)
+        editor = setup.query_one(WeightsEditor)
+        await type_text(pilot, "#speeds", "18, 24")
+        await until(pilot, lambda: editor.speeds == (18.0, 24.0), "the knot columns")
+        assert setup.query_one("#w_d-start1", Input).value == "3.443"
+        await type_text(pilot, "#w_d-start1", "0.5")
+        await choose(pilot, "#plant", "delay_lag")
+        await type_text(pilot, "#plant-delay", "0.03")
+        await type_text(pilot, "#plant-delay", "-1")
+        await pilot.pause()
+        assert "delay_s must be a number ≥ 0" in str(setup.query_one("#setup-status").render())
+        await type_text(pilot, "#plant-delay", "0.03")
+        await pilot.pause()
+        request, problems = setup.collect()
+        assert problems == [] and request.config.schedule_start["w_d"] == (3.443, 0.5)
+        await choose(pilot, "#tuner", "gd")
+        await type_text(pilot, "#max-iter", "1")
+        results = await run_to_results(pilot)
+        assert results.result.names[:2] == ("w_d@18", "w_d@24")
+        assert results.result.initial_weights[1] == 0.5
+        assert results.result.simulation["plant"] == {
+            "model": "delay_lag", "delay_s": 0.03, "tau_s": 0.0, "rate_limit": float("inf"),
+        }  # fmt: skip

@@ -23,6 +23,7 @@ from textual.widgets import ContentSwitcher, Footer, Header, Input, Label, Selec
 
 from lattune_core import PlannerSettings, available_tuners
 from lattune_core.closed_loop import BACKENDS
+from lattune_core.components.parameters import Schedule
 from lattune_core.compute import parse_dask
 from lattune_core.config import TuningConfig, load_config, save_config
 from lattune_core.errors import LattuneError
@@ -31,6 +32,7 @@ from ..format import display_path
 from ..messages import DraftEdited, RunRequest, RunRequested
 from ..session import Session
 from ..widgets.field import Field
+from ..widgets.model_form import ModelForm
 from ..widgets.options_form import OptionsForm, option_help
 from ..widgets.weights_editor import WeightsEditor
 from .confirm import ConfirmScreen
@@ -84,6 +86,11 @@ Everything a tuning run needs besides the drive.
 - **Tuner**: the method and its own settings; **max iterations** caps any tuner;
   **compute** says where the closed loops run (this machine, or a Dask cluster:
   `local:N` starts one here, `tcp://host:8786` or a scheduler file reaches a running one).
+- **Model**: the component (the paper's planner), the plant it drives (`ideal`, its own
+  model, or `delay_lag`: dead time, first-order lag and rate limit, optionally tuned) and
+  the speed knots of a schedule (blank: constant weights; with knots each weight gets a
+  start value per knot, columns `@v` of the weights table, and `w_u` held holds it at
+  every knot).
 - **Planner**: horizon N, step Ts, state bounds (d, θ, κ, κ̇) and input bounds.
 
 Tab / Shift+Tab move between fields, **F2**, **F3** and **F4** jump to the weights,
@@ -101,6 +108,7 @@ the next run and the next log (an invalid field is not kept: you are told).
         Binding("f2", "section('weights')", "Weights", id="setup.weights"),
         Binding("f3", "section('tuner')", "Tuner", id="setup.tuner"),
         Binding("f4", "section('planner')", "Planner", id="setup.planner"),
+        Binding("f6", "section('model')", "Model", id="setup.model"),
         Binding("f5", "reset", "Defaults", id="setup.reset"),
         Binding("escape", "back", "Back", id="setup.back"),
     ]
@@ -109,6 +117,7 @@ the next run and the next log (an invalid field is not kept: you are told).
         "weights": "#weights-grid Input",
         "tuner": "#tuner",
         "planner": "#planner Input",
+        "model": "#plant",
     }
 
     def __init__(self, session: Session, config_path: Path | None = None) -> None:
@@ -128,7 +137,13 @@ the next run and the next log (an invalid field is not kept: you are told).
         yield Header()
         with VerticalScroll(id="setup"):
             with Vertical(id="setup-main"):
-                editor = WeightsEditor(config.bounds, config.held, id="weights")
+                editor = WeightsEditor(
+                    config.bounds,
+                    config.held,
+                    speeds=config.schedule.speeds,
+                    starts=config.schedule_start,
+                    id="weights",
+                )
                 editor.border_title = "Weights"
                 yield editor
                 with Vertical(id="tuner-box") as box:
@@ -173,6 +188,9 @@ the next run and the next log (an invalid field is not kept: you are told).
                         yield Static(COMPUTE_HELP, classes="option-help")
                     with ContentSwitcher(initial=f"tuner-{config.tuner}", id="tuner-options"):
                         yield self._tuner_form(config.tuner)
+                with Vertical(id="model-box") as model:
+                    model.border_title = "Model"
+                    yield ModelForm(config.component, config.plant, config.schedule, id="model")
             with Vertical(id="planner-box") as planner:
                 planner.border_title = "Planner"
                 yield OptionsForm(
@@ -222,7 +240,12 @@ the next run and the next log (an invalid field is not kept: you are told).
     def collect(self) -> tuple[RunRequest | None, list[str]]:
         """The run as entered, or the list of what is wrong with it."""
         editor = self.query_one(WeightsEditor)
+        model = self.query_one(ModelForm)
         problems = list(editor.problems)
+        if model.problem is not None:
+            problems.append(f"model: {model.problem}")
+        elif model.speeds() != editor.speeds:
+            problems.append("model: the weights table is being rebuilt for the new knots")
         problems += [f"{where}: {f.problem}" for where, f in self._forms().items() if f.problem]
         max_iter = None
         try:
@@ -248,6 +271,10 @@ the next run and the next log (an invalid field is not kept: you are told).
                 tuner=str(self.query_one("#tuner", Select).value),
                 backend=backend,
                 held=editor.held(),
+                component=model.component(),
+                plant=model.plant(),
+                schedule=Schedule(model.speeds()),
+                schedule_start=editor.schedule_start(),
                 max_iter=max_iter,
                 dask=dask,
                 tuner_options=self._tuner_options(),
@@ -269,10 +296,10 @@ the next run and the next log (an invalid field is not kept: you are told).
             status.update(f"✗ {problems[0]}{more}")
         else:
             config = request.config
-            free = 5 - len(config.held)
+            free = int(request.problem().free_mask.sum())
             where = f" on Dask {config.dask}" if config.dask else ""
             status.update(
-                f"✓ ready: {config.tuner} on {config.backend}{where}, {free} free weights; "
+                f"✓ ready: {config.tuner} on {config.backend}{where}, {free} free parameters; "
                 "Ctrl+R runs"
             )
 
@@ -282,6 +309,14 @@ the next run and the next log (an invalid field is not kept: you are told).
     @on(Input.Changed, "#compute")
     @on(Select.Changed, "#backend")
     def _changed(self) -> None:
+        self._show_status()
+
+    @on(ModelForm.Changed)
+    async def _model_changed(self, event: ModelForm.Changed) -> None:
+        """New knots rebuild the weights table with a start column per knot."""
+        form = event.form
+        if form.problem is None and form.speeds() != self.query_one(WeightsEditor).speeds:
+            await self.query_one(WeightsEditor).set_speeds(form.speeds())
         self._show_status()
 
     @on(Select.Changed, "#tuner")
@@ -317,7 +352,7 @@ the next run and the next log (an invalid field is not kept: you are told).
     def action_reset(self) -> None:
         def reset(yes: bool | None) -> None:
             if yes:
-                self.apply(TuningConfig(backend=self.config.backend))
+                self.call_later(self.apply, TuningConfig(backend=self.config.backend))
                 self.notify("every setting is back at its default", title="Set-up")
 
         self.app.push_screen(
@@ -363,7 +398,7 @@ the next run and the next log (an invalid field is not kept: you are told).
             except LattuneError as exc:
                 self.notify(str(exc), title="Config not loaded", severity="error")
                 return
-            self.apply(config)
+            self.call_later(self.apply, config)
             self.config_path = path
             self.notify(f"loaded {display_path(path)}", title="Config loaded")
 
@@ -372,10 +407,13 @@ the next run and the next log (an invalid field is not kept: you are told).
             read,
         )
 
-    def apply(self, config: TuningConfig) -> None:
+    async def apply(self, config: TuningConfig) -> None:
         """Show ``config`` in every field."""
         self.config = config
-        self.query_one(WeightsEditor).set_values(config.bounds, config.held)
+        self.query_one(ModelForm).set_values(config.component, config.plant, config.schedule)
+        await self.query_one(WeightsEditor).set_values(
+            config.bounds, config.held, config.schedule.speeds, config.schedule_start
+        )
         self.query_one("#planner", OptionsForm).set_values(config.planner)
         for where, form in self._forms().items():
             if where.startswith("tuners."):

@@ -1,13 +1,18 @@
-"""The editable table of the five weights: start value, lower and upper bound, held or free.
+"""The editable table of the five weights: start value (one per speed knot when the weights
+are scheduled), lower and upper bound, held or free.
 
 Every edit is checked at once, cell by cell (a positive number) and row by row
-(lower < start < upper), and the reasons are listed under the table, so the
-engine never sees bounds it would refuse.
+(lower < start < upper, at every knot), and the reasons are listed under the
+table, so the engine never sees bounds it would refuse. With a speed schedule the
+rows stay the weights and the start values get a column per knot (``@5``, ``@15``):
+the config's ``[schedule.start]``.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,33 +45,38 @@ def parse_weight(text: str) -> float:
 
 
 def row_problems(name: str, texts: dict[str, str]) -> tuple[list[str], set[str]]:
-    """What is wrong with one weight's row, and which of its cells to mark."""
+    """What is wrong with one weight's row, and which of its cells to mark; ``texts`` has
+    ``lower``, ``upper`` and one or more start columns (``start``, or ``@v`` per knot)."""
     values: dict[str, float] = {}
     problems: list[str] = []
     bad: set[str] = set()
-    for column in COLUMNS:
+    for column, text in texts.items():
         try:
-            values[column] = parse_weight(texts[column])
+            values[column] = parse_weight(text)
         except ValueError as exc:
             problems.append(f"{name} {column}: {exc}")
             bad.add(column)
     if bad:
         return problems, bad
-    lower, start, upper = values["lower"], values["start"], values["upper"]
+    lower, upper = values["lower"], values["upper"]
     if not lower < upper:
         problems.append(f"{name}: lower ({lower:g}) must be below upper ({upper:g})")
-        bad |= {"lower", "upper"}
-    elif not lower < start:
-        problems.append(f"{name}: start ({start:g}) must be above lower ({lower:g})")
-        bad |= {"lower", "start"}
-    elif not start < upper:
-        problems.append(f"{name}: start ({start:g}) must be below upper ({upper:g})")
-        bad |= {"start", "upper"}
+        return problems, {"lower", "upper"}
+    for column, start in values.items():
+        if column in ("lower", "upper"):
+            continue
+        at = "" if column == "start" else f" {column}"
+        if not lower < start:
+            problems.append(f"{name}: start{at} ({start:g}) must be above lower ({lower:g})")
+            bad |= {"lower", column}
+        elif not start < upper:
+            problems.append(f"{name}: start{at} ({start:g}) must be below upper ({upper:g})")
+            bad |= {column, "upper"}
     return problems, bad
 
 
 class WeightsEditor(Widget):
-    """Start, lower and upper value per weight, and whether it is held at its start."""
+    """Start (per knot), lower and upper value per weight, and whether it is held."""
 
     @dataclass
     class Changed(Message):
@@ -78,71 +88,152 @@ class WeightsEditor(Widget):
         def control(self) -> WeightsEditor:
             return self.editor
 
-    def __init__(self, bounds: WeightBounds, held: tuple[str, ...], *, id: str | None = None):
+    def __init__(
+        self,
+        bounds: WeightBounds,
+        held: tuple[str, ...],
+        *,
+        speeds: tuple[float, ...] = (),
+        starts: Mapping[str, tuple[float, ...]] | None = None,
+        id: str | None = None,
+    ):
         super().__init__(id=id)
         self._bounds = bounds
         self._held = held
+        self._speeds = tuple(speeds)
+        self._starts = dict(starts or {})
         self.problems: list[str] = []
 
+    @property
+    def speeds(self) -> tuple[float, ...]:
+        return self._speeds
+
+    def _start_columns(self) -> tuple[str, ...]:
+        """``start``, or ``@v`` per knot (their field ids end in -start, -start0, -start1…)."""
+        return tuple(f"@{v:g}" for v in self._speeds) or ("start",)
+
+    def _start_ids(self) -> tuple[str, ...]:
+        return tuple(f"start{j}" for j in range(len(self._speeds))) or ("start",)
+
+    def _cells(self) -> tuple[tuple[str, str], ...]:
+        """(column title, field id suffix) of every editable cell in a row, in order."""
+        return (*zip(self._start_columns(), self._start_ids(), strict=True),
+                ("lower", "lower"), ("upper", "upper"))  # fmt: skip
+
+    def _start_values(self, i: int, name: str) -> tuple[float, ...]:
+        if not self._speeds:
+            return (float(self._bounds.p0[i]),)
+        return self._starts.get(name, (float(self._bounds.p0[i]),) * len(self._speeds))
+
     def compose(self) -> ComposeResult:
-        with Grid(id="weights-grid"):
-            for heading in ("weight", *COLUMNS, "hold"):
+        cells = self._cells()
+        with Grid(id="weights-grid") as grid:
+            grid.styles.grid_size_columns = len(cells) + 2
+            grid.styles.grid_columns = f"14 {' '.join(['1fr'] * len(cells))} 6"
+            for heading in ("weight", *(title for title, _ in cells), "hold"):
                 yield Label(heading, classes="weights-heading")
             for i, name in enumerate(WEIGHT_NAMES):
                 yield Label(name, classes="weights-name")
-                for column, values in zip(COLUMNS, self._arrays(self._bounds), strict=True):
+                values = (
+                    *self._start_values(i, name),
+                    float(self._bounds.p_min[i]),
+                    float(self._bounds.p_max[i]),
+                )
+                for (_, key), value in zip(cells, values, strict=True):
                     yield Field(
-                        exact(float(values[i])),
-                        compact=True,
-                        select_on_focus=False,
-                        id=f"{name}-{column}",
+                        exact(value), compact=True, select_on_focus=False, id=f"{name}-{key}"
                     )
                 yield TickBox(
                     value=name in self._held,
                     compact=True,
                     id=f"{name}-hold",
-                    tooltip="hold this weight at its start value",
+                    tooltip="hold this weight at its start value (at every knot)",
                 )
         yield Static("", id="weights-status")
-
-    @staticmethod
-    def _arrays(bounds: WeightBounds) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        return bounds.p0, bounds.p_min, bounds.p_max
 
     def on_mount(self) -> None:
         self._check()
 
-    def set_values(self, bounds: WeightBounds, held: tuple[str, ...]) -> None:
-        for i, name in enumerate(WEIGHT_NAMES):
-            for column, values in zip(COLUMNS, self._arrays(bounds), strict=True):
-                self.query_one(f"#{name}-{column}", Input).value = exact(float(values[i]))
-            self.query_one(f"#{name}-hold", Checkbox).value = name in held
+    async def set_values(
+        self,
+        bounds: WeightBounds,
+        held: tuple[str, ...],
+        speeds: tuple[float, ...] = (),
+        starts: Mapping[str, tuple[float, ...]] | None = None,
+    ) -> None:
+        """Show other values (and knots: the table is rebuilt when they change)."""
+        self._bounds, self._held, self._starts = bounds, held, dict(starts or {})
+        if tuple(speeds) != self._speeds:
+            self._speeds = tuple(speeds)
+            await self.recompose()
+        else:
+            for i, name in enumerate(WEIGHT_NAMES):
+                values = (*self._start_values(i, name), bounds.p_min[i], bounds.p_max[i])
+                for (_, key), value in zip(self._cells(), values, strict=True):
+                    self.query_one(f"#{name}-{key}", Input).value = exact(float(value))
+                self.query_one(f"#{name}-hold", Checkbox).value = name in held
         self._check()
 
+    async def set_speeds(self, speeds: tuple[float, ...]) -> None:
+        """New knots: each weight starts at its first start value at every knot (the start
+        values and bounds typed so far are kept where they still parse)."""
+        if tuple(speeds) == self._speeds:
+            return
+        first: dict[str, float] = {}
+        for i, name in enumerate(WEIGHT_NAMES):
+            try:
+                first[name] = parse_weight(self._texts(name)[self._start_columns()[0]])
+            except ValueError:
+                first[name] = float(self._bounds.p0[i])
+        with contextlib.suppress(ValueError):  # else the last valid bounds stay
+            self._bounds = self.bounds()
+        self._held = self.held()
+        self._speeds = tuple(speeds)
+        self._starts = {n: (v,) * len(self._speeds) for n, v in first.items()}
+        self._bounds = WeightBounds(
+            p0=np.array([first[n] for n in WEIGHT_NAMES]),
+            p_min=self._bounds.p_min,
+            p_max=self._bounds.p_max,
+        )
+        await self.recompose()
+        self._check()
+        self.post_message(self.Changed(self))
+
     def _texts(self, name: str) -> dict[str, str]:
-        return {c: self.query_one(f"#{name}-{c}", Input).value for c in COLUMNS}
+        return {
+            title: self.query_one(f"#{name}-{key}", Input).value for title, key in self._cells()
+        }
 
     def _check(self) -> None:
         problems: list[str] = []
         for name in WEIGHT_NAMES:
             row, bad = row_problems(name, self._texts(name))
             problems += row
-            for column in COLUMNS:
-                self.query_one(f"#{name}-{column}", Input).set_class(column in bad, "-error")
+            for title, key in self._cells():
+                self.query_one(f"#{name}-{key}", Input).set_class(title in bad, "-error")
         self.problems = problems
         status = self.query_one("#weights-status", Static)
         status.update("\n".join(f"✗ {p}" for p in problems) or "✓ lower < start < upper for all")
         status.set_class(bool(problems), "-error")
 
     def bounds(self) -> WeightBounds:
-        """The bounds as the engine takes them; ValueError if any cell is invalid."""
+        """The bounds as the engine takes them (start: the first knot's); ValueError if any
+        cell is invalid."""
         if self.problems:
             raise ValueError(self.problems[0])
+        first = self._start_columns()[0]
         columns = {
             column: np.array([parse_weight(self._texts(n)[column]) for n in WEIGHT_NAMES])
-            for column in COLUMNS
+            for column in (first, "lower", "upper")
         }
-        return WeightBounds(p0=columns["start"], p_min=columns["lower"], p_max=columns["upper"])
+        return WeightBounds(p0=columns[first], p_min=columns["lower"], p_max=columns["upper"])
+
+    def schedule_start(self) -> dict[str, tuple[float, ...]]:
+        """Each weight's start value per knot (empty for constant weights)."""
+        if not self._speeds:
+            return {}
+        columns = self._start_columns()
+        return {n: tuple(parse_weight(self._texts(n)[c]) for c in columns) for n in WEIGHT_NAMES}
 
     def held(self) -> tuple[str, ...]:
         return tuple(n for n in WEIGHT_NAMES if self.query_one(f"#{n}-hold", Checkbox).value)
