@@ -34,6 +34,7 @@ import tomli_w
 
 from .atomic import atomic_write
 from .backends import BACKENDS, DEFAULT_BACKEND
+from .components import DEFAULT_COMPONENT, get_component
 from .components.parameters import CONSTANT, Schedule
 from .components.plants import IDEAL, Plant
 from .compute import parse_dask
@@ -45,8 +46,6 @@ from .problem import TuningProblem, expand_bounds
 from .settings import HELD_DEFAULT, WEIGHT_NAMES, PlannerSettings, WeightBounds, weights_dict
 from .sim import Simulation
 from .tuning import available_tuners, make_options
-
-COMPONENTS = ("paper_mpc",)
 
 
 @dataclass(frozen=True)
@@ -62,14 +61,14 @@ class TuningConfig:
     max_iter: int | None = None
     import_settings: ImportSettings = field(default_factory=ImportSettings)
     dask: str | None = None  # where the closed loops run: a --dask value (None: this machine)
-    component: str = "paper_mpc"
+    component: str = DEFAULT_COMPONENT
     plant: Plant = IDEAL
     schedule: Schedule = CONSTANT
     # per-knot start values of scheduled weights ([schedule.start]); others start at bounds.p0
     schedule_start: Mapping[str, tuple[float, ...]] = field(default_factory=dict)
 
     def simulation(self) -> Simulation:
-        return Simulation(self.planner, self.plant, self.schedule)
+        return Simulation(self.planner, self.plant, self.schedule, self.component)
 
     def problem(self, drives: tuple[DriveLog, ...]) -> TuningProblem:
         """The tuning problem of this config on ``drives``."""
@@ -81,6 +80,7 @@ class TuningConfig:
             held=self.held,
             plant=self.plant,
             schedule=self.schedule,
+            component=self.component,
         )
 
     def parameter_bounds(self) -> WeightBounds:
@@ -233,9 +233,8 @@ def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
     unknown = sorted(set(data) - known)
     if unknown:
         raise ConfigError(f"unknown config key(s): {', '.join(unknown)}")
-    component = coerce_value(str, data.get("component", "paper_mpc"), "component")
-    if component not in COMPONENTS:
-        raise ConfigError(f"unknown component {component!r}; choose from {', '.join(COMPONENTS)}")
+    component = coerce_value(str, data.get("component", DEFAULT_COMPONENT), "component")
+    get_component(component)  # one clear message for a component that does not exist
     planner = coerce(PlannerSettings, data.get("planner", {}), "planner")
     plant = _plant(data.get("plant", {}))
     schedule, schedule_start = _schedule(data.get("schedule", {}))

@@ -17,6 +17,7 @@ import numpy as np
 
 from .backends import DEFAULT_BACKEND
 from .bounds import TanhBounds
+from .components import DEFAULT_COMPONENT
 from .components.parameters import CONSTANT, Schedule
 from .components.plants import IDEAL, Plant
 from .drive import DriveLog
@@ -78,6 +79,7 @@ class TuningProblem:
     held: tuple[str, ...] = HELD_DEFAULT
     plant: Plant = IDEAL
     schedule: Schedule = CONSTANT
+    component: str = DEFAULT_COMPONENT
 
     def __post_init__(self) -> None:
         if isinstance(self.drives, DriveLog):
@@ -95,7 +97,7 @@ class TuningProblem:
 
     @property
     def simulation(self) -> Simulation:
-        return Simulation(self.settings, self.plant, self.schedule)
+        return Simulation(self.settings, self.plant, self.schedule, self.component)
 
     @property
     def names(self) -> tuple[str, ...]:

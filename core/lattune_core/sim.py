@@ -21,12 +21,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .components import DEFAULT_COMPONENT, get_component
 from .components.parameters import CONSTANT, Schedule
 from .components.plants import IDEAL, TUNABLE, Plant
 from .cost import deviations, tracking_cost
 from .drive import DriveLog
 from .model import discretize
-from .settings import WEIGHT_NAMES, PlannerSettings
+from .settings import PlannerSettings
 
 
 @dataclass(frozen=True)
@@ -41,6 +42,7 @@ class Simulation:
     planner: PlannerSettings = field(default_factory=PlannerSettings)
     plant: Plant = IDEAL
     schedule: Schedule = CONSTANT
+    component: str = DEFAULT_COMPONENT
 
     @classmethod
     def of(cls, settings: PlannerSettings | Simulation) -> Simulation:
@@ -49,7 +51,8 @@ class Simulation:
 
     @property
     def weight_names(self) -> tuple[str, ...]:
-        return WEIGHT_NAMES
+        """The component's weights, each once or per knot in θ."""
+        return get_component(self.component).weight_names
 
     @property
     def parameter_names(self) -> tuple[str, ...]:

@@ -16,9 +16,9 @@ from textual.message import Message
 from textual.widget import Widget
 from textual.widgets import Checkbox, Input, Label, Select, Static
 
+from lattune_core.components import COMPONENTS
 from lattune_core.components.parameters import Schedule
 from lattune_core.components.plants import PLANTS, Plant
-from lattune_core.config import COMPONENTS
 from lattune_core.errors import LattuneError
 
 from .field import Field
@@ -78,7 +78,7 @@ class ModelForm(Widget):
         with Grid(classes="options-grid"):
             yield Label("component", classes="form-label")
             yield Select(
-                [(c, c) for c in COMPONENTS], value=self._component, allow_blank=False,
+                [(c, c) for c in sorted(COMPONENTS)], value=self._component, allow_blank=False,
                 compact=True, id="component",
             )  # fmt: skip
             yield Static(HELP["component"], classes="option-help")
