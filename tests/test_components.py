@@ -340,3 +340,42 @@ def test_folds_and_validation_keep_the_schedule_and_the_plant(
     start = problem.problem((load_drive_log(held_out),))
     expected = start.evaluate(start.bounds.p0)[0].cost
     assert doc["validation"]["cost_initial"] == pytest.approx(expected, rel=1e-9)
+
+
+@pytest.mark.parametrize(
+    ("method", "options"),
+    [
+        ("gd", {"max_iter": 2}),
+        ("lm", {"max_nfev": 4}),
+        ("ml", {"max_iter": 2}),
+        ("ukf", {"passes": 1, "checkpoints": 1}),
+        ("de", {"max_evaluations": 24, "popsize": 4, "polish": False}),
+        ("cmaes", {"max_evaluations": 24, "popsize": 4, "polish": False}),
+    ],
+)
+def test_every_tuner_takes_a_schedule_and_all_but_the_ukf_a_delay_plant(
+    planted: DriveLog, method: str, options: dict
+) -> None:
+    from lattune_core.problem import TuningProblem
+    from lattune_core.tuning import tune
+
+    short = _first(planted, 120)
+    scheduled = TuningProblem((short,), schedule=Schedule((15.0, 18.0)))
+    result = tune(scheduled, method, options, explain=False)
+    assert result.names[:2] == ("w_d@15", "w_d@18") and result.weights.shape == (10,)
+    assert result.cost_final <= result.cost_initial
+    delayed = TuningProblem((short,), plant=GENTLE)
+    if method == "ukf":
+        with pytest.raises(ConfigError, match="needs the ideal plant"):
+            tune(delayed, method, options, explain=False)
+        return
+    result = tune(delayed, method, options, explain=False)
+    assert result.simulation["plant"]["model"] == "delay_lag"
+    assert result.cost_final <= result.cost_initial
+
+
+def _first(drive: DriveLog, n: int) -> DriveLog:
+    import dataclasses
+
+    arrays = {k: getattr(drive, k)[:n] for k in ("t", "s", "v", "d", "theta", "kappa")}
+    return dataclasses.replace(drive, **arrays, reference_index=drive.reference_index[:n])

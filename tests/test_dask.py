@@ -317,6 +317,33 @@ def test_serial_threaded_and_dask_give_identical_costs_and_gradients(
         np.testing.assert_array_equal(j1, j2)
 
 
+def test_a_schedule_and_a_delay_plant_evaluate_alike_on_the_cluster(
+    local_cluster, campaign
+) -> None:
+    """The Simulation travels with the drives: a scheduled, delayed model's costs and
+    Jacobians on the workers equal the serial ones bit for bit."""
+    from lattune_core.components.parameters import Schedule
+    from lattune_core.components.plants import Plant
+    from lattune_core.sim import Simulation
+
+    sim = Simulation(SETTINGS, Plant("delay_lag", 0.03, 0.02), Schedule((15.0, 20.0)))
+    theta = sim.schedule.expand(P0, 5) * np.exp(
+        np.random.default_rng(5).normal(0.0, 0.3, size=(3, 10))
+    )
+    out = {}
+    for evaluator in (SerialEvaluator(), _dask(local_cluster)):
+        evaluator.prepare(campaign, sim, "fast")
+        out[evaluator.name] = (
+            evaluator.evaluate(theta, want=RUNS),
+            evaluator.evaluate(theta[:1], want=JACOBIAN | GRADIENT),
+        )
+    (p1, s1), (p2, s2) = out["serial"], out["dask"]
+    assert [e.cost for e in p1 + s1] == [e.cost for e in p2 + s2]
+    np.testing.assert_array_equal(s1[0].jacobian, s2[0].jacobian)
+    np.testing.assert_array_equal(s1[0].gradient, s2[0].gradient)
+    assert s1[0].gradient.shape == (10,)
+
+
 def _dask(compute) -> DaskEvaluator:
     """A DaskEvaluator on the module's running local cluster (joined by its address)."""
     return DaskEvaluator(compute.describe()["address"], lost_s=5.0)
