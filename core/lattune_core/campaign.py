@@ -34,7 +34,7 @@ import yaml
 from .drive import DriveLog
 from .errors import ConfigError
 from .evaluate import RUNS, Evaluation, Evaluator
-from .settings import WEIGHT_NAMES, weights_dict
+from .settings import WEIGHT_NAMES, PlannerSettings, weights_dict
 from .sim import ClosedLoopRun, Simulation
 
 Role = Literal["train", "validation"]
@@ -182,7 +182,7 @@ def drive_entries(
 def evaluate_on(
     evaluator: Evaluator,
     drives: Sequence[CampaignDrive],
-    sim: Simulation,
+    sim: Simulation | PlannerSettings,
     backend: str,
     weights: np.ndarray,
 ) -> list[Evaluation]:
@@ -199,7 +199,7 @@ def validation_report(
     evaluator: Evaluator,
     train: Sequence[CampaignDrive],
     validation: Sequence[CampaignDrive],
-    sim: Simulation,
+    sim: Simulation | PlannerSettings,
     backend: str,
     start: np.ndarray,
     tuned: np.ndarray,
@@ -273,7 +273,7 @@ def cross_validate(
     seed: int,
     tune_on: Callable[[Sequence[CampaignDrive]], FoldOutcome],
     evaluator: Evaluator,
-    sim: Simulation,
+    sim: Simulation | PlannerSettings,
     backend: str,
     start: np.ndarray,
 ) -> dict[str, Any]:
@@ -294,7 +294,7 @@ def cross_validate(
                 "train": sorted({d.path for d in fit}),
                 "validation": sorted({d.path for d in val}),
                 "groups_validation": sorted({d.group for d in val}),
-                "weights": weights_dict(outcome.weights, sim.parameter_names),
+                "weights": weights_dict(outcome.weights, Simulation.of(sim).parameter_names),
                 "train_cost_initial": outcome.cost_initial,
                 "train_cost_final": outcome.cost_final,
                 "validation_cost_initial": report["cost_initial"],
@@ -302,7 +302,7 @@ def cross_validate(
                 "gap": report["gap"],
             }
         )
-    spread = log_weight_spread(tuned, sim.parameter_names)
+    spread = log_weight_spread(tuned, Simulation.of(sim).parameter_names)
     return {"k": k, "seed": seed, "folds": folds, "spread": spread}
 
 
@@ -377,7 +377,7 @@ def _per_knot(params: Any) -> Any:
 def evaluate_weights(
     evaluator: Evaluator,
     drives: Sequence[CampaignDrive],
-    sim: Simulation,
+    sim: Simulation | PlannerSettings,
     backend: str,
     weights: np.ndarray,
 ) -> dict[str, Any]:
@@ -393,5 +393,5 @@ def evaluate_weights(
         }
         for d, run in zip(drives, evaluation.runs, strict=True)
     ]
-    names = sim.parameter_names
+    names = Simulation.of(sim).parameter_names
     return {"weights": weights_dict(weights, names), "cost": evaluation.cost, "drives": entries}

@@ -21,7 +21,7 @@ from .atomic import atomic_write
 from .config import TuningConfig
 from .drive import DriveLog
 from .errors import LattuneError
-from .settings import WEIGHT_NAMES, weights_dict
+from .settings import weights_dict
 from .tuning import TuningResult
 
 
@@ -82,7 +82,7 @@ def result_document(
     doc: dict[str, Any] = {
         "weights": weights_dict(result.weights, result.names),
         "initial_weights": weights_dict(result.initial_weights, result.names),
-        "component": "paper_mpc",
+        "component": result.component,
         "plant": dict(result.simulation.get("plant", {"model": "ideal"})),
         "parameters": parameters_section(result),
         "cost_initial": result.cost_initial,
@@ -121,13 +121,14 @@ def parameters_section(result: TuningResult) -> dict[str, Any]:
     tuned plant parameters: the result's ``parameters``."""
     speeds = list(result.simulation.get("schedule", {}).get("speeds", []))
     values = result.parameters
+    weights = result.weight_names
     out: dict[str, Any] = {"schedule": "speed_schedule" if speeds else "constant"}
     if speeds:
         out["speeds"] = speeds
-        out["weights"] = {w: [values[f"{w}@{v:g}"] for v in speeds] for w in WEIGHT_NAMES}
+        out["weights"] = {w: [values[f"{w}@{v:g}"] for v in speeds] for w in weights}
     else:
-        out["weights"] = {w: values[w] for w in WEIGHT_NAMES}
-    out["plant"] = {n: v for n, v in values.items() if "@" not in n and n not in WEIGHT_NAMES}
+        out["weights"] = {w: values[w] for w in weights}
+    out["plant"] = {n: v for n, v in values.items() if "@" not in n and n not in weights}
     return out
 
 

@@ -22,6 +22,7 @@ from typing import Any, TypeVar
 
 import numpy as np
 
+from .components import DEFAULT_COMPONENT, get_component
 from .compute import ClusterLost
 from .diagnosis import Diagnosis, diagnose, evaluator_costs
 from .errors import ConfigError
@@ -107,7 +108,16 @@ class TuningResult:
     diagnosis: Diagnosis | None = None
     compute: Mapping[str, Any] = field(default_factory=dict)  # Evaluator.describe()
     names: tuple[str, ...] = WEIGHT_NAMES  # θ's entry names (TuningProblem.names)
-    simulation: Mapping[str, Any] = field(default_factory=dict)  # plant and schedule
+    simulation: Mapping[str, Any] = field(default_factory=dict)  # component, plant, schedule
+
+    @property
+    def component(self) -> str:
+        return str(self.simulation.get("component", DEFAULT_COMPONENT))
+
+    @property
+    def weight_names(self) -> tuple[str, ...]:
+        """The component's weights (each once, also when θ has them per knot)."""
+        return get_component(self.component).weight_names
 
     @property
     def parameters(self) -> dict[str, float]:
@@ -683,6 +693,7 @@ def _tune(
         compute=evaluator.describe(),
         names=problem.names,
         simulation={
+            "component": problem.component,
             "plant": problem.plant.describe(),
             "schedule": problem.schedule.describe(),
         },
