@@ -23,6 +23,17 @@ def exact(value: float | int) -> str:
     return short if float(short) == value else repr(value)
 
 
+def editable(value: float, width: int = 12) -> str:
+    """A value for a narrow input field: exact when that fits in ``width``, else 7 digits.
+
+    A field scrolls a long ``repr`` such as ``3.1982267046259905e-05`` so that
+    the exponent is out of sight and the value reads as 3.2; the short form
+    always keeps the exponent.
+    """
+    text = exact(value)
+    return text if len(text) <= width else f"{value:.7g}"
+
+
 def duration(seconds: float) -> str:
     """``42.1 s``, ``3m05s`` or ``2h10m``: precise when short, coarse when long."""
     if not math.isfinite(seconds) or seconds < 0:

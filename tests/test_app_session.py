@@ -19,7 +19,7 @@ from textual.widgets import Input, Select, Static, TabbedContent
 
 from lattune_core import WEIGHT_NAMES
 from lattune_core.samples_ros2 import simulate, write_autoware_bag, write_nav2_bag
-from lattune_tui.format import exact, number
+from lattune_tui.format import editable, number
 from lattune_tui.history import History
 from lattune_tui.screens.bag import BagScreen
 from lattune_tui.screens.compare import CompareScreen
@@ -247,7 +247,7 @@ async def test_runs_are_kept_compared_and_started_from_after_a_restart(tmp_path)
         await until(pilot, lambda: isinstance(app.screen, SetupScreen), "the set-up")
         setup = app.screen
         for name, weight in zip(WEIGHT_NAMES, lm.weights, strict=True):
-            assert setup.query_one(f"#{name}-start", Input).value == exact(weight)
+            assert setup.query_one(f"#{name}-start", Input).value == editable(weight)
         assert app.session.config.bounds.p0.tolist() == list(lm.weights)
         await pilot.press("escape")
         await pilot.press("h")

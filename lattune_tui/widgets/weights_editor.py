@@ -8,6 +8,7 @@ engine never sees bounds it would refuse.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -19,7 +20,7 @@ from textual.widgets import Checkbox, Input, Label, Static
 
 from lattune_core import WEIGHT_NAMES, WeightBounds
 
-from ..format import exact
+from ..format import editable
 from .field import Field
 from .toggles import TickBox
 
@@ -39,12 +40,19 @@ def parse_weight(text: str) -> float:
     return value
 
 
-def row_problems(name: str, texts: dict[str, str]) -> tuple[list[str], set[str]]:
-    """What is wrong with one weight's row, and which of its cells to mark."""
-    values: dict[str, float] = {}
+def row_problems(
+    name: str, texts: Mapping[str, str], exact_values: Mapping[str, float] | None = None
+) -> tuple[list[str], set[str]]:
+    """What is wrong with one weight's row, and which of its cells to mark.
+
+    ``exact_values`` are the values behind cells whose shortened text is unedited.
+    """
+    values: dict[str, float] = dict(exact_values or {})
     problems: list[str] = []
     bad: set[str] = set()
     for column in COLUMNS:
+        if column in values:
+            continue
         try:
             values[column] = parse_weight(texts[column])
         except ValueError as exc:
@@ -80,19 +88,20 @@ class WeightsEditor(Widget):
 
     def __init__(self, bounds: WeightBounds, held: tuple[str, ...], *, id: str | None = None):
         super().__init__(id=id)
-        self._bounds = bounds
         self._held = held
         self.problems: list[str] = []
+        # per cell id, the text shown and the exact value behind it, kept while unedited
+        self._shown: dict[str, tuple[str, float]] = self._shown_texts(bounds)
 
     def compose(self) -> ComposeResult:
         with Grid(id="weights-grid"):
             for heading in ("weight", *COLUMNS, "hold"):
                 yield Label(heading, classes="weights-heading")
-            for i, name in enumerate(WEIGHT_NAMES):
+            for name in WEIGHT_NAMES:
                 yield Label(name, classes="weights-name")
-                for column, values in zip(COLUMNS, self._arrays(self._bounds), strict=True):
+                for column in COLUMNS:
                     yield Field(
-                        exact(float(values[i])),
+                        self._shown[f"{name}-{column}"][0],
                         compact=True,
                         select_on_focus=False,
                         id=f"{name}-{column}",
@@ -109,23 +118,38 @@ class WeightsEditor(Widget):
     def _arrays(bounds: WeightBounds) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         return bounds.p0, bounds.p_min, bounds.p_max
 
+    @classmethod
+    def _shown_texts(cls, bounds: WeightBounds) -> dict[str, tuple[str, float]]:
+        return {
+            f"{name}-{column}": (editable(float(values[i])), float(values[i]))
+            for i, name in enumerate(WEIGHT_NAMES)
+            for column, values in zip(COLUMNS, cls._arrays(bounds), strict=True)
+        }
+
     def on_mount(self) -> None:
         self._check()
 
     def set_values(self, bounds: WeightBounds, held: tuple[str, ...]) -> None:
-        for i, name in enumerate(WEIGHT_NAMES):
-            for column, values in zip(COLUMNS, self._arrays(bounds), strict=True):
-                self.query_one(f"#{name}-{column}", Input).value = exact(float(values[i]))
+        self._shown = self._shown_texts(bounds)
+        for cell, (text, _) in self._shown.items():
+            self.query_one(f"#{cell}", Input).value = text
+        for name in WEIGHT_NAMES:
             self.query_one(f"#{name}-hold", Checkbox).value = name in held
         self._check()
 
     def _texts(self, name: str) -> dict[str, str]:
         return {c: self.query_one(f"#{name}-{c}", Input).value for c in COLUMNS}
 
+    def _exact_values(self, name: str, texts: Mapping[str, str]) -> dict[str, float]:
+        """The exact values behind the row's cells that still show their shortened text."""
+        shown = {c: self._shown.get(f"{name}-{c}") for c in COLUMNS}
+        return {c: s[1] for c, s in shown.items() if s and texts[c].strip() == s[0]}
+
     def _check(self) -> None:
         problems: list[str] = []
         for name in WEIGHT_NAMES:
-            row, bad = row_problems(name, self._texts(name))
+            texts = self._texts(name)
+            row, bad = row_problems(name, texts, self._exact_values(name, texts))
             problems += row
             for column in COLUMNS:
                 self.query_one(f"#{name}-{column}", Input).set_class(column in bad, "-error")
@@ -138,10 +162,15 @@ class WeightsEditor(Widget):
         """The bounds as the engine takes them; ValueError if any cell is invalid."""
         if self.problems:
             raise ValueError(self.problems[0])
-        columns = {
-            column: np.array([parse_weight(self._texts(n)[column]) for n in WEIGHT_NAMES])
-            for column in COLUMNS
-        }
+        rows = {}
+        for name in WEIGHT_NAMES:
+            texts = self._texts(name)
+            exact_values = self._exact_values(name, texts)
+            rows[name] = {
+                c: exact_values[c] if c in exact_values else parse_weight(texts[c])
+                for c in COLUMNS
+            }
+        columns = {c: np.array([rows[n][c] for n in WEIGHT_NAMES]) for c in COLUMNS}
         return WeightBounds(p0=columns["start"], p_min=columns["lower"], p_max=columns["upper"])
 
     def held(self) -> tuple[str, ...]:

@@ -1,0 +1,55 @@
+"""What a day of real use at 80×24 tripped over (issue 18), each as the user met it.
+
+Every test drives the real app through Pilot at 80×24 on the sample logs, and
+checks what the user sees (a field's text, the screen shown, a warning) rather
+than the code's internals.
+"""
+
+from __future__ import annotations
+
+from textual.widgets import Input
+
+from lattune_core import WEIGHT_NAMES, WeightBounds
+from lattune_tui.screens.history import HistoryScreen
+from lattune_tui.screens.results import ResultsScreen
+from lattune_tui.screens.setup import SetupScreen
+
+from conftest import SAMPLES
+from pilot_helpers import SIZE, choose, make_app, open_setup, run_to_results, sync, type_into, until
+
+TINY_W_D = 3.1982267046259905e-05  # a tuned w_d as a run left it: its repr is 21 characters
+
+
+@sync
+async def test_start_weights_from_the_history_keep_their_exponent(tmp_path) -> None:
+    bounds = WeightBounds()
+    p0 = bounds.p0.copy()
+    p0[0] = TINY_W_D
+    app = make_app(
+        tmp_path,
+        SAMPLES / "planted.mcap",
+        bounds=WeightBounds(p0=p0, p_min=bounds.p_min, p_max=bounds.p_max),
+    )
+    async with app.run_test(size=SIZE) as pilot:
+        await open_setup(pilot)
+        await choose(pilot, "#tuner", "lm")
+        await type_into(pilot, "#max-iter", "1")
+        await run_to_results(pilot)
+        (record,) = app.session.runs
+        await pilot.press("h")
+        await until(pilot, lambda: isinstance(app.screen, HistoryScreen), "the history")
+        await pilot.press("w")
+        await until(pilot, lambda: isinstance(app.screen, SetupScreen), "the set-up")
+        await pilot.pause()
+        for name, weight in zip(WEIGHT_NAMES, record.weights, strict=True):
+            field = app.screen.query_one(f"#{name}-start", Input)
+            shown = field.value
+            assert len(shown) < field.content_size.width, f"{name}: {shown!r} does not fit"
+            assert abs(float(shown) / weight - 1) < 1e-6, f"{name}: {shown!r} is not {weight!r}"
+        await pilot.press("ctrl+r")  # the run starts from the exact weights, not the shown ones
+        await until(
+            pilot,
+            lambda: isinstance(app.screen, ResultsScreen) and len(app.session.runs) == 2,
+            "the second run",
+        )
+        assert app.session.runs[1].initial_weights == record.weights
