@@ -15,11 +15,13 @@ from collections.abc import Callable, Coroutine
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from rich.console import Console
 from textual.pilot import Pilot
 from textual.widgets import Input, Select, Static
 
 from lattune_core.config import TuningConfig
+from lattune_core.samples_ros2 import BagWriter, simulate
 from lattune_tui.app import LattuneApp
 from lattune_tui.history import History
 from lattune_tui.recent import RecentFiles
@@ -136,3 +138,20 @@ def plain(static: Static) -> str:
 def footer_actions(pilot: Pilot) -> set[str]:
     """The descriptions of the keys the footer shows now."""
     return {key.description for key in pilot.app.screen.query("FooterKey")}
+
+
+def odometry_only_bag(folder: Path) -> tuple[Path, Path]:
+    """A bag of odometry alone (no reference path, as Nav2's /odom), and its road as a CSV."""
+    s = np.arange(0.0, 600.0, 2.0)
+    heading = np.clip((s - 150.0) / 150.0, 0.0, 1.5)
+    step = np.diff(s, prepend=0.0)
+    road = np.column_stack([np.cumsum(step * np.cos(heading)), np.cumsum(step * np.sin(heading))])
+    drive = simulate(road, rate_hz=10, duration_s=15)
+    with BagWriter(folder / "odom_only") as bag:
+        odom = bag.topic("/odom", "nav_msgs/msg/Odometry")
+        for k, log_ns in enumerate(drive.t_ns.tolist()):
+            msg = bag.odometry(log_ns, drive.x[k], drive.y[k], drive.yaw[k], drive.v[k], 0.0)
+            bag.write(odom, log_ns, msg)
+    csv = folder / "road.csv"
+    csv.write_text("x,y\n" + "".join(f"{x},{y}\n" for x, y in road))
+    return bag.file, csv

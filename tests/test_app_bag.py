@@ -87,9 +87,9 @@ async def test_topics_and_detected_roles_then_import(bags: dict[str, Path]) -> N
         assert isinstance(screen, BagScreen)
         await settle(pilot, app, lambda: screen.info is not None)
         table = screen.query_one("#bag-topics", DataTable)
-        assert [table.get_row_at(i) for i in range(table.row_count)] == [
-            ["/odom", "nav_msgs/msg/Odometry", "151"],
-            ["/plan", "nav_msgs/msg/Path", "1"],
+        assert [list(map(str, table.get_row_at(i))) for i in range(table.row_count)] == [
+            ["151", "/odom", "nav_msgs/msg/Odometry"],
+            ["1", "/plan", "nav_msgs/msg/Path"],
         ]
         assert table.border_subtitle == "counts from the file's summary"
         assert screen.query_one("#bag-pose", Select).value == "/odom"
@@ -120,7 +120,7 @@ async def test_ambiguous_roles_are_shown_and_a_choice_imports(bags: dict[str, Pa
         await pilot.press("ctrl+r")  # nothing chosen: refused in place
         # The import's own refusal replaces the two problems inspect() found.
         await settle(
-            pilot, app, lambda: status_text(screen).endswith("pick one with --pose-topic T")
+            pilot, app, lambda: status_text(screen).endswith("pick one in the 'pose' list above")
         )
         assert status_text(screen).startswith(f"{bags['two']}: 2 pose topics of equal rank")
         assert not any(isinstance(m, DriveLoaded) for m in app.seen)

@@ -7,15 +7,30 @@ than the code's internals.
 
 from __future__ import annotations
 
-from textual.widgets import Input
+from textual.pilot import Pilot
+from textual.widget import Widget
+from textual.widgets import DataTable, Input, Static
 
 from lattune_core import WEIGHT_NAMES, WeightBounds
+from lattune_tui.screens.bag import BagScreen
+from lattune_tui.screens.drive import DriveScreen
 from lattune_tui.screens.history import HistoryScreen
 from lattune_tui.screens.results import ResultsScreen
 from lattune_tui.screens.setup import SetupScreen
 
 from conftest import SAMPLES
-from pilot_helpers import SIZE, choose, make_app, open_setup, run_to_results, sync, type_into, until
+from pilot_helpers import (
+    SIZE,
+    choose,
+    make_app,
+    odometry_only_bag,
+    open_setup,
+    plain,
+    run_to_results,
+    sync,
+    type_into,
+    until,
+)
 
 TINY_W_D = 3.1982267046259905e-05  # a tuned w_d as a run left it: its repr is 21 characters
 
@@ -53,3 +68,42 @@ async def test_start_weights_from_the_history_keep_their_exponent(tmp_path) -> N
             "the second run",
         )
         assert app.session.runs[1].initial_weights == record.weights
+
+
+def on_screen(pilot: Pilot, widget: Widget) -> bool:
+    """Whether the user sees ``widget``: the cell at its top left shows it (or a part of it)."""
+    region = widget.region
+    width, height = pilot.app.size
+    if region.area == 0 or not (0 <= region.x < width and 0 <= region.y < height):
+        return False
+    hit, _ = pilot.app.screen.get_widget_at(region.x, region.y)
+    return hit is widget or widget in hit.ancestors
+
+
+@sync
+async def test_the_bag_screen_shows_its_fields_and_its_refusal_points_to_them(tmp_path) -> None:
+    bag, csv = odometry_only_bag(tmp_path)
+    app = make_app(tmp_path, bag)
+    async with app.run_test(size=SIZE) as pilot:
+        await until(
+            pilot,
+            lambda: isinstance(app.screen, BagScreen) and app.screen.info is not None,
+            "the bag's topics",
+        )
+        screen = app.screen
+        status = screen.query_one("#bag-status", Static)
+        assert on_screen(pilot, status)
+        refusal = plain(status)
+        assert "no reference path" in refusal
+        assert "--reference" not in refusal and "'reference CSV' field" in refusal
+        for field in ("#bag-pose", "#bag-reference", "#bag-steering", "#bag-csv", "#bag-rate"):
+            assert on_screen(pilot, screen.query_one(field)), f"{field} is off-screen"
+        columns = screen.query_one("#bag-topics", DataTable).columns.values()
+        assert next(str(c.label) for c in columns) == "messages"  # never pushed off by a type
+        for _ in range(8):  # Tab to the CSV field as the user would, seeing each stop
+            if screen.focused is screen.query_one("#bag-csv"):
+                break
+            await pilot.press("tab")
+            assert on_screen(pilot, screen.focused), f"{screen.focused} has focus, unseen"
+        await pilot.press(*str(csv), "ctrl+r")
+        await until(pilot, lambda: isinstance(app.screen, DriveScreen), "the imported drive")

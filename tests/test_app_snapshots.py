@@ -46,6 +46,8 @@ from lattune_tui.screens.results import ResultsScreen
 from lattune_tui.screens.run import RunScreen
 from lattune_tui.screens.setup import SetupScreen
 
+from pilot_helpers import odometry_only_bag
+
 ROOT = Path(__file__).resolve().parents[1]
 LOG = Path("sample_logs/test_track.mcap")
 SIZES = pytest.mark.parametrize("size", [(80, 24), (120, 40)], ids=["80x24", "120x40"])
@@ -485,4 +487,18 @@ def test_campaign_results_per_drive(snap_compare, state, campaign_dir, size) -> 
         await settle(pilot)
 
     app = app_for(state, log=campaign_dir / "manifest.csv")
+    assert snap_compare(app, terminal_size=size, run_before=run_before)
+
+
+@SIZES
+def test_bag_without_reference(snap_compare, tmp_path, monkeypatch, size) -> None:
+    """A bag of odometry alone: its topics, every field and the refusal that points to one."""
+    monkeypatch.chdir(tmp_path)
+    bag, _ = odometry_only_bag(Path("."))
+
+    async def run_before(pilot: Pilot) -> None:
+        await until(pilot, lambda: getattr(pilot.app.screen, "info", None) is not None)
+        await settle(pilot)
+
+    app = app_for(tmp_path / "state", log=bag, start_dir=Path("."))
     assert snap_compare(app, terminal_size=size, run_before=run_before)

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar
 
+from rich.text import Text
 from textual import work
 from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
@@ -43,6 +44,23 @@ class ImportSettingsChosen(Message):
     settings: ImportSettings
 
 
+CSV_LABEL = "reference CSV"
+# the import's refusals name the command line's options; this screen has a field for each
+SCREEN_TERMS = {
+    "with --reference FILE.csv": f"in the {CSV_LABEL!r} field above",
+    "with --pose-topic T": "in the 'pose' list above",
+    "with --reference-topic T": "in the 'reference' list above",
+    "with [import] steering_topic T": "in the 'steering' list above",
+}
+
+
+def in_screen_terms(problem: str) -> str:
+    """An import refusal as this screen would say it: its fields instead of CLI options."""
+    for option, field in SCREEN_TERMS.items():
+        problem = problem.replace(option, field)
+    return problem
+
+
 def role_options(info: LogInfo, role: str) -> list[tuple[str, str]]:
     """(label, topic) of the topics whose type suits ``role``, preferred types first."""
     ranks = ROLE_TYPES[role]
@@ -60,9 +78,14 @@ class BagScreen(Screen[None]):
         info: LogInfo | None
         error: str | None
 
+    # one row per field, so at 80×24 the topics, every field and a refusal fit at once
     DEFAULT_CSS = """
-    BagScreen #bag-topics { height: auto; max-height: 12; border: round $primary; }
-    BagScreen #bag-roles { margin: 1 0; grid-rows: 3; }
+    BagScreen #bag-topics { height: auto; max-height: 9; border: round $primary; }
+    BagScreen #bag-roles {
+        grid-size: 2; grid-columns: 15 1fr; grid-rows: 1; grid-gutter: 0 1;
+        height: auto; margin: 1 1;
+    }
+    BagScreen #bag-roles .form-label { width: 15; }
     BagScreen #bag-status { height: auto; margin: 0 1; }
     """
 
@@ -94,24 +117,32 @@ drive summary follows, with max |d|, so a wrong reference shows before tuning.
     def compose(self) -> ComposeResult:
         yield Header()
         with VerticalScroll(id="bag"):
-            topics: DataTable[str] = DataTable(id="bag-topics", cursor_type="row")
+            topics: DataTable[str | Text] = DataTable(id="bag-topics", cursor_type="row")
             topics.border_title = "Topics"
             yield topics
             with Grid(id="bag-roles", classes="form-grid"):
                 for role in ROLE_TYPES:
                     yield Label(role, classes="form-label")
-                    yield Select[str]([], id=f"bag-{role}", prompt="(none)", allow_blank=True)
-                yield Label("reference CSV", classes="form-label")
-                yield Field(self.settings.reference_csv, id="bag-csv", placeholder="x,y file")
-                yield Label("rate [Hz]", classes="form-label")
-                yield Field(repr(self.settings.rate_hz), id="bag-rate", type="number")
+                    yield Select[str](
+                        [], id=f"bag-{role}", prompt="(none)", allow_blank=True, compact=True
+                    )
+                yield Label(CSV_LABEL, classes="form-label")
+                yield Field(
+                    self.settings.reference_csv,
+                    id="bag-csv",
+                    placeholder="x,y file",
+                    compact=True,
+                )
+                yield Label("rate [Hz]", classes="form-label", markup=False)
+                yield Field(repr(self.settings.rate_hz), id="bag-rate", type="number", compact=True)
             yield Static(id="bag-status", markup=False)
             yield ProgressBar(id="bag-progress", total=1.0, show_eta=False)
         yield Footer()
 
     def on_mount(self) -> None:
         self.sub_title = display_path(self.path)
-        self.query_one("#bag-topics", DataTable).add_columns("topic", "type", "messages")
+        # the counts first: a long type name must not push them off an 80-column screen
+        self.query_one("#bag-topics", DataTable).add_columns("messages", "topic", "type")
         self.query_one("#bag-progress").display = False
         self.show_status(f"reading the topics of {display_path(self.path)} …")
         self._inspect()
@@ -134,14 +165,16 @@ drive summary follows, with max |d|, so a wrong reference shows before tuning.
             "counts from the file's summary" if info.counted == "summary" else "counted in the file"
         )
         for topic in info.topics:
-            table.add_row(topic.topic, topic.type, str(topic.count), key=topic.topic)
+            table.add_row(
+                Text(str(topic.count), justify="right"), topic.topic, topic.type, key=topic.topic
+            )
         for role in ROLE_TYPES:
             select = self.query_one(f"#bag-{role}", Select)
             select.set_options(role_options(info, role))
             chosen = info.roles.get(role)
             if chosen:
                 select.value = chosen
-        self.show_status("\n".join(info.problems), error=bool(info.problems))
+        self.show_status("\n".join(map(in_screen_terms, info.problems)), error=bool(info.problems))
 
     def show_status(self, text: str, *, error: bool = False) -> None:
         status = self.query_one("#bag-status", Static)
@@ -216,7 +249,7 @@ drive summary follows, with max |d|, so a wrong reference shows before tuning.
     def on_drive_load_failed(self, message: DriveLoadFailed) -> None:
         """A refusal is shown here, in place, and the choices stay to be changed."""
         self.query_one("#bag-progress").display = False
-        self.show_status(message.error, error=True)
+        self.show_status(in_screen_terms(message.error), error=True)
         message.stop()
 
     def on_drive_loaded(self, message: DriveLoaded) -> None:
