@@ -39,7 +39,7 @@ from lattune_core.campaign import (
     read_weights,
     validation_report,
 )
-from lattune_core.compute import ClusterLost
+from lattune_core.compute import ClusterLost, dask_evaluator
 from lattune_core.config import TuningConfig
 from lattune_core.errors import LattuneError
 from lattune_core.evaluate import Evaluator, make_evaluator
@@ -252,7 +252,7 @@ def _evaluator(config: TuningConfig, name: str) -> Evaluator:
         raise BatchError(f"--dask {config.dask} evaluates on Dask, not with --evaluator {name}")
     err = stderr_console()
     err.print(f"Dask: connecting to {config.dask} …", markup=False)
-    evaluator = make_evaluator("dask", address=config.dask)
+    evaluator = dask_evaluator(config.dask)
     info = evaluator.describe()
     err.print(
         f"Dask: {info['workers']} workers, {info['threads']} threads at {info['address']}; "

@@ -10,13 +10,22 @@ for it.
 
 from __future__ import annotations
 
+import json
 import re
+import socket
 from dataclasses import dataclass
-from typing import Literal
+from pathlib import Path
+from typing import TYPE_CHECKING, Literal
 
 from .errors import ConfigError, LattuneError
 
+if TYPE_CHECKING:
+    from .evaluate import Evaluator
+
 SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")
+DASK_PACKAGES = ("dask", "distributed")
+INSTALL_HINT = "install the Dask extra where lattune runs: pip install 'lattune-core[dask]'"
+PROBE_S = 2.0  # a scheduler's host that answers at all answers a TCP connect in far less
 _ADDRESS = re.compile(r"^(?P<scheme>[a-z]+)://(?P<host>\[[^\]]+\]|[^:/\[\]]+):(?P<port>\d+)/?$")
 
 
@@ -62,3 +71,53 @@ def parse_dask(text: str, where: str = "--dask") -> DaskTarget:
             raise ConfigError(f"{where} {text}: port {match['port']} is out of range")
         return DaskTarget("address", text.rstrip("/"))
     return DaskTarget("scheduler_file", text)
+
+
+def dask_evaluator(address: str) -> Evaluator:
+    """The Dask evaluator on ``address``; ClusterUnreachable, in one line, when it cannot be.
+
+    Two refusals come first, before Dask would take its time: Dask itself not
+    installed (the extra is optional), and a scheduler address where nothing
+    listens, which Dask retries until its connect timeout (30 s) although the
+    host said no at once. A host that does not answer is still left to Dask.
+    """
+    target = parse_dask(address)
+    try:
+        from .evaluate_dask import DaskEvaluator
+    except ModuleNotFoundError as exc:
+        if (exc.name or "").partition(".")[0] not in DASK_PACKAGES:
+            raise
+        raise ClusterUnreachable(
+            f"--dask {address}: Dask is not installed here (no module {exc.name!r}); "
+            + INSTALL_HINT
+        ) from None
+    refused = _refused(target)
+    if refused:
+        raise ClusterUnreachable(
+            f"--dask {address}: cannot reach the Dask scheduler: connection refused at "
+            f"{refused} (no scheduler listens there)"
+        )
+    return DaskEvaluator(address=address)
+
+
+def _refused(target: DaskTarget) -> str | None:
+    """``host:port`` of a TCP scheduler address that refuses connections, else None."""
+    address = target.address
+    if target.kind == "scheduler_file":
+        try:
+            address = json.loads(Path(address).read_text(encoding="utf-8"))["address"]
+        except (OSError, ValueError, KeyError, TypeError):
+            return None  # Dask says what is wrong with the file
+    elif target.kind != "address":
+        return None
+    match = _ADDRESS.match(str(address))
+    if match is None or match["scheme"] not in ("tcp", "tls"):
+        return None
+    host, port = match["host"].strip("[]"), int(match["port"])
+    try:
+        socket.create_connection((host, port), timeout=PROBE_S).close()
+    except ConnectionRefusedError:
+        return f"{host}:{port}"
+    except OSError:
+        return None
+    return None

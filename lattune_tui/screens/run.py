@@ -40,6 +40,7 @@ from textual.worker import Worker, WorkerState
 from lattune_core import ClosedLoopRun, IterationInfo, TuningResult, tune
 from lattune_core.campaign import drive_entries, validation_report
 from lattune_core.closed_loop import Stopped
+from lattune_core.compute import dask_evaluator
 from lattune_core.errors import LattuneError
 from lattune_core.evaluate import RUNS, Evaluator, make_evaluator
 from lattune_core.problem import total_cost
@@ -88,7 +89,7 @@ def make_run_evaluator(dask: str | None) -> Evaluator:
         return make_evaluator("threads")
     with contextlib.redirect_stderr(sys.__stderr__):
         resource_tracker.ensure_running()
-    return make_evaluator("dask", address=dask)
+    return dask_evaluator(dask)
 
 
 def campaign_sections(
