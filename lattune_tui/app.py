@@ -44,6 +44,7 @@ from .messages import (
     DriveLoadFailed,
     Exported,
     LogChosen,
+    ResultsReady,
     RunEnded,
     StartFrom,
 )
@@ -265,8 +266,12 @@ class LattuneApp(App[None]):
         problem = self.history.add(record) if session.sha256 else "the log has no SHA-256"
         if problem is not None:
             self.notify(f"run not kept in the history: {problem}", severity="warning")
+
+    def on_results_ready(self, message: ResultsReady) -> None:
         self.switch_screen(
-            ResultsScreen(result, message.request, message.sections, session.export_dir)
+            ResultsScreen(
+                message.result, message.request, message.sections, self.session.export_dir
+            )
         )
 
     def on_exported(self, message: Exported) -> None:

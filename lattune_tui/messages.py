@@ -185,7 +185,16 @@ class TuningCancelled(Message):
 
 @dataclass
 class RunEnded(Message):
-    """A run's result is ready to be kept in the history and shown (posted by the run screen)."""
+    """A run's result is ready to be kept in the history (posted as soon as the tuner returns)."""
+
+    request: RunRequest
+    result: TuningResult
+    sections: dict[str, Any]
+
+
+@dataclass
+class ResultsReady(Message):
+    """The ended run's screen is on top, no dialog over it: it gives way to the results."""
 
     request: RunRequest
     result: TuningResult

@@ -11,11 +11,14 @@ from textual.pilot import Pilot
 from textual.widget import Widget
 from textual.widgets import DataTable, Input, Static
 
+import lattune_tui.screens.run as run_module
 from lattune_core import WEIGHT_NAMES, WeightBounds
 from lattune_tui.screens.bag import BagScreen
+from lattune_tui.screens.confirm import ConfirmScreen
 from lattune_tui.screens.drive import DriveScreen
 from lattune_tui.screens.history import HistoryScreen
 from lattune_tui.screens.results import ResultsScreen
+from lattune_tui.screens.run import RunScreen
 from lattune_tui.screens.setup import SetupScreen
 
 from conftest import SAMPLES
@@ -107,3 +110,29 @@ async def test_the_bag_screen_shows_its_fields_and_its_refusal_points_to_them(tm
             assert on_screen(pilot, screen.focused), f"{screen.focused} has focus, unseen"
         await pilot.press(*str(csv), "ctrl+r")
         await until(pilot, lambda: isinstance(app.screen, DriveScreen), "the imported drive")
+
+
+@sync
+async def test_the_quit_question_stays_when_the_run_ends_under_it(tmp_path) -> None:
+    app = make_app(tmp_path, SAMPLES / "planted.mcap")
+    async with app.run_test(size=SIZE) as pilot:
+        await until(pilot, app.planner_ready.is_set, "the planner")
+        app.planner_ready.clear()  # the run waits here until the question is asked
+        await open_setup(pilot)
+        await choose(pilot, "#tuner", "gd")
+        await type_into(pilot, "#max-iter", "2")
+        await pilot.press("ctrl+r")
+        await until(pilot, lambda: isinstance(app.screen, RunScreen), "the run")
+        await pilot.press("ctrl+q")
+        await until(pilot, lambda: isinstance(app.screen, ConfirmScreen), "the question")
+        question = app.screen
+        assert "A run is in progress" in plain(question.query_one("#question", Static))
+        app.planner_ready.set()
+        await until(pilot, lambda: len(app.session.runs) == 1, "the run kept in the history")
+        for _ in range(5):  # several redraw ticks: the results must not take the question's place
+            await pilot.pause(run_module.REDRAW_S)
+        assert app.screen is question and app.is_running
+        await pilot.press("e")  # a key meant for the question: not the results' Export
+        assert app.screen is question
+        await pilot.press("n")
+        await until(pilot, lambda: isinstance(app.screen, ResultsScreen), "the results")

@@ -8,7 +8,8 @@ link) and keys are answered at once. A run on the fast backend first waits for
 the app's compilation of the planner (started with the app); Stop then returns
 at once, saying that the run did not start. When the tuner returns, the screen
 hands the result to the app (:class:`~..messages.RunEnded`), which keeps it in
-the history and shows it.
+the history, and gives way to the results once nothing is over it (a question
+being asked stays until answered: :class:`~..messages.ResultsReady`).
 
 The worker also makes the evaluator the run's closed loops go through: threads on
 this machine, or a Dask cluster when the set-up names one (starting or reaching
@@ -48,6 +49,7 @@ from lattune_core.problem import total_cost
 from ..format import change, display_path, duration, number, plural
 from ..messages import (
     ComputeReady,
+    ResultsReady,
     RunEnded,
     RunRequest,
     StartRunReady,
@@ -172,7 +174,8 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
         self._dirty = True
         self._status_text = ""
         self._started = self.clock()
-        self._handed_over = False
+        self._kept = False  # the result went to the history
+        self._handed_over = False  # the results screen replaced this one
 
     def compose(self) -> ComposeResult:
         yield Header()
@@ -241,7 +244,7 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
 
     @property
     def running(self) -> bool:
-        return self.failed is None and not self.stop_event.is_set()
+        return self.failed is None and self.result is None and not self.stop_event.is_set()
 
     def check_action(self, action: str, parameters: tuple[object, ...]) -> bool | None:
         if action == "stop":
@@ -317,9 +320,14 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
         """The timer's tick: redraw what changed; once the tuner has returned, show the results."""
         if self._dirty:
             self.redraw()
-        if self.result is not None and self.is_current and not self._handed_over:
-            self._handed_over = True
+        if self.result is not None and not self._kept:
+            self._kept = True
             self.post_message(RunEnded(self.request, self.result, self.sections))
+        # A dialog over the screen (Ctrl+Q's question, help) stays until answered: the
+        # results wait for it, so no key meant for the dialog lands on them.
+        if self.result is not None and self.app.screen is self and not self._handed_over:
+            self._handed_over = True
+            self.post_message(ResultsReady(self.request, self.result, self.sections))
             return
         status = self._status()
         if status != self._status_text:
