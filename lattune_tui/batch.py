@@ -364,12 +364,15 @@ def _tune_campaign(
     if held_out:
         v = sections["validation"]
         console.print(
-            f"validation J {v['cost_initial']:.6g} → {v['cost_final']:.6g}; "
-            f"generalisation gap (validation J/sample over train J/sample) {v['gap']:.3g}"
+            f"validation J {v['cost_initial']:.6g} → {v['cost_final']:.6g} "
+            f"({100 * v['change']:+.1f} % against its start); generalisation gap "
+            f"(validation J/sample over train J/sample) {v['gap']:.3g}"
         )
     if folds is not None:
         console.print(folds_table(sections["folds"]))
         console.print(spread_line(sections["folds"]), highlight=False)
+    if held_out and "warning" in sections["validation"]:
+        print(f"warning: {sections['validation']['warning']}")
     if result.diagnosis is not None:  # whole lines, unwrapped, so that a pipeline can grep them
         for text in result.diagnosis.warnings:
             print(f"warning: {text}")

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 from rich.console import Console
+from textual.content import Content
 from textual.pilot import Pilot
 from textual.widgets import Input, Select, Static
 
@@ -130,6 +131,9 @@ async def run_to_results(pilot: Pilot) -> ResultsScreen:
 
 def plain(static: Static) -> str:
     """What a Static shows (a rich table too), as plain words separated by single spaces."""
+    visual = static.visual
+    if isinstance(visual, Content):  # Textual's markup ($text-warning …), not rich's
+        return " ".join(visual.plain.split())
     console = Console(width=120, record=True, file=io.StringIO())
     console.print(static.content)
     return " ".join(console.export_text().split())

@@ -13,6 +13,7 @@ from textual.widgets import DataTable, Input, Static
 
 import lattune_tui.screens.run as run_module
 from lattune_core import WEIGHT_NAMES, WeightBounds
+from lattune_tui.format import change, number
 from lattune_tui.screens.bag import BagScreen
 from lattune_tui.screens.confirm import ConfirmScreen
 from lattune_tui.screens.drive import DriveScreen
@@ -136,3 +137,27 @@ async def test_the_quit_question_stays_when_the_run_ends_under_it(tmp_path) -> N
         assert app.screen is question
         await pilot.press("n")
         await until(pilot, lambda: isinstance(app.screen, ResultsScreen), "the results")
+
+
+@sync
+async def test_the_drives_pane_flags_a_validation_worse_than_its_start(tmp_path) -> None:
+    manifest = tmp_path / "manifest.toml"
+    manifest.write_text(
+        f'[[drive]]\npath = "{SAMPLES / "test_track.mcap"}"\n\n'
+        f'[[drive]]\npath = "{SAMPLES / "planted.mcap"}"\nrole = "validation"\n'
+    )
+    app = make_app(tmp_path, manifest)
+    async with app.run_test(size=SIZE) as pilot:
+        await open_setup(pilot)
+        await choose(pilot, "#tuner", "lm")
+        await type_into(pilot, "#max-iter", "5")
+        results = await run_to_results(pilot)
+        validation = results.sections["validation"]
+        assert validation["cost_final"] > 10 * validation["cost_initial"]
+        await pilot.press("5")
+        table = plain(results.query_one("#results-drives-table", Static))
+        worse = change(validation["cost_initial"], validation["cost_final"])
+        assert f"planted.mcap validation {number(validation['cost_initial'])}" in table
+        assert f"⚠ {worse}" in table
+        gap = plain(results.query_one("#results-gap", Static))
+        assert gap.startswith("⚠ the tuned weights do worse than the start")

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import json
 import socket
 import subprocess
 import sys
 
+import pytest
 from test_cli import lattune
 
-from conftest import SAMPLES
+from conftest import SAMPLES, fastest_backend
 
 # An interpreter where Dask is not installed: its packages cannot be found, as without the extra.
 WITHOUT_DASK = """
@@ -52,3 +54,22 @@ def test_a_scheduler_address_where_nothing_listens_is_refused_as_such(tmp_path) 
     assert proc.returncode == 2, proc.stderr
     assert f"connection refused at 127.0.0.1:{port}" in proc.stderr  # not "timed out after 30 s"
     assert not out.exists()
+
+
+def test_a_validation_that_gets_worse_than_its_start_is_warned_of(tmp_path) -> None:
+    out = tmp_path / "w.json"
+    proc = lattune(
+        "--batch", str(SAMPLES / "test_track.mcap"), "--validate", str(SAMPLES / "planted.mcap"),
+        "--tuner", "lm", "--max-iter", "5", "--backend", fastest_backend(), "--out", str(out),
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(out.read_text())
+    validation = doc["validation"]
+    assert validation["cost_final"] > 10 * validation["cost_initial"]  # fit to the track only
+    assert validation["change"] == pytest.approx(
+        validation["cost_final"] / validation["cost_initial"] - 1
+    )
+    warned = [line for line in proc.stdout.splitlines() if line.startswith("warning:")]
+    assert any("worse than the start on the validation drives" in line for line in warned)
+    assert validation["warning"] in doc["warnings"]
+    assert f"{100 * validation['change']:+.1f} % against its start" in " ".join(proc.stdout.split())

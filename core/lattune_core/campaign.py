@@ -205,18 +205,38 @@ def validation_report(
     tuned: np.ndarray,
     train_cost_final: float,
 ) -> dict[str, Any]:
-    """J of the start and tuned weights on the validation drives, and the generalisation gap."""
+    """J of the start and tuned weights on the validation drives, and the generalisation gap.
+
+    The gap compares the validation with the training at the tuned weights, so it
+    reads fine when both got worse; ``change`` compares the validation with its own
+    start, and ``warning`` says so when the tuned weights do worse there than the start.
+    """
     at_start, at_tuned = evaluate_on(evaluator, validation, settings, backend, [start, tuned])
     val_per_sample = _per_sample(at_tuned.cost, validation)
     train_per_sample = _per_sample(train_cost_final, train)
-    return {
+    change = at_tuned.cost / at_start.cost - 1.0 if at_start.cost > 0 else float("nan")
+    report: dict[str, Any] = {
         "cost_initial": at_start.cost,
         "cost_final": at_tuned.cost,
+        "change": change,
         "cost_per_sample_final": val_per_sample,
         "train_cost_per_sample_final": train_per_sample,
         "gap": val_per_sample / train_per_sample if train_per_sample > 0 else float("inf"),
         "drives": drive_entries(validation, at_start.runs, at_tuned.runs),
     }
+    if not at_tuned.cost <= at_start.cost:
+        report["warning"] = validation_warning(at_start.cost, at_tuned.cost)
+    return report
+
+
+def validation_warning(cost_initial: float, cost_final: float) -> str:
+    """The sentence for tuned weights that do worse on the validation drives than the start."""
+    times = cost_final / cost_initial if cost_initial > 0 else float("inf")
+    return (
+        f"the tuned weights do worse than the start on the validation drives: J "
+        f"{cost_initial:.4g} → {cost_final:.4g} ({times:.3g}× the start); they fit the "
+        "training drives without carrying over: keep the start, or tune on more varied drives"
+    )
 
 
 def fold_splits(

@@ -105,7 +105,10 @@ def result_document(
         },
         "compute": dict(result.compute),
         "details": dict(result.extra),
-        "warnings": list(result.diagnosis.warnings) if result.diagnosis else [],
+        "warnings": [  # the diagnosis's, then the validation's own (worse than the start)
+            *(result.diagnosis.warnings if result.diagnosis else ()),
+            *(v["warning"] for v in [(sections or {}).get("validation", {})] if "warning" in v),
+        ],
         "diagnosis": result.diagnosis.to_dict() if result.diagnosis else None,
         "version": __version__,
         **(sections or {}),

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 from rich.table import Table
+from rich.text import Text
 from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Container, Horizontal, VerticalScroll
@@ -71,12 +72,16 @@ def drives_table(entries: Sequence[Mapping[str, Any]]) -> Table:
         table.add_column(title, justify="right", no_wrap=True)
     for e in entries:
         name = Path(e["path"]).name + (f" #{e['segment'] + 1}" if e["segment"] else "")
+        worse = e["role"] == "validation" and not e["cost_final"] <= e["cost_initial"]
         table.add_row(
             name,
             e["role"],
             number(e["cost_initial"]),
             number(e["cost_final"]),
-            change(e["cost_initial"], e["cost_final"]),
+            # a drive the tuner never saw that got worse: the warning's sign, in bold
+            Text(f"⚠ {change(e['cost_initial'], e['cost_final'])}", style="bold")
+            if worse
+            else change(e["cost_initial"], e["cost_final"]),
             number(e["cost_per_sample"], 3),
         )
     return table
@@ -91,8 +96,10 @@ def gap_text(sections: Mapping[str, Any]) -> str:
             "to see how the weights do on drives they were not tuned on."
         )
     gap = validation["gap"]
+    warning = validation.get("warning")
     return (
-        f"validation J {number(validation['cost_initial'])} → "
+        (f"[$text-warning]⚠ {escape(warning)}[/]\n" if warning else "")
+        + f"validation J {number(validation['cost_initial'])} → "
         f"[b]{number(validation['cost_final'])}[/b] "
         f"({change(validation['cost_initial'], validation['cost_final'])}); "
         f"generalisation gap [b]{number(gap, 3)}[/b] "

@@ -167,8 +167,7 @@ class WeightsEditor(Widget):
             texts = self._texts(name)
             exact_values = self._exact_values(name, texts)
             rows[name] = {
-                c: exact_values[c] if c in exact_values else parse_weight(texts[c])
-                for c in COLUMNS
+                c: exact_values[c] if c in exact_values else parse_weight(texts[c]) for c in COLUMNS
             }
         columns = {c: np.array([rows[n][c] for n in WEIGHT_NAMES]) for c in COLUMNS}
         return WeightBounds(p0=columns["start"], p_min=columns["lower"], p_max=columns["upper"])
