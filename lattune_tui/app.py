@@ -270,7 +270,7 @@ class LattuneApp(App[None]):
     def on_results_ready(self, message: ResultsReady) -> None:
         self.switch_screen(
             ResultsScreen(
-                message.result, message.request, message.sections, self.session.export_dir
+                message.result, message.request, message.sections, self.session.export_folder
             )
         )
 

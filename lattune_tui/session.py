@@ -62,8 +62,21 @@ class Session:
         sha256: str | None,
         runs: list[RunRecord],
     ) -> None:
-        """A new log or campaign is open: its drives and stored runs; the draft carries over."""
+        """A new log or campaign is open: its drives and stored runs; the draft carries over.
+
+        Another log's last export folder does not: its exports go beside it.
+        """
+        if path != self.log:
+            self.export_dir = None
         self.log, self.campaign, self.sha256, self.runs = path, campaign, sha256, runs
+
+    @property
+    def export_folder(self) -> Path | None:
+        """Where an export goes by default: where this log's last one went, else beside the
+        log or manifest opened, or into the folder opened."""
+        if self.export_dir is not None or self.log is None:
+            return self.export_dir
+        return self.log if self.log.is_dir() else self.log.parent
 
     def edit(self, config: TuningConfig | None, problems: tuple[str, ...]) -> None:
         """The set-up's fields as they are: a valid draft replaces the last one."""

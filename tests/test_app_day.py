@@ -7,6 +7,8 @@ than the code's internals.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from textual.pilot import Pilot
 from textual.widget import Widget
 from textual.widgets import DataTable, Input, Static
@@ -17,7 +19,9 @@ from lattune_tui.format import change, number
 from lattune_tui.screens.bag import BagScreen
 from lattune_tui.screens.confirm import ConfirmScreen
 from lattune_tui.screens.drive import DriveScreen
+from lattune_tui.screens.export import ExportScreen
 from lattune_tui.screens.history import HistoryScreen
+from lattune_tui.screens.open import OpenScreen
 from lattune_tui.screens.results import ResultsScreen
 from lattune_tui.screens.run import RunScreen
 from lattune_tui.screens.setup import SetupScreen
@@ -26,6 +30,7 @@ from conftest import SAMPLES
 from pilot_helpers import (
     SIZE,
     choose,
+    copy_logs,
     make_app,
     odometry_only_bag,
     open_setup,
@@ -161,3 +166,43 @@ async def test_the_drives_pane_flags_a_validation_worse_than_its_start(tmp_path)
         assert f"⚠ {worse}" in table
         gap = plain(results.query_one("#results-gap", Static))
         assert gap.startswith("⚠ the tuned weights do worse than the start")
+
+
+async def export_path_proposed(pilot: Pilot) -> str:
+    """From the results: e, the path the export screen proposes."""
+    await pilot.press("e")
+    await until(pilot, lambda: isinstance(pilot.app.screen, ExportScreen), "the export screen")
+    return pilot.app.screen.query_one("#export-path", Input).value
+
+
+@sync
+async def test_a_campaign_exports_beside_its_manifest_not_where_another_log_went(
+    tmp_path, monkeypatch
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    logs = copy_logs(tmp_path)
+    campaign = tmp_path / "campaign"
+    campaign.mkdir()
+    (campaign / "manifest.toml").write_text(
+        '[[drive]]\npath = "../logs/planted.mcap"\n\n[[drive]]\npath = "../logs/test_track.mcap"\n'
+    )
+    app = make_app(tmp_path, logs / "planted.mcap")
+    async with app.run_test(size=SIZE) as pilot:
+        await open_setup(pilot)
+        await type_into(pilot, "#max-iter", "1")
+        await run_to_results(pilot)
+        assert await export_path_proposed(pilot) == "logs/planted-gd.json"
+        await pilot.press("ctrl+s")
+        await until(pilot, lambda: isinstance(app.screen, ResultsScreen), "back to the results")
+        await pilot.press("o")
+        await until(pilot, lambda: isinstance(app.screen, OpenScreen), "the open screen")
+        await type_into(pilot, "#path", str(campaign / "manifest.toml"))
+        await pilot.press("enter")
+        await until(
+            pilot,
+            lambda: isinstance(app.screen, DriveScreen) and len(app.session.campaign) == 2,
+            "the campaign",
+        )
+        await open_setup(pilot)
+        await run_to_results(pilot)
+        assert Path(await export_path_proposed(pilot)).parent == Path("campaign")
