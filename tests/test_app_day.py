@@ -7,6 +7,7 @@ than the code's internals.
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 from textual.pilot import Pilot
@@ -21,7 +22,7 @@ from lattune_tui.screens.confirm import ConfirmScreen
 from lattune_tui.screens.drive import DriveScreen
 from lattune_tui.screens.export import ExportScreen
 from lattune_tui.screens.history import HistoryScreen
-from lattune_tui.screens.open import OpenScreen
+from lattune_tui.screens.open import LogTree, OpenScreen
 from lattune_tui.screens.results import ResultsScreen
 from lattune_tui.screens.run import RunScreen
 from lattune_tui.screens.setup import SetupScreen
@@ -206,3 +207,27 @@ async def test_a_campaign_exports_beside_its_manifest_not_where_another_log_went
         await open_setup(pilot)
         await run_to_results(pilot)
         assert Path(await export_path_proposed(pilot)).parent == Path("campaign")
+
+
+def tree_names(tree: LogTree) -> list[str]:
+    return [str(node.label).strip() for node in tree.root.children]
+
+
+@sync
+async def test_the_file_browser_shows_a_folder_made_while_the_app_runs(tmp_path) -> None:
+    logs = copy_logs(tmp_path)
+    app = make_app(tmp_path, start_dir=logs)
+    async with app.run_test(size=SIZE) as pilot:
+        tree = app.screen.query_one(LogTree)
+        await until(pilot, lambda: len(tree.root.children) == 2, "the directory tree")
+        (logs / "day2").mkdir()
+        shutil.copyfile(logs / "planted.mcap", logs / "day2" / "drive.mcap")
+        tree.focus()
+        await pilot.press("home", "space")  # collapse the folder, then open it again
+        assert not tree.root.is_expanded
+        await pilot.press("space")
+        await until(pilot, lambda: "day2" in tree_names(tree), "the new folder, re-read")
+        shutil.copyfile(logs / "planted.mcap", logs / "later.mcap")
+        await pilot.press("r")  # the refresh key, without collapsing anything
+        await until(pilot, lambda: "later.mcap" in tree_names(tree), "the new log, refreshed")
+        assert "r" in {key.key for key in app.screen.query("FooterKey")}

@@ -115,15 +115,17 @@ class LogTree(DirectoryTree):
     ICON_NODE_EXPANDED = "▾ "
     ICON_FILE = "  "
     BINDINGS: ClassVar[list[BindingType]] = [
-        Binding("backspace", "parent", "Parent dir", id="open.parent"),
+        Binding("backspace", "parent", "Up", id="open.parent"),
         Binding("m", "mark", "Mark", id="open.mark"),
         Binding("c", "open_marked", "Open marked", id="open.marked"),
         Binding("d", "open_folder", "Open folder", id="open.folder"),
+        Binding("r", "refresh_tree", "Refresh", id="open.refresh"),
     ]
 
     def __init__(self, path: Path, *, id: str | None = None) -> None:
         super().__init__(path, id=id)
         self.marked: list[Path] = []
+        self._folded: set[Path] = set()  # folders the user closed: read again when reopened
 
     def filter_paths(self, paths: Iterable[Path]) -> Iterable[Path]:
         """Runs on the tree's loading thread, so looking into folders does not block the UI."""
@@ -177,8 +179,24 @@ class LogTree(DirectoryTree):
             folder = path if node.allow_expand else path.parent
         self.post_message(CampaignChosen((folder,)))
 
+    def on_tree_node_collapsed(self, event: Tree.NodeCollapsed[DirEntry]) -> None:
+        if event.node.data is not None:
+            self._folded.add(Path(event.node.data.path))
+
     def on_tree_node_expanded(self, event: Tree.NodeExpanded[DirEntry]) -> None:
-        self._show_when_loaded(event.node, time.monotonic() + 2.0)
+        """Show the folder's entries; a folder the user closed and opens again is read again.
+
+        (Only those: a reload expands the open folders below again, which must not reload.)
+        """
+        node = event.node
+        if node.data is not None and Path(node.data.path) in self._folded:
+            self._folded.discard(Path(node.data.path))
+            self.reload_node(node)
+        self._show_when_loaded(node, time.monotonic() + 2.0)
+
+    def action_refresh_tree(self) -> None:
+        """Read every open folder again: logs and folders made since appear, gone ones go."""
+        self.reload()
 
     def _show_when_loaded(self, node: TreeNode[DirEntry], deadline: float) -> None:
         """Once the folder's entries are in the tree, scroll so that they all show."""
@@ -202,7 +220,8 @@ class OpenScreen(Screen[None]):
     HELP = """\
 Pick a drive log (`.mcap`) to tune on, or several as a campaign.
 
-- **Tree**: arrow keys move, Enter opens a file or a folder, Backspace goes up a folder.
+- **Tree**: arrow keys move, Enter opens a file or a folder, Backspace goes up a folder,
+  **r** reads the folders again (a folder opened again is read again too).
   **m** marks a log, **c** opens the marked logs as one campaign, **d** opens every log
   of the folder under the cursor. A *manifest* (`.toml` with `[[drive]]` tables, or `.csv`
   with a `path` column; optional `group` and `role` = `train` / `validation`) opens the
