@@ -14,16 +14,19 @@ atomically. The first Ctrl-C asks the tuner to stop and keeps the best weights
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import sys
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
 
 from rich.console import Console
+from rich.measure import Measurement
 from rich.table import Table
 
 from lattune_core import WEIGHT_NAMES, TuningProblem, tune
@@ -43,12 +46,14 @@ from lattune_core.compute import ClusterLost, dask_evaluator
 from lattune_core.config import TuningConfig
 from lattune_core.errors import LattuneError
 from lattune_core.evaluate import Evaluator, make_evaluator
-from lattune_core.export import write_document, write_result
+from lattune_core.export import result_document, write_document, write_result
 from lattune_core.io import load, write_drive_log
 from lattune_core.io.ros2 import import_drive
 from lattune_core.tuning import IterationInfo, TuningResult
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
+OUTPUT_FORMATS = ("table", "json")  # what stdout gets: tables and words, or the document
+DROPPABLE = ("group", "samples", "role")  # what the drives table can do without, first first
 
 
 class BatchError(Exception):
@@ -134,6 +139,50 @@ def _install_interrupt(stop: threading.Event, console: Console) -> None:
     signal.signal(signal.SIGINT, handler)
 
 
+def keep_numbers_whole(table: Table, width: int, droppable: Sequence[str] = ()) -> list[str]:
+    """Fit ``table`` into ``width`` columns without cutting a number.
+
+    Rich shrinks a column that does not fit to ``0.08806…``; here the right-aligned
+    (number) columns keep their full width, the columns named in ``droppable`` (least
+    needed first) are left out while the table is too wide, and only then do the text
+    columns wrap. Returns the names of the columns left out.
+    """
+    for column in table.columns:
+        column.no_wrap = True
+        if column.justify == "right":
+            cells = [str(c) for c in column.cells]
+            column.min_width = max(len(str(column.header)), *map(len, cells), 1)
+    console = Console(width=10 * width)  # rich's measure never says more than its width
+
+    def too_wide() -> bool:
+        return Measurement.get(console, console.options, table).maximum > width
+
+    dropped: list[str] = []
+    for name in droppable:
+        if not too_wide():
+            break
+        (column,) = [c for c in table.columns if c.header == name]
+        table.columns.remove(column)
+        dropped.append(name)
+    for column in table.columns:
+        if column.justify != "right":
+            column.no_wrap = False
+            column.overflow = "fold"
+    return dropped
+
+
+def print_fitted(console: Console, table: Table, droppable: Sequence[str] = ()) -> None:
+    """``table`` on ``console`` with every number whole, saying which columns were left out."""
+    dropped = keep_numbers_whole(table, console.width, droppable)
+    console.print(table)
+    if dropped:
+        console.print(
+            f"(left out at {console.width} columns: {', '.join(dropped)}; "
+            "--format json has everything)",
+            highlight=False,
+        )
+
+
 def drives_table(entries: list[dict], title: str, costs: dict[str, str]) -> Table:
     """One row per drive: log (and segment), role, group, samples, its J (``costs``: column
     label -> entry key) and J per sample at the last of them."""
@@ -179,8 +228,11 @@ def spread_line(folds: dict) -> str:
 
 
 def stdout_console() -> Console:
-    """Rich on a terminal; 120 columns when piped, so the per-drive tables fit whole."""
-    return Console(width=None if sys.stdout.isatty() else 120)
+    """Rich on a terminal; when piped, ``$COLUMNS`` wide if set, else 120 columns."""
+    columns = os.environ.get("COLUMNS", "")
+    return Console(
+        width=None if sys.stdout.isatty() else int(columns) if columns.isdigit() else 120
+    )
 
 
 def _load(
@@ -207,9 +259,13 @@ def run_batch(
     evaluator: str = "threads",
     force: bool = False,
     use_intact: bool = False,
+    output_format: str = "table",
 ) -> int:
     """Tune ``config.tuner`` on the campaign of ``logs`` (at most ``config.max_iter``
-    iterations; or only score ``evaluate``) and write ``out``; returns the exit code."""
+    iterations; or only score ``evaluate``) and write ``out``; returns the exit code.
+
+    ``output_format`` ``"json"`` prints the result document on stdout instead of tables.
+    """
     if out is not None:
         check_output_path(out, force)
     if evaluate is not None and out is not None and out.suffix.lower() != ".json":
@@ -232,10 +288,12 @@ def run_batch(
         raise BatchError(str(exc)) from None
     with pool:
         try:
+            as_json = output_format == "json"
             if weights is not None:
-                return _evaluate_only(pool, train + held_out, config, weights, out, force)
+                return _evaluate_only(pool, train + held_out, config, weights, out, force, as_json)
             return _tune_campaign(
-                pool, train, held_out, problem, config, options, out, force, folds, seed, starts
+                pool, train, held_out, problem, config, options, out, force, folds, seed, starts,
+                as_json,
             )  # fmt: skip
         except ClusterLost as exc:
             stderr_console().print(f"lattune-tui: {exc}; nothing was written", markup=False)
@@ -269,12 +327,18 @@ def _evaluate_only(
     weights,
     out: Path | None,
     force: bool,
+    as_json: bool,
 ) -> int:
     report = evaluate_weights(pool, drives, config.planner, config.backend, weights)
-    stdout_console().print(drives_table(report["drives"], "lattune · evaluate", {"J": "cost"}))
-    print(f"cost J (sum over {len(drives)} drives): {report['cost']:.6g}")
+    document = {"evaluate": report, "config": config.to_dict()}
+    if as_json:
+        print(json.dumps(document, indent=1, default=float))
+    else:
+        table = drives_table(report["drives"], "lattune · evaluate", {"J": "cost"})
+        print_fitted(stdout_console(), table, DROPPABLE)
+        print(f"cost J (sum over {len(drives)} drives): {report['cost']:.6g}")
     if out is not None:
-        write_document(out, {"evaluate": report, "config": config.to_dict()}, force=force)
+        write_document(out, document, force=force)
         stderr_console().print(f"wrote {out}", markup=False)
     return EXIT_OK
 
@@ -291,6 +355,7 @@ def _tune_campaign(
     folds: int | None,
     seed: int,
     starts: int,
+    as_json: bool,
 ) -> int:
     err = stderr_console()
     drives = problem.drives
@@ -355,29 +420,11 @@ def _tune_campaign(
         sections["starts"] = result.extra["starts"]
     for note in dict.fromkeys(n for run_ in result.runs_final for n in run_.notes):
         err.print(f"note: {note}", markup=False)
-    console = stdout_console()
-    console.print(results_table(result))
-    if len(entries) > 1:
-        console.print(
-            drives_table(entries, "drives", {"J start": "cost_initial", "J tuned": "cost_final"})
-        )
-    if held_out:
-        v = sections["validation"]
-        console.print(
-            f"validation J {v['cost_initial']:.6g} → {v['cost_final']:.6g} "
-            f"({100 * v['change']:+.1f} % against its start); generalisation gap "
-            f"(validation J/sample over train J/sample) {v['gap']:.3g}"
-        )
-    if folds is not None:
-        console.print(folds_table(sections["folds"]))
-        console.print(spread_line(sections["folds"]), highlight=False)
-    if held_out and "warning" in sections["validation"]:
-        print(f"warning: {sections['validation']['warning']}")
-    if result.diagnosis is not None:  # whole lines, unwrapped, so that a pipeline can grep them
-        for text in result.diagnosis.warnings:
-            print(f"warning: {text}")
-        for text in result.diagnosis.explanations:
-            print(text)
+    if as_json:
+        document = result_document(result, drives, config, sections)
+        print(json.dumps(document, indent=1))
+    else:
+        _print_tables(result, entries, sections, held_out, folds is not None)
     if out is not None:
         write_result(out, result, drives, config, force=force, sections=sections)
     err.print(
@@ -388,6 +435,34 @@ def _tune_campaign(
     if "cluster_lost" in result.extra:
         return EXIT_FAILURE
     return EXIT_INTERRUPTED if result.interrupted else EXIT_OK
+
+
+def _print_tables(
+    result: TuningResult, entries: list[dict], sections: dict, held_out: list, folds: bool
+) -> None:
+    """The tables, the validation and the diagnosis in words, on stdout."""
+    console = stdout_console()
+    print_fitted(console, results_table(result))
+    if len(entries) > 1:
+        costs = {"J start": "cost_initial", "J tuned": "cost_final"}
+        print_fitted(console, drives_table(entries, "drives", costs), DROPPABLE)
+    if held_out:
+        v = sections["validation"]
+        console.print(
+            f"validation J {v['cost_initial']:.6g} → {v['cost_final']:.6g} "
+            f"({100 * v['change']:+.1f} % against its start); generalisation gap "
+            f"(validation J/sample over train J/sample) {v['gap']:.3g}"
+        )
+    if folds:
+        print_fitted(console, folds_table(sections["folds"]))
+        console.print(spread_line(sections["folds"]), highlight=False)
+    if held_out and "warning" in sections["validation"]:
+        print(f"warning: {sections['validation']['warning']}")
+    if result.diagnosis is not None:  # whole lines, unwrapped, so that a pipeline can grep them
+        for text in result.diagnosis.warnings:
+            print(f"warning: {text}")
+        for text in result.diagnosis.explanations:
+            print(text)
 
 
 def _same(problem: TuningProblem) -> tuple:

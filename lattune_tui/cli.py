@@ -23,7 +23,7 @@ from lattune_core.config import TuningConfig, load_config
 from lattune_core.errors import LattuneError
 from lattune_core.export import ExportError
 
-from .batch import EXIT_FAILURE, EXIT_USAGE, BatchError, run_batch, run_convert
+from .batch import EXIT_FAILURE, EXIT_USAGE, OUTPUT_FORMATS, BatchError, run_batch, run_convert
 
 cli = typer.Typer(add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None)
 
@@ -146,6 +146,15 @@ def command(
         ),
     ] = None,
     force: Annotated[bool, typer.Option(help="overwrite an existing --out file")] = False,
+    output_format: Annotated[
+        str,
+        typer.Option(
+            "--format",
+            metavar="table|json",
+            help="what --batch prints on stdout: tables (and the diagnosis in words), or the "
+            "result document as JSON for scripts",
+        ),
+    ] = "table",
     use_intact: Annotated[
         bool,
         typer.Option("--use-intact", help="tune on the intact parts of a log damaged mid-file"),
@@ -187,6 +196,8 @@ def command(
             print(f"{name:6} {spec.summary}")
         return
     _check_options(batch, max_iter, hold)
+    if output_format not in OUTPUT_FORMATS:
+        raise BatchError(f"--format {output_format}: choose {' or '.join(OUTPUT_FORMATS)}")
     imports = {
         "pose_topic": pose_topic,
         "reference_topic": reference_topic,
@@ -206,8 +217,13 @@ def command(
     if batch is not None:
         if log is not None:
             raise BatchError("give the log either as --batch LOG or as LOG, not both")
-        if out is None and evaluate is None:
-            raise BatchError("--batch needs --out FILE (.json or .yaml)")
+        missing = [p for p in [*batch, *(validate or [])] if not p.exists()]
+        if missing:  # the first thing wrong is said first, not the --out still to give
+            raise BatchError(f"{missing[0]}: no such log")
+        if evaluate is not None and tuner is not None:
+            raise BatchError("--evaluate scores the weights it is given: --tuner has no use here")
+        if out is None and evaluate is None and output_format != "json":
+            raise BatchError("--batch needs --out FILE (.json or .yaml), or --format json")
         raise typer.Exit(
             run_batch(
                 batch,
@@ -221,6 +237,7 @@ def command(
                 evaluator=evaluator,
                 force=force,
                 use_intact=use_intact,
+                output_format=output_format,
             )
         )
     if validate or folds is not None or evaluate is not None or starts:

@@ -6,11 +6,12 @@ import json
 import socket
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 from test_cli import lattune
 
-from conftest import SAMPLES, fastest_backend
+from conftest import ROOT, SAMPLES, fastest_backend
 
 # An interpreter where Dask is not installed: its packages cannot be found, as without the extra.
 WITHOUT_DASK = """
@@ -73,3 +74,58 @@ def test_a_validation_that_gets_worse_than_its_start_is_warned_of(tmp_path) -> N
     assert any("worse than the start on the validation drives" in line for line in warned)
     assert validation["warning"] in doc["warnings"]
     assert f"{100 * validation['change']:+.1f} % against its start" in " ".join(proc.stdout.split())
+
+
+@pytest.fixture(scope="module")
+def campaign_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("campaign")
+    subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "make_campaign.py"), "--out", str(out)],
+        check=True, capture_output=True, timeout=300,
+    )  # fmt: skip
+    return out
+
+
+def test_tables_at_80_columns_keep_every_number_whole(tmp_path, campaign_dir, monkeypatch) -> None:
+    monkeypatch.setenv("COLUMNS", "80")
+    out = tmp_path / "w.json"
+    proc = lattune(
+        "--batch", str(campaign_dir / "manifest.toml"), "--tuner", "lm", "--max-iter", "1",
+        "--backend", fastest_backend(), "--out", str(out),
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert "…" not in proc.stdout
+    assert max(len(line) for line in proc.stdout.splitlines() if "│" in line) <= 80
+    doc = json.loads(out.read_text())
+    for entry in doc["drives"]:
+        row = next(line for line in proc.stdout.splitlines() if Path(entry["path"]).name in line)
+        for key in ("cost_initial", "cost_final"):
+            assert f"{entry[key]:.6g}" in row.split(), (key, row)
+    assert "(left out at 80 columns: group; --format json has everything)" in proc.stdout
+
+
+def test_format_json_prints_the_result_document_for_scripts(tmp_path) -> None:
+    out = tmp_path / "w.json"
+    common = ("--tuner", "lm", "--max-iter", "1", "--backend", fastest_backend())
+    proc = lattune("--batch", str(SAMPLES / "planted.mcap"), *common, "--format", "json")
+    assert proc.returncode == 0, proc.stderr
+    printed = json.loads(proc.stdout)  # stdout is the document alone
+    lattune("--batch", str(SAMPLES / "planted.mcap"), *common, "--out", str(out))
+    written = json.loads(out.read_text())
+    assert printed["weights"] == written["weights"] and printed["nfev"] == written["nfev"]
+    assert set(printed) == set(written)
+
+
+def test_the_missing_log_is_said_before_the_missing_out() -> None:
+    proc = lattune("--batch", "nonexist.mcap")
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == "lattune-tui: nonexist.mcap: no such log"
+
+
+def test_tuner_with_evaluate_is_refused_not_ignored(tmp_path) -> None:
+    weights = tmp_path / "w.yaml"
+    weights.write_text("lateral_planner:\n  ros__parameters:\n    w_d: 1.0\n")
+    proc = lattune("--batch", str(SAMPLES / "planted.mcap"), "--evaluate", str(weights),
+                   "--tuner", "de")  # fmt: skip
+    assert proc.returncode == 2
+    assert "--tuner has no use" in proc.stderr
