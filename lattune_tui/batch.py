@@ -49,7 +49,7 @@ from lattune_core.evaluate import Evaluator, make_evaluator
 from lattune_core.export import result_document, write_document, write_result
 from lattune_core.io import load, write_drive_log
 from lattune_core.io.ros2 import import_drive
-from lattune_core.tuning import IterationInfo, TuningResult
+from lattune_core.tuning import IterationInfo, TuningResult, explain
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 OUTPUT_FORMATS = ("table", "json")  # what stdout gets: tables and words, or the document
@@ -373,8 +373,8 @@ def _tune_campaign(
         markup=False,
     )
 
-    def run(p: TuningProblem, explain: bool = True) -> TuningResult:
-        return tune(
+    def run(p: TuningProblem, explained: bool = True) -> TuningResult:
+        result = tune(
             p,
             config.tuner,
             options,
@@ -384,8 +384,12 @@ def _tune_campaign(
             evaluator=pool,
             starts=starts,
             seed=seed,
-            explain=explain,
+            explain=False,  # explained here, saying so: it takes seconds of closed-loop runs
         )
+        if not explained:
+            return result
+        err.print("iterations done; explaining the result …", markup=False)
+        return explain(result, p, pool, stop)
 
     sections: dict = {}
     try:
@@ -403,6 +407,7 @@ def _tune_campaign(
         result = run(problem)
         entries = drive_entries(train, result.runs_initial, result.runs_final)
         if held_out:
+            err.print(f"scoring the {len(held_out)} validation drive(s) …", markup=False)
             report = validation_report(
                 pool, train, held_out, problem.settings, problem.backend,
                 result.initial_weights, result.weights, result.cost_final,

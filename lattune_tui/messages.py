@@ -172,6 +172,13 @@ class TuningFailed(Message):
 
 
 @dataclass
+class TuningStage(Message):
+    """What the run does after the tuner's last iteration (explaining, validating), in words."""
+
+    doing: str
+
+
+@dataclass
 class ComputeReady(Message):
     """Where the closed loops run (``Evaluator.describe()``), once the evaluator is up."""
 

@@ -231,3 +231,30 @@ async def test_the_file_browser_shows_a_folder_made_while_the_app_runs(tmp_path)
         await pilot.press("r")  # the refresh key, without collapsing anything
         await until(pilot, lambda: "later.mcap" in tree_names(tree), "the new log, refreshed")
         assert "r" in {key.key for key in app.screen.query("FooterKey")}
+
+
+@sync
+async def test_a_global_tuner_estimates_its_time_and_the_run_says_what_follows_it(
+    tmp_path, monkeypatch
+) -> None:
+    """cmaes runs a fixed budget: its time left is estimated from it; after the last
+    iteration the status says what the run does (the report takes seconds), not '0 s left'."""
+    said: list[str] = []
+    for handler in ("on_tuning_progress", "on_tuning_stage"):
+        original = getattr(RunScreen, handler)
+
+        def spy(screen, message, original=original) -> None:
+            original(screen, message)
+            said.append(screen._status())
+
+        monkeypatch.setattr(RunScreen, handler, spy)
+    app = make_app(tmp_path, SAMPLES / "planted.mcap")
+    async with app.run_test(size=SIZE) as pilot:
+        await open_setup(pilot)
+        await choose(pilot, "#tuner", "cmaes")
+        await type_into(pilot, "#tuner-cmaes--max_evaluations", "60")
+        await run_to_results(pilot)
+    iterations = [s for s in said if "iteration" in s and "explaining" not in s]
+    assert iterations and not any("time left unknown" in s for s in iterations), iterations
+    assert all("≈" in s and "left" in s for s in iterations[:-1]), iterations
+    assert run_module.EXPLAINING in said[-1]  # the last thing said before the results

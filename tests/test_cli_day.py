@@ -129,3 +129,28 @@ def test_tuner_with_evaluate_is_refused_not_ignored(tmp_path) -> None:
                    "--tuner", "de")  # fmt: skip
     assert proc.returncode == 2
     assert "--tuner has no use" in proc.stderr
+
+
+@pytest.mark.parametrize("method", ["de", "cmaes"])
+def test_a_global_budget_is_one_for_the_whole_tuning_and_the_gaps_are_said(
+    tmp_path, method
+) -> None:
+    """The budget counts every run, the polish's included; the progress is the budget spent;
+    after the last iteration stderr says what follows (explaining, scoring validation)."""
+    config = tmp_path / "c.toml"
+    config.write_text(f"[tuners.{method}]\nmax_evaluations = 150\n")
+    out = tmp_path / "w.json"
+    proc = lattune(
+        "--batch", str(SAMPLES / "planted.mcap"), "--validate", str(SAMPLES / "test_track.mcap"),
+        "--tuner", method, "--config", str(config), "--backend", fastest_backend(),
+        "--out", str(out),
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(out.read_text())
+    assert doc["nfev"] <= 150 and "polish" in doc["message"]
+    lines = proc.stderr.splitlines()
+    progress = [line for line in lines if line.startswith("iteration ")]
+    assert progress and all(line.endswith("%") for line in progress), progress
+    said = [lines.index(line) for line in lines if "explaining the result" in line]
+    scoring = [lines.index(line) for line in lines if "scoring the 1 validation drive" in line]
+    assert said and scoring and lines.index(progress[-1]) < said[0] < scoring[0]

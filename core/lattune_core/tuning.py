@@ -173,6 +173,7 @@ class TuningSession:
         # then single weight sets come back whole, and a best found in a batch is run again
         self.report_runs = best_runs
         self.nfev = 0
+        self.budget: int | None = None  # closed-loop runs a budgeted tuner may spend in all
         self.njev = 0
         self.nit = 0
         self.started = time.perf_counter()
@@ -321,6 +322,12 @@ class TuningSession:
             points += [q + e, q - e]
         return points
 
+    def _progress(self, progress: float | None) -> float | None:
+        """The tuner's own progress, else the share of the budget spent (if it has one)."""
+        if progress is not None or not self.budget:
+            return progress
+        return min(self.nfev / self.budget, 1.0)
+
     def report(self, cost: float, q: np.ndarray, progress: float | None = None) -> None:
         """Record one iteration and tell the callback; then honour a stop request."""
         self.nit += 1
@@ -335,7 +342,7 @@ class TuningSession:
                     best_weights=self.problem.weights_from_free(self.best_q),
                     evaluations=self.nfev,
                     elapsed_s=time.perf_counter() - self.started,
-                    progress=progress,
+                    progress=self._progress(progress),
                     best_runs=tuple(self.best_runs()) if self.report_runs else (),
                 )
             )
@@ -690,6 +697,19 @@ def _final_runs(session: TuningSession, cluster_lost: bool) -> list[ClosedLoopRu
         local.prepare(problem.drives, problem.settings, problem.backend)
         weights = problem.weights_from_free(session.best_q)
         return list(local.evaluate(weights, want=RUNS)[0].runs)
+
+
+def explain(
+    result: TuningResult,
+    problem: TuningProblem,
+    evaluator: Evaluator,
+    stop: threading.Event | None = None,
+) -> TuningResult:
+    """What ``tune(..., explain=True)`` adds, for a caller that tuned with ``explain=False``
+    so as to say what it is doing meanwhile (the report takes seconds of closed-loop runs)."""
+    if "cluster_lost" in result.extra:  # nothing is left to explain it on
+        return result
+    return _explained(result, problem, stop or threading.Event(), evaluator)
 
 
 def _explained(

@@ -45,6 +45,7 @@ from lattune_core.compute import dask_evaluator
 from lattune_core.errors import LattuneError
 from lattune_core.evaluate import RUNS, Evaluator, make_evaluator
 from lattune_core.problem import total_cost
+from lattune_core.tuning import explain
 
 from ..format import change, display_path, duration, number, plural
 from ..messages import (
@@ -57,6 +58,7 @@ from ..messages import (
     TuningFailed,
     TuningFinished,
     TuningProgress,
+    TuningStage,
 )
 from ..series import cost_series, drive_series
 from ..widgets.plot import Plot
@@ -122,6 +124,10 @@ def campaign_sections(
     return sections
 
 
+EXPLAINING = "iterations done; explaining the result (which weights the drives determine)…"
+VALIDATING = "scoring the validation drives with the tuned weights…"
+
+
 def time_left(info: IterationInfo, limit: int | None) -> str:
     """An estimate from the tuner's progress, else an upper bound from the iteration limit."""
     if info.progress is not None and 0 < info.progress < 1:
@@ -144,7 +150,9 @@ the planner with the start weights, and with the best weights so far.
 results follow at once. **l** switches the cost plot to a log scale. For a campaign
 J is the sum over its training drives, and **n** shows the next drive's d and κ.
 *Runs* counts the closed-loop runs of the planner along the whole drive. Time left
-is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
+is an estimate: *≈* from the tuner's progress (for `de` and `cmaes`, the share of their
+budget of runs spent), *≤* from the iteration limit. After the last iteration the
+status says what follows: explaining the result, scoring the validation drives.
 """
 
     BINDINGS: ClassVar[list[BindingType]] = [
@@ -174,6 +182,7 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
         self._dirty = True
         self._status_text = ""
         self._started = self.clock()
+        self.stage: str | None = None  # what the run does after the last iteration
         self._kept = False  # the result went to the history
         self._handed_over = False  # the results screen replaced this one
 
@@ -233,7 +242,12 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
                 max_iter=request.config.max_iter,
                 evaluator=evaluator,
                 best_runs=True,  # the plots show the best weights' runs as they improve
+                explain=False,  # explained below, saying so: it takes seconds of runs
             )
+            self.post_message(TuningStage(EXPLAINING))
+            result = explain(result, request.problem(), evaluator, self.stop_event)
+            if request.validation:
+                self.post_message(TuningStage(VALIDATING))
             self.post_message(TuningFinished(result, campaign_sections(evaluator, request, result)))
         except Stopped:
             self.post_message(TuningCancelled())
@@ -295,6 +309,9 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
         self.latest = info
         self.history.append((info.iteration, info.cost, info.best_cost))
         self._dirty = True
+
+    def on_tuning_stage(self, message: TuningStage) -> None:
+        self.stage = message.doing
 
     def on_tuning_finished(self, message: TuningFinished) -> None:
         # The next tick shows the results: the screen is mounted by then, even for a run
@@ -372,7 +389,9 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
             failed = escape(self.failed)
             return f"{head} · [b $error]failed[/]: {failed}\nEscape goes back to the set-up."
         waiting = self.planner_ready is not None and not self.planner_ready.is_set()
-        if self.stop_event.is_set():
+        if self.stage is not None:
+            state = f"[b]{self.stage}[/b]"
+        elif self.stop_event.is_set():
             state = "[b]stopping…[/b] the best weights so far are kept"
         elif waiting:
             state = "compiling the fast planner (once after installing, about 20 s)…"

@@ -20,13 +20,17 @@ import cma
 import numpy as np
 
 from ..tuning import Status, TuningSession, register_tuner
-from .de import _FAILED_COST, polish
+from .de import _FAILED_COST, polish, search_budget
 
 
 @dataclass(frozen=True)
 class CmaesOptions:
     max_evaluations: int = field(
-        default=3000, metadata={"help": "budget of closed-loop runs for the search (per drive)"}
+        default=3000,
+        metadata={
+            "help": "budget of closed-loop runs for the whole tuning: over all drives (one "
+            "weight set on 6 drives is 6 runs), the lm polish included"
+        },
     )
     sigma0: float = field(
         default=0.25, metadata={"help": "initial step, as a fraction of each log-weight range"}
@@ -64,6 +68,8 @@ def run(session: TuningSession, opts: CmaesOptions) -> tuple[Status, str, dict[s
     popsize = opts.popsize or 4 + int(3 * np.log(k))
     ends: list[str] = []
     budget_hit = False
+    session.budget = opts.max_evaluations  # the progress of every report, the polish's too
+    budget = search_budget(opts.max_evaluations, opts.polish, opts.polish_max_nfev, per_set)
     for restart in range(opts.restarts + 1):
         es = cma.CMAEvolutionStrategy(
             start,
@@ -76,7 +82,7 @@ def run(session: TuningSession, opts: CmaesOptions) -> tuple[Status, str, dict[s
             },
         )
         while not es.stop():
-            if session.nfev + popsize * per_set > opts.max_evaluations:
+            if session.nfev + popsize * per_set > budget:
                 budget_hit = True
                 break
             units = es.ask()
@@ -94,5 +100,5 @@ def run(session: TuningSession, opts: CmaesOptions) -> tuple[Status, str, dict[s
     search = f"CMA-ES: {ended}" + (f" ({'; '.join(ends)})" if ends else "")
     if budget_hit:
         search += ", then the budget of closed-loop runs was spent"
-    tail, extra = polish(session, opts.polish, opts.polish_max_nfev)
+    tail, extra = polish(session, opts.polish, opts.polish_max_nfev, opts.max_evaluations)
     return status, search + tail, {"restarts_done": len(ends), **extra}

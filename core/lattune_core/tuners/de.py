@@ -36,7 +36,11 @@ _FAILED_COST = 1e12
 @dataclass(frozen=True)
 class DifferentialEvolutionOptions:
     max_evaluations: int = field(
-        default=2000, metadata={"help": "budget of closed-loop runs for the search (per drive)"}
+        default=2000,
+        metadata={
+            "help": "budget of closed-loop runs for the whole tuning: over all drives (one "
+            "weight set on 6 drives is 6 runs), the lm polish included"
+        },
     )
     popsize: int = field(
         default=15, metadata={"help": "population size per free weight (SciPy's popsize)"}
@@ -71,13 +75,29 @@ class DifferentialEvolutionOptions:
             raise ValueError("recombination must be in [0, 1] and tol non-negative")
 
 
-def polish(session: TuningSession, enabled: bool, max_nfev: int) -> tuple[str, dict[str, Any]]:
-    """``lm`` from the best point so far, exact gradients; its message for the result."""
+def search_budget(budget: int, polish: bool, polish_max_nfev: int, drives: int) -> int:
+    """The runs the search may spend: the budget less what the polish may need.
+
+    Each of the polish's residual evaluations and Jacobians runs every drive once;
+    at most a quarter of the budget is kept for it.
+    """
+    reserve = min(2 * polish_max_nfev * drives, budget // 4) if polish else 0
+    return budget - reserve
+
+
+def polish(
+    session: TuningSession, enabled: bool, max_nfev: int, budget: int
+) -> tuple[str, dict[str, Any]]:
+    """``lm`` from the best point so far, exact gradients, within what is left of the
+    ``budget`` of runs; its message for the result."""
     if not enabled:
         return "", {}
+    left = (budget - session.nfev) // (2 * len(session.problem.drives))
+    if left < 1:
+        return "; no budget left for the lm polish", {}
     before = session.best_cost
     _, message, extra = least_squares_from(
-        session, session.best_q, LevenbergMarquardtOptions(max_nfev=max_nfev)
+        session, session.best_q, LevenbergMarquardtOptions(max_nfev=min(max_nfev, left))
     )
     return (
         f"; lm polish {before:.6g} → {session.best_cost:.6g} ({message})",
@@ -96,6 +116,8 @@ def run(
     per_set = len(problem.drives)
     population = opts.popsize * k  # SciPy rounds it up to a power of 2 for Sobol init
     budget_hit = False
+    session.budget = opts.max_evaluations  # the progress of every report, the polish's too
+    search = search_budget(opts.max_evaluations, opts.polish, opts.polish_max_nfev, per_set)
 
     def costs(units: np.ndarray) -> np.ndarray:
         nonlocal population
@@ -108,14 +130,14 @@ def run(
         nonlocal budget_hit
         q = problem.free_from_unit(intermediate_result.x)
         session.report(session.cost(q), q)
-        budget_hit = session.nfev + population * per_set > opts.max_evaluations
+        budget_hit = session.nfev + population * per_set > search
         return budget_hit
 
     res = differential_evolution(
         costs,
         [(0.0, 1.0)] * k,
         strategy=opts.strategy,
-        maxiter=max(1, opts.max_evaluations // (population * per_set)),
+        maxiter=max(1, search // (population * per_set)),
         popsize=opts.popsize,
         tol=opts.tol,
         mutation=opts.mutation,
@@ -129,6 +151,6 @@ def run(
         vectorized=True,
     )
     status = Status.BUDGET if budget_hit else Status.DONE if res.success else Status.ITERATION_LIMIT
-    search = f"differential evolution: {res.message} after {res.nit} generations"
-    tail, extra = polish(session, opts.polish, opts.polish_max_nfev)
-    return status, search + tail, {"generations": int(res.nit), **extra}
+    found = f"differential evolution: {res.message} after {res.nit} generations"
+    tail, extra = polish(session, opts.polish, opts.polish_max_nfev, opts.max_evaluations)
+    return status, found + tail, {"generations": int(res.nit), **extra}
