@@ -17,6 +17,7 @@ from textual.widgets import DataTable, Input, Static
 import lattune_tui.screens.run as run_module
 from lattune_core import WEIGHT_NAMES, WeightBounds
 from lattune_tui.format import change, number
+from lattune_tui.recent import RecentFiles
 from lattune_tui.screens.bag import BagScreen
 from lattune_tui.screens.confirm import ConfirmScreen
 from lattune_tui.screens.drive import DriveScreen
@@ -26,6 +27,7 @@ from lattune_tui.screens.open import LogTree, OpenScreen
 from lattune_tui.screens.results import ResultsScreen
 from lattune_tui.screens.run import RunScreen
 from lattune_tui.screens.setup import SetupScreen
+from lattune_tui.widgets.plot import Plot
 
 from conftest import SAMPLES
 from pilot_helpers import (
@@ -258,3 +260,73 @@ async def test_a_global_tuner_estimates_its_time_and_the_run_says_what_follows_i
     assert iterations and not any("time left unknown" in s for s in iterations), iterations
     assert all("≈" in s and "left" in s for s in iterations[:-1]), iterations
     assert run_module.EXPLAINING in said[-1]  # the last thing said before the results
+
+
+def footer_cut(pilot: Pilot) -> list[str]:
+    """The footer's keys that do not show whole at the terminal's width (the palette's own
+    key sits at the right end)."""
+    keys = list(pilot.app.screen.query("FooterKey"))
+    width = pilot.app.size.width
+    palette = [k for k in pilot.app.screen.query("Footer *") if "command-palette" in k.classes]
+    limit = min([width, *(k.region.x for k in palette)])
+    return [k.description for k in keys if k.region.right > limit or k.region.width == 0]
+
+
+@sync
+async def test_every_footer_key_shows_whole_at_80_columns(tmp_path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    logs = copy_logs(tmp_path)
+    app = make_app(tmp_path, logs)  # the folder: a campaign, whose results have most keys
+    async with app.run_test(size=SIZE) as pilot:
+        await until(pilot, lambda: isinstance(app.screen, DriveScreen), "the campaign")
+        assert footer_cut(pilot) == []
+        await open_setup(pilot)
+        assert footer_cut(pilot) == [], "set-up"
+        assert {"Defaults", "Back", "Help"} <= {
+            k.description for k in app.screen.query("FooterKey")
+        }
+        await type_into(pilot, "#max-iter", "1")
+        await run_to_results(pilot)
+        assert footer_cut(pilot) == [], "results"
+        await pilot.press("h")
+        await until(pilot, lambda: isinstance(app.screen, HistoryScreen), "the history")
+        await pilot.pause()
+        assert footer_cut(pilot) == [], "history"
+        app.action_browse()
+        await until(pilot, lambda: isinstance(app.screen, OpenScreen), "the open screen")
+        assert footer_cut(pilot) == [], "open"
+
+
+@sync
+async def test_a_long_refusal_and_many_recent_logs_leave_the_tree_its_rows(tmp_path) -> None:
+    logs = copy_logs(tmp_path)
+    recent = RecentFiles(tmp_path / "state")
+    for i in range(8):
+        recent.add(tmp_path / f"gone-{i}.mcap")
+    broken = logs / "broken.mcap"
+    broken.write_bytes(b"\x89MCAP0\r\n then the recording stops")
+    app = make_app(tmp_path, broken, start_dir=logs)
+    async with app.run_test(size=SIZE) as pilot:
+        status = app.screen.query_one("#open-status")
+        await until(pilot, lambda: status.has_class("-error"), "the refusal")
+        await pilot.pause()
+        tree = app.screen.query_one(LogTree)
+        assert tree.content_region.height >= 5
+        assert on_screen(pilot, status)
+
+
+@sync
+async def test_a_campaigns_plot_keeps_its_legend_whole_at_80_columns(tmp_path) -> None:
+    logs = copy_logs(tmp_path)
+    app = make_app(tmp_path, logs)
+    async with app.run_test(size=SIZE) as pilot:
+        await open_setup(pilot)
+        await type_into(pilot, "#max-iter", "1")
+        results = await run_to_results(pilot)
+        await pilot.press("3")
+        await pilot.pause()
+        plot = results.query_one("#plot-d", Plot)
+        shown = plot.render().plain.splitlines()
+        assert "planted.mcap" in shown[0] and "…" not in shown[0]
+        legend = " ".join(shown[:2])
+        assert "━ recorded" in legend and "━ tuned" in legend, shown[:2]

@@ -468,7 +468,15 @@ def fake_tune(count: int, *, block: bool = False) -> Callable[..., Any]:
     """A stand-in for the engine's tune that reports ``count`` iterations at once."""
 
     def run(
-        problem, method, options, callback, stop: threading.Event, max_iter, evaluator, best_runs
+        problem,
+        method,
+        options,
+        callback,
+        stop: threading.Event,
+        max_iter,
+        evaluator,
+        best_runs,
+        explain=True,
     ):
         drive = problem.drives[0]
         start = closed_loop(drive, problem.settings, problem.bounds.p0, backend="fast")

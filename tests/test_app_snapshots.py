@@ -244,7 +244,15 @@ def test_run_in_progress(snap_compare, state, monkeypatch, size) -> None:
             return [Evaluation(np.asarray(weights), (start,), Want(runs=True))]
 
     def tune(
-        problem, method, options, callback, stop: threading.Event, max_iter, evaluator, best_runs
+        problem,
+        method,
+        options,
+        callback,
+        stop: threading.Event,
+        max_iter,
+        evaluator,
+        best_runs,
+        explain=True,
     ):
         for info in made["infos"][:3]:
             callback(info)

@@ -51,7 +51,13 @@ weights of the set-up and goes there. Escape goes back.
     BINDINGS: ClassVar[list[BindingType]] = [
         Binding("space", "mark", "Mark", id="history.mark"),
         Binding("c,enter", "compare", "Compare", id="history.compare"),
-        Binding("w", "start_from", "Start from these weights", id="history.start"),
+        Binding(
+            "w",
+            "start_from",
+            "Start from",
+            tooltip="start the set-up from these weights",
+            id="history.start",
+        ),
         Binding("escape", "app.pop_screen", "Back", id="history.back"),
     ]
 

@@ -118,7 +118,9 @@ class LogTree(DirectoryTree):
         Binding("backspace", "parent", "Up", id="open.parent"),
         Binding("m", "mark", "Mark", id="open.mark"),
         Binding("c", "open_marked", "Open marked", id="open.marked"),
-        Binding("d", "open_folder", "Open folder", id="open.folder"),
+        Binding(
+            "d", "open_folder", "Folder", tooltip="open every log of the folder", id="open.folder"
+        ),
         Binding("r", "refresh_tree", "Refresh", id="open.refresh"),
     ]
 
@@ -236,8 +238,9 @@ drive summary notes what was left out.
 """
 
     BINDINGS: ClassVar[list[BindingType]] = [
-        Binding("escape", "app.resume", "Back to drive", id="open.resume"),
-        Binding("ctrl+g", "focus_path", "Type a path", id="open.path"),
+        # short names: with a log open, every key and help fit in 80 columns
+        Binding("escape", "app.resume", "Back", tooltip="back to the drive", id="open.resume"),
+        Binding("ctrl+g", "focus_path", "Path", tooltip="type a path", id="open.path"),
         USE_INTACT,
     ]
 

@@ -187,7 +187,7 @@ another log.
 
     BINDINGS: ClassVar[list[BindingType]] = [
         Binding("e", "export", "Export", id="results.export"),
-        Binding("t", "app.setup", "Tune again", id="results.again"),
+        Binding("t", "app.setup", "Tune", tooltip="tune again", id="results.again"),
         Binding("escape", "app.setup", "Back", show=False, id="results.back"),
         Binding("h", "app.history", "History", id="results.history"),
         Binding("o", "app.browse", "Open log", id="results.open"),

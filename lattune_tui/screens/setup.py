@@ -56,6 +56,7 @@ def parse_compute(text: str) -> str | None:
     return None if not text else parse_dask(text, "compute").address
 
 
+SECTIONS_KEYS = Binding.Group("Go to", compact=True)
 CONFIG_HINT = "A TOML config: the same file that `lattune-tui --batch --config FILE` reads."
 
 
@@ -90,17 +91,19 @@ Tab / Shift+Tab move between fields, **F2**, **F3** and **F4** jump to the weigh
 the tuner and the planner; every field is checked as you type and the reason for
 a refusal is shown under its section. **Ctrl+S** saves all of it as the config
 file that `lattune-tui --batch --config` reads, **Ctrl+L** loads one, **F5** resets
-everything to the defaults, **Ctrl+R** starts the run. Leaving keeps the edits for
-the next run and the next log (an invalid field is not kept: you are told).
+everything to the defaults, **Ctrl+R** starts the run, **Ctrl+P** opens the palette.
+Leaving keeps the edits for the next run and the next log (an invalid field is not
+kept: you are told).
 """
 
     BINDINGS: ClassVar[list[BindingType]] = [
         Binding("ctrl+r", "run", "Run", id="setup.run"),
-        Binding("ctrl+s", "save_config", "Save config", id="setup.save"),
-        Binding("ctrl+l", "load_config", "Load config", id="setup.load"),
-        Binding("f2", "section('weights')", "Weights", id="setup.weights"),
-        Binding("f3", "section('tuner')", "Tuner", id="setup.tuner"),
-        Binding("f4", "section('planner')", "Planner", id="setup.planner"),
+        Binding("ctrl+s", "save_config", "Save", tooltip="save the config file", id="setup.save"),
+        Binding("ctrl+l", "load_config", "Load", tooltip="load a config file", id="setup.load"),
+        # one footer entry for the three jumps, so that F5, Esc and help fit in 80 columns
+        Binding("f2", "section('weights')", "Weights", group=SECTIONS_KEYS, id="setup.weights"),
+        Binding("f3", "section('tuner')", "Tuner", group=SECTIONS_KEYS, id="setup.tuner"),
+        Binding("f4", "section('planner')", "Planner", group=SECTIONS_KEYS, id="setup.planner"),
         Binding("f5", "reset", "Defaults", id="setup.reset"),
         Binding("escape", "back", "Back", id="setup.back"),
     ]
@@ -179,7 +182,8 @@ the next run and the next log (an invalid field is not kept: you are told).
                     PlannerSettings, config.planner, labels=PLANNER_LABELS, id="planner"
                 )
         yield Static("", id="setup-status")
-        yield Footer()
+        # this footer's keys fill 80 columns; Ctrl+P works here all the same (help says so)
+        yield Footer(show_command_palette=False)
 
     def help_topic(self) -> str:
         """The screen's help, then every option of the chosen tuner and of the planner."""

@@ -158,10 +158,22 @@ class Plot(Widget):
         variables = self.app.get_css_variables()
         return Color.parse(variables.get(color, variables["foreground"])).rgb
 
-    def _legend(self) -> Text:
-        legend = Text(self.title + (" (log)" if self.log_y else ""), style="bold")
+    def _legend(self, width: int) -> Text:
+        """The title and the series' keys on one line, or the keys on a second line when
+        one line would cut them (a campaign's title names its drive)."""
+        title = Text(self.title + (" (log)" if self.log_y else ""), style="bold")
+        keys = self._keys()
+        if title.cell_len + keys.cell_len + 2 <= width or not keys:
+            return title + Text("  ") + keys if keys else title
+        title.truncate(width, overflow="ellipsis")
+        keys.truncate(width, overflow="ellipsis")
+        return Text("\n").join([title, keys])
+
+    def _keys(self) -> Text:
+        legend = Text()
         for series in self._series:
-            legend.append("  ")
+            if legend:
+                legend.append("  ")
             if self.app.no_color:
                 legend.append(f"{series.marker} {series.label}")
             else:
@@ -171,8 +183,8 @@ class Plot(Widget):
         return legend
 
     def _build(self, width: int, height: int) -> Text:
-        legend = self._legend()
-        legend.truncate(width, overflow="ellipsis")
+        legend = self._legend(width)
+        height -= legend.plain.count("\n")  # a legend on two lines takes a row of the chart
         data = []
         for series in self._series:  # each piece gets its share of the width's points
             parts = pieces(series.x, series.y)
