@@ -5,7 +5,8 @@ presses up to 30 keys drawn from every binding the screens offer, plus the keys
 that move and answer; the app must still be running, with its screens intact.
 Runs are capped at two iterations (a reset to the defaults lifts the cap: the
 tuners then stop by their own rules, a few seconds at most on these logs).
-``LATTUNE_APP_SEQUENCES=N`` runs N sequences instead of the CI's 50.
+A second test starts a run first and lets it end halfway through the keys.
+``LATTUNE_APP_SEQUENCES=N`` runs N sequences instead of the CI's 50 (and N/5 of those).
 """
 
 from __future__ import annotations
@@ -41,7 +42,9 @@ KEYS = [
 ]  # fmt: skip
 
 
-async def press_all(logs: Path, state: Path, keys: list[str]) -> None:
+async def press_all(logs: Path, state: Path, keys: list[str], *, run_midway: bool = False) -> None:
+    """Press ``keys`` at 80×24; ``run_midway``: a run is started first and held until half
+    the keys are pressed, then let go to end (or be stopped) while the rest are pressed."""
     app = LattuneApp(
         logs / "planted.mcap",
         TuningConfig(backend=fastest_backend(), max_iter=2),
@@ -51,9 +54,19 @@ async def press_all(logs: Path, state: Path, keys: list[str]) -> None:
     )
     async with app.run_test(size=(80, 24)) as pilot:
         await until(pilot, lambda: isinstance(app.screen, DriveScreen), "the drive summary")
-        for key in keys:
+        half = len(keys) // 2 if run_midway else -1
+        if run_midway:
+            await until(pilot, app.planner_ready.is_set, "the planner")
+            app.planner_ready.clear()  # the run waits, as for the compiler, until let go
+            await pilot.press("s", "ctrl+r")
+            await until(pilot, app.run_in_progress, "the run")
+        for i, key in enumerate(keys):
+            if i == half:
+                app.planner_ready.set()
+                await until(pilot, lambda: not app.run_in_progress(), "the run to end")
             await pilot.press(key)
             assert app.is_running, f"the app stopped after {key!r} in {keys}"
+        app.planner_ready.set()
         await pilot.pause()
         assert app.is_running and app.return_code is None, keys
         assert isinstance(app.screen_stack[1], OpenScreen), keys  # above Textual's default
@@ -76,5 +89,29 @@ def test_random_key_sequences_never_crash_the_app(tmp_path, monkeypatch) -> None
     def sequence(keys: list[str]) -> None:
         with tempfile.TemporaryDirectory() as state:
             asyncio.run(press_all(logs, Path(state), keys))
+
+    sequence()
+
+
+def test_random_keys_around_a_run_that_ends_midway_never_crash_the_app(
+    tmp_path, monkeypatch
+) -> None:
+    """The same at 80×24 with a run in progress under the first half of the keys (a quit
+    question, help, the set-up may be over it) that ends before the second half."""
+    monkeypatch.chdir(tmp_path)
+    logs = copy_logs(tmp_path)
+
+    @settings(
+        max_examples=max(1, SEQUENCES // 5),
+        deadline=None,
+        derandomize=True,
+        suppress_health_check=[HealthCheck.too_slow],
+        database=None,
+        phases=[Phase.generate],
+    )
+    @given(st.lists(st.sampled_from(KEYS), min_size=2, max_size=30))
+    def sequence(keys: list[str]) -> None:
+        with tempfile.TemporaryDirectory() as state:
+            asyncio.run(press_all(logs, Path(state), keys, run_midway=True))
 
     sequence()
