@@ -262,7 +262,7 @@ class LattuneApp(App[None]):
             number=session.next_number(),
             started=datetime.now(UTC),
         )
-        session.add_run(record)
+        session.add_run(record, result)
         problem = self.history.add(record) if session.sha256 else "the log has no SHA-256"
         if problem is not None:
             self.notify(f"run not kept in the history: {problem}", severity="warning")
@@ -275,7 +275,7 @@ class LattuneApp(App[None]):
         )
 
     def on_exported(self, message: Exported) -> None:
-        self.session.exported(message.path)
+        self.session.exported(message.path, message.result)
 
     def on_start_from(self, message: StartFrom) -> None:
         kept = self.session.start_from(message.record)

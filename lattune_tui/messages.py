@@ -210,9 +210,10 @@ class ResultsReady(Message):
 
 @dataclass
 class Exported(Message):
-    """A result was written to ``path``."""
+    """``result`` was written to ``path``."""
 
     path: Path
+    result: TuningResult
 
 
 @dataclass

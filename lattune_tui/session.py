@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lattune_core import WEIGHT_NAMES, DriveLog, WeightBounds
+from lattune_core import WEIGHT_NAMES, DriveLog, TuningResult, WeightBounds
 from lattune_core.campaign import CampaignDrive
 from lattune_core.config import TuningConfig
 from lattune_core.io import ImportSettings
@@ -37,8 +37,8 @@ class Session:
     wrong with the fields as they are now (empty when they match the draft).
     ``log`` names what was opened (a log, a directory of logs or a manifest), ``campaign``
     its drives with their roles. ``runs`` are the open log's (or campaign's), oldest first;
-    ``unexported`` counts the runs of this app session that finished after the last
-    export, ``export_dir`` is where the last export went.
+    ``unexported`` counts the runs of this app session whose result was not exported
+    (each export takes its own off), ``export_dir`` is where the last export went.
     """
 
     config: TuningConfig = field(default_factory=TuningConfig)
@@ -47,7 +47,7 @@ class Session:
     sha256: str | None = None
     campaign: tuple[CampaignDrive, ...] = ()
     runs: list[RunRecord] = field(default_factory=list)
-    unexported: int = 0
+    _unexported: list[TuningResult] = field(default_factory=list)
     export_dir: Path | None = None
 
     @property
@@ -99,13 +99,20 @@ class Session:
     def next_number(self) -> int:
         return max((run.number for run in self.runs), default=0) + 1
 
-    def add_run(self, record: RunRecord) -> None:
+    def add_run(self, record: RunRecord, result: TuningResult) -> None:
+        """A finished run, kept, and its result not exported yet."""
         self.runs.append(record)
-        self.unexported += 1
+        self._unexported.append(result)
 
-    def exported(self, path: Path) -> None:
+    @property
+    def unexported(self) -> int:
+        """The runs of this app session whose result was never exported."""
+        return len(self._unexported)
+
+    def exported(self, path: Path, result: TuningResult) -> None:
+        """``result`` was written to ``path``: it no longer counts as unexported."""
         self.export_dir = path.expanduser().absolute().parent
-        self.unexported = 0
+        self._unexported = [r for r in self._unexported if r is not result]
 
     def start_from(self, record: RunRecord) -> tuple[str, ...]:
         """The draft starts at the run's tuned weights; its bounds and the rest stay.

@@ -330,3 +330,23 @@ async def test_a_campaigns_plot_keeps_its_legend_whole_at_80_columns(tmp_path) -
         assert "planted.mcap" in shown[0] and "…" not in shown[0]
         legend = " ".join(shown[:2])
         assert "━ recorded" in legend and "━ tuned" in legend, shown[:2]
+
+
+@sync
+async def test_the_quit_question_counts_every_result_not_exported(tmp_path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    logs = copy_logs(tmp_path)
+    app = make_app(tmp_path, logs / "planted.mcap", max_iter=1)
+    async with app.run_test(size=SIZE) as pilot:
+        await open_setup(pilot)
+        await run_to_results(pilot)
+        for _ in range(2):
+            await pilot.press("t")  # tune again
+            await until(pilot, lambda: isinstance(app.screen, SetupScreen), "the set-up")
+            await run_to_results(pilot)
+        await export_path_proposed(pilot)  # the third result exported: two are not
+        await pilot.press("ctrl+s")
+        await until(pilot, lambda: isinstance(app.screen, ResultsScreen), "back to the results")
+        await pilot.press("ctrl+q")
+        await until(pilot, lambda: isinstance(app.screen, ConfirmScreen), "the question")
+        assert "2 results not exported" in plain(app.screen.query_one("#question", Static))

@@ -327,7 +327,7 @@ another log.
         def done(path: Path | None) -> None:
             if path is not None:
                 self.exported, self.export_dir = path, path.absolute().parent
-                self.post_message(Exported(path))
+                self.post_message(Exported(path, self.result))
                 self._show_summary()
 
         screen = ExportScreen(self.result, self.drives, self.config, self.export_dir, self.sections)
