@@ -433,7 +433,7 @@ def _tune_campaign(
     if out is not None:
         write_result(out, result, drives, config, force=force, sections=sections)
     err.print(
-        f"{result.message}; {result.nit} iterations, {result.nfev} closed-loop runs, "
+        f"{result.message.rstrip('.')}; {result.nit} iterations, {result.nfev} closed-loop runs, "
         f"{result.wall_s:.1f} s; cost {result.cost_initial:.6g} → {result.cost_final:.6g} "
         f"({100 * result.improvement:.1f} % lower)" + (f"; wrote {out}" if out else "")
     )

@@ -15,7 +15,7 @@ from textual.widget import Widget
 from textual.widgets import DataTable, Input, Static
 
 import lattune_tui.screens.run as run_module
-from lattune_core import WEIGHT_NAMES, WeightBounds
+from lattune_core import WEIGHT_NAMES, TuningProblem, WeightBounds, tune
 from lattune_tui.format import change, number
 from lattune_tui.recent import RecentFiles
 from lattune_tui.screens.bag import BagScreen
@@ -24,7 +24,7 @@ from lattune_tui.screens.drive import DriveScreen
 from lattune_tui.screens.export import ExportScreen
 from lattune_tui.screens.history import HistoryScreen
 from lattune_tui.screens.open import LogTree, OpenScreen
-from lattune_tui.screens.results import ResultsScreen
+from lattune_tui.screens.results import ResultsScreen, result_notes
 from lattune_tui.screens.run import RunScreen
 from lattune_tui.screens.setup import SetupScreen
 from lattune_tui.widgets.plot import Plot
@@ -350,3 +350,30 @@ async def test_the_quit_question_counts_every_result_not_exported(tmp_path, monk
         await pilot.press("ctrl+q")
         await until(pilot, lambda: isinstance(app.screen, ConfirmScreen), "the question")
         assert "2 results not exported" in plain(app.screen.query_one("#question", Static))
+
+
+@sync
+async def test_the_yaml_export_is_offered_under_its_own_first_free_name(
+    tmp_path, monkeypatch
+) -> None:
+    monkeypatch.chdir(tmp_path)
+    logs = copy_logs(tmp_path)
+    app = make_app(tmp_path, logs / "planted.mcap", max_iter=1)
+    async with app.run_test(size=SIZE) as pilot:
+        await open_setup(pilot)
+        await run_to_results(pilot)
+        assert await export_path_proposed(pilot) == "logs/planted-gd.json"
+        await pilot.press("ctrl+s")
+        await until(pilot, lambda: isinstance(app.screen, ResultsScreen), "back to the results")
+        assert await export_path_proposed(pilot) == "logs/planted-gd-2.json"
+        await pilot.press("ctrl+t")  # YAML: no YAML exists, so no -2
+        field = app.screen.query_one("#export-path", Input)
+        assert field.value == "logs/planted-gd.yaml"
+
+
+def test_the_results_notes_are_words_not_raw_keys(planted) -> None:
+    ml = tune(TuningProblem(planted), "ml")
+    lm = tune(TuningProblem(planted), "lm")
+    notes = " ".join(result_notes(ml, [planted]) + result_notes(lm, [planted]))
+    assert "std_weights" not in notes and "inf" not in notes.split()
+    assert "nfev" not in notes and "residual evaluations" in notes

@@ -39,8 +39,10 @@ from .confirm import ConfirmScreen
 NODE_DEFAULT = "lateral_planner"
 
 
-def default_path(drives: Sequence[DriveLog], method: str, directory: Path | None = None) -> Path:
-    """``<log name>-<tuner>.json`` in ``directory`` (the last one used), else next to the log.
+def default_path(
+    drives: Sequence[DriveLog], method: str, directory: Path | None = None, suffix: str = ".json"
+) -> Path:
+    """``<log name>-<tuner>.json`` (or ``suffix``) in ``directory``, else next to the log.
 
     A campaign of several logs is named after the folder that holds them all. The
     first name not taken yet (``-2``, ``-3``, … appended), so that a second run's
@@ -56,10 +58,10 @@ def default_path(drives: Sequence[DriveLog], method: str, directory: Path | None
         stem, here = "drive", Path()
     if directory is None:
         directory = here
-    path = directory / f"{stem}-{method}.json"
+    path = directory / f"{stem}-{method}{suffix}"
     number = 2
     while path.exists():
-        path = directory / f"{stem}-{method}-{number}.json"
+        path = directory / f"{stem}-{method}-{number}{suffix}"
         number += 1
     return path
 
@@ -98,6 +100,7 @@ existing file is replaced only after you confirm. Escape goes back without writi
         self.config = config
         self.directory = directory
         self.sections = sections  # the campaign's keys: drives, validation
+        self._proposed = self._default(".json")  # the path offered, until the user edits it
 
     def compose(self) -> ComposeResult:
         yield Header()
@@ -109,7 +112,7 @@ existing file is replaced only after you confirm. Escape goes back without writi
             with Horizontal(classes="form-row"):
                 yield Label("path", classes="form-label")
                 yield Field(
-                    display_path(default_path(self.drives, self.result.method, self.directory)),
+                    self._proposed,
                     compact=True,
                     select_on_focus=False,
                     id="export-path",
@@ -166,9 +169,18 @@ existing file is replaced only after you confirm. Escape goes back without writi
         if want_yaml != self._is_yaml():
             self._set_suffix(".yaml" if want_yaml else ".json")
 
+    def _default(self, suffix: str) -> str:
+        path = default_path(self.drives, self.result.method, self.directory, suffix)
+        return display_path(path)
+
     def _set_suffix(self, suffix: str) -> None:
+        """The other format: the path offered is offered afresh (its first free name in that
+        format, not the other's ``-2``); a path the user typed keeps its name."""
         path = self._path()
         field = self.query_one("#export-path", Input)
+        if field.value.strip() == self._proposed:
+            self._proposed = field.value = self._default(suffix)
+            return
         field.value = str(path.with_suffix(suffix) if path.name else Path(f"weights{suffix}"))
 
     def action_toggle_format(self) -> None:

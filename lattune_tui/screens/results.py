@@ -108,15 +108,20 @@ def gap_text(sections: Mapping[str, Any]) -> str:
     )
 
 
-# The Explained pane says what these mean in words; their numbers stay in the JSON.
-IN_WORDS = ("identifiability", "explain_s")
+# The Explained pane says what these mean in words; their numbers stay in the JSON
+# (``std_weights``: the ml tuner's standard errors, ∞ for a weight the drive does not fix).
+IN_WORDS = ("identifiability", "explain_s", "std_weights")
+# SciPy's counts under the names they have beside the closed-loop runs of the summary
+WORDS = {"nfev": "residual evaluations", "njev": "Jacobians"}
 
 
 def detail_lines(extra: Mapping[str, Any], prefix: str = "") -> list[str]:
     """The tuner's extra findings that read as one line each; matrices stay in the JSON."""
     lines = []
     for key, value in extra.items():
-        name = f"{prefix}{key}"
+        if key in IN_WORDS:
+            continue
+        name = f"{prefix}{WORDS.get(key, key)}"
         if isinstance(value, bool | str):
             lines.append(f"{name}: {value}")
         elif isinstance(value, int | float):
