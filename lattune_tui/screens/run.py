@@ -124,7 +124,7 @@ def campaign_sections(
     return sections
 
 
-EXPLAINING = "iterations done; explaining the result (which weights the drives determine)…"
+EXPLAINING = "iterations done; explaining the result (which weights the drive determines)…"
 VALIDATING = "scoring the validation drives with the tuned weights…"
 
 
@@ -412,9 +412,11 @@ status says what follows: explaining the result, scoring the validation drives.
         limit = self.request.iteration_limit()
         of = f"/{limit}" if limit is not None else ""
         over = f" over {plural(len(self.request.train), 'drive')}" if self.many else ""
+        done = f"{head} · {running} · iteration {info.iteration}{of} · "
+        if self.stage is not None:  # its own line: at 80 columns it would be cut
+            return f"{done}{plural(info.evaluations, 'run')}\n{state}"
         return (
-            f"{head} · {running} · iteration {info.iteration}{of} · "
-            f"{plural(info.evaluations, 'run')} · {state}\n"
+            f"{done}{plural(info.evaluations, 'run')} · {state}\n"
             f"best J{over} {number(info.best_cost)} (start {number(start_cost)}, "
             f"{change(start_cost, info.best_cost)}) · last J {number(info.cost)}"
             f"{self._drive_cost(info)}"
