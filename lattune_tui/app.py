@@ -263,9 +263,13 @@ class LattuneApp(App[None]):
             started=datetime.now(UTC),
         )
         session.add_run(record, result)
-        problem = self.history.add(record) if session.sha256 else "the log has no SHA-256"
-        if problem is not None:
-            self.notify(f"run not kept in the history: {problem}", severity="warning")
+        note = (
+            self.history.add(record)
+            if session.sha256
+            else "run not kept in the history: the log has no SHA-256"
+        )
+        if note is not None:
+            self.notify(note, title="History", severity="warning")
 
     def on_results_ready(self, message: ResultsReady) -> None:
         self.switch_screen(

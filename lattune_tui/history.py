@@ -13,9 +13,10 @@ Like the recent list, history is state: an unreadable file is ignored, not fatal
 from __future__ import annotations
 
 import contextlib
+import fcntl
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import asdict, dataclass, field
 from datetime import datetime
 from pathlib import Path
@@ -33,6 +34,7 @@ if TYPE_CHECKING:
     from .messages import RunRequest
 
 DIRECTORY = "history"
+SCHEMA = 1  # the file's layout; a file without one is of schema 1
 
 
 @dataclass(frozen=True)
@@ -130,7 +132,13 @@ class RunRecord:
 
 
 class History:
-    """The runs of each log, oldest first, in ``<state dir>/history``."""
+    """The runs of each log, oldest first, in ``<state dir>/history``.
+
+    Two app instances may add runs of the same log at once: each addition reads,
+    appends and rewrites the file under an exclusive lock (``<sha256>.lock``), so
+    neither loses the other's run. A file that cannot be read is moved aside, not
+    overwritten, and a file of a newer ``SCHEMA`` is left alone.
+    """
 
     def __init__(self, directory: Path | None = None) -> None:
         self.directory = (directory or state_dir()) / DIRECTORY
@@ -152,20 +160,59 @@ class History:
         return records
 
     def add(self, record: RunRecord) -> str | None:
-        """Append ``record`` to its log's file; the reason if it could not be saved."""
+        """Append ``record`` to its log's file; what the user should know, if anything
+        (the run not kept and why, or an unreadable file moved aside)."""
         path = self._file(record.sha256)
         try:
-            data = json.loads(path.read_text(encoding="utf-8"))
-            runs = data["runs"] if isinstance(data, dict) and isinstance(data["runs"], list) else []
-        except (OSError, ValueError, KeyError):
-            runs = []
-        text = json.dumps(
-            {"log": record.log, "sha256": record.sha256, "runs": [*runs, record.to_dict()]},
-            indent=1,
-        )
-        try:
             self.directory.mkdir(parents=True, exist_ok=True)
-            atomic_write(path, lambda stream: stream.write(text.encode() + b"\n"))
+            with _locked(path.with_suffix(".lock")):
+                runs, note = self._runs_to_extend(path)
+                if runs is None:
+                    return note
+                text = json.dumps(
+                    {
+                        "schema": SCHEMA,
+                        "log": record.log,
+                        "sha256": record.sha256,
+                        "runs": [*runs, record.to_dict()],
+                    },
+                    indent=1,
+                )
+                atomic_write(path, lambda stream: stream.write(text.encode() + b"\n"))
         except OSError as exc:
-            return f"{path}: {exc.strerror or exc}"
-        return None
+            return f"run not kept in the history: {path}: {exc.strerror or exc}"
+        return note
+
+    @staticmethod
+    def _runs_to_extend(path: Path) -> tuple[list[Any] | None, str | None]:
+        """The runs already in ``path`` (None: leave the file alone), and a note for the user."""
+        try:
+            text = path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            return [], None
+        try:
+            data = json.loads(text)
+            if not isinstance(data, dict) or not isinstance(data.get("runs"), list):
+                raise ValueError("no list of runs")
+        except ValueError:
+            aside = path.with_name(f"{path.name}.unreadable-{datetime.now():%Y%m%d-%H%M%S}")
+            path.replace(aside)
+            return [], f"the history file {path} could not be read: kept aside as {aside.name}"
+        schema = data.get("schema", 1)
+        if not isinstance(schema, int) or schema > SCHEMA:
+            return None, (
+                f"run not kept in the history: {path} was written by a newer lattune "
+                f"(schema {schema}, this one reads {SCHEMA})"
+            )
+        return data["runs"], None
+
+
+@contextlib.contextmanager
+def _locked(lock: Path) -> Iterator[None]:
+    """An exclusive lock on ``lock`` (created if need be) for the ``with`` block."""
+    with open(lock, "a+b") as stream:
+        fcntl.flock(stream, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(stream, fcntl.LOCK_UN)
