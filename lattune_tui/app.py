@@ -44,6 +44,7 @@ from .messages import (
     DriveLoadFailed,
     Exported,
     LogChosen,
+    ResultsReady,
     RunEnded,
     StartFrom,
 )
@@ -261,16 +262,24 @@ class LattuneApp(App[None]):
             number=session.next_number(),
             started=datetime.now(UTC),
         )
-        session.add_run(record)
-        problem = self.history.add(record) if session.sha256 else "the log has no SHA-256"
-        if problem is not None:
-            self.notify(f"run not kept in the history: {problem}", severity="warning")
+        session.add_run(record, result)
+        note = (
+            self.history.add(record)
+            if session.sha256
+            else "run not kept in the history: the log has no SHA-256"
+        )
+        if note is not None:
+            self.notify(note, title="History", severity="warning")
+
+    def on_results_ready(self, message: ResultsReady) -> None:
         self.switch_screen(
-            ResultsScreen(result, message.request, message.sections, session.export_dir)
+            ResultsScreen(
+                message.result, message.request, message.sections, self.session.export_folder
+            )
         )
 
     def on_exported(self, message: Exported) -> None:
-        self.session.exported(message.path)
+        self.session.exported(message.path, message.result)
 
     def on_start_from(self, message: StartFrom) -> None:
         kept = self.session.start_from(message.record)

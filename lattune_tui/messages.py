@@ -166,6 +166,13 @@ class TuningFailed(Message):
 
 
 @dataclass
+class TuningStage(Message):
+    """What the run does after the tuner's last iteration (explaining, validating), in words."""
+
+    doing: str
+
+
+@dataclass
 class ComputeReady(Message):
     """Where the closed loops run (``Evaluator.describe()``), once the evaluator is up."""
 
@@ -179,7 +186,16 @@ class TuningCancelled(Message):
 
 @dataclass
 class RunEnded(Message):
-    """A run's result is ready to be kept in the history and shown (posted by the run screen)."""
+    """A run's result is ready to be kept in the history (posted as soon as the tuner returns)."""
+
+    request: RunRequest
+    result: TuningResult
+    sections: dict[str, Any]
+
+
+@dataclass
+class ResultsReady(Message):
+    """The ended run's screen is on top, no dialog over it: it gives way to the results."""
 
     request: RunRequest
     result: TuningResult
@@ -188,9 +204,10 @@ class RunEnded(Message):
 
 @dataclass
 class Exported(Message):
-    """A result was written to ``path``."""
+    """``result`` was written to ``path``."""
 
     path: Path
+    result: TuningResult
 
 
 @dataclass

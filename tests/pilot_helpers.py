@@ -15,11 +15,14 @@ from collections.abc import Callable, Coroutine
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 from rich.console import Console
+from textual.content import Content
 from textual.pilot import Pilot
 from textual.widgets import Input, Select, Static
 
 from lattune_core.config import TuningConfig
+from lattune_core.samples_ros2 import BagWriter, simulate
 from lattune_tui.app import LattuneApp
 from lattune_tui.history import History
 from lattune_tui.recent import RecentFiles
@@ -128,6 +131,9 @@ async def run_to_results(pilot: Pilot) -> ResultsScreen:
 
 def plain(static: Static) -> str:
     """What a Static shows (a rich table too), as plain words separated by single spaces."""
+    visual = static.visual
+    if isinstance(visual, Content):  # Textual's markup ($text-warning …), not rich's
+        return " ".join(visual.plain.split())
     console = Console(width=120, record=True, file=io.StringIO())
     console.print(static.content)
     return " ".join(console.export_text().split())
@@ -136,3 +142,20 @@ def plain(static: Static) -> str:
 def footer_actions(pilot: Pilot) -> set[str]:
     """The descriptions of the keys the footer shows now."""
     return {key.description for key in pilot.app.screen.query("FooterKey")}
+
+
+def odometry_only_bag(folder: Path) -> tuple[Path, Path]:
+    """A bag of odometry alone (no reference path, as Nav2's /odom), and its road as a CSV."""
+    s = np.arange(0.0, 600.0, 2.0)
+    heading = np.clip((s - 150.0) / 150.0, 0.0, 1.5)
+    step = np.diff(s, prepend=0.0)
+    road = np.column_stack([np.cumsum(step * np.cos(heading)), np.cumsum(step * np.sin(heading))])
+    drive = simulate(road, rate_hz=10, duration_s=15)
+    with BagWriter(folder / "odom_only") as bag:
+        odom = bag.topic("/odom", "nav_msgs/msg/Odometry")
+        for k, log_ns in enumerate(drive.t_ns.tolist()):
+            msg = bag.odometry(log_ns, drive.x[k], drive.y[k], drive.yaw[k], drive.v[k], 0.0)
+            bag.write(odom, log_ns, msg)
+    csv = folder / "road.csv"
+    csv.write_text("x,y\n" + "".join(f"{x},{y}\n" for x, y in road))
+    return bag.file, csv

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 from rich.table import Table
+from rich.text import Text
 from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Container, Horizontal, VerticalScroll
@@ -71,12 +72,16 @@ def drives_table(entries: Sequence[Mapping[str, Any]]) -> Table:
         table.add_column(title, justify="right", no_wrap=True)
     for e in entries:
         name = Path(e["path"]).name + (f" #{e['segment'] + 1}" if e["segment"] else "")
+        worse = e["role"] == "validation" and not e["cost_final"] <= e["cost_initial"]
         table.add_row(
             name,
             e["role"],
             number(e["cost_initial"]),
             number(e["cost_final"]),
-            change(e["cost_initial"], e["cost_final"]),
+            # a drive the tuner never saw that got worse: the warning's sign, in bold
+            Text(f"⚠ {change(e['cost_initial'], e['cost_final'])}", style="bold")
+            if worse
+            else change(e["cost_initial"], e["cost_final"]),
             number(e["cost_per_sample"], 3),
         )
     return table
@@ -91,8 +96,10 @@ def gap_text(sections: Mapping[str, Any]) -> str:
             "to see how the weights do on drives they were not tuned on."
         )
     gap = validation["gap"]
+    warning = validation.get("warning")
     return (
-        f"validation J {number(validation['cost_initial'])} → "
+        (f"[$text-warning]⚠ {escape(warning)}[/]\n" if warning else "")
+        + f"validation J {number(validation['cost_initial'])} → "
         f"[b]{number(validation['cost_final'])}[/b] "
         f"({change(validation['cost_initial'], validation['cost_final'])}); "
         f"generalisation gap [b]{number(gap, 3)}[/b] "
@@ -101,15 +108,20 @@ def gap_text(sections: Mapping[str, Any]) -> str:
     )
 
 
-# The Explained pane says what these mean in words; their numbers stay in the JSON.
-IN_WORDS = ("identifiability", "explain_s")
+# The Explained pane says what these mean in words; their numbers stay in the JSON
+# (``std_weights``: the ml tuner's standard errors, ∞ for a weight the drive does not fix).
+IN_WORDS = ("identifiability", "explain_s", "std_weights")
+# SciPy's counts under the names they have beside the closed-loop runs of the summary
+WORDS = {"nfev": "residual evaluations", "njev": "Jacobians"}
 
 
 def detail_lines(extra: Mapping[str, Any], prefix: str = "") -> list[str]:
     """The tuner's extra findings that read as one line each; matrices stay in the JSON."""
     lines = []
     for key, value in extra.items():
-        name = f"{prefix}{key}"
+        if key in IN_WORDS:
+            continue
+        name = f"{prefix}{WORDS.get(key, key)}"
         if isinstance(value, bool | str):
             lines.append(f"{name}: {value}")
         elif isinstance(value, int | float):
@@ -180,7 +192,7 @@ another log.
 
     BINDINGS: ClassVar[list[BindingType]] = [
         Binding("e", "export", "Export", id="results.export"),
-        Binding("t", "app.setup", "Tune again", id="results.again"),
+        Binding("t", "app.setup", "Tune", tooltip="tune again", id="results.again"),
         Binding("escape", "app.setup", "Back", show=False, id="results.back"),
         Binding("h", "app.history", "History", id="results.history"),
         Binding("o", "app.browse", "Open log", id="results.open"),
@@ -322,7 +334,7 @@ another log.
         def done(path: Path | None) -> None:
             if path is not None:
                 self.exported, self.export_dir = path, path.absolute().parent
-                self.post_message(Exported(path))
+                self.post_message(Exported(path, self.result))
                 self._show_summary()
 
         screen = ExportScreen(self.result, self.drives, self.config, self.export_dir, self.sections)

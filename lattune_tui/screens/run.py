@@ -8,7 +8,8 @@ link) and keys are answered at once. A run on the fast backend first waits for
 the app's compilation of the planner (started with the app); Stop then returns
 at once, saying that the run did not start. When the tuner returns, the screen
 hands the result to the app (:class:`~..messages.RunEnded`), which keeps it in
-the history and shows it.
+the history, and gives way to the results once nothing is over it (a question
+being asked stays until answered: :class:`~..messages.ResultsReady`).
 
 The worker also makes the evaluator the run's closed loops go through: threads on
 this machine, or a Dask cluster when the set-up names one (starting or reaching
@@ -40,13 +41,16 @@ from textual.worker import Worker, WorkerState
 from lattune_core import ClosedLoopRun, IterationInfo, TuningResult, tune
 from lattune_core.campaign import drive_entries, validation_report
 from lattune_core.closed_loop import Stopped
+from lattune_core.compute import dask_evaluator
 from lattune_core.errors import LattuneError
 from lattune_core.evaluate import RUNS, Evaluator, make_evaluator
 from lattune_core.problem import total_cost
+from lattune_core.tuning import explain
 
 from ..format import change, display_path, duration, number, plural
 from ..messages import (
     ComputeReady,
+    ResultsReady,
     RunEnded,
     RunRequest,
     StartRunReady,
@@ -54,6 +58,7 @@ from ..messages import (
     TuningFailed,
     TuningFinished,
     TuningProgress,
+    TuningStage,
 )
 from ..series import cost_series, drive_series
 from ..widgets.plot import Plot
@@ -88,7 +93,7 @@ def make_run_evaluator(dask: str | None) -> Evaluator:
         return make_evaluator("threads")
     with contextlib.redirect_stderr(sys.__stderr__):
         resource_tracker.ensure_running()
-    return make_evaluator("dask", address=dask)
+    return dask_evaluator(dask)
 
 
 def campaign_sections(
@@ -119,6 +124,10 @@ def campaign_sections(
     return sections
 
 
+EXPLAINING = "iterations done; explaining the result (which weights the drive determines)…"
+VALIDATING = "scoring the validation drives with the tuned weights…"
+
+
 def time_left(info: IterationInfo, limit: int | None) -> str:
     """An estimate from the tuner's progress, else an upper bound from the iteration limit."""
     if info.progress is not None and 0 < info.progress < 1:
@@ -141,7 +150,9 @@ the planner with the start weights, and with the best weights so far.
 results follow at once. **l** switches the cost plot to a log scale. For a campaign
 J is the sum over its training drives, and **n** shows the next drive's d and κ.
 *Runs* counts the closed-loop runs of the planner along the whole drive. Time left
-is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
+is an estimate: *≈* from the tuner's progress (for `de` and `cmaes`, the share of their
+budget of runs spent), *≤* from the iteration limit. After the last iteration the
+status says what follows: explaining the result, scoring the validation drives.
 """
 
     BINDINGS: ClassVar[list[BindingType]] = [
@@ -171,7 +182,9 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
         self._dirty = True
         self._status_text = ""
         self._started = self.clock()
-        self._handed_over = False
+        self.stage: str | None = None  # what the run does after the last iteration
+        self._kept = False  # the result went to the history
+        self._handed_over = False  # the results screen replaced this one
 
     def compose(self) -> ComposeResult:
         yield Header()
@@ -229,7 +242,12 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
                 max_iter=request.config.max_iter,
                 evaluator=evaluator,
                 best_runs=True,  # the plots show the best weights' runs as they improve
+                explain=False,  # explained below, saying so: it takes seconds of runs
             )
+            self.post_message(TuningStage(EXPLAINING))
+            result = explain(result, request.problem(), evaluator, self.stop_event)
+            if request.validation:
+                self.post_message(TuningStage(VALIDATING))
             self.post_message(TuningFinished(result, campaign_sections(evaluator, request, result)))
         except Stopped:
             self.post_message(TuningCancelled())
@@ -240,7 +258,7 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
 
     @property
     def running(self) -> bool:
-        return self.failed is None and not self.stop_event.is_set()
+        return self.failed is None and self.result is None and not self.stop_event.is_set()
 
     def check_action(self, action: str, parameters: tuple[object, ...]) -> bool | None:
         if action == "stop":
@@ -292,6 +310,9 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
         self.history.append((info.iteration, info.cost, info.best_cost))
         self._dirty = True
 
+    def on_tuning_stage(self, message: TuningStage) -> None:
+        self.stage = message.doing
+
     def on_tuning_finished(self, message: TuningFinished) -> None:
         # The next tick shows the results: the screen is mounted by then, even for a run
         # that ended at once, and its last iterations have been drawn.
@@ -316,9 +337,14 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
         """The timer's tick: redraw what changed; once the tuner has returned, show the results."""
         if self._dirty:
             self.redraw()
-        if self.result is not None and self.is_current and not self._handed_over:
-            self._handed_over = True
+        if self.result is not None and not self._kept:
+            self._kept = True
             self.post_message(RunEnded(self.request, self.result, self.sections))
+        # A dialog over the screen (Ctrl+Q's question, help) stays until answered: the
+        # results wait for it, so no key meant for the dialog lands on them.
+        if self.result is not None and self.app.screen is self and not self._handed_over:
+            self._handed_over = True
+            self.post_message(ResultsReady(self.request, self.result, self.sections))
             return
         status = self._status()
         if status != self._status_text:
@@ -365,7 +391,9 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
             failed = escape(self.failed)
             return f"{head} · [b $error]failed[/]: {failed}\nEscape goes back to the set-up."
         waiting = self.planner_ready is not None and not self.planner_ready.is_set()
-        if self.stop_event.is_set():
+        if self.stage is not None:
+            state = f"[b]{self.stage}[/b]"
+        elif self.stop_event.is_set():
             state = "[b]stopping…[/b] the best weights so far are kept"
         elif waiting:
             state = "compiling the fast planner (once after installing, about 20 s)…"
@@ -386,9 +414,11 @@ is an estimate: *≈* from the tuner's progress, *≤* from the iteration limit.
         limit = self.request.iteration_limit()
         of = f"/{limit}" if limit is not None else ""
         over = f" over {plural(len(self.request.train), 'drive')}" if self.many else ""
+        done = f"{head} · {running} · iteration {info.iteration}{of} · "
+        if self.stage is not None:  # its own line: at 80 columns it would be cut
+            return f"{done}{plural(info.evaluations, 'run')}\n{state}"
         return (
-            f"{head} · {running} · iteration {info.iteration}{of} · "
-            f"{plural(info.evaluations, 'run')} · {state}\n"
+            f"{done}{plural(info.evaluations, 'run')} · {state}\n"
             f"best J{over} {number(info.best_cost)} (start {number(start_cost)}, "
             f"{change(start_cost, info.best_cost)}) · last J {number(info.cost)}"
             f"{self._drive_cost(info)}"

@@ -24,7 +24,7 @@ from textual.widgets import Checkbox, Input, Label, Static
 
 from lattune_core import WEIGHT_NAMES, WeightBounds
 
-from ..format import exact
+from ..format import editable
 from .field import Field
 from .toggles import TickBox
 
@@ -44,13 +44,20 @@ def parse_weight(text: str) -> float:
     return value
 
 
-def row_problems(name: str, texts: dict[str, str]) -> tuple[list[str], set[str]]:
+def row_problems(
+    name: str, texts: Mapping[str, str], exact_values: Mapping[str, float] | None = None
+) -> tuple[list[str], set[str]]:
     """What is wrong with one weight's row, and which of its cells to mark; ``texts`` has
-    ``lower``, ``upper`` and one or more start columns (``start``, or ``@v`` per knot)."""
-    values: dict[str, float] = {}
+    ``lower``, ``upper`` and one or more start columns (``start``, or ``@v`` per knot).
+
+    ``exact_values`` are the values behind cells whose shortened text is unedited.
+    """
+    values: dict[str, float] = dict(exact_values or {})
     problems: list[str] = []
     bad: set[str] = set()
     for column, text in texts.items():
+        if column in values:
+            continue
         try:
             values[column] = parse_weight(text)
         except ValueError as exc:
@@ -103,6 +110,8 @@ class WeightsEditor(Widget):
         self._speeds = tuple(speeds)
         self._starts = dict(starts or {})
         self.problems: list[str] = []
+        # per cell id, the text shown and the exact value behind it, kept while unedited
+        self._shown: dict[str, tuple[str, float]] = self._shown_texts()
 
     @property
     def speeds(self) -> tuple[float, ...]:
@@ -125,6 +134,18 @@ class WeightsEditor(Widget):
             return (float(self._bounds.p0[i]),)
         return self._starts.get(name, (float(self._bounds.p0[i]),) * len(self._speeds))
 
+    def _row_values(self, i: int, name: str) -> tuple[float, ...]:
+        """A row's values in the order of :meth:`_cells`: starts, lower, upper."""
+        b = self._bounds
+        return (*self._start_values(i, name), float(b.p_min[i]), float(b.p_max[i]))
+
+    def _shown_texts(self) -> dict[str, tuple[str, float]]:
+        return {
+            f"{name}-{key}": (editable(float(value)), float(value))
+            for i, name in enumerate(WEIGHT_NAMES)
+            for (_, key), value in zip(self._cells(), self._row_values(i, name), strict=True)
+        }
+
     def compose(self) -> ComposeResult:
         cells = self._cells()
         with Grid(id="weights-grid") as grid:
@@ -132,16 +153,14 @@ class WeightsEditor(Widget):
             grid.styles.grid_columns = f"14 {' '.join(['1fr'] * len(cells))} 6"
             for heading in ("weight", *(title for title, _ in cells), "hold"):
                 yield Label(heading, classes="weights-heading")
-            for i, name in enumerate(WEIGHT_NAMES):
+            for name in WEIGHT_NAMES:
                 yield Label(name, classes="weights-name")
-                values = (
-                    *self._start_values(i, name),
-                    float(self._bounds.p_min[i]),
-                    float(self._bounds.p_max[i]),
-                )
-                for (_, key), value in zip(cells, values, strict=True):
+                for _, key in cells:
                     yield Field(
-                        exact(value), compact=True, select_on_focus=False, id=f"{name}-{key}"
+                        self._shown[f"{name}-{key}"][0],
+                        compact=True,
+                        select_on_focus=False,
+                        id=f"{name}-{key}",
                     )
                 yield TickBox(
                     value=name in self._held,
@@ -163,14 +182,15 @@ class WeightsEditor(Widget):
     ) -> None:
         """Show other values (and knots: the table is rebuilt when they change)."""
         self._bounds, self._held, self._starts = bounds, held, dict(starts or {})
-        if tuple(speeds) != self._speeds:
-            self._speeds = tuple(speeds)
+        rebuild = tuple(speeds) != self._speeds
+        self._speeds = tuple(speeds)
+        self._shown = self._shown_texts()
+        if rebuild:
             await self.recompose()
         else:
-            for i, name in enumerate(WEIGHT_NAMES):
-                values = (*self._start_values(i, name), bounds.p_min[i], bounds.p_max[i])
-                for (_, key), value in zip(self._cells(), values, strict=True):
-                    self.query_one(f"#{name}-{key}", Input).value = exact(float(value))
+            for cell, (text, _) in self._shown.items():
+                self.query_one(f"#{cell}", Input).value = text
+            for name in WEIGHT_NAMES:
                 self.query_one(f"#{name}-hold", Checkbox).value = name in held
         self._check()
 
@@ -182,7 +202,7 @@ class WeightsEditor(Widget):
         first: dict[str, float] = {}
         for i, name in enumerate(WEIGHT_NAMES):
             try:
-                first[name] = parse_weight(self._texts(name)[self._start_columns()[0]])
+                first[name] = self._cell_values(name)[self._start_columns()[0]]
             except ValueError:
                 first[name] = float(self._bounds.p0[i])
         with contextlib.suppress(ValueError):  # else the last valid bounds stay
@@ -195,6 +215,7 @@ class WeightsEditor(Widget):
             p_min=self._bounds.p_min,
             p_max=self._bounds.p_max,
         )
+        self._shown = self._shown_texts()
         await self.recompose()
         self._check()
         self.post_message(self.Changed(self))
@@ -204,10 +225,22 @@ class WeightsEditor(Widget):
             title: self.query_one(f"#{name}-{key}", Input).value for title, key in self._cells()
         }
 
+    def _exact_values(self, name: str, texts: Mapping[str, str]) -> dict[str, float]:
+        """The exact values behind the row's cells that still show their shortened text."""
+        shown = {title: self._shown.get(f"{name}-{key}") for title, key in self._cells()}
+        return {c: s[1] for c, s in shown.items() if s and texts[c].strip() == s[0]}
+
+    def _cell_values(self, name: str) -> dict[str, float]:
+        """A row's values by column title: exact where unedited; ValueError if one is bad."""
+        texts = self._texts(name)
+        exact_values = self._exact_values(name, texts)
+        return {c: exact_values[c] if c in exact_values else parse_weight(texts[c]) for c in texts}
+
     def _check(self) -> None:
         problems: list[str] = []
         for name in WEIGHT_NAMES:
-            row, bad = row_problems(name, self._texts(name))
+            texts = self._texts(name)
+            row, bad = row_problems(name, texts, self._exact_values(name, texts))
             problems += row
             for title, key in self._cells():
                 self.query_one(f"#{name}-{key}", Input).set_class(title in bad, "-error")
@@ -222,9 +255,9 @@ class WeightsEditor(Widget):
         if self.problems:
             raise ValueError(self.problems[0])
         first = self._start_columns()[0]
+        rows = {n: self._cell_values(n) for n in WEIGHT_NAMES}
         columns = {
-            column: np.array([parse_weight(self._texts(n)[column]) for n in WEIGHT_NAMES])
-            for column in (first, "lower", "upper")
+            c: np.array([rows[n][c] for n in WEIGHT_NAMES]) for c in (first, "lower", "upper")
         }
         return WeightBounds(p0=columns[first], p_min=columns["lower"], p_max=columns["upper"])
 
@@ -233,7 +266,7 @@ class WeightsEditor(Widget):
         if not self._speeds:
             return {}
         columns = self._start_columns()
-        return {n: tuple(parse_weight(self._texts(n)[c]) for c in columns) for n in WEIGHT_NAMES}
+        return {n: tuple(self._cell_values(n)[c] for c in columns) for n in WEIGHT_NAMES}
 
     def held(self) -> tuple[str, ...]:
         return tuple(n for n in WEIGHT_NAMES if self.query_one(f"#{n}-hold", Checkbox).value)
