@@ -28,6 +28,10 @@ MAX_LOG_TIME_NS = 2**63 - 1  # times are held as int64 ns
 # Beyond these a value is no measurement of a car on a road but a unit or encoding error.
 MAX_ABS_D = 100.0  # m
 MAX_ABS_KAPPA = 1.0  # 1/m, a turn radius of 1 m
+# A heading this far from the reference's, for this long, is a vehicle driving against its
+# reference (a path recorded the other way round, a heading in another frame), not a manoeuvre.
+AGAINST_RAD = np.pi / 2
+AGAINST_S = 1.0
 
 
 class Bad(Exception):
@@ -119,6 +123,7 @@ def validate(
                 f"{float(columns[name][k])!r} {unit}, beyond ±{limit:g} {unit}: not a plausible "
                 "value (a unit or encoding error?)"
             )
+    _check_heading(source, log_ns, columns, references, reference_index)
     v = columns["v"]
     bad = np.flatnonzero(v < 0)
     if bad.size:
@@ -151,6 +156,103 @@ def validate(
                 f"{source}: metadata '{METADATA_NAME}': entry {key!r}: {value!r} is not text; "
                 "metadata keys and values must be str"
             )
+
+
+def heading_error(
+    columns: Mapping[str, np.ndarray],
+    references: Sequence[ReferencePath],
+    reference_index: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """θ_r(s) of each sample's reference, and θ − θ_r(s) wrapped into [−π, π)."""
+    s, theta = columns["s"], columns["theta"]
+    theta_r = np.empty_like(theta)
+    for j, ref in enumerate(references):
+        at = reference_index == j
+        theta_r[at] = np.interp(s[at], ref.s, ref.theta)
+    return theta_r, (theta - theta_r + np.pi) % (2 * np.pi) - np.pi
+
+
+def _check_heading(
+    source: str,
+    log_ns: np.ndarray,
+    columns: Mapping[str, np.ndarray],
+    references: Sequence[ReferencePath],
+    reference_index: np.ndarray,
+) -> None:
+    """Refuse a drive whose heading is against its reference's for ``AGAINST_S`` or longer.
+
+    Such a drive cannot be tuned on: the planner would turn the car round. A shorter
+    stretch (a spike of the heading sensor) is left to the cost.
+    """
+    paths = [_unwrapped(ref)[0] for ref in references]
+    error = heading_error(columns, paths, reference_index)[1]
+    against = np.abs(error) > AGAINST_RAD
+    if not against.any():
+        return
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], against.astype(np.int8), [0]])))
+    t = (log_ns - log_ns[0]) / 1e9
+    for first, stop in zip(edges[::2], edges[1::2], strict=True):
+        last = int(stop) - 1
+        if t[last] - t[first] >= AGAINST_S:
+            worst = float(np.abs(error[first : last + 1]).max())
+            raise DriveLogError(
+                f"{source}: {sample_where(int(first), log_ns)}: the heading is {worst:.2f} rad "
+                "from the reference's (|θ − θ_r(s)| > π/2 "
+                f"from t={t[first]:.3f} s to t={t[last]:.3f} s, samples {int(first)}..{last}): "
+                "the vehicle drives against its reference (a path recorded the other way "
+                "round, or a heading in another frame?)"
+            )
+
+
+def _unwrapped(ref: ReferencePath) -> tuple[ReferencePath, np.ndarray]:
+    """The path with θ_r unwrapped along s (itself if it never jumps), and where it jumped."""
+    jumps = np.flatnonzero(np.abs(np.diff(ref.theta)) > np.pi)
+    if not jumps.size:
+        return ref, jumps
+    return ReferencePath(ref.s, np.unwrap(ref.theta), ref.kappa), jumps
+
+
+def unwrap_headings(
+    columns: Mapping[str, np.ndarray],
+    references: Sequence[ReferencePath],
+    reference_index: np.ndarray,
+    log_ns: np.ndarray,
+) -> tuple[dict[str, np.ndarray], list[ReferencePath], list[str]]:
+    """Headings made continuous, with a note per array changed.
+
+    A logger that wraps θ into ±π makes θ and θ_r jump by 2π where the car heads
+    west, which the planner takes for a turn of a full circle. Each reference's
+    θ_r is unwrapped along s; each sample's θ is then taken within π of its θ_r(s)
+    (so a wrapped θ follows its reference whatever the sample spacing). Values that
+    need no change are kept bit for bit.
+    """
+    notes = []
+    paths = []
+    for j, ref in enumerate(references):
+        path, jumps = _unwrapped(ref)
+        paths.append(path)
+        if jumps.size:
+            notes.append(
+                f"channel {REFERENCE_TOPIC}, reference {j}: theta jumps by about 2π at "
+                f"{jumps.size} point(s), first at s={float(ref.s[jumps[0] + 1]):.3f} m (a "
+                "heading wrapped into ±π): unwrapped"
+            )
+    theta = columns["theta"]
+    theta_r, error = heading_error(columns, paths, reference_index)
+    turns = np.rint((theta - theta_r - error) / (2 * np.pi))
+    moved = np.flatnonzero(turns != 0)
+    out = dict(columns)
+    if moved.size:
+        fixed = theta.copy()
+        fixed[moved] = theta[moved] - 2 * np.pi * turns[moved]
+        out["theta"] = fixed
+        k = int(moved[0])
+        notes.append(
+            f"{sample_where(k, log_ns)}: theta differs from the reference's by whole turns "
+            f"(2π) at {moved.size} sample(s) (a heading wrapped into ±π): taken within π of "
+            "θ_r(s)"
+        )
+    return out, paths, notes
 
 
 def _check_reference_index(
@@ -192,6 +294,10 @@ def build_drive(
     constructor every reader and importer ends in.
     """
     validate(source, log_ns, columns, references, reference_index, metadata)
+    columns, references, unwrapped = unwrap_headings(
+        columns, references, reference_index, log_ns
+    )
+    notes = (*notes, *(f"{source}: {note}" for note in unwrapped))
     return DriveLog(
         t=(log_ns - log_ns[0]) / 1e9,
         references=tuple(references),
