@@ -294,9 +294,7 @@ def build_drive(
     constructor every reader and importer ends in.
     """
     validate(source, log_ns, columns, references, reference_index, metadata)
-    columns, references, unwrapped = unwrap_headings(
-        columns, references, reference_index, log_ns
-    )
+    columns, references, unwrapped = unwrap_headings(columns, references, reference_index, log_ns)
     notes = (*notes, *(f"{source}: {note}" for note in unwrapped))
     return DriveLog(
         t=(log_ns - log_ns[0]) / 1e9,
