@@ -38,7 +38,7 @@ def test_circle_gives_exact_offset_and_curvature() -> None:
     path = path_geometry(x, y)
     assert path.length == pytest.approx(radius * (len(x) - 1) / radius * 1.0, rel=1e-3)
     inner = slice(len(path.s) // 10, -len(path.s) // 10)  # the spline's ends aside
-    np.testing.assert_allclose(path.kappa[inner], 1 / radius, rtol=1e-5)
+    np.testing.assert_allclose(path.kappa[inner], 1 / radius, rtol=1e-4)
     # Poses 1.25 m inside (left of a left turn) and 0.5 m outside, heading along the circle.
     phi = np.linspace(0.3, 4.0, 40)
     for offset in (1.25, -0.5):
@@ -49,7 +49,7 @@ def test_circle_gives_exact_offset_and_curvature() -> None:
         np.testing.assert_allclose(got.d, offset, atol=1e-5)
         np.testing.assert_allclose(got.s, radius * phi, atol=1e-4)
         np.testing.assert_allclose(got.heading_error, 0.01, atol=1e-6)
-        np.testing.assert_allclose(np.interp(got.s, path.s, path.kappa), 1 / radius, rtol=1e-5)
+        np.testing.assert_allclose(np.interp(got.s, path.s, path.kappa), 1 / radius, rtol=1e-4)
 
 
 def test_poses_beyond_either_end_are_reported() -> None:

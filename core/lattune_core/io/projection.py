@@ -1,11 +1,13 @@
 """Geometry of the ROS 2 import, on plain arrays: a reference polyline and poses projected on it.
 
 A recorded reference is a list of map points (a ``nav_msgs/Path``, stitched
-trajectory snapshots, a CSV centre line). :func:`path_geometry` drops repeated
-points, interpolates the rest with a cubic spline in chord length, and resamples
-it by arc length; heading θ_r(s) and curvature κ_r(s) come from the spline's
-derivatives, κ_r smoothed with a Gaussian along s so that map noise does not
-become curvature noise. :func:`project` then gives each pose its arc length s,
+trajectory snapshots, a CSV centre line, a grid planner's staircase).
+:func:`path_geometry` drops repeated points, averages dense ones, fits the rest
+with a smoothing spline in chord length and resamples it by arc length;
+heading θ_r(s) and curvature κ_r(s) both come from the spline's derivatives, so
+that map noise does not become curvature noise and dθ_r/ds = κ_r.
+:func:`geometry_notes` says where the result still turns or changes curvature
+faster than a road. :func:`project` then gives each pose its arc length s,
 signed lateral offset d (left positive) and heading error, searching near the
 previous match (a window along s and a heading gate) so that a route that
 crosses or revisits itself, or a closed track whose centre line overlaps its
@@ -16,16 +18,16 @@ coordinates of 10⁶ m (UTM) keep their millimetres.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import CubicSpline
-from scipy.ndimage import gaussian_filter1d
+from scipy.interpolate import CubicSpline, make_smoothing_spline
 
 DUPLICATE_M = 1e-6  # points closer than this to the previous one are the same point
 MIN_DISTINCT_POINTS = 3
 STEP_M = 0.1  # arc-length spacing of the resampled polyline
-SMOOTHING_M = 2.0  # σ of the Gaussian that smooths κ_r along s
+THIN_M = 0.5  # points closer together than this are averaged into one
 HEADING_GATE = np.pi / 2  # a match must point within this of the pose's heading
 WINDOW_M = 5.0  # the search window's half-width along s, plus twice the distance moved
 START_TOLERANCE_M = 1.0  # a start candidate this much farther than the nearest still counts
@@ -38,6 +40,30 @@ class GeometryError(ValueError):
 def wrap(angle: np.ndarray) -> np.ndarray:
     """Angles into [-π, π)."""
     return (np.asarray(angle) + np.pi) % (2 * np.pi) - np.pi
+
+
+@dataclass(frozen=True)
+class Fit:
+    """How the spline was fitted: points given, after averaging, their spacing, residuals."""
+
+    points: int
+    fitted: int
+    spacing: float  # m, median chord between the fitted points
+    smoothing: float  # m, the wavelength asked for; 0: chosen by cross-validation
+    rms: float  # m, distance of the fitted points from the spline
+    max: float  # m
+
+    def note(self) -> str:
+        averaged = (
+            f"{self.points} points averaged to {self.fitted}"
+            if self.fitted < self.points
+            else f"{self.points} points"
+        )
+        how = f"{self.smoothing:g} m wavelength" if self.smoothing > 0 else "cross-validation"
+        return (
+            f"{averaged} ({self.spacing:.2f} m apart) fitted by a smoothing spline ({how}): "
+            f"{self.rms * 1000:.1f} mm rms, {self.max * 1000:.1f} mm at most from them"
+        )
 
 
 @dataclass(frozen=True, eq=False)
@@ -54,6 +80,7 @@ class PathGeometry:
     y: np.ndarray
     theta: np.ndarray
     kappa: np.ndarray
+    fit: Fit | None = None
 
     @property
     def length(self) -> float:
@@ -67,18 +94,75 @@ def distinct_points(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return x[keep], y[keep]
 
 
+def thinned(
+    x: np.ndarray, y: np.ndarray, spacing: float = THIN_M
+) -> tuple[np.ndarray, np.ndarray]:
+    """Points closer together than ``spacing`` averaged, a stretch of ``spacing`` m of chord each.
+
+    A grid planner's path (a point every 5 cm, each on the costmap's grid) is a
+    staircase whose chord runs up to 41 % longer than the road and whose every
+    step is a turn; the mean of a metre of it is the road to a few millimetres.
+    A path not denser than ``spacing / 2`` (median) is kept as it is, point for point.
+    """
+    steps = np.hypot(np.diff(x), np.diff(y))
+    if np.median(steps) >= spacing / 2:
+        return x, y
+    chord = np.concatenate([[0.0], np.cumsum(steps)])
+    start = np.flatnonzero(np.diff(np.floor(chord / spacing), prepend=-1.0))
+    counts = np.diff(np.append(start, len(x)))
+    return np.add.reduceat(x, start) / counts, np.add.reduceat(y, start) / counts
+
+
+class _Curve:
+    """The map curve u ↦ (x, y) of two splines in the chord parameter u, as CubicSpline's call."""
+
+    def __init__(self, fx: Callable[..., np.ndarray], fy: Callable[..., np.ndarray]) -> None:
+        self._fx, self._fy = fx, fy
+
+    def __call__(self, u: np.ndarray, nu: int = 0) -> np.ndarray:
+        return np.column_stack([self._fx(u, nu), self._fy(u, nu)])
+
+
+def _smoothing_spline(
+    u: np.ndarray, values: np.ndarray, smoothing: float
+) -> Callable[..., np.ndarray]:
+    """A cubic smoothing spline of ``values`` over ``u``; its λ from ``smoothing`` or the data.
+
+    ``smoothing`` > 0 is the wavelength (m) the spline passes at half amplitude:
+    with points every h, Σ(yᵢ − f)² + λ∫f''² filters a wave of angular frequency ω
+    by 1 / (1 + λhω⁴), so λ = (L / 2π)⁴ / h. ``smoothing`` = 0 leaves λ to
+    generalised cross-validation on the data (SciPy's default): a clean path is
+    then interpolated, a noisy one smoothed as far as its noise asks.
+    """
+    if len(u) < _SPLINE_MIN_POINTS:
+        return CubicSpline(u, values)
+    if smoothing > 0:
+        spacing = float(np.median(np.diff(u)))
+        lam = (smoothing / (2 * np.pi)) ** 4 / spacing
+        return make_smoothing_spline(u, values, lam=lam)
+    return make_smoothing_spline(u, values)
+
+
+_SPLINE_MIN_POINTS = 5  # make_smoothing_spline needs five; fewer are interpolated
+
+
 def path_geometry(
     x: np.ndarray,
     y: np.ndarray,
     *,
     origin: tuple[float, float] | None = None,
     step: float = STEP_M,
-    smoothing: float = SMOOTHING_M,
+    smoothing: float = 0.0,
 ) -> PathGeometry:
     """The reference through map points ``x``, ``y`` (float64, any size), resampled by arc length.
 
     ``origin`` (default: the first point) is subtracted before anything else.
-    Raises GeometryError for fewer than 3 distinct points or non-finite values.
+    Points denser than ``THIN_M`` are averaged (:func:`thinned`), the rest fitted
+    by a smoothing spline per coordinate in chord length (``smoothing``: see
+    :func:`_smoothing_spline`). θ_r is the spline's tangent angle and κ_r its
+    curvature: one curve's, so that dθ_r/ds = κ_r as the planner's model assumes
+    (no smoothing of κ_r alone, which made the two disagree). Raises GeometryError for fewer
+    than 3 distinct points or non-finite values.
     """
     x = np.asarray(x, dtype=np.float64)
     y = np.asarray(y, dtype=np.float64)
@@ -93,10 +177,15 @@ def path_geometry(
             f"has {len(px)} distinct point(s) of {len(x)}; a reference needs at least "
             f"{MIN_DISTINCT_POINTS}"
         )
-    chord = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(px), np.diff(py)))])
-    spline = CubicSpline(chord, np.column_stack([px, py]))
+    tx, ty = thinned(px, py)
+    if len(tx) < MIN_DISTINCT_POINTS:  # a path shorter than three stretches: keep its points
+        tx, ty = px, py
+    chord = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(tx), np.diff(ty)))])
+    spline = _Curve(
+        _smoothing_spline(chord, tx, smoothing), _smoothing_spline(chord, ty, smoothing)
+    )
     s, u = _arc_length_grid(
-        spline, float(chord[-1]), max(4 * int(chord[-1] / step), 8 * len(px)), step
+        spline, float(chord[-1]), max(4 * int(chord[-1] / step), 8 * len(tx)), step
     )
     # Position, heading and curvature a block at a time: a long route's geometry needs
     # memory for its five columns, not for the spline's three derivatives (nor
@@ -118,17 +207,73 @@ def path_geometry(
         last = float(heading[-1]), float(theta[part.stop - 1])
         cross = first[:, 0] * second[:, 1] - first[:, 1] * second[:, 0]
         kappa[part] = cross / np.hypot(first[:, 0], first[:, 1]) ** 3
-    del u
-    if smoothing > 0:
-        kappa = gaussian_filter1d(kappa, smoothing / step, mode="nearest")
-    return PathGeometry((ox, oy), s, gx, gy, theta, kappa)
+    residual = np.hypot(*(spline(chord) - np.column_stack([tx, ty])).T)
+    fit = Fit(
+        len(px),
+        len(tx),
+        float(np.median(np.diff(chord))),
+        smoothing,
+        float(np.sqrt(np.mean(residual**2))),
+        float(residual.max()),
+    )
+    return PathGeometry((ox, oy), s, gx, gy, theta, kappa, fit)
+
+
+ROAD_MAX_KAPPA = 0.2  # 1/m: a radius of 5 m, a hairpin's inside
+ROAD_MAX_KAPPA_RATE = 0.05  # 1/m²: into R 7 m within 3 m, quicker than any road's clothoid
+UNSMOOTH_SHARE = 0.1  # of a path beyond the curvature limit: no road, but a tangle
+
+
+def geometry_notes(path: PathGeometry, limit: float = 1.0) -> list[str]:
+    """What the smoothed reference does that a road does not, with where; refused beyond ``limit``.
+
+    A curvature beyond ``limit`` (1/m) after smoothing over more than
+    ``UNSMOOTH_SHARE`` of the path is a path no smoothing makes a road of (a
+    zig-zag, points out of order): GeometryError. Curvature or its rate along s
+    beyond a road's (``ROAD_MAX_KAPPA``, ``ROAD_MAX_KAPPA_RATE``) elsewhere, a cusp
+    where a robot turned on the spot say, is noted with the first place, for the
+    user to check the map or the smoothing; poses turning that tight are left out.
+    """
+    notes = []
+    ox, oy = path.origin
+
+    def where(i: int) -> str:
+        return f"s={path.s[i]:.1f} m (map x={path.x[i] + ox:.2f}, y={path.y[i] + oy:.2f})"
+
+    kappa = np.abs(path.kappa)
+    worst = int(kappa.argmax())
+    beyond = kappa > limit
+    if np.count_nonzero(beyond) > UNSMOOTH_SHARE * len(kappa):
+        first = int(np.flatnonzero(beyond)[0])
+        raise GeometryError(
+            f"cannot be made smooth: after smoothing its curvature is still beyond {limit:g} 1/m "
+            f"(a radius under {1 / limit:g} m) over {100 * beyond.mean():.0f} % of its "
+            f"{path.length:.1f} m, first at {where(first)}, up to {kappa[worst]:.3g} 1/m: "
+            "points out of order, or a zig-zag? (try a larger [import] smoothing)"
+        )
+    tight = np.flatnonzero(kappa > ROAD_MAX_KAPPA)
+    if tight.size:
+        notes.append(
+            f"its curvature exceeds {ROAD_MAX_KAPPA:g} 1/m (a radius under "
+            f"{1 / ROAD_MAX_KAPPA:g} m) over {tight.size * STEP_M:.1f} m, first at "
+            f"{where(int(tight[0]))}, up to {kappa[worst]:.3g} 1/m at {where(worst)}"
+        )
+    rate = np.abs(np.diff(path.kappa) / np.diff(path.s))
+    quick = np.flatnonzero(rate > ROAD_MAX_KAPPA_RATE)
+    if quick.size:
+        notes.append(
+            f"its curvature changes faster than {ROAD_MAX_KAPPA_RATE:g} 1/m² (a road's "
+            f"transition) over {quick.size * STEP_M:.1f} m, first at {where(int(quick[0]))}, "
+            f"up to {rate.max():.3g} 1/m²"
+        )
+    return notes
 
 
 _BLOCK = 1 << 13  # spline evaluations at a time: their temporaries stay ~1 MB
 
 
 def _arc_length_grid(
-    spline: CubicSpline, total_u: float, n_fine: int, step: float
+    spline: Callable[..., np.ndarray], total_u: float, n_fine: int, step: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """Arc lengths s every ``step`` from 0 (the last interval ≥ step / 2, then the end) and
     the spline parameter u at each.

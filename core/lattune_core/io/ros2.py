@@ -50,6 +50,7 @@ from .projection import (
     GeometryError,
     PathGeometry,
     Projection,
+    geometry_notes,
     path_geometry,
     project,
 )
@@ -108,7 +109,10 @@ class ImportSettings:
         default=20.0, metadata={"help": "m: poses farther from the reference are refused"}
     )
     smoothing: float = field(
-        default=2.0, metadata={"help": "m: σ of the Gaussian smoothing the reference's curvature"}
+        default=0.0,
+        metadata={
+            "help": "m: wavelength the reference's smoothing spline halves; 0 chooses from the data"
+        },
     )
 
     def __post_init__(self) -> None:
@@ -969,8 +973,12 @@ def _drive(
         geometry = path_geometry(
             reference_points[:, 0], reference_points[:, 1], smoothing=settings.smoothing
         )
+        shape = geometry_notes(geometry, MAX_ABS_KAPPA)
     except GeometryError as bad:
         raise DriveLogError(f"{source}: the reference path {bad}") from None
+    assert geometry.fit is not None
+    notes.append(f"{source}: reference: {geometry.fit.note()}")
+    notes += [f"{source}: reference: {note}" for note in shape]
     projection = project(geometry, x, y, yaw)
     distance = np.abs(projection.d)
     far = float(np.median(distance))
