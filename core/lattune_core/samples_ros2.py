@@ -30,7 +30,8 @@ from .drive import DriveLog
 from .io import drive_from_arrays
 from .io.projection import PathGeometry, path_geometry
 from .io.ros2 import drive_reference
-from .samples import PLANTED_WEIGHTS, speed_profile
+from .reference import ReferencePath
+from .samples import PLANTED_WEIGHTS, PreviewDriver, SensorNoise, speed_profile
 from .settings import PlannerSettings
 
 # The Autoware messages as their packages define them (field names and types).
@@ -393,3 +394,190 @@ def write_sample_bags(
     )
     autoware = write_autoware_bag(out / "autoware", drive)
     return [nav2, out / "nav2_twin_frenet.mcap", autoware]
+
+
+# --------------------------------------------------------------------------- noisy recordings
+
+
+def laid_out(
+    reference: ReferencePath,
+    *,
+    origin: tuple[float, float] = UTM_ORIGIN,
+    heading: float = 2.5,
+    step: float = 0.1,
+) -> PathGeometry:
+    """The road of ``reference`` (its κ_r(s)) in map coordinates: the truth a bag's points sample.
+
+    κ is interpolated every ``step`` m, θ = ∫κ ds and x, y = ∫(cos θ, sin θ) ds by the
+    trapezoid rule from ``heading`` at ``origin``, so position, heading and curvature
+    agree to ~1e-7 m over a kilometre.
+    """
+    s = np.arange(0.0, reference.s[-1] + step / 2, step)
+    kappa = np.interp(s, reference.s, reference.kappa)
+    theta = heading + np.concatenate([[0.0], np.cumsum(step * (kappa[1:] + kappa[:-1]) / 2)])
+
+    def integral(values: np.ndarray) -> np.ndarray:
+        return np.concatenate([[0.0], np.cumsum(step * (values[1:] + values[:-1]) / 2)])
+
+    return PathGeometry(origin, s, integral(np.cos(theta)), integral(np.sin(theta)), theta, kappa)
+
+
+@dataclass(frozen=True)
+class RecordedDrive:
+    """A drive along ``geometry``: its true motion on a fine grid and its lattune-layout twin.
+
+    ``fine_t`` (s from the start), ``fine_s``, ``fine_v`` and ``fine_states``
+    ([d, θ, κ, κ̇]) are the motion itself at ``FINE_HZ``; ``twin`` is the drive as
+    a lattune-layout log at ``TWIN_HZ``, with a production sensor's noise, on the
+    road's exact reference.
+    """
+
+    geometry: PathGeometry
+    twin: DriveLog
+    fine_t: np.ndarray
+    fine_s: np.ndarray
+    fine_v: np.ndarray
+    fine_states: np.ndarray
+
+    def poses(self, rate_hz: float) -> tuple[np.ndarray, ...]:
+        """Times (ns), map x, y, yaw, speed and yaw rate of the true motion at ``rate_hz``."""
+        every = round(FINE_HZ / rate_hz)
+        pick = slice(None, None, every)
+        t, s, v, states = (
+            self.fine_t[pick],
+            self.fine_s[pick],
+            self.fine_v[pick],
+            self.fine_states[pick],
+        )
+        return (
+            START_NS + np.rint(t * 1e9).astype(np.int64),
+            *self.map_poses(s, states),
+            v,
+            v * states[:, 2],
+        )
+
+    def map_poses(
+        self, s: np.ndarray, states: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Map x, y and yaw of the rear axle at arc length s, offset d, heading θ."""
+        g = self.geometry
+        heading = np.interp(s, g.s, g.theta)
+        x = g.origin[0] + np.interp(s, g.s, g.x) - states[:, 0] * np.sin(heading)
+        y = g.origin[1] + np.interp(s, g.s, g.y) + states[:, 0] * np.cos(heading)
+        return x, y, states[:, 1]
+
+    def points(self, spacing: float) -> np.ndarray:
+        """Map points of the road every ``spacing`` m, as a clean planner's Path has them."""
+        g = self.geometry
+        along = np.arange(0.0, g.length, spacing)
+        xy = np.column_stack([np.interp(along, g.s, g.x), np.interp(along, g.s, g.y)])
+        return xy + np.asarray(g.origin)
+
+
+FINE_HZ = 50.0
+TWIN_HZ = 10.0
+# A production sensor's slow error (an AR(1) bias over a second): it survives any smoothing
+# of the poses, so the twin and a bag of the same drive share it.
+RECORDING_NOISE = SensorNoise(white=(0.0, 0.0, 0.0), drift=(0.005, 0.0003, 2e-5))
+
+
+def recorded_drive(
+    reference: ReferencePath,
+    *,
+    duration_s: float = 60.0,
+    seed: int = 17,
+    driver: PreviewDriver | None = None,
+    weights: np.ndarray = PLANTED_WEIGHTS,
+    noise: SensorNoise = RECORDING_NOISE,
+) -> RecordedDrive:
+    """A drive along the road of ``reference`` (:func:`laid_out`), recorded with ``noise``.
+
+    The driver is ``driver`` (a human-like preview driver), or else the planner with
+    ``weights`` re-planning at ``FINE_HZ``; from 1 m left of the road, 20 m/s slowing
+    to 15 and back. The motion and its recording error are at ``FINE_HZ``; the twin
+    is every ``FINE_HZ / TWIN_HZ``-th recorded state.
+    """
+    rng = np.random.default_rng(seed)
+    geometry = laid_out(reference)
+    exact = drive_reference(geometry)
+    t = np.arange(round(duration_s * FINE_HZ) + 1) / FINE_HZ
+    v = speed_profile(t, 20.0, ((duration_s * 0.3, 6.0, 15.0), (duration_s * 0.6, 8.0, 20.0)))
+    s = 2.0 + np.concatenate([[0.0], np.cumsum(np.diff(t) * (v[1:] + v[:-1]) / 2)])
+    if driver is not None:
+        states = driver.drive(exact, t, s, v, rng)
+    else:
+        theta_r, kappa_r, _ = exact.sample(s)
+        start = np.column_stack([np.zeros_like(t), theta_r, kappa_r])
+        start[0, 0] = 1.0
+        run = closed_loop(drive_from_arrays(t, s, v, *start.T, exact), PlannerSettings(), weights)
+        if run.failure is not None:
+            raise RuntimeError(f"recorded drive: the planner failed at {run.failure}")
+        states = run.states.copy()
+    states[:, :3] += noise.sample(t, rng)
+    pick = slice(None, None, round(FINE_HZ / TWIN_HZ))
+    twin = drive_from_arrays(
+        t[pick],
+        s[pick],
+        v[pick],
+        *states[pick, :3].T,
+        exact,
+        start_time_ns=START_NS,
+        source="<twin>",
+    )
+    return RecordedDrive(geometry, twin, t, s, v, states)
+
+
+def write_twin_odometry_bag(directory: Path, drive: RecordedDrive, plan: np.ndarray) -> Path:
+    """``/odom`` at 10 Hz as the twin records it (pose, speed, yaw rate v κ) and ``/plan``."""
+    twin = drive.twin
+    states = np.column_stack([twin.d, twin.theta])
+    x, y, yaw = drive.map_poses(twin.s, states)
+    t_ns = twin.start_time_ns + np.rint(twin.t * 1e9).astype(np.int64)
+    with BagWriter(directory) as bag:
+        odom = bag.topic("/odom", "nav_msgs/msg/Odometry")
+        topic = bag.topic("/plan", "nav_msgs/msg/Path")
+        bag.write(topic, int(t_ns[0]) - 1_000_000, bag.path(int(t_ns[0]), plan))
+        for k, log_ns in enumerate(t_ns.tolist()):
+            w = twin.v[k] * twin.kappa[k]
+            bag.write(odom, log_ns, bag.odometry(log_ns, x[k], y[k], yaw[k], twin.v[k], w, "map"))
+    return bag.file
+
+
+def grid_plan(drive: RecordedDrive, cell: float = 0.05) -> np.ndarray:
+    """A grid planner's path (NavFn, Smac on a ``cell`` m costmap): a point every cell, on the grid.
+
+    Consecutive points that round to the same cell are one point, so the path is a
+    staircase of cell-sized steps.
+    """
+    points = np.round(drive.points(cell) / cell) * cell
+    keep = np.concatenate([[True], np.any(np.diff(points, axis=0) != 0, axis=1)])
+    return points[keep]
+
+
+def write_noisy_pose_bag(
+    directory: Path,
+    drive: RecordedDrive,
+    *,
+    rate_hz: float = 50.0,
+    position: float = 0.01,
+    yaw: float = np.deg2rad(0.1),
+    plan_spacing: float = 1.0,
+    seed: int = 5,
+) -> Path:
+    """AMCL-style ``/amcl_pose`` (PoseWithCovarianceStamped, no twist) at ``rate_hz`` with white
+    noise of ``position`` m and ``yaw`` rad on the true motion, and a clean ``/plan``."""
+    rng = np.random.default_rng(seed)
+    t_ns, x, y, heading, _, _ = drive.poses(rate_hz)
+    n = len(t_ns)
+    x = x + position * rng.standard_normal(n)
+    y = y + position * rng.standard_normal(n)
+    heading = heading + yaw * rng.standard_normal(n)
+    with BagWriter(directory) as bag:
+        pose = bag.topic("/amcl_pose", "geometry_msgs/msg/PoseWithCovarianceStamped")
+        topic = bag.topic("/plan", "nav_msgs/msg/Path")
+        bag.write(
+            topic, int(t_ns[0]) - 1_000_000, bag.path(int(t_ns[0]), drive.points(plan_spacing))
+        )
+        for k, log_ns in enumerate(t_ns.tolist()):
+            bag.write(pose, log_ns, bag.pose_with_covariance(log_ns, x[k], y[k], heading[k]))
+    return bag.file

@@ -94,9 +94,7 @@ def distinct_points(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarra
     return x[keep], y[keep]
 
 
-def thinned(
-    x: np.ndarray, y: np.ndarray, spacing: float = THIN_M
-) -> tuple[np.ndarray, np.ndarray]:
+def thinned(x: np.ndarray, y: np.ndarray, spacing: float = THIN_M) -> tuple[np.ndarray, np.ndarray]:
     """Points closer together than ``spacing`` averaged, a stretch of ``spacing`` m of chord each.
 
     A grid planner's path (a point every 5 cm, each on the costmap's grid) is a

@@ -72,6 +72,7 @@ ROLE_TYPES: dict[str, dict[str, int]] = {
 }
 ROLE_OPTION = {"pose": "--pose-topic", "reference": "--reference-topic", "steering": None}
 REFERENCE_STEP_M = 1.0  # arc-length spacing of the drive's reference path
+REVERSING_SPEED = 0.1  # m/s backwards beyond which a pose counts as reversing
 _TOPICS_NAMED = 6
 _TYPE_CHARS = 80  # ROS type names run longer than topics: autoware_auto_vehicle_msgs/…
 
@@ -713,13 +714,60 @@ def _curvature_from_yaw_rate(v: np.ndarray, w: np.ndarray, min_speed: float) -> 
     return np.interp(index, index[moving], kappa[moving])
 
 
-def _differences(t_ns: np.ndarray, x: np.ndarray, y: np.ndarray, yaw: np.ndarray):
-    """Speed and yaw rate of poses without twist: central differences of position and heading."""
+@dataclass(frozen=True)
+class PoseKinematics:
+    """What poses without a twist give: smoothed pose, signed forward speed, yaw rate, noise."""
+
+    x: np.ndarray
+    y: np.ndarray
+    yaw: np.ndarray
+    v: np.ndarray  # m/s along the heading, negative when reversing
+    yaw_rate: np.ndarray
+    window: int  # poses in the Savitzky–Golay window
+    position_noise: float  # m, the poses' scatter about the local fits
+    yaw_noise: float  # rad
+
+
+SG_ORDER = 2  # a quadratic: the least noise on the slope, no bias over a planner period
+SG_MIN_HALF = 2  # poses either side at the least (a window of 5)
+
+
+def pose_kinematics(
+    t_ns: np.ndarray, x: np.ndarray, y: np.ndarray, yaw: np.ndarray, rate_hz: float
+) -> PoseKinematics:
+    """Speed, heading and yaw rate of poses by Savitzky–Golay fits over two planner periods.
+
+    Differencing poses at their own rate makes noise of speed: at 50 Hz, 1 cm of
+    position noise is 0.36 m/s. A quadratic fitted over the planner's period each
+    side of a pose (SciPy's ``savgol_filter``, at the poses' median spacing) gives
+    the pose and its rates with the noise averaged over the samples the planner
+    would see anyway; the scatter about the fits, scaled by the smoother's own
+    leverage, estimates the poses' noise.
+    """
+    from scipy.signal import savgol_coeffs, savgol_filter
+
     t = (t_ns - t_ns[0]) / 1e9
-    vx, vy = np.gradient(x, t), np.gradient(y, t)
     heading = np.unwrap(yaw)
-    forward = vx * np.cos(heading) + vy * np.sin(heading)
-    return np.maximum(forward, 0.0), np.gradient(heading, t)
+    if len(t) < 2 * SG_MIN_HALF + 1:
+        vx, vy = np.gradient(x, t), np.gradient(y, t)
+        forward = vx * np.cos(heading) + vy * np.sin(heading)
+        return PoseKinematics(x, y, heading, forward, np.gradient(heading, t), 1, 0.0, 0.0)
+    dt = float(np.median(np.diff(t)))
+    half = max(SG_MIN_HALF, round(1.0 / (rate_hz * dt)))
+    half = min(half, (len(t) - 1) // 2)
+    window = 2 * half + 1
+
+    def fit(values: np.ndarray, deriv: int = 0) -> np.ndarray:
+        return savgol_filter(values, window, SG_ORDER, deriv=deriv, delta=dt, mode="interp")
+
+    sx, sy, syaw = fit(x), fit(y), fit(heading)
+    vx, vy, w = fit(x, 1), fit(y, 1), fit(heading, 1)
+    forward = vx * np.cos(syaw) + vy * np.sin(syaw)
+    leverage = float(savgol_coeffs(window, SG_ORDER)[half])
+    scale = 1.0 / math.sqrt(1.0 - leverage)
+    position_noise = scale * math.sqrt(float(np.mean(((x - sx) ** 2 + (y - sy) ** 2) / 2)))
+    yaw_noise = scale * math.sqrt(float(np.mean((heading - syaw) ** 2)))
+    return PoseKinematics(sx, sy, syaw, forward, w, window, position_noise, yaw_noise)
 
 
 def import_bag(
@@ -946,12 +994,24 @@ def _drive(
     keep = np.concatenate([[True], np.diff(t_ns) > 0])
     t_ns = t_ns[keep]
     x, y, yaw, v, w = (column[keep] for column in columns)
+    raw_rate = (len(t_ns) - 1) / ((t_ns[-1] - t_ns[0]) / 1e9) if t_ns[-1] > t_ns[0] else 0.0
     if np.isnan(v).all():
-        v, w = _differences(t_ns, x, y, yaw)
-    reversing = int(np.count_nonzero(v < -0.1))
-    v = np.maximum(v, 0.0)
+        motion = pose_kinematics(t_ns, x, y, yaw, settings.rate_hz)
+        x, y, yaw, v, w = motion.x, motion.y, motion.yaw, motion.v, motion.yaw_rate
+        notes.append(
+            f"{source}: poses without twist: speed, heading and yaw rate by Savitzky–Golay fits "
+            f"(quadratic over {motion.window} poses, {motion.window / raw_rate:.2f} s); the poses' "
+            f"noise about them is {motion.position_noise * 100:.2f} cm in position and "
+            f"{math.degrees(motion.yaw_noise):.3f}° in heading"
+        )
+    reversing = int(np.count_nonzero(v < -REVERSING_SPEED))
     if reversing:
-        notes.append(f"{source}: {reversing} pose(s) reversing (v < -0.1 m/s): speed taken as 0")
+        first = (t_ns[np.flatnonzero(v < -REVERSING_SPEED)[0]] - t_ns[0]) / 1e9
+        notes.append(
+            f"{source}: {reversing} pose(s) reversing (v < -{REVERSING_SPEED:g} m/s), first at "
+            f"t={first:.3f} s: speed taken as 0"
+        )
+    v = np.maximum(v, 0.0)
     if steering is not None:
         at = steering_ns[:, 1 if time_base == "header.stamp" else 0]
         # Times relative to the first pose: float64 holds a 10⁹ s clock only to ~0.2 µs.
@@ -962,7 +1022,6 @@ def _drive(
     else:
         kappa = _curvature_from_yaw_rate(v, w, settings.min_speed)
     pick = resample(t_ns, settings.rate_hz)
-    raw_rate = (len(t_ns) - 1) / ((t_ns[-1] - t_ns[0]) / 1e9) if t_ns[-1] > t_ns[0] else 0.0
     if len(pick) < len(t_ns):
         notes.append(
             f"{source}: poses at {raw_rate:.1f} Hz resampled to the planner's "
@@ -1016,8 +1075,18 @@ def _drive(
         f"({geometry.length:.1f} m long); the farthest pose, left out or not, "
         f"{farthest:.3f} m"
     )
+    s = projection.s[inside]
+    held = np.maximum.accumulate(s)
+    back = np.flatnonzero(held > s)
+    if back.size:
+        k = int(back[0])
+        notes.append(
+            f"{source}: s steps back along the reference at {back.size} sample(s) (a standstill's "
+            f"pose noise, or reversing), by up to {float((held - s).max()) * 1000:.1f} mm, first "
+            f"at t={(t_ns[inside][k] - t_ns[0]) / 1e9:.3f} s: held at its farthest so far"
+        )
     columns = {
-        "s": projection.s[inside],
+        "s": held,
         "v": v[inside],
         "d": projection.d[inside],
         "theta": projection.theta[inside],
