@@ -8,11 +8,25 @@ import pytest
 from lattune_core import TuningProblem, tune
 from lattune_core.evaluate import SerialEvaluator
 from lattune_core.identifiability import (
+    autocorrelation_time,
     gauss_newton_covariance,
     identifiability,
     informative_rows,
+    residual_jacobian_log,
 )
-from lattune_core.settings import WEIGHT_NAMES, PlannerSettings
+from lattune_core.samples import (
+    PLANTED_DT,
+    PLANTED_NOISE,
+    PLANTED_OFFSET,
+    PLANTED_ROAD,
+    PLANTED_SAMPLES,
+    PLANTED_SPEED,
+    PLANTED_WEIGHTS,
+    SensorNoise,
+    clothoid_road,
+    planted_drive,
+)
+from lattune_core.settings import P0, WEIGHT_NAMES, PlannerSettings, WeightBounds
 from lattune_core.tuners.ml import covariance_report
 from lattune_core.tuning import TuningSession
 
@@ -115,3 +129,88 @@ def test_ml_reports_the_same_covariance_as_the_identifiability_report(planted, p
         problem.free_mask
     ]
     np.testing.assert_allclose(cov_q * np.outer(dp, dp), cov_p, rtol=1e-8)
+
+
+# --------------------------------------------------------------------------- correlated residuals
+
+
+def test_autocorrelation_time_of_white_and_ar1_series() -> None:
+    rng = np.random.default_rng(4)
+    assert autocorrelation_time(rng.standard_normal(2000)) == 1.0  # white: exactly 1
+    rho = 0.9
+    ar = np.zeros(20000)
+    kick = rng.standard_normal(ar.size)
+    for k in range(1, ar.size):
+        ar[k] = rho * ar[k - 1] + kick[k]
+    assert autocorrelation_time(ar) == pytest.approx((1 + rho) / (1 - rho), rel=0.15)
+
+
+def test_white_residuals_give_the_independent_numbers(planted, planted_lm) -> None:
+    """The planted log's noise is white: at lm's optimum every τ is 1 and the report is the
+    one that treats the rows as independent, bit for bit."""
+    ident = planted_lm.extra["identifiability"]
+    assert ident["autocorrelation_time"] == {"d": [1.0], "theta": [1.0], "kappa": [1.0]}
+    assert ident["effective_rows"] == ident["rows"]
+    evaluator = evaluator_on(planted)
+    r, jac = residual_jacobian_log(evaluator, planted_lm.weights)
+    free = TuningProblem(planted).free_mask
+    independent = gauss_newton_covariance(r, jac[:, free], informative_rows([planted]))
+    assert ident["covariance_log"] == independent.matrix.tolist()
+    noise = planted_lm.diagnosis.details["noise"]
+    assert noise["sigma2"] == planted_lm.cost_final / ident["rows"]
+
+
+AR1_RHO = 0.95
+AR1_DRAWS = 20
+TRUE_WEIGHTS = PLANTED_WEIGHTS * P0[4] / PLANTED_WEIGHTS[4]  # w_u held at its start value
+AR1_HELD = ("w_theta", "w_kappa", "w_u")  # w_d and w_κ̇ free: both determined by the drive
+
+
+def ar1_draw(seed: int):
+    """The planted chicane driven by the planted weights, recorded with AR(1) noise (ρ = 0.95
+    per 0.1 s sample) of the planted log's size on d, θ, κ."""
+    noise = SensorNoise(
+        white=(0.0, 0.0, 0.0),
+        drift=PLANTED_NOISE.white,
+        drift_time=-PLANTED_DT / np.log(AR1_RHO),
+    )
+    t = np.arange(PLANTED_SAMPLES) * PLANTED_DT
+    drive, _ = planted_drive(
+        clothoid_road(PLANTED_ROAD),
+        t,
+        PLANTED_SPEED,
+        PLANTED_OFFSET,
+        PLANTED_WEIGHTS,
+        noise,
+        np.random.default_rng(seed),
+        backend=fastest_backend(),
+    )
+    return drive
+
+
+def test_standard_errors_cover_the_spread_of_weights_tuned_on_ar1_noise() -> None:
+    """20 noise draws tuned from the true weights: the reported standard errors (from the
+    residuals' autocorrelation) match the spread of the tuned log-weights, and 95 % intervals
+    cover them; the independent ones are several times too small."""
+    estimates, reported, independent = [], [], []
+    for seed in range(AR1_DRAWS):
+        drive = ar1_draw(100 + seed)
+        problem = TuningProblem(
+            drive, bounds=WeightBounds(p0=TRUE_WEIGHTS), held=AR1_HELD, backend=fastest_backend()
+        )
+        result = tune(problem, "lm", max_iter=100)
+        ident = result.extra["identifiability"]
+        names = [n for n, f in zip(WEIGHT_NAMES, problem.free_mask, strict=True) if f]
+        estimates.append(np.log(result.weights[problem.free_mask]))
+        reported.append([ident["std_error_log"][n] for n in names])
+        r, jac = residual_jacobian_log(evaluator_on(drive), result.weights)
+        plain = gauss_newton_covariance(r, jac[:, problem.free_mask], informative_rows([drive]))
+        independent.append(plain.std_error)
+    estimates, reported, independent = map(np.array, (estimates, reported, independent))
+    spread = estimates.std(axis=0, ddof=1)
+    typical = np.median(reported, axis=0)
+    np.testing.assert_array_less(0.6 * typical, spread)
+    np.testing.assert_array_less(spread, 1.6 * typical)
+    inside = np.abs(estimates - estimates.mean(axis=0)) <= 1.96 * reported
+    assert np.all(inside.mean(axis=0) >= 0.85)
+    assert np.all(spread > 2.5 * np.median(independent, axis=0))

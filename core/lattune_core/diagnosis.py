@@ -3,13 +3,14 @@
 :func:`diagnose` turns a finished tuning into sentences a calibration engineer
 reads (C2): ``warnings`` for a weight on or near a bound (position within
 ``NEAR_BOUND`` of the bound range in log p) and for a cost decrease below what
-fitting k free weights to noise explains (E[ΔJ] ≈ k·σ², σ² = J/M over the M
-informative residual rows); ``explanations`` for the range of each free weight
+fitting k free weights to noise explains (E[ΔJ] ≈ k·σ², σ² = J/M_eff over the
+M_eff effective residual rows, the informative rows over their autocorrelation
+time); ``explanations`` for the range of each free weight
 that keeps J within 1 % of J*, and the weight that matters most.
 
 The ranges start from the Gauss–Newton quadratic of the identifiability report:
-along the profile direction Cov[:, i]/Cov_ii of a determined weight (the others
-re-adjusted), J ≈ J* + t²σ²/Cov_ii; along the null direction of an undetermined
+along the profile direction G[:, i]/G_ii of a determined weight (G = (JᵣᵀJᵣ)⁺,
+the others re-adjusted), J ≈ J* + t²/G_ii; along the null direction of an undetermined
 one, J does not change to second order and only the bounds limit it. Neither is
 trusted: each range is checked by real closed-loop runs at fractions of its ends,
 all in one batch of at most ``BUDGET`` weight sets, and only what they confirm is
@@ -88,8 +89,8 @@ class _Free:
 
 
 def _free(problem: TuningProblem, p: np.ndarray, ident: Mapping[str, Any], j: float) -> _Free:
-    """Directions to check: the profile Cov[:, i]/Cov_ii of a determined weight (reach
-    √(0.01 J Cov_ii/σ²)), the null-space projection of eᵢ of an undetermined one."""
+    """Directions to check: the profile G[:, i]/G_ii of a determined weight (G = (JᵣᵀJᵣ)⁺,
+    reach √(0.01 J G_ii)), the null-space projection of eᵢ of an undetermined one."""
     free = problem.free_mask
     names = [n for n, f in zip(WEIGHT_NAMES, free, strict=True) if f]
     k = len(names)
@@ -97,18 +98,16 @@ def _free(problem: TuningProblem, p: np.ndarray, ident: Mapping[str, Any], j: fl
     undetermined: frozenset[str] = frozenset()
     if ident.get("available"):
         undetermined = frozenset(ident["not_identifiable"])
-        cov = np.asarray(ident["covariance_log"], dtype=float)
         null = np.array([[v[n] for n in names] for v in ident["null_directions"]]).reshape(-1, k)
-        sigma2 = float(ident["sigma2"])
+        gram = np.asarray(ident["inverse_gram_log"], dtype=float)  # J's curvature, not noise
         for i, name in enumerate(names):
             if name in undetermined:
                 along = null.T @ null[:, i]
                 dirs[i] = along / along[i]
             else:
                 determined[i] = True
-                dirs[i] = cov[:, i] / cov[i, i]
-                if sigma2 > 0:
-                    reach[i] = np.sqrt(FIT * j * cov[i, i] / sigma2)
+                dirs[i] = gram[:, i] / gram[i, i]
+                reach[i] = np.sqrt(FIT * j * gram[i, i])
     return _Free(
         names=names,
         index=np.flatnonzero(free),
@@ -216,11 +215,21 @@ def _bounds(
 
 
 def _noise(
-    problem: TuningProblem, cost_initial: float, cost_final: float, k: int
+    problem: TuningProblem,
+    cost_initial: float,
+    cost_final: float,
+    k: int,
+    ident: Mapping[str, Any],
 ) -> tuple[list[str], dict[str, Any]]:
-    """(d): fitting k weights to pure noise lowers J by ≈ k·σ² (σ² = J/M) on its own."""
+    """(d): fitting k weights to pure noise lowers J by ≈ k·σ² (σ² = J/M_eff) on its own.
+
+    M_eff is the identifiability report's effective number of rows (the informative
+    rows over the residuals' autocorrelation time): correlated noise is fitted by
+    fewer, longer swings, each absorbing τ times as much of J.
+    """
     rows = int(informative_rows(problem.drives).sum())
-    sigma2 = cost_final / rows if rows else float("nan")
+    effective = float(ident.get("effective_rows", rows)) if ident.get("available") else rows
+    sigma2 = cost_final / effective if effective else float("nan")
     expected, gain = k * sigma2, cost_initial - cost_final
     below = bool(gain < expected)
     warnings = []
@@ -230,14 +239,15 @@ def _noise(
         warnings.append(
             f"The tuning lowered the cost by {_fmt(gain)} ({100 * gain / cost_initial:.2g} %), "
             f"less than fitting {k} free weights to noise alone would (about {k}·σ² = "
-            f"{_fmt(expected)}, σ² = J/M over M = {rows} residuals): the drive does not support "
-            "the tuned weights over the start weights."
+            f"{_fmt(expected)}, σ² = J/M over M = {_fmt(effective)} effective residuals of "
+            f"{rows}): the drive does not support the tuned weights over the start weights."
         )
     return warnings, {
         "gain": float(gain),
         "expected_from_noise": float(expected),
         "sigma2": float(sigma2),
         "rows": rows,
+        "effective_rows": float(effective),
         "free": k,
         "below_noise": below,
     }
@@ -308,6 +318,6 @@ def diagnose(
             details["most_important"] = w.names[order[0]]
     elif costs is not None:
         explanations.append("The ranges were not checked: the run was stopped.")
-    noise_warnings, details["noise"] = _noise(problem, cost_initial, cost_final, k)
+    noise_warnings, details["noise"] = _noise(problem, cost_initial, cost_final, k, ident)
     details["weights"], details["bounds"] = per_weight, bounds
     return Diagnosis(tuple(warnings + noise_warnings), tuple(explanations), details)

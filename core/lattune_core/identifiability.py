@@ -10,6 +10,15 @@ Standard errors come from one function, :func:`gauss_newton_covariance`: an SVD
 of Jᵣ over the free weights with an explicit rank tolerance. A weight with a
 component in the null space is not identifiable (standard error ∞): the drive
 lets it move without changing J, so no finite error is true of it.
+
+Residuals of a closed loop are not independent: the d residual at lm's optimum
+on the test track has a lag-1 autocorrelation of 0.98. Each channel of each
+drive (d, θ, κ over the samples) gets its integrated autocorrelation time τ
+(:func:`autocorrelation_time`); the covariance is the sandwich
+σ² (JᵣᵀJᵣ)⁺ (Σ_c τ_c J_cᵀJ_c) (JᵣᵀJᵣ)⁺, which is the independent one where every
+τ is 1 and τ times it where all are τ; the effective number of rows
+M_eff = M / τ_J (τ_J: the τ_c weighted by each series' share of J) is what the
+diagnosis's noise rule counts.
 """
 
 from __future__ import annotations
@@ -33,6 +42,35 @@ RANK_RTOL = 1e-6
 NULL_SHARE = 1e-3
 
 
+# Sokal's automatic window: the sum of autocorrelations stops at the first lag m ≥ C τ(m).
+TAU_WINDOW = 5.0
+# τ̂ of white noise scatters about 1 by √(2(2m + 1)/n) (Sokal); below this many of those
+# above 1 a channel counts as white (τ = 1), so white residuals give the independent numbers.
+TAU_WHITE_SIGMAS = 2.0
+
+
+def autocorrelation_time(x: np.ndarray) -> float:
+    """Integrated autocorrelation time τ = 1 + 2 Σ ρ(t) of the series ``x``, at least 1.
+
+    Summed up to Sokal's automatic window (the first lag m ≥ 5 τ(m)); a τ̂ within
+    ``TAU_WHITE_SIGMAS`` of its white-noise scatter above 1 is taken as 1.
+    """
+    x = np.asarray(x, dtype=float) - np.mean(x)
+    n = len(x)
+    if n < 4 or not np.any(x):
+        return 1.0
+    spectrum = np.fft.rfft(x, 2 * n)
+    acf = np.fft.irfft(spectrum * np.conj(spectrum))[:n]
+    acf /= acf[0]
+    taus = 2.0 * np.cumsum(acf) - 1.0
+    lags = np.arange(n)
+    inside = np.flatnonzero(lags >= TAU_WINDOW * taus)
+    m = int(inside[0]) if inside.size else n - 1
+    tau = float(taus[m])
+    white = 1.0 + TAU_WHITE_SIGMAS * np.sqrt(2.0 * (2 * m + 1) / n)
+    return tau if tau > white else 1.0
+
+
 @dataclass(frozen=True, eq=False)
 class Covariance:
     """Cov(θ) = σ² V_r diag(1/s²) V_rᵀ over the determined directions (SVD Jᵣ = U S Vᵀ).
@@ -40,7 +78,10 @@ class Covariance:
     ``std_error`` is ∞ and ``determined`` False for a parameter with a component in
     the null space (``null_space``: columns spanning it); ``matrix`` has ∞ in such a
     parameter's row and column. ``rows`` counts the informative residual rows and
-    σ² = ‖r‖²/(rows − rank).
+    σ² = ‖r‖²/(rows − rank). ``tau`` is each residual series' autocorrelation time,
+    ``effective_rows`` = rows / τ_J (τ weighted by the series' shares of ‖r‖²), and
+    ``inverse_gram`` (JᵣᵀJᵣ)⁺ over the determined directions: J's own curvature,
+    whatever the noise.
     """
 
     matrix: np.ndarray
@@ -51,10 +92,16 @@ class Covariance:
     null_space: np.ndarray
     sigma2: float
     rows: int
+    tau: tuple[float, ...] = ()
+    effective_rows: float = 0.0
+    inverse_gram: np.ndarray | None = None
 
 
 def gauss_newton_covariance(
-    r: np.ndarray, jac: np.ndarray, informative: np.ndarray | None = None
+    r: np.ndarray,
+    jac: np.ndarray,
+    informative: np.ndarray | None = None,
+    series: Sequence[np.ndarray] | None = None,
 ) -> Covariance:
     """Covariance of the parameters θ of residuals r(θ) with Jacobian ``jac`` (M×k).
 
@@ -64,6 +111,10 @@ def gauss_newton_covariance(
     not measured (its tiny Q_J weight only keeps it from drifting). Counting such
     rows would inflate M and shrink σ² = ‖r‖²/(M − rank), making every weight look
     better determined than the drive allows.
+
+    ``series`` are the row indices of each residual time series (one channel of
+    one drive, in time order: :func:`residual_series`), whose autocorrelation
+    times widen the covariance; None treats every row as independent.
     """
     rows = np.ones(r.size, dtype=bool) if informative is None else np.asarray(informative)
     r_i, j_i = r[rows], jac[rows]
@@ -74,12 +125,37 @@ def gauss_newton_covariance(
     v_r, null = vt[:rank].T, vt[rank:].T
     dof = max(int(rows.sum()) - rank, 1)
     sigma2 = float(r_i @ r_i) / dof
-    matrix = sigma2 * (v_r / s[:rank] ** 2) @ v_r.T
+    inverse_gram = (v_r / s[:rank] ** 2) @ v_r.T
+    taus = tuple(autocorrelation_time(r[index]) for index in series or ())
+    if any(tau > 1.0 for tau in taus):
+        meat = np.zeros((k, k))
+        for index, tau in zip(series or (), taus, strict=True):
+            meat += tau * jac[index].T @ jac[index]
+        matrix = sigma2 * inverse_gram @ meat @ inverse_gram
+    else:
+        matrix = sigma2 * inverse_gram
+    # The rows' effective number for J: M / τ_J, τ_J the τ of the series weighted by their
+    # share of J (a channel that carries no cost adds no correlation to it).
+    shares = np.array([float(r[index] @ r[index]) for index in series or ()])
+    tau_j = float(np.dot(shares, taus) / shares.sum()) if shares.size and shares.sum() > 0 else 1.0
+    effective = float(rows.sum()) / tau_j
     determined = np.linalg.norm(null, axis=1) <= NULL_SHARE if null.size else np.ones(k, bool)
     matrix[~determined, :] = np.inf
     matrix[:, ~determined] = np.inf
     std_error = np.where(determined, np.sqrt(np.maximum(np.diag(matrix), 0.0)), np.inf)
-    return Covariance(matrix, std_error, determined, s, rank, null, sigma2, int(rows.sum()))
+    return Covariance(
+        matrix,
+        std_error,
+        determined,
+        s,
+        rank,
+        null,
+        sigma2,
+        int(rows.sum()),
+        taus,
+        float(effective),
+        inverse_gram,
+    )
 
 
 def informative_rows(drives: Sequence[DriveLog]) -> np.ndarray:
@@ -90,6 +166,17 @@ def informative_rows(drives: Sequence[DriveLog]) -> np.ndarray:
         mask[1:, :3] = True
         masks.append(mask.ravel())
     return np.concatenate(masks)
+
+
+def residual_series(drives: Sequence[DriveLog]) -> list[np.ndarray]:
+    """Row indices of the stacked residuals per drive and measured channel (d, θ, κ), in time
+    order, the start sample left out: the series whose autocorrelation the covariance counts."""
+    series, offset = [], 0
+    for drive in drives:
+        samples = np.arange(1, drive.n_samples)
+        series += [offset + 4 * samples + c for c in range(3)]
+        offset += 4 * drive.n_samples
+    return series
 
 
 def residual_jacobian_log(
@@ -121,11 +208,19 @@ def identifiability(
     r, jac = residual_jacobian_log(evaluator, weights, should_stop)
     if not (np.all(np.isfinite(r)) and np.all(np.isfinite(jac))):
         return {"available": False, "reason": "a closed-loop run failed at these weights"}
-    return identifiability_report(r, jac, weights, free, informative_rows(evaluator.drives))
+    drives = evaluator.drives
+    return identifiability_report(
+        r, jac, weights, free, informative_rows(drives), residual_series(drives)
+    )
 
 
 def identifiability_report(
-    r: np.ndarray, jac: np.ndarray, weights: np.ndarray, free: np.ndarray, informative: np.ndarray
+    r: np.ndarray,
+    jac: np.ndarray,
+    weights: np.ndarray,
+    free: np.ndarray,
+    informative: np.ndarray,
+    series: Sequence[np.ndarray] | None = None,
 ) -> dict[str, Any]:
     """The report of :func:`identifiability` from residuals and ∂r/∂log p (M×5)."""
     rows = jac[informative]
@@ -133,7 +228,7 @@ def identifiability_report(
     order = np.argsort(values)[::-1]
     values, vectors = values[order], vectors[:, order]
     scale = np.ones(5) / np.sqrt(5.0)
-    cov = gauss_newton_covariance(r, jac[:, free], informative)
+    cov = gauss_newton_covariance(r, jac[:, free], informative, series)
     names = [n for n, f in zip(WEIGHT_NAMES, free, strict=True) if f]
     p_free = weights[free]
     return {
@@ -147,9 +242,17 @@ def identifiability_report(
         "singular_values_log": cov.singular_values.tolist(),
         "sigma2": cov.sigma2,
         "rows": cov.rows,
+        "effective_rows": cov.effective_rows,
+        "autocorrelation_time": _channel_taus(cov.tau),
         "not_identifiable": [n for n, d in zip(names, cov.determined, strict=True) if not d],
         "null_directions": [dict(zip(names, v.tolist(), strict=True)) for v in cov.null_space.T],
         "std_error": dict(zip(names, (p_free * cov.std_error).tolist(), strict=True)),
         "std_error_log": dict(zip(names, cov.std_error.tolist(), strict=True)),
         "covariance_log": cov.matrix.tolist(),
+        "inverse_gram_log": cov.inverse_gram.tolist() if cov.inverse_gram is not None else [],
     }
+
+
+def _channel_taus(taus: Sequence[float]) -> dict[str, list[float]]:
+    """The series' τ by channel, one per drive: {"d": [...], "theta": [...], "kappa": [...]}."""
+    return {name: list(taus[c::3]) for c, name in enumerate(("d", "theta", "kappa"))}

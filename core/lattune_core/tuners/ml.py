@@ -17,7 +17,7 @@ from typing import Any, Literal
 import numpy as np
 from scipy.optimize import minimize
 
-from ..identifiability import gauss_newton_covariance, informative_rows
+from ..identifiability import gauss_newton_covariance, informative_rows, residual_series
 from ..settings import WEIGHT_NAMES
 from ..tuning import Status, TuningSession, register_tuner
 
@@ -52,7 +52,8 @@ def covariance_report(
     """Gauss–Newton covariance of the free weights at q, in p̃ and in p.
 
     Computed in log p by :func:`gauss_newton_covariance` (∂r/∂log p = ∂r/∂p̃ · dp̃/dlog p),
-    like the identifiability report: ∞ for weights the drive does not determine.
+    like the identifiability report: ∞ for weights the drive does not determine, and
+    widened by the residuals' autocorrelation times.
     """
     problem = session.problem
     jac = session.residual_jacobian(q, method=method, step=step)
@@ -61,7 +62,10 @@ def covariance_report(
     free = problem.free_mask
     dp = problem.transform.jacobian(problem.transform.to_free(p))[free]
     q_per_log = np.divide(p[free], dp, out=np.zeros_like(dp), where=dp > 0)  # dp̃/dlog p
-    cov = gauss_newton_covariance(r, jac * q_per_log, informative_rows(problem.drives))
+    drives = problem.drives
+    cov = gauss_newton_covariance(
+        r, jac * q_per_log, informative_rows(drives), residual_series(drives)
+    )
     with np.errstate(invalid="ignore"):  # ∞·0 for a weight pinned on its bound: ∞
         cov_q = cov.matrix * np.outer(q_per_log, q_per_log)
     cov_q[np.isnan(cov_q)] = np.inf
