@@ -41,6 +41,7 @@ from lattune_core.campaign import (
 )
 from lattune_core.compute import ClusterLost
 from lattune_core.config import TuningConfig
+from lattune_core.envelope import envelope_warnings
 from lattune_core.errors import LattuneError
 from lattune_core.evaluate import Evaluator, make_evaluator
 from lattune_core.export import write_document, write_result
@@ -207,9 +208,13 @@ def run_batch(
     evaluator: str = "threads",
     force: bool = False,
     use_intact: bool = False,
+    strict_envelope: bool = False,
 ) -> int:
     """Tune ``config.tuner`` on the campaign of ``logs`` (at most ``config.max_iter``
-    iterations; or only score ``evaluate``) and write ``out``; returns the exit code."""
+    iterations; or only score ``evaluate``) and write ``out``; returns the exit code.
+
+    A drive beyond the planner's bounds is warned about (``strict_envelope``: refused)
+    before any tuning."""
     if out is not None:
         check_output_path(out, force)
     if evaluate is not None and out is not None and out.suffix.lower() != ".json":
@@ -225,6 +230,11 @@ def run_batch(
             held=config.held,
         )
         options = config.options_for(config.tuner)
+        outside = envelope_warnings([d.drive for d in train + held_out], config.planner)
+        if outside and strict_envelope:
+            raise BatchError(f"{outside[0]} (refused: --strict-envelope)")
+        for text in outside:
+            stderr_console().print(f"warning: {text}", markup=False)
         if folds is not None:  # refuse a bad K before any tuning
             fold_splits([d.group for d in train], [d.drive.n_samples for d in train], folds, seed)
         pool = _evaluator(config, evaluator)

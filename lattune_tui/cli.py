@@ -150,6 +150,13 @@ def command(
         bool,
         typer.Option("--use-intact", help="tune on the intact parts of a log damaged mid-file"),
     ] = False,
+    strict_envelope: Annotated[
+        bool,
+        typer.Option(
+            "--strict-envelope",
+            help="refuse a drive that goes beyond the planner's bounds on κ, κ̇ (else warn)",
+        ),
+    ] = False,
     convert: Annotated[
         Path | None,
         typer.Option(
@@ -221,6 +228,7 @@ def command(
                 evaluator=evaluator,
                 force=force,
                 use_intact=use_intact,
+                strict_envelope=strict_envelope,
             )
         )
     if validate or folds is not None or evaluate is not None or starts:

@@ -31,7 +31,7 @@ from .errors import SolverError
 from .model import N_STATES, discretize
 from .reference import ReferencePath
 from .settings import PlannerSettings
-from .sim import Stopped, Trace, advance, held_heading, initial_state
+from .sim import Stopped, Trace, advance, corridor, diverged, held_heading, initial_state
 
 
 @lru_cache(maxsize=256)
@@ -354,6 +354,7 @@ def run_reference(
     x = initial_state(drive)
     states[0] = x
     dt = drive.dt
+    bound = corridor(settings)
     for k in range(n - 1):
         if should_stop is not None and k % 64 == 0 and should_stop():
             raise Stopped
@@ -368,6 +369,10 @@ def run_reference(
         states[k + 1] = x
         inputs[k] = plan.u[0]
         softened[k] = plan.softened
+        if abs(x[0]) > bound:
+            return Trace(
+                states, inputs, np.flatnonzero(softened), diverged(drive, settings, k + 1, x)
+            )
     return Trace(states, inputs, np.flatnonzero(softened))
 
 

@@ -25,6 +25,31 @@ from .drive import DriveLog
 from .model import discretize
 from .settings import PlannerSettings
 
+# A simulated vehicle farther than this beyond the planner's bound on |d| has left the road:
+# its QPs are softened at every step and it runs off to 1e9 m, so the run ends there.
+CORRIDOR_MARGIN_M = 5.0
+
+
+def corridor(settings: PlannerSettings) -> float:
+    """|d| (m) beyond which a simulated vehicle counts as diverged: the bound on d plus a margin."""
+    return max(abs(settings.x_min[0]), abs(settings.x_max[0])) + CORRIDOR_MARGIN_M
+
+
+def diverged(drive: DriveLog, settings: PlannerSettings, k: int, x: np.ndarray) -> str:
+    """The failure of a run whose state x at sample k has left the corridor: time and cause."""
+    return (
+        f"sample {k} (t = {drive.t[k]:.2f} s): diverged: the simulated vehicle is "
+        f"{float(x[0]):+.1f} m from the reference, beyond the corridor of "
+        f"±{corridor(settings):g} m (the bound on d plus {CORRIDOR_MARGIN_M:g} m)"
+    )
+
+
+def first_divergence(drive: DriveLog, settings: PlannerSettings, states: np.ndarray) -> str | None:
+    """The failure at the first state outside the corridor, if any (any backend's trace)."""
+    with np.errstate(invalid="ignore"):
+        out = np.flatnonzero(np.abs(states[:, 0]) > corridor(settings))
+    return diverged(drive, settings, int(out[0]), states[out[0]]) if out.size else None
+
 
 class Stopped(Exception):
     """Raised inside a run when the caller asked to stop; the run's result is discarded."""
@@ -108,7 +133,8 @@ def horizon_note(drive: DriveLog, settings: PlannerSettings) -> tuple[str, ...]:
 def run_from_trace(drive: DriveLog, settings: PlannerSettings, trace: Trace) -> ClosedLoopRun:
     """The run, its cost and notes from a backend's trace (also for batched runs)."""
     notes = horizon_note(drive, settings) + softening_note(drive, trace.softened)
-    if trace.failure is not None or not np.all(np.isfinite(trace.states)):
+    failure = trace.failure or first_divergence(drive, settings, trace.states)
+    if failure is not None or not np.all(np.isfinite(trace.states)):
         return ClosedLoopRun(
             states=trace.states,
             inputs=trace.inputs,
@@ -116,7 +142,7 @@ def run_from_trace(drive: DriveLog, settings: PlannerSettings, trace: Trace) -> 
             deviations={"d": float("inf"), "theta": float("inf"), "kappa": float("inf")},
             softened=trace.softened,
             notes=notes,
-            failure=trace.failure or "the simulated state became non-finite",
+            failure=failure or "the simulated state became non-finite",
         )
     return ClosedLoopRun(
         states=trace.states,

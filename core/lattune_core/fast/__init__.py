@@ -33,7 +33,16 @@ from ..model import discretize
 from ..planner import horizon_reference, reference_planner
 from ..reference import ReferencePath
 from ..settings import PlannerSettings
-from ..sim import Stopped, Trace, advance, content_id, held_heading, initial_state
+from ..sim import (
+    Stopped,
+    Trace,
+    advance,
+    content_id,
+    corridor,
+    diverged,
+    held_heading,
+    initial_state,
+)
 from . import kernels
 from .fallback import step_derivative
 
@@ -76,7 +85,14 @@ def constants(settings: PlannerSettings) -> kernels.Consts:
         ),
         mats=mats,
         bounds=np.array(
-            [*settings.x_min, *settings.x_max, settings.u_min, settings.u_max, settings.ts],
+            [
+                *settings.x_min,
+                *settings.x_max,
+                settings.u_min,
+                settings.u_max,
+                settings.ts,
+                corridor(settings),
+            ],
             dtype=float,
         ),
     )
@@ -222,6 +238,9 @@ class _Runs:
             sk = self.sens[i, k]
             self.sens[i, k + 1] = a @ sk + np.outer(b, du_dx @ sk + du_dp)
         self.kstart[i] = k + 1
+        if abs(self.states[i, k + 1, 0]) > self.consts.bounds[11]:
+            self.failure[i] = diverged(drive, self.settings, k + 1, self.states[i, k + 1])
+            self.kstart[i] = drive.n_samples - 1
 
     def finish(
         self, should_stop: Callable[[], bool] | None, threads: int = 1
@@ -240,6 +259,11 @@ class _Runs:
                     self.advance(chunks[0])
                 else:
                     list(pool.map(self.advance, chunks))
+                for i in np.flatnonzero(self.status == kernels.DIVERGED):
+                    if self.failure[i] is None:
+                        k = int(self.kstart[i])
+                        self.failure[i] = diverged(self.drive, self.settings, k, self.states[i, k])
+                        self.kstart[i] = last
                 pending = np.flatnonzero(self.kstart < last)
                 if pending.size == 0:
                     break

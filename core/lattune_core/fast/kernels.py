@@ -48,6 +48,7 @@ from numba import njit, types
 from numba.extending import intrinsic
 
 OPTIMAL, INFEASIBLE, NUMERICAL = 0, 1, 2
+DIVERGED = 3  # the step was taken and left the corridor |d| ≤ Consts.bounds[11]: the run ends
 
 _DEP_FACTOR = 1e-10  # a unit normal with less left after projection is dependent
 _DEP_ADD = 1e-9  # the dual method does not add a normal with less than this left
@@ -60,7 +61,7 @@ _KKT_DUAL = 1e-7  # final check on multipliers, relative (as in the reference's 
 Consts = namedtuple("Consts", "toeplitz mats bounds")
 Consts.__doc__ = """Per-settings data: ``toeplitz`` (3×4×N) holds Γ̄'s Toeplitz columns and the
 positive and negative parts of its cumulative row sums, ``mats`` (4×N×N) M_c, and
-``bounds`` x_min (4), x_max (4), u_min, u_max, Ts."""
+``bounds`` x_min (4), x_max (4), u_min, u_max, Ts, the corridor on |d|."""
 
 Work = namedtuple("Work", "fm fv iv ca sx")
 Work.__doc__ = """Scratch of one QP solve, allocated once per run: N×N matrices ``fm``, float
@@ -827,7 +828,8 @@ def closed_loops(
 
     A run stops at the first sample whose QP is not solved OPTIMAL: kstart[i] is
     left there and status[i] tells why (the caller takes that step with the
-    reference planner and calls again); finished runs get kstart[i] = n − 1.
+    reference planner and calls again); finished runs get kstart[i] = n − 1. A
+    run whose step leaves the corridor stops after it with status DIVERGED.
     Sensitivities S = dx/dp (m×n×4×5) follow S⁺ = A S + B(∂u₀/∂x₀ S + ∂u₀/∂p).
     """
     n_steps, horizon = v.shape[0] - 1, zh.shape[1]
@@ -856,4 +858,7 @@ def closed_loops(
                 derivative(m, horizon, v[k], rh[k], p, c, w)
                 _propagate(a, b, w.fv[_DERIV], sens[i, k], sens[i, k + 1])
             k += 1
+            if abs(states[i, k, 0]) > c.bounds[11]:
+                status[i] = DIVERGED
+                break
         kstart[i] = k

@@ -1,0 +1,131 @@
+"""Drives outside the planner's envelope: said before tuning; a run that leaves the road ends."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from lattune_core import TuningProblem, tune
+from lattune_core.closed_loop import closed_loop
+from lattune_core.envelope import envelope, envelope_warnings
+from lattune_core.io import drive_from_arrays, write_drive_log
+from lattune_core.samples import clothoid_road
+from lattune_core.settings import P0, PlannerSettings
+from lattune_core.sim import corridor
+
+from conftest import fastest_backend
+
+# A planner free to turn as tight as a car can: what a city drive's recorded motion needs.
+CITY_PLANNER = PlannerSettings(
+    x_min=(-2.0, -1000.0, -0.5, -2.0), x_max=(2.0, 1000.0, 0.5, 2.0), u_min=-5.0, u_max=5.0
+)
+
+
+@pytest.fixture(scope="module")
+def city_drive():
+    """90° corners of 7 m radius at 8 m/s (κ = 0.14 1/m, as KITTI 00's corners), recorded
+    from a planner with a car's bounds; the paper's planner bounds κ at 0.04 1/m."""
+    pieces = [(60.0, 0.0)]
+    for turn in (1, -1, 1, 1, -1):
+        pieces += [(4.0, turn / 7.0), (7.0, turn / 7.0), (4.0, 0.0), (40.0, 0.0)]
+    road = clothoid_road(pieces)
+    t = np.arange(0.0, 40.0, 0.1)
+    v = np.full_like(t, 8.0)
+    s = 2.0 + 8.0 * t
+    theta_r, kappa_r, _ = road.sample(s)
+    seed = drive_from_arrays(t, s, v, np.zeros_like(t), theta_r, kappa_r, road)
+    recorded = closed_loop(seed, CITY_PLANNER, P0, backend=fastest_backend())
+    assert recorded.failure is None
+    return drive_from_arrays(t, s, v, *recorded.states[:, :3].T, road, source="city.mcap")
+
+
+def test_the_warning_names_the_time_the_recorded_kappa_and_the_bound(city_drive) -> None:
+    found = {e.quantity: e for e in envelope(city_drive, PlannerSettings())}
+    kappa = found["kappa"]
+    first = float(city_drive.t[np.flatnonzero(np.abs(city_drive.kappa) > 0.04)[0]])
+    assert kappa.first_t == first and kappa.bound in (0.04, -0.04)
+    assert abs(kappa.worst) == pytest.approx(np.abs(city_drive.kappa).max())
+    assert kappa.fit == pytest.approx(1.1 * np.abs(city_drive.kappa).max())
+    assert "kappa_r" in found  # the road itself turns tighter than the bound
+    sentence = envelope_warnings([city_drive], PlannerSettings())[0]
+    assert sentence == (
+        f"city.mcap: the recorded κ goes beyond the planner's bound of {kappa.bound:g} 1/m from "
+        f"t = {first:.2f} s ({kappa.samples} sample(s)), up to {kappa.worst:.3g} 1/m at "
+        f"t = {kappa.worst_t:.2f} s: the planner cannot follow it there; a bound of "
+        f"±{kappa.fit:.3g} 1/m would fit ([planner] x_min[2], x_max[2])"
+    )
+    assert envelope_warnings([city_drive], CITY_PLANNER) == []
+
+
+def test_with_bounds_that_fit_it_tunes(city_drive) -> None:
+    fits: dict[int, float] = {}
+    for e in envelope(city_drive, PlannerSettings()):
+        fits[e.state] = max(e.fit, fits.get(e.state, 0.0))
+    lo, hi = list(CITY_PLANNER.x_min), list(CITY_PLANNER.x_max)
+    settings = PlannerSettings(
+        x_min=tuple(-fits.get(i, -x) for i, x in enumerate(lo)),  # type: ignore[arg-type]
+        x_max=tuple(fits.get(i, x) for i, x in enumerate(hi)),  # type: ignore[arg-type]
+        u_min=CITY_PLANNER.u_min,
+        u_max=CITY_PLANNER.u_max,
+    )
+    assert envelope_warnings([city_drive], settings) == []
+    result = tune(
+        TuningProblem(city_drive, settings=settings, backend=fastest_backend()), "lm", max_iter=5
+    )
+    assert np.isfinite(result.cost_final) and result.cost_final < result.cost_initial
+
+
+@pytest.mark.parametrize("backend", ["fast", "casadi"])
+def test_a_run_that_leaves_the_corridor_ends_at_once_with_its_cause(backend: str) -> None:
+    """6.5 m left of a straight road, heading away from it at 10 m/s: the first step leaves
+    the corridor (the bound on d, 2 m, plus 5 m), and the run ends there as diverged."""
+    road = clothoid_road([(400.0, 0.0)])
+    t = np.arange(0.0, 30.0, 0.1)
+    s = 5.0 + 10.0 * t
+    d = np.full_like(t, 6.5)
+    drive = drive_from_arrays(t, s, np.full_like(t, 10.0), d, np.full_like(t, 0.3), 0 * t, road)
+    settings = PlannerSettings()
+    assert corridor(settings) == 7.0
+    run = closed_loop(drive, settings, P0, backend=backend)
+    assert run.cost == float("inf")
+    k = int(np.flatnonzero(np.abs(run.states[:, 0]) > 7.0)[0])
+    assert run.failure == (
+        f"sample {k} (t = {t[k]:.2f} s): diverged: the simulated vehicle is "
+        f"{run.states[k, 0]:+.1f} m from the reference, beyond the corridor of ±7 m (the bound "
+        "on d plus 5 m)"
+    )
+    assert k < 5 and np.all(np.isnan(run.states[k + 1 :]))  # nothing run after it
+
+
+def lattune(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "lattune_tui", *args],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        stdin=subprocess.DEVNULL,
+    )
+
+
+def test_batch_warns_and_with_strict_envelope_refuses(city_drive, tmp_path) -> None:
+    log = tmp_path / "city.mcap"
+    first = slice(0, 120)  # up to the second corner: enough to warn about, quick to tune
+    d = city_drive
+    corner = drive_from_arrays(
+        d.t[first], d.s[first], d.v[first], d.d[first], d.theta[first], d.kappa[first],
+        d.references[0],
+    )  # fmt: skip
+    write_drive_log(log, corner)
+    common = ["--tuner", "gd", "--max-iter", "1", "--backend", fastest_backend()]
+    warned = lattune("--batch", str(log), "--out", str(tmp_path / "w.json"), *common)
+    assert warned.returncode == 0, warned.stderr
+    assert f"warning: {log}: the recorded κ goes beyond the planner's bound of" in warned.stderr
+    refused = lattune(
+        "--batch", str(log), "--out", str(tmp_path / "r.json"), "--strict-envelope", *common
+    )
+    assert refused.returncode == 2
+    assert "(refused: --strict-envelope)" in refused.stderr
+    assert not (tmp_path / "r.json").exists()
