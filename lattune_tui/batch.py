@@ -14,11 +14,13 @@ atomically. The first Ctrl-C asks the tuner to stop and keeps the best weights
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import signal
 import sys
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from types import FrameType
@@ -41,6 +43,8 @@ from lattune_core.campaign import (
 )
 from lattune_core.compute import ClusterLost
 from lattune_core.config import TuningConfig
+from lattune_core.cost import channel_shares, with_cost_scales
+from lattune_core.drive import DriveLog
 from lattune_core.envelope import envelope_warnings
 from lattune_core.errors import LattuneError
 from lattune_core.evaluate import Evaluator, make_evaluator
@@ -192,6 +196,8 @@ def _load(
         entries,
         load=lambda path: load(path, settings=config.import_settings, use_intact=use_intact),
     )
+    scaled = with_cost_scales([d.drive for d in drives], config.cost)
+    drives = [dataclasses.replace(d, drive=s) for d, s in zip(drives, scaled, strict=True)]
     return [d for d in drives if d.role == "train"], [d for d in drives if d.role == "validation"]
 
 
@@ -361,12 +367,14 @@ def _tune_campaign(
     finally:
         signal.signal(signal.SIGINT, signal.default_int_handler)
     sections["drives"] = entries
+    sections["cost_channels"] = cost_channels(result, drives)
     if "starts" in result.extra:
         sections["starts"] = result.extra["starts"]
     for note in dict.fromkeys(n for run_ in result.runs_final for n in run_.notes):
         err.print(f"note: {note}", markup=False)
     console = stdout_console()
     console.print(results_table(result))
+    print(shares_line(sections["cost_channels"]))
     if len(entries) > 1:
         console.print(
             drives_table(entries, "drives", {"J start": "cost_initial", "J tuned": "cost_final"})
@@ -395,6 +403,30 @@ def _tune_campaign(
     if "cluster_lost" in result.extra:
         return EXIT_FAILURE
     return EXIT_INTERRUPTED if result.interrupted else EXIT_OK
+
+
+def cost_channels(result: TuningResult, drives: Sequence[DriveLog]) -> dict:
+    """Each channel's share of J at the start and tuned weights, and the scales it was taken at."""
+    paper = (1.0, 1.0, 1.0, 1.0)
+
+    def shares(runs: list) -> dict[str, float]:
+        return channel_shares([(r.states, d) for r, d in zip(runs, drives, strict=True)])
+
+    return {
+        "scales": [list(d.cost_scale or paper) for d in drives],
+        "share_initial": shares(result.runs_initial),
+        "share_final": shares(result.runs_final),
+    }
+
+
+def shares_line(channels: dict) -> str:
+    """ "share of J: d 99.96 % → 99.9 %, …", the channels' weight in the cost."""
+    parts = [
+        f"{name} {100 * channels['share_initial'][name]:.3g} % → "
+        f"{100 * channels['share_final'][name]:.3g} %"
+        for name in channels["share_initial"]
+    ]
+    return "share of J (start → tuned): " + ", ".join(parts)
 
 
 def _same(problem: TuningProblem) -> tuple:

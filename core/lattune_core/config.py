@@ -14,6 +14,7 @@ checked against the dataclasses' type hints (:func:`lattune_core.options.coerce`
     [tuners.gd] / [tuners.ukf] / ...   options of each tuner
     [import]    how a ROS 2 bag is imported: pose_topic, reference_topic, reference_csv,
                 steering_topic, curvature, wheelbase, rate_hz, min_speed, max_distance, smoothing
+    [cost]      scale = "given" | "noise", d, theta, kappa, kappa_dot: each channel's scale in J
 """
 
 from __future__ import annotations
@@ -31,6 +32,7 @@ import tomli_w
 from .atomic import atomic_write
 from .backends import BACKENDS, DEFAULT_BACKEND
 from .compute import parse_dask
+from .cost import CostScales
 from .errors import ConfigError, LattuneError
 from .io.ros2 import ImportSettings
 from .options import coerce, coerce_value
@@ -51,6 +53,7 @@ class TuningConfig:
     max_iter: int | None = None
     import_settings: ImportSettings = field(default_factory=ImportSettings)
     dask: str | None = None  # where the closed loops run: a --dask value (None: this machine)
+    cost: CostScales = field(default_factory=CostScales)
 
     def options_for(self, method: str) -> Any:
         """The options dataclass of ``method``: defaults overridden by this config."""
@@ -82,6 +85,7 @@ class TuningConfig:
                 for name in sorted(available_tuners())
             },
             "import": dataclasses.asdict(self.import_settings),
+            "cost": dataclasses.asdict(self.cost),
         }
 
 
@@ -132,7 +136,7 @@ def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
     """Validate and build a config; unknown keys are refused so typos do not pass silently."""
     known = {
         "tuner", "backend", "held", "fixed", "max_iter", "dask", "planner", "weights", "tuners",
-        "import",
+        "import", "cost",
     }  # fmt: skip
     unknown = sorted(set(data) - known)
     if unknown:
@@ -173,6 +177,7 @@ def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
         max_iter=_max_iter(data),
         import_settings=coerce(ImportSettings, data.get("import", {}), "import"),
         dask=_dask(data),
+        cost=coerce(CostScales, data.get("cost", {}), "cost"),
     )
 
 

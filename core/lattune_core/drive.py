@@ -25,7 +25,8 @@ class DriveLog:
     reference path that applies at sample k (the latest published at or before
     it). ``sha256`` is the hex SHA-256 of the log file's bytes as the loader read
     them (None for a drive built in memory), so a result names the file it came from
-    even if the file changes later.
+    even if the file changes later. ``cost_scale`` divides the cost's d, θ, κ, κ̇
+    channels (:mod:`lattune_core.cost`; None: the paper's, all 1).
     """
 
     t: np.ndarray
@@ -41,6 +42,7 @@ class DriveLog:
     start_time_ns: int = 0
     notes: tuple[str, ...] = ()
     sha256: str | None = None
+    cost_scale: tuple[float, float, float, float] | None = None
 
     @property
     def n_samples(self) -> int:

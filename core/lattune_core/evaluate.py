@@ -36,15 +36,13 @@ from typing import Any, TypeVar
 import numpy as np
 
 from .backends import Backend, get_backend
-from .cost import Q_J, residuals
+from .cost import channel_weights, residuals
 from .drive import DriveLog
 from .settings import PlannerSettings
 from .sim import ClosedLoopRun, Stopped, run_from_trace
 
 StopCheck = Callable[[], bool] | None
 T = TypeVar("T")
-
-_SQRT_QJ = np.sqrt(Q_J)
 
 
 @dataclass(frozen=True)
@@ -104,7 +102,7 @@ class DriveResult:
         if want.sensitivities:
             if sensitivities is None:
                 raise ValueError("the gradient and the Jacobian need the sensitivities")
-            dr_dp = sensitivities * _SQRT_QJ[None, :, None]
+            dr_dp = sensitivities * np.sqrt(channel_weights(drive))[None, :, None]
             if want.gradient:  # ∂J/∂p = 2 rᵀ ∂r/∂p
                 gradient = 2.0 * np.einsum("tc,tcj->j", r.reshape(dr_dp.shape[:2]), dr_dp)
             if want.jacobian:

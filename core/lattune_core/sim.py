@@ -159,7 +159,7 @@ _CONTENT_LOCK = threading.Lock()
 
 
 def content_id(drive: DriveLog) -> str:
-    """A hash of what a closed-loop run reads from the drive (samples and references).
+    """A hash of what a closed-loop run reads from the drive (samples, references, cost scales).
 
     Two drives with equal arrays have the same id, so per-drive precomputation
     keyed by it survives a copy, a pickle round trip or a second load of the file.
@@ -176,6 +176,8 @@ def content_id(drive: DriveLog) -> str:
         a = np.ascontiguousarray(array)
         digest.update(f"{a.dtype.str}{a.shape}".encode())
         digest.update(a.tobytes())
+    if drive.cost_scale is not None:  # the paper's cost keeps the ids it always had
+        digest.update(repr(tuple(drive.cost_scale)).encode())
     key = digest.hexdigest()
     with _CONTENT_LOCK:
         _CONTENT_IDS[drive] = key
