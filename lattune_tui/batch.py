@@ -43,7 +43,7 @@ from lattune_core.campaign import (
 )
 from lattune_core.compute import ClusterLost
 from lattune_core.config import TuningConfig
-from lattune_core.cost import channel_shares, with_cost_scales
+from lattune_core.cost import channel_shares, weighted, with_cost_scales
 from lattune_core.drive import DriveLog
 from lattune_core.envelope import envelope_warnings
 from lattune_core.errors import LattuneError
@@ -195,9 +195,13 @@ def _load(
     drives = load_campaign(
         entries,
         load=lambda path: load(path, settings=config.import_settings, use_intact=use_intact),
+        weighting=config.cost.weighting,
     )
     scaled = with_cost_scales([d.drive for d in drives], config.cost)
-    drives = [dataclasses.replace(d, drive=s) for d, s in zip(drives, scaled, strict=True)]
+    drives = [
+        dataclasses.replace(d, drive=weighted(s, d.weight))
+        for d, s in zip(drives, scaled, strict=True)
+    ]
     return [d for d in drives if d.role == "train"], [d for d in drives if d.role == "validation"]
 
 

@@ -8,7 +8,7 @@ per sample, so drives of different length and noise compare.
 
 - :func:`read_manifest`, :func:`expand_logs`: logs from files, directories (every
   ``.mcap``) and manifests (TOML ``[[drive]]`` tables or CSV with a ``path``
-  column, optional ``group`` and ``role``);
+  column, optional ``group``, ``role`` and ``weight``: J = Σ wᵢ Jᵢ);
 - :func:`validation_report`: J at the start and tuned weights on the validation
   drives, and the generalisation gap (validation J per sample over train J per
   sample, both at the tuned weights);
@@ -21,6 +21,7 @@ per sample, so drives of different length and noise compare.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import tomllib
 from collections.abc import Callable, Sequence
@@ -49,6 +50,7 @@ class LogEntry:
     path: Path
     group: str | None = None
     role: Role = "train"
+    weight: float = 1.0  # J counts this log's drives this many times
 
 
 @dataclass(frozen=True, eq=False)
@@ -60,6 +62,7 @@ class CampaignDrive:
     group: str
     role: Role
     segment: int = 0
+    weight: float = 1.0
 
 
 def _entry(row: dict[str, Any], base: Path, where: str, role: Role) -> LogEntry:
@@ -73,7 +76,16 @@ def _entry(row: dict[str, Any], base: Path, where: str, role: Role) -> LogEntry:
     if given not in ROLES:
         raise ConfigError(f"{where}: role {given!r} of {path}: choose train or validation")
     group = row.get("group")
-    return LogEntry(path, str(group) if group not in (None, "") else None, given)
+    weight = row.get("weight")
+    if weight in (None, ""):
+        weight = 1.0
+    try:
+        weight = float(weight)
+    except (TypeError, ValueError):
+        weight = float("nan")
+    if isinstance(row.get("weight"), bool) or not (np.isfinite(weight) and weight > 0):
+        raise ConfigError(f"{where}: weight {row.get('weight')!r} of {path}: a positive number")
+    return LogEntry(path, str(group) if group not in (None, "") else None, given, weight)
 
 
 def read_manifest(path: Path, role: Role = "train") -> list[LogEntry]:
@@ -116,26 +128,36 @@ def expand_logs(paths: Sequence[Path], role: Role = "train") -> list[LogEntry]:
 
 
 def check_entries(entries: Sequence[LogEntry]) -> list[LogEntry]:
-    """Refuse a log named twice with different roles; drop repeats of the same role."""
-    seen: dict[Path, LogEntry] = {}
+    """Refuse a log named twice with different roles; keep repeats, which count again in J
+    (listing a drive more often weighs it more, as a ``weight`` does)."""
+    roles: dict[Path, Role] = {}
     for entry in entries:
         key = entry.path.resolve()
-        if key in seen and seen[key].role != entry.role:
+        if roles.setdefault(key, entry.role) != entry.role:
             raise ConfigError(f"{entry.path}: given both for training and for validation")
-        seen.setdefault(key, entry)
-    kept = list(seen.values())
-    if not any(e.role == "train" for e in kept):
+    if not any(e.role == "train" for e in entries):
         raise ConfigError("the campaign has no training drive")
-    return kept
+    return list(entries)
 
 
 def load_campaign(
-    entries: Sequence[LogEntry], load: Callable[[Path], list[DriveLog]]
+    entries: Sequence[LogEntry],
+    load: Callable[[Path], list[DriveLog]],
+    weighting: Literal["samples", "time"] = "samples",
 ) -> list[CampaignDrive]:
-    """Every log's segments as campaign drives, in the order given."""
+    """Every log's segments as campaign drives, in the order given (a repeated log read once).
+
+    Each drive's weight is its log's; with ``weighting = "time"`` it is also scaled by
+    its mean sample interval over the campaign's, so that J counts a drive by its
+    duration, not its samples (a 50 Hz drive otherwise weighs five 10 Hz ones).
+    """
     drives = []
+    loaded: dict[Path, list[DriveLog]] = {}
     for entry in check_entries(entries):
-        for j, drive in enumerate(load(entry.path)):
+        key = entry.path.resolve()
+        if key not in loaded:
+            loaded[key] = load(entry.path)
+        for j, drive in enumerate(loaded[key]):
             drives.append(
                 CampaignDrive(
                     drive=drive,
@@ -143,8 +165,15 @@ def load_campaign(
                     group=entry.group or str(entry.path),
                     role=entry.role,
                     segment=j,
+                    weight=entry.weight,
                 )
             )
+    if weighting == "time":
+        mean = sum(d.drive.duration_s for d in drives) / sum(d.drive.n_samples for d in drives)
+        drives = [
+            dataclasses.replace(d, weight=d.weight * d.drive.duration_s / d.drive.n_samples / mean)
+            for d in drives
+        ]
     return drives
 
 
@@ -158,6 +187,7 @@ def _identity(d: CampaignDrive) -> dict[str, Any]:
         "duration_s": d.drive.duration_s,
         "group": d.group,
         "role": d.role,
+        "weight": d.weight,
     }
 
 

@@ -38,6 +38,10 @@ class CostScales:
     theta: float = field(default=1.0, metadata={"help": "rad: the scale of Δθ (paper: 1)"})
     kappa: float = field(default=1.0, metadata={"help": "1/m: the scale of Δκ (paper: 1)"})
     kappa_dot: float = field(default=1.0, metadata={"help": "the scale of κ̇ (paper: 1)"})
+    weighting: Literal["samples", "time"] = field(
+        default="samples",
+        metadata={"help": "a campaign's J counts each drive by its samples, or by its duration"},
+    )
 
     def __post_init__(self) -> None:
         for name in CHANNELS:
@@ -46,6 +50,10 @@ class CostScales:
                 raise ValueError(f"[cost] {name} must be a positive number, not {value!r}")
         if self.scale not in ("given", "noise"):
             raise ValueError(f"[cost] scale must be 'given' or 'noise', not {self.scale!r}")
+        if self.weighting not in ("samples", "time"):
+            raise ValueError(
+                f"[cost] weighting must be 'samples' or 'time', not {self.weighting!r}"
+            )
 
     @property
     def paper(self) -> bool:
@@ -80,6 +88,14 @@ def with_cost_scales(drives: Sequence[DriveLog], scales: CostScales) -> list[Dri
     if scales.paper:
         return list(drives)
     return [dataclasses.replace(d, cost_scale=scales.for_drive(d)) for d in drives]
+
+
+def weighted(drive: DriveLog, weight: float) -> DriveLog:
+    """The drive with its J counted ``weight`` times (its scales divided by √weight)."""
+    if weight == 1.0:
+        return drive
+    scale = np.asarray(drive.cost_scale or (1.0, 1.0, 1.0, 1.0)) / np.sqrt(weight)
+    return dataclasses.replace(drive, cost_scale=tuple(float(x) for x in scale))
 
 
 def channel_weights(drive: DriveLog) -> np.ndarray:

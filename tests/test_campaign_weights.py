@@ -1,0 +1,68 @@
+"""Campaign weights: J = Σ wᵢ Jᵢ from a manifest's weight column, repeats that count again,
+and drives counted by their duration instead of their samples."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from lattune_core.campaign import expand_logs, load_campaign
+from lattune_core.closed_loop import closed_loop
+from lattune_core.cost import weighted
+from lattune_core.errors import ConfigError
+from lattune_core.io import drive_from_arrays, load, write_drive_log
+from lattune_core.settings import P0, PlannerSettings
+
+from conftest import fastest_backend
+
+
+def cost(drive) -> float:
+    return closed_loop(drive, PlannerSettings(), P0, backend=fastest_backend()).cost
+
+
+def campaign_cost(manifest: Path, weighting: str = "samples") -> float:
+    drives = load_campaign(expand_logs([manifest]), load, weighting)  # type: ignore[arg-type]
+    return sum(cost(weighted(d.drive, d.weight)) for d in drives)
+
+
+def test_a_weight_counts_a_drive_as_often_as_listing_it(tmp_path: Path, planted_path) -> None:
+    (tmp_path / "a.mcap").write_bytes(planted_path.read_bytes())
+    single = cost(load(planted_path)[0])
+    weights = tmp_path / "weights.csv"
+    weights.write_text("path,weight\na.mcap,2.5\n")
+    twice = tmp_path / "twice.toml"
+    twice.write_text('[[drive]]\npath = "a.mcap"\n[[drive]]\npath = "a.mcap"\n')
+    assert [d.weight for d in load_campaign(expand_logs([weights]), load)] == [2.5]
+    assert len(load_campaign(expand_logs([twice]), load)) == 2  # repeats are kept
+    assert campaign_cost(weights) == pytest.approx(2.5 * single, rel=1e-12)
+    assert campaign_cost(twice) == pytest.approx(2 * single, rel=1e-12)
+    bad = tmp_path / "bad.csv"
+    bad.write_text("path,weight\na.mcap,-1\n")
+    with pytest.raises(ConfigError, match=r"weight '-1' of .*a\.mcap: a positive number"):
+        expand_logs([bad])
+
+
+def test_time_weighting_counts_a_drive_by_its_duration(tmp_path: Path, planted) -> None:
+    """The planted drive at its 10 Hz and every fifth sample of it (2 Hz): by samples the
+    first counts five times as much, by time equally."""
+    every = slice(None, None, 5)
+    sparse = drive_from_arrays(
+        planted.t[every], planted.s[every], planted.v[every], planted.d[every],
+        planted.theta[every], planted.kappa[every], planted.references[0],
+    )  # fmt: skip
+    write_drive_log(tmp_path / "dense.mcap", planted)
+    write_drive_log(tmp_path / "sparse.mcap", sparse)
+    manifest = tmp_path / "m.csv"
+    manifest.write_text("path\ndense.mcap\nsparse.mcap\n")
+    by_samples = load_campaign(expand_logs([manifest]), load)
+    by_time = load_campaign(expand_logs([manifest]), load, "time")
+    assert [d.weight for d in by_samples] == [1.0, 1.0]
+    dense, thin = (d.weight for d in by_time)
+    # w n ∝ duration: each drive's weighted sample count is its share of the campaign's time
+    assert thin * sparse.n_samples / (dense * planted.n_samples) == pytest.approx(
+        sparse.duration_s / planted.duration_s
+    )
+    assert thin / dense == pytest.approx(5.0, rel=0.01)
+    for d in by_time:  # J of each is its samples' J times its weight
+        assert cost(weighted(d.drive, d.weight)) == pytest.approx(d.weight * cost(d.drive))
