@@ -7,8 +7,9 @@ drives, as the paper's J is a sum over samples; every drive's J is also reported
 per sample, so drives of different length and noise compare.
 
 - :func:`read_manifest`, :func:`expand_logs`: logs from files, directories (every
-  ``.mcap``) and manifests (TOML ``[[drive]]`` tables or CSV with a ``path``
-  column, optional ``group``, ``role`` and ``weight``: J = Σ wᵢ Jᵢ);
+  ``.mcap``; a rosbag2 folder, with its ``metadata.yaml``, is one bag) and
+  manifests (TOML ``[[drive]]`` tables or CSV with a ``path`` column, optional
+  ``group``, ``role`` and ``weight``: J = Σ wᵢ Jᵢ);
 - :func:`validation_report`: J at the start and tuned weights on the validation
   drives, and the generalisation gap (validation J per sample over train J per
   sample, both at the tuned weights);
@@ -35,6 +36,7 @@ import yaml
 from .drive import DriveLog
 from .errors import ConfigError
 from .evaluate import RUNS, Evaluation, Evaluator
+from .io.mcap_container import bag_folder_files
 from .settings import WEIGHT_NAMES, PlannerSettings, weights_dict
 from .sim import ClosedLoopRun
 
@@ -70,7 +72,7 @@ def _entry(row: dict[str, Any], base: Path, where: str, role: Role) -> LogEntry:
         raise ConfigError(f"{where}: every drive needs a path")
     path = Path(row["path"])
     path = path if path.is_absolute() else base / path
-    if not path.is_file():
+    if not path.is_file() and bag_folder_files(path) is None:
         raise ConfigError(f"{where}: names {path}, which does not exist")
     given = row.get("role") or role
     if given not in ROLES:
@@ -113,7 +115,9 @@ def expand_logs(paths: Sequence[Path], role: Role = "train") -> list[LogEntry]:
     """Logs from files, directories (every ``.mcap`` in it, sorted) and manifests."""
     out: list[LogEntry] = []
     for path in paths:
-        if path.is_dir():
+        if bag_folder_files(path) is not None:  # a rosbag2 folder: one bag, however split
+            out.append(LogEntry(path, None, role))
+        elif path.is_dir():
             found = sorted(path.glob("*.mcap"))
             if not found:
                 raise ConfigError(f"{path}: the directory holds no .mcap log")

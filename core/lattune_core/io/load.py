@@ -16,7 +16,7 @@ from typing import Literal
 
 from ..drive import DriveLog
 from .lattune_layout import load_drive_segments
-from .mcap_container import LoadLimits, header_profile, scan_file, summary_hint
+from .mcap_container import LoadLimits, bag_folder_files, header_profile, scan_log, summary_hint
 from .ros2 import ImportSettings, Topic, detect_roles, import_bag
 
 ROS2_PROFILE = "ros2"
@@ -56,8 +56,11 @@ def sniff(path: str | os.PathLike[str]) -> Literal["lattune", "ros2"]:
     """``"ros2"`` for an MCAP file with the ``ros2`` profile, else ``"lattune"``.
 
     Only the magic and the header record are read; a file that is not MCAP at all
-    is left to the lattune reader, whose refusal says so.
+    is left to the lattune reader, whose refusal says so. A rosbag2 folder
+    (``metadata.yaml`` and its parts) is a ROS 2 bag.
     """
+    if bag_folder_files(path) is not None:
+        return "ros2"
     return "ros2" if header_profile(path) == ROS2_PROFILE else "lattune"
 
 
@@ -93,14 +96,14 @@ def inspect(
     without one (cut off, or written without it) is read whole. The import
     checks the data section either way.
     """
-    hint = summary_hint(path, limits)
+    hint = summary_hint(path, limits) if bag_folder_files(path) is None else None
     counted: Literal["summary", "read"]
     if hint is not None:
         channels, schemas, counts, counted = (
             hint.channels, hint.schemas, hint.topic_counts(), "summary"
         )  # fmt: skip
     else:
-        scan = scan_file(path, {}, limits)
+        scan = scan_log(path, {}, limits)
         channels, schemas, counts, counted = (
             scan.channels, scan.schemas, scan.topic_counts(), "read"
         )  # fmt: skip

@@ -659,3 +659,104 @@ def file_sha256(path: str | os.PathLike[str]) -> str:
         for block in iter(lambda: stream.read(1 << 20), b""):
             digest.update(block)
     return digest.hexdigest()
+
+
+# --------------------------------------------------------------------------- rosbag2 folders
+
+BAG_METADATA = "metadata.yaml"
+
+
+def bag_folder_files(path: str | os.PathLike[str]) -> list[str] | None:
+    """The MCAP files of a rosbag2 folder in recording order, or None if ``path`` is none.
+
+    A recorder that splits a bag (``--max-bag-size``, ``--max-bag-duration``) writes
+    ``metadata.yaml`` beside the parts, listing them in ``relative_file_paths``.
+    """
+    import yaml
+
+    folder = os.fspath(path)
+    meta = os.path.join(folder, BAG_METADATA)
+    if not os.path.isdir(folder) or not os.path.isfile(meta):
+        return None
+    try:
+        with open(meta, encoding="utf-8") as stream:
+            info = yaml.safe_load(stream)["rosbag2_bagfile_information"]
+        names = [str(name) for name in info["relative_file_paths"]]
+    except (OSError, yaml.YAMLError, KeyError, TypeError) as exc:
+        raise DriveLogError(
+            f"{folder}: {BAG_METADATA} does not list the bag's files ({type(exc).__name__})"
+        ) from None
+    if not names:
+        raise DriveLogError(f"{folder}: {BAG_METADATA} lists no files")
+    return [os.path.join(folder, name) for name in names]
+
+
+def scan_log(
+    path: str | os.PathLike[str],
+    sinks: Mapping[str, Sink],
+    limits: LoadLimits | None = None,
+    *,
+    progress: Callable[[float], None] | None = None,
+) -> Scan:
+    """:func:`scan_file`, or for a rosbag2 folder every part in order, as one Scan.
+
+    Each part has its own schema and channel records; a topic keeps the first part's
+    channel (and its id), and its messages are counted across the parts, so a split
+    bag reads as the one recording it is. The hash is of the parts' hashes in order.
+    """
+    parts = bag_folder_files(path)
+    if parts is None:
+        return scan_file(path, sinks, limits, progress=progress)
+    sizes = [os.path.getsize(part) if os.path.isfile(part) else 0 for part in parts]
+    whole = Scan(os.fspath(path), sum(sizes), limits or LoadLimits(), sinks)
+    digest = hashlib.sha256()
+    done = 0
+    for part, size in zip(parts, sizes, strict=True):
+
+        def report(fraction: float, before: int = done, size: int = size) -> None:
+            if progress is not None and whole.size:
+                progress((before + fraction * size) / whole.size)
+
+        scan = scan_file(part, sinks, limits, progress=report)
+        _merge(whole, scan, os.path.basename(part))
+        digest.update(f"{os.path.basename(part)}:{scan.sha256}\n".encode())
+        done += size
+    whole.sha256 = digest.hexdigest()
+    return whole
+
+
+def _merge(whole: Scan, part: Scan, name: str) -> None:
+    """Add one part's records and counts to ``whole`` (see :func:`scan_log`)."""
+    import dataclasses
+
+    whole.profile = whole.profile if whole.profile is not None else part.profile
+    schema_ids: dict[int, int] = {}
+    for schema_id, schema in part.schemas.items():
+        same = next(
+            (
+                i
+                for i, s in whole.schemas.items()
+                if (s.name, s.encoding, s.data) == (schema.name, schema.encoding, schema.data)
+            ),
+            None,
+        )
+        if same is None:
+            same = len(whole.schemas) + 1
+            whole.schemas[same] = dataclasses.replace(schema, id=same)
+        schema_ids[schema_id] = same
+    by_topic = {channel.topic: i for i, channel in whole.channels.items()}
+    for channel_id, channel in part.channels.items():
+        merged = by_topic.get(channel.topic)
+        if merged is None:
+            merged = len(whole.channels) + 1
+            whole.channels[merged] = dataclasses.replace(
+                channel, id=merged, schema_id=schema_ids.get(channel.schema_id, 0)
+            )
+            by_topic[channel.topic] = merged
+        whole.counts[merged] = whole.counts.get(merged, 0) + part.counts.get(channel_id, 0)
+    for key, entries in part.metadata.items():
+        whole.metadata.setdefault(key, {}).update(entries)
+    whole.damage += [dataclasses.replace(d, what=f"{name}: {d.what}") for d in part.damage]
+    if part.truncation and whole.truncation is None:
+        whole.truncation = f"{name}: {part.truncation}"
+    whole.decompressed += part.decompressed

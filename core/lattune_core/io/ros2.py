@@ -44,7 +44,15 @@ from ..drive import DriveLog
 from ..errors import DamagedLogError, DriveLogError
 from ..reference import ReferencePath
 from ..repair import split_drive
-from .mcap_container import LoadLimits, Scan, SummaryHint, scan_file, shown, summary_hint
+from .mcap_container import (
+    LoadLimits,
+    Scan,
+    SummaryHint,
+    bag_folder_files,
+    scan_log,
+    shown,
+    summary_hint,
+)
 from .projection import (
     START_TOLERANCE_M,
     GeometryError,
@@ -806,7 +814,7 @@ def import_drive(
     # or the reading fails (a stale summary can name a wrong type), the bag is imported
     # the long way, roles from a first read, and a refusal comes from that one.
     read: tuple[Scan, _Poses, _References | None, _Steering | None] | None = None
-    hint = summary_hint(path, limits)
+    hint = summary_hint(path, limits) if bag_folder_files(path) is None else None
     if hint is not None:
         with contextlib.suppress(DriveLogError):
             roles = detect_roles(source, _hint_topics(hint), settings)
@@ -822,7 +830,7 @@ def import_drive(
                 read = None
             roles = actual  # the message counts as read
     if read is None:
-        first = scan_file(path, {}, limits, progress=lambda f: report(0.3 * f))
+        first = scan_log(path, {}, limits, progress=lambda f: report(0.3 * f))
         roles = detect_roles(source, bag_topics(first), settings)
         _check_roles(source, roles, settings)
         read = _read(
@@ -953,7 +961,7 @@ def _read(
         steering = _Steering(decoder("steering"))
         sinks[roles.topics["steering"].name] = steering  # type: ignore[union-attr]
     with _collector_paused():
-        scan = scan_file(path, sinks, limits, progress=lambda f: report(start + (0.9 - start) * f))
+        scan = scan_log(path, sinks, limits, progress=lambda f: report(start + (0.9 - start) * f))
     return scan, poses, references, steering
 
 
