@@ -148,7 +148,7 @@ def test_inspect_reads_the_summary_only_and_a_cut_off_bag_whole(
         raise AssertionError("inspect() read the data section")
 
     with monkeypatch.context() as patched:
-        patched.setattr(load_module, "scan_file", no_read)
+        patched.setattr(load_module, "scan_log", no_read)
         assert inspect(nav2_bag) == whole
     data = nav2_bag.read_bytes()
     cut = tmp_path / "cut.mcap"
@@ -279,13 +279,13 @@ def test_the_summary_spares_a_read_and_never_decides(
     """Roles from the summary section: one read. No summary, or a stale one naming a wrong
     type: read as the data section says, to the very same drive."""
     reads: list[list[str]] = []
-    scan_file = ros2.scan_file
+    scan_log = ros2.scan_log
 
     def counted(path, sinks, *args, **kwargs):
         reads.append(sorted(sinks))
-        return scan_file(path, sinks, *args, **kwargs)
+        return scan_log(path, sinks, *args, **kwargs)
 
-    monkeypatch.setattr(ros2, "scan_file", counted)
+    monkeypatch.setattr(ros2, "scan_log", counted)
     (drive,) = load(nav2_bag)
     assert reads == [["/odom", "/plan"]]
     hint = ros2.summary_hint(nav2_bag)
