@@ -45,6 +45,9 @@ from lattune_core.campaign import (
 )
 from lattune_core.compute import ClusterLost, dask_evaluator
 from lattune_core.config import TuningConfig
+from lattune_core.cost import channel_shares, weighted, with_cost_scales
+from lattune_core.drive import DriveLog
+from lattune_core.envelope import envelope_warnings
 from lattune_core.errors import LattuneError
 from lattune_core.evaluate import Evaluator, make_evaluator
 from lattune_core.export import result_document, write_document, write_result
@@ -243,7 +246,13 @@ def _load(
     drives = load_campaign(
         entries,
         load=lambda path: load(path, settings=config.import_settings, use_intact=use_intact),
+        weighting=config.cost.weighting,
     )
+    scaled = with_cost_scales([d.drive for d in drives], config.cost)
+    drives = [
+        dataclasses.replace(d, drive=weighted(s, d.weight))
+        for d, s in zip(drives, scaled, strict=True)
+    ]
     return [d for d in drives if d.role == "train"], [d for d in drives if d.role == "validation"]
 
 
@@ -261,11 +270,14 @@ def run_batch(
     force: bool = False,
     use_intact: bool = False,
     output_format: str = "table",
+    strict_envelope: bool = False,
 ) -> int:
     """Tune ``config.tuner`` on the campaign of ``logs`` (at most ``config.max_iter``
     iterations; or only score ``evaluate``) and write ``out``; returns the exit code.
 
     ``output_format`` ``"json"`` prints the result document on stdout instead of tables.
+    A drive beyond the planner's bounds is warned about (``strict_envelope``: refused)
+    before any tuning.
     """
     if out is not None:
         check_output_path(out, force)
@@ -277,6 +289,11 @@ def run_batch(
         train, held_out = _load(logs, validate or [], config, use_intact)
         problem = config.problem(tuple(d.drive for d in train))
         options = config.options_for(config.tuner)
+        outside = envelope_warnings([d.drive for d in train + held_out], config.planner)
+        if outside and strict_envelope:
+            raise BatchError(f"{outside[0]} (refused: --strict-envelope)")
+        for text in outside:
+            stderr_console().print(f"warning: {text}", markup=False)
         if folds is not None:  # refuse a bad K before any tuning
             fold_splits([d.group for d in train], [d.drive.n_samples for d in train], folds, seed)
         pool = _evaluator(config, evaluator)
@@ -417,6 +434,7 @@ def _tune_campaign(
     finally:
         signal.signal(signal.SIGINT, signal.default_int_handler)
     sections["drives"] = entries
+    sections["cost_channels"] = cost_channels(result, drives)
     if "starts" in result.extra:
         sections["starts"] = result.extra["starts"]
     for note in dict.fromkeys(n for run_ in result.runs_final for n in run_.notes):
@@ -444,6 +462,7 @@ def _print_tables(
     """The tables, the validation and the diagnosis in words, on stdout."""
     console = stdout_console()
     print_fitted(console, results_table(result))
+    print(shares_line(sections["cost_channels"]))
     if len(entries) > 1:
         costs = {"J start": "cost_initial", "J tuned": "cost_final"}
         print_fitted(console, drives_table(entries, "drives", costs), DROPPABLE)
@@ -464,6 +483,30 @@ def _print_tables(
             print(f"warning: {text}")
         for text in result.diagnosis.explanations:
             print(text)
+
+
+def cost_channels(result: TuningResult, drives: Sequence[DriveLog]) -> dict:
+    """Each channel's share of J at the start and tuned weights, and the scales it was taken at."""
+    paper = (1.0, 1.0, 1.0, 1.0)
+
+    def shares(runs: list) -> dict[str, float]:
+        return channel_shares([(r.states, d) for r, d in zip(runs, drives, strict=True)])
+
+    return {
+        "scales": [list(d.cost_scale or paper) for d in drives],
+        "share_initial": shares(result.runs_initial),
+        "share_final": shares(result.runs_final),
+    }
+
+
+def shares_line(channels: dict) -> str:
+    """ "share of J: d 99.96 % → 99.9 %, …", the channels' weight in the cost."""
+    parts = [
+        f"{name} {100 * channels['share_initial'][name]:.3g} % → "
+        f"{100 * channels['share_final'][name]:.3g} %"
+        for name in channels["share_initial"]
+    ]
+    return "share of J (start → tuned): " + ", ".join(parts)
 
 
 def run_convert(

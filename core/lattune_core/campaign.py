@@ -7,8 +7,9 @@ drives, as the paper's J is a sum over samples; every drive's J is also reported
 per sample, so drives of different length and noise compare.
 
 - :func:`read_manifest`, :func:`expand_logs`: logs from files, directories (every
-  ``.mcap``) and manifests (TOML ``[[drive]]`` tables or CSV with a ``path``
-  column, optional ``group`` and ``role``);
+  ``.mcap``; a rosbag2 folder, with its ``metadata.yaml``, is one bag) and
+  manifests (TOML ``[[drive]]`` tables or CSV with a ``path`` column, optional
+  ``group``, ``role`` and ``weight``: J = Σ wᵢ Jᵢ);
 - :func:`validation_report`: J at the start and tuned weights on the validation
   drives, and the generalisation gap (validation J per sample over train J per
   sample, both at the tuned weights);
@@ -21,6 +22,7 @@ per sample, so drives of different length and noise compare.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import tomllib
 from collections.abc import Callable, Sequence
@@ -34,6 +36,7 @@ import yaml
 from .drive import DriveLog
 from .errors import ConfigError
 from .evaluate import RUNS, Evaluation, Evaluator
+from .io.mcap_container import bag_folder_files
 from .settings import WEIGHT_NAMES, PlannerSettings, weights_dict
 from .sim import ClosedLoopRun, Simulation
 
@@ -49,6 +52,7 @@ class LogEntry:
     path: Path
     group: str | None = None
     role: Role = "train"
+    weight: float = 1.0  # J counts this log's drives this many times
 
 
 @dataclass(frozen=True, eq=False)
@@ -60,6 +64,7 @@ class CampaignDrive:
     group: str
     role: Role
     segment: int = 0
+    weight: float = 1.0
 
 
 def _entry(row: dict[str, Any], base: Path, where: str, role: Role) -> LogEntry:
@@ -67,13 +72,22 @@ def _entry(row: dict[str, Any], base: Path, where: str, role: Role) -> LogEntry:
         raise ConfigError(f"{where}: every drive needs a path")
     path = Path(row["path"])
     path = path if path.is_absolute() else base / path
-    if not path.is_file():
+    if not path.is_file() and bag_folder_files(path) is None:
         raise ConfigError(f"{where}: names {path}, which does not exist")
     given = row.get("role") or role
     if given not in ROLES:
         raise ConfigError(f"{where}: role {given!r} of {path}: choose train or validation")
     group = row.get("group")
-    return LogEntry(path, str(group) if group not in (None, "") else None, given)
+    weight = row.get("weight")
+    if weight in (None, ""):
+        weight = 1.0
+    try:
+        weight = float(weight)
+    except (TypeError, ValueError):
+        weight = float("nan")
+    if isinstance(row.get("weight"), bool) or not (np.isfinite(weight) and weight > 0):
+        raise ConfigError(f"{where}: weight {row.get('weight')!r} of {path}: a positive number")
+    return LogEntry(path, str(group) if group not in (None, "") else None, given, weight)
 
 
 def read_manifest(path: Path, role: Role = "train") -> list[LogEntry]:
@@ -101,7 +115,9 @@ def expand_logs(paths: Sequence[Path], role: Role = "train") -> list[LogEntry]:
     """Logs from files, directories (every ``.mcap`` in it, sorted) and manifests."""
     out: list[LogEntry] = []
     for path in paths:
-        if path.is_dir():
+        if bag_folder_files(path) is not None:  # a rosbag2 folder: one bag, however split
+            out.append(LogEntry(path, None, role))
+        elif path.is_dir():
             found = sorted(path.glob("*.mcap"))
             if not found:
                 raise ConfigError(f"{path}: the directory holds no .mcap log")
@@ -116,26 +132,36 @@ def expand_logs(paths: Sequence[Path], role: Role = "train") -> list[LogEntry]:
 
 
 def check_entries(entries: Sequence[LogEntry]) -> list[LogEntry]:
-    """Refuse a log named twice with different roles; drop repeats of the same role."""
-    seen: dict[Path, LogEntry] = {}
+    """Refuse a log named twice with different roles; keep repeats, which count again in J
+    (listing a drive more often weighs it more, as a ``weight`` does)."""
+    roles: dict[Path, Role] = {}
     for entry in entries:
         key = entry.path.resolve()
-        if key in seen and seen[key].role != entry.role:
+        if roles.setdefault(key, entry.role) != entry.role:
             raise ConfigError(f"{entry.path}: given both for training and for validation")
-        seen.setdefault(key, entry)
-    kept = list(seen.values())
-    if not any(e.role == "train" for e in kept):
+    if not any(e.role == "train" for e in entries):
         raise ConfigError("the campaign has no training drive")
-    return kept
+    return list(entries)
 
 
 def load_campaign(
-    entries: Sequence[LogEntry], load: Callable[[Path], list[DriveLog]]
+    entries: Sequence[LogEntry],
+    load: Callable[[Path], list[DriveLog]],
+    weighting: Literal["samples", "time"] = "samples",
 ) -> list[CampaignDrive]:
-    """Every log's segments as campaign drives, in the order given."""
+    """Every log's segments as campaign drives, in the order given (a repeated log read once).
+
+    Each drive's weight is its log's; with ``weighting = "time"`` it is also scaled by
+    its mean sample interval over the campaign's, so that J counts a drive by its
+    duration, not its samples (a 50 Hz drive otherwise weighs five 10 Hz ones).
+    """
     drives = []
+    loaded: dict[Path, list[DriveLog]] = {}
     for entry in check_entries(entries):
-        for j, drive in enumerate(load(entry.path)):
+        key = entry.path.resolve()
+        if key not in loaded:
+            loaded[key] = load(entry.path)
+        for j, drive in enumerate(loaded[key]):
             drives.append(
                 CampaignDrive(
                     drive=drive,
@@ -143,8 +169,15 @@ def load_campaign(
                     group=entry.group or str(entry.path),
                     role=entry.role,
                     segment=j,
+                    weight=entry.weight,
                 )
             )
+    if weighting == "time":
+        mean = sum(d.drive.duration_s for d in drives) / sum(d.drive.n_samples for d in drives)
+        drives = [
+            dataclasses.replace(d, weight=d.weight * d.drive.duration_s / d.drive.n_samples / mean)
+            for d in drives
+        ]
     return drives
 
 
@@ -158,6 +191,7 @@ def _identity(d: CampaignDrive) -> dict[str, Any]:
         "duration_s": d.drive.duration_s,
         "group": d.group,
         "role": d.role,
+        "weight": d.weight,
     }
 
 

@@ -18,6 +18,7 @@ checked against the dataclasses' type hints (:func:`lattune_core.options.coerce`
     [tuners.gd] / [tuners.ukf] / ...   options of each tuner
     [import]    how a ROS 2 bag is imported: pose_topic, reference_topic, reference_csv,
                 steering_topic, curvature, wheelbase, rate_hz, min_speed, max_distance, smoothing
+    [cost]      scale = "given" | "noise", d, theta, kappa, kappa_dot: each channel's scale in J
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ from .components import DEFAULT_COMPONENT, get_component
 from .components.parameters import CONSTANT, Schedule
 from .components.plants import IDEAL, Plant
 from .compute import parse_dask
+from .cost import CostScales
 from .drive import DriveLog
 from .errors import ConfigError, LattuneError
 from .io.ros2 import ImportSettings
@@ -61,6 +63,7 @@ class TuningConfig:
     max_iter: int | None = None
     import_settings: ImportSettings = field(default_factory=ImportSettings)
     dask: str | None = None  # where the closed loops run: a --dask value (None: this machine)
+    cost: CostScales = field(default_factory=CostScales)
     component: str = DEFAULT_COMPONENT
     plant: Plant = IDEAL
     schedule: Schedule = CONSTANT
@@ -137,6 +140,7 @@ class TuningConfig:
                 for name in sorted(available_tuners())
             },
             "import": dataclasses.asdict(self.import_settings),
+            "cost": dataclasses.asdict(self.cost),
         }
 
 
@@ -228,7 +232,7 @@ def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
     """Validate and build a config; unknown keys are refused so typos do not pass silently."""
     known = {
         "tuner", "backend", "held", "fixed", "max_iter", "dask", "planner", "weights", "tuners",
-        "import", "component", "plant", "schedule",
+        "import", "component", "plant", "schedule", "cost",
     }  # fmt: skip
     unknown = sorted(set(data) - known)
     if unknown:
@@ -277,6 +281,7 @@ def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
         plant=plant,
         schedule=schedule,
         schedule_start=schedule_start,
+        cost=coerce(CostScales, data.get("cost", {}), "cost"),
     )
 
 

@@ -32,7 +32,16 @@ from .errors import SolverError
 from .model import N_STATES, discretize
 from .reference import ReferencePath
 from .settings import PlannerSettings
-from .sim import Simulation, Stopped, Trace, advance, held_heading, initial_state
+from .sim import (
+    Simulation,
+    Stopped,
+    Trace,
+    advance,
+    corridor,
+    diverged,
+    held_heading,
+    initial_state,
+)
 
 
 @lru_cache(maxsize=256)
@@ -369,6 +378,7 @@ def run_reference(
     x = initial_state(drive)
     states[0] = vehicle[0] = x
     dt = drive.dt
+    bound = corridor(settings)
     for k in range(n - 1):
         if should_stop is not None and k % 64 == 0 and should_stop():
             raise Stopped
@@ -390,6 +400,10 @@ def run_reference(
             vehicle[k + 1] = [x[0], x[1], *actual]
         states[k + 1] = x
         softened[k] = plan.softened
+        if abs(x[0]) > bound:
+            return Trace(
+                vehicle, inputs, np.flatnonzero(softened), diverged(drive, settings, k + 1, x)
+            )
     return Trace(vehicle, inputs, np.flatnonzero(softened))
 
 

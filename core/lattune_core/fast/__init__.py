@@ -34,7 +34,16 @@ from ..model import discretize
 from ..planner import horizon_reference, reference_planner
 from ..reference import ReferencePath
 from ..settings import PlannerSettings
-from ..sim import Simulation, Stopped, Trace, content_id, held_heading, initial_state
+from ..sim import (
+    Simulation,
+    Stopped,
+    Trace,
+    content_id,
+    corridor,
+    diverged,
+    held_heading,
+    initial_state,
+)
 from . import kernels
 from .fallback import step_derivative
 
@@ -77,7 +86,14 @@ def constants(settings: PlannerSettings) -> kernels.Consts:
         ),
         mats=mats,
         bounds=np.array(
-            [*settings.x_min, *settings.x_max, settings.u_min, settings.u_max, settings.ts],
+            [
+                *settings.x_min,
+                *settings.x_max,
+                settings.u_min,
+                settings.u_max,
+                settings.ts,
+                corridor(settings),
+            ],
             dtype=float,
         ),
     )
@@ -316,6 +332,9 @@ class _Runs:
                     data, k, dt, v, limited, self.sens[i], self.sens_actual[i], self.dus[i]
                 )
         self.kstart[i] = k + 1
+        if abs(self.states[i, k + 1, 0]) > self.consts.bounds[11]:
+            self.failure[i] = diverged(drive, self.settings, k + 1, self.states[i, k + 1])
+            self.kstart[i] = drive.n_samples - 1
 
     def finish(
         self, should_stop: Callable[[], bool] | None, threads: int = 1
@@ -334,6 +353,11 @@ class _Runs:
                     self.advance(chunks[0])
                 else:
                     list(pool.map(self.advance, chunks))
+                for i in np.flatnonzero(self.status == kernels.DIVERGED):
+                    if self.failure[i] is None:
+                        k = int(self.kstart[i])
+                        self.failure[i] = diverged(self.drive, self.settings, k, self.states[i, k])
+                        self.kstart[i] = last
                 pending = np.flatnonzero(self.kstart < last)
                 if pending.size == 0:
                     break

@@ -48,6 +48,7 @@ from numba import njit, types
 from numba.extending import intrinsic
 
 OPTIMAL, INFEASIBLE, NUMERICAL = 0, 1, 2
+DIVERGED = 3  # the step was taken and left the corridor |d| ≤ Consts.bounds[11]: the run ends
 
 _DEP_FACTOR = 1e-10  # a unit normal with less left after projection is dependent
 _DEP_ADD = 1e-9  # the dual method does not add a normal with less than this left
@@ -60,7 +61,7 @@ _KKT_DUAL = 1e-7  # final check on multipliers, relative (as in the reference's 
 Consts = namedtuple("Consts", "toeplitz mats bounds")
 Consts.__doc__ = """Per-settings data: ``toeplitz`` (3×4×N) holds Γ̄'s Toeplitz columns and the
 positive and negative parts of its cumulative row sums, ``mats`` (4×N×N) M_c, and
-``bounds`` x_min (4), x_max (4), u_min, u_max, Ts."""
+``bounds`` x_min (4), x_max (4), u_min, u_max, Ts, the corridor on |d|."""
 
 PlantArrays = namedtuple("PlantArrays", "kind f g src const rate")
 PlantArrays.__doc__ = """The plant for the compiled loop: ``kind`` 0 ideal (the other fields empty),
@@ -934,7 +935,8 @@ def closed_loops(
     ``fac`` (m×n×5×K, or m×1×5×K) their derivatives by θ (see ``components.parameters``).
     A run stops at the first sample whose QP is not solved OPTIMAL: kstart[i] is
     left there and status[i] tells why (the caller takes that step with the
-    reference planner and calls again); finished runs get kstart[i] = n − 1.
+    reference planner and calls again); finished runs get kstart[i] = n − 1. A
+    run whose step leaves the corridor stops after it with status DIVERGED.
     Sensitivities S = dx/dθ (m×n×4×P) follow S⁺ = A S + B dU₀/dθ on the ideal plant,
     and the plant's own map on ``delay_lag`` (``plant.kind`` 1): there ``states`` are
     the planner's [d, θ, κ_p, κ̇_p], ``actual`` (m×n×2) the vehicle's κ_a, κ̇_a with
@@ -995,4 +997,7 @@ def closed_loops(
                 if want_sens:
                     _propagate(a, b, dv, sens[i, k], sens[i, k + 1])
             k += 1
+            if abs(states[i, k, 0]) > c.bounds[11]:
+                status[i] = DIVERGED
+                break
         kstart[i] = k
