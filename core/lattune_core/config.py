@@ -35,7 +35,7 @@ import tomli_w
 
 from .atomic import atomic_write
 from .backends import BACKENDS, DEFAULT_BACKEND
-from .components import DEFAULT_COMPONENT, get_component
+from .components import DEFAULT_COMPONENT, Component, get_component
 from .components.parameters import CONSTANT, Schedule
 from .components.plants import IDEAL, Plant
 from .compute import parse_dask
@@ -45,7 +45,7 @@ from .errors import ConfigError, LattuneError
 from .io.ros2 import ImportSettings
 from .options import coerce, coerce_value
 from .problem import TuningProblem, expand_bounds
-from .settings import HELD_DEFAULT, WEIGHT_NAMES, PlannerSettings, WeightBounds, weights_dict
+from .settings import HELD_DEFAULT, PlannerSettings, WeightBounds, weights_dict
 from .sim import Simulation
 from .tuning import available_tuners, make_options
 
@@ -131,9 +131,9 @@ class TuningConfig:
             "plant": plant,
             **({"schedule": schedule} if schedule else {}),
             "weights": {
-                "start": weights_dict(self.bounds.p0),
-                "lower": weights_dict(self.bounds.p_min),
-                "upper": weights_dict(self.bounds.p_max),
+                "start": weights_dict(self.bounds.p0, self.bounds.names),
+                "lower": weights_dict(self.bounds.p_min, self.bounds.names),
+                "upper": weights_dict(self.bounds.p_max, self.bounds.names),
             },
             "tuners": {
                 name: _plain(dataclasses.asdict(self.options_for(name)))
@@ -148,29 +148,33 @@ def _plain(values: Mapping[str, Any]) -> dict[str, Any]:
     return {k: list(v) if isinstance(v, tuple) else v for k, v in values.items()}
 
 
-def _weights(table: Any, default: np.ndarray, where: str) -> np.ndarray:
+def _weights(table: Any, default: np.ndarray, where: str, component: Component) -> np.ndarray:
+    names = component.weight_names
     if not isinstance(table, Mapping):
-        raise ConfigError(f"{where} must be a table of {', '.join(WEIGHT_NAMES)}")
-    unknown = sorted(set(table) - set(WEIGHT_NAMES))
+        raise ConfigError(f"{where} must be a table of {', '.join(names)}")
+    unknown = sorted(set(table) - set(names))
     if unknown:
-        raise ConfigError(f"{where}: unknown weight(s) {', '.join(unknown)}")
+        raise ConfigError(
+            f"{where}: unknown weight(s) {', '.join(unknown)} of component {component.name}"
+        )
     out = default.copy()
-    for i, name in enumerate(WEIGHT_NAMES):
+    for i, name in enumerate(names):
         if name in table:
             out[i] = coerce_value(float, table[name], f"{where}.{name}")
     return out
 
 
-def _held(data: Mapping[str, Any]) -> tuple[str, ...]:
+def _held(data: Mapping[str, Any], component: Component) -> tuple[str, ...]:
     """The ``held`` weights; the old key ``fixed`` is read too, but not both at once."""
     if "held" in data and "fixed" in data:
         raise ConfigError("give the held weights as 'held' (or the old 'fixed'), not both")
     key = "fixed" if "fixed" in data else "held"
-    held = coerce_value(tuple[str, ...], data.get(key, list(HELD_DEFAULT)), key)
-    bad = [name for name in held if name.split("@")[0] not in WEIGHT_NAMES]
+    held = coerce_value(tuple[str, ...], data.get(key, list(component.held_default)), key)
+    names = component.weight_names
+    bad = [name for name in held if name.split("@")[0] not in names]
     if bad:
         raise ConfigError(
-            f"{key}: unknown weight(s) {', '.join(bad)}; names are {', '.join(WEIGHT_NAMES)}"
+            f"{key}: unknown weight(s) {', '.join(bad)}; names are {', '.join(names)}"
         )
     return held
 
@@ -185,7 +189,7 @@ def _plant(table: Any) -> Plant:
     return coerce(Plant, values, "plant")
 
 
-def _schedule(table: Any) -> tuple[Schedule, dict[str, tuple[float, ...]]]:
+def _schedule(table: Any, component: Component) -> tuple[Schedule, dict[str, tuple[float, ...]]]:
     """``[schedule]``: the speed knots and the per-knot start values of ``[schedule.start]``."""
     if not isinstance(table, Mapping) or set(table) - {"speeds", "start"}:
         raise ConfigError("[schedule] takes speeds (m/s) and the table start")
@@ -193,13 +197,13 @@ def _schedule(table: Any) -> tuple[Schedule, dict[str, tuple[float, ...]]]:
     schedule = Schedule(speeds)
     start = table.get("start", {})
     if not isinstance(start, Mapping):
-        raise ConfigError(f"schedule.start must be a table of {', '.join(WEIGHT_NAMES)}")
+        raise ConfigError(f"schedule.start must be a table of {', '.join(component.weight_names)}")
     if start and not schedule.speeds:
         raise ConfigError("schedule.start needs schedule.speeds, the knots its values are at")
-    unknown = sorted(set(start) - set(WEIGHT_NAMES))
+    unknown = sorted(set(start) - set(component.weight_names))
     if unknown:
         raise ConfigError(
-            f"schedule.start: unknown weight(s) {', '.join(unknown)} of component paper_mpc"
+            f"schedule.start: unknown weight(s) {', '.join(unknown)} of component {component.name}"
         )
     out: dict[str, tuple[float, ...]] = {}
     for name, value in start.items():
@@ -238,18 +242,18 @@ def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
     if unknown:
         raise ConfigError(f"unknown config key(s): {', '.join(unknown)}")
     component = coerce_value(str, data.get("component", DEFAULT_COMPONENT), "component")
-    get_component(component)  # one clear message for a component that does not exist
+    spec = get_component(component)  # one clear message for a component that does not exist
     planner = coerce(PlannerSettings, data.get("planner", {}), "planner")
     plant = _plant(data.get("plant", {}))
-    schedule, schedule_start = _schedule(data.get("schedule", {}))
+    schedule, schedule_start = _schedule(data.get("schedule", {}), spec)
     weights = data.get("weights", {})
     if not isinstance(weights, Mapping) or set(weights) - {"start", "lower", "upper"}:
         raise ConfigError("[weights] takes the tables start, lower and upper")
-    default = WeightBounds()
     bounds = WeightBounds(
-        p0=_weights(weights.get("start", {}), default.p0, "weights.start"),
-        p_min=_weights(weights.get("lower", {}), default.p_min, "weights.lower"),
-        p_max=_weights(weights.get("upper", {}), default.p_max, "weights.upper"),
+        p0=_weights(weights.get("start", {}), spec.p0, "weights.start", spec),
+        p_min=_weights(weights.get("lower", {}), spec.p_min, "weights.lower", spec),
+        p_max=_weights(weights.get("upper", {}), spec.p_max, "weights.upper", spec),
+        names=spec.weight_names,
     )
     tuners = data.get("tuners", {})
     if not isinstance(tuners, Mapping):
@@ -272,7 +276,7 @@ def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
         bounds=bounds,
         tuner=tuner,
         backend=backend,
-        held=_held(data),
+        held=_held(data, spec),
         tuner_options={name: dict(options) for name, options in tuners.items()},
         max_iter=_max_iter(data),
         import_settings=coerce(ImportSettings, data.get("import", {}), "import"),
