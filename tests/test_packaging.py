@@ -81,6 +81,8 @@ def test_the_app_offers_the_engines_dask_extra_and_tests_with_it() -> None:
 
     engine, app = extras(ROOT / "core" / "pyproject.toml"), extras(ROOT / "pyproject.toml")
     assert app["dask"] == engine["dask"] and set(engine["dask"]) <= set(app["test"])
+    # the same for the autoware extra (OSQP for the Autoware MPC's osqp solver)
+    assert app["autoware"] == engine["autoware"] and set(engine["autoware"]) <= set(app["test"])
 
 
 def test_lattune_tui_runs_from_the_wheel_in_a_clean_venv(root_wheel, tmp_path) -> None:
