@@ -1,0 +1,590 @@
+"""Compiled closed loop of Autoware's lateral MPC: a Riccati solve and forward sensitivities.
+
+Autoware condenses the MPC into a dense N×N QP, ½ Uᵀ H U + fᵀ U, and solves it with a
+Cholesky factorisation (``unconstraint_fast``), O(N³) a step. Unconstrained, it is an
+LQ problem once the previous input and the one before it join the state,
+z_i = [lat_err, yaw_err, steer, u_{i−1}, u_{i−2}]: the steer-rate, steer-acceleration
+and lateral-jerk terms are then stage costs of (z_i, u_i), the ``ctrl_period`` first-step
+terms and ``addSteerWeightF``'s prev/pprev terms cross terms of stage 0 and 1 with
+z_0 = [x0_delayed, prev, pprev]. The backward Riccati recursion eliminates u_{N−1}, …, u_0
+in turn; it is the same elimination as the dense one, so u_0 = K_0 z_0 + k_0 is the QP's
+answer and det H is the product of its pivots (the ``|det H| < 1e-9`` refusal is kept).
+O(N) with 5×5 matrices a step.
+
+Every weight enters the stage costs linearly, so dU/dp solves the same LQ with the
+linear terms M_i^p w̄_i + m_i^p (w̄ the optimal trajectory, M^p, m^p the weight's own
+stage cost): one more backward pass of vectors per weight, no new factorisation. With
+du_0/dz_0 = K_0 this gives the exact forward sensitivities of the closed loop through
+the solve, the clamp, the low-pass filter, the delay buffer and the plant.
+
+What is simulated is :func:`~.autoware_mpc.reference_run`'s loop (same prepared
+reference, same plant); the tests hold the two to 1e-9. Only ``unconstraint_fast``:
+the ``osqp`` solver stays in the NumPy reference.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+from ..drive import DriveLog
+from ..errors import ConfigError
+from .autoware_mpc import (
+    PARAMETER_NAMES,
+    Butterworth2dFilter,
+    DelayLagPlant,
+    MpcSettings,
+    PreparedReference,
+    initial_steer,
+    prepare_reference,
+    weight_vector,
+)
+
+_LOW = 8  # offset of the low-curvature weights in PARAMETER_NAMES
+_TERMINAL_LAT, _TERMINAL_HEADING = 16, 17
+# cfg slots (one float array keeps the compiled signatures short)
+(
+    C_WHEELBASE,
+    C_STEER_LIM,
+    C_STEER_TAU,
+    C_ZERO_FF,
+    C_LOW_THRESH,
+    C_PERIOD,
+    C_B0,
+    C_B1,
+    C_B2,
+    C_A1,
+    C_A2,
+    C_LAG_STEPS,
+    C_LAG_ALPHA,
+    C_LAG_DECAY,
+    C_RATE_STEP,
+    C_PLANT_WHEELBASE,
+    C_MAX_STEER,
+) = range(17)
+
+
+@nb.njit(cache=True)
+def _discrete(v, curvature, dt, wheelbase, steer_lim, tau, ad, bd, wd):
+    """calculateDiscreteMatrix with (I − dt/2 A)⁻¹ in closed form (it is upper triangular)."""
+    delta_r = math.atan(wheelbase * curvature)
+    if abs(delta_r) >= steer_lim:
+        delta_r = steer_lim * (1.0 if delta_r > 0 else (-1.0 if delta_r < 0 else 0.0))
+    csq = 1.0 / (math.cos(delta_r) * math.cos(delta_r))
+    if abs(v) < 1e-4:
+        v = 1e-4 * (1.0 if v >= 0 else -1.0)
+    a01 = v
+    a12 = v / wheelbase * csq
+    a22 = -1.0 / tau
+    w1 = -v * curvature + v / wheelbase * (math.tan(delta_r) - delta_r * csq)
+    h = 0.5 * dt
+    c = 1.0 - h * a22
+    # inv = [[1, h a01, h² a01 a12 / c], [0, 1, h a12 / c], [0, 0, 1 / c]]
+    i01 = h * a01
+    i02 = h * a01 * h * a12 / c
+    i12 = h * a12 / c
+    i22 = 1.0 / c
+    # ad = inv @ (I + h A), I + h A = [[1, h a01, 0], [0, 1, h a12], [0, 0, 1 + h a22]]
+    p22 = 1.0 + h * a22
+    ad[0, 0] = 1.0
+    ad[0, 1] = h * a01 + i01
+    ad[0, 2] = i01 * h * a12 + i02 * p22
+    ad[1, 0] = 0.0
+    ad[1, 1] = 1.0
+    ad[1, 2] = h * a12 + i12 * p22
+    ad[2, 0] = 0.0
+    ad[2, 1] = 0.0
+    ad[2, 2] = i22 * p22
+    b2 = dt / tau
+    bd[0] = i02 * b2
+    bd[1] = i12 * b2
+    bd[2] = i22 * b2
+    wd[0] = i01 * w1 * dt
+    wd[1] = w1 * dt
+    wd[2] = 0.0
+
+
+@nb.njit(cache=True)
+def _feed_forward(n, smooth_k, wheelbase, zero_ff, ur):
+    for i in range(n):
+        u = math.atan(wheelbase * smooth_k[i])
+        ur[i] = 0.0 if abs(u) < zero_ff else u
+
+
+@nb.njit(cache=True)
+def _add_square(mm, mv, coef, i0, a0, i1, a1, i2, a2, c):
+    """½ coef (a·w + c)² with a's entries a0, a1, a2 at w's slots i0, i1, i2."""
+    idx = (i0, i1, i2)
+    val = (a0, a1, a2)
+    for p in range(3):
+        if val[p] == 0.0:
+            continue
+        mv[idx[p]] += coef * c * val[p]
+        for q in range(3):
+            mm[idx[p], idx[q]] += coef * val[p] * val[q]
+
+
+@nb.njit(cache=True)
+def _stage(i, dt, cp, vx, kk, ur, thresh, wv, mm, mv):
+    """Add stage i's cost in w = [lat, yaw, steer, u_{i−1}, u_{i−2}, u_i] (linear in wv)."""
+    if i >= 1:
+        vv = vx[i - 1] * vx[i - 1]
+        b = _LOW if abs(kk[i - 1]) < thresh else 0
+        mm[0, 0] += wv[b + 0]
+        mm[1, 1] += wv[b + 1] + vv * wv[b + 2]
+        jerk = vv * wv[b + 5] / (dt * dt)
+        _add_square(mm, mv, jerk, 5, 1.0, 3, -1.0, 4, 0.0, 0.0)
+    vv = vx[i] * vx[i]
+    b = _LOW if abs(kk[i]) < thresh else 0
+    r = wv[b + 3] + vv * wv[b + 4]
+    mm[5, 5] += r
+    mv[5] += -r * ur[i]
+    sr = wv[6]
+    sa = wv[7]
+    if i == 0:
+        first = sr / (cp * cp) + sa / cp**4
+        mm[5, 5] += first
+        mv[5] += -first * ur[0]
+        mv[5] += -2.0 * sr / (dt * dt) * 0.5  # addSteerWeightF, as written
+        cross_prev = sa * (-1.0 / cp**4 - 1.0 / (dt**3 * cp) - 1.0 / (dt * dt * cp * cp))
+        mm[5, 3] += cross_prev
+        mm[3, 5] += cross_prev
+        cross_pprev = sa * 0.5 / cp**4
+        mm[5, 4] += cross_pprev
+        mm[4, 5] += cross_pprev
+    else:
+        _add_square(mm, mv, sr / (dt * dt), 5, 1.0, 3, -1.0, 4, 0.0, -(ur[i] - ur[i - 1]))
+        if i == 1:
+            a = 1.0 + dt / cp
+            _add_square(mm, mv, sa / dt**4, 5, 1.0, 3, -a, 4, 0.0, -(ur[1] - a * ur[0]))
+            cross = sa / (dt**3 * cp)
+            mm[5, 4] += cross
+            mm[4, 5] += cross
+        else:
+            c = -(ur[i - 2] - 2.0 * ur[i - 1] + ur[i])
+            _add_square(mm, mv, sa / dt**4, 4, 1.0, 3, -2.0, 5, 1.0, c)
+
+
+@nb.njit(cache=True)
+def _terminal(n, vx, kk, thresh, wv, pm):
+    b = _LOW if abs(kk[n - 1]) < thresh else 0
+    pm[0, 0] += wv[_TERMINAL_LAT]
+    pm[1, 1] += wv[_TERMINAL_HEADING] + vx[n - 1] * vx[n - 1] * wv[b + 2]
+
+
+@nb.njit(cache=True)
+def _transition(ad, bd, t):
+    """T (5×6): z_{i+1} = T [z_i; u_i] + [Wd; 0; 0]."""
+    t[:, :] = 0.0
+    for r in range(3):
+        for c in range(3):
+            t[r, c] = ad[r, c]
+        t[r, 5] = bd[r]
+    t[3, 5] = 1.0
+    t[4, 3] = 1.0
+
+
+@nb.njit(cache=True)
+def riccati(z0, dt, vx, kk, smooth_k, wv, cfg, gains, quz_all, quu_all, tt_all, h_all):
+    """u_0 of the unconstrained MPC from z0 = [x0_delayed, prev, pprev]; log|det H|.
+
+    Fills ``gains`` (n×6: K_i, k_i), the pivots and the transitions for a forward pass.
+    """
+    n = vx.shape[0]
+    wheelbase, steer_lim, tau = cfg[C_WHEELBASE], cfg[C_STEER_LIM], cfg[C_STEER_TAU]
+    cp, thresh = cfg[C_PERIOD], cfg[C_LOW_THRESH]
+    ur = np.empty(n)
+    _feed_forward(n, smooth_k, wheelbase, cfg[C_ZERO_FF], ur)
+    pm = np.zeros((5, 5))
+    pv = np.zeros(5)
+    _terminal(n, vx, kk, thresh, wv, pm)
+    ad = np.empty((3, 3))
+    bd = np.empty(3)
+    wd = np.empty(3)
+    mm = np.empty((6, 6))
+    mv = np.empty(6)
+    tp = np.empty((6, 5))
+    ph = np.empty(5)
+    logdet = 0.0
+    for i in range(n - 1, -1, -1):
+        _discrete(vx[i], kk[i], dt, wheelbase, steer_lim, tau, ad, bd, wd)
+        t = tt_all[i]
+        _transition(ad, bd, t)
+        h_all[i, 0] = wd[0]
+        h_all[i, 1] = wd[1]
+        h_all[i, 2] = wd[2]
+        mm[:, :] = 0.0
+        mv[:] = 0.0
+        _stage(i, dt, cp, vx, kk, ur, thresh, wv, mm, mv)
+        # Tᵀ P
+        for r in range(6):
+            for c in range(5):
+                acc = 0.0
+                for q in range(5):
+                    acc += t[q, r] * pm[q, c]
+                tp[r, c] = acc
+        # M + Tᵀ P T and m + Tᵀ (P h + p)
+        for q in range(5):
+            acc = pv[q]
+            for c in range(3):
+                acc += pm[q, c] * wd[c]
+            ph[q] = acc
+        for r in range(6):
+            for c in range(6):
+                acc = mm[r, c]
+                for q in range(5):
+                    acc += tp[r, q] * t[q, c]
+                mm[r, c] = acc
+            acc = mv[r]
+            for q in range(5):
+                acc += t[q, r] * ph[q]
+            mv[r] = acc
+        quu = mm[5, 5]
+        if not quu > 0.0:
+            return np.nan, -np.inf
+        logdet += math.log(quu)
+        quu_all[i] = quu
+        for c in range(5):
+            quz_all[i, c] = mm[5, c]
+            gains[i, c] = -mm[5, c] / quu
+        gains[i, 5] = -mv[5] / quu
+        for r in range(5):
+            for c in range(5):
+                pm[r, c] = mm[r, c] - mm[5, r] * mm[5, c] / quu
+            pv[r] = mv[r] - mm[5, r] * mv[5] / quu
+    u0 = gains[0, 5]
+    for c in range(5):
+        u0 += gains[0, c] * z0[c]
+    return u0, logdet
+
+
+@nb.njit(cache=True)
+def weight_sensitivity(z0, dt, vx, kk, smooth_k, cfg, gains, quz_all, quu_all, tt_all, h_all,
+                       params, out):
+    """du_0/dw for the weights ``params`` (indices into PARAMETER_NAMES) after :func:`riccati`."""
+    n = vx.shape[0]
+    cp, thresh = cfg[C_PERIOD], cfg[C_LOW_THRESH]
+    ur = np.empty(n)
+    _feed_forward(n, smooth_k, cfg[C_WHEELBASE], cfg[C_ZERO_FF], ur)
+    # the optimal trajectory w̄_i = [z_i; u_i]
+    wbar = np.empty((n, 6))
+    z = z0.copy()
+    znext = np.empty(5)
+    for i in range(n):
+        u = gains[i, 5]
+        for c in range(5):
+            u += gains[i, c] * z[c]
+        for c in range(5):
+            wbar[i, c] = z[c]
+        wbar[i, 5] = u
+        t = tt_all[i]
+        for r in range(5):
+            acc = h_all[i, r] if r < 3 else 0.0
+            for c in range(6):
+                acc += t[r, c] * wbar[i, c]
+            znext[r] = acc
+        z[:] = znext
+    unit = np.zeros(18)
+    mm = np.empty((6, 6))
+    mv = np.empty(6)
+    pm = np.empty((5, 5))
+    pv = np.empty(5)
+    lin = np.empty(6)
+    for j in range(params.shape[0]):
+        unit[:] = 0.0
+        unit[params[j]] = 1.0
+        pm[:, :] = 0.0
+        _terminal(n, vx, kk, thresh, unit, pm)
+        for r in range(5):
+            acc = 0.0
+            for c in range(5):
+                acc += pm[r, c] * z[c]
+            pv[r] = acc
+        for i in range(n - 1, -1, -1):
+            mm[:, :] = 0.0
+            mv[:] = 0.0
+            _stage(i, dt, cp, vx, kk, ur, thresh, unit, mm, mv)
+            t = tt_all[i]
+            for r in range(6):
+                acc = mv[r]
+                for c in range(6):
+                    acc += mm[r, c] * wbar[i, c]
+                for q in range(5):
+                    acc += t[q, r] * pv[q]
+                lin[r] = acc
+            k = -lin[5] / quu_all[i]
+            for r in range(5):
+                pv[r] = lin[r] + quz_all[i, r] * k
+            if i == 0:
+                out[j] = k
+
+
+@dataclass(frozen=True, eq=False)
+class KernelInputs:
+    """The prepared reference and the settings as the compiled loop reads them."""
+
+    ref: PreparedReference
+    cfg: np.ndarray
+    start: np.ndarray  # d0, θ0, δ0
+    delay_steps: int
+
+
+def kernel_inputs(drive: DriveLog, settings: MpcSettings, plant: DelayLagPlant) -> KernelInputs:
+    """Everything weight-independent the kernel needs (computed once per drive and settings)."""
+    if settings.qp_solver_type != "unconstraint_fast":
+        raise ConfigError(
+            "the compiled Autoware MPC solves qp_solver_type unconstraint_fast only; "
+            "osqp runs in the NumPy reference (reference_run)"
+        )
+    lpf = Butterworth2dFilter(settings.ctrl_period, settings.steering_lpf_cutoff_hz)
+    lag = plant.dead_time / settings.ctrl_period
+    steps = math.floor(lag + 1e-9)
+    cfg = np.array(
+        [
+            settings.wheelbase,
+            settings.steer_lim,
+            settings.steer_tau,
+            math.radians(settings.zero_ff_steer_deg),
+            settings.low_curvature_thresh_curvature,
+            settings.ctrl_period,
+            lpf.b0,
+            lpf.b1,
+            lpf.b2,
+            lpf.a1,
+            lpf.a2,
+            float(steps),
+            max(lag - steps, 0.0),
+            math.exp(-settings.ctrl_period / plant.tau),
+            -1.0 if plant.rate_limit is None else plant.rate_limit * settings.ctrl_period,
+            plant.wheelbase,
+            plant.max_steer,
+        ]
+    )
+    start = np.array([drive.d[0], drive.theta[0], initial_steer(drive, plant)])
+    return KernelInputs(prepare_reference(drive, settings), cfg, start, settings.delay_steps)
+
+
+@nb.njit(cache=True)
+def _closed_loop(dt, vx, kk, dv, dk, th_now, v_mid, th_mid, cfg, start, wv, nd, params,
+                 grid, tangent):
+    """The loop of reference_run; with ``params`` non-empty also d(grid)/dw into ``tangent``."""
+    m_ticks = dt.shape[0]
+    n = vx.shape[1]
+    n_p = params.shape[0]
+    cp = cfg[C_PERIOD]
+    steer_lim = cfg[C_STEER_LIM]
+    b0, b1, b2, a1, a2 = cfg[C_B0], cfg[C_B1], cfg[C_B2], cfg[C_A1], cfg[C_A2]
+    lag_steps = int(cfg[C_LAG_STEPS])
+    alpha, decay, rate_step = cfg[C_LAG_ALPHA], cfg[C_LAG_DECAY], cfg[C_RATE_STEP]
+    plant_l, max_steer = cfg[C_PLANT_WHEELBASE], cfg[C_MAX_STEER]
+    steer0 = start[2]
+    # controller state and its tangents (column 0 the value, 1.. the weights')
+    width = 1 + n_p
+    buf = np.empty((max(nd, 1), width))
+    buf[:, :] = 0.0
+    buf[:, 0] = steer0
+    prev = np.zeros(width)
+    pprev = np.zeros(width)
+    clamped0 = min(max(steer0, -steer_lim), steer_lim)
+    prev[0] = clamped0
+    pprev[0] = clamped0
+    lpf = np.zeros((4, width))  # y1, y2, u1, u2
+    lpf[:, 0] = steer0
+    command = np.zeros(width)
+    command[0] = steer0
+    history = np.empty((m_ticks, width))
+    state = np.zeros((3, width))
+    state[:, 0] = start
+    grid[0, :] = start
+    for j in range(n_p):
+        for r in range(3):
+            tangent[0, r, j] = 0.0
+    gains = np.empty((n, 6))
+    quz = np.empty((n, 5))
+    quu = np.empty(n)
+    tt = np.empty((n, 5, 6))
+    hh = np.empty((n, 3))
+    ad = np.empty((3, 3))
+    bd = np.empty(3)
+    wd = np.empty(3)
+    z = np.zeros((5, width))
+    du = np.empty(max(n_p, 1))
+    first_failure = -1
+    failures = 0
+    for tick in range(m_ticks):
+        # x0 = [lat_err, yaw_err, steer]; delay compensation through the command buffer
+        for c in range(width):
+            z[0, c] = state[0, c]
+            z[1, c] = state[1, c]
+            z[2, c] = state[2, c]
+        z[1, 0] -= th_now[tick]
+        for i in range(nd):
+            _discrete(dv[tick, i], dk[tick, i], cp, cfg[C_WHEELBASE], steer_lim,
+                      cfg[C_STEER_TAU], ad, bd, wd)
+            for c in range(width):
+                x0 = z[0, c]
+                x1 = z[1, c]
+                x2 = z[2, c]
+                z[0, c] = ad[0, 0] * x0 + ad[0, 1] * x1 + ad[0, 2] * x2 + bd[0] * buf[i, c]
+                z[1, c] = ad[1, 1] * x1 + ad[1, 2] * x2 + bd[1] * buf[i, c]
+                z[2, c] = ad[2, 2] * x2 + bd[2] * buf[i, c]
+                if c == 0:
+                    z[0, c] += wd[0]
+                    z[1, c] += wd[1]
+                    z[2, c] += wd[2]
+        for c in range(width):
+            z[3, c] = prev[c]
+            z[4, c] = pprev[c]
+        u0, logdet = riccati(z[:, 0], dt[tick], vx[tick], kk[tick], kk[tick], wv, cfg, gains,
+                             quz, quu, tt, hh)
+        ok = math.isfinite(u0) and logdet >= math.log(1.0e-9)
+        if not ok:
+            if first_failure < 0:
+                first_failure = tick
+            failures += 1
+            # resetPrevResult: prev = pprev = the measured steering, clamped
+            prev[:] = state[2]
+            if not -steer_lim < state[2, 0] < steer_lim:
+                prev[:] = 0.0
+                prev[0] = min(max(state[2, 0], -steer_lim), steer_lim)
+            pprev[:] = prev
+        else:
+            if n_p > 0:
+                weight_sensitivity(z[:, 0], dt[tick], vx[tick], kk[tick], kk[tick], cfg, gains,
+                                   quz, quu, tt, hh, params, du)
+            raw = np.empty(width)
+            raw[0] = u0
+            for j in range(n_p):
+                acc = du[j]
+                for c in range(5):
+                    acc += gains[0, c] * z[c, 1 + j]
+                raw[1 + j] = acc
+            saturated = raw.copy()
+            if u0 > steer_lim or u0 < -steer_lim:
+                saturated[:] = 0.0
+                saturated[0] = min(max(u0, -steer_lim), steer_lim)
+            filtered = (b2 * lpf[3] + b1 * lpf[2] + b0 * saturated + a2 * lpf[1] + a1 * lpf[0])
+            lpf[1] = lpf[0]
+            lpf[0] = filtered
+            lpf[3] = lpf[2]
+            lpf[2] = saturated
+            for i in range(nd - 1):
+                buf[i] = buf[i + 1]
+            if nd > 0:
+                buf[nd - 1] = filtered
+            pprev[:] = prev
+            prev[:] = raw
+            command[:] = filtered
+        history[tick] = command
+        # the plant over one control period, fed the command sent dead_time earlier
+        newer_i = tick - lag_steps
+        older_i = newer_i - 1
+        cmd = np.zeros(width)
+        if newer_i >= 0:
+            cmd += (1.0 - alpha) * history[newer_i]
+        else:
+            cmd[0] += (1.0 - alpha) * steer0
+        if older_i >= 0:
+            cmd += alpha * history[older_i]
+        else:
+            cmd[0] += alpha * steer0
+        steer = state[2].copy()
+        new_steer = cmd + (steer - cmd) * decay
+        if rate_step >= 0.0:
+            if new_steer[0] > steer[0] + rate_step:
+                new_steer[:] = steer
+                new_steer[0] = steer[0] + rate_step
+            elif new_steer[0] < steer[0] - rate_step:
+                new_steer[:] = steer
+                new_steer[0] = steer[0] - rate_step
+        if new_steer[0] > max_steer or new_steer[0] < -max_steer:
+            value = min(max(new_steer[0], -max_steer), max_steer)
+            new_steer[:] = 0.0
+            new_steer[0] = value
+        mean_steer = 0.5 * (steer[0] + new_steer[0])
+        theta = state[1].copy()
+        sec2 = 1.0 + math.tan(mean_steer) ** 2
+        new_theta = theta.copy()
+        new_theta[0] = theta[0] + cp * v_mid[tick] * math.tan(mean_steer) / plant_l
+        for j in range(1, width):
+            new_theta[j] = theta[j] + cp * v_mid[tick] * sec2 / plant_l * 0.5 * (
+                steer[j] + new_steer[j]
+            )
+        angle = 0.5 * (theta[0] + new_theta[0]) - th_mid[tick]
+        new_d = state[0].copy()
+        new_d[0] = state[0, 0] + cp * v_mid[tick] * math.sin(angle)
+        for j in range(1, width):
+            new_d[j] = state[0, j] + cp * v_mid[tick] * math.cos(angle) * 0.5 * (
+                theta[j] + new_theta[j]
+            )
+        state[0] = new_d
+        state[1] = new_theta
+        state[2] = new_steer
+        for r in range(3):
+            grid[tick + 1, r] = state[r, 0]
+            for j in range(n_p):
+                tangent[tick + 1, r, j] = state[r, 1 + j]
+    return first_failure, failures
+
+
+def _indices(names: Sequence[str]) -> np.ndarray:
+    unknown = [name for name in names if name not in PARAMETER_NAMES]
+    if unknown:
+        raise ConfigError(f"not a weight of autoware_mpc: {', '.join(unknown)}")
+    return np.array([PARAMETER_NAMES.index(name) for name in names], dtype=np.int64)
+
+
+def _run(inputs: KernelInputs, weights: Mapping[str, float], params: np.ndarray):
+    ref = inputs.ref
+    m_ticks = ref.dt.shape[0]
+    grid = np.empty((m_ticks + 1, 3))
+    tangent = np.zeros((m_ticks + 1, 3, params.shape[0]))
+    first, count = _closed_loop(
+        ref.dt, ref.vx, ref.k, ref.delay_v, ref.delay_k, ref.heading_now, ref.v_mid,
+        ref.heading_mid, inputs.cfg, inputs.start, weight_vector(weights), inputs.delay_steps,
+        params, grid, tangent,
+    )
+    failure = None
+    if count:
+        failure = (
+            f"the MPC's QP failed at {count} control steps, first at t = "
+            f"{ref.ticks[first]:.2f} s"
+        )
+    return grid, tangent, failure
+
+
+def kernel_run(
+    drive: DriveLog, inputs: KernelInputs, weights: Mapping[str, float]
+) -> tuple[np.ndarray, np.ndarray, str | None]:
+    """As :func:`~.autoware_mpc.reference_run`: (states [d, θ, κ], steering δ, failure)."""
+    grid, _, failure = _run(inputs, weights, np.zeros(0, dtype=np.int64))
+    return _samples(drive, inputs, grid), np.interp(drive.t, inputs.ref.ticks, grid[:, 2]), failure
+
+
+def kernel_sensitivities(
+    drive: DriveLog, inputs: KernelInputs, weights: Mapping[str, float], names: Sequence[str]
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, str | None]:
+    """The run and d[d, θ, κ, δ]/dw per sample for the weights ``names``: (n, 4, len(names))."""
+    params = _indices(names)
+    grid, tangent, failure = _run(inputs, weights, params)
+    ticks, plant_l = inputs.ref.ticks, inputs.cfg[C_PLANT_WHEELBASE]
+    steer = np.interp(drive.t, ticks, grid[:, 2])
+    out = np.empty((drive.n_samples, 4, len(params)))
+    for j in range(len(params)):
+        for r in range(3):
+            out[:, r, j] = np.interp(drive.t, ticks, tangent[:, r, j])
+    out[:, 3] = out[:, 2]
+    out[:, 2] = out[:, 3] / (np.cos(steer) ** 2 * plant_l)[:, None]
+    return _samples(drive, inputs, grid), steer, out, failure
+
+
+def _samples(drive: DriveLog, inputs: KernelInputs, grid: np.ndarray) -> np.ndarray:
+    ticks, plant_l = inputs.ref.ticks, inputs.cfg[C_PLANT_WHEELBASE]
+    d = np.interp(drive.t, ticks, grid[:, 0])
+    theta = np.interp(drive.t, ticks, grid[:, 1])
+    kappa = np.tan(np.interp(drive.t, ticks, grid[:, 2])) / plant_l
+    return np.column_stack([d, theta, kappa])
