@@ -16,10 +16,6 @@ from lattune_core.components.autoware_params import (
     write_params,
 )
 
-from conftest import SHARED
-
-DEFAULTS = SHARED / "autoware" / "lateral_controller_defaults.param.yaml"
-
 
 def flat_items(text: str) -> list[tuple[str, object]]:
     """Every (dotted key, value) of the file's parameters, in the file's order."""
@@ -38,14 +34,19 @@ def flat_items(text: str) -> list[tuple[str, object]]:
 
 
 @pytest.fixture(scope="module")
-def defaults_text() -> str:
-    return DEFAULTS.read_text()
+def defaults_path(shared_data) -> Path:
+    return shared_data / "autoware" / "lateral_controller_defaults.param.yaml"
+
+
+@pytest.fixture(scope="module")
+def defaults_text(defaults_path) -> str:
+    return defaults_path.read_text()
 
 
 def test_the_defaults_read_and_written_back_keep_keys_order_values_and_comments(
-    defaults_text,
+    defaults_path, defaults_text
 ) -> None:
-    settings = read_params(DEFAULTS)
+    settings = read_params(defaults_path)
     assert settings.mpc_prediction_horizon == 50
     assert settings.mpc_weight_steer_acc == pytest.approx(1e-6)
     assert settings.steer_rate_lim_dps_list_by_curvature == (40.0, 50.0, 60.0)

@@ -637,7 +637,7 @@ def solve_osqp(
     with _OSQP_QUIET, contextlib.redirect_stdout(io.StringIO()):
         # OSQP prints "Polishing not needed" through Python's stdout even when not verbose;
         # the lock keeps threads from restoring each other's stdout in the wrong order.
-        result = solver.solve()
+        result = solver.solve(raise_error=False)  # a failed solve is a status, as in Autoware
     if result.info.status_val != 1 or np.isnan(result.x).any():
         return None
     return np.asarray(result.x, dtype=float)
@@ -833,10 +833,23 @@ __all__ = [
     "PARAMETERS",
     "PARAMETER_NAMES",
     "AutowareMpc",
+    "Butterworth2dFilter",
     "DelayLagPlant",
+    "MpcMatrix",
     "MpcSettings",
+    "PreparedReference",
+    "StepReference",
+    "StepResult",
     "WeightParameter",
+    "discrete_matrices",
+    "generate_mpc_matrix",
+    "initial_steer",
+    "prepare_reference",
+    "qp_terms",
     "reference_run",
+    "solve_osqp",
+    "solve_unconstraint_fast",
+    "steer_rate_limits",
     "weight_vector",
     "weights_from_params",
 ]
