@@ -776,17 +776,23 @@ def plant_step(
     return new_d, new_theta, new_steer
 
 
-def reference_run(
+@dataclass(frozen=True, eq=False)
+class LoopTrace:
+    """A closed loop on its control grid: the plant [d, θ, δ] at each tick, the commands."""
+
+    ticks: np.ndarray  # (M,)
+    grid: np.ndarray  # (M, 3): the plant's state at each tick
+    commands: np.ndarray  # (M-1,): the filtered command sent at each tick
+    failures: tuple[float, ...]  # the ticks whose QP failed (their command was held)
+
+
+def reference_loop(
     drive: DriveLog,
     settings: MpcSettings,
     weights: Mapping[str, float],
     plant: DelayLagPlant | None = None,
-) -> tuple[np.ndarray, np.ndarray, str | None]:
-    """The closed loop along ``drive``: (states [d, θ, κ] per sample, steering δ, failure).
-
-    ``failure`` says where the QP failed (the command was held there, as the node does),
-    None when every step solved.
-    """
+) -> LoopTrace:
+    """The closed loop along ``drive`` on the control grid (see :func:`reference_run`)."""
     plant = plant or DelayLagPlant()
     period = settings.ctrl_period
     ref = prepare_reference(drive, settings)
@@ -807,8 +813,25 @@ def reference_run(
         grid[j + 1] = plant_step(
             d, theta, steer, command, plant, period, float(ref.v_mid[j]), float(ref.heading_mid[j])
         )
-    states = _at_samples(drive, ref.ticks, grid, plant)
-    return states, np.interp(drive.t, ref.ticks, grid[:, 2]), _failure(failures)
+    return LoopTrace(ref.ticks, grid, history, tuple(failures))
+
+
+def reference_run(
+    drive: DriveLog,
+    settings: MpcSettings,
+    weights: Mapping[str, float],
+    plant: DelayLagPlant | None = None,
+) -> tuple[np.ndarray, np.ndarray, str | None]:
+    """The closed loop along ``drive``: (states [d, θ, κ] per sample, steering δ, failure).
+
+    ``failure`` says where the QP failed (the command was held there, as the node does),
+    None when every step solved.
+    """
+    plant = plant or DelayLagPlant()
+    trace = reference_loop(drive, settings, weights, plant)
+    states = _at_samples(drive, trace.ticks, trace.grid, plant)
+    steer = np.interp(drive.t, trace.ticks, trace.grid[:, 2])
+    return states, steer, _failure(list(trace.failures))
 
 
 def _at_samples(
@@ -835,6 +858,7 @@ __all__ = [
     "AutowareMpc",
     "Butterworth2dFilter",
     "DelayLagPlant",
+    "LoopTrace",
     "MpcMatrix",
     "MpcSettings",
     "PreparedReference",
@@ -846,6 +870,7 @@ __all__ = [
     "initial_steer",
     "prepare_reference",
     "qp_terms",
+    "reference_loop",
     "reference_run",
     "solve_osqp",
     "solve_unconstraint_fast",
