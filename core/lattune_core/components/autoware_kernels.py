@@ -71,16 +71,21 @@ _TERMINAL_LAT, _TERMINAL_HEADING = 16, 17
 @nb.njit(cache=True)
 def _discrete(v, curvature, dt, wheelbase, steer_lim, tau, ad, bd, wd):
     """calculateDiscreteMatrix with (I − dt/2 A)⁻¹ in closed form (it is upper triangular)."""
-    delta_r = math.atan(wheelbase * curvature)
+    lk = wheelbase * curvature
+    delta_r = math.atan(lk)
     if abs(delta_r) >= steer_lim:
         delta_r = steer_lim * (1.0 if delta_r > 0 else (-1.0 if delta_r < 0 else 0.0))
-    csq = 1.0 / (math.cos(delta_r) * math.cos(delta_r))
+        tan_r = math.tan(delta_r)
+        csq = 1.0 / (math.cos(delta_r) * math.cos(delta_r))
+    else:  # tan(atan(x)) = x and 1/cos²(atan(x)) = 1 + x², to the last bit or two
+        tan_r = lk
+        csq = 1.0 + lk * lk
     if abs(v) < 1e-4:
         v = 1e-4 * (1.0 if v >= 0 else -1.0)
     a01 = v
     a12 = v / wheelbase * csq
     a22 = -1.0 / tau
-    w1 = -v * curvature + v / wheelbase * (math.tan(delta_r) - delta_r * csq)
+    w1 = -v * curvature + v / wheelbase * (tan_r - delta_r * csq)
     h = 0.5 * dt
     c = 1.0 - h * a22
     # inv = [[1, h a01, h² a01 a12 / c], [0, 1, h a12 / c], [0, 0, 1 / c]]
@@ -116,57 +121,80 @@ def _feed_forward(n, smooth_k, wheelbase, zero_ff, ur):
 
 
 @nb.njit(cache=True)
-def _add_square(mm, mv, coef, i0, a0, i1, a1, i2, a2, c):
-    """½ coef (a·w + c)² with a's entries a0, a1, a2 at w's slots i0, i1, i2."""
-    idx = (i0, i1, i2)
-    val = (a0, a1, a2)
-    for p in range(3):
-        if val[p] == 0.0:
-            continue
-        mv[idx[p]] += coef * c * val[p]
-        for q in range(3):
-            mm[idx[p], idx[q]] += coef * val[p] * val[q]
-
-
-@nb.njit(cache=True)
 def _stage(i, dt, cp, vx, kk, ur, thresh, wv, mm, mv):
-    """Add stage i's cost in w = [lat, yaw, steer, u_{i−1}, u_{i−2}, u_i] (linear in wv)."""
+    """Add stage i's cost in w = [lat, yaw, steer, u_{i−1}, u_{i−2}, u_i] (linear in wv).
+
+    Each term is ½ q (a·w + c)², a a difference of inputs: written out, slot by slot.
+    """
+    inv_dt2 = 1.0 / (dt * dt)
     if i >= 1:
         vv = vx[i - 1] * vx[i - 1]
         b = _LOW if abs(kk[i - 1]) < thresh else 0
-        mm[0, 0] += wv[b + 0]
+        mm[0, 0] += wv[b + 0]  # Q of x_i (generateMPCMatrix's step i − 1)
         mm[1, 1] += wv[b + 1] + vv * wv[b + 2]
-        jerk = vv * wv[b + 5] / (dt * dt)
-        _add_square(mm, mv, jerk, 5, 1.0, 3, -1.0, 4, 0.0, 0.0)
+        q = vv * wv[b + 5] * inv_dt2  # lateral jerk on u_i − u_{i−1}
+        mm[5, 5] += q
+        mm[3, 3] += q
+        mm[3, 5] -= q
+        mm[5, 3] -= q
     vv = vx[i] * vx[i]
     b = _LOW if abs(kk[i]) < thresh else 0
-    r = wv[b + 3] + vv * wv[b + 4]
+    r = wv[b + 3] + vv * wv[b + 4]  # R on u_i − uref_i
     mm[5, 5] += r
-    mv[5] += -r * ur[i]
+    mv[5] -= r * ur[i]
     sr = wv[6]
     sa = wv[7]
     if i == 0:
+        # addSteerWeightR's ctrl_period terms on u_0 − uref_0, and addSteerWeightF's
         first = sr / (cp * cp) + sa / cp**4
         mm[5, 5] += first
-        mv[5] += -first * ur[0]
-        mv[5] += -2.0 * sr / (dt * dt) * 0.5  # addSteerWeightF, as written
-        cross_prev = sa * (-1.0 / cp**4 - 1.0 / (dt**3 * cp) - 1.0 / (dt * dt * cp * cp))
+        mv[5] -= first * ur[0]
+        mv[5] -= sr * inv_dt2  # -2 steer_rate / DT² · 0.5, as written (no previous input)
+        cross_prev = sa * (-1.0 / cp**4 - 1.0 / (dt**3 * cp) - inv_dt2 / (cp * cp))
         mm[5, 3] += cross_prev
         mm[3, 5] += cross_prev
         cross_pprev = sa * 0.5 / cp**4
         mm[5, 4] += cross_pprev
         mm[4, 5] += cross_pprev
-    else:
-        _add_square(mm, mv, sr / (dt * dt), 5, 1.0, 3, -1.0, 4, 0.0, -(ur[i] - ur[i - 1]))
-        if i == 1:
-            a = 1.0 + dt / cp
-            _add_square(mm, mv, sa / dt**4, 5, 1.0, 3, -a, 4, 0.0, -(ur[1] - a * ur[0]))
-            cross = sa / (dt**3 * cp)
-            mm[5, 4] += cross
-            mm[4, 5] += cross
-        else:
-            c = -(ur[i - 2] - 2.0 * ur[i - 1] + ur[i])
-            _add_square(mm, mv, sa / dt**4, 4, 1.0, 3, -2.0, 5, 1.0, c)
+        return
+    # steer rate on (u_i − uref_i) − (u_{i−1} − uref_{i−1})
+    q = sr * inv_dt2
+    c = -(ur[i] - ur[i - 1])
+    mm[5, 5] += q
+    mm[3, 3] += q
+    mm[3, 5] -= q
+    mm[5, 3] -= q
+    mv[5] += q * c
+    mv[3] -= q * c
+    q = sa * inv_dt2 * inv_dt2
+    if i == 1:
+        # steer acceleration of step 1: (e_1 − (1 + DT/ctrl_period) e_0) / DT², e = u − uref
+        a = 1.0 + dt / cp
+        c = -(ur[1] - a * ur[0])
+        mm[5, 5] += q
+        mm[3, 3] += q * a * a
+        mm[3, 5] -= q * a
+        mm[5, 3] -= q * a
+        mv[5] += q * c
+        mv[3] -= q * a * c
+        cross = sa / (dt**3 * cp)  # addSteerWeightF's prev term on u_1
+        mm[5, 4] += cross
+        mm[4, 5] += cross
+        return
+    # steer acceleration: e_{i−2} − 2 e_{i−1} + e_i
+    c = -(ur[i - 2] - 2.0 * ur[i - 1] + ur[i])
+    mm[4, 4] += q
+    mm[3, 3] += 4.0 * q
+    mm[5, 5] += q
+    mm[3, 4] -= 2.0 * q
+    mm[4, 3] -= 2.0 * q
+    mm[4, 5] += q
+    mm[5, 4] += q
+    mm[3, 5] -= 2.0 * q
+    mm[5, 3] -= 2.0 * q
+    mv[4] += q * c
+    mv[3] -= 2.0 * q * c
+    mv[5] += q * c
 
 
 @nb.njit(cache=True)
@@ -177,85 +205,94 @@ def _terminal(n, vx, kk, thresh, wv, pm):
 
 
 @nb.njit(cache=True)
-def _transition(ad, bd, t):
-    """T (5×6): z_{i+1} = T [z_i; u_i] + [Wd; 0; 0]."""
-    t[:, :] = 0.0
-    for r in range(3):
+def _times_t(ad, bd, pm, pt):
+    """P T (5×6) for T = [[Ad, 0, 0, Bd], [0, 0, 0, 0, 0, 1], [0, 0, 0, 1, 0, 0]]."""
+    for r in range(5):
         for c in range(3):
-            t[r, c] = ad[r, c]
-        t[r, 5] = bd[r]
-    t[3, 5] = 1.0
-    t[4, 3] = 1.0
+            pt[r, c] = pm[r, 0] * ad[0, c] + pm[r, 1] * ad[1, c] + pm[r, 2] * ad[2, c]
+        pt[r, 3] = pm[r, 4]
+        pt[r, 4] = 0.0
+        pt[r, 5] = pm[r, 0] * bd[0] + pm[r, 1] * bd[1] + pm[r, 2] * bd[2] + pm[r, 3]
 
 
 @nb.njit(cache=True)
-def riccati(z0, dt, vx, kk, smooth_k, wv, cfg, gains, quz_all, quu_all, tt_all, h_all):
-    """u_0 of the unconstrained MPC from z0 = [x0_delayed, prev, pprev]; log|det H|.
+def _t_times(ad, bd, g, out):
+    """Tᵀ g for a 5-vector g (the same T)."""
+    for c in range(3):
+        out[c] = ad[0, c] * g[0] + ad[1, c] * g[1] + ad[2, c] * g[2]
+    out[3] = g[4]
+    out[4] = 0.0
+    out[5] = bd[0] * g[0] + bd[1] * g[1] + bd[2] * g[2] + g[3]
 
-    Fills ``gains`` (n×6: K_i, k_i), the pivots and the transitions for a forward pass.
+
+@nb.njit(cache=True)
+def _step_t(ad, bd, wd, w, out):
+    """z_{i+1} = T w + [Wd; 0; 0]."""
+    for r in range(3):
+        out[r] = ad[r, 0] * w[0] + ad[r, 1] * w[1] + ad[r, 2] * w[2] + bd[r] * w[5] + wd[r]
+    out[3] = w[5]
+    out[4] = w[3]
+
+
+@nb.njit(cache=True)
+def riccati(z0, dt, vx, kk, wv, cfg, ur, ad_all, bd_all, wd_all, gains, quz_all, quu_all, work):
+    """u_0 of the unconstrained MPC from z0 = [x0_delayed, prev, pprev], and log det H.
+
+    Keeps each stage's model (``ad_all`` …), gains and pivots for :func:`weight_sensitivity`.
+    ``work`` is scratch space (at least 6×6 + 6×5 + 5×5 + 6 + 5 + 5 floats).
     """
     n = vx.shape[0]
     wheelbase, steer_lim, tau = cfg[C_WHEELBASE], cfg[C_STEER_LIM], cfg[C_STEER_TAU]
     cp, thresh = cfg[C_PERIOD], cfg[C_LOW_THRESH]
-    ur = np.empty(n)
-    _feed_forward(n, smooth_k, wheelbase, cfg[C_ZERO_FF], ur)
-    pm = np.zeros((5, 5))
-    pv = np.zeros(5)
+    _feed_forward(n, kk, wheelbase, cfg[C_ZERO_FF], ur)
+    mm = work[:36].reshape(6, 6)
+    pt = work[36:66].reshape(5, 6)
+    pm = work[66:91].reshape(5, 5)
+    mv = work[91:97]
+    pv = work[97:102]
+    g = work[102:107]
+    pm[:, :] = 0.0
+    pv[:] = 0.0
     _terminal(n, vx, kk, thresh, wv, pm)
-    ad = np.empty((3, 3))
-    bd = np.empty(3)
-    wd = np.empty(3)
-    mm = np.empty((6, 6))
-    mv = np.empty(6)
-    tp = np.empty((6, 5))
-    ph = np.empty(5)
     logdet = 0.0
     for i in range(n - 1, -1, -1):
+        ad, bd, wd = ad_all[i], bd_all[i], wd_all[i]
         _discrete(vx[i], kk[i], dt, wheelbase, steer_lim, tau, ad, bd, wd)
-        t = tt_all[i]
-        _transition(ad, bd, t)
-        h_all[i, 0] = wd[0]
-        h_all[i, 1] = wd[1]
-        h_all[i, 2] = wd[2]
-        mm[:, :] = 0.0
-        mv[:] = 0.0
-        _stage(i, dt, cp, vx, kk, ur, thresh, wv, mm, mv)
-        # Tᵀ P
+        # Tᵀ P T (upper triangle, mirrored) and Tᵀ (P h + p), then the stage's own cost
+        _times_t(ad, bd, pm, pt)
         for r in range(6):
-            for c in range(5):
-                acc = 0.0
-                for q in range(5):
-                    acc += t[q, r] * pm[q, c]
-                tp[r, c] = acc
-        # M + Tᵀ P T and m + Tᵀ (P h + p)
-        for q in range(5):
-            acc = pv[q]
-            for c in range(3):
-                acc += pm[q, c] * wd[c]
-            ph[q] = acc
-        for r in range(6):
-            for c in range(6):
-                acc = mm[r, c]
-                for q in range(5):
-                    acc += tp[r, q] * t[q, c]
+            for c in range(r, 6):
+                if r < 3:
+                    acc = ad[0, r] * pt[0, c] + ad[1, r] * pt[1, c] + ad[2, r] * pt[2, c]
+                elif r == 3:
+                    acc = pt[4, c]
+                elif r == 4:
+                    acc = 0.0  # T's column 4 is zero
+                else:
+                    acc = bd[0] * pt[0, c] + bd[1] * pt[1, c] + bd[2] * pt[2, c] + pt[3, c]
                 mm[r, c] = acc
-            acc = mv[r]
-            for q in range(5):
-                acc += t[q, r] * ph[q]
-            mv[r] = acc
+                mm[c, r] = acc
+        for q in range(5):
+            g[q] = pv[q] + pm[q, 0] * wd[0] + pm[q, 1] * wd[1] + pm[q, 2] * wd[2]
+        _t_times(ad, bd, g, mv)
+        _stage(i, dt, cp, vx, kk, ur, thresh, wv, mm, mv)
         quu = mm[5, 5]
         if not quu > 0.0:
             return np.nan, -np.inf
         logdet += math.log(quu)
         quu_all[i] = quu
+        inv = 1.0 / quu
         for c in range(5):
             quz_all[i, c] = mm[5, c]
-            gains[i, c] = -mm[5, c] / quu
-        gains[i, 5] = -mv[5] / quu
+            gains[i, c] = -mm[5, c] * inv
+        gains[i, 5] = -mv[5] * inv
         for r in range(5):
-            for c in range(5):
-                pm[r, c] = mm[r, c] - mm[5, r] * mm[5, c] / quu
-            pv[r] = mv[r] - mm[5, r] * mv[5] / quu
+            scaled = mm[5, r] * inv
+            for c in range(r, 5):
+                value = mm[r, c] - scaled * mm[5, c]
+                pm[r, c] = value
+                pm[c, r] = value
+            pv[r] = mv[r] - scaled * mv[5]
     u0 = gains[0, 5]
     for c in range(5):
         u0 += gains[0, c] * z0[c]
@@ -263,59 +300,48 @@ def riccati(z0, dt, vx, kk, smooth_k, wv, cfg, gains, quz_all, quu_all, tt_all, 
 
 
 @nb.njit(cache=True)
-def weight_sensitivity(z0, dt, vx, kk, smooth_k, cfg, gains, quz_all, quu_all, tt_all, h_all,
-                       params, out):
-    """du_0/dw for the weights ``params`` (indices into PARAMETER_NAMES) after :func:`riccati`."""
+def weight_sensitivity(z0, dt, vx, kk, cfg, ur, ad_all, bd_all, wd_all, gains, quz_all,
+                       quu_all, params, out, work):
+    """du_0/dw for the weights ``params`` (indices into PARAMETER_NAMES) after :func:`riccati`.
+
+    ``work`` is scratch space (at least n×6 + 107 floats).
+    """
     n = vx.shape[0]
     cp, thresh = cfg[C_PERIOD], cfg[C_LOW_THRESH]
-    ur = np.empty(n)
-    _feed_forward(n, smooth_k, cfg[C_WHEELBASE], cfg[C_ZERO_FF], ur)
-    # the optimal trajectory w̄_i = [z_i; u_i]
-    wbar = np.empty((n, 6))
-    z = z0.copy()
-    znext = np.empty(5)
+    wbar = work[: 6 * n].reshape(n, 6)  # the optimal trajectory w̄_i = [z_i; u_i]
+    rest = work[6 * n :]
+    mm = rest[:36].reshape(6, 6)
+    pm = rest[36:61].reshape(5, 5)
+    mv = rest[61:67]
+    pv = rest[67:72]
+    lin = rest[72:78]
+    z = rest[78:83]
+    unit = rest[83:101]
+    z[:] = z0
     for i in range(n):
         u = gains[i, 5]
         for c in range(5):
             u += gains[i, c] * z[c]
-        for c in range(5):
             wbar[i, c] = z[c]
         wbar[i, 5] = u
-        t = tt_all[i]
-        for r in range(5):
-            acc = h_all[i, r] if r < 3 else 0.0
-            for c in range(6):
-                acc += t[r, c] * wbar[i, c]
-            znext[r] = acc
-        z[:] = znext
-    unit = np.zeros(18)
-    mm = np.empty((6, 6))
-    mv = np.empty(6)
-    pm = np.empty((5, 5))
-    pv = np.empty(5)
-    lin = np.empty(6)
+        _step_t(ad_all[i], bd_all[i], wd_all[i], wbar[i], z)
     for j in range(params.shape[0]):
         unit[:] = 0.0
         unit[params[j]] = 1.0
         pm[:, :] = 0.0
         _terminal(n, vx, kk, thresh, unit, pm)
         for r in range(5):
-            acc = 0.0
-            for c in range(5):
-                acc += pm[r, c] * z[c]
-            pv[r] = acc
+            pv[r] = pm[r, 0] * z[0] + pm[r, 1] * z[1] + pm[r, 2] * z[2]
         for i in range(n - 1, -1, -1):
             mm[:, :] = 0.0
             mv[:] = 0.0
             _stage(i, dt, cp, vx, kk, ur, thresh, unit, mm, mv)
-            t = tt_all[i]
+            _t_times(ad_all[i], bd_all[i], pv, lin)
             for r in range(6):
                 acc = mv[r]
                 for c in range(6):
                     acc += mm[r, c] * wbar[i, c]
-                for q in range(5):
-                    acc += t[q, r] * pv[q]
-                lin[r] = acc
+                lin[r] += acc
             k = -lin[5] / quu_all[i]
             for r in range(5):
                 pv[r] = lin[r] + quz_all[i, r] * k
@@ -406,8 +432,11 @@ def _closed_loop(dt, vx, kk, dv, dk, th_now, v_mid, th_mid, cfg, start, wv, nd, 
     gains = np.empty((n, 6))
     quz = np.empty((n, 5))
     quu = np.empty(n)
-    tt = np.empty((n, 5, 6))
-    hh = np.empty((n, 3))
+    ur = np.empty(n)
+    ad_all = np.empty((n, 3, 3))
+    bd_all = np.empty((n, 3))
+    wd_all = np.empty((n, 3))
+    work = np.empty(6 * n + 128)
     ad = np.empty((3, 3))
     bd = np.empty(3)
     wd = np.empty(3)
@@ -439,8 +468,8 @@ def _closed_loop(dt, vx, kk, dv, dk, th_now, v_mid, th_mid, cfg, start, wv, nd, 
         for c in range(width):
             z[3, c] = prev[c]
             z[4, c] = pprev[c]
-        u0, logdet = riccati(z[:, 0], dt[tick], vx[tick], kk[tick], kk[tick], wv, cfg, gains,
-                             quz, quu, tt, hh)
+        u0, logdet = riccati(z[:, 0], dt[tick], vx[tick], kk[tick], wv, cfg, ur, ad_all,
+                             bd_all, wd_all, gains, quz, quu, work)
         ok = math.isfinite(u0) and logdet >= math.log(1.0e-9)
         if not ok:
             if first_failure < 0:
@@ -454,8 +483,8 @@ def _closed_loop(dt, vx, kk, dv, dk, th_now, v_mid, th_mid, cfg, start, wv, nd, 
             pprev[:] = prev
         else:
             if n_p > 0:
-                weight_sensitivity(z[:, 0], dt[tick], vx[tick], kk[tick], kk[tick], cfg, gains,
-                                   quz, quu, tt, hh, params, du)
+                weight_sensitivity(z[:, 0], dt[tick], vx[tick], kk[tick], cfg, ur, ad_all,
+                                   bd_all, wd_all, gains, quz, quu, params, du, work)
             raw = np.empty(width)
             raw[0] = u0
             for j in range(n_p):
