@@ -7,8 +7,9 @@ stop, and how a closed-loop run scales with drive length (time and peak memory,
 each length in a fresh process so the peaks do not mix), the import of a
 ROS 2 bag per recorded hour (``--only import`` runs that section alone), and one
 evaluation of a fleet of 200 drives serial, threaded and on Dask (:mod:`.bench_fleet`,
-``--only fleet``). Timings are medians of repeated runs; numba's compilation is done
-before any timing.
+``--only fleet``), and the Autoware MPC component's kernel, reference and 1 h tune
+(:mod:`.bench_autoware`, ``--only autoware``). Timings are medians of repeated runs;
+numba's compilation is done before any timing.
 """
 
 from __future__ import annotations
@@ -365,13 +366,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", type=Path, help="also write the figures to this file")
     parser.add_argument(
         "--only",
-        choices=["campaign", "global", "import", "fleet"],
+        choices=["campaign", "global", "import", "fleet", "autoware"],
         help="run only this section (and print JSON)",
     )
     args = parser.parse_args(argv)
     import_minutes = 5.0 if args.quick else 20.0
     if args.only == "import":  # needs neither the sample logs nor a compiled planner
         print(json.dumps({"import": bench_import(import_minutes)}, indent=2))
+        return 0
+    if args.only == "autoware":  # its own drives and kernel
+        from .bench_autoware import bench_autoware
+        from .bench_autoware import report_rows as autoware_rows
+
+        section = {"autoware": bench_autoware(args.quick)}
+        for measure, value in autoware_rows(section):
+            print(f"{measure}: {value}", file=sys.stderr)
+        print(json.dumps(section, indent=2))
         return 0
     test_track = load_drive_log(SAMPLES / "test_track.mcap")
     planted = load_drive_log(SAMPLES / "planted.mcap")
