@@ -100,7 +100,12 @@ def first_step(path: ReferencePath, s0: float, solver: str):
     """calculateMPC once for the car at arc length s0, on the path, heading along it, 1 m/s."""
     t = 0.1 * np.arange(3)
     drive = drive_from_arrays(
-        t, s=s0 + t, v=np.ones(3), d=np.zeros(3), theta=np.zeros(3), kappa=np.zeros(3),
+        t,
+        s=s0 + t,
+        v=np.ones(3),
+        d=np.zeros(3),
+        theta=np.zeros(3),
+        kappa=np.zeros(3),
         reference=path,
     )
     settings = mpc_test_settings(solver)

@@ -58,8 +58,9 @@ def town_drive(duration_s: float, rate_hz: float = 10.0) -> DriveLog:
 
 def recorded(drive: DriveLog, seed: int = 3) -> DriveLog:
     """``drive`` as the kernel with the planted weights drives it, with white sensor noise."""
-    states, _, failure = kernel_run(drive, kernel_inputs(drive, SETTINGS, DelayLagPlant()),
-                                    PLANTED_AUTOWARE_WEIGHTS)
+    states, _, failure = kernel_run(
+        drive, kernel_inputs(drive, SETTINGS, DelayLagPlant()), PLANTED_AUTOWARE_WEIGHTS
+    )
     if failure is not None:
         raise RuntimeError(f"bench drive: {failure}")
     rng = np.random.default_rng(seed)
@@ -68,9 +69,7 @@ def recorded(drive: DriveLog, seed: int = 3) -> DriveLog:
     return drive_from_arrays(drive.t, drive.s, drive.v, *noisy.T, drive.references[0])
 
 
-def fit(
-    drive: DriveLog, free: Sequence[str] = DEFAULT_FREE, max_nfev: int = 40
-) -> dict[str, Any]:
+def fit(drive: DriveLog, free: Sequence[str] = DEFAULT_FREE, max_nfev: int = 40) -> dict[str, Any]:
     """LM on the residuals [d, θ, κ] from Autoware's defaults, the kernel's exact Jacobian."""
     inputs = kernel_inputs(drive, SETTINGS, DelayLagPlant())
     measured = np.column_stack([drive.d, drive.theta, drive.kappa])
@@ -92,9 +91,7 @@ def fit(
     start = time.perf_counter()
     p0 = bounds.to_free(np.array([DEFAULTS[n] for n in free]))
     result = least_squares(residuals, p0, jac=jacobian, method="lm", max_nfev=max_nfev)
-    planted = (
-        kernel_run(drive, inputs, PLANTED_AUTOWARE_WEIGHTS)[0] - measured
-    )[1:].ravel()
+    planted = (kernel_run(drive, inputs, PLANTED_AUTOWARE_WEIGHTS)[0] - measured)[1:].ravel()
     return {
         "tune_s": time.perf_counter() - start,
         "nfev": int(result.nfev),
@@ -125,12 +122,12 @@ def bench_autoware(quick: bool) -> dict[str, Any]:
     kernel_sensitivities(short, kernel_inputs(short, SETTINGS, plant), DEFAULTS, free)  # compile
     repeats = 3 if quick else 7
     out: dict[str, Any] = {"horizon": SETTINGS.horizon, "ctrl_period_s": SETTINGS.ctrl_period}
-    out["kernel_us_per_step"] = 1e6 * _median(
-        lambda: kernel_run(medium, inputs, DEFAULTS), repeats
-    ) / steps
-    out["kernel_sensitivities_us_per_step"] = 1e6 * _median(
-        lambda: kernel_sensitivities(medium, inputs, DEFAULTS, free), repeats
-    ) / steps
+    out["kernel_us_per_step"] = (
+        1e6 * _median(lambda: kernel_run(medium, inputs, DEFAULTS), repeats) / steps
+    )
+    out["kernel_sensitivities_us_per_step"] = (
+        1e6 * _median(lambda: kernel_sensitivities(medium, inputs, DEFAULTS, free), repeats) / steps
+    )
     out["sensitivity_weights"] = free
     short_steps = len(kernel_inputs(short, SETTINGS, plant).ref.dt)
     for solver in ("unconstraint_fast", "osqp"):

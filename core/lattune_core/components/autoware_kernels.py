@@ -300,8 +300,9 @@ def riccati(z0, dt, vx, kk, wv, cfg, ur, ad_all, bd_all, wd_all, gains, quz_all,
 
 
 @nb.njit(cache=True)
-def weight_sensitivity(z0, dt, vx, kk, cfg, ur, ad_all, bd_all, wd_all, gains, quz_all,
-                       quu_all, params, out, work):
+def weight_sensitivity(
+    z0, dt, vx, kk, cfg, ur, ad_all, bd_all, wd_all, gains, quz_all, quu_all, params, out, work
+):
     """du_0/dw for the weights ``params`` (indices into PARAMETER_NAMES) after :func:`riccati`.
 
     ``work`` is scratch space (at least n×6 + 107 floats).
@@ -395,8 +396,9 @@ def kernel_inputs(drive: DriveLog, settings: MpcSettings, plant: DelayLagPlant) 
 
 
 @nb.njit(cache=True)
-def _closed_loop(dt, vx, kk, dv, dk, th_now, v_mid, th_mid, cfg, start, wv, nd, params,
-                 grid, tangent):
+def _closed_loop(
+    dt, vx, kk, dv, dk, th_now, v_mid, th_mid, cfg, start, wv, nd, params, grid, tangent
+):
     """The loop of reference_run; with ``params`` non-empty also d(grid)/dw into ``tangent``."""
     m_ticks = dt.shape[0]
     n = vx.shape[1]
@@ -452,8 +454,17 @@ def _closed_loop(dt, vx, kk, dv, dk, th_now, v_mid, th_mid, cfg, start, wv, nd, 
             z[2, c] = state[2, c]
         z[1, 0] -= th_now[tick]
         for i in range(nd):
-            _discrete(dv[tick, i], dk[tick, i], cp, cfg[C_WHEELBASE], steer_lim,
-                      cfg[C_STEER_TAU], ad, bd, wd)
+            _discrete(
+                dv[tick, i],
+                dk[tick, i],
+                cp,
+                cfg[C_WHEELBASE],
+                steer_lim,
+                cfg[C_STEER_TAU],
+                ad,
+                bd,
+                wd,
+            )
             for c in range(width):
                 x0 = z[0, c]
                 x1 = z[1, c]
@@ -468,8 +479,22 @@ def _closed_loop(dt, vx, kk, dv, dk, th_now, v_mid, th_mid, cfg, start, wv, nd, 
         for c in range(width):
             z[3, c] = prev[c]
             z[4, c] = pprev[c]
-        u0, logdet = riccati(z[:, 0], dt[tick], vx[tick], kk[tick], wv, cfg, ur, ad_all,
-                             bd_all, wd_all, gains, quz, quu, work)
+        u0, logdet = riccati(
+            z[:, 0],
+            dt[tick],
+            vx[tick],
+            kk[tick],
+            wv,
+            cfg,
+            ur,
+            ad_all,
+            bd_all,
+            wd_all,
+            gains,
+            quz,
+            quu,
+            work,
+        )
         ok = math.isfinite(u0) and logdet >= math.log(1.0e-9)
         if not ok:
             if first_failure < 0:
@@ -483,8 +508,23 @@ def _closed_loop(dt, vx, kk, dv, dk, th_now, v_mid, th_mid, cfg, start, wv, nd, 
             pprev[:] = prev
         else:
             if n_p > 0:
-                weight_sensitivity(z[:, 0], dt[tick], vx[tick], kk[tick], cfg, ur, ad_all,
-                                   bd_all, wd_all, gains, quz, quu, params, du, work)
+                weight_sensitivity(
+                    z[:, 0],
+                    dt[tick],
+                    vx[tick],
+                    kk[tick],
+                    cfg,
+                    ur,
+                    ad_all,
+                    bd_all,
+                    wd_all,
+                    gains,
+                    quz,
+                    quu,
+                    params,
+                    du,
+                    work,
+                )
             raw = np.empty(width)
             raw[0] = u0
             for j in range(n_p):
@@ -496,7 +536,7 @@ def _closed_loop(dt, vx, kk, dv, dk, th_now, v_mid, th_mid, cfg, start, wv, nd, 
             if u0 > steer_lim or u0 < -steer_lim:
                 saturated[:] = 0.0
                 saturated[0] = min(max(u0, -steer_lim), steer_lim)
-            filtered = (b2 * lpf[3] + b1 * lpf[2] + b0 * saturated + a2 * lpf[1] + a1 * lpf[0])
+            filtered = b2 * lpf[3] + b1 * lpf[2] + b0 * saturated + a2 * lpf[1] + a1 * lpf[0]
             lpf[1] = lpf[0]
             lpf[0] = filtered
             lpf[3] = lpf[2]
@@ -573,15 +613,26 @@ def _run(inputs: KernelInputs, weights: Mapping[str, float], params: np.ndarray)
     grid = np.empty((m_ticks + 1, 3))
     tangent = np.zeros((m_ticks + 1, 3, params.shape[0]))
     first, count = _closed_loop(
-        ref.dt, ref.vx, ref.k, ref.delay_v, ref.delay_k, ref.heading_now, ref.v_mid,
-        ref.heading_mid, inputs.cfg, inputs.start, weight_vector(weights), inputs.delay_steps,
-        params, grid, tangent,
+        ref.dt,
+        ref.vx,
+        ref.k,
+        ref.delay_v,
+        ref.delay_k,
+        ref.heading_now,
+        ref.v_mid,
+        ref.heading_mid,
+        inputs.cfg,
+        inputs.start,
+        weight_vector(weights),
+        inputs.delay_steps,
+        params,
+        grid,
+        tangent,
     )
     failure = None
     if count:
         failure = (
-            f"the MPC's QP failed at {count} control steps, first at t = "
-            f"{ref.ticks[first]:.2f} s"
+            f"the MPC's QP failed at {count} control steps, first at t = {ref.ticks[first]:.2f} s"
         )
     return grid, tangent, failure
 

@@ -512,7 +512,11 @@ def _add_steer_weight_r(
 
 
 def _add_steer_weight_f(
-    f: np.ndarray, dt: float, settings: MpcSettings, w: Mapping[str, float], prev: float,
+    f: np.ndarray,
+    dt: float,
+    settings: MpcSettings,
+    w: Mapping[str, float],
+    prev: float,
     pprev: float,
 ) -> None:
     """MPC::addSteerWeightF, as written (its steer-rate term has no previous input)."""
@@ -698,7 +702,9 @@ class AutowareMpc:
         x = x0.reshape(3, 1)
         for i, u in enumerate(self.input_buffer):
             ad, bd, _, wd = discrete_matrices(
-                float(ref.delay_v[i]), float(ref.delay_k[i]), self.settings.ctrl_period,
+                float(ref.delay_v[i]),
+                float(ref.delay_k[i]),
+                self.settings.ctrl_period,
                 self.settings,
             )
             x = ad @ x + bd * u + wd
