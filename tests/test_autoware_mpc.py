@@ -243,6 +243,26 @@ def test_the_kernel_runs_the_reference_loop_to_1e9(params, busy_settings) -> Non
     assert np.abs(steer).max() > 0.01  # the loop did steer
 
 
+@pytest.mark.parametrize(
+    ("plant", "input_delay"),
+    [
+        (DelayLagPlant(dead_time=0.0, tau=0.1), 0.0),  # no buffer at all
+        (DelayLagPlant(), 0.24),  # the sample vehicle: dead time of whole periods
+        (DelayLagPlant(dead_time=0.4, tau=0.5, max_steer=0.05), 0.1),  # saturating
+    ],
+)
+def test_the_kernel_agrees_for_other_plants_and_delays(params, plant, input_delay) -> None:
+    drive = chicane(seconds=3.0, offset=0.5)
+    settings = MpcSettings.from_params(
+        params.replace({"qp_solver_type": "unconstraint_fast", "input_delay": input_delay})
+    )
+    weights = busy_weights(params)
+    states, steer, _ = reference_run(drive, settings, weights, plant)
+    k_states, k_steer, _ = kernel_run(drive, kernel_inputs(drive, settings, plant), weights)
+    np.testing.assert_allclose(k_states, states, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(k_steer, steer, rtol=0, atol=1e-9)
+
+
 def test_a_failed_solve_is_reported_and_the_command_held(params) -> None:
     drive = chicane(seconds=1.0, offset=0.5)
     settings = MpcSettings.from_params(params.replace({"qp_solver_type": "unconstraint_fast"}))

@@ -395,7 +395,7 @@ def kernel_inputs(drive: DriveLog, settings: MpcSettings, plant: DelayLagPlant) 
     return KernelInputs(prepare_reference(drive, settings), cfg, start, settings.delay_steps)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, nogil=True)  # threads run drives at once
 def _closed_loop(
     dt, vx, kk, dv, dk, th_now, v_mid, th_mid, cfg, start, wv, nd, params, grid, tangent
 ):

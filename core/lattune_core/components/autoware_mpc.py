@@ -53,7 +53,9 @@ Different from Autoware (re-simulation along a lattune :class:`~lattune_core.dri
   initial steering (Autoware starts the buffer at zeros and the filter at rest);
 - everything is double precision (the node rounds the command to float32);
 - ``use_steer_prediction`` is not modelled (false in the defaults): the measured steering
-  is the plant's.
+  is the plant's;
+- forward driving only (mpc.cpp's sign_vx is +1), and getData's "path is too short" never
+  fires, the reference going on past the recording's end.
 
 The plant (:class:`DelayLagPlant`): steering with a dead time and a first-order lag
 (optionally rate-limited) driving a kinematic bicycle at the rear axle,
