@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 
@@ -294,6 +295,27 @@ def test_the_kernels_sensitivities_are_the_central_differences(params, busy_sett
         scale = np.abs(central).max()
         assert scale > 0
         assert np.abs(sens[:, :, j] - central).max() <= 1e-5 * scale, name
+
+
+def test_the_plants_sensitivities_are_the_central_differences(params, busy_settings) -> None:
+    drive = chicane(seconds=4.0, offset=0.5)
+    weights = busy_weights(params)
+    plant = DelayLagPlant(dead_time=0.25, tau=0.27)  # between whole periods: smooth there
+    _, _, sens, _ = kernel_sensitivities(
+        drive, kernel_inputs(drive, busy_settings, plant), weights, ["dead_time", "tau"]
+    )
+    for j, name in enumerate(("dead_time", "tau")):
+        h = 1e-6
+        runs = []
+        for sign in (1.0, -1.0):
+            shifted = dataclasses.replace(plant, **{name: getattr(plant, name) + sign * h})
+            states, steer, _ = kernel_run(
+                drive, kernel_inputs(drive, busy_settings, shifted), weights
+            )
+            runs.append(np.column_stack([states, steer]))
+        central = (runs[0] - runs[1]) / (2 * h)
+        assert np.abs(central).max() > 0
+        assert np.abs(sens[:, :, j] - central).max() <= 1e-5 * np.abs(central).max(), name
 
 
 def test_the_kernel_refuses_the_osqp_solver(params) -> None:

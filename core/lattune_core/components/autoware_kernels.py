@@ -15,7 +15,8 @@ Every weight enters the stage costs linearly, so dU/dp solves the same LQ with t
 linear terms M_i^p w̄_i + m_i^p (w̄ the optimal trajectory, M^p, m^p the weight's own
 stage cost): one more backward pass of vectors per weight, no new factorisation. With
 du_0/dz_0 = K_0 this gives the exact forward sensitivities of the closed loop through
-the solve, the clamp, the low-pass filter, the delay buffer and the plant.
+the solve, the clamp, the low-pass filter, the delay buffer and the plant; and with respect
+to the plant's dead time and τ (through the actuator only).
 
 What is simulated is :func:`~.autoware_mpc.reference_run`'s loop (same prepared
 reference, same plant); the tests hold the two to 1e-9. Only ``unconstraint_fast``:
@@ -65,7 +66,11 @@ _TERMINAL_LAT, _TERMINAL_HEADING = 16, 17
     C_RATE_STEP,
     C_PLANT_WHEELBASE,
     C_MAX_STEER,
-) = range(17)
+    C_PLANT_TAU,
+) = range(18)
+# The plant's parameters after the weights in a sensitivity request.
+PLANT_PARAMETER_NAMES = ("dead_time", "tau")
+_DEAD_TIME, _TAU = 18, 19
 
 
 @nb.njit(cache=True)
@@ -327,6 +332,9 @@ def weight_sensitivity(
         wbar[i, 5] = u
         _step_t(ad_all[i], bd_all[i], wd_all[i], wbar[i], z)
     for j in range(params.shape[0]):
+        if params[j] >= _DEAD_TIME:
+            out[j] = 0.0  # a plant parameter: the controller does not see it
+            continue
         unit[:] = 0.0
         unit[params[j]] = 1.0
         pm[:, :] = 0.0
@@ -389,6 +397,7 @@ def kernel_inputs(drive: DriveLog, settings: MpcSettings, plant: DelayLagPlant) 
             -1.0 if plant.rate_limit is None else plant.rate_limit * settings.ctrl_period,
             plant.wheelbase,
             plant.max_steer,
+            plant.tau,
         ]
     )
     start = np.array([drive.d[0], drive.theta[0], initial_steer(drive, plant)])
@@ -562,7 +571,16 @@ def _closed_loop(
         else:
             cmd[0] += alpha * steer0
         steer = state[2].copy()
+        for j in range(n_p):
+            if params[j] == _DEAD_TIME:  # dα/dT = 1/ctrl_period (right-sided at whole periods)
+                newer = history[newer_i, 0] if newer_i >= 0 else steer0
+                older = history[older_i, 0] if older_i >= 0 else steer0
+                cmd[1 + j] += (older - newer) / cp
         new_steer = cmd + (steer - cmd) * decay
+        for j in range(n_p):
+            if params[j] == _TAU:  # d exp(−cp/τ)/dτ = exp(−cp/τ) cp/τ²
+                tau_p = cfg[C_PLANT_TAU]
+                new_steer[1 + j] += (steer[0] - cmd[0]) * decay * cp / (tau_p * tau_p)
         if rate_step >= 0.0:
             if new_steer[0] > steer[0] + rate_step:
                 new_steer[:] = steer
@@ -601,10 +619,13 @@ def _closed_loop(
 
 
 def _indices(names: Sequence[str]) -> np.ndarray:
-    unknown = [name for name in names if name not in PARAMETER_NAMES]
+    known = (*PARAMETER_NAMES, *PLANT_PARAMETER_NAMES)
+    unknown = [name for name in names if name not in known]
     if unknown:
-        raise ConfigError(f"not a weight of autoware_mpc: {', '.join(unknown)}")
-    return np.array([PARAMETER_NAMES.index(name) for name in names], dtype=np.int64)
+        raise ConfigError(
+            f"not a weight of autoware_mpc nor a delay_lag parameter: {', '.join(unknown)}"
+        )
+    return np.array([known.index(name) for name in names], dtype=np.int64)
 
 
 def _run(inputs: KernelInputs, weights: Mapping[str, float], params: np.ndarray):
@@ -648,7 +669,12 @@ def kernel_run(
 def kernel_sensitivities(
     drive: DriveLog, inputs: KernelInputs, weights: Mapping[str, float], names: Sequence[str]
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, str | None]:
-    """The run and d[d, θ, κ, δ]/dw per sample for the weights ``names``: (n, 4, len(names))."""
+    """The run and d[d, θ, κ, δ]/dp per sample for ``names``: (n, 4, len(names)).
+
+    ``names`` are weights (:data:`~.autoware_mpc.PARAMETER_NAMES`) or the plant's
+    ``dead_time`` and ``tau`` (:data:`PLANT_PARAMETER_NAMES`); the dead time's derivative
+    is the right-sided one where it is a whole number of control periods.
+    """
     params = _indices(names)
     grid, tangent, failure = _run(inputs, weights, params)
     ticks, plant_l = inputs.ref.ticks, inputs.cfg[C_PLANT_WHEELBASE]
