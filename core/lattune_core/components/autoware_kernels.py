@@ -453,6 +453,9 @@ def _closed_loop(
     wd = np.empty(3)
     z = np.zeros((5, width))
     du = np.empty(max(n_p, 1))
+    raw = np.empty(width)
+    commanded = np.empty(width)
+    new_steer = np.empty(width)
     first_failure = -1
     failures = 0
     for tick in range(m_ticks):
@@ -534,83 +537,82 @@ def _closed_loop(
                     du,
                     work,
                 )
-            raw = np.empty(width)
             raw[0] = u0
             for j in range(n_p):
                 acc = du[j]
                 for c in range(5):
                     acc += gains[0, c] * z[c, 1 + j]
                 raw[1 + j] = acc
-            saturated = raw.copy()
-            if u0 > steer_lim or u0 < -steer_lim:
-                saturated[:] = 0.0
-                saturated[0] = min(max(u0, -steer_lim), steer_lim)
-            filtered = b2 * lpf[3] + b1 * lpf[2] + b0 * saturated + a2 * lpf[1] + a1 * lpf[0]
-            lpf[1] = lpf[0]
-            lpf[0] = filtered
-            lpf[3] = lpf[2]
-            lpf[2] = saturated
-            for i in range(nd - 1):
-                buf[i] = buf[i + 1]
-            if nd > 0:
-                buf[nd - 1] = filtered
-            pprev[:] = prev
-            prev[:] = raw
-            command[:] = filtered
+            clamped = u0 > steer_lim or u0 < -steer_lim
+            for c in range(width):
+                u = (
+                    raw[c]
+                    if not clamped
+                    else (min(max(u0, -steer_lim), steer_lim) if c == 0 else 0.0)
+                )
+                y = b2 * lpf[3, c] + b1 * lpf[2, c] + b0 * u + a2 * lpf[1, c] + a1 * lpf[0, c]
+                lpf[1, c] = lpf[0, c]
+                lpf[0, c] = y
+                lpf[3, c] = lpf[2, c]
+                lpf[2, c] = u
+                for i in range(nd - 1):
+                    buf[i, c] = buf[i + 1, c]
+                if nd > 0:
+                    buf[nd - 1, c] = y
+                pprev[c] = prev[c]
+                prev[c] = raw[c]
+                command[c] = y
         history[tick] = command
         # the plant over one control period, fed the command sent dead_time earlier
         newer_i = tick - lag_steps
         older_i = newer_i - 1
-        cmd = np.zeros(width)
-        if newer_i >= 0:
-            cmd += (1.0 - alpha) * history[newer_i]
-        else:
-            cmd[0] += (1.0 - alpha) * steer0
-        if older_i >= 0:
-            cmd += alpha * history[older_i]
-        else:
-            cmd[0] += alpha * steer0
-        steer = state[2].copy()
-        for j in range(n_p):
-            if params[j] == _DEAD_TIME:  # dα/dT = 1/ctrl_period (right-sided at whole periods)
+        for c in range(width):
+            cmd = 0.0
+            if newer_i >= 0:
+                cmd += (1.0 - alpha) * history[newer_i, c]
+            elif c == 0:
+                cmd += (1.0 - alpha) * steer0
+            if older_i >= 0:
+                cmd += alpha * history[older_i, c]
+            elif c == 0:
+                cmd += alpha * steer0
+            if c > 0 and params[c - 1] == _DEAD_TIME:  # dα/dT = 1/ctrl_period, right-sided
                 newer = history[newer_i, 0] if newer_i >= 0 else steer0
                 older = history[older_i, 0] if older_i >= 0 else steer0
-                cmd[1 + j] += (older - newer) / cp
-        new_steer = cmd + (steer - cmd) * decay
-        for j in range(n_p):
-            if params[j] == _TAU:  # d exp(−cp/τ)/dτ = exp(−cp/τ) cp/τ²
+                cmd += (older - newer) / cp
+            commanded[c] = cmd
+        for c in range(width):
+            new_steer[c] = commanded[c] + (state[2, c] - commanded[c]) * decay
+            if c > 0 and params[c - 1] == _TAU:  # d exp(−cp/τ)/dτ = exp(−cp/τ) cp/τ²
                 tau_p = cfg[C_PLANT_TAU]
-                new_steer[1 + j] += (steer[0] - cmd[0]) * decay * cp / (tau_p * tau_p)
-        if rate_step >= 0.0:
-            if new_steer[0] > steer[0] + rate_step:
-                new_steer[:] = steer
-                new_steer[0] = steer[0] + rate_step
-            elif new_steer[0] < steer[0] - rate_step:
-                new_steer[:] = steer
-                new_steer[0] = steer[0] - rate_step
+                new_steer[c] += (state[2, 0] - commanded[0]) * decay * cp / (tau_p * tau_p)
+        steer0_now = state[2, 0]
+        if rate_step >= 0.0 and abs(new_steer[0] - steer0_now) > rate_step:
+            value = steer0_now + (rate_step if new_steer[0] > steer0_now else -rate_step)
+            for c in range(width):
+                new_steer[c] = state[2, c]  # the step is fixed: only the start moves it
+            new_steer[0] = value
         if new_steer[0] > max_steer or new_steer[0] < -max_steer:
             value = min(max(new_steer[0], -max_steer), max_steer)
             new_steer[:] = 0.0
             new_steer[0] = value
-        mean_steer = 0.5 * (steer[0] + new_steer[0])
-        theta = state[1].copy()
-        sec2 = 1.0 + math.tan(mean_steer) ** 2
-        new_theta = theta.copy()
-        new_theta[0] = theta[0] + cp * v_mid[tick] * math.tan(mean_steer) / plant_l
-        for j in range(1, width):
-            new_theta[j] = theta[j] + cp * v_mid[tick] * sec2 / plant_l * 0.5 * (
-                steer[j] + new_steer[j]
+        mean_steer = 0.5 * (state[2, 0] + new_steer[0])
+        tan_mean = math.tan(mean_steer)
+        gain = cp * v_mid[tick] / plant_l
+        new_theta0 = state[1, 0] + gain * tan_mean
+        angle = 0.5 * (state[1, 0] + new_theta0) - th_mid[tick]
+        step_d = cp * v_mid[tick] * math.sin(angle)
+        slope_d = cp * v_mid[tick] * math.cos(angle)
+        for c in range(1, width):
+            new_theta = state[1, c] + gain * (1.0 + tan_mean * tan_mean) * 0.5 * (
+                state[2, c] + new_steer[c]
             )
-        angle = 0.5 * (theta[0] + new_theta[0]) - th_mid[tick]
-        new_d = state[0].copy()
-        new_d[0] = state[0, 0] + cp * v_mid[tick] * math.sin(angle)
-        for j in range(1, width):
-            new_d[j] = state[0, j] + cp * v_mid[tick] * math.cos(angle) * 0.5 * (
-                theta[j] + new_theta[j]
-            )
-        state[0] = new_d
-        state[1] = new_theta
-        state[2] = new_steer
+            state[0, c] += slope_d * 0.5 * (state[1, c] + new_theta)
+            state[1, c] = new_theta
+            state[2, c] = new_steer[c]
+        state[0, 0] += step_d
+        state[1, 0] = new_theta0
+        state[2, 0] = new_steer[0]
         for r in range(3):
             grid[tick + 1, r] = state[r, 0]
             for j in range(n_p):
