@@ -102,13 +102,17 @@ def fit(drive: DriveLog, free: Sequence[str] = DEFAULT_FREE, max_nfev: int = 40)
     }
 
 
-def _median(fn: Callable[[], object], repeats: int) -> float:
+def _times(fn: Callable[[], object], repeats: int) -> list[float]:
     times = []
     for _ in range(repeats):
         start = time.perf_counter()
         fn()
         times.append(time.perf_counter() - start)
-    return statistics.median(times)
+    return times
+
+
+def _median(fn: Callable[[], object], repeats: int) -> float:
+    return statistics.median(_times(fn, repeats))
 
 
 def bench_autoware(quick: bool) -> dict[str, Any]:
@@ -122,12 +126,13 @@ def bench_autoware(quick: bool) -> dict[str, Any]:
     kernel_sensitivities(short, kernel_inputs(short, SETTINGS, plant), DEFAULTS, free)  # compile
     repeats = 3 if quick else 7
     out: dict[str, Any] = {"horizon": SETTINGS.horizon, "ctrl_period_s": SETTINGS.ctrl_period}
-    out["kernel_us_per_step"] = (
-        1e6 * _median(lambda: kernel_run(medium, inputs, DEFAULTS), repeats) / steps
-    )
-    out["kernel_sensitivities_us_per_step"] = (
-        1e6 * _median(lambda: kernel_sensitivities(medium, inputs, DEFAULTS, free), repeats) / steps
-    )
+    # the best of the repeats too: on a shared machine the median carries the others' load
+    runs = _times(lambda: kernel_run(medium, inputs, DEFAULTS), repeats)
+    out["kernel_us_per_step"] = 1e6 * statistics.median(runs) / steps
+    out["kernel_us_per_step_best"] = 1e6 * min(runs) / steps
+    runs = _times(lambda: kernel_sensitivities(medium, inputs, DEFAULTS, free), repeats)
+    out["kernel_sensitivities_us_per_step"] = 1e6 * statistics.median(runs) / steps
+    out["kernel_sensitivities_us_per_step_best"] = 1e6 * min(runs) / steps
     out["sensitivity_weights"] = free
     short_steps = len(kernel_inputs(short, SETTINGS, plant).ref.dt)
     for solver in ("unconstraint_fast", "osqp"):
@@ -156,8 +161,10 @@ def report_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
     hours = a["long_drive_s"] / 3600.0
     return [
         (f"Autoware MPC kernel (N = {a['horizon']}): µs per control step, run / with "
-         f"{len(a['sensitivity_weights'])} sensitivities",
-         f"{a['kernel_us_per_step']:.1f} / {a['kernel_sensitivities_us_per_step']:.1f}"),
+         f"{len(a['sensitivity_weights'])} sensitivities, median (best)",
+         f"{a['kernel_us_per_step']:.1f} ({a['kernel_us_per_step_best']:.1f}) / "
+         f"{a['kernel_sensitivities_us_per_step']:.1f} "
+         f"({a['kernel_sensitivities_us_per_step_best']:.1f})"),
         ("Autoware MPC NumPy reference: µs per control step, unconstraint_fast / osqp",
          f"{a['reference_unconstraint_fast_us_per_step']:.0f} / "
          f"{a['reference_osqp_us_per_step']:.0f}"),
