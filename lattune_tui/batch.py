@@ -453,10 +453,11 @@ def _print_tables(
         print_fitted(console, drives_table(entries, "drives", costs), DROPPABLE)
     if held_out:
         v = sections["validation"]
-        console.print(
+        print(  # one whole line, as the warnings: a pipeline greps it
             f"validation J {v['cost_initial']:.6g} → {v['cost_final']:.6g} "
             f"({100 * v['change']:+.1f} % against its start); generalisation gap "
-            f"(validation J/sample over train J/sample) {v['gap']:.3g}"
+            f"(validation J/sample over train J/sample) {v['gap']:.3g}",
+            flush=True,
         )
     if folds:
         print_fitted(console, folds_table(sections["folds"]))

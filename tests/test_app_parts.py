@@ -96,8 +96,8 @@ def test_run_notes_of_a_split_log_name_their_segment(bad_logs) -> None:
 def test_the_notes_leave_the_identifiability_numbers_to_the_explained_pane(planted) -> None:
     result = tune(TuningProblem(planted), "lm", max_iter=2)
     assert result.extra["identifiability"]["available"]
-    raw = detail_lines(result.extra)
-    assert any(line.startswith("identifiability.") for line in raw)  # what it used to list
+    raw = detail_lines({"report": result.extra["identifiability"]})
+    assert any(line.startswith("report.") for line in raw)  # what it would list otherwise
     notes = result_notes(result, [planted])
     assert not any(n.startswith(("identifiability", "explain_s")) for n in notes)
 
