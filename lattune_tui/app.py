@@ -135,7 +135,10 @@ class LattuneApp(App[None]):
     def _to_drive(self) -> None:
         """The drive summary of the open log on top, and nothing above it."""
         if not self._back_to(DriveScreen):
-            self.push_screen(DriveScreen(self.session.campaign, len(self.session.runs)))
+            session = self.session
+            self.push_screen(
+                DriveScreen(session.campaign, len(session.runs), session.config.planner)
+            )
 
     def run_in_progress(self) -> bool:
         return any(isinstance(s, RunScreen) and s.running for s in self.screen_stack)
@@ -217,7 +220,7 @@ class LattuneApp(App[None]):
         screen.show_status("")
         screen.clear_marks()
         screen.set_recent(self.recent.add(path))
-        self.push_screen(DriveScreen(campaign, len(runs)))
+        self.push_screen(DriveScreen(campaign, len(runs), self.session.config.planner))
         if session.problems:
             self.notify(
                 f"The set-up's last edit is not valid ({session.problems[0]}); "

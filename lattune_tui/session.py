@@ -140,15 +140,19 @@ def single_log(path: Path, drives: Sequence[DriveLog]) -> tuple[CampaignDrive, .
 
 
 def campaign_key(campaign: Sequence[CampaignDrive]) -> str | None:
-    """The key of a campaign's run history: its logs' hashes with their roles, in any order.
+    """The key of a campaign's run history: its logs' hashes with their roles (and weights),
+    in any order; a log listed twice counts twice in J, so it is in the key twice.
 
     A single log keeps its own SHA-256 (its runs are found whichever way it was opened);
-    None when a log has no hash.
+    None when a log has no hash. A log's segments share its hash and count once.
     """
-    hashes = {(d.drive.sha256, d.role) for d in campaign}
-    if any(sha is None for sha, _ in hashes):
+    # one entry per listing of a log (its segments share its hash), with its weight in J
+    entries = [(d.drive.sha256, d.role, d.weight) for d in campaign if d.segment == 0]
+    if any(sha is None for sha, _, _ in entries):
         return None
-    if len(hashes) == 1:
-        return next(iter(hashes))[0]
-    text = "\n".join(sorted(f"{role} {sha}" for sha, role in hashes))
+    if len(entries) == 1:
+        return entries[0][0]
+    text = "\n".join(
+        sorted(f"{role} {sha}" + ("" if w == 1.0 else f" ×{w!r}") for sha, role, w in entries)
+    )
     return hashlib.sha256(text.encode()).hexdigest()

@@ -82,3 +82,25 @@ async def test_the_setup_grows_a_start_column_per_knot_and_runs_the_model(tmp_pa
         assert results.result.simulation["plant"] == {
             "model": "delay_lag", "delay_s": 0.03, "tau_s": 0.0, "rate_limit": float("inf"),
         }  # fmt: skip
+
+
+@sync
+async def test_the_results_give_each_cost_channels_share_of_j(tmp_path) -> None:
+    app = make_app(tmp_path, SAMPLES / "test_track.mcap")
+    async with app.run_test(size=SIZE) as pilot:
+        results = await _tune(pilot, "1")
+        notes = str(results.query_one("#results-notes-text").content)
+        assert "share of J (start → tuned): d 99.9" in notes and "kappa_dot" in notes
+
+
+def test_a_log_listed_twice_is_its_own_campaign_in_the_history(planted, test_track) -> None:
+    """J counts a repeated or weighted log more, so its runs are another campaign's."""
+    from lattune_core.campaign import CampaignDrive
+    from lattune_tui.session import campaign_key
+
+    a = CampaignDrive(planted, "a.mcap", "a", "train")
+    b = CampaignDrive(test_track, "b.mcap", "b", "train")
+    heavier = CampaignDrive(test_track, "b.mcap", "b", "train", weight=2.0)
+    assert campaign_key([a]) == planted.sha256  # a single log keeps its own runs
+    keys = {campaign_key([a, b]), campaign_key([a, b, b]), campaign_key([a, heavier])}
+    assert len(keys) == 3 and campaign_key([b, a]) == campaign_key([a, b])

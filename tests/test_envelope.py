@@ -129,3 +129,26 @@ def test_batch_warns_and_with_strict_envelope_refuses(city_drive, tmp_path) -> N
     assert refused.returncode == 2
     assert "(refused: --strict-envelope)" in refused.stderr
     assert not (tmp_path / "r.json").exists()
+
+
+def test_the_app_says_on_the_drive_summary_where_the_drive_leaves_the_envelope(
+    city_drive, tmp_path
+) -> None:
+    """The same warning as --batch, on the summary the log opens to (a ⚠ note)."""
+    import asyncio
+
+    from lattune_tui.screens.drive import DriveScreen
+
+    from pilot_helpers import SIZE, make_app, until
+
+    log = tmp_path / "city.mcap"
+    write_drive_log(log, city_drive)
+
+    async def run() -> str:
+        app = make_app(tmp_path, log)
+        async with app.run_test(size=SIZE) as pilot:
+            await until(pilot, lambda: isinstance(app.screen, DriveScreen), "the summary")
+            return str(app.screen.query_one("#drive-notes-text").content)
+
+    notes = asyncio.run(run())
+    assert "⚠" in notes and "the recorded κ goes beyond the planner's bound of" in notes

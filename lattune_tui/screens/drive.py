@@ -26,6 +26,8 @@ from textual.widgets import DataTable, Footer, Header, Static
 
 from lattune_core import DriveLog
 from lattune_core.campaign import CampaignDrive
+from lattune_core.envelope import envelope_warnings
+from lattune_core.settings import PlannerSettings
 
 from ..format import display_path, number, plural
 from ..series import drive_series
@@ -159,9 +161,18 @@ log, **o** (or Escape) to open another log.
         Binding("escape", "app.browse", "Back", show=False, id="drive.back"),
     ]
 
-    def __init__(self, campaign: Sequence[CampaignDrive], kept_runs: int = 0) -> None:
+    def __init__(
+        self,
+        campaign: Sequence[CampaignDrive],
+        kept_runs: int = 0,
+        planner: PlannerSettings | None = None,
+    ) -> None:
         super().__init__()
         self.campaign = tuple(campaign)
+        # where the recording goes beyond what the planner's bounds allow (said in the notes)
+        self.outside = envelope_warnings(
+            [d.drive for d in self.campaign], planner or PlannerSettings()
+        )
         self.drives = tuple(d.drive for d in self.campaign)
         self.kept_runs = kept_runs  # runs of this log in the history
         self.many = len({d.path for d in self.campaign}) > 1
@@ -208,7 +219,7 @@ log, **o** (or Escape) to open another log.
                     for n, c in zip(DRIVE_COLUMNS, row, strict=True)
                 )
             )
-        notes = drive_notes(self.drives, named=True)
+        notes = drive_notes(self.drives, named=True) + [f"⚠ {w}" for w in self.outside]
         self.query_one("#drive-notes-text", Static).update("\n".join(f"• {n}" for n in notes))
         self.query_one("#drive-notes").display = bool(notes)
         table.focus()
@@ -243,7 +254,7 @@ log, **o** (or Escape) to open another log.
         if self.kept_runs:
             table.add_row("history", f"{plural(self.kept_runs, 'run')} kept (h shows them)")
         self.query_one("#summary", Static).update(table)
-        notes = drive_notes(drives)
+        notes = drive_notes(drives) + [f"⚠ {w}" for w in self.outside]
         self.query_one("#drive-notes-text", Static).update("\n".join(f"• {n}" for n in notes))
         self.query_one("#drive-notes").display = bool(notes)
         meta = Text()

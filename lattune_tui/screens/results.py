@@ -27,6 +27,8 @@ from textual.screen import Screen
 from textual.widgets import Footer, Header, Static, TabbedContent, TabPane
 
 from lattune_core import DriveLog, TuningResult
+from lattune_core.closed_loop import ClosedLoopRun
+from lattune_core.cost import channel_shares
 
 from ..format import change, display_path, duration, number, plural
 from ..messages import Exported, RunRequest
@@ -168,6 +170,18 @@ def diagnosis_of(result: TuningResult) -> tuple[tuple[str, ...], tuple[str, ...]
     return (diagnosis.warnings, diagnosis.explanations) if diagnosis is not None else ((), ())
 
 
+def shares_note(result: TuningResult, drives: Sequence[DriveLog]) -> str:
+    """Each cost channel's share of J at the start and tuned weights (on the training drives),
+    so a J that is all Δd² (the paper's cost on most drives) is seen as such."""
+
+    def shares(runs: Sequence[ClosedLoopRun]) -> dict[str, float]:
+        return channel_shares([(r.states, d) for r, d in zip(runs, drives, strict=True)])
+
+    start, tuned = shares(result.runs_initial), shares(result.runs_final)
+    parts = ", ".join(f"{n} {100 * start[n]:.3g} → {100 * tuned[n]:.3g} %" for n in start)
+    return f"share of J (start → tuned): {parts}"
+
+
 class ResultsScreen(Screen[None]):
     """What the run found, and the way out to a weight file."""
 
@@ -272,7 +286,7 @@ another log.
             names=result.names,
         )
         names = [drive_name(d) for d in self.request.train] if self.many else None
-        notes = result_notes(result, self.drives, names)
+        notes = [shares_note(result, self.drives), *result_notes(result, self.drives, names)]
         self.query_one("#results-notes-text", Static).update("\n".join(f"• {n}" for n in notes))
         self.query_one("#results-notes-text").display = bool(notes)
         self._show_curves()
