@@ -20,9 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
-from lattune_core import WEIGHT_NAMES, DriveLog, TuningResult, WeightBounds
+from lattune_core import DriveLog, TuningResult, WeightBounds
 from lattune_core.campaign import CampaignDrive
 from lattune_core.config import TuningConfig
+from lattune_core.errors import LattuneError
 from lattune_core.io import ImportSettings
 
 from .history import RunRecord
@@ -115,20 +116,43 @@ class Session:
         self._unexported = [r for r in self._unexported if r is not result]
 
     def start_from(self, record: RunRecord) -> tuple[str, ...]:
-        """The draft starts at the run's tuned weights; its bounds and the rest stay.
+        """The draft starts at the run's tuned parameters: its weights (per knot, with the
+        run's speed knots, when it was scheduled) and its tuned dead time and lag; the
+        bounds and the rest stay.
 
-        Returns the weights left at their old start because the run's value is not
+        Returns the parameters left at their old start because the run's value is not
         strictly inside the draft's bounds (the bounds were changed since).
         """
         bounds = self.config.bounds
-        weights = record.weights_array
-        inside = (weights > bounds.p_min) & (weights < bounds.p_max)
-        start = np.where(inside, weights, bounds.p0)
+        tuned = dict(zip(record.names, record.weights, strict=True))
+        try:
+            model = record.tuning_config()
+            schedule, plant = model.schedule, model.plant
+        except LattuneError:  # a run this version cannot read the settings of
+            schedule, plant = self.config.schedule, self.config.plant
+        knots = [f"@{v:g}" for v in schedule.speeds] or [""]
+        outside: list[str] = []
+        starts: dict[str, tuple[float, ...]] = {}
+        for i, name in enumerate(bounds.names):
+            values = []
+            for knot in knots:
+                value = tuned.get(name + knot, tuned.get(name))
+                if value is None or not bounds.p_min[i] < value < bounds.p_max[i]:
+                    outside.append(name + knot)
+                    value = float(bounds.p0[i])
+                values.append(float(value))
+            starts[name] = tuple(values)
+        p0 = np.array([starts[n][0] for n in bounds.names])
+        plant_values = {n: tuned[n] for n in plant.tuned if n in tuned}
         self.config = dataclasses.replace(
-            self.config, bounds=WeightBounds(p0=start, p_min=bounds.p_min, p_max=bounds.p_max)
+            self.config,
+            bounds=WeightBounds(p0=p0, p_min=bounds.p_min, p_max=bounds.p_max),
+            schedule=schedule,
+            schedule_start=starts if schedule.speeds else {},
+            plant=plant.with_values(plant_values) if plant_values else plant,
         )
         self.problems = ()
-        return tuple(name for name, ok in zip(WEIGHT_NAMES, inside, strict=True) if not ok)
+        return tuple(outside)
 
 
 def single_log(path: Path, drives: Sequence[DriveLog]) -> tuple[CampaignDrive, ...]:

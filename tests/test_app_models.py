@@ -7,6 +7,8 @@ from __future__ import annotations
 from lattune_core.components.parameters import Schedule
 from lattune_core.components.plants import Plant
 from lattune_tui.screens.history import HistoryScreen
+from lattune_tui.screens.setup import SetupScreen
+from lattune_tui.widgets.weights_editor import WeightsEditor
 from lattune_tui.widgets.weights_table import WeightsTable
 
 from conftest import SAMPLES
@@ -47,6 +49,14 @@ async def test_a_scheduled_run_behind_a_delay_is_shown_kept_and_read_back(tmp_pa
         await pilot.pause()
         details = str(again.screen.query_one("#history-details").content)
         assert "w_d@18" in details and "w_kappa_dot@24" in details
+        await pilot.press("w")  # start from the run: its knots and per-knot weights
+        await until(pilot, lambda: isinstance(again.screen, SetupScreen), "the set-up")
+        await pilot.pause()
+        editor = again.screen.query_one(WeightsEditor)
+        assert editor.speeds == (18.0, 24.0)
+        assert editor.schedule_start()["w_d"] == record.weights[:2]
+        request, problems = again.screen.collect()
+        assert problems == [] and request.config.plant == MODEL["plant"]
 
 
 @sync

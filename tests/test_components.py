@@ -295,6 +295,9 @@ def test_a_scheduled_result_and_its_config_score_again_with_evaluate(
         proc = _lattune("--batch", planted_path, "--config", config, "--tuner", "lm",
                         "--max-iter", "3", "--out", out)  # fmt: skip
         assert proc.returncode == 0, proc.stderr
+    assert "# re-simulated behind a delay_lag plant: dead time 0.03 s, lag 0.02 s" in (
+        yaml_out.read_text()
+    )
     tuned = json.loads(json_out.read_text())
     assert tuned["parameters"]["speeds"] == [14.0, 20.0]
     assert tuned["plant"]["model"] == "delay_lag"

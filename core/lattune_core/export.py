@@ -169,6 +169,12 @@ def yaml_comments(result: TuningResult, drives: Sequence[DriveLog]) -> list[str]
         f"({100 * result.improvement:.1f} % lower), {result.iterations} iterations"
         + (", stopped early" if result.interrupted else "")
     )
+    plant = dict(result.simulation.get("plant", {"model": "ideal"}))
+    if plant.get("model", "ideal") != "ideal":  # the weights were tuned behind this actuator
+        lines.append(
+            f"re-simulated behind a {plant['model']} plant: dead time {plant['delay_s']:g} s,"
+            f" lag {plant['tau_s']:g} s, rate limit {plant['rate_limit']:g}"
+        )
     if result.diagnosis is not None:
         lines += [f"warning: {text}" for text in result.diagnosis.warnings]
     return lines
