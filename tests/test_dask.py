@@ -374,7 +374,8 @@ def _shards_hit_their_cache(dask_worker) -> list[bool]:
         if type(value).__name__ == "_Shard" and value._prepared is not None:
             for drive, data in zip(value.drives, value._prepared, strict=True):
                 copy = pickle.loads(pickle.dumps(drive))
-                hits.append(fast.drive_data(copy, value.settings) is data)
+                # prepare keeps the drive's data and its plant's maps (None: ideal)
+                hits.append(fast.drive_data(copy, value.sim) is data[0])
     return hits
 
 
