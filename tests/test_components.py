@@ -382,3 +382,21 @@ def _first(drive: DriveLog, n: int) -> DriveLog:
 
     arrays = {k: getattr(drive, k)[:n] for k in ("t", "s", "v", "d", "theta", "kappa")}
     return dataclasses.replace(drive, **arrays, reference_index=drive.reference_index[:n])
+
+
+def test_a_loop_that_diverges_behind_a_slow_actuator_ends_there_with_its_cause(
+    test_track: DriveLog,
+) -> None:
+    """The paper planner's default weights behind 0.3 s of dead time leave the road on the
+    test track (a real divergence, not a planted start off the road): the run ends at the
+    first sample beyond the corridor, with the time and the cause, on both backends."""
+    from lattune_core.sim import corridor
+
+    sim = Simulation(SETTINGS, Plant("delay_lag", delay_s=0.3))
+    runs = {b: closed_loop(test_track, sim, P0, backend=b) for b in ("fast", "casadi")}
+    for backend, run in runs.items():
+        assert run.failure is not None and "diverged" in run.failure, backend
+        k = int(run.failure.split()[1])
+        assert abs(run.states[k, 0]) > corridor(SETTINGS) >= np.abs(run.states[:k, 0]).max()
+        assert k < test_track.n_samples - 1 and np.isnan(run.states[k + 1 :]).all()
+    assert runs["fast"].failure == runs["casadi"].failure
