@@ -109,8 +109,11 @@ class Plant:
         return out
 
     def prepare(self, drive: DriveLog, zs: np.ndarray) -> PlantData:
-        """The per-step maps F, G, e (module docstring) for this drive; zs the held headings."""
-        return _delay_lag_maps(drive, zs, self.delay_s, self.tau_s, self.rate_limit)
+        """The per-step maps F, G, e (module docstring) for this drive, and their
+        derivatives by each tuned parameter; zs the held headings."""
+        return _delay_lag_maps(
+            drive, zs, self.delay_s, self.tau_s, self.rate_limit, tuple(self.tuned)
+        )
 
 
 IDEAL = Plant()
@@ -119,13 +122,18 @@ IDEAL = Plant()
 @dataclass(frozen=True, eq=False)
 class PlantData:
     """Per step k: F (n−1×4×4), G (n−1×L×4×3) for the commands src (n−1×L, −1: none),
-    the constant part (e z + the held pre-start command, n−1×4) and the rate limit."""
+    the constant part (e z + the held pre-start command, n−1×4) and the rate limit;
+    and ∂F, ∂G, ∂const by each of the Q tuned parameters (n−1×Q×4×4, n−1×Q×L×4×3,
+    n−1×Q×4; Q = 0 when none is tuned)."""
 
     f: np.ndarray
     g: np.ndarray
     src: np.ndarray
     const: np.ndarray
     rate_limit: float
+    df: np.ndarray
+    dg: np.ndarray
+    dconst: np.ndarray
 
 
 def _ex(h: float, tau: float) -> tuple[float, float, float]:
@@ -180,15 +188,15 @@ def _piece(h: float, v: float, tau: float, t0: float) -> tuple[np.ndarray, np.nd
     return phi, psi, eps
 
 
-def _delay_lag_maps(
-    drive: DriveLog, zs: np.ndarray, delay: float, tau: float, rate_limit: float
-) -> PlantData:
+_Step = tuple[np.ndarray, np.ndarray, list[tuple[int, np.ndarray]]]
+
+
+def _delay_lag_steps(drive: DriveLog, zs: np.ndarray, delay: float, tau: float) -> list[_Step]:
+    """Per step k: F, the constant part and the (command, G) pairs of the commands it spans."""
     t, v = np.asarray(drive.t, dtype=float), np.asarray(drive.v, dtype=float)
     n = len(t)
-    steps: list[list[tuple[int, np.ndarray]]] = []
-    fs = np.empty((n - 1, 4, 4))
-    consts = np.empty((n - 1, 4))
     pre = np.array([float(drive.kappa[0]), 0.0, 0.0])
+    steps: list[_Step] = []
     for k in range(n - 1):
         lo, hi = t[k] - delay, t[k + 1] - delay  # the command times this step sees
         # breakpoints: command starts t_j inside (lo, hi)
@@ -213,15 +221,75 @@ def _delay_lag_maps(
                 contrib.append((src, psi))
             else:
                 const = const + psi @ pre
+        steps.append((f, const, contrib))
+    return steps
+
+
+# relative step of the central differences of the maps by a tuned T_d or τ: the maps are
+# smooth closed forms between breakpoints, so these are exact to about 1e-10
+_MAP_STEP = 1e-6
+
+
+def _map_derivatives(
+    drive: DriveLog, zs: np.ndarray, values: dict[str, float], name: str, base: list[_Step]
+) -> list[_Step]:
+    """∂F, ∂const and ∂G per step by ``name``: central differences of the maps, one-sided
+    on a step whose spanned commands change within the difference (a breakpoint)."""
+    value = values[name]
+    h = _MAP_STEP * max(value, 1e-3)
+    low = max(value - h, 0.0)
+    plus = _delay_lag_steps(drive, zs, **{**values, name: value + h})
+    minus = _delay_lag_steps(drive, zs, **{**values, name: low})
+    out: list[_Step] = []
+    for b, p, m in zip(base, plus, minus, strict=True):
+        sources = [src for src, _ in b[2]]
+        same_p = [src for src, _ in p[2]] == sources
+        same_m = [src for src, _ in m[2]] == sources
+        hi_side, lo_side, width = (p, m, value + h - low) if same_p and same_m else (
+            (p, b, h) if same_p else (b, m, value - low) if same_m else (b, b, 1.0)
+        )  # fmt: skip
+        out.append(
+            (
+                (hi_side[0] - lo_side[0]) / width,
+                (hi_side[1] - lo_side[1]) / width,
+                [
+                    (src, (gh - gl) / width)
+                    for (src, gh), (_, gl) in zip(hi_side[2], lo_side[2], strict=True)
+                ],
+            )
+        )
+    return out
+
+
+def _delay_lag_maps(
+    drive: DriveLog,
+    zs: np.ndarray,
+    delay: float,
+    tau: float,
+    rate_limit: float,
+    tuned: tuple[str, ...] = (),
+) -> PlantData:
+    values = {"delay": delay, "tau": tau}
+    steps = _delay_lag_steps(drive, zs, delay, tau)
+    derivs = [_map_derivatives(drive, zs, values, name.removesuffix("_s"), steps) for name in tuned]
+    n1, q = len(steps), len(tuned)
+    width = max(1, max(len(c) for _, _, c in steps))
+    fs, consts = np.empty((n1, 4, 4)), np.empty((n1, 4))
+    gs = np.zeros((n1, width, 4, 3))
+    src = np.full((n1, width), -1, dtype=np.int64)
+    df, dconst = np.empty((n1, q, 4, 4)), np.empty((n1, q, 4))
+    dg = np.zeros((n1, q, width, 4, 3))
+    for k, (f, const, contrib) in enumerate(steps):
         fs[k], consts[k] = f, const
-        steps.append(contrib)
-    width = max(1, max(len(c) for c in steps))
-    gs = np.zeros((n - 1, width, 4, 3))
-    src = np.full((n - 1, width), -1, dtype=np.int64)
-    for k, contrib in enumerate(steps):
         for lidx, (s, g) in enumerate(contrib):
             gs[k, lidx], src[k, lidx] = g, s
-    return PlantData(f=fs, g=gs, src=src, const=consts, rate_limit=rate_limit)
+        for c, deriv in enumerate(derivs):
+            df[k, c], dconst[k, c] = deriv[k][0], deriv[k][1]
+            for lidx, (_, g) in enumerate(deriv[k][2]):
+                dg[k, c, lidx] = g
+    return PlantData(
+        f=fs, g=gs, src=src, const=consts, rate_limit=rate_limit, df=df, dg=dg, dconst=dconst
+    )
 
 
 def advance(
@@ -265,9 +333,12 @@ def advance_sensitivity(
     sens: np.ndarray,
     sens_actual: np.ndarray,
     dus: np.ndarray,
+    run: tuple[np.ndarray, np.ndarray, np.ndarray],
 ) -> tuple[np.ndarray, np.ndarray]:
     """d/dθ of :func:`advance`'s two results (4×P, 2×P), from the planner's states' and
-    the vehicle's sensitivities to k and the inputs' dU/dθ (``dus``)."""
+    the vehicle's sensitivities to k and the inputs' dU/dθ (``dus``); the last Q columns
+    are by the tuned plant parameters, whose maps' own derivatives act on the run's
+    ``(states, actual, inputs)`` so far."""
     xi = np.vstack([sens[k, :2], sens_actual[k]])
     out = np.empty_like(xi)
     if limited:
@@ -281,6 +352,16 @@ def advance_sensitivity(
             if j >= 0:
                 dc = np.vstack([sens[j, 2], sens[j, 3], dus[j]])
                 out += data.g[k, lidx] @ dc
+        states, actual, inputs = run
+        now = np.array([states[k, 0], states[k, 1], actual[k, 0], actual[k, 1]])
+        q = data.df.shape[1]
+        for c in range(q):
+            col = out.shape[1] - q + c
+            out[:, col] += data.df[k, c] @ now + data.dconst[k, c]
+            for lidx, j in enumerate(data.src[k]):
+                if j >= 0:
+                    command = np.array([states[j, 2], states[j, 3], inputs[j]])
+                    out[:, col] += data.dg[k, c, lidx] @ command
     sk = sens[k]
     plan = np.vstack(
         [out[0], out[1], sk[2] + dt * sk[3] + dt * dt / 2.0 * dus[k], sk[3] + dt * dus[k]]

@@ -15,6 +15,7 @@ sets in one pass), :func:`run_with_sensitivities` (the trace and dx/dp) and
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import threading
 import weakref
@@ -178,6 +179,9 @@ _NO_PLANT = kernels.PlantArrays(
     np.full((1, 1), -1, dtype=np.int64),
     np.zeros((1, 4)),
     float("inf"),
+    np.zeros((1, 0, 4, 4)),
+    np.zeros((1, 0, 1, 4, 3)),
+    np.zeros((1, 0, 4)),
 )
 _PLANT_DATA: weakref.WeakValueDictionary[tuple[str, PlannerSettings, plants.Plant], object] = (
     weakref.WeakValueDictionary()
@@ -192,10 +196,15 @@ class _PlantEntry:
     arrays: kernels.PlantArrays
 
 
-def plant_data(drive: DriveLog, sim: Simulation, plant: plants.Plant) -> _PlantEntry | None:
-    """The plant's weight-independent per-step maps (None for the ideal plant)."""
+def plant_data(
+    drive: DriveLog, sim: Simulation, plant: plants.Plant, sens: bool = True
+) -> _PlantEntry | None:
+    """The plant's weight-independent per-step maps (None for the ideal plant), with their
+    derivatives by the tuned plant parameters when ``sens`` asks for sensitivities."""
     if plant.ideal:
         return None
+    if not sens and plant.tuned:
+        plant = dataclasses.replace(plant, tuned=())
     key = (content_id(drive), sim.planner, plant)
     with _DRIVE_LOCK:
         cached = _PLANT_DATA.get(key)
@@ -204,7 +213,9 @@ def plant_data(drive: DriveLog, sim: Simulation, plant: plants.Plant) -> _PlantE
     data = plant.prepare(drive, drive_data(drive, sim).zs)
     entry = _PlantEntry(
         data,
-        kernels.PlantArrays(1, data.f, data.g, data.src, data.const, data.rate_limit),
+        kernels.PlantArrays(
+            1, data.f, data.g, data.src, data.const, data.rate_limit, data.df, data.dg, data.dconst
+        ),
     )
     with _DRIVE_LOCK:
         entry = _PLANT_DATA.setdefault(key, entry)  # type: ignore[assignment]
@@ -231,7 +242,7 @@ class _Runs:
         self.data = drive_data(drive, sim)
         self.consts = constants(self.settings)
         theta = np.atleast_2d(np.asarray(theta, dtype=float))
-        self.plant = plant_data(drive, sim, plant or sim.plant_for(theta[0]))
+        self.plant = plant_data(drive, sim, plant or sim.plant_for(theta[0]), sens)
         schedule, nw = sim.schedule, len(sim.weight_names)
         hats = schedule.hats(drive.v)
         self.weights = np.ascontiguousarray(schedule.per_sample(theta, hats, nw))
@@ -241,7 +252,7 @@ class _Runs:
             else np.ones((len(theta), 1, nw, schedule.knots))
         )
         m, n, horizon = len(theta), drive.n_samples, self.settings.horizon
-        p = sim.n_weight_entries
+        p = sim.n_weight_entries + (len(sim.plant.tuned) if sens else 0)
         self.states = np.full((m, n, 4), np.nan)
         self.states[:, 0] = self.data.x0
         self.inputs = np.full((m, n - 1), np.nan)
@@ -322,15 +333,17 @@ class _Runs:
             du_dx, du_dp = step_derivative(x, v, s, ref, p, self.settings, plan)
             sk = self.sens[i, k]
             fac = self.factors[i, k if self.factors.shape[1] > 1 else 0]
-            dus = du_dx @ sk + (du_dp[:, None] * fac).ravel()
+            dus = du_dx @ sk
+            dus[: fac.size] += (du_dp[:, None] * fac).ravel()
             if self.plant is None:
                 self.sens[i, k + 1] = a @ sk + np.outer(b, dus)
             else:
                 self.dus[i, k] = dus
                 limited = plants.rate_limited(data, k, dt, before, self.actual[i, k + 1, 0])
                 self.sens[i, k + 1], self.sens_actual[i, k + 1] = plants.advance_sensitivity(
-                    data, k, dt, v, limited, self.sens[i], self.sens_actual[i], self.dus[i]
-                )
+                    data, k, dt, v, limited, self.sens[i], self.sens_actual[i], self.dus[i],
+                    (self.states[i], self.actual[i], self.inputs[i]),
+                )  # fmt: skip
         self.kstart[i] = k + 1
         if abs(self.states[i, k + 1, 0]) > self.consts.bounds[11]:
             self.failure[i] = diverged(drive, self.settings, k + 1, self.states[i, k + 1])
@@ -389,10 +402,6 @@ class _Runs:
         return out
 
 
-# relative step of the central differences for tuned plant parameters (delay, τ)
-_PLANT_STEP = 1e-5
-
-
 def _by_plant(
     drive: DriveLog,
     sim: Simulation,
@@ -401,12 +410,8 @@ def _by_plant(
     should_stop: Callable[[], bool] | None,
     threads: int,
 ) -> list[tuple[Trace, np.ndarray]]:
-    """Runs of many parameter sets, grouped by the plant each one's θ names.
-
-    The derivatives by tuned plant parameters (the last columns of dx/dθ) are
-    central differences of whole runs, since F and G depend on T_d and τ through
-    the breakpoints of the delayed commands; those by the weights are exact.
-    """
+    """Runs of many parameter sets, grouped by the plant each one's θ names (a tuned
+    T_d or τ makes each set's plant maps its own)."""
     theta = np.atleast_2d(np.asarray(theta, dtype=float))
     if not sim.plant.tuned:
         return _Runs(drive, sim, theta, sens).finish(should_stop, threads)
@@ -418,24 +423,6 @@ def _by_plant(
         done = _Runs(drive, sim, theta[rows], sens, plant).finish(should_stop, threads)
         for i, pair in zip(rows, done, strict=True):
             out[i] = pair
-    if sens:
-        nw = sim.n_weight_entries
-        for i, row in enumerate(theta):
-            trace, dx = out[i]  # type: ignore[misc]
-            columns = []
-            for c in range(len(sim.plant.tuned)):
-                h = _PLANT_STEP * max(1.0, abs(row[nw + c]))
-                # central, or forward where the parameter is within a step of 0
-                low = -h if row[nw + c] >= h else 0.0
-                runs = []
-                for shift in (h, low):
-                    shifted = row.copy()
-                    shifted[nw + c] += shift
-                    plant = sim.plant_for(shifted)
-                    runs.append(_Runs(drive, sim, shifted, False, plant).finish(should_stop)[0][0])
-                columns.append((runs[0].states - runs[1].states) / (h - low))
-            full = np.concatenate([dx, np.stack(columns, axis=-1)], axis=-1)
-            out[i] = (trace, full)
     return out  # type: ignore[return-value]
 
 

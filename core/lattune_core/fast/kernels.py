@@ -63,9 +63,10 @@ Consts.__doc__ = """Per-settings data: ``toeplitz`` (3×4×N) holds Γ̄'s Toepl
 positive and negative parts of its cumulative row sums, ``mats`` (4×N×N) M_c, and
 ``bounds`` x_min (4), x_max (4), u_min, u_max, Ts, the corridor on |d|."""
 
-PlantArrays = namedtuple("PlantArrays", "kind f g src const rate")
+PlantArrays = namedtuple("PlantArrays", "kind f g src const rate df dg dconst")
 PlantArrays.__doc__ = """The plant for the compiled loop: ``kind`` 0 ideal (the other fields empty),
-1 delay_lag with the per-step maps of ``components.plants.PlantData``."""
+1 delay_lag with the per-step maps of ``components.plants.PlantData`` and their
+derivatives by the Q tuned plant parameters (the last Q columns of the sensitivities)."""
 
 Work = namedtuple("Work", "fm fv iv ca sx")
 Work.__doc__ = """Scratch of one QP solve, allocated once per run: N×N matrices ``fm``, float
@@ -795,7 +796,8 @@ def _step_matrices(v: float, t: float, a: np.ndarray, b: np.ndarray, e: np.ndarr
 
 @njit(cache=True)
 def _input_sensitivity(du: np.ndarray, s: np.ndarray, fac: np.ndarray, out: np.ndarray) -> None:
-    """out = dU₀/dθ = ∂u₀/∂x₀ S + ∂u₀/∂p · ∂p/∂θ, θ entry c·K + j scaling weight c by fac[c, j]."""
+    """out = dU₀/dθ = ∂u₀/∂x₀ S + ∂u₀/∂p · ∂p/∂θ, θ entry c·K + j scaling weight c by fac[c, j];
+    the columns after the weights' (tuned plant parameters) act through x₀ only."""
     knots = fac.shape[1]
     for c in range(5):
         for j in range(knots):
@@ -804,6 +806,11 @@ def _input_sensitivity(du: np.ndarray, s: np.ndarray, fac: np.ndarray, out: np.n
             for r in range(4):
                 dv += du[r] * s[r, col]
             out[col] = dv
+    for col in range(5 * knots, out.shape[0]):
+        dv = 0.0
+        for r in range(4):
+            dv += du[r] * s[r, col]
+        out[col] = dv
 
 
 @njit(cache=True)
@@ -874,12 +881,19 @@ def _plant_sensitivity(
     sens_actual: np.ndarray,
     dus: np.ndarray,
     plant: PlantArrays,
+    states: np.ndarray,
+    inputs: np.ndarray,
+    actual: np.ndarray,
 ) -> None:
     """The vehicle's d, θ, κ_a, κ̇_a sensitivities at k+1 through the delay_lag plant's map
-    (``plants.advance_sensitivity``) into sens[i, k+1, :2] and sens_actual[i, k+1]."""
+    (``plants.advance_sensitivity``) into sens[i, k+1, :2] and sens_actual[i, k+1]; the
+    last Q columns add the maps' own derivatives acting on the run's ξ_k and commands."""
     pf, pg, psrc = plant.f, plant.g, plant.src
     sk, ak = sens[i, k], sens_actual[i, k]
     out = np.empty(4)
+    q = plant.df.shape[1]
+    first_plant = dus.shape[2] - q
+    now = (states[i, k, 0], states[i, k, 1], actual[i, k, 0], actual[i, k, 1])
     for col in range(dus.shape[2]):
         xi = (sk[0, col], sk[1, col], ak[0, col], ak[1, col])
         if limited:
@@ -900,6 +914,19 @@ def _plant_sensitivity(
                             + pg[k, lidx, r, 1] * sens[i, j, 3, col]
                             + pg[k, lidx, r, 2] * dus[i, j, col]
                         )
+                if col >= first_plant:
+                    c = col - first_plant
+                    acc += plant.dconst[k, c, r]
+                    for cc in range(4):
+                        acc += plant.df[k, c, r, cc] * now[cc]
+                    for lidx in range(psrc.shape[1]):
+                        j = psrc[k, lidx]
+                        if j >= 0:
+                            acc += (
+                                plant.dg[k, c, lidx, r, 0] * states[i, j, 2]
+                                + plant.dg[k, c, lidx, r, 1] * states[i, j, 3]
+                                + plant.dg[k, c, lidx, r, 2] * inputs[i, j]
+                            )
                 out[r] = acc
         sens[i, k + 1, 0, col], sens[i, k + 1, 1, col] = out[0], out[1]
         sens_actual[i, k + 1, 0, col], sens_actual[i, k + 1, 1, col] = out[2], out[3]
@@ -981,7 +1008,10 @@ def closed_loops(
                 actual[i, k + 1, 0], actual[i, k + 1, 1] = nxt[2], nxt[3]
                 if want_sens:
                     dus[i, k] = dv
-                    _plant_sensitivity(i, k, dt[k], v[k], limited, sens, sens_actual, dus, plant)
+                    _plant_sensitivity(
+                        i, k, dt[k], v[k], limited, sens, sens_actual, dus, plant, states,
+                        inputs, actual,
+                    )  # fmt: skip
                     for col in range(dv.shape[0]):
                         for r in range(2, 4):
                             acc = b[r] * dv[col]
