@@ -134,20 +134,21 @@ def test_exact_sensitivities_match_central_differences(planted: DriveLog, sim: S
     assert np.all(np.abs(exact - central) <= 1e-4 * np.linalg.norm(exact))
 
 
-@pytest.mark.parametrize("name", ["delay_s", "tau_s"])
-def test_a_tuned_plant_parameter_gets_its_derivative(planted: DriveLog, name: str) -> None:
-    """dx/dT_d and dx/dτ (central differences of whole runs inside the backend, step 1e−5)
-    against differences five times narrower."""
-    sim = Simulation(SETTINGS, Plant("delay_lag", 0.03, 0.02, tuned=(name,)))
-    start = getattr(sim.plant, name)
-    theta = np.r_[P0, start]
-    _, sens = fast.run_with_sensitivities(planted, sim, theta)
-    assert sens.shape == (planted.n_samples, 4, 6)
-    h = 2e-6
-    up = fast.run(planted, sim, np.r_[P0, start + h]).states
-    down = fast.run(planted, sim, np.r_[P0, start - h]).states
-    narrow = (up - down) / (2 * h)
-    assert np.abs(sens[..., 5] - narrow).max() <= 1e-3 * np.abs(narrow).max()
+def test_tuned_plant_parameters_get_exact_derivatives(planted: DriveLog) -> None:
+    """dx/dT_d and dx/dτ from the plant maps' own derivatives, propagated in the same pass
+    as the weights': equal to central differences of whole runs to 1e−5 relative."""
+    sim = Simulation(SETTINGS, Plant("delay_lag", 0.03, 0.02, tuned=("delay_s", "tau_s")))
+    theta = np.r_[P0, 0.03, 0.02]
+    trace, sens = fast.run_with_sensitivities(planted, sim, theta)
+    assert sens.shape == (planted.n_samples, 4, 7)
+    assert np.array_equal(trace.states, fast.run(planted, sim, theta).states)
+    h = 1e-6
+    for col in (5, 6):
+        step = h * np.eye(7)[col]
+        up = fast.run(planted, sim, theta + step).states
+        down = fast.run(planted, sim, theta - step).states
+        central = (up - down) / (2 * h)
+        assert np.abs(sens[..., col] - central).max() <= 1e-5 * np.abs(central).max()
 
 
 def test_schedule_interpolates_log_linearly_and_holds_outside() -> None:
@@ -356,7 +357,7 @@ def test_folds_and_validation_keep_the_schedule_and_the_plant(
         ("cmaes", {"max_evaluations": 24, "popsize": 4, "polish": False}),
     ],
 )
-def test_every_tuner_takes_a_schedule_and_all_but_the_ukf_a_delay_plant(
+def test_every_tuner_takes_a_schedule_and_a_delay_plant(
     planted: DriveLog, method: str, options: dict
 ) -> None:
     from lattune_core.problem import TuningProblem
@@ -368,13 +369,35 @@ def test_every_tuner_takes_a_schedule_and_all_but_the_ukf_a_delay_plant(
     assert result.names[:2] == ("w_d@15", "w_d@18") and result.weights.shape == (10,)
     assert result.cost_final <= result.cost_initial
     delayed = TuningProblem((short,), plant=GENTLE)
-    if method == "ukf":
-        with pytest.raises(ConfigError, match="needs the ideal plant"):
-            tune(delayed, method, options, explain=False)
-        return
     result = tune(delayed, method, options, explain=False)
     assert result.simulation["plant"]["model"] == "delay_lag"
     assert result.cost_final <= result.cost_initial
+
+
+def test_the_ukf_process_model_behind_a_delay_plant_is_the_closed_loop(planted: DriveLog) -> None:
+    """One sigma point stepped sample by sample (its own commands as the delayed ones)
+    retraces the compiled closed loop's vehicle behind the plant; a tuned actuator is
+    refused with the tuners that can tune it."""
+    from lattune_core.problem import TuningProblem
+    from lattune_core.tuners import ukf
+    from lattune_core.tuning import tune
+
+    short = _first(planted, 150)
+    sim = Simulation(SETTINGS, Plant("delay_lag", 0.12, 0.08))
+    trace = fast.run(short, sim, P0)
+    assert trace.failure is None
+    x = np.r_[short.d[0], short.theta[0], short.kappa[0], 0.0, short.kappa[0], 0.0][None, :]
+    commands = np.full((short.n_samples - 1, 3), np.nan)
+    for k in range(short.n_samples - 1):
+        x, failed = ukf._delayed_step(
+            fast.BACKEND, short, sim, k, x, P0[None, :], commands, np.ones(1)
+        )
+        assert not failed.any()
+        vehicle = trace.states[k + 1]
+        assert np.allclose(x[0, [0, 1, 4, 5]], vehicle, rtol=0, atol=1e-9 * (1 + np.abs(vehicle)))
+    tuned = TuningProblem((short,), plant=Plant("delay_lag", 0.12, 0.08, tuned=("tau_s",)))
+    with pytest.raises(ConfigError, match="tune tau_s with gd, lm, ml, de or cmaes"):
+        tune(tuned, "ukf", {"checkpoints": 1}, explain=False)
 
 
 def _first(drive: DriveLog, n: int) -> DriveLog:

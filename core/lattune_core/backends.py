@@ -9,7 +9,8 @@ A backend is a :class:`Backend` record of functions, each optional but ``run``:
 - ``sensitivities(drive, sim, theta (m×P), should_stop) -> list[(Trace, dx/dθ)]``:
   runs with their forward sensitivities (n×4×P), for exact gradients;
 - ``step(drive, sim, k, states (m×4), theta (m×P)) -> (next states, failed)``:
-  one closed-loop step for many (x, θ) pairs, the UKF's process model (ideal plant);
+  one closed-loop step for many (x, θ) pairs (ideal plant), the UKF's process model
+  (behind a delay plant it moves the vehicle by the plant's map around this step);
 - ``prepare(drive, sim) -> object``: the weight-independent per-drive data,
   computed once; whoever holds the returned object keeps it cached.
 
