@@ -131,6 +131,19 @@ BENCH_PLANT = Plant("delay_lag", delay_s=0.03, tau_s=0.02)
 BENCH_SCHEDULE = Schedule((18.0, 21.0, 24.0))
 
 
+def interleaved_medians(fns: dict[str, Callable[[], object]], repeats: int) -> dict[str, float]:
+    """The median time of each function, timed in turn within every repeat: ratios between
+    them then see the same machine load (one after another, a drift in load or clock
+    showed up as a 1.3× difference between two identical runs)."""
+    times: dict[str, list[float]] = {name: [] for name in fns}
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            start = time.perf_counter()
+            fn()
+            times[name].append(time.perf_counter() - start)
+    return {name: statistics.median(t) for name, t in times.items()}
+
+
 def bench_models(drive: DriveLog, quick: bool) -> dict[str, Any]:
     """µs per closed-loop step and gradient/run ratios of each plant and parameterisation."""
     from . import fast
@@ -143,14 +156,18 @@ def bench_models(drive: DriveLog, quick: bool) -> dict[str, Any]:
         "schedule_3_knots": Simulation(SETTINGS, schedule=BENCH_SCHEDULE),
     }
     out: dict[str, Any] = {"plant": BENCH_PLANT.describe(), "speeds": list(BENCH_SCHEDULE.speeds)}
+    fns: dict[str, Callable[[], object]] = {}
     for name, sim in models.items():
         theta = sim.schedule.expand(P0, len(P0))
         fast.run(drive, sim, theta)  # compile and cache the per-drive data first
         fast.run_with_sensitivities(drive, sim, theta)
-        run_s = median_time(lambda sim=sim, theta=theta: fast.run(drive, sim, theta), repeats)
-        grad_s = median_time(
-            lambda sim=sim, theta=theta: fast.run_with_sensitivities(drive, sim, theta), repeats
+        fns[name] = lambda sim=sim, theta=theta: fast.run(drive, sim, theta)
+        fns[f"{name} gradient"] = lambda sim=sim, theta=theta: fast.run_with_sensitivities(
+            drive, sim, theta
         )
+    medians = interleaved_medians(fns, repeats)
+    for name in models:
+        run_s, grad_s = medians[name], medians[f"{name} gradient"]
         out[name] = {
             "us_per_step": 1e6 * run_s / n_steps,
             "gradient_us_per_step": 1e6 * grad_s / n_steps,
