@@ -136,6 +136,45 @@ def test_single_qps_match_the_reference_and_satisfy_kkt(log: DriveLog) -> None:
     assert checked == 3
 
 
+def test_the_riccati_path_is_the_condensed_solution_on_the_input_bounds(
+    test_track: DriveLog,
+) -> None:
+    """Behind 0.03 s of dead time the paper's weights keep hitting the input bounds: on
+    every step the Riccati active-set path solves, U and du₀/d[x₀, p] are the condensed
+    dual active-set method's on the same working set, and it solves almost every step."""
+    from lattune_core.components.plants import Plant
+    from lattune_core.fast import kernels
+    from lattune_core.sim import Simulation
+
+    settings = PlannerSettings()
+    sim = Simulation(settings, Plant("delay_lag", 0.03, 0.02))
+    states = fast.run(test_track, sim, P0).states
+    data, consts = fast.drive_data(test_track, settings), fast.constants(settings)
+    ric, dual = kernels.make_work(settings.horizon), kernels.make_work(settings.horizon)
+    warm, nwarm = np.zeros(settings.horizon, dtype=np.int64), 0
+    solved = held = 0
+    for k in range(test_track.n_samples - 1):
+        x0, args = states[k].copy(), (data.v[k], data.zh[k], data.rh[k], P0, consts)
+        ok, nwarm = kernels.riccati(x0, *args, ric, warm, nwarm)
+        if not ok:
+            continue
+        solved += 1
+        held += nwarm > 0
+        status, m = kernels.plan(x0, *args, dual, np.zeros(settings.horizon, np.int64), 0)
+        assert status == kernels.OPTIMAL
+        u_r, u_d = ric.fv[kernels.U, : settings.horizon], dual.fv[kernels.U, : settings.horizon]
+        scale = max(1e-3, np.abs(u_d).max())
+        assert abs(u_r[0] - u_d[0]) <= 1e-9 * scale  # the input applied
+        # the plan's far end moves along directions H hardly sees (cond(H) ≈ 1e12)
+        assert np.abs(u_r - u_d).max() <= 1e-7 * scale
+        kernels.riccati_derivative(settings.horizon, data.v[k], data.rh[k], consts, ric)
+        kernels.derivative(m, settings.horizon, data.v[k], data.rh[k], P0, consts, dual)
+        d_r, d_d = ric.fv[kernels.DERIV, :9], dual.fv[kernels.DERIV, :9]
+        assert np.abs(d_r - d_d).max() <= 1e-6 * np.abs(d_d).max() + 1e-300
+    assert solved >= 0.95 * (test_track.n_samples - 1)
+    assert held >= 50  # the steps with held inputs were checked, not only free ones
+
+
 def _log_gradient(drive: DriveLog, settings: PlannerSettings, p: np.ndarray) -> np.ndarray:
     """p ⊙ ∇_p J from the forward sensitivities."""
     trace, sens = fast.run_with_sensitivities(drive, settings, p)

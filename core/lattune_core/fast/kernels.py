@@ -12,7 +12,15 @@ Condensing. With S(v) = diag(v², v, 1, 1), A(v) = S Ā S⁻¹ and B(v) = S B̄ 
 
 four constant N×N matrices per Ts, and Γ U, Γᵀ y are Toeplitz sums.
 
-Solving. The QP is solved in the reference's Jacobi-scaled variables x = U/D,
+Solving. Most steps are solved by Riccati recursions over the horizon
+(:func:`riccati`): the unconstrained optimum, and a primal active-set method on
+the input bounds around it, accepted when its KKT conditions hold and no state
+bound is active; that is about 5 k flops a pass, accurate without refinement,
+and 2 µs a step on the test track against 15.7 µs for the condensed solve. The
+rest (a state bound active, or no optimum in the passes allowed) go to the
+condensed dual method below, warm-started from the same working set.
+
+The condensed QP is solved in the reference's Jacobi-scaled variables x = U/D,
 D = diag(H)^(-1/2), by the Goldfarb–Idnani dual active-set method, warm-started
 from the previous sample's working set. Each working set is factorised afresh
 (N is small): box constraints fix their input, the active state rows go through
@@ -68,11 +76,11 @@ PlantArrays.__doc__ = """The plant for the compiled loop: ``kind`` 0 ideal (the 
 1 delay_lag with the per-step maps of ``components.plants.PlantData`` and their
 derivatives by the Q tuned plant parameters (the last Q columns of the sensitivities)."""
 
-Work = namedtuple("Work", "fm fv iv ca sx")
+Work = namedtuple("Work", "fm fv iv ca sx rm")
 Work.__doc__ = """Scratch of one QP solve, allocated once per run: N×N matrices ``fm``, float
 vectors ``fv``, int vectors ``iv`` (rows named by the constants below), candidate
-row normals ``ca`` (8N×N), and N×4 state-shaped ``sx`` (free response, predicted X,
-double-double scratch)."""
+row normals ``ca`` (8N×N), N×4 state-shaped ``sx`` (free response, predicted X,
+double-double scratch, Riccati gains and response) and 4×4 ``rm`` (Riccati's P, PA, A)."""
 
 # fm: scaled Hessian G, Householder vectors, R, QᵀG_FF Q, Cholesky factor of ZᵀG Z
 _G, _VR, _RR, _GT, _LO = range(5)
@@ -84,22 +92,26 @@ _G, _VR, _RR, _GT, _LO = range(5)
  _XFIX, _BETA, _T, _XI, _UG, _UB, _ZERO, _RHO, _RES) = range(24)  # fmt: skip
 # iv: candidates' global ids, global id → candidate, working set, fixed inputs (±1),
 # free inputs F, general rows' positions in the working set, candidate in working set
-_CID, _CMAP, _ACT, _FIXED, _FIDX, _GEN, _INACT = range(7)
-# sx: free response, predicted X, X − R in double-double (hi, lo), double-double scratch
-_FREE, _XP, _XDH, _XDL, _ACH, _ACL = range(6)
+# and the Riccati path's held inputs (+1 at u_min, −1 at u_max)
+_CID, _CMAP, _ACT, _FIXED, _FIDX, _GEN, _INACT, _RFIX = range(8)
+# sx: free response, predicted X, X − R in double-double (hi, lo), double-double scratch,
+# Riccati gains K_i and the adjoint's state response Γŷ
+_FREE, _XP, _XDH, _XDL, _ACH, _ACL, _RK, _RY = range(8)
 ACT, DSC, CNU, UACT, U, XP = _ACT, _DSC, _CNU, _UACT, _U, _XP  # read by solve_qp
+DERIV = _DERIV  # read by tests
 
 
 def make_work(n: int) -> Work:
     """Scratch for an N-input QP (at most 8N candidate state rows, 9 derivative entries)."""
-    iv = np.zeros((7, 10 * n), dtype=np.int64)
+    iv = np.zeros((8, 10 * n), dtype=np.int64)
     iv[_CMAP] = -1
     return Work(
         fm=np.zeros((5, n, n)),
         fv=np.zeros((24, max(8 * n, 9))),  # 8N candidate rows; DERIV has 9 entries
         iv=iv,
         ca=np.zeros((8 * n, n)),
-        sx=np.zeros((6, n, 4)),
+        sx=np.zeros((8, n, 4)),
+        rm=np.zeros((3, 4, 4)),
     )
 
 
@@ -713,6 +725,238 @@ def plan(
 
 
 @njit(cache=True)
+def _riccati_pass(
+    x0: np.ndarray, v: float, zh: np.ndarray, rh: np.ndarray, wts: np.ndarray, c: Consts, w: Work
+) -> None:
+    """The horizon's optimum by a Riccati recursion with the inputs marked in w.iv[_RFIX]
+    (+1 at u_min, −1 at u_max) held on their bound.
+
+    With x_{i+1} = A x_i + B u_i + E z_i, Q = diag(w_d, w_θ, w_κ, w_κ̇) on x_1..x_N and
+    w_u on u: backward from P = Q, p = −Q r_N, a free stage has s = w_u + BᵀPB,
+    K = BᵀPA/s, k = Bᵀ(P E z + p)/s, P ← AᵀPA − s KᵀK + Q, p ← (A − BK)ᵀ(P E z + p) − Q r;
+    a held one K = 0, k = −ū, P ← AᵀPA + Q, p ← Aᵀ(P E z + P B ū + p) − Q r. Forward,
+    u_i = −K_i x_i − k_i. U and the predicted X go where the active-set path puts
+    them; the gains, s and the costate terms PB, Bᵀp (for the held inputs'
+    multipliers) stay in w.
+    """
+    n = zh.shape[0]
+    ts = c.bounds[10]
+    vt = v * ts
+    am, pm, pa = w.rm[2], w.rm[0], w.rm[1]
+    am[:] = 0.0
+    for r in range(4):
+        am[r, r] = 1.0
+    am[0, 1], am[0, 2], am[0, 3] = vt, vt * v * ts / 2, vt * v * ts * ts / 6
+    am[1, 2], am[1, 3], am[2, 3] = vt, vt * ts / 2, ts
+    b = (v * v * ts**4 / 24, v * ts**3 / 6, ts * ts / 2, ts)
+    gains, s_i, k_i, u, xp = w.sx[_RK], w.fv[_T], w.fv[_XI], w.fv[_U], w.sx[_XP]
+    pbs, bps, fix = w.sx[_ACL], w.fv[_RES], w.iv[_RFIX]
+    ulo, uhi = c.bounds[8], c.bounds[9]
+    pm[:] = 0.0
+    p = np.empty(4)
+    h = np.empty(4)
+    for r in range(4):
+        pm[r, r] = wts[r]
+        p[r] = -wts[r] * rh[n - 1, r]
+    wu = wts[4]
+    for i in range(n - 1, -1, -1):
+        ez = -vt * zh[i]
+        for r in range(4):
+            pbs[i, r] = pm[r, 0] * b[0] + pm[r, 1] * b[1] + pm[r, 2] * b[2] + pm[r, 3] * b[3]
+        bps[i] = b[0] * p[0] + b[1] * p[1] + b[2] * p[2] + b[3] * p[3]
+        pb = pbs[i]
+        held = fix[i] != 0
+        ubar = (ulo if fix[i] > 0 else uhi) if held else 0.0
+        for r in range(4):
+            h[r] = pm[r, 0] * ez + p[r] + pb[r] * ubar
+        s = wu + b[0] * pb[0] + b[1] * pb[1] + b[2] * pb[2] + b[3] * pb[3]
+        s_i[i] = s
+        if held:
+            for col in range(4):
+                gains[i, col] = 0.0
+            k_i[i] = -ubar
+        else:
+            for col in range(4):  # K = (PB)ᵀA / s, A upper triangular
+                acc = 0.0
+                for j in range(col + 1):
+                    acc += pb[j] * am[j, col]
+                gains[i, col] = acc / s
+            k_i[i] = (b[0] * h[0] + b[1] * h[1] + b[2] * h[2] + b[3] * h[3]) / s
+        if i == 0:
+            break
+        for r in range(4):  # PA
+            for col in range(4):
+                acc = 0.0
+                for j in range(col + 1):
+                    acc += pm[r, j] * am[j, col]
+                pa[r, col] = acc
+        for r in range(4):  # P ← AᵀPA − s KᵀK + Q (the upper half, mirrored)
+            for col in range(r, 4):
+                acc = 0.0
+                for j in range(r + 1):
+                    acc += am[j, r] * pa[j, col]
+                pm[r, col] = acc - s * gains[i, r] * gains[i, col]
+        for r in range(4):
+            for col in range(r):
+                pm[r, col] = pm[col, r]
+        bh = 0.0 if held else b[0] * h[0] + b[1] * h[1] + b[2] * h[2] + b[3] * h[3]
+        for r in range(4):  # p ← (A − BK)ᵀ h − Q r_i
+            acc = 0.0
+            for j in range(r + 1):
+                acc += am[j, r] * h[j]
+            p[r] = acc - gains[i, r] * bh - wts[r] * rh[i - 1, r]
+            pm[r, r] += wts[r]
+    x = (x0[0], x0[1], x0[2], x0[3])
+    for i in range(n):
+        ui = -(gains[i, 0] * x[0] + gains[i, 1] * x[1] + gains[i, 2] * x[2] + gains[i, 3] * x[3])
+        ui -= k_i[i]
+        u[i] = ui
+        x = (
+            x[0] + am[0, 1] * x[1] + am[0, 2] * x[2] + am[0, 3] * x[3] + b[0] * ui - vt * zh[i],
+            x[1] + am[1, 2] * x[2] + am[1, 3] * x[3] + b[1] * ui,
+            x[2] + am[2, 3] * x[3] + b[2] * ui,
+            x[3] + b[3] * ui,
+        )
+        for r in range(4):
+            xp[i, r] = x[r]
+
+
+@njit(cache=True)
+def riccati(
+    x0: np.ndarray,
+    v: float,
+    zh: np.ndarray,
+    rh: np.ndarray,
+    wts: np.ndarray,
+    c: Consts,
+    w: Work,
+    warm: np.ndarray,
+    nwarm: int,
+) -> tuple[bool, int]:
+    """Solve the QP by Riccati recursions when no state bound is active: (solved, size of
+    the held set, which then replaces warm[:nwarm]).
+
+    A primal active-set method on the input bounds, from the optimum with the input
+    bounds of the warm start (the last sample's working set) held, clipped to the
+    box: each pass solves the horizon with the held inputs on their
+    bounds, the iterate steps towards that optimum until a free input meets its
+    bound (which is then held), and at an optimum inside the box a held input whose
+    multiplier has the wrong sign (from the costate, ∂J/∂u_j = 2(w_u u_j +
+    (PB)ᵀx_{j+1} + Bᵀp)) is released. When the KKT conditions hold and every
+    predicted state lies within its bounds, that is the QP's unique solution.
+    About 5 k flops a pass against the condensed solve's 40 k, and no refinement:
+    it never forms the condensed Hessian, whose condition number is about 1e12.
+    Most steps have no active bound or only input bounds (98 % of the test track's
+    at the paper's weights); the others go to the dual active-set method.
+    """
+    n = zh.shape[0]
+    fix, u, xp, uc = w.iv[_RFIX], w.fv[_U], w.sx[_XP], w.fv[_X]
+    pbs, bps = w.sx[_ACL], w.fv[_RES]
+    xlo, xhi, ulo, uhi = c.bounds[0:4], c.bounds[4:8], c.bounds[8], c.bounds[9]
+    for j in range(n):
+        fix[j] = 0
+    held = 0
+    for i in range(nwarm):
+        if 0 <= warm[i] < 2 * n:
+            fix[warm[i] % n] = 1 if warm[i] < n else -1
+            held += 1
+    _riccati_pass(x0, v, zh, rh, wts, c, w)
+    clipped = held > 0
+    for j in range(n):
+        uc[j] = u[j]
+        if fix[j] == 0 and (u[j] < ulo or u[j] > uhi):
+            fix[j] = 1 if u[j] < ulo else -1
+            uc[j] = ulo if u[j] < ulo else uhi
+            clipped = True
+    for _ in range(4 * n if clipped else 0):
+        _riccati_pass(x0, v, zh, rh, wts, c, w)
+        alpha, block = 1.0, -1
+        for j in range(n):
+            if fix[j] == 0:
+                step = u[j] - uc[j]
+                if u[j] < ulo and step < 0.0 and (ulo - uc[j]) / step < alpha:
+                    alpha, block = (ulo - uc[j]) / step, j
+                elif u[j] > uhi and step > 0.0 and (uhi - uc[j]) / step < alpha:
+                    alpha, block = (uhi - uc[j]) / step, j
+        if block >= 0:
+            for j in range(n):
+                if fix[j] == 0:
+                    uc[j] += alpha * (u[j] - uc[j])
+            fix[block] = 1 if u[block] < ulo else -1
+            uc[block] = ulo if fix[block] > 0 else uhi
+            continue
+        for j in range(n):
+            uc[j] = u[j]
+        release, most = -1, 0.0
+        for j in range(n):
+            if fix[j] != 0:
+                grad = wts[4] * u[j] + bps[j]
+                for r in range(4):
+                    grad += pbs[j, r] * xp[j, r]
+                wrong = -grad * fix[j]  # at u_min ∂J/∂u ≥ 0, at u_max ≤ 0
+                if wrong > most:
+                    release, most = j, wrong
+        if release < 0:
+            clipped = False
+            break
+        fix[release] = 0
+    if clipped:
+        return False, 0  # no optimum on the input bounds within the passes allowed
+    for i in range(n):
+        for r in range(4):
+            if not xlo[r] <= xp[i, r] <= xhi[r]:
+                return False, 0
+    m = 0
+    for j in range(n):
+        if fix[j] != 0:
+            warm[m] = j if fix[j] > 0 else n + j
+            m += 1
+    return True, m
+
+
+@njit(cache=True)
+def riccati_derivative(n: int, v: float, rh: np.ndarray, c: Consts, w: Work) -> None:
+    """DERIV = [du₀/dx₀, du₀/dp] of a :func:`riccati` solution, on its held inputs.
+
+    du₀/dx₀ = −K₀. For the weights, the adjoint ŷ = H_F⁻¹e₀ is the horizon's own
+    optimal response to a unit linear term on u₀: ŷ₀ = 1/(2 s₀), then ŷ_i = −K_i x_i
+    from x₁ = B ŷ₀ (0 where an input is held: K_i = 0); du₀/dw_c = −2 (Γ_c ŷ)ᵀ(X_c − R_c)
+    and du₀/dw_u = −2 ŷᵀU, as :func:`derivative` has them on a working set.
+    """
+    deriv, gains, u, xp, gy = w.fv[_DERIV], w.sx[_RK], w.fv[_U], w.sx[_XP], w.sx[_RY]
+    if w.iv[_RFIX, 0] != 0:
+        deriv[:] = 0.0
+        return  # u₀ sits on its bound: locally constant
+    am = w.rm[2]
+    ts = c.bounds[10]
+    b = (v * v * ts**4 / 24, v * ts**3 / 6, ts * ts / 2, ts)
+    yi = 1.0 / (2.0 * w.fv[_T, 0])
+    acc_u = yi * u[0]
+    x = (b[0] * yi, b[1] * yi, b[2] * yi, b[3] * yi)
+    for i in range(n):
+        for r in range(4):
+            gy[i, r] = x[r]
+        if i == n - 1:
+            break
+        yi = -(gains[i + 1, 0] * x[0] + gains[i + 1, 1] * x[1] + gains[i + 1, 2] * x[2]
+               + gains[i + 1, 3] * x[3])  # fmt: skip
+        acc_u += yi * u[i + 1]
+        x = (
+            x[0] + am[0, 1] * x[1] + am[0, 2] * x[2] + am[0, 3] * x[3] + b[0] * yi,
+            x[1] + am[1, 2] * x[2] + am[1, 3] * x[3] + b[1] * yi,
+            x[2] + am[2, 3] * x[3] + b[2] * yi,
+            x[3] + b[3] * yi,
+        )
+    for r in range(4):
+        deriv[r] = -gains[0, r]
+        acc = 0.0
+        for i in range(n):
+            acc += gy[i, r] * (xp[i, r] - rh[i, r])
+        deriv[4 + r] = -2.0 * acc
+    deriv[8] = -2.0 * acc_u
+
+
+@njit(cache=True)
 def derivative(
     m: int, n: int, v: float, rh: np.ndarray, wts: np.ndarray, c: Consts, w: Work
 ) -> None:
@@ -826,7 +1070,7 @@ def _propagate(
             out[r, col] = acc
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _plant_step(
     i: int,
     k: int,
@@ -983,16 +1227,23 @@ def closed_loops(
             ks = k if scheduled else 0
             p = wts[i, ks]
             x = states[i, k]
-            st, m = plan(x, v[k], zh[k], rh[k], p, c, w, warm[i], nwarm[i])
-            nwarm[i] = m
-            if st != OPTIMAL:
-                status[i] = st
-                nwarm[i] = 0
-                break
+            free, m = riccati(x, v[k], zh[k], rh[k], p, c, w, warm[i], nwarm[i])
+            if free:  # no state bound active: solved on the input bounds
+                nwarm[i] = m
+            else:
+                st, m = plan(x, v[k], zh[k], rh[k], p, c, w, warm[i], nwarm[i])
+                nwarm[i] = m
+                if st != OPTIMAL:
+                    status[i] = st
+                    nwarm[i] = 0
+                    break
             u0 = w.fv[_U, 0]
             inputs[i, k] = u0
             if want_sens:
-                derivative(m, horizon, v[k], rh[k], p, c, w)
+                if free:
+                    riccati_derivative(horizon, v[k], rh[k], c, w)
+                else:
+                    derivative(m, horizon, v[k], rh[k], p, c, w)
                 _input_sensitivity(w.fv[_DERIV], sens[i, k], fac[i, ks], dv)
             _step_matrices(v[k], dt[k], a, b, e)
             if lagged:
