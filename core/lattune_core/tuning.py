@@ -490,12 +490,12 @@ class _StartsCallback:
     any order: numbered on as they arrive, with every start's evaluations and the best
     over all starts so far."""
 
-    def __init__(self, callback: Callback | None, starts: int) -> None:
+    def __init__(self, callback: Callback | None, starts: int, size: int) -> None:
         self.callback = callback
         self.lock = threading.Lock()
         self.iterations = 0
         self.evaluations = [0] * starts
-        self.best_cost, self.best_weights = float("inf"), np.full(5, np.nan)
+        self.best_cost, self.best_weights = float("inf"), np.full(size, np.nan)
         self.best_runs: tuple[ClosedLoopRun, ...] = ()
 
     def for_start(self, start: int) -> Callback:
@@ -553,7 +553,7 @@ def _tune_from_starts(
     started = time.perf_counter()
     stop = stop or threading.Event()  # one for every start and the diagnosis after them
     points = np.vstack([problem.bounds.p0, spread_starts(problem, starts, seed)])
-    relay = _StartsCallback(callback, len(points))
+    relay = _StartsCallback(callback, len(points), points.shape[1])
     evaluator.prepare(problem.drives, problem.simulation, problem.backend)
     (at_p0,) = evaluator.evaluate(problem.bounds.p0, want=RUNS)
     if not np.isfinite(at_p0.cost):  # as a single start would say, before any other start

@@ -70,14 +70,9 @@ class Schedule:
         if not self.speeds:
             return np.ones((len(v), 1))
         knots = np.asarray(self.speeds)
-        vc = np.clip(v, knots[0], knots[-1])
-        j = np.clip(np.searchsorted(knots, vc, side="right") - 1, 0, len(knots) - 2)
-        frac = (vc - knots[j]) / (knots[j + 1] - knots[j])
-        out = np.zeros((len(v), len(knots)))
-        rows = np.arange(len(v))
-        out[rows, j] = 1.0 - frac
-        out[rows, j + 1] += frac
-        return out
+        # φⱼ is the piecewise-linear interpolant of the j-th unit vector over the knots,
+        # and np.interp holds its end values outside them
+        return np.column_stack([np.interp(v, knots, unit) for unit in np.eye(len(knots))])
 
     def per_sample(self, theta: np.ndarray, hats: np.ndarray, n_weights: int) -> np.ndarray:
         """The weights p_k (m × n × W; n = 1 for constant weights) for θ (m × W·K)."""
@@ -85,7 +80,7 @@ class Schedule:
         if not self.speeds:
             return np.ascontiguousarray(theta[:, None, :])
         log_knots = np.log(theta.reshape(len(theta), n_weights, self.knots))
-        return np.exp(np.einsum("nj,mcj->mnc", hats, log_knots))
+        return np.exp(np.matmul(hats, log_knots.transpose(0, 2, 1)))
 
     def factors(
         self, theta: np.ndarray, per_sample: np.ndarray, hats: np.ndarray, n_weights: int
