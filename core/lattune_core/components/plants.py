@@ -34,7 +34,6 @@ over the step for θ and d (it acts at the recorded sample rate).
 
 from __future__ import annotations
 
-import itertools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -136,93 +135,107 @@ class PlantData:
     dconst: np.ndarray
 
 
-def _ex(h: float, tau: float) -> tuple[float, float, float]:
+def _ex(h: np.ndarray, tau: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """e^{−h/τ}, E₁ = ∫₀ʰ e^{−s/τ} ds and E₂ = ∫₀ʰ∫₀ˢ e^{−r/τ} dr ds, stable for all h/τ."""
     if tau == 0.0:
-        return 0.0, 0.0, 0.0
+        zero = np.zeros_like(h)
+        return zero, zero, zero
     x = h / tau
     decay = np.exp(-x)
     e1 = -tau * np.expm1(-x)
-    if x < 0.5:  # x + expm1(−x) = x²/2 − x³/6 + …: sum the series, no cancellation
-        term, e2s = x * x / 2.0, 0.0
-        for i in range(3, 20):
-            e2s += term
-            term *= -x / i
-        e2 = tau * tau * e2s
-    else:
-        e2 = tau * tau * (x + np.expm1(-x))
+    e2 = tau * tau * (x + np.expm1(-x))
+    small = x < 0.5  # x + expm1(−x) = x²/2 − x³/6 + …: sum the series, no cancellation
+    xs = x[small]
+    term, series = xs * xs / 2.0, np.zeros_like(xs)
+    for i in range(3, 20):
+        series += term
+        term = term * (-xs / i)
+    e2[small] = tau * tau * series
     return decay, e1, e2
 
 
-def _piece(h: float, v: float, tau: float, t0: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Φ (4×4), Ψ (4×3) and ε (4) of one stretch of length h over which a command
+def _pieces(
+    h: np.ndarray, v: np.ndarray, tau: float, t0: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Φ (M×4×4), Ψ (M×4×3) and ε (M×4) of M stretches of lengths h over which a command
     c = [κ, κ̇, u], t0 seconds into its piece, drives the lag and the kinematics; the
     fourth row is the actuator's rate κ̇_a at the stretch's end."""
     decay, e1, e2 = _ex(h, tau)
+    m, one, zero = len(h), np.ones_like(h), np.zeros_like(h)
     # the command over the stretch, p(s) = p0 + p1 s + p2 s²/2, from c: p = T c
-    t_mat = np.array([[1.0, t0, t0 * t0 / 2.0], [0.0, 1.0, t0], [0.0, 0.0, 1.0]])
+    t_mat = np.stack(
+        [np.stack([one, t0, t0 * t0 / 2.0], -1), np.stack([zero, one, t0], -1),
+         np.stack([zero, zero, one], -1)], axis=1,
+    )  # fmt: skip
     # q = p − τ p′ + τ² p″ (the lag's particular solution), as q = M p
     m_mat = np.array([[1.0, -tau, tau * tau], [0.0, 1.0, -tau], [0.0, 0.0, 1.0]])
-    # from q and A₀ = κ_a(0) − q₀: κ_a(h), ∫κ_a and ∬κ_a
-    poly_y = np.array([1.0, h, h * h / 2.0])
-    poly_i1 = np.array([h, h * h / 2.0, h**3 / 6.0])
-    poly_i2 = np.array([h * h / 2.0, h**3 / 6.0, h**4 / 24.0])
-    q_of_c = m_mat @ t_mat
-    e0 = np.array([1.0, 0.0, 0.0])
-    # each of κ_a(h), I₁, I₂ = a·q + b·A₀ with A₀ = y0 − e0·q
-    y_c = (poly_y - decay * e0) @ q_of_c
-    rate_decay = decay / tau if tau > 0 else 0.0  # κ̇_a = q₁ + q₂ s − A₀ e^{−s/τ}/τ
-    rate_c = (np.array([0.0, 1.0, h]) + rate_decay * e0) @ q_of_c
-    i1_c = (poly_i1 - e1 * e0) @ q_of_c
-    i2_c = (poly_i2 - e2 * e0) @ q_of_c
-    phi = np.array(
+    q_of_c = np.matmul(m_mat, t_mat)
+    # κ_a(h), κ̇_a(h), I₁ and I₂ are each a·q + b·A₀ with A₀ = κ_a(0) − q₀
+    rate_decay = decay / tau if tau > 0 else zero  # κ̇_a = q₁ + q₂ s − A₀ e^{−s/τ}/τ
+    rows = np.stack(
         [
-            [1.0, v * h, v * v * e2, 0.0],  # d⁺ = d + v θ h + v² I₂ − v z h
-            [0.0, 1.0, v * e1, 0.0],  # θ⁺ = θ + v I₁
-            [0.0, 0.0, decay, 0.0],  # κ_a⁺
-            [0.0, 0.0, -rate_decay, 0.0],  # κ̇_a⁺: from κ_a(0), never from the old rate
-        ]
+            np.stack([v * v * (h * h / 2.0 - e2), v * v * h**3 / 6.0, v * v * h**4 / 24.0], -1),
+            np.stack([v * (h - e1), v * h * h / 2.0, v * h**3 / 6.0], -1),
+            np.stack([1.0 - decay, h, h * h / 2.0], -1),
+            np.stack([rate_decay, one, h], -1),
+        ],
+        axis=1,
     )
-    psi = np.vstack([v * v * i2_c, v * i1_c, y_c, rate_c])
-    eps = np.array([-v * h, 0.0, 0.0, 0.0])
+    psi = np.matmul(rows, q_of_c)
+    phi = np.zeros((m, 4, 4))
+    phi[:, 0, 0], phi[:, 0, 1], phi[:, 0, 2] = 1.0, v * h, v * v * e2  # d⁺ = d + vθh + v²I₂ − vzh
+    phi[:, 1, 1], phi[:, 1, 2] = 1.0, v * e1  # θ⁺ = θ + v I₁
+    phi[:, 2, 2] = decay  # κ_a⁺
+    phi[:, 3, 2] = -rate_decay  # κ̇_a⁺: from κ_a(0), never from the old rate
+    eps = np.zeros((m, 4))
+    eps[:, 0] = -v * h
     return phi, psi, eps
 
 
-_Step = tuple[np.ndarray, np.ndarray, list[tuple[int, np.ndarray]]]
+_Maps = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]  # F, const, G, src
 
 
-def _delay_lag_steps(drive: DriveLog, zs: np.ndarray, delay: float, tau: float) -> list[_Step]:
-    """Per step k: F, the constant part and the (command, G) pairs of the commands it spans."""
+def _delay_lag_steps(drive: DriveLog, zs: np.ndarray, delay: float, tau: float) -> _Maps:
+    """Per step k: F, the constant part, and G of the commands it spans (src; −1: none).
+
+    Step k sees the commands of the times (t_k − T_d, t_{k+1} − T_d]: the one active
+    at its start (−1 before the first sample: the recorded κ₀ held, a constant) and
+    each that starts inside, a piece each, all steps at once.
+    """
     t, v = np.asarray(drive.t, dtype=float), np.asarray(drive.v, dtype=float)
     n = len(t)
+    lo, hi = t[:-1] - delay, t[1:] - delay
+    first = np.searchsorted(t, lo, side="right") - 1  # the command active at lo (−1: pre)
+    starts = t[: n - 1]  # commands exist for samples 0..n−2
+    inside = np.searchsorted(starts, hi, side="left") - np.searchsorted(starts, lo, side="right")
+    width = int(inside.max(initial=0)) + 1
+    cuts = np.empty((n - 1, width + 1))
+    cuts[:, 0] = lo
+    for piece in range(1, width + 1):
+        j = first + piece
+        ok = (j <= n - 2) & (np.take(t, np.clip(j, 0, n - 1)) < hi) & (cuts[:, piece - 1] < hi)
+        cuts[:, piece] = np.where(ok, np.take(t, np.clip(j, 0, n - 1)), hi)
     pre = np.array([float(drive.kappa[0]), 0.0, 0.0])
-    steps: list[_Step] = []
-    for k in range(n - 1):
-        lo, hi = t[k] - delay, t[k + 1] - delay  # the command times this step sees
-        # breakpoints: command starts t_j inside (lo, hi)
-        first = int(np.searchsorted(t, lo, side="right")) - 1  # command active at lo (−1: pre)
-        cuts = [lo]
-        j = first + 1
-        while j < n - 1 and t[j] < hi:
-            cuts.append(t[j])
-            j += 1
-        cuts.append(hi)
-        f = np.eye(4)
-        contrib: list[tuple[int, np.ndarray]] = []
-        const = np.zeros(4)
-        for piece, (a, b) in enumerate(itertools.pairwise(cuts)):
-            src = first + piece
-            t0 = a - t[src] if src >= 0 else 0.0
-            phi, psi, eps = _piece(b - a, float(v[k]), tau, t0)
-            f = phi @ f
-            contrib = [(s, phi @ g) for s, g in contrib]
-            const = phi @ const + eps * float(zs[k])
-            if src >= 0:
-                contrib.append((src, psi))
-            else:
-                const = const + psi @ pre
-        steps.append((f, const, contrib))
-    return steps
+    f = np.tile(np.eye(4), (n - 1, 1, 1))
+    const = np.zeros((n - 1, 4))
+    g = np.zeros((n - 1, width, 4, 3))
+    src = np.full((n - 1, width), -1, dtype=np.int64)
+    for piece in range(width):
+        a, b = cuts[:, piece], cuts[:, piece + 1]
+        real = b > a
+        j = first + piece
+        t0 = np.where(j >= 0, a - np.take(t, np.clip(j, 0, n - 1)), 0.0)
+        phi, psi, eps = _pieces(np.where(real, b - a, 0.0), v[:-1], tau, t0)
+        phi[~real], psi[~real], eps[~real] = np.eye(4), 0.0, 0.0
+        f = np.matmul(phi, f)
+        g[:, :piece] = np.matmul(phi[:, None], g[:, :piece])
+        const = np.einsum("kij,kj->ki", phi, const) + eps * zs[:, None]
+        command = real & (j >= 0)
+        g[command, piece] = psi[command]
+        src[command, piece] = j[command]
+        held = real & (j < 0)
+        const[held] += psi[held] @ pre
+    return f, const, g, src
 
 
 # relative step of the central differences of the maps by a tuned T_d or τ: the maps are
@@ -230,35 +243,48 @@ def _delay_lag_steps(drive: DriveLog, zs: np.ndarray, delay: float, tau: float) 
 _MAP_STEP = 1e-6
 
 
+def _padded(maps: _Maps, width: int) -> _Maps:
+    f, const, g, src = maps
+    extra = width - g.shape[1]
+    if extra == 0:
+        return maps
+    return (
+        f,
+        const,
+        np.concatenate([g, np.zeros((len(g), extra, 4, 3))], axis=1),
+        np.concatenate([src, np.full((len(src), extra), -1, dtype=np.int64)], axis=1),
+    )
+
+
 def _map_derivatives(
-    drive: DriveLog, zs: np.ndarray, values: dict[str, float], name: str, base: list[_Step]
-) -> list[_Step]:
+    drive: DriveLog, zs: np.ndarray, values: dict[str, float], name: str, base: _Maps
+) -> tuple[_Maps, int]:
     """∂F, ∂const and ∂G per step by ``name``: central differences of the maps, one-sided
-    on a step whose spanned commands change within the difference (a breakpoint)."""
+    on a step whose spanned commands change within the difference (a breakpoint); and
+    the width all three share."""
     value = values[name]
     h = _MAP_STEP * max(value, 1e-3)
     low = max(value - h, 0.0)
     plus = _delay_lag_steps(drive, zs, **{**values, name: value + h})
     minus = _delay_lag_steps(drive, zs, **{**values, name: low})
-    out: list[_Step] = []
-    for b, p, m in zip(base, plus, minus, strict=True):
-        sources = [src for src, _ in b[2]]
-        same_p = [src for src, _ in p[2]] == sources
-        same_m = [src for src, _ in m[2]] == sources
-        hi_side, lo_side, width = (p, m, value + h - low) if same_p and same_m else (
-            (p, b, h) if same_p else (b, m, value - low) if same_m else (b, b, 1.0)
-        )  # fmt: skip
-        out.append(
-            (
-                (hi_side[0] - lo_side[0]) / width,
-                (hi_side[1] - lo_side[1]) / width,
-                [
-                    (src, (gh - gl) / width)
-                    for (src, gh), (_, gl) in zip(hi_side[2], lo_side[2], strict=True)
-                ],
-            )
-        )
-    return out
+    width = max(base[2].shape[1], plus[2].shape[1], minus[2].shape[1])
+    base, plus, minus = (_padded(m, width) for m in (base, plus, minus))
+    same_p = (plus[3] == base[3]).all(axis=1)
+    same_m = (minus[3] == base[3]).all(axis=1)
+    both = same_p & same_m
+    # central where the breakpoints stay, else the side where they do, else 0
+    hi_side = [np.where(_wide(same_p, b), p, b) for b, p in zip(base, plus, strict=True)]
+    lo_side = [np.where(_wide(same_m, b), m, b) for b, m in zip(base, minus, strict=True)]
+    span = np.where(both, value + h - low, np.where(same_p, h, np.where(same_m, value - low, 1.0)))
+    derivs = tuple(
+        (hs - ls) / span.reshape((-1,) + (1,) * (hs.ndim - 1))
+        for hs, ls in zip(hi_side[:3], lo_side[:3], strict=True)
+    )
+    return (*derivs, base[3]), width  # type: ignore[return-value]
+
+
+def _wide(mask: np.ndarray, like: np.ndarray) -> np.ndarray:
+    return mask.reshape((-1,) + (1,) * (like.ndim - 1))
 
 
 def _delay_lag_maps(
@@ -270,25 +296,26 @@ def _delay_lag_maps(
     tuned: tuple[str, ...] = (),
 ) -> PlantData:
     values = {"delay": delay, "tau": tau}
-    steps = _delay_lag_steps(drive, zs, delay, tau)
-    derivs = [_map_derivatives(drive, zs, values, name.removesuffix("_s"), steps) for name in tuned]
-    n1, q = len(steps), len(tuned)
-    width = max(1, max(len(c) for _, _, c in steps))
-    fs, consts = np.empty((n1, 4, 4)), np.empty((n1, 4))
-    gs = np.zeros((n1, width, 4, 3))
-    src = np.full((n1, width), -1, dtype=np.int64)
-    df, dconst = np.empty((n1, q, 4, 4)), np.empty((n1, q, 4))
-    dg = np.zeros((n1, q, width, 4, 3))
-    for k, (f, const, contrib) in enumerate(steps):
-        fs[k], consts[k] = f, const
-        for lidx, (s, g) in enumerate(contrib):
-            gs[k, lidx], src[k, lidx] = g, s
-        for c, deriv in enumerate(derivs):
-            df[k, c], dconst[k, c] = deriv[k][0], deriv[k][1]
-            for lidx, (_, g) in enumerate(deriv[k][2]):
-                dg[k, c, lidx] = g
+    maps = _delay_lag_steps(drive, zs, delay, tau)
+    derivs = []
+    for name in tuned:
+        deriv, width = _map_derivatives(drive, zs, values, name.removesuffix("_s"), maps)
+        maps = _padded(maps, width)
+        derivs.append(deriv)
+    width = max([maps[2].shape[1], *(d[2].shape[1] for d in derivs)])
+    maps = _padded(maps, width)
+    derivs = [_padded(d, width) for d in derivs]
+    f, const, g, src = maps
+    n1, q = len(f), len(tuned)
     return PlantData(
-        f=fs, g=gs, src=src, const=consts, rate_limit=rate_limit, df=df, dg=dg, dconst=dconst
+        f=f,
+        g=g,
+        src=src,
+        const=const,
+        rate_limit=rate_limit,
+        df=np.stack([d[0] for d in derivs], axis=1) if q else np.empty((n1, 0, 4, 4)),
+        dg=np.stack([d[2] for d in derivs], axis=1) if q else np.empty((n1, 0, width, 4, 3)),
+        dconst=np.stack([d[1] for d in derivs], axis=1) if q else np.empty((n1, 0, 4)),
     )
 
 
