@@ -90,8 +90,15 @@ def build_scheduled_campaign(
     return drives
 
 
-def build_delay_drive(duration_s: float = 60.0, seed: int = DELAY_SEED) -> DriveLog:
-    """One drive of the planner behind :data:`DELAY_PLANT`, 12 to 22 m/s."""
+def build_delay_drive(duration_s: float = 90.0, seed: int = DELAY_SEED) -> DriveLog:
+    """One drive of the planner behind :data:`DELAY_PLANT`, 12 to 22 m/s.
+
+    90 s, because the dead time and the lag act alike on a slow command and only
+    the drive's faster corrections tell them apart: on the first 60 s of this road
+    (gentle curves) the Fisher information gives T_d and τ standard errors of 6.5 %
+    each, correlated −0.999; the tighter curve after 60 s brings them to 0.9 % and
+    0.7 % (noise-weighted), so that tuning both recovers them.
+    """
     rng = np.random.default_rng(seed)
     sim = Simulation(PlannerSettings(), DELAY_PLANT)
     t = np.arange(round(duration_s / PLANTED_DT) + 1) * PLANTED_DT
