@@ -423,3 +423,24 @@ def test_a_loop_that_diverges_behind_a_slow_actuator_ends_there_with_its_cause(
         assert abs(run.states[k, 0]) > corridor(SETTINGS) >= np.abs(run.states[:k, 0]).max()
         assert k < test_track.n_samples - 1 and np.isnan(run.states[k + 1 :]).all()
     assert runs["fast"].failure == runs["casadi"].failure
+
+
+def test_tuning_the_actuator_recovers_the_planted_dead_time_and_lag() -> None:
+    """The delay sample drive, from its weights and an actuator guessed at half the
+    planted one: lm with the exact plant derivatives finds T_d and τ within 10 % each
+    (README: 0.05 % and 0.5 %), at a cost no higher than the planted parameters'."""
+    from lattune_core import samples_plants as sp
+    from lattune_core.problem import TuningProblem
+    from lattune_core.settings import WeightBounds
+    from lattune_core.tuning import tune
+
+    drive = sp.build_delay_drive()
+    guess = Plant("delay_lag", 0.04, 0.05, tuned=("delay_s", "tau_s"))
+    problem = TuningProblem((drive,), plant=guess, bounds=WeightBounds(p0=sp.DELAY_WEIGHTS))
+    result = tune(problem, "lm", {"max_nfev": 600}, explain=False)
+    found = result.parameters
+    assert abs(found["delay_s"] / sp.DELAY_PLANT.delay_s - 1.0) < 0.1
+    assert abs(found["tau_s"] / sp.DELAY_PLANT.tau_s - 1.0) < 0.1
+    planted = TuningProblem((drive,), plant=sp.DELAY_PLANT).evaluate(sp.DELAY_WEIGHTS)[0].cost
+    assert result.cost_final <= planted
+    assert result.simulation["plant"]["delay_s"] == found["delay_s"]  # the tuned actuator

@@ -701,7 +701,8 @@ def _tune(
         names=problem.names,
         simulation={
             "component": problem.component,
-            "plant": problem.plant.describe(),
+            # the actuator the weights were tuned behind: a tuned T_d or τ at its result
+            "plant": problem.simulation.plant_for(weights).describe(),
             "schedule": problem.schedule.describe(),
         },
     )
