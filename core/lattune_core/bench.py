@@ -153,6 +153,8 @@ def bench_models(drive: DriveLog, quick: bool) -> dict[str, Any]:
     models = {
         "ideal": Simulation(SETTINGS),
         "delay_lag": Simulation(SETTINGS, BENCH_PLANT),
+        # the same closed loop as the ideal one (to 1e-14): the plant's own cost alone
+        "delay_lag_zero": Simulation(SETTINGS, Plant("delay_lag", 0.0, 0.0)),
         "schedule_3_knots": Simulation(SETTINGS, schedule=BENCH_SCHEDULE),
     }
     out: dict[str, Any] = {"plant": BENCH_PLANT.describe(), "speeds": list(BENCH_SCHEDULE.speeds)}
@@ -175,6 +177,9 @@ def bench_models(drive: DriveLog, quick: bool) -> dict[str, Any]:
         }
     ideal = out["ideal"]["us_per_step"]
     out["delay_lag_over_ideal"] = out["delay_lag"]["us_per_step"] / ideal
+    # behind a real delay the paper's weights hit the input bounds more often (more
+    # active-set passes a step): the rest of delay_lag_over_ideal is that loop, not the plant
+    out["plant_step_over_ideal"] = out["delay_lag_zero"]["us_per_step"] / ideal
     out["schedule_over_constant"] = out["schedule_3_knots"]["us_per_step"] / ideal
     return out
 

@@ -1128,13 +1128,14 @@ def _plant_sensitivity(
     states: np.ndarray,
     inputs: np.ndarray,
     actual: np.ndarray,
+    out: np.ndarray,
 ) -> None:
     """The vehicle's d, θ, κ_a, κ̇_a sensitivities at k+1 through the delay_lag plant's map
     (``plants.advance_sensitivity``) into sens[i, k+1, :2] and sens_actual[i, k+1]; the
-    last Q columns add the maps' own derivatives acting on the run's ξ_k and commands."""
+    last Q columns add the maps' own derivatives acting on the run's ξ_k and commands.
+    ``out`` is scratch of 4."""
     pf, pg, psrc = plant.f, plant.g, plant.src
     sk, ak = sens[i, k], sens_actual[i, k]
-    out = np.empty(4)
     q = plant.df.shape[1]
     first_plant = dus.shape[2] - q
     now = (states[i, k, 0], states[i, k, 1], actual[i, k, 0], actual[i, k, 1])
@@ -1220,6 +1221,7 @@ def closed_loops(
     lagged = plant.kind == 1
     dv = np.empty(sens.shape[3])
     nxt = np.empty(4)
+    scratch = np.empty(4)
     for i in range(wts.shape[0]):
         status[i] = OPTIMAL
         k = kstart[i]
@@ -1261,7 +1263,7 @@ def closed_loops(
                     dus[i, k] = dv
                     _plant_sensitivity(
                         i, k, dt[k], v[k], limited, sens, sens_actual, dus, plant, states,
-                        inputs, actual,
+                        inputs, actual, scratch,
                     )  # fmt: skip
                     for col in range(dv.shape[0]):
                         for r in range(2, 4):
