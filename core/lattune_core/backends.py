@@ -15,19 +15,20 @@ A backend is a :class:`Backend` record of functions, each optional but ``run``:
 
 ``threadsafe`` says that runs may go on in several threads at once.
 
-The registry names a module per backend, imported only when the backend is first
-asked for, so a CasADi run never imports numba.
+Each component names its backends (``Component.backends``: the paper planner's
+``fast`` and ``casadi``, Autoware's ``fast`` and ``reference``), each a module imported
+only when the backend is first asked for, so a CasADi run never imports numba.
 """
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from .components import DEFAULT_COMPONENT, PAPER_BACKENDS, get_component, resolve
 from .drive import DriveLog
 from .sim import Simulation, Trace
 
@@ -66,18 +67,22 @@ class Backend:
         return [self.run(drive, settings, w, should_stop) for w in weights]
 
 
-# name -> module whose ``BACKEND`` implements it (imported on first use); a new backend adds
-# itself here
-BACKENDS: dict[str, str] = {
-    "casadi": "lattune_core.planner",
-    "fast": "lattune_core.fast",
-}
+# the paper planner's backends: name -> module whose ``BACKEND`` implements it
+BACKENDS: dict[str, str] = dict(PAPER_BACKENDS)
 DEFAULT_BACKEND = "fast"
 
 
-def get_backend(name: str) -> Backend:
+def backends_of(component: str = DEFAULT_COMPONENT) -> dict[str, str]:
+    """The backends ``component`` runs on: name -> ``module`` or ``module:NAME``."""
+    return dict(get_component(component).backends)
+
+
+def get_backend(name: str, component: str = DEFAULT_COMPONENT) -> Backend:
+    known = backends_of(component)
     try:
-        module = BACKENDS[name]
+        target = known[name]
     except KeyError:
-        raise ValueError(f"unknown backend {name!r}; choose from {sorted(BACKENDS)}") from None
-    return importlib.import_module(module).BACKEND
+        raise ValueError(
+            f"unknown backend {name!r} for {component}; choose from {sorted(known)}"
+        ) from None
+    return resolve(target, "BACKEND")

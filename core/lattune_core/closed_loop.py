@@ -34,10 +34,11 @@ def closed_loop_step(
     Returns the next states and a mask of the pairs whose QP failed (their input
     was taken as zero): the UKF's process model, batched over sigma points.
     """
-    step = get_backend(backend).step
+    sim = Simulation.of(settings)
+    step = get_backend(backend, sim.component).step
     if step is None:
-        raise ValueError(f"the {backend} backend has no single-step function")
-    return step(drive, Simulation.of(settings), k, np.atleast_2d(states), np.atleast_2d(weights))
+        raise ValueError(f"the {backend} backend of {sim.component} has no single-step function")
+    return step(drive, sim, k, np.atleast_2d(states), np.atleast_2d(weights))
 
 
 def closed_loop(
@@ -52,5 +53,5 @@ def closed_loop(
     settings alone simulate the ideal plant with constant weights."""
     sim = Simulation.of(settings)
     weights = np.asarray(weights, dtype=float)
-    trace = get_backend(backend).run(drive, sim, weights, should_stop)
+    trace = get_backend(backend, sim.component).run(drive, sim, weights, should_stop)
     return run_from_trace(drive, sim, trace)

@@ -116,7 +116,7 @@ def _free(problem: TuningProblem, p: np.ndarray, ident: Mapping[str, Any], j: fl
     return _Free(
         names=names,
         index=np.flatnonzero(free),
-        log_p=np.log(p[free]),
+        log_p=_log(np.maximum(p[free], np.finfo(float).tiny)),  # a weight on a bound of 0
         lo=_log(problem.bounds.p_min[free]),
         hi=_log(problem.bounds.p_max[free]),
         dirs=dirs,
@@ -237,7 +237,7 @@ def _noise(
     rows over the residuals' autocorrelation time): correlated noise is fitted by
     fewer, longer swings, each absorbing τ times as much of J.
     """
-    rows = int(informative_rows(problem.drives).sum())
+    rows = int(informative_rows(problem.drives, problem.simulation.spec.channels).sum())
     effective = float(ident.get("effective_rows", rows)) if ident.get("available") else rows
     sigma2 = cost_final / effective if effective else float("nan")
     expected, gain = k * sigma2, cost_initial - cost_final

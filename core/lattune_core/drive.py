@@ -26,7 +26,9 @@ class DriveLog:
     it). ``sha256`` is the hex SHA-256 of the log file's bytes as the loader read
     them (None for a drive built in memory), so a result names the file it came from
     even if the file changes later. ``cost_scale`` divides the cost's d, θ, κ, κ̇
-    channels (:mod:`lattune_core.cost`; None: the paper's, all 1).
+    channels (:mod:`lattune_core.cost`; None: the paper's, all 1). ``steer`` is the
+    recorded steering (tyre) angle δ (rad) where the recording has a steering report
+    (an Autoware bag's ``/vehicle/status/steering_status``), else None.
     """
 
     t: np.ndarray
@@ -42,7 +44,8 @@ class DriveLog:
     start_time_ns: int = 0
     notes: tuple[str, ...] = ()
     sha256: str | None = None
-    cost_scale: tuple[float, float, float, float] | None = None
+    cost_scale: tuple[float, ...] | None = None
+    steer: np.ndarray | None = None
 
     @property
     def n_samples(self) -> int:

@@ -36,7 +36,8 @@ from typing import Any, TypeVar
 import numpy as np
 
 from .backends import Backend, get_backend
-from .cost import channel_weights, residuals
+from .components import PAPER_CHANNELS
+from .cost import Channels, channel_weights, residuals
 from .drive import DriveLog
 from .settings import PlannerSettings
 from .sim import ClosedLoopRun, Simulation, Stopped, run_from_trace
@@ -95,14 +96,16 @@ class DriveResult:
         drive: DriveLog,
         want: Want,
         sensitivities: np.ndarray | None = None,
+        channels: Channels = PAPER_CHANNELS,
     ) -> DriveResult:
-        """Reduce ``run`` (and dxₜ/dθ, n×4×P, when computed) to what ``want`` asks for."""
-        r = residuals(run.states, drive) if want.residuals or want.gradient else None
+        """Reduce ``run`` (and dxₜ/dθ, n×channels×P, when computed) to what ``want`` asks
+        for, with the component's cost ``channels``."""
+        r = residuals(run.states, drive, channels) if want.residuals or want.gradient else None
         gradient = jacobian = None
         if want.sensitivities:
             if sensitivities is None:
                 raise ValueError("the gradient and the Jacobian need the sensitivities")
-            dr_dp = sensitivities * np.sqrt(channel_weights(drive))[None, :, None]
+            dr_dp = sensitivities * np.sqrt(channel_weights(drive, channels))[None, :, None]
             if want.gradient:  # ∂J/∂p = 2 rᵀ ∂r/∂p
                 gradient = 2.0 * np.einsum("tc,tcj->j", r.reshape(dr_dp.shape[:2]), dr_dp)
             if want.jacobian:
@@ -191,8 +194,9 @@ def evaluate_drive(
         pairs = backend.sensitivities(drive, sim, weights, should_stop)
     else:
         pairs = [(trace, None) for trace in backend.runs(drive, sim, weights, should_stop)]
+    channels = sim.spec.channels
     return [
-        DriveResult.of(run_from_trace(drive, sim, trace), drive, want, sens)
+        DriveResult.of(run_from_trace(drive, sim, trace), drive, want, sens, channels)
         for trace, sens in pairs
     ]
 
@@ -236,7 +240,7 @@ class Evaluator(ABC):
         """Register the drives, simulation and backend that :meth:`evaluate` works on
         (planner settings alone: the ideal plant with constant weights)."""
         self.drives, self.sim = tuple(drives), Simulation.of(sim)
-        self._backend = get_backend(backend)
+        self._backend = get_backend(backend, self.sim.component)
 
     @property
     def has_sensitivities(self) -> bool:

@@ -253,7 +253,7 @@ class _Shard:
         return (_Shard, (self.drives, self.sim, self.backend_name))
 
     def backend(self) -> Backend:
-        backend = get_backend(self.backend_name)
+        backend = get_backend(self.backend_name, self.sim.component)
         with self._lock:
             if self._prepared is None:
                 prep = backend.prepare

@@ -29,6 +29,8 @@ from typing import Any
 
 import numpy as np
 
+from .components import PAPER_CHANNELS
+from .cost import CHANNELS, Channels, recorded
 from .drive import DriveLog
 from .evaluate import JACOBIAN, Evaluator
 from .settings import WEIGHT_NAMES
@@ -158,25 +160,37 @@ def gauss_newton_covariance(
     )
 
 
-def informative_rows(drives: Sequence[DriveLog]) -> np.ndarray:
+def _measured(drive: DriveLog, channels: Channels) -> list[int]:
+    """The channels the drive has a recording of (κ̇ and a missing steering report not)."""
+    return [i for i, c in enumerate(channels) if c.recorded and recorded(drive, c) is not None]
+
+
+def informative_rows(drives: Sequence[DriveLog], channels: Channels = PAPER_CHANNELS) -> np.ndarray:
     """The rows of the stacked residuals that measure something (see gauss_newton_covariance)."""
     masks = []
     for drive in drives:
-        mask = np.zeros((drive.n_samples, 4), dtype=bool)
-        mask[1:, :3] = True
+        mask = np.zeros((drive.n_samples, len(channels)), dtype=bool)
+        mask[1:, _measured(drive, channels)] = True
         masks.append(mask.ravel())
     return np.concatenate(masks)
 
 
-def residual_series(drives: Sequence[DriveLog]) -> list[np.ndarray]:
+def residual_series(
+    drives: Sequence[DriveLog], channels: Channels = PAPER_CHANNELS
+) -> list[np.ndarray]:
     """Row indices of the stacked residuals per drive and measured channel (d, θ, κ), in time
     order, the start sample left out: the series whose autocorrelation the covariance counts."""
-    series, offset = [], 0
+    series, offset, width = [], 0, len(channels)
     for drive in drives:
         samples = np.arange(1, drive.n_samples)
-        series += [offset + 4 * samples + c for c in range(3)]
-        offset += 4 * drive.n_samples
+        series += [offset + width * samples + c for c in _measured(drive, channels)]
+        offset += width * drive.n_samples
     return series
+
+
+def series_channels(drives: Sequence[DriveLog], channels: Channels = PAPER_CHANNELS) -> list[str]:
+    """The channel of each of :func:`residual_series`'s series."""
+    return [channels[c].name for drive in drives for c in _measured(drive, channels)]
 
 
 def residual_jacobian_log(
@@ -208,15 +222,16 @@ def identifiability(
     r, jac = residual_jacobian_log(evaluator, weights, should_stop)
     if not (np.all(np.isfinite(r)) and np.all(np.isfinite(jac))):
         return {"available": False, "reason": "a closed-loop run failed at these weights"}
-    drives = evaluator.drives
+    drives, channels = evaluator.drives, evaluator.sim.spec.channels
     return identifiability_report(
         r,
         jac,
         weights,
         free,
-        informative_rows(drives),
-        residual_series(drives),
+        informative_rows(drives, channels),
+        residual_series(drives, channels),
         evaluator.sim.parameter_names,
+        series_channels(drives, channels),
     )
 
 
@@ -228,6 +243,7 @@ def identifiability_report(
     informative: np.ndarray,
     series: Sequence[np.ndarray] | None = None,
     all_names: tuple[str, ...] = WEIGHT_NAMES,
+    series_names: Sequence[str] | None = None,
 ) -> dict[str, Any]:
     """The report of :func:`identifiability` from residuals and ∂r/∂log p (M×P)."""
     rows = jac[informative]
@@ -250,16 +266,28 @@ def identifiability_report(
         "sigma2": cov.sigma2,
         "rows": cov.rows,
         "effective_rows": cov.effective_rows,
-        "autocorrelation_time": _channel_taus(cov.tau),
+        "autocorrelation_time": _channel_taus(
+            cov.tau, series_names or [CHANNELS[i % 3] for i in range(len(cov.tau))]
+        ),
         "not_identifiable": [n for n, d in zip(names, cov.determined, strict=True) if not d],
         "null_directions": [dict(zip(names, v.tolist(), strict=True)) for v in cov.null_space.T],
-        "std_error": dict(zip(names, (p_free * cov.std_error).tolist(), strict=True)),
+        "std_error": dict(zip(names, _product(p_free, cov.std_error).tolist(), strict=True)),
         "std_error_log": dict(zip(names, cov.std_error.tolist(), strict=True)),
         "covariance_log": cov.matrix.tolist(),
         "inverse_gram_log": cov.inverse_gram.tolist() if cov.inverse_gram is not None else [],
     }
 
 
-def _channel_taus(taus: Sequence[float]) -> dict[str, list[float]]:
+def _product(p: np.ndarray, std_log: np.ndarray) -> np.ndarray:
+    """p · σ(log p): 0 for a weight on a bound of 0 (an Autoware weight), ∞ where σ is."""
+    with np.errstate(invalid="ignore"):
+        out = p * std_log
+    return np.where(np.isnan(out), np.inf, out)
+
+
+def _channel_taus(taus: Sequence[float], names: Sequence[str]) -> dict[str, list[float]]:
     """The series' τ by channel, one per drive: {"d": [...], "theta": [...], "kappa": [...]}."""
-    return {name: list(taus[c::3]) for c, name in enumerate(("d", "theta", "kappa"))}
+    out: dict[str, list[float]] = {}
+    for tau, name in zip(taus, names, strict=True):
+        out.setdefault(name, []).append(tau)
+    return out

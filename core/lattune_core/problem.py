@@ -6,25 +6,39 @@ so a drive fixes the weights only up to scale; ``held`` names parameters kept at
 their start values to pin that scale down (default w_u, at every knot of a
 schedule; empty: the paper's all-five parametrisation, whose optimum is a whole
 ray of equal cost). A weight's name holds it at every knot, ``w_u@15`` one knot.
+
+Another component (``component``) brings its own settings, weights, bounds and
+held default (:mod:`.components`); left at the paper planner's defaults, the
+problem takes the component's. A free entry searched linearly (not in log space)
+that starts on a bound, as an Autoware weight whose default is 0, starts
+:data:`INSIDE` of its range inside it: the tanh substitution cannot leave a bound.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from .backends import DEFAULT_BACKEND
 from .bounds import TanhBounds
-from .components import DEFAULT_COMPONENT
+from .components import DEFAULT_COMPONENT, Component, get_component
 from .components.parameters import CONSTANT, Schedule
 from .components.plants import IDEAL, Plant
 from .drive import DriveLog
 from .errors import ConfigError
 from .evaluate import RUNS, Evaluator, SerialEvaluator
-from .settings import HELD_DEFAULT, WEIGHT_NAMES, PlannerSettings, WeightBounds
+from .settings import HELD_DEFAULT, PlannerSettings, WeightBounds
 from .sim import ClosedLoopRun, Simulation
+
+INSIDE = 1e-3  # how far inside its range a free linear entry on a bound starts
+
+
+def component_bounds(spec: Component) -> WeightBounds:
+    """The component's start values and bounds of its weights (each once)."""
+    return WeightBounds(spec.p0, spec.p_min, spec.p_max, spec.weight_names, spec.weight_log)
 
 
 def expand_bounds(bounds: WeightBounds, sim: Simulation) -> WeightBounds:
@@ -45,7 +59,7 @@ def expand_bounds(bounds: WeightBounds, sim: Simulation) -> WeightBounds:
         p_min=np.concatenate([np.repeat(bounds.p_min, k), plant_lo]),
         p_max=np.concatenate([np.repeat(bounds.p_max, k), plant_hi]),
         names=sim.parameter_names,
-        log=(True,) * (len(bounds.names) * k) + (False,) * len(tuned),
+        log=tuple(np.repeat(bounds.log, k).tolist()) + (False,) * len(tuned),
     )
 
 
@@ -73,7 +87,7 @@ class FreeWeights:
 @dataclass(frozen=True, eq=False)
 class TuningProblem:
     drives: tuple[DriveLog, ...]
-    settings: PlannerSettings = field(default_factory=PlannerSettings)
+    settings: Any = field(default_factory=PlannerSettings)
     bounds: WeightBounds = field(default_factory=WeightBounds)
     backend: str = DEFAULT_BACKEND
     held: tuple[str, ...] = HELD_DEFAULT
@@ -87,13 +101,39 @@ class TuningProblem:
         object.__setattr__(self, "drives", tuple(self.drives))
         if not self.drives:
             raise ConfigError("a tuning problem needs at least one drive")
+        spec = get_component(self.component)
+        if spec.name != DEFAULT_COMPONENT:  # the paper's defaults stand for the component's
+            object.__setattr__(self, "settings", self.simulation.planner)
+            if self.bounds.names == WeightBounds().names:
+                object.__setattr__(self, "bounds", component_bounds(spec))
+            if self.held == HELD_DEFAULT:
+                object.__setattr__(self, "held", spec.held_default)
+            if self.backend not in spec.backends:
+                raise ConfigError(
+                    f"unknown backend {self.backend!r} for {spec.name}; choose from "
+                    f"{', '.join(sorted(spec.backends))}"
+                )
         object.__setattr__(self, "bounds", expand_bounds(self.bounds, self.simulation))
         names = self.names
-        unknown = [name for name in self.held if name not in names and name not in WEIGHT_NAMES]
+        weights = spec.weight_names
+        unknown = [name for name in self.held if name not in names and name not in weights]
         if unknown:
             raise ConfigError(f"cannot hold unknown parameter(s) {unknown}; names are {names}")
         if not self.free_mask.any():
             raise ConfigError("every parameter is held: nothing left to tune")
+        object.__setattr__(self, "bounds", self._started_inside(self.bounds))
+
+    def _started_inside(self, bounds: WeightBounds) -> WeightBounds:
+        """The bounds with each free linear entry that starts on a bound moved inside."""
+        p0, free, log = bounds.p0.copy(), self.free_mask, np.array(bounds.log)
+        span = bounds.p_max - bounds.p_min
+        low = free & ~log & (p0 <= bounds.p_min)
+        high = free & ~log & (p0 >= bounds.p_max)
+        if not (low.any() or high.any()):
+            return bounds
+        p0[low] = bounds.p_min[low] + INSIDE * span[low]
+        p0[high] = bounds.p_max[high] - INSIDE * span[high]
+        return WeightBounds(p0, bounds.p_min, bounds.p_max, bounds.names, bounds.log)
 
     @property
     def simulation(self) -> Simulation:

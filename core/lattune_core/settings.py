@@ -92,7 +92,9 @@ class WeightBounds:
 
     The default is the paper planner's five constant weights. ``log`` says which
     entries are searched in log space (the weights: their lower bound must be
-    positive); the others (a plant's dead time or lag) may have 0 as lower bound.
+    positive); the others (a plant's dead time or lag, an Autoware weight whose default
+    is 0) may have 0 as lower bound and start on a bound (tuning starts such a free entry
+    just inside it, :class:`~lattune_core.problem.TuningProblem`).
     """
 
     p0: np.ndarray = field(default_factory=lambda: P0.copy())
@@ -118,9 +120,13 @@ class WeightBounds:
                 raise ConfigError(f"{name}: start and bounds must be finite numbers")
             if self.log[i] and lo <= 0:
                 raise ConfigError(f"{name}: lower bound must be positive, got {lo:g}")
-            if not lo < start < hi:
+            if self.log[i] and not lo < start < hi:
                 raise ConfigError(
                     f"{name}: need lower < start < upper, got {lo:g} < {start:g} < {hi:g}"
+                )
+            if not self.log[i] and not (lo <= start <= hi and lo < hi):
+                raise ConfigError(
+                    f"{name}: need lower ≤ start ≤ upper, got {lo:g} ≤ {start:g} ≤ {hi:g}"
                 )
 
     def values(self, which: str = "p0") -> dict[str, float]:

@@ -18,14 +18,16 @@ import hashlib
 import threading
 import weakref
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
-from .components import DEFAULT_COMPONENT, get_component
+from .components import DEFAULT_COMPONENT, Component, get_component, resolve
 from .components.parameters import CONSTANT, Schedule
 from .components.plants import IDEAL, TUNABLE, Plant
 from .cost import deviations, tracking_cost
 from .drive import DriveLog
+from .errors import ConfigError
 from .model import discretize
 from .settings import PlannerSettings
 
@@ -57,17 +59,37 @@ def first_divergence(drive: DriveLog, settings: PlannerSettings, states: np.ndar
 
 @dataclass(frozen=True)
 class Simulation:
-    """What a closed-loop run simulates besides the drive and θ: the paper planner with its
+    """What a closed-loop run simulates besides the drive and θ: the component with its
     settings, the plant it drives and the parameterisation θ → p_k.
 
     θ is laid out as the schedule's weights (:mod:`.components.parameters`) followed
-    by the plant's tuned parameters (``plant.tuned``, in that order).
+    by the plant's tuned parameters (``plant.tuned``, in that order). ``planner`` holds
+    the component's own settings (:class:`PlannerSettings` for the paper planner,
+    ``MpcSettings`` for Autoware's MPC); left at the paper's default for another
+    component, it becomes that component's default settings.
     """
 
-    planner: PlannerSettings = field(default_factory=PlannerSettings)
+    planner: Any = field(default_factory=PlannerSettings)
     plant: Plant = IDEAL
     schedule: Schedule = CONSTANT
     component: str = DEFAULT_COMPONENT
+
+    def __post_init__(self) -> None:
+        spec = self.spec
+        default = spec.settings()
+        if not isinstance(self.planner, type(default)):
+            if self.planner != PlannerSettings():
+                raise ConfigError(
+                    f"{spec.name} takes {type(default).__name__}, not {type(self.planner).__name__}"
+                )
+            object.__setattr__(self, "planner", default)
+        if self.schedule.speeds and not spec.schedules:
+            raise ConfigError(f"{spec.name}'s weights cannot be scheduled over speed")
+
+    @property
+    def spec(self) -> Component:
+        """The component's registry entry."""
+        return get_component(self.component)
 
     @classmethod
     def of(cls, settings: PlannerSettings | Simulation) -> Simulation:
@@ -178,10 +200,19 @@ def horizon_note(drive: DriveLog, sim: Simulation) -> tuple[str, ...]:
     )
 
 
+def paper_checks(
+    drive: DriveLog, sim: Simulation, trace: Trace
+) -> tuple[tuple[str, ...], str | None]:
+    """The paper planner's notes on a run (horizon, softening) and where it diverged."""
+    notes = horizon_note(drive, sim) + softening_note(drive, trace.softened)
+    return notes, first_divergence(drive, sim.planner, trace.states)
+
+
 def run_from_trace(drive: DriveLog, sim: Simulation, trace: Trace) -> ClosedLoopRun:
     """The run, its cost and notes from a backend's trace (also for batched runs)."""
-    notes = horizon_note(drive, sim) + softening_note(drive, trace.softened)
-    failure = trace.failure or first_divergence(drive, sim.planner, trace.states)
+    spec = sim.spec
+    notes, diverged_at = resolve(spec.checks, "")(drive, sim, trace)
+    failure = trace.failure or diverged_at
     if failure is not None or not np.all(np.isfinite(trace.states)):
         return ClosedLoopRun(
             states=trace.states,
@@ -195,8 +226,8 @@ def run_from_trace(drive: DriveLog, sim: Simulation, trace: Trace) -> ClosedLoop
     return ClosedLoopRun(
         states=trace.states,
         inputs=trace.inputs,
-        cost=tracking_cost(trace.states, drive),
-        deviations=deviations(trace.states, drive),
+        cost=tracking_cost(trace.states, drive, spec.channels),
+        deviations=deviations(trace.states, drive, spec.channels),
         softened=trace.softened,
         notes=notes,
     )
@@ -218,6 +249,8 @@ def content_id(drive: DriveLog) -> str:
         return known
     digest = hashlib.blake2b(digest_size=16)
     arrays = [drive.t, drive.s, drive.v, drive.d, drive.theta, drive.kappa, drive.reference_index]
+    if drive.steer is not None:  # a drive without one keeps the id it always had
+        arrays.append(drive.steer)
     for ref in drive.references:
         arrays += [ref.s, ref.theta, ref.kappa]
     for array in arrays:

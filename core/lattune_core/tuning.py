@@ -227,6 +227,8 @@ class TuningSession:
             return key in memo and want.within(memo[key].want)
 
         todo = list({q.tobytes(): q for q in qs if not known(q.tobytes())}.values())
+        # held here: recording a batch larger than the memo (a population of 5 × 15) evicts
+        fresh = {q.tobytes(): memo[q.tobytes()] for q in qs if known(q.tobytes())}
         if todo:
             weights = np.array([self.problem.weights_from_free(q) for q in todo])
             done = self.evaluator.evaluate(
@@ -234,7 +236,8 @@ class TuningSession:
             )
             for q, evaluation in zip(todo, done, strict=True):
                 self._record(q, evaluation)
-        return [memo[q.tobytes()] for q in qs]
+                fresh[q.tobytes()] = evaluation
+        return [fresh[q.tobytes()] for q in qs]
 
     def _record(self, q: np.ndarray, evaluation: Evaluation) -> None:
         """Book one evaluation per drive at q: memo, count, failures, best."""

@@ -368,12 +368,19 @@ class KernelInputs:
     delay_steps: int
 
 
-def kernel_inputs(drive: DriveLog, settings: MpcSettings, plant: DelayLagPlant) -> KernelInputs:
-    """Everything weight-independent the kernel needs (computed once per drive and settings)."""
+def kernel_inputs(
+    drive: DriveLog,
+    settings: MpcSettings,
+    plant: DelayLagPlant,
+    ref: PreparedReference | None = None,
+) -> KernelInputs:
+    """Everything weight-independent the kernel needs (computed once per drive and settings;
+    ``ref``: the drive's prepared reference for ``settings``, when already made)."""
     if settings.qp_solver_type != "unconstraint_fast":
         raise ConfigError(
-            "the compiled Autoware MPC solves qp_solver_type unconstraint_fast only; "
-            "osqp runs in the NumPy reference (reference_run)"
+            "the compiled Autoware MPC (the fast backend) solves qp_solver_type "
+            "unconstraint_fast only: run osqp on the NumPy reference (--backend reference, "
+            "about 6 ms a control step) or set qp_solver_type: unconstraint_fast"
         )
     lpf = Butterworth2dFilter(settings.ctrl_period, settings.steering_lpf_cutoff_hz)
     lag = plant.dead_time / settings.ctrl_period
@@ -401,7 +408,8 @@ def kernel_inputs(drive: DriveLog, settings: MpcSettings, plant: DelayLagPlant) 
         ]
     )
     start = np.array([drive.d[0], drive.theta[0], initial_steer(drive, plant)])
-    return KernelInputs(prepare_reference(drive, settings), cfg, start, settings.delay_steps)
+    ref = prepare_reference(drive, settings) if ref is None else ref
+    return KernelInputs(ref, cfg, start, settings.delay_steps)
 
 
 @nb.njit(cache=True, nogil=True)  # threads run drives at once

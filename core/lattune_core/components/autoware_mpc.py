@@ -74,6 +74,7 @@ import math
 import threading
 from collections.abc import Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -858,6 +859,7 @@ def _failure(times: list[float]) -> str | None:
 
 
 __all__ = [
+    "COMPONENT",
     "CTRL_PERIOD",
     "DEFAULT_FREE",
     "DEFAULT_HELD",
@@ -886,3 +888,61 @@ __all__ = [
     "weight_vector",
     "weights_from_params",
 ]
+
+
+# -- the registry entry ---------------------------------------------------------------
+
+# Where the simulated car is this far from the reference it has left its lane and the road
+# (the controller has no bound on d of its own): the run ends there, as the paper planner's.
+CORRIDOR_M = 5.0
+
+
+def checks(drive: DriveLog, sim: Any, trace: Any) -> tuple[tuple[str, ...], str | None]:
+    """A run's notes (none) and where the car left the corridor (the registry's ``checks``)."""
+    with np.errstate(invalid="ignore"):
+        out = np.flatnonzero(np.abs(trace.states[:, 0]) > CORRIDOR_M)
+    if not out.size:
+        return (), None
+    k = int(out[0])
+    return (), (
+        f"sample {k} (t = {drive.t[k]:.2f} s): diverged: the simulated vehicle is "
+        f"{float(trace.states[k, 0]):+.1f} m from the reference, beyond ±{CORRIDOR_M:g} m"
+    )
+
+
+def _default_settings() -> MpcSettings:
+    # unconstraint_fast, the solver the compiled kernel has (the parameter file's default is
+    # osqp, which --params keeps and the reference backend runs)
+    return MpcSettings(qp_solver_type="unconstraint_fast")
+
+
+def _component() -> Any:
+    from . import Component, CostChannel
+
+    by_name = {p.name: p for p in PARAMETERS}
+    return Component(
+        name="autoware_mpc",
+        summary="Autoware's lateral MPC (autoware_mpc_lateral_controller, kinematics model)",
+        weight_names=PARAMETER_NAMES,
+        p0=np.array([p.default for p in PARAMETERS]),
+        p_min=np.array([p.lower for p in PARAMETERS]),
+        p_max=np.array([p.upper for p in PARAMETERS]),
+        held_default=tuple(n for n in PARAMETER_NAMES if n not in DEFAULT_FREE),
+        log=tuple(by_name[n].lower > 0 for n in PARAMETER_NAMES),
+        channels=(
+            CostChannel("d", 1.0, "d", "d", ("d",)),
+            CostChannel("theta", 1.0, "theta", "θ", ("theta",)),
+            CostChannel("kappa", 1.0, "kappa", "κ", ("kappa",)),
+            CostChannel("steer", 1.0, "steer", "δ", ("steer", "steering")),
+        ),
+        backends={
+            "fast": "lattune_core.components.autoware_backend:FAST",
+            "reference": "lattune_core.components.autoware_backend:REFERENCE",
+        },
+        settings=_default_settings,
+        checks="lattune_core.components.autoware_mpc:checks",
+        schedules=False,
+    )
+
+
+COMPONENT = _component()

@@ -853,7 +853,7 @@ def import_drive(
         notes.append(f"{source}: {scan.truncation}: imported the complete messages before it")
     for role in roles.detected:
         topic = roles.topics[role]
-        if role != "steering" or steering is not None:
+        if role != "steering" or settings.curvature == "steering":
             notes.append(f"{source}: {role}: {topic}, detected by its type")
 
     if references is not None:
@@ -883,7 +883,7 @@ def import_drive(
         "import_farthest_m": repr(drive["farthest"]),
         "import_settings": json.dumps(asdict(settings), sort_keys=True),
     }
-    if steering is not None:
+    if settings.curvature == "steering":
         metadata["import_steering_topic"] = str(roles.topics["steering"])
     report(1.0)
     return build_drive(
@@ -895,6 +895,7 @@ def import_drive(
         metadata,
         tuple(drive["notes"]),
         sha256=scan.sha256,
+        steer=drive["steer"],
     )
 
 
@@ -957,7 +958,8 @@ def _read(
         references = _References(decoder("reference"), poses)
         sinks[roles.topics["reference"].name] = references
     steering = None
-    if settings.curvature == "steering":
+    if settings.curvature == "steering" or roles.topics["steering"] is not None:
+        # the curvature's source, or the steering channel δ of the drive (DriveLog.steer)
         steering = _Steering(decoder("steering"))
         sinks[roles.topics["steering"].name] = steering  # type: ignore[union-attr]
     with _collector_paused():
@@ -981,6 +983,8 @@ def _drive(
         )
     t_ns, stamps, *columns = poses.arrays()
     problem = _stamp_problem(stamps)
+    if steering is not None and not steering.rows and settings.curvature != "steering":
+        steering = None  # no steering channel, which only the curvature needed
     if steering is not None:
         if not steering.rows:
             raise DriveLogError(f"{source}: the steering topic has no messages")
@@ -988,7 +992,8 @@ def _drive(
         steering_ns = np.array([row[:2] for row in rows], dtype=np.int64)  # log time, stamp
         angles = np.array([row[2] for row in rows], dtype=np.float64)
         steering_problem = _stamp_problem(steering_ns[:, 1])
-        if problem is None and steering_problem is not None:
+        timing = settings.curvature == "steering"  # the channel alone does not time the poses
+        if timing and problem is None and steering_problem is not None:
             problem = f"the steering reports' stamps cannot be used: {steering_problem}"
     if problem is None:
         time_base = "header.stamp"
@@ -1020,12 +1025,15 @@ def _drive(
             f"t={first:.3f} s: speed taken as 0"
         )
     v = np.maximum(v, 0.0)
+    delta = None
     if steering is not None:
-        at = steering_ns[:, 1 if time_base == "header.stamp" else 0]
+        stamped = time_base == "header.stamp" and steering_problem is None
+        at = steering_ns[:, 1 if stamped else 0]
         # Times relative to the first pose: float64 holds a 10⁹ s clock only to ~0.2 µs.
         delta = np.interp(
             (t_ns - t_ns[0]).astype(np.float64), (at - t_ns[0]).astype(np.float64), angles
         )
+    if settings.curvature == "steering":
         kappa = np.tan(delta) / settings.wheelbase
     else:
         kappa = _curvature_from_yaw_rate(v, w, settings.min_speed)
@@ -1036,6 +1044,7 @@ def _drive(
             f"{settings.rate_hz:g} Hz: {len(pick)} of {len(t_ns)} samples"
         )
     t_ns, x, y, yaw, v, kappa = t_ns[pick], x[pick], y[pick], yaw[pick], v[pick], kappa[pick]
+    delta = None if delta is None else delta[pick]
     try:
         geometry = path_geometry(
             reference_points[:, 0], reference_points[:, 1], smoothing=settings.smoothing
@@ -1104,6 +1113,7 @@ def _drive(
         "log_ns": t_ns[inside],
         "columns": columns,
         "reference": drive_reference(geometry),
+        "steer": None if delta is None else delta[inside],
         "notes": notes,
         "time_base": time_base,
         "farthest": farthest,

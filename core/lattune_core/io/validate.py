@@ -287,11 +287,13 @@ def build_drive(
     metadata: Mapping[str, str],
     notes: tuple[str, ...] = (),
     sha256: str | None = None,
+    steer: np.ndarray | None = None,
 ) -> DriveLog:
     """The validated drive: ``log_ns`` are int64 ns, ``columns`` the float64 vehicle fields.
 
     ``references[reference_index[k]]`` applies at sample k. This is the drive
-    constructor every reader and importer ends in.
+    constructor every reader and importer ends in; ``steer`` is the recorded steering
+    angle per sample where the source has one (a ROS 2 bag's steering report).
     """
     validate(source, log_ns, columns, references, reference_index, metadata)
     columns, references, unwrapped = unwrap_headings(columns, references, reference_index, log_ns)
@@ -305,6 +307,7 @@ def build_drive(
         start_time_ns=int(log_ns[0]),
         notes=notes,
         sha256=sha256,
+        steer=None if steer is None else np.asarray(steer, dtype=np.float64),
         **columns,
     )
 

@@ -61,9 +61,9 @@ def covariance_report(
     free = problem.free_mask
     dp = problem.transform.jacobian(problem.transform.to_free(p))[free]
     q_per_log = np.divide(p[free], dp, out=np.zeros_like(dp), where=dp > 0)  # dp̃/dlog p
-    drives = problem.drives
+    drives, channels = problem.drives, problem.simulation.spec.channels
     cov = gauss_newton_covariance(
-        r, jac * q_per_log, informative_rows(drives), residual_series(drives)
+        r, jac * q_per_log, informative_rows(drives, channels), residual_series(drives, channels)
     )
     with np.errstate(invalid="ignore"):  # ∞·0 for a weight pinned on its bound: ∞
         cov_q = cov.matrix * np.outer(q_per_log, q_per_log)

@@ -157,6 +157,12 @@ def filter_samples(
 )
 def run(session: TuningSession, opts: UnscentedKalmanOptions) -> tuple[Status, str, dict[str, Any]]:
     problem = session.problem
+    if problem.component != "paper_mpc":
+        raise ConfigError(
+            f"the ukf filters the paper planner's state [d, θ, κ, κ̇] sample by sample; "
+            f"{problem.component} carries a delay buffer, previous inputs and a filter between "
+            "samples, which it does not step: use gd, lm, ml, de or cmaes"
+        )
     if not problem.plant.ideal:
         raise ConfigError(
             "the ukf filters [x, p̃] sample by sample, which needs the ideal plant: a delayed"

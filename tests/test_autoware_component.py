@@ -1,0 +1,140 @@
+"""Autoware's MPC as a registered component: both backends behind the seam, exact gradients
+through the evaluator, its cost channels (the steering report among them), and every tuner
+but the ukf tuning it from an imported Autoware bag."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from lattune_core.closed_loop import closed_loop
+from lattune_core.components import get_component
+from lattune_core.components.autoware_mpc import PARAMETER_NAMES, MpcSettings
+from lattune_core.components.parameters import Schedule
+from lattune_core.components.plants import Plant
+from lattune_core.cost import CostScales, channel_costs, with_cost_scales
+from lattune_core.errors import ConfigError
+from lattune_core.evaluate import GRADIENT, SerialEvaluator
+from lattune_core.io import load
+from lattune_core.problem import TuningProblem
+from lattune_core.samples import clothoid_road
+from lattune_core.samples_autoware import (
+    AUTOWARE_ROAD,
+    PLANTED_AUTOWARE_WEIGHTS,
+    road_points,
+    simulate_autoware,
+    write_autoware_mpc_bag,
+)
+from lattune_core.samples_ros2 import UTM_ORIGIN
+from lattune_core.settings import PlannerSettings
+from lattune_core.sim import Simulation
+from lattune_core.tuning import tune
+
+SECONDS = 20.0
+SPEC = get_component("autoware_mpc")
+PLANTED = np.array([PLANTED_AUTOWARE_WEIGHTS[n] for n in PARAMETER_NAMES])
+
+
+@pytest.fixture(scope="module")
+def drive(tmp_path_factory: pytest.TempPathFactory):
+    """The Autoware sample bag (planted weights, delay_lag plant, sensor noise), imported."""
+    points = road_points(clothoid_road(AUTOWARE_ROAD)) + np.asarray(UTM_ORIGIN)
+    simulated = simulate_autoware(points, duration_s=SECONDS)
+    bag = write_autoware_mpc_bag(tmp_path_factory.mktemp("bags") / "autoware_mpc", simulated)
+    (imported,) = load(bag)
+    return imported
+
+
+def test_the_bag_imports_its_steering_report_as_the_drives_steering_channel(drive) -> None:
+    assert drive.steer is not None and drive.steer.shape == drive.t.shape
+    assert np.abs(drive.steer).max() > 0.05  # it steers through the bends
+    # the report is what reached the wheels: κ from the yaw rate agrees with tan(δ)/L
+    kappa = np.tan(drive.steer) / 2.79
+    assert np.median(np.abs(kappa - drive.kappa)) < 2e-3
+
+
+def test_both_backends_run_the_same_loop_behind_the_seam(drive) -> None:
+    sim = Simulation(component="autoware_mpc")
+    assert isinstance(sim.planner, MpcSettings)  # the paper's default stands for its own
+    fast = closed_loop(drive, sim, SPEC.p0, backend="fast")
+    reference = closed_loop(drive, sim, SPEC.p0, backend="reference")
+    assert fast.ok and reference.ok
+    assert fast.states.shape == (drive.n_samples, 4)  # d, θ, κ, δ: its cost channels
+    np.testing.assert_allclose(fast.states, reference.states, rtol=0, atol=1e-9)
+    assert fast.cost == pytest.approx(reference.cost, rel=1e-9)
+
+
+def test_the_evaluators_gradient_is_exact_for_weights_and_plant(drive) -> None:
+    plant = Plant("delay_lag", delay_s=0.2, tau_s=0.3, tuned=("delay_s", "tau_s"))
+    sim = Simulation(plant=plant, component="autoware_mpc")
+    theta = np.concatenate([PLANTED, [0.2, 0.3]])
+    evaluator = SerialEvaluator()
+    evaluator.prepare([drive], sim, "fast")
+    gradient = evaluator.evaluate(theta, want=GRADIENT)[0].gradient
+    names = sim.parameter_names
+    floor = 1e-6 * np.abs(gradient).max()  # central differences' rounding on a tiny entry
+    for name in ("lat_error", "lat_jerk", "terminal_heading_error", "delay_s", "tau_s"):
+        i = names.index(name)
+        h = 1e-5 * theta[i]
+        up, down = theta.copy(), theta.copy()
+        up[i] += h
+        down[i] -= h
+        costs = [e.cost for e in evaluator.evaluate(np.vstack([up, down]))]
+        assert gradient[i] == pytest.approx((costs[0] - costs[1]) / (2 * h), rel=1e-4, abs=floor), name
+    # the low-curvature weights cannot move the run below a threshold of 0: exactly 0
+    assert gradient[names.index("low_curvature_lat_error")] == 0.0
+
+
+def test_the_steering_channel_weighs_where_the_drive_has_a_report(drive) -> None:
+    sim = Simulation(component="autoware_mpc")
+    run = closed_loop(drive, sim, PLANTED)
+    parts = channel_costs(run.states, drive, SPEC.channels)
+    assert list(parts) == ["d", "theta", "kappa", "steer"]
+    assert parts["steer"] > 0 and run.cost == pytest.approx(sum(parts.values()), rel=1e-12)
+    (off,) = with_cost_scales([drive], CostScales(steering="off"), SPEC.channels)
+    assert closed_loop(off, sim, PLANTED).cost == pytest.approx(run.cost - parts["steer"])
+    without = dataclasses.replace(drive, steer=None)  # it starts from atan(L κ₀) then
+    blind = closed_loop(without, sim, PLANTED)
+    blind_parts = channel_costs(blind.states, without, SPEC.channels)
+    assert blind_parts["steer"] == 0.0 and blind.cost == pytest.approx(sum(blind_parts.values()))
+    with pytest.raises(ConfigError, match="has no steering report"):
+        with_cost_scales([without], CostScales(steering="on"), SPEC.channels)
+
+
+def test_tuning_from_autowares_defaults_reaches_the_planted_cost(drive) -> None:
+    problem = TuningProblem(drive, component="autoware_mpc")
+    assert problem.held == SPEC.held_default and "steering_input" in problem.held
+    free = [n for n, f in zip(problem.names, problem.free_mask, strict=True) if f]
+    assert free == ["lat_error", "heading_error", "heading_error_squared_vel",
+                    "steering_input_squared_vel", "lat_jerk"]  # fmt: skip
+    planted = problem.evaluate(PLANTED)[0].cost
+    result = tune(problem, method="lm", explain=False)
+    assert result.cost_initial > 5 * planted  # the defaults are far off
+    assert result.cost_final <= 1.05 * planted
+    held = ~problem.free_mask
+    np.testing.assert_array_equal(result.weights[held], SPEC.p0[held])  # held as the file says
+
+
+@pytest.mark.parametrize("method", ["gd", "ml", "de", "cmaes"])
+def test_every_other_tuner_lowers_the_cost(drive, method: str) -> None:
+    """de's first population (75 sets) is larger than the session's memo of 64."""
+    problem = TuningProblem(drive, component="autoware_mpc")
+    result = tune(problem, method=method, max_iter=2, explain=False)
+    assert result.cost_final < result.cost_initial
+    assert np.all(np.isfinite(result.weights))
+
+
+def test_what_autowares_mpc_refuses(drive) -> None:
+    with pytest.raises(ConfigError, match="ukf filters the paper planner's state"):
+        tune(TuningProblem(drive, component="autoware_mpc"), method="ukf")
+    with pytest.raises(ConfigError, match="cannot be scheduled over speed"):
+        Simulation(schedule=Schedule((5.0, 10.0)), component="autoware_mpc")
+    with pytest.raises(ConfigError, match="autoware_mpc takes MpcSettings, not PlannerSettings"):
+        Simulation(PlannerSettings(horizon=5), component="autoware_mpc")
+    with pytest.raises(ConfigError, match="unknown backend 'casadi' for autoware_mpc"):
+        TuningProblem(drive, component="autoware_mpc", backend="casadi")
+    osqp = Simulation(MpcSettings(qp_solver_type="osqp"), component="autoware_mpc")
+    with pytest.raises(ConfigError, match="--backend reference"):
+        closed_loop(drive, osqp, SPEC.p0, backend="fast")
