@@ -43,9 +43,10 @@ from lattune_core.campaign import (
     read_weights,
     validation_report,
 )
+from lattune_core.components import PAPER_CHANNELS, get_component
 from lattune_core.compute import ClusterLost, dask_evaluator
 from lattune_core.config import TuningConfig
-from lattune_core.cost import channel_shares, weighted, with_cost_scales
+from lattune_core.cost import Channels, channel_shares, weighted, with_cost_scales
 from lattune_core.drive import DriveLog
 from lattune_core.envelope import envelope_warnings
 from lattune_core.errors import LattuneError
@@ -248,9 +249,10 @@ def _load(
         load=lambda path: load(path, settings=config.import_settings, use_intact=use_intact),
         weighting=config.cost.weighting,
     )
-    scaled = with_cost_scales([d.drive for d in drives], config.cost)
+    channels = get_component(config.component).channels
+    scaled = with_cost_scales([d.drive for d in drives], config.cost, channels)
     drives = [
-        dataclasses.replace(d, drive=weighted(s, d.weight))
+        dataclasses.replace(d, drive=weighted(s, d.weight, channels))
         for d, s in zip(drives, scaled, strict=True)
     ]
     return [d for d in drives if d.role == "train"], [d for d in drives if d.role == "validation"]
@@ -434,7 +436,7 @@ def _tune_campaign(
     finally:
         signal.signal(signal.SIGINT, signal.default_int_handler)
     sections["drives"] = entries
-    sections["cost_channels"] = cost_channels(result, drives)
+    sections["cost_channels"] = cost_channels(result, drives, problem.simulation.spec.channels)
     if "starts" in result.extra:
         sections["starts"] = result.extra["starts"]
     for note in dict.fromkeys(n for run_ in result.runs_final for n in run_.notes):
@@ -486,12 +488,15 @@ def _print_tables(
             print(text)
 
 
-def cost_channels(result: TuningResult, drives: Sequence[DriveLog]) -> dict:
+def cost_channels(
+    result: TuningResult, drives: Sequence[DriveLog], channels: Channels = PAPER_CHANNELS
+) -> dict:
     """Each channel's share of J at the start and tuned weights, and the scales it was taken at."""
-    paper = (1.0, 1.0, 1.0, 1.0)
+    paper = (1.0,) * len(channels)
 
     def shares(runs: list) -> dict[str, float]:
-        return channel_shares([(r.states, d) for r, d in zip(runs, drives, strict=True)])
+        pairs = [(r.states, d) for r, d in zip(runs, drives, strict=True)]
+        return channel_shares(pairs, channels)
 
     return {
         "scales": [list(d.cost_scale or paper) for d in drives],

@@ -18,7 +18,7 @@ from typing import Annotated, Any
 
 import typer
 
-from lattune_core import WEIGHT_NAMES, __version__
+from lattune_core import __version__
 from lattune_core.config import TuningConfig, load_config
 from lattune_core.errors import LattuneError
 from lattune_core.export import ExportError
@@ -28,20 +28,38 @@ from .batch import EXIT_FAILURE, EXIT_USAGE, OUTPUT_FORMATS, BatchError, run_bat
 cli = typer.Typer(add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None)
 
 
-def _check_options(batch: list[Path] | None, max_iter: int | None, hold: list[str] | None) -> None:
+def _check_options(batch: list[Path] | None, max_iter: int | None) -> None:
     """Refuse what the user typed wrongly, naming the option, before anything else happens."""
     for log in batch or ():
         if str(log).startswith("-"):
             raise BatchError(f"--batch needs the drive log: --batch LOG --out FILE (got {log})")
     if max_iter is not None and max_iter < 1:
         raise BatchError(f"--max-iter must be at least 1, got {max_iter}")
+
+
+def _check_hold(hold: list[str] | None, names: tuple[str, ...]) -> None:
+    """Each --hold names a weight of the chosen component (or is 'none' alone)."""
     for name in hold or ():
         weight = name.split("@")[0]  # w_u@15: one knot of a speed schedule
-        if weight not in WEIGHT_NAMES and not (name == "none" and hold == ["none"]):
+        if weight not in names and not (name == "none" and hold == ["none"]):
             raise BatchError(
-                f"--hold {name}: no such weight; choose from {', '.join(WEIGHT_NAMES)} "
+                f"--hold {name}: no such weight; choose from {', '.join(names)} "
                 "(w@v: one knot of a schedule), or 'none' alone"
             )
+
+
+def _switch_component(data: dict[str, Any], component: str) -> None:
+    """The config's data for another component: its weights, held set and settings go."""
+    if data.get("component") == component:
+        return
+    data["component"] = component
+    for key in ("weights", "held", "planner", "schedule", "params"):
+        data.pop(key, None)
+
+
+def is_param_file(path: Path) -> bool:
+    """An Autoware parameter file (``*.param.yaml``), not lattune's own ROS 2 YAML."""
+    return path.name.lower().endswith(".param.yaml")
 
 
 def _config(
@@ -52,12 +70,29 @@ def _config(
     max_iter: int | None,
     imports: dict[str, Any],
     dask: str | None,
+    component: str | None = None,
+    params: Path | None = None,
 ) -> TuningConfig:
-    """The config file (or the defaults) with the command line's choices on top."""
+    """The config file (or the defaults) with the command line's choices on top.
+
+    ``params`` (an Autoware parameter file) chooses ``autoware_mpc`` unless ``component``
+    says otherwise, and its weights are the start: whatever the config file starts from.
+    """
+    from lattune_core.components import get_component
     from lattune_core.config import config_from_dict
 
     config = load_config(path) if path is not None else TuningConfig()
     data = config.to_dict()
+    if component is not None:
+        get_component(component)  # one message for a component that does not exist
+        _switch_component(data, component)
+    if params is not None:
+        if component is None:
+            _switch_component(data, "autoware_mpc")
+        data["params"] = str(params)
+        data.get("weights", {}).pop("start", None)
+    if backend is None and data.get("component") != config.component:
+        data.pop("backend", None)  # the new component's default backend
     if tuner is not None:
         data["tuner"] = tuner
     if backend is not None:
@@ -71,6 +106,7 @@ def _config(
         from lattune_core.compute import parse_dask
 
         data["dask"] = parse_dask(dask).address
+    _check_hold(hold, get_component(data.get("component", "paper_mpc")).weight_names)
     return config_from_dict(data)
 
 
@@ -106,7 +142,8 @@ def command(
         typer.Option(
             "--evaluate",
             metavar="WEIGHTS",
-            help="no tuning: score the weights of a .json result or .yaml file per drive",
+            help="no tuning: score the weights of a .json result or .yaml file per drive "
+            "(an Autoware .param.yaml: its weights and settings)",
         ),
     ] = None,
     starts: Annotated[
@@ -129,7 +166,27 @@ def command(
         int | None,
         typer.Option("--max-iter", metavar="K", help="stop after K iterations (over the config's)"),
     ] = None,
-    backend: Annotated[str | None, typer.Option(help="planner backend: fast or casadi")] = None,
+    backend: Annotated[
+        str | None,
+        typer.Option(help="planner backend: fast or casadi (autoware_mpc: fast or reference)"),
+    ] = None,
+    component: Annotated[
+        str | None,
+        typer.Option(
+            metavar="NAME",
+            help="what is tuned: paper_mpc (the paper's planner, default) or autoware_mpc "
+            "(Autoware's lateral MPC)",
+        ),
+    ] = None,
+    params: Annotated[
+        Path | None,
+        typer.Option(
+            "--params",
+            metavar="FILE.param.yaml",
+            help="autoware_mpc: start from and hold what Autoware's parameter file says; "
+            "--out FILE.param.yaml writes it back with the tuned weights",
+        ),
+    ] = None,
     hold: Annotated[
         list[str] | None,
         typer.Option(
@@ -203,7 +260,7 @@ def command(
         for name, spec in sorted(available_tuners().items()):
             print(f"{name:6} {spec.summary}")
         return
-    _check_options(batch, max_iter, hold)
+    _check_options(batch, max_iter)
     if output_format not in OUTPUT_FORMATS:
         raise BatchError(f"--format {output_format}: choose {' or '.join(OUTPUT_FORMATS)}")
     imports = {
@@ -212,10 +269,18 @@ def command(
         "reference_csv": str(reference) if reference is not None else None,
         "rate_hz": rate,
     }
+    if evaluate is not None and is_param_file(evaluate) and params is None:
+        params = evaluate  # scored with its own settings too
     try:
-        settings = _config(config, tuner, backend, hold, max_iter, imports, dask)
+        settings = _config(config, tuner, backend, hold, max_iter, imports, dask, component, params)
     except LattuneError as exc:
         raise BatchError(str(exc)) from None
+    exported = out is not None and is_param_file(out) and evaluate is None
+    if exported and (settings.component != "autoware_mpc" or settings.params is None):
+        raise BatchError(
+            f"--out {out}: an Autoware parameter file is written into the one tuning "
+            "started from: give --params FILE.param.yaml (component autoware_mpc)"
+        )
     if convert is not None:
         if batch is not None or log is not None:
             raise BatchError("--convert BAG takes no other log")
@@ -253,7 +318,7 @@ def command(
         raise BatchError("--validate, --folds, --evaluate and --starts go with --batch")
     from .app import run_app
 
-    chosen = config or tuner or backend or hold or max_iter or dask
+    chosen = config or tuner or backend or hold or max_iter or dask or component or params
     chosen = chosen or any(v is not None for v in imports.values())
     raise typer.Exit(run_app(log, settings if chosen else None))
 

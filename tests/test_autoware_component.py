@@ -82,7 +82,9 @@ def test_the_evaluators_gradient_is_exact_for_weights_and_plant(drive) -> None:
         up[i] += h
         down[i] -= h
         costs = [e.cost for e in evaluator.evaluate(np.vstack([up, down]))]
-        assert gradient[i] == pytest.approx((costs[0] - costs[1]) / (2 * h), rel=1e-4, abs=floor), name
+        assert gradient[i] == pytest.approx((costs[0] - costs[1]) / (2 * h), rel=1e-4, abs=floor), (
+            name
+        )
     # the low-curvature weights cannot move the run below a threshold of 0: exactly 0
     assert gradient[names.index("low_curvature_lat_error")] == 0.0
 

@@ -3,8 +3,8 @@
 µs per control step (N = 50, ctrl_period 0.03 s) of the compiled Riccati kernel, with and
 without the sensitivities of the default free weights, and of the NumPy reference with
 both QP solvers; then a 1 h drive's preparation, run and Levenberg–Marquardt tune of the
-default free weights from Autoware's defaults (SciPy ``least_squares`` on the kernel's
-exact Jacobian, bounded by tanh as lattune's tuners are). The drives are a winding town
+default free weights from Autoware's defaults (lattune's ``lm`` through the registered
+component, the fast backend's exact Jacobian). The drives are a winding town
 road at 8 to 11 m/s; the 1 h drive's recording is the kernel with planted weights plus
 white sensor noise (the NumPy reference would take the better part of an hour to make it).
 """
@@ -13,16 +13,15 @@ from __future__ import annotations
 
 import statistics
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
-from scipy.optimize import least_squares
 
-from .bounds import TanhBounds
 from .components.autoware_kernels import kernel_inputs, kernel_run, kernel_sensitivities
 from .components.autoware_mpc import (
     DEFAULT_FREE,
+    PARAMETER_NAMES,
     PARAMETERS,
     DelayLagPlant,
     MpcSettings,
@@ -30,9 +29,11 @@ from .components.autoware_mpc import (
 )
 from .drive import DriveLog
 from .io import drive_from_arrays
+from .problem import TuningProblem
 from .reference import ReferencePath
 from .samples import speed_profile
 from .samples_autoware import PLANTED_AUTOWARE_WEIGHTS
+from .tuning import tune
 
 SETTINGS = MpcSettings(qp_solver_type="unconstraint_fast")
 DEFAULTS = {p.name: p.default for p in PARAMETERS}
@@ -69,36 +70,19 @@ def recorded(drive: DriveLog, seed: int = 3) -> DriveLog:
     return drive_from_arrays(drive.t, drive.s, drive.v, *noisy.T, drive.references[0])
 
 
-def fit(drive: DriveLog, free: Sequence[str] = DEFAULT_FREE, max_nfev: int = 40) -> dict[str, Any]:
-    """LM on the residuals [d, θ, κ] from Autoware's defaults, the kernel's exact Jacobian."""
-    inputs = kernel_inputs(drive, SETTINGS, DelayLagPlant())
-    measured = np.column_stack([drive.d, drive.theta, drive.kappa])
-    by_name = {p.name: p for p in PARAMETERS}
-    bounds = TanhBounds(
-        np.array([by_name[n].lower for n in free]), np.array([by_name[n].upper for n in free])
-    )
-
-    def weights(p_tilde: np.ndarray) -> dict[str, float]:
-        return {**DEFAULTS, **dict(zip(free, bounds.to_weights(p_tilde).tolist(), strict=True))}
-
-    def residuals(p_tilde: np.ndarray) -> np.ndarray:
-        return (kernel_run(drive, inputs, weights(p_tilde))[0] - measured)[1:].ravel()
-
-    def jacobian(p_tilde: np.ndarray) -> np.ndarray:
-        _, _, sens, _ = kernel_sensitivities(drive, inputs, weights(p_tilde), free)
-        return sens[1:, :3, :].reshape(-1, len(free)) * bounds.jacobian(p_tilde)
-
-    start = time.perf_counter()
-    p0 = bounds.to_free(np.array([DEFAULTS[n] for n in free]))
-    result = least_squares(residuals, p0, jac=jacobian, method="lm", max_nfev=max_nfev)
-    planted = (kernel_run(drive, inputs, PLANTED_AUTOWARE_WEIGHTS)[0] - measured)[1:].ravel()
+def fit(drive: DriveLog, max_iter: int | None = None) -> dict[str, Any]:
+    """lattune's ``lm`` of the default free weights from Autoware's defaults, through the
+    component seam (the fast backend's exact Jacobian), as ``--component autoware_mpc`` runs it."""
+    problem = TuningProblem(drive, SETTINGS, component="autoware_mpc")
+    planted = np.array([PLANTED_AUTOWARE_WEIGHTS[n] for n in PARAMETER_NAMES])
+    result = tune(problem, method="lm", max_iter=max_iter, explain=False)
     return {
-        "tune_s": time.perf_counter() - start,
-        "nfev": int(result.nfev),
-        "njev": int(result.njev or 0),
-        "cost_start": float(np.sum(residuals(p0) ** 2)),
-        "cost_tuned": float(np.sum(result.fun**2)),
-        "cost_planted": float(np.sum(planted**2)),
+        "tune_s": result.wall_s,
+        "nfev": result.nfev,
+        "njev": result.njev,
+        "cost_start": result.cost_initial,
+        "cost_tuned": result.cost_final,
+        "cost_planted": problem.evaluate(planted)[0].cost,
     }
 
 
@@ -151,7 +135,7 @@ def bench_autoware(quick: bool) -> dict[str, Any]:
     out["long_sensitivities_s"] = _median(
         lambda: kernel_sensitivities(drive, long_inputs, DEFAULTS, free), 1
     )
-    out["long_tune"] = fit(drive, free)
+    out["long_tune"] = fit(drive)
     return out
 
 
@@ -173,6 +157,7 @@ def report_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
          f"{a['long_sensitivities_s']:.1f} s"),
         (f"Autoware MPC, {hours:g} h drive: lm tune of the default free weights from the "
          "defaults (cost start → tuned, planted)",
-         f"{tune['tune_s']:.0f} s, {tune['nfev']} runs: {tune['cost_start']:.4g} → "
+         f"{tune['tune_s']:.0f} s, {tune['nfev']} runs, {tune['njev']} Jacobians: "
+         f"{tune['cost_start']:.4g} → "
          f"{tune['cost_tuned']:.4g} ({tune['cost_planted']:.4g})"),
     ]  # fmt: skip

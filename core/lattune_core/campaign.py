@@ -360,6 +360,14 @@ def cross_validate(
     return {"k": k, "seed": seed, "folds": folds, "spread": spread}
 
 
+def _autoware_weights(text: str, path: Path) -> dict[str, float]:
+    """The weights of an Autoware ``.param.yaml`` (its other settings: ``params``)."""
+    from .components.autoware_mpc import weights_from_params
+    from .components.autoware_params import parse_params
+
+    return weights_from_params(parse_params(text, f"--evaluate {path}"))
+
+
 def read_weights(path: Path, names: tuple[str, ...] = WEIGHT_NAMES) -> np.ndarray:
     """The parameters ``names`` (θ) of a ``.json`` result (its ``weights``), a ROS 2 ``.yaml``
     file (a scheduled weight as an array over its ``schedule_speeds``) or a config ``.toml``
@@ -383,6 +391,8 @@ def read_weights(path: Path, names: tuple[str, ...] = WEIGHT_NAMES) -> np.ndarra
         if suffix == ".json":
             doc = json.loads(text)
             table = doc.get("weights") if isinstance(doc, dict) else None
+        elif path.name.lower().endswith(".param.yaml"):
+            table = _autoware_weights(text, path)
         elif suffix in (".yaml", ".yml"):
             doc = yaml.safe_load(text)
             nodes = list(doc.values()) if isinstance(doc, dict) else []
@@ -401,11 +411,12 @@ def read_weights(path: Path, names: tuple[str, ...] = WEIGHT_NAMES) -> np.ndarra
     missing = [n for n in names if n not in table]
     if missing:
         raise ConfigError(f"--evaluate {path}: missing weight(s) {', '.join(missing)}")
+    zero_ok = path.name.lower().endswith(".param.yaml")  # Autoware's weights may be 0
     values = []
     for name in names:
         value = table[name]
         ok = isinstance(value, int | float) and not isinstance(value, bool)
-        if not ok or not np.isfinite(value) or value <= 0:
+        if not ok or not np.isfinite(value) or value < 0 or (value == 0 and not zero_ok):
             raise ConfigError(
                 f"--evaluate {path}: {name} = {value!r} is not a finite positive number"
             )

@@ -19,6 +19,17 @@ checked against the dataclasses' type hints (:func:`lattune_core.options.coerce`
     [import]    how a ROS 2 bag is imported: pose_topic, reference_topic, reference_csv,
                 steering_topic, curvature, wheelbase, rate_hz, min_speed, max_distance, smoothing
     [cost]      scale = "given" | "noise", d, theta, kappa, kappa_dot: each channel's scale in J
+
+    component = "autoware_mpc"     # Autoware's lateral MPC instead of the paper planner:
+    params = "lateral_controller.param.yaml"   # its settings and start weights (optional)
+    backend = "fast"               # or "reference", the NumPy port of mpc.cpp (osqp too)
+    held = [...]                   # default: every weight but its 5 default free ones
+    [cost]      ... steer, steering = "auto" | "on" | "off": the steering report's channel
+
+For ``autoware_mpc`` there is no ``[planner]``: its settings are the ``params`` file's
+(``MpcSettings.from_params``; without one Autoware's defaults, solver
+``unconstraint_fast``), and the file's weights are the start values that ``[weights.start]``
+may override.
 """
 
 from __future__ import annotations
@@ -34,7 +45,7 @@ import numpy as np
 import tomli_w
 
 from .atomic import atomic_write
-from .backends import BACKENDS, DEFAULT_BACKEND
+from .backends import DEFAULT_BACKEND
 from .components import DEFAULT_COMPONENT, Component, get_component
 from .components.parameters import CONSTANT, Schedule
 from .components.plants import IDEAL, Plant
@@ -54,7 +65,7 @@ from .tuning import available_tuners, make_options
 class TuningConfig:
     """Everything a tuning run needs besides the drives."""
 
-    planner: PlannerSettings = field(default_factory=PlannerSettings)
+    planner: Any = field(default_factory=PlannerSettings)  # the component's settings
     bounds: WeightBounds = field(default_factory=WeightBounds)
     tuner: str = "gd"
     backend: str = DEFAULT_BACKEND
@@ -69,6 +80,7 @@ class TuningConfig:
     schedule: Schedule = CONSTANT
     # per-knot start values of scheduled weights ([schedule.start]); others start at bounds.p0
     schedule_start: Mapping[str, tuple[float, ...]] = field(default_factory=dict)
+    params: str | None = None  # autoware_mpc: the .param.yaml its settings and start came from
 
     def simulation(self) -> Simulation:
         return Simulation(self.planner, self.plant, self.schedule, self.component)
@@ -109,8 +121,11 @@ class TuningConfig:
 
     def to_dict(self) -> dict[str, Any]:
         """Every setting, the tuners' defaults included, as plain TOML/JSON values."""
-        planner = dataclasses.asdict(self.planner)
-        planner["x_min"], planner["x_max"] = list(planner["x_min"]), list(planner["x_max"])
+        spec = get_component(self.component)
+        planner: dict[str, Any] = {}
+        if isinstance(self.planner, PlannerSettings):
+            planner = dataclasses.asdict(self.planner)
+            planner["x_min"], planner["x_max"] = list(planner["x_min"]), list(planner["x_max"])
         schedule: dict[str, Any] = {}
         if self.schedule.speeds:
             schedule = {"speeds": list(self.schedule.speeds)}
@@ -127,7 +142,8 @@ class TuningConfig:
             "held": list(self.held),
             **({} if self.max_iter is None else {"max_iter": self.max_iter}),
             **({} if self.dask is None else {"dask": self.dask}),
-            "planner": planner,
+            **({} if self.params is None else {"params": self.params}),
+            **({"planner": planner} if planner else {}),
             "plant": plant,
             **({"schedule": schedule} if schedule else {}),
             "weights": {
@@ -140,7 +156,7 @@ class TuningConfig:
                 for name in sorted(available_tuners())
             },
             "import": dataclasses.asdict(self.import_settings),
-            "cost": dataclasses.asdict(self.cost),
+            "cost": {k: getattr(self.cost, k) for k in self.cost.keys(spec.channels)},
         }
 
 
@@ -236,24 +252,41 @@ def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
     """Validate and build a config; unknown keys are refused so typos do not pass silently."""
     known = {
         "tuner", "backend", "held", "fixed", "max_iter", "dask", "planner", "weights", "tuners",
-        "import", "component", "plant", "schedule", "cost",
+        "import", "component", "plant", "schedule", "cost", "params",
     }  # fmt: skip
     unknown = sorted(set(data) - known)
     if unknown:
         raise ConfigError(f"unknown config key(s): {', '.join(unknown)}")
     component = coerce_value(str, data.get("component", DEFAULT_COMPONENT), "component")
     spec = get_component(component)  # one clear message for a component that does not exist
-    planner = coerce(PlannerSettings, data.get("planner", {}), "planner")
+    params = coerce_value(str | None, data.get("params"), "params")
+    backend = data.get("backend", spec.default_backend)
+    if component == DEFAULT_COMPONENT:
+        if params is not None:
+            raise ConfigError(
+                'params is autoware_mpc\'s parameter file: set component = "autoware_mpc"'
+            )
+        planner = coerce(PlannerSettings, data.get("planner", {}), "planner")
+        start, lower, upper, log = spec.p0, spec.p_min, spec.p_max, spec.weight_log
+    else:
+        if "planner" in data:
+            raise ConfigError(
+                f"[planner] is the paper planner's; {component} takes its settings from "
+                "params = FILE.param.yaml"
+            )
+        planner, start = _component_settings(spec, params, backend)
+        lower, upper, log = _bounds_around(spec, start)
     plant = _plant(data.get("plant", {}))
     schedule, schedule_start = _schedule(data.get("schedule", {}), spec)
     weights = data.get("weights", {})
     if not isinstance(weights, Mapping) or set(weights) - {"start", "lower", "upper"}:
         raise ConfigError("[weights] takes the tables start, lower and upper")
     bounds = WeightBounds(
-        p0=_weights(weights.get("start", {}), spec.p0, "weights.start", spec),
-        p_min=_weights(weights.get("lower", {}), spec.p_min, "weights.lower", spec),
-        p_max=_weights(weights.get("upper", {}), spec.p_max, "weights.upper", spec),
+        p0=_weights(weights.get("start", {}), start, "weights.start", spec),
+        p_min=_weights(weights.get("lower", {}), lower, "weights.lower", spec),
+        p_max=_weights(weights.get("upper", {}), upper, "weights.upper", spec),
         names=spec.weight_names,
+        log=log,
     )
     tuners = data.get("tuners", {})
     if not isinstance(tuners, Mapping):
@@ -268,9 +301,10 @@ def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
     tuner = data.get("tuner", "gd")
     if not isinstance(tuner, str) or tuner not in registry:
         raise ConfigError(f"unknown tuner {tuner!r}; choose from {', '.join(sorted(registry))}")
-    backend = data.get("backend", DEFAULT_BACKEND)
-    if not isinstance(backend, str) or backend not in BACKENDS:
-        raise ConfigError(f"unknown backend {backend!r}; choose from {', '.join(sorted(BACKENDS))}")
+    if not isinstance(backend, str) or backend not in spec.backends:
+        raise ConfigError(
+            f"unknown backend {backend!r}; choose from {', '.join(sorted(spec.backends))}"
+        )
     return TuningConfig(
         planner=planner,
         bounds=bounds,
@@ -286,7 +320,48 @@ def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
         schedule=schedule,
         schedule_start=schedule_start,
         cost=coerce(CostScales, data.get("cost", {}), "cost"),
+        params=params,
     )
+
+
+def _bounds_around(
+    spec: Component, start: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, tuple[bool, ...]]:
+    """The component's bounds, widened by three decades past a start value (a parameter
+    file's, perhaps tuned onto a bound) on or beyond them; a start of 0 searched linearly."""
+    lower, upper, log = spec.p_min.copy(), spec.p_max.copy(), list(spec.weight_log)
+    for i, value in enumerate(start):
+        if value == 0.0:
+            lower[i], log[i] = 0.0, False
+        elif log[i] and value <= lower[i]:
+            lower[i] = value * 1e-3
+        if value >= upper[i]:
+            upper[i] = value * 1e3
+    return lower, upper, tuple(log)
+
+
+def _component_settings(spec: Component, params: str | None, backend: Any) -> tuple[Any, Any]:
+    """Another component's settings and start weights: its parameter file's, or its defaults.
+
+    The file is read here, so a file of another node, a value of the wrong type or a
+    solver the backend cannot run is refused before any drive is loaded.
+    """
+    from .components.autoware_mpc import MpcSettings, _osqp, weight_vector, weights_from_params
+    from .components.autoware_params import read_params
+
+    if params is None:
+        return spec.settings(), spec.p0
+    file = read_params(params)
+    settings = MpcSettings.from_params(file)
+    if settings.qp_solver_type == "osqp":
+        if backend == "fast":
+            raise ConfigError(
+                f"{params}: qp_solver_type osqp: the fast backend solves unconstraint_fast "
+                "only; use --backend reference (the NumPy port, about 6 ms a control step) "
+                "or set qp_solver_type: unconstraint_fast"
+            )
+        _osqp()  # one message, with the fix, when the osqp package is missing
+    return settings, weight_vector(weights_from_params(file))
 
 
 def load_config(path: str | os.PathLike[str]) -> TuningConfig:

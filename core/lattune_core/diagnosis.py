@@ -165,7 +165,8 @@ def _ranges(
             ok = np.isfinite(runs[i, j]) & (runs[i, j] <= limit)
             # the farthest point such that it and every nearer one fit
             passing = [f for n, f in enumerate(fractions) if ok[n:].all()]
-            reach[i, j] = max(passing, default=0.0) * ends[i, j]
+            farthest = max(passing, default=0.0)  # 0, not 0·∞, for a weight on a bound of 0
+            reach[i, j] = farthest * ends[i, j] if farthest > 0 else 0.0
     return rise, reach
 
 

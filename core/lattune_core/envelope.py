@@ -96,5 +96,8 @@ def envelope(drive: DriveLog, settings: PlannerSettings) -> list[Exceedance]:
 
 
 def envelope_warnings(drives: Sequence[DriveLog], settings: PlannerSettings) -> list[str]:
-    """The sentences of :func:`envelope` for every drive, in order."""
+    """The sentences of :func:`envelope` for every drive, in order (none for another
+    component's settings: the envelope is the paper planner's bounds on κ, κ̇)."""
+    if not isinstance(settings, PlannerSettings):
+        return []
     return [e.sentence() for drive in drives for e in envelope(drive, settings)]

@@ -193,6 +193,8 @@ def write_result(
     """Write ``.json`` (the result document) or ``.yaml``/``.yml`` (ROS 2 parameters)."""
     target = Path(path)
     suffix = target.suffix.lower()
+    if result.component == "autoware_mpc" and target.name.lower().endswith(".param.yaml"):
+        return _write_text(target, autoware_param_file(result, drives, config), force)
     if suffix == ".json":
         text = json.dumps(result_document(result, drives, config, sections), indent=2) + "\n"
     elif suffix in (".yaml", ".yml"):
@@ -202,6 +204,28 @@ def write_result(
     else:
         raise ExportError(f"{target}: choose a .json (result) or .yaml (ROS 2 parameters) file")
     return _write_text(target, text, force)
+
+
+def autoware_param_file(
+    result: TuningResult, drives: Sequence[DriveLog], config: TuningConfig
+) -> str:
+    """The ``params`` file tuning started from, with the tuned weights and the provenance:
+    every key, its order and comments kept (:func:`~.components.autoware_params.write_params`).
+    """
+    from .components.autoware_mpc import PARAMETERS
+    from .components.autoware_params import load_text, write_params
+
+    if config.params is None:
+        raise ExportError(
+            "an Autoware parameter file is written into the one tuning started from: "
+            "--params FILE.param.yaml"
+        )
+    if not np.all(np.isfinite(result.weights)):
+        raise ExportError("refusing to export non-finite weights")
+    values = result.parameters
+    tuned = {p.key: values[p.name] for p in PARAMETERS}
+    provenance = [*yaml_comments(result, drives), f"started from {config.params}"]
+    return write_params(load_text(config.params), tuned, provenance, config.params)
 
 
 def write_document(

@@ -1,0 +1,158 @@
+"""From an Autoware bag to the .param.yaml Autoware loads: --component, --params, --evaluate,
+the export's round trip, the config's component and params, and each bad input refused
+with one message, exit 2 and nothing written."""
+
+from __future__ import annotations
+
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from ruamel.yaml import YAML
+
+from lattune_core.components.autoware_mpc import PARAMETERS, MpcSettings
+from lattune_core.components.autoware_params import read_params
+from lattune_core.config import config_from_dict
+from lattune_core.errors import ConfigError
+from lattune_core.samples import clothoid_road
+from lattune_core.samples_autoware import (
+    AUTOWARE_ROAD,
+    road_points,
+    simulate_autoware,
+    write_autoware_mpc_bag,
+)
+from lattune_core.samples_ros2 import UTM_ORIGIN
+from lattune_tui.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULTS = ROOT / "sample_logs" / "autoware" / "lateral_controller_defaults.param.yaml"
+COST = re.compile(r"cost (\S+) → (\S+) \(")
+
+
+@pytest.fixture(scope="module")
+def bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    points = road_points(clothoid_road(AUTOWARE_ROAD)) + np.asarray(UTM_ORIGIN)
+    drive = simulate_autoware(points, duration_s=15.0)
+    return write_autoware_mpc_bag(tmp_path_factory.mktemp("bags") / "autoware_mpc", drive).parent
+
+
+@pytest.fixture(scope="module")
+def vehicle(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Autoware's defaults with the solver the fast backend runs."""
+    path = tmp_path_factory.mktemp("params") / "vehicle.param.yaml"
+    text = DEFAULTS.read_text().replace(
+        'qp_solver_type: "osqp"', 'qp_solver_type: "unconstraint_fast"'
+    )
+    path.write_text(text)
+    return path
+
+
+def keys(path: Path) -> list[str]:
+    """Every key of a parameter file, nested ones dotted, in the file's order."""
+
+    def walk(node, prefix: str) -> list[str]:
+        out = []
+        for key, value in node.items():
+            out.append(prefix + key)
+            if hasattr(value, "items"):
+                out += walk(value, f"{prefix}{key}.")
+        return out
+
+    return walk(YAML(typ="rt").load(path.read_text()), "")
+
+
+def test_tuned_weights_go_back_into_the_users_file_and_score_the_same(
+    bag: Path, vehicle: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "tuned.param.yaml"
+    code = main(["--batch", str(bag), "--params", str(vehicle), "--tuner", "lm",
+                 "--max-iter", "8", "--out", str(out)])  # fmt: skip
+    err = capsys.readouterr().err
+    assert code == 0, err
+    start, final = map(float, COST.search(err).groups())
+    assert final < start
+    assert keys(out) == keys(vehicle)  # every key, in its order
+    before, after = read_params(vehicle), read_params(out)
+    free = {"lat_error", "heading_error_squared_vel", "steering_input_squared_vel", "lat_jerk"}
+    for p in PARAMETERS:
+        if p.name in free:
+            assert getattr(after, p.key) != getattr(before, p.key), p.key
+        elif p.name != "heading_error":  # free, but may stay at its 0
+            assert getattr(after, p.key) == getattr(before, p.key), p.key
+    text = out.read_text()
+    assert text.startswith("# tuned by lattune") and f"started from {vehicle}" in text
+    assert "(lattune: was 1.0)" in text  # the changed line keeps its comment and says so
+    assert main(["--batch", str(bag), "--evaluate", str(out)]) == 0
+    scored = capsys.readouterr().out
+    assert f"cost J (sum over 1 drives): {final:.6g}" in scored
+
+
+def test_the_config_chooses_the_component_and_its_file() -> None:
+    config = config_from_dict({"component": "autoware_mpc", "params": str(DEFAULTS),
+                               "backend": "reference"})  # fmt: skip
+    assert isinstance(config.planner, MpcSettings) and config.planner.qp_solver_type == "osqp"
+    assert config.held[0] == "steering_input" and "lat_error" not in config.held
+    saved = config.to_dict()
+    assert "planner" not in saved and saved["params"] == str(DEFAULTS)
+    assert set(saved["cost"]) == {"scale", "d", "theta", "kappa", "steer", "steering", "weighting"}
+    again = config_from_dict(saved)  # saved and read back: the same run
+    assert again.planner == config.planner and again.to_dict() == saved
+    with pytest.raises(ConfigError, match=r"\[planner\] is the paper planner's"):
+        config_from_dict({"component": "autoware_mpc", "planner": {"horizon": 5}})
+    with pytest.raises(ConfigError, match="params is autoware_mpc's parameter file"):
+        config_from_dict({"params": str(DEFAULTS)})
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--params", "{pid}"], "not a parameter file of autoware_mpc_lateral_controller"),
+        (["--params", "{int}"], "mpc_weight_lat_error is 1, an integer"),
+        (["--params", str(DEFAULTS)], "qp_solver_type osqp: the fast backend"),
+        (["--component", "autoware_mpc"], "give --params FILE.param.yaml"),
+        (["--params", "{vehicle}", "--hold", "w_u"], "--hold w_u: no such weight"),
+        (["--params", "{vehicle}", "--config", "{steering}"], "has no steering report"),
+    ],
+)
+def test_bad_input_is_one_message_exit_2_nothing_written(
+    args: list[str],
+    message: str,
+    vehicle: Path,
+    tmp_path: Path,
+    test_track_path: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    pid = tmp_path / "pid.param.yaml"
+    pid.write_text("/**:\n  ros__parameters:\n    kp: 1.0\n    ki: 0.1\n")
+    integer = tmp_path / "int.param.yaml"
+    integer.write_text(
+        vehicle.read_text().replace("mpc_weight_lat_error: 1.0", "mpc_weight_lat_error: 1")
+    )
+    steering = tmp_path / "steering.toml"
+    steering.write_text('component = "autoware_mpc"\n[cost]\nsteering = "on"\n')
+    names = {"pid": pid, "int": integer, "vehicle": vehicle, "steering": steering}
+    out = tmp_path / "tuned.param.yaml"
+    argv = ["--batch", str(test_track_path), *[a.format(**names) for a in args], "--out", str(out)]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and message in err[0], err
+    assert not out.exists()
+
+
+def test_osqp_asked_for_but_not_installed(tmp_path: Path, test_track_path: Path) -> None:
+    """A module path where ``import osqp`` fails, as on a machine without the package."""
+    (tmp_path / "osqp.py").write_text("raise ImportError('No module named osqp')\n")
+    out = tmp_path / "tuned.param.yaml"
+    proc = subprocess.run(
+        [sys.executable, "-c", "import sys; from lattune_tui.cli import main; sys.exit(main())",
+         "--batch", str(test_track_path), "--params", str(DEFAULTS), "--backend", "reference",
+         "--out", str(out)],
+        capture_output=True, text=True, timeout=120, env={"PYTHONPATH": str(tmp_path),
+                                                          "PATH": "/usr/bin:/bin"},
+    )  # fmt: skip
+    assert proc.returncode == 2, proc.stderr
+    assert "qp_solver_type osqp needs the osqp package" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and not out.exists()
