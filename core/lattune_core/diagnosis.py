@@ -87,6 +87,9 @@ class _Free:
     reach: np.ndarray  # quadratic estimate of the 1 % reach along dirs[i] (log p)
 
 
+_ZERO = np.finfo(float).tiny  # where a weight on a bound of 0 is taken to be, in log p
+
+
 def _log(values: np.ndarray) -> np.ndarray:
     """log, with −∞ for a bound of 0 (a plant's dead time or lag) and no warning."""
     with np.errstate(divide="ignore"):
@@ -116,7 +119,7 @@ def _free(problem: TuningProblem, p: np.ndarray, ident: Mapping[str, Any], j: fl
     return _Free(
         names=names,
         index=np.flatnonzero(free),
-        log_p=_log(np.maximum(p[free], np.finfo(float).tiny)),  # a weight on a bound of 0
+        log_p=_log(np.maximum(p[free], _ZERO)),  # a weight on a bound of 0: just above it
         lo=_log(problem.bounds.p_min[free]),
         hi=_log(problem.bounds.p_max[free]),
         dirs=dirs,
@@ -341,6 +344,7 @@ def diagnose(
         rise = rise / cost_final - 1.0
         for i, name in enumerate(w.names):
             low, high = np.exp(w.log_p[i] - reach[i, 1]), np.exp(w.log_p[i] + reach[i, 0])
+            low = 0.0 if low < 1e3 * _ZERO else low  # from its bound of 0
             per_weight[name]["fits_within_1pct"] = [float(low), float(high)]
             per_weight[name]["cost_rise_10pct"] = float(rise[i])
             explanations.append(_range_sentence(w, i, low, high))
