@@ -316,6 +316,10 @@ def command(
         )
     if validate or folds is not None or evaluate is not None or starts:
         raise BatchError("--validate, --folds, --evaluate and --starts go with --batch")
+    if settings.component != "paper_mpc":
+        from .widgets.model_form import APP_COMPONENT_ONLY
+
+        raise BatchError(APP_COMPONENT_ONLY.format(component=settings.component))
     from .app import run_app
 
     chosen = config or tuner or backend or hold or max_iter or dask or component or params

@@ -23,6 +23,7 @@ from textual.widgets import ContentSwitcher, Footer, Header, Input, Label, Selec
 
 from lattune_core import PlannerSettings, available_tuners
 from lattune_core.closed_loop import BACKENDS
+from lattune_core.components import DEFAULT_COMPONENT
 from lattune_core.components.parameters import Schedule
 from lattune_core.compute import parse_dask
 from lattune_core.config import TuningConfig, load_config, save_config
@@ -32,7 +33,7 @@ from ..format import display_path
 from ..messages import DraftEdited, RunRequest, RunRequested
 from ..session import Session
 from ..widgets.field import Field
-from ..widgets.model_form import ModelForm
+from ..widgets.model_form import APP_COMPONENT_ONLY, ModelForm
 from ..widgets.options_form import OptionsForm, option_help
 from ..widgets.weights_editor import WeightsEditor
 from .confirm import ConfirmScreen
@@ -246,6 +247,8 @@ kept: you are told).
         editor = self.query_one(WeightsEditor)
         model = self.query_one(ModelForm)
         problems = list(editor.problems)
+        if model.component() != DEFAULT_COMPONENT:
+            problems.append(APP_COMPONENT_ONLY.format(component=model.component()))
         if model.problem is not None:
             problems.append(f"model: {model.problem}")
         elif model.speeds() != editor.speeds:

@@ -35,6 +35,14 @@ HELP = {
 }
 
 
+# The set-up edits the paper planner's weights and settings; another component is tuned
+# headless for now (its weights, settings and parameter file have no editor here yet).
+APP_COMPONENT_ONLY = (
+    "component {component}: the app sets up paper_mpc only so far; tune it with "
+    "lattune-tui --batch LOG --component {component} (or a config's component)"
+)
+
+
 def parse_speeds(text: str) -> tuple[float, ...]:
     """Speed knots from ``5, 15, 27`` (blank: none), or ValueError saying why not."""
     parts = [p for p in text.replace(",", " ").split() if p]
