@@ -19,6 +19,7 @@ from lattune_core.errors import ConfigError
 from lattune_core.evaluate import GRADIENT, SerialEvaluator
 from lattune_core.io import load
 from lattune_core.problem import TuningProblem
+from lattune_core.repair import segment
 from lattune_core.samples import clothoid_road
 from lattune_core.samples_autoware import (
     AUTOWARE_ROAD,
@@ -53,6 +54,8 @@ def test_the_bag_imports_its_steering_report_as_the_drives_steering_channel(driv
     # the report is what reached the wheels: κ from the yaw rate agrees with tan(δ)/L
     kappa = np.tan(drive.steer) / 2.79
     assert np.median(np.abs(kappa - drive.kappa)) < 2e-3
+    part = segment(drive, 50, 120, ())  # a log split at a gap keeps each sample's angle
+    np.testing.assert_array_equal(part.steer, drive.steer[50:120])
 
 
 def test_both_backends_run_the_same_loop_behind_the_seam(drive) -> None:

@@ -149,6 +149,7 @@ def segment(drive: DriveLog, start: int, stop: int, notes: tuple[str, ...]) -> D
         d=drive.d[start:stop],
         theta=drive.theta[start:stop],
         kappa=drive.kappa[start:stop],
+        steer=None if drive.steer is None else drive.steer[start:stop],
         references=drive.references[first : int(index[-1]) + 1],
         reference_index=index - first,
         start_time_ns=drive.start_time_ns + int(offset_ns[0]),
