@@ -87,6 +87,9 @@ class _Free:
     reach: np.ndarray  # quadratic estimate of the 1 % reach along dirs[i] (log p)
 
 
+_ZERO = np.finfo(float).tiny  # where a weight on a bound of 0 is taken to be, in log p
+
+
 def _log(values: np.ndarray) -> np.ndarray:
     """log, with −∞ for a bound of 0 (a plant's dead time or lag) and no warning."""
     with np.errstate(divide="ignore"):
@@ -116,7 +119,7 @@ def _free(problem: TuningProblem, p: np.ndarray, ident: Mapping[str, Any], j: fl
     return _Free(
         names=names,
         index=np.flatnonzero(free),
-        log_p=np.log(p[free]),
+        log_p=_log(np.maximum(p[free], _ZERO)),  # a weight on a bound of 0: just above it
         lo=_log(problem.bounds.p_min[free]),
         hi=_log(problem.bounds.p_max[free]),
         dirs=dirs,
@@ -165,7 +168,8 @@ def _ranges(
             ok = np.isfinite(runs[i, j]) & (runs[i, j] <= limit)
             # the farthest point such that it and every nearer one fit
             passing = [f for n, f in enumerate(fractions) if ok[n:].all()]
-            reach[i, j] = max(passing, default=0.0) * ends[i, j]
+            farthest = max(passing, default=0.0)  # 0, not 0·∞, for a weight on a bound of 0
+            reach[i, j] = farthest * ends[i, j] if farthest > 0 else 0.0
     return rise, reach
 
 
@@ -237,7 +241,7 @@ def _noise(
     rows over the residuals' autocorrelation time): correlated noise is fitted by
     fewer, longer swings, each absorbing τ times as much of J.
     """
-    rows = int(informative_rows(problem.drives).sum())
+    rows = int(informative_rows(problem.drives, problem.simulation.spec.channels).sum())
     effective = float(ident.get("effective_rows", rows)) if ident.get("available") else rows
     sigma2 = cost_final / effective if effective else float("nan")
     expected, gain = k * sigma2, cost_initial - cost_final
@@ -340,6 +344,7 @@ def diagnose(
         rise = rise / cost_final - 1.0
         for i, name in enumerate(w.names):
             low, high = np.exp(w.log_p[i] - reach[i, 1]), np.exp(w.log_p[i] + reach[i, 0])
+            low = 0.0 if low < 1e3 * _ZERO else low  # from its bound of 0
             per_weight[name]["fits_within_1pct"] = [float(low), float(high)]
             per_weight[name]["cost_rise_10pct"] = float(rise[i])
             explanations.append(_range_sentence(w, i, low, high))
