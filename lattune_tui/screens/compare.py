@@ -4,10 +4,14 @@ A run is stored without its closed-loop trajectories; they are recomputed here
 on a worker thread from the run's own planner settings and weights (a run is a
 pure function of drive, settings and weights), so the curves are those the run
 found, on the drive that is open (the same file: the history is kept per SHA-256).
+The replays check a stop event between samples: leaving the screen (Escape), or **s**,
+ends them at once, so a long drive replayed on the reference backend does not keep
+the machine busy after the user has moved on.
 """
 
 from __future__ import annotations
 
+import threading
 from typing import ClassVar
 
 import numpy as np
@@ -21,6 +25,7 @@ from textual.widgets import Footer, Header, Static, TabbedContent, TabPane
 from textual.worker import Worker, WorkerState
 
 from lattune_core import ClosedLoopRun, closed_loop
+from lattune_core.closed_loop import Stopped
 
 from ..format import change, display_path, duration, number
 from ..history import RunRecord
@@ -70,12 +75,14 @@ tuned weights (Table I), the squared deviations and the cost of both (Table II),
 and what each run took. **2 d, κ**: the recording and the planner with each run's
 weights over the whole drive (recomputed from the stored settings). **3 Cost**: the
 best cost per iteration of both runs. **a** or **b** makes that run's weights the
-start of the set-up. Escape goes back to the history.
+start of the set-up. **s** stops the recomputation of the curves (while it runs);
+Escape goes back to the history, stopping it too.
 """
 
     BINDINGS: ClassVar[list[BindingType]] = [
         Binding("a", "start_from(0)", "Start from a", id="compare.start_a"),
         Binding("b", "start_from(1)", "Start from b", id="compare.start_b"),
+        Binding("s", "stop_replay", "Stop replay", id="compare.stop"),
         Binding("escape", "app.pop_screen", "Back", id="compare.back"),
         Binding("1", "pane('tables')", "Tables", show=False, id="compare.tables"),
         Binding("2", "pane('plots')", "d, κ", show=False, id="compare.plots"),
@@ -88,6 +95,7 @@ start of the set-up. Escape goes back to the history.
         self.log_path = session.log
         self.records = (a, b)
         self.replayed: list[tuple[ClosedLoopRun, ...] | None] = [None, None]
+        self.stop_event = threading.Event()  # set: the replays end at their next sample
 
     def compose(self) -> ComposeResult:
         a, b = self.records
@@ -142,18 +150,46 @@ start of the set-up. Escape goes back to the history.
         for index, record in enumerate(self.records):
             self.replay(index, record)
 
+    def on_unmount(self) -> None:
+        self.stop_event.set()
+
+    @property
+    def replaying(self) -> bool:
+        return None in self.replayed and not self.stop_event.is_set()
+
+    def check_action(self, action: str, parameters: tuple[object, ...]) -> bool | None:
+        if action == "stop_replay":
+            return self.replaying
+        return True
+
+    def action_stop_replay(self) -> None:
+        self.stop_event.set()
+        self.refresh_bindings()
+        self.notify("the curves not recomputed yet are left out", title="Replay stopped")
+
     @work(thread=True, exit_on_error=False, group="replay")
     def replay(self, index: int, record: RunRecord) -> None:
-        """The closed loop with the run's weights and settings on every segment."""
+        """The closed loop with the run's weights and settings (planner, plant, schedule)
+        on every segment, until the stop event is set."""
         config = record.tuning_config()
-        runs = tuple(
-            closed_loop(drive, config.planner, record.weights_array, backend=config.backend)
-            for drive in self.drives
-        )
+        try:
+            runs = tuple(
+                closed_loop(
+                    drive,
+                    config.simulation(),
+                    record.weights_array,
+                    backend=config.backend,
+                    should_stop=self.stop_event.is_set,
+                )
+                for drive in self.drives
+            )
+        except Stopped:
+            return
         self.post_message(RunsReplayed(index, runs))
 
     def on_runs_replayed(self, message: RunsReplayed) -> None:
         self.replayed[message.index] = message.runs
+        self.refresh_bindings()
         self._show_curves()
 
     def on_worker_state_changed(self, event: Worker.StateChanged) -> None:
