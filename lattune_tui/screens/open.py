@@ -316,7 +316,8 @@ drive summary notes what was left out.
             self.post_message(LogChosen(self.damaged, use_intact=True))
 
     def action_focus_path(self) -> None:
-        self.query_one("#path", Input).focus()
+        # now, not queued: the path typed right after Ctrl+G must land in the field
+        self.set_focus(self.query_one("#path", Input))
 
     def on_directory_tree_file_selected(self, event: DirectoryTree.FileSelected) -> None:
         event.stop()

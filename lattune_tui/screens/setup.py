@@ -11,6 +11,7 @@ depends on this screen being open.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from pathlib import Path
 from typing import ClassVar
 
@@ -22,11 +23,12 @@ from textual.screen import Screen
 from textual.widgets import ContentSwitcher, Footer, Header, Input, Label, Select, Static
 
 from lattune_core import PlannerSettings, available_tuners
+from lattune_core.campaign import CampaignDrive, fold_splits
 from lattune_core.closed_loop import BACKENDS
 from lattune_core.components.parameters import Schedule
 from lattune_core.compute import parse_dask
 from lattune_core.config import TuningConfig, load_config, save_config
-from lattune_core.errors import LattuneError
+from lattune_core.errors import ConfigError, LattuneError
 
 from ..format import display_path
 from ..messages import DraftEdited, RunRequest, RunRequested
@@ -50,6 +52,7 @@ PLANNER_LABELS = {
 BACKEND_HELP = "fast: the compiled planner; casadi: the reference (slow, for checks)"
 MAX_ITER_HELP = "caps any tuner's iterations; blank: the tuner's own stopping rule"
 COMPUTE_HELP = "blank: here; local:N: N Dask workers here; tcp://host:port or a scheduler file"
+FOLDS_HELP = "K: after the run, tune on K−1 folds of drive groups, validate on the one left out"
 
 
 def parse_compute(text: str) -> str | None:
@@ -76,6 +79,23 @@ def parse_max_iter(text: str) -> int | None:
     return value
 
 
+def parse_folds(text: str, train: Sequence[CampaignDrive]) -> int | None:
+    """The run's cross-validation: blank for none, else K folds the training drives'
+    groups can fill (as ``--folds K`` checks them)."""
+    text = text.strip()
+    if not text:
+        return None
+    try:
+        k = int(text)
+    except ValueError:
+        raise ValueError(f"folds: {text!r} is not a whole number") from None
+    try:
+        fold_splits([d.group for d in train], [d.drive.n_samples for d in train], k, seed=0)
+    except ConfigError as exc:
+        raise ValueError(f"folds: {str(exc).removeprefix('--folds ')}") from None
+    return k
+
+
 class SetupScreen(Screen[None]):
     """The editable settings of the next tuning run."""
 
@@ -86,7 +106,8 @@ Everything a tuning run needs besides the drive.
   (the planner ignores a common scale of all five, so holding one pins the scale).
 - **Tuner**: the method and its own settings; **max iterations** caps any tuner;
   **compute** says where the closed loops run (this machine, or a Dask cluster:
-  `local:N` starts one here, `tcp://host:8786` or a scheduler file reaches a running one).
+  `local:N` starts one here, `tcp://host:8786` or a scheduler file reaches a running one);
+  for a campaign of several groups, **folds** K cross-validates after the run (`--folds K`).
 - **Model**: the component (the paper's planner), the plant it drives (`ideal`, its own
   model, or `delay_lag`: dead time, first-order lag and rate limit, optionally tuned) and
   the speed knots of a schedule (blank: constant weights; with knots each weight gets a
@@ -131,6 +152,8 @@ kept: you are told).
         self.config = session.config
         self.config_path = config_path
         self.tuners = available_tuners()
+        self.folds = session.folds
+        self.groups = len({d.group for d in self.campaign if d.role == "train"})
 
     def compose(self) -> ComposeResult:
         config = self.config
@@ -189,6 +212,16 @@ kept: you are told).
                             id="compute",
                         )
                         yield Static(COMPUTE_HELP, classes="option-help")
+                        if self.groups > 1:  # a campaign of several groups can be folded
+                            yield Label("folds", classes="form-label")
+                            yield Field(
+                                "" if self.folds is None else str(self.folds),
+                                placeholder="none",
+                                compact=True,
+                                select_on_focus=False,
+                                id="folds",
+                            )
+                            yield Static(FOLDS_HELP, classes="option-help")
                     with ContentSwitcher(initial=f"tuner-{config.tuner}", id="tuner-options"):
                         yield self._tuner_form(config.tuner)
                 with Vertical(id="model-box") as model:
@@ -208,7 +241,7 @@ kept: you are told).
         tuner = str(self.query_one("#tuner", Select).value)
         return (
             f"{self.HELP}\n**max iterations**: {MAX_ITER_HELP}; **backend**: {BACKEND_HELP}; "
-            f"**compute**: {COMPUTE_HELP}.\n\n"
+            f"**compute**: {COMPUTE_HELP}; **folds** (campaigns): {FOLDS_HELP}.\n\n"
             f"### {tuner}: {self.tuners[tuner].summary}\n\n"
             f"{option_help(self.tuners[tuner].options)}\n\n"
             f"### Planner\n\n{option_help(PlannerSettings, PLANNER_LABELS)}\n"
@@ -256,6 +289,13 @@ kept: you are told).
             max_iter = parse_max_iter(self.query_one("#max-iter", Input).value)
         except ValueError as exc:
             problems.append(str(exc))
+        folds = None
+        if self.groups > 1:
+            train = [d for d in self.campaign if d.role == "train"]
+            try:
+                folds = parse_folds(self.query_one("#folds", Input).value, train)
+            except ValueError as exc:
+                problems.append(str(exc))
         dask = None
         try:
             dask = parse_compute(self.query_one("#compute", Input).value)
@@ -283,7 +323,7 @@ kept: you are told).
                 dask=dask,
                 tuner_options=self._tuner_options(),
             )
-            request = RunRequest(self.campaign, config)
+            request = RunRequest(self.campaign, config, folds)
             request.problem()  # the engine's own checks, e.g. not all weights held
         except (ValueError, LattuneError) as exc:
             return None, [str(exc)]
@@ -292,7 +332,8 @@ kept: you are told).
     def _show_status(self) -> None:
         """Show whether the fields make a run, and tell the app what they make."""
         request, problems = self.collect()
-        self.post_message(DraftEdited(None if request is None else request.config, tuple(problems)))
+        config, folds = (None, None) if request is None else (request.config, request.folds)
+        self.post_message(DraftEdited(config, tuple(problems), folds))
         status = self.query_one("#setup-status", Static)
         status.set_class(bool(problems), "-error")
         if request is None:
@@ -311,6 +352,7 @@ kept: you are told).
     @on(OptionsForm.Changed)
     @on(Input.Changed, "#max-iter")
     @on(Input.Changed, "#compute")
+    @on(Input.Changed, "#folds")
     @on(Select.Changed, "#backend")
     def _changed(self) -> None:
         self._show_status()
@@ -351,7 +393,9 @@ kept: you are told).
         self.dismiss()
 
     def action_section(self, name: str) -> None:
-        self.query(self.SECTIONS[name]).first().focus()
+        """Focus the section's first field now: ``Widget.focus`` would only queue it, and a
+        key typed right after (Enter to open the tuner list) would reach the old field."""
+        self.set_focus(self.query(self.SECTIONS[name]).first())
 
     def action_reset(self) -> None:
         def reset(yes: bool | None) -> None:
