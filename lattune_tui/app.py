@@ -244,7 +244,7 @@ class LattuneApp(App[None]):
     # ------------------------------------------------------------------ the session's changes
 
     def on_draft_edited(self, message: DraftEdited) -> None:
-        self.session.edit(message.config, message.problems)
+        self.session.edit(message.config, message.problems, message.folds)
 
     def on_run_requested(self) -> None:
         try:

@@ -30,30 +30,26 @@ from rich.console import Console
 from rich.measure import Measurement
 from rich.table import Table
 
-from lattune_core import TuningProblem, tune
+from lattune_core import TuningProblem
 from lattune_core.campaign import (
     CampaignDrive,
-    FoldOutcome,
-    cross_validate,
-    drive_entries,
     evaluate_weights,
     expand_logs,
     fold_splits,
     load_campaign,
     read_weights,
-    validation_report,
+    run_campaign,
 )
 from lattune_core.compute import ClusterLost, dask_evaluator
 from lattune_core.config import TuningConfig
-from lattune_core.cost import channel_shares, weighted, with_cost_scales
-from lattune_core.drive import DriveLog
+from lattune_core.cost import weighted, with_cost_scales
 from lattune_core.envelope import envelope_warnings
 from lattune_core.errors import LattuneError
 from lattune_core.evaluate import Evaluator, make_evaluator
 from lattune_core.export import result_document, write_document, write_result
 from lattune_core.io import load, write_drive_log
 from lattune_core.io.ros2 import import_drive
-from lattune_core.tuning import IterationInfo, TuningResult, explain
+from lattune_core.tuning import IterationInfo, TuningResult
 
 EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
 OUTPUT_FORMATS = ("table", "json")  # what stdout gets: tables and words, or the document
@@ -385,65 +381,29 @@ def _tune_campaign(
         f"{config.tuner} on the {config.backend} backend",
         markup=False,
     )
-
-    def run(p: TuningProblem, explained: bool = True) -> TuningResult:
-        result = tune(
-            p,
-            config.tuner,
-            options,
-            callback=_Progress(err),
-            stop=stop,
-            max_iter=config.max_iter,
-            evaluator=pool,
-            starts=starts,
-            seed=seed,
-            explain=False,  # explained here, saying so: it takes seconds of closed-loop runs
-        )
-        if not explained:
-            return result
-        err.print("iterations done; explaining the result …", markup=False)
-        return explain(result, p, pool, stop)
-
-    sections: dict = {}
     try:
-        if folds is not None:
-
-            def tune_on(fit: list[CampaignDrive]) -> FoldOutcome:
-                err.print(f"fold: tuning on {len(fit)} of {len(train)} drives", markup=False)
-                fold = run(dataclasses.replace(problem, drives=tuple(d.drive for d in fit)), False)
-                return FoldOutcome(fold.weights, fold.cost_initial, fold.cost_final)
-
-            sections["folds"] = cross_validate(
-                train, folds, seed, tune_on, pool, problem.simulation, problem.backend,
-                problem.bounds.p0,
-            )  # fmt: skip
-        result = run(problem)
-        entries = drive_entries(train, result.runs_initial, result.runs_final)
-        if held_out:
-            err.print(f"scoring the {len(held_out)} validation drive(s) …", markup=False)
-            report = validation_report(
-                pool, train, held_out, problem.simulation, problem.backend,
-                result.initial_weights, result.weights, result.cost_final,
-            )  # fmt: skip
-            entries += report.pop("drives")
-            sections["validation"] = report
+        campaign = run_campaign(
+            train, held_out, problem, config.tuner, options, pool,
+            stop=stop, max_iter=config.max_iter, starts=starts, folds=folds, seed=seed,
+            progress=_Progress(err), fold_progress=_Progress(err),
+            stage=lambda text: err.print(text, markup=False),
+        )  # fmt: skip
     except ClusterLost:
         raise
     except LattuneError as exc:
         raise BatchError(str(exc)) from None
     finally:
         signal.signal(signal.SIGINT, signal.default_int_handler)
-    sections["drives"] = entries
-    sections["cost_channels"] = cost_channels(result, drives)
-    if "starts" in result.extra:
-        sections["starts"] = result.extra["starts"]
+    result, sections, entries = campaign.result, campaign.sections, campaign.drives
+    if folds is not None and campaign.folds is None:
+        err.print("cross-validation left out: the run was stopped", markup=False)
     for note in dict.fromkeys(n for run_ in result.runs_final for n in run_.notes):
         err.print(f"note: {note}", markup=False)
     if as_json:
         document = result_document(result, drives, config, sections)
         print(json.dumps(document, indent=1))
     else:
-        _print_tables(result, entries, sections, held_out, folds is not None)
+        _print_tables(result, entries, sections, held_out, campaign.folds is not None)
     if out is not None:
         write_result(out, result, drives, config, force=force, sections=sections)
     err.print(
@@ -484,20 +444,6 @@ def _print_tables(
             print(f"warning: {text}")
         for text in result.diagnosis.explanations:
             print(text)
-
-
-def cost_channels(result: TuningResult, drives: Sequence[DriveLog]) -> dict:
-    """Each channel's share of J at the start and tuned weights, and the scales it was taken at."""
-    paper = (1.0, 1.0, 1.0, 1.0)
-
-    def shares(runs: list) -> dict[str, float]:
-        return channel_shares([(r.states, d) for r, d in zip(runs, drives, strict=True)])
-
-    return {
-        "scales": [list(d.cost_scale or paper) for d in drives],
-        "share_initial": shares(result.runs_initial),
-        "share_final": shares(result.runs_final),
-    }
 
 
 def shares_line(channels: dict) -> str:

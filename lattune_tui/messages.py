@@ -79,11 +79,13 @@ class DriveLoadFailed(Message):
 class RunRequest:
     """What to tune: the campaign's drives and a validated config (its ``max_iter`` caps the run).
 
-    The tuner sees the training drives; the validation drives are scored after the run.
+    The tuner sees the training drives; the validation drives are scored after the run,
+    and with ``folds`` = K the training drives are cross-validated in K folds.
     """
 
     campaign: tuple[CampaignDrive, ...]
     config: TuningConfig
+    folds: int | None = None
 
     @property
     def train(self) -> tuple[CampaignDrive, ...]:
@@ -119,6 +121,7 @@ class DraftEdited(Message):
 
     config: TuningConfig | None
     problems: tuple[str, ...] = ()
+    folds: int | None = None  # K-fold cross-validation after the run (None: none)
 
 
 @dataclass

@@ -34,8 +34,9 @@ from .messages import RunRequest
 class Session:
     """What the user has chosen and done so far; kept across screens, logs and runs.
 
-    ``config`` is the last valid draft (its ``max_iter`` caps the run); ``problems`` says what is
-    wrong with the fields as they are now (empty when they match the draft).
+    ``config`` is the last valid draft (its ``max_iter`` caps the run), ``folds`` its
+    cross-validation (None: none); ``problems`` says what is wrong with the fields as they
+    are now (empty when they match the draft).
     ``log`` names what was opened (a log, a directory of logs or a manifest), ``campaign``
     its drives with their roles. ``runs`` are the open log's (or campaign's), oldest first;
     ``unexported`` counts the runs of this app session whose result was not exported
@@ -44,6 +45,7 @@ class Session:
 
     config: TuningConfig = field(default_factory=TuningConfig)
     problems: tuple[str, ...] = ()
+    folds: int | None = None
     log: Path | None = None
     sha256: str | None = None
     campaign: tuple[CampaignDrive, ...] = ()
@@ -79,11 +81,13 @@ class Session:
             return self.export_dir
         return self.log if self.log.is_dir() else self.log.parent
 
-    def edit(self, config: TuningConfig | None, problems: tuple[str, ...]) -> None:
+    def edit(
+        self, config: TuningConfig | None, problems: tuple[str, ...], folds: int | None = None
+    ) -> None:
         """The set-up's fields as they are: a valid draft replaces the last one."""
         self.problems = problems
         if config is not None and not problems:
-            self.config = config
+            self.config, self.folds = config, folds
 
     def choose_import(self, settings: ImportSettings) -> None:
         """How ROS 2 bags are imported (the bag screen's choice), kept in the config."""
@@ -95,7 +99,7 @@ class Session:
             raise ValueError("no drive log is open")
         if self.problems:
             raise ValueError(self.problems[0])
-        return RunRequest(self.campaign, self.config)
+        return RunRequest(self.campaign, self.config, self.folds)
 
     def next_number(self) -> int:
         return max((run.number for run in self.runs), default=0) + 1

@@ -16,6 +16,7 @@ from textual.widgets import DataTable, Input, Static
 
 import lattune_tui.screens.run as run_module
 from lattune_core import WEIGHT_NAMES, TuningProblem, WeightBounds, tune
+from lattune_core.campaign import EXPLAINING
 from lattune_tui.format import change, number
 from lattune_tui.recent import RecentFiles
 from lattune_tui.screens.bag import BagScreen
@@ -259,7 +260,7 @@ async def test_a_global_tuner_estimates_its_time_and_the_run_says_what_follows_i
     iterations = [s for s in said if "iteration" in s and "explaining" not in s]
     assert iterations and not any("time left unknown" in s for s in iterations), iterations
     assert all("≈" in s and "left" in s for s in iterations[:-1]), iterations
-    assert run_module.EXPLAINING in said[-1]  # the last thing said before the results
+    assert EXPLAINING in said[-1]  # the last thing said before the results
 
 
 def footer_cut(pilot: Pilot) -> list[str]:

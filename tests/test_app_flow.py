@@ -467,19 +467,10 @@ async def test_a_newly_registered_tuner_appears_and_runs(tmp_path, monkeypatch, 
 def fake_tune(count: int, *, block: bool = False) -> Callable[..., Any]:
     """A stand-in for the engine's tune that reports ``count`` iterations at once."""
 
-    def run(
-        problem,
-        method,
-        options,
-        callback,
-        stop: threading.Event,
-        max_iter,
-        evaluator,
-        best_runs,
-        explain=True,
-    ):
+    def run(problem, method, options, *, callback, stop: threading.Event, on_start, **_):
         drive = problem.drives[0]
         start = closed_loop(drive, problem.settings, problem.bounds.p0, backend="fast")
+        on_start([start])
         weights = problem.bounds.p0
         for i in range(1, count + 1):
             callback(tuning.IterationInfo(i, 10.0 / i, weights, 10.0 / i, weights, i, 0.1 * i))
@@ -506,7 +497,7 @@ async def test_progress_is_coalesced_into_few_redraws(tmp_path, monkeypatch, pla
     The timer is stopped (an interval no test outlasts) and ticked by hand, so the
     count does not depend on the machine's speed.
     """
-    monkeypatch.setattr(run_module, "tune", fake_tune(2000, block=True))
+    monkeypatch.setattr(tuning, "tune", fake_tune(2000, block=True))
     monkeypatch.setattr(run_module, "REDRAW_S", 3600.0)
     redraws = []
     original = RunScreen.redraw
@@ -535,7 +526,7 @@ async def test_progress_is_coalesced_into_few_redraws(tmp_path, monkeypatch, pla
 
 @sync
 async def test_a_failing_run_is_reported_and_left(tmp_path, monkeypatch, planted_path) -> None:
-    monkeypatch.setattr(run_module, "tune", fake_tune(0))
+    monkeypatch.setattr(tuning, "tune", fake_tune(0))
     monkeypatch.setitem(tuning.TUNERS, "broken", dataclasses.replace(tuning.TUNERS["gd"]))
     app = make_app(tmp_path, planted_path, tuner="broken")
     async with app.run_test(size=SIZE) as pilot:

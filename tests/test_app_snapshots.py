@@ -21,13 +21,14 @@ import pytest
 from textual.pilot import Pilot
 from textual.widgets import Input
 
+import lattune_core.tuning as tuning
 import lattune_tui.screens.compare as compare_module
 import lattune_tui.screens.run as run_module
 from lattune_core import P0, WEIGHT_NAMES, ClosedLoopRun, DriveLog, IterationInfo, TuningResult
 from lattune_core.campaign import drive_entries
 from lattune_core.config import TuningConfig
 from lattune_core.diagnosis import Diagnosis
-from lattune_core.evaluate import COST, DriveResult, Evaluation, SerialEvaluator, Want
+from lattune_core.evaluate import SerialEvaluator
 from lattune_core.io import file_sha256, write_drive_log
 from lattune_core.samples import build_planted_campaign
 from lattune_core.tuners.gd import GradientDescentOptions
@@ -238,29 +239,16 @@ def test_run_in_progress(snap_compare, state, monkeypatch, size) -> None:
         def describe(self):
             return {**super().describe(), "kind": "threads", "threads": 2}
 
-        def evaluate(self, weights, *, want=COST, should_stop=None):
-            made.update(zip(("start", "infos", "result"), made_up(self.drives[0]), strict=True))
-            start = DriveResult(made["start"].cost, run=made["start"])
-            return [Evaluation(np.asarray(weights), (start,), Want(runs=True))]
-
-    def tune(
-        problem,
-        method,
-        options,
-        callback,
-        stop: threading.Event,
-        max_iter,
-        evaluator,
-        best_runs,
-        explain=True,
-    ):
+    def tune(problem, method, options, *, callback, stop: threading.Event, on_start, **_):
+        made.update(zip(("start", "infos", "result"), made_up(problem.drives[0]), strict=True))
+        on_start([made["start"]])
         for info in made["infos"][:3]:
             callback(info)
         stop.wait(60)
         return made["result"]
 
     monkeypatch.setattr(run_module, "make_run_evaluator", lambda dask: MadeUpEvaluator())
-    monkeypatch.setattr(run_module, "tune", tune)
+    monkeypatch.setattr(tuning, "tune", tune)
 
     async def run_before(pilot: Pilot) -> None:
         app = pilot.app
@@ -385,7 +373,7 @@ def compare_on(pane: str) -> Callable[[Pilot], Awaitable[None]]:
 def replayed(monkeypatch: pytest.MonkeyPatch) -> None:
     """The comparison's closed loops made up from the drive, the same on every machine."""
 
-    def closed_loop(drive, settings, weights, *, backend):
+    def closed_loop(drive, settings, weights, *, backend, should_stop):
         gain = 0.8 if weights[0] == TUNED[0] else 0.6
         return run_of(drive, gain, 0.97, 36.0)
 

@@ -16,7 +16,9 @@ per sample, so drives of different length and noise compare.
 - :func:`fold_splits`, :func:`cross_validate`: group-aware K-fold, each fold tuned
   from the same start, with the spread of the tuned log-weights across folds;
 - :func:`read_weights`, :func:`evaluate_weights`: a weight set from a result or
-  a ROS 2 parameter file, scored per drive without tuning.
+  a ROS 2 parameter file, scored per drive without tuning;
+- :func:`run_campaign`: tune, explain, validate and cross-validate, as a
+  :class:`CampaignResult`: the one runner of the CLI's ``--batch`` and the app.
 """
 
 from __future__ import annotations
@@ -24,21 +26,27 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
+import threading
 import tomllib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 import yaml
 
+from .cost import channel_shares
 from .drive import DriveLog
 from .errors import ConfigError
 from .evaluate import RUNS, Evaluation, Evaluator
 from .io.mcap_container import bag_folder_files
 from .settings import WEIGHT_NAMES, PlannerSettings, weights_dict
 from .sim import ClosedLoopRun, Simulation
+
+if TYPE_CHECKING:
+    from .problem import TuningProblem
+    from .tuning import Callback, TuningResult
 
 Role = Literal["train", "validation"]
 ROLES: tuple[Role, ...] = ("train", "validation")
@@ -449,3 +457,139 @@ def evaluate_weights(
     ]
     names = Simulation.of(sim).parameter_names
     return {"weights": weights_dict(weights, names), "cost": evaluation.cost, "drives": entries}
+
+
+EXPLAINING = "iterations done; explaining the result (which weights the drives determine) …"
+
+
+def validating(n: int) -> str:
+    """The stage while the validation drives are scored."""
+    return f"scoring the {n} validation drive(s) with the tuned weights …"
+
+
+def folding(fold: int, k: int, fit: int, train: int) -> str:
+    """The stage while fold ``fold`` of ``k`` is tuned."""
+    return f"cross-validation: fold {fold} of {k}, tuning on {fit} of {train} drives …"
+
+
+@dataclass(frozen=True, eq=False)
+class CampaignResult:
+    """A campaign's tuning and what was learnt around it: the result document's keys."""
+
+    result: TuningResult
+    drives: list[dict[str, Any]]  # train then validation drives, J at start and tuned weights
+    cost_channels: dict[str, Any]
+    validation: dict[str, Any] | None = None
+    folds: dict[str, Any] | None = None
+
+    @property
+    def sections(self) -> dict[str, Any]:
+        """The campaign's keys of the result document, as :func:`~.export.result_document`
+        takes them."""
+        sections: dict[str, Any] = {}
+        if self.folds is not None:
+            sections["folds"] = self.folds
+        if self.validation is not None:
+            sections["validation"] = self.validation
+        sections["drives"] = self.drives
+        sections["cost_channels"] = self.cost_channels
+        if "starts" in self.result.extra:
+            sections["starts"] = self.result.extra["starts"]
+        return sections
+
+
+def cost_channels(result: TuningResult, drives: Sequence[DriveLog]) -> dict[str, Any]:
+    """Each channel's share of J at the start and tuned weights, and the scales it was taken at."""
+    paper = (1.0, 1.0, 1.0, 1.0)
+
+    def shares(runs: Sequence[ClosedLoopRun]) -> dict[str, float]:
+        return channel_shares([(r.states, d) for r, d in zip(runs, drives, strict=True)])
+
+    return {
+        "scales": [list(d.cost_scale or paper) for d in drives],
+        "share_initial": shares(result.runs_initial),
+        "share_final": shares(result.runs_final),
+    }
+
+
+def run_campaign(
+    train: Sequence[CampaignDrive],
+    validation: Sequence[CampaignDrive],
+    problem: TuningProblem,
+    method: str,
+    options: Any,
+    evaluator: Evaluator,
+    *,
+    stop: threading.Event,
+    max_iter: int | None = None,
+    starts: int = 0,
+    folds: int | None = None,
+    seed: int = 0,
+    progress: Callback | None = None,
+    fold_progress: Callback | None = None,
+    stage: Callable[[str], None] | None = None,
+    on_start: Callable[[Sequence[ClosedLoopRun]], None] | None = None,
+    best_runs: bool = False,
+) -> CampaignResult:
+    """Tune ``problem`` (the ``train`` drives) with ``method``, explain the result, score the
+    ``validation`` drives and, with ``folds`` = K, cross-validate: what ``--batch`` and the
+    app's run screen both do.
+
+    ``progress`` gets the tuning's iterations, ``fold_progress`` those of each fold,
+    ``stage`` a sentence when the run goes on to the next step, ``on_start`` the start
+    weights' runs as soon as they are known. After a stop (``stop`` set) or a lost
+    cluster the folds are left out, as there is nothing (or no time) to tune them on;
+    after a lost cluster the validation too.
+    """
+    from . import tuning  # the tuners and their diagnosis: imported when a campaign runs
+
+    say = stage or (lambda _text: None)
+    result = tuning.tune(
+        problem,
+        method,
+        options,
+        callback=progress,
+        stop=stop,
+        max_iter=max_iter,
+        evaluator=evaluator,
+        starts=starts,
+        seed=seed,
+        explain=False,  # explained below, saying so: it takes seconds of closed-loop runs
+        best_runs=best_runs,
+        on_start=on_start,
+    )
+    lost = "cluster_lost" in result.extra
+    if not lost:
+        say(EXPLAINING)
+        result = tuning.explain(result, problem, evaluator, stop)
+    entries = drive_entries(train, result.runs_initial, result.runs_final)
+    report = None
+    if validation and not lost:
+        say(validating(len(validation)))
+        report = validation_report(
+            evaluator, train, validation, problem.simulation, problem.backend,
+            result.initial_weights, result.weights, result.cost_final,
+        )  # fmt: skip
+        entries += report.pop("drives")
+    cross = None
+    if folds is not None and not lost and not stop.is_set():
+
+        def tune_on(fit: Sequence[CampaignDrive]) -> FoldOutcome:
+            say(folding(len(tuned_folds) + 1, folds, len(fit), len(train)))
+            fold = tuning.tune(
+                dataclasses.replace(problem, drives=tuple(d.drive for d in fit)),
+                method, options, callback=fold_progress, stop=stop, max_iter=max_iter,
+                evaluator=evaluator, starts=starts, seed=seed, explain=False,
+            )  # fmt: skip
+            tuned_folds.append(fold)
+            return FoldOutcome(fold.weights, fold.cost_initial, fold.cost_final)
+
+        tuned_folds: list[TuningResult] = []
+        cross = cross_validate(
+            train, folds, seed, tune_on, evaluator, problem.simulation, problem.backend,
+            problem.bounds.p0,
+        )  # fmt: skip
+        if stop.is_set():  # stopped during the folds: some were cut short, none is kept
+            cross = None
+    channels = cost_channels(result, problem.drives)
+    return CampaignResult(result, entries, channels, report, cross)

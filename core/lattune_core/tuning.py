@@ -187,7 +187,8 @@ class TuningSession:
         self.evaluator = evaluator or SerialEvaluator()
         self.evaluator.prepare(problem.drives, problem.simulation, problem.backend)
         # whether each reported iteration carries the best weights' runs (a UI plots them):
-        # then single weight sets come back whole, and a best found in a batch is run again
+        # they are made once per improvement, at the report after it (see best_runs), not
+        # brought back with every evaluation (on a cluster, whole runs of every drive)
         self.report_runs = best_runs
         self.nfev = 0
         self.budget: int | None = None  # closed-loop runs a budgeted tuner may spend in all
@@ -219,8 +220,6 @@ class TuningSession:
         if stoppable:
             self.check_stop()
         qs = [np.asarray(q, dtype=float) for q in qs]
-        if self.report_runs and len(qs) == 1:
-            want = want | RUNS
         memo = self._sens_memo if want.sensitivities else self._memo
 
         def known(key: bytes) -> bool:
@@ -434,6 +433,7 @@ def tune(
     seed: int = 0,
     explain: bool = True,
     best_runs: bool = False,
+    on_start: Callable[[Sequence[ClosedLoopRun]], None] | None = None,
 ) -> TuningResult:
     """Tune ``problem`` with the registered tuner ``method``; see the module docstring.
 
@@ -448,9 +448,11 @@ def tune(
     at the best weights; neither can discard the result, and neither runs after a Stop.
     ``explain=False`` leaves both out (about 60 runs), for a caller that only wants
     the weights, such as one fold of a cross-validation. ``best_runs=True`` gives each
-    :class:`IterationInfo` the best weights' closed-loop runs, for a UI that plots them;
-    without it the evaluations bring back only what the tuner sums (costs, residuals,
-    gradients), and the runs are made once, at the best weights, at the end.
+    :class:`IterationInfo` the best weights' closed-loop runs, for a UI that plots them
+    (made once per improvement); without it the runs are made once, at the best weights,
+    at the end. Either way the evaluations bring back only what the tuner sums (costs,
+    residuals, gradients). ``on_start`` gets the start weights' runs, made once, as soon
+    as they are known (a UI plots them before the first iteration).
     """
     spec = _spec(method)
     opts = make_options(method, options)
@@ -464,11 +466,11 @@ def tune(
         if starts:
             return _tune_from_starts(
                 problem, method, spec, opts, callback, stop, max_iter, evaluator, starts, seed,
-                explain, best_runs,
+                explain, best_runs, on_start,
             )  # fmt: skip
         return _tune(
             problem, method, spec, opts, callback, stop, max_iter, evaluator,
-            explain=explain, best_runs=best_runs,
+            explain=explain, best_runs=best_runs, on_start=on_start,
         )  # fmt: skip
     finally:
         if owned:
@@ -546,6 +548,7 @@ def _tune_from_starts(
     seed: int,
     explain: bool,
     best_runs: bool,
+    on_start: Callable[[Sequence[ClosedLoopRun]], None] | None,
 ) -> TuningResult:
     """Every start at once, one thread each, their evaluations sent together (one batch
     per kind, see :class:`~.evaluate.BatchingEvaluator`); each start's result is the one
@@ -558,6 +561,8 @@ def _tune_from_starts(
     (at_p0,) = evaluator.evaluate(problem.bounds.p0, want=RUNS)
     if not np.isfinite(at_p0.cost):  # as a single start would say, before any other start
         raise _fails_at_start(at_p0.failures)
+    if on_start is not None:
+        on_start(at_p0.runs)
     batched = BatchingEvaluator(evaluator, len(points))
 
     def one_start(i: int) -> TuningResult | ConfigError:
@@ -645,6 +650,7 @@ def _tune(
     *,
     explain: bool = True,
     best_runs: bool = False,
+    on_start: Callable[[Sequence[ClosedLoopRun]], None] | None = None,
 ) -> TuningResult:
     session = TuningSession(
         problem,
@@ -659,6 +665,8 @@ def _tune(
     cost_initial = session.best_cost
     if not np.isfinite(cost_initial):
         raise _fails_at_start([r.failure for r in runs_initial if r.failure])
+    if on_start is not None:
+        on_start(runs_initial)
     try:
         status, message, extra = spec.run(session, opts)
     except Stopped:

@@ -110,6 +110,26 @@ def gap_text(sections: Mapping[str, Any]) -> str:
     )
 
 
+def folds_text(folds: Mapping[str, Any]) -> str:
+    """The cross-validation in a few lines: each fold's validation J and gap, and how far
+    the folds' tuned weights lie apart (the ``folds`` section, as ``--folds K`` prints it)."""
+    lines = [f"[b]{folds['k']}-fold cross-validation[/b] (seed {folds['seed']}):"]
+    for f in folds["folds"]:
+        held = ", ".join(Path(p).name for p in f["validation"])
+        lines.append(
+            f"fold {f['fold']} (validated on {escape(held)}): validation J "
+            f"{number(f['validation_cost_initial'])} → {number(f['validation_cost_final'])}"
+            f" ({change(f['validation_cost_initial'], f['validation_cost_final'])}), "
+            f"gap {number(f['gap'], 3)}"
+        )
+    spread = folds["spread"]["range_log10"]
+    lines.append(
+        "spread of the folds' tuned weights (decades): "
+        + ", ".join(f"{name} {value:.2g}" for name, value in spread.items())
+    )
+    return "\n".join(lines)
+
+
 # The Explained pane says what these mean in words; their numbers stay in the JSON
 # (``std_weights``: the ml tuner's standard errors, ∞ for a weight the drive does not fix).
 IN_WORDS = ("identifiability", "explain_s", "std_weights")
@@ -273,6 +293,8 @@ another log.
                     table.border_title = "J per drive"
                     yield table
                     yield Static(gap_text(self.sections), id="results-gap")
+                    if "folds" in self.sections:
+                        yield Static(folds_text(self.sections["folds"]), id="results-folds")
         yield Footer()
 
     def on_mount(self) -> None:

@@ -38,14 +38,12 @@ from textual.screen import Screen
 from textual.widgets import Footer, Header, Static
 from textual.worker import Worker, WorkerState
 
-from lattune_core import ClosedLoopRun, IterationInfo, TuningResult, tune
-from lattune_core.campaign import drive_entries, validation_report
-from lattune_core.closed_loop import Stopped
+from lattune_core import ClosedLoopRun, IterationInfo, TuningResult
+from lattune_core.campaign import run_campaign
 from lattune_core.compute import dask_evaluator
 from lattune_core.errors import LattuneError
-from lattune_core.evaluate import RUNS, Evaluator, make_evaluator
+from lattune_core.evaluate import Evaluator, make_evaluator
 from lattune_core.problem import total_cost
-from lattune_core.tuning import explain
 
 from ..format import change, display_path, duration, number, plural
 from ..messages import (
@@ -94,38 +92,6 @@ def make_run_evaluator(dask: str | None) -> Evaluator:
     with contextlib.redirect_stderr(sys.__stderr__):
         resource_tracker.ensure_running()
     return dask_evaluator(dask)
-
-
-def campaign_sections(
-    evaluator: Evaluator, request: RunRequest, result: TuningResult
-) -> dict[str, Any]:
-    """The result document's ``validation`` and ``drives``, as ``--batch`` writes them.
-
-    The validation drives are scored at the start and tuned weights; not after the
-    cluster was lost (there is nothing left to score them on).
-    """
-    config = request.config
-    entries = drive_entries(request.train, result.runs_initial, result.runs_final)
-    sections: dict[str, Any] = {}
-    if request.validation and "cluster_lost" not in result.extra:
-        report = validation_report(
-            evaluator,
-            request.train,
-            request.validation,
-            config.simulation(),
-            config.backend,
-            result.initial_weights,
-            result.weights,
-            result.cost_final,
-        )
-        entries += report.pop("drives")
-        sections["validation"] = report
-    sections["drives"] = entries
-    return sections
-
-
-EXPLAINING = "iterations done; explaining the result (which weights the drive determines)…"
-VALIDATING = "scoring the validation drives with the tuned weights…"
 
 
 def time_left(info: IterationInfo, limit: int | None) -> str:
@@ -228,29 +194,22 @@ status says what follows: explaining the result, scoring the validation drives.
             return
         try:
             self.post_message(ComputeReady(evaluator.describe()))
-            evaluator.prepare(request.drives, config.planner, config.backend)
-            (start,) = evaluator.evaluate(
-                config.bounds.p0, want=RUNS, should_stop=self.stop_event.is_set
-            )
-            self.post_message(StartRunReady(start.runs))
-            result = tune(
+            campaign = run_campaign(
+                request.train,
+                request.validation,
                 request.problem(),
-                method=config.tuner,
-                options=config.options_for(config.tuner),
-                callback=lambda info: self.post_message(TuningProgress(info)),
+                config.tuner,
+                config.options_for(config.tuner),
+                evaluator,
                 stop=self.stop_event,
-                max_iter=request.config.max_iter,
-                evaluator=evaluator,
+                max_iter=config.max_iter,
+                folds=request.folds,
+                progress=lambda info: self.post_message(TuningProgress(info)),
+                stage=lambda text: self.post_message(TuningStage(text)),
+                on_start=lambda runs: self.post_message(StartRunReady(tuple(runs))),
                 best_runs=True,  # the plots show the best weights' runs as they improve
-                explain=False,  # explained below, saying so: it takes seconds of runs
             )
-            self.post_message(TuningStage(EXPLAINING))
-            result = explain(result, request.problem(), evaluator, self.stop_event)
-            if request.validation:
-                self.post_message(TuningStage(VALIDATING))
-            self.post_message(TuningFinished(result, campaign_sections(evaluator, request, result)))
-        except Stopped:
-            self.post_message(TuningCancelled())
+            self.post_message(TuningFinished(campaign.result, campaign.sections))
         except LattuneError as exc:  # the cluster lost every worker outside the tuner
             self.post_message(TuningFailed(str(exc)))
         finally:

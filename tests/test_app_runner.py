@@ -1,0 +1,205 @@
+"""Issue 18's last app pieces, at 80×24 with the real engine: one campaign runner for the app
+and ``--batch`` (folds in the app too), the run screen's start and best runs made once,
+comparison replays that stop, and keys typed ahead of a focus change."""
+
+from __future__ import annotations
+
+import json
+import threading
+from datetime import UTC, datetime
+from pathlib import Path
+
+import numpy as np
+import pytest
+from test_cli import lattune
+from textual import events
+from textual.widgets import Select, Static
+
+import lattune_tui.screens.compare as compare_module
+import lattune_tui.screens.run as run_module
+from lattune_core import tune
+from lattune_core.closed_loop import Stopped, closed_loop
+from lattune_core.evaluate import COST, ThreadedEvaluator, Want
+from lattune_core.io import write_drive_log
+from lattune_core.samples import build_planted_campaign
+from lattune_tui.history import RunRecord
+from lattune_tui.messages import RunRequest
+from lattune_tui.screens.compare import CompareScreen
+from lattune_tui.screens.drive import DriveScreen
+from lattune_tui.screens.history import HistoryScreen
+from lattune_tui.screens.setup import SetupScreen
+
+from conftest import SAMPLES, fastest_backend
+from pilot_helpers import (
+    SIZE,
+    make_app,
+    open_setup,
+    plain,
+    run_to_results,
+    sync,
+    type_into,
+    until,
+    watch_runs,
+)
+
+
+@pytest.fixture(scope="module")
+def roads(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """Three short planted drives, each its own group: two train, the third validates."""
+    folder = tmp_path_factory.mktemp("roads")
+    names = ("road1.mcap", "road2.mcap", "road3.mcap")
+    for name, drive in zip(names, build_planted_campaign(3, 12.0, seed=7), strict=True):
+        write_drive_log(folder / name, drive)
+    (folder / "manifest.toml").write_text(
+        '[[drive]]\npath = "road1.mcap"\ngroup = "day1"\n\n'
+        '[[drive]]\npath = "road2.mcap"\ngroup = "day2"\n\n'
+        '[[drive]]\npath = "road3.mcap"\ngroup = "day3"\nrole = "validation"\n'
+    )
+    return folder
+
+
+@sync
+async def test_the_app_cross_validates_as_batch_does(tmp_path, roads) -> None:
+    """Folds in the app: the set-up's folds field, run through the same campaign runner as
+    ``--batch --folds``, gives the same folds, validation and drives, number for number."""
+    manifest = roads / "manifest.toml"
+    app = make_app(tmp_path, manifest, tuner="gd", max_iter=2)
+    async with app.run_test(size=SIZE) as pilot:
+        setup = await open_setup(pilot)
+        await type_into(pilot, "#folds", "3")  # two groups train: three folds cannot be
+        await until(pilot, lambda: "folds" in plain(setup.query_one("#setup-status")), "refusal")
+        assert "only 2 group(s)" in plain(setup.query_one("#setup-status"))
+        await type_into(pilot, "#folds", "2")
+        await until(pilot, lambda: app.session.folds == 2, "the draft's folds")
+        results = await run_to_results(pilot)
+        sections = results.sections
+        await pilot.press("5")
+        text = plain(results.query_one("#results-folds", Static))
+    assert "2-fold cross-validation" in text and "road1.mcap" in text and "road2.mcap" in text
+    out = tmp_path / "batch.json"
+    proc = lattune(
+        "--batch", str(manifest), "--folds", "2", "--tuner", "gd", "--max-iter", "2",
+        "--backend", fastest_backend(), "--out", str(out),
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert "cross-validation: fold 2 of 2" in proc.stderr
+    doc = json.loads(out.read_text())
+    for key in ("folds", "validation", "drives", "cost_channels"):
+        assert json.loads(json.dumps(sections[key])) == doc[key], key
+
+
+class CountingEvaluator(ThreadedEvaluator):
+    """The real threaded evaluator, noting what each call asked for."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.asked: list[tuple[np.ndarray, Want]] = []
+
+    def evaluate(self, weights, *, want=COST, should_stop=None):
+        self.asked.append((np.atleast_2d(weights).copy(), want))
+        return super().evaluate(weights, want=want, should_stop=should_stop)
+
+
+@sync
+async def test_the_run_screen_makes_the_start_once_and_the_best_runs_once_per_improvement(
+    tmp_path, monkeypatch
+) -> None:
+    """The start weights are run once (the tuner's own start run feeds the plot), and the
+    best weights' runs are made once per improvement, not brought back by every evaluation."""
+    made: list[CountingEvaluator] = []
+    monkeypatch.setattr(
+        run_module, "make_run_evaluator", lambda dask: made.append(CountingEvaluator()) or made[-1]
+    )
+    app = make_app(tmp_path, SAMPLES / "planted.mcap", tuner="gd", max_iter=4)
+    runs = watch_runs(app)
+    async with app.run_test(size=SIZE) as pilot:
+        await open_setup(pilot)
+        results = await run_to_results(pilot)
+    (evaluator,) = made
+    p0 = results.result.initial_weights
+    with_runs = [w for w, want in evaluator.asked if want.runs and not want.sensitivities]
+    at_start = [w for w in with_runs if np.allclose(w[0], p0, rtol=1e-9, atol=0)]
+    assert len(at_start) == 1  # the start, once
+    improvements = {
+        cost for _, _, cost in results.result.history if cost < results.result.cost_initial
+    }
+    assert 1 <= len(with_runs) - 1 <= len(improvements)  # then at most once per new best
+    (screen,) = runs
+    assert sum(r.cost for r in screen.start_runs) == results.result.cost_initial
+    assert sum(r.cost for r in screen.latest.best_runs) == screen.latest.best_cost
+
+
+def kept(app, iterations: tuple[int, ...]) -> None:
+    """Real gd runs of the open log (``iterations`` each) in the app's history."""
+    request = RunRequest(app.session.campaign, app.session.config)
+    for number, limit in enumerate(iterations, start=1):
+        result = tune(request.problem(), "gd", max_iter=limit, explain=False)
+        record = RunRecord.of(
+            result, request, log=str(app.session.log), sha256=app.session.sha256,
+            number=number, started=datetime(2026, 12, 21, 9, number, tzinfo=UTC),
+        )  # fmt: skip
+        app.history.add(record)
+        app.session.runs.append(record)
+
+
+@sync
+async def test_a_comparison_s_replays_stop_on_escape_and_on_s(tmp_path, monkeypatch) -> None:
+    """The replays run the real engine with the screen's stop event: Escape (leaving) and
+    **s** end them at their next sample; nothing is drawn from a stopped replay."""
+    outcomes: list[str] = []
+
+    def held_replay(drive, sim, weights, *, backend, should_stop):
+        """The real closed loop, once the test has pressed its key (a replay in progress)."""
+        for _ in range(600):
+            if should_stop():
+                break
+            threading.Event().wait(0.05)
+        try:
+            run = closed_loop(drive, sim, weights, backend=backend, should_stop=should_stop)
+        except Stopped:
+            outcomes.append("stopped")
+            raise
+        outcomes.append("finished")
+        return run
+
+    monkeypatch.setattr(compare_module, "closed_loop", held_replay)
+    app = make_app(tmp_path, SAMPLES / "planted.mcap")
+    async with app.run_test(size=SIZE) as pilot:
+        await until(pilot, lambda: isinstance(app.screen, DriveScreen), "the summary")
+        kept(app, (1, 2))
+        for key in ("escape", "s"):
+            outcomes.clear()
+            await pilot.press("h")
+            await until(pilot, lambda: isinstance(app.screen, HistoryScreen), "the history")
+            await pilot.press("space", "down", "c")
+            await until(pilot, lambda: isinstance(app.screen, CompareScreen), "the comparison")
+            compare = app.screen
+            assert compare.replaying and "s" in {k.key for k in compare.query("FooterKey")}
+            await pilot.press(key)
+            await until(pilot, lambda: len(outcomes) == 2, "both replays to end", timeout=10)
+            assert outcomes == ["stopped", "stopped"] and compare.replayed == [None, None]
+            if key == "escape":
+                assert isinstance(app.screen, HistoryScreen)
+            else:
+                assert app.screen is compare and not compare.replaying
+                await pilot.pause()
+                assert "s" not in {k.key for k in compare.query("FooterKey")}
+                await pilot.press("escape")
+            await until(pilot, lambda: isinstance(app.screen, HistoryScreen), "the history")
+            await pilot.press("escape")
+            await until(pilot, lambda: isinstance(app.screen, DriveScreen), "the summary")
+
+
+@sync
+async def test_f3_then_enter_typed_ahead_opens_the_tuner_list(tmp_path) -> None:
+    """F3 and Enter arriving together (a loaded machine, a fast typist over SSH): Enter goes
+    to the tuner it was meant for, not to the weight field F3 left."""
+    app = make_app(tmp_path, SAMPLES / "planted.mcap")
+    async with app.run_test(size=SIZE) as pilot:
+        setup = await open_setup(pilot)
+        assert app.focused is not None and app.focused.id == "w_d-start"
+        app.post_message(events.Key("f3", None))  # both queued before either is handled
+        app.post_message(events.Key("enter", "\r"))
+        select = setup.query_one("#tuner", Select)
+        await until(pilot, lambda: select.expanded, "the tuner list", timeout=5)
+        assert isinstance(app.screen, SetupScreen)
