@@ -203,3 +203,52 @@ async def test_f3_then_enter_typed_ahead_opens_the_tuner_list(tmp_path) -> None:
         select = setup.query_one("#tuner", Select)
         await until(pilot, lambda: select.expanded, "the tuner list", timeout=5)
         assert isinstance(app.screen, SetupScreen)
+
+
+def test_every_key_the_readme_s_app_section_names_is_bound() -> None:
+    """The README's app section beside the app: each key it names is a binding of the app,
+    a screen or the browser (digits of a range `1`–`4` each), and the other way round each
+    screen it names exists."""
+    import re
+
+    from textual.binding import Binding
+
+    from lattune_tui.app import LattuneApp
+    from lattune_tui.screens import (
+        bag,
+        compare,
+        confirm,
+        drive,
+        export,
+        help,
+        history,
+        open,
+        results,
+        run,
+        setup,
+    )  # fmt: skip
+
+    from conftest import ROOT
+
+    text = (ROOT / "README.md").read_text()
+    section = text[text.index("## The app") : text.index("## Tuning headless")]
+    named = set(re.findall(r"`([a-z0-9?])`", section))
+    for first, last in re.findall(r"`([0-9])`–`([0-9])`", section):
+        named |= {str(d) for d in range(int(first), int(last) + 1)}
+    named |= {k.lower() for k in re.findall(r"\b(Ctrl\+[A-Z]|F[0-9])\b", section)}
+    named |= {"escape"} if "Escape" in section else set()
+    owners = [LattuneApp, open.LogTree]
+    for module in (bag, compare, confirm, drive, export, help, history, open, results, run, setup):
+        owners += [
+            v for v in vars(module).values() if isinstance(v, type) and "BINDINGS" in vars(v)
+        ]
+    bound = set()
+    for owner in owners:
+        for binding in vars(owner)["BINDINGS"]:
+            keys = binding.key if isinstance(binding, Binding) else binding[0]
+            bound |= set(keys.split(","))
+    bound = {"?" if k == "question_mark" else k for k in bound}
+    bound.add(LattuneApp.COMMAND_PALETTE_BINDING)  # Textual's own
+    assert named and named <= bound, sorted(named - bound)
+    for screen in ("Drive summary", "Set up", "Run", "Results", "History", "Drives"):
+        assert f"**{screen}**" in section
