@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 from test_cli import lattune
 from textual import events
+from textual.containers import VerticalScroll
 from textual.widgets import Select, Static
 
 import lattune_tui.screens.compare as compare_module
@@ -71,10 +72,16 @@ async def test_the_app_cross_validates_as_batch_does(tmp_path, roads) -> None:
         assert "only 2 group(s)" in plain(setup.query_one("#setup-status"))
         await type_into(pilot, "#folds", "2")
         await until(pilot, lambda: app.session.folds == 2, "the draft's folds")
+        assert "then 2 folds" in plain(setup.query_one("#setup-status"))
         results = await run_to_results(pilot)
         sections = results.sections
         await pilot.press("5")
+        await pilot.pause()
         text = plain(results.query_one("#results-folds", Static))
+        # the pane's text is not cut: its scroll fills the pane (a style meant for the drive
+        # summary's table, also #drives, held the pane to 9 rows)
+        pane = results.query_one("TabPane#drives")
+        assert pane.query_one(VerticalScroll).region.height == pane.region.height > 9
     assert "2-fold cross-validation" in text and "road1.mcap" in text and "road2.mcap" in text
     out = tmp_path / "batch.json"
     proc = lattune(

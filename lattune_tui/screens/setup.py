@@ -343,9 +343,10 @@ kept: you are told).
             config = request.config
             free = int(request.problem().free_mask.sum())
             where = f" on Dask {config.dask}" if config.dask else ""
+            folds = f", then {request.folds} folds" if request.folds else ""
             status.update(
-                f"✓ ready: {config.tuner} on {config.backend}{where}, {free} free parameters; "
-                "Ctrl+R runs"
+                f"✓ ready: {config.tuner} on {config.backend}{where}, {free} free parameters"
+                f"{folds}; Ctrl+R runs"
             )
 
     @on(WeightsEditor.Changed)
