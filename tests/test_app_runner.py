@@ -96,10 +96,12 @@ async def test_the_app_cross_validates_as_batch_does(tmp_path, roads) -> None:
 
 
 class CountingEvaluator(ThreadedEvaluator):
-    """The real threaded evaluator, noting what each call asked for."""
+    """The real threaded evaluator, noting what each call asked for; ``runs_are_local``
+    False treats it as a cluster's, whose runs would cross the network."""
 
-    def __init__(self) -> None:
+    def __init__(self, runs_are_local: bool) -> None:
         super().__init__()
+        self.runs_are_local = runs_are_local
         self.asked: list[tuple[np.ndarray, Want]] = []
 
     def evaluate(self, weights, *, want=COST, should_stop=None):
@@ -107,32 +109,39 @@ class CountingEvaluator(ThreadedEvaluator):
         return super().evaluate(weights, want=want, should_stop=should_stop)
 
 
+@pytest.mark.parametrize("runs_are_local", [True, False], ids=["threads", "as-a-cluster"])
 @sync
-async def test_the_run_screen_makes_the_start_once_and_the_best_runs_once_per_improvement(
-    tmp_path, monkeypatch
+async def test_the_run_screen_makes_the_start_once_and_fetches_best_runs_once_per_improvement(
+    tmp_path, monkeypatch, runs_are_local: bool
 ) -> None:
-    """The start weights are run once (the tuner's own start run feeds the plot), and the
-    best weights' runs are made once per improvement, not brought back by every evaluation."""
+    """The start weights are run once (the tuner's own start run feeds the plot). From a
+    cluster the best weights' runs are fetched once per improvement, not brought back by
+    every evaluation; here, where keeping them is free, no run is made for the plot."""
     made: list[CountingEvaluator] = []
-    monkeypatch.setattr(
-        run_module, "make_run_evaluator", lambda dask: made.append(CountingEvaluator()) or made[-1]
-    )
+
+    def evaluator(dask: str | None) -> CountingEvaluator:
+        made.append(CountingEvaluator(runs_are_local))
+        return made[-1]
+
+    monkeypatch.setattr(run_module, "make_run_evaluator", evaluator)
     app = make_app(tmp_path, SAMPLES / "planted.mcap", tuner="gd", max_iter=4)
     runs = watch_runs(app)
     async with app.run_test(size=SIZE) as pilot:
         await open_setup(pilot)
         results = await run_to_results(pilot)
-    (evaluator,) = made
-    p0 = results.result.initial_weights
-    with_runs = [w for w, want in evaluator.asked if want.runs and not want.sensitivities]
-    at_start = [w for w in with_runs if np.allclose(w[0], p0, rtol=1e-9, atol=0)]
+    ((evaluator_used,), result, (screen,)) = made, results.result, runs
+    asked = evaluator_used.asked
+    with_runs = [w for w, want in asked if want.runs and not want.sensitivities]
+    at_start = [w for w in with_runs if np.allclose(w[0], result.initial_weights, rtol=1e-9)]
     assert len(at_start) == 1  # the start, once
-    improvements = {
-        cost for _, _, cost in results.result.history if cost < results.result.cost_initial
-    }
-    assert 1 <= len(with_runs) - 1 <= len(improvements)  # then at most once per new best
-    (screen,) = runs
-    assert sum(r.cost for r in screen.start_runs) == results.result.cost_initial
+    tuning = asked[: max(i for i, (_, want) in enumerate(asked) if want.runs) + 1]
+    singles = [want for w, want in tuning if len(w) == 1 and not want.sensitivities]
+    improvements = {best for _, _, best in result.history if best < result.cost_initial}
+    if runs_are_local:
+        assert all(want.runs for want in singles)  # kept with each evaluation, at no cost
+    else:
+        assert 1 <= len(with_runs) - 1 <= len(improvements)  # then once per new best
+    assert sum(r.cost for r in screen.start_runs) == result.cost_initial
     assert sum(r.cost for r in screen.latest.best_runs) == screen.latest.best_cost
 
 

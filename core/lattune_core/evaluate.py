@@ -218,6 +218,9 @@ class Evaluator(ABC):
     """Evaluates batches of weight sets on registered drives (see the module docstring)."""
 
     name = "evaluator"
+    # whether runs come back in this process, so that keeping them costs no transfer (a
+    # cluster's cross the network: a UI asks for them only when the best weights improve)
+    runs_are_local = True
 
     def __init__(self) -> None:
         self.drives: tuple[DriveLog, ...] = ()
@@ -370,6 +373,10 @@ class BatchingEvaluator(Evaluator):
     """
 
     name = "batched"
+
+    @property
+    def runs_are_local(self) -> bool:  # type: ignore[override]
+        return self.inner.runs_are_local
 
     def __init__(self, inner: Evaluator, parties: int) -> None:
         super().__init__()

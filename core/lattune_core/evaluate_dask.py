@@ -333,6 +333,7 @@ class DaskEvaluator(Evaluator):
     """
 
     name = "dask"
+    runs_are_local = False
 
     def __init__(
         self,

@@ -187,8 +187,9 @@ class TuningSession:
         self.evaluator = evaluator or SerialEvaluator()
         self.evaluator.prepare(problem.drives, problem.simulation, problem.backend)
         # whether each reported iteration carries the best weights' runs (a UI plots them):
-        # they are made once per improvement, at the report after it (see best_runs), not
-        # brought back with every evaluation (on a cluster, whole runs of every drive)
+        # in this process single weight sets keep their runs, which costs nothing; from a
+        # cluster the runs are fetched once per improvement, at the report after it (see
+        # best_runs), rather than whole runs of every drive with every evaluation
         self.report_runs = best_runs
         self.nfev = 0
         self.budget: int | None = None  # closed-loop runs a budgeted tuner may spend in all
@@ -220,6 +221,8 @@ class TuningSession:
         if stoppable:
             self.check_stop()
         qs = [np.asarray(q, dtype=float) for q in qs]
+        if self.report_runs and len(qs) == 1 and self.evaluator.runs_are_local:
+            want = want | RUNS  # free here; each could become the best, whose runs are plotted
         memo = self._sens_memo if want.sensitivities else self._memo
 
         def known(key: bytes) -> bool:
@@ -449,10 +452,11 @@ def tune(
     ``explain=False`` leaves both out (about 60 runs), for a caller that only wants
     the weights, such as one fold of a cross-validation. ``best_runs=True`` gives each
     :class:`IterationInfo` the best weights' closed-loop runs, for a UI that plots them
-    (made once per improvement); without it the runs are made once, at the best weights,
-    at the end. Either way the evaluations bring back only what the tuner sums (costs,
-    residuals, gradients). ``on_start`` gets the start weights' runs, made once, as soon
-    as they are known (a UI plots them before the first iteration).
+    (kept with single evaluations where that is free, else fetched once per improvement);
+    without it the evaluations bring back only what the tuner sums (costs, residuals,
+    gradients), and the runs are made once, at the best weights, at the end. ``on_start``
+    gets the start weights' runs, made once, as soon as they are known (a UI plots them
+    before the first iteration).
     """
     spec = _spec(method)
     opts = make_options(method, options)
