@@ -14,9 +14,11 @@ being asked stays until answered: :class:`~..messages.ResultsReady`).
 The worker also makes the evaluator the run's closed loops go through: threads on
 this machine, or a Dask cluster when the set-up names one (starting or reaching
 it, and warming the workers up, takes seconds, so never on the UI thread). A
-cluster that cannot be reached or is lost is said in place. A campaign's
-validation drives are scored with the tuned weights before the results show; the
-plots show one training drive at a time (**n** picks the next).
+cluster that cannot be reached or is lost is said in place. The run is
+:func:`lattune_core.campaign.run_campaign`, as ``--batch`` runs it: a campaign's
+validation drives are scored and its folds tuned before the results show, each
+stage said in the status; the plots show one training drive at a time (**n** picks
+the next), from the tuner's own start run and the best weights' runs it reports.
 """
 
 from __future__ import annotations
