@@ -187,7 +187,9 @@ class TuningSession:
         self.evaluator = evaluator or SerialEvaluator()
         self.evaluator.prepare(problem.drives, problem.simulation, problem.backend)
         # whether each reported iteration carries the best weights' runs (a UI plots them):
-        # then single weight sets come back whole, and a best found in a batch is run again
+        # in this process single weight sets keep their runs, which costs nothing; from a
+        # cluster the runs are fetched once per improvement, at the report after it (see
+        # best_runs), rather than whole runs of every drive with every evaluation
         self.report_runs = best_runs
         self.nfev = 0
         self.budget: int | None = None  # closed-loop runs a budgeted tuner may spend in all
@@ -219,8 +221,8 @@ class TuningSession:
         if stoppable:
             self.check_stop()
         qs = [np.asarray(q, dtype=float) for q in qs]
-        if self.report_runs and len(qs) == 1:
-            want = want | RUNS
+        if self.report_runs and len(qs) == 1 and self.evaluator.runs_are_local:
+            want = want | RUNS  # free here; each could become the best, whose runs are plotted
         memo = self._sens_memo if want.sensitivities else self._memo
 
         def known(key: bytes) -> bool:
@@ -437,6 +439,7 @@ def tune(
     seed: int = 0,
     explain: bool = True,
     best_runs: bool = False,
+    on_start: Callable[[Sequence[ClosedLoopRun]], None] | None = None,
 ) -> TuningResult:
     """Tune ``problem`` with the registered tuner ``method``; see the module docstring.
 
@@ -451,9 +454,12 @@ def tune(
     at the best weights; neither can discard the result, and neither runs after a Stop.
     ``explain=False`` leaves both out (about 60 runs), for a caller that only wants
     the weights, such as one fold of a cross-validation. ``best_runs=True`` gives each
-    :class:`IterationInfo` the best weights' closed-loop runs, for a UI that plots them;
+    :class:`IterationInfo` the best weights' closed-loop runs, for a UI that plots them
+    (kept with single evaluations where that is free, else fetched once per improvement);
     without it the evaluations bring back only what the tuner sums (costs, residuals,
-    gradients), and the runs are made once, at the best weights, at the end.
+    gradients), and the runs are made once, at the best weights, at the end. ``on_start``
+    gets the start weights' runs, made once, as soon as they are known (a UI plots them
+    before the first iteration).
     """
     spec = _spec(method)
     opts = make_options(method, options)
@@ -467,11 +473,11 @@ def tune(
         if starts:
             return _tune_from_starts(
                 problem, method, spec, opts, callback, stop, max_iter, evaluator, starts, seed,
-                explain, best_runs,
+                explain, best_runs, on_start,
             )  # fmt: skip
         return _tune(
             problem, method, spec, opts, callback, stop, max_iter, evaluator,
-            explain=explain, best_runs=best_runs,
+            explain=explain, best_runs=best_runs, on_start=on_start,
         )  # fmt: skip
     finally:
         if owned:
@@ -549,6 +555,7 @@ def _tune_from_starts(
     seed: int,
     explain: bool,
     best_runs: bool,
+    on_start: Callable[[Sequence[ClosedLoopRun]], None] | None,
 ) -> TuningResult:
     """Every start at once, one thread each, their evaluations sent together (one batch
     per kind, see :class:`~.evaluate.BatchingEvaluator`); each start's result is the one
@@ -561,6 +568,8 @@ def _tune_from_starts(
     (at_p0,) = evaluator.evaluate(problem.bounds.p0, want=RUNS)
     if not np.isfinite(at_p0.cost):  # as a single start would say, before any other start
         raise _fails_at_start(at_p0.failures)
+    if on_start is not None:
+        on_start(at_p0.runs)
     batched = BatchingEvaluator(evaluator, len(points))
 
     def one_start(i: int) -> TuningResult | ConfigError:
@@ -648,6 +657,7 @@ def _tune(
     *,
     explain: bool = True,
     best_runs: bool = False,
+    on_start: Callable[[Sequence[ClosedLoopRun]], None] | None = None,
 ) -> TuningResult:
     session = TuningSession(
         problem,
@@ -662,6 +672,8 @@ def _tune(
     cost_initial = session.best_cost
     if not np.isfinite(cost_initial):
         raise _fails_at_start([r.failure for r in runs_initial if r.failure])
+    if on_start is not None:
+        on_start(runs_initial)
     try:
         status, message, extra = spec.run(session, opts)
     except Stopped:
