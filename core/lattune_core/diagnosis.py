@@ -148,7 +148,9 @@ def _check_sets(
             ends[i, j] = min(extent, 2.0 * w.reach[i]) if w.determined[i] else extent
             for f in fractions:
                 moved = p.copy()
-                path = w.log_p + side * f * ends[i, j] * w.dirs[i]
+                with np.errstate(invalid="ignore"):  # an unbounded end (log 0) times 0
+                    step = np.where(w.dirs[i] != 0.0, side * f * ends[i, j] * w.dirs[i], 0.0)
+                path = w.log_p + step
                 moved[w.index] = np.exp(np.clip(path, w.lo, w.hi))
                 sets.append(moved)
     return sets, fractions, ends
