@@ -95,13 +95,18 @@ class LattuneApp(App[None]):
 
     async def on_mount(self) -> None:
         await self.push_screen(OpenScreen(self.start_dir, self.recent.load()))
+        # after the first frame: the threads' imports would hold the GIL while it is drawn
+        self.call_after_refresh(self._warm_up)
+        if self.initial_log is not None:
+            self.open_path(self.initial_log)
+
+    def _warm_up(self) -> None:
+        """Import the tuners and compile the planner in the background."""
         self._import_tuners()
         if "fast" in BACKENDS:
             self._compile_planner()
         else:
             self.planner_ready.set()
-        if self.initial_log is not None:
-            self.open_path(self.initial_log)
 
     @work(thread=True, exit_on_error=False, group="import")
     def _import_tuners(self) -> None:

@@ -52,16 +52,11 @@ from lattune_core.errors import LattuneError
 from lattune_core.evaluate import Evaluator, make_evaluator
 from lattune_core.export import result_document, write_document, write_result
 from lattune_core.io import load, write_drive_log
-from lattune_core.io.ros2 import import_drive
 from lattune_core.tuning import IterationInfo, TuningResult, explain
 
-EXIT_OK, EXIT_FAILURE, EXIT_USAGE, EXIT_INTERRUPTED = 0, 1, 2, 130
-OUTPUT_FORMATS = ("table", "json")  # what stdout gets: tables and words, or the document
+from .exits import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, BatchError
+
 DROPPABLE = ("group", "samples", "role")  # what the drives table can do without, first first
-
-
-class BatchError(Exception):
-    """Bad input or usage: reported as one line, exit code 2, nothing written."""
 
 
 @dataclass
@@ -521,6 +516,8 @@ def run_convert(
     if out.suffix.lower() != ".mcap":
         raise BatchError(f"--out {out}: a converted drive is a lattune log: choose a .mcap file")
     check_writable(out, force)
+    from lattune_core.io.ros2 import import_drive  # rosbags and SciPy: loaded for a bag only
+
     try:
         drive = import_drive(bag, config.import_settings, use_intact=use_intact)
         write_drive_log(out, drive)

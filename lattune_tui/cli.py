@@ -14,22 +14,25 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from lattune_core import WEIGHT_NAMES, __version__
-from lattune_core.config import TuningConfig, load_config
-from lattune_core.errors import LattuneError
-from lattune_core.export import ExportError
+from .exits import EXIT_FAILURE, EXIT_USAGE, OUTPUT_FORMATS, BatchError
 
-from .batch import EXIT_FAILURE, EXIT_USAGE, OUTPUT_FORMATS, BatchError, run_batch, run_convert
+if TYPE_CHECKING:
+    from lattune_core.config import TuningConfig
+
+# The engine is imported where a command needs it, so that --version, --help and a mistyped
+# option answer at once (typer alone), and the app's first screen does not wait on it either.
 
 cli = typer.Typer(add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None)
 
 
 def _check_options(batch: list[Path] | None, max_iter: int | None, hold: list[str] | None) -> None:
     """Refuse what the user typed wrongly, naming the option, before anything else happens."""
+    from lattune_core.settings import WEIGHT_NAMES
+
     for log in batch or ():
         if str(log).startswith("-"):
             raise BatchError(f"--batch needs the drive log: --batch LOG --out FILE (got {log})")
@@ -54,7 +57,7 @@ def _config(
     dask: str | None,
 ) -> TuningConfig:
     """The config file (or the defaults) with the command line's choices on top."""
-    from lattune_core.config import config_from_dict
+    from lattune_core.config import TuningConfig, config_from_dict, load_config
 
     config = load_config(path) if path is not None else TuningConfig()
     data = config.to_dict()
@@ -195,6 +198,8 @@ def command(
 ) -> None:
     """Tune a lateral MPC planner's cost weights from a recorded expert drive."""
     if version:
+        from lattune_core import __version__
+
         print(f"lattune-tui {__version__}")
         return
     if list_tuners:
@@ -212,6 +217,8 @@ def command(
         "reference_csv": str(reference) if reference is not None else None,
         "rate_hz": rate,
     }
+    from lattune_core.errors import LattuneError
+
     try:
         settings = _config(config, tuner, backend, hold, max_iter, imports, dask)
     except LattuneError as exc:
@@ -221,6 +228,8 @@ def command(
             raise BatchError("--convert BAG takes no other log")
         if out is None:
             raise BatchError("--convert needs --out FILE.mcap")
+        from .batch import run_convert
+
         raise typer.Exit(run_convert(convert, out, settings, force=force, use_intact=use_intact))
     if batch is not None:
         if log is not None:
@@ -232,6 +241,8 @@ def command(
             raise BatchError("--evaluate scores the weights it is given: --tuner has no use here")
         if out is None and evaluate is None and output_format != "json":
             raise BatchError("--batch needs --out FILE (.json or .yaml), or --format json")
+        from .batch import run_batch
+
         raise typer.Exit(
             run_batch(
                 batch,
@@ -273,7 +284,11 @@ def main(argv: list[str] | None = None) -> int:
     except BatchError as exc:
         print(f"lattune-tui: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    except ExportError as exc:
+    except Exception as exc:
+        from lattune_core.export import ExportError  # loaded only if it can be one
+
+        if not isinstance(exc, ExportError):
+            raise
         print(f"lattune-tui: {exc}", file=sys.stderr)
         return EXIT_FAILURE
     return result if isinstance(result, int) else 0

@@ -19,7 +19,8 @@ from lattune_core import TuningProblem, tune
 from lattune_core.closed_loop import closed_loop
 from lattune_core.errors import DriveLogError
 from lattune_core.io import ImportSettings, inspect, load, ros2
-from lattune_core.io.ros2 import TRAJECTORY, Stitcher, read_reference_csv
+from lattune_core.io.import_settings import TRAJECTORY
+from lattune_core.io.ros2 import Stitcher, read_reference_csv
 from lattune_core.samples import PLANTED_WEIGHTS
 from lattune_core.samples_ros2 import (
     UTM_ORIGIN,

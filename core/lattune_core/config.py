@@ -42,7 +42,7 @@ from .compute import parse_dask
 from .cost import CostScales
 from .drive import DriveLog
 from .errors import ConfigError, LattuneError
-from .io.ros2 import ImportSettings
+from .io.import_settings import ImportSettings
 from .options import coerce, coerce_value
 from .problem import TuningProblem, expand_bounds
 from .settings import HELD_DEFAULT, PlannerSettings, WeightBounds, weights_dict

@@ -20,10 +20,9 @@ from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import TYPE_CHECKING
 
-import casadi as ca
 import numpy as np
-import quadprog
 
 from .backends import Backend
 from .components import plants
@@ -42,6 +41,12 @@ from .sim import (
     held_heading,
     initial_state,
 )
+
+if TYPE_CHECKING:
+    import casadi as ca
+
+# CasADi and quadprog are imported where a planner is built or a softened QP solved: the
+# condensed QP above is shared with the fast backend, which needs neither.
 
 
 @lru_cache(maxsize=256)
@@ -219,6 +224,8 @@ def _stdout_silenced() -> Iterator[None]:
 
 
 def _qpoases(name: str, n: int, m: int) -> ca.Function:
+    import casadi as ca
+
     with _stdout_silenced():
         return ca.conic(
             name,
@@ -314,6 +321,8 @@ class Planner:
             ]
         )
         bound = np.concatenate([qp.lb_a[low], -qp.ub_a[high], lo, -hi, np.zeros(N_STATES)])
+        import quadprog
+
         try:
             y = quadprog.solve_qp(h, -g, rows.T, bound)[0]
         except ValueError as exc:  # quadprog: "matrix G is not positive definite" and kin
@@ -328,6 +337,8 @@ class Planner:
     def _solve_input_bounds_only(self, qp: CondensedQP, scale: np.ndarray, why: str) -> Plan:
         """Last resort, where even the softened QP defeats the solver numerically: plan
         with the input bounds alone."""
+        import quadprog
+
         n = len(scale)
         eye = np.eye(n)
         try:

@@ -27,7 +27,7 @@ from textual.worker import get_current_worker
 from lattune_core import DriveLog
 from lattune_core.errors import DriveLogError
 from lattune_core.io import ImportSettings, LogInfo, inspect, load
-from lattune_core.io.ros2 import ROLE_TYPES
+from lattune_core.io.import_settings import ROLE_TYPES
 
 from ..format import display_path
 from ..messages import DriveLoaded, DriveLoadFailed

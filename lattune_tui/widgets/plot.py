@@ -16,7 +16,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-import plotext as plt
 from rich.console import RenderableType
 from rich.text import Text
 from textual.color import Color
@@ -198,6 +197,8 @@ class Plot(Widget):
             if not data:
                 legend.append("\nno data yet", style="italic")
             return legend
+        import plotext as plt  # at the first chart, not at start: it builds its docs on import
+
         figure = plt.figure
         figure.clear()
         figure.theme("colorless")

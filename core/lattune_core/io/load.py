@@ -12,12 +12,16 @@ from __future__ import annotations
 import os
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
-from ..drive import DriveLog
-from .lattune_layout import load_drive_segments
-from .mcap_container import LoadLimits, bag_folder_files, header_profile, scan_log, summary_hint
-from .ros2 import ImportSettings, Topic, detect_roles, import_bag
+from .import_settings import ImportSettings
+
+if TYPE_CHECKING:
+    from ..drive import DriveLog
+    from .mcap_container import LoadLimits
+
+# The readers are imported where they are used: the MCAP container (mcap, zstandard, lz4) on
+# the first file, the ROS 2 importer (rosbags, SciPy) on the first bag.
 
 ROS2_PROFILE = "ros2"
 
@@ -59,6 +63,8 @@ def sniff(path: str | os.PathLike[str]) -> Literal["lattune", "ros2"]:
     is left to the lattune reader, whose refusal says so. A rosbag2 folder
     (``metadata.yaml`` and its parts) is a ROS 2 bag.
     """
+    from .mcap_container import bag_folder_files, header_profile
+
     if bag_folder_files(path) is not None:
         return "ros2"
     return "ros2" if header_profile(path) == ROS2_PROFILE else "lattune"
@@ -78,7 +84,11 @@ def load(
     Any refusal is one :class:`DriveLogError` line naming the file.
     """
     if sniff(path) == "ros2":
+        from .ros2 import import_bag
+
         return import_bag(path, settings, use_intact=use_intact, progress=progress)
+    from .lattune_layout import load_drive_segments
+
     return load_drive_segments(path, use_intact=use_intact)
 
 
@@ -96,6 +106,8 @@ def inspect(
     without one (cut off, or written without it) is read whole. The import
     checks the data section either way.
     """
+    from .mcap_container import bag_folder_files, scan_log, summary_hint
+
     hint = summary_hint(path, limits) if bag_folder_files(path) is None else None
     counted: Literal["summary", "read"]
     if hint is not None:
@@ -122,6 +134,8 @@ def inspect(
         )
     if kind != "ros2":
         return LogInfo(str(path), kind, tuple(topics.values()), counted=counted)
+    from .ros2 import Topic, detect_roles
+
     roles = detect_roles(
         str(path),
         [Topic(t.topic, t.type, t.count) for t in topics.values()],

@@ -30,9 +30,9 @@ import math
 import os
 from array import array
 from collections.abc import Callable, Iterator, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from operator import attrgetter
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 from mcap.records import Channel, Schema
@@ -44,6 +44,13 @@ from ..drive import DriveLog
 from ..errors import DamagedLogError, DriveLogError
 from ..reference import ReferencePath
 from ..repair import split_drive
+from .import_settings import (
+    ODOMETRY,
+    PATH,
+    POSE_STAMPED,
+    ROLE_TYPES,
+    ImportSettings,
+)
 from .mcap_container import (
     LoadLimits,
     Scan,
@@ -64,77 +71,11 @@ from .projection import (
 )
 from .validate import MAX_ABS_KAPPA, build_drive
 
-ODOMETRY = "nav_msgs/msg/Odometry"
-POSE_STAMPED = "geometry_msgs/msg/PoseStamped"
-POSE_COVARIANCE = "geometry_msgs/msg/PoseWithCovarianceStamped"
-PATH = "nav_msgs/msg/Path"
-TRAJECTORY = "autoware_planning_msgs/msg/Trajectory"
-TRAJECTORY_AUTO = "autoware_auto_planning_msgs/msg/Trajectory"
-STEERING = "autoware_vehicle_msgs/msg/SteeringReport"
-STEERING_AUTO = "autoware_auto_vehicle_msgs/msg/SteeringReport"
-# Per role, the accepted types by rank: a lower rank is preferred, equal ranks are ambiguous.
-ROLE_TYPES: dict[str, dict[str, int]] = {
-    "pose": {ODOMETRY: 0, POSE_STAMPED: 1, POSE_COVARIANCE: 1},
-    "reference": {PATH: 0, TRAJECTORY: 0, TRAJECTORY_AUTO: 0},
-    "steering": {STEERING: 0, STEERING_AUTO: 0},
-}
 ROLE_OPTION = {"pose": "--pose-topic", "reference": "--reference-topic", "steering": None}
 REFERENCE_STEP_M = 1.0  # arc-length spacing of the drive's reference path
 REVERSING_SPEED = 0.1  # m/s backwards beyond which a pose counts as reversing
 _TOPICS_NAMED = 6
 _TYPE_CHARS = 80  # ROS type names run longer than topics: autoware_auto_vehicle_msgs/…
-
-
-@dataclass(frozen=True)
-class ImportSettings:
-    """How a ROS 2 bag becomes a drive; empty strings mean "detect by message type"."""
-
-    pose_topic: str = field(
-        default="", metadata={"help": "topic of the ego pose (Odometry or PoseStamped); '' detects"}
-    )
-    reference_topic: str = field(
-        default="", metadata={"help": "topic of the reference (Path or Trajectory); '' detects"}
-    )
-    reference_csv: str = field(
-        default="", metadata={"help": "CSV file of the reference's map points (x,y columns)"}
-    )
-    steering_topic: str = field(
-        default="", metadata={"help": "topic of the SteeringReport; '' detects"}
-    )
-    curvature: Literal["yaw_rate", "steering"] = field(
-        default="yaw_rate",
-        metadata={"help": "curvature from yaw rate / speed, or tan(steering angle) / wheelbase"},
-    )
-    wheelbase: float = field(
-        default=0.0, metadata={"help": "wheelbase in m, for curvature from steering"}
-    )
-    rate_hz: float = field(
-        default=10.0, metadata={"help": "planner cycle in Hz the poses are resampled to (never up)"}
-    )
-    min_speed: float = field(
-        default=0.5, metadata={"help": "m/s below which yaw rate / speed is no curvature"}
-    )
-    max_distance: float = field(
-        default=20.0, metadata={"help": "m: poses farther from the reference are refused"}
-    )
-    smoothing: float = field(
-        default=0.0,
-        metadata={
-            "help": "m: wavelength the reference's smoothing spline halves; 0 chooses from the data"
-        },
-    )
-
-    def __post_init__(self) -> None:
-        for name in ("rate_hz", "min_speed", "max_distance", "smoothing", "wheelbase"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | float) or value < 0:
-                raise ValueError(f"ImportSettings.{name} must be a number ≥ 0, not {value!r}")
-        if self.rate_hz <= 0:
-            raise ValueError(f"ImportSettings.rate_hz must be positive, not {self.rate_hz!r}")
-        if self.curvature not in ("yaw_rate", "steering"):
-            raise ValueError(
-                f"ImportSettings.curvature must be 'yaw_rate' or 'steering', not {self.curvature!r}"
-            )
 
 
 def _type(name: str) -> str:

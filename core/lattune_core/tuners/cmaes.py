@@ -16,7 +16,6 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-import cma
 import numpy as np
 
 from ..tuning import Status, TuningSession, register_tuner
@@ -60,6 +59,8 @@ class CmaesOptions:
 
 @register_tuner("cmaes", "CMA-ES with IPOP restarts (cma), global, lm polish", CmaesOptions)
 def run(session: TuningSession, opts: CmaesOptions) -> tuple[Status, str, dict[str, Any]]:
+    import cma  # on first use: the registry lists every tuner without loading its library
+
     problem = session.problem
     k = session.dim
     per_set = len(problem.drives)

@@ -24,7 +24,6 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
-from scipy.optimize import differential_evolution
 
 from ..tuning import Status, TuningSession, register_tuner
 from .lm import LevenbergMarquardtOptions, least_squares_from
@@ -111,6 +110,8 @@ def polish(
 def run(
     session: TuningSession, opts: DifferentialEvolutionOptions
 ) -> tuple[Status, str, dict[str, Any]]:
+    from scipy.optimize import differential_evolution  # on first use, as every tuner's library
+
     problem = session.problem
     k = session.dim
     per_set = len(problem.drives)

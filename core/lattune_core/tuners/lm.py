@@ -16,7 +16,6 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from ..tuning import Status, TuningSession, register_tuner
 
@@ -62,6 +61,8 @@ def least_squares_from(
     session: TuningSession, q0: np.ndarray, opts: LevenbergMarquardtOptions
 ) -> tuple[Status, str, dict[str, Any]]:
     """``least_squares`` on the session's residuals from q0 (also the global tuners' polish)."""
+    from scipy.optimize import least_squares  # on first use, as every tuner's library
+
     jacobians = 0
 
     def residuals(q: np.ndarray) -> np.ndarray:

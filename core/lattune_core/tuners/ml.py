@@ -15,7 +15,6 @@ from dataclasses import dataclass, field
 from typing import Any, Literal
 
 import numpy as np
-from scipy.optimize import minimize
 
 from ..identifiability import gauss_newton_covariance, informative_rows, residual_series
 from ..tuning import Status, TuningSession, register_tuner
@@ -95,6 +94,8 @@ def run(
 
     def on_iteration(intermediate_result: Any) -> None:
         session.report(session.cost(intermediate_result.x), intermediate_result.x)
+
+    from scipy.optimize import minimize  # on first use, as every tuner's library
 
     res = minimize(
         objective,

@@ -20,10 +20,9 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from filterpy.kalman import MerweScaledSigmaPoints, unscented_transform
 
 from ..backends import Backend
 from ..cost import Q_J
@@ -33,6 +32,9 @@ from ..evaluate import StopCheck
 from ..problem import FreeWeights
 from ..sim import Simulation, Stopped, initial_state
 from ..tuning import Status, TuningSession, register_tuner
+
+if TYPE_CHECKING:
+    from filterpy.kalman import MerweScaledSigmaPoints
 
 
 @dataclass(frozen=True)
@@ -69,9 +71,13 @@ class UnscentedKalmanOptions:
 class _BatchedUKF:
     """The unscented Kalman filter's predict and update, as FilterPy's
     ``UnscentedKalmanFilter`` does them, with the process model applied to all sigma
-    points at once; built on FilterPy's public sigma points and unscented transform."""
+    points at once; built on FilterPy's public sigma points and unscented transform
+    (FilterPy, and the SciPy it loads, imported on first use as every tuner's library)."""
 
     def __init__(self, points: MerweScaledSigmaPoints, fx: Callable[..., np.ndarray]) -> None:
+        from filterpy.kalman import unscented_transform
+
+        self.transform = unscented_transform
         self.points, self.fx = points, fx
         self.x = np.zeros(points.n)
         self.P = np.eye(points.n)
@@ -82,14 +88,14 @@ class _BatchedUKF:
     def predict(self, **fx_args: Any) -> None:
         """Sigma points through the process model; prior x, P; sigma points of the prior."""
         sigmas = self.fx(self.points.sigma_points(self.x, self.P), **fx_args)
-        self.x, self.P = unscented_transform(sigmas, self.points.Wm, self.points.Wc, self.Q)
+        self.x, self.P = self.transform(sigmas, self.points.Wm, self.points.Wc, self.Q)
         self.sigmas_f = self.points.sigma_points(self.x, self.P)
 
     def update(self, z: np.ndarray) -> None:
         """Measurement h(x) = x[:4]: the Kalman gain from the sigma points' cross-covariance."""
         wm, wc = self.points.Wm, self.points.Wc
         sigmas_h = self.sigmas_f[:, :4]
-        zp, s = unscented_transform(sigmas_h, wm, wc, self.R)
+        zp, s = self.transform(sigmas_h, wm, wc, self.R)
         pxz = ((self.sigmas_f - self.x) * wc[:, None]).T @ (sigmas_h - zp)
         gain = pxz @ np.linalg.inv(s)
         self.x = self.x + gain @ (z - zp)
@@ -128,6 +134,8 @@ def filter_samples(
     """
     if backend.step is None:
         raise ValueError(f"the {backend.name} backend has no single-step function")
+    from filterpy.kalman import MerweScaledSigmaPoints
+
     alpha, beta, kappa = sigma
     points = MerweScaledSigmaPoints(len(state.x), alpha=alpha, beta=beta, kappa=kappa)
     failures = state.sigma_failures
