@@ -60,6 +60,7 @@ def test_global_search_from_the_far_start_reaches_the_planted_cost(
         assert result.nfev <= 400 + 60 + 200  # the budget, one generation over at most, polish
 
 
+@pytest.mark.slow  # 600 closed-loop runs: the global search's reason to exist, end to end
 def test_the_default_global_method_beats_the_local_tuners_on_the_test_track(test_track) -> None:
     with ThreadedEvaluator() as evaluator:
         result = tune(
@@ -86,8 +87,9 @@ def test_global_tuners_honour_stop_and_max_iter(far_problem, method: str) -> Non
         if info.iteration == 2:
             stop.set()
 
-    result = tune(far_problem, method, callback=on_iteration, stop=stop)
+    small = {"popsize": 4}  # generations of 16 (de) and 4 (cmaes): a few are what this is about
+    result = tune(far_problem, method, small, callback=on_iteration, stop=stop)
     assert result.status == Status.STOPPED and result.nit == 2
     assert result.cost_final <= result.cost_initial
-    capped = tune(far_problem, method, max_iter=3)
+    capped = tune(far_problem, method, small, max_iter=3)
     assert capped.status == Status.ITERATION_LIMIT and capped.nit == 3

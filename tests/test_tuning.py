@@ -21,6 +21,9 @@ BUDGET = {
     "lm": {"max_nfev": 4},
     "ml": {"max_iter": 3},
     "ukf": {"checkpoints": 4},
+    # the global tuners: two or three generations, then a short lm polish
+    "de": {"max_evaluations": 150, "polish_max_nfev": 5},
+    "cmaes": {"max_evaluations": 100, "polish_max_nfev": 5},
 }
 TUNERS = sorted(available_tuners())
 
@@ -65,6 +68,7 @@ def test_each_tuner_lowers_the_cost_on_the_test_track(test_track, method: str) -
     assert result.evaluations >= len(seen)
 
 
+@pytest.mark.slow  # a few hundred iterations of gd, twice: end to end
 def test_barzilai_borwein_steps_cross_the_plateau_where_the_line_search_stops(test_track):
     """On the test track steepest descent settles on a saddle plateau (J ≈ 36.33); BB steps,
     which use the curvature seen along the last step, keep going down it. When they leave
@@ -80,9 +84,10 @@ def test_barzilai_borwein_steps_cross_the_plateau_where_the_line_search_stops(te
         tune(problem, "gd", {"step_rule": "bb", "per_parameter_lr": True})
 
 
-def test_reference_backend_gradient_step_lowers_the_cost(test_track) -> None:
-    """The paper's path end to end: CasADi planner, numerical gradient, one GD step."""
-    problem = TuningProblem(test_track, backend="casadi", held=())
+def test_reference_backend_gradient_step_lowers_the_cost(planted) -> None:
+    """The paper's path end to end: CasADi planner, numerical gradient, one GD step (on the
+    shorter of the sample drives: twelve runs of the reference planner)."""
+    problem = TuningProblem(planted, backend="casadi", held=())
     result = tune(problem, "gd", {"max_iter": 1, "gradient": "central", "step_rule": "fixed"})
     assert result.cost_final < result.cost_initial
     assert result.evaluations == 1 + 10 + 1  # start, central differences of 5 weights, step
@@ -110,10 +115,14 @@ def test_stop_event_keeps_the_best_so_far(test_track) -> None:
     assert result.cost_final <= result.cost_initial
 
 
+# the global tuners' generations small: two of them are what the limit is about
+SMALL_POPULATION = {"de": {"popsize": 4}, "cmaes": {"popsize": 4}}
+
+
 @pytest.mark.parametrize("method", TUNERS)
 def test_iteration_limit_applies_to_every_tuner(test_track, method: str) -> None:
     problem = TuningProblem(test_track, backend=fastest_backend())
-    result = tune(problem, method, max_iter=2)
+    result = tune(problem, method, SMALL_POPULATION.get(method), max_iter=2)
     assert result.iterations == 2 and not result.interrupted
     assert "iteration limit" in result.message
     assert len(result.history) == 2
