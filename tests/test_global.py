@@ -93,3 +93,21 @@ def test_global_tuners_honour_stop_and_max_iter(far_problem, method: str) -> Non
     assert result.cost_final <= result.cost_initial
     capped = tune(far_problem, method, small, max_iter=3)
     assert capped.status == Status.ITERATION_LIMIT and capped.nit == 3
+
+
+def test_a_cmaes_run_ends_by_its_own_rule_when_the_population_has_collapsed(planted) -> None:
+    """cma's default tolerances (1e-11) were never met by a closed-loop cost, so every run
+    spent the whole budget; with tolerances for such costs a run converges, and the result
+    says by which rule."""
+    problem = TuningProblem(planted)
+    options = {"restarts": 0, "polish": False, "max_evaluations": 3000}
+    result = tune(problem, "cmaes", options)
+    assert result.status == Status.DONE and result.nfev < 1000
+    assert result.extra["ended_by"] == ["tolfunrel"] and result.extra["restarts_done"] == 1
+    assert "1 of 1 runs ended by their own rule (tolfunrel)" in result.message
+    spread = tune(problem, "cmaes", {**options, "tolfunrel": 0.0, "tolx": 0.05})
+    assert spread.status == Status.DONE and "tolx" in spread.extra["ended_by"][0]
+    assert spread.nfev < 1000
+    budget = tune(problem, "cmaes", {**options, "max_evaluations": 40})
+    assert budget.status == Status.BUDGET and budget.extra["ended_by"] == ["budget"]
+    assert "0 of 1 runs ended by their own rule, then the budget" in budget.message

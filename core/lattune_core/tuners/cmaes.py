@@ -9,6 +9,14 @@ hands each generation to the evaluator as one batch. One iteration is one
 generation, its best member the current weights. It ends when the budget of
 closed-loop runs would be exceeded by one more generation or after ``restarts``
 restarts; then ``lm`` with exact gradients polishes the best point.
+
+A run ends by a convergence rule once its population has collapsed: ``tolx`` when
+every weight's search spread (σ·√Cᵢᵢ in the unit cube) is below it, ``tolfunrel``
+when a generation's costs lie within that fraction of the run's improvement so far
+(``cma``'s rules, with tolerances for closed-loop costs: its defaults, 1e−11, are
+never met by a cost that is piecewise smooth in the weights, so every run used to
+spend the whole budget). The message and ``extra["ended_by"]`` name the rule that
+ended each run (or ``budget``).
 """
 
 from __future__ import annotations
@@ -40,6 +48,20 @@ class CmaesOptions:
     restarts: int = field(
         default=4, metadata={"help": "IPOP restarts, each with the population doubled"}
     )
+    tolx: float = field(
+        default=1e-3,
+        metadata={
+            "help": "a run has converged when every weight's search spread is below this "
+            "fraction of its log-range (the population has collapsed)"
+        },
+    )
+    tolfunrel: float = field(
+        default=1e-3,
+        metadata={
+            "help": "a run has converged when a generation's costs lie within this fraction of "
+            "the run's improvement so far"
+        },
+    )
     seed: int = field(default=0, metadata={"help": "random seed: the same seed, the same search"})
     polish: bool = field(
         default=True, metadata={"help": "polish the best point with lm (exact gradients)"}
@@ -55,6 +77,8 @@ class CmaesOptions:
             raise ValueError("sigma0 must be in (0, 1]")
         if self.popsize < 0 or self.restarts < 0:
             raise ValueError("popsize and restarts must not be negative")
+        if not (self.tolx >= 0 and self.tolfunrel >= 0):
+            raise ValueError("tolx and tolfunrel must not be negative")
 
 
 @register_tuner("cmaes", "CMA-ES with IPOP restarts (cma), global, lm polish", CmaesOptions)
@@ -80,6 +104,8 @@ def run(session: TuningSession, opts: CmaesOptions) -> tuple[Status, str, dict[s
                 "popsize": popsize,
                 "seed": int(rng.integers(1, 2**31 - 1)),
                 "verbose": -9,
+                "tolx": opts.tolx,
+                "tolfunrel": opts.tolfunrel,
             },
         )
         while not es.stop():
@@ -92,14 +118,16 @@ def run(session: TuningSession, opts: CmaesOptions) -> tuple[Status, str, dict[s
             q = problem.free_from_unit(units[int(np.argmin(j))])
             session.report(session.cost(q), q)
         if budget_hit:
+            ends.append("budget")
             break
         ends.append(", ".join(f"{key}" for key in es.stop()))
         if restart < opts.restarts:
             start, popsize = rng.uniform(0.0, 1.0, k), 2 * popsize
     status = Status.BUDGET if budget_hit else Status.DONE
-    ended = f"{len(ends)} of {opts.restarts + 1} runs ended by their own rule"
-    search = f"CMA-ES: {ended}" + (f" ({'; '.join(ends)})" if ends else "")
+    converged = len(ends) - budget_hit
+    ended = f"{converged} of {opts.restarts + 1} runs ended by their own rule"
+    search = f"CMA-ES: {ended}" + (f" ({'; '.join(ends[:converged])})" if converged else "")
     if budget_hit:
         search += ", then the budget of closed-loop runs was spent"
     tail, extra = polish(session, opts.polish, opts.polish_max_nfev, opts.max_evaluations)
-    return status, search + tail, {"restarts_done": len(ends), **extra}
+    return status, search + tail, {"restarts_done": converged, "ended_by": ends, **extra}
