@@ -422,9 +422,16 @@ def _tuned(campaign, case: str, evaluator) -> object:
     return tune(problem, method, options, evaluator=evaluator, explain=False, starts=starts)
 
 
+class ShippingSerialEvaluator(SerialEvaluator):
+    """Serial, but saying its results cross a network as a cluster's do: lm (and the cmaes
+    polish) then step from the normal equations here as on the cluster, bit for bit."""
+
+    remote = True
+
+
 @pytest.fixture(scope="module")
 def serial_results(campaign) -> dict[str, object]:
-    return {case: _tuned(campaign, case, SerialEvaluator()) for case in TUNE_CASES}
+    return {case: _tuned(campaign, case, ShippingSerialEvaluator()) for case in TUNE_CASES}
 
 
 @pytest.mark.parametrize("case", sorted(TUNE_CASES))
@@ -442,6 +449,32 @@ def test_tuned_on_a_local_cluster_equals_the_serial_result(
     )
     assert result.compute["kind"] == "dask" and result.compute["workers"] == 2
     assert expected.compute["kind"] == "serial"
+
+
+def test_lm_on_a_cluster_steps_from_the_normal_equations_as_lm_here_does_from_r(
+    local_cluster, campaign
+) -> None:
+    """Each drive sends back JᵀJ, Jᵀr and J (31 floats for five weights, whatever its
+    length), not its residuals and Jacobian; the tuning ends where the serial lm, which has
+    r and ∂r/∂q, ends: the same cost within 1e-9 relative."""
+    from lattune_core.evaluate import NORMAL
+
+    here = tune(TuningProblem(campaign), "lm", evaluator=SerialEvaluator(), explain=False)
+    with _dask(local_cluster) as evaluator:
+        there = tune(TuningProblem(campaign), "lm", evaluator=evaluator, explain=False)
+        evaluator.prepare(campaign, SETTINGS, "fast")
+        lean = evaluator.evaluate(P0, want=NORMAL)[0].per_drive
+        full = evaluator.evaluate(P0, want=JACOBIAN)[0].per_drive
+    assert not here.extra["normal_equations"] and there.extra["normal_equations"]
+    assert "normal equations" in there.message and here.success and there.success
+    assert there.cost_final == pytest.approx(here.cost_final, rel=1e-9)
+    assert there.cost_final < there.cost_initial
+    for drive, small, big in zip(campaign, lean, full, strict=True):
+        assert small.residuals is None and small.jacobian is None
+        assert small.normal.jtj.shape == (5, 5) and small.normal.rows == 4 * drive.n_samples
+        jtj, jtr = big.jacobian.T @ big.jacobian, big.jacobian.T @ big.residuals
+        np.testing.assert_allclose(small.normal.jtj, jtj, rtol=1e-10, atol=1e-12 * abs(jtj).max())
+        np.testing.assert_allclose(small.normal.jtr, jtr, rtol=1e-10, atol=1e-12 * abs(jtr).max())
 
 
 def test_the_ukf_filters_on_the_workers_not_here(

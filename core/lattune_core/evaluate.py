@@ -53,11 +53,14 @@ class Want:
     gradient: bool = False  # ∂J/∂θ (P)
     jacobian: bool = False  # ∂r/∂θ (rows of r × P)
     runs: bool = False  # the closed-loop run itself: states, inputs, deviations
+    # JᵀJ (P×P), Jᵀr (P) and the count of rows of r, summed over the drive's samples where it
+    # ran: the Gauss–Newton normal equations, P² + P + 1 floats however long the drive
+    normal: bool = False
 
     @property
     def sensitivities(self) -> bool:
         """Whether the closed loop must carry its forward sensitivities dxₜ/dp."""
-        return self.gradient or self.jacobian
+        return self.gradient or self.jacobian or self.normal
 
     def __or__(self, other: Want) -> Want:
         return Want(*(a or b for a, b in zip(self.flags(), other.flags(), strict=True)))
@@ -66,8 +69,8 @@ class Want:
         """Whether an evaluation that had ``other`` holds everything this asks for."""
         return all(b or not a for a, b in zip(self.flags(), other.flags(), strict=True))
 
-    def flags(self) -> tuple[bool, bool, bool, bool]:
-        return (self.residuals, self.gradient, self.jacobian, self.runs)
+    def flags(self) -> tuple[bool, bool, bool, bool, bool]:
+        return (self.residuals, self.gradient, self.jacobian, self.runs, self.normal)
 
 
 COST = Want()
@@ -75,6 +78,19 @@ RESIDUALS = Want(residuals=True)
 GRADIENT = Want(gradient=True)
 JACOBIAN = Want(residuals=True, jacobian=True)
 RUNS = Want(residuals=True, runs=True)
+NORMAL = Want(normal=True)
+
+
+@dataclass(frozen=True, eq=False)
+class NormalEquations:
+    """One drive's (or the campaign's) Gauss–Newton terms: JᵀJ, Jᵀr and the rows of r."""
+
+    jtj: np.ndarray
+    jtr: np.ndarray
+    rows: int
+
+    def __add__(self, other: NormalEquations) -> NormalEquations:
+        return NormalEquations(self.jtj + other.jtj, self.jtr + other.jtr, self.rows + other.rows)
 
 
 @dataclass(frozen=True, eq=False)
@@ -87,6 +103,7 @@ class DriveResult:
     gradient: np.ndarray | None = None
     jacobian: np.ndarray | None = None
     run: ClosedLoopRun | None = None
+    normal: NormalEquations | None = None
 
     @classmethod
     def of(
@@ -97,8 +114,8 @@ class DriveResult:
         sensitivities: np.ndarray | None = None,
     ) -> DriveResult:
         """Reduce ``run`` (and dxₜ/dθ, n×4×P, when computed) to what ``want`` asks for."""
-        r = residuals(run.states, drive) if want.residuals or want.gradient else None
-        gradient = jacobian = None
+        r = residuals(run.states, drive) if want.residuals or want.gradient or want.normal else None
+        gradient = jacobian = normal = None
         if want.sensitivities:
             if sensitivities is None:
                 raise ValueError("the gradient and the Jacobian need the sensitivities")
@@ -107,6 +124,9 @@ class DriveResult:
                 gradient = 2.0 * np.einsum("tc,tcj->j", r.reshape(dr_dp.shape[:2]), dr_dp)
             if want.jacobian:
                 jacobian = dr_dp.reshape(-1, sensitivities.shape[-1])
+            if want.normal:
+                flat = dr_dp.reshape(-1, sensitivities.shape[-1])
+                normal = NormalEquations(flat.T @ flat, flat.T @ r, len(r))
         return cls(
             cost=run.cost,
             failure=run.failure,
@@ -114,6 +134,7 @@ class DriveResult:
             gradient=gradient,
             jacobian=jacobian,
             run=run if want.runs else None,
+            normal=normal,
         )
 
 
@@ -171,6 +192,15 @@ class Evaluation:
         """∂r/∂θ (rows of :attr:`residuals` × P), the drives stacked in their order."""
         return np.vstack(self._parts("jacobian"))
 
+    @property
+    def normal(self) -> NormalEquations:
+        """JᵀJ, Jᵀr and the rows of the campaign's r: the drives' terms summed in their order."""
+        parts = self._parts("normal")
+        total = parts[0]
+        for part in parts[1:]:
+            total = total + part
+        return total
+
 
 def evaluate_drive(
     backend: Backend,
@@ -218,6 +248,7 @@ class Evaluator(ABC):
     """Evaluates batches of weight sets on registered drives (see the module docstring)."""
 
     name = "evaluator"
+    remote = False  # whether results cross a network, so that each should be as small as it can
 
     def __init__(self) -> None:
         self.drives: tuple[DriveLog, ...] = ()

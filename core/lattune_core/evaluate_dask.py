@@ -333,6 +333,7 @@ class DaskEvaluator(Evaluator):
     """
 
     name = "dask"
+    remote = True
 
     def __init__(
         self,

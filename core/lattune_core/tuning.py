@@ -30,11 +30,13 @@ from .evaluate import (
     COST,
     GRADIENT,
     JACOBIAN,
+    NORMAL,
     RESIDUALS,
     RUNS,
     BatchingEvaluator,
     Evaluation,
     Evaluator,
+    NormalEquations,
     SerialEvaluator,
     Want,
     make_evaluator,
@@ -322,6 +324,15 @@ class TuningSession:
         return np.column_stack(
             [(res[2 * i] - res[2 * i + 1]) / (2 * step) for i in range(self.dim)]
         )
+
+    def normal_equations(self, q: np.ndarray) -> tuple[float, NormalEquations]:
+        """J at q and the normal equations of ∂r/∂q (JᵀJ, Jᵀr in the free coordinates), each
+        drive's summed where it ran: what lm needs from a cluster, not r and ∂r/∂q."""
+        evaluation = self.evaluations_of([q], want=NORMAL)[0]
+        total = evaluation.normal
+        mask, dp_dq = self.problem.free_mask, self._jacobian_of_p(q)
+        jtj = total.jtj[np.ix_(mask, mask)] * dp_dq[:, None] * dp_dq[None, :]
+        return evaluation.cost, NormalEquations(jtj, total.jtr[mask] * dp_dq, total.rows)
 
     def _jacobian_of_p(self, q: np.ndarray) -> np.ndarray:
         """dp/dq for the free weights at q: the tanh substitution's Jacobian (diagonal)."""

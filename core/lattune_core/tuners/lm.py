@@ -8,6 +8,13 @@ which has none, each Jacobian after the first, taken at an accepted point).
 SciPy's trust-region reflective method (``trf``, Levenberg–Marquardt-like steps in a trust region)
 is the default: on the planted log it reaches the noise floor (J = 0.0127),
 where MINPACK's ``lm`` stops at 0.046.
+
+On a cluster (``normal_equations``, automatic there) each drive sends back JᵀJ, Jᵀr
+and J, P² + P + 2 floats, not its n·4 residuals and n·4×P Jacobian. ``least_squares``
+still takes every step: it is given r̂ = [R⁻ᵀJᵀr; ρ] and Ĵ = [R; 0], with RᵀR = JᵀJ
+(from its eigenvectors) and ρ² = J − ‖R⁻ᵀJᵀr‖², which have the same ‖r̂‖² = J,
+ĴᵀĴ = JᵀJ and Ĵᵀr̂ = Jᵀr as r and its Jacobian, hence the same steps to rounding;
+each point then costs a run with sensitivities, and its Jacobian comes with it.
 """
 
 from __future__ import annotations
@@ -17,6 +24,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from ..errors import ConfigError
 from ..tuning import Status, TuningSession, register_tuner
 
 
@@ -35,6 +43,13 @@ class LevenbergMarquardtOptions:
         metadata={"help": "exact: Jacobian through the closed loop; central: differences"},
     )
     fd_step: float = field(default=1e-4, metadata={"help": "step in p̃ of the central differences"})
+    normal_equations: Literal["auto", "on", "off"] = field(
+        default="auto",
+        metadata={
+            "help": "step from JᵀJ and Jᵀr summed where each drive ran (exact gradients): "
+            "30 floats per drive instead of its residuals and Jacobian; auto: on a cluster"
+        },
+    )
 
     def __post_init__(self) -> None:
         if self.method not in ("lm", "trf", "dogbox"):
@@ -43,6 +58,8 @@ class LevenbergMarquardtOptions:
             raise ValueError("max_nfev must be at least 1")
         if self.gradient not in ("exact", "central"):
             raise ValueError("gradient must be 'exact' or 'central'")
+        if self.normal_equations not in ("auto", "on", "off"):
+            raise ValueError("normal_equations must be 'auto', 'on' or 'off'")
         if min(self.ftol, self.xtol, self.gtol, self.fd_step) <= 0:
             raise ValueError("ftol, xtol, gtol and fd_step must be positive")
 
@@ -64,8 +81,12 @@ def least_squares_from(
     from scipy.optimize import least_squares  # on first use, as every tuner's library
 
     jacobians = 0
+    normal = uses_normal_equations(session, opts)
+    squared = _SquaredProblem(session)
 
     def residuals(q: np.ndarray) -> np.ndarray:
+        if normal:
+            return squared.residuals(q)
         r = session.residuals(q)
         # least_squares cannot step over a failed run; a large finite residual makes it back off
         return r if np.all(np.isfinite(r)) else np.full_like(r, 1e6)
@@ -75,6 +96,8 @@ def least_squares_from(
         jacobians += 1
         if opts.method == "lm" and jacobians > 1:
             session.report(session.cost(q), q)
+        if normal:
+            return squared.jacobian(q)
         return session.residual_jacobian(q, method=opts.gradient, step=opts.fd_step)
 
     def accepted(intermediate_result: Any) -> None:
@@ -92,4 +115,55 @@ def least_squares_from(
         callback=None if opts.method == "lm" else accepted,
     )
     status = Status.DONE if res.status > 0 else Status.BUDGET if res.status == 0 else Status.FAILED
-    return status, f"least_squares ({opts.method}): {res.message}", {"nfev": int(res.nfev)}
+    how = f"{opts.method}, normal equations" if normal else opts.method
+    extra = {"nfev": int(res.nfev), "normal_equations": normal}
+    return status, f"least_squares ({how}): {res.message}", extra
+
+
+def uses_normal_equations(session: TuningSession, opts: LevenbergMarquardtOptions) -> bool:
+    """Whether lm steps from the normal equations: asked for, or automatic on a cluster;
+    they need exact sensitivities."""
+    exact = session.exact_gradients(opts.gradient)
+    if opts.normal_equations == "on" and not exact:
+        raise ConfigError("lm's normal_equations need exact gradients (a backend with them)")
+    return exact and (
+        opts.normal_equations == "on"
+        or (opts.normal_equations == "auto" and session.evaluator.remote)
+    )
+
+
+class _SquaredProblem:
+    """r̂ and Ĵ at each q from the session's normal equations (see the module docstring):
+    one evaluation per point gives both, kept for the Jacobian that follows an accepted step."""
+
+    def __init__(self, session: TuningSession) -> None:
+        self.session = session
+        self.key: bytes | None = None
+        self.r_hat = self.j_hat = np.zeros(0)
+
+    def _at(self, q: np.ndarray) -> None:
+        if q.tobytes() == self.key:
+            return
+        cost, normal = self.session.normal_equations(q)
+        k = len(normal.jtr)
+        if not np.isfinite(cost) or not np.all(np.isfinite(normal.jtj)):
+            # as the residuals' 1e6 for a failed run: the same ‖r̂‖², so lm backs off alike
+            self.r_hat = np.full(k + 1, 1e6 * np.sqrt(normal.rows / (k + 1)))
+            self.j_hat = np.zeros((k + 1, k))
+        else:
+            lam, vectors = np.linalg.eigh(normal.jtj)
+            keep = lam > k * np.finfo(float).eps * max(float(lam.max()), 0.0)
+            root = np.sqrt(np.where(keep, lam, 1.0))
+            r_tilde = np.where(keep, vectors.T @ normal.jtr / root, 0.0)
+            rest = max(cost - float(r_tilde @ r_tilde), 0.0)
+            self.r_hat = np.append(r_tilde, np.sqrt(rest))
+            self.j_hat = np.vstack([np.where(keep, root, 0.0)[:, None] * vectors.T, np.zeros(k)])
+        self.key = q.tobytes()
+
+    def residuals(self, q: np.ndarray) -> np.ndarray:
+        self._at(q)
+        return self.r_hat
+
+    def jacobian(self, q: np.ndarray) -> np.ndarray:
+        self._at(q)
+        return self.j_hat
