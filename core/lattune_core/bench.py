@@ -8,7 +8,9 @@ each length in a fresh process so the peaks do not mix), the import of a
 ROS 2 bag per recorded hour (``--only import`` runs that section alone), and one
 evaluation of a fleet of 200 drives serial, threaded and on Dask (:mod:`.bench_fleet`,
 ``--only fleet``), and the Autoware MPC component's kernel, reference and 1 h tune
-(:mod:`.bench_autoware`, ``--only autoware``). Timings are medians of repeated runs;
+(:mod:`.bench_autoware`, ``--only autoware``), lm's bytes per Jacobian, lm on Dask and
+a one-hour drive's peak memory (:mod:`.bench_lm`, ``--only lm``), and how fast the command and
+the app start (:mod:`.bench_startup`, ``--only startup``). Timings are medians of repeated runs;
 numba's compilation is done before any timing.
 """
 
@@ -31,6 +33,10 @@ import numpy as np
 from . import __version__
 from .bench_fleet import bench_fleet
 from .bench_fleet import report_rows as fleet_rows
+from .bench_lm import bench_lm
+from .bench_lm import report_rows as lm_rows
+from .bench_startup import bench_startup
+from .bench_startup import report_rows as startup_rows
 from .closed_loop import closed_loop
 from .components.parameters import Schedule
 from .components.plants import Plant
@@ -406,13 +412,19 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", type=Path, help="also write the figures to this file")
     parser.add_argument(
         "--only",
-        choices=["campaign", "global", "import", "fleet", "models", "autoware"],
+        choices=["campaign", "global", "import", "fleet", "models", "autoware", "startup", "lm"],
         help="run only this section (and print JSON)",
     )
     args = parser.parse_args(argv)
     import_minutes = 5.0 if args.quick else 20.0
     if args.only == "import":  # needs neither the sample logs nor a compiled planner
         print(json.dumps({"import": bench_import(import_minutes)}, indent=2))
+        return 0
+    if args.only == "startup":  # fresh processes, as a user starts them
+        section = {"startup": bench_startup(args.quick)}
+        for measure, value in startup_rows(section):
+            print(f"{measure}: {value}", file=sys.stderr)
+        print(json.dumps(section, indent=2))
         return 0
     if args.only == "autoware":  # its own drives and kernel
         from .bench_autoware import bench_autoware
@@ -433,8 +445,12 @@ def main(argv: list[str] | None = None) -> int:
             "global": lambda: bench_global(planted, test_track),
             "fleet": lambda: bench_fleet(args.quick, log=lambda s: print(s, file=sys.stderr)),
             "models": lambda: bench_models(test_track, args.quick),
+            "lm": lambda: bench_lm(test_track, args.quick),
         }
         section = sections[args.only]()
+        if args.only == "lm":
+            for measure, value in lm_rows({"lm": section}):
+                print(f"{measure}: {value}", file=sys.stderr)
         print(json.dumps({args.only: section}, indent=2))
         return 0
     print("backends …", file=sys.stderr)
@@ -486,6 +502,10 @@ def main(argv: list[str] | None = None) -> int:
     report["import.peak_mb"] = report["import"]["peak_mb"]
     print("fleet (serial, threaded, Dask local:2) …", file=sys.stderr)
     report["fleet"] = bench_fleet(args.quick, log=lambda line: print(line, file=sys.stderr))
+    print("lm: bytes per Jacobian, on Dask, a one-hour drive's memory …", file=sys.stderr)
+    report["lm"] = bench_lm(test_track, args.quick)
+    print("start-up (fresh processes) …", file=sys.stderr)
+    report["startup"] = bench_startup(args.quick)
     print_report(report)
     if args.json:
         args.json.write_text(json.dumps(report, indent=2) + "\n")
@@ -544,6 +564,10 @@ def report_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
         rows += import_rows(r)
     if "fleet" in r:
         rows += fleet_rows(r["fleet"])
+    if "lm" in r:
+        rows += lm_rows(r)
+    if "startup" in r:
+        rows += startup_rows(r)
     return rows
 
 
