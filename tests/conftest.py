@@ -40,6 +40,22 @@ def planted(planted_path: Path):
 
 
 @pytest.fixture(scope="session")
+def test_track_lm(test_track):
+    """lm from p₀ on the test track, explained: read by several files, tuned once."""
+    from lattune_core import TuningProblem, tune
+
+    return tune(TuningProblem(test_track, backend=fastest_backend()), "lm")
+
+
+@pytest.fixture(scope="session")
+def planted_lm(planted):
+    """lm from p₀ on the planted log, explained: read by several files, tuned once."""
+    from lattune_core import TuningProblem, tune
+
+    return tune(TuningProblem(planted, backend=fastest_backend()), "lm")
+
+
+@pytest.fixture(scope="session")
 def shared_data() -> Path:
     if not SHARED.is_dir():
         pytest.skip(f"third-party corpora not found at {SHARED} (../shared is absent)")

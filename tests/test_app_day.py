@@ -371,9 +371,8 @@ async def test_the_yaml_export_is_offered_under_its_own_first_free_name(
         assert field.value == "logs/planted-gd.yaml"
 
 
-def test_the_results_notes_are_words_not_raw_keys(planted) -> None:
+def test_the_results_notes_are_words_not_raw_keys(planted, planted_lm) -> None:
     ml = tune(TuningProblem(planted), "ml")
-    lm = tune(TuningProblem(planted), "lm")
-    notes = " ".join(result_notes(ml, [planted]) + result_notes(lm, [planted]))
+    notes = " ".join(result_notes(ml, [planted]) + result_notes(planted_lm, [planted]))
     assert "std_weights" not in notes and "inf" not in notes.split()
     assert "nfev" not in notes and "residual evaluations" in notes

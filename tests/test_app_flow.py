@@ -36,6 +36,7 @@ from lattune_tui.screens.open import LogTree, OpenScreen
 from lattune_tui.screens.path_prompt import PathPrompt
 from lattune_tui.screens.results import ResultsScreen
 from lattune_tui.screens.run import RunScreen
+from lattune_tui.screens.setup import SetupScreen
 from lattune_tui.widgets.plot import Plot
 
 from conftest import fastest_backend
@@ -107,23 +108,28 @@ async def test_open_change_bound_run_see_cost_fall_export(tmp_path, monkeypatch)
     assert RecentFiles(tmp_path / "state").load()[0] == logs.resolve() / "test_track.mcap"
 
 
-@pytest.mark.parametrize("name", list(available_tuners()))
 @sync
-async def test_every_registered_tuner_runs_from_the_app(tmp_path, planted_path, name) -> None:
+async def test_every_registered_tuner_runs_from_the_app(tmp_path, planted_path) -> None:
+    """One app, every registered tuner in turn, each tuned again from the last one's results
+    (an app per tuner started the same app, opened the same log six times)."""
     app = make_app(tmp_path, planted_path)
     async with app.run_test(size=SIZE) as pilot:
         setup = await open_setup(pilot)
-        await choose(pilot, "#tuner", name)
-        assert setup.query_one(f"#tuner-{name}").display
-        # Two iterations lower the cost for most tuners; the UKF's first checkpoints may
-        # not, so it runs its one pass over the drive (3 s on planted).
-        await type_into(pilot, "#max-iter", "" if name == "ukf" else "2")
-        results = await run_to_results(pilot)
-        result = results.result
-        assert result.method == name
-        assert result.iterations > 0 and result.evaluations > 1  # it did some work...
-        assert result.cost_final < result.cost_initial  # ...and it found better weights
-        assert app.session.config.tuner == name
+        for name in available_tuners():
+            await choose(pilot, "#tuner", name)
+            assert setup.query_one(f"#tuner-{name}").display, name
+            # Two iterations lower the cost for most tuners; the UKF's first checkpoints may
+            # not, so it runs its one pass over the drive (3 s on planted).
+            await type_into(pilot, "#max-iter", "" if name == "ukf" else "2")
+            results = await run_to_results(pilot)
+            result = results.result
+            assert result.method == name
+            assert result.iterations > 0 and result.evaluations > 1, name  # it did some work...
+            assert result.cost_final < result.cost_initial, name  # ...and found better weights
+            assert app.session.config.tuner == name
+            await pilot.press("t")  # tune again, with the next tuner
+            await until(pilot, lambda: isinstance(app.screen, SetupScreen), "the set-up")
+            setup = app.screen
 
 
 @sync

@@ -30,11 +30,6 @@ def on_bound(planted):
     return tune(TuningProblem(planted, bounds=NARROW, backend=fastest_backend()), "lm")
 
 
-@pytest.fixture(scope="module")
-def test_track_lm(test_track):
-    return tune(TuningProblem(test_track, backend=fastest_backend()), "lm")
-
-
 def test_a_weight_on_its_bound_is_warned_about_with_what_to_do(on_bound) -> None:
     assert on_bound.weights[0] == pytest.approx(1e-5, rel=1e-3)
     (warning,) = [w for w in on_bound.diagnosis.warnings if w.startswith("w_d ")]
@@ -44,8 +39,8 @@ def test_a_weight_on_its_bound_is_warned_about_with_what_to_do(on_bound) -> None
     assert {"weight": "w_d", "side": "lower", "on": True, "bound": 1e-5} in bounds
 
 
-def test_weights_inside_their_bounds_get_no_bound_warning(planted) -> None:
-    result = tune(TuningProblem(planted, backend=fastest_backend()), "lm")
+def test_weights_inside_their_bounds_get_no_bound_warning(planted_lm) -> None:
+    result = planted_lm
     assert not any("bound" in w for w in result.diagnosis.warnings)
     assert "w_d matters most" in " ".join(result.diagnosis.explanations)
     assert not result.diagnosis.details["noise"]["below_noise"]

@@ -75,11 +75,6 @@ def test_informative_rows_are_the_measured_channels_after_the_start(planted) -> 
     assert not rows[0].any() and not rows[:, 3].any() and rows[1:, :3].all()
 
 
-@pytest.fixture(scope="module")
-def test_track_lm(test_track):
-    return tune(TuningProblem(test_track, backend=fastest_backend()), "lm")
-
-
 def test_a_weight_the_drive_cannot_determine_comes_out_undetermined(test_track_lm) -> None:
     """lm on the test track: the drive determines two directions of the four free weights,
     and w_kappa alone is one of the null directions; pinv used to give it the smallest
@@ -106,11 +101,6 @@ def test_holding_none_never_makes_a_weight_look_better_determined(planted, plant
     assert free["not_identifiable"] == list(WEIGHT_NAMES)
     for name, se in held["std_error_log"].items():
         assert free["std_error_log"][name] >= se
-
-
-@pytest.fixture(scope="module")
-def planted_lm(planted):
-    return tune(TuningProblem(planted, backend=fastest_backend()), "lm")
 
 
 def test_ml_reports_the_same_covariance_as_the_identifiability_report(planted, planted_lm):

@@ -93,11 +93,11 @@ def test_reference_backend_gradient_step_lowers_the_cost(planted) -> None:
     assert result.evaluations == 1 + 10 + 1  # start, central differences of 5 weights, step
 
 
-def test_planted_weights_are_recovered_to_the_noise_floor(planted) -> None:
+def test_planted_weights_are_recovered_to_the_noise_floor(planted, planted_lm) -> None:
     backend = fastest_backend()
     floor = closed_loop(planted, PlannerSettings(), planted_weights(planted), backend=backend).cost
     problem = TuningProblem(planted, backend=backend)
-    best = min(tune(problem, m).cost_final for m in ("ml", "lm") if m in available_tuners())
+    best = min(tune(problem, "ml").cost_final, planted_lm.cost_final)
     assert best <= 2.0 * floor
 
 
@@ -153,9 +153,9 @@ def test_one_iteration_is_one_accepted_update_for_every_tuner(planted, method: s
         assert result.cost_final == seen[0].cost
 
 
-def test_a_converged_tuner_reports_success(planted) -> None:
+def test_a_converged_tuner_reports_success(planted_lm) -> None:
     from lattune_core.tuning import Status
 
-    result = tune(TuningProblem(planted, backend=fastest_backend()), "lm")
+    result = planted_lm
     assert result.success and result.status == Status.DONE
     assert result.nit == len(result.history) and result.nfev > result.nit
