@@ -159,3 +159,20 @@ def test_a_converged_tuner_reports_success(planted_lm) -> None:
     result = planted_lm
     assert result.success and result.status == Status.DONE
     assert result.nit == len(result.history) and result.nfev > result.nit
+
+
+def test_lm_steps_from_the_normal_equations_by_itself_on_a_long_drive(test_track) -> None:
+    """Beyond 40 000 residuals lm no longer holds r and ∂r/∂q (a one-hour drive's tuning
+    peaked at 357 MB so): it asks for JᵀJ and Jᵀr; a short drive keeps the residuals."""
+    from lattune_core.bench import repeat_drive
+    from lattune_core.tuners.lm import NORMAL_ROWS
+
+    long = repeat_drive(test_track, NORMAL_ROWS // (4 * test_track.n_samples) + 1)
+    assert 4 * long.n_samples > NORMAL_ROWS
+    result = tune(TuningProblem(long), "lm", {"max_nfev": 6}, explain=False)
+    assert result.extra["normal_equations"] and "normal equations" in result.message
+    assert result.cost_final < result.cost_initial
+    short = tune(TuningProblem(test_track), "lm", {"max_nfev": 2}, explain=False)
+    assert not short.extra["normal_equations"]
+    with pytest.raises(ConfigError, match="need exact gradients"):
+        tune(TuningProblem(test_track), "lm", {"normal_equations": "on", "gradient": "central"})

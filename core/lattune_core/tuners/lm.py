@@ -9,8 +9,10 @@ SciPy's trust-region reflective method (``trf``, Levenberg–Marquardt-like step
 is the default: on the planted log it reaches the noise floor (J = 0.0127),
 where MINPACK's ``lm`` stops at 0.046.
 
-On a cluster (``normal_equations``, automatic there) each drive sends back JᵀJ, Jᵀr
-and J, P² + P + 2 floats, not its n·4 residuals and n·4×P Jacobian. ``least_squares``
+On a cluster, and for long drives (``normal_equations``, automatic for both) each
+drive sends back JᵀJ, Jᵀr and J, P² + P + 2 floats, not its n·4 residuals and n·4×P
+Jacobian; nor does ``least_squares`` then copy and factorise an n·4×P matrix (a one-hour
+drive's lm peaked at 357 MB with r and ∂r/∂q, 253 MB so). ``least_squares``
 still takes every step: it is given r̂ = [R⁻ᵀJᵀr; ρ] and Ĵ = [R; 0], with RᵀR = JᵀJ
 (from its eigenvectors) and ρ² = J − ‖R⁻ᵀJᵀr‖², which have the same ‖r̂‖² = J,
 ĴᵀĴ = JᵀJ and Ĵᵀr̂ = Jᵀr as r and its Jacobian, hence the same steps to rounding;
@@ -47,7 +49,8 @@ class LevenbergMarquardtOptions:
         default="auto",
         metadata={
             "help": "step from JᵀJ and Jᵀr summed where each drive ran (exact gradients): "
-            "30 floats per drive instead of its residuals and Jacobian; auto: on a cluster"
+            "30 floats per drive instead of its residuals and Jacobian; auto: on a cluster "
+            "or beyond 40 000 residuals (about 17 min of drive at 10 Hz)"
         },
     )
 
@@ -120,15 +123,20 @@ def least_squares_from(
     return status, f"least_squares ({how}): {res.message}", extra
 
 
+# residual rows (4 per sample) beyond which lm steps from the normal equations by itself
+NORMAL_ROWS = 40_000
+
+
 def uses_normal_equations(session: TuningSession, opts: LevenbergMarquardtOptions) -> bool:
-    """Whether lm steps from the normal equations: asked for, or automatic on a cluster;
-    they need exact sensitivities."""
+    """Whether lm steps from the normal equations: asked for, or automatic on a cluster or
+    for long drives; they need exact sensitivities."""
     exact = session.exact_gradients(opts.gradient)
     if opts.normal_equations == "on" and not exact:
         raise ConfigError("lm's normal_equations need exact gradients (a backend with them)")
+    rows = 4 * sum(drive.n_samples for drive in session.problem.drives)
+    automatic = session.evaluator.remote or rows > NORMAL_ROWS
     return exact and (
-        opts.normal_equations == "on"
-        or (opts.normal_equations == "auto" and session.evaluator.remote)
+        opts.normal_equations == "on" or (opts.normal_equations == "auto" and automatic)
     )
 
 
