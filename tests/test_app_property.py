@@ -6,7 +6,8 @@ that move and answer; the app must still be running, with its screens intact.
 Runs are capped at two iterations (a reset to the defaults lifts the cap: the
 tuners then stop by their own rules, a few seconds at most on these logs).
 A second test starts a run first and lets it end halfway through the keys.
-``LATTUNE_APP_SEQUENCES=N`` runs N sequences instead of the CI's 50 (and N/5 of those).
+The everyday run presses 8 sequences (and 2 around a run), each a fresh app; CI's slow run
+(``-m slow``) presses 50 (and 10). ``LATTUNE_APP_SEQUENCES=N`` runs N instead of 50 (and N/5).
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ import os
 import tempfile
 from pathlib import Path
 
+import pytest
 from hypothesis import HealthCheck, Phase, given, settings
 from hypothesis import strategies as st
 
@@ -30,6 +32,10 @@ from conftest import fastest_backend
 from pilot_helpers import copy_logs, until
 
 SEQUENCES = int(os.environ.get("LATTUNE_APP_SEQUENCES", "50"))
+# the sequences per run: a few every day, all of them once in CI (-m slow)
+COUNTS = pytest.mark.parametrize(
+    "count", [8, pytest.param(SEQUENCES, marks=pytest.mark.slow)], ids=["few", "all"]
+)
 
 # Every screen's bindings (drive, set-up, run, results, export, history, compare,
 # dialogs), the help keys, and the keys that move, type and answer. Left out: the
@@ -73,12 +79,13 @@ async def press_all(logs: Path, state: Path, keys: list[str], *, run_midway: boo
         assert app.session.drives  # a log is still open
 
 
-def test_random_key_sequences_never_crash_the_app(tmp_path, monkeypatch) -> None:
+@COUNTS
+def test_random_key_sequences_never_crash_the_app(tmp_path, monkeypatch, count: int) -> None:
     monkeypatch.chdir(tmp_path)  # a saved config or screenshot lands here
     logs = copy_logs(tmp_path)  # exports land beside the log
 
     @settings(
-        max_examples=SEQUENCES,
+        max_examples=count,
         deadline=None,
         derandomize=True,
         suppress_health_check=[HealthCheck.too_slow],
@@ -93,8 +100,9 @@ def test_random_key_sequences_never_crash_the_app(tmp_path, monkeypatch) -> None
     sequence()
 
 
+@COUNTS
 def test_random_keys_around_a_run_that_ends_midway_never_crash_the_app(
-    tmp_path, monkeypatch
+    tmp_path, monkeypatch, count: int
 ) -> None:
     """The same at 80×24 with a run in progress under the first half of the keys (a quit
     question, help, the set-up may be over it) that ends before the second half."""
@@ -102,7 +110,7 @@ def test_random_keys_around_a_run_that_ends_midway_never_crash_the_app(
     logs = copy_logs(tmp_path)
 
     @settings(
-        max_examples=max(1, SEQUENCES // 5),
+        max_examples=max(1, count // 5),
         deadline=None,
         derandomize=True,
         suppress_health_check=[HealthCheck.too_slow],
