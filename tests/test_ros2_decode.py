@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from mcap.records import Schema
 
-from lattune_core.io.ros2 import (
+from lattune_core.io.import_settings import (
     ODOMETRY,
     PATH,
     POSE_COVARIANCE,
@@ -19,8 +19,8 @@ from lattune_core.io.ros2 import (
     STEERING,
     TRAJECTORY,
     TRAJECTORY_AUTO,
-    _Decoder,
 )
+from lattune_core.io.ros2 import _Decoder
 from lattune_core.samples_ros2 import BagWriter
 
 TYPES = [ODOMETRY, POSE_STAMPED, POSE_COVARIANCE, PATH, TRAJECTORY, TRAJECTORY_AUTO, STEERING]

@@ -142,14 +142,15 @@ def test_inspect_reads_the_summary_only_and_a_cut_off_bag_whole(
 ) -> None:
     """A finished bag's topics and counts come from its summary section without a read of
     the data; a bag cut off before its summary is read whole, counting what is there."""
-    load_module = importlib.import_module("lattune_core.io.load")  # the name is the function's
+    # inspect() imports the container's reader when called: patched where it is defined
+    container = importlib.import_module("lattune_core.io.mcap_container")
     whole = inspect(nav2_bag)
 
     def no_read(*args, **kwargs):
         raise AssertionError("inspect() read the data section")
 
     with monkeypatch.context() as patched:
-        patched.setattr(load_module, "scan_log", no_read)
+        patched.setattr(container, "scan_log", no_read)
         assert inspect(nav2_bag) == whole
     data = nav2_bag.read_bytes()
     cut = tmp_path / "cut.mcap"
