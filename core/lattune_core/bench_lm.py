@@ -4,7 +4,8 @@
   and the Jacobian (n·4 and n·4×P floats) or with the normal equations (JᵀJ, Jᵀr, rows);
 - lm on a ``local:2`` Dask cluster (normal equations) against the serial lm (r and ∂r/∂q)
   on the test track: both costs, their relative difference (target ≤ 1e-9) and walls;
-- the peak resident memory of a one-hour drive's lm tuning (target ≤ 300 MB), in a fresh
+- the peak resident memory of a one-hour drive's lm tuning (target ≤ 300 MB), alone and with
+  the diagnosis that ``tune`` and the CLI make after it (its batch of runs), in a fresh
   process (its VmHWM: getrusage's peak would include the benchmark's own, inherited through
   fork and exec), with the memory before the drive was made for comparison.
 """
@@ -38,7 +39,8 @@ def peak_mb() -> float:
 lap = load_drive_log(SAMPLES / "test_track.mcap")
 before = peak_mb()
 drive = repeat_drive(lap, max(1, round(3600.0 / (lap.t[-1] - lap.t[0]))))
-result = tune(TuningProblem(drive), "lm", {"max_nfev": int(sys.argv[1])}, explain=False)
+explain = sys.argv[2] == "explain"
+result = tune(TuningProblem(drive), "lm", {"max_nfev": int(sys.argv[1])}, explain=explain)
 print(json.dumps({"samples": drive.n_samples, "hours": (drive.t[-1] - drive.t[0]) / 3600,
                   "before_mb": before, "peak_mb": peak_mb(), "evaluations": result.nfev,
                   "wall_s": result.wall_s}))
@@ -79,9 +81,10 @@ def dask_lm(drive: DriveLog) -> dict[str, Any]:
     }
 
 
-def hour_lm_memory(max_nfev: int) -> dict[str, Any]:
+def hour_lm_memory(max_nfev: int, explain: bool) -> dict[str, Any]:
+    """The peak of the tuning alone, or with the diagnosis that tune() and the CLI add."""
     proc = subprocess.run(
-        [sys.executable, "-c", _MEMORY_CHILD, str(max_nfev)],
+        [sys.executable, "-c", _MEMORY_CHILD, str(max_nfev), "explain" if explain else "bare"],
         capture_output=True, text=True, check=True,
     )  # fmt: skip
     return json.loads(proc.stdout.strip().splitlines()[-1])
@@ -95,14 +98,15 @@ def bench_lm(test_track: DriveLog, quick: bool) -> dict[str, Any]:
         "targets": TARGETS,
         "bytes": {"test_track": bytes_per_jacobian(test_track), "hour": bytes_per_jacobian(hour)},
         "dask": dask_lm(test_track),
-        "memory": hour_lm_memory(10 if quick else 100),
+        "memory": hour_lm_memory(10 if quick else 100, explain=False),
+        "memory_explained": hour_lm_memory(10 if quick else 100, explain=True),
     }
 
 
 def report_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
     """The section's figures as (measure, value) rows, each with its target."""
     s = r["lm"]
-    t, d, m = s["targets"], s["dask"], s["memory"]
+    t, d, m, e = s["targets"], s["dask"], s["memory"], s["memory_explained"]
     rows = [
         (f"bytes per drive per Jacobian ({b['samples']} samples): r and ∂r/∂p, normal equations",
          f"{b['residuals_jacobian_bytes']:,} B, {b['normal_equations_bytes']:,} B "
@@ -117,6 +121,7 @@ def report_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
          f"(≤ {t['dask_lm_rel_cost']:.0e}); wall {d['dask_wall_s']:.1f} s vs "
          f"{d['serial_wall_s']:.1f} s"),
         (f"lm on a {m['hours']:.2f} h drive ({m['samples']} samples, {m['evaluations']} "
-         "runs): peak RSS (target), before the drive",
-         f"{m['peak_mb']:.0f} MB (≤ {t['hour_lm_peak_mb']:.0f} MB), {m['before_mb']:.0f} MB"),
+         "runs): peak RSS (target), with the diagnosis after it, before the drive",
+         f"{m['peak_mb']:.0f} MB (≤ {t['hour_lm_peak_mb']:.0f} MB), {e['peak_mb']:.0f} MB, "
+         f"{m['before_mb']:.0f} MB"),
     ]  # fmt: skip
