@@ -14,16 +14,17 @@ from __future__ import annotations
 
 import sys
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
-from lattune_core import __version__
-from lattune_core.config import TuningConfig, load_config
-from lattune_core.errors import LattuneError
-from lattune_core.export import ExportError
+from .exits import EXIT_FAILURE, EXIT_USAGE, OUTPUT_FORMATS, BatchError
 
-from .batch import EXIT_FAILURE, EXIT_USAGE, OUTPUT_FORMATS, BatchError, run_batch, run_convert
+if TYPE_CHECKING:
+    from lattune_core.config import TuningConfig
+
+# The engine is imported where a command needs it, so that --version, --help and a mistyped
+# option answer at once (typer alone), and the app's first screen does not wait on it either.
 
 cli = typer.Typer(add_completion=False, pretty_exceptions_enable=False, rich_markup_mode=None)
 
@@ -79,7 +80,7 @@ def _config(
     says otherwise, and its weights are the start: whatever the config file starts from.
     """
     from lattune_core.components import get_component
-    from lattune_core.config import config_from_dict
+    from lattune_core.config import TuningConfig, config_from_dict, load_config
 
     config = load_config(path) if path is not None else TuningConfig()
     data = config.to_dict()
@@ -252,6 +253,8 @@ def command(
 ) -> None:
     """Tune a lateral MPC planner's cost weights from a recorded expert drive."""
     if version:
+        from lattune_core import __version__
+
         print(f"lattune-tui {__version__}")
         return
     if list_tuners:
@@ -269,6 +272,8 @@ def command(
         "reference_csv": str(reference) if reference is not None else None,
         "rate_hz": rate,
     }
+    from lattune_core.errors import LattuneError
+
     if evaluate is not None and is_param_file(evaluate) and params is None:
         params = evaluate  # scored with its own settings too
     try:
@@ -286,6 +291,8 @@ def command(
             raise BatchError("--convert BAG takes no other log")
         if out is None:
             raise BatchError("--convert needs --out FILE.mcap")
+        from .batch import run_convert
+
         raise typer.Exit(run_convert(convert, out, settings, force=force, use_intact=use_intact))
     if batch is not None:
         if log is not None:
@@ -297,6 +304,8 @@ def command(
             raise BatchError("--evaluate scores the weights it is given: --tuner has no use here")
         if out is None and evaluate is None and output_format != "json":
             raise BatchError("--batch needs --out FILE (.json or .yaml), or --format json")
+        from .batch import run_batch
+
         raise typer.Exit(
             run_batch(
                 batch,
@@ -342,7 +351,11 @@ def main(argv: list[str] | None = None) -> int:
     except BatchError as exc:
         print(f"lattune-tui: {exc}", file=sys.stderr)
         return EXIT_USAGE
-    except ExportError as exc:
+    except Exception as exc:
+        from lattune_core.export import ExportError  # loaded only if it can be one
+
+        if not isinstance(exc, ExportError):
+            raise
         print(f"lattune-tui: {exc}", file=sys.stderr)
         return EXIT_FAILURE
     return result if isinstance(result, int) else 0

@@ -21,6 +21,9 @@ BUDGET = {
     "lm": {"max_nfev": 4},
     "ml": {"max_iter": 3},
     "ukf": {"checkpoints": 4},
+    # the global tuners: two or three generations, then a short lm polish
+    "de": {"max_evaluations": 150, "polish_max_nfev": 5},
+    "cmaes": {"max_evaluations": 100, "polish_max_nfev": 5},
 }
 TUNERS = sorted(available_tuners())
 
@@ -65,6 +68,7 @@ def test_each_tuner_lowers_the_cost_on_the_test_track(test_track, method: str) -
     assert result.evaluations >= len(seen)
 
 
+@pytest.mark.slow  # a few hundred iterations of gd, twice: end to end
 def test_barzilai_borwein_steps_cross_the_plateau_where_the_line_search_stops(test_track):
     """On the test track steepest descent settles on a saddle plateau (J ≈ 36.33); BB steps,
     which use the curvature seen along the last step, keep going down it. When they leave
@@ -80,19 +84,20 @@ def test_barzilai_borwein_steps_cross_the_plateau_where_the_line_search_stops(te
         tune(problem, "gd", {"step_rule": "bb", "per_parameter_lr": True})
 
 
-def test_reference_backend_gradient_step_lowers_the_cost(test_track) -> None:
-    """The paper's path end to end: CasADi planner, numerical gradient, one GD step."""
-    problem = TuningProblem(test_track, backend="casadi", held=())
+def test_reference_backend_gradient_step_lowers_the_cost(planted) -> None:
+    """The paper's path end to end: CasADi planner, numerical gradient, one GD step (on the
+    shorter of the sample drives: twelve runs of the reference planner)."""
+    problem = TuningProblem(planted, backend="casadi", held=())
     result = tune(problem, "gd", {"max_iter": 1, "gradient": "central", "step_rule": "fixed"})
     assert result.cost_final < result.cost_initial
     assert result.evaluations == 1 + 10 + 1  # start, central differences of 5 weights, step
 
 
-def test_planted_weights_are_recovered_to_the_noise_floor(planted) -> None:
+def test_planted_weights_are_recovered_to_the_noise_floor(planted, planted_lm) -> None:
     backend = fastest_backend()
     floor = closed_loop(planted, PlannerSettings(), planted_weights(planted), backend=backend).cost
     problem = TuningProblem(planted, backend=backend)
-    best = min(tune(problem, m).cost_final for m in ("ml", "lm") if m in available_tuners())
+    best = min(tune(problem, "ml").cost_final, planted_lm.cost_final)
     assert best <= 2.0 * floor
 
 
@@ -110,10 +115,14 @@ def test_stop_event_keeps_the_best_so_far(test_track) -> None:
     assert result.cost_final <= result.cost_initial
 
 
+# the global tuners' generations small: two of them are what the limit is about
+SMALL_POPULATION = {"de": {"popsize": 4}, "cmaes": {"popsize": 4}}
+
+
 @pytest.mark.parametrize("method", TUNERS)
 def test_iteration_limit_applies_to_every_tuner(test_track, method: str) -> None:
     problem = TuningProblem(test_track, backend=fastest_backend())
-    result = tune(problem, method, max_iter=2)
+    result = tune(problem, method, SMALL_POPULATION.get(method), max_iter=2)
     assert result.iterations == 2 and not result.interrupted
     assert "iteration limit" in result.message
     assert len(result.history) == 2
@@ -144,9 +153,26 @@ def test_one_iteration_is_one_accepted_update_for_every_tuner(planted, method: s
         assert result.cost_final == seen[0].cost
 
 
-def test_a_converged_tuner_reports_success(planted) -> None:
+def test_a_converged_tuner_reports_success(planted_lm) -> None:
     from lattune_core.tuning import Status
 
-    result = tune(TuningProblem(planted, backend=fastest_backend()), "lm")
+    result = planted_lm
     assert result.success and result.status == Status.DONE
     assert result.nit == len(result.history) and result.nfev > result.nit
+
+
+def test_lm_steps_from_the_normal_equations_by_itself_on_a_long_drive(test_track) -> None:
+    """Beyond 40 000 residuals lm no longer holds r and ∂r/∂q (a one-hour drive's tuning
+    peaked at 357 MB so): it asks for JᵀJ and Jᵀr; a short drive keeps the residuals."""
+    from lattune_core.bench import repeat_drive
+    from lattune_core.tuners.lm import NORMAL_ROWS
+
+    long = repeat_drive(test_track, NORMAL_ROWS // (4 * test_track.n_samples) + 1)
+    assert 4 * long.n_samples > NORMAL_ROWS
+    result = tune(TuningProblem(long), "lm", {"max_nfev": 6}, explain=False)
+    assert result.extra["normal_equations"] and "normal equations" in result.message
+    assert result.cost_final < result.cost_initial
+    short = tune(TuningProblem(test_track), "lm", {"max_nfev": 2}, explain=False)
+    assert not short.extra["normal_equations"]
+    with pytest.raises(ConfigError, match="need exact gradients"):
+        tune(TuningProblem(test_track), "lm", {"normal_equations": "on", "gradient": "central"})

@@ -334,6 +334,7 @@ class DaskEvaluator(Evaluator):
 
     name = "dask"
     runs_are_local = False
+    remote = True
 
     def __init__(
         self,

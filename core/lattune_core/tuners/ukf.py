@@ -26,10 +26,9 @@ import dataclasses
 import weakref
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from filterpy.kalman import MerweScaledSigmaPoints, unscented_transform
 
 from ..backends import Backend
 from ..components.plants import IDEAL, PlantData
@@ -40,6 +39,9 @@ from ..evaluate import StopCheck
 from ..problem import FreeWeights
 from ..sim import Simulation, Stopped, held_heading, initial_state
 from ..tuning import Status, TuningSession, register_tuner
+
+if TYPE_CHECKING:
+    from filterpy.kalman import MerweScaledSigmaPoints
 
 
 @dataclass(frozen=True)
@@ -76,9 +78,13 @@ class UnscentedKalmanOptions:
 class _BatchedUKF:
     """The unscented Kalman filter's predict and update, as FilterPy's
     ``UnscentedKalmanFilter`` does them, with the process model applied to all sigma
-    points at once; built on FilterPy's public sigma points and unscented transform."""
+    points at once; built on FilterPy's public sigma points and unscented transform
+    (FilterPy, and the SciPy it loads, imported on first use as every tuner's library)."""
 
     def __init__(self, points: MerweScaledSigmaPoints, fx: Callable[..., np.ndarray]) -> None:
+        from filterpy.kalman import unscented_transform
+
+        self.transform = unscented_transform
         self.points, self.fx = points, fx
         self.x = np.zeros(points.n)
         self.P = np.eye(points.n)
@@ -89,7 +95,7 @@ class _BatchedUKF:
     def predict(self, **fx_args: Any) -> None:
         """Sigma points through the process model; prior x, P; sigma points of the prior."""
         sigmas = self.fx(self.points.sigma_points(self.x, self.P), **fx_args)
-        self.x, self.P = unscented_transform(sigmas, self.points.Wm, self.points.Wc, self.Q)
+        self.x, self.P = self.transform(sigmas, self.points.Wm, self.points.Wc, self.Q)
         self.sigmas_f = self.points.sigma_points(self.x, self.P)
 
     def update(self, z: np.ndarray, measured: np.ndarray) -> None:
@@ -97,7 +103,7 @@ class _BatchedUKF:
         cross-covariance."""
         wm, wc = self.points.Wm, self.points.Wc
         sigmas_h = self.sigmas_f[:, measured]
-        zp, s = unscented_transform(sigmas_h, wm, wc, self.R)
+        zp, s = self.transform(sigmas_h, wm, wc, self.R)
         pxz = ((self.sigmas_f - self.x) * wc[:, None]).T @ (sigmas_h - zp)
         gain = pxz @ np.linalg.inv(s)
         self.x = self.x + gain @ (z - zp)
@@ -205,6 +211,8 @@ def filter_samples(
     """
     if backend.step is None:
         raise ValueError(f"the {backend.name} backend has no single-step function")
+    from filterpy.kalman import MerweScaledSigmaPoints
+
     alpha, beta, kappa = sigma
     points = MerweScaledSigmaPoints(len(state.x), alpha=alpha, beta=beta, kappa=kappa)
     failures = state.sigma_failures
