@@ -425,6 +425,7 @@ def test_a_loop_that_diverges_behind_a_slow_actuator_ends_there_with_its_cause(
     assert runs["fast"].failure == runs["casadi"].failure
 
 
+@pytest.mark.slow
 def test_tuning_the_actuator_recovers_the_planted_dead_time_and_lag() -> None:
     """The delay sample drive, from its weights and an actuator guessed at half the
     planted one: lm with the exact plant derivatives finds T_d and τ within 10 % each
