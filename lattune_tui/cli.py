@@ -48,7 +48,7 @@ def _check_hold(hold: list[str] | None, names: tuple[str, ...]) -> None:
             )
 
 
-def _switch_component(data: dict[str, Any], component: str) -> None:
+def switch_component(data: dict[str, Any], component: str) -> None:
     """The config's data for another component: its weights, held set and settings go."""
     if data.get("component") == component:
         return
@@ -85,10 +85,10 @@ def _config(
     data = config.to_dict()
     if component is not None:
         get_component(component)  # one message for a component that does not exist
-        _switch_component(data, component)
+        switch_component(data, component)
     if params is not None:
         if component is None:
-            _switch_component(data, "autoware_mpc")
+            switch_component(data, "autoware_mpc")
         data["params"] = str(params)
         data.get("weights", {}).pop("start", None)
     if backend is None and data.get("component") != config.component:
@@ -316,10 +316,6 @@ def command(
         )
     if validate or folds is not None or evaluate is not None or starts:
         raise BatchError("--validate, --folds, --evaluate and --starts go with --batch")
-    if settings.component != "paper_mpc":
-        from .widgets.model_form import APP_COMPONENT_ONLY
-
-        raise BatchError(APP_COMPONENT_ONLY.format(component=settings.component))
     from .app import run_app
 
     chosen = config or tuner or backend or hold or max_iter or dask or component or params

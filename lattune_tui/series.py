@@ -1,4 +1,5 @@
-"""The curves every screen plots: d and κ (recorded, start, best) and the cost per iteration.
+"""The curves every screen plots: d and κ (recorded, start, best), the steering angle δ of a
+component that has that channel (Autoware's MPC), and the cost per iteration.
 
 One place decides their labels, colours and NO_COLOR markers, so the drive,
 run, results and comparison screens read the same way. A log split into segments is drawn
@@ -14,6 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lattune_core import ClosedLoopRun, DriveLog
+from lattune_core.components import get_component
 
 from .widgets.plot import Series
 
@@ -67,6 +69,35 @@ def curves(
                 )
             )
     return d, kappa
+
+
+def steer_column(component: str) -> int | None:
+    """The column of a run's states that is the steering angle δ (None: no such channel)."""
+    names = get_component(component).channel_names
+    return names.index("steer") if "steer" in names else None
+
+
+def steer_series(
+    drives: Sequence[DriveLog],
+    column: int,
+    start: Sequence[ClosedLoopRun] = (),
+    best: Sequence[ClosedLoopRun] = (),
+    best_label: str = "best",
+) -> list[Series]:
+    """δ recorded (where the drives have a steering report), of the start and best runs."""
+    t = joined(recording_time(drives))
+    lines = []
+    if all(drive.steer is not None for drive in drives):
+        steer = joined([np.asarray(drive.steer, dtype=float) for drive in drives])
+        lines.append(Series("recorded", t, steer, "foreground", "•"))
+    for label, runs, color, marker in (
+        ("start", start, "warning", "·"),
+        (best_label, best, "success", "+"),
+    ):
+        if runs:
+            values = joined([r.states[:, column] for r in runs])
+            lines.append(Series(label, t, values, color, marker))
+    return lines
 
 
 def drive_series(

@@ -114,19 +114,3 @@ def test_a_log_listed_twice_is_its_own_campaign_in_the_history(planted, test_tra
     assert campaign_key([a]) == planted.sha256  # a single log keeps its own runs
     keys = {campaign_key([a, b]), campaign_key([a, b, b]), campaign_key([a, heavier])}
     assert len(keys) == 3 and campaign_key([b, a]) == campaign_key([a, b])
-
-
-@sync
-async def test_choosing_autowares_mpc_in_the_model_box_says_where_it_is_tuned(tmp_path) -> None:
-    app = make_app(tmp_path, SAMPLES / "test_track.mcap")
-    async with app.run_test(size=SIZE) as pilot:
-        setup = await open_setup(pilot)
-        await choose(pilot, "#component", "autoware_mpc")
-        await pilot.pause()
-        request, problems = setup.collect()
-        assert request is None
-        assert problems[0].startswith("component autoware_mpc: the app sets up paper_mpc only")
-        assert "--component autoware_mpc" in str(setup.query_one("#setup-status").content)
-        await choose(pilot, "#component", "paper_mpc")
-        request, problems = setup.collect()
-        assert problems == [] and request.config.component == "paper_mpc"

@@ -156,10 +156,3 @@ def test_osqp_asked_for_but_not_installed(tmp_path: Path, test_track_path: Path)
     assert proc.returncode == 2, proc.stderr
     assert "qp_solver_type osqp needs the osqp package" in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1 and not out.exists()
-
-
-def test_the_app_is_not_opened_on_autowares_mpc(
-    vehicle: Path, test_track_path: Path, capsys: pytest.CaptureFixture[str]
-) -> None:
-    assert main([str(test_track_path), "--params", str(vehicle)]) == 2
-    assert "the app sets up paper_mpc only so far" in capsys.readouterr().err

@@ -1,9 +1,11 @@
-"""Write the tuned weights to a file: the result document (JSON) or ROS 2 parameters (YAML).
+"""Write the tuned weights to a file: the result document (JSON), ROS 2 parameters (YAML) or,
+for Autoware's MPC, the ``.param.yaml`` tuning started from with the tuned weights in it.
 
 The JSON is the same document ``lattune-tui --batch`` writes, provenance included,
 because both go through the engine's ``export.write_result``, with every segment
 the drive was tuned on: written atomically, and never over an existing file unless
-the user confirms it here.
+the user confirms it here. The ``.param.yaml`` is the one ``--out FILE.param.yaml`` writes
+(every key of the ``params`` file kept in order, the provenance as comments).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from lattune_core import DriveLog, TuningResult
 from lattune_core.config import TuningConfig
 from lattune_core.export import (
     ExportError,
+    autoware_param_file,
     result_document,
     ros2_parameters,
     write_result,
@@ -37,6 +40,16 @@ from ..widgets.toggles import TickRadio
 from .confirm import ConfirmScreen
 
 NODE_DEFAULT = "lateral_planner"
+PARAM_SUFFIX = ".param.yaml"  # Autoware's parameter file: the tuned component's own format
+FORMATS = {"json": ".json", "yaml": ".yaml", "param": PARAM_SUFFIX}
+
+
+def file_stem(path: Path) -> str:
+    """The name without its format's extension (``.param.yaml`` counts as one)."""
+    name = path.name
+    if name.lower().endswith(PARAM_SUFFIX):
+        return name[: -len(PARAM_SUFFIX)]
+    return path.stem
 
 
 def default_path(
@@ -73,6 +86,8 @@ class ExportScreen(Screen[Path | None]):
 **JSON**: the result document with provenance (log path and SHA-256, config, tuner
 options, costs, deviations, messages), exactly what `lattune-tui --batch --out` writes.
 **YAML**: a ROS 2 parameter file with the tuned weights under the node you name.
+**Autoware .param.yaml** (autoware_mpc): the params file tuning started from, every key
+kept in order, the tuned weights in it and the provenance as comments, for autoware_launch.
 
 The path starts next to the log (or in the folder of the last export), named after
 the log and the tuner. The format follows the file's extension; **Ctrl+T**
@@ -82,7 +97,7 @@ existing file is replaced only after you confirm. Escape goes back without writi
 
     BINDINGS: ClassVar[list[BindingType]] = [
         Binding("ctrl+s", "write", "Write", id="export.write"),
-        Binding("ctrl+t", "toggle_format", "JSON/YAML", id="export.format"),
+        Binding("ctrl+t", "toggle_format", "Format", id="export.format"),
         Binding("escape", "cancel", "Cancel", id="export.cancel"),
     ]
 
@@ -100,6 +115,7 @@ existing file is replaced only after you confirm. Escape goes back without writi
         self.config = config
         self.directory = directory
         self.sections = sections  # the campaign's keys: drives, validation
+        self.formats = tuple(FORMATS) if result.component == "autoware_mpc" else ("json", "yaml")
         self._proposed = self._default(".json")  # the path offered, until the user edits it
 
     def compose(self) -> ComposeResult:
@@ -109,6 +125,8 @@ existing file is replaced only after you confirm. Escape goes back without writi
             with RadioSet(id="format", compact=True):
                 yield TickRadio("JSON result (as --batch)", value=True, id="format-json")
                 yield TickRadio("ROS 2 parameters YAML", id="format-yaml")
+                if "param" in self.formats:
+                    yield TickRadio("Autoware", id="format-param")
             with Horizontal(classes="form-row"):
                 yield Label("path", classes="form-label")
                 yield Field(
@@ -138,11 +156,20 @@ existing file is replaced only after you confirm. Escape goes back without writi
     def _node(self) -> str:
         return self.query_one("#export-node", Input).value.strip() or NODE_DEFAULT
 
-    def _is_yaml(self) -> bool:
-        return self._path().suffix.lower() in (".yaml", ".yml")
+    def _format(self) -> str:
+        """The format the path's extension names: param, yaml or json."""
+        path = self._path()
+        if "param" in self.formats and path.name.lower().endswith(PARAM_SUFFIX):
+            return "param"
+        return "yaml" if path.suffix.lower() in (".yaml", ".yml") else "json"
 
     def _preview(self) -> str:
-        if self._is_yaml():
+        if self._format() == "param":
+            try:
+                return autoware_param_file(self.result, self.drives, self.config)
+            except (ExportError, OSError) as exc:
+                return str(exc)
+        if self._format() == "yaml":
             comments = yaml_comments(self.result, self.drives)
             return ros2_parameters(self.result, self._node(), comments)
         try:
@@ -153,10 +180,10 @@ existing file is replaced only after you confirm. Escape goes back without writi
 
     def _sync(self) -> None:
         """Match the format buttons, the node field and the preview to the path's extension."""
-        yaml = self._is_yaml()
-        # Press the one that applies; the RadioSet releases the other.
-        self.query_one("#format-yaml" if yaml else "#format-json", RadioButton).value = True
-        self.query_one("#node-row").display = yaml
+        chosen = self._format()
+        # Press the one that applies; the RadioSet releases the others.
+        self.query_one(f"#format-{chosen}", RadioButton).value = True
+        self.query_one("#node-row").display = chosen == "yaml"
         self.query_one("#preview", Static).update(self._preview())
 
     @on(Input.Changed)
@@ -165,9 +192,9 @@ existing file is replaced only after you confirm. Escape goes back without writi
 
     @on(RadioSet.Changed)
     def _format_chosen(self, event: RadioSet.Changed) -> None:
-        want_yaml = event.pressed.id == "format-yaml"
-        if want_yaml != self._is_yaml():
-            self._set_suffix(".yaml" if want_yaml else ".json")
+        wanted = (event.pressed.id or "").removeprefix("format-")
+        if wanted != self._format():
+            self._set_suffix(FORMATS[wanted])
 
     def _default(self, suffix: str) -> str:
         path = default_path(self.drives, self.result.method, self.directory, suffix)
@@ -181,10 +208,13 @@ existing file is replaced only after you confirm. Escape goes back without writi
         if field.value.strip() == self._proposed:
             self._proposed = field.value = self._default(suffix)
             return
-        field.value = str(path.with_suffix(suffix) if path.name else Path(f"weights{suffix}"))
+        name = f"{file_stem(path)}{suffix}" if path.name else f"weights{suffix}"
+        field.value = str(path.with_name(name) if path.name else Path(name))
 
     def action_toggle_format(self) -> None:
-        self._set_suffix(".json" if self._is_yaml() else ".yaml")
+        """The next format: JSON, YAML (and Autoware's .param.yaml for its MPC)."""
+        following = self.formats[(self.formats.index(self._format()) + 1) % len(self.formats)]
+        self._set_suffix(FORMATS[following])
 
     def action_cancel(self) -> None:
         self.dismiss(None)

@@ -32,7 +32,7 @@ from lattune_core.cost import channel_shares
 
 from ..format import change, display_path, duration, number, plural
 from ..messages import Exported, RunRequest
-from ..series import cost_series, drive_series
+from ..series import cost_series, drive_series, steer_column, steer_series
 from ..widgets.plot import Plot
 from ..widgets.weights_table import WeightsTable
 from .drive import drive_name, drive_notes
@@ -237,6 +237,7 @@ another log.
         self.export_dir = export_dir
         self.exported: Path | None = None
         self.warnings, self.explanations = diagnosis_of(result)
+        self.steer_column = steer_column(self.config.component)
 
     def compose(self) -> ComposeResult:
         yield Header()
@@ -262,9 +263,12 @@ another log.
             with TabPane("2 Explained", id="explained"), VerticalScroll():
                 text = diagnosis_text(self.warnings, self.explanations)
                 yield Static(text, id="results-diagnosis")
-            with TabPane("3 d, κ", id="plots"), Container(classes="plots"):
+            plots = "3 d, κ" if self.steer_column is None else "3 d, κ, δ"
+            with TabPane(plots, id="plots"), Container(classes="plots"):
                 yield Plot("d [m]", x_unit="s", id="plot-d")
                 yield Plot("κ [1/m]", x_unit="s", id="plot-kappa")
+                if self.steer_column is not None:
+                    yield Plot("δ [rad]", x_unit="s", id="plot-steer")
             with TabPane("4 Cost", id="cost"):
                 yield Plot("cost J", x_unit="it.", id="plot-cost")
             if self.many:
@@ -307,6 +311,9 @@ another log.
         d, kappa = drive_series(drives, start, tuned, "tuned")
         plot_d.set_series(d)
         self.query_one("#plot-kappa", Plot).set_series(kappa)
+        if self.steer_column is not None:
+            steer = steer_series(drives, self.steer_column, start, tuned, "tuned")
+            self.query_one("#plot-steer", Plot).set_series(steer)
 
     def check_action(self, action: str, parameters: tuple[object, ...]) -> bool | None:
         if action == "next_drive":

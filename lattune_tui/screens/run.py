@@ -60,7 +60,7 @@ from ..messages import (
     TuningProgress,
     TuningStage,
 )
-from ..series import cost_series, drive_series
+from ..series import cost_series, drive_series, steer_column, steer_series
 from ..widgets.plot import Plot
 from ..widgets.weights_table import WeightsTable
 from .drive import drive_name
@@ -185,6 +185,7 @@ status says what follows: explaining the result, scoring the validation drives.
         self.stage: str | None = None  # what the run does after the last iteration
         self._kept = False  # the result went to the history
         self._handed_over = False  # the results screen replaced this one
+        self.steer_column = steer_column(request.config.component)
 
     def compose(self) -> ComposeResult:
         yield Header()
@@ -197,6 +198,8 @@ status says what follows: explaining the result, scoring the validation drives.
         with Container(classes="plots"):
             yield Plot("d [m]", x_unit="s", id="plot-d")
             yield Plot("κ [1/m]", x_unit="s", id="plot-kappa")
+            if self.steer_column is not None:
+                yield Plot("δ [rad]", x_unit="s", id="plot-steer")
         yield Footer()
 
     def on_mount(self) -> None:
@@ -228,7 +231,7 @@ status says what follows: explaining the result, scoring the validation drives.
             return
         try:
             self.post_message(ComputeReady(evaluator.describe()))
-            evaluator.prepare(request.drives, config.planner, config.backend)
+            evaluator.prepare(request.drives, config.simulation(), config.backend)
             (start,) = evaluator.evaluate(
                 config.bounds.p0, want=RUNS, should_stop=self.stop_event.is_set
             )
@@ -368,6 +371,9 @@ status says what follows: explaining the result, scoring the validation drives.
         d, kappa = drive_series(drives, start, best)
         plot_d.set_series(d)
         self.query_one("#plot-kappa", Plot).set_series(kappa)
+        if self.steer_column is not None:
+            steer = steer_series(drives, self.steer_column, start, best)
+            self.query_one("#plot-steer", Plot).set_series(steer)
         bounds = request.config.parameter_bounds()
         self.query_one(WeightsTable).show(
             {

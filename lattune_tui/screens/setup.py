@@ -22,18 +22,18 @@ from textual.screen import Screen
 from textual.widgets import ContentSwitcher, Footer, Header, Input, Label, Select, Static
 
 from lattune_core import PlannerSettings, available_tuners
-from lattune_core.closed_loop import BACKENDS
-from lattune_core.components import DEFAULT_COMPONENT
+from lattune_core.components import DEFAULT_COMPONENT, get_component
 from lattune_core.components.parameters import Schedule
 from lattune_core.compute import parse_dask
-from lattune_core.config import TuningConfig, load_config, save_config
+from lattune_core.config import TuningConfig, config_from_dict, load_config, save_config
 from lattune_core.errors import LattuneError
 
+from ..cli import switch_component
 from ..format import display_path
 from ..messages import DraftEdited, RunRequest, RunRequested
 from ..session import Session
 from ..widgets.field import Field
-from ..widgets.model_form import APP_COMPONENT_ONLY, ModelForm
+from ..widgets.model_form import ModelForm
 from ..widgets.options_form import OptionsForm, option_help
 from ..widgets.weights_editor import WeightsEditor
 from .confirm import ConfirmScreen
@@ -63,6 +63,29 @@ SECTIONS_KEYS = Binding.Group("Go to", compact=True)
 CONFIG_HINT = "A TOML config: the same file that `lattune-tui --batch --config FILE` reads."
 
 
+def component_config(config: TuningConfig, component: str, params: str | None) -> TuningConfig:
+    """``config`` for another component or parameter file, as ``--component`` and ``--params``
+    make it: the new component's weights, bounds, held set, settings and backend, the start
+    values and settings read from ``params``; LattuneError with the CLI's message if not."""
+    data = config.to_dict()
+    if component != config.component:
+        switch_component(data, component)
+        data.pop("backend", None)
+    if params != config.params:
+        data.pop("params", None)
+        if params is not None:
+            data["params"] = params
+        data.get("weights", {}).pop("start", None)
+    return config_from_dict(data)
+
+
+def paper_planner(config: TuningConfig) -> PlannerSettings:
+    """What the Planner box shows: the paper planner's settings (its defaults while another
+    component, whose settings are its params file's, is chosen)."""
+    planner = config.planner
+    return planner if isinstance(planner, PlannerSettings) else PlannerSettings()
+
+
 def parse_max_iter(text: str) -> int | None:
     """The run's iteration limit: blank for none, else a whole number ≥ 1."""
     text = text.strip()
@@ -88,7 +111,10 @@ Everything a tuning run needs besides the drive.
 - **Tuner**: the method and its own settings; **max iterations** caps any tuner;
   **compute** says where the closed loops run (this machine, or a Dask cluster:
   `local:N` starts one here, `tcp://host:8786` or a scheduler file reaches a running one).
-- **Model**: the component (the paper's planner), the plant it drives (`ideal`, its own
+- **Model**: the component (the paper's planner, or `autoware_mpc`: Autoware's lateral MPC,
+  whose weights the table then lists, whose settings and start values come from the
+  **params file**, a `.param.yaml` as `--params` reads it, and whose backends are `fast`
+  and `reference`), the plant it drives (`ideal`, its own
   model, or `delay_lag`: dead time, first-order lag and rate limit, optionally tuned) and
   the speed knots of a schedule (blank: constant weights; with knots each weight gets a
   start value per knot, columns `@v` of the weights table, and `w_u` held holds it at
@@ -130,12 +156,16 @@ kept: you are told).
         self.opened = session.log  # the log, folder of logs or manifest that was opened
         self.drives = session.drives
         self.config = session.config
+        # the component's own settings and defaults, as the Model box's component and params
+        # file make them (None: the file cannot be read, ``model_problem`` says why)
+        self.base: TuningConfig | None = session.config
+        self.model_problem: str | None = None
         self.config_path = config_path
         self.tuners = available_tuners()
 
     def compose(self) -> ComposeResult:
         config = self.config
-        backends = sorted(BACKENDS)
+        backends = sorted(get_component(config.component).backends)
         if config.backend not in backends:
             backends.append(config.backend)
         yield Header()
@@ -194,11 +224,15 @@ kept: you are told).
                         yield self._tuner_form(config.tuner)
                 with Vertical(id="model-box") as model:
                     model.border_title = "Model"
-                    yield ModelForm(config.component, config.plant, config.schedule, id="model")
+                    yield ModelForm(
+                        config.component, config.plant, config.schedule, config.params, id="model"
+                    )
             with Vertical(id="planner-box") as planner:
+                # another component's settings are its params file's
+                planner.display = config.component == DEFAULT_COMPONENT
                 planner.border_title = "Planner"
                 yield OptionsForm(
-                    PlannerSettings, config.planner, labels=PLANNER_LABELS, id="planner"
+                    PlannerSettings, paper_planner(config), labels=PLANNER_LABELS, id="planner"
                 )
         yield Static("", id="setup-status")
         # this footer's keys fill 80 columns; Ctrl+P works here all the same (help says so)
@@ -247,10 +281,13 @@ kept: you are told).
         editor = self.query_one(WeightsEditor)
         model = self.query_one(ModelForm)
         problems = list(editor.problems)
-        if model.component() != DEFAULT_COMPONENT:
-            problems.append(APP_COMPONENT_ONLY.format(component=model.component()))
+        base = self.base
         if model.problem is not None:
             problems.append(f"model: {model.problem}")
+        elif self.model_problem is not None:
+            problems.append(self.model_problem)
+        elif base is None or (base.component, base.params) != (model.component(), model.params()):
+            problems.append("model: the weights table is being rebuilt for the component")
         elif model.speeds() != editor.speeds:
             problems.append("model: the weights table is being rebuilt for the new knots")
         problems += [f"{where}: {f.problem}" for where, f in self._forms().items() if f.problem]
@@ -265,20 +302,24 @@ kept: you are told).
         except LattuneError as exc:
             problems.append(str(exc))
         backend = str(self.query_one("#backend", Select).value)
-        if backend not in BACKENDS:
-            problems.append(f"backend {backend!r} is not available; choose {sorted(BACKENDS)}")
-        if problems:
+        backends = get_component(model.component()).backends
+        if backend not in backends:
+            problems.append(f"backend {backend!r} is not available; choose {sorted(backends)}")
+        if problems or base is None:
             return None, problems
         try:
             # Settings this screen does not show (how bags are imported, …) stay as they were.
             config = dataclasses.replace(
                 self.config,
-                planner=self.query_one("#planner", OptionsForm).build(),
+                planner=self.query_one("#planner", OptionsForm).build()
+                if base.component == DEFAULT_COMPONENT
+                else base.planner,
                 bounds=editor.bounds(),
                 tuner=str(self.query_one("#tuner", Select).value),
                 backend=backend,
                 held=editor.held(),
                 component=model.component(),
+                params=model.params(),
                 plant=model.plant(),
                 schedule=Schedule(model.speeds()),
                 schedule_start=editor.schedule_start(),
@@ -320,11 +361,34 @@ kept: you are told).
 
     @on(ModelForm.Changed)
     async def _model_changed(self, event: ModelForm.Changed) -> None:
-        """New knots rebuild the weights table with a start column per knot."""
+        """Another component or params file rebuilds the weights table with its parameters
+        (names, start values, bounds, held set) and backends; new knots with a start column
+        per knot."""
         form = event.form
+        if form.problem is None:
+            await self._switch_model(form.component(), form.params())
         if form.problem is None and form.speeds() != self.query_one(WeightsEditor).speeds:
             await self.query_one(WeightsEditor).set_speeds(form.speeds())
         self._show_status()
+
+    async def _switch_model(self, component: str, params: str | None) -> None:
+        """Read the component's defaults and the params file (the CLI's messages if not)."""
+        base = self.base
+        if base is not None and (base.component, base.params) == (component, params):
+            return
+        try:
+            base = component_config(self.base or self.config, component, params)
+        except LattuneError as exc:
+            self.base, self.model_problem = None, str(exc)
+            return
+        self.base, self.model_problem = base, None
+        await self.query_one(WeightsEditor).set_values(
+            base.bounds, base.held, base.schedule.speeds, base.schedule_start
+        )
+        backend = self.query_one("#backend", Select)
+        backend.set_options([(b, b) for b in sorted(get_component(component).backends)])
+        backend.value = base.backend
+        self.query_one("#planner-box").display = component == DEFAULT_COMPONENT
 
     @on(Select.Changed, "#tuner")
     async def _tuner_changed(self, event: Select.Changed) -> None:
@@ -417,11 +481,17 @@ kept: you are told).
     async def apply(self, config: TuningConfig) -> None:
         """Show ``config`` in every field."""
         self.config = config
-        self.query_one(ModelForm).set_values(config.component, config.plant, config.schedule)
+        self.base, self.model_problem = config, None
+        self.query_one(ModelForm).set_values(
+            config.component, config.plant, config.schedule, config.params
+        )
+        backend = self.query_one("#backend", Select)
+        backend.set_options([(b, b) for b in sorted(get_component(config.component).backends)])
+        self.query_one("#planner-box").display = config.component == DEFAULT_COMPONENT
         await self.query_one(WeightsEditor).set_values(
             config.bounds, config.held, config.schedule.speeds, config.schedule_start
         )
-        self.query_one("#planner", OptionsForm).set_values(config.planner)
+        self.query_one("#planner", OptionsForm).set_values(paper_planner(config))
         for where, form in self._forms().items():
             if where.startswith("tuners."):
                 form.set_values(config.options_for(where.removeprefix("tuners.")))
@@ -429,7 +499,7 @@ kept: you are told).
         self.query_one("#max-iter", Input).value = str(config.max_iter or "")
         self.query_one("#compute", Input).value = config.dask or ""
         backend = self.query_one("#backend", Select)
-        if config.backend in BACKENDS:
+        if config.backend in get_component(config.component).backends:
             backend.value = config.backend
         else:
             self.notify(f"backend {config.backend!r} is not available here", severity="warning")

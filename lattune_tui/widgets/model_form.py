@@ -1,6 +1,7 @@
-"""What is simulated besides the drive: the component, the plant it drives, the speed knots.
+"""What is simulated besides the drive: the component, its parameter file, the plant it
+drives, the speed knots.
 
-The same settings as the config's ``component``, ``[plant]`` and ``[schedule] speeds``,
+The same settings as the config's ``component``, ``params``, ``[plant]`` and ``[schedule] speeds``,
 checked as typed by the engine's own types (:class:`Plant`, :class:`Schedule`), so
 a refusal reads as ``--batch`` would word it.
 """
@@ -16,7 +17,7 @@ from textual.message import Message
 from textual.widget import Widget
 from textual.widgets import Checkbox, Input, Label, Select, Static
 
-from lattune_core.components import COMPONENTS
+from lattune_core.components import COMPONENTS, DEFAULT_COMPONENT
 from lattune_core.components.parameters import Schedule
 from lattune_core.components.plants import PLANTS, Plant
 from lattune_core.errors import LattuneError
@@ -25,7 +26,8 @@ from .field import Field
 from .toggles import TickBox
 
 HELP = {
-    "component": "the paper's planner",
+    "component": "the paper's planner, or Autoware's lateral MPC",
+    "params": "autoware_mpc: a .param.yaml; blank: Autoware's defaults",
     "plant": "ideal: its own model; delay_lag: an actuator",
     "delay": "the actuator's dead time T_d",
     "tau": "the actuator's first-order lag",
@@ -33,14 +35,6 @@ HELP = {
     "tune": "tune dead time and lag too",
     "speeds": "m/s, e.g. 5, 15, 27; blank: constant",
 }
-
-
-# The set-up edits the paper planner's weights and settings; another component is tuned
-# headless for now (its weights, settings and parameter file have no editor here yet).
-APP_COMPONENT_ONLY = (
-    "component {component}: the app sets up paper_mpc only so far; tune it with "
-    "lattune-tui --batch LOG --component {component} (or a config's component)"
-)
 
 
 def parse_speeds(text: str) -> tuple[float, ...]:
@@ -75,10 +69,17 @@ class ModelForm(Widget):
             return self.form
 
     def __init__(
-        self, component: str, plant: Plant, schedule: Schedule, *, id: str | None = None
+        self,
+        component: str,
+        plant: Plant,
+        schedule: Schedule,
+        params: str | None = None,
+        *,
+        id: str | None = None,
     ) -> None:
         super().__init__(id=id)
         self._component, self._plant, self._schedule = component, plant, schedule
+        self._params = params
         self.problem: str | None = None
 
     def compose(self) -> ComposeResult:
@@ -90,6 +91,12 @@ class ModelForm(Widget):
                 compact=True, id="component",
             )  # fmt: skip
             yield Static(HELP["component"], classes="option-help")
+            yield Label("params file", classes="form-label")
+            yield Field(
+                self._params or "", placeholder="defaults", compact=True,
+                select_on_focus=False, id="params",
+            )  # fmt: skip
+            yield Static(HELP["params"], classes="option-help")
             yield Label("plant", classes="form-label")
             yield Select(
                 [(p, p) for p in PLANTS], value=plant.model, allow_blank=False, compact=True,
@@ -123,6 +130,10 @@ class ModelForm(Widget):
     def component(self) -> str:
         return str(self.query_one("#component", Select).value)
 
+    def params(self) -> str | None:
+        """The Autoware parameter file typed (None: blank)."""
+        return self.query_one("#params", Input).value.strip() or None
+
     def plant(self) -> Plant:
         """The plant as entered; ValueError or LattuneError saying why it is not one."""
         model = str(self.query_one("#plant", Select).value)
@@ -141,8 +152,11 @@ class ModelForm(Widget):
     def speeds(self) -> tuple[float, ...]:
         return parse_speeds(self.query_one("#speeds", Input).value)
 
-    def set_values(self, component: str, plant: Plant, schedule: Schedule) -> None:
+    def set_values(
+        self, component: str, plant: Plant, schedule: Schedule, params: str | None = None
+    ) -> None:
         self.query_one("#component", Select).value = component
+        self.query_one("#params", Input).value = params or ""
         self.query_one("#plant", Select).value = plant.model
         self.query_one("#plant-delay", Input).value = repr(plant.delay_s)
         self.query_one("#plant-tau", Input).value = repr(plant.tau_s)
@@ -156,6 +170,8 @@ class ModelForm(Widget):
         try:
             self.plant()
             self.speeds()
+            if self.params() is not None and self.component() == DEFAULT_COMPONENT:
+                raise ValueError("params file: is autoware_mpc's; choose that component")
             self.problem = None
         except (ValueError, LattuneError) as exc:
             self.problem = str(exc)

@@ -1,11 +1,13 @@
-"""The editable table of the five weights: start value (one per speed knot when the weights
+"""The editable table of the component's weights: start value (one per speed knot when the weights
 are scheduled), lower and upper bound, held or free.
 
 Every edit is checked at once, cell by cell (a positive number) and row by row
 (lower < start < upper, at every knot), and the reasons are listed under the
 table, so the engine never sees bounds it would refuse. With a speed schedule the
 rows stay the weights and the start values get a column per knot (``@5``, ``@15``):
-the config's ``[schedule.start]``.
+the config's ``[schedule.start]``. The rows are the bounds' names (the paper planner's
+five weights, or another component's); a weight searched linearly (an Autoware weight
+whose default is 0) may be 0 and start on a bound, as :class:`WeightBounds` allows.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ from textual.message import Message
 from textual.widget import Widget
 from textual.widgets import Checkbox, Input, Label, Static
 
-from lattune_core import WEIGHT_NAMES, WeightBounds
+from lattune_core import WeightBounds
 
 from ..format import editable
 from .field import Field
@@ -31,26 +33,32 @@ from .toggles import TickBox
 COLUMNS = ("start", "lower", "upper")
 
 
-def parse_weight(text: str) -> float:
-    """A weight or bound: a positive finite number, or ValueError saying why not."""
+def parse_weight(text: str, positive: bool = True) -> float:
+    """A weight or bound: a positive (else non-negative) finite number, or ValueError."""
     try:
         value = float(text.strip())
     except ValueError:
         raise ValueError("not a number") from None
     if not math.isfinite(value):
         raise ValueError("not a finite number")
-    if value <= 0:
+    if positive and value <= 0:
         raise ValueError("must be positive")
+    if value < 0:
+        raise ValueError("must not be negative")
     return value
 
 
 def row_problems(
-    name: str, texts: Mapping[str, str], exact_values: Mapping[str, float] | None = None
+    name: str,
+    texts: Mapping[str, str],
+    exact_values: Mapping[str, float] | None = None,
+    log: bool = True,
 ) -> tuple[list[str], set[str]]:
     """What is wrong with one weight's row, and which of its cells to mark; ``texts`` has
     ``lower``, ``upper`` and one or more start columns (``start``, or ``@v`` per knot).
 
-    ``exact_values`` are the values behind cells whose shortened text is unedited.
+    ``exact_values`` are the values behind cells whose shortened text is unedited; a
+    weight not searched in ``log`` space may be 0 and start on a bound.
     """
     values: dict[str, float] = dict(exact_values or {})
     problems: list[str] = []
@@ -59,7 +67,7 @@ def row_problems(
         if column in values:
             continue
         try:
-            values[column] = parse_weight(text)
+            values[column] = parse_weight(text, positive=log)
         except ValueError as exc:
             problems.append(f"{name} {column}: {exc}")
             bad.add(column)
@@ -73,6 +81,8 @@ def row_problems(
         if column in ("lower", "upper"):
             continue
         at = "" if column == "start" else f" {column}"
+        if not log and lower <= start <= upper:
+            continue
         if not lower < start:
             problems.append(f"{name}: start{at} ({start:g}) must be above lower ({lower:g})")
             bad |= {"lower", column}
@@ -117,6 +127,14 @@ class WeightsEditor(Widget):
     def speeds(self) -> tuple[float, ...]:
         return self._speeds
 
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The rows: the component's weights."""
+        return self._bounds.names
+
+    def _log(self, name: str) -> bool:
+        return self._bounds.log[self.names.index(name)]
+
     def _start_columns(self) -> tuple[str, ...]:
         """``start``, or ``@v`` per knot (their field ids end in -start, -start0, -start1…)."""
         return tuple(f"@{v:g}" for v in self._speeds) or ("start",)
@@ -142,7 +160,7 @@ class WeightsEditor(Widget):
     def _shown_texts(self) -> dict[str, tuple[str, float]]:
         return {
             f"{name}-{key}": (editable(float(value)), float(value))
-            for i, name in enumerate(WEIGHT_NAMES)
+            for i, name in enumerate(self.names)
             for (_, key), value in zip(self._cells(), self._row_values(i, name), strict=True)
         }
 
@@ -150,10 +168,11 @@ class WeightsEditor(Widget):
         cells = self._cells()
         with Grid(id="weights-grid") as grid:
             grid.styles.grid_size_columns = len(cells) + 2
-            grid.styles.grid_columns = f"14 {' '.join(['1fr'] * len(cells))} 6"
+            width = max(14, *(len(n) + 1 for n in self.names))
+            grid.styles.grid_columns = f"{width} {' '.join(['1fr'] * len(cells))} 6"
             for heading in ("weight", *(title for title, _ in cells), "hold"):
                 yield Label(heading, classes="weights-heading")
-            for name in WEIGHT_NAMES:
+            for name in self.names:
                 yield Label(name, classes="weights-name")
                 for _, key in cells:
                     yield Field(
@@ -180,9 +199,9 @@ class WeightsEditor(Widget):
         speeds: tuple[float, ...] = (),
         starts: Mapping[str, tuple[float, ...]] | None = None,
     ) -> None:
-        """Show other values (and knots: the table is rebuilt when they change)."""
+        """Show other values (and knots or weights: the table is rebuilt when they change)."""
+        rebuild = tuple(speeds) != self._speeds or bounds.names != self.names
         self._bounds, self._held, self._starts = bounds, held, dict(starts or {})
-        rebuild = tuple(speeds) != self._speeds
         self._speeds = tuple(speeds)
         self._shown = self._shown_texts()
         if rebuild:
@@ -190,7 +209,7 @@ class WeightsEditor(Widget):
         else:
             for cell, (text, _) in self._shown.items():
                 self.query_one(f"#{cell}", Input).value = text
-            for name in WEIGHT_NAMES:
+            for name in self.names:
                 self.query_one(f"#{name}-hold", Checkbox).value = name in held
         self._check()
 
@@ -200,7 +219,7 @@ class WeightsEditor(Widget):
         if tuple(speeds) == self._speeds:
             return
         first: dict[str, float] = {}
-        for i, name in enumerate(WEIGHT_NAMES):
+        for i, name in enumerate(self.names):
             try:
                 first[name] = self._cell_values(name)[self._start_columns()[0]]
             except ValueError:
@@ -211,9 +230,11 @@ class WeightsEditor(Widget):
         self._speeds = tuple(speeds)
         self._starts = {n: (v,) * len(self._speeds) for n, v in first.items()}
         self._bounds = WeightBounds(
-            p0=np.array([first[n] for n in WEIGHT_NAMES]),
+            p0=np.array([first[n] for n in self.names]),
             p_min=self._bounds.p_min,
             p_max=self._bounds.p_max,
+            names=self.names,
+            log=self._bounds.log,
         )
         self._shown = self._shown_texts()
         await self.recompose()
@@ -234,13 +255,18 @@ class WeightsEditor(Widget):
         """A row's values by column title: exact where unedited; ValueError if one is bad."""
         texts = self._texts(name)
         exact_values = self._exact_values(name, texts)
-        return {c: exact_values[c] if c in exact_values else parse_weight(texts[c]) for c in texts}
+        positive = self._log(name)
+        return {
+            c: exact_values[c] if c in exact_values else parse_weight(texts[c], positive)
+            for c in texts
+        }
 
     def _check(self) -> None:
         problems: list[str] = []
-        for name in WEIGHT_NAMES:
+        for name in self.names:
             texts = self._texts(name)
-            row, bad = row_problems(name, texts, self._exact_values(name, texts))
+            exact = self._exact_values(name, texts)
+            row, bad = row_problems(name, texts, exact, log=self._log(name))
             problems += row
             for title, key in self._cells():
                 self.query_one(f"#{name}-{key}", Input).set_class(title in bad, "-error")
@@ -255,21 +281,25 @@ class WeightsEditor(Widget):
         if self.problems:
             raise ValueError(self.problems[0])
         first = self._start_columns()[0]
-        rows = {n: self._cell_values(n) for n in WEIGHT_NAMES}
-        columns = {
-            c: np.array([rows[n][c] for n in WEIGHT_NAMES]) for c in (first, "lower", "upper")
-        }
-        return WeightBounds(p0=columns[first], p_min=columns["lower"], p_max=columns["upper"])
+        rows = {n: self._cell_values(n) for n in self.names}
+        columns = {c: np.array([rows[n][c] for n in self.names]) for c in (first, "lower", "upper")}
+        return WeightBounds(
+            p0=columns[first],
+            p_min=columns["lower"],
+            p_max=columns["upper"],
+            names=self.names,
+            log=self._bounds.log,
+        )
 
     def schedule_start(self) -> dict[str, tuple[float, ...]]:
         """Each weight's start value per knot (empty for constant weights)."""
         if not self._speeds:
             return {}
         columns = self._start_columns()
-        return {n: tuple(self._cell_values(n)[c] for c in columns) for n in WEIGHT_NAMES}
+        return {n: tuple(self._cell_values(n)[c] for c in columns) for n in self.names}
 
     def held(self) -> tuple[str, ...]:
-        return tuple(n for n in WEIGHT_NAMES if self.query_one(f"#{n}-hold", Checkbox).value)
+        return tuple(n for n in self.names if self.query_one(f"#{n}-hold", Checkbox).value)
 
     def on_input_changed(self, event: Input.Changed) -> None:
         event.stop()

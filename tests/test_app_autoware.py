@@ -1,0 +1,170 @@
+"""Autoware's lateral MPC in the app, as a user goes: open an Autoware bag, choose the
+component in the Model box (the weights table becomes its parameters), give a params file
+(a bad one refused with the CLI's own message), run lm, see the steering angle δ plotted on
+the run and results screens, export the .param.yaml and read it back."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from ruamel.yaml import YAML
+
+from lattune_core.components import get_component
+from lattune_core.components.autoware_mpc import PARAMETERS, weights_from_params
+from lattune_core.components.autoware_params import read_params
+from lattune_core.config import TuningConfig, config_from_dict
+from lattune_core.errors import LattuneError
+from lattune_core.samples import clothoid_road
+from lattune_core.samples_autoware import (
+    AUTOWARE_ROAD,
+    road_points,
+    simulate_autoware,
+    write_autoware_mpc_bag,
+)
+from lattune_core.samples_ros2 import UTM_ORIGIN
+from lattune_tui.app import LattuneApp
+from lattune_tui.cli import _config
+from lattune_tui.history import History
+from lattune_tui.recent import RecentFiles
+from lattune_tui.screens.export import ExportScreen
+from lattune_tui.screens.results import ResultsScreen
+from lattune_tui.screens.run import RunScreen
+from lattune_tui.widgets.model_form import ModelForm
+from lattune_tui.widgets.plot import Plot
+from lattune_tui.widgets.weights_editor import WeightsEditor
+
+from conftest import SAMPLES
+from pilot_helpers import SIZE, choose, open_setup, sync, until, watch_runs
+from pilot_helpers import type_into as type_text
+
+ROOT = Path(__file__).resolve().parents[1]
+DEFAULTS = ROOT / "sample_logs" / "autoware" / "lateral_controller_defaults.param.yaml"
+SPEC = get_component("autoware_mpc")
+
+
+@pytest.fixture(scope="module")
+def bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    points = road_points(clothoid_road(AUTOWARE_ROAD)) + np.asarray(UTM_ORIGIN)
+    drive = simulate_autoware(points, duration_s=15.0)
+    return write_autoware_mpc_bag(tmp_path_factory.mktemp("bags") / "autoware_mpc", drive).parent
+
+
+def vehicle_file(folder: Path) -> Path:
+    """Autoware's defaults with the fast backend's solver and a lateral weight of its own."""
+    path = folder / "vehicle.param.yaml"
+    text = DEFAULTS.read_text().replace(
+        'qp_solver_type: "osqp"', 'qp_solver_type: "unconstraint_fast"'
+    )
+    path.write_text(text.replace("mpc_weight_lat_error: 1.0", "mpc_weight_lat_error: 0.5"))
+    return path
+
+
+def keys(path: Path) -> list[str]:
+    """The parameter file's keys, in its order."""
+    return list(YAML(typ="safe").load(path.read_text())["/**"]["ros__parameters"])
+
+
+def app_on(tmp_path: Path, log: Path, config: TuningConfig | None = None) -> LattuneApp:
+    return LattuneApp(
+        log,
+        config or TuningConfig(),
+        start_dir=SAMPLES,
+        recent=RecentFiles(tmp_path / "state"),
+        history=History(tmp_path / "state"),
+    )
+
+
+def steer_plot(runs: list[RunScreen], plots: list[Plot]) -> bool:
+    """Keep the run screen's δ plot in ``plots`` once it is composed; whether it is."""
+    if not plots:
+        plots.extend(plot for run in runs for plot in run.query("#plot-steer").results(Plot))
+    return bool(plots)
+
+
+def labels(plot: Plot) -> list[str]:
+    return [series.label for series in plot._series]
+
+
+@sync
+async def test_autowares_mpc_is_set_up_run_plotted_and_exported_from_the_app(
+    tmp_path: Path, bag: Path
+) -> None:
+    params = vehicle_file(tmp_path)
+    other_node = tmp_path / "pid.param.yaml"
+    other_node.write_text("/**:\n  ros__parameters:\n    kp: 1.0\n")
+    with pytest.raises(LattuneError) as refused:  # what --params says of it
+        config_from_dict({"component": "autoware_mpc", "params": str(other_node)})
+    app = app_on(tmp_path, bag)
+    async with app.run_test(size=SIZE) as pilot:
+        setup = await open_setup(pilot)
+        editor = setup.query_one(WeightsEditor)
+        await choose(pilot, "#component", "autoware_mpc")
+        await until(pilot, lambda: editor.names == SPEC.weight_names, "the component's weights")
+        assert editor.held() == SPEC.held_default
+        np.testing.assert_array_equal(editor.bounds().p0, SPEC.p0)
+        assert not setup.query_one("#planner-box").display  # its settings are the file's
+
+        await type_text(pilot, "#params", str(other_node))
+        await pilot.pause()
+        request, problems = setup.collect()
+        assert request is None and problems == [str(refused.value)]
+
+        await type_text(pilot, "#params", str(params))
+        await until(pilot, lambda: setup.collect()[0] is not None, "the params file read")
+        lat_error = SPEC.weight_names.index("lat_error")
+        assert editor.bounds().p0[lat_error] == 0.5
+        await choose(pilot, "#tuner", "lm")
+        await type_text(pilot, "#max-iter", "3")
+        request, problems = setup.collect()
+        assert problems == [] and request.config.params == str(params)
+
+        runs = watch_runs(app)
+        await pilot.press("ctrl+r")
+        # the run screen's δ plot, kept once composed (the run is over in a second)
+        plots: list[Plot] = []
+        await until(pilot, lambda: steer_plot(runs, plots), "the run screen")
+        await until(pilot, lambda: isinstance(app.screen, ResultsScreen), "the results")
+        results = app.screen
+        assert labels(plots[0]) == ["recorded", "start", "best"]
+        assert labels(results.query_one("#plot-steer", Plot)) == ["recorded", "start", "tuned"]
+        result = results.result
+        assert result.component == "autoware_mpc" and result.cost_final < result.cost_initial
+
+        await pilot.press("e")
+        await until(pilot, lambda: isinstance(app.screen, ExportScreen), "the export screen")
+        await pilot.press("ctrl+t", "ctrl+t")  # JSON → YAML → Autoware's own file
+        await pilot.pause()
+        path = Path(app.screen.query_one("#export-path").value)
+        assert path.name.endswith("-lm.param.yaml")
+        await pilot.press("ctrl+s")
+        await until(pilot, lambda: path.exists(), "the .param.yaml written")
+
+    written, tuned = weights_from_params(read_params(path)), result.parameters
+    assert written == pytest.approx({p.name: tuned[p.name] for p in PARAMETERS}, rel=1e-12)
+    assert keys(path) == keys(params)  # every key kept, in order
+    again = config_from_dict({"component": "autoware_mpc", "params": str(path)})
+    np.testing.assert_allclose(again.bounds.p0, result.weights, rtol=1e-12)
+
+
+@sync
+async def test_the_app_opened_with_params_starts_from_the_file(tmp_path: Path, bag: Path) -> None:
+    params = vehicle_file(tmp_path)
+    settings = _config(None, None, None, None, None, {}, None, params=params)  # LOG --params
+    app = app_on(tmp_path, bag, settings)
+    async with app.run_test(size=SIZE) as pilot:
+        setup = await open_setup(pilot)
+        form = setup.query_one(ModelForm)
+        assert (form.component(), form.params()) == ("autoware_mpc", str(params))
+        editor = setup.query_one(WeightsEditor)
+        assert editor.bounds().p0[SPEC.weight_names.index("lat_error")] == 0.5
+        await choose(pilot, "#component", "paper_mpc")  # the paper planner has no params file
+        await pilot.pause()
+        assert setup.collect()[1] == [
+            "model: params file: is autoware_mpc's; choose that component"
+        ]
+        await type_text(pilot, "#params", "")
+        await until(pilot, lambda: setup.collect()[0] is not None, "the paper planner again")
+        assert editor.names == get_component("paper_mpc").weight_names
+        assert setup.query_one("#planner-box").display
