@@ -231,9 +231,11 @@ status says what follows: explaining the result, scoring the validation drives.
             return
         try:
             self.post_message(ComputeReady(evaluator.describe()))
-            evaluator.prepare(request.drives, config.simulation(), config.backend)
+            # the start as tuning sees it: the component, plant and schedule, every parameter
+            problem = request.problem()
+            evaluator.prepare(request.drives, problem.simulation, problem.backend)
             (start,) = evaluator.evaluate(
-                config.bounds.p0, want=RUNS, should_stop=self.stop_event.is_set
+                problem.bounds.p0, want=RUNS, should_stop=self.stop_event.is_set
             )
             self.post_message(StartRunReady(start.runs))
             result = tune(
