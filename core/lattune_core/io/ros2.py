@@ -44,6 +44,7 @@ from ..drive import DriveLog
 from ..errors import DamagedLogError, DriveLogError
 from ..reference import ReferencePath
 from ..repair import split_drive
+from .actuator import ActuatorFit, fit_delay_lag
 from .mcap_container import (
     LoadLimits,
     Scan,
@@ -72,6 +73,8 @@ TRAJECTORY = "autoware_planning_msgs/msg/Trajectory"
 TRAJECTORY_AUTO = "autoware_auto_planning_msgs/msg/Trajectory"
 STEERING = "autoware_vehicle_msgs/msg/SteeringReport"
 STEERING_AUTO = "autoware_auto_vehicle_msgs/msg/SteeringReport"
+# Autoware's command to the vehicle: with a steering report, it identifies the actuator
+CONTROL = "autoware_control_msgs/msg/Control"
 # Per role, the accepted types by rank: a lower rank is preferred, equal ranks are ambiguous.
 ROLE_TYPES: dict[str, dict[str, int]] = {
     "pose": {ODOMETRY: 0, POSE_STAMPED: 1, POSE_COVARIANCE: 1},
@@ -619,6 +622,30 @@ class _Steering:
         self.rows.append((log_time, sec * 1_000_000_000 + nanosec, float(angle)))
 
 
+class _Commands:
+    """The commanded steering angle (Control's lateral part) at its log time."""
+
+    def __init__(self, decoder: _Decoder, topic: str) -> None:
+        self.decode, self.topic = decoder, topic
+        self.rows: list[tuple[int, float]] = []
+        self._angle = decoder.getter("lateral.steering_tire_angle")
+
+    def __call__(self, log_time: int, data: bytes) -> None:
+        self.rows.append((log_time, float(self._angle(self.decode(log_time, data)))))
+
+
+def _actuator_fit(commands: _Commands | None, steering: _Steering | None) -> ActuatorFit | None:
+    """Dead time and lag from the commanded to the reported steering, on the log's clock."""
+    if commands is None or steering is None or not commands.rows or not steering.rows:
+        return None
+    command = np.array(sorted(commands.rows))
+    report = np.array(sorted((row[0], row[2]) for row in steering.rows))
+    t0 = min(command[0, 0], report[0, 0])
+    return fit_delay_lag(
+        (command[:, 0] - t0) / 1e9, command[:, 1], (report[:, 0] - t0) / 1e9, report[:, 1]
+    )
+
+
 def _stamp_problem(stamps: np.ndarray) -> str | None:
     """Why header stamps (in log-time order) cannot time the messages; None if they can.
 
@@ -813,7 +840,8 @@ def import_drive(
     # once; the data section read then has the last word: if its topics choose otherwise,
     # or the reading fails (a stale summary can name a wrong type), the bag is imported
     # the long way, roles from a first read, and a refusal comes from that one.
-    read: tuple[Scan, _Poses, _References | None, _Steering | None] | None = None
+    read: tuple[Scan, _Poses, _References | None, _Steering | None, _Commands | None] | None
+    read = None
     hint = summary_hint(path, limits) if bag_folder_files(path) is None else None
     if hint is not None:
         with contextlib.suppress(DriveLogError):
@@ -838,7 +866,7 @@ def import_drive(
         )
         if read[0].sha256 != first.sha256:
             raise DriveLogError(f"{source}: the file changed while it was being imported")
-    scan, poses, references, steering = read
+    scan, poses, references, steering, commands = read
     if scan.damage and not use_intact:
         damage = scan.damage[0]
         raise DamagedLogError(
@@ -885,6 +913,13 @@ def import_drive(
     }
     if settings.curvature == "steering":
         metadata["import_steering_topic"] = str(roles.topics["steering"])
+    fit = _actuator_fit(commands, steering)
+    if fit is not None and commands is not None:
+        drive["notes"].append(
+            f"{source}: steering actuator from {commands.topic} to the steering report: "
+            f"{fit.note()}"
+        )
+        metadata["import_actuator_fit"] = json.dumps(asdict(fit), sort_keys=True)
     report(1.0)
     return build_drive(
         source,
@@ -942,8 +977,9 @@ def _read(
     limits: LoadLimits | None,
     report: Callable[[float], None],
     start: float,
-) -> tuple[Scan, _Poses, _References | None, _Steering | None]:
-    """One read of the file decoding the roles' topics: the scan and what was decoded."""
+) -> tuple[Scan, _Poses, _References | None, _Steering | None, _Commands | None]:
+    """One read of the file decoding the roles' topics: the scan and what was decoded (and,
+    with a steering report, Autoware's steering command, to identify the actuator)."""
     by_topic = {c.topic: c for c in channels.values()}
 
     def decoder(role: str) -> _Decoder:
@@ -962,9 +998,19 @@ def _read(
         # the curvature's source, or the steering channel δ of the drive (DriveLog.steer)
         steering = _Steering(decoder("steering"))
         sinks[roles.topics["steering"].name] = steering  # type: ignore[union-attr]
+    commands = None
+    command_topics = sorted(
+        c.topic
+        for c in channels.values()
+        if (schema := schemas.get(c.schema_id)) is not None and schema.name == CONTROL
+    )
+    if steering is not None and command_topics:
+        topic = command_topics[0]
+        commands = _Commands(_Decoder(source, topic, schemas[by_topic[topic].schema_id]), topic)
+        sinks[topic] = commands
     with _collector_paused():
         scan = scan_log(path, sinks, limits, progress=lambda f: report(start + (0.9 - start) * f))
-    return scan, poses, references, steering
+    return scan, poses, references, steering, commands
 
 
 def _drive(
