@@ -32,7 +32,7 @@ def test_an_autoware_bag_with_control_cmd_reports_its_actuator(tmp_path: Path) -
     assert "/control/command/control_cmd to the steering report" in note
     fit = json.loads(drive.metadata["import_actuator_fit"])
     plant = simulated.plant
-    assert abs(fit["delay_s"] - plant.dead_time) <= 0.015  # the 0.01 s grid, and a half
+    assert abs(fit["delay_s"] - plant.dead_time) <= 0.006  # on the 0.01 s grid
     assert fit["tau_s"] == pytest.approx(plant.tau, rel=0.03)
     assert fit["r2"] > 0.999 and f"dead time {fit['delay_s']:.2f} s" in note
 
@@ -53,7 +53,7 @@ def test_the_fit_recovers_a_planted_dead_time_and_lag_through_sensor_noise() -> 
     report = np.interp(report_t, t, steer) + 0.001 * rng.standard_normal(len(report_t))
     fit = fit_delay_lag(command_t, command, report_t, report)
     assert fit is not None
-    assert abs(fit.delay_s - delay) <= 0.015 and fit.tau_s == pytest.approx(tau, rel=0.05)
+    assert abs(fit.delay_s - delay) <= 0.006 and fit.tau_s == pytest.approx(tau, rel=0.05)
     assert fit.rms_rad < 0.002 and fit.r2 > 0.99
 
 

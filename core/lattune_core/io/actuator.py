@@ -42,9 +42,8 @@ class ActuatorFit:
 def _lagged(command: np.ndarray, start: float, tau_s: float, step_s: float) -> np.ndarray:
     """δ[k+1] = a δ[k] + (1 − a) u[k] from δ[0] = ``start``: the exact discrete lag."""
     a = math.exp(-step_s / tau_s)
-    b, den = [0.0, 1.0 - a], [1.0, -a]
-    zi = lfiltic(b, den, y=[start], x=[command[0]])
-    out, _ = lfilter(b, den, command, zi=zi)
+    b, den = [1.0 - a], [1.0, -a]  # out[k] = a out[k−1] + (1 − a) u[k] = δ[k+1]
+    out, _ = lfilter(b, den, command, zi=lfiltic(b, den, y=[start]))
     return np.concatenate([[start], out[:-1]])
 
 
