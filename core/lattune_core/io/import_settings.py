@@ -18,6 +18,8 @@ TRAJECTORY = "autoware_planning_msgs/msg/Trajectory"
 TRAJECTORY_AUTO = "autoware_auto_planning_msgs/msg/Trajectory"
 STEERING = "autoware_vehicle_msgs/msg/SteeringReport"
 STEERING_AUTO = "autoware_auto_vehicle_msgs/msg/SteeringReport"
+# Autoware's command to the vehicle: with a steering report, it identifies the actuator
+CONTROL = "autoware_control_msgs/msg/Control"
 # Per role, the accepted types by rank: a lower rank is preferred, equal ranks are ambiguous.
 ROLE_TYPES: dict[str, dict[str, int]] = {
     "pose": {ODOMETRY: 0, POSE_STAMPED: 1, POSE_COVARIANCE: 1},
