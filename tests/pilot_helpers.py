@@ -102,13 +102,29 @@ async def type_into(pilot: Pilot, selector: str, text: str) -> None:
 
 
 async def choose(pilot: Pilot, selector: str, value: str) -> None:
-    """Pick ``value`` in a Select as a user would: open it, type its name, Enter."""
+    """Pick ``value`` in a Select as a user would: open it, arrow to it, Enter.
+
+    Not by typing its name: the list's type-to-search forgets what was typed after
+    0.7 s without a key, so on a loaded machine `autoware_mpc` typed slowly became a
+    search for `mpc`, which finds `paper_mpc` first.
+    """
+    from textual.widgets._select import SelectOverlay
+
     select = pilot.app.screen.query_one(selector, Select)
     select.focus()
     await pilot.press("enter")
-    # typed before the list is open, the name would go nowhere (seen on a loaded machine)
+    # pressed before the list is open, the keys would go nowhere (seen on a loaded machine)
     await until(pilot, lambda: select.expanded, f"{selector} open")
-    await pilot.press(*value, "enter")
+    overlay = select.query_one(SelectOverlay)
+    prompts = [str(overlay.get_option_at_index(i).prompt) for i in range(overlay.option_count)]
+    target = prompts.index(value) if value in prompts else next(
+        i for i, prompt in enumerate(prompts) if value in prompt
+    )  # fmt: skip
+    for _ in range(len(prompts)):
+        if overlay.highlighted == target:
+            break
+        await pilot.press("down" if (overlay.highlighted or 0) < target else "up")
+    await pilot.press("enter")
     await until(pilot, lambda: select.value == value, f"{selector} = {value}")
 
 
