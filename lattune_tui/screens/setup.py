@@ -120,6 +120,15 @@ def parse_folds(text: str, train: Sequence[CampaignDrive]) -> int | None:
     return k
 
 
+def _text_row(
+    label: str, value: str, placeholder: str, field_id: str, help_text: str
+) -> ComposeResult:
+    """A form row of the Tuner box: its label, a text field and the field's help."""
+    yield Label(label, classes="form-label")
+    yield Field(value, placeholder=placeholder, compact=True, select_on_focus=False, id=field_id)
+    yield Static(help_text, classes="option-help")
+
+
 class SetupScreen(Screen[None]):
     """The editable settings of the next tuning run."""
 
@@ -225,34 +234,14 @@ kept: you are told).
                             id="backend",
                         )
                         yield Static(BACKEND_HELP, classes="option-help")
-                        yield Label("max iterations", classes="form-label")
-                        yield Field(
-                            "" if config.max_iter is None else str(config.max_iter),
-                            placeholder="none",
-                            compact=True,
-                            select_on_focus=False,
-                            id="max-iter",
-                        )
-                        yield Static(MAX_ITER_HELP, classes="option-help")
-                        yield Label("compute", classes="form-label")
-                        yield Field(
-                            config.dask or "",
-                            placeholder="this machine",
-                            compact=True,
-                            select_on_focus=False,
-                            id="compute",
-                        )
-                        yield Static(COMPUTE_HELP, classes="option-help")
+                        max_iter = "" if config.max_iter is None else str(config.max_iter)
+                        yield from _text_row("max iterations", max_iter, "none", "max-iter",
+                                             MAX_ITER_HELP)  # fmt: skip
+                        yield from _text_row("compute", config.dask or "", "this machine",
+                                             "compute", COMPUTE_HELP)  # fmt: skip
                         if self.groups > 1:  # a campaign of several groups can be folded
-                            yield Label("folds", classes="form-label")
-                            yield Field(
-                                "" if self.folds is None else str(self.folds),
-                                placeholder="none",
-                                compact=True,
-                                select_on_focus=False,
-                                id="folds",
-                            )
-                            yield Static(FOLDS_HELP, classes="option-help")
+                            folds = "" if self.folds is None else str(self.folds)
+                            yield from _text_row("folds", folds, "none", "folds", FOLDS_HELP)
                     with ContentSwitcher(initial=f"tuner-{config.tuner}", id="tuner-options"):
                         yield self._tuner_form(config.tuner)
                 with Vertical(id="model-box") as model:
