@@ -13,9 +13,10 @@ Condensing. With S(v) = diag(v², v, 1, 1), A(v) = S Ā S⁻¹ and B(v) = S B̄ 
 four constant N×N matrices per Ts, and Γ U, Γᵀ y are Toeplitz sums.
 
 Solving. Most steps are solved by Riccati recursions over the horizon
-(:func:`riccati`): the unconstrained optimum, and a primal active-set method on
-the input bounds around it, accepted when its KKT conditions hold and no state
-bound is active; that is about 5 k flops a pass, accurate without refinement,
+(:func:`riccati`): the unconstrained optimum, and a primal-dual active-set method
+on the input bounds around it (a primal one where that cycles), accepted when
+its KKT conditions hold and no state bound is active; that is about 5 k flops a
+pass, accurate without refinement,
 and 2 µs a step on the test track against 15.7 µs for the condensed solve. The
 rest (a state bound active, or no optimum in the passes allowed) go to the
 condensed dual method below, warm-started from the same working set.
@@ -63,6 +64,7 @@ _DEP_ADD = 1e-9  # the dual method does not add a normal with less than this lef
 _FEAS = 1e-9  # primal tolerance, times 1 + |bound| in physical units
 _NEG = 1e-12  # warm start: multipliers below −_NEG·scale leave the working set
 _KKT_DUAL = 1e-7  # final check on multipliers, relative (as in the reference's polish)
+_PDAS_PASSES = 8  # Riccati passes of the primal-dual active-set method before the primal one
 
 # Compiled functions take few, packed arrays: numba's compile time grows with every
 # array passed, and per call every array costs a reference count.
@@ -822,53 +824,49 @@ def _riccati_pass(
 
 
 @njit(cache=True)
-def riccati(
-    x0: np.ndarray,
-    v: float,
-    zh: np.ndarray,
-    rh: np.ndarray,
-    wts: np.ndarray,
-    c: Consts,
-    w: Work,
-    warm: np.ndarray,
-    nwarm: int,
-) -> tuple[bool, int]:
-    """Solve the QP by Riccati recursions when no state bound is active: (solved, size of
-    the held set, which then replaces warm[:nwarm]).
+def _wrong_sign(j: int, wu: float, w: Work) -> float:
+    """How far held input j's multiplier is on the wrong side (> 0: release it), from the
+    last pass's costate: at u_min ∂J/∂u_j ≥ 0, at u_max ≤ 0."""
+    u, xp, pbs, bps, fix = w.fv[_U], w.sx[_XP], w.sx[_ACL], w.fv[_RES], w.iv[_RFIX]
+    grad = wu * u[j] + bps[j]
+    for r in range(4):
+        grad += pbs[j, r] * xp[j, r]
+    return -grad * fix[j]
 
-    A primal active-set method on the input bounds, from the optimum with the input
-    bounds of the warm start (the last sample's working set) held, clipped to the
-    box: each pass solves the horizon with the held inputs on their
-    bounds, the iterate steps towards that optimum until a free input meets its
-    bound (which is then held), and at an optimum inside the box a held input whose
-    multiplier has the wrong sign (from the costate, ∂J/∂u_j = 2(w_u u_j +
-    (PB)ᵀx_{j+1} + Bᵀp)) is released. When the KKT conditions hold and every
-    predicted state lies within its bounds, that is the QP's unique solution.
-    About 5 k flops a pass against the condensed solve's 40 k, and no refinement:
-    it never forms the condensed Hessian, whose condition number is about 1e12.
-    Most steps have no active bound or only input bounds (98 % of the test track's
-    at the paper's weights); the others go to the dual active-set method.
-    """
-    n = zh.shape[0]
-    fix, u, xp, uc = w.iv[_RFIX], w.fv[_U], w.sx[_XP], w.fv[_X]
-    pbs, bps = w.sx[_ACL], w.fv[_RES]
-    xlo, xhi, ulo, uhi = c.bounds[0:4], c.bounds[4:8], c.bounds[8], c.bounds[9]
+
+@njit(cache=True)
+def _exchange(n: int, ulo: float, uhi: float, wu: float, w: Work) -> int:
+    """One primal-dual active-set update after a pass: hold each free input outside the
+    box, release each held input whose multiplier has the wrong sign; how many changed."""
+    u, fix = w.fv[_U], w.iv[_RFIX]
+    changed = 0
     for j in range(n):
-        fix[j] = 0
-    held = 0
-    for i in range(nwarm):
-        if 0 <= warm[i] < 2 * n:
-            fix[warm[i] % n] = 1 if warm[i] < n else -1
-            held += 1
+        if fix[j] == 0:
+            if u[j] < ulo or u[j] > uhi:
+                fix[j] = 1 if u[j] < ulo else -1
+                changed += 1
+        elif _wrong_sign(j, wu, w) > 0.0:
+            fix[j] = 0
+            changed += 1
+    return changed
+
+
+@njit(cache=True)
+def _primal_active_set(
+    x0: np.ndarray, v: float, zh: np.ndarray, rh: np.ndarray, wts: np.ndarray, c: Consts, w: Work
+) -> bool:
+    """The primal active-set method on the input bounds from the held set in w.iv[_RFIX]
+    (see :func:`riccati`); True at an optimum within 4N passes."""
+    n = zh.shape[0]
+    fix, u, uc = w.iv[_RFIX], w.fv[_U], w.fv[_X]
+    ulo, uhi = c.bounds[8], c.bounds[9]
     _riccati_pass(x0, v, zh, rh, wts, c, w)
-    clipped = held > 0
     for j in range(n):
         uc[j] = u[j]
         if fix[j] == 0 and (u[j] < ulo or u[j] > uhi):
             fix[j] = 1 if u[j] < ulo else -1
             uc[j] = ulo if u[j] < ulo else uhi
-            clipped = True
-    for _ in range(4 * n if clipped else 0):
+    for _ in range(4 * n):
         _riccati_pass(x0, v, zh, rh, wts, c, w)
         alpha, block = 1.0, -1
         for j in range(n):
@@ -890,17 +888,66 @@ def riccati(
         release, most = -1, 0.0
         for j in range(n):
             if fix[j] != 0:
-                grad = wts[4] * u[j] + bps[j]
-                for r in range(4):
-                    grad += pbs[j, r] * xp[j, r]
-                wrong = -grad * fix[j]  # at u_min ∂J/∂u ≥ 0, at u_max ≤ 0
+                wrong = _wrong_sign(j, wts[4], w)
                 if wrong > most:
                     release, most = j, wrong
         if release < 0:
-            clipped = False
-            break
+            return True
         fix[release] = 0
-    if clipped:
+    return False
+
+
+@njit(cache=True)
+def riccati(
+    x0: np.ndarray,
+    v: float,
+    zh: np.ndarray,
+    rh: np.ndarray,
+    wts: np.ndarray,
+    c: Consts,
+    w: Work,
+    warm: np.ndarray,
+    nwarm: int,
+) -> tuple[bool, int]:
+    """Solve the QP by Riccati recursions when no state bound is active: (solved, size of
+    the held set, which then replaces warm[:nwarm]).
+
+    Each pass solves the horizon with the held inputs on their bounds. From the
+    warm start's held set (the last sample's), a primal-dual active-set method
+    first: after a pass every free input outside the box is held on the bound it
+    crosses and every held input whose multiplier has the wrong sign (from the
+    costate, ∂J/∂u_j = 2(w_u u_j + (PB)ᵀx_{j+1} + Bᵀp)) is released, all at once;
+    a pass that changes nothing satisfies the KKT conditions on the input bounds.
+    That takes 1–3 passes where the set changes by many inputs (behind a dead
+    time a long stretch of the horizon meets u_min together), against one pass per
+    input for a primal method. It can cycle, so after _PDAS_PASSES a primal
+    active-set method takes over from the box-clipped iterate: it steps towards
+    each pass's optimum until a free input meets its bound (which is then held)
+    and releases one wrong-signed held input at an optimum inside the box, which
+    ends. When the KKT conditions hold and every predicted state lies within its
+    bounds, that is the QP's unique solution. About 5 k flops a pass against the
+    condensed solve's 40 k, and no refinement: it never forms the condensed
+    Hessian, whose condition number is about 1e12. Most steps have no active bound
+    or only input bounds (98 % of the test track's at the paper's weights); the
+    others go to the dual active-set method.
+    """
+    n = zh.shape[0]
+    fix, xp = w.iv[_RFIX], w.sx[_XP]
+    xlo, xhi, ulo, uhi = c.bounds[0:4], c.bounds[4:8], c.bounds[8], c.bounds[9]
+    for j in range(n):
+        fix[j] = 0
+    for i in range(nwarm):
+        if 0 <= warm[i] < 2 * n:
+            fix[warm[i] % n] = 1 if warm[i] < n else -1
+    solved = False
+    for _ in range(_PDAS_PASSES):
+        _riccati_pass(x0, v, zh, rh, wts, c, w)
+        if _exchange(n, ulo, uhi, wts[4], w) == 0:
+            solved = True
+            break
+    if not solved:
+        solved = _primal_active_set(x0, v, zh, rh, wts, c, w)
+    if not solved:
         return False, 0  # no optimum on the input bounds within the passes allowed
     for i in range(n):
         for r in range(4):
