@@ -151,23 +151,25 @@ def test_the_riccati_path_is_the_condensed_solution_on_the_input_bounds(
     states = fast.run(test_track, sim, P0).states
     data, consts = fast.drive_data(test_track, settings), fast.constants(settings)
     ric, dual = kernels.make_work(settings.horizon), kernels.make_work(settings.horizon)
+    lanes = kernels.make_lanes(settings.horizon)
     warm, nwarm = np.zeros(settings.horizon, dtype=np.int64), 0
     solved = held = 0
     for k in range(test_track.n_samples - 1):
         x0, args = states[k].copy(), (data.v[k], data.zh[k], data.rh[k], P0, consts)
-        ok, nwarm = kernels.riccati(x0, *args, ric, warm, nwarm)
+        ok, nwarm = kernels.riccati(x0, *args, ric, lanes, warm, nwarm)
         if not ok:
             continue
         solved += 1
         held += nwarm > 0
         status, m = kernels.plan(x0, *args, dual, np.zeros(settings.horizon, np.int64), 0)
         assert status == kernels.OPTIMAL
-        u_r, u_d = ric.fv[kernels.U, : settings.horizon], dual.fv[kernels.U, : settings.horizon]
+        u_r = kernels.lane_values(lanes, settings.horizon, kernels.LANE_U)
+        u_d = dual.fv[kernels.U, : settings.horizon]
         scale = max(1e-3, np.abs(u_d).max())
         assert abs(u_r[0] - u_d[0]) <= 1e-9 * scale  # the input applied
         # the plan's far end moves along directions H hardly sees (cond(H) ≈ 1e12)
         assert np.abs(u_r - u_d).max() <= 1e-7 * scale
-        kernels.riccati_derivative(settings.horizon, data.v[k], data.rh[k], consts, ric)
+        kernels.riccati_derivative(settings.horizon, data.v[k], data.rh[k], consts, ric, lanes, 0)
         kernels.derivative(m, settings.horizon, data.v[k], data.rh[k], P0, consts, dual)
         d_r, d_d = ric.fv[kernels.DERIV, :9], dual.fv[kernels.DERIV, :9]
         assert np.abs(d_r - d_d).max() <= 1e-6 * np.abs(d_d).max() + 1e-300
@@ -314,3 +316,46 @@ def test_an_infeasible_start_is_softened_and_reported(planted: DriveLog) -> None
     # step is 1e-3 (they agree to ~5e-6 of |∇J| there, and smaller steps resolve only noise)
     central = _central_log_gradient(drive, DEFAULT, P0, 1e-3)
     assert np.all(np.abs(gradient - central) <= 1e-4 * np.linalg.norm(gradient))
+
+
+def test_a_population_in_lockstep_is_bit_for_bit_its_lone_runs(
+    test_track: DriveLog, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """More weight sets than one lockstep group holds (a full group and a partial one).
+    Behind 0.03 s of dead time the held inputs change on about a fifth of the steps, so
+    sets continue alone from a copy of their lane; behind 0.1 s and the tight bounds,
+    sets leave the compiled loop for the reference planner at different samples, wait
+    for each other and diverge at different points. Each set's run, sensitivities and
+    failure are those of its lone run."""
+    from collections import Counter
+
+    from lattune_core.components.plants import Plant
+    from lattune_core.fast import kernels
+    from lattune_core.sim import Simulation
+
+    taken: list[int] = []
+    reference_step = fast._Runs.reference_step
+
+    def counted(runs: object, i: int) -> None:
+        taken.append(i)
+        reference_step(runs, i)
+
+    monkeypatch.setattr(fast._Runs, "reference_step", counted)
+    rng = np.random.default_rng(7)
+    cases = [
+        (test_track, Simulation(DEFAULT, Plant("delay_lag", 0.03, 0.02)), 0.5),
+        (starting_at(test_track, ACTIVE_OFFSET), Simulation(ACTIVE, Plant("delay_lag", 0.1, 0.1)),
+         1.5),
+    ]  # fmt: skip
+    for drive, sim, spread in cases:
+        sets = P0 * np.exp(rng.normal(0.0, spread, (kernels.LANES + 2, 5)))
+        taken.clear()
+        together = fast.run_many_with_sensitivities(drive, sim, sets)
+        per_set = Counter(taken)
+        if sim.planner == ACTIVE:
+            assert len(per_set) == len(sets) and len(set(per_set.values())) > 1
+        for w, (trace, sens) in zip(sets, together, strict=True):
+            alone, alone_sens = fast.run_with_sensitivities(drive, sim, w)
+            np.testing.assert_array_equal(trace.states, alone.states)
+            np.testing.assert_array_equal(sens, alone_sens)
+            assert trace.failure == alone.failure

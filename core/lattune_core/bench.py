@@ -2,16 +2,17 @@
 
 Measures, on the sample logs and on this machine, what the engine's speed
 targets are about: per-step and per-run time of both planner backends, exact
-vs central-difference gradients, one UKF pass, every tuner from p₀ to its own
-stop, and how a closed-loop run scales with drive length (time and peak memory,
-each length in a fresh process so the peaks do not mix), the import of a
-ROS 2 bag per recorded hour (``--only import`` runs that section alone), and one
-evaluation of a fleet of 200 drives serial, threaded and on Dask (:mod:`.bench_fleet`,
-``--only fleet``), and the Autoware MPC component's kernel, reference and 1 h tune
-(:mod:`.bench_autoware`, ``--only autoware``), lm's bytes per Jacobian, lm on Dask and
-a one-hour drive's peak memory (:mod:`.bench_lm`, ``--only lm``), and how fast the command and
-the app start (:mod:`.bench_startup`, ``--only startup``). Timings are medians of repeated runs;
-numba's compilation is done before any timing.
+vs central-difference gradients, a population of weight sets in one pass against
+lone runs (``--only batched``), one UKF pass, every tuner from p₀ to its own stop,
+and how a closed-loop run scales with drive length (time and peak memory, each
+length in a fresh process so the peaks do not mix), the import of a ROS 2 bag per
+recorded hour (``--only import`` runs that section alone), and one evaluation of a
+fleet of 200 drives serial, threaded and on Dask (:mod:`.bench_fleet`, ``--only
+fleet``), and the Autoware MPC component's kernel, reference and 1 h tune
+(:mod:`.bench_autoware`, ``--only autoware``), lm's bytes per Jacobian, lm on Dask
+and a one-hour drive's peak memory (:mod:`.bench_lm`, ``--only lm``), and how fast
+the command and the app start (:mod:`.bench_startup`, ``--only startup``). Timings
+are medians of repeated runs; numba's compilation is done before any timing.
 """
 
 from __future__ import annotations
@@ -190,7 +191,13 @@ def bench_models(drive: DriveLog, quick: bool) -> dict[str, Any]:
     return out
 
 
+POPULATION = 16  # issue 19's population size: per candidate-step against a lone run's step
+
+
 def bench_batched(drive: DriveLog, quick: bool) -> dict[str, Any]:
+    """19 weight sets run separately, in one pass on one thread and on all threads; and
+    the population goal: POPULATION sets in lockstep on one thread against the same sets
+    run one after another, timed in turn."""
     from . import fast
 
     rng = np.random.default_rng(0)
@@ -199,12 +206,28 @@ def bench_batched(drive: DriveLog, quick: bool) -> dict[str, Any]:
     separate = median_time(lambda: [fast.run(drive, SETTINGS, w) for w in weights], repeats)
     one_thread = median_time(lambda: fast.run_many(drive, SETTINGS, weights, threads=1), repeats)
     batched = median_time(lambda: fast.run_many(drive, SETTINGS, weights), repeats)
+    population = weights[:POPULATION]
+    medians = interleaved_medians(
+        {
+            "lone": lambda: [fast.run(drive, SETTINGS, w) for w in population],
+            "population": lambda: fast.run_many(drive, SETTINGS, population, threads=1),
+        },
+        3 if quick else 10,
+    )
+    candidate_steps = POPULATION * (drive.n_samples - 1)
     return {
         "weight_sets": len(weights),
         "separate_s": separate,
         "batched_one_thread_s": one_thread,
         "batched_s": batched,
         "speedup": separate / batched,
+        "population": {
+            "weight_sets": POPULATION,
+            "lone_us_per_step": 1e6 * medians["lone"] / candidate_steps,
+            "us_per_candidate_step": 1e6 * medians["population"] / candidate_steps,
+            "per_candidate_over_lone": medians["population"] / medians["lone"],
+            "target": 0.6,
+        },
     }
 
 
@@ -434,7 +457,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", type=Path, help="also write the figures to this file")
     parser.add_argument(
         "--only",
-        choices=["campaign", "global", "import", "fleet", "models", "autoware", "startup", "lm"],
+        choices=[
+            "campaign",
+            "global",
+            "import",
+            "fleet",
+            "models",
+            "batched",
+            "autoware",
+            "startup",
+            "lm",
+        ],
         help="run only this section (and print JSON)",
     )
     args = parser.parse_args(argv)
@@ -467,6 +500,7 @@ def main(argv: list[str] | None = None) -> int:
             "global": lambda: bench_global(planted, test_track),
             "fleet": lambda: bench_fleet(args.quick, log=lambda s: print(s, file=sys.stderr)),
             "models": lambda: bench_models(test_track, args.quick),
+            "batched": lambda: bench_batched(test_track, args.quick),
             "lm": lambda: bench_lm(test_track, args.quick),
         }
         section = sections[args.only]()
@@ -553,6 +587,11 @@ def report_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
          f"{g['max_rel_error']:.1e}"),
         (f"{b['weight_sets']} weight sets: separate, batched (1 thread), batched",
          f"{b['separate_s']:.2f} s, {b['batched_one_thread_s']:.2f} s, {b['batched_s']:.2f} s"),
+        (f"population of {b['population']['weight_sets']} sets in lockstep (1 thread): per "
+         "candidate-step, lone run's step, ratio (target ≤ 0.6×)",
+         f"{b['population']['us_per_candidate_step']:.2f} µs, "
+         f"{b['population']['lone_us_per_step']:.2f} µs, "
+         f"{b['population']['per_candidate_over_lone']:.2f}×"),
         ("one UKF pass (19 sigma points)", f"{r['ukf_pass_s']:.2f} s"),
     ]  # fmt: skip
     for key, log in (("tune", "test_track"), ("tune_planted", "planted")):

@@ -19,7 +19,9 @@ its KKT conditions hold and no state bound is active; that is about 5 k flops a
 pass, accurate without refinement,
 and 2 µs a step on the test track against 15.7 µs for the condensed solve. The
 rest (a state bound active, or no optimum in the passes allowed) go to the
-condensed dual method below, warm-started from the same working set.
+condensed dual method below, warm-started from the same working set. Up to
+LANES weight sets advance in lockstep and share each sample's first Riccati
+pass, one set per SIMD lane (:func:`closed_loops`).
 
 The condensed QP is solved in the reference's Jacobi-scaled variables x = U/D,
 D = diag(H)^(-1/2), by the Goldfarb–Idnani dual active-set method, warm-started
@@ -66,6 +68,19 @@ _NEG = 1e-12  # warm start: multipliers below −_NEG·scale leave the working s
 _KKT_DUAL = 1e-7  # final check on multipliers, relative (as in the reference's polish)
 _PDAS_PASSES = 8  # Riccati passes of the primal-dual active-set method before the primal one
 
+# The Riccati path's lanes: LANES weight sets side by side, quantity by quantity, in one
+# flat array (``make_lanes``). Stage i's block holds, each LANES wide: the gains K_i (4),
+# k_i, s_i, PB (4), Bᵀp, u_i, the predicted x_{i+1} (4) and the held flag (+1 at u_min,
+# −1 at u_max, 0 free). After the N blocks, the lanes' own: P (its upper triangle, 10),
+# p (4), x₀ (4) and the weights (5). Offsets that are constants apart let LLVM prove
+# the lanes independent and vectorise the loops over them.
+LANES = 16
+_LG, _LK, _LS, _LPB, _LBP, _LU, _LXP, _LFIX = 0, 4, 5, 6, 10, 11, 12, 16
+_NQ = 17
+_LPM, _LPV, _LX0, _LWT = 0, 10, 14, 18
+_NS = 23
+LANE_U = _LU  # read by tests
+
 # Compiled functions take few, packed arrays: numba's compile time grows with every
 # array passed, and per call every array costs a reference count.
 Consts = namedtuple("Consts", "toeplitz mats bounds")
@@ -82,7 +97,7 @@ Work = namedtuple("Work", "fm fv iv ca sx rm")
 Work.__doc__ = """Scratch of one QP solve, allocated once per run: N×N matrices ``fm``, float
 vectors ``fv``, int vectors ``iv`` (rows named by the constants below), candidate
 row normals ``ca`` (8N×N), N×4 state-shaped ``sx`` (free response, predicted X,
-double-double scratch, Riccati gains and response) and 4×4 ``rm`` (Riccati's P, PA, A)."""
+double-double scratch, the Riccati adjoint's response) and 4×4 ``rm`` (a step's A)."""
 
 # fm: scaled Hessian G, Householder vectors, R, QᵀG_FF Q, Cholesky factor of ZᵀG Z
 _G, _VR, _RR, _GT, _LO = range(5)
@@ -94,26 +109,25 @@ _G, _VR, _RR, _GT, _LO = range(5)
  _XFIX, _BETA, _T, _XI, _UG, _UB, _ZERO, _RHO, _RES) = range(24)  # fmt: skip
 # iv: candidates' global ids, global id → candidate, working set, fixed inputs (±1),
 # free inputs F, general rows' positions in the working set, candidate in working set
-# and the Riccati path's held inputs (+1 at u_min, −1 at u_max)
-_CID, _CMAP, _ACT, _FIXED, _FIDX, _GEN, _INACT, _RFIX = range(8)
+_CID, _CMAP, _ACT, _FIXED, _FIDX, _GEN, _INACT = range(7)
 # sx: free response, predicted X, X − R in double-double (hi, lo), double-double scratch,
-# Riccati gains K_i and the adjoint's state response Γŷ
-_FREE, _XP, _XDH, _XDL, _ACH, _ACL, _RK, _RY = range(8)
+# the Riccati adjoint's state response Γŷ
+_FREE, _XP, _XDH, _XDL, _ACH, _ACL, _RY = range(7)
 ACT, DSC, CNU, UACT, U, XP = _ACT, _DSC, _CNU, _UACT, _U, _XP  # read by solve_qp
 DERIV = _DERIV  # read by tests
 
 
 def make_work(n: int) -> Work:
     """Scratch for an N-input QP (at most 8N candidate state rows, 9 derivative entries)."""
-    iv = np.zeros((8, 10 * n), dtype=np.int64)
+    iv = np.zeros((7, 10 * n), dtype=np.int64)
     iv[_CMAP] = -1
     return Work(
         fm=np.zeros((5, n, n)),
         fv=np.zeros((24, max(8 * n, 9))),  # 8N candidate rows; DERIV has 9 entries
         iv=iv,
         ca=np.zeros((8 * n, n)),
-        sx=np.zeros((8, n, 4)),
-        rm=np.zeros((3, 4, 4)),
+        sx=np.zeros((7, n, 4)),
+        rm=np.zeros((1, 4, 4)),
     )
 
 
@@ -727,174 +741,332 @@ def plan(
 
 
 @njit(cache=True)
-def _riccati_pass(
-    x0: np.ndarray, v: float, zh: np.ndarray, rh: np.ndarray, wts: np.ndarray, c: Consts, w: Work
+def make_lanes(n: int) -> np.ndarray:
+    """Scratch of the Riccati path for LANES weight sets of an N-stage horizon (see _LG)."""
+    return np.zeros((n * _NQ + _NS) * LANES)
+
+
+def lane_values(lanes: np.ndarray, n: int, q: int, j: int = 0) -> np.ndarray:
+    """Per-stage quantity q (e.g. LANE_U) of lane j, over the horizon (for tests)."""
+    return lanes[q * LANES + j : n * _NQ * LANES : _NQ * LANES].copy()
+
+
+@njit(cache=True, error_model="numpy")
+def _lanes_start(nl: int, sv: np.ndarray, rn: np.ndarray) -> None:
+    """P = Q, p = −Q r_N for lanes 0..nl−1 (sv: the lanes' own block)."""
+    for j in range(nl):
+        sv[(_LPM + 0) * LANES + j] = sv[(_LWT + 0) * LANES + j]
+        sv[(_LPM + 1) * LANES + j] = 0.0
+        sv[(_LPM + 2) * LANES + j] = 0.0
+        sv[(_LPM + 3) * LANES + j] = 0.0
+        sv[(_LPM + 4) * LANES + j] = sv[(_LWT + 1) * LANES + j]
+        sv[(_LPM + 5) * LANES + j] = 0.0
+        sv[(_LPM + 6) * LANES + j] = 0.0
+        sv[(_LPM + 7) * LANES + j] = sv[(_LWT + 2) * LANES + j]
+        sv[(_LPM + 8) * LANES + j] = 0.0
+        sv[(_LPM + 9) * LANES + j] = sv[(_LWT + 3) * LANES + j]
+        sv[(_LPV + 0) * LANES + j] = -sv[(_LWT + 0) * LANES + j] * rn[0]
+        sv[(_LPV + 1) * LANES + j] = -sv[(_LWT + 1) * LANES + j] * rn[1]
+        sv[(_LPV + 2) * LANES + j] = -sv[(_LWT + 2) * LANES + j] * rn[2]
+        sv[(_LPV + 3) * LANES + j] = -sv[(_LWT + 3) * LANES + j] * rn[3]
+
+
+@njit(cache=True, error_model="numpy")
+def _lanes_stage(
+    nl: int,
+    blk: np.ndarray,
+    sv: np.ndarray,
+    last: bool,
+    ez: float,
+    r: np.ndarray,
+    a: tuple[float, float, float, float, float, float],
+    b: tuple[float, float, float, float],
+    ulo: float,
+    uhi: float,
 ) -> None:
-    """The horizon's optimum by a Riccati recursion with the inputs marked in w.iv[_RFIX]
-    (+1 at u_min, −1 at u_max) held on their bound.
+    """One backward Riccati stage for lanes 0..nl−1: the stage's gains into blk, P and p
+    of the stage before it into sv (unless ``last``). One lane per SIMD lane: the loop
+    body is straight-line code on per-lane locals, so LLVM vectorises it."""
+    a01, a02, a03, a12, a13, a23 = a
+    b0, b1, b2, b3 = b
+    r0, r1, r2, r3 = r[0], r[1], r[2], r[3]
+    for j in range(nl):
+        p00, p01 = sv[(_LPM + 0) * LANES + j], sv[(_LPM + 1) * LANES + j]
+        p02, p03 = sv[(_LPM + 2) * LANES + j], sv[(_LPM + 3) * LANES + j]
+        p11, p12 = sv[(_LPM + 4) * LANES + j], sv[(_LPM + 5) * LANES + j]
+        p13, p22 = sv[(_LPM + 6) * LANES + j], sv[(_LPM + 7) * LANES + j]
+        p23, p33 = sv[(_LPM + 8) * LANES + j], sv[(_LPM + 9) * LANES + j]
+        q0, q1 = sv[(_LPV + 0) * LANES + j], sv[(_LPV + 1) * LANES + j]
+        q2, q3 = sv[(_LPV + 2) * LANES + j], sv[(_LPV + 3) * LANES + j]
+        pb0 = p00 * b0 + p01 * b1 + p02 * b2 + p03 * b3
+        pb1 = p01 * b0 + p11 * b1 + p12 * b2 + p13 * b3
+        pb2 = p02 * b0 + p12 * b1 + p22 * b2 + p23 * b3
+        pb3 = p03 * b0 + p13 * b1 + p23 * b2 + p33 * b3
+        blk[(_LPB + 0) * LANES + j], blk[(_LPB + 1) * LANES + j] = pb0, pb1
+        blk[(_LPB + 2) * LANES + j], blk[(_LPB + 3) * LANES + j] = pb2, pb3
+        blk[_LBP * LANES + j] = b0 * q0 + b1 * q1 + b2 * q2 + b3 * q3
+        f = blk[_LFIX * LANES + j]
+        held = f != 0.0
+        ubar = (ulo if f > 0.0 else uhi) if held else 0.0
+        h0 = p00 * ez + q0 + pb0 * ubar
+        h1 = p01 * ez + q1 + pb1 * ubar
+        h2 = p02 * ez + q2 + pb2 * ubar
+        h3 = p03 * ez + q3 + pb3 * ubar
+        s = sv[(_LWT + 4) * LANES + j] + b0 * pb0 + b1 * pb1 + b2 * pb2 + b3 * pb3
+        blk[_LS * LANES + j] = s
+        bh = b0 * h0 + b1 * h1 + b2 * h2 + b3 * h3
+        g0 = 0.0 if held else pb0 / s  # K = (PB)ᵀA / s, A upper triangular
+        g1 = 0.0 if held else (pb0 * a01 + pb1) / s
+        g2 = 0.0 if held else (pb0 * a02 + pb1 * a12 + pb2) / s
+        g3 = 0.0 if held else (pb0 * a03 + pb1 * a13 + pb2 * a23 + pb3) / s
+        blk[(_LG + 0) * LANES + j], blk[(_LG + 1) * LANES + j] = g0, g1
+        blk[(_LG + 2) * LANES + j], blk[(_LG + 3) * LANES + j] = g2, g3
+        blk[_LK * LANES + j] = -ubar if held else bh / s
+        if last:
+            continue
+        bh = 0.0 if held else bh
+        # PA (its first column is P's), then P ← AᵀPA − s KᵀK + Q and p ← (A − BK)ᵀh − Q r
+        x01, x11 = p00 * a01 + p01, p01 * a01 + p11
+        x02 = p00 * a02 + p01 * a12 + p02
+        x12 = p01 * a02 + p11 * a12 + p12
+        x22 = p02 * a02 + p12 * a12 + p22
+        x03 = p00 * a03 + p01 * a13 + p02 * a23 + p03
+        x13 = p01 * a03 + p11 * a13 + p12 * a23 + p13
+        x23 = p02 * a03 + p12 * a13 + p22 * a23 + p23
+        x33 = p03 * a03 + p13 * a13 + p23 * a23 + p33
+        s0, s1, s2, s3 = s * g0, s * g1, s * g2, s * g3
+        sv[(_LPM + 0) * LANES + j] = p00 - s0 * g0 + sv[(_LWT + 0) * LANES + j]
+        sv[(_LPM + 1) * LANES + j] = x01 - s0 * g1
+        sv[(_LPM + 2) * LANES + j] = x02 - s0 * g2
+        sv[(_LPM + 3) * LANES + j] = x03 - s0 * g3
+        sv[(_LPM + 4) * LANES + j] = a01 * x01 + x11 - s1 * g1 + sv[(_LWT + 1) * LANES + j]
+        sv[(_LPM + 5) * LANES + j] = a01 * x02 + x12 - s1 * g2
+        sv[(_LPM + 6) * LANES + j] = a01 * x03 + x13 - s1 * g3
+        sv[(_LPM + 7) * LANES + j] = (
+            a02 * x02 + a12 * x12 + x22 - s2 * g2 + sv[(_LWT + 2) * LANES + j]
+        )
+        sv[(_LPM + 8) * LANES + j] = a02 * x03 + a12 * x13 + x23 - s2 * g3
+        sv[(_LPM + 9) * LANES + j] = (
+            a03 * x03 + a13 * x13 + a23 * x23 + x33 - s3 * g3 + sv[(_LWT + 3) * LANES + j]
+        )
+        sv[(_LPV + 0) * LANES + j] = h0 - g0 * bh - sv[(_LWT + 0) * LANES + j] * r0
+        sv[(_LPV + 1) * LANES + j] = a01 * h0 + h1 - g1 * bh - sv[(_LWT + 1) * LANES + j] * r1
+        sv[(_LPV + 2) * LANES + j] = (
+            a02 * h0 + a12 * h1 + h2 - g2 * bh - sv[(_LWT + 2) * LANES + j] * r2
+        )
+        sv[(_LPV + 3) * LANES + j] = (
+            a03 * h0 + a13 * h1 + a23 * h2 + h3 - g3 * bh - sv[(_LWT + 3) * LANES + j] * r3
+        )
+
+
+@njit(cache=True, error_model="numpy")
+def _lanes_forward(
+    nl: int,
+    src: np.ndarray,
+    blk: np.ndarray,
+    zi: float,
+    a: tuple[float, float, float, float, float, float],
+    b: tuple[float, float, float, float],
+) -> None:
+    """u_i = −K_i x_i − k_i and x_{i+1} into blk for lanes 0..nl−1, x_i from src
+    (the lanes' x₀, or the stage before's predicted state)."""
+    a01, a02, a03, a12, a13, a23 = a
+    b0, b1, b2, b3 = b
+    for j in range(nl):
+        y0, y1 = src[0 * LANES + j], src[1 * LANES + j]
+        y2, y3 = src[2 * LANES + j], src[3 * LANES + j]
+        ui = -(
+            blk[(_LG + 0) * LANES + j] * y0
+            + blk[(_LG + 1) * LANES + j] * y1
+            + blk[(_LG + 2) * LANES + j] * y2
+            + blk[(_LG + 3) * LANES + j] * y3
+        )
+        ui -= blk[_LK * LANES + j]
+        blk[_LU * LANES + j] = ui
+        blk[(_LXP + 0) * LANES + j] = y0 + a01 * y1 + a02 * y2 + a03 * y3 + b0 * ui - zi
+        blk[(_LXP + 1) * LANES + j] = y1 + a12 * y2 + a13 * y3 + b1 * ui
+        blk[(_LXP + 2) * LANES + j] = y2 + a23 * y3 + b2 * ui
+        blk[(_LXP + 3) * LANES + j] = y3 + b3 * ui
+
+
+@njit(cache=True, inline="always")
+def _step_model(v: float, ts: float) -> tuple[tuple[float, ...], tuple[float, float, float, float]]:
+    """The off-diagonal entries of A (a01, a02, a03, a12, a13, a23; its diagonal is 1) and B
+    of one planner step Ts at speed v."""
+    vt = v * ts
+    a = (vt, vt * v * ts / 2, vt * v * ts * ts / 6, vt, vt * ts / 2, ts)
+    b = (v * v * ts**4 / 24, v * ts**3 / 6, ts * ts / 2, ts)
+    return a, b
+
+
+@njit(cache=True)
+def _lanes_pass(
+    nl: int, ln: np.ndarray, v: float, zh: np.ndarray, rh: np.ndarray, c: Consts
+) -> None:
+    """The horizon's optimum by a Riccati recursion for lanes 0..nl−1 of ``ln``, each with
+    its own weights, x₀ and held inputs (_LFIX: +1 at u_min, −1 at u_max).
 
     With x_{i+1} = A x_i + B u_i + E z_i, Q = diag(w_d, w_θ, w_κ, w_κ̇) on x_1..x_N and
     w_u on u: backward from P = Q, p = −Q r_N, a free stage has s = w_u + BᵀPB,
     K = BᵀPA/s, k = Bᵀ(P E z + p)/s, P ← AᵀPA − s KᵀK + Q, p ← (A − BK)ᵀ(P E z + p) − Q r;
     a held one K = 0, k = −ū, P ← AᵀPA + Q, p ← Aᵀ(P E z + P B ū + p) − Q r. Forward,
-    u_i = −K_i x_i − k_i. U and the predicted X go where the active-set path puts
-    them; the gains, s and the costate terms PB, Bᵀp (for the held inputs'
-    multipliers) stay in w.
+    u_i = −K_i x_i − k_i. The stage blocks keep the gains, s, U, the predicted X and
+    the costate terms PB, Bᵀp (for the held inputs' multipliers).
     """
     n = zh.shape[0]
-    ts = c.bounds[10]
+    ts, ulo, uhi = c.bounds[10], c.bounds[8], c.bounds[9]
+    a, b = _step_model(v, ts)
     vt = v * ts
-    am, pm, pa = w.rm[2], w.rm[0], w.rm[1]
-    am[:] = 0.0
-    for r in range(4):
-        am[r, r] = 1.0
-    am[0, 1], am[0, 2], am[0, 3] = vt, vt * v * ts / 2, vt * v * ts * ts / 6
-    am[1, 2], am[1, 3], am[2, 3] = vt, vt * ts / 2, ts
-    b = (v * v * ts**4 / 24, v * ts**3 / 6, ts * ts / 2, ts)
-    gains, s_i, k_i, u, xp = w.sx[_RK], w.fv[_T], w.fv[_XI], w.fv[_U], w.sx[_XP]
-    pbs, bps, fix = w.sx[_ACL], w.fv[_RES], w.iv[_RFIX]
-    ulo, uhi = c.bounds[8], c.bounds[9]
-    pm[:] = 0.0
-    p = np.empty(4)
-    h = np.empty(4)
-    for r in range(4):
-        pm[r, r] = wts[r]
-        p[r] = -wts[r] * rh[n - 1, r]
-    wu = wts[4]
+    block = _NQ * LANES
+    sv = ln[n * block :]
+    _lanes_start(nl, sv, rh[n - 1])
     for i in range(n - 1, -1, -1):
-        ez = -vt * zh[i]
-        for r in range(4):
-            pbs[i, r] = pm[r, 0] * b[0] + pm[r, 1] * b[1] + pm[r, 2] * b[2] + pm[r, 3] * b[3]
-        bps[i] = b[0] * p[0] + b[1] * p[1] + b[2] * p[2] + b[3] * p[3]
-        pb = pbs[i]
-        held = fix[i] != 0
-        ubar = (ulo if fix[i] > 0 else uhi) if held else 0.0
-        for r in range(4):
-            h[r] = pm[r, 0] * ez + p[r] + pb[r] * ubar
-        s = wu + b[0] * pb[0] + b[1] * pb[1] + b[2] * pb[2] + b[3] * pb[3]
-        s_i[i] = s
-        if held:
-            for col in range(4):
-                gains[i, col] = 0.0
-            k_i[i] = -ubar
-        else:
-            for col in range(4):  # K = (PB)ᵀA / s, A upper triangular
-                acc = 0.0
-                for j in range(col + 1):
-                    acc += pb[j] * am[j, col]
-                gains[i, col] = acc / s
-            k_i[i] = (b[0] * h[0] + b[1] * h[1] + b[2] * h[2] + b[3] * h[3]) / s
-        if i == 0:
-            break
-        for r in range(4):  # PA
-            for col in range(4):
-                acc = 0.0
-                for j in range(col + 1):
-                    acc += pm[r, j] * am[j, col]
-                pa[r, col] = acc
-        for r in range(4):  # P ← AᵀPA − s KᵀK + Q (the upper half, mirrored)
-            for col in range(r, 4):
-                acc = 0.0
-                for j in range(r + 1):
-                    acc += am[j, r] * pa[j, col]
-                pm[r, col] = acc - s * gains[i, r] * gains[i, col]
-        for r in range(4):
-            for col in range(r):
-                pm[r, col] = pm[col, r]
-        bh = 0.0 if held else b[0] * h[0] + b[1] * h[1] + b[2] * h[2] + b[3] * h[3]
-        for r in range(4):  # p ← (A − BK)ᵀ h − Q r_i
-            acc = 0.0
-            for j in range(r + 1):
-                acc += am[j, r] * h[j]
-            p[r] = acc - gains[i, r] * bh - wts[r] * rh[i - 1, r]
-            pm[r, r] += wts[r]
-    x = (x0[0], x0[1], x0[2], x0[3])
-    for i in range(n):
-        ui = -(gains[i, 0] * x[0] + gains[i, 1] * x[1] + gains[i, 2] * x[2] + gains[i, 3] * x[3])
-        ui -= k_i[i]
-        u[i] = ui
-        x = (
-            x[0] + am[0, 1] * x[1] + am[0, 2] * x[2] + am[0, 3] * x[3] + b[0] * ui - vt * zh[i],
-            x[1] + am[1, 2] * x[2] + am[1, 3] * x[3] + b[1] * ui,
-            x[2] + am[2, 3] * x[3] + b[2] * ui,
-            x[3] + b[3] * ui,
-        )
-        for r in range(4):
-            xp[i, r] = x[r]
+        blk = ln[i * block : (i + 1) * block]
+        _lanes_stage(nl, blk, sv, i == 0, -vt * zh[i], rh[i - 1], a, b, ulo, uhi)
+    _lanes_forward(nl, sv[_LX0 * LANES :], ln[:block], vt * zh[0], a, b)
+    for i in range(1, n):
+        prev = ln[(i - 1) * block + _LXP * LANES : i * block]
+        _lanes_forward(nl, prev, ln[i * block : (i + 1) * block], vt * zh[i], a, b)
+
+
+@njit(cache=True, inline="always")
+def _at(ln: np.ndarray, i: int, q: int, j: int) -> int:
+    """Index of stage i's quantity q of lane j."""
+    return (i * _NQ + q) * LANES + j
 
 
 @njit(cache=True)
-def _wrong_sign(j: int, wu: float, w: Work) -> float:
-    """How far held input j's multiplier is on the wrong side (> 0: release it), from the
-    last pass's costate: at u_min ∂J/∂u_j ≥ 0, at u_max ≤ 0."""
-    u, xp, pbs, bps, fix = w.fv[_U], w.sx[_XP], w.sx[_ACL], w.fv[_RES], w.iv[_RFIX]
-    grad = wu * u[j] + bps[j]
+def _load_lane(
+    ln: np.ndarray, n: int, j: int, x0: np.ndarray, wts: np.ndarray, warm: np.ndarray, nwarm: int
+) -> None:
+    """Lane j's x₀, weights and held inputs (the warm start's input bounds)."""
+    sv = n * _NQ * LANES
     for r in range(4):
-        grad += pbs[j, r] * xp[j, r]
-    return -grad * fix[j]
+        ln[sv + (_LX0 + r) * LANES + j] = x0[r]
+    for r in range(5):
+        ln[sv + (_LWT + r) * LANES + j] = wts[r]
+    for i in range(n):
+        ln[_at(ln, i, _LFIX, j)] = 0.0
+    for i in range(nwarm):
+        if 0 <= warm[i] < 2 * n:
+            ln[_at(ln, warm[i] % n, _LFIX, j)] = 1.0 if warm[i] < n else -1.0
 
 
 @njit(cache=True)
-def _exchange(n: int, ulo: float, uhi: float, wu: float, w: Work) -> int:
-    """One primal-dual active-set update after a pass: hold each free input outside the
-    box, release each held input whose multiplier has the wrong sign; how many changed."""
-    u, fix = w.fv[_U], w.iv[_RFIX]
+def _copy_lane(src: np.ndarray, j: int, dst: np.ndarray) -> None:
+    """Everything of lane j of src into lane 0 of dst."""
+    for q in range(src.shape[0] // LANES):
+        dst[q * LANES] = src[q * LANES + j]
+
+
+@njit(cache=True)
+def _wrong_sign(ln: np.ndarray, n: int, j: int, i: int) -> float:
+    """How far lane j's held input i has its multiplier on the wrong side (> 0: release
+    it), from the last pass's costate, ∂J/∂u_i = 2(w_u u_i + (PB)ᵀx_{i+1} + Bᵀp): at
+    u_min ∂J/∂u ≥ 0, at u_max ≤ 0."""
+    wu = ln[(n * _NQ + _LWT + 4) * LANES + j]
+    grad = wu * ln[_at(ln, i, _LU, j)] + ln[_at(ln, i, _LBP, j)]
+    for r in range(4):
+        grad += ln[_at(ln, i, _LPB + r, j)] * ln[_at(ln, i, _LXP + r, j)]
+    return -grad * ln[_at(ln, i, _LFIX, j)]
+
+
+@njit(cache=True)
+def _exchange(ln: np.ndarray, n: int, j: int, ulo: float, uhi: float) -> int:
+    """One primal-dual active-set update of lane j after a pass: hold each free input
+    outside the box, release each held input whose multiplier has the wrong sign; how
+    many changed."""
     changed = 0
-    for j in range(n):
-        if fix[j] == 0:
-            if u[j] < ulo or u[j] > uhi:
-                fix[j] = 1 if u[j] < ulo else -1
+    for i in range(n):
+        fi, ui = _at(ln, i, _LFIX, j), ln[_at(ln, i, _LU, j)]
+        if ln[fi] == 0.0:
+            if ui < ulo or ui > uhi:
+                ln[fi] = 1.0 if ui < ulo else -1.0
                 changed += 1
-        elif _wrong_sign(j, wu, w) > 0.0:
-            fix[j] = 0
+        elif _wrong_sign(ln, n, j, i) > 0.0:
+            ln[fi] = 0.0
             changed += 1
     return changed
 
 
 @njit(cache=True)
 def _primal_active_set(
-    x0: np.ndarray, v: float, zh: np.ndarray, rh: np.ndarray, wts: np.ndarray, c: Consts, w: Work
+    ln: np.ndarray, v: float, zh: np.ndarray, rh: np.ndarray, c: Consts, uc: np.ndarray
 ) -> bool:
-    """The primal active-set method on the input bounds from the held set in w.iv[_RFIX]
-    (see :func:`riccati`); True at an optimum within 4N passes."""
+    """The primal active-set method on lane 0's input bounds from its held set (see
+    :func:`riccati`); True at an optimum within 4N passes. ``uc``: scratch of N."""
     n = zh.shape[0]
-    fix, u, uc = w.iv[_RFIX], w.fv[_U], w.fv[_X]
     ulo, uhi = c.bounds[8], c.bounds[9]
-    _riccati_pass(x0, v, zh, rh, wts, c, w)
-    for j in range(n):
-        uc[j] = u[j]
-        if fix[j] == 0 and (u[j] < ulo or u[j] > uhi):
-            fix[j] = 1 if u[j] < ulo else -1
-            uc[j] = ulo if u[j] < ulo else uhi
+    _lanes_pass(1, ln, v, zh, rh, c)
+    for i in range(n):
+        fi, ui = _at(ln, i, _LFIX, 0), ln[_at(ln, i, _LU, 0)]
+        uc[i] = ui
+        if ln[fi] == 0.0 and (ui < ulo or ui > uhi):
+            ln[fi] = 1.0 if ui < ulo else -1.0
+            uc[i] = ulo if ui < ulo else uhi
     for _ in range(4 * n):
-        _riccati_pass(x0, v, zh, rh, wts, c, w)
+        _lanes_pass(1, ln, v, zh, rh, c)
         alpha, block = 1.0, -1
-        for j in range(n):
-            if fix[j] == 0:
-                step = u[j] - uc[j]
-                if u[j] < ulo and step < 0.0 and (ulo - uc[j]) / step < alpha:
-                    alpha, block = (ulo - uc[j]) / step, j
-                elif u[j] > uhi and step > 0.0 and (uhi - uc[j]) / step < alpha:
-                    alpha, block = (uhi - uc[j]) / step, j
+        for i in range(n):
+            if ln[_at(ln, i, _LFIX, 0)] == 0.0:
+                ui = ln[_at(ln, i, _LU, 0)]
+                step = ui - uc[i]
+                if ui < ulo and step < 0.0 and (ulo - uc[i]) / step < alpha:
+                    alpha, block = (ulo - uc[i]) / step, i
+                elif ui > uhi and step > 0.0 and (uhi - uc[i]) / step < alpha:
+                    alpha, block = (uhi - uc[i]) / step, i
         if block >= 0:
-            for j in range(n):
-                if fix[j] == 0:
-                    uc[j] += alpha * (u[j] - uc[j])
-            fix[block] = 1 if u[block] < ulo else -1
-            uc[block] = ulo if fix[block] > 0 else uhi
+            for i in range(n):
+                if ln[_at(ln, i, _LFIX, 0)] == 0.0:
+                    uc[i] += alpha * (ln[_at(ln, i, _LU, 0)] - uc[i])
+            lower = ln[_at(ln, block, _LU, 0)] < ulo
+            ln[_at(ln, block, _LFIX, 0)] = 1.0 if lower else -1.0
+            uc[block] = ulo if lower else uhi
             continue
-        for j in range(n):
-            uc[j] = u[j]
+        for i in range(n):
+            uc[i] = ln[_at(ln, i, _LU, 0)]
         release, most = -1, 0.0
-        for j in range(n):
-            if fix[j] != 0:
-                wrong = _wrong_sign(j, wts[4], w)
+        for i in range(n):
+            if ln[_at(ln, i, _LFIX, 0)] != 0.0:
+                wrong = _wrong_sign(ln, n, 0, i)
                 if wrong > most:
-                    release, most = j, wrong
+                    release, most = i, wrong
         if release < 0:
             return True
-        fix[release] = 0
+        ln[_at(ln, release, _LFIX, 0)] = 0.0
     return False
+
+
+@njit(cache=True)
+def _settle(
+    ln: np.ndarray, v: float, zh: np.ndarray, rh: np.ndarray, c: Consts, uc: np.ndarray
+) -> bool:
+    """Lane 0 after a first pass whose exchange changed its held set: the primal-dual
+    passes left, then the primal method; True at an optimum on the input bounds."""
+    n = zh.shape[0]
+    for _ in range(_PDAS_PASSES - 1):
+        _lanes_pass(1, ln, v, zh, rh, c)
+        if _exchange(ln, n, 0, c.bounds[8], c.bounds[9]) == 0:
+            return True
+    return _primal_active_set(ln, v, zh, rh, c, uc)
+
+
+@njit(cache=True)
+def _accept(ln: np.ndarray, n: int, j: int, c: Consts, warm: np.ndarray) -> int:
+    """Lane j's solution on the input bounds, if every predicted state lies within its
+    bounds: the held set into warm and its size; −1 if a state bound is violated."""
+    for i in range(n):
+        for r in range(4):
+            x = ln[_at(ln, i, _LXP + r, j)]
+            if not c.bounds[r] <= x <= c.bounds[4 + r]:
+                return -1
+    m = 0
+    for i in range(n):
+        f = ln[_at(ln, i, _LFIX, j)]
+        if f != 0.0:
+            warm[m] = i if f > 0.0 else n + i
+            m += 1
+    return m
 
 
 @njit(cache=True)
@@ -906,99 +1078,80 @@ def riccati(
     wts: np.ndarray,
     c: Consts,
     w: Work,
+    ln: np.ndarray,
     warm: np.ndarray,
     nwarm: int,
 ) -> tuple[bool, int]:
-    """Solve the QP by Riccati recursions when no state bound is active: (solved, size of
-    the held set, which then replaces warm[:nwarm]).
+    """Solve the QP by Riccati recursions in lane 0 of ``ln`` when no state bound is
+    active: (solved, size of the held set, which then replaces warm[:nwarm]).
 
     Each pass solves the horizon with the held inputs on their bounds. From the
     warm start's held set (the last sample's), a primal-dual active-set method
     first: after a pass every free input outside the box is held on the bound it
     crosses and every held input whose multiplier has the wrong sign (from the
-    costate, ∂J/∂u_j = 2(w_u u_j + (PB)ᵀx_{j+1} + Bᵀp)) is released, all at once;
-    a pass that changes nothing satisfies the KKT conditions on the input bounds.
-    That takes 1–3 passes where the set changes by many inputs (behind a dead
-    time a long stretch of the horizon meets u_min together), against one pass per
-    input for a primal method. It can cycle, so after _PDAS_PASSES a primal
-    active-set method takes over from the box-clipped iterate: it steps towards
-    each pass's optimum until a free input meets its bound (which is then held)
-    and releases one wrong-signed held input at an optimum inside the box, which
-    ends. When the KKT conditions hold and every predicted state lies within its
-    bounds, that is the QP's unique solution. About 5 k flops a pass against the
-    condensed solve's 40 k, and no refinement: it never forms the condensed
-    Hessian, whose condition number is about 1e12. Most steps have no active bound
-    or only input bounds (98 % of the test track's at the paper's weights); the
-    others go to the dual active-set method.
+    costate) is released, all at once; a pass that changes nothing satisfies the
+    KKT conditions on the input bounds. That takes 1–3 passes where the set changes
+    by many inputs (behind a dead time a long stretch of the horizon meets u_min
+    together), against one pass per input for a primal method. It can cycle, so
+    after _PDAS_PASSES a primal active-set method takes over from the box-clipped
+    iterate: it steps towards each pass's optimum until a free input meets its
+    bound (which is then held) and releases one wrong-signed held input at an
+    optimum inside the box, which ends. When the KKT conditions hold and every
+    predicted state lies within its bounds, that is the QP's unique solution.
+    About 5 k flops a pass against the condensed solve's 40 k, and no refinement:
+    it never forms the condensed Hessian, whose condition number is about 1e12.
+    Most steps have no active bound or only input bounds (98 % of the test track's
+    at the paper's weights); the others go to the dual active-set method.
+    :func:`closed_loops` takes the first pass for LANES weight sets at once.
     """
     n = zh.shape[0]
-    fix, xp = w.iv[_RFIX], w.sx[_XP]
-    xlo, xhi, ulo, uhi = c.bounds[0:4], c.bounds[4:8], c.bounds[8], c.bounds[9]
-    for j in range(n):
-        fix[j] = 0
-    for i in range(nwarm):
-        if 0 <= warm[i] < 2 * n:
-            fix[warm[i] % n] = 1 if warm[i] < n else -1
-    solved = False
-    for _ in range(_PDAS_PASSES):
-        _riccati_pass(x0, v, zh, rh, wts, c, w)
-        if _exchange(n, ulo, uhi, wts[4], w) == 0:
-            solved = True
-            break
-    if not solved:
-        solved = _primal_active_set(x0, v, zh, rh, wts, c, w)
-    if not solved:
+    _load_lane(ln, n, 0, x0, wts, warm, nwarm)
+    _lanes_pass(1, ln, v, zh, rh, c)
+    changed = _exchange(ln, n, 0, c.bounds[8], c.bounds[9])
+    if changed and not _settle(ln, v, zh, rh, c, w.fv[_X]):
         return False, 0  # no optimum on the input bounds within the passes allowed
-    for i in range(n):
-        for r in range(4):
-            if not xlo[r] <= xp[i, r] <= xhi[r]:
-                return False, 0
-    m = 0
-    for j in range(n):
-        if fix[j] != 0:
-            warm[m] = j if fix[j] > 0 else n + j
-            m += 1
-    return True, m
+    m = _accept(ln, n, 0, c, warm)
+    return m >= 0, max(m, 0)
 
 
 @njit(cache=True)
-def riccati_derivative(n: int, v: float, rh: np.ndarray, c: Consts, w: Work) -> None:
-    """DERIV = [du₀/dx₀, du₀/dp] of a :func:`riccati` solution, on its held inputs.
+def riccati_derivative(n: int, v: float, rh: np.ndarray, c: Consts, w: Work, ln: np.ndarray,
+                       j: int) -> None:  # fmt: skip
+    """DERIV = [du₀/dx₀, du₀/dp] of lane j's Riccati solution, on its held inputs.
 
     du₀/dx₀ = −K₀. For the weights, the adjoint ŷ = H_F⁻¹e₀ is the horizon's own
     optimal response to a unit linear term on u₀: ŷ₀ = 1/(2 s₀), then ŷ_i = −K_i x_i
     from x₁ = B ŷ₀ (0 where an input is held: K_i = 0); du₀/dw_c = −2 (Γ_c ŷ)ᵀ(X_c − R_c)
     and du₀/dw_u = −2 ŷᵀU, as :func:`derivative` has them on a working set.
     """
-    deriv, gains, u, xp, gy = w.fv[_DERIV], w.sx[_RK], w.fv[_U], w.sx[_XP], w.sx[_RY]
-    if w.iv[_RFIX, 0] != 0:
+    deriv, gy = w.fv[_DERIV], w.sx[_RY]
+    if ln[_at(ln, 0, _LFIX, j)] != 0.0:
         deriv[:] = 0.0
         return  # u₀ sits on its bound: locally constant
-    am = w.rm[2]
-    ts = c.bounds[10]
-    b = (v * v * ts**4 / 24, v * ts**3 / 6, ts * ts / 2, ts)
-    yi = 1.0 / (2.0 * w.fv[_T, 0])
-    acc_u = yi * u[0]
+    (a01, a02, a03, a12, a13, a23), b = _step_model(v, c.bounds[10])
+    yi = 1.0 / (2.0 * ln[_at(ln, 0, _LS, j)])
+    acc_u = yi * ln[_at(ln, 0, _LU, j)]
     x = (b[0] * yi, b[1] * yi, b[2] * yi, b[3] * yi)
     for i in range(n):
         for r in range(4):
             gy[i, r] = x[r]
         if i == n - 1:
             break
-        yi = -(gains[i + 1, 0] * x[0] + gains[i + 1, 1] * x[1] + gains[i + 1, 2] * x[2]
-               + gains[i + 1, 3] * x[3])  # fmt: skip
-        acc_u += yi * u[i + 1]
+        g = _at(ln, i + 1, _LG, j)
+        yi = -(ln[g] * x[0] + ln[g + LANES] * x[1] + ln[g + 2 * LANES] * x[2]
+               + ln[g + 3 * LANES] * x[3])  # fmt: skip
+        acc_u += yi * ln[_at(ln, i + 1, _LU, j)]
         x = (
-            x[0] + am[0, 1] * x[1] + am[0, 2] * x[2] + am[0, 3] * x[3] + b[0] * yi,
-            x[1] + am[1, 2] * x[2] + am[1, 3] * x[3] + b[1] * yi,
-            x[2] + am[2, 3] * x[3] + b[2] * yi,
+            x[0] + a01 * x[1] + a02 * x[2] + a03 * x[3] + b[0] * yi,
+            x[1] + a12 * x[2] + a13 * x[3] + b[1] * yi,
+            x[2] + a23 * x[3] + b[2] * yi,
             x[3] + b[3] * yi,
         )
     for r in range(4):
-        deriv[r] = -gains[0, r]
+        deriv[r] = -ln[_at(ln, 0, _LG + r, j)]
         acc = 0.0
         for i in range(n):
-            acc += gy[i, r] * (xp[i, r] - rh[i, r])
+            acc += gy[i, r] * (ln[_at(ln, i, _LXP + r, j)] - rh[i, r])
         deriv[4 + r] = -2.0 * acc
     deriv[8] = -2.0 * acc_u
 
@@ -1261,73 +1414,143 @@ def closed_loops(
     the planner's [d, θ, κ_p, κ̇_p], ``actual`` (m×n×2) the vehicle's κ_a, κ̇_a with
     their sensitivities in ``sens_actual``, and ``dus`` (m×n×P) keeps each step's
     dU₀/dθ for the commands the delay reaches back to.
+
+    Up to LANES sets advance in lockstep, sample by sample: one Riccati pass solves
+    all their QPs at once, a set per SIMD lane, and a set whose QP needs more (held
+    inputs changing, a state bound) continues alone from a copy of its lane. The
+    arithmetic of each lane is that of a lone run, so every set's run is bit-for-bit
+    the same in any company.
     """
     n_steps, horizon = v.shape[0] - 1, zh.shape[1]
-    a, b, e = np.empty((4, 4)), np.empty(4), np.empty(4)
     scheduled = wts.shape[1] > 1
-    lagged = plant.kind == 1
-    dv = np.empty(sens.shape[3])
-    nxt = np.empty(4)
-    scratch = np.empty(4)
-    for i in range(wts.shape[0]):
-        status[i] = OPTIMAL
-        k = kstart[i]
-        while k < n_steps:
-            ks = k if scheduled else 0
-            p = wts[i, ks]
-            x = states[i, k]
-            free, m = riccati(x, v[k], zh[k], rh[k], p, c, w, warm[i], nwarm[i])
-            if free:  # no state bound active: solved on the input bounds
-                nwarm[i] = m
-            else:
-                st, m = plan(x, v[k], zh[k], rh[k], p, c, w, warm[i], nwarm[i])
-                nwarm[i] = m
-                if st != OPTIMAL:
-                    status[i] = st
-                    nwarm[i] = 0
-                    break
-            u0 = w.fv[_U, 0]
-            inputs[i, k] = u0
-            if want_sens:
-                if free:
-                    riccati_derivative(horizon, v[k], rh[k], c, w)
-                else:
-                    derivative(m, horizon, v[k], rh[k], p, c, w)
-                _input_sensitivity(w.fv[_DERIV], sens[i, k], fac[i, ks], dv)
-            _step_matrices(v[k], dt[k], a, b, e)
-            if lagged:
-                limited = _plant_step(
-                    i, k, x, dt[k], v[k], zs[k], states, inputs, actual, plant, nxt
-                )
-                for r in range(2, 4):  # the plan's κ_p, κ̇_p: the planner's own model
-                    acc = b[r] * u0 + e[r] * zs[k]
-                    for col in range(4):
-                        acc += a[r, col] * x[col]
-                    states[i, k + 1, r] = acc
-                states[i, k + 1, 0], states[i, k + 1, 1] = nxt[0], nxt[1]
-                actual[i, k + 1, 0], actual[i, k + 1, 1] = nxt[2], nxt[3]
-                if want_sens:
-                    dus[i, k] = dv
-                    _plant_sensitivity(
-                        i, k, dt[k], v[k], limited, sens, sens_actual, dus, plant, states,
-                        inputs, actual, scratch,
-                    )  # fmt: skip
-                    for col in range(dv.shape[0]):
-                        for r in range(2, 4):
-                            acc = b[r] * dv[col]
-                            for kk in range(4):
-                                acc += a[r, kk] * sens[i, k, kk, col]
-                            sens[i, k + 1, r, col] = acc
-            else:
-                for r in range(4):
-                    acc = b[r] * u0 + e[r] * zs[k]
-                    for col in range(4):
-                        acc += a[r, col] * x[col]
-                    states[i, k + 1, r] = acc
-                if want_sens:
-                    _propagate(a, b, dv, sens[i, k], sens[i, k + 1])
-            k += 1
-            if abs(states[i, k, 0]) > c.bounds[11]:
-                status[i] = DIVERGED
+    ln, one = make_lanes(horizon), make_lanes(horizon)
+    sc = np.empty((5, max(4, sens.shape[3])))
+    running = np.zeros(LANES, dtype=np.bool_)
+    zero = np.zeros(4)
+    for g in range(0, wts.shape[0], LANES):  # sets g..g+nl−1 in the lanes of ln
+        nl = min(LANES, wts.shape[0] - g)
+        for j in range(nl):
+            status[g + j] = OPTIMAL
+            running[j] = kstart[g + j] < n_steps
+            _load_lane(ln, horizon, j, zero, wts[g + j, 0], warm[g + j], 0)  # idle lanes' values
+        while True:
+            k = n_steps
+            for j in range(nl):
+                if running[j]:
+                    k = min(k, kstart[g + j])
+            if k == n_steps:
                 break
-        kstart[i] = k
+            ks = k if scheduled else 0
+            for j in range(nl):
+                i = g + j
+                if running[j] and kstart[i] == k:
+                    _load_lane(ln, horizon, j, states[i, k], wts[i, ks], warm[i], nwarm[i])
+            _lanes_pass(nl, ln, v[k], zh[k], rh[k], c)
+            for j in range(nl):
+                i = g + j
+                if not (running[j] and kstart[i] == k):
+                    continue
+                src, sj = ln, j
+                free = _exchange(ln, horizon, j, c.bounds[8], c.bounds[9]) == 0
+                if not free:
+                    if nl > 1:
+                        _copy_lane(ln, j, one)
+                        src, sj = one, 0
+                    free = _settle(src, v[k], zh[k], rh[k], c, w.fv[_X])
+                m = _accept(src, horizon, sj, c, warm[i]) if free else -1
+                if m >= 0:  # no state bound active: solved on the input bounds
+                    nwarm[i] = m
+                    u0 = src[_at(src, 0, _LU, sj)]
+                else:
+                    free = False
+                    st, m = plan(states[i, k], v[k], zh[k], rh[k], wts[i, ks], c, w, warm[i],
+                                 nwarm[i])  # fmt: skip
+                    nwarm[i] = m
+                    if st != OPTIMAL:
+                        status[i] = st
+                        nwarm[i] = 0
+                        running[j] = False
+                        continue
+                    u0 = w.fv[_U, 0]
+                if not _take_step(i, k, ks, u0, free, m, src, sj, sc, states, inputs, sens,
+                                  want_sens, v, dt, rh, zs, wts, fac, c, w, plant, dus, actual,
+                                  sens_actual):  # fmt: skip
+                    status[i] = DIVERGED
+                    running[j] = False
+                kstart[i] = k + 1
+                if kstart[i] >= n_steps:
+                    running[j] = False
+
+
+@njit(cache=True)
+def _take_step(
+    i: int,
+    k: int,
+    ks: int,
+    u0: float,
+    free: bool,
+    m: int,
+    ln: np.ndarray,
+    j: int,
+    sc: np.ndarray,
+    states: np.ndarray,
+    inputs: np.ndarray,
+    sens: np.ndarray,
+    want_sens: bool,
+    v: np.ndarray,
+    dt: np.ndarray,
+    rh: np.ndarray,
+    zs: np.ndarray,
+    wts: np.ndarray,
+    fac: np.ndarray,
+    c: Consts,
+    w: Work,
+    plant: PlantArrays,
+    dus: np.ndarray,
+    actual: np.ndarray,
+    sens_actual: np.ndarray,
+) -> bool:
+    """Set i's step k with input u₀ (from lane j of ``ln`` if ``free``, else from the
+    condensed solve on working set m in ``w``): the plant, and the sensitivities if
+    wanted. False when the step leaves the corridor."""
+    horizon = rh.shape[1]
+    a, b, e, nxt, dv = w.rm[0], sc[0], sc[1], sc[2], sc[4, : sens.shape[3]]
+    x = states[i, k]
+    inputs[i, k] = u0
+    if want_sens:
+        if free:
+            riccati_derivative(horizon, v[k], rh[k], c, w, ln, j)
+        else:
+            derivative(m, horizon, v[k], rh[k], wts[i, ks], c, w)
+        _input_sensitivity(w.fv[_DERIV], sens[i, k], fac[i, ks], dv)
+    _step_matrices(v[k], dt[k], a, b, e)
+    if plant.kind == 1:
+        limited = _plant_step(i, k, x, dt[k], v[k], zs[k], states, inputs, actual, plant, nxt)
+        for r in range(2, 4):  # the plan's κ_p, κ̇_p: the planner's own model
+            acc = b[r] * u0 + e[r] * zs[k]
+            for col in range(4):
+                acc += a[r, col] * x[col]
+            states[i, k + 1, r] = acc
+        states[i, k + 1, 0], states[i, k + 1, 1] = nxt[0], nxt[1]
+        actual[i, k + 1, 0], actual[i, k + 1, 1] = nxt[2], nxt[3]
+        if want_sens:
+            dus[i, k] = dv
+            _plant_sensitivity(
+                i, k, dt[k], v[k], limited, sens, sens_actual, dus, plant, states,
+                inputs, actual, sc[3],
+            )  # fmt: skip
+            for col in range(dv.shape[0]):
+                for r in range(2, 4):
+                    acc = b[r] * dv[col]
+                    for kk in range(4):
+                        acc += a[r, kk] * sens[i, k, kk, col]
+                    sens[i, k + 1, r, col] = acc
+    else:
+        for r in range(4):
+            acc = b[r] * u0 + e[r] * zs[k]
+            for col in range(4):
+                acc += a[r, col] * x[col]
+            states[i, k + 1, r] = acc
+        if want_sens:
+            _propagate(a, b, dv, sens[i, k], sens[i, k + 1])
+    return abs(states[i, k + 1, 0]) <= c.bounds[11]
