@@ -97,7 +97,7 @@ Work = namedtuple("Work", "fm fv iv ca sx rm")
 Work.__doc__ = """Scratch of one QP solve, allocated once per run: N×N matrices ``fm``, float
 vectors ``fv``, int vectors ``iv`` (rows named by the constants below), candidate
 row normals ``ca`` (8N×N), N×4 state-shaped ``sx`` (free response, predicted X,
-double-double scratch, the Riccati adjoint's response) and 4×4 ``rm`` (a step's A)."""
+double-double scratch) and 4×4 ``rm`` (a step's A)."""
 
 # fm: scaled Hessian G, Householder vectors, R, QᵀG_FF Q, Cholesky factor of ZᵀG Z
 _G, _VR, _RR, _GT, _LO = range(5)
@@ -110,9 +110,8 @@ _G, _VR, _RR, _GT, _LO = range(5)
 # iv: candidates' global ids, global id → candidate, working set, fixed inputs (±1),
 # free inputs F, general rows' positions in the working set, candidate in working set
 _CID, _CMAP, _ACT, _FIXED, _FIDX, _GEN, _INACT = range(7)
-# sx: free response, predicted X, X − R in double-double (hi, lo), double-double scratch,
-# the Riccati adjoint's state response Γŷ
-_FREE, _XP, _XDH, _XDL, _ACH, _ACL, _RY = range(7)
+# sx: free response, predicted X, X − R in double-double (hi, lo), double-double scratch
+_FREE, _XP, _XDH, _XDL, _ACH, _ACL = range(6)
 ACT, DSC, CNU, UACT, U, XP = _ACT, _DSC, _CNU, _UACT, _U, _XP  # read by solve_qp
 DERIV = _DERIV  # read by tests
 
@@ -126,7 +125,7 @@ def make_work(n: int) -> Work:
         fv=np.zeros((24, max(8 * n, 9))),  # 8N candidate rows; DERIV has 9 entries
         iv=iv,
         ca=np.zeros((8 * n, n)),
-        sx=np.zeros((7, n, 4)),
+        sx=np.zeros((6, n, 4)),
         rm=np.zeros((1, 4, 4)),
     )
 
@@ -1124,7 +1123,7 @@ def riccati_derivative(n: int, v: float, rh: np.ndarray, c: Consts, w: Work, ln:
     from x₁ = B ŷ₀ (0 where an input is held: K_i = 0); du₀/dw_c = −2 (Γ_c ŷ)ᵀ(X_c − R_c)
     and du₀/dw_u = −2 ŷᵀU, as :func:`derivative` has them on a working set.
     """
-    deriv, gy = w.fv[_DERIV], w.sx[_RY]
+    deriv = w.fv[_DERIV]
     if ln[_at(ln, 0, _LFIX, j)] != 0.0:
         deriv[:] = 0.0
         return  # u₀ sits on its bound: locally constant
@@ -1132,9 +1131,13 @@ def riccati_derivative(n: int, v: float, rh: np.ndarray, c: Consts, w: Work, ln:
     yi = 1.0 / (2.0 * ln[_at(ln, 0, _LS, j)])
     acc_u = yi * ln[_at(ln, 0, _LU, j)]
     x = (b[0] * yi, b[1] * yi, b[2] * yi, b[3] * yi)
+    e0 = e1 = e2 = e3 = 0.0  # Σ_i (Γ_c ŷ)_i (X_c − R_c)_i, i ascending
     for i in range(n):
-        for r in range(4):
-            gy[i, r] = x[r]
+        xp = _at(ln, i, _LXP, j)
+        e0 += x[0] * (ln[xp] - rh[i, 0])
+        e1 += x[1] * (ln[xp + LANES] - rh[i, 1])
+        e2 += x[2] * (ln[xp + 2 * LANES] - rh[i, 2])
+        e3 += x[3] * (ln[xp + 3 * LANES] - rh[i, 3])
         if i == n - 1:
             break
         g = _at(ln, i + 1, _LG, j)
@@ -1149,10 +1152,7 @@ def riccati_derivative(n: int, v: float, rh: np.ndarray, c: Consts, w: Work, ln:
         )
     for r in range(4):
         deriv[r] = -ln[_at(ln, 0, _LG + r, j)]
-        acc = 0.0
-        for i in range(n):
-            acc += gy[i, r] * (ln[_at(ln, i, _LXP + r, j)] - rh[i, r])
-        deriv[4 + r] = -2.0 * acc
+    deriv[4], deriv[5], deriv[6], deriv[7] = -2.0 * e0, -2.0 * e1, -2.0 * e2, -2.0 * e3
     deriv[8] = -2.0 * acc_u
 
 
