@@ -129,8 +129,9 @@ def _smoothing_spline(
     ``smoothing`` > 0 is the wavelength (m) the spline passes at half amplitude:
     with points every h, Σ(yᵢ − f)² + λ∫f''² filters a wave of angular frequency ω
     by 1 / (1 + λhω⁴), so λ = (L / 2π)⁴ / h. ``smoothing`` = 0 leaves λ to
-    generalised cross-validation on the data (SciPy's default): a clean path is
-    then interpolated, a noisy one smoothed as far as its noise asks.
+    generalised cross-validation on the data (SciPy's criterion, evaluated by
+    :func:`~lattune_core.io.gcv.gcv_lambda`): a clean path is then interpolated,
+    a noisy one smoothed as far as its noise asks.
     """
     if len(u) < _SPLINE_MIN_POINTS:
         return CubicSpline(u, values)
@@ -138,7 +139,9 @@ def _smoothing_spline(
         spacing = float(np.median(np.diff(u)))
         lam = (smoothing / (2 * np.pi)) ** 4 / spacing
         return make_smoothing_spline(u, values, lam=lam)
-    return make_smoothing_spline(u, values)
+    from .gcv import gcv_lambda  # numba: loaded with the first spline fitted
+
+    return make_smoothing_spline(u, values, lam=gcv_lambda(u, values))
 
 
 _SPLINE_MIN_POINTS = 5  # make_smoothing_spline needs five; fewer are interpolated
