@@ -121,7 +121,9 @@ def gauss_newton_covariance(
     rows = np.ones(r.size, dtype=bool) if informative is None else np.asarray(informative)
     r_i, j_i = r[rows], jac[rows]
     k = jac.shape[1]
-    _, s, vt = np.linalg.svd(j_i, full_matrices=True)
+    # Vᵀ whole (k×k) but U only as wide as the rows' rank can be: a full U is M×M, 137 GiB
+    # for the 135 357 rows of a one-hour drive, so the report failed on every long drive.
+    _, s, vt = np.linalg.svd(j_i, full_matrices=len(j_i) < k)
     s = np.concatenate([s, np.zeros(k - s.size)])
     rank = int(np.sum(s > RANK_RTOL * s[0])) if s.size and s[0] > 0 else 0
     v_r, null = vt[:rank].T, vt[rank:].T
