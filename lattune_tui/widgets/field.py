@@ -1,12 +1,20 @@
-"""The app's text input: an Input that leaves ``?`` to the help key.
+"""The app's text input: an Input that leaves ``?`` to the help key and keeps keys in order.
 
 Textual lets a focused Input take every printable key, even one an app binds
 with priority, so ``?`` was typed into the field instead of opening help. No
 number, path or name the app asks for needs a ``?``.
+
+An Input's own bindings (Backspace, Ctrl+U, the arrows) ran where Textual runs
+every non-priority binding: at the App, after the key had bubbled up through
+each of the field's containers, while a typed character is inserted by the field
+at once. Keys that came in a burst (fast typing, a held Backspace) were then
+applied out of order: Backspaces sent before ``/tmp/x/out/tt.yaml`` deleted its
+last characters instead of the old text. A field runs its own bindings itself.
 """
 
 from __future__ import annotations
 
+from textual import events
 from textual.widgets import Input
 
 HELP_CHARACTER = "?"
@@ -17,3 +25,16 @@ class Field(Input):
 
     def check_consume_key(self, key: str, character: str | None) -> bool:
         return character != HELP_CHARACTER and super().check_consume_key(key, character)
+
+    async def _on_key(self, event: events.Key) -> None:
+        """A key the field binds acts here, in turn with the characters around it.
+
+        Textual then calls Input's own handler, which types a printable key.
+        """
+        if event.is_printable:
+            return
+        active = self.screen.active_bindings.get(event.key)
+        if active is not None and active.node is self and active.enabled:
+            event.stop()
+            event.prevent_default()
+            await self.run_action(active.binding.action)
