@@ -181,8 +181,11 @@ existing file is replaced only after you confirm. Escape goes back without writi
     def _sync(self) -> None:
         """Match the format buttons, the node field and the preview to the path's extension."""
         chosen = self._format()
-        # Press the one that applies; the RadioSet releases the others.
-        self.query_one(f"#format-{chosen}", RadioButton).value = True
+        # Press the one that applies; the RadioSet releases the others. Its Changed is not
+        # sent: it would arrive after keys typed meanwhile, and _format_chosen would take
+        # the mirror's move for the user's choice and rewrite the path under the typing.
+        with self.prevent(RadioSet.Changed):
+            self.query_one(f"#format-{chosen}", RadioButton).value = True
         self.query_one("#node-row").display = chosen == "yaml"
         self.query_one("#preview", Static).update(self._preview())
 
