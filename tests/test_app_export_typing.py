@@ -1,9 +1,12 @@
 """The export screen keeps every key typed into its path while the format follows the path.
 
-The format buttons mirror the path's extension; only a button the user presses
-rewrites the path. The mirror's own move used to send a RadioSet.Changed that,
-arriving after keys typed meanwhile, was taken for the user's choice and
-rewrote the path under the typing.
+Two ways keys were lost, seen in tmux at 80x24 (Ctrl+T, erase the path, type
+``/tmp/x/out/tt.yaml`` fast): Backspaces ran as App bindings after the characters
+typed behind them had been inserted, and deleted those instead of the old path
+(the Field now runs its own bindings in turn); and the format buttons' own
+moves sent a RadioSet.Changed that could be taken for the user's choice of
+format and rename the file under the typing (only a button the user presses
+renames it now).
 """
 
 from __future__ import annotations
