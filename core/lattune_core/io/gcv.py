@@ -91,7 +91,7 @@ def _band_product(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """The 4 unique bands of the symmetric AᵀB of 5-banded A and B, summed in SciPy's order."""
     n = a.shape[1]
     out = np.zeros((4, n))
-    for j in range(min(n, 4)):
+    for j in range(4):  # n ≥ 5
         m = n - j
         total = np.zeros(m)
         for k in range(5 - j):
