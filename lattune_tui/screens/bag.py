@@ -21,7 +21,7 @@ from textual.binding import Binding, BindingType
 from textual.containers import Grid, VerticalScroll
 from textual.message import Message
 from textual.screen import Screen
-from textual.widgets import DataTable, Footer, Header, Input, Label, ProgressBar, Select, Static
+from textual.widgets import DataTable, Header, Input, Label, ProgressBar, Select, Static
 from textual.worker import get_current_worker
 
 from lattune_core import DriveLog
@@ -32,6 +32,7 @@ from lattune_core.io.import_settings import ROLE_TYPES
 from ..format import display_path
 from ..messages import DriveLoaded, DriveLoadFailed
 from ..widgets.field import Field
+from ..widgets.footer import Footer
 
 NONE = ""  # the Select value for "no topic" (detection then finds none)
 

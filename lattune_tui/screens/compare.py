@@ -21,7 +21,7 @@ from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Container, Horizontal, VerticalScroll
 from textual.screen import Screen
-from textual.widgets import Footer, Header, Static, TabbedContent, TabPane
+from textual.widgets import Header, Static, TabbedContent, TabPane
 from textual.worker import Worker, WorkerState
 
 from lattune_core import ClosedLoopRun, closed_loop
@@ -32,6 +32,7 @@ from ..history import RunRecord
 from ..messages import RunsReplayed, StartFrom
 from ..series import Curves, curves
 from ..session import Session
+from ..widgets.footer import Footer
 from ..widgets.plot import Plot, Series
 from ..widgets.weights_table import WeightsTable
 

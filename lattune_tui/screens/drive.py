@@ -22,7 +22,7 @@ from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Container, Horizontal, VerticalScroll
 from textual.screen import Screen
-from textual.widgets import DataTable, Footer, Header, Static
+from textual.widgets import DataTable, Header, Static
 
 from lattune_core import DriveLog
 from lattune_core.campaign import CampaignDrive
@@ -31,6 +31,7 @@ from lattune_core.settings import PlannerSettings
 
 from ..format import display_path, number, plural
 from ..series import drive_series
+from ..widgets.footer import Footer
 from ..widgets.plot import Plot
 
 

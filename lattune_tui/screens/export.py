@@ -21,7 +21,7 @@ from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Horizontal, Vertical, VerticalScroll
 from textual.screen import Screen
-from textual.widgets import Footer, Header, Input, Label, RadioButton, RadioSet, Static
+from textual.widgets import Header, Input, Label, RadioButton, RadioSet, Static
 
 from lattune_core import DriveLog, TuningResult
 from lattune_core.config import TuningConfig
@@ -36,6 +36,7 @@ from lattune_core.export import (
 
 from ..format import display_path
 from ..widgets.field import Field
+from ..widgets.footer import Footer
 from ..widgets.toggles import TickRadio
 from .confirm import ConfirmScreen
 

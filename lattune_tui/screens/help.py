@@ -9,7 +9,9 @@ from textual.app import App, ComposeResult
 from textual.binding import ActiveBinding, Binding, BindingType
 from textual.containers import VerticalScroll
 from textual.screen import ModalScreen, Screen
-from textual.widgets import Footer, Markdown, Static
+from textual.widgets import Markdown, Static
+
+from ..widgets.footer import Footer
 
 
 def user_bindings(screen: Screen[object]) -> list[ActiveBinding]:

@@ -13,12 +13,13 @@ from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
 from textual.markup import escape
 from textual.screen import Screen
-from textual.widgets import DataTable, Footer, Header, Static
+from textual.widgets import DataTable, Header, Static
 
 from ..format import display_path, duration, number
 from ..history import RunRecord
 from ..messages import StartFrom
 from ..session import Session
+from ..widgets.footer import Footer
 from .compare import CompareScreen
 
 MARK = "●"

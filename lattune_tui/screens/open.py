@@ -23,7 +23,7 @@ from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Container
 from textual.screen import Screen
-from textual.widgets import DirectoryTree, Footer, Header, Input, OptionList, Static, Tree
+from textual.widgets import DirectoryTree, Header, Input, OptionList, Static, Tree
 from textual.widgets.directory_tree import DirEntry
 from textual.widgets.option_list import Option
 from textual.widgets.tree import TreeNode
@@ -33,6 +33,7 @@ from lattune_core.campaign import MANIFEST_SUFFIXES
 from ..format import display_path, plural
 from ..messages import CampaignChosen, LogChosen
 from ..widgets.field import Field
+from ..widgets.footer import Footer
 
 
 def tree_title(root: Path) -> str:

@@ -9,9 +9,10 @@ from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Vertical
 from textual.screen import ModalScreen
-from textual.widgets import Footer, Input, Static
+from textual.widgets import Input, Static
 
 from ..widgets.field import Field
+from ..widgets.footer import Footer
 
 
 class PathPrompt(ModalScreen[Path | None]):

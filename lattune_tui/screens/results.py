@@ -24,7 +24,7 @@ from textual.binding import Binding, BindingType
 from textual.containers import Container, Horizontal, VerticalScroll
 from textual.markup import escape
 from textual.screen import Screen
-from textual.widgets import Footer, Header, Static, TabbedContent, TabPane
+from textual.widgets import Header, Static, TabbedContent, TabPane
 
 from lattune_core import DriveLog, TuningResult
 from lattune_core.closed_loop import ClosedLoopRun
@@ -33,6 +33,7 @@ from lattune_core.cost import channel_shares
 from ..format import change, display_path, duration, number, plural
 from ..messages import Exported, RunRequest
 from ..series import cost_series, drive_series, steer_column, steer_series
+from ..widgets.footer import Footer
 from ..widgets.plot import Plot
 from ..widgets.weights_table import WeightsTable
 from .drive import drive_name, drive_notes

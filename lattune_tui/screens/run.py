@@ -37,7 +37,7 @@ from textual.binding import Binding, BindingType
 from textual.containers import Container, Horizontal
 from textual.markup import escape
 from textual.screen import Screen
-from textual.widgets import Footer, Header, Static
+from textual.widgets import Header, Static
 from textual.worker import Worker, WorkerState
 
 from lattune_core import ClosedLoopRun, IterationInfo, TuningResult
@@ -61,6 +61,7 @@ from ..messages import (
     TuningStage,
 )
 from ..series import cost_series, drive_series, steer_column, steer_series
+from ..widgets.footer import Footer
 from ..widgets.plot import Plot
 from ..widgets.weights_table import WeightsTable
 from .drive import drive_name

@@ -20,7 +20,7 @@ from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Grid, Vertical, VerticalScroll
 from textual.screen import Screen
-from textual.widgets import ContentSwitcher, Footer, Header, Input, Label, Select, Static
+from textual.widgets import ContentSwitcher, Header, Input, Label, Select, Static
 
 from lattune_core import PlannerSettings, available_tuners
 from lattune_core.campaign import CampaignDrive, fold_splits
@@ -35,6 +35,7 @@ from ..format import display_path
 from ..messages import DraftEdited, RunRequest, RunRequested
 from ..session import Session
 from ..widgets.field import Field
+from ..widgets.footer import Footer
 from ..widgets.model_form import ModelForm
 from ..widgets.options_form import OptionsForm, option_help
 from ..widgets.weights_editor import WeightsEditor
