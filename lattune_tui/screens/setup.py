@@ -174,6 +174,11 @@ kept: you are told).
         Binding("escape", "back", "Back", id="setup.back"),
     ]
 
+    # The first start value, focused as the screen opens: Textual's default (the first
+    # focusable widget) would focus the scrolling container first, and restyling its 300
+    # nodes on that focus and again on the blur was a third of the screen's start.
+    AUTO_FOCUS = "#weights-grid Input"
+
     SECTIONS: ClassVar[dict[str, str]] = {
         "weights": "#weights-grid Input",
         "tuner": "#tuner",
@@ -279,7 +284,6 @@ kept: you are told).
 
     def on_mount(self) -> None:
         self.sub_title = f"Set up · {display_path(self.opened or '')}"
-        self.query_one("#weights-grid Input").focus()
         self._show_status()
 
     def _forms(self) -> dict[str, OptionsForm]:
