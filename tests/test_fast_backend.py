@@ -223,10 +223,20 @@ def test_short_horizons_match_the_reference(planted: DriveLog, horizon: int) -> 
     assert np.all(np.abs(exact - central) <= 1e-4 * np.linalg.norm(exact))
 
 
-def test_short_horizon_kernels_stay_in_bounds_under_numba_boundscheck(tmp_path) -> None:
-    """The short-horizon tests again, compiled with bounds checks (an own cache, so the
-    checked code is compiled here and never reused elsewhere)."""
-    env = {**os.environ, "NUMBA_BOUNDSCHECK": "1", "NUMBA_CACHE_DIR": str(tmp_path)}
+def test_short_horizon_kernels_stay_in_bounds_under_numba_boundscheck(
+    tmp_path, pytestconfig: pytest.Config
+) -> None:
+    """The short-horizon tests again, compiled with bounds checks.
+
+    In a cache of their own, so the checked code is never reused elsewhere (numba's
+    cache index does not record NUMBA_BOUNDSCHECK). That cache lives in pytest's cache
+    directory, not the test's tmp_path: compiling every kernel with checks took a
+    minute of the suite on each run, and numba recompiles them whenever kernels.py
+    (which holds all the compiled code) changes, so reusing them checks the same code.
+    """
+    cache = pytestconfig.cache
+    numba_cache = cache.mkdir("numba-boundscheck") if cache is not None else tmp_path
+    env = {**os.environ, "NUMBA_BOUNDSCHECK": "1", "NUMBA_CACHE_DIR": str(numba_cache)}
     proc = subprocess.run(
         [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", __file__,
          "-k", "test_short_horizons_match_the_reference"],
