@@ -13,6 +13,17 @@ SAMPLES = ROOT / "sample_logs"
 SHARED = ROOT.parent / "shared" / "data"
 
 
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The app's journeys first, each file's tests still in their order.
+
+    They are the suite's long tests (5 to 50 s each, against well under a second for most
+    others): pytest-xdist hands tests out in this order, so started first they are
+    shared between the workers and the short tests fill the end, where a long test
+    started last would leave the other worker idle.
+    """
+    items.sort(key=lambda item: not item.path.name.startswith("test_app_"))
+
+
 def fastest_backend() -> str:
     from lattune_core.closed_loop import BACKENDS
 
