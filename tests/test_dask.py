@@ -519,11 +519,14 @@ def test_killing_a_worker_mid_tuning_gives_the_same_weights(
         pids = evaluator.client.run(os.getpid)
         victim = psutil.Process(sorted(pids.values())[0])
         killed = []
+        timers: list[threading.Timer] = []
 
         def kill_during_the_next_iteration(info) -> None:
             if info.iteration == 2:
-                timer = threading.Timer(0.02, lambda: killed.append(victim.kill()))
-                timer.start()
+                timers.append(threading.Timer(0.02, lambda: killed.append(victim.kill())))
+                timers[0].start()
+            elif timers:  # however late the timer runs on a loaded machine, it kills in the run
+                timers[0].join()
 
         result = tune(
             TuningProblem(campaign),

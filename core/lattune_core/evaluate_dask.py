@@ -457,8 +457,12 @@ class DaskEvaluator(Evaluator):
                         continue
                     del pending[j]
                     if future.status == "finished":
-                        results[j] = future.result()
-                        continue
+                        # a worker that dies between finishing the task and sending its
+                        # value loses it: the scheduler forgets the key (its shard went
+                        # too) and the future is cancelled; that shard is lost like any
+                        with contextlib.suppress(CancelledError):
+                            results[j] = future.result()
+                            continue
                     self._raise_if_genuine(future)
                     resubmits[j] += 1
                     if resubmits[j] > MAX_RESUBMITS:
