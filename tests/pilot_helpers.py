@@ -17,7 +17,9 @@ from typing import Any
 
 import numpy as np
 from rich.console import Console
+from textual import events
 from textual.content import Content
+from textual.keys import _character_to_key
 from textual.pilot import Pilot
 from textual.widgets import Input, Select, Static
 
@@ -96,9 +98,19 @@ def copy_logs(tmp_path: Path) -> Path:
 
 
 async def type_into(pilot: Pilot, selector: str, text: str) -> None:
-    """Replace the text of the input ``selector`` as a user would: End, Ctrl+U, type."""
+    """Replace the text of the input ``selector`` as a user would: End, Ctrl+U, type.
+
+    The characters go as one burst of key events, a fast typist's, and then the app
+    finishes with them: Pilot's ``press`` waits for the app to be idle after each key
+    (two 20 ms polls at the least), 0.1 s a key, which made typing a file's path the
+    longest part of several tests. Each key is still handled, in order, by the field.
+    """
     pilot.app.screen.query_one(selector, Input).focus()
-    await pilot.press("end", "ctrl+u", *text)
+    await pilot.press("end", "ctrl+u")
+    for char in text:  # the key names Pilot gives them (`/` is "solidus")
+        key = char if char.isalnum() else _character_to_key(char)
+        pilot.app.post_message(events.Key(key, char))
+    await pilot.pause()
 
 
 async def choose(pilot: Pilot, selector: str, value: str) -> None:
