@@ -36,7 +36,7 @@ from lattune_tui.widgets.plot import Plot
 from lattune_tui.widgets.weights_editor import WeightsEditor
 
 from conftest import SAMPLES
-from pilot_helpers import SIZE, choose, open_setup, sync, until, watch_runs
+from pilot_helpers import SIZE, choose, open_setup, sync, until
 from pilot_helpers import type_into as type_text
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -76,11 +76,18 @@ def app_on(tmp_path: Path, log: Path, config: TuningConfig | None = None) -> Lat
     )
 
 
-def steer_plot(runs: list[RunScreen], plots: list[Plot]) -> bool:
-    """Keep the run screen's δ plot in ``plots`` once it is composed; whether it is."""
-    if not plots:
-        plots.extend(plot for run in runs for plot in run.query("#plot-steer").results(Plot))
-    return bool(plots)
+def keep_steer_plots(monkeypatch: pytest.MonkeyPatch) -> list[Plot]:
+    """The δ plot of each run screen, kept as the screen mounts: a quick run's results
+    replace the screen before a test polling for it may have seen it (seen under load)."""
+    plots: list[Plot] = []
+    on_mount = RunScreen.on_mount
+
+    def keep(screen: RunScreen) -> None:
+        plots.extend(screen.query("#plot-steer").results(Plot))
+        on_mount(screen)
+
+    monkeypatch.setattr(RunScreen, "on_mount", keep)
+    return plots
 
 
 def labels(plot: Plot) -> list[str]:
@@ -89,7 +96,7 @@ def labels(plot: Plot) -> list[str]:
 
 @sync
 async def test_autowares_mpc_is_set_up_run_plotted_and_exported_from_the_app(
-    tmp_path: Path, bag: Path
+    tmp_path: Path, bag: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     params = vehicle_file(tmp_path)
     other_node = tmp_path / "pid.param.yaml"
@@ -120,12 +127,10 @@ async def test_autowares_mpc_is_set_up_run_plotted_and_exported_from_the_app(
         request, problems = setup.collect()
         assert problems == [] and request.config.params == str(params)
 
-        runs = watch_runs(app)
+        plots = keep_steer_plots(monkeypatch)
         await pilot.press("ctrl+r")
-        # the run screen's δ plot, kept once composed (the run is over in a second)
-        plots: list[Plot] = []
-        await until(pilot, lambda: steer_plot(runs, plots), "the run screen")
         await until(pilot, lambda: isinstance(app.screen, ResultsScreen), "the results")
+        assert len(plots) == 1  # the run screen's, its series as the run left them
         results = app.screen
         assert labels(plots[0]) == ["recorded", "start", "best"]
         assert labels(results.query_one("#plot-steer", Plot)) == ["recorded", "start", "tuned"]
