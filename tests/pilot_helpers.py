@@ -107,8 +107,13 @@ async def type_into(pilot: Pilot, selector: str, text: str) -> None:
     """
     pilot.app.screen.query_one(selector, Input).focus()
     await pilot.press("end", "ctrl+u")
-    for char in text:  # the key names Pilot gives them (`/` is "solidus")
-        key = char if char.isalnum() else _character_to_key(char)
+    # the key names Pilot gives the characters (`/` is "solidus")
+    await burst(pilot, [(c if c.isalnum() else _character_to_key(c), c) for c in text])
+
+
+async def burst(pilot: Pilot, keys: list[tuple[str, str | None]]) -> None:
+    """Send the keys ``(name, character)`` at once, in order, then let the app finish."""
+    for key, char in keys:
         pilot.app.post_message(events.Key(key, char))
     await pilot.pause()
 
@@ -132,6 +137,10 @@ async def choose(pilot: Pilot, selector: str, value: str) -> None:
     target = prompts.index(value) if value in prompts else next(
         i for i, prompt in enumerate(prompts) if value in prompt
     )  # fmt: skip
+    # the arrows at once, as type_into's keys (a press each waits for the app's idle),
+    # then one at a time for what is left (none, unless nothing was highlighted)
+    steps = target - (overlay.highlighted or 0)
+    await burst(pilot, [("down" if steps > 0 else "up", None)] * abs(steps))
     for _ in range(len(prompts)):
         if overlay.highlighted == target:
             break
