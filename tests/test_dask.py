@@ -429,9 +429,22 @@ class ShippingSerialEvaluator(SerialEvaluator):
     remote = True
 
 
+class SerialResults(dict):
+    """Each case's serial tuning, made when a test first asks for it: pytest-xdist gives
+    the cases' tests to both workers, and each built all six (16 s) for its half."""
+
+    def __init__(self, campaign: tuple[DriveLog, ...]) -> None:
+        super().__init__()
+        self.campaign = campaign
+
+    def __missing__(self, case: str) -> object:
+        self[case] = result = _tuned(self.campaign, case, ShippingSerialEvaluator())
+        return result
+
+
 @pytest.fixture(scope="module")
-def serial_results(campaign) -> dict[str, object]:
-    return {case: _tuned(campaign, case, ShippingSerialEvaluator()) for case in TUNE_CASES}
+def serial_results(campaign) -> SerialResults:
+    return SerialResults(campaign)
 
 
 @pytest.mark.parametrize("case", sorted(TUNE_CASES))
