@@ -17,7 +17,9 @@ from typing import Any
 
 import numpy as np
 from rich.console import Console
+from textual import events
 from textual.content import Content
+from textual.keys import _character_to_key
 from textual.pilot import Pilot
 from textual.widgets import Input, Select, Static
 
@@ -96,9 +98,24 @@ def copy_logs(tmp_path: Path) -> Path:
 
 
 async def type_into(pilot: Pilot, selector: str, text: str) -> None:
-    """Replace the text of the input ``selector`` as a user would: End, Ctrl+U, type."""
+    """Replace the text of the input ``selector`` as a user would: End, Ctrl+U, type.
+
+    The characters go as one burst of key events, a fast typist's, and then the app
+    finishes with them: Pilot's ``press`` waits for the app to be idle after each key
+    (two 20 ms polls at the least), 0.1 s a key, which made typing a file's path the
+    longest part of several tests. Each key is still handled, in order, by the field.
+    """
     pilot.app.screen.query_one(selector, Input).focus()
-    await pilot.press("end", "ctrl+u", *text)
+    await pilot.press("end", "ctrl+u")
+    # the key names Pilot gives the characters (`/` is "solidus")
+    await burst(pilot, [(c if c.isalnum() else _character_to_key(c), c) for c in text])
+
+
+async def burst(pilot: Pilot, keys: list[tuple[str, str | None]]) -> None:
+    """Send the keys ``(name, character)`` at once, in order, then let the app finish."""
+    for key, char in keys:
+        pilot.app.post_message(events.Key(key, char))
+    await pilot.pause()
 
 
 async def choose(pilot: Pilot, selector: str, value: str) -> None:
@@ -120,6 +137,10 @@ async def choose(pilot: Pilot, selector: str, value: str) -> None:
     target = prompts.index(value) if value in prompts else next(
         i for i, prompt in enumerate(prompts) if value in prompt
     )  # fmt: skip
+    # the arrows at once, as type_into's keys (a press each waits for the app's idle),
+    # then one at a time for what is left (none, unless nothing was highlighted)
+    steps = target - (overlay.highlighted or 0)
+    await burst(pilot, [("down" if steps > 0 else "up", None)] * abs(steps))
     for _ in range(len(prompts)):
         if overlay.highlighted == target:
             break

@@ -20,7 +20,7 @@ from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Grid, Vertical, VerticalScroll
 from textual.screen import Screen
-from textual.widgets import ContentSwitcher, Footer, Header, Input, Label, Select, Static
+from textual.widgets import ContentSwitcher, Header, Input, Label, Select, Static
 
 from lattune_core import PlannerSettings, available_tuners
 from lattune_core.campaign import CampaignDrive, fold_splits
@@ -35,6 +35,7 @@ from ..format import display_path
 from ..messages import DraftEdited, RunRequest, RunRequested
 from ..session import Session
 from ..widgets.field import Field
+from ..widgets.footer import Footer
 from ..widgets.model_form import ModelForm
 from ..widgets.options_form import OptionsForm, option_help
 from ..widgets.weights_editor import WeightsEditor
@@ -173,6 +174,11 @@ kept: you are told).
         Binding("escape", "back", "Back", id="setup.back"),
     ]
 
+    # The first start value, focused as the screen opens: Textual's default (the first
+    # focusable widget) would focus the scrolling container first, and restyling its 300
+    # nodes on that focus and again on the blur was a third of the screen's start.
+    AUTO_FOCUS = "#weights-grid Input"
+
     SECTIONS: ClassVar[dict[str, str]] = {
         "weights": "#weights-grid Input",
         "tuner": "#tuner",
@@ -278,7 +284,6 @@ kept: you are told).
 
     def on_mount(self) -> None:
         self.sub_title = f"Set up · {display_path(self.opened or '')}"
-        self.query_one("#weights-grid Input").focus()
         self._show_status()
 
     def _forms(self) -> dict[str, OptionsForm]:
