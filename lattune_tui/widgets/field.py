@@ -9,7 +9,9 @@ every non-priority binding: at the App, after the key had bubbled up through
 each of the field's containers, while a typed character is inserted by the field
 at once. Keys that came in a burst (fast typing, a held Backspace) were then
 applied out of order: Backspaces sent before ``/tmp/x/out/tt.yaml`` deleted its
-last characters instead of the old text. A field runs its own bindings itself.
+last characters instead of the old text. A field runs every binding of its keys
+itself, as they arrive: its own, and those of its screen and the app (F3 then
+Enter, queued together, must open the tuner list, not submit the field F3 left).
 """
 
 from __future__ import annotations
@@ -27,14 +29,16 @@ class Field(Input):
         return character != HELP_CHARACTER and super().check_consume_key(key, character)
 
     async def _on_key(self, event: events.Key) -> None:
-        """A key the field binds acts here, in turn with the characters around it.
+        """A bound key acts here, in turn with the characters around it: the field's own
+        (Backspace, Ctrl+U, Enter) and the screen's or the app's (F3, Tab) alike, so a key
+        that moves the focus takes effect before the keys queued behind it reach the field.
 
         Textual then calls Input's own handler, which types a printable key.
         """
         if event.is_printable:
             return
         active = self.screen.active_bindings.get(event.key)
-        if active is not None and active.node is self and active.enabled:
+        if active is not None and active.enabled:
             event.stop()
             event.prevent_default()
-            await self.run_action(active.binding.action)
+            await self.app.run_action(active.binding.action, active.node)
