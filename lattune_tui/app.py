@@ -115,7 +115,7 @@ class LattuneApp(App[None]):
 
     @work(thread=True, exit_on_error=False, group="compile")
     def _compile_planner(self) -> None:
-        """numba's compilation (~20 s after installing, 1 s from its cache), done at start."""
+        """numba's compilation (~30 s after installing, under 1 s from its cache), done at start."""
         try:
             compile_fast_planner()
         finally:  # a failure shows up, with its reason, in the run that needs the planner

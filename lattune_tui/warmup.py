@@ -1,6 +1,6 @@
 """Compile (or load from numba's cache) the fast planner before the first run needs it.
 
-The first run after installation would otherwise wait about 20 s for numba;
+The first run after installation would otherwise wait about 30 s for numba;
 started when the app starts, that happens while the user looks at the drive
 summary and the set-up. Every compiled entry point a tuner uses is called once,
 on a tiny straight drive made here, so no tuner compiles anything later.

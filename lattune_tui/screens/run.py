@@ -364,7 +364,7 @@ status says what follows: explaining the result, scoring the validation drives.
         elif self.stop_event.is_set():
             state = "[b]stopping…[/b] the best weights so far are kept"
         elif waiting:
-            state = "compiling the fast planner (once after installing, about 20 s)…"
+            state = "compiling the fast planner (once after installing, about 30 s)…"
         elif self.compute is None and config.dask is not None:
             state = f"connecting to Dask at {escape(config.dask)} (start and warm-up take seconds)…"
         elif info is None:
