@@ -386,11 +386,14 @@ def test_a_stop_cancels_the_tasks_and_the_next_evaluation_runs(local_cluster, ca
     asked = []
 
     def should_stop() -> bool:
+        # at the first look, while the tasks run: a stop asked for later could come after
+        # they have all finished (20 weight sets take a few polls), and nothing would stop
         asked.append(1)
-        return len(asked) > 2
+        return True
 
     with pytest.raises(Stopped):
         evaluator.evaluate(weights, should_stop=should_stop)
+    assert len(asked) == 1
     _wait_for(lambda: not any(evaluator.client.processing().values()), "the tasks' end", 30)
     assert evaluator.evaluate(P0)[0].cost == serial_cost(campaign, P0)
     evaluator.close()
@@ -449,11 +452,19 @@ def serial_results(campaign) -> SerialResults:
 
 @pytest.mark.parametrize("case", sorted(TUNE_CASES))
 def test_tuned_on_a_local_cluster_equals_the_serial_result(
-    local_cluster, campaign, serial_results, case: str
+    local_cluster, campaign, serial_results, case: str, monkeypatch
 ) -> None:
+    """Each tuner's result on the cluster, bit for bit the serial one, and worked out
+    there: no drive's closed loop runs here, nor (the UKF) a stretch of its samples."""
+    from lattune_core import evaluate
+
+    def here(*_args, **_kwargs):
+        raise AssertionError("a stretch of samples was filtered on this machine")
+
+    expected = serial_results[case]  # made here, before the cluster's run is watched
+    monkeypatch.setattr(evaluate.Evaluator, "run_on", here)
     with _dask(local_cluster) as evaluator:
         result = _tuned(campaign, case, evaluator)
-    expected = serial_results[case]
     np.testing.assert_array_equal(result.weights, expected.weights)
     assert (result.cost_final, result.nit, result.nfev) == (
         expected.cost_final,
@@ -488,20 +499,6 @@ def test_lm_on_a_cluster_steps_from_the_normal_equations_as_lm_here_does_from_r(
         jtj, jtr = big.jacobian.T @ big.jacobian, big.jacobian.T @ big.residuals
         np.testing.assert_allclose(small.normal.jtj, jtj, rtol=1e-10, atol=1e-12 * abs(jtj).max())
         np.testing.assert_allclose(small.normal.jtr, jtr, rtol=1e-10, atol=1e-12 * abs(jtr).max())
-
-
-def test_the_ukf_filters_on_the_workers_not_here(
-    local_cluster, campaign, serial_results, monkeypatch
-) -> None:
-    from lattune_core import evaluate
-
-    def here(*_args, **_kwargs):
-        raise AssertionError("a stretch of samples was filtered on this machine")
-
-    monkeypatch.setattr(evaluate.Evaluator, "run_on", here)
-    with _dask(local_cluster) as evaluator:
-        result = _tuned(campaign, "ukf", evaluator)
-    assert result.cost_final == serial_results["ukf"].cost_final
 
 
 def _sigint_disposition() -> str:
