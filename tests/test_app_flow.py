@@ -37,6 +37,7 @@ from lattune_tui.screens.path_prompt import PathPrompt
 from lattune_tui.screens.results import ResultsScreen
 from lattune_tui.screens.run import RunScreen
 from lattune_tui.screens.setup import SetupScreen
+from lattune_tui.screens.styled_once import StyledOnce
 from lattune_tui.widgets.plot import Plot
 
 from conftest import fastest_backend
@@ -413,6 +414,32 @@ async def test_the_layout_follows_the_terminal_size(tmp_path, planted_path) -> N
         main = setup.query_one("#setup-main")
         planner = setup.query_one("#planner-box")
         assert planner.region.x > main.region.x and planner.region.y == main.region.y
+
+
+@sync
+async def test_each_screen_is_styled_once_as_it_opens(tmp_path, planted_path) -> None:
+    """Its widgets are styled as they mount, with the width class already on the screen;
+    no restyle of a whole screen follows (on the set-up screen each took 0.1 to 0.3 s of
+    the UI thread, and there were two). The snapshots show the styles are the same."""
+    app = make_app(tmp_path, planted_path)
+    restyled: list[object] = []
+    update_styles = app.update_styles
+
+    def recording(node: Any, animate: bool = True) -> None:
+        restyled.append(node)
+        update_styles(node, animate=animate)
+
+    app.update_styles = recording  # type: ignore[method-assign]
+    async with app.run_test(size=SIZE) as pilot:
+        setup = await open_setup(pilot)
+        assert setup.has_class("-narrow")
+        await pilot.press("f1")
+        await until(pilot, lambda: isinstance(app.screen, HelpScreen), "the help")
+        await pilot.press("escape")
+        await until(pilot, lambda: app.screen is setup, "the set-up again")
+        await run_to_results(pilot)
+        # the app's screens (Textual's own first screen, empty, is restyled as ever)
+        assert [type(node).__name__ for node in restyled if isinstance(node, StyledOnce)] == []
 
 
 @dataclass(frozen=True)

@@ -33,6 +33,7 @@ from ..format import display_path
 from ..messages import DriveLoaded, DriveLoadFailed
 from ..widgets.field import Field
 from ..widgets.footer import Footer
+from .styled_once import StyledOnce
 
 NONE = ""  # the Select value for "no topic" (detection then finds none)
 
@@ -69,7 +70,7 @@ def role_options(info: LogInfo, role: str) -> list[tuple[str, str]]:
     return [(f"{t.topic}  ({t.type}, {t.count})", t.topic) for t in fitting]
 
 
-class BagScreen(Screen[None]):
+class BagScreen(StyledOnce, Screen[None]):
     """The topics of a ROS 2 bag and the import's roles and rate, then the import."""
 
     @dataclass

@@ -35,6 +35,7 @@ from ..session import Session
 from ..widgets.footer import Footer
 from ..widgets.plot import Plot, Series
 from ..widgets.weights_table import WeightsTable
+from .styled_once import StyledOnce
 
 DEVIATIONS = (("d", "Σ Δd²"), ("theta", "Σ Δθ²"), ("kappa", "Σ Δκ²"))
 STYLES = (("warning", "·"), ("success", "+"))  # run a, run b: colour and NO_COLOR marker
@@ -67,7 +68,7 @@ def comparison_table(a: RunRecord, b: RunRecord) -> Table:
     return table
 
 
-class CompareScreen(Screen[None]):
+class CompareScreen(StyledOnce, Screen[None]):
     """Run a against run b, a being the older."""
 
     HELP = """\

@@ -11,9 +11,10 @@ from textual.screen import ModalScreen
 from textual.widgets import Static
 
 from ..widgets.footer import Footer
+from .styled_once import StyledOnce
 
 
-class ConfirmScreen(ModalScreen[bool]):
+class ConfirmScreen(StyledOnce, ModalScreen[bool]):
     """Dismissed with True for y, False for n or Escape; the default answer is no."""
 
     HELP = "Press **y** to go ahead, **n** or Escape to keep things as they are."

@@ -33,6 +33,7 @@ from ..format import display_path, number, plural
 from ..series import drive_series
 from ..widgets.footer import Footer
 from ..widgets.plot import Plot
+from .styled_once import StyledOnce
 
 
 def drive_summary(drives: Sequence[DriveLog]) -> list[tuple[str, str]]:
@@ -136,7 +137,7 @@ def drive_notes(drives: Sequence[DriveLog], *, named: bool = False) -> list[str]
     )
 
 
-class DriveScreen(Screen[None]):
+class DriveScreen(StyledOnce, Screen[None]):
     """The loaded drive log at a glance."""
 
     HELP = """\

@@ -39,6 +39,7 @@ from ..widgets.field import Field
 from ..widgets.footer import Footer
 from ..widgets.toggles import TickRadio
 from .confirm import ConfirmScreen
+from .styled_once import StyledOnce
 
 NODE_DEFAULT = "lateral_planner"
 PARAM_SUFFIX = ".param.yaml"  # Autoware's parameter file: the tuned component's own format
@@ -80,7 +81,7 @@ def default_path(
     return path
 
 
-class ExportScreen(Screen[Path | None]):
+class ExportScreen(StyledOnce, Screen[Path | None]):
     """Choose a format and a path, see what will be written, write it."""
 
     HELP = """\

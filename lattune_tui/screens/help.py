@@ -12,6 +12,7 @@ from textual.screen import ModalScreen, Screen
 from textual.widgets import Markdown, Static
 
 from ..widgets.footer import Footer
+from .styled_once import StyledOnce
 
 
 def user_bindings(screen: Screen[object]) -> list[ActiveBinding]:
@@ -43,7 +44,7 @@ def key_rows(screen: Screen[object]) -> list[tuple[str, str]]:
     ]
 
 
-class HelpScreen(ModalScreen[None]):
+class HelpScreen(StyledOnce, ModalScreen[None]):
     """Opened by ? or F1 from any screen."""
 
     BINDINGS: ClassVar[list[BindingType]] = [

@@ -21,6 +21,7 @@ from ..messages import StartFrom
 from ..session import Session
 from ..widgets.footer import Footer
 from .compare import CompareScreen
+from .styled_once import StyledOnce
 
 MARK = "●"
 
@@ -34,7 +35,7 @@ def percent(change: float) -> str:
     return "-" if change != change else f"{100 * change:+.1f}%"
 
 
-class HistoryScreen(Screen[None]):
+class HistoryScreen(StyledOnce, Screen[None]):
     """Every kept run of this log."""
 
     HELP = """\

@@ -34,6 +34,7 @@ from ..format import display_path, plural
 from ..messages import CampaignChosen, LogChosen
 from ..widgets.field import Field
 from ..widgets.footer import Footer
+from .styled_once import StyledOnce
 
 
 def tree_title(root: Path) -> str:
@@ -217,7 +218,7 @@ class LogTree(DirectoryTree):
         self.border_title = tree_title(self.path)
 
 
-class OpenScreen(Screen[None]):
+class OpenScreen(StyledOnce, Screen[None]):
     """The first screen: where the drive log comes from."""
 
     HELP = """\

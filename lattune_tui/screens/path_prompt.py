@@ -13,9 +13,10 @@ from textual.widgets import Input, Static
 
 from ..widgets.field import Field
 from ..widgets.footer import Footer
+from .styled_once import StyledOnce
 
 
-class PathPrompt(ModalScreen[Path | None]):
+class PathPrompt(StyledOnce, ModalScreen[Path | None]):
     """Dismissed with the typed path (``~`` expanded) on Enter, None on Escape."""
 
     HELP = "Type a path (relative to the working directory, or absolute) and press Enter."

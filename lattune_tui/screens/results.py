@@ -39,6 +39,7 @@ from ..widgets.weights_table import WeightsTable
 from .drive import drive_name, drive_notes
 from .export import ExportScreen
 from .run import compute_text, on_dask
+from .styled_once import StyledOnce
 
 DEVIATIONS = (("d", "Σ Δd²"), ("theta", "Σ Δθ²"), ("kappa", "Σ Δκ²"))
 
@@ -203,7 +204,7 @@ def shares_note(result: TuningResult, drives: Sequence[DriveLog]) -> str:
     return f"share of J (start → tuned): {parts}"
 
 
-class ResultsScreen(Screen[None]):
+class ResultsScreen(StyledOnce, Screen[None]):
     """What the run found, and the way out to a weight file."""
 
     HELP = """\

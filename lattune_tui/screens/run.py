@@ -65,6 +65,7 @@ from ..widgets.footer import Footer
 from ..widgets.plot import Plot
 from ..widgets.weights_table import WeightsTable
 from .drive import drive_name
+from .styled_once import StyledOnce
 
 REDRAW_S = 0.25
 
@@ -107,7 +108,7 @@ def time_left(info: IterationInfo, limit: int | None) -> str:
     return "time left unknown"
 
 
-class RunScreen(Screen[None]):
+class RunScreen(StyledOnce, Screen[None]):
     """A tuning run in progress."""
 
     HELP = """\

@@ -41,6 +41,7 @@ from ..widgets.options_form import OptionsForm, option_help
 from ..widgets.weights_editor import WeightsEditor
 from .confirm import ConfirmScreen
 from .path_prompt import PathPrompt
+from .styled_once import StyledOnce
 
 PLANNER_LABELS = {
     "horizon": "N (horizon)",
@@ -130,7 +131,7 @@ def _text_row(
     yield Static(help_text, classes="option-help")
 
 
-class SetupScreen(Screen[None]):
+class SetupScreen(StyledOnce, Screen[None]):
     """The editable settings of the next tuning run."""
 
     HELP = """\
