@@ -109,10 +109,15 @@ async def test_open_change_bound_run_see_cost_fall_export(tmp_path, monkeypatch)
     assert RecentFiles(tmp_path / "state").load()[0] == logs.resolve() / "test_track.mcap"
 
 
+@pytest.mark.slow
 @sync
 async def test_every_registered_tuner_runs_from_the_app(tmp_path, planted_path) -> None:
     """One app, every registered tuner in turn, each tuned again from the last one's results
-    (an app per tuner started the same app, opened the same log six times)."""
+    (an app per tuner started the same app, opened the same log six times).
+
+    A slow end-to-end check (25 s, once in CI). Every day, the other journeys run lm, gd,
+    ml and cmaes from the app, set ukf up, and run a tuner the app has never heard of.
+    """
     app = make_app(tmp_path, planted_path)
     async with app.run_test(size=SIZE) as pilot:
         setup = await open_setup(pilot)
