@@ -31,9 +31,9 @@ def tuned(planted):
     return tune(TuningProblem(planted, backend=fastest_backend()), "gd", {"max_iter": 1})
 
 
-async def open_export(pilot, tuned, planted, tmp_path: Path) -> Input:
+async def open_export(pilot, tuned, planted, directory: Path) -> Input:
     config = TuningConfig(backend=fastest_backend())
-    await pilot.app.push_screen(ExportScreen(tuned, [planted], config, directory=tmp_path))
+    await pilot.app.push_screen(ExportScreen(tuned, [planted], config, directory=directory))
     await pilot.pause()
     return pilot.app.screen.query_one("#export-path", Input)
 
@@ -50,16 +50,22 @@ def burst(app, keys: list[str], text: str = "") -> None:
 
 
 @sync
-async def test_a_path_typed_key_by_key_across_format_flips_is_kept(tuned, planted, tmp_path):
+async def test_a_path_typed_key_by_key_across_format_flips_is_kept(
+    tuned, planted, tmp_path, monkeypatch
+):
+    """Relative paths, short to type: a key costs Pilot two idle polls, and the absolute
+    paths under pytest's tmp_path (150 keys there and back) took 30 s of the suite."""
+    monkeypatch.chdir(tmp_path)
     app = make_app(tmp_path)
     async with app.run_test(size=SIZE) as pilot:
-        field = await open_export(pilot, tuned, planted, tmp_path)
+        field = await open_export(pilot, tuned, planted, Path("."))
         await pilot.press("ctrl+t")  # JSON -> YAML
-        assert field.value.endswith("planted-gd.yaml")
+        assert field.value == "planted-gd.yaml"
         # erased key by key (YAML -> JSON as the extension goes), then a path that is
         # JSON until its last key makes it YAML
         await pilot.press("end", *["backspace"] * len(field.value))
-        typed = str(tmp_path / "x" / "out" / "tt.yaml")
+        assert field.value == ""
+        typed = "x/out/tt.yaml"
         for key in typed:
             await pilot.press(key)
         assert field.value == typed
@@ -68,7 +74,7 @@ async def test_a_path_typed_key_by_key_across_format_flips_is_kept(tuned, plante
         # the user's own choice of format still renames the file
         await pilot.click("#format-json")
         await pilot.pause()
-        assert field.value == str(tmp_path / "x" / "out" / "tt.json")
+        assert field.value == "x/out/tt.json"
 
 
 @sync
