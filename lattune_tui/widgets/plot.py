@@ -132,6 +132,7 @@ class Plot(Widget):
         self._series: tuple[Series, ...] = ()
         self._cache_key: tuple[object, ...] | None = None
         self._cache: Text = Text()
+        self._variables: dict[str, str] = {}
 
     def on_mount(self) -> None:
         self.watch(self.app, "theme", lambda: self.refresh(), init=False)
@@ -149,12 +150,14 @@ class Plot(Widget):
         width, height = self.content_size
         key = (width, height, self.log_y, self.app.theme, self.app.no_color)
         if key != self._cache_key:
+            # the theme's colours, made afresh by each call (a tenth of a chart's time)
+            self._variables = self.app.get_css_variables()
             self._cache = self._build(width, height)
             self._cache_key = key
         return self._cache
 
     def _rgb(self, color: str) -> tuple[int, int, int]:
-        variables = self.app.get_css_variables()
+        variables = self._variables
         return Color.parse(variables.get(color, variables["foreground"])).rgb
 
     def _legend(self, width: int) -> Text:
