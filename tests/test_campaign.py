@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +25,8 @@ from lattune_core.evaluate import SerialEvaluator
 from lattune_core.io import write_drive_log
 from lattune_core.samples import PLANTED_WEIGHTS, build_planted_campaign
 from lattune_core.settings import P0, WEIGHT_NAMES, PlannerSettings
+
+from cli_process import lattune
 
 SETTINGS = PlannerSettings()
 
@@ -128,24 +128,19 @@ def test_a_manifest_names_logs_with_groups_and_roles(tmp_path: Path, planted_pat
     assert [e.path.name for e in expand_logs([tmp_path])] == ["a.mcap"]
 
 
-def _lattune(*args: str) -> subprocess.CompletedProcess[str]:
-    code = "import sys\nfrom lattune_tui.cli import main\nsys.exit(main(sys.argv[1:]))"
-    return subprocess.run([sys.executable, "-c", code, *args], capture_output=True, text=True)
-
-
 def test_evaluate_gives_the_per_drive_costs_of_a_tuning_run(tmp_path: Path, campaign) -> None:
     logs = []
     for d in campaign:
         logs += ["--batch", str(tmp_path / d.path)]
         write_drive_log(tmp_path / d.path, d.drive)
     tuned = tmp_path / "tuned.json"
-    proc = _lattune(*logs, "--tuner", "lm", "--max-iter", "2", "--out", str(tuned))
+    proc = lattune(*logs, "--tuner", "lm", "--max-iter", "2", "--out", str(tuned))
     assert proc.returncode == 0, proc.stderr
     doc = json.loads(tuned.read_text())
     assert [e["role"] for e in doc["drives"]] == ["train"] * 3
     assert sum(e["cost_final"] for e in doc["drives"]) == pytest.approx(doc["cost_final"])
     scored = tmp_path / "scored.json"
-    proc = _lattune(*logs, "--evaluate", str(tuned), "--out", str(scored))
+    proc = lattune(*logs, "--evaluate", str(tuned), "--out", str(scored))
     assert proc.returncode == 0, proc.stderr
     report = json.loads(scored.read_text())["evaluate"]
     assert [e["cost"] for e in report["drives"]] == [e["cost_final"] for e in doc["drives"]]
@@ -163,7 +158,7 @@ def test_starts_and_validation_reach_the_result_document(tmp_path: Path, campaig
         write_drive_log(tmp_path / d.path, d.drive)
         paths.append(str(tmp_path / d.path))
     out = tmp_path / "r.json"
-    proc = _lattune(
+    proc = lattune(
         "--batch", paths[0], "--batch", paths[1], "--validate", paths[2], "--tuner", "lm",
         "--max-iter", "2", "--starts", "2", "--seed", "5", "--out", str(out),
     )  # fmt: skip

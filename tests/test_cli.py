@@ -17,22 +17,13 @@ import yaml
 from lattune_core import P_MAX, P_MIN, WEIGHT_NAMES
 from lattune_core.io import file_sha256
 
-from conftest import fastest_backend
+from cli_process import lattune
+from conftest import SAMPLES, fastest_backend
 
 KEYS = {
     "weights", "initial_weights", "cost_initial", "cost_final", "deviations", "tuner",
     "iterations", "evaluations", "interrupted", "log", "config", "version",
 }  # fmt: skip
-
-
-def lattune(*args: str, timeout: float = 300) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "lattune_tui", *args],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        stdin=subprocess.DEVNULL,
-    )
 
 
 @pytest.fixture(scope="module")
@@ -308,3 +299,27 @@ def test_a_gap_splits_the_drive_into_segments_tuned_together(tmp_path: Path, bad
     assert len(tuning) == 1 and tuning[0].endswith(" in 2 segments) with gd on the fast backend")
     doc = json.loads(out.read_text())
     assert doc["log"]["segments"] == 2 and doc["evaluations"] % 2 == 0
+
+
+@pytest.mark.parametrize(
+    "args",
+    [
+        ("--version",),
+        ("--batch", "/nonexistent/drive.mcap", "--out", "never.json"),
+        ("--batch", str(SAMPLES / "planted.mcap"), "--tuner", "no-such-tuner"),
+    ],
+    ids=["version", "missing-log", "unknown-tuner"],
+)
+def test_a_forked_command_is_the_command_run_from_a_shell(args: tuple[str, ...]) -> None:
+    """The suite's commands run forked from a preloaded server (cli_process): the same
+    output, errors and exit status as the command started afresh."""
+    forked = lattune(*args)
+    shell = subprocess.run(
+        [sys.executable, "-m", "lattune_tui", *args],
+        capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL,
+    )  # fmt: skip
+    assert (forked.returncode, forked.stdout, forked.stderr) == (
+        shell.returncode,
+        shell.stdout,
+        shell.stderr,
+    )

@@ -9,8 +9,8 @@ import sys
 from pathlib import Path
 
 import pytest
-from test_cli import lattune
 
+from cli_process import lattune
 from conftest import ROOT, SAMPLES, fastest_backend
 
 # An interpreter where Dask is not installed: its packages cannot be found, as without the extra.

@@ -3,8 +3,6 @@ backends agreeing, exact sensitivities through both, and their config's bad inpu
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +19,8 @@ from lattune_core.drive import DriveLog
 from lattune_core.errors import ConfigError
 from lattune_core.settings import P0, PlannerSettings
 from lattune_core.sim import Simulation
+
+from cli_process import lattune
 
 SETTINGS = PlannerSettings()
 # small enough for the paper planner's default weights to stay stable on the samples: it
@@ -193,11 +193,7 @@ def test_batch_refuses_a_bad_schedule_with_exit_2_and_writes_nothing(
     config = tmp_path / "bad.toml"
     config.write_text("[schedule]\nspeeds = [20.0, 10.0]\n")
     out = tmp_path / "out.json"
-    proc = subprocess.run(
-        [sys.executable, "-m", "lattune_tui", "--batch", str(test_track_path), "--config",
-         str(config), "--out", str(out)],
-        capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL,
-    )  # fmt: skip
+    proc = lattune("--batch", test_track_path, "--config", config, "--out", out)
     assert proc.returncode == 2
     assert "strictly increasing" in proc.stderr and "Traceback" not in proc.stderr
     assert not out.exists()
@@ -272,13 +268,6 @@ def test_a_tuned_plant_parameter_is_near_a_bound_only_linearly(planted: DriveLog
     assert "upper bound (1)" in warning
 
 
-def _lattune(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "lattune_tui", *map(str, args)],
-        capture_output=True, text=True, timeout=600, stdin=subprocess.DEVNULL,
-    )  # fmt: skip
-
-
 def test_a_scheduled_result_and_its_config_score_again_with_evaluate(
     tmp_path: Path, planted_path: Path
 ) -> None:
@@ -293,7 +282,7 @@ def test_a_scheduled_result_and_its_config_score_again_with_evaluate(
     )
     yaml_out, json_out = tmp_path / "tuned.yaml", tmp_path / "tuned.json"
     for out in (yaml_out, json_out):
-        proc = _lattune("--batch", planted_path, "--config", config, "--tuner", "lm",
+        proc = lattune("--batch", planted_path, "--config", config, "--tuner", "lm",
                         "--max-iter", "3", "--out", out)  # fmt: skip
         assert proc.returncode == 0, proc.stderr
     assert "# re-simulated behind a delay_lag plant: dead time 0.03 s, lag 0.02 s" in (
@@ -306,7 +295,7 @@ def test_a_scheduled_result_and_its_config_score_again_with_evaluate(
     costs = []
     for source in (yaml_out, json_out, config):
         report = tmp_path / f"eval-{source.suffix[1:]}.json"
-        proc = _lattune("--batch", planted_path, "--config", config, "--evaluate", source,
+        proc = lattune("--batch", planted_path, "--config", config, "--evaluate", source,
                         "--out", report)  # fmt: skip
         assert proc.returncode == 0, proc.stderr
         costs.append(json.loads(report.read_text())["evaluate"]["cost"])
@@ -327,7 +316,7 @@ def test_folds_and_validation_keep_the_schedule_and_the_plant(
     out = tmp_path / "campaign.json"
     held_out = tmp_path / "held_out.mcap"
     held_out.write_bytes(planted_path.read_bytes())
-    proc = _lattune("--batch", planted_path, "--batch", test_track_path, "--validate",
+    proc = lattune("--batch", planted_path, "--batch", test_track_path, "--validate",
                     held_out, "--folds", "2", "--config", config, "--tuner", "lm",
                     "--max-iter", "2", "--out", out)  # fmt: skip
     assert proc.returncode == 0, proc.stderr

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -18,6 +16,7 @@ from lattune_core.evaluate import GRADIENT, SerialEvaluator
 from lattune_core.samples import PLANTED_NOISE
 from lattune_core.settings import P0, PlannerSettings
 
+from cli_process import lattune
 from conftest import fastest_backend
 
 SETTINGS = PlannerSettings()
@@ -76,13 +75,9 @@ def test_batch_reports_each_channels_share(planted_path: Path, tmp_path: Path) -
     config = tmp_path / "noise.toml"
     config.write_text('[cost]\nscale = "noise"\n')
     out = tmp_path / "result.json"
-    proc = subprocess.run(
-        [
-            sys.executable, "-m", "lattune_tui", "--batch", str(planted_path), "--tuner", "gd",
-            "--max-iter", "1", "--config", str(config), "--out", str(out),
-            "--backend", fastest_backend(),
-        ],
-        capture_output=True, text=True, timeout=300, stdin=subprocess.DEVNULL,
+    proc = lattune(
+        "--batch", planted_path, "--tuner", "gd", "--max-iter", "1", "--config", config,
+        "--out", out, "--backend", fastest_backend(),
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     assert "share of J (start → tuned): d " in proc.stdout

@@ -2,9 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
-
 import numpy as np
 import pytest
 
@@ -16,6 +13,7 @@ from lattune_core.samples import clothoid_road
 from lattune_core.settings import P0, PlannerSettings
 from lattune_core.sim import corridor
 
+from cli_process import lattune
 from conftest import fastest_backend
 
 # A planner free to turn as tight as a car can: what a city drive's recorded motion needs.
@@ -98,16 +96,6 @@ def test_a_run_that_leaves_the_corridor_ends_at_once_with_its_cause(backend: str
         "on d plus 5 m)"
     )
     assert k < 5 and np.all(np.isnan(run.states[k + 1 :]))  # nothing run after it
-
-
-def lattune(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "lattune_tui", *args],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        stdin=subprocess.DEVNULL,
-    )
 
 
 def test_batch_warns_and_with_strict_envelope_refuses(city_drive, tmp_path) -> None:

@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -16,17 +14,8 @@ from lattune_core.io import ImportSettings, load, load_drive_log
 from lattune_core.io.ros2 import import_drive
 from lattune_core.samples_ros2 import BagWriter, simulate, write_nav2_bag
 
+from cli_process import lattune
 from conftest import fastest_backend
-
-
-def lattune(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "lattune_tui", *args],
-        capture_output=True,
-        text=True,
-        timeout=300,
-        stdin=subprocess.DEVNULL,
-    )
 
 
 @pytest.fixture(scope="module")
