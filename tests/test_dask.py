@@ -274,12 +274,15 @@ SETTINGS = PlannerSettings()
 @pytest.fixture(scope="module")
 def campaign(planted, test_track) -> tuple[DriveLog, ...]:
     """Four drives of three lengths: enough for several shards, small enough to be quick."""
-    short = dataclasses.replace(
-        planted,
-        **{k: getattr(planted, k)[:200] for k in ("t", "s", "v", "d", "theta", "kappa")},
-        reference_index=planted.reference_index[:200],
+    return (planted, test_track, first_samples(planted, 200), planted)
+
+
+def first_samples(drive: DriveLog, n: int) -> DriveLog:
+    return dataclasses.replace(
+        drive,
+        **{k: getattr(drive, k)[:n] for k in ("t", "s", "v", "d", "theta", "kappa")},
+        reference_index=drive.reference_index[:n],
     )
-    return (planted, test_track, short, planted)
 
 
 def test_shards_balance_samples_and_never_split_a_drive() -> None:
@@ -419,8 +422,15 @@ TUNE_CASES = {
 }
 
 
+# The UKF filters the samples one after another, a closed-loop step per sigma point each
+# (10 s for the whole campaign here): its case takes the first 200 samples of each drive.
+FILTERED_SAMPLES = {"ukf": 200}
+
+
 def _tuned(campaign, case: str, evaluator) -> object:
     method, options, starts = TUNE_CASES[case]
+    if case in FILTERED_SAMPLES:
+        campaign = tuple(first_samples(drive, FILTERED_SAMPLES[case]) for drive in campaign)
     problem = TuningProblem(campaign)
     return tune(problem, method, options, evaluator=evaluator, explain=False, starts=starts)
 
