@@ -181,9 +181,15 @@ def dask_processes_cluster(work: Path, n_workers: int) -> Iterator[dict[str, obj
         )
         procs.append(psutil.Process(popen.pid))
 
+    def written() -> bool:  # the scheduler writes its file in place: seen empty at first
+        try:
+            return "address" in json.loads(scheduler_file.read_text())
+        except (FileNotFoundError, json.JSONDecodeError):
+            return False
+
     try:
         start([*dask, "scheduler", "--port", "0", *common], "scheduler")
-        _wait_for(scheduler_file.is_file, "the scheduler's start")
+        _wait_for(written, "the scheduler's start")
         for i in range(n_workers):
             start(
                 [*dask, "worker", *common, "--nthreads", "1", "--memory-limit", "1GiB",
