@@ -234,9 +234,10 @@ async def test_compute_on_a_local_dask_cluster_from_the_setup(tmp_path, planted_
         await pilot.press("ctrl+r")
         await until(pilot, lambda: isinstance(app.screen, RunScreen), "the run screen")
         run = app.screen
-        status = run.query_one("#run-status", Static)
-        await until(pilot, lambda: "local Dask cluster" in str(status.render()), "the cluster", 180)
         await until(pilot, lambda: isinstance(app.screen, ResultsScreen), "the results", 180)
+        # what the run's status line says from the cluster's start on (a run over within
+        # one redraw tick of it, as in a fresh clone, ends before the line is drawn again)
+        assert "a local Dask cluster at tcp://127.0.0.1:" in run._status()
         result = app.screen.result
         assert result.compute["kind"] == "dask" and result.compute["workers"] == 1
         assert result.iterations == 2
