@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
@@ -12,6 +13,15 @@ ROOT = Path(__file__).resolve().parents[1]
 SAMPLES = ROOT / "sample_logs"
 SHARED = ROOT.parent / "shared" / "data"
 DASK_TESTS = "test_dask.py"
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_xdist_auto_num_workers(config: pytest.Config) -> int:
+    """``-n auto``: a worker more than the cores. The app's journeys spend a fifth of their
+    time waiting for Pilot's idle polls, which a third worker on two cores fills: the
+    suite took 4 min 24 s and 4 min 25 s with 3 workers against 5 min 6 s and 5 min 1 s
+    with 2, run in turn on the idle 2-core machine."""
+    return len(os.sched_getaffinity(0)) + 1
 
 
 @pytest.hookimpl(optionalhook=True)
