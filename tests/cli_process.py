@@ -21,7 +21,6 @@ import os
 import subprocess
 import sys
 import tempfile
-from collections.abc import Mapping
 from pathlib import Path
 
 # what every command imports: loaded once, in the server, before any fork
@@ -70,13 +69,9 @@ def _command(args: list[str], env: dict[str, str], cwd: str, out: str, err: str)
     os._exit(code)
 
 
-def lattune(
-    *args: str | Path,
-    timeout: float = 300,
-    env: Mapping[str, str] | None = None,
-    cwd: str | Path | None = None,
-) -> subprocess.CompletedProcess[str]:
-    """Run ``lattune-tui ARGS`` to its end: its exit status, stdout and stderr."""
+def lattune(*args: str | Path, timeout: float = 300) -> subprocess.CompletedProcess[str]:
+    """Run ``lattune-tui ARGS`` here and now (this process's environment and working
+    directory) to its end: its exit status, stdout and stderr."""
     argv = [str(arg) for arg in args]
     with tempfile.TemporaryDirectory(prefix="lattune-cli-") as folder:
         out, err = Path(folder, "stdout"), Path(folder, "stderr")
@@ -84,13 +79,7 @@ def lattune(
         err.touch()
         process = _forkserver().Process(
             target=_command,
-            args=(
-                argv,
-                dict(os.environ if env is None else env),
-                str(cwd or os.getcwd()),
-                str(out),
-                str(err),
-            ),
+            args=(argv, dict(os.environ), os.getcwd(), str(out), str(err)),
         )
         process.start()
         process.join(timeout)
