@@ -29,6 +29,13 @@ SETTINGS = PlannerSettings()
 GENTLE = Plant("delay_lag", delay_s=0.03, tau_s=0.02)
 
 
+# The zero plant's maps equal the ideal ones to a few ulps (the fast loop's states agree to
+# 8e-15). qpOASES's active-set solves repeat a QP to about its termination tolerance, not
+# to the ulp: on an AMD EPYC with AVX-512 those ulps moved d by 1.3e-9 m at step 51 of the
+# CasADi loop (cost 2.5e-10 relative), where another machine had kept under 1e-9.
+STATE_TOLERANCE = {"fast": 1e-12, "casadi": 1e-8}
+
+
 def test_zero_delay_and_lag_is_the_ideal_plant(test_track: DriveLog) -> None:
     ideal = closed_loop(test_track, SETTINGS, P0)
     for backend in ("fast", "casadi"):
@@ -36,7 +43,7 @@ def test_zero_delay_and_lag_is_the_ideal_plant(test_track: DriveLog) -> None:
         reference = (
             ideal if backend == "fast" else closed_loop(test_track, SETTINGS, P0, backend="casadi")
         )
-        assert np.abs(run.states - reference.states).max() <= 1e-9
+        assert np.abs(run.states - reference.states).max() <= STATE_TOLERANCE[backend]
         assert abs(run.cost - reference.cost) <= 1e-9 * reference.cost
 
 
