@@ -12,7 +12,8 @@ from lattune_core.io import load_drive_log
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLES = ROOT / "sample_logs"
 SHARED = ROOT.parent / "shared" / "data"
-DASK_TESTS = "test_dask.py"
+# files whose tests share a costly module fixture, run together on one xdist worker
+TOGETHER = ("test_dask.py", "test_packaging.py")
 
 
 @pytest.hookimpl(optionalhook=True)
@@ -26,35 +27,41 @@ def pytest_xdist_auto_num_workers(config: pytest.Config) -> int:
 
 @pytest.hookimpl(optionalhook=True)
 def pytest_xdist_make_scheduler(config: pytest.Config, log: object) -> object | None:
-    """Under pytest-xdist (``-n``), the Dask tests go to one worker, the others one by one.
+    """Under pytest-xdist (``-n``), the Dask tests go to one worker, as do the packaging
+    tests; the others one by one.
 
-    The Dask tests share their module's clusters (one is four processes, each loading the
-    engine): spread over both workers, each worker started its own, 18 s of CPU more.
+    Each file's tests share their module's fixtures, which cost the same on every worker
+    that runs one of its tests: the Dask tests' clusters (one is four processes, each
+    loading the engine; spread over both workers, 18 s of CPU more), and the root wheel,
+    which two workers also built at once in the same ``build/`` folder, and one of them
+    failed.
     """
     if config.getvalue("dist") != "load":  # a --dist the user chose is kept
         return None
     from xdist.scheduler import LoadScopeScheduling
 
-    class DaskTestsTogether(LoadScopeScheduling):
+    class CostlyModulesTogether(LoadScopeScheduling):
         def _split_scope(self, nodeid: str) -> str:
             file = nodeid.split("::", 1)[0]
-            return file if file.endswith(DASK_TESTS) else nodeid
+            return file if file.endswith(TOGETHER) else nodeid
 
-    return DaskTestsTogether(config, log)
+    return CostlyModulesTogether(config, log)
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """The Dask tests, then the app's journeys, first; each file's tests still in order.
+    """The Dask and packaging tests, then the app's journeys, first; each file's tests
+    still in order.
 
-    They are the suite's long tests (the Dask tests a minute on one worker, the app's
-    journeys 3 to 15 s each, against well under a second for most others): pytest-xdist
+    They are the suite's long tests (the Dask tests a minute on one worker, the packaging
+    tests 13 s, the app's journeys 3 to 15 s each, against well under a second for most
+    others): pytest-xdist
     hands tests out in this order, so started first they are shared between the workers
     and the short tests fill the end, where a long test started last would leave the
     other worker idle.
     """
     items.sort(
         key=lambda item: (
-            item.path.name != DASK_TESTS,
+            item.path.name not in TOGETHER,
             not item.path.name.startswith("test_app_"),
         )
     )
