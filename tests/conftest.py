@@ -2,12 +2,19 @@
 
 from __future__ import annotations
 
+import fcntl
 import os
+import pickle
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING, TypeVar
 
 import pytest
 
 from lattune_core.io import load_drive_log
+
+if TYPE_CHECKING:
+    from lattune_core.samples_autoware import AutowareDrive
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLES = ROOT / "sample_logs"
@@ -65,6 +72,60 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
             not item.path.name.startswith("test_app_"),
         )
     )
+
+
+T = TypeVar("T")
+
+
+def made_once(tmp_path_factory: pytest.TempPathFactory, name: str, make: Callable[[Path], T]) -> T:
+    """What ``make(folder)`` returns, made by the first worker of the run to ask for it.
+
+    Under pytest-xdist each worker runs its share of a module's tests and so sets up the
+    module's fixtures again: a few seconds of simulation each. The first worker to come
+    makes the value in a folder beside the workers' own temporary folders, under a lock,
+    and pickles it there; the others wait for the lock and read it. The value and its
+    folder are the tests' to read, not to change.
+    """
+    root = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        root = root.parent  # shared by the run's workers
+    folder, made = root / name, root / f"{name}.pickle"
+    with open(root / f"{name}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if made.exists():
+            return pickle.loads(made.read_bytes())
+        folder.mkdir()
+        value = make(folder)
+        made.write_bytes(pickle.dumps(value))
+        return value
+
+
+@pytest.fixture(scope="session")
+def autoware_sample(
+    tmp_path_factory: pytest.TempPathFactory,
+) -> Callable[[float], tuple[AutowareDrive, Path]]:
+    """The Autoware sample drive of ``duration_s`` and its bag (the .mcap's path), each
+    length simulated once for the run: four files read it, the loop takes 2 s per 15 s."""
+    import numpy as np
+
+    from lattune_core.samples import clothoid_road
+    from lattune_core.samples_autoware import (
+        AUTOWARE_ROAD,
+        road_points,
+        simulate_autoware,
+        write_autoware_mpc_bag,
+    )
+    from lattune_core.samples_ros2 import UTM_ORIGIN
+
+    def sample(duration_s: float) -> tuple[AutowareDrive, Path]:
+        def make(folder: Path) -> tuple[AutowareDrive, Path]:
+            points = road_points(clothoid_road(AUTOWARE_ROAD)) + np.asarray(UTM_ORIGIN)
+            drive = simulate_autoware(points, duration_s=duration_s)
+            return drive, write_autoware_mpc_bag(folder / "autoware_mpc", drive)
+
+        return made_once(tmp_path_factory, f"autoware_{duration_s:g}s", make)
+
+    return sample
 
 
 def fastest_backend() -> str:

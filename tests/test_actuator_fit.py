@@ -6,28 +6,17 @@ from __future__ import annotations
 
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from lattune_core.io.actuator import fit_delay_lag
 from lattune_core.io.ros2 import import_drive
-from lattune_core.samples import clothoid_road
-from lattune_core.samples_autoware import (
-    AUTOWARE_ROAD,
-    road_points,
-    simulate_autoware,
-    write_autoware_mpc_bag,
-)
-from lattune_core.samples_ros2 import UTM_ORIGIN
 
 
-def test_an_autoware_bag_with_control_cmd_reports_its_actuator(tmp_path: Path) -> None:
-    points = road_points(clothoid_road(AUTOWARE_ROAD)) + np.asarray(UTM_ORIGIN)
-    simulated = simulate_autoware(points, duration_s=15.0)
-    bag = write_autoware_mpc_bag(tmp_path / "autoware_mpc", simulated).parent
-    drive = import_drive(bag)
+def test_an_autoware_bag_with_control_cmd_reports_its_actuator(autoware_sample) -> None:
+    simulated, bag = autoware_sample(15.0)
+    drive = import_drive(bag.parent)
     (note,) = [n for n in drive.notes if "steering actuator" in n]
     assert "/control/command/control_cmd to the steering report" in note
     fit = json.loads(drive.metadata["import_actuator_fit"])

@@ -5,6 +5,7 @@ the run and results screens, export the .param.yaml and read it back."""
 
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -16,14 +17,6 @@ from lattune_core.components.autoware_mpc import PARAMETERS, weights_from_params
 from lattune_core.components.autoware_params import read_params
 from lattune_core.config import TuningConfig, config_from_dict
 from lattune_core.errors import LattuneError
-from lattune_core.samples import clothoid_road
-from lattune_core.samples_autoware import (
-    AUTOWARE_ROAD,
-    road_points,
-    simulate_autoware,
-    write_autoware_mpc_bag,
-)
-from lattune_core.samples_ros2 import UTM_ORIGIN
 from lattune_tui.app import LattuneApp
 from lattune_tui.cli import _config
 from lattune_tui.history import History
@@ -45,10 +38,10 @@ SPEC = get_component("autoware_mpc")
 
 
 @pytest.fixture(scope="module")
-def bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    points = road_points(clothoid_road(AUTOWARE_ROAD)) + np.asarray(UTM_ORIGIN)
-    drive = simulate_autoware(points, duration_s=15.0)
-    return write_autoware_mpc_bag(tmp_path_factory.mktemp("bags") / "autoware_mpc", drive).parent
+def bag(tmp_path_factory: pytest.TempPathFactory, autoware_sample) -> Path:
+    """A copy of the run's Autoware bag: the app exports beside the log it opened."""
+    shared = autoware_sample(15.0)[1].parent
+    return shutil.copytree(shared, tmp_path_factory.mktemp("bags") / shared.name)
 
 
 def vehicle_file(folder: Path) -> Path:

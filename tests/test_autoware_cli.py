@@ -9,7 +9,6 @@ import subprocess
 import sys
 from pathlib import Path
 
-import numpy as np
 import pytest
 from ruamel.yaml import YAML
 
@@ -17,14 +16,6 @@ from lattune_core.components.autoware_mpc import PARAMETERS, MpcSettings
 from lattune_core.components.autoware_params import read_params
 from lattune_core.config import config_from_dict
 from lattune_core.errors import ConfigError
-from lattune_core.samples import clothoid_road
-from lattune_core.samples_autoware import (
-    AUTOWARE_ROAD,
-    road_points,
-    simulate_autoware,
-    write_autoware_mpc_bag,
-)
-from lattune_core.samples_ros2 import UTM_ORIGIN
 from lattune_tui.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -33,10 +24,8 @@ COST = re.compile(r"cost (\S+) → (\S+) \(")
 
 
 @pytest.fixture(scope="module")
-def bag(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    points = road_points(clothoid_road(AUTOWARE_ROAD)) + np.asarray(UTM_ORIGIN)
-    drive = simulate_autoware(points, duration_s=15.0)
-    return write_autoware_mpc_bag(tmp_path_factory.mktemp("bags") / "autoware_mpc", drive).parent
+def bag(autoware_sample) -> Path:
+    return autoware_sample(15.0)[1].parent  # every command writes its --out elsewhere
 
 
 @pytest.fixture(scope="module")

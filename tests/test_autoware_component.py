@@ -20,15 +20,9 @@ from lattune_core.evaluate import GRADIENT, SerialEvaluator
 from lattune_core.io import load
 from lattune_core.problem import TuningProblem
 from lattune_core.repair import segment
-from lattune_core.samples import clothoid_road
 from lattune_core.samples_autoware import (
-    AUTOWARE_ROAD,
     PLANTED_AUTOWARE_WEIGHTS,
-    road_points,
-    simulate_autoware,
-    write_autoware_mpc_bag,
 )
-from lattune_core.samples_ros2 import UTM_ORIGIN
 from lattune_core.settings import PlannerSettings
 from lattune_core.sim import Simulation
 from lattune_core.tuning import tune
@@ -39,12 +33,9 @@ PLANTED = np.array([PLANTED_AUTOWARE_WEIGHTS[n] for n in PARAMETER_NAMES])
 
 
 @pytest.fixture(scope="module")
-def drive(tmp_path_factory: pytest.TempPathFactory):
+def drive(autoware_sample):
     """The Autoware sample bag (planted weights, delay_lag plant, sensor noise), imported."""
-    points = road_points(clothoid_road(AUTOWARE_ROAD)) + np.asarray(UTM_ORIGIN)
-    simulated = simulate_autoware(points, duration_s=SECONDS)
-    bag = write_autoware_mpc_bag(tmp_path_factory.mktemp("bags") / "autoware_mpc", simulated)
-    (imported,) = load(bag)
+    (imported,) = load(autoware_sample(SECONDS)[1])
     return imported
 
 

@@ -17,27 +17,19 @@ from lattune_core.components.autoware_kernels import (
 )
 from lattune_core.components.autoware_mpc import DEFAULT_FREE, PARAMETERS, DelayLagPlant
 from lattune_core.io import load
-from lattune_core.samples import clothoid_road
 from lattune_core.samples_autoware import (
-    AUTOWARE_ROAD,
     PLANTED_AUTOWARE_WEIGHTS,
     PLANTED_SETTINGS,
     STEERING_NOISE,
-    road_points,
-    simulate_autoware,
-    write_autoware_mpc_bag,
 )
-from lattune_core.samples_ros2 import UTM_ORIGIN, typestore
+from lattune_core.samples_ros2 import typestore
 
 SECONDS = 20.0
 
 
 @pytest.fixture(scope="module")
-def sample(tmp_path_factory: pytest.TempPathFactory):
-    points = road_points(clothoid_road(AUTOWARE_ROAD)) + np.asarray(UTM_ORIGIN)
-    drive = simulate_autoware(points, duration_s=SECONDS)
-    bag = write_autoware_mpc_bag(tmp_path_factory.mktemp("bags") / "autoware_mpc", drive)
-    return drive, bag
+def sample(autoware_sample):
+    return autoware_sample(SECONDS)
 
 
 def messages(bag: Path, topic: str) -> list:
