@@ -5,6 +5,7 @@ from __future__ import annotations
 import fcntl
 import os
 import pickle
+import shutil
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, TypeVar
@@ -94,6 +95,7 @@ def made_once(tmp_path_factory: pytest.TempPathFactory, name: str, make: Callabl
         fcntl.flock(lock, fcntl.LOCK_EX)
         if made.exists():
             return pickle.loads(made.read_bytes())
+        shutil.rmtree(folder, ignore_errors=True)  # left by a worker whose make failed
         folder.mkdir()
         value = make(folder)
         made.write_bytes(pickle.dumps(value))
