@@ -26,23 +26,43 @@ def tuner_table(report: dict) -> str:
     return "\n".join(lines)
 
 
+def minutes(seconds: float) -> str:
+    whole, rest = divmod(round(seconds), 60)
+    return f"{whole} min {rest} s" if rest else f"{whole} min"
+
+
+def suite_row(suite: dict) -> tuple[str, str]:
+    """The test suite's runs (scripts/bench_suite.py), beside the engine's figures."""
+    runs = ", ".join(minutes(s) for s in suite["runs_s"])
+    return (
+        f"test suite, `{suite['command']}` ({suite['tests']}; {suite['cores']} cores, "
+        f"{suite['measured']}): wall per run (target)",
+        f"{runs} (≤ {minutes(suite['target_s'])})",
+    )
+
+
 def bench_table(report: dict) -> str:
     rows = ["| measure | value |", "|---|---|"]
-    rows += [f"| {a} | {b} |".replace("|Δd|", "\\|Δd\\|") for a, b in report_rows(report)]
+    measures = report_rows(report) + ([suite_row(report["suite"])] if "suite" in report else [])
+    rows += [f"| {a} | {b} |".replace("|Δd|", "\\|Δd\\|") for a, b in measures]
     return "\n".join(rows)
 
 
-def main() -> None:
-    report = json.loads(Path(sys.argv[1]).read_text())
-    readme = ROOT / "README.md"
-    text = readme.read_text()
+def filled(text: str, report: dict) -> str:
+    """The README's text with its tables made from ``report``."""
     tables = {"TUNER_TABLE": tuner_table(report), "BENCH_TABLE": bench_table(report)}
     for marker, table in tables.items():
         start, end = f"<!-- {marker} -->", f"<!-- /{marker} -->"
         head, rest = text.split(start)
         _, tail = rest.split(end)
         text = f"{head}{start}\n{table}\n{end}{tail}"
-    readme.write_text(text)
+    return text
+
+
+def main() -> None:
+    report = json.loads(Path(sys.argv[1]).read_text())
+    readme = ROOT / "README.md"
+    readme.write_text(filled(readme.read_text(), report))
 
 
 if __name__ == "__main__":

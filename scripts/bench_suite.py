@@ -1,0 +1,67 @@
+"""Time the README's test command: ``python scripts/bench_suite.py [--runs N] [--json FILE]``.
+
+Runs ``python -m pytest -q -n auto`` (this interpreter, the repository's root) N times
+in turn and prints each run's wall time and tests passed against the target, 4 min on
+the idle 2-core machine. With ``--json`` (``docs/bench.json``) it puts the figures under
+``"suite"`` in that benchmark file and leaves the rest of it as it was; the README's
+table shows them (``scripts/readme_tables.py``). A run with a failure is reported and
+ends the script with exit 1: a suite that fails has no time to report.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import re
+import subprocess
+import sys
+import time
+from datetime import date
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+COMMAND = [sys.executable, "-m", "pytest", "-q", "-n", "auto"]
+TARGET_S = 240.0
+SUMMARY = re.compile(r"^(?P<counts>\d+ passed.*) in [\d.]+s", re.MULTILINE)
+
+
+def run_once() -> tuple[float, str]:
+    """One run of the suite: its wall time and pytest's summary line (counts only)."""
+    start = time.perf_counter()
+    done = subprocess.run(COMMAND, cwd=ROOT, capture_output=True, text=True)
+    wall = time.perf_counter() - start
+    summary = SUMMARY.search(done.stdout)
+    if done.returncode != 0 or summary is None:
+        sys.stdout.write(done.stdout[-4000:])
+        raise SystemExit(f"the suite failed (exit {done.returncode}); no time to report")
+    return wall, summary["counts"]
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=2, help="runs, one after another")
+    parser.add_argument("--json", type=Path, help="benchmark file to put the figures in")
+    args = parser.parse_args()
+    runs, counts = [], ""
+    for number in range(1, args.runs + 1):
+        wall, counts = run_once()
+        runs.append(wall)
+        print(f"run {number}: {wall:.1f} s ({counts}); target ≤ {TARGET_S:.0f} s")
+    suite = {
+        "command": "python -m pytest -q -n auto",
+        "runs_s": runs,
+        "target_s": TARGET_S,
+        "tests": counts,
+        "cores": len(os.sched_getaffinity(0)),
+        "measured": date.today().isoformat(),
+    }
+    if args.json:
+        report = json.loads(args.json.read_text())
+        report["suite"] = suite
+        args.json.write_text(json.dumps(report, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
