@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from textual.pilot import Pilot
-from textual.widgets import Input
+from textual.widgets import DataTable, Input
 
 import lattune_core.tuning as tuning
 import lattune_tui.screens.compare as compare_module
@@ -64,12 +64,20 @@ async def until(pilot: Pilot, ready: Callable[[], bool], timeout: float = 60) ->
         await pilot.pause(0.05)
 
 
+def sized(table: DataTable) -> bool:
+    """Whether ``table`` has measured its rows. It widens its columns on its own idle
+    (Textual's private flags, no public word for it), which a loaded machine once let
+    come after the screenshot: the bag's type column drawn as wide as its heading."""
+    return not table._require_update_dimensions and not table._updated_cells
+
+
 async def settle(pilot: Pilot) -> None:
-    """No blinking cursors, nothing pending: the screen as it will stay."""
+    """No blinking cursors, tables measured, nothing pending: the screen as it will stay."""
     await pilot.pause()
     for screen in pilot.app.screen_stack:
         for field in screen.query(Input):
             field.cursor_blink = False
+    await until(pilot, lambda: all(sized(table) for table in pilot.app.screen.query(DataTable)))
     await pilot.pause()
 
 
