@@ -34,10 +34,11 @@ def minutes(seconds: float) -> str:
 def suite_row(suite: dict) -> tuple[str, str]:
     """The test suite's runs (scripts/bench_suite.py), beside the engine's figures."""
     runs = ", ".join(minutes(s) for s in suite["runs_s"])
+    probes = ", ".join(f"{s:.2f} s" for s in suite["probe_s"])
     return (
         f"test suite, `{suite['command']}` ({suite['tests']}; {suite['cores']} cores, "
-        f"{suite['measured']}): wall per run (target)",
-        f"{runs} (≤ {minutes(suite['target_s'])})",
+        f"{suite['measured']}): wall per run (target); the speed probe before each run",
+        f"{runs} (≤ {minutes(suite['target_s'])}); {probes}",
     )
 
 
