@@ -162,3 +162,23 @@ def test_an_imported_drive_summary_names_its_farthest_pose(
     assert facts["farthest pose"] == f"{farthest:.3g} m from the reference"
     assert farthest >= float(np.abs(drive.d).max())
     assert "farthest pose" not in dict(drive_summary(load(test_track_path)))
+
+
+@run
+async def test_the_topics_heading_is_as_wide_as_its_rows_from_the_first_drawing(
+    bags: dict[str, Path],
+) -> None:
+    """The table drawn between the topics' arrival and the table's own idle: its heading
+    already spans the widest type. With auto-width columns it was drawn, and cached, at
+    the headings' widths, and kept so over the rows widened on the idle."""
+    app = Host(bags["two"])
+    async with app.run_test(size=(100, 40)) as pilot:
+        screen = app.screen
+        await settle(pilot, app, lambda: screen.info is not None)
+        table = screen.query_one("#bag-topics", DataTable)
+        table.clear(columns=True).add_columns("messages", "topic", "type")  # as it opened
+        screen.on_bag_screen_inspected(BagScreen.Inspected(screen.info, None))
+        heading = table.render_line(0).text  # drawn before the table's idle
+        await pilot.pause()
+        assert table.render_line(0).text == heading
+        assert heading.index("type") == table.render_line(1).text.index("nav_msgs/msg/Odometry")

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar
 
+from rich.cells import cell_len
 from rich.text import Text
 from textual import work
 from textual.app import ComposeResult
@@ -47,6 +48,8 @@ class ImportSettingsChosen(Message):
 
 
 CSV_LABEL = "reference CSV"
+# the counts first: a long type name must not push them off an 80-column screen
+TOPIC_COLUMNS = ("messages", "topic", "type")
 # the import's refusals name the command line's options; this screen has a field for each
 SCREEN_TERMS = {
     "with --reference FILE.csv": f"in the {CSV_LABEL!r} field above",
@@ -143,8 +146,7 @@ drive summary follows, with max |d|, so a wrong reference shows before tuning.
 
     def on_mount(self) -> None:
         self.sub_title = display_path(self.path)
-        # the counts first: a long type name must not push them off an 80-column screen
-        self.query_one("#bag-topics", DataTable).add_columns("messages", "topic", "type")
+        self.query_one("#bag-topics", DataTable).add_columns(*TOPIC_COLUMNS)
         self.query_one("#bag-progress").display = False
         self.show_status(f"reading the topics of {display_path(self.path)} …")
         self._inspect()
@@ -166,10 +168,19 @@ drive summary follows, with max |d|, so a wrong reference shows before tuning.
         table.border_subtitle = (
             "counts from the file's summary" if info.counted == "summary" else "counted in the file"
         )
-        for topic in info.topics:
-            table.add_row(
-                Text(str(topic.count), justify="right"), topic.topic, topic.type, key=topic.topic
+        rows = [(Text(str(t.count), justify="right"), t.topic, t.type) for t in info.topics]
+        # Columns as wide as their cells from the start. DataTable widens auto-width
+        # columns on its idle without redrawing its cached heading, so a screen drawn in
+        # between kept the heading at its old widths over the widened rows (seen twice
+        # in the suite's snapshots).
+        table.clear(columns=True)
+        for index, label in enumerate(TOPIC_COLUMNS):
+            table.add_column(
+                label,
+                width=max(cell_len(str(cells)) for cells in (label, *(r[index] for r in rows))),
             )
+        for row, topic in zip(rows, info.topics, strict=True):
+            table.add_row(*row, key=topic.topic)
         for role in ROLE_TYPES:
             select = self.query_one(f"#bag-{role}", Select)
             select.set_options(role_options(info, role))
