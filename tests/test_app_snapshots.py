@@ -65,9 +65,9 @@ async def until(pilot: Pilot, ready: Callable[[], bool], timeout: float = 60) ->
 
 
 def sized(table: DataTable) -> bool:
-    """Whether ``table`` has measured its rows. It widens its columns on its own idle
-    (Textual's private flags, no public word for it), which a loaded machine once let
-    come after the screenshot: the bag's type column drawn as wide as its heading."""
+    """Whether ``table`` has measured its rows (Textual's private flags, no public word for
+    it): it widens auto-width columns on its own idle, and a screenshot taken before that
+    shows the columns at their headings' widths."""
     return not table._require_update_dimensions and not table._updated_cells
 
 
