@@ -1,11 +1,12 @@
 """Time the README's test command: ``python scripts/bench_suite.py [--runs N] [--json FILE]``.
 
 Runs ``python -m pytest -q -n auto`` (this interpreter, the repository's root) N times
-in turn and prints each run's wall time and tests passed against the target, 4 min on
-the idle 2-core machine. With ``--json`` (``docs/bench.json``) it puts the figures under
-``"suite"`` in that benchmark file and leaves the rest of it as it was; the README's
-table shows them (``scripts/readme_tables.py``). A run with a failure is reported and
-ends the script with exit 1: a suite that fails has no time to report.
+in turn and prints each run's wall time and tests passed; their median is the figure
+held to the target, 4 min on the idle 2-core machine. With ``--json``
+(``docs/bench.json``) it puts the figures under ``"suite"`` in that benchmark file and
+leaves the rest of it as it was; the README's table shows them
+(``scripts/readme_tables.py``). A run with a failure is reported and ends the script
+with exit 1: a suite that fails has no time to report.
 
 The machine's speed drifts (a VM's host is shared): on one day the same suite took
 2 min 45 s and 4 min 17 s. Before each run a fixed pure-Python loop is timed, and
@@ -18,6 +19,7 @@ import argparse
 import json
 import os
 import re
+import statistics
 import subprocess
 import sys
 import time
@@ -53,7 +55,7 @@ def run_once() -> tuple[float, str]:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--runs", type=int, default=2, help="runs, one after another")
+    parser.add_argument("--runs", type=int, default=3, help="runs, one after another")
     parser.add_argument("--json", type=Path, help="benchmark file to put the figures in")
     args = parser.parse_args()
     runs, probes, counts = [], [], ""
@@ -68,12 +70,14 @@ def main() -> int:
     suite = {
         "command": "python -m pytest -q -n auto",
         "runs_s": runs,
+        "median_s": statistics.median(runs),
         "probe_s": probes,
         "target_s": TARGET_S,
         "tests": counts,
         "cores": len(os.sched_getaffinity(0)),
         "measured": date.today().isoformat(),
     }
+    print(f"median {suite['median_s']:.1f} s; target ≤ {TARGET_S:.0f} s")
     if args.json:
         report = json.loads(args.json.read_text())
         report["suite"] = suite

@@ -37,8 +37,9 @@ def suite_row(suite: dict) -> tuple[str, str]:
     probes = ", ".join(f"{s:.2f} s" for s in suite["probe_s"])
     return (
         f"test suite, `{suite['command']}` ({suite['tests']}; {suite['cores']} cores, "
-        f"{suite['measured']}): wall per run (target); the speed probe before each run",
-        f"{runs} (≤ {minutes(suite['target_s'])}); {probes}",
+        f"{suite['measured']}): wall per run, their median (target); the speed probe before "
+        "each run",
+        f"{runs}; {minutes(suite['median_s'])} (≤ {minutes(suite['target_s'])}); {probes}",
     )
 
 
