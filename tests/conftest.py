@@ -62,10 +62,9 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
 
     They are the suite's long tests (the Dask tests a minute on one worker, the packaging
     tests 13 s, the app's journeys 3 to 15 s each, against well under a second for most
-    others): pytest-xdist
-    hands tests out in this order, so started first they are shared between the workers
-    and the short tests fill the end, where a long test started last would leave the
-    other worker idle.
+    others): pytest-xdist hands tests out in this order, so started first they are shared
+    between the workers and the short tests fill the end, where a long test started last
+    would leave the other worker idle.
     """
     items.sort(
         key=lambda item: (
@@ -107,7 +106,7 @@ def autoware_sample(
     tmp_path_factory: pytest.TempPathFactory,
 ) -> Callable[[float], tuple[AutowareDrive, Path]]:
     """The Autoware sample drive of ``duration_s`` and its bag (the .mcap's path), each
-    length simulated once for the run: four files read it, the loop takes 2 s per 15 s."""
+    length simulated once for the run: five files read it, the loop takes 2 s per 15 s."""
     import numpy as np
 
     from lattune_core.samples import clothoid_road

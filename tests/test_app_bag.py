@@ -15,7 +15,7 @@ from textual.widgets import DataTable, Input, ProgressBar, Select, Static
 from lattune_core.io import ImportSettings
 from lattune_core.samples_ros2 import BagWriter, simulate, write_nav2_bag
 from lattune_tui.messages import DriveLoaded
-from lattune_tui.screens.bag import BagScreen, ImportSettingsChosen
+from lattune_tui.screens.bag import TOPIC_COLUMNS, BagScreen, ImportSettingsChosen
 
 
 class Host(App[None]):
@@ -176,7 +176,7 @@ async def test_the_topics_heading_is_as_wide_as_its_rows_from_the_first_drawing(
         screen = app.screen
         await settle(pilot, app, lambda: screen.info is not None)
         table = screen.query_one("#bag-topics", DataTable)
-        table.clear(columns=True).add_columns("messages", "topic", "type")  # as it opened
+        table.clear(columns=True).add_columns(*TOPIC_COLUMNS)  # as it opened
         screen.on_bag_screen_inspected(BagScreen.Inspected(screen.info, None))
         heading = table.render_line(0).text  # drawn before the table's idle
         await pilot.pause()

@@ -177,10 +177,10 @@ drive summary follows, with max |d|, so a wrong reference shows before tuning.
         for index, label in enumerate(TOPIC_COLUMNS):
             table.add_column(
                 label,
-                width=max(cell_len(str(cells)) for cells in (label, *(r[index] for r in rows))),
+                width=max(cell_len(str(cell)) for cell in (label, *(r[index] for r in rows))),
             )
-        for row, topic in zip(rows, info.topics, strict=True):
-            table.add_row(*row, key=topic.topic)
+        for row in rows:
+            table.add_row(*row, key=row[1])  # keyed by the topic
         for role in ROLE_TYPES:
             select = self.query_one(f"#bag-{role}", Select)
             select.set_options(role_options(info, role))
