@@ -1,0 +1,1 @@
+"""Generated from Apollo's .proto files."""
