@@ -27,7 +27,7 @@ from textual.worker import get_current_worker
 
 from lattune_core import available_tuners
 from lattune_core.campaign import MANIFEST_SUFFIXES, CampaignDrive, expand_logs, load_campaign
-from lattune_core.closed_loop import BACKENDS
+from lattune_core.components import DEFAULT_COMPONENT
 from lattune_core.config import TuningConfig
 from lattune_core.errors import DamagedLogError, DriveLogError, LattuneError
 from lattune_core.io import load
@@ -59,7 +59,7 @@ from .screens.results import ResultsScreen
 from .screens.run import RunScreen
 from .screens.setup import SetupScreen
 from .session import Session, campaign_key, single_log
-from .warmup import compile_fast_planner
+from .warmup import warm_component
 
 
 class LattuneApp(App[None]):
@@ -103,10 +103,7 @@ class LattuneApp(App[None]):
     def _warm_up(self) -> None:
         """Import the tuners and compile the planner in the background."""
         self._import_tuners()
-        if "fast" in BACKENDS:
-            self._compile_planner()
-        else:
-            self.planner_ready.set()
+        self._compile_planner()
 
     @work(thread=True, exit_on_error=False, group="import")
     def _import_tuners(self) -> None:
@@ -115,9 +112,10 @@ class LattuneApp(App[None]):
 
     @work(thread=True, exit_on_error=False, group="compile")
     def _compile_planner(self) -> None:
-        """numba's compilation (~30 s after installing, under 1 s from its cache), done at start."""
+        """The default component's compilation (~30 s after installing, under 1 s from numba's
+        cache), done at start; another component compiles in its first run."""
         try:
-            compile_fast_planner()
+            warm_component(DEFAULT_COMPONENT)
         finally:  # a failure shows up, with its reason, in the run that needs the planner
             self.planner_ready.set()
 
@@ -142,7 +140,12 @@ class LattuneApp(App[None]):
         if not self._back_to(DriveScreen):
             session = self.session
             self.push_screen(
-                DriveScreen(session.campaign, len(session.runs), session.config.planner)
+                DriveScreen(
+                    session.campaign,
+                    len(session.runs),
+                    session.config.planner,
+                    session.config.component,
+                )
             )
 
     def run_in_progress(self) -> bool:
@@ -225,7 +228,8 @@ class LattuneApp(App[None]):
         screen.show_status("")
         screen.clear_marks()
         screen.set_recent(self.recent.add(path))
-        self.push_screen(DriveScreen(campaign, len(runs), self.session.config.planner))
+        config = self.session.config
+        self.push_screen(DriveScreen(campaign, len(runs), config.planner, config.component))
         if session.problems:
             self.notify(
                 f"The set-up's last edit is not valid ({session.problems[0]}); "
@@ -257,7 +261,10 @@ class LattuneApp(App[None]):
         except ValueError as exc:
             self.notify(str(exc), title="Cannot run yet", severity="error")
             return
-        ready = self.planner_ready if request.config.backend == "fast" else None
+        config = request.config  # the warm-up at start compiled the default component's default
+        warmed = config.component == DEFAULT_COMPONENT
+        warmed = warmed and config.backend == config.spec.default_backend
+        ready = self.planner_ready if warmed else None
         self.push_screen(RunScreen(request, ready))
 
     def on_run_ended(self, message: RunEnded) -> None:

@@ -7,7 +7,7 @@ scored at the start and tuned weights, ``--folds K`` cross-validates, and
 
 Progress goes to stderr (a rich live line on a terminal, plain throttled lines
 otherwise); the paper-style tables go to stdout, then the diagnosis's warnings and
-explanations (:mod:`lattune_core.diagnosis`); the result file is written
+explanations (:mod:`lattune_core.explain.diagnosis`); the result file is written
 atomically. The first Ctrl-C asks the tuner to stop and keeps the best weights
 (exit 130); a second one exits at once.
 """
@@ -41,12 +41,11 @@ from lattune_core.campaign import (
     run_campaign,
 )
 from lattune_core.components import get_component
-from lattune_core.compute import ClusterLost, dask_evaluator
 from lattune_core.config import TuningConfig
 from lattune_core.cost import weighted, with_cost_scales
-from lattune_core.envelope import envelope_warnings
 from lattune_core.errors import LattuneError
-from lattune_core.evaluate import Evaluator, make_evaluator
+from lattune_core.evaluate.compute import ClusterLost, dask_evaluator
+from lattune_core.evaluate.evaluator import Evaluator, make_evaluator
 from lattune_core.export import result_document, write_document, write_result
 from lattune_core.io import load, write_drive_log
 from lattune_core.tuning import IterationInfo, TuningResult
@@ -277,12 +276,12 @@ def run_batch(
     if evaluate is not None and out is not None and out.suffix.lower() != ".json":
         raise BatchError(f"--out {out}: --evaluate writes a .json report")
     try:
-        names = config.parameter_bounds().names
-        weights = read_weights(evaluate, names) if evaluate is not None else None
+        bounds = config.parameter_bounds()
+        weights = read_weights(evaluate, bounds, config.component) if evaluate else None
         train, held_out = _load(logs, validate or [], config, use_intact)
         problem = config.problem(tuple(d.drive for d in train))
         options = config.options_for(config.tuner)
-        outside = envelope_warnings([d.drive for d in train + held_out], config.planner)
+        outside = config.spec.envelope_warnings([d.drive for d in train + held_out], config.planner)
         if outside and strict_envelope:
             raise BatchError(f"{outside[0]} (refused: --strict-envelope)")
         for text in outside:

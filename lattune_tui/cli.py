@@ -53,14 +53,23 @@ def switch_component(data: dict[str, Any], component: str) -> None:
     """The config's data for another component: its weights, held set and settings go."""
     if data.get("component") == component:
         return
+    from lattune_core.components import get_component
+
+    section = get_component(data["component"]).settings_section
     data["component"] = component
-    for key in ("weights", "held", "planner", "schedule", "params"):
+    for key in ("weights", "held", section, "schedule", "params", "params_sha256"):
         data.pop(key, None)
 
 
-def is_param_file(path: Path) -> bool:
-    """An Autoware parameter file (``*.param.yaml``), not lattune's own ROS 2 YAML."""
-    return path.name.lower().endswith(".param.yaml")
+def file_component(path: Path) -> str | None:
+    """The component whose own parameter file ``path`` is named like (``*.param.yaml``:
+    not lattune's own ROS 2 YAML), or None."""
+    from lattune_core.components import for_file
+
+    owners = for_file(path)
+    if len(owners) > 1:
+        raise BatchError(f"{path}: the parameter file of {' and '.join(owners)}: --component NAME")
+    return owners[0] if owners else None
 
 
 def _config(
@@ -76,8 +85,9 @@ def _config(
 ) -> TuningConfig:
     """The config file (or the defaults) with the command line's choices on top.
 
-    ``params`` (an Autoware parameter file) chooses ``autoware_mpc`` unless ``component``
-    says otherwise, and its weights are the start: whatever the config file starts from.
+    ``params`` (a component's own parameter file) chooses the component that reads it unless
+    ``component`` says otherwise, and its values are the start, whatever the config file
+    starts from.
     """
     from lattune_core.components import get_component
     from lattune_core.config import TuningConfig, config_from_dict, load_config
@@ -89,8 +99,12 @@ def _config(
         switch_component(data, component)
     if params is not None:
         if component is None:
-            switch_component(data, "autoware_mpc")
+            owner = file_component(params)
+            if owner is None:
+                raise BatchError(f"--params {params}: no component reads such a file")
+            switch_component(data, owner)
         data["params"] = str(params)
+        data.pop("params_sha256", None)
         data.get("weights", {}).pop("start", None)
     if backend is None and data.get("component") != config.component:
         data.pop("backend", None)  # the new component's default backend
@@ -104,10 +118,10 @@ def _config(
         data["max_iter"] = max_iter
     data["import"].update({key: value for key, value in imports.items() if value is not None})
     if dask is not None:
-        from lattune_core.compute import parse_dask
+        from lattune_core.evaluate.compute import parse_dask
 
         data["dask"] = parse_dask(dask).address
-    _check_hold(hold, get_component(data.get("component", "paper_mpc")).weight_names)
+    _check_hold(hold, get_component(data["component"]).weight_names)
     return config_from_dict(data)
 
 
@@ -169,23 +183,22 @@ def command(
     ] = None,
     backend: Annotated[
         str | None,
-        typer.Option(help="planner backend: fast or casadi (autoware_mpc: fast or reference)"),
+        typer.Option(help="the component's backend (see --list-components; absent: its default)"),
     ] = None,
     component: Annotated[
         str | None,
         typer.Option(
             metavar="NAME",
-            help="what is tuned: paper_mpc (the paper's planner, default) or autoware_mpc "
-            "(Autoware's lateral MPC)",
+            help="what is tuned (see --list-components; default: the paper's planner)",
         ),
     ] = None,
     params: Annotated[
         Path | None,
         typer.Option(
             "--params",
-            metavar="FILE.param.yaml",
-            help="autoware_mpc: start from and hold what Autoware's parameter file says; "
-            "--out FILE.param.yaml writes it back with the tuned weights",
+            metavar="FILE",
+            help="the component's own parameter file (e.g. Autoware's .param.yaml): start "
+            "from its settings and values; --out FILE of that kind writes it back tuned",
         ),
     ] = None,
     hold: Annotated[
@@ -249,6 +262,10 @@ def command(
         typer.Option("--rate", metavar="HZ", help="ROS 2 bag: planner cycle (default 10 Hz)"),
     ] = None,
     list_tuners: Annotated[bool, typer.Option("--list-tuners", help="list tuners, exit")] = False,
+    list_components: Annotated[
+        bool,
+        typer.Option("--list-components", help="list components (plugins too), exit"),
+    ] = False,
     version: Annotated[bool, typer.Option("--version", help="print the version, exit")] = False,
 ) -> None:
     """Tune a lateral MPC planner's cost weights from a recorded expert drive."""
@@ -256,6 +273,12 @@ def command(
         from lattune_core import __version__
 
         print(f"lattune-tui {__version__}")
+        return
+    if list_components:
+        from .listing import component_lines
+
+        for line in component_lines():
+            print(line)
         return
     if list_tuners:
         from lattune_core import available_tuners
@@ -274,17 +297,17 @@ def command(
     }
     from lattune_core.errors import LattuneError
 
-    if evaluate is not None and is_param_file(evaluate) and params is None:
+    if evaluate is not None and params is None and file_component(evaluate) is not None:
         params = evaluate  # scored with its own settings too
     try:
         settings = _config(config, tuner, backend, hold, max_iter, imports, dask, component, params)
     except LattuneError as exc:
         raise BatchError(str(exc)) from None
-    exported = out is not None and is_param_file(out) and evaluate is None
-    if exported and (settings.component != "autoware_mpc" or settings.params is None):
+    owner = file_component(out) if out is not None and evaluate is None else None
+    if owner is not None and (settings.component != owner or settings.params is None):
         raise BatchError(
-            f"--out {out}: an Autoware parameter file is written into the one tuning "
-            "started from: give --params FILE.param.yaml (component autoware_mpc)"
+            f"--out {out}: {owner}'s parameter file is written into the one tuning "
+            f"started from: give --params FILE (component {owner})"
         )
     if convert is not None:
         if batch is not None or log is not None:

@@ -24,8 +24,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from lattune_core import WEIGHT_NAMES, TuningResult
+from lattune_core import TuningResult
 from lattune_core.atomic import atomic_write
+from lattune_core.components import DEFAULT_COMPONENT, get_component
 from lattune_core.config import TuningConfig, config_from_dict
 
 from .recent import state_dir
@@ -63,8 +64,9 @@ class RunRecord:
     history: tuple[tuple[int, float, float], ...] = ()
     warnings: tuple[str, ...] = ()
     explanations: tuple[str, ...] = ()
-    # θ's entry names; records written before parameters had names hold the five weights
-    names: tuple[str, ...] = WEIGHT_NAMES
+    # θ's entry names; records written before parameters had names hold the component's
+    # weights, each once
+    names: tuple[str, ...] = ()
 
     @classmethod
     def of(
@@ -109,7 +111,8 @@ class RunRecord:
         values = dict(data)
         for key in ("initial_weights", "weights", "warnings", "explanations"):
             values[key] = tuple(values.get(key, ()))
-        values["names"] = tuple(values.get("names", WEIGHT_NAMES))
+        component = dict(values.get("config", {})).get("component", DEFAULT_COMPONENT)
+        values["names"] = tuple(values.get("names") or get_component(component).weight_names)
         values["history"] = tuple(tuple(h) for h in values.get("history", ()))
         record = cls(**values)
         n = len(record.names)

@@ -54,7 +54,7 @@ def curves(
                 Series(
                     line.label,
                     t,
-                    joined([r.states[:, 0] for r in line.runs]),
+                    joined([r.named("d") for r in line.runs]),
                     line.color,
                     line.marker,
                 )
@@ -63,7 +63,7 @@ def curves(
                 Series(
                     line.label,
                     t,
-                    joined([r.states[:, 2] for r in line.runs]),
+                    joined([r.named("kappa") for r in line.runs]),
                     line.color,
                     line.marker,
                 )
@@ -72,9 +72,8 @@ def curves(
 
 
 def steer_column(component: str) -> int | None:
-    """The column of a run's states that is the steering angle δ (None: no such channel)."""
-    names = get_component(component).channel_names
-    return names.index("steer") if "steer" in names else None
+    """The column of a run's states that is the steering angle δ (None: no such series)."""
+    return get_component(component).series.get("steer")
 
 
 def steer_series(

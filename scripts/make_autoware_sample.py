@@ -5,7 +5,7 @@ Autoware's lateral MPC (lattune's NumPy reference of mpc.cpp) with planted weigh
 a town road through the delay_lag plant of Autoware's sample vehicle, recorded with sensor
 noise as /localization/kinematic_state, trajectory snapshots,
 /vehicle/status/steering_status and /control/command/control_cmd; see
-``lattune_core.samples_autoware``. The same inputs give the same bytes.
+``lattune_bench.samples_autoware``. The same inputs give the same bytes.
 """
 
 from __future__ import annotations
@@ -13,8 +13,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from lattune_bench.samples_autoware import write_autoware_sample
 from lattune_core.io import file_sha256
-from lattune_core.samples_autoware import write_autoware_sample
 
 
 def main() -> None:

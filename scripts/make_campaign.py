@@ -10,7 +10,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from lattune_core.samples import write_planted_campaign
+from lattune_bench.samples import write_planted_campaign
 
 
 def main(argv: list[str] | None = None) -> None:

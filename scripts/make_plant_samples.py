@@ -11,7 +11,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from lattune_core.samples_plants import write_plant_samples
+from lattune_bench.samples_plants import write_plant_samples
 
 
 def main(argv: list[str] | None = None) -> None:

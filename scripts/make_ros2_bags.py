@@ -2,7 +2,7 @@
 
 Each bag is a rosbag2 directory (metadata.yaml and one MCAP file) written by
 rosbags' rosbag2 writer from a drive simulated along a real circuit; see
-``lattune_core.samples_ros2``. The same inputs give the same bytes.
+``lattune_bench.samples_ros2``. The same inputs give the same bytes.
 """
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from lattune_bench.samples_ros2 import write_sample_bags
 from lattune_core.io import file_sha256
-from lattune_core.samples_ros2 import write_sample_bags
 
 ROOT = Path(__file__).resolve().parents[1]
 

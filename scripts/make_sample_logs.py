@@ -1,6 +1,6 @@
 """Regenerate the sample drive logs: ``python scripts/make_sample_logs.py [--out DIR]``.
 
-The logs are pure functions of fixed seeds (see :mod:`lattune_core.samples`), so
+The logs are pure functions of fixed seeds (see :mod:`lattune_bench.samples`), so
 running this again gives the same bytes; ``tests/test_sample_logs.py`` checks that.
 """
 
@@ -9,8 +9,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from lattune_bench.samples import write_sample_logs
 from lattune_core.io import file_sha256
-from lattune_core.samples import write_sample_logs
 
 DEFAULT_OUT = Path(__file__).resolve().parents[1] / "sample_logs"
 

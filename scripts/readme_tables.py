@@ -1,4 +1,4 @@
-"""Fill the README's result tables from a benchmark JSON (python -m lattune_core.bench --json)."""
+"""Fill the README's result tables from a benchmark JSON (python -m lattune_bench.suite --json)."""
 
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ import json
 import sys
 from pathlib import Path
 
-from lattune_core.bench import report_rows
+from lattune_bench.suite import report_rows
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -24,7 +24,12 @@ import tempfile
 from pathlib import Path
 
 # what every command imports: loaded once, in the server, before any fork
-PRELOAD = ["lattune_tui.cli", "lattune_tui.batch", "lattune_core.fast.kernels", "scipy.optimize"]
+PRELOAD = [
+    "lattune_tui.cli",
+    "lattune_tui.batch",
+    "lattune_core.components.paper_mpc.fast.kernels",
+    "scipy.optimize",
+]
 
 _context: multiprocessing.context.ForkServerContext | None = None
 

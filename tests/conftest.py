@@ -15,7 +15,7 @@ import pytest
 from lattune_core.io import load_drive_log
 
 if TYPE_CHECKING:
-    from lattune_core.samples_autoware import AutowareDrive
+    from lattune_bench.samples_autoware import AutowareDrive
 
 ROOT = Path(__file__).resolve().parents[1]
 SAMPLES = ROOT / "sample_logs"
@@ -109,14 +109,14 @@ def autoware_sample(
     length simulated once for the run: five files read it, the loop takes 2 s per 15 s."""
     import numpy as np
 
-    from lattune_core.samples import clothoid_road
-    from lattune_core.samples_autoware import (
+    from lattune_bench.samples import clothoid_road
+    from lattune_bench.samples_autoware import (
         AUTOWARE_ROAD,
         road_points,
         simulate_autoware,
         write_autoware_mpc_bag,
     )
-    from lattune_core.samples_ros2 import UTM_ORIGIN
+    from lattune_bench.samples_ros2 import UTM_ORIGIN
 
     def sample(duration_s: float) -> tuple[AutowareDrive, Path]:
         def make(folder: Path) -> tuple[AutowareDrive, Path]:

@@ -23,8 +23,8 @@ from textual.keys import _character_to_key
 from textual.pilot import Pilot
 from textual.widgets import Input, Select, Static
 
+from lattune_bench.samples_ros2 import BagWriter, simulate
 from lattune_core.config import TuningConfig
-from lattune_core.samples_ros2 import BagWriter, simulate
 from lattune_tui.app import LattuneApp
 from lattune_tui.history import History
 from lattune_tui.recent import RecentFiles

@@ -13,8 +13,8 @@ import pytest
 from ruamel.yaml import YAML
 
 from lattune_core.components import get_component
-from lattune_core.components.autoware_mpc import PARAMETERS, weights_from_params
-from lattune_core.components.autoware_params import read_params
+from lattune_core.components.autoware_mpc.params import read_params
+from lattune_core.components.autoware_mpc.port import PARAMETERS, weights_from_params
 from lattune_core.config import TuningConfig, config_from_dict
 from lattune_core.errors import LattuneError
 from lattune_tui.app import LattuneApp

@@ -12,8 +12,8 @@ from textual.app import App
 from textual.message import Message
 from textual.widgets import DataTable, Input, ProgressBar, Select, Static
 
+from lattune_bench.samples_ros2 import BagWriter, simulate, write_nav2_bag
 from lattune_core.io import ImportSettings
-from lattune_core.samples_ros2 import BagWriter, simulate, write_nav2_bag
 from lattune_tui.messages import DriveLoaded
 from lattune_tui.screens.bag import TOPIC_COLUMNS, BagScreen, ImportSettingsChosen
 

@@ -11,9 +11,9 @@ from pathlib import Path
 import pytest
 from textual.widgets import DataTable, Input, Static, TabbedContent
 
+from lattune_bench.samples import build_planted_campaign
 from lattune_core.campaign import expand_logs, load_campaign
 from lattune_core.io import load, write_drive_log
-from lattune_core.samples import build_planted_campaign
 from lattune_tui.screens.drive import DriveScreen
 from lattune_tui.screens.export import ExportScreen
 from lattune_tui.screens.open import LogTree, OpenScreen, is_manifest

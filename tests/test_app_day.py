@@ -15,8 +15,9 @@ from textual.widget import Widget
 from textual.widgets import DataTable, Input, Static
 
 import lattune_tui.screens.run as run_module
-from lattune_core import WEIGHT_NAMES, TuningProblem, WeightBounds, tune
+from lattune_core import TuningProblem, tune
 from lattune_core.campaign import EXPLAINING
+from lattune_core.components.paper_mpc.settings import WEIGHT_NAMES, weight_bounds
 from lattune_tui.format import change, number
 from lattune_tui.recent import RecentFiles
 from lattune_tui.screens.bag import BagScreen
@@ -50,13 +51,13 @@ TINY_W_D = 3.1982267046259905e-05  # a tuned w_d as a run left it: its repr is 2
 
 @sync
 async def test_start_weights_from_the_history_keep_their_exponent(tmp_path) -> None:
-    bounds = WeightBounds()
+    bounds = weight_bounds()
     p0 = bounds.p0.copy()
     p0[0] = TINY_W_D
     app = make_app(
         tmp_path,
         SAMPLES / "planted.mcap",
-        bounds=WeightBounds(p0=p0, p_min=bounds.p_min, p_max=bounds.p_max),
+        bounds=weight_bounds(p0=p0, p_min=bounds.p_min, p_max=bounds.p_max),
     )
     async with app.run_test(size=SIZE) as pilot:
         await open_setup(pilot)

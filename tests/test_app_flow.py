@@ -21,7 +21,8 @@ from textual.widgets import Input, Select, Static
 
 import lattune_core.tuning as tuning
 import lattune_tui.screens.run as run_module
-from lattune_core import WEIGHT_NAMES, available_tuners, closed_loop
+from lattune_core import available_tuners, closed_loop
+from lattune_core.components.paper_mpc.settings import WEIGHT_NAMES
 from lattune_core.config import TuningConfig, load_config, save_config
 from lattune_core.errors import ConfigError
 from lattune_core.io import load_drive_log

@@ -4,8 +4,8 @@ five-weight runs of another log."""
 
 from __future__ import annotations
 
-from lattune_core.components.parameters import Schedule
-from lattune_core.components.plants import Plant
+from lattune_core.parameters import Schedule
+from lattune_core.plants import Plant
 from lattune_tui.screens.history import HistoryScreen
 from lattune_tui.screens.setup import SetupScreen
 from lattune_tui.widgets.weights_editor import WeightsEditor

@@ -18,11 +18,11 @@ from textual.widgets import Select, Static
 
 import lattune_tui.screens.compare as compare_module
 import lattune_tui.screens.run as run_module
+from lattune_bench.samples import build_planted_campaign
 from lattune_core import tune
 from lattune_core.closed_loop import Stopped, closed_loop
-from lattune_core.evaluate import COST, ThreadedEvaluator, Want
+from lattune_core.evaluate.evaluator import COST, ThreadedEvaluator, Want
 from lattune_core.io import write_drive_log
-from lattune_core.samples import build_planted_campaign
 from lattune_tui.history import RunRecord
 from lattune_tui.messages import RunRequest
 from lattune_tui.screens.compare import CompareScreen

@@ -17,8 +17,8 @@ import pytest
 from textual.pilot import Pilot
 from textual.widgets import Input, Select, Static, TabbedContent
 
-from lattune_core import WEIGHT_NAMES
-from lattune_core.samples_ros2 import simulate, write_autoware_bag, write_nav2_bag
+from lattune_bench.samples_ros2 import simulate, write_autoware_bag, write_nav2_bag
+from lattune_core.components.paper_mpc.settings import WEIGHT_NAMES
 from lattune_tui.format import editable, number
 from lattune_tui.history import History
 from lattune_tui.screens.bag import BagScreen

@@ -24,13 +24,14 @@ from textual.widgets import DataTable, Input
 import lattune_core.tuning as tuning
 import lattune_tui.screens.compare as compare_module
 import lattune_tui.screens.run as run_module
-from lattune_core import P0, WEIGHT_NAMES, ClosedLoopRun, DriveLog, IterationInfo, TuningResult
+from lattune_bench.samples import build_planted_campaign
+from lattune_core import ClosedLoopRun, DriveLog, IterationInfo, TuningResult
 from lattune_core.campaign import drive_entries
+from lattune_core.components.paper_mpc.settings import P0, WEIGHT_NAMES
 from lattune_core.config import TuningConfig
-from lattune_core.diagnosis import Diagnosis
-from lattune_core.evaluate import SerialEvaluator
+from lattune_core.evaluate.evaluator import SerialEvaluator
+from lattune_core.explain.diagnosis import Diagnosis
 from lattune_core.io import file_sha256, write_drive_log
-from lattune_core.samples import build_planted_campaign
 from lattune_core.tuners.gd import GradientDescentOptions
 from lattune_core.tuning import Status
 from lattune_tui.app import LattuneApp

@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 from ruamel.yaml import YAML
 
-from lattune_core.components.autoware_mpc import PARAMETERS, MpcSettings
-from lattune_core.components.autoware_params import read_params
+from lattune_core.components.autoware_mpc.params import read_params
+from lattune_core.components.autoware_mpc.port import PARAMETERS, MpcSettings
 from lattune_core.config import config_from_dict
 from lattune_core.errors import ConfigError
 from lattune_tui.cli import main

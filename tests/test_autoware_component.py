@@ -9,21 +9,21 @@ import dataclasses
 import numpy as np
 import pytest
 
-from lattune_core.closed_loop import closed_loop
-from lattune_core.components import get_component
-from lattune_core.components.autoware_mpc import PARAMETER_NAMES, MpcSettings
-from lattune_core.components.parameters import Schedule
-from lattune_core.components.plants import Plant
-from lattune_core.cost import CostScales, channel_costs, with_cost_scales
-from lattune_core.errors import ConfigError
-from lattune_core.evaluate import GRADIENT, SerialEvaluator
-from lattune_core.io import load
-from lattune_core.problem import TuningProblem
-from lattune_core.repair import segment
-from lattune_core.samples_autoware import (
+from lattune_bench.samples_autoware import (
     PLANTED_AUTOWARE_WEIGHTS,
 )
-from lattune_core.settings import PlannerSettings
+from lattune_core.closed_loop import closed_loop
+from lattune_core.components import get_component
+from lattune_core.components.autoware_mpc.port import PARAMETER_NAMES, MpcSettings
+from lattune_core.components.paper_mpc.settings import PlannerSettings
+from lattune_core.cost import CostScales, channel_costs, with_cost_scales
+from lattune_core.errors import ConfigError
+from lattune_core.evaluate.evaluator import GRADIENT, SerialEvaluator
+from lattune_core.io import load
+from lattune_core.parameters import Schedule
+from lattune_core.plants import Plant
+from lattune_core.problem import TuningProblem
+from lattune_core.repair import segment
 from lattune_core.sim import Simulation
 from lattune_core.tuning import tune
 

@@ -10,12 +10,14 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from lattune_core.components.autoware_kernels import (
+from lattune_bench.samples import PLANTED_ROAD, clothoid_road, speed_profile
+from lattune_core.components.autoware_mpc.kernels import (
     kernel_inputs,
     kernel_run,
     kernel_sensitivities,
 )
-from lattune_core.components.autoware_mpc import (
+from lattune_core.components.autoware_mpc.params import read_params
+from lattune_core.components.autoware_mpc.port import (
     DEFAULT_FREE,
     DEFAULT_HELD,
     PARAMETER_NAMES,
@@ -28,11 +30,9 @@ from lattune_core.components.autoware_mpc import (
     reference_run,
     weights_from_params,
 )
-from lattune_core.components.autoware_params import read_params
 from lattune_core.errors import ConfigError
 from lattune_core.io import drive_from_arrays
 from lattune_core.reference import ReferencePath
-from lattune_core.samples import PLANTED_ROAD, clothoid_road, speed_profile
 
 SOLVERS = ("unconstraint_fast", "osqp")
 

@@ -7,7 +7,7 @@ from pathlib import Path
 import pytest
 from ruamel.yaml import YAML
 
-from lattune_core.components.autoware_params import (
+from lattune_core.components.autoware_mpc.params import (
     ParamFileError,
     export_params,
     parse_params,

@@ -9,20 +9,20 @@ import pytest
 from rosbags.highlevel import AnyReader
 from scipy.optimize import least_squares
 
-from lattune_core.bounds import TanhBounds
-from lattune_core.components.autoware_kernels import (
-    kernel_inputs,
-    kernel_run,
-    kernel_sensitivities,
-)
-from lattune_core.components.autoware_mpc import DEFAULT_FREE, PARAMETERS, DelayLagPlant
-from lattune_core.io import load
-from lattune_core.samples_autoware import (
+from lattune_bench.samples_autoware import (
     PLANTED_AUTOWARE_WEIGHTS,
     PLANTED_SETTINGS,
     STEERING_NOISE,
 )
-from lattune_core.samples_ros2 import typestore
+from lattune_bench.samples_ros2 import typestore
+from lattune_core.bounds import TanhBounds
+from lattune_core.components.autoware_mpc.kernels import (
+    kernel_inputs,
+    kernel_run,
+    kernel_sensitivities,
+)
+from lattune_core.components.autoware_mpc.port import DEFAULT_FREE, PARAMETERS, DelayLagPlant
+from lattune_core.io import load
 
 SECONDS = 20.0
 

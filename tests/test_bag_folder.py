@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from lattune_bench.samples import PreviewDriver, random_road
+from lattune_bench.samples_ros2 import BagWriter, recorded_drive
 from lattune_core.campaign import expand_logs
 from lattune_core.io import inspect, load
-from lattune_core.samples import PreviewDriver, random_road
-from lattune_core.samples_ros2 import BagWriter, recorded_drive
 
 
 def odometry_bag(directory: Path, drive, rows: range, plan: bool) -> Path:

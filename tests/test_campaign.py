@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from lattune_bench.samples import PLANTED_WEIGHTS, build_planted_campaign
 from lattune_core import TuningProblem, tune
 from lattune_core.campaign import (
     CampaignDrive,
@@ -20,11 +21,15 @@ from lattune_core.campaign import (
     validation_report,
 )
 from lattune_core.closed_loop import closed_loop
+from lattune_core.components.paper_mpc.settings import (
+    P0,
+    WEIGHT_NAMES,
+    PlannerSettings,
+    weight_bounds,
+)
 from lattune_core.errors import ConfigError
-from lattune_core.evaluate import SerialEvaluator
+from lattune_core.evaluate.evaluator import SerialEvaluator
 from lattune_core.io import write_drive_log
-from lattune_core.samples import PLANTED_WEIGHTS, build_planted_campaign
-from lattune_core.settings import P0, WEIGHT_NAMES, PlannerSettings
 
 from cli_process import lattune
 
@@ -103,17 +108,17 @@ def test_weights_files_are_read_and_bad_ones_refused(tmp_path: Path) -> None:
         "lateral_planner:\n  ros__parameters:\n"
         + "".join(f"    {n}: {w}\n" for n, w in zip(WEIGHT_NAMES, P0, strict=True))
     )
-    np.testing.assert_array_equal(read_weights(good), P0)
+    np.testing.assert_array_equal(read_weights(good, weight_bounds(), "paper_mpc"), P0)
     missing = tmp_path / "m.json"
     missing.write_text(json.dumps({"weights": {"w_d": 1.0}}))
     with pytest.raises(ConfigError, match="missing weight"):
-        read_weights(missing)
+        read_weights(missing, weight_bounds(), "paper_mpc")
     nan = tmp_path / "n.json"
     nan.write_text(
         '{"weights": {"w_d": NaN, "w_theta": 1, "w_kappa": 1, "w_kappa_dot": 1, "w_u": 1}}'
     )
     with pytest.raises(ConfigError, match="w_d = nan is not a finite"):
-        read_weights(nan)
+        read_weights(nan, weight_bounds(), "paper_mpc")
 
 
 def test_a_manifest_names_logs_with_groups_and_roles(tmp_path: Path, planted_path: Path) -> None:

@@ -9,10 +9,11 @@ import pytest
 
 from lattune_core.campaign import expand_logs, load_campaign
 from lattune_core.closed_loop import closed_loop
+from lattune_core.components.paper_mpc import CHANNELS
+from lattune_core.components.paper_mpc.settings import P0, PlannerSettings
 from lattune_core.cost import weighted
 from lattune_core.errors import ConfigError
 from lattune_core.io import drive_from_arrays, load, write_drive_log
-from lattune_core.settings import P0, PlannerSettings
 
 from conftest import fastest_backend
 
@@ -23,7 +24,7 @@ def cost(drive) -> float:
 
 def campaign_cost(manifest: Path, weighting: str = "samples") -> float:
     drives = load_campaign(expand_logs([manifest]), load, weighting)  # type: ignore[arg-type]
-    return sum(cost(weighted(d.drive, d.weight)) for d in drives)
+    return sum(cost(weighted(d.drive, d.weight, CHANNELS)) for d in drives)
 
 
 def test_a_weight_counts_a_drive_as_often_as_listing_it(tmp_path: Path, planted_path) -> None:
@@ -65,4 +66,5 @@ def test_time_weighting_counts_a_drive_by_its_duration(tmp_path: Path, planted) 
     )
     assert thin / dense == pytest.approx(5.0, rel=0.01)
     for d in by_time:  # J of each is its samples' J times its weight
-        assert cost(weighted(d.drive, d.weight)) == pytest.approx(d.weight * cost(d.drive))
+        weighed = cost(weighted(d.drive, d.weight, CHANNELS))
+        assert weighed == pytest.approx(d.weight * cost(d.drive))

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from lattune_core import P_MAX, P_MIN, WEIGHT_NAMES
+from lattune_core.components.paper_mpc.settings import P_MAX, P_MIN, WEIGHT_NAMES
 from lattune_core.io import file_sha256
 
 from cli_process import lattune

@@ -2,7 +2,8 @@
 
 import numpy as np
 
-from lattune_core import P0, PlannerSettings, ReferencePath, closed_loop
+from lattune_core import ReferencePath, closed_loop
+from lattune_core.components.paper_mpc.settings import P0, PlannerSettings
 from lattune_core.io import drive_from_arrays
 
 

@@ -9,15 +9,15 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from lattune_core import fast
 from lattune_core.closed_loop import closed_loop
-from lattune_core.components.parameters import Schedule
-from lattune_core.components.plants import Plant
+from lattune_core.components.paper_mpc import CHANNELS, Q_J, fast
+from lattune_core.components.paper_mpc.settings import P0, PlannerSettings, weight_bounds
 from lattune_core.config import config_from_dict
-from lattune_core.cost import Q_J, tracking_cost
+from lattune_core.cost import tracking_cost
 from lattune_core.drive import DriveLog
 from lattune_core.errors import ConfigError
-from lattune_core.settings import P0, PlannerSettings
+from lattune_core.parameters import Schedule
+from lattune_core.plants import Plant
 from lattune_core.sim import Simulation
 
 from cli_process import lattune
@@ -114,7 +114,7 @@ def _central_log_gradient(
     drive: DriveLog, sim: Simulation, theta: np.ndarray, h: float
 ) -> np.ndarray:
     def cost(values: np.ndarray) -> float:
-        return tracking_cost(fast.run(drive, sim, values).states, drive)
+        return tracking_cost(fast.run(drive, sim, values).states, drive, CHANNELS)
 
     return np.array(
         [
@@ -225,7 +225,7 @@ def test_a_scheduled_config_round_trips_and_builds_its_problem(test_track: Drive
 def test_the_plant_samples_are_told_apart_by_the_right_model(tmp_path: Path) -> None:
     """The sample generators' drives (README's examples): the planted parameters with the
     right model explain each drive far better than with the constant, ideal model."""
-    from lattune_core import samples_plants as sp
+    from lattune_bench import samples_plants as sp
     from lattune_core.io import load_drive_log
     from lattune_core.problem import TuningProblem
 
@@ -251,7 +251,7 @@ def test_the_plant_samples_are_told_apart_by_the_right_model(tmp_path: Path) -> 
 
 
 def test_a_knot_without_samples_near_it_is_reported(test_track: DriveLog) -> None:
-    from lattune_core.diagnosis import knot_warnings
+    from lattune_core.explain.diagnosis import knot_warnings
     from lattune_core.problem import TuningProblem
 
     near = TuningProblem((test_track,), schedule=Schedule((18.0, 24.0)))
@@ -264,7 +264,7 @@ def test_a_knot_without_samples_near_it_is_reported(test_track: DriveLog) -> Non
 def test_a_tuned_plant_parameter_is_near_a_bound_only_linearly(planted: DriveLog) -> None:
     """A dead time of 0.06 s in (0, 1) s is in the middle, not near both ends (its lower
     bound of 0 has no logarithm); 0.999 s is near the upper one."""
-    from lattune_core.diagnosis import diagnose
+    from lattune_core.explain.diagnosis import diagnose
     from lattune_core.problem import TuningProblem
 
     problem = TuningProblem((planted,), plant=Plant("delay_lag", 0.03, 0.02, tuned=("delay_s",)))
@@ -409,7 +409,7 @@ def test_a_loop_that_diverges_behind_a_slow_actuator_ends_there_with_its_cause(
     """The paper planner's default weights behind 0.3 s of dead time leave the road on the
     test track (a real divergence, not a planted start off the road): the run ends at the
     first sample beyond the corridor, with the time and the cause, on both backends."""
-    from lattune_core.sim import corridor
+    from lattune_core.components.paper_mpc.checks import corridor
 
     sim = Simulation(SETTINGS, Plant("delay_lag", delay_s=0.3))
     runs = {b: closed_loop(test_track, sim, P0, backend=b) for b in ("fast", "casadi")}
@@ -426,14 +426,13 @@ def test_tuning_the_actuator_recovers_the_planted_dead_time_and_lag() -> None:
     """The delay sample drive, from its weights and an actuator guessed at half the
     planted one: lm with the exact plant derivatives finds T_d and τ within 10 % each
     (README: 0.05 % and 0.5 %), at a cost no higher than the planted parameters'."""
-    from lattune_core import samples_plants as sp
+    from lattune_bench import samples_plants as sp
     from lattune_core.problem import TuningProblem
-    from lattune_core.settings import WeightBounds
     from lattune_core.tuning import tune
 
     drive = sp.build_delay_drive()
     guess = Plant("delay_lag", 0.04, 0.05, tuned=("delay_s", "tau_s"))
-    problem = TuningProblem((drive,), plant=guess, bounds=WeightBounds(p0=sp.DELAY_WEIGHTS))
+    problem = TuningProblem((drive,), plant=guess, bounds=weight_bounds(p0=sp.DELAY_WEIGHTS))
     result = tune(problem, "lm", {"max_nfev": 600}, explain=False)
     found = result.parameters
     assert abs(found["delay_s"] / sp.DELAY_PLANT.delay_s - 1.0) < 0.1

@@ -9,10 +9,10 @@ from typing import Literal
 
 import pytest
 
+from lattune_core.components.paper_mpc.settings import PlannerSettings
 from lattune_core.config import TuningConfig, config_from_dict, load_config, save_config
 from lattune_core.errors import ConfigError
 from lattune_core.options import coerce, option_specs
-from lattune_core.settings import PlannerSettings
 from lattune_core.tuning import available_tuners, make_options
 
 

@@ -8,13 +8,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from lattune_bench.samples import PLANTED_NOISE
 from lattune_core.closed_loop import closed_loop
+from lattune_core.components.paper_mpc import CHANNELS
+from lattune_core.components.paper_mpc.settings import P0, PlannerSettings
 from lattune_core.config import config_from_dict
 from lattune_core.cost import CostScales, channel_shares, recording_noise, with_cost_scales
 from lattune_core.errors import ConfigError
-from lattune_core.evaluate import GRADIENT, SerialEvaluator
-from lattune_core.samples import PLANTED_NOISE
-from lattune_core.settings import P0, PlannerSettings
+from lattune_core.evaluate.evaluator import GRADIENT, SerialEvaluator
 
 from cli_process import lattune
 from conftest import fastest_backend
@@ -27,10 +28,10 @@ def run(drive, weights=P0):
 
 
 def test_the_papers_cost_is_one_channel_and_noise_scales_balance_it(test_track) -> None:
-    paper = channel_shares([(run(test_track).states, test_track)])
+    paper = channel_shares([(run(test_track).states, test_track)], CHANNELS)
     assert paper["d"] > 0.99 and paper["kappa"] < 1e-3  # the paper's J: Δd² alone
-    (scaled,) = with_cost_scales([test_track], CostScales(scale="noise"))
-    shares = channel_shares([(run(scaled).states, scaled)])
+    (scaled,) = with_cost_scales([test_track], CostScales(scale="noise"), CHANNELS)
+    shares = channel_shares([(run(scaled).states, scaled)], CHANNELS)
     assert sum(shares.values()) == pytest.approx(1.0)
     assert shares["kappa"] > 0.05 and shares["theta"] > 0.05  # every channel counts now
     assert run(scaled).cost == pytest.approx(sum(
@@ -45,7 +46,9 @@ def test_the_noise_estimate_finds_the_planted_white_noise(planted) -> None:
 
 
 def test_given_scales_and_the_gradient_agree(planted) -> None:
-    (scaled,) = with_cost_scales([planted], CostScales(d=0.01, theta=0.001, kappa=1e-4))
+    (scaled,) = with_cost_scales(
+        [planted], CostScales(scales={"d": 0.01, "theta": 0.001, "kappa": 1e-4}), CHANNELS
+    )
     assert scaled.cost_scale == (0.01, 0.001, 1e-4, 1.0)
     evaluator = SerialEvaluator()
     evaluator.prepare([scaled], SETTINGS, fastest_backend())
@@ -63,7 +66,7 @@ def test_given_scales_and_the_gradient_agree(planted) -> None:
 
 def test_the_cost_table_of_the_config() -> None:
     config = config_from_dict({"cost": {"scale": "noise", "kappa_dot": 0.5}})
-    assert config.cost == CostScales(scale="noise", kappa_dot=0.5)
+    assert config.cost == CostScales(scale="noise", scales={"kappa_dot": 0.5})
     assert config_from_dict(config.to_dict()).cost == config.cost
     with pytest.raises(ConfigError, match="d must be a positive number"):
         config_from_dict({"cost": {"d": -1.0}})

@@ -25,16 +25,22 @@ import numpy as np
 import psutil
 import pytest
 
-from lattune_core import DriveLog, PlannerSettings, TuningProblem, tune
-from lattune_core.compute import ClusterUnreachable, DaskTarget, parse_dask
+from lattune_core import DriveLog, TuningProblem, tune
+from lattune_core.components.paper_mpc.settings import P0, PlannerSettings
 from lattune_core.config import config_from_dict
 from lattune_core.errors import ConfigError
-from lattune_core.evaluate import GRADIENT, JACOBIAN, RUNS, SerialEvaluator, ThreadedEvaluator
-from lattune_core.settings import P0
+from lattune_core.evaluate.compute import ClusterUnreachable, DaskTarget, parse_dask
+from lattune_core.evaluate.evaluator import (
+    GRADIENT,
+    JACOBIAN,
+    RUNS,
+    SerialEvaluator,
+    ThreadedEvaluator,
+)
 from lattune_core.sim import Stopped
 from lattune_core.tuning import TuningSession
 
-dask_eval = pytest.importorskip("lattune_core.evaluate_dask")
+dask_eval = pytest.importorskip("lattune_core.evaluate.cluster")
 DaskEvaluator, shard_bounds = dask_eval.DaskEvaluator, dask_eval.shard_bounds
 
 CORE = Path(__file__).resolve().parents[1] / "core"
@@ -136,7 +142,8 @@ def loaded_modules(code: str) -> set[str]:
 def test_nothing_about_dask_is_imported_unless_asked_for(tmp_path: Path, test_track_path) -> None:
     out = tmp_path / "r.json"
     code = (
-        "import lattune_core, lattune_core.config, lattune_core.compute, lattune_core.tuners\n"
+        "import lattune_core, lattune_core.config, lattune_core.evaluate.compute\n"
+        "import lattune_core.tuners\n"
         "from lattune_tui.cli import main\n"
         f"rc = main(['--batch', {str(test_track_path)!r}, '--out', {str(out)!r}, "
         "'--tuner', 'lm', '--max-iter', '1'])\n"
@@ -225,7 +232,7 @@ def _children(proc: psutil.Process) -> list[psutil.Process]:
 def local_cluster() -> Iterator[object]:
     """``local:2``: LocalCluster(processes=True, n_workers=2, threads_per_worker=1), started
     by the engine on 127.0.0.1, warmed up; its processes checked gone afterwards."""
-    from lattune_core.evaluate_dask import DaskCompute
+    from lattune_core.evaluate.cluster import DaskCompute
 
     before = descendants()
     with DaskCompute(parse_dask("local:2")) as compute:
@@ -243,7 +250,7 @@ def test_a_local_cluster_is_started_warmed_up_and_described(local_cluster) -> No
 
 @pytest.mark.parametrize("how", ["address", "scheduler_file"])
 def test_a_running_scheduler_is_joined(dask_processes, how: str) -> None:
-    from lattune_core.evaluate_dask import DaskCompute
+    from lattune_core.evaluate.cluster import DaskCompute
 
     with DaskCompute(parse_dask(dask_processes[how])) as compute:
         compute.client.wait_for_workers(2, timeout=START_S)
@@ -265,7 +272,7 @@ __import__("cloudpickle").register_pickle_by_value(sys.modules[__name__])
 
 
 def test_an_unreachable_scheduler_is_one_clear_error(tmp_path: Path) -> None:
-    from lattune_core.evaluate_dask import DaskCompute
+    from lattune_core.evaluate.cluster import DaskCompute
 
     with pytest.raises(ClusterUnreachable, match="no such scheduler file"):
         DaskCompute(parse_dask(str(tmp_path / "missing.json"))).open()
@@ -331,8 +338,8 @@ def test_a_schedule_and_a_delay_plant_evaluate_alike_on_the_cluster(
 ) -> None:
     """The Simulation travels with the drives: a scheduled, delayed model's costs and
     Jacobians on the workers equal the serial ones bit for bit."""
-    from lattune_core.components.parameters import Schedule
-    from lattune_core.components.plants import Plant
+    from lattune_core.parameters import Schedule
+    from lattune_core.plants import Plant
     from lattune_core.sim import Simulation
 
     sim = Simulation(SETTINGS, Plant("delay_lag", 0.03, 0.02), Schedule((15.0, 20.0)))
@@ -376,7 +383,7 @@ def _shards_hit_their_cache(dask_worker) -> list[bool]:
     """On a worker: does a pickled copy of each held drive find the data prepared for it?"""
     import pickle
 
-    from lattune_core import fast
+    from lattune_core.components.paper_mpc import fast
 
     hits = []
     for value in list(dask_worker.data.values()):
@@ -472,7 +479,7 @@ def test_tuned_on_a_local_cluster_equals_the_serial_result(
 ) -> None:
     """Each tuner's result on the cluster, bit for bit the serial one, and worked out
     there: no drive's closed loop runs here, nor (the UKF) a stretch of its samples."""
-    from lattune_core import evaluate
+    from lattune_core.evaluate.evaluator import evaluator as evaluate
 
     def here(*_args, **_kwargs):
         raise AssertionError("a stretch of samples was filtered on this machine")
@@ -497,7 +504,7 @@ def test_lm_on_a_cluster_steps_from_the_normal_equations_as_lm_here_does_from_r(
     """Each drive sends back JᵀJ, Jᵀr and J (31 floats for five weights, whatever its
     length), not its residuals and Jacobian; the tuning ends where the serial lm, which has
     r and ∂r/∂q, ends: the same cost within 1e-9 relative."""
-    from lattune_core.evaluate import NORMAL
+    from lattune_core.evaluate.evaluator import NORMAL
 
     here = tune(TuningProblem(campaign), "lm", evaluator=SerialEvaluator(), explain=False)
     with _dask(local_cluster) as evaluator:

@@ -10,18 +10,26 @@ import numpy as np
 import pytest
 import yaml
 
-from lattune_core import P0, TuningProblem, WeightBounds, evaluate, tune
+from lattune_core import TuningProblem, tune
 from lattune_core.closed_loop import closed_loop
+from lattune_core.components.paper_mpc.settings import (
+    P0,
+    P_MAX,
+    P_MIN,
+    WEIGHT_NAMES,
+    PlannerSettings,
+    weight_bounds,
+)
 from lattune_core.config import TuningConfig
-from lattune_core.diagnosis import BUDGET
+from lattune_core.evaluate import evaluator as evaluate
+from lattune_core.explain.diagnosis import BUDGET
 from lattune_core.export import write_result
 from lattune_core.io import load_drive_segments
-from lattune_core.settings import P_MAX, P_MIN, WEIGHT_NAMES, PlannerSettings
 from lattune_core.tuning import IterationInfo
 
 from conftest import fastest_backend
 
-NARROW = WeightBounds(p0=P0, p_min=np.array([1e-5, *P_MIN[1:]]), p_max=P_MAX)
+NARROW = weight_bounds(p0=P0, p_min=np.array([1e-5, *P_MIN[1:]]), p_max=P_MAX)
 
 
 @pytest.fixture(scope="module")

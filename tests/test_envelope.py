@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from lattune_bench.samples import clothoid_road
 from lattune_core import TuningProblem, tune
 from lattune_core.closed_loop import closed_loop
-from lattune_core.envelope import envelope, envelope_warnings
+from lattune_core.components.paper_mpc.checks import corridor
+from lattune_core.components.paper_mpc.envelope import envelope, envelope_warnings
+from lattune_core.components.paper_mpc.settings import P0, PlannerSettings
 from lattune_core.io import drive_from_arrays, write_drive_log
-from lattune_core.samples import clothoid_road
-from lattune_core.settings import P0, PlannerSettings
-from lattune_core.sim import corridor
 
 from cli_process import lattune
 from conftest import fastest_backend

@@ -10,8 +10,10 @@ import sys
 import numpy as np
 import pytest
 
-from lattune_core import fast
-from lattune_core.evaluate import (
+from lattune_core.bounds import weights_dict
+from lattune_core.components.paper_mpc import fast
+from lattune_core.components.paper_mpc.settings import P0, WEIGHT_NAMES, PlannerSettings
+from lattune_core.evaluate.evaluator import (
     COST,
     GRADIENT,
     JACOBIAN,
@@ -22,7 +24,6 @@ from lattune_core.evaluate import (
     make_evaluator,
 )
 from lattune_core.problem import TuningProblem
-from lattune_core.settings import P0, WEIGHT_NAMES, PlannerSettings, weights_dict
 from lattune_core.sim import content_id
 from lattune_core.tuning import TuningSession
 
@@ -223,7 +224,7 @@ def test_starts_run_at_once_and_each_ends_where_it_would_alone(planted) -> None:
         alone = tune(
             alone_problem, "lm", {"max_nfev": 6}, evaluator=SerialEvaluator(), explain=False
         )
-        assert start["weights"] == weights_dict(alone.weights)
+        assert start["weights"] == weights_dict(alone.weights, alone.names)
         assert (start["cost"], start["nit"], start["nfev"]) == (
             alone.cost_final,
             alone.nit,
@@ -232,7 +233,7 @@ def test_starts_run_at_once_and_each_ends_where_it_would_alone(planted) -> None:
 
 
 def test_a_batching_evaluator_takes_only_its_own_drives(planted, test_track) -> None:
-    from lattune_core.evaluate import BatchingEvaluator
+    from lattune_core.evaluate.evaluator import BatchingEvaluator
 
     with SerialEvaluator() as inner:
         inner.prepare([planted], SETTINGS, "fast")

@@ -6,10 +6,17 @@ import tracemalloc
 
 import numpy as np
 
+from lattune_bench.suite import repeat_drive
 from lattune_core.backends import get_backend
-from lattune_core.bench import repeat_drive
-from lattune_core.evaluate import COST, GRADIENT, JACOBIAN, RUNS, evaluate_drive, run_bytes
-from lattune_core.settings import P0
+from lattune_core.components.paper_mpc.settings import P0
+from lattune_core.evaluate.evaluator import (
+    COST,
+    GRADIENT,
+    JACOBIAN,
+    RUNS,
+    evaluate_drive,
+    run_bytes,
+)
 from lattune_core.sim import Simulation
 
 SIM = Simulation()

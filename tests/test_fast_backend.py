@@ -16,15 +16,19 @@ import sys
 import numpy as np
 import pytest
 
-from lattune_core import fast
 from lattune_core.closed_loop import closed_loop, closed_loop_step
-from lattune_core.cost import Q_J, tracking_cost
+from lattune_core.components.paper_mpc import CHANNELS, Q_J, fast
+from lattune_core.components.paper_mpc.planner import (
+    condense,
+    prediction_matrices,
+    reference_planner,
+)
+from lattune_core.components.paper_mpc.settings import P0, PlannerSettings
+from lattune_core.cost import tracking_cost
 from lattune_core.drive import DriveLog
 from lattune_core.errors import ConfigError
-from lattune_core.planner import condense, prediction_matrices, reference_planner
 from lattune_core.problem import TuningProblem
 from lattune_core.reference import ReferencePath
-from lattune_core.settings import P0, PlannerSettings
 from lattune_core.tuning import TuningSession, tune
 
 DEFAULT = PlannerSettings()
@@ -142,8 +146,8 @@ def test_the_riccati_path_is_the_condensed_solution_on_the_input_bounds(
     """Behind 0.03 s of dead time the paper's weights keep hitting the input bounds: on
     every step the Riccati active-set path solves, U and du₀/d[x₀, p] are the condensed
     dual active-set method's on the same working set, and it solves almost every step."""
-    from lattune_core.components.plants import Plant
-    from lattune_core.fast import kernels
+    from lattune_core.components.paper_mpc.fast import kernels
+    from lattune_core.plants import Plant
     from lattune_core.sim import Simulation
 
     settings = PlannerSettings()
@@ -190,7 +194,7 @@ def _central_log_gradient(
     """Central differences of J in log p (step h)."""
 
     def cost(weights: np.ndarray) -> float:
-        return tracking_cost(fast.run(drive, settings, weights).states, drive)
+        return tracking_cost(fast.run(drive, settings, weights).states, drive, CHANNELS)
 
     return np.array(
         [(cost(p * np.exp(h * e)) - cost(p * np.exp(-h * e))) / (2 * h) for e in np.eye(5)]
@@ -339,8 +343,8 @@ def test_a_population_in_lockstep_is_bit_for_bit_its_lone_runs(
     failure are those of its lone run."""
     from collections import Counter
 
-    from lattune_core.components.plants import Plant
-    from lattune_core.fast import kernels
+    from lattune_core.components.paper_mpc.fast import kernels
+    from lattune_core.plants import Plant
     from lattune_core.sim import Simulation
 
     taken: list[int] = []

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from scipy.interpolate import make_smoothing_spline
 
+from lattune_bench.samples import random_road
 from lattune_core.io.gcv import gcv_lambda
 from lattune_core.io.projection import thinned
-from lattune_core.samples import random_road
 
 
 def chord(x: np.ndarray, y: np.ndarray) -> np.ndarray:

@@ -8,10 +8,16 @@ import threading
 import numpy as np
 import pytest
 
-from lattune_core import TuningProblem, WeightBounds, tune
+from lattune_core import TuningProblem, tune
 from lattune_core.closed_loop import closed_loop
-from lattune_core.evaluate import ThreadedEvaluator
-from lattune_core.settings import P_MAX, P_MIN, WEIGHT_NAMES, PlannerSettings
+from lattune_core.components.paper_mpc.settings import (
+    P_MAX,
+    P_MIN,
+    WEIGHT_NAMES,
+    PlannerSettings,
+    weight_bounds,
+)
+from lattune_core.evaluate.evaluator import ThreadedEvaluator
 from lattune_core.tuners import GLOBAL_DEFAULT
 from lattune_core.tuning import IterationInfo, Status
 
@@ -21,7 +27,7 @@ LOCAL_BEST_ON_TEST_TRACK = 34.63  # where lm, ml and gd (bb) stop from p0
 
 @pytest.fixture(scope="module")
 def far_problem(planted) -> TuningProblem:
-    return TuningProblem(planted, bounds=WeightBounds(p0=FAR))
+    return TuningProblem(planted, bounds=weight_bounds(p0=FAR))
 
 
 @pytest.fixture(scope="module")

@@ -13,13 +13,13 @@ import numpy as np
 import pytest
 from mcap.writer import CompressionType
 
+from lattune_bench.samples import PLANTED_NOISE, PLANTED_WEIGHTS, clothoid_road, planted_drive
 from lattune_core.closed_loop import closed_loop
+from lattune_core.components.paper_mpc.settings import P0, PlannerSettings
 from lattune_core.errors import DriveLogError
 from lattune_core.io import load_drive_log, write_drive_log
 from lattune_core.io.write import _write_mcap
 from lattune_core.reference import ReferencePath
-from lattune_core.samples import PLANTED_NOISE, PLANTED_WEIGHTS, clothoid_road, planted_drive
-from lattune_core.settings import P0, PlannerSettings
 
 from conftest import fastest_backend
 

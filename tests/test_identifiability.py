@@ -5,16 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from lattune_core import TuningProblem, tune
-from lattune_core.evaluate import SerialEvaluator
-from lattune_core.identifiability import (
-    autocorrelation_time,
-    gauss_newton_covariance,
-    identifiability,
-    informative_rows,
-    residual_jacobian_log,
-)
-from lattune_core.samples import (
+from lattune_bench.samples import (
     PLANTED_DT,
     PLANTED_NOISE,
     PLANTED_OFFSET,
@@ -26,7 +17,22 @@ from lattune_core.samples import (
     clothoid_road,
     planted_drive,
 )
-from lattune_core.settings import P0, WEIGHT_NAMES, PlannerSettings, WeightBounds
+from lattune_core import TuningProblem, tune
+from lattune_core.components.paper_mpc import CHANNELS
+from lattune_core.components.paper_mpc.settings import (
+    P0,
+    WEIGHT_NAMES,
+    PlannerSettings,
+    weight_bounds,
+)
+from lattune_core.evaluate.evaluator import SerialEvaluator
+from lattune_core.explain.identifiability import (
+    autocorrelation_time,
+    gauss_newton_covariance,
+    identifiability,
+    informative_rows,
+    residual_jacobian_log,
+)
 from lattune_core.tuners.ml import covariance_report
 from lattune_core.tuning import TuningSession
 
@@ -71,7 +77,7 @@ def test_rows_that_measure_nothing_do_not_shrink_sigma2() -> None:
 
 
 def test_informative_rows_are_the_measured_channels_after_the_start(planted) -> None:
-    rows = informative_rows([planted]).reshape(-1, 4)
+    rows = informative_rows([planted], CHANNELS).reshape(-1, 4)
     assert not rows[0].any() and not rows[:, 3].any() and rows[1:, :3].all()
 
 
@@ -144,7 +150,7 @@ def test_white_residuals_give_the_independent_numbers(planted, planted_lm) -> No
     evaluator = evaluator_on(planted)
     r, jac = residual_jacobian_log(evaluator, planted_lm.weights)
     free = TuningProblem(planted).free_mask
-    independent = gauss_newton_covariance(r, jac[:, free], informative_rows([planted]))
+    independent = gauss_newton_covariance(r, jac[:, free], informative_rows([planted], CHANNELS))
     assert ident["covariance_log"] == independent.matrix.tolist()
     noise = planted_lm.diagnosis.details["noise"]
     assert noise["sigma2"] == planted_lm.cost_final / ident["rows"]
@@ -186,7 +192,7 @@ def test_standard_errors_cover_the_spread_of_weights_tuned_on_ar1_noise() -> Non
     for seed in range(AR1_DRAWS):
         drive = ar1_draw(100 + seed)
         problem = TuningProblem(
-            drive, bounds=WeightBounds(p0=TRUE_WEIGHTS), held=AR1_HELD, backend=fastest_backend()
+            drive, bounds=weight_bounds(p0=TRUE_WEIGHTS), held=AR1_HELD, backend=fastest_backend()
         )
         result = tune(problem, "lm", max_iter=100)
         ident = result.extra["identifiability"]
@@ -194,7 +200,8 @@ def test_standard_errors_cover_the_spread_of_weights_tuned_on_ar1_noise() -> Non
         estimates.append(np.log(result.weights[problem.free_mask]))
         reported.append([ident["std_error_log"][n] for n in names])
         r, jac = residual_jacobian_log(evaluator_on(drive), result.weights)
-        plain = gauss_newton_covariance(r, jac[:, problem.free_mask], informative_rows([drive]))
+        rows = informative_rows([drive], CHANNELS)
+        plain = gauss_newton_covariance(r, jac[:, problem.free_mask], rows)
         independent.append(plain.std_error)
     estimates, reported, independent = map(np.array, (estimates, reported, independent))
     spread = estimates.std(axis=0, ddof=1)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from lattune_core.identifiability import gauss_newton_covariance
+from lattune_core.explain.identifiability import gauss_newton_covariance
 
 
 def test_the_covariance_of_an_hours_rows_needs_no_square_matrix() -> None:

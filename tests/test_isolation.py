@@ -78,8 +78,8 @@ def test_importing_the_engine_loads_no_solver_compiler_or_log_reader() -> None:
 def test_each_backend_and_reader_loads_its_libraries_when_first_used(test_track_path) -> None:
     casadi = top_level(
         loaded_modules(
-            "from lattune_core.planner import reference_planner\n"
-            "from lattune_core.settings import PlannerSettings\n"
+            "from lattune_core.components.paper_mpc.planner import reference_planner\n"
+            "from lattune_core.components.paper_mpc.settings import PlannerSettings\n"
             "reference_planner(PlannerSettings())"
         )
     )

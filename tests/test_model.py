@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from lattune_core.model import continuous, discretize
+from lattune_core.components.paper_mpc.model import continuous, discretize
 
 
 @pytest.mark.parametrize("v", [0.0, 3.0, 16.7, 25.0, 40.0])

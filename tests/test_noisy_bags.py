@@ -1,6 +1,6 @@
 """Noisy recordings imported robustly: a grid planner's staircase, 50 Hz poses with noise.
 
-One human-like drive (the preview driver of ``lattune_core.samples``, 60 s on a
+One human-like drive (the preview driver of ``lattune_bench.samples``, 60 s on a
 road of arcs and clothoids, with a production sensor's slow error) is written as
 three real rosbag2 bags with rosbags: Nav2 style (``/odom`` at 10 Hz and a clean
 ``/plan``), with the plan of a grid planner on a 5 cm costmap, and with AMCL-style
@@ -15,12 +15,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lattune_core import TuningProblem, tune
-from lattune_core.closed_loop import closed_loop
-from lattune_core.errors import DriveLogError
-from lattune_core.io import ImportSettings, load
-from lattune_core.samples import PreviewDriver, random_road
-from lattune_core.samples_ros2 import (
+from lattune_bench.samples import PreviewDriver, random_road
+from lattune_bench.samples_ros2 import (
     START_NS,
     BagWriter,
     RecordedDrive,
@@ -29,7 +25,11 @@ from lattune_core.samples_ros2 import (
     write_noisy_pose_bag,
     write_twin_odometry_bag,
 )
-from lattune_core.settings import P0, PlannerSettings
+from lattune_core import TuningProblem, tune
+from lattune_core.closed_loop import closed_loop
+from lattune_core.components.paper_mpc.settings import P0, PlannerSettings
+from lattune_core.errors import DriveLogError
+from lattune_core.io import ImportSettings, load
 
 SETTINGS = PlannerSettings()
 TUNING = {"max_iter": 30}

@@ -10,10 +10,10 @@ import pytest
 import quadprog
 from scipy.optimize import nnls
 
-from lattune_core.model import discretize
-from lattune_core.planner import Planner, condense, horizon_reference
+from lattune_core.components.paper_mpc.model import discretize
+from lattune_core.components.paper_mpc.planner import Planner, condense, horizon_reference
+from lattune_core.components.paper_mpc.settings import P0, PlannerSettings
 from lattune_core.reference import ReferencePath
-from lattune_core.settings import P0, PlannerSettings
 
 SETTINGS = PlannerSettings()
 

@@ -8,11 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from lattune_bench.samples_ros2 import BagWriter, simulate, write_nav2_bag
 from lattune_core.config import TuningConfig, config_from_dict, load_config, save_config
 from lattune_core.errors import ConfigError
 from lattune_core.io import ImportSettings, load, load_drive_log
 from lattune_core.io.ros2 import import_drive
-from lattune_core.samples_ros2 import BagWriter, simulate, write_nav2_bag
 
 from cli_process import lattune
 from conftest import fastest_backend

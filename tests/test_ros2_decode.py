@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 from mcap.records import Schema
 
+from lattune_bench.samples_ros2 import BagWriter
 from lattune_core.io.import_settings import (
     ODOMETRY,
     PATH,
@@ -21,7 +22,6 @@ from lattune_core.io.import_settings import (
     TRAJECTORY_AUTO,
 )
 from lattune_core.io.ros2 import _Decoder
-from lattune_core.samples_ros2 import BagWriter
 
 TYPES = [ODOMETRY, POSE_STAMPED, POSE_COVARIANCE, PATH, TRAJECTORY, TRAJECTORY_AUTO, STEERING]
 

@@ -15,14 +15,8 @@ import numpy as np
 import pytest
 from mcap.records import Schema
 
-from lattune_core import TuningProblem, tune
-from lattune_core.closed_loop import closed_loop
-from lattune_core.errors import DriveLogError
-from lattune_core.io import ImportSettings, inspect, load, ros2
-from lattune_core.io.import_settings import TRAJECTORY
-from lattune_core.io.ros2 import Stitcher, read_reference_csv
-from lattune_core.samples import PLANTED_WEIGHTS
-from lattune_core.samples_ros2 import (
+from lattune_bench.samples import PLANTED_WEIGHTS
+from lattune_bench.samples_ros2 import (
     UTM_ORIGIN,
     BagWriter,
     SimulatedDrive,
@@ -31,7 +25,13 @@ from lattune_core.samples_ros2 import (
     write_autoware_bag,
     write_nav2_bag,
 )
-from lattune_core.settings import P0, PlannerSettings
+from lattune_core import TuningProblem, tune
+from lattune_core.closed_loop import closed_loop
+from lattune_core.components.paper_mpc.settings import P0, PlannerSettings
+from lattune_core.errors import DriveLogError
+from lattune_core.io import ImportSettings, inspect, load, ros2
+from lattune_core.io.import_settings import TRAJECTORY
+from lattune_core.io.ros2 import Stitcher, read_reference_csv
 
 SETTINGS = PlannerSettings()
 

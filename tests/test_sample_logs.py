@@ -7,9 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from lattune_bench.samples import PLANTED_WEIGHTS, SAMPLE_LOGS, write_sample_logs
+from lattune_core.components.paper_mpc.settings import WEIGHT_NAMES
 from lattune_core.io import load_drive_log
-from lattune_core.samples import PLANTED_WEIGHTS, SAMPLE_LOGS, write_sample_logs
-from lattune_core.settings import WEIGHT_NAMES
 
 COMMITTED = Path(__file__).resolve().parents[1] / "sample_logs"
 
@@ -32,7 +32,7 @@ def test_regenerated_bytes_match_committed(regenerated: Path, name: str) -> None
 def test_committed_log_loads(name: str) -> None:
     drive = load_drive_log(COMMITTED / name)
     assert drive.n_samples > 400
-    assert drive.metadata["generator"] == "lattune_core.samples"
+    assert drive.metadata["generator"] == "lattune_bench.samples"
 
 
 def test_planted_weights_are_in_the_metadata() -> None:

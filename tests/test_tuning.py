@@ -7,11 +7,18 @@ import threading
 import numpy as np
 import pytest
 
-from lattune_core import P0, TuningProblem, WeightBounds, available_tuners, tune
+from lattune_core import TuningProblem, available_tuners, tune
 from lattune_core.bounds import TanhBounds
 from lattune_core.closed_loop import closed_loop
+from lattune_core.components.paper_mpc.settings import (
+    P0,
+    P_MAX,
+    P_MIN,
+    WEIGHT_NAMES,
+    PlannerSettings,
+    weight_bounds,
+)
 from lattune_core.errors import ConfigError
-from lattune_core.settings import P_MAX, P_MIN, WEIGHT_NAMES, PlannerSettings
 from lattune_core.tuning import IterationInfo
 
 from conftest import fastest_backend
@@ -130,7 +137,7 @@ def test_iteration_limit_applies_to_every_tuner(test_track, method: str) -> None
 
 def test_bad_bounds_are_refused_with_the_reason() -> None:
     with pytest.raises(ConfigError, match="w_theta: need lower < start < upper"):
-        WeightBounds(p0=P0, p_min=np.array([1e-6, 1.0, 1e-6, 1e-6, 1e-6]), p_max=P_MAX)
+        weight_bounds(p0=P0, p_min=np.array([1e-6, 1.0, 1e-6, 1e-6, 1e-6]), p_max=P_MAX)
 
 
 @pytest.mark.parametrize("method", ["gd", "lm", "ml", "ukf"])
@@ -164,7 +171,7 @@ def test_a_converged_tuner_reports_success(planted_lm) -> None:
 def test_lm_steps_from_the_normal_equations_by_itself_on_a_long_drive(test_track) -> None:
     """Beyond 40 000 residuals lm no longer holds r and ∂r/∂q (a one-hour drive's tuning
     peaked at 357 MB so): it asks for JᵀJ and Jᵀr; a short drive keeps the residuals."""
-    from lattune_core.bench import repeat_drive
+    from lattune_bench.suite import repeat_drive
     from lattune_core.tuners.lm import NORMAL_ROWS
 
     long = repeat_drive(test_track, NORMAL_ROWS // (4 * test_track.n_samples) + 1)

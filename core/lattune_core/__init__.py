@@ -16,13 +16,12 @@ from typing import TYPE_CHECKING, Any
 from .closed_loop import closed_loop
 
 if TYPE_CHECKING:
+    from .bounds import WeightBounds
     from .closed_loop import ClosedLoopRun
     from .drive import DriveLog
     from .errors import ConfigError, DamagedLogError, DriveLogError, LattuneError, SolverError
-    from .planner import Planner
     from .problem import TuningProblem
     from .reference import ReferencePath
-    from .settings import P0, P_MAX, P_MIN, WEIGHT_NAMES, PlannerSettings, WeightBounds
     from .tuning import IterationInfo, TuningResult, available_tuners, tune
 
 # public name -> the module that defines it
@@ -33,12 +32,9 @@ _EXPORTS = {
         ("ConfigError", "DamagedLogError", "DriveLogError", "LattuneError", "SolverError"),
         "errors",
     ),
-    "Planner": "planner",
     "TuningProblem": "problem",
     "ReferencePath": "reference",
-    **dict.fromkeys(
-        ("P0", "P_MAX", "P_MIN", "WEIGHT_NAMES", "PlannerSettings", "WeightBounds"), "settings"
-    ),
+    "WeightBounds": "bounds",
     **dict.fromkeys(("IterationInfo", "TuningResult", "available_tuners", "tune"), "tuning"),
 }
 
@@ -72,10 +68,6 @@ def __dir__() -> list[str]:
 
 
 __all__ = [
-    "P0",
-    "P_MAX",
-    "P_MIN",
-    "WEIGHT_NAMES",
     "ClosedLoopRun",
     "ConfigError",
     "DamagedLogError",
@@ -83,8 +75,6 @@ __all__ = [
     "DriveLogError",
     "IterationInfo",
     "LattuneError",
-    "Planner",
-    "PlannerSettings",
     "ReferencePath",
     "SolverError",
     "TuningProblem",

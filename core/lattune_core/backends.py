@@ -14,11 +14,13 @@ A backend is a :class:`Backend` record of functions, each optional but ``run``:
 - ``prepare(drive, sim) -> object``: the weight-independent per-drive data,
   computed once; whoever holds the returned object keeps it cached.
 
+- ``validate(settings, where)``: refuses, with the fix, settings this backend cannot
+  run (a solver it lacks), before any drive is loaded.
+
 ``threadsafe`` says that runs may go on in several threads at once.
 
-Each component names its backends (``Component.backends``: the paper planner's
-``fast`` and ``casadi``, Autoware's ``fast`` and ``reference``), each a module imported
-only when the backend is first asked for, so a CasADi run never imports numba.
+Each component names its backends (``Component.backends``), each a module imported only
+when the backend is first asked for, so a run on a reference backend never imports numba.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from .components import DEFAULT_COMPONENT, PAPER_BACKENDS, get_component, resolve
+from .components import get_component
 from .drive import DriveLog
 from .sim import Simulation, Trace
 
@@ -52,6 +54,7 @@ class Backend:
         | None
     ) = None
     prepare: Callable[[DriveLog, Simulation], Any] | None = None
+    validate: Callable[[Any, str], None] | None = None
     threadsafe: bool = False  # runs may go on in several threads at once (and release the GIL)
 
     def runs(
@@ -68,22 +71,6 @@ class Backend:
         return [self.run(drive, settings, w, should_stop) for w in weights]
 
 
-# the paper planner's backends: name -> module whose ``BACKEND`` implements it
-BACKENDS: dict[str, str] = dict(PAPER_BACKENDS)
-DEFAULT_BACKEND = "fast"
-
-
-def backends_of(component: str = DEFAULT_COMPONENT) -> dict[str, str]:
-    """The backends ``component`` runs on: name -> ``module`` or ``module:NAME``."""
-    return dict(get_component(component).backends)
-
-
-def get_backend(name: str, component: str = DEFAULT_COMPONENT) -> Backend:
-    known = backends_of(component)
-    try:
-        target = known[name]
-    except KeyError:
-        raise ValueError(
-            f"unknown backend {name!r} for {component}; choose from {sorted(known)}"
-        ) from None
-    return resolve(target, "BACKEND")
+def get_backend(name: str | None, component: str) -> Backend:
+    """The backend ``name`` of ``component`` (None: the component's default)."""
+    return get_component(component).backend(name)

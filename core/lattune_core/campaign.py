@@ -36,13 +36,13 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 import yaml
 
-from .components import PAPER_CHANNELS
+from .bounds import WeightBounds, weights_dict
+from .components import get_component
 from .cost import Channels, channel_shares
 from .drive import DriveLog
 from .errors import ConfigError
-from .evaluate import RUNS, Evaluation, Evaluator
+from .evaluate.evaluator import RUNS, Evaluation, Evaluator
 from .io.mcap_container import bag_folder_files
-from .settings import WEIGHT_NAMES, PlannerSettings, weights_dict
 from .sim import ClosedLoopRun, Simulation
 
 if TYPE_CHECKING:
@@ -225,7 +225,7 @@ def drive_entries(
 def evaluate_on(
     evaluator: Evaluator,
     drives: Sequence[CampaignDrive],
-    sim: Simulation | PlannerSettings,
+    sim: Simulation | Any,
     backend: str,
     weights: np.ndarray,
 ) -> list[Evaluation]:
@@ -242,7 +242,7 @@ def validation_report(
     evaluator: Evaluator,
     train: Sequence[CampaignDrive],
     validation: Sequence[CampaignDrive],
-    sim: Simulation | PlannerSettings,
+    sim: Simulation | Any,
     backend: str,
     start: np.ndarray,
     tuned: np.ndarray,
@@ -311,7 +311,7 @@ def fold_splits(
 
 
 def log_weight_spread(
-    weights: Sequence[np.ndarray], names: tuple[str, ...] = WEIGHT_NAMES
+    weights: Sequence[np.ndarray], names: tuple[str, ...]
 ) -> dict[str, Any]:
     """How far the folds' tuned weights scatter: per parameter, std and range of log₁₀ w."""
     logs = np.log10(np.array(weights))
@@ -336,7 +336,7 @@ def cross_validate(
     seed: int,
     tune_on: Callable[[Sequence[CampaignDrive]], FoldOutcome],
     evaluator: Evaluator,
-    sim: Simulation | PlannerSettings,
+    sim: Simulation | Any,
     backend: str,
     start: np.ndarray,
 ) -> dict[str, Any]:
@@ -369,18 +369,15 @@ def cross_validate(
     return {"k": k, "seed": seed, "folds": folds, "spread": spread}
 
 
-def _autoware_weights(text: str, path: Path) -> dict[str, float]:
-    """The weights of an Autoware ``.param.yaml`` (its other settings: ``params``)."""
-    from .components.autoware_mpc import weights_from_params
-    from .components.autoware_params import parse_params
+def read_weights(path: Path, bounds: WeightBounds, component: str) -> np.ndarray:
+    """The parameters θ named by ``bounds`` of a ``.json`` result (its ``weights``), a ROS 2
+    ``.yaml`` file (a scheduled weight as an array over its ``schedule_speeds``), a config
+    ``.toml`` (its start values, scheduled or not) or the component's own parameter file.
 
-    return weights_from_params(parse_params(text, f"--evaluate {path}"))
-
-
-def read_weights(path: Path, names: tuple[str, ...] = WEIGHT_NAMES) -> np.ndarray:
-    """The parameters ``names`` (θ) of a ``.json`` result (its ``weights``), a ROS 2 ``.yaml``
-    file (a scheduled weight as an array over its ``schedule_speeds``) or a config ``.toml``
-    (its start values, scheduled or not)."""
+    Each value must be finite and within what the bounds allow: above 0 where the
+    parameter is searched in log space, at or above its lower bound otherwise.
+    """
+    names = bounds.names
     suffix = path.suffix.lower()
     try:
         text = path.read_text()
@@ -389,19 +386,20 @@ def read_weights(path: Path, names: tuple[str, ...] = WEIGHT_NAMES) -> np.ndarra
     if suffix == ".toml":
         from .config import load_config  # the config module builds on this one
 
-        bounds = load_config(path).parameter_bounds()
-        if bounds.names != names:
+        given = load_config(path).parameter_bounds()
+        if given.names != names:
             raise ConfigError(
-                f"--evaluate {path}: its parameters {list(bounds.names)} are not this run's"
+                f"--evaluate {path}: its parameters {list(given.names)} are not this run's"
                 f" {list(names)}"
             )
-        return bounds.p0
+        return given.p0
+    fmt = get_component(component).file_format()
     try:
         if suffix == ".json":
             doc = json.loads(text)
             table = doc.get("weights") if isinstance(doc, dict) else None
-        elif path.name.lower().endswith(".param.yaml"):
-            table = _autoware_weights(text, path)
+        elif fmt is not None and path.name.lower().endswith(tuple(fmt.suffixes)):
+            table = fmt.read(path)[1]
         elif suffix in (".yaml", ".yml"):
             doc = yaml.safe_load(text)
             nodes = list(doc.values()) if isinstance(doc, dict) else []
@@ -410,8 +408,10 @@ def read_weights(path: Path, names: tuple[str, ...] = WEIGHT_NAMES) -> np.ndarra
             )
             table = _per_knot(params)
         else:
+            own = f", a {'/'.join(fmt.suffixes)} file" if fmt is not None else ""
             raise ConfigError(
-                f"--evaluate {path}: give a .json result, a .yaml parameter file or a .toml config"
+                f"--evaluate {path}: give a .json result, a .yaml parameter file{own} "
+                "or a .toml config"
             )
     except (json.JSONDecodeError, yaml.YAMLError) as exc:
         raise ConfigError(f"--evaluate {path}: cannot parse: {exc}") from None
@@ -420,15 +420,15 @@ def read_weights(path: Path, names: tuple[str, ...] = WEIGHT_NAMES) -> np.ndarra
     missing = [n for n in names if n not in table]
     if missing:
         raise ConfigError(f"--evaluate {path}: missing weight(s) {', '.join(missing)}")
-    zero_ok = path.name.lower().endswith(".param.yaml")  # Autoware's weights may be 0
     values = []
-    for name in names:
+    for name, lower, log in zip(names, bounds.p_min, bounds.log, strict=True):
         value = table[name]
         ok = isinstance(value, int | float) and not isinstance(value, bool)
-        if not ok or not np.isfinite(value) or value < 0 or (value == 0 and not zero_ok):
-            raise ConfigError(
-                f"--evaluate {path}: {name} = {value!r} is not a finite positive number"
-            )
+        if not ok or not np.isfinite(value):
+            raise ConfigError(f"--evaluate {path}: {name} = {value!r} is not a finite number")
+        if (log and value <= 0) or (not log and value < lower):
+            floor = "above 0" if log else f"at least its lower bound {lower:g}"
+            raise ConfigError(f"--evaluate {path}: {name} = {value!r}: it must be {floor}")
         values.append(float(value))
     return np.array(values)
 
@@ -451,7 +451,7 @@ def _per_knot(params: Any) -> Any:
 def evaluate_weights(
     evaluator: Evaluator,
     drives: Sequence[CampaignDrive],
-    sim: Simulation | PlannerSettings,
+    sim: Simulation | Any,
     backend: str,
     weights: np.ndarray,
 ) -> dict[str, Any]:
@@ -511,17 +511,17 @@ class CampaignResult:
 
 
 def cost_channels(
-    result: TuningResult, drives: Sequence[DriveLog], channels: Channels = PAPER_CHANNELS
+    result: TuningResult, drives: Sequence[DriveLog], channels: Channels
 ) -> dict[str, Any]:
     """Each channel's share of J at the start and tuned weights, and the scales it was taken at."""
-    paper = (1.0,) * len(channels)
+    ones = (1.0,) * len(channels)
 
     def shares(runs: Sequence[ClosedLoopRun]) -> dict[str, float]:
         pairs = [(r.states, d) for r, d in zip(runs, drives, strict=True)]
         return channel_shares(pairs, channels)
 
     return {
-        "scales": [list(d.cost_scale or paper) for d in drives],
+        "scales": [list(d.cost_scale or ones) for d in drives],
         "share_initial": shares(result.runs_initial),
         "share_final": shares(result.runs_final),
     }

@@ -8,26 +8,26 @@ evaluate many runs through :mod:`.evaluate` instead.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
-from .backends import BACKENDS, DEFAULT_BACKEND, get_backend
+from .backends import get_backend
 from .drive import DriveLog
-from .settings import PlannerSettings
 from .sim import ClosedLoopRun, Simulation, Stopped, run_from_trace
 
-# BACKENDS and Stopped are what callers of one run need besides the functions
-__all__ = ["BACKENDS", "ClosedLoopRun", "Stopped", "closed_loop", "closed_loop_step"]
+# Stopped is what callers of one run need besides the functions
+__all__ = ["ClosedLoopRun", "Stopped", "closed_loop", "closed_loop_step"]
 
 
 def closed_loop_step(
     drive: DriveLog,
-    settings: PlannerSettings | Simulation,
+    settings: Any,
     k: int,
     states: np.ndarray,
     weights: np.ndarray,
     *,
-    backend: str = DEFAULT_BACKEND,
+    backend: str | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Advance m states (m×4) from sample k to k+1, each planned with its own θ (m×P).
 
@@ -43,14 +43,17 @@ def closed_loop_step(
 
 def closed_loop(
     drive: DriveLog,
-    settings: PlannerSettings | Simulation,
+    settings: Any,
     weights: np.ndarray,
     *,
-    backend: str = DEFAULT_BACKEND,
+    backend: str | None = None,
     should_stop: Callable[[], bool] | None = None,
 ) -> ClosedLoopRun:
-    """Run the planner with ``weights`` (θ) along ``drive``; see :mod:`.sim`. Planner
-    settings alone simulate the ideal plant with constant weights."""
+    """Run the component with ``weights`` (θ) along ``drive``; see :mod:`.sim`.
+
+    ``settings``: a :class:`~.sim.Simulation`, or the default component's settings alone
+    (the ideal plant, constant weights); ``backend`` None: the component's default.
+    """
     sim = Simulation.of(settings)
     weights = np.asarray(weights, dtype=float)
     trace = get_backend(backend, sim.component).run(drive, sim, weights, should_stop)

@@ -1,62 +1,56 @@
 """The settings of a tuning run as one TOML file, shared by ``--batch --config`` and the app.
 
-Every setting has the paper's default, so an empty file is a valid config; a
-saved config lists everything, so a result can be reproduced from it. Values are
-checked against the dataclasses' type hints (:func:`lattune_core.options.coerce`).
+Every setting has its component's default, so an empty file is a valid config; a saved
+config lists everything, so a result can be reproduced from it. Values are checked
+against the dataclasses' type hints (:func:`lattune_core.options.coerce`).
 
-    component = "paper_mpc"        # what is tuned (the paper's planner; the only one so far)
+    component = "NAME"             # what is tuned (lattune-tui --list-components)
     tuner = "gd"
-    backend = "fast"               # or "casadi", the reference planner
-    held = ["w_u"]                 # weights held at their start values ([] = all five free)
+    backend = "fast"               # one of the component's backends (absent: its default)
+    held = ["w_u"]                 # parameters held at their start values (absent: its default)
     max_iter = 50                  # the run's iteration cap (absent: none; --max-iter overrides)
     dask = "local:2"               # on Dask: local:N, tcp://host:8786 or a scheduler file
-    [planner]   horizon, ts, x_min, x_max, u_min, u_max, soft_penalty
+    params = "FILE"                # the component's own parameter file: settings, start values
+    params_sha256 = "…"            # written by a save: a changed file is refused on reload
+    [SECTION]   the component's settings (its settings_section: [planner] for the paper's);
+                not with params, whose file holds them
     [plant]     model = "ideal" | "delay_lag", delay_s, tau_s, rate_limit, tuned = ["delay_s"]
     [schedule]  speeds = [5.0, 15.0, 27.0] (m/s; absent: constant weights)
     [schedule.start]   w_d = [5.0, 0.5, 0.02] (one value per knot, or one for all)
-    [weights.start] / [weights.lower] / [weights.upper]   w_d, w_theta, w_kappa, w_kappa_dot, w_u
+    [weights.start] / [weights.lower] / [weights.upper]   by the component's parameter names
     [tuners.gd] / [tuners.ukf] / ...   options of each tuner
     [import]    how a ROS 2 bag is imported: pose_topic, reference_topic, reference_csv,
                 steering_topic, curvature, wheelbase, rate_hz, min_speed, max_distance, smoothing
-    [cost]      scale = "given" | "noise", d, theta, kappa, kappa_dot: each channel's scale in J
-
-    component = "autoware_mpc"     # Autoware's lateral MPC instead of the paper planner:
-    params = "lateral_controller.param.yaml"   # its settings and start weights (optional)
-    backend = "fast"               # or "reference", the NumPy port of mpc.cpp (osqp too)
-    held = [...]                   # default: every weight but its 5 default free ones
-    [cost]      ... steer, steering = "auto" | "on" | "off": the steering report's channel
-
-For ``autoware_mpc`` there is no ``[planner]``: its settings are the ``params`` file's
-(``MpcSettings.from_params``; without one Autoware's defaults, solver
-``unconstraint_fast``), and the file's weights are the start values that ``[weights.start]``
-may override.
+    [cost]      scale = "given" | "noise", steering = "auto" | "on" | "off" (its optional
+                channels), and each of the component's cost channels by name: its scale in J
 """
 
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import os
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import IO, Any
 
 import numpy as np
 import tomli_w
 
 from .atomic import atomic_write
-from .backends import DEFAULT_BACKEND
-from .components import DEFAULT_COMPONENT, Component, get_component
-from .components.parameters import CONSTANT, Schedule
-from .components.plants import IDEAL, Plant
-from .compute import parse_dask
+from .bounds import WeightBounds, weights_dict
+from .components import DEFAULT_COMPONENT, Component, get_component, settings_to_dict
 from .cost import CostScales
 from .drive import DriveLog
 from .errors import ConfigError, LattuneError
+from .evaluate.compute import parse_dask
 from .io.import_settings import ImportSettings
 from .options import coerce, coerce_value
+from .parameters import CONSTANT, Schedule
+from .plants import IDEAL, Plant
 from .problem import TuningProblem, expand_bounds
-from .settings import HELD_DEFAULT, PlannerSettings, WeightBounds, weights_dict
 from .sim import Simulation
 from .tuning import available_tuners, make_options
 
@@ -65,11 +59,11 @@ from .tuning import available_tuners, make_options
 class TuningConfig:
     """Everything a tuning run needs besides the drives."""
 
-    planner: Any = field(default_factory=PlannerSettings)  # the component's settings
-    bounds: WeightBounds = field(default_factory=WeightBounds)
+    planner: Any = None  # the component's settings (None: its defaults)
+    bounds: WeightBounds | None = None  # None: the component's
     tuner: str = "gd"
-    backend: str = DEFAULT_BACKEND
-    held: tuple[str, ...] = HELD_DEFAULT
+    backend: str | None = None  # None: the component's default
+    held: tuple[str, ...] | None = None  # None: the component's default
     tuner_options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     max_iter: int | None = None
     import_settings: ImportSettings = field(default_factory=ImportSettings)
@@ -80,7 +74,27 @@ class TuningConfig:
     schedule: Schedule = CONSTANT
     # per-knot start values of scheduled weights ([schedule.start]); others start at bounds.p0
     schedule_start: Mapping[str, tuple[float, ...]] = field(default_factory=dict)
-    params: str | None = None  # autoware_mpc: the .param.yaml its settings and start came from
+    params: str | None = None  # the component's parameter file its settings and start came from
+    params_sha256: str | None = None  # that file's hash when it was read
+
+    def __post_init__(self) -> None:
+        spec = get_component(self.component)
+        if self.planner is None:
+            object.__setattr__(self, "planner", spec.settings())
+        if self.bounds is None:
+            bounds = WeightBounds(
+                spec.p0, spec.p_min, spec.p_max, spec.weight_names, spec.weight_log
+            )
+            object.__setattr__(self, "bounds", bounds)
+        if self.backend is None:
+            object.__setattr__(self, "backend", spec.default_backend)
+        if self.held is None:
+            object.__setattr__(self, "held", spec.held_default)
+
+    @property
+    def spec(self) -> Component:
+        """The component's contract."""
+        return get_component(self.component)
 
     def simulation(self) -> Simulation:
         return Simulation(self.planner, self.plant, self.schedule, self.component)
@@ -122,10 +136,8 @@ class TuningConfig:
     def to_dict(self) -> dict[str, Any]:
         """Every setting, the tuners' defaults included, as plain TOML/JSON values."""
         spec = get_component(self.component)
-        planner: dict[str, Any] = {}
-        if isinstance(self.planner, PlannerSettings):
-            planner = dataclasses.asdict(self.planner)
-            planner["x_min"], planner["x_max"] = list(planner["x_min"]), list(planner["x_max"])
+        # a parameter file holds the settings (its hash pins it); else the settings section
+        settings = {} if self.params is not None else settings_to_dict(self.planner)
         schedule: dict[str, Any] = {}
         if self.schedule.speeds:
             schedule = {"speeds": list(self.schedule.speeds)}
@@ -143,7 +155,8 @@ class TuningConfig:
             **({} if self.max_iter is None else {"max_iter": self.max_iter}),
             **({} if self.dask is None else {"dask": self.dask}),
             **({} if self.params is None else {"params": self.params}),
-            **({"planner": planner} if planner else {}),
+            **({} if self.params_sha256 is None else {"params_sha256": self.params_sha256}),
+            **({spec.settings_section: settings} if settings else {}),
             "plant": plant,
             **({"schedule": schedule} if schedule else {}),
             "weights": {
@@ -156,7 +169,7 @@ class TuningConfig:
                 for name in sorted(available_tuners())
             },
             "import": dataclasses.asdict(self.import_settings),
-            "cost": {k: getattr(self.cost, k) for k in self.cost.keys(spec.channels)},
+            "cost": self.cost.to_table(spec.channels),
         }
 
 
@@ -251,31 +264,36 @@ def _dask(data: Mapping[str, Any]) -> str | None:
 def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
     """Validate and build a config; unknown keys are refused so typos do not pass silently."""
     known = {
-        "tuner", "backend", "held", "fixed", "max_iter", "dask", "planner", "weights", "tuners",
-        "import", "component", "plant", "schedule", "cost", "params",
+        "tuner", "backend", "held", "fixed", "max_iter", "dask", "weights", "tuners",
+        "import", "component", "plant", "schedule", "cost", "params", "params_sha256",
     }  # fmt: skip
-    unknown = sorted(set(data) - known)
-    if unknown:
-        raise ConfigError(f"unknown config key(s): {', '.join(unknown)}")
     component = coerce_value(str, data.get("component", DEFAULT_COMPONENT), "component")
     spec = get_component(component)  # one clear message for a component that does not exist
+    unknown = sorted(set(data) - known - {spec.settings_section})
+    if unknown:
+        raise ConfigError(
+            f"unknown config key(s): {', '.join(unknown)} "
+            f"({component}'s settings go in [{spec.settings_section}])"
+        )
     params = coerce_value(str | None, data.get("params"), "params")
+    params_sha256 = coerce_value(str | None, data.get("params_sha256"), "params_sha256")
     backend = data.get("backend", spec.default_backend)
-    if component == DEFAULT_COMPONENT:
-        if params is not None:
-            raise ConfigError(
-                'params is autoware_mpc\'s parameter file: set component = "autoware_mpc"'
-            )
-        planner = coerce(PlannerSettings, data.get("planner", {}), "planner")
+    if not isinstance(backend, str) or backend not in spec.backends:
+        raise ConfigError(
+            f"unknown backend {backend!r}; choose from {', '.join(sorted(spec.backends))}"
+        )
+    if params is None:
+        if params_sha256 is not None:
+            raise ConfigError("params_sha256 is the hash of a params file: give params too")
+        section = spec.settings_section
+        planner = spec.settings_from_dict(data.get(section, {}), section)
         start, lower, upper, log = spec.p0, spec.p_min, spec.p_max, spec.weight_log
     else:
-        if "planner" in data:
-            raise ConfigError(
-                f"[planner] is the paper planner's; {component} takes its settings from "
-                "params = FILE.param.yaml"
-            )
-        planner, start = _component_settings(spec, params, backend)
+        planner, start, params_sha256 = _from_parameter_file(spec, data, params, params_sha256)
         lower, upper, log = _bounds_around(spec, start)
+    validate = spec.backend(backend).validate
+    if validate is not None:  # a setting this backend cannot run, refused before any drive
+        validate(planner, params or f"[{spec.settings_section}]")
     plant = _plant(data.get("plant", {}))
     schedule, schedule_start = _schedule(data.get("schedule", {}), spec)
     weights = data.get("weights", {})
@@ -301,10 +319,8 @@ def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
     tuner = data.get("tuner", "gd")
     if not isinstance(tuner, str) or tuner not in registry:
         raise ConfigError(f"unknown tuner {tuner!r}; choose from {', '.join(sorted(registry))}")
-    if not isinstance(backend, str) or backend not in spec.backends:
-        raise ConfigError(
-            f"unknown backend {backend!r}; choose from {', '.join(sorted(spec.backends))}"
-        )
+    cost = CostScales.from_table(data.get("cost", {}))
+    cost.check(spec.channels, component)
     return TuningConfig(
         planner=planner,
         bounds=bounds,
@@ -319,8 +335,9 @@ def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
         plant=plant,
         schedule=schedule,
         schedule_start=schedule_start,
-        cost=coerce(CostScales, data.get("cost", {}), "cost"),
+        cost=cost,
         params=params,
+        params_sha256=params_sha256,
     )
 
 
@@ -340,28 +357,43 @@ def _bounds_around(
     return lower, upper, tuple(log)
 
 
-def _component_settings(spec: Component, params: str | None, backend: Any) -> tuple[Any, Any]:
-    """Another component's settings and start weights: its parameter file's, or its defaults.
+def file_sha256(path: str | os.PathLike[str]) -> str:
+    """The hash a saved config pins its parameter file by."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
-    The file is read here, so a file of another node, a value of the wrong type or a
-    solver the backend cannot run is refused before any drive is loaded.
+
+def _from_parameter_file(
+    spec: Component, data: Mapping[str, Any], params: str, sha256: str | None
+) -> tuple[Any, np.ndarray, str]:
+    """The settings and start values of the component's parameter file ``params``.
+
+    The file is read here, so a file of another component or a value of the wrong type is
+    refused before any drive is loaded; a saved config's hash refuses a file edited since.
     """
-    from .components.autoware_mpc import MpcSettings, _osqp, weight_vector, weights_from_params
-    from .components.autoware_params import read_params
-
-    if params is None:
-        return spec.settings(), spec.p0
-    file = read_params(params)
-    settings = MpcSettings.from_params(file)
-    if settings.qp_solver_type == "osqp":
-        if backend == "fast":
-            raise ConfigError(
-                f"{params}: qp_solver_type osqp: the fast backend solves unconstraint_fast "
-                "only; use --backend reference (the NumPy port, about 6 ms a control step) "
-                "or set qp_solver_type: unconstraint_fast"
-            )
-        _osqp()  # one message, with the fix, when the osqp package is missing
-    return settings, weight_vector(weights_from_params(file))
+    fmt = spec.file_format()
+    if fmt is None:
+        raise ConfigError(f"params = {params!r}: {spec.name} has no parameter file")
+    if spec.settings_section in data:
+        raise ConfigError(
+            f"params = {params!r} holds {spec.name}'s settings: give the file or "
+            f"[{spec.settings_section}], not both"
+        )
+    try:
+        digest = file_sha256(params)
+    except OSError as exc:
+        raise ConfigError(f"params = {params!r}: cannot read: {exc.strerror or exc}") from None
+    if sha256 is not None and sha256 != digest:
+        raise ConfigError(
+            f"params = {params!r} changed since this config was saved (sha256 {sha256[:12]}… "
+            f"then, {digest[:12]}… now): restore it, or remove params_sha256 to use it as it is"
+        )
+    settings, values = fmt.read(Path(params))
+    unknown = sorted(set(values) - set(spec.weight_names))
+    if unknown:
+        raise ConfigError(f"{params}: sets {', '.join(unknown)}, not parameters of {spec.name}")
+    pairs = zip(spec.weight_names, spec.p0, strict=True)
+    start = np.array([float(values.get(name, p)) for name, p in pairs])
+    return settings, start, digest
 
 
 def load_config(path: str | os.PathLike[str]) -> TuningConfig:

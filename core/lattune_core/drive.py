@@ -66,3 +66,22 @@ class DriveLog:
     def measured_states(self) -> np.ndarray:
         """C y_d: recorded [d, θ, κ, 0] per sample, shape (n, 4)."""
         return np.column_stack([self.d, self.theta, self.kappa, np.zeros_like(self.d)])
+
+
+def straight_drive(n: int = 200) -> DriveLog:
+    """A small straight drive that starts 0.5 m off the line: warm-ups and step timings
+    run every compiled path of a component on it."""
+    t = 0.1 * np.arange(n)
+    v = np.full(n, 10.0)
+    s = v * t
+    road = ReferencePath(np.array([0.0, s[-1] + 100.0]), np.zeros(2), np.zeros(2))
+    return DriveLog(
+        t=t,
+        s=s,
+        v=v,
+        d=0.5 * np.exp(-t / 3.0),
+        theta=np.zeros(n),
+        kappa=np.zeros(n),
+        references=(road,),
+        reference_index=np.zeros(n, dtype=int),
+    )

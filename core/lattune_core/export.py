@@ -18,10 +18,11 @@ import yaml
 
 from . import __version__
 from .atomic import atomic_write
+from .bounds import weights_dict
+from .components import get_component
 from .config import TuningConfig
 from .drive import DriveLog
-from .errors import LattuneError
-from .settings import weights_dict
+from .errors import ConfigError, LattuneError
 from .tuning import TuningResult
 
 
@@ -190,11 +191,13 @@ def write_result(
     node: str = "lateral_planner",
     sections: Mapping[str, Any] | None = None,
 ) -> Path:
-    """Write ``.json`` (the result document) or ``.yaml``/``.yml`` (ROS 2 parameters)."""
+    """Write ``.json`` (the result document), the component's own parameter file (named
+    by its suffixes) or ``.yaml``/``.yml`` (ROS 2 parameters)."""
     target = Path(path)
     suffix = target.suffix.lower()
-    if result.component == "autoware_mpc" and target.name.lower().endswith(".param.yaml"):
-        return _write_text(target, autoware_param_file(result, drives, config), force)
+    spec = get_component(result.component)
+    if spec.takes_file(target.name.lower()):
+        return _write_text(target, parameter_file(result, drives, config), force)
     if suffix == ".json":
         text = json.dumps(result_document(result, drives, config, sections), indent=2) + "\n"
     elif suffix in (".yaml", ".yml"):
@@ -202,30 +205,35 @@ def write_result(
             raise ExportError("refusing to export non-finite weights")
         text = ros2_parameters(result, node, yaml_comments(result, drives))
     else:
-        raise ExportError(f"{target}: choose a .json (result) or .yaml (ROS 2 parameters) file")
+        files = ", ".join(f"{s} ({spec.name}'s own)" for s in formats_of(spec.name)[2:])
+        raise ExportError(
+            f"{target}: choose a .json (result) or .yaml (ROS 2 parameters) file"
+            + (f", or {files}" if files else "")
+        )
     return _write_text(target, text, force)
 
 
-def autoware_param_file(
+def formats_of(component: str) -> tuple[str, ...]:
+    """The suffixes a result of ``component`` exports to: JSON, ROS 2 YAML, its own files."""
+    fmt = get_component(component).file_format()
+    return (".json", ".yaml", *(fmt.suffixes if fmt is not None else ()))
+
+
+def parameter_file(
     result: TuningResult, drives: Sequence[DriveLog], config: TuningConfig
 ) -> str:
-    """The ``params`` file tuning started from, with the tuned weights and the provenance:
-    every key, its order and comments kept (:func:`~.components.autoware_params.write_params`).
-    """
-    from .components.autoware_mpc import PARAMETERS
-    from .components.autoware_params import load_text, write_params
-
-    if config.params is None:
-        raise ExportError(
-            "an Autoware parameter file is written into the one tuning started from: "
-            "--params FILE.param.yaml"
-        )
+    """The component's parameter file that tuning started from (``params``), with the tuned
+    values and the provenance (the file's own :meth:`~.components.ParameterFile.render`)."""
+    fmt = get_component(result.component).file_format()
+    if fmt is None:
+        raise ExportError(f"{result.component} has no parameter file of its own")
     if not np.all(np.isfinite(result.weights)):
         raise ExportError("refusing to export non-finite weights")
-    values = result.parameters
-    tuned = {p.key: values[p.name] for p in PARAMETERS}
-    provenance = [*yaml_comments(result, drives), f"started from {config.params}"]
-    return write_params(load_text(config.params), tuned, provenance, config.params)
+    template = None if config.params is None else Path(config.params)
+    try:
+        return fmt.render(template, result.parameters, yaml_comments(result, drives))
+    except ConfigError as exc:
+        raise ExportError(str(exc)) from None
 
 
 def write_document(

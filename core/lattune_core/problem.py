@@ -7,30 +7,29 @@ their start values to pin that scale down (default w_u, at every knot of a
 schedule; empty: the paper's all-five parametrisation, whose optimum is a whole
 ray of equal cost). A weight's name holds it at every knot, ``w_u@15`` one knot.
 
-Another component (``component``) brings its own settings, weights, bounds and
-held default (:mod:`.components`); left at the paper planner's defaults, the
-problem takes the component's. A free entry searched linearly (not in log space)
-that starts on a bound, as an Autoware weight whose default is 0, starts
-:data:`INSIDE` of its range inside it: the tanh substitution cannot leave a bound.
+The component (``component``) brings its settings, parameters, bounds, held default
+and default backend (:mod:`.components`); each left None is the component's. A free
+entry searched linearly (not in log space) that starts on a bound, as a weight whose
+default is 0, starts :data:`INSIDE` of its range inside it: the tanh substitution cannot
+leave a bound.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from .backends import DEFAULT_BACKEND
-from .bounds import TanhBounds
+from .bounds import TanhBounds, WeightBounds
 from .components import DEFAULT_COMPONENT, Component, get_component
-from .components.parameters import CONSTANT, Schedule
-from .components.plants import IDEAL, Plant
+from .cost import DEVIATIONS
 from .drive import DriveLog
 from .errors import ConfigError
-from .evaluate import RUNS, Evaluator, SerialEvaluator
-from .settings import HELD_DEFAULT, PlannerSettings, WeightBounds
+from .evaluate.evaluator import RUNS, Evaluator, SerialEvaluator
+from .parameters import CONSTANT, Schedule
+from .plants import IDEAL, Plant
 from .sim import ClosedLoopRun, Simulation
 
 INSIDE = 1e-3  # how far inside its range a free linear entry on a bound starts
@@ -87,10 +86,10 @@ class FreeWeights:
 @dataclass(frozen=True, eq=False)
 class TuningProblem:
     drives: tuple[DriveLog, ...]
-    settings: Any = field(default_factory=PlannerSettings)
-    bounds: WeightBounds = field(default_factory=WeightBounds)
-    backend: str = DEFAULT_BACKEND
-    held: tuple[str, ...] = HELD_DEFAULT
+    settings: Any = None
+    bounds: WeightBounds | None = None
+    backend: str | None = None
+    held: tuple[str, ...] | None = None
     plant: Plant = IDEAL
     schedule: Schedule = CONSTANT
     component: str = DEFAULT_COMPONENT
@@ -102,17 +101,18 @@ class TuningProblem:
         if not self.drives:
             raise ConfigError("a tuning problem needs at least one drive")
         spec = get_component(self.component)
-        if spec.name != DEFAULT_COMPONENT:  # the paper's defaults stand for the component's
-            object.__setattr__(self, "settings", self.simulation.planner)
-            if self.bounds.names == WeightBounds().names:
-                object.__setattr__(self, "bounds", component_bounds(spec))
-            if self.held == HELD_DEFAULT:
-                object.__setattr__(self, "held", spec.held_default)
-            if self.backend not in spec.backends:
-                raise ConfigError(
-                    f"unknown backend {self.backend!r} for {spec.name}; choose from "
-                    f"{', '.join(sorted(spec.backends))}"
-                )
+        object.__setattr__(self, "settings", self.simulation.planner)  # None: its defaults
+        if self.bounds is None:
+            object.__setattr__(self, "bounds", component_bounds(spec))
+        if self.held is None:
+            object.__setattr__(self, "held", spec.held_default)
+        object.__setattr__(self, "held", tuple(self.held))
+        object.__setattr__(self, "backend", self.backend or spec.default_backend)
+        if self.backend not in spec.backends:
+            raise ConfigError(
+                f"unknown backend {self.backend!r} for {spec.name}; choose from "
+                f"{', '.join(sorted(spec.backends))}"
+            )
         object.__setattr__(self, "bounds", expand_bounds(self.bounds, self.simulation))
         names = self.names
         weights = spec.weight_names
@@ -222,4 +222,4 @@ def total_cost(runs: Sequence[ClosedLoopRun]) -> float:
 
 
 def total_deviations(runs: Sequence[ClosedLoopRun]) -> dict[str, float]:
-    return {key: float(sum(run.deviations[key] for run in runs)) for key in ("d", "theta", "kappa")}
+    return {key: float(sum(run.deviations[key] for run in runs)) for key in DEVIATIONS}

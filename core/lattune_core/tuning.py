@@ -22,11 +22,11 @@ from typing import Any, TypeVar
 
 import numpy as np
 
+from .bounds import weights_dict
 from .components import DEFAULT_COMPONENT, get_component
-from .compute import ClusterLost
-from .diagnosis import Diagnosis, diagnose, evaluator_costs
 from .errors import ConfigError
-from .evaluate import (
+from .evaluate.compute import ClusterLost
+from .evaluate.evaluator import (
     COST,
     GRADIENT,
     JACOBIAN,
@@ -41,10 +41,10 @@ from .evaluate import (
     Want,
     make_evaluator,
 )
-from .identifiability import identifiability
+from .explain.diagnosis import Diagnosis, diagnose, evaluator_costs
+from .explain.identifiability import identifiability
 from .options import coerce
 from .problem import TuningProblem, total_deviations
-from .settings import WEIGHT_NAMES, weights_dict
 from .sim import ClosedLoopRun, Stopped
 
 T = TypeVar("T")
@@ -109,8 +109,12 @@ class TuningResult:
     extra: Mapping[str, Any] = field(default_factory=dict)
     diagnosis: Diagnosis | None = None
     compute: Mapping[str, Any] = field(default_factory=dict)  # Evaluator.describe()
-    names: tuple[str, ...] = WEIGHT_NAMES  # θ's entry names (TuningProblem.names)
+    names: tuple[str, ...] = ()  # θ's entry names (TuningProblem.names; (): the weights')
     simulation: Mapping[str, Any] = field(default_factory=dict)  # component, plant, schedule
+
+    def __post_init__(self) -> None:
+        if not self.names:
+            object.__setattr__(self, "names", self.weight_names)
 
     @property
     def component(self) -> str:
@@ -461,7 +465,7 @@ def tune(
     the tuner also from N starts spread over the bounds (see :func:`spread_starts`,
     seeded by ``seed``); the best result wins and every start is reported in
     ``extra["starts"]``; ``max_iter`` then applies to each start. The result carries the
-    identifiability report (``extra``) and the :class:`~lattune_core.diagnosis.Diagnosis`
+    identifiability report (``extra``) and the :class:`~lattune_core.explain.diagnosis.Diagnosis`
     at the best weights; neither can discard the result, and neither runs after a Stop.
     ``explain=False`` leaves both out (about 60 runs), for a caller that only wants
     the weights, such as one fold of a cross-validation. ``best_runs=True`` gives each
@@ -625,6 +629,9 @@ def _tune_from_starts(
                 "message": result.message,
             }
         )
+    if not results:  # every start refused: the reason is the same or says which start
+        reasons = sorted({str(r) for r in outcomes if isinstance(r, ConfigError)})
+        raise ConfigError(f"none of the {len(points)} starts could be tuned: {'; '.join(reasons)}")
     first = results[0]
     at = min(range(len(results)), key=lambda j: results[j].cost_final)
     best, index = results[at], indices[at]

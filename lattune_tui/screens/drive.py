@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 from rich.table import Table
@@ -26,8 +26,7 @@ from textual.widgets import DataTable, Header, Static
 
 from lattune_core import DriveLog
 from lattune_core.campaign import CampaignDrive
-from lattune_core.envelope import envelope_warnings
-from lattune_core.settings import PlannerSettings
+from lattune_core.components import DEFAULT_COMPONENT, get_component
 
 from ..format import display_path, number, plural
 from ..series import drive_series
@@ -167,13 +166,14 @@ log, **o** (or Escape) to open another log.
         self,
         campaign: Sequence[CampaignDrive],
         kept_runs: int = 0,
-        planner: PlannerSettings | None = None,
+        planner: Any = None,
+        component: str = DEFAULT_COMPONENT,
     ) -> None:
         super().__init__()
         self.campaign = tuple(campaign)
-        # where the recording goes beyond what the planner's bounds allow (said in the notes)
-        self.outside = envelope_warnings(
-            [d.drive for d in self.campaign], planner or PlannerSettings()
+        # where the recording goes beyond what the component's bounds allow (in the notes)
+        self.outside = get_component(component).envelope_warnings(
+            [d.drive for d in self.campaign], planner
         )
         self.drives = tuple(d.drive for d in self.campaign)
         self.kept_runs = kept_runs  # runs of this log in the history

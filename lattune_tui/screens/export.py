@@ -1,5 +1,6 @@
 """Write the tuned weights to a file: the result document (JSON), ROS 2 parameters (YAML) or,
-for Autoware's MPC, the ``.param.yaml`` tuning started from with the tuned weights in it.
+for a component with a parameter file of its own (Autoware's ``.param.yaml``), the file
+tuning started from with the tuned values in it.
 
 The JSON is the same document ``lattune-tui --batch`` writes, provenance included,
 because both go through the engine's ``export.write_result``, with every segment
@@ -24,10 +25,11 @@ from textual.screen import Screen
 from textual.widgets import Header, Input, Label, RadioButton, RadioSet, Static
 
 from lattune_core import DriveLog, TuningResult
+from lattune_core.components import get_component
 from lattune_core.config import TuningConfig
 from lattune_core.export import (
     ExportError,
-    autoware_param_file,
+    parameter_file,
     result_document,
     ros2_parameters,
     write_result,
@@ -42,15 +44,15 @@ from .confirm import ConfirmScreen
 from .styled_once import StyledOnce
 
 NODE_DEFAULT = "lateral_planner"
-PARAM_SUFFIX = ".param.yaml"  # Autoware's parameter file: the tuned component's own format
-FORMATS = {"json": ".json", "yaml": ".yaml", "param": PARAM_SUFFIX}
+FORMATS = {"json": ".json", "yaml": ".yaml"}  # and "param": the component's own file
 
 
-def file_stem(path: Path) -> str:
+def file_stem(path: Path, suffixes: Sequence[str] = ()) -> str:
     """The name without its format's extension (``.param.yaml`` counts as one)."""
     name = path.name
-    if name.lower().endswith(PARAM_SUFFIX):
-        return name[: -len(PARAM_SUFFIX)]
+    for suffix in suffixes:
+        if name.lower().endswith(suffix):
+            return name[: -len(suffix)]
     return path.stem
 
 
@@ -88,8 +90,9 @@ class ExportScreen(StyledOnce, Screen[Path | None]):
 **JSON**: the result document with provenance (log path and SHA-256, config, tuner
 options, costs, deviations, messages), exactly what `lattune-tui --batch --out` writes.
 **YAML**: a ROS 2 parameter file with the tuned weights under the node you name.
-**Autoware .param.yaml** (autoware_mpc): the params file tuning started from, every key
-kept in order, the tuned weights in it and the provenance as comments, for autoware_launch.
+**The component's own file** (Autoware's .param.yaml, for one): the params file tuning
+started from, every key kept in order, the tuned values in it and the provenance as
+comments, for the stack to load.
 
 The path starts next to the log (or in the folder of the last export), named after
 the log and the tuner. The format follows the file's extension; **Ctrl+T**
@@ -117,7 +120,11 @@ existing file is replaced only after you confirm. Escape goes back without writi
         self.config = config
         self.directory = directory
         self.sections = sections  # the campaign's keys: drives, validation
-        self.formats = tuple(FORMATS) if result.component == "autoware_mpc" else ("json", "yaml")
+        self.own = get_component(result.component).file_format()  # its parameter file, if any
+        self.suffixes = dict(FORMATS)
+        if self.own is not None:
+            self.suffixes["param"] = self.own.suffixes[0]
+        self.formats = tuple(self.suffixes)
         self._proposed = self._default(".json")  # the path offered, until the user edits it
 
     def compose(self) -> ComposeResult:
@@ -127,8 +134,8 @@ existing file is replaced only after you confirm. Escape goes back without writi
             with RadioSet(id="format", compact=True):
                 yield TickRadio("JSON result (as --batch)", value=True, id="format-json")
                 yield TickRadio("ROS 2 parameters YAML", id="format-yaml")
-                if "param" in self.formats:
-                    yield TickRadio("Autoware", id="format-param")
+                if self.own is not None:
+                    yield TickRadio(self.own.description, id="format-param")
             with Horizontal(classes="form-row"):
                 yield Label("path", classes="form-label")
                 yield Field(
@@ -161,14 +168,14 @@ existing file is replaced only after you confirm. Escape goes back without writi
     def _format(self) -> str:
         """The format the path's extension names: param, yaml or json."""
         path = self._path()
-        if "param" in self.formats and path.name.lower().endswith(PARAM_SUFFIX):
+        if self.own is not None and path.name.lower().endswith(tuple(self.own.suffixes)):
             return "param"
         return "yaml" if path.suffix.lower() in (".yaml", ".yml") else "json"
 
     def _preview(self) -> str:
         if self._format() == "param":
             try:
-                return autoware_param_file(self.result, self.drives, self.config)
+                return parameter_file(self.result, self.drives, self.config)
             except (ExportError, OSError) as exc:
                 return str(exc)
         if self._format() == "yaml":
@@ -199,7 +206,7 @@ existing file is replaced only after you confirm. Escape goes back without writi
     def _format_chosen(self, event: RadioSet.Changed) -> None:
         wanted = (event.pressed.id or "").removeprefix("format-")
         if wanted != self._format():
-            self._set_suffix(FORMATS[wanted])
+            self._set_suffix(self.suffixes[wanted])
 
     def _default(self, suffix: str) -> str:
         path = default_path(self.drives, self.result.method, self.directory, suffix)
@@ -213,13 +220,14 @@ existing file is replaced only after you confirm. Escape goes back without writi
         if field.value.strip() == self._proposed:
             self._proposed = field.value = self._default(suffix)
             return
-        name = f"{file_stem(path)}{suffix}" if path.name else f"weights{suffix}"
+        own = tuple(self.own.suffixes) if self.own is not None else ()
+        name = f"{file_stem(path, own)}{suffix}" if path.name else f"weights{suffix}"
         field.value = str(path.with_name(name) if path.name else Path(name))
 
     def action_toggle_format(self) -> None:
-        """The next format: JSON, YAML (and Autoware's .param.yaml for its MPC)."""
+        """The next format: JSON, YAML (and the component's own file, if it has one)."""
         following = self.formats[(self.formats.index(self._format()) + 1) % len(self.formats)]
-        self._set_suffix(FORMATS[following])
+        self._set_suffix(self.suffixes[following])
 
     def action_cancel(self) -> None:
         self.dismiss(None)

@@ -28,6 +28,7 @@ from textual.widgets import Header, Static, TabbedContent, TabPane
 
 from lattune_core import DriveLog, TuningResult
 from lattune_core.closed_loop import ClosedLoopRun
+from lattune_core.components import get_component
 from lattune_core.cost import channel_shares
 
 from ..format import change, display_path, duration, number, plural
@@ -197,7 +198,8 @@ def shares_note(result: TuningResult, drives: Sequence[DriveLog]) -> str:
     so a J that is all Δd² (the paper's cost on most drives) is seen as such."""
 
     def shares(runs: Sequence[ClosedLoopRun]) -> dict[str, float]:
-        return channel_shares([(r.states, d) for r, d in zip(runs, drives, strict=True)])
+        pairs = [(r.states, d) for r, d in zip(runs, drives, strict=True)]
+        return channel_shares(pairs, get_component(result.component).channels)
 
     start, tuned = shares(result.runs_initial), shares(result.runs_final)
     parts = ", ".join(f"{n} {100 * start[n]:.3g} → {100 * tuned[n]:.3g} %" for n in start)

@@ -42,9 +42,9 @@ from textual.worker import Worker, WorkerState
 
 from lattune_core import ClosedLoopRun, IterationInfo, TuningResult
 from lattune_core.campaign import run_campaign
-from lattune_core.compute import dask_evaluator
 from lattune_core.errors import LattuneError
-from lattune_core.evaluate import Evaluator, make_evaluator
+from lattune_core.evaluate.compute import dask_evaluator
+from lattune_core.evaluate.evaluator import Evaluator, make_evaluator
 from lattune_core.problem import total_cost
 
 from ..format import change, display_path, duration, number, plural

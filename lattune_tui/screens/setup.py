@@ -13,7 +13,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 from pathlib import Path
-from typing import ClassVar
+from typing import Any, ClassVar
 
 from textual import on
 from textual.app import ComposeResult
@@ -22,13 +22,13 @@ from textual.containers import Grid, Vertical, VerticalScroll
 from textual.screen import Screen
 from textual.widgets import ContentSwitcher, Header, Input, Label, Select, Static
 
-from lattune_core import PlannerSettings, available_tuners
+from lattune_core import available_tuners
 from lattune_core.campaign import CampaignDrive, fold_splits
-from lattune_core.components import DEFAULT_COMPONENT, get_component
-from lattune_core.components.parameters import Schedule
-from lattune_core.compute import parse_dask
+from lattune_core.components import Component, get_component
 from lattune_core.config import TuningConfig, config_from_dict, load_config, save_config
 from lattune_core.errors import ConfigError, LattuneError
+from lattune_core.evaluate.compute import parse_dask
+from lattune_core.parameters import Schedule
 
 from ..cli import switch_component
 from ..format import display_path
@@ -43,16 +43,7 @@ from .confirm import ConfirmScreen
 from .path_prompt import PathPrompt
 from .styled_once import StyledOnce
 
-PLANNER_LABELS = {
-    "horizon": "N (horizon)",
-    "ts": "Ts [s]",
-    "x_min": "x_min d,θ,κ,κ̇",
-    "x_max": "x_max d,θ,κ,κ̇",
-    "u_min": "u_min",
-    "u_max": "u_max",
-    "soft_penalty": "soft penalty",
-}
-BACKEND_HELP = "fast: the compiled planner; casadi: the reference (slow, for checks)"
+BACKEND_HELP = "the component's implementations (each one's help: --list-components)"
 MAX_ITER_HELP = "caps any tuner's iterations; blank: the tuner's own stopping rule"
 COMPUTE_HELP = "blank: here; local:N: N Dask workers here; tcp://host:port or a scheduler file"
 FOLDS_HELP = "K: after the run, tune on K−1 folds of drive groups, validate on the one left out"
@@ -84,11 +75,22 @@ def component_config(config: TuningConfig, component: str, params: str | None) -
     return config_from_dict(data)
 
 
-def paper_planner(config: TuningConfig) -> PlannerSettings:
-    """What the Planner box shows: the paper planner's settings (its defaults while another
-    component, whose settings are its params file's, is chosen)."""
-    planner = config.planner
-    return planner if isinstance(planner, PlannerSettings) else PlannerSettings()
+def settings_shown(spec: Component) -> bool:
+    """Whether the Settings box shows the component's settings: a component with a
+    parameter file of its own takes them from that file (the params field) instead."""
+    return spec.file_format() is None
+
+
+def settings_values(config: TuningConfig) -> Any:
+    """The component's settings as ``config`` has them (its defaults if of another type)."""
+    default = config.spec.settings()
+    return config.planner if isinstance(config.planner, type(default)) else default
+
+
+def settings_form(config: TuningConfig) -> OptionsForm:
+    """The Settings box's form: the chosen component's settings, as its type says."""
+    values = settings_values(config)
+    return OptionsForm(type(values), values, labels=config.spec.setting_labels, id="planner")
 
 
 def parse_max_iter(text: str) -> int | None:
@@ -143,18 +145,19 @@ Everything a tuning run needs besides the drive.
   **compute** says where the closed loops run (this machine, or a Dask cluster:
   `local:N` starts one here, `tcp://host:8786` or a scheduler file reaches a running one);
   for a campaign of several groups, **folds** K cross-validates after the run (`--folds K`).
-- **Model**: the component (the paper's planner, or `autoware_mpc`: Autoware's lateral MPC,
-  whose weights the table then lists, whose settings and start values come from the
-  **params file**, a `.param.yaml` as `--params` reads it, and whose backends are `fast`
-  and `reference`), the plant it drives (`ideal`, its own
+- **Model**: the component (`lattune-tui --list-components` lists them, plugins too; the
+  weights table then lists its parameters; a component with a parameter file of its own,
+  as Autoware's `.param.yaml`, takes its settings and start values from the **params
+  file**, as `--params` reads it), the plant it drives (`ideal`, its own
   model, or `delay_lag`: dead time, first-order lag and rate limit, optionally tuned) and
   the speed knots of a schedule (blank: constant weights; with knots each weight gets a
   start value per knot, columns `@v` of the weights table, and `w_u` held holds it at
   every knot).
-- **Planner**: horizon N, step Ts, state bounds (d, θ, κ, κ̇) and input bounds.
+- **Settings**: the component's own settings (the paper planner's horizon N, step Ts,
+  state and input bounds), shown for a component without a parameter file.
 
 Tab / Shift+Tab move between fields, **F2**, **F3**, **F4** and **F6** jump to the weights,
-the tuner and the planner; every field is checked as you type and the reason for
+the tuner, the settings and the model; every field is checked as you type and the reason for
 a refusal is shown under its section. **Ctrl+S** saves all of it as the config
 file that `lattune-tui --batch --config` reads, **Ctrl+L** loads one, **F5** resets
 everything to the defaults, **Ctrl+R** starts the run, **Ctrl+P** opens the palette.
@@ -169,7 +172,7 @@ kept: you are told).
         # one footer entry for the three jumps, so that F5, Esc and help fit in 80 columns
         Binding("f2", "section('weights')", "Weights", group=SECTIONS_KEYS, id="setup.weights"),
         Binding("f3", "section('tuner')", "Tuner", group=SECTIONS_KEYS, id="setup.tuner"),
-        Binding("f4", "section('planner')", "Planner", group=SECTIONS_KEYS, id="setup.planner"),
+        Binding("f4", "section('planner')", "Settings", group=SECTIONS_KEYS, id="setup.planner"),
         Binding("f6", "section('model')", "Model", group=SECTIONS_KEYS, id="setup.model"),
         Binding("f5", "reset", "Defaults", id="setup.reset"),
         Binding("escape", "back", "Back", id="setup.back"),
@@ -257,25 +260,25 @@ kept: you are told).
                         config.component, config.plant, config.schedule, config.params, id="model"
                     )
             with Vertical(id="planner-box") as planner:
-                # another component's settings are its params file's
-                planner.display = config.component == DEFAULT_COMPONENT
-                planner.border_title = "Planner"
-                yield OptionsForm(
-                    PlannerSettings, paper_planner(config), labels=PLANNER_LABELS, id="planner"
-                )
+                planner.display = settings_shown(config.spec)
+                planner.border_title = "Settings"
+                yield settings_form(config)
         yield Static("", id="setup-status")
         # this footer's keys fill 80 columns; Ctrl+P works here all the same (help says so)
         yield Footer(show_command_palette=False)
 
     def help_topic(self) -> str:
-        """The screen's help, then every option of the chosen tuner and of the planner."""
+        """The screen's help, then every option of the chosen tuner and of the settings."""
         tuner = str(self.query_one("#tuner", Select).value)
+        form = self.query_one("#planner", OptionsForm)
+        spec = get_component(self.query_one(ModelForm).component())
         return (
             f"{self.HELP}\n**max iterations**: {MAX_ITER_HELP}; **backend**: {BACKEND_HELP}; "
             f"**compute**: {COMPUTE_HELP}; **folds** (campaigns): {FOLDS_HELP}.\n\n"
             f"### {tuner}: {self.tuners[tuner].summary}\n\n"
             f"{option_help(self.tuners[tuner].options)}\n\n"
-            f"### Planner\n\n{option_help(PlannerSettings, PLANNER_LABELS)}\n"
+            f"### Settings of {spec.name}\n\n"
+            f"{option_help(form.options_type, spec.setting_labels)}\n"
         )
 
     def _tuner_form(self, name: str) -> OptionsForm:
@@ -288,8 +291,10 @@ kept: you are told).
         self._show_status()
 
     def _forms(self) -> dict[str, OptionsForm]:
-        """The planner form and the tuner forms built so far, by config section."""
-        forms = {"planner": self.query_one("#planner", OptionsForm)}
+        """The settings form and the tuner forms built so far, by config section."""
+        form = self.query_one("#planner", OptionsForm)
+        section = (self.base or self.config).spec.settings_section
+        forms = {section: form} if self.query_one("#planner-box").display else {}
         for form in self.query_one("#tuner-options").query_children(OptionsForm):
             forms[f"tuners.{(form.id or '').removeprefix('tuner-')}"] = form
         return forms
@@ -347,7 +352,7 @@ kept: you are told).
             config = dataclasses.replace(
                 self.config,
                 planner=self.query_one("#planner", OptionsForm).build()
-                if base.component == DEFAULT_COMPONENT
+                if settings_shown(base.spec)
                 else base.planner,
                 bounds=editor.bounds(),
                 tuner=str(self.query_one("#tuner", Select).value),
@@ -426,7 +431,19 @@ kept: you are told).
         backend = self.query_one("#backend", Select)
         backend.set_options([(b, b) for b in sorted(get_component(component).backends)])
         backend.value = base.backend
-        self.query_one("#planner-box").display = component == DEFAULT_COMPONENT
+        await self._show_settings(base)
+
+    async def _show_settings(self, config: TuningConfig) -> None:
+        """The Settings box for ``config``'s component: its form (rebuilt for another
+        settings type) with ``config``'s values, hidden where a parameter file holds them."""
+        box = self.query_one("#planner-box")
+        box.display = settings_shown(config.spec)
+        form = self.query_one("#planner", OptionsForm)
+        if form.options_type is type(config.spec.settings()):
+            form.set_values(settings_values(config))
+            return
+        await form.remove()
+        await box.mount(settings_form(config))
 
     @on(Select.Changed, "#tuner")
     async def _tuner_changed(self, event: Select.Changed) -> None:
@@ -527,11 +544,10 @@ kept: you are told).
         )
         backend = self.query_one("#backend", Select)
         backend.set_options([(b, b) for b in sorted(get_component(config.component).backends)])
-        self.query_one("#planner-box").display = config.component == DEFAULT_COMPONENT
+        await self._show_settings(config)
         await self.query_one(WeightsEditor).set_values(
             config.bounds, config.held, config.schedule.speeds, config.schedule_start
         )
-        self.query_one("#planner", OptionsForm).set_values(paper_planner(config))
         for where, form in self._forms().items():
             if where.startswith("tuners."):
                 form.set_values(config.options_for(where.removeprefix("tuners.")))

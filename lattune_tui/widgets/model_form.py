@@ -17,17 +17,17 @@ from textual.message import Message
 from textual.widget import Widget
 from textual.widgets import Checkbox, Input, Label, Select, Static
 
-from lattune_core.components import COMPONENTS, DEFAULT_COMPONENT
-from lattune_core.components.parameters import Schedule
-from lattune_core.components.plants import PLANTS, Plant
+from lattune_core.components import get_component, names
 from lattune_core.errors import LattuneError
+from lattune_core.parameters import Schedule
+from lattune_core.plants import PLANTS, Plant
 
 from .field import Field
 from .toggles import TickBox
 
 HELP = {
-    "component": "the paper's planner, or Autoware's lateral MPC",
-    "params": "autoware_mpc: a .param.yaml; blank: Autoware's defaults",
+    "component": "what is tuned (lattune-tui --list-components)",
+    "params": "the component's own parameter file; blank: its defaults",
     "plant": "ideal: its own model; delay_lag: an actuator",
     "delay": "the actuator's dead time T_d",
     "tau": "the actuator's first-order lag",
@@ -87,7 +87,7 @@ class ModelForm(Widget):
         with Grid(classes="options-grid"):
             yield Label("component", classes="form-label")
             yield Select(
-                [(c, c) for c in sorted(COMPONENTS)], value=self._component, allow_blank=False,
+                [(c, c) for c in names()], value=self._component, allow_blank=False,
                 compact=True, id="component",
             )  # fmt: skip
             yield Static(HELP["component"], classes="option-help")
@@ -170,8 +170,8 @@ class ModelForm(Widget):
         try:
             self.plant()
             self.speeds()
-            if self.params() is not None and self.component() == DEFAULT_COMPONENT:
-                raise ValueError("params file: is autoware_mpc's; choose that component")
+            if self.params() is not None and get_component(self.component()).file_format() is None:
+                raise ValueError(f"params file: {self.component()} has no parameter file")
             self.problem = None
         except (ValueError, LattuneError) as exc:
             self.problem = str(exc)

@@ -8,8 +8,6 @@ import numpy as np
 from rich.table import Table
 from textual.widgets import Static
 
-from lattune_core import WEIGHT_NAMES
-
 from ..format import number
 
 
@@ -20,8 +18,8 @@ class WeightsTable(Static):
     def show(
         self,
         columns: Mapping[str, np.ndarray | None],
-        held: tuple[str, ...] = (),
-        names: tuple[str, ...] = WEIGHT_NAMES,
+        held: tuple[str, ...],
+        names: tuple[str, ...],
     ) -> None:
         """Held parameters are marked ``*`` (a weight's name holds it at every knot)."""
         table = Table(box=None, padding=(0, 0, 0, 1), show_edge=False)

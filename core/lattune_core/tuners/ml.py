@@ -3,7 +3,7 @@
 With Gaussian residuals of unknown common variance σ², the profile
 log-likelihood is −(M/2) ln J + const (M residuals), so maximising −ln J is the
 ML estimate. Its covariance is the Gauss–Newton one of
-:func:`~lattune_core.identifiability.gauss_newton_covariance` (∞ where the drive
+:func:`~lattune_core.explain.identifiability.gauss_newton_covariance` (∞ where the drive
 does not determine a weight), mapped to p̃ and p. Gradient
 and Jacobian are exact on the fast backend (``gradient`` = "exact"), else central
 differences of step ``fd_step``.
@@ -16,7 +16,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ..identifiability import gauss_newton_covariance, informative_rows, residual_series
+from ..explain.identifiability import gauss_newton_covariance, informative_rows, residual_series
 from ..tuning import Status, TuningSession, register_tuner
 
 

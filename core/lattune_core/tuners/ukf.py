@@ -1,13 +1,10 @@
 """Simultaneous state and weight estimation with FilterPy's unscented Kalman filter.
 
-The filter's state is [x, p̃] (x = [d, θ, κ, κ̇]); the weights are constant in
-the process model and the state moves by one closed-loop planner step with them.
-Measurements are C y_d = [d, θ, κ, 0]. Behind a ``delay_lag`` plant x is
-[d, θ, κ_p, κ̇_p, κ_a, κ̇_a]: the plan's curvature and rate (which the planner
-stitches from) and the vehicle's; the step is the planner's QP and the plant's
-map of that step, whose delayed commands from earlier samples are the filter's
-own mean commands (the unscented mean of the sigma points' [κ_p, κ̇_p, u] at each
-sample), and the measurements are d, θ, κ_a and κ̇_a = 0. Process noise Q_e = blkdiag(Q_J, μ_e I),
+The filter's state is [x, p̃]: x the component's vehicle state (the paper planner's
+[d, θ, κ, κ̇]), the weights constant in the process model, the state moved by one
+closed-loop step with them, measured by C y_d = [d, θ, κ, 0]. What x is, which of it is
+measured and how it steps behind a plant is the component's step model (the contract's
+``step_model``); a component without one is refused. Process noise Q_e = blkdiag(Q_J, μ_e I),
 measurement noise R_e, initial covariance P₀. The weight estimate is evaluated
 by full closed-loop runs at ``checkpoints`` points of each pass; the best is kept.
 Between two checkpoints the filter runs where the drive lives (:func:`filter_samples`
@@ -23,7 +20,6 @@ do not move.
 from __future__ import annotations
 
 import dataclasses
-import weakref
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -31,13 +27,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from ..backends import Backend
-from ..components.plants import IDEAL, PlantData
-from ..cost import Q_J
 from ..drive import DriveLog
 from ..errors import ConfigError
-from ..evaluate import StopCheck
+from ..evaluate.evaluator import StopCheck
 from ..problem import FreeWeights
-from ..sim import Simulation, Stopped, held_heading, initial_state
+from ..sim import Simulation, Stopped
 from ..tuning import Status, TuningSession, register_tuner
 
 if TYPE_CHECKING:
@@ -124,73 +118,6 @@ class FilterSegment:
     commands: np.ndarray | None = None
 
 
-def vehicle_states(sim: Simulation) -> int:
-    """How many of the filter's states are the vehicle's (before p̃)."""
-    return 4 if sim.plant.ideal else 6
-
-
-def _measured(sim: Simulation) -> np.ndarray:
-    """Which filter states the measurements C y_d = [d, θ, κ, 0] see."""
-    return np.arange(4) if sim.plant.ideal else np.array([0, 1, 4, 5])
-
-
-_MAPS: weakref.WeakKeyDictionary[DriveLog, dict[Simulation, PlantData]] = (
-    weakref.WeakKeyDictionary()
-)
-
-
-def _plant_maps(drive: DriveLog, sim: Simulation) -> PlantData:
-    """The delay_lag plant's per-step maps for ``drive`` (computed once per drive)."""
-    known = _MAPS.setdefault(drive, {})
-    if sim not in known:
-        zs = np.array([held_heading(drive, sim.planner, k) for k in range(drive.n_samples - 1)])
-        known[sim] = sim.plant.prepare(drive, zs)
-    return known[sim]
-
-
-def _delayed_step(
-    backend: Backend,
-    drive: DriveLog,
-    sim: Simulation,
-    k: int,
-    x: np.ndarray,
-    theta: np.ndarray,
-    commands: np.ndarray,
-    wm: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Sigma points' [d, θ, κ_p, κ̇_p, κ_a, κ̇_a] at k+1 behind the delay_lag plant.
-
-    The planner's QP is the ideal plant's step from [d, θ, κ_p, κ̇_p] (its model is
-    the same; u from its κ̇_p⁺); the vehicle moves by the plant's map of step k, the
-    commands it reaches back to being the filter's mean ones (``commands``, filled
-    in here for sample k).
-    """
-    planner_x = x[:, :4]
-    nxt, failed = backend.step(drive, dataclasses.replace(sim, plant=IDEAL), k, planner_x, theta)
-    dt = float(drive.dt[k])
-    u = (nxt[:, 3] - planner_x[:, 3]) / dt
-    now = np.column_stack([planner_x[:, 2], planner_x[:, 3], u])
-    commands[k] = wm @ now
-    maps = _plant_maps(drive, sim)
-    xi = x[:, [0, 1, 4, 5]]
-    out = xi @ maps.f[k].T + maps.const[k]
-    for lidx, j in enumerate(maps.src[k]):
-        if j >= 0:
-            out += (now if j == k else commands[j][None, :]) @ maps.g[k, lidx].T
-    limit = maps.rate_limit * dt
-    over = np.abs(out[:, 2] - xi[:, 2]) > limit
-    if over.any():  # as plants.advance: κ_a moves by r·Δt, a ramp for θ and d
-        sign = np.sign(out[over, 2] - xi[over, 2])
-        y1 = xi[over, 2] + sign * limit
-        v, z = float(drive.v[k]), held_heading(drive, sim.planner, k)
-        out[over, 0] = (
-            xi[over, 0] + dt * v * (xi[over, 1] - z) + v * v * dt * dt * (2 * xi[over, 2] + y1) / 6
-        )
-        out[over, 1] = xi[over, 1] + v * dt * (xi[over, 2] + y1) / 2
-        out[over, 2], out[over, 3] = y1, sign * maps.rate_limit
-    return np.column_stack([out[:, :2], nxt[:, 2:4], out[:, 2:]]), failed
-
-
 def filter_samples(
     backend: Backend,
     drive: DriveLog,
@@ -216,28 +143,20 @@ def filter_samples(
     alpha, beta, kappa = sigma
     points = MerweScaledSigmaPoints(len(state.x), alpha=alpha, beta=beta, kappa=kappa)
     failures = state.sigma_failures
-    nx = vehicle_states(sim)
-    commands = None
-    if not sim.plant.ideal:
-        commands = np.full((drive.n_samples - 1, 3), np.nan)
-        if state.commands is not None:
-            commands[:k0] = state.commands[:k0]
+    model = sim.spec.stepper()
+    nx = model.size(sim)
+    commands = model.commands(drive, sim, k0, state.commands)
 
     def fx(sigmas: np.ndarray, k: int) -> np.ndarray:
         nonlocal failures
         theta = weights_of(sigmas[:, nx:])
-        if commands is None:
-            nxt, failed = backend.step(drive, sim, k, sigmas[:, :4], theta)
-        else:
-            nxt, failed = _delayed_step(
-                backend, drive, sim, k, sigmas[:, :nx], theta, commands, points.Wm
-            )
+        nxt, failed = model.step(backend, drive, sim, k, sigmas[:, :nx], theta, commands, points.Wm)
         failures += int(failed.sum())
         return np.column_stack([nxt, sigmas[:, nx:]])
 
     ukf = _BatchedUKF(points, fx)
     ukf.x, ukf.P, ukf.Q, ukf.R = state.x.copy(), state.P.copy(), state.Q, state.R
-    measured, seen = drive.measured_states(), _measured(sim)
+    measured, seen = drive.measured_states(), model.measured(sim)
     for k in range(k0, k1):
         try:
             ukf.predict(k=k)
@@ -254,11 +173,12 @@ def filter_samples(
 )
 def run(session: TuningSession, opts: UnscentedKalmanOptions) -> tuple[Status, str, dict[str, Any]]:
     problem = session.problem
-    if problem.component != "paper_mpc":
+    spec = problem.simulation.spec
+    model = spec.stepper()
+    if model is None or not spec.capabilities(problem.backend).one_step:
         raise ConfigError(
-            f"the ukf filters the paper planner's state [d, θ, κ, κ̇] sample by sample; "
-            f"{problem.component} carries a delay buffer, previous inputs and a filter between "
-            "samples, which it does not step: use gd, lm, ml, de or cmaes"
+            f"the ukf filters a component's state sample by sample, by its one-step function;"
+            f" {spec.name} ({problem.backend}) has none: use gd, lm, ml, de or cmaes"
         )
     if problem.plant.tuned:
         raise ConfigError(
@@ -267,8 +187,8 @@ def run(session: TuningSession, opts: UnscentedKalmanOptions) -> tuple[Status, s
             f" {', '.join(problem.plant.tuned)} with gd, lm, ml, de or cmaes"
         )
     sim = problem.simulation
-    nx = vehicle_states(sim)
-    q_x = Q_J if nx == 4 else np.concatenate([Q_J, Q_J[2:]])
+    nx = model.size(sim)
+    q_x = model.process_noise(sim)
     nq = session.dim
     weights_of = problem.free_weights
     sigma = (opts.alpha, opts.beta, opts.kappa)
@@ -287,9 +207,7 @@ def run(session: TuningSession, opts: UnscentedKalmanOptions) -> tuple[Status, s
             if done:  # the weights' covariance carries over; the vehicle's state starts again
                 P[:nx, :nx] = np.eye(nx) * opts.p0
                 P[:nx, nx:] = P[nx:, :nx] = 0.0
-            x0 = initial_state(drive)
-            if nx == 6:  # the plan and the vehicle start on the recorded curvature
-                x0 = np.r_[x0, x0[2:]]
+            x0 = model.initial(drive, sim)
             state = dataclasses.replace(state, x=np.concatenate([x0, q]), P=P, commands=None)
             marks = np.linspace(0, drive.n_samples - 2, opts.checkpoints + 1)[1:].astype(int)
             k0 = 0

@@ -1,0 +1,169 @@
+"""Autoware's MPC behind the backend protocol (:mod:`lattune_core.backends`).
+
+``fast``: the compiled Riccati kernel (:mod:`.kernels`, ``unconstraint_fast``)
+with exact forward sensitivities; ``reference``: the NumPy port of ``mpc.cpp``
+(:mod:`.port`, both solvers, no sensitivities). θ is the 18 weights in
+:data:`~.port.PARAMETER_NAMES` order, then the plant's tuned ``delay_s`` and
+``tau_s``. A trace's states are [d, θ, κ, δ] at the recorded samples, the component's
+cost channels; its inputs are δ at every sample but the last (the controller's steering
+command goes through the actuator; δ is what reached the wheels).
+
+The plant: ``delay_lag`` is the dead time ``delay_s`` and lag ``tau_s`` of the
+:class:`~.port.DelayLagPlant` (its rate limit, a |κ̇| in 1/(m·s), taken as a
+steering rate of L·|κ̇| rad/s); ``ideal`` is the controller's own model, a dead time of
+``input_delay`` and a lag of ``vehicle_model_steer_tau``. Wheelbase and steering limit
+are the settings'.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from collections import OrderedDict
+from collections.abc import Callable
+
+import numpy as np
+
+from ...backends import Backend
+from ...drive import DriveLog, straight_drive
+from ...errors import ConfigError
+from ...sim import Simulation, Stopped, Trace, content_id
+from .port import (
+    PARAMETER_NAMES,
+    PARAMETERS,
+    DelayLagPlant,
+    MpcSettings,
+    PreparedReference,
+    _osqp,
+    prepare_reference,
+    reference_run,
+)
+
+StopCheck = Callable[[], bool] | None
+_PLANT_NAMES = {"delay_s": "dead_time", "tau_s": "tau"}
+_CACHED = 32  # prepared references kept (one per drive and settings)
+_cache: OrderedDict[tuple[str, MpcSettings], PreparedReference] = OrderedDict()
+_lock = threading.Lock()
+
+
+def reference_for(drive: DriveLog, settings: MpcSettings) -> PreparedReference:
+    """The drive's prepared reference, made once per drive content and settings."""
+    key = (content_id(drive), settings)
+    with _lock:
+        if key in _cache:
+            _cache.move_to_end(key)
+            return _cache[key]
+    ref = prepare_reference(drive, settings)
+    with _lock:
+        _cache[key] = ref
+        while len(_cache) > _CACHED:
+            _cache.popitem(last=False)
+    return ref
+
+
+def plant_of(sim: Simulation, theta: np.ndarray) -> DelayLagPlant:
+    """The actuator and car that θ's run drives (module docstring)."""
+    settings: MpcSettings = sim.planner
+    plant = sim.plant_for(theta)
+    if plant.ideal:
+        dead_time, tau = settings.input_delay, settings.steer_tau
+    else:
+        dead_time, tau = plant.delay_s, plant.tau_s
+    rate = plant.rate_limit * settings.wheelbase if math.isfinite(plant.rate_limit) else None
+    return DelayLagPlant(dead_time, tau, settings.wheelbase, settings.steer_lim, rate)
+
+
+def weights_of(theta: np.ndarray) -> dict[str, float]:
+    return dict(zip(PARAMETER_NAMES, map(float, theta[: len(PARAMETER_NAMES)]), strict=True))
+
+
+def _trace(states: np.ndarray, steer: np.ndarray, failure: str | None) -> Trace:
+    return Trace(np.column_stack([states, steer]), steer[:-1].copy(), np.empty(0, int), failure)
+
+
+def _checked(should_stop: StopCheck) -> None:
+    if should_stop is not None and should_stop():
+        raise Stopped
+
+
+def fast_run(drive: DriveLog, sim: Simulation, theta: np.ndarray, should_stop: StopCheck) -> Trace:
+    from .kernels import kernel_inputs, kernel_run
+
+    _checked(should_stop)
+    theta = np.asarray(theta, dtype=float)
+    ref = reference_for(drive, sim.planner)
+    inputs = kernel_inputs(drive, sim.planner, plant_of(sim, theta), ref)
+    return _trace(*kernel_run(drive, inputs, weights_of(theta)))
+
+
+def _active(settings: MpcSettings) -> list[str]:
+    """The weights that can move the run: the low-curvature set only where it applies, and
+    never its steer rate and acceleration (mpc.cpp reads the nominal ones)."""
+    low = settings.low_curvature_thresh_curvature > 0.0
+    never = ("low_curvature_steer_rate", "low_curvature_steer_acc")
+    return [
+        n for n in PARAMETER_NAMES if not n.startswith("low_curvature_") or (low and n not in never)
+    ]
+
+
+def fast_sensitivities(
+    drive: DriveLog, sim: Simulation, thetas: np.ndarray, should_stop: StopCheck
+) -> list[tuple[Trace, np.ndarray]]:
+    """Runs with d[d, θ, κ, δ]/dθ (n×4×P); the weights that cannot move the run get 0."""
+    from .kernels import kernel_inputs, kernel_sensitivities
+
+    names = list(sim.parameter_names)
+    active = _active(sim.planner)
+    asked = active + [_PLANT_NAMES[n] for n in sim.plant.tuned]
+    columns = [names.index(n) for n in active + list(sim.plant.tuned)]
+    ref = reference_for(drive, sim.planner)
+    out = []
+    for theta in np.atleast_2d(np.asarray(thetas, dtype=float)):
+        _checked(should_stop)
+        inputs = kernel_inputs(drive, sim.planner, plant_of(sim, theta), ref)
+        states, steer, sens, failure = kernel_sensitivities(drive, inputs, weights_of(theta), asked)
+        full = np.zeros((drive.n_samples, 4, len(names)))
+        full[:, :, columns] = sens
+        out.append((_trace(states, steer, failure), full))
+    return out
+
+
+def reference(drive: DriveLog, sim: Simulation, theta: np.ndarray, should_stop: StopCheck) -> Trace:
+    _checked(should_stop)
+    theta = np.asarray(theta, dtype=float)
+    return _trace(*reference_run(drive, sim.planner, weights_of(theta), plant_of(sim, theta)))
+
+
+def fast_validate(settings: MpcSettings, where: str) -> None:
+    """The compiled kernel solves unconstraint_fast only."""
+    if settings.qp_solver_type == "osqp":
+        raise ConfigError(
+            f"{where}: qp_solver_type osqp: the fast backend solves unconstraint_fast "
+            "only; use --backend reference (the NumPy port, about 6 ms a control step) "
+            "or set qp_solver_type: unconstraint_fast"
+        )
+
+
+def reference_validate(settings: MpcSettings, where: str) -> None:
+    """osqp needs its package: one message, with the fix, when it is missing."""
+    if settings.qp_solver_type == "osqp":
+        _osqp()
+
+
+def warmup() -> None:
+    """Compile the kernels (or load numba's cache): a run and one with sensitivities."""
+    sim = Simulation(component="autoware_mpc")
+    drive = straight_drive(20)
+    theta = np.array([p.default for p in PARAMETERS])
+    fast_sensitivities(drive, sim, theta[None, :], None)
+
+
+FAST = Backend(
+    name="fast",
+    run=fast_run,
+    sensitivities=fast_sensitivities,
+    prepare=lambda drive, sim: reference_for(drive, sim.planner),
+    validate=fast_validate,
+    threadsafe=True,
+)
+REFERENCE = Backend(name="reference", run=reference, validate=reference_validate)

@@ -1,0 +1,888 @@
+"""Autoware's lateral MPC (autoware_mpc_lateral_controller, kinematics model) in closed loop.
+
+This is the NumPy reference: each controller step is written straight from
+autoware.universe ``control/autoware_mpc_lateral_controller/src/mpc.cpp`` (commit b8ce82e,
+2025-03) and is the truth the compiled kernel (:mod:`.autoware_kernels`) is tested against.
+
+Faithful to ``mpc.cpp`` (function names in brackets):
+
+- state [lat_err, yaw_err, steer], the model linearised about δ_r = atan(L κ) (clamped to
+  the steering limit), speed floored at 1e-4, the steering first-order lag
+  ``vehicle_model_steer_tau``, Tustin discretisation of A, B and the W term
+  (``KinematicsBicycleModel::calculateDiscreteMatrix``);
+- horizon N = ``mpc_prediction_horizon`` at DT = max(``mpc_prediction_dt``, the time to
+  cover ``mpc_min_prediction_length`` over N − 1 steps) (``getPredictionDeltaTime``), the
+  reference resampled by time from ``input_delay`` ahead (``resampleMPCTrajectoryByTime``);
+- the cost of ``generateMPCMatrix``: Q = diag(lat_error, heading_error + v²
+  heading_error_squared_vel), R = steering_input + v² steering_input_squared_vel with the
+  reference speed of each step, the terminal weights replacing Q at step N − 1 (the v² term
+  still added), lateral jerk v² lat_jerk / DT² on consecutive inputs, the low-curvature
+  weight set where |κ| < ``mpc_low_curvature_thresh_curvature``, feed-forward
+  atan(L κ_smooth) zeroed below ``mpc_zero_ff_steer_deg``; steer rate and steer
+  acceleration with their ``ctrl_period`` first-step terms (``addSteerWeightR``,
+  ``addSteerWeightF``), added to R1 and so, as in mpc.cpp, also multiplied into the
+  feed-forward term of f; ``addSteerWeightF``'s steer-rate term −steer_rate/DT² without the
+  previous input is kept as written, and steer rate and acceleration take the nominal
+  weights only, as there (so ``low_curvature_steer_rate`` and ``low_curvature_steer_acc``
+  have no effect, as in Autoware);
+- delay compensation: the state pushed through the buffer of the last
+  round(input_delay / ctrl_period) commands at ``ctrl_period``
+  (``updateStateForDelayCompensation``), ``input_delay`` rounded to that many periods as
+  the node does;
+- ``qp_solver_type`` ``unconstraint_fast`` (u = −H⁻¹f, refused when |det H| < 1e-9 as
+  ``QPSolverEigenLeastSquareLLT``) and ``osqp`` (the `osqp` package; steering limit and the
+  steering-rate limits of ``calcSteerRateLimitOnTrajectory``, the first row against the
+  previous raw input over ``ctrl_period``; tolerances 1e-4 with polishing, which is how we
+  read Autoware's ``OSQPInterface`` defaults, not checked against its source);
+- the output clamped to the steering limit, then the 2nd-order Butterworth low-pass at
+  ``steering_lpf_cutoff_hz`` sampled at ``ctrl_period`` (``Butterworth2dFilter``); the
+  filtered command goes into the delay buffer, the raw one into prev/pprev; a failed solve
+  holds the previous command and resets prev/pprev to the measured steering
+  (``resetPrevResult``), as the node does.
+
+Different from Autoware (re-simulation along a lattune :class:`~lattune_core.drive.DriveLog`):
+
+- the reference is the drive's :class:`~lattune_core.reference.ReferencePath`, timed by the
+  recorded motion: the point the car reached at time τ has relative time τ − t and the
+  recorded speed there (Autoware times its trajectory by the planned speed after
+  ``applyVelocityDynamicsFilter``); past the end of the recording it goes on at the last
+  speed. Its curvature κ_r(s) is used for both ``k`` and ``smooth_k``: there is no
+  resampling of x/y, path smoothing or three-point curvature (``calcTrajectoryCurvature``);
+- the steering-offset remover and the stop-state logic are off; the controller starts
+  engaged at the first sample: the delay buffer, prev/pprev and the filter hold the
+  initial steering (Autoware starts the buffer at zeros and the filter at rest);
+- everything is double precision (the node rounds the command to float32);
+- ``use_steer_prediction`` is not modelled (false in the defaults): the measured steering
+  is the plant's;
+- forward driving only (mpc.cpp's sign_vx is +1), and getData's "path is too short" never
+  fires, the reference going on past the recording's end.
+
+The plant (:class:`DelayLagPlant`): steering with a dead time and a first-order lag
+(optionally rate-limited) driving a kinematic bicycle at the rear axle,
+ḋ = v sin(θ − θ_r(s)), θ̇ = v tan(δ)/L, with s and v replayed from the recording; a
+dead time that is not a whole number of control periods interpolates linearly between the
+two commands around it. Each control period is one step: the lag exactly, d and θ with the
+midpoint rule. The run returns d, θ, κ = tan(δ)/L and δ at the recorded sample times,
+interpolated linearly on the control grid.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import io
+import math
+import threading
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from ...drive import DriveLog
+from ...errors import ConfigError
+from .params import LateralControllerSettings
+
+CTRL_PERIOD = 0.03  # s, the trajectory follower's ctrl_period in autoware_launch
+WHEELBASE = 2.79  # m, Autoware's sample vehicle
+MAX_STEER = 0.70  # rad, its max_steer_angle
+DEAD_TIME = 0.24  # s, the sample vehicle's steering delay
+STEER_TAU = 0.27  # s, its steering time constant
+
+
+@dataclass(frozen=True)
+class WeightParameter:
+    """One tunable weight: its lattune name, the parameter-file key, default and bounds."""
+
+    name: str
+    key: str
+    default: float
+    lower: float
+    upper: float
+
+
+_NOMINAL = (
+    "lat_error",
+    "heading_error",
+    "heading_error_squared_vel",
+    "steering_input",
+    "steering_input_squared_vel",
+    "lat_jerk",
+    "steer_rate",
+    "steer_acc",
+)
+# The defaults of lateral_controller_defaults.param.yaml (a test compares them to the file).
+_DEFAULTS = {
+    "lat_error": 1.0,
+    "heading_error": 0.0,
+    "heading_error_squared_vel": 0.3,
+    "steering_input": 1.0,
+    "steering_input_squared_vel": 0.25,
+    "lat_jerk": 0.1,
+    "steer_rate": 0.0,
+    "steer_acc": 1e-6,
+    "low_curvature_lat_error": 0.1,
+    "low_curvature_heading_error": 0.0,
+    "low_curvature_heading_error_squared_vel": 0.3,
+    "low_curvature_steering_input": 1.0,
+    "low_curvature_steering_input_squared_vel": 0.25,
+    "low_curvature_lat_jerk": 0.0,
+    "low_curvature_steer_rate": 0.0,
+    "low_curvature_steer_acc": 1e-6,
+    "terminal_lat_error": 1.0,
+    "terminal_heading_error": 0.1,
+}
+# Upper bounds of the weights whose default is 0 (their lower bound is 0): the scale of
+# the weight they sit beside (lat_error 1, steering_input 1) times 10.
+_ZERO_DEFAULT_UPPER = {"heading_error": 10.0, "steer_rate": 1.0, "lat_jerk": 10.0}
+
+
+def _key(name: str) -> str:
+    if name.startswith("low_curvature_"):
+        return f"mpc_low_curvature_weight_{name.removeprefix('low_curvature_')}"
+    return f"mpc_weight_{name}"
+
+
+def _bounds(name: str, default: float) -> tuple[float, float]:
+    """Three decades either side of the default; [0, upper] for a weight that defaults to 0."""
+    if default == 0.0:
+        return 0.0, _ZERO_DEFAULT_UPPER[name.removeprefix("low_curvature_")]
+    return default * 1e-3, default * 1e3
+
+
+PARAMETERS: tuple[WeightParameter, ...] = tuple(
+    WeightParameter(name, _key(name), default, *_bounds(name, default))
+    for name, default in _DEFAULTS.items()
+)
+PARAMETER_NAMES: tuple[str, ...] = tuple(p.name for p in PARAMETERS)
+DEFAULT_FREE: tuple[str, ...] = (
+    "lat_error",
+    "heading_error",
+    "heading_error_squared_vel",
+    "steering_input_squared_vel",
+    "lat_jerk",
+)
+DEFAULT_HELD: tuple[str, ...] = ("steering_input",)
+
+
+def weights_from_params(params: LateralControllerSettings) -> dict[str, float]:
+    """Every weight's value in a parameter file (the start of a tuning)."""
+    return {p.name: float(getattr(params, p.key)) for p in PARAMETERS}
+
+
+def weight_vector(weights: Mapping[str, float]) -> np.ndarray:
+    """The weights in :data:`PARAMETER_NAMES` order; unknown names are refused."""
+    unknown = set(weights) - set(PARAMETER_NAMES)
+    if unknown:
+        raise ConfigError(f"not a weight of autoware_mpc: {', '.join(sorted(unknown))}")
+    missing = set(PARAMETER_NAMES) - set(weights)
+    if missing:
+        raise ConfigError(f"autoware_mpc needs every weight; missing {', '.join(sorted(missing))}")
+    return np.array([float(weights[name]) for name in PARAMETER_NAMES])
+
+
+@dataclass(frozen=True)
+class MpcSettings:
+    """The controller's fixed settings: the parameter file's plus the vehicle's and the period."""
+
+    horizon: int = 50
+    prediction_dt: float = 0.1
+    zero_ff_steer_deg: float = 0.5
+    input_delay: float = 0.24
+    min_prediction_length: float = 5.0
+    steer_tau: float = 0.27
+    low_curvature_thresh_curvature: float = 0.0
+    steer_rate_lim_by_curvature: tuple[tuple[float, float], ...] = (
+        (0.001, math.radians(40.0)),
+        (0.002, math.radians(50.0)),
+        (0.01, math.radians(60.0)),
+    )
+    steer_rate_lim_by_velocity: tuple[tuple[float, float], ...] = (
+        (10.0, math.radians(60.0)),
+        (15.0, math.radians(50.0)),
+        (20.0, math.radians(40.0)),
+    )
+    steering_lpf_cutoff_hz: float = 3.0
+    qp_solver_type: str = "osqp"
+    wheelbase: float = WHEELBASE
+    steer_lim: float = MAX_STEER
+    ctrl_period: float = CTRL_PERIOD
+
+    def __post_init__(self) -> None:
+        if self.qp_solver_type not in ("unconstraint_fast", "osqp"):
+            raise ConfigError(
+                f"qp_solver_type {self.qp_solver_type!r}: choose unconstraint_fast or osqp"
+            )
+        if self.horizon < 3:
+            raise ConfigError(f"mpc_prediction_horizon {self.horizon}: at least 3")
+
+    @classmethod
+    def from_params(
+        cls,
+        params: LateralControllerSettings,
+        *,
+        wheelbase: float = WHEELBASE,
+        steer_lim: float = MAX_STEER,
+        ctrl_period: float = CTRL_PERIOD,
+    ) -> MpcSettings:
+        """The settings the node builds from its parameter file (MpcLateralController's ctor)."""
+        if params.vehicle_model_type != "kinematics":
+            raise ConfigError(
+                f"vehicle_model_type {params.vehicle_model_type!r}: lattune re-simulates "
+                "the 'kinematics' model only"
+            )
+        curvature = params.curvature_list_for_steer_rate_lim
+        velocity = params.velocity_list_for_steer_rate_lim
+        by_curvature = params.steer_rate_lim_dps_list_by_curvature
+        by_velocity = params.steer_rate_lim_dps_list_by_velocity
+        if len(curvature) != len(by_curvature) or len(velocity) != len(by_velocity):
+            raise ConfigError("each steer_rate_lim_dps_list_* needs as many entries as its list")
+        delay_step = round(params.input_delay / ctrl_period)
+        return cls(
+            horizon=params.mpc_prediction_horizon,
+            prediction_dt=params.mpc_prediction_dt,
+            zero_ff_steer_deg=params.mpc_zero_ff_steer_deg,
+            input_delay=delay_step * ctrl_period,
+            min_prediction_length=params.mpc_min_prediction_length,
+            steer_tau=params.vehicle_model_steer_tau,
+            low_curvature_thresh_curvature=params.mpc_low_curvature_thresh_curvature,
+            steer_rate_lim_by_curvature=tuple(
+                (k, math.radians(r)) for k, r in zip(curvature, by_curvature, strict=True)
+            ),
+            steer_rate_lim_by_velocity=tuple(
+                (v, math.radians(r)) for v, r in zip(velocity, by_velocity, strict=True)
+            ),
+            steering_lpf_cutoff_hz=params.steering_lpf_cutoff_hz,
+            qp_solver_type=params.qp_solver_type,
+            wheelbase=wheelbase,
+            steer_lim=steer_lim,
+            ctrl_period=ctrl_period,
+        )
+
+    @property
+    def delay_steps(self) -> int:
+        """Length of the command buffer for delay compensation (m_input_buffer)."""
+        return round(self.input_delay / self.ctrl_period)
+
+
+@dataclass(frozen=True)
+class DelayLagPlant:
+    """The steering actuator and the car: dead time, first-order lag, bicycle at the rear axle."""
+
+    dead_time: float = DEAD_TIME
+    tau: float = STEER_TAU
+    wheelbase: float = WHEELBASE
+    max_steer: float = MAX_STEER
+    rate_limit: float | None = None  # rad/s; None: not limited
+
+    def __post_init__(self) -> None:
+        if self.dead_time < 0.0 or self.tau <= 0.0 or self.wheelbase <= 0.0:
+            raise ConfigError("delay_lag plant: dead time ≥ 0, τ > 0 and wheelbase > 0")
+
+
+# -- the reference trajectory, timed by the recorded motion ------------------------------
+
+
+def _motion(drive: DriveLog, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Recorded arc length and speed at times ``tau``, going on at the last speed past the end."""
+    t, s, v = drive.t, drive.s, drive.v
+    s_at = np.interp(tau, t, s) + np.where(tau > t[-1], (tau - t[-1]) * v[-1], 0.0)
+    return s_at, np.interp(tau, t, v)
+
+
+def _target_times(drive: DriveLog, s_now: np.ndarray, length: float) -> np.ndarray:
+    """When the car has gone ``length`` past ``s_now`` (getPredictionDeltaTime's target_time).
+
+    Where it never does (it stops for good before), the end of the recording, as mpc.cpp
+    takes the trajectory's last point.
+    """
+    t, s, v = drive.t, drive.s, drive.v
+    goal = s_now + length
+    i = np.clip(np.searchsorted(s, goal, side="left"), 1, len(s) - 1)
+    span = s[i] - s[i - 1]
+    ratio = np.divide(goal - s[i - 1], span, out=np.ones_like(goal), where=span > 0)
+    inside = t[i - 1] + (t[i] - t[i - 1]) * ratio
+    beyond = t[-1] + (goal - s[-1]) / v[-1] if v[-1] > 0 else np.full_like(goal, t[-1])
+    return np.where(goal <= s[-1], inside, beyond)
+
+
+def control_times(drive: DriveLog, ctrl_period: float) -> np.ndarray:
+    """The control ticks from the first sample, one past the last so every sample is covered."""
+    n = math.floor((drive.t[-1] - drive.t[0]) / ctrl_period + 1e-9) + 2
+    return drive.t[0] + ctrl_period * np.arange(n)
+
+
+@dataclass(frozen=True, eq=False)
+class PreparedReference:
+    """What every control step reads from the trajectory; weight-independent, one row a step.
+
+    ``ticks`` has one more entry than the rows: the plant's state after the last step.
+    """
+
+    ticks: np.ndarray  # (M,) control times
+    dt: np.ndarray  # (M-1,) prediction_dt of getPredictionDeltaTime
+    vx: np.ndarray  # (M-1, N) reference speed of each horizon step
+    k: np.ndarray  # (M-1, N) curvature of each step (also the feed-forward's smooth_k)
+    delay_v: np.ndarray  # (M-1, delay_steps) speed at each buffered command
+    delay_k: np.ndarray  # (M-1, delay_steps) curvature there
+    heading_now: np.ndarray  # (M-1,) θ_r where the car is (for yaw_err)
+    v_now: np.ndarray  # (M-1,) the car's speed
+    v_mid: np.ndarray  # (M-1,) speed half-way through the period (the plant's step)
+    heading_mid: np.ndarray  # (M-1,) θ_r there
+
+    def step(self, j: int) -> StepReference:
+        return StepReference(
+            float(self.dt[j]), self.vx[j], self.k[j], self.k[j], self.delay_v[j], self.delay_k[j]
+        )
+
+
+@dataclass(frozen=True, eq=False)
+class StepReference:
+    """One controller step's trajectory: DT, speed and curvatures of the horizon, the delay's."""
+
+    dt: float
+    vx: np.ndarray
+    k: np.ndarray
+    smooth_k: np.ndarray
+    delay_v: np.ndarray
+    delay_k: np.ndarray
+
+
+def prepare_reference(drive: DriveLog, settings: MpcSettings) -> PreparedReference:
+    """Resample the trajectory for every control step as calculateMPC does.
+
+    The reference path of a step is the one in effect at the latest sample at or before it.
+    """
+    cp, n = settings.ctrl_period, settings.horizon
+    ticks = control_times(drive, cp)
+    now = ticks[:-1]
+    s_now, v_now = _motion(drive, now)
+    start = now + settings.input_delay
+    target = _target_times(drive, s_now, settings.min_prediction_length)
+    dt = np.maximum((target - start) / (n - 1), settings.prediction_dt)
+    s_h, vx = _motion(drive, start[:, None] + dt[:, None] * np.arange(n))
+    s_d, delay_v = _motion(drive, now[:, None] + cp * np.arange(settings.delay_steps))
+    s_mid, v_mid = _motion(drive, now + 0.5 * cp)
+    samples = np.clip(np.searchsorted(drive.t, now, side="right") - 1, 0, drive.n_samples - 1)
+    paths = np.asarray(drive.reference_index)[samples]
+    k, delay_k = np.empty_like(s_h), np.empty_like(s_d)
+    heading_now, heading_mid = np.empty_like(s_now), np.empty_like(s_mid)
+    for index in np.unique(paths):
+        rows = paths == index
+        path = drive.references[int(index)]
+        k[rows] = path.sample(s_h[rows])[1]
+        delay_k[rows] = path.sample(s_d[rows])[1]
+        heading_now[rows] = path.sample(s_now[rows])[0]
+        heading_mid[rows] = path.sample(s_mid[rows])[0]
+    return PreparedReference(
+        ticks, dt, vx, k, delay_v, delay_k, heading_now, v_now, v_mid, heading_mid
+    )
+
+
+# -- one controller step, straight from mpc.cpp ------------------------------------------
+
+
+def discrete_matrices(
+    velocity: float, curvature: float, dt: float, settings: MpcSettings
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """KinematicsBicycleModel::calculateDiscreteMatrix: Ad, Bd, Cd, Wd."""
+    wheelbase, steer_lim, tau = settings.wheelbase, settings.steer_lim, settings.steer_tau
+    delta_r = math.atan(wheelbase * curvature)
+    if abs(delta_r) >= steer_lim:
+        delta_r = steer_lim * float(np.sign(delta_r))
+    cos_delta_r_squared_inv = 1.0 / (math.cos(delta_r) * math.cos(delta_r))
+    v = velocity
+    if abs(v) < 1e-4:
+        v = 1e-4 * (1.0 if velocity >= 0 else -1.0)
+    a = np.array(
+        [
+            [0.0, v, 0.0],
+            [0.0, 0.0, v / wheelbase * cos_delta_r_squared_inv],
+            [0.0, 0.0, -1.0 / tau],
+        ]
+    )
+    b = np.array([[0.0], [0.0], [1.0 / tau]])
+    c = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    w = np.array(
+        [
+            [0.0],
+            [
+                -v * curvature
+                + v / wheelbase * (math.tan(delta_r) - delta_r * cos_delta_r_squared_inv)
+            ],
+            [0.0],
+        ]
+    )
+    eye = np.eye(3)
+    i_dt2a_inv = np.linalg.inv(eye - dt * 0.5 * a)
+    return i_dt2a_inv @ (eye + dt * 0.5 * a), i_dt2a_inv @ b * dt, c, i_dt2a_inv @ w * dt
+
+
+@dataclass(frozen=True, eq=False)
+class MpcMatrix:
+    """MPCMatrix: Xex = Aex x0 + Bex Uex + Wex, the weights and the feed-forward."""
+
+    aex: np.ndarray
+    bex: np.ndarray
+    wex: np.ndarray
+    cex: np.ndarray
+    qex: np.ndarray
+    r1ex: np.ndarray
+    r2ex: np.ndarray
+    uref_ex: np.ndarray
+
+
+def _weight(w: Mapping[str, float], settings: MpcSettings, curvature: float) -> dict[str, float]:
+    """MPC::getWeight: the low-curvature set where |κ| < the threshold."""
+    low = abs(curvature) < settings.low_curvature_thresh_curvature
+    return {n: w[f"low_curvature_{n}" if low else n] for n in _NOMINAL}
+
+
+def generate_mpc_matrix(
+    ref: StepReference, settings: MpcSettings, w: Mapping[str, float]
+) -> MpcMatrix:
+    """MPC::generateMPCMatrix, then addSteerWeightR on R1ex."""
+    n, dt = settings.horizon, ref.dt
+    aex = np.zeros((3 * n, 3))
+    bex = np.zeros((3 * n, n))
+    wex = np.zeros((3 * n, 1))
+    cex = np.zeros((2 * n, 3 * n))
+    qex = np.zeros((2 * n, 2 * n))
+    r1ex = np.zeros((n, n))
+    r2ex = np.zeros((n, n))
+    uref_ex = np.zeros((n, 1))
+    for i in range(n):
+        ref_vx = float(ref.vx[i])
+        ref_vx_squared = ref_vx * ref_vx
+        ref_k = float(ref.k[i])
+        ref_smooth_k = float(ref.smooth_k[i])
+        ad, bd, cd, wd = discrete_matrices(ref_vx, ref_k, dt, settings)
+        weight = _weight(w, settings, ref_k)
+        q = np.diag([weight["lat_error"], weight["heading_error"]])
+        r = weight["steering_input"]
+        if i == n - 1:
+            q = np.diag([w["terminal_lat_error"], w["terminal_heading_error"]])
+        q[1, 1] += ref_vx_squared * weight["heading_error_squared_vel"]
+        r += ref_vx_squared * weight["steering_input_squared_vel"]
+        rows = slice(3 * i, 3 * i + 3)
+        if i == 0:
+            aex[rows] = ad
+            bex[rows, 0:1] = bd
+            wex[rows] = wd
+        else:
+            prev = slice(3 * (i - 1), 3 * i)
+            aex[rows] = ad @ aex[prev]
+            bex[rows, :i] = ad @ bex[prev, :i]  # mpc.cpp's loop over j < i, column by column
+            wex[rows] = ad @ wex[prev] + wd
+        bex[rows, i : i + 1] = bd
+        cex[2 * i : 2 * i + 2, rows] = cd
+        qex[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] = q
+        r1ex[i, i] = r
+        uref = math.atan(settings.wheelbase * ref_smooth_k)  # calculateReferenceInput
+        if abs(uref) < math.radians(settings.zero_ff_steer_deg):
+            uref = 0.0
+        uref_ex[i, 0] = uref
+    for i in range(n - 1):
+        ref_vx = float(ref.vx[i])
+        j = ref_vx * ref_vx * _weight(w, settings, float(ref.k[i]))["lat_jerk"] / (dt * dt)
+        r2ex[i : i + 2, i : i + 2] += np.array([[j, -j], [-j, j]])
+    _add_steer_weight_r(r1ex, dt, settings, w)
+    return MpcMatrix(aex, bex, wex, cex, qex, r1ex, r2ex, uref_ex)
+
+
+def _add_steer_weight_r(
+    r: np.ndarray, dt: float, settings: MpcSettings, w: Mapping[str, float]
+) -> None:
+    """MPC::addSteerWeightR (nominal steer_rate and steer_acc, as mpc.cpp reads them)."""
+    n, cp = settings.horizon, settings.ctrl_period
+    steer_rate_r = w["steer_rate"] / (dt * dt)
+    d2 = steer_rate_r * np.array([[1.0, -1.0], [-1.0, 1.0]])
+    for i in range(n - 1):
+        r[i : i + 2, i : i + 2] += d2
+    r[0, 0] += w["steer_rate"] / (cp * cp)
+    acc = w["steer_acc"]
+    steer_acc_r = acc / dt**4
+    steer_acc_r_cp1 = acc / (dt**3 * cp)
+    steer_acc_r_cp2 = acc / (dt**2 * cp**2)
+    steer_acc_r_cp4 = acc / cp**4
+    d3 = steer_acc_r * np.array([[1.0, -2.0, 1.0], [-2.0, 4.0, -2.0], [1.0, -2.0, 1.0]])
+    for i in range(1, n - 1):
+        r[i - 1 : i + 2, i - 1 : i + 2] += d3
+    r[0, 0] += steer_acc_r + steer_acc_r_cp2 + steer_acc_r_cp1 * 2.0
+    r[1, 0] += -steer_acc_r - steer_acc_r_cp1
+    r[0, 1] += -steer_acc_r - steer_acc_r_cp1
+    r[1, 1] += steer_acc_r
+    r[0, 0] += steer_acc_r_cp4
+
+
+def _add_steer_weight_f(
+    f: np.ndarray,
+    dt: float,
+    settings: MpcSettings,
+    w: Mapping[str, float],
+    prev: float,
+    pprev: float,
+) -> None:
+    """MPC::addSteerWeightF, as written (its steer-rate term has no previous input)."""
+    cp = settings.ctrl_period
+    f[0] += -2.0 * w["steer_rate"] / dt**2 * 0.5
+    acc = w["steer_acc"]
+    steer_acc_r_cp1 = acc / (dt**3 * cp)
+    steer_acc_r_cp2 = acc / (dt**2 * cp**2)
+    steer_acc_r_cp4 = acc / cp**4
+    f[0] += ((-2.0 * prev + pprev) * steer_acc_r_cp4) * 0.5
+    f[0] += (-2.0 * prev * (steer_acc_r_cp1 + steer_acc_r_cp2)) * 0.5
+    f[1] += (2.0 * prev * steer_acc_r_cp1) * 0.5
+
+
+def qp_terms(
+    m: MpcMatrix,
+    x0: np.ndarray,
+    dt: float,
+    settings: MpcSettings,
+    w: Mapping[str, float],
+    prev: float,
+    pprev: float,
+) -> tuple[np.ndarray, np.ndarray]:
+    """H and f of executeOptimization: ½ Uᵀ H U + fᵀ U."""
+    cb = m.cex @ m.bex
+    qcb = m.qex @ cb
+    h = cb.T @ qcb + m.r1ex + m.r2ex
+    h = np.triu(h) + np.triu(h, 1).T  # as mpc.cpp: the upper triangle, mirrored
+    f = ((m.cex @ (m.aex @ x0.reshape(3, 1) + m.wex)).T @ qcb - m.uref_ex.T @ m.r1ex).ravel()
+    _add_steer_weight_f(f, dt, settings, w, prev, pprev)
+    return h, f
+
+
+def _interp_limit(table: tuple[tuple[float, float], ...], current: float) -> float:
+    """calcSteerRateLimitOnTrajectory's interp: zero-order hold outside, linear inside."""
+    reference = [p[0] for p in table]
+    limits = [p[1] for p in table]
+    if current <= reference[0]:
+        return limits[0]
+    if current >= reference[-1]:
+        return limits[-1]
+    for i in range(len(reference) - 1):
+        if reference[i] <= current <= reference[i + 1]:
+            ratio = (current - reference[i]) / max(reference[i + 1] - reference[i], 1.0e-5)
+            ratio = min(max(ratio, 0.0), 1.0)
+            return limits[i] + ratio * (limits[i + 1] - limits[i])
+    return reference[-1]  # mpc.cpp's fallback for a broken table, as written
+
+
+def steer_rate_limits(
+    ref: StepReference, settings: MpcSettings, current_velocity: float
+) -> np.ndarray:
+    """MPC::calcSteerRateLimitOnTrajectory (100 rad/s when the car stands)."""
+    if abs(current_velocity) < 0.01:
+        return 100.0 * np.ones(settings.horizon)
+    return np.array(
+        [
+            min(
+                _interp_limit(settings.steer_rate_lim_by_curvature, float(ref.k[i])),
+                _interp_limit(settings.steer_rate_lim_by_velocity, float(ref.vx[i])),
+            )
+            for i in range(settings.horizon)
+        ]
+    )
+
+
+def solve_unconstraint_fast(h: np.ndarray, f: np.ndarray) -> np.ndarray | None:
+    """QPSolverEigenLeastSquareLLT: u = −H⁻¹ f, refused when |det H| < 1e-9."""
+    if abs(np.linalg.det(h)) < 1.0e-9:
+        return None
+    return -np.linalg.solve(h, f)
+
+
+_OSQP_QUIET = threading.Lock()
+
+
+def _osqp():
+    try:
+        import osqp
+    except ImportError:
+        raise ConfigError(
+            "qp_solver_type osqp needs the osqp package: pip install 'lattune-core[autoware]' "
+            "(or choose unconstraint_fast)"
+        ) from None
+    return osqp
+
+
+def solve_osqp(
+    h: np.ndarray,
+    f: np.ndarray,
+    settings: MpcSettings,
+    rate_limits: np.ndarray,
+    dt: float,
+    prev: float,
+) -> np.ndarray | None:
+    """QPSolverOSQP with executeOptimization's bounds: |u| ≤ steer_lim, the rate rows."""
+    from scipy import sparse
+
+    osqp = _osqp()
+    n = settings.horizon
+    a = np.eye(n)
+    for i in range(1, n):
+        a[i, i - 1] = -1.0
+    lb = -settings.steer_lim * np.ones(n)
+    ub = settings.steer_lim * np.ones(n)
+    ub_a = rate_limits * dt
+    lb_a = -rate_limits * dt
+    ub_a[0] = prev + rate_limits[0] * settings.ctrl_period
+    lb_a[0] = prev - rate_limits[0] * settings.ctrl_period
+    solver = osqp.OSQP()
+    solver.setup(
+        P=sparse.csc_matrix(np.triu(h)),
+        q=f,
+        A=sparse.csc_matrix(np.vstack([np.eye(n), a])),
+        l=np.concatenate([lb, lb_a]),
+        u=np.concatenate([ub, ub_a]),
+        eps_abs=1.0e-4,
+        eps_rel=1.0e-4,
+        polishing=True,
+        verbose=False,
+    )
+    with _OSQP_QUIET, contextlib.redirect_stdout(io.StringIO()):
+        # OSQP prints "Polishing not needed" through Python's stdout even when not verbose;
+        # the lock keeps threads from restoring each other's stdout in the wrong order.
+        result = solver.solve(raise_error=False)  # a failed solve is a status, as in Autoware
+    if result.info.status_val != 1 or np.isnan(result.x).any():
+        return None
+    return np.asarray(result.x, dtype=float)
+
+
+class Butterworth2dFilter:
+    """lowpass_filter.cpp: 2nd-order Butterworth by the bilinear transform."""
+
+    def __init__(self, dt: float, f_cutoff_hz: float, initial: float = 0.0) -> None:
+        f_sampling_hz = 1.0 / dt
+        xi = 1.0 / math.tan(math.pi * f_cutoff_hz / f_sampling_hz)
+        xi_2 = xi * xi
+        q = math.sqrt(2.0)
+        self.b0 = 1.0 / (1.0 + q * xi + xi_2)
+        self.b1 = 2.0 * self.b0
+        self.b2 = self.b0
+        self.a1 = 2.0 * (xi_2 - 1.0) * self.b0
+        self.a2 = -(1.0 - q * xi + xi_2) * self.b0
+        self.y1 = self.y2 = self.u1 = self.u2 = initial  # at rest at ``initial`` (gain 1)
+
+    def filter(self, u0: float) -> float:
+        y0 = self.b2 * self.u2 + self.b1 * self.u1 + self.b0 * u0 + self.a2 * self.y2
+        y0 += self.a1 * self.y1
+        self.y2, self.y1 = self.y1, y0
+        self.u2, self.u1 = self.u1, u0
+        return y0
+
+
+@dataclass
+class StepResult:
+    """One calculateMPC: the filtered command, its rate, the raw first input, success."""
+
+    command: float
+    rate: float
+    raw: float
+    ok: bool
+
+
+class AutowareMpc:
+    """The controller's state between steps: delay buffer, prev/pprev, filter, last command."""
+
+    def __init__(self, settings: MpcSettings, weights: Mapping[str, float], steer0: float):
+        weight_vector(weights)  # every weight, no unknown name
+        self.settings = settings
+        self.weights = dict(weights)
+        self.input_buffer = [steer0] * settings.delay_steps
+        clamped = min(max(steer0, -settings.steer_lim), settings.steer_lim)
+        self.prev = self.pprev = clamped
+        self.lpf = Butterworth2dFilter(
+            settings.ctrl_period, settings.steering_lpf_cutoff_hz, steer0
+        )
+        self.command = steer0
+        if settings.qp_solver_type == "osqp":
+            _osqp()
+
+    def delay_compensated(self, x0: np.ndarray, ref: StepReference) -> np.ndarray:
+        """MPC::updateStateForDelayCompensation."""
+        x = x0.reshape(3, 1)
+        for i, u in enumerate(self.input_buffer):
+            ad, bd, _, wd = discrete_matrices(
+                float(ref.delay_v[i]),
+                float(ref.delay_k[i]),
+                self.settings.ctrl_period,
+                self.settings,
+            )
+            x = ad @ x + bd * u + wd
+        return x.ravel()
+
+    def step(self, x0: np.ndarray, ref: StepReference, current_velocity: float) -> StepResult:
+        """MPC::calculateMPC from x0 = [lat_err, yaw_err, steer] (then the node's bookkeeping)."""
+        s, w = self.settings, self.weights
+        x0_delayed = self.delay_compensated(x0, ref)
+        m = generate_mpc_matrix(ref, s, w)
+        h, f = qp_terms(m, x0_delayed, ref.dt, s, w, self.prev, self.pprev)
+        if s.qp_solver_type == "osqp":
+            rates = steer_rate_limits(ref, s, current_velocity)
+            u = solve_osqp(h, f, s, rates, ref.dt, self.prev)
+        else:
+            u = solve_unconstraint_fast(h, f)
+        if u is None or not np.isfinite(u).all():
+            clamped = min(max(float(x0[2]), -s.steer_lim), s.steer_lim)
+            self.prev = self.pprev = clamped  # resetPrevResult
+            return StepResult(self.command, 0.0, float("nan"), False)
+        u_saturated = min(max(float(u[0]), -s.steer_lim), s.steer_lim)
+        u_filtered = self.lpf.filter(u_saturated)
+        xex = m.aex @ x0_delayed.reshape(3, 1) + m.bex @ u.reshape(-1, 1) + m.wex
+        rate = (float(xex[2, 0]) - float(x0_delayed[2])) / ref.dt  # calcDesiredSteeringRate
+        self.input_buffer = [*self.input_buffer[1:], u_filtered] if self.input_buffer else []
+        self.pprev, self.prev = self.prev, float(u[0])
+        self.command = u_filtered
+        return StepResult(u_filtered, rate, float(u[0]), True)
+
+
+# -- the plant and the closed loop -------------------------------------------------------
+
+
+def initial_steer(drive: DriveLog, plant: DelayLagPlant) -> float:
+    """The recorded steering at the start if the drive has it, else atan(L κ₀)."""
+    steer = getattr(drive, "steer", None)
+    if steer is not None:
+        return float(steer[0])
+    return math.atan(plant.wheelbase * float(drive.kappa[0]))
+
+
+def delayed_command(
+    history: np.ndarray, j: int, plant: DelayLagPlant, period: float, steer0: float
+) -> float:
+    """The command the actuator sees from tick ``j``: the one sent ``dead_time`` earlier.
+
+    Before the first command it sees the initial steering.
+    """
+    lag = plant.dead_time / period
+    m = math.floor(lag + 1e-9)
+    alpha = max(lag - m, 0.0)
+    newer = history[j - m] if j - m >= 0 else steer0
+    older = history[j - m - 1] if j - m - 1 >= 0 else steer0
+    return (1.0 - alpha) * newer + alpha * older
+
+
+def plant_step(
+    d: float,
+    theta: float,
+    steer: float,
+    command: float,
+    plant: DelayLagPlant,
+    period: float,
+    v_mid: float,
+    theta_r_mid: float,
+) -> tuple[float, float, float]:
+    """One control period: the lag exactly (then the rate limit), d and θ by the midpoint."""
+    new_steer = command + (steer - command) * math.exp(-period / plant.tau)
+    if plant.rate_limit is not None:
+        step = plant.rate_limit * period
+        new_steer = min(max(new_steer, steer - step), steer + step)
+    new_steer = min(max(new_steer, -plant.max_steer), plant.max_steer)
+    new_theta = theta + period * v_mid * math.tan(0.5 * (steer + new_steer)) / plant.wheelbase
+    new_d = d + period * v_mid * math.sin(0.5 * (theta + new_theta) - theta_r_mid)
+    return new_d, new_theta, new_steer
+
+
+@dataclass(frozen=True, eq=False)
+class LoopTrace:
+    """A closed loop on its control grid: the plant [d, θ, δ] at each tick, the commands."""
+
+    ticks: np.ndarray  # (M,)
+    grid: np.ndarray  # (M, 3): the plant's state at each tick
+    commands: np.ndarray  # (M-1,): the filtered command sent at each tick
+    failures: tuple[float, ...]  # the ticks whose QP failed (their command was held)
+
+
+def reference_loop(
+    drive: DriveLog,
+    settings: MpcSettings,
+    weights: Mapping[str, float],
+    plant: DelayLagPlant | None = None,
+) -> LoopTrace:
+    """The closed loop along ``drive`` on the control grid (see :func:`reference_run`)."""
+    plant = plant or DelayLagPlant()
+    period = settings.ctrl_period
+    ref = prepare_reference(drive, settings)
+    steer0 = initial_steer(drive, plant)
+    mpc = AutowareMpc(settings, weights, steer0)
+    grid = np.empty((len(ref.ticks), 3))
+    grid[0] = drive.d[0], drive.theta[0], steer0
+    history = np.empty(len(ref.ticks) - 1)
+    failures: list[float] = []
+    for j in range(len(ref.ticks) - 1):
+        d, theta, steer = grid[j]
+        x0 = np.array([d, theta - ref.heading_now[j], steer])
+        step = mpc.step(x0, ref.step(j), float(ref.v_now[j]))
+        if not step.ok:
+            failures.append(float(ref.ticks[j]))
+        history[j] = step.command
+        command = delayed_command(history, j, plant, period, steer0)
+        grid[j + 1] = plant_step(
+            d, theta, steer, command, plant, period, float(ref.v_mid[j]), float(ref.heading_mid[j])
+        )
+    return LoopTrace(ref.ticks, grid, history, tuple(failures))
+
+
+def reference_run(
+    drive: DriveLog,
+    settings: MpcSettings,
+    weights: Mapping[str, float],
+    plant: DelayLagPlant | None = None,
+) -> tuple[np.ndarray, np.ndarray, str | None]:
+    """The closed loop along ``drive``: (states [d, θ, κ] per sample, steering δ, failure).
+
+    ``failure`` says where the QP failed (the command was held there, as the node does),
+    None when every step solved.
+    """
+    plant = plant or DelayLagPlant()
+    trace = reference_loop(drive, settings, weights, plant)
+    states = _at_samples(drive, trace.ticks, trace.grid, plant)
+    steer = np.interp(drive.t, trace.ticks, trace.grid[:, 2])
+    return states, steer, _failure(list(trace.failures))
+
+
+def _at_samples(
+    drive: DriveLog, ticks: np.ndarray, grid: np.ndarray, plant: DelayLagPlant
+) -> np.ndarray:
+    d = np.interp(drive.t, ticks, grid[:, 0])
+    theta = np.interp(drive.t, ticks, grid[:, 1])
+    kappa = np.tan(np.interp(drive.t, ticks, grid[:, 2])) / plant.wheelbase
+    return np.column_stack([d, theta, kappa])
+
+
+def _failure(times: list[float]) -> str | None:
+    if not times:
+        return None
+    return f"the MPC's QP failed at {len(times)} control steps, first at t = {times[0]:.2f} s"
+
+
+__all__ = [
+    "CTRL_PERIOD",
+    "DEFAULT_FREE",
+    "DEFAULT_HELD",
+    "PARAMETERS",
+    "PARAMETER_NAMES",
+    "AutowareMpc",
+    "Butterworth2dFilter",
+    "DelayLagPlant",
+    "LoopTrace",
+    "MpcMatrix",
+    "MpcSettings",
+    "PreparedReference",
+    "StepReference",
+    "StepResult",
+    "WeightParameter",
+    "discrete_matrices",
+    "generate_mpc_matrix",
+    "initial_steer",
+    "prepare_reference",
+    "qp_terms",
+    "reference_loop",
+    "reference_run",
+    "solve_osqp",
+    "solve_unconstraint_fast",
+    "steer_rate_limits",
+    "weight_vector",
+    "weights_from_params",
+]

@@ -1,0 +1,1 @@
+"""What a tuned result means: identifiability of each parameter and the diagnosis in words."""

@@ -1,0 +1,5 @@
+"""lattune's benchmarks and sample-drive generators: tools around the engine, not part of it.
+
+``python -m lattune_bench`` runs the benchmark (:mod:`.suite`); the ``samples*`` modules
+make the sample logs that ``scripts/`` writes and the tests and benchmarks drive.
+"""
