@@ -54,11 +54,14 @@ def switch_component(data: dict[str, Any], component: str) -> None:
     if data.get("component") == component:
         return
     from lattune_core.components import get_component
+    from lattune_core.cost import SETTINGS
 
     section = get_component(data["component"]).settings_section
     data["component"] = component
     for key in ("weights", "held", section, "schedule", "params", "params_sha256"):
         data.pop(key, None)
+    cost = data.get("cost", {})  # its channels' scales go; how J is weighed stays
+    data["cost"] = {key: value for key, value in cost.items() if key in SETTINGS}
 
 
 def file_component(path: Path) -> str | None:
@@ -105,6 +108,7 @@ def _config(
             switch_component(data, owner)
         data["params"] = str(params)
         data.pop("params_sha256", None)
+        data.pop(get_component(data["component"]).settings_section, None)  # the file's
         data.get("weights", {}).pop("start", None)
     if backend is None and data.get("component") != config.component:
         data.pop("backend", None)  # the new component's default backend
@@ -305,9 +309,12 @@ def command(
         raise BatchError(str(exc)) from None
     owner = file_component(out) if out is not None and evaluate is None else None
     if owner is not None and (settings.component != owner or settings.params is None):
+        from lattune_core.components import get_component
+
+        suffix = get_component(owner).file_format().suffixes[0]  # type: ignore[union-attr]
         raise BatchError(
             f"--out {out}: {owner}'s parameter file is written into the one tuning "
-            f"started from: give --params FILE (component {owner})"
+            f"started from: give --params FILE{suffix} (component {owner})"
         )
     if convert is not None:
         if batch is not None or log is not None:

@@ -130,7 +130,9 @@ def autoware_sample(
 
 
 def fastest_backend() -> str:
-    from lattune_core.closed_loop import BACKENDS
+    from lattune_core.components import DEFAULT_COMPONENT, get_component
+
+    BACKENDS = get_component(DEFAULT_COMPONENT).backends
 
     return "fast" if "fast" in BACKENDS else "casadi"
 
@@ -173,8 +175,13 @@ def planted_lm(planted):
 
 @pytest.fixture(scope="session")
 def shared_data() -> Path:
+    """``../shared``'s third-party files: skipped where absent, but a failure in CI (``CI``
+    set, as .ci/run and CI services do), so a green CI never means they were not run."""
     if not SHARED.is_dir():
-        pytest.skip(f"third-party corpora not found at {SHARED} (../shared is absent)")
+        message = f"third-party corpora not found at {SHARED} (../shared is absent)"
+        if os.environ.get("CI"):
+            pytest.fail(f"{message}; CI needs them")
+        pytest.skip(message)
     return SHARED
 
 

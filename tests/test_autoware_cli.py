@@ -89,9 +89,11 @@ def test_the_config_chooses_the_component_and_its_file() -> None:
     assert set(saved["cost"]) == {"scale", "d", "theta", "kappa", "steer", "steering", "weighting"}
     again = config_from_dict(saved)  # saved and read back: the same run
     assert again.planner == config.planner and again.to_dict() == saved
-    with pytest.raises(ConfigError, match=r"\[planner\] is the paper planner's"):
+    with pytest.raises(
+        ConfigError, match=r"planner \(autoware_mpc's settings go in \[autoware_mpc\]"
+    ):
         config_from_dict({"component": "autoware_mpc", "planner": {"horizon": 5}})
-    with pytest.raises(ConfigError, match="params is autoware_mpc's parameter file"):
+    with pytest.raises(ConfigError, match="paper_mpc has no parameter file"):
         config_from_dict({"params": str(DEFAULTS)})
 
 
@@ -103,7 +105,7 @@ def test_the_config_chooses_the_component_and_its_file() -> None:
         (["--params", str(DEFAULTS)], "qp_solver_type osqp: the fast backend"),
         (["--component", "autoware_mpc"], "give --params FILE.param.yaml"),
         (["--params", "{vehicle}", "--hold", "w_u"], "--hold w_u: no such weight"),
-        (["--params", "{vehicle}", "--config", "{steering}"], "has no steering report"),
+        (["--params", "{vehicle}", "--config", "{steering}"], "has no steer recording"),
     ],
 )
 def test_bad_input_is_one_message_exit_2_nothing_written(
@@ -145,3 +147,38 @@ def test_osqp_asked_for_but_not_installed(tmp_path: Path, test_track_path: Path)
     assert proc.returncode == 2, proc.stderr
     assert "qp_solver_type osqp needs the osqp package" in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1 and not out.exists()
+
+
+def test_a_json_result_with_a_zero_weight_is_scored(
+    bag: Path, vehicle: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Autoware's heading_error starts at 0; the bounds allow 0, so --evaluate of a JSON
+    result with it is scored as the .param.yaml it came from (not "not positive")."""
+    result = tmp_path / "tuned.json"
+    code = main(["--batch", str(bag), "--params", str(vehicle), "--tuner", "lm",
+                 "--max-iter", "1", "--out", str(result)])  # fmt: skip
+    assert code == 0, capsys.readouterr().err
+    text = result.read_text().replace('"heading_error": ', '"heading_error": 0.0, "_was": ', 1)
+    zeroed = tmp_path / "zeroed.json"
+    zeroed.write_text(text)
+    capsys.readouterr()
+    code = main(["--batch", str(bag), "--params", str(vehicle), "--evaluate", str(zeroed)])
+    captured = capsys.readouterr()
+    assert code == 0, captured.err
+    assert "cost J (sum over 1 drives)" in captured.out
+
+
+def test_a_saved_config_pins_its_parameter_file_by_hash(vehicle: Path, tmp_path: Path) -> None:
+    from lattune_core.config import file_sha256, load_config, save_config
+
+    params = tmp_path / "mine.param.yaml"
+    params.write_text(vehicle.read_text())
+    config = config_from_dict({"component": "autoware_mpc", "params": str(params)})
+    assert config.params_sha256 == file_sha256(params)
+    saved = tmp_path / "run.toml"
+    save_config(saved, config)
+    assert load_config(saved).to_dict() == config.to_dict()  # reproduced as saved
+    edited = params.read_text().replace("mpc_weight_lat_error: 1.0", "mpc_weight_lat_error: 2.0")
+    params.write_text(edited)
+    with pytest.raises(ConfigError, match=r"param\.yaml' changed since this config was saved"):
+        load_config(saved)

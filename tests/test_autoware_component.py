@@ -95,7 +95,7 @@ def test_the_steering_channel_weighs_where_the_drive_has_a_report(drive) -> None
     blind = closed_loop(without, sim, PLANTED)
     blind_parts = channel_costs(blind.states, without, SPEC.channels)
     assert blind_parts["steer"] == 0.0 and blind.cost == pytest.approx(sum(blind_parts.values()))
-    with pytest.raises(ConfigError, match="has no steering report"):
+    with pytest.raises(ConfigError, match="has no steer recording"):
         with_cost_scales([without], CostScales(steering="on"), SPEC.channels)
 
 
@@ -123,7 +123,9 @@ def test_every_other_tuner_lowers_the_cost(drive, method: str) -> None:
 
 
 def test_what_autowares_mpc_refuses(drive) -> None:
-    with pytest.raises(ConfigError, match="ukf filters the paper planner's state"):
+    with pytest.raises(
+        ConfigError, match=r"ukf filters a component's state .* autoware_mpc \(fast\) has none"
+    ):
         tune(TuningProblem(drive, component="autoware_mpc"), method="ukf")
     with pytest.raises(ConfigError, match="cannot be scheduled over speed"):
         Simulation(schedule=Schedule((5.0, 10.0)), component="autoware_mpc")

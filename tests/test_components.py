@@ -374,8 +374,8 @@ def test_the_ukf_process_model_behind_a_delay_plant_is_the_closed_loop(planted: 
     """One sigma point stepped sample by sample (its own commands as the delayed ones)
     retraces the compiled closed loop's vehicle behind the plant; a tuned actuator is
     refused with the tuners that can tune it."""
+    from lattune_core.components.paper_mpc.filter import delayed_step
     from lattune_core.problem import TuningProblem
-    from lattune_core.tuners import ukf
     from lattune_core.tuning import tune
 
     short = _first(planted, 150)
@@ -385,9 +385,7 @@ def test_the_ukf_process_model_behind_a_delay_plant_is_the_closed_loop(planted: 
     x = np.r_[short.d[0], short.theta[0], short.kappa[0], 0.0, short.kappa[0], 0.0][None, :]
     commands = np.full((short.n_samples - 1, 3), np.nan)
     for k in range(short.n_samples - 1):
-        x, failed = ukf._delayed_step(
-            fast.BACKEND, short, sim, k, x, P0[None, :], commands, np.ones(1)
-        )
+        x, failed = delayed_step(fast.BACKEND, short, sim, k, x, P0[None, :], commands, np.ones(1))
         assert not failed.any()
         vehicle = trace.states[k + 1]
         assert np.allclose(x[0, [0, 1, 4, 5]], vehicle, rtol=0, atol=1e-9 * (1 + np.abs(vehicle)))

@@ -67,7 +67,8 @@ def test_given_scales_and_the_gradient_agree(planted) -> None:
 def test_the_cost_table_of_the_config() -> None:
     config = config_from_dict({"cost": {"scale": "noise", "kappa_dot": 0.5}})
     assert config.cost == CostScales(scale="noise", scales={"kappa_dot": 0.5})
-    assert config_from_dict(config.to_dict()).cost == config.cost
+    again = config_from_dict(config.to_dict()).cost  # every channel's scale written out
+    assert again.to_table(CHANNELS) == config.cost.to_table(CHANNELS)
     with pytest.raises(ConfigError, match="d must be a positive number"):
         config_from_dict({"cost": {"d": -1.0}})
     with pytest.raises(ConfigError, match="scale"):

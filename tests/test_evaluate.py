@@ -92,9 +92,11 @@ def test_closed_loop_and_tuning_problem_default_to_the_same_backend(planted) -> 
     import inspect
 
     from lattune_core.closed_loop import closed_loop
+    from lattune_core.components import get_component
 
     default = inspect.signature(closed_loop).parameters["backend"].default
-    assert default == TuningProblem(planted).backend == "fast"
+    assert default is None  # the component's default, as the problem's
+    assert TuningProblem(planted).backend == get_component("paper_mpc").default_backend == "fast"
 
 
 class CountingEvaluator(SerialEvaluator):

@@ -27,7 +27,7 @@ def weight_sets(m: int) -> np.ndarray:
 
 
 def test_groups_of_one_give_the_numbers_of_one_batch(planted) -> None:
-    backend, weights = get_backend("fast"), weight_sets(5)
+    backend, weights = get_backend("fast", "paper_mpc"), weight_sets(5)
     for want in (COST, RUNS, JACOBIAN | GRADIENT):
         whole = evaluate_drive(backend, planted, SIM, weights, want=want)
         single = run_bytes(planted, weights.shape[1], want)
@@ -43,7 +43,7 @@ def test_groups_of_one_give_the_numbers_of_one_batch(planted) -> None:
 
 def test_a_batch_of_costs_holds_a_group_of_runs_not_the_whole_batch(planted) -> None:
     """16 costs on a drive of 8 laps: at most 2 runs at a time hold a fraction of the memory."""
-    backend, weights = get_backend("fast"), weight_sets(16)
+    backend, weights = get_backend("fast", "paper_mpc"), weight_sets(16)
     drive = repeat_drive(planted, 8)
     evaluate_drive(backend, drive, SIM, weights[:1])  # the drive's data prepared, cached
 

@@ -117,3 +117,16 @@ def test_a_cmaes_run_ends_by_its_own_rule_when_the_population_has_collapsed(plan
     budget = tune(problem, "cmaes", {**options, "max_evaluations": 40})
     assert budget.status == Status.BUDGET and budget.extra["ended_by"] == ["budget"]
     assert "0 of 1 runs ended by their own rule, then the budget" in budget.message
+
+
+def test_starts_with_a_tuner_that_refuses_every_one_say_why_in_one_message(planted) -> None:
+    """The ukf refuses a tuned plant; with --starts 3 that was an IndexError traceback."""
+    from lattune_core.errors import ConfigError
+    from lattune_core.plants import Plant
+
+    problem = TuningProblem(planted, plant=Plant("delay_lag", 0.02, 0.05, tuned=("delay_s",)))
+    with pytest.raises(
+        ConfigError,
+        match=r"none of the 4 starts could be tuned: .*the ukf filters the weights behind",
+    ):
+        tune(problem, "ukf", starts=3)

@@ -85,7 +85,7 @@ def test_each_backend_and_reader_loads_its_libraries_when_first_used(test_track_
     )
     assert "casadi" in casadi and "numba" not in casadi
     fast = top_level(loaded_modules("from lattune_core.backends import get_backend\n"
-                                    "get_backend('fast')"))  # fmt: skip
+                                    "get_backend('fast', 'paper_mpc')"))  # fmt: skip
     assert "numba" in fast and "casadi" not in fast
     log = top_level(
         loaded_modules(f"from lattune_core.io import load\nload({str(test_track_path)!r})")

@@ -424,9 +424,7 @@ def test_truncated_and_corrupt_files(tmp_path: Path) -> None:
     assert "crc validation failed" in refuse(corrupt)
 
 
-def test_rosbag2_mcap_is_not_a_drive_log() -> None:
-    if not ROSBAG_DIR.is_dir():
-        pytest.skip(f"no rosbag2 sample files at {ROSBAG_DIR}")
+def test_rosbag2_mcap_is_not_a_drive_log(shared_data: Path) -> None:
     paths = sorted(ROSBAG_DIR.glob("*.mcap"))
     assert paths
     for path in paths:
@@ -515,3 +513,43 @@ def test_many_small_chunks(tmp_path: Path) -> None:
         )
     assert chunks > 10
     assert_same_drive(drive, load_drive_log(path))
+
+
+def test_a_steering_report_survives_a_write_and_a_load(tmp_path: Path) -> None:
+    """--convert writes the drive's steering angle, so its steering cost channel stays (the
+    Autoware sample's J did change when it was dropped); without one the bytes are as before."""
+    plain = load_drive_log(Path(__file__).parents[1] / "sample_logs" / "test_track.mcap")
+    steer = 0.05 * np.sin(plain.t)
+    steered = DriveLog(**{**plain.__dict__, "steer": steer})
+    write_drive_log(tmp_path / "steered.mcap", steered)
+    back = load_drive_log(tmp_path / "steered.mcap")
+    np.testing.assert_array_equal(back.steer, steer)
+    write_drive_log(tmp_path / "plain.mcap", plain)
+    assert load_drive_log(tmp_path / "plain.mcap").steer is None
+    original = Path(__file__).parents[1] / "sample_logs" / "test_track.mcap"
+    assert (tmp_path / "plain.mcap").read_bytes() == original.read_bytes()
+
+
+def test_a_steering_angle_in_some_samples_only_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "half.mcap"
+    with path.open("wb") as stream:
+        writer = Writer(stream)
+        writer.start()
+        vehicle = writer.register_channel(
+            VEHICLE_TOPIC, "json", writer.register_schema(VEHICLE_SCHEMA_NAME, "jsonschema", b"{}")
+        )
+        reference = writer.register_channel(
+            REFERENCE_TOPIC, "json",
+            writer.register_schema(REFERENCE_SCHEMA_NAME, "jsonschema", b"{}"),
+        )  # fmt: skip
+        path_msg = {"s": [0.0, 100.0], "theta": [0.0, 0.0], "kappa": [0.0, 0.0]}
+        writer.add_message(reference, 0, json.dumps(path_msg).encode(), 0)
+        for k in range(5):
+            sample = {"s": float(k), "v": 1.0, "d": 0.0, "theta": 0.0, "kappa": 0.0}
+            if k < 3:
+                sample["steer"] = 0.01
+            t = k * 100_000_000
+            writer.add_message(vehicle, t, json.dumps(sample).encode(), t)
+        writer.finish()
+    with pytest.raises(DriveLogError, match="sample 3 has no field 'steer' where others have one"):
+        load_drive_log(path)

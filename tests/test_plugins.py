@@ -42,17 +42,13 @@ COMPONENT = Component(
 """
 
 
-def make_plugin(
-    where: Path, dist: str, version: str, name: str, module: str, source: str
-) -> None:
+def make_plugin(where: Path, dist: str, version: str, name: str, module: str, source: str) -> None:
     """A real installed distribution: its module and a ``.dist-info`` with its entry point."""
     (where / f"{module}.py").write_text(textwrap.dedent(source))
     info = where / f"{dist.replace('-', '_')}-{version}.dist-info"  # as a wheel names it
     info.mkdir()
     (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {dist}\nVersion: {version}\n")
-    (info / "entry_points.txt").write_text(
-        f"[lattune.components]\n{name} = {module}:COMPONENT\n"
-    )
+    (info / "entry_points.txt").write_text(f"[lattune.components]\n{name} = {module}:COMPONENT\n")
 
 
 @pytest.fixture

@@ -310,9 +310,7 @@ def fold_splits(
     return [[i for i, g in enumerate(groups) if member[g] == f] for f in range(k)]
 
 
-def log_weight_spread(
-    weights: Sequence[np.ndarray], names: tuple[str, ...]
-) -> dict[str, Any]:
+def log_weight_spread(weights: Sequence[np.ndarray], names: tuple[str, ...]) -> dict[str, Any]:
     """How far the folds' tuned weights scatter: per parameter, std and range of log₁₀ w."""
     logs = np.log10(np.array(weights))
     return {

@@ -211,9 +211,7 @@ def tracking_cost(states: np.ndarray, drive: DriveLog, channels: Channels) -> fl
 DEVIATIONS = ("d", "theta", "kappa")  # the paper's Table II; every component has these series
 
 
-def deviations(
-    states: np.ndarray, drive: DriveLog, series: Mapping[str, int]
-) -> dict[str, float]:
+def deviations(states: np.ndarray, drive: DriveLog, series: Mapping[str, int]) -> dict[str, float]:
     """Σ Δd², Σ Δθ², Σ Δκ² (unscaled), from the component's named series of the states."""
     out = {}
     for name in DEVIATIONS:

@@ -219,9 +219,7 @@ def formats_of(component: str) -> tuple[str, ...]:
     return (".json", ".yaml", *(fmt.suffixes if fmt is not None else ()))
 
 
-def parameter_file(
-    result: TuningResult, drives: Sequence[DriveLog], config: TuningConfig
-) -> str:
+def parameter_file(result: TuningResult, drives: Sequence[DriveLog], config: TuningConfig) -> str:
     """The component's parameter file that tuning started from (``params``), with the tuned
     values and the provenance (the file's own :meth:`~.components.ParameterFile.render`)."""
     fmt = get_component(result.component).file_format()

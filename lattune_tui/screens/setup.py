@@ -69,8 +69,10 @@ def component_config(config: TuningConfig, component: str, params: str | None) -
         data.pop("backend", None)
     if params != config.params:
         data.pop("params", None)
+        data.pop("params_sha256", None)
         if params is not None:
             data["params"] = params
+            data.pop(get_component(component).settings_section, None)  # the file holds them
         data.get("weights", {}).pop("start", None)
     return config_from_dict(data)
 

@@ -175,9 +175,7 @@ def informative_rows(drives: Sequence[DriveLog], channels: Channels) -> np.ndarr
     return np.concatenate(masks)
 
 
-def residual_series(
-    drives: Sequence[DriveLog], channels: Channels
-) -> list[np.ndarray]:
+def residual_series(drives: Sequence[DriveLog], channels: Channels) -> list[np.ndarray]:
     """Row indices of the stacked residuals per drive and measured channel (d, θ, κ), in time
     order, the start sample left out: the series whose autocorrelation the covariance counts."""
     series, offset, width = [], 0, len(channels)
@@ -266,9 +264,7 @@ def identifiability_report(
         "sigma2": cov.sigma2,
         "rows": cov.rows,
         "effective_rows": cov.effective_rows,
-        "autocorrelation_time": _channel_taus(
-            cov.tau, series_names
-        ),
+        "autocorrelation_time": _channel_taus(cov.tau, series_names),
         "not_identifiable": [n for n, d in zip(names, cov.determined, strict=True) if not d],
         "null_directions": [dict(zip(names, v.tolist(), strict=True)) for v in cov.null_space.T],
         "std_error": dict(zip(names, _product(p_free, cov.std_error).tolist(), strict=True)),

@@ -31,6 +31,7 @@ from .validate import (
     METADATA_NAME,
     REFERENCE_FIELDS,
     REFERENCE_TOPIC,
+    STEER_FIELD,
     VEHICLE_FIELDS,
     VEHICLE_TOPIC,
     Bad,
@@ -117,8 +118,11 @@ def _field(obj: dict[str, Any], name: str) -> Any:
 
 
 def _vehicle_sample(data: bytes) -> list[float]:
+    """The sample's vehicle fields, then its steering angle (NaN where it has none)."""
     obj = _json_object(data)
-    return [_number(_field(obj, name), f"field '{name}'") for name in VEHICLE_FIELDS]
+    values = [_number(_field(obj, name), f"field '{name}'") for name in VEHICLE_FIELDS]
+    steer = obj.get(STEER_FIELD)
+    return [*values, float("nan") if steer is None else _number(steer, f"field '{STEER_FIELD}'")]
 
 
 def _reference_path(data: bytes) -> ReferencePath:
@@ -333,7 +337,7 @@ def drive_from_scan(
     _check_vehicle_channel(scan)
     notes = _recovery_notes(scan, log_ns)
     _check_channels(scan)
-    values = np.empty((len(VEHICLE_FIELDS), len(log_ns)), dtype=np.float64)
+    values = np.empty((len(VEHICLE_FIELDS) + 1, len(log_ns)), dtype=np.float64)
     for k, (_, data) in enumerate(vehicle):
         try:
             values[:, k] = _vehicle_sample(data)
@@ -341,7 +345,8 @@ def drive_from_scan(
             raise DriveLogError(f"{source}: {sample_where(k, log_ns)}: {bad}") from None
     ref_ns, paths = _parse_references(reference, source)
     references, reference_index = _assign_references(reference, ref_ns, paths, log_ns)
-    columns = dict(zip(VEHICLE_FIELDS, values, strict=True))
+    columns = dict(zip(VEHICLE_FIELDS, values[:-1], strict=True))
+    steer = _steer_column(source, values[-1])
     metadata = scan.metadata.get(METADATA_NAME, {})
     return build_drive(
         source,
@@ -352,7 +357,22 @@ def drive_from_scan(
         metadata,
         tuple(notes),
         sha256=scan.sha256,
+        steer=steer,
     )
+
+
+def _steer_column(source: str, steer: np.ndarray) -> np.ndarray | None:
+    """The recorded steering angle: in every sample (the column) or in none (None)."""
+    missing = np.isnan(steer)
+    if missing.all():
+        return None
+    if missing.any():
+        k = int(np.flatnonzero(missing)[0])
+        raise DriveLogError(
+            f"{source}: sample {k} has no field '{STEER_FIELD}' where others have one: "
+            "a steering angle is recorded in every sample or in none"
+        )
+    return steer
 
 
 def load_drive_segments(

@@ -22,6 +22,9 @@ VEHICLE_TOPIC = "/lattune/vehicle"
 REFERENCE_TOPIC = "/lattune/reference"
 METADATA_NAME = "lattune"
 VEHICLE_FIELDS = ("s", "v", "d", "theta", "kappa")
+# An optional field of the vehicle samples: the road-wheel steering angle (rad) of a steering
+# report, in every sample or in none (the schema leaves it out, so older readers pass it by).
+STEER_FIELD = "steer"
 REFERENCE_FIELDS = ("s", "theta", "kappa")
 MEMORY_SOURCE = "<memory>"
 MAX_LOG_TIME_NS = 2**63 - 1  # times are held as int64 ns

@@ -31,6 +31,7 @@ from .validate import (
     METADATA_NAME,
     REFERENCE_FIELDS,
     REFERENCE_TOPIC,
+    STEER_FIELD,
     VEHICLE_FIELDS,
     VEHICLE_TOPIC,
     Bad,
@@ -85,13 +86,14 @@ def _write_mcap(
     # Reference j is published with the first sample it applies to, just before it.
     first_use = np.flatnonzero(np.diff(reference_index, prepend=-1)).tolist()
     published_at = {k: j for j, k in enumerate(first_use)}
-    rows = zip(*(columns[name].tolist() for name in VEHICLE_FIELDS), strict=True)
+    fields = [name for name in (*VEHICLE_FIELDS, STEER_FIELD) if name in columns]
+    rows = zip(*(columns[name].tolist() for name in fields), strict=True)
     for k, (log_time, row) in enumerate(zip(log_ns.tolist(), rows, strict=True)):
         j = published_at.get(k)
         if j is not None:
             path = {name: getattr(references[j], name).tolist() for name in REFERENCE_FIELDS}
             writer.add_message(reference, log_time, _json_bytes(path), log_time, j)
-        sample = dict(zip(VEHICLE_FIELDS, row, strict=True))
+        sample = dict(zip(fields, row, strict=True))
         writer.add_message(vehicle, log_time, _json_bytes(sample), log_time, k)
     writer.finish()
 
@@ -119,6 +121,8 @@ def write_drive_log(
         try:
             t = float_array("t", drive.t)
             columns = {name: float_array(name, getattr(drive, name)) for name in VEHICLE_FIELDS}
+            if drive.steer is not None:  # the steering report: kept, its cost channel too
+                columns[STEER_FIELD] = float_array(STEER_FIELD, drive.steer)
         except Bad as bad:
             raise DriveLogError(f"{label}: channel {VEHICLE_TOPIC}: {bad}") from None
         references = [float_reference(label, j, ref) for j, ref in enumerate(drive.references)]

@@ -70,5 +70,3 @@ def checks(drive: DriveLog, sim: Any, trace: Any) -> tuple[tuple[str, ...], str 
     """The paper planner's notes on a run (horizon, softening) and where it diverged."""
     notes = horizon_note(drive, sim) + softening_note(drive, trace.softened)
     return notes, first_divergence(drive, sim.planner, trace.states)
-
-

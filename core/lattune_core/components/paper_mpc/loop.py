@@ -29,5 +29,3 @@ def advance(x: np.ndarray, u: float, v: float, dt: float, z: float) -> np.ndarra
     """The step x⁺ = A x + B u + E z over dt at speed v (the compiled kernel's is the same)."""
     a, b, e = discretize(v, dt)
     return a @ x + b * u + e * z
-
-
