@@ -245,7 +245,8 @@ def test_a_local_cluster_is_started_warmed_up_and_described(local_cluster) -> No
     assert info["kind"] == "dask" and info["local_cluster"] is True
     assert info["address"].startswith("tcp://127.0.0.1:")
     assert info["workers"] == 2 and info["threads"] == 2
-    assert info["warm_up_s"] > 0
+    local_cluster.warm("paper_mpc", None)  # the component's kernels, on each worker
+    assert local_cluster.describe()["warm_up_s"] > 0 and local_cluster.step_s > 0
 
 
 @pytest.mark.parametrize("how", ["address", "scheduler_file"])
@@ -254,6 +255,7 @@ def test_a_running_scheduler_is_joined(dask_processes, how: str) -> None:
 
     with DaskCompute(parse_dask(dask_processes[how])) as compute:
         compute.client.wait_for_workers(2, timeout=START_S)
+        compute.warm("paper_mpc", None)  # found there by its entry point
         info = compute.describe()
         paths = compute.client.run(_lattune_core_path)
     assert info["address"] == dask_processes[how] and info["local_cluster"] is False
@@ -479,7 +481,7 @@ def test_tuned_on_a_local_cluster_equals_the_serial_result(
 ) -> None:
     """Each tuner's result on the cluster, bit for bit the serial one, and worked out
     there: no drive's closed loop runs here, nor (the UKF) a stretch of its samples."""
-    from lattune_core.evaluate.evaluator import evaluator as evaluate
+    from lattune_core.evaluate import evaluator as evaluate
 
     def here(*_args, **_kwargs):
         raise AssertionError("a stretch of samples was filtered on this machine")

@@ -135,7 +135,7 @@ existing file is replaced only after you confirm. Escape goes back without writi
                 yield TickRadio("JSON result (as --batch)", value=True, id="format-json")
                 yield TickRadio("ROS 2 parameters YAML", id="format-yaml")
                 if self.own is not None:
-                    yield TickRadio(self.own.description, id="format-param")
+                    yield TickRadio(f"its own {self.own.suffixes[0]}", id="format-param")
             with Horizontal(classes="form-row"):
                 yield Label("path", classes="form-label")
                 yield Field(

@@ -43,7 +43,14 @@ from .confirm import ConfirmScreen
 from .path_prompt import PathPrompt
 from .styled_once import StyledOnce
 
-BACKEND_HELP = "the component's implementations (each one's help: --list-components)"
+BACKEND_HELP = "the component's implementations, each said beside the choice"
+
+
+def backend_help(component: str, backend: str) -> str:
+    """What the chosen backend of the component is (the contract's ``backend_help``)."""
+    return get_component(component).backend_help.get(backend, BACKEND_HELP)
+
+
 MAX_ITER_HELP = "caps any tuner's iterations; blank: the tuner's own stopping rule"
 COMPUTE_HELP = "blank: here; local:N: N Dask workers here; tcp://host:port or a scheduler file"
 FOLDS_HELP = "K: after the run, tune on K−1 folds of drive groups, validate on the one left out"
@@ -245,7 +252,11 @@ kept: you are told).
                             compact=True,
                             id="backend",
                         )
-                        yield Static(BACKEND_HELP, classes="option-help")
+                        yield Static(
+                            backend_help(config.component, config.backend),
+                            id="backend-help",
+                            classes="option-help",
+                        )
                         max_iter = "" if config.max_iter is None else str(config.max_iter)
                         yield from _text_row("max iterations", max_iter, "none", "max-iter",
                                              MAX_ITER_HELP)  # fmt: skip
@@ -400,9 +411,19 @@ kept: you are told).
     @on(Input.Changed, "#max-iter")
     @on(Input.Changed, "#compute")
     @on(Input.Changed, "#folds")
-    @on(Select.Changed, "#backend")
     def _changed(self) -> None:
         self._show_status()
+
+    @on(Select.Changed, "#backend")
+    def _backend_changed(self) -> None:
+        self._show_backend_help()
+        self._show_status()
+
+    def _show_backend_help(self) -> None:
+        """The chosen backend of the chosen component, in its own words."""
+        component = self.query_one(ModelForm).component()
+        backend = str(self.query_one("#backend", Select).value)
+        self.query_one("#backend-help", Static).update(backend_help(component, backend))
 
     @on(ModelForm.Changed)
     async def _model_changed(self, event: ModelForm.Changed) -> None:
@@ -433,6 +454,7 @@ kept: you are told).
         backend = self.query_one("#backend", Select)
         backend.set_options([(b, b) for b in sorted(get_component(component).backends)])
         backend.value = base.backend
+        self._show_backend_help()
         await self._show_settings(base)
 
     async def _show_settings(self, config: TuningConfig) -> None:
@@ -561,4 +583,5 @@ kept: you are told).
             backend.value = config.backend
         else:
             self.notify(f"backend {config.backend!r} is not available here", severity="warning")
+        self._show_backend_help()
         self._show_status()
