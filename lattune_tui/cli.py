@@ -54,11 +54,14 @@ def switch_component(data: dict[str, Any], component: str) -> None:
     if data.get("component") == component:
         return
     from lattune_core.components import get_component
+    from lattune_core.cost import SETTINGS
 
     section = get_component(data["component"]).settings_section
     data["component"] = component
     for key in ("weights", "held", section, "schedule", "params", "params_sha256"):
         data.pop(key, None)
+    cost = data.get("cost", {})  # its channels' scales go; how J is weighed stays
+    data["cost"] = {key: value for key, value in cost.items() if key in SETTINGS}
 
 
 def file_component(path: Path) -> str | None:
