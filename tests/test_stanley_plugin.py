@@ -1,0 +1,202 @@
+"""The Stanley controller of ``examples/stanley_plugin``, installed as a user installs a
+plugin (``pip install``, offline, into a folder of its own), and used as a user would:
+listed with its version, checked by the conformance kit, tuned from the command line back
+to the cost of the gains planted in a drive, its settings saved to a config and the run
+reproduced from it bit for bit, and its ``.stanley.yaml`` written back tuned."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import tomllib
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lattune_core.closed_loop import closed_loop
+from lattune_core.components import get_component, registry
+from lattune_core.config import config_from_dict, save_config
+from lattune_core.drive import DriveLog
+from lattune_core.errors import ConfigError
+from lattune_core.io import load_drive_log, write_drive_log
+from lattune_core.sim import Simulation
+from lattune_core.testing import check_component
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLE = ROOT / "examples" / "stanley_plugin"
+
+
+@pytest.fixture(scope="module")
+def site(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Path]:
+    """The plugin pip-installed into a folder put on ``sys.path`` (the registry rescanned)."""
+    where = tmp_path_factory.mktemp("stanley")
+    source, target = where / "source", where / "site"
+    shutil.copytree(EXAMPLE, source, ignore=shutil.ignore_patterns("build", "*.egg-info"))
+    subprocess.run(
+        [sys.executable, "-m", "pip", "install", "--quiet", "--no-deps", "--no-index",
+         "--no-build-isolation", "--target", str(target), str(source)],
+        check=True, capture_output=True, timeout=300,
+    )  # fmt: skip
+    sys.path.insert(0, str(target))
+    registry.rescan()
+    yield target
+    sys.path.remove(str(target))
+    for name in [m for m in sys.modules if m.split(".")[0] == "lattune_stanley"]:
+        del sys.modules[name]
+    registry.rescan()
+
+
+@pytest.fixture(scope="module")
+def drive_path(site: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from lattune_stanley.planted import planted_drive
+
+    path = tmp_path_factory.mktemp("drive") / "planted_stanley.mcap"
+    write_drive_log(path, planted_drive())
+    return path
+
+
+@pytest.fixture(scope="module")
+def drive(drive_path: Path) -> DriveLog:
+    return load_drive_log(drive_path)
+
+
+def lattune(site: Path, cwd: Path, *args: str | Path) -> subprocess.CompletedProcess[str]:
+    """``lattune-tui ARGS`` in a fresh interpreter that has the plugin on its path."""
+    path = os.pathsep.join([str(site), *filter(None, [os.environ.get("PYTHONPATH")])])
+    done = subprocess.run(
+        [sys.executable, "-m", "lattune_tui", *map(str, args)],
+        capture_output=True, text=True, timeout=600, cwd=cwd, check=False,
+        env={**os.environ, "PYTHONPATH": path},
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    return done
+
+
+def gain_vector(gains: Mapping[str, float]) -> np.ndarray:
+    return np.array([gains[name] for name in get_component("stanley").weight_names])
+
+
+def planted_cost(drive: DriveLog) -> float:
+    from lattune_stanley.planted import PLANTED
+
+    return closed_loop(drive, Simulation(component="stanley"), PLANTED).cost
+
+
+def test_it_is_found_with_its_distribution_and_version(site: Path, tmp_path: Path) -> None:
+    found = {e.name: e for e in registry.entries()}["stanley"]
+    assert (found.distribution, found.version, found.error) == ("lattune-stanley", "0.1.0", None)
+    listing = lattune(site, tmp_path, "--list-components").stdout
+    assert "stanley  (lattune-stanley 0.1.0)" in listing
+    assert "parameter file: the Stanley controller's gains and vehicle (.stanley.yaml)" in listing
+    assert "paper_mpc  (lattune-tui" in listing
+
+
+def test_it_keeps_the_promises_the_kit_checks(site: Path, drive: DriveLog) -> None:
+    report = check_component("stanley", drive)
+    assert report.checked == [
+        "found by name", "determinism", "trace shapes", "named series", "config round trip",
+        "pickling", "parameter file round trip",
+    ]  # fmt: skip
+    assert report.skipped == {
+        "sensitivities": "the numpy backend computes none",
+        "one-step function": "the numpy backend has none",
+    }
+    assert report.notes == []  # an entry point: Dask workers find it too
+
+
+def test_the_planted_gains_are_what_the_drive_was_driven_with(site: Path, drive: DriveLog) -> None:
+    """The drive is the closed loop with the planted gains plus the recording's noise: their
+    cost is the noise's, far below the start's."""
+    from lattune_stanley.planted import NOISE
+
+    spec = get_component("stanley")
+    start = closed_loop(drive, Simulation(component="stanley"), spec.p0).cost
+    noise = drive.n_samples * sum(sigma**2 for sigma in NOISE.values())
+    assert 0.8 * noise < planted_cost(drive) < 1.3 * noise
+    assert start > 50 * planted_cost(drive)
+
+
+def test_lm_tunes_it_from_the_cli_to_the_planted_cost_and_a_saved_config_reproduces_it(
+    site: Path, drive_path: Path, drive: DriveLog, tmp_path: Path
+) -> None:
+    lattune(site, tmp_path, "--batch", drive_path, "--component", "stanley", "--tuner", "lm",
+            "--out", "first.json")  # fmt: skip
+    first = json.loads((tmp_path / "first.json").read_text())
+    assert first["component"] == "stanley" and first["success"]
+    assert first["cost_final"] <= 1.02 * planted_cost(drive)
+    assert first["weights"]["k_soft"] == 1.0  # held by default
+    config = config_from_dict({k: v for k, v in first["config"].items() if k != "tuner_options"})
+    save_config(tmp_path / "saved.toml", config)
+    saved = tomllib.loads((tmp_path / "saved.toml").read_text())
+    assert saved["component"] == "stanley"
+    assert saved["stanley"] == {
+        "wheelbase": 2.79, "max_steer": 0.61, "steer_tau": 0.2, "steer_delay": 0.0,
+    }  # fmt: skip
+    lattune(site, tmp_path, "--batch", drive_path, "--config", "saved.toml", "--out", "again.json")
+    again = json.loads((tmp_path / "again.json").read_text())
+    assert again["weights"] == first["weights"]
+    assert again["cost_final"] == first["cost_final"]
+    assert again["nfev"] == first["nfev"]
+
+
+def test_settings_from_a_config_change_the_run_and_survive_its_result(
+    site: Path, drive_path: Path, drive: DriveLog, tmp_path: Path
+) -> None:
+    """A slower steering given in the config's [stanley] is what the run simulates and what
+    the result's config says; the cost it reports is the in-process closed loop's."""
+    (tmp_path / "slow.toml").write_text(
+        'component = "stanley"\ntuner = "lm"\nmax_iter = 2\n[stanley]\nsteer_tau = 0.35\n'
+    )
+    lattune(site, tmp_path, "--batch", drive_path, "--config", "slow.toml", "--out", "slow.json")
+    result = json.loads((tmp_path / "slow.json").read_text())
+    settings = get_component("stanley").settings_from_dict(result["config"]["stanley"], "stanley")
+    assert settings.steer_tau == 0.35
+    sim = Simulation(settings, component="stanley")
+    tuned = gain_vector(result["weights"])
+    assert closed_loop(drive, sim, tuned).cost == result["cost_final"]
+    assert closed_loop(drive, Simulation(component="stanley"), tuned).cost != result["cost_final"]
+
+
+def test_its_yaml_is_written_back_tuned_with_its_comments(
+    site: Path, drive_path: Path, drive: DriveLog, tmp_path: Path
+) -> None:
+    from lattune_stanley.param_file import FORMAT
+
+    shipped = site / "lattune_stanley" / "default.stanley.yaml"  # as pip installed it
+    start = tmp_path / "start.stanley.yaml"
+    start.write_text(shipped.read_text().replace("steer_tau: 0.2 ", "steer_tau: 0.25"))
+    lattune(site, tmp_path, "--batch", drive_path, "--params", start, "--tuner", "lm",
+            "--out", "tuned.stanley.yaml")  # fmt: skip
+    text = (tmp_path / "tuned.stanley.yaml").read_text()
+    settings, gains = FORMAT.read(tmp_path / "tuned.stanley.yaml")
+    assert settings.steer_tau == 0.25  # the file's settings, not the defaults
+    assert gains["k_soft"] == 1.0 and gains["k"] != 1.0 and gains["k_yaw"] != 0.1
+    assert text.startswith("# lattune: tuned by lattune ")
+    assert "# lattune: log: " in text and "sha256" in text
+    for line in shipped.read_text().splitlines():  # every comment and untuned value kept
+        if line.lstrip().startswith(("#", "vehicle", "wheelbase", "max_steer", "k_soft")):
+            assert line in text
+    sim = Simulation(settings, component="stanley")
+    before = closed_loop(drive, sim, gain_vector(FORMAT.read(start)[1])).cost
+    assert closed_loop(drive, sim, gain_vector(gains)).cost < 0.1 * before
+
+
+def test_its_yaml_refuses_what_it_cannot_use(site: Path, tmp_path: Path) -> None:
+    from lattune_stanley.param_file import FORMAT
+
+    bad = tmp_path / "bad.stanley.yaml"
+    cases = {
+        "stanley:\n  gains:\n    k_p: 1.0\n": "stanley.gains: unknown k_p; known: k, k_soft, k_yaw",
+        "stanley:\n  vehicle:\n    wheelbase: -1.0\n": "wheelbase must be positive",
+        "stanley:\n  gains:\n    k: fast\n": "stanley.gains.k must be a number: 'fast'",
+        "controller:\n  k: 1.0\n": "no 'stanley:' table",
+    }
+    for text, says in cases.items():
+        bad.write_text(text)
+        with pytest.raises(ConfigError, match=says.replace("(", r"\(").replace(")", r"\)")):
+            FORMAT.read(bad)
