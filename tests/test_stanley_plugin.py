@@ -200,3 +200,29 @@ def test_its_yaml_refuses_what_it_cannot_use(site: Path, tmp_path: Path) -> None
         bad.write_text(text)
         with pytest.raises(ConfigError, match=says.replace("(", r"\(").replace(")", r"\)")):
             FORMAT.read(bad)
+
+
+def test_a_delay_lag_plant_is_the_steering_it_drives(site: Path, drive: DriveLog) -> None:
+    """On delay_lag the plant's dead time, lag and rate limit are the steering's: with no
+    lag the wheels take the command of one sample period before; a rate limit holds each
+    step's change to L·r·Δt; the settings' lag alone is the ideal plant's, to the bit."""
+    from lattune_stanley.controller import actuator_of, stanley_loop
+
+    from lattune_core.plants import Plant
+
+    spec = get_component("stanley")
+    settings = spec.settings()
+    ideal = closed_loop(drive, Simulation(component="stanley"), spec.p0)
+    same = Simulation(plant=Plant("delay_lag", tau_s=settings.steer_tau), component="stanley")
+    assert np.array_equal(closed_loop(drive, same, spec.p0).states, ideal.states)
+
+    dead = Simulation(plant=Plant("delay_lag", delay_s=0.1), component="stanley")
+    states, commands = stanley_loop(drive, settings, spec.p0, actuator_of(dead, spec.p0))
+    assert states[1, 3] == states[0, 3]  # before the first command: the initial steering
+    np.testing.assert_allclose(states[2:, 3], commands[:-1], rtol=0, atol=1e-12)
+
+    rate = 0.01  # |κ̇| in 1/(m·s): a steering rate of L·r rad/s
+    slow = Simulation(plant=Plant("delay_lag", tau_s=0.05, rate_limit=rate), component="stanley")
+    steps = np.abs(np.diff(closed_loop(drive, slow, spec.p0).states[:, 3]))
+    reach = settings.wheelbase * rate * np.diff(drive.t)
+    assert np.all(steps <= reach * (1 + 1e-12)) and np.any(steps >= reach * (1 - 1e-12))
