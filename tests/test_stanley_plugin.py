@@ -20,12 +20,19 @@ import pytest
 
 from lattune_core.closed_loop import closed_loop
 from lattune_core.components import get_component, registry
-from lattune_core.config import config_from_dict, save_config
+from lattune_core.config import TuningConfig, config_from_dict, save_config
 from lattune_core.drive import DriveLog
 from lattune_core.errors import ConfigError
 from lattune_core.io import load_drive_log, write_drive_log
 from lattune_core.sim import Simulation
 from lattune_core.testing import check_component
+from lattune_tui.app import LattuneApp
+from lattune_tui.history import History
+from lattune_tui.recent import RecentFiles
+from lattune_tui.screens.export import ExportScreen
+from lattune_tui.widgets.weights_editor import WeightsEditor
+
+from pilot_helpers import SIZE, choose, open_setup, run_to_results, sync, until
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "stanley_plugin"
@@ -226,3 +233,45 @@ def test_a_delay_lag_plant_is_the_steering_it_drives(site: Path, drive: DriveLog
     steps = np.abs(np.diff(closed_loop(drive, slow, spec.p0).states[:, 3]))
     reach = settings.wheelbase * rate * np.diff(drive.t)
     assert np.all(steps <= reach * (1 + 1e-12)) and np.any(steps >= reach * (1 - 1e-12))
+
+
+@sync
+async def test_the_app_sets_it_up_tunes_it_and_exports_its_yaml(
+    site: Path, drive_path: Path, drive: DriveLog, tmp_path: Path
+) -> None:
+    """Chosen in the set-up's Model box as a user would, its gains fill the weights table,
+    lm tunes them to the planted gains' cost, and the export screen writes its own file."""
+    from lattune_stanley.param_file import FORMAT
+
+    spec = get_component("stanley")
+    log = shutil.copy(drive_path, tmp_path / drive_path.name)  # the export goes beside it
+    app = LattuneApp(
+        Path(log), TuningConfig(), start_dir=tmp_path,
+        recent=RecentFiles(tmp_path / "state"), history=History(tmp_path / "state"),
+    )  # fmt: skip
+    async with app.run_test(size=SIZE) as pilot:
+        setup = await open_setup(pilot)
+        editor = setup.query_one(WeightsEditor)
+        await choose(pilot, "#component", "stanley")
+        await until(pilot, lambda: editor.names == spec.weight_names, "the Stanley gains")
+        assert editor.held() == ("k_soft",)
+        np.testing.assert_array_equal(editor.bounds().p0, spec.p0)
+        await choose(pilot, "#tuner", "lm")
+        request, problems = setup.collect()
+        assert problems == [] and request.config.component == "stanley"
+        results = await run_to_results(pilot)
+        result = results.result
+        assert result.component == "stanley"
+        assert result.cost_final <= 1.02 * planted_cost(drive)
+
+        await pilot.press("e")
+        await until(pilot, lambda: isinstance(app.screen, ExportScreen), "the export screen")
+        await pilot.press("ctrl+t", "ctrl+t")  # JSON → YAML → the component's own file
+        await pilot.pause()
+        path = Path(app.screen.query_one("#export-path").value)
+        assert path.name.endswith(".stanley.yaml")
+        await pilot.press("ctrl+s")
+        await until(pilot, lambda: path.exists(), "the .stanley.yaml written")
+    settings, gains = FORMAT.read(path)
+    assert settings == spec.settings()
+    assert gains == {name: result.parameters[name] for name in spec.weight_names}
