@@ -45,7 +45,17 @@ def _drifting(drive, sim, k, states, thetas):
     states, failed = PAPER.step(drive, sim, k, states, thetas)
     return states + 1e-6, failed
 
+def _unstoppable(drive, sim, theta, stop):
+    return PAPER.run(drive, sim, theta, None)
+
+def listed_checks(drive, sim, trace):
+    return ["a note in a list"], None
+
+def cold():
+    raise RuntimeError("the compiler is not installed")
+
 NOISY = Backend(name="noisy", run=_noisy)
+UNSTOPPABLE = Backend(name="unstoppable", run=_unstoppable)
 SHORT = Backend(name="short", run=_short)
 DOUBLED = Backend(name="doubled", run=PAPER.run, sensitivities=_doubled)
 DRIFTING = Backend(name="drifting", run=PAPER.run, step=_drifting)
@@ -84,8 +94,8 @@ def variant(names: list[str], base: Component, name: str, **changes: object) -> 
 def test_the_paper_planner_keeps_every_promise_it_makes(planted: DriveLog) -> None:
     report = check_component("paper_mpc", planted)
     assert report.checked == [
-        "found by name", "determinism", "trace shapes", "named series", "config round trip",
-        "sensitivities", "one-step function", "pickling",
+        "found by name", "warm-up", "determinism", "stoppable", "trace shapes", "checks",
+        "named series", "config round trip", "sensitivities", "one-step function", "pickling",
     ]  # fmt: skip
     assert list(report.skipped) == ["parameter file round trip"]
     assert report.notes == []
@@ -107,6 +117,14 @@ def test_a_file_format_that_needs_a_template_is_skipped_without_one(planted: Dri
     ("backend", "changes", "promise", "says"),
     [
         ("noisy", {}, "determinism", "two runs of the same θ gave different states"),
+        ("unstoppable", {}, "stoppable", "run ran to its end although should_stop said stop"),
+        ("fast", {"warmup": "broken_parts:cold"}, "warm-up", "the compiler is not installed"),
+        (
+            "fast",
+            {"checks": "broken_parts:listed_checks"},
+            "checks",
+            "its notes must be a tuple of strings, not ['a note in a list']",
+        ),
         ("short", {}, "trace shapes", "states are (499, 4), the drive's 500 samples"),
         ("doubled", {}, "sensitivities", "times theirs"),
         ("drifting", {}, "one-step function", "off the run's state at"),

@@ -7,8 +7,13 @@ first one broken raises :class:`BrokenPromise`, an ``AssertionError`` naming it:
 
 - ``found by name``: the registry gives this very record for its name (a Dask worker and
   a saved config find it by name only);
+- ``warm-up``: its warm-up (if it has one) runs;
 - ``determinism``: two runs of the same θ give bit-identical traces (``run_many`` too);
-- ``trace shapes``: states n × channels, finite at the start values, inputs n − 1;
+- ``stoppable``: ``run`` (``run_many``, ``sensitivities``) raises ``Stopped`` when
+  ``should_stop`` says so;
+- ``trace shapes``: states n × channels, inputs n − 1, softened a list of samples;
+- ``checks``: its checks give (notes, failure), its envelope strings, and the run at the
+  start values does not fail on the drive (choose a drive it can follow);
 - ``named series``: every series a column of the trace, and a channel that compares a
   recorded field in the column its series of that name says;
 - ``config round trip``: ``TuningConfig(component=NAME)`` through TOML and
@@ -40,10 +45,10 @@ import numpy as np
 import tomli_w
 
 from .backends import Backend
-from .components import Component, get_component, installed, settings_to_dict
+from .components import Component, get_component, installed, resolve, settings_to_dict
 from .config import TuningConfig, config_from_dict
 from .drive import DriveLog
-from .sim import Simulation, Trace, run_from_trace
+from .sim import Simulation, Stopped, Trace, run_from_trace
 
 # dx/dθ against central differences: each parameter stepped by this fraction of its value
 # (of its range where it is 0; the compiled QPs' rounding swamps steps much smaller), a
@@ -91,8 +96,11 @@ def check_component(
     report = Conformance(spec.name, backend or spec.default_backend)
     kit = _Kit(spec, impl, drive, report)
     kit.found_by_name()
+    kit.warm_up()
     trace = kit.determinism()
+    kit.stoppable()
     kit.trace_shapes(trace)
+    kit.checks(trace)
     kit.named_series(trace)
     kit.config_round_trip()
     kit.sensitivities(trace)
@@ -169,6 +177,31 @@ class _Kit:
             )
         self.done(promise)
 
+    def warm_up(self) -> None:
+        promise = "warm-up"
+        try:
+            self.spec.warm()
+        except Exception as exc:
+            raise self.fail(promise, f"{type(exc).__name__}: {exc}") from None
+        self.done(promise)
+
+    def stoppable(self) -> None:
+        """Each way to run stops when asked (raises Stopped): the app's stop, a tuner's
+        budget and a lost Dask cluster all rely on it."""
+        promise = "stoppable"
+        thetas = self.theta[None, :]
+        calls = {"run": (self.impl.run, self.theta)}
+        for name in ("run_many", "sensitivities"):
+            if getattr(self.impl, name) is not None:
+                calls[name] = (getattr(self.impl, name), thetas)
+        for name, (call, theta) in calls.items():
+            try:
+                call(self.drive, self.sim, theta, lambda: True)
+            except Stopped:
+                continue
+            raise self.fail(promise, f"{name} ran to its end although should_stop said stop")
+        self.done(promise)
+
     def determinism(self) -> Trace:
         promise = "determinism"
         first, second = self.run(), self.run()
@@ -198,11 +231,24 @@ class _Kit:
             raise self.fail(promise, f"inputs are {np.shape(trace.inputs)}, {n - 1} rows expected")
         if np.asarray(trace.softened).ndim != 1:
             raise self.fail(promise, "softened must list sample indices (one dimension)")
+        self.done(promise)
+
+    def checks(self, trace: Trace) -> None:
+        promise = "checks"
+        out = resolve(self.spec.checks, "")(self.drive, self.sim, trace)
+        if not (isinstance(out, tuple) and len(out) == 2):
+            raise self.fail(promise, f"{self.spec.checks} gave {out!r}, not (notes, failure)")
+        notes, failure = out
+        if not (isinstance(notes, tuple) and all(isinstance(n, str) for n in notes)):
+            raise self.fail(promise, f"its notes must be a tuple of strings, not {notes!r}")
+        if failure is not None and not isinstance(failure, str):
+            raise self.fail(promise, f"its failure must be None or a string, not {failure!r}")
+        warnings = self.spec.envelope_warnings([self.drive])
+        if not all(isinstance(w, str) for w in warnings):
+            raise self.fail(promise, f"its envelope's warnings must be strings: {warnings!r}")
         run = run_from_trace(self.drive, self.sim, trace)
-        if not run.ok:
-            raise self.fail(promise, f"the start values fail on this drive: {run.failure}")
-        if not np.isfinite(run.cost):
-            raise self.fail(promise, f"J = {run.cost} at the start values")
+        if not run.ok or not np.isfinite(run.cost):
+            raise self.fail(promise, f"at its start values the run fails here: {run.failure}")
         self.done(promise)
 
     def named_series(self, trace: Trace) -> None:
