@@ -101,8 +101,18 @@ def test_the_paper_planner_keeps_every_promise_it_makes(planted: DriveLog) -> No
     assert report.notes == []
 
 
-def test_autoware_keeps_every_promise_it_makes_its_parameter_file_too(planted: DriveLog) -> None:
-    report = check_component("autoware_mpc", planted, params=AUTOWARE_PARAMS)
+def fast_params(folder: Path) -> Path:
+    """Autoware's defaults with the solver its fast backend has."""
+    path = folder / "vehicle.param.yaml"
+    text = AUTOWARE_PARAMS.read_text()
+    path.write_text(text.replace('qp_solver_type: "osqp"', 'qp_solver_type: "unconstraint_fast"'))
+    return path
+
+
+def test_autoware_keeps_every_promise_it_makes_its_parameter_file_too(
+    planted: DriveLog, tmp_path: Path
+) -> None:
+    report = check_component("autoware_mpc", planted, params=fast_params(tmp_path))
     assert "sensitivities" in report.checked
     assert "parameter file round trip" in report.checked
     assert report.skipped == {"one-step function": "the fast backend has none"}
@@ -176,11 +186,22 @@ def test_a_record_the_registry_does_not_know_is_refused(planted: DriveLog) -> No
         check_component(stranger, planted)
 
 
+def test_a_parameter_file_the_backend_cannot_run_is_named(planted: DriveLog) -> None:
+    """Autoware's defaults ask for osqp, which the fast backend refuses in a config."""
+    with pytest.raises(BrokenPromise) as caught:
+        check_component("autoware_mpc", planted, params=AUTOWARE_PARAMS)
+    assert caught.value.promise == "parameter file round trip"
+    assert "a config with params = FILE does not load: " in str(caught.value)
+    assert "qp_solver_type osqp: the fast backend solves unconstraint_fast only" in str(
+        caught.value
+    )
+
+
 def test_a_parameter_file_that_forgets_the_tuned_values_is_caught(
-    broken: list[str], planted: DriveLog
+    broken: list[str], planted: DriveLog, tmp_path: Path
 ) -> None:
     component = variant(broken, AUTOWARE, "stale_file", parameter_file="broken_parts:STALE")
     with pytest.raises(BrokenPromise) as caught:
-        check_component(component, planted, params=AUTOWARE_PARAMS)
+        check_component(component, planted, params=fast_params(tmp_path))
     assert caught.value.promise == "parameter file round trip"
     assert "rendered with {'lat_error': " in str(caught.value)

@@ -23,7 +23,8 @@ first one broken raises :class:`BrokenPromise`, an ``AssertionError`` naming it:
 - ``one-step function``: ``step`` from the run's state at k gives its state at k + 1;
 - ``pickling``: the simulation, a trace and the settings survive pickle (what Dask ships);
 - ``parameter file round trip``: read → render → read gives the same settings and values,
-  and rendered with other values, reads back those.
+  rendered with other values it reads back those, and a config with ``params = FILE``
+  has the file's settings and start values, saved and reloaded too.
 
 A check the component has nothing for (no sensitivities, no parameter file given) is
 skipped, with the reason, in the returned :class:`Conformance`.
@@ -89,8 +90,9 @@ def check_component(
     params: str | Path | None = None,
 ) -> Conformance:
     """Check every promise of ``component`` (its ``backend``, None: its default) on
-    ``drive``; ``params``: one of its parameter files, for the file's round trip (None:
-    the file it ships, if its format renders one without a template)."""
+    ``drive``; ``params``: one of its parameter files that the backend can run, for the
+    file's round trip (None: the file it ships, if its format renders one without a
+    template)."""
     spec = get_component(component) if isinstance(component, str) else component
     impl = spec.backend(backend)
     report = Conformance(spec.name, backend or spec.default_backend)
@@ -378,7 +380,29 @@ class _Kit:
                 raise self.fail(promise, f"rendered with {changed}, it reads {values_back}")
             if settings_back != settings:
                 raise self.fail(promise, "rendering other values changed its settings")
+            self.config_with(promise, path, settings, values)
         self.done(promise)
+
+    def config_with(
+        self, promise: str, path: Path, settings: Any, values: Mapping[str, float]
+    ) -> None:
+        """A config with ``params = FILE`` has the file's settings and start values, and
+        saved (with the file's hash) and reloaded, the same again."""
+        data = {"component": self.spec.name, "backend": self.report.backend, "params": str(path)}
+        try:
+            config = config_from_dict(data)
+            back = config_from_dict(tomllib.loads(tomli_w.dumps(config.to_dict())))
+        except Exception as exc:
+            raise self.fail(promise, f"a config with params = FILE does not load: {exc}") from None
+        if config.planner != settings:
+            raise self.fail(promise, "a config with params = FILE has other settings than FILE")
+        start = dict(zip(self.spec.weight_names, config.bounds.p0.tolist(), strict=True))
+        moved = sorted(name for name, value in values.items() if start[name] != value)
+        if moved:
+            raise self.fail(promise, f"a config with params = FILE starts {', '.join(moved)} "
+                            "elsewhere than FILE says")  # fmt: skip
+        if back.planner != config.planner or not np.array_equal(back.bounds.p0, config.bounds.p0):
+            raise self.fail(promise, "a saved config with params = FILE reloads otherwise")
 
 
 def _other(value: float) -> float:
