@@ -27,6 +27,7 @@ from lattune_core.io import load_drive_log, write_drive_log
 from lattune_core.sim import Simulation
 from lattune_core.testing import check_component
 from lattune_tui.app import LattuneApp
+from lattune_tui.cli import main
 from lattune_tui.history import History
 from lattune_tui.recent import RecentFiles
 from lattune_tui.screens.export import ExportScreen
@@ -84,6 +85,15 @@ def lattune(site: Path, cwd: Path, *args: str | Path) -> subprocess.CompletedPro
     return done
 
 
+def in_process(capsys: pytest.CaptureFixture[str], *args: str | Path) -> str:
+    """``lattune-tui ARGS`` run in this process, whose path has the plugin: its stdout
+    (the interpreter's start-up is what most of a command's time is)."""
+    code = main([str(arg) for arg in args])
+    out = capsys.readouterr()
+    assert code == 0, out.err
+    return out.out
+
+
 def gain_vector(gains: Mapping[str, float]) -> np.ndarray:
     return np.array([gains[name] for name in get_component("stanley").weight_names])
 
@@ -129,8 +139,14 @@ def test_the_planted_gains_are_what_the_drive_was_driven_with(site: Path, drive:
 
 
 def test_lm_tunes_it_from_the_cli_to_the_planted_cost_and_a_saved_config_reproduces_it(
-    site: Path, drive_path: Path, drive: DriveLog, tmp_path: Path
+    site: Path,
+    drive_path: Path,
+    drive: DriveLog,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
 ) -> None:
+    monkeypatch.chdir(tmp_path)
     lattune(site, tmp_path, "--batch", drive_path, "--component", "stanley", "--tuner", "lm",
             "--out", "first.json")  # fmt: skip
     first = json.loads((tmp_path / "first.json").read_text())
@@ -144,7 +160,7 @@ def test_lm_tunes_it_from_the_cli_to_the_planted_cost_and_a_saved_config_reprodu
     assert saved["stanley"] == {
         "wheelbase": 2.79, "max_steer": 0.61, "steer_tau": 0.2, "steer_delay": 0.0,
     }  # fmt: skip
-    lattune(site, tmp_path, "--batch", drive_path, "--config", "saved.toml", "--out", "again.json")
+    in_process(capsys, "--batch", drive_path, "--config", "saved.toml", "--out", "again.json")
     again = json.loads((tmp_path / "again.json").read_text())
     assert again["weights"] == first["weights"]
     assert again["cost_final"] == first["cost_final"]
@@ -152,14 +168,20 @@ def test_lm_tunes_it_from_the_cli_to_the_planted_cost_and_a_saved_config_reprodu
 
 
 def test_settings_from_a_config_change_the_run_and_survive_its_result(
-    site: Path, drive_path: Path, drive: DriveLog, tmp_path: Path
+    site: Path,
+    drive_path: Path,
+    drive: DriveLog,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     """A slower steering given in the config's [stanley] is what the run simulates and what
     the result's config says; the cost it reports is the in-process closed loop's."""
+    monkeypatch.chdir(tmp_path)
     (tmp_path / "slow.toml").write_text(
         'component = "stanley"\ntuner = "lm"\nmax_iter = 2\n[stanley]\nsteer_tau = 0.35\n'
     )
-    lattune(site, tmp_path, "--batch", drive_path, "--config", "slow.toml", "--out", "slow.json")
+    in_process(capsys, "--batch", drive_path, "--config", "slow.toml", "--out", "slow.json")
     result = json.loads((tmp_path / "slow.json").read_text())
     settings = get_component("stanley").settings_from_dict(result["config"]["stanley"], "stanley")
     assert settings.steer_tau == 0.35
@@ -170,15 +192,21 @@ def test_settings_from_a_config_change_the_run_and_survive_its_result(
 
 
 def test_its_yaml_is_written_back_tuned_with_its_comments(
-    site: Path, drive_path: Path, drive: DriveLog, tmp_path: Path
+    site: Path,
+    drive_path: Path,
+    drive: DriveLog,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+    monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     from lattune_stanley.param_file import FORMAT
 
+    monkeypatch.chdir(tmp_path)
     shipped = site / "lattune_stanley" / "default.stanley.yaml"  # as pip installed it
     start = tmp_path / "start.stanley.yaml"
     start.write_text(shipped.read_text().replace("steer_tau: 0.2 ", "steer_tau: 0.25"))
-    lattune(site, tmp_path, "--batch", drive_path, "--params", start, "--tuner", "lm",
-            "--out", "tuned.stanley.yaml")  # fmt: skip
+    in_process(capsys, "--batch", drive_path, "--params", start, "--tuner", "lm",
+               "--out", "tuned.stanley.yaml")  # fmt: skip
     text = (tmp_path / "tuned.stanley.yaml").read_text()
     settings, gains = FORMAT.read(tmp_path / "tuned.stanley.yaml")
     assert settings.steer_tau == 0.25  # the file's settings, not the defaults
@@ -190,7 +218,11 @@ def test_its_yaml_is_written_back_tuned_with_its_comments(
             assert line in text
     sim = Simulation(settings, component="stanley")
     before = closed_loop(drive, sim, gain_vector(FORMAT.read(start)[1])).cost
-    assert closed_loop(drive, sim, gain_vector(gains)).cost < 0.1 * before
+    tuned = closed_loop(drive, sim, gain_vector(gains)).cost
+    assert tuned < 0.1 * before
+    scored = in_process(capsys, "--batch", drive_path, "--evaluate", "tuned.stanley.yaml",
+                        "--format", "json")  # fmt: skip
+    assert json.loads(scored)["evaluate"]["cost"] == tuned  # its settings and gains
 
 
 def test_its_yaml_refuses_what_it_cannot_use(site: Path, tmp_path: Path) -> None:
