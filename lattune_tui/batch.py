@@ -317,9 +317,11 @@ def _evaluator(config: TuningConfig, name: str) -> Evaluator:
     err.print(f"Dask: connecting to {config.dask} …", markup=False)
     evaluator = dask_evaluator(config.dask)
     info = evaluator.describe()
+    # the workers warm up the component's kernels when the drives are registered, so the
+    # warm-up is known only where a cluster is joined that did it for an earlier run
+    warm = "" if info["warm_up_s"] is None else f"; warm-up {info['warm_up_s']:.1f} s"
     err.print(
-        f"Dask: {info['workers']} workers, {info['threads']} threads at {info['address']}; "
-        f"warm-up {info['warm_up_s']:.1f} s",
+        f"Dask: {info['workers']} workers, {info['threads']} threads at {info['address']}{warm}",
         markup=False,
     )
     return evaluator
