@@ -14,6 +14,7 @@ import sys
 import tomllib
 from collections.abc import Iterator, Mapping
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -71,6 +72,15 @@ def drive_path(site: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
 @pytest.fixture(scope="module")
 def drive(drive_path: Path) -> DriveLog:
     return load_drive_log(drive_path)
+
+
+@pytest.fixture(scope="module")
+def tuned(site: Path, drive_path: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """``lattune-tui --batch LOG --component stanley --tuner lm``: the result document."""
+    folder = tmp_path_factory.mktemp("tuned")
+    lattune(site, folder, "--batch", drive_path, "--component", "stanley", "--tuner", "lm",
+            "--out", "first.json")  # fmt: skip
+    return json.loads((folder / "first.json").read_text())
 
 
 def lattune(site: Path, cwd: Path, *args: str | Path) -> subprocess.CompletedProcess[str]:
@@ -139,7 +149,7 @@ def test_the_planted_gains_are_what_the_drive_was_driven_with(site: Path, drive:
 
 
 def test_lm_tunes_it_from_the_cli_to_the_planted_cost_and_a_saved_config_reproduces_it(
-    site: Path,
+    tuned: dict[str, Any],
     drive_path: Path,
     drive: DriveLog,
     tmp_path: Path,
@@ -147,9 +157,7 @@ def test_lm_tunes_it_from_the_cli_to_the_planted_cost_and_a_saved_config_reprodu
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     monkeypatch.chdir(tmp_path)
-    lattune(site, tmp_path, "--batch", drive_path, "--component", "stanley", "--tuner", "lm",
-            "--out", "first.json")  # fmt: skip
-    first = json.loads((tmp_path / "first.json").read_text())
+    first = tuned
     assert first["component"] == "stanley" and first["success"]
     assert first["cost_final"] <= 1.02 * planted_cost(drive)
     assert first["weights"]["k_soft"] == 1.0  # held by default
@@ -165,6 +173,20 @@ def test_lm_tunes_it_from_the_cli_to_the_planted_cost_and_a_saved_config_reprodu
     assert again["weights"] == first["weights"]
     assert again["cost_final"] == first["cost_final"]
     assert again["nfev"] == first["nfev"]
+
+
+@pytest.mark.slow
+def test_dask_workers_find_it_by_its_entry_point_and_tune_it_to_the_same_bits(
+    site: Path, drive_path: Path, tuned: dict[str, Any], tmp_path: Path
+) -> None:
+    """A local cluster's workers are processes of their own: they find the component by
+    its entry point, and the run is the serial one's to the bit."""
+    lattune(site, tmp_path, "--batch", drive_path, "--component", "stanley", "--tuner", "lm",
+            "--dask", "local:1", "--out", "dask.json")  # fmt: skip
+    on_dask = json.loads((tmp_path / "dask.json").read_text())
+    assert on_dask["compute"]["kind"] == "dask" and on_dask["compute"]["workers"] == 1
+    assert on_dask["weights"] == tuned["weights"]
+    assert on_dask["cost_final"] == tuned["cost_final"]
 
 
 def test_settings_from_a_config_change_the_run_and_survive_its_result(
