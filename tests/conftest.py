@@ -21,7 +21,7 @@ ROOT = Path(__file__).resolve().parents[1]
 SAMPLES = ROOT / "sample_logs"
 SHARED = ROOT.parent / "shared" / "data"
 # files whose tests share a costly module fixture, run together on one xdist worker
-TOGETHER = ("test_dask.py", "test_packaging.py")
+TOGETHER = ("test_dask.py", "test_packaging.py", "test_stanley_plugin.py")
 
 
 @pytest.hookimpl(optionalhook=True)
@@ -36,13 +36,13 @@ def pytest_xdist_auto_num_workers(config: pytest.Config) -> int:
 @pytest.hookimpl(optionalhook=True)
 def pytest_xdist_make_scheduler(config: pytest.Config, log: object) -> object | None:
     """Under pytest-xdist (``-n``), the Dask tests go to one worker, as do the packaging
-    tests; the others one by one.
+    tests and the Stanley plugin's; the others one by one.
 
     Each file's tests share their module's fixtures, which cost the same on every worker
     that runs one of its tests: the Dask tests' clusters (one is four processes, each
     loading the engine; spread over both workers, 18 s of CPU more), and the root wheel,
     which two workers also built at once in the same ``build/`` folder, and one of them
-    failed.
+    failed; the Stanley plugin's pip install and first tuning (14 s).
     """
     if config.getvalue("dist") != "load":  # a --dist the user chose is kept
         return None
