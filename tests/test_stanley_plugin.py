@@ -329,3 +329,27 @@ async def test_the_app_sets_it_up_tunes_it_and_exports_its_yaml(
     settings, gains = FORMAT.read(path)
     assert settings == spec.settings()
     assert gains == {name: result.parameters[name] for name in spec.weight_names}
+
+
+def test_a_new_reference_applies_from_the_sample_it_is_published_at(
+    site: Path, drive: DriveLog
+) -> None:
+    """The same road published again halfway is the same run to the bit; a road turned by
+    0.05 rad from there steers the car otherwise from that sample on, not before."""
+    import dataclasses
+
+    from lattune_core.reference import ReferencePath
+
+    spec = get_component("stanley")
+    sim = Simulation(component="stanley")
+    half = drive.n_samples // 2
+    index = (np.arange(drive.n_samples) >= half).astype(int)
+    road = drive.references[0]
+    again = dataclasses.replace(drive, references=(road, road), reference_index=index)
+    one = closed_loop(drive, sim, spec.p0).states
+    assert np.array_equal(closed_loop(again, sim, spec.p0).states, one)
+    turned = ReferencePath(road.s, road.theta + 0.05, road.kappa)
+    moved = dataclasses.replace(drive, references=(road, turned), reference_index=index)
+    states = closed_loop(moved, sim, spec.p0).states
+    assert np.array_equal(states[: half + 1], one[: half + 1])
+    assert np.all(states[half + 1 :, 1] != one[half + 1 :, 1])
