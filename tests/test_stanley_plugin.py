@@ -2,7 +2,8 @@
 plugin (``pip install``, offline, into a folder of its own), and used as a user would:
 listed with its version, checked by the conformance kit, tuned from the command line back
 to the cost of the gains planted in a drive, its settings saved to a config and the run
-reproduced from it bit for bit, and its ``.stanley.yaml`` written back tuned."""
+reproduced from it bit for bit, its ``.stanley.yaml`` written back tuned; set up, tuned and
+exported from the app's screens, and tuned on a Dask cluster whose workers find it."""
 
 from __future__ import annotations
 
