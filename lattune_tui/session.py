@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lattune_core import DriveLog, TuningResult, WeightBounds
+from lattune_core import DriveLog, TuningResult
 from lattune_core.campaign import CampaignDrive
 from lattune_core.config import TuningConfig
 from lattune_core.errors import LattuneError
@@ -150,7 +150,7 @@ class Session:
         plant_values = {n: tuned[n] for n in plant.tuned if n in tuned}
         self.config = dataclasses.replace(
             self.config,
-            bounds=WeightBounds(p0=p0, p_min=bounds.p_min, p_max=bounds.p_max),
+            bounds=dataclasses.replace(bounds, p0=p0),
             schedule=schedule,
             schedule_start=starts if schedule.speeds else {},
             plant=plant.with_values(plant_values) if plant_values else plant,

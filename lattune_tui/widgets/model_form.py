@@ -17,7 +17,7 @@ from textual.message import Message
 from textual.widget import Widget
 from textual.widgets import Checkbox, Input, Label, Select, Static
 
-from lattune_core.components import get_component, names
+from lattune_core.components import for_file, get_component, names
 from lattune_core.errors import LattuneError
 from lattune_core.parameters import Schedule
 from lattune_core.plants import PLANTS, Plant
@@ -170,8 +170,14 @@ class ModelForm(Widget):
         try:
             self.plant()
             self.speeds()
-            if self.params() is not None and get_component(self.component()).file_format() is None:
-                raise ValueError(f"params file: {self.component()} has no parameter file")
+            params = self.params()
+            if params is not None and not get_component(self.component()).takes_file(params):
+                owners = for_file(params)  # the component that reads such a file, if any
+                raise ValueError(
+                    f"params file: is {owners[0]}'s; choose that component"
+                    if owners
+                    else f"params file: {self.component()} reads no such file"
+                )
             self.problem = None
         except (ValueError, LattuneError) as exc:
             self.problem = str(exc)
