@@ -4,7 +4,8 @@ A file whose MCAP header names the ``ros2`` profile is a ROS 2 bag, imported by
 projecting its poses onto its reference path (:mod:`.ros2`); anything else is
 read as the lattune layout (:mod:`.lattune_layout`), whose refusals say what a
 file lacks. Both give the drive's segments, split at gaps and standstills by the
-same rules (:func:`lattune_core.repair.split_drive`).
+same rules (:func:`lattune_core.repair.split_drive`). An Apollo cyber record (or a
+folder of its parts) is imported by :mod:`.apollo.record` the same way.
 """
 
 from __future__ import annotations
@@ -40,7 +41,7 @@ class TopicInfo:
 class LogInfo:
     """What a log holds, before anything is imported from it.
 
-    ``kind`` is ``"lattune"`` or ``"ros2"``; ``roles`` maps each import role
+    ``kind`` is ``"lattune"``, ``"ros2"`` or ``"apollo"``; ``roles`` maps each import role
     (``pose``, ``reference``, ``steering``) to the topic detected for it, or None;
     ``problems`` says, one line each, why a role could not be detected.
     ``counted`` says where the topics and counts come from: the file's
@@ -49,7 +50,7 @@ class LogInfo:
     """
 
     path: str
-    kind: Literal["lattune", "ros2"]
+    kind: Literal["lattune", "ros2", "apollo"]
     topics: tuple[TopicInfo, ...]
     roles: Mapping[str, str | None] = field(default_factory=dict)
     problems: tuple[str, ...] = ()
@@ -77,12 +78,18 @@ def load(
     use_intact: bool = False,
     progress: Callable[[float], None] | None = None,
 ) -> list[DriveLog]:
-    """The drive's segments, from a lattune-layout log or a ROS 2 bag.
+    """The drive's segments, from a lattune-layout log, a ROS 2 bag or an Apollo record.
 
     ``settings`` say how a bag is imported (ignored for a lattune-layout log);
     ``progress`` is told the fraction done, from 0 to 1, while a bag is imported.
     Any refusal is one :class:`DriveLogError` line naming the file.
     """
+    from .apollo.channels import record_files
+
+    if record_files(path) is not None:
+        from .apollo.record import import_record
+
+        return import_record(path, settings, progress=progress)
     if sniff(path) == "ros2":
         from .ros2 import import_bag
 
@@ -106,8 +113,13 @@ def inspect(
     without one (cut off, or written without it) is read whole. The import
     checks the data section either way.
     """
+    from .apollo.channels import record_files
     from .mcap_container import bag_folder_files, scan_log, summary_hint
 
+    if record_files(path) is not None:
+        from .apollo.record import inspect_record
+
+        return inspect_record(path, settings)
     hint = summary_hint(path, limits) if bag_folder_files(path) is None else None
     counted: Literal["summary", "read"]
     if hint is not None:

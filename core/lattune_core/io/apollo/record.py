@@ -1,0 +1,605 @@
+"""Import a drive from an Apollo cyber ``.record``: localization projected onto the planned path.
+
+An Apollo record holds protobuf messages with their ``.proto`` descriptors, one channel
+each; ``cyber_record`` (pure Python, the ``apollo`` extra) reads them. The import takes
+
+- pose: ``/apollo/localization/pose`` (LocalizationEstimate): position, ``pose.heading``
+  (or Apollo's ``QuaternionToHeading`` where it is unset), yaw rate ω from
+  ``angular_velocity_vrf.z`` (else ``angular_velocity.z``), as Apollo's
+  VehicleStateProvider does;
+- reference: ``/apollo/planning`` (ADCTrajectory), receding snapshots of
+  ``trajectory_point`` stitched into one path exactly as a ROS 2 bag's trajectories are
+  (:class:`lattune_core.io.ros2.Stitcher`);
+- steering: ``/apollo/canbus/chassis`` (Chassis): speed v = ``speed_mps`` (the speed
+  Apollo's controller uses), the steering channel ``steer`` = ``steering_percentage``
+  (percent of the steering wheel's single-direction travel, left positive; not radians:
+  the drive's metadata says ``steer_unit = percent``), and ``gear_location`` and
+  ``driving_mode``, which say which stretches the controller drove.
+
+Poses in reverse gear, or while the steering is not Apollo's (``driving_mode`` other than
+COMPLETE_AUTO_DRIVE or AUTO_STEER_ONLY), are cut out with a note: the stretches between
+are imported one by one, each projected onto the reference, resampled, checked and split
+at gaps and standstills by the ROS 2 import's own code (:func:`lattune_core.io.ros2`'s
+drive assembly and :func:`lattune_core.repair.split_drive`), so wrapped headings, gaps
+and poses off the reference are handled as for a bag. The curvature is ω / v.
+Every refusal is one :class:`DriveLogError` line naming the file.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+from array import array
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import asdict, dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from ...drive import DriveLog
+from ...errors import DriveLogError
+from ...repair import enough_to_tune, split_drive
+from ..import_settings import ImportSettings
+from ..mcap_container import file_sha256, shown
+from ..ros2 import Stitcher, Topic, _drive
+from ..validate import build_drive
+from .channels import ROLES, record_files
+
+GEAR_REVERSE = 2  # apollo.canbus.Chassis.GearPosition
+STEERED_BY_APOLLO = {1: "COMPLETE_AUTO_DRIVE", 2: "AUTO_STEER_ONLY"}  # Chassis.DrivingMode
+DRIVING_MODES = {0: "COMPLETE_MANUAL", 3: "AUTO_SPEED_ONLY", 4: "EMERGENCY_MODE"}
+ROLE_OPTION = {"pose": "--pose-topic", "reference": "--reference-topic", "steering": None}
+STEER_UNIT = "percent"
+INSTALL_HINT = "pip install 'lattune[apollo]' (or: pip install cyber_record 'protobuf>=5.29,<6')"
+
+
+def _open(source: str, path: str) -> Any:
+    """cyber_record's Record for ``path``, or one clear refusal (package missing, bad file)."""
+    try:
+        from cyber_record.record import Record
+    except ImportError:
+        raise DriveLogError(
+            f"{source}: an Apollo cyber record; reading it needs the cyber_record package, "
+            f"which is not installed: {INSTALL_HINT}"
+        ) from None
+    where = source if path == source else f"{source}: {os.path.basename(path)}"
+    try:
+        return Record(path)
+    except Exception as exc:
+        raise DriveLogError(
+            f"{where}: not a readable cyber record ({type(exc).__name__}: {_one_line(exc)})"
+        ) from None
+
+
+class _Recording:
+    """The record files of one recording, open, in the order of their headers' begin times.
+
+    One file, or the parts Apollo's recorder split a drive into: read as one stream, so
+    a drive runs on across the parts' boundaries.
+    """
+
+    def __init__(self, source: str, files: Sequence[str]) -> None:
+        self.source = source
+        self.records: list[tuple[str, Any]] = []
+        try:
+            for name in files:
+                self.records.append((name, _open(source, name)))
+        except DriveLogError:
+            self.close()
+            raise
+        self.records.sort(key=lambda part: (part[1].get_start_time(), part[0]))
+
+    def close(self) -> None:
+        for _, record in self.records:
+            record.close()
+
+    def topics(self) -> list[Topic]:
+        """The channels of all parts: name, type, message count summed, from their indexes."""
+        merged: dict[str, Topic] = {}
+        for name, record in self.records:
+            for topic in record_topics(record):
+                seen = merged.get(topic.name)
+                if seen is not None and seen.type != topic.type:
+                    raise DriveLogError(
+                        f"{self.source}: channel {shown(topic.name)} is {seen.type} in one part "
+                        f"and {topic.type} in {os.path.basename(name)}"
+                    )
+                count = topic.count + (seen.count if seen else 0)
+                merged[topic.name] = Topic(topic.name, topic.type, count)
+        return list(merged.values())
+
+    def messages(self, topics: list[str]) -> Iterator[tuple[str, Any, int]]:
+        """The messages on ``topics``, part after part; a damaged part is refused in one line."""
+        for name, record in self.records:
+            where = (
+                self.source if name == self.source else f"{self.source}: {os.path.basename(name)}"
+            )
+            try:
+                yield from record.read_messages(topics)
+            except Exception as exc:
+                raise DriveLogError(
+                    f"{where}: the record is damaged: {type(exc).__name__}: {_one_line(exc)}"
+                ) from None
+
+
+def _sha256(source: str, files: Sequence[str]) -> str:
+    """The file's SHA-256; for a folder, of its parts' names and SHA-256s, as for a bag folder."""
+    if len(files) == 1 and files[0] == source:
+        return file_sha256(source)
+    digest = hashlib.sha256()
+    for name in sorted(files):
+        digest.update(f"{os.path.basename(name)}:{file_sha256(name)}\n".encode())
+    return digest.hexdigest()
+
+
+def _one_line(exc: BaseException, chars: int = 80) -> str:
+    text = " ".join(str(exc).split()) or "no detail"
+    return text[:chars] + ("…" if len(text) > chars else "")
+
+
+def _files(path: str | os.PathLike[str]) -> list[str]:
+    """The record's files; a path that is none is read as one, so its refusal says why."""
+    return record_files(path) or [os.fspath(path)]
+
+
+def record_topics(record: Any) -> list[Topic]:
+    """The record's channels: name, message type and message count, from its index."""
+    return [
+        Topic(cache.name, cache.message_type, int(cache.message_number))
+        for cache in record.get_channel_cache()
+    ]
+
+
+def _listing(topics: Sequence[Topic], named: int = 6) -> str:
+    more = len(topics) - named
+    text = ", ".join(str(t) for t in topics[:named])
+    return (text + (f" and {more} more" if more > 0 else "")) or "no channels"
+
+
+@dataclass(frozen=True)
+class Roles:
+    """The channel chosen for each role (None: none), why a role has none, and which were
+    chosen by their type rather than named by the user."""
+
+    topics: dict[str, Topic | None]
+    problems: dict[str, str]
+    detected: tuple[str, ...]
+
+
+def detect_roles(source: str, topics: Sequence[Topic], settings: ImportSettings) -> Roles:
+    """Pose, reference and steering (chassis) channels: as named in ``settings``, else by type.
+
+    Of several channels of a role's type, Apollo's own topic is taken; without it, several
+    are ambiguous. The pose and the reference are required; the chassis is not.
+    """
+    named = {
+        "pose": settings.pose_topic,
+        "reference": settings.reference_topic,
+        "steering": settings.steering_topic,
+    }
+    by_name = {t.name: t for t in topics}
+    chosen: dict[str, Topic | None] = {}
+    problems: dict[str, str] = {}
+    detected = []
+    for role, (standard, kind) in ROLES.items():
+        option = ROLE_OPTION[role] or f"[import] {role}_topic"
+        name = named[role]
+        chosen[role] = None
+        if name:
+            topic = by_name.get(name)
+            if topic is None:
+                problems[role] = (
+                    f"{source}: {option} {shown(name)}: no such channel (it has {_listing(topics)})"
+                )
+            elif topic.type != kind:
+                problems[role] = (
+                    f"{source}: {option} {shown(name)}: its type {shown(topic.type)} is not {kind}"
+                )
+            else:
+                chosen[role] = topic
+            continue
+        candidates = [t for t in topics if t.type == kind]
+        standard_ones = [t for t in candidates if t.name == standard]
+        if standard_ones:
+            candidates = standard_ones
+        if len(candidates) > 1:
+            problems[role] = (
+                f"{source}: {len(candidates)} {role} channels of type {kind}: "
+                + ", ".join(str(t) for t in candidates)
+                + f"; pick one with {option} T"
+            )
+        elif candidates:
+            chosen[role] = candidates[0]
+            detected.append(role)
+    for role, what in (("pose", "localization"), ("reference", "planning")):
+        if chosen[role] is None and role not in problems:
+            standard, kind = ROLES[role]
+            problems[role] = (
+                f"{source}: no {what}: looked for {kind} (Apollo's {standard}); "
+                f"the record has {_listing(topics)}"
+            )
+    return Roles(chosen, problems, tuple(detected))
+
+
+# --------------------------------------------------------------------------- decoded columns
+
+
+class _Poses:
+    """Localization as packed columns: log time, stamp, x, y, heading, forward speed, yaw rate.
+
+    The shape :func:`lattune_core.io.ros2._drive` takes (``arrays()``, ``frame``, ``len``).
+    """
+
+    def __init__(self) -> None:
+        self.log_ns = array("q")
+        self.stamp_ns = array("q")
+        self.columns = tuple(array("d") for _ in range(5))  # x, y, heading, v, yaw rate
+        self.frame: str | None = None
+
+    def __len__(self) -> int:
+        return len(self.log_ns)
+
+    def add(self, log_ns: int, msg: Any) -> None:
+        if self.frame is None:
+            self.frame = msg.header.frame_id
+        pose = msg.pose
+        if pose.HasField("heading"):
+            heading = pose.heading
+        else:
+            q = pose.orientation
+            heading = quaternion_to_heading(q.qw, q.qx, q.qy, q.qz)
+        w = (pose.angular_velocity_vrf if pose.HasField("angular_velocity_vrf") else
+             pose.angular_velocity).z  # fmt: skip
+        v = pose.linear_velocity.x * math.cos(heading) + pose.linear_velocity.y * math.sin(heading)
+        self.log_ns.append(log_ns)
+        self.stamp_ns.append(_stamp_ns(msg, log_ns))
+        for column, value in zip(
+            self.columns, (pose.position.x, pose.position.y, heading, v, w), strict=True
+        ):
+            column.append(value)
+
+    def latest(self) -> tuple[float, float] | None:
+        return (self.columns[0][-1], self.columns[1][-1]) if self.log_ns else None
+
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        """log_ns and stamps (int64 ns), then the five columns (float64), by log time."""
+        log_ns = np.frombuffer(self.log_ns, dtype=np.int64)
+        order = np.argsort(log_ns, kind="stable")
+        stamp_ns = np.frombuffer(self.stamp_ns, dtype=np.int64)[order]
+        columns = (np.frombuffer(c, dtype=np.float64)[order] for c in self.columns)
+        return (log_ns[order], stamp_ns, *columns)
+
+
+@dataclass
+class _Run:
+    """One stretch of poses (the shape ros2's drive assembly takes), with its steering rows."""
+
+    log_ns: np.ndarray
+    stamp_ns: np.ndarray
+    columns: tuple[np.ndarray, ...]
+    frame: str | None
+
+    def __len__(self) -> int:
+        return len(self.log_ns)
+
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        return (self.log_ns, self.stamp_ns, *self.columns)
+
+
+@dataclass
+class _SteeringRows:
+    rows: list[tuple[int, int, float]]
+
+
+def quaternion_to_heading(qw: float, qx: float, qy: float, qz: float) -> float:
+    """Apollo's ``QuaternionToHeading``: the ZXY Euler yaw + π/2, wrapped to [−π, π).
+
+    Apollo's vehicle frame is right-forward-up, so a yaw of 0 points north and a heading
+    of 0 east.
+    """
+    yaw = math.atan2(2.0 * (qw * qz - qx * qy), 2.0 * (qw * qw + qy * qy) - 1.0)
+    return (yaw + math.pi / 2 + math.pi) % (2 * math.pi) - math.pi
+
+
+def _stamp_ns(msg: Any, log_ns: int) -> int:
+    """header.timestamp_sec in ns (0 when unset; the drive assembly then times by log time)."""
+    stamp = msg.header.timestamp_sec
+    return round(stamp * 1e9) if stamp > 0 and math.isfinite(stamp) else 0
+
+
+class _Chassis:
+    """Chassis reports: log time, stamp, speed_mps, steering_percentage, gear, driving mode."""
+
+    def __init__(self) -> None:
+        self.log_ns = array("q")
+        self.stamp_ns = array("q")
+        self.speed = array("d")
+        self.steer = array("d")
+        self.gear = array("q")
+        self.mode = array("q")
+
+    def __len__(self) -> int:
+        return len(self.log_ns)
+
+    def add(self, log_ns: int, msg: Any) -> None:
+        self.log_ns.append(log_ns)
+        self.stamp_ns.append(_stamp_ns(msg, log_ns))
+        self.speed.append(msg.speed_mps)
+        self.steer.append(msg.steering_percentage)
+        self.gear.append(msg.gear_location)
+        self.mode.append(msg.driving_mode)
+
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        """log_ns, stamps, speed, steering %, gear, mode, by log time."""
+        log_ns = np.frombuffer(self.log_ns, dtype=np.int64)
+        order = np.argsort(log_ns, kind="stable")
+        out = [log_ns, np.frombuffer(self.stamp_ns, dtype=np.int64)]
+        out += [np.frombuffer(c, dtype=np.float64) for c in (self.speed, self.steer)]
+        out += [np.frombuffer(c, dtype=np.int64) for c in (self.gear, self.mode)]
+        return tuple(column[order] for column in out)
+
+
+class _Planning:
+    """ADCTrajectory snapshots stitched into one path as they arrive (ros2's Stitcher)."""
+
+    def __init__(self, poses: _Poses) -> None:
+        self.poses = poses
+        self.stitcher = Stitcher()
+        self.reverse = 0
+
+    def add(self, log_ns: int, msg: Any) -> None:
+        if msg.gear == GEAR_REVERSE:
+            self.reverse += 1  # a plan backwards would fold the path back on itself
+            return
+        items = msg.trajectory_point
+        n = len(items)
+        points = np.empty((n, 2))
+        points[:, 0] = np.fromiter((p.path_point.x for p in items), np.float64, n)
+        points[:, 1] = np.fromiter((p.path_point.y for p in items), np.float64, n)
+        self.stitcher.add(points, self.poses.latest())
+
+
+# --------------------------------------------------------------------------- the import
+
+
+def inspect_record(path: str | os.PathLike[str], settings: ImportSettings | None = None) -> Any:
+    """What an Apollo record holds (channels, types, counts) and the roles detected: a LogInfo."""
+    from ..load import LogInfo, TopicInfo
+
+    source = str(path)
+    recording = _Recording(source, _files(path))
+    try:
+        topics = recording.topics()
+    finally:
+        recording.close()
+    roles = detect_roles(source, topics, settings or ImportSettings())
+    return LogInfo(
+        source,
+        "apollo",
+        tuple(TopicInfo(t.name, t.type, "protobuf", t.count) for t in topics),
+        {role: topic.name if topic else None for role, topic in roles.topics.items()},
+        tuple(roles.problems.values()),
+        "summary",
+    )
+
+
+def import_record(
+    path: str | os.PathLike[str],
+    settings: ImportSettings | None = None,
+    *,
+    progress: Callable[[float], None] | None = None,
+) -> list[DriveLog]:
+    """The record's drive as segments: the stretches Apollo steered forward, each split at gaps
+    and standstills as any log is."""
+    return [
+        piece for drive in import_drives(path, settings, progress=progress)
+        for piece in split_drive(drive)[0]
+    ]  # fmt: skip
+
+
+def import_drives(
+    path: str | os.PathLike[str],
+    settings: ImportSettings | None = None,
+    *,
+    progress: Callable[[float], None] | None = None,
+) -> list[DriveLog]:
+    """The record's stretches driven forward by Apollo, each a validated DriveLog, not yet split."""
+    settings = settings or ImportSettings()
+    source = str(path)
+    if settings.curvature == "steering":
+        raise DriveLogError(
+            f"{source}: curvature from steering needs a steering angle; Apollo's chassis reports "
+            "steering_percentage: import with curvature = yaw_rate"
+        )
+    files = _files(path)
+    sha256 = _sha256(source, files)
+    recording = _Recording(source, files)
+    try:
+        topics = recording.topics()
+        roles = detect_roles(source, topics, settings)
+        for role in ("pose", "reference", "steering"):
+            if role in roles.problems:
+                raise DriveLogError(roles.problems[role])
+        poses, chassis = _Poses(), _Chassis()
+        planning = _Planning(poses)
+        sinks: dict[str, Callable[[int, Any], None]] = {}
+        for role, sink in (("pose", poses), ("reference", planning), ("steering", chassis)):
+            topic = roles.topics[role]
+            if topic is not None:
+                sinks[topic.name] = sink.add
+        total = max(1, sum(t.count for t in topics if t.name in sinks))
+        for k, (topic, msg, t) in enumerate(recording.messages(list(sinks))):
+            if msg is None:
+                raise DriveLogError(f"{source}: channel {shown(topic)} has no message descriptor")
+            sinks[topic](int(t), msg)
+            if progress is not None and k % 1000 == 0:
+                progress(0.8 * k / total)
+    finally:
+        recording.close()
+    if progress is not None:
+        progress(0.8)
+    notes = [
+        f"{source}: {role}: {roles.topics[role]}, detected by its type" for role in roles.detected
+    ]
+    if len(poses) < 2:
+        raise DriveLogError(
+            f"{source}: localization has {len(poses)} message(s); a drive needs at least 2"
+        )
+    reference = planning.stitcher.path()
+    if planning.reverse:
+        notes.append(
+            f"{source}: reference: {planning.reverse} snapshot(s) in reverse gear left out"
+        )
+    if len(reference) < 2:
+        raise DriveLogError(
+            f"{source}: planning gives {len(reference)} forward path point(s) "
+            f"({planning.stitcher.snapshots} snapshot(s), {planning.reverse} in reverse); "
+            "a reference needs at least 2"
+        )
+    if planning.stitcher.snapshots > 1:
+        notes.append(
+            f"{source}: reference: {planning.stitcher.snapshots} snapshots stitched into one path"
+        )
+    runs, steering, cut_notes = _stretches(source, poses, chassis, notes)
+    metadata = {
+        "imported_from": source,
+        "imported_sha256": sha256,
+        "importer": "lattune_core.io.apollo.record",
+        "import_pose_topic": str(roles.topics["pose"]),
+        "import_reference": str(roles.topics["reference"]),
+        "import_rate_hz": repr(float(settings.rate_hz)),
+        "import_settings": json.dumps(asdict(settings), sort_keys=True),
+    }
+    if roles.topics["steering"] is not None:
+        metadata["import_steering_topic"] = str(roles.topics["steering"])
+        metadata["steer_unit"] = STEER_UNIT
+    drives = []
+    failures = []
+    for k, run in enumerate(runs):
+        try:
+            assembled = _drive(
+                source, settings, run, steering, reference, "the planning's", [*notes, *cut_notes]
+            )
+        except DriveLogError as bad:
+            if len(runs) == 1:
+                raise
+            failures.append(str(bad))
+            continue
+        if not enough_to_tune(
+            (assembled["log_ns"] - assembled["log_ns"][0]) / 1e9
+        ):  # a sliver between cuts
+            failures.append(f"{source}: stretch {k + 1} of {len(runs)} is too short to tune on")
+            continue
+        drives.append(
+            build_drive(
+                source,
+                assembled["log_ns"],
+                assembled["columns"],
+                [assembled["reference"]],
+                np.zeros(len(assembled["log_ns"]), dtype=np.int64),
+                {
+                    **metadata,
+                    "import_time": assembled["time_base"],
+                    "import_farthest_m": repr(assembled["farthest"]),
+                },
+                tuple(assembled["notes"]),
+                sha256=sha256,
+                steer=assembled["steer"],
+            )
+        )
+    if not drives:
+        raise DriveLogError(
+            failures[0]
+            if len(failures) == 1
+            else f"{source}: no stretch of the record can be tuned on: {'; '.join(failures[:3])}"
+        )
+    if failures:
+        drives = [
+            replace(d, notes=(*d.notes, *(f"left out: {f}" for f in failures))) for d in drives
+        ]
+    if progress is not None:
+        progress(1.0)
+    return drives
+
+
+def _stretches(
+    source: str, poses: _Poses, chassis: _Chassis, notes: list[str]
+) -> tuple[list[_Run], _SteeringRows | None, list[str]]:
+    """The runs of poses Apollo steered forward, the steering rows, and the notes of the cuts.
+
+    Each pose takes the gear and driving mode of the latest chassis report at or before it
+    (the first report's before that); the speed is ``speed_mps`` interpolated at the pose.
+    Without a chassis channel every pose is kept, its speed from the localization.
+    """
+    log_ns, stamp_ns, x, y, heading, v, w = poses.arrays()
+    t0 = log_ns[0]
+    keep = np.ones(len(log_ns), dtype=bool)
+    cut_notes: list[str] = []
+    steering = None
+    if len(chassis) == 0:
+        notes.append(
+            f"{source}: no chassis reports: speed from the localization's velocity; gear and "
+            "driving mode unknown (taken as forward, driven by Apollo); no steering channel"
+        )
+    else:
+        c_ns, c_stamp, speed, percent, gear, mode = chassis.arrays()
+        at = np.clip(np.searchsorted(c_ns, log_ns, side="right") - 1, 0, len(c_ns) - 1)
+        reverse = gear[at] == GEAR_REVERSE
+        by_hand = ~np.isin(mode[at], list(STEERED_BY_APOLLO)) & ~reverse
+        for mask, what in (
+            (reverse, "in reverse gear (the controller is ported for forward gear)"),
+            (by_hand, "not steered by Apollo (driving_mode " + _modes(mode[at][by_hand]) + ")"),
+        ):
+            if mask.any():
+                first, last = (log_ns[np.flatnonzero(mask)[[0, -1]]] - t0) / 1e9
+                cut_notes.append(
+                    f"{source}: {np.count_nonzero(mask)} of {len(mask)} poses {what}, t = "
+                    f"{first:.3f}…{last:.3f} s, in {_runs(mask)} stretch(es): cut out"
+                )
+        keep = ~(reverse | by_hand)
+        if not keep.any():
+            only = "reverse gear" if reverse.all() else "reverse gear or not steered by Apollo"
+            if not reverse.any():
+                only = "stretches not steered by Apollo (driving_mode " + _modes(mode[at]) + ")"
+            raise DriveLogError(
+                f"{source}: the record is in {only} only: nothing Apollo's lateral controller "
+                "drove forward to tune on"
+            )
+        good = np.isfinite(speed)
+        if good.any():
+            v = np.interp(
+                (log_ns - t0).astype(np.float64), (c_ns[good] - t0).astype(np.float64), speed[good]
+            )
+        else:
+            notes.append(f"{source}: chassis speed_mps unset: speed from the localization")
+        fine = np.isfinite(percent)
+        if fine.any():
+            steering = _SteeringRows(
+                [
+                    (int(a), int(b), float(p))
+                    for a, b, p in zip(c_ns[fine], c_stamp[fine], percent[fine], strict=True)
+                ]
+            )
+    columns = (x, y, heading, v, w)
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], keep.view(np.int8), [0]])))
+    runs = [
+        _Run(log_ns[a:b], stamp_ns[a:b], tuple(c[a:b] for c in columns), poses.frame)
+        for a, b in zip(edges[::2], edges[1::2], strict=True)
+        if b - a >= 2
+    ]
+    if not runs:
+        raise DriveLogError(
+            f"{source}: no two poses in a row are driven forward by Apollo: nothing to tune on"
+        )
+    return runs, steering, cut_notes
+
+
+def _runs(mask: np.ndarray) -> int:
+    return int(np.count_nonzero(np.diff(np.concatenate([[0], mask.view(np.int8)])) == 1))
+
+
+def _modes(modes: np.ndarray) -> str:
+    names = [DRIVING_MODES.get(int(m), str(int(m))) for m in np.unique(modes)]
+    return ", ".join(names)
