@@ -15,7 +15,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lattune_core.errors import DriveLogError
+from lattune_core.components.apollo_lqr.pbtxt import (
+    ControlConf,
+    LatControllerConf,
+    lateral_conf,
+    read_control_conf,
+    read_vehicle_param,
+    write_control_conf,
+)
+from lattune_core.errors import ConfigError, DriveLogError
 from lattune_core.io.apollo.channels import is_cyber_record, record_files
 from lattune_core.io.apollo.proto.modules.common_msgs.chassis_msgs import chassis_pb2
 from lattune_core.io.apollo.record_writer import (
@@ -310,3 +318,184 @@ def test_a_damaged_chunk_is_refused(record: Path, tmp_path: Path) -> None:
     damaged = tmp_path / "damaged.record"
     damaged.write_bytes(bytes(data))
     _refusal(damaged, "the record is damaged")
+
+
+# --------------------------------------------------------------------------- confs in and out
+
+
+@pytest.fixture(scope="module")
+def apollo(shared_data: Path) -> Path:
+    return shared_data / "apollo"
+
+
+@pytest.fixture(scope="module")
+def shipped(apollo: Path) -> Path:
+    return apollo / "control_conf.pb.txt"
+
+
+def _lateral_section(text: str) -> str:
+    """The text inside ``lat_controller_conf { … }``, one level less indented: the section alone."""
+    start = text.index("lat_controller_conf {\n") + len("lat_controller_conf {\n")
+    body = text[start : text.index("\n}\n", start) + 1]
+    return "".join(line.removeprefix("  ") for line in body.splitlines(keepends=True))
+
+
+def _schedule(gain) -> list[tuple[float, float]]:
+    return [(point.speed, point.ratio) for point in gain.scheduler]
+
+
+def test_the_shipped_confs_read_as_apollos_messages(apollo: Path, shipped: Path) -> None:
+    conf = read_control_conf(shipped)
+    assert isinstance(conf, ControlConf)
+    lat = lateral_conf(conf)
+    assert list(lat.matrix_q) == [0.05, 0.0, 1.0, 0.0]
+    assert (lat.ts, lat.cf, lat.mass_fl, lat.max_iteration, lat.eps) == (
+        0.01, 155494.663, 520, 150, 0.01
+    )  # fmt: skip
+    assert _schedule(lat.lat_err_gain_scheduler) == [
+        (4.0, 1.0), (8.0, 0.6), (12.0, 0.2), (20.0, 0.1), (25.0, 0.05)
+    ]  # fmt: skip
+    assert _schedule(lat.heading_err_gain_scheduler) == [
+        (4.0, 1.0), (8.0, 0.6), (12.0, 0.4), (20.0, 0.2), (25.0, 0.1)
+    ]  # fmt: skip
+    assert conf.minimum_speed_protection == 0.1 and conf.enable_gain_scheduler
+    tests_conf = lateral_conf(read_control_conf(apollo / "testdata/conf/control_conf.pb.txt"))
+    assert list(tests_conf.matrix_q) == [0.005, 0.0, 1.0, 0.0]
+    assert tests_conf.max_iteration == 100 and tests_conf.enable_steer_mrac_control
+    vehicle = read_vehicle_param(apollo / "vehicle_param.pb.txt")
+    assert (vehicle.wheel_base, vehicle.steer_ratio, vehicle.max_steer_angle) == (
+        2.8448, 16.0, 8.20304748437
+    )  # fmt: skip
+    assert vehicle.steering_latency_param.dead_time == pytest.approx(0.1)
+    assert vehicle.steering_latency_param.rise_time == pytest.approx(0.17)
+
+
+def test_the_lateral_section_alone_reads_as_itself(shipped: Path, tmp_path: Path) -> None:
+    alone = tmp_path / "lat_controller_conf.pb.txt"
+    alone.write_text(_lateral_section(shipped.read_text()))
+    conf = read_control_conf(alone)
+    assert isinstance(conf, LatControllerConf)
+    assert conf == read_control_conf(shipped).lat_controller_conf
+
+
+def test_a_conf_written_back_unchanged_is_the_template(
+    apollo: Path, shipped: Path, tmp_path: Path
+) -> None:
+    """Same fields, order and values: the text after the provenance is the template's."""
+    alone = tmp_path / "lat.pb.txt"
+    alone.write_text(_lateral_section(shipped.read_text()))
+    provenance = {"written by": "lattune 0.1.0", "drive": "a.record\nsha256 0123"}
+    for k, template in enumerate((shipped, apollo / "testdata/conf/control_conf.pb.txt", alone)):
+        target = write_control_conf(tmp_path / f"out{k}.pb.txt", template, {}, provenance)
+        text = target.read_text()
+        head = "# written by: lattune 0.1.0\n# drive: a.record sha256 0123\n"
+        assert text == head + template.read_text()
+        assert read_control_conf(target) == read_control_conf(template)
+
+
+def test_only_the_named_values_change(shipped: Path, tmp_path: Path) -> None:
+    values = {
+        "matrix_q[0]": 0.08,
+        "matrix_q[2]": 1.3,
+        "lat_err_gain_scheduler.scheduler[2].ratio": 0.25,
+        "heading_err_gain_scheduler.scheduler[4].ratio": 0.1,  # as it is: no change
+        "cf": 150_000,
+    }
+    target = write_control_conf(tmp_path / "tuned.pb.txt", shipped, values, {"tuner": "lm"})
+    expected = read_control_conf(shipped)
+    lat = expected.lat_controller_conf
+    lat.matrix_q[0], lat.matrix_q[2], lat.cf = 0.08, 1.3, 150_000.0
+    lat.lat_err_gain_scheduler.scheduler[2].ratio = 0.25
+    assert read_control_conf(target) == expected
+    before = shipped.read_text().splitlines()
+    after = target.read_text().splitlines()
+    assert after[0] == "# tuner: lm"
+    changed = [(a, b) for a, b in zip(before, after[1:], strict=True) if a != b]
+    assert changed == [
+        ("  cf: 155494.663", "  cf: 150000.0  # lattune: was 155494.663"),
+        ("  matrix_q: 0.05", "  matrix_q: 0.08  # lattune: was 0.05"),
+        ("  matrix_q: 1.0", "  matrix_q: 1.3  # lattune: was 1.0"),
+        ("      ratio: 0.2", "      ratio: 0.25  # lattune: was 0.2"),
+    ]
+
+
+def test_a_list_sets_a_repeated_field_and_an_unset_field_is_added(
+    apollo: Path, tmp_path: Path
+) -> None:
+    """Apollo's test conf has no look-ahead stations: the one named goes at its section's end."""
+    template = apollo / "testdata/conf/control_conf.pb.txt"
+    values = {"matrix_q": [0.01, 0.0, 2.0, 0.0], "lookahead_station": 1.5}
+    target = write_control_conf(tmp_path / "tuned.pb.txt", template, values, {})
+    expected = read_control_conf(template)
+    expected.lat_controller_conf.matrix_q[:] = [0.01, 0.0, 2.0, 0.0]
+    expected.lat_controller_conf.lookahead_station = 1.5
+    assert read_control_conf(target) == expected
+    assert "  }\n  lookahead_station: 1.5\n}\nlon_controller_conf {" in target.read_text()
+
+
+def _refused(write, match: str, folder: Path) -> None:
+    before = _listing(folder)
+    with pytest.raises(ConfigError, match=match) as caught:
+        write()
+    assert "\n" not in str(caught.value)
+    assert _listing(folder) == before  # nothing written
+
+
+def test_a_conf_without_the_lateral_section_is_refused(shipped: Path, tmp_path: Path) -> None:
+    text = shipped.read_text()
+    start = text.index("lat_controller_conf {\n")
+    cut = text[:start] + text[text.index("\n}\n", start) + 3 :]
+    bare = tmp_path / "no_lat.pb.txt"
+    bare.write_text(cut)
+    _refused(lambda: read_control_conf(bare), "no lat_controller_conf section", tmp_path)
+    _refused(
+        lambda: write_control_conf(tmp_path / "out.pb.txt", bare, {"cf": 1.0}, {}),
+        "no lat_controller_conf section",
+        tmp_path,
+    )
+
+
+def test_a_conf_field_of_the_wrong_type_is_refused(shipped: Path, tmp_path: Path) -> None:
+    text = shipped.read_text().replace("  max_iteration: 150\n", "  max_iteration: 150.5\n")
+    bad = tmp_path / "bad.pb.txt"
+    bad.write_text(text)
+    line = text.splitlines().index("  max_iteration: 150.5") + 1
+    _refused(
+        lambda: read_control_conf(bad),
+        rf"bad.pb.txt: line {line} \('max_iteration: 150.5'\): Couldn't parse integer: 150.5 "
+        r"\(read as Apollo's apollo.control.ControlConf\)",
+        tmp_path,
+    )
+
+
+@pytest.mark.parametrize(
+    ("values", "match"),
+    [
+        ({"mass_fl": 520.5}, "mass_fl: mass_fl takes an integer, not 520.5"),
+        ({"matrix_q[0]": "high"}, "matrix_q takes a number, not 'high'"),
+        ({"matrix_q[0]": math.nan}, "matrix_q takes a number, not nan"),
+        ({"matrix_q[4]": 1.0}, r"has 4 matrix_q entries here, \[0\] to \[3\]"),
+        ({"matrix_q": [1.0, 2.0]}, "has 4 entries, 2 given"),
+        ({"matrix_q": [1.0] * 4, "matrix_q[1]": 2.0}, "named twice"),
+        ({"matrix_r": 1.0}, "has no field 'matrix_r'"),
+        ({"lat_err_gain_scheduler": 1.0}, "is a message: name a number inside it"),
+        ({"lat_err_gain_scheduler.scheduler.ratio": 1.0}, r"say which, scheduler\[k\]"),
+        ({"cf[0]": 1.0}, r"cf is not repeated, so takes no \[index\]"),
+        ({"enable_look_ahead_back_control": 1}, "takes true or false, not 1"),
+    ],
+)
+def test_a_bad_value_writes_nothing(
+    shipped: Path, tmp_path: Path, values: dict, match: str
+) -> None:
+    _refused(
+        lambda: write_control_conf(tmp_path / "out.pb.txt", shipped, values, {}), match, tmp_path
+    )
+
+
+def test_an_existing_file_is_kept_unless_overwritten(shipped: Path, tmp_path: Path) -> None:
+    target = tmp_path / "out.pb.txt"
+    target.write_text("mine\n")
+    _refused(lambda: write_control_conf(target, shipped, {}, {}), "exists already", tmp_path)
+    assert target.read_text() == "mine\n"
+    write_control_conf(target, shipped, {"cf": 1.0}, {}, overwrite=True)
+    assert lateral_conf(read_control_conf(target)).cf == 1.0
