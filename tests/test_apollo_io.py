@@ -305,10 +305,22 @@ def test_cyber_record_missing_is_one_clear_message(
     assert "pip install 'lattune[apollo]'" in message
 
 
-def test_a_cut_off_record_is_refused(record: Path, tmp_path: Path) -> None:
+def test_a_cut_off_record_imports_its_complete_chunks(record: Path, tmp_path: Path) -> None:
+    """A recording cut off has no index (written last): its complete 20 s chunks are read."""
     cut = tmp_path / "cut.record"
-    cut.write_bytes(record.read_bytes()[: record.stat().st_size // 2])
-    _refusal(cut, "not a readable cyber record")
+    cut.write_bytes(record.read_bytes()[: record.stat().st_size * 3 // 4])
+    pieces = load(cut, settings=AT_100_HZ)
+    assert len(pieces) == 1
+    assert 19.5 < pieces[0].t[-1] <= 20.0  # the first chunk of two, complete
+    assert "its index is unreadable" in "\n".join(pieces[0].notes)
+
+
+def test_a_record_head_on_other_bytes_is_refused(record: Path, tmp_path: Path) -> None:
+    fake = tmp_path / "fake.record"
+    noise = np.random.default_rng(27).integers(0, 256, 100_000, dtype=np.uint8).tobytes()
+    fake.write_bytes(record.read_bytes()[: 16 + 2048] + noise)
+    assert is_cyber_record(fake)
+    _refusal(fake, "not a readable cyber record")
 
 
 def test_a_damaged_chunk_is_refused(record: Path, tmp_path: Path) -> None:

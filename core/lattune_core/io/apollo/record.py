@@ -27,8 +27,10 @@ Every refusal is one :class:`DriveLogError` line naming the file.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
+import logging
 import math
 import os
 from array import array
@@ -55,8 +57,23 @@ STEER_UNIT = "percent"
 INSTALL_HINT = "pip install 'lattune[apollo]' (or: pip install cyber_record 'protobuf>=5.29,<6')"
 
 
-def _open(source: str, path: str) -> Any:
-    """cyber_record's Record for ``path``, or one clear refusal (package missing, bad file)."""
+@dataclass(frozen=True)
+class _Part:
+    """One record file, open; ``unindexed`` says why its index is unreadable (then it is
+    read section by section, as a recording cut off before its index was written)."""
+
+    name: str
+    where: str
+    record: Any
+    unindexed: str | None
+
+
+def _open(source: str, path: str) -> _Part:
+    """cyber_record's Record for ``path``, or one clear refusal (package missing, bad file).
+
+    A record whose index cannot be read (the recorder writes it last, so a recording cut
+    off has none) is opened for a read section by section, up to the last complete one.
+    """
     try:
         from cyber_record.record import Record
     except ImportError:
@@ -66,11 +83,28 @@ def _open(source: str, path: str) -> Any:
         ) from None
     where = source if path == source else f"{source}: {os.path.basename(path)}"
     try:
-        return Record(path)
+        return _Part(path, where, Record(path), None)
     except Exception as exc:
-        raise DriveLogError(
-            f"{where}: not a readable cyber record ({type(exc).__name__}: {_one_line(exc)})"
-        ) from None
+        reason = f"{type(exc).__name__}: {_one_line(exc)}"
+    try:
+        with _quiet():  # cyber_record logs the fallback on the root logger; the note says it
+            record = Record(path, allow_unindexed=True)
+    except Exception:
+        record = None
+    if record is None or not record.get_channel_cache():
+        raise DriveLogError(f"{where}: not a readable cyber record ({reason})")
+    return _Part(path, where, record, reason)
+
+
+@contextlib.contextmanager
+def _quiet() -> Iterator[None]:
+    """Python's logging below ERROR off for the while, then as it was."""
+    before = logging.root.manager.disable
+    logging.disable(logging.WARNING)
+    try:
+        yield
+    finally:
+        logging.disable(before)
 
 
 class _Recording:
@@ -82,29 +116,38 @@ class _Recording:
 
     def __init__(self, source: str, files: Sequence[str]) -> None:
         self.source = source
-        self.records: list[tuple[str, Any]] = []
+        self.parts: list[_Part] = []
         try:
             for name in files:
-                self.records.append((name, _open(source, name)))
+                self.parts.append(_open(source, name))
         except DriveLogError:
             self.close()
             raise
-        self.records.sort(key=lambda part: (part[1].get_start_time(), part[0]))
+        self.parts.sort(key=lambda part: (part.record.get_start_time(), part.name))
 
     def close(self) -> None:
-        for _, record in self.records:
-            record.close()
+        for part in self.parts:
+            part.record.close()
+
+    def notes(self) -> list[str]:
+        return [
+            f"{part.where}: its index is unreadable ({part.unindexed}; cut off while "
+            "recording?): read section by section, the complete chunks before the end"
+            for part in self.parts
+            if part.unindexed is not None
+        ]
 
     def topics(self) -> list[Topic]:
-        """The channels of all parts: name, type, message count summed, from their indexes."""
+        """The channels of all parts: name, type, message count summed, from their indexes
+        (0 from a part without one)."""
         merged: dict[str, Topic] = {}
-        for name, record in self.records:
-            for topic in record_topics(record):
+        for part in self.parts:
+            for topic in record_topics(part.record):
                 seen = merged.get(topic.name)
                 if seen is not None and seen.type != topic.type:
                     raise DriveLogError(
                         f"{self.source}: channel {shown(topic.name)} is {seen.type} in one part "
-                        f"and {topic.type} in {os.path.basename(name)}"
+                        f"and {topic.type} in {os.path.basename(part.name)}"
                     )
                 count = topic.count + (seen.count if seen else 0)
                 merged[topic.name] = Topic(topic.name, topic.type, count)
@@ -112,15 +155,18 @@ class _Recording:
 
     def messages(self, topics: list[str]) -> Iterator[tuple[str, Any, int]]:
         """The messages on ``topics``, part after part; a damaged part is refused in one line."""
-        for name, record in self.records:
-            where = (
-                self.source if name == self.source else f"{self.source}: {os.path.basename(name)}"
+        for part in self.parts:
+            record = part.record
+            read = (
+                record.read_messages
+                if part.unindexed is None
+                else record.read_messages_section_scan
             )
             try:
-                yield from record.read_messages(topics)
+                yield from read(topics)
             except Exception as exc:
                 raise DriveLogError(
-                    f"{where}: the record is damaged: {type(exc).__name__}: {_one_line(exc)}"
+                    f"{part.where}: the record is damaged: {type(exc).__name__}: {_one_line(exc)}"
                 ) from None
 
 
@@ -435,12 +481,13 @@ def import_drives(
                 raise DriveLogError(f"{source}: channel {shown(topic)} has no message descriptor")
             sinks[topic](int(t), msg)
             if progress is not None and k % 1000 == 0:
-                progress(0.8 * k / total)
+                progress(min(0.8, 0.8 * k / total))  # a part without an index counts 0
     finally:
         recording.close()
     if progress is not None:
         progress(0.8)
-    notes = [
+    notes = recording.notes()
+    notes += [
         f"{source}: {role}: {roles.topics[role]}, detected by its type" for role in roles.detected
     ]
     if len(poses) < 2:
