@@ -129,6 +129,8 @@ def test_a_record_imports_as_the_drive_written(drive: Drive, imported) -> None:
     assert got.metadata["importer"] == "lattune_core.io.apollo.record"
     assert got.metadata["steer_unit"] == "percent"
     assert got.metadata["import_time"] == "header.stamp"
+    assert got.metadata["chassis_gear"] == "GEAR_DRIVE"
+    assert got.metadata["chassis_driving_mode"] == "COMPLETE_AUTO_DRIVE"
     assert len(got.t) > 0.95 * len(drive.t)  # every pose along the reference, at 100 Hz
     assert np.allclose(got.d, drive.at(got.t, got.start_time_ns, drive.offset), atol=5e-3)
     assert np.allclose(got.v, drive.at(got.t, got.start_time_ns, drive.speed), atol=1e-4)
@@ -191,6 +193,7 @@ def test_manual_and_reverse_stretches_are_cut_with_a_note(drive: Drive, tmp_path
     gear = np.full(len(drive.t), Chassis.GEAR_DRIVE)
     mode[(drive.t >= 10.0) & (drive.t < 15.0)] = Chassis.COMPLETE_MANUAL
     gear[(drive.t >= 25.0) & (drive.t < 28.0)] = Chassis.GEAR_REVERSE
+    mode[drive.t >= 35.0] = Chassis.AUTO_STEER_ONLY  # Apollo steers: kept
     path = drive.write(tmp_path / "cuts.record", driving_mode=mode, gear=gear)
     pieces = load(path, settings=AT_100_HZ)
     assert len(pieces) == 3
@@ -199,6 +202,8 @@ def test_manual_and_reverse_stretches_are_cut_with_a_note(drive: Drive, tmp_path
     assert starts[0] < 1.0 and 9.9 < ends[0] < 10.0
     assert 15.0 <= starts[1] < 15.1 and 24.9 < ends[1] < 25.0
     assert 28.0 <= starts[2] < 28.1
+    assert pieces[1].metadata["chassis_driving_mode"] == "COMPLETE_AUTO_DRIVE"
+    assert pieces[2].metadata["chassis_driving_mode"] == "COMPLETE_AUTO_DRIVE, AUTO_STEER_ONLY"
     notes = "\n".join(pieces[0].notes)
     assert "500 of 4000 poses not steered by Apollo (driving_mode COMPLETE_MANUAL)" in notes
     assert "300 of 4000 poses in reverse gear" in notes

@@ -22,6 +22,8 @@ are imported one by one, each projected onto the reference, resampled, checked a
 at gaps and standstills by the ROS 2 import's own code (:func:`lattune_core.io.ros2`'s
 drive assembly and :func:`lattune_core.repair.split_drive`), so wrapped headings, gaps
 and poses off the reference are handled as for a bag. The curvature is ω / v.
+A folder of the parts Apollo's recorder split a drive into is read as one stream, and a
+record cut off before its index (written last) gives its complete chunks, with a note.
 Every refusal is one :class:`DriveLogError` line naming the file.
 """
 
@@ -50,8 +52,16 @@ from ..validate import build_drive
 from .channels import ROLES, record_files
 
 GEAR_REVERSE = 2  # apollo.canbus.Chassis.GearPosition
-STEERED_BY_APOLLO = {1: "COMPLETE_AUTO_DRIVE", 2: "AUTO_STEER_ONLY"}  # Chassis.DrivingMode
-DRIVING_MODES = {0: "COMPLETE_MANUAL", 3: "AUTO_SPEED_ONLY", 4: "EMERGENCY_MODE"}
+# chassis.proto's enums, by value (without protobuf: its absence is refused in one line)
+DRIVING_MODES = {
+    0: "COMPLETE_MANUAL", 1: "COMPLETE_AUTO_DRIVE", 2: "AUTO_STEER_ONLY", 3: "AUTO_SPEED_ONLY",
+    4: "EMERGENCY_MODE",
+}  # fmt: skip
+GEARS = {
+    0: "GEAR_NEUTRAL", 1: "GEAR_DRIVE", 2: "GEAR_REVERSE", 3: "GEAR_PARKING", 4: "GEAR_LOW",
+    5: "GEAR_INVALID", 6: "GEAR_NONE",
+}  # fmt: skip
+STEERED_BY_APOLLO = (1, 2)  # the driving modes in which Apollo's lateral controller steers
 ROLE_OPTION = {"pose": "--pose-topic", "reference": "--reference-topic", "steering": None}
 STEER_UNIT = "percent"
 INSTALL_HINT = "pip install 'lattune[apollo]' (or: pip install cyber_record 'protobuf>=5.29,<6')"
@@ -326,6 +336,7 @@ class _Run:
     stamp_ns: np.ndarray
     columns: tuple[np.ndarray, ...]
     frame: str | None
+    chassis: dict[str, str]  # the gears and driving modes of its poses, for the metadata
 
     def __len__(self) -> int:
         return len(self.log_ns)
@@ -548,6 +559,7 @@ def import_drives(
                 np.zeros(len(assembled["log_ns"]), dtype=np.int64),
                 {
                     **metadata,
+                    **run.chassis,
                     "import_time": assembled["time_base"],
                     "import_farthest_m": repr(assembled["farthest"]),
                 },
@@ -585,6 +597,7 @@ def _stretches(
     keep = np.ones(len(log_ns), dtype=bool)
     cut_notes: list[str] = []
     steering = None
+    pose_gear = pose_mode = None
     if len(chassis) == 0:
         notes.append(
             f"{source}: no chassis reports: speed from the localization's velocity; gear and "
@@ -593,11 +606,17 @@ def _stretches(
     else:
         c_ns, c_stamp, speed, percent, gear, mode = chassis.arrays()
         at = np.clip(np.searchsorted(c_ns, log_ns, side="right") - 1, 0, len(c_ns) - 1)
-        reverse = gear[at] == GEAR_REVERSE
-        by_hand = ~np.isin(mode[at], list(STEERED_BY_APOLLO)) & ~reverse
+        pose_gear, pose_mode = gear[at], mode[at]
+        reverse = pose_gear == GEAR_REVERSE
+        by_hand = ~np.isin(pose_mode, STEERED_BY_APOLLO) & ~reverse
         for mask, what in (
             (reverse, "in reverse gear (the controller is ported for forward gear)"),
-            (by_hand, "not steered by Apollo (driving_mode " + _modes(mode[at][by_hand]) + ")"),
+            (
+                by_hand,
+                "not steered by Apollo (driving_mode "
+                + _names(DRIVING_MODES, pose_mode[by_hand])
+                + ")",
+            ),
         ):
             if mask.any():
                 first, last = (log_ns[np.flatnonzero(mask)[[0, -1]]] - t0) / 1e9
@@ -609,7 +628,11 @@ def _stretches(
         if not keep.any():
             only = "reverse gear" if reverse.all() else "reverse gear or not steered by Apollo"
             if not reverse.any():
-                only = "stretches not steered by Apollo (driving_mode " + _modes(mode[at]) + ")"
+                only = (
+                    "stretches not steered by Apollo (driving_mode "
+                    + _names(DRIVING_MODES, pose_mode)
+                    + ")"
+                )
             raise DriveLogError(
                 f"{source}: the record is in {only} only: nothing Apollo's lateral controller "
                 "drove forward to tune on"
@@ -632,7 +655,18 @@ def _stretches(
     columns = (x, y, heading, v, w)
     edges = np.flatnonzero(np.diff(np.concatenate([[0], keep.view(np.int8), [0]])))
     runs = [
-        _Run(log_ns[a:b], stamp_ns[a:b], tuple(c[a:b] for c in columns), poses.frame)
+        _Run(
+            log_ns[a:b],
+            stamp_ns[a:b],
+            tuple(c[a:b] for c in columns),
+            poses.frame,
+            {}
+            if pose_gear is None or pose_mode is None
+            else {
+                "chassis_gear": _names(GEARS, pose_gear[a:b]),
+                "chassis_driving_mode": _names(DRIVING_MODES, pose_mode[a:b]),
+            },
+        )
         for a, b in zip(edges[::2], edges[1::2], strict=True)
         if b - a >= 2
     ]
@@ -647,6 +681,6 @@ def _runs(mask: np.ndarray) -> int:
     return int(np.count_nonzero(np.diff(np.concatenate([[0], mask.view(np.int8)])) == 1))
 
 
-def _modes(modes: np.ndarray) -> str:
-    names = [DRIVING_MODES.get(int(m), str(int(m))) for m in np.unique(modes)]
-    return ", ".join(names)
+def _names(names: dict[int, str], values: np.ndarray) -> str:
+    """The enum values' names (the number where it has none), each once, by value."""
+    return ", ".join(names.get(int(v), str(int(v))) for v in np.unique(values))
