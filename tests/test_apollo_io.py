@@ -188,6 +188,18 @@ def test_a_folder_of_parts_is_one_drive(drive: Drive, imported, tmp_path: Path) 
     assert abs(len(pieces[0].t) - len(imported[0].t)) <= 2
 
 
+def test_a_folder_of_separate_recordings_is_refused(drive: Drive, tmp_path: Path) -> None:
+    """Two drives an hour apart are no one recording: stitched, they would make one bad path."""
+    folder = tmp_path / "two"
+    folder.mkdir()
+    drive.write(folder / "morning.record")
+    drive.write(folder / "noon.record", start_ns=START_NS + 3600 * 10**9)
+    before = _listing(folder)
+    with pytest.raises(DriveLogError, match=r"noon\.record begins 3560\.0 s after morning\.record"):
+        load(folder, settings=AT_100_HZ)
+    assert _listing(folder) == before
+
+
 def test_manual_and_reverse_stretches_are_cut_with_a_note(drive: Drive, tmp_path: Path) -> None:
     mode = np.full(len(drive.t), Chassis.COMPLETE_AUTO_DRIVE)
     gear = np.full(len(drive.t), Chassis.GEAR_DRIVE)

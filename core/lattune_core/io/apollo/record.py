@@ -64,6 +64,9 @@ GEARS = {
 STEERED_BY_APOLLO = (1, 2)  # the driving modes in which Apollo's lateral controller steers
 ROLE_OPTION = {"pose": "--pose-topic", "reference": "--reference-topic", "steering": None}
 STEER_UNIT = "percent"
+# The parts of one recording follow each other within a message interval; a folder's records
+# further apart (or overlapping) are separate recordings, not one drive to stitch.
+PART_GAP_S = 10.0
 INSTALL_HINT = "pip install 'lattune[apollo]' (or: pip install cyber_record 'protobuf>=5.29,<6')"
 
 
@@ -134,6 +137,16 @@ class _Recording:
             self.close()
             raise
         self.parts.sort(key=lambda part: (part.record.get_start_time(), part.name))
+        for before, after in zip(self.parts, self.parts[1:], strict=False):
+            end, begin = before.record.get_end_time(), after.record.get_start_time()
+            if end and begin and not 0 <= (begin - end) / 1e9 <= PART_GAP_S:
+                self.close()
+                raise DriveLogError(
+                    f"{source}: {os.path.basename(after.name)} begins "
+                    f"{(begin - end) / 1e9:.1f} s after {os.path.basename(before.name)} ends: "
+                    "the folder's records are not the parts of one recording; load them one "
+                    "by one, or as a campaign"
+                )
 
     def close(self) -> None:
         for part in self.parts:
