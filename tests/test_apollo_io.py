@@ -200,6 +200,20 @@ def test_a_folder_of_separate_recordings_is_refused(drive: Drive, tmp_path: Path
     assert _listing(folder) == before
 
 
+def test_a_navigation_mode_record_is_put_on_the_map(drive: Drive, imported, tmp_path: Path) -> None:
+    """Apollo's relative map plans in the car's frame: each snapshot is placed at the car's
+    pose as it arrives, so the drive is the one a map-frame record of it gives."""
+    path = drive.write(tmp_path / "relative.record", navigation_mode=True)
+    pieces = load(path, settings=AT_100_HZ)
+    assert len(pieces) == 1
+    assert "in the car's frame (Apollo's navigation mode)" in "\n".join(pieces[0].notes)
+    assert "navigation mode" not in "\n".join(imported[0].notes)
+    assert len(pieces[0].t) == len(imported[0].t)
+    assert np.allclose(pieces[0].d, imported[0].d, atol=1e-6)
+    assert np.allclose(pieces[0].s, imported[0].s, atol=1e-6)
+    assert np.allclose(pieces[0].theta, imported[0].theta, atol=1e-9)
+
+
 def test_manual_and_reverse_stretches_are_cut_with_a_note(drive: Drive, tmp_path: Path) -> None:
     mode = np.full(len(drive.t), Chassis.COMPLETE_AUTO_DRIVE)
     gear = np.full(len(drive.t), Chassis.GEAR_DRIVE)

@@ -9,7 +9,9 @@ each; ``cyber_record`` (pure Python, the ``apollo`` extra) reads them. The impor
   VehicleStateProvider does;
 - reference: ``/apollo/planning`` (ADCTrajectory), receding snapshots of
   ``trajectory_point`` stitched into one path exactly as a ROS 2 bag's trajectories are
-  (:class:`lattune_core.io.ros2.Stitcher`);
+  (:class:`lattune_core.io.ros2.Stitcher`); a record made in navigation mode (the
+  relative map plans in the car's frame) has each snapshot put on the map at the car's
+  pose as it arrived;
 - steering: ``/apollo/canbus/chassis`` (Chassis): speed v = ``speed_mps`` (the speed
   Apollo's controller uses), the steering channel ``steer`` = ``steering_percentage``
   (percent of the steering wheel's single-direction travel, left positive; not radians:
@@ -67,6 +69,10 @@ STEER_UNIT = "percent"
 # The parts of one recording follow each other within a message interval; a folder's records
 # further apart (or overlapping) are separate recordings, not one drive to stitch.
 PART_GAP_S = 10.0
+# Navigation mode: a planned path within RELATIVE_NEAR_M of the map's origin while the car is
+# beyond MAP_FAR_M from it is in the car's frame (map coordinates are UTM-sized).
+RELATIVE_NEAR_M = 10.0
+MAP_FAR_M = 1000.0
 INSTALL_HINT = "pip install 'lattune[apollo]' (or: pip install cyber_record 'protobuf>=5.29,<6')"
 
 
@@ -329,8 +335,11 @@ class _Poses:
         ):
             column.append(value)
 
-    def latest(self) -> tuple[float, float] | None:
-        return (self.columns[0][-1], self.columns[1][-1]) if self.log_ns else None
+    def latest_pose(self) -> tuple[float, float, float] | None:
+        """The latest pose's x, y and heading."""
+        if not self.log_ns:
+            return None
+        return self.columns[0][-1], self.columns[1][-1], self.columns[2][-1]
 
     def arrays(self) -> tuple[np.ndarray, ...]:
         """log_ns and stamps (int64 ns), then the five columns (float64), by log time."""
@@ -412,12 +421,19 @@ class _Chassis:
 
 
 class _Planning:
-    """ADCTrajectory snapshots stitched into one path as they arrive (ros2's Stitcher)."""
+    """ADCTrajectory snapshots stitched into one path as they arrive (ros2's Stitcher).
+
+    In Apollo's navigation mode the planning's points are in the car's frame (x forward,
+    y left, the car at the origin) rather than the map's. The first snapshot tells: its
+    path passes the origin while the car is far from it. Then every snapshot is put on
+    the map at the car's latest pose, as the controller's position update does.
+    """
 
     def __init__(self, poses: _Poses) -> None:
         self.poses = poses
         self.stitcher = Stitcher()
         self.reverse = 0
+        self.relative: bool | None = None  # decided on the first snapshot after a pose
 
     def add(self, log_ns: int, msg: Any) -> None:
         if msg.gear == GEAR_REVERSE:
@@ -428,7 +444,16 @@ class _Planning:
         points = np.empty((n, 2))
         points[:, 0] = np.fromiter((p.path_point.x for p in items), np.float64, n)
         points[:, 1] = np.fromiter((p.path_point.y for p in items), np.float64, n)
-        self.stitcher.add(points, self.poses.latest())
+        pose = self.poses.latest_pose()
+        if pose is not None and n:
+            x, y, heading = pose
+            if self.relative is None:
+                near = float(np.hypot(points[:, 0], points[:, 1]).min())
+                self.relative = near < RELATIVE_NEAR_M and math.hypot(x, y) > MAP_FAR_M
+            if self.relative:
+                c, s = math.cos(heading), math.sin(heading)
+                points = points @ np.array([[c, s], [-s, c]]) + (x, y)
+        self.stitcher.add(points, None if pose is None else pose[:2])
 
 
 # --------------------------------------------------------------------------- the import
@@ -528,6 +553,11 @@ def import_drives(
             f"{source}: planning gives {len(reference)} forward path point(s) "
             f"({planning.stitcher.snapshots} snapshot(s), {planning.reverse} in reverse); "
             "a reference needs at least 2"
+        )
+    if planning.relative:
+        notes.append(
+            f"{source}: reference: the planning's points are in the car's frame (Apollo's "
+            "navigation mode): each snapshot put on the map at the car's pose as it arrived"
         )
     if planning.stitcher.snapshots > 1:
         notes.append(

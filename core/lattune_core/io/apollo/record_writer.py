@@ -170,6 +170,7 @@ def write_drive_record(
     planning_period_s: float = 0.1,
     behind_m: float = 10.0,
     ahead_m: float = 100.0,
+    navigation_mode: bool = False,
 ) -> None:
     """A record of a drive as Apollo's modules publish it, written as it is made.
 
@@ -179,8 +180,10 @@ def write_drive_record(
     ``driving_mode`` per sample, else drive and COMPLETE_AUTO_DRIVE). Every
     ``planning_period_s``: an ADCTrajectory snapshot of the ``road`` (n×2 map points,
     dense) from ``behind_m`` behind the point nearest the car to ``ahead_m`` ahead,
-    with θ, κ and s from the points. Messages stream into the file: an hour's record
-    is never held in memory whole.
+    with θ, κ and s from the points. ``navigation_mode`` writes each snapshot in the
+    car's frame at that sample (x forward, y left, θ from the car's heading), as Apollo's
+    relative map plans. Messages stream into the file: an hour's record is never held in
+    memory whole.
     """
     road = np.asarray(road, dtype=np.float64)
     step = np.hypot(*np.diff(road, axis=0).T)
@@ -222,14 +225,19 @@ def write_drive_record(
             span = (arc >= arc[near] - behind_m) & (arc <= arc[near] + ahead_m)
             s = arc[span] - arc[near]
             v = max(float(speed[k]), 0.1)
+            points, angles = road[span], theta[span]
+            if navigation_mode:
+                cos_h, sin_h = math.cos(wrapped[k]), math.sin(wrapped[k])
+                points = (points - (x[k], y[k])) @ np.array([[cos_h, -sin_h], [sin_h, cos_h]])
+                angles = angles - wrapped[k]
             yield (
                 PLANNING_TOPIC,
                 log_ns,
                 planning_message(
                     stamp,
-                    road[span, 0],
-                    road[span, 1],
-                    theta[span],
+                    points[:, 0],
+                    points[:, 1],
+                    angles,
                     kappa[span],
                     s,
                     np.full(len(s), v),
