@@ -1,0 +1,1 @@
+"""Apollo's lateral LQR controller (``LatController``, forward gear), ported from its C++."""
