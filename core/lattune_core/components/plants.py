@@ -30,10 +30,14 @@ T_d = τ = 0 every step equals the ideal one to rounding.
 
 The rate limit, where it binds, holds κ_a to r·Δt per step and takes it as a ramp
 over the step for θ and d (it acts at the recorded sample rate).
+
+:class:`DynamicBicycle`: a car with linear tyres behind a steering actuator (dead time
+and lag), for components that command a steering angle (Apollo's LQR).
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -399,3 +403,96 @@ def advance_sensitivity(
 def rate_limited(data: PlantData, k: int, dt: float, before: float, after: float) -> bool:
     """Whether the rate limit bound κ_a on step k (``advance`` moved it by exactly r·Δt)."""
     return abs(after - before) >= data.rate_limit * dt * (1.0 - 1e-12)
+
+
+# -- the dynamic bicycle --------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class DynamicBicycle:
+    """A car with linear tyres behind a steering actuator, for controllers that steer.
+
+    The state is ξ = [d, ψ, v_y, r]: the rear axle's lateral offset from the reference,
+    the heading, the lateral velocity at the centre of mass and the yaw rate; the speed
+    v_x is replayed. The axle stiffnesses ``cf``, ``cr`` (N/rad) give the forces
+    F_f = cf (δ − (v_y + lf r)/v_x), F_r = −cr (v_y − lr r)/v_x, with
+    m (v̇_y + v_x r) = F_f + F_r, Iz ṙ = lf F_f − lr F_r; lf, lr and Iz from the axle
+    masses as Apollo's ``LatController`` has them (lf = L m_r/m, Iz = lf² m_f + lr² m_r).
+    The tyres' 1/v_x is taken at v_x ≥ ``min_speed``.
+
+    The actuator: the wheel angle δ follows the command sent ``dead_time`` earlier
+    through a first-order lag ``tau`` (exact over a step), within ±``max_steer``.
+    """
+
+    cf: float
+    cr: float
+    mass_front: float
+    mass_rear: float
+    wheelbase: float
+    dead_time: float = 0.0
+    tau: float = 0.0
+    max_steer: float = float("inf")
+    min_speed: float = 0.1
+
+    def __post_init__(self) -> None:
+        if min(self.cf, self.cr, self.mass_front, self.mass_rear, self.wheelbase) <= 0:
+            raise ConfigError("dynamic bicycle: stiffnesses, masses and wheel base must be > 0")
+        if self.dead_time < 0 or self.tau < 0 or not self.min_speed > 0:
+            raise ConfigError("dynamic bicycle: dead time and lag ≥ 0, min_speed > 0")
+
+    @property
+    def mass(self) -> float:
+        return self.mass_front + self.mass_rear
+
+    @property
+    def lf(self) -> float:
+        return self.wheelbase * (1.0 - self.mass_front / self.mass)
+
+    @property
+    def lr(self) -> float:
+        return self.wheelbase * (1.0 - self.mass_rear / self.mass)
+
+    @property
+    def iz(self) -> float:
+        return self.lf * self.lf * self.mass_front + self.lr * self.lr * self.mass_rear
+
+    def lateral(self, v: float) -> tuple[np.ndarray, np.ndarray]:
+        """ẋ = A x + B δ for x = [v_y, r] at speed v (A with its v and 1/v terms)."""
+        v = max(v, self.min_speed)
+        m, iz, lf, lr, cf, cr = self.mass, self.iz, self.lf, self.lr, self.cf, self.cr
+        a = np.array(
+            [
+                [-(cf + cr) / (m * v), (lr * cr - lf * cf) / (m * v) - v],
+                [(lr * cr - lf * cf) / (iz * v), -(lf * lf * cf + lr * lr * cr) / (iz * v)],
+            ]
+        )
+        return a, np.array([cf / m, lf * cf / iz])
+
+    def actuate(self, delta: float, command: float, h: float) -> float:
+        """δ after h with the delayed command held: the lag exactly, then the limit."""
+        lag = math.exp(-h / self.tau) if self.tau > 0 else 0.0
+        new = command + (delta - command) * lag
+        return min(max(new, -self.max_steer), self.max_steer)
+
+    def step(
+        self,
+        xi: np.ndarray,
+        delta: float,
+        new_delta: float,
+        v: float,
+        theta_r: float,
+        h: float,
+    ) -> np.ndarray:
+        """ξ after h: [v_y, r] by the trapezoidal rule (A-stable at low speed) with δ from
+        ``delta`` to ``new_delta``; ψ by the trapezoid of r; d by the midpoint rule,
+        ḋ = v sin(ψ − θ_r) + (v_y − lr r) cos(ψ − θ_r), θ_r and v half-way through."""
+        a, b = self.lateral(v)
+        x = xi[2:]
+        lhs = np.eye(2) - 0.5 * h * a
+        rhs = x + 0.5 * h * (a @ x) + 0.5 * h * b * (delta + new_delta)
+        x_new = np.linalg.solve(lhs, rhs)
+        psi_new = xi[1] + 0.5 * h * (x[1] + x_new[1])
+        psi_mid, vy_mid, r_mid = 0.5 * (xi[1] + psi_new), *(0.5 * (x + x_new))
+        rel = psi_mid - theta_r
+        d_new = xi[0] + h * (v * math.sin(rel) + (vy_mid - self.lr * r_mid) * math.cos(rel))
+        return np.array([d_new, psi_new, x_new[0], x_new[1]])
