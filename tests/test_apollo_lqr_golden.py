@@ -152,9 +152,10 @@ def test_the_golden_lateral_error_rate_is_not_v_sin_heading_error(golden) -> Non
 def test_the_golden_gains_are_not_the_sources_lqr_at_its_speed(test_conf, golden) -> None:
     """Its contributions over its own state imply K(0,0..2); ``SolveLQRProblem`` with the
     test conf (Q = diag(0.005, 0, 1, 0), eps 0.01, 100 iterations) at its ref_speed of
-    1 m/s gives gains 15 to 800 times smaller: 100 iterations from P = Q at ts = 0.01 s are
+    1 m/s gives gains 3 to 12 times smaller: 100 iterations from P = Q at ts = 0.01 s are
     far from converged, and Apollo's stopping rule (the signed largest change of P below
-    eps) does not fire here."""
+    eps) does not fire here. Let it iterate until that rule fires (981 iterations) and it
+    gives the golden's gains to 1.5 %: the 2017 controller's solve had converged."""
     lat = golden.debug.simple_lat_debug
     settings = LqrSettings.from_message(test_conf)
     controller = LatController(settings)
@@ -169,10 +170,11 @@ def test_the_golden_gains_are_not_the_sources_lqr_at_its_speed(test_conf, golden
     np.testing.assert_allclose(implied, [0.0380409, 2.52143e-4, 1.02421], rtol=1e-5)
     k = controller.gain(lat.ref_speed)[0, :3]
     assert controller.iterations == settings.max_iteration == 100
-    assert np.all(implied / k > 14)
-    # 10 000 iterations overshoot them by a factor of about 1.9
-    longer = LatController(replace(settings, max_iteration=10_000)).gain(lat.ref_speed)[0, :3]
-    np.testing.assert_allclose(implied / longer, [0.539, 0.534, 0.544], rtol=2e-3)
+    assert np.all(implied / k > 3)
+    converged = LatController(replace(settings, max_iteration=10_000))
+    longer = converged.gain(lat.ref_speed)[0, :3]
+    assert converged.iterations == 981
+    np.testing.assert_allclose(implied / longer, 1.0, rtol=0.015)
 
 
 def test_the_golden_fields_keep_the_ports_relations(golden) -> None:

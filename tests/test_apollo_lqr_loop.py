@@ -115,7 +115,7 @@ def test_the_loop_brings_the_car_onto_the_path() -> None:
     states = reference_run(drive, LqrSettings())
     assert abs(states[0, 0]) == 0.5
     assert np.ptp(states[-20:, 0]) < 1e-3
-    assert states[-1, 0] == pytest.approx(0.086, abs=0.005)
+    assert states[-1, 0] == pytest.approx(0.094, abs=0.005)
     assert states[-1, 2] == pytest.approx(0.01, rel=0.02)
     kinematic = math.atan(2.8448 * 0.01) * 16 / 8.20304748437 * 100
     assert states[-1, 3] == pytest.approx(kinematic, rel=0.1)

@@ -259,6 +259,7 @@ class LatController:
         self.low_speed_window = s.switch_speed_window
         self.size = BASIC_STATE_SIZE + s.preview_window
         self.matrix_a = np.zeros((4, 4))
+        self.matrix_a[2, 3] = 1.0  # Init's θ̇e row; ComputeControlCommand never resets it
         self.matrix_a_coeff = np.zeros((self.size, self.size))
         self.matrix_b = np.zeros((4, 1))
         self.matrix_adc = np.zeros((self.size, self.size))
