@@ -9,6 +9,7 @@ that was written. The confs are Apollo's own, from ``../shared/data/apollo``.
 from __future__ import annotations
 
 import math
+import subprocess
 import sys
 from pathlib import Path
 
@@ -26,6 +27,7 @@ from lattune_core.components.apollo_lqr.pbtxt import (
 from lattune_core.errors import ConfigError, DriveLogError
 from lattune_core.io.apollo.channels import is_cyber_record, record_files
 from lattune_core.io.apollo.proto.modules.common_msgs.chassis_msgs import chassis_pb2
+from lattune_core.io.apollo.record import INSTALL_HINT
 from lattune_core.io.apollo.record_writer import (
     START_NS,
     chassis_message,
@@ -304,7 +306,7 @@ def test_a_record_without_planning_is_refused(drive: Drive, tmp_path: Path) -> N
 def test_a_record_in_reverse_only_is_refused(drive: Drive, tmp_path: Path) -> None:
     gear = np.full(len(drive.t), Chassis.GEAR_REVERSE)
     path = drive.write(tmp_path / "reverse.record", gear=gear)
-    _refusal(path, "planning gives 0 forward path point")
+    _refusal(path, r"in reverse gear only: its \d+ planning snapshot\(s\) all plan in reverse")
     poses, _, plan = _messages(drive)
     reverse = [
         (ns, chassis_message(ns / 1e9, 1.0, 0.0, gear=Chassis.GEAR_REVERSE)) for ns, _ in poses
@@ -327,13 +329,40 @@ def test_a_record_driven_by_hand_only_is_refused(drive: Drive, tmp_path: Path) -
     )
 
 
-def test_cyber_record_missing_is_one_clear_message(
-    record: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    monkeypatch.setitem(sys.modules, "cyber_record", None)
-    monkeypatch.setitem(sys.modules, "cyber_record.record", None)
-    message = _refusal(record, "needs the cyber_record package, which is not installed")
-    assert "pip install 'lattune[apollo]'" in message
+# A Python without cyber_record: its import refused, as where the apollo extra is not installed
+WITHOUT_CYBER_RECORD = """
+import sys
+
+class Absent:
+    def find_spec(self, name, path=None, target=None):
+        if name.split(".")[0] == "cyber_record":
+            raise ModuleNotFoundError(f"No module named {name!r}", name=name)
+
+sys.meta_path.insert(0, Absent())
+from lattune_tui.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def test_cyber_record_missing_is_one_clear_message(record: Path, tmp_path: Path) -> None:
+    """``--batch`` on a record in a Python without cyber_record: the loader's one line, with
+    the install command, and no result file."""
+    out = tmp_path / "weights.json"
+    before = _listing(tmp_path)
+    done = subprocess.run(
+        [sys.executable, "-c", WITHOUT_CYBER_RECORD, "--batch", str(record), "--out", str(out)],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        check=False,
+    )
+    assert done.returncode != 0
+    lines = done.stderr.strip().splitlines()
+    assert lines == [
+        f"lattune-tui: {record}: an Apollo cyber record; reading it needs the cyber_record "
+        f"package, which is not installed: {INSTALL_HINT}"
+    ]
+    assert _listing(tmp_path) == before  # nothing written
 
 
 def test_a_cut_off_record_imports_its_complete_chunks(record: Path, tmp_path: Path) -> None:

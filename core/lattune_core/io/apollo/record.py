@@ -548,6 +548,12 @@ def import_drives(
         notes.append(
             f"{source}: reference: {planning.reverse} snapshot(s) in reverse gear left out"
         )
+    if len(reference) < 2 and planning.reverse and not planning.stitcher.snapshots:
+        raise DriveLogError(
+            f"{source}: the record is in reverse gear only: its {planning.reverse} planning "
+            "snapshot(s) all plan in reverse (the controller is ported for forward gear): "
+            "nothing Apollo's lateral controller drove forward to tune on"
+        )
     if len(reference) < 2:
         raise DriveLogError(
             f"{source}: planning gives {len(reference)} forward path point(s) "
