@@ -6,7 +6,8 @@ the bench's winding road (``lattune_core.bench.bench_road``) at 8-20 m/s, across
 speeds of Apollo's gain schedulers, localization and chassis at 100 Hz, planning
 snapshots 10 m behind to 100 m ahead at 10 Hz, as Apollo's modules publish them. The
 import then runs ``--repeats`` times, each in a fresh process, at the controller's
-100 Hz; the median is the figure.
+100 Hz; the median is the figure, of the wall time and of the process's CPU time (on a
+shared machine the CPU time is the figure that compares across runs).
 
     python scripts/bench_apollo_import.py            # one hour
     python scripts/bench_apollo_import.py --minutes 5 --repeats 1
@@ -32,10 +33,10 @@ RATE_HZ = 100.0
 _CHILD = """
 import json, sys, time
 from lattune_core.io import ImportSettings, load
-start = time.perf_counter()
+start, cpu = time.perf_counter(), time.process_time()
 drives = load(sys.argv[1], settings=ImportSettings(rate_hz=float(sys.argv[2])))
-took = time.perf_counter() - start
-print(json.dumps({"import_s": took, "drives": len(drives),
+took, cpu = time.perf_counter() - start, time.process_time() - cpu
+print(json.dumps({"import_s": took, "cpu_s": cpu, "drives": len(drives),
                   "samples": sum(len(d.t) for d in drives)}))
 """
 
@@ -80,6 +81,7 @@ def main(argv: list[str] | None = None) -> int:
         size = record.stat().st_size
     times = [run["import_s"] for run in runs]
     median = float(np.median(times))
+    cpu = float(np.median([run["cpu_s"] for run in runs]))
     report = {
         "recorded_s": 60.0 * args.minutes,
         "record_mb": size / 2**20,
@@ -87,6 +89,8 @@ def main(argv: list[str] | None = None) -> int:
         "import_runs_s": times,
         "import_s": median,
         "s_per_hour": median * 60.0 / args.minutes,
+        "import_cpu_runs_s": [run["cpu_s"] for run in runs],
+        "cpu_s_per_hour": cpu * 60.0 / args.minutes,
         "drives": runs[-1]["drives"],
         "samples": runs[-1]["samples"],
     }

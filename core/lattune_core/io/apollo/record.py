@@ -40,6 +40,8 @@ import os
 from array import array
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, replace
+from itertools import chain
+from operator import attrgetter
 from typing import Any
 
 import numpy as np
@@ -73,6 +75,7 @@ PART_GAP_S = 10.0
 # beyond MAP_FAR_M from it is in the car's frame (map coordinates are UTM-sized).
 RELATIVE_NEAR_M = 10.0
 MAP_FAR_M = 1000.0
+_PATH_POINT, _XY = attrgetter("path_point"), attrgetter("x", "y")  # a trajectory point's x, y
 INSTALL_HINT = "pip install 'lattune[apollo]' (or: pip install cyber_record 'protobuf>=5.29,<6')"
 
 
@@ -305,12 +308,16 @@ class _Poses:
     """Localization as packed columns: log time, stamp, x, y, heading, forward speed, yaw rate.
 
     The shape :func:`lattune_core.io.ros2._drive` takes (``arrays()``, ``frame``, ``len``).
+    Each message's numbers go into one flat row (one ``extend``: an hour's record is
+    360 000 messages); the speed along the heading and the stamps in ns are computed
+    for all rows at once.
     """
+
+    WIDTH = 7  # x, y, heading, velocity x and y (map), yaw rate, header.timestamp_sec
 
     def __init__(self) -> None:
         self.log_ns = array("q")
-        self.stamp_ns = array("q")
-        self.columns = tuple(array("d") for _ in range(5))  # x, y, heading, v, yaw rate
+        self.rows = array("d")
         self.frame: str | None = None
 
     def __len__(self) -> int:
@@ -327,27 +334,27 @@ class _Poses:
             heading = quaternion_to_heading(q.qw, q.qx, q.qy, q.qz)
         w = (pose.angular_velocity_vrf if pose.HasField("angular_velocity_vrf") else
              pose.angular_velocity).z  # fmt: skip
-        v = pose.linear_velocity.x * math.cos(heading) + pose.linear_velocity.y * math.sin(heading)
+        position, velocity = pose.position, pose.linear_velocity
         self.log_ns.append(log_ns)
-        self.stamp_ns.append(_stamp_ns(msg, log_ns))
-        for column, value in zip(
-            self.columns, (pose.position.x, pose.position.y, heading, v, w), strict=True
-        ):
-            column.append(value)
+        self.rows.extend(
+            (position.x, position.y, heading, velocity.x, velocity.y, w, msg.header.timestamp_sec)
+        )
 
     def latest_pose(self) -> tuple[float, float, float] | None:
         """The latest pose's x, y and heading."""
         if not self.log_ns:
             return None
-        return self.columns[0][-1], self.columns[1][-1], self.columns[2][-1]
+        x, y, heading = self.rows[-self.WIDTH : -self.WIDTH + 3]
+        return x, y, heading
 
     def arrays(self) -> tuple[np.ndarray, ...]:
-        """log_ns and stamps (int64 ns), then the five columns (float64), by log time."""
+        """log_ns and stamps (int64 ns), then x, y, heading, v, yaw rate (float64), by log time."""
         log_ns = np.frombuffer(self.log_ns, dtype=np.int64)
         order = np.argsort(log_ns, kind="stable")
-        stamp_ns = np.frombuffer(self.stamp_ns, dtype=np.int64)[order]
-        columns = (np.frombuffer(c, dtype=np.float64)[order] for c in self.columns)
-        return (log_ns[order], stamp_ns, *columns)
+        rows = np.frombuffer(self.rows, dtype=np.float64).reshape(-1, self.WIDTH)[order]
+        x, y, heading, vx, vy, w, stamp = np.ascontiguousarray(rows.T)  # a column, contiguous
+        v = vx * np.cos(heading) + vy * np.sin(heading)
+        return (log_ns[order], _stamps_ns(stamp), x, y, heading, v, w)
 
 
 @dataclass
@@ -382,42 +389,53 @@ def quaternion_to_heading(qw: float, qx: float, qy: float, qz: float) -> float:
     return (yaw + math.pi / 2 + math.pi) % (2 * math.pi) - math.pi
 
 
-def _stamp_ns(msg: Any, log_ns: int) -> int:
-    """header.timestamp_sec in ns (0 when unset; the drive assembly then times by log time)."""
-    stamp = msg.header.timestamp_sec
-    return round(stamp * 1e9) if stamp > 0 and math.isfinite(stamp) else 0
+def _stamps_ns(stamp_s: np.ndarray) -> np.ndarray:
+    """header.timestamp_sec in ns (0 where unset; the drive assembly then times by log time)."""
+    good = (stamp_s > 0) & np.isfinite(stamp_s)
+    return np.where(good, np.round(np.where(good, stamp_s, 0.0) * 1e9), 0.0).astype(np.int64)
 
 
 class _Chassis:
-    """Chassis reports: log time, stamp, speed_mps, steering_percentage, gear, driving mode."""
+    """Chassis reports: log time, stamp, speed_mps, steering_percentage, gear, driving mode.
+
+    One flat row a message, as for the poses (the enums' small integers are exact in it).
+    """
+
+    WIDTH = 5  # header.timestamp_sec, speed_mps, steering_percentage, gear, driving mode
 
     def __init__(self) -> None:
         self.log_ns = array("q")
-        self.stamp_ns = array("q")
-        self.speed = array("d")
-        self.steer = array("d")
-        self.gear = array("q")
-        self.mode = array("q")
+        self.rows = array("d")
 
     def __len__(self) -> int:
         return len(self.log_ns)
 
     def add(self, log_ns: int, msg: Any) -> None:
         self.log_ns.append(log_ns)
-        self.stamp_ns.append(_stamp_ns(msg, log_ns))
-        self.speed.append(msg.speed_mps)
-        self.steer.append(msg.steering_percentage)
-        self.gear.append(msg.gear_location)
-        self.mode.append(msg.driving_mode)
+        self.rows.extend(
+            (
+                msg.header.timestamp_sec,
+                msg.speed_mps,
+                msg.steering_percentage,
+                msg.gear_location,
+                msg.driving_mode,
+            )
+        )
 
     def arrays(self) -> tuple[np.ndarray, ...]:
         """log_ns, stamps, speed, steering %, gear, mode, by log time."""
         log_ns = np.frombuffer(self.log_ns, dtype=np.int64)
         order = np.argsort(log_ns, kind="stable")
-        out = [log_ns, np.frombuffer(self.stamp_ns, dtype=np.int64)]
-        out += [np.frombuffer(c, dtype=np.float64) for c in (self.speed, self.steer)]
-        out += [np.frombuffer(c, dtype=np.int64) for c in (self.gear, self.mode)]
-        return tuple(column[order] for column in out)
+        rows = np.frombuffer(self.rows, dtype=np.float64).reshape(-1, self.WIDTH)[order]
+        stamp, speed, percent, gear, mode = np.ascontiguousarray(rows.T)
+        return (
+            log_ns[order],
+            _stamps_ns(stamp),
+            speed,
+            percent,
+            gear.astype(np.int64),
+            mode.astype(np.int64),
+        )
 
 
 class _Planning:
@@ -441,9 +459,9 @@ class _Planning:
             return
         items = msg.trajectory_point
         n = len(items)
-        points = np.empty((n, 2))
-        points[:, 0] = np.fromiter((p.path_point.x for p in items), np.float64, n)
-        points[:, 1] = np.fromiter((p.path_point.y for p in items), np.float64, n)
+        points = np.fromiter(
+            chain.from_iterable(map(_XY, map(_PATH_POINT, items))), np.float64, 2 * n
+        ).reshape(n, 2)
         pose = self.poses.latest_pose()
         if pose is not None and n:
             x, y, heading = pose
@@ -696,10 +714,14 @@ def _stretches(
         fine = np.isfinite(percent)
         if fine.any():
             steering = _SteeringRows(
-                [
-                    (int(a), int(b), float(p))
-                    for a, b, p in zip(c_ns[fine], c_stamp[fine], percent[fine], strict=True)
-                ]
+                list(
+                    zip(
+                        c_ns[fine].tolist(),
+                        c_stamp[fine].tolist(),
+                        percent[fine].tolist(),
+                        strict=True,
+                    )
+                )
             )
     columns = (x, y, heading, v, w)
     edges = np.flatnonzero(np.diff(np.concatenate([[0], keep.view(np.int8), [0]])))
