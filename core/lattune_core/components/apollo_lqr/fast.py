@@ -1,0 +1,309 @@
+"""The compiled run of Apollo's LQR along a drive, and its exact forward sensitivities.
+
+What a run reads that no tuned parameter moves is made once per drive and settings
+(:func:`prepare`): the loop's messages (:func:`~.loop.prepare`), the distinct speeds the
+controller reads (the held recorded samples) with each tick's row among them, the
+model A_d(v) and B_d of each, and the schedulers' curve as weights b_j(v) of their
+ratios (:meth:`~.interpolation.Interpolation1D.basis`, knots in the conf's order). A run
+then builds diag Q(v) = [q₀ r_lat(v), q₁, q₂ r_head(v), q₃] (r = Σⱼ bⱼ(v) ratioⱼ where
+``enable_gain_scheduler``), solves the gains once per distinct speed
+(:func:`~.kernels.gains`) and runs the loop (:func:`~.kernels.closed_loop`).
+
+Sensitivities: dK/dQ(i, i) for the Q entries that a tuned parameter moves (at most four
+tangents through the iterations, however many scheduler knots are tuned), then by the
+chain rule dQ₀₀/dq₀ = r_lat(v), dQ₀₀/d ratioⱼ = q₀ bⱼ(v) (the same for the heading), and
+the loop's tangents; the plant's dead time and lag enter through the actuator only.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ...drive import DriveLog
+from ...errors import ConfigError
+from ..plants import DynamicBicycle
+from . import kernels as kn
+from .filters import LeadlagController, lpf_coefficients
+from .interpolation import Interpolation1D
+from .loop import LoopInputs, initial_state, percent_per_wheel_rad
+from .loop import prepare as prepare_loop
+from .reference import LatController
+from .settings import LqrSettings
+from .tuned import HEADING_RATIO, LAT_RATIO, MATRIX_Q, ratios
+
+PLANT_PARAMETERS = ("dead_time", "tau")  # of the actuator, after the controller's
+
+
+@dataclass(frozen=True, eq=False)
+class FastInputs:
+    """What a run reads that no tuned controller parameter moves (module docstring)."""
+
+    settings: LqrSettings
+    loop: LoopInputs
+    speeds: np.ndarray  # (U,) distinct speeds the controller reads
+    speed_index: np.ndarray  # (M−1,) each tick's row in ``speeds``
+    ad: np.ndarray  # (U, 4, 4)
+    bd: np.ndarray  # (4,)
+    lat_basis: np.ndarray  # (U, K_lat), knots in the conf's order
+    heading_basis: np.ndarray  # (U, K_heading)
+    base: np.ndarray  # (M−1, 3) the path's x, y, θ at the car's s
+    path: np.ndarray  # (N, 5) trajectory points' x, y, θ, κ, v
+
+
+def supported(settings: LqrSettings) -> None:
+    """Refuse what the compiled loop does not have (the NumPy reference runs it)."""
+    refused = {
+        "preview_window > 0": settings.preview_window > 0,
+        "enable_navigation_mode_error_filter": settings.enable_navigation_mode_error_filter,
+        "trajectory_transform_to_com_drive": settings.trajectory_transform_to_com_drive,
+    }
+    named = [name for name, on in refused.items() if on]
+    if named:
+        raise ConfigError(
+            f"the compiled Apollo LQR (the fast backend) has no {', '.join(named)}: "
+            "run it on the NumPy reference (--backend reference)"
+        )
+
+
+def prepare(drive: DriveLog, settings: LqrSettings) -> FastInputs:
+    """The drive's weight-independent data for ``settings`` (module docstring)."""
+    supported(settings)
+    loop = prepare_loop(drive, settings.ts)
+    speeds, index = np.unique(loop.v_ctrl, return_inverse=True)
+    controller = LatController(settings)
+    controller._forward_model()
+    ad = np.empty((len(speeds), 4, 4))
+    for u, v in enumerate(speeds):  # A_d as the reference builds it, bit for bit
+        controller._update_matrix(float(v))
+        ad[u] = controller.matrix_ad
+    return FastInputs(
+        settings=settings,
+        loop=loop,
+        speeds=speeds,
+        speed_index=index.astype(np.int64),
+        ad=ad,
+        bd=np.ascontiguousarray(controller.matrix_bd[:, 0]),
+        lat_basis=_basis(settings.lat_err_gain_scheduler, speeds),
+        heading_basis=_basis(settings.heading_err_gain_scheduler, speeds),
+        base=np.ascontiguousarray(np.column_stack([loop.base_x, loop.base_y, loop.base_theta])),
+        path=np.ascontiguousarray(
+            np.column_stack([loop.px, loop.py, loop.ptheta, loop.pkappa, loop.pv])
+        ),
+    )
+
+
+def _basis(scheduler: Sequence[tuple[float, float]], speeds: np.ndarray) -> np.ndarray:
+    """bⱼ(|v|) for the scheduler's knots in the conf's order (the curve sorts them)."""
+    curve = Interpolation1D(scheduler)
+    sorted_basis = curve.basis(np.abs(speeds))
+    order = np.argsort([speed for speed, _ in scheduler], kind="stable")
+    out = np.empty_like(sorted_basis)
+    out[:, order] = sorted_basis
+    return out
+
+
+def q_diagonal(inputs: FastInputs, tuned: LqrSettings) -> np.ndarray:
+    """diag Q(v) per distinct speed (U×4) for the tuned settings, as ``_solve`` builds it."""
+    q = np.tile(np.asarray(tuned.matrix_q, dtype=float), (len(inputs.speeds), 1))
+    if inputs.settings.enable_gain_scheduler:
+        lat, heading = ratios(tuned)
+        q[:, 0] *= inputs.lat_basis @ np.asarray(lat)
+        q[:, 2] *= inputs.heading_basis @ np.asarray(heading)
+    return q
+
+
+def _config(inputs: FastInputs, plant: DynamicBicycle, delta0: float) -> np.ndarray:
+    s = inputs.settings
+    vehicle = s.vehicle
+    den, num = lpf_coefficients(s.ts, s.cutoff_freq)
+    leadlag = LeadlagController(
+        s.leadlag_alpha, s.leadlag_beta, s.leadlag_tau, s.leadlag_innerstate_saturation_level, s.ts
+    )
+    lag = plant.dead_time / s.ts
+    steps = math.floor(lag + 1e-9)
+    cfg = np.zeros(kn.N_CFG)
+    kv = (
+        s.lr * s.mass / 2 / s.cf / vehicle.wheel_base
+        - s.lf * s.mass / 2 / s.cr / vehicle.wheel_base
+    )
+    rate = (
+        vehicle.max_steer_angle_rate * s.ts * 180 / math.pi
+        / vehicle.steer_single_direction_max_degree * 100
+        if s.enable_maximum_steer_rate_limit
+        else 100.0
+    )  # fmt: skip
+    values = {
+        kn.C_TS: s.ts,
+        kn.C_COM_SHIFT: s.lr if s.state_transform_to_com_drive else 0.0,
+        kn.C_LOOKAHEAD_LOW: s.lookahead_station,
+        kn.C_LOOKAHEAD_HIGH: s.lookahead_station_high_speed,
+        kn.C_LOW_BOUND: s.switch_speed,
+        kn.C_LOW_WINDOW: s.switch_speed_window,
+        kn.C_FORWARD_ONLY: float(s.query_forward_time_point_only),
+        kn.C_LOOK_AHEAD_BACK: float(s.enable_look_ahead_back_control),
+        kn.C_STEER_RATIO: vehicle.steer_ratio,
+        kn.C_MAX_DEGREE: vehicle.steer_single_direction_max_degree,
+        kn.C_WHEELBASE: vehicle.wheel_base,
+        kn.C_KV: kv,
+        kn.C_LF: s.lf,
+        kn.C_LR: s.lr,
+        kn.C_MASS: s.mass,
+        kn.C_CR: s.cr,
+        kn.C_LEADLAG: float(s.enable_reverse_leadlag_compensation),
+        kn.C_LL_KN1: leadlag.kn1,
+        kn.C_LL_KN0: leadlag.kn0,
+        kn.C_LL_KD1: leadlag.kd1,
+        kn.C_LL_KD0: leadlag.kd0,
+        kn.C_LL_SAT: leadlag.saturation_high,
+        kn.C_LL_UNITY: float(not leadlag.enabled),
+        kn.C_AUGMENT_HIGH: float(s.enable_feedback_augment_on_high_speed),
+        kn.C_STEER_LIMIT: float(s.set_steer_limit),
+        kn.C_MAX_LAT_ACC: s.max_lateral_acceleration,
+        kn.C_RATE_DIFF: rate,
+        kn.C_LOCK_SPEED: s.lock_steer_speed,
+        kn.C_DEN0: den[0],
+        kn.C_DEN1: den[1],
+        kn.C_DEN2: den[2],
+        kn.C_NUM0: num[0],
+        kn.C_NUM1: num[1],
+        kn.C_NUM2: num[2],
+        kn.C_LAG_STEPS: float(steps),
+        kn.C_LAG_ALPHA: max(lag - steps, 0.0),
+        kn.C_DECAY: math.exp(-s.ts / plant.tau) if plant.tau > 0 else 0.0,
+        kn.C_MAX_STEER: plant.max_steer,
+        kn.C_PLANT_MASS: plant.mass,
+        kn.C_PLANT_IZ: plant.iz,
+        kn.C_PLANT_LF: plant.lf,
+        kn.C_PLANT_LR: plant.lr,
+        kn.C_PLANT_CF: plant.cf,
+        kn.C_PLANT_CR: plant.cr,
+        kn.C_PLANT_MIN_SPEED: plant.min_speed,
+        kn.C_PLANT_TAU: plant.tau,
+        kn.C_SCALE: percent_per_wheel_rad(s),
+        kn.C_DELTA0: delta0,
+    }
+    for slot, value in values.items():
+        cfg[slot] = value
+    return cfg
+
+
+@dataclass(frozen=True, eq=False)
+class FastRun:
+    """A run on the control grid: [d, ψ, v_y, r, δ] per tick, the gains and their counts,
+    and where asked the tangents d[d, ψ, v_y, r, δ]/dp (M×5×P)."""
+
+    grid: np.ndarray
+    gains: np.ndarray  # (U, 4)
+    iterations: np.ndarray  # (U,)
+    tangent: np.ndarray
+
+
+def run(
+    drive: DriveLog,
+    inputs: FastInputs,
+    tuned: LqrSettings,
+    plant: DynamicBicycle,
+    names: Sequence[str] = (),
+) -> FastRun:
+    """One closed-loop run with the tuned settings (``inputs.settings`` but for the tuned
+    parameters, :mod:`.tuned`); with ``names`` (tuned parameters and
+    :data:`PLANT_PARAMETERS`) also their tangents."""
+    s = inputs.settings
+    columns = _columns(names, inputs, tuned)
+    q = q_diagonal(inputs, tuned)
+    # the Q entries a tuned parameter moves, each one tangent through the iterations
+    dirs = np.array(sorted({entry for entry, _ in columns.values() if entry >= 0}), dtype=np.int64)
+    n_u = len(inputs.speeds)
+    k = np.empty((n_u, 4))
+    dk_dq = np.empty((n_u, 4, len(dirs)))
+    iterations = np.empty(n_u, dtype=np.int64)
+    kn.gains(inputs.ad, inputs.bd, q, 1.0, s.eps, s.max_iteration, dirs, k, dk_dq, iterations)
+    dk = np.zeros((n_u, 4, len(names)))
+    for p, (entry, chain) in columns.items():
+        if entry >= 0:
+            dk[:, :, p] = dk_dq[:, :, int(np.flatnonzero(dirs == entry)[0])] * chain[:, None]
+    loop = inputs.loop
+    m = len(loop.ticks)
+    grid = np.empty((m, 5))
+    tangent = np.empty((m, 5, len(names)))
+    xi0, delta0 = initial_state(drive, plant)
+    known = list(names)
+    kn.closed_loop(
+        _config(inputs, plant, delta0),
+        inputs.base,
+        loop.v_ctrl,
+        loop.v_mid,
+        loop.theta_mid,
+        inputs.path,
+        loop.ptick,
+        loop.lo,
+        loop.hi,
+        inputs.speed_index,
+        k,
+        dk,
+        xi0,
+        grid,
+        tangent,
+        known.index("dead_time") if "dead_time" in known else -1,
+        known.index("tau") if "tau" in known else -1,
+    )
+    return FastRun(grid, k, iterations, tangent)
+
+
+def _columns(
+    names: Sequence[str], inputs: FastInputs, tuned: LqrSettings
+) -> dict[int, tuple[int, np.ndarray | None]]:
+    """Per asked column: the Q entry it moves (−1: none) and dQ/dp per distinct speed."""
+    scheduled = inputs.settings.enable_gain_scheduler
+    lat, heading = ratios(tuned)
+    curves = {0: inputs.lat_basis @ np.asarray(lat), 2: inputs.heading_basis @ np.asarray(heading)}
+    ones = np.ones(len(inputs.speeds))
+    out: dict[int, tuple[int, np.ndarray | None]] = {}
+    for p, name in enumerate(names):
+        if name in PLANT_PARAMETERS:
+            out[p] = (-1, None)
+        elif name in MATRIX_Q:
+            i = MATRIX_Q.index(name)
+            out[p] = (i, curves[i] if scheduled and i in curves else ones)
+        elif name in LAT_RATIO + HEADING_RATIO:
+            i = 0 if name in LAT_RATIO else 2
+            j = (LAT_RATIO if i == 0 else HEADING_RATIO).index(name)
+            basis = inputs.lat_basis if i == 0 else inputs.heading_basis
+            out[p] = (i, tuned.matrix_q[i] * basis[:, j]) if scheduled else (-1, None)
+        else:
+            raise ConfigError(f"not a parameter of apollo_lqr nor of its plant: {name}")
+    return out
+
+
+def at_samples(drive: DriveLog, inputs: FastInputs, result: FastRun) -> np.ndarray:
+    """[d, ψ, κ, steering %] at the recorded samples (n×4), as :func:`~.loop.at_samples`."""
+    ticks, floor = inputs.loop.ticks, inputs.settings.minimum_speed_protection
+    kappa = result.grid[:, 3] / np.maximum(inputs.loop.v_now, floor)
+    scale = percent_per_wheel_rad(inputs.settings)
+    grid = np.column_stack([result.grid[:, 0], result.grid[:, 1], kappa, result.grid[:, 4] * scale])
+    return np.column_stack([np.interp(drive.t, ticks, grid[:, c]) for c in range(4)])
+
+
+def sensitivities_at_samples(drive: DriveLog, inputs: FastInputs, result: FastRun) -> np.ndarray:
+    """d[d, ψ, κ, steering %]/dp at the recorded samples (n×4×P)."""
+    ticks, floor = inputs.loop.ticks, inputs.settings.minimum_speed_protection
+    scale = percent_per_wheel_rad(inputs.settings)
+    per_tick = np.stack(
+        [
+            result.tangent[:, 0],
+            result.tangent[:, 1],
+            result.tangent[:, 3] / np.maximum(inputs.loop.v_now, floor)[:, None],
+            result.tangent[:, 4] * scale,
+        ],
+        axis=1,
+    )
+    n_p = per_tick.shape[2]
+    out = np.empty((drive.n_samples, 4, n_p))
+    for c in range(4):
+        for p in range(n_p):
+            out[:, c, p] = np.interp(drive.t, ticks, per_tick[:, c, p])
+    return out
