@@ -93,9 +93,9 @@ K_DOUBLE_EPSILON = 1e-6  # digital_filter.cc's
 
 # the lanes' scratch, rows of LANES values: P's upper triangle, A_d (row-major), diag Q,
 # A_cl, the iteration count, whether the lane iterates on (1/0) and whether it iterated
-# this time, and the tangent being advanced; the tangents dP (10 rows each) are kept in a
-# scratch of their own
-_P, _A, _Q, _ACL, _COUNT, _GO, _WENT, _T, _ROWS = 0, 10, 26, 30, 46, 47, 48, 49, 59
+# this time, then up to four tangents dP (10 rows each)
+_P, _A, _Q, _ACL, _COUNT, _GO, _WENT, _T = 0, 10, 26, 30, 46, 47, 48, 49
+_ROWS = _T + 4 * _NP
 _DIAG = (0, 4, 7, 9)  # rows of P's diagonal entries in its upper triangle
 
 
@@ -202,11 +202,12 @@ def _iterate(sv, bd, r, eps, last):
     return running
 
 
-@nb.njit(cache=True, error_model="numpy")
-def _tangent(sv, diag):
-    """dP ← A_clᵀ dP A_cl + dQ for the tangent in rows ``_T`` (dQ: 1 at P's row ``diag``),
-    in the lanes that iterated this time. One array, rows at fixed offsets: LLVM then
-    sees that the lanes are independent and vectorises."""
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def _tangent(sv, base, diag):
+    """dP ← A_clᵀ dP A_cl + dQ for the tangent at rows ``base`` (dQ: 1 at P's row
+    ``diag``), in the lanes that iterated this time. Inlined where ``base`` is a constant:
+    every row then sits at a fixed offset, LLVM sees that the lanes are independent and
+    vectorises."""
     for j in range(LANES):
         go = sv[_WENT * LANES + j] > 0.0
         c00, c01 = sv[(_ACL + 0) * LANES + j], sv[(_ACL + 1) * LANES + j]
@@ -217,11 +218,11 @@ def _tangent(sv, diag):
         c22, c23 = sv[(_ACL + 10) * LANES + j], sv[(_ACL + 11) * LANES + j]
         c30, c31 = sv[(_ACL + 12) * LANES + j], sv[(_ACL + 13) * LANES + j]
         c32, c33 = sv[(_ACL + 14) * LANES + j], sv[(_ACL + 15) * LANES + j]
-        p00, p01 = sv[(_T + 0) * LANES + j], sv[(_T + 1) * LANES + j]
-        p02, p03 = sv[(_T + 2) * LANES + j], sv[(_T + 3) * LANES + j]
-        p11, p12 = sv[(_T + 4) * LANES + j], sv[(_T + 5) * LANES + j]
-        p13, p22 = sv[(_T + 6) * LANES + j], sv[(_T + 7) * LANES + j]
-        p23, p33 = sv[(_T + 8) * LANES + j], sv[(_T + 9) * LANES + j]
+        p00, p01 = sv[(base + 0) * LANES + j], sv[(base + 1) * LANES + j]
+        p02, p03 = sv[(base + 2) * LANES + j], sv[(base + 3) * LANES + j]
+        p11, p12 = sv[(base + 4) * LANES + j], sv[(base + 5) * LANES + j]
+        p13, p22 = sv[(base + 6) * LANES + j], sv[(base + 7) * LANES + j]
+        p23, p33 = sv[(base + 8) * LANES + j], sv[(base + 9) * LANES + j]
         m00 = p00 * c00 + p01 * c10 + p02 * c20 + p03 * c30
         m01 = p00 * c01 + p01 * c11 + p02 * c21 + p03 * c31
         m02 = p00 * c02 + p01 * c12 + p02 * c22 + p03 * c32
@@ -248,16 +249,16 @@ def _tangent(sv, diag):
         n22 = c02 * m02 + c12 * m12 + c22 * m22 + c32 * m32 + (1.0 if diag == 7 else 0.0)
         n23 = c02 * m03 + c12 * m13 + c22 * m23 + c32 * m33
         n33 = c03 * m03 + c13 * m13 + c23 * m23 + c33 * m33 + (1.0 if diag == 9 else 0.0)
-        sv[(_T + 0) * LANES + j] = n00 if go else p00
-        sv[(_T + 1) * LANES + j] = n01 if go else p01
-        sv[(_T + 2) * LANES + j] = n02 if go else p02
-        sv[(_T + 3) * LANES + j] = n03 if go else p03
-        sv[(_T + 4) * LANES + j] = n11 if go else p11
-        sv[(_T + 5) * LANES + j] = n12 if go else p12
-        sv[(_T + 6) * LANES + j] = n13 if go else p13
-        sv[(_T + 7) * LANES + j] = n22 if go else p22
-        sv[(_T + 8) * LANES + j] = n23 if go else p23
-        sv[(_T + 9) * LANES + j] = n33 if go else p33
+        sv[(base + 0) * LANES + j] = n00 if go else p00
+        sv[(base + 1) * LANES + j] = n01 if go else p01
+        sv[(base + 2) * LANES + j] = n02 if go else p02
+        sv[(base + 3) * LANES + j] = n03 if go else p03
+        sv[(base + 4) * LANES + j] = n11 if go else p11
+        sv[(base + 5) * LANES + j] = n12 if go else p12
+        sv[(base + 6) * LANES + j] = n13 if go else p13
+        sv[(base + 7) * LANES + j] = n22 if go else p22
+        sv[(base + 8) * LANES + j] = n23 if go else p23
+        sv[(base + 9) * LANES + j] = n33 if go else p33
 
 
 @nb.njit(cache=True, inline="always")
@@ -270,10 +271,14 @@ def _entry(sv, base, j, i, m):
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _dare_block(nl, lo, ad, bd, qd, r, eps, max_iter, dirs, sv, tv, k_out, dk_out, it_out):
+def _dare_block(nl, lo, ad, bd, qd, r, eps, max_iter, dirs, sv, k_out, dk_out, it_out):
     """``SolveLQRProblem`` for speeds lo … lo+nl−1, one per lane, with the tangents
-    dP/dQ(dirs[t], dirs[t]) where ``dirs`` is non-empty."""
+    dP/dQ(dirs[t], dirs[t]) (at most four) where ``dirs`` is non-empty."""
     nt = dirs.shape[0]
+    d0 = _DIAG[dirs[0]] if nt > 0 else 0
+    d1 = _DIAG[dirs[1]] if nt > 1 else 0
+    d2 = _DIAG[dirs[2]] if nt > 2 else 0
+    d3 = _DIAG[dirs[3]] if nt > 3 else 0
     for j in range(LANES):
         u = lo + min(j, nl - 1)  # unused lanes repeat the last speed
         for e in range(_NP):
@@ -287,18 +292,21 @@ def _dare_block(nl, lo, ad, bd, qd, r, eps, max_iter, dirs, sv, tv, k_out, dk_ou
         sv[_GO * LANES + j] = 1.0 if max_iter > 0 and j < nl else 0.0
         for t in range(nt):
             for e in range(_NP):
-                tv[(t * _NP + e) * LANES + j] = 0.0
-            tv[(t * _NP + _DIAG[dirs[t]]) * LANES + j] = 1.0
+                sv[(_T + t * _NP + e) * LANES + j] = 0.0
+            sv[(_T + t * _NP + _DIAG[dirs[t]]) * LANES + j] = 1.0
     iteration = 0
     running = 1.0 if max_iter > 0 else 0.0
     while running > 0.0:
         iteration += 1
         running = _iterate(sv, bd, r, eps, iteration >= max_iter)
-        for t in range(nt):
-            rows = slice(t * _NP * LANES, (t + 1) * _NP * LANES)
-            sv[_T * LANES : (_T + _NP) * LANES] = tv[rows]
-            _tangent(sv, _DIAG[dirs[t]])
-            tv[rows] = sv[_T * LANES : (_T + _NP) * LANES]
+        if nt > 0:
+            _tangent(sv, _T, d0)
+        if nt > 1:
+            _tangent(sv, _T + _NP, d1)
+        if nt > 2:
+            _tangent(sv, _T + 2 * _NP, d2)
+        if nt > 3:
+            _tangent(sv, _T + 3 * _NP, d3)
     for j in range(nl):
         u = lo + j
         w = np.zeros(4)
@@ -315,7 +323,7 @@ def _dare_block(nl, lo, ad, bd, qd, r, eps, max_iter, dirs, sv, tv, k_out, dk_ou
             e = np.zeros(4)
             for i in range(4):
                 for m in range(4):
-                    e[i] += _entry(tv, t * _NP, j, i, m) * bd[m]
+                    e[i] += _entry(sv, _T + t * _NP, j, i, m) * bd[m]
             for c in range(4):
                 acc = 0.0
                 for i in range(4):
@@ -326,13 +334,13 @@ def _dare_block(nl, lo, ad, bd, qd, r, eps, max_iter, dirs, sv, tv, k_out, dk_ou
 @nb.njit(cache=True, nogil=True)
 def gains(ad, bd, qd, r, eps, max_iter, dirs, k_out, dk_out, it_out):
     """K (U×4) for each speed's A_d (U×4×4) and diag Q (U×4), B_d and R shared; with
-    dK/dQ(dirs[t], dirs[t]) into dk_out (U×4×T) for each t where ``dirs`` is non-empty."""
+    dK/dQ(dirs[t], dirs[t]) into dk_out (U×4×T) for each t where ``dirs`` (at most four
+    distinct entries) is non-empty."""
     n = ad.shape[0]
     sv = np.empty(_ROWS * LANES)
-    tv = np.empty(_NP * dirs.shape[0] * LANES)
     for lo in range(0, n, LANES):
         nl = min(LANES, n - lo)
-        _dare_block(nl, lo, ad, bd, qd, r, eps, max_iter, dirs, sv, tv, k_out, dk_out, it_out)
+        _dare_block(nl, lo, ad, bd, qd, r, eps, max_iter, dirs, sv, k_out, dk_out, it_out)
 
 
 @nb.njit(cache=True, inline="always")
