@@ -3,8 +3,52 @@
 :func:`control_step` is one step of a freshly reset controller, as Apollo's golden tests
 run it: give it a control conf, a vehicle and one frame of a record (localization,
 chassis, planning) and compare its ``simple_lat_debug`` fields with the car's.
+
+:data:`COMPONENT` is its record for the component registry (not registered here: the
+engine's registry names it). Its parameters are :mod:`.tuned`'s: ``matrix_q_0`` …
+``matrix_q_3`` (dimensionless weights on e [m], ė [m/s], θe [rad], θ̇e [rad/s] against
+R = 1 on the wheel angle [rad]) and the schedulers' ratios at the conf's knot speeds
+(dimensionless); its cost channels d [m], θ [rad], κ [1/m] and the steering in percent
+of the steering wheel's single-direction travel (Apollo's chassis
+``steering_percentage``, left positive), weighted by (wheel rad per percent)² of the
+default vehicle, so that a percent counts as the wheel angle it stands for, as
+Autoware's δ channel counts radians.
 """
 
-from .reference import control_step
+from __future__ import annotations
 
-__all__ = ["control_step"]
+import numpy as np
+
+from .. import Component, CostChannel
+from .reference import control_step
+from .settings import LqrSettings, VehicleParams
+from .tuned import BOUNDS, HELD_DEFAULT, NAMES, values_of
+
+_RAD_PER_PERCENT = VehicleParams().max_steer_angle / VehicleParams().steer_ratio / 100
+_DEFAULTS = values_of(LqrSettings())
+
+COMPONENT = Component(
+    name="apollo_lqr",
+    summary="Apollo's lateral LQR (LatController: dynamic bicycle error model, gain schedulers)",
+    weight_names=NAMES,
+    p0=np.array([_DEFAULTS[n] for n in NAMES]),
+    p_min=np.array([BOUNDS[n][0] for n in NAMES]),
+    p_max=np.array([BOUNDS[n][1] for n in NAMES]),
+    held_default=HELD_DEFAULT,
+    log=tuple(BOUNDS[n][2] for n in NAMES),
+    channels=(
+        CostChannel("d", 1.0, "d", "d", ("d",)),
+        CostChannel("theta", 1.0, "theta", "θ", ("theta",)),
+        CostChannel("kappa", 1.0, "kappa", "κ", ("kappa",)),
+        CostChannel("steer", _RAD_PER_PERCENT**2, "steer", "steering %", ("steer", "steering")),
+    ),
+    backends={
+        "fast": "lattune_core.components.apollo_lqr.backend:FAST",
+        "reference": "lattune_core.components.apollo_lqr.backend:REFERENCE",
+    },
+    settings=LqrSettings,
+    checks="lattune_core.components.apollo_lqr.backend:checks",
+    schedules=False,
+)
+
+__all__ = ["COMPONENT", "control_step"]
