@@ -43,8 +43,9 @@ def test_each_parameter_names_its_field_in_the_conf() -> None:
     assert tuned.conf_field("heading_err_ratio_0") == (
         "heading_err_gain_scheduler.scheduler[0].ratio"
     )
+    assert tuned.conf_field("cr") == "cr"
     with pytest.raises(ConfigError, match="not a parameter"):
-        tuned.conf_field("cf")
+        tuned.conf_field("mass_fl")
 
 
 def test_a_scheduler_of_another_size_is_refused() -> None:

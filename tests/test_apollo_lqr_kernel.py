@@ -45,7 +45,11 @@ def test_the_gains_are_the_sources_iteration_per_speed() -> None:
     k, count = np.empty((n, 4)), np.empty(n, dtype=np.int64)
     q = fast.q_diagonal(inputs, settings)
     none = np.zeros(0, dtype=np.int64)
-    kn.gains(inputs.ad, inputs.bd, q, 1.0, 0.01, 150, none, k, np.empty((n, 4, 0)), count)
+    dad, dbd = np.empty((n, 0, 4, 4)), np.empty((0, 4))
+    kn.gains(
+        inputs.ad, inputs.bd, q, 1.0, 0.01, 150, none, dad, dbd, k, np.empty((n, 4, 0)),
+        np.empty((n, 4, 0)), count,
+    )  # fmt: skip
     expected, counts = [], []
     for v in speeds:
         controller = LatController(settings)
@@ -56,18 +60,22 @@ def test_the_gains_are_the_sources_iteration_per_speed() -> None:
     np.testing.assert_allclose(k, np.array(expected), rtol=1e-12, atol=1e-15)
 
 
-def assert_same_run(drive: DriveLog, settings: LqrSettings) -> None:
-    """The kernel's whole run equals the reference's to 1e-9 of each series' range."""
+def assert_same_run(
+    drive: DriveLog, settings: LqrSettings, controller: LqrSettings | None = None
+) -> None:
+    """The kernel's whole run equals the reference's to 1e-9 of each series' range; the
+    car is ``settings``' and the controller ``controller``'s (default: the same)."""
     plant = steering_plant(settings)
     inputs = fast.prepare(drive, settings)
-    ran = fast.run(drive, inputs, settings, plant)
-    trace = reference_loop(drive, settings, plant, inputs.loop)
+    controller = controller or settings
+    ran = fast.run(drive, inputs, controller, plant)
+    trace = reference_loop(drive, controller, plant, inputs.loop)
     expected = np.column_stack([trace.xi, trace.delta])
     scale = np.abs(expected).max(axis=0)
     assert np.all(np.abs(ran.grid - expected) <= 1e-9 * scale)
     np.testing.assert_allclose(
         fast.at_samples(drive, inputs, ran),
-        at_samples(drive, trace, settings, inputs.loop),
+        at_samples(drive, trace, controller, inputs.loop),
         rtol=0,
         atol=1e-9 * np.abs(expected).max(),
     )
@@ -98,6 +106,13 @@ def test_the_switches_are_the_references(change: dict) -> None:
     steering locks below ``lock_steer_speed``) and starts again."""
     drive = speed_sweep(2.0, 0.0, 6.0, d0=0.8)
     assert_same_run(drive, replace(LqrSettings(), **change))
+
+
+def test_a_controller_whose_stiffnesses_are_not_the_cars_is_the_references() -> None:
+    """Tuned cf, cr are the controller's model (A_d, B_d, kv): the car keeps the conf's."""
+    drive = speed_sweep(3.0, 2.0, 12.0)
+    car = LqrSettings()
+    assert_same_run(drive, car, replace(car, cf=120000.0, cr=180000.0))
 
 
 def test_a_drive_on_more_paths_is_the_references() -> None:

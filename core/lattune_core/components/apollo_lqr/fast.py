@@ -12,7 +12,9 @@ then builds diag Q(v) = [q₀ r_lat(v), q₁, q₂ r_head(v), q₃] (r = Σⱼ b
 Sensitivities: dK/dQ(i, i) for the Q entries that a tuned parameter moves (at most four
 tangents through the iterations, however many scheduler knots are tuned), then by the
 chain rule dQ₀₀/dq₀ = r_lat(v), dQ₀₀/d ratioⱼ = q₀ bⱼ(v) (the same for the heading), and
-the loop's tangents; the plant's dead time and lag enter through the actuator only.
+the loop's tangents; the controller's cf and cr move A_d, B_d (one tangent each through
+the iterations) and the feed-forward's kv; the plant's dead time and lag enter through
+the actuator only.
 """
 
 from __future__ import annotations
@@ -31,9 +33,8 @@ from .filters import LeadlagController, lpf_coefficients
 from .interpolation import Interpolation1D
 from .loop import LoopInputs, initial_state, percent_per_wheel_rad
 from .loop import prepare as prepare_loop
-from .reference import LatController
 from .settings import LqrSettings
-from .tuned import HEADING_RATIO, LAT_RATIO, MATRIX_Q, ratios
+from .tuned import HEADING_RATIO, LAT_RATIO, MATRIX_Q, STIFFNESS, ratios
 
 PLANT_PARAMETERS = ("dead_time", "tau")  # of the actuator, after the controller's
 
@@ -74,19 +75,14 @@ def prepare(drive: DriveLog, settings: LqrSettings) -> FastInputs:
     supported(settings)
     loop = prepare_loop(drive, settings.ts)
     speeds, index = np.unique(loop.v_ctrl, return_inverse=True)
-    controller = LatController(settings)
-    controller._forward_model()
-    ad = np.empty((len(speeds), 4, 4))
-    for u, v in enumerate(speeds):  # A_d as the reference builds it, bit for bit
-        controller._update_matrix(float(v))
-        ad[u] = controller.matrix_ad
+    ad, bd = model(settings, speeds)
     return FastInputs(
         settings=settings,
         loop=loop,
         speeds=speeds,
         speed_index=index.astype(np.int64),
         ad=ad,
-        bd=np.ascontiguousarray(controller.matrix_bd[:, 0]),
+        bd=bd,
         lat_basis=_basis(settings.lat_err_gain_scheduler, speeds),
         heading_basis=_basis(settings.heading_err_gain_scheduler, speeds),
         base=np.ascontiguousarray(np.column_stack([loop.base_x, loop.base_y, loop.base_theta])),
@@ -94,6 +90,55 @@ def prepare(drive: DriveLog, settings: LqrSettings) -> FastInputs:
             np.column_stack([loop.px, loop.py, loop.ptheta, loop.pkappa, loop.pv])
         ),
     )
+
+
+def _continuous(settings: LqrSettings, speeds: np.ndarray, cf: float, cr: float) -> np.ndarray:
+    """A(v) per speed (U×4×4) of ``_forward_model`` and ``UpdateMatrix`` for cf, cr (the
+    derivative by cf is A(1, 0) − A(0, 0): A is linear in the stiffnesses)."""
+    s = settings
+    m, lf, lr, iz = s.mass, s.lf, s.lr, s.iz
+    v = np.maximum(speeds, s.minimum_speed_protection)
+    a = np.zeros((len(speeds), 4, 4))
+    a[:, 0, 1] = 1.0
+    a[:, 1, 2] = (cf + cr) / m
+    a[:, 2, 3] = 1.0
+    a[:, 3, 2] = (lf * cf - lr * cr) / iz
+    a[:, 1, 1] = -(cf + cr) / m / v
+    a[:, 1, 3] = (lr * cr - lf * cf) / m / v
+    a[:, 3, 1] = (lr * cr - lf * cf) / iz / v
+    a[:, 3, 3] = -1.0 * (lf * lf * cf + lr * lr * cr) / iz / v
+    return a
+
+
+def model(settings: LqrSettings, speeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A_d = (I − ts/2 A)⁻¹ (I + ts/2 A) per speed and B_d = B ts, as ``UpdateMatrix``."""
+    s = settings
+    a = _continuous(s, speeds, s.cf, s.cr)
+    eye = np.eye(4)
+    ad = np.linalg.inv(eye - s.ts * 0.5 * a) @ (eye + s.ts * 0.5 * a)
+    bd = np.array([0.0, s.cf / s.mass, 0.0, s.lf * s.cf / s.iz]) * s.ts
+    return np.ascontiguousarray(ad), bd
+
+
+def model_tangents(
+    settings: LqrSettings, speeds: np.ndarray, ad: np.ndarray, names: Sequence[str]
+) -> tuple[np.ndarray, np.ndarray]:
+    """dA_d (U×M×4×4) and dB_d (M×4) by each of ``names`` (cf, cr): with M = I − ts/2 A,
+    dA_d = M⁻¹ (ts/2 dA)(I + A_d)."""
+    s = settings
+    dad = np.empty((len(speeds), len(names), 4, 4))
+    dbd = np.zeros((len(names), 4))
+    if not names:
+        return dad, dbd
+    half = s.ts * 0.5
+    inverse = np.linalg.inv(np.eye(4) - half * _continuous(s, speeds, s.cf, s.cr))
+    for t, name in enumerate(names):
+        da = _continuous(s, speeds, 1.0, 0.0) if name == "cf" else _continuous(s, speeds, 0.0, 1.0)
+        da[:, 0, 1] = da[:, 2, 3] = 0.0  # the constant entries
+        dad[:, t] = inverse @ (half * da) @ (np.eye(4) + ad)
+        if name == "cf":
+            dbd[t] = np.array([0.0, 1.0 / s.mass, 0.0, s.lf / s.iz]) * s.ts
+    return dad, dbd
 
 
 def _basis(scheduler: Sequence[tuple[float, float]], speeds: np.ndarray) -> np.ndarray:
@@ -116,8 +161,8 @@ def q_diagonal(inputs: FastInputs, tuned: LqrSettings) -> np.ndarray:
     return q
 
 
-def _config(inputs: FastInputs, plant: DynamicBicycle, delta0: float) -> np.ndarray:
-    s = inputs.settings
+def _config(inputs: FastInputs, tuned: LqrSettings, plant: DynamicBicycle, delta0: float):
+    s = tuned
     vehicle = s.vehicle
     den, num = lpf_coefficients(s.ts, s.cutoff_freq)
     leadlag = LeadlagController(
@@ -217,15 +262,31 @@ def run(
     q = q_diagonal(inputs, tuned)
     # the Q entries a tuned parameter moves, each one tangent through the iterations
     dirs = np.array(sorted({entry for entry, _ in columns.values() if entry >= 0}), dtype=np.int64)
+    stiffness = [name for name in names if name in STIFFNESS]
+    if (tuned.cf, tuned.cr) == (s.cf, s.cr):
+        ad, bd = inputs.ad, inputs.bd
+    else:
+        ad, bd = model(tuned, inputs.speeds)
+    dad, dbd = model_tangents(tuned, inputs.speeds, ad, stiffness)
     n_u = len(inputs.speeds)
     k = np.empty((n_u, 4))
     dk_dq = np.empty((n_u, 4, len(dirs)))
+    dk_model = np.empty((n_u, 4, len(stiffness)))
     iterations = np.empty(n_u, dtype=np.int64)
-    kn.gains(inputs.ad, inputs.bd, q, 1.0, s.eps, s.max_iteration, dirs, k, dk_dq, iterations)
+    kn.gains(ad, bd, q, 1.0, s.eps, s.max_iteration, dirs, dad, dbd, k, dk_dq, dk_model, iterations)
     dk = np.zeros((n_u, 4, len(names)))
+    dkv, dinv_cr = np.zeros(len(names)), np.zeros(len(names))
+    wb = s.vehicle.wheel_base
     for p, (entry, chain) in columns.items():
         if entry >= 0:
             dk[:, :, p] = dk_dq[:, :, int(np.flatnonzero(dirs == entry)[0])] * chain[:, None]
+        elif names[p] in STIFFNESS:
+            dk[:, :, p] = dk_model[:, :, stiffness.index(names[p])]
+            if names[p] == "cf":  # kv = lr m / (2 cf L) − lf m / (2 cr L)
+                dkv[p] = -s.lr * s.mass / 2 / wb / (tuned.cf * tuned.cf)
+            else:
+                dkv[p] = s.lf * s.mass / 2 / wb / (tuned.cr * tuned.cr)
+                dinv_cr[p] = -1.0 / (tuned.cr * tuned.cr)
     loop = inputs.loop
     m = len(loop.ticks)
     grid = np.empty((m, 5))
@@ -233,7 +294,7 @@ def run(
     xi0, delta0 = initial_state(drive, plant)
     known = list(names)
     kn.closed_loop(
-        _config(inputs, plant, delta0),
+        _config(inputs, tuned, plant, delta0),
         inputs.base,
         loop.v_ctrl,
         loop.v_mid,
@@ -245,6 +306,8 @@ def run(
         inputs.speed_index,
         k,
         dk,
+        dkv,
+        dinv_cr,
         xi0,
         grid,
         tangent,
@@ -264,7 +327,7 @@ def _columns(
     ones = np.ones(len(inputs.speeds))
     out: dict[int, tuple[int, np.ndarray | None]] = {}
     for p, name in enumerate(names):
-        if name in PLANT_PARAMETERS:
+        if name in PLANT_PARAMETERS or name in STIFFNESS:
             out[p] = (-1, None)
         elif name in MATRIX_Q:
             i = MATRIX_Q.index(name)

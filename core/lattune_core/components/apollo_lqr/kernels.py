@@ -93,9 +93,16 @@ K_DOUBLE_EPSILON = 1e-6  # digital_filter.cc's
 
 # the lanes' scratch, rows of LANES values: P's upper triangle, A_d (row-major), diag Q,
 # A_cl, the iteration count, whether the lane iterates on (1/0) and whether it iterated
-# this time, then up to four tangents dP (10 rows each)
+# this time, then up to four tangents dP by Q (10 rows each); for the model's tangents
+# (by cf, cr: A_d and B_d move) the iteration's K, the P it started from, W = P A_cl,
+# and up to two tangents dP with their dA_d (16 rows each)
 _P, _A, _Q, _ACL, _COUNT, _GO, _WENT, _T = 0, 10, 26, 30, 46, 47, 48, 49
-_ROWS = _T + 4 * _NP
+_KK = _T + 4 * _NP
+_POLD = _KK + 4
+_W = _POLD + _NP
+_TM = _W + 16
+_DA = _TM + 2 * _NP
+_ROWS = _DA + 2 * 16
 _DIAG = (0, 4, 7, 9)  # rows of P's diagonal entries in its upper triangle
 
 
@@ -180,6 +187,10 @@ def _iterate(sv, bd, r, eps, last):
         sv[_WENT * LANES + j] = 1.0 if go else 0.0
         sv[_GO * LANES + j] = 1.0 if (go and not last and abs(diff) > eps) else 0.0
         k0, k1, k2, k3 = h0 * inv_s, h1 * inv_s, h2 * inv_s, h3 * inv_s
+        sv[(_KK + 0) * LANES + j] = k0
+        sv[(_KK + 1) * LANES + j] = k1
+        sv[(_KK + 2) * LANES + j] = k2
+        sv[(_KK + 3) * LANES + j] = k3
         sv[(_ACL + 0) * LANES + j] = a00 - b0 * k0
         sv[(_ACL + 1) * LANES + j] = a01 - b0 * k1
         sv[(_ACL + 2) * LANES + j] = a02 - b0 * k2
@@ -271,10 +282,53 @@ def _entry(sv, base, j, i, m):
 
 
 @nb.njit(cache=True, error_model="numpy")
-def _dare_block(nl, lo, ad, bd, qd, r, eps, max_iter, dirs, sv, k_out, dk_out, it_out):
+def _w(sv):
+    """W = P A_cl with the P this iteration started from (for the model's tangents)."""
+    for j in range(LANES):
+        for i in range(4):
+            for c in range(4):
+                acc = 0.0
+                for m in range(4):
+                    acc += _entry(sv, _POLD, j, i, m) * sv[(_ACL + 4 * m + c) * LANES + j]
+                sv[(_W + 4 * i + c) * LANES + j] = acc
+
+
+@nb.njit(cache=True, error_model="numpy", inline="always")
+def _model_terms(sv, base, da, e0, e1, e2, e3):
+    """dP += Eᵀ W + Wᵀ E, E = dA − dB K (the iteration's K), for the model tangent at rows
+    ``base`` whose dA_d sits at rows ``da`` and dB_d is (e0 … e3): with
+    P⁺ = A_clᵀ P A_cl + Kᵀ R K + Q and K optimal, only A_cl moves with A and B at fixed K."""
+    for j in range(LANES):
+        go = sv[_WENT * LANES + j] > 0.0
+        for i in range(4):
+            for k in range(i, 4):
+                acc = 0.0
+                for m in range(4):
+                    em_i = (
+                        sv[(da + 4 * m + i) * LANES + j]
+                        - (e0 if m == 0 else (e1 if m == 1 else (e2 if m == 2 else e3)))
+                        * sv[(_KK + i) * LANES + j]
+                    )
+                    em_k = (
+                        sv[(da + 4 * m + k) * LANES + j]
+                        - (e0 if m == 0 else (e1 if m == 1 else (e2 if m == 2 else e3)))
+                        * sv[(_KK + k) * LANES + j]
+                    )
+                    acc += em_i * sv[(_W + 4 * m + k) * LANES + j]
+                    acc += sv[(_W + 4 * m + i) * LANES + j] * em_k
+                row = base + (k if i == 0 else (3 + k if i == 1 else (5 + k if i == 2 else 9)))
+                sv[row * LANES + j] += acc if go else 0.0
+
+
+@nb.njit(cache=True, error_model="numpy")
+def _dare_block(
+    nl, lo, ad, bd, qd, r, eps, max_iter, dirs, dad, dbd, sv, k_out, dk_out, dk_model, it_out
+):  # fmt: skip
     """``SolveLQRProblem`` for speeds lo … lo+nl−1, one per lane, with the tangents
-    dP/dQ(dirs[t], dirs[t]) (at most four) where ``dirs`` is non-empty."""
+    dP/dQ(dirs[t], dirs[t]) (at most four) where ``dirs`` is non-empty, and along each
+    model direction m (at most two) whose dA_d is dad[u, m] and dB_d dbd[m]."""
     nt = dirs.shape[0]
+    nm = dbd.shape[0]
     d0 = _DIAG[dirs[0]] if nt > 0 else 0
     d1 = _DIAG[dirs[1]] if nt > 1 else 0
     d2 = _DIAG[dirs[2]] if nt > 2 else 0
@@ -294,10 +348,19 @@ def _dare_block(nl, lo, ad, bd, qd, r, eps, max_iter, dirs, sv, k_out, dk_out, i
             for e in range(_NP):
                 sv[(_T + t * _NP + e) * LANES + j] = 0.0
             sv[(_T + t * _NP + _DIAG[dirs[t]]) * LANES + j] = 1.0
+        for t in range(nm):
+            for e in range(_NP):
+                sv[(_TM + t * _NP + e) * LANES + j] = 0.0
+            for i in range(4):
+                for c in range(4):
+                    sv[(_DA + 16 * t + 4 * i + c) * LANES + j] = dad[u, t, i, c]
     iteration = 0
     running = 1.0 if max_iter > 0 else 0.0
     while running > 0.0:
         iteration += 1
+        if nm > 0:
+            for e in range(_NP * LANES):
+                sv[_POLD * LANES + e] = sv[_P * LANES + e]
         running = _iterate(sv, bd, r, eps, iteration >= max_iter)
         if nt > 0:
             _tangent(sv, _T, d0)
@@ -307,6 +370,13 @@ def _dare_block(nl, lo, ad, bd, qd, r, eps, max_iter, dirs, sv, k_out, dk_out, i
             _tangent(sv, _T + 2 * _NP, d2)
         if nt > 3:
             _tangent(sv, _T + 3 * _NP, d3)
+        if nm > 0:
+            _w(sv)
+            _tangent(sv, _TM, -1)
+            _model_terms(sv, _TM, _DA, dbd[0, 0], dbd[0, 1], dbd[0, 2], dbd[0, 3])
+        if nm > 1:
+            _tangent(sv, _TM + _NP, -1)
+            _model_terms(sv, _TM + _NP, _DA + 16, dbd[1, 0], dbd[1, 1], dbd[1, 2], dbd[1, 3])
     for j in range(nl):
         u = lo + j
         w = np.zeros(4)
@@ -329,18 +399,36 @@ def _dare_block(nl, lo, ad, bd, qd, r, eps, max_iter, dirs, sv, k_out, dk_out, i
                 for i in range(4):
                     acc += e[i] * (ad[u, i, c] - bd[i] * k_out[u, c])
                 dk_out[u, c, t] = inv_s * acc
+        for t in range(nm):  # dK = s⁻¹ (dBᵀ P A + Bᵀ dP A + Bᵀ P dA − ds K)
+            e = np.zeros(4)  # dP B + P dB
+            ds = 0.0  # d(Bᵀ P B) = dBᵀ P B + Bᵀ (dP B + P dB)
+            for i in range(4):
+                for m in range(4):
+                    e[i] += _entry(sv, _TM + t * _NP, j, i, m) * bd[m]
+                    e[i] += _entry(sv, _P, j, i, m) * dbd[t, m]
+            for i in range(4):
+                ds += dbd[t, i] * w[i] + bd[i] * e[i]
+            for c in range(4):
+                acc = -ds * k_out[u, c]
+                for i in range(4):
+                    acc += e[i] * ad[u, i, c] + w[i] * dad[u, t, i, c]
+                dk_model[u, c, t] = inv_s * acc
 
 
 @nb.njit(cache=True, nogil=True)
-def gains(ad, bd, qd, r, eps, max_iter, dirs, k_out, dk_out, it_out):
+def gains(ad, bd, qd, r, eps, max_iter, dirs, dad, dbd, k_out, dk_out, dk_model, it_out):
     """K (U×4) for each speed's A_d (U×4×4) and diag Q (U×4), B_d and R shared; with
     dK/dQ(dirs[t], dirs[t]) into dk_out (U×4×T) for each t where ``dirs`` (at most four
-    distinct entries) is non-empty."""
+    distinct entries) is non-empty, and dK along each model direction m into
+    dk_model (U×4×M) from dA_d (dad, U×M×4×4) and dB_d (dbd, M×4), M at most two."""
     n = ad.shape[0]
     sv = np.empty(_ROWS * LANES)
     for lo in range(0, n, LANES):
         nl = min(LANES, n - lo)
-        _dare_block(nl, lo, ad, bd, qd, r, eps, max_iter, dirs, sv, k_out, dk_out, it_out)
+        _dare_block(
+            nl, lo, ad, bd, qd, r, eps, max_iter, dirs, dad, dbd, sv, k_out, dk_out, dk_model,
+            it_out,
+        )  # fmt: skip
 
 
 @nb.njit(cache=True, inline="always")
@@ -382,7 +470,7 @@ def _normalize_angle(angle):
 
 @nb.njit(cache=True, nogil=True)
 def closed_loop(
-    cfg, base, v_ctrl, v_mid, theta_mid, path, ptick, lo, hi, speed, k, dk, xi0,
+    cfg, base, v_ctrl, v_mid, theta_mid, path, ptick, lo, hi, speed, k, dk, dkv, dinv_cr, xi0,
     grid, tangent, dead_column, tau_column,
 ):  # fmt: skip
     """:func:`~.loop.reference_loop` compiled; with dk (U×4×P) non-empty also the tangents.
@@ -390,8 +478,9 @@ def closed_loop(
     base (M−1×3): the path's x, y, θ at the car's s; path (N×5): the trajectory points'
     x, y, θ, κ, v; lo/hi their rows per tick, ptick their ticks; speed (M−1) the row of
     each tick's held speed in k (U×4). grid (M×5) gets [d, ψ, v_y, r, δ] per tick and
-    tangent (M×5×P) their derivatives; ``dead_column``/``tau_column``: the columns of
-    the plant's dead time and lag among the P (−1: not asked).
+    tangent (M×5×P) their derivatives; dkv, dinv_cr (P): the derivatives of the
+    feed-forward's kv and 1/cr (the controller's cf, cr); ``dead_column``/``tau_column``:
+    the columns of the plant's dead time and lag among the P (−1: not asked).
     """
     m_ticks = grid.shape[0]
     n_p = dk.shape[2]
@@ -521,7 +610,11 @@ def closed_loop(
                 + dk[u, 3, p] * x[3, 0]
                 + k0 * x[0, c] + k1 * x[1, c] + k2 * x[2, c] + k3 * x[3, c]
             )  # fmt: skip
-            steer[c] = -dkx * conv - dk[u, 2, p] * ff_term * conv
+            dff_term = -lf * mass * v * v * tkappa / 2 / wb * dinv_cr[p]
+            steer[c] = (
+                -dkx * conv
+                + (dkv[p] * v * v * tkappa - dk[u, 2, p] * ff_term - k2 * dff_term) * conv
+            )
         # the lead-lag augment below the switch speed
         if cfg[C_LEADLAG] > 0.0 and (cfg[C_AUGMENT_HIGH] > 0.0 or speed_abs < low_bound):
             blend = 1.0  # lerp(a, t0, 0, t1, t) = a (1 − (t − t0)/(t1 − t0))

@@ -4,7 +4,10 @@
   (R = 1 is Apollo's scale and is held);
 - ``lat_err_ratio_j``, ``heading_err_ratio_j``: the ratio of the j-th entry (the conf's
   order) of ``lat_err_gain_scheduler`` / ``heading_err_gain_scheduler``, which scale Q(0,0)
-  and Q(2,2) by their curve over |v|; the knots' speeds are the conf's and stay.
+  and Q(2,2) by their curve over |v|; the knots' speeds are the conf's and stay;
+- ``cf``, ``cr`` (N/rad): the controller's axle cornering stiffnesses, its model of the
+  car (A, B and the feed-forward's kv); the re-simulated car keeps the conf's. Held by
+  default.
 
 Q(0,0)(v) = matrix_q[0] · r_lat(v) and the curve is linear in its ratios, so scaling
 ``matrix_q_0`` by c and every lateral ratio by 1/c leaves every run unchanged: the
@@ -26,8 +29,9 @@ KNOTS = 5  # the shipped conf's knots per scheduler (4, 8, 12, 20, 25 m/s)
 MATRIX_Q = tuple(f"matrix_q_{i}" for i in range(4))
 LAT_RATIO = tuple(f"lat_err_ratio_{j}" for j in range(KNOTS))
 HEADING_RATIO = tuple(f"heading_err_ratio_{j}" for j in range(KNOTS))
-NAMES = MATRIX_Q + LAT_RATIO + HEADING_RATIO
-HELD_DEFAULT = ("matrix_q_1", "matrix_q_3", LAT_RATIO[0], HEADING_RATIO[0])
+STIFFNESS = ("cf", "cr")
+NAMES = MATRIX_Q + LAT_RATIO + HEADING_RATIO + STIFFNESS
+HELD_DEFAULT = ("matrix_q_1", "matrix_q_3", LAT_RATIO[0], HEADING_RATIO[0], *STIFFNESS)
 # (lower, upper, searched in log space)
 BOUNDS: dict[str, tuple[float, float, bool]] = {
     "matrix_q_0": (1e-4, 10.0, True),
@@ -35,6 +39,7 @@ BOUNDS: dict[str, tuple[float, float, bool]] = {
     "matrix_q_2": (1e-3, 100.0, True),
     "matrix_q_3": (0.0, 10.0, False),
 } | {name: (1e-3, 10.0, True) for name in LAT_RATIO + HEADING_RATIO}
+BOUNDS |= {name: (1e4, 1e6, True) for name in STIFFNESS}
 
 
 def conf_field(name: str) -> str:
@@ -45,6 +50,8 @@ def conf_field(name: str) -> str:
         return f"lat_err_gain_scheduler.scheduler[{LAT_RATIO.index(name)}].ratio"
     if name in HEADING_RATIO:
         return f"heading_err_gain_scheduler.scheduler[{HEADING_RATIO.index(name)}].ratio"
+    if name in STIFFNESS:
+        return name
     raise ConfigError(f"not a parameter of apollo_lqr: {name}")
 
 
@@ -69,7 +76,7 @@ def values_of(settings: LqrSettings) -> dict[str, float]:
         n: float(r)
         for n, (_, r) in zip(HEADING_RATIO, settings.heading_err_gain_scheduler, strict=True)
     }
-    return out
+    return out | {"cf": float(settings.cf), "cr": float(settings.cr)}
 
 
 def with_values(settings: LqrSettings, values: Mapping[str, float]) -> LqrSettings:
@@ -88,6 +95,8 @@ def with_values(settings: LqrSettings, values: Mapping[str, float]) -> LqrSettin
         heading_err_gain_scheduler=tuple(
             (speed, merged[n]) for n, (speed, _) in zip(HEADING_RATIO, heading, strict=True)
         ),
+        cf=merged["cf"],
+        cr=merged["cr"],
     )
 
 
