@@ -10,7 +10,7 @@ the controller's rate): the gains are solved once per distinct speed sample, so 
 Figures (CPU seconds of this process, medians of ``--repeats`` with their spread; the
 machine is shared, and wall times there count the other jobs' turns):
 the compiled kernel's µs per step (run, and run with the sensitivities of the default
-free parameters and of all 14), the NumPy reference's µs per step (on 2 s of drive), and
+free parameters and of all 16), the NumPy reference's µs per step (on 2 s of drive), and
 an hour's drive at 100 Hz: preparation, run and sensitivities in seconds.
 
     python scripts/bench_apollo_lqr.py                # the hour included

@@ -41,7 +41,8 @@ PLANT_PARAMETERS = ("dead_time", "tau")  # of the actuator, after the controller
 
 @dataclass(frozen=True, eq=False)
 class FastInputs:
-    """What a run reads that no tuned controller parameter moves (module docstring)."""
+    """What a run reads that no tuned controller parameter moves (module docstring); A_d
+    and B_d are the settings' (a run with other cf, cr rebuilds them)."""
 
     settings: LqrSettings
     loop: LoopInputs
@@ -274,14 +275,16 @@ def run(
     dk_model = np.empty((n_u, 4, len(stiffness)))
     iterations = np.empty(n_u, dtype=np.int64)
     kn.gains(ad, bd, q, 1.0, s.eps, s.max_iteration, dirs, dad, dbd, k, dk_dq, dk_model, iterations)
-    dk = np.zeros((n_u, 4, len(names)))
     dkv, dinv_cr = np.zeros(len(names)), np.zeros(len(names))
     wb = s.vehicle.wheel_base
+    source = np.full(len(names), kn.NO_GAIN, dtype=np.int64)
+    chains = np.zeros((len(names), n_u))
     for p, (entry, chain) in columns.items():
         if entry >= 0:
-            dk[:, :, p] = dk_dq[:, :, int(np.flatnonzero(dirs == entry)[0])] * chain[:, None]
+            source[p] = int(np.flatnonzero(dirs == entry)[0])
+            chains[p] = chain
         elif names[p] in STIFFNESS:
-            dk[:, :, p] = dk_model[:, :, stiffness.index(names[p])]
+            source[p] = -1 - stiffness.index(names[p])
             if names[p] == "cf":  # kv = lr m / (2 cf L) − lf m / (2 cr L)
                 dkv[p] = -s.lr * s.mass / 2 / wb / (tuned.cf * tuned.cf)
             else:
@@ -305,7 +308,10 @@ def run(
         loop.hi,
         inputs.speed_index,
         k,
-        dk,
+        dk_dq,
+        dk_model,
+        source,
+        chains,
         dkv,
         dinv_cr,
         xi0,
@@ -352,21 +358,19 @@ def at_samples(drive: DriveLog, inputs: FastInputs, result: FastRun) -> np.ndarr
 
 
 def sensitivities_at_samples(drive: DriveLog, inputs: FastInputs, result: FastRun) -> np.ndarray:
-    """d[d, ψ, κ, steering %]/dp at the recorded samples (n×4×P)."""
+    """d[d, ψ, κ, steering %]/dp at the recorded samples (n×4×P): the control grid's
+    tangents interpolated linearly, as the states are (one pass for every column)."""
     ticks, floor = inputs.loop.ticks, inputs.settings.minimum_speed_protection
-    scale = percent_per_wheel_rad(inputs.settings)
-    per_tick = np.stack(
-        [
-            result.tangent[:, 0],
-            result.tangent[:, 1],
-            result.tangent[:, 3] / np.maximum(inputs.loop.v_now, floor)[:, None],
-            result.tangent[:, 4] * scale,
-        ],
-        axis=1,
-    )
-    n_p = per_tick.shape[2]
-    out = np.empty((drive.n_samples, 4, n_p))
-    for c in range(4):
-        for p in range(n_p):
-            out[:, c, p] = np.interp(drive.t, ticks, per_tick[:, c, p])
+    right = np.clip(np.searchsorted(ticks, drive.t, side="right"), 1, len(ticks) - 1)
+    left = right - 1
+    w = ((drive.t - ticks[left]) / (ticks[right] - ticks[left]))[:, None]
+    tangent = result.tangent
+    speed = np.maximum(inputs.loop.v_now, floor)
+    out = np.empty((drive.n_samples, 4, tangent.shape[2]))
+    for c, (row, divide) in enumerate(((0, False), (1, False), (3, True), (4, False))):
+        low, high = tangent[left, row], tangent[right, row]
+        if divide:  # κ = r / v per tick
+            low, high = low / speed[left, None], high / speed[right, None]
+        out[:, c] = low + w * (high - low)
+    out[:, 3] *= percent_per_wheel_rad(inputs.settings)
     return out

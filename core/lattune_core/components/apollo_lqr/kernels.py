@@ -13,7 +13,9 @@ dP⁺ = A_clᵀ dP A_cl + dQ with A_cl = A − B K_k the iteration's own closed 
 diagonal entry of Q that is asked carries one tangent dP through every iteration, and
 dK = (R + BᵀPB)⁻¹ Bᵀ dP A_cl at the end. The chain from ``matrix_q`` and the scheduler
 ratios to Q(v) is linear (the schedulers' curve is linear in their ratios), done in
-:mod:`.fast`.
+:mod:`.fast`. Along the model (the controller's cf, cr move A_d and B_d) the iteration
+P⁺ = A_clᵀ P A_cl + Kᵀ R K + Q with K optimal moves only through A_cl at fixed K:
+dP⁺ = A_clᵀ dP A_cl + Eᵀ P A_cl + A_clᵀ P E, E = dA_d − dB_d K.
 
 :func:`closed_loop` is :func:`~.loop.reference_loop` step for step (the errors at the
 centre of mass, the look-ahead station, feedback, feed-forward, lead-lag, limits,
@@ -88,6 +90,7 @@ _NP = 10  # P's upper triangle: p00 p01 p02 p03 p11 p12 p13 p22 p23 p33
     C_DELTA0,
 ) = range(48)
 N_CFG = 48
+NO_GAIN = -3  # closed_loop's source of a column that does not move K
 K_DOUBLE_EPSILON = 1e-6  # digital_filter.cc's
 
 
@@ -470,20 +473,23 @@ def _normalize_angle(angle):
 
 @nb.njit(cache=True, nogil=True)
 def closed_loop(
-    cfg, base, v_ctrl, v_mid, theta_mid, path, ptick, lo, hi, speed, k, dk, dkv, dinv_cr, xi0,
-    grid, tangent, dead_column, tau_column,
+    cfg, base, v_ctrl, v_mid, theta_mid, path, ptick, lo, hi, speed, k, dk_q, dk_model,
+    source, chain, dkv, dinv_cr, xi0, grid, tangent, dead_column, tau_column,
 ):  # fmt: skip
-    """:func:`~.loop.reference_loop` compiled; with dk (U×4×P) non-empty also the tangents.
+    """:func:`~.loop.reference_loop` compiled; with P = len(source) > 0 also the tangents.
 
     base (M−1×3): the path's x, y, θ at the car's s; path (N×5): the trajectory points'
     x, y, θ, κ, v; lo/hi their rows per tick, ptick their ticks; speed (M−1) the row of
     each tick's held speed in k (U×4). grid (M×5) gets [d, ψ, v_y, r, δ] per tick and
-    tangent (M×5×P) their derivatives; dkv, dinv_cr (P): the derivatives of the
-    feed-forward's kv and 1/cr (the controller's cf, cr); ``dead_column``/``tau_column``:
-    the columns of the plant's dead time and lag among the P (−1: not asked).
+    tangent (M×5×P) their derivatives. dK/dp of column p: dk_q[u, :, source[p]] ·
+    chain[p, u] where source[p] ≥ 0 (a tangent by a Q entry), dk_model[u, :, −1 −
+    source[p]] where it is −1 or −2 (by cf or cr), else 0; dkv, dinv_cr (P): the
+    derivatives of the feed-forward's kv and 1/cr; ``dead_column``/``tau_column``: the
+    columns of the plant's dead time and lag (−1: not asked).
     """
     m_ticks = grid.shape[0]
-    n_p = dk.shape[2]
+    n_p = source.shape[0]
+    dku = np.zeros(4)
     ts = cfg[C_TS]
     scale = cfg[C_SCALE]
     sr, smax = cfg[C_STEER_RATIO], cfg[C_MAX_DEGREE]
@@ -605,15 +611,21 @@ def closed_loop(
         steer[0] = feedback + feedforward
         for c in range(1, width):
             p = c - 1
+            src = source[p]  # dK/dp: a Q tangent times its chain, a model tangent, or 0
+            for i in range(4):
+                if src >= 0:
+                    dku[i] = dk_q[u, i, src] * chain[p, u]
+                elif src > NO_GAIN:
+                    dku[i] = dk_model[u, i, -1 - src]
+                else:
+                    dku[i] = 0.0
             dkx = (
-                dk[u, 0, p] * x[0, 0] + dk[u, 1, p] * x[1, 0] + dk[u, 2, p] * x[2, 0]
-                + dk[u, 3, p] * x[3, 0]
+                dku[0] * x[0, 0] + dku[1] * x[1, 0] + dku[2] * x[2, 0] + dku[3] * x[3, 0]
                 + k0 * x[0, c] + k1 * x[1, c] + k2 * x[2, c] + k3 * x[3, c]
             )  # fmt: skip
             dff_term = -lf * mass * v * v * tkappa / 2 / wb * dinv_cr[p]
             steer[c] = (
-                -dkx * conv
-                + (dkv[p] * v * v * tkappa - dk[u, 2, p] * ff_term - k2 * dff_term) * conv
+                -dkx * conv + (dkv[p] * v * v * tkappa - dku[2] * ff_term - k2 * dff_term) * conv
             )
         # the lead-lag augment below the switch speed
         if cfg[C_LEADLAG] > 0.0 and (cfg[C_AUGMENT_HIGH] > 0.0 or speed_abs < low_bound):
