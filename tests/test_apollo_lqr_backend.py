@@ -153,3 +153,16 @@ def test_a_tuning_problem_evaluates_it(registered) -> None:
     assert problem.bounds.p0[1] == 0.0
     [run] = problem.evaluate(problem.bounds.p0)
     assert run.ok and np.isfinite(run.cost)
+
+
+def test_a_car_that_leaves_the_road_ends_the_run(registered) -> None:
+    """Behind a steering 0.9 s late the shipped gains overcorrect and the car swings off
+    the road: the run fails where it first passes the 5 m corridor, with its sample."""
+    drive = speed_sweep(20.0, 10.0, 14.0, d0=0.8)
+    late = Plant("delay_lag", 0.9, 0.3)
+    sim = Simulation(planner=LqrSettings(), plant=late, component="apollo_lqr")
+    run = run_from_trace(drive, sim, FAST.run(drive, sim, COMPONENT.p0, None))
+    assert not run.ok and run.cost == float("inf")
+    assert "diverged" in run.failure and "beyond ±5 m" in run.failure
+    k = int(run.failure.split()[1])
+    assert abs(run.states[k, 0]) > 5.0 >= np.abs(run.states[:k, 0]).max()
