@@ -3,10 +3,11 @@
 Apollo's ``LatController`` (the NumPy reference, :func:`.loop.reference_loop`) with
 ``matrix_q`` and both gain schedulers planted away from the shipped conf drives a road that
 weaves (bends of 1 m/s² at the speed driven, from a 0.4 m start offset) while the speed
-climbs through the schedulers' knots (4, 8, 12, 20 and 25 m/s), on the :class:`~lattune_core.components.plants.DynamicBicycle` of the conf's
-tyres and masses behind the MKZ's steering latency (0.1 s dead time, 0.17 s rise). The
-record, written by cyber_record's writer (:func:`lattune_core.io.apollo.record_writer.
-write_drive_record`), has the three channels the import reads, with white sensor noise:
+climbs through the schedulers' knots (4, 8, 12, 20 and 25 m/s), on the
+:class:`~lattune_core.components.plants.DynamicBicycle` of the conf's tyres and masses
+behind the MKZ's steering latency (0.1 s dead time, 0.17 s rise). The record, written by
+cyber_record's writer (:func:`lattune_core.io.apollo.record_writer.write_drive_record`),
+has the three channels the import reads, with white sensor noise:
 
 - ``/apollo/localization/pose``: position, heading, speed, yaw rate;
 - ``/apollo/canbus/chassis``: ``speed_mps`` and ``steering_percentage``, the
