@@ -3,7 +3,8 @@ at the planted conf re-simulates to within the record's sensor noise.
 
 ``sample_logs/apollo_lqr.record`` is made by ``scripts/make_apollo_sample.py``
 (:mod:`lattune_core.components.apollo_lqr.sample_record`); the tests read the committed file
-as a user's record is read, through the loader.
+as a user's record is read, through the loader. The component is registered for the test
+only (the engine's registry does not name it yet).
 """
 
 from __future__ import annotations
@@ -13,13 +14,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lattune_core.components.apollo_lqr import sample_record
+from lattune_core import components
+from lattune_core.components.apollo_lqr import sample_record, tuned
 from lattune_core.components.apollo_lqr.loop import reference_run
 from lattune_core.components.apollo_lqr.sample_record import NOISE, planted_settings
 from lattune_core.components.apollo_lqr.settings import LqrSettings
 from lattune_core.io.apollo.channels import is_cyber_record
 from lattune_core.io.import_settings import ImportSettings
 from lattune_core.io.load import load
+from lattune_core.problem import TuningProblem
+from lattune_core.tuning import tune
 
 SAMPLE = Path(__file__).resolve().parents[1] / "sample_logs" / sample_record.SAMPLE_NAME
 
@@ -59,3 +63,24 @@ def test_the_planted_conf_reproduces_the_record_to_within_its_noise(drive) -> No
     assert np.all(planted < within)
     shipped = _residual_rms(drive, LqrSettings())[[0, 3]]
     assert np.all(shipped > 1.5 * within)
+
+
+@pytest.fixture
+def registered(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(components.COMPONENTS, "apollo_lqr", "lattune_core.components.apollo_lqr")
+
+
+def test_tuning_from_the_shipped_conf_reaches_the_planted_cost(drive, registered) -> None:
+    """lm from Apollo's shipped conf, the default free set (matrix_q[0], matrix_q[2], the
+    ratios of every knot but the first): within 5 % of the planted conf's cost, in fewer
+    closed-loop runs than the 300 simulations of Apollo's Bayesian-optimisation service."""
+    problem = TuningProblem(drives=(drive,), component="apollo_lqr", backend="fast")
+    planted = tuned.values_of(planted_settings())
+    [at_planted] = problem.evaluate(np.array([planted[name] for name in problem.names]))
+    result = tune(problem, "lm", explain=False)
+    assert result.cost_initial > 3 * at_planted.cost  # the shipped conf is far from it
+    assert result.cost_final <= 1.05 * at_planted.cost
+    assert result.nfev < 300
+    found = dict(zip(problem.names, result.weights, strict=True))
+    for name in ("matrix_q_0", *tuned.LAT_RATIO[1:]):  # what this drive determines well
+        assert found[name] == pytest.approx(planted[name], rel=0.05)
