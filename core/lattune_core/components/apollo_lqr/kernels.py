@@ -288,39 +288,204 @@ def _entry(sv, base, j, i, m):
 def _w(sv):
     """W = P A_cl with the P this iteration started from (for the model's tangents)."""
     for j in range(LANES):
-        for i in range(4):
-            for c in range(4):
-                acc = 0.0
-                for m in range(4):
-                    acc += _entry(sv, _POLD, j, i, m) * sv[(_ACL + 4 * m + c) * LANES + j]
-                sv[(_W + 4 * i + c) * LANES + j] = acc
+        p00 = sv[(_POLD + 0) * LANES + j]
+        p01 = sv[(_POLD + 1) * LANES + j]
+        p02 = sv[(_POLD + 2) * LANES + j]
+        p03 = sv[(_POLD + 3) * LANES + j]
+        p11 = sv[(_POLD + 4) * LANES + j]
+        p12 = sv[(_POLD + 5) * LANES + j]
+        p13 = sv[(_POLD + 6) * LANES + j]
+        p22 = sv[(_POLD + 7) * LANES + j]
+        p23 = sv[(_POLD + 8) * LANES + j]
+        p33 = sv[(_POLD + 9) * LANES + j]
+        c00 = sv[(_ACL + 0) * LANES + j]
+        c01 = sv[(_ACL + 1) * LANES + j]
+        c02 = sv[(_ACL + 2) * LANES + j]
+        c03 = sv[(_ACL + 3) * LANES + j]
+        c10 = sv[(_ACL + 4) * LANES + j]
+        c11 = sv[(_ACL + 5) * LANES + j]
+        c12 = sv[(_ACL + 6) * LANES + j]
+        c13 = sv[(_ACL + 7) * LANES + j]
+        c20 = sv[(_ACL + 8) * LANES + j]
+        c21 = sv[(_ACL + 9) * LANES + j]
+        c22 = sv[(_ACL + 10) * LANES + j]
+        c23 = sv[(_ACL + 11) * LANES + j]
+        c30 = sv[(_ACL + 12) * LANES + j]
+        c31 = sv[(_ACL + 13) * LANES + j]
+        c32 = sv[(_ACL + 14) * LANES + j]
+        c33 = sv[(_ACL + 15) * LANES + j]
+        sv[(_W + 0) * LANES + j] = p00 * c00 + p01 * c10 + p02 * c20 + p03 * c30
+        sv[(_W + 1) * LANES + j] = p00 * c01 + p01 * c11 + p02 * c21 + p03 * c31
+        sv[(_W + 2) * LANES + j] = p00 * c02 + p01 * c12 + p02 * c22 + p03 * c32
+        sv[(_W + 3) * LANES + j] = p00 * c03 + p01 * c13 + p02 * c23 + p03 * c33
+        sv[(_W + 4) * LANES + j] = p01 * c00 + p11 * c10 + p12 * c20 + p13 * c30
+        sv[(_W + 5) * LANES + j] = p01 * c01 + p11 * c11 + p12 * c21 + p13 * c31
+        sv[(_W + 6) * LANES + j] = p01 * c02 + p11 * c12 + p12 * c22 + p13 * c32
+        sv[(_W + 7) * LANES + j] = p01 * c03 + p11 * c13 + p12 * c23 + p13 * c33
+        sv[(_W + 8) * LANES + j] = p02 * c00 + p12 * c10 + p22 * c20 + p23 * c30
+        sv[(_W + 9) * LANES + j] = p02 * c01 + p12 * c11 + p22 * c21 + p23 * c31
+        sv[(_W + 10) * LANES + j] = p02 * c02 + p12 * c12 + p22 * c22 + p23 * c32
+        sv[(_W + 11) * LANES + j] = p02 * c03 + p12 * c13 + p22 * c23 + p23 * c33
+        sv[(_W + 12) * LANES + j] = p03 * c00 + p13 * c10 + p23 * c20 + p33 * c30
+        sv[(_W + 13) * LANES + j] = p03 * c01 + p13 * c11 + p23 * c21 + p33 * c31
+        sv[(_W + 14) * LANES + j] = p03 * c02 + p13 * c12 + p23 * c22 + p33 * c32
+        sv[(_W + 15) * LANES + j] = p03 * c03 + p13 * c13 + p23 * c23 + p33 * c33
 
 
 @nb.njit(cache=True, error_model="numpy", inline="always")
 def _model_terms(sv, base, da, e0, e1, e2, e3):
     """dP += Eᵀ W + Wᵀ E, E = dA − dB K (the iteration's K), for the model tangent at rows
     ``base`` whose dA_d sits at rows ``da`` and dB_d is (e0 … e3): with
-    P⁺ = A_clᵀ P A_cl + Kᵀ R K + Q and K optimal, only A_cl moves with A and B at fixed K."""
+    P⁺ = A_clᵀ P A_cl + Kᵀ R K + Q and K optimal, only A_cl moves with A and B at fixed K.
+    Inlined where the rows are constants, so that LLVM vectorises the lanes."""
     for j in range(LANES):
-        go = sv[_WENT * LANES + j] > 0.0
-        for i in range(4):
-            for k in range(i, 4):
-                acc = 0.0
-                for m in range(4):
-                    em_i = (
-                        sv[(da + 4 * m + i) * LANES + j]
-                        - (e0 if m == 0 else (e1 if m == 1 else (e2 if m == 2 else e3)))
-                        * sv[(_KK + i) * LANES + j]
-                    )
-                    em_k = (
-                        sv[(da + 4 * m + k) * LANES + j]
-                        - (e0 if m == 0 else (e1 if m == 1 else (e2 if m == 2 else e3)))
-                        * sv[(_KK + k) * LANES + j]
-                    )
-                    acc += em_i * sv[(_W + 4 * m + k) * LANES + j]
-                    acc += sv[(_W + 4 * m + i) * LANES + j] * em_k
-                row = base + (k if i == 0 else (3 + k if i == 1 else (5 + k if i == 2 else 9)))
-                sv[row * LANES + j] += acc if go else 0.0
+        go = sv[(_WENT + 0) * LANES + j] > 0.0
+        k0 = sv[(_KK + 0) * LANES + j]
+        k1 = sv[(_KK + 1) * LANES + j]
+        k2 = sv[(_KK + 2) * LANES + j]
+        k3 = sv[(_KK + 3) * LANES + j]
+        x00 = sv[(da + 0) * LANES + j] - e0 * k0
+        x01 = sv[(da + 1) * LANES + j] - e0 * k1
+        x02 = sv[(da + 2) * LANES + j] - e0 * k2
+        x03 = sv[(da + 3) * LANES + j] - e0 * k3
+        x10 = sv[(da + 4) * LANES + j] - e1 * k0
+        x11 = sv[(da + 5) * LANES + j] - e1 * k1
+        x12 = sv[(da + 6) * LANES + j] - e1 * k2
+        x13 = sv[(da + 7) * LANES + j] - e1 * k3
+        x20 = sv[(da + 8) * LANES + j] - e2 * k0
+        x21 = sv[(da + 9) * LANES + j] - e2 * k1
+        x22 = sv[(da + 10) * LANES + j] - e2 * k2
+        x23 = sv[(da + 11) * LANES + j] - e2 * k3
+        x30 = sv[(da + 12) * LANES + j] - e3 * k0
+        x31 = sv[(da + 13) * LANES + j] - e3 * k1
+        x32 = sv[(da + 14) * LANES + j] - e3 * k2
+        x33 = sv[(da + 15) * LANES + j] - e3 * k3
+        w00 = sv[(_W + 0) * LANES + j]
+        w01 = sv[(_W + 1) * LANES + j]
+        w02 = sv[(_W + 2) * LANES + j]
+        w03 = sv[(_W + 3) * LANES + j]
+        w10 = sv[(_W + 4) * LANES + j]
+        w11 = sv[(_W + 5) * LANES + j]
+        w12 = sv[(_W + 6) * LANES + j]
+        w13 = sv[(_W + 7) * LANES + j]
+        w20 = sv[(_W + 8) * LANES + j]
+        w21 = sv[(_W + 9) * LANES + j]
+        w22 = sv[(_W + 10) * LANES + j]
+        w23 = sv[(_W + 11) * LANES + j]
+        w30 = sv[(_W + 12) * LANES + j]
+        w31 = sv[(_W + 13) * LANES + j]
+        w32 = sv[(_W + 14) * LANES + j]
+        w33 = sv[(_W + 15) * LANES + j]
+        s = (
+            x00 * w00
+            + w00 * x00
+            + x10 * w10
+            + w10 * x10
+            + x20 * w20
+            + w20 * x20
+            + x30 * w30
+            + w30 * x30
+        )
+        sv[(base + 0) * LANES + j] += s if go else 0.0
+        s = (
+            x00 * w01
+            + w00 * x01
+            + x10 * w11
+            + w10 * x11
+            + x20 * w21
+            + w20 * x21
+            + x30 * w31
+            + w30 * x31
+        )
+        sv[(base + 1) * LANES + j] += s if go else 0.0
+        s = (
+            x00 * w02
+            + w00 * x02
+            + x10 * w12
+            + w10 * x12
+            + x20 * w22
+            + w20 * x22
+            + x30 * w32
+            + w30 * x32
+        )
+        sv[(base + 2) * LANES + j] += s if go else 0.0
+        s = (
+            x00 * w03
+            + w00 * x03
+            + x10 * w13
+            + w10 * x13
+            + x20 * w23
+            + w20 * x23
+            + x30 * w33
+            + w30 * x33
+        )
+        sv[(base + 3) * LANES + j] += s if go else 0.0
+        s = (
+            x01 * w01
+            + w01 * x01
+            + x11 * w11
+            + w11 * x11
+            + x21 * w21
+            + w21 * x21
+            + x31 * w31
+            + w31 * x31
+        )
+        sv[(base + 4) * LANES + j] += s if go else 0.0
+        s = (
+            x01 * w02
+            + w01 * x02
+            + x11 * w12
+            + w11 * x12
+            + x21 * w22
+            + w21 * x22
+            + x31 * w32
+            + w31 * x32
+        )
+        sv[(base + 5) * LANES + j] += s if go else 0.0
+        s = (
+            x01 * w03
+            + w01 * x03
+            + x11 * w13
+            + w11 * x13
+            + x21 * w23
+            + w21 * x23
+            + x31 * w33
+            + w31 * x33
+        )
+        sv[(base + 6) * LANES + j] += s if go else 0.0
+        s = (
+            x02 * w02
+            + w02 * x02
+            + x12 * w12
+            + w12 * x12
+            + x22 * w22
+            + w22 * x22
+            + x32 * w32
+            + w32 * x32
+        )
+        sv[(base + 7) * LANES + j] += s if go else 0.0
+        s = (
+            x02 * w03
+            + w02 * x03
+            + x12 * w13
+            + w12 * x13
+            + x22 * w23
+            + w22 * x23
+            + x32 * w33
+            + w32 * x33
+        )
+        sv[(base + 8) * LANES + j] += s if go else 0.0
+        s = (
+            x03 * w03
+            + w03 * x03
+            + x13 * w13
+            + w13 * x13
+            + x23 * w23
+            + w23 * x23
+            + x33 * w33
+            + w33 * x33
+        )
+        sv[(base + 9) * LANES + j] += s if go else 0.0
 
 
 @nb.njit(cache=True, error_model="numpy")
