@@ -2,7 +2,7 @@
 
 The record is written first (not timed) by cyber_record's writer
 (:func:`lattune_core.io.apollo.record_writer.write_drive_record`): a car weaving about
-the bench's winding road (``lattune_core.bench.bench_road``) at 8-20 m/s, across the
+the bench's winding road (``lattune_bench.suite.bench_road``) at 8-20 m/s, across the
 speeds of Apollo's gain schedulers, localization and chassis at 100 Hz, planning
 snapshots 10 m behind to 100 m ahead at 10 Hz, as Apollo's modules publish them. The
 import then runs ``--repeats`` times, each in a fresh process, at the controller's
@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lattune_core.bench import bench_road
+from lattune_bench.suite import bench_road
 from lattune_core.io.apollo.record_writer import write_drive_record
 
 RATE_HZ = 100.0

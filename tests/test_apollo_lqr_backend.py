@@ -1,6 +1,5 @@
 """Apollo's LQR as a component: its record, and its backends run by the engine's own
-simulation, evaluation and tuning problem (registered for the test only: the engine's
-registry does not name it yet)."""
+simulation, evaluation and tuning problem (found by its entry point, as any plugin)."""
 
 from __future__ import annotations
 
@@ -15,15 +14,16 @@ from lattune_core.components.apollo_lqr import COMPONENT, fast, tuned
 from lattune_core.components.apollo_lqr.backend import FAST, REFERENCE, plant_of, settings_of
 from lattune_core.components.apollo_lqr.loop import steering_plant
 from lattune_core.components.apollo_lqr.settings import LqrSettings
-from lattune_core.components.plants import Plant
 from lattune_core.errors import ConfigError
+from lattune_core.plants import Plant
 from lattune_core.problem import TuningProblem
 from lattune_core.sim import Simulation, run_from_trace
 
 
 @pytest.fixture
-def registered(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setitem(components.COMPONENTS, "apollo_lqr", "lattune_core.components.apollo_lqr")
+def registered() -> None:
+    """The component, found by its entry point as any plugin is."""
+    assert components.installed("apollo_lqr")
 
 
 def test_the_record_starts_from_the_shipped_conf_inside_its_bounds() -> None:

@@ -18,8 +18,8 @@ from lattune_core.components.apollo_lqr.loop import (
     steering_plant,
 )
 from lattune_core.components.apollo_lqr.settings import LqrSettings
-from lattune_core.components.plants import DynamicBicycle
 from lattune_core.drive import DriveLog
+from lattune_core.plants import DynamicBicycle
 from lattune_core.reference import ReferencePath
 
 

@@ -11,8 +11,8 @@ from apollo_drives import speed_sweep
 from lattune_core.components.apollo_lqr import fast, tuned
 from lattune_core.components.apollo_lqr.loop import steering_plant
 from lattune_core.components.apollo_lqr.settings import LqrSettings
-from lattune_core.components.plants import DynamicBicycle
 from lattune_core.drive import DriveLog
+from lattune_core.plants import DynamicBicycle
 
 NAMES = (*tuned.NAMES, *fast.PLANT_PARAMETERS)
 

@@ -3,8 +3,8 @@ at the planted conf re-simulates to within the record's sensor noise.
 
 ``sample_logs/apollo_lqr.record`` is made by ``scripts/make_apollo_sample.py``
 (:mod:`lattune_core.components.apollo_lqr.sample_record`); the tests read the committed file
-as a user's record is read, through the loader. The component is registered for the test
-only (the engine's registry does not name it yet).
+as a user's record is read, through the loader. The component is found by its entry
+point, as any plugin.
 """
 
 from __future__ import annotations
@@ -66,8 +66,9 @@ def test_the_planted_conf_reproduces_the_record_to_within_its_noise(drive) -> No
 
 
 @pytest.fixture
-def registered(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setitem(components.COMPONENTS, "apollo_lqr", "lattune_core.components.apollo_lqr")
+def registered() -> None:
+    """The component, found by its entry point as any plugin is."""
+    assert components.installed("apollo_lqr")
 
 
 def test_tuning_from_the_shipped_conf_reaches_the_planted_cost(drive, registered) -> None:

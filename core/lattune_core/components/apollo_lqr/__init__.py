@@ -4,8 +4,8 @@
 run it: give it a control conf, a vehicle and one frame of a record (localization,
 chassis, planning) and compare its ``simple_lat_debug`` fields with the car's.
 
-:data:`COMPONENT` is its record for the component registry (not registered here: the
-engine's registry names it). Its parameters are :mod:`.tuned`'s: ``matrix_q_0`` …
+:data:`COMPONENT` is its record, registered by entry point (group ``lattune.components``)
+like any plugin. Its parameters are :mod:`.tuned`'s: ``matrix_q_0`` …
 ``matrix_q_3`` (dimensionless weights on e [m], ė [m/s], θe [rad], θ̇e [rad/s] against
 R = 1 on the wheel angle [rad]) and the schedulers' ratios at the conf's knot speeds
 (dimensionless); its cost channels d [m], θ [rad], κ [1/m] and the steering in percent
@@ -26,6 +26,7 @@ from .tuned import BOUNDS, HELD_DEFAULT, NAMES, values_of
 
 _RAD_PER_PERCENT = VehicleParams().max_steer_angle / VehicleParams().steer_ratio / 100
 _DEFAULTS = values_of(LqrSettings())
+_HERE = "lattune_core.components.apollo_lqr"
 
 COMPONENT = Component(
     name="apollo_lqr",
@@ -37,18 +38,25 @@ COMPONENT = Component(
     held_default=HELD_DEFAULT,
     log=tuple(BOUNDS[n][2] for n in NAMES),
     channels=(
-        CostChannel("d", 1.0, "d", "d", ("d",)),
-        CostChannel("theta", 1.0, "theta", "θ", ("theta",)),
-        CostChannel("kappa", 1.0, "kappa", "κ", ("kappa",)),
-        CostChannel("steer", _RAD_PER_PERCENT**2, "steer", "steering %", ("steer", "steering")),
+        CostChannel("d", 1.0, "d", "d", "m"),
+        CostChannel("theta", 1.0, "theta", "θ", "rad"),
+        CostChannel("kappa", 1.0, "kappa", "κ", "1/m"),
+        CostChannel("steer", _RAD_PER_PERCENT**2, "steer", "steering", "%", optional=True),
     ),
-    backends={
-        "fast": "lattune_core.components.apollo_lqr.backend:FAST",
-        "reference": "lattune_core.components.apollo_lqr.backend:REFERENCE",
-    },
+    series={"d": 0, "theta": 1, "kappa": 2, "steer": 3},
+    backends={"fast": f"{_HERE}.backend:FAST", "reference": f"{_HERE}.backend:REFERENCE"},
+    default_backend="fast",
     settings=LqrSettings,
-    checks="lattune_core.components.apollo_lqr.backend:checks",
+    checks=f"{_HERE}.backend:checks",
     schedules=False,
+    settings_section="apollo_lqr",
+    parameter_file=f"{_HERE}.param_file:FORMAT",
+    warmup=f"{_HERE}.backend:warmup",
+    units={name: ("N/rad" if name in ("cf", "cr") else "") for name in NAMES},
+    backend_help={
+        "fast": "the compiled kernel (numba): LQR gains per speed, exact sensitivities",
+        "reference": "the NumPy port of lat_controller.cc, about 3 ms a step",
+    },
 )
 
 __all__ = ["COMPONENT", "control_step"]

@@ -9,7 +9,7 @@ settings (an :class:`~.settings.LqrSettings`) give everything else. A trace's st
 steering in percent of the steering wheel's single-direction travel as Apollo's chassis
 reports it; its inputs are the steering (percent) at every sample but the last.
 
-The plant is the :class:`~lattune_core.components.plants.DynamicBicycle` of the settings'
+The plant is the :class:`~lattune_core.plants.DynamicBicycle` of the settings'
 cf, cr and masses (the car the conf describes; tuned cf, cr would be the controller's
 model only). ``ideal``: behind the steering latency of the settings' vehicle
 (``vehicle_param``'s dead time and rise time); ``delay_lag``: behind the plant's
@@ -28,9 +28,9 @@ import numpy as np
 from ...backends import Backend
 from ...drive import DriveLog
 from ...errors import ConfigError
+from ...plants import DynamicBicycle
 from ...reference import ReferencePath
 from ...sim import Simulation, Stopped, Trace, content_id
-from ..plants import DynamicBicycle
 from .loop import at_samples, reference_loop, steering_plant
 from .loop import prepare as prepare_loop
 from .settings import LqrSettings

@@ -27,7 +27,7 @@ import numpy as np
 
 from ...drive import DriveLog
 from ...errors import ConfigError
-from ..plants import DynamicBicycle
+from ...plants import DynamicBicycle
 from . import kernels as kn
 from .filters import LeadlagController, lpf_coefficients
 from .interpolation import Interpolation1D

@@ -6,7 +6,8 @@ recorded sample: :func:`gains` solves ``SolveLQRProblem`` once per distinct spee
 run, as the source iterates it (P from Q, the Riccati difference equation while fewer
 than ``max_iteration`` iterations ran and |max(P⁺ − P)| > ``eps``, the source's signed
 max), :data:`LANES` speeds at a time: one speed per SIMD lane, straight-line code on
-the lane's P, as :mod:`lattune_core.fast.kernels` does for the paper's Riccati path.
+the lane's P, as :mod:`lattune_core.components.paper_mpc.fast.kernels` does for the
+paper's Riccati path.
 
 Forward sensitivities go through the same iterations: the Riccati map's derivative is
 dP⁺ = A_clᵀ dP A_cl + dQ with A_cl = A − B K_k the iteration's own closed loop, so each

@@ -17,7 +17,7 @@ re-simulation turns these into the messages ``LatController`` reads each control
   function of the recorded speed samples), longitudinal acceleration 0 (it enters only a
   debug field), the steering in percent from the plant's wheel angle.
 
-The plant is :class:`~lattune_core.components.plants.DynamicBicycle` with the conf's
+The plant is :class:`~lattune_core.plants.DynamicBicycle` with the conf's
 cf, cr and masses behind the steering actuator; the command, ``steering_target`` in
 percent, becomes the wheel angle target/100 · max_steer_angle / steer_ratio. The
 controller starts engaged: its Butterworth filter and previous command hold the initial
@@ -35,8 +35,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ...drive import DriveLog
+from ...plants import DynamicBicycle
 from ...reference import ReferencePath
-from ..plants import DynamicBicycle
 from .reference import COMPLETE_AUTO_DRIVE, GEAR_DRIVE, LatController, Trajectory, VehicleState
 from .settings import LqrSettings
 

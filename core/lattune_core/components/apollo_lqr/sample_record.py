@@ -4,7 +4,7 @@ Apollo's ``LatController`` (the NumPy reference, :func:`.loop.reference_loop`) w
 ``matrix_q`` and both gain schedulers planted away from the shipped conf drives a road that
 weaves (bends of 1 m/s² at the speed driven, from a 0.4 m start offset) while the speed
 climbs through the schedulers' knots (4, 8, 12, 20 and 25 m/s), on the
-:class:`~lattune_core.components.plants.DynamicBicycle` of the conf's tyres and masses
+:class:`~lattune_core.plants.DynamicBicycle` of the conf's tyres and masses
 behind the MKZ's steering latency (0.1 s dead time, 0.17 s rise). The record, written by
 cyber_record's writer (:func:`lattune_core.io.apollo.record_writer.write_drive_record`),
 has the three channels the import reads, with white sensor noise:
@@ -18,7 +18,7 @@ Apollo's modules publish the localization and the chassis at 100 Hz and plan at 
 the example writes them at ``RECORD_HZ`` and ``PLANNING_HZ`` to stay at a few hundred kB
 (the ``.proto`` descriptors a record carries take 290 kB of it, planning.proto's 250 kB);
 the re-simulation still runs the controller at its 100 Hz between the samples. As in
-:mod:`lattune_core.samples_autoware`, the road's geometry is the one the import derives
+:mod:`lattune_bench.samples_autoware`, the road's geometry is the one the import derives
 from the snapshots' points, so the simulated drive and the imported one share their
 reference. The same inputs give the same bytes.
 """
@@ -30,14 +30,15 @@ from pathlib import Path
 
 import numpy as np
 
+from lattune_bench.samples import speed_profile
+
 from ...drive import DriveLog
 from ...io.apollo.record_writer import START_NS, write_drive_record
 from ...io.projection import PathGeometry, path_geometry
 from ...io.ros2 import drive_reference
 from ...io.validate import drive_from_arrays
+from ...plants import DynamicBicycle
 from ...reference import ReferencePath
-from ...samples import speed_profile
-from ..plants import DynamicBicycle
 from .loop import LoopTrace, percent_per_wheel_rad, reference_loop, steering_plant
 from .settings import LqrSettings
 

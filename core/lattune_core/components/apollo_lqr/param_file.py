@@ -1,0 +1,45 @@
+"""Apollo's ``control_conf.pb.txt`` as the component's parameter file (the contract's
+:class:`~lattune_core.components.ParameterFile`): read into the controller's settings and
+start values, and written back with only the tuned fields' value tokens changed."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+
+from ...errors import ConfigError
+from .pbtxt import ControlConf, control_conf_text, read_control_conf
+from .settings import LqrSettings
+from .tuned import NAMES, conf_field, values_of
+
+
+class ControlConfText:
+    """A ControlConf with its ``lat_controller_conf``, or that section alone."""
+
+    suffixes = (".pb.txt",)
+    description = "Apollo's control conf (control_conf.pb.txt, lat_controller_conf)"
+
+    def read(self, path: Path) -> tuple[LqrSettings, dict[str, float]]:
+        conf = read_control_conf(path)
+        if not isinstance(conf, ControlConf):  # the lateral section alone
+            whole = ControlConf()
+            whole.lat_controller_conf.CopyFrom(conf)
+            conf = whole
+        settings = LqrSettings.from_message(conf)
+        return settings, values_of(settings)
+
+    def render(
+        self, template: Path | None, values: Mapping[str, float], provenance: Sequence[str]
+    ) -> str:
+        if template is None:
+            raise ConfigError(
+                "Apollo's control conf is written into the one tuning started from: "
+                "--params control_conf.pb.txt"
+            )
+        fields = {conf_field(name): float(values[name]) for name in NAMES if name in values}
+        header = {f"lattune {i + 1}": line for i, line in enumerate(provenance)}
+        header[f"lattune {len(header) + 1}"] = f"started from {template}"
+        return control_conf_text(template.read_text(), fields, header, str(template))
+
+
+FORMAT = ControlConfText()
