@@ -52,6 +52,7 @@ from lattune_core.io import load, write_drive_log
 from lattune_core.tuning import IterationInfo, TuningResult
 
 from .exits import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, BatchError
+from .kpi_table import kpi_table
 
 DROPPABLE = ("group", "samples", "role")  # what the drives table can do without, first first
 
@@ -420,6 +421,8 @@ def _print_tables(
     console = stdout_console()
     print_fitted(console, results_table(result))
     print(shares_line(sections["cost_channels"]))
+    if "kpis" in sections:
+        print_fitted(console, kpi_table(sections["kpis"]))
     if len(entries) > 1:
         costs = {"J start": "cost_initial", "J tuned": "cost_final"}
         print_fitted(console, drives_table(entries, "drives", costs), DROPPABLE)

@@ -36,11 +36,12 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 import yaml
 
-from .components import PAPER_CHANNELS
+from .components import DEFAULT_COMPONENT, PAPER_CHANNELS
 from .cost import Channels, channel_shares
 from .drive import DriveLog
 from .errors import ConfigError
 from .evaluate import RUNS, Evaluation, Evaluator
+from .explain.kpis import kpi_report
 from .io.mcap_container import bag_folder_files
 from .settings import WEIGHT_NAMES, PlannerSettings, weights_dict
 from .sim import ClosedLoopRun, Simulation
@@ -208,8 +209,10 @@ def drive_entries(
     drives: Sequence[CampaignDrive],
     runs_initial: Sequence[ClosedLoopRun],
     runs_final: Sequence[ClosedLoopRun],
+    component: str = DEFAULT_COMPONENT,
 ) -> list[dict[str, Any]]:
-    """The ``drives`` section: one entry per drive with its J at the start and tuned weights."""
+    """The ``drives`` section: one entry per drive with its J and KPIs at the start and tuned
+    weights."""
     return [
         {
             **_identity(d),
@@ -217,6 +220,7 @@ def drive_entries(
             "cost_final": tuned.cost,
             "cost_per_sample": tuned.cost / d.drive.n_samples,
             "deviations": tuned.deviations,
+            "kpis": kpi_report([d.drive], [start], [tuned], component).to_dict(),
         }
         for d, start, tuned in zip(drives, runs_initial, runs_final, strict=True)
     ]
@@ -265,7 +269,9 @@ def validation_report(
         "cost_per_sample_final": val_per_sample,
         "train_cost_per_sample_final": train_per_sample,
         "gap": val_per_sample / train_per_sample if train_per_sample > 0 else float("inf"),
-        "drives": drive_entries(validation, at_start.runs, at_tuned.runs),
+        "drives": drive_entries(
+            validation, at_start.runs, at_tuned.runs, Simulation.of(sim).component
+        ),
     }
     if not at_tuned.cost <= at_start.cost:
         report["warning"] = validation_warning(at_start.cost, at_tuned.cost)
@@ -493,6 +499,7 @@ class CampaignResult:
     cost_channels: dict[str, Any]
     validation: dict[str, Any] | None = None
     folds: dict[str, Any] | None = None
+    kpis: dict[str, Any] | None = None  # pooled over the training drives (docs/kpis.md)
 
     @property
     def sections(self) -> dict[str, Any]:
@@ -505,6 +512,8 @@ class CampaignResult:
             sections["validation"] = self.validation
         sections["drives"] = self.drives
         sections["cost_channels"] = self.cost_channels
+        if self.kpis is not None:
+            sections["kpis"] = self.kpis
         if "starts" in self.result.extra:
             sections["starts"] = self.result.extra["starts"]
         return sections
@@ -577,7 +586,9 @@ def run_campaign(
     if not lost:
         say(EXPLAINING)
         result = tuning.explain(result, problem, evaluator, stop)
-    entries = drive_entries(train, result.runs_initial, result.runs_final)
+    component = problem.simulation.component
+    entries = drive_entries(train, result.runs_initial, result.runs_final, component)
+    pooled = kpi_report(problem.drives, result.runs_initial, result.runs_final, component)
     report = None
     if validation and not lost:
         say(validating(len(validation)))
@@ -607,4 +618,4 @@ def run_campaign(
         if stop.is_set():  # stopped during the folds: some were cut short, none is kept
             cross = None
     channels = cost_channels(result, problem.drives, problem.simulation.spec.channels)
-    return CampaignResult(result, entries, channels, report, cross)
+    return CampaignResult(result, entries, channels, report, cross, pooled.to_dict())

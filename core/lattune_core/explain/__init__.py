@@ -1,0 +1,1 @@
+"""Explaining a result: what an engineer reads beside the cost J."""

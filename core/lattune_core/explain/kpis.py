@@ -1,0 +1,421 @@
+"""The KPIs a controls engineer signs off, beside the cost J: tracking, effort, comfort and
+agreement with the recording, for the recording itself, the start and the tuned parameters.
+
+J says how closely a re-simulated drive imitates the recorded one; before weights go on a
+car the questions are how far it strays from its path, how hard it steers and how
+comfortable it is (Apollo's control profiling, Autoware's ``control_performance_analysis``,
+UN R79's lateral jerk). Every KPI is a statistic (RMS, 95th percentile of the magnitude,
+maximum magnitude, a rate of events) of one signal of a run, computed in plain NumPy from
+sample arrays; ``docs/kpis.md`` defines each. Its sampling uncertainty counts the
+effective number of samples n/τ of the autocorrelated signal (τ from
+:func:`~lattune_core.identifiability.autocorrelation_time`, the estimator of the cost's
+statistics), so a change start → tuned inside the noise is marked as such.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from ..components import get_component
+from ..drive import DriveLog
+from ..identifiability import autocorrelation_time
+
+DEFINITIONS = "lattune-kpis/1"
+# Apollo's Lincoln MKZ (shared/data/apollo/vehicle_param.pb.txt): steer ratio and wheelbase
+STEER_RATIO = 16.0
+WHEELBASE_M = 2.8448
+JERK_WINDOW_S = 0.5  # UN R79: lateral jerk as a moving average over half a second
+NOISE_SIGMAS = 2.0  # a change within this many standard errors is within the noise
+P95 = 95.0
+
+
+@dataclass(frozen=True)
+class KpiOptions:
+    """How reversals and jerk are counted.
+
+    A steering reversal is a change of direction larger than ``reversal_gap_deg`` at the
+    steering wheel, that is ``reversal_gap_deg / steer_ratio`` at the road wheel (default
+    1°/16 = 1.0908e-3 rad); ``steer_ratio`` 1 gives the gap at the road wheel. For a
+    component that commands curvature the gap is tan(that angle)/``wheelbase_m``.
+    """
+
+    reversal_gap_deg: float = 1.0
+    steer_ratio: float = STEER_RATIO
+    wheelbase_m: float = WHEELBASE_M
+    jerk_window_s: float = JERK_WINDOW_S
+
+    @property
+    def road_wheel_gap(self) -> float:
+        """The reversal gap at the road wheel, rad."""
+        return math.radians(self.reversal_gap_deg) / self.steer_ratio
+
+    def gap(self, curvature: bool) -> float:
+        """The reversal gap in the effort signal's unit (rad, or 1/m for curvature)."""
+        angle = self.road_wheel_gap
+        return math.tan(angle) / self.wheelbase_m if curvature else angle
+
+
+@dataclass(frozen=True, eq=False)
+class Motion:
+    """One drive's lateral motion as the KPIs read it, arrays over its n samples.
+
+    ``steer`` is the effort signal: the road-wheel steering angle δ (rad), or the
+    curvature κ (1/m) where ``curvature`` says the component commands curvature; None
+    where there is none (a recording without a steering report). ``d_recorded`` and
+    ``steer_recorded`` are what the run is compared with (None: not compared).
+    """
+
+    t: np.ndarray
+    s: np.ndarray
+    v: np.ndarray
+    d: np.ndarray
+    heading_error: np.ndarray
+    kappa: np.ndarray
+    steer: np.ndarray | None
+    curvature: bool
+    d_recorded: np.ndarray | None = None
+    steer_recorded: np.ndarray | None = None
+
+    @property
+    def km(self) -> float:
+        """Distance driven, ∫ v dt (trapezoids), in km."""
+        return float(np.sum(0.5 * (self.v[1:] + self.v[:-1]) * np.diff(self.t))) / 1000.0
+
+
+def series_of(trace: Any, component: str) -> dict[str, np.ndarray]:
+    """A run's named series: each of the component's cost channels (d, theta, kappa, and
+    steer or kappa_dot) as its column of the trace's states (a ``Trace`` or a run)."""
+    channels = get_component(component).channels
+    return {c.name: np.asarray(trace.states[:, i], float) for i, c in enumerate(channels)}
+
+
+def reference_heading(drive: DriveLog) -> np.ndarray:
+    """θ_r(s_k) of the reference that applies at each sample."""
+    out = np.empty(drive.n_samples)
+    for i, ref in enumerate(drive.references):
+        at = drive.reference_index == i
+        out[at] = ref.sample(drive.s[at])[0]
+    return out
+
+
+def wrapped(angle: np.ndarray) -> np.ndarray:
+    """An angle in [−π, π)."""
+    return (angle + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def motion_of(drive: DriveLog, series: Mapping[str, np.ndarray]) -> Motion:
+    """A simulated run's motion along ``drive``, compared with the recording."""
+    angle = "steer" in series
+    steer = series["steer"] if angle else series["kappa"]
+    recorded = drive.steer if angle else drive.kappa
+    return Motion(
+        drive.t, drive.s, drive.v, series["d"],
+        wrapped(series["theta"] - reference_heading(drive)), series["kappa"],
+        steer, not angle, drive.d, recorded,
+    )  # fmt: skip
+
+
+def recorded_motion(drive: DriveLog, component: str) -> Motion:
+    """The recording's own motion; its effort is the steering report for a component that
+    commands a steering angle (None without one), else the recorded κ."""
+    angle = "steer" in get_component(component).channel_names
+    steer = drive.steer if angle else drive.kappa
+    return Motion(
+        drive.t, drive.s, drive.v, drive.d,
+        wrapped(drive.theta - reference_heading(drive)), drive.kappa, steer, not angle,
+    )  # fmt: skip
+
+
+def steering_rate(m: Motion) -> np.ndarray | None:
+    """dδ/dt (or dκ/dt) over each step, n−1 values."""
+    return None if m.steer is None else np.diff(m.steer) / np.diff(m.t)
+
+
+def lateral_acceleration(m: Motion) -> np.ndarray:
+    """a_y = v²κ at each sample."""
+    return m.v * m.v * m.kappa
+
+
+def lateral_jerk(m: Motion, window_s: float) -> np.ndarray:
+    """The ``window_s`` trailing moving average of d(a_y)/dt at every sample a whole window
+    after the first: (a_y(t) − a_y(t − w))/w of the piecewise-linear a_y, which is exactly
+    the average of its derivative over the window, on any sample spacing."""
+    a = lateral_acceleration(m)
+    t = m.t[m.t >= m.t[0] + window_s]
+    back = np.interp(t - window_s, m.t, a)
+    return (a[m.t.size - t.size :] - back) / window_s
+
+
+def reversals(steer: np.ndarray, gap: float) -> int:
+    """Changes of direction of ``steer`` larger than ``gap``: after a run one way, the
+    signal comes back from its extreme by more than the gap (the first run is none)."""
+    x = steer[np.r_[True, np.diff(steer) != 0]]
+    step = np.sign(np.diff(x))
+    turns = np.flatnonzero(step[1:] != step[:-1]) + 1
+    extremes = x[np.r_[0, turns, x.size - 1]] if x.size > 1 else x
+    count, direction, extreme = 0, 0, extremes[0]
+    low = high = extremes[0]
+    for value in extremes[1:]:
+        if direction == 0:
+            low, high = min(low, value), max(high, value)
+            if value - low > gap or high - value > gap:
+                direction, extreme = (1 if value - low > gap else -1), value
+        elif (value - extreme) * direction >= 0:
+            extreme = value
+        elif abs(value - extreme) > gap:
+            count, direction, extreme = count + 1, -direction, value
+    return count
+
+
+# A statistic of per-drive arrays and their effective number of samples: (value, standard
+# error); the pooled value is over all samples.
+Statistic = Callable[[Sequence[np.ndarray], float], tuple[float, float]]
+
+
+def effective_samples(parts: Sequence[np.ndarray]) -> float:
+    """Σ n/τ over the drives' series: the independent samples they are worth."""
+    return float(sum(p.size / autocorrelation_time(p) for p in parts if p.size))
+
+
+def rms(parts: Sequence[np.ndarray], n_eff: float) -> tuple[float, float]:
+    """√mean(x²), its standard error from the mean square's (delta method)."""
+    pooled = np.concatenate(parts) ** 2
+    value = math.sqrt(float(pooled.mean()))
+    se_square = math.sqrt(float(pooled.var()) / n_eff)
+    return value, (se_square / (2.0 * value) if value > 0 else 0.0)
+
+
+def quantile_abs(p: float) -> Statistic:
+    """The p-th percentile of |x|; its standard error maps the rank's binomial spread
+    √(q(1−q)/n_eff) through the empirical quantile function."""
+
+    def statistic(parts: Sequence[np.ndarray], n_eff: float) -> tuple[float, float]:
+        pooled = np.abs(np.concatenate(parts))
+        q = p / 100.0
+        spread = math.sqrt(q * (1.0 - q) / n_eff)
+        low, value, high = np.quantile(pooled, [max(q - spread, 0.0), q, min(q + spread, 1.0)])
+        return float(value), float(high - low) / 2.0
+
+    return statistic
+
+
+def max_abs(parts: Sequence[np.ndarray], n_eff: float) -> tuple[float, float]:
+    """max |x|; its standard error that of a Gumbel maximum of n_eff independent samples,
+    π/√6 β, the scale β from the empirical quantiles the maximum of n_eff and of n_eff/e
+    samples sit at (their locations lie β apart)."""
+    pooled = np.abs(np.concatenate(parts))
+    top, below = np.quantile(pooled, [max(1.0 - 1.0 / n_eff, 0.0), max(1.0 - math.e / n_eff, 0.0)])
+    return float(pooled.max()), math.pi / math.sqrt(6.0) * float(top - below)
+
+
+@dataclass(frozen=True)
+class Kpi:
+    """One KPI: its name, the signal and statistic it is (None: counted, the reversals),
+    and its unit (for a steering angle; ``curvature_unit`` for commanded curvature)."""
+
+    name: str
+    signal: str
+    statistic: Statistic | None
+    unit: str
+    curvature_unit: str = ""
+
+    def unit_for(self, curvature: bool) -> str:
+        return self.curvature_unit if curvature and self.curvature_unit else self.unit
+
+
+KPIS: tuple[Kpi, ...] = (
+    Kpi("lateral_error_rms", "lateral_error", rms, "m"),
+    Kpi("lateral_error_p95", "lateral_error", quantile_abs(P95), "m"),
+    Kpi("lateral_error_max", "lateral_error", max_abs, "m"),
+    Kpi("heading_error_rms", "heading_error", rms, "rad"),
+    Kpi("heading_error_max", "heading_error", max_abs, "rad"),
+    Kpi("steering_rate_rms", "steering_rate", rms, "rad/s", "1/(m·s)"),
+    Kpi("steering_rate_max", "steering_rate", max_abs, "rad/s", "1/(m·s)"),
+    Kpi("steering_reversals_per_km", "steering", None, "1/km"),
+    Kpi("lateral_acceleration_max", "lateral_acceleration", max_abs, "m/s²"),
+    Kpi("lateral_acceleration_p95", "lateral_acceleration", quantile_abs(P95), "m/s²"),
+    Kpi("lateral_jerk_max", "lateral_jerk", max_abs, "m/s³"),
+    Kpi("lateral_jerk_rms", "lateral_jerk", rms, "m/s³"),
+    Kpi("d_rms_vs_recorded", "d_vs_recorded", rms, "m"),
+    Kpi("steering_rms_vs_recorded", "steering_vs_recorded", rms, "rad", "1/m"),
+)
+NAMES: tuple[str, ...] = tuple(k.name for k in KPIS)
+
+
+def signals(m: Motion, options: KpiOptions) -> dict[str, np.ndarray | None]:
+    """The signals the KPIs are statistics of (None: the motion has none)."""
+    compared = m.d_recorded is not None
+    return {
+        "lateral_error": m.d,
+        "heading_error": m.heading_error,
+        "steering_rate": steering_rate(m),
+        "lateral_acceleration": lateral_acceleration(m),
+        "lateral_jerk": lateral_jerk(m, options.jerk_window_s),
+        "d_vs_recorded": m.d - m.d_recorded if compared else None,
+        "steering_vs_recorded": (
+            m.steer - m.steer_recorded
+            if compared and m.steer is not None and m.steer_recorded is not None
+            else None
+        ),
+    }
+
+
+@dataclass(frozen=True)
+class Kpis:
+    """The KPIs of one row (a recording or a run, one drive or pooled): values and their
+    standard errors (None: not computable there), units and the definitions' version."""
+
+    values: dict[str, float | None]
+    std_errors: dict[str, float | None]
+    units: dict[str, str]
+    definitions: str = DEFINITIONS
+
+
+def _units(curvature: bool) -> dict[str, str]:
+    return {k.name: k.unit_for(curvature) for k in KPIS}
+
+
+def kpis_of(motions: Sequence[Motion | None], options: KpiOptions = KpiOptions()) -> Kpis:
+    """The KPIs pooled over ``motions`` (one per drive); a None motion (a failed run) makes
+    every KPI None, as a statistic of part of the drives would read as the whole."""
+    curvature = bool(motions) and all(m is not None and m.curvature for m in motions)
+    values: dict[str, float | None] = dict.fromkeys(NAMES)
+    errors: dict[str, float | None] = dict.fromkeys(NAMES)
+    present = [m for m in motions if m is not None]
+    if not present or len(present) < len(motions):
+        return Kpis(values, errors, _units(curvature))
+    per_drive = [signals(m, options) for m in present]
+    n_eff: dict[str, float] = {}  # per signal: τ of its magnitude, the same for each statistic
+    for kpi in KPIS:
+        if kpi.statistic is None:
+            values[kpi.name], errors[kpi.name] = reversal_rate(present, options)
+            continue
+        parts = [s[kpi.signal] for s in per_drive]
+        if all(p is not None for p in parts) and sum(p.size for p in parts) > 0:
+            parts = [p for p in parts if p.size]
+            if kpi.signal not in n_eff:
+                n_eff[kpi.signal] = effective_samples([np.abs(p) for p in parts])
+            values[kpi.name], errors[kpi.name] = kpi.statistic(parts, n_eff[kpi.signal])
+    return Kpis(values, errors, _units(curvature))
+
+
+def reversal_rate(motions: Sequence[Motion], options: KpiOptions) -> tuple[float | None, ...]:
+    """Steering reversals per km driven, and its Poisson standard error √N / km."""
+    if any(m.steer is None for m in motions):
+        return None, None
+    count = sum(reversals(m.steer, options.gap(m.curvature)) for m in motions)  # type: ignore[arg-type]
+    km = sum(m.km for m in motions)
+    if km <= 0:
+        return None, None
+    return count / km, math.sqrt(count) / km
+
+
+@dataclass(frozen=True)
+class Change:
+    """A KPI's change start → tuned: in its unit and in %, its standard error and whether
+    it is within ``NOISE_SIGMAS`` of them (None where either side is not computable)."""
+
+    delta: float | None
+    percent: float | None
+    std_error: float | None
+    within_noise: bool | None
+
+
+def paired_square_error(start: Sequence[np.ndarray], tuned: Sequence[np.ndarray]) -> float:
+    """The standard error of mean(x_t²) − mean(x_s²) on the same samples: of the mean of the
+    paired x_t² − x_s², over that series' own n/τ."""
+    diff = [t * t - s * s for s, t in zip(start, tuned, strict=True)]
+    pooled = np.concatenate(diff)
+    return math.sqrt(float(pooled.var()) / effective_samples(diff)) if np.any(pooled) else 0.0
+
+
+def change(
+    kpi: Kpi, start: Kpis, tuned: Kpis, paired: tuple[list[np.ndarray], list[np.ndarray]] | None
+) -> Change:
+    """The change of ``kpi``; an RMS KPI with its ``paired`` signals (start, tuned on the
+    same samples) gets the paired standard error, the others √(se_s² + se_t²), which
+    overstates the noise of a change on the same drive."""
+    a, b = start.values[kpi.name], tuned.values[kpi.name]
+    if a is None or b is None:
+        return Change(None, None, None, None)
+    if paired is not None:  # RMS_t − RMS_s = (MS_t − MS_s) / (RMS_t + RMS_s)
+        se = paired_square_error(*paired) / (a + b) if a + b > 0 else 0.0
+    else:
+        se = math.hypot(start.std_errors[kpi.name] or 0.0, tuned.std_errors[kpi.name] or 0.0)
+    delta = b - a
+    percent = 100.0 * delta / abs(a) if a != 0 else None
+    return Change(delta, percent, se, bool(abs(delta) <= NOISE_SIGMAS * se))
+
+
+@dataclass(frozen=True)
+class KpiReport:
+    """The three rows of a drive or a campaign and the change start → tuned of each KPI."""
+
+    start: Kpis
+    tuned: Kpis
+    recorded: Kpis
+    changes: dict[str, Change]
+
+    def to_dict(self) -> dict[str, Any]:
+        """The result document's ``kpis`` section (docs/kpis.md)."""
+        return {
+            "start": self.start.values,
+            "tuned": self.tuned.values,
+            "recorded": self.recorded.values,
+            "units": self.tuned.units,
+            "definitions": self.tuned.definitions,
+            "std_error": {
+                "start": self.start.std_errors,
+                "tuned": self.tuned.std_errors,
+                "recorded": self.recorded.std_errors,
+            },
+            "change": {
+                name: {
+                    "delta": c.delta,
+                    "percent": c.percent,
+                    "std_error": c.std_error,
+                    "within_noise": c.within_noise,
+                }
+                for name, c in self.changes.items()
+            },
+        }
+
+
+def _run_motion(drive: DriveLog, run: Any, component: str) -> Motion | None:
+    """The run's motion, None for a failed run (non-finite states)."""
+    if getattr(run, "failure", None) is not None or not np.all(np.isfinite(run.states)):
+        return None
+    return motion_of(drive, series_of(run, component))
+
+
+def kpi_report(
+    drives: Sequence[DriveLog],
+    runs_start: Sequence[Any],
+    runs_tuned: Sequence[Any],
+    component: str,
+    options: KpiOptions = KpiOptions(),
+) -> KpiReport:
+    """The recording's, the start parameters' and the tuned parameters' KPIs over
+    ``drives`` (pooled; one drive gives its own), from each run's trace."""
+    start = [_run_motion(d, r, component) for d, r in zip(drives, runs_start, strict=True)]
+    tuned = [_run_motion(d, r, component) for d, r in zip(drives, runs_tuned, strict=True)]
+    recorded = [recorded_motion(d, component) for d in drives]
+    rows = kpis_of(start, options), kpis_of(tuned, options)
+    both = all(m is not None for m in start + tuned)
+    signals_start = [signals(m, options) for m in start] if both else []  # type: ignore[arg-type]
+    signals_tuned = [signals(m, options) for m in tuned] if both else []  # type: ignore[arg-type]
+    changes = {}
+    for kpi in KPIS:
+        paired = None
+        if both and kpi.statistic is rms:
+            s = [x[kpi.signal] for x in signals_start]
+            t = [x[kpi.signal] for x in signals_tuned]
+            if all(p is not None and p.size for p in s + t):
+                paired = (s, t)
+        changes[kpi.name] = change(kpi, *rows, paired)  # type: ignore[arg-type]
+    return KpiReport(rows[0], rows[1], kpis_of(recorded, options), changes)
