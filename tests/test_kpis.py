@@ -409,7 +409,7 @@ def ar1(rng: np.random.Generator, n: int, phi: float) -> np.ndarray:
 
 def motion(t: np.ndarray, d: np.ndarray) -> Motion:
     zero = np.zeros_like(t)
-    return Motion(t, t, np.ones_like(t), d, zero, zero, None, True)
+    return Motion(t, np.ones_like(t), d, zero, zero, None, True)
 
 
 @pytest.mark.parametrize("name", ["lateral_error_rms", "lateral_error_p95", "lateral_error_max"])
@@ -507,3 +507,38 @@ def test_the_batch_table_fits_80_columns(batch_run) -> None:
         (row,) = [line for line in table if line.startswith(name + " ")]
         value = doc["kpis"]["tuned"][name]
         assert (f"{value:.3g}" if value is not None else "—") in row
+
+
+def test_a_campaign_pools_its_training_drives(tmp_path: Path) -> None:
+    """Two planted roads tuned on, a third held out: the top-level ``kpis`` pool the training
+    drives, ``validation.kpis`` the held-out one, and every drive carries its own, each as
+    the definitions give it from runs re-simulated here at the document's weights."""
+    from lattune_core.io import write_drive_log
+    from lattune_core.samples import build_planted_campaign
+
+    drives = build_planted_campaign(3, 30.0, seed=7)
+    paths = [tmp_path / f"road{i}.mcap" for i in range(3)]
+    for drive, path in zip(drives, paths, strict=True):
+        write_drive_log(path, drive)
+    out = tmp_path / "r.json"
+    proc = lattune(
+        "--batch", paths[0], "--batch", paths[1], "--validate", paths[2], "--tuner", "lm",
+        "--max-iter", "1", "--backend", fastest_backend(), "--out", out,
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(out.read_text())
+    loaded = [load(path)[0] for path in paths]
+    gap = math.tan(GAP) / L
+    for row, key in (("start", "initial_weights"), ("tuned", "weights")):
+        weights = np.array(list(doc[key].values()))
+        states = [
+            closed_loop(d, PlannerSettings(), weights, backend=fastest_backend()).states
+            for d in loaded
+        ]
+        assert_values(doc["kpis"][row], ref_kpis(loaded[:2], states[:2], None, gap), 1e-9)
+        assert_values(
+            doc["validation"]["kpis"][row], ref_kpis(loaded[2:], states[2:], None, gap), 1e-9
+        )
+        for i, entry in enumerate(doc["drives"]):
+            assert_values(entry["kpis"][row], ref_kpis([loaded[i]], [states[i]], None, gap), 1e-9)
+    assert_values(doc["kpis"]["recorded"], ref_kpis(loaded[:2], None, None, gap), 1e-9)

@@ -36,12 +36,12 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 import yaml
 
-from .components import DEFAULT_COMPONENT, PAPER_CHANNELS
+from .components import PAPER_CHANNELS
 from .cost import Channels, channel_shares
 from .drive import DriveLog
 from .errors import ConfigError
 from .evaluate import RUNS, Evaluation, Evaluator
-from .explain.kpis import kpi_report
+from .explain.kpis import KpiReport, drive_reports
 from .io.mcap_container import bag_folder_files
 from .settings import WEIGHT_NAMES, PlannerSettings, weights_dict
 from .sim import ClosedLoopRun, Simulation
@@ -209,21 +209,24 @@ def drive_entries(
     drives: Sequence[CampaignDrive],
     runs_initial: Sequence[ClosedLoopRun],
     runs_final: Sequence[ClosedLoopRun],
-    component: str = DEFAULT_COMPONENT,
+    kpis: Sequence[KpiReport] = (),
 ) -> list[dict[str, Any]]:
-    """The ``drives`` section: one entry per drive with its J and KPIs at the start and tuned
-    weights."""
-    return [
+    """The ``drives`` section: one entry per drive with its J at the start and tuned
+    weights, and its ``kpis`` (docs/kpis.md) where given."""
+    entries = [
         {
             **_identity(d),
             "cost_initial": start.cost,
             "cost_final": tuned.cost,
             "cost_per_sample": tuned.cost / d.drive.n_samples,
             "deviations": tuned.deviations,
-            "kpis": kpi_report([d.drive], [start], [tuned], component).to_dict(),
         }
         for d, start, tuned in zip(drives, runs_initial, runs_final, strict=True)
     ]
+    if kpis:
+        for entry, report in zip(entries, kpis, strict=True):
+            entry["kpis"] = report.to_dict()
+    return entries
 
 
 def evaluate_on(
@@ -259,6 +262,9 @@ def validation_report(
     start, and ``warning`` says so when the tuned weights do worse there than the start.
     """
     at_start, at_tuned = evaluate_on(evaluator, validation, sim, backend, [start, tuned])
+    kpis, pooled = drive_reports(
+        [d.drive for d in validation], at_start.runs, at_tuned.runs, Simulation.of(sim).component
+    )
     val_per_sample = _per_sample(at_tuned.cost, validation)
     train_per_sample = _per_sample(train_cost_final, train)
     change = at_tuned.cost / at_start.cost - 1.0 if at_start.cost > 0 else float("nan")
@@ -269,9 +275,8 @@ def validation_report(
         "cost_per_sample_final": val_per_sample,
         "train_cost_per_sample_final": train_per_sample,
         "gap": val_per_sample / train_per_sample if train_per_sample > 0 else float("inf"),
-        "drives": drive_entries(
-            validation, at_start.runs, at_tuned.runs, Simulation.of(sim).component
-        ),
+        "kpis": pooled.to_dict(),
+        "drives": drive_entries(validation, at_start.runs, at_tuned.runs, kpis),
     }
     if not at_tuned.cost <= at_start.cost:
         report["warning"] = validation_warning(at_start.cost, at_tuned.cost)
@@ -586,9 +591,10 @@ def run_campaign(
     if not lost:
         say(EXPLAINING)
         result = tuning.explain(result, problem, evaluator, stop)
-    component = problem.simulation.component
-    entries = drive_entries(train, result.runs_initial, result.runs_final, component)
-    pooled = kpi_report(problem.drives, result.runs_initial, result.runs_final, component)
+    kpis, pooled = drive_reports(
+        problem.drives, result.runs_initial, result.runs_final, problem.simulation.component
+    )
+    entries = drive_entries(train, result.runs_initial, result.runs_final, kpis)
     report = None
     if validation and not lost:
         say(validating(len(validation)))

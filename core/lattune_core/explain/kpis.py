@@ -71,7 +71,6 @@ class Motion:
     """
 
     t: np.ndarray
-    s: np.ndarray
     v: np.ndarray
     d: np.ndarray
     heading_error: np.ndarray
@@ -108,26 +107,31 @@ def wrapped(angle: np.ndarray) -> np.ndarray:
     return (angle + np.pi) % (2.0 * np.pi) - np.pi
 
 
-def motion_of(drive: DriveLog, series: Mapping[str, np.ndarray]) -> Motion:
-    """A simulated run's motion along ``drive``, compared with the recording."""
+def motion_of(
+    drive: DriveLog, series: Mapping[str, np.ndarray], heading: np.ndarray | None = None
+) -> Motion:
+    """A simulated run's motion along ``drive``, compared with the recording (``heading``:
+    the drive's :func:`reference_heading`, if known)."""
+    heading = reference_heading(drive) if heading is None else heading
     angle = "steer" in series
     steer = series["steer"] if angle else series["kappa"]
     recorded = drive.steer if angle else drive.kappa
     return Motion(
-        drive.t, drive.s, drive.v, series["d"],
-        wrapped(series["theta"] - reference_heading(drive)), series["kappa"],
+        drive.t, drive.v, series["d"],
+        wrapped(series["theta"] - heading), series["kappa"],
         steer, not angle, drive.d, recorded,
     )  # fmt: skip
 
 
-def recorded_motion(drive: DriveLog, component: str) -> Motion:
+def recorded_motion(drive: DriveLog, component: str, heading: np.ndarray | None = None) -> Motion:
     """The recording's own motion; its effort is the steering report for a component that
     commands a steering angle (None without one), else the recorded κ."""
+    heading = reference_heading(drive) if heading is None else heading
     angle = "steer" in get_component(component).channel_names
     steer = drive.steer if angle else drive.kappa
     return Motion(
-        drive.t, drive.s, drive.v, drive.d,
-        wrapped(drive.theta - reference_heading(drive)), drive.kappa, steer, not angle,
+        drive.t, drive.v, drive.d,
+        wrapped(drive.theta - heading), drive.kappa, steer, not angle,
     )  # fmt: skip
 
 
@@ -153,7 +157,9 @@ def lateral_jerk(m: Motion, window_s: float) -> np.ndarray:
 
 def reversals(steer: np.ndarray, gap: float) -> int:
     """Changes of direction of ``steer`` larger than ``gap``: after a run one way, the
-    signal comes back from its extreme by more than the gap (the first run is none)."""
+    signal comes back from its extreme by more than the gap (strictly). The first movement
+    larger than the gap only sets the direction. Walks the turning points, between which
+    the signal is monotonic."""
     x = steer[np.r_[True, np.diff(steer) != 0]]
     step = np.sign(np.diff(x))
     turns = np.flatnonzero(step[1:] != step[:-1]) + 1
@@ -175,11 +181,6 @@ def reversals(steer: np.ndarray, gap: float) -> int:
 # A statistic of per-drive arrays and their effective number of samples: (value, standard
 # error); the pooled value is over all samples.
 Statistic = Callable[[Sequence[np.ndarray], float], tuple[float, float]]
-
-
-def effective_samples(parts: Sequence[np.ndarray]) -> float:
-    """Σ n/τ over the drives' series: the independent samples they are worth."""
-    return float(sum(p.size / autocorrelation_time(p) for p in parts if p.size))
 
 
 def rms(parts: Sequence[np.ndarray], n_eff: float) -> tuple[float, float]:
@@ -247,22 +248,39 @@ KPIS: tuple[Kpi, ...] = (
 NAMES: tuple[str, ...] = tuple(k.name for k in KPIS)
 
 
-def signals(m: Motion, options: KpiOptions) -> dict[str, np.ndarray | None]:
-    """The signals the KPIs are statistics of (None: the motion has none)."""
+@dataclass(frozen=True, eq=False)
+class Signals:
+    """One motion's signals (None: it has none) and what the statistics need of them: each
+    signal's effective samples n/τ (τ of its magnitude, one for every statistic of it), the
+    reversals counted and the distance driven, all computed once per drive and row."""
+
+    series: dict[str, np.ndarray | None]
+    n_eff: dict[str, float]
+    reversals: int | None
+    km: float
+    curvature: bool
+
+
+def signals_of(m: Motion, options: KpiOptions = KpiOptions()) -> Signals:
+    """The signals the KPIs are statistics of."""
     compared = m.d_recorded is not None
-    return {
+    steered = compared and m.steer is not None and m.steer_recorded is not None
+    series: dict[str, np.ndarray | None] = {
         "lateral_error": m.d,
         "heading_error": m.heading_error,
         "steering_rate": steering_rate(m),
         "lateral_acceleration": lateral_acceleration(m),
         "lateral_jerk": lateral_jerk(m, options.jerk_window_s),
         "d_vs_recorded": m.d - m.d_recorded if compared else None,
-        "steering_vs_recorded": (
-            m.steer - m.steer_recorded
-            if compared and m.steer is not None and m.steer_recorded is not None
-            else None
-        ),
+        "steering_vs_recorded": m.steer - m.steer_recorded if steered else None,
     }
+    n_eff = {
+        name: x.size / autocorrelation_time(np.abs(x))
+        for name, x in series.items()
+        if x is not None and x.size
+    }
+    count = None if m.steer is None else reversals(m.steer, options.gap(m.curvature))
+    return Signals(series, n_eff, count, m.km, m.curvature)
 
 
 @dataclass(frozen=True)
@@ -280,39 +298,40 @@ def _units(curvature: bool) -> dict[str, str]:
     return {k.name: k.unit_for(curvature) for k in KPIS}
 
 
-def kpis_of(motions: Sequence[Motion | None], options: KpiOptions = KpiOptions()) -> Kpis:
-    """The KPIs pooled over ``motions`` (one per drive); a None motion (a failed run) makes
-    every KPI None, as a statistic of part of the drives would read as the whole."""
-    curvature = bool(motions) and all(m is not None and m.curvature for m in motions)
+def pooled_kpis(rows: Sequence[Signals | None]) -> Kpis:
+    """The KPIs pooled over ``rows`` (one per drive): each statistic over all their samples
+    with their effective samples added up; a None row (a failed run) makes every KPI None,
+    as a statistic of part of the drives would read as the whole."""
+    curvature = bool(rows) and all(r is not None and r.curvature for r in rows)
     values: dict[str, float | None] = dict.fromkeys(NAMES)
     errors: dict[str, float | None] = dict.fromkeys(NAMES)
-    present = [m for m in motions if m is not None]
-    if not present or len(present) < len(motions):
+    present = [r for r in rows if r is not None]
+    if not present or len(present) < len(rows):
         return Kpis(values, errors, _units(curvature))
-    per_drive = [signals(m, options) for m in present]
-    n_eff: dict[str, float] = {}  # per signal: τ of its magnitude, the same for each statistic
     for kpi in KPIS:
         if kpi.statistic is None:
-            values[kpi.name], errors[kpi.name] = reversal_rate(present, options)
+            values[kpi.name], errors[kpi.name] = reversal_rate(present)
             continue
-        parts = [s[kpi.signal] for s in per_drive]
-        if all(p is not None for p in parts) and sum(p.size for p in parts) > 0:
-            parts = [p for p in parts if p.size]
-            if kpi.signal not in n_eff:
-                n_eff[kpi.signal] = effective_samples([np.abs(p) for p in parts])
-            values[kpi.name], errors[kpi.name] = kpi.statistic(parts, n_eff[kpi.signal])
+        series = [r.series[kpi.signal] for r in present]
+        parts = [p for p in series if p is not None and p.size]
+        if parts and all(p is not None for p in series):
+            n_eff = sum(r.n_eff.get(kpi.signal, 0.0) for r in present)
+            values[kpi.name], errors[kpi.name] = kpi.statistic(parts, n_eff)
     return Kpis(values, errors, _units(curvature))
 
 
-def reversal_rate(motions: Sequence[Motion], options: KpiOptions) -> tuple[float | None, ...]:
+def kpis_of(motions: Sequence[Motion | None], options: KpiOptions = KpiOptions()) -> Kpis:
+    """The KPIs pooled over ``motions`` (one per drive; None: a failed run)."""
+    return pooled_kpis([None if m is None else signals_of(m, options) for m in motions])
+
+
+def reversal_rate(rows: Sequence[Signals]) -> tuple[float | None, float | None]:
     """Steering reversals per km driven, and its Poisson standard error √N / km."""
-    if any(m.steer is None for m in motions):
+    counts = [r.reversals for r in rows if r.reversals is not None]
+    km = sum(r.km for r in rows)
+    if len(counts) < len(rows) or km <= 0:
         return None, None
-    count = sum(reversals(m.steer, options.gap(m.curvature)) for m in motions)  # type: ignore[arg-type]
-    km = sum(m.km for m in motions)
-    if km <= 0:
-        return None, None
-    return count / km, math.sqrt(count) / km
+    return sum(counts) / km, math.sqrt(sum(counts)) / km
 
 
 @dataclass(frozen=True)
@@ -326,25 +345,41 @@ class Change:
     within_noise: bool | None
 
 
-def paired_square_error(start: Sequence[np.ndarray], tuned: Sequence[np.ndarray]) -> float:
-    """The standard error of mean(x_t²) − mean(x_s²) on the same samples: of the mean of the
-    paired x_t² − x_s², over that series' own n/τ."""
-    diff = [t * t - s * s for s, t in zip(start, tuned, strict=True)]
-    pooled = np.concatenate(diff)
-    return math.sqrt(float(pooled.var()) / effective_samples(diff)) if np.any(pooled) else 0.0
+# per RMS KPI's signal, one drive's paired x_t² − x_s² and its effective samples
+Paired = dict[str, tuple[np.ndarray, float]]
 
 
-def change(
-    kpi: Kpi, start: Kpis, tuned: Kpis, paired: tuple[list[np.ndarray], list[np.ndarray]] | None
-) -> Change:
-    """The change of ``kpi``; an RMS KPI with its ``paired`` signals (start, tuned on the
-    same samples) gets the paired standard error, the others √(se_s² + se_t²), which
-    overstates the noise of a change on the same drive."""
+def paired_squares(start: Signals, tuned: Signals) -> Paired:
+    """x_t² − x_s² of each RMS KPI's signal on one drive (start and tuned share its
+    samples), with that series' own n/τ."""
+    out: Paired = {}
+    for kpi in (k for k in KPIS if k.statistic is rms):
+        a, b = start.series[kpi.signal], tuned.series[kpi.signal]
+        if a is not None and b is not None and a.size:
+            diff = b * b - a * a
+            out[kpi.signal] = diff, diff.size / autocorrelation_time(diff)
+    return out
+
+
+def paired_square_error(paired: Sequence[Paired], signal: str) -> float | None:
+    """The standard error of MS_t − MS_s pooled over the drives (None: not paired)."""
+    if not paired or any(signal not in p for p in paired):
+        return None
+    pooled = np.concatenate([p[signal][0] for p in paired])
+    n_eff = sum(p[signal][1] for p in paired)
+    return math.sqrt(float(pooled.var()) / n_eff) if np.any(pooled) else 0.0
+
+
+def change(kpi: Kpi, start: Kpis, tuned: Kpis, paired: Sequence[Paired]) -> Change:
+    """The change of ``kpi``; an RMS KPI with its ``paired`` squares gets the paired
+    standard error, the others √(se_s² + se_t²), which overstates the noise of a change on
+    the same drive."""
     a, b = start.values[kpi.name], tuned.values[kpi.name]
     if a is None or b is None:
         return Change(None, None, None, None)
-    if paired is not None:  # RMS_t − RMS_s = (MS_t − MS_s) / (RMS_t + RMS_s)
-        se = paired_square_error(*paired) / (a + b) if a + b > 0 else 0.0
+    square = paired_square_error(paired, kpi.signal) if kpi.statistic is rms else None
+    if square is not None:  # RMS_t − RMS_s = (MS_t − MS_s) / (RMS_t + RMS_s)
+        se = square / (a + b) if a + b > 0 else 0.0
     else:
         se = math.hypot(start.std_errors[kpi.name] or 0.0, tuned.std_errors[kpi.name] or 0.0)
     delta = b - a
@@ -386,11 +421,48 @@ class KpiReport:
         }
 
 
-def _run_motion(drive: DriveLog, run: Any, component: str) -> Motion | None:
-    """The run's motion, None for a failed run (non-finite states)."""
+def _run_signals(
+    drive: DriveLog, run: Any, component: str, heading: np.ndarray, options: KpiOptions
+) -> Signals | None:
+    """A run's signals, None for a failed run (non-finite states)."""
     if getattr(run, "failure", None) is not None or not np.all(np.isfinite(run.states)):
         return None
-    return motion_of(drive, series_of(run, component))
+    return signals_of(motion_of(drive, series_of(run, component), heading), options)
+
+
+def report(
+    start: Sequence[Signals | None],
+    tuned: Sequence[Signals | None],
+    recorded: Sequence[Signals],
+) -> KpiReport:
+    """The three rows pooled over the drives' signals, and the changes."""
+    first, last = pooled_kpis(start), pooled_kpis(tuned)
+    paired = [
+        paired_squares(a, b)
+        for a, b in zip(start, tuned, strict=True)
+        if a is not None and b is not None
+    ]  # a failed run has no KPIs, so its drive's pairing is never asked for
+    changes = {kpi.name: change(kpi, first, last, paired) for kpi in KPIS}
+    return KpiReport(first, last, pooled_kpis(recorded), changes)
+
+
+def drive_reports(
+    drives: Sequence[DriveLog],
+    runs_start: Sequence[Any],
+    runs_tuned: Sequence[Any],
+    component: str,
+    options: KpiOptions = KpiOptions(),
+) -> tuple[list[KpiReport], KpiReport]:
+    """Each drive's report and the one pooled over them, from the start and tuned runs'
+    traces; every signal and its τ is computed once, for both."""
+    start, tuned, recorded = [], [], []
+    for drive, a, b in zip(drives, runs_start, runs_tuned, strict=True):
+        heading = reference_heading(drive)
+        start.append(_run_signals(drive, a, component, heading, options))
+        tuned.append(_run_signals(drive, b, component, heading, options))
+        recorded.append(signals_of(recorded_motion(drive, component, heading), options))
+    each = [report([a], [b], [r]) for a, b, r in zip(start, tuned, recorded, strict=True)]
+    return each, (each[0] if len(each) == 1 else report(start, tuned, recorded))
 
 
 def kpi_report(
@@ -400,22 +472,6 @@ def kpi_report(
     component: str,
     options: KpiOptions = KpiOptions(),
 ) -> KpiReport:
-    """The recording's, the start parameters' and the tuned parameters' KPIs over
-    ``drives`` (pooled; one drive gives its own), from each run's trace."""
-    start = [_run_motion(d, r, component) for d, r in zip(drives, runs_start, strict=True)]
-    tuned = [_run_motion(d, r, component) for d, r in zip(drives, runs_tuned, strict=True)]
-    recorded = [recorded_motion(d, component) for d in drives]
-    rows = kpis_of(start, options), kpis_of(tuned, options)
-    both = all(m is not None for m in start + tuned)
-    signals_start = [signals(m, options) for m in start] if both else []  # type: ignore[arg-type]
-    signals_tuned = [signals(m, options) for m in tuned] if both else []  # type: ignore[arg-type]
-    changes = {}
-    for kpi in KPIS:
-        paired = None
-        if both and kpi.statistic is rms:
-            s = [x[kpi.signal] for x in signals_start]
-            t = [x[kpi.signal] for x in signals_tuned]
-            if all(p is not None and p.size for p in s + t):
-                paired = (s, t)
-        changes[kpi.name] = change(kpi, *rows, paired)  # type: ignore[arg-type]
-    return KpiReport(rows[0], rows[1], kpis_of(recorded, options), changes)
+    """The recording's, the start parameters' and the tuned parameters' KPIs pooled over
+    ``drives`` (one drive: its own), from each run's trace."""
+    return drive_reports(drives, runs_start, runs_tuned, component, options)[1]

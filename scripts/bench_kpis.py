@@ -1,0 +1,113 @@
+"""What the KPIs cost (``python scripts/bench_kpis.py [--json FILE]``).
+
+A result's KPIs are computed once per drive and once pooled, after the tuning, from the
+start and tuned runs it already has (:func:`lattune_core.campaign.run_campaign`); they add no
+closed-loop run. Measured on the test track and on one hour of it driven lap after lap
+(fast backend, numba compiled first; medians, each KPI report timed in turn with the run
+it is compared with, so both see the same machine load):
+
+- one KPI report (recording, start and tuned rows, changes) against one closed-loop run;
+- the KPIs a one-drive ``--batch`` makes (:func:`lattune_core.explain.kpis.drive_reports`: the
+  drive's, which is also the pooled) against that tuning's wall (lm from p₀ to its own
+  stop, explained), the share the target is about.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from typing import Any
+
+import numpy as np
+
+from lattune_core.bench import SAMPLES, SETTINGS, interleaved_medians, repeat_drive
+from lattune_core.closed_loop import closed_loop
+from lattune_core.drive import DriveLog
+from lattune_core.explain.kpis import drive_reports, kpi_report
+from lattune_core.io import load_drive_log
+from lattune_core.problem import TuningProblem
+from lattune_core.settings import P0
+from lattune_core.tuning import tune
+
+TARGETS = {"kpis_over_tuning": 0.05}
+
+
+def per_run(drive: DriveLog, repeats: int) -> dict[str, Any]:
+    """One KPI report against one closed-loop run on ``drive``."""
+    start = closed_loop(drive, SETTINGS, P0, backend="fast")
+    tuned = closed_loop(drive, SETTINGS, P0 * np.array([3.0, 1, 1, 1, 1]), backend="fast")
+    medians = interleaved_medians(
+        {
+            "run": lambda: closed_loop(drive, SETTINGS, P0, backend="fast"),
+            "kpis": lambda: kpi_report([drive], [start], [tuned], "paper_mpc"),
+        },
+        repeats,
+    )
+    return {
+        "samples": drive.n_samples,
+        "run_s": medians["run"],
+        "kpis_s": medians["kpis"],
+        "kpis_over_run": medians["kpis"] / medians["run"],
+    }
+
+
+def per_tuning(drive: DriveLog, repeats: int) -> dict[str, Any]:
+    """The KPIs of a one-drive ``--batch`` against the wall of that tuning (lm, explained),
+    the median of ``repeats`` tunings."""
+    walls, kpis, nfev = [], [], 0
+    for _ in range(repeats):
+        begin = time.perf_counter()
+        result = tune(TuningProblem(drive, backend="fast"), "lm")
+        walls.append(time.perf_counter() - begin)
+        nfev = result.nfev
+        begin = time.perf_counter()
+        drive_reports([drive], result.runs_initial, result.runs_final, "paper_mpc")
+        kpis.append(time.perf_counter() - begin)
+    wall, spent = float(np.median(walls)), float(np.median(kpis))
+    return {"tuning_s": wall, "nfev": nfev, "kpis_s": spent, "kpis_over_tuning": spent / wall}
+
+
+def bench_kpis(repeats: int = 21) -> dict[str, Any]:
+    lap = load_drive_log(SAMPLES / "test_track.mcap")
+    hour = repeat_drive(lap, max(1, round(3600.0 / lap.duration_s)))
+    closed_loop(lap, SETTINGS, P0, backend="fast")  # numba's compilation, before any timing
+    return {
+        "targets": TARGETS,
+        "test_track": per_run(lap, repeats),
+        "hour": per_run(hour, max(3, repeats // 7)),
+        "tuning": per_tuning(lap, 3),
+    }
+
+
+def report_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
+    """The figures as (measure, value) rows, with the target."""
+    lap, hour, tuning = r["test_track"], r["hour"], r["tuning"]
+    return [
+        (f"one KPI report vs one closed-loop run, test track ({lap['samples']} samples)",
+         f"{1e3 * lap['kpis_s']:.2f} ms vs {1e3 * lap['run_s']:.2f} ms "
+         f"({100 * lap['kpis_over_run']:.0f} %)"),
+        (f"one KPI report vs one closed-loop run, 1 h ({hour['samples']} samples)",
+         f"{1e3 * hour['kpis_s']:.1f} ms vs {1e3 * hour['run_s']:.1f} ms "
+         f"({100 * hour['kpis_over_run']:.0f} %)"),
+        (f"a --batch's KPIs vs its lm tuning, test track ({tuning['nfev']} runs): share "
+         "(target)",
+         f"{1e3 * tuning['kpis_s']:.1f} ms of {tuning['tuning_s']:.2f} s, "
+         f"{100 * tuning['kpis_over_tuning']:.2f} % (≤ {100 * TARGETS['kpis_over_tuning']:.0f} %)"),
+    ]  # fmt: skip
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", help="write the figures to this file")
+    args = parser.parse_args()
+    report = bench_kpis()
+    for measure, value in report_rows(report):
+        print(f"{measure}: {value}")
+    if args.json:
+        with open(args.json, "w") as stream:
+            json.dump(report, stream, indent=1)
+
+
+if __name__ == "__main__":
+    main()
