@@ -49,10 +49,10 @@ from lattune_core.errors import LattuneError
 from lattune_core.evaluate import Evaluator, make_evaluator
 from lattune_core.export import result_document, write_document, write_result
 from lattune_core.io import load, write_drive_log
-from lattune_core.tuning import IterationInfo, TuningResult
+from lattune_core.tuning import IterationInfo, Status, TuningResult
 
 from .exits import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, BatchError
-from .kpi_table import kpi_table
+from .kpi_table import kpi_table, limit_line
 
 DROPPABLE = ("group", "samples", "role")  # what the drives table can do without, first first
 
@@ -409,8 +409,8 @@ def _tune_campaign(
         f"{result.wall_s:.1f} s; cost {result.cost_initial:.6g} → {result.cost_final:.6g} "
         f"({100 * result.improvement:.1f} % lower)" + (f"; wrote {out}" if out else "")
     )
-    if "cluster_lost" in result.extra:
-        return EXIT_FAILURE
+    if "cluster_lost" in result.extra or result.status == Status.LIMITS:
+        return EXIT_FAILURE  # a broken limit is never a success
     return EXIT_INTERRUPTED if result.interrupted else EXIT_OK
 
 
@@ -423,6 +423,8 @@ def _print_tables(
     print(shares_line(sections["cost_channels"]))
     if "kpis" in sections:
         print_fitted(console, kpi_table(sections["kpis"]))
+    for name, entry in sections.get("limits", {}).items():
+        print(limit_line(name, entry), flush=True)
     if len(entries) > 1:
         costs = {"J start": "cost_initial", "J tuned": "cost_final"}
         print_fitted(console, drives_table(entries, "drives", costs), DROPPABLE)

@@ -73,6 +73,7 @@ def _config(
     dask: str | None,
     component: str | None = None,
     params: Path | None = None,
+    limits: list[str] | None = None,
 ) -> TuningConfig:
     """The config file (or the defaults) with the command line's choices on top.
 
@@ -102,6 +103,13 @@ def _config(
         data["held"] = [] if hold == ["none"] else hold
     if max_iter is not None:
         data["max_iter"] = max_iter
+    if limits:
+        from lattune_core.limits import parse_limit
+
+        data["limits"] = {
+            **data.get("limits", {}),
+            **{limit.name: limit.value for limit in map(parse_limit, limits)},
+        }
     data["import"].update({key: value for key, value in imports.items() if value is not None})
     if dask is not None:
         from lattune_core.compute import parse_dask
@@ -166,6 +174,15 @@ def command(
     max_iter: Annotated[
         int | None,
         typer.Option("--max-iter", metavar="K", help="stop after K iterations (over the config's)"),
+    ] = None,
+    limit: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--limit",
+            metavar="NAME=VALUE",
+            help="an upper limit on a KPI every drive must respect (repeatable; over the "
+            "config's [limits]; docs/kpis.md), e.g. --limit lateral_jerk_max=2.5",
+        ),
     ] = None,
     backend: Annotated[
         str | None,
@@ -277,7 +294,9 @@ def command(
     if evaluate is not None and is_param_file(evaluate) and params is None:
         params = evaluate  # scored with its own settings too
     try:
-        settings = _config(config, tuner, backend, hold, max_iter, imports, dask, component, params)
+        settings = _config(
+            config, tuner, backend, hold, max_iter, imports, dask, component, params, limit
+        )
     except LattuneError as exc:
         raise BatchError(str(exc)) from None
     exported = out is not None and is_param_file(out) and evaluate is None

@@ -24,6 +24,13 @@ def _change(change: dict[str, Any]) -> str:
     return f"{percent:+.{1 if abs(percent) < 100 else 0}f} %{mark}"
 
 
+def limit_line(name: str, entry: dict[str, Any]) -> str:
+    """One limit of the result's ``limits`` in words: "limit lateral_jerk_max ≤ 2.5 m/s³:
+    2.49, active"."""
+    state = "VIOLATED" if entry["violated"] else "active" if entry["active"] else "inactive"
+    return f"limit {name} ≤ {entry['limit']:.4g} {entry['unit']}: {entry['value']:.4g}, {state}"
+
+
 def kpi_table(kpis: dict[str, Any], title: str = "KPIs") -> Table:
     """One row per KPI of a result document's ``kpis`` section (docs/kpis.md)."""
     table = Table(title=title, show_edge=False, pad_edge=False, caption=NOISE_NOTE)

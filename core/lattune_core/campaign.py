@@ -521,6 +521,8 @@ class CampaignResult:
             sections["kpis"] = self.kpis
         if "starts" in self.result.extra:
             sections["starts"] = self.result.extra["starts"]
+        if "limits" in self.result.extra:  # {NAME: {limit, value, unit, active, violated}}
+            sections["limits"] = self.result.extra["limits"]
         return sections
 
 

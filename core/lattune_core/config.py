@@ -19,6 +19,8 @@ checked against the dataclasses' type hints (:func:`lattune_core.options.coerce`
     [import]    how a ROS 2 bag is imported: pose_topic, reference_topic, reference_csv,
                 steering_topic, curvature, wheelbase, rate_hz, min_speed, max_distance, smoothing
     [cost]      scale = "given" | "noise", d, theta, kappa, kappa_dot: each channel's scale in J
+    [limits]    lateral_jerk_max = 2.5, lateral_error_max = 0.3: upper limits on KPIs that
+                every drive's tuned run must respect (docs/kpis.md; --limit NAME=VALUE)
 
     component = "autoware_mpc"     # Autoware's lateral MPC instead of the paper planner:
     params = "lateral_controller.param.yaml"   # its settings and start weights (optional)
@@ -54,6 +56,7 @@ from .cost import CostScales
 from .drive import DriveLog
 from .errors import ConfigError, LattuneError
 from .io.import_settings import ImportSettings
+from .limits import Limit, limits_from
 from .options import coerce, coerce_value
 from .problem import TuningProblem, expand_bounds
 from .settings import HELD_DEFAULT, PlannerSettings, WeightBounds, weights_dict
@@ -81,6 +84,7 @@ class TuningConfig:
     # per-knot start values of scheduled weights ([schedule.start]); others start at bounds.p0
     schedule_start: Mapping[str, tuple[float, ...]] = field(default_factory=dict)
     params: str | None = None  # autoware_mpc: the .param.yaml its settings and start came from
+    limits: tuple[Limit, ...] = ()  # upper limits on KPIs ([limits])
 
     def simulation(self) -> Simulation:
         return Simulation(self.planner, self.plant, self.schedule, self.component)
@@ -96,6 +100,7 @@ class TuningConfig:
             plant=self.plant,
             schedule=self.schedule,
             component=self.component,
+            limits=self.limits,
         )
 
     def parameter_bounds(self) -> WeightBounds:
@@ -157,6 +162,7 @@ class TuningConfig:
             },
             "import": dataclasses.asdict(self.import_settings),
             "cost": {k: getattr(self.cost, k) for k in self.cost.keys(spec.channels)},
+            **({"limits": {x.name: x.value for x in self.limits}} if self.limits else {}),
         }
 
 
@@ -252,7 +258,7 @@ def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
     """Validate and build a config; unknown keys are refused so typos do not pass silently."""
     known = {
         "tuner", "backend", "held", "fixed", "max_iter", "dask", "planner", "weights", "tuners",
-        "import", "component", "plant", "schedule", "cost", "params",
+        "import", "component", "plant", "schedule", "cost", "params", "limits",
     }  # fmt: skip
     unknown = sorted(set(data) - known)
     if unknown:
@@ -321,6 +327,7 @@ def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
         schedule_start=schedule_start,
         cost=coerce(CostScales, data.get("cost", {}), "cost"),
         params=params,
+        limits=limits_from(data.get("limits", {})),
     )
 
 

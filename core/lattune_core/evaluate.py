@@ -31,7 +31,7 @@ from abc import ABC, abstractmethod
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 
@@ -41,6 +41,9 @@ from .cost import Channels, channel_weights, residuals
 from .drive import DriveLog
 from .settings import PlannerSettings
 from .sim import ClosedLoopRun, Simulation, Stopped, run_from_trace
+
+if TYPE_CHECKING:
+    from .limits import Penalty
 
 StopCheck = Callable[[], bool] | None
 T = TypeVar("T")
@@ -114,9 +117,12 @@ class DriveResult:
         want: Want,
         sensitivities: np.ndarray | None = None,
         channels: Channels = PAPER_CHANNELS,
+        penalty: Penalty | None = None,
     ) -> DriveResult:
         """Reduce ``run`` (and dxₜ/dθ, n×channels×P, when computed) to what ``want`` asks
-        for, with the component's cost ``channels``."""
+        for, with the component's cost ``channels``. A ``penalty`` (KPI limits) appends its
+        residuals r_c to r, so that the cost is J + ‖r_c‖² and every derivative has its
+        terms: the one place where the tuners meet the limits."""
         needs_r = want.residuals or want.gradient or want.normal
         r = residuals(run.states, drive, channels) if needs_r else None
         gradient = jacobian = normal = None
@@ -131,8 +137,20 @@ class DriveResult:
             if want.normal:
                 flat = dr_dp.reshape(-1, sensitivities.shape[-1])
                 normal = NormalEquations(flat.T @ flat, flat.T @ r, len(r))
+        cost = run.cost
+        if penalty is not None:
+            r_c, dr_c = penalty.residuals(drive, run.states, sensitivities)
+            cost += float(r_c @ r_c)
+            r = None if r is None else np.concatenate([r, r_c])
+            if dr_c is not None:
+                if gradient is not None:
+                    gradient = gradient + 2.0 * (r_c @ dr_c)
+                if jacobian is not None:
+                    jacobian = np.vstack([jacobian, dr_c])
+                if normal is not None:
+                    normal = normal + NormalEquations(dr_c.T @ dr_c, dr_c.T @ r_c, len(r_c))
         return cls(
-            cost=run.cost,
+            cost=cost,
             failure=run.failure,
             residuals=r if want.residuals else None,
             gradient=gradient,
@@ -253,7 +271,9 @@ def evaluate_drive(
         else:
             pairs = [(trace, None) for trace in backend.runs(drive, sim, group, should_stop)]
         results += [
-            DriveResult.of(run_from_trace(drive, sim, trace), drive, want, sens, channels)
+            DriveResult.of(
+                run_from_trace(drive, sim, trace), drive, want, sens, channels, sim.penalty
+            )
             for trace, sens in pairs
         ]
         del pairs  # the group's runs, before the next group's

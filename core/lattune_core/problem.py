@@ -18,7 +18,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -32,6 +32,9 @@ from .errors import ConfigError
 from .evaluate import RUNS, Evaluator, SerialEvaluator
 from .settings import HELD_DEFAULT, PlannerSettings, WeightBounds
 from .sim import ClosedLoopRun, Simulation
+
+if TYPE_CHECKING:
+    from .limits import Limit, Penalty
 
 INSIDE = 1e-3  # how far inside its range a free linear entry on a bound starts
 
@@ -94,8 +97,11 @@ class TuningProblem:
     plant: Plant = IDEAL
     schedule: Schedule = CONSTANT
     component: str = DEFAULT_COMPONENT
+    limits: tuple[Limit, ...] = ()  # upper limits on KPIs every drive's run must respect
+    penalty: Penalty | None = None  # a round of the tuning within them (:mod:`.limits`)
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "limits", tuple(self.limits))
         if isinstance(self.drives, DriveLog):
             object.__setattr__(self, "drives", (self.drives,))
         object.__setattr__(self, "drives", tuple(self.drives))
@@ -137,7 +143,7 @@ class TuningProblem:
 
     @property
     def simulation(self) -> Simulation:
-        return Simulation(self.settings, self.plant, self.schedule, self.component)
+        return Simulation(self.settings, self.plant, self.schedule, self.component, self.penalty)
 
     @property
     def names(self) -> tuple[str, ...]:

@@ -18,7 +18,7 @@ import hashlib
 import threading
 import weakref
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -30,6 +30,9 @@ from .drive import DriveLog
 from .errors import ConfigError
 from .model import discretize
 from .settings import PlannerSettings
+
+if TYPE_CHECKING:
+    from .limits import Penalty
 
 # A simulated vehicle farther than this beyond the planner's bound on |d| has left the road:
 # its QPs are softened at every step and it runs off to 1e9 m, so the run ends there.
@@ -66,13 +69,15 @@ class Simulation:
     by the plant's tuned parameters (``plant.tuned``, in that order). ``planner`` holds
     the component's own settings (:class:`PlannerSettings` for the paper planner,
     ``MpcSettings`` for Autoware's MPC); left at the paper's default for another
-    component, it becomes that component's default settings.
+    component, it becomes that component's default settings. ``penalty`` is what a
+    tuning within KPI limits adds to every run's cost (:mod:`.limits`; None: nothing).
     """
 
     planner: Any = field(default_factory=PlannerSettings)
     plant: Plant = IDEAL
     schedule: Schedule = CONSTANT
     component: str = DEFAULT_COMPONENT
+    penalty: Penalty | None = None
 
     def __post_init__(self) -> None:
         spec = self.spec

@@ -58,6 +58,7 @@ class Status(enum.IntEnum):
     BUDGET = 2  # the budget of closed-loop runs is spent
     STOPPED = 3  # the stop event was set
     FAILED = 4  # the tuner could not go on (failed planner runs, no descent found)
+    LIMITS = 5  # a KPI limit cannot be met: the least-violating weights are the result
 
 
 @dataclass(frozen=True)
@@ -470,7 +471,8 @@ def tune(
     without it the evaluations bring back only what the tuner sums (costs, residuals,
     gradients), and the runs are made once, at the best weights, at the end. ``on_start``
     gets the start weights' runs, made once, as soon as they are known (a UI plots them
-    before the first iteration).
+    before the first iteration). A problem with ``limits`` is tuned within them, by rounds
+    of the whole tuner (:func:`.limits.tune_within`; ``starts`` spread its first round).
     """
     spec = _spec(method)
     opts = make_options(method, options)
@@ -481,6 +483,11 @@ def tune(
     owned = evaluator is None
     evaluator = evaluator or make_evaluator("threads")
     try:
+        if problem.limits:
+            return _tune_within_limits(
+                problem, method, spec, opts, callback, stop or threading.Event(), max_iter,
+                evaluator, starts, seed, explain, best_runs, on_start,
+            )  # fmt: skip
         if starts:
             return _tune_from_starts(
                 problem, method, spec, opts, callback, stop, max_iter, evaluator, starts, seed,
@@ -493,6 +500,48 @@ def tune(
     finally:
         if owned:
             evaluator.close()
+
+
+def _tune_within_limits(
+    problem: TuningProblem,
+    method: str,
+    spec: TunerSpec,
+    opts: Any,
+    callback: Callback | None,
+    stop: threading.Event,
+    max_iter: int | None,
+    evaluator: Evaluator,
+    starts: int,
+    seed: int,
+    explain: bool,
+    best_runs: bool,
+    on_start: Callable[[Sequence[ClosedLoopRun]], None] | None,
+) -> TuningResult:
+    """:func:`tune` of a problem with limits: every round the same tuner, the first one
+    from ``starts`` too; explained as the plain problem, on an evaluator prepared for it."""
+    from .limits import tune_within
+
+    rounds = 0
+
+    def one_round(round_problem: TuningProblem, relay: Callback) -> TuningResult:
+        nonlocal rounds
+        rounds += 1
+        if starts and rounds == 1:
+            return _tune_from_starts(
+                round_problem, method, spec, opts, relay, stop, max_iter, evaluator, starts,
+                seed, False, best_runs, on_start,
+            )  # fmt: skip
+        return _tune(
+            round_problem, method, spec, opts, relay, stop, max_iter, evaluator,
+            explain=False, best_runs=best_runs, on_start=on_start if rounds == 1 else None,
+        )  # fmt: skip
+
+    result = tune_within(problem, one_round, callback)
+    plain = dataclasses.replace(problem, limits=(), penalty=None)
+    evaluator.prepare(plain.drives, plain.simulation, plain.backend)
+    if not explain or "cluster_lost" in result.extra:
+        return result
+    return _explained(result, plain, stop, evaluator)
 
 
 def spread_starts(problem: TuningProblem, n: int, seed: int = 0) -> np.ndarray:

@@ -60,6 +60,9 @@ class KpiOptions:
         return math.tan(angle) / self.wheelbase_m if curvature else angle
 
 
+DEFAULT_OPTIONS = KpiOptions()
+
+
 @dataclass(frozen=True, eq=False)
 class Motion:
     """One drive's lateral motion as the KPIs read it, arrays over its n samples.
@@ -88,9 +91,12 @@ class Motion:
 
 def series_of(trace: Any, component: str) -> dict[str, np.ndarray]:
     """A run's named series: each of the component's cost channels (d, theta, kappa, and
-    steer or kappa_dot) as its column of the trace's states (a ``Trace`` or a run)."""
+    steer or kappa_dot) as its column of the trace's states (a ``Trace``, a run, or the
+    states themselves; their sensitivities dxₜ/dθ, n×channels×P, give each series' n×P).
+    The one place that knows how a trace lays its series out."""
     channels = get_component(component).channels
-    return {c.name: np.asarray(trace.states[:, i], float) for i, c in enumerate(channels)}
+    states = np.asarray(getattr(trace, "states", trace), float)
+    return {c.name: states[:, i] for i, c in enumerate(channels)}
 
 
 def reference_heading(drive: DriveLog) -> np.ndarray:

@@ -1,0 +1,286 @@
+"""Limits on KPIs (lattune_core.limits): the smooth surrogates' exact gradients, the one place
+the penalty enters every evaluation, and tunings within a lateral-jerk limit held to a dense
+scan of the limiting weight."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lattune_core.config import config_from_dict
+from lattune_core.drive import DriveLog
+from lattune_core.errors import ConfigError
+from lattune_core.evaluate import (
+    COST,
+    GRADIENT,
+    JACOBIAN,
+    NORMAL,
+    RESIDUALS,
+    RUNS,
+    SerialEvaluator,
+)
+from lattune_core.explain.kpis import NAMES, kpis_of, motion_of, series_of
+from lattune_core.explain.surrogates import smooth_kpi
+from lattune_core.io import write_drive_log
+from lattune_core.limits import COUNTED, TOLERANCE, Limit, Penalty, Term, parse_limit
+from lattune_core.problem import TuningProblem
+from lattune_core.reference import ReferencePath
+from lattune_core.samples import SensorNoise, clothoid_road, planted_drive
+from lattune_core.settings import WeightBounds
+from lattune_core.sim import content_id
+from lattune_core.tuning import Status, tune
+
+from cli_process import lattune
+from conftest import fastest_backend
+
+LIMITED = [name for name in NAMES if name not in COUNTED]
+
+
+# --- the surrogates ---------------------------------------------------------------------
+
+
+def wavy_drive() -> tuple[DriveLog, dict[str, np.ndarray]]:
+    """6 s at 10 m/s on a straight reference, uneven sample spacing, and a run whose every
+    series is a sum of sines (the recording another), so that each KPI has one clear peak."""
+    rng = np.random.default_rng(11)
+    t = np.cumsum(np.r_[0.0, rng.uniform(0.04, 0.06, 119)])
+    s = 10.0 * t
+    zeros = np.zeros_like(t)
+    ref = ReferencePath(s=s, theta=zeros, kappa=zeros)
+    rec = 0.01 * np.sin(1.3 * t)
+    drive = DriveLog(t, s, np.full_like(t, 10.0), rec, rec, 0.1 * rec, (ref,), zeros.astype(int))
+    series = {
+        "d": 0.2 * np.sin(0.9 * t) + 0.05 * np.sin(3.1 * t),
+        "theta": 0.02 * np.sin(1.1 * t + 0.3) + 0.004 * np.cos(4.0 * t),
+        "kappa": 0.01 * np.sin(1.7 * t) + 0.002 * np.sin(5.3 * t + 1.0),
+        "kappa_dot": zeros,
+    }
+    return drive, series
+
+
+@pytest.mark.parametrize("name", LIMITED)
+def test_surrogate_gradients_are_exact(name: str) -> None:
+    """Each surrogate's gradient by the series against central differences of the surrogate
+    along a random direction of every series."""
+    drive, series = wavy_drive()
+    heading = np.zeros(drive.n_samples)
+    exact = smooth_kpi(name, drive, series, heading, 1.0).exact
+    tau = 0.05 * exact
+    kpi = smooth_kpi(name, drive, series, heading, tau)
+    rng = np.random.default_rng(5)
+    for key in ("d", "theta", "kappa"):
+        u = rng.standard_normal(drive.n_samples) * np.abs(series[key]).max()
+        h = 1e-6
+
+        def at(step: float, key: str = key, u: np.ndarray = u) -> float:
+            moved = {**series, key: series[key] + step * u}
+            return smooth_kpi(name, drive, moved, heading, tau).value
+
+        numeric = (at(h) - at(-h)) / (2 * h)
+        analytic = float(kpi.gradient.get(key, np.zeros(drive.n_samples)) @ u)
+        assert analytic == pytest.approx(numeric, rel=1e-5, abs=1e-9 * abs(kpi.value)), key
+
+
+@pytest.mark.parametrize("name", ["lateral_error_max", "lateral_jerk_max", "lateral_error_p95"])
+def test_surrogates_tend_to_the_statistic(name: str) -> None:
+    """Log-sum-exp lies within [max, max + τ log 2n]; the smooth quantile, at a small τ,
+    within the gap between the order statistics around the 95th percentile's rank."""
+    drive, series = wavy_drive()
+    heading = np.zeros(drive.n_samples)
+    exact = smooth_kpi(name, drive, series, heading, 1.0).exact
+    for share in (0.1, 0.01, 1e-4):
+        tau = share * exact
+        kpi = smooth_kpi(name, drive, series, heading, tau)
+        if name.endswith("_max"):
+            n = drive.n_samples
+            assert exact <= kpi.value <= exact + tau * math.log(2 * n) + 1e-15
+        elif share == 1e-4:
+            a = np.sort(np.abs(motion_of(drive, series, heading).d))
+            rank = math.floor(0.95 * (a.size - 1))
+            assert a[rank - 1] - tau <= kpi.value <= a[rank + 2] + tau
+
+
+# --- the penalty in the evaluation path -----------------------------------------------------
+
+PLANTED = np.array([0.5, 0.5, 0.005, 0.05, 5e-4])  # the driver's weights
+HELD = ("w_theta", "w_kappa", "w_kappa_dot", "w_u")  # w_d alone is tuned
+JERK = 1.85  # m/s³: the imitation optimum's lateral jerk is 2.0
+
+
+@pytest.fixture(scope="module")
+def jerky() -> DriveLog:
+    """The planner with :data:`PLANTED` weights taking 0.2 m of offset out at 15 m/s on a
+    straight road, recorded with sensor noise: the weights that imitate it best jerk at
+    about 2 m/s³, above :data:`JERK`."""
+    t = np.arange(300) * 0.1
+    drive, _ = planted_drive(
+        clothoid_road([(1000.0, 0.0)]), t, (15.0, []), 0.2, PLANTED,
+        SensorNoise(white=(0.005, 0.0005, 3e-5)), np.random.default_rng(3),
+        backend=fastest_backend(),
+    )  # fmt: skip
+    return drive
+
+
+def problem_on(drive: DriveLog, *limits: Limit) -> TuningProblem:
+    start = PLANTED.copy()
+    start[0] = 0.2
+    bounds = dataclasses.replace(WeightBounds(), p0=start)
+    return TuningProblem(drive, backend=fastest_backend(), bounds=bounds, held=HELD, limits=limits)
+
+
+def jerk_of(drive: DriveLog, runs) -> float:
+    return kpis_of([motion_of(drive, series_of(runs[0], "paper_mpc"))]).values["lateral_jerk_max"]
+
+
+def test_the_penalty_enters_every_evaluation(jerky: DriveLog) -> None:
+    """With an active term, the cost a derivative-free tuner sees (costs only) is the one
+    the gradient tuners see, J + ‖r_c‖², and the residuals, gradient, Jacobian and normal
+    equations all carry r_c; the gradient matches central differences of that cost."""
+    plain = problem_on(jerky)
+    p = plain.bounds.p0
+    (run,) = plain.evaluate(p)
+    term = Term(Limit("lateral_jerk_max", JERK), content_id(jerky), multiplier=0.3)
+    penalty = Penalty((term,), 1000.0, run.cost, "paper_mpc")
+    limited = dataclasses.replace(plain, penalty=penalty)
+    evaluator = SerialEvaluator()
+    evaluator.prepare(limited.drives, limited.simulation, limited.backend)
+    cost, grad, jac, normal, res = (
+        evaluator.evaluate(p, want=want)[0]
+        for want in (COST, GRADIENT, JACOBIAN, NORMAL, RESIDUALS)
+    )
+    r = res.residuals
+    assert r.size == 4 * jerky.n_samples + 1 and r[-1] > 0
+    assert cost.cost == grad.cost == pytest.approx(float(r @ r), rel=1e-12)
+    assert cost.cost > run.cost
+    assert jac.jacobian.shape == (r.size, p.size)
+    assert np.allclose(grad.gradient, 2 * jac.jacobian.T @ jac.residuals, rtol=1e-10)
+    assert np.allclose(normal.normal.jtr, jac.jacobian.T @ jac.residuals, rtol=1e-10)
+    h = 1e-5 * p[0]
+    e0 = np.eye(p.size)[0]
+    up, down = (evaluator.evaluate(p + s * h * e0)[0].cost for s in (1, -1))
+    assert grad.gradient[0] == pytest.approx((up - down) / (2 * h), rel=1e-3)
+
+
+# --- tuning within a limit ----------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def scan(jerky: DriveLog) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """w_d on a dense log grid around where the jerk crosses the limit: J and the jerk."""
+    plain = problem_on(jerky)
+    grid = np.geomspace(0.05, 0.8, 241)
+    weights = np.tile(plain.bounds.p0, (grid.size, 1))
+    weights[:, 0] = grid
+    evaluator = SerialEvaluator()
+    evaluator.prepare(plain.drives, plain.simulation, plain.backend)
+    done = evaluator.evaluate(weights, want=RUNS)
+    costs = np.array([e.cost for e in done])
+    jerks = np.array([jerk_of(jerky, e.runs) for e in done])
+    return grid, costs, jerks
+
+
+@pytest.mark.parametrize("method", ["lm", "gd"])
+def test_a_limit_is_met_at_the_smallest_cost(jerky: DriveLog, scan, method: str) -> None:
+    """Unlimited, the tuner lands where the jerk is above the limit; limited, it meets it
+    to 1 % at a J no grid point that meets it beats (to the grid's resolution) and none
+    within 1 % undercuts, and the result names the active limit."""
+    _, costs, jerks = scan
+    free = tune(problem_on(jerky), method, explain=False)
+    assert jerk_of(jerky, free.runs_final) > JERK * (1 + TOLERANCE)
+    result = tune(problem_on(jerky, Limit("lateral_jerk_max", JERK)), method, explain=False)
+    jerk = jerk_of(jerky, result.runs_final)
+    assert jerk <= JERK * (1 + TOLERANCE)
+    best_met = costs[jerks <= JERK].min()
+    best_near = costs[jerks <= JERK * (1 + TOLERANCE)].min()
+    assert best_near * (1 - 1e-3) <= result.cost_final <= best_met * (1 + 1e-3)
+    assert result.cost_final > free.cost_final
+    assert result.success and result.status == Status.DONE
+    assert "active limit: lateral_jerk_max" in result.message
+    entry = result.extra["limits"]["lateral_jerk_max"]
+    assert entry == {
+        "limit": JERK, "value": pytest.approx(jerk, rel=1e-12), "unit": "m/s³",
+        "active": True, "violated": False,
+    }  # fmt: skip
+    assert result.cost_final == pytest.approx(sum(r.cost for r in result.runs_final), rel=1e-12)
+
+
+def test_an_infeasible_limit_keeps_the_least_violating_weights(jerky: DriveLog) -> None:
+    """Every run starts at the recording's first state, 0.2 m off the path, so no weights
+    keep the lateral error under 0.1 m: not a success, a message that says which limit and
+    by how much, and the weights of the round that came closest, no farther off than the
+    start's."""
+    d0 = abs(float(jerky.d[0]))
+    problem = problem_on(jerky, Limit("lateral_error_max", d0 / 2))
+    result = tune(problem, "lm", explain=False)
+    assert not result.success and result.status == Status.LIMITS
+    assert "cannot be met: lateral_error_max" in result.message
+    entry = result.extra["limits"]["lateral_error_max"]
+    assert entry["violated"] and entry["value"] >= d0
+    rounds = result.extra["limit_rounds"]
+    assert entry["value"] == pytest.approx(d0 / 2 * (1 + min(r["violation"] for r in rounds)))
+    plain = problem_on(jerky)
+    start = kpis_of([motion_of(jerky, series_of(plain.evaluate(plain.bounds.p0)[0], "paper_mpc"))])
+    assert entry["value"] <= start.values["lateral_error_max"]
+
+
+# --- configs and the command line -------------------------------------------------------
+
+
+def test_limits_in_a_config_and_on_the_command_line() -> None:
+    config = config_from_dict({"limits": {"lateral_jerk_max": 2.5, "lateral_error_max": 0.3}})
+    assert config.limits == (Limit("lateral_jerk_max", 2.5), Limit("lateral_error_max", 0.3))
+    assert config_from_dict(config.to_dict()).limits == config.limits
+    assert config.problem((wavy_drive()[0],)).limits == config.limits
+    assert parse_limit(" lateral_jerk_rms = 1.5") == Limit("lateral_jerk_rms", 1.5)
+    for bad, words in (
+        ({"max_lateral_jerk": 2.5}, "no KPI 'max_lateral_jerk'"),
+        ({"steering_reversals_per_km": 3}, "counts events"),
+        ({"lateral_jerk_max": -1}, "positive"),
+        ({"lateral_jerk_max": "2"}, "must be a number"),
+    ):
+        with pytest.raises(ConfigError, match=words):
+            config_from_dict({"limits": bad})
+    with pytest.raises(ConfigError, match="NAME=VALUE"):
+        parse_limit("lateral_jerk_max")
+
+
+def test_the_batch_reports_its_limits(jerky: DriveLog, tmp_path: Path) -> None:
+    """``--limit`` twice: the document's ``limits`` section holds each, its value the KPI
+    of the tuned weights re-simulated here, stdout says each; a limit that cannot be met
+    (the lateral error under the first sample's 0.2 m) makes the run a failure (exit 1,
+    success false)."""
+    log = tmp_path / "jerky.mcap"
+    write_drive_log(log, jerky)
+    out = tmp_path / "r.json"
+    proc = lattune(
+        "--batch", log, "--tuner", "lm", "--backend", fastest_backend(), "--out", out,
+        "--limit", "lateral_jerk_max=1.9", "--limit", "lateral_error_max=0.5",
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    doc = json.loads(out.read_text())
+    assert doc["success"] and doc["config"]["limits"] == {
+        "lateral_jerk_max": 1.9, "lateral_error_max": 0.5,
+    }  # fmt: skip
+    runs = problem_on(jerky).evaluate(np.array(list(doc["weights"].values())))
+    values = kpis_of([motion_of(jerky, series_of(runs[0], "paper_mpc"))]).values
+    for name, limit in (("lateral_jerk_max", 1.9), ("lateral_error_max", 0.5)):
+        entry = doc["limits"][name]
+        assert entry["limit"] == limit and not entry["violated"]
+        assert entry["value"] == pytest.approx(values[name], rel=1e-9)
+        assert entry["value"] <= limit * (1 + TOLERANCE)
+        assert f"limit {name} ≤ {limit:.4g}" in proc.stdout
+    assert doc["limits"]["lateral_jerk_max"]["active"]
+    assert not doc["limits"]["lateral_error_max"]["active"]
+    proc = lattune(
+        "--batch", log, "--tuner", "lm", "--backend", fastest_backend(), "--out", out,
+        "--force", "--max-iter", "2", "--limit", "lateral_error_max=0.1",
+    )  # fmt: skip
+    assert proc.returncode == 1, proc.stderr
+    doc = json.loads(out.read_text())
+    assert not doc["success"] and doc["status_name"] == "limits"
+    assert "VIOLATED" in proc.stdout
