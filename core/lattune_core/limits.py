@@ -283,9 +283,9 @@ def tune_within(
         settled = index > 0 and abs(cost - report[-2]["cost"]) <= SETTLED * report[-2]["cost"]
         if worst <= TOLERANCE / 2 and (inactive or settled):
             break
+        terms = [_updated(t, values[_key(t)], rho) for t in terms]
         if index > 0 and worst > max(0.25 * report[-2]["violation"], TOLERANCE / 2):
             rho *= RHO_GROWTH
-        terms = [_updated(t, values[_key(t)], rho) for t in terms]
     met = [i for i, r in enumerate(report) if r["violation"] <= TOLERANCE]
     if met:
         chosen = min(met, key=lambda i: report[i]["cost"])
@@ -313,8 +313,10 @@ def _key(term: Term) -> tuple[str, str]:
 
 def _updated(term: Term, value: tuple[float, float], rho: float) -> Term:
     """The term for the next round: λ ← max(0, λ + ρ (g/L − 1)), the bias s − g at the
-    round's weights."""
+    round's weights; unchanged after a failed run (no KPI)."""
     exact, smooth = value
+    if not math.isfinite(exact):
+        return term
     step = rho * (exact / term.limit.value - 1.0)
     return dataclasses.replace(
         term, multiplier=max(0.0, term.multiplier + step), bias=smooth - exact
