@@ -425,6 +425,13 @@ def _print_tables(
         print_fitted(console, kpi_table(sections["kpis"]))
     for name, entry in sections.get("limits", {}).items():
         print(limit_line(name, entry), flush=True)
+    if "objective" in sections:
+        graded = sections["objective"]
+        print(
+            f"objective kpi ({', '.join(f'{k} {w:g}' for k, w in graded['weights'].items())}): "
+            f"{graded['initial']:.6g} → {graded['final']:.6g}",
+            flush=True,
+        )
     if len(entries) > 1:
         costs = {"J start": "cost_initial", "J tuned": "cost_final"}
         print_fitted(console, drives_table(entries, "drives", costs), DROPPABLE)

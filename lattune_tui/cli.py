@@ -74,6 +74,7 @@ def _config(
     component: str | None = None,
     params: Path | None = None,
     limits: list[str] | None = None,
+    objective: str | None = None,
 ) -> TuningConfig:
     """The config file (or the defaults) with the command line's choices on top.
 
@@ -103,6 +104,8 @@ def _config(
         data["held"] = [] if hold == ["none"] else hold
     if max_iter is not None:
         data["max_iter"] = max_iter
+    if objective is not None:
+        data["objective"] = {**data.get("objective", {}), "mode": objective}
     if limits:
         from lattune_core.limits import parse_limit
 
@@ -182,6 +185,15 @@ def command(
             metavar="NAME=VALUE",
             help="an upper limit on a KPI every drive must respect (repeatable; over the "
             "config's [limits]; docs/kpis.md), e.g. --limit lateral_jerk_max=2.5",
+        ),
+    ] = None,
+    objective: Annotated[
+        str | None,
+        typer.Option(
+            "--objective",
+            metavar="MODE",
+            help="what is minimised: imitate (the recording, J; default) or kpi (the "
+            "config's [objective] KPI weights, relative to the start; docs/kpis.md)",
         ),
     ] = None,
     backend: Annotated[
@@ -295,7 +307,17 @@ def command(
         params = evaluate  # scored with its own settings too
     try:
         settings = _config(
-            config, tuner, backend, hold, max_iter, imports, dask, component, params, limit
+            config,
+            tuner,
+            backend,
+            hold,
+            max_iter,
+            imports,
+            dask,
+            component,
+            params,
+            limit,
+            objective,
         )
     except LattuneError as exc:
         raise BatchError(str(exc)) from None

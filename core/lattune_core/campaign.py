@@ -521,8 +521,9 @@ class CampaignResult:
             sections["kpis"] = self.kpis
         if "starts" in self.result.extra:
             sections["starts"] = self.result.extra["starts"]
-        if "limits" in self.result.extra:  # {NAME: {limit, value, unit, active, violated}}
-            sections["limits"] = self.result.extra["limits"]
+        for key in ("limits", "objective"):  # docs/kpis.md
+            if key in self.result.extra:
+                sections[key] = self.result.extra[key]
         return sections
 
 

@@ -21,6 +21,8 @@ checked against the dataclasses' type hints (:func:`lattune_core.options.coerce`
     [cost]      scale = "given" | "noise", d, theta, kappa, kappa_dot: each channel's scale in J
     [limits]    lateral_jerk_max = 2.5, lateral_error_max = 0.3: upper limits on KPIs that
                 every drive's tuned run must respect (docs/kpis.md; --limit NAME=VALUE)
+    [objective] mode = "imitate" (J, the default) | "kpi" (--objective), and for kpi the
+                weight of each KPI graded, e.g. lateral_error_rms = 3.0 (docs/kpis.md)
 
     component = "autoware_mpc"     # Autoware's lateral MPC instead of the paper planner:
     params = "lateral_controller.param.yaml"   # its settings and start weights (optional)
@@ -57,6 +59,7 @@ from .drive import DriveLog
 from .errors import ConfigError, LattuneError
 from .io.import_settings import ImportSettings
 from .limits import Limit, limits_from
+from .objective import ObjectiveSpec, objective_from
 from .options import coerce, coerce_value
 from .problem import TuningProblem, expand_bounds
 from .settings import HELD_DEFAULT, PlannerSettings, WeightBounds, weights_dict
@@ -85,6 +88,7 @@ class TuningConfig:
     schedule_start: Mapping[str, tuple[float, ...]] = field(default_factory=dict)
     params: str | None = None  # autoware_mpc: the .param.yaml its settings and start came from
     limits: tuple[Limit, ...] = ()  # upper limits on KPIs ([limits])
+    objective: ObjectiveSpec = field(default_factory=ObjectiveSpec)  # [objective]
 
     def simulation(self) -> Simulation:
         return Simulation(self.planner, self.plant, self.schedule, self.component)
@@ -101,6 +105,7 @@ class TuningConfig:
             schedule=self.schedule,
             component=self.component,
             limits=self.limits,
+            objective=self.objective,
         )
 
     def parameter_bounds(self) -> WeightBounds:
@@ -163,6 +168,9 @@ class TuningConfig:
             "import": dataclasses.asdict(self.import_settings),
             "cost": {k: getattr(self.cost, k) for k in self.cost.keys(spec.channels)},
             **({"limits": {x.name: x.value for x in self.limits}} if self.limits else {}),
+            **(
+                {"objective": self.objective.to_dict()} if self.objective != ObjectiveSpec() else {}
+            ),
         }
 
 
@@ -259,6 +267,7 @@ def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
     known = {
         "tuner", "backend", "held", "fixed", "max_iter", "dask", "planner", "weights", "tuners",
         "import", "component", "plant", "schedule", "cost", "params", "limits",
+        "objective",
     }  # fmt: skip
     unknown = sorted(set(data) - known)
     if unknown:
@@ -328,6 +337,7 @@ def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
         cost=coerce(CostScales, data.get("cost", {}), "cost"),
         params=params,
         limits=limits_from(data.get("limits", {})),
+        objective=objective_from(data.get("objective", {})),
     )
 
 

@@ -24,6 +24,7 @@ here, and registers itself with :func:`register_evaluator`.
 
 from __future__ import annotations
 
+import dataclasses
 import importlib
 import os
 import threading
@@ -44,6 +45,7 @@ from .sim import ClosedLoopRun, Simulation, Stopped, run_from_trace
 
 if TYPE_CHECKING:
     from .limits import Penalty
+    from .objective import KpiObjective
 
 StopCheck = Callable[[], bool] | None
 T = TypeVar("T")
@@ -118,11 +120,17 @@ class DriveResult:
         sensitivities: np.ndarray | None = None,
         channels: Channels = PAPER_CHANNELS,
         penalty: Penalty | None = None,
+        grading: KpiObjective | None = None,
     ) -> DriveResult:
         """Reduce ``run`` (and dxₜ/dθ, n×channels×P, when computed) to what ``want`` asks
         for, with the component's cost ``channels``. A ``penalty`` (KPI limits) appends its
         residuals r_c to r, so that the cost is J + ‖r_c‖² and every derivative has its
-        terms: the one place where the tuners meet the limits."""
+        terms: the one place where the tuners meet the limits. A ``grading`` (the KPI
+        objective) stands in for J and its residuals the same way."""
+        if grading is not None:
+            return cls._graded(run, drive, want, sensitivities, grading)._penalised(
+                run, drive, want, sensitivities, penalty
+            )
         needs_r = want.residuals or want.gradient or want.normal
         r = residuals(run.states, drive, channels) if needs_r else None
         gradient = jacobian = normal = None
@@ -137,25 +145,70 @@ class DriveResult:
             if want.normal:
                 flat = dr_dp.reshape(-1, sensitivities.shape[-1])
                 normal = NormalEquations(flat.T @ flat, flat.T @ r, len(r))
-        cost = run.cost
-        if penalty is not None:
-            r_c, dr_c = penalty.residuals(drive, run.states, sensitivities)
-            cost += float(r_c @ r_c)
-            r = None if r is None else np.concatenate([r, r_c])
-            if dr_c is not None:
-                if gradient is not None:
-                    gradient = gradient + 2.0 * (r_c @ dr_c)
-                if jacobian is not None:
-                    jacobian = np.vstack([jacobian, dr_c])
-                if normal is not None:
-                    normal = normal + NormalEquations(dr_c.T @ dr_c, dr_c.T @ r_c, len(r_c))
         return cls(
-            cost=cost,
+            cost=run.cost,
             failure=run.failure,
             residuals=r if want.residuals else None,
             gradient=gradient,
             jacobian=jacobian,
             run=run if want.runs else None,
+            normal=normal,
+        )._penalised(run, drive, want, sensitivities, penalty)
+
+    @classmethod
+    def _graded(
+        cls,
+        run: ClosedLoopRun,
+        drive: DriveLog,
+        want: Want,
+        sensitivities: np.ndarray | None,
+        grading: KpiObjective,
+    ) -> DriveResult:
+        """The reduction with the KPI objective's residuals in place of J's."""
+        r, dr = grading.residuals(drive, run.states, sensitivities if want.sensitivities else None)
+        if want.sensitivities and dr is None:
+            raise ValueError("the gradient and the Jacobian need the sensitivities")
+        return cls(
+            cost=float(r @ r),
+            failure=run.failure,
+            residuals=r if want.residuals else None,
+            gradient=2.0 * (r @ dr) if want.gradient and dr is not None else None,
+            jacobian=dr if want.jacobian else None,
+            run=run if want.runs else None,
+            normal=NormalEquations(dr.T @ dr, dr.T @ r, len(r))
+            if want.normal and dr is not None
+            else None,
+        )
+
+    def _penalised(
+        self,
+        run: ClosedLoopRun,
+        drive: DriveLog,
+        want: Want,
+        sensitivities: np.ndarray | None,
+        penalty: Penalty | None,
+    ) -> DriveResult:
+        """This reduction with the limits' residuals r_c appended (None: as it is)."""
+        if penalty is None:
+            return self
+        r_c, dr_c = penalty.residuals(
+            drive, run.states, sensitivities if want.sensitivities else None
+        )
+        gradient, jacobian, normal = self.gradient, self.jacobian, self.normal
+        if dr_c is not None:
+            if gradient is not None:
+                gradient = gradient + 2.0 * (r_c @ dr_c)
+            if jacobian is not None:
+                jacobian = np.vstack([jacobian, dr_c])
+            if normal is not None:
+                normal = normal + NormalEquations(dr_c.T @ dr_c, dr_c.T @ r_c, len(r_c))
+        residuals = None if self.residuals is None else np.concatenate([self.residuals, r_c])
+        return dataclasses.replace(
+            self,
+            cost=self.cost + float(r_c @ r_c),
+            residuals=residuals,
+            gradient=gradient,
+            jacobian=jacobian,
             normal=normal,
         )
 
@@ -272,7 +325,13 @@ def evaluate_drive(
             pairs = [(trace, None) for trace in backend.runs(drive, sim, group, should_stop)]
         results += [
             DriveResult.of(
-                run_from_trace(drive, sim, trace), drive, want, sens, channels, sim.penalty
+                run_from_trace(drive, sim, trace),
+                drive,
+                want,
+                sens,
+                channels,
+                sim.penalty,
+                sim.grading,
             )
             for trace, sens in pairs
         ]

@@ -6,7 +6,8 @@ The tuners minimise the augmented cost
 
     J(θ) + Σ_{l,i} J₀/(2ρ) · max(0, λ_{l,i} + ρ (s_{l,i}(θ) − b_{l,i})/Lₗ − ρ)²
 
-(Powell–Hestenes–Rockafellar, J₀ the start's J so that the penalty is in the cost's unit),
+(Powell–Hestenes–Rockafellar, J₀ the start's J so that the penalty is in the cost's unit;
+J and J₀ are the KPI objective's for ``--objective kpi``, :mod:`.objective`),
 s the KPI's smooth surrogate (:mod:`.explain.surrogates`) and b its bias s − g at the last
 round's weights. Each term is one more residual √(J₀/(2ρ)) max(0, …) of its drive, added
 where a drive's run is reduced (:meth:`.evaluate.DriveResult.of`), so costs, residuals,
@@ -30,7 +31,8 @@ import numpy as np
 
 from .errors import ConfigError
 from .explain.kpis import DEFAULT_OPTIONS, NAMES, KpiOptions, reference_heading, series_of
-from .explain.surrogates import KPI_BY_NAME, smooth_kpi
+from .explain.surrogates import KPI_BY_NAME, smooth_kpi, smooth_kpis_of_run
+from .objective import objective_value
 from .sim import ClosedLoopRun, content_id
 
 if TYPE_CHECKING:
@@ -132,22 +134,19 @@ class Penalty:
         jac = None if width is None else np.zeros((len(terms), width))
         if not np.all(np.isfinite(states)):
             return np.full(len(terms), np.inf), jac
-        series = series_of(states, self.component)
-        dseries = None if sensitivities is None else series_of(sensitivities, self.component)
-        heading = reference_heading(drive)
+        wanted = [(t.limit.name, TEMPERATURE * t.limit.value) for t in terms]
+        kpis = smooth_kpis_of_run(
+            wanted, drive, states, sensitivities, self.component, self.options
+        )
         root = math.sqrt(self.scale / (2.0 * self.rho))
         out = np.zeros(len(terms))
-        for row, term in enumerate(terms):
+        for row, (term, (kpi, ds)) in enumerate(zip(terms, kpis, strict=True)):
             limit = term.limit
-            kpi = smooth_kpi(
-                limit.name, drive, series, heading, TEMPERATURE * limit.value, self.options
-            )
             inside = term.multiplier + self.rho * ((kpi.value - term.bias) / limit.value - 1.0)
             if inside <= 0:
                 continue
             out[row] = root * inside
-            if jac is not None and dseries is not None:
-                ds = sum(g @ dseries[name] for name, g in kpi.gradient.items())
+            if jac is not None and ds is not None:
                 jac[row] = root * self.rho / limit.value * ds
         return out, jac
 
@@ -255,7 +254,7 @@ def tune_within(
     limits, drives, component = problem.limits, problem.drives, problem.component
     plain = dataclasses.replace(problem, limits=(), penalty=None)
     start = plain.evaluate(plain.bounds.p0)
-    scale = float(sum(run.cost for run in start))
+    scale = objective_value(plain, start)
     values = measured(limits, drives, start, component)
     terms = [Term(limit, content_id(d)) for limit in limits for d in drives]
     terms = [dataclasses.replace(t, bias=values[_key(t)][1] - values[_key(t)][0]) for t in terms]
@@ -273,7 +272,7 @@ def tune_within(
         weights = inside(result.weights, plain.bounds.p_min, plain.bounds.p_max)
         values = measured(limits, drives, result.runs_final, component)
         worst = violation(limits, values)
-        cost = float(sum(run.cost for run in result.runs_final))
+        cost = objective_value(plain, result.runs_final)
         report.append(
             {"round": index, "rho": rho, "cost": cost, "violation": worst, "nfev": result.nfev}
         )

@@ -30,11 +30,13 @@ from .components.plants import IDEAL, Plant
 from .drive import DriveLog
 from .errors import ConfigError
 from .evaluate import RUNS, Evaluator, SerialEvaluator
+from .objective import ObjectiveSpec
 from .settings import HELD_DEFAULT, PlannerSettings, WeightBounds
 from .sim import ClosedLoopRun, Simulation
 
 if TYPE_CHECKING:
     from .limits import Limit, Penalty
+    from .objective import KpiObjective
 
 INSIDE = 1e-3  # how far inside its range a free linear entry on a bound starts
 
@@ -98,7 +100,9 @@ class TuningProblem:
     schedule: Schedule = CONSTANT
     component: str = DEFAULT_COMPONENT
     limits: tuple[Limit, ...] = ()  # upper limits on KPIs every drive's run must respect
-    penalty: Penalty | None = None  # a round of the tuning within them (:mod:`.limits`)
+    objective: ObjectiveSpec = field(default_factory=ObjectiveSpec)  # imitate, or grade KPIs
+    grading: KpiObjective | None = None  # the KPI objective normalised at the start
+    penalty: Penalty | None = None  # a round of the tuning within the limits (:mod:`.limits`)
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "limits", tuple(self.limits))
@@ -143,7 +147,9 @@ class TuningProblem:
 
     @property
     def simulation(self) -> Simulation:
-        return Simulation(self.settings, self.plant, self.schedule, self.component, self.penalty)
+        return Simulation(
+            self.settings, self.plant, self.schedule, self.component, self.grading, self.penalty
+        )
 
     @property
     def names(self) -> tuple[str, ...]:

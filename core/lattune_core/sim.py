@@ -33,6 +33,7 @@ from .settings import PlannerSettings
 
 if TYPE_CHECKING:
     from .limits import Penalty
+    from .objective import KpiObjective
 
 # A simulated vehicle farther than this beyond the planner's bound on |d| has left the road:
 # its QPs are softened at every step and it runs off to 1e9 m, so the run ends there.
@@ -69,14 +70,16 @@ class Simulation:
     by the plant's tuned parameters (``plant.tuned``, in that order). ``planner`` holds
     the component's own settings (:class:`PlannerSettings` for the paper planner,
     ``MpcSettings`` for Autoware's MPC); left at the paper's default for another
-    component, it becomes that component's default settings. ``penalty`` is what a
-    tuning within KPI limits adds to every run's cost (:mod:`.limits`; None: nothing).
+    component, it becomes that component's default settings. ``grading`` is the KPI
+    objective that replaces J in every evaluation (:mod:`.objective`; None: J), ``penalty``
+    what a tuning within KPI limits adds to it (:mod:`.limits`; None: nothing).
     """
 
     planner: Any = field(default_factory=PlannerSettings)
     plant: Plant = IDEAL
     schedule: Schedule = CONSTANT
     component: str = DEFAULT_COMPONENT
+    grading: KpiObjective | None = None
     penalty: Penalty | None = None
 
     def __post_init__(self) -> None:

@@ -42,6 +42,7 @@ from .evaluate import (
     make_evaluator,
 )
 from .identifiability import identifiability
+from .objective import graded, objective_section
 from .options import coerce
 from .problem import TuningProblem, total_deviations
 from .settings import WEIGHT_NAMES, weights_dict
@@ -480,26 +481,66 @@ def tune(
         raise ConfigError(f"max_iter must be at least 1, got {max_iter}")
     if starts < 0:
         raise ConfigError(f"starts must be 0 or more, got {starts}")
+    problem = graded(problem)
     owned = evaluator is None
     evaluator = evaluator or make_evaluator("threads")
     try:
-        if problem.limits:
-            return _tune_within_limits(
-                problem, method, spec, opts, callback, stop or threading.Event(), max_iter,
-                evaluator, starts, seed, explain, best_runs, on_start,
-            )  # fmt: skip
-        if starts:
-            return _tune_from_starts(
-                problem, method, spec, opts, callback, stop, max_iter, evaluator, starts, seed,
-                explain, best_runs, on_start,
-            )  # fmt: skip
-        return _tune(
-            problem, method, spec, opts, callback, stop, max_iter, evaluator,
-            explain=explain, best_runs=best_runs, on_start=on_start,
+        return _with_objective(
+            problem,
+            _tune_any(
+                problem, method, spec, opts, callback, stop, max_iter, evaluator, starts,
+                seed, explain, best_runs, on_start,
+            ),
         )  # fmt: skip
     finally:
         if owned:
             evaluator.close()
+
+
+def _with_objective(problem: TuningProblem, result: TuningResult) -> TuningResult:
+    """A KPI-graded result with J at its start and tuned weights as ``cost_initial`` and
+    ``cost_final`` (the cost the result document means) and J_kpi in ``objective``."""
+    if problem.grading is None:
+        return result
+    section = objective_section(problem, result.runs_initial, result.runs_final)
+    return dataclasses.replace(
+        result,
+        cost_initial=float(sum(run.cost for run in result.runs_initial)),
+        cost_final=float(sum(run.cost for run in result.runs_final)),
+        extra={**result.extra, "objective": section},
+    )
+
+
+def _tune_any(
+    problem: TuningProblem,
+    method: str,
+    spec: TunerSpec,
+    opts: Any,
+    callback: Callback | None,
+    stop: threading.Event | None,
+    max_iter: int | None,
+    evaluator: Evaluator,
+    starts: int,
+    seed: int,
+    explain: bool,
+    best_runs: bool,
+    on_start: Callable[[Sequence[ClosedLoopRun]], None] | None,
+) -> TuningResult:
+    """The tuning :func:`tune` describes, on its evaluator."""
+    if problem.limits:
+        return _tune_within_limits(
+            problem, method, spec, opts, callback, stop or threading.Event(), max_iter,
+            evaluator, starts, seed, explain, best_runs, on_start,
+        )  # fmt: skip
+    if starts:
+        return _tune_from_starts(
+            problem, method, spec, opts, callback, stop, max_iter, evaluator, starts, seed,
+            explain, best_runs, on_start,
+        )  # fmt: skip
+    return _tune(
+        problem, method, spec, opts, callback, stop, max_iter, evaluator,
+        explain=explain, best_runs=best_runs, on_start=on_start,
+    )  # fmt: skip
 
 
 def _tune_within_limits(

@@ -13,7 +13,7 @@ through the adjoint of the signal's linear map.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -22,7 +22,19 @@ from scipy.special import expit
 
 from ..drive import DriveLog
 from ..errors import ConfigError
-from .kpis import DEFAULT_OPTIONS, KPIS, P95, Kpi, KpiOptions, lateral_jerk, max_abs, motion_of, rms
+from .kpis import (
+    DEFAULT_OPTIONS,
+    KPIS,
+    P95,
+    Kpi,
+    KpiOptions,
+    lateral_jerk,
+    max_abs,
+    motion_of,
+    reference_heading,
+    rms,
+    series_of,
+)
 
 Adjoint = Callable[[np.ndarray], dict[str, np.ndarray]]
 
@@ -162,3 +174,26 @@ def smooth_kpi(
     else:
         value, gx = smooth_quantile(x, tau)
     return Smooth(value, exact_statistic(kpi, x), adjoint(gx))
+
+
+def smooth_kpis_of_run(
+    wanted: Sequence[tuple[str, float]],
+    drive: DriveLog,
+    states: np.ndarray,
+    sensitivities: np.ndarray | None,
+    component: str,
+    options: KpiOptions = DEFAULT_OPTIONS,
+) -> list[tuple[Smooth, np.ndarray | None]]:
+    """The surrogates of the ``wanted`` KPIs (name, τ) of one run from its states, each with
+    its gradient by θ through the sensitivities dxₜ/dθ (n×channels×P; None: not asked)."""
+    series = series_of(states, component)
+    dseries = None if sensitivities is None else series_of(sensitivities, component)
+    heading = reference_heading(drive)
+    out = []
+    for name, tau in wanted:
+        kpi = smooth_kpi(name, drive, series, heading, tau, options)
+        if dseries is None:
+            out.append((kpi, None))
+        else:
+            out.append((kpi, sum(g @ dseries[key] for key, g in kpi.gradient.items())))
+    return out
