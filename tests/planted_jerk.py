@@ -20,13 +20,13 @@ HELD = ("w_theta", "w_kappa", "w_kappa_dot", "w_u")  # w_d alone is tuned
 JERK = 1.85  # m/s³: the imitation optimum's lateral jerk is 2.0
 
 
-def jerky_drive() -> DriveLog:
-    """The planner with :data:`PLANTED` weights taking 0.2 m of offset out at 15 m/s on a
-    straight road, recorded with sensor noise: the weights that imitate it best jerk at
-    about 2 m/s³, above :data:`JERK`."""
+def jerky_drive(offset: float = 0.2) -> DriveLog:
+    """The planner with :data:`PLANTED` weights taking 0.2 m of offset (``offset``) out at
+    15 m/s on a straight road, recorded with sensor noise: the weights that imitate it best
+    jerk at about 2 m/s³, above :data:`JERK`."""
     t = np.arange(300) * 0.1
     drive, _ = planted_drive(
-        clothoid_road([(1000.0, 0.0)]), t, (15.0, []), 0.2, PLANTED,
+        clothoid_road([(1000.0, 0.0)]), t, (15.0, []), offset, PLANTED,
         SensorNoise(white=(0.005, 0.0005, 3e-5)), np.random.default_rng(3),
         backend=fastest_backend(),
     )  # fmt: skip

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from planted_jerk import JERK, jerky_drive, problem_on
 
 from lattune_core.config import config_from_dict
 from lattune_core.drive import DriveLog
@@ -26,12 +27,18 @@ from lattune_core.evaluate import (
 )
 from lattune_core.explain.kpis import NAMES, kpis_of, motion_of, series_of
 from lattune_core.explain.surrogates import smooth_kpi
+from lattune_core.export import kpi_comments
 from lattune_core.io import write_drive_log
-from lattune_core.limits import COUNTED, TOLERANCE, Limit, Penalty, Term, parse_limit
-from lattune_core.problem import TuningProblem
+from lattune_core.limits import (
+    COUNTED,
+    TOLERANCE,
+    Limit,
+    Penalty,
+    Term,
+    limits_section,
+    parse_limit,
+)
 from lattune_core.reference import ReferencePath
-from lattune_core.samples import SensorNoise, clothoid_road, planted_drive
-from lattune_core.settings import WeightBounds
 from lattune_core.sim import content_id
 from lattune_core.tuning import Status, tune
 
@@ -107,30 +114,14 @@ def test_surrogates_tend_to_the_statistic(name: str) -> None:
 
 # --- the penalty in the evaluation path -----------------------------------------------------
 
-PLANTED = np.array([0.5, 0.5, 0.005, 0.05, 5e-4])  # the driver's weights
-HELD = ("w_theta", "w_kappa", "w_kappa_dot", "w_u")  # w_d alone is tuned
-JERK = 1.85  # m/s³: the imitation optimum's lateral jerk is 2.0
-
 
 @pytest.fixture(scope="module")
 def jerky() -> DriveLog:
-    """The planner with :data:`PLANTED` weights taking 0.2 m of offset out at 15 m/s on a
-    straight road, recorded with sensor noise: the weights that imitate it best jerk at
-    about 2 m/s³, above :data:`JERK`."""
-    t = np.arange(300) * 0.1
-    drive, _ = planted_drive(
-        clothoid_road([(1000.0, 0.0)]), t, (15.0, []), 0.2, PLANTED,
-        SensorNoise(white=(0.005, 0.0005, 3e-5)), np.random.default_rng(3),
-        backend=fastest_backend(),
-    )  # fmt: skip
-    return drive
+    return jerky_drive()
 
 
-def problem_on(drive: DriveLog, *limits: Limit) -> TuningProblem:
-    start = PLANTED.copy()
-    start[0] = 0.2
-    bounds = dataclasses.replace(WeightBounds(), p0=start)
-    return TuningProblem(drive, backend=fastest_backend(), bounds=bounds, held=HELD, limits=limits)
+def values_of(drive: DriveLog, run) -> dict[str, float | None]:
+    return kpis_of([motion_of(drive, series_of(run, "paper_mpc"))]).values
 
 
 def jerk_of(drive: DriveLog, runs) -> float:
@@ -164,6 +155,29 @@ def test_the_penalty_enters_every_evaluation(jerky: DriveLog) -> None:
     e0 = np.eye(p.size)[0]
     up, down = (evaluator.evaluate(p + s * h * e0)[0].cost for s in (1, -1))
     assert grad.gradient[0] == pytest.approx((up - down) / (2 * h), rel=1e-3)
+
+
+def test_a_limit_holds_on_every_drive(jerky: DriveLog) -> None:
+    """Two drives (the second from half the offset, so its KPIs differ): each gets its own
+    residual per limit, and the result's value is the larger drive's."""
+    short = jerky_drive(0.1)
+    plain = dataclasses.replace(problem_on(jerky), drives=(jerky, short))
+    runs = plain.evaluate(plain.bounds.p0)
+    limits = (Limit("lateral_error_rms", 0.01), Limit("lateral_jerk_max", JERK))
+    terms = tuple(Term(limit, content_id(d), 0.1) for limit in limits for d in (jerky, short))
+    penalty = Penalty(terms, 1000.0, 1.0, "paper_mpc")
+    evaluator = SerialEvaluator()
+    limited = dataclasses.replace(plain, penalty=penalty)
+    evaluator.prepare(limited.drives, limited.simulation, limited.backend)
+    (evaluation,) = evaluator.evaluate(plain.bounds.p0, want=RESIDUALS)
+    assert [d.residuals.size for d in evaluation.per_drive] == [
+        4 * jerky.n_samples + 2, 4 * short.n_samples + 2,
+    ]  # fmt: skip
+    section = limits_section(limits, plain.drives, runs, "paper_mpc")
+    for limit in limits:
+        each = [values_of(d, r)[limit.name] for d, r in zip(plain.drives, runs, strict=True)]
+        assert each[0] != each[1]
+        assert section[limit.name]["value"] == max(each)
 
 
 # --- tuning within a limit ----------------------------------------------------------------
@@ -276,6 +290,12 @@ def test_the_batch_reports_its_limits(jerky: DriveLog, tmp_path: Path) -> None:
         assert f"limit {name} ≤ {limit:.4g}" in proc.stdout
     assert doc["limits"]["lateral_jerk_max"]["active"]
     assert not doc["limits"]["lateral_error_max"]["active"]
+    header = kpi_comments(doc)  # an export's header comment: every KPI, then the limits
+    assert len(header) == 1 + len(NAMES) + 2
+    for name, line in zip(NAMES, header[1:], strict=False):
+        start, tuned = doc["kpis"]["start"][name], doc["kpis"]["tuned"][name]
+        assert line.split()[:4] == [f"{name}:", f"{start:.4g}", "->", f"{tuned:.4g}"]
+    assert header[-2].startswith("limit lateral_jerk_max <= 1.9 m/s³: ")
     proc = lattune(
         "--batch", log, "--tuner", "lm", "--backend", fastest_backend(), "--out", out,
         "--force", "--max-iter", "2", "--limit", "lateral_error_max=0.1",

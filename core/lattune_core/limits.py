@@ -14,8 +14,10 @@ where a drive's run is reduced (:meth:`.evaluate.DriveResult.of`), so costs, res
 gradients, Jacobians and normal equations carry it alike: a gradient tuner's derivatives
 stay exact, a derivative-free tuner sees the same cost. Between rounds (each a whole tune,
 warm-started) λ ← max(0, λ + ρ (g/L − 1)) and ρ grows tenfold while the worst violation
-does not fall by four; the rounds end when every limit holds to :data:`TOLERANCE` and J has
-settled. A limit that cannot be met ends with the least-violating weights found and says so.
+does not fall by four; the rounds end when every limit holds to half of :data:`TOLERANCE`
+and J has settled, or at once when that holds after a round with every λ = 0 (its J is then
+no more than the limited optimum's). A limit that cannot be met ends with the
+least-violating weights found and says so.
 """
 
 from __future__ import annotations
@@ -278,9 +280,11 @@ def tune_within(
         )
         if result.status == Status.STOPPED or "cluster_lost" in result.extra:
             break
-        inactive = worst <= 0 and all(t.multiplier == 0 for t in terms)
+        # with every λ = 0 the round minimised J + a penalty that is 0 wherever the limits
+        # hold, so its J is no more than the limited optimum's: met, it is the answer
+        unpriced = all(t.multiplier == 0 for t in terms)
         settled = index > 0 and abs(cost - report[-2]["cost"]) <= SETTLED * report[-2]["cost"]
-        if worst <= TOLERANCE / 2 and (inactive or settled):
+        if worst <= TOLERANCE / 2 and (unpriced or settled):
             break
         terms = [_updated(t, values[_key(t)], rho) for t in terms]
         if index > 0 and worst > max(0.25 * report[-2]["violation"], TOLERANCE / 2):
