@@ -1,4 +1,4 @@
-"""What the KPIs cost (``python scripts/bench_kpis.py [--json FILE]``).
+"""What the KPIs and limits cost (``python scripts/bench_kpis.py [--json FILE]``).
 
 A result's KPIs are computed once per drive and once pooled, after the tuning, from the
 start and tuned runs it already has (:func:`lattune_core.campaign.run_campaign`); they add no
@@ -9,12 +9,16 @@ it is compared with, so both see the same machine load):
 - one KPI report (recording, start and tuned rows, changes) against one closed-loop run;
 - the KPIs a one-drive ``--batch`` makes (:func:`lattune_core.explain.kpis.drive_reports`: the
   drive's, which is also the pooled) against that tuning's wall (lm from p₀ to its own
-  stop, explained), the share the target is about.
+  stop, explained), the share the target is about;
+- a tuning within a limit against the same tuning without it, in closed-loop runs (the
+  target: at most 3×): lm on the test track, the limit 90 % of the unlimited tuning's
+  ``lateral_error_p95``, so that it binds.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import time
 from typing import Any
@@ -26,11 +30,14 @@ from lattune_core.closed_loop import closed_loop
 from lattune_core.drive import DriveLog
 from lattune_core.explain.kpis import drive_reports, kpi_report
 from lattune_core.io import load_drive_log
+from lattune_core.limits import Limit
 from lattune_core.problem import TuningProblem
 from lattune_core.settings import P0
 from lattune_core.tuning import tune
 
-TARGETS = {"kpis_over_tuning": 0.05}
+TARGETS = {"kpis_over_tuning": 0.05, "limited_over_unlimited_runs": 3.0}
+LIMITED = "lateral_error_p95"  # the KPI the limited tuning bounds
+SHARE = 0.9  # of its value after the unlimited tuning
 
 
 def per_run(drive: DriveLog, repeats: int) -> dict[str, Any]:
@@ -68,6 +75,32 @@ def per_tuning(drive: DriveLog, repeats: int) -> dict[str, Any]:
     return {"tuning_s": wall, "nfev": nfev, "kpis_s": spent, "kpis_over_tuning": spent / wall}
 
 
+def limited(drive: DriveLog) -> dict[str, Any]:
+    """lm without and within a limit on :data:`LIMITED` at :data:`SHARE` of what the
+    unlimited tuning reaches: closed-loop runs, rounds, wall, J and the limit's report."""
+    problem = TuningProblem(drive, backend="fast")
+    begin = time.perf_counter()
+    free = tune(problem, "lm", explain=False)
+    free_s = time.perf_counter() - begin
+    reached = kpi_report([drive], free.runs_initial, free.runs_final, "paper_mpc")
+    limit = Limit(LIMITED, SHARE * float(reached.tuned.values[LIMITED]))
+    begin = time.perf_counter()
+    within = tune(dataclasses.replace(problem, limits=(limit,)), "lm", explain=False)
+    within_s = time.perf_counter() - begin
+    return {
+        "limit": {"name": limit.name, "value": limit.value},
+        "unlimited": {"nfev": free.nfev, "wall_s": free_s, "cost": free.cost_final},
+        "limited": {
+            "nfev": within.nfev,
+            "wall_s": within_s,
+            "cost": within.cost_final,
+            "rounds": len(within.extra["limit_rounds"]),
+            "report": within.extra["limits"][LIMITED],
+        },
+        "limited_over_unlimited_runs": within.nfev / free.nfev,
+    }
+
+
 def bench_kpis(repeats: int = 21) -> dict[str, Any]:
     lap = load_drive_log(SAMPLES / "test_track.mcap")
     hour = repeat_drive(lap, max(1, round(3600.0 / lap.duration_s)))
@@ -77,12 +110,14 @@ def bench_kpis(repeats: int = 21) -> dict[str, Any]:
         "test_track": per_run(lap, repeats),
         "hour": per_run(hour, max(3, repeats // 7)),
         "tuning": per_tuning(lap, 3),
+        "limits": limited(lap),
     }
 
 
 def report_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
     """The figures as (measure, value) rows, with the target."""
-    lap, hour, tuning = r["test_track"], r["hour"], r["tuning"]
+    lap, hour, tuning, limits = r["test_track"], r["hour"], r["tuning"], r["limits"]
+    within, free = limits["limited"], limits["unlimited"]
     return [
         (f"one KPI report vs one closed-loop run, test track ({lap['samples']} samples)",
          f"{1e3 * lap['kpis_s']:.2f} ms vs {1e3 * lap['run_s']:.2f} ms "
@@ -94,6 +129,13 @@ def report_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
          "(target)",
          f"{1e3 * tuning['kpis_s']:.1f} ms of {tuning['tuning_s']:.2f} s, "
          f"{100 * tuning['kpis_over_tuning']:.2f} % (≤ {100 * TARGETS['kpis_over_tuning']:.0f} %)"),
+        (f"lm within {limits['limit']['name']} ≤ {limits['limit']['value']:.4g} vs without "
+         "(target)",
+         f"{within['nfev']} vs {free['nfev']} closed-loop runs, "
+         f"{limits['limited_over_unlimited_runs']:.2f}× "
+         f"(≤ {TARGETS['limited_over_unlimited_runs']:g}×); "
+         f"{within['rounds']} rounds, {within['wall_s']:.1f} s vs {free['wall_s']:.1f} s; "
+         f"J {free['cost']:.5g} → {within['cost']:.5g}; value {within['report']['value']:.4g}"),
     ]  # fmt: skip
 
 

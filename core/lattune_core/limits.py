@@ -31,6 +31,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .components import get_component
 from .errors import ConfigError
 from .explain.kpis import DEFAULT_OPTIONS, NAMES, KpiOptions, reference_heading, series_of
 from .explain.surrogates import KPI_BY_NAME, smooth_kpi, smooth_kpis_of_run
@@ -194,6 +195,7 @@ def limits_section(
     holding on each), whether it is active (its multiplier positive, or the value within
     :data:`TOLERANCE` of it) and violated (more than that above it)."""
     values = measured(limits, drives, runs, component)
+    curvature = "steer" not in get_component(component).channel_names  # κ is the effort
     out = {}
     for limit in limits:
         worst = max(exact for (name, _), (exact, _) in values.items() if name == limit.name)
@@ -201,17 +203,11 @@ def limits_section(
         out[limit.name] = {
             "limit": limit.value,
             "value": worst,
-            "unit": KPI_BY_NAME[limit.name].unit_for("steer" not in _channels(component)),
+            "unit": KPI_BY_NAME[limit.name].unit_for(curvature),
             "active": bool(near or (multipliers or {}).get(limit.name, 0.0) > 0),
             "violated": bool(not worst <= limit.value * (1.0 + TOLERANCE)),
         }
     return out
-
-
-def _channels(component: str) -> tuple[str, ...]:
-    from .components import get_component
-
-    return get_component(component).channel_names
 
 
 def broken(section: Mapping[str, Mapping[str, Any]]) -> list[str]:
