@@ -1,10 +1,13 @@
-"""The KPI table of ``--batch``: start · tuned · recorded and the change, in 80 columns."""
+"""The KPI table of ``--batch`` and of the app's results: start · tuned · recorded and the
+change, in 80 columns; the app's marks each change better or worse (every KPI is a
+magnitude: lower is better)."""
 
 from __future__ import annotations
 
 from typing import Any
 
 from rich.table import Table
+from rich.text import Text
 
 NOISE_MARK = "~"
 NOISE_NOTE = f"{NOISE_MARK}: the change is within the KPI's sampling noise (2 standard errors)"
@@ -31,20 +34,43 @@ def limit_line(name: str, entry: dict[str, Any]) -> str:
     return f"limit {name} ≤ {entry['limit']:.4g} {entry['unit']}: {entry['value']:.4g}, {state}"
 
 
-def kpi_table(kpis: dict[str, Any], title: str = "KPIs") -> Table:
-    """One row per KPI of a result document's ``kpis`` section (docs/kpis.md)."""
+def mark(change: dict[str, Any]) -> Text:
+    """ "better" or "worse" for a change start → tuned outside the noise, else nothing."""
+    delta = change["delta"]
+    if delta is None or change["within_noise"] or delta == 0:
+        return Text("")
+    return Text("better", style="green") if delta < 0 else Text("worse", style="bold red")
+
+
+ROWS = ("start", "tuned", "recorded", "change")
+
+
+def kpi_table(
+    kpis: dict[str, Any],
+    title: str | None = "KPIs",
+    marks: bool = False,
+    heads: tuple[str, str, str, str] = ROWS,
+) -> Table:
+    """One row per KPI of a result document's ``kpis`` section (docs/kpis.md), with a
+    better/worse mark per change where ``marks`` asks; ``heads`` titles the start, tuned,
+    recorded and change columns (a comparison's: run a, run b)."""
     table = Table(title=title, show_edge=False, pad_edge=False, caption=NOISE_NOTE)
-    table.add_column("KPI")
-    table.add_column("unit")
-    for name in ("start", "tuned", "recorded", "change"):
-        table.add_column(name, justify="right")
+    if marks:  # the app's pane: no rules, as its other tables, to leave 80 columns room
+        table.box, table.padding = None, (0, 0, 0, 1)
+    table.add_column("KPI", no_wrap=True)
+    table.add_column("unit", no_wrap=True)
+    for name in heads:
+        table.add_column(name, justify="right", no_wrap=True)
+    if marks:
+        table.add_column("", no_wrap=True)
     for name, unit in kpis["units"].items():
-        table.add_row(
+        row = [
             name,
             unit,
             _number(kpis["start"][name]),
             _number(kpis["tuned"][name]),
             _number(kpis["recorded"][name]),
             _change(kpis["change"][name]),
-        )
+        ]
+        table.add_row(*row, *([mark(kpis["change"][name])] if marks else []))
     return table

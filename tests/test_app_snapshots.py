@@ -29,7 +29,9 @@ from lattune_core.campaign import drive_entries
 from lattune_core.config import TuningConfig
 from lattune_core.diagnosis import Diagnosis
 from lattune_core.evaluate import SerialEvaluator
+from lattune_core.explain.kpis import kpi_report
 from lattune_core.io import file_sha256, write_drive_log
+from lattune_core.limits import Limit, limits_section
 from lattune_core.samples import build_planted_campaign
 from lattune_core.tuners.gd import GradientDescentOptions
 from lattune_core.tuning import Status
@@ -294,6 +296,30 @@ def test_results(snap_compare, state, size) -> None:
 
 
 @SIZES
+def test_results_kpis(snap_compare, state, size) -> None:
+    """The KPI pane: start · tuned · recorded with better/worse marks, and a limit, from
+    the made-up runs' KPIs as the engine computes them."""
+
+    async def run_before(pilot: Pilot) -> None:
+        app = pilot.app
+        await drive_loaded(pilot)
+        request = app.session.request()
+        drive = request.drives[0]
+        result = made_up(drive)[2]
+        start, tuned = result.runs_initial, result.runs_final
+        sections = {
+            "kpis": kpi_report([drive], start, tuned, "paper_mpc").to_dict(),
+            "limits": limits_section([Limit("lateral_jerk_max", 1.0)], [drive], tuned, "paper_mpc"),
+        }
+        app.push_screen(ResultsScreen(result, request, sections))
+        await until(pilot, lambda: isinstance(app.screen, ResultsScreen))
+        await pilot.press("6")
+        await settle(pilot)
+
+    assert snap_compare(app_for(state), terminal_size=size, run_before=run_before)
+
+
+@SIZES
 def test_export(snap_compare, state, size) -> None:
     async def export(pilot: Pilot) -> None:
         await pilot.press("e")
@@ -398,6 +424,13 @@ def test_compare_tables(snap_compare, state, replayed, size) -> None:
 def test_compare_plots(snap_compare, state, replayed, size) -> None:
     kept_runs(state)
     assert snap_compare(app_for(state), terminal_size=size, run_before=compare_on("2"))
+
+
+@SIZES
+def test_compare_kpis(snap_compare, state, replayed, size) -> None:
+    """Both runs' KPIs from their replays, side by side with the recording's."""
+    kept_runs(state)
+    assert snap_compare(app_for(state), terminal_size=size, run_before=compare_on("4"))
 
 
 @SIZES

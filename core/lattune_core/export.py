@@ -158,8 +158,11 @@ def ros2_parameters(
     )
 
 
-def yaml_comments(result: TuningResult, drives: Sequence[DriveLog]) -> list[str]:
-    """Provenance and the diagnosis's warnings, as the ROS 2 file's comment lines."""
+def yaml_comments(
+    result: TuningResult, drives: Sequence[DriveLog], sections: Mapping[str, Any] | None = None
+) -> list[str]:
+    """Provenance, the KPIs and limits (the result document's ``kpis`` and ``limits``, where
+    ``sections`` has them) and the diagnosis's warnings, as the ROS 2 file's comment lines."""
     lines = [f"tuned by lattune {__version__} with {result.method}"]
     logs = log_provenance(drives)
     for entry in logs if isinstance(logs, list) else [logs]:
@@ -175,8 +178,32 @@ def yaml_comments(result: TuningResult, drives: Sequence[DriveLog]) -> list[str]
             f"re-simulated behind a {plant['model']} plant: dead time {plant['delay_s']:g} s,"
             f" lag {plant['tau_s']:g} s, rate limit {plant['rate_limit']:g}"
         )
+    lines += kpi_comments(sections or {})
     if result.diagnosis is not None:
         lines += [f"warning: {text}" for text in result.diagnosis.warnings]
+    return lines
+
+
+def kpi_comments(sections: Mapping[str, Any]) -> list[str]:
+    """One line per KPI, start -> tuned (recorded), and per limit (docs/kpis.md)."""
+    kpis = sections.get("kpis")
+    lines = []
+    if kpis is not None:
+        lines.append(f"KPIs ({kpis['definitions']}): start -> tuned (recorded)")
+
+        def text(value: float | None) -> str:
+            return "-" if value is None else f"{value:.4g}"
+
+        for name, unit in kpis["units"].items():
+            lines.append(
+                f"  {name}: {text(kpis['start'][name])} -> {text(kpis['tuned'][name])} {unit}"
+                f" ({text(kpis['recorded'][name])})"
+            )
+    for name, entry in sections.get("limits", {}).items():
+        state = "VIOLATED" if entry["violated"] else "active" if entry["active"] else "inactive"
+        lines.append(
+            f"limit {name} <= {entry['limit']:.4g} {entry['unit']}: {entry['value']:.4g}, {state}"
+        )
     return lines
 
 
@@ -194,20 +221,23 @@ def write_result(
     target = Path(path)
     suffix = target.suffix.lower()
     if result.component == "autoware_mpc" and target.name.lower().endswith(".param.yaml"):
-        return _write_text(target, autoware_param_file(result, drives, config), force)
+        return _write_text(target, autoware_param_file(result, drives, config, sections), force)
     if suffix == ".json":
         text = json.dumps(result_document(result, drives, config, sections), indent=2) + "\n"
     elif suffix in (".yaml", ".yml"):
         if not np.all(np.isfinite(result.weights)):
             raise ExportError("refusing to export non-finite weights")
-        text = ros2_parameters(result, node, yaml_comments(result, drives))
+        text = ros2_parameters(result, node, yaml_comments(result, drives, sections))
     else:
         raise ExportError(f"{target}: choose a .json (result) or .yaml (ROS 2 parameters) file")
     return _write_text(target, text, force)
 
 
 def autoware_param_file(
-    result: TuningResult, drives: Sequence[DriveLog], config: TuningConfig
+    result: TuningResult,
+    drives: Sequence[DriveLog],
+    config: TuningConfig,
+    sections: Mapping[str, Any] | None = None,
 ) -> str:
     """The ``params`` file tuning started from, with the tuned weights and the provenance:
     every key, its order and comments kept (:func:`~.components.autoware_params.write_params`).
@@ -224,7 +254,7 @@ def autoware_param_file(
         raise ExportError("refusing to export non-finite weights")
     values = result.parameters
     tuned = {p.key: values[p.name] for p in PARAMETERS}
-    provenance = [*yaml_comments(result, drives), f"started from {config.params}"]
+    provenance = [*yaml_comments(result, drives, sections), f"started from {config.params}"]
     return write_params(load_text(config.params), tuned, provenance, config.params)
 
 

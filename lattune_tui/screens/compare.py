@@ -1,4 +1,5 @@
-"""Two kept runs side by side: their weights, Table II, and d and κ of both over the recording.
+"""Two kept runs side by side: their weights, Table II, d and κ of both over the recording,
+and their KPIs.
 
 A run is stored without its closed-loop trajectories; they are recomputed here
 on a worker thread from the run's own planner settings and weights (a run is a
@@ -6,7 +7,8 @@ pure function of drive, settings and weights), so the curves are those the run
 found, on the drive that is open (the same file: the history is kept per SHA-256).
 The replays check a stop event between samples: leaving the screen (Escape), or **s**,
 ends them at once, so a long drive replayed on the reference backend does not keep
-the machine busy after the user has moved on.
+the machine busy after the user has moved on. The KPIs of both runs are computed from the
+same replays once both are done (:mod:`lattune_core.explain.kpis`).
 """
 
 from __future__ import annotations
@@ -26,9 +28,11 @@ from textual.worker import Worker, WorkerState
 
 from lattune_core import ClosedLoopRun, closed_loop
 from lattune_core.closed_loop import Stopped
+from lattune_core.explain.kpis import kpi_report
 
 from ..format import change, display_path, duration, number
 from ..history import RunRecord
+from ..kpi_table import kpi_table
 from ..messages import RunsReplayed, StartFrom
 from ..series import Curves, curves
 from ..session import Session
@@ -76,9 +80,10 @@ Two runs of this log side by side. **1 Tables**: the start weights and both runs
 tuned weights (Table I), the squared deviations and the cost of both (Table II),
 and what each run took. **2 d, κ**: the recording and the planner with each run's
 weights over the whole drive (recomputed from the stored settings). **3 Cost**: the
-best cost per iteration of both runs. **a** or **b** makes that run's weights the
-start of the set-up. **s** stops the recomputation of the curves (while it runs);
-Escape goes back to the history, stopping it too.
+best cost per iteration of both runs. **4 KPIs**: both runs' KPIs side by side with
+the recording's, b's change against a marked better or worse. **a** or **b** makes
+that run's weights the start of the set-up. **s** stops the recomputation of the
+curves (while it runs); Escape goes back to the history, stopping it too.
 """
 
     BINDINGS: ClassVar[list[BindingType]] = [
@@ -89,6 +94,7 @@ Escape goes back to the history, stopping it too.
         Binding("1", "pane('tables')", "Tables", show=False, id="compare.tables"),
         Binding("2", "pane('plots')", "d, κ", show=False, id="compare.plots"),
         Binding("3", "pane('cost')", "Cost", show=False, id="compare.cost"),
+        Binding("4", "pane('kpis')", "KPIs", show=False, id="compare.kpis"),
     ]
 
     def __init__(self, session: Session, a: RunRecord, b: RunRecord) -> None:
@@ -124,6 +130,11 @@ Escape goes back to the history, stopping it too.
                 yield Plot("κ [1/m]", x_unit="s", id="plot-kappa")
             with TabPane("3 Cost", id="cost"):
                 yield Plot("best J", x_unit="it.", id="plot-cost")
+            with TabPane("4 KPIs", id="kpis"), VerticalScroll():
+                yield Static(
+                    "[i]The KPIs follow once both runs are recomputed (pane 2).[/i]",
+                    id="compare-kpis",
+                )
         yield Footer()
 
     def on_mount(self) -> None:
@@ -193,6 +204,13 @@ Escape goes back to the history, stopping it too.
         self.replayed[message.index] = message.runs
         self.refresh_bindings()
         self._show_curves()
+        first, second = self.replayed
+        if first is not None and second is not None:
+            component = self.records[0].tuning_config().component
+            report = kpi_report(self.drives, first, second, component).to_dict()
+            a, b = (label(record) for record in self.records)
+            table = kpi_table(report, title=None, marks=True, heads=(a, b, "recorded", "b vs a"))
+            self.query_one("#compare-kpis", Static).update(table)
 
     def on_worker_state_changed(self, event: Worker.StateChanged) -> None:
         if event.state == WorkerState.ERROR:

@@ -168,11 +168,11 @@ existing file is replaced only after you confirm. Escape goes back without writi
     def _preview(self) -> str:
         if self._format() == "param":
             try:
-                return autoware_param_file(self.result, self.drives, self.config)
+                return autoware_param_file(self.result, self.drives, self.config, self.sections)
             except (ExportError, OSError) as exc:
                 return str(exc)
         if self._format() == "yaml":
-            comments = yaml_comments(self.result, self.drives)
+            comments = yaml_comments(self.result, self.drives, self.sections)
             return ros2_parameters(self.result, self._node(), comments)
         try:
             document = result_document(self.result, self.drives, self.config, self.sections)

@@ -17,6 +17,7 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, ClassVar
 
+from rich.console import Group
 from rich.table import Table
 from rich.text import Text
 from textual.app import ComposeResult
@@ -31,6 +32,7 @@ from lattune_core.closed_loop import ClosedLoopRun
 from lattune_core.cost import channel_shares
 
 from ..format import change, display_path, duration, number, plural
+from ..kpi_table import kpi_table, limit_line
 from ..messages import Exported, RunRequest
 from ..series import cost_series, drive_series, steer_column, steer_series
 from ..widgets.footer import Footer
@@ -204,6 +206,21 @@ def shares_note(result: TuningResult, drives: Sequence[DriveLog]) -> str:
     return f"share of J (start → tuned): {parts}"
 
 
+def kpi_pane(sections: Mapping[str, Any]) -> Group:
+    """The KPI table with its better/worse marks, then each limit and the objective in
+    one line (the result document's ``kpis``, ``limits`` and ``objective``)."""
+    parts: list[Any] = [kpi_table(dict(sections["kpis"]), title=None, marks=True)]
+    lines = [limit_line(name, entry) for name, entry in sections.get("limits", {}).items()]
+    if "objective" in sections:
+        graded = sections["objective"]
+        lines.append(
+            f"objective kpi: {number(graded['initial'])} → {number(graded['final'])} "
+            f"(relative to the start's KPIs)"
+        )
+    parts += [Text(line) for line in lines]
+    return Group(*parts)
+
+
 class ResultsScreen(StyledOnce, Screen[None]):
     """What the run found, and the way out to a weight file."""
 
@@ -218,8 +235,12 @@ start weights and with the tuned weights; **Cost** the cost per iteration (**l**
 log scale). **1**–**4** switch between them. A campaign has **5 Drives**: J per drive
 (training and validation) at the start and tuned weights, J per sample, and the
 generalisation gap; its d, κ pane shows one training drive at a time (**n**: next).
-An *interrupted* run keeps the best weights found before it was stopped. Every run
-is kept in the history (**h**).
+**6 KPIs** shows what a controls engineer signs off: lateral and heading error,
+steering rate and reversals, lateral acceleration and jerk, agreement with the
+recording, for the start and tuned weights and the recording itself, each change
+marked better or worse (~: within its sampling noise), and the limits the tuning
+kept (docs/kpis.md). An *interrupted* run keeps the best weights found before it
+was stopped. Every run is kept in the history (**h**).
 
 **e** exports the result (JSON with provenance, as `lattune-tui --batch` writes it,
 or a ROS 2 parameter file), **t** (or Escape) goes back to the set-up to tune again, **o** opens
@@ -238,6 +259,7 @@ another log.
         Binding("3", "pane('plots')", "d, κ", show=False, id="results.plots"),
         Binding("4", "pane('cost')", "Cost", show=False, id="results.cost"),
         Binding("5", "pane('drives')", "Drives", show=False, id="results.drives"),
+        Binding("6", "pane('kpis')", "KPIs", show=False, id="results.kpis"),
         Binding("n", "next_drive", "Next drive", id="results.drive"),
     ]
 
@@ -301,6 +323,9 @@ another log.
                     yield Static(gap_text(self.sections), id="results-gap")
                     if "folds" in self.sections:
                         yield Static(folds_text(self.sections["folds"]), id="results-folds")
+            if "kpis" in self.sections:
+                with TabPane("6 KPIs", id="kpis"), VerticalScroll():
+                    yield Static(kpi_pane(self.sections), id="results-kpis")
         yield Footer()
 
     def on_mount(self) -> None:
@@ -344,6 +369,8 @@ another log.
             return self.many
         if action == "pane" and parameters == ("drives",):
             return self.many
+        if action == "pane" and parameters == ("kpis",):
+            return "kpis" in self.sections
         return True
 
     def action_next_drive(self) -> None:
