@@ -423,6 +423,12 @@ def _print_tables(
     print(shares_line(sections["cost_channels"]))
     if "kpis" in sections:
         print_fitted(console, kpi_table(sections["kpis"]))
+    worst = {k: w for k, w in sections.get("kpis", {}).get("worst_drive", {}).items() if w}
+    if len(entries) > 1 and worst:
+        said = ", ".join(
+            f"{k} on {Path(w['path']).name} ({w['percent']:+.1f} %)" for k, w in worst.items()
+        )
+        print(f"worst drive per KPI that rose beyond its noise: {said}", flush=True)
     for name, entry in sections.get("limits", {}).items():
         print(limit_line(name, entry), flush=True)
     if "objective" in sections:

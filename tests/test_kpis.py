@@ -23,12 +23,16 @@ from lattune_core.drive import DriveLog
 from lattune_core.explain.kpis import (
     KPIS,
     NAMES,
+    Change,
     KpiOptions,
+    KpiReport,
+    Kpis,
     Motion,
     kpi_report,
     kpis_of,
     reversals,
     series_of,
+    worst_drives,
 )
 from lattune_core.io import load
 from lattune_core.io.import_settings import ImportSettings
@@ -542,3 +546,38 @@ def test_a_campaign_pools_its_training_drives(tmp_path: Path) -> None:
         for i, entry in enumerate(doc["drives"]):
             assert_values(entry["kpis"][row], ref_kpis([loaded[i]], [states[i]], None, gap), 1e-9)
     assert_values(doc["kpis"]["recorded"], ref_kpis(loaded[:2], None, None, gap), 1e-9)
+    # the drive each KPI got worst on: the largest rise outside the noise, training drives
+    for name in NAMES:
+        rises = [
+            (c["percent"], e["path"])
+            for e in doc["drives"][:2]
+            if (c := e["kpis"]["change"][name])["percent"] is not None
+            and c["percent"] > 0
+            and not c["within_noise"]
+        ]
+        worst = doc["kpis"]["worst_drive"][name]
+        if rises:
+            assert (worst["percent"], worst["path"]) == max(rises)
+        else:
+            assert worst is None
+
+
+def test_the_worst_drive_is_the_largest_rise_outside_the_noise() -> None:
+    """Three drives: the jerk rose on all, most on the first but within its noise there,
+    so the second is flagged; the lateral error fell or is unknown on all: none."""
+    kpis = Kpis(dict.fromkeys(NAMES, 1.0), dict.fromkeys(NAMES, 0.0), {})
+    none = Change(None, None, None, None)
+
+    def report(jerk: Change, error: Change) -> KpiReport:
+        changes = dict.fromkeys(NAMES, none)
+        changes |= {"lateral_jerk_max": jerk, "lateral_error_rms": error}
+        return KpiReport(kpis, kpis, kpis, changes)
+
+    reports = [
+        report(Change(0.2, 20.0, 0.5, True), Change(-0.04, -4.0, 0.01, False)),
+        report(Change(0.12, 12.0, 0.01, False), Change(-0.01, -1.0, 0.01, False)),
+        report(Change(0.03, 3.0, 0.01, False), none),
+    ]
+    worst = worst_drives(reports)
+    assert worst["lateral_jerk_max"] == {"drive": 1, "percent": 12.0}
+    assert worst["lateral_error_rms"] is None

@@ -41,7 +41,7 @@ from .cost import Channels, channel_shares
 from .drive import DriveLog
 from .errors import ConfigError
 from .evaluate import RUNS, Evaluation, Evaluator
-from .explain.kpis import KpiReport, drive_reports
+from .explain.kpis import KpiReport, drive_reports, worst_drives
 from .io.mcap_container import bag_folder_files
 from .settings import WEIGHT_NAMES, PlannerSettings, weights_dict
 from .sim import ClosedLoopRun, Simulation
@@ -205,6 +205,22 @@ def _identity(d: CampaignDrive) -> dict[str, Any]:
     }
 
 
+def pooled_kpis(
+    pooled: KpiReport, kpis: Sequence[KpiReport], drives: Sequence[CampaignDrive]
+) -> dict[str, Any]:
+    """The pooled ``kpis`` section, with ``worst_drive``: per KPI the drive where it rose
+    most from start to tuned outside the noise (its path, segment and %), or None."""
+    worst = {
+        name: None if w is None else {**_where(drives[int(w["drive"])]), "percent": w["percent"]}
+        for name, w in worst_drives(kpis).items()
+    }
+    return {**pooled.to_dict(), "worst_drive": worst}
+
+
+def _where(d: CampaignDrive) -> dict[str, Any]:
+    return {"path": d.path, "segment": d.segment}
+
+
 def drive_entries(
     drives: Sequence[CampaignDrive],
     runs_initial: Sequence[ClosedLoopRun],
@@ -275,7 +291,7 @@ def validation_report(
         "cost_per_sample_final": val_per_sample,
         "train_cost_per_sample_final": train_per_sample,
         "gap": val_per_sample / train_per_sample if train_per_sample > 0 else float("inf"),
-        "kpis": pooled.to_dict(),
+        "kpis": pooled_kpis(pooled, kpis, validation),
         "drives": drive_entries(validation, at_start.runs, at_tuned.runs, kpis),
     }
     if not at_tuned.cost <= at_start.cost:
@@ -627,4 +643,6 @@ def run_campaign(
         if stop.is_set():  # stopped during the folds: some were cut short, none is kept
             cross = None
     channels = cost_channels(result, problem.drives, problem.simulation.spec.channels)
-    return CampaignResult(result, entries, channels, report, cross, pooled.to_dict())
+    return CampaignResult(
+        result, entries, channels, report, cross, pooled_kpis(pooled, kpis, train)
+    )

@@ -481,3 +481,18 @@ def kpi_report(
     """The recording's, the start parameters' and the tuned parameters' KPIs pooled over
     ``drives`` (one drive: its own), from each run's trace."""
     return drive_reports(drives, runs_start, runs_tuned, component, options)[1]
+
+
+def worst_drives(reports: Sequence[KpiReport]) -> dict[str, dict[str, float | int] | None]:
+    """Per KPI, the drive (its index among ``reports``, one per drive) where it got worst
+    from start to tuned: the largest rise in %, outside the noise (None: it rose on none)."""
+    out: dict[str, dict[str, float | int] | None] = {}
+    for name in NAMES:
+        rises = [
+            (c.percent, i)
+            for i, r in enumerate(reports)
+            if (c := r.changes[name]).percent is not None and c.percent > 0 and not c.within_noise
+        ]
+        percent, drive = max(rises, default=(None, None))
+        out[name] = None if drive is None else {"drive": drive, "percent": percent}
+    return out
