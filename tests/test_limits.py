@@ -28,7 +28,7 @@ from lattune_core.evaluate import (
 from lattune_core.explain.kpis import NAMES, kpis_of, motion_of, series_of
 from lattune_core.explain.surrogates import smooth_kpi
 from lattune_core.export import kpi_comments
-from lattune_core.io import write_drive_log
+from lattune_core.io import load, write_drive_log
 from lattune_core.limits import (
     COUNTED,
     TOLERANCE,
@@ -38,6 +38,7 @@ from lattune_core.limits import (
     limits_section,
     parse_limit,
 )
+from lattune_core.problem import TuningProblem
 from lattune_core.reference import ReferencePath
 from lattune_core.sim import content_id
 from lattune_core.tuning import Status, tune
@@ -124,6 +125,10 @@ def values_of(drive: DriveLog, run) -> dict[str, float | None]:
     return kpis_of([motion_of(drive, series_of(run, "paper_mpc"))]).values
 
 
+def values_of_run(drive: DriveLog, run, component: str) -> dict[str, float | None]:
+    return kpis_of([motion_of(drive, series_of(run, component))]).values
+
+
 def jerk_of(drive: DriveLog, runs) -> float:
     return kpis_of([motion_of(drive, series_of(runs[0], "paper_mpc"))]).values["lateral_jerk_max"]
 
@@ -178,6 +183,32 @@ def test_a_limit_holds_on_every_drive(jerky: DriveLog) -> None:
         each = [values_of(d, r)[limit.name] for d, r in zip(plain.drives, runs, strict=True)]
         assert each[0] != each[1]
         assert section[limit.name]["value"] == max(each)
+
+
+def test_a_steering_limit_on_a_component_that_steers(autoware_sample) -> None:
+    """Autoware's MPC commands a steering angle: its steering-rate limit reads the steer
+    series (rad/s), and the penalised gradient by every free weight is exact."""
+    (drive,) = load(autoware_sample(20.0)[1])
+    plain = TuningProblem(drive, component="autoware_mpc")
+    p = plain.bounds.p0
+    (run,) = plain.evaluate(p)
+    value = values_of_run(drive, run, "autoware_mpc")["steering_rate_max"]
+    limit = Limit("steering_rate_max", 0.8 * value)
+    term = Term(limit, content_id(drive), multiplier=0.2)
+    penalty = Penalty((term,), 1000.0, run.cost, "autoware_mpc")
+    limited = dataclasses.replace(plain, penalty=penalty)
+    evaluator = SerialEvaluator()
+    evaluator.prepare(limited.drives, limited.simulation, limited.backend)
+    cost, grad = (evaluator.evaluate(p, want=w)[0] for w in (COST, GRADIENT))
+    assert cost.cost == grad.cost > run.cost
+    for i in np.flatnonzero(plain.free_mask):
+        h = 1e-5 * max(abs(p[i]), 1e-3)
+        e = np.eye(p.size)[i]
+        up, down = (evaluator.evaluate(p + s * h * e)[0].cost for s in (1, -1))
+        assert grad.gradient[i] == pytest.approx((up - down) / (2 * h), rel=2e-3, abs=1e-9)
+    section = limits_section((limit,), [drive], [run], "autoware_mpc")
+    assert section["steering_rate_max"]["unit"] == "rad/s"
+    assert section["steering_rate_max"]["value"] == pytest.approx(value, rel=1e-12)
 
 
 # --- tuning within a limit ----------------------------------------------------------------

@@ -276,9 +276,9 @@ def tune_within(
         )
         if result.status == Status.STOPPED or "cluster_lost" in result.extra:
             break
-        # with every λ = 0 the round minimised J + a penalty that is 0 wherever the limits
-        # hold, so its J is no more than the limited optimum's: met, it is the answer
-        unpriced = all(t.multiplier == 0 for t in terms)
+        # with every λ = 0 a round that converged minimised J + a penalty that is 0 wherever
+        # the limits hold, so its J is no more than the limited optimum's: met, it is the answer
+        unpriced = all(t.multiplier == 0 for t in terms) and result.status == Status.DONE
         settled = index > 0 and abs(cost - report[-2]["cost"]) <= SETTLED * report[-2]["cost"]
         if worst <= TOLERANCE / 2 and (unpriced or settled):
             break
