@@ -85,6 +85,8 @@ def _config(
     dask: str | None,
     component: str | None = None,
     params: Path | None = None,
+    limits: list[str] | None = None,
+    objective: str | None = None,
 ) -> TuningConfig:
     """The config file (or the defaults) with the command line's choices on top.
 
@@ -120,6 +122,15 @@ def _config(
         data["held"] = [] if hold == ["none"] else hold
     if max_iter is not None:
         data["max_iter"] = max_iter
+    if objective is not None:
+        data["objective"] = {**data.get("objective", {}), "mode": objective}
+    if limits:
+        from lattune_core.limits import parse_limit
+
+        data["limits"] = {
+            **data.get("limits", {}),
+            **{limit.name: limit.value for limit in map(parse_limit, limits)},
+        }
     data["import"].update({key: value for key, value in imports.items() if value is not None})
     if dask is not None:
         from lattune_core.evaluate.compute import parse_dask
@@ -184,6 +195,24 @@ def command(
     max_iter: Annotated[
         int | None,
         typer.Option("--max-iter", metavar="K", help="stop after K iterations (over the config's)"),
+    ] = None,
+    limit: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--limit",
+            metavar="NAME=VALUE",
+            help="an upper limit on a KPI every drive must respect (repeatable; over the "
+            "config's [limits]; docs/kpis.md), e.g. --limit lateral_jerk_max=2.5",
+        ),
+    ] = None,
+    objective: Annotated[
+        str | None,
+        typer.Option(
+            "--objective",
+            metavar="MODE",
+            help="what is minimised: imitate (the recording, J; default) or kpi (the "
+            "config's [objective] KPI weights, relative to the start; docs/kpis.md)",
+        ),
     ] = None,
     backend: Annotated[
         str | None,
@@ -304,7 +333,19 @@ def command(
     if evaluate is not None and params is None and file_component(evaluate) is not None:
         params = evaluate  # scored with its own settings too
     try:
-        settings = _config(config, tuner, backend, hold, max_iter, imports, dask, component, params)
+        settings = _config(
+            config,
+            tuner,
+            backend,
+            hold,
+            max_iter,
+            imports,
+            dask,
+            component,
+            params,
+            limit,
+            objective,
+        )
     except LattuneError as exc:
         raise BatchError(str(exc)) from None
     owner = file_component(out) if out is not None and evaluate is None else None

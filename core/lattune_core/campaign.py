@@ -42,6 +42,7 @@ from .cost import Channels, channel_shares
 from .drive import DriveLog
 from .errors import ConfigError
 from .evaluate.evaluator import RUNS, Evaluation, Evaluator
+from .explain.kpis import KpiReport, drive_reports, worst_drives
 from .io.mcap_container import bag_folder_files
 from .sim import ClosedLoopRun, Simulation
 
@@ -204,13 +205,31 @@ def _identity(d: CampaignDrive) -> dict[str, Any]:
     }
 
 
+def pooled_kpis(
+    pooled: KpiReport, kpis: Sequence[KpiReport], drives: Sequence[CampaignDrive]
+) -> dict[str, Any]:
+    """The pooled ``kpis`` section, with ``worst_drive``: per KPI the drive where it rose
+    most from start to tuned outside the noise (its path, segment and %), or None."""
+    worst = {
+        name: None if w is None else {**_where(drives[int(w["drive"])]), "percent": w["percent"]}
+        for name, w in worst_drives(kpis).items()
+    }
+    return {**pooled.to_dict(), "worst_drive": worst}
+
+
+def _where(d: CampaignDrive) -> dict[str, Any]:
+    return {"path": d.path, "segment": d.segment}
+
+
 def drive_entries(
     drives: Sequence[CampaignDrive],
     runs_initial: Sequence[ClosedLoopRun],
     runs_final: Sequence[ClosedLoopRun],
+    kpis: Sequence[KpiReport] = (),
 ) -> list[dict[str, Any]]:
-    """The ``drives`` section: one entry per drive with its J at the start and tuned weights."""
-    return [
+    """The ``drives`` section: one entry per drive with its J at the start and tuned
+    weights, and its ``kpis`` (docs/kpis.md) where given."""
+    entries = [
         {
             **_identity(d),
             "cost_initial": start.cost,
@@ -220,6 +239,10 @@ def drive_entries(
         }
         for d, start, tuned in zip(drives, runs_initial, runs_final, strict=True)
     ]
+    if kpis:
+        for entry, report in zip(entries, kpis, strict=True):
+            entry["kpis"] = report.to_dict()
+    return entries
 
 
 def evaluate_on(
@@ -255,6 +278,9 @@ def validation_report(
     start, and ``warning`` says so when the tuned weights do worse there than the start.
     """
     at_start, at_tuned = evaluate_on(evaluator, validation, sim, backend, [start, tuned])
+    kpis, pooled = drive_reports(
+        [d.drive for d in validation], at_start.runs, at_tuned.runs, Simulation.of(sim).component
+    )
     val_per_sample = _per_sample(at_tuned.cost, validation)
     train_per_sample = _per_sample(train_cost_final, train)
     change = at_tuned.cost / at_start.cost - 1.0 if at_start.cost > 0 else float("nan")
@@ -265,7 +291,8 @@ def validation_report(
         "cost_per_sample_final": val_per_sample,
         "train_cost_per_sample_final": train_per_sample,
         "gap": val_per_sample / train_per_sample if train_per_sample > 0 else float("inf"),
-        "drives": drive_entries(validation, at_start.runs, at_tuned.runs),
+        "kpis": pooled_kpis(pooled, kpis, validation),
+        "drives": drive_entries(validation, at_start.runs, at_tuned.runs, kpis),
     }
     if not at_tuned.cost <= at_start.cost:
         report["warning"] = validation_warning(at_start.cost, at_tuned.cost)
@@ -491,6 +518,7 @@ class CampaignResult:
     cost_channels: dict[str, Any]
     validation: dict[str, Any] | None = None
     folds: dict[str, Any] | None = None
+    kpis: dict[str, Any] | None = None  # pooled over the training drives (docs/kpis.md)
 
     @property
     def sections(self) -> dict[str, Any]:
@@ -503,8 +531,13 @@ class CampaignResult:
             sections["validation"] = self.validation
         sections["drives"] = self.drives
         sections["cost_channels"] = self.cost_channels
+        if self.kpis is not None:
+            sections["kpis"] = self.kpis
         if "starts" in self.result.extra:
             sections["starts"] = self.result.extra["starts"]
+        for key in ("limits", "objective"):  # docs/kpis.md
+            if key in self.result.extra:
+                sections[key] = self.result.extra[key]
         return sections
 
 
@@ -575,7 +608,10 @@ def run_campaign(
     if not lost:
         say(EXPLAINING)
         result = tuning.explain(result, problem, evaluator, stop)
-    entries = drive_entries(train, result.runs_initial, result.runs_final)
+    kpis, pooled = drive_reports(
+        problem.drives, result.runs_initial, result.runs_final, problem.simulation.component
+    )
+    entries = drive_entries(train, result.runs_initial, result.runs_final, kpis)
     report = None
     if validation and not lost:
         say(validating(len(validation)))
@@ -605,4 +641,6 @@ def run_campaign(
         if stop.is_set():  # stopped during the folds: some were cut short, none is kept
             cross = None
     channels = cost_channels(result, problem.drives, problem.simulation.spec.channels)
-    return CampaignResult(result, entries, channels, report, cross)
+    return CampaignResult(
+        result, entries, channels, report, cross, pooled_kpis(pooled, kpis, train)
+    )

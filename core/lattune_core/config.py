@@ -23,6 +23,10 @@ against the dataclasses' type hints (:func:`lattune_core.options.coerce`).
                 steering_topic, curvature, wheelbase, rate_hz, min_speed, max_distance, smoothing
     [cost]      scale = "given" | "noise", steering = "auto" | "on" | "off" (its optional
                 channels), and each of the component's cost channels by name: its scale in J
+    [limits]    lateral_jerk_max = 2.5, lateral_error_max = 0.3: upper limits on KPIs that
+                every drive's tuned run must respect (docs/kpis.md; --limit NAME=VALUE)
+    [objective] mode = "imitate" (J, the default) | "kpi" (--objective), and for kpi the
+                weight of each KPI graded, e.g. lateral_error_rms = 3.0 (docs/kpis.md)
 """
 
 from __future__ import annotations
@@ -47,6 +51,8 @@ from .drive import DriveLog
 from .errors import ConfigError, LattuneError
 from .evaluate.compute import parse_dask
 from .io.import_settings import ImportSettings
+from .limits import Limit, limits_from
+from .objective import ObjectiveSpec, objective_from
 from .options import coerce, coerce_value
 from .parameters import CONSTANT, Schedule
 from .plants import IDEAL, Plant
@@ -76,6 +82,8 @@ class TuningConfig:
     schedule_start: Mapping[str, tuple[float, ...]] = field(default_factory=dict)
     params: str | None = None  # the component's parameter file its settings and start came from
     params_sha256: str | None = None  # that file's hash when it was read
+    limits: tuple[Limit, ...] = ()  # upper limits on KPIs ([limits])
+    objective: ObjectiveSpec = field(default_factory=ObjectiveSpec)  # [objective]
 
     def __post_init__(self) -> None:
         spec = get_component(self.component)
@@ -110,6 +118,8 @@ class TuningConfig:
             plant=self.plant,
             schedule=self.schedule,
             component=self.component,
+            limits=self.limits,
+            objective=self.objective,
         )
 
     def parameter_bounds(self) -> WeightBounds:
@@ -170,6 +180,10 @@ class TuningConfig:
             },
             "import": dataclasses.asdict(self.import_settings),
             "cost": self.cost.to_table(spec.channels),
+            **({"limits": {x.name: x.value for x in self.limits}} if self.limits else {}),
+            **(
+                {"objective": self.objective.to_dict()} if self.objective != ObjectiveSpec() else {}
+            ),
         }
 
 
@@ -266,6 +280,7 @@ def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
     known = {
         "tuner", "backend", "held", "fixed", "max_iter", "dask", "weights", "tuners",
         "import", "component", "plant", "schedule", "cost", "params", "params_sha256",
+        "limits", "objective",
     }  # fmt: skip
     component = coerce_value(str, data.get("component", DEFAULT_COMPONENT), "component")
     spec = get_component(component)  # one clear message for a component that does not exist
@@ -338,6 +353,8 @@ def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
         cost=cost,
         params=params,
         params_sha256=params_sha256,
+        limits=limits_from(data.get("limits", {})),
+        objective=objective_from(data.get("objective", {})),
     )
 
 

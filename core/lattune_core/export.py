@@ -159,8 +159,11 @@ def ros2_parameters(
     )
 
 
-def yaml_comments(result: TuningResult, drives: Sequence[DriveLog]) -> list[str]:
-    """Provenance and the diagnosis's warnings, as the ROS 2 file's comment lines."""
+def yaml_comments(
+    result: TuningResult, drives: Sequence[DriveLog], sections: Mapping[str, Any] | None = None
+) -> list[str]:
+    """Provenance, the KPIs and limits (the result document's ``kpis`` and ``limits``, where
+    ``sections`` has them) and the diagnosis's warnings, as the ROS 2 file's comment lines."""
     lines = [f"tuned by lattune {__version__} with {result.method}"]
     logs = log_provenance(drives)
     for entry in logs if isinstance(logs, list) else [logs]:
@@ -176,8 +179,32 @@ def yaml_comments(result: TuningResult, drives: Sequence[DriveLog]) -> list[str]
             f"re-simulated behind a {plant['model']} plant: dead time {plant['delay_s']:g} s,"
             f" lag {plant['tau_s']:g} s, rate limit {plant['rate_limit']:g}"
         )
+    lines += kpi_comments(sections or {})
     if result.diagnosis is not None:
         lines += [f"warning: {text}" for text in result.diagnosis.warnings]
+    return lines
+
+
+def kpi_comments(sections: Mapping[str, Any]) -> list[str]:
+    """One line per KPI, start -> tuned (recorded), and per limit (docs/kpis.md)."""
+    kpis = sections.get("kpis")
+    lines = []
+    if kpis is not None:
+        lines.append(f"KPIs ({kpis['definitions']}): start -> tuned (recorded)")
+
+        def text(value: float | None) -> str:
+            return "-" if value is None else f"{value:.4g}"
+
+        for name, unit in kpis["units"].items():
+            lines.append(
+                f"  {name}: {text(kpis['start'][name])} -> {text(kpis['tuned'][name])} {unit}"
+                f" ({text(kpis['recorded'][name])})"
+            )
+    for name, entry in sections.get("limits", {}).items():
+        state = "VIOLATED" if entry["violated"] else "active" if entry["active"] else "inactive"
+        lines.append(
+            f"limit {name} <= {entry['limit']:.4g} {entry['unit']}: {entry['value']:.4g}, {state}"
+        )
     return lines
 
 
@@ -197,13 +224,13 @@ def write_result(
     suffix = target.suffix.lower()
     spec = get_component(result.component)
     if spec.takes_file(target.name.lower()):
-        return _write_text(target, parameter_file(result, drives, config), force)
+        return _write_text(target, parameter_file(result, drives, config, sections), force)
     if suffix == ".json":
         text = json.dumps(result_document(result, drives, config, sections), indent=2) + "\n"
     elif suffix in (".yaml", ".yml"):
         if not np.all(np.isfinite(result.weights)):
             raise ExportError("refusing to export non-finite weights")
-        text = ros2_parameters(result, node, yaml_comments(result, drives))
+        text = ros2_parameters(result, node, yaml_comments(result, drives, sections))
     else:
         files = ", ".join(f"{s} ({spec.name}'s own)" for s in formats_of(spec.name)[2:])
         raise ExportError(
@@ -219,7 +246,12 @@ def formats_of(component: str) -> tuple[str, ...]:
     return (".json", ".yaml", *(fmt.suffixes if fmt is not None else ()))
 
 
-def parameter_file(result: TuningResult, drives: Sequence[DriveLog], config: TuningConfig) -> str:
+def parameter_file(
+    result: TuningResult,
+    drives: Sequence[DriveLog],
+    config: TuningConfig,
+    sections: Mapping[str, Any] | None = None,
+) -> str:
     """The component's parameter file that tuning started from (``params``), with the tuned
     values and the provenance (the file's own :meth:`~.components.ParameterFile.render`)."""
     fmt = get_component(result.component).file_format()
@@ -229,7 +261,7 @@ def parameter_file(result: TuningResult, drives: Sequence[DriveLog], config: Tun
         raise ExportError("refusing to export non-finite weights")
     template = None if config.params is None else Path(config.params)
     try:
-        return fmt.render(template, result.parameters, yaml_comments(result, drives))
+        return fmt.render(template, result.parameters, yaml_comments(result, drives, sections))
     except ConfigError as exc:
         raise ExportError(str(exc)) from None
 

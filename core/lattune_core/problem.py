@@ -17,8 +17,8 @@ leave a bound.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
-from typing import Any
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -28,9 +28,14 @@ from .cost import DEVIATIONS
 from .drive import DriveLog
 from .errors import ConfigError
 from .evaluate.evaluator import RUNS, Evaluator, SerialEvaluator
+from .objective import ObjectiveSpec
 from .parameters import CONSTANT, Schedule
 from .plants import IDEAL, Plant
 from .sim import ClosedLoopRun, Simulation
+
+if TYPE_CHECKING:
+    from .limits import Limit, Penalty
+    from .objective import KpiObjective
 
 INSIDE = 1e-3  # how far inside its range a free linear entry on a bound starts
 
@@ -93,8 +98,13 @@ class TuningProblem:
     plant: Plant = IDEAL
     schedule: Schedule = CONSTANT
     component: str = DEFAULT_COMPONENT
+    limits: tuple[Limit, ...] = ()  # upper limits on KPIs every drive's run must respect
+    objective: ObjectiveSpec = field(default_factory=ObjectiveSpec)  # imitate, or grade KPIs
+    grading: KpiObjective | None = None  # the KPI objective normalised at the start
+    penalty: Penalty | None = None  # a round of the tuning within the limits (:mod:`.limits`)
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "limits", tuple(self.limits))
         if isinstance(self.drives, DriveLog):
             object.__setattr__(self, "drives", (self.drives,))
         object.__setattr__(self, "drives", tuple(self.drives))
@@ -137,7 +147,9 @@ class TuningProblem:
 
     @property
     def simulation(self) -> Simulation:
-        return Simulation(self.settings, self.plant, self.schedule, self.component)
+        return Simulation(
+            self.settings, self.plant, self.schedule, self.component, self.grading, self.penalty
+        )
 
     @property
     def names(self) -> tuple[str, ...]:

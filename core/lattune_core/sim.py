@@ -15,7 +15,7 @@ import threading
 import weakref
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -26,6 +26,10 @@ from .errors import ConfigError
 from .parameters import CONSTANT, Schedule
 from .plants import IDEAL, TUNABLE, Plant
 
+if TYPE_CHECKING:
+    from .limits import Penalty
+    from .objective import KpiObjective
+
 
 @dataclass(frozen=True)
 class Simulation:
@@ -34,13 +38,17 @@ class Simulation:
 
     θ is laid out as the schedule's weights (:mod:`.parameters`) followed by the plant's
     tuned parameters (``plant.tuned``, in that order). ``planner`` holds the component's
-    own settings, of the type its ``settings()`` makes (None: its defaults).
+    own settings, of the type its ``settings()`` makes (None: its defaults). ``grading`` is
+    the KPI objective that replaces J in every evaluation (:mod:`.objective`; None: J),
+    ``penalty`` what a tuning within KPI limits adds to it (:mod:`.limits`; None: nothing).
     """
 
     planner: Any = None
     plant: Plant = IDEAL
     schedule: Schedule = CONSTANT
     component: str = DEFAULT_COMPONENT
+    grading: KpiObjective | None = None
+    penalty: Penalty | None = None
 
     def __post_init__(self) -> None:
         spec = self.spec

@@ -1,1 +1,2 @@
-"""What a tuned result means: identifiability of each parameter and the diagnosis in words."""
+"""Explaining a result: what an engineer reads beside the cost J (identifiability of each
+parameter, the diagnosis in words, the KPIs and their limits)."""
