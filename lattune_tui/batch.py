@@ -90,9 +90,13 @@ def stderr_console() -> Console:
     return Console(stderr=True, highlight=False, soft_wrap=not sys.stderr.isatty())
 
 
-def check_output_path(out: Path, force: bool) -> None:
-    """Refuse before tuning what would fail after it: no FILE on bad input."""
-    if out.suffix.lower() not in (".json", ".yaml", ".yml"):
+def check_output_path(out: Path, force: bool, component: str | None = None) -> None:
+    """Refuse before tuning what would fail after it: no FILE on bad input. ``component``'s
+    own parameter file (by its suffixes) is a file it may write too."""
+    from lattune_core.components import get_component
+
+    own = get_component(component).takes_file(out.name.lower()) if component else False
+    if out.suffix.lower() not in (".json", ".yaml", ".yml") and not own:
         raise BatchError(f"--out {out}: choose a .json (result) or .yaml (ROS 2 parameters) file")
     check_writable(out, force)
 
@@ -273,7 +277,7 @@ def run_batch(
     before any tuning.
     """
     if out is not None:
-        check_output_path(out, force)
+        check_output_path(out, force, config.component)
     if evaluate is not None and out is not None and out.suffix.lower() != ".json":
         raise BatchError(f"--out {out}: --evaluate writes a .json report")
     try:

@@ -37,9 +37,8 @@ class ControlConfText:
                 "--params control_conf.pb.txt"
             )
         fields = {conf_field(name): float(values[name]) for name in NAMES if name in values}
-        header = {f"lattune {i + 1}": line for i, line in enumerate(provenance)}
-        header[f"lattune {len(header) + 1}"] = f"started from {template}"
-        return control_conf_text(template.read_text(), fields, header, str(template))
+        lines = [*provenance, f"started from {template}"]
+        return control_conf_text(template.read_text(), fields, lines, str(template))
 
 
 FORMAT = ControlConfText()

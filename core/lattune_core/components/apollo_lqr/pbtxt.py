@@ -316,15 +316,15 @@ class _Edit:
 def control_conf_text(
     template: str,
     values: Mapping[str, float | int | bool | Sequence[float]],
-    provenance: Mapping[str, str] | None = None,
+    provenance: Mapping[str, str] | Sequence[str] | None = None,
     source: str = "<text>",
 ) -> str:
     """The conf ``template`` (a ControlConf or its ``lat_controller_conf`` alone) with ``values``.
 
     ``values`` maps field paths inside ``lat_controller_conf`` (``matrix_q[0]``, ``cf``,
     ``lat_err_gain_scheduler.scheduler[2].ratio``; ``matrix_q`` with a list sets every
-    entry) to new values of the field's type; ``provenance`` goes first as ``# key: value``
-    lines. Everything else is the template's text.
+    entry) to new values of the field's type; ``provenance`` goes first, as ``# key: value``
+    lines (a mapping) or one ``#`` line each (a sequence). Everything else is the template's text.
     """
     conf = _parse_template(template, source)
     whole = {n for n, v in values.items() if isinstance(v, Sequence) and not isinstance(v, str)}
@@ -348,9 +348,12 @@ def control_conf_text(
     text = template
     for start, _, end, new in sorted(changes, reverse=True):
         text = text[:start] + new + text[end:]
-    header = "".join(
-        f"# {key}: {' '.join(str(v).split())}\n" for key, v in (provenance or {}).items()
+    lines = (
+        [f"{key}: {v}" for key, v in provenance.items()]
+        if isinstance(provenance, Mapping)
+        else list(provenance or ())
     )
+    header = "".join(f"# {' '.join(str(line).split())}\n" for line in lines)
     return header + text
 
 
