@@ -281,16 +281,16 @@ def test_the_summary_spares_a_read_and_never_decides(
     """Roles from the summary section: one read. No summary, or a stale one naming a wrong
     type: read as the data section says, to the very same drive."""
     reads: list[list[str]] = []
-    scan_log = ros2.scan_log
+    scan_log = ros2.importer.scan_log
 
     def counted(path, sinks, *args, **kwargs):
         reads.append(sorted(sinks))
         return scan_log(path, sinks, *args, **kwargs)
 
-    monkeypatch.setattr(ros2, "scan_log", counted)
+    monkeypatch.setattr(ros2.importer, "scan_log", counted)
     (drive,) = load(nav2_bag)
     assert reads == [["/odom", "/plan"]]
-    hint = ros2.summary_hint(nav2_bag)
+    hint = ros2.importer.summary_hint(nav2_bag)
     assert hint is not None
     odom = next(c for c in hint.channels.values() if c.topic == "/odom")
     text, _ = BagWriter(nav2_bag.parent / "unused").store.generate_msgdef(
@@ -305,7 +305,7 @@ def test_the_summary_spares_a_read_and_never_decides(
     stale = replace(hint, schemas=hint.schemas | {odom.schema_id: pose_stamped})
     for given, expected in ((None, [[], ["/odom", "/plan"]]), (stale, None)):
         reads.clear()
-        monkeypatch.setattr(ros2, "summary_hint", lambda *args, given=given: given)
+        monkeypatch.setattr(ros2.importer, "summary_hint", lambda *args, given=given: given)
         (again,) = load(nav2_bag)
         if expected is not None:
             assert reads == expected

@@ -24,46 +24,32 @@ from __future__ import annotations
 
 import contextlib
 import csv
-import gc
 import json
 import math
 import os
 from array import array
-from collections.abc import Callable, Iterator, Sequence
-from dataclasses import asdict, dataclass
-from operator import attrgetter
+from collections.abc import Callable
+from dataclasses import asdict
 from typing import Any
 
 import numpy as np
 from mcap.records import Channel, Schema
-from rosbags.interfaces import Nodetype
-from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
-from rosbags.typesys.store import Typestore
 
-from ..drive import DriveLog
-from ..errors import DamagedLogError, DriveLogError
-from ..reference import ReferencePath
-from ..repair import split_drive
-from .actuator import ActuatorFit, fit_delay_lag
-from .import_settings import (
-    CONTROL,
-    ODOMETRY,
-    PATH,
-    POSE_STAMPED,
-    ROLE_TYPES,
-    ImportSettings,
-)
-from .mcap_container import (
+from ...drive import DriveLog
+from ...errors import DamagedLogError, DriveLogError
+from ...reference import ReferencePath
+from ...repair import split_drive
+from ..actuator import ActuatorFit, fit_delay_lag
+from ..import_settings import CONTROL, ODOMETRY, PATH, POSE_STAMPED, ImportSettings
+from ..mcap_container import (
     LoadLimits,
     Scan,
-    SummaryHint,
     bag_folder_files,
     scan_log,
     shown,
     summary_hint,
 )
-from .projection import (
-    START_TOLERANCE_M,
+from ..projection import (
     GeometryError,
     PathGeometry,
     Projection,
@@ -71,295 +57,14 @@ from .projection import (
     path_geometry,
     project,
 )
-from .validate import MAX_ABS_KAPPA, build_drive
+from ..validate import MAX_ABS_KAPPA, build_drive
+from .decode import _collector_paused, _Decoder
+from .kinematics import _curvature_from_yaw_rate, pose_kinematics, resample
+from .roles import Roles, _check_roles, _chosen, _hint_topics, bag_topics, detect_roles
+from .stitch import Stitcher
 
-ROLE_OPTION = {"pose": "--pose-topic", "reference": "--reference-topic", "steering": None}
 REFERENCE_STEP_M = 1.0  # arc-length spacing of the drive's reference path
 REVERSING_SPEED = 0.1  # m/s backwards beyond which a pose counts as reversing
-_TOPICS_NAMED = 6
-_TYPE_CHARS = 80  # ROS type names run longer than topics: autoware_auto_vehicle_msgs/…
-
-
-def _type(name: str) -> str:
-    """A message type's name from the file, made safe for a message (types run long)."""
-    return shown(name, _TYPE_CHARS)
-
-
-@dataclass(frozen=True)
-class Topic:
-    name: str
-    type: str
-    count: int
-
-    def __str__(self) -> str:
-        plural = "" if self.count == 1 else "s"
-        return f"{shown(self.name)} ({_type(self.type)}, {self.count} message{plural})"
-
-
-def bag_topics(scan: Scan) -> list[Topic]:
-    """Every topic of the bag with its type (schema name) and message count."""
-    return _topics(scan.channels, scan.schemas, scan.topic_counts())
-
-
-def _topics(
-    channels: dict[int, Channel], schemas: dict[int, Schema], counts: dict[str, int]
-) -> list[Topic]:
-    seen: dict[str, Topic] = {}
-    for channel in channels.values():
-        if channel.topic not in seen:
-            schema = schemas.get(channel.schema_id)
-            seen[channel.topic] = Topic(channel.topic, schema.name if schema else "", 0)
-    return [Topic(t.name, t.type, counts.get(t.name, 0)) for t in seen.values()]
-
-
-def _hint_topics(hint: SummaryHint) -> list[Topic]:
-    return _topics(hint.channels, hint.schemas, hint.topic_counts())
-
-
-def _listing(topics: Sequence[Topic]) -> str:
-    more = len(topics) - _TOPICS_NAMED
-    text = ", ".join(str(t) for t in topics[:_TOPICS_NAMED])
-    return (text + (f" and {more} more" if more > 0 else "")) or "no topics"
-
-
-def _types_text(role: str) -> str:
-    names = list(ROLE_TYPES[role])
-    return ", ".join(names[:-1]) + " or " + names[-1]
-
-
-@dataclass(frozen=True)
-class Roles:
-    """The topic chosen for each role (None: none found), and why a role has none."""
-
-    topics: dict[str, Topic | None]
-    problems: dict[str, str]
-    detected: tuple[str, ...]  # the roles found by type rather than named by the user
-
-
-def detect_roles(source: str, topics: Sequence[Topic], settings: ImportSettings) -> Roles:
-    """The topics for pose, reference and steering: as named in ``settings``, else by type."""
-    chosen: dict[str, Topic | None] = {}
-    problems: dict[str, str] = {}
-    detected = []
-    by_name = {t.name: t for t in topics}
-    named = {
-        "pose": settings.pose_topic,
-        "reference": settings.reference_topic,
-        "steering": settings.steering_topic,
-    }
-    for role, types in ROLE_TYPES.items():
-        name = named[role]
-        option = ROLE_OPTION[role] or f"[import] {role}_topic"
-        if role == "reference" and settings.reference_csv and not name:
-            chosen[role] = None
-            continue
-        if name:
-            topic = by_name.get(name)
-            if topic is None:
-                problems[role] = (
-                    f"{source}: {option} {shown(name)}: no such topic (it has {_listing(topics)})"
-                )
-            elif topic.type not in types:
-                problems[role] = (
-                    f"{source}: {option} {shown(name)}: its type {_type(topic.type)} is no "
-                    f"{role} type ({_types_text(role)})"
-                )
-            chosen[role] = topic if role not in problems else None
-            continue
-        candidates = [t for t in topics if t.type in types]
-        chosen[role] = None
-        if not candidates:
-            continue
-        best = min(types[t.type] for t in candidates)
-        top = [t for t in candidates if types[t.type] == best]
-        if len(top) > 1:
-            problems[role] = (
-                f"{source}: {len(top)} {role} topics of equal rank: "
-                + ", ".join(str(t) for t in top)
-                + f"; pick one with {option} T"
-            )
-            continue
-        chosen[role] = top[0]
-        detected.append(role)
-    if chosen.get("pose") is None and "pose" not in problems:
-        problems["pose"] = (
-            f"{source}: no pose topic: looked for {_types_text('pose')} (it has {_listing(topics)})"
-        )
-    if chosen.get("reference") is None and not settings.reference_csv:
-        problems.setdefault(
-            "reference",
-            f"{source}: no reference path: looked for {_types_text('reference')}; give the "
-            "reference as a CSV of map points with --reference FILE.csv",
-        )
-    return Roles(chosen, problems, tuple(detected))
-
-
-# --------------------------------------------------------------------------- decoding
-
-
-class _Decoder:
-    """rosbags' CDR deserializer for one channel, from the schema the bag carries."""
-
-    def __init__(self, source: str, topic: str, schema: Schema | None) -> None:
-        where = f"{source}: topic {shown(topic)}"
-        if schema is None:
-            raise DriveLogError(f"{where}: has no schema to decode its messages with")
-        self.type = schema.name
-        self.where = where
-        try:
-            text = schema.data.decode("utf-8")
-            if schema.encoding == "ros2msg":
-                types = get_types_from_msg(text, schema.name)
-            elif schema.encoding == "ros2idl":
-                types = {}
-                for part in text.split("=" * 80 + "\n")[1:]:
-                    types.update(get_types_from_idl(part.split("\n", 1)[1]))
-            else:
-                raise DriveLogError(
-                    f"{where}: schema encoding {shown(schema.encoding)} is not ros2msg or ros2idl"
-                )
-        except DriveLogError:
-            raise
-        except Exception as exc:
-            kind = "IDL" if schema.encoding == "ros2idl" else "ros2msg"
-            raise DriveLogError(
-                f"{where}: the {kind} schema of {_type(schema.name)} cannot be read by the "
-                f"decoder ({type(exc).__name__}: {_one_line(exc, 80)})"
-            ) from None
-        self._store = get_typestore(Stores.EMPTY)
-        try:
-            self._store.register(types)
-        except Exception as exc:
-            raise DriveLogError(
-                f"{where}: the schema of {_type(schema.name)} cannot be read by the decoder "
-                f"({type(exc).__name__}: {_one_line(exc, 80)})"
-            ) from None
-        if schema.name not in self._store.types:
-            raise DriveLogError(f"{where}: the schema does not define {_type(schema.name)}")
-        self.count = 0
-        self.flat = False
-        self._decode_as = schema.name
-        try:
-            flat = _flattened(self._store, schema.name)
-            self._store.register(flat)
-        except Exception:
-            pass  # decoded nested, as the schema has it: as right, only slower
-        else:
-            self.flat = True
-            self._decode_as = _FLAT_PREFIX + schema.name
-        fields = self._store.fielddefs[schema.name][1]
-        kind, name = fields[0][1] if fields else (None, None)
-        try:  # the first field's decoder, if it is a message (the header)
-            self._header = self._store.get_msgdef(name) if kind == Nodetype.NAME else None
-        except Exception:
-            self._header = None  # then every message is decoded whole, which says what fails
-
-    def after_header(self, data: bytes) -> tuple[bytes, int, bytes] | None:
-        """What decodes to the fields after the first (the header): None if unknown.
-
-        The encapsulation, the alignment where the rest starts and its bytes; two
-        messages with equal ones decode to equal fields after the header. rosbags
-        decodes only the header to find where it ends.
-        """
-        if self._header is None or data[:2] not in (b"\x00\x00", b"\x00\x01"):
-            return None
-        header = self._header
-        read = header.deserialize_cdr_le if data[1] else header.deserialize_cdr_be
-        try:
-            _, end = read(memoryview(data)[4:], 0, header.cls, self._store)
-        except Exception:
-            return None  # the whole decode says what is wrong
-        return data[:4], end % 8, data[4 + end :]
-
-    def skip(self) -> None:
-        """Count a message that needs no decoding, so later messages keep their index."""
-        self.count += 1
-
-    def getter(self, *paths: str) -> Callable[[Any], Any]:
-        """Reads the fields at dotted ``paths`` (``pose.pose.position.x``) of a decoded message
-        (or of an element of a decoded sequence of messages): a value, or a tuple for several."""
-        return attrgetter(*(path.replace(".", _FLAT_JOIN) if self.flat else path for path in paths))
-
-    def __call__(self, log_time: int, data: bytes) -> Any:
-        k = self.count
-        self.count += 1
-        try:
-            return self._store.deserialize_cdr(data, self._decode_as)
-        except Exception as exc:
-            raise DriveLogError(
-                f"{self.where}, message {k} (log_time {log_time} ns): does not decode as "
-                f"{_type(self.type)} ({type(exc).__name__}: {_one_line(exc, 60)})"
-            ) from None
-
-
-_FLAT_PREFIX = "lattune_flat/msg/"
-_FLAT_JOIN = "__"  # ROS 2 field names never hold two underscores in a row
-
-
-def _flattened(store: Typestore, name: str) -> dict[str, Any]:
-    """Type definitions for rosbags in which ``name``'s nested messages are inlined.
-
-    The same bytes decode to the same values, in fewer and flatter objects: CDR
-    aligns every primitive to its own size and adds nothing around a nested
-    message (rosbags aligns a nested message as its first field, and after it
-    as its last), so ``pose.position.x`` inlined as the field ``pose__position__x``
-    sits at the very same offset, and rosbags, not lattune, still computes every
-    offset. A message inside a sequence or an array becomes a flattened type of
-    its own (a ``TrajectoryPoint`` of 15 primitives instead of four objects), so a
-    200-point trajectory snapshot decodes in ~0.4 of the time. The flattened
-    types are registered under ``lattune_flat/msg/…`` beside the bag's own.
-    """
-    flat: dict[str, Any] = {}
-
-    def inline(typename: str, prefix: str) -> list[tuple[str, Any]]:
-        fields = []
-        for field_name, desc in store.fielddefs[typename][1]:
-            kind, rest = desc
-            if kind == Nodetype.NAME:
-                fields += inline(rest, prefix + field_name + _FLAT_JOIN)
-                continue
-            if kind in (Nodetype.ARRAY, Nodetype.SEQUENCE) and rest[0][0] == Nodetype.NAME:
-                desc = (kind, ((Nodetype.NAME, define(rest[0][1])), rest[1]))
-            fields.append((prefix + field_name, desc))
-        return fields
-
-    def define(typename: str) -> str:
-        flat_name = _FLAT_PREFIX + typename
-        if flat_name not in flat:
-            flat[flat_name] = ([], [])  # placeholder: a type cannot contain itself
-            fields = inline(typename, "")
-            if len({field for field, _ in fields}) != len(fields):
-                raise ValueError(f"{typename}: flattened field names collide")
-            flat[flat_name] = ([], fields)
-        return flat_name
-
-    define(name)
-    return flat
-
-
-@contextlib.contextmanager
-def _collector_paused() -> Iterator[None]:
-    """Python's cyclic garbage collector off while the messages are decoded, then as it was.
-
-    rosbags builds about a thousand small objects per 200-point trajectory snapshot,
-    none in a cycle, all freed by reference counting as soon as the snapshot's x, y
-    are taken; the collector, triggered by every 700 allocations, only scans them in
-    vain, which costs 10-15 % of an import. Nothing the import keeps grows meanwhile
-    beyond the packed columns and the stitched path, so memory stays as bounded.
-    """
-    enabled = gc.isenabled()
-    gc.disable()
-    try:
-        yield
-    finally:
-        if enabled:
-            gc.enable()
-
-
-def _one_line(exc: Exception, chars: int) -> str:
-    """An exception's text on one line, shortened: a parser's message may span several."""
-    text = " ".join(str(exc).split())
-    return text[:chars] + ("…" if len(text) > chars else "")
 
 
 class _Poses:
@@ -416,81 +121,6 @@ class _Poses:
         stamp_ns = np.frombuffer(self.stamp_ns, dtype=np.int64)
         columns = (np.frombuffer(c, dtype=np.float64)[order] for c in self.columns)
         return (log_ns[order], stamp_ns[order], *columns)
-
-
-class Stitcher:
-    """Receding reference snapshots stitched into one path, as they arrive.
-
-    Snapshot j applies from its time until the next one's. When snapshot j + 1
-    arrives, the path so far is cut at the point of snapshot j nearest the ego
-    (the latest pose at or before that time), and snapshot j + 1 goes on from
-    there, from its first point ahead of the cut. Only the current snapshot is
-    held whole, so memory grows with the path, not with the snapshots.
-
-    "Nearest" is the nearest of the first stretch along the snapshot that comes
-    within ``START_TOLERANCE_M`` of the nearest distance, so that a plan round a
-    loop, which passes the ego again a lap on, is cut where the ego is. A
-    snapshot with no point ahead of the cut (a late one, wholly behind the ego)
-    adds nothing; the next one goes on from the same cut.
-    """
-
-    def __init__(self) -> None:
-        self._done: list[np.ndarray] = []
-        self._current: np.ndarray | None = None
-        self._start = 0
-        self.snapshots = 0
-
-    def unchanged(self) -> None:
-        """Count a snapshot known to repeat the previous one's points, as add() would."""
-        self.snapshots += 1
-
-    def add(self, points: np.ndarray, ego: tuple[float, float] | None) -> None:
-        """``points`` (n×2 map x, y) of the next snapshot; ``ego`` the latest pose, if any."""
-        self.snapshots += 1
-        if len(points) == 0:
-            return
-        if self._current is None:
-            self._current, self._start = points, 0
-            return
-        if self._current.shape == points.shape and np.array_equal(self._current, points):
-            return  # republished unchanged
-        tail = self._current[self._start :]
-        if len(tail):
-            at = np.asarray(ego) if ego is not None else points[0]
-            cut = self._start + _first_nearest(tail, at)
-            self._done.append(self._current[self._start : cut + 1].copy())  # not a view of it all
-        end = self._done[-1][-1]
-        j = _first_nearest(points, end)
-        # The new snapshot's first point ahead of the cut, along its own direction there
-        # (for a snapshot of one point, the direction from the cut to it).
-        if len(points) == 1:
-            direction = points[0] - end
-        elif j + 1 < len(points):
-            direction = points[j + 1] - points[j]
-        else:
-            direction = points[j] - points[j - 1]
-        if np.dot(points[j] - end, direction) <= 0:
-            j += 1
-        self._current, self._start = points, j
-
-    def path(self) -> np.ndarray:
-        """The stitched map points (n×2)."""
-        parts = [*self._done]
-        if self._current is not None:
-            parts.append(self._current[self._start :])
-        return np.concatenate(parts) if parts else np.zeros((0, 2))
-
-
-def _first_nearest(points: np.ndarray, at: np.ndarray) -> int:
-    """The point nearest ``at`` in the first stretch of ``points`` nearly as near as the nearest."""
-    offset = points - at
-    dist2 = np.einsum("ij,ij->i", offset, offset)
-    reach = math.sqrt(float(dist2.min())) + START_TOLERANCE_M
-    near = dist2 <= reach * reach
-    start = int(near.argmax())
-    length = int(near[start:].argmin())  # near[start] holds: 0 only if the rest is all near
-    stop = start + length if length else len(near)
-    return start + int(dist2[start:stop].argmin())
 
 
 _TAIL_BYTES = 64  # a snapshot's last bytes: its last points, which a new plan changes
@@ -668,83 +298,6 @@ def _column(names: list[str], wanted: tuple[str, ...]) -> int | None:
 # --------------------------------------------------------------------------- the import
 
 
-def resample(t_ns: np.ndarray, rate_hz: float) -> np.ndarray:
-    """Indices of the samples nearest a grid at ``rate_hz`` from the first: never more samples."""
-    period = 1e9 / rate_hz
-    grid = t_ns[0] + period * np.arange(int((t_ns[-1] - t_ns[0]) / period) + 1)
-    right = np.clip(np.searchsorted(t_ns, grid), 1, len(t_ns) - 1)
-    left = right - 1
-    nearer = np.where(grid - t_ns[left] <= t_ns[right] - grid, left, right)
-    return np.unique(nearer)
-
-
-def _curvature_from_yaw_rate(v: np.ndarray, w: np.ndarray, min_speed: float) -> np.ndarray:
-    """ω / v where the vehicle moves at least ``min_speed``; interpolated across the rest."""
-    moving = v >= min_speed
-    if not moving.any():
-        return np.zeros_like(v)
-    kappa = np.zeros_like(v)
-    kappa[moving] = w[moving] / v[moving]
-    index = np.arange(len(v))
-    return np.interp(index, index[moving], kappa[moving])
-
-
-@dataclass(frozen=True)
-class PoseKinematics:
-    """What poses without a twist give: smoothed pose, signed forward speed, yaw rate, noise."""
-
-    x: np.ndarray
-    y: np.ndarray
-    yaw: np.ndarray
-    v: np.ndarray  # m/s along the heading, negative when reversing
-    yaw_rate: np.ndarray
-    window: int  # poses in the Savitzky–Golay window
-    position_noise: float  # m, the poses' scatter about the local fits
-    yaw_noise: float  # rad
-
-
-SG_ORDER = 2  # a quadratic: the least noise on the slope, no bias over a planner period
-SG_MIN_HALF = 2  # poses either side at the least (a window of 5)
-
-
-def pose_kinematics(
-    t_ns: np.ndarray, x: np.ndarray, y: np.ndarray, yaw: np.ndarray, rate_hz: float
-) -> PoseKinematics:
-    """Speed, heading and yaw rate of poses by Savitzky–Golay fits over two planner periods.
-
-    Differencing poses at their own rate makes noise of speed: at 50 Hz, 1 cm of
-    position noise is 0.36 m/s. A quadratic fitted over the planner's period each
-    side of a pose (SciPy's ``savgol_filter``, at the poses' median spacing) gives
-    the pose and its rates with the noise averaged over the samples the planner
-    would see anyway; the scatter about the fits, scaled by the smoother's own
-    leverage, estimates the poses' noise.
-    """
-    from scipy.signal import savgol_coeffs, savgol_filter
-
-    t = (t_ns - t_ns[0]) / 1e9
-    heading = np.unwrap(yaw)
-    if len(t) < 2 * SG_MIN_HALF + 1:
-        vx, vy = np.gradient(x, t), np.gradient(y, t)
-        forward = vx * np.cos(heading) + vy * np.sin(heading)
-        return PoseKinematics(x, y, heading, forward, np.gradient(heading, t), 1, 0.0, 0.0)
-    dt = float(np.median(np.diff(t)))
-    half = max(SG_MIN_HALF, round(1.0 / (rate_hz * dt)))
-    half = min(half, (len(t) - 1) // 2)
-    window = 2 * half + 1
-
-    def fit(values: np.ndarray, deriv: int = 0) -> np.ndarray:
-        return savgol_filter(values, window, SG_ORDER, deriv=deriv, delta=dt, mode="interp")
-
-    sx, sy, syaw = fit(x), fit(y), fit(heading)
-    vx, vy, w = fit(x, 1), fit(y, 1), fit(heading, 1)
-    forward = vx * np.cos(syaw) + vy * np.sin(syaw)
-    leverage = float(savgol_coeffs(window, SG_ORDER)[half])
-    scale = 1.0 / math.sqrt(1.0 - leverage)
-    position_noise = scale * math.sqrt(float(np.mean(((x - sx) ** 2 + (y - sy) ** 2) / 2)))
-    yaw_noise = scale * math.sqrt(float(np.mean((heading - syaw) ** 2)))
-    return PoseKinematics(sx, sy, syaw, forward, w, window, position_noise, yaw_noise)
-
-
 def import_bag(
     path: str | os.PathLike[str],
     settings: ImportSettings | None = None,
@@ -872,39 +425,6 @@ def import_drive(
         sha256=scan.sha256,
         steer=drive["steer"],
     )
-
-
-def _check_roles(source: str, roles: Roles, settings: ImportSettings) -> None:
-    """Refuse a bag whose roles have a problem, or that cannot give the curvature asked for."""
-    for role in ("pose", "reference", "steering"):
-        if role in roles.problems:
-            raise DriveLogError(roles.problems[role])
-    if settings.curvature == "steering":
-        if roles.topics["steering"] is None:
-            raise DriveLogError(
-                f"{source}: curvature from steering needs a steering topic: looked for "
-                f"{_types_text('steering')}"
-            )
-        if settings.wheelbase <= 0:
-            raise DriveLogError(
-                f"{source}: curvature from steering needs the wheelbase ([import] wheelbase, m)"
-            )
-
-
-def _chosen(
-    roles: Roles, channels: dict[int, Channel], schemas: dict[int, Schema]
-) -> list[tuple[str, str, str, bytes] | None]:
-    """Per role, the topic read and the schema it is decoded with (name, encoding, text)."""
-    by_topic = {c.topic: c for c in channels.values()}
-    chosen: list[tuple[str, str, str, bytes] | None] = []
-    for topic in roles.topics.values():
-        schema = schemas.get(by_topic[topic.name].schema_id) if topic is not None else None
-        chosen.append(None if topic is None else (topic.name, topic.type, *_schema_key(schema)))
-    return chosen
-
-
-def _schema_key(schema: Schema | None) -> tuple[str, bytes]:
-    return (schema.encoding, schema.data) if schema is not None else ("", b"")
 
 
 def _read(

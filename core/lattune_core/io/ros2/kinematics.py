@@ -1,0 +1,85 @@
+"""Speed, yaw rate and curvature from poses, and the poses put on the planner's cycle."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def resample(t_ns: np.ndarray, rate_hz: float) -> np.ndarray:
+    """Indices of the samples nearest a grid at ``rate_hz`` from the first: never more samples."""
+    period = 1e9 / rate_hz
+    grid = t_ns[0] + period * np.arange(int((t_ns[-1] - t_ns[0]) / period) + 1)
+    right = np.clip(np.searchsorted(t_ns, grid), 1, len(t_ns) - 1)
+    left = right - 1
+    nearer = np.where(grid - t_ns[left] <= t_ns[right] - grid, left, right)
+    return np.unique(nearer)
+
+
+def _curvature_from_yaw_rate(v: np.ndarray, w: np.ndarray, min_speed: float) -> np.ndarray:
+    """ω / v where the vehicle moves at least ``min_speed``; interpolated across the rest."""
+    moving = v >= min_speed
+    if not moving.any():
+        return np.zeros_like(v)
+    kappa = np.zeros_like(v)
+    kappa[moving] = w[moving] / v[moving]
+    index = np.arange(len(v))
+    return np.interp(index, index[moving], kappa[moving])
+
+
+@dataclass(frozen=True)
+class PoseKinematics:
+    """What poses without a twist give: smoothed pose, signed forward speed, yaw rate, noise."""
+
+    x: np.ndarray
+    y: np.ndarray
+    yaw: np.ndarray
+    v: np.ndarray  # m/s along the heading, negative when reversing
+    yaw_rate: np.ndarray
+    window: int  # poses in the Savitzky–Golay window
+    position_noise: float  # m, the poses' scatter about the local fits
+    yaw_noise: float  # rad
+
+
+SG_ORDER = 2  # a quadratic: the least noise on the slope, no bias over a planner period
+SG_MIN_HALF = 2  # poses either side at the least (a window of 5)
+
+
+def pose_kinematics(
+    t_ns: np.ndarray, x: np.ndarray, y: np.ndarray, yaw: np.ndarray, rate_hz: float
+) -> PoseKinematics:
+    """Speed, heading and yaw rate of poses by Savitzky–Golay fits over two planner periods.
+
+    Differencing poses at their own rate makes noise of speed: at 50 Hz, 1 cm of
+    position noise is 0.36 m/s. A quadratic fitted over the planner's period each
+    side of a pose (SciPy's ``savgol_filter``, at the poses' median spacing) gives
+    the pose and its rates with the noise averaged over the samples the planner
+    would see anyway; the scatter about the fits, scaled by the smoother's own
+    leverage, estimates the poses' noise.
+    """
+    from scipy.signal import savgol_coeffs, savgol_filter
+
+    t = (t_ns - t_ns[0]) / 1e9
+    heading = np.unwrap(yaw)
+    if len(t) < 2 * SG_MIN_HALF + 1:
+        vx, vy = np.gradient(x, t), np.gradient(y, t)
+        forward = vx * np.cos(heading) + vy * np.sin(heading)
+        return PoseKinematics(x, y, heading, forward, np.gradient(heading, t), 1, 0.0, 0.0)
+    dt = float(np.median(np.diff(t)))
+    half = max(SG_MIN_HALF, round(1.0 / (rate_hz * dt)))
+    half = min(half, (len(t) - 1) // 2)
+    window = 2 * half + 1
+
+    def fit(values: np.ndarray, deriv: int = 0) -> np.ndarray:
+        return savgol_filter(values, window, SG_ORDER, deriv=deriv, delta=dt, mode="interp")
+
+    sx, sy, syaw = fit(x), fit(y), fit(heading)
+    vx, vy, w = fit(x, 1), fit(y, 1), fit(heading, 1)
+    forward = vx * np.cos(syaw) + vy * np.sin(syaw)
+    leverage = float(savgol_coeffs(window, SG_ORDER)[half])
+    scale = 1.0 / math.sqrt(1.0 - leverage)
+    position_noise = scale * math.sqrt(float(np.mean(((x - sx) ** 2 + (y - sy) ** 2) / 2)))
+    yaw_noise = scale * math.sqrt(float(np.mean((heading - syaw) ** 2)))
+    return PoseKinematics(sx, sy, syaw, forward, w, window, position_noise, yaw_noise)

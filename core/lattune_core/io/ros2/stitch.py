@@ -1,0 +1,85 @@
+"""Receding reference snapshots stitched into one path: the reference at a pose is the
+latest snapshot at or before it. Shared by every importer of planned trajectories."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..projection import START_TOLERANCE_M
+
+
+class Stitcher:
+    """Receding reference snapshots stitched into one path, as they arrive.
+
+    Snapshot j applies from its time until the next one's. When snapshot j + 1
+    arrives, the path so far is cut at the point of snapshot j nearest the ego
+    (the latest pose at or before that time), and snapshot j + 1 goes on from
+    there, from its first point ahead of the cut. Only the current snapshot is
+    held whole, so memory grows with the path, not with the snapshots.
+
+    "Nearest" is the nearest of the first stretch along the snapshot that comes
+    within ``START_TOLERANCE_M`` of the nearest distance, so that a plan round a
+    loop, which passes the ego again a lap on, is cut where the ego is. A
+    snapshot with no point ahead of the cut (a late one, wholly behind the ego)
+    adds nothing; the next one goes on from the same cut.
+    """
+
+    def __init__(self) -> None:
+        self._done: list[np.ndarray] = []
+        self._current: np.ndarray | None = None
+        self._start = 0
+        self.snapshots = 0
+
+    def unchanged(self) -> None:
+        """Count a snapshot known to repeat the previous one's points, as add() would."""
+        self.snapshots += 1
+
+    def add(self, points: np.ndarray, ego: tuple[float, float] | None) -> None:
+        """``points`` (n×2 map x, y) of the next snapshot; ``ego`` the latest pose, if any."""
+        self.snapshots += 1
+        if len(points) == 0:
+            return
+        if self._current is None:
+            self._current, self._start = points, 0
+            return
+        if self._current.shape == points.shape and np.array_equal(self._current, points):
+            return  # republished unchanged
+        tail = self._current[self._start :]
+        if len(tail):
+            at = np.asarray(ego) if ego is not None else points[0]
+            cut = self._start + _first_nearest(tail, at)
+            self._done.append(self._current[self._start : cut + 1].copy())  # not a view of it all
+        end = self._done[-1][-1]
+        j = _first_nearest(points, end)
+        # The new snapshot's first point ahead of the cut, along its own direction there
+        # (for a snapshot of one point, the direction from the cut to it).
+        if len(points) == 1:
+            direction = points[0] - end
+        elif j + 1 < len(points):
+            direction = points[j + 1] - points[j]
+        else:
+            direction = points[j] - points[j - 1]
+        if np.dot(points[j] - end, direction) <= 0:
+            j += 1
+        self._current, self._start = points, j
+
+    def path(self) -> np.ndarray:
+        """The stitched map points (n×2)."""
+        parts = [*self._done]
+        if self._current is not None:
+            parts.append(self._current[self._start :])
+        return np.concatenate(parts) if parts else np.zeros((0, 2))
+
+
+def _first_nearest(points: np.ndarray, at: np.ndarray) -> int:
+    """The point nearest ``at`` in the first stretch of ``points`` nearly as near as the nearest."""
+    offset = points - at
+    dist2 = np.einsum("ij,ij->i", offset, offset)
+    reach = math.sqrt(float(dist2.min())) + START_TOLERANCE_M
+    near = dist2 <= reach * reach
+    start = int(near.argmax())
+    length = int(near[start:].argmin())  # near[start] holds: 0 only if the rest is all near
+    stop = start + length if length else len(near)
+    return start + int(dist2[start:stop].argmin())
