@@ -2,17 +2,23 @@
 
 The schema text (``ros2msg`` or ``ros2idl``) is registered in a typestore of its
 own, with the nested messages inlined so that rosbags builds fewer objects; a
-message republished unchanged after its header can be told without decoding it.
+message republished unchanged after its header can be told without decoding it;
+a trajectory's points (a sequence of fixed-layout messages) can be read as
+columns (:mod:`.columns`), each byte order and alignment checked once against
+rosbags' own decode of the message.
 """
 
 from __future__ import annotations
 
 import contextlib
 import gc
+import struct
 from collections.abc import Callable, Iterator
+from dataclasses import dataclass
 from operator import attrgetter
 from typing import Any
 
+import numpy as np
 from mcap.records import Schema
 from rosbags.interfaces import Nodetype
 from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
@@ -20,13 +26,24 @@ from rosbags.typesys.store import Typestore
 
 from ...errors import DriveLogError
 from ..mcap_container import shown
+from .columns import (
+    CHECKED_LENGTH,
+    Columns,
+    ElementLayout,
+    element_layout,
+    sequence_end,
+)
 from .roles import _type
 
 
 class _Decoder:
     """rosbags' CDR deserializer for one channel, from the schema the bag carries."""
 
-    def __init__(self, source: str, topic: str, schema: Schema | None) -> None:
+    def __init__(
+        self, source: str, topic: str, schema: Schema | None, *, columns: bool = False
+    ) -> None:
+        """``columns``: a message ending in a sequence of fixed-layout messages decodes with
+        that sequence as :class:`.columns.Columns` (checked against rosbags' own decode)."""
         where = f"{source}: topic {shown(topic)}"
         if schema is None:
             raise DriveLogError(f"{where}: has no schema to decode its messages with")
@@ -73,6 +90,8 @@ class _Decoder:
         else:
             self.flat = True
             self._decode_as = _FLAT_PREFIX + schema.name
+        self._columns = _SequenceReader.of(self._store, self._decode_as) if columns else None
+        self._checked: set[tuple[int, int, int]] = set()  # (byte order, residue, length) read right
         fields = self._store.fielddefs[schema.name][1]
         kind, name = fields[0][1] if fields else (None, None)
         try:  # the first field's decoder, if it is a message (the header)
@@ -106,9 +125,19 @@ class _Decoder:
         (or of an element of a decoded sequence of messages): a value, or a tuple for several."""
         return attrgetter(*(path.replace(".", _FLAT_JOIN) if self.flat else path for path in paths))
 
+    def values(self, items: Any, path: str) -> np.ndarray:
+        """The field at dotted ``path`` of every element of a decoded sequence, as float64."""
+        if isinstance(items, Columns):
+            return items[path.replace(".", _FLAT_JOIN)].astype(np.float64)
+        return np.fromiter(map(self.getter(path), items), np.float64, len(items))
+
     def __call__(self, log_time: int, data: bytes) -> Any:
         k = self.count
         self.count += 1
+        if self._columns is not None:
+            message = self._as_columns(data)
+            if message is not None:
+                return message
         try:
             return self._store.deserialize_cdr(data, self._decode_as)
         except Exception as exc:
@@ -117,7 +146,103 @@ class _Decoder:
                 f"{_type(self.type)} ({type(exc).__name__}: {_one_line(exc, 60)})"
             ) from None
 
+    def _as_columns(self, data: bytes) -> Any:
+        """The message with its last sequence as columns; None if rosbags must decode it.
 
+        The first message of each byte order, start residue and length (up to a whole
+        period) is decoded by rosbags as well: if any field differs, rosbags decodes
+        every message of the topic from then on.
+        """
+        reader = self._columns
+        assert reader is not None
+        read = reader.read(data, self._store)
+        if read is None:
+            return None
+        message, key = read
+        if key not in self._checked:
+            try:
+                whole = self._store.deserialize_cdr(data, self._decode_as)
+            except Exception:
+                return None  # the whole decode says what is wrong
+            if not reader.same(message, whole):
+                self._columns = None
+                return whole
+            self._checked.add(key)
+        return message
+
+
+@dataclass(frozen=True)
+class _SequenceReader:
+    """A flattened message whose last field is a sequence of fixed-layout messages: the
+    fields before it decoded by rosbags (as a type of their own), the sequence as columns."""
+
+    head: Any  # rosbags' Msgdef of the fields before the sequence
+    names: tuple[str, ...]  # those fields
+    sequence: str  # the sequence's field name
+    layout: ElementLayout
+    message: type  # the flattened message's class
+
+    @classmethod
+    def of(cls, store: Typestore, name: str) -> _SequenceReader | None:
+        """The reader for flattened type ``name``, None if it does not end so."""
+        fields = store.fielddefs[name][1]
+        if not name.startswith(_FLAT_PREFIX) or len(fields) < 2:
+            return None
+        sequence, (kind, rest) = fields[-1]
+        if kind != Nodetype.SEQUENCE or rest[0][0] != Nodetype.NAME:
+            return None
+        element = store.fielddefs[rest[0][1]][1]
+        primitive = all(desc[0] == Nodetype.BASE for _, desc in element)
+        layout = element_layout([(f, desc[1][0]) for f, desc in element]) if primitive else None
+        if layout is None:
+            return None
+        head_name = _HEAD_PREFIX + name
+        try:
+            store.register({head_name: ([], fields[:-1])})
+            head = store.get_msgdef(head_name)
+        except Exception:
+            return None
+        names = tuple(f for f, _ in fields[:-1])
+        return cls(head, names, sequence, layout, store.get_msgdef(name).cls)
+
+    def read(self, data: bytes, store: Typestore) -> tuple[Any, tuple[int, int, int]] | None:
+        """The message and what its layout depends on; None where rosbags must decode it."""
+        if data[:2] not in (b"\x00\x00", b"\x00\x01"):
+            return None
+        little = data[1]
+        payload = memoryview(data)[4:]
+        head = self.head
+        read = head.deserialize_cdr_le if little else head.deserialize_cdr_be
+        try:
+            fields, pos = read(payload, 0, head.cls, store)
+            pos = (pos + 3) & -4
+            (n,) = (_U32_LE if little else _U32_BE).unpack_from(payload, pos)
+        except Exception:
+            return None
+        pos += 4
+        if pos + n * int(self.layout.sizes.min()) > len(payload):
+            return None  # a count the bytes cannot hold
+        end = sequence_end(self.layout, pos, n)
+        if end > len(payload) or end + 3 < len(payload):
+            return None  # cut off, or bytes left over: rosbags refuses it in its words
+        values = [getattr(fields, f) for f in self.names]
+        message = self.message(*values, Columns(self.layout, payload, pos, n, bool(little)))
+        return message, (little, pos % 8, min(n, CHECKED_LENGTH))
+
+    def same(self, message: Any, whole: Any) -> bool:
+        """Whether ``message`` holds the very values of rosbags' decode ``whole``."""
+        if any(getattr(message, f) != getattr(whole, f) for f in self.names):
+            return False
+        columns, items = getattr(message, self.sequence), getattr(whole, self.sequence)
+        return len(columns) == len(items) and all(
+            np.array_equal(columns[f], np.array([getattr(i, f) for i in items]), equal_nan=True)
+            for f in columns.fields()
+        )
+
+
+_U32_LE = struct.Struct("<I")
+_U32_BE = struct.Struct(">I")
+_HEAD_PREFIX = "lattune_head/msg/"
 _FLAT_PREFIX = "lattune_flat/msg/"
 _FLAT_JOIN = "__"  # ROS 2 field names never hold two underscores in a row
 

@@ -146,8 +146,6 @@ class _References:
         self._previous_rest: tuple[bytes, int, bytes] | None = None
         self._frame = decoder.getter("header.frame_id")
         self._items = decoder.getter("poses" if decoder.type == PATH else "points")
-        self._x = decoder.getter("pose.position.x")
-        self._y = decoder.getter("pose.position.y")
 
     def __call__(self, log_time: int, data: bytes) -> None:
         previous = self._previous
@@ -171,11 +169,9 @@ class _References:
         if self.frame is None:
             self.frame = self._frame(msg)
         items = self._items(msg)
-        # x and y each straight into its column: no list or tuple per point (200 a snapshot).
-        n = len(items)
-        points = np.empty((n, 2))
-        points[:, 0] = np.fromiter(map(self._x, items), np.float64, n)
-        points[:, 1] = np.fromiter(map(self._y, items), np.float64, n)
+        points = np.empty((len(items), 2))
+        points[:, 0] = self.decode.values(items, "pose.position.x")
+        points[:, 1] = self.decode.values(items, "pose.position.y")
         self.stitcher.add(points, self.poses.latest())
 
 
@@ -442,16 +438,17 @@ def _read(
     with a steering report, Autoware's steering command, to identify the actuator)."""
     by_topic = {c.topic: c for c in channels.values()}
 
-    def decoder(role: str) -> _Decoder:
+    def decoder(role: str, *, columns: bool = False) -> _Decoder:
         topic = roles.topics[role]
         assert topic is not None
-        return _Decoder(source, topic.name, schemas.get(by_topic[topic.name].schema_id))
+        schema = schemas.get(by_topic[topic.name].schema_id)
+        return _Decoder(source, topic.name, schema, columns=columns)
 
     poses = _Poses(decoder("pose"))
     sinks: dict[str, Callable[[int, bytes], None]] = {roles.topics["pose"].name: poses}  # type: ignore[union-attr]
     references = None
     if roles.topics["reference"] is not None:
-        references = _References(decoder("reference"), poses)
+        references = _References(decoder("reference", columns=True), poses)
         sinks[roles.topics["reference"].name] = references
     steering = None
     if settings.curvature == "steering" or roles.topics["steering"] is not None:
