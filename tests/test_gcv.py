@@ -1,4 +1,5 @@
-"""The compiled GCV choice of λ is SciPy's own, bit for bit, on the paths the import fits."""
+"""The compiled GCV choice of λ and the spline fitted with it are SciPy's own, bit for bit, on
+the paths the import fits."""
 
 from __future__ import annotations
 
@@ -6,7 +7,7 @@ import numpy as np
 import pytest
 from scipy.interpolate import make_smoothing_spline
 
-from lattune_core.io.gcv import gcv_lambda
+from lattune_core.io.gcv import NaturalBasis
 from lattune_core.io.projection import thinned
 from lattune_core.samples import random_road
 
@@ -47,9 +48,25 @@ CASES = {
 def test_the_spline_is_scipys_cross_validated_one(case: str) -> None:
     x, y = CASES[case]
     u = chord(x, y)
+    basis = NaturalBasis(u)  # one basis for both coordinates, as the import fits them
     for values in (x, y):
         theirs = make_smoothing_spline(u, values)
-        ours = make_smoothing_spline(u, values, lam=gcv_lambda(u, values))
+        ours = basis.spline(values, basis.gcv_lambda(values))
+        assert ours.k == theirs.k == 3
+        assert np.array_equal(ours.t, theirs.t)
+        assert np.array_equal(ours.c, theirs.c), case
+
+
+@pytest.mark.parametrize("case", CASES)
+@pytest.mark.parametrize("lam", [0.0, 1e-3, 2.5, 4e4])
+def test_the_spline_of_a_given_lambda_is_scipys(case: str, lam: float) -> None:
+    """λ given (an ``[import] smoothing`` wavelength): the fit alone, SciPy's bit for bit."""
+    x, y = CASES[case]
+    u = chord(x, y)
+    basis = NaturalBasis(u)
+    for values in (x, y):
+        theirs = make_smoothing_spline(u, values, lam=lam)
+        ours = basis.spline(values, lam)
         assert np.array_equal(ours.t, theirs.t)
         assert np.array_equal(ours.c, theirs.c), case
 
@@ -60,4 +77,22 @@ def test_the_fewest_points_a_smoothing_spline_takes(n: int) -> None:
     u = np.cumsum(rng.uniform(0.3, 1.2, n))
     values = np.sin(u / 3.0) + rng.normal(0.0, 0.05, n)
     theirs = make_smoothing_spline(u, values)
-    assert np.array_equal(make_smoothing_spline(u, values, lam=gcv_lambda(u, values)).c, theirs.c)
+    basis = NaturalBasis(u)
+    assert np.array_equal(basis.spline(values, basis.gcv_lambda(values)).c, theirs.c)
+
+
+def test_what_scipy_refuses_the_basis_refuses_in_its_words() -> None:
+    u = np.arange(8.0)
+    refusals = [
+        (u[:4], "at least 5"),
+        (u[::-1], "ascending"),
+        (np.r_[u[:3], u[2:]], "ascending"),  # a repeated abscissa
+    ]
+    for x, words in refusals:
+        with pytest.raises(ValueError, match=words) as theirs:
+            make_smoothing_spline(x, np.sin(x), lam=1.0)
+        with pytest.raises(ValueError, match=words) as ours:
+            NaturalBasis(x)
+        assert str(ours.value) == str(theirs.value)
+    with pytest.raises(ValueError, match="non-negative"):
+        NaturalBasis(u).spline(np.sin(u), -1.0)

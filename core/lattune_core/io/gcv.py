@@ -1,15 +1,20 @@
-"""The smoothing parameter λ of a cubic smoothing spline by generalised cross-validation.
+"""SciPy's cubic smoothing spline, bit for bit: λ by generalised cross-validation, then the fit.
 
 SciPy's ``make_smoothing_spline(x, y)`` (``lam=None``) minimises the GCV
 criterion with Brent's bounded search over λ ∈ (0, n), some 40 evaluations,
 each a Python loop over every point (the band product XᵀX and de Hoog's central
 bands of a banded inverse, element by element): about 0.1 s per evaluation for
 3 000 points, so the two coordinates of a 30 km stitched route took a minute,
-seven in eight parts of a bag's import. :func:`gcv_lambda` evaluates the same
-criterion with the same floating-point operations in the same order (NumPy
-where a loop runs across the points, the de Hoog recursion compiled by numba),
-under the same search, so its λ, and the spline ``make_smoothing_spline(x, y,
-lam=λ)`` builds from it, are SciPy's bit for bit (tests/test_gcv.py); the
+seven in eight parts of a bag's import. Even with λ given it builds the penalty
+E a point at a time in Python (0.15 s for the two coordinates of a 5-minute
+bench bag's route, a third of the import's geometry). :class:`NaturalBasis`
+builds the natural-spline design X, the penalty E and their band products once
+for every coordinate fitted over the same abscissae; :meth:`~NaturalBasis.gcv_lambda`
+evaluates the same criterion with the same floating-point operations in the
+same order (NumPy where a loop runs across the points, the de Hoog recursion
+compiled by numba), under the same search, and :meth:`~NaturalBasis.spline`
+solves (X + λE) c = y and returns to the B-spline basis as SciPy does, so λ and
+the spline are ``make_smoothing_spline``'s bit for bit (tests/test_gcv.py); the
 criterion itself is Wahba's, following SciPy 1.17's ``_bsplines.py`` (BSD).
 """
 
@@ -22,25 +27,54 @@ from scipy.linalg import LinAlgError, cholesky_banded, solve_banded
 from scipy.optimize import minimize_scalar
 
 
-def gcv_lambda(x: np.ndarray, y: np.ndarray) -> float:
-    """λ for ``make_smoothing_spline(x, y, lam=λ)``: the one it would choose with ``lam=None``.
+class NaturalBasis:
+    """``make_smoothing_spline``'s natural-spline basis at abscissae ``x`` (unit weights).
 
-    ``x`` ascending, at least five points, unit weights (as the import fits).
-    Raises ValueError as SciPy does where the criterion cannot be evaluated.
+    ``x`` ascending, at least five points; raises ValueError as SciPy does otherwise.
     """
-    x = np.ascontiguousarray(x, dtype=float)
-    y = np.ascontiguousarray(y, dtype=float)
-    n = len(x)
-    design = _natural_design(x)
-    penalty = _penalty(x)
-    xtx = _band_product(design, design)
-    xte = _band_product(design, penalty)
-    est = minimize_scalar(
-        _criterion, bounds=(0, n), method="Bounded", args=(design, xtx, penalty, xte, y)
-    )
-    if not est.success:
-        raise ValueError(f"Unable to find minimum of the GCV function: {est.message}")
-    return float(est.x)
+
+    def __init__(self, x: np.ndarray) -> None:
+        x = np.ascontiguousarray(x, dtype=float)
+        if len(x) < 5:
+            raise ValueError("``x`` and ``y`` length must be at least 5")
+        if np.any(x[1:] - x[:-1] <= 0):
+            raise ValueError("``x`` should be an ascending array")
+        self.x = x
+        self.design = _natural_design(x)  # X
+        self.penalty = _penalty(x)  # E
+        self.xtx = _band_product(self.design, self.design)
+        self.xte = _band_product(self.design, self.penalty)
+
+    def gcv_lambda(self, y: np.ndarray) -> float:
+        """λ for ``make_smoothing_spline(x, y, lam=λ)``: the one it would choose with ``lam=None``.
+
+        Raises ValueError as SciPy does where the criterion cannot be evaluated.
+        """
+        y = np.ascontiguousarray(y, dtype=float)
+        args = (self.design, self.xtx, self.penalty, self.xte, y)
+        est = minimize_scalar(_criterion, bounds=(0, len(self.x)), method="Bounded", args=args)
+        if not est.success:
+            raise ValueError(f"Unable to find minimum of the GCV function: {est.message}")
+        return float(est.x)
+
+    def spline(self, y: np.ndarray, lam: float) -> BSpline:
+        """``make_smoothing_spline(x, y, lam=lam)``: the c of (X + λE) c = y in the natural
+        basis, then the B-spline coefficients from its first and last two (SciPy's (2.2.10))."""
+        if lam < 0.0:
+            raise ValueError("Regularization parameter should be non-negative")
+        x = self.x
+        y = np.ascontiguousarray(y, dtype=float)
+        t = np.r_[[x[0]] * 3, x, [x[-1]] * 3]
+        c = solve_banded((2, 2), self.design + lam * self.penalty, y)
+        c0, c1, cm0, cm1 = c[0:1], c[1:2], c[-1:-2:-1], c[-2:-3:-1]
+        coefficients = np.r_[
+            c0 * (t[5] + t[4] - 2 * t[3]) + c1,
+            c0 * (t[5] - t[3]) + c1,
+            c[1:-1],
+            cm0 * (t[-4] - t[-6]) + cm1,
+            cm0 * (2 * t[-4] - t[-5] - t[-6]) + cm1,
+        ]
+        return BSpline.construct_fast(t, coefficients, 3)
 
 
 def _natural_design(x: np.ndarray) -> np.ndarray:

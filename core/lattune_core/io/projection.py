@@ -22,7 +22,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.interpolate import CubicSpline, make_smoothing_spline
+from scipy.interpolate import CubicSpline
 
 DUPLICATE_M = 1e-6  # points closer than this to the previous one are the same point
 MIN_DISTINCT_POINTS = 3
@@ -121,27 +121,29 @@ class _Curve:
         return np.column_stack([self._fx(u, nu), self._fy(u, nu)])
 
 
-def _smoothing_spline(
-    u: np.ndarray, values: np.ndarray, smoothing: float
-) -> Callable[..., np.ndarray]:
-    """A cubic smoothing spline of ``values`` over ``u``; its λ from ``smoothing`` or the data.
+def _smoothing_splines(
+    u: np.ndarray, coordinates: tuple[np.ndarray, ...], smoothing: float
+) -> list[Callable[..., np.ndarray]]:
+    """A cubic smoothing spline of each of ``coordinates`` over ``u``; λ from ``smoothing`` or
+    the data, the natural-spline basis built once for all (:class:`~.gcv.NaturalBasis`).
 
     ``smoothing`` > 0 is the wavelength (m) the spline passes at half amplitude:
     with points every h, Σ(yᵢ − f)² + λ∫f''² filters a wave of angular frequency ω
     by 1 / (1 + λhω⁴), so λ = (L / 2π)⁴ / h. ``smoothing`` = 0 leaves λ to
     generalised cross-validation on the data (SciPy's criterion, evaluated by
-    :func:`~lattune_core.io.gcv.gcv_lambda`): a clean path is then interpolated,
-    a noisy one smoothed as far as its noise asks.
+    :meth:`~lattune_core.io.gcv.NaturalBasis.gcv_lambda`), one λ a coordinate: a
+    clean path is then interpolated, a noisy one smoothed as far as its noise asks.
     """
     if len(u) < _SPLINE_MIN_POINTS:
-        return CubicSpline(u, values)
+        return [CubicSpline(u, values) for values in coordinates]
+    from .gcv import NaturalBasis  # numba: loaded with the first spline fitted
+
+    basis = NaturalBasis(u)
     if smoothing > 0:
         spacing = float(np.median(np.diff(u)))
         lam = (smoothing / (2 * np.pi)) ** 4 / spacing
-        return make_smoothing_spline(u, values, lam=lam)
-    from .gcv import gcv_lambda  # numba: loaded with the first spline fitted
-
-    return make_smoothing_spline(u, values, lam=gcv_lambda(u, values))
+        return [basis.spline(values, lam) for values in coordinates]
+    return [basis.spline(values, basis.gcv_lambda(values)) for values in coordinates]
 
 
 _SPLINE_MIN_POINTS = 5  # make_smoothing_spline needs five; fewer are interpolated
@@ -160,7 +162,7 @@ def path_geometry(
     ``origin`` (default: the first point) is subtracted before anything else.
     Points denser than ``THIN_M`` are averaged (:func:`thinned`), the rest fitted
     by a smoothing spline per coordinate in chord length (``smoothing``: see
-    :func:`_smoothing_spline`). θ_r is the spline's tangent angle and κ_r its
+    :func:`_smoothing_splines`). θ_r is the spline's tangent angle and κ_r its
     curvature: one curve's, so that dθ_r/ds = κ_r as the planner's model assumes
     (no smoothing of κ_r alone, which made the two disagree). Raises GeometryError for fewer
     than 3 distinct points or non-finite values.
@@ -182,9 +184,7 @@ def path_geometry(
     if len(tx) < MIN_DISTINCT_POINTS:  # a path shorter than three stretches: keep its points
         tx, ty = px, py
     chord = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(tx), np.diff(ty)))])
-    spline = _Curve(
-        _smoothing_spline(chord, tx, smoothing), _smoothing_spline(chord, ty, smoothing)
-    )
+    spline = _Curve(*_smoothing_splines(chord, (tx, ty), smoothing))
     s, u = _arc_length_grid(
         spline, float(chord[-1]), max(4 * int(chord[-1] / step), 8 * len(tx)), step
     )
