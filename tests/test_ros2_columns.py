@@ -22,7 +22,9 @@ from lattune_core.samples_ros2 import BagWriter
 # Fields of every size in an order that pads differently at each start: its elements'
 # starts settle into their period only after a transient.
 MIXED = {
-    "test_msgs/msg/Element": "uint8 a\nfloat64 b\nuint16 c\nint32 d\nfloat32 e\nint8 f\n",
+    "test_msgs/msg/Element": (
+        "uint8 a\nfloat64 b\nuint16 c\nint32 d\nfloat32 e\nint8 f\nbyte g\nchar h\n"
+    ),
     "test_msgs/msg/Mixed": "string label\ntest_msgs/Element[] elements\n",
 }
 
@@ -93,6 +95,8 @@ def test_a_layout_with_a_transient_and_a_period(tmp_path: Path) -> None:
                     d=int(rng.integers(-(2**31), 2**31)),
                     e=float(np.float32(rng.normal())),
                     f=int(rng.integers(-128, 128)),
+                    g=int(rng.integers(-128, 128)),  # rosbags' byte is signed
+                    h=int(rng.integers(0, 256)),  # and its char unsigned
                 )
                 for _ in range(n)
             ]

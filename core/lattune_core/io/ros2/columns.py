@@ -21,10 +21,11 @@ from functools import lru_cache
 import numpy as np
 
 _ALIGN = 8  # CDR aligns no primitive to more than 8 bytes
-# The fixed-size primitives read as columns, as NumPy names them (little-endian); bool and
-# float128 are left to rosbags, which decodes them as Python objects of their own.
+# The fixed-size primitives read as columns, as NumPy names them (little-endian) and as
+# rosbags unpacks them (byte signed, char unsigned); bool and float128 are left to rosbags,
+# which decodes them as Python objects of their own.
 _DTYPES = {
-    "byte": "<u1",
+    "byte": "<i1",
     "char": "<u1",
     "int8": "<i1",
     "uint8": "<u1",
