@@ -33,6 +33,7 @@ from .columns import (
     element_layout,
     sequence_end,
 )
+from .fields import FieldReader
 from .roles import _type
 
 
@@ -125,6 +126,14 @@ class _Decoder:
         (or of an element of a decoded sequence of messages): a value, or a tuple for several."""
         return attrgetter(*(path.replace(".", _FLAT_JOIN) if self.flat else path for path in paths))
 
+    def reader(self, *paths: str) -> Callable[[int, bytes], tuple[Any, ...]]:
+        """Reads the numbers at dotted ``paths`` of each message ``(log_time, data)``, as a
+        tuple: straight from its bytes (:mod:`.fields`) where the type's layout allows,
+        decoded by rosbags otherwise (and where rosbags would refuse the message)."""
+        names = [path.replace(".", _FLAT_JOIN) if self.flat else path for path in paths]
+        fields = FieldReader.of(self._store.fielddefs[self._decode_as][1], names)
+        return _Reading(self, names, fields if self.flat else None)
+
     def values(self, items: Any, path: str) -> np.ndarray:
         """The field at dotted ``path`` of every element of a decoded sequence, as float64."""
         if isinstance(items, Columns):
@@ -169,6 +178,46 @@ class _Decoder:
                 return whole
             self._checked.add(key)
         return message
+
+
+class _Reading:
+    """A decoder's reading of some numbers of each message: the first message of each byte
+    order and set of alignments is decoded by rosbags as well, and if any value differs,
+    rosbags decodes every message from then on."""
+
+    def __init__(self, decoder: _Decoder, names: list[str], fields: FieldReader | None) -> None:
+        self._decoder, self._fields = decoder, fields
+        self._names = [attrgetter(name) for name in names]
+        self._checked: set[tuple[int, ...]] = set()
+
+    def _getter(self, message: Any) -> tuple[Any, ...]:
+        return tuple(get(message) for get in self._names)
+
+    def __call__(self, log_time: int, data: bytes) -> tuple[Any, ...]:
+        decoder = self._decoder
+        read = self._fields.read(data) if self._fields is not None else None
+        if read is not None:
+            values, key = read
+            if key in self._checked:
+                decoder.skip()  # counted as decoded
+                return values
+            with contextlib.suppress(Exception):  # if rosbags refuses it, it says so below
+                whole = self._getter(decoder._store.deserialize_cdr(data, decoder._decode_as))
+                if all(map(_same_value, values, whole)):
+                    self._checked.add(key)
+                    decoder.skip()
+                    return values
+                self._fields = None
+                decoder.skip()
+                return whole
+        return self._getter(decoder(log_time, data))
+
+
+def _same_value(a: Any, b: Any) -> bool:
+    """Equal numbers of one type; floats bit for bit (a NaN, the sign of a zero)."""
+    if type(a) is not type(b):
+        return False
+    return _F8.pack(a) == _F8.pack(b) if isinstance(a, float) else a == b
 
 
 @dataclass(frozen=True)
@@ -240,6 +289,7 @@ class _SequenceReader:
         )
 
 
+_F8 = struct.Struct("<d")
 _U32_LE = struct.Struct("<I")
 _U32_BE = struct.Struct(">I")
 _HEAD_PREFIX = "lattune_head/msg/"

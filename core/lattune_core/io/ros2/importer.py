@@ -74,33 +74,30 @@ class _Poses:
     """
 
     def __init__(self, decoder: _Decoder) -> None:
-        self.decode = decoder
         self.log_ns = array("q")
         self.stamp_ns = array("q")
         self.columns = tuple(array("d") for _ in range(5))  # x, y, yaw, v, yaw rate
         self.frame: str | None = None
-        self._frame = decoder.getter("header.frame_id")
         pose = "pose" if decoder.type == POSE_STAMPED else "pose.pose"
-        fields = ["header.stamp.sec", "header.stamp.nanosec"]
+        fields = ["header.frame_id", "header.stamp.sec", "header.stamp.nanosec"]
         fields += [f"{pose}.position.{a}" for a in "xy"]
         fields += [f"{pose}.orientation.{a}" for a in "xyzw"]
         self._twist = decoder.type == ODOMETRY
         if self._twist:
             fields += ["twist.twist.linear.x", "twist.twist.angular.z"]
-        self._fields = decoder.getter(*fields)
+        self._read = decoder.reader(*fields)
 
     def __len__(self) -> int:
         return len(self.log_ns)
 
     def __call__(self, log_time: int, data: bytes) -> None:
-        msg = self.decode(log_time, data)
-        if self.frame is None:
-            self.frame = self._frame(msg)
         if self._twist:
-            sec, nanosec, x, y, qx, qy, qz, qw, v, w = self._fields(msg)
+            frame, sec, nanosec, x, y, qx, qy, qz, qw, v, w = self._read(log_time, data)
         else:
-            sec, nanosec, x, y, qx, qy, qz, qw = self._fields(msg)
+            frame, sec, nanosec, x, y, qx, qy, qz, qw = self._read(log_time, data)
             v = w = math.nan
+        if self.frame is None:
+            self.frame = frame
         yaw = math.atan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
         self.log_ns.append(log_time)
         self.stamp_ns.append(sec * 1_000_000_000 + nanosec)
@@ -179,12 +176,11 @@ class _Steering:
     """Steering angles with their log time and their own ``stamp`` (the report has no header)."""
 
     def __init__(self, decoder: _Decoder) -> None:
-        self.decode = decoder
         self.rows: list[tuple[int, int, float]] = []
-        self._fields = decoder.getter("stamp.sec", "stamp.nanosec", "steering_tire_angle")
+        self._read = decoder.reader("stamp.sec", "stamp.nanosec", "steering_tire_angle")
 
     def __call__(self, log_time: int, data: bytes) -> None:
-        sec, nanosec, angle = self._fields(self.decode(log_time, data))
+        sec, nanosec, angle = self._read(log_time, data)
         self.rows.append((log_time, sec * 1_000_000_000 + nanosec, float(angle)))
 
 
@@ -192,12 +188,13 @@ class _Commands:
     """The commanded steering angle (Control's lateral part) at its log time."""
 
     def __init__(self, decoder: _Decoder, topic: str) -> None:
-        self.decode, self.topic = decoder, topic
+        self.topic = topic
         self.rows: list[tuple[int, float]] = []
-        self._angle = decoder.getter("lateral.steering_tire_angle")
+        self._read = decoder.reader("lateral.steering_tire_angle")
 
     def __call__(self, log_time: int, data: bytes) -> None:
-        self.rows.append((log_time, float(self._angle(self.decode(log_time, data)))))
+        (angle,) = self._read(log_time, data)
+        self.rows.append((log_time, float(angle)))
 
 
 def _actuator_fit(commands: _Commands | None, steering: _Steering | None) -> ActuatorFit | None:
