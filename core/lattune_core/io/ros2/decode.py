@@ -188,7 +188,7 @@ class _Reading:
     def __init__(self, decoder: _Decoder, names: list[str], fields: FieldReader | None) -> None:
         self._decoder, self._fields = decoder, fields
         self._names = [attrgetter(name) for name in names]
-        self._checked: set[tuple[int, ...]] = set()
+        self._checked: set[int] = set()
 
     def _getter(self, message: Any) -> tuple[Any, ...]:
         return tuple(get(message) for get in self._names)
@@ -199,7 +199,7 @@ class _Reading:
         if read is not None:
             values, key = read
             if key in self._checked:
-                decoder.skip()  # counted as decoded
+                decoder.count += 1  # counted as decoded
                 return values
             with contextlib.suppress(Exception):  # if rosbags refuses it, it says so below
                 whole = self._getter(decoder._store.deserialize_cdr(data, decoder._decode_as))

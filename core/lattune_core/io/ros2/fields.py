@@ -41,6 +41,9 @@ _CODES = {
 # bool fields are skipped, never read (rosbags' ``?`` takes any byte for True)
 _WANTED = frozenset(_CODES) - {"bool"} | {"string"}
 _U32 = (struct.Struct(">I"), struct.Struct("<I"))  # by the encapsulation's little-endian flag
+_ENCAPSULATIONS = (b"\x00\x00", b"\x00\x01")  # CDR big- and little-endian
+_STRING, _WANTED_STRING = -1, -2
+_STRINGS = (_STRING, _WANTED_STRING)
 
 
 @dataclass(frozen=True)
@@ -73,11 +76,13 @@ class FieldReader:
     def __init__(self, parts: Sequence[_Stretch | str], names: Sequence[str]) -> None:
         """``parts``: the stretches in order, with the name of each string between them."""
         wanted = frozenset(names)
-        # each stretch as it is, each string as whether it is wanted
-        self._parts = tuple(p if isinstance(p, _Stretch) else p in wanted for p in parts)
+        stretches = [p for p in parts if isinstance(p, _Stretch)]
+        # each stretch as its index, each string as _STRING or _WANTED_STRING
+        self._parts = tuple(
+            stretches.index(p) if isinstance(p, _Stretch) else _STRINGS[p in wanted] for p in parts
+        )
         self._structs = tuple(
-            tuple(p.structs(wanted, little) for p in parts if isinstance(p, _Stretch))
-            for little in (False, True)
+            tuple(p.structs(wanted, little) for p in stretches) for little in (False, True)
         )
         order = [
             f
@@ -119,43 +124,43 @@ class FieldReader:
             return None
         return cls(parts, names)
 
-    def read(self, data: bytes) -> tuple[tuple[Any, ...], tuple[int, ...]] | None:
+    def read(self, data: bytes) -> tuple[tuple[Any, ...], int] | None:
         """The values (in the order asked) and what their places depend on (the byte order
-        and each stretch's start modulo 8); None where rosbags must decode the message.
+        and each stretch's start modulo 8, as the digits of one number); None where rosbags
+        must decode the message.
 
         None for whatever rosbags would refuse: a bad encapsulation, a string whose length,
         terminator or UTF-8 it rejects, bytes missing or more than padding left over.
         """
-        if data[:2] not in (b"\x00\x00", b"\x00\x01"):
+        if data[:2] not in _ENCAPSULATIONS:
             return None
         little = data[1]
-        payload = memoryview(data)[4:]
-        structs = iter(self._structs[little])
+        structs = self._structs[little]
         u32 = _U32[little]
         values: list[Any] = []
-        key = [little]
-        pos = 0
+        key = little
+        pos = 0  # in the payload, after the 4 bytes of encapsulation
         try:
             for part in self._parts:
-                if isinstance(part, _Stretch):
+                if part >= 0:  # a stretch
                     residue = pos % _ALIGN
-                    unpack, size = next(structs)[residue]
-                    values += unpack.unpack_from(payload, pos)
-                    key.append(residue)
+                    unpack, size = structs[part][residue]
+                    values += unpack.unpack_from(data, 4 + pos)
+                    key = key * _ALIGN + residue
                     pos += size
                     continue
                 # a string: aligned to 4, its length with the NUL, the text, the NUL
                 pos = (pos + 3) & -4
-                (length,) = u32.unpack_from(payload, pos)
+                (length,) = u32.unpack_from(data, 4 + pos)
                 end = pos + 4 + length
-                if length < 1 or end > len(payload) or payload[end - 1] != 0:
+                if length < 1 or end + 4 > len(data) or data[3 + end] != 0:
                     return None
-                text = bytes(payload[pos + 4 : end - 1]).decode()
-                if part:  # wanted
+                text = bytes(data[8 + pos : 3 + end]).decode()  # bytes itself, or a view
+                if part == _WANTED_STRING:
                     values.append(text)
                 pos = end
         except (struct.error, UnicodeDecodeError):
             return None
-        if pos + 3 < len(payload):
+        if pos + 7 < len(data):
             return None
-        return tuple(values[i] for i in self._order), tuple(key)
+        return tuple(map(values.__getitem__, self._order)), key
