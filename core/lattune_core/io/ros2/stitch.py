@@ -3,8 +3,6 @@ latest snapshot at or before it. Shared by every importer of planned trajectorie
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from ..projection import START_TOLERANCE_M
@@ -27,6 +25,9 @@ class Stitcher:
     """
 
     def __init__(self) -> None:
+        from .nearest import first_nearest  # numba: loaded with the first stitcher
+
+        self._nearest = first_nearest
         self._done: list[np.ndarray] = []
         self._current: np.ndarray | None = None
         self._start = 0
@@ -49,10 +50,10 @@ class Stitcher:
         tail = self._current[self._start :]
         if len(tail):
             at = np.asarray(ego) if ego is not None else points[0]
-            cut = self._start + _first_nearest(tail, at)
+            cut = self._start + self._first_nearest(tail, at)
             self._done.append(self._current[self._start : cut + 1].copy())  # not a view of it all
         end = self._done[-1][-1]
-        j = _first_nearest(points, end)
+        j = self._first_nearest(points, end)
         # The new snapshot's first point ahead of the cut, along its own direction there
         # (for a snapshot of one point, the direction from the cut to it).
         if len(points) == 1:
@@ -65,21 +66,14 @@ class Stitcher:
             j += 1
         self._current, self._start = points, j
 
+    def _first_nearest(self, points: np.ndarray, at: np.ndarray) -> int:
+        """The point nearest ``at`` in the first stretch of ``points`` nearly as near as the
+        nearest (:func:`.nearest.first_nearest`)."""
+        return self._nearest(points, float(at[0]), float(at[1]), START_TOLERANCE_M)
+
     def path(self) -> np.ndarray:
         """The stitched map points (n×2)."""
         parts = [*self._done]
         if self._current is not None:
             parts.append(self._current[self._start :])
         return np.concatenate(parts) if parts else np.zeros((0, 2))
-
-
-def _first_nearest(points: np.ndarray, at: np.ndarray) -> int:
-    """The point nearest ``at`` in the first stretch of ``points`` nearly as near as the nearest."""
-    offset = points - at
-    dist2 = np.einsum("ij,ij->i", offset, offset)
-    reach = math.sqrt(float(dist2.min())) + START_TOLERANCE_M
-    near = dist2 <= reach * reach
-    start = int(near.argmax())
-    length = int(near[start:].argmin())  # near[start] holds: 0 only if the rest is all near
-    stop = start + length if length else len(near)
-    return start + int(dist2[start:stop].argmin())
