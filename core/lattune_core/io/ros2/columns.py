@@ -7,7 +7,8 @@ that follows from where the element starts: every primitive is aligned to its
 own size from the payload's start, and an element starts where the previous one
 ends, aligned to its first field. So an element's layout depends only on its
 start modulo 8, the starts of a sequence repeat with a period after at most 8
-elements, and one field of every element is one gather of bytes. The decoder
+elements, and one field of the elements at one place in the period is a strided
+view of the bytes: a field of every element is at most eight of them. The decoder
 (:class:`.decode._Decoder`) checks this reading against rosbags' own decode for
 each start and byte order before it relies on it.
 """
@@ -15,8 +16,7 @@ each start and byte order before it relies on it.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
-from functools import lru_cache
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -49,6 +49,43 @@ class ElementLayout:
     first_align: int  # an element starts aligned to its first field
     sizes: np.ndarray  # (8,) the element's bytes when it starts at that residue
     offsets: dict[str, np.ndarray]  # field name → (8,) its offset from the element's start
+    _walks: dict[int, _Walk] = field(default_factory=dict, repr=False)  # by start residue
+
+    def walk(self, residue: int) -> _Walk:
+        """The starts of the elements of a sequence whose data begins at ``residue``.
+
+        Each start follows from the previous one's residue, so the starts are walked
+        until a residue repeats (at most 8 elements): a transient, then a period.
+        """
+        walk = self._walks.get(residue)
+        if walk is None:
+            starts: list[int] = []
+            seen: dict[int, int] = {}
+            pos = _aligned(residue, self.first_align)
+            while pos % _ALIGN not in seen:
+                seen[pos % _ALIGN] = len(starts)
+                starts.append(pos)
+                pos = _aligned(pos + int(self.sizes[pos % _ALIGN]), self.first_align)
+            first = seen[pos % _ALIGN]
+            walk = self._walks[residue] = _Walk(tuple(starts), first, pos - starts[first])
+        return walk
+
+
+@dataclass(frozen=True)
+class _Walk:
+    """Element starts from a sequence's data at its residue: ``starts[:first]`` once, then
+    ``starts[first:]`` again every ``period`` bytes."""
+
+    starts: tuple[int, ...]
+    first: int
+    period: int
+
+    def start(self, k: int) -> int:
+        """Where element ``k`` starts."""
+        if k < self.first:
+            return self.starts[k]
+        cycles, j = divmod(k - self.first, len(self.starts) - self.first)
+        return self.starts[self.first + j] + cycles * self.period
 
 
 def element_layout(fields: Sequence[tuple[str, str]]) -> ElementLayout | None:
@@ -73,51 +110,13 @@ def _aligned(pos: int, size: int) -> int:
     return (pos + size - 1) & -size
 
 
-@lru_cache(maxsize=64)
-def _starts(layout: ElementLayout, residue: int, n: int) -> np.ndarray:
-    """The payload offsets of ``n`` elements whose sequence's data begins at ``residue``.
-
-    Each start follows from the previous one's residue, so the starts are walked
-    until a residue repeats (at most 8), and the period found then extends to all
-    ``n``. A sequence beginning at another position of the same residue has them
-    shifted by the difference.
-    """
-    starts: list[int] = []
-    seen: dict[int, int] = {}
-    pos = _aligned(residue, layout.first_align)
-    while len(starts) < n and pos % _ALIGN not in seen:
-        seen[pos % _ALIGN] = len(starts)
-        starts.append(pos)
-        pos = _aligned(pos + int(layout.sizes[pos % _ALIGN]), layout.first_align)
-    if len(starts) == n:
-        out = np.array(starts, dtype=np.int64)
-    else:
-        first = seen[pos % _ALIGN]
-        cycle = np.array(starts[first:], dtype=np.int64)
-        rest = np.arange(n - first)
-        periodic = cycle[rest % len(cycle)] + (pos - starts[first]) * (rest // len(cycle))
-        out = np.concatenate([np.array(starts[:first], dtype=np.int64), periodic])
-    out.flags.writeable = False  # shared by every snapshot of this length and alignment
-    return out
-
-
 def sequence_end(layout: ElementLayout, pos: int, n: int) -> int:
     """Where a sequence of ``n`` elements whose data begins at ``pos`` ends."""
     if not n:
         return pos
     residue = pos % _ALIGN
-    last = int(_starts(layout, residue, n)[-1])
+    last = layout.walk(residue).start(n - 1)
     return pos - residue + last + int(layout.sizes[last % _ALIGN])
-
-
-@lru_cache(maxsize=256)
-def _field_bytes(layout: ElementLayout, residue: int, n: int, field: str) -> np.ndarray:
-    """Where the bytes (n × size) of ``field`` lie in a sequence's data beginning at ``residue``."""
-    starts = _starts(layout, residue, n)
-    at = starts + layout.offsets[field][starts % _ALIGN]
-    out = at[:, None] + np.arange(layout.dtypes[field].itemsize)
-    out.flags.writeable = False
-    return out
 
 
 class Columns:
@@ -125,16 +124,19 @@ class Columns:
 
     ``columns["pose__position__x"]`` is that field of every element, as NumPy's
     native type of the field: the very values rosbags would unpack one by one.
-    Where the bytes lie is shared by every snapshot of the same length beginning
-    at the same residue, so a snapshot costs one gather a field.
+    The elements at one place in the period lie ``period`` bytes apart, so each
+    place is one strided view of the bytes (with the transient's few read alone).
     """
 
     def __init__(
         self, layout: ElementLayout, payload: memoryview, pos: int, n: int, little: bool
     ) -> None:
+        """``payload``: the bytes after the encapsulation, ``n`` elements from ``pos``,
+        which the caller has checked to lie within them."""
         self._layout = layout
         self._residue = pos % _ALIGN
-        self._bytes = np.frombuffer(payload, dtype=np.uint8)[pos - self._residue :]
+        self._base = pos - self._residue  # starts are from here
+        self._payload = payload
         self._n = n
         self._little = little
 
@@ -144,9 +146,21 @@ class Columns:
     def fields(self) -> list[str]:
         return list(self._layout.dtypes)
 
-    def __getitem__(self, field: str) -> np.ndarray:
-        dtype = self._layout.dtypes[field]
+    def __getitem__(self, name: str) -> np.ndarray:
+        layout, n = self._layout, self._n
+        dtype = layout.dtypes[name]
         if not self._little:
             dtype = dtype.newbyteorder(">")
-        raw = self._bytes[_field_bytes(self._layout, self._residue, self._n, field)]
-        return raw.view(dtype)[:, 0].astype(dtype.newbyteorder("="))
+        offsets = layout.offsets[name]
+        walk = layout.walk(self._residue)
+        out = np.empty(n, dtype=dtype.newbyteorder("="))
+        places = len(walk.starts) - walk.first
+        for k in range(min(n, len(walk.starts))):
+            start = walk.starts[k]
+            at = self._base + start + int(offsets[start % _ALIGN])
+            if k < walk.first:
+                out[k] = np.frombuffer(self._payload, dtype, 1, at)[0]
+            else:
+                count = (n - k + places - 1) // places
+                out[k::places] = np.ndarray((count,), dtype, self._payload, at, (walk.period,))
+        return out
