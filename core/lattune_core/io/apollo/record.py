@@ -51,7 +51,8 @@ from ...errors import DriveLogError
 from ...repair import enough_to_tune, split_drive
 from ..import_settings import ImportSettings
 from ..mcap_container import file_sha256, shown
-from ..ros2 import Stitcher, Topic, _drive
+from ..ros2 import Stitcher, Topic
+from ..ros2.importer import _drive
 from ..validate import build_drive
 from .channels import ROLES, record_files
 
