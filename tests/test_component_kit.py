@@ -8,6 +8,7 @@ import textwrap
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from lattune_core.components import Component, register, unregister
@@ -115,6 +116,33 @@ def test_autoware_keeps_every_promise_it_makes_its_parameter_file_too(
     report = check_component("autoware_mpc", planted, params=fast_params(tmp_path))
     assert "sensitivities" in report.checked
     assert "parameter file round trip" in report.checked
+    assert report.skipped == {"one-step function": "the fast backend has none"}
+
+
+def test_apollos_lqr_keeps_every_promise_it_makes_its_conf_too() -> None:
+    """With Apollo's shipped control_conf.pb.txt as the parameter file, on a drive from 2 to
+    11 m/s, where every speed's Riccati solve runs all its 150 iterations. Faster, the
+    solve stops by its eps rule after fewer iterations, a count that moves with the
+    weights: the run is then piecewise smooth in them, and central differences across a
+    change of count are not its derivative (the sensitivities are, within each piece).
+    Checked where matrix_q[1] and [3] are off their 0."""
+    from apollo_drives import speed_sweep
+
+    from lattune_core.components.apollo_lqr import COMPONENT as APOLLO
+
+    samples = Path(__file__).resolve().parents[1] / "sample_logs" / "apollo"
+    at = dict(zip(APOLLO.weight_names, APOLLO.p0, strict=True)) | {
+        "matrix_q_1": 0.01,
+        "matrix_q_3": 0.02,
+    }
+    theta = np.array([at[name] for name in APOLLO.weight_names])
+    drive = speed_sweep(6.0, 2.0, 11.0)
+    report = check_component(
+        "apollo_lqr", drive, params=samples / "control_conf.pb.txt", theta=theta
+    )
+    assert {"sensitivities", "config round trip", "pickling", "parameter file round trip"} <= set(
+        report.checked
+    )
     assert report.skipped == {"one-step function": "the fast backend has none"}
 
 

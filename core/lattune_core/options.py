@@ -117,6 +117,8 @@ def coerce_value(hint: Any, value: Any, where: str) -> Any:
         if not isinstance(value, hint):
             raise ConfigError(f"{where} must be {_NAMES[hint]}, got {value!r}")
         return value
+    if dataclasses.is_dataclass(hint):  # a nested settings record (a table in TOML)
+        return value if isinstance(value, hint) else coerce(hint, value, where)
     raise TypeError(f"option type {hint!r} is not supported")
 
 

@@ -88,15 +88,16 @@ def check_component(
     *,
     backend: str | None = None,
     params: str | Path | None = None,
+    theta: np.ndarray | None = None,
 ) -> Conformance:
     """Check every promise of ``component`` (its ``backend``, None: its default) on
-    ``drive``; ``params``: one of its parameter files that the backend can run, for the
-    file's round trip (None: the file it ships, if its format renders one without a
-    template)."""
+    ``drive`` at the parameters ``theta`` (None: its start values p₀); ``params``: one of
+    its parameter files that the backend can run, for the file's round trip (None: the
+    file it ships, if its format renders one without a template)."""
     spec = get_component(component) if isinstance(component, str) else component
     impl = spec.backend(backend)
     report = Conformance(spec.name, backend or spec.default_backend)
-    kit = _Kit(spec, impl, drive, report)
+    kit = _Kit(spec, impl, drive, report, None if theta is None else np.asarray(theta, float))
     kit.found_by_name()
     kit.warm_up()
     trace = kit.determinism()
@@ -118,6 +119,7 @@ class _Kit:
     impl: Backend
     drive: DriveLog
     report: Conformance
+    at: np.ndarray | None = None  # the parameters checked at (None: p₀)
 
     @cached_property
     def sim(self) -> Simulation:
@@ -126,7 +128,7 @@ class _Kit:
 
     @property
     def theta(self) -> np.ndarray:
-        return np.asarray(self.spec.p0, dtype=float)
+        return np.asarray(self.spec.p0 if self.at is None else self.at, dtype=float)
 
     def fail(self, promise: str, detail: str) -> BrokenPromise:
         return BrokenPromise(self.spec.name, promise, detail)
@@ -271,6 +273,21 @@ class _Kit:
                 )
         self.done(promise)
 
+    def _difference(self, j: int, h: float, lo: float, hi: float, trace: Trace) -> np.ndarray:
+        """∂x/∂θ_j by differences of second order: central inside the bounds, one-sided
+        (−3x₀ + 4x₁ − x₂)/2h on a bound, so that no run leaves them."""
+
+        def at(offset: float) -> np.ndarray:
+            theta = self.theta.copy()
+            theta[j] += offset
+            return self.run(theta).states
+
+        value = self.theta[j]
+        if value - h >= lo and value + h <= hi:
+            return (at(h) - at(-h)) / (2 * h)
+        sign = 1.0 if value + 2 * h <= hi else -1.0
+        return sign * (-3 * trace.states + 4 * at(sign * h) - at(2 * sign * h)) / (2 * h)
+
     def sensitivities(self, trace: Trace) -> None:
         promise = "sensitivities"
         if self.impl.sensitivities is None:
@@ -293,11 +310,8 @@ class _Kit:
         exact, central = [], []
         for j in range(len(self.theta)):
             scale = abs(self.theta[j]) or hi[j] - lo[j]
-            up, down = self.theta.copy(), self.theta.copy()
-            up[j] = min(up[j] + FD_STEP * scale, hi[j])
-            down[j] = max(down[j] - FD_STEP * scale, lo[j])
-            difference = self.run(up).states - self.run(down).states
-            central.append(difference * scale / (up[j] - down[j]))
+            h = FD_STEP * scale
+            central.append(self._difference(j, h, lo[j], hi[j], trace) * scale)
             exact.append(sens[:, :, j] * scale)
         floor = FD_FLOOR * max(max(np.linalg.norm(c) for c in central), 1e-300)
         for name, e, c in zip(self.spec.weight_names, exact, central, strict=True):

@@ -10,7 +10,9 @@ from pathlib import Path
 from ...errors import ConfigError
 from .pbtxt import ControlConf, control_conf_text, read_control_conf
 from .settings import LqrSettings
-from .tuned import NAMES, conf_field, values_of
+from .tuned import NAMES, conf_field, values_of, with_values
+
+_DEFAULTS = values_of(LqrSettings())
 
 
 class ControlConfText:
@@ -26,7 +28,9 @@ class ControlConfText:
             whole.lat_controller_conf.CopyFrom(conf)
             conf = whole
         settings = LqrSettings.from_message(conf)
-        return settings, values_of(settings)
+        # the tuned fields travel as θ (the start values); the settings keep the defaults
+        # there, so that they are what the file holds besides the parameters
+        return with_values(settings, _DEFAULTS), values_of(settings)
 
     def render(
         self, template: Path | None, values: Mapping[str, float], provenance: Sequence[str]
