@@ -272,8 +272,10 @@ def test_session_gradient_and_jacobian_are_exact_and_count_one_run(log: DriveLog
 def test_casadi_sessions_fall_back_to_central_differences(planted: DriveLog) -> None:
     held = ("w_theta", "w_kappa", "w_kappa_dot", "w_u")
     session = TuningSession(TuningProblem(planted, backend="casadi", held=held))
+    session.cost(session.q0)
     session.gradient(session.q0, method="exact")
-    assert session.nfev == 2  # q ± step along the one free weight
+    # the start, then θ ± step along the one free weight: a Jacobian, made numerically
+    assert (session.nfev, session.njev, session.njev_numerical) == (1 + 2, 1, 1)
     for method in ("gd", "ml"):
         with pytest.raises(ConfigError, match="gradient must be"):
             tune(session.problem, method, {"gradient": "forward"})

@@ -15,8 +15,9 @@ import dataclasses
 import enum
 import threading
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
@@ -41,6 +42,7 @@ from .evaluate.evaluator import (
     Want,
     make_evaluator,
 )
+from .evaluate.finite_differences import STEP, Steps, needed
 from .explain.diagnosis import Diagnosis, diagnose, evaluator_costs
 from .explain.identifiability import identifiability
 from .options import coerce
@@ -174,7 +176,9 @@ class TuningSession:
 
     Every evaluation goes through ``evaluator`` (prepared here with the problem's
     drives); the session memoises recent evaluations by q, counts them, and keeps
-    the best.
+    the best. ``nfev`` counts every closed-loop run an evaluation takes, the finite
+    differences' too; an evaluation that would take the count past a cap
+    (:meth:`capped`) raises :class:`BudgetSpent` before it runs.
     """
 
     def __init__(
@@ -199,7 +203,10 @@ class TuningSession:
         self.report_runs = best_runs
         self.nfev = 0
         self.budget: int | None = None  # closed-loop runs a budgeted tuner may spend in all
+        self._caps: list[int] = []  # closed-loop runs past which no evaluation may go
+        self.steps = Steps.of(problem.bounds, problem.free_mask)  # its finite differences
         self.njev = 0
+        self.njev_numerical = 0  # of njev, those taken by finite differences
         self.nit = 0
         self.started = time.perf_counter()
         self.history: list[tuple[int, float, float]] = []
@@ -220,10 +227,17 @@ class TuningSession:
             raise Stopped
 
     def evaluations_of(
-        self, qs: Sequence[np.ndarray], *, want: Want = COST, stoppable: bool = True
+        self,
+        qs: Sequence[np.ndarray],
+        *,
+        want: Want = COST,
+        stoppable: bool = True,
+        steps: Steps | None = None,
     ) -> list[Evaluation]:
         """Evaluations at many q in one batch through the evaluator, each holding ``want``;
-        each new one counts and may become the best, repeated ones come from the memo."""
+        each new one counts and may become the best, repeated ones come from the memo.
+        Finite differences (``steps``: the session's) reuse an evaluation made at their
+        centre; BudgetSpent if the batch would pass a cap."""
         if stoppable:
             self.check_stop()
         qs = [np.asarray(q, dtype=float) for q in qs]
@@ -239,8 +253,15 @@ class TuningSession:
         fresh = {q.tobytes(): memo[q.tobytes()] for q in qs if known(q.tobytes())}
         if todo:
             weights = np.array([self.problem.weights_from_free(q) for q in todo])
+            steps = steps or self.steps
+            centres = [self._memo.get(q.tobytes()) for q in todo]
+            self._afford(sum(self.evaluator.closed_loops(want, steps, c) for c in centres))
+            differenced = needed(want, self.evaluator.has_sensitivities)
             done = self.evaluator.evaluate(
-                weights, want=want, should_stop=self.stop.is_set if stoppable else None
+                weights,
+                want=want,
+                should_stop=self.stop.is_set if stoppable else None,
+                **({"steps": steps, "centres": centres} if differenced else {}),
             )
             for q, evaluation in zip(todo, done, strict=True):
                 self._record(q, evaluation)
@@ -256,12 +277,19 @@ class TuningSession:
             if key not in memo and len(memo) >= size:
                 memo.pop(next(iter(memo)))
             memo[key] = evaluation
-        self.nfev += len(evaluation.per_drive)
+        self.nfev += evaluation.closed_loops
         self.njev += int(sensitivities)
+        self.njev_numerical += int(sensitivities and evaluation.numerical)
         self.failures.extend(evaluation.failures)
         cost = evaluation.cost
         if np.isfinite(cost) and cost < self.best_cost:
             self.best_cost, self.best_q, self._best = cost, q.copy(), evaluation
+
+    def known(self, q: np.ndarray, want: Want) -> bool:
+        """Whether an evaluation at q holding ``want`` is memoised (costs no run)."""
+        memo = self._sens_memo if want.sensitivities else self._memo
+        made = memo.get(np.asarray(q, dtype=float).tobytes())
+        return made is not None and want.within(made.want)
 
     @property
     def best_has_runs(self) -> bool:
@@ -301,38 +329,42 @@ class TuningSession:
         self.check_stop()
         return self.evaluator.run_on(drive, task, *args, should_stop=self.stop.is_set)
 
+    @property
+    def numerical(self) -> bool:
+        """Whether the backend's sensitivities come from finite differences."""
+        return not self.evaluator.has_sensitivities
+
     def exact_gradients(self, method: str) -> bool:
         """Whether gradients asked for with ``method`` come from exact sensitivities."""
-        if method not in ("exact", "central"):
-            raise ConfigError(f"gradient method must be 'exact' or 'central', got {method!r}")
-        return method == "exact" and self.evaluator.has_sensitivities
+        return _gradient_method(method) == "exact" and self.evaluator.has_sensitivities
 
-    def gradient(self, q: np.ndarray, step: float = 1e-4, *, method: str = "exact") -> np.ndarray:
+    def _sensitivities(self, q: np.ndarray, want: Want, method: str, step: float) -> Evaluation:
+        """One evaluation at q holding ``want``, its sensitivities exact where the backend
+        has them and ``method`` is "exact", else by finite differences of relative ``step``."""
+        if _gradient_method(method) == "central":
+            want = dataclasses.replace(want, numerical=True)
+        steps = self.steps
+        if step != steps.relative:
+            steps = dataclasses.replace(steps, relative=step)
+        return self.evaluations_of([q], want=want, steps=steps)[0]
+
+    def gradient(self, q: np.ndarray, step: float = STEP, *, method: str = "exact") -> np.ndarray:
         """∇_q J: exact through the closed loop's forward sensitivities where the backend
         has them (one run per drive, each drive's ∂J/∂p summed where it ran), else by
-        central differences (2·dim runs per drive)."""
-        if self.exact_gradients(method):
-            evaluation = self.evaluations_of([q], want=GRADIENT)[0]
-            if not np.isfinite(evaluation.cost):
-                return np.full(self.dim, np.nan)
-            return evaluation.gradient[self.problem.free_mask] * self._jacobian_of_p(q)
-        costs = self.costs(self._central_points(q, step))
-        return (costs[0::2] - costs[1::2]) / (2 * step)
+        finite differences in θ (2 runs per drive and free entry, relative ``step``;
+        :mod:`~.evaluate.finite_differences`)."""
+        evaluation = self._sensitivities(q, GRADIENT, method, step)
+        if not np.isfinite(evaluation.cost):
+            return np.full(self.dim, np.nan)
+        return evaluation.gradient[self.problem.free_mask] * self._jacobian_of_p(q)
 
     def residual_jacobian(
-        self, q: np.ndarray, step: float = 1e-4, *, method: str = "exact"
+        self, q: np.ndarray, step: float = STEP, *, method: str = "exact"
     ) -> np.ndarray:
-        """∂r/∂q, exact where the backend has sensitivities (see :meth:`gradient`), else by
-        central differences."""
-        if self.exact_gradients(method):
-            evaluation = self.evaluations_of([q], want=JACOBIAN)[0]
-            return evaluation.jacobian[:, self.problem.free_mask] * self._jacobian_of_p(q)
-        res = [
-            e.residuals for e in self.evaluations_of(self._central_points(q, step), want=RESIDUALS)
-        ]
-        return np.column_stack(
-            [(res[2 * i] - res[2 * i + 1]) / (2 * step) for i in range(self.dim)]
-        )
+        """∂r/∂q, exact where the backend has sensitivities, else by finite differences
+        (see :meth:`gradient`)."""
+        evaluation = self._sensitivities(q, JACOBIAN, method, step)
+        return evaluation.jacobian[:, self.problem.free_mask] * self._jacobian_of_p(q)
 
     def normal_equations(self, q: np.ndarray) -> tuple[float, NormalEquations]:
         """J at q and the normal equations of ∂r/∂q (JᵀJ, Jᵀr in the free coordinates), each
@@ -350,14 +382,22 @@ class TuningSession:
         p_tilde[problem.free_mask] = np.asarray(q, dtype=float)
         return problem.transform.jacobian(p_tilde)[problem.free_mask]
 
-    def _central_points(self, q: np.ndarray, step: float) -> list[np.ndarray]:
-        """q + step·eᵢ, q − step·eᵢ for each free coordinate i, in that order."""
-        points = []
-        for i in range(self.dim):
-            e = np.zeros(self.dim)
-            e[i] = step
-            points += [q + e, q - e]
-        return points
+    @contextmanager
+    def capped(self, limit: int | None) -> Iterator[None]:
+        """No evaluation inside may take ``nfev`` past ``limit`` (None: no cap of its own)."""
+        if limit is None:
+            yield
+            return
+        self._caps.append(limit)
+        try:
+            yield
+        finally:
+            self._caps.pop()
+
+    def _afford(self, runs: int) -> None:
+        """BudgetSpent if ``runs`` more closed-loop runs would pass a cap."""
+        if self._caps and self.nfev + runs > min(self._caps):
+            raise BudgetSpent(min(self._caps), runs)
 
     def _progress(self, progress: float | None) -> float | None:
         """The tuner's own progress, else the share of the budget spent (if it has one)."""
@@ -388,8 +428,24 @@ class TuningSession:
             raise IterationLimit
 
 
+def _gradient_method(method: str) -> str:
+    if method not in ("exact", "central"):
+        raise ConfigError(f"gradient method must be 'exact' or 'central', got {method!r}")
+    return method
+
+
 class IterationLimit(Exception):
     """Raised by :meth:`TuningSession.report` once the caller's iteration limit is reached."""
+
+
+class BudgetSpent(Exception):
+    """Raised before an evaluation that would take a session past its cap of runs."""
+
+    def __init__(self, limit: int, runs: int) -> None:
+        super().__init__(
+            f"the budget of {limit} closed-loop runs is spent (the next evaluation takes {runs})"
+        )
+        self.limit = limit
 
 
 # a tuner returns why it ended, a message in words, and extra details for the result
@@ -698,6 +754,8 @@ def _tune(
         status, message = Status.STOPPED, "stopped by the user; best weights so far kept"
     except IterationLimit:
         status, message = Status.ITERATION_LIMIT, f"stopped at the iteration limit ({max_iter})"
+    except BudgetSpent as exc:
+        status, message = Status.BUDGET, f"{exc}; best weights so far kept"
     except ClusterLost as exc:
         # like a stop: the best weights so far are the result; nothing is left to evaluate on
         status, message = Status.STOPPED, f"{exc}; best weights so far kept"
@@ -705,6 +763,8 @@ def _tune(
     weights = problem.weights_from_free(session.best_q)
     runs_final = _final_runs(session, "cluster_lost" in extra)
     wall_s = time.perf_counter() - session.started
+    if session.njev_numerical:
+        extra = {**extra, "gradients": numerical_note(evaluator, session.njev_numerical)}
     if session.failures:
         extra = {
             **extra,
@@ -742,6 +802,20 @@ def _tune(
     if not explain or "cluster_lost" in extra:  # a lost cluster: nothing to explain it on
         return result
     return _explained(result, problem, session.stop, evaluator)
+
+
+def numerical_note(evaluator: Evaluator, jacobians: int | None = None) -> str:
+    """The result's word that its gradients are numerical, and why."""
+    why = (
+        f"the {evaluator.backend.name} backend computes no sensitivities"
+        if not evaluator.has_sensitivities
+        else "asked for with gradient = central"
+    )
+    count = f"; {jacobians} Jacobian{'s' if jacobians != 1 else ''}" if jacobians else ""
+    return (
+        "numerical: central differences of whole closed-loop runs, two per parameter and "
+        f"drive ({why}{count})"
+    )
 
 
 def _fails_at_start(failures: Sequence[str]) -> ConfigError:
@@ -787,6 +861,8 @@ def _explained(
         **notes,
         "explain_s": time.perf_counter() - started,
     }
+    if ident.get("numerical") and "gradients" not in extra:
+        extra["gradients"] = numerical_note(evaluator)
     return dataclasses.replace(result, extra=extra, diagnosis=diagnosis)
 
 
@@ -800,20 +876,20 @@ def _explain(
 ) -> tuple[dict[str, Any], Diagnosis | None, dict[str, Any]]:
     """Identifiability report and diagnosis of a finished run, never at the cost of its result.
 
-    Both evaluate through ``evaluator``. A backend without sensitivities (the
-    CasADi reference) gets no report and no checked ranges: they would take about
-    60 reference runs, or the compiled planner that a reference run must not need;
-    the diagnosis then says what needs no runs (bounds, noise). After a Stop no
-    further closed-loop run is made either. A failure of either is recorded in the
-    returned notes instead of raised.
+    Both evaluate through ``evaluator``. A backend without sensitivities gets its
+    report from a Jacobian of finite differences within the problem's bounds (two runs
+    per parameter and drive, every parameter: the report's eigen-directions span them
+    all). After a Stop no further closed-loop run is made. A failure of either is
+    recorded in the returned notes instead of raised.
     """
     notes: dict[str, Any] = {}
     ident: dict[str, Any] = {"available": False, "reason": "not computed: the run was stopped"}
     diagnosis = None
     try:
         if not stop.is_set():
-            ident = _identifiability(evaluator, weights, problem.free_mask, stop)
-        costs = evaluator_costs(evaluator, stop.is_set) if evaluator.has_sensitivities else None
+            steps = Steps.of(problem.bounds)
+            ident = _identifiability(evaluator, weights, problem.free_mask, stop, steps)
+        costs = evaluator_costs(evaluator, stop.is_set)
         diagnosis = diagnose(problem, weights, cost_initial, cost_final, ident, costs)
     except Exception as exc:  # a diagnosis must never discard the result
         notes["diagnosis_failed"] = f"{type(exc).__name__}: {exc}"
@@ -821,11 +897,15 @@ def _explain(
 
 
 def _identifiability(
-    evaluator: Evaluator, weights: np.ndarray, free: np.ndarray, stop: threading.Event
+    evaluator: Evaluator,
+    weights: np.ndarray,
+    free: np.ndarray,
+    stop: threading.Event,
+    steps: Steps,
 ) -> dict[str, Any]:
     """The identifiability report, or why there is none; never raises."""
     try:
-        return identifiability(evaluator, weights, free, stop.is_set)
+        return identifiability(evaluator, weights, free, stop.is_set, steps)
     except Stopped:
         return {"available": False, "reason": "not computed: stopped during the report"}
     except Exception as exc:  # a report must never discard the result

@@ -399,7 +399,7 @@ class DaskEvaluator(Evaluator):
             key=f"lattune-shard-{j}-{uuid.uuid4().hex}",
         )
 
-    def evaluate(
+    def _evaluate(
         self, weights: np.ndarray, *, want: Want = COST, should_stop: StopCheck = None
     ) -> list[Evaluation]:
         weights = np.atleast_2d(np.asarray(weights, dtype=float))

@@ -11,13 +11,15 @@ residuals, the gradient ∂J/∂θ, the residuals' Jacobian ∂r/∂θ, or the w
 loop run. Each is reduced where the run was made (on a worker, for a cluster), so a
 population of costs weighs a few bytes per drive instead of the 72 bytes per sample
 of the states. Terms are summed over drives in that fixed order, so every evaluator
-returns the same numbers bit for bit.
+returns the same numbers bit for bit. Sensitivities a backend does not compute come from
+finite differences (:mod:`.finite_differences`), whose points every evaluator runs as
+one more population of its own.
 
 Here: :class:`SerialEvaluator` (this thread) and :class:`ThreadedEvaluator`
 (a thread pool; the compiled planner releases the GIL). Work is split into
 jobs of (drive, a slice of the weight sets), each one :func:`evaluate_drive`
 call; the stop check runs before every job. Another evaluator (Dask) implements
-:meth:`Evaluator.prepare` and :meth:`Evaluator.evaluate` with the same two
+:meth:`Evaluator.prepare` and :meth:`Evaluator._evaluate` with the same two
 module functions, :func:`evaluate_drive` on the workers and :func:`assemble`
 here, and registers itself with :func:`register_evaluator`.
 """
@@ -39,6 +41,8 @@ from ..backends import Backend, get_backend
 from ..cost import Channels, channel_weights, residuals
 from ..drive import DriveLog
 from ..sim import ClosedLoopRun, Simulation, Stopped, run_from_trace
+from . import finite_differences
+from .finite_differences import Steps
 
 StopCheck = Callable[[], bool] | None
 T = TypeVar("T")
@@ -55,6 +59,9 @@ class Want:
     # JᵀJ (P×P), Jᵀr (P) and the count of rows of r, summed over the drive's samples where it
     # ran: the Gauss–Newton normal equations, P² + P + 1 floats however long the drive
     normal: bool = False
+    # the sensitivities by finite differences even where the backend has them (a tuner's
+    # gradient = "central"); a backend without them always gets finite differences
+    numerical: bool = False
 
     @property
     def sensitivities(self) -> bool:
@@ -65,11 +72,15 @@ class Want:
         return Want(*(a or b for a, b in zip(self.flags(), other.flags(), strict=True)))
 
     def within(self, other: Want) -> bool:
-        """Whether an evaluation that had ``other`` holds everything this asks for."""
-        return all(b or not a for a, b in zip(self.flags(), other.flags(), strict=True))
+        """Whether an evaluation that had ``other`` holds everything this asks for
+        (sensitivities made the way this asks: exact, or by differences)."""
+        held = all(b or not a for a, b in zip(self.flags()[:5], other.flags()[:5], strict=True))
+        return held and (not self.sensitivities or self.numerical == other.numerical)
 
-    def flags(self) -> tuple[bool, bool, bool, bool, bool]:
-        return (self.residuals, self.gradient, self.jacobian, self.runs, self.normal)
+    def flags(self) -> tuple[bool, bool, bool, bool, bool, bool]:
+        return (
+            self.residuals, self.gradient, self.jacobian, self.runs, self.normal, self.numerical
+        )  # fmt: skip
 
 
 COST = Want()
@@ -103,6 +114,7 @@ class DriveResult:
     jacobian: np.ndarray | None = None
     run: ClosedLoopRun | None = None
     normal: NormalEquations | None = None
+    closed_loops: int = 1  # the runs this took (1 + 2k with finite differences)
 
     @classmethod
     def of(
@@ -147,6 +159,12 @@ class Evaluation:
     weights: np.ndarray
     per_drive: tuple[DriveResult, ...]
     want: Want = COST
+    numerical: bool = False  # its sensitivities came from finite differences
+
+    @property
+    def closed_loops(self) -> int:
+        """The closed-loop runs it took on all drives (finite differences' included)."""
+        return sum(d.closed_loops for d in self.per_drive)
 
     def _parts(self, name: str) -> list[Any]:
         """Each drive's ``name`` (a :class:`Want` flag), which must have been asked for."""
@@ -308,11 +326,43 @@ class Evaluator(ABC):
     def has_sensitivities(self) -> bool:
         return self.backend.sensitivities is not None
 
-    @abstractmethod
     def evaluate(
+        self,
+        weights: np.ndarray,
+        *,
+        want: Want = COST,
+        should_stop: StopCheck = None,
+        steps: Steps | None = None,
+        centres: Sequence[Evaluation | None] | None = None,
+    ) -> list[Evaluation]:
+        """One :class:`Evaluation` per row of ``weights`` (θ, m×P), in order, holding ``want``.
+
+        Sensitivities the backend lacks (or asked for numerically) come from finite
+        differences (:mod:`.finite_differences`), within ``steps`` (None: the component's
+        bounds, every entry), their points evaluated here as one more population;
+        ``centres`` are evaluations already made at the rows, which they need not repeat.
+        """
+        if finite_differences.needed(want, self.has_sensitivities):
+            steps = steps or Steps.of_simulation(self.sim)
+            return finite_differences.evaluate(
+                self._evaluate, weights, want, steps, should_stop, centres
+            )
+        return self._evaluate(weights, want=want, should_stop=should_stop)
+
+    def closed_loops(
+        self, want: Want, steps: Steps | None = None, centre: Evaluation | None = None
+    ) -> int:
+        """The closed-loop runs one weight set's evaluation holding ``want`` takes."""
+        if finite_differences.needed(want, self.has_sensitivities):
+            steps = steps or Steps.of_simulation(self.sim)
+            return finite_differences.closed_loops(steps, want, centre, len(self.drives))
+        return len(self.drives)
+
+    @abstractmethod
+    def _evaluate(
         self, weights: np.ndarray, *, want: Want = COST, should_stop: StopCheck = None
     ) -> list[Evaluation]:
-        """One :class:`Evaluation` per row of ``weights`` (θ, m×P), in order, holding ``want``."""
+        """:meth:`evaluate` of sensitivities the backend computes, or none."""
 
     def run_on(
         self, drive: int, task: Callable[..., T], *args: Any, should_stop: StopCheck = None
@@ -361,7 +411,7 @@ class SerialEvaluator(Evaluator):
     def _map(self, fn: Callable[[Any], list[DriveResult]], jobs: Iterable[Any]) -> list[Any]:
         return [fn(job) for job in jobs]
 
-    def evaluate(
+    def _evaluate(
         self, weights: np.ndarray, *, want: Want = COST, should_stop: StopCheck = None
     ) -> list[Evaluation]:
         weights = np.atleast_2d(np.asarray(weights, dtype=float))
@@ -461,7 +511,7 @@ class BatchingEvaluator(Evaluator):
         if not (same and Simulation.of(sim) == self.sim and backend == self.backend.name):
             raise ValueError("a batching evaluator's parties must share its drives and settings")
 
-    def evaluate(
+    def _evaluate(
         self, weights: np.ndarray, *, want: Want = COST, should_stop: StopCheck = None
     ) -> list[Evaluation]:
         ticket = threading.get_ident()

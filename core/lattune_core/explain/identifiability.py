@@ -32,6 +32,7 @@ import numpy as np
 from ..cost import Channels, recorded
 from ..drive import DriveLog
 from ..evaluate.evaluator import JACOBIAN, Evaluator
+from ..evaluate.finite_differences import Steps
 
 # A direction whose singular value is below RANK_RTOL × the largest is a null direction:
 # its standard error would be over 10⁶ times the best determined one's, and the exact
@@ -192,11 +193,18 @@ def series_channels(drives: Sequence[DriveLog], channels: Channels) -> list[str]
 
 
 def residual_jacobian_log(
-    evaluator: Evaluator, weights: np.ndarray, should_stop: Callable[[], bool] | None = None
+    evaluator: Evaluator,
+    weights: np.ndarray,
+    should_stop: Callable[[], bool] | None = None,
+    steps: Steps | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Residuals r and ∂r/∂log p (M×5) over the evaluator's drives, exact."""
+    """Residuals r and ∂r/∂log p (M×P) over the evaluator's drives: exact, or by finite
+    differences within ``steps`` where the backend has no sensitivities."""
     weights = np.asarray(weights, dtype=float)
-    evaluation = evaluator.evaluate(weights, want=JACOBIAN, should_stop=should_stop)[0]
+    differenced = {"steps": steps} if not evaluator.has_sensitivities else {}
+    (evaluation,) = evaluator.evaluate(
+        weights, want=JACOBIAN, should_stop=should_stop, **differenced
+    )
     return evaluation.residuals, evaluation.jacobian * weights[None, :]
 
 
@@ -205,23 +213,21 @@ def identifiability(
     weights: np.ndarray,
     free: np.ndarray,
     should_stop: Callable[[], bool] | None = None,
+    steps: Steps | None = None,
 ) -> dict[str, Any]:
     """Eigen-directions of the Gauss–Newton Hessian in log p and standard errors at ``weights``
     on the evaluator's drives.
 
     ``std_error`` / ``std_error_log`` are ∞ for the weights listed in
     ``not_identifiable``; ``null_directions`` span the free weights' null space in log p.
+    A backend without sensitivities gives ∂r/∂θ by finite differences within ``steps``
+    (None: the component's bounds), and the report says ``numerical``.
     """
-    if not evaluator.has_sensitivities:
-        return {
-            "available": False,
-            "reason": f"the {evaluator.backend.name} backend computes no sensitivities",
-        }
-    r, jac = residual_jacobian_log(evaluator, weights, should_stop)
+    r, jac = residual_jacobian_log(evaluator, weights, should_stop, steps)
     if not (np.all(np.isfinite(r)) and np.all(np.isfinite(jac))):
         return {"available": False, "reason": "a closed-loop run failed at these weights"}
     drives, channels = evaluator.drives, evaluator.sim.spec.channels
-    return identifiability_report(
+    return {"numerical": not evaluator.has_sensitivities} | identifiability_report(
         r,
         jac,
         weights,

@@ -8,7 +8,9 @@ weight log-uniform inside its bounds (:meth:`TuningProblem.free_from_unit`), and
 hands each generation to the evaluator as one batch. One iteration is one
 generation, its best member the current weights. It ends when the budget of
 closed-loop runs would be exceeded by one more generation or after ``restarts``
-restarts; then ``lm`` with exact gradients polishes the best point.
+restarts; then ``lm`` polishes the best point (exact gradients where the backend has
+them, else finite differences). No evaluation may pass ``max_evaluations``, the
+polish's finite differences included.
 
 A run ends by a convergence rule once its population has collapsed: ``tolx`` when
 every weight's search spread (σ·√Cᵢᵢ in the unit cube) is below it, ``tolfunrel``
@@ -64,7 +66,7 @@ class CmaesOptions:
     )
     seed: int = field(default=0, metadata={"help": "random seed: the same seed, the same search"})
     polish: bool = field(
-        default=True, metadata={"help": "polish the best point with lm (exact gradients)"}
+        default=True, metadata={"help": "polish the best point with lm (exact or numerical)"}
     )
     polish_max_nfev: int = field(
         default=50, metadata={"help": "the polish's budget of residual evaluations"}
@@ -83,6 +85,12 @@ class CmaesOptions:
 
 @register_tuner("cmaes", "CMA-ES with IPOP restarts (cma), global, lm polish", CmaesOptions)
 def run(session: TuningSession, opts: CmaesOptions) -> tuple[Status, str, dict[str, Any]]:
+    session.budget = opts.max_evaluations  # the progress of every report, the polish's too
+    with session.capped(opts.max_evaluations):
+        return _search(session, opts)
+
+
+def _search(session: TuningSession, opts: CmaesOptions) -> tuple[Status, str, dict[str, Any]]:
     import cma  # on first use: the registry lists every tuner without loading its library
 
     problem = session.problem
@@ -93,7 +101,6 @@ def run(session: TuningSession, opts: CmaesOptions) -> tuple[Status, str, dict[s
     popsize = opts.popsize or 4 + int(3 * np.log(k))
     ends: list[str] = []
     budget_hit = False
-    session.budget = opts.max_evaluations  # the progress of every report, the polish's too
     budget = search_budget(opts.max_evaluations, opts.polish, opts.polish_max_nfev, per_set)
     for restart in range(opts.restarts + 1):
         es = cma.CMAEvolutionStrategy(

@@ -8,7 +8,9 @@ evaluator as one batch (``vectorized=True``), so the closed-loop runs of a
 generation go on in parallel. One iteration is one generation, its best member
 the current weights. The search ends when the population has converged (SciPy's
 ``tol``) or the budget of closed-loop runs would be exceeded by one more
-generation; then ``lm`` with exact gradients polishes the best point.
+generation; then ``lm`` polishes the best point (exact gradients where the backend
+has them, else finite differences). No evaluation may pass ``max_evaluations``, the
+polish's finite differences included: the session refuses it and the search ends.
 
 On the sample test track from p₀ (w_u held) it reaches J = 30.06 in about
 1500 runs (seeds 0 and 1; 23 generations of 60, then the polish), the basin
@@ -59,7 +61,7 @@ class DifferentialEvolutionOptions:
     )
     seed: int = field(default=0, metadata={"help": "random seed: the same seed, the same search"})
     polish: bool = field(
-        default=True, metadata={"help": "polish the best point with lm (exact gradients)"}
+        default=True, metadata={"help": "polish the best point with lm (exact or numerical)"}
     )
     polish_max_nfev: int = field(
         default=50, metadata={"help": "the polish's budget of residual evaluations"}
@@ -87,17 +89,22 @@ def search_budget(budget: int, polish: bool, polish_max_nfev: int, drives: int) 
 def polish(
     session: TuningSession, enabled: bool, max_nfev: int, budget: int
 ) -> tuple[str, dict[str, Any]]:
-    """``lm`` from the best point so far, exact gradients, within what is left of the
-    ``budget`` of runs; its message for the result."""
+    """``lm`` from the best point so far, exact gradients where the backend has them (else
+    finite differences, whose runs count too), within what is left of the ``budget`` of
+    runs; its message for the result."""
     if not enabled:
         return "", {}
-    left = (budget - session.nfev) // (2 * len(session.problem.drives))
+    # exact: a residual evaluation and a Jacobian run every drive once each; numerical: lm's
+    # max_nfev counts every run of its differences too
+    per = 2 if session.exact_gradients("exact") else 1
+    left = (budget - session.nfev) // (per * len(session.problem.drives))
     if left < 1:
         return "; no budget left for the lm polish", {}
     before = session.best_cost
-    _, message, extra = least_squares_from(
-        session, session.best_q, LevenbergMarquardtOptions(max_nfev=min(max_nfev, left))
-    )
+    with session.capped(budget):
+        _, message, extra = least_squares_from(
+            session, session.best_q, LevenbergMarquardtOptions(max_nfev=min(max_nfev, left))
+        )
     return (
         f"; lm polish {before:.6g} → {session.best_cost:.6g} ({message})",
         {"polish": {"cost_before": before, "cost_after": session.best_cost, **extra}},
@@ -110,6 +117,17 @@ def polish(
 def run(
     session: TuningSession, opts: DifferentialEvolutionOptions
 ) -> tuple[Status, str, dict[str, Any]]:
+    session.budget = opts.max_evaluations  # the progress of every report, the polish's too
+    search = search_budget(
+        opts.max_evaluations, opts.polish, opts.polish_max_nfev, len(session.problem.drives)
+    )
+    with session.capped(opts.max_evaluations):
+        return _evolve(session, opts, search)
+
+
+def _evolve(
+    session: TuningSession, opts: DifferentialEvolutionOptions, search: int
+) -> tuple[Status, str, dict[str, Any]]:
     from scipy.optimize import differential_evolution  # on first use, as every tuner's library
 
     problem = session.problem
@@ -117,8 +135,6 @@ def run(
     per_set = len(problem.drives)
     population = opts.popsize * k  # SciPy rounds it up to a power of 2 for Sobol init
     budget_hit = False
-    session.budget = opts.max_evaluations  # the progress of every report, the polish's too
-    search = search_budget(opts.max_evaluations, opts.polish, opts.polish_max_nfev, per_set)
 
     def costs(units: np.ndarray) -> np.ndarray:
         nonlocal population

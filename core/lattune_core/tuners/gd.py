@@ -23,8 +23,9 @@ plateau for J = 34.63, after 117 to 260 iterations depending on rounding-level
 differences in the start. Being non-monotone, its ε rule compares the best cost
 with the best of ten iterations before.
 
-``gradient`` = "exact" differentiates the closed loop (fast backend; the casadi
-backend falls back to "central", the paper's central differences of step ``fd_step``).
+``gradient`` = "exact" differentiates the closed loop where the backend can (fast
+backend), else takes central differences of whole runs (:mod:`~lattune_core.evaluate.
+finite_differences`, relative step ``fd_step``), as "central" always does.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from ..evaluate.finite_differences import STEP
 from ..tuning import Status, TuningSession, register_tuner
 
 
@@ -60,7 +62,9 @@ class GradientDescentOptions:
         default="exact",
         metadata={"help": "exact: through the closed loop (fast backend); central: differences"},
     )
-    fd_step: float = field(default=1e-4, metadata={"help": "step in p̃ of the central differences"})
+    fd_step: float = field(
+        default=STEP, metadata={"help": "relative step (in log p) of the finite differences"}
+    )
 
     def __post_init__(self) -> None:
         if self.max_iter < 1:

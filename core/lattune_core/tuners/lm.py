@@ -9,6 +9,13 @@ SciPy's trust-region reflective method (``trf``, Levenberg–Marquardt-like step
 is the default: on the planted log it reaches the noise floor (J = 0.0127),
 where MINPACK's ``lm`` stops at 0.046.
 
+``max_nfev`` counts evaluations of r, each one closed-loop run per drive, as SciPy does:
+a Jacobian from exact sensitivities is not one (it is counted in ``njev``), and the 2k
+evaluations of a finite-difference Jacobian (a backend without sensitivities, or
+``gradient = "central"``) are, as MINPACK's ``lm`` and ``approx_fprime`` count theirs;
+r at the start is the first, made before or not. The session refuses the evaluation
+that would pass the count, and lm ends there with the best point so far.
+
 On a cluster, and for long drives (``normal_equations``, automatic for both) each
 drive sends back JᵀJ, Jᵀr and J, P² + P + 2 floats, not its n·4 residuals and n·4×P
 Jacobian; nor does ``least_squares`` then copy and factorise an n·4×P matrix (a one-hour
@@ -27,7 +34,9 @@ from typing import Any, Literal
 import numpy as np
 
 from ..errors import ConfigError
-from ..tuning import Status, TuningSession, register_tuner
+from ..evaluate.evaluator import RESIDUALS
+from ..evaluate.finite_differences import STEP
+from ..tuning import BudgetSpent, Status, TuningSession, register_tuner
 
 
 @dataclass(frozen=True)
@@ -36,7 +45,13 @@ class LevenbergMarquardtOptions:
         default="trf",
         metadata={"help": "trf: trust region (default); lm: MINPACK; dogbox: dogleg in a box"},
     )
-    max_nfev: int = field(default=100, metadata={"help": "at most this many residual evaluations"})
+    max_nfev: int = field(
+        default=100,
+        metadata={
+            "help": "at most this many residual evaluations (one run per drive each), a "
+            "finite-difference Jacobian's 2 per free parameter included"
+        },
+    )
     ftol: float = field(default=1e-8, metadata={"help": "stop when J changes relatively less"})
     xtol: float = field(default=1e-8, metadata={"help": "stop when p̃ changes relatively less"})
     gtol: float = field(default=1e-8, metadata={"help": "stop when the gradient is this small"})
@@ -44,7 +59,9 @@ class LevenbergMarquardtOptions:
         default="exact",
         metadata={"help": "exact: Jacobian through the closed loop; central: differences"},
     )
-    fd_step: float = field(default=1e-4, metadata={"help": "step in p̃ of the central differences"})
+    fd_step: float = field(
+        default=STEP, metadata={"help": "relative step (in log p) of the finite differences"}
+    )
     normal_equations: Literal["auto", "on", "off"] = field(
         default="auto",
         metadata={
@@ -106,21 +123,37 @@ def least_squares_from(
     def accepted(intermediate_result: Any) -> None:
         session.report(session.cost(intermediate_result.x), intermediate_result.x)
 
-    res = least_squares(
-        residuals,
-        q0,
-        jac=jacobian,
-        method=opts.method,
-        max_nfev=opts.max_nfev,
-        ftol=opts.ftol,
-        xtol=opts.xtol,
-        gtol=opts.gtol,
-        callback=None if opts.method == "lm" else accepted,
-    )
-    status = Status.DONE if res.status > 0 else Status.BUDGET if res.status == 0 else Status.FAILED
     how = f"{opts.method}, normal equations" if normal else opts.method
+    try:
+        with session.capped(differenced_budget(session, q0, opts.max_nfev, opts.gradient)):
+            res = least_squares(
+                residuals,
+                q0,
+                jac=jacobian,
+                method=opts.method,
+                max_nfev=opts.max_nfev,
+                ftol=opts.ftol,
+                xtol=opts.xtol,
+                gtol=opts.gtol,
+                callback=None if opts.method == "lm" else accepted,
+            )
+    except BudgetSpent as exc:
+        return Status.BUDGET, f"least_squares ({how}): {exc}", {"normal_equations": normal}
+    status = Status.DONE if res.status > 0 else Status.BUDGET if res.status == 0 else Status.FAILED
     extra = {"nfev": int(res.nfev), "normal_equations": normal}
     return status, f"least_squares ({how}): {res.message}", extra
+
+
+def differenced_budget(
+    session: TuningSession, q0: np.ndarray, max_nfev: int, gradient: str
+) -> int | None:
+    """The session's count of runs past which lm may not go when its Jacobians are finite
+    differences (see the module docstring); None with exact ones, which SciPy's own
+    ``max_nfev`` bounds."""
+    if session.exact_gradients(gradient):
+        return None
+    made = session.known(q0, RESIDUALS)  # r at the start: the first of max_nfev
+    return session.nfev + (max_nfev - int(made)) * len(session.problem.drives)
 
 
 # residual rows (4 per sample) beyond which lm steps from the normal equations by itself

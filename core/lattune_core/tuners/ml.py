@@ -6,7 +6,7 @@ ML estimate. Its covariance is the Gauss–Newton one of
 :func:`~lattune_core.explain.identifiability.gauss_newton_covariance` (∞ where the drive
 does not determine a weight), mapped to p̃ and p. Gradient
 and Jacobian are exact on the fast backend (``gradient`` = "exact"), else central
-differences of step ``fd_step``.
+differences of relative step ``fd_step``.
 """
 
 from __future__ import annotations
@@ -16,6 +16,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from ..evaluate.finite_differences import STEP
 from ..explain.identifiability import gauss_newton_covariance, informative_rows, residual_series
 from ..tuning import Status, TuningSession, register_tuner
 
@@ -30,7 +31,9 @@ class MaximumLikelihoodOptions:
         default="exact",
         metadata={"help": "exact: through the closed loop (fast backend); central: differences"},
     )
-    fd_step: float = field(default=1e-4, metadata={"help": "step in p̃ of the central differences"})
+    fd_step: float = field(
+        default=STEP, metadata={"help": "relative step (in log p) of the finite differences"}
+    )
     covariance: bool = field(
         default=True, metadata={"help": "report the weights' Gauss–Newton covariance"}
     )
