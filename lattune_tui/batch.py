@@ -435,6 +435,8 @@ def _print_tables(
         console.print(spread_line(sections["folds"]), highlight=False)
     if held_out and "warning" in sections["validation"]:
         print(f"warning: {sections['validation']['warning']}")
+    if "gradients" in result.extra:  # a backend without sensitivities: said, never implied
+        print(f"gradients: {result.extra['gradients']}")
     if result.diagnosis is not None:  # whole lines, unwrapped, so that a pipeline can grep them
         for text in result.diagnosis.warnings:
             print(f"warning: {text}")

@@ -217,3 +217,22 @@ def test_identifiability_and_diagnosis_come_from_the_differences(planted) -> Non
     assert result.diagnosis is not None and result.diagnosis.details["checked"]
     assert any("matters most" in line for line in result.diagnosis.explanations)
     assert "gradients" in result.extra
+
+
+def test_the_batch_output_and_the_results_notes_say_the_gradients_are_numerical(
+    planted, planted_path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from lattune_core.config import config_from_dict
+    from lattune_tui.batch import run_batch
+    from lattune_tui.screens.results import result_notes
+
+    config = config_from_dict(
+        {"component": NAME, "tuner": "lm", "tuners": {"lm": {"max_nfev": 12}}}
+    )
+    assert run_batch([planted_path], None, config, evaluator="serial") == 0
+    printed = capsys.readouterr().out.splitlines()
+    said = [line for line in printed if line.startswith("gradients: numerical: central")]
+    assert len(said) == 1 and "the counted backend computes no sensitivities" in said[0]
+    result = tune(TuningProblem(planted, component=NAME), "lm", {"max_nfev": 12}, explain=False)
+    notes = result_notes(result, [planted])
+    assert f"gradients: {result.extra['gradients']}" in notes
