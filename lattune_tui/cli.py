@@ -285,10 +285,10 @@ def command(
             print(line)
         return
     if list_tuners:
-        from lattune_core import available_tuners
+        from .listing import tuner_lines
 
-        for name, spec in sorted(available_tuners().items()):
-            print(f"{name:6} {spec.summary}")
+        for line in tuner_lines(component, backend):
+            print(line)
         return
     _check_options(batch, max_iter)
     if output_format not in OUTPUT_FORMATS:

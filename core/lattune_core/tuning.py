@@ -453,31 +453,54 @@ TunerRun = Callable[[TuningSession, Any], tuple[Status, str, dict[str, Any]]]
 
 
 @dataclass(frozen=True)
+class Needs:
+    """What a tuner needs of a component's backend; the CLI and the set-up screen mark a
+    tuner whose needs the chosen component does not meet, with the reason
+    (:func:`~lattune_core.tuners.registry.fit`)."""
+
+    gradients: bool = False  # gradients or Jacobians: exact, else by finite differences
+    exact: bool = False  # exact sensitivities: finite differences will not do
+    one_step: bool = False  # a one-step function and the component's step model (the ukf's)
+
+
+@dataclass(frozen=True)
 class TunerSpec:
-    """A registered tuner: its name, a one-line summary, its options dataclass and its run."""
+    """A tuner: its name, a one-line summary, its options dataclass, its run and its needs.
+
+    A tuner is found by entry point (group ``lattune.tuners``, ``NAME = "module:TUNER"``,
+    the built-in ones too; :mod:`~lattune_core.tuners.registry`) or registered at run
+    time with :func:`register_tuner`."""
 
     name: str
     summary: str
     options: type
     run: TunerRun
+    needs: Needs = Needs()
 
 
+# every tuner known in this process: the entry points' (loaded on first use) and those
+# registered at run time
 TUNERS: dict[str, TunerSpec] = {}
 
 
-def register_tuner(name: str, summary: str, options: type) -> Callable[[TunerRun], TunerRun]:
-    """Decorator: add a tuner to the registry that the CLI and the app list."""
+def register_tuner(
+    name: str, summary: str, options: type, needs: Needs = Needs()
+) -> Callable[[TunerRun], TunerRun]:
+    """Decorator: add a tuner to this process's registry, which the CLI and the app list
+    (an installed plugin declares an entry point instead)."""
 
     def add(run: TunerRun) -> TunerRun:
-        TUNERS[name] = TunerSpec(name=name, summary=summary, options=options, run=run)
+        TUNERS[name] = TunerSpec(name, summary, options, run, needs)
         return run
 
     return add
 
 
 def available_tuners() -> dict[str, TunerSpec]:
-    from . import tuners  # noqa: F401  (registers the built-in tuners)
+    """Every tuner that loads, by name (see :mod:`~lattune_core.tuners.registry`)."""
+    from .tuners.registry import scan
 
+    scan()
     return dict(TUNERS)
 
 
@@ -534,6 +557,7 @@ def tune(
     """
     spec = _spec(method)
     opts = make_options(method, options)
+    _refuse_unfit(spec, problem)
     if max_iter is not None and max_iter < 1:
         raise ConfigError(f"max_iter must be at least 1, got {max_iter}")
     if starts < 0:
@@ -553,6 +577,21 @@ def tune(
     finally:
         if owned:
             evaluator.close()
+
+
+def _refuse_unfit(spec: TunerSpec, problem: TuningProblem) -> None:
+    """A clear ConfigError, before any run, for a tuner whose needs the component misses."""
+    from .tuners.registry import fit
+
+    component = problem.simulation.spec
+    reason = fit(spec, component, problem.backend).reason
+    if reason is not None:
+        able = [n for n, s in sorted(available_tuners().items())
+                if fit(s, component, problem.backend).reason is None]  # fmt: skip
+        raise ConfigError(
+            f"{spec.name} cannot tune {component.name} ({problem.backend}): {reason}; "
+            f"use {', '.join(able) or 'another component'}"
+        )
 
 
 def spread_starts(problem: TuningProblem, n: int, seed: int = 0) -> np.ndarray:

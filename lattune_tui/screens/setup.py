@@ -29,6 +29,8 @@ from lattune_core.config import TuningConfig, config_from_dict, load_config, sav
 from lattune_core.errors import ConfigError, LattuneError
 from lattune_core.evaluate.compute import parse_dask
 from lattune_core.parameters import Schedule
+from lattune_core.tuners.registry import fit
+from lattune_core.tuning import TunerSpec
 
 from ..cli import switch_component
 from ..format import display_path
@@ -57,6 +59,25 @@ def parse_compute(text: str) -> str | None:
 
 SECTIONS_KEYS = Binding.Group("Go to", compact=True)
 CONFIG_HINT = "A TOML config: the same file that `lattune-tui --batch --config FILE` reads."
+
+
+def tuner_choices(
+    tuners: dict[str, TunerSpec], component: Component, backend: str
+) -> list[tuple[str, str]]:
+    """The tuner list: a tuner that cannot run for the component's backend marked ✗ (its help
+    line says why, and the set-up refuses it)."""
+    return [
+        (name if fit(spec, component, backend).reason is None else f"{name} ✗", name)
+        for name, spec in tuners.items()
+    ]
+
+
+def tuner_help(spec: TunerSpec, component: Component, backend: str) -> str:
+    """The tuner's summary, and why it cannot run for the component or how it runs there."""
+    can = fit(spec, component, backend)
+    if can.reason is not None:
+        return f"{spec.summary}. ✗ It cannot run for {component.name}: {can.reason}."
+    return spec.summary + (f"; {can.note}" if can.note else "")
 
 
 def component_config(config: TuningConfig, component: str, params: str | None) -> TuningConfig:
@@ -204,6 +225,7 @@ kept: you are told).
         self.model_problem: str | None = None
         self.config_path = config_path
         self.tuners = available_tuners()
+        self.tuner_choices: list[tuple[str, str]] = []  # as the tuner list shows them
         self.folds = session.folds
         self.groups = len({d.group for d in self.campaign if d.role == "train"})
 
@@ -228,14 +250,15 @@ kept: you are told).
                     box.border_title = "Tuner"
                     with Grid(classes="options-grid"):
                         yield Label("tuner", classes="form-label")
+                        self.tuner_choices = tuner_choices(self.tuners, config.spec, config.backend)
                         yield Select(
-                            [(name, name) for name in self.tuners],
+                            self.tuner_choices,
                             value=config.tuner,
                             allow_blank=False,
                             compact=True,
                             id="tuner",
                         )
-                        summary = self.tuners[config.tuner].summary
+                        summary = tuner_help(self.tuners[config.tuner], config.spec, config.backend)
                         yield Static(summary, id="tuner-help", classes="option-help")
                         yield Label("backend", classes="form-label")
                         yield Select(
@@ -344,9 +367,16 @@ kept: you are told).
         except LattuneError as exc:
             problems.append(str(exc))
         backend = str(self.query_one("#backend", Select).value)
-        backends = get_component(model.component()).backends
-        if backend not in backends:
-            problems.append(f"backend {backend!r} is not available; choose {sorted(backends)}")
+        component = get_component(model.component())
+        if backend not in component.backends:
+            problems.append(
+                f"backend {backend!r} is not available; choose {sorted(component.backends)}"
+            )
+        else:
+            tuner = str(self.query_one("#tuner", Select).value)
+            refused = fit(self.tuners[tuner], component, backend).reason
+            if refused is not None:
+                problems.append(f"tuner {tuner} cannot run for {component.name}: {refused}")
         if problems or base is None:
             return None, problems
         try:
@@ -400,9 +430,30 @@ kept: you are told).
     @on(Input.Changed, "#max-iter")
     @on(Input.Changed, "#compute")
     @on(Input.Changed, "#folds")
-    @on(Select.Changed, "#backend")
     def _changed(self) -> None:
         self._show_status()
+
+    @on(Select.Changed, "#backend")
+    def _backend_changed(self) -> None:
+        self._show_tuners()
+        self._show_status()
+
+    def _show_tuners(self) -> None:
+        """Mark the tuners that cannot run for the chosen component and backend."""
+        component = get_component(self.query_one(ModelForm).component())
+        backend = str(self.query_one("#backend", Select).value)
+        if backend not in component.backends:
+            return  # the status line says so
+        chosen = self.query_one("#tuner", Select)
+        tuner = str(chosen.value)
+        choices = tuner_choices(self.tuners, component, backend)
+        if choices != self.tuner_choices:
+            self.tuner_choices = choices
+            with chosen.prevent(Select.Changed):
+                chosen.set_options(choices)
+                chosen.value = tuner
+        help_text = tuner_help(self.tuners[tuner], component, backend)
+        self.query_one("#tuner-help", Static).update(help_text)
 
     @on(ModelForm.Changed)
     async def _model_changed(self, event: ModelForm.Changed) -> None:
@@ -433,6 +484,7 @@ kept: you are told).
         backend = self.query_one("#backend", Select)
         backend.set_options([(b, b) for b in sorted(get_component(component).backends)])
         backend.value = base.backend
+        self._show_tuners()
         await self._show_settings(base)
 
     async def _show_settings(self, config: TuningConfig) -> None:
@@ -454,7 +506,7 @@ kept: you are told).
         if not switcher.query_children(f"#tuner-{name}"):
             await switcher.mount(self._tuner_form(name))
         switcher.current = f"tuner-{name}"
-        self.query_one("#tuner-help", Static).update(self.tuners[name].summary)
+        self._show_tuners()
         self._show_status()
 
     def action_run(self) -> None:
@@ -561,4 +613,5 @@ kept: you are told).
             backend.value = config.backend
         else:
             self.notify(f"backend {config.backend!r} is not available here", severity="warning")
+        self._show_tuners()
         self._show_status()

@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from ..tuning import Status, TuningSession, register_tuner
+from ..tuning import Needs, Status, TunerSpec, TuningSession
 from .de import _FAILED_COST, polish, search_budget
 
 
@@ -83,7 +83,6 @@ class CmaesOptions:
             raise ValueError("tolx and tolfunrel must not be negative")
 
 
-@register_tuner("cmaes", "CMA-ES with IPOP restarts (cma), global, lm polish", CmaesOptions)
 def run(session: TuningSession, opts: CmaesOptions) -> tuple[Status, str, dict[str, Any]]:
     session.budget = opts.max_evaluations  # the progress of every report, the polish's too
     with session.capped(opts.max_evaluations):
@@ -138,3 +137,13 @@ def _search(session: TuningSession, opts: CmaesOptions) -> tuple[Status, str, di
         search += ", then the budget of closed-loop runs was spent"
     tail, extra = polish(session, opts.polish, opts.polish_max_nfev, opts.max_evaluations)
     return status, search + tail, {"restarts_done": converged, "ended_by": ends, **extra}
+
+
+# gradients: the polish's
+TUNER = TunerSpec(
+    "cmaes",
+    "CMA-ES with IPOP restarts (cma), global, lm polish",
+    CmaesOptions,
+    run,
+    Needs(gradients=True),
+)

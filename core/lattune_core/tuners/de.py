@@ -27,7 +27,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ..tuning import Status, TuningSession, register_tuner
+from ..tuning import Needs, Status, TunerSpec, TuningSession
 from .lm import LevenbergMarquardtOptions, least_squares_from
 
 # a failed closed-loop run is the worst of costs, but finite so that the population statistics stay
@@ -111,9 +111,6 @@ def polish(
     )
 
 
-@register_tuner(
-    "de", "differential evolution (SciPy), global, lm polish", DifferentialEvolutionOptions
-)
 def run(
     session: TuningSession, opts: DifferentialEvolutionOptions
 ) -> tuple[Status, str, dict[str, Any]]:
@@ -171,3 +168,13 @@ def _evolve(
     found = f"differential evolution: {res.message} after {res.nit} generations"
     tail, extra = polish(session, opts.polish, opts.polish_max_nfev, opts.max_evaluations)
     return status, found + tail, {"generations": int(res.nit), **extra}
+
+
+# gradients: the polish's
+TUNER = TunerSpec(
+    "de",
+    "differential evolution (SciPy), global, lm polish",
+    DifferentialEvolutionOptions,
+    run,
+    Needs(gradients=True),
+)

@@ -36,7 +36,7 @@ from typing import Any, Literal
 import numpy as np
 
 from ..evaluate.finite_differences import STEP
-from ..tuning import Status, TuningSession, register_tuner
+from ..tuning import Needs, Status, TunerSpec, TuningSession
 
 
 @dataclass(frozen=True)
@@ -92,7 +92,6 @@ _BB_MEMORY = 10  # iterations the non-monotone line search and its ε rule look 
 _BB_RANGE = (1e-10, 1e3)  # Barzilai–Borwein steps are kept inside this range
 
 
-@register_tuner("gd", "gradient descent (paper), line search or fixed rate", GradientDescentOptions)
 def run(session: TuningSession, opts: GradientDescentOptions) -> tuple[Status, str, dict[str, Any]]:
     if opts.step_rule == "bb":
         return _run_barzilai_borwein(session, opts)
@@ -180,3 +179,12 @@ def _run_barzilai_borwein(
                     {},
                 )
     return Status.ITERATION_LIMIT, f"stopped after K = {opts.max_iter} iterations", {}
+
+
+TUNER = TunerSpec(
+    "gd",
+    "gradient descent (paper), line search or fixed rate",
+    GradientDescentOptions,
+    run,
+    Needs(gradients=True),
+)

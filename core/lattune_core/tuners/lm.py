@@ -36,7 +36,7 @@ import numpy as np
 from ..errors import ConfigError
 from ..evaluate.evaluator import RESIDUALS
 from ..evaluate.finite_differences import STEP
-from ..tuning import BudgetSpent, Status, TuningSession, register_tuner
+from ..tuning import BudgetSpent, Needs, Status, TunerSpec, TuningSession
 
 
 @dataclass(frozen=True)
@@ -84,10 +84,6 @@ class LevenbergMarquardtOptions:
             raise ValueError("ftol, xtol, gtol and fd_step must be positive")
 
 
-@register_tuner(
-    "lm", "Levenberg–Marquardt on the residuals (SciPy least_squares), exact Jacobian",
-    LevenbergMarquardtOptions,
-)  # fmt: skip
 def run(
     session: TuningSession, opts: LevenbergMarquardtOptions
 ) -> tuple[Status, str, dict[str, Any]]:
@@ -208,3 +204,12 @@ class _SquaredProblem:
     def jacobian(self, q: np.ndarray) -> np.ndarray:
         self._at(q)
         return self.j_hat
+
+
+TUNER = TunerSpec(
+    "lm",
+    "Levenberg–Marquardt on the residuals (SciPy least_squares), exact Jacobian",
+    LevenbergMarquardtOptions,
+    run,
+    Needs(gradients=True),
+)

@@ -18,7 +18,7 @@ import numpy as np
 
 from ..evaluate.finite_differences import STEP
 from ..explain.identifiability import gauss_newton_covariance, informative_rows, residual_series
-from ..tuning import Status, TuningSession, register_tuner
+from ..tuning import Needs, Status, TunerSpec, TuningSession
 
 
 @dataclass(frozen=True)
@@ -80,7 +80,6 @@ def covariance_report(
     }
 
 
-@register_tuner("ml", "maximum likelihood (paper): maximise −ln J, BFGS", MaximumLikelihoodOptions)
 def run(
     session: TuningSession, opts: MaximumLikelihoodOptions
 ) -> tuple[Status, str, dict[str, Any]]:
@@ -116,3 +115,12 @@ def run(
     # BFGS: 0 converged, 1 maxiter, 2 precision loss (no descent found), 3 NaN
     status = {0: Status.DONE, 1: Status.ITERATION_LIMIT}.get(res.status, Status.FAILED)
     return status, f"BFGS: {res.message}", extra
+
+
+TUNER = TunerSpec(
+    "ml",
+    "maximum likelihood (paper): maximise −ln J, BFGS",
+    MaximumLikelihoodOptions,
+    run,
+    Needs(gradients=True),
+)

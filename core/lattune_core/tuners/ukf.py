@@ -4,7 +4,8 @@ The filter's state is [x, p̃]: x the component's vehicle state (the paper plann
 [d, θ, κ, κ̇]), the weights constant in the process model, the state moved by one
 closed-loop step with them, measured by C y_d = [d, θ, κ, 0]. What x is, which of it is
 measured and how it steps behind a plant is the component's step model (the contract's
-``step_model``); a component without one is refused. Process noise Q_e = blkdiag(Q_J, μ_e I),
+``step_model``); a component without one is refused before the run, by the tuner's needs
+(``Needs(one_step=True)``). Process noise Q_e = blkdiag(Q_J, μ_e I),
 measurement noise R_e, initial covariance P₀. The weight estimate is evaluated
 by full closed-loop runs at ``checkpoints`` points of each pass; the best is kept.
 Between two checkpoints the filter runs where the drive lives (:func:`filter_samples`
@@ -32,7 +33,7 @@ from ..errors import ConfigError
 from ..evaluate.evaluator import StopCheck
 from ..problem import FreeWeights
 from ..sim import Simulation, Stopped
-from ..tuning import Status, TuningSession, register_tuner
+from ..tuning import Needs, Status, TunerSpec, TuningSession
 
 if TYPE_CHECKING:
     from filterpy.kalman import MerweScaledSigmaPoints
@@ -168,18 +169,9 @@ def filter_samples(
     return dataclasses.replace(state, x=ukf.x, P=ukf.P, sigma_failures=failures, commands=commands)
 
 
-@register_tuner(
-    "ukf", "unscented Kalman filter on [x, p̃] (paper), FilterPy", UnscentedKalmanOptions
-)
 def run(session: TuningSession, opts: UnscentedKalmanOptions) -> tuple[Status, str, dict[str, Any]]:
     problem = session.problem
-    spec = problem.simulation.spec
-    model = spec.stepper()
-    if model is None or not spec.capabilities(problem.backend).one_step:
-        raise ConfigError(
-            f"the ukf filters a component's state sample by sample, by its one-step function;"
-            f" {spec.name} ({problem.backend}) has none: use gd, lm, ml, de or cmaes"
-        )
+    model = problem.simulation.spec.stepper()  # there: its needs are checked before the run
     if problem.plant.tuned:
         raise ConfigError(
             "the ukf filters the weights behind a given plant: each sigma point's own dead"
@@ -235,3 +227,12 @@ def run(session: TuningSession, opts: UnscentedKalmanOptions) -> tuple[Status, s
             "final_covariance_p_tilde": state.P[nx:, nx:].tolist(),
         },
     )
+
+
+TUNER = TunerSpec(
+    "ukf",
+    "unscented Kalman filter on [x, p̃] (paper), FilterPy",
+    UnscentedKalmanOptions,
+    run,
+    Needs(one_step=True),
+)
