@@ -333,6 +333,25 @@ def test_serial_threaded_and_dask_give_identical_costs_and_gradients(
         np.testing.assert_array_equal(j1, j2)
 
 
+def test_finite_differences_go_to_the_workers_and_give_the_serial_numbers(
+    local_cluster, planted
+) -> None:
+    """A backend without sensitivities (the CasADi reference): a Jacobian's 2P points and
+    its centre go to the workers as one population, the Jacobian formed here bit for bit
+    as the serial evaluator forms it."""
+    drive = first_samples(planted, 40)  # eleven reference runs: a short stretch
+    theta = P0 * np.array([1.5, 0.7, 1.2, 1.0, 1.0])
+    serial = SerialEvaluator()
+    serial.prepare([drive], SETTINGS, "casadi")
+    (here,) = serial.evaluate(theta, want=JACOBIAN)
+    with _dask(local_cluster) as evaluator:
+        evaluator.prepare([drive], SETTINGS, "casadi")
+        (there,) = evaluator.evaluate(theta, want=JACOBIAN)
+    assert there.numerical and there.closed_loops == here.closed_loops == 1 + 2 * len(theta)
+    np.testing.assert_array_equal(there.jacobian, here.jacobian)
+    np.testing.assert_array_equal(there.residuals, here.residuals)
+
+
 def test_a_schedule_and_a_delay_plant_evaluate_alike_on_the_cluster(
     local_cluster, campaign
 ) -> None:
@@ -479,7 +498,7 @@ def test_tuned_on_a_local_cluster_equals_the_serial_result(
 ) -> None:
     """Each tuner's result on the cluster, bit for bit the serial one, and worked out
     there: no drive's closed loop runs here, nor (the UKF) a stretch of its samples."""
-    from lattune_core.evaluate.evaluator import evaluator as evaluate
+    from lattune_core.evaluate import evaluator as evaluate
 
     def here(*_args, **_kwargs):
         raise AssertionError("a stretch of samples was filtered on this machine")
