@@ -124,7 +124,9 @@ def test_every_other_tuner_lowers_the_cost(drive, method: str) -> None:
 
 def test_what_autowares_mpc_refuses(drive) -> None:
     with pytest.raises(
-        ConfigError, match=r"ukf filters a component's state .* autoware_mpc \(fast\) has none"
+        ConfigError,
+        match=r"ukf cannot tune autoware_mpc \(fast\): it needs a one-step function and a step "
+        r"model, which autoware_mpc \(fast\) has not; use cmaes, de, gd, lm, ml$",
     ):
         tune(TuningProblem(drive, component="autoware_mpc"), method="ukf")
     with pytest.raises(ConfigError, match="cannot be scheduled over speed"):

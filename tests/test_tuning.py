@@ -93,9 +93,11 @@ def test_barzilai_borwein_steps_cross_the_plateau_where_the_line_search_stops(te
 
 def test_reference_backend_gradient_step_lowers_the_cost(planted) -> None:
     """The paper's path end to end: CasADi planner, numerical gradient, one GD step (on the
-    shorter of the sample drives: twelve runs of the reference planner)."""
+    shorter of the sample drives: twelve runs of the reference planner; the explanation's
+    75 more, from finite differences too, are test_finite_differences' subject)."""
     problem = TuningProblem(planted, backend="casadi", held=())
-    result = tune(problem, "gd", {"max_iter": 1, "gradient": "central", "step_rule": "fixed"})
+    options = {"max_iter": 1, "gradient": "central", "step_rule": "fixed"}
+    result = tune(problem, "gd", options, explain=False)
     assert result.cost_final < result.cost_initial
     assert result.evaluations == 1 + 10 + 1  # start, central differences of 5 weights, step
 
