@@ -329,11 +329,6 @@ class TuningSession:
         self.check_stop()
         return self.evaluator.run_on(drive, task, *args, should_stop=self.stop.is_set)
 
-    @property
-    def numerical(self) -> bool:
-        """Whether the backend's sensitivities come from finite differences."""
-        return not self.evaluator.has_sensitivities
-
     def exact_gradients(self, method: str) -> bool:
         """Whether gradients asked for with ``method`` come from exact sensitivities."""
         return _gradient_method(method) == "exact" and self.evaluator.has_sensitivities
