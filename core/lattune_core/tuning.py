@@ -440,7 +440,6 @@ class BudgetSpent(Exception):
         super().__init__(
             f"the budget of {limit} closed-loop runs is spent (the next evaluation takes {runs})"
         )
-        self.limit = limit
 
 
 # a tuner returns why it ended, a message in words, and extra details for the result
