@@ -8,7 +8,9 @@ weight log-uniform inside its bounds (:meth:`TuningProblem.free_from_unit`), and
 hands each generation to the evaluator as one batch. One iteration is one
 generation, its best member the current weights. It ends when the budget of
 closed-loop runs would be exceeded by one more generation or after ``restarts``
-restarts; then ``lm`` with exact gradients polishes the best point.
+restarts; then ``lm`` polishes the best point (exact gradients where the backend has
+them, else finite differences). No evaluation may pass ``max_evaluations``, the
+polish's finite differences included.
 
 A run ends by a convergence rule once its population has collapsed: ``tolx`` when
 every weight's search spread (σ·√Cᵢᵢ in the unit cube) is below it, ``tolfunrel``
@@ -26,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from ..tuning import Status, TuningSession, register_tuner
+from ..tuning import Needs, Status, TunerSpec, TuningSession
 from .de import _FAILED_COST, polish, search_budget
 
 
@@ -64,7 +66,7 @@ class CmaesOptions:
     )
     seed: int = field(default=0, metadata={"help": "random seed: the same seed, the same search"})
     polish: bool = field(
-        default=True, metadata={"help": "polish the best point with lm (exact gradients)"}
+        default=True, metadata={"help": "polish the best point with lm (exact or numerical)"}
     )
     polish_max_nfev: int = field(
         default=50, metadata={"help": "the polish's budget of residual evaluations"}
@@ -81,8 +83,13 @@ class CmaesOptions:
             raise ValueError("tolx and tolfunrel must not be negative")
 
 
-@register_tuner("cmaes", "CMA-ES with IPOP restarts (cma), global, lm polish", CmaesOptions)
 def run(session: TuningSession, opts: CmaesOptions) -> tuple[Status, str, dict[str, Any]]:
+    session.budget = opts.max_evaluations  # the progress of every report, the polish's too
+    with session.capped(opts.max_evaluations):
+        return _search(session, opts)
+
+
+def _search(session: TuningSession, opts: CmaesOptions) -> tuple[Status, str, dict[str, Any]]:
     import cma  # on first use: the registry lists every tuner without loading its library
 
     problem = session.problem
@@ -93,7 +100,6 @@ def run(session: TuningSession, opts: CmaesOptions) -> tuple[Status, str, dict[s
     popsize = opts.popsize or 4 + int(3 * np.log(k))
     ends: list[str] = []
     budget_hit = False
-    session.budget = opts.max_evaluations  # the progress of every report, the polish's too
     budget = search_budget(opts.max_evaluations, opts.polish, opts.polish_max_nfev, per_set)
     for restart in range(opts.restarts + 1):
         es = cma.CMAEvolutionStrategy(
@@ -131,3 +137,13 @@ def run(session: TuningSession, opts: CmaesOptions) -> tuple[Status, str, dict[s
         search += ", then the budget of closed-loop runs was spent"
     tail, extra = polish(session, opts.polish, opts.polish_max_nfev, opts.max_evaluations)
     return status, search + tail, {"restarts_done": converged, "ended_by": ends, **extra}
+
+
+# gradients: the polish's
+TUNER = TunerSpec(
+    "cmaes",
+    "CMA-ES with IPOP restarts (cma), global, lm polish",
+    CmaesOptions,
+    run,
+    Needs(gradients=True),
+)

@@ -23,8 +23,9 @@ plateau for J = 34.63, after 117 to 260 iterations depending on rounding-level
 differences in the start. Being non-monotone, its ε rule compares the best cost
 with the best of ten iterations before.
 
-``gradient`` = "exact" differentiates the closed loop (fast backend; the casadi
-backend falls back to "central", the paper's central differences of step ``fd_step``).
+``gradient`` = "exact" differentiates the closed loop where the backend can (fast
+backend), else takes central differences of whole runs (:mod:`~lattune_core.evaluate.
+finite_differences`, relative step ``fd_step``), as "central" always does.
 """
 
 from __future__ import annotations
@@ -34,7 +35,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ..tuning import Status, TuningSession, register_tuner
+from ..evaluate.finite_differences import STEP
+from ..tuning import Needs, Status, TunerSpec, TuningSession
 
 
 @dataclass(frozen=True)
@@ -60,7 +62,9 @@ class GradientDescentOptions:
         default="exact",
         metadata={"help": "exact: through the closed loop (fast backend); central: differences"},
     )
-    fd_step: float = field(default=1e-4, metadata={"help": "step in p̃ of the central differences"})
+    fd_step: float = field(
+        default=STEP, metadata={"help": "relative step (in log p) of the finite differences"}
+    )
 
     def __post_init__(self) -> None:
         if self.max_iter < 1:
@@ -88,7 +92,6 @@ _BB_MEMORY = 10  # iterations the non-monotone line search and its ε rule look 
 _BB_RANGE = (1e-10, 1e3)  # Barzilai–Borwein steps are kept inside this range
 
 
-@register_tuner("gd", "gradient descent (paper), line search or fixed rate", GradientDescentOptions)
 def run(session: TuningSession, opts: GradientDescentOptions) -> tuple[Status, str, dict[str, Any]]:
     if opts.step_rule == "bb":
         return _run_barzilai_borwein(session, opts)
@@ -176,3 +179,12 @@ def _run_barzilai_borwein(
                     {},
                 )
     return Status.ITERATION_LIMIT, f"stopped after K = {opts.max_iter} iterations", {}
+
+
+TUNER = TunerSpec(
+    "gd",
+    "gradient descent (paper), line search or fixed rate",
+    GradientDescentOptions,
+    run,
+    Needs(gradients=True),
+)
