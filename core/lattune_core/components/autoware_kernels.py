@@ -240,8 +240,10 @@ def _step_t(ad, bd, wd, w, out):
 
 
 @nb.njit(cache=True)
-def riccati(z0, dt, vx, kk, wv, cfg, ur, ad_all, bd_all, wd_all, gains, quz_all, quu_all, work):
+def riccati(z0, dt, vx, kk, sk, wv, cfg, ur, ad_all, bd_all, wd_all, gains, quz_all, quu_all, work):
     """u_0 of the unconstrained MPC from z0 = [x0_delayed, prev, pprev], and log det H.
+
+    ``kk`` is the horizon's curvature (the model), ``sk`` its smooth_k (the feed-forward).
 
     Keeps each stage's model (``ad_all`` …), gains and pivots for :func:`weight_sensitivity`.
     ``work`` is scratch space (at least 6×6 + 6×5 + 5×5 + 6 + 5 + 5 floats).
@@ -249,7 +251,7 @@ def riccati(z0, dt, vx, kk, wv, cfg, ur, ad_all, bd_all, wd_all, gains, quz_all,
     n = vx.shape[0]
     wheelbase, steer_lim, tau = cfg[C_WHEELBASE], cfg[C_STEER_LIM], cfg[C_STEER_TAU]
     cp, thresh = cfg[C_PERIOD], cfg[C_LOW_THRESH]
-    _feed_forward(n, kk, wheelbase, cfg[C_ZERO_FF], ur)
+    _feed_forward(n, sk, wheelbase, cfg[C_ZERO_FF], ur)
     mm = work[:36].reshape(6, 6)
     pt = work[36:66].reshape(5, 6)
     pm = work[66:91].reshape(5, 5)
@@ -414,7 +416,24 @@ def kernel_inputs(
 
 @nb.njit(cache=True, nogil=True)  # threads run drives at once
 def _closed_loop(
-    dt, vx, kk, dv, dk, th_now, v_mid, th_mid, cfg, start, wv, nd, params, grid, tangent
+    dt,
+    vx,
+    kk,
+    sk,
+    dv,
+    dk,
+    th_now,
+    lat_c,
+    lat_e,
+    v_mid,
+    th_mid,
+    cfg,
+    start,
+    wv,
+    nd,
+    params,
+    grid,
+    tangent,
 ):
     """The loop of reference_run; with ``params`` non-empty also d(grid)/dw into ``tangent``."""
     m_ticks = dt.shape[0]
@@ -469,9 +488,10 @@ def _closed_loop(
     for tick in range(m_ticks):
         # x0 = [lat_err, yaw_err, steer]; delay compensation through the command buffer
         for c in range(width):
-            z[0, c] = state[0, c]
+            z[0, c] = lat_c[tick] * state[0, c]
             z[1, c] = state[1, c]
             z[2, c] = state[2, c]
+        z[0, 0] += lat_e[tick]
         z[1, 0] -= th_now[tick]
         for i in range(nd):
             _discrete(
@@ -504,6 +524,7 @@ def _closed_loop(
             dt[tick],
             vx[tick],
             kk[tick],
+            sk[tick],
             wv,
             cfg,
             ur,
@@ -647,9 +668,12 @@ def _run(inputs: KernelInputs, weights: Mapping[str, float], params: np.ndarray)
         ref.dt,
         ref.vx,
         ref.k,
+        ref.smooth_k,
         ref.delay_v,
         ref.delay_k,
         ref.heading_now,
+        ref.lat_c,
+        ref.lat_e,
         ref.v_mid,
         ref.heading_mid,
         inputs.cfg,

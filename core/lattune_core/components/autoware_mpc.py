@@ -42,20 +42,26 @@ Faithful to ``mpc.cpp`` (function names in brackets):
 
 Different from Autoware (re-simulation along a lattune :class:`~lattune_core.drive.DriveLog`):
 
-- the reference is the drive's :class:`~lattune_core.reference.ReferencePath`, timed by the
-  recorded motion: the point the car reached at time τ has relative time τ − t and the
-  recorded speed there (Autoware times its trajectory by the planned speed after
-  ``applyVelocityDynamicsFilter``); past the end of the recording it goes on at the last
-  speed. Its curvature κ_r(s) is used for both ``k`` and ``smooth_k``: there is no
-  resampling of x/y, path smoothing or three-point curvature (``calcTrajectoryCurvature``);
+- the reference trajectory is the node's (``reference = "autoware"``, the default;
+  :mod:`.autoware_trajectory`): the drive's :class:`~lattune_core.reference.ReferencePath`
+  as the trajectory the node receives, re-prepared at every step as
+  ``setReferenceTrajectory`` and ``applyVelocityDynamicsFilter`` do (resampled every
+  ``traj_resample_dist`` from the ego, the optional moving-average path filter, yaw from
+  x, y, the three-point curvatures ``k`` and ``smooth_k``, the planned speed filtered from
+  the ego's, the 0.1 m/s floor of the time, vx = 0 at the last point), with the speed
+  the car had at each point standing in for the planned speed (a drive does not record
+  the trajectory's). ``reference = "recorded"`` is the earlier port's, a named option: the
+  path's own κ_r(s) for both curvatures, timed by the recorded motion, going on at the
+  last speed and straight past the path's end;
 - the steering-offset remover and the stop-state logic are off; the controller starts
   engaged at the first sample: the delay buffer, prev/pprev and the filter hold the
   initial steering (Autoware starts the buffer at zeros and the filter at rest);
 - everything is double precision (the node rounds the command to float32);
 - ``use_steer_prediction`` is not modelled (false in the defaults): the measured steering
   is the plant's;
-- forward driving only (mpc.cpp's sign_vx is +1), and getData's "path is too short" never
-  fires, the reference going on past the recording's end.
+- forward driving only (mpc.cpp's sign_vx is +1); a car that reaches its path's end is
+  refused with the Autoware reference (the node would have no trajectory ahead), the
+  recorded one goes on straight.
 
 The plant (:class:`DelayLagPlant`): steering with a dead time and a first-order lag
 (optionally rate-limited) driving a kinematic bicycle at the rear axle,
@@ -73,7 +79,7 @@ import io
 import math
 import threading
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -81,6 +87,7 @@ import numpy as np
 from ..drive import DriveLog
 from ..errors import ConfigError
 from .autoware_params import LateralControllerSettings
+from .autoware_trajectory import TrajectoryFilteringParam, prepare_steps, raw_trajectory
 
 CTRL_PERIOD = 0.03  # s, the trajectory follower's ctrl_period in autoware_launch
 WHEELBASE = 2.79  # m, Autoware's sample vehicle
@@ -180,6 +187,16 @@ def weight_vector(weights: Mapping[str, float]) -> np.ndarray:
     return np.array([float(weights[name]) for name in PARAMETER_NAMES])
 
 
+# How the re-simulation makes the trajectory the MPC reads at each step:
+# "autoware": as the node does (autoware_trajectory: resampled by distance, yaw and the
+#   three-point curvatures from x, y, the optional path filter, timed by the planned speed
+#   after the velocity filter), the planned speed being the speed the car had at each point;
+# "recorded": the drive's own path κ_r(s) for k and smooth_k, timed by the recorded motion
+#   (the car's own speed over the horizon, no resampling): a reference without the node's
+#   preparation, the one the paper planner's re-simulation reads.
+REFERENCES = ("autoware", "recorded")
+
+
 @dataclass(frozen=True)
 class MpcSettings:
     """The controller's fixed settings: the parameter file's plus the vehicle's and the period."""
@@ -206,12 +223,16 @@ class MpcSettings:
     wheelbase: float = WHEELBASE
     steer_lim: float = MAX_STEER
     ctrl_period: float = CTRL_PERIOD
+    trajectory: TrajectoryFilteringParam = field(default_factory=TrajectoryFilteringParam)
+    reference: str = "autoware"
 
     def __post_init__(self) -> None:
         if self.qp_solver_type not in ("unconstraint_fast", "osqp"):
             raise ConfigError(
                 f"qp_solver_type {self.qp_solver_type!r}: choose unconstraint_fast or osqp"
             )
+        if self.reference not in REFERENCES:
+            raise ConfigError(f"reference {self.reference!r}: choose {' or '.join(REFERENCES)}")
         if self.horizon < 3:
             raise ConfigError(f"mpc_prediction_horizon {self.horizon}: at least 3")
 
@@ -223,8 +244,13 @@ class MpcSettings:
         wheelbase: float = WHEELBASE,
         steer_lim: float = MAX_STEER,
         ctrl_period: float = CTRL_PERIOD,
+        reference: str = "autoware",
     ) -> MpcSettings:
-        """The settings the node builds from its parameter file (MpcLateralController's ctor)."""
+        """The settings the node builds from its parameter file (MpcLateralController's ctor).
+
+        ``reference``: :data:`REFERENCES` (not a key of the file: how the re-simulation
+        makes the node's trajectory).
+        """
         if params.vehicle_model_type != "kinematics":
             raise ConfigError(
                 f"vehicle_model_type {params.vehicle_model_type!r}: lattune re-simulates "
@@ -256,6 +282,16 @@ class MpcSettings:
             wheelbase=wheelbase,
             steer_lim=steer_lim,
             ctrl_period=ctrl_period,
+            trajectory=TrajectoryFilteringParam(
+                traj_resample_dist=params.traj_resample_dist,
+                enable_path_smoothing=params.enable_path_smoothing,
+                path_filter_moving_ave_num=params.path_filter_moving_ave_num,
+                curvature_smoothing_num_traj=params.curvature_smoothing_num_traj,
+                curvature_smoothing_num_ref_steer=params.curvature_smoothing_num_ref_steer,
+                acceleration_limit=params.mpc_acceleration_limit,
+                velocity_time_constant=params.mpc_velocity_time_constant,
+            ),
+            reference=reference,
         )
 
     @property
@@ -315,23 +351,33 @@ def control_times(drive: DriveLog, ctrl_period: float) -> np.ndarray:
 class PreparedReference:
     """What every control step reads from the trajectory; weight-independent, one row a step.
 
-    ``ticks`` has one more entry than the rows: the plant's state after the last step.
+    ``ticks`` has one more entry than the rows: the plant's state after the last step. The
+    MPC's lateral error is ``lat_c · d + lat_e`` (d the plant's offset from the drive's
+    path), its heading error θ − ``heading_now``.
     """
 
     ticks: np.ndarray  # (M,) control times
     dt: np.ndarray  # (M-1,) prediction_dt of getPredictionDeltaTime
     vx: np.ndarray  # (M-1, N) reference speed of each horizon step
-    k: np.ndarray  # (M-1, N) curvature of each step (also the feed-forward's smooth_k)
+    k: np.ndarray  # (M-1, N) curvature of each step
+    smooth_k: np.ndarray  # (M-1, N) the feed-forward's curvature
     delay_v: np.ndarray  # (M-1, delay_steps) speed at each buffered command
     delay_k: np.ndarray  # (M-1, delay_steps) curvature there
-    heading_now: np.ndarray  # (M-1,) θ_r where the car is (for yaw_err)
+    heading_now: np.ndarray  # (M-1,) the nearest pose's yaw (for yaw_err)
+    lat_c: np.ndarray  # (M-1,)
+    lat_e: np.ndarray  # (M-1,)
     v_now: np.ndarray  # (M-1,) the car's speed
     v_mid: np.ndarray  # (M-1,) speed half-way through the period (the plant's step)
     heading_mid: np.ndarray  # (M-1,) θ_r there
 
     def step(self, j: int) -> StepReference:
         return StepReference(
-            float(self.dt[j]), self.vx[j], self.k[j], self.k[j], self.delay_v[j], self.delay_k[j]
+            float(self.dt[j]),
+            self.vx[j],
+            self.k[j],
+            self.smooth_k[j],
+            self.delay_v[j],
+            self.delay_k[j],
         )
 
 
@@ -347,35 +393,109 @@ class StepReference:
     delay_k: np.ndarray
 
 
+def planned_speed(drive: DriveLog, s_query: np.ndarray) -> np.ndarray:
+    """The speed the car had when it first reached each arc length (the planned speed's
+    stand-in: a drive does not record the trajectory's); the first and last speeds outside."""
+    s, v = drive.s, drive.v
+    i = np.searchsorted(s, s_query, side="left")
+    inside = (i > 0) & (i < len(s))
+    j = np.clip(i, 1, len(s) - 1)
+    span = s[j] - s[j - 1]
+    ratio = np.divide(s_query - s[j - 1], span, out=np.ones_like(s_query), where=span > 0)
+    between = v[j - 1] + (v[j] - v[j - 1]) * ratio
+    return np.where(inside, between, np.where(i == 0, v[0], v[-1]))
+
+
 def prepare_reference(drive: DriveLog, settings: MpcSettings) -> PreparedReference:
-    """Resample the trajectory for every control step as calculateMPC does.
+    """Each control step's trajectory, as ``settings.reference`` says (:data:`REFERENCES`).
 
     The reference path of a step is the one in effect at the latest sample at or before it.
     """
-    cp, n = settings.ctrl_period, settings.horizon
+    cp = settings.ctrl_period
     ticks = control_times(drive, cp)
     now = ticks[:-1]
     s_now, v_now = _motion(drive, now)
+    s_mid, v_mid = _motion(drive, now + 0.5 * cp)
+    samples = np.clip(np.searchsorted(drive.t, now, side="right") - 1, 0, drive.n_samples - 1)
+    paths = np.asarray(drive.reference_index)[samples]
+    heading_mid = np.empty_like(s_mid)
+    for index in np.unique(paths):
+        rows = paths == index
+        heading_mid[rows] = drive.references[int(index)].sample(s_mid[rows])[0]
+    if settings.reference == "recorded":
+        parts = _recorded(drive, settings, now, s_now, paths)
+    else:
+        parts = _autoware(drive, settings, s_now, v_now, paths)
+    return PreparedReference(ticks, *parts, v_now, v_mid, heading_mid)
+
+
+def _autoware(
+    drive: DriveLog, settings: MpcSettings, s_now: np.ndarray, v_now: np.ndarray, paths: np.ndarray
+) -> tuple[np.ndarray, ...]:
+    """The node's preparation (:mod:`.autoware_trajectory`), per path in effect."""
+    m, n, nd = len(s_now), settings.horizon, settings.delay_steps
+    parts = [np.empty(m), *(np.empty((m, n)) for _ in range(3))]
+    parts += [np.empty((m, nd)), np.empty((m, nd)), np.empty(m), np.empty(m), np.empty(m)]
+    for index in np.unique(paths):
+        rows = paths == index
+        path = drive.references[int(index)]
+        raw = raw_trajectory(path.s, path.theta, planned_speed(drive, path.s))
+        try:
+            steps = prepare_steps(
+                raw,
+                path.s,
+                path.theta,
+                s_now[rows],
+                v_now[rows],
+                settings.trajectory,
+                horizon=n,
+                prediction_dt=settings.prediction_dt,
+                input_delay=settings.input_delay,
+                min_prediction_length=settings.min_prediction_length,
+                ctrl_period=settings.ctrl_period,
+                delay_steps=nd,
+            )
+        except ValueError as error:
+            raise ConfigError(
+                f"Autoware's reference along the drive's path {int(index)}: {error} (the car "
+                "has reached the path's end; reference = 'recorded' goes on straight)"
+            ) from None
+        fields = (
+            steps.dt,
+            steps.vx,
+            steps.k,
+            steps.smooth_k,
+            steps.delay_v,
+            steps.delay_k,
+            steps.heading,
+            steps.lat_c,
+            steps.lat_e,
+        )
+        for out, value in zip(parts, fields, strict=True):
+            out[rows] = value
+    return tuple(parts)
+
+
+def _recorded(
+    drive: DriveLog, settings: MpcSettings, now: np.ndarray, s_now: np.ndarray, paths: np.ndarray
+) -> tuple[np.ndarray, ...]:
+    """The drive's own path κ_r(s), timed by the recorded motion (``reference = "recorded"``)."""
+    cp, n = settings.ctrl_period, settings.horizon
     start = now + settings.input_delay
     target = _target_times(drive, s_now, settings.min_prediction_length)
     dt = np.maximum((target - start) / (n - 1), settings.prediction_dt)
     s_h, vx = _motion(drive, start[:, None] + dt[:, None] * np.arange(n))
     s_d, delay_v = _motion(drive, now[:, None] + cp * np.arange(settings.delay_steps))
-    s_mid, v_mid = _motion(drive, now + 0.5 * cp)
-    samples = np.clip(np.searchsorted(drive.t, now, side="right") - 1, 0, drive.n_samples - 1)
-    paths = np.asarray(drive.reference_index)[samples]
     k, delay_k = np.empty_like(s_h), np.empty_like(s_d)
-    heading_now, heading_mid = np.empty_like(s_now), np.empty_like(s_mid)
+    heading_now = np.empty_like(s_now)
     for index in np.unique(paths):
         rows = paths == index
         path = drive.references[int(index)]
         k[rows] = path.sample(s_h[rows])[1]
         delay_k[rows] = path.sample(s_d[rows])[1]
         heading_now[rows] = path.sample(s_now[rows])[0]
-        heading_mid[rows] = path.sample(s_mid[rows])[0]
-    return PreparedReference(
-        ticks, dt, vx, k, delay_v, delay_k, heading_now, v_now, v_mid, heading_mid
-    )
+    ones, zeros = np.ones_like(s_now), np.zeros_like(s_now)
+    return dt, vx, k, k, delay_v, delay_k, heading_now, ones, zeros
 
 
 # -- one controller step, straight from mpc.cpp ------------------------------------------
@@ -813,7 +933,7 @@ def reference_loop(
     failures: list[float] = []
     for j in range(len(ref.ticks) - 1):
         d, theta, steer = grid[j]
-        x0 = np.array([d, theta - ref.heading_now[j], steer])
+        x0 = np.array([ref.lat_c[j] * d + ref.lat_e[j], theta - ref.heading_now[j], steer])
         step = mpc.step(x0, ref.step(j), float(ref.v_now[j]))
         if not step.ok:
             failures.append(float(ref.ticks[j]))
@@ -865,6 +985,7 @@ __all__ = [
     "DEFAULT_HELD",
     "PARAMETERS",
     "PARAMETER_NAMES",
+    "REFERENCES",
     "AutowareMpc",
     "Butterworth2dFilter",
     "DelayLagPlant",
@@ -878,6 +999,7 @@ __all__ = [
     "discrete_matrices",
     "generate_mpc_matrix",
     "initial_steer",
+    "planned_speed",
     "prepare_reference",
     "qp_terms",
     "reference_loop",
