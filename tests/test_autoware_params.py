@@ -51,7 +51,8 @@ def test_the_defaults_read_and_written_back_keep_keys_order_values_and_comments(
     assert settings.mpc_weight_steer_acc == pytest.approx(1e-6)
     assert settings.steer_rate_lim_dps_list_by_curvature == (40.0, 50.0, 60.0)
     assert settings.steering_offset.average_num == 1000
-    assert settings.extra == {}
+    # in Autoware's file, not declared by the node (it reads the mpc_-prefixed ones)
+    assert settings.extra == {"acceleration_limit": 2.0, "velocity_time_constant": 0.3}
 
     written = write_params(defaults_text, settings_values(settings))
     assert flat_items(written) == flat_items(defaults_text)

@@ -78,6 +78,7 @@ import contextlib
 import io
 import math
 import threading
+import warnings
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -197,6 +198,56 @@ def weight_vector(weights: Mapping[str, float]) -> np.ndarray:
 REFERENCES = ("autoware", "recorded")
 
 
+# The node's enable flags whose feature lattune does not re-simulate: refused when on.
+UNMODELLED_FLAGS = {
+    "use_steer_prediction": (
+        "the node's MPC would read its steering predictor (a first-order model of the "
+        "commands), not the measured steering; lattune does not model the predictor"
+    ),
+    "extend_trajectory_for_end_yaw_control": (
+        "the node would extend the trajectory 10 m along its last yaw; lattune does not"
+    ),
+}
+
+
+class IgnoredKeyWarning(UserWarning):
+    """A parameter that moves the node's command but not lattune's re-simulation."""
+
+
+# Declared keys that move the node's command and that the re-simulation leaves out, with
+# when they matter and why; each is warned about once by name (docs/autoware_mpc.md lists
+# every key the re-simulation ignores, these and those without effect on the command).
+IGNORED_KEYS: dict[str, tuple[Any, str]] = {
+    "steering_offset.enable_auto_steering_offset_removal": (
+        lambda p: p.steering_offset.enable_auto_steering_offset_removal,
+        "the node's steering offset estimator, with steering_offset.update_vel_threshold, "
+        "update_steer_threshold, average_num and steering_offset_limit, is not re-simulated: "
+        "the node subtracts up to steering_offset_limit from the measured steering and adds "
+        "it to the command",
+    ),
+    "stop_state_entry_ego_speed": (
+        lambda p: True,
+        "the node's stop / keep-steering logic, with stop_state_entry_target_speed, "
+        "keep_steer_control_until_converged and converged_steer_rad, is not re-simulated: "
+        "standing, the node holds its last command",
+    ),
+}
+_warned: set[str] = set()
+_warned_lock = threading.Lock()
+
+
+def warn_ignored(params: LateralControllerSettings) -> None:
+    """One :class:`IgnoredKeyWarning` per key of :data:`IGNORED_KEYS` that matters in ``params``."""
+    for key, (matters, why) in IGNORED_KEYS.items():
+        if not matters(params):
+            continue
+        with _warned_lock:
+            if key in _warned:
+                continue
+            _warned.add(key)
+        warnings.warn(f"{key}: ignored in re-simulation ({why})", IgnoredKeyWarning, stacklevel=3)
+
+
 @dataclass(frozen=True)
 class MpcSettings:
     """The controller's fixed settings: the parameter file's plus the vehicle's and the period."""
@@ -256,6 +307,10 @@ class MpcSettings:
                 f"vehicle_model_type {params.vehicle_model_type!r}: lattune re-simulates "
                 "the 'kinematics' model only"
             )
+        for key, why in UNMODELLED_FLAGS.items():
+            if getattr(params, key):
+                raise ConfigError(f"{key}: true: {why}; set it false to re-simulate")
+        warn_ignored(params)
         curvature = params.curvature_list_for_steer_rate_lim
         velocity = params.velocity_list_for_steer_rate_lim
         by_curvature = params.steer_rate_lim_dps_list_by_curvature
@@ -983,12 +1038,15 @@ __all__ = [
     "CTRL_PERIOD",
     "DEFAULT_FREE",
     "DEFAULT_HELD",
+    "IGNORED_KEYS",
     "PARAMETERS",
     "PARAMETER_NAMES",
     "REFERENCES",
+    "UNMODELLED_FLAGS",
     "AutowareMpc",
     "Butterworth2dFilter",
     "DelayLagPlant",
+    "IgnoredKeyWarning",
     "LoopTrace",
     "MpcMatrix",
     "MpcSettings",
@@ -1007,6 +1065,7 @@ __all__ = [
     "solve_osqp",
     "solve_unconstraint_fast",
     "steer_rate_limits",
+    "warn_ignored",
     "weight_vector",
     "weights_from_params",
 ]

@@ -54,10 +54,13 @@ class SteeringOffsetSettings:
 
 @dataclass(frozen=True)
 class LateralControllerSettings:
-    """Every key of ``lateral_controller_defaults.param.yaml``, with the type the node declares.
+    """Every parameter the node declares (``declare_parameter`` in mpc_lateral_controller.cpp),
+    with its type: each is required, as rclcpp refuses a node without a declared value.
 
-    ``extra`` holds keys the node does not declare (it ignores them); they are kept so that
-    a written file loses nothing.
+    ``extra`` holds keys the node does not declare (it ignores them; Autoware's own file has
+    two, ``acceleration_limit`` and ``velocity_time_constant``, the node reading
+    ``mpc_acceleration_limit`` and ``mpc_velocity_time_constant``); they are kept so that a
+    written file loses nothing.
     """
 
     traj_resample_dist: float
@@ -101,8 +104,6 @@ class LateralControllerSettings:
     curvature_list_for_steer_rate_lim: tuple[float, ...]
     steer_rate_lim_dps_list_by_velocity: tuple[float, ...]
     velocity_list_for_steer_rate_lim: tuple[float, ...]
-    acceleration_limit: float
-    velocity_time_constant: float
     steering_lpf_cutoff_hz: float
     error_deriv_lpf_cutoff_hz: float
     stop_state_entry_ego_speed: float
