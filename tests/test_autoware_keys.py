@@ -54,10 +54,12 @@ CHANGE = {
     "mpc_min_prediction_length": 50.0,
     "vehicle_model_type": "dynamics",
     "input_delay": 0.12,
-    "stop_state_entry_ego_speed": 1.0,
-    "stop_state_entry_target_speed": 1.0,
+    # the stop logic on a drive that never stands: each key with the others let through
+    "stop_state_entry_ego_speed": 100.0,
+    "stop_state_entry_target_speed": 100.0,
+    "converged_steer_rad": 1e-9,
     "steering_offset.average_num": 10,
-    "steering_offset.steering_offset_limit": 0.2,
+    "steering_offset.steering_offset_limit": 1e-5,
 }
 CONTEXT = {
     **{
@@ -74,6 +76,17 @@ CONTEXT = {
         )
     },
     "path_filter_moving_ave_num": {"enable_path_smoothing": True},
+    "stop_state_entry_ego_speed": {"stop_state_entry_target_speed": 100.0},
+    "stop_state_entry_target_speed": {"stop_state_entry_ego_speed": 100.0},
+    "converged_steer_rad": {
+        "stop_state_entry_ego_speed": 100.0,
+        "stop_state_entry_target_speed": 100.0,
+    },
+    "keep_steer_control_until_converged": {
+        "stop_state_entry_ego_speed": 100.0,
+        "stop_state_entry_target_speed": 100.0,
+        "converged_steer_rad": 1e-9,
+    },
     "steer_rate_lim_dps_list_by_curvature": {"qp_solver_type": "osqp"},
     "steer_rate_lim_dps_list_by_velocity": {"qp_solver_type": "osqp"},
     # the tables' keys matter where their limits bind
@@ -113,14 +126,15 @@ def text(shared_data) -> str:
 
 @pytest.fixture(scope="module")
 def drive():
-    """An accelerating car (the velocity filter acts) into a 0.05 1/m curve, 0.3 m off."""
+    """An accelerating car (the velocity filter acts; past 5.56 m/s on the straight the
+    offset estimator learns) into a 0.05 1/m curve, 0.3 m off."""
     s_ref = np.arange(0.0, 300.0, 1.0)
-    theta = np.where(s_ref > 30.0, (s_ref - 30.0) * 0.05, 0.0)
-    road = ReferencePath(s_ref, theta, np.where(s_ref > 30.0, 0.05, 0.0))
+    theta = np.where(s_ref > 35.0, (s_ref - 35.0) * 0.05, 0.0)
+    road = ReferencePath(s_ref, theta, np.where(s_ref > 35.0, 0.05, 0.0))
     t = np.arange(0.0, 4.0, 1.0 / 30.0)
-    s = 20.0 + 4.0 * t + 0.25 * t**2
+    s = 20.0 + 5.0 * t + 0.25 * t**2
     th, kappa, _ = road.sample(s)
-    return drive_from_arrays(t, s, 4.0 + 0.5 * t, 0 * t + 0.3, th, kappa, road)
+    return drive_from_arrays(t, s, 5.0 + 0.5 * t, 0 * t + 0.3, th, kappa, road)
 
 
 def run(drive, params) -> np.ndarray:
@@ -128,9 +142,10 @@ def run(drive, params) -> np.ndarray:
         warnings.simplefilter("ignore", IgnoredKeyWarning)
         settings = MpcSettings.from_params(params)
     weights = weights_from_params(params)
+    plant = DelayLagPlant(steer_bias=0.01)  # the offset estimator has an offset to learn
     if settings.qp_solver_type == "osqp":
-        return reference_run(drive, settings, weights)[1]
-    return kernel_run(drive, kernel_inputs(drive, settings, DelayLagPlant()), weights)[1]
+        return reference_run(drive, settings, weights, plant)[1]
+    return kernel_run(drive, kernel_inputs(drive, settings, plant), weights)[1]
 
 
 def test_every_key_of_the_file_moves_the_run_or_is_documented(text, drive) -> None:

@@ -68,6 +68,8 @@ _TERMINAL_LAT, _TERMINAL_HEADING = 16, 17
     C_MAX_STEER,
     C_PLANT_TAU,
 ) = range(18)
+# node slots (the node's logic around the MPC, :mod:`.autoware_node`)
+N_OFFSET_ON, N_VEL_THR, N_STEER_THR, N_AVERAGE, N_LIMIT, N_CONVERGED, N_KEEP, N_BIAS = range(8)
 # The plant's parameters after the weights in a sensitivity request.
 PLANT_PARAMETER_NAMES = ("dead_time", "tau")
 _DEAD_TIME, _TAU = 18, 19
@@ -366,6 +368,7 @@ class KernelInputs:
 
     ref: PreparedReference
     cfg: np.ndarray
+    node: np.ndarray  # the N_ slots
     start: np.ndarray  # d0, θ0, δ0
     delay_steps: int
 
@@ -409,9 +412,22 @@ def kernel_inputs(
             plant.tau,
         ]
     )
+    node = settings.node
+    node_cfg = np.array(
+        [
+            float(node.offset_removal),
+            node.offset_vel_threshold,
+            node.offset_steer_threshold,
+            float(node.offset_average_num),
+            node.offset_limit,
+            node.converged_steer_rad,
+            float(node.keep_steer_control_until_converged),
+            plant.steer_bias,
+        ]
+    )
     start = np.array([drive.d[0], drive.theta[0], initial_steer(drive, plant)])
     ref = prepare_reference(drive, settings) if ref is None else ref
-    return KernelInputs(ref, cfg, start, settings.delay_steps)
+    return KernelInputs(ref, cfg, node_cfg, start, settings.delay_steps)
 
 
 @nb.njit(cache=True, nogil=True)  # threads run drives at once
@@ -425,9 +441,12 @@ def _closed_loop(
     th_now,
     lat_c,
     lat_e,
+    v_now,
     v_mid,
     th_mid,
+    stops,
     cfg,
+    node,
     start,
     wv,
     nd,
@@ -435,7 +454,14 @@ def _closed_loop(
     grid,
     tangent,
 ):
-    """The loop of reference_run; with ``params`` non-empty also d(grid)/dw into ``tangent``."""
+    """The loop of reference_run; with ``params`` non-empty also d(grid)/dw into ``tangent``.
+
+    ``node``: the node's logic around the MPC (:mod:`.autoware_node`, the N_ slots): the
+    offset removal, its thresholds, average_num and limit, converged_steer_rad, keeping
+    the steering until converged, and the plant's steering-report bias. The offset's
+    tangent is the mean of its store's (a running sum; the value is summed in order, as
+    Autoware sums it).
+    """
     m_ticks = dt.shape[0]
     n = vx.shape[1]
     n_p = params.shape[0]
@@ -485,12 +511,36 @@ def _closed_loop(
     new_steer = np.empty(width)
     first_failure = -1
     failures = 0
+    offset_on, keep = node[N_OFFSET_ON] > 0.0, node[N_KEEP] > 0.0
+    vel_thr, steer_thr, limit = node[N_VEL_THR], node[N_STEER_THR], node[N_LIMIT]
+    converged_rad, bias = node[N_CONVERGED], node[N_BIAS]
+    store_n = int(node[N_AVERAGE]) if offset_on else 1
+    store = np.zeros((store_n, width))  # the estimator's values, oldest at ``head``
+    store_t = np.zeros(width)  # the sum of the store's tangents
+    head = 0
+    offset_raw = 0.0
+    offset = np.zeros(width)
+    cur = np.empty(width)
+    pub = np.empty(width)
+    published = np.zeros(width)
+    published[0] = steer0
+    ctrl_prev = np.zeros(width)
+    started = False
+    ratio_l = cfg[C_WHEELBASE] / plant_l
     for tick in range(m_ticks):
+        # the measured steering, the estimated offset removed (run(): m_current_steering)
+        measured = state[2, 0] + bias
+        for c in range(width):
+            cur[c] = state[2, c] - offset[c]
+        cur[0] = measured - offset[0]
+        if not started:
+            ctrl_prev[:] = cur  # getInitialControlCommand
+            started = True
         # x0 = [lat_err, yaw_err, steer]; delay compensation through the command buffer
         for c in range(width):
             z[0, c] = lat_c[tick] * state[0, c]
             z[1, c] = state[1, c]
-            z[2, c] = state[2, c]
+            z[2, c] = cur[c]
         z[0, 0] += lat_e[tick]
         z[1, 0] -= th_now[tick]
         for i in range(nd):
@@ -542,10 +592,10 @@ def _closed_loop(
                 first_failure = tick
             failures += 1
             # resetPrevResult: prev = pprev = the measured steering, clamped
-            prev[:] = state[2]
-            if not -steer_lim < state[2, 0] < steer_lim:
+            prev[:] = cur
+            if not -steer_lim < cur[0] < steer_lim:
                 prev[:] = 0.0
-                prev[0] = min(max(state[2, 0], -steer_lim), steer_lim)
+                prev[0] = min(max(cur[0], -steer_lim), steer_lim)
             pprev[:] = prev
         else:
             if n_p > 0:
@@ -591,7 +641,42 @@ def _closed_loop(
                 pprev[c] = prev[c]
                 prev[c] = raw[c]
                 command[c] = y
-        history[tick] = command
+        # the offset estimator takes this step's measurement; the command gets it back
+        if offset_on:
+            speed = v_now[tick]
+            if abs(speed) > vel_thr and abs(measured) < steer_thr:
+                tan_s = math.tan(state[2, 0])
+                entry = measured - math.atan2(speed * tan_s / plant_l * cfg[C_WHEELBASE], speed)
+                slope = 1.0 - ratio_l * (1.0 + tan_s * tan_s) / (1.0 + (ratio_l * tan_s) ** 2)
+                for c in range(1, width):
+                    value = state[2, c] * slope
+                    store_t[c] += value - store[head, c]
+                    store[head, c] = value
+                store[head, 0] = entry
+                head = (head + 1) % store_n
+                total = 0.0
+                for i in range(store_n):
+                    total += store[(head + i) % store_n, 0]
+                offset_raw = total / store_n
+                inside = -limit < offset_raw < limit
+                offset[0] = min(max(offset_raw, -limit), limit)
+                for c in range(1, width):
+                    offset[c] = store_t[c] / store_n if inside else 0.0
+        for c in range(width):
+            pub[c] = command[c] + offset[c]
+        # isStoppedState: publish the previous command again and restart from it
+        if stops[tick] and (abs(ctrl_prev[0] - cur[0]) < converged_rad or not keep):
+            for c in range(width):
+                for i in range(nd):
+                    buf[i, c] = ctrl_prev[c]
+                prev[c] = ctrl_prev[c]
+                pub[c] = ctrl_prev[c]
+        else:
+            if not ok:
+                pub[:] = published  # getStopControlCommand
+            ctrl_prev[:] = pub
+        published[:] = pub
+        history[tick] = pub
         # the plant over one control period, fed the command sent dead_time earlier
         newer_i = tick - lag_steps
         older_i = newer_i - 1
@@ -674,9 +759,12 @@ def _run(inputs: KernelInputs, weights: Mapping[str, float], params: np.ndarray)
         ref.heading_now,
         ref.lat_c,
         ref.lat_e,
+        ref.v_now,
         ref.v_mid,
         ref.heading_mid,
+        ref.stoppable,
         inputs.cfg,
+        inputs.node,
         inputs.start,
         weight_vector(weights),
         inputs.delay_steps,

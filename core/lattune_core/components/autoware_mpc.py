@@ -53,8 +53,9 @@ Different from Autoware (re-simulation along a lattune :class:`~lattune_core.dri
   the trajectory's). ``reference = "recorded"`` is the earlier port's, a named option: the
   path's own κ_r(s) for both curvatures, timed by the recorded motion, going on at the
   last speed and straight past the path's end;
-- the steering-offset remover and the stop-state logic are off; the controller starts
-  engaged at the first sample: the delay buffer, prev/pprev and the filter hold the
+- the node's steering offset estimator and stop / keep-steering logic run as
+  ``MpcLateralController::run`` runs them (:mod:`.autoware_node`), the trajectory's shape
+  never changing; the controller starts engaged at the first sample: the delay buffer, prev/pprev and the filter hold the
   initial steering (Autoware starts the buffer at zeros and the filter at rest);
 - everything is double precision (the node rounds the command to float32);
 - ``use_steer_prediction`` is not modelled (false in the defaults): the measured steering
@@ -87,8 +88,14 @@ import numpy as np
 
 from ..drive import DriveLog
 from ..errors import ConfigError
+from .autoware_node import NodeSettings, SteeringOffsetEstimator, stoppable
 from .autoware_params import LateralControllerSettings
-from .autoware_trajectory import TrajectoryFilteringParam, prepare_steps, raw_trajectory
+from .autoware_trajectory import (
+    MIN_SPEED,
+    TrajectoryFilteringParam,
+    prepare_steps,
+    raw_trajectory,
+)
 
 CTRL_PERIOD = 0.03  # s, the trajectory follower's ctrl_period in autoware_launch
 WHEELBASE = 2.79  # m, Autoware's sample vehicle
@@ -218,18 +225,10 @@ class IgnoredKeyWarning(UserWarning):
 # when they matter and why; each is warned about once by name (docs/autoware_mpc.md lists
 # every key the re-simulation ignores, these and those without effect on the command).
 IGNORED_KEYS: dict[str, tuple[Any, str]] = {
-    "steering_offset.enable_auto_steering_offset_removal": (
-        lambda p: p.steering_offset.enable_auto_steering_offset_removal,
-        "the node's steering offset estimator, with steering_offset.update_vel_threshold, "
-        "update_steer_threshold, average_num and steering_offset_limit, is not re-simulated: "
-        "the node subtracts up to steering_offset_limit from the measured steering and adds "
-        "it to the command",
-    ),
-    "stop_state_entry_ego_speed": (
-        lambda p: True,
-        "the node's stop / keep-steering logic, with stop_state_entry_target_speed, "
-        "keep_steer_control_until_converged and converged_steer_rad, is not re-simulated: "
-        "standing, the node holds its last command",
+    "new_traj_duration_time": (
+        lambda p: p.keep_steer_control_until_converged,
+        "with new_traj_end_dist, the node keeps steering at a stop for this long after the "
+        "trajectory's end moved; the re-simulated trajectory is one path, its end never moves",
     ),
 }
 _warned: set[str] = set()
@@ -276,6 +275,7 @@ class MpcSettings:
     ctrl_period: float = CTRL_PERIOD
     trajectory: TrajectoryFilteringParam = field(default_factory=TrajectoryFilteringParam)
     reference: str = "autoware"
+    node: NodeSettings = field(default_factory=NodeSettings)
 
     def __post_init__(self) -> None:
         if self.qp_solver_type not in ("unconstraint_fast", "osqp"):
@@ -347,6 +347,7 @@ class MpcSettings:
                 velocity_time_constant=params.mpc_velocity_time_constant,
             ),
             reference=reference,
+            node=NodeSettings.from_params(params),
         )
 
     @property
@@ -364,6 +365,7 @@ class DelayLagPlant:
     wheelbase: float = WHEELBASE
     max_steer: float = MAX_STEER
     rate_limit: float | None = None  # rad/s; None: not limited
+    steer_bias: float = 0.0  # rad, the steering report's offset from the wheels' angle
 
     def __post_init__(self) -> None:
         if self.dead_time < 0.0 or self.tau <= 0.0 or self.wheelbase <= 0.0:
@@ -424,6 +426,7 @@ class PreparedReference:
     v_now: np.ndarray  # (M-1,) the car's speed
     v_mid: np.ndarray  # (M-1,) speed half-way through the period (the plant's step)
     heading_mid: np.ndarray  # (M-1,) θ_r there
+    stoppable: np.ndarray  # (M-1,) bool: the node's stop state but for its convergence test
 
     def step(self, j: int) -> StepReference:
         return StepReference(
@@ -448,17 +451,32 @@ class StepReference:
     delay_k: np.ndarray
 
 
-def planned_speed(drive: DriveLog, s_query: np.ndarray) -> np.ndarray:
-    """The speed the car had when it first reached each arc length (the planned speed's
-    stand-in: a drive does not record the trajectory's); the first and last speeds outside."""
+def planned_speed(drive: DriveLog, knots: np.ndarray) -> np.ndarray:
+    """The speed the car had when it first reached each knot of a path, the planned speed's
+    stand-in (a drive does not record the trajectory's); the first and last speeds outside.
+
+    A knot within half a knot spacing of where the car went slower than 0.1 m/s (the
+    trajectory time's floor, below which the node's timing does not see the speed) gets 0:
+    the planner's stop point, which the node's stop logic looks for.
+    """
     s, v = drive.s, drive.v
-    i = np.searchsorted(s, s_query, side="left")
+    i = np.searchsorted(s, knots, side="left")
     inside = (i > 0) & (i < len(s))
     j = np.clip(i, 1, len(s) - 1)
     span = s[j] - s[j - 1]
-    ratio = np.divide(s_query - s[j - 1], span, out=np.ones_like(s_query), where=span > 0)
+    ratio = np.divide(knots - s[j - 1], span, out=np.ones_like(knots), where=span > 0)
     between = v[j - 1] + (v[j] - v[j - 1]) * ratio
-    return np.where(inside, between, np.where(i == 0, v[0], v[-1]))
+    out = np.where(inside, between, np.where(i == 0, v[0], v[-1]))
+    slow = s[np.abs(v) < MIN_SPEED]  # sorted, as s is
+    if slow.size and len(knots) > 1:
+        k = np.searchsorted(slow, knots)
+        left = slow[np.clip(k - 1, 0, slow.size - 1)]
+        right = slow[np.clip(k, 0, slow.size - 1)]
+        near = np.minimum(np.abs(knots - left), np.abs(right - knots))
+        gaps = np.diff(knots)
+        reach = 0.5 * np.minimum(np.r_[np.inf, gaps], np.r_[gaps, np.inf])
+        out = np.where(near <= reach, 0.0, out)
+    return out
 
 
 def prepare_reference(drive: DriveLog, settings: MpcSettings) -> PreparedReference:
@@ -474,14 +492,18 @@ def prepare_reference(drive: DriveLog, settings: MpcSettings) -> PreparedReferen
     samples = np.clip(np.searchsorted(drive.t, now, side="right") - 1, 0, drive.n_samples - 1)
     paths = np.asarray(drive.reference_index)[samples]
     heading_mid = np.empty_like(s_mid)
+    stops = np.zeros(len(now), dtype=bool)
     for index in np.unique(paths):
         rows = paths == index
-        heading_mid[rows] = drive.references[int(index)].sample(s_mid[rows])[0]
+        path = drive.references[int(index)]
+        heading_mid[rows] = path.sample(s_mid[rows])[0]
+        planned = planned_speed(drive, path.s)
+        stops[rows] = stoppable(path.s, planned, s_now[rows], v_now[rows], settings.node)
     if settings.reference == "recorded":
         parts = _recorded(drive, settings, now, s_now, paths)
     else:
         parts = _autoware(drive, settings, s_now, v_now, paths)
-    return PreparedReference(ticks, *parts, v_now, v_mid, heading_mid)
+    return PreparedReference(ticks, *parts, v_now, v_mid, heading_mid, stops)
 
 
 def _autoware(
@@ -986,13 +1008,36 @@ def reference_loop(
     grid[0] = drive.d[0], drive.theta[0], steer0
     history = np.empty(len(ref.ticks) - 1)
     failures: list[float] = []
+    node = settings.node
+    estimator = SteeringOffsetEstimator(settings.wheelbase, node) if node.offset_removal else None
+    ctrl_prev: float | None = None  # m_ctrl_cmd_prev
+    published = steer0  # m_steer_cmd_prev (the port starts engaged at the initial steering)
     for j in range(len(ref.ticks) - 1):
         d, theta, steer = grid[j]
-        x0 = np.array([ref.lat_c[j] * d + ref.lat_e[j], theta - ref.heading_now[j], steer])
-        step = mpc.step(x0, ref.step(j), float(ref.v_now[j]))
+        speed = float(ref.v_now[j])
+        measured = steer + plant.steer_bias
+        current = measured - (estimator.offset if estimator else 0.0)
+        if ctrl_prev is None:
+            ctrl_prev = current  # getInitialControlCommand
+        x0 = np.array([ref.lat_c[j] * d + ref.lat_e[j], theta - ref.heading_now[j], current])
+        step = mpc.step(x0, ref.step(j), speed)
         if not step.ok:
             failures.append(float(ref.ticks[j]))
-        history[j] = step.command
+        command = step.command
+        if estimator is not None:
+            estimator.update(speed, speed * math.tan(steer) / plant.wheelbase, measured)
+            command += estimator.offset
+        converged = abs(ctrl_prev - current) < node.converged_steer_rad
+        if ref.stoppable[j] and (converged or not node.keep_steer_control_until_converged):
+            mpc.input_buffer = [ctrl_prev] * len(mpc.input_buffer)
+            mpc.prev = ctrl_prev
+            command = ctrl_prev
+        else:
+            if not step.ok:
+                command = published  # getStopControlCommand
+            ctrl_prev = command
+        published = command
+        history[j] = command
         command = delayed_command(history, j, plant, period, steer0)
         grid[j + 1] = plant_step(
             d, theta, steer, command, plant, period, float(ref.v_mid[j]), float(ref.heading_mid[j])
