@@ -55,8 +55,9 @@ Different from Autoware (re-simulation along a lattune :class:`~lattune_core.dri
   last speed and straight past the path's end;
 - the node's steering offset estimator and stop / keep-steering logic run as
   ``MpcLateralController::run`` runs them (:mod:`.autoware_node`), the trajectory's shape
-  never changing; the controller starts engaged at the first sample: the delay buffer, prev/pprev and the filter hold the
-  initial steering (Autoware starts the buffer at zeros and the filter at rest);
+  never changing; the controller starts engaged at the first sample: the delay buffer,
+  prev/pprev and the filter hold the initial steering (Autoware starts the buffer at zeros
+  and the filter at rest);
 - everything is double precision (the node rounds the command to float32);
 - ``use_steer_prediction`` is not modelled (false in the defaults): the measured steering
   is the plant's;

@@ -221,6 +221,24 @@ def _lerp_at(keys, values, query, count):
 
 
 @nb.njit(cache=True)
+def _resample(arc, xc, yc, rvx, pos, count, x, y, vx):
+    """x, y by spline and vx by lerp at the increasing arc lengths ``pos``: the segment of
+    each is get_index's and lerp's (lower_bound − 1, clamped), found by walking on."""
+    last = arc.shape[0] - 2
+    i = min(max(np.searchsorted(arc, pos[0]) - 1, 0), last)
+    for w in range(count):
+        q = pos[w]
+        while i < last and arc[i + 1] < q:
+            i += 1
+        dx = q - arc[i]
+        x[w] = xc[0, i] * dx * dx * dx + xc[1, i] * dx * dx + xc[2, i] * dx + xc[3, i]
+        y[w] = yc[0, i] * dx * dx * dx + yc[1, i] * dx * dx + yc[2, i] * dx + yc[3, i]
+        v = min(max(q, arc[0]), arc[last + 1])
+        ratio = (v - arc[i]) / (arc[i + 1] - arc[i])
+        vx[w] = rvx[i] + (rvx[i + 1] - rvx[i]) * ratio
+
+
+@nb.njit(cache=True)
 def _lerp_curvature(tt, count, when, x, y, jb, span, first, last, cache):
     """lerp of a curvature at time ``when`` from the ego's point on; the two points it reads
     are computed into ``cache`` (NaN: not yet). The two points past the last (its copy and
@@ -451,10 +469,7 @@ def _prepare_tick(station, v_ego, ex, ey, heading, rvx, arc, xc, yc, vmax, ip, f
         x = np.empty(n_w + 1)
         y = np.empty(n_w + 1)
         vx = np.empty(n_w + 1)
-        for i in range(n_w):
-            x[i] = _spline_at(arc, xc, pos[i])
-            y[i] = _spline_at(arc, yc, pos[i])
-            vx[i] = _lerp_at(arc, rvx, pos[i], arc.shape[0])
+        _resample(arc, xc, yc, rvx, pos, n_w, x, y, vx)
         if smoothing and size > 2 * num:
             fx, fy, fv = np.empty(n_w + 1), np.empty(n_w + 1), np.empty(n_w + 1)
             for i in range(n_w):
