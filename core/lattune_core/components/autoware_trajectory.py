@@ -369,11 +369,13 @@ def path_points(s: np.ndarray, theta: np.ndarray) -> tuple[np.ndarray, np.ndarra
 
 
 def raw_trajectory(s: np.ndarray, theta: np.ndarray, vx: np.ndarray) -> RawTrajectory:
-    """The node's input trajectory at the path's knots (convertToMPCTrajectory)."""
+    """The node's input trajectory at the path's knots (convertToMPCTrajectory); the
+    planned speed is a float32 in the message (longitudinal_velocity_mps)."""
     x, y = path_points(np.asarray(s, float), np.asarray(theta, float))
     arc = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))])
+    planned = np.asarray(vx, np.float32).astype(float)
     return RawTrajectory(
-        x, y, np.asarray(vx, float), arc, spline_coefficients(arc, x), spline_coefficients(arc, y)
+        x, y, planned, arc, spline_coefficients(arc, x), spline_coefficients(arc, y)
     )
 
 
