@@ -85,8 +85,8 @@ def stop_drive():
     s_ref = np.arange(0.0, 300.0, 1.0)
     theta = np.where(s_ref > 40.0, (s_ref - 40.0) * 0.01, 0.0)
     road = ReferencePath(s_ref, theta, np.where(s_ref > 40.0, 0.01, 0.0))
-    t = np.arange(0.0, 16.0, 1.0 / 30.0)
-    v = np.interp(t, [0.0, 4.0, 6.0, 11.0, 14.0, 16.0], [8.0, 8.0, 0.0, 0.0, 6.0, 6.0])
+    t = np.arange(0.0, 12.0, 1.0 / 30.0)
+    v = np.interp(t, [0.0, 3.0, 5.0, 10.0, 12.0], [8.0, 8.0, 0.0, 0.0, 4.0])
     s = 5.0 + np.concatenate([[0.0], np.cumsum(np.diff(t) * 0.5 * (v[1:] + v[:-1]))])
     th, kappa, _ = road.sample(s)
     return drive_from_arrays(t, s, v, 0 * t + 0.2, th, kappa, road)
@@ -172,9 +172,9 @@ def test_the_loop_is_the_node_written_out_step_by_step(drive) -> None:
     history, ref = node_run(drive, SETTINGS, PLANTED_AUTOWARE_WEIGHTS, plant)
     trace = reference_loop(drive, SETTINGS, PLANTED_AUTOWARE_WEIGHTS, plant)
     np.testing.assert_array_equal(trace.commands, history)
-    # the stop: standing from t = 6 s to 11 s, the command held from the first stopped step
+    # the stop: standing from t = 5 s to 10 s, the command held from the first stopped step
     standing = np.flatnonzero(ref.stoppable)
-    assert ref.ticks[standing[0]] == pytest.approx(6.0, abs=0.1) and standing.size > 100
+    assert ref.ticks[standing[0]] == pytest.approx(5.0, abs=0.1) and standing.size > 100
     held = trace.commands[standing]
     assert np.all(held == trace.commands[standing[0] - 1])
     # the offset: learnt on the straight at 8 m/s, the command carries it back
@@ -191,9 +191,13 @@ def test_without_a_stop_or_a_bias_the_node_logic_changes_nothing(drive) -> None:
         node=dataclasses.replace(SETTINGS.node, offset_removal=False, stop_ego_speed=-1.0),
     )
     moving = dataclasses.replace(drive, v=drive.v + 1.0)  # never standing
-    with_logic = reference_loop(moving, SETTINGS, PLANTED_AUTOWARE_WEIGHTS)
-    without = reference_loop(moving, plain, PLANTED_AUTOWARE_WEIGHTS)
-    np.testing.assert_allclose(with_logic.commands, without.commands, rtol=0, atol=1e-15)
+    runs = [
+        kernel_run(
+            moving, kernel_inputs(moving, settings, DelayLagPlant()), PLANTED_AUTOWARE_WEIGHTS
+        )
+        for settings in (SETTINGS, plain)
+    ]
+    np.testing.assert_allclose(runs[0][1], runs[1][1], rtol=0, atol=1e-15)
 
 
 def test_the_kernel_runs_the_node_logic_as_the_loop_with_exact_sensitivities(drive) -> None:

@@ -15,11 +15,12 @@ import math
 import numpy as np
 import pytest
 
+from lattune_core.components.autoware_kernels import kernel_inputs, kernel_run
 from lattune_core.components.autoware_mpc import (
+    DelayLagPlant,
     MpcSettings,
     planned_speed,
     prepare_reference,
-    reference_run,
     weights_from_params,
 )
 from lattune_core.components.autoware_params import read_params
@@ -339,7 +340,8 @@ def test_the_run_reads_the_param_files_trajectory_keys(arc_drive, shared_data) -
         {"mpc_velocity_time_constant": 2.0},
     ):
         settings = MpcSettings.from_params(base.replace(change))
-        runs[str(change)] = reference_run(arc_drive, settings, weights)[1]
+        inputs = kernel_inputs(arc_drive, settings, DelayLagPlant())
+        runs[str(change)] = kernel_run(arc_drive, inputs, weights)[1]
     changes = [key for key in runs if key != "{}"]
     for key in changes:
         assert np.abs(runs[key] - runs["{}"]).max() > 1e-6, key
