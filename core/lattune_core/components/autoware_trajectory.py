@@ -44,7 +44,7 @@ import numpy as np
 MIN_DT = 1.0e-4  # s, calcMPCTrajectoryTime's floor between two points
 MIN_SPEED = 0.1  # m/s, calcMPCTrajectoryTime's speed floor
 EXTRA_TIME = 100.0  # s, the point added at the end "to make the mpc stable"
-_EPS = np.finfo(float).eps
+_EPS = 2.220446049250313e-16  # std::numeric_limits<double>::epsilon()
 _FAR = 1 << 40  # a trajectory end outside the window: no end rule reaches the used points
 
 
@@ -260,7 +260,7 @@ def _times(x, y, vx, start, stop, t):
     """calcMPCTrajectoryTime from ``start`` (t[start] given) to ``stop``."""
     for i in range(start, stop - 1):
         dist = math.hypot(x[i] - x[i + 1], y[i] - y[i + 1])
-        t[i + 1] = t[i] + max(dist / max(abs(vx[i]), 0.1), 1.0e-4)
+        t[i + 1] = t[i] + max(dist / max(abs(vx[i]), MIN_SPEED), MIN_DT)
 
 
 def trajectory_time(x: np.ndarray, y: np.ndarray, vx: np.ndarray) -> np.ndarray:
@@ -281,8 +281,8 @@ def _smooth(x, y, vx, start, stop, v0, acc_lim, tau):
         vx[start + 1] = v0
     for i in range(start + 2, stop):
         ds = math.hypot(x[i] - x[i - 1], y[i] - y[i - 1])
-        dt = ds / max(abs(curr), 2.220446049250313e-16)
-        a = tau / max(tau + dt, 2.220446049250313e-16)
+        dt = ds / max(abs(curr), _EPS)
+        a = tau / max(tau + dt, _EPS)
         updated = a * curr + (1.0 - a) * vx[i]
         dv = max(-acc_lim * dt, min(acc_lim * dt, updated - curr))
         curr = curr + dv
@@ -513,7 +513,7 @@ def _prepare_tick(station, v_ego, ex, ey, heading, rvx, arc, xc, yc, vmax, ip, f
         _times(x, y, vx, jb, stop, t)
         count = stop - jb
         if last_true:  # the point 100 s on, vx = 0
-            t[stop] = t[stop - 1] + 100.0
+            t[stop] = t[stop - 1] + EXTRA_TIME
             vx_f = np.append(vx[jb:stop], 0.0)
             count += 1
         else:
@@ -529,14 +529,14 @@ def _prepare_tick(station, v_ego, ex, ey, heading, rvx, arc, xc, yc, vmax, ip, f
             sum_dist += segment
             if min_len < sum_dist:
                 ratio = (min_len - (sum_dist - segment)) / segment
-                at_i = tt[i] - 100.0 if (last_true and i == count - 1) else tt[i]
+                at_i = tt[i] - EXTRA_TIME if (last_true and i == count - 1) else tt[i]
                 target = tt[i - 1] + (at_i - tt[i - 1]) * ratio
                 break
         if math.isnan(target):
             if not last_true:
                 reach *= 2.0
                 continue
-            target = tt[count - 1] - 100.0
+            target = tt[count - 1] - EXTRA_TIME
         dt = max((target - delay) / (n_h - 1), dt_min)
         if not last_true and tt[count - 1] < delay + (n_h - 1) * dt:
             reach *= 2.0
