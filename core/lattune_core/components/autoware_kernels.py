@@ -458,9 +458,9 @@ def _closed_loop(
 
     ``node``: the node's logic around the MPC (:mod:`.autoware_node`, the N_ slots): the
     offset removal, its thresholds, average_num and limit, converged_steer_rad, keeping
-    the steering until converged, and the plant's steering-report bias. The offset's
-    tangent is the mean of its store's (a running sum; the value is summed in order, as
-    Autoware sums it).
+    the steering until converged, and the plant's steering-report bias. The offset and its
+    tangents are the store's means, its sums kept running (Autoware re-adds the store in
+    order at each update, 1000 values; the two agree to rounding, and this is O(1)).
     """
     m_ticks = dt.shape[0]
     n = vx.shape[1]
@@ -516,7 +516,7 @@ def _closed_loop(
     converged_rad, bias = node[N_CONVERGED], node[N_BIAS]
     store_n = int(node[N_AVERAGE]) if offset_on else 1
     store = np.zeros((store_n, width))  # the estimator's values, oldest at ``head``
-    store_t = np.zeros(width)  # the sum of the store's tangents
+    store_t = np.zeros(width)  # the store's sums (value and tangents), kept running
     head = 0
     offset_raw = 0.0
     offset = np.zeros(width)
@@ -652,12 +652,10 @@ def _closed_loop(
                     value = state[2, c] * slope
                     store_t[c] += value - store[head, c]
                     store[head, c] = value
+                store_t[0] += entry - store[head, 0]
                 store[head, 0] = entry
                 head = (head + 1) % store_n
-                total = 0.0
-                for i in range(store_n):
-                    total += store[(head + i) % store_n, 0]
-                offset_raw = total / store_n
+                offset_raw = store_t[0] / store_n
                 inside = -limit < offset_raw < limit
                 offset[0] = min(max(offset_raw, -limit), limit)
                 for c in range(1, width):
