@@ -177,3 +177,27 @@ def test_the_guard_finds_a_host_module_that_names_a_component(tmp_path: Path) ->
     assert COMPONENT_NAMES.search(line)
     assert COMPONENT_IMPORTS.search("from lattune_core.components.autoware_mpc.port import X")
     assert not COMPONENT_NAMES.search("from lattune_core.components import get_component")
+
+
+def test_the_app_starts_and_sets_up_beside_a_broken_plugin(plugins: Path, tmp_path: Path) -> None:
+    """A plugin that raises on import breaks nothing else: the app opens a log and its set-up
+    offers the components that load (the broken one is listed, with its error, by
+    --list-components)."""
+    from lattune_tui.widgets.model_form import ModelForm
+
+    from pilot_helpers import SAMPLES, make_app, open_setup, sync
+
+    make_plugin(plugins, "lattune-broken", "0.1", "broken", "broken_plugin",
+                "raise RuntimeError('the vendor SDK is missing')\n")  # fmt: skip
+    registry.rescan()
+
+    @sync
+    async def drive() -> None:
+        app = make_app(tmp_path, SAMPLES / "planted.mcap")
+        async with app.run_test(size=(80, 24)) as pilot:
+            setup = await open_setup(pilot)
+            options = setup.query_one(ModelForm).query_one("#component")._options
+            offered = {str(value) for _, value in options}
+            assert {"paper_mpc", "autoware_mpc"} <= offered and "broken" not in offered
+
+    drive()

@@ -149,6 +149,18 @@ def test_the_planted_gains_are_what_the_drive_was_driven_with(site: Path, drive:
     assert start > 50 * planted_cost(drive)
 
 
+def test_its_tuning_is_explained_from_numerical_gradients(site: Path, drive: DriveLog) -> None:
+    """Without sensitivities, identifiability and the diagnosis come from a finite-difference
+    Jacobian, and the result says the gradients are numerical."""
+    from lattune_core import TuningProblem, tune
+
+    result = tune(TuningProblem(drive, component="stanley"), "lm", {"max_nfev": 40})
+    assert result.diagnosis is not None and result.diagnosis.explanations
+    identifiability = result.extra["identifiability"]
+    assert identifiability["available"] and identifiability.get("numerical")
+    assert "numerical" in result.extra["gradients"]
+
+
 def test_lm_tunes_it_from_the_cli_to_the_planted_cost_and_a_saved_config_reproduces_it(
     tuned: dict[str, Any],
     drive_path: Path,
