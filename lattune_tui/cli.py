@@ -403,8 +403,34 @@ def command(
     raise typer.Exit(run_app(log, settings if chosen else None))
 
 
+def _warning_lines() -> None:
+    """The engine's warnings for the user as one ``warning:`` line each on stderr (Python's
+    own format, with a file and a line number, for the others)."""
+    import warnings
+
+    from lattune_core.errors import LattuneWarning
+
+    default = warnings.showwarning
+
+    def show(
+        message: Warning | str,
+        category: type[Warning],
+        filename: str,
+        lineno: int,
+        file: Any = None,
+        line: str | None = None,
+    ) -> None:
+        if issubclass(category, LattuneWarning):
+            print(f"lattune-tui: warning: {message}", file=sys.stderr)
+        else:
+            default(message, category, filename, lineno, file, line)
+
+    warnings.showwarning = show
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point: map every outcome to the documented exit codes."""
+    _warning_lines()
     command = typer.main.get_command(cli)
     try:
         result = command.main(args=argv, prog_name="lattune-tui", standalone_mode=False)

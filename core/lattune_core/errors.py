@@ -27,3 +27,8 @@ class ConfigError(LattuneError):
 
 class SolverError(LattuneError):
     """The QP solver failed or reported the problem infeasible."""
+
+
+class LattuneWarning(UserWarning):
+    """Something the user should know and may act on (a setting read but not simulated): the
+    command line says it in one ``warning:`` line, the app in a notification."""

@@ -88,7 +88,7 @@ from typing import Any
 import numpy as np
 
 from ...drive import DriveLog
-from ...errors import ConfigError
+from ...errors import ConfigError, LattuneWarning
 from .filtering import MIN_SPEED, TrajectoryFilteringParam
 from .node import NodeSettings, SteeringOffsetEstimator, stoppable
 from .params import LateralControllerSettings
@@ -213,7 +213,7 @@ UNMODELLED_FLAGS = {
 }
 
 
-class IgnoredKeyWarning(UserWarning):
+class IgnoredKeyWarning(LattuneWarning):
     """A parameter that moves the node's command but not lattune's re-simulation."""
 
 
