@@ -146,7 +146,10 @@ def test_osqp_asked_for_but_not_installed(tmp_path: Path, test_track_path: Path)
     )  # fmt: skip
     assert proc.returncode == 2, proc.stderr
     assert "qp_solver_type osqp needs the osqp package" in proc.stderr
-    assert len(proc.stderr.strip().splitlines()) == 1 and not out.exists()
+    errors = [
+        x for x in proc.stderr.strip().splitlines() if not x.startswith("lattune-tui: warning:")
+    ]
+    assert len(errors) == 1 and not out.exists()  # one refusal (besides the keys it ignores)
 
 
 def test_a_json_result_with_a_zero_weight_is_scored(

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lattune_core.components import autoware_mpc
+from lattune_core.components.autoware_mpc import port as autoware_mpc
 from lattune_core.components.autoware_mpc.kernels import kernel_inputs, kernel_run
 from lattune_core.components.autoware_mpc.params import (
     ParamFileError,
