@@ -8,7 +8,7 @@ import dataclasses
 import numpy as np
 
 from lattune_bench.samples import SensorNoise, clothoid_road, planted_drive
-from lattune_core.components.paper_mpc.settings import WeightBounds
+from lattune_core.components.paper_mpc.settings import weight_bounds
 from lattune_core.drive import DriveLog
 from lattune_core.limits import Limit
 from lattune_core.problem import TuningProblem
@@ -37,5 +37,5 @@ def problem_on(drive: DriveLog, *limits: Limit) -> TuningProblem:
     """w_d alone tuned, from 0.2 (the others at the planted values), within ``limits``."""
     start = PLANTED.copy()
     start[0] = 0.2
-    bounds = dataclasses.replace(WeightBounds(), p0=start)
+    bounds = dataclasses.replace(weight_bounds(), p0=start)
     return TuningProblem(drive, backend=fastest_backend(), bounds=bounds, held=HELD, limits=limits)

@@ -178,7 +178,7 @@ def test_schedule_interpolates_log_linearly_and_holds_outside() -> None:
         ({"plant": {"model": "delay_lag", "delay_s": -0.1}}, "delay_s must be a number ≥ 0"),
         ({"plant": {"model": "delay_lag", "tau_s": -1.0}}, "tau_s must be a number ≥ 0"),
         ({"plant": {"model": "ackermann"}}, "unknown plant 'ackermann'"),
-        ({"component": "apollo_lqr"}, "unknown component 'apollo_lqr'"),
+        ({"component": "pure_pursuit"}, "unknown component 'pure_pursuit'"),
         ({"weights": {"start": {"weight_lat_error": 0.1}}}, "unknown weight(s) weight_lat_error"),
         (
             {"schedule": {"speeds": [5.0, 9.0], "start": {"weight_lat_error": 1.0}}},

@@ -17,8 +17,6 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import brentq
-from scipy.special import expit
 
 from ..drive import DriveLog
 from ..errors import ConfigError
@@ -130,6 +128,9 @@ def smooth_max(x: np.ndarray, tau: float) -> tuple[float, np.ndarray]:
 def smooth_quantile(x: np.ndarray, tau: float, p: float = P95) -> tuple[float, np.ndarray]:
     """The q with mean σ((|x| − q)/τ) = 1 − p/100, and ∂q/∂xₖ = σ'ₖ sign xₖ / Σ σ'
     (implicit differentiation)."""
+    from scipy.optimize import brentq  # SciPy loads with the first limit, not with a config
+    from scipy.special import expit
+
     a = np.abs(x)
     share = 1.0 - p / 100.0
 
