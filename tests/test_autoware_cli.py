@@ -100,7 +100,6 @@ def test_the_config_chooses_the_component_and_its_file() -> None:
     [
         (["--params", "{pid}"], "not a parameter file of autoware_mpc_lateral_controller"),
         (["--params", "{int}"], "mpc_weight_lat_error is 1, an integer"),
-        (["--params", str(DEFAULTS)], "qp_solver_type osqp: the fast backend"),
         (["--component", "autoware_mpc"], "give --params FILE.param.yaml"),
         (["--params", "{vehicle}", "--hold", "w_u"], "--hold w_u: no such weight"),
         (["--params", "{vehicle}", "--config", "{steering}"], "has no steering report"),

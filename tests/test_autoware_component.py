@@ -52,17 +52,22 @@ def test_the_bag_imports_its_steering_report_as_the_drives_steering_channel(driv
 def test_both_backends_run_the_same_loop_behind_the_seam(drive) -> None:
     sim = Simulation(component="autoware_mpc")
     assert isinstance(sim.planner, MpcSettings)  # the paper's default stands for its own
+    assert sim.planner.qp_solver_type == "osqp"  # Autoware's, which the fast backend solves
     fast = closed_loop(drive, sim, SPEC.p0, backend="fast")
-    reference = closed_loop(drive, sim, SPEC.p0, backend="reference")
+    # OSQP run to the optimum the fast backend's active-set solve finds exactly
+    converged = Simulation(dataclasses.replace(sim.planner, osqp_eps=1e-7), component=SPEC.name)
+    reference = closed_loop(drive, converged, SPEC.p0, backend="reference")
     assert fast.ok and reference.ok
     assert fast.states.shape == (drive.n_samples, 4)  # d, θ, κ, δ: its cost channels
-    np.testing.assert_allclose(fast.states, reference.states, rtol=0, atol=1e-9)
-    assert fast.cost == pytest.approx(reference.cost, rel=1e-9)
+    np.testing.assert_allclose(fast.states, reference.states, rtol=0, atol=1e-7)
+    assert fast.cost == pytest.approx(reference.cost, rel=1e-6)
 
 
 def test_the_evaluators_gradient_is_exact_for_weights_and_plant(drive) -> None:
     plant = Plant("delay_lag", delay_s=0.2, tau_s=0.3, tuned=("delay_s", "tau_s"))
-    sim = Simulation(plant=plant, component="autoware_mpc")
+    # the command kept double: its float32 cast moves J in steps central differences see
+    settings = MpcSettings(float32_command=False)
+    sim = Simulation(settings, plant=plant, component="autoware_mpc")
     theta = np.concatenate([PLANTED, [0.2, 0.3]])
     evaluator = SerialEvaluator()
     evaluator.prepare([drive], sim, "fast")
@@ -131,6 +136,3 @@ def test_what_autowares_mpc_refuses(drive) -> None:
         Simulation(PlannerSettings(horizon=5), component="autoware_mpc")
     with pytest.raises(ConfigError, match="unknown backend 'casadi' for autoware_mpc"):
         TuningProblem(drive, component="autoware_mpc", backend="casadi")
-    osqp = Simulation(MpcSettings(qp_solver_type="osqp"), component="autoware_mpc")
-    with pytest.raises(ConfigError, match="--backend reference"):
-        closed_loop(drive, osqp, SPEC.p0, backend="fast")

@@ -12,6 +12,7 @@ from scipy import signal
 
 from lattune_core.components.autoware_kernels import (
     kernel_inputs,
+    kernel_loop,
     kernel_run,
     kernel_sensitivities,
 )
@@ -24,8 +25,12 @@ from lattune_core.components.autoware_mpc import (
     Butterworth2dFilter,
     DelayLagPlant,
     MpcSettings,
+    discrete_matrices,
+    initial_steer,
     prepare_reference,
+    reference_loop,
     reference_run,
+    round_half_away,
     weights_from_params,
 )
 from lattune_core.components.autoware_params import read_params
@@ -201,11 +206,14 @@ def busy_weights(params) -> dict[str, float]:
 
 @pytest.fixture(scope="module")
 def busy_settings(params) -> MpcSettings:
-    return MpcSettings.from_params(
+    """Both weight sets in use; the command kept double, as central differences need (the
+    float32 cast is a step of ~1e-8 rad, far above their step's effect)."""
+    settings = MpcSettings.from_params(
         params.replace(
             {"qp_solver_type": "unconstraint_fast", "mpc_low_curvature_thresh_curvature": 0.005}
         )
     )
+    return dataclasses.replace(settings, float32_command=False)
 
 
 PLANT = DelayLagPlant(dead_time=0.25, rate_limit=0.5)  # between two ticks, rate-limited
@@ -318,7 +326,88 @@ def test_the_plants_sensitivities_are_the_central_differences(params, busy_setti
         assert np.abs(sens[:, :, j] - central).max() <= 1e-5 * np.abs(central).max(), name
 
 
-def test_the_kernel_refuses_the_osqp_solver(params) -> None:
-    drive = chicane(seconds=1.0, offset=0.0)
-    with pytest.raises(ConfigError, match="unconstraint_fast only"):
-        kernel_inputs(drive, MpcSettings.from_params(params), PLANT)
+# -- where the port follows the node to the letter (issue 29, point 5) --------------------
+
+
+@pytest.mark.parametrize(
+    ("input_delay", "steps"), [(0.075, 3), (0.255, 9), (0.045, 2), (0.24, 8), (0.25, 8)]
+)
+def test_the_delay_is_rounded_as_std_round_half_away_from_zero(params, input_delay, steps):
+    settings = MpcSettings.from_params(params.replace({"input_delay": input_delay}))
+    assert settings.delay_steps == steps  # 0.075 / 0.03 = 2.5 exactly: 3, where round() gives 2
+    assert settings.input_delay == pytest.approx(steps * settings.ctrl_period)
+    assert [round_half_away(x) for x in (2.5, -2.5, 0.5, 2.4999999, -0.4)] == [3, -3, 1, 2, 0]
+
+
+def test_the_command_is_sent_as_a_float32_and_buffered_so(params) -> None:
+    drive = chicane(seconds=3.0, offset=0.5)
+    settings = MpcSettings.from_params(params.replace({"qp_solver_type": "unconstraint_fast"}))
+    assert settings.float32_command
+    double = dataclasses.replace(settings, float32_command=False)
+    ref = prepare_reference(drive, settings)
+    weights = busy_weights(params)
+    sent, kept = AutowareMpc(settings, weights, 0.0), AutowareMpc(double, weights, 0.0)
+    x0 = np.array([0.5, 0.0, 0.0])
+    for j in range(3):
+        cast = sent.step(x0, ref.step(j), float(ref.v_now[j])).command
+        exact = kept.step(x0, ref.step(j), float(ref.v_now[j])).command
+        assert cast == float(np.float32(exact)) and cast != exact
+    assert sent.input_buffer[-1] == float(np.float32(kept.input_buffer[-1]))
+    trace = reference_loop(drive, settings, weights, PLANT)
+    np.testing.assert_array_equal(trace.commands, trace.commands.astype(np.float32))
+    fast = kernel_loop(kernel_inputs(drive, settings, PLANT), weights)
+    np.testing.assert_array_equal(fast.commands, fast.commands.astype(np.float32))
+    np.testing.assert_allclose(fast.commands, trace.commands, rtol=0, atol=1e-9)
+
+
+def test_the_filter_and_the_delay_buffer_start_at_zero(params) -> None:
+    """As the node builds them: a deque of zeros and the filter at rest, whatever the
+    steering; the kernel the same, from a start in the bend (steering 0.03 rad)."""
+    settings = MpcSettings.from_params(params.replace({"qp_solver_type": "unconstraint_fast"}))
+    drive = chicane(seconds=3.0, offset=0.2, start_s=200.0)
+    ref = prepare_reference(drive, settings)
+    steer0 = initial_steer(drive, PLANT)
+    assert abs(steer0) > 0.02
+    mpc = AutowareMpc(settings, busy_weights(params), steer0)
+    assert mpc.input_buffer == [0.0] * settings.delay_steps
+    x0 = np.array([0.2, 0.0, steer0])
+    x = x0.reshape(3, 1)
+    for i in range(settings.delay_steps):  # each buffered command zero
+        ad, _, _, wd = discrete_matrices(
+            float(ref.delay_v[0, i]), float(ref.delay_k[0, i]), settings.ctrl_period, settings
+        )
+        x = ad @ x + wd
+    np.testing.assert_allclose(mpc.delay_compensated(x0, ref.step(0)), x.ravel(), rtol=1e-14)
+    first = mpc.step(x0, ref.step(0), float(ref.v_now[0]))
+    lpf = Butterworth2dFilter(settings.ctrl_period, settings.steering_lpf_cutoff_hz)
+    assert first.command == float(np.float32(lpf.b0 * first.raw))  # from rest: b0 u
+    states, steer, _ = reference_run(drive, settings, busy_weights(params), PLANT)
+    k_states, k_steer, _ = kernel_run(
+        drive, kernel_inputs(drive, settings, PLANT), busy_weights(params)
+    )
+    np.testing.assert_allclose(k_states, states, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(k_steer, steer, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("solver", SOLVERS)
+@pytest.mark.parametrize("bad", [math.nan, math.inf])
+def test_a_matrix_with_nan_or_inf_fails_the_step_as_isvalid(params, monkeypatch, solver, bad):
+    """MPC::isValid before the solve: the steps whose horizon reads a bad curvature fail
+    (the command held), in both backends; OSQP never sees the matrices."""
+    from lattune_core.components import autoware_mpc
+
+    settings = MpcSettings.from_params(params.replace({"qp_solver_type": solver}))
+    settings = dataclasses.replace(settings, osqp_eps=1e-7)  # OSQP to its optimum
+    drive = chicane(seconds=2.0, offset=0.5)
+    good = prepare_reference(drive, settings)
+    k = good.k.copy()
+    k[10:13, 20] = bad
+    spoilt = dataclasses.replace(good, k=k)
+    monkeypatch.setattr(autoware_mpc, "prepare_reference", lambda *_: spoilt)
+    weights = busy_weights(params)
+    trace = reference_loop(drive, settings, weights, PLANT)
+    np.testing.assert_array_equal(trace.failures, good.ticks[10:13])
+    assert trace.commands[10] == trace.commands[11] == trace.commands[12] == trace.commands[9]
+    fast = kernel_loop(kernel_inputs(drive, settings, PLANT, spoilt), weights)
+    assert fast.failures == trace.failures
+    np.testing.assert_allclose(fast.commands, trace.commands, rtol=0, atol=1e-6)

@@ -22,13 +22,13 @@ checked against the dataclasses' type hints (:func:`lattune_core.options.coerce`
 
     component = "autoware_mpc"     # Autoware's lateral MPC instead of the paper planner:
     params = "lateral_controller.param.yaml"   # its settings and start weights (optional)
-    backend = "fast"               # or "reference", the NumPy port of mpc.cpp (osqp too)
+    backend = "fast"               # or "reference", the NumPy port of mpc.cpp (OSQP itself)
     held = [...]                   # default: every weight but its 5 default free ones
     [cost]      ... steer, steering = "auto" | "on" | "off": the steering report's channel
 
 For ``autoware_mpc`` there is no ``[planner]``: its settings are the ``params`` file's
-(``MpcSettings.from_params``; without one Autoware's defaults, solver
-``unconstraint_fast``), and the file's weights are the start values that ``[weights.start]``
+(``MpcSettings.from_params``; without one Autoware's defaults, solver ``osqp``), and the
+file's weights are the start values that ``[weights.start]``
 may override.
 """
 
@@ -343,8 +343,8 @@ def _bounds_around(
 def _component_settings(spec: Component, params: str | None, backend: Any) -> tuple[Any, Any]:
     """Another component's settings and start weights: its parameter file's, or its defaults.
 
-    The file is read here, so a file of another node, a value of the wrong type or a
-    solver the backend cannot run is refused before any drive is loaded.
+    The file is read here, so a file of another node, a value of the wrong type or an
+    osqp the reference backend cannot import is refused before any drive is loaded.
     """
     from .components.autoware_mpc import MpcSettings, _osqp, weight_vector, weights_from_params
     from .components.autoware_params import read_params
@@ -353,13 +353,7 @@ def _component_settings(spec: Component, params: str | None, backend: Any) -> tu
         return spec.settings(), spec.p0
     file = read_params(params)
     settings = MpcSettings.from_params(file)
-    if settings.qp_solver_type == "osqp":
-        if backend == "fast":
-            raise ConfigError(
-                f"{params}: qp_solver_type osqp: the fast backend solves unconstraint_fast "
-                "only; use --backend reference (the NumPy port, about 6 ms a control step) "
-                "or set qp_solver_type: unconstraint_fast"
-            )
+    if settings.qp_solver_type == "osqp" and backend == "reference":
         _osqp()  # one message, with the fix, when the osqp package is missing
     return settings, weight_vector(weights_from_params(file))
 

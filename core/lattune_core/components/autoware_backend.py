@@ -1,8 +1,9 @@
 """Autoware's MPC behind the backend protocol (:mod:`lattune_core.backends`).
 
-``fast``: the compiled Riccati kernel (:mod:`.autoware_kernels`, ``unconstraint_fast``)
-with exact forward sensitivities; ``reference``: the NumPy port of ``mpc.cpp``
-(:mod:`.autoware_mpc`, both solvers, no sensitivities). θ is the 18 weights in
+``fast``: the compiled Riccati kernel (:mod:`.autoware_kernels`; ``unconstraint_fast``,
+and ``osqp``'s QP solved exactly by an active-set method) with exact forward
+sensitivities; ``reference``: the NumPy port of ``mpc.cpp`` (:mod:`.autoware_mpc`, both
+solvers, OSQP itself for ``osqp``, no sensitivities). θ is the 18 weights in
 :data:`~.autoware_mpc.PARAMETER_NAMES` order, then the plant's tuned ``delay_s`` and
 ``tau_s``. A trace's states are [d, θ, κ, δ] at the recorded samples, the component's
 cost channels; its inputs are δ at every sample but the last (the controller's steering

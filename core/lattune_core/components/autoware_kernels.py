@@ -1,26 +1,39 @@
-"""Compiled closed loop of Autoware's lateral MPC: a Riccati solve and forward sensitivities.
+"""Autoware's lateral MPC compiled: Riccati and active-set solves, forward sensitivities.
 
 Autoware condenses the MPC into a dense N×N QP, ½ Uᵀ H U + fᵀ U, and solves it with a
-Cholesky factorisation (``unconstraint_fast``), O(N³) a step. Unconstrained, it is an
-LQ problem once the previous input and the one before it join the state,
-z_i = [lat_err, yaw_err, steer, u_{i−1}, u_{i−2}]: the steer-rate, steer-acceleration
-and lateral-jerk terms are then stage costs of (z_i, u_i), the ``ctrl_period`` first-step
-terms and ``addSteerWeightF``'s prev/pprev terms cross terms of stage 0 and 1 with
-z_0 = [x0_delayed, prev, pprev]. The backward Riccati recursion eliminates u_{N−1}, …, u_0
-in turn; it is the same elimination as the dense one, so u_0 = K_0 z_0 + k_0 is the QP's
-answer and det H is the product of its pivots (the ``|det H| < 1e-9`` refusal is kept).
-O(N) with 5×5 matrices a step.
+Cholesky factorisation (``unconstraint_fast``), O(N³) a step, or with OSQP under the
+steering limit |u_i| ≤ steer_lim and the steering-rate rows |u_i − u_{i−1}| ≤ r_i DT
+(|u_0 − prev| ≤ r_0 ctrl_period) (``osqp``). Unconstrained, it is an LQ problem once the
+previous input and the one before it join the state, z_i = [lat_err, yaw_err, steer,
+u_{i−1}, u_{i−2}]: the steer-rate, steer-acceleration and lateral-jerk terms are then stage
+costs of (z_i, u_i), the ``ctrl_period`` first-step terms and ``addSteerWeightF``'s
+prev/pprev terms cross terms of stage 0 and 1 with z_0 = [x0_delayed, prev, pprev]. The
+backward Riccati recursion eliminates u_{N−1}, …, u_0 in turn; it is the same elimination
+as the dense one, so u_0 = K_0 z_0 + k_0 is the QP's answer and det H is the product of
+its pivots (the ``|det H| < 1e-9`` refusal is kept). O(N) with 5×5 matrices a step.
+
+With the constraints, each row reads one stage's input and the one before it, which z_i
+holds: a row held as an equality is a policy u_i = Kᵀ z_i + k of its stage (K = 0 for a
+box, K = e₃ for a rate row), so the same recursion solves the QP on any working set
+(:func:`solve_on_working_set`); a stage holding both fixes u_{i−1} too, carried down as a
+pin. A primal active-set method over those solves (:func:`solve_constrained`) finds the
+QP's exact optimum, where OSQP at Autoware's tolerance of 1e-4 stops near it (at most a
+few 1e-2 rad off in u_0 on stiff weights where its polish fails; run to 1e-7 the two
+agree to 1e-8 rad).
 
 Every weight enters the stage costs linearly, so dU/dp solves the same LQ with the
 linear terms M_i^p w̄_i + m_i^p (w̄ the optimal trajectory, M^p, m^p the weight's own
-stage cost): one more backward pass of vectors per weight, no new factorisation. With
-du_0/dz_0 = K_0 this gives the exact forward sensitivities of the closed loop through
-the solve, the clamp, the low-pass filter, the delay buffer and the plant; and with respect
-to the plant's dead time and τ (through the actuator only).
+stage cost): one more backward pass of vectors per weight, no new factorisation, on the
+final working set (the rows' bounds are no weight's). With du_0/dz_0 = K_0 this gives the
+exact forward sensitivities of the closed loop through the solve, the clamp, the low-pass
+filter, the delay buffer and the plant; and with respect to the plant's dead time and τ
+(through the actuator only). Where a change of p changes some step's working set, the run
+is continuous but has a kink there: the sensitivities are those of the set in use at p,
+one of the two one-sided derivatives. The command's float32 cast is taken as the identity.
 
-What is simulated is :func:`~.autoware_mpc.reference_run`'s loop (same prepared
-reference, same plant); the tests hold the two to 1e-9. Only ``unconstraint_fast``:
-the ``osqp`` solver stays in the NumPy reference.
+What is simulated is :func:`~.autoware_mpc.reference_loop`'s loop (same prepared
+reference, same plant); the tests hold the two to 1e-9 (``osqp``: to 1e-5 with OSQP run to
+1e-7, where its polish mostly lands on the optimum).
 """
 
 from __future__ import annotations
@@ -38,10 +51,13 @@ from .autoware_mpc import (
     PARAMETER_NAMES,
     Butterworth2dFilter,
     DelayLagPlant,
+    LoopTrace,
     MpcSettings,
     PreparedReference,
+    failure_message,
     initial_steer,
     prepare_reference,
+    steer_rate_limit_table,
     weight_vector,
 )
 
@@ -67,7 +83,9 @@ _TERMINAL_LAT, _TERMINAL_HEADING = 16, 17
     C_PLANT_WHEELBASE,
     C_MAX_STEER,
     C_PLANT_TAU,
-) = range(18)
+    C_CONSTRAINED,
+    C_FLOAT32,
+) = range(20)
 # The plant's parameters after the weights in a sensitivity request.
 PLANT_PARAMETER_NAMES = ("dead_time", "tau")
 _DEAD_TIME, _TAU = 18, 19
@@ -240,16 +258,84 @@ def _step_t(ad, bd, wd, w, out):
 
 
 @nb.njit(cache=True)
-def riccati(z0, dt, vx, kk, wv, cfg, ur, ad_all, bd_all, wd_all, gains, quz_all, quu_all, work):
-    """u_0 of the unconstrained MPC from z0 = [x0_delayed, prev, pprev], and log det H.
-
-    Keeps each stage's model (``ad_all`` …), gains and pivots for :func:`weight_sensitivity`.
-    ``work`` is scratch space (at least 6×6 + 6×5 + 5×5 + 6 + 5 + 5 floats).
-    """
+def models(dt, vx, kk, wv, cfg, ur, ad_all, bd_all, wd_all):
+    """Every stage's Ad, Bd, Wd and feed-forward for one step; False where MPC::isValid
+    would refuse the step (a NaN or Inf in the prediction or weight matrices)."""
     n = vx.shape[0]
     wheelbase, steer_lim, tau = cfg[C_WHEELBASE], cfg[C_STEER_LIM], cfg[C_STEER_TAU]
-    cp, thresh = cfg[C_PERIOD], cfg[C_LOW_THRESH]
     _feed_forward(n, kk, wheelbase, cfg[C_ZERO_FF], ur)
+    finite = math.isfinite(dt)
+    for w in wv:
+        finite = finite and math.isfinite(w)
+    for i in range(n):
+        _discrete(vx[i], kk[i], dt, wheelbase, steer_lim, tau, ad_all[i], bd_all[i], wd_all[i])
+        finite = finite and math.isfinite(ur[i]) and math.isfinite(vx[i] * vx[i])
+        for r in range(3):
+            finite = finite and math.isfinite(bd_all[i, r]) and math.isfinite(wd_all[i, r])
+            for c in range(3):
+                finite = finite and math.isfinite(ad_all[i, r, c])
+    return finite
+
+
+@nb.njit(cache=True)
+def _q_function(i, dt, cp, vx, kk, ur, thresh, wv, ad, bd, wd, pm, pv, mm, mv, pt, g):
+    """Stage i's cost-to-go ½ wᵀ M w + mᵀ w in w = [z_i; u_i], from the next stage's
+    ½ zᵀ P z + pᵀ z: Tᵀ P T (upper triangle, mirrored), Tᵀ (P Wd + p), the stage's own cost."""
+    _times_t(ad, bd, pm, pt)
+    for r in range(6):
+        for c in range(r, 6):
+            if r < 3:
+                acc = ad[0, r] * pt[0, c] + ad[1, r] * pt[1, c] + ad[2, r] * pt[2, c]
+            elif r == 3:
+                acc = pt[4, c]
+            elif r == 4:
+                acc = 0.0  # T's column 4 is zero
+            else:
+                acc = bd[0] * pt[0, c] + bd[1] * pt[1, c] + bd[2] * pt[2, c] + pt[3, c]
+            mm[r, c] = acc
+            mm[c, r] = acc
+    for q in range(5):
+        g[q] = pv[q] + pm[q, 0] * wd[0] + pm[q, 1] * wd[1] + pm[q, 2] * wd[2]
+    _t_times(ad, bd, g, mv)
+    _stage(i, dt, cp, vx, kk, ur, thresh, wv, mm, mv)
+
+
+@nb.njit(cache=True)
+def solve_on_working_set(
+    z0,
+    dt,
+    vx,
+    kk,
+    wv,
+    cfg,
+    ur,
+    ad_all,
+    bd_all,
+    wd_all,
+    box,
+    rate,
+    width,
+    gains,
+    quz_all,
+    quu_all,
+    held,
+    uu,
+    work,
+):
+    """The horizon's inputs ``uu`` with the working set held as equalities, and log det of
+    the free inputs' pivots (−inf when a pivot is not positive or the set is dependent).
+
+    ``box[i]`` = ±1 holds u_i = ±steer_lim, ``rate[i]`` = ±1 holds u_i − u_{i−1} =
+    ±width[i] (u_{−1} the previous raw input z0[3]); with both empty this is the
+    unconstrained Riccati solve, whose pivots multiply to det H. A held stage's policy is
+    u_i = Kᵀ z_i + k with K = 0 (a box, or a value fixed from above) or K = e₃ (a rate row:
+    u_{i−1} is z_i's slot 3). A stage holding both a box and a rate row fixes u_{i−1} too,
+    which the recursion carries down as a pin on stage i − 1. Keeps each stage's gains
+    [K, k], pivots, Q_uz and ``held`` for :func:`weight_sensitivity`. ``work``: at least
+    6×6 + 6×5 + 5×5 + 6 + 5 + 5 floats.
+    """
+    n = vx.shape[0]
+    cp, thresh, steer_lim = cfg[C_PERIOD], cfg[C_LOW_THRESH], cfg[C_STEER_LIM]
     mm = work[:36].reshape(6, 6)
     pt = work[36:66].reshape(5, 6)
     pm = work[66:91].reshape(5, 5)
@@ -260,55 +346,342 @@ def riccati(z0, dt, vx, kk, wv, cfg, ur, ad_all, bd_all, wd_all, gains, quz_all,
     pv[:] = 0.0
     _terminal(n, vx, kk, thresh, wv, pm)
     logdet = 0.0
+    pinned, pin = False, 0.0
     for i in range(n - 1, -1, -1):
         ad, bd, wd = ad_all[i], bd_all[i], wd_all[i]
-        _discrete(vx[i], kk[i], dt, wheelbase, steer_lim, tau, ad, bd, wd)
-        # Tᵀ P T (upper triangle, mirrored) and Tᵀ (P h + p), then the stage's own cost
-        _times_t(ad, bd, pm, pt)
-        for r in range(6):
-            for c in range(r, 6):
-                if r < 3:
-                    acc = ad[0, r] * pt[0, c] + ad[1, r] * pt[1, c] + ad[2, r] * pt[2, c]
-                elif r == 3:
-                    acc = pt[4, c]
-                elif r == 4:
-                    acc = 0.0  # T's column 4 is zero
-                else:
-                    acc = bd[0] * pt[0, c] + bd[1] * pt[1, c] + bd[2] * pt[2, c] + pt[3, c]
-                mm[r, c] = acc
-                mm[c, r] = acc
-        for q in range(5):
-            g[q] = pv[q] + pm[q, 0] * wd[0] + pm[q, 1] * wd[1] + pm[q, 2] * wd[2]
-        _t_times(ad, bd, g, mv)
-        _stage(i, dt, cp, vx, kk, ur, thresh, wv, mm, mv)
+        _q_function(i, dt, cp, vx, kk, ur, thresh, wv, ad, bd, wd, pm, pv, mm, mv, pt, g)
         quu = mm[5, 5]
-        if not quu > 0.0:
-            return np.nan, -np.inf
-        logdet += math.log(quu)
         quu_all[i] = quu
-        inv = 1.0 / quu
         for c in range(5):
             quz_all[i, c] = mm[5, c]
-            gains[i, c] = -mm[5, c] * inv
-        gains[i, 5] = -mv[5] * inv
+        follow = 0.0  # K's slot 3
+        if pinned or box[i] != 0:
+            if pinned and box[i] != 0:
+                return -np.inf  # a box on an input already fixed: a dependent set
+            value = pin if pinned else box[i] * steer_lim
+            pinned = rate[i] != 0
+            pin = value - rate[i] * width[i]
+        elif rate[i] != 0:
+            value = rate[i] * width[i]
+            follow = 1.0
+        else:
+            held[i] = 0
+            if not quu > 0.0:
+                return -np.inf
+            logdet += math.log(quu)
+            inv = 1.0 / quu
+            for c in range(5):
+                gains[i, c] = -mm[5, c] * inv
+            gains[i, 5] = -mv[5] * inv
+            for r in range(5):
+                scaled = mm[5, r] * inv
+                for c in range(r, 5):
+                    entry = mm[r, c] - scaled * mm[5, c]
+                    pm[r, c] = entry
+                    pm[c, r] = entry
+                pv[r] = mv[r] - scaled * mv[5]
+            continue
+        if pinned and i == 0:
+            return -np.inf  # it would fix the previous input: a dependent set
+        held[i] = 1
+        for c in range(5):
+            gains[i, c] = 0.0
+        gains[i, 3] = follow
+        gains[i, 5] = value
+        # P = M_zz + M_zu Kᵀ + K M_uz + K M_uu Kᵀ, p = m_z + M_zu k + K (M_uu k + m_u)
         for r in range(5):
-            scaled = mm[5, r] * inv
+            kr = follow if r == 3 else 0.0
             for c in range(r, 5):
-                value = mm[r, c] - scaled * mm[5, c]
-                pm[r, c] = value
-                pm[c, r] = value
-            pv[r] = mv[r] - scaled * mv[5]
-    u0 = gains[0, 5]
-    for c in range(5):
-        u0 += gains[0, c] * z0[c]
-    return u0, logdet
+                kc = follow if c == 3 else 0.0
+                entry = mm[r, c] + mm[r, 5] * kc + kr * mm[5, c] + kr * kc * quu
+                pm[r, c] = entry
+                pm[c, r] = entry
+            pv[r] = mv[r] + mm[r, 5] * value + kr * (quu * value + mv[5])
+    z = g
+    z[:] = z0
+    for i in range(n):
+        u = gains[i, 5]
+        for c in range(5):
+            u += gains[i, c] * z[c]
+        uu[i] = u
+        mv[:5] = z
+        mv[5] = u
+        _step_t(ad_all[i], bd_all[i], wd_all[i], mv, z)
+    return logdet
+
+
+@nb.njit(cache=True)
+def gradient(z0, dt, vx, kk, wv, cfg, ur, ad_all, bd_all, wd_all, uu, out, work):
+    """∂J/∂U at the inputs ``uu`` (H U + f of executeOptimization), by one adjoint pass.
+
+    ``work``: at least 6n + 6×6 + 5×5 + 6 + 5 + 6 floats.
+    """
+    n = vx.shape[0]
+    cp, thresh = cfg[C_PERIOD], cfg[C_LOW_THRESH]
+    wbar = work[: 6 * n].reshape(n, 6)
+    rest = work[6 * n :]
+    mm = rest[:36].reshape(6, 6)
+    pm = rest[36:61].reshape(5, 5)
+    mv = rest[61:67]
+    lam = rest[67:72]
+    grad = rest[72:78]
+    z = lam
+    z[:] = z0
+    for i in range(n):
+        wbar[i, :5] = z
+        wbar[i, 5] = uu[i]
+        _step_t(ad_all[i], bd_all[i], wd_all[i], wbar[i], z)
+    pm[:, :] = 0.0
+    _terminal(n, vx, kk, thresh, wv, pm)
+    for r in range(5):
+        grad[r] = pm[r, 0] * z[0] + pm[r, 1] * z[1] + pm[r, 2] * z[2]
+    lam[:] = grad[:5]
+    for i in range(n - 1, -1, -1):
+        mm[:, :] = 0.0
+        mv[:] = 0.0
+        _stage(i, dt, cp, vx, kk, ur, thresh, wv, mm, mv)
+        _t_times(ad_all[i], bd_all[i], lam, grad)
+        for r in range(6):
+            acc = mv[r]
+            for c in range(6):
+                acc += mm[r, c] * wbar[i, c]
+            grad[r] += acc
+        out[i] = grad[5]
+        lam[:] = grad[:5]
+
+
+@nb.njit(cache=True)
+def multipliers(box, rate, g, lam_box, lam_rate):
+    """The working set's multipliers from g = ∂J/∂U = Σ λ n (n = e_i for a box, e_i − e_{i−1}
+    for a rate row, e_0 for the first): λ ≥ 0 is right for a lower bound, ≤ 0 for an
+    upper one. Solved from the horizon's end down; a stage holding both a box and a rate
+    row is resolved from the first free stage below it (a working set with neither below
+    it would be dependent, and is not built)."""
+    n = g.shape[0]
+    lam_box[:] = 0.0
+    lam_rate[:] = 0.0
+    carry = 0.0  # λ of stage i + 1's rate row
+    i = n - 1
+    while i >= 0:
+        if box[i] != 0 and rate[i] != 0:
+            f = i - 1
+            while f > 0 and rate[f] != 0 and box[f] == 0:
+                f -= 1
+            up = 0.0  # λ of stage j's rate row, from the free stage f up
+            for j in range(f, i):
+                up -= g[j]
+                lam_rate[j + 1] = up
+            lam_box[i] = g[i] + carry - up
+            carry = 0.0
+            i = f - 1
+            continue
+        if box[i] != 0:
+            lam_box[i] = g[i] + carry
+            carry = 0.0
+        elif rate[i] != 0:
+            lam_rate[i] = g[i] + carry
+            carry = lam_rate[i]
+        else:
+            carry = 0.0
+        i -= 1
+
+
+_PRIMAL_TOL = 1e-12  # rad: a row this far beyond its bound is violated
+_DUAL_TOL = 1e-10  # a multiplier this far on the wrong side, relative to |∂J/∂U|, is released
+_SLOPE_TOL = 1e-11  # relative to the step: a row moving less along it does not block it
+_SLOPE_FLOOR = 1e-15  # rad, the same in absolute terms (rounding of the iterate's held rows)
+
+
+@nb.njit(cache=True)
+def _violated(uu, prev, lim, width):
+    for i in range(uu.shape[0]):
+        before = prev if i == 0 else uu[i - 1]
+        if abs(uu[i]) > lim + _PRIMAL_TOL or abs(uu[i] - before) > width[i] + _PRIMAL_TOL:
+            return True
+    return False
+
+
+@nb.njit(cache=True)
+def solve_constrained(
+    z0,
+    dt,
+    vx,
+    kk,
+    wv,
+    cfg,
+    ur,
+    ad_all,
+    bd_all,
+    wd_all,
+    width,
+    box,
+    rate,
+    gains,
+    quz_all,
+    quu_all,
+    held,
+    uu,
+    work,
+):
+    """executeOptimization's QP with its bounds (osqp): |u_i| ≤ steer_lim, |u_i − u_{i−1}| ≤
+    width[i], by a primal active-set method on :func:`solve_on_working_set`; True at its
+    optimum, which is then in ``uu`` with the gains of its working set (``box``, ``rate``).
+
+    The unconstrained optimum first (most steps end there). Else the start is that optimum
+    clipped stage by stage into the feasible interval, holding the row that clipped it;
+    then each pass solves the horizon on the working set, steps towards that solution until
+    a row outside the set blocks it (which joins the set), and at a solution inside all rows
+    releases the row whose multiplier has the wrong sign the most (:func:`multipliers`),
+    or ends. ``work``: at least 10n + 140 floats.
+    """
+    n = vx.shape[0]
+    lim, prev = cfg[C_STEER_LIM], z0[3]
+    uc = work[:n]
+    g = work[n : 2 * n]
+    lam_box = work[2 * n : 3 * n]
+    lam_rate = work[3 * n : 4 * n]
+    scratch = work[4 * n :]
+    box[:] = 0
+    rate[:] = 0
+    if (
+        solve_on_working_set(
+            z0,
+            dt,
+            vx,
+            kk,
+            wv,
+            cfg,
+            ur,
+            ad_all,
+            bd_all,
+            wd_all,
+            box,
+            rate,
+            width,
+            gains,
+            quz_all,
+            quu_all,
+            held,
+            uu,
+            scratch,
+        )
+        == -np.inf
+    ):
+        return False
+    if not _violated(uu, prev, lim, width):
+        return True
+    for i in range(n):
+        before = prev if i == 0 else uc[i - 1]
+        low_rate, high_rate = before - width[i], before + width[i]
+        low, high = max(-lim, low_rate), min(lim, high_rate)
+        uc[i] = min(max(uu[i], low), high)
+        if uu[i] < low:
+            if low_rate > -lim:
+                rate[i] = -1
+            else:
+                box[i] = -1
+        elif uu[i] > high:
+            if high_rate < lim:
+                rate[i] = 1
+            else:
+                box[i] = 1
+    for _ in range(4 * n + 20):
+        if (
+            solve_on_working_set(
+                z0,
+                dt,
+                vx,
+                kk,
+                wv,
+                cfg,
+                ur,
+                ad_all,
+                bd_all,
+                wd_all,
+                box,
+                rate,
+                width,
+                gains,
+                quz_all,
+                quu_all,
+                held,
+                uu,
+                scratch,
+            )
+            == -np.inf
+        ):
+            return False
+        alpha, block, kind, side = 1.0, -1, 0, 0
+        tiny = 0.0  # a row whose slope along the step is rounding is parallel to the set's
+        for i in range(n):
+            tiny = max(tiny, abs(uu[i] - uc[i]))
+        tiny = max(tiny * _SLOPE_TOL, _SLOPE_FLOOR)
+        for i in range(n):
+            step = uu[i] - uc[i]
+            if box[i] == 0 and abs(step) > tiny:
+                s = 1 if step > 0.0 else -1
+                a = max((s * lim - uc[i]) / step, 0.0)
+                if a < alpha:
+                    alpha, block, kind, side = a, i, 0, s
+            if rate[i] == 0:
+                before, step_before = (prev, 0.0) if i == 0 else (uc[i - 1], uu[i - 1] - uc[i - 1])
+                slope = step - step_before
+                if abs(slope) > tiny:
+                    s = 1 if slope > 0.0 else -1
+                    a = max((s * width[i] - (uc[i] - before)) / slope, 0.0)
+                    if a < alpha:
+                        alpha, block, kind, side = a, i, 1, s
+        if block >= 0:
+            for i in range(n):
+                uc[i] += alpha * (uu[i] - uc[i])
+            if kind == 0:
+                box[block] = side
+            else:
+                rate[block] = side
+            continue
+        uc[:] = uu
+        gradient(z0, dt, vx, kk, wv, cfg, ur, ad_all, bd_all, wd_all, uu, g, scratch)
+        multipliers(box, rate, g, lam_box, lam_rate)
+        scale = 0.0
+        for i in range(n):
+            scale = max(scale, abs(g[i]))
+        worst, release, kind = _DUAL_TOL * scale, -1, 0
+        for i in range(n):
+            if box[i] * lam_box[i] > worst:  # λ > 0 at an upper bound, < 0 at a lower one
+                worst, release, kind = box[i] * lam_box[i], i, 0
+            if rate[i] * lam_rate[i] > worst:
+                worst, release, kind = rate[i] * lam_rate[i], i, 1
+        if release < 0:
+            return True
+        if kind == 0:
+            box[release] = 0
+        else:
+            rate[release] = 0
+    return False  # no optimum in the passes allowed (cycling)
 
 
 @nb.njit(cache=True)
 def weight_sensitivity(
-    z0, dt, vx, kk, cfg, ur, ad_all, bd_all, wd_all, gains, quz_all, quu_all, params, out, work
+    z0,
+    dt,
+    vx,
+    kk,
+    cfg,
+    ur,
+    ad_all,
+    bd_all,
+    wd_all,
+    gains,
+    quz_all,
+    quu_all,
+    held,
+    params,
+    out,
+    work,
 ):
-    """du_0/dw for the weights ``params`` (indices into PARAMETER_NAMES) after :func:`riccati`.
+    """du_0/dw for the weights ``params`` (indices into PARAMETER_NAMES) after
+    :func:`solve_on_working_set`, on its working set: a held input moves only with the
+    state its policy reads (its k is no weight's), a free one also by −m_u/Q_uu.
 
     ``work`` is scratch space (at least n×6 + 107 floats).
     """
@@ -351,9 +724,14 @@ def weight_sensitivity(
                 for c in range(6):
                     acc += mm[r, c] * wbar[i, c]
                 lin[r] += acc
-            k = -lin[5] / quu_all[i]
-            for r in range(5):
-                pv[r] = lin[r] + quz_all[i, r] * k
+            if held[i]:
+                k = 0.0
+                for r in range(5):
+                    pv[r] = lin[r] + gains[i, r] * lin[5]
+            else:
+                k = -lin[5] / quu_all[i]
+                for r in range(5):
+                    pv[r] = lin[r] + quz_all[i, r] * k
             if i == 0:
                 out[j] = k
 
@@ -366,6 +744,7 @@ class KernelInputs:
     cfg: np.ndarray
     start: np.ndarray  # d0, θ0, δ0
     delay_steps: int
+    rates: np.ndarray  # (M-1, N) steering-rate limits of each step (osqp's rows), rad/s
 
 
 def kernel_inputs(
@@ -376,12 +755,6 @@ def kernel_inputs(
 ) -> KernelInputs:
     """Everything weight-independent the kernel needs (computed once per drive and settings;
     ``ref``: the drive's prepared reference for ``settings``, when already made)."""
-    if settings.qp_solver_type != "unconstraint_fast":
-        raise ConfigError(
-            "the compiled Autoware MPC (the fast backend) solves qp_solver_type "
-            "unconstraint_fast only: run osqp on the NumPy reference (--backend reference, "
-            "about 6 ms a control step) or set qp_solver_type: unconstraint_fast"
-        )
     lpf = Butterworth2dFilter(settings.ctrl_period, settings.steering_lpf_cutoff_hz)
     lag = plant.dead_time / settings.ctrl_period
     steps = math.floor(lag + 1e-9)
@@ -405,18 +778,41 @@ def kernel_inputs(
             plant.wheelbase,
             plant.max_steer,
             plant.tau,
+            float(settings.qp_solver_type == "osqp"),
+            float(settings.float32_command),
         ]
     )
     start = np.array([drive.d[0], drive.theta[0], initial_steer(drive, plant)])
     ref = prepare_reference(drive, settings) if ref is None else ref
-    return KernelInputs(ref, cfg, start, settings.delay_steps)
+    rates = steer_rate_limit_table(ref, settings)
+    return KernelInputs(ref, cfg, start, settings.delay_steps, rates)
 
 
 @nb.njit(cache=True, nogil=True)  # threads run drives at once
 def _closed_loop(
-    dt, vx, kk, dv, dk, th_now, v_mid, th_mid, cfg, start, wv, nd, params, grid, tangent
+    dt,
+    vx,
+    kk,
+    dv,
+    dk,
+    th_now,
+    v_mid,
+    th_mid,
+    rates,
+    cfg,
+    start,
+    wv,
+    nd,
+    params,
+    grid,
+    tangent,
+    sent,
+    failed,
+    rows,
 ):
-    """The loop of reference_run; with ``params`` non-empty also d(grid)/dw into ``tangent``."""
+    """The loop of reference_loop: the plant in ``grid``, the commands in ``sent``, the failed
+    steps in ``failed``, how many rows each step's solution holds in ``rows``; with
+    ``params`` non-empty also d(grid)/dw into ``tangent``."""
     m_ticks = dt.shape[0]
     n = vx.shape[1]
     n_p = params.shape[0]
@@ -429,16 +825,15 @@ def _closed_loop(
     steer0 = start[2]
     # controller state and its tangents (column 0 the value, 1.. the weights')
     width = 1 + n_p
-    buf = np.empty((max(nd, 1), width))
-    buf[:, :] = 0.0
-    buf[:, 0] = steer0
+    buf = np.zeros((max(nd, 1), width))  # the node's deque of zeros
+    constrained = cfg[C_CONSTRAINED] > 0.0
+    to_float32 = cfg[C_FLOAT32] > 0.0
     prev = np.zeros(width)
     pprev = np.zeros(width)
     clamped0 = min(max(steer0, -steer_lim), steer_lim)
     prev[0] = clamped0
     pprev[0] = clamped0
-    lpf = np.zeros((4, width))  # y1, y2, u1, u2
-    lpf[:, 0] = steer0
+    lpf = np.zeros((4, width))  # y1, y2, u1, u2: at rest at zero
     command = np.zeros(width)
     command[0] = steer0
     history = np.empty((m_ticks, width))
@@ -455,7 +850,12 @@ def _closed_loop(
     ad_all = np.empty((n, 3, 3))
     bd_all = np.empty((n, 3))
     wd_all = np.empty((n, 3))
-    work = np.empty(6 * n + 128)
+    work = np.empty(10 * n + 140)
+    held = np.zeros(n, dtype=np.int8)
+    box = np.zeros(n, dtype=np.int8)
+    rate = np.zeros(n, dtype=np.int8)
+    row_width = np.empty(n)
+    uu = np.empty(n)
     ad = np.empty((3, 3))
     bd = np.empty(3)
     wd = np.empty(3)
@@ -464,8 +864,6 @@ def _closed_loop(
     raw = np.empty(width)
     commanded = np.empty(width)
     new_steer = np.empty(width)
-    first_failure = -1
-    failures = 0
     for tick in range(m_ticks):
         # x0 = [lat_err, yaw_err, steer]; delay compensation through the command buffer
         for c in range(width):
@@ -499,27 +897,62 @@ def _closed_loop(
         for c in range(width):
             z[3, c] = prev[c]
             z[4, c] = pprev[c]
-        u0, logdet = riccati(
-            z[:, 0],
-            dt[tick],
-            vx[tick],
-            kk[tick],
-            wv,
-            cfg,
-            ur,
-            ad_all,
-            bd_all,
-            wd_all,
-            gains,
-            quz,
-            quu,
-            work,
-        )
-        ok = math.isfinite(u0) and logdet >= math.log(1.0e-9)
+        z0, dt_j, vx_j, kk_j = z[:, 0], dt[tick], vx[tick], kk[tick]
+        ok = models(dt_j, vx_j, kk_j, wv, cfg, ur, ad_all, bd_all, wd_all)
+        if ok and constrained:
+            for i in range(n):
+                row_width[i] = rates[tick, i] * (cp if i == 0 else dt_j)
+            ok = solve_constrained(
+                z0,
+                dt_j,
+                vx_j,
+                kk_j,
+                wv,
+                cfg,
+                ur,
+                ad_all,
+                bd_all,
+                wd_all,
+                row_width,
+                box,
+                rate,
+                gains,
+                quz,
+                quu,
+                held,
+                uu,
+                work,
+            )
+        elif ok:
+            box[:] = 0
+            rate[:] = 0
+            logdet = solve_on_working_set(
+                z0,
+                dt_j,
+                vx_j,
+                kk_j,
+                wv,
+                cfg,
+                ur,
+                ad_all,
+                bd_all,
+                wd_all,
+                box,
+                rate,
+                row_width,
+                gains,
+                quz,
+                quu,
+                held,
+                uu,
+                work,
+            )
+            ok = logdet >= math.log(1.0e-9)  # QPSolverEigenLeastSquareLLT's |det H| < 1e-9
+        u0 = uu[0]
+        ok = ok and math.isfinite(u0)
+        rows[tick] = np.count_nonzero(box) + np.count_nonzero(rate) if ok else 0
+        failed[tick] = not ok
         if not ok:
-            if first_failure < 0:
-                first_failure = tick
-            failures += 1
             # resetPrevResult: prev = pprev = the measured steering, clamped
             prev[:] = state[2]
             if not -steer_lim < state[2, 0] < steer_lim:
@@ -541,6 +974,7 @@ def _closed_loop(
                     gains,
                     quz,
                     quu,
+                    held,
                     params,
                     du,
                     work,
@@ -563,6 +997,8 @@ def _closed_loop(
                 lpf[0, c] = y
                 lpf[3, c] = lpf[2, c]
                 lpf[2, c] = u
+                if c == 0 and to_float32:
+                    y = float(np.float32(y))  # ctrl_cmd.steering_tire_angle; its tangent is y's
                 for i in range(nd - 1):
                     buf[i, c] = buf[i + 1, c]
                 if nd > 0:
@@ -571,6 +1007,7 @@ def _closed_loop(
                 prev[c] = raw[c]
                 command[c] = y
         history[tick] = command
+        sent[tick] = command[0]
         # the plant over one control period, fed the command sent dead_time earlier
         newer_i = tick - lag_steps
         older_i = newer_i - 1
@@ -625,7 +1062,6 @@ def _closed_loop(
             grid[tick + 1, r] = state[r, 0]
             for j in range(n_p):
                 tangent[tick + 1, r, j] = state[r, 1 + j]
-    return first_failure, failures
 
 
 def _indices(names: Sequence[str]) -> np.ndarray:
@@ -643,7 +1079,10 @@ def _run(inputs: KernelInputs, weights: Mapping[str, float], params: np.ndarray)
     m_ticks = ref.dt.shape[0]
     grid = np.empty((m_ticks + 1, 3))
     tangent = np.zeros((m_ticks + 1, 3, params.shape[0]))
-    first, count = _closed_loop(
+    sent = np.empty(m_ticks)
+    failed = np.zeros(m_ticks, dtype=np.bool_)
+    rows = np.zeros(m_ticks, dtype=np.int64)
+    _closed_loop(
         ref.dt,
         ref.vx,
         ref.k,
@@ -652,6 +1091,7 @@ def _run(inputs: KernelInputs, weights: Mapping[str, float], params: np.ndarray)
         ref.heading_now,
         ref.v_mid,
         ref.heading_mid,
+        inputs.rates,
         inputs.cfg,
         inputs.start,
         weight_vector(weights),
@@ -659,21 +1099,33 @@ def _run(inputs: KernelInputs, weights: Mapping[str, float], params: np.ndarray)
         params,
         grid,
         tangent,
+        sent,
+        failed,
+        rows,
     )
-    failure = None
-    if count:
-        failure = (
-            f"the MPC's QP failed at {count} control steps, first at t = {ref.ticks[first]:.2f} s"
-        )
-    return grid, tangent, failure
+    trace = LoopTrace(ref.ticks, grid, sent, tuple(float(t) for t in ref.ticks[:-1][failed]))
+    return trace, tangent, rows
+
+
+def kernel_loop(inputs: KernelInputs, weights: Mapping[str, float]) -> LoopTrace:
+    """As :func:`~.autoware_mpc.reference_loop`: the closed loop on its control grid."""
+    return _run(inputs, weights, np.zeros(0, dtype=np.int64))[0]
+
+
+def held_rows(inputs: KernelInputs, weights: Mapping[str, float]) -> np.ndarray:
+    """How many of osqp's rows (steering limit, steering rate) each control step's solution
+    holds at their bounds: 0 where the unconstrained optimum is feasible (always 0 for
+    ``unconstraint_fast``) and on a failed step."""
+    return _run(inputs, weights, np.zeros(0, dtype=np.int64))[2]
 
 
 def kernel_run(
     drive: DriveLog, inputs: KernelInputs, weights: Mapping[str, float]
 ) -> tuple[np.ndarray, np.ndarray, str | None]:
     """As :func:`~.autoware_mpc.reference_run`: (states [d, θ, κ], steering δ, failure)."""
-    grid, _, failure = _run(inputs, weights, np.zeros(0, dtype=np.int64))
-    return _samples(drive, inputs, grid), np.interp(drive.t, inputs.ref.ticks, grid[:, 2]), failure
+    trace = kernel_loop(inputs, weights)
+    steer = np.interp(drive.t, inputs.ref.ticks, trace.grid[:, 2])
+    return _samples(drive, inputs, trace.grid), steer, failure_message(trace.failures)
 
 
 def kernel_sensitivities(
@@ -686,7 +1138,8 @@ def kernel_sensitivities(
     is the right-sided one where it is a whole number of control periods.
     """
     params = _indices(names)
-    grid, tangent, failure = _run(inputs, weights, params)
+    trace, tangent, _ = _run(inputs, weights, params)
+    grid, failure = trace.grid, failure_message(trace.failures)
     ticks, plant_l = inputs.ref.ticks, inputs.cfg[C_PLANT_WHEELBASE]
     steer = np.interp(drive.t, ticks, grid[:, 2])
     out = np.empty((drive.n_samples, 4, len(params)))

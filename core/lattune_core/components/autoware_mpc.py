@@ -26,17 +26,21 @@ Faithful to ``mpc.cpp`` (function names in brackets):
   weights only, as there (so ``low_curvature_steer_rate`` and ``low_curvature_steer_acc``
   have no effect, as in Autoware);
 - delay compensation: the state pushed through the buffer of the last
-  round(input_delay / ctrl_period) commands at ``ctrl_period``
-  (``updateStateForDelayCompensation``), ``input_delay`` rounded to that many periods as
-  the node does;
+  std::round(input_delay / ctrl_period) commands at ``ctrl_period``
+  (``updateStateForDelayCompensation``; half away from zero, so 0.075 s is 3 periods of
+  0.03 s), ``input_delay`` rounded to that many periods as the node does; the buffer
+  starts at zeros (``std::deque<double>(delay_step, 0.0)``);
 - ``qp_solver_type`` ``unconstraint_fast`` (u = −H⁻¹f, refused when |det H| < 1e-9 as
   ``QPSolverEigenLeastSquareLLT``) and ``osqp`` (the `osqp` package; steering limit and the
   steering-rate limits of ``calcSteerRateLimitOnTrajectory``, the first row against the
   previous raw input over ``ctrl_period``; tolerances 1e-4 with polishing, which is how we
-  read Autoware's ``OSQPInterface`` defaults, not checked against its source);
+  read Autoware's ``OSQPInterface`` defaults, not checked against its source); before
+  either, the matrices' NaN/Inf check of ``MPC::isValid`` (a failed step if it fails);
 - the output clamped to the steering limit, then the 2nd-order Butterworth low-pass at
-  ``steering_lpf_cutoff_hz`` sampled at ``ctrl_period`` (``Butterworth2dFilter``); the
-  filtered command goes into the delay buffer, the raw one into prev/pprev; a failed solve
+  ``steering_lpf_cutoff_hz`` sampled at ``ctrl_period`` (``Butterworth2dFilter``, at rest
+  at zero to start); the filtered command is cast to float32 (``ctrl_cmd``'s
+  ``steering_tire_angle``) and that is what the actuator gets and the delay buffer keeps,
+  the raw first input goes into prev/pprev; a failed solve
   holds the previous command and resets prev/pprev to the measured steering
   (``resetPrevResult``), as the node does.
 
@@ -49,9 +53,10 @@ Different from Autoware (re-simulation along a lattune :class:`~lattune_core.dri
   speed. Its curvature κ_r(s) is used for both ``k`` and ``smooth_k``: there is no
   resampling of x/y, path smoothing or three-point curvature (``calcTrajectoryCurvature``);
 - the steering-offset remover and the stop-state logic are off; the controller starts
-  engaged at the first sample: the delay buffer, prev/pprev and the filter hold the
-  initial steering (Autoware starts the buffer at zeros and the filter at rest);
-- everything is double precision (the node rounds the command to float32);
+  engaged at the first sample, prev/pprev at the measured steering as ``resetPrevResult``
+  leaves them before engagement;
+- apart from the command's float32 cast, double precision (the measured steering of the
+  node's ``SteeringReport`` is a float32 too; here it is the plant's double);
 - ``use_steer_prediction`` is not modelled (false in the defaults): the measured steering
   is the plant's;
 - forward driving only (mpc.cpp's sign_vx is +1), and getData's "path is too short" never
@@ -72,7 +77,7 @@ import contextlib
 import io
 import math
 import threading
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -206,6 +211,14 @@ class MpcSettings:
     wheelbase: float = WHEELBASE
     steer_lim: float = MAX_STEER
     ctrl_period: float = CTRL_PERIOD
+    # The node sends the command as a float32; False keeps it double, which only tests of
+    # derivatives against finite differences want (the cast is a step of ~1e-8 rad).
+    float32_command: bool = True
+    # OSQPInterface's eps_abs and eps_rel. At 1e-4 OSQP can stop with the first input
+    # 1e-3 to 1e-2 rad from the QP's optimum (where its polish fails or is skipped), which
+    # the fast backend's active-set solve finds exactly; 1e-7 runs OSQP to that optimum, to
+    # check the two against (1e-9 can run out of OSQPInterface's 4000 iterations).
+    osqp_eps: float = 1.0e-4
 
     def __post_init__(self) -> None:
         if self.qp_solver_type not in ("unconstraint_fast", "osqp"):
@@ -236,7 +249,7 @@ class MpcSettings:
         by_velocity = params.steer_rate_lim_dps_list_by_velocity
         if len(curvature) != len(by_curvature) or len(velocity) != len(by_velocity):
             raise ConfigError("each steer_rate_lim_dps_list_* needs as many entries as its list")
-        delay_step = round(params.input_delay / ctrl_period)
+        delay_step = round_half_away(params.input_delay / ctrl_period)
         return cls(
             horizon=params.mpc_prediction_horizon,
             prediction_dt=params.mpc_prediction_dt,
@@ -261,7 +274,14 @@ class MpcSettings:
     @property
     def delay_steps(self) -> int:
         """Length of the command buffer for delay compensation (m_input_buffer)."""
-        return round(self.input_delay / self.ctrl_period)
+        return round_half_away(self.input_delay / self.ctrl_period)
+
+
+def round_half_away(x: float) -> int:
+    """C++'s std::round: to the nearest integer, halves away from zero (Python's round
+    takes halves to even: 2.5 → 2, where std::round gives 3)."""
+    whole = math.floor(abs(x))
+    return int(math.copysign(whole + (abs(x) - whole >= 0.5), x))
 
 
 @dataclass(frozen=True)
@@ -553,20 +573,24 @@ def qp_terms(
     return h, f
 
 
-def _interp_limit(table: tuple[tuple[float, float], ...], current: float) -> float:
-    """calcSteerRateLimitOnTrajectory's interp: zero-order hold outside, linear inside."""
+def _interp_limits(table: tuple[tuple[float, float], ...], current: np.ndarray) -> np.ndarray:
+    """calcSteerRateLimitOnTrajectory's interp at every entry of ``current``: zero-order hold
+    outside the table, linear inside, and its fallback for what matches no segment (NaN)."""
     reference = [p[0] for p in table]
     limits = [p[1] for p in table]
-    if current <= reference[0]:
-        return limits[0]
-    if current >= reference[-1]:
-        return limits[-1]
+    out = np.full(np.shape(current), reference[-1], dtype=float)  # the fallback, as written
+    done = current <= reference[0]
+    out[done] = limits[0]
+    high = ~done & (current >= reference[-1])
+    out[high] = limits[-1]
+    done |= high
     for i in range(len(reference) - 1):
-        if reference[i] <= current <= reference[i + 1]:
-            ratio = (current - reference[i]) / max(reference[i + 1] - reference[i], 1.0e-5)
-            ratio = min(max(ratio, 0.0), 1.0)
-            return limits[i] + ratio * (limits[i + 1] - limits[i])
-    return reference[-1]  # mpc.cpp's fallback for a broken table, as written
+        inside = ~done & (reference[i] <= current) & (current <= reference[i + 1])
+        span = max(reference[i + 1] - reference[i], 1.0e-5)
+        ratio = np.clip((current - reference[i]) / span, 0.0, 1.0)
+        out[inside] = (limits[i] + ratio * (limits[i + 1] - limits[i]))[inside]
+        done |= inside
+    return out
 
 
 def steer_rate_limits(
@@ -575,14 +599,26 @@ def steer_rate_limits(
     """MPC::calcSteerRateLimitOnTrajectory (100 rad/s when the car stands)."""
     if abs(current_velocity) < 0.01:
         return 100.0 * np.ones(settings.horizon)
-    return np.array(
-        [
-            min(
-                _interp_limit(settings.steer_rate_lim_by_curvature, float(ref.k[i])),
-                _interp_limit(settings.steer_rate_lim_by_velocity, float(ref.vx[i])),
-            )
-            for i in range(settings.horizon)
-        ]
+    return np.minimum(
+        _interp_limits(settings.steer_rate_lim_by_curvature, ref.k),
+        _interp_limits(settings.steer_rate_lim_by_velocity, ref.vx),
+    )
+
+
+def steer_rate_limit_table(prepared: PreparedReference, settings: MpcSettings) -> np.ndarray:
+    """:func:`steer_rate_limits` of every control step at once, one row a step (M−1, N)."""
+    limits = np.minimum(
+        _interp_limits(settings.steer_rate_lim_by_curvature, prepared.k),
+        _interp_limits(settings.steer_rate_lim_by_velocity, prepared.vx),
+    )
+    limits[np.abs(prepared.v_now) < 0.01] = 100.0
+    return limits
+
+
+def is_valid(m: MpcMatrix) -> bool:
+    """MPC::isValid: no NaN or Inf in the prediction and weight matrices."""
+    return all(
+        np.isfinite(a).all() for a in (m.aex, m.bex, m.cex, m.wex, m.qex, m.r1ex, m.r2ex, m.uref_ex)
     )
 
 
@@ -636,8 +672,8 @@ def solve_osqp(
         A=sparse.csc_matrix(np.vstack([np.eye(n), a])),
         l=np.concatenate([lb, lb_a]),
         u=np.concatenate([ub, ub_a]),
-        eps_abs=1.0e-4,
-        eps_rel=1.0e-4,
+        eps_abs=settings.osqp_eps,
+        eps_rel=settings.osqp_eps,
         polishing=True,
         verbose=False,
     )
@@ -653,7 +689,7 @@ def solve_osqp(
 class Butterworth2dFilter:
     """lowpass_filter.cpp: 2nd-order Butterworth by the bilinear transform."""
 
-    def __init__(self, dt: float, f_cutoff_hz: float, initial: float = 0.0) -> None:
+    def __init__(self, dt: float, f_cutoff_hz: float) -> None:
         f_sampling_hz = 1.0 / dt
         xi = 1.0 / math.tan(math.pi * f_cutoff_hz / f_sampling_hz)
         xi_2 = xi * xi
@@ -663,7 +699,7 @@ class Butterworth2dFilter:
         self.b2 = self.b0
         self.a1 = 2.0 * (xi_2 - 1.0) * self.b0
         self.a2 = -(1.0 - q * xi + xi_2) * self.b0
-        self.y1 = self.y2 = self.u1 = self.u2 = initial  # at rest at ``initial`` (gain 1)
+        self.y1 = self.y2 = self.u1 = self.u2 = 0.0  # at rest at zero, as the node starts it
 
     def filter(self, u0: float) -> float:
         y0 = self.b2 * self.u2 + self.b1 * self.u1 + self.b0 * u0 + self.a2 * self.y2
@@ -690,12 +726,10 @@ class AutowareMpc:
         weight_vector(weights)  # every weight, no unknown name
         self.settings = settings
         self.weights = dict(weights)
-        self.input_buffer = [steer0] * settings.delay_steps
+        self.input_buffer = [0.0] * settings.delay_steps  # the node's deque of zeros
         clamped = min(max(steer0, -settings.steer_lim), settings.steer_lim)
-        self.prev = self.pprev = clamped
-        self.lpf = Butterworth2dFilter(
-            settings.ctrl_period, settings.steering_lpf_cutoff_hz, steer0
-        )
+        self.prev = self.pprev = clamped  # resetPrevResult before engagement
+        self.lpf = Butterworth2dFilter(settings.ctrl_period, settings.steering_lpf_cutoff_hz)
         self.command = steer0
         if settings.qp_solver_type == "osqp":
             _osqp()
@@ -717,25 +751,29 @@ class AutowareMpc:
         """MPC::calculateMPC from x0 = [lat_err, yaw_err, steer] (then the node's bookkeeping)."""
         s, w = self.settings, self.weights
         x0_delayed = self.delay_compensated(x0, ref)
-        m = generate_mpc_matrix(ref, s, w)
-        h, f = qp_terms(m, x0_delayed, ref.dt, s, w, self.prev, self.pprev)
-        if s.qp_solver_type == "osqp":
-            rates = steer_rate_limits(ref, s, current_velocity)
-            u = solve_osqp(h, f, s, rates, ref.dt, self.prev)
-        else:
-            u = solve_unconstraint_fast(h, f)
+        with np.errstate(invalid="ignore", over="ignore"):  # is_valid says so, as isValid
+            m = generate_mpc_matrix(ref, s, w)
+        u = None
+        if is_valid(m):
+            h, f = qp_terms(m, x0_delayed, ref.dt, s, w, self.prev, self.pprev)
+            if s.qp_solver_type == "osqp":
+                rates = steer_rate_limits(ref, s, current_velocity)
+                u = solve_osqp(h, f, s, rates, ref.dt, self.prev)
+            else:
+                u = solve_unconstraint_fast(h, f)
         if u is None or not np.isfinite(u).all():
             clamped = min(max(float(x0[2]), -s.steer_lim), s.steer_lim)
             self.prev = self.pprev = clamped  # resetPrevResult
             return StepResult(self.command, 0.0, float("nan"), False)
         u_saturated = min(max(float(u[0]), -s.steer_lim), s.steer_lim)
         u_filtered = self.lpf.filter(u_saturated)
+        sent = float(np.float32(u_filtered)) if s.float32_command else u_filtered
         xex = m.aex @ x0_delayed.reshape(3, 1) + m.bex @ u.reshape(-1, 1) + m.wex
         rate = (float(xex[2, 0]) - float(x0_delayed[2])) / ref.dt  # calcDesiredSteeringRate
-        self.input_buffer = [*self.input_buffer[1:], u_filtered] if self.input_buffer else []
+        self.input_buffer = [*self.input_buffer[1:], sent] if self.input_buffer else []
         self.pprev, self.prev = self.prev, float(u[0])
-        self.command = u_filtered
-        return StepResult(u_filtered, rate, float(u[0]), True)
+        self.command = sent
+        return StepResult(sent, rate, float(u[0]), True)
 
 
 # -- the plant and the closed loop -------------------------------------------------------
@@ -840,7 +878,7 @@ def reference_run(
     trace = reference_loop(drive, settings, weights, plant)
     states = _at_samples(drive, trace.ticks, trace.grid, plant)
     steer = np.interp(drive.t, trace.ticks, trace.grid[:, 2])
-    return states, steer, _failure(list(trace.failures))
+    return states, steer, failure_message(trace.failures)
 
 
 def _at_samples(
@@ -852,7 +890,8 @@ def _at_samples(
     return np.column_stack([d, theta, kappa])
 
 
-def _failure(times: list[float]) -> str | None:
+def failure_message(times: Sequence[float]) -> str | None:
+    """Where the QP failed (None when every step solved)."""
     if not times:
         return None
     return f"the MPC's QP failed at {len(times)} control steps, first at t = {times[0]:.2f} s"
@@ -876,14 +915,18 @@ __all__ = [
     "StepResult",
     "WeightParameter",
     "discrete_matrices",
+    "failure_message",
     "generate_mpc_matrix",
     "initial_steer",
+    "is_valid",
     "prepare_reference",
     "qp_terms",
     "reference_loop",
     "reference_run",
+    "round_half_away",
     "solve_osqp",
     "solve_unconstraint_fast",
+    "steer_rate_limit_table",
     "steer_rate_limits",
     "weight_vector",
     "weights_from_params",
@@ -911,9 +954,8 @@ def checks(drive: DriveLog, sim: Any, trace: Any) -> tuple[tuple[str, ...], str 
 
 
 def _default_settings() -> MpcSettings:
-    # unconstraint_fast, the solver the compiled kernel has (the parameter file's default is
-    # osqp, which --params keeps and the reference backend runs)
-    return MpcSettings(qp_solver_type="unconstraint_fast")
+    # Autoware's defaults, solver osqp as lateral_controller_defaults.param.yaml has it
+    return MpcSettings()
 
 
 def _component() -> Any:
