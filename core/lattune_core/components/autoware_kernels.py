@@ -490,14 +490,113 @@ _PRIMAL_TOL = 1e-12  # rad: a row this far beyond its bound is violated
 _DUAL_TOL = 1e-10  # a multiplier this far on the wrong side, relative to |∂J/∂U|, is released
 _SLOPE_TOL = 1e-11  # relative to the step: a row moving less along it does not block it
 _SLOPE_FLOOR = 1e-15  # rad, the same in absolute terms (rounding of the iterate's held rows)
+_PDAS_PASSES = 8  # passes of the primal-dual method before the primal one takes over
 
 
 @nb.njit(cache=True)
-def _violated(uu, prev, lim, width):
-    for i in range(uu.shape[0]):
-        before = prev if i == 0 else uu[i - 1]
-        if abs(uu[i]) > lim + _PRIMAL_TOL or abs(uu[i] - before) > width[i] + _PRIMAL_TOL:
-            return True
+def _fixings(box, rate, i):
+    """How many rows fix the stretch of inputs that rate rows join to u_i: its boxes, and the
+    first rate row if the stretch reaches u_0 (it ties u_0 to the previous input). A set is
+    dependent exactly where a stretch has two."""
+    low, high = i, i
+    while low >= 1 and rate[low] != 0:
+        low -= 1
+    while high + 1 < box.shape[0] and rate[high + 1] != 0:
+        high += 1
+    count = 1 if low == 0 and rate[0] != 0 else 0
+    for k in range(low, high + 1):
+        count += box[k] != 0
+    return count
+
+
+@nb.njit(cache=True)
+def _primal_dual(
+    z0,
+    dt,
+    vx,
+    kk,
+    wv,
+    cfg,
+    ur,
+    ad_all,
+    bd_all,
+    wd_all,
+    width,
+    box,
+    rate,
+    gains,
+    quz_all,
+    quu_all,
+    held,
+    uu,
+    g,
+    lam_box,
+    lam_rate,
+    work,
+):
+    """The primal-dual active-set method from the working set in ``box`` and ``rate``: after
+    each solve every row outside the set that the solution crosses joins it and every row
+    in it whose multiplier has the wrong sign leaves, all at once; a pass that changes
+    nothing meets the KKT conditions (True). 1 or 2 passes where the set moves by a few
+    rows; it can cycle or build a dependent set, so it stops after _PDAS_PASSES (False)."""
+    n = vx.shape[0]
+    lim, prev = cfg[C_STEER_LIM], z0[3]
+    for _ in range(_PDAS_PASSES):
+        logdet = solve_on_working_set(
+            z0,
+            dt,
+            vx,
+            kk,
+            wv,
+            cfg,
+            ur,
+            ad_all,
+            bd_all,
+            wd_all,
+            box,
+            rate,
+            width,
+            gains,
+            quz_all,
+            quu_all,
+            held,
+            uu,
+            work,
+        )
+        if logdet == -np.inf:
+            return False
+        changed, skipped = 0, 0
+        if np.count_nonzero(box) + np.count_nonzero(rate) > 0:
+            gradient(z0, dt, vx, kk, wv, cfg, ur, ad_all, bd_all, wd_all, uu, g, work)
+            multipliers(box, rate, g, lam_box, lam_rate)
+            tol = _DUAL_TOL * np.abs(g).max()
+            for i in range(n):
+                if box[i] * lam_box[i] > tol:
+                    box[i] = 0
+                    changed += 1
+                if rate[i] * lam_rate[i] > tol:
+                    rate[i] = 0
+                    changed += 1
+        for i in range(n):  # one row a stage and pass, and none that makes the set dependent
+            step = uu[i] - (prev if i == 0 else uu[i - 1])
+            if box[i] == 0 and abs(uu[i]) > lim + _PRIMAL_TOL:
+                if _fixings(box, rate, i) == 0:
+                    box[i] = 1 if uu[i] > 0.0 else -1
+                    changed += 1
+                else:
+                    skipped += 1
+            elif rate[i] == 0 and abs(step) > width[i] + _PRIMAL_TOL:
+                if i > 0:  # it joins the stretches of u_{i−1} and u_i
+                    free = _fixings(box, rate, i - 1) + _fixings(box, rate, i) <= 1
+                else:  # it fixes u_0's stretch
+                    free = _fixings(box, rate, 0) == 0
+                if free:
+                    rate[i] = 1 if step > 0.0 else -1
+                    changed += 1
+                else:
+                    skipped += 1
+        if changed == 0:
+            return skipped == 0  # else a violated row could not join: not an optimum
     return False
 
 
@@ -524,15 +623,19 @@ def solve_constrained(
     work,
 ):
     """executeOptimization's QP with its bounds (osqp): |u_i| ≤ steer_lim, |u_i − u_{i−1}| ≤
-    width[i], by a primal active-set method on :func:`solve_on_working_set`; True at its
-    optimum, which is then in ``uu`` with the gains of its working set (``box``, ``rate``).
+    width[i], by active-set methods on :func:`solve_on_working_set`; True at its optimum,
+    which is then in ``uu`` with the gains of its working set (``box``, ``rate``).
 
-    The unconstrained optimum first (most steps end there). Else the start is that optimum
-    clipped stage by stage into the feasible interval, holding the row that clipped it;
-    then each pass solves the horizon on the working set, steps towards that solution until
-    a row outside the set blocks it (which joins the set), and at a solution inside all rows
+    First the primal-dual method of :func:`_primal_dual` from the working set that ``box``
+    and ``rate`` hold on entry (the last step's, whose optimum moves little in a period).
+    Where it does not settle, a primal active-set method, which ends: the start is the
+    primal-dual method's last solution (the unconstrained optimum if it has none) clipped
+    stage by stage into the feasible interval, holding the row that clipped it; then each
+    pass solves the horizon on the working set, steps towards that solution until a row
+    outside the set blocks it (which joins the set), and at a solution inside all rows
     releases the row whose multiplier has the wrong sign the most (:func:`multipliers`),
-    or ends. ``work``: at least 10n + 140 floats.
+    or ends (False after 4N + 20 passes, which no test drive reaches). ``work``: at least
+    10n + 140 floats.
     """
     n = vx.shape[0]
     lim, prev = cfg[C_STEER_LIM], z0[3]
@@ -541,9 +644,34 @@ def solve_constrained(
     lam_box = work[2 * n : 3 * n]
     lam_rate = work[3 * n : 4 * n]
     scratch = work[4 * n :]
+    if _primal_dual(
+        z0,
+        dt,
+        vx,
+        kk,
+        wv,
+        cfg,
+        ur,
+        ad_all,
+        bd_all,
+        wd_all,
+        width,
+        box,
+        rate,
+        gains,
+        quz_all,
+        quu_all,
+        held,
+        uu,
+        g,
+        lam_box,
+        lam_rate,
+        scratch,
+    ):
+        return True
     box[:] = 0
     rate[:] = 0
-    if (
+    if not np.isfinite(uu).all() and (
         solve_on_working_set(
             z0,
             dt,
@@ -568,9 +696,7 @@ def solve_constrained(
         == -np.inf
     ):
         return False
-    if not _violated(uu, prev, lim, width):
-        return True
-    for i in range(n):
+    for i in range(n):  # a feasible start: the last solution clipped, stage by stage
         before = prev if i == 0 else uc[i - 1]
         low_rate, high_rate = before - width[i], before + width[i]
         low, high = max(-lim, low_rate), min(lim, high_rate)
@@ -642,10 +768,7 @@ def solve_constrained(
         uc[:] = uu
         gradient(z0, dt, vx, kk, wv, cfg, ur, ad_all, bd_all, wd_all, uu, g, scratch)
         multipliers(box, rate, g, lam_box, lam_rate)
-        scale = 0.0
-        for i in range(n):
-            scale = max(scale, abs(g[i]))
-        worst, release, kind = _DUAL_TOL * scale, -1, 0
+        worst, release, kind = _DUAL_TOL * np.abs(g).max(), -1, 0
         for i in range(n):
             if box[i] * lam_box[i] > worst:  # λ > 0 at an upper bound, < 0 at a lower one
                 worst, release, kind = box[i] * lam_box[i], i, 0
@@ -855,7 +978,7 @@ def _closed_loop(
     box = np.zeros(n, dtype=np.int8)
     rate = np.zeros(n, dtype=np.int8)
     row_width = np.empty(n)
-    uu = np.empty(n)
+    uu = np.zeros(n)  # the horizon's inputs, finite from the start (a fallback clips them)
     ad = np.empty((3, 3))
     bd = np.empty(3)
     wd = np.empty(3)
@@ -953,6 +1076,8 @@ def _closed_loop(
         rows[tick] = np.count_nonzero(box) + np.count_nonzero(rate) if ok else 0
         failed[tick] = not ok
         if not ok:
+            box[:] = 0  # the next step starts its working set afresh
+            rate[:] = 0
             # resetPrevResult: prev = pprev = the measured steering, clamped
             prev[:] = state[2]
             if not -steer_lim < state[2, 0] < steer_lim:
