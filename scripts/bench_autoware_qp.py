@@ -21,7 +21,6 @@ import json
 import os
 import statistics
 import time
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -60,35 +59,37 @@ def slalom(seconds: float, speed: float = 10.0, amplitude: float = 0.08, length:
     return drive_from_arrays(t, s, np.full_like(t, speed), zero, theta_r, kappa_r, road)
 
 
-def times(fn: Callable[[], object], repeats: int) -> list[float]:
-    out = []
-    for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        out.append(time.perf_counter() - start)
-    return out
-
-
 def case(drive, weights: dict[str, float], repeats: int) -> dict[str, Any]:
+    """The figures of one drive; the two solvers' runs alternate, so that a change in the
+    machine's load falls on both."""
     plant = DelayLagPlant()
-    out: dict[str, Any] = {}
     free = list(DEFAULT_FREE)
-    for solver in ("unconstraint_fast", "osqp"):
-        settings = MpcSettings(qp_solver_type=solver)
-        inputs = kernel_inputs(drive, settings, plant)
-        steps = len(inputs.ref.dt)
-        kernel_sensitivities(drive, inputs, weights, free)  # compiled and warm
-        runs = times(lambda i=inputs: kernel_loop(i, weights), repeats)
-        out[f"{solver}_us_per_step"] = 1e6 * statistics.median(runs) / steps
-        out[f"{solver}_us_per_step_best"] = 1e6 * min(runs) / steps
-        runs = times(lambda i=inputs: kernel_sensitivities(drive, i, weights, free), repeats)
-        out[f"{solver}_sensitivities_us_per_step"] = 1e6 * statistics.median(runs) / steps
-        out[f"{solver}_sensitivities_us_per_step_best"] = 1e6 * min(runs) / steps
-        if solver == "osqp":
-            rows = held_rows(inputs, weights)
-            out["steps"] = steps
-            out["steps_holding_a_row"] = int(np.count_nonzero(rows))
-            out["rows_held_most"] = int(rows.max())
+    solvers = ("unconstraint_fast", "osqp")
+    inputs = {s: kernel_inputs(drive, MpcSettings(qp_solver_type=s), plant) for s in solvers}
+    runs: dict[str, list[float]] = {}
+    for s in solvers:
+        kernel_sensitivities(drive, inputs[s], weights, free)  # compiled and warm
+    for _ in range(repeats):
+        for s in solvers:
+            for key, run in (
+                (s, lambda i=inputs[s]: kernel_loop(i, weights)),
+                (
+                    f"{s}_sensitivities",
+                    lambda i=inputs[s]: kernel_sensitivities(drive, i, weights, free),
+                ),
+            ):
+                start = time.perf_counter()
+                run()
+                runs.setdefault(key, []).append(time.perf_counter() - start)
+    steps = len(inputs["osqp"].ref.dt)
+    out: dict[str, Any] = {}
+    for key, seconds in runs.items():
+        out[f"{key}_us_per_step"] = 1e6 * statistics.median(seconds) / steps
+        out[f"{key}_us_per_step_best"] = 1e6 * min(seconds) / steps
+    rows = held_rows(inputs["osqp"], weights)
+    out["steps"] = steps
+    out["steps_holding_a_row"] = int(np.count_nonzero(rows))
+    out["rows_held_most"] = int(rows.max())
     extra = out["osqp_us_per_step_best"] - out["unconstraint_fast_us_per_step_best"]
     held = out["steps_holding_a_row"]
     out["extra_us_per_step_holding_a_row_best"] = extra * out["steps"] / held if held else None

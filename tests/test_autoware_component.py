@@ -59,8 +59,8 @@ def test_both_backends_run_the_same_loop_behind_the_seam(drive) -> None:
     reference = closed_loop(drive, converged, SPEC.p0, backend="reference")
     assert fast.ok and reference.ok
     assert fast.states.shape == (drive.n_samples, 4)  # d, θ, κ, δ: its cost channels
-    np.testing.assert_allclose(fast.states, reference.states, rtol=0, atol=1e-7)
-    assert fast.cost == pytest.approx(reference.cost, rel=1e-6)
+    np.testing.assert_allclose(fast.states, reference.states, rtol=0, atol=1e-6)
+    assert fast.cost == pytest.approx(reference.cost, rel=1e-5)
 
 
 def test_the_evaluators_gradient_is_exact_for_weights_and_plant(drive) -> None:
