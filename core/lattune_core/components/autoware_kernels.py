@@ -629,8 +629,8 @@ def solve_constrained(
     First the primal-dual method of :func:`_primal_dual` from the working set that ``box``
     and ``rate`` hold on entry (the last step's, whose optimum moves little in a period).
     Where it does not settle, a primal active-set method, which ends: the start is the
-    primal-dual method's last solution (the unconstrained optimum if it has none) clipped
-    stage by stage into the feasible interval, holding the row that clipped it; then each
+    last step's solution (``uu`` on entry) clipped stage by stage into this step's feasible
+    interval, holding each row it meets there as long as the set stays independent; then each
     pass solves the horizon on the working set, steps towards that solution until a row
     outside the set blocks it (which joins the set), and at a solution inside all rows
     releases the row whose multiplier has the wrong sign the most (:func:`multipliers`),
@@ -644,6 +644,7 @@ def solve_constrained(
     lam_box = work[2 * n : 3 * n]
     lam_rate = work[3 * n : 4 * n]
     scratch = work[4 * n :]
+    uc[:] = uu  # the last step's solution, near this one's: the primal method's start
     if _primal_dual(
         z0,
         dt,
@@ -696,21 +697,27 @@ def solve_constrained(
         == -np.inf
     ):
         return False
-    for i in range(n):  # a feasible start: the last solution clipped, stage by stage
-        before = prev if i == 0 else uc[i - 1]
-        low_rate, high_rate = before - width[i], before + width[i]
+    if not np.isfinite(uc).all():
+        uc[:] = uu
+    for i in range(n):  # a feasible start: that solution clipped, stage by stage, holding
+        before = prev if i == 0 else uc[i - 1]  # each row it meets that keeps the set
+        low_rate, high_rate = before - width[i], before + width[i]  # independent
         low, high = max(-lim, low_rate), min(lim, high_rate)
-        uc[i] = min(max(uu[i], low), high)
-        if uu[i] < low:
-            if low_rate > -lim:
-                rate[i] = -1
-            else:
-                box[i] = -1
-        elif uu[i] > high:
-            if high_rate < lim:
-                rate[i] = 1
-            else:
-                box[i] = 1
+        uc[i] = min(max(uc[i], low), high)
+        side = -1 if uc[i] <= low + _PRIMAL_TOL else (1 if uc[i] >= high - _PRIMAL_TOL else 0)
+        if side == 0:
+            continue
+        by_rate = low_rate > -lim if side < 0 else high_rate < lim
+        if by_rate and (
+            _fixings(box, rate, 0) == 0
+            if i == 0
+            else _fixings(box, rate, i - 1) + _fixings(box, rate, i) <= 1
+        ):
+            rate[i] = side
+            uc[i] = low if side < 0 else high
+        elif not by_rate and _fixings(box, rate, i) == 0:
+            box[i] = side
+            uc[i] = low if side < 0 else high
     for _ in range(4 * n + 20):
         if (
             solve_on_working_set(
