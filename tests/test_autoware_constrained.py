@@ -144,7 +144,7 @@ class Step:
         self.bd, self.wd = np.empty((n, 3)), np.empty((n, 3))
         assert models(*self.args[1:], self.ur, self.ad, self.bd, self.wd)
         cp = inputs.cfg[5]
-        self.width = inputs.rates[j] * np.r_[cp, np.full(n - 1, ref.dt[j])]
+        self.width = inputs.ref.rate_limits[j] * np.r_[cp, np.full(n - 1, ref.dt[j])]
         self.box, self.rate = np.zeros(n, np.int8), np.zeros(n, np.int8)
         self.gains, self.quz = np.empty((n, 6)), np.empty((n, 5))
         self.quu, self.held, self.uu = np.empty(n), np.zeros(n, np.int8), np.empty(n)
@@ -254,10 +254,10 @@ def test_the_rows_widths_are_calcsteerratelimitontrajectorys(params) -> None:
     drive = chicane(seconds=3.0, offset=0.5)
     settings = MpcSettings.from_params(params)
     inputs = kernel_inputs(drive, settings, PLANT)
-    for j in range(inputs.rates.shape[0]):
+    for j in range(inputs.ref.rate_limits.shape[0]):
         expected = steer_rate_limits(inputs.ref.step(j), settings, float(inputs.ref.v_now[j]))
-        np.testing.assert_array_equal(inputs.rates[j], expected)
-    assert np.ptp(inputs.rates) > 0  # the table's speeds and curvatures were crossed
+        np.testing.assert_array_equal(inputs.ref.rate_limits[j], expected)
+    assert np.ptp(inputs.ref.rate_limits) > 0  # the table's speeds and curvatures were crossed
 
 
 def test_osqp_at_autowares_tolerance_stops_near_the_optimum(params) -> None:

@@ -57,7 +57,6 @@ from .autoware_mpc import (
     failure_message,
     initial_steer,
     prepare_reference,
-    steer_rate_limit_table,
     weight_vector,
 )
 
@@ -874,7 +873,6 @@ class KernelInputs:
     cfg: np.ndarray
     start: np.ndarray  # d0, θ0, δ0
     delay_steps: int
-    rates: np.ndarray  # (M-1, N) steering-rate limits of each step (osqp's rows), rad/s
 
 
 def kernel_inputs(
@@ -914,8 +912,7 @@ def kernel_inputs(
     )
     start = np.array([drive.d[0], drive.theta[0], initial_steer(drive, plant)])
     ref = prepare_reference(drive, settings) if ref is None else ref
-    rates = steer_rate_limit_table(ref, settings)
-    return KernelInputs(ref, cfg, start, settings.delay_steps, rates)
+    return KernelInputs(ref, cfg, start, settings.delay_steps)
 
 
 @nb.njit(cache=True, nogil=True)  # threads run drives at once
@@ -1223,7 +1220,7 @@ def _run(inputs: KernelInputs, weights: Mapping[str, float], params: np.ndarray)
         ref.heading_now,
         ref.v_mid,
         ref.heading_mid,
-        inputs.rates,
+        ref.rate_limits,
         inputs.cfg,
         inputs.start,
         weight_vector(weights),

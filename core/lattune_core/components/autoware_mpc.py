@@ -348,6 +348,7 @@ class PreparedReference:
     v_now: np.ndarray  # (M-1,) the car's speed
     v_mid: np.ndarray  # (M-1,) speed half-way through the period (the plant's step)
     heading_mid: np.ndarray  # (M-1,) θ_r there
+    rate_limits: np.ndarray  # (M-1, N) calcSteerRateLimitOnTrajectory of each step, rad/s
 
     def step(self, j: int) -> StepReference:
         return StepReference(
@@ -393,8 +394,9 @@ def prepare_reference(drive: DriveLog, settings: MpcSettings) -> PreparedReferen
         delay_k[rows] = path.sample(s_d[rows])[1]
         heading_now[rows] = path.sample(s_now[rows])[0]
         heading_mid[rows] = path.sample(s_mid[rows])[0]
+    rates = steer_rate_limit_table(k, vx, v_now, settings)
     return PreparedReference(
-        ticks, dt, vx, k, delay_v, delay_k, heading_now, v_now, v_mid, heading_mid
+        ticks, dt, vx, k, delay_v, delay_k, heading_now, v_now, v_mid, heading_mid, rates
     )
 
 
@@ -605,13 +607,16 @@ def steer_rate_limits(
     )
 
 
-def steer_rate_limit_table(prepared: PreparedReference, settings: MpcSettings) -> np.ndarray:
-    """:func:`steer_rate_limits` of every control step at once, one row a step (M−1, N)."""
+def steer_rate_limit_table(
+    k: np.ndarray, vx: np.ndarray, v_now: np.ndarray, settings: MpcSettings
+) -> np.ndarray:
+    """:func:`steer_rate_limits` of every control step at once, one row a step (M−1, N),
+    from each step's horizon curvatures ``k``, speeds ``vx`` and the car's speed ``v_now``."""
     limits = np.minimum(
-        _interp_limits(settings.steer_rate_lim_by_curvature, prepared.k),
-        _interp_limits(settings.steer_rate_lim_by_velocity, prepared.vx),
+        _interp_limits(settings.steer_rate_lim_by_curvature, k),
+        _interp_limits(settings.steer_rate_lim_by_velocity, vx),
     )
-    limits[np.abs(prepared.v_now) < 0.01] = 100.0
+    limits[np.abs(v_now) < 0.01] = 100.0
     return limits
 
 
