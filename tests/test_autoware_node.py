@@ -43,6 +43,7 @@ BIAS = 0.01  # rad, the steering report over the wheels' angle
 SETTINGS = MpcSettings(
     qp_solver_type="unconstraint_fast",
     node=NodeSettings(offset_average_num=60),  # the offset converges within the drive
+    float32_command=False,  # kept double: central differences see the cast's 1e-8 rad steps
 )
 
 

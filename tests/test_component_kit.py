@@ -13,6 +13,7 @@ import pytest
 
 from lattune_core.components import Component, register, unregister
 from lattune_core.components.autoware_mpc import COMPONENT as AUTOWARE
+from lattune_core.components.autoware_mpc.port import MpcSettings
 from lattune_core.components.paper_mpc import COMPONENT as PAPER
 from lattune_core.drive import DriveLog
 from lattune_core.testing import BrokenPromise, check_component
@@ -102,18 +103,14 @@ def test_the_paper_planner_keeps_every_promise_it_makes(planted: DriveLog) -> No
     assert report.notes == []
 
 
-def fast_params(folder: Path) -> Path:
-    """Autoware's defaults with the solver its fast backend has."""
-    path = folder / "vehicle.param.yaml"
-    text = AUTOWARE_PARAMS.read_text()
-    path.write_text(text.replace('qp_solver_type: "osqp"', 'qp_solver_type: "unconstraint_fast"'))
-    return path
+# The command kept double: the node's float32 cast moves the run in steps of ~1e-8 rad,
+# which central differences of a weight that barely moves it (heading_error) see.
+DOUBLE = MpcSettings(float32_command=False)
 
 
-def test_autoware_keeps_every_promise_it_makes_its_parameter_file_too(
-    planted: DriveLog, tmp_path: Path
-) -> None:
-    report = check_component("autoware_mpc", planted, params=fast_params(tmp_path))
+def test_autoware_keeps_every_promise_it_makes_its_parameter_file_too(planted: DriveLog) -> None:
+    """With Autoware's file as shipped: its osqp, which the fast backend solves too."""
+    report = check_component("autoware_mpc", planted, params=AUTOWARE_PARAMS, settings=DOUBLE)
     assert "sensitivities" in report.checked
     assert "parameter file round trip" in report.checked
     assert report.skipped == {"one-step function": "the fast backend has none"}
@@ -147,7 +144,7 @@ def test_apollos_lqr_keeps_every_promise_it_makes_its_conf_too() -> None:
 
 
 def test_a_file_format_that_needs_a_template_is_skipped_without_one(planted: DriveLog) -> None:
-    report = check_component("autoware_mpc", planted)
+    report = check_component("autoware_mpc", planted, settings=DOUBLE)
     assert "written into the one tuning started from" in report.skipped["parameter file round trip"]
 
 
@@ -214,22 +211,11 @@ def test_a_record_the_registry_does_not_know_is_refused(planted: DriveLog) -> No
         check_component(stranger, planted)
 
 
-def test_a_parameter_file_the_backend_cannot_run_is_named(planted: DriveLog) -> None:
-    """Autoware's defaults ask for osqp, which the fast backend refuses in a config."""
-    with pytest.raises(BrokenPromise) as caught:
-        check_component("autoware_mpc", planted, params=AUTOWARE_PARAMS)
-    assert caught.value.promise == "parameter file round trip"
-    assert "a config with params = FILE does not load: " in str(caught.value)
-    assert "qp_solver_type osqp: the fast backend solves unconstraint_fast only" in str(
-        caught.value
-    )
-
-
 def test_a_parameter_file_that_forgets_the_tuned_values_is_caught(
-    broken: list[str], planted: DriveLog, tmp_path: Path
+    broken: list[str], planted: DriveLog
 ) -> None:
     component = variant(broken, AUTOWARE, "stale_file", parameter_file="broken_parts:STALE")
     with pytest.raises(BrokenPromise) as caught:
-        check_component(component, planted, params=fast_params(tmp_path))
+        check_component(component, planted, params=AUTOWARE_PARAMS, settings=DOUBLE)
     assert caught.value.promise == "parameter file round trip"
     assert "rendered with {'lat_error': " in str(caught.value)
