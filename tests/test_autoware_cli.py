@@ -12,6 +12,8 @@ from pathlib import Path
 import pytest
 from ruamel.yaml import YAML
 
+import lattune_core
+import lattune_tui
 from lattune_core.components.autoware_mpc.params import read_params
 from lattune_core.components.autoware_mpc.port import PARAMETERS, MpcSettings
 from lattune_core.config import config_from_dict
@@ -102,7 +104,6 @@ def test_the_config_chooses_the_component_and_its_file() -> None:
     [
         (["--params", "{pid}"], "not a parameter file of autoware_mpc_lateral_controller"),
         (["--params", "{int}"], "mpc_weight_lat_error is 1, an integer"),
-        (["--params", str(DEFAULTS)], "qp_solver_type osqp: the fast backend"),
         (["--component", "autoware_mpc"], "give --params FILE.param.yaml"),
         (["--params", "{vehicle}", "--hold", "w_u"], "--hold w_u: no such weight"),
         (["--params", "{vehicle}", "--config", "{steering}"], "has no steer recording"),
@@ -137,12 +138,17 @@ def test_osqp_asked_for_but_not_installed(tmp_path: Path, test_track_path: Path)
     """A module path where ``import osqp`` fails, as on a machine without the package."""
     (tmp_path / "osqp.py").write_text("raise ImportError('No module named osqp')\n")
     out = tmp_path / "tuned.param.yaml"
+    # this checkout's packages behind the fake osqp, and the shipped file's one warning
+    # (its new_traj_duration_time, ignored in re-simulation) left out of stderr
+    here = [Path(lattune_core.__file__).parents[1], Path(lattune_tui.__file__).parents[1]]
+    path = ":".join(map(str, [tmp_path, *here]))
+    shipped_warning = "ignore:new_traj_duration_time"
     proc = subprocess.run(
         [sys.executable, "-c", "import sys; from lattune_tui.cli import main; sys.exit(main())",
          "--batch", str(test_track_path), "--params", str(DEFAULTS), "--backend", "reference",
          "--out", str(out)],
-        capture_output=True, text=True, timeout=120, env={"PYTHONPATH": str(tmp_path),
-                                                          "PATH": "/usr/bin:/bin"},
+        capture_output=True, text=True, timeout=120,
+        env={"PYTHONPATH": path, "PATH": "/usr/bin:/bin", "PYTHONWARNINGS": shipped_warning},
     )  # fmt: skip
     assert proc.returncode == 2, proc.stderr
     assert "qp_solver_type osqp needs the osqp package" in proc.stderr

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lattune_core.components.autoware_mpc import port as autoware_mpc
+from lattune_core.components.autoware_mpc import port
 from lattune_core.components.autoware_mpc.kernels import kernel_inputs, kernel_run
 from lattune_core.components.autoware_mpc.params import (
     ParamFileError,
@@ -189,7 +189,7 @@ def test_the_keys_the_node_does_not_declare_are_not_required(text) -> None:
 
 
 def test_an_ignored_key_is_warned_about_once_by_name(text, monkeypatch, tmp_path) -> None:
-    monkeypatch.setattr(autoware_mpc, "_warned", set())
+    monkeypatch.setattr(port, "_warned", set())
     path = tmp_path / "lateral.param.yaml"
     path.write_text(text, encoding="utf-8")
     with warnings.catch_warnings(record=True) as caught:
@@ -197,13 +197,13 @@ def test_an_ignored_key_is_warned_about_once_by_name(text, monkeypatch, tmp_path
         MpcSettings.from_params(read_params(path))
         MpcSettings.from_params(read_params(path))
     names = [str(w.message).split(":")[0] for w in caught if w.category is IgnoredKeyWarning]
-    assert sorted(names) == sorted(autoware_mpc.IGNORED_KEYS)
+    assert sorted(names) == sorted(port.IGNORED_KEYS)
     docs = documented()
     assert all("warned" in docs[name] for name in names)
 
 
 def test_an_enable_flag_the_port_does_not_model_is_refused_with_the_fix(text) -> None:
     params = parse_params(text)
-    for key in autoware_mpc.UNMODELLED_FLAGS:
+    for key in port.UNMODELLED_FLAGS:
         with pytest.raises(ConfigError, match=f"{key}: true: .*set it false"):
             MpcSettings.from_params(params.replace({key: True}))

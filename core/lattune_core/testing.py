@@ -89,15 +89,19 @@ def check_component(
     backend: str | None = None,
     params: str | Path | None = None,
     theta: np.ndarray | None = None,
+    settings: Any = None,
 ) -> Conformance:
     """Check every promise of ``component`` (its ``backend``, None: its default) on
     ``drive`` at the parameters ``theta`` (None: its start values p₀); ``params``: one of
     its parameter files that the backend can run, for the file's round trip (None: the
-    file it ships, if its format renders one without a template)."""
+    file it ships, if its format renders one without a template); ``settings``: the
+    component's settings to run with (None: its defaults), e.g. ones whose run is smooth
+    enough in θ for central differences."""
     spec = get_component(component) if isinstance(component, str) else component
     impl = spec.backend(backend)
     report = Conformance(spec.name, backend or spec.default_backend)
-    kit = _Kit(spec, impl, drive, report, None if theta is None else np.asarray(theta, float))
+    at = None if theta is None else np.asarray(theta, float)
+    kit = _Kit(spec, impl, drive, report, at, settings)
     kit.found_by_name()
     kit.warm_up()
     trace = kit.determinism()
@@ -120,11 +124,12 @@ class _Kit:
     drive: DriveLog
     report: Conformance
     at: np.ndarray | None = None  # the parameters checked at (None: p₀)
+    settings: Any = None  # the settings run with (None: the component's defaults)
 
     @cached_property
     def sim(self) -> Simulation:
-        """Its default simulation (ideal plant, constant parameters), once found by name."""
-        return Simulation(component=self.spec.name)
+        """Its simulation (ideal plant, constant parameters), once found by name."""
+        return Simulation(self.settings, component=self.spec.name)
 
     @property
     def theta(self) -> np.ndarray:
@@ -156,7 +161,7 @@ class _Kit:
 
     def config_round_trip(self) -> None:
         promise = "config round trip"
-        config = TuningConfig(component=self.spec.name)
+        config = TuningConfig(self.sim.planner, component=self.spec.name)
         data = config.to_dict()
         try:
             back = config_from_dict(tomllib.loads(tomli_w.dumps(data)))

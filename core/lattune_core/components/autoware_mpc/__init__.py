@@ -11,9 +11,8 @@ from .port import DEFAULT_FREE, PARAMETER_NAMES, PARAMETERS, MpcSettings
 
 
 def _default_settings() -> MpcSettings:
-    # unconstraint_fast, the solver the compiled kernel has (the parameter file's default is
-    # osqp, which --params keeps and the reference backend runs)
-    return MpcSettings(qp_solver_type="unconstraint_fast")
+    # Autoware's defaults, solver osqp as lateral_controller_defaults.param.yaml has it
+    return MpcSettings()
 
 
 _BY_NAME = {p.name: p for p in PARAMETERS}
@@ -44,7 +43,10 @@ COMPONENT = Component(
     parameter_file=f"{_HERE}.param_file:FORMAT",
     warmup=f"{_HERE}.backend:warmup",
     backend_help={
-        "fast": "the compiled Riccati kernel (numba), unconstraint_fast, exact sensitivities",
+        "fast": (
+            "the compiled Riccati kernel (numba), both solvers (osqp by an active-set "
+            "method), exact sensitivities"
+        ),
         "reference": "the NumPy port of mpc.cpp, both solvers (osqp too), about 6 ms a step",
     },
 )

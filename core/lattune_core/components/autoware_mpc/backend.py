@@ -1,8 +1,9 @@
 """Autoware's MPC behind the backend protocol (:mod:`lattune_core.backends`).
 
-``fast``: the compiled Riccati kernel (:mod:`.kernels`, ``unconstraint_fast``)
-with exact forward sensitivities; ``reference``: the NumPy port of ``mpc.cpp``
-(:mod:`.port`, both solvers, no sensitivities). θ is the 18 weights in
+``fast``: the compiled Riccati kernel (:mod:`.kernels`; ``unconstraint_fast``, and
+``osqp``'s QP solved exactly by an active-set method) with exact forward sensitivities;
+``reference``: the NumPy port of ``mpc.cpp`` (:mod:`.port`, both solvers, OSQP itself for
+``osqp``, no sensitivities). θ is the 18 weights in
 :data:`~.port.PARAMETER_NAMES` order, then the plant's tuned ``delay_s`` and
 ``tau_s``. A trace's states are [d, θ, κ, δ] at the recorded samples, the component's
 cost channels; its inputs are δ at every sample but the last (the controller's steering
@@ -26,7 +27,6 @@ import numpy as np
 
 from ...backends import Backend
 from ...drive import DriveLog, straight_drive
-from ...errors import ConfigError
 from ...sim import Simulation, Stopped, Trace, content_id
 from .port import (
     PARAMETER_NAMES,
@@ -134,16 +134,6 @@ def reference(drive: DriveLog, sim: Simulation, theta: np.ndarray, should_stop: 
     return _trace(*reference_run(drive, sim.planner, weights_of(theta), plant_of(sim, theta)))
 
 
-def fast_validate(settings: MpcSettings, where: str) -> None:
-    """The compiled kernel solves unconstraint_fast only."""
-    if settings.qp_solver_type == "osqp":
-        raise ConfigError(
-            f"{where}: qp_solver_type osqp: the fast backend solves unconstraint_fast "
-            "only; use --backend reference (the NumPy port, about 6 ms a control step) "
-            "or set qp_solver_type: unconstraint_fast"
-        )
-
-
 def reference_validate(settings: MpcSettings, where: str) -> None:
     """osqp needs its package: one message, with the fix, when it is missing."""
     if settings.qp_solver_type == "osqp":
@@ -163,7 +153,6 @@ FAST = Backend(
     run=fast_run,
     sensitivities=fast_sensitivities,
     prepare=lambda drive, sim: reference_for(drive, sim.planner),
-    validate=fast_validate,
     threadsafe=True,
 )
 REFERENCE = Backend(name="reference", run=reference, validate=reference_validate)
