@@ -187,9 +187,13 @@ def test_a_limit_holds_on_every_drive(jerky: DriveLog) -> None:
 
 def test_a_steering_limit_on_a_component_that_steers(autoware_sample) -> None:
     """Autoware's MPC commands a steering angle: its steering-rate limit reads the steer
-    series (rad/s), and the penalised gradient by every free weight is exact."""
+    series (rad/s), and the penalised gradient by every free weight is exact (the command
+    kept double: the node's float32 cast is a step of ~1e-8 rad the differences would see)."""
+    from lattune_core.components.autoware_mpc.port import MpcSettings
+
     (drive,) = load(autoware_sample(20.0)[1])
-    plain = TuningProblem(drive, component="autoware_mpc")
+    settings = MpcSettings(float32_command=False)
+    plain = TuningProblem(drive, component="autoware_mpc", settings=settings)
     p = plain.bounds.p0
     (run,) = plain.evaluate(p)
     value = values_of_run(drive, run, "autoware_mpc")["steering_rate_max"]
