@@ -232,18 +232,13 @@ def write_result(
             raise ExportError("refusing to export non-finite weights")
         text = ros2_parameters(result, node, yaml_comments(result, drives, sections))
     else:
-        files = ", ".join(f"{s} ({spec.name}'s own)" for s in formats_of(spec.name)[2:])
+        fmt = spec.file_format()
+        files = ", ".join(f"{s} ({spec.name}'s own)" for s in (fmt.suffixes if fmt else ()))
         raise ExportError(
             f"{target}: choose a .json (result) or .yaml (ROS 2 parameters) file"
             + (f", or {files}" if files else "")
         )
     return _write_text(target, text, force)
-
-
-def formats_of(component: str) -> tuple[str, ...]:
-    """The suffixes a result of ``component`` exports to: JSON, ROS 2 YAML, its own files."""
-    fmt = get_component(component).file_format()
-    return (".json", ".yaml", *(fmt.suffixes if fmt is not None else ()))
 
 
 def parameter_file(

@@ -14,7 +14,6 @@ import threading
 from dataclasses import dataclass
 from importlib.metadata import EntryPoint, entry_points
 from pathlib import Path
-from typing import Any
 
 from ..errors import ConfigError
 from .api import Component, resolve
@@ -152,14 +151,3 @@ def register(component: Component) -> None:
 
 def unregister(name: str) -> None:
     _runtime.pop(name, None)
-
-
-def describe(found: Entry) -> dict[str, Any]:
-    """One line's worth of an entry, for ``--list-components`` and the set-up screen."""
-    return {
-        "name": found.name,
-        "distribution": found.distribution,
-        "version": found.version,
-        "summary": found.component.summary if found.component else None,
-        "error": found.error,
-    }
