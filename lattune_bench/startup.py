@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-SAMPLES = Path(__file__).resolve().parents[2] / "sample_logs"
+SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"  # lattune_bench/ beside it
 HEAVY = ("casadi", "numba", "scipy", "rosbags", "mcap", "textual", "cma", "filterpy")
 TARGETS = {"version_s": 0.5, "batch_overhead_s": 1.5, "first_screen_s": 1.5}
 

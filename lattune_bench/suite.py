@@ -58,7 +58,7 @@ from lattune_core.sim import Simulation
 from lattune_core.tuners import GLOBAL_DEFAULT
 from lattune_core.tuning import available_tuners, tune
 
-SAMPLES = Path(__file__).resolve().parents[2] / "sample_logs"
+SAMPLES = Path(__file__).resolve().parents[1] / "sample_logs"  # lattune_bench/ beside it
 SETTINGS = PlannerSettings()
 
 
