@@ -92,8 +92,8 @@ def bench_fleet(quick: bool, log: Callable[[str], None] = print) -> dict[str, An
     start = time.perf_counter()
     with make_evaluator("dask", address=f"local:{DASK_WORKERS}") as evaluator:
         out["dask_start_s"] = time.perf_counter() - start
+        evaluator.prepare(drives, settings, "fast")  # warms the component up first
         out["dask_warm_up_s"] = evaluator.describe()["warm_up_s"]
-        evaluator.prepare(drives, settings, "fast")
         out["dask_prepare_s"] = evaluator.prepare_s
         out["dask_tasks"] = len(evaluator.edges) - 1
         # overhead: an iteration's wall time beyond its tasks' own time spread over the workers
