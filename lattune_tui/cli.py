@@ -408,8 +408,6 @@ def _warning_lines() -> None:
     own format, with a file and a line number, for the others)."""
     import warnings
 
-    from lattune_core.errors import LattuneWarning
-
     default = warnings.showwarning
 
     def show(
@@ -420,6 +418,8 @@ def _warning_lines() -> None:
         file: Any = None,
         line: str | None = None,
     ) -> None:
+        from lattune_core.errors import LattuneWarning  # when a warning comes: not at --version
+
         if issubclass(category, LattuneWarning):
             print(f"lattune-tui: warning: {message}", file=sys.stderr)
         else:
