@@ -17,10 +17,11 @@ Autoware's δ channel counts radians.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from .. import Component, CostChannel
-from .reference import control_step
 from .settings import LqrSettings, VehicleParams
 from .tuned import BOUNDS, HELD_DEFAULT, NAMES, values_of
 
@@ -58,5 +59,16 @@ COMPONENT = Component(
         "reference": "the NumPy port of lat_controller.cc, about 3 ms a step",
     },
 )
+
+
+def __getattr__(name: str) -> Any:
+    """``control_step`` from the NumPy reference, imported when asked for (it loads SciPy),
+    so that finding the component, as every listing of them does, stays light."""
+    if name == "control_step":
+        from .reference import control_step
+
+        return control_step
+    raise AttributeError(name)
+
 
 __all__ = ["COMPONENT", "control_step"]
