@@ -13,6 +13,7 @@ lattune-layout log. Errors the user can fix are one line on stderr, exit code 2.
 from __future__ import annotations
 
 import sys
+import warnings
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
 
@@ -403,34 +404,36 @@ def command(
     raise typer.Exit(run_app(log, settings if chosen else None))
 
 
-def _warning_lines() -> None:
+def _show_warning(
+    message: Warning | str,
+    category: type[Warning],
+    filename: str,
+    lineno: int,
+    file: Any = None,
+    line: str | None = None,
+) -> None:
     """The engine's warnings for the user as one ``warning:`` line each on stderr (Python's
     own format, with a file and a line number, for the others)."""
-    import warnings
+    from lattune_core.errors import LattuneWarning  # when a warning comes: not at --version
 
-    default = warnings.showwarning
-
-    def show(
-        message: Warning | str,
-        category: type[Warning],
-        filename: str,
-        lineno: int,
-        file: Any = None,
-        line: str | None = None,
-    ) -> None:
-        from lattune_core.errors import LattuneWarning  # when a warning comes: not at --version
-
-        if issubclass(category, LattuneWarning):
-            print(f"lattune-tui: warning: {message}", file=sys.stderr)
-        else:
-            default(message, category, filename, lineno, file, line)
-
-    warnings.showwarning = show
+    if issubclass(category, LattuneWarning):
+        print(f"lattune-tui: warning: {message}", file=sys.stderr)
+    else:
+        (file or sys.stderr).write(
+            warnings.formatwarning(message, category, filename, lineno, line)
+        )
 
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point: map every outcome to the documented exit codes."""
-    _warning_lines()
+    with (
+        warnings.catch_warnings()
+    ):  # entered, it forgets the warnings shown: each run shows its own
+        warnings.showwarning = _show_warning
+        return _main(argv)
+
+
+def _main(argv: list[str] | None) -> int:
     command = typer.main.get_command(cli)
     try:
         result = command.main(args=argv, prog_name="lattune-tui", standalone_mode=False)

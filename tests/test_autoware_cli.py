@@ -130,7 +130,9 @@ def test_bad_input_is_one_message_exit_2_nothing_written(
     argv = ["--batch", str(test_track_path), *[a.format(**names) for a in args], "--out", str(out)]
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and message in err[0], err
+    # the file's keys Autoware's re-simulation ignores are warned of, one line each, every run
+    errors = [line for line in err if not line.startswith("lattune-tui: warning: ")]
+    assert len(errors) == 1 and message in errors[0], err
     assert not out.exists()
 
 

@@ -205,6 +205,7 @@ def dask_processes_cluster(work: Path, n_workers: int) -> Iterator[dict[str, obj
             )  # fmt: skip
         address = json.loads(scheduler_file.read_text())["address"]
         assert address.startswith("tcp://127.0.0.1:")
+        _wait_for_workers(address, n_workers)
         yield {"address": address, "scheduler_file": str(scheduler_file), "workers": procs[1:]}
     finally:
         # workers first, while their scheduler still answers their goodbye
@@ -219,6 +220,15 @@ def dask_processes_cluster(work: Path, n_workers: int) -> Iterator[dict[str, obj
 def dask_processes(tmp_path_factory: pytest.TempPathFactory) -> Iterator[dict[str, object]]:
     with dask_processes_cluster(tmp_path_factory.mktemp("dask"), n_workers=2) as cluster:
         yield cluster
+
+
+def _wait_for_workers(address: str, n_workers: int) -> None:
+    """Yield the cluster only once every worker has joined: a test that counts them
+    must not race their start."""
+    from distributed import Client
+
+    with Client(address, timeout=START_S) as client:
+        client.wait_for_workers(n_workers, timeout=START_S)
 
 
 def _children(proc: psutil.Process) -> list[psutil.Process]:

@@ -185,7 +185,10 @@ class DaskCompute:
         reports = self._run_on_workers(warm_up, component, backend)
         self.warm_up_s = max(r["warm_up_s"] for r in reports)
         self.step_s = statistics.median(r["step_s"] for r in reports)
-        self.info["warm_up_s"] = self.warm_up_s
+        threads = self.nthreads()  # workers that joined since open() are warmed too
+        self.info.update(
+            workers=len(threads), threads=sum(threads.values()), warm_up_s=self.warm_up_s
+        )
         self._warmed.add((component, backend))
 
     def close(self) -> None:
