@@ -6,6 +6,8 @@ import fcntl
 import os
 import pickle
 import shutil
+import subprocess
+import sys
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, TypeVar
@@ -54,6 +56,28 @@ def pytest_xdist_make_scheduler(config: pytest.Config, log: object) -> object | 
             return file if file.endswith(TOGETHER) else nodeid
 
     return CostlyModulesTogether(config, log)
+
+
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Under pytest-xdist, compile every installed component's kernels once, before the
+    workers start, one process per component, so that the workers load them from numba's
+    cache.
+
+    From a clean clone (CI) the kernels are not compiled yet: 64 s of CPU for the paper
+    planner's, 49 s for Autoware's, 37 s for Apollo's. Each worker that reached a kernel
+    first compiled it on its own, three workers at once, the same kernels up to three
+    times over. With the cache filled, each process here only loads it (about 2 s).
+    """
+    config = session.config
+    if hasattr(config, "workerinput") or not config.getoption("numprocesses", None):
+        return
+    from lattune_core.components import names
+
+    warm = "import sys; from lattune_core.components import get_component; "
+    warm += "get_component(sys.argv[1]).warm()"
+    procs = [subprocess.Popen([sys.executable, "-c", warm, name]) for name in names()]
+    for proc in procs:
+        proc.wait()  # a component that fails to warm up fails its own tests, with the reason
 
 
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
