@@ -15,9 +15,11 @@ from lattune_core.components.apollo_lqr.backend import FAST, REFERENCE, plant_of
 from lattune_core.components.apollo_lqr.loop import steering_plant
 from lattune_core.components.apollo_lqr.settings import LqrSettings
 from lattune_core.errors import ConfigError
+from lattune_core.evaluate.evaluator import JACOBIAN, Want
 from lattune_core.plants import Plant
 from lattune_core.problem import TuningProblem
 from lattune_core.sim import Simulation, run_from_trace
+from lattune_core.tuning import TuningSession
 
 
 @pytest.fixture
@@ -166,3 +168,32 @@ def test_a_car_that_leaves_the_road_ends_the_run(registered) -> None:
     assert "diverged" in run.failure and "beyond ±5 m" in run.failure
     k = int(run.failure.split()[1])
     assert abs(run.states[k, 0]) > 5.0 >= np.abs(run.states[:k, 0]).max()
+
+
+def test_a_tunings_jacobian_carries_the_free_tangents_only(registered) -> None:
+    """A tuning session asks the evaluator for its free columns (Want.columns) and the
+    kernel carries only those tangents: each equals the full Jacobian's column to 1e-12,
+    and the held ones come back 0 (where the full Jacobian has them non-zero)."""
+    drive = speed_sweep(2.0, 3.0, 8.0)
+    problem = TuningProblem(drives=(drive,), component="apollo_lqr", backend="fast")
+    session = TuningSession(problem)
+    asked: list[Want] = []
+    original = session.evaluator.evaluate
+
+    def spied(weights, *, want, **kwargs):
+        asked.append(want)
+        return original(weights, want=want, **kwargs)
+
+    session.evaluator.evaluate = spied
+    some = session.residual_jacobian(session.q0)
+    free = tuple(int(i) for i in np.flatnonzero(problem.free_mask))
+    assert [w.columns for w in asked] == [free]
+    (full,) = original(problem.bounds.p0, want=JACOBIAN)
+    (lean,) = original(problem.bounds.p0, want=replace(JACOBIAN, columns=free))
+    np.testing.assert_allclose(lean.jacobian[:, free], full.jacobian[:, free], rtol=0,
+                               atol=1e-12 * np.abs(full.jacobian).max())  # fmt: skip
+    held = np.flatnonzero(~problem.free_mask)
+    assert np.all(lean.jacobian[:, held] == 0.0) and np.any(full.jacobian[:, held] != 0.0)
+    np.testing.assert_allclose(
+        some, full.jacobian[:, free] * session._jacobian_of_p(session.q0), rtol=1e-12
+    )

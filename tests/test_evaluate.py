@@ -246,3 +246,19 @@ def test_a_batching_evaluator_takes_only_its_own_drives(planted, test_track) -> 
         (alone,) = inner.evaluate(P0)
         (via,) = batched.evaluate(P0)
         assert via.cost == alone.cost and batched.batches == 1
+
+
+def test_a_want_of_some_columns_is_held_by_one_of_more() -> None:
+    """Want.columns: what asks for fewer sensitivities is answered by an evaluation that
+    carried more (or all), not the other way round; joining two wants joins their columns,
+    and a want without sensitivities restricts nothing."""
+    two, three = dataclasses.replace(JACOBIAN, columns=(0, 2)), dataclasses.replace(
+        GRADIENT, columns=(1, 2)
+    )
+    assert two.within(JACOBIAN) and not JACOBIAN.within(two)
+    assert not two.within(dataclasses.replace(JACOBIAN, columns=(0, 1)))
+    joined = two | three
+    assert joined.columns == (0, 1, 2) and joined.jacobian and joined.gradient
+    assert two.within(joined) and three.within(joined)
+    assert (two | RUNS).columns == (0, 2) and (two | JACOBIAN).columns is None
+    assert COST.within(two)

@@ -7,7 +7,10 @@ A backend is a :class:`Backend` record of functions, each optional but ``run``:
 - ``run_many(drive, sim, theta (m×P), should_stop) -> list[Trace]``: m runs
   in one pass, each trace equal to that of ``run`` (default: ``run`` m times);
 - ``sensitivities(drive, sim, theta (m×P), should_stop) -> list[(Trace, dx/dθ)]``:
-  runs with their forward sensitivities (n×4×P), for exact gradients;
+  runs with their forward sensitivities (n×4×P), for exact gradients; where
+  ``sensitivity_columns`` is set it also takes ``columns=`` (the entries of θ whose
+  derivatives are read, a tuning's free ones) and may leave the other columns 0, so that
+  a run carries only the tangents a tuner uses;
 - ``step(drive, sim, k, states (m×4), theta (m×P)) -> (next states, failed)``:
   one closed-loop step for many (x, θ) pairs (ideal plant), the UKF's process model
   (behind a delay plant it moves the vehicle by the plant's map around this step);
@@ -46,8 +49,7 @@ class Backend:
     run: Callable[[DriveLog, Simulation, np.ndarray, StopCheck], Trace]
     run_many: Callable[[DriveLog, Simulation, np.ndarray, StopCheck], list[Trace]] | None = None
     sensitivities: (
-        Callable[[DriveLog, Simulation, np.ndarray, StopCheck], list[tuple[Trace, np.ndarray]]]
-        | None
+        Callable[..., list[tuple[Trace, np.ndarray]]] | None
     ) = None
     step: (
         Callable[[DriveLog, Simulation, int, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
@@ -56,6 +58,7 @@ class Backend:
     prepare: Callable[[DriveLog, Simulation], Any] | None = None
     validate: Callable[[Any, str], None] | None = None
     threadsafe: bool = False  # runs may go on in several threads at once (and release the GIL)
+    sensitivity_columns: bool = False  # ``sensitivities`` takes ``columns=`` (see above)
 
     def runs(
         self,

@@ -207,6 +207,8 @@ class TuningSession:
         self.budget: int | None = None  # closed-loop runs a budgeted tuner may spend in all
         self._caps: list[int] = []  # closed-loop runs past which no evaluation may go
         self.steps = Steps.of(problem.bounds, problem.free_mask)  # its finite differences
+        # the entries of θ whose sensitivities the tuner reads (Want.columns)
+        self.free_columns = tuple(int(i) for i in np.flatnonzero(problem.free_mask))
         self.njev = 0
         self.njev_numerical = 0  # of njev, those taken by finite differences
         self.nit = 0
@@ -242,6 +244,8 @@ class TuningSession:
         centre; BudgetSpent if the batch would pass a cap."""
         if stoppable:
             self.check_stop()
+        if want.sensitivities and want.columns is None:  # a tuner reads the free ones only
+            want = dataclasses.replace(want, columns=self.free_columns)
         qs = [np.asarray(q, dtype=float) for q in qs]
         if self.report_runs and len(qs) == 1 and self.evaluator.runs_are_local:
             want = want | RUNS  # free here; each could become the best, whose runs are plotted

@@ -67,6 +67,10 @@ class Want:
     # the sensitivities by finite differences even where the backend has them (a tuner's
     # gradient = "central"); a backend without them always gets finite differences
     numerical: bool = False
+    # the entries of θ whose sensitivities are read (a tuning's free ones; None: all): a
+    # backend that can (``Backend.sensitivity_columns``) carries only their tangents, and
+    # the others' columns of the gradient, Jacobian and normal equations may come back 0
+    columns: tuple[int, ...] | None = None
 
     @property
     def sensitivities(self) -> bool:
@@ -74,13 +78,23 @@ class Want:
         return self.gradient or self.jacobian or self.normal
 
     def __or__(self, other: Want) -> Want:
-        return Want(*(a or b for a, b in zip(self.flags(), other.flags(), strict=True)))
+        merged = Want(*(a or b for a, b in zip(self.flags(), other.flags(), strict=True)))
+        asked = [w.columns for w in (self, other) if w.sensitivities]
+        if not asked or None in asked:
+            return merged
+        return dataclasses.replace(merged, columns=tuple(sorted(set().union(*asked))))
 
     def within(self, other: Want) -> bool:
         """Whether an evaluation that had ``other`` holds everything this asks for
-        (sensitivities made the way this asks: exact, or by differences)."""
+        (sensitivities made the way this asks: exact, or by differences, of every column
+        this reads)."""
         held = all(b or not a for a, b in zip(self.flags()[:5], other.flags()[:5], strict=True))
-        return held and (not self.sensitivities or self.numerical == other.numerical)
+        if not self.sensitivities:
+            return held
+        covered = other.columns is None or (
+            self.columns is not None and set(self.columns) <= set(other.columns)
+        )
+        return held and self.numerical == other.numerical and covered
 
     def flags(self) -> tuple[bool, bool, bool, bool, bool, bool]:
         return (
@@ -331,12 +345,17 @@ def evaluate_drive(
     if want.sensitivities and backend.sensitivities is None:
         raise ValueError(f"the {backend.name} backend computes no sensitivities")
     per_group = max(1, batch_bytes // run_bytes(drive, weights.shape[1], want))
+    restricted = (
+        {"columns": want.columns}
+        if want.columns is not None and backend.sensitivity_columns
+        else {}
+    )
     channels = sim.spec.channels
     results: list[DriveResult] = []
     for lo in range(0, len(weights), per_group):
         group = weights[lo : lo + per_group]
         if want.sensitivities:
-            pairs = backend.sensitivities(drive, sim, group, should_stop)
+            pairs = backend.sensitivities(drive, sim, group, should_stop, **restricted)
         else:
             pairs = [(trace, None) for trace in backend.runs(drive, sim, group, should_stop)]
         results += [

@@ -165,5 +165,6 @@ FAST = Backend(
     sensitivities=fast_sensitivities,
     prepare=lambda drive, sim: inputs_for(drive, sim.planner),
     threadsafe=True,
+    sensitivity_columns=True,
 )
 REFERENCE = Backend(name="reference", run=reference)
