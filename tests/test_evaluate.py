@@ -252,8 +252,9 @@ def test_a_want_of_some_columns_is_held_by_one_of_more() -> None:
     """Want.columns: what asks for fewer sensitivities is answered by an evaluation that
     carried more (or all), not the other way round; joining two wants joins their columns,
     and a want without sensitivities restricts nothing."""
-    two, three = dataclasses.replace(JACOBIAN, columns=(0, 2)), dataclasses.replace(
-        GRADIENT, columns=(1, 2)
+    two, three = (
+        dataclasses.replace(JACOBIAN, columns=(0, 2)),
+        dataclasses.replace(GRADIENT, columns=(1, 2)),
     )
     assert two.within(JACOBIAN) and not JACOBIAN.within(two)
     assert not two.within(dataclasses.replace(JACOBIAN, columns=(0, 1)))

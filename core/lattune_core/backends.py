@@ -48,9 +48,7 @@ class Backend:
     name: str
     run: Callable[[DriveLog, Simulation, np.ndarray, StopCheck], Trace]
     run_many: Callable[[DriveLog, Simulation, np.ndarray, StopCheck], list[Trace]] | None = None
-    sensitivities: (
-        Callable[..., list[tuple[Trace, np.ndarray]]] | None
-    ) = None
+    sensitivities: Callable[..., list[tuple[Trace, np.ndarray]]] | None = None
     step: (
         Callable[[DriveLog, Simulation, int, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
         | None
