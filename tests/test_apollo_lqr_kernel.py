@@ -19,7 +19,6 @@ from lattune_core.components.apollo_lqr.loop import (
 from lattune_core.components.apollo_lqr.reference import LatController
 from lattune_core.components.apollo_lqr.settings import LqrSettings
 from lattune_core.drive import DriveLog
-from lattune_core.errors import ConfigError
 from lattune_core.reference import ReferencePath
 
 
@@ -125,14 +124,40 @@ def test_a_drive_on_more_paths_is_the_references() -> None:
     assert_same_run(drive, LqrSettings())
 
 
+PREVIEW = {"preview_window": 3, "matrix_q": (0.05, 0.0, 1.0, 0.0, 0.02, 0.01, 0.005)}
+
+
 @pytest.mark.parametrize(
-    ("change", "named"),
+    "change",
     [
-        ({"preview_window": 1, "matrix_q": (0.05, 0.0, 1.0, 0.0, 0.0)}, "preview_window"),
-        ({"enable_navigation_mode_error_filter": True}, "navigation_mode_error_filter"),
-        ({"trajectory_transform_to_com_drive": True}, "trajectory_transform_to_com_drive"),
+        PREVIEW,
+        {"enable_navigation_mode_error_filter": True, "mean_filter_window_size": 4},
+        {"trajectory_transform_to_com_drive": True},
     ],
+    ids=["preview", "error-filter", "trajectory-at-com"],
 )
-def test_what_the_kernel_lacks_is_refused_with_the_way_out(change: dict, named: str) -> None:
-    with pytest.raises(ConfigError, match=f"{named}.*--backend reference"):
-        fast.prepare(speed_sweep(1.0, 5.0, 5.0), replace(LqrSettings(), **change))
+def test_what_the_reference_has_beyond_the_shipped_conf_is_the_references(change: dict) -> None:
+    """The preview window (the compound LQR of UpdateMatrixCompound), the navigation-mode
+    mean filter on the errors, the trajectory moved to the centre of mass: each on a drive
+    through the lead-lag's speeds and the schedulers' first knots."""
+    assert_same_run(speed_sweep(3.0, 1.0, 9.0), replace(LqrSettings(), **change))
+
+
+def test_the_preview_windows_gains_are_the_compound_lqrs() -> None:
+    """With a preview window K has 4 + N entries (the preview states' are 0 in the loop):
+    the kernel's first four and its counts are the reference's SolveLQRProblem's, and they
+    differ from the plain LQR's (the preview states share the input)."""
+    settings = replace(LqrSettings(), **PREVIEW)
+    speeds = np.array([0.5, 3.0, 8.0, 15.0, 25.0])
+    inputs = fast.prepare(drive_at_speeds(speeds), settings)
+    ran = fast.run(drive_at_speeds(speeds), inputs, settings, steering_plant(settings))
+    expected, counts = [], []
+    for v in speeds:
+        controller = LatController(settings)
+        expected.append(controller.gain(float(v))[0])
+        counts.append(controller.iterations)
+    assert ran.iterations.tolist() == counts
+    np.testing.assert_allclose(ran.gains, np.array(expected)[:, :4], rtol=1e-12, atol=1e-15)
+    plain = fast.run(drive_at_speeds(speeds), fast.prepare(drive_at_speeds(speeds), LqrSettings()),
+                     LqrSettings(), steering_plant(settings))  # fmt: skip
+    assert np.abs(plain.gains - ran.gains).max() > 1e-3 * np.abs(plain.gains).max()

@@ -92,3 +92,28 @@ def test_without_the_scheduler_its_ratios_move_nothing(sweep) -> None:
         sens[:, :, q0], central(drive, inputs, off, plant, "matrix_q_0"), rtol=0,
         atol=1e-4 * np.abs(sens[:, :, q0]).max(),
     )  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "change",
+    [
+        {"preview_window": 2, "matrix_q": (0.05, 0.01, 1.0, 0.02, 0.03, 0.01)},
+        {"enable_navigation_mode_error_filter": True, "mean_filter_window_size": 5},
+        {"trajectory_transform_to_com_drive": True},
+    ],
+    ids=["preview", "error-filter", "trajectory-at-com"],
+)
+def test_the_sensitivities_with_what_the_shipped_conf_leaves_off(change: dict) -> None:
+    """The compound LQR's tangents (Q's and the model's through its iterations), the mean
+    filter's and those along the moved trajectory, each against central differences."""
+    drive = speed_sweep(3.0, 2.0, 8.0)
+    settings = replace(LqrSettings(), **({"matrix_q": (0.05, 0.01, 1.0, 0.02)} | change))
+    inputs = fast.prepare(drive, settings)
+    plant = steering_plant(settings)
+    names = ("matrix_q_0", "matrix_q_3", "heading_err_ratio_1", "cf", "tau")
+    ran = fast.run(drive, inputs, settings, plant, names)
+    assert set(ran.iterations.tolist()) == {150}
+    sens = fast.sensitivities_at_samples(drive, inputs, ran)
+    for p, name in enumerate(names):
+        expected = central(drive, inputs, settings, plant, name)
+        assert np.abs(sens[:, :, p] - expected).max() <= 1e-4 * np.abs(expected).max(), name

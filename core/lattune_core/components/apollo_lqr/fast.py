@@ -7,7 +7,11 @@ model A_d(v) and B_d of each, and the schedulers' curve as weights b_j(v) of the
 ratios (:meth:`~.interpolation.Interpolation1D.basis`, knots in the conf's order). A run
 then builds diag Q(v) = [q₀ r_lat(v), q₁, q₂ r_head(v), q₃] (r = Σⱼ bⱼ(v) ratioⱼ where
 ``enable_gain_scheduler``), solves the gains once per distinct speed
-(:func:`~.kernels.gains`) and runs the loop (:func:`~.kernels.closed_loop`).
+(:func:`~.kernels.gains`; with a preview window the compound LQR,
+:func:`~.kernels.gains_compound`) and runs the loop (:func:`~.kernels.closed_loop`).
+With ``trajectory_transform_to_com_drive`` (and the look-ahead control, as the source
+has it) the trajectory points are moved to the centre of mass here, once: lr is no tuned
+parameter.
 
 Sensitivities: dK/dQ(i, i) for the Q entries that a tuned parameter moves (at most four
 tangents through the iterations, however many scheduler knots are tuned), then by the
@@ -29,7 +33,7 @@ from ...drive import DriveLog
 from ...errors import ConfigError
 from ...plants import DynamicBicycle
 from . import kernels as kn
-from .filters import LeadlagController, lpf_coefficients
+from .filters import LeadlagController, MeanFilter, lpf_coefficients
 from .interpolation import Interpolation1D
 from .loop import LoopInputs, initial_state, percent_per_wheel_rad
 from .loop import prepare as prepare_loop
@@ -56,25 +60,16 @@ class FastInputs:
     path: np.ndarray  # (N, 5) trajectory points' x, y, θ, κ, v
 
 
-def supported(settings: LqrSettings) -> None:
-    """Refuse what the compiled loop does not have (the NumPy reference runs it)."""
-    refused = {
-        "preview_window > 0": settings.preview_window > 0,
-        "enable_navigation_mode_error_filter": settings.enable_navigation_mode_error_filter,
-        "trajectory_transform_to_com_drive": settings.trajectory_transform_to_com_drive,
-    }
-    named = [name for name, on in refused.items() if on]
-    if named:
-        raise ConfigError(
-            f"the compiled Apollo LQR (the fast backend) has no {', '.join(named)}: "
-            "run it on the NumPy reference (--backend reference)"
-        )
-
-
 def prepare(drive: DriveLog, settings: LqrSettings) -> FastInputs:
     """The drive's weight-independent data for ``settings`` (module docstring)."""
-    supported(settings)
+    if settings.enable_navigation_mode_error_filter:
+        MeanFilter(settings.mean_filter_window_size)  # its window checked as the reference's
     loop = prepare_loop(drive, settings.ts)
+    px, py = loop.px, loop.py
+    if settings.trajectory_transform_to_com_drive and settings.enable_look_ahead_back_control:
+        # TrajectoryTransformToCOM: each point lr along its heading (lr is not tuned)
+        px = settings.lr * np.cos(loop.ptheta) + px
+        py = settings.lr * np.sin(loop.ptheta) + py
     speeds, index = np.unique(loop.v_ctrl, return_inverse=True)
     ad, bd = model(settings, speeds)
     return FastInputs(
@@ -87,9 +82,7 @@ def prepare(drive: DriveLog, settings: LqrSettings) -> FastInputs:
         lat_basis=_basis(settings.lat_err_gain_scheduler, speeds),
         heading_basis=_basis(settings.heading_err_gain_scheduler, speeds),
         base=np.ascontiguousarray(np.column_stack([loop.base_x, loop.base_y, loop.base_theta])),
-        path=np.ascontiguousarray(
-            np.column_stack([loop.px, loop.py, loop.ptheta, loop.pkappa, loop.pv])
-        ),
+        path=np.ascontiguousarray(np.column_stack([px, py, loop.ptheta, loop.pkappa, loop.pv])),
     )
 
 
@@ -231,6 +224,8 @@ def _config(inputs: FastInputs, tuned: LqrSettings, plant: DynamicBicycle, delta
         kn.C_PLANT_TAU: plant.tau,
         kn.C_SCALE: percent_per_wheel_rad(s),
         kn.C_DELTA0: delta0,
+        kn.C_ERROR_FILTER: float(s.enable_navigation_mode_error_filter),
+        kn.C_FILTER_WINDOW: float(s.mean_filter_window_size),
     }
     for slot, value in values.items():
         cfg[slot] = value
@@ -269,12 +264,8 @@ def run(
     else:
         ad, bd = model(tuned, inputs.speeds)
     dad, dbd = model_tangents(tuned, inputs.speeds, ad, stiffness)
+    k, dk_dq, dk_model, iterations = _gains(s, ad, bd, q, dirs, dad, dbd)
     n_u = len(inputs.speeds)
-    k = np.empty((n_u, 4))
-    dk_dq = np.empty((n_u, 4, len(dirs)))
-    dk_model = np.empty((n_u, 4, len(stiffness)))
-    iterations = np.empty(n_u, dtype=np.int64)
-    kn.gains(ad, bd, q, 1.0, s.eps, s.max_iteration, dirs, dad, dbd, k, dk_dq, dk_model, iterations)
     dkv, dinv_cr = np.zeros(len(names)), np.zeros(len(names))
     wb = s.vehicle.wheel_base
     source = np.full(len(names), kn.NO_GAIN, dtype=np.int64)
@@ -321,6 +312,52 @@ def run(
         known.index("tau") if "tau" in known else -1,
     )
     return FastRun(grid, k, iterations, tangent)
+
+
+def _gains(
+    s: LqrSettings,
+    ad: np.ndarray,
+    bd: np.ndarray,
+    q: np.ndarray,
+    dirs: np.ndarray,
+    dad: np.ndarray,
+    dbd: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """K per distinct speed (U×4), dK by the Q entries ``dirs`` (U×4×T) and along the
+    model (U×4×M), the iteration counts. With a preview window the LQR is the compound
+    one of ``UpdateMatrixCompound`` (n = 4 + preview_window): A_c = [[A_d, 0], [0, S]], S
+    the shift of the preview states, B_c = [B_d; 0 … 0, 1], Q_c = diag(Q(v), matrix_q[4:]);
+    the preview states are 0 (each preview point is its own nearest point), so only K's
+    first four entries act on the car."""
+    n_u, size = len(ad), 4 + s.preview_window
+    k = np.empty((n_u, size))
+    dk_dq = np.empty((n_u, size, len(dirs)))
+    dk_model = np.empty((n_u, size, len(dbd)))
+    iterations = np.empty(n_u, dtype=np.int64)
+    args = (1.0, s.eps, s.max_iteration, dirs)
+    if s.preview_window == 0:
+        kn.gains(ad, bd, q, *args, dad, dbd, k, dk_dq, dk_model, iterations)
+        return k, dk_dq, dk_model, iterations
+    ad_c = np.zeros((n_u, size, size))
+    ad_c[:, :4, :4] = ad
+    for i in range(s.preview_window - 1):
+        ad_c[:, 4 + i, 5 + i] = 1.0
+    bd_c = np.concatenate([bd, np.zeros(s.preview_window)])
+    bd_c[-1] = 1.0
+    dad_c = np.zeros((n_u, len(dbd), size, size))
+    dad_c[:, :, :4, :4] = dad
+    dbd_c = np.zeros((len(dbd), size))
+    dbd_c[:, :4] = dbd
+    kn.gains_compound(
+        ad_c, bd_c, np.ascontiguousarray(q), *args, dad_c, dbd_c, k, dk_dq, dk_model, iterations
+    )
+    first = np.s_[:, :4]
+    return (
+        np.ascontiguousarray(k[first]),
+        np.ascontiguousarray(dk_dq[first]),
+        np.ascontiguousarray(dk_model[first]),
+        iterations,
+    )
 
 
 def _columns(

@@ -19,7 +19,8 @@ P⁺ = A_clᵀ P A_cl + Kᵀ R K + Q with K optimal moves only through A_cl at f
 dP⁺ = A_clᵀ dP A_cl + Eᵀ P A_cl + A_clᵀ P E, E = dA_d − dB_d K.
 
 :func:`closed_loop` is :func:`~.loop.reference_loop` step for step (the errors at the
-centre of mass, the look-ahead station, feedback, feed-forward, lead-lag, limits,
+centre of mass, the navigation-mode mean filter on them where the conf enables it, the
+look-ahead station, feedback, feed-forward, lead-lag, limits,
 Butterworth filter, steer lock and rate limit, the actuator's dead time and lag, the
 dynamic bicycle), with the tangents of the whole state carried alongside where asked.
 Where a clamp or limit binds, the tangent through it is 0 (the derivative almost
@@ -89,8 +90,10 @@ _NP = 10  # P's upper triangle: p00 p01 p02 p03 p11 p12 p13 p22 p23 p33
     C_PLANT_TAU,
     C_SCALE,
     C_DELTA0,
-) = range(48)
-N_CFG = 48
+    C_ERROR_FILTER,
+    C_FILTER_WINDOW,
+) = range(50)
+N_CFG = 50
 NO_GAIN = -3  # closed_loop's source of a column that does not move K
 K_DOUBLE_EPSILON = 1e-6  # digital_filter.cc's
 
@@ -600,6 +603,62 @@ def gains(ad, bd, qd, r, eps, max_iter, dirs, dad, dbd, k_out, dk_out, dk_model,
         )  # fmt: skip
 
 
+@nb.njit(cache=True, nogil=True, error_model="numpy")
+def gains_compound(ad, bd, qd, r, eps, max_iter, dirs, dad, dbd, k_out, dk_out, dk_model, it_out):
+    """:func:`gains` for the compound model of a preview window (n = 4 + preview_window):
+    A_c (U×n×n), B_c (n), diag Q_c (U×n), dA_c (U×M×n×n), dB_c (M×n); K and dK (U×n, U×n×T,
+    U×n×M). The same iteration, stopping rule and tangents as the lanes' 4×4 code, one speed
+    at a time on whole matrices (a preview window is rare; this is its general form)."""
+    n_u, n = ad.shape[0], ad.shape[1]
+    nt, nm = dirs.shape[0], dbd.shape[0]
+    for u in range(n_u):
+        a = ad[u]
+        p = np.zeros((n, n))
+        for i in range(n):
+            p[i, i] = qd[u, i]
+        dp = np.zeros((nt, n, n))
+        for t in range(nt):
+            dp[t, dirs[t], dirs[t]] = 1.0
+        dpm = np.zeros((nm, n, n))
+        count = 0
+        diff = math.inf
+        while count < max_iter and diff > eps:
+            count += 1
+            pa = p @ a
+            pb = p @ bd
+            h = bd @ pa  # Bᵀ P A
+            inv_s = 1.0 / (r + bd @ pb)
+            atpb = a.T @ pb  # Aᵀ P B
+            nxt = a.T @ pa
+            for i in range(n):
+                for c in range(n):
+                    nxt[i, c] -= atpb[i] * inv_s * h[c]
+                nxt[i, i] += qd[u, i]
+            diff = abs(np.max(nxt - p))
+            kk = h * inv_s
+            acl = a - np.outer(bd, kk)
+            for t in range(nt):
+                dp[t] = acl.T @ dp[t] @ acl
+                dp[t, dirs[t], dirs[t]] += 1.0
+            for t in range(nm):  # dP⁺ = A_clᵀ dP A_cl + Eᵀ P A_cl + A_clᵀ P E, E = dA − dB K
+                e = dad[u, t] - np.outer(dbd[t], kk)
+                w = p @ acl
+                dpm[t] = acl.T @ dpm[t] @ acl + e.T @ w + w.T @ e
+            p = nxt
+        it_out[u] = count
+        w = p @ bd
+        inv_s = 1.0 / (r + bd @ w)
+        k = (w @ a) * inv_s  # K = s⁻¹ (Bᵀ P) A
+        k_out[u] = k
+        acl = a - np.outer(bd, k)
+        for t in range(nt):  # dK = s⁻¹ Bᵀ dP A_cl
+            dk_out[u, :, t] = (bd @ dp[t] @ acl) * inv_s
+        for t in range(nm):  # dK = s⁻¹ (dBᵀ P A + Bᵀ dP A + Bᵀ P dA − ds K)
+            e = dpm[t] @ bd + p @ dbd[t]
+            ds = dbd[t] @ w + bd @ e
+            dk_model[u, :, t] = (e @ a + w @ dad[u, t] - ds * k) * inv_s
+
+
 @nb.njit(cache=True, inline="always")
 def _lower_bound(times_lo, count, j, ts, t):
     """First row (from 0) whose relative time (tick − j)·ts ≥ t, as std::lower_bound."""
@@ -693,6 +752,13 @@ def closed_loop(
     pre[0] = percent0
     inner = np.zeros(width)  # the lead-lag's previous inner state
     x = np.zeros((4, width))
+    errors = np.zeros((2, width))  # the lateral and heading errors, with their tangents
+    filtering = cfg[C_ERROR_FILTER] > 0.0
+    window = int(cfg[C_FILTER_WINDOW]) if filtering else 1
+    lateral_window = np.zeros((window, width))
+    heading_window = np.zeros((window, width))
+    lateral_filter = np.zeros(3)  # values held, oldest row, the source's running sum
+    heading_filter = np.zeros(3)
     steer = np.zeros(width)
     newer = np.zeros(width)
     new_delta = np.zeros(width)
@@ -725,8 +791,17 @@ def closed_loop(
         ttheta, tkappa, tv = path[row0 + best, 2], path[row0 + best, 3], path[row0 + best, 4]
         dx, dy = com_x - tx, com_y - ty
         cos_t, sin_t = math.cos(ttheta), math.sin(ttheta)
-        lateral_error = cos_t * dy - sin_t * dx
-        heading_error = _normalize_angle(psi - ttheta)
+        errors[0, 0] = cos_t * dy - sin_t * dx
+        errors[1, 0] = _normalize_angle(psi - ttheta)
+        for c in range(1, width):  # their tangents: the matched point held
+            dcx = -state[0, c] * sin_r - shift * math.cos(yaw) * state[1, c]
+            dcy = state[0, c] * cos_r - shift * math.sin(yaw) * state[1, c]
+            errors[0, c] = cos_t * dcy - sin_t * dcx
+            errors[1, c] = state[1, c]
+        if filtering:  # the navigation-mode error filter, on whatever the mode
+            _mean_filter(lateral_window, lateral_filter, errors[0])
+            _mean_filter(heading_window, heading_filter, errors[1])
+        lateral_error, heading_error = errors[0, 0], errors[1, 0]
         speed_abs = abs(v)
         if speed_abs >= low_bound:
             station = cfg[C_LOOKAHEAD_HIGH]
@@ -754,16 +829,12 @@ def closed_loop(
         x[1, 0] = v * sin_h
         x[2, 0] = heading_fb if look else heading_error
         x[3, 0] = state[3, 0] - tkappa * tv
-        # their tangents: the matched and look-ahead points held
+        # their tangents: the look-ahead point held
         for c in range(1, width):
-            ddist = state[0, c]
-            dpsi = state[1, c]
-            dcx = -ddist * sin_r - shift * math.cos(yaw) * dpsi
-            dcy = ddist * cos_r - shift * math.sin(yaw) * dpsi
-            dlat = cos_t * dcy - sin_t * dcx
-            x[0, c] = dlat + station * cos_h * dpsi if look else dlat
-            x[1, c] = v * cos_h * dpsi
-            x[2, c] = dpsi
+            dlat, dhead = errors[0, c], errors[1, c]
+            x[0, c] = dlat + station * cos_h * dhead if look else dlat
+            x[1, c] = v * cos_h * dhead
+            x[2, c] = dhead
             x[3, c] = state[3, c]
         u = speed[j]
         k0, k1, k2, k3 = k[u, 0], k[u, 1], k[u, 2], k[u, 3]
@@ -919,6 +990,44 @@ def closed_loop(
             grid[j + 1, c] = state[c, 0]
             for p in range(n_p):
                 tangent[j + 1, c, p] = state[c, 1 + p]
+
+
+@nb.njit(cache=True)
+def _mean_filter(window, held, values):
+    """``MeanFilter::Update`` of values[0] in place: the mean of the last ``len(window)``
+    values without their smallest and largest once it holds 3 (the source's running sum,
+    its min and max queues keep the oldest of equal values), and of values[1:], the
+    tangents, the same mean of theirs (the derivative almost everywhere). ``held``: the
+    count, the oldest row of the ring ``window`` and the running sum."""
+    size, width = window.shape[0], window.shape[1]
+    n, oldest = int(held[0]), int(held[1])
+    if n == size:
+        held[2] -= window[oldest, 0]
+        oldest = (oldest + 1) % size
+        n -= 1
+    row = (oldest + n) % size
+    for c in range(width):
+        window[row, c] = values[c]
+    held[2] += values[0]
+    n += 1
+    held[0], held[1] = n, oldest
+    low = high = oldest
+    for i in range(1, n):
+        row = (oldest + i) % size
+        if window[row, 0] < window[low, 0]:
+            low = row
+        if window[row, 0] > window[high, 0]:
+            high = row
+    for c in range(width):
+        total = 0.0
+        for i in range(n):
+            total += window[(oldest + i) % size, c]
+        if c == 0:
+            total = held[2]
+        if n > 2:
+            values[c] = (total - window[low, c] - window[high, c]) / float(n - 2)
+        else:
+            values[c] = total / float(n)
 
 
 @nb.njit(cache=True, inline="always")

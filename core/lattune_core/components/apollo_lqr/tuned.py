@@ -1,7 +1,7 @@
 """The tuned parameters of Apollo's LQR: names, bounds, and where each sits in the conf.
 
 - ``matrix_q_0`` … ``matrix_q_3``: ``matrix_q[i]``, the diagonal of Q on [e, ė, θe, θ̇e]
-  (R = 1 is Apollo's scale and is held);
+  (R = 1 is Apollo's scale and is held; a preview window's entries after them are held);
 - ``lat_err_ratio_j``, ``heading_err_ratio_j``: the ratio of the j-th entry (the conf's
   order) of ``lat_err_gain_scheduler`` / ``heading_err_gain_scheduler``, which scale Q(0,0)
   and Q(2,2) by their curve over |v|; the knots' speeds are the conf's and stay;
@@ -68,7 +68,7 @@ def _checked(settings: LqrSettings) -> None:
 def values_of(settings: LqrSettings) -> dict[str, float]:
     """The tuned parameters' values in ``settings``, by name."""
     _checked(settings)
-    out = dict(zip(MATRIX_Q, map(float, settings.matrix_q), strict=True))
+    out = dict(zip(MATRIX_Q, map(float, settings.matrix_q[:4]), strict=True))
     out |= {
         n: float(r) for n, (_, r) in zip(LAT_RATIO, settings.lat_err_gain_scheduler, strict=True)
     }
@@ -88,7 +88,7 @@ def with_values(settings: LqrSettings, values: Mapping[str, float]) -> LqrSettin
     lat, heading = settings.lat_err_gain_scheduler, settings.heading_err_gain_scheduler
     return replace(
         settings,
-        matrix_q=tuple(merged[n] for n in MATRIX_Q),
+        matrix_q=tuple(merged[n] for n in MATRIX_Q) + tuple(settings.matrix_q[4:]),
         lat_err_gain_scheduler=tuple(
             (speed, merged[n]) for n, (speed, _) in zip(LAT_RATIO, lat, strict=True)
         ),
