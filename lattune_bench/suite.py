@@ -9,10 +9,12 @@ length in a fresh process so the peaks do not mix), the import of a ROS 2 bag pe
 recorded hour (``--only import`` runs that section alone), and one evaluation of a
 fleet of 200 drives serial, threaded and on Dask (:mod:`.bench_fleet`, ``--only
 fleet``), and the Autoware MPC component's kernel, reference and 1 h tune
-(:mod:`.bench_autoware`, ``--only autoware``), lm's bytes per Jacobian, lm on Dask
-and a one-hour drive's peak memory (:mod:`.bench_lm`, ``--only lm``), and how fast
-the command and the app start (:mod:`.bench_startup`, ``--only startup``). Timings
-are medians of repeated runs; numba's compilation is done before any timing.
+(:mod:`.bench_autoware`, ``--only autoware``), Apollo's LQR through the evaluator with
+the free columns' sensitivities (:mod:`.apollo`, ``--only apollo``), lm's bytes per
+Jacobian, lm on Dask and a one-hour drive's peak memory (:mod:`.bench_lm`, ``--only
+lm``), and how fast the command and the app start (:mod:`.bench_startup`, ``--only
+startup``). Timings are medians of repeated runs; numba's compilation is done before any
+timing.
 """
 
 from __future__ import annotations
@@ -470,6 +472,7 @@ def main(argv: list[str] | None = None) -> int:
             "models",
             "batched",
             "autoware",
+            "apollo",
             "startup",
             "lm",
         ],
@@ -492,6 +495,15 @@ def main(argv: list[str] | None = None) -> int:
 
         section = {"autoware": bench_autoware(args.quick)}
         for measure, value in autoware_rows(section):
+            print(f"{measure}: {value}", file=sys.stderr)
+        print(json.dumps(section, indent=2))
+        return 0
+    if args.only == "apollo":  # its own drive and kernel
+        from lattune_bench.apollo import bench_apollo
+        from lattune_bench.apollo import report_rows as apollo_rows
+
+        section = {"apollo": bench_apollo(args.quick)}
+        for measure, value in apollo_rows(section):
             print(f"{measure}: {value}", file=sys.stderr)
         print(json.dumps(section, indent=2))
         return 0

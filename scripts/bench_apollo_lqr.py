@@ -1,7 +1,7 @@
 """Time Apollo's LQR in closed loop: µs per 100 Hz control step, and its sensitivities' cost.
 
-The drives weave along a winding road (κ_r = 0.01 cos(s / 40 m)) while the speed sweeps
-2 → 22 m/s and back every two minutes, across every knot of the shipped conf's gain
+The drives are :func:`lattune_bench.apollo.sweep_drive`'s: a winding road while the speed
+sweeps 2 → 22 m/s and back every two minutes, across every knot of the shipped conf's gain
 schedulers (4 … 25 m/s) and below the 3 m/s switch speed (the lead-lag). The recorded
 speed is sampled at 10 Hz (a ROS-style drive) or 100 Hz (an Apollo record imported at
 the controller's rate): the gains are solved once per distinct speed sample, so the
@@ -25,32 +25,15 @@ import statistics
 import time
 from collections.abc import Callable
 
-import numpy as np
-
+from lattune_bench.apollo import sweep_drive
 from lattune_core.components.apollo_lqr import fast, tuned
 from lattune_core.components.apollo_lqr.backend import warmup
 from lattune_core.components.apollo_lqr.loop import reference_loop, steering_plant
 from lattune_core.components.apollo_lqr.settings import LqrSettings
-from lattune_core.drive import DriveLog
-from lattune_core.reference import ReferencePath
 
 SETTINGS = LqrSettings()
 PLANT = steering_plant(SETTINGS)
 FREE = tuple(n for n in tuned.NAMES if n not in tuned.HELD_DEFAULT)
-
-
-def sweep_drive(minutes: float, rate_hz: float) -> DriveLog:
-    """The bench's drive (module docstring), 0.3 m off the road at the start."""
-    t = np.arange(round(minutes * 60 * rate_hz) + 1) / rate_hz
-    v = 2.0 + 10.0 * (1.0 - np.cos(2 * np.pi * t / 120.0))
-    s = np.concatenate([[0.0], np.cumsum(np.diff(t) * (v[1:] + v[:-1]) / 2)])
-    grid = np.arange(0.0, s[-1] + 300.0, 1.0)
-    kappa = 0.01 * np.cos(grid / 40.0)
-    theta = np.concatenate([[0.0], np.cumsum(0.5 * (kappa[1:] + kappa[:-1]))])
-    road = ReferencePath(s=grid, theta=theta, kappa=kappa)
-    theta_r, kappa_r, _ = road.sample(s)
-    d = np.where(t == 0, 0.3, 0.0)
-    return DriveLog(t, s, v, d, theta_r, kappa_r, (road,), np.zeros(len(t), dtype=int))
 
 
 def timed(work: Callable[[], object], repeats: int) -> list[float]:
