@@ -9,17 +9,19 @@ import numpy as np
 import pytest
 from apollo_drives import speed_sweep
 
+from lattune_bench.apollo import sweep_drive
 from lattune_core import components
 from lattune_core.components.apollo_lqr import COMPONENT, fast, tuned
 from lattune_core.components.apollo_lqr.backend import FAST, REFERENCE, plant_of, settings_of
 from lattune_core.components.apollo_lqr.loop import steering_plant
+from lattune_core.components.apollo_lqr.sample_record import planted_settings
 from lattune_core.components.apollo_lqr.settings import LqrSettings
 from lattune_core.errors import ConfigError
 from lattune_core.evaluate.evaluator import JACOBIAN, Want
 from lattune_core.plants import Plant
 from lattune_core.problem import TuningProblem
 from lattune_core.sim import Simulation, run_from_trace
-from lattune_core.tuning import TuningSession
+from lattune_core.tuning import TuningSession, tune
 
 
 @pytest.fixture
@@ -197,3 +199,27 @@ def test_a_tunings_jacobian_carries_the_free_tangents_only(registered) -> None:
     np.testing.assert_allclose(
         some, full.jacobian[:, free] * session._jacobian_of_p(session.q0), rtol=1e-12
     )
+
+
+@pytest.mark.slow
+def test_lm_tunes_through_the_eps_rules_steps(registered) -> None:
+    """On a 2–22 m/s sweep the eps rule stops SolveLQRProblem short of 150 iterations
+    above about 17 m/s, at counts that move with the weights: J is a staircase of smooth
+    pieces. The exact Jacobian is the piece's (the counts held), and lm from the shipped
+    conf still reaches the planted weights' J on a noisy recording of them."""
+    drive = sweep_drive(2.0, 10.0)
+    settings = LqrSettings()
+    inputs = fast.prepare(drive, settings)
+    planted = planted_settings(settings)
+    ran = fast.run(drive, inputs, settings, steering_plant(settings))
+    assert 100 < ran.iterations.min() < 150 == ran.iterations.max()
+    clean = fast.at_samples(
+        drive, inputs, fast.run(drive, inputs, planted, steering_plant(settings))
+    )
+    noisy = clean + np.random.default_rng(1).standard_normal(clean.shape) * [0.01, 1e-3, 2e-4, 0.1]
+    drive = replace(drive, d=noisy[:, 0], theta=noisy[:, 1], kappa=noisy[:, 2], steer=noisy[:, 3])
+    problem = TuningProblem(drives=(drive,), component="apollo_lqr", backend="fast")
+    values = tuned.values_of(planted)
+    (at_planted,) = problem.evaluate(np.array([values[n] for n in problem.names]))
+    exact = tune(problem, "lm", {}, explain=False)
+    assert exact.cost_final <= at_planted.cost < 0.5 * exact.cost_initial
