@@ -1019,11 +1019,11 @@ def _mean_filter(window, held, values):
         if window[row, 0] > window[high, 0]:
             high = row
     for c in range(width):
-        total = 0.0
-        for i in range(n):
-            total += window[(oldest + i) % size, c]
-        if c == 0:
-            total = held[2]
+        total = held[2]  # the value's: the source's running sum
+        if c > 0:
+            total = 0.0
+            for i in range(n):
+                total += window[(oldest + i) % size, c]
         if n > 2:
             values[c] = (total - window[low, c] - window[high, c]) / float(n - 2)
         else:
