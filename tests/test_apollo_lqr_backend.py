@@ -9,15 +9,19 @@ import numpy as np
 import pytest
 from apollo_drives import speed_sweep
 
+from lattune_bench.apollo import sweep_drive
 from lattune_core import components
 from lattune_core.components.apollo_lqr import COMPONENT, fast, tuned
 from lattune_core.components.apollo_lqr.backend import FAST, REFERENCE, plant_of, settings_of
 from lattune_core.components.apollo_lqr.loop import steering_plant
+from lattune_core.components.apollo_lqr.sample_record import planted_settings
 from lattune_core.components.apollo_lqr.settings import LqrSettings
 from lattune_core.errors import ConfigError
+from lattune_core.evaluate.evaluator import JACOBIAN, Want
 from lattune_core.plants import Plant
 from lattune_core.problem import TuningProblem
 from lattune_core.sim import Simulation, run_from_trace
+from lattune_core.tuning import TuningSession, tune
 
 
 @pytest.fixture
@@ -166,3 +170,56 @@ def test_a_car_that_leaves_the_road_ends_the_run(registered) -> None:
     assert "diverged" in run.failure and "beyond ±5 m" in run.failure
     k = int(run.failure.split()[1])
     assert abs(run.states[k, 0]) > 5.0 >= np.abs(run.states[:k, 0]).max()
+
+
+def test_a_tunings_jacobian_carries_the_free_tangents_only(registered) -> None:
+    """A tuning session asks the evaluator for its free columns (Want.columns) and the
+    kernel carries only those tangents: each equals the full Jacobian's column to 1e-12,
+    and the held ones come back 0 (where the full Jacobian has them non-zero)."""
+    drive = speed_sweep(2.0, 3.0, 8.0)
+    problem = TuningProblem(drives=(drive,), component="apollo_lqr", backend="fast")
+    session = TuningSession(problem)
+    asked: list[Want] = []
+    original = session.evaluator.evaluate
+
+    def spied(weights, *, want, **kwargs):
+        asked.append(want)
+        return original(weights, want=want, **kwargs)
+
+    session.evaluator.evaluate = spied
+    some = session.residual_jacobian(session.q0)
+    free = tuple(int(i) for i in np.flatnonzero(problem.free_mask))
+    assert [w.columns for w in asked] == [free]
+    (full,) = original(problem.bounds.p0, want=JACOBIAN)
+    (lean,) = original(problem.bounds.p0, want=replace(JACOBIAN, columns=free))
+    np.testing.assert_allclose(lean.jacobian[:, free], full.jacobian[:, free], rtol=0,
+                               atol=1e-12 * np.abs(full.jacobian).max())  # fmt: skip
+    held = np.flatnonzero(~problem.free_mask)
+    assert np.all(lean.jacobian[:, held] == 0.0) and np.any(full.jacobian[:, held] != 0.0)
+    np.testing.assert_allclose(
+        some, full.jacobian[:, free] * session._jacobian_of_p(session.q0), rtol=1e-12
+    )
+
+
+@pytest.mark.slow
+def test_lm_tunes_through_the_eps_rules_steps(registered) -> None:
+    """On a 2–22 m/s sweep the eps rule stops SolveLQRProblem short of 150 iterations
+    above about 17 m/s, at counts that move with the weights: J is a staircase of smooth
+    pieces. The exact Jacobian is the piece's (the counts held), and lm from the shipped
+    conf still reaches the planted weights' J on a noisy recording of them."""
+    drive = sweep_drive(2.0, 10.0)
+    settings = LqrSettings()
+    inputs = fast.prepare(drive, settings)
+    planted = planted_settings(settings)
+    ran = fast.run(drive, inputs, settings, steering_plant(settings))
+    assert 100 < ran.iterations.min() < 150 == ran.iterations.max()
+    clean = fast.at_samples(
+        drive, inputs, fast.run(drive, inputs, planted, steering_plant(settings))
+    )
+    noisy = clean + np.random.default_rng(1).standard_normal(clean.shape) * [0.01, 1e-3, 2e-4, 0.1]
+    drive = replace(drive, d=noisy[:, 0], theta=noisy[:, 1], kappa=noisy[:, 2], steer=noisy[:, 3])
+    problem = TuningProblem(drives=(drive,), component="apollo_lqr", backend="fast")
+    values = tuned.values_of(planted)
+    (at_planted,) = problem.evaluate(np.array([values[n] for n in problem.names]))
+    exact = tune(problem, "lm", {}, explain=False)
+    assert exact.cost_final <= at_planted.cost < 0.5 * exact.cost_initial
