@@ -59,7 +59,10 @@ def switch_component(data: dict[str, Any], component: str) -> None:
 
     section = get_component(data["component"]).settings_section
     data["component"] = component
-    for key in ("weights", "held", section, "schedule", "params", "params_sha256"):
+    for key in (
+        "weights", "held", section, "schedule", "params", "params_sha256", "vehicle",
+        "vehicle_sha256",
+    ):  # fmt: skip
         data.pop(key, None)
     cost = data.get("cost", {})  # its channels' scales go; how J is weighed stays
     data["cost"] = {key: value for key, value in cost.items() if key in SETTINGS}
@@ -88,12 +91,13 @@ def _config(
     params: Path | None = None,
     limits: list[str] | None = None,
     objective: str | None = None,
+    vehicle: Path | None = None,
 ) -> TuningConfig:
     """The config file (or the defaults) with the command line's choices on top.
 
     ``params`` (a component's own parameter file) chooses the component that reads it unless
     ``component`` says otherwise, and its values are the start, whatever the config file
-    starts from.
+    starts from. ``vehicle`` (the car's own file) replaces the car in the settings.
     """
     from lattune_core.components import get_component
     from lattune_core.config import TuningConfig, config_from_dict, load_config
@@ -113,6 +117,9 @@ def _config(
         data.pop("params_sha256", None)
         data.pop(get_component(data["component"]).settings_section, None)  # the file's
         data.get("weights", {}).pop("start", None)
+    if vehicle is not None:
+        data["vehicle"] = str(vehicle)
+        data.pop("vehicle_sha256", None)
     if backend is None and data.get("component") != config.component:
         data.pop("backend", None)  # the new component's default backend
     if tuner is not None:
@@ -235,6 +242,15 @@ def command(
             "from its settings and values; --out FILE of that kind writes it back tuned",
         ),
     ] = None,
+    vehicle: Annotated[
+        Path | None,
+        typer.Option(
+            "--vehicle",
+            metavar="FILE",
+            help="the car's own file, for a component that takes one (Apollo's "
+            "vehicle_param.pb.txt): wheel base, steer ratio, steering limit and latency",
+        ),
+    ] = None,
     hold: Annotated[
         list[str] | None,
         typer.Option(
@@ -346,6 +362,7 @@ def command(
             params,
             limit,
             objective,
+            vehicle,
         )
     except LattuneError as exc:
         raise BatchError(str(exc)) from None
@@ -400,6 +417,7 @@ def command(
     from .app import run_app
 
     chosen = config or tuner or backend or hold or max_iter or dask or component or params
+    chosen = chosen or vehicle
     chosen = chosen or any(v is not None for v in imports.values())
     raise typer.Exit(run_app(log, settings if chosen else None))
 

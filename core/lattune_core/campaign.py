@@ -278,8 +278,13 @@ def validation_report(
     start, and ``warning`` says so when the tuned weights do worse there than the start.
     """
     at_start, at_tuned = evaluate_on(evaluator, validation, sim, backend, [start, tuned])
+    simulation = Simulation.of(sim)
     kpis, pooled = drive_reports(
-        [d.drive for d in validation], at_start.runs, at_tuned.runs, Simulation.of(sim).component
+        [d.drive for d in validation],
+        at_start.runs,
+        at_tuned.runs,
+        simulation.component,
+        settings=simulation.planner,
     )
     val_per_sample = _per_sample(at_tuned.cost, validation)
     train_per_sample = _per_sample(train_cost_final, train)
@@ -609,7 +614,11 @@ def run_campaign(
         say(EXPLAINING)
         result = tuning.explain(result, problem, evaluator, stop)
     kpis, pooled = drive_reports(
-        problem.drives, result.runs_initial, result.runs_final, problem.simulation.component
+        problem.drives,
+        result.runs_initial,
+        result.runs_final,
+        problem.simulation.component,
+        settings=problem.simulation.planner,
     )
     entries = drive_entries(train, result.runs_initial, result.runs_final, kpis)
     report = None

@@ -12,9 +12,14 @@ against the dataclasses' type hints (:func:`lattune_core.options.coerce`).
     dask = "local:2"               # on Dask: local:N, tcp://host:8786 or a scheduler file
     params = "FILE"                # the component's own parameter file: settings, start values
     params_sha256 = "…"            # written by a save: a changed file is refused on reload
+    vehicle = "FILE"               # the car's own file, for a component that takes one
+                                   # (Apollo's vehicle_param.pb.txt): its car replaces the
+                                   # settings'; vehicle_sha256 pins it as params_sha256 does
     [SECTION]   the component's settings (its settings_section: [planner] for the paper's);
                 not with params, whose file holds them
     [plant]     model = "ideal" | "delay_lag", delay_s, tau_s, rate_limit, tuned = ["delay_s"]
+                (delay_s, tau_s not given: the car's steering latency where the component
+                knows it, else 0)
     [schedule]  speeds = [5.0, 15.0, 27.0] (m/s; absent: constant weights)
     [schedule.start]   w_d = [5.0, 0.5, 0.02] (one value per knot, or one for all)
     [weights.start] / [weights.lower] / [weights.upper]   by the component's parameter names
@@ -82,6 +87,8 @@ class TuningConfig:
     schedule_start: Mapping[str, tuple[float, ...]] = field(default_factory=dict)
     params: str | None = None  # the component's parameter file its settings and start came from
     params_sha256: str | None = None  # that file's hash when it was read
+    vehicle: str | None = None  # the component's vehicle file its settings' car came from
+    vehicle_sha256: str | None = None  # that file's hash when it was read
     limits: tuple[Limit, ...] = ()  # upper limits on KPIs ([limits])
     objective: ObjectiveSpec = field(default_factory=ObjectiveSpec)  # [objective]
 
@@ -166,6 +173,8 @@ class TuningConfig:
             **({} if self.dask is None else {"dask": self.dask}),
             **({} if self.params is None else {"params": self.params}),
             **({} if self.params_sha256 is None else {"params_sha256": self.params_sha256}),
+            **({} if self.vehicle is None else {"vehicle": self.vehicle}),
+            **({} if self.vehicle_sha256 is None else {"vehicle_sha256": self.vehicle_sha256}),
             **({spec.settings_section: settings} if settings else {}),
             "plant": plant,
             **({"schedule": schedule} if schedule else {}),
@@ -222,13 +231,16 @@ def _held(data: Mapping[str, Any], component: Component) -> tuple[str, ...]:
     return held
 
 
-def _plant(table: Any) -> Plant:
-    """``[plant]``: its model and, for delay_lag, the actuator (see :mod:`.components.plants`)."""
+def _plant(table: Any, defaults: Mapping[str, float]) -> Plant:
+    """``[plant]``: its model and, for delay_lag, the actuator (see :mod:`.components.plants`);
+    ``defaults``: the dead time and lag the component's car has, for those not given."""
     if not isinstance(table, Mapping):
         raise ConfigError("[plant] must be a table: model, delay_s, tau_s, rate_limit, tuned")
     values = dict(table)
     if "model" in values and not isinstance(values["model"], str):
         raise ConfigError('plant.model must be a string: "ideal" or "delay_lag"')
+    if values.get("model") == "delay_lag":
+        values = {**defaults, **values}
     return coerce(Plant, values, "plant")
 
 
@@ -280,7 +292,7 @@ def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
     known = {
         "tuner", "backend", "held", "fixed", "max_iter", "dask", "weights", "tuners",
         "import", "component", "plant", "schedule", "cost", "params", "params_sha256",
-        "limits", "objective",
+        "limits", "objective", "vehicle", "vehicle_sha256",
     }  # fmt: skip
     component = coerce_value(str, data.get("component", DEFAULT_COMPONENT), "component")
     spec = get_component(component)  # one clear message for a component that does not exist
@@ -306,10 +318,16 @@ def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
     else:
         planner, start, params_sha256 = _from_parameter_file(spec, data, params, params_sha256)
         lower, upper, log = _bounds_around(spec, start)
+    vehicle = coerce_value(str | None, data.get("vehicle"), "vehicle")
+    vehicle_sha256 = coerce_value(str | None, data.get("vehicle_sha256"), "vehicle_sha256")
+    if vehicle is not None:
+        planner, vehicle_sha256 = _with_vehicle(spec, planner, vehicle, vehicle_sha256)
+    elif vehicle_sha256 is not None:
+        raise ConfigError("vehicle_sha256 is the hash of a vehicle file: give vehicle too")
     validate = spec.backend(backend).validate
     if validate is not None:  # a setting this backend cannot run, refused before any drive
         validate(planner, params or f"[{spec.settings_section}]")
-    plant = _plant(data.get("plant", {}))
+    plant = _plant(data.get("plant", {}), spec.plant_defaults(planner))
     schedule, schedule_start = _schedule(data.get("schedule", {}), spec)
     weights = data.get("weights", {})
     if not isinstance(weights, Mapping) or set(weights) - {"start", "lower", "upper"}:
@@ -353,6 +371,8 @@ def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
         cost=cost,
         params=params,
         params_sha256=params_sha256,
+        vehicle=vehicle,
+        vehicle_sha256=vehicle_sha256,
         limits=limits_from(data.get("limits", {})),
         objective=objective_from(data.get("objective", {})),
     )
@@ -379,6 +399,29 @@ def file_sha256(path: str | os.PathLike[str]) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
+def _hashed(key: str, path: str, sha256: str | None) -> str:
+    """The file's hash, refused where it differs from the one a saved config pinned."""
+    try:
+        digest = file_sha256(path)
+    except OSError as exc:
+        raise ConfigError(f"{key} = {path!r}: cannot read: {exc.strerror or exc}") from None
+    if sha256 is not None and sha256 != digest:
+        raise ConfigError(
+            f"{key} = {path!r} changed since this config was saved (sha256 {sha256[:12]}… "
+            f"then, {digest[:12]}… now): restore it, or remove {key}_sha256 to use it as it is"
+        )
+    return digest
+
+
+def _with_vehicle(spec: Component, settings: Any, path: str, sha256: str | None) -> tuple[Any, str]:
+    """``settings`` with the car of the component's vehicle file ``path``, and its hash."""
+    fmt = spec.vehicle_format()
+    if fmt is None:
+        raise ConfigError(f"vehicle = {path!r}: {spec.name} takes no vehicle file")
+    digest = _hashed("vehicle", path, sha256)
+    return fmt.read(Path(path), settings), digest
+
+
 def _from_parameter_file(
     spec: Component, data: Mapping[str, Any], params: str, sha256: str | None
 ) -> tuple[Any, np.ndarray, str]:
@@ -395,15 +438,7 @@ def _from_parameter_file(
             f"params = {params!r} holds {spec.name}'s settings: give the file or "
             f"[{spec.settings_section}], not both"
         )
-    try:
-        digest = file_sha256(params)
-    except OSError as exc:
-        raise ConfigError(f"params = {params!r}: cannot read: {exc.strerror or exc}") from None
-    if sha256 is not None and sha256 != digest:
-        raise ConfigError(
-            f"params = {params!r} changed since this config was saved (sha256 {sha256[:12]}… "
-            f"then, {digest[:12]}… now): restore it, or remove params_sha256 to use it as it is"
-        )
+    digest = _hashed("params", params, sha256)
     settings, values = fmt.read(Path(params))
     unknown = sorted(set(values) - set(spec.weight_names))
     if unknown:

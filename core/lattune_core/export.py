@@ -255,8 +255,11 @@ def parameter_file(
     if not np.all(np.isfinite(result.weights)):
         raise ExportError("refusing to export non-finite weights")
     template = None if config.params is None else Path(config.params)
+    lines = yaml_comments(result, drives, sections)
+    if config.vehicle is not None:  # the car the tuned values were re-simulated on
+        lines.append(f"vehicle: {config.vehicle} (sha256 {config.vehicle_sha256})")
     try:
-        return fmt.render(template, result.parameters, yaml_comments(result, drives, sections))
+        return fmt.render(template, result.parameters, lines)
     except ConfigError as exc:
         raise ExportError(str(exc)) from None
 

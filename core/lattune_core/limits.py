@@ -33,7 +33,14 @@ import numpy as np
 
 from .components import get_component
 from .errors import ConfigError
-from .explain.kpis import DEFAULT_OPTIONS, NAMES, KpiOptions, reference_heading, series_of
+from .explain.kpis import (
+    DEFAULT_OPTIONS,
+    NAMES,
+    KpiOptions,
+    reference_heading,
+    series_of,
+    steer_scale,
+)
 from .explain.surrogates import KPI_BY_NAME, smooth_kpi, smooth_kpis_of_run
 from .objective import objective_value
 from .sim import ClosedLoopRun, content_id
@@ -125,6 +132,7 @@ class Penalty:
     scale: float
     component: str
     options: KpiOptions = DEFAULT_OPTIONS
+    settings: Any = None  # the component's (its steering's unit; None: its defaults)
 
     def residuals(
         self, drive: DriveLog, states: np.ndarray, sensitivities: np.ndarray | None
@@ -139,7 +147,7 @@ class Penalty:
             return np.full(len(terms), np.inf), jac
         wanted = [(t.limit.name, TEMPERATURE * t.limit.value) for t in terms]
         kpis = smooth_kpis_of_run(
-            wanted, drive, states, sensitivities, self.component, self.options
+            wanted, drive, states, sensitivities, self.component, self.options, self.settings
         )
         root = math.sqrt(self.scale / (2.0 * self.rho))
         out = np.zeros(len(terms))
@@ -160,18 +168,21 @@ def measured(
     runs: Sequence[ClosedLoopRun],
     component: str,
     options: KpiOptions = DEFAULT_OPTIONS,
+    settings: Any = None,
 ) -> dict[tuple[str, str], tuple[float, float]]:
-    """(exact KPI, surrogate) of each limit on each drive's run, keyed by (name, drive id);
-    a failed run's are +inf."""
+    """(exact KPI, surrogate) of each limit on each drive's run (of the component with
+    ``settings``), keyed by (name, drive id); a failed run's are +inf."""
+    scale = steer_scale(component, settings)
     out = {}
     for drive, run in zip(drives, runs, strict=True):
         key = content_id(drive)
         if run.failure is not None or not np.all(np.isfinite(run.states)):
             out.update({(limit.name, key): (math.inf, math.inf) for limit in limits})
             continue
-        series, heading = series_of(run, component), reference_heading(drive)
+        series, heading = series_of(run, component, settings), reference_heading(drive)
         for limit in limits:
-            kpi = smooth_kpi(limit.name, drive, series, heading, TEMPERATURE * limit.value, options)
+            tau = TEMPERATURE * limit.value
+            kpi = smooth_kpi(limit.name, drive, series, heading, tau, options, scale)
             out[(limit.name, key)] = (kpi.exact, kpi.value)
     return out
 
@@ -190,11 +201,12 @@ def limits_section(
     runs: Sequence[ClosedLoopRun],
     component: str,
     multipliers: Mapping[str, float] | None = None,
+    settings: Any = None,
 ) -> dict[str, dict[str, Any]]:
     """The result's ``limits``: per limit its value (the largest over the drives, a limit
     holding on each), whether it is active (its multiplier positive, or the value within
     :data:`TOLERANCE` of it) and violated (more than that above it)."""
-    values = measured(limits, drives, runs, component)
+    values = measured(limits, drives, runs, component, settings=settings)
     curvature = "steer" not in get_component(component).channel_names  # κ is the effort
     out = {}
     for limit in limits:
@@ -250,10 +262,11 @@ def tune_within(
 
     started = time.perf_counter()
     limits, drives, component = problem.limits, problem.drives, problem.component
+    settings = problem.settings
     plain = dataclasses.replace(problem, limits=(), penalty=None)
     start = plain.evaluate(plain.bounds.p0)
     scale = objective_value(plain, start)
-    values = measured(limits, drives, start, component)
+    values = measured(limits, drives, start, component, settings=settings)
     terms = [Term(limit, content_id(d)) for limit in limits for d in drives]
     terms = [dataclasses.replace(t, bias=values[_key(t)][1] - values[_key(t)][0]) for t in terms]
     relay = _Relay(callback)
@@ -262,13 +275,13 @@ def tune_within(
     rounds: list[TuningResult] = []
     report: list[dict[str, Any]] = []
     for index in range(MAX_ROUNDS):
-        penalty = Penalty(tuple(terms), rho, scale, component)
+        penalty = Penalty(tuple(terms), rho, scale, component, settings=settings)
         bounds = dataclasses.replace(plain.bounds, p0=weights)
         result = tune_round(dataclasses.replace(plain, bounds=bounds, penalty=penalty), relay)
         relay.nit, relay.nfev = relay.nit + result.nit, relay.nfev + result.nfev
         rounds.append(result)
         weights = inside(result.weights, plain.bounds.p_min, plain.bounds.p_max)
-        values = measured(limits, drives, result.runs_final, component)
+        values = measured(limits, drives, result.runs_final, component, settings=settings)
         worst = violation(limits, values)
         cost = objective_value(plain, result.runs_final)
         report.append(
@@ -293,7 +306,9 @@ def tune_within(
     multipliers = {
         limit.name: max(t.multiplier for t in terms if t.limit == limit) for limit in limits
     }
-    section = limits_section(limits, drives, rounds[chosen].runs_final, component, multipliers)
+    section = limits_section(
+        limits, drives, rounds[chosen].runs_final, component, multipliers, settings
+    )
     elapsed = time.perf_counter() - started
     return _joined(rounds, chosen, start, section, report, elapsed, len(start))
 

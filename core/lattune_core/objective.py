@@ -112,6 +112,7 @@ class KpiObjective:
     grades: tuple[Grade, ...]
     component: str
     options: KpiOptions = DEFAULT_OPTIONS
+    settings: Any = None  # the component's (its steering's unit; None: its defaults)
 
     def residuals(
         self, drive: DriveLog, states: np.ndarray, sensitivities: np.ndarray | None
@@ -126,7 +127,7 @@ class KpiObjective:
             return np.full(len(grades), np.inf), jac
         wanted = [(g.name, g.tau) for g in grades]
         kpis = smooth_kpis_of_run(
-            wanted, drive, states, sensitivities, self.component, self.options
+            wanted, drive, states, sensitivities, self.component, self.options, self.settings
         )
         out = np.zeros(len(grades))
         for row, (grade, (kpi, ds)) in enumerate(zip(grades, kpis, strict=True)):
@@ -139,11 +140,13 @@ class KpiObjective:
 
 def kpi_objective(problem: TuningProblem, start: Sequence[ClosedLoopRun]) -> KpiObjective:
     """The KPI objective of ``problem`` normalised by its start runs ``start``."""
-    spec = problem.objective
+    spec, settings = problem.objective, problem.settings
     grades = []
     for drive, run in zip(problem.drives, start, strict=True):
         wanted = [(name, 1.0) for name, _ in spec.graded]
-        exact = smooth_kpis_of_run(wanted, drive, run.states, None, problem.component)
+        exact = smooth_kpis_of_run(
+            wanted, drive, run.states, None, problem.component, settings=settings
+        )
         for (name, weight), (kpi, _) in zip(spec.graded, exact, strict=True):
             if not kpi.exact > 0:
                 raise ConfigError(
@@ -152,10 +155,10 @@ def kpi_objective(problem: TuningProblem, start: Sequence[ClosedLoopRun]) -> Kpi
                 )
             tau = TEMPERATURE * kpi.exact
             ((smooth, _),) = smooth_kpis_of_run(
-                [(name, tau)], drive, run.states, None, problem.component
+                [(name, tau)], drive, run.states, None, problem.component, settings=settings
             )
             grades.append(Grade(name, content_id(drive), weight, tau, smooth.value))
-    return KpiObjective(tuple(grades), problem.component)
+    return KpiObjective(tuple(grades), problem.component, settings=settings)
 
 
 def objective_value(problem: TuningProblem, runs: Sequence[ClosedLoopRun]) -> float:

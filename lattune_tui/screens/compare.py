@@ -206,8 +206,10 @@ curves (while it runs); Escape goes back to the history, stopping it too.
         self._show_curves()
         first, second = self.replayed
         if first is not None and second is not None:
-            component = self.records[0].tuning_config().component
-            report = kpi_report(self.drives, first, second, component).to_dict()
+            config = self.records[0].tuning_config()
+            report = kpi_report(
+                self.drives, first, second, config.component, settings=config.planner
+            ).to_dict()
             a, b = (label(record) for record in self.records)
             table = kpi_table(report, title=None, marks=True, heads=(a, b, "recorded", "b vs a"))
             self.query_one("#compare-kpis", Static).update(table)

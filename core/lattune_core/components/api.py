@@ -13,14 +13,20 @@ everything below from the record:
   recorded field of channel i, with the Q_J weight; the ``[cost]`` scales are keyed by
   these names;
 - its named series (``series``): which trace column is the lateral offset d, the heading
-  error θ, the curvature κ and, where it has one, the steering angle δ; plots, KPIs and
-  deviations read them;
+  error θ, the curvature κ and, where it has one, the steering δ; plots, KPIs and
+  deviations read them. The steering is in the component's own unit (``steer_unit``, as
+  plots label it); ``steer_scale`` gives the road-wheel radians per unit, which the KPIs
+  (in SI) convert it by, from the settings (the car's steer ratio);
 - its backends (``module:NAME`` of a :class:`~lattune_core.backends.Backend`), whose
   functions give its capabilities (:class:`Capabilities`);
 - its checks (``module:function``: a run's notes and where it diverged), its envelope
   (the drives it cannot follow, said before tuning), its parameter file
-  (:class:`ParameterFile`, if it has one), its warm-up (``module:function``, compiling its
-  kernels off the UI thread) and its step model (what the ukf filters).
+  (:class:`ParameterFile`, if it has one), its vehicle file (:class:`VehicleFile`: the car
+  its settings describe, read from the car's own file), its actuator (the car's steering
+  latency, the ``delay_lag`` plant's defaults), its gain schedules (``gain_schedules``:
+  parameters that are one curve over speed, shown as a table of knots), its warm-up
+  (``module:function``, compiling its kernels off the UI thread) and its step model (what
+  the ukf filters).
 
 ``docs/components.md`` walks through writing one.
 """
@@ -99,6 +105,31 @@ class ParameterFile(Protocol):
     ) -> str: ...
 
 
+@runtime_checkable
+class VehicleFile(Protocol):
+    """The car a component runs on, from the car's own file (Apollo's ``vehicle_param.pb.txt``).
+
+    ``read`` gives ``settings`` with the file's car in them (wheel base, steer ratio,
+    steering limits and latency), refusing a file it cannot use with a
+    :class:`~lattune_core.errors.ConfigError` that names it.
+    """
+
+    suffixes: tuple[str, ...]
+    description: str
+
+    def read(self, path: Path, settings: Any) -> Any: ...
+
+
+@dataclass(frozen=True)
+class GainSchedule:
+    """One curve over speed among a component's parameters (Apollo's gain schedulers): the
+    knots' speeds (m/s, from the settings) and the parameter each knot's value is."""
+
+    label: str
+    speeds: tuple[float, ...]
+    parameters: tuple[str, ...]
+
+
 def settings_to_dict(settings: Any) -> dict[str, Any]:
     """A settings dataclass as plain TOML/JSON values (tuples as lists, nested too)."""
 
@@ -146,6 +177,11 @@ class Component:
     backend_help: Mapping[str, str] = field(default_factory=dict)
     units: Mapping[str, str] = field(default_factory=dict)  # per parameter, for forms
     setting_labels: Mapping[str, str] = field(default_factory=dict)  # per setting, for forms
+    vehicle_file: str | None = None  # module:NAME of a VehicleFile
+    actuator: str | None = None  # module:function(settings) -> {"delay_s": …, "tau_s": …}
+    steer_unit: str = "rad"  # the unit of its steer series (road-wheel rad unless said)
+    steer_scale: str | None = None  # module:function(settings) -> road-wheel rad per unit
+    gain_schedules: str | None = None  # module:function(settings) -> [GainSchedule]
 
     def __post_init__(self) -> None:
         n = len(self.weight_names)
@@ -225,6 +261,32 @@ class Component:
     def file_format(self) -> ParameterFile | None:
         """Its parameter file's format, or None."""
         return None if self.parameter_file is None else resolve(self.parameter_file, "FORMAT")
+
+    def vehicle_format(self) -> VehicleFile | None:
+        """Its vehicle file's format, or None (it takes none)."""
+        return None if self.vehicle_file is None else resolve(self.vehicle_file, "FORMAT")
+
+    def plant_defaults(self, settings: Any = None) -> dict[str, float]:
+        """The ``delay_lag`` plant's dead time and lag where the settings' car says them
+        (its steering latency); empty: the plant's own defaults."""
+        if self.actuator is None:
+            return {}
+        latency = resolve(self.actuator, "plant_defaults")
+        return dict(latency(self.settings() if settings is None else settings))
+
+    def steer_rad(self, settings: Any = None) -> float:
+        """Road-wheel radians per unit of its steer series (1: it is in rad)."""
+        if self.steer_scale is None:
+            return 1.0
+        scale = resolve(self.steer_scale, "steer_scale")
+        return float(scale(self.settings() if settings is None else settings))
+
+    def schedules_of(self, settings: Any = None) -> list[GainSchedule]:
+        """Its gain schedules in ``settings`` (none: it has none)."""
+        if self.gain_schedules is None:
+            return []
+        schedules = resolve(self.gain_schedules, "gain_schedules")
+        return list(schedules(self.settings() if settings is None else settings))
 
     def takes_file(self, path: str | Path) -> bool:
         """Whether ``path`` is named like its parameter file."""

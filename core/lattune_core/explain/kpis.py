@@ -10,6 +10,10 @@ sample arrays; ``docs/kpis.md`` defines each. Its sampling uncertainty counts th
 effective number of samples n/τ of the autocorrelated signal (τ from
 :func:`~lattune_core.explain.identifiability.autocorrelation_time`, the estimator of the cost's
 statistics), so a change start → tuned inside the noise is marked as such.
+
+KPIs are in SI: a component whose steering series is in a unit of its own (Apollo's
+chassis percent) gives the road-wheel radians per unit from its settings (the contract's
+``steer_scale``), and its steering, simulated and recorded, is converted by it.
 """
 
 from __future__ import annotations
@@ -67,7 +71,8 @@ DEFAULT_OPTIONS = KpiOptions()
 class Motion:
     """One drive's lateral motion as the KPIs read it, arrays over its n samples.
 
-    ``steer`` is the effort signal: the road-wheel steering angle δ (rad), or the
+    ``steer`` is the effort signal: the road-wheel steering angle δ (rad, whatever the
+    component's own unit: :func:`series_of` and :func:`motion_of` convert it), or the
     curvature κ (1/m) where ``curvature`` says the component commands curvature; None
     where there is none (a recording without a steering report). ``d_recorded`` and
     ``steer_recorded`` are what the run is compared with (None: not compared).
@@ -89,13 +94,23 @@ class Motion:
         return float(np.sum(0.5 * (self.v[1:] + self.v[:-1]) * np.diff(self.t))) / 1000.0
 
 
-def series_of(trace: Any, component: str) -> dict[str, np.ndarray]:
+def steer_scale(component: str, settings: Any = None) -> float:
+    """Road-wheel radians per unit of the component's steering series with ``settings``
+    (None: its defaults); 1 where the series is in rad."""
+    return get_component(component).steer_rad(settings)
+
+
+def series_of(trace: Any, component: str, settings: Any = None) -> dict[str, np.ndarray]:
     """A run's named series, as the component's contract names its trace's columns (d,
-    theta, kappa, and steer where it steers by angle): of a ``Trace``, a run, or the
-    states themselves; their sensitivities dxₜ/dθ, n×channels×P, give each series' n×P."""
+    theta, kappa, and steer where it steers by angle, in road-wheel rad by
+    :func:`steer_scale` of ``settings``): of a ``Trace``, a run, or the states themselves;
+    their sensitivities dxₜ/dθ, n×channels×P, give each series' n×P."""
     series = get_component(component).series
     states = np.asarray(getattr(trace, "states", trace), float)
-    return {name: states[:, column] for name, column in series.items()}
+    out = {name: states[:, column] for name, column in series.items()}
+    if "steer" in out:
+        out["steer"] = out["steer"] * steer_scale(component, settings)
+    return out
 
 
 def reference_heading(drive: DriveLog) -> np.ndarray:
@@ -113,14 +128,20 @@ def wrapped(angle: np.ndarray) -> np.ndarray:
 
 
 def motion_of(
-    drive: DriveLog, series: Mapping[str, np.ndarray], heading: np.ndarray | None = None
+    drive: DriveLog,
+    series: Mapping[str, np.ndarray],
+    heading: np.ndarray | None = None,
+    steer_scale: float = 1.0,
 ) -> Motion:
     """A simulated run's motion along ``drive``, compared with the recording (``heading``:
-    the drive's :func:`reference_heading`, if known)."""
+    the drive's :func:`reference_heading`, if known); ``series`` as :func:`series_of` gives
+    them, and ``steer_scale`` its scale, which converts the recorded steering too."""
     heading = reference_heading(drive) if heading is None else heading
     angle = "steer" in series
     steer = series["steer"] if angle else series["kappa"]
-    recorded = drive.steer if angle else drive.kappa
+    recorded = drive.kappa
+    if angle:
+        recorded = None if drive.steer is None else np.asarray(drive.steer) * steer_scale
     return Motion(
         drive.t, drive.v, series["d"],
         wrapped(series["theta"] - heading), series["kappa"],
@@ -128,12 +149,18 @@ def motion_of(
     )  # fmt: skip
 
 
-def recorded_motion(drive: DriveLog, component: str, heading: np.ndarray | None = None) -> Motion:
-    """The recording's own motion; its effort is the steering report for a component that
-    commands a steering angle (None without one), else the recorded κ."""
+def recorded_motion(
+    drive: DriveLog, component: str, heading: np.ndarray | None = None, settings: Any = None
+) -> Motion:
+    """The recording's own motion; its effort is the steering report (in rad, by
+    :func:`steer_scale` of ``settings``) for a component that commands a steering angle
+    (None without one), else the recorded κ."""
     heading = reference_heading(drive) if heading is None else heading
     angle = "steer" in get_component(component).channel_names
-    steer = drive.steer if angle else drive.kappa
+    steer = drive.kappa
+    if angle:
+        scale = steer_scale(component, settings)
+        steer = None if drive.steer is None else np.asarray(drive.steer) * scale
     return Motion(
         drive.t, drive.v, drive.d,
         wrapped(drive.theta - heading), drive.kappa, steer, not angle,
@@ -427,12 +454,19 @@ class KpiReport:
 
 
 def _run_signals(
-    drive: DriveLog, run: Any, component: str, heading: np.ndarray, options: KpiOptions
+    drive: DriveLog,
+    run: Any,
+    component: str,
+    heading: np.ndarray,
+    options: KpiOptions,
+    settings: Any,
 ) -> Signals | None:
     """A run's signals, None for a failed run (non-finite states)."""
     if getattr(run, "failure", None) is not None or not np.all(np.isfinite(run.states)):
         return None
-    return signals_of(motion_of(drive, series_of(run, component), heading), options)
+    series = series_of(run, component, settings)
+    scale = steer_scale(component, settings)
+    return signals_of(motion_of(drive, series, heading, scale), options)
 
 
 def report(
@@ -457,15 +491,18 @@ def drive_reports(
     runs_tuned: Sequence[Any],
     component: str,
     options: KpiOptions = KpiOptions(),
+    settings: Any = None,
 ) -> tuple[list[KpiReport], KpiReport]:
     """Each drive's report and the one pooled over them, from the start and tuned runs'
-    traces; every signal and its τ is computed once, for both."""
+    traces (of the component with ``settings``; None: its defaults); every signal and its
+    τ is computed once, for both."""
     start, tuned, recorded = [], [], []
     for drive, a, b in zip(drives, runs_start, runs_tuned, strict=True):
         heading = reference_heading(drive)
-        start.append(_run_signals(drive, a, component, heading, options))
-        tuned.append(_run_signals(drive, b, component, heading, options))
-        recorded.append(signals_of(recorded_motion(drive, component, heading), options))
+        start.append(_run_signals(drive, a, component, heading, options, settings))
+        tuned.append(_run_signals(drive, b, component, heading, options, settings))
+        motion = recorded_motion(drive, component, heading, settings)
+        recorded.append(signals_of(motion, options))
     each = [report([a], [b], [r]) for a, b, r in zip(start, tuned, recorded, strict=True)]
     return each, (each[0] if len(each) == 1 else report(start, tuned, recorded))
 
@@ -476,10 +513,11 @@ def kpi_report(
     runs_tuned: Sequence[Any],
     component: str,
     options: KpiOptions = KpiOptions(),
+    settings: Any = None,
 ) -> KpiReport:
     """The recording's, the start parameters' and the tuned parameters' KPIs pooled over
     ``drives`` (one drive: its own), from each run's trace."""
-    return drive_reports(drives, runs_start, runs_tuned, component, options)[1]
+    return drive_reports(drives, runs_start, runs_tuned, component, options, settings)[1]
 
 
 def worst_drives(reports: Sequence[KpiReport]) -> dict[str, dict[str, float | int] | None]:

@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -32,6 +33,7 @@ from .kpis import (
     reference_heading,
     rms,
     series_of,
+    steer_scale,
 )
 
 Adjoint = Callable[[np.ndarray], dict[str, np.ndarray]]
@@ -57,10 +59,12 @@ def signal(
     series: Mapping[str, np.ndarray],
     heading: np.ndarray,
     options: KpiOptions,
+    scale: float = 1.0,
 ) -> tuple[np.ndarray, Adjoint]:
-    """The KPI's signal x of a run (as :func:`.kpis.signals_of` makes it) and the adjoint
-    of its linear map, gx ↦ ∂(gx·x)/∂series."""
-    m = motion_of(drive, series, heading)
+    """The KPI's signal x of a run (as :func:`.kpis.signals_of` makes it; ``series`` and
+    their steering ``scale`` as :func:`.kpis.series_of` gives them) and the adjoint of its
+    linear map, gx ↦ ∂(gx·x)/∂series."""
+    m = motion_of(drive, series, heading, scale)
     effort = effort_name(series)
     v2, n = drive.v * drive.v, drive.n_samples
     if kpi.signal in ("lateral_error", "d_vs_recorded"):
@@ -163,11 +167,13 @@ def smooth_kpi(
     heading: np.ndarray,
     tau: float,
     options: KpiOptions = DEFAULT_OPTIONS,
+    scale: float = 1.0,
 ) -> Smooth:
     """The surrogate of KPI ``name`` of a run (τ: the temperature of max and p95, in the
-    KPI's unit), its exact value and its gradient by the run's series."""
+    KPI's unit), its exact value and its gradient by the run's series (``scale``: their
+    steering's, :func:`.kpis.steer_scale`)."""
     kpi = KPI_BY_NAME[name]
-    x, adjoint = signal(kpi, drive, series, heading, options)
+    x, adjoint = signal(kpi, drive, series, heading, options, scale)
     if kpi.statistic is rms:
         value, gx = smooth_rms(x)
     elif kpi.statistic is max_abs:
@@ -184,15 +190,17 @@ def smooth_kpis_of_run(
     sensitivities: np.ndarray | None,
     component: str,
     options: KpiOptions = DEFAULT_OPTIONS,
+    settings: Any = None,
 ) -> list[tuple[Smooth, np.ndarray | None]]:
-    """The surrogates of the ``wanted`` KPIs (name, τ) of one run from its states, each with
-    its gradient by θ through the sensitivities dxₜ/dθ (n×channels×P; None: not asked)."""
-    series = series_of(states, component)
-    dseries = None if sensitivities is None else series_of(sensitivities, component)
-    heading = reference_heading(drive)
+    """The surrogates of the ``wanted`` KPIs (name, τ) of one run from its states (the
+    component's with ``settings``; None: its defaults), each with its gradient by θ
+    through the sensitivities dxₜ/dθ (n×channels×P; None: not asked)."""
+    series = series_of(states, component, settings)
+    dseries = None if sensitivities is None else series_of(sensitivities, component, settings)
+    heading, scale = reference_heading(drive), steer_scale(component, settings)
     out = []
     for name, tau in wanted:
-        kpi = smooth_kpi(name, drive, series, heading, tau, options)
+        kpi = smooth_kpi(name, drive, series, heading, tau, options, scale)
         if dseries is None:
             out.append((kpi, None))
         else:

@@ -12,7 +12,10 @@ R = 1 on the wheel angle [rad]) and the schedulers' ratios at the conf's knot sp
 of the steering wheel's single-direction travel (Apollo's chassis
 ``steering_percentage``, left positive), weighted by (wheel rad per percent)² of the
 default vehicle, so that a percent counts as the wheel angle it stands for, as
-Autoware's δ channel counts radians.
+Autoware's δ channel counts radians. Its vehicle comes from ``vehicle_param.pb.txt``
+(:mod:`.vehicle`: ``--vehicle``, a config's ``vehicle``), whose steering latency is the
+``delay_lag`` plant's default and whose steer ratio and steering limit turn the percent
+into road-wheel radians for the KPIs.
 """
 
 from __future__ import annotations
@@ -22,10 +25,11 @@ from typing import Any
 import numpy as np
 
 from .. import Component, CostChannel
-from .settings import LqrSettings, VehicleParams
+from .settings import LqrSettings
 from .tuned import BOUNDS, HELD_DEFAULT, NAMES, values_of
+from .vehicle import steer_scale
 
-_RAD_PER_PERCENT = VehicleParams().max_steer_angle / VehicleParams().steer_ratio / 100
+_RAD_PER_PERCENT = steer_scale(LqrSettings())
 _DEFAULTS = values_of(LqrSettings())
 _HERE = "lattune_core.components.apollo_lqr"
 
@@ -54,6 +58,11 @@ COMPONENT = Component(
     parameter_file=f"{_HERE}.param_file:FORMAT",
     warmup=f"{_HERE}.backend:warmup",
     units={name: ("N/rad" if name in ("cf", "cr") else "") for name in NAMES},
+    vehicle_file=f"{_HERE}.vehicle:FORMAT",
+    actuator=f"{_HERE}.vehicle:plant_defaults",
+    steer_unit="%",
+    steer_scale=f"{_HERE}.vehicle:steer_scale",
+    gain_schedules=f"{_HERE}.tuned:gain_schedules",
     backend_help={
         "fast": "the compiled kernel (numba): LQR gains per speed, exact sensitivities",
         "reference": "the NumPy port of lat_controller.cc, about 3 ms a step",

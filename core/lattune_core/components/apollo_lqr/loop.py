@@ -39,6 +39,7 @@ from ...plants import DynamicBicycle
 from ...reference import ReferencePath
 from .reference import COMPLETE_AUTO_DRIVE, GEAR_DRIVE, LatController, Trajectory, VehicleState
 from .settings import LqrSettings
+from .vehicle import plant_defaults
 
 BACK_S = 0.1  # s of trajectory before the tick (Apollo's stitched past points)
 HORIZON_S = 8.0  # s of trajectory after it
@@ -47,15 +48,15 @@ HORIZON_S = 8.0  # s of trajectory after it
 def steering_plant(settings: LqrSettings, dead_time: float | None = None, tau: float | None = None):
     """The conf's car behind the vehicle's steering latency: dead time, and a lag τ whose
     10–90 % rise is ``rise_time`` (τ = rise / ln 9)."""
-    vehicle = settings.vehicle
+    vehicle, latency = settings.vehicle, plant_defaults(settings)
     return DynamicBicycle(
         cf=settings.cf,
         cr=settings.cr,
         mass_front=settings.mass_front,
         mass_rear=settings.mass_rear,
         wheelbase=vehicle.wheel_base,
-        dead_time=vehicle.steering_dead_time if dead_time is None else dead_time,
-        tau=vehicle.steering_rise_time / math.log(9.0) if tau is None else tau,
+        dead_time=latency["delay_s"] if dead_time is None else dead_time,
+        tau=latency["tau_s"] if tau is None else tau,
         max_steer=vehicle.max_steer_angle / vehicle.steer_ratio,
         min_speed=settings.minimum_speed_protection,
     )

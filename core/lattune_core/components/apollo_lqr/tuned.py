@@ -23,6 +23,7 @@ from collections.abc import Mapping
 from dataclasses import replace
 
 from ...errors import ConfigError
+from .. import GainSchedule
 from .settings import LqrSettings
 
 KNOTS = 5  # the shipped conf's knots per scheduler (4, 8, 12, 20, 25 m/s)
@@ -106,3 +107,21 @@ def ratios(settings: LqrSettings) -> tuple[list[float], list[float]]:
         [r for _, r in settings.lat_err_gain_scheduler],
         [r for _, r in settings.heading_err_gain_scheduler],
     )
+
+
+def gain_schedules(settings: LqrSettings) -> list[GainSchedule]:
+    """The two schedulers as the contract's gain schedules: the conf's knot speeds and the
+    ratio parameter at each (the component's ``gain_schedules``)."""
+    _checked(settings)
+    return [
+        GainSchedule(
+            "lateral error ratio",
+            tuple(float(v) for v, _ in settings.lat_err_gain_scheduler),
+            LAT_RATIO,
+        ),
+        GainSchedule(
+            "heading error ratio",
+            tuple(float(v) for v, _ in settings.heading_err_gain_scheduler),
+            HEADING_RATIO,
+        ),
+    ]
