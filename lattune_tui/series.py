@@ -1,5 +1,7 @@
-"""The curves every screen plots: d and κ (recorded, start, best), the steering angle δ of a
-component that has that channel (Autoware's MPC), and the cost per iteration.
+"""The curves every screen plots: d and κ (recorded, start, best), the steering of a
+component that has that channel (Autoware's δ in rad, Apollo's chassis percent: each in
+the component's own unit, as its contract's ``steer_unit`` says), and the cost per
+iteration.
 
 One place decides their labels, colours and NO_COLOR markers, so the drive,
 run, results and comparison screens read the same way. A log split into segments is drawn
@@ -76,6 +78,13 @@ def steer_column(component: str) -> int | None:
     return get_component(component).series.get("steer")
 
 
+def steer_label(component: str) -> str:
+    """The steering plot's title in the component's unit: the road-wheel angle δ [rad], or
+    the steering in the unit the component reports it (Apollo's: steering [%])."""
+    unit = get_component(component).steer_unit
+    return "δ [rad]" if unit == "rad" else f"steering [{unit}]"
+
+
 def steer_series(
     drives: Sequence[DriveLog],
     column: int,
@@ -83,7 +92,8 @@ def steer_series(
     best: Sequence[ClosedLoopRun] = (),
     best_label: str = "best",
 ) -> list[Series]:
-    """δ recorded (where the drives have a steering report), of the start and best runs."""
+    """The steering recorded (where the drives have a steering report), of the start and
+    best runs, in the component's unit (the run's column and the report alike)."""
     t = joined(recording_time(drives))
     lines = []
     if all(drive.steer is not None for drive in drives):

@@ -27,8 +27,9 @@ import lattune_tui.screens.run as run_module
 from lattune_bench.samples import build_planted_campaign
 from lattune_core import ClosedLoopRun, DriveLog, IterationInfo, TuningResult
 from lattune_core.campaign import drive_entries
+from lattune_core.components import get_component
 from lattune_core.components.paper_mpc.settings import P0, WEIGHT_NAMES
-from lattune_core.config import TuningConfig
+from lattune_core.config import TuningConfig, config_from_dict
 from lattune_core.evaluate.evaluator import SerialEvaluator
 from lattune_core.explain.diagnosis import Diagnosis
 from lattune_core.explain.kpis import kpi_report
@@ -49,6 +50,7 @@ from lattune_tui.screens.open import LogTree
 from lattune_tui.screens.results import ResultsScreen
 from lattune_tui.screens.run import RunScreen
 from lattune_tui.screens.setup import SetupScreen
+from lattune_tui.widgets.plot import Plot
 
 from pilot_helpers import odometry_only_bag
 
@@ -469,6 +471,73 @@ def test_results_explained(snap_compare, state, size) -> None:
         await settle(pilot)
 
     assert snap_compare(app_for(state), terminal_size=size, run_before=run_before)
+
+
+APOLLO = Path("sample_logs/apollo_lqr.record")
+APOLLO_CONF = Path("sample_logs/apollo/control_conf.pb.txt")
+# made-up tuned ratios at the schedulers' five knots (the first of each held at the conf's 1)
+APOLLO_TUNED = {
+    "matrix_q_0": 0.02957, "matrix_q_2": 0.7825,
+    "lat_err_ratio_1": 0.5225, "lat_err_ratio_2": 0.2722, "lat_err_ratio_3": 0.07769,
+    "lat_err_ratio_4": 0.04004, "heading_err_ratio_1": 0.5468, "heading_err_ratio_2": 0.2602,
+    "heading_err_ratio_3": 0.2035, "heading_err_ratio_4": 0.1223,
+}  # fmt: skip
+
+
+def apollo_result(drive: DriveLog) -> TuningResult:
+    """Apollo's shipped conf as the start and made-up tuned values, the runs a smoothed
+    recording (the steering, column 3, in the chassis' percent)."""
+    spec = get_component("apollo_lqr")
+    pairs = zip(spec.weight_names, spec.p0, strict=True)
+    tuned = np.array([APOLLO_TUNED.get(name, p) for name, p in pairs])
+
+    def run(gain: float, cost: float) -> ClosedLoopRun:
+        smooth = np.convolve(np.asarray(drive.steer), np.ones(5) / 5, mode="same")
+        states = np.column_stack([gain * drive.d, drive.theta, drive.kappa, gain * smooth])
+        deviations = {"d": 0.96 * cost, "theta": 0.023 * cost, "kappa": 0.002 * cost}
+        return ClosedLoopRun(
+            states, states[:-1, 3], cost, deviations, np.array([]), series=spec.series
+        )
+
+    start, best = run(0.8, 0.18906), run(0.95, 0.035628)
+    return dataclasses.replace(
+        made_up(drive)[2],
+        method="lm",
+        weights=tuned,
+        initial_weights=spec.p0.copy(),
+        cost_initial=start.cost,
+        cost_final=best.cost,
+        deviations_initial=start.deviations,
+        deviations_final=best.deviations,
+        message="`ftol` termination condition is satisfied",
+        runs_initial=[start],
+        runs_final=[best],
+        history=[(0, start.cost, start.cost), (6, best.cost, best.cost)],
+        names=(),
+        simulation={"component": "apollo_lqr"},
+    )
+
+
+def test_results_apollo_schedules(snap_compare, state) -> None:
+    """Apollo's two gain schedulers as tables of knot speed against start and tuned ratio
+    (pane 7, from the contract's gain_schedules), and its steering plotted in percent."""
+    config = config_from_dict({"component": "apollo_lqr", "params": str(APOLLO_CONF)})
+
+    async def run_before(pilot: Pilot) -> None:
+        app = pilot.app
+        await drive_loaded(pilot)
+        result = apollo_result(app.session.drives[0])
+        app.push_screen(ResultsScreen(result, app.session.request(), {}))
+        await until(pilot, lambda: bool(app.screen.query("#plot-steer")))
+        assert app.screen.query_one("#plot-steer", Plot).title == "steering [%]"
+        await pilot.press("7")
+        await settle(pilot)
+
+    app = LattuneApp(
+        APOLLO, config, start_dir=Path("sample_logs"), recent=RecentFiles(state),
+        history=History(state),
+    )  # fmt: skip
+    assert snap_compare(app, terminal_size=(80, 24), run_before=run_before)
 
 
 @pytest.fixture

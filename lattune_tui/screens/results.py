@@ -35,7 +35,8 @@ from lattune_core.cost import channel_shares
 from ..format import change, display_path, duration, number, plural
 from ..kpi_table import kpi_table, limit_line
 from ..messages import Exported, RunRequest
-from ..series import cost_series, drive_series, steer_column, steer_series
+from ..schedule_table import schedule_tables
+from ..series import cost_series, drive_series, steer_column, steer_label, steer_series
 from ..widgets.footer import Footer
 from ..widgets.plot import Plot
 from ..widgets.weights_table import WeightsTable
@@ -241,7 +242,9 @@ generalisation gap; its d, κ pane shows one training drive at a time (**n**: ne
 steering rate and reversals, lateral acceleration and jerk, agreement with the
 recording, for the start and tuned weights and the recording itself, each change
 marked better or worse (~: within its sampling noise), and the limits the tuning
-kept (docs/kpis.md). An *interrupted* run keeps the best weights found before it
+kept (docs/kpis.md). A component with gain schedules (Apollo's LQR: its lateral and
+heading error schedulers) has **7 Schedules**: each schedule's value at every knot
+speed, start against tuned. An *interrupted* run keeps the best weights found before it
 was stopped. Every run is kept in the history (**h**).
 
 **e** exports the result (JSON with provenance, as `lattune-tui --batch` writes it,
@@ -262,6 +265,7 @@ another log.
         Binding("4", "pane('cost')", "Cost", show=False, id="results.cost"),
         Binding("5", "pane('drives')", "Drives", show=False, id="results.drives"),
         Binding("6", "pane('kpis')", "KPIs", show=False, id="results.kpis"),
+        Binding("7", "pane('schedules')", "Schedules", show=False, id="results.schedules"),
         Binding("n", "next_drive", "Next drive", id="results.drive"),
     ]
 
@@ -284,6 +288,7 @@ another log.
         self.exported: Path | None = None
         self.warnings, self.explanations = diagnosis_of(result)
         self.steer_column = steer_column(self.config.component)
+        self.schedules = get_component(result.component).schedules_of(self.config.planner)
 
     def compose(self) -> ComposeResult:
         yield Header()
@@ -314,7 +319,7 @@ another log.
                 yield Plot("d [m]", x_unit="s", id="plot-d")
                 yield Plot("κ [1/m]", x_unit="s", id="plot-kappa")
                 if self.steer_column is not None:
-                    yield Plot("δ [rad]", x_unit="s", id="plot-steer")
+                    yield Plot(steer_label(self.config.component), x_unit="s", id="plot-steer")
             with TabPane("4 Cost", id="cost"):
                 yield Plot("cost J", x_unit="it.", id="plot-cost")
             if self.many:
@@ -328,6 +333,17 @@ another log.
             if "kpis" in self.sections:
                 with TabPane("6 KPIs", id="kpis"), VerticalScroll():
                     yield Static(kpi_pane(self.sections), id="results-kpis")
+            if self.schedules:
+                with TabPane("7 Schedules", id="schedules"), VerticalScroll():
+                    result = self.result
+                    tables = schedule_tables(
+                        self.schedules,
+                        result.names,
+                        result.initial_weights,
+                        result.weights,
+                        self.config.held,
+                    )
+                    yield Static(tables, id="results-schedules")
         yield Footer()
 
     def on_mount(self) -> None:
@@ -373,6 +389,8 @@ another log.
             return self.many
         if action == "pane" and parameters == ("kpis",):
             return "kpis" in self.sections
+        if action == "pane" and parameters == ("schedules",):
+            return bool(self.schedules)
         return True
 
     def action_next_drive(self) -> None:
