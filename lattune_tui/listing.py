@@ -34,7 +34,8 @@ def tuner_lines(component: str | None = None, backend: str | None = None) -> lis
 
 def component_lines() -> list[str]:
     """One block per component: name, distribution and version, then its summary, backends,
-    parameter file and what its default backend can do; a broken plugin with its error."""
+    parameter and vehicle files and what its default backend can do; a broken plugin with
+    its error."""
     from lattune_core.components import entries
 
     lines: list[str] = []
@@ -53,6 +54,9 @@ def component_lines() -> list[str]:
         fmt = spec.file_format()
         if fmt is not None:
             lines.append(f"    parameter file: {fmt.description}")
+        vehicle = spec.vehicle_format()
+        if vehicle is not None:
+            lines.append(f"    vehicle file: {vehicle.description}, --vehicle FILE")
         try:
             caps = spec.capabilities()
         except Exception as exc:  # a backend that does not import: said, not fatal

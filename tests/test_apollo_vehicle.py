@@ -21,6 +21,8 @@ from lattune_core.errors import ConfigError
 from lattune_core.explain.kpis import kpi_report
 from lattune_core.io.import_settings import ImportSettings
 from lattune_core.io.load import load
+from lattune_core.limits import Limit, measured
+from lattune_tui.listing import component_lines
 
 from cli_process import lattune
 from conftest import SAMPLES, SHARED
@@ -150,6 +152,17 @@ def test_a_bad_vehicle_file_is_one_line_and_nothing_written(
     assert not out.exists()
 
 
+def test_the_component_listing_names_its_vehicle_file() -> None:
+    blocks: dict[str, list[str]] = {}
+    for line in component_lines():  # a block per component: its name, then indented lines
+        if not line.startswith(" "):
+            name = line.split()[0]
+        blocks.setdefault(name, []).append(line)
+    said = "    vehicle file: Apollo's vehicle (vehicle_param.pb.txt), --vehicle FILE"
+    assert said in blocks["apollo_lqr"]
+    assert not any("vehicle file" in line for line in blocks["paper_mpc"])
+
+
 def test_a_component_without_a_vehicle_file_refuses_one(tmp_path: Path) -> None:
     out = tmp_path / "w.json"
     done = lattune("--batch", SAMPLES / "planted.mcap", "--vehicle", SHIPPED, "--out", out)
@@ -178,4 +191,9 @@ def test_the_kpis_read_the_steering_percent_as_road_wheel_radians(other_car: Pat
         np.max(np.abs(recorded_rate)), rel=1e-12
     )
     assert units["steering_rate_rms"] == "rad/s" and units["steering_rms_vs_recorded"] == "rad"
+    # a limit on it is in rad/s too, the same exact value the tuning is held to
+    limit = Limit("steering_rate_max", 1.0)
+    values = measured([limit], [drive], [run], "apollo_lqr", settings=config.planner)
+    ((exact, _),) = values.values()
+    assert exact == pytest.approx(np.max(np.abs(rate)), rel=1e-12)
     assert get_component("apollo_lqr").steer_unit == "%"
