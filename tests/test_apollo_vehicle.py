@@ -22,10 +22,15 @@ from lattune_core.explain.kpis import kpi_report
 from lattune_core.io.import_settings import ImportSettings
 from lattune_core.io.load import load
 from lattune_core.limits import Limit, measured
+from lattune_tui.app import LattuneApp
+from lattune_tui.cli import _config
+from lattune_tui.history import History
 from lattune_tui.listing import component_lines
+from lattune_tui.recent import RecentFiles
 
 from cli_process import lattune
 from conftest import SAMPLES, SHARED
+from pilot_helpers import SIZE, choose, open_setup, sync, type_into, until
 
 SHIPPED = SHARED / "apollo" / "vehicle_param.pb.txt"
 RECORD = SAMPLES / "apollo_lqr.record"
@@ -197,3 +202,29 @@ def test_the_kpis_read_the_steering_percent_as_road_wheel_radians(other_car: Pat
     ((exact, _),) = values.values()
     assert exact == pytest.approx(np.max(np.abs(rate)), rel=1e-12)
     assert get_component("apollo_lqr").steer_unit == "%"
+
+
+@sync
+async def test_the_set_up_keeps_the_car_for_apollo_and_drops_it_for_another(
+    other_car: Path, tmp_path: Path
+) -> None:
+    """The app opened with --vehicle: the run it sets up drives that car; another
+    component chosen in the Model box takes no car (its config would be refused)."""
+    config = _config(None, None, None, None, None, {}, None, params=CONF, vehicle=other_car)
+    app = LattuneApp(
+        RECORD, config, start_dir=SAMPLES, recent=RecentFiles(tmp_path / "state"),
+        history=History(tmp_path / "state"),
+    )  # fmt: skip
+    async with app.run_test(size=SIZE) as pilot:
+        setup = await open_setup(pilot)
+        await until(pilot, lambda: setup.collect()[0] is not None, "the Apollo run")
+        request = setup.collect()[0]
+        assert request.config.vehicle == str(other_car)
+        assert request.config.planner.vehicle.steer_ratio == 12.0
+        config_from_dict(request.config.to_dict())  # as the history keeps it: it reloads
+        await type_into(pilot, "#params", "")
+        await choose(pilot, "#component", "paper_mpc")
+        await until(pilot, lambda: setup.collect()[0] is not None, "the paper planner's run")
+        paper = setup.collect()[0].config
+        assert paper.component == "paper_mpc" and paper.vehicle is None
+        config_from_dict(paper.to_dict())

@@ -402,7 +402,11 @@ kept: you are told).
                 backend=backend,
                 held=editor.held(),
                 component=model.component(),
-                params=model.params(),
+                # the files of the component chosen, as read (another's car or hash: none)
+                params=base.params,
+                params_sha256=base.params_sha256,
+                vehicle=base.vehicle,
+                vehicle_sha256=base.vehicle_sha256,
                 plant=model.plant(),
                 schedule=Schedule(model.speeds()),
                 schedule_start=editor.schedule_start(),
