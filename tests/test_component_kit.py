@@ -56,6 +56,13 @@ def listed_checks(drive, sim, trace):
 def cold():
     raise RuntimeError("the compiler is not installed")
 
+def stray_schedules(settings):
+    from lattune_core.components import GainSchedule
+    return [GainSchedule("w over v", (5.0, 10.0), ("w_d", "w_x"))]
+
+def reversed_scale(settings):
+    return -1.0
+
 NOISY = Backend(name="noisy", run=_noisy)
 UNSTOPPABLE = Backend(name="unstoppable", run=_unstoppable)
 SHORT = Backend(name="short", run=_short)
@@ -96,8 +103,9 @@ def variant(names: list[str], base: Component, name: str, **changes: object) -> 
 def test_the_paper_planner_keeps_every_promise_it_makes(planted: DriveLog) -> None:
     report = check_component("paper_mpc", planted)
     assert report.checked == [
-        "found by name", "warm-up", "determinism", "stoppable", "trace shapes", "checks",
-        "named series", "config round trip", "sensitivities", "one-step function", "pickling",
+        "found by name", "declared hooks", "warm-up", "determinism", "stoppable",
+        "trace shapes", "checks", "named series", "config round trip", "sensitivities",
+        "one-step function", "pickling",
     ]  # fmt: skip
     assert list(report.skipped) == ["parameter file round trip"]
     assert report.notes == []
@@ -135,11 +143,14 @@ def test_apollos_lqr_keeps_every_promise_it_makes_its_conf_too() -> None:
     theta = np.array([at[name] for name in APOLLO.weight_names])
     drive = speed_sweep(6.0, 2.0, 11.0)
     report = check_component(
-        "apollo_lqr", drive, params=samples / "control_conf.pb.txt", theta=theta
+        "apollo_lqr",
+        drive,
+        params=samples / "control_conf.pb.txt",
+        theta=theta,
+        vehicle=samples / "vehicle_param.pb.txt",
     )
-    assert {"sensitivities", "config round trip", "pickling", "parameter file round trip"} <= set(
-        report.checked
-    )
+    kept = {"sensitivities", "config round trip", "pickling", "parameter file round trip"}
+    assert kept | {"declared hooks", "vehicle file"} <= set(report.checked)
     assert report.skipped == {"one-step function": "the fast backend has none"}
 
 
@@ -168,6 +179,18 @@ def test_a_file_format_that_needs_a_template_is_skipped_without_one(planted: Dri
             {"series": {"d": 0, "theta": 1, "kappa": 2, "kappa_dot": 4}},
             "named series",
             "series 'kappa_dot' is column 4 of a trace of 4",
+        ),
+        (
+            "fast",
+            {"gain_schedules": "broken_parts:stray_schedules"},
+            "declared hooks",
+            "gain schedule 'w over v': speeds (5.0, 10.0) for ('w_d', 'w_x')",
+        ),
+        (
+            "fast",
+            {"steer_scale": "broken_parts:reversed_scale"},
+            "declared hooks",
+            "its steering scale is -1.0 rad per unit",
         ),
         (
             "fast",

@@ -127,8 +127,9 @@ def test_it_is_found_with_its_distribution_and_version(site: Path, tmp_path: Pat
 def test_it_keeps_the_promises_the_kit_checks(site: Path, drive: DriveLog) -> None:
     report = check_component("stanley", drive)
     assert report.checked == [
-        "found by name", "warm-up", "determinism", "stoppable", "trace shapes", "checks",
-        "named series", "config round trip", "pickling", "parameter file round trip",
+        "found by name", "declared hooks", "warm-up", "determinism", "stoppable",
+        "trace shapes", "checks", "named series", "config round trip", "pickling",
+        "parameter file round trip",
     ]  # fmt: skip
     assert report.skipped == {
         "sensitivities": "the numpy backend computes none",

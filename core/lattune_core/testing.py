@@ -7,6 +7,9 @@ first one broken raises :class:`BrokenPromise`, an ``AssertionError`` naming it:
 
 - ``found by name``: the registry gives this very record for its name (a Dask worker and
   a saved config find it by name only);
+- ``declared hooks``: its steering scale is a positive number, its actuator's defaults
+  make a ``delay_lag`` plant, and each gain schedule's knots are increasing speeds, each
+  one of its parameters;
 - ``warm-up``: its warm-up (if it has one) runs;
 - ``determinism``: two runs of the same θ give bit-identical traces (``run_many`` too);
 - ``stoppable``: ``run`` (``run_many``, ``sensitivities``) raises ``Stopped`` when
@@ -24,7 +27,9 @@ first one broken raises :class:`BrokenPromise`, an ``AssertionError`` naming it:
 - ``pickling``: the simulation, a trace and the settings survive pickle (what Dask ships);
 - ``parameter file round trip``: read → render → read gives the same settings and values,
   rendered with other values it reads back those, and a config with ``params = FILE``
-  has the file's settings and start values, saved and reloaded too.
+  has the file's settings and start values, saved and reloaded too;
+- ``vehicle file``: the file given reads into settings of its type, and a config with
+  ``vehicle = FILE`` has them, saved and reloaded too.
 
 A check the component has nothing for (no sensitivities, no parameter file given) is
 skipped, with the reason, in the returned :class:`Conformance`.
@@ -49,6 +54,7 @@ from .backends import Backend
 from .components import Component, get_component, installed, resolve, settings_to_dict
 from .config import TuningConfig, config_from_dict
 from .drive import DriveLog
+from .plants import Plant
 from .sim import Simulation, Stopped, Trace, run_from_trace
 
 # dx/dθ against central differences: each parameter stepped by this fraction of its value
@@ -90,19 +96,22 @@ def check_component(
     params: str | Path | None = None,
     theta: np.ndarray | None = None,
     settings: Any = None,
+    vehicle: str | Path | None = None,
 ) -> Conformance:
     """Check every promise of ``component`` (its ``backend``, None: its default) on
     ``drive`` at the parameters ``theta`` (None: its start values p₀); ``params``: one of
     its parameter files that the backend can run, for the file's round trip (None: the
     file it ships, if its format renders one without a template); ``settings``: the
     component's settings to run with (None: its defaults), e.g. ones whose run is smooth
-    enough in θ for central differences."""
+    enough in θ for central differences; ``vehicle``: one of its vehicle files, for that
+    file's round trip."""
     spec = get_component(component) if isinstance(component, str) else component
     impl = spec.backend(backend)
     report = Conformance(spec.name, backend or spec.default_backend)
     at = None if theta is None else np.asarray(theta, float)
     kit = _Kit(spec, impl, drive, report, at, settings)
     kit.found_by_name()
+    kit.declared_hooks()
     kit.warm_up()
     trace = kit.determinism()
     kit.stoppable()
@@ -114,6 +123,7 @@ def check_component(
     kit.one_step(trace)
     kit.pickling(trace)
     kit.parameter_file(None if params is None else Path(params))
+    kit.vehicle_file(None if vehicle is None else Path(vehicle))
     return report
 
 
@@ -422,6 +432,51 @@ class _Kit:
                             "elsewhere than FILE says")  # fmt: skip
         if back.planner != config.planner or not np.array_equal(back.bounds.p0, config.bounds.p0):
             raise self.fail(promise, "a saved config with params = FILE reloads otherwise")
+
+    def declared_hooks(self) -> None:
+        promise = "declared hooks"
+        settings = self.sim.planner
+        scale = self.spec.steer_rad(settings)
+        if not (np.isfinite(scale) and scale > 0):
+            raise self.fail(promise, f"its steering scale is {scale!r} rad per unit")
+        defaults = self.spec.plant_defaults(settings)
+        try:
+            Plant("delay_lag", **defaults)
+        except Exception as exc:
+            raise self.fail(promise, f"its actuator {defaults} makes no plant: {exc}") from None
+        for schedule in self.spec.schedules_of(settings):
+            speeds = np.asarray(schedule.speeds, float)
+            unknown = [p for p in schedule.parameters if p not in self.spec.weight_names]
+            if unknown or speeds.size != len(schedule.parameters) or np.any(np.diff(speeds) <= 0):
+                raise self.fail(
+                    promise,
+                    f"gain schedule {schedule.label!r}: speeds {schedule.speeds} for "
+                    f"{schedule.parameters} (increasing speeds, one of its parameters each)",
+                )
+        self.done(promise)
+
+    def vehicle_file(self, path: Path | None) -> None:
+        promise = "vehicle file"
+        fmt = self.spec.vehicle_format()
+        if fmt is None:
+            return  # it promises none
+        if path is None:
+            self.report.skipped[promise] = "no vehicle file given"
+            return
+        read = fmt.read(path, self.sim.planner)
+        if type(read) is not type(self.sim.planner):
+            raise self.fail(promise, f"it reads into a {type(read).__name__}")
+        data = {"component": self.spec.name, "backend": self.report.backend, "vehicle": str(path)}
+        try:
+            config = config_from_dict(data)
+            back = config_from_dict(tomllib.loads(tomli_w.dumps(config.to_dict())))
+        except Exception as exc:
+            raise self.fail(promise, f"a config with vehicle = FILE does not load: {exc}") from None
+        if config.planner != fmt.read(path, self.spec.settings()):
+            raise self.fail(promise, "a config with vehicle = FILE has other settings than FILE")
+        if back.planner != config.planner:
+            raise self.fail(promise, "a saved config with vehicle = FILE reloads otherwise")
+        self.done(promise)
 
 
 def _other(value: float) -> float:
