@@ -143,17 +143,22 @@ def test_the_command_line_scores_with_the_car_and_records_it(
     ],
     ids=["a-control-conf", "wrong-type", "no-steer-ratio", "missing", "no-vehicle-param"],
 )
-def test_a_bad_vehicle_file_is_one_line_and_nothing_written(
-    make, said: str, tmp_path: Path
-) -> None:
+def test_a_bad_vehicle_file_is_refused_naming_it(make, said: str, tmp_path: Path) -> None:
     bad = make(tmp_path)
+    with pytest.raises(ConfigError) as refused:
+        config_from_dict(apollo(vehicle=str(bad)))
+    message = str(refused.value)
+    assert "\n" not in message and str(bad) in message and said in message
+
+
+def test_a_bad_vehicle_file_is_one_line_on_the_command_line_and_nothing_written(
+    tmp_path: Path,
+) -> None:
     out = tmp_path / "tuned.pb.txt"
-    done = lattune(
-        "--batch", RECORD, "--params", CONF, "--vehicle", bad, "--out", out
-    )  # fmt: skip
+    done = lattune("--batch", RECORD, "--params", CONF, "--vehicle", CONF, "--out", out)
     assert done.returncode == 2
     lines = done.stderr.strip().splitlines()
-    assert len(lines) == 1 and str(bad) in lines[0] and said in lines[0], done.stderr
+    assert len(lines) == 1 and f"{CONF}: not Apollo's vehicle file" in lines[0], done.stderr
     assert not out.exists()
 
 
