@@ -213,8 +213,9 @@ def test_the_kpis_read_the_steering_percent_as_road_wheel_radians(other_car: Pat
 async def test_the_set_up_keeps_the_car_for_apollo_and_drops_it_for_another(
     other_car: Path, tmp_path: Path
 ) -> None:
-    """The app opened with --vehicle: the run it sets up drives that car; another
-    component chosen in the Model box takes no car (its config would be refused)."""
+    """The app opened with --vehicle: the run it sets up drives that car, and the
+    delay_lag plant chosen starts from its steering latency; another component chosen in
+    the Model box takes no car (its config would be refused)."""
     config = _config(None, None, None, None, None, {}, None, params=CONF, vehicle=other_car)
     app = LattuneApp(
         RECORD, config, start_dir=SAMPLES, recent=RecentFiles(tmp_path / "state"),
@@ -227,6 +228,10 @@ async def test_the_set_up_keeps_the_car_for_apollo_and_drops_it_for_another(
         assert request.config.vehicle == str(other_car)
         assert request.config.planner.vehicle.steer_ratio == 12.0
         config_from_dict(request.config.to_dict())  # as the history keeps it: it reloads
+        await choose(pilot, "#plant", "delay_lag")
+        await until(pilot, lambda: setup.collect()[0] is not None, "the run behind delay_lag")
+        plant = setup.collect()[0].config.plant
+        assert (plant.delay_s, plant.tau_s) == (0.2, 0.17 / math.log(9.0))
         await type_into(pilot, "#params", "")
         await choose(pilot, "#component", "paper_mpc")
         await until(pilot, lambda: setup.collect()[0] is not None, "the paper planner's run")

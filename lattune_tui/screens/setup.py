@@ -292,9 +292,11 @@ kept: you are told).
                         yield self._tuner_form(config.tuner)
                 with Vertical(id="model-box") as model:
                     model.border_title = "Model"
-                    yield ModelForm(
+                    form = ModelForm(
                         config.component, config.plant, config.schedule, config.params, id="model"
                     )
+                    form.actuator = config.spec.plant_defaults(config.planner)
+                    yield form
             with Vertical(id="planner-box") as planner:
                 planner.display = settings_shown(config.spec)
                 planner.border_title = "Settings"
@@ -500,6 +502,7 @@ kept: you are told).
             self.base, self.model_problem = None, str(exc)
             return
         self.base, self.model_problem = base, None
+        self.query_one(ModelForm).actuator = base.spec.plant_defaults(base.planner)
         await self.query_one(WeightsEditor).set_values(
             base.bounds, base.held, base.schedule.speeds, base.schedule_start
         )
@@ -616,9 +619,9 @@ kept: you are told).
         """Show ``config`` in every field."""
         self.config = config
         self.base, self.model_problem = config, None
-        self.query_one(ModelForm).set_values(
-            config.component, config.plant, config.schedule, config.params
-        )
+        form = self.query_one(ModelForm)
+        form.actuator = config.spec.plant_defaults(config.planner)
+        form.set_values(config.component, config.plant, config.schedule, config.params)
         backend = self.query_one("#backend", Select)
         backend.set_options([(b, b) for b in sorted(get_component(config.component).backends)])
         await self._show_settings(config)

@@ -9,6 +9,7 @@ a refusal reads as ``--batch`` would word it.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 from textual.app import ComposeResult
@@ -81,6 +82,9 @@ class ModelForm(Widget):
         self._component, self._plant, self._schedule = component, plant, schedule
         self._params = params
         self.problem: str | None = None
+        # the car's steering latency (delay_s, tau_s), which an actuator chosen with no dead
+        # time or lag typed starts from, as a config's [plant] does (the set-up keeps it)
+        self.actuator: Mapping[str, float] = {}
 
     def compose(self) -> ComposeResult:
         plant = self._plant
@@ -192,8 +196,22 @@ class ModelForm(Widget):
 
     def on_select_changed(self, event: Select.Changed) -> None:
         event.stop()
+        if event.select.id == "plant" and event.value == "delay_lag":
+            self._offer_actuator()
         self._check()
         self.post_message(self.Changed(self))
+
+    def _offer_actuator(self) -> None:
+        """The car's dead time and lag in their fields where none is typed (both 0)."""
+        fields = [self.query_one(f"#plant-{key}", Input) for key in ("delay", "tau")]
+        try:
+            typed = any(_seconds(f.value, "") for f in fields)
+        except ValueError:
+            return  # what was typed is kept, and said to be wrong
+        if typed or not self.actuator:
+            return
+        for field, key in zip(fields, ("delay_s", "tau_s"), strict=True):
+            field.value = repr(float(self.actuator.get(key, 0.0)))
 
     def on_checkbox_changed(self, event: Checkbox.Changed) -> None:
         event.stop()
