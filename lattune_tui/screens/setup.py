@@ -179,7 +179,8 @@ Everything a tuning run needs besides the drive.
   weights table then lists its parameters; a component with a parameter file of its own,
   as Autoware's `.param.yaml`, takes its settings and start values from the **params
   file**, as `--params` reads it), the plant it drives (`ideal`, its own
-  model, or `delay_lag`: dead time, first-order lag and rate limit, optionally tuned) and
+  model, or `delay_lag`: dead time, first-order lag and rate limit, optionally tuned; left
+  at 0, the car's steering latency where the component knows it, as Apollo's) and
   the speed knots of a schedule (blank: constant weights; with knots each weight gets a
   start value per knot, columns `@v` of the weights table, and `w_u` held holds it at
   every knot).
