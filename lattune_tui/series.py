@@ -78,11 +78,15 @@ def steer_column(component: str) -> int | None:
     return get_component(component).series.get("steer")
 
 
+def steer_name(component: str) -> str:
+    """What the component's steering series is: the road-wheel angle δ (in rad), or the
+    steering in a unit of its own (Apollo's chassis percent)."""
+    return "δ" if get_component(component).steer_unit == "rad" else "steering"
+
+
 def steer_label(component: str) -> str:
-    """The steering plot's title in the component's unit: the road-wheel angle δ [rad], or
-    the steering in the unit the component reports it (Apollo's: steering [%])."""
-    unit = get_component(component).steer_unit
-    return "δ [rad]" if unit == "rad" else f"steering [{unit}]"
+    """The steering plot's title, in the component's unit: δ [rad], steering [%]."""
+    return f"{steer_name(component)} [{get_component(component).steer_unit}]"
 
 
 def steer_series(

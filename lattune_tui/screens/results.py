@@ -36,7 +36,14 @@ from ..format import change, display_path, duration, number, plural
 from ..kpi_table import kpi_table, limit_line
 from ..messages import Exported, RunRequest
 from ..schedule_table import schedule_tables
-from ..series import cost_series, drive_series, steer_column, steer_label, steer_series
+from ..series import (
+    cost_series,
+    drive_series,
+    steer_column,
+    steer_label,
+    steer_name,
+    steer_series,
+)
 from ..widgets.footer import Footer
 from ..widgets.plot import Plot
 from ..widgets.weights_table import WeightsTable
@@ -314,7 +321,8 @@ another log.
             with TabPane("2 Explained", id="explained"), VerticalScroll():
                 text = diagnosis_text(self.warnings, self.explanations)
                 yield Static(text, id="results-diagnosis")
-            plots = "3 d, κ" if self.steer_column is None else "3 d, κ, δ"
+            steer = steer_name(self.config.component)
+            plots = "3 d, κ" if self.steer_column is None else f"3 d, κ, {steer}"
             with TabPane(plots, id="plots"), Container(classes="plots"):
                 yield Plot("d [m]", x_unit="s", id="plot-d")
                 yield Plot("κ [1/m]", x_unit="s", id="plot-kappa")
