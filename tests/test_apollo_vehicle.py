@@ -180,12 +180,27 @@ def test_a_component_without_a_vehicle_file_refuses_one(tmp_path: Path) -> None:
     assert "paper_mpc takes no vehicle file" in done.stderr and not out.exists()
 
 
-def test_the_kpis_read_the_steering_percent_as_road_wheel_radians(other_car: Path, drive) -> None:
-    """The steering KPIs of a run of the car with steer ratio 12, against NumPy straight from
-    the definition: δ = percent/100 · max_steer_angle / steer_ratio, its rate Δδ/Δt."""
+@pytest.fixture(scope="module")
+def quick_run(other_car: Path, drive):
+    """The shipped conf's run on the car with steer ratio 12, and its config."""
     config = config_from_dict(apollo(vehicle=str(other_car)))
     problem = config.problem((drive,))
     (run,) = problem.evaluate(problem.bounds.p0)
+    return config, run
+
+
+def test_the_steering_channel_weighs_a_percent_as_that_cars_angle(quick_run, drive) -> None:
+    """J = Σ Δd² + Δθ² + Δκ² + (rad per percent)² Σ Δsteer², the car's rad per percent."""
+    _, run = quick_run
+    per_percent = 8.20304748437 / 12.0 / 100.0
+    steer = float(np.sum((run.states[:, 3] - np.asarray(drive.steer)) ** 2)) * per_percent**2
+    assert run.cost == pytest.approx(sum(run.deviations.values()) + steer, rel=1e-12)
+
+
+def test_the_kpis_read_the_steering_percent_as_road_wheel_radians(quick_run, drive) -> None:
+    """The steering KPIs of a run of the car with steer ratio 12, against NumPy straight from
+    the definition: δ = percent/100 · max_steer_angle / steer_ratio, its rate Δδ/Δt."""
+    config, run = quick_run
     report = kpi_report([drive], [run], [run], "apollo_lqr", settings=config.planner)
     per_percent = 8.20304748437 / 12.0 / 100.0
     delta = run.states[:, 3] * per_percent

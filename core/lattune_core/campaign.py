@@ -649,7 +649,7 @@ def run_campaign(
         )  # fmt: skip
         if stop.is_set():  # stopped during the folds: some were cut short, none is kept
             cross = None
-    channels = cost_channels(result, problem.drives, problem.simulation.spec.channels)
+    channels = cost_channels(result, problem.drives, problem.simulation.channels)
     return CampaignResult(
         result, entries, channels, report, cross, pooled_kpis(pooled, kpis, train)
     )

@@ -19,7 +19,14 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .components import DEFAULT_COMPONENT, DEFAULT_SERIES, Component, get_component, resolve
+from .components import (
+    DEFAULT_COMPONENT,
+    DEFAULT_SERIES,
+    Component,
+    CostChannel,
+    get_component,
+    resolve,
+)
 from .cost import DEVIATIONS, deviations, tracking_cost
 from .drive import DriveLog
 from .errors import ConfigError
@@ -66,6 +73,11 @@ class Simulation:
     def spec(self) -> Component:
         """The component's registry entry."""
         return get_component(self.component)
+
+    @property
+    def channels(self) -> tuple[CostChannel, ...]:
+        """The component's cost channels, weighed for these settings (its car)."""
+        return self.spec.channels_for(self.planner)
 
     @classmethod
     def of(cls, settings: Any, component: str = DEFAULT_COMPONENT) -> Simulation:
@@ -158,7 +170,7 @@ def run_from_trace(drive: DriveLog, sim: Simulation, trace: Trace) -> ClosedLoop
     return ClosedLoopRun(
         states=trace.states,
         inputs=trace.inputs,
-        cost=tracking_cost(trace.states, drive, spec.channels),
+        cost=tracking_cost(trace.states, drive, sim.channels),
         deviations=deviations(trace.states, drive, spec.series),
         softened=trace.softened,
         notes=notes,

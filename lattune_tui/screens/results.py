@@ -29,7 +29,7 @@ from textual.widgets import Header, Static, TabbedContent, TabPane
 
 from lattune_core import DriveLog, TuningResult
 from lattune_core.closed_loop import ClosedLoopRun
-from lattune_core.components import get_component
+from lattune_core.components import CostChannel, get_component
 from lattune_core.cost import channel_shares
 
 from ..format import change, display_path, duration, number, plural
@@ -203,13 +203,16 @@ def diagnosis_of(result: TuningResult) -> tuple[tuple[str, ...], tuple[str, ...]
     return (diagnosis.warnings, diagnosis.explanations) if diagnosis is not None else ((), ())
 
 
-def shares_note(result: TuningResult, drives: Sequence[DriveLog]) -> str:
+def shares_note(
+    result: TuningResult, drives: Sequence[DriveLog], channels: Sequence[CostChannel]
+) -> str:
     """Each cost channel's share of J at the start and tuned weights (on the training drives),
-    so a J that is all Δd² (the paper's cost on most drives) is seen as such."""
+    so a J that is all Δd² (the paper's cost on most drives) is seen as such; ``channels``
+    as the run weighed them (its simulation's)."""
 
     def shares(runs: Sequence[ClosedLoopRun]) -> dict[str, float]:
         pairs = [(r.states, d) for r, d in zip(runs, drives, strict=True)]
-        return channel_shares(pairs, get_component(result.component).channels)
+        return channel_shares(pairs, channels)
 
     start, tuned = shares(result.runs_initial), shares(result.runs_final)
     parts = ", ".join(f"{n} {100 * start[n]:.3g} → {100 * tuned[n]:.3g} %" for n in start)
@@ -365,7 +368,11 @@ another log.
             names=result.names,
         )
         names = [drive_name(d) for d in self.request.train] if self.many else None
-        notes = [shares_note(result, self.drives), *result_notes(result, self.drives, names)]
+        channels = self.config.simulation().channels
+        notes = [
+            shares_note(result, self.drives, channels),
+            *result_notes(result, self.drives, names),
+        ]
         self.query_one("#results-notes-text", Static).update("\n".join(f"• {n}" for n in notes))
         self.query_one("#results-notes-text").display = bool(notes)
         self._show_curves()

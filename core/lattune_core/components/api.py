@@ -60,7 +60,8 @@ class CostChannel:
 
     Channel i compares column i of a trace's states with the
     :class:`~lattune_core.drive.DriveLog` field ``recorded`` (None: with 0, an unmeasured
-    state kept from drifting). ``optional``: a drive may lack that field, and the channel
+    state kept from drifting; a component's ``channel_weights`` may make it the settings'
+    car's). ``optional``: a drive may lack that field, and the channel
     then weighs 0 (the ``[cost]`` switch ``optional = "auto" | "on" | "off"``). ``scale``
     is the default of its ``[cost]`` scale, in ``unit``.
     """
@@ -182,6 +183,7 @@ class Component:
     steer_unit: str = "rad"  # the unit of its steer series (road-wheel rad unless said)
     steer_scale: str | None = None  # module:function(settings) -> road-wheel rad per unit
     gain_schedules: str | None = None  # module:function(settings) -> [GainSchedule]
+    channel_weights: str | None = None  # module:function(settings) -> {channel: Q_J weight}
 
     def __post_init__(self) -> None:
         n = len(self.weight_names)
@@ -261,6 +263,19 @@ class Component:
     def file_format(self) -> ParameterFile | None:
         """Its parameter file's format, or None."""
         return None if self.parameter_file is None else resolve(self.parameter_file, "FORMAT")
+
+    def channels_for(self, settings: Any = None) -> tuple[CostChannel, ...]:
+        """Its cost channels with the weights ``settings`` give them (its ``channel_weights``:
+        a steering channel in a unit of the car's own weighed as the angle it stands for on
+        that car); the declared ones where it has none."""
+        if self.channel_weights is None:
+            return self.channels
+        weigh = resolve(self.channel_weights, "channel_weights")
+        weights = weigh(self.settings() if settings is None else settings)
+        return tuple(
+            dataclasses.replace(c, weight=float(weights.get(c.name, c.weight)))
+            for c in self.channels
+        )
 
     def vehicle_format(self) -> VehicleFile | None:
         """Its vehicle file's format, or None (it takes none)."""

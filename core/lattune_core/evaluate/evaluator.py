@@ -331,7 +331,7 @@ def evaluate_drive(
     if want.sensitivities and backend.sensitivities is None:
         raise ValueError(f"the {backend.name} backend computes no sensitivities")
     per_group = max(1, batch_bytes // run_bytes(drive, weights.shape[1], want))
-    channels = sim.spec.channels
+    channels = sim.channels
     results: list[DriveResult] = []
     for lo in range(0, len(weights), per_group):
         group = weights[lo : lo + per_group]

@@ -243,7 +243,7 @@ def _noise(
     rows over the residuals' autocorrelation time): correlated noise is fitted by
     fewer, longer swings, each absorbing τ times as much of J.
     """
-    rows = int(informative_rows(problem.drives, problem.simulation.spec.channels).sum())
+    rows = int(informative_rows(problem.drives, problem.simulation.channels).sum())
     effective = float(ident.get("effective_rows", rows)) if ident.get("available") else rows
     sigma2 = cost_final / effective if effective else float("nan")
     expected, gain = k * sigma2, cost_initial - cost_final

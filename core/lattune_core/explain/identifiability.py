@@ -226,7 +226,7 @@ def identifiability(
     r, jac = residual_jacobian_log(evaluator, weights, should_stop, steps)
     if not (np.all(np.isfinite(r)) and np.all(np.isfinite(jac))):
         return {"available": False, "reason": "a closed-loop run failed at these weights"}
-    drives, channels = evaluator.drives, evaluator.sim.spec.channels
+    drives, channels = evaluator.drives, evaluator.sim.channels
     return {"numerical": not evaluator.has_sensitivities} | identifiability_report(
         r,
         jac,

@@ -63,7 +63,7 @@ def covariance_report(
     free = problem.free_mask
     dp = problem.transform.jacobian(problem.transform.to_free(p))[free]
     q_per_log = np.divide(p[free], dp, out=np.zeros_like(dp), where=dp > 0)  # dp̃/dlog p
-    drives, channels = problem.drives, problem.simulation.spec.channels
+    drives, channels = problem.drives, problem.simulation.channels
     cov = gauss_newton_covariance(
         r, jac * q_per_log, informative_rows(drives, channels), residual_series(drives, channels)
     )

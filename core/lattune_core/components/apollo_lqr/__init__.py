@@ -11,11 +11,11 @@ R = 1 on the wheel angle [rad]) and the schedulers' ratios at the conf's knot sp
 (dimensionless); its cost channels d [m], θ [rad], κ [1/m] and the steering in percent
 of the steering wheel's single-direction travel (Apollo's chassis
 ``steering_percentage``, left positive), weighted by (wheel rad per percent)² of the
-default vehicle, so that a percent counts as the wheel angle it stands for, as
-Autoware's δ channel counts radians. Its vehicle comes from ``vehicle_param.pb.txt``
-(:mod:`.vehicle`: ``--vehicle``, a config's ``vehicle``), whose steering latency is the
-``delay_lag`` plant's default and whose steer ratio and steering limit turn the percent
-into road-wheel radians for the KPIs.
+vehicle (the declared weight: the default one's), so that a percent counts as the wheel
+angle it stands for, as Autoware's δ channel counts radians. Its vehicle comes from
+``vehicle_param.pb.txt`` (:mod:`.vehicle`: ``--vehicle``, a config's ``vehicle``), whose
+steering latency is the ``delay_lag`` plant's default and whose steer ratio and steering
+limit turn the percent into road-wheel radians for the KPIs and the cost.
 """
 
 from __future__ import annotations
@@ -62,6 +62,7 @@ COMPONENT = Component(
     actuator=f"{_HERE}.vehicle:plant_defaults",
     steer_unit="%",
     steer_scale=f"{_HERE}.vehicle:steer_scale",
+    channel_weights=f"{_HERE}.vehicle:channel_weights",
     gain_schedules=f"{_HERE}.tuned:gain_schedules",
     backend_help={
         "fast": "the compiled kernel (numba): LQR gains per speed, exact sensitivities",

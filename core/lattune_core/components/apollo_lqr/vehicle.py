@@ -6,7 +6,8 @@ percent of steering stands for.
 Apollo's chassis reports the steering in percent of the steering wheel's
 single-direction travel, so δ [rad] = percent / 100 · max_steer_angle / steer_ratio;
 the actuator's lag τ has the latency's 10–90 % ``rise_time``: τ = rise / ln 9 (the
-plant :func:`~.loop.steering_plant` drives behind it by default).
+plant :func:`~.loop.steering_plant` drives behind it by default). The steering cost
+channel weighs a percent as that angle: (rad per percent)².
 """
 
 from __future__ import annotations
@@ -64,3 +65,8 @@ def steer_scale(settings: LqrSettings) -> float:
     """Road-wheel radians per percent of steering."""
     vehicle = settings.vehicle
     return vehicle.max_steer_angle / vehicle.steer_ratio / 100.0
+
+
+def channel_weights(settings: LqrSettings) -> dict[str, float]:
+    """The steering channel's Q_J: a percent counts as the car's road-wheel angle."""
+    return {"steer": steer_scale(settings) ** 2}
