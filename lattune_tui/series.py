@@ -1,5 +1,7 @@
-"""The curves every screen plots: d and κ (recorded, start, best), the steering angle δ of a
-component that has that channel (Autoware's MPC), and the cost per iteration.
+"""The curves every screen plots: d and κ (recorded, start, best), the steering of a
+component that has that channel (Autoware's δ in rad, Apollo's chassis percent: each in
+the component's own unit, as its contract's ``steer_unit`` says), and the cost per
+iteration.
 
 One place decides their labels, colours and NO_COLOR markers, so the drive,
 run, results and comparison screens read the same way. A log split into segments is drawn
@@ -76,6 +78,17 @@ def steer_column(component: str) -> int | None:
     return get_component(component).series.get("steer")
 
 
+def steer_name(component: str) -> str:
+    """What the component's steering series is: the road-wheel angle δ (in rad), or the
+    steering in a unit of its own (Apollo's chassis percent)."""
+    return "δ" if get_component(component).steer_unit == "rad" else "steering"
+
+
+def steer_label(component: str) -> str:
+    """The steering plot's title, in the component's unit: δ [rad], steering [%]."""
+    return f"{steer_name(component)} [{get_component(component).steer_unit}]"
+
+
 def steer_series(
     drives: Sequence[DriveLog],
     column: int,
@@ -83,7 +96,8 @@ def steer_series(
     best: Sequence[ClosedLoopRun] = (),
     best_label: str = "best",
 ) -> list[Series]:
-    """δ recorded (where the drives have a steering report), of the start and best runs."""
+    """The steering recorded (where the drives have a steering report), of the start and
+    best runs, in the component's unit (the run's column and the report alike)."""
     t = joined(recording_time(drives))
     lines = []
     if all(drive.steer is not None for drive in drives):

@@ -29,13 +29,21 @@ from textual.widgets import Header, Static, TabbedContent, TabPane
 
 from lattune_core import DriveLog, TuningResult
 from lattune_core.closed_loop import ClosedLoopRun
-from lattune_core.components import get_component
+from lattune_core.components import CostChannel, get_component
 from lattune_core.cost import channel_shares
 
 from ..format import change, display_path, duration, number, plural
 from ..kpi_table import kpi_table, limit_line
 from ..messages import Exported, RunRequest
-from ..series import cost_series, drive_series, steer_column, steer_series
+from ..schedule_table import schedule_tables
+from ..series import (
+    cost_series,
+    drive_series,
+    steer_column,
+    steer_label,
+    steer_name,
+    steer_series,
+)
 from ..widgets.footer import Footer
 from ..widgets.plot import Plot
 from ..widgets.weights_table import WeightsTable
@@ -195,13 +203,16 @@ def diagnosis_of(result: TuningResult) -> tuple[tuple[str, ...], tuple[str, ...]
     return (diagnosis.warnings, diagnosis.explanations) if diagnosis is not None else ((), ())
 
 
-def shares_note(result: TuningResult, drives: Sequence[DriveLog]) -> str:
+def shares_note(
+    result: TuningResult, drives: Sequence[DriveLog], channels: Sequence[CostChannel]
+) -> str:
     """Each cost channel's share of J at the start and tuned weights (on the training drives),
-    so a J that is all Δd² (the paper's cost on most drives) is seen as such."""
+    so a J that is all Δd² (the paper's cost on most drives) is seen as such; ``channels``
+    as the run weighed them (its simulation's)."""
 
     def shares(runs: Sequence[ClosedLoopRun]) -> dict[str, float]:
         pairs = [(r.states, d) for r, d in zip(runs, drives, strict=True)]
-        return channel_shares(pairs, get_component(result.component).channels)
+        return channel_shares(pairs, channels)
 
     start, tuned = shares(result.runs_initial), shares(result.runs_final)
     parts = ", ".join(f"{n} {100 * start[n]:.3g} → {100 * tuned[n]:.3g} %" for n in start)
@@ -241,7 +252,9 @@ generalisation gap; its d, κ pane shows one training drive at a time (**n**: ne
 steering rate and reversals, lateral acceleration and jerk, agreement with the
 recording, for the start and tuned weights and the recording itself, each change
 marked better or worse (~: within its sampling noise), and the limits the tuning
-kept (docs/kpis.md). An *interrupted* run keeps the best weights found before it
+kept (docs/kpis.md). A component with gain schedules (Apollo's LQR: its lateral and
+heading error schedulers) has **7 Schedules**: each schedule's value at every knot
+speed, start against tuned. An *interrupted* run keeps the best weights found before it
 was stopped. Every run is kept in the history (**h**).
 
 **e** exports the result (JSON with provenance, as `lattune-tui --batch` writes it,
@@ -262,6 +275,7 @@ another log.
         Binding("4", "pane('cost')", "Cost", show=False, id="results.cost"),
         Binding("5", "pane('drives')", "Drives", show=False, id="results.drives"),
         Binding("6", "pane('kpis')", "KPIs", show=False, id="results.kpis"),
+        Binding("7", "pane('schedules')", "Schedules", show=False, id="results.schedules"),
         Binding("n", "next_drive", "Next drive", id="results.drive"),
     ]
 
@@ -284,6 +298,7 @@ another log.
         self.exported: Path | None = None
         self.warnings, self.explanations = diagnosis_of(result)
         self.steer_column = steer_column(self.config.component)
+        self.schedules = get_component(result.component).schedules_of(self.config.planner)
 
     def compose(self) -> ComposeResult:
         yield Header()
@@ -309,12 +324,13 @@ another log.
             with TabPane("2 Explained", id="explained"), VerticalScroll():
                 text = diagnosis_text(self.warnings, self.explanations)
                 yield Static(text, id="results-diagnosis")
-            plots = "3 d, κ" if self.steer_column is None else "3 d, κ, δ"
+            steer = steer_name(self.config.component)
+            plots = "3 d, κ" if self.steer_column is None else f"3 d, κ, {steer}"
             with TabPane(plots, id="plots"), Container(classes="plots"):
                 yield Plot("d [m]", x_unit="s", id="plot-d")
                 yield Plot("κ [1/m]", x_unit="s", id="plot-kappa")
                 if self.steer_column is not None:
-                    yield Plot("δ [rad]", x_unit="s", id="plot-steer")
+                    yield Plot(steer_label(self.config.component), x_unit="s", id="plot-steer")
             with TabPane("4 Cost", id="cost"):
                 yield Plot("cost J", x_unit="it.", id="plot-cost")
             if self.many:
@@ -328,6 +344,17 @@ another log.
             if "kpis" in self.sections:
                 with TabPane("6 KPIs", id="kpis"), VerticalScroll():
                     yield Static(kpi_pane(self.sections), id="results-kpis")
+            if self.schedules:
+                with TabPane("7 Schedules", id="schedules"), VerticalScroll():
+                    result = self.result
+                    tables = schedule_tables(
+                        self.schedules,
+                        result.names,
+                        result.initial_weights,
+                        result.weights,
+                        self.config.held,
+                    )
+                    yield Static(tables, id="results-schedules")
         yield Footer()
 
     def on_mount(self) -> None:
@@ -341,7 +368,11 @@ another log.
             names=result.names,
         )
         names = [drive_name(d) for d in self.request.train] if self.many else None
-        notes = [shares_note(result, self.drives), *result_notes(result, self.drives, names)]
+        channels = self.config.simulation().channels
+        notes = [
+            shares_note(result, self.drives, channels),
+            *result_notes(result, self.drives, names),
+        ]
         self.query_one("#results-notes-text", Static).update("\n".join(f"• {n}" for n in notes))
         self.query_one("#results-notes-text").display = bool(notes)
         self._show_curves()
@@ -373,6 +404,8 @@ another log.
             return self.many
         if action == "pane" and parameters == ("kpis",):
             return "kpis" in self.sections
+        if action == "pane" and parameters == ("schedules",):
+            return bool(self.schedules)
         return True
 
     def action_next_drive(self) -> None:

@@ -179,7 +179,8 @@ Everything a tuning run needs besides the drive.
   weights table then lists its parameters; a component with a parameter file of its own,
   as Autoware's `.param.yaml`, takes its settings and start values from the **params
   file**, as `--params` reads it), the plant it drives (`ideal`, its own
-  model, or `delay_lag`: dead time, first-order lag and rate limit, optionally tuned) and
+  model, or `delay_lag`: dead time, first-order lag and rate limit, optionally tuned; left
+  at 0, the car's steering latency where the component knows it, as Apollo's) and
   the speed knots of a schedule (blank: constant weights; with knots each weight gets a
   start value per knot, columns `@v` of the weights table, and `w_u` held holds it at
   every knot).
@@ -292,9 +293,11 @@ kept: you are told).
                         yield self._tuner_form(config.tuner)
                 with Vertical(id="model-box") as model:
                     model.border_title = "Model"
-                    yield ModelForm(
+                    form = ModelForm(
                         config.component, config.plant, config.schedule, config.params, id="model"
                     )
+                    form.actuator = config.spec.plant_defaults(config.planner)
+                    yield form
             with Vertical(id="planner-box") as planner:
                 planner.display = settings_shown(config.spec)
                 planner.border_title = "Settings"
@@ -402,7 +405,11 @@ kept: you are told).
                 backend=backend,
                 held=editor.held(),
                 component=model.component(),
-                params=model.params(),
+                # the files of the component chosen, as read (another's car or hash: none)
+                params=base.params,
+                params_sha256=base.params_sha256,
+                vehicle=base.vehicle,
+                vehicle_sha256=base.vehicle_sha256,
                 plant=model.plant(),
                 schedule=Schedule(model.speeds()),
                 schedule_start=editor.schedule_start(),
@@ -496,6 +503,7 @@ kept: you are told).
             self.base, self.model_problem = None, str(exc)
             return
         self.base, self.model_problem = base, None
+        self.query_one(ModelForm).actuator = base.spec.plant_defaults(base.planner)
         await self.query_one(WeightsEditor).set_values(
             base.bounds, base.held, base.schedule.speeds, base.schedule_start
         )
@@ -612,9 +620,9 @@ kept: you are told).
         """Show ``config`` in every field."""
         self.config = config
         self.base, self.model_problem = config, None
-        self.query_one(ModelForm).set_values(
-            config.component, config.plant, config.schedule, config.params
-        )
+        form = self.query_one(ModelForm)
+        form.actuator = config.spec.plant_defaults(config.planner)
+        form.set_values(config.component, config.plant, config.schedule, config.params)
         backend = self.query_one("#backend", Select)
         backend.set_options([(b, b) for b in sorted(get_component(config.component).backends)])
         await self._show_settings(config)

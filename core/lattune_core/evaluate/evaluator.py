@@ -350,7 +350,7 @@ def evaluate_drive(
         if want.columns is not None and backend.sensitivity_columns
         else {}
     )
-    channels = sim.spec.channels
+    channels = sim.channels
     results: list[DriveResult] = []
     for lo in range(0, len(weights), per_group):
         group = weights[lo : lo + per_group]
