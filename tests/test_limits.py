@@ -31,17 +31,20 @@ from lattune_core.export import kpi_comments
 from lattune_core.io import load, write_drive_log
 from lattune_core.limits import (
     COUNTED,
+    INNER_SETTLED,
+    INNER_WINDOW,
     TOLERANCE,
     Limit,
     Penalty,
     Term,
     limits_section,
     parse_limit,
+    stalled,
 )
 from lattune_core.problem import TuningProblem
 from lattune_core.reference import ReferencePath
 from lattune_core.sim import content_id
-from lattune_core.tuning import Status, tune
+from lattune_core.tuning import Settled, Status, TuningSession, _spec, _tune, make_options, tune
 
 from cli_process import lattune
 from conftest import fastest_backend
@@ -275,6 +278,55 @@ def test_an_infeasible_limit_keeps_the_least_violating_weights(jerky: DriveLog) 
     plain = problem_on(jerky)
     start = kpis_of([motion_of(jerky, series_of(plain.evaluate(plain.bounds.p0)[0], "paper_mpc"))])
     assert entry["value"] <= start.values["lateral_error_max"]
+
+
+def test_a_round_ends_at_its_inner_tolerance(jerky: DriveLog) -> None:
+    """The stall rule holds once the best fell by less than its share over the window, and
+    not while it falls faster; a session given a rule ends at the first report where it
+    holds, and ``tune``'s round reports that as done, marked ``settled``, with its best."""
+    falling = [(i, 0.0, 10.0 * (1 - 2 * INNER_SETTLED) ** i) for i in range(INNER_WINDOW + 3)]
+    assert not any(stalled(falling[: k + 1]) for k in range(len(falling)))
+    flat = [*falling, *((i, 0.0, falling[-1][2]) for i in range(INNER_WINDOW))]
+    held = [stalled(flat[: k + 1]) for k in range(len(flat))]
+    assert held.index(True) == len(flat) - 1  # the window spans only the flat reports
+    slow = [(i, 0.0, 10.0 * (1 - 0.5 * INNER_SETTLED / INNER_WINDOW) ** i) for i in range(9)]
+    assert stalled(slow)
+    session = TuningSession(problem_on(jerky), settled=lambda history: len(history) == 3)
+    session.report(2.0, session.q0)
+    session.report(1.0, session.q0)
+    with pytest.raises(Settled):
+        session.report(0.5, session.q0)
+    plain = problem_on(jerky)
+    free = _tune(plain, "gd", _spec("gd"), make_options("gd", None), None, None, None,
+                 SerialEvaluator(), explain=False)  # fmt: skip
+    cut = _tune(plain, "gd", _spec("gd"), make_options("gd", None), None, None, None,
+                SerialEvaluator(), explain=False, settled=lambda h: len(h) == 2)  # fmt: skip
+    assert free.nit > 2 and "settled" not in free.extra
+    assert cut.nit == 2 and cut.extra["settled"] and cut.status == Status.DONE
+    assert "settled" in cut.message and cut.cost_final >= free.cost_final
+    assert cut.cost_final == pytest.approx(min(best for _, _, best in cut.history), rel=1e-12)
+
+
+@pytest.mark.slow
+def test_a_steering_rate_limit_costs_at_most_three_unlimited_tunings(autoware_sample) -> None:
+    """Autoware's MPC on 20 s of its example drive, lm within steering_rate_max at 90 % of
+    what the unlimited lm reaches (J rises several times over: the limit binds hard): the
+    limited tuning meets the limit on the re-simulated KPI, names it active, and takes at
+    most 3× the unlimited tuning's closed-loop runs (issue 28's bench target)."""
+    (drive,) = load(autoware_sample(20.0)[1])
+    plain = TuningProblem(drive, component="autoware_mpc")
+    free = tune(plain, "lm", explain=False)
+    reached = values_of_run(drive, free.runs_final[0], "autoware_mpc")["steering_rate_max"]
+    limit = Limit("steering_rate_max", 0.9 * reached)
+    result = tune(dataclasses.replace(plain, limits=(limit,)), "lm", explain=False)
+    (run,) = plain.evaluate(result.weights)
+    value = values_of_run(drive, run, "autoware_mpc")["steering_rate_max"]
+    assert value <= limit.value * (1 + TOLERANCE)
+    entry = result.extra["limits"]["steering_rate_max"]
+    assert entry["active"] and not entry["violated"]
+    assert entry["value"] == pytest.approx(value, rel=1e-9)
+    assert result.cost_final > free.cost_final
+    assert result.nfev <= 3 * free.nfev, result.extra["limit_rounds"]
 
 
 # --- configs and the command line -------------------------------------------------------

@@ -15,9 +15,18 @@ gradients, Jacobians and normal equations carry it alike: a gradient tuner's der
 stay exact, a derivative-free tuner sees the same cost. Between rounds (each a whole tune,
 warm-started) λ ← max(0, λ + ρ (g/L − 1)) and ρ grows tenfold while the worst violation
 does not fall by four; the rounds end when every limit holds to half of :data:`TOLERANCE`
-and J has settled, or at once when that holds after a round with every λ = 0 (its J is then
-no more than the limited optimum's). A limit that cannot be met ends with the
-least-violating weights found and says so.
+and J has settled, or the round ended by its own rule with the multipliers its update
+keeps (a KKT point), or at once when that holds after a round with every λ = 0 that ran to
+its tuner's end (its J is then no more than the limited optimum's). A limit that cannot be
+met ends with the least-violating weights found and says so.
+
+A round with a limit priced (some λ > 0) only refines the last one's point under
+multipliers and biases the next round moves, so a gradient tuner's round ends at an inner
+tolerance (:func:`stalled`, the inexact inner solves of an augmented Lagrangian) rather than
+its own: on a max-type limit its best creeps along the limit's edge, where the smooth max's
+curvature, which Gauss–Newton leaves out, keeps the steps short (Autoware's MPC within a
+steering-rate limit: one round spent 190 runs for 0.1 % of J). An unpriced round runs to
+its tuner's end: it is the plain tuning, whose plateaus a tuner leaves again.
 """
 
 from __future__ import annotations
@@ -41,7 +50,7 @@ from .sim import ClosedLoopRun, content_id
 if TYPE_CHECKING:
     from .drive import DriveLog
     from .problem import TuningProblem
-    from .tuning import IterationInfo, TuningResult
+    from .tuning import IterationInfo, SettleRule, TuningResult
 
 TOLERANCE = 0.01  # a limit is met when its KPI is at most 1 % above it
 TEMPERATURE = 0.01  # τ of the smooth max and p95, as a share of the limit
@@ -49,6 +58,9 @@ RHO_START = 1000.0
 RHO_GROWTH = 10.0
 SETTLED = 1e-3  # J has settled when a round changes it by less than this share
 MAX_ROUNDS = 8
+STEADY = 0.05  # multipliers have settled when a round's update moves each by less than this share
+INNER_WINDOW = 5  # iterations over which a round's stall is judged
+INNER_SETTLED = 1e-4  # a round has stalled when its best fell by less than this share
 EDGE = 1e-6  # how far inside its bounds a round starts a weight the last ended on
 COUNTED = ("steering_reversals_per_km",)  # counts of events: no gradient, no surrogate
 
@@ -238,7 +250,9 @@ class _Relay:
 
 def tune_within(
     problem: TuningProblem,
-    tune_round: Callable[[TuningProblem, Callable[[IterationInfo], None]], TuningResult],
+    tune_round: Callable[
+        [TuningProblem, Callable[[IterationInfo], None], SettleRule | None], TuningResult
+    ],
     callback: Callable[[IterationInfo], None] | None,
 ) -> TuningResult:
     """Tune ``problem`` (with its ``limits``) by rounds of the augmented Lagrangian, each
@@ -264,7 +278,11 @@ def tune_within(
     for index in range(MAX_ROUNDS):
         penalty = Penalty(tuple(terms), rho, scale, component)
         bounds = dataclasses.replace(plain.bounds, p0=weights)
-        result = tune_round(dataclasses.replace(plain, bounds=bounds, penalty=penalty), relay)
+        round_problem = dataclasses.replace(plain, bounds=bounds, penalty=penalty)
+        # priced, a round refines the last; unpriced, it is the plain tuning plus a penalty
+        # and runs to its tuner's own end (a plateau it would leave is no stall to stop at)
+        priced = any(t.multiplier > 0 for t in terms)
+        result = tune_round(round_problem, relay, stalled if priced else None)
         relay.nit, relay.nfev = relay.nit + result.nit, relay.nfev + result.nfev
         rounds.append(result)
         weights = inside(result.weights, plain.bounds.p_min, plain.bounds.p_max)
@@ -272,17 +290,29 @@ def tune_within(
         worst = violation(limits, values)
         cost = objective_value(plain, result.runs_final)
         report.append(
-            {"round": index, "rho": rho, "cost": cost, "violation": worst, "nfev": result.nfev}
-        )
+            {
+                "round": index, "rho": rho, "cost": cost, "violation": worst,
+                "nfev": result.nfev, "settled": "settled" in result.extra,
+            }
+        )  # fmt: skip
         if result.status == Status.STOPPED or "cluster_lost" in result.extra:
             break
         # with every λ = 0 a round that converged minimised J + a penalty that is 0 wherever
         # the limits hold, so its J is no more than the limited optimum's: met, it is the answer
-        unpriced = all(t.multiplier == 0 for t in terms) and result.status == Status.DONE
+        unpriced = not priced and result.status == Status.DONE
         settled = index > 0 and abs(cost - report[-2]["cost"]) <= SETTLED * report[-2]["cost"]
-        if worst <= TOLERANCE / 2 and (unpriced or settled):
+        updated = [_updated(t, values[_key(t)], rho) for t in terms]
+        # a round that ended by its own rule with the limits priced at multipliers its own
+        # update keeps: the point of a limited optimum (KKT: stationary, feasible, and each
+        # multiplier as its limit's excess leaves it)
+        steady = (
+            priced
+            and result.status == Status.DONE
+            and all(_steady(old, new) for old, new in zip(terms, updated, strict=True))
+        )
+        if worst <= TOLERANCE / 2 and (unpriced or settled or steady):
             break
-        terms = [_updated(t, values[_key(t)], rho) for t in terms]
+        terms = updated
         if index > 0 and worst > max(0.25 * report[-2]["violation"], TOLERANCE / 2):
             rho *= RHO_GROWTH
     met = [i for i, r in enumerate(report) if r["violation"] <= TOLERANCE]
@@ -296,6 +326,22 @@ def tune_within(
     section = limits_section(limits, drives, rounds[chosen].runs_final, component, multipliers)
     elapsed = time.perf_counter() - started
     return _joined(rounds, chosen, start, section, report, elapsed, len(start))
+
+
+def stalled(history: Sequence[tuple[int, float, float]]) -> bool:
+    """A round's inner tolerance: its best augmented cost fell by less than
+    :data:`INNER_SETTLED` of itself over the last :data:`INNER_WINDOW` iterations. The
+    rounds' own tests decide the answer, so a round need not crawl on to its tuner's
+    tolerance under multipliers and biases the next round moves."""
+    if len(history) <= INNER_WINDOW:
+        return False
+    before, now = history[-1 - INNER_WINDOW][2], history[-1][2]
+    return before - now <= INNER_SETTLED * abs(now)
+
+
+def _steady(old: Term, new: Term) -> bool:
+    """Whether a round's update moved the term's multiplier by less than :data:`STEADY`."""
+    return abs(new.multiplier - old.multiplier) <= STEADY * max(new.multiplier, old.multiplier)
 
 
 def inside(p: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:

@@ -80,6 +80,8 @@ class IterationInfo:
 
 
 Callback = Callable[[IterationInfo], None]
+# a caller's stopping rule on a session's history of (iteration, cost, best cost)
+SettleRule = Callable[[Sequence[tuple[int, float, float]]], bool]
 
 
 @dataclass(frozen=True, eq=False)
@@ -191,9 +193,11 @@ class TuningSession:
         max_iter: int | None = None,
         evaluator: Evaluator | None = None,
         best_runs: bool = False,
+        settled: SettleRule | None = None,
     ) -> None:
         self.problem = problem
         self.max_iter = max_iter
+        self.settled = settled  # the caller's stopping rule on the history (inner rounds)
         self.callback = callback
         self.stop = stop or threading.Event()
         self.evaluator = evaluator or SerialEvaluator()
@@ -423,6 +427,8 @@ class TuningSession:
         self.check_stop()
         if self.max_iter is not None and self.nit >= self.max_iter:
             raise IterationLimit
+        if self.settled is not None and self.settled(self.history):
+            raise Settled
 
 
 def _gradient_method(method: str) -> str:
@@ -433,6 +439,11 @@ def _gradient_method(method: str) -> str:
 
 class IterationLimit(Exception):
     """Raised by :meth:`TuningSession.report` once the caller's iteration limit is reached."""
+
+
+class Settled(Exception):
+    """Raised by :meth:`TuningSession.report` once the caller's stopping rule holds (the
+    inner tolerance of a round of :func:`.limits.tune_within`)."""
 
 
 class BudgetSpent(Exception):
@@ -472,6 +483,9 @@ class TunerSpec:
     options: type
     run: TunerRun
     needs: Needs = Needs()
+    # its iterations are the steps of one descent, so a best that stands still has settled
+    # (a round within limits may end there); a population's generations are not
+    descent: bool = False
 
 
 # every tuner known in this process: the entry points' (loaded on first use) and those
@@ -480,13 +494,13 @@ TUNERS: dict[str, TunerSpec] = {}
 
 
 def register_tuner(
-    name: str, summary: str, options: type, needs: Needs = Needs()
+    name: str, summary: str, options: type, needs: Needs = Needs(), descent: bool = False
 ) -> Callable[[TunerRun], TunerRun]:
     """Decorator: add a tuner to this process's registry, which the CLI and the app list
     (an installed plugin declares an entry point instead)."""
 
     def add(run: TunerRun) -> TunerRun:
-        TUNERS[name] = TunerSpec(name, summary, options, run, needs)
+        TUNERS[name] = TunerSpec(name, summary, options, run, needs, descent)
         return run
 
     return add
@@ -642,7 +656,9 @@ def _tune_within_limits(
 
     rounds = 0
 
-    def one_round(round_problem: TuningProblem, relay: Callback) -> TuningResult:
+    def one_round(
+        round_problem: TuningProblem, relay: Callback, settled: SettleRule | None
+    ) -> TuningResult:
         nonlocal rounds
         rounds += 1
         if starts and rounds == 1:
@@ -650,9 +666,12 @@ def _tune_within_limits(
                 round_problem, method, spec, opts, relay, stop, max_iter, evaluator, starts,
                 seed, False, best_runs, on_start,
             )  # fmt: skip
+        # a descent's iterations are steps, so a stall ends its round; a population's best
+        # can stand for generations while it closes in, so it runs to its own end
         return _tune(
             round_problem, method, spec, opts, relay, stop, max_iter, evaluator,
             explain=False, best_runs=best_runs, on_start=on_start if rounds == 1 else None,
+            settled=settled if spec.descent else None,
         )  # fmt: skip
 
     result = tune_within(problem, one_round, callback)
@@ -855,6 +874,7 @@ def _tune(
     explain: bool = True,
     best_runs: bool = False,
     on_start: Callable[[Sequence[ClosedLoopRun]], None] | None = None,
+    settled: SettleRule | None = None,
 ) -> TuningResult:
     session = TuningSession(
         problem,
@@ -863,6 +883,7 @@ def _tune(
         max_iter=max_iter,
         evaluator=evaluator,
         best_runs=best_runs,
+        settled=settled,
     )
     extra: dict[str, Any] = {}
     runs_initial = session.runs(session.q0, stoppable=False)
@@ -877,6 +898,9 @@ def _tune(
         status, message = Status.STOPPED, "stopped by the user; best weights so far kept"
     except IterationLimit:
         status, message = Status.ITERATION_LIMIT, f"stopped at the iteration limit ({max_iter})"
+    except Settled:
+        status, message = Status.DONE, f"{method}: the round's augmented cost settled"
+        extra = {"settled": True}
     except BudgetSpent as exc:
         status, message = Status.BUDGET, f"{exc}; best weights so far kept"
     except ClusterLost as exc:

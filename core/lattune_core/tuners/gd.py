@@ -187,4 +187,5 @@ TUNER = TunerSpec(
     GradientDescentOptions,
     run,
     Needs(gradients=True),
+    descent=True,
 )

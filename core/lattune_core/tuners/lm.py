@@ -212,4 +212,5 @@ TUNER = TunerSpec(
     LevenbergMarquardtOptions,
     run,
     Needs(gradients=True),
+    descent=True,
 )

@@ -123,4 +123,5 @@ TUNER = TunerSpec(
     MaximumLikelihoodOptions,
     run,
     Needs(gradients=True),
+    descent=True,
 )
