@@ -21,12 +21,13 @@ its tuner's end (its J is then no more than the limited optimum's). A limit that
 met ends with the least-violating weights found and says so.
 
 A round with a limit priced (some λ > 0) only refines the last one's point under
-multipliers and biases the next round moves, so a gradient tuner's round ends at an inner
-tolerance (:func:`stalled`, the inexact inner solves of an augmented Lagrangian) rather than
-its own: on a max-type limit its best creeps along the limit's edge, where the smooth max's
-curvature, which Gauss–Newton leaves out, keeps the steps short (Autoware's MPC within a
-steering-rate limit: one round spent 190 runs for 0.1 % of J). An unpriced round runs to
-its tuner's end: it is the plain tuning, whose plateaus a tuner leaves again.
+multipliers and biases the next round moves, so a descent's round (lm, gd, ml:
+``TunerSpec.descent``) ends at an inner tolerance (:func:`stalled`, the inexact inner
+solves of an augmented Lagrangian) rather than its own: on a max-type limit its best creeps
+along the limit's edge, where the smooth max's curvature, which Gauss–Newton leaves out,
+keeps the steps short (Autoware's MPC within a steering-rate limit: one round spent 190
+runs for 0.1 % of J). An unpriced round runs to its tuner's end: it is the plain tuning,
+whose plateaus a tuner leaves again.
 """
 
 from __future__ import annotations
