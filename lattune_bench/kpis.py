@@ -1,4 +1,4 @@
-"""What the KPIs and limits cost (``python scripts/bench_kpis.py [--json FILE]``).
+"""What the KPIs and limits cost (``python -m lattune_bench.suite --only kpis``).
 
 A result's KPIs are computed once per drive and once pooled, after the tuning, from the
 start and tuned runs it already has (:func:`lattune_core.campaign.run_campaign`); they add no
@@ -11,33 +11,37 @@ it is compared with, so both see the same machine load):
   drive's, which is also the pooled) against that tuning's wall (lm from p₀ to its own
   stop, explained), the share the target is about;
 - a tuning within a limit against the same tuning without it, in closed-loop runs (the
-  target: at most 3×): lm on the test track, the limit 90 % of the unlimited tuning's
-  ``lateral_error_p95``, so that it binds.
+  target: at most 3×), the limit 90 % of what the unlimited tuning reaches so that it
+  binds: lm on the test track within ``lateral_error_p95``, and lm of Autoware's MPC on its
+  40 s example bag (``scripts/make_autoware_sample.py``, Autoware's shipped parameter file,
+  as the README tunes it) within ``steering_rate_max``.
 """
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import json
+import tempfile
 import time
+import warnings
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from lattune_bench.samples_autoware import write_autoware_sample
 from lattune_bench.suite import SAMPLES, SETTINGS, interleaved_medians, repeat_drive
 from lattune_core.closed_loop import closed_loop
 from lattune_core.components.paper_mpc.settings import P0
+from lattune_core.config import config_from_dict
 from lattune_core.drive import DriveLog
 from lattune_core.explain.kpis import drive_reports, kpi_report
-from lattune_core.io import load_drive_log
+from lattune_core.io import load, load_drive_log
 from lattune_core.limits import Limit
 from lattune_core.problem import TuningProblem
 from lattune_core.tuning import tune
 
 TARGETS = {"kpis_over_tuning": 0.05, "limited_over_unlimited_runs": 3.0}
-LIMITED = "lateral_error_p95"  # the KPI the limited tuning bounds
-SHARE = 0.9  # of its value after the unlimited tuning
+SHARE = 0.9  # a limit's share of its KPI after the unlimited tuning
 
 
 def per_run(drive: DriveLog, repeats: int) -> dict[str, Any]:
@@ -75,49 +79,81 @@ def per_tuning(drive: DriveLog, repeats: int) -> dict[str, Any]:
     return {"tuning_s": wall, "nfev": nfev, "kpis_s": spent, "kpis_over_tuning": spent / wall}
 
 
-def limited(drive: DriveLog) -> dict[str, Any]:
-    """lm without and within a limit on :data:`LIMITED` at :data:`SHARE` of what the
-    unlimited tuning reaches: closed-loop runs, rounds, wall, J and the limit's report."""
-    problem = TuningProblem(drive, backend="fast")
+def limited(problem: TuningProblem, name: str) -> dict[str, Any]:
+    """lm without and within a limit on KPI ``name`` at :data:`SHARE` of what the unlimited
+    tuning reaches: closed-loop runs, rounds, wall, J and the limit's report."""
     begin = time.perf_counter()
     free = tune(problem, "lm", explain=False)
     free_s = time.perf_counter() - begin
-    reached = kpi_report([drive], free.runs_initial, free.runs_final, "paper_mpc")
-    limit = Limit(LIMITED, SHARE * float(reached.tuned.values[LIMITED]))
+    drives, component = list(problem.drives), problem.component
+    reached = kpi_report(drives, free.runs_initial, free.runs_final, component)
+    limit = Limit(name, SHARE * float(reached.tuned.values[name]))
     begin = time.perf_counter()
     within = tune(dataclasses.replace(problem, limits=(limit,)), "lm", explain=False)
     within_s = time.perf_counter() - begin
     return {
+        "component": component,
         "limit": {"name": limit.name, "value": limit.value},
         "unlimited": {"nfev": free.nfev, "wall_s": free_s, "cost": free.cost_final},
         "limited": {
             "nfev": within.nfev,
             "wall_s": within_s,
             "cost": within.cost_final,
-            "rounds": len(within.extra["limit_rounds"]),
-            "report": within.extra["limits"][LIMITED],
+            "status": within.status.name.lower(),
+            "rounds": within.extra["limit_rounds"],
+            "report": within.extra["limits"][name],
         },
         "limited_over_unlimited_runs": within.nfev / free.nfev,
     }
 
 
-def bench_kpis(repeats: int = 21) -> dict[str, Any]:
+def autoware_problem(folder: Path) -> TuningProblem:
+    """Autoware's MPC on its 40 s example bag, written into ``folder``, from the shipped
+    parameter file (its settings and start weights), as the README's example tunes it."""
+    bag = write_autoware_sample(folder)
+    params = SAMPLES / "autoware" / "lateral_controller_defaults.param.yaml"
+    with warnings.catch_warnings():  # the file's keys a re-simulation ignores, by name
+        warnings.simplefilter("ignore")
+        config = config_from_dict({"component": "autoware_mpc", "params": str(params)})
+        return config.problem(tuple(load(bag.parent)))
+
+
+def bench_kpis(quick: bool) -> dict[str, Any]:
+    """The figures (see the module's docstring); ``quick``: fewer repeats."""
+    repeats = 7 if quick else 21
     lap = load_drive_log(SAMPLES / "test_track.mcap")
     hour = repeat_drive(lap, max(1, round(3600.0 / lap.duration_s)))
     closed_loop(lap, SETTINGS, P0, backend="fast")  # numba's compilation, before any timing
-    return {
+    out = {
         "targets": TARGETS,
         "test_track": per_run(lap, repeats),
         "hour": per_run(hour, max(3, repeats // 7)),
         "tuning": per_tuning(lap, 3),
-        "limits": limited(lap),
+        "limits": limited(TuningProblem(lap, backend="fast"), "lateral_error_p95"),
     }
+    with tempfile.TemporaryDirectory() as folder:
+        out["limits_autoware"] = limited(autoware_problem(Path(folder)), "steering_rate_max")
+    return out
+
+
+def limit_row(limits: dict[str, Any], where: str) -> tuple[str, str]:
+    within, free, limit = limits["limited"], limits["unlimited"], limits["limit"]
+    report, rounds = within["report"], len(within["rounds"])
+    return (
+        f"lm within {limit['name']} ≤ {limit['value']:.4g} {report['unit']} vs without, "
+        f"{where}: closed-loop runs (target)",
+        f"{within['nfev']} vs {free['nfev']}, {limits['limited_over_unlimited_runs']:.2f}× "
+        f"(≤ {TARGETS['limited_over_unlimited_runs']:g}×); {rounds} "
+        f"round{'s' if rounds != 1 else ''}, {within['wall_s']:.1f} s vs {free['wall_s']:.1f} s; "
+        f"J {free['cost']:.5g} → {within['cost']:.5g}; tuned {limit['name']} "
+        f"{report['value']:.4g} {report['unit']}",
+    )
 
 
 def report_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
-    """The figures as (measure, value) rows, with the target."""
-    lap, hour, tuning, limits = r["test_track"], r["hour"], r["tuning"], r["limits"]
-    within, free = limits["limited"], limits["unlimited"]
+    """The section's figures as (measure, value) rows, each with its target."""
+    k = r["kpis"]
+    lap, hour, tuning = k["test_track"], k["hour"], k["tuning"]
     return [
         (f"one KPI report vs one closed-loop run, test track ({lap['samples']} samples)",
          f"{1e3 * lap['kpis_s']:.2f} ms vs {1e3 * lap['run_s']:.2f} ms "
@@ -129,27 +165,6 @@ def report_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
          "(target)",
          f"{1e3 * tuning['kpis_s']:.1f} ms of {tuning['tuning_s']:.2f} s, "
          f"{100 * tuning['kpis_over_tuning']:.2f} % (≤ {100 * TARGETS['kpis_over_tuning']:.0f} %)"),
-        (f"lm within {limits['limit']['name']} ≤ {limits['limit']['value']:.4g} vs without "
-         "(target)",
-         f"{within['nfev']} vs {free['nfev']} closed-loop runs, "
-         f"{limits['limited_over_unlimited_runs']:.2f}× "
-         f"(≤ {TARGETS['limited_over_unlimited_runs']:g}×); "
-         f"{within['rounds']} rounds, {within['wall_s']:.1f} s vs {free['wall_s']:.1f} s; "
-         f"J {free['cost']:.5g} → {within['cost']:.5g}; value {within['report']['value']:.4g}"),
+        limit_row(k["limits"], "test track"),
+        limit_row(k["limits_autoware"], "Autoware's MPC, 40 s example"),
     ]  # fmt: skip
-
-
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--json", help="write the figures to this file")
-    args = parser.parse_args()
-    report = bench_kpis()
-    for measure, value in report_rows(report):
-        print(f"{measure}: {value}")
-    if args.json:
-        with open(args.json, "w") as stream:
-            json.dump(report, stream, indent=1)
-
-
-if __name__ == "__main__":
-    main()

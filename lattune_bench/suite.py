@@ -10,8 +10,9 @@ recorded hour (``--only import`` runs that section alone), and one evaluation of
 fleet of 200 drives serial, threaded and on Dask (:mod:`.bench_fleet`, ``--only
 fleet``), and the Autoware MPC component's kernel, reference and 1 h tune
 (:mod:`.bench_autoware`, ``--only autoware``), lm's bytes per Jacobian, lm on Dask
-and a one-hour drive's peak memory (:mod:`.bench_lm`, ``--only lm``), and how fast
-the command and the app start (:mod:`.bench_startup`, ``--only startup``). Timings
+and a one-hour drive's peak memory (:mod:`.bench_lm`, ``--only lm``), how fast
+the command and the app start (:mod:`.bench_startup`, ``--only startup``), and what
+the KPIs add to a run and a limit to a tuning (:mod:`.kpis`, ``--only kpis``). Timings
 are medians of repeated runs; numba's compilation is done before any timing.
 """
 
@@ -472,6 +473,7 @@ def main(argv: list[str] | None = None) -> int:
             "autoware",
             "startup",
             "lm",
+            "kpis",
         ],
         help="run only this section (and print JSON)",
     )
@@ -492,6 +494,15 @@ def main(argv: list[str] | None = None) -> int:
 
         section = {"autoware": bench_autoware(args.quick)}
         for measure, value in autoware_rows(section):
+            print(f"{measure}: {value}", file=sys.stderr)
+        print(json.dumps(section, indent=2))
+        return 0
+    if args.only == "kpis":  # its own drives, the Autoware example's bag among them
+        from lattune_bench.kpis import bench_kpis
+        from lattune_bench.kpis import report_rows as kpi_rows
+
+        section = {"kpis": bench_kpis(args.quick)}
+        for measure, value in kpi_rows(section):
             print(f"{measure}: {value}", file=sys.stderr)
         print(json.dumps(section, indent=2))
         return 0
@@ -567,6 +578,10 @@ def main(argv: list[str] | None = None) -> int:
     report["lm"] = bench_lm(test_track, args.quick)
     print("start-up (fresh processes) …", file=sys.stderr)
     report["startup"] = bench_startup(args.quick)
+    print("KPIs and limits (minutes: the Autoware example within a limit) …", file=sys.stderr)
+    from lattune_bench.kpis import bench_kpis  # it reads this module's samples and helpers
+
+    report["kpis"] = bench_kpis(args.quick)
     print_report(report)
     if args.json:
         args.json.write_text(json.dumps(report, indent=2) + "\n")
@@ -634,6 +649,10 @@ def report_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
         rows += lm_rows(r)
     if "startup" in r:
         rows += startup_rows(r)
+    if "kpis" in r:
+        from lattune_bench.kpis import report_rows as kpi_rows
+
+        rows += kpi_rows(r)
     return rows
 
 
