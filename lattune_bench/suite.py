@@ -12,9 +12,10 @@ fleet``), and the Autoware MPC component's kernel, reference and 1 h tune
 (:mod:`.bench_autoware`, ``--only autoware``), Apollo's LQR through the evaluator with
 the free columns' sensitivities (:mod:`.apollo`, ``--only apollo``), lm's bytes per
 Jacobian, lm on Dask and a one-hour drive's peak memory (:mod:`.bench_lm`, ``--only
-lm``), and how fast the command and the app start (:mod:`.bench_startup`, ``--only
-startup``). Timings are medians of repeated runs; numba's compilation is done before any
-timing.
+lm``), how fast the command and the app start (:mod:`.bench_startup`, ``--only
+startup``), and what the KPIs add to a run and a limit to a tuning (:mod:`.kpis`,
+``--only kpis``). Timings are medians of repeated runs; numba's compilation is done
+before any timing.
 """
 
 from __future__ import annotations
@@ -475,6 +476,7 @@ def main(argv: list[str] | None = None) -> int:
             "apollo",
             "startup",
             "lm",
+            "kpis",
         ],
         help="run only this section (and print JSON)",
     )
@@ -504,6 +506,15 @@ def main(argv: list[str] | None = None) -> int:
 
         section = {"apollo": bench_apollo(args.quick)}
         for measure, value in apollo_rows(section):
+            print(f"{measure}: {value}", file=sys.stderr)
+        print(json.dumps(section, indent=2))
+        return 0
+    if args.only == "kpis":  # its own drives, the Autoware example's bag among them
+        from lattune_bench.kpis import bench_kpis
+        from lattune_bench.kpis import report_rows as kpi_rows
+
+        section = {"kpis": bench_kpis(args.quick)}
+        for measure, value in kpi_rows(section):
             print(f"{measure}: {value}", file=sys.stderr)
         print(json.dumps(section, indent=2))
         return 0
@@ -579,6 +590,10 @@ def main(argv: list[str] | None = None) -> int:
     report["lm"] = bench_lm(test_track, args.quick)
     print("start-up (fresh processes) …", file=sys.stderr)
     report["startup"] = bench_startup(args.quick)
+    print("KPIs and limits (minutes: the Autoware example within a limit) …", file=sys.stderr)
+    from lattune_bench.kpis import bench_kpis  # it reads this module's samples and helpers
+
+    report["kpis"] = bench_kpis(args.quick)
     print_report(report)
     if args.json:
         args.json.write_text(json.dumps(report, indent=2) + "\n")
@@ -646,6 +661,10 @@ def report_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
         rows += lm_rows(r)
     if "startup" in r:
         rows += startup_rows(r)
+    if "kpis" in r:
+        from lattune_bench.kpis import report_rows as kpi_rows
+
+        rows += kpi_rows(r)
     return rows
 
 
