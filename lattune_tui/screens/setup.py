@@ -33,11 +33,12 @@ from lattune_core.tuners.registry import fit
 from lattune_core.tuning import TunerSpec
 
 from ..cli import switch_component
-from ..format import display_path
+from ..format import display_path, plural
 from ..messages import DraftEdited, RunRequest, RunRequested
 from ..session import Session
 from ..widgets.field import Field
 from ..widgets.footer import Footer
+from ..widgets.limits_form import LimitsForm
 from ..widgets.model_form import ModelForm
 from ..widgets.options_form import OptionsForm, option_help
 from ..widgets.weights_editor import WeightsEditor
@@ -65,6 +66,7 @@ def parse_compute(text: str) -> str | None:
 
 
 SECTIONS_KEYS = Binding.Group("Go to", compact=True)
+LEFT_TO_OTHER_BOXES = ("reset", "load_config")  # off in the Limits box, whose keys need room
 CONFIG_HINT = "A TOML config: the same file that `lattune-tui --batch --config FILE` reads."
 
 
@@ -183,13 +185,17 @@ Everything a tuning run needs besides the drive.
   the speed knots of a schedule (blank: constant weights; with knots each weight gets a
   start value per knot, columns `@v` of the weights table, and `w_u` held holds it at
   every knot).
+- **Limits**: upper limits on KPIs (docs/kpis.md) that every drive's tuned run must
+  respect, as the config's `[limits]` and `--limit NAME=VALUE`: each row a KPI picked by
+  name and its upper limit in the unit shown beside it; **Ctrl+N** adds a row, **Ctrl+O**
+  removes the one holding the focus. A KPI marked ✗ counts events and cannot be limited.
 - **Settings**: the component's own settings (the paper planner's horizon N, step Ts,
   state and input bounds), shown for a component without a parameter file.
 
-Tab / Shift+Tab move between fields, **F2**, **F3**, **F4** and **F6** jump to the weights,
-the tuner, the settings and the model; every field is checked as you type and the reason for
-a refusal is shown under its section. **Ctrl+S** saves all of it as the config
-file that `lattune-tui --batch --config` reads, **Ctrl+L** loads one, **F5** resets
+Tab / Shift+Tab move between fields, **F2**, **F3**, **F4**, **F6** and **F7** jump to the
+weights, the tuner, the settings, the model and the limits; every field is checked as you
+type and the reason for a refusal is shown under its section. **Ctrl+S** saves all of it as
+the config file that `lattune-tui --batch --config` reads, **Ctrl+L** loads one, **F5** resets
 everything to the defaults, **Ctrl+R** starts the run, **Ctrl+P** opens the palette.
 Leaving keeps the edits for the next run and the next log (an invalid field is not
 kept: you are told).
@@ -204,6 +210,7 @@ kept: you are told).
         Binding("f3", "section('tuner')", "Tuner", group=SECTIONS_KEYS, id="setup.tuner"),
         Binding("f4", "section('planner')", "Settings", group=SECTIONS_KEYS, id="setup.planner"),
         Binding("f6", "section('model')", "Model", group=SECTIONS_KEYS, id="setup.model"),
+        Binding("f7", "section('limits')", "Limits", group=SECTIONS_KEYS, id="setup.limits"),
         Binding("f5", "reset", "Defaults", id="setup.reset"),
         Binding("escape", "back", "Back", id="setup.back"),
     ]
@@ -218,6 +225,7 @@ kept: you are told).
         "tuner": "#tuner",
         "planner": "#planner Input",
         "model": "#plant",
+        "limits": "#limits Select",
     }
 
     def __init__(self, session: Session, config_path: Path | None = None) -> None:
@@ -290,6 +298,9 @@ kept: you are told).
                             yield from _text_row("folds", folds, "none", "folds", FOLDS_HELP)
                     with ContentSwitcher(initial=f"tuner-{config.tuner}", id="tuner-options"):
                         yield self._tuner_form(config.tuner)
+                with Vertical(id="limits-box") as limits:
+                    limits.border_title = "Limits"
+                    yield LimitsForm(config.limits, config.component, id="limits")
                 with Vertical(id="model-box") as model:
                     model.border_title = "Model"
                     yield ModelForm(
@@ -360,6 +371,8 @@ kept: you are told).
         elif model.speeds() != editor.speeds:
             problems.append("model: the weights table is being rebuilt for the new knots")
         problems += [f"{where}: {f.problem}" for where, f in self._forms().items() if f.problem]
+        limits = self.query_one(LimitsForm)
+        problems += limits.problems
         max_iter = None
         try:
             max_iter = parse_max_iter(self.query_one("#max-iter", Input).value)
@@ -409,6 +422,7 @@ kept: you are told).
                 max_iter=max_iter,
                 dask=dask,
                 tuner_options=self._tuner_options(),
+                limits=limits.limits(),
             )
             request = RunRequest(self.campaign, config, folds)
             request.problem()  # the engine's own checks, e.g. not all weights held
@@ -431,13 +445,15 @@ kept: you are told).
             free = int(request.problem().free_mask.sum())
             where = f" on Dask {config.dask}" if config.dask else ""
             folds = f", then {request.folds} folds" if request.folds else ""
+            limits = f", {plural(len(config.limits), 'limit')}" if config.limits else ""
             status.update(
                 f"✓ ready: {config.tuner} on {config.backend}{where}, {free} free parameters"
-                f"{folds}; Ctrl+R runs"
+                f"{limits}{folds}; Ctrl+R runs"
             )
 
     @on(WeightsEditor.Changed)
     @on(OptionsForm.Changed)
+    @on(LimitsForm.Changed)
     @on(Input.Changed, "#max-iter")
     @on(Input.Changed, "#compute")
     @on(Input.Changed, "#folds")
@@ -481,6 +497,7 @@ kept: you are told).
         form = event.form
         if form.problem is None:
             await self._switch_model(form.component(), form.params())
+            self.query_one(LimitsForm).set_component(form.component())
         if form.problem is None and form.speeds() != self.query_one(WeightsEditor).speeds:
             await self.query_one(WeightsEditor).set_speeds(form.speeds())
         self._show_status()
@@ -528,6 +545,16 @@ kept: you are told).
         self._show_tuners()
         self._show_status()
 
+    def check_action(self, action: str, parameters: tuple[object, ...]) -> bool | None:
+        """In the Limits box its own keys take the room of Load and Defaults in the footer's
+        80 columns (both work from every other box)."""
+        if action in LEFT_TO_OTHER_BOXES:
+            focused = self.focused
+            return not (
+                focused is not None and self.query_one(LimitsForm) in focused.ancestors_with_self
+            )
+        return True
+
     def action_run(self) -> None:
         request, problems = self.collect()
         if request is None:
@@ -548,7 +575,9 @@ kept: you are told).
     def action_section(self, name: str) -> None:
         """Focus the section's first field now: ``Widget.focus`` would only queue it, and a
         key typed right after (Enter to open the tuner list) would reach the old field."""
-        self.set_focus(self.query(self.SECTIONS[name]).first())
+        found = self.query(self.SECTIONS[name])
+        # no limit yet: the form itself holds the focus, for Ctrl+N to add one
+        self.set_focus(found.first() if found else self.query_one(LimitsForm))
 
     def action_reset(self) -> None:
         def reset(yes: bool | None) -> None:
@@ -621,6 +650,7 @@ kept: you are told).
         await self.query_one(WeightsEditor).set_values(
             config.bounds, config.held, config.schedule.speeds, config.schedule_start
         )
+        await self.query_one(LimitsForm).set_values(config.limits, config.component)
         for where, form in self._forms().items():
             if where.startswith("tuners."):
                 form.set_values(config.options_for(where.removeprefix("tuners.")))
