@@ -27,10 +27,20 @@ def _change(change: dict[str, Any]) -> str:
     return f"{percent:+.{1 if abs(percent) < 100 else 0}f} %{mark}"
 
 
+def limit_state(entry: dict[str, Any]) -> str:
+    """A limit of the result's ``limits`` in one word: VIOLATED, active (the tuned run is at
+    it, or it shaped the tuning) or inactive."""
+    return "VIOLATED" if entry["violated"] else "active" if entry["active"] else "inactive"
+
+
+# how the app marks a limited KPI: a broken limit as a failure, one at its bound as a warning
+LIMIT_STYLES = {"VIOLATED": "bold red", "active": "bold yellow", "inactive": "green"}
+
+
 def limit_line(name: str, entry: dict[str, Any]) -> str:
     """One limit of the result's ``limits`` in words: "limit lateral_jerk_max ≤ 2.5 m/s³:
     2.49, active"."""
-    state = "VIOLATED" if entry["violated"] else "active" if entry["active"] else "inactive"
+    state = limit_state(entry)
     return f"limit {name} ≤ {entry['limit']:.4g} {entry['unit']}: {entry['value']:.4g}, {state}"
 
 
@@ -50,10 +60,12 @@ def kpi_table(
     title: str | None = "KPIs",
     marks: bool = False,
     heads: tuple[str, str, str, str] = ROWS,
+    limits: dict[str, Any] | None = None,
 ) -> Table:
     """One row per KPI of a result document's ``kpis`` section (docs/kpis.md), with a
     better/worse mark per change where ``marks`` asks; ``heads`` titles the start, tuned,
-    recorded and change columns (a comparison's: run a, run b)."""
+    recorded and change columns (a comparison's: run a, run b). A KPI that ``limits`` (the
+    result's section) limits has its name styled by the limit's state (:data:`LIMIT_STYLES`)."""
     table = Table(title=title, show_edge=False, pad_edge=False, caption=NOISE_NOTE)
     if marks:  # the app's pane: no rules, as its other tables, to leave 80 columns room
         table.box, table.padding = None, (0, 0, 0, 1)
@@ -64,8 +76,9 @@ def kpi_table(
     if marks:
         table.add_column("", no_wrap=True)
     for name, unit in kpis["units"].items():
+        limit = (limits or {}).get(name)
         row = [
-            name,
+            name if limit is None else Text(name, style=LIMIT_STYLES[limit_state(limit)]),
             unit,
             _number(kpis["start"][name]),
             _number(kpis["tuned"][name]),

@@ -1,5 +1,6 @@
 """The curves every screen plots: d and κ (recorded, start, best), the steering angle δ of a
-component that has that channel (Autoware's MPC), and the cost per iteration.
+component that has that series (Autoware's MPC, Apollo's LQR), the lateral acceleration
+v²κ, and the cost per iteration.
 
 One place decides their labels, colours and NO_COLOR markers, so the drive,
 run, results and comparison screens read the same way. A log split into segments is drawn
@@ -96,6 +97,29 @@ def steer_series(
         if runs:
             values = joined([r.states[:, column] for r in runs])
             lines.append(Series(label, t, values, color, marker))
+    return lines
+
+
+def lateral_acceleration_series(
+    drives: Sequence[DriveLog],
+    start: Sequence[ClosedLoopRun] = (),
+    best: Sequence[ClosedLoopRun] = (),
+    best_label: str = "best",
+) -> list[Series]:
+    """a_y = v²κ (the comfort KPIs' signal, docs/kpis.md) of the recording, the start and the
+    best runs: each run's κ at the recorded speed v it was re-simulated at."""
+    t = joined(recording_time(drives))
+
+    def along(kappas: Sequence[np.ndarray]) -> np.ndarray:
+        return joined([d.v * d.v * k for d, k in zip(drives, kappas, strict=True)])
+
+    lines = [Series("recorded", t, along([d.kappa for d in drives]), "foreground", "•")]
+    for label, runs, color, marker in (
+        ("start", start, "warning", "·"),
+        (best_label, best, "success", "+"),
+    ):
+        if runs:
+            lines.append(Series(label, t, along([r.named("kappa") for r in runs]), color, marker))
     return lines
 
 

@@ -50,7 +50,7 @@ from lattune_tui.screens.results import ResultsScreen
 from lattune_tui.screens.run import RunScreen
 from lattune_tui.screens.setup import SetupScreen
 
-from pilot_helpers import odometry_only_bag
+from pilot_helpers import choose, odometry_only_bag, type_into
 
 ROOT = Path(__file__).resolve().parents[1]
 LOG = Path("sample_logs/test_track.mcap")
@@ -231,6 +231,22 @@ def test_setup_invalid_bounds(snap_compare, state, size) -> None:
 
 
 @SIZES
+def test_setup_limits(snap_compare, state, size) -> None:
+    """The Limits box reached by F7: a limit chosen by name, and a second row whose limit
+    is not a number, refused in the config's words."""
+
+    async def run_before(pilot: Pilot) -> None:
+        await to_setup(pilot)
+        await pilot.press("f7", "ctrl+n")
+        await choose(pilot, "#limit-1-name", "lateral_jerk_max")
+        await type_into(pilot, "#limit-1-value", "2.5")
+        await pilot.press("ctrl+n", *"0.3m")
+        await settle(pilot)
+
+    assert snap_compare(app_for(state), terminal_size=size, run_before=run_before)
+
+
+@SIZES
 def test_help(snap_compare, state, size) -> None:
     async def run_before(pilot: Pilot) -> None:
         await to_setup(pilot)
@@ -318,6 +334,17 @@ def test_results_kpis(snap_compare, state, size) -> None:
         await settle(pilot)
 
     assert snap_compare(app_for(state), terminal_size=size, run_before=run_before)
+
+
+@SIZES
+def test_results_effort(snap_compare, state, size) -> None:
+    """Pane 7: the lateral acceleration v²κ of the recording and of the made-up runs (the
+    paper's planner commands curvature: it has no steering angle of its own)."""
+
+    async def effort(pilot: Pilot) -> None:
+        await pilot.press("7")
+
+    assert snap_compare(app_for(state), terminal_size=size, run_before=on_results(effort))
 
 
 @SIZES

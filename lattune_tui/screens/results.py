@@ -33,9 +33,15 @@ from lattune_core.components import get_component
 from lattune_core.cost import channel_shares
 
 from ..format import change, display_path, duration, number, plural
-from ..kpi_table import kpi_table, limit_line
+from ..kpi_table import LIMIT_STYLES, kpi_table, limit_line, limit_state
 from ..messages import Exported, RunRequest
-from ..series import cost_series, drive_series, steer_column, steer_series
+from ..series import (
+    cost_series,
+    drive_series,
+    lateral_acceleration_series,
+    steer_column,
+    steer_series,
+)
 from ..widgets.footer import Footer
 from ..widgets.plot import Plot
 from ..widgets.weights_table import WeightsTable
@@ -211,16 +217,47 @@ def shares_note(result: TuningResult, drives: Sequence[DriveLog]) -> str:
 def kpi_pane(sections: Mapping[str, Any]) -> Group:
     """The KPI table with its better/worse marks, then each limit and the objective in
     one line (the result document's ``kpis``, ``limits`` and ``objective``)."""
-    parts: list[Any] = [kpi_table(dict(sections["kpis"]), title=None, marks=True)]
-    lines = [limit_line(name, entry) for name, entry in sections.get("limits", {}).items()]
+    limits = dict(sections.get("limits", {}))
+    parts: list[Any] = [kpi_table(dict(sections["kpis"]), title=None, marks=True, limits=limits)]
+    parts += [
+        Text(limit_line(name, entry), style=LIMIT_STYLES[limit_state(entry)])
+        for name, entry in limits.items()
+    ]
     if "objective" in sections:
         graded = sections["objective"]
-        lines.append(
-            f"objective kpi: {number(graded['initial'])} → {number(graded['final'])} "
-            f"(relative to the start's KPIs)"
+        parts.append(
+            Text(
+                f"objective kpi: {number(graded['initial'])} → {number(graded['final'])} "
+                f"(relative to the start's KPIs)"
+            )
         )
-    parts += [Text(line) for line in lines]
     return Group(*parts)
+
+
+# a limit's state in the summary, in the theme's words as the run's own state there
+SUMMARY_STYLES = {
+    "VIOLATED": "b $text-error",
+    "active": "b $text-warning",
+    "inactive": "$text-success",
+}
+
+
+def limits_summary(limits: Mapping[str, Mapping[str, Any]]) -> str:
+    """Each limit's tuned value against it and its state, as markup on one line for the
+    summary that every pane shows (the KPI pane has them in full)."""
+    parts = []
+    for name, entry in limits.items():
+        state = limit_state(dict(entry))
+        over = ">" if entry["value"] > entry["limit"] else "≤"
+        text = f"{name} {entry['value']:.4g} {over} {entry['limit']:.4g} {entry['unit']} {state}"
+        parts.append(f"[{SUMMARY_STYLES[state]}]{escape(text)}[/]")
+    return f"[b]limits[/b]: {' · '.join(parts)} (pane 6)"
+
+
+def violated(sections: Mapping[str, Any]) -> bool:
+    """Whether the tuned weights break a limit: then the run is no success, whatever the
+    tuner said."""
+    return any(entry["violated"] for entry in sections.get("limits", {}).values())
 
 
 class ResultsScreen(StyledOnce, Screen[None]):
@@ -234,15 +271,19 @@ means: weights that ended on or near a bound, weights this drive does not
 determine (and the range that fits as well), which weight matters most, and a gain
 too small to tell from noise. **d, κ** shows the recording, the planner with the
 start weights and with the tuned weights; **Cost** the cost per iteration (**l**:
-log scale). **1**–**4** switch between them. A campaign has **5 Drives**: J per drive
+log scale). **1**–**4** switch between them; **7** shows the steering angle δ (of a
+component that steers by angle; one that commands curvature has its effort in κ) and the
+lateral acceleration a_y = v²κ, recorded, start and tuned, the signals of the effort and
+comfort KPIs. A campaign has **5 Drives**: J per drive
 (training and validation) at the start and tuned weights, J per sample, and the
 generalisation gap; its d, κ pane shows one training drive at a time (**n**: next).
 **6 KPIs** shows what a controls engineer signs off: lateral and heading error,
 steering rate and reversals, lateral acceleration and jerk, agreement with the
 recording, for the start and tuned weights and the recording itself, each change
 marked better or worse (~: within its sampling noise), and the limits the tuning
-kept (docs/kpis.md). An *interrupted* run keeps the best weights found before it
-was stopped. Every run is kept in the history (**h**).
+kept (docs/kpis.md); the summary names each limit and its state on every pane, and a
+run whose tuned weights break one is *limit violated*, not finished. An *interrupted*
+run keeps the best weights found before it was stopped. Every run is kept in the history (**h**).
 
 **e** exports the result (JSON with provenance, as `lattune-tui --batch` writes it,
 or a ROS 2 parameter file), **t** (or Escape) goes back to the set-up to tune again, **o** opens
@@ -262,6 +303,7 @@ another log.
         Binding("4", "pane('cost')", "Cost", show=False, id="results.cost"),
         Binding("5", "pane('drives')", "Drives", show=False, id="results.drives"),
         Binding("6", "pane('kpis')", "KPIs", show=False, id="results.kpis"),
+        Binding("7", "pane('effort')", "δ, a_y", show=False, id="results.effort"),
         Binding("n", "next_drive", "Next drive", id="results.drive"),
     ]
 
@@ -309,12 +351,9 @@ another log.
             with TabPane("2 Explained", id="explained"), VerticalScroll():
                 text = diagnosis_text(self.warnings, self.explanations)
                 yield Static(text, id="results-diagnosis")
-            plots = "3 d, κ" if self.steer_column is None else "3 d, κ, δ"
-            with TabPane(plots, id="plots"), Container(classes="plots"):
+            with TabPane("3 d, κ", id="plots"), Container(classes="plots"):
                 yield Plot("d [m]", x_unit="s", id="plot-d")
                 yield Plot("κ [1/m]", x_unit="s", id="plot-kappa")
-                if self.steer_column is not None:
-                    yield Plot("δ [rad]", x_unit="s", id="plot-steer")
             with TabPane("4 Cost", id="cost"):
                 yield Plot("cost J", x_unit="it.", id="plot-cost")
             if self.many:
@@ -328,6 +367,11 @@ another log.
             if "kpis" in self.sections:
                 with TabPane("6 KPIs", id="kpis"), VerticalScroll():
                     yield Static(kpi_pane(self.sections), id="results-kpis")
+            effort = "7 a_y" if self.steer_column is None else "7 δ, a_y"
+            with TabPane(effort, id="effort"), Container(classes="plots"):
+                if self.steer_column is not None:
+                    yield Plot("δ [rad]", x_unit="s", id="plot-steer")
+                yield Plot("a_y = v²κ [m/s²]", x_unit="s", id="plot-lateral-acceleration")
         yield Footer()
 
     def on_mount(self) -> None:
@@ -350,21 +394,27 @@ another log.
         self._show_summary()
 
     def _show_curves(self) -> None:
-        """d and κ recorded, start and tuned: every segment of a log, one drive of a campaign."""
+        """d, κ, δ and a_y recorded, start and tuned: every segment of a log, one drive of a
+        campaign (its name over the first plot of each pane)."""
         result, drives = self.result, self.drives
         start, tuned = result.runs_initial, result.runs_final
         plot_d = self.query_one("#plot-d", Plot)
+        first = self.query_one("#effort Plot", Plot)
         if self.many:
             i = self.shown
             drives, start, tuned = drives[i : i + 1], start[i : i + 1], tuned[i : i + 1]
             train = self.request.train
-            plot_d.title = f"d [m] · {i + 1}/{len(train)} {drive_name(train[i])}"
+            which = f" · {i + 1}/{len(train)} {drive_name(train[i])}"
+            plot_d.title = f"d [m]{which}"
+            first.title = f"{first.title.partition(' · ')[0]}{which}"
         d, kappa = drive_series(drives, start, tuned, "tuned")
         plot_d.set_series(d)
         self.query_one("#plot-kappa", Plot).set_series(kappa)
         if self.steer_column is not None:
             steer = steer_series(drives, self.steer_column, start, tuned, "tuned")
             self.query_one("#plot-steer", Plot).set_series(steer)
+        acceleration = lateral_acceleration_series(drives, start, tuned, "tuned")
+        self.query_one("#plot-lateral-acceleration", Plot).set_series(acceleration)
 
     def check_action(self, action: str, parameters: tuple[object, ...]) -> bool | None:
         if action == "next_drive":
@@ -378,7 +428,8 @@ another log.
     def action_next_drive(self) -> None:
         self.shown = (self.shown + 1) % len(self.drives)
         self._show_curves()
-        self.action_pane("plots")
+        if self.query_one(TabbedContent).active != "effort":  # δ and a_y stay in view
+            self.action_pane("plots")
 
     def action_pane(self, pane: str) -> None:
         self.query_one(TabbedContent).active = pane
@@ -390,6 +441,8 @@ another log.
     def _show_summary(self) -> None:
         result = self.result
         state = "[b $warning]interrupted[/]" if result.interrupted else "[b $success]finished[/]"
+        if violated(self.sections):
+            state = "[b $error]limit violated[/]"
         lines = [
             f"{state} · [b]{result.method}[/b] on {self.config.backend} · "
             f"{plural(result.iterations, 'iteration')} · "
@@ -402,6 +455,8 @@ another log.
             lines.append(f"ran on {escape(compute_text(dict(result.compute)))}")
         if self.exported is not None:
             lines.append(f"exported to [b]{escape(display_path(self.exported))}[/b]")
+        if self.sections.get("limits"):
+            lines.append(limits_summary(self.sections["limits"]))
         self.query_one("#results-summary", Static).update("\n".join(lines))
 
     def action_export(self) -> None:
