@@ -153,6 +153,8 @@ async def test_a_limit_entered_in_the_form_is_kept_by_the_run(tmp_path, planted_
         assert f"limits: lateral_jerk_max {entry['value']:.4g}" in summary
         assert f"2.7 m/s³ {state} (pane 6)" in summary
         assert ("limit violated" in summary) == entry["violated"]
+        notes = plain(results.query_one("#results-notes-text", Static))
+        assert "lateral_jerk_max" not in notes  # said in words above, not as raw entries
         await pilot.press("6")
         kpis = plain(results.query_one("#results-kpis", Static))
         assert f"limit lateral_jerk_max ≤ 2.7 m/s³: {entry['value']:.4g}, {state}" in kpis

@@ -142,8 +142,9 @@ def folds_text(folds: Mapping[str, Any]) -> str:
 
 
 # The Explained pane says what these mean in words; their numbers stay in the JSON
-# (``std_weights``: the ml tuner's standard errors, ∞ for a weight the drive does not fix).
-IN_WORDS = ("identifiability", "explain_s", "std_weights")
+# (``std_weights``: the ml tuner's standard errors, ∞ for a weight the drive does not fix);
+# the limits and the KPI objective are the summary's and the KPI pane's.
+IN_WORDS = ("identifiability", "explain_s", "std_weights", "limits", "objective")
 # SciPy's counts under the names they have beside the closed-loop runs of the summary
 WORDS = {"nfev": "residual evaluations", "njev": "Jacobians"}
 
