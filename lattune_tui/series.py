@@ -77,6 +77,17 @@ def steer_column(component: str) -> int | None:
     return get_component(component).series.get("steer")
 
 
+def steer_label(component: str) -> tuple[str, str]:
+    """The steering series' symbol and unit, as the component's cost channel on that column
+    names them (Autoware's δ in rad, Apollo's steering in % of the wheel's travel)."""
+    spec = get_component(component)
+    column = spec.series.get("steer")
+    if column is None or column >= len(spec.channels):
+        return "δ", "rad"
+    channel = spec.channels[column]
+    return channel.label, channel.unit or "rad"
+
+
 def steer_series(
     drives: Sequence[DriveLog],
     column: int,

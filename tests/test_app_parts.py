@@ -20,7 +20,7 @@ from lattune_tui.screens.drive import drive_notes, drive_summary
 from lattune_tui.screens.results import detail_lines, result_notes
 from lattune_tui.screens.run import time_left
 from lattune_tui.screens.setup import parse_max_iter
-from lattune_tui.series import drive_series
+from lattune_tui.series import drive_series, lateral_acceleration_series, steer_label
 from lattune_tui.widgets.options_form import option_help, parse_field, show_value
 from lattune_tui.widgets.plot import decimate, log_ticks, nice_ticks, pieces, tick_labels
 from lattune_tui.widgets.weights_editor import row_problems
@@ -65,6 +65,22 @@ def test_segments_are_plotted_on_the_recordings_clock_with_a_break(bad_logs) -> 
         v for drive in segments for v in drive.d.tolist()
     ]
     assert len(pieces(kappa[0].x, kappa[0].y)) == 2
+
+
+def test_the_lateral_acceleration_is_v2_kappa_broken_between_segments(bad_logs) -> None:
+    segments = load_drive_segments(bad_logs / "gap.mcap")
+    (recorded,) = lateral_acceleration_series(segments)
+    parts = pieces(recorded.x, recorded.y)
+    assert [len(x) for x, _ in parts] == [drive.n_samples for drive in segments]
+    for (_, y), drive in zip(parts, segments, strict=True):
+        np.testing.assert_allclose(y, drive.v * drive.v * drive.kappa, rtol=1e-15)
+
+
+def test_the_steering_plot_is_in_the_components_unit() -> None:
+    """Autoware's MPC steers by the road-wheel angle; Apollo's chassis reports the steering
+    in percent of the wheel's travel, and its cost channel says so."""
+    assert steer_label("autoware_mpc") == ("δ", "rad")
+    assert steer_label("apollo_lqr") == ("steering", "%")
 
 
 def test_a_single_segment_log_is_summarised_and_plotted_as_before(planted) -> None:

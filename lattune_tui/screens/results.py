@@ -40,6 +40,7 @@ from ..series import (
     drive_series,
     lateral_acceleration_series,
     steer_column,
+    steer_label,
     steer_series,
 )
 from ..widgets.footer import Footer
@@ -368,10 +369,11 @@ another log.
             if "kpis" in self.sections:
                 with TabPane("6 KPIs", id="kpis"), VerticalScroll():
                     yield Static(kpi_pane(self.sections), id="results-kpis")
-            effort = "7 a_y" if self.steer_column is None else "7 δ, a_y"
+            steer, unit = steer_label(self.config.component)
+            effort = "7 a_y" if self.steer_column is None else f"7 {steer}, a_y"
             with TabPane(effort, id="effort"), Container(classes="plots"):
                 if self.steer_column is not None:
-                    yield Plot("δ [rad]", x_unit="s", id="plot-steer")
+                    yield Plot(f"{steer} [{unit}]", x_unit="s", id="plot-steer")
                 yield Plot("a_y = v²κ [m/s²]", x_unit="s", id="plot-lateral-acceleration")
         yield Footer()
 

@@ -60,7 +60,7 @@ from ..messages import (
     TuningProgress,
     TuningStage,
 )
-from ..series import cost_series, drive_series, steer_column, steer_series
+from ..series import cost_series, drive_series, steer_column, steer_label, steer_series
 from ..widgets.footer import Footer
 from ..widgets.plot import Plot
 from ..widgets.weights_table import WeightsTable
@@ -169,7 +169,8 @@ status says what follows: explaining the result, scoring the validation drives.
             yield Plot("d [m]", x_unit="s", id="plot-d")
             yield Plot("κ [1/m]", x_unit="s", id="plot-kappa")
             if self.steer_column is not None:
-                yield Plot("δ [rad]", x_unit="s", id="plot-steer")
+                steer, unit = steer_label(self.request.config.component)
+                yield Plot(f"{steer} [{unit}]", x_unit="s", id="plot-steer")
         yield Footer()
 
     def on_mount(self) -> None:
