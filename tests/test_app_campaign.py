@@ -182,6 +182,12 @@ async def test_stop_a_campaign_run_then_open_a_folder(tmp_path, roads) -> None:
         await until(pilot, lambda: isinstance(app.screen, ResultsScreen), "the results")
         assert app.screen.result.interrupted
         assert "validation" not in app.screen.sections  # no validation drive in this one
+        await pilot.press("7", "n")  # the next drive's a_y, pane 7 kept in view
+        await pilot.pause()
+        results = app.screen
+        assert results.query_one(TabbedContent).active == "effort"
+        title = results.query_one("#plot-lateral-acceleration").title
+        assert title == "a_y = v²κ [m/s²] · 2/2 road3.mcap"
         await pilot.press("o")
         await until(pilot, lambda: isinstance(app.screen, OpenScreen), "the open screen")
         tree = app.screen.query_one(LogTree)
