@@ -188,7 +188,8 @@ Everything a tuning run needs besides the drive.
 - **Limits**: upper limits on KPIs (docs/kpis.md) that every drive's tuned run must
   respect, as the config's `[limits]` and `--limit NAME=VALUE`: each row a KPI picked by
   name and its upper limit in the unit shown beside it; **Ctrl+N** adds a row, **Ctrl+O**
-  removes the one holding the focus. A KPI marked ✗ counts events and cannot be limited.
+  removes the one holding the focus (there, Ctrl+L and F5 wait for another box: their
+  room in the footer is these keys'). A KPI marked ✗ counts events and cannot be limited.
 - **Settings**: the component's own settings (the paper planner's horizon N, step Ts,
   state and input bounds), shown for a component without a parameter file.
 
