@@ -54,6 +54,7 @@ def test_the_sample_is_a_small_record_across_the_schedulers_speeds(drive) -> Non
     assert drive.duration_s == pytest.approx(sample_record.DURATION_S, abs=0.05)
 
 
+@pytest.mark.slow
 def test_the_planted_conf_reproduces_the_record_to_within_its_noise(drive) -> None:
     """Re-simulated along the imported drive, the planted conf leaves the noise and not more:
     d's rms is the localization's σ (the position noise, across the path), the steering's

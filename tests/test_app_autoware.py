@@ -87,6 +87,7 @@ def labels(plot: Plot) -> list[str]:
     return [series.label for series in plot._series]
 
 
+@pytest.mark.slow
 @sync
 async def test_autowares_mpc_is_set_up_run_plotted_and_exported_from_the_app(
     tmp_path: Path, bag: Path, monkeypatch: pytest.MonkeyPatch

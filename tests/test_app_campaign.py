@@ -95,6 +95,7 @@ async def mark_and_open(pilot, names: tuple[str, ...]) -> None:
     await pilot.press("c")
 
 
+@pytest.mark.slow
 @sync
 async def test_a_manifest_campaign_is_tuned_on_its_training_drives_and_validated(
     tmp_path, roads, planted_path
@@ -161,6 +162,7 @@ async def test_a_manifest_campaign_is_tuned_on_its_training_drives_and_validated
         assert open_screen.query_one(LogTree).marked == []  # opened: marks cleared
 
 
+@pytest.mark.slow
 @sync
 async def test_stop_a_campaign_run_then_open_a_folder(tmp_path, roads) -> None:
     app = make_app(tmp_path, start_dir=roads)
@@ -213,6 +215,7 @@ async def test_a_bad_manifest_is_refused_in_place(tmp_path, roads) -> None:
         assert isinstance(app.screen, OpenScreen) and not app.session.campaign
 
 
+@pytest.mark.slow
 @sync
 async def test_compute_on_a_local_dask_cluster_from_the_setup(tmp_path, planted_path) -> None:
     app = make_app(tmp_path, planted_path)
@@ -267,6 +270,7 @@ async def test_an_unreachable_cluster_is_said_in_place(tmp_path, planted_path) -
         await until(pilot, lambda: isinstance(app.screen, SetupScreen), "back to the set-up")
 
 
+@pytest.mark.slow
 @sync
 async def test_a_global_tuner_shows_its_progress_and_options(tmp_path, planted_path) -> None:
     app = make_app(tmp_path, planted_path)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
+import pytest
 from textual.pilot import Pilot
 from textual.widget import Widget
 from textual.widgets import DataTable, Input, Static
@@ -49,6 +50,7 @@ from pilot_helpers import (
 TINY_W_D = 3.1982267046259905e-05  # a tuned w_d as a run left it: its repr is 21 characters
 
 
+@pytest.mark.slow
 @sync
 async def test_start_weights_from_the_history_keep_their_exponent(tmp_path) -> None:
     bounds = weight_bounds()
@@ -180,6 +182,7 @@ async def export_path_proposed(pilot: Pilot) -> str:
     return pilot.app.screen.query_one("#export-path", Input).value
 
 
+@pytest.mark.slow
 @sync
 async def test_a_campaign_exports_beside_its_manifest_not_where_another_log_went(
     tmp_path, monkeypatch
@@ -237,6 +240,7 @@ async def test_the_file_browser_shows_a_folder_made_while_the_app_runs(tmp_path)
         assert "r" in {key.key for key in app.screen.query("FooterKey")}
 
 
+@pytest.mark.slow
 @sync
 async def test_a_global_tuner_estimates_its_time_and_the_run_says_what_follows_it(
     tmp_path, monkeypatch
@@ -334,6 +338,7 @@ async def test_a_campaigns_plot_keeps_its_legend_whole_at_80_columns(tmp_path) -
         assert "━ recorded" in legend and "━ tuned" in legend, shown[:2]
 
 
+@pytest.mark.slow
 @sync
 async def test_the_quit_question_counts_every_result_not_exported(tmp_path, monkeypatch) -> None:
     monkeypatch.chdir(tmp_path)

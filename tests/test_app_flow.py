@@ -139,6 +139,7 @@ async def test_every_registered_tuner_runs_from_the_app(tmp_path, planted_path) 
             setup = app.screen
 
 
+@pytest.mark.slow
 @sync
 async def test_stop_mid_run_keeps_the_best_weights(tmp_path, monkeypatch) -> None:
     monkeypatch.chdir(tmp_path)
@@ -334,6 +335,7 @@ async def test_export_onto_an_existing_file_asks_first(tmp_path, monkeypatch, pl
     assert list(document["weights"].values()) == results.result.weights.tolist()
 
 
+@pytest.mark.slow
 @sync
 async def test_config_saved_by_the_app_is_what_batch_reads(tmp_path, planted_path) -> None:
     saved = tmp_path / "lattune.toml"
@@ -470,6 +472,7 @@ def dummy_run(
     return tuning.Status.DONE, f"dummy done ({opts.note})", {"shrink": opts.shrink}
 
 
+@pytest.mark.slow
 @sync
 async def test_a_newly_registered_tuner_appears_and_runs(tmp_path, monkeypatch, planted_path):
     spec = tuning.TunerSpec(

@@ -4,6 +4,8 @@ five-weight runs of another log."""
 
 from __future__ import annotations
 
+import pytest
+
 from lattune_core.parameters import Schedule
 from lattune_core.plants import Plant
 from lattune_tui.screens.history import HistoryScreen
@@ -28,6 +30,7 @@ async def _tune(pilot, max_iter: str = "2"):
     return await run_to_results(pilot)
 
 
+@pytest.mark.slow
 @sync
 async def test_a_scheduled_run_behind_a_delay_is_shown_kept_and_read_back(tmp_path) -> None:
     app = make_app(tmp_path, SAMPLES / "test_track.mcap", **MODEL)
@@ -59,6 +62,7 @@ async def test_a_scheduled_run_behind_a_delay_is_shown_kept_and_read_back(tmp_pa
         assert problems == [] and request.config.plant == MODEL["plant"]
 
 
+@pytest.mark.slow
 @sync
 async def test_the_setup_grows_a_start_column_per_knot_and_runs_the_model(tmp_path) -> None:
     """Knots typed on the set-up rebuild the weights table (@18, @24), a start typed at

@@ -79,6 +79,7 @@ async def press_all(logs: Path, state: Path, keys: list[str], *, run_midway: boo
         assert app.session.drives  # a log is still open
 
 
+@pytest.mark.slow
 @COUNTS
 def test_random_key_sequences_never_crash_the_app(tmp_path, monkeypatch, count: int) -> None:
     monkeypatch.chdir(tmp_path)  # a saved config or screenshot lands here

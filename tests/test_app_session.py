@@ -154,6 +154,7 @@ async def to_screen(pilot: Pilot, name: str) -> None:
 @pytest.mark.parametrize(
     "name", ["drive", "help", "setup", "results", "export", "history", "compare"]
 )
+@pytest.mark.slow
 @sync
 async def test_each_screen_then_back_then_another_log(tmp_path, name) -> None:
     app = make_app(tmp_path, SAMPLE / "planted.mcap")
@@ -167,6 +168,7 @@ async def test_each_screen_then_back_then_another_log(tmp_path, name) -> None:
         assert len(app.session.drives) == 2 and app.is_running
 
 
+@pytest.mark.slow
 @sync
 async def test_run_stop_then_open_another_log(tmp_path) -> None:
     app = make_app(tmp_path, SAMPLE / "test_track.mcap")
@@ -207,6 +209,7 @@ async def test_stop_while_the_planner_compiles_returns_at_once(tmp_path) -> None
         app.planner_ready.set()
 
 
+@pytest.mark.slow
 @sync
 async def test_runs_are_kept_compared_and_started_from_after_a_restart(tmp_path) -> None:
     log = tmp_path / "moved" / "track.mcap"  # known by its bytes, not its name
@@ -257,6 +260,7 @@ async def test_runs_are_kept_compared_and_started_from_after_a_restart(tmp_path)
         assert app.session.config.bounds.p0.tolist() == list(lm.weights)
 
 
+@pytest.mark.slow
 @sync
 async def test_reset_to_defaults_and_section_keys(tmp_path) -> None:
     app = make_app(tmp_path, SAMPLE / "planted.mcap")
@@ -279,6 +283,7 @@ async def test_reset_to_defaults_and_section_keys(tmp_path) -> None:
         assert app.session.config.bounds.p0[0] == 3.443 and app.session.config.tuner == "gd"
 
 
+@pytest.mark.slow
 @sync
 async def test_quit_asks_first_with_an_unexported_result(tmp_path) -> None:
     app = make_app(tmp_path, SAMPLE / "planted.mcap")
@@ -307,6 +312,7 @@ async def test_quit_without_anything_to_lose_quits_at_once(tmp_path) -> None:
         await until(pilot, lambda: not app.is_running, "the app to quit")
 
 
+@pytest.mark.slow
 @sync
 async def test_a_result_on_a_bound_is_explained_in_words(tmp_path) -> None:
     app = make_app(tmp_path, SAMPLE / "test_track.mcap")
@@ -329,6 +335,7 @@ async def test_a_result_on_a_bound_is_explained_in_words(tmp_path) -> None:
         assert app.session.runs[-1].warnings == results.result.diagnosis.warnings
 
 
+@pytest.mark.slow
 @sync
 async def test_a_ros2_bag_opens_through_its_import_screen_and_keeps_its_runs(tmp_path) -> None:
     """A bag imported with its detected roles, tuned, then a second bag whose topics have

@@ -49,6 +49,7 @@ def test_the_bag_imports_its_steering_report_as_the_drives_steering_channel(driv
     np.testing.assert_array_equal(part.steer, drive.steer[50:120])
 
 
+@pytest.mark.slow
 def test_both_backends_run_the_same_loop_behind_the_seam(drive) -> None:
     sim = Simulation(component="autoware_mpc")
     assert isinstance(sim.planner, MpcSettings)  # the paper's default stands for its own
@@ -104,6 +105,7 @@ def test_the_steering_channel_weighs_where_the_drive_has_a_report(drive) -> None
         with_cost_scales([without], CostScales(steering="on"), SPEC.channels)
 
 
+@pytest.mark.slow
 def test_tuning_from_autowares_defaults_reaches_the_planted_cost(drive) -> None:
     problem = TuningProblem(drive, component="autoware_mpc")
     assert problem.held == SPEC.held_default and "steering_input" in problem.held

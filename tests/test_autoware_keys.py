@@ -148,6 +148,7 @@ def run(drive, params) -> np.ndarray:
     return kernel_run(drive, kernel_inputs(drive, settings, plant), weights)[1]
 
 
+@pytest.mark.slow
 def test_every_key_of_the_file_moves_the_run_or_is_documented(text, drive) -> None:
     params = parse_params(text).replace({"qp_solver_type": "unconstraint_fast"})
     keys = settings_values(params)

@@ -168,6 +168,7 @@ def node_run(drive, settings, weights, plant):
     return history, ref
 
 
+@pytest.mark.slow
 def test_the_loop_is_the_node_written_out_step_by_step(drive) -> None:
     plant = DelayLagPlant(steer_bias=BIAS)
     history, ref = node_run(drive, SETTINGS, PLANTED_AUTOWARE_WEIGHTS, plant)

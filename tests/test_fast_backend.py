@@ -334,6 +334,7 @@ def test_an_infeasible_start_is_softened_and_reported(planted: DriveLog) -> None
     assert np.all(np.abs(gradient - central) <= 1e-4 * np.linalg.norm(gradient))
 
 
+@pytest.mark.slow
 def test_a_population_in_lockstep_is_bit_for_bit_its_lone_runs(
     test_track: DriveLog, monkeypatch: pytest.MonkeyPatch
 ) -> None:

@@ -187,6 +187,7 @@ def test_the_cli_lists_the_tuners_for_the_chosen_component() -> None:
     assert ukf.startswith("✗") and "one-step function" in ukf  # Autoware's MPC has no step model
 
 
+@pytest.mark.slow
 @sync
 async def test_the_set_up_marks_a_tuner_the_chosen_component_cannot_run_and_refuses_it(
     tmp_path: Path,

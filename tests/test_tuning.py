@@ -91,6 +91,7 @@ def test_barzilai_borwein_steps_cross_the_plateau_where_the_line_search_stops(te
         tune(problem, "gd", {"step_rule": "bb", "per_parameter_lr": True})
 
 
+@pytest.mark.slow
 def test_reference_backend_gradient_step_lowers_the_cost(planted) -> None:
     """The paper's path end to end: CasADi planner, numerical gradient, one GD step (on the
     shorter of the sample drives: twelve runs of the reference planner; the explanation's
