@@ -51,16 +51,20 @@ def _check_hold(hold: list[str] | None, names: tuple[str, ...]) -> None:
 
 
 def switch_component(data: dict[str, Any], component: str) -> None:
-    """The config's data for another component: its weights, held set and settings go."""
+    """The config's data for another component: its weights, held set and settings go, and
+    its plant where it was the old component's default (the new one's default comes)."""
     if data.get("component") == component:
         return
     from lattune_core.components import get_component
+    from lattune_core.config import plant_table
     from lattune_core.cost import SETTINGS
 
-    section = get_component(data["component"]).settings_section
+    old = get_component(data["component"])
     data["component"] = component
-    for key in ("weights", "held", section, "schedule", "params", "params_sha256"):
+    for key in ("weights", "held", old.settings_section, "schedule", "params", "params_sha256"):
         data.pop(key, None)
+    if data.get("plant") == plant_table(old.default_plant):
+        data.pop("plant")
     cost = data.get("cost", {})  # its channels' scales go; how J is weighed stays
     data["cost"] = {key: value for key, value in cost.items() if key in SETTINGS}
 

@@ -120,6 +120,12 @@ def test_the_plants(registered) -> None:
     )  # fmt: skip
     with pytest.raises(ConfigError, match="no steering-rate limit"):
         plant_of(limited, COMPONENT.p0)
+    biased = Simulation(
+        planner=settings, plant=Plant("delay_lag", 0.1, 0.1, steer_bias=0.01),
+        component="apollo_lqr",
+    )  # fmt: skip
+    with pytest.raises(ConfigError, match="no steering offset"):
+        plant_of(biased, COMPONENT.p0)
 
 
 def test_the_sensitivities_through_the_backend(registered) -> None:

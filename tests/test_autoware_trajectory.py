@@ -21,7 +21,6 @@ from lattune_core.components.autoware_mpc.port import (
     DelayLagPlant,
     MpcSettings,
     planned_speed,
-    prepare_reference,
     weights_from_params,
 )
 from lattune_core.components.autoware_mpc.trajectory import (
@@ -38,6 +37,7 @@ from lattune_core.components.autoware_mpc.trajectory import (
     trajectory_time,
     yaw_from_xy,
 )
+from lattune_core.config import config_from_dict
 from lattune_core.errors import ConfigError
 from lattune_core.io import drive_from_arrays
 from lattune_core.reference import ReferencePath
@@ -347,17 +347,8 @@ def test_the_run_reads_the_param_files_trajectory_keys(arc_drive, shared_data) -
         assert np.abs(runs[key] - runs["{}"]).max() > 1e-6, key
 
 
-def test_the_recorded_reference_is_a_named_option_and_differs(arc_drive) -> None:
-    autoware = prepare_reference(arc_drive, MpcSettings(qp_solver_type="unconstraint_fast"))
-    recorded = prepare_reference(
-        arc_drive, MpcSettings(qp_solver_type="unconstraint_fast", reference="recorded")
-    )
-    assert np.array_equal(recorded.k, recorded.smooth_k) and np.all(recorded.lat_c == 1.0)
-    # the path's κ steps at 60 m; Autoware's three-point κ ramps over ±1.5 m
-    assert np.abs(autoware.k - recorded.k).max() > 0.01
-    # the planned speed is the car's: the speeds differ by the filter's lag (0.5 m/s² × τ
-    # at first, and the later arrival it makes along the horizon)
-    assert 0.01 < np.abs(autoware.vx - recorded.vx).max() < 0.3
-    assert MpcSettings().reference == "autoware"
-    with pytest.raises(ConfigError, match="reference 'planned'"):
-        dataclasses.replace(MpcSettings(), reference="planned")
+def test_the_reference_is_the_nodes_and_no_setting_names_another() -> None:
+    # the earlier recorded-motion reference (the path's κ, the car's timing) is gone
+    assert "reference" not in {f.name for f in dataclasses.fields(MpcSettings)}
+    with pytest.raises(ConfigError, match=r"unknown setting\(s\) reference of autoware_mpc"):
+        config_from_dict({"component": "autoware_mpc", "autoware_mpc": {"reference": "x"}})

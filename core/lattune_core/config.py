@@ -14,7 +14,9 @@ against the dataclasses' type hints (:func:`lattune_core.options.coerce`).
     params_sha256 = "…"            # written by a save: a changed file is refused on reload
     [SECTION]   the component's settings (its settings_section: [planner] for the paper's);
                 not with params, whose file holds them
-    [plant]     model = "ideal" | "delay_lag", delay_s, tau_s, rate_limit, tuned = ["delay_s"]
+    [plant]     model = "ideal" | "delay_lag", delay_s, tau_s, rate_limit, tuned = ["delay_s"],
+                steer_bias (rad: the steering report's offset, where the component reads one)
+                (absent: the component's default plant; delay_lag without values: its actuator)
     [schedule]  speeds = [5.0, 15.0, 27.0] (m/s; absent: constant weights)
     [schedule.start]   w_d = [5.0, 0.5, 0.02] (one value per knot, or one for all)
     [weights.start] / [weights.lower] / [weights.upper]   by the component's parameter names
@@ -55,7 +57,7 @@ from .limits import Limit, limits_from
 from .objective import ObjectiveSpec, objective_from
 from .options import coerce, coerce_value
 from .parameters import CONSTANT, Schedule
-from .plants import IDEAL, Plant
+from .plants import Plant
 from .problem import TuningProblem, expand_bounds
 from .sim import Simulation
 from .tuning import available_tuners, make_options
@@ -76,7 +78,7 @@ class TuningConfig:
     dask: str | None = None  # where the closed loops run: a --dask value (None: this machine)
     cost: CostScales = field(default_factory=CostScales)
     component: str = DEFAULT_COMPONENT
-    plant: Plant = IDEAL
+    plant: Plant | None = None  # None: the component's default plant
     schedule: Schedule = CONSTANT
     # per-knot start values of scheduled weights ([schedule.start]); others start at bounds.p0
     schedule_start: Mapping[str, tuple[float, ...]] = field(default_factory=dict)
@@ -98,6 +100,8 @@ class TuningConfig:
             object.__setattr__(self, "backend", spec.default_backend)
         if self.held is None:
             object.__setattr__(self, "held", spec.held_default)
+        if self.plant is None:
+            object.__setattr__(self, "plant", spec.default_plant)
 
     @property
     def spec(self) -> Component:
@@ -153,10 +157,6 @@ class TuningConfig:
             schedule = {"speeds": list(self.schedule.speeds)}
             if self.schedule_start:
                 schedule["start"] = {k: list(v) for k, v in self.schedule_start.items()}
-        plant = {k: v for k, v in dataclasses.asdict(self.plant).items() if k != "tuned"}
-        plant["tuned"] = list(self.plant.tuned)
-        if not np.isfinite(plant["rate_limit"]):
-            del plant["rate_limit"]  # TOML has inf, but the default needs no line
         return {
             "component": self.component,
             "tuner": self.tuner,
@@ -167,7 +167,7 @@ class TuningConfig:
             **({} if self.params is None else {"params": self.params}),
             **({} if self.params_sha256 is None else {"params_sha256": self.params_sha256}),
             **({spec.settings_section: settings} if settings else {}),
-            "plant": plant,
+            "plant": plant_table(self.plant),
             **({"schedule": schedule} if schedule else {}),
             "weights": {
                 "start": weights_dict(self.bounds.p0, self.bounds.names),
@@ -222,14 +222,41 @@ def _held(data: Mapping[str, Any], component: Component) -> tuple[str, ...]:
     return held
 
 
-def _plant(table: Any) -> Plant:
-    """``[plant]``: its model and, for delay_lag, the actuator (see :mod:`.components.plants`)."""
+def plant_table(plant: Plant) -> dict[str, Any]:
+    """``plant`` as its ``[plant]`` table: every value written, so reading it back never
+    takes the component's actuator (:func:`_plant`); an unlimited rate has no line."""
+    table = {k: v for k, v in dataclasses.asdict(plant).items() if k != "tuned"}
+    table["tuned"] = list(plant.tuned)
+    if not np.isfinite(table["rate_limit"]):
+        del table["rate_limit"]  # TOML has inf, JSON has not
+    if not table["steer_bias"]:
+        del table["steer_bias"]  # a sensor without offset, as most plants have
+    return table
+
+
+_ACTUATOR = ("delay_s", "tau_s", "rate_limit")
+
+
+def _plant(table: Any, component: Component) -> Plant:
+    """``[plant]``: its model and, for delay_lag, the actuator and the steering report's
+    offset ``steer_bias`` (see :mod:`.plants`).
+
+    No table: the component's default plant. A ``delay_lag`` table that gives none of
+    the actuator's values (the model and ``tuned`` alone) takes those of the component's
+    default plant when that is a ``delay_lag`` (the vehicle it ships its defaults for).
+    """
     if not isinstance(table, Mapping):
         raise ConfigError("[plant] must be a table: model, delay_s, tau_s, rate_limit, tuned")
+    default = component.default_plant
+    if not table:
+        return default
     values = dict(table)
     if "model" in values and not isinstance(values["model"], str):
         raise ConfigError('plant.model must be a string: "ideal" or "delay_lag"')
-    return coerce(Plant, values, "plant")
+    model = values.get("model", default.model)
+    if model == "delay_lag" == default.model and not set(_ACTUATOR) & set(values):
+        values |= {key: getattr(default, key) for key in _ACTUATOR}
+    return coerce(Plant, {**values, "model": model}, "plant")
 
 
 def _schedule(table: Any, component: Component) -> tuple[Schedule, dict[str, tuple[float, ...]]]:
@@ -309,7 +336,7 @@ def config_from_dict(data: Mapping[str, Any]) -> TuningConfig:
     validate = spec.backend(backend).validate
     if validate is not None:  # a setting this backend cannot run, refused before any drive
         validate(planner, params or f"[{spec.settings_section}]")
-    plant = _plant(data.get("plant", {}))
+    plant = _plant(data.get("plant", {}), spec)
     schedule, schedule_start = _schedule(data.get("schedule", {}), spec)
     weights = data.get("weights", {})
     if not isinstance(weights, Mapping) or set(weights) - {"start", "lower", "upper"}:

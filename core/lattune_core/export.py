@@ -175,9 +175,11 @@ def yaml_comments(
     )
     plant = dict(result.simulation.get("plant", {"model": "ideal"}))
     if plant.get("model", "ideal") != "ideal":  # the weights were tuned behind this actuator
+        bias = plant.get("steer_bias", 0.0)
         lines.append(
             f"re-simulated behind a {plant['model']} plant: dead time {plant['delay_s']:g} s,"
-            f" lag {plant['tau_s']:g} s, rate limit {plant['rate_limit']:g}"
+            f" lag {plant['tau_s']:g} s, rate limit |κ̇| ≤ {plant['rate_limit']:g} 1/(m·s)"
+            + (f", steering report off by {bias:g} rad" if bias else "")
         )
     lines += kpi_comments(sections or {})
     if result.diagnosis is not None:

@@ -55,7 +55,9 @@ class Plant:
     """The re-simulated vehicle: ``model`` and, for ``delay_lag``, its actuator.
 
     ``tuned`` names plant parameters tuned with the weights (``delay_s``, ``tau_s``);
-    their values here are the start values.
+    their values here are the start values. ``steer_bias`` offsets the steering report
+    from the wheels' angle, a sensor error the car's own estimator has to find (Autoware's
+    steering offset removal); a component whose plant has no steering report refuses it.
     """
 
     model: str = "ideal"
@@ -65,6 +67,9 @@ class Plant:
         default=float("inf"), metadata={"help": "largest |κ̇| the actuator reaches (1/(m·s))"}
     )
     tuned: tuple[str, ...] = ()
+    steer_bias: float = field(
+        default=0.0, metadata={"help": "the steering report's offset from the wheels' angle (rad)"}
+    )
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "tuned", tuple(self.tuned))
@@ -78,9 +83,13 @@ class Plant:
         if not float(self.rate_limit) > 0:
             raise ConfigError(f"plant rate_limit must be positive, got {self.rate_limit:g}")
         object.__setattr__(self, "rate_limit", float(self.rate_limit))
-        if self.model == "ideal" and (self.delay_s or self.tau_s or self.tuned):
+        if not np.isfinite(float(self.steer_bias)):
+            raise ConfigError(f"plant steer_bias must be a number of rad, got {self.steer_bias}")
+        object.__setattr__(self, "steer_bias", float(self.steer_bias))
+        if self.model == "ideal" and (self.delay_s or self.tau_s or self.tuned or self.steer_bias):
             raise ConfigError(
-                'the ideal plant has no dead time or lag: set plant model = "delay_lag"'
+                "the ideal plant has no dead time, lag or steering offset: set plant model = "
+                '"delay_lag"'
             )
         for name in self.tuned:
             if name not in TUNABLE:
@@ -101,12 +110,17 @@ class Plant:
     def with_values(self, values: dict[str, float]) -> Plant:
         """The same plant with some parameters replaced (a tuned delay or τ)."""
         fields = {"delay_s": self.delay_s, "tau_s": self.tau_s, **values}
-        return Plant(self.model, fields["delay_s"], fields["tau_s"], self.rate_limit, self.tuned)
+        return Plant(
+            self.model, fields["delay_s"], fields["tau_s"], self.rate_limit, self.tuned,
+            self.steer_bias,
+        )  # fmt: skip
 
     def describe(self) -> dict[str, object]:
         out: dict[str, object] = {"model": self.model}
         if not self.ideal:
             out |= {"delay_s": self.delay_s, "tau_s": self.tau_s, "rate_limit": self.rate_limit}
+        if self.steer_bias:
+            out["steer_bias"] = self.steer_bias
         if self.tuned:
             out["tuned"] = list(self.tuned)
         return out
@@ -114,6 +128,11 @@ class Plant:
     def prepare(self, drive: DriveLog, zs: np.ndarray) -> PlantData:
         """The per-step maps F, G, e (module docstring) for this drive, and their
         derivatives by each tuned parameter; zs the held headings."""
+        if self.steer_bias:
+            raise ConfigError(
+                "plant steer_bias: this delay_lag plant steers by curvature and has no "
+                "steering report to offset; leave it out"
+            )
         return _delay_lag_maps(
             drive, zs, self.delay_s, self.tau_s, self.rate_limit, tuple(self.tuned)
         )

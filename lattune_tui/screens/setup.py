@@ -490,12 +490,16 @@ kept: you are told).
         base = self.base
         if base is not None and (base.component, base.params) == (component, params):
             return
+        before = (self.base or self.config).spec
         try:
             base = component_config(self.base or self.config, component, params)
         except LattuneError as exc:
             self.base, self.model_problem = None, str(exc)
             return
         self.base, self.model_problem = base, None
+        form = self.query_one(ModelForm)
+        if component != before.name and form.plant() == before.default_plant:
+            form.set_plant(base.spec.default_plant)  # the new component's default car
         await self.query_one(WeightsEditor).set_values(
             base.bounds, base.held, base.schedule.speeds, base.schedule_start
         )

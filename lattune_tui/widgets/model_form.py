@@ -147,7 +147,8 @@ class ModelForm(Widget):
         if model == "ideal":  # the ideal plant has no actuator: its fields are not used
             return Plant()
         tuned = ("delay_s", "tau_s") if self.query_one("#plant-tuned", Checkbox).value else ()
-        return Plant(model, delay, tau, rate, tuned)
+        # the steering report's offset has no field: a config's [plant] steer_bias is kept
+        return Plant(model, delay, tau, rate, tuned, self._plant.steer_bias)
 
     def speeds(self) -> tuple[float, ...]:
         return parse_speeds(self.query_one("#speeds", Input).value)
@@ -157,13 +158,19 @@ class ModelForm(Widget):
     ) -> None:
         self.query_one("#component", Select).value = component
         self.query_one("#params", Input).value = params or ""
+        self.set_plant(plant)
+        self.query_one("#speeds", Input).value = ", ".join(f"{v:g}" for v in schedule.speeds)
+        self._check()
+
+    def set_plant(self, plant: Plant) -> None:
+        """Show ``plant`` (another component's default, a loaded config's)."""
+        self._plant = plant
         self.query_one("#plant", Select).value = plant.model
         self.query_one("#plant-delay", Input).value = repr(plant.delay_s)
         self.query_one("#plant-tau", Input).value = repr(plant.tau_s)
         rate = "" if math.isinf(plant.rate_limit) else repr(plant.rate_limit)
         self.query_one("#plant-rate", Input).value = rate
         self.query_one("#plant-tuned", Checkbox).value = bool(plant.tuned)
-        self.query_one("#speeds", Input).value = ", ".join(f"{v:g}" for v in schedule.speeds)
         self._check()
 
     def _check(self) -> None:

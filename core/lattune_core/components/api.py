@@ -20,7 +20,10 @@ everything below from the record:
 - its checks (``module:function``: a run's notes and where it diverged), its envelope
   (the drives it cannot follow, said before tuning), its parameter file
   (:class:`ParameterFile`, if it has one), its warm-up (``module:function``, compiling its
-  kernels off the UI thread) and its step model (what the ukf filters).
+  kernels off the UI thread) and its step model (what the ukf filters);
+- its default plant (:class:`~lattune_core.plants.Plant`): the car a new set-up drives, and
+  for a ``delay_lag`` one the actuator a ``[plant]`` naming ``delay_lag`` without values
+  starts from (the vehicle the component ships its defaults for).
 
 ``docs/components.md`` walks through writing one.
 """
@@ -37,6 +40,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from ..errors import ConfigError
+from ..plants import IDEAL, Plant
 
 REQUIRED_SERIES = ("d", "theta", "kappa")
 DEFAULT_SERIES: Mapping[str, int] = {"d": 0, "theta": 1, "kappa": 2}  # a trace's columns
@@ -135,7 +139,7 @@ class Component:
     settings: Callable[[], Any]
     checks: str
     series: Mapping[str, int] = field(default_factory=lambda: dict(DEFAULT_SERIES))
-    default_plant: str = "ideal"
+    default_plant: Plant = IDEAL
     log: tuple[bool, ...] = ()
     schedules: bool = True
     settings_section: str = "component"

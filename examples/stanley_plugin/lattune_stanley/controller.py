@@ -25,6 +25,7 @@ import numpy as np
 
 from lattune_core.backends import Backend
 from lattune_core.drive import DriveLog
+from lattune_core.errors import ConfigError
 from lattune_core.sim import Simulation, Stopped, Trace
 
 from .settings import GAIN_NAMES, StanleySettings
@@ -45,6 +46,8 @@ def actuator_of(sim: Simulation, theta: np.ndarray) -> Actuator:
     """The settings' steering on the ideal plant; the plant's (θ's tuned part too) else."""
     settings: StanleySettings = sim.planner
     plant = sim.plant_for(theta)
+    if plant.steer_bias:
+        raise ConfigError("stanley reads the wheels' angle, not a report: leave steer_bias out")
     if plant.ideal:
         return Actuator(settings.steer_delay, settings.steer_tau, math.inf)
     return Actuator(plant.delay_s, plant.tau_s, plant.rate_limit * settings.wheelbase)

@@ -67,6 +67,8 @@ def plant_of(sim: Simulation, theta: np.ndarray) -> DynamicBicycle:
     plant = sim.plant_for(theta)
     if np.isfinite(plant.rate_limit):
         raise ConfigError("apollo_lqr's dynamic bicycle has no steering-rate limit: leave it out")
+    if plant.steer_bias:
+        raise ConfigError("apollo_lqr's dynamic bicycle has no steering offset: leave it out")
     if plant.ideal:
         return steering_plant(settings)
     return steering_plant(settings, dead_time=plant.delay_s, tau=plant.tau_s)

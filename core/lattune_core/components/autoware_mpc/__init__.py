@@ -6,8 +6,18 @@ from __future__ import annotations
 
 import numpy as np
 
+from ...plants import Plant
 from ..api import Component, CostChannel
-from .port import DEFAULT_FREE, PARAMETER_NAMES, PARAMETERS, MpcSettings
+from .port import (
+    DEAD_TIME,
+    DEFAULT_FREE,
+    PARAMETER_NAMES,
+    PARAMETERS,
+    STEER_RATE_LIM,
+    STEER_TAU,
+    WHEELBASE,
+    MpcSettings,
+)
 
 
 def _default_settings() -> MpcSettings:
@@ -39,6 +49,9 @@ COMPONENT = Component(
     settings=_default_settings,
     checks=f"{_HERE}.checks:checks",
     schedules=False,
+    # Autoware's sample vehicle (its planning simulator's actuator), not the MPC's own model:
+    # the rate limit as |κ̇| = steer_rate_lim / L, which the backend turns back into rad/s
+    default_plant=Plant("delay_lag", DEAD_TIME, STEER_TAU, STEER_RATE_LIM / WHEELBASE),
     settings_section="autoware_mpc",
     parameter_file=f"{_HERE}.param_file:FORMAT",
     warmup=f"{_HERE}.backend:warmup",

@@ -70,15 +70,21 @@ def plant_of(sim: Simulation, theta: np.ndarray) -> DelayLagPlant:
     else:
         dead_time, tau = plant.delay_s, plant.tau_s
     rate = plant.rate_limit * settings.wheelbase if math.isfinite(plant.rate_limit) else None
-    return DelayLagPlant(dead_time, tau, settings.wheelbase, settings.steer_lim, rate)
+    bias = plant.steer_bias
+    return DelayLagPlant(dead_time, tau, settings.wheelbase, settings.steer_lim, rate, bias)
 
 
 def weights_of(theta: np.ndarray) -> dict[str, float]:
     return dict(zip(PARAMETER_NAMES, map(float, theta[: len(PARAMETER_NAMES)]), strict=True))
 
 
-def _trace(states: np.ndarray, steer: np.ndarray, failure: str | None) -> Trace:
-    return Trace(np.column_stack([states, steer]), steer[:-1].copy(), np.empty(0, int), failure)
+def _trace(
+    states: np.ndarray, steer: np.ndarray, failure: str | None, plant: DelayLagPlant
+) -> Trace:
+    """δ as the steering report gives it (the wheels' angle plus the plant's ``steer_bias``),
+    the recording's counterpart; the inputs are the wheels' angle."""
+    report = steer + plant.steer_bias
+    return Trace(np.column_stack([states, report]), steer[:-1].copy(), np.empty(0, int), failure)
 
 
 def _checked(should_stop: StopCheck) -> None:
@@ -92,8 +98,9 @@ def fast_run(drive: DriveLog, sim: Simulation, theta: np.ndarray, should_stop: S
     _checked(should_stop)
     theta = np.asarray(theta, dtype=float)
     ref = reference_for(drive, sim.planner)
-    inputs = kernel_inputs(drive, sim.planner, plant_of(sim, theta), ref)
-    return _trace(*kernel_run(drive, inputs, weights_of(theta)))
+    plant = plant_of(sim, theta)
+    inputs = kernel_inputs(drive, sim.planner, plant, ref)
+    return _trace(*kernel_run(drive, inputs, weights_of(theta)), plant)
 
 
 def _active(settings: MpcSettings) -> list[str]:
@@ -120,18 +127,20 @@ def fast_sensitivities(
     out = []
     for theta in np.atleast_2d(np.asarray(thetas, dtype=float)):
         _checked(should_stop)
-        inputs = kernel_inputs(drive, sim.planner, plant_of(sim, theta), ref)
+        plant = plant_of(sim, theta)
+        inputs = kernel_inputs(drive, sim.planner, plant, ref)
         states, steer, sens, failure = kernel_sensitivities(drive, inputs, weights_of(theta), asked)
         full = np.zeros((drive.n_samples, 4, len(names)))
         full[:, :, columns] = sens
-        out.append((_trace(states, steer, failure), full))
+        out.append((_trace(states, steer, failure, plant), full))
     return out
 
 
 def reference(drive: DriveLog, sim: Simulation, theta: np.ndarray, should_stop: StopCheck) -> Trace:
     _checked(should_stop)
     theta = np.asarray(theta, dtype=float)
-    return _trace(*reference_run(drive, sim.planner, weights_of(theta), plant_of(sim, theta)))
+    plant = plant_of(sim, theta)
+    return _trace(*reference_run(drive, sim.planner, weights_of(theta), plant), plant)
 
 
 def reference_validate(settings: MpcSettings, where: str) -> None:

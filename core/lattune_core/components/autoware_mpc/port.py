@@ -46,17 +46,15 @@ Faithful to ``mpc.cpp`` (function names in brackets):
 
 Different from Autoware (re-simulation along a lattune :class:`~lattune_core.drive.DriveLog`):
 
-- the reference trajectory is the node's (``reference = "autoware"``, the default;
-  :mod:`.trajectory`): the drive's :class:`~lattune_core.reference.ReferencePath`
-  as the trajectory the node receives, re-prepared at every step as
+- the reference trajectory is the node's (:mod:`.trajectory`): the drive's
+  :class:`~lattune_core.reference.ReferencePath` as the trajectory the node receives,
+  re-prepared at every step as
   ``setReferenceTrajectory`` and ``applyVelocityDynamicsFilter`` do (resampled every
   ``traj_resample_dist`` from the ego, the optional moving-average path filter, yaw from
   x, y, the three-point curvatures ``k`` and ``smooth_k``, the planned speed filtered from
   the ego's, the 0.1 m/s floor of the time, vx = 0 at the last point), with the speed
   the car had at each point standing in for the planned speed (a drive does not record
-  the trajectory's). ``reference = "recorded"`` is the earlier port's, a named option: the
-  path's own κ_r(s) for both curvatures, timed by the recorded motion, going on at the
-  last speed and straight past the path's end;
+  the trajectory's);
 - the node's steering offset estimator and stop / keep-steering logic run as
   ``MpcLateralController::run`` runs them (:mod:`.node`), the trajectory's shape
   never changing; the controller starts engaged at the first sample, prev/pprev at the
@@ -66,8 +64,7 @@ Different from Autoware (re-simulation along a lattune :class:`~lattune_core.dri
 - ``use_steer_prediction`` is not modelled (false in the defaults): the measured steering
   is the plant's;
 - forward driving only (mpc.cpp's sign_vx is +1); a car that reaches its path's end is
-  refused with the Autoware reference (the node would have no trajectory ahead), the
-  recorded one goes on straight.
+  refused (the node would have no trajectory ahead).
 
 The plant (:class:`DelayLagPlant`): steering with a dead time and a first-order lag
 (optionally rate-limited) driving a kinematic bicycle at the rear axle,
@@ -100,8 +97,11 @@ from .params import LateralControllerSettings
 CTRL_PERIOD = 0.03  # s, the trajectory follower's ctrl_period in autoware_launch
 WHEELBASE = 2.79  # m, Autoware's sample vehicle
 MAX_STEER = 0.70  # rad, its max_steer_angle
-DEAD_TIME = 0.24  # s, the sample vehicle's steering delay
-STEER_TAU = 0.27  # s, its steering time constant
+# The sample vehicle's steering actuator as Autoware's simple_planning_simulator runs it
+# (autoware_launch's sample_vehicle_description/config/simulator_model.param.yaml):
+DEAD_TIME = 0.24  # s, steer_time_delay (the MPC's input_delay in its defaults too)
+STEER_TAU = 0.27  # s, steer_time_constant (the MPC's vehicle_model_steer_tau)
+STEER_RATE_LIM = 5.0  # rad/s, steer_rate_lim
 
 
 @dataclass(frozen=True)
@@ -195,16 +195,6 @@ def weight_vector(weights: Mapping[str, float]) -> np.ndarray:
     return np.array([float(weights[name]) for name in PARAMETER_NAMES])
 
 
-# How the re-simulation makes the trajectory the MPC reads at each step:
-# "autoware": as the node does (trajectory: resampled by distance, yaw and the
-#   three-point curvatures from x, y, the optional path filter, timed by the planned speed
-#   after the velocity filter), the planned speed being the speed the car had at each point;
-# "recorded": the drive's own path κ_r(s) for k and smooth_k, timed by the recorded motion
-#   (the car's own speed over the horizon, no resampling): a reference without the node's
-#   preparation, the one the paper planner's re-simulation reads.
-REFERENCES = ("autoware", "recorded")
-
-
 # The node's enable flags whose feature lattune does not re-simulate: refused when on.
 UNMODELLED_FLAGS = {
     "use_steer_prediction": (
@@ -274,7 +264,6 @@ class MpcSettings:
     steer_lim: float = MAX_STEER
     ctrl_period: float = CTRL_PERIOD
     trajectory: TrajectoryFilteringParam = field(default_factory=TrajectoryFilteringParam)
-    reference: str = "autoware"
     node: NodeSettings = field(default_factory=NodeSettings)
     # The node sends the command as a float32; False keeps it double, which only tests of
     # derivatives against finite differences want (the cast is a step of ~1e-8 rad).
@@ -290,8 +279,6 @@ class MpcSettings:
             raise ConfigError(
                 f"qp_solver_type {self.qp_solver_type!r}: choose unconstraint_fast or osqp"
             )
-        if self.reference not in REFERENCES:
-            raise ConfigError(f"reference {self.reference!r}: choose {' or '.join(REFERENCES)}")
         if self.horizon < 3:
             raise ConfigError(f"mpc_prediction_horizon {self.horizon}: at least 3")
 
@@ -303,13 +290,8 @@ class MpcSettings:
         wheelbase: float = WHEELBASE,
         steer_lim: float = MAX_STEER,
         ctrl_period: float = CTRL_PERIOD,
-        reference: str = "autoware",
     ) -> MpcSettings:
-        """The settings the node builds from its parameter file (MpcLateralController's ctor).
-
-        ``reference``: :data:`REFERENCES` (not a key of the file: how the re-simulation
-        makes the node's trajectory).
-        """
+        """The settings the node builds from its parameter file (MpcLateralController's ctor)."""
         if params.vehicle_model_type != "kinematics":
             raise ConfigError(
                 f"vehicle_model_type {params.vehicle_model_type!r}: lattune re-simulates "
@@ -354,7 +336,6 @@ class MpcSettings:
                 acceleration_limit=params.mpc_acceleration_limit,
                 velocity_time_constant=params.mpc_velocity_time_constant,
             ),
-            reference=reference,
             node=NodeSettings.from_params(params),
         )
 
@@ -387,7 +368,7 @@ class DelayLagPlant:
             raise ConfigError("delay_lag plant: dead time ≥ 0, τ > 0 and wheelbase > 0")
 
 
-# -- the reference trajectory, timed by the recorded motion ------------------------------
+# -- the control ticks and the recorded motion at them -----------------------------------
 
 
 def _motion(drive: DriveLog, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -395,22 +376,6 @@ def _motion(drive: DriveLog, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     t, s, v = drive.t, drive.s, drive.v
     s_at = np.interp(tau, t, s) + np.where(tau > t[-1], (tau - t[-1]) * v[-1], 0.0)
     return s_at, np.interp(tau, t, v)
-
-
-def _target_times(drive: DriveLog, s_now: np.ndarray, length: float) -> np.ndarray:
-    """When the car has gone ``length`` past ``s_now`` (getPredictionDeltaTime's target_time).
-
-    Where it never does (it stops for good before), the end of the recording, as mpc.cpp
-    takes the trajectory's last point.
-    """
-    t, s, v = drive.t, drive.s, drive.v
-    goal = s_now + length
-    i = np.clip(np.searchsorted(s, goal, side="left"), 1, len(s) - 1)
-    span = s[i] - s[i - 1]
-    ratio = np.divide(goal - s[i - 1], span, out=np.ones_like(goal), where=span > 0)
-    inside = t[i - 1] + (t[i] - t[i - 1]) * ratio
-    beyond = t[-1] + (goal - s[-1]) / v[-1] if v[-1] > 0 else np.full_like(goal, t[-1])
-    return np.where(goal <= s[-1], inside, beyond)
 
 
 def control_times(drive: DriveLog, ctrl_period: float) -> np.ndarray:
@@ -496,7 +461,7 @@ def planned_speed(drive: DriveLog, knots: np.ndarray) -> np.ndarray:
 
 
 def prepare_reference(drive: DriveLog, settings: MpcSettings) -> PreparedReference:
-    """Each control step's trajectory, as ``settings.reference`` says (:data:`REFERENCES`).
+    """Each control step's trajectory, as the node prepares it (:mod:`.trajectory`).
 
     The reference path of a step is the one in effect at the latest sample at or before it.
     """
@@ -515,10 +480,7 @@ def prepare_reference(drive: DriveLog, settings: MpcSettings) -> PreparedReferen
         heading_mid[rows] = path.sample(s_mid[rows])[0]
         planned = planned_speed(drive, path.s)
         stops[rows] = stoppable(path.s, planned, s_now[rows], v_now[rows], settings.node)
-    if settings.reference == "recorded":
-        parts = _recorded(drive, settings, now, s_now, paths)
-    else:
-        parts = _autoware(drive, settings, s_now, v_now, paths)
+    parts = _autoware(drive, settings, s_now, v_now, paths)
     rates = steer_rate_limit_table(parts[2], parts[1], v_now, settings)  # from k and vx
     return PreparedReference(ticks, *parts, v_now, v_mid, heading_mid, stops, rates)
 
@@ -555,7 +517,8 @@ def _autoware(
         except ValueError as error:
             raise ConfigError(
                 f"Autoware's reference along the drive's path {int(index)}: {error} (the car "
-                "has reached the path's end; reference = 'recorded' goes on straight)"
+                "has reached the path's end, where the node has no trajectory ahead: end the "
+                "drive before it)"
             ) from None
         fields = (
             steps.dt,
@@ -571,28 +534,6 @@ def _autoware(
         for out, value in zip(parts, fields, strict=True):
             out[rows] = value
     return tuple(parts)
-
-
-def _recorded(
-    drive: DriveLog, settings: MpcSettings, now: np.ndarray, s_now: np.ndarray, paths: np.ndarray
-) -> tuple[np.ndarray, ...]:
-    """The drive's own path κ_r(s), timed by the recorded motion (``reference = "recorded"``)."""
-    cp, n = settings.ctrl_period, settings.horizon
-    start = now + settings.input_delay
-    target = _target_times(drive, s_now, settings.min_prediction_length)
-    dt = np.maximum((target - start) / (n - 1), settings.prediction_dt)
-    s_h, vx = _motion(drive, start[:, None] + dt[:, None] * np.arange(n))
-    s_d, delay_v = _motion(drive, now[:, None] + cp * np.arange(settings.delay_steps))
-    k, delay_k = np.empty_like(s_h), np.empty_like(s_d)
-    heading_now = np.empty_like(s_now)
-    for index in np.unique(paths):
-        rows = paths == index
-        path = drive.references[int(index)]
-        k[rows] = path.sample(s_h[rows])[1]
-        delay_k[rows] = path.sample(s_d[rows])[1]
-        heading_now[rows] = path.sample(s_now[rows])[0]
-    ones, zeros = np.ones_like(s_now), np.zeros_like(s_now)
-    return dt, vx, k, k, delay_v, delay_k, heading_now, ones, zeros
 
 
 # -- one controller step, straight from mpc.cpp ------------------------------------------
@@ -980,10 +921,11 @@ class AutowareMpc:
 
 
 def initial_steer(drive: DriveLog, plant: DelayLagPlant) -> float:
-    """The recorded steering at the start if the drive has it, else atan(L κ₀)."""
+    """The wheels' angle at the start: the recorded steering report less the plant's
+    ``steer_bias`` if the drive has one, else atan(L κ₀)."""
     steer = getattr(drive, "steer", None)
     if steer is not None:
-        return float(steer[0])
+        return float(steer[0]) - plant.steer_bias
     return math.atan(plant.wheelbase * float(drive.kappa[0]))
 
 
@@ -1127,7 +1069,6 @@ __all__ = [
     "IGNORED_KEYS",
     "PARAMETERS",
     "PARAMETER_NAMES",
-    "REFERENCES",
     "UNMODELLED_FLAGS",
     "AutowareMpc",
     "Butterworth2dFilter",
