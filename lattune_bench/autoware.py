@@ -1,12 +1,14 @@
 """Benchmark of the Autoware MPC component: ``python -m lattune_bench.suite --only autoware``.
 
+Autoware's file as shipped (``qp_solver_type: "osqp"``, the steering limit and rate rows):
 µs per control step (N = 50, ctrl_period 0.03 s) of the compiled Riccati kernel, with and
-without the sensitivities of the default free weights, and of the NumPy reference with
-both QP solvers; then a 1 h drive's preparation, run and Levenberg–Marquardt tune of the
-default free weights from Autoware's defaults (lattune's ``lm`` through the registered
-component, the fast backend's exact Jacobian). The drives are a winding town
-road at 8 to 11 m/s; the 1 h drive's recording is the kernel with planted weights plus
-white sensor noise (the NumPy reference would take the better part of an hour to make it).
+without the sensitivities of the default free weights, beside its ``unconstraint_fast``
+run, and of the NumPy reference with both QP solvers; then a 1 h drive's preparation,
+run and Levenberg–Marquardt tune of the default free weights from Autoware's defaults
+(lattune's ``lm`` through the registered component, the fast backend's exact Jacobian).
+The drives are a winding town road at 8 to 11 m/s; the 1 h drive's recording is the
+kernel with planted weights plus white sensor noise (the NumPy reference would take the
+better part of an hour to make it).
 """
 
 from __future__ import annotations
@@ -39,7 +41,8 @@ from lattune_core.problem import TuningProblem
 from lattune_core.reference import ReferencePath
 from lattune_core.tuning import tune
 
-SETTINGS = MpcSettings(qp_solver_type="unconstraint_fast")
+SETTINGS = MpcSettings()  # lateral_controller_defaults.param.yaml's settings: osqp
+UNCONSTRAINED = MpcSettings(qp_solver_type="unconstraint_fast")
 DEFAULTS = {p.name: p.default for p in PARAMETERS}
 NOISE = (0.02, 0.001, 2e-4)  # m, rad, 1/m: white on the recorded d, θ, κ
 
@@ -118,6 +121,10 @@ def bench_autoware(quick: bool) -> dict[str, Any]:
     runs = _times(lambda: kernel_run(medium, inputs, DEFAULTS), repeats)
     out["kernel_us_per_step"] = 1e6 * statistics.median(runs) / steps
     out["kernel_us_per_step_best"] = 1e6 * min(runs) / steps
+    free_inputs = kernel_inputs(medium, UNCONSTRAINED, plant)
+    runs = _times(lambda: kernel_run(medium, free_inputs, DEFAULTS), repeats)
+    out["kernel_unconstrained_us_per_step"] = 1e6 * statistics.median(runs) / steps
+    out["kernel_unconstrained_us_per_step_best"] = 1e6 * min(runs) / steps
     runs = _times(lambda: kernel_sensitivities(medium, inputs, DEFAULTS, free), repeats)
     out["kernel_sensitivities_us_per_step"] = 1e6 * statistics.median(runs) / steps
     out["kernel_sensitivities_us_per_step_best"] = 1e6 * min(runs) / steps
@@ -148,11 +155,13 @@ def report_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
     tune = a["long_tune"]
     hours = a["long_drive_s"] / 3600.0
     return [
-        (f"Autoware MPC kernel (N = {a['horizon']}): µs per control step, run / with "
-         f"{len(a['sensitivity_weights'])} sensitivities, median (best)",
+        (f"Autoware MPC kernel (N = {a['horizon']}, osqp): µs per control step, run / with "
+         f"{len(a['sensitivity_weights'])} sensitivities / unconstraint_fast's run, median (best)",
          f"{a['kernel_us_per_step']:.1f} ({a['kernel_us_per_step_best']:.1f}) / "
          f"{a['kernel_sensitivities_us_per_step']:.1f} "
-         f"({a['kernel_sensitivities_us_per_step_best']:.1f})"),
+         f"({a['kernel_sensitivities_us_per_step_best']:.1f}) / "
+         f"{a['kernel_unconstrained_us_per_step']:.1f} "
+         f"({a['kernel_unconstrained_us_per_step_best']:.1f})"),
         ("Autoware MPC NumPy reference: µs per control step, unconstraint_fast / osqp",
          f"{a['reference_unconstraint_fast_us_per_step']:.0f} / "
          f"{a['reference_osqp_us_per_step']:.0f}"),

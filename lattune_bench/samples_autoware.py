@@ -30,6 +30,7 @@ from lattune_bench.samples import clothoid_road, speed_profile
 from lattune_bench.samples_ros2 import START_NS, UTM_ORIGIN, BagWriter, GnssInsNoise
 from lattune_core.components.autoware_mpc.port import (
     PARAMETERS,
+    STEER_RATE_LIM,
     DelayLagPlant,
     LoopTrace,
     MpcSettings,
@@ -92,8 +93,11 @@ PLANTED_AUTOWARE_WEIGHTS: dict[str, float] = {
     "steering_input_squared_vel": 0.1,
     "lat_jerk": 0.4,
 }
-# unconstraint_fast: the planted loop is then the one the compiled kernel re-simulates.
-PLANTED_SETTINGS = MpcSettings(qp_solver_type="unconstraint_fast")
+# Autoware's file as shipped (MpcSettings() is lateral_controller_defaults.param.yaml's
+# settings): qp_solver_type osqp, OSQP itself at OSQPInterface's tolerance, as the car runs
+# it; the fast backend that re-simulates it finds the QP's exact optimum, which OSQP at
+# eps 1e-4 stops short of by up to a few mrad: a model difference the tuning must absorb.
+PLANTED_SETTINGS = MpcSettings()
 STEERING_NOISE = 0.0005  # rad, white, on the steering report
 LOCALISATION_NOISE = GnssInsNoise()  # on the kinematic state, as in the other Autoware bag
 
@@ -132,7 +136,7 @@ def simulate_autoware(
     start_offset: float = 0.6,
 ) -> AutowareDrive:
     """Autoware's MPC with ``weights`` (default the planted ones) driving the road of ``points``."""
-    plant = plant or DelayLagPlant()
+    plant = plant or DelayLagPlant(rate_limit=STEER_RATE_LIM)  # the sample vehicle
     geometry = path_geometry(points[:, 0], points[:, 1])
     reference = drive_reference(geometry)
     t = np.arange(round(duration_s * rate_hz) + 1) / rate_hz
@@ -254,7 +258,7 @@ def autoware_sample_metadata(drive: AutowareDrive) -> dict[str, str]:
     """What was planted (the bag's metadata.yaml custom_data)."""
     plant = dataclasses.asdict(drive.plant)
     return {
-        "driver": "Autoware's lateral MPC (lattune's NumPy reference), unconstraint_fast",
+        "driver": "Autoware's lateral MPC (lattune's NumPy reference), osqp as shipped",
         **{f"planted_{k}": repr(v) for k, v in PLANTED_AUTOWARE_WEIGHTS.items()},
         **{f"plant_{k}": repr(v) for k, v in plant.items()},
         "steering_noise_rad": repr(STEERING_NOISE),

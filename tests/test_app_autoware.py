@@ -45,11 +45,9 @@ def bag(tmp_path_factory: pytest.TempPathFactory, autoware_sample) -> Path:
 
 
 def vehicle_file(folder: Path) -> Path:
-    """Autoware's defaults with the fast backend's solver and a lateral weight of its own."""
+    """Autoware's defaults as shipped (osqp) but for a lateral weight of its own."""
     path = folder / "vehicle.param.yaml"
-    text = DEFAULTS.read_text().replace(
-        'qp_solver_type: "osqp"', 'qp_solver_type: "unconstraint_fast"'
-    )
+    text = DEFAULTS.read_text()
     path.write_text(text.replace("mpc_weight_lat_error: 1.0", "mpc_weight_lat_error: 0.5"))
     return path
 

@@ -32,12 +32,9 @@ def bag(autoware_sample) -> Path:
 
 @pytest.fixture(scope="module")
 def vehicle(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """Autoware's defaults with the solver the fast backend runs."""
+    """The user's copy of Autoware's defaults as shipped (osqp: the fast backend runs it)."""
     path = tmp_path_factory.mktemp("params") / "vehicle.param.yaml"
-    text = DEFAULTS.read_text().replace(
-        'qp_solver_type: "osqp"', 'qp_solver_type: "unconstraint_fast"'
-    )
-    path.write_text(text)
+    path.write_text(DEFAULTS.read_text())
     return path
 
 
