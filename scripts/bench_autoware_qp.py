@@ -3,7 +3,7 @@
 ``python scripts/bench_autoware_qp.py [--seconds S] [--repeats R] [--json FILE]``
 
 Drives of ``S`` s at N = 50, ctrl_period 0.03 s, Autoware's sample vehicle: the bench's
-winding town road (``lattune_core.bench_autoware``, 8 to 11 m/s, radii down to 50 m) at
+winding town road (``lattune_bench.autoware``, 8 to 11 m/s, radii down to 50 m) at
 Autoware's default weights, where the steering limit and rate rows of ``osqp`` never bind;
 and a slalom of 15 m arcs at 10 m/s (κ ±0.08 1/m, the steering swinging ±0.22 rad every
 1.5 s), at the default weights (rows held on about 40 % of the steps) and at stiff ones

@@ -494,7 +494,7 @@ _PRIMAL_TOL = 1e-12  # rad: a row this far beyond its bound is violated
 _DUAL_TOL = 1e-10  # a multiplier this far on the wrong side, relative to |∂J/∂U|, is released
 _SLOPE_TOL = 1e-11  # relative to the step: a row moving less along it does not block it
 _SLOPE_FLOOR = 1e-15  # rad, the same in absolute terms (rounding of the iterate's held rows)
-_PDAS_PASSES = 8  # passes of the primal-dual method before the primal one takes over
+_PDAS_PASSES = 6  # passes of the primal-dual method before the primal one takes over
 
 
 @nb.njit(cache=True)
@@ -539,13 +539,17 @@ def _primal_dual(
     work,
 ):
     """The primal-dual active-set method from the working set in ``box`` and ``rate``: after
-    each solve every row outside the set that the solution crosses joins it and every row
-    in it whose multiplier has the wrong sign leaves, all at once; a pass that changes
-    nothing meets the KKT conditions (True). 1 or 2 passes where the set moves by a few
-    rows; it can cycle or build a dependent set, so it stops after _PDAS_PASSES (False)."""
+    the first solve every row in the set whose multiplier has the wrong sign leaves and
+    every row outside it that the solution crosses joins it, all at once; after a later
+    solve only the row whose multiplier is the most wrong leaves (and none joins in that
+    pass), which breaks most of the cycles that moving all at once falls into at full lock
+    (the stiff slalom of scripts/bench_autoware_qp.py: a third fewer solves a step). A
+    pass that changes nothing meets the KKT conditions (True). 1 or 2 passes where the set
+    moves by a few rows; it can still cycle or build a dependent set, so it stops after
+    _PDAS_PASSES (False)."""
     n = vx.shape[0]
     lim, prev = cfg[C_STEER_LIM], z0[3]
-    for _ in range(_PDAS_PASSES):
+    for npass in range(_PDAS_PASSES):
         logdet = solve_on_working_set(
             z0,
             dt,
@@ -574,13 +578,27 @@ def _primal_dual(
             gradient(z0, dt, vx, kk, wv, cfg, ur, ad_all, bd_all, wd_all, uu, g, work)
             multipliers(box, rate, g, lam_box, lam_rate)
             tol = _DUAL_TOL * np.abs(g).max()
-            for i in range(n):
-                if box[i] * lam_box[i] > tol:
-                    box[i] = 0
-                    changed += 1
-                if rate[i] * lam_rate[i] > tol:
-                    rate[i] = 0
-                    changed += 1
+            if npass == 0:
+                for i in range(n):
+                    if box[i] * lam_box[i] > tol:
+                        box[i] = 0
+                        changed += 1
+                    if rate[i] * lam_rate[i] > tol:
+                        rate[i] = 0
+                        changed += 1
+            else:
+                worst, release, kind = tol, -1, 0
+                for i in range(n):
+                    if box[i] * lam_box[i] > worst:
+                        worst, release, kind = box[i] * lam_box[i], i, 0
+                    if rate[i] * lam_rate[i] > worst:
+                        worst, release, kind = rate[i] * lam_rate[i], i, 1
+                if release >= 0:
+                    if kind == 0:
+                        box[release] = 0
+                    else:
+                        rate[release] = 0
+                    continue
         for i in range(n):  # one row a stage and pass, and none that makes the set dependent
             step = uu[i] - (prev if i == 0 else uu[i - 1])
             if box[i] == 0 and abs(uu[i]) > lim + _PRIMAL_TOL:
