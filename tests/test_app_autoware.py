@@ -101,6 +101,8 @@ async def test_autowares_mpc_is_set_up_run_plotted_and_exported_from_the_app(
         await choose(pilot, "#component", "autoware_mpc")
         await until(pilot, lambda: editor.names == SPEC.weight_names, "the component's weights")
         assert editor.held() == SPEC.held_default
+        # the paper planner's own model gives way to Autoware's car, its sample vehicle
+        assert setup.query_one(ModelForm).plant() == SPEC.default_plant
         np.testing.assert_array_equal(editor.bounds().p0, SPEC.p0)
         assert not setup.query_one("#planner-box").display  # its settings are the file's
 
