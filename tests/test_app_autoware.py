@@ -45,11 +45,9 @@ def bag(tmp_path_factory: pytest.TempPathFactory, autoware_sample) -> Path:
 
 
 def vehicle_file(folder: Path) -> Path:
-    """Autoware's defaults with the fast backend's solver and a lateral weight of its own."""
+    """Autoware's defaults as shipped (osqp) but for a lateral weight of its own."""
     path = folder / "vehicle.param.yaml"
-    text = DEFAULTS.read_text().replace(
-        'qp_solver_type: "osqp"', 'qp_solver_type: "unconstraint_fast"'
-    )
+    text = DEFAULTS.read_text()
     path.write_text(text.replace("mpc_weight_lat_error: 1.0", "mpc_weight_lat_error: 0.5"))
     return path
 
@@ -104,6 +102,8 @@ async def test_autowares_mpc_is_set_up_run_plotted_and_exported_from_the_app(
         await choose(pilot, "#component", "autoware_mpc")
         await until(pilot, lambda: editor.names == SPEC.weight_names, "the component's weights")
         assert editor.held() == SPEC.held_default
+        # the paper planner's own model gives way to Autoware's car, its sample vehicle
+        assert setup.query_one(ModelForm).plant() == SPEC.default_plant
         np.testing.assert_array_equal(editor.bounds().p0, SPEC.p0)
         assert not setup.query_one("#planner-box").display  # its settings are the file's
 

@@ -26,7 +26,11 @@ everything below from the record:
   latency, the ``delay_lag`` plant's defaults), its gain schedules (``gain_schedules``:
   parameters that are one curve over speed, shown as a table of knots), its warm-up
   (``module:function``, compiling its kernels off the UI thread) and its step model (what
-  the ukf filters).
+  the ukf filters);
+- its default plant (:class:`~lattune_core.plants.Plant`): the car a new set-up drives, and
+  for a ``delay_lag`` one the actuator a ``[plant]`` naming ``delay_lag`` without values
+  starts from (the vehicle the component ships its defaults for), unless its actuator hook
+  reads the car's latency from its settings.
 
 ``docs/components.md`` walks through writing one.
 """
@@ -43,6 +47,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from ..errors import ConfigError
+from ..plants import IDEAL, Plant
 
 REQUIRED_SERIES = ("d", "theta", "kappa")
 DEFAULT_SERIES: Mapping[str, int] = {"d": 0, "theta": 1, "kappa": 2}  # a trace's columns
@@ -167,7 +172,7 @@ class Component:
     settings: Callable[[], Any]
     checks: str
     series: Mapping[str, int] = field(default_factory=lambda: dict(DEFAULT_SERIES))
-    default_plant: str = "ideal"
+    default_plant: Plant = IDEAL
     log: tuple[bool, ...] = ()
     schedules: bool = True
     settings_section: str = "component"
@@ -282,10 +287,14 @@ class Component:
         return None if self.vehicle_file is None else resolve(self.vehicle_file, "FORMAT")
 
     def plant_defaults(self, settings: Any = None) -> dict[str, float]:
-        """The ``delay_lag`` plant's dead time and lag where the settings' car says them
-        (its steering latency); empty: the plant's own defaults."""
+        """The ``delay_lag`` plant's actuator for this car: the dead time and lag where the
+        settings' car says them (its steering latency), else the default plant's dead time,
+        lag and rate limit when that is a ``delay_lag``; empty: the plant's own defaults."""
         if self.actuator is None:
-            return {}
+            plant = self.default_plant
+            if plant.model != "delay_lag":
+                return {}
+            return {"delay_s": plant.delay_s, "tau_s": plant.tau_s, "rate_limit": plant.rate_limit}
         latency = resolve(self.actuator, "plant_defaults")
         return dict(latency(self.settings() if settings is None else settings))
 
