@@ -224,6 +224,7 @@ def test_the_kpis_read_the_steering_percent_as_road_wheel_radians(quick_run, dri
     assert get_component("apollo_lqr").steer_unit == "%"
 
 
+@pytest.mark.slow
 @sync
 async def test_the_set_up_keeps_the_car_for_apollo_and_drops_it_for_another(
     other_car: Path, tmp_path: Path

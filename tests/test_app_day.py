@@ -125,6 +125,7 @@ async def test_the_bag_screen_shows_its_fields_and_its_refusal_points_to_them(tm
         await until(pilot, lambda: isinstance(app.screen, DriveScreen), "the imported drive")
 
 
+@pytest.mark.slow
 @sync
 async def test_the_quit_question_stays_when_the_run_ends_under_it(tmp_path) -> None:
     app = make_app(tmp_path, SAMPLES / "planted.mcap")
@@ -151,6 +152,7 @@ async def test_the_quit_question_stays_when_the_run_ends_under_it(tmp_path) -> N
         await until(pilot, lambda: isinstance(app.screen, ResultsScreen), "the results")
 
 
+@pytest.mark.slow
 @sync
 async def test_the_drives_pane_flags_a_validation_worse_than_its_start(tmp_path) -> None:
     manifest = tmp_path / "manifest.toml"

@@ -49,6 +49,7 @@ def burst(app, keys: list[str], text: str = "") -> None:
         app.post_message(event)
 
 
+@pytest.mark.slow
 @sync
 async def test_a_path_typed_key_by_key_across_format_flips_is_kept(
     tuned, planted, tmp_path, monkeypatch

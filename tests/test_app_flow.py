@@ -307,6 +307,7 @@ async def test_leaving_the_setup_keeps_its_edits(tmp_path, planted_path, test_tr
         assert setup.query_one("#max-iter", Input).value == "7"
 
 
+@pytest.mark.slow
 @sync
 async def test_export_onto_an_existing_file_asks_first(tmp_path, monkeypatch, planted_path) -> None:
     monkeypatch.chdir(tmp_path)

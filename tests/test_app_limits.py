@@ -78,6 +78,7 @@ def rows_of(setup: SetupScreen) -> list[tuple[str, str]]:
     return list(zip(names, values, strict=True))
 
 
+@pytest.mark.slow
 @sync
 async def test_a_limit_entered_in_the_form_is_kept_by_the_run(tmp_path, planted_path) -> None:
     """F7 and Ctrl+N add rows, a refusal is the config's, Ctrl+O removes, a config's

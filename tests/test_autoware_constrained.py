@@ -190,6 +190,7 @@ class Step:
         return g
 
 
+@pytest.mark.slow
 def test_every_step_is_osqps_optimum_and_its_gradient_is_h_u_plus_f(params) -> None:
     settings, plant = saturating(params)
     settings = dataclasses.replace(settings, osqp_eps=1e-7)
@@ -262,6 +263,7 @@ def test_the_rows_widths_are_calcsteerratelimitontrajectorys(params) -> None:
     assert np.ptp(inputs.ref.rate_limits) > 0  # the table's speeds and curvatures were crossed
 
 
+@pytest.mark.slow
 def test_osqp_at_autowares_tolerance_stops_near_the_optimum(params) -> None:
     """Why the loops above run OSQP to 1e-7: at 1e-4 its first input is off by more than
     the 1e-4 rad the two solvers' commands are held to, on steps with no row active."""

@@ -72,12 +72,12 @@ def test_unknown_evaluator_is_refused() -> None:
         make_evaluator("mpi")
 
 
-def test_a_casadi_tuning_run_never_imports_numba(planted_path) -> None:
+def test_a_casadi_tuning_run_never_imports_numba() -> None:
     code = (
         "import sys\n"
         "from lattune_core import TuningProblem, tune\n"
-        "from lattune_core.io import load_drive_log\n"
-        f"drive = load_drive_log({str(planted_path)!r})\n"
+        "from lattune_core.drive import straight_drive\n"
+        "drive = straight_drive(40)\n"  # a 4 s drive: what is imported, not how it tunes
         "problem = TuningProblem(drive, backend='casadi', held=('w_theta', 'w_kappa', "
         "'w_kappa_dot', 'w_u'))\n"
         "result = tune(problem, 'gd', {'gradient': 'central', 'max_iter': 1})\n"

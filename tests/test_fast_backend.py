@@ -229,6 +229,7 @@ def test_short_horizons_match_the_reference(planted: DriveLog, horizon: int) -> 
     assert np.all(np.abs(exact - central) <= 1e-4 * np.linalg.norm(exact))
 
 
+@pytest.mark.slow
 def test_short_horizon_kernels_stay_in_bounds_under_numba_boundscheck(
     tmp_path, pytestconfig: pytest.Config
 ) -> None:
