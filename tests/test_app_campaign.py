@@ -253,6 +253,7 @@ async def test_compute_on_a_local_dask_cluster_from_the_setup(tmp_path, planted_
         assert "local Dask cluster" in str(app.screen.query_one("#results-summary").render())
 
 
+@pytest.mark.slow
 @sync
 async def test_an_unreachable_cluster_is_said_in_place(tmp_path, planted_path) -> None:
     app = make_app(tmp_path, planted_path)

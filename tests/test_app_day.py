@@ -96,6 +96,7 @@ def on_screen(pilot: Pilot, widget: Widget) -> bool:
     return hit is widget or widget in hit.ancestors
 
 
+@pytest.mark.slow
 @sync
 async def test_the_bag_screen_shows_its_fields_and_its_refusal_points_to_them(tmp_path) -> None:
     bag, csv = odometry_only_bag(tmp_path)
@@ -361,6 +362,7 @@ async def test_the_quit_question_counts_every_result_not_exported(tmp_path, monk
         assert "2 results not exported" in plain(app.screen.query_one("#question", Static))
 
 
+@pytest.mark.slow
 @sync
 async def test_the_yaml_export_is_offered_under_its_own_first_free_name(
     tmp_path, monkeypatch

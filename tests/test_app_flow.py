@@ -194,6 +194,7 @@ async def test_a_bad_file_shows_the_loaders_message_in_place(tmp_path, planted_p
         assert not status.display
 
 
+@pytest.mark.slow
 @sync
 async def test_a_log_with_a_gap_is_tuned_on_both_segments(tmp_path, monkeypatch, bad_logs):
     monkeypatch.chdir(tmp_path)
@@ -284,6 +285,7 @@ async def test_a_lower_bound_above_the_upper_one_is_refused(tmp_path, planted_pa
         assert "ready" in str(setup.query_one("#setup-status").render())
 
 
+@pytest.mark.slow
 @sync
 async def test_leaving_the_setup_keeps_its_edits(tmp_path, planted_path, test_track_path) -> None:
     app = make_app(tmp_path, planted_path)
@@ -382,6 +384,7 @@ async def test_config_saved_by_the_app_is_what_batch_reads(tmp_path, planted_pat
     assert document["tuner"] == "ukf" and document["config"]["planner"]["horizon"] == 15
 
 
+@pytest.mark.slow
 @sync
 async def test_help_and_palette_offer_every_action(tmp_path, planted_path) -> None:
     app = make_app(tmp_path, planted_path)
@@ -425,6 +428,7 @@ async def test_the_layout_follows_the_terminal_size(tmp_path, planted_path) -> N
         assert planner.region.x > main.region.x and planner.region.y == main.region.y
 
 
+@pytest.mark.slow
 @sync
 async def test_each_screen_is_styled_once_as_it_opens(tmp_path, planted_path) -> None:
     """Its widgets are styled as they mount, with the width class already on the screen;

@@ -98,6 +98,7 @@ async def test_the_setup_grows_a_start_column_per_knot_and_runs_the_model(tmp_pa
         }  # fmt: skip
 
 
+@pytest.mark.slow
 @sync
 async def test_the_results_give_each_cost_channels_share_of_j(tmp_path) -> None:
     app = make_app(tmp_path, SAMPLES / "test_track.mcap")

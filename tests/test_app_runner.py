@@ -59,6 +59,7 @@ def roads(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return folder
 
 
+@pytest.mark.slow
 @sync
 async def test_the_app_cross_validates_as_batch_does(tmp_path, roads) -> None:
     """Folds in the app: the set-up's folds field, run through the same campaign runner as
@@ -158,6 +159,7 @@ def kept(app, iterations: tuple[int, ...]) -> None:
         app.session.runs.append(record)
 
 
+@pytest.mark.slow
 @sync
 async def test_a_comparison_s_replays_stop_on_escape_and_on_s(tmp_path, monkeypatch) -> None:
     """The replays run the real engine with the screen's stop event: Escape (leaving) and

@@ -106,6 +106,7 @@ async def test_open_another_log_without_visiting_the_setup(tmp_path, first, seco
         assert setup.drives == app.session.drives
 
 
+@pytest.mark.slow
 @sync
 async def test_an_invalid_edit_is_not_taken_and_the_user_is_told(tmp_path) -> None:
     app = make_app(tmp_path, SAMPLE / "planted.mcap")

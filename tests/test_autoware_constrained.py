@@ -210,6 +210,7 @@ def test_every_step_is_osqps_optimum_and_its_gradient_is_h_u_plus_f(params) -> N
     assert held_rows > 100  # the working sets were far from empty
 
 
+@pytest.mark.slow
 def test_a_working_set_is_the_dense_equality_qp_with_its_multipliers(params) -> None:
     """A set with a stage holding both rows (its pin reaching down a chain of rate rows to
     a free stage), solved against H, f of mpc.cpp and the KKT system written out densely."""
@@ -244,6 +245,7 @@ def test_a_working_set_is_the_dense_equality_qp_with_its_multipliers(params) -> 
     np.testing.assert_allclose(expected, nu, rtol=0, atol=1e-7 * np.abs(nu).max())
 
 
+@pytest.mark.slow
 def test_a_dependent_working_set_is_refused(params) -> None:
     settings = MpcSettings.from_params(params)
     drive = chicane(seconds=2.0, offset=0.5)

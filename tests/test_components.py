@@ -275,6 +275,7 @@ def test_a_tuned_plant_parameter_is_near_a_bound_only_linearly(planted: DriveLog
     assert "upper bound (1)" in warning
 
 
+@pytest.mark.slow
 def test_a_scheduled_result_and_its_config_score_again_with_evaluate(
     tmp_path: Path, planted_path: Path
 ) -> None:

@@ -98,6 +98,7 @@ def test_a_run_that_leaves_the_corridor_ends_at_once_with_its_cause(backend: str
     assert k < 5 and np.all(np.isnan(run.states[k + 1 :]))  # nothing run after it
 
 
+@pytest.mark.slow
 def test_batch_warns_and_with_strict_envelope_refuses(city_drive, tmp_path) -> None:
     log = tmp_path / "city.mcap"
     first = slice(0, 120)  # up to the second corner: enough to warn about, quick to tune
