@@ -89,6 +89,31 @@ def test_the_evaluators_gradient_is_exact_for_weights_and_plant(drive) -> None:
     assert gradient[names.index("low_curvature_lat_error")] == 0.0
 
 
+def test_only_the_free_tangents_are_carried_and_each_is_the_full_jacobians(drive) -> None:
+    """A tuning's free columns (Want.columns) are the only tangents the kernel carries: each
+    equals the full Jacobian's column, the others come back 0, and a set of which no entry
+    can move the run (a low-curvature weight with the threshold at 0) costs a plain run."""
+    plant = Plant("delay_lag", delay_s=0.2, tau_s=0.3, tuned=("delay_s",))
+    sim = Simulation(MpcSettings(), plant=plant, component="autoware_mpc")
+    fast = SPEC.backend("fast")
+    assert fast.sensitivity_columns
+    theta = np.concatenate([PLANTED, [0.2]])[None, :]
+    names = list(sim.parameter_names)
+    free = [i for i, n in enumerate(names) if n not in SPEC.held_default]
+    [(trace, full)] = fast.sensitivities(drive, sim, theta, None)
+    [(same, some)] = fast.sensitivities(drive, sim, theta, None, columns=free)
+    np.testing.assert_array_equal(same.states, trace.states)
+    scale = np.abs(full).max()
+    np.testing.assert_allclose(some[:, :, free], full[:, :, free], rtol=0, atol=1e-12 * scale)
+    held = [i for i in range(len(names)) if i not in free]
+    assert np.all(some[:, :, held] == 0.0) and np.any(full[:, :, held] != 0.0)
+    [(plain, none)] = fast.sensitivities(
+        drive, sim, theta, None, columns=[names.index("low_curvature_lat_error")]
+    )
+    np.testing.assert_array_equal(plain.states, trace.states)
+    assert not none.any()
+
+
 def test_the_steering_channel_weighs_where_the_drive_has_a_report(drive) -> None:
     sim = Simulation(component="autoware_mpc")
     run = closed_loop(drive, sim, PLANTED)

@@ -21,7 +21,7 @@ from __future__ import annotations
 import math
 import threading
 from collections import OrderedDict
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -114,24 +114,37 @@ def _active(settings: MpcSettings) -> list[str]:
 
 
 def fast_sensitivities(
-    drive: DriveLog, sim: Simulation, thetas: np.ndarray, should_stop: StopCheck
+    drive: DriveLog,
+    sim: Simulation,
+    thetas: np.ndarray,
+    should_stop: StopCheck,
+    columns: Sequence[int] | None = None,
 ) -> list[tuple[Trace, np.ndarray]]:
-    """Runs with d[d, θ, κ, δ]/dθ (n×4×P); the weights that cannot move the run get 0."""
-    from .kernels import kernel_inputs, kernel_sensitivities
+    """Runs with d[d, θ, κ, δ]/dθ (n×4×P). Only the tangents of ``columns`` (the entries of
+    θ a tuning frees; None: all) that can move the run are propagated, each on its own, so
+    they are the ones all of them give; the others are 0 (five of Autoware's eighteen
+    weights are free by default: the kernel's work per step follows the count)."""
+    from .kernels import kernel_inputs, kernel_run, kernel_sensitivities
 
     names = list(sim.parameter_names)
-    active = _active(sim.planner)
-    asked = active + [_PLANT_NAMES[n] for n in sim.plant.tuned]
-    columns = [names.index(n) for n in active + list(sim.plant.tuned)]
+    wanted = range(len(names)) if columns is None else set(columns)
+    moving = [n for n in _active(sim.planner) + list(sim.plant.tuned) if names.index(n) in wanted]
+    asked = [_PLANT_NAMES.get(n, n) for n in moving]
+    where = [names.index(n) for n in moving]
     ref = reference_for(drive, sim.planner)
     out = []
     for theta in np.atleast_2d(np.asarray(thetas, dtype=float)):
         _checked(should_stop)
         plant = plant_of(sim, theta)
         inputs = kernel_inputs(drive, sim.planner, plant, ref)
-        states, steer, sens, failure = kernel_sensitivities(drive, inputs, weights_of(theta), asked)
         full = np.zeros((drive.n_samples, 4, len(names)))
-        full[:, :, columns] = sens
+        if asked:
+            states, steer, sens, failure = kernel_sensitivities(
+                drive, inputs, weights_of(theta), asked
+            )
+            full[:, :, where] = sens
+        else:  # no free parameter moves the run: its tangents are all 0
+            states, steer, failure = kernel_run(drive, inputs, weights_of(theta))
         out.append((_trace(states, steer, failure, plant), full))
     return out
 
@@ -161,6 +174,7 @@ FAST = Backend(
     name="fast",
     run=fast_run,
     sensitivities=fast_sensitivities,
+    sensitivity_columns=True,
     prepare=lambda drive, sim: reference_for(drive, sim.planner),
     threadsafe=True,
 )
