@@ -191,7 +191,7 @@ drive summary follows, with max |d|, so a wrong reference shows before tuning.
 
     def show_status(self, text: str, *, error: bool = False) -> None:
         status = self.query_one("#bag-status", Static)
-        status.update(text)
+        status.update(Text(text))  # a message, not markup: a path or hint may hold [brackets]
         status.set_class(error, "-error")
         status.display = bool(text)
 

@@ -298,7 +298,7 @@ drive summary notes what was left out.
             key = self.app.get_key_display(USE_INTACT)
             text += f"\n{key}: tune on the intact parts only; what is left out is noted."
         status = self.query_one("#open-status", Static)
-        status.update(text)
+        status.update(Text(text))  # a message, not markup: a path or hint may hold [brackets]
         status.set_class(error, "-error")
         status.border_title = "Cannot open this log" if error else None
         status.display = bool(text)
