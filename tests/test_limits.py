@@ -188,6 +188,36 @@ def test_a_limit_holds_on_every_drive(jerky: DriveLog) -> None:
         assert section[limit.name]["value"] == max(each)
 
 
+def test_ml_reads_its_covariance_past_the_penaltys_rows(jerky: DriveLog) -> None:
+    """Within a limit each drive's residuals end with its penalty's rows, which measure
+    nothing: ml's covariance report leaves them out of the informative rows and of every
+    series, on each drive (a limited ml run ended in an IndexError, seen on Apollo's record)."""
+    from lattune_core.evaluate.finite_differences import STEP
+    from lattune_core.explain.identifiability import informative_rows, residual_series
+    from lattune_core.tuners.ml import covariance_report
+
+    short = jerky_drive(0.1)
+    plain = dataclasses.replace(problem_on(jerky), drives=(jerky, short))
+    limit = Limit("lateral_error_rms", 0.01)
+    penalty = Penalty(tuple(Term(limit, content_id(d), 0.1) for d in (jerky, short)), 1e3, 1.0,
+                      "paper_mpc")  # fmt: skip
+    limited = dataclasses.replace(plain, penalty=penalty)
+    session = TuningSession(limited)
+    r = session.residuals(session.q0)
+    appended = [penalty.rows(drive) for drive in limited.drives]
+    assert appended == [1, 1] and r.size == 4 * (jerky.n_samples + short.n_samples) + 2
+    channels = limited.simulation.channels
+    mask = informative_rows(limited.drives, channels, appended)
+    series = residual_series(limited.drives, channels, appended)
+    rows = [4 * jerky.n_samples, r.size - 1]  # each drive's penalty row
+    assert mask.size == r.size and not mask[rows].any() and r[rows[0]] > 0
+    assert not any(np.isin(rows, s).any() for s in series)
+    assert sorted(np.concatenate(series)) == sorted(np.flatnonzero(mask))
+    report = covariance_report(session, session.q0, STEP, "exact")
+    assert report["covariance_names"] == [n for n, f in zip(limited.names, limited.free_mask,
+                                                            strict=True) if f]  # fmt: skip
+
+
 def test_a_steering_limit_on_a_component_that_steers(autoware_sample) -> None:
     """Autoware's MPC commands a steering angle: its steering-rate limit reads the steer
     series (rad/s), and the penalised gradient by every free weight is exact (the command

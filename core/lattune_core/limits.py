@@ -147,6 +147,11 @@ class Penalty:
     options: KpiOptions = DEFAULT_OPTIONS
     settings: Any = None  # the component's (its steering's unit; None: its defaults)
 
+    def rows(self, drive: DriveLog) -> int:
+        """How many residuals the penalty appends to ``drive``'s (one per term of it)."""
+        key = content_id(drive)
+        return sum(term.drive == key for term in self.terms)
+
     def residuals(
         self, drive: DriveLog, states: np.ndarray, sensitivities: np.ndarray | None
     ) -> tuple[np.ndarray, np.ndarray | None]:

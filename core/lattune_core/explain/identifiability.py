@@ -166,24 +166,32 @@ def _measured(drive: DriveLog, channels: Channels) -> list[int]:
     return [i for i, c in enumerate(channels) if c.recorded and recorded(drive, c) is not None]
 
 
-def informative_rows(drives: Sequence[DriveLog], channels: Channels) -> np.ndarray:
-    """The rows of the stacked residuals that measure something (see gauss_newton_covariance)."""
+def informative_rows(
+    drives: Sequence[DriveLog], channels: Channels, appended: Sequence[int] | None = None
+) -> np.ndarray:
+    """The rows of the stacked residuals that measure something (see gauss_newton_covariance).
+
+    ``appended``: the rows each drive's residuals carry after its samples' (a tuning within
+    KPI limits adds its penalty's, :meth:`.limits.Penalty.rows`), which measure nothing."""
     masks = []
-    for drive in drives:
+    for i, drive in enumerate(drives):
         mask = np.zeros((drive.n_samples, len(channels)), dtype=bool)
         mask[1:, _measured(drive, channels)] = True
-        masks.append(mask.ravel())
+        masks += [mask.ravel(), np.zeros(0 if appended is None else appended[i], dtype=bool)]
     return np.concatenate(masks)
 
 
-def residual_series(drives: Sequence[DriveLog], channels: Channels) -> list[np.ndarray]:
+def residual_series(
+    drives: Sequence[DriveLog], channels: Channels, appended: Sequence[int] | None = None
+) -> list[np.ndarray]:
     """Row indices of the stacked residuals per drive and measured channel (d, θ, κ), in time
-    order, the start sample left out: the series whose autocorrelation the covariance counts."""
+    order, the start sample left out: the series whose autocorrelation the covariance counts
+    (``appended`` as for :func:`informative_rows`)."""
     series, offset, width = [], 0, len(channels)
-    for drive in drives:
+    for i, drive in enumerate(drives):
         samples = np.arange(1, drive.n_samples)
         series += [offset + width * samples + c for c in _measured(drive, channels)]
-        offset += width * drive.n_samples
+        offset += width * drive.n_samples + (0 if appended is None else appended[i])
     return series
 
 

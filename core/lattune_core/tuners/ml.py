@@ -64,8 +64,13 @@ def covariance_report(
     dp = problem.transform.jacobian(problem.transform.to_free(p))[free]
     q_per_log = np.divide(p[free], dp, out=np.zeros_like(dp), where=dp > 0)  # dp̃/dlog p
     drives, channels = problem.drives, problem.simulation.channels
+    penalty = problem.simulation.penalty  # within KPI limits: its rows follow each drive's
+    appended = None if penalty is None else [penalty.rows(drive) for drive in drives]
     cov = gauss_newton_covariance(
-        r, jac * q_per_log, informative_rows(drives, channels), residual_series(drives, channels)
+        r,
+        jac * q_per_log,
+        informative_rows(drives, channels, appended),
+        residual_series(drives, channels, appended),
     )
     with np.errstate(invalid="ignore"):  # ∞·0 for a weight pinned on its bound: ∞
         cov_q = cov.matrix * np.outer(q_per_log, q_per_log)
