@@ -7,12 +7,12 @@ lone runs (``--only batched``), one UKF pass, every tuner from p₀ to its own s
 and how a closed-loop run scales with drive length (time and peak memory, each
 length in a fresh process so the peaks do not mix), the import of a ROS 2 bag per
 recorded hour (``--only import`` runs that section alone), and one evaluation of a
-fleet of 200 drives serial, threaded and on Dask (:mod:`.bench_fleet`, ``--only
+fleet of 200 drives serial, threaded and on Dask (:mod:`.fleet`, ``--only
 fleet``), and the Autoware MPC component's kernel, reference and 1 h tune
-(:mod:`.bench_autoware`, ``--only autoware``), Apollo's LQR through the evaluator with
+(:mod:`.autoware`, ``--only autoware``), Apollo's LQR through the evaluator with
 the free columns' sensitivities (:mod:`.apollo`, ``--only apollo``), lm's bytes per
-Jacobian, lm on Dask and a one-hour drive's peak memory (:mod:`.bench_lm`, ``--only
-lm``), how fast the command and the app start (:mod:`.bench_startup`, ``--only
+Jacobian, lm on Dask and a one-hour drive's peak memory (:mod:`.lm`, ``--only
+lm``), how fast the command and the app start (:mod:`.startup`, ``--only
 startup``), and what the KPIs add to a run and a limit to a tuning (:mod:`.kpis`,
 ``--only kpis``). Timings are medians of repeated runs; numba's compilation is done
 before any timing.
@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import importlib
 import json
 import statistics
 import subprocess
@@ -457,6 +458,11 @@ def import_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
     ]  # fmt: skip
 
 
+# the sections that need neither the sample logs nor the paper planner compiled: each is the
+# module lattune_bench.NAME with its bench_NAME(quick) and report_rows(section)
+ON_THEIR_OWN = ("startup", "autoware", "apollo", "kpis")
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m lattune_bench.suite", description=__doc__)
     parser.add_argument(
@@ -485,36 +491,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.only == "import":  # needs neither the sample logs nor a compiled planner
         print(json.dumps({"import": bench_import(import_minutes)}, indent=2))
         return 0
-    if args.only == "startup":  # fresh processes, as a user starts them
-        section = {"startup": bench_startup(args.quick)}
-        for measure, value in startup_rows(section):
-            print(f"{measure}: {value}", file=sys.stderr)
-        print(json.dumps(section, indent=2))
-        return 0
-    if args.only == "autoware":  # its own drives and kernel
-        from lattune_bench.autoware import bench_autoware
-        from lattune_bench.autoware import report_rows as autoware_rows
-
-        section = {"autoware": bench_autoware(args.quick)}
-        for measure, value in autoware_rows(section):
-            print(f"{measure}: {value}", file=sys.stderr)
-        print(json.dumps(section, indent=2))
-        return 0
-    if args.only == "apollo":  # its own drive and kernel
-        from lattune_bench.apollo import bench_apollo
-        from lattune_bench.apollo import report_rows as apollo_rows
-
-        section = {"apollo": bench_apollo(args.quick)}
-        for measure, value in apollo_rows(section):
-            print(f"{measure}: {value}", file=sys.stderr)
-        print(json.dumps(section, indent=2))
-        return 0
-    if args.only == "kpis":  # its own drives, the Autoware example's bag among them
-        from lattune_bench.kpis import bench_kpis
-        from lattune_bench.kpis import report_rows as kpi_rows
-
-        section = {"kpis": bench_kpis(args.quick)}
-        for measure, value in kpi_rows(section):
+    if args.only in ON_THEIR_OWN:  # fresh processes, or drives and kernels of their own
+        module = importlib.import_module(f"lattune_bench.{args.only}")
+        section = {args.only: getattr(module, f"bench_{args.only}")(args.quick)}
+        for measure, value in module.report_rows(section):
             print(f"{measure}: {value}", file=sys.stderr)
         print(json.dumps(section, indent=2))
         return 0
