@@ -18,8 +18,6 @@ model only). ``ideal``: behind the steering latency of the settings' vehicle
 
 from __future__ import annotations
 
-import threading
-from collections import OrderedDict
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -29,8 +27,9 @@ from ...backends import Backend
 from ...drive import DriveLog
 from ...errors import ConfigError
 from ...plants import DynamicBicycle
+from ...prepared import PreparedCache
 from ...reference import ReferencePath
-from ...sim import Simulation, Stopped, Trace, content_id
+from ...sim import Simulation, Stopped, Trace
 from .loop import at_samples, reference_loop, steering_plant
 from .loop import prepare as prepare_loop
 from .settings import LqrSettings
@@ -39,26 +38,16 @@ from .tuned import NAMES, with_values
 StopCheck = Callable[[], bool] | None
 CORRIDOR_M = 5.0  # |d| beyond which the car has left its lane and the road: the run ends
 _PLANT_NAMES = {"delay_s": "dead_time", "tau_s": "tau"}
-_CACHED = 32  # prepared drives kept (one per drive content and settings)
-_cache: OrderedDict[tuple[str, LqrSettings], Any] = OrderedDict()
-_lock = threading.Lock()
 
 
-def inputs_for(drive: DriveLog, settings: LqrSettings) -> Any:
-    """The drive's :class:`~.fast.FastInputs`, made once per drive content and settings."""
+def _prepare(drive: DriveLog, settings: LqrSettings) -> Any:
     from . import fast
 
-    key = (content_id(drive), settings)
-    with _lock:
-        if key in _cache:
-            _cache.move_to_end(key)
-            return _cache[key]
-    inputs = fast.prepare(drive, settings)
-    with _lock:
-        _cache[key] = inputs
-        while len(_cache) > _CACHED:
-            _cache.popitem(last=False)
-    return inputs
+    return fast.prepare(drive, settings)
+
+
+# the drive's FastInputs, made once per drive content and settings
+inputs_for: PreparedCache[LqrSettings, Any] = PreparedCache(_prepare)
 
 
 def plant_of(sim: Simulation, theta: np.ndarray) -> DynamicBicycle:

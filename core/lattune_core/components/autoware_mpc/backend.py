@@ -19,15 +19,14 @@ are the settings'.
 from __future__ import annotations
 
 import math
-import threading
-from collections import OrderedDict
 from collections.abc import Callable, Sequence
 
 import numpy as np
 
 from ...backends import Backend
 from ...drive import DriveLog, straight_drive
-from ...sim import Simulation, Stopped, Trace, content_id
+from ...prepared import PreparedCache
+from ...sim import Simulation, Stopped, Trace
 from .port import (
     PARAMETER_NAMES,
     PARAMETERS,
@@ -41,24 +40,8 @@ from .port import (
 
 StopCheck = Callable[[], bool] | None
 _PLANT_NAMES = {"delay_s": "dead_time", "tau_s": "tau"}
-_CACHED = 32  # prepared references kept (one per drive and settings)
-_cache: OrderedDict[tuple[str, MpcSettings], PreparedReference] = OrderedDict()
-_lock = threading.Lock()
-
-
-def reference_for(drive: DriveLog, settings: MpcSettings) -> PreparedReference:
-    """The drive's prepared reference, made once per drive content and settings."""
-    key = (content_id(drive), settings)
-    with _lock:
-        if key in _cache:
-            _cache.move_to_end(key)
-            return _cache[key]
-    ref = prepare_reference(drive, settings)
-    with _lock:
-        _cache[key] = ref
-        while len(_cache) > _CACHED:
-            _cache.popitem(last=False)
-    return ref
+# the drive's prepared reference, made once per drive content and settings
+reference_for: PreparedCache[MpcSettings, PreparedReference] = PreparedCache(prepare_reference)
 
 
 def plant_of(sim: Simulation, theta: np.ndarray) -> DelayLagPlant:
