@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, TypeVar
 
 import pytest
 
+import lattune_tui  # noqa: F401  (first: one BLAS thread per process, as the app runs)
 from lattune_core.io import load_drive_log
 
 if TYPE_CHECKING:
