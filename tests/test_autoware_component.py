@@ -27,7 +27,7 @@ from lattune_core.repair import segment
 from lattune_core.sim import Simulation
 from lattune_core.tuning import tune
 
-SECONDS = 20.0
+SECONDS = 15.0
 SPEC = get_component("autoware_mpc")
 PLANTED = np.array([PLANTED_AUTOWARE_WEIGHTS[n] for n in PARAMETER_NAMES])
 

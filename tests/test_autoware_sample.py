@@ -24,7 +24,7 @@ from lattune_core.components.autoware_mpc.kernels import (
 from lattune_core.components.autoware_mpc.port import DEFAULT_FREE, PARAMETERS, DelayLagPlant
 from lattune_core.io import load
 
-SECONDS = 20.0
+SECONDS = 15.0
 
 
 @pytest.fixture(scope="module")

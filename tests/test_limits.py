@@ -224,7 +224,7 @@ def test_a_steering_limit_on_a_component_that_steers(autoware_sample) -> None:
     kept double: the node's float32 cast is a step of ~1e-8 rad the differences would see)."""
     from lattune_core.components.autoware_mpc.port import MpcSettings
 
-    (drive,) = load(autoware_sample(20.0)[1])
+    (drive,) = load(autoware_sample(15.0)[1])
     settings = MpcSettings(float32_command=False)
     plain = TuningProblem(drive, component="autoware_mpc", settings=settings)
     p = plain.bounds.p0
