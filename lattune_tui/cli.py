@@ -371,13 +371,11 @@ def command(
     except LattuneError as exc:
         raise BatchError(str(exc)) from None
     owner = file_component(out) if out is not None and evaluate is None else None
-    if owner is not None and (settings.component != owner or settings.params is None):
-        from lattune_core.components import get_component
-
-        suffix = get_component(owner).file_format().suffixes[0]  # type: ignore[union-attr]
+    if owner is not None and settings.component != owner:
         raise BatchError(
-            f"--out {out}: {owner}'s parameter file is written into the one tuning "
-            f"started from: give --params FILE{suffix} (component {owner})"
+            f"--out {out}: a parameter file of {owner}, but the tuning is "
+            f"{settings.component}'s: give --component {owner} (and --params with your own "
+            f"file to write into it; without, {owner}'s shipped defaults are the template)"
         )
     if convert is not None:
         if batch is not None or log is not None:

@@ -78,6 +78,21 @@ def test_tuned_weights_go_back_into_the_users_file_and_score_the_same(
     assert f"cost J (sum over 1 drives): {final:.6g}" in scored
 
 
+def test_without_params_the_tuned_weights_go_into_autowares_shipped_file(
+    bag: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    out = tmp_path / "tuned.param.yaml"
+    code = main(["--batch", str(bag), "--component", "autoware_mpc", "--tuner", "lm",
+                 "--max-iter", "1", "--out", str(out)])  # fmt: skip
+    assert code == 0, capsys.readouterr().err
+    assert keys(out) == keys(DEFAULTS)  # every key of the shipped file, in its order
+    text = out.read_text()
+    assert "started from Autoware's shipped lateral_controller_defaults.param.yaml" in text
+    before, after = read_params(DEFAULTS), read_params(out)
+    assert after.mpc_weight_lat_error != before.mpc_weight_lat_error  # a free weight, tuned
+    assert after.mpc_prediction_horizon == before.mpc_prediction_horizon
+
+
 def test_the_config_chooses_the_component_and_its_file() -> None:
     config = config_from_dict({"component": "autoware_mpc", "params": str(DEFAULTS),
                                "backend": "reference"})  # fmt: skip
@@ -101,7 +116,7 @@ def test_the_config_chooses_the_component_and_its_file() -> None:
     [
         (["--params", "{pid}"], "not a parameter file of autoware_mpc_lateral_controller"),
         (["--params", "{int}"], "mpc_weight_lat_error is 1, an integer"),
-        (["--component", "autoware_mpc"], "give --params FILE.param.yaml"),
+        (["--component", "paper_mpc"], "give --component autoware_mpc"),
         (["--params", "{vehicle}", "--hold", "w_u"], "--hold w_u: no such weight"),
         (["--params", "{vehicle}", "--config", "{steering}"], "has no steer recording"),
     ],

@@ -154,9 +154,13 @@ def test_apollos_lqr_keeps_every_promise_it_makes_its_conf_too() -> None:
     assert report.skipped == {"one-step function": "the fast backend has none"}
 
 
-def test_a_file_format_that_needs_a_template_is_skipped_without_one(planted: DriveLog) -> None:
+def test_with_no_file_given_the_file_the_component_ships_is_round_tripped(
+    planted: DriveLog,
+) -> None:
+    """Autoware's format renders its shipped defaults without a template: that file is the
+    one checked (and an export with no --params is written into it)."""
     report = check_component("autoware_mpc", planted, settings=DOUBLE)
-    assert "written into the one tuning started from" in report.skipped["parameter file round trip"]
+    assert "parameter file round trip" in report.checked
 
 
 @pytest.mark.parametrize(

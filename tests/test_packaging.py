@@ -21,6 +21,9 @@ from pathlib import Path
 
 import pytest
 
+from lattune_core.components.apollo_lqr import param_file as APOLLO_FILE
+from lattune_core.components.autoware_mpc import param_file as AUTOWARE_FILE
+
 from conftest import ROOT
 
 
@@ -60,6 +63,12 @@ def test_the_root_wheel_ships_the_app_and_the_whole_engine(root_wheel) -> None:
     }
     assert engine <= names  # every module and subpackage of the engine
     assert {"lattune_tui/app.py", "lattune_tui/app.tcss", "lattune_tui/screens/history.py"} <= names
+    # the components' shipped files, an export's template when no params file was given
+    for fmt in (AUTOWARE_FILE, APOLLO_FILE):
+        shipped = fmt.DEFAULTS.relative_to(ROOT / "core").as_posix()
+        assert shipped in names and zipfile.ZipFile(root_wheel).read(shipped) == (
+            fmt.DEFAULTS.read_bytes()  # the file itself, not the link in the source tree
+        )
 
 
 def test_the_engine_alone_still_installs_without_the_app(tmp_path) -> None:

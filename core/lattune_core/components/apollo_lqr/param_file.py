@@ -1,18 +1,21 @@
 """Apollo's ``control_conf.pb.txt`` as the component's parameter file (the contract's
 :class:`~lattune_core.components.ParameterFile`): read into the controller's settings and
-start values, and written back with only the tuned fields' value tokens changed."""
+start values, and written back with only the tuned fields' value tokens changed: into the
+conf tuning started from, or, with none, into the ``control_conf.pb.txt`` the component
+ships (Apollo's own, whose lateral settings are its defaults)."""
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-from ...errors import ConfigError
 from .pbtxt import ControlConf, control_conf_text, read_control_conf
 from .settings import LqrSettings
 from .tuned import NAMES, conf_field, values_of, with_values
 
 _DEFAULTS = values_of(LqrSettings())
+# Apollo's control conf as its control module ships it (Apache-2.0, the licence beside it)
+DEFAULTS = Path(__file__).with_name("control_conf.pb.txt")
 
 
 class ControlConfText:
@@ -35,13 +38,11 @@ class ControlConfText:
     def render(
         self, template: Path | None, values: Mapping[str, float], provenance: Sequence[str]
     ) -> str:
+        source = f"started from {template}"
         if template is None:
-            raise ConfigError(
-                "Apollo's control conf is written into the one tuning started from: "
-                "--params control_conf.pb.txt"
-            )
+            template, source = DEFAULTS, f"started from Apollo's shipped {DEFAULTS.name}"
         fields = {conf_field(name): float(values[name]) for name in NAMES if name in values}
-        lines = [*provenance, f"started from {template}"]
+        lines = [*provenance, source]
         return control_conf_text(template.read_text(), fields, lines, str(template))
 
 

@@ -1,15 +1,19 @@
 """Autoware's ``.param.yaml`` as the component's parameter file (the contract's
 :class:`~lattune_core.components.ParameterFile`): read into the controller's settings and
-start weights, and written back with only the tuned weights changed."""
+start weights, and written back with only the tuned weights changed: into the file tuning
+started from, or, with none, into the defaults file the component ships (Autoware's
+``lateral_controller_defaults.param.yaml``, whose settings and weights are its defaults)."""
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
-from ...errors import ConfigError
 from .params import load_text, read_params, write_params
 from .port import PARAMETERS, MpcSettings, weights_from_params
+
+# Autoware's own file, as its package ships it (Apache-2.0, the licence beside it)
+DEFAULTS = Path(__file__).with_name("lateral_controller_defaults.param.yaml")
 
 
 class ParamYaml:
@@ -25,14 +29,11 @@ class ParamYaml:
     def render(
         self, template: Path | None, values: Mapping[str, float], provenance: Sequence[str]
     ) -> str:
+        source = f"started from {template}"
         if template is None:
-            raise ConfigError(
-                "an Autoware parameter file is written into the one tuning started from: "
-                "--params FILE.param.yaml"
-            )
+            template, source = DEFAULTS, f"started from Autoware's shipped {DEFAULTS.name}"
         tuned = {p.key: values[p.name] for p in PARAMETERS if p.name in values}
-        lines = [*provenance, f"started from {template}"]
-        return write_params(load_text(template), tuned, lines, str(template))
+        return write_params(load_text(template), tuned, [*provenance, source], str(template))
 
 
 FORMAT = ParamYaml()

@@ -1,0 +1,1 @@
+../../../../sample_logs/autoware/lateral_controller_defaults.param.yaml
