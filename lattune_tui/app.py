@@ -49,9 +49,11 @@ from .messages import (
     StartFrom,
 )
 from .recent import RecentFiles
+from .remembered import Remembered
 from .screens.bag import BagScreen, ImportSettingsChosen
 from .screens.confirm import ConfirmScreen
 from .screens.drive import DriveScreen
+from .screens.export import export_format
 from .screens.help import HelpScreen, user_bindings
 from .screens.history import HistoryScreen
 from .screens.open import OpenScreen
@@ -91,6 +93,9 @@ class LattuneApp(App[None]):
         self.start_dir = start_dir or Path.cwd()
         self.recent = recent or RecentFiles()
         self.history = history or History()
+        # beside the recent list: a test's own state directory is the app's whole state
+        self.remembered = Remembered(self.recent.path.parent)
+        self.session.export_format = self.remembered.get("export_format", "json")
         self.planner_ready = threading.Event()  # the fast planner is compiled (or loaded)
 
     async def on_mount(self) -> None:
@@ -289,12 +294,18 @@ class LattuneApp(App[None]):
     def on_results_ready(self, message: ResultsReady) -> None:
         self.switch_screen(
             ResultsScreen(
-                message.result, message.request, message.sections, self.session.export_folder
+                message.result,
+                message.request,
+                message.sections,
+                self.session.export_folder,
+                self.session.export_format,
             )
         )
 
     def on_exported(self, message: Exported) -> None:
-        self.session.exported(message.path, message.result)
+        fmt = export_format(message.path, message.result.component)
+        self.session.exported(message.path, message.result, fmt)
+        self.remembered.set("export_format", fmt)
 
     def on_start_from(self, message: StartFrom) -> None:
         kept = self.session.start_from(message.record)

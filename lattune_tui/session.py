@@ -28,6 +28,7 @@ from lattune_core.io import ImportSettings
 
 from .history import RunRecord
 from .messages import RunRequest
+from .places import user_folder
 
 
 @dataclass
@@ -40,7 +41,8 @@ class Session:
     ``log`` names what was opened (a log, a directory of logs or a manifest), ``campaign``
     its drives with their roles. ``runs`` are the open log's (or campaign's), oldest first;
     ``unexported`` counts the runs of this app session whose result was not exported
-    (each export takes its own off), ``export_dir`` is where the last export went.
+    (each export takes its own off), ``export_dir`` is where the last export went and
+    ``export_format`` its format.
     """
 
     config: TuningConfig = field(default_factory=TuningConfig)
@@ -52,6 +54,7 @@ class Session:
     runs: list[RunRecord] = field(default_factory=list)
     _unexported: list[TuningResult] = field(default_factory=list)
     export_dir: Path | None = None
+    export_format: str = "json"  # the last export's (json, yaml or param), kept across restarts
 
     @property
     def drives(self) -> tuple[DriveLog, ...]:
@@ -74,12 +77,26 @@ class Session:
         self.log, self.campaign, self.sha256, self.runs = path, campaign, sha256, runs
 
     @property
-    def export_folder(self) -> Path | None:
-        """Where an export goes by default: where this log's last one went, else beside the
-        log or manifest opened, or into the folder opened."""
-        if self.export_dir is not None or self.log is None:
-            return self.export_dir
+    def log_folder(self) -> Path | None:
+        """The folder of the log or manifest opened, or the folder opened."""
+        if self.log is None:
+            return None
         return self.log if self.log.is_dir() else self.log.parent
+
+    @property
+    def export_folder(self) -> Path:
+        """Where an export goes by default: where this log's last one went, else beside the
+        log (or in the folder) opened, else the working directory, but never into lattune's
+        own tree (its sample logs), whose place the home directory takes."""
+        if self.export_dir is not None:
+            return self.export_dir
+        return user_folder((self.log_folder, Path.cwd()))
+
+    @property
+    def config_file(self) -> Path:
+        """Where the set-up saves its config by default: ``lattune.toml`` in the working
+        directory, else beside the log, outside lattune's own tree as an export is."""
+        return user_folder((Path.cwd(), self.log_folder)) / "lattune.toml"
 
     def edit(
         self, config: TuningConfig | None, problems: tuple[str, ...], folds: int | None = None
@@ -114,9 +131,11 @@ class Session:
         """The runs of this app session whose result was never exported."""
         return len(self._unexported)
 
-    def exported(self, path: Path, result: TuningResult) -> None:
-        """``result`` was written to ``path``: it no longer counts as unexported."""
+    def exported(self, path: Path, result: TuningResult, fmt: str) -> None:
+        """``result`` was written to ``path`` in format ``fmt``: it no longer counts as
+        unexported, and the next export starts in that folder and format."""
         self.export_dir = path.expanduser().absolute().parent
+        self.export_format = fmt
         self._unexported = [r for r in self._unexported if r is not result]
 
     def start_from(self, record: RunRecord) -> tuple[str, ...]:

@@ -47,6 +47,13 @@ NODE_DEFAULT = "lateral_planner"
 FORMATS = {"json": ".json", "yaml": ".yaml"}  # and "param": the component's own file
 
 
+def export_format(path: Path, component: str) -> str:
+    """The format a path's name says: ``param`` (the component's own file), ``yaml`` or ``json``."""
+    if get_component(component).takes_file(path.name.lower()):
+        return "param"
+    return "yaml" if path.suffix.lower() in (".yaml", ".yml") else "json"
+
+
 def file_stem(path: Path, suffixes: Sequence[str] = ()) -> str:
     """The name without its format's extension (``.param.yaml`` counts as one)."""
     name = path.name
@@ -94,10 +101,13 @@ options, costs, deviations, messages), exactly what `lattune-tui --batch --out` 
 started from, every key kept in order, the tuned values in it and the provenance as
 comments, for the stack to load.
 
-The path starts next to the log (or in the folder of the last export), named after
-the log and the tuner. The format follows the file's extension; **Ctrl+T**
-switches it. **Ctrl+S** (or Enter in the path) writes the file atomically; an
-existing file is replaced only after you confirm. Escape goes back without writing.
+The path starts in the folder of the last export, else next to the log (the working
+directory, or your home, for lattune's own sample logs), named after the log and the
+tuner, in the format of the last export. The format follows the file's extension;
+**Ctrl+T** switches it. With no parameter file given in the set-up, the component's own
+file is written into the defaults file it ships. **Ctrl+S** (or Enter in the path) writes
+the file atomically; an existing file is replaced only after you confirm. Escape goes back
+without writing.
 """
 
     BINDINGS: ClassVar[list[BindingType]] = [
@@ -113,7 +123,9 @@ existing file is replaced only after you confirm. Escape goes back without writi
         config: TuningConfig,
         directory: Path | None = None,
         sections: Mapping[str, Any] | None = None,
+        fmt: str = "json",
     ) -> None:
+        """``fmt``: the format first offered (the last export's), if this result has it."""
         super().__init__()
         self.result = result
         self.drives = tuple(drives)
@@ -125,7 +137,8 @@ existing file is replaced only after you confirm. Escape goes back without writi
         if self.own is not None:
             self.suffixes["param"] = self.own.suffixes[0]
         self.formats = tuple(self.suffixes)
-        self._proposed = self._default(".json")  # the path offered, until the user edits it
+        # the path offered, until the user edits it
+        self._proposed = self._default(self.suffixes.get(fmt, FORMATS["json"]))
 
     def compose(self) -> ComposeResult:
         yield Header()
@@ -167,10 +180,7 @@ existing file is replaced only after you confirm. Escape goes back without writi
 
     def _format(self) -> str:
         """The format the path's extension names: param, yaml or json."""
-        path = self._path()
-        if self.own is not None and path.name.lower().endswith(tuple(self.own.suffixes)):
-            return "param"
-        return "yaml" if path.suffix.lower() in (".yaml", ".yml") else "json"
+        return export_format(self._path(), self.result.component)
 
     def _preview(self) -> str:
         if self._format() == "param":

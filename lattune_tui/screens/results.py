@@ -49,7 +49,7 @@ from ..widgets.footer import Footer
 from ..widgets.plot import Plot
 from ..widgets.weights_table import WeightsTable
 from .drive import drive_name, drive_notes
-from .export import ExportScreen
+from .export import ExportScreen, export_format
 from .run import compute_text, on_dask
 from .styled_once import StyledOnce
 
@@ -324,6 +324,7 @@ another log.
         request: RunRequest,
         sections: Mapping[str, Any],
         export_dir: Path | None = None,
+        export_format: str = "json",
     ) -> None:
         super().__init__()
         self.result = result
@@ -333,7 +334,7 @@ another log.
         self.config = request.config
         self.many = len({d.path for d in request.campaign}) > 1
         self.shown = 0  # the training drive whose d and κ are plotted (campaigns)
-        self.export_dir = export_dir
+        self.export_dir, self.export_format = export_dir, export_format  # the last export's
         self.exported: Path | None = None
         self.warnings, self.explanations = diagnosis_of(result)
         self.steer_column = steer_column(self.config.component)
@@ -493,8 +494,16 @@ another log.
         def done(path: Path | None) -> None:
             if path is not None:
                 self.exported, self.export_dir = path, path.absolute().parent
+                self.export_format = export_format(path, self.result.component)
                 self.post_message(Exported(path, self.result))
                 self._show_summary()
 
-        screen = ExportScreen(self.result, self.drives, self.config, self.export_dir, self.sections)
+        screen = ExportScreen(
+            self.result,
+            self.drives,
+            self.config,
+            self.export_dir,
+            self.sections,
+            fmt=self.export_format,
+        )
         self.app.push_screen(screen, done)

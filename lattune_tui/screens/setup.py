@@ -241,6 +241,7 @@ kept: you are told).
         self.base: TuningConfig | None = session.config
         self.model_problem: str | None = None
         self.config_path = config_path
+        self.config_default = session.config_file  # a save's first proposal: not in lattune's tree
         self.tuners = available_tuners()
         self.tuner_choices: list[tuple[str, str]] = []  # as the tuner list shows them
         self.folds = session.folds
@@ -628,7 +629,9 @@ kept: you are told).
             self.notify(f"saved {display_path(path)}", title="Config saved")
 
         self.app.push_screen(
-            PathPrompt("Save config as", str(self.config_path or "lattune.toml"), CONFIG_HINT),
+            PathPrompt(
+                "Save config as", display_path(self.config_path or self.config_default), CONFIG_HINT
+            ),
             write,
         )
 
