@@ -308,11 +308,11 @@ class LattuneApp(App[None]):
         self.remembered.set("export_format", fmt)
 
     def on_start_from(self, message: StartFrom) -> None:
-        kept = self.session.start_from(message.record)
+        taken, kept = self.session.start_from(message.record)
         note = f"; outside the bounds, so not taken: {', '.join(kept)}" if kept else ""
         self.notify(
-            f"the set-up starts from run {message.record.number}'s weights{note}",
-            title="Start weights",
+            f"the set-up starts from run {message.record.number}: {', '.join(taken)}{note}",
+            title="Start from a run",
         )
         self.action_setup()
 

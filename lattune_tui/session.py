@@ -138,29 +138,54 @@ class Session:
         self.export_format = fmt
         self._unexported = [r for r in self._unexported if r is not result]
 
-    def start_from(self, record: RunRecord) -> tuple[str, ...]:
-        """The draft starts at the run's tuned parameters: its weights (per knot, with the
-        run's speed knots, when it was scheduled) and its tuned dead time and lag; the
-        bounds and the rest stay.
+    def start_from(self, record: RunRecord) -> tuple[tuple[str, ...], tuple[str, ...]]:
+        """The draft starts where the run ended: at its tuned parameters (per knot, with the
+        run's speed knots, when it was scheduled; its tuned dead time and lag), within the
+        run's bounds, with its held set and its tuner and tuner options. A run of another
+        component brings that component's settings too; how the log is read, where the runs
+        are computed and the iteration cap stay the draft's.
 
-        Returns the parameters left at their old start because the run's value is not
-        strictly inside the draft's bounds (the bounds were changed since).
+        Returns what was taken, in words, and the parameters left at their old start because
+        the run's value is not a start its bounds allow. A run whose settings this version
+        cannot read gives its weights alone, within the draft's bounds.
         """
-        bounds = self.config.bounds
-        tuned = dict(zip(record.names, record.weights, strict=True))
+        draft = self.config
         try:
             model = record.tuning_config()
-            schedule, plant = model.schedule, model.plant
-        except LattuneError:  # a run this version cannot read the settings of
-            schedule, plant = self.config.schedule, self.config.plant
+        except LattuneError:
+            model, taken = None, ("its tuned weights (its settings cannot be read)",)
+        if model is None:
+            base = draft
+        elif model.component == draft.component:
+            base = dataclasses.replace(
+                draft,
+                bounds=model.bounds,
+                held=model.held,
+                tuner=model.tuner,
+                tuner_options=model.tuner_options,
+            )
+            taken = ("its tuned weights", "bounds and held weights", f"tuner {model.tuner}")
+        else:
+            base = dataclasses.replace(
+                model,
+                import_settings=draft.import_settings,
+                dask=draft.dask,
+                max_iter=draft.max_iter,
+            )
+            taken = (f"its component {model.component} with all its settings",)
+        bounds = base.bounds
+        schedule = base.schedule if model is None else model.schedule
+        plant = base.plant if model is None else model.plant
+        tuned = dict(zip(record.names, record.weights, strict=True))
         knots = [f"@{v:g}" for v in schedule.speeds] or [""]
         outside: list[str] = []
         starts: dict[str, tuple[float, ...]] = {}
         for i, name in enumerate(bounds.names):
+            lo, hi = bounds.p_min[i], bounds.p_max[i]
             values = []
             for knot in knots:
                 value = tuned.get(name + knot, tuned.get(name))
-                if value is None or not bounds.p_min[i] < value < bounds.p_max[i]:
+                if value is None or not allowed_start(value, lo, hi, bool(bounds.log[i])):
                     outside.append(name + knot)
                     value = float(bounds.p0[i])
                 values.append(float(value))
@@ -168,14 +193,20 @@ class Session:
         p0 = np.array([starts[n][0] for n in bounds.names])
         plant_values = {n: tuned[n] for n in plant.tuned if n in tuned}
         self.config = dataclasses.replace(
-            self.config,
+            base,
             bounds=dataclasses.replace(bounds, p0=p0),
             schedule=schedule,
             schedule_start=starts if schedule.speeds else {},
             plant=plant.with_values(plant_values) if plant_values else plant,
         )
         self.problems = ()
-        return tuple(outside)
+        return taken, tuple(outside)
+
+
+def allowed_start(value: float, lo: float, hi: float, log: bool) -> bool:
+    """A start the bounds allow (as :class:`~lattune_core.bounds.WeightBounds` checks it):
+    strictly inside them for a parameter searched in log space, on them too otherwise."""
+    return lo < value < hi if log else lo <= value <= hi
 
 
 def single_log(path: Path, drives: Sequence[DriveLog]) -> tuple[CampaignDrive, ...]:

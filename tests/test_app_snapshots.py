@@ -135,8 +135,10 @@ def made_up(drive: DriveLog) -> tuple[ClosedLoopRun, list[IterationInfo], Tuning
 
 @pytest.fixture
 def state(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
-    """Run from the repository with a fixed recent list and a frozen run clock."""
+    """Run from the repository with a fixed recent list and a frozen run clock; an empty
+    home, where the first export of a sample log is proposed (never into the repository)."""
     monkeypatch.chdir(ROOT)
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
     monkeypatch.setattr(RunScreen, "clock", staticmethod(lambda: 0.0))
     directory = tmp_path / "state"
     directory.mkdir()

@@ -1,5 +1,5 @@
-"""Two kept runs side by side: their weights, Table II, d and κ of both over the recording,
-and their KPIs.
+"""Two kept runs side by side: their weights, Table II, what was set up differently (bounds,
+tuner, plant, limits, settings), d and κ of both over the recording, and their KPIs.
 
 A run is stored without its closed-loop trajectories; they are recomputed here
 on a worker thread from the run's own planner settings and weights (a run is a
@@ -14,7 +14,8 @@ same replays once both are done (:mod:`lattune_core.explain.kpis`).
 from __future__ import annotations
 
 import threading
-from typing import ClassVar
+from collections.abc import Iterator, Mapping
+from typing import Any, ClassVar
 
 import numpy as np
 from rich.table import Table
@@ -72,14 +73,66 @@ def comparison_table(a: RunRecord, b: RunRecord) -> Table:
     return table
 
 
+def _flat(value: Any, key: str = "") -> Iterator[tuple[str, Any]]:
+    """A config's settings as (dotted key, value) pairs, tables walked into."""
+    if isinstance(value, Mapping):
+        for name, inner in value.items():
+            yield from _flat(inner, f"{key}.{name}" if key else str(name))
+    else:
+        yield key, value
+
+
+def _setting(key: str) -> str | None:
+    """A config key as the comparison names it; None for what the weights table shows."""
+    parts = key.split(".")
+    if parts[0] == "weights" and len(parts) == 3:
+        return None if parts[1] == "start" else f"{parts[2]} {parts[1]} bound"
+    if parts[0] == "schedule" and parts[1:2] == ["start"]:
+        return None  # the per-knot starts: the weights table's start columns
+    if parts[0] == "tuners" and len(parts) == 3:
+        return f"{parts[1]} option {parts[2]}"
+    if parts[0] == "limits" and len(parts) == 2:
+        return f"limit on {parts[1]}"
+    return " ".join(parts)
+
+
+def _value(value: Any) -> str:
+    if value is None:
+        return "none"
+    if isinstance(value, bool) or not isinstance(value, int | float | list):
+        return str(value)
+    if isinstance(value, list):
+        return ", ".join(_value(v) for v in value) or "none"
+    return number(float(value))
+
+
+def differences(a: RunRecord, b: RunRecord) -> list[str]:
+    """What the two runs were set up with differently, one line each, a's then b's: bounds,
+    held weights, tuner and the options of the tuners they used, plant, limits, the
+    component's settings, schedule, cost and objective; ``none`` where one has no such key."""
+    used = {a.tuner, b.tuner}
+    first, second = (dict(_flat(dict(r.config))) for r in (a, b))
+    lines = []
+    for key in dict.fromkeys([*first, *second]):
+        name = _setting(key)
+        if name is None or first.get(key) == second.get(key):
+            continue
+        if key.startswith("tuners.") and key.split(".")[1] not in used:
+            continue  # another tuner's options: not what either run tuned with
+        lines.append(f"{name}: {_value(first.get(key))} → {_value(second.get(key))}")
+    return lines
+
+
 class CompareScreen(StyledOnce, Screen[None]):
     """Run a against run b, a being the older."""
 
     HELP = """\
 Two runs of this log side by side. **1 Tables**: the start weights and both runs'
 tuned weights (Table I), the squared deviations and the cost of both (Table II),
-and what each run took. **2 d, κ**: the recording and the planner with each run's
-weights over the whole drive (recomputed from the stored settings). **3 Cost**: the
+what each run took, and first, if any, every setting the two runs differed in (a → b:
+bounds, held weights, tuner and its options, plant, limits, the component's settings). **2 d, κ**:
+the recording and the planner with each run's weights over the whole drive (recomputed
+from the stored settings). **3 Cost**: the
 best cost per iteration of both runs. **4 KPIs**: both runs' KPIs side by side with
 the recording's, b's change against a marked better or worse. **a** or **b** makes
 that run's weights the start of the set-up. **s** stops the recomputation of the
@@ -114,17 +167,19 @@ curves (while it runs); Escape goes back to the history, stopping it too.
             id="compare-summary",
         )
         with TabbedContent(id="compare-panes"):
-            with (
-                TabPane("1 Tables", id="tables"),
-                VerticalScroll(),
-                Horizontal(id="compare-tables"),
-            ):
-                weights = WeightsTable(id="compare-weights")
-                weights.border_title = "Weights (Table I)"
-                yield weights
-                deviations = Static(comparison_table(a, b), id="compare-deviations")
-                deviations.border_title = "Deviations (Table II)"
-                yield deviations
+            with TabPane("1 Tables", id="tables"), VerticalScroll():
+                changed = differences(a, b)
+                if changed:  # first: what makes the two not a like-for-like comparison
+                    box = Static("\n".join(changed), id="compare-differences", markup=False)
+                    box.border_title = "Set up differently (a → b)"
+                    yield box
+                with Horizontal(id="compare-tables"):
+                    weights = WeightsTable(id="compare-weights")
+                    weights.border_title = "Weights (Table I)"
+                    yield weights
+                    deviations = Static(comparison_table(a, b), id="compare-deviations")
+                    deviations.border_title = "Deviations (Table II)"
+                    yield deviations
             with TabPane("2 d, κ", id="plots"), Container(classes="plots"):
                 yield Plot("d [m]", x_unit="s", id="plot-d")
                 yield Plot("κ [1/m]", x_unit="s", id="plot-kappa")

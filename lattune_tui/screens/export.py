@@ -37,6 +37,7 @@ from lattune_core.export import (
 )
 
 from ..format import display_path
+from ..places import user_folder
 from ..widgets.field import Field
 from ..widgets.footer import Footer
 from ..widgets.toggles import TickRadio
@@ -66,7 +67,8 @@ def file_stem(path: Path, suffixes: Sequence[str] = ()) -> str:
 def default_path(
     drives: Sequence[DriveLog], method: str, directory: Path | None = None, suffix: str = ".json"
 ) -> Path:
-    """``<log name>-<tuner>.json`` (or ``suffix``) in ``directory``, else next to the log.
+    """``<log name>-<tuner>.json`` (or ``suffix``) in ``directory``, else next to the log
+    (outside lattune's own tree: else the working directory, or home; :mod:`..places`).
 
     A campaign of several logs is named after the folder that holds them all. The
     first name not taken yet (``-2``, ``-3``, … appended), so that a second run's
@@ -81,7 +83,7 @@ def default_path(
     else:
         stem, here = "drive", Path()
     if directory is None:
-        directory = here
+        directory = user_folder((here, Path.cwd()))
     path = directory / f"{stem}-{method}{suffix}"
     number = 2
     while path.exists():

@@ -1,0 +1,108 @@
+"""Two kept runs set up differently: the comparison lists what differed (bounds, tuner, plant,
+limits), and starting from one of them takes its weights, bounds, held set and tuner."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from textual.widgets import Static
+
+from lattune_core.config import TuningConfig
+from lattune_core.limits import Limit
+from lattune_core.plants import Plant
+from lattune_tui.history import History, RunRecord
+from lattune_tui.screens.compare import CompareScreen
+from lattune_tui.screens.history import HistoryScreen
+from lattune_tui.screens.setup import SetupScreen
+
+from conftest import fastest_backend
+from pilot_helpers import SIZE, make_app, plain, sync, until
+
+
+def kept(number: int, config: TuningConfig, weights: np.ndarray, drive) -> RunRecord:
+    """A run as the history keeps it, its costs those of real closed loops on ``drive``."""
+    problem = config.problem((drive,))
+    (start,), (end,) = problem.evaluate(config.bounds.p0), problem.evaluate(weights)
+    return RunRecord(
+        number=number,
+        started=f"2026-12-25T06:0{number}:00",
+        log=drive.source,
+        sha256=drive.sha256,
+        tuner=config.tuner,
+        config={**config.to_dict(), "tuner": config.tuner},
+        max_iter=config.max_iter,
+        initial_weights=tuple(config.bounds.p0.tolist()),
+        weights=tuple(weights.tolist()),
+        cost_initial=start.cost,
+        cost_final=end.cost,
+        deviations_initial=dict(start.deviations),
+        deviations_final=dict(end.deviations),
+        iterations=1,
+        evaluations=2,
+        wall_s=0.5,
+        interrupted=False,
+        message="done",
+        names=config.bounds.names,
+    )
+
+
+@pytest.fixture(scope="module")
+def two_runs(planted) -> tuple[RunRecord, RunRecord]:
+    """Run 1: the defaults with gd. Run 2: w_d's upper bound 1000, lm, a delay_lag plant,
+    w_kappa_dot held too and a limit on the lateral error."""
+    first = TuningConfig(backend=fastest_backend(), tuner="gd")
+    bounds = first.bounds
+    upper = bounds.p_max.copy()
+    upper[bounds.names.index("w_d")] = 1000.0
+    second = dataclasses.replace(
+        first,
+        tuner="lm",
+        bounds=dataclasses.replace(bounds, p_max=upper),
+        held=(*first.held, "w_kappa_dot"),
+        plant=Plant("delay_lag", 0.1, 0.2, first.plant.rate_limit),
+        limits=(Limit("lateral_error_rms", 0.3),),
+    )
+    return (
+        kept(1, first, bounds.p0 * 1.25, planted),
+        kept(2, second, bounds.p0 * 0.75, planted),
+    )
+
+
+@sync
+async def test_compare_lists_the_differences_and_b_is_started_from_whole(
+    tmp_path, planted_path, two_runs
+) -> None:
+    _, b = two_runs
+    history = History(tmp_path / "state")
+    for record in two_runs:
+        history.add(record)
+    app = make_app(tmp_path, planted_path)
+    async with app.run_test(size=SIZE) as pilot:
+        await until(pilot, lambda: len(app.session.runs) == 2, "the kept runs")
+        await pilot.press("h")
+        await until(pilot, lambda: isinstance(app.screen, HistoryScreen), "the history")
+        await pilot.press("space", "down", "c")  # run 2 (newest first) against run 1
+        await until(pilot, lambda: isinstance(app.screen, CompareScreen), "the comparison")
+        said = plain(app.screen.query_one("#compare-differences", Static))
+        for line in (
+            "tuner: gd → lm",
+            "w_d upper bound: 1e5 → 1000",
+            "held: w_u → w_u, w_kappa_dot",
+            "plant model: ideal → delay_lag",
+            "plant delay_s: 0 → 0.1",
+            "limit on lateral_error_rms: none → 0.3",
+        ):
+            assert line in said, said
+        assert "gd option" not in said  # the same defaults on both sides: not a difference
+        await pilot.press("b")  # start from run 2: its weights, bounds, held set and tuner
+        await until(pilot, lambda: isinstance(app.screen, SetupScreen), "the set-up")
+        config = app.session.config
+        assert config.tuner == "lm" and config.bounds.p_max.tolist() == list(
+            b.config["weights"]["upper"].values()
+        )
+        assert config.bounds.p0.tolist() == list(b.weights)
+        assert "w_kappa_dot" in config.held and config.plant.model == "delay_lag"
+        note = app._notifications
+        assert any("bounds and held weights, tuner lm" in n.message for n in note)
