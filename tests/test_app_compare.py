@@ -96,6 +96,9 @@ async def test_compare_lists_the_differences_and_b_is_started_from_whole(
         ):
             assert line in said, said
         assert "gd option" not in said  # the same defaults on both sides: not a difference
+        notes: list[str] = []  # what the app says (a toast may expire before it is read)
+        notify = app.notify
+        app.notify = lambda message, **kw: notes.append(message) or notify(message, **kw)
         await pilot.press("b")  # start from run 2: its weights, bounds, held set and tuner
         await until(pilot, lambda: isinstance(app.screen, SetupScreen), "the set-up")
         config = app.session.config
@@ -104,5 +107,4 @@ async def test_compare_lists_the_differences_and_b_is_started_from_whole(
         )
         assert config.bounds.p0.tolist() == list(b.weights)
         assert "w_kappa_dot" in config.held and config.plant.model == "delay_lag"
-        note = app._notifications
-        assert any("bounds and held weights, tuner lm" in n.message for n in note)
+        assert any("bounds and held weights, tuner lm" in note for note in notes), notes
