@@ -61,6 +61,7 @@ from .screens.results import ResultsScreen
 from .screens.run import RunScreen
 from .screens.setup import SetupScreen
 from .session import Session, campaign_key, single_log
+from .terms import in_app_terms
 from .warmup import warm_component
 
 
@@ -171,7 +172,8 @@ class LattuneApp(App[None]):
             if sniff(path) == "ros2":  # the user sees its topics and roles first
                 message = BagChosen(path)
             else:
-                drives = tuple(load(path, use_intact=use_intact))
+                settings = self.session.config.import_settings  # its size limits
+                drives = tuple(load(path, settings=settings, use_intact=use_intact))
                 message = DriveLoaded(path, drives)
         except DamagedLogError as exc:  # the app offers its own key for the intact parts
             message = DriveLoadFailed(path, exc.damage, damaged=True)
@@ -253,7 +255,7 @@ class LattuneApp(App[None]):
 
     def on_drive_load_failed(self, message: DriveLoadFailed) -> None:
         damaged = message.path if message.damaged else None
-        self._open_screen().show_status(message.error, error=True, damaged=damaged)
+        self._open_screen().show_status(in_app_terms(message.error), error=True, damaged=damaged)
 
     # ------------------------------------------------------------------ the session's changes
 

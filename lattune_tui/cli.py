@@ -315,6 +315,20 @@ def command(
         float | None,
         typer.Option("--rate", metavar="HZ", help="ROS 2 bag: planner cycle (default 10 Hz)"),
     ] = None,
+    max_record_mb: Annotated[
+        int | None,
+        typer.Option(
+            "--max-record-mb", metavar="MB", help="MiB one record of a log may hold (default 64)"
+        ),
+    ] = None,
+    max_decompressed_mb: Annotated[
+        int | None,
+        typer.Option(
+            "--max-decompressed-mb",
+            metavar="MB",
+            help="MiB a log's chunks may decompress to in all (default 1024)",
+        ),
+    ] = None,
     list_tuners: Annotated[bool, typer.Option("--list-tuners", help="list tuners, exit")] = False,
     list_components: Annotated[
         bool,
@@ -348,6 +362,8 @@ def command(
         "reference_topic": reference_topic,
         "reference_csv": str(reference) if reference is not None else None,
         "rate_hz": rate,
+        "max_record_mb": max_record_mb,
+        "max_decompressed_mb": max_decompressed_mb,
     }
     from lattune_core.errors import LattuneError
 

@@ -133,13 +133,13 @@ REFUSED = {
         "samples over 1 s)"
     ),
     "gigantic_record.mcap": (
-        "the message record at byte 4585 declares 1099511627776 bytes, more than "
-        "LoadLimits.max_record_bytes (67108864 bytes) allows: a corrupt size, or pass "
-        "limits=LoadLimits(max_record_bytes=...) to read bigger records"
+        "the message record at byte 4585 declares 1099511627776 bytes, more than the 64 MiB "
+        "a record may hold: a corrupt size, or a log that needs more: raise the limit with "
+        "--max-record-mb MB, or max_record_mb under [import] in the config"
     ),
     "huge_declared_chunk.mcap": (
-        "the chunk at byte 4585 declares 1073872896 bytes once decompressed, more than "
-        "LoadLimits.max_record_bytes (67108864 bytes) allows"
+        "the chunk at byte 4585 declares 1073872896 bytes once decompressed, more than the "
+        "64 MiB a record may hold"
     ),
     "not_mcap.mcap": (
         "not a valid MCAP file: it does not start (or end) with the MCAP magic bytes"
@@ -363,13 +363,14 @@ def test_raised_record_limit_still_meets_the_total_limit() -> None:
         load_drive_log(bad("huge_declared_chunk.mcap"), limits=limits)
     assert str(info.value).endswith(
         "the chunk at byte 4585 would decompress to 1073872896 more bytes, beyond the "
-        "1073741824 bytes LoadLimits.max_decompressed_bytes allows for the whole file: a "
-        "decompression bomb, or pass limits=LoadLimits(max_decompressed_bytes=...)"
+        "1024 MiB the whole file may decompress to: a decompression bomb, or a log that needs "
+        "more: raise the limit with --max-decompressed-mb MB, or max_decompressed_mb under "
+        "[import] in the config"
     )
 
 
 def test_small_limits_refuse_an_ordinary_file(test_track_path: Path) -> None:
-    with pytest.raises(DriveLogError, match="max_decompressed_bytes"):
+    with pytest.raises(DriveLogError, match="max_decompressed_mb"):
         load_drive_log(test_track_path, limits=LoadLimits(max_decompressed_bytes=100_000))
     with pytest.raises(DriveLogError, match=r"metadata record at byte \d+ declares \d+ bytes"):
         load_drive_log(test_track_path, limits=LoadLimits(max_record_bytes=200))

@@ -32,6 +32,7 @@ from lattune_core.io.import_settings import ROLE_TYPES
 
 from ..format import display_path
 from ..messages import DriveLoaded, DriveLoadFailed
+from ..terms import in_app_terms
 from ..widgets.field import Field
 from ..widgets.footer import Footer
 from .styled_once import StyledOnce
@@ -63,7 +64,7 @@ def in_screen_terms(problem: str) -> str:
     """An import refusal as this screen would say it: its fields instead of CLI options."""
     for option, field in SCREEN_TERMS.items():
         problem = problem.replace(option, field)
-    return problem
+    return in_app_terms(problem)
 
 
 def role_options(info: LogInfo, role: str) -> list[tuple[str, str]]:

@@ -66,12 +66,23 @@ class ImportSettings:
             "help": "m: wavelength the reference's smoothing spline halves; 0 chooses from the data"
         },
     )
+    # the loader's memory caps (LoadLimits), for every log read from an MCAP file
+    max_record_mb: int = field(
+        default=64, metadata={"help": "MiB one record of a log may hold (its chunks too)"}
+    )
+    max_decompressed_mb: int = field(
+        default=1024, metadata={"help": "MiB a log's compressed chunks may decompress to"}
+    )
 
     def __post_init__(self) -> None:
         for name in ("rate_hz", "min_speed", "max_distance", "smoothing", "wheelbase"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float) or value < 0:
                 raise ValueError(f"ImportSettings.{name} must be a number ≥ 0, not {value!r}")
+        for name in ("max_record_mb", "max_decompressed_mb"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
+                raise ValueError(f"ImportSettings.{name} must be a whole number > 0, not {value!r}")
         if self.rate_hz <= 0:
             raise ValueError(f"ImportSettings.rate_hz must be positive, not {self.rate_hz!r}")
         if self.curvature not in ("yaw_rate", "steering"):

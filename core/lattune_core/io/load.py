@@ -80,7 +80,8 @@ def load(
 ) -> list[DriveLog]:
     """The drive's segments, from a lattune-layout log, a ROS 2 bag or an Apollo record.
 
-    ``settings`` say how a bag is imported (ignored for a lattune-layout log);
+    ``settings`` say how a bag is imported, and how big an MCAP file's records may be
+    (its ``max_record_mb`` and ``max_decompressed_mb``, for any MCAP log);
     ``progress`` is told the fraction done, from 0 to 1, while a bag is imported.
     Any refusal is one :class:`DriveLogError` line naming the file.
     """
@@ -90,13 +91,20 @@ def load(
         from .apollo.record import import_record
 
         return import_record(path, settings, progress=progress)
+    from .mcap_container import LoadLimits
+
+    settings = settings or ImportSettings()
+    limits = LoadLimits(
+        max_record_bytes=settings.max_record_mb * 2**20,
+        max_decompressed_bytes=settings.max_decompressed_mb * 2**20,
+    )
     if sniff(path) == "ros2":
         from .ros2 import import_bag
 
-        return import_bag(path, settings, use_intact=use_intact, progress=progress)
+        return import_bag(path, settings, use_intact=use_intact, limits=limits, progress=progress)
     from .lattune_layout import load_drive_segments
 
-    return load_drive_segments(path, use_intact=use_intact)
+    return load_drive_segments(path, use_intact=use_intact, limits=limits)
 
 
 def inspect(

@@ -68,6 +68,11 @@ def listed(names: Sequence[str], shown_count: int) -> str:
     )
 
 
+def mib(size: int) -> str:
+    """A byte count in MiB, as the settings that raise a limit give it."""
+    return f"{size / 2**20:g} MiB"
+
+
 @dataclass(frozen=True)
 class LoadLimits:
     """Caps that keep a broken or hostile file from taking unbounded memory or time.
@@ -78,8 +83,9 @@ class LoadLimits:
     Both are checked against the sizes a file declares before anything is read or
     decompressed, and decompression stops one byte past a chunk's declared size, so
     a header that lies cannot inflate either. Raise them for recordings with bigger
-    chunks; peak memory is about three times ``max_record_bytes`` plus the drive's
-    own messages.
+    chunks (the import settings' ``max_record_mb`` and ``max_decompressed_mb``, the CLI's
+    ``--max-record-mb`` and ``--max-decompressed-mb``); peak memory is about three times
+    ``max_record_bytes`` plus the drive's own messages.
     """
 
     max_record_bytes: int = 64 * 2**20
@@ -357,9 +363,10 @@ class Scan:
     def _too_big(self, what: str, declared: int, of: str = "") -> None:
         limit = self.limits.max_record_bytes
         raise DriveLogError(
-            f"{self.source}: the {what} declares {declared} bytes{of}, more than "
-            f"LoadLimits.max_record_bytes ({limit} bytes) allows: a corrupt size, or pass "
-            "limits=LoadLimits(max_record_bytes=...) to read bigger records"
+            f"{self.source}: the {what} declares {declared} bytes{of}, more than the "
+            f"{mib(limit)} a record may hold: a corrupt size, or a log that needs more: "
+            "raise the limit with --max-record-mb MB, or max_record_mb under [import] in the "
+            "config"
         )
 
     def read(self, stream: IO[bytes]) -> None:
@@ -479,11 +486,12 @@ class Scan:
         size = chunk.uncompressed_size
         if chunk.compression:
             if self.decompressed + size > self.limits.max_decompressed_bytes:
+                limit = self.limits.max_decompressed_bytes
                 raise DriveLogError(
                     f"{self.source}: the {what} would decompress to {size} more bytes, beyond "
-                    f"the {self.limits.max_decompressed_bytes} bytes "
-                    "LoadLimits.max_decompressed_bytes allows for the whole file: a "
-                    "decompression bomb, or pass limits=LoadLimits(max_decompressed_bytes=...)"
+                    f"the {mib(limit)} the whole file may decompress to: a decompression "
+                    "bomb, or a log that needs more: raise the limit with "
+                    "--max-decompressed-mb MB, or max_decompressed_mb under [import] in the config"
                 )
             self.decompressed += size
         data, error = _decompress(chunk.compression, chunk.data, size, self.limits)
