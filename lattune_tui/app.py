@@ -26,7 +26,13 @@ from textual.screen import Screen
 from textual.worker import get_current_worker
 
 from lattune_core import available_tuners
-from lattune_core.campaign import MANIFEST_SUFFIXES, CampaignDrive, expand_logs, load_campaign
+from lattune_core.campaign import (
+    MANIFEST_SUFFIXES,
+    CampaignDrive,
+    LogEntry,
+    expand_logs,
+    load_campaign,
+)
 from lattune_core.components import DEFAULT_COMPONENT
 from lattune_core.config import TuningConfig
 from lattune_core.errors import DamagedLogError, DriveLogError, LattuneError
@@ -195,21 +201,24 @@ class LattuneApp(App[None]):
             self.load(path, use_intact=use_intact)
 
     def on_campaign_chosen(self, message: CampaignChosen) -> None:
-        self.load_campaign(message.paths)
+        self.load_campaign(message.paths, message.entries)
 
-    def load_campaign(self, paths: tuple[Path, ...]) -> None:
-        """Several logs (files, a directory of logs, a manifest) read as one campaign."""
+    def load_campaign(self, paths: tuple[Path, ...], entries: tuple[LogEntry, ...] = ()) -> None:
+        """Several logs (files, a directory of logs, a manifest) read as one campaign;
+        ``entries``: the logs with their roles and groups, as chosen in the app."""
         what = display_path(paths[0]) if len(paths) == 1 else plural(len(paths), "log")
         self._open_screen().show_status(f"loading {what} …")
-        self._load_campaign_in_background(paths)
+        self._load_campaign_in_background(paths, entries)
 
     @work(thread=True, exit_on_error=False, exclusive=True, group="load")
-    def _load_campaign_in_background(self, paths: tuple[Path, ...]) -> None:
+    def _load_campaign_in_background(
+        self, paths: tuple[Path, ...], chosen: tuple[LogEntry, ...]
+    ) -> None:
         settings = self.session.config.import_settings
         source = paths[0] if len(paths) == 1 else paths[0].parent
         message: CampaignLoaded | DriveLoadFailed
         try:
-            entries = expand_logs(list(paths))
+            entries = list(chosen) or expand_logs(list(paths))
             drives = load_campaign(entries, load=lambda p: load(p, settings=settings))
             message = CampaignLoaded(source, tuple(drives))
         except LattuneError as exc:  # a bad log, a manifest naming a missing file, …

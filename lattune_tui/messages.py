@@ -13,7 +13,7 @@ from typing import Any
 from textual.message import Message
 
 from lattune_core import ClosedLoopRun, DriveLog, IterationInfo, TuningProblem, TuningResult
-from lattune_core.campaign import CampaignDrive
+from lattune_core.campaign import CampaignDrive, LogEntry
 from lattune_core.config import TuningConfig
 
 from .history import RunRecord
@@ -40,9 +40,11 @@ class DriveLoaded(Message):
 
 @dataclass
 class CampaignChosen(Message):
-    """The user picked several logs at once: files, a directory of logs or a manifest."""
+    """The user picked several logs at once: files, a directory of logs or a manifest;
+    ``entries``, if given, are the logs with the roles and groups chosen for them."""
 
     paths: tuple[Path, ...]
+    entries: tuple[LogEntry, ...] = ()
 
 
 @dataclass

@@ -14,6 +14,7 @@ from textual.widgets import DataTable, Input, Static, TabbedContent
 from lattune_bench.samples import build_planted_campaign
 from lattune_core.campaign import expand_logs, load_campaign
 from lattune_core.io import load, write_drive_log
+from lattune_tui.screens.campaign import CampaignScreen
 from lattune_tui.screens.drive import DriveScreen
 from lattune_tui.screens.export import ExportScreen
 from lattune_tui.screens.open import LogTree, OpenScreen, is_manifest
@@ -81,8 +82,9 @@ async def drive_screen(pilot, logs: int) -> DriveScreen:
     return app.screen
 
 
-async def mark_and_open(pilot, names: tuple[str, ...]) -> None:
-    """In the tree, mark each of ``names`` (m), then open the marked logs (c)."""
+async def mark_and_open(pilot, names: tuple[str, ...], *, open_now: bool = True) -> None:
+    """In the tree, mark each of ``names`` (m), then open the marked logs (c) and, unless
+    not ``open_now``, open them with the roles offered (Enter)."""
     tree = pilot.app.screen.query_one(LogTree)
     tree.focus()
     await until(pilot, lambda: len(tree.root.children) >= len(ROADS), "the tree's files")
@@ -92,7 +94,42 @@ async def mark_and_open(pilot, names: tuple[str, ...]) -> None:
             await pilot.press("m")
     assert [p.name for p in tree.marked] == list(names)
     assert "Open marked" in footer_actions(pilot)
-    await pilot.press("c")
+    await pilot.press("c")  # their roles and groups first: all train, each its own group
+    await until(pilot, lambda: isinstance(pilot.app.screen, CampaignScreen), "the roles")
+    if open_now:
+        await pilot.press("enter")
+
+
+@sync
+async def test_marked_logs_are_given_roles_and_groups_before_they_open(tmp_path, roads) -> None:
+    app = make_app(tmp_path, start_dir=roads)
+    async with app.run_test(size=SIZE) as pilot:
+        await mark_and_open(pilot, ROADS, open_now=False)
+        roles = app.screen
+        await pilot.press("v", "v")  # road1: validation, and back to train
+        await pilot.press("down", "down", "v")  # road3 validates
+        await pilot.press("up", "g")
+        await type_into(pilot, "#campaign-group", "days")
+        await pilot.press("enter", "up", "g")
+        await type_into(pilot, "#campaign-group", "days")
+        await pilot.press("enter")
+        rows = [[str(c) for c in roles.query_one(DataTable).get_row_at(i)] for i in range(3)]
+        assert [r[1:] for r in rows] == [["train", "days"], ["train", "days"],
+                                         ["validation", "its own"]]  # fmt: skip
+        await pilot.press("enter")  # open the campaign
+        drive = await drive_screen(pilot, 3)
+        rows = table_rows(drive)
+        assert [r[5] for r in rows] == ["train", "train", "validation"]
+        assert [r[6] for r in rows] == ["days", "days", ""]
+        assert [d.role for d in app.session.campaign] == ["train", "train", "validation"]
+        assert len(app.session.drives) == 2  # the validation log is never tuned on
+        # with no training log left, the campaign is not opened, and the user is told why
+        await pilot.press("o")
+        await until(pilot, lambda: isinstance(app.screen, OpenScreen), "the open screen")
+        await mark_and_open(pilot, ROADS[:1], open_now=False)
+        await pilot.press("v", "enter")
+        assert isinstance(app.screen, CampaignScreen)
+        assert "needs a training log" in plain(app.screen.query_one("#campaign-status", Static))
 
 
 @pytest.mark.slow

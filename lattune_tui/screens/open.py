@@ -34,6 +34,7 @@ from ..format import display_path, plural
 from ..messages import CampaignChosen, LogChosen
 from ..widgets.field import Field
 from ..widgets.footer import Footer
+from .campaign import CampaignScreen
 from .styled_once import StyledOnce
 
 
@@ -170,8 +171,9 @@ class LogTree(DirectoryTree):
         self.refresh_bindings()
 
     def action_open_marked(self) -> None:
+        """The marked logs' roles and groups first, then the campaign (CampaignScreen)."""
         if self.marked:
-            self.post_message(CampaignChosen(tuple(self.marked)))
+            self.app.push_screen(CampaignScreen(tuple(self.marked)))
 
     def action_open_folder(self) -> None:
         """Every log in the folder under the cursor (or holding the file under it)."""
@@ -226,7 +228,8 @@ Pick a drive log (`.mcap`) to tune on, or several as a campaign.
 
 - **Tree**: arrow keys move, Enter opens a file or a folder, Backspace goes up a folder,
   **r** reads the folders again (a folder opened again is read again too).
-  **m** marks a log, **c** opens the marked logs as one campaign, **d** opens every log
+  **m** marks a log, **c** opens the marked logs as one campaign (each log's role,
+  train or validation, and group chosen first), **d** opens every log
   of the folder under the cursor. A *manifest* (`.toml` with `[[drive]]` tables, or `.csv`
   with a `path` column; optional `group` and `role` = `train` / `validation`) opens the
   campaign it names.
