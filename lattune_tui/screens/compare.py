@@ -134,9 +134,10 @@ bounds, held weights, tuner and its options, plant, limits, the component's sett
 the recording and the planner with each run's weights over the whole drive (recomputed
 from the stored settings). **3 Cost**: the
 best cost per iteration of both runs. **4 KPIs**: both runs' KPIs side by side with
-the recording's, b's change against a marked better or worse. **a** or **b** makes
-that run's weights the start of the set-up. **s** stops the recomputation of the
-curves (while it runs); Escape goes back to the history, stopping it too.
+the recording's, b's change against a marked better or worse. **a** or **b** starts
+the set-up from that run: its tuned weights, bounds, held weights and tuner. **s** stops
+the recomputation of the curves (while it runs); Escape goes back to the history,
+stopping it too.
 """
 
     BINDINGS: ClassVar[list[BindingType]] = [

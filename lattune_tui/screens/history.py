@@ -44,8 +44,8 @@ ones (the log is recognised by its SHA-256, wherever it lies), newest first.
 
 **Space** marks a run (two at most), **c** (or Enter) compares the two marked runs
 side by side, or the marked one with the highlighted one: weights, Table II and d/κ
-over the recording. **w** makes the highlighted run's tuned weights the start
-weights of the set-up and goes there. Escape goes back.
+over the recording. **w** starts the set-up from the highlighted run and goes there:
+its tuned weights as the start, its bounds, held weights and tuner. Escape goes back.
 """
 
     BINDINGS: ClassVar[list[BindingType]] = [
@@ -55,7 +55,7 @@ weights of the set-up and goes there. Escape goes back.
             "w",
             "start_from",
             "Start from",
-            tooltip="start the set-up from these weights",
+            tooltip="start the set-up from this run: its weights, bounds and tuner",
             id="history.start",
         ),
         Binding("escape", "app.pop_screen", "Back", id="history.back"),
