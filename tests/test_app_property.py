@@ -37,11 +37,12 @@ COUNTS = pytest.mark.parametrize(
     "count", [8, pytest.param(SEQUENCES, marks=pytest.mark.slow)], ids=["few", "all"]
 )
 
-# Every screen's bindings (drive, set-up, run, results, export, history, compare,
-# dialogs), the help keys, and the keys that move, type and answer. Left out: the
-# ones that leave the app or open Textual's own palette (whose Quit would end it).
+# Every screen's bindings (drive, set-up, run, results, export, history, compare, the
+# marked logs' roles, dialogs), the help keys, and the keys that move, type and answer.
+# Left out: the ones that leave the app or open Textual's own palette (whose Quit would
+# end it).
 KEYS = [
-    *"seothcwabl1234ynx",
+    *"seothcwabl1234ynxmvg",
     "space", "enter", "escape", "tab", "shift+tab", "up", "down", "backspace",
     "ctrl+r", "ctrl+s", "ctrl+l", "ctrl+t", "ctrl+g", "ctrl+o",
     "f1", "question_mark", "f2", "f3", "f4", "f5",
