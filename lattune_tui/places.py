@@ -2,9 +2,10 @@
 
 The first export and the saved config once defaulted to the log's folder and the working
 directory; run from a fresh clone, as the README's commands are, those are the repository's
-own ``sample_logs/`` and the repository itself, where a user's file has no place (and
-where an installed app's sample logs lie in site-packages). So each candidate is taken
-only outside lattune's own tree, and the home directory comes last.
+own ``sample_logs/`` and the repository itself, where a user's file has no place. So each
+candidate is taken only if it is not lattune's own (the top of its clone or installation,
+its sample logs, its packages), and the home directory comes last. A folder of the user's
+inside a clone (``~/lattune/my_logs``) is the user's.
 """
 
 from __future__ import annotations
@@ -12,15 +13,20 @@ from __future__ import annotations
 from collections.abc import Iterable
 from pathlib import Path
 
+import lattune_core
 import lattune_tui
 
-# the folder holding lattune_tui: the repository of a clone, site-packages of an install
-OWN_TREE = Path(lattune_tui.__file__).resolve().parents[1]
+_APP = Path(lattune_tui.__file__).resolve().parent
+_ENGINE = Path(lattune_core.__file__).resolve().parent
+ROOT = _APP.parent  # the clone, or site-packages
+OWN = (ROOT / "sample_logs", _APP, _ENGINE, _ENGINE.parent)  # the last: core/ of a clone
 
 
 def is_own(folder: Path) -> bool:
-    """Whether ``folder`` is inside lattune's own tree (its repository or installation)."""
-    return folder.resolve().is_relative_to(OWN_TREE)
+    """Whether ``folder`` is lattune's own: its clone's (or installation's) top, sample logs
+    or packages."""
+    folder = folder.resolve()
+    return folder == ROOT or any(folder.is_relative_to(own) for own in OWN if own != ROOT)
 
 
 def user_folder(candidates: Iterable[Path | None]) -> Path:

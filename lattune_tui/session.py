@@ -87,7 +87,8 @@ class Session:
     def export_folder(self) -> Path:
         """Where an export goes by default: where this log's last one went, else beside the
         log (or in the folder) opened, else the working directory, but never into lattune's
-        own tree (its sample logs), whose place the home directory takes."""
+        own folders (its clone's top, its sample logs: :mod:`.places`), whose place the home
+        directory takes."""
         if self.export_dir is not None:
             return self.export_dir
         return user_folder((self.log_folder, Path.cwd()))
@@ -95,7 +96,7 @@ class Session:
     @property
     def config_file(self) -> Path:
         """Where the set-up saves its config by default: ``lattune.toml`` in the working
-        directory, else beside the log, outside lattune's own tree as an export is."""
+        directory, else beside the log, in a folder not lattune's own as an export is."""
         return user_folder((Path.cwd(), self.log_folder)) / "lattune.toml"
 
     def edit(

@@ -129,3 +129,5 @@ async def test_the_config_is_saved_outside_the_repository_it_was_started_in(
     assert app.session.export_folder == home  # the log's and the start's folders are lattune's
     app.session.log = logs / "planted.mcap"  # a log of the user's: its exports go beside it
     assert app.session.export_folder == logs
+    app.session.log = ROOT / "my_logs" / "drive.mcap"  # the user's folder inside the clone
+    assert app.session.export_folder == ROOT / "my_logs"

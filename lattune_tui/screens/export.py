@@ -68,7 +68,7 @@ def default_path(
     drives: Sequence[DriveLog], method: str, directory: Path | None = None, suffix: str = ".json"
 ) -> Path:
     """``<log name>-<tuner>.json`` (or ``suffix``) in ``directory``, else next to the log
-    (outside lattune's own tree: else the working directory, or home; :mod:`..places`).
+    (not lattune's own folders: else the working directory, or home; :mod:`..places`).
 
     A campaign of several logs is named after the folder that holds them all. The
     first name not taken yet (``-2``, ``-3``, … appended), so that a second run's
