@@ -26,7 +26,13 @@ from textual.screen import Screen
 from textual.worker import get_current_worker
 
 from lattune_core import available_tuners
-from lattune_core.campaign import MANIFEST_SUFFIXES, CampaignDrive, expand_logs, load_campaign
+from lattune_core.campaign import (
+    MANIFEST_SUFFIXES,
+    CampaignDrive,
+    LogEntry,
+    expand_logs,
+    load_campaign,
+)
 from lattune_core.components import DEFAULT_COMPONENT
 from lattune_core.config import TuningConfig
 from lattune_core.errors import DamagedLogError, DriveLogError, LattuneError
@@ -49,9 +55,11 @@ from .messages import (
     StartFrom,
 )
 from .recent import RecentFiles
+from .remembered import Remembered
 from .screens.bag import BagScreen, ImportSettingsChosen
 from .screens.confirm import ConfirmScreen
 from .screens.drive import DriveScreen
+from .screens.export import export_format
 from .screens.help import HelpScreen, user_bindings
 from .screens.history import HistoryScreen
 from .screens.open import OpenScreen
@@ -59,6 +67,7 @@ from .screens.results import ResultsScreen
 from .screens.run import RunScreen
 from .screens.setup import SetupScreen
 from .session import Session, campaign_key, single_log
+from .terms import in_app_terms
 from .warmup import warm_component
 
 
@@ -91,6 +100,9 @@ class LattuneApp(App[None]):
         self.start_dir = start_dir or Path.cwd()
         self.recent = recent or RecentFiles()
         self.history = history or History()
+        # beside the recent list: a test's own state directory is the app's whole state
+        self.remembered = Remembered(self.recent.path.parent)
+        self.session.export_format = self.remembered.get("export_format", "json")
         self.planner_ready = threading.Event()  # the fast planner is compiled (or loaded)
 
     async def on_mount(self) -> None:
@@ -166,7 +178,8 @@ class LattuneApp(App[None]):
             if sniff(path) == "ros2":  # the user sees its topics and roles first
                 message = BagChosen(path)
             else:
-                drives = tuple(load(path, use_intact=use_intact))
+                settings = self.session.config.import_settings  # its size limits
+                drives = tuple(load(path, settings=settings, use_intact=use_intact))
                 message = DriveLoaded(path, drives)
         except DamagedLogError as exc:  # the app offers its own key for the intact parts
             message = DriveLoadFailed(path, exc.damage, damaged=True)
@@ -188,21 +201,24 @@ class LattuneApp(App[None]):
             self.load(path, use_intact=use_intact)
 
     def on_campaign_chosen(self, message: CampaignChosen) -> None:
-        self.load_campaign(message.paths)
+        self.load_campaign(message.paths, message.entries)
 
-    def load_campaign(self, paths: tuple[Path, ...]) -> None:
-        """Several logs (files, a directory of logs, a manifest) read as one campaign."""
+    def load_campaign(self, paths: tuple[Path, ...], entries: tuple[LogEntry, ...] = ()) -> None:
+        """Several logs (files, a directory of logs, a manifest) read as one campaign;
+        ``entries``: the logs with their roles and groups, as chosen in the app."""
         what = display_path(paths[0]) if len(paths) == 1 else plural(len(paths), "log")
         self._open_screen().show_status(f"loading {what} …")
-        self._load_campaign_in_background(paths)
+        self._load_campaign_in_background(paths, entries)
 
     @work(thread=True, exit_on_error=False, exclusive=True, group="load")
-    def _load_campaign_in_background(self, paths: tuple[Path, ...]) -> None:
+    def _load_campaign_in_background(
+        self, paths: tuple[Path, ...], chosen: tuple[LogEntry, ...]
+    ) -> None:
         settings = self.session.config.import_settings
         source = paths[0] if len(paths) == 1 else paths[0].parent
         message: CampaignLoaded | DriveLoadFailed
         try:
-            entries = expand_logs(list(paths))
+            entries = list(chosen) or expand_logs(list(paths))
             drives = load_campaign(entries, load=lambda p: load(p, settings=settings))
             message = CampaignLoaded(source, tuple(drives))
         except LattuneError as exc:  # a bad log, a manifest naming a missing file, …
@@ -248,7 +264,7 @@ class LattuneApp(App[None]):
 
     def on_drive_load_failed(self, message: DriveLoadFailed) -> None:
         damaged = message.path if message.damaged else None
-        self._open_screen().show_status(message.error, error=True, damaged=damaged)
+        self._open_screen().show_status(in_app_terms(message.error), error=True, damaged=damaged)
 
     # ------------------------------------------------------------------ the session's changes
 
@@ -289,19 +305,25 @@ class LattuneApp(App[None]):
     def on_results_ready(self, message: ResultsReady) -> None:
         self.switch_screen(
             ResultsScreen(
-                message.result, message.request, message.sections, self.session.export_folder
+                message.result,
+                message.request,
+                message.sections,
+                self.session.export_folder,
+                self.session.export_format,
             )
         )
 
     def on_exported(self, message: Exported) -> None:
-        self.session.exported(message.path, message.result)
+        fmt = export_format(message.path, message.result.component)
+        self.session.exported(message.path, message.result, fmt)
+        self.remembered.set("export_format", fmt)
 
     def on_start_from(self, message: StartFrom) -> None:
-        kept = self.session.start_from(message.record)
+        taken, kept = self.session.start_from(message.record)
         note = f"; outside the bounds, so not taken: {', '.join(kept)}" if kept else ""
         self.notify(
-            f"the set-up starts from run {message.record.number}'s weights{note}",
-            title="Start weights",
+            f"the set-up starts from run {message.record.number}: {', '.join(taken)}{note}",
+            title="Start from a run",
         )
         self.action_setup()
 

@@ -315,6 +315,20 @@ def command(
         float | None,
         typer.Option("--rate", metavar="HZ", help="ROS 2 bag: planner cycle (default 10 Hz)"),
     ] = None,
+    max_record_mb: Annotated[
+        int | None,
+        typer.Option(
+            "--max-record-mb", metavar="MB", help="MiB one record of a log may hold (default 64)"
+        ),
+    ] = None,
+    max_decompressed_mb: Annotated[
+        int | None,
+        typer.Option(
+            "--max-decompressed-mb",
+            metavar="MB",
+            help="MiB a log's chunks may decompress to in all (default 1024)",
+        ),
+    ] = None,
     list_tuners: Annotated[bool, typer.Option("--list-tuners", help="list tuners, exit")] = False,
     list_components: Annotated[
         bool,
@@ -348,6 +362,8 @@ def command(
         "reference_topic": reference_topic,
         "reference_csv": str(reference) if reference is not None else None,
         "rate_hz": rate,
+        "max_record_mb": max_record_mb,
+        "max_decompressed_mb": max_decompressed_mb,
     }
     from lattune_core.errors import LattuneError
 
@@ -371,13 +387,11 @@ def command(
     except LattuneError as exc:
         raise BatchError(str(exc)) from None
     owner = file_component(out) if out is not None and evaluate is None else None
-    if owner is not None and (settings.component != owner or settings.params is None):
-        from lattune_core.components import get_component
-
-        suffix = get_component(owner).file_format().suffixes[0]  # type: ignore[union-attr]
+    if owner is not None and settings.component != owner:
         raise BatchError(
-            f"--out {out}: {owner}'s parameter file is written into the one tuning "
-            f"started from: give --params FILE{suffix} (component {owner})"
+            f"--out {out}: a parameter file of {owner}, but the tuning is "
+            f"{settings.component}'s: give --component {owner} (and --params with your own "
+            f"file to write into it; without, {owner}'s shipped defaults are the template)"
         )
     if convert is not None:
         if batch is not None or log is not None:
