@@ -335,7 +335,7 @@ def test_autoware_bag_tunes_to_the_planted_cost(
     drives = load(bag)
     notes = [note.removeprefix(f"{bag}: ") for note in drives[0].notes]
     assert "reference: 301 snapshots stitched into one path" in notes
-    assert "poses at 30.0 Hz resampled to the planner's 10 Hz: 300 of 901 samples" in notes
+    assert "poses at 30.0 Hz resampled to the planner's 10 Hz: 301 of 901 samples" in notes
     planted = cost(drives, PLANTED_WEIGHTS)
     assert cost(drives, P0) > 2 * planted  # p₀ is far off, so reaching it means something
     result = tune(TuningProblem(drives=tuple(drives)), "lm", max_iter=30)

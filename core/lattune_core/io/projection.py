@@ -341,7 +341,10 @@ def _foot(path: PathGeometry, i: int, px: float, py: float) -> tuple[float, floa
         s0, seg = ss[a], ss[a + 1] - ss[a]
         chord = math.hypot(ex, ey)
         t = ((px - ax) * ex + (py - ay) * ey) / (chord * chord)
-        side = -1 if t < 0 and j == 0 else 1 if t > 1 and j + 1 == n - 1 else 0
+        # A foot within rounding of an end is on it: a pose recorded where the reference
+        # ends (its last snapshot's last point) is a sample the lattune layout would keep.
+        margin = DUPLICATE_M / chord
+        side = -1 if t < -margin and j == 0 else 1 if t > 1 + margin and j + 1 == n - 1 else 0
         if side:  # beyond an end: along the straight extension of the end chord
             signed = (ex * (py - ay) - ey * (px - ax)) / chord
             dist = abs(signed) + abs(t - min(max(t, 0.0), 1.0)) * chord

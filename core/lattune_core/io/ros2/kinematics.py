@@ -9,9 +9,15 @@ import numpy as np
 
 
 def resample(t_ns: np.ndarray, rate_hz: float) -> np.ndarray:
-    """Indices of the samples nearest a grid at ``rate_hz`` from the first: never more samples."""
+    """Indices of the samples nearest a grid at ``rate_hz`` from the first: never more samples.
+
+    The grid reaches as far as the recording covers it, half a sample interval past the
+    last sample: a 30 Hz stream on whole nanoseconds ends 300 ns short of its last 10 Hz
+    grid point, a jittered one a few ms short, and neither loses its last planner sample.
+    """
     period = 1e9 / rate_hz
-    grid = t_ns[0] + period * np.arange(int((t_ns[-1] - t_ns[0]) / period) + 1)
+    half = float(np.median(np.diff(t_ns))) / 2 if len(t_ns) > 1 else 0.0
+    grid = t_ns[0] + period * np.arange(int((t_ns[-1] - t_ns[0] + half) / period) + 1)
     right = np.clip(np.searchsorted(t_ns, grid), 1, len(t_ns) - 1)
     left = right - 1
     nearer = np.where(grid - t_ns[left] <= t_ns[right] - grid, left, right)

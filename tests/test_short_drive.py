@@ -1,0 +1,109 @@
+"""A short drive whose reference ends within the planner's horizon, as an Autoware bag and in
+the lattune layout: both imports keep every sample and give the same closed loop.
+
+The drive is NGSIM-like: 8.3 s at 10 Hz (84 samples), a human-like lane change into the
+reference's lane at 16-20 m/s, and the road known only as far as the driver went, so the
+reference ends at the last sample and the horizon (6 s, over 100 m) passes its end from the
+third second on. The bag records it as Autoware does: odometry at 30 Hz on whole
+nanoseconds and trajectory snapshots that stop where the road does.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lattune_bench.samples import PreviewDriver, clothoid_road
+from lattune_bench.samples_ros2 import (
+    TWIN_HZ,
+    RecordedDrive,
+    SimulatedDrive,
+    recorded_drive,
+    write_autoware_bag,
+)
+from lattune_core.closed_loop import closed_loop
+from lattune_core.components.paper_mpc.settings import P0, PlannerSettings
+from lattune_core.drive import DriveLog
+from lattune_core.io import load, write_drive_log
+from lattune_core.reference import ReferencePath
+
+SETTINGS = PlannerSettings()
+DURATION_S = 8.3
+DRIVER = PreviewDriver(start_offset=-3.5, merge_time=4.0)  # from the lane to the right
+
+
+def short_drive(road_end: float | None) -> RecordedDrive:
+    """The lane change on a straight road, then a curve; the road cut at ``road_end`` m."""
+    road = clothoid_road([(100.0, 0.0), (40.0, 1 / 300), (260.0, 1 / 300)])
+    if road_end is not None:
+        keep = road.s < road_end
+        end = np.interp(road_end, road.s, road.theta), np.interp(road_end, road.s, road.kappa)
+        road = ReferencePath(
+            np.append(road.s[keep], road_end),
+            np.append(road.theta[keep], end[0]),
+            np.append(road.kappa[keep], end[1]),
+        )
+    return recorded_drive(road, duration_s=DURATION_S, driver=DRIVER)
+
+
+@pytest.fixture(scope="module")
+def drive() -> RecordedDrive:
+    """The drive with the road ending where the driver's last sample is (on the 0.1 m grid
+    the road is laid out on, :func:`~lattune_bench.samples_ros2.laid_out`)."""
+    return short_drive(np.ceil(10 * short_drive(None).twin.s[-1]) / 10)
+
+
+@pytest.fixture(scope="module")
+def imported(drive: RecordedDrive, tmp_path_factory: pytest.TempPathFactory) -> dict[str, DriveLog]:
+    out = tmp_path_factory.mktemp("short")
+    write_drive_log(out / "short.mcap", drive.twin)
+    t_ns, x, y, yaw, v, yaw_rate = drive.poses(TWIN_HZ)
+    recording = SimulatedDrive(
+        drive.points(1.0), drive.geometry, drive.twin, t_ns, x, y, yaw, v, yaw_rate
+    )
+    bag = write_autoware_bag(out / "short_aw", recording, noise=None)
+    (layout,) = load(out / "short.mcap")
+    bags = load(bag)
+    assert len(bags) == 1
+    return {"layout": layout, "bag": bags[0]}
+
+
+def test_the_reference_ends_at_the_last_sample_within_the_horizon(
+    drive: RecordedDrive, imported: dict[str, DriveLog]
+) -> None:
+    twin = drive.twin
+    assert twin.n_samples == 84 and 0 <= twin.references[0].s[-1] - twin.s[-1] < 0.1
+    for log in imported.values():
+        run = closed_loop(log, SETTINGS, P0, backend="fast")
+        reach = log.s + log.v * SETTINGS.ts * SETTINGS.horizon
+        first = int(np.flatnonzero(reach > log.references[0].s[-1])[0])
+        note = f"horizon runs past the end of the reference from sample {first} "
+        assert first < 30 and note in " ".join(run.notes)
+
+
+def test_the_bag_keeps_the_samples_at_the_ends(
+    drive: RecordedDrive, imported: dict[str, DriveLog], tmp_path: Path
+) -> None:
+    """The 30 Hz odometry's last pose falls 300 ns before the 10 Hz grid's last point, and the
+    last pose lies where the reference ends: neither is left out, as the layout keeps them."""
+    bag, layout = imported["bag"], imported["layout"]
+    assert bag.n_samples == layout.n_samples == 84
+    np.testing.assert_allclose(bag.t, layout.t, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(bag.s, layout.s, rtol=0, atol=1e-5)
+    np.testing.assert_allclose(bag.d, layout.d, rtol=0, atol=1e-5)
+    assert not any(" lie past the end" in note or "before the start" in note for note in bag.notes)
+
+
+def test_both_formats_give_the_same_run(imported: dict[str, DriveLog]) -> None:
+    """Neither diverges, and J agrees to 1e-4: the bag's reference is the natural spline of
+    the snapshots' points, whose curvature falls to 0 over the last metre of the curve
+    (3 mm of d at the last sample), the layout's the road itself."""
+    runs = {name: closed_loop(log, SETTINGS, P0, backend="fast") for name, log in imported.items()}
+    assert all(run.failure is None for run in runs.values())
+    assert runs["layout"].cost > 100  # the lane change: 3.5 m to close
+    assert runs["bag"].cost == pytest.approx(runs["layout"].cost, rel=1e-4)
+    np.testing.assert_allclose(
+        runs["bag"].states[:, 0], runs["layout"].states[:, 0], rtol=0, atol=5e-3
+    )
