@@ -95,6 +95,26 @@ def test_a_noisy_bag_tunes_to_the_twins_cost(
     assert cost([twin], tuned.weights) == pytest.approx(twin_tuned.cost_final, rel=0.05)
 
 
+@pytest.mark.slow
+def test_a_short_noisy_pose_recording_tunes_to_its_clean_twins_weights(
+    tmp_path: Path,
+) -> None:
+    """20 s of the same driver: the noisy poses' first sample is where the closed loop starts,
+    and a Savitzky–Golay slope at the edge of its window put 2.4e-3 1/m of error on κ₀ there
+    (5e-4 inside); those weights scored 17 % above the twin's own tuned cost on the twin."""
+    road = random_road(np.random.default_rng(17), 600.0)
+    short = recorded_drive(
+        road, duration_s=20.0, driver=PreviewDriver(start_offset=1.0, merge_time=3.0)
+    )
+    (imported,) = load(write_noisy_pose_bag(tmp_path / "poses", short))
+    assert imported.t[0] == 0.0 and imported.start_time_ns == short.twin.start_time_ns + 10**8
+    assert imported.theta[0] == pytest.approx(short.twin.theta[1], abs=2e-3)
+    twin = tune(TuningProblem(drives=(short.twin,)), "lm", **TUNING)
+    assert twin.cost_final < 0.3 * twin.cost_initial
+    tuned = tune(TuningProblem(drives=(imported,)), "lm", **TUNING)
+    assert cost([short.twin], tuned.weights) == pytest.approx(twin.cost_final, rel=0.05)
+
+
 def test_the_grid_plan_is_averaged_and_smoothed(drive: RecordedDrive, bags: dict[str, Path]):
     plan = grid_plan(drive)
     steps = np.hypot(*np.diff(plan, axis=0).T)
@@ -124,6 +144,11 @@ def test_poses_without_twist_note_their_estimated_noise(bags: dict[str, Path]) -
     centimetres, degrees = float(position.split()[0]), float(heading.split("°")[0])
     assert centimetres == pytest.approx(1.0, rel=0.1)  # the 1 cm the bag was written with
     assert degrees == pytest.approx(0.1, rel=0.1)
+    assert (
+        "poses without twist: the first and last 5 poses support the fits only (a fit at the "
+        "edge of its window is several times noisier), so the drive starts 0.10 s after the "
+        "first pose" in notes_of(bags["poses"], imported)
+    )
 
 
 def test_a_smoothing_given_as_a_wavelength(bags: dict[str, Path]) -> None:
@@ -188,6 +213,7 @@ def test_reversing_poses_are_counted_before_the_speed_is_clipped(tmp_path: Path)
     bag = straight_bag(tmp_path / "reverse", line(), poses, "geometry_msgs/msg/PoseStamped")
     drives = load(bag)
     notes = " ".join(notes_of(bag, drives[0]))
-    assert "pose(s) reversing (v < -0.1 m/s), first at t=3." in notes
+    # at t = 3.0 s of the recording; the drive starts at its third pose (the fits' support)
+    assert "pose(s) reversing (v < -0.1 m/s), first at t=2.8" in notes
     assert "s steps back along the reference at " in notes
     assert all(np.all(np.diff(d.s) >= 0) for d in drives)

@@ -200,13 +200,17 @@ def test_poses_without_twist_get_speed_and_yaw_rate_by_differences(
     (drive,) = load(bag)
     assert drive.metadata["import_pose_topic"] == f"/pose ({pose_type}, 301 messages)"
     frenet = twin.frenet
-    np.testing.assert_allclose(drive.d, frenet.d, atol=2e-3)
+    centred = slice(2, -2)  # the first and last 2 poses support the fits only
+    assert drive.n_samples == frenet.n_samples - 4
+    assert drive.start_time_ns == twin.t_ns[2]
+    np.testing.assert_allclose(drive.d, frenet.d[centred], atol=2e-3)
     theta_r = drive.references[0].sample(drive.s)[0]
     twin_theta_r = frenet.references[0].sample(frenet.s)[0]
-    np.testing.assert_allclose(drive.theta - theta_r, frenet.theta - twin_theta_r, atol=1e-3)
-    inner = slice(1, -1)  # one-sided differences at the ends
-    np.testing.assert_allclose(drive.v[inner], frenet.v[inner], rtol=2e-3)
-    np.testing.assert_allclose(drive.kappa[inner], frenet.kappa[inner], atol=2e-4)
+    np.testing.assert_allclose(
+        drive.theta - theta_r, (frenet.theta - twin_theta_r)[centred], atol=1e-3
+    )
+    np.testing.assert_allclose(drive.v, frenet.v[centred], rtol=2e-3)
+    np.testing.assert_allclose(drive.kappa, frenet.kappa[centred], atol=2e-4)
 
 
 def test_curvature_from_steering(twin: SimulatedDrive, tmp_path: Path) -> None:

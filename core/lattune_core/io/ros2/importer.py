@@ -510,13 +510,23 @@ def _drive(
     raw_rate = (len(t_ns) - 1) / ((t_ns[-1] - t_ns[0]) / 1e9) if t_ns[-1] > t_ns[0] else 0.0
     if np.isnan(v).all():
         motion = pose_kinematics(t_ns, x, y, yaw, settings.rate_hz)
-        x, y, yaw, v, w = motion.x, motion.y, motion.yaw, motion.v, motion.yaw_rate
+        inner = motion.centred
+        edge = len(t_ns) - len(t_ns[inner])
+        t_ns = t_ns[inner]
+        x, y, yaw = motion.x[inner], motion.y[inner], motion.yaw[inner]
+        v, w = motion.v[inner], motion.yaw_rate[inner]
         notes.append(
             f"{source}: poses without twist: speed, heading and yaw rate by Savitzky–Golay fits "
             f"(quadratic over {motion.window} poses, {motion.window / raw_rate:.2f} s); the poses' "
             f"noise about them is {motion.position_noise * 100:.2f} cm in position and "
             f"{math.degrees(motion.yaw_noise):.3f}° in heading"
         )
+        if edge:
+            notes.append(
+                f"{source}: poses without twist: the first and last {edge // 2} poses support "
+                "the fits only (a fit at the edge of its window is several times noisier), so "
+                f"the drive starts {edge // 2 / raw_rate:.2f} s after the first pose"
+            )
     reversing = int(np.count_nonzero(v < -REVERSING_SPEED))
     if reversing:
         first = (t_ns[np.flatnonzero(v < -REVERSING_SPEED)[0]] - t_ns[0]) / 1e9

@@ -47,6 +47,7 @@ class PoseKinematics:
     window: int  # poses in the Savitzky–Golay window
     position_noise: float  # m, the poses' scatter about the local fits
     yaw_noise: float  # rad
+    centred: slice  # the poses whose window is centred on them
 
 
 SG_ORDER = 2  # a quadratic: the least noise on the slope, no bias over a planner period
@@ -63,7 +64,11 @@ def pose_kinematics(
     side of a pose (SciPy's ``savgol_filter``, at the poses' median spacing) gives
     the pose and its rates with the noise averaged over the samples the planner
     would see anyway; the scatter about the fits, scaled by the smoother's own
-    leverage, estimates the poses' noise.
+    leverage, estimates the poses' noise. Only the poses whose window is centred on
+    them are estimates (``centred``): the first and last half window's fit is one
+    quadratic evaluated at its edge, whose slope is several times noisier (at 50 Hz
+    with 0.1° of noise, 2.4e-3 1/m of curvature at the first pose against 5e-4 inside),
+    and the closed loop starts from the first sample's state.
     """
     from scipy.signal import savgol_coeffs, savgol_filter
 
@@ -72,7 +77,8 @@ def pose_kinematics(
     if len(t) < 2 * SG_MIN_HALF + 1:
         vx, vy = np.gradient(x, t), np.gradient(y, t)
         forward = vx * np.cos(heading) + vy * np.sin(heading)
-        return PoseKinematics(x, y, heading, forward, np.gradient(heading, t), 1, 0.0, 0.0)
+        rate = np.gradient(heading, t)
+        return PoseKinematics(x, y, heading, forward, rate, 1, 0.0, 0.0, slice(None))
     dt = float(np.median(np.diff(t)))
     half = max(SG_MIN_HALF, round(1.0 / (rate_hz * dt)))
     half = min(half, (len(t) - 1) // 2)
@@ -88,4 +94,5 @@ def pose_kinematics(
     scale = 1.0 / math.sqrt(1.0 - leverage)
     position_noise = scale * math.sqrt(float(np.mean(((x - sx) ** 2 + (y - sy) ** 2) / 2)))
     yaw_noise = scale * math.sqrt(float(np.mean((heading - syaw) ** 2)))
-    return PoseKinematics(sx, sy, syaw, forward, w, window, position_noise, yaw_noise)
+    centred = slice(half, len(t) - half) if len(t) - 2 * half >= 2 else slice(None)
+    return PoseKinematics(sx, sy, syaw, forward, w, window, position_noise, yaw_noise, centred)
