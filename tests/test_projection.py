@@ -60,6 +60,25 @@ def test_poses_beyond_either_end_are_reported() -> None:
     np.testing.assert_allclose(got.s, [-3.0, -1.0, 0.5, 25.0, 49.5, 52.0], atol=1e-9)
 
 
+def test_a_pose_where_the_path_ends_is_on_it_at_its_end() -> None:
+    """On a curve a pose offset from the end point lies past the end chord by d·κ·ℓ/2, and
+    past the end's normal by its noise: within half a resampling step it is at the end (as
+    the lattune layout keeps s equal to the end); farther on it is beyond."""
+    radius = 60.0
+    path = path_geometry(*circle(radius, 1.5, 1.0, centre=UTM))
+    phi = path.length / radius
+    ahead = np.array([0.0, 0.0, 0.0, 0.04, 0.1])  # along the end's tangent, m
+    offset = np.array([3.5, -3.5, 0.0, 1.0, 1.0])  # left of the path (inside the left curve)
+    r = radius - offset
+    px = UTM[0] + r * np.sin(phi) + ahead * np.cos(phi)
+    py = UTM[1] + radius - r * np.cos(phi) + ahead * np.sin(phi)
+    got = project(path, px, py, np.full(5, phi))
+    np.testing.assert_array_equal(got.beyond, [0, 0, 0, 0, 1])
+    assert np.all(got.s[:4] <= path.length)  # the natural spline's end turns by a few mrad
+    np.testing.assert_allclose(got.s[:4], path.length, rtol=0, atol=0.03)
+    np.testing.assert_allclose(got.d[:3], offset[:3], atol=2e-3)
+
+
 def test_duplicate_points_are_dropped_and_degenerate_paths_refused() -> None:
     x = np.repeat(np.arange(0.0, 20.0, 2.0), 3)
     path = path_geometry(x, np.zeros_like(x))

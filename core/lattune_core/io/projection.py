@@ -31,6 +31,7 @@ THIN_M = 0.5  # points closer together than this are averaged into one
 HEADING_GATE = np.pi / 2  # a match must point within this of the pose's heading
 WINDOW_M = 5.0  # the search window's half-width along s, plus twice the distance moved
 START_TOLERANCE_M = 1.0  # a start candidate this much farther than the nearest still counts
+END_TOLERANCE_M = STEP_M / 2  # a pose this little past an end of the path is at the end
 
 
 class GeometryError(ValueError):
@@ -341,10 +342,16 @@ def _foot(path: PathGeometry, i: int, px: float, py: float) -> tuple[float, floa
         s0, seg = ss[a], ss[a + 1] - ss[a]
         chord = math.hypot(ex, ey)
         t = ((px - ax) * ex + (py - ay) * ey) / (chord * chord)
-        # A foot within rounding of an end is on it: a pose recorded where the reference
-        # ends (its last snapshot's last point) is a sample the lattune layout would keep.
-        margin = DUPLICATE_M / chord
-        side = -1 if t < -margin and j == 0 else 1 if t > 1 + margin and j + 1 == n - 1 else 0
+        side = -1 if t < 0 and j == 0 else 1 if t > 1 and j + 1 == n - 1 else 0
+        if side:
+            # A pose recorded where the reference ends (its last snapshot's last point) is a
+            # sample the lattune layout keeps, with s at the end: it counts as beyond only
+            # ahead of the end's normal by half a resampling step (its position noise, and
+            # d times the end heading's error, put it a few mm either side).
+            b = a + 1 if side > 0 else a
+            along = (px - xs[b]) * math.cos(thetas[b]) + (py - ys[b]) * math.sin(thetas[b])
+            if side * along <= END_TOLERANCE_M:
+                side = 0
         if side:  # beyond an end: along the straight extension of the end chord
             signed = (ex * (py - ay) - ey * (px - ax)) / chord
             dist = abs(signed) + abs(t - min(max(t, 0.0), 1.0)) * chord
