@@ -1,16 +1,17 @@
 """A short drive whose reference ends within the planner's horizon, as an Autoware bag and in
 the lattune layout: both imports keep every sample and give the same closed loop.
 
-The drive is NGSIM-like: 8.3 s at 10 Hz (84 samples), a human-like lane change into the
-reference's lane at 16-20 m/s, and the road known only as far as the driver went, so the
-reference ends at the last sample and the horizon (6 s, over 100 m) passes its end from the
-third second on. The bag records it as Autoware does: odometry at 30 Hz on whole
+The drive is NGSIM-like: 8.3 s at 10 Hz (84 samples) on a straight motorway at 16-20 m/s, a
+human-like lane change out of the reference's lane into the one on its left (J about 560 at
+p₀, the planner staying in its lane), and the road known only as far as the driver went, so
+the reference ends at the last sample and the horizon (6 s, over 100 m) passes its end from
+the third second on. The bag records it as Autoware does: odometry at 30 Hz on whole
 nanoseconds and trajectory snapshots that stop where the road does.
 """
 
 from __future__ import annotations
 
-from pathlib import Path
+import dataclasses
 
 import numpy as np
 import pytest
@@ -27,32 +28,45 @@ from lattune_core.closed_loop import closed_loop
 from lattune_core.components.paper_mpc.settings import P0, PlannerSettings
 from lattune_core.drive import DriveLog
 from lattune_core.io import load, write_drive_log
+from lattune_core.io.projection import PathGeometry
 from lattune_core.reference import ReferencePath
 
 SETTINGS = PlannerSettings()
 DURATION_S = 8.3
-DRIVER = PreviewDriver(start_offset=-3.5, merge_time=4.0)  # from the lane to the right
+LANE_M = 3.5
+# Merging into the lane ahead from LANE_M to its right: the lane change, seen from the new lane.
+DRIVER = PreviewDriver(start_offset=-LANE_M, merge_time=4.0)
 
 
-def short_drive(road_end: float | None) -> RecordedDrive:
-    """The lane change on a straight road, then a curve; the road cut at ``road_end`` m."""
-    road = clothoid_road([(100.0, 0.0), (40.0, 1 / 300), (260.0, 1 / 300)])
-    if road_end is not None:
-        keep = road.s < road_end
-        end = np.interp(road_end, road.s, road.theta), np.interp(road_end, road.s, road.kappa)
-        road = ReferencePath(
-            np.append(road.s[keep], road_end),
-            np.append(road.theta[keep], end[0]),
-            np.append(road.kappa[keep], end[1]),
-        )
-    return recorded_drive(road, duration_s=DURATION_S, driver=DRIVER)
+def short_drive(road_end: float) -> RecordedDrive:
+    """The lane change relative to the lane it leaves, the road cut at ``road_end`` m."""
+    road = clothoid_road([(400.0, 0.0)])
+    keep = road.s < road_end
+    road = ReferencePath(
+        np.append(road.s[keep], road_end), np.zeros(keep.sum() + 1), np.zeros(keep.sum() + 1)
+    )
+    ahead = recorded_drive(road, duration_s=DURATION_S, driver=DRIVER)
+    g = ahead.geometry  # the new lane; the reference is the lane LANE_M to its right
+    lane = PathGeometry(
+        g.origin,
+        g.s,
+        g.x + LANE_M * np.sin(g.theta),
+        g.y - LANE_M * np.cos(g.theta),
+        g.theta,
+        g.kappa,
+    )
+    twin = dataclasses.replace(ahead.twin, d=ahead.twin.d + LANE_M)
+    offset = np.array([LANE_M, 0.0, 0.0, 0.0])
+    return RecordedDrive(
+        lane, twin, ahead.fine_t, ahead.fine_s, ahead.fine_v, ahead.fine_states + offset
+    )
 
 
 @pytest.fixture(scope="module")
 def drive() -> RecordedDrive:
     """The drive with the road ending where the driver's last sample is (on the 0.1 m grid
     the road is laid out on, :func:`~lattune_bench.samples_ros2.laid_out`)."""
-    return short_drive(np.ceil(10 * short_drive(None).twin.s[-1]) / 10)
+    return short_drive(np.ceil(10 * short_drive(400.0).twin.s[-1]) / 10)
 
 
 @pytest.fixture(scope="module")
@@ -83,9 +97,7 @@ def test_the_reference_ends_at_the_last_sample_within_the_horizon(
         assert first < 30 and note in " ".join(run.notes)
 
 
-def test_the_bag_keeps_the_samples_at_the_ends(
-    drive: RecordedDrive, imported: dict[str, DriveLog], tmp_path: Path
-) -> None:
+def test_the_bag_keeps_the_samples_at_the_ends(imported: dict[str, DriveLog]) -> None:
     """The 30 Hz odometry's last pose falls 300 ns before the 10 Hz grid's last point, and the
     last pose lies where the reference ends: neither is left out, as the layout keeps them."""
     bag, layout = imported["bag"], imported["layout"]
@@ -97,13 +109,12 @@ def test_the_bag_keeps_the_samples_at_the_ends(
 
 
 def test_both_formats_give_the_same_run(imported: dict[str, DriveLog]) -> None:
-    """Neither diverges, and J agrees to 1e-4: the bag's reference is the natural spline of
-    the snapshots' points, whose curvature falls to 0 over the last metre of the curve
-    (3 mm of d at the last sample), the layout's the road itself."""
+    """Neither diverges, and J agrees to 1e-6 (the bag lost its last sample, 3.5 m off the
+    planner's path, and 2 % of J with it)."""
     runs = {name: closed_loop(log, SETTINGS, P0, backend="fast") for name, log in imported.items()}
     assert all(run.failure is None for run in runs.values())
-    assert runs["layout"].cost > 100  # the lane change: 3.5 m to close
-    assert runs["bag"].cost == pytest.approx(runs["layout"].cost, rel=1e-4)
+    assert runs["layout"].cost > 400  # the driver 3.5 m off the planner's lane for seconds
+    assert runs["bag"].cost == pytest.approx(runs["layout"].cost, rel=1e-6)
     np.testing.assert_allclose(
-        runs["bag"].states[:, 0], runs["layout"].states[:, 0], rtol=0, atol=5e-3
+        runs["bag"].states[:, 0], runs["layout"].states[:, 0], rtol=0, atol=1e-6
     )
