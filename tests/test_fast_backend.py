@@ -27,8 +27,12 @@ from lattune_core.components.paper_mpc.settings import P0, PlannerSettings
 from lattune_core.cost import tracking_cost
 from lattune_core.drive import DriveLog
 from lattune_core.errors import ConfigError
+from lattune_core.parameters import Schedule
+from lattune_core.plants import Plant
 from lattune_core.problem import TuningProblem
 from lattune_core.reference import ReferencePath
+from lattune_core.repair import segment
+from lattune_core.sim import Simulation
 from lattune_core.tuning import TuningSession, tune
 
 DEFAULT = PlannerSettings()
@@ -333,6 +337,35 @@ def test_an_infeasible_start_is_softened_and_reported(planted: DriveLog) -> None
     # step is 1e-3 (they agree to ~5e-6 of |∇J| there, and smaller steps resolve only noise)
     central = _central_log_gradient(drive, DEFAULT, P0, 1e-3)
     assert np.all(np.abs(gradient - central) <= 1e-4 * np.linalg.norm(gradient))
+
+
+def test_only_the_free_tangents_are_carried_and_each_is_the_full_jacobians(
+    planted: DriveLog,
+) -> None:
+    """Want.columns on the paper planner: with some weights held, only the free weights'
+    tangents (and the tuned plant's) are carried, each equal to the full Jacobian's column
+    to 1e-12, the held ones 0; on scheduled weights, a lagged plant with a tuned dead time,
+    and an infeasible start whose softened steps the reference takes (its derivative path)."""
+    drive = segment(starting_at(planted, INFEASIBLE_OFFSET), 0, 120, ())
+    plant = Plant("delay_lag", delay_s=0.05, tau_s=0.1, tuned=("delay_s",))
+    sim = Simulation(DEFAULT, plant=plant, schedule=Schedule((14.0, 20.0)))
+    assert fast.BACKEND.sensitivity_columns
+    theta = np.concatenate([sim.schedule.expand(P0, 5) * [1, 2, 1, 1, 3, 1, 1, 1, 1, 2], [0.05]])
+    names = list(sim.parameter_names)
+    [(trace, full)] = fast.BACKEND.sensitivities(drive, sim, theta[None, :], None)
+    assert trace.softened.size > 0 and trace.failure is None
+    for held in (("w_kappa",), ("w_theta", "w_kappa_dot", "w_u")):
+        free = [i for i, n in enumerate(names) if n.split("@")[0] not in held]
+        [(same, some)] = fast.BACKEND.sensitivities(drive, sim, theta[None, :], None, columns=free)
+        np.testing.assert_array_equal(same.states, trace.states)
+        scale = np.abs(full).max()
+        np.testing.assert_allclose(some[:, :, free], full[:, :, free], rtol=0, atol=1e-12 * scale)
+        out = [i for i in range(len(names)) if i not in free]
+        assert np.all(some[:, :, out] == 0.0) and np.any(full[:, :, out] != 0.0)
+    ideal = Simulation(DEFAULT)  # nothing asked has a tangent: a plain run, dx/dθ all 0
+    [(plain, none)] = fast.BACKEND.sensitivities(drive, ideal, P0[None, :], None, columns=[])
+    np.testing.assert_array_equal(plain.states, fast.run(drive, ideal, P0).states)
+    assert none.shape == (drive.n_samples, 4, 5) and not none.any()
 
 
 @pytest.mark.slow

@@ -20,7 +20,7 @@ import os
 import threading
 import weakref
 from collections import OrderedDict
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from functools import lru_cache
@@ -220,7 +220,12 @@ def plant_data(
 
 class _Runs:
     """m closed-loop runs of one drive and one plant advancing together: compiled stretches
-    between the steps that the reference planner has to take."""
+    between the steps that the reference planner has to take.
+
+    With sensitivities, the tangents carried are those of the weight entries of θ in
+    ``columns`` (None: all) and of every tuned plant parameter; the others' columns of
+    dx/dθ come back 0, so a tuning that holds weights does not pay for their tangents.
+    """
 
     def __init__(
         self,
@@ -229,6 +234,7 @@ class _Runs:
         theta: np.ndarray,
         sens: bool,
         plant: plants.Plant | None = None,
+        columns: Sequence[int] | None = None,
     ) -> None:
         self.drive, self.sim, self.want_sens = drive, sim, sens
         self.settings = sim.planner
@@ -245,7 +251,13 @@ class _Runs:
             else np.ones((len(theta), 1, nw, schedule.knots))
         )
         m, n, horizon = len(theta), drive.n_samples, self.settings.horizon
-        p = sim.n_weight_entries + (len(sim.plant.tuned) if sens else 0)
+        entries = sim.n_weight_entries
+        self.wcols = _weight_columns(entries, columns)
+        tuned = len(sim.plant.tuned) if sens else 0
+        # θ's entry of each carried column: the weights asked, then the tuned plant's
+        self.carried = np.concatenate([self.wcols, entries + np.arange(tuned)])
+        self.n_theta = entries + tuned
+        p = len(self.carried)
         self.states = np.full((m, n, 4), np.nan)
         self.states[:, 0] = self.data.x0
         self.inputs = np.full((m, n - 1), np.nan)
@@ -285,6 +297,7 @@ class _Runs:
             d.zs,
             self.weights[chunk],
             self.factors[chunk],
+            self.wcols,
             self.consts,
             kernels.make_work(self.settings.horizon),
             self.warm[chunk],
@@ -327,7 +340,7 @@ class _Runs:
             sk = self.sens[i, k]
             fac = self.factors[i, k if self.factors.shape[1] > 1 else 0]
             dus = du_dx @ sk
-            dus[: fac.size] += (du_dp[:, None] * fac).ravel()
+            dus[: len(self.wcols)] += (du_dp[:, None] * fac).ravel()[self.wcols]
             if self.plant is None:
                 self.sens[i, k + 1] = a @ sk + np.outer(b, dus)
             else:
@@ -380,10 +393,18 @@ class _Runs:
                     np.flatnonzero(self.softened[i]),
                     self.failure[i],
                 ),
-                self._vehicle(self.sens[i], self.sens_actual[i]),
+                self._theta_columns(self._vehicle(self.sens[i], self.sens_actual[i])),
             )
             for i in range(m)
         ]
+
+    def _theta_columns(self, sens: np.ndarray) -> np.ndarray:
+        """dx/dθ with a column for every entry of θ: the carried ones, 0 for the others."""
+        if not self.want_sens or len(self.carried) == self.n_theta:
+            return sens
+        full = np.zeros((*sens.shape[:2], self.n_theta))
+        full[:, :, self.carried] = sens
+        return full
 
     def _vehicle(self, planner: np.ndarray, actual: np.ndarray) -> np.ndarray:
         """What the vehicle did: the planner's d and θ with, on a delay_lag plant, the
@@ -395,6 +416,13 @@ class _Runs:
         return out
 
 
+def _weight_columns(entries: int, columns: Sequence[int] | None) -> np.ndarray:
+    """The weight entries of θ (of ``entries``) among ``columns`` (None: all), in order."""
+    if columns is None:
+        return np.arange(entries, dtype=np.int64)
+    return np.array(sorted({int(c) for c in columns if c < entries}), dtype=np.int64)
+
+
 def _by_plant(
     drive: DriveLog,
     sim: Simulation,
@@ -402,18 +430,19 @@ def _by_plant(
     sens: bool,
     should_stop: Callable[[], bool] | None,
     threads: int,
+    columns: Sequence[int] | None = None,
 ) -> list[tuple[Trace, np.ndarray]]:
     """Runs of many parameter sets, grouped by the plant each one's θ names (a tuned
     T_d or τ makes each set's plant maps its own)."""
     theta = np.atleast_2d(np.asarray(theta, dtype=float))
     if not sim.plant.tuned:
-        return _Runs(drive, sim, theta, sens).finish(should_stop, threads)
+        return _Runs(drive, sim, theta, sens, None, columns).finish(should_stop, threads)
     out: list[tuple[Trace, np.ndarray] | None] = [None] * len(theta)
     groups: dict[plants.Plant, list[int]] = {}
     for i, row in enumerate(theta):
         groups.setdefault(sim.plant_for(row), []).append(i)
     for plant, rows in groups.items():
-        done = _Runs(drive, sim, theta[rows], sens, plant).finish(should_stop, threads)
+        done = _Runs(drive, sim, theta[rows], sens, plant, columns).finish(should_stop, threads)
         for i, pair in zip(rows, done, strict=True):
             out[i] = pair
     return out  # type: ignore[return-value]
@@ -468,11 +497,20 @@ def run_many_with_sensitivities(
     should_stop: Callable[[], bool] | None = None,
     *,
     threads: int = 1,
+    columns: Sequence[int] | None = None,
 ) -> list[tuple[Trace, np.ndarray]]:
-    """:func:`run_with_sensitivities` for many parameter sets (m×P) in one pass."""
+    """:func:`run_with_sensitivities` for many parameter sets (m×P) in one pass; with
+    ``columns`` (the entries of θ a tuning frees) only those weights' tangents are carried,
+    and the other weights' columns are 0 (the backend's ``sensitivity_columns``)."""
     theta = np.atleast_2d(np.asarray(theta, dtype=float))
     threads = max(1, min(len(theta), threads))
-    return _by_plant(drive, Simulation.of(sim), theta, True, should_stop, threads)
+    sim = Simulation.of(sim)
+    if len(_weight_columns(sim.n_weight_entries, columns)) + len(sim.plant.tuned) == 0:
+        # nothing asked has a tangent: plain runs, and dx/dθ all 0
+        runs = _by_plant(drive, sim, theta, False, should_stop, threads)
+        zero = np.zeros((drive.n_samples, 4, sim.n_weight_entries))
+        return [(trace, zero.copy()) for trace, _ in runs]
+    return _by_plant(drive, sim, theta, True, should_stop, threads, columns)
 
 
 _STEP_WARM: weakref.WeakKeyDictionary[
@@ -530,6 +568,7 @@ def step(
         d.zs[k : k + 1],
         weights[:, None, :],
         np.ones((m, 1, 5, 1)),
+        np.arange(5, dtype=np.int64),
         constants(settings),
         kernels.make_work(horizon),
         warm,
@@ -641,6 +680,7 @@ BACKEND = Backend(
     run=run,
     run_many=_run_many_in_this_thread,
     sensitivities=run_many_with_sensitivities,
+    sensitivity_columns=True,
     step=step,
     prepare=lambda drive, sim: (drive_data(drive, sim), plant_data(drive, sim, sim.plant)),
     threadsafe=True,

@@ -1239,18 +1239,20 @@ def _step_matrices(v: float, t: float, a: np.ndarray, b: np.ndarray, e: np.ndarr
 
 
 @njit(cache=True)
-def _input_sensitivity(du: np.ndarray, s: np.ndarray, fac: np.ndarray, out: np.ndarray) -> None:
-    """out = dU₀/dθ = ∂u₀/∂x₀ S + ∂u₀/∂p · ∂p/∂θ, θ entry c·K + j scaling weight c by fac[c, j];
-    the columns after the weights' (tuned plant parameters) act through x₀ only."""
+def _input_sensitivity(
+    du: np.ndarray, s: np.ndarray, fac: np.ndarray, wcols: np.ndarray, out: np.ndarray
+) -> None:
+    """out = dU₀/dθ = ∂u₀/∂x₀ S + ∂u₀/∂p · ∂p/∂θ for the carried columns: column q < len(wcols)
+    is θ entry wcols[q] = c·K + j, scaling weight c by fac[c, j]; the columns after them
+    (tuned plant parameters) act through x₀ only."""
     knots = fac.shape[1]
-    for c in range(5):
-        for j in range(knots):
-            col = c * knots + j
-            dv = du[4 + c] * fac[c, j]
-            for r in range(4):
-                dv += du[r] * s[r, col]
-            out[col] = dv
-    for col in range(5 * knots, out.shape[0]):
+    for col in range(wcols.shape[0]):
+        c, j = wcols[col] // knots, wcols[col] % knots
+        dv = du[4 + c] * fac[c, j]
+        for r in range(4):
+            dv += du[r] * s[r, col]
+        out[col] = dv
+    for col in range(wcols.shape[0], out.shape[0]):
         dv = 0.0
         for r in range(4):
             dv += du[r] * s[r, col]
@@ -1391,6 +1393,7 @@ def closed_loops(
     zs: np.ndarray,
     wts: np.ndarray,
     fac: np.ndarray,
+    wcols: np.ndarray,
     c: Consts,
     w: Work,
     warm: np.ndarray,
@@ -1405,6 +1408,8 @@ def closed_loops(
 
     ``wts`` (m×n×5, or m×1×5 for constant weights) are the weights at each sample,
     ``fac`` (m×n×5×K, or m×1×5×K) their derivatives by θ (see ``components.parameters``).
+    The sensitivities carry the weight entries ``wcols`` of θ (a tuning's free ones, in
+    order), then every tuned plant parameter: each column is the full Jacobian's.
     A run stops at the first sample whose QP is not solved OPTIMAL: kstart[i] is
     left there and status[i] tells why (the caller takes that step with the
     reference planner and calls again); finished runs get kstart[i] = n − 1. A
@@ -1473,8 +1478,8 @@ def closed_loops(
                         continue
                     u0 = w.fv[_U, 0]
                 if not _take_step(i, k, ks, u0, free, m, src, sj, sc, states, inputs, sens,
-                                  want_sens, v, dt, rh, zs, wts, fac, c, w, plant, dus, actual,
-                                  sens_actual):  # fmt: skip
+                                  want_sens, v, dt, rh, zs, wts, fac, wcols, c, w, plant, dus,
+                                  actual, sens_actual):  # fmt: skip
                     status[i] = DIVERGED
                     running[j] = False
                 kstart[i] = k + 1
@@ -1503,6 +1508,7 @@ def _take_step(
     zs: np.ndarray,
     wts: np.ndarray,
     fac: np.ndarray,
+    wcols: np.ndarray,
     c: Consts,
     w: Work,
     plant: PlantArrays,
@@ -1522,7 +1528,7 @@ def _take_step(
             riccati_derivative(horizon, v[k], rh[k], c, w, ln, j)
         else:
             derivative(m, horizon, v[k], rh[k], wts[i, ks], c, w)
-        _input_sensitivity(w.fv[_DERIV], sens[i, k], fac[i, ks], dv)
+        _input_sensitivity(w.fv[_DERIV], sens[i, k], fac[i, ks], wcols, dv)
     _step_matrices(v[k], dt[k], a, b, e)
     if plant.kind == 1:
         limited = _plant_step(i, k, x, dt[k], v[k], zs[k], states, inputs, actual, plant, nxt)
