@@ -200,6 +200,47 @@ def bench_models(drive: DriveLog, quick: bool) -> dict[str, Any]:
     return out
 
 
+# weights held in a paper tuning: the default (w_u), then three of the five
+HELD_SETS = (("w_u",), ("w_theta", "w_kappa_dot", "w_u"))
+
+
+def bench_held(drive: DriveLog, quick: bool) -> dict[str, Any]:
+    """A paper run with sensitivities when weights are held: all tangents carried (as every
+    such run did before ``Want.columns`` reached the paper planner) against the free ones
+    only, timed in turn with a plain run; with constant weights and the 3-knot schedule."""
+    from lattune_core.components.paper_mpc import fast
+
+    repeats = 5 if quick else 20
+    n_steps = drive.n_samples - 1
+    out: dict[str, Any] = {"held_sets": [list(h) for h in HELD_SETS]}
+    models = {
+        "constant": Simulation(SETTINGS),
+        "schedule_3_knots": Simulation(SETTINGS, schedule=BENCH_SCHEDULE),
+    }
+    for label, sim in models.items():
+        theta = sim.schedule.expand(P0, len(P0))[None, :]
+        names = sim.parameter_names
+
+        def sensitivities(columns: list[int] | None, sim=sim, theta=theta) -> object:
+            return fast.run_many_with_sensitivities(drive, sim, theta, columns=columns)
+
+        fns: dict[str, Callable[[], object]] = {
+            "run": lambda sim=sim, theta=theta: fast.run(drive, sim, theta[0]),
+            "all": lambda f=sensitivities: f(None),
+        }
+        for held in HELD_SETS:
+            free = [i for i, n in enumerate(names) if n.split("@")[0] not in held]
+            fns[f"{len(held)} held"] = lambda f=sensitivities, free=free: f(free)
+        for fn in fns.values():
+            fn()  # compiled, per-drive data cached
+        medians = interleaved_medians(fns, repeats)
+        row: dict[str, Any] = {"columns": len(names)}
+        for name, t in medians.items():
+            row[name] = {"us_per_step": 1e6 * t / n_steps, "over_run": t / medians["run"]}
+        out[label] = row
+    return out
+
+
 POPULATION = 16  # issue 19's population size: per candidate-step against a lone run's step
 
 
@@ -477,6 +518,7 @@ def main(argv: list[str] | None = None) -> int:
             "import",
             "fleet",
             "models",
+            "held",
             "batched",
             "autoware",
             "apollo",
@@ -508,6 +550,7 @@ def main(argv: list[str] | None = None) -> int:
             "global": lambda: bench_global(planted, test_track),
             "fleet": lambda: bench_fleet(args.quick, log=lambda s: print(s, file=sys.stderr)),
             "models": lambda: bench_models(test_track, args.quick),
+            "held": lambda: bench_held(test_track, args.quick),
             "batched": lambda: bench_batched(test_track, args.quick),
             "lm": lambda: bench_lm(test_track, args.quick),
         }
@@ -531,6 +574,8 @@ def main(argv: list[str] | None = None) -> int:
     report["gradient_fd_rel_error"] = report["gradient"]["max_rel_error"]
     print("plants and schedules …", file=sys.stderr)
     report["models"] = bench_models(test_track, args.quick)
+    print("sensitivities with weights held …", file=sys.stderr)
+    report["held"] = bench_held(test_track, args.quick)
     print("batched evaluation …", file=sys.stderr)
     report["batched"] = bench_batched(test_track, args.quick)
     print("UKF pass …", file=sys.stderr)
@@ -580,6 +625,21 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def held_rows(h: dict[str, Any]) -> list[tuple[str, str]]:
+    """A run with sensitivities over a plain run: all tangents, then only the free ones."""
+    rows = []
+    for label in ("constant", "schedule_3_knots"):
+        c = h[label]
+        held = [f"{len(s)} held" for s in h["held_sets"]]
+        rows.append(
+            (f"paper run with sensitivities ({label.replace('_', ' ')}, {c['columns']} "
+             f"columns) over a plain run: all carried; free only with {', '.join(held)}",
+             f"{c['all']['over_run']:.2f}×; "
+             + ", ".join(f"{c[k]['over_run']:.2f}×" for k in held))
+        )  # fmt: skip
+    return rows
+
+
 def report_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
     """The figures as (measure, value) rows, for the table in the README."""
     tt, g, b = r["backends"]["test_track"], r["gradient"], r["batched"]
@@ -606,6 +666,8 @@ def report_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
          f"{b['population']['per_candidate_over_lone']:.2f}×"),
         ("one UKF pass (19 sigma points)", f"{r['ukf_pass_s']:.2f} s"),
     ]  # fmt: skip
+    if "held" in r:
+        rows += held_rows(r["held"])
     for key, log in (("tune", "test_track"), ("tune_planted", "planted")):
         for method, t in r[key].items():
             rows.append(
