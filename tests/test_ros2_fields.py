@@ -151,6 +151,40 @@ def test_every_primitive_between_strings_of_every_length() -> None:
     assert reader._fields is not None
 
 
+def test_messages_of_one_layout_read_as_columns_are_their_values_one_by_one() -> None:
+    """Reading.columns: many messages of the first one's layout (its strings the same
+    bytes) at once, each value bit for bit the one a message read alone gives, for strings
+    of every length before them and either byte order; None, and nothing counted, where
+    they must be read one by one: a layout not checked yet, a string or length that
+    differs."""
+    rng = np.random.default_rng(23)
+    store = mixed_store()
+    schema = schema_of(store, MIXED_TYPE)
+    for lengths in ((0, 0, 0), (1, 2, 3), (3, 4, 1), (4, 1, 2)):
+        for little in (True, False):
+            reader = _Decoder("bag", "/m", schema).reader(*MIXED_FIELDS)
+            one = _Decoder("bag", "/m", schema).reader(*MIXED_FIELDS)
+            texts = mixed_message(store, rng, lengths)
+            batch = []
+            for _ in range(6):
+                message = mixed_message(store, rng, lengths)
+                message.a, message.e, message.i = texts.a, texts.e, texts.i
+                batch.append(bytes(store.serialize_cdr(message, MIXED_TYPE, little_endian=little)))
+            assert reader.columns(batch) is None  # its layout not yet checked
+            reader(0, batch[0])
+            columns = reader.columns(batch)
+            assert columns is not None and reader._decoder.count == 1 + len(batch)
+            for k, data in enumerate(batch):
+                alone = [c if isinstance(c, str) else c[k].item() for c in columns]
+                assert bits(tuple(alone)) == bits(one(0, data)), lengths
+            if lengths[0]:  # a message as long, its first string other bytes
+                message.a = "z" * len(texts.a.encode())
+                odd = bytes(store.serialize_cdr(message, MIXED_TYPE, little_endian=little))
+                assert len(odd) == len(batch[0]) and reader.columns([*batch, odd]) is None
+            assert reader.columns([*batch, batch[0] + bytes(8)]) is None
+            assert reader._decoder.count == 1 + len(batch)
+
+
 def test_what_the_reader_cannot_take_rosbags_refuses_in_its_words(tmp_path: Path) -> None:
     """Cut off, bytes left over, a string without its NUL, too long, or not UTF-8: each
     refused with rosbags' words and the message's index, after messages read straight."""

@@ -685,6 +685,37 @@ def test_real_nav2_bag_with_a_reference_csv(shared_data: Path, tmp_path: Path) -
     assert drives[0].metadata["import_reference"] == str(csv)
 
 
+def test_poses_decoded_as_columns_are_the_one_by_one_import(
+    shared_data: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The real TurtleBot bag's /odom decoded in batches as columns imports the very drive
+    its messages decoded one by one give (to 1e-12; the headings by NumPy's atan2)."""
+    from lattune_core.io.ros2.decode import _Reading
+
+    bag = shared_data / "ros2-real" / "nav2_turtlebot.mcap"
+    csv = tmp_path / "route.csv"
+    csv.write_text("x,y\n" + "".join(f"{x},{y}\n" for x, y in load_odometry_track(bag)))
+    settings = ImportSettings(reference_csv=str(csv), min_speed=0.1)
+    batched = []
+    columns = _Reading.columns
+
+    def counted(self, datas):
+        out = columns(self, datas)
+        batched.append(out is not None)
+        return out
+
+    monkeypatch.setattr(_Reading, "columns", counted)
+    drives = load(bag, settings=settings)
+    assert sum(batched) >= 2  # all but the first batch as columns
+    monkeypatch.setattr(_Reading, "columns", lambda self, datas: None)
+    alone = load(bag, settings=settings)
+    assert len(drives) == len(alone) > 1
+    for drive, one in zip(drives, alone, strict=True):
+        assert drive.notes == one.notes and drive.n_samples == one.n_samples
+        for name in ("t", "s", "v", "d", "theta", "kappa"):
+            np.testing.assert_allclose(getattr(drive, name), getattr(one, name), rtol=0, atol=1e-12)
+
+
 def load_odometry_track(bag: Path) -> np.ndarray:
     """The /odom positions of a bag every 0.5 m, through the importer's own decoding."""
     from lattune_core.io.mcap_container import scan_file

@@ -13,7 +13,7 @@ from __future__ import annotations
 import contextlib
 import gc
 import struct
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from operator import attrgetter
 from typing import Any
@@ -126,7 +126,7 @@ class _Decoder:
         (or of an element of a decoded sequence of messages): a value, or a tuple for several."""
         return attrgetter(*(path.replace(".", _FLAT_JOIN) if self.flat else path for path in paths))
 
-    def reader(self, *paths: str) -> Callable[[int, bytes], tuple[Any, ...]]:
+    def reader(self, *paths: str) -> _Reading:
         """Reads the numbers at dotted ``paths`` of each message ``(log_time, data)``, as a
         tuple: straight from its bytes (:mod:`.fields`) where the type's layout allows,
         decoded by rosbags otherwise (and where rosbags would refuse the message)."""
@@ -211,6 +211,47 @@ class _Reading:
                 decoder.skip()
                 return whole
         return self._getter(decoder(log_time, data))
+
+    def columns(self, datas: Sequence[bytes]) -> list[Any] | None:
+        """The values of many messages at once, counted as decoded: for each path an array
+        over the messages (a string: its one text); None where they must be read one by
+        one, as the call reads them (the first one's layout not yet checked against
+        rosbags' decode, lengths, byte orders or strings that differ).
+
+        Each message then has the layout of the first (:meth:`.fields.FieldReader.places`),
+        so its numbers are the ones the call would unpack from it, read as NumPy columns.
+        """
+        if self._fields is None or not datas:
+            return None
+        first = datas[0]
+        places = self._fields.places(first)
+        if places is None or places.key not in self._checked:
+            return None
+        size = len(first)
+        if any(len(data) != size for data in datas):
+            return None
+        rows = np.frombuffer(b"".join(datas), np.uint8).reshape(len(datas), size)
+        for lo, hi in places.fixed:
+            if not (rows[:, lo:hi] == rows[0, lo:hi]).all():
+                return None
+        order = "<" if first[1] else ">"
+        out: list[Any] = []
+        for place in places.values:
+            if isinstance(place, str):
+                out.append(place)
+                continue
+            at, code = place
+            dtype = np.dtype(order + code)
+            column = np.ascontiguousarray(rows[:, at : at + dtype.itemsize]).view(dtype)
+            out.append(column[:, 0].astype(dtype.newbyteorder("=")))
+        self._decoder.count += len(datas)
+        return out
+
+    def peek(self, data: bytes) -> tuple[Any, ...] | None:
+        """The values of one message where its layout is checked already, without counting
+        it (None otherwise): what the call will return for it."""
+        read = self._fields.read(data) if self._fields is not None else None
+        return read[0] if read is not None and read[1] in self._checked else None
 
 
 def _same_value(a: Any, b: Any) -> bool:

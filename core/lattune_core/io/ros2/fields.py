@@ -69,6 +69,18 @@ class _Stretch:
             out.append((struct.Struct("".join(fmt)), pos - residue))
         return tuple(out)
 
+    def offsets(self, wanted: frozenset[str], residue: int) -> tuple[tuple[int, str], ...]:
+        """Where each wanted field lies from the stretch's start when it starts at ``residue``
+        modulo 8, with its struct code: the places the unpacks of :meth:`structs` read."""
+        pos, out = residue, []
+        for name, code, count in self.fields:
+            size = struct.calcsize(code)
+            pos += -pos % size
+            if name in wanted:
+                out.append((pos - residue, code))
+            pos += size * count
+        return tuple(out)
+
 
 class FieldReader:
     """The values of some numbers and strings of one flattened message type, from its bytes."""
@@ -77,6 +89,10 @@ class FieldReader:
         """``parts``: the stretches in order, with the name of each string between them."""
         wanted = frozenset(names)
         stretches = [p for p in parts if isinstance(p, _Stretch)]
+        # for each stretch and start modulo 8: its wanted fields' offsets and struct codes
+        self._offsets = tuple(
+            tuple(p.offsets(wanted, residue) for residue in range(_ALIGN)) for p in stretches
+        )
         # each stretch as its index, each string as _STRING or _WANTED_STRING
         self._parts = tuple(
             stretches.index(p) if isinstance(p, _Stretch) else _STRINGS[p in wanted] for p in parts
@@ -164,3 +180,44 @@ class FieldReader:
         if pos + 7 < len(data):
             return None
         return tuple(map(values.__getitem__, self._order)), key
+
+    def places(self, data: bytes) -> Places | None:
+        """Where :meth:`read` finds each value in ``data``, None where it finds none.
+
+        Any message of the same length whose encapsulation and strings (their length,
+        text and NUL: ``Places.fixed``) are these very bytes has its numbers at the very
+        same offsets, and its strings are these.
+        """
+        read = self.read(data)
+        if read is None:
+            return None
+        structs = self._structs[data[1]]
+        u32 = _U32[data[1]]
+        fixed = [(0, 4)]
+        found: list[tuple[int, str] | str] = []
+        pos = 0
+        for part in self._parts:
+            if part >= 0:
+                residue = pos % _ALIGN
+                found += [(4 + pos + at, code) for at, code in self._offsets[part][residue]]
+                pos += structs[part][residue][1]
+                continue
+            pos = (pos + 3) & -4
+            (length,) = u32.unpack_from(data, 4 + pos)
+            end = pos + 4 + length
+            fixed.append((4 + pos, 4 + end))
+            if part == _WANTED_STRING:
+                found.append(bytes(data[8 + pos : 3 + end]).decode())
+            pos = end
+        return Places(read[1], tuple(fixed), tuple(map(found.__getitem__, self._order)))
+
+
+@dataclass(frozen=True)
+class Places:
+    """Where :meth:`FieldReader.read` reads one message's values: the layout key it
+    returns, the byte ranges that fix the layout (encapsulation and strings), and for each
+    value asked its byte offset in the message and struct code, or a string's text."""
+
+    key: int
+    fixed: tuple[tuple[int, int], ...]
+    values: tuple[tuple[int, str] | str, ...]

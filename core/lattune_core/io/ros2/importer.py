@@ -67,10 +67,16 @@ REFERENCE_STEP_M = 1.0  # arc-length spacing of the drive's reference path
 REVERSING_SPEED = 0.1  # m/s backwards beyond which a pose counts as reversing
 
 
+_POSE_BATCH = 256  # poses decoded together, as columns (a few hundred kB of messages held)
+
+
 class _Poses:
     """Decoded poses: log_time, header.stamp, x, y, yaw and, from Odometry, speed and yaw rate.
 
     Held as packed columns (8 bytes a value), so a long recording's poses stay small.
+    The messages are decoded _POSE_BATCH at a time, as NumPy columns where they share
+    one layout (:meth:`.decode._Reading.columns`; an Odometry topic's all do), one by one
+    otherwise; :meth:`flush` decodes those still held.
     """
 
     def __init__(self, decoder: _Decoder) -> None:
@@ -86,11 +92,42 @@ class _Poses:
         if self._twist:
             fields += ["twist.twist.linear.x", "twist.twist.angular.z"]
         self._read = decoder.reader(*fields)
+        self._held: list[bytes] = []
+        self._held_ns: list[int] = []
 
     def __len__(self) -> int:
         return len(self.log_ns)
 
     def __call__(self, log_time: int, data: bytes) -> None:
+        self._held.append(data)
+        self._held_ns.append(log_time)
+        if len(self._held) >= _POSE_BATCH:
+            self.flush()
+
+    def flush(self) -> None:
+        """Decode the messages held, in their order (a message that does not decode says so
+        here, as it would have on arrival: whatever arrived after it is not decoded yet)."""
+        datas, times = self._held, self._held_ns
+        if not datas:
+            return
+        self._held, self._held_ns = [], []
+        columns = self._read.columns(datas)
+        if columns is None:
+            for log_time, data in zip(times, datas, strict=True):
+                self._one(log_time, data)
+            return
+        frame, sec, nanosec, x, y, qx, qy, qz, qw, *twist = columns
+        if self.frame is None:
+            self.frame = frame
+        v, w = twist if self._twist else (np.full(len(x), math.nan),) * 2
+        yaw = np.arctan2(2.0 * (qw * qz + qx * qy), 1.0 - 2.0 * (qy * qy + qz * qz))
+        stamp = sec.astype(np.int64) * 1_000_000_000 + nanosec.astype(np.int64)
+        self.log_ns.frombytes(np.array(times, dtype=np.int64).tobytes())
+        self.stamp_ns.frombytes(stamp.tobytes())
+        for column, values in zip(self.columns, (x, y, yaw, v, w), strict=True):
+            column.frombytes(values.astype(np.float64).tobytes())
+
+    def _one(self, log_time: int, data: bytes) -> None:
         if self._twist:
             frame, sec, nanosec, x, y, qx, qy, qz, qw, v, w = self._read(log_time, data)
         else:
@@ -109,10 +146,18 @@ class _Poses:
         columns[4].append(w)
 
     def latest(self) -> tuple[float, float] | None:
+        """x, y of the latest pose: of the last one held, if its layout is known, without
+        decoding the rest yet."""
+        if self._held:
+            values = self._read.peek(self._held[-1])
+            if values is not None:
+                return values[3], values[4]
+            self.flush()
         return (self.columns[0][-1], self.columns[1][-1]) if self.log_ns else None
 
     def arrays(self) -> tuple[np.ndarray, ...]:
         """log_ns and header stamps (int64 ns), then the five columns (float64), by log time."""
+        self.flush()
         log_ns = np.frombuffer(self.log_ns, dtype=np.int64)
         order = np.argsort(log_ns, kind="stable")
         stamp_ns = np.frombuffer(self.stamp_ns, dtype=np.int64)
@@ -463,7 +508,14 @@ def _read(
         commands = _Commands(_Decoder(source, topic, schemas[by_topic[topic].schema_id]), topic)
         sinks[topic] = commands
     with _collector_paused():
-        scan = scan_log(path, sinks, limits, progress=lambda f: report(start + (0.9 - start) * f))
+        try:
+            scan = scan_log(
+                path, sinks, limits, progress=lambda f: report(start + (0.9 - start) * f)
+            )
+        except DriveLogError:
+            poses.flush()  # a pose held that does not decode came first in the file
+            raise
+        poses.flush()
     return scan, poses, references, steering, commands
 
 
