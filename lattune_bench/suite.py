@@ -24,6 +24,7 @@ import argparse
 import dataclasses
 import importlib
 import json
+import math
 import statistics
 import subprocess
 import sys
@@ -438,16 +439,17 @@ def bench_scaling(factors: list[int]) -> dict[str, Any]:
 _IMPORT_CHILD = """
 import json, sys, time, tracemalloc
 from lattune_core.io import load
-times = []
+times, cpu = [], []
 for _ in range(int(sys.argv[2])):
-    start = time.perf_counter()
+    start, start_cpu = time.perf_counter(), time.process_time()
     drives = load(sys.argv[1])
     times.append(time.perf_counter() - start)
+    cpu.append(time.process_time() - start_cpu)
     del drives
 tracemalloc.start()
 drives = load(sys.argv[1])
 _, peak = tracemalloc.get_traced_memory()
-print(json.dumps({"import_runs_s": times, "peak_mb": peak / 2**20,
+print(json.dumps({"import_runs_s": times, "import_cpu_s": cpu, "peak_mb": peak / 2**20,
                   "samples": sum(d.n_samples for d in drives)}))
 """
 
@@ -464,7 +466,8 @@ def bench_import(minutes: float, repeats: int = 3) -> dict[str, Any]:
 
     The bag is written first (not timed); the import runs ``repeats`` times in a
     fresh process, then once under tracemalloc for its peak allocation (numpy's
-    included). ``s_per_hour`` is the median run scaled to one recorded hour; the
+    included). ``s_per_hour`` is the median run scaled to one recorded hour
+    (``cpu_s_per_hour`` its CPU time, which a loaded machine does not stretch); the
     recording is minutes long, so that the ~30 ms an import costs whatever its
     length (schemas parsed, decoders generated) is not scaled up with it.
     """
@@ -487,6 +490,8 @@ def bench_import(minutes: float, repeats: int = 3) -> dict[str, Any]:
     out["recorded_s"] = duration
     out["s_per_hour"] = out["import_s"] * 3600.0 / duration
     out["s_per_hour_best"] = min(runs) * 3600.0 / duration
+    # the process's CPU time: what the import costs whatever else the machine runs
+    out["cpu_s_per_hour"] = float(np.median(out["import_cpu_s"])) * 3600.0 / duration
     return out
 
 
@@ -494,8 +499,9 @@ def import_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
     i = r["import"]
     return [
         (f"ROS 2 bag import ({i['recorded_s']:.0f} s recorded, {i['bag_mb']:.1f} MB): "
-         f"per recorded hour (median of {len(i['import_runs_s'])}), peak memory",
-         f"{i['s_per_hour']:.1f} s, {i['peak_mb']:.0f} MB")
+         f"per recorded hour (median of {len(i['import_runs_s'])}), its CPU time, peak memory",
+         f"{i['s_per_hour']:.1f} s, {i.get('cpu_s_per_hour', math.nan):.1f} s, "
+         f"{i['peak_mb']:.0f} MB")
     ]  # fmt: skip
 
 
