@@ -24,7 +24,6 @@ import argparse
 import dataclasses
 import importlib
 import json
-import math
 import statistics
 import subprocess
 import sys
@@ -54,7 +53,7 @@ from lattune_core.components.paper_mpc.settings import (
 )
 from lattune_core.drive import DriveLog
 from lattune_core.evaluate.evaluator import SerialEvaluator, ThreadedEvaluator
-from lattune_core.io import load_drive_log
+from lattune_core.io import drive_from_arrays, load_drive_log
 from lattune_core.parameters import Schedule
 from lattune_core.plants import Plant
 from lattune_core.problem import TuningProblem
@@ -242,6 +241,69 @@ def bench_held(drive: DriveLog, quick: bool) -> dict[str, Any]:
     return out
 
 
+# A planner free to turn as tight as a car can, and the paper's bounds (κ ≤ 0.04 1/m)
+CITY_PLANNER = PlannerSettings(
+    x_min=(-2.0, -1000.0, -0.5, -2.0), x_max=(2.0, 1000.0, 0.5, 2.0), u_min=-5.0, u_max=5.0
+)
+
+
+def city_drive() -> DriveLog:
+    """90° corners of 7 m radius at 8 m/s (κ = 0.14 1/m, as KITTI 00's corners), recorded
+    from CITY_PLANNER: beyond the paper planner's envelope (tests/test_envelope.py's drive)."""
+    from lattune_bench.samples import clothoid_road
+
+    pieces = [(60.0, 0.0)]
+    for turn in (1, -1, 1, 1, -1):
+        pieces += [(4.0, turn / 7.0), (7.0, turn / 7.0), (4.0, 0.0), (40.0, 0.0)]
+    road = clothoid_road(pieces)
+    t = np.arange(0.0, 40.0, 0.1)
+    v = np.full_like(t, 8.0)
+    s = 2.0 + 8.0 * t
+    theta_r, kappa_r, _ = road.sample(s)
+    seed = drive_from_arrays(t, s, v, np.zeros_like(t), theta_r, kappa_r, road)
+    recorded = closed_loop(seed, CITY_PLANNER, P0, backend="fast")
+    return drive_from_arrays(t, s, v, *recorded.states[:, :3].T, road)
+
+
+def bench_beyond(quick: bool) -> dict[str, Any]:
+    """The paper planner's steps beyond its envelope: on the city drive at the paper's bounds
+    most QPs are infeasible, and each such step is taken by the reference's softened QP
+    (quadprog) after the compiled solver's proof; against the same drive within
+    CITY_PLANNER's bounds, where every step is the compiled solver's. Timed in turn."""
+    from lattune_core.components.paper_mpc import fast
+
+    drive = city_drive()
+    n_steps = drive.n_samples - 1
+    paper = PlannerSettings()
+    fns: dict[str, Callable[[], object]] = {
+        "inside": lambda: fast.run(drive, CITY_PLANNER, P0),
+        "beyond": lambda: fast.run(drive, paper, P0),
+        "beyond_sensitivities": lambda: fast.run_with_sensitivities(drive, paper, P0),
+    }
+    softened = fast.run(drive, paper, P0).softened.size
+    medians = interleaved_medians(fns, 2 if quick else 5)
+    inside, beyond = medians["inside"], medians["beyond"]
+    return {
+        "steps": n_steps,
+        "softened_steps": softened,
+        "inside_us_per_step": 1e6 * inside / n_steps,
+        "beyond_us_per_step": 1e6 * beyond / n_steps,
+        "beyond_sensitivities_us_per_step": 1e6 * medians["beyond_sensitivities"] / n_steps,
+        "us_per_softened_step": 1e6 * (beyond - inside) / max(softened, 1),
+        "target_us_per_step": 20.0,
+    }
+
+
+def beyond_rows(b: dict[str, Any]) -> list[tuple[str, str]]:
+    return [
+        (f"paper planner beyond its envelope ({b['softened_steps']} of {b['steps']} steps "
+         "softened): µs per step inside, beyond (with sensitivities), per softened step "
+         "(target ≤ 20)",
+         f"{b['inside_us_per_step']:.1f}, {b['beyond_us_per_step']:.0f} "
+         f"({b['beyond_sensitivities_us_per_step']:.0f}), {b['us_per_softened_step']:.0f}")
+    ]  # fmt: skip
+
+
 POPULATION = 16  # issue 19's population size: per candidate-step against a lone run's step
 
 
@@ -411,7 +473,7 @@ _SCALING_CHILD = """
 import json, resource, sys, time
 from lattune_bench.suite import SETTINGS, repeat_drive, SAMPLES
 from lattune_core.closed_loop import closed_loop
-from lattune_core.io import load_drive_log
+from lattune_core.io import drive_from_arrays, load_drive_log
 from lattune_core.components.paper_mpc.settings import P0
 drive = repeat_drive(load_drive_log(SAMPLES / "test_track.mcap"), int(sys.argv[1]))
 closed_loop(drive, SETTINGS, P0, backend="fast")
@@ -497,11 +559,16 @@ def bench_import(minutes: float, repeats: int = 3) -> dict[str, Any]:
 
 def import_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
     i = r["import"]
+    runs = f"per recorded hour (median of {len(i['import_runs_s'])})"
+    if "cpu_s_per_hour" not in i:  # a report from before the CPU time was measured
+        return [
+            (f"ROS 2 bag import ({i['recorded_s']:.0f} s recorded, {i['bag_mb']:.1f} MB): "
+             f"{runs}, peak memory", f"{i['s_per_hour']:.1f} s, {i['peak_mb']:.0f} MB")
+        ]  # fmt: skip
     return [
         (f"ROS 2 bag import ({i['recorded_s']:.0f} s recorded, {i['bag_mb']:.1f} MB): "
-         f"per recorded hour (median of {len(i['import_runs_s'])}), its CPU time, peak memory",
-         f"{i['s_per_hour']:.1f} s, {i.get('cpu_s_per_hour', math.nan):.1f} s, "
-         f"{i['peak_mb']:.0f} MB")
+         f"{runs}, its CPU time, peak memory",
+         f"{i['s_per_hour']:.1f} s, {i['cpu_s_per_hour']:.1f} s, {i['peak_mb']:.0f} MB")
     ]  # fmt: skip
 
 
@@ -525,6 +592,7 @@ def main(argv: list[str] | None = None) -> int:
             "fleet",
             "models",
             "held",
+            "beyond",
             "batched",
             "autoware",
             "apollo",
@@ -557,6 +625,7 @@ def main(argv: list[str] | None = None) -> int:
             "fleet": lambda: bench_fleet(args.quick, log=lambda s: print(s, file=sys.stderr)),
             "models": lambda: bench_models(test_track, args.quick),
             "held": lambda: bench_held(test_track, args.quick),
+            "beyond": lambda: bench_beyond(args.quick),
             "batched": lambda: bench_batched(test_track, args.quick),
             "lm": lambda: bench_lm(test_track, args.quick),
         }
@@ -582,6 +651,8 @@ def main(argv: list[str] | None = None) -> int:
     report["models"] = bench_models(test_track, args.quick)
     print("sensitivities with weights held …", file=sys.stderr)
     report["held"] = bench_held(test_track, args.quick)
+    print("beyond the paper planner's envelope …", file=sys.stderr)
+    report["beyond"] = bench_beyond(args.quick)
     print("batched evaluation …", file=sys.stderr)
     report["batched"] = bench_batched(test_track, args.quick)
     print("UKF pass …", file=sys.stderr)
@@ -674,6 +745,8 @@ def report_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
     ]  # fmt: skip
     if "held" in r:
         rows += held_rows(r["held"])
+    if "beyond" in r:
+        rows += beyond_rows(r["beyond"])
     for key, log in (("tune", "test_track"), ("tune_planted", "planted")):
         for method, t in r[key].items():
             rows.append(
