@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -123,6 +124,83 @@ def test_a_lost_match_is_found_again_by_a_global_search() -> None:
     back = path.length - 100.0
     np.testing.assert_allclose(got.s, [99.0, 100.0, back, back + 1], atol=0.01)
     np.testing.assert_array_equal(got.recovered, [False, False, True, False])
+
+
+def _loop_in_python(path, x, y, yaw, recover_m=10.0):
+    """s, d and side per pose as project() computed them before its loop was compiled:
+    NumPy over each window, the foot point in Python floats (the oracle)."""
+    from lattune_core.io.projection import HEADING_GATE, WINDOW_M, _global
+
+    def foot(i, px, py):
+        n, best = len(path.s), None
+        for j in (i - 1, i):
+            if j < 0 or j + 1 >= n:
+                continue
+            ax, ay = float(path.x[j]), float(path.y[j])
+            ex, ey = float(path.x[j + 1]) - ax, float(path.y[j + 1]) - ay
+            s0, seg = float(path.s[j]), float(path.s[j + 1] - path.s[j])
+            chord = math.hypot(ex, ey)
+            t = ((px - ax) * ex + (py - ay) * ey) / (chord * chord)
+            side = -1 if t < 0 and j == 0 else 1 if t > 1 and j + 1 == n - 1 else 0
+            if side:
+                signed = (ex * (py - ay) - ey * (px - ax)) / chord
+                dist = abs(signed) + abs(t - min(max(t, 0.0), 1.0)) * chord
+            else:
+                kappa = float(path.kappa[j] + path.kappa[j + 1]) / 2
+                theta0, turn = float(path.theta[j]), float(path.theta[j + 1] - path.theta[j])
+                for _ in range(3):
+                    t = min(max(t, 0.0), 1.0)
+                    bulge = -kappa * t * (1 - t) * seg * seg / 2
+                    cx, cy = ax + t * ex - bulge * ey / chord, ay + t * ey + bulge * ex / chord
+                    tx, ty = math.cos(theta0 + t * turn), math.sin(theta0 + t * turn)
+                    t += ((px - cx) * tx + (py - cy) * ty) / seg
+                t = min(max(t, 0.0), 1.0)
+                signed, dist = tx * (py - cy) - ty * (px - cx), math.hypot(px - cx, py - cy)
+            if best is None or dist < best[0]:
+                best = (dist, s0 + t * seg, signed, side)
+        return best[1:]
+
+    px, py = x - path.origin[0], y - path.origin[1]
+    step, i, out = float(path.s[1] - path.s[0]), -1, []
+    for k in range(len(px)):
+        if i < 0:
+            i = _global(path, px[k], py[k], yaw[k])
+        else:
+            half = int((WINDOW_M + 2 * math.hypot(px[k] - px[k - 1], py[k] - py[k - 1])) / step) + 1
+            lo, hi = max(i - half, 0), min(i + half + 1, len(path.s))
+            dist = np.hypot(path.x[lo:hi] - px[k], path.y[lo:hi] - py[k])
+            dist[np.abs(wrap(path.theta[lo:hi] - yaw[k])) > HEADING_GATE] = np.inf
+            j = int(dist.argmin())
+            i = _global(path, px[k], py[k], yaw[k]) if dist[j] > recover_m else lo + j
+        out.append(foot(i, float(px[k]), float(py[k])))
+    return np.array(out).T
+
+
+def test_the_compiled_loop_is_the_python_loop_it_replaced() -> None:
+    """project()'s compiled per-pose loop against the NumPy and Python loop it replaced, to
+    1e-12: noisy poses along three quarters of a figure eight (crossing itself), from
+    before its start to past its end, two of them turned round, which only a global
+    search finds again."""
+    rng = np.random.default_rng(5)
+    phi = np.linspace(0.0, 1.5 * np.pi, 300)
+    xy = np.column_stack([100 * np.sin(phi), 60 * np.sin(2 * phi)]) + UTM
+    path, _, x, y, yaw = _drive_along(xy[:, 0], xy[:, 1], 0.7, -0.3)
+    x, y = x + rng.normal(0, 0.2, len(x)), y + rng.normal(0, 0.2, len(y))
+    yaw[[200, 500]] += np.pi
+    ends = [-8.0, 3.0]  # m along the first and last heading
+    x = np.concatenate([[x[0]], x, [x[-1]]]) + np.r_[ends[0], 0 * x, ends[1]] * np.cos(
+        np.r_[yaw[0], 0 * x, yaw[-1]]
+    )
+    y = np.concatenate([[y[0]], y, [y[-1]]]) + np.r_[ends[0], 0 * y, ends[1]] * np.sin(
+        np.r_[yaw[0], 0 * y, yaw[-1]]
+    )
+    yaw = np.concatenate([[yaw[0]], yaw, [yaw[-1]]])
+    got = project(path, x, y, yaw)
+    assert got.recovered.sum() >= 2 and got.beyond[0] == -1 and got.beyond[-1] == 1
+    s, d, side = _loop_in_python(path, x, y, yaw)
+    np.testing.assert_allclose(got.s, s, rtol=0, atol=1e-12 * path.length)
+    np.testing.assert_allclose(got.d, d, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(got.beyond, side)
 
 
 def test_wrap() -> None:

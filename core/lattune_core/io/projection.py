@@ -17,7 +17,6 @@ coordinates of 10⁶ m (UTM) keep their millimetres.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -316,57 +315,6 @@ class Projection:
     recovered: np.ndarray
 
 
-def _foot(path: PathGeometry, i: int, px: float, py: float) -> tuple[float, float, int]:
-    """Arc length, signed offset and side (-1, 0, +1 beyond an end) of the foot point near i.
-
-    The foot is found on the chords either side of point i, then refined on the
-    arc the chord stands for (heading interpolated along it, bulge κ t (1 - t) ℓ² / 2),
-    so that the polyline's corners cost no accuracy on a curve.
-    """
-    n = len(path.s)
-    lo = max(i - 1, 0)  # the points either side of i, as Python floats: one call per array
-    xs, ys, ss = (
-        path.x[lo : i + 2].tolist(),
-        path.y[lo : i + 2].tolist(),
-        path.s[lo : i + 2].tolist(),
-    )
-    kappas, thetas = path.kappa[lo : i + 2].tolist(), path.theta[lo : i + 2].tolist()
-    best: tuple[float, float, float, int] | None = None
-    for j in (i - 1, i):
-        if j < 0 or j + 1 >= n:
-            continue
-        a = j - lo
-        ax, ay = xs[a], ys[a]
-        ex, ey = xs[a + 1] - ax, ys[a + 1] - ay
-        s0, seg = ss[a], ss[a + 1] - ss[a]
-        chord = math.hypot(ex, ey)
-        t = ((px - ax) * ex + (py - ay) * ey) / (chord * chord)
-        side = -1 if t < 0 and j == 0 else 1 if t > 1 and j + 1 == n - 1 else 0
-        if side:  # beyond an end: along the straight extension of the end chord
-            signed = (ex * (py - ay) - ey * (px - ax)) / chord
-            dist = abs(signed) + abs(t - min(max(t, 0.0), 1.0)) * chord
-            arc = s0 + t * seg
-        else:
-            kappa = (kappas[a] + kappas[a + 1]) / 2
-            theta0 = thetas[a]
-            turn = thetas[a + 1] - theta0
-            for _ in range(3):
-                t = min(max(t, 0.0), 1.0)
-                bulge = -kappa * t * (1 - t) * seg * seg / 2  # along the chord's left normal
-                cx = ax + t * ex - bulge * ey / chord
-                cy = ay + t * ey + bulge * ex / chord
-                tx, ty = math.cos(theta0 + t * turn), math.sin(theta0 + t * turn)
-                t += ((px - cx) * tx + (py - cy) * ty) / seg
-            t = min(max(t, 0.0), 1.0)
-            signed = tx * (py - cy) - ty * (px - cx)
-            dist = math.hypot(px - cx, py - cy)
-            arc = s0 + t * seg
-        if best is None or dist < best[0]:
-            best = (dist, arc, signed, side)
-    assert best is not None
-    return best[1], best[2], best[3]
-
-
 def _candidates(
     path: PathGeometry, lo: int, hi: int, px: float, py: float, yaw: float
 ) -> np.ndarray:
@@ -413,26 +361,18 @@ def project(
     d = np.empty(n)
     beyond = np.zeros(n, dtype=np.int8)
     recovered = np.zeros(n, dtype=bool)
+    from .matching import foot, track  # numba: loaded with the first projection
+
     step = float(path.s[1] - path.s[0]) if len(path.s) > 1 else STEP_M
-    i = -1
-    xs, ys, yaws = px_all.tolist(), py_all.tolist(), yaw.tolist()  # floats: cheaper one by one
-    for k in range(n):
-        px, py, heading = xs[k], ys[k], yaws[k]
-        if i < 0:
-            i = _global(path, px, py, heading)
-            recovered[k] = k > 0
-        else:
-            moved = math.hypot(px - xs[k - 1], py - ys[k - 1])
-            half = int((WINDOW_M + 2 * moved) / step) + 1
-            lo, hi = max(i - half, 0), min(i + half + 1, len(path.s))
-            dist = _candidates(path, lo, hi, px, py, heading)
-            j = int(dist.argmin())
-            if dist[j] > recover_m:
-                i = _global(path, px, py, heading)
-                recovered[k] = True
-            else:
-                i = lo + j
-        s[k], d[k], beyond[k] = _foot(path, i, px, py)
+    arrays = (path.x, path.y, path.s, path.theta, path.kappa)
+    search = (WINDOW_M, step, HEADING_GATE, float(recover_m))
+    k = 0
+    while k < n:  # a global search for the first pose and each one lost, then the window's
+        px, py = float(px_all[k]), float(py_all[k])
+        i = _global(path, px, py, float(yaw[k]))
+        recovered[k] = k > 0
+        s[k], d[k], beyond[k] = foot(*arrays, i, px, py)
+        k = track(arrays, px_all, py_all, yaw, k + 1, i, search, s, d, beyond)
     theta_r = np.interp(s, path.s, path.theta)
     heading_error = wrap(yaw - theta_r)
     return Projection(s, d, heading_error, theta_r + heading_error, beyond, recovered)
