@@ -53,7 +53,7 @@ from lattune_core.components.paper_mpc.settings import (
 )
 from lattune_core.drive import DriveLog
 from lattune_core.evaluate.evaluator import SerialEvaluator, ThreadedEvaluator
-from lattune_core.io import load_drive_log
+from lattune_core.io import drive_from_arrays, load_drive_log
 from lattune_core.parameters import Schedule
 from lattune_core.plants import Plant
 from lattune_core.problem import TuningProblem
@@ -198,6 +198,110 @@ def bench_models(drive: DriveLog, quick: bool) -> dict[str, Any]:
     out["plant_step_over_ideal"] = out["delay_lag_zero"]["us_per_step"] / ideal
     out["schedule_over_constant"] = out["schedule_3_knots"]["us_per_step"] / ideal
     return out
+
+
+# weights held in a paper tuning: the default (w_u), then three of the five
+HELD_SETS = (("w_u",), ("w_theta", "w_kappa_dot", "w_u"))
+
+
+def bench_held(drive: DriveLog, quick: bool) -> dict[str, Any]:
+    """A paper run with sensitivities when weights are held: all tangents carried (as every
+    such run did before ``Want.columns`` reached the paper planner) against the free ones
+    only, timed in turn with a plain run; with constant weights and the 3-knot schedule."""
+    from lattune_core.components.paper_mpc import fast
+
+    repeats = 5 if quick else 20
+    n_steps = drive.n_samples - 1
+    out: dict[str, Any] = {"held_sets": [list(h) for h in HELD_SETS]}
+    models = {
+        "constant": Simulation(SETTINGS),
+        "schedule_3_knots": Simulation(SETTINGS, schedule=BENCH_SCHEDULE),
+    }
+    for label, sim in models.items():
+        theta = sim.schedule.expand(P0, len(P0))[None, :]
+        names = sim.parameter_names
+
+        def sensitivities(columns: list[int] | None, sim=sim, theta=theta) -> object:
+            return fast.run_many_with_sensitivities(drive, sim, theta, columns=columns)
+
+        fns: dict[str, Callable[[], object]] = {
+            "run": lambda sim=sim, theta=theta: fast.run(drive, sim, theta[0]),
+            "all": lambda f=sensitivities: f(None),
+        }
+        for held in HELD_SETS:
+            free = [i for i, n in enumerate(names) if n.split("@")[0] not in held]
+            fns[f"{len(held)} held"] = lambda f=sensitivities, free=free: f(free)
+        for fn in fns.values():
+            fn()  # compiled, per-drive data cached
+        medians = interleaved_medians(fns, repeats)
+        row: dict[str, Any] = {"columns": len(names)}
+        for name, t in medians.items():
+            row[name] = {"us_per_step": 1e6 * t / n_steps, "over_run": t / medians["run"]}
+        out[label] = row
+    return out
+
+
+# A planner free to turn as tight as a car can, and the paper's bounds (κ ≤ 0.04 1/m)
+CITY_PLANNER = PlannerSettings(
+    x_min=(-2.0, -1000.0, -0.5, -2.0), x_max=(2.0, 1000.0, 0.5, 2.0), u_min=-5.0, u_max=5.0
+)
+
+
+def city_drive() -> DriveLog:
+    """90° corners of 7 m radius at 8 m/s (κ = 0.14 1/m, as KITTI 00's corners), recorded
+    from CITY_PLANNER: beyond the paper planner's envelope (tests/test_envelope.py's drive)."""
+    from lattune_bench.samples import clothoid_road
+
+    pieces = [(60.0, 0.0)]
+    for turn in (1, -1, 1, 1, -1):
+        pieces += [(4.0, turn / 7.0), (7.0, turn / 7.0), (4.0, 0.0), (40.0, 0.0)]
+    road = clothoid_road(pieces)
+    t = np.arange(0.0, 40.0, 0.1)
+    v = np.full_like(t, 8.0)
+    s = 2.0 + 8.0 * t
+    theta_r, kappa_r, _ = road.sample(s)
+    seed = drive_from_arrays(t, s, v, np.zeros_like(t), theta_r, kappa_r, road)
+    recorded = closed_loop(seed, CITY_PLANNER, P0, backend="fast")
+    return drive_from_arrays(t, s, v, *recorded.states[:, :3].T, road)
+
+
+def bench_beyond(quick: bool) -> dict[str, Any]:
+    """The paper planner's steps beyond its envelope: on the city drive at the paper's bounds
+    most QPs are infeasible, and each such step is taken by the reference's softened QP
+    (quadprog) after the compiled solver's proof; against the same drive within
+    CITY_PLANNER's bounds, where every step is the compiled solver's. Timed in turn."""
+    from lattune_core.components.paper_mpc import fast
+
+    drive = city_drive()
+    n_steps = drive.n_samples - 1
+    paper = PlannerSettings()
+    fns: dict[str, Callable[[], object]] = {
+        "inside": lambda: fast.run(drive, CITY_PLANNER, P0),
+        "beyond": lambda: fast.run(drive, paper, P0),
+        "beyond_sensitivities": lambda: fast.run_with_sensitivities(drive, paper, P0),
+    }
+    softened = fast.run(drive, paper, P0).softened.size
+    medians = interleaved_medians(fns, 2 if quick else 5)
+    inside, beyond = medians["inside"], medians["beyond"]
+    return {
+        "steps": n_steps,
+        "softened_steps": softened,
+        "inside_us_per_step": 1e6 * inside / n_steps,
+        "beyond_us_per_step": 1e6 * beyond / n_steps,
+        "beyond_sensitivities_us_per_step": 1e6 * medians["beyond_sensitivities"] / n_steps,
+        "us_per_softened_step": 1e6 * (beyond - inside) / max(softened, 1),
+        "target_us_per_step": 20.0,
+    }
+
+
+def beyond_rows(b: dict[str, Any]) -> list[tuple[str, str]]:
+    return [
+        (f"paper planner beyond its envelope ({b['softened_steps']} of {b['steps']} steps "
+         "softened): µs per step inside, beyond (with sensitivities), per softened step "
+         "(target ≤ 20)",
+         f"{b['inside_us_per_step']:.1f}, {b['beyond_us_per_step']:.0f} "
+         f"({b['beyond_sensitivities_us_per_step']:.0f}), {b['us_per_softened_step']:.0f}")
+    ]  # fmt: skip
 
 
 POPULATION = 16  # issue 19's population size: per candidate-step against a lone run's step
@@ -369,7 +473,7 @@ _SCALING_CHILD = """
 import json, resource, sys, time
 from lattune_bench.suite import SETTINGS, repeat_drive, SAMPLES
 from lattune_core.closed_loop import closed_loop
-from lattune_core.io import load_drive_log
+from lattune_core.io import drive_from_arrays, load_drive_log
 from lattune_core.components.paper_mpc.settings import P0
 drive = repeat_drive(load_drive_log(SAMPLES / "test_track.mcap"), int(sys.argv[1]))
 closed_loop(drive, SETTINGS, P0, backend="fast")
@@ -397,16 +501,17 @@ def bench_scaling(factors: list[int]) -> dict[str, Any]:
 _IMPORT_CHILD = """
 import json, sys, time, tracemalloc
 from lattune_core.io import load
-times = []
+times, cpu = [], []
 for _ in range(int(sys.argv[2])):
-    start = time.perf_counter()
+    start, start_cpu = time.perf_counter(), time.process_time()
     drives = load(sys.argv[1])
     times.append(time.perf_counter() - start)
+    cpu.append(time.process_time() - start_cpu)
     del drives
 tracemalloc.start()
 drives = load(sys.argv[1])
 _, peak = tracemalloc.get_traced_memory()
-print(json.dumps({"import_runs_s": times, "peak_mb": peak / 2**20,
+print(json.dumps({"import_runs_s": times, "import_cpu_s": cpu, "peak_mb": peak / 2**20,
                   "samples": sum(d.n_samples for d in drives)}))
 """
 
@@ -423,7 +528,8 @@ def bench_import(minutes: float, repeats: int = 3) -> dict[str, Any]:
 
     The bag is written first (not timed); the import runs ``repeats`` times in a
     fresh process, then once under tracemalloc for its peak allocation (numpy's
-    included). ``s_per_hour`` is the median run scaled to one recorded hour; the
+    included). ``s_per_hour`` is the median run scaled to one recorded hour
+    (``cpu_s_per_hour`` its CPU time, which a loaded machine does not stretch); the
     recording is minutes long, so that the ~30 ms an import costs whatever its
     length (schemas parsed, decoders generated) is not scaled up with it.
     """
@@ -446,15 +552,23 @@ def bench_import(minutes: float, repeats: int = 3) -> dict[str, Any]:
     out["recorded_s"] = duration
     out["s_per_hour"] = out["import_s"] * 3600.0 / duration
     out["s_per_hour_best"] = min(runs) * 3600.0 / duration
+    # the process's CPU time: what the import costs whatever else the machine runs
+    out["cpu_s_per_hour"] = float(np.median(out["import_cpu_s"])) * 3600.0 / duration
     return out
 
 
 def import_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
     i = r["import"]
+    runs = f"per recorded hour (median of {len(i['import_runs_s'])})"
+    if "cpu_s_per_hour" not in i:  # a report from before the CPU time was measured
+        return [
+            (f"ROS 2 bag import ({i['recorded_s']:.0f} s recorded, {i['bag_mb']:.1f} MB): "
+             f"{runs}, peak memory", f"{i['s_per_hour']:.1f} s, {i['peak_mb']:.0f} MB")
+        ]  # fmt: skip
     return [
         (f"ROS 2 bag import ({i['recorded_s']:.0f} s recorded, {i['bag_mb']:.1f} MB): "
-         f"per recorded hour (median of {len(i['import_runs_s'])}), peak memory",
-         f"{i['s_per_hour']:.1f} s, {i['peak_mb']:.0f} MB")
+         f"{runs}, its CPU time, peak memory",
+         f"{i['s_per_hour']:.1f} s, {i['cpu_s_per_hour']:.1f} s, {i['peak_mb']:.0f} MB")
     ]  # fmt: skip
 
 
@@ -477,6 +591,8 @@ def main(argv: list[str] | None = None) -> int:
             "import",
             "fleet",
             "models",
+            "held",
+            "beyond",
             "batched",
             "autoware",
             "apollo",
@@ -508,6 +624,8 @@ def main(argv: list[str] | None = None) -> int:
             "global": lambda: bench_global(planted, test_track),
             "fleet": lambda: bench_fleet(args.quick, log=lambda s: print(s, file=sys.stderr)),
             "models": lambda: bench_models(test_track, args.quick),
+            "held": lambda: bench_held(test_track, args.quick),
+            "beyond": lambda: bench_beyond(args.quick),
             "batched": lambda: bench_batched(test_track, args.quick),
             "lm": lambda: bench_lm(test_track, args.quick),
         }
@@ -531,6 +649,10 @@ def main(argv: list[str] | None = None) -> int:
     report["gradient_fd_rel_error"] = report["gradient"]["max_rel_error"]
     print("plants and schedules …", file=sys.stderr)
     report["models"] = bench_models(test_track, args.quick)
+    print("sensitivities with weights held …", file=sys.stderr)
+    report["held"] = bench_held(test_track, args.quick)
+    print("beyond the paper planner's envelope …", file=sys.stderr)
+    report["beyond"] = bench_beyond(args.quick)
     print("batched evaluation …", file=sys.stderr)
     report["batched"] = bench_batched(test_track, args.quick)
     print("UKF pass …", file=sys.stderr)
@@ -580,6 +702,21 @@ def main(argv: list[str] | None = None) -> int:
     return 0
 
 
+def held_rows(h: dict[str, Any]) -> list[tuple[str, str]]:
+    """A run with sensitivities over a plain run: all tangents, then only the free ones."""
+    rows = []
+    for label in ("constant", "schedule_3_knots"):
+        c = h[label]
+        held = [f"{len(s)} held" for s in h["held_sets"]]
+        rows.append(
+            (f"paper run with sensitivities ({label.replace('_', ' ')}, {c['columns']} "
+             f"columns) over a plain run: all carried; free only with {', '.join(held)}",
+             f"{c['all']['over_run']:.2f}×; "
+             + ", ".join(f"{c[k]['over_run']:.2f}×" for k in held))
+        )  # fmt: skip
+    return rows
+
+
 def report_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
     """The figures as (measure, value) rows, for the table in the README."""
     tt, g, b = r["backends"]["test_track"], r["gradient"], r["batched"]
@@ -606,6 +743,10 @@ def report_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
          f"{b['population']['per_candidate_over_lone']:.2f}×"),
         ("one UKF pass (19 sigma points)", f"{r['ukf_pass_s']:.2f} s"),
     ]  # fmt: skip
+    if "held" in r:
+        rows += held_rows(r["held"])
+    if "beyond" in r:
+        rows += beyond_rows(r["beyond"])
     for key, log in (("tune", "test_track"), ("tune_planted", "planted")):
         for method, t in r[key].items():
             rows.append(
