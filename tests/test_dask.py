@@ -457,6 +457,8 @@ TUNE_CASES = {
     "lm": ("lm", {"max_nfev": 8}, 0),
     "gd": ("gd", {"max_iter": 3}, 0),
     "ml": ("ml", {"max_iter": 2}, 0),
+    # five generations of 10, then a short lm polish
+    "de": ("de", {"max_evaluations": 200, "popsize": 2, "polish_max_nfev": 2}, 0),
     # a population of 8 per generation, each generation one batch of tasks
     "cmaes": ("cmaes", {"max_evaluations": 120, "polish_max_nfev": 3}, 0),
     # three starts at once, their evaluations in the same tasks
@@ -479,74 +481,96 @@ def _tuned(campaign, case: str, evaluator) -> object:
     return tune(problem, method, options, evaluator=evaluator, explain=False, starts=starts)
 
 
-class ShippingSerialEvaluator(SerialEvaluator):
-    """Serial, but saying its results cross a network as a cluster's do: lm (and the cmaes
-    polish) then step from the normal equations here as on the cluster, bit for bit."""
-
-    remote = True
-
-
 class SerialResults(dict):
-    """Each case's serial tuning, made when a test first asks for it: pytest-xdist gives
-    the cases' tests to both workers, and each built all six (16 s) for its half."""
+    """Each case's tuning on threads in this process, made when a test first asks for it:
+    pytest-xdist gives the cases' tests to both workers, and each built all six (16 s) for
+    its half."""
 
     def __init__(self, campaign: tuple[DriveLog, ...]) -> None:
         super().__init__()
         self.campaign = campaign
 
     def __missing__(self, case: str) -> object:
-        self[case] = result = _tuned(self.campaign, case, ShippingSerialEvaluator())
+        self[case] = result = _tuned(self.campaign, case, ThreadedEvaluator())
         return result
 
 
 @pytest.fixture(scope="module")
-def serial_results(campaign) -> SerialResults:
+def threaded_results(campaign) -> SerialResults:
     return SerialResults(campaign)
 
 
 @pytest.mark.parametrize("case", sorted(TUNE_CASES))
-def test_tuned_on_a_local_cluster_equals_the_serial_result(
-    local_cluster, campaign, serial_results, case: str, monkeypatch
+def test_tuned_on_a_local_cluster_equals_the_threaded_result(
+    local_cluster, campaign, threaded_results, case: str, monkeypatch
 ) -> None:
-    """Each tuner's result on the cluster, bit for bit the serial one, and worked out
-    there: no drive's closed loop runs here, nor (the UKF) a stretch of its samples."""
+    """Each tuner's result on the cluster, bit for bit the one on threads here (the same
+    steps: as many runs and sensitivities), and worked out there: no drive's closed loop
+    runs here, nor (the UKF) a stretch of its samples."""
     from lattune_core.evaluate import evaluator as evaluate
 
     def here(*_args, **_kwargs):
         raise AssertionError("a stretch of samples was filtered on this machine")
 
-    expected = serial_results[case]  # made here, before the cluster's run is watched
+    expected = threaded_results[case]  # made here, before the cluster's run is watched
     monkeypatch.setattr(evaluate.Evaluator, "run_on", here)
     with _dask(local_cluster) as evaluator:
         result = _tuned(campaign, case, evaluator)
     np.testing.assert_array_equal(result.weights, expected.weights)
-    assert (result.cost_final, result.nit, result.nfev) == (
+    assert (result.cost_final, result.nit, result.nfev, result.njev) == (
         expected.cost_final,
         expected.nit,
         expected.nfev,
+        expected.njev,
     )
     assert result.compute["kind"] == "dask" and result.compute["workers"] == 2
-    assert expected.compute["kind"] == "serial"
+    assert expected.compute["kind"] == "threads"
 
 
-def test_lm_on_a_cluster_steps_from_the_normal_equations_as_lm_here_does_from_r(
-    local_cluster, campaign
+@pytest.fixture(scope="module")
+def circuits() -> tuple[DriveLog, ...]:
+    """Three circuits driven by the planner with hidden weights, 10 s each: the issue's
+    campaign, short."""
+    from lattune_bench.samples import build_planted_campaign
+
+    return tuple(build_planted_campaign(3, duration_s=10.0))
+
+
+def test_lm_gives_the_same_weights_on_threads_a_local_and_a_tcp_cluster(
+    local_cluster, dask_processes, circuits
 ) -> None:
+    """The same steps wherever lm runs: it once stepped from r and ∂r/∂q here and from the
+    normal equations on a cluster, the same cost to 6e-12 but weights up to 6 % apart, in
+    72 runs against 48. The weights now agree to 1e-9, with as many runs and Jacobians."""
+
+    def tuned(evaluator):
+        options = {"max_nfev": 4}
+        return tune(TuningProblem(circuits), "lm", options, evaluator=evaluator, explain=False)
+
+    threads = tuned(ThreadedEvaluator())
+    with _dask(local_cluster) as evaluator:
+        local = tuned(evaluator)
+    with DaskEvaluator(dask_processes["address"], lost_s=5.0) as evaluator:
+        tcp = tuned(evaluator)
+    assert threads.cost_final < threads.cost_initial
+    assert not np.allclose(threads.weights, P0, rtol=1e-3)
+    for there in (local, tcp):
+        np.testing.assert_allclose(there.weights, threads.weights, rtol=1e-9, atol=0)
+        assert there.cost_final == pytest.approx(threads.cost_final, rel=1e-12)
+        assert (there.nfev, there.njev, there.nit) == (threads.nfev, threads.njev, threads.nit)
+        assert there.compute["kind"] == "dask"
+    assert threads.extra["normal_equations"] and tcp.extra["normal_equations"]
+
+
+def test_a_drive_sends_back_its_normal_equations_not_its_residuals(local_cluster, campaign) -> None:
     """Each drive sends back JᵀJ, Jᵀr and J (31 floats for five weights, whatever its
-    length), not its residuals and Jacobian; the tuning ends where the serial lm, which has
-    r and ∂r/∂q, ends: the same cost within 1e-9 relative."""
+    length), not its residuals and Jacobian: the products of those, summed where it ran."""
     from lattune_core.evaluate.evaluator import NORMAL
 
-    here = tune(TuningProblem(campaign), "lm", evaluator=SerialEvaluator(), explain=False)
     with _dask(local_cluster) as evaluator:
-        there = tune(TuningProblem(campaign), "lm", evaluator=evaluator, explain=False)
         evaluator.prepare(campaign, SETTINGS, "fast")
         lean = evaluator.evaluate(P0, want=NORMAL)[0].per_drive
         full = evaluator.evaluate(P0, want=JACOBIAN)[0].per_drive
-    assert not here.extra["normal_equations"] and there.extra["normal_equations"]
-    assert "normal equations" in there.message and here.success and there.success
-    assert there.cost_final == pytest.approx(here.cost_final, rel=1e-9)
-    assert there.cost_final < there.cost_initial
     for drive, small, big in zip(campaign, lean, full, strict=True):
         assert small.residuals is None and small.jacobian is None
         assert small.normal.jtj.shape == (5, 5) and small.normal.rows == 4 * drive.n_samples
@@ -575,7 +599,7 @@ def test_local_workers_ignore_sigint_a_restarted_one_too(local_cluster) -> None:
 
 
 def test_killing_a_worker_mid_tuning_gives_the_same_weights(
-    local_cluster, campaign, serial_results
+    local_cluster, campaign, threaded_results
 ) -> None:
     """One worker process is killed while an iteration's tasks run: its task and the drives
     it held are computed elsewhere, and the tuning ends where the serial one does."""
@@ -609,7 +633,7 @@ def test_killing_a_worker_mid_tuning_gives_the_same_weights(
             return True
 
     _wait_for(reaped, "the killed worker's end")
-    expected = serial_results["lm"]
+    expected = threaded_results["lm"]
     assert result.status == expected.status, result.message  # not a lost cluster, say
     np.testing.assert_array_equal(result.weights, expected.weights)
     assert (result.cost_final, result.nfev) == (expected.cost_final, expected.nfev)

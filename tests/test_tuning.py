@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import threading
 
 import numpy as np
@@ -19,6 +20,7 @@ from lattune_core.components.paper_mpc.settings import (
     weight_bounds,
 )
 from lattune_core.errors import ConfigError
+from lattune_core.evaluate.evaluator import SerialEvaluator, Want
 from lattune_core.tuning import IterationInfo
 
 from conftest import fastest_backend
@@ -171,18 +173,38 @@ def test_a_converged_tuner_reports_success(planted_lm) -> None:
     assert result.nit == len(result.history) and result.nfev > result.nit
 
 
-def test_lm_steps_from_the_normal_equations_by_itself_on_a_long_drive(test_track) -> None:
-    """Beyond 40 000 residuals lm no longer holds r and ∂r/∂q (a one-hour drive's tuning
-    peaked at 357 MB so): it asks for JᵀJ and Jᵀr; a short drive keeps the residuals."""
-    from lattune_bench.suite import repeat_drive
-    from lattune_core.tuners.lm import NORMAL_ROWS
+class WantsSeen(SerialEvaluator):
+    """Serial, noting what every evaluation asks for."""
 
-    long = repeat_drive(test_track, NORMAL_ROWS // (4 * test_track.n_samples) + 1)
-    assert 4 * long.n_samples > NORMAL_ROWS
-    result = tune(TuningProblem(long), "lm", {"max_nfev": 6}, explain=False)
-    assert result.extra["normal_equations"] and "normal equations" in result.message
-    assert result.cost_final < result.cost_initial
-    short = tune(TuningProblem(test_track), "lm", {"max_nfev": 2}, explain=False)
-    assert not short.extra["normal_equations"]
-    with pytest.raises(ConfigError, match="need exact gradients"):
-        tune(TuningProblem(test_track), "lm", {"normal_equations": "on", "gradient": "central"})
+    def __init__(self) -> None:
+        super().__init__()
+        self.wants: list[Want] = []
+
+    def _evaluate(self, weights, *, want, should_stop=None):
+        self.wants.append(want)
+        return super()._evaluate(weights, want=want, should_stop=should_stop)
+
+
+def test_lm_steps_from_the_normal_equations_in_this_process_too(test_track) -> None:
+    """With exact sensitivities lm asks every drive for JᵀJ and Jᵀr here as on a cluster,
+    however short the drive (it once stepped from r and ∂r/∂q in this process, from the
+    normal equations on a cluster: other steps, weights 6 % apart); finite differences keep
+    r. The option that chose between the two is gone."""
+    short = dataclasses.replace(
+        test_track,
+        **{k: getattr(test_track, k)[:120] for k in ("t", "s", "v", "d", "theta", "kappa")},
+        reference_index=test_track.reference_index[:120],
+    )
+    exact = WantsSeen()
+    result = tune(TuningProblem(short), "lm", {"max_nfev": 3}, evaluator=exact, explain=False)
+    assert result.extra["normal_equations"] and result.cost_final < result.cost_initial
+    sensitive = [w for w in exact.wants if w.sensitivities]
+    assert sensitive and all(w.normal and not (w.jacobian or w.residuals) for w in sensitive)
+    assert result.njev == len(sensitive)
+    central = WantsSeen()
+    tune(TuningProblem(short), "lm", {"max_nfev": 2, "gradient": "central"},
+         evaluator=central, explain=False)  # fmt: skip
+    assert any(w.residuals for w in central.wants)
+    assert not any(w.normal for w in central.wants)
+    with pytest.raises(ConfigError, match="normal_equations"):
+        tune(TuningProblem(short), "lm", {"normal_equations": "on"})

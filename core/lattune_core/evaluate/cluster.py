@@ -345,7 +345,6 @@ class DaskEvaluator(Evaluator):
 
     name = "dask"
     runs_are_local = False
-    remote = True
 
     def __init__(
         self,

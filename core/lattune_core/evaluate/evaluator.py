@@ -398,7 +398,6 @@ class Evaluator(ABC):
     # whether runs come back in this process, so that keeping them costs no transfer (a
     # cluster's cross the network: a UI asks for them only when the best weights improve)
     runs_are_local = True
-    remote = False  # whether results cross a network, so that each should be as small as it can
 
     def __init__(self) -> None:
         self.drives: tuple[DriveLog, ...] = ()

@@ -16,14 +16,21 @@ evaluations of a finite-difference Jacobian (a backend without sensitivities, or
 r at the start is the first, made before or not. The session refuses the evaluation
 that would pass the count, and lm ends there with the best point so far.
 
-On a cluster, and for long drives (``normal_equations``, automatic for both) each
-drive sends back JᵀJ, Jᵀr and J, P² + P + 2 floats, not its n·4 residuals and n·4×P
-Jacobian; nor does ``least_squares`` then copy and factorise an n·4×P matrix (a one-hour
-drive's lm peaked at 357 MB with r and ∂r/∂q, 253 MB so). ``least_squares``
-still takes every step: it is given r̂ = [R⁻ᵀJᵀr; ρ] and Ĵ = [R; 0], with RᵀR = JᵀJ
-(from its eigenvectors) and ρ² = J − ‖R⁻ᵀJᵀr‖², which have the same ‖r̂‖² = J,
-ĴᵀĴ = JᵀJ and Ĵᵀr̂ = Jᵀr as r and its Jacobian, hence the same steps to rounding;
-each point then costs a run with sensitivities, and its Jacobian comes with it.
+With exact sensitivities lm takes one path wherever it runs, on threads as on a cluster:
+each drive sends back JᵀJ, Jᵀr and J (P² + P + 2 floats, summed over its samples where it
+ran, the drives' terms then summed in the drives' order), not its n·4 residuals and
+n·4×P Jacobian, and ``least_squares`` never copies and factorises an n·4×P matrix (a
+one-hour drive's lm peaked at 357 MB with r and ∂r/∂q, 253 MB so). It still takes every
+step: it is given r̂ = [R⁻ᵀJᵀr; ρ] and Ĵ = [R; 0], with RᵀR = JᵀJ (from its eigenvectors)
+and ρ² = J − ‖R⁻ᵀJᵀr‖², which have the same ‖r̂‖² = J, ĴᵀĴ = JᵀJ and Ĵᵀr̂ = Jᵀr as r and
+its Jacobian. Each point costs a run with sensitivities, and its Jacobian comes with it.
+The path once depended on where lm ran (normal equations on a cluster or beyond 40 000
+residuals, r and ∂r/∂q otherwise): the two agree in exact arithmetic only, and where the
+drives pin the weights down along some directions only, rounding took them to other
+weights at the same cost (up to 6 % apart, issue 30), in other counts of runs.
+Finite-difference Jacobians (``gradient = "central"``, a backend without sensitivities)
+keep r and ∂r/∂q, also wherever lm runs: their normal equations would cost 2k runs at
+every trial point, not one.
 """
 
 from __future__ import annotations
@@ -33,7 +40,6 @@ from typing import Any, Literal
 
 import numpy as np
 
-from ..errors import ConfigError
 from ..evaluate.evaluator import RESIDUALS
 from ..evaluate.finite_differences import STEP
 from ..tuning import BudgetSpent, Needs, Status, TunerSpec, TuningSession
@@ -62,14 +68,6 @@ class LevenbergMarquardtOptions:
     fd_step: float = field(
         default=STEP, metadata={"help": "relative step (in log p) of the finite differences"}
     )
-    normal_equations: Literal["auto", "on", "off"] = field(
-        default="auto",
-        metadata={
-            "help": "step from JᵀJ and Jᵀr summed where each drive ran (exact gradients): "
-            "30 floats per drive instead of its residuals and Jacobian; auto: on a cluster "
-            "or beyond 40 000 residuals (about 17 min of drive at 10 Hz)"
-        },
-    )
 
     def __post_init__(self) -> None:
         if self.method not in ("lm", "trf", "dogbox"):
@@ -78,8 +76,6 @@ class LevenbergMarquardtOptions:
             raise ValueError("max_nfev must be at least 1")
         if self.gradient not in ("exact", "central"):
             raise ValueError("gradient must be 'exact' or 'central'")
-        if self.normal_equations not in ("auto", "on", "off"):
-            raise ValueError("normal_equations must be 'auto', 'on' or 'off'")
         if min(self.ftol, self.xtol, self.gtol, self.fd_step) <= 0:
             raise ValueError("ftol, xtol, gtol and fd_step must be positive")
 
@@ -97,7 +93,7 @@ def least_squares_from(
     from scipy.optimize import least_squares  # on first use, as every tuner's library
 
     jacobians = 0
-    normal = uses_normal_equations(session, opts)
+    normal = session.exact_gradients(opts.gradient)  # one path, on threads as on a cluster
     squared = _SquaredProblem(session)
 
     def residuals(q: np.ndarray) -> np.ndarray:
@@ -119,7 +115,6 @@ def least_squares_from(
     def accepted(intermediate_result: Any) -> None:
         session.report(session.cost(intermediate_result.x), intermediate_result.x)
 
-    how = f"{opts.method}, normal equations" if normal else opts.method
     try:
         with session.capped(differenced_budget(session, q0, opts.max_nfev, opts.gradient)):
             res = least_squares(
@@ -134,10 +129,10 @@ def least_squares_from(
                 callback=None if opts.method == "lm" else accepted,
             )
     except BudgetSpent as exc:
-        return Status.BUDGET, f"least_squares ({how}): {exc}", {"normal_equations": normal}
+        return Status.BUDGET, f"least_squares ({opts.method}): {exc}", {"normal_equations": normal}
     status = Status.DONE if res.status > 0 else Status.BUDGET if res.status == 0 else Status.FAILED
     extra = {"nfev": int(res.nfev), "normal_equations": normal}
-    return status, f"least_squares ({how}): {res.message}", extra
+    return status, f"least_squares ({opts.method}): {res.message}", extra
 
 
 def differenced_budget(
@@ -150,23 +145,6 @@ def differenced_budget(
         return None
     made = session.known(q0, RESIDUALS)  # r at the start: the first of max_nfev
     return session.nfev + (max_nfev - int(made)) * len(session.problem.drives)
-
-
-# residual rows (4 per sample) beyond which lm steps from the normal equations by itself
-NORMAL_ROWS = 40_000
-
-
-def uses_normal_equations(session: TuningSession, opts: LevenbergMarquardtOptions) -> bool:
-    """Whether lm steps from the normal equations: asked for, or automatic on a cluster or
-    for long drives; they need exact sensitivities."""
-    exact = session.exact_gradients(opts.gradient)
-    if opts.normal_equations == "on" and not exact:
-        raise ConfigError("lm's normal_equations need exact gradients (a backend with them)")
-    rows = 4 * sum(drive.n_samples for drive in session.problem.drives)
-    automatic = session.evaluator.remote or rows > NORMAL_ROWS
-    return exact and (
-        opts.normal_equations == "on" or (opts.normal_equations == "auto" and automatic)
-    )
 
 
 class _SquaredProblem:
