@@ -2,8 +2,9 @@
 
 - bytes per drive per Jacobian: a drive's result as a worker pickles it, with the residuals
   and the Jacobian (n·4 and n·4×P floats) or with the normal equations (JᵀJ, Jᵀr, rows);
-- lm on a ``local:2`` Dask cluster (normal equations) against the serial lm (r and ∂r/∂q)
-  on the test track: both costs, their relative difference (target ≤ 1e-9) and walls;
+- lm on a ``local:2`` Dask cluster against the serial lm on the test track, both from the
+  normal equations: costs, the largest relative difference of the weights (target ≤ 1e-9),
+  closed-loop runs and walls;
 - the peak resident memory of a one-hour drive's lm tuning (target ≤ 300 MB), alone and with
   the diagnosis that ``tune`` and the CLI make after it (its batch of runs), in a fresh
   process (its VmHWM: getrusage's peak would include the benchmark's own, inherited through
@@ -18,11 +19,13 @@ import subprocess
 import sys
 from typing import Any
 
+import numpy as np
+
 from lattune_core.components.paper_mpc.settings import P0, PlannerSettings
 from lattune_core.drive import DriveLog
 from lattune_core.evaluate.evaluator import JACOBIAN, NORMAL, SerialEvaluator
 
-TARGETS = {"dask_lm_rel_cost": 1e-9, "hour_lm_peak_mb": 300.0}
+TARGETS = {"dask_lm_rel_weights": 1e-9, "hour_lm_peak_mb": 300.0}
 
 # One hour of the test track driven lap after lap, tuned by lm (serial, the fast backend).
 _MEMORY_CHILD = r"""
@@ -63,7 +66,7 @@ def bytes_per_jacobian(drive: DriveLog) -> dict[str, Any]:
 
 
 def dask_lm(drive: DriveLog) -> dict[str, Any]:
-    """lm on ``local:2`` (normal equations) against the serial lm, on the same drive."""
+    """lm on ``local:2`` against the serial lm, on the same drive: one path, the same weights."""
     from lattune_core.evaluate.cluster import DaskEvaluator
     from lattune_core.problem import TuningProblem
     from lattune_core.tuning import tune
@@ -75,6 +78,9 @@ def dask_lm(drive: DriveLog) -> dict[str, Any]:
         "serial_cost": serial.cost_final,
         "dask_cost": dask.cost_final,
         "dask_lm_rel_cost": abs(dask.cost_final - serial.cost_final) / serial.cost_final,
+        "dask_lm_rel_weights": float(np.max(np.abs(dask.weights / serial.weights - 1.0))),
+        "serial_evaluations": serial.nfev,
+        "dask_evaluations": dask.nfev,
         "serial_wall_s": serial.wall_s,
         "dask_wall_s": dask.wall_s,
         "dask_normal_equations": bool(dask.extra.get("normal_equations")),
@@ -115,10 +121,11 @@ def report_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
     ]  # fmt: skip
     return [
         *rows,
-        ("lm on Dask local:2 (normal equations) vs serial lm on test_track: cost, relative "
-         "difference (target)",
-         f"{d['dask_cost']:.10g} vs {d['serial_cost']:.10g}, {d['dask_lm_rel_cost']:.1e} "
-         f"(≤ {t['dask_lm_rel_cost']:.0e}); wall {d['dask_wall_s']:.1f} s vs "
+        ("lm on Dask local:2 vs serial lm on test_track: cost, weights' largest relative "
+         "difference (target), runs",
+         f"{d['dask_cost']:.10g} vs {d['serial_cost']:.10g}, {d['dask_lm_rel_weights']:.1e} "
+         f"(≤ {t['dask_lm_rel_weights']:.0e}), {d['dask_evaluations']} vs "
+         f"{d['serial_evaluations']}; wall {d['dask_wall_s']:.1f} s vs "
          f"{d['serial_wall_s']:.1f} s"),
         (f"lm on a {m['hours']:.2f} h drive ({m['samples']} samples, {m['evaluations']} "
          "runs): peak RSS (target), with the diagnosis after it, before the drive",
