@@ -21,7 +21,7 @@ from lattune_core.components.paper_mpc.settings import (
 )
 from lattune_core.errors import ConfigError
 from lattune_core.evaluate.evaluator import SerialEvaluator, Want
-from lattune_core.tuning import IterationInfo
+from lattune_core.tuning import IterationInfo, make_options
 
 from conftest import fastest_backend
 
@@ -189,7 +189,7 @@ def test_lm_steps_from_the_normal_equations_in_this_process_too(test_track) -> N
     """With exact sensitivities lm asks every drive for JᵀJ and Jᵀr here as on a cluster,
     however short the drive (it once stepped from r and ∂r/∂q in this process, from the
     normal equations on a cluster: other steps, weights 6 % apart); finite differences keep
-    r. The option that chose between the two is gone."""
+    r. The option that chose between the two is retired."""
     short = dataclasses.replace(
         test_track,
         **{k: getattr(test_track, k)[:120] for k in ("t", "s", "v", "d", "theta", "kappa")},
@@ -206,5 +206,9 @@ def test_lm_steps_from_the_normal_equations_in_this_process_too(test_track) -> N
          evaluator=central, explain=False)  # fmt: skip
     assert any(w.residuals for w in central.wants)
     assert not any(w.normal for w in central.wants)
-    with pytest.raises(ConfigError, match="normal_equations"):
-        tune(TuningProblem(short), "lm", {"normal_equations": "on"})
+    # the retired option, in every config saved while it chose the path, loads and does nothing
+    assert make_options("lm", {"normal_equations": "off", "max_nfev": 3}) == make_options(
+        "lm", {"max_nfev": 3}
+    )
+    with pytest.raises(ConfigError, match="unknown option"):
+        make_options("lm", {"normal_equation": "off"})

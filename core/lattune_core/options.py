@@ -130,10 +130,13 @@ def coerce(cls: type[T], mapping: Any, where: str) -> T:
     """An instance of the dataclass ``cls`` from ``mapping`` (missing keys: defaults).
 
     Unknown keys, values of the wrong type and values its ``__post_init__`` refuses
-    all raise one :class:`ConfigError` that starts with ``where``.
+    all raise one :class:`ConfigError` that starts with ``where``. Keys in the class's
+    ``RETIRED`` (options it once had, which every config saved then holds) are dropped.
     """
     if not isinstance(mapping, Mapping):
         raise ConfigError(f"{where} must be a table of options, got {mapping!r}")
+    retired = getattr(cls, "RETIRED", frozenset())
+    mapping = {key: v for key, v in mapping.items() if key not in retired}
     hints = typing.get_type_hints(cls)
     known = [f.name for f in dataclasses.fields(cls)]
     unknown = sorted(set(mapping) - set(known))

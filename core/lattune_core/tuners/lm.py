@@ -36,7 +36,7 @@ every trial point, not one.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Literal
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
@@ -47,6 +47,10 @@ from ..tuning import BudgetSpent, Needs, Status, TunerSpec, TuningSession
 
 @dataclass(frozen=True)
 class LevenbergMarquardtOptions:
+    # normal_equations ("auto", "on", "off") chose lm's path until it took one everywhere;
+    # every config saved before holds it, and still loads
+    RETIRED: ClassVar[frozenset[str]] = frozenset({"normal_equations"})
+
     method: Literal["trf", "lm", "dogbox"] = field(
         default="trf",
         metadata={"help": "trf: trust region (default); lm: MINPACK; dogbox: dogleg in a box"},
