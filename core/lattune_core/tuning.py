@@ -373,7 +373,7 @@ class TuningSession:
 
     def normal_equations(self, q: np.ndarray) -> tuple[float, NormalEquations]:
         """J at q and the normal equations of ∂r/∂q (JᵀJ, Jᵀr in the free coordinates), each
-        drive's summed where it ran: what lm needs from a cluster, not r and ∂r/∂q."""
+        drive's summed where it ran: what lm steps from wherever it runs, not r and ∂r/∂q."""
         evaluation = self.evaluations_of([q], want=NORMAL)[0]
         total = evaluation.normal
         mask, dp_dq = self.problem.free_mask, self._jacobian_of_p(q)
