@@ -26,12 +26,15 @@ from typing import Any
 import numpy as np
 
 from ..evaluate.evaluator import Evaluator
-from ..problem import TuningProblem
+from ..problem import INSIDE, TuningProblem
 from ..sim import Stopped
 from .identifiability import informative_rows
 
 NEAR_BOUND = 0.03  # share of log(p_max/p_min) within which a weight is "near" a bound
 ON_BOUND = 1e-3  # ... and "on" it
+# ... for an entry searched linearly: far inside problem.INSIDE (1e-3), where one that
+# starts on a bound starts, so a weight that left it and came back near is not "on" it
+ON_BOUND_LINEAR = 1e-6
 FIT = 0.01  # a weight "fits" while J stays within 1 % of J*
 STEP = 0.10  # importance: J's rise when one weight alone changes by 10 %
 BUDGET = 64  # most weight sets the checks may evaluate (one closed-loop run per drive each)
@@ -72,6 +75,34 @@ def _fmt(value: float) -> str:
     return f"{value:.3g}"
 
 
+_DIGITS = (3, 4, 5, 6)  # significant digits tried until a range's two ends differ
+
+
+def _fmt_pair(low: float, high: float) -> tuple[str, str] | None:
+    """``low`` and ``high`` with the fewest digits (3 to 6) that tell them apart; None when
+    even 6 do not (the range is a point at the printed precision)."""
+    for digits in _DIGITS:
+        a, b = f"{low:.{digits}g}", f"{high:.{digits}g}"
+        if a != b:
+            return a, b
+    return None
+
+
+def drives_phrase(n: int, article: str = "this") -> str:
+    """ "this drive" or "these 4 drives" ("the drive", "the 4 drives" with ``article``
+    "the"): what the sentences say the tuning was made on."""
+    if n == 1:
+        return f"{article} drive"
+    return f"{'these' if article == 'this' else article} {n} drives"
+
+
+def agree(n: int, verb: str) -> str:
+    """``verb`` (third person singular: "determines", "does") agreeing with n drives."""
+    if n == 1:
+        return verb
+    return "do" if verb == "does" else verb.removesuffix("s")
+
+
 @dataclass(frozen=True, eq=False)
 class _Free:
     """The free weights at the tuned point, in log p, with the report's directions."""
@@ -88,6 +119,7 @@ class _Free:
 
 
 _ZERO = np.finfo(float).tiny  # where a weight on a bound of 0 is taken to be, in log p
+_AT_BOUND = 1e-9  # a range's end this close (relatively) to a bound is that bound
 
 
 def _log(values: np.ndarray) -> np.ndarray:
@@ -175,35 +207,85 @@ def _ranges(
     return rise, reach
 
 
-def _range_sentence(w: _Free, i: int, low: float, high: float) -> str:
+@dataclass(frozen=True)
+class _Span:
+    """One free weight's checked range [low, high] and what limits it."""
+
+    low: float
+    high: float
+    at_lower: bool  # low is the weight's lower bound
+    at_upper: bool  # high is its upper bound
+    smallest: float  # the smallest relative change checked (×/÷ 1 + smallest)
+
+    def words(self) -> str:
+        """ "anything from a to b fits …", each end said as the bound it is, with the digits
+        that tell the ends apart; "pinned to …" when none do."""
+        pair = _fmt_pair(self.low, self.high)
+        if pair is None:
+            return (
+                f"pinned to {_fmt(self.low)}: already the smallest change checked "
+                f"({100 * self.smallest:.2g} %) raises the cost by more than 1 %"
+            )
+        low, high = pair
+        if self.at_lower and self.at_upper:
+            return f"every value within its bounds ({low} to {high}) fits within 1 % of the cost"
+        low = f"its lower bound {low}" if self.at_lower else low
+        high = f"its upper bound {high}" if self.at_upper else high
+        return f"anything from {low} up to {high} fits within 1 % of the cost"
+
+
+def _span(w: _Free, i: int, reach: np.ndarray, smallest: np.ndarray) -> _Span:
+    """Weight i's range from its checked reach (log p) upward and downward."""
+    low, high = np.exp(w.log_p[i] - reach[1]), np.exp(w.log_p[i] + reach[0])
+    low = 0.0 if low < 1e3 * _ZERO else float(low)  # from its bound of 0
+    lower, upper = np.exp(w.lo[i]), np.exp(w.hi[i])
+    return _Span(
+        low=low,
+        high=float(high),
+        at_lower=bool(low <= lower * (1.0 + _AT_BOUND)),
+        at_upper=bool(high >= upper * (1.0 - _AT_BOUND)),
+        smallest=float(np.min(smallest[np.isfinite(smallest)], initial=np.inf)),
+    )
+
+
+def _range_sentence(w: _Free, i: int, span: _Span, drives: str) -> str:
+    """What the checked range says of weight i: a range that reaches both bounds is no
+    range, whatever the quadratic said, so such a weight is not determined."""
     name = w.names[i]
     others = [w.names[j] for j in range(len(w.names)) if j != i and abs(w.dirs[i, j]) > 1e-3]
-    span = f"anything from {_fmt(low)} to {_fmt(high)} fits within 1 % of the cost"
-    if name in w.undetermined:
-        along = f", with {', '.join(others)} moving along" if others else ""
-        return f"{name} is not determined by this drive: {span}{along}."
+    fits = span.words()
+    whole = span.at_lower and span.at_upper
+    if name in w.undetermined or (w.determined[i] and whole):
+        if name in w.undetermined:
+            along = f", with {', '.join(others)} moving along" if others else ""
+        else:
+            along = ", the others re-adjusted" if others else ""
+        return f"{name} is not determined by {drives}: {fits}{along}."
     if w.determined[i]:
         adjusted = ", the others re-adjusted" if others else ""
-        return f"{name} is determined by this drive: {span}{adjusted}."
-    return f"{name}: {span} (moved alone)."
+        return f"{name} is determined by {drives}: {fits}{adjusted}."
+    return f"{name}: {fits} (moved alone)."
 
 
 def _bound_warning(
-    name: str, value: float, side: str, bound: float, on: bool, undetermined: bool
+    name: str, value: float, side: str, bound: float, on: bool, undetermined: bool, n: int
 ) -> str:
     head = f"{name} = {_fmt(value)} is {'on' if on else 'near'} its {side} bound ({_fmt(bound)})"
+    subject, verb, want = drives_phrase(n, "the"), agree(n, "does"), agree(n, "wants")
     if undetermined:
         return (
-            f"{head}, where the tuner drifted because the drive does not determine it: "
+            f"{head}, where the tuner drifted because {subject} {verb} not determine it: "
             f"hold {name} at a value you trust."
         )
     if side == "upper":
         return (
-            f"{head}: the drive wants more of it than the bounds allow; widen the upper bound "
+            f"{head}: {subject} {want} more of it than the bounds allow; widen the upper bound "
             f"or hold {name}."
         )
+    if bound == 0.0:  # nothing below 0 to widen to
+        return f"{head}: {subject} {want} as little of it as can be; hold {name} at 0 or keep it."
     return (
-        f"{head}: the drive wants less of it than the bounds allow; lower the lower bound "
+        f"{head}: {subject} {want} less of it than the bounds allow; lower the lower bound "
         f"or hold {name}."
     )
 
@@ -212,20 +294,24 @@ def _bounds(
     problem: TuningProblem, p: np.ndarray, w: _Free
 ) -> tuple[list[str], list[dict[str, Any]]]:
     """(a): free parameters within NEAR_BOUND of a bound, in log p (linearly for a plant's
-    dead time or lag, whose lower bound is 0)."""
+    dead time or lag or a weight whose lower bound is 0, "on" it only within ON_BOUND_LINEAR,
+    far inside where such an entry starts)."""
     b = problem.bounds
     linear = ~problem.log_mask[w.index]
     lo, hi = b.p_min[w.index], b.p_max[w.index]
     with np.errstate(divide="ignore", invalid="ignore"):
         position = np.where(linear, (p[w.index] - lo) / (hi - lo), (w.log_p - w.lo) / (w.hi - w.lo))
+    on_within = np.where(linear, ON_BOUND_LINEAR, ON_BOUND)
+    n = len(problem.drives)
     warnings, found = [], []
     for i, (name, g) in enumerate(zip(w.names, w.index, strict=True)):
         for side, gap in (("upper", 1.0 - position[i]), ("lower", position[i])):
             if gap > NEAR_BOUND:
                 continue
             bound = float((problem.bounds.p_max if side == "upper" else problem.bounds.p_min)[g])
-            on = bool(gap <= ON_BOUND)
-            warnings.append(_bound_warning(name, p[g], side, bound, on, name in w.undetermined))
+            on = bool(gap <= on_within[i])
+            undetermined = name in w.undetermined
+            warnings.append(_bound_warning(name, p[g], side, bound, on, undetermined, n))
             found.append({"weight": name, "side": side, "on": on, "bound": bound})
     return warnings, found
 
@@ -247,6 +333,8 @@ def _noise(
     effective = float(ident.get("effective_rows", rows)) if ident.get("available") else rows
     sigma2 = cost_final / effective if effective else float("nan")
     expected, gain = k * sigma2, cost_initial - cost_final
+    n = len(problem.drives)
+    subject, verb = drives_phrase(n, "the"), agree(n, "does")
     below = bool(gain < expected)
     warnings = []
     if gain <= 0:
@@ -256,7 +344,7 @@ def _noise(
             f"The tuning lowered the cost by {_fmt(gain)} ({100 * gain / cost_initial:.2g} %), "
             f"less than fitting {k} free weights to noise alone would (about {k}·σ² = "
             f"{_fmt(expected)}, σ² = J/M over M = {_fmt(effective)} effective residuals of "
-            f"{rows}): the drive does not support the tuned weights over the start weights."
+            f"{rows}): {subject} {verb} not support the tuned weights over the start weights."
         )
     return warnings, {
         "gain": float(gain),
@@ -267,6 +355,27 @@ def _noise(
         "free": k,
         "below_noise": below,
     }
+
+
+def moved_starts(problem: TuningProblem) -> list[str]:
+    """A sentence for each free linear entry whose start was moved off its bound (the
+    tanh substitution cannot leave one, :data:`~lattune_core.problem.INSIDE`): the start
+    a result shows is then not the value the user gave."""
+    b = problem.bounds
+    span = b.p_max - b.p_min
+    linear = problem.free_mask & ~problem.log_mask
+    out = []
+    for side, bound, moved in (
+        ("lower", b.p_min, b.p_min + INSIDE * span),
+        ("upper", b.p_max, b.p_max - INSIDE * span),
+    ):
+        for g in np.flatnonzero(linear & (b.p0 == moved)):
+            out.append(
+                f"{problem.names[g]} started at {_fmt(b.p0[g])}, not on its {side} bound "
+                f"{_fmt(bound[g])}: a tuned entry cannot start on a bound, so it starts "
+                f"{100 * INSIDE:g} % of its range inside."
+            )
+    return out
 
 
 # a knot nearest (hat ≥ ½) to fewer samples than this has "no samples near it"
@@ -319,17 +428,20 @@ def diagnose(
             values = np.asarray(costs(np.array(sets)), dtype=float)
         except Stopped:
             values = None
+    n = len(problem.drives)
+    drives, determines = drives_phrase(n), agree(n, "determines")
     warnings, bounds = _bounds(problem, p, w)
     warnings = warnings + knot_warnings(problem)
-    explanations: list[str] = []
+    explanations: list[str] = moved_starts(problem)
     if not ident.get("available"):
         explanations.append(
-            "Which weights this drive determines is not known: "
+            f"Which weights {drives} {determines} is not known: "
             f"{ident.get('reason', 'no identifiability report')}."
         )
     elif ident["rank"] < k:
         explanations.append(
-            f"This drive determines {ident['rank']} of the {k} directions of the free weights; "
+            f"{drives.capitalize()} {determines} {ident['rank']} of the {k} directions of the "
+            "free weights; "
             f"along the other {k - ident['rank']} the cost does not change."
         )
     per_weight: dict[str, Any] = {
@@ -345,11 +457,14 @@ def diagnose(
         rise, reach = _ranges(values, w, fractions, ends, cost_final * (1.0 + FIT))
         rise = rise / cost_final - 1.0
         for i, name in enumerate(w.names):
-            low, high = np.exp(w.log_p[i] - reach[i, 1]), np.exp(w.log_p[i] + reach[i, 0])
-            low = 0.0 if low < 1e3 * _ZERO else low  # from its bound of 0
-            per_weight[name]["fits_within_1pct"] = [float(low), float(high)]
+            span = _span(w, i, reach[i], np.exp(fractions[-1] * ends[i]) - 1.0)
+            whole = span.at_lower and span.at_upper
+            per_weight[name]["fits_within_1pct"] = [span.low, span.high]
+            per_weight[name]["fits_whole_range"] = whole
+            if whole and per_weight[name]["determined"]:
+                per_weight[name]["determined"] = False  # the checks overrule the quadratic
             per_weight[name]["cost_rise_10pct"] = float(rise[i])
-            explanations.append(_range_sentence(w, i, low, high))
+            explanations.append(_range_sentence(w, i, span, drives))
         order = [i for i in np.argsort(-rise) if np.isfinite(rise[i])]
         if order:
             rest = ", ".join(f"{w.names[i]} {100 * rise[i]:.2g} %" for i in order[1:])
