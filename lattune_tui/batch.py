@@ -19,6 +19,7 @@ import json
 import os
 import signal
 import sys
+import textwrap
 import threading
 import time
 from collections.abc import Sequence
@@ -27,8 +28,10 @@ from pathlib import Path
 from types import FrameType
 
 from rich.console import Console
+from rich.live import Live
 from rich.measure import Measurement
 from rich.table import Table
+from rich.text import Text
 
 from lattune_core import TuningProblem
 from lattune_core.campaign import (
@@ -36,6 +39,7 @@ from lattune_core.campaign import (
     evaluate_weights,
     expand_logs,
     fold_splits,
+    folder_manifest,
     load_campaign,
     read_weights,
     run_campaign,
@@ -49,6 +53,7 @@ from lattune_core.evaluate.evaluator import Evaluator, make_evaluator
 from lattune_core.export import result_document, write_document, write_result
 from lattune_core.io import load, write_drive_log
 from lattune_core.tuning import IterationInfo, Status, TuningResult
+from lattune_core.words import plural
 
 from .exits import EXIT_FAILURE, EXIT_INTERRUPTED, EXIT_OK, BatchError
 from .kpi_table import kpi_table, limit_line
@@ -58,27 +63,59 @@ DROPPABLE = ("group", "samples", "role")  # what the drives table can do without
 
 @dataclass
 class _Progress:
-    """Reports iterations on stderr, at most a few times a second."""
+    """Reports iterations on stderr: one live line on a terminal (rich's Live, redrawn a
+    few times a second), plain lines at most every ``interval_s`` otherwise (pipes, CI).
+    Used as a context manager around the run, which starts and ends the live line."""
 
     console: Console
     interval_s: float = 0.5
     _last: float = 0.0
+    _live: Live | None = None
+
+    def __enter__(self) -> _Progress:
+        if self.console.is_terminal:
+            self._live = Live(Text(""), console=self.console, refresh_per_second=4)
+            self._live.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        if self._live is not None:
+            self._live.stop()
+            self._live = None
 
     def __call__(self, info: IterationInfo) -> None:
-        now = time.monotonic()
-        if now - self._last < self.interval_s:
-            return
-        self._last = now
         line = (
             f"iteration {info.iteration}  cost {info.cost:.6g}  best {info.best_cost:.6g}  "
             f"evaluations {info.evaluations}  {info.elapsed_s:.1f} s"
         )
         if info.progress is not None:
             line += f"  {100 * info.progress:.0f} %"
-        if self.console.is_terminal:
-            self.console.print(line, highlight=False, style="dim")
-        else:
-            print(line, file=sys.stderr, flush=True)
+        if self._live is not None:
+            self._live.update(Text(line, style="dim"))
+            return
+        now = time.monotonic()
+        if now - self._last < self.interval_s:
+            return
+        self._last = now
+        print(line, file=self.console.file, flush=True)
+
+
+def wrap_prose(text: str, width: int) -> list[str]:
+    """``text`` wrapped at word boundaries into ``width`` columns, the lines after the first
+    indented: never inside a number, nor between a number and its ``%``."""
+    kept = text.replace(" %", "\u00a0%")  # textwrap splits at ASCII whitespace only
+    lines = textwrap.wrap(
+        kept, width, subsequent_indent="  ", break_long_words=False, break_on_hyphens=False
+    )
+    return [line.replace("\u00a0", " ") for line in lines] or [""]
+
+
+def prose(console: Console, text: str) -> None:
+    """One sentence of the output: wrapped to the terminal's width on a terminal; whole,
+    one line, when piped, so that a pipeline can grep it."""
+    lines = wrap_prose(text, console.width) if console.is_terminal else [text]
+    for line in lines:
+        console.print(line, markup=False, highlight=False, emoji=False, soft_wrap=True)
 
 
 def stderr_console() -> Console:
@@ -238,6 +275,13 @@ def stdout_console() -> Console:
 def _load(
     logs: list[Path], validate: list[Path], config: TuningConfig, use_intact: bool
 ) -> tuple[list[CampaignDrive], list[CampaignDrive]]:
+    for path in [*logs, *validate]:
+        if (manifest := folder_manifest(path)) is not None:
+            stderr_console().print(
+                f"note: {path}: its {manifest.name} names the drives (with their groups, roles "
+                "and weights), read instead of every .mcap in the folder",
+                markup=False,
+            )
     entries = expand_logs(logs, "train") + expand_logs(validate, "validation")
     drives = load_campaign(
         entries,
@@ -385,12 +429,13 @@ def _tune_campaign(
         markup=False,
     )
     try:
-        campaign = run_campaign(
-            train, held_out, problem, config.tuner, options, pool,
-            stop=stop, max_iter=config.max_iter, starts=starts, folds=folds, seed=seed,
-            progress=_Progress(err), fold_progress=_Progress(err),
-            stage=lambda text: err.print(text, markup=False),
-        )  # fmt: skip
+        with _Progress(err) as progress:
+            campaign = run_campaign(
+                train, held_out, problem, config.tuner, options, pool,
+                stop=stop, max_iter=config.max_iter, starts=starts, folds=folds, seed=seed,
+                progress=progress, fold_progress=progress,
+                stage=lambda text: err.print(text, markup=False),
+            )  # fmt: skip
     except ClusterLost:
         raise
     except LattuneError as exc:
@@ -406,11 +451,14 @@ def _tune_campaign(
         document = result_document(result, drives, config, sections)
         print(json.dumps(document, indent=1))
     else:
-        _print_tables(result, entries, sections, held_out, campaign.folds is not None)
+        _print_tables(
+            stdout_console(), result, entries, sections, held_out, campaign.folds is not None
+        )
     if out is not None:
         write_result(out, result, drives, config, force=force, sections=sections)
     err.print(
-        f"{result.message.rstrip('.')}; {result.nit} iterations, {result.nfev} closed-loop runs, "
+        f"{result.message.rstrip('.')}; {plural(result.nit, 'iteration')}, "
+        f"{plural(result.nfev, 'closed-loop run')}, "
         f"{result.wall_s:.1f} s; cost {result.cost_initial:.6g} → {result.cost_final:.6g} "
         f"({100 * result.improvement:.1f} % lower)" + (f"; wrote {out}" if out else "")
     )
@@ -420,12 +468,16 @@ def _tune_campaign(
 
 
 def _print_tables(
-    result: TuningResult, entries: list[dict], sections: dict, held_out: list, folds: bool
+    console: Console,
+    result: TuningResult,
+    entries: list[dict],
+    sections: dict,
+    held_out: list,
+    folds: bool,
 ) -> None:
-    """The tables, the validation and the diagnosis in words, on stdout."""
-    console = stdout_console()
+    """The tables, the validation and the diagnosis in words, on ``console`` (stdout)."""
     print_fitted(console, results_table(result))
-    print(shares_line(sections["cost_channels"]))
+    prose(console, shares_line(sections["cost_channels"]))
     if "kpis" in sections:
         print_fitted(console, kpi_table(sections["kpis"]))
     worst = {k: w for k, w in sections.get("kpis", {}).get("worst_drive", {}).items() if w}
@@ -433,39 +485,41 @@ def _print_tables(
         said = ", ".join(
             f"{k} on {Path(w['path']).name} ({w['percent']:+.1f} %)" for k, w in worst.items()
         )
-        print(f"worst drive per KPI that rose beyond its noise: {said}", flush=True)
+        prose(console, f"worst drive per KPI that rose beyond its noise: {said}")
     for name, entry in sections.get("limits", {}).items():
-        print(limit_line(name, entry), flush=True)
+        prose(console, limit_line(name, entry))
     if "objective" in sections:
         graded = sections["objective"]
-        print(
+        prose(
+            console,
             f"objective kpi ({', '.join(f'{k} {w:g}' for k, w in graded['weights'].items())}): "
             f"{graded['initial']:.6g} → {graded['final']:.6g}",
-            flush=True,
         )
     if len(entries) > 1:
         costs = {"J start": "cost_initial", "J tuned": "cost_final"}
         print_fitted(console, drives_table(entries, "drives", costs), DROPPABLE)
     if held_out:
         v = sections["validation"]
-        print(  # one whole line, as the warnings: a pipeline greps it
+        prose(  # one whole line when piped, as the warnings: a pipeline greps it
+            console,
             f"validation J {v['cost_initial']:.6g} → {v['cost_final']:.6g} "
             f"({100 * v['change']:+.1f} % against its start); generalisation gap "
             f"(validation J/sample over train J/sample) {v['gap']:.3g}",
-            flush=True,
         )
     if folds:
         print_fitted(console, folds_table(sections["folds"]))
-        console.print(spread_line(sections["folds"]), highlight=False)
+        prose(console, spread_line(sections["folds"]))
     if held_out and "warning" in sections["validation"]:
-        print(f"warning: {sections['validation']['warning']}")
+        prose(console, f"warning: {sections['validation']['warning']}")
     if "gradients" in result.extra:  # a backend without sensitivities: said, never implied
-        print(f"gradients: {result.extra['gradients']}")
-    if result.diagnosis is not None:  # whole lines, unwrapped, so that a pipeline can grep them
-        for text in result.diagnosis.warnings:
-            print(f"warning: {text}")
-        for text in result.diagnosis.explanations:
-            print(text)
+        prose(console, f"gradients: {result.extra['gradients']}")
+    if result.diagnosis is None:
+        prose(console, result.no_diagnosis or "")
+        return
+    for text in result.diagnosis.warnings:
+        prose(console, f"warning: {text}")
+    for text in result.diagnosis.explanations:
+        prose(console, text)
 
 
 def shares_line(channels: dict) -> str:

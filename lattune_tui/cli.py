@@ -112,11 +112,25 @@ def _config(
         get_component(component)  # one message for a component that does not exist
         switch_component(data, component)
     if params is not None:
+        owner = file_component(params)
         if component is None:
-            owner = file_component(params)
             if owner is None:
                 raise BatchError(f"--params {params}: no component reads such a file")
+            if owner != data["component"]:  # said: the cost is another component's
+                from lattune_core.errors import LattuneWarning
+
+                warnings.warn(
+                    f"--params {params} is {owner}'s parameter file: tuning {owner}, not "
+                    f"{data['component']}",
+                    LattuneWarning,
+                    stacklevel=2,
+                )
             switch_component(data, owner)
+        elif owner is not None and owner != component:
+            raise BatchError(
+                f"--params {params}: {owner}'s parameter file, which --component {component} "
+                "does not read"
+            )
         data["params"] = str(params)
         data.pop("params_sha256", None)
         data.pop(get_component(data["component"]).settings_section, None)  # the file's

@@ -5,6 +5,8 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
+from lattune_core.words import plural as plural  # the engine's, for the screens
+
 
 def number(value: float, digits: int = 4) -> str:
     """A compact number with ``digits`` significant digits (``-`` for non-finite)."""
@@ -52,11 +54,6 @@ def change(before: float, after: float) -> str:
     if not (math.isfinite(before) and math.isfinite(after)) or before == 0:
         return "-"
     return f"{100.0 * (after - before) / abs(before):+.1f}%"
-
-
-def plural(count: int, noun: str) -> str:
-    """``1 iteration``, ``2 iterations``."""
-    return f"{count} {noun}{'' if count == 1 else 's'}"
 
 
 def display_path(path: str | Path) -> str:

@@ -7,7 +7,8 @@ drives, as the paper's J is a sum over samples; every drive's J is also reported
 per sample, so drives of different length and noise compare.
 
 - :func:`read_manifest`, :func:`expand_logs`: logs from files, directories (every
-  ``.mcap``; a rosbag2 folder, with its ``metadata.yaml``, is one bag) and
+  ``.mcap``, or the drives of its ``manifest.toml`` / ``manifest.csv`` when it has one,
+  :func:`folder_manifest`; a rosbag2 folder, with its ``metadata.yaml``, is one bag) and
   manifests (TOML ``[[drive]]`` tables or CSV with a ``path`` column, optional
   ``group``, ``role`` and ``weight``: J = Σ wᵢ Jᵢ);
 - :func:`validation_report`: J at the start and tuned weights on the validation
@@ -53,6 +54,7 @@ if TYPE_CHECKING:
 Role = Literal["train", "validation"]
 ROLES: tuple[Role, ...] = ("train", "validation")
 MANIFEST_SUFFIXES = (".toml", ".csv")
+FOLDER_MANIFESTS = ("manifest.toml", "manifest.csv")  # a folder's own, read in its place
 
 
 @dataclass(frozen=True)
@@ -121,12 +123,23 @@ def read_manifest(path: Path, role: Role = "train") -> list[LogEntry]:
     return [_entry(dict(r), base, f"{path} drive {i + 1}", role) for i, r in enumerate(rows)]
 
 
+def folder_manifest(path: Path) -> Path | None:
+    """The manifest a folder of logs carries (:data:`FOLDER_MANIFESTS`, the first found),
+    which names its drives with their groups, roles and weights; None for anything else."""
+    if not path.is_dir() or bag_folder_files(path) is not None:
+        return None
+    return next((path / n for n in FOLDER_MANIFESTS if (path / n).is_file()), None)
+
+
 def expand_logs(paths: Sequence[Path], role: Role = "train") -> list[LogEntry]:
-    """Logs from files, directories (every ``.mcap`` in it, sorted) and manifests."""
+    """Logs from files, directories (the drives of the folder's manifest where it has one,
+    else every ``.mcap`` in it, sorted) and manifests."""
     out: list[LogEntry] = []
     for path in paths:
         if bag_folder_files(path) is not None:  # a rosbag2 folder: one bag, however split
             out.append(LogEntry(path, None, role))
+        elif (manifest := folder_manifest(path)) is not None:
+            out += read_manifest(manifest, role)
         elif path.is_dir():
             found = sorted(path.glob("*.mcap"))
             if not found:

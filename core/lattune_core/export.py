@@ -24,6 +24,7 @@ from .config import TuningConfig
 from .drive import DriveLog
 from .errors import ConfigError, LattuneError
 from .tuning import TuningResult
+from .words import plural
 
 
 class ExportError(LattuneError):
@@ -61,10 +62,26 @@ def log_provenance(drives: Sequence[DriveLog]) -> dict[str, Any] | list[dict[str
             "notes": list(dict.fromkeys(n for d in parts for n in d.notes)),
         }
         imported = {k: v for k, v in parts[0].metadata.items() if k.startswith("import")}
+        files = imported.pop("import_files_sha256", None)
+        if files is not None:  # a rosbag2 folder: its sha256 is FOLDER_SHA256 of these
+            entry["files_sha256"] = json.loads(files)
         if imported:  # a drive imported from a ROS 2 bag: topics, rate, settings
             entry["import"] = imported
         entries.append(entry)
     return entries[0] if len(entries) == 1 else entries
+
+
+FOLDER_SHA256 = "sha256 of its files' lines 'NAME:SHA256', in metadata.yaml's order"
+
+
+def log_line(entry: Mapping[str, Any]) -> str:
+    """A log's provenance in one line: its sha256, and for a rosbag2 folder what that hash is
+    of (each file's own: ``sha256sum`` checks them)."""
+    files = entry.get("files_sha256")
+    if not files:
+        return f"log: {entry['path']} (sha256 {entry['sha256']})"
+    each = ", ".join(f"{name} {sha}" for name, sha in files.items())
+    return f"log: {entry['path']} (folder sha256 {entry['sha256']}, the {FOLDER_SHA256}: {each})"
 
 
 def result_document(
@@ -167,10 +184,10 @@ def yaml_comments(
     lines = [f"tuned by lattune {__version__} with {result.method}"]
     logs = log_provenance(drives)
     for entry in logs if isinstance(logs, list) else [logs]:
-        lines.append(f"log: {entry['path']} (sha256 {entry['sha256']})")
+        lines.append(log_line(entry))
     lines.append(
         f"cost J: {result.cost_initial:.6g} -> {result.cost_final:.6g} "
-        f"({100 * result.improvement:.1f} % lower), {result.iterations} iterations"
+        f"({100 * result.improvement:.1f} % lower), {plural(result.iterations, 'iteration')}"
         + (", stopped early" if result.interrupted else "")
     )
     plant = dict(result.simulation.get("plant", {"model": "ideal"}))

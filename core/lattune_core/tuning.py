@@ -137,6 +137,20 @@ class TuningResult:
         return weights_dict(self.weights, self.names)
 
     @property
+    def no_diagnosis(self) -> str | None:
+        """Why the result carries no diagnosis, in one sentence (None when it carries one)."""
+        if self.diagnosis is not None:
+            return None
+        if "diagnosis_failed" in self.extra:
+            return f"The diagnosis could not be made: {self.extra['diagnosis_failed']}."
+        if "cluster_lost" in self.extra:
+            return (
+                f"No diagnosis: the cluster was lost ({self.extra['cluster_lost']}), so no "
+                "closed-loop run was left to explain the result with."
+            )
+        return "No diagnosis: the result was not explained (tune(..., explain=False))."
+
+    @property
     def success(self) -> bool:
         return self.status == Status.DONE
 

@@ -28,9 +28,8 @@ from textual.screen import Screen
 from textual.widgets import Header, Static, TabbedContent, TabPane
 
 from lattune_core import DriveLog, TuningResult
-from lattune_core.closed_loop import ClosedLoopRun
-from lattune_core.components import CostChannel, get_component
-from lattune_core.cost import channel_shares
+from lattune_core.campaign import cost_channels
+from lattune_core.components import get_component
 
 from ..format import change, display_path, duration, number, plural
 from ..kpi_table import LIMIT_STYLES, kpi_table, limit_line, limit_state
@@ -192,11 +191,15 @@ def result_notes(
     return notes + detail_lines(said)
 
 
-def diagnosis_text(warnings: Sequence[str], explanations: Sequence[str]) -> str:
-    """The diagnosis as markup: the warnings first, each marked, then the explanations."""
+def diagnosis_text(
+    warnings: Sequence[str], explanations: Sequence[str], missing: str | None = None
+) -> str:
+    """The diagnosis as markup: the warnings first, each marked, then the explanations; the
+    engine's reason (``missing``: TuningResult.no_diagnosis) when there is none."""
     lines = [f"[b $text-warning]⚠ {escape(w)}[/]" for w in warnings]
     lines += [f"• {escape(e)}" for e in explanations]
-    return "\n".join(lines) or "[i]The engine gave no diagnosis for this result.[/i]"
+    reason = missing or "The diagnosis has no warnings and no explanations."
+    return "\n".join(lines) or f"[i]{escape(reason)}[/i]"
 
 
 def diagnosis_of(result: TuningResult) -> tuple[tuple[str, ...], tuple[str, ...]]:
@@ -205,18 +208,12 @@ def diagnosis_of(result: TuningResult) -> tuple[tuple[str, ...], tuple[str, ...]
     return (diagnosis.warnings, diagnosis.explanations) if diagnosis is not None else ((), ())
 
 
-def shares_note(
-    result: TuningResult, drives: Sequence[DriveLog], channels: Sequence[CostChannel]
-) -> str:
+def shares_note(channels: Mapping[str, Any]) -> str:
     """Each cost channel's share of J at the start and tuned weights (on the training drives),
-    so a J that is all Δd² (the paper's cost on most drives) is seen as such; ``channels``
-    as the run weighed them (its simulation's)."""
-
-    def shares(runs: Sequence[ClosedLoopRun]) -> dict[str, float]:
-        pairs = [(r.states, d) for r, d in zip(runs, drives, strict=True)]
-        return channel_shares(pairs, channels)
-
-    start, tuned = shares(result.runs_initial), shares(result.runs_final)
+    so a J that is all Δd² (the paper's cost on most drives) is seen as such: the result
+    document's ``cost_channels``, the engine's one computation that ``--batch`` prints too,
+    named by the component's channels."""
+    start, tuned = channels["share_initial"], channels["share_final"]
     parts = ", ".join(f"{n} {100 * start[n]:.3g} → {100 * tuned[n]:.3g} %" for n in start)
     return f"share of J (start → tuned): {parts}"
 
@@ -361,7 +358,7 @@ another log.
                     yield deviations
                 yield Static("", id="results-notes-text", markup=False)
             with TabPane("2 Explained", id="explained"), VerticalScroll():
-                text = diagnosis_text(self.warnings, self.explanations)
+                text = diagnosis_text(self.warnings, self.explanations, self.result.no_diagnosis)
                 yield Static(text, id="results-diagnosis")
             with TabPane("3 d, κ", id="plots"), Container(classes="plots"):
                 yield Plot("d [m]", x_unit="s", id="plot-d")
@@ -409,9 +406,11 @@ another log.
             names=result.names,
         )
         names = [drive_name(d) for d in self.request.train] if self.many else None
-        channels = self.config.simulation().channels
+        shares = self.sections.get("cost_channels") or cost_channels(
+            result, self.drives, self.config.simulation().channels
+        )  # a result not from run_campaign (a screen built by hand): the same computation
         notes = [
-            shares_note(result, self.drives, channels),
+            shares_note(shares),
             *result_notes(result, self.drives, names),
         ]
         self.query_one("#results-notes-text", Static).update("\n".join(f"• {n}" for n in notes))

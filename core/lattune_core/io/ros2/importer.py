@@ -397,6 +397,8 @@ def import_drive(
         "import_farthest_m": repr(drive["farthest"]),
         "import_settings": json.dumps(asdict(settings), sort_keys=True),
     }
+    if scan.files_sha256:  # a folder: what its sha256 is made of, file by file
+        metadata["import_files_sha256"] = json.dumps(scan.files_sha256)
     if settings.curvature == "steering":
         metadata["import_steering_topic"] = str(roles.topics["steering"])
     fit = _actuator_fit(commands, steering)
