@@ -265,8 +265,12 @@ def autoware_sample_metadata(drive: AutowareDrive) -> dict[str, str]:
     }
 
 
+SHIPPED_S = 15.0  # seconds of sample_logs/autoware_mpc, the shipped bag (about 0.5 MB)
+
+
 def write_autoware_sample(out_dir: str | Path, duration_s: float = 40.0) -> Path:
-    """The example bag ``autoware_mpc`` (a rosbag2 directory) in ``out_dir``."""
+    """The example bag ``autoware_mpc`` (a rosbag2 directory) in ``out_dir``: 40 s for the
+    bench and the README's example, :data:`SHIPPED_S` for the bag in ``sample_logs/``."""
     points = road_points(clothoid_road(AUTOWARE_ROAD)) + np.asarray(UTM_ORIGIN)
     drive = simulate_autoware(points, duration_s=duration_s)
     out = Path(out_dir)

@@ -369,6 +369,24 @@ def write_autoware_bag(
     return bag.file
 
 
+def _nav2_twin(out: Path, tracks: Path) -> tuple[Path, SimulatedDrive]:
+    """``nav2_twin``: 30 s along Monza, /odom + /plan, into ``out``; the bag and its drive."""
+    twin = simulate(track_points(tracks / "Monza.csv", 1200.0, 100.0), rate_hz=10, duration_s=30)
+    return write_nav2_bag(out / "nav2_twin", twin), twin
+
+
+def write_nav2_sample(out_dir: str | os.PathLike[str], tracks: str | os.PathLike[str]) -> Path:
+    """The Nav2 bag of :func:`write_sample_bags` alone (``sample_logs/nav2_twin``, 34 kB),
+    with the racetrack database's licence beside it: the bag's road is Monza's."""
+    out, tracks = Path(out_dir), Path(tracks)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / TRACK_LICENCE).write_bytes((tracks.parent / "LICENSE").read_bytes())
+    return _nav2_twin(out, tracks)[0]
+
+
+TRACK_LICENCE = "LICENSE.racetrack-database.LGPL-3.0"  # TUMFTM's racetrack-database
+
+
 def write_sample_bags(
     out_dir: str | os.PathLike[str], tracks: str | os.PathLike[str]
 ) -> list[Path]:
@@ -382,8 +400,7 @@ def write_sample_bags(
 
     out, tracks = Path(out_dir), Path(tracks)
     out.mkdir(parents=True, exist_ok=True)
-    twin = simulate(track_points(tracks / "Monza.csv", 1200.0, 100.0), rate_hz=10, duration_s=30)
-    nav2 = write_nav2_bag(out / "nav2_twin", twin)
+    nav2, twin = _nav2_twin(out, tracks)
     write_drive_log(out / "nav2_twin_frenet.mcap", twin.frenet)
     drive = simulate(
         track_points(tracks / "Silverstone.csv", 1000.0),
