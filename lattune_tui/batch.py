@@ -392,7 +392,7 @@ def _evaluate_only(
     else:
         table = drives_table(report["drives"], "lattune · evaluate", {"J": "cost"})
         print_fitted(stdout_console(), table, DROPPABLE)
-        print(f"cost J (sum over {len(drives)} drives): {report['cost']:.6g}")
+        print(f"cost J (sum over {plural(len(drives), 'drive')}): {report['cost']:.6g}")
     if out is not None:
         write_document(out, document, force=force)
         stderr_console().print(f"wrote {out}", markup=False)

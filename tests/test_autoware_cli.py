@@ -75,7 +75,7 @@ def test_tuned_weights_go_back_into_the_users_file_and_score_the_same(
     assert "(lattune: was 1.0)" in text  # the changed line keeps its comment and says so
     assert main(["--batch", str(bag), "--evaluate", str(out)]) == 0
     scored = capsys.readouterr().out
-    assert f"cost J (sum over 1 drives): {final:.6g}" in scored
+    assert f"cost J (sum over 1 drive): {final:.6g}" in scored
 
 
 def test_the_config_chooses_the_component_and_its_file() -> None:
@@ -173,7 +173,7 @@ def test_a_json_result_with_a_zero_weight_is_scored(
     code = main(["--batch", str(bag), "--params", str(vehicle), "--evaluate", str(zeroed)])
     captured = capsys.readouterr()
     assert code == 0, captured.err
-    assert "cost J (sum over 1 drives)" in captured.out
+    assert "cost J (sum over 1 drive)" in captured.out
 
 
 def test_a_saved_config_pins_its_parameter_file_by_hash(vehicle: Path, tmp_path: Path) -> None:

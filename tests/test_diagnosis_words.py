@@ -68,7 +68,7 @@ def test_a_narrow_range_is_printed_with_the_digits_that_tell_its_ends_apart(pape
     low, high = diagnosis.details["weights"]["w_d"]["fits_within_1pct"]
     assert low < p[0] < high and f"{low:.3g}" == f"{high:.3g}"  # the case three digits hide
     assert w_d == (
-        f"w_d is determined by this drive: anything from {low:.4g} up to {high:.4g} fits "
+        f"w_d is determined by this drive: anything from {low:.4g} to {high:.4g} fits "
         "within 1 % of the cost."
     )
     assert f"{low:.4g}" != f"{high:.4g}"
@@ -122,3 +122,22 @@ def test_a_start_moved_off_its_bound_is_said(autoware) -> None:
         "heading_error started at 0.01, not on its lower bound 0: a tuned entry cannot start "
         "on a bound, so it starts 0.1 % of its range inside."
     ]
+
+
+def test_a_range_that_reaches_one_bound_names_it(paper) -> None:
+    """J flat above each weight, rising below: the range ends at the upper bound, said so."""
+    p = paper.bounds.p0.copy()
+    free = paper.free_mask
+
+    def one_sided(sets: np.ndarray) -> np.ndarray:
+        below = np.maximum(np.log(p[free]) - np.log(sets[:, free]), 0.0)
+        return J * (1.0 + 2.0 * (below**2).sum(axis=1))
+
+    diagnosis = diagnose(paper, p, 2 * J, J, report(paper, 1e6), one_sided)
+    (w_d,) = [e for e in diagnosis.explanations if e.startswith("w_d is ")]
+    low, high = diagnosis.details["weights"]["w_d"]["fits_within_1pct"]
+    assert high == pytest.approx(1e5) and low == pytest.approx(p[0])  # no checked step below
+    assert w_d == (
+        f"w_d is determined by this drive: anything from {low:.3g} to its upper bound 1e+05 "
+        "fits within 1 % of the cost."
+    )

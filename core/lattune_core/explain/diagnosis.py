@@ -231,7 +231,7 @@ class _Span:
             return f"every value within its bounds ({low} to {high}) fits within 1 % of the cost"
         low = f"its lower bound {low}" if self.at_lower else low
         high = f"its upper bound {high}" if self.at_upper else high
-        return f"anything from {low} up to {high} fits within 1 % of the cost"
+        return f"anything from {low} to {high} fits within 1 % of the cost"
 
 
 def _span(w: _Free, i: int, reach: np.ndarray, smallest: np.ndarray) -> _Span:
