@@ -5,6 +5,7 @@ the run and results screens, export the .param.yaml and read it back."""
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 
@@ -28,8 +29,9 @@ from lattune_tui.widgets.model_form import ModelForm
 from lattune_tui.widgets.plot import Plot
 from lattune_tui.widgets.weights_editor import WeightsEditor
 
+from cli_process import lattune
 from conftest import SAMPLES
-from pilot_helpers import SIZE, choose, open_setup, sync, until
+from pilot_helpers import SIZE, choose, open_setup, run_to_results, sync, until
 from pilot_helpers import type_into as type_text
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -167,3 +169,27 @@ async def test_the_app_opened_with_params_starts_from_the_file(tmp_path: Path, b
         await until(pilot, lambda: setup.collect()[0] is not None, "the paper planner again")
         assert editor.names == get_component("paper_mpc").weight_names
         assert setup.query_one("#planner-box").display
+
+
+@pytest.mark.slow
+@sync
+async def test_the_results_share_of_j_is_the_batchs(tmp_path: Path, bag: Path) -> None:
+    """The same lm (one iteration) in the app and in --batch: the results' "share of J"
+    names the component's channels (δ: steer) and gives the numbers --batch gives."""
+    settings = _config(None, "lm", None, None, 1, {}, None, params=DEFAULTS)
+    app = app_on(tmp_path, bag, settings)
+    async with app.run_test(size=SIZE) as pilot:
+        await open_setup(pilot)
+        results = await run_to_results(pilot)
+        notes = str(results.query_one("#results-notes-text").content)
+    (shares,) = [line for line in notes.splitlines() if "share of J" in line]
+    proc = lattune(
+        "--batch", str(bag), "--params", str(DEFAULTS), "--tuner", "lm", "--max-iter", "1",
+        "--format", "json",
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    channels = json.loads(proc.stdout)["cost_channels"]
+    start, tuned = channels["share_initial"], channels["share_final"]
+    assert list(start) == [c.name for c in SPEC.channels] and "steer" in start
+    expected = ", ".join(f"{n} {100 * start[n]:.3g} → {100 * tuned[n]:.3g} %" for n in start)
+    assert shares == f"• share of J (start → tuned): {expected}"

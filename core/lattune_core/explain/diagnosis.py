@@ -457,7 +457,9 @@ def diagnose(
         rise, reach = _ranges(values, w, fractions, ends, cost_final * (1.0 + FIT))
         rise = rise / cost_final - 1.0
         for i, name in enumerate(w.names):
-            span = _span(w, i, reach[i], np.exp(fractions[-1] * ends[i]) - 1.0)
+            with np.errstate(over="ignore"):  # an end at a bound of 0 is infinitely far
+                smallest = np.exp(fractions[-1] * ends[i]) - 1.0
+            span = _span(w, i, reach[i], smallest)
             whole = span.at_lower and span.at_upper
             per_weight[name]["fits_within_1pct"] = [span.low, span.high]
             per_weight[name]["fits_whole_range"] = whole
