@@ -68,6 +68,10 @@ from .drive import drive_name
 from .styled_once import StyledOnce
 
 REDRAW_S = 0.25
+# While a run goes on, the UI thread spends at most about this share of its time redrawing:
+# a redraw of Autoware's three drive plots and 18 weights costs ~0.15 s of CPU, which at
+# every tick took ~60 % of a core from the tuner's thread (they share the GIL).
+REDRAW_SHARE = 0.25
 
 
 def on_dask(compute: dict[str, Any]) -> bool:
@@ -150,6 +154,7 @@ status says what follows: explaining the result, scoring the validation drives.
         self.sections: dict[str, Any] = {}
         self.shown_iteration = -1
         self._dirty = True
+        self._drawn_cpu = self._drawn_at = 0.0  # UI CPU and time at the last redraw
         self._status_text = ""
         self._started = self.clock()
         self.stage: str | None = None  # what the run does after the last iteration
@@ -177,7 +182,7 @@ status says what follows: explaining the result, scoring the validation drives.
         train = self.request.train
         log = plural(len(train), "drive") if self.many else display_path(train[0].path)
         self.sub_title = f"Tuning · {config.tuner} · {log}"
-        self.set_interval(REDRAW_S, self.flush)
+        self.set_interval(REDRAW_S, self._tick)
         self.flush()
         self.tune_in_background()
 
@@ -299,8 +304,18 @@ status says what follows: explaining the result, scoring the validation drives.
             self.refresh_bindings()
             self.flush()
 
+    def _tick(self) -> None:
+        """The timer's tick: :meth:`flush`, unless the UI thread has spent more than
+        :data:`REDRAW_SHARE` of the time since the last redraw (drawing it, mostly) and
+        the run goes on; the run's end is never held back."""
+        spent = time.thread_time() - self._drawn_cpu
+        since = time.monotonic() - self._drawn_at
+        if self._dirty and self.result is None and spent > REDRAW_SHARE * since:
+            return
+        self.flush()
+
     def flush(self) -> None:
-        """The timer's tick: redraw what changed; once the tuner has returned, show the results."""
+        """Redraw what changed; once the tuner has returned, show the results."""
         if self._dirty:
             self.redraw()
         if self.result is not None and not self._kept:
@@ -320,6 +335,7 @@ status says what follows: explaining the result, scoring the validation drives.
     def redraw(self) -> None:
         """Plots and weights from the latest iteration (and the start run, once known)."""
         self._dirty = False
+        self._drawn_cpu, self._drawn_at = time.thread_time(), time.monotonic()
         request, info = self.request, self.latest
         if self.history:
             self.query_one("#plot-cost", Plot).set_series(cost_series(self.history))
