@@ -275,14 +275,9 @@ def stdout_console() -> Console:
 def _load(
     logs: list[Path], validate: list[Path], config: TuningConfig, use_intact: bool
 ) -> tuple[list[CampaignDrive], list[CampaignDrive]]:
-    for path in [*logs, *validate]:
-        if (manifest := folder_manifest(path)) is not None:
-            stderr_console().print(
-                f"note: {path}: its {manifest.name} names the drives (with their groups, roles "
-                "and weights), read instead of every .mcap in the folder",
-                markup=False,
-            )
-    entries = expand_logs(logs, "train") + expand_logs(validate, "validation")
+    entries = expand_logs(_manifests(logs), "train") + expand_logs(
+        _manifests(validate), "validation"
+    )
     drives = load_campaign(
         entries,
         load=lambda path: load(path, settings=config.import_settings, use_intact=use_intact),
@@ -295,6 +290,22 @@ def _load(
         for d, s in zip(drives, scaled, strict=True)
     ]
     return [d for d in drives if d.role == "train"], [d for d in drives if d.role == "validation"]
+
+
+def _manifests(paths: Sequence[Path]) -> list[Path]:
+    """The paths, each folder that holds a manifest (:func:`folder_manifest`) given as that
+    manifest, as when it is opened itself, and said."""
+    out = []
+    for path in paths:
+        manifest = folder_manifest(path)
+        if manifest is not None:
+            stderr_console().print(
+                f"note: {path}: its {manifest.name} names the drives (with their groups, roles "
+                "and weights), read instead of every .mcap in the folder",
+                markup=False,
+            )
+        out.append(manifest or path)
+    return out
 
 
 def run_batch(

@@ -100,7 +100,7 @@ def test_progress_is_one_live_line_on_a_terminal_and_plain_lines_in_a_pipe() -> 
     assert len(piped.getvalue().splitlines()) == 3 and "\x1b" not in piped.getvalue()
 
 
-def test_a_folders_manifest_is_read_in_its_place_and_said(
+def test_a_folders_manifest_is_read_in_its_place_by_batch_and_said(
     tmp_path: Path, test_track, planted
 ) -> None:
     folder = tmp_path / "campaign"
@@ -111,11 +111,7 @@ def test_a_folders_manifest_is_read_in_its_place_and_said(
         '[[drive]]\npath = "a.mcap"\ngroup = "day1"\n\n'
         '[[drive]]\npath = "b.mcap"\ngroup = "day2"\nrole = "validation"\n'
     )
-    entries = expand_logs([folder])
-    assert [(e.path.name, e.group, e.role) for e in entries] == [
-        ("a.mcap", "day1", "train"),
-        ("b.mcap", "day2", "validation"),
-    ]
+    assert [e.path.name for e in expand_logs([folder])] == ["a.mcap", "b.mcap"]  # the app's d
     weights = tmp_path / "w.json"
     weights.write_text(json.dumps({"weights": dict(zip(WEIGHT_NAMES, P0.tolist(), strict=True))}))
     proc = lattune("--batch", str(folder), "--evaluate", str(weights), "--format", "json")

@@ -7,8 +7,8 @@ drives, as the paper's J is a sum over samples; every drive's J is also reported
 per sample, so drives of different length and noise compare.
 
 - :func:`read_manifest`, :func:`expand_logs`: logs from files, directories (every
-  ``.mcap``, or the drives of its ``manifest.toml`` / ``manifest.csv`` when it has one,
-  :func:`folder_manifest`; a rosbag2 folder, with its ``metadata.yaml``, is one bag) and
+  ``.mcap``; a rosbag2 folder, with its ``metadata.yaml``, is one bag; a folder's own
+  manifest, :func:`folder_manifest`, is for the caller to prefer) and
   manifests (TOML ``[[drive]]`` tables or CSV with a ``path`` column, optional
   ``group``, ``role`` and ``weight``: J = Σ wᵢ Jᵢ);
 - :func:`validation_report`: J at the start and tuned weights on the validation
@@ -132,14 +132,11 @@ def folder_manifest(path: Path) -> Path | None:
 
 
 def expand_logs(paths: Sequence[Path], role: Role = "train") -> list[LogEntry]:
-    """Logs from files, directories (the drives of the folder's manifest where it has one,
-    else every ``.mcap`` in it, sorted) and manifests."""
+    """Logs from files, directories (every ``.mcap`` in it, sorted) and manifests."""
     out: list[LogEntry] = []
     for path in paths:
         if bag_folder_files(path) is not None:  # a rosbag2 folder: one bag, however split
             out.append(LogEntry(path, None, role))
-        elif (manifest := folder_manifest(path)) is not None:
-            out += read_manifest(manifest, role)
         elif path.is_dir():
             found = sorted(path.glob("*.mcap"))
             if not found:
