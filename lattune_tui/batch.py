@@ -64,8 +64,9 @@ DROPPABLE = ("group", "samples", "role")  # what the drives table can do without
 @dataclass
 class _Progress:
     """Reports iterations on stderr: one live line on a terminal (rich's Live, redrawn a
-    few times a second), plain lines at most every ``interval_s`` otherwise (pipes, CI).
-    Used as a context manager around the run, which starts and ends the live line."""
+    few times a second, erased at the end: the summary line takes its place), plain lines
+    at most every ``interval_s`` otherwise (pipes, CI). Used as a context manager around
+    the run, which starts and ends the live line."""
 
     console: Console
     interval_s: float = 0.5
@@ -74,7 +75,7 @@ class _Progress:
 
     def __enter__(self) -> _Progress:
         if self.console.is_terminal:
-            self._live = Live(Text(""), console=self.console, refresh_per_second=4)
+            self._live = Live(Text(""), console=self.console, refresh_per_second=4, transient=True)
             self._live.start()
         return self
 

@@ -91,7 +91,8 @@ def test_progress_is_one_live_line_on_a_terminal_and_plain_lines_in_a_pipe() -> 
     assert shown.startswith("\x1b[?25l")  # rich's live display (the cursor hidden meanwhile)
     assert [line for line in shown.splitlines() if "iteration" in line] == [
         "\x1b[?25literation 3  cost 7  best 7  evaluations 9  0.3 s"
-    ]  # one line, redrawn: only the last state stays
+    ]  # one line, redrawn: only the last state was drawn
+    assert shown.endswith("\x1b[1A\x1b[2K")  # and erased once the run is over
     piped = io.StringIO()
     with _Progress(Console(file=piped), interval_s=0.0) as progress:
         for i in range(1, 4):
