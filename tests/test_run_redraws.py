@@ -1,6 +1,6 @@
 """The run screen's redraw timer gives the tuner's thread the GIL: while the UI thread has
 spent more than REDRAW_SHARE of the time since the last redraw, a tick draws nothing; the
-run's end is never held back, and a hand-driven flush always draws."""
+first data and the run's end are never held back, and a hand-driven flush always draws."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from lattune_tui.screens.run import RunScreen
 def screen_between_ticks() -> RunScreen:
     """The screen's state that its timer reads, without an app around it."""
     screen = RunScreen.__new__(RunScreen)
-    screen._dirty, screen.result = True, None
+    screen._dirty, screen.result, screen.shown_iteration = True, None, 5
     return screen
 
 
@@ -39,6 +39,15 @@ def test_a_tick_waits_while_drawing_took_more_than_its_share() -> None:
     assert ticked(screen)
     busy_since(screen, cpu_s=0.5, wall_s=1.0)
     screen._dirty = False  # nothing new: the tick only updates the status
+    assert ticked(screen)
+
+
+def test_the_first_data_is_never_held_back() -> None:
+    """Mounting the screen costs the UI thread a second or more: the start run and the
+    first iteration are drawn at the next tick all the same."""
+    screen = screen_between_ticks()
+    screen.shown_iteration = 0  # nothing but the start drawn yet
+    busy_since(screen, cpu_s=0.9, wall_s=1.0)
     assert ticked(screen)
 
 

@@ -307,10 +307,12 @@ status says what follows: explaining the result, scoring the validation drives.
     def _tick(self) -> None:
         """The timer's tick: :meth:`flush`, unless the UI thread has spent more than
         :data:`REDRAW_SHARE` of the time since the last redraw (drawing it, mostly) and
-        the run goes on; the run's end is never held back."""
+        the run goes on; the first data (the start run, the first iteration) and the run's
+        end are never held back."""
         spent = time.thread_time() - self._drawn_cpu
         since = time.monotonic() - self._drawn_at
-        if self._dirty and self.result is None and spent > REDRAW_SHARE * since:
+        going = self.result is None and self.shown_iteration > 0
+        if self._dirty and going and spent > REDRAW_SHARE * since:
             return
         self.flush()
 
