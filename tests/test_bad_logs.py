@@ -133,13 +133,14 @@ REFUSED = {
         "samples over 1 s)"
     ),
     "gigantic_record.mcap": (
-        "the message record at byte 4585 declares 1099511627776 bytes, more than "
-        "LoadLimits.max_record_bytes (67108864 bytes) allows: a corrupt size, or pass "
-        "limits=LoadLimits(max_record_bytes=...) to read bigger records"
+        "the message record at byte 4585 declares 1099511627776 bytes, more than the "
+        "67108864 bytes lattune reads in one record (LoadLimits.max_record_bytes): a corrupt "
+        "size, or a recording with bigger records, which only Python reads: "
+        "load(path, limits=LoadLimits(max_record_bytes=...))"
     ),
     "huge_declared_chunk.mcap": (
-        "the chunk at byte 4585 declares 1073872896 bytes once decompressed, more than "
-        "LoadLimits.max_record_bytes (67108864 bytes) allows"
+        "the chunk at byte 4585 declares 1073872896 bytes once decompressed, more than the "
+        "67108864 bytes lattune reads in one record (LoadLimits.max_record_bytes)"
     ),
     "not_mcap.mcap": (
         "not a valid MCAP file: it does not start (or end) with the MCAP magic bytes"
@@ -363,8 +364,10 @@ def test_raised_record_limit_still_meets_the_total_limit() -> None:
         load_drive_log(bad("huge_declared_chunk.mcap"), limits=limits)
     assert str(info.value).endswith(
         "the chunk at byte 4585 would decompress to 1073872896 more bytes, beyond the "
-        "1073741824 bytes LoadLimits.max_decompressed_bytes allows for the whole file: a "
-        "decompression bomb, or pass limits=LoadLimits(max_decompressed_bytes=...)"
+        "1073741824 bytes lattune decompresses for the whole file "
+        "(LoadLimits.max_decompressed_bytes): a decompression bomb, or a recording bigger "
+        "than that, which only Python reads: "
+        "load(path, limits=LoadLimits(max_decompressed_bytes=...))"
     )
 
 

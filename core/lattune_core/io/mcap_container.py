@@ -360,9 +360,10 @@ class Scan:
     def _too_big(self, what: str, declared: int, of: str = "") -> None:
         limit = self.limits.max_record_bytes
         raise DriveLogError(
-            f"{self.source}: the {what} declares {declared} bytes{of}, more than "
-            f"LoadLimits.max_record_bytes ({limit} bytes) allows: a corrupt size, or pass "
-            "limits=LoadLimits(max_record_bytes=...) to read bigger records"
+            f"{self.source}: the {what} declares {declared} bytes{of}, more than the "
+            f"{limit} bytes lattune reads in one record (LoadLimits.max_record_bytes): a "
+            "corrupt size, or a recording with bigger records, which only Python reads: "
+            "load(path, limits=LoadLimits(max_record_bytes=...))"
         )
 
     def read(self, stream: IO[bytes]) -> None:
@@ -484,9 +485,10 @@ class Scan:
             if self.decompressed + size > self.limits.max_decompressed_bytes:
                 raise DriveLogError(
                     f"{self.source}: the {what} would decompress to {size} more bytes, beyond "
-                    f"the {self.limits.max_decompressed_bytes} bytes "
-                    "LoadLimits.max_decompressed_bytes allows for the whole file: a "
-                    "decompression bomb, or pass limits=LoadLimits(max_decompressed_bytes=...)"
+                    f"the {self.limits.max_decompressed_bytes} bytes lattune decompresses for "
+                    "the whole file (LoadLimits.max_decompressed_bytes): a decompression "
+                    "bomb, or a recording bigger than that, which only Python reads: "
+                    "load(path, limits=LoadLimits(max_decompressed_bytes=...))"
                 )
             self.decompressed += size
         data, error = _decompress(chunk.compression, chunk.data, size, self.limits)
