@@ -14,7 +14,6 @@ atomically. The first Ctrl-C asks the tuner to stop and keeps the best weights
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 import signal
@@ -36,6 +35,7 @@ from rich.text import Text
 from lattune_core import TuningProblem
 from lattune_core.campaign import (
     CampaignDrive,
+    costed,
     evaluate_weights,
     expand_logs,
     fold_splits,
@@ -46,7 +46,6 @@ from lattune_core.campaign import (
 )
 from lattune_core.components import get_component
 from lattune_core.config import TuningConfig
-from lattune_core.cost import weighted, with_cost_scales
 from lattune_core.errors import LattuneError
 from lattune_core.evaluate.compute import ClusterLost, dask_evaluator
 from lattune_core.evaluate.evaluator import Evaluator, make_evaluator
@@ -282,14 +281,8 @@ def _load(
     drives = load_campaign(
         entries,
         load=lambda path: load(path, settings=config.import_settings, use_intact=use_intact),
-        weighting=config.cost.weighting,
     )
-    channels = get_component(config.component).channels
-    scaled = with_cost_scales([d.drive for d in drives], config.cost, channels)
-    drives = [
-        dataclasses.replace(d, drive=weighted(s, d.weight, channels))
-        for d, s in zip(drives, scaled, strict=True)
-    ]
+    drives = costed(drives, config.cost, get_component(config.component).channels)
     return [d for d in drives if d.role == "train"], [d for d in drives if d.role == "validation"]
 
 

@@ -7,13 +7,15 @@ up from the screen); the app's handlers are the only writers of the session.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
 from textual.message import Message
 
 from lattune_core import ClosedLoopRun, DriveLog, IterationInfo, TuningProblem, TuningResult
-from lattune_core.campaign import CampaignDrive, LogEntry
+from lattune_core.campaign import CampaignDrive, LogEntry, costed
+from lattune_core.components import get_component
 from lattune_core.config import TuningConfig
 
 from .history import RunRecord
@@ -89,13 +91,20 @@ class RunRequest:
     config: TuningConfig
     folds: int | None = None
 
+    @cached_property
+    def costed(self) -> tuple[CampaignDrive, ...]:
+        """The campaign's drives as J counts them: the config's ``[cost]`` (weighting,
+        scales) and each drive's weight, as ``--batch`` counts them."""
+        channels = get_component(self.config.component).channels
+        return tuple(costed(self.campaign, self.config.cost, channels))
+
     @property
     def train(self) -> tuple[CampaignDrive, ...]:
-        return tuple(d for d in self.campaign if d.role == "train")
+        return tuple(d for d in self.costed if d.role == "train")
 
     @property
     def validation(self) -> tuple[CampaignDrive, ...]:
-        return tuple(d for d in self.campaign if d.role == "validation")
+        return tuple(d for d in self.costed if d.role == "validation")
 
     @property
     def drives(self) -> tuple[DriveLog, ...]:

@@ -7,11 +7,11 @@ from pathlib import Path
 
 import pytest
 
-from lattune_core.campaign import expand_logs, load_campaign
+from lattune_core.campaign import costed, expand_logs, load_campaign
 from lattune_core.closed_loop import closed_loop
 from lattune_core.components.paper_mpc import CHANNELS
 from lattune_core.components.paper_mpc.settings import P0, PlannerSettings
-from lattune_core.cost import weighted
+from lattune_core.cost import CostScales
 from lattune_core.errors import ConfigError
 from lattune_core.io import drive_from_arrays, load, write_drive_log
 
@@ -23,8 +23,8 @@ def cost(drive) -> float:
 
 
 def campaign_cost(manifest: Path, weighting: str = "samples") -> float:
-    drives = load_campaign(expand_logs([manifest]), load, weighting)  # type: ignore[arg-type]
-    return sum(cost(weighted(d.drive, d.weight, CHANNELS)) for d in drives)
+    drives = load_campaign(expand_logs([manifest]), load)
+    return sum(cost(d.drive) for d in costed(drives, CostScales(weighting=weighting), CHANNELS))
 
 
 def test_a_weight_counts_a_drive_as_often_as_listing_it(tmp_path: Path, planted_path) -> None:
@@ -57,7 +57,7 @@ def test_time_weighting_counts_a_drive_by_its_duration(tmp_path: Path, planted) 
     manifest = tmp_path / "m.csv"
     manifest.write_text("path\ndense.mcap\nsparse.mcap\n")
     by_samples = load_campaign(expand_logs([manifest]), load)
-    by_time = load_campaign(expand_logs([manifest]), load, "time")
+    by_time = costed(by_samples, CostScales(weighting="time"), CHANNELS)
     assert [d.weight for d in by_samples] == [1.0, 1.0]
     dense, thin = (d.weight for d in by_time)
     # w n ∝ duration: each drive's weighted sample count is its share of the campaign's time
@@ -65,6 +65,33 @@ def test_time_weighting_counts_a_drive_by_its_duration(tmp_path: Path, planted) 
         sparse.duration_s / planted.duration_s
     )
     assert thin / dense == pytest.approx(5.0, rel=0.01)
-    for d in by_time:  # J of each is its samples' J times its weight
-        weighed = cost(weighted(d.drive, d.weight, CHANNELS))
-        assert weighed == pytest.approx(d.weight * cost(d.drive))
+    for d, plain in zip(by_time, by_samples, strict=True):  # J is its samples' J times w
+        assert cost(d.drive) == pytest.approx(d.weight * cost(plain.drive))
+
+
+def test_the_app_counts_j_as_batch_does(tmp_path: Path, planted) -> None:
+    """A manifest's weights, ``[cost]``'s scales and its time weighting reach the app's run
+    as they reach ``--batch``'s: the app's problem once tuned only the drives as loaded."""
+    from lattune_core.config import config_from_dict
+    from lattune_tui.batch import _load
+    from lattune_tui.messages import RunRequest
+
+    every = slice(None, None, 2)  # 5 Hz beside 10 Hz: the time weighting tells them apart
+    sparse = drive_from_arrays(
+        planted.t[every], planted.s[every], planted.v[every], planted.d[every],
+        planted.theta[every], planted.kappa[every], planted.references[0],
+    )  # fmt: skip
+    write_drive_log(tmp_path / "dense.mcap", planted)
+    write_drive_log(tmp_path / "sparse.mcap", sparse)
+    manifest = tmp_path / "m.csv"
+    manifest.write_text("path,weight\ndense.mcap,2.5\nsparse.mcap,1\n")
+    config = config_from_dict({"cost": {"weighting": "time", "d": 0.5, "kappa": 0.01}})
+    train, _ = _load([manifest], [], config, use_intact=False)
+    batch = config.problem(tuple(d.drive for d in train))
+    campaign = tuple(load_campaign(expand_logs([manifest]), load))
+    app = RunRequest(campaign, config).problem()
+    plain = config.problem(tuple(d.drive for d in campaign))
+    p0 = batch.bounds.p0
+    (j_batch, j_app, j_plain) = (sum(r.cost for r in p.evaluate(p0)) for p in (batch, app, plain))
+    assert j_app == pytest.approx(j_batch, rel=1e-12)
+    assert abs(j_plain / j_batch - 1) > 0.1  # the weights and scales change J

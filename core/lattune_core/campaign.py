@@ -39,7 +39,7 @@ import yaml
 
 from .bounds import WeightBounds, weights_dict
 from .components import get_component
-from .cost import Channels, channel_shares
+from .cost import Channels, CostScales, channel_shares, weighted, with_cost_scales
 from .drive import DriveLog
 from .errors import ConfigError
 from .evaluate.evaluator import RUNS, Evaluation, Evaluator
@@ -165,16 +165,10 @@ def check_entries(entries: Sequence[LogEntry]) -> list[LogEntry]:
 
 
 def load_campaign(
-    entries: Sequence[LogEntry],
-    load: Callable[[Path], list[DriveLog]],
-    weighting: Literal["samples", "time"] = "samples",
+    entries: Sequence[LogEntry], load: Callable[[Path], list[DriveLog]]
 ) -> list[CampaignDrive]:
-    """Every log's segments as campaign drives, in the order given (a repeated log read once).
-
-    Each drive's weight is its log's; with ``weighting = "time"`` it is also scaled by
-    its mean sample interval over the campaign's, so that J counts a drive by its
-    duration, not its samples (a 50 Hz drive otherwise weighs five 10 Hz ones).
-    """
+    """Every log's segments as campaign drives, in the order given (a repeated log read once),
+    each with its log's weight; :func:`costed` makes them what J counts."""
     drives = []
     loaded: dict[Path, list[DriveLog]] = {}
     for entry in check_entries(entries):
@@ -192,13 +186,32 @@ def load_campaign(
                     weight=entry.weight,
                 )
             )
-    if weighting == "time":
+    return drives
+
+
+def costed(
+    drives: Sequence[CampaignDrive], cost: CostScales, channels: Channels
+) -> list[CampaignDrive]:
+    """The campaign's drives as J counts them, for ``--batch`` and the app alike: each
+    drive's channels scaled as ``[cost]`` says, and its weight folded into those scales.
+
+    With ``weighting = "time"`` a drive's weight is also scaled by its mean sample interval
+    over the campaign's (``drives``, training and validation together), so that J counts
+    a drive by its duration, not its samples (a 50 Hz drive otherwise weighs five 10 Hz
+    ones).
+    """
+    drives = list(drives)
+    if cost.weighting == "time":
         mean = sum(d.drive.duration_s for d in drives) / sum(d.drive.n_samples for d in drives)
         drives = [
             dataclasses.replace(d, weight=d.weight * d.drive.duration_s / d.drive.n_samples / mean)
             for d in drives
         ]
-    return drives
+    scaled = with_cost_scales([d.drive for d in drives], cost, channels)
+    return [
+        dataclasses.replace(d, drive=weighted(s, d.weight, channels))
+        for d, s in zip(drives, scaled, strict=True)
+    ]
 
 
 def _identity(d: CampaignDrive) -> dict[str, Any]:
