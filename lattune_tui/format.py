@@ -70,3 +70,33 @@ def display_path(path: str | Path) -> str:
         except ValueError:
             continue
     return str(target)
+
+
+def sized(value: float, width: int = 7) -> str:
+    """``value`` in at most ``width`` characters, as many significant digits as fit.
+
+    Positional between 0.01 and 10⁴ (``63.2``, ``0.0253``), else with a short exponent
+    (``8.93e-3``, ``1.0e5``): a weight is told apart from its neighbours in a column of
+    fixed width without being cut. ``width`` below 5 still gives the shortest form.
+    """
+    if not math.isfinite(value):
+        return number(value)
+    if value == 0:
+        return "0"
+    magnitude = abs(value)
+    if 0.01 <= magnitude < 1e4:
+        places = width - len(f"{value:.0f}") - 1  # the integer part and the point
+        text = f"{value:.{max(places, 0)}f}"
+        if "." in text:
+            text = text.rstrip("0").rstrip(".")
+        if text not in ("0", "-0") and len(text) <= width:
+            return text
+    for digits in range(max(width - 4, 1), -1, -1):  # d.ddd + e + exponent
+        mantissa, exponent = f"{value:.{digits}e}".split("e")
+        if "." in mantissa:
+            mantissa = mantissa.rstrip("0")
+            mantissa += "0" if mantissa.endswith(".") else ""  # 1.0e5 reads as a float
+        text = f"{mantissa}e{int(exponent)}"
+        if len(text) <= width:
+            return text
+    return text

@@ -29,6 +29,7 @@ from lattune_core.campaign import CampaignDrive
 from lattune_core.components import DEFAULT_COMPONENT, get_component
 
 from ..format import display_path, number, plural
+from ..metadata import KeyValues
 from ..series import drive_series
 from ..widgets.footer import Footer
 from ..widgets.plot import Plot
@@ -250,7 +251,7 @@ log, **o** (or Escape) to open another log.
         self.sub_title = display_path(drive.source or "")
         table = Table.grid(padding=(0, 1))
         table.add_column(style="bold", no_wrap=True)
-        table.add_column()
+        table.add_column(overflow="fold")  # a long path is broken, not cut
         for label, value in drive_summary(drives):
             table.add_row(label, value)
         if self.kept_runs:
@@ -259,9 +260,6 @@ log, **o** (or Escape) to open another log.
         notes = drive_notes(drives) + [f"⚠ {w}" for w in self.outside]
         self.query_one("#drive-notes-text", Static).update("\n".join(f"• {n}" for n in notes))
         self.query_one("#drive-notes").display = bool(notes)
-        meta = Text()
-        for key, value in sorted(drive.metadata.items()):
-            meta.append(key, style="bold").append(f" {value}\n")
-        meta.rstrip()
-        self.query_one("#metadata-text", Static).update(meta if drive.metadata else "(none)")
+        metadata = KeyValues(drive.metadata) if drive.metadata else "(none)"
+        self.query_one("#metadata-text", Static).update(metadata)
         self._plot(0)

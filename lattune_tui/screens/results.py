@@ -32,7 +32,7 @@ from lattune_core.closed_loop import ClosedLoopRun
 from lattune_core.components import CostChannel, get_component
 from lattune_core.cost import channel_shares
 
-from ..format import change, display_path, duration, number, plural
+from ..format import change, display_path, duration, number, plural, sized
 from ..kpi_table import LIMIT_STYLES, kpi_table, limit_line, limit_state
 from ..messages import Exported, RunRequest
 from ..schedule_table import schedule_tables
@@ -72,7 +72,7 @@ def deviations_table(result: TuningResult, segments: int = 1, parts: str = "segm
     ]
     rows.append(("cost J", result.cost_initial, result.cost_final))
     for label, before, after in rows:
-        table.add_row(label, number(before), number(after), change(before, after))
+        table.add_row(label, sized(before), sized(after), change(before, after))
     if segments > 1:
         table.caption = f"sums over the {segments} {parts}"
         table.caption_justify = "left"

@@ -253,6 +253,9 @@ status says what follows: explaining the result, scoring the validation drives.
         self._dirty = True
         self.flush()
 
+    def on_resize(self) -> None:
+        self._dirty = True  # the weights table fits itself to the new height
+
     def on_compute_ready(self, message: ComputeReady) -> None:
         self.compute = message.compute
         self._status_text = ""  # the status names where the run goes on
@@ -338,7 +341,9 @@ status says what follows: explaining the result, scoring the validation drives.
             steer = steer_series(drives, self.steer_column, start, best)
             self.query_one("#plot-steer", Plot).set_series(steer)
         bounds = request.config.parameter_bounds()
-        self.query_one(WeightsTable).show(
+        table = self.query_one(WeightsTable)
+        room = self.query_one("#run-top").content_size.height - 2  # the table's border
+        table.show(
             {
                 "start": bounds.p0,
                 "best": None if info is None else info.best_weights,
@@ -346,6 +351,7 @@ status says what follows: explaining the result, scoring the validation drives.
             },
             held=request.config.held,
             names=bounds.names,
+            max_lines=room if room > 0 else None,
         )
         self.shown_iteration = 0 if info is None else info.iteration
 

@@ -161,28 +161,29 @@ class Plot(Widget):
         return Color.parse(variables.get(color, variables["foreground"])).rgb
 
     def _legend(self, width: int) -> Text:
-        """The title and the series' keys on one line, or the keys on a second line when
-        one line would cut them (a campaign's title names its drive)."""
+        """The title and the series' keys on one line, or on as many as they need, each key
+        whole (a campaign's title names its drive; at 80 columns a plot is 25 wide)."""
         title = Text(self.title + (" (log)" if self.log_y else ""), style="bold")
-        keys = self._keys()
-        if title.cell_len + keys.cell_len + 2 <= width or not keys:
-            return title + Text("  ") + keys if keys else title
-        title.truncate(width, overflow="ellipsis")
-        keys.truncate(width, overflow="ellipsis")
-        return Text("\n").join([title, keys])
+        lines = list(title.wrap(self.app.console, max(width, 1), overflow="fold"))
+        for key in self._keys():
+            line = lines[-1]
+            if line.cell_len + 2 + key.cell_len > width:
+                lines.append(key)
+            else:
+                lines[-1] = Text("  ").join([line, key])
+        return Text("\n").join(lines)
 
-    def _keys(self) -> Text:
-        legend = Text()
+    def _keys(self) -> list[Text]:
+        """Each series' key: its colour's line (its marker without colour) and its label."""
+        keys = []
         for series in self._series:
-            if legend:
-                legend.append("  ")
             if self.app.no_color:
-                legend.append(f"{series.marker} {series.label}")
+                keys.append(Text(f"{series.marker} {series.label}"))
             else:
                 red, green, blue = self._rgb(series.color)
-                legend.append("━ ", style=f"#{red:02x}{green:02x}{blue:02x}")
-                legend.append(series.label)
-        return legend
+                key = Text("━ ", style=f"#{red:02x}{green:02x}{blue:02x}")
+                keys.append(key.append(series.label))
+        return keys
 
     def _build(self, width: int, height: int) -> Text:
         legend = self._legend(width)
