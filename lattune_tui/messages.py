@@ -110,6 +110,15 @@ class RunRequest:
         limits = [n for n in (self.config.max_iter, own) if isinstance(n, int)]
         return min(limits) if limits else None
 
+    def iteration_budget(self) -> int | None:
+        """The most iterations the run can take: its limit, else the tuner's own budget of
+        evaluations (``max_nfev``: each iteration evaluates the cost at least once)."""
+        limit = self.iteration_limit()
+        if limit is not None:
+            return limit
+        own = getattr(self.config.options_for(self.config.tuner), "max_nfev", None)
+        return own if isinstance(own, int) else None
+
 
 @dataclass
 class DraftEdited(Message):
@@ -173,6 +182,14 @@ class TuningStage(Message):
     """What the run does after the tuner's last iteration (explaining, validating), in words."""
 
     doing: str
+
+
+@dataclass
+class KernelsCompiling(Message):
+    """The run's component compiles its kernels (or loads them) before its first closed
+    loop; ``component`` None: done."""
+
+    component: str | None
 
 
 @dataclass

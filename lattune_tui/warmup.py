@@ -9,7 +9,15 @@ from __future__ import annotations
 
 from lattune_core.components import get_component
 
+_warm: set[str] = set()  # the components whose kernels this process has compiled or loaded
+
 
 def warm_component(name: str) -> None:
     """Call the component's warm-up (seconds on a cold cache; nothing if it has none)."""
     get_component(name).warm()
+    _warm.add(name)
+
+
+def needs_warming(name: str) -> bool:
+    """Whether the component has a warm-up this process has not done yet."""
+    return name not in _warm and get_component(name).warmup is not None

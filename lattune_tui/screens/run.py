@@ -50,6 +50,7 @@ from lattune_core.problem import total_cost
 from ..format import change, display_path, duration, number, plural
 from ..messages import (
     ComputeReady,
+    KernelsCompiling,
     ResultsReady,
     RunEnded,
     RunRequest,
@@ -61,6 +62,7 @@ from ..messages import (
     TuningStage,
 )
 from ..series import cost_series, drive_series, steer_column, steer_label, steer_series
+from ..warmup import needs_warming, warm_component
 from ..widgets.footer import Footer
 from ..widgets.plot import Plot
 from ..widgets.weights_table import WeightsTable
@@ -98,13 +100,21 @@ def make_run_evaluator(dask: str | None) -> Evaluator:
     return dask_evaluator(dask)
 
 
-def time_left(info: IterationInfo, limit: int | None) -> str:
-    """An estimate from the tuner's progress, else an upper bound from the iteration limit."""
+# closed-loop runs timed before their pace says anything about the time left
+TIMED_RUNS = 3
+
+
+def time_left(info: IterationInfo, budget: int | None) -> str:
+    """An estimate from the tuner's progress, else an upper bound from the most iterations
+    the run may take (``budget``: its limit, or the tuner's budget of evaluations) at the
+    pace of those so far, once a few runs have been timed."""
+    if info.evaluations < TIMED_RUNS:
+        return "timing the first runs…"
     if info.progress is not None and 0 < info.progress < 1:
         return f"≈ {duration(info.elapsed_s * (1 - info.progress) / info.progress)} left"
-    if limit is not None and info.iteration > 0:
+    if budget is not None and info.iteration > 0:
         per_iteration = info.elapsed_s / info.iteration
-        return f"≤ {duration(per_iteration * max(limit - info.iteration, 0))} left"
+        return f"≤ {duration(per_iteration * max(budget - info.iteration, 0))} left"
     return "time left unknown"
 
 
@@ -120,8 +130,10 @@ the planner with the start weights, and with the best weights so far.
 results follow at once. **l** switches the cost plot to a log scale. For a campaign
 J is the sum over its training drives, and **n** shows the next drive's d and κ.
 *Runs* counts the closed-loop runs of the planner along the whole drive. Time left
-is an estimate: *≈* from the tuner's progress (for `de` and `cmaes`, the share of their
-budget of runs spent), *≤* from the iteration limit. After the last iteration the
+is an estimate once a few runs are timed: *≈* from the tuner's progress (for `de` and
+`cmaes`, the share of their budget of runs spent), *≤* from the most iterations the run
+may take (the iteration limit, else the tuner's budget of evaluations, `lm`'s
+`max_nfev`) at the pace so far. After the last iteration the
 status says what follows: explaining the result, scoring the validation drives.
 """
 
@@ -153,6 +165,7 @@ status says what follows: explaining the result, scoring the validation drives.
         self._status_text = ""
         self._started = self.clock()
         self.stage: str | None = None  # what the run does after the last iteration
+        self.compiling: str | None = None  # the component whose kernels are compiling
         self._kept = False  # the result went to the history
         self._handed_over = False  # the results screen replaced this one
         self.steer_column = steer_column(request.config.component)
@@ -161,7 +174,12 @@ status says what follows: explaining the result, scoring the validation drives.
         yield Header()
         yield Static("", id="run-status")
         with Horizontal(id="run-top"):
-            yield Plot("cost J", x_unit="it.", id="plot-cost")
+            yield Plot(
+                "cost J",
+                x_unit="it.",
+                id="plot-cost",
+                placeholder="J of each iteration, after the closed loop with the start weights",
+            )
             table = WeightsTable(id="run-weights")
             table.border_title = "Weights"
             yield table
@@ -194,6 +212,8 @@ status says what follows: explaining the result, scoring the validation drives.
             if self.stop_event.is_set():
                 self.post_message(TuningCancelled())
                 return
+        if ready is None and config.backend == config.spec.default_backend:
+            self.warm_up(config.component)
         try:
             evaluator = make_run_evaluator(config.dask)
         except LattuneError as exc:  # the cluster cannot be reached or started
@@ -221,6 +241,17 @@ status says what follows: explaining the result, scoring the validation drives.
             self.post_message(TuningFailed(str(exc)))
         finally:
             evaluator.close()
+
+    def warm_up(self, component: str) -> None:
+        """The component's kernels before its first closed loop (numba compiles them once
+        after installing: Autoware's took 10 s in which the screen said nothing), said in
+        the status; a failure is left to the run, which says why."""
+        if not needs_warming(component):
+            return
+        self.post_message(KernelsCompiling(component))
+        with contextlib.suppress(Exception):
+            warm_component(component)
+        self.post_message(KernelsCompiling(None))
 
     @property
     def running(self) -> bool:
@@ -255,6 +286,9 @@ status says what follows: explaining the result, scoring the validation drives.
 
     def on_resize(self) -> None:
         self._dirty = True  # the weights table fits itself to the new height
+
+    def on_kernels_compiling(self, message: KernelsCompiling) -> None:
+        self.compiling = message.component
 
     def on_compute_ready(self, message: ComputeReady) -> None:
         self.compute = message.compute
@@ -372,6 +406,8 @@ status says what follows: explaining the result, scoring the validation drives.
             state = "[b]stopping…[/b] the best weights so far are kept"
         elif waiting:
             state = "compiling the fast planner (once after installing, about 30 s)…"
+        elif self.compiling is not None:
+            state = f"compiling {self.compiling}'s kernels (once after installing)…"
         elif self.compute is None and config.dask is not None:
             state = f"connecting to Dask at {escape(config.dask)} (start and warm-up take seconds)…"
         elif info is None:
@@ -381,7 +417,7 @@ status says what follows: explaining the result, scoring the validation drives.
                 else "waiting for the first iteration…"
             )
         else:
-            state = time_left(info, self.request.iteration_limit())
+            state = time_left(info, self.request.iteration_budget())
         start_cost = total_cost(self.start_runs) if self.start_runs else float("nan")
         if info is None:
             start = f" · start J {number(start_cost)}" if self.start_runs else ""

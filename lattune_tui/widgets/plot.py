@@ -125,10 +125,12 @@ class Plot(Widget):
         x_unit: str = "",
         id: str | None = None,
         classes: str | None = None,
+        placeholder: str = "no data yet",
     ) -> None:
         super().__init__(id=id, classes=classes)
         self.title = title
         self.x_unit = x_unit
+        self.placeholder = placeholder  # said in place of the chart until there is data
         self._series: tuple[Series, ...] = ()
         self._cache_key: tuple[object, ...] | None = None
         self._cache: Text = Text()
@@ -199,7 +201,7 @@ class Plot(Widget):
         data = [(s, x, y) for s, x, y in data if len(x)]
         if height < 5 or width < 24 or not data:
             if not data:
-                legend.append("\nno data yet", style="italic")
+                legend.append(f"\n{self.placeholder}", style="italic")
             return legend
         import plotext as plt  # at the first chart, not at start: it builds its docs on import
 
