@@ -43,7 +43,7 @@ from lattune_tui.recent import RecentFiles
 from lattune_tui.screens.drive import DriveScreen
 from lattune_tui.screens.results import ResultsScreen
 from lattune_tui.screens.run import RunScreen
-from lattune_tui.widgets.weights_table import wrap_name
+from lattune_tui.widgets.weights_table import WeightsGrid, wrap_name
 
 from test_app_snapshots import made_up, run_of, settle, until
 
@@ -80,6 +80,20 @@ def test_long_names_wrap_at_their_underscores() -> None:
     assert wrap_name(name, 16).splitlines() == ["low_curvature_", "steering_input_", "squared_vel"]
     assert wrap_name("w_d", 16) == "w_d"
     assert "".join(wrap_name("a" * 20, 8).splitlines()) == "a" * 20  # folded, nothing lost
+
+
+def test_a_table_taller_than_its_room_lists_what_fits_and_says_what_it_left_out() -> None:
+    """A scheduled run's 15 parameters in the run screen's 8 lines: the held ones first
+    go, then the last free ones, and the caption counts both."""
+    names = tuple(f"{w}@{v}" for w in ("w_d", "w_theta", "w_kappa", "w_kappa_dot", "w_u")
+                  for v in (5, 15, 27))  # fmt: skip
+    start = np.linspace(1e-3, 100.0, len(names))
+    grid = WeightsGrid({"start": start, "best": 1.1 * start, "last": None}, ("w_u",), names, 8)
+    console = Console(width=40, file=io.StringIO(), record=True)
+    console.print(grid)
+    lines = console.export_text().splitlines()
+    assert len(lines) <= 8 and lines[-1].strip() == "+ 6 more, 3 held (results list all)"
+    assert [line.split()[0] for line in lines[1:-1]] == list(names[:6])
 
 
 def test_metadata_rows_expand_json_and_shorten_numbers() -> None:

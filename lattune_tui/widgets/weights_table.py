@@ -6,7 +6,8 @@ name on one line leaves its numbers a few cells, cut to ``63…``. So the table 
 out at the width it is drawn at: each value in :data:`VALUE_WIDTH` characters
 (:func:`~..format.sized`), the names wrapped at their underscores into what is left,
 and, given a height it must fit, the held parameters (their values never change)
-summed up in the caption instead of listed.
+summed up in the caption instead of listed, then as many free ones as fit, the caption
+saying how many more the results list.
 """
 
 from __future__ import annotations
@@ -87,17 +88,34 @@ class WeightsGrid:
         return table
 
     def __rich_console__(self, console: Console, options: ConsoleOptions) -> RenderResult:
-        width = options.max_width
-        every = range(len(self.names))
+        width, limit = options.max_width, self.max_lines
+        every = list(range(len(self.names)))
         held = [i for i in every if self.is_held(self.names[i])]
         table = self.table(width, every, HELD_NOTE if held else "")
-        if self.max_lines is not None and held:
-            lines = len(console.render_lines(table, options.update(height=None), pad=False))
-            if lines > self.max_lines:  # the held ones, constant, go into the caption
-                free = [i for i in every if i not in held]
-                caption = f"+ {plural(len(held), 'held weight')} at the start values"
-                table = self.table(width, free, caption)
-        yield table
+        if limit is None or self.height(console, options, table) <= limit:
+            yield table
+            return
+        # the held ones (constant) go into the caption, then the last free ones
+        free = [i for i in every if i not in held]
+        shown = free
+        while True:
+            left = len(free) - len(shown)
+            parts = [f"{left} more"] if left else []
+            parts += [f"{len(held)} held"] if held else []
+            caption = (
+                f"+ {', '.join(parts)} (results list all)"
+                if left
+                else f"+ {plural(len(held), 'held weight')} at the start values"
+            )
+            table = self.table(width, shown, caption)
+            if len(shown) <= 1 or self.height(console, options, table) <= limit:
+                yield table
+                return
+            shown = shown[:-1]
+
+    @staticmethod
+    def height(console: Console, options: ConsoleOptions, table: Table) -> int:
+        return len(console.render_lines(table, options.update(height=None), pad=False))
 
 
 class WeightsTable(Static):
