@@ -27,7 +27,7 @@ from lattune_core.config import TuningConfig, load_config, save_config
 from lattune_core.errors import ConfigError
 from lattune_core.io import load_drive_log
 from lattune_tui.cli import main as cli_main
-from lattune_tui.format import number
+from lattune_tui.format import sized
 from lattune_tui.recent import RecentFiles
 from lattune_tui.screens.confirm import ConfirmScreen
 from lattune_tui.screens.drive import DriveScreen
@@ -226,7 +226,7 @@ async def test_a_log_with_a_gap_is_tuned_on_both_segments(tmp_path, monkeypatch,
         assert result.cost_initial == pytest.approx(run.history[0][1], rel=1e-12)
         assert result.cost_final <= result.cost_initial
         deviations = plain(results.query_one("#results-deviations", Static))
-        assert f"cost J {number(result.cost_initial)} " in deviations
+        assert f"cost J {sized(result.cost_initial)} " in deviations
         assert "sums over the 2 segments" in deviations
         assert "segment 2 of 2" in str(results.query_one("#results-notes-text").render())
         await pilot.press("e")
