@@ -100,3 +100,14 @@ def sized(value: float, width: int = 7) -> str:
         if len(text) <= width:
             return text
     return text
+
+
+# the header's cells around its title at any width: its icon, padding and "lattune — "
+HEADER_CELLS = 26
+
+
+def titled_path(path: str | Path, width: int, before: str = "") -> str:
+    """The path for a header of ``width`` cells after ``before``: :func:`display_path`, or
+    the file's name where that would not fit (Textual cuts a long title with ``…``)."""
+    text = display_path(path)
+    return text if len(before) + len(text) <= width - HEADER_CELLS else Path(path).name

@@ -35,7 +35,7 @@ from lattune_core.explain.diagnosis import Diagnosis
 from lattune_core.explain.kpis import kpi_report
 from lattune_core.io import load_drive_log, write_drive_log
 from lattune_tui.app import LattuneApp
-from lattune_tui.format import sized
+from lattune_tui.format import sized, titled_path
 from lattune_tui.history import History
 from lattune_tui.messages import RunRequest
 from lattune_tui.metadata import entries
@@ -73,6 +73,14 @@ def test_numbers_fit_their_column_without_being_cut() -> None:
     for value in (-8.93e-3, 70.58389034484298, 0.000252449, 12345.6, -2.5e-9, 1e300):
         text = sized(value)
         assert len(text) <= 7 and float(text) == pytest.approx(value, rel=0.05), text
+
+
+def test_a_header_names_the_file_alone_when_its_path_would_be_cut(tmp_path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    head = "Results · lm · "  # 54 cells for it at 80 columns
+    assert titled_path("ros2_bags/run/autoware.mcap", 80, head) == "ros2_bags/run/autoware.mcap"
+    bag = "ros2_bags/autoware_mpc/autoware_mpc.mcap"
+    assert titled_path(bag, 80, head) == "autoware_mpc.mcap" and titled_path(bag, 120, head) == bag
 
 
 def test_long_names_wrap_at_their_underscores() -> None:

@@ -28,7 +28,7 @@ from lattune_core import DriveLog
 from lattune_core.campaign import CampaignDrive
 from lattune_core.components import DEFAULT_COMPONENT, get_component
 
-from ..format import display_path, number, plural
+from ..format import display_path, number, plural, titled_path
 from ..metadata import KeyValues
 from ..series import drive_series
 from ..widgets.footer import Footer
@@ -248,7 +248,7 @@ log, **o** (or Escape) to open another log.
     def _show_log(self) -> None:
         drives = self.drives
         drive = drives[0]
-        self.sub_title = display_path(drive.source or "")
+        self.sub_title = titled_path(drive.source or "", self.app.size.width)
         table = Table.grid(padding=(0, 1))
         table.add_column(style="bold", no_wrap=True)
         table.add_column(overflow="fold")  # a long path is broken, not cut

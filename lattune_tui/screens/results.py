@@ -32,7 +32,7 @@ from lattune_core.closed_loop import ClosedLoopRun
 from lattune_core.components import CostChannel, get_component
 from lattune_core.cost import channel_shares
 
-from ..format import change, display_path, duration, number, plural, sized
+from ..format import change, display_path, duration, number, plural, sized, titled_path
 from ..kpi_table import LIMIT_STYLES, kpi_table, limit_line, limit_state
 from ..messages import Exported, RunRequest
 from ..schedule_table import schedule_tables
@@ -401,8 +401,10 @@ another log.
     def on_mount(self) -> None:
         result = self.result
         train = self.request.train
-        log = plural(len(train), "drive") if self.many else display_path(train[0].path)
-        self.sub_title = f"Results · {result.method} · {log}"
+        head = f"Results · {result.method} · "
+        width = self.app.size.width
+        log = plural(len(train), "drive") if self.many else titled_path(train[0].path, width, head)
+        self.sub_title = head + log
         self.query_one(WeightsTable).show(
             {"start": result.initial_weights, "tuned": result.weights},
             held=self.config.held,

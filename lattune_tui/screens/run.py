@@ -47,7 +47,7 @@ from lattune_core.evaluate.compute import dask_evaluator
 from lattune_core.evaluate.evaluator import Evaluator, make_evaluator
 from lattune_core.problem import total_cost
 
-from ..format import change, display_path, duration, number, plural
+from ..format import change, duration, number, plural, titled_path
 from ..messages import (
     ComputeReady,
     KernelsCompiling,
@@ -193,8 +193,10 @@ status says what follows: explaining the result, scoring the validation drives.
     def on_mount(self) -> None:
         config = self.request.config
         train = self.request.train
-        log = plural(len(train), "drive") if self.many else display_path(train[0].path)
-        self.sub_title = f"Tuning · {config.tuner} · {log}"
+        head = f"Tuning · {config.tuner} · "
+        width = self.app.size.width
+        log = plural(len(train), "drive") if self.many else titled_path(train[0].path, width, head)
+        self.sub_title = head + log
         self.set_interval(REDRAW_S, self.flush)
         self.flush()
         self.tune_in_background()
