@@ -103,7 +103,7 @@ def sized(value: float, width: int = 7) -> str:
 
 
 # the header's cells around its title at any width: its icon, padding and "lattune — "
-HEADER_CELLS = 26
+HEADER_CELLS = 28
 
 
 def titled_path(path: str | Path, width: int, before: str = "") -> str:

@@ -77,7 +77,7 @@ def test_numbers_fit_their_column_without_being_cut() -> None:
 
 def test_a_header_names_the_file_alone_when_its_path_would_be_cut(tmp_path, monkeypatch) -> None:
     monkeypatch.chdir(tmp_path)
-    head = "Results · lm · "  # 54 cells for it at 80 columns
+    head = "Results · lm · "  # 52 cells for it at 80 columns
     assert titled_path("ros2_bags/run/autoware.mcap", 80, head) == "ros2_bags/run/autoware.mcap"
     bag = "ros2_bags/autoware_mpc/autoware_mpc.mcap"
     assert titled_path(bag, 80, head) == "autoware_mpc.mcap" and titled_path(bag, 120, head) == bag
