@@ -1,7 +1,8 @@
-"""The drive, run and results screens at 80×24 for three components: the paper's planner,
-Autoware's MPC (18 weights, names up to 40 characters) and the Stanley example plugin
-(registered from ``examples/`` as a user's own component is), each a snapshot, and each
-checked, in the text it renders, for anything cut off with ``…``.
+"""The drive, run and results screens at 80×24 for every component: the paper's planner,
+Autoware's MPC (18 weights, names up to 40 characters), Apollo's LQR (16 parameters, gain
+schedules) and the Stanley example plugin (registered from ``examples/`` as a user's own
+component is), each a snapshot, and each checked, in the text it renders, for anything
+cut off with ``…``.
 
 Deterministic as the other snapshots: the drive is the test track written into a
 temporary folder with an Autoware import's metadata and a steering column, the runs are
@@ -49,7 +50,7 @@ from test_app_snapshots import made_up, run_of, settle, until
 
 ROOT = Path(__file__).resolve().parents[1]
 STANLEY = ROOT / "examples" / "stanley_plugin"
-COMPONENTS = ("paper_mpc", "autoware_mpc", "stanley")
+COMPONENTS = ("paper_mpc", "autoware_mpc", "apollo_lqr", "stanley")
 # what an Autoware bag's import leaves in the metadata (the sample bag's, as imported)
 IMPORTED = {
     "imported_from": "/tmp/bags/autoware_mpc/autoware_mpc.mcap",
@@ -249,7 +250,8 @@ def test_drive(snap_compare, place, stanley, component) -> None:
 
 @pytest.mark.parametrize("component", COMPONENTS)
 def test_run(snap_compare, place, stanley, monkeypatch, component) -> None:
-    """Three iterations in: every free weight's name and its start, best and last values."""
+    """Three iterations in: the free weights' names and their start, best and last values,
+    as many as fit (Apollo's 10 do not: the caption counts the rest)."""
 
     def tune(problem, method, options, *, callback, stop: threading.Event, on_start, **_):
         result, infos = result_of(component, problem.drives[0])
@@ -271,9 +273,12 @@ def test_run(snap_compare, place, stanley, monkeypatch, component) -> None:
         await uncut(pilot)
         text = " ".join(" ".join(screen_text(pilot)).split())
         spec = get_component(component)
-        for name in spec.weight_names:
-            if name not in spec.held_default:  # wrapped at its underscores, never cut
-                assert re.search(r"_\s*".join(map(re.escape, name.split("_"))), text), name
+        free = [n for n in spec.weight_names if n not in spec.held_default]
+        # each name whole, wrapped at its underscores; those that do not fit are counted
+        shown = [n for n in free if re.search(r"_\s*".join(map(re.escape, n.split("_"))), text)]
+        assert shown == free[: len(shown)] and shown, shown
+        left = len(free) - len(shown)
+        assert not left or f"+ {left} more, " in text, text
 
     app = app_of(place, component)
     assert snap_compare(app, terminal_size=(80, 24), run_before=run_before)
@@ -295,13 +300,16 @@ def test_results_tables(snap_compare, place, stanley, component) -> None:
 
 @pytest.mark.parametrize("component", COMPONENTS)
 def test_results_plots(snap_compare, place, stanley, component) -> None:
-    """The KPIs (pane 6), then d and κ (pane 3) and δ (pane 7) with their legends whole:
-    recorded, start, tuned."""
+    """The KPIs (pane 6), the gain schedules (pane 8, where the component has some), then
+    d and κ (pane 3) and δ (pane 7) with their legends whole: recorded, start, tuned."""
 
     async def run_before(pilot: Pilot) -> None:
         await on_results(pilot, "6")
         await uncut(pilot)
         assert "lateral_error_rms" in " ".join(screen_text(pilot))
+        if get_component(component).gain_schedules:  # Apollo's: knot speeds, start, tuned
+            await pilot.press("8")
+            await uncut(pilot)
         for pane in ("3", "7"):
             await pilot.press(pane)
             await uncut(pilot)
