@@ -120,10 +120,14 @@ def stanley() -> Iterator[None]:
     sys.path.insert(0, str(STANLEY))
     from lattune_stanley import COMPONENT
 
+    registry.rescan()  # an install by test_stanley_plugin, in this process, is gone by now
     registry.register(COMPONENT)
     yield
     registry.unregister(COMPONENT.name)
     sys.path.remove(str(STANLEY))
+    for name in [m for m in sys.modules if m.split(".")[0] == "lattune_stanley"]:
+        del sys.modules[name]  # test_stanley_plugin imports its own installed copy
+    registry.rescan()
 
 
 @pytest.fixture
