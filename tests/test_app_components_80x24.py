@@ -103,6 +103,13 @@ def test_a_table_taller_than_its_room_lists_what_fits_and_says_what_it_left_out(
     lines = console.export_text().splitlines()
     assert len(lines) <= 8 and lines[-1].strip() == "+ 6 more, 3 held (results list all)"
     assert [line.split()[0] for line in lines[1:-1]] == list(names[:6])
+    free = WeightsGrid({"start": start}, (), names[:12], 6)  # nothing held: none counted
+    console = Console(width=40, file=io.StringIO(), record=True)
+    console.print(free)
+    lines = console.export_text().splitlines()
+    assert len(lines) <= 6 and " ".join(" ".join(lines).split()).endswith(
+        "w_d@15 7.14379 + 10 more (results list all)"
+    ), lines
 
 
 def test_metadata_rows_expand_json_and_shorten_numbers() -> None:

@@ -102,11 +102,9 @@ class WeightsGrid:
             left = len(free) - len(shown)
             parts = [f"{left} more"] if left else []
             parts += [f"{len(held)} held"] if held else []
-            caption = (
-                f"+ {', '.join(parts)} (results list all)"
-                if left
-                else f"+ {plural(len(held), 'held weight')} at the start values"
-            )
+            caption = f"+ {', '.join(parts)} (results list all)" if left else ""
+            if held and not left:
+                caption = f"+ {plural(len(held), 'held weight')} at the start values"
             table = self.table(width, shown, caption)
             if len(shown) <= 1 or self.height(console, options, table) <= limit:
                 yield table
