@@ -1,9 +1,15 @@
-"""Numbers, durations and paths as the app shows them: short, exact where it matters."""
+"""Numbers, durations and paths as the app shows them: short, exact where it matters,
+and names and paths broken after their separators where a column ends, never cut."""
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
+
+from rich.console import Console, ConsoleOptions, RenderResult
+from rich.measure import Measurement
+from rich.text import Text
 
 
 def number(value: float, digits: int = 4) -> str:
@@ -111,3 +117,35 @@ def titled_path(path: str | Path, width: int, before: str = "") -> str:
     the file's name where that would not fit (Textual cuts a long title with ``…``)."""
     text = display_path(path)
     return text if len(before) + len(text) <= width - HEADER_CELLS else Path(path).name
+
+
+def wrap_name(name: str, width: int, after: str = "_") -> str:
+    """``name`` in lines of at most ``width`` cells, broken after each ``after`` (its
+    underscores; a path's slashes), a part longer than a line folded: nothing left out."""
+    width = max(width, 1)
+    lines: list[str] = []
+    line = ""
+    for part in name.replace(after, after + "\0").split("\0"):
+        if line and len(line) + len(part) > width:
+            lines.append(line)
+            line = ""
+        line += part
+        while len(line) > width:
+            lines.append(line[:width])
+            line = line[width:]
+    return "\n".join([*lines, line] if line else lines)
+
+
+@dataclass(frozen=True)
+class Wrapped:
+    """A name or path broken after its separators at the width it is drawn at."""
+
+    text: str
+    after: str = "/"
+
+    def __rich_console__(self, console: Console, options: ConsoleOptions) -> RenderResult:
+        yield Text(wrap_name(self.text, options.max_width, self.after))
+
+    def __rich_measure__(self, console: Console, options: ConsoleOptions) -> Measurement:
+        parts = self.text.replace(self.after, self.after + "\0").split("\0")
+        return Measurement(max(len(p) for p in parts), len(self.text))

@@ -36,7 +36,7 @@ from lattune_core.explain.diagnosis import Diagnosis
 from lattune_core.explain.kpis import kpi_report
 from lattune_core.io import load_drive_log, write_drive_log
 from lattune_tui.app import LattuneApp
-from lattune_tui.format import sized, titled_path
+from lattune_tui.format import Wrapped, sized, titled_path, wrap_name
 from lattune_tui.history import History
 from lattune_tui.messages import RunRequest
 from lattune_tui.metadata import entries
@@ -44,7 +44,7 @@ from lattune_tui.recent import RecentFiles
 from lattune_tui.screens.drive import DriveScreen
 from lattune_tui.screens.results import ResultsScreen
 from lattune_tui.screens.run import RunScreen
-from lattune_tui.widgets.weights_table import WeightsGrid, wrap_name
+from lattune_tui.widgets.weights_table import WeightsGrid
 
 from test_app_snapshots import made_up, run_of, settle, until
 
@@ -89,6 +89,9 @@ def test_long_names_wrap_at_their_underscores() -> None:
     assert wrap_name(name, 16).splitlines() == ["low_curvature_", "steering_input_", "squared_vel"]
     assert wrap_name("w_d", 16) == "w_d"
     assert "".join(wrap_name("a" * 20, 8).splitlines()) == "a" * 20  # folded, nothing lost
+    console = Console(width=28, file=io.StringIO(), record=True)
+    console.print(Wrapped("ros2_bags/autoware_mpc/autoware_mpc.mcap"))  # a path, at slashes
+    assert console.export_text().split() == ["ros2_bags/autoware_mpc/", "autoware_mpc.mcap"]
 
 
 def test_a_table_taller_than_its_room_lists_what_fits_and_says_what_it_left_out() -> None:

@@ -28,7 +28,7 @@ from lattune_core import DriveLog
 from lattune_core.campaign import CampaignDrive
 from lattune_core.components import DEFAULT_COMPONENT, get_component
 
-from ..format import display_path, number, plural, titled_path
+from ..format import Wrapped, display_path, number, plural, titled_path
 from ..metadata import KeyValues
 from ..series import drive_series
 from ..widgets.footer import Footer
@@ -251,9 +251,9 @@ log, **o** (or Escape) to open another log.
         self.sub_title = titled_path(drive.source or "", self.app.size.width)
         table = Table.grid(padding=(0, 1))
         table.add_column(style="bold", no_wrap=True)
-        table.add_column(overflow="fold")  # a long path is broken, not cut
+        table.add_column(overflow="fold")  # a long path is broken at its slashes, not cut
         for label, value in drive_summary(drives):
-            table.add_row(label, value)
+            table.add_row(label, Wrapped(value) if label == "file" else value)
         if self.kept_runs:
             table.add_row("history", f"{plural(self.kept_runs, 'run')} kept (h shows them)")
         self.query_one("#summary", Static).update(table)

@@ -21,27 +21,10 @@ from rich.measure import Measurement
 from rich.table import Table
 from textual.widgets import Static
 
-from ..format import plural, sized
+from ..format import plural, sized, wrap_name
 
 VALUE_WIDTH = 7  # 8.93e-3, 0.02514, 70.5839
 HELD_NOTE = "* held at the start value"
-
-
-def wrap_name(name: str, width: int) -> str:
-    """``name`` in lines of at most ``width`` cells, broken after its underscores (a part
-    longer than a line is folded: nothing is left out)."""
-    width = max(width, 1)
-    lines: list[str] = []
-    line = ""
-    for part in name.replace("_", "_\0").split("\0"):
-        if line and len(line) + len(part) > width:
-            lines.append(line)
-            line = ""
-        line += part
-        while len(line) > width:
-            lines.append(line[:width])
-            line = line[width:]
-    return "\n".join([*lines, line] if line else lines)
 
 
 @dataclass(frozen=True)
