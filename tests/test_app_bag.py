@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import functools
 from pathlib import Path
 
@@ -14,6 +15,7 @@ from textual.widgets import DataTable, Input, ProgressBar, Select, Static
 
 from lattune_bench.samples_ros2 import BagWriter, simulate, write_nav2_bag
 from lattune_core.io import ImportSettings
+from lattune_core.io.load import TopicInfo
 from lattune_tui.messages import DriveLoaded
 from lattune_tui.screens.bag import TOPIC_COLUMNS, BagScreen, ImportSettingsChosen
 
@@ -182,3 +184,34 @@ async def test_the_topics_heading_is_as_wide_as_its_rows_from_the_first_drawing(
         await pilot.pause()
         assert table.render_line(0).text == heading
         assert heading.index("type") == table.render_line(1).text.index("nav_msgs/msg/Odometry")
+
+
+# an Autoware bag's topics, as inspect() lists the sample bag's
+AUTOWARE_TOPICS = (
+    ("/localization/kinematic_state", "nav_msgs/msg/Odometry", 1201),
+    ("/planning/scenario_planning/trajectory", "autoware_planning_msgs/msg/Trajectory", 401),
+    ("/vehicle/status/steering_status", "autoware_vehicle_msgs/msg/SteeringReport", 1201),
+    ("/control/command/control_cmd", "autoware_control_msgs/msg/Control", 1334),
+)
+
+
+@pytest.mark.parametrize(("width", "stacked"), [(80, True), (120, False)])
+@run
+async def test_an_autoware_bags_topics_are_whole_at_80_columns(
+    bags: dict[str, Path], width: int, stacked: bool
+) -> None:
+    """Side by side, a trajectory's topic and type need 90 columns: at 80 each type goes
+    under its topic, every topic and type whole and in view (it was cut to
+    ``autoware_planning_msgs/msg/``); at 120 they stay side by side."""
+    app = Host(bags["two"])
+    async with app.run_test(size=(width, 24)) as pilot:
+        screen = app.screen
+        await settle(pilot, app, lambda: screen.info is not None)
+        topics = tuple(TopicInfo(t, k, "cdr", n) for t, k, n in AUTOWARE_TOPICS)
+        info = dataclasses.replace(screen.info, topics=topics, roles={}, problems=())
+        screen.on_bag_screen_inspected(BagScreen.Inspected(info, None))
+        await pilot.pause()
+        table = screen.query_one("#bag-topics", DataTable)
+        shown = "\n".join(table.render_line(y).text for y in range(table.size.height))
+        assert all(t in shown and k in shown for t, k, _ in AUTOWARE_TOPICS), shown
+        assert ("topic / type" in shown) is stacked and table.row_count == 4

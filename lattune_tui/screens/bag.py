@@ -85,7 +85,7 @@ class BagScreen(StyledOnce, Screen[None]):
 
     # one row per field, so at 80×24 the topics, every field and a refusal fit at once
     DEFAULT_CSS = """
-    BagScreen #bag-topics { height: auto; max-height: 9; border: round $primary; }
+    BagScreen #bag-topics { height: auto; max-height: 11; border: round $primary; }
     BagScreen #bag-roles {
         grid-size: 2; grid-columns: 15 1fr; grid-rows: 1; grid-gutter: 0 1;
         height: auto; margin: 1 1;
@@ -174,13 +174,23 @@ drive summary follows, with max |d|, so a wrong reference shows before tuning.
         # between kept the heading at its old widths over the widened rows (seen twice
         # in the suite's snapshots).
         table.clear(columns=True)
-        for index, label in enumerate(TOPIC_COLUMNS):
-            table.add_column(
-                label,
-                width=max(cell_len(str(cell)) for cell in (label, *(r[index] for r in rows))),
-            )
-        for row in rows:
-            table.add_row(*row, key=row[1])  # keyed by the topic
+        widths = [
+            max(cell_len(str(cell)) for cell in (label, *(r[index] for r in rows)))
+            for index, label in enumerate(TOPIC_COLUMNS)
+        ]
+        # at 80 columns an Autoware trajectory's topic and type do not fit side by side
+        # (the type was cut to autoware_planning_msgs/msg/): then each type goes under
+        # its topic; each cell has a space either side, the table a border and a bar
+        stacked = sum(widths) + 2 * len(widths) + 4 > self.size.width
+        if stacked:
+            labels, widths = ("messages", "topic / type"), [widths[0], max(widths[1:])]
+            rows = [(count, Text(f"{topic}\n{kind}")) for count, topic, kind in rows]
+        else:
+            labels = TOPIC_COLUMNS
+        for label, width in zip(labels, widths, strict=True):
+            table.add_column(label, width=width)
+        for row, topic in zip(rows, (t.topic for t in info.topics), strict=True):
+            table.add_row(*row, key=topic, height=2 if stacked else 1)
         for role in ROLE_TYPES:
             select = self.query_one(f"#bag-{role}", Select)
             select.set_options(role_options(info, role))
