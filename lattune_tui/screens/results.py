@@ -31,7 +31,7 @@ from lattune_core import DriveLog, TuningResult
 from lattune_core.campaign import cost_channels
 from lattune_core.components import get_component
 
-from ..format import change, display_path, duration, number, plural
+from ..format import change, display_path, duration, number, plural, sized, titled_path
 from ..kpi_table import LIMIT_STYLES, kpi_table, limit_line, limit_state
 from ..messages import Exported, RunRequest
 from ..schedule_table import schedule_tables
@@ -71,7 +71,7 @@ def deviations_table(result: TuningResult, segments: int = 1, parts: str = "segm
     ]
     rows.append(("cost J", result.cost_initial, result.cost_final))
     for label, before, after in rows:
-        table.add_row(label, number(before), number(after), change(before, after))
+        table.add_row(label, sized(before), sized(after), change(before, after))
     if segments > 1:
         table.caption = f"sums over the {segments} {parts}"
         table.caption_justify = "left"
@@ -399,8 +399,10 @@ another log.
     def on_mount(self) -> None:
         result = self.result
         train = self.request.train
-        log = plural(len(train), "drive") if self.many else display_path(train[0].path)
-        self.sub_title = f"Results · {result.method} · {log}"
+        head = f"Results · {result.method} · "
+        width = self.app.size.width
+        log = plural(len(train), "drive") if self.many else titled_path(train[0].path, width, head)
+        self.sub_title = head + log
         self.query_one(WeightsTable).show(
             {"start": result.initial_weights, "tuned": result.weights},
             held=self.config.held,
