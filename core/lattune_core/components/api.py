@@ -27,6 +27,9 @@ everything below from the record:
   parameters that are one curve over speed, shown as a table of knots), its warm-up
   (``module:function``, compiling its kernels off the UI thread) and its step model (what
   the ukf filters);
+- its match (``matches``, ``module:function(drives) -> reason or None``): whether recorded
+  drives are its kind (an Apollo record, an Autoware bag with its steering report and
+  control command), which the set-up proposes it for, saying the reason;
 - its default plant (:class:`~lattune_core.plants.Plant`): the car a new set-up drives, and
   for a ``delay_lag`` one the actuator a ``[plant]`` naming ``delay_lag`` without values
   starts from (the vehicle the component ships its defaults for), unless its actuator hook
@@ -189,6 +192,7 @@ class Component:
     steer_scale: str | None = None  # module:function(settings) -> road-wheel rad per unit
     gain_schedules: str | None = None  # module:function(settings) -> [GainSchedule]
     channel_weights: str | None = None  # module:function(settings) -> {channel: Q_J weight}
+    matches: str | None = None  # module:function(drives) -> why they are its kind, or None
 
     def __post_init__(self) -> None:
         n = len(self.weight_names)
@@ -341,6 +345,13 @@ class Component:
             return []
         check = resolve(self.envelope, "envelope_warnings")
         return list(check(drives, self.settings() if settings is None else settings))
+
+    def match(self, drives: Sequence[Any]) -> str | None:
+        """Why recorded ``drives`` are this component's kind (what the recording holds that
+        it reads), or None: it has no match, or they are not."""
+        if self.matches is None or not drives:
+            return None
+        return resolve(self.matches, "matches")(drives)
 
     def warm(self) -> None:
         """Compile its kernels now (the app does it off the UI thread)."""

@@ -11,7 +11,9 @@ messages, so J is piecewise in it) and, at each, the lag by a bounded scalar sea
 
 from __future__ import annotations
 
+import json
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -91,3 +93,18 @@ def fit_delay_lag(
         r2=1.0 - error / spread,
         samples=len(grid),
     )
+
+
+METADATA_KEY = "import_actuator_fit"  # where the ROS 2 importer keeps a drive's fit (JSON)
+
+
+def kept_fit(metadata: Mapping[str, str]) -> ActuatorFit | None:
+    """The actuator fit an import kept in a drive's metadata, or None (none was made, or
+    it is not readable as one)."""
+    text = metadata.get(METADATA_KEY)
+    if text is None:
+        return None
+    try:
+        return ActuatorFit(**json.loads(text))
+    except (TypeError, ValueError):
+        return None

@@ -48,6 +48,7 @@ COMPONENT = Component(
     default_backend="fast",
     settings=_default_settings,
     checks=f"{_HERE}.checks:checks",
+    matches=f"{_HERE}.matching:matches",
     schedules=False,
     # Autoware's sample vehicle (its planning simulator's actuator), not the MPC's own model:
     # the rate limit as |κ̇| = steer_rate_lim / L, which the backend turns back into rad/s

@@ -36,6 +36,7 @@ COMPONENT = Component(
     default_backend="fast",
     settings=PlannerSettings,
     checks="lattune_core.components.paper_mpc.checks:checks",
+    matches="lattune_core.components.paper_mpc.matching:matches",
     series={"d": 0, "theta": 1, "kappa": 2, "kappa_dot": 3},
     settings_section="planner",
     warmup="lattune_core.components.paper_mpc.warm:warmup",
