@@ -28,6 +28,7 @@ from textual.worker import get_current_worker
 from lattune_core import available_tuners
 from lattune_core.campaign import MANIFEST_SUFFIXES, CampaignDrive, expand_logs, load_campaign
 from lattune_core.components import DEFAULT_COMPONENT
+from lattune_core.components.propose import propose
 from lattune_core.config import TuningConfig
 from lattune_core.errors import DamagedLogError, DriveLogError, LattuneError
 from lattune_core.io import load
@@ -40,10 +41,12 @@ from .messages import (
     CampaignChosen,
     CampaignLoaded,
     DraftEdited,
+    DraftReset,
     DriveLoaded,
     DriveLoadFailed,
     Exported,
     LogChosen,
+    ProposalUndone,
     ResultsReady,
     RunEnded,
     StartFrom,
@@ -87,6 +90,8 @@ class LattuneApp(App[None]):
     ) -> None:
         super().__init__()
         self.session = Session(config=config or TuningConfig())
+        # a config chosen on the command line stands for the first log: nothing proposed
+        self.chosen = config is not None
         self.initial_log = log
         self.start_dir = start_dir or Path.cwd()
         self.recent = recent or RecentFiles()
@@ -223,7 +228,10 @@ class LattuneApp(App[None]):
         session = self.session
         sha256 = campaign_key(campaign)
         runs = self.history.load(sha256) if sha256 else []
-        session.open(path, campaign, sha256, runs)
+        chosen, self.chosen = self.chosen and session.log is None, False
+        drives = [d.drive for d in campaign]
+        proposal = None if chosen else propose(drives, path, session.config.component)
+        session.open(path, campaign, sha256, runs, proposal)
         screen = self._open_screen()
         screen.show_status("")
         screen.clear_marks()
@@ -254,6 +262,12 @@ class LattuneApp(App[None]):
 
     def on_draft_edited(self, message: DraftEdited) -> None:
         self.session.edit(message.config, message.problems, message.folds)
+
+    def on_proposal_undone(self, _: ProposalUndone) -> None:
+        self.session.undo_proposal()
+
+    def on_draft_reset(self, message: DraftReset) -> None:
+        self.session.reset(message.config)
 
     def on_run_requested(self) -> None:
         try:

@@ -125,6 +125,18 @@ class DraftEdited(Message):
 
 
 @dataclass
+class ProposalUndone(Message):
+    """The set-up took back what the open log's drives proposed: the draft before it."""
+
+
+@dataclass
+class DraftReset(Message):
+    """The set-up went back to the component's defaults (``config``): nothing carried over."""
+
+    config: TuningConfig
+
+
+@dataclass
 class RunRequested(Message):
     """Tune the session's draft on the session's drives."""
 

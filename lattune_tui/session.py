@@ -22,12 +22,14 @@ import numpy as np
 
 from lattune_core import DriveLog, TuningResult
 from lattune_core.campaign import CampaignDrive
+from lattune_core.components.propose import Proposal
 from lattune_core.config import TuningConfig
 from lattune_core.errors import LattuneError
 from lattune_core.io import ImportSettings
 
 from .history import RunRecord
 from .messages import RunRequest
+from .proposal import apply_proposal, carried, run_name
 
 
 @dataclass
@@ -41,6 +43,9 @@ class Session:
     its drives with their roles. ``runs`` are the open log's (or campaign's), oldest first;
     ``unexported`` counts the runs of this app session whose result was not exported
     (each export takes its own off), ``export_dir`` is where the last export went.
+    ``proposed`` says what the open log's drives changed in the draft (one line each), which
+    ``undo_proposal`` takes back to the draft as it was (``unproposed``); ``carried``: the
+    draft came from another log; ``start`` whose tuned weights the draft starts from.
     """
 
     config: TuningConfig = field(default_factory=TuningConfig)
@@ -52,6 +57,10 @@ class Session:
     runs: list[RunRecord] = field(default_factory=list)
     _unexported: list[TuningResult] = field(default_factory=list)
     export_dir: Path | None = None
+    proposed: tuple[str, ...] = ()
+    unproposed: TuningConfig | None = None
+    carried: bool = False
+    start: str | None = None
 
     @property
     def drives(self) -> tuple[DriveLog, ...]:
@@ -64,14 +73,44 @@ class Session:
         campaign: tuple[CampaignDrive, ...],
         sha256: str | None,
         runs: list[RunRecord],
+        proposal: Proposal | None = None,
     ) -> None:
-        """A new log or campaign is open: its drives and stored runs; the draft carries over.
+        """A new log or campaign is open: its drives and stored runs; the draft carries over,
+        with what ``proposal`` proposes for its drives taken (and said, to be undone).
 
         Another log's last export folder does not: its exports go beside it.
         """
         if path != self.log:
             self.export_dir = None
+            self.carried = self.log is not None
         self.log, self.campaign, self.sha256, self.runs = path, campaign, sha256, runs
+        self.proposed, self.unproposed = (), None
+        if proposal is not None:
+            config, lines = apply_proposal(self.config, proposal)
+            if lines:
+                self.proposed, self.unproposed = tuple(lines), self.config
+                self.config, self.problems = config, ()
+
+    def undo_proposal(self) -> None:
+        """The draft as it was before the open log's proposal."""
+        if self.unproposed is not None:
+            self.config, self.problems = self.unproposed, ()
+        self.proposed, self.unproposed = (), None
+
+    def reset(self, config: TuningConfig) -> None:
+        """The draft is the component's defaults (``config``): nothing carried or proposed."""
+        self.config, self.problems = config, ()
+        self.proposed, self.unproposed, self.carried, self.start = (), None, False, None
+
+    def origin(self) -> list[str]:
+        """What the set-up says of where the draft comes from: the proposal's lines, then
+        what it carries from the last log."""
+        lines = list(self.proposed)
+        if self.carried:
+            lines += carried(self.config, self.start)
+        elif self.start is not None:  # a run of this log's: only where the start is from
+            lines += [x for x in carried(self.config, self.start) if x.startswith("start:")]
+        return lines
 
     @property
     def export_folder(self) -> Path | None:
@@ -148,6 +187,7 @@ class Session:
             starts[name] = tuple(values)
         p0 = np.array([starts[n][0] for n in bounds.names])
         plant_values = {n: tuned[n] for n in plant.tuned if n in tuned}
+        self.start = run_name(record.log, record.number)
         self.config = dataclasses.replace(
             self.config,
             bounds=dataclasses.replace(bounds, p0=p0),

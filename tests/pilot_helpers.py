@@ -149,11 +149,17 @@ async def choose(pilot: Pilot, selector: str, value: str) -> None:
     await until(pilot, lambda: select.value == value, f"{selector} = {value}")
 
 
+def setup_ready(app: Any) -> bool:
+    """The set-up is on top and built: its boxes mount once its opening line is shown."""
+    screen = app.screen
+    return isinstance(screen, SetupScreen) and screen.ready_at is not None
+
+
 async def open_setup(pilot: Pilot) -> SetupScreen:
     app = pilot.app
     await until(pilot, lambda: isinstance(app.screen, DriveScreen), "the drive summary")
     await pilot.press("s")
-    await until(pilot, lambda: isinstance(app.screen, SetupScreen), "the set-up")
+    await until(pilot, lambda: setup_ready(app), "the set-up")
     await pilot.pause()
     return app.screen
 

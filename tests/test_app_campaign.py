@@ -19,7 +19,6 @@ from lattune_tui.screens.export import ExportScreen
 from lattune_tui.screens.open import LogTree, OpenScreen, is_manifest
 from lattune_tui.screens.results import ResultsScreen
 from lattune_tui.screens.run import RunScreen
-from lattune_tui.screens.setup import SetupScreen
 from lattune_tui.session import campaign_key, single_log
 
 from pilot_helpers import (
@@ -30,6 +29,7 @@ from pilot_helpers import (
     open_setup,
     plain,
     run_to_results,
+    setup_ready,
     sync,
     type_into,
     until,
@@ -268,7 +268,7 @@ async def test_an_unreachable_cluster_is_said_in_place(tmp_path, planted_path) -
         assert "failed" in str(run.query_one("#run-status", Static).render())
         assert "Back" in footer_actions(pilot)
         await pilot.press("escape")
-        await until(pilot, lambda: isinstance(app.screen, SetupScreen), "back to the set-up")
+        await until(pilot, lambda: setup_ready(app), "back to the set-up")
 
 
 @pytest.mark.slow

@@ -29,7 +29,6 @@ from lattune_tui.screens.history import HistoryScreen
 from lattune_tui.screens.open import LogTree, OpenScreen
 from lattune_tui.screens.results import ResultsScreen, result_notes
 from lattune_tui.screens.run import RunScreen
-from lattune_tui.screens.setup import SetupScreen
 from lattune_tui.widgets.plot import Plot
 
 from conftest import SAMPLES
@@ -42,6 +41,7 @@ from pilot_helpers import (
     open_setup,
     plain,
     run_to_results,
+    setup_ready,
     sync,
     type_into,
     until,
@@ -70,7 +70,7 @@ async def test_start_weights_from_the_history_keep_their_exponent(tmp_path) -> N
         await pilot.press("h")
         await until(pilot, lambda: isinstance(app.screen, HistoryScreen), "the history")
         await pilot.press("w")
-        await until(pilot, lambda: isinstance(app.screen, SetupScreen), "the set-up")
+        await until(pilot, lambda: setup_ready(app), "the set-up")
         await pilot.pause()
         for name, weight in zip(WEIGHT_NAMES, record.weights, strict=True):
             field = app.screen.query_one(f"#{name}-start", Input)
@@ -352,7 +352,7 @@ async def test_the_quit_question_counts_every_result_not_exported(tmp_path, monk
         await run_to_results(pilot)
         for _ in range(2):
             await pilot.press("t")  # tune again
-            await until(pilot, lambda: isinstance(app.screen, SetupScreen), "the set-up")
+            await until(pilot, lambda: setup_ready(app), "the set-up")
             await run_to_results(pilot)
         await export_path_proposed(pilot)  # the third result exported: two are not
         await pilot.press("ctrl+s")

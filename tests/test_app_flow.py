@@ -37,7 +37,6 @@ from lattune_tui.screens.open import LogTree, OpenScreen
 from lattune_tui.screens.path_prompt import PathPrompt
 from lattune_tui.screens.results import ResultsScreen
 from lattune_tui.screens.run import RunScreen
-from lattune_tui.screens.setup import SetupScreen
 from lattune_tui.screens.styled_once import StyledOnce
 from lattune_tui.widgets.plot import Plot
 
@@ -51,6 +50,7 @@ from pilot_helpers import (
     open_setup,
     plain,
     run_to_results,
+    setup_ready,
     sync,
     type_into,
     until,
@@ -135,7 +135,7 @@ async def test_every_registered_tuner_runs_from_the_app(tmp_path, planted_path) 
             assert result.cost_final < result.cost_initial, name  # ...and found better weights
             assert app.session.config.tuner == name
             await pilot.press("t")  # tune again, with the next tuner
-            await until(pilot, lambda: isinstance(app.screen, SetupScreen), "the set-up")
+            await until(pilot, lambda: setup_ready(app), "the set-up")
             setup = app.screen
 
 

@@ -26,6 +26,7 @@ from pilot_helpers import (
     open_setup,
     plain,
     run_to_results,
+    setup_ready,
     sync,
     type_into,
     until,
@@ -181,7 +182,7 @@ async def test_a_limit_entered_in_the_form_is_kept_by_the_run(tmp_path, planted_
         assert record.tuning_config().limits == (limit,)
 
         await pilot.press("t")  # back to the set-up: the limit is still there
-        await until(pilot, lambda: isinstance(app.screen, SetupScreen), "the set-up")
+        await until(pilot, lambda: setup_ready(app), "the set-up")
         setup = app.screen
         assert rows_of(setup) == [("lateral_jerk_max", "2.7")]
         saved = tmp_path / "limited.toml"

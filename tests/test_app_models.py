@@ -9,12 +9,21 @@ import pytest
 from lattune_core.parameters import Schedule
 from lattune_core.plants import Plant
 from lattune_tui.screens.history import HistoryScreen
-from lattune_tui.screens.setup import SetupScreen
 from lattune_tui.widgets.weights_editor import WeightsEditor
 from lattune_tui.widgets.weights_table import WeightsTable
 
 from conftest import SAMPLES
-from pilot_helpers import SIZE, choose, make_app, open_setup, plain, run_to_results, sync, until
+from pilot_helpers import (
+    SIZE,
+    choose,
+    make_app,
+    open_setup,
+    plain,
+    run_to_results,
+    setup_ready,
+    sync,
+    until,
+)
 from pilot_helpers import type_into as type_text
 
 MODEL = {
@@ -53,7 +62,7 @@ async def test_a_scheduled_run_behind_a_delay_is_shown_kept_and_read_back(tmp_pa
         details = str(again.screen.query_one("#history-details").content)
         assert "w_d@18" in details and "w_kappa_dot@24" in details
         await pilot.press("w")  # start from the run: its knots and per-knot weights
-        await until(pilot, lambda: isinstance(again.screen, SetupScreen), "the set-up")
+        await until(pilot, lambda: setup_ready(again), "the set-up")
         await pilot.pause()
         editor = again.screen.query_one(WeightsEditor)
         assert editor.speeds == (18.0, 24.0)

@@ -41,6 +41,7 @@ from pilot_helpers import (
     open_setup,
     plain,
     run_to_results,
+    setup_ready,
     sync,
     type_into,
     until,
@@ -76,7 +77,7 @@ async def tune(pilot: Pilot, tuner: str, max_iter: str = "2") -> ResultsScreen:
     app = pilot.app
     if isinstance(app.screen, ResultsScreen):
         await pilot.press("t")  # tune again
-        await until(pilot, lambda: isinstance(app.screen, SetupScreen), "the set-up")
+        await until(pilot, lambda: setup_ready(app), "the set-up")
         await pilot.pause()
     elif not isinstance(app.screen, SetupScreen):
         await open_setup(pilot)
@@ -248,7 +249,7 @@ async def test_runs_are_kept_compared_and_started_from_after_a_restart(tmp_path)
             in table
         )
         await pilot.press("a")  # start from lm's weights
-        await until(pilot, lambda: isinstance(app.screen, SetupScreen), "the set-up")
+        await until(pilot, lambda: setup_ready(app), "the set-up")
         setup = app.screen
         for name, weight in zip(WEIGHT_NAMES, lm.weights, strict=True):
             assert setup.query_one(f"#{name}-start", Input).value == editable(weight)
@@ -257,7 +258,7 @@ async def test_runs_are_kept_compared_and_started_from_after_a_restart(tmp_path)
         await pilot.press("h")
         await until(pilot, lambda: isinstance(app.screen, HistoryScreen), "the history")
         await pilot.press("down", "w")  # "start from these weights" on the list: run 1
-        await until(pilot, lambda: isinstance(app.screen, SetupScreen), "the set-up")
+        await until(pilot, lambda: setup_ready(app), "the set-up")
         assert app.session.config.bounds.p0.tolist() == list(lm.weights)
 
 
@@ -275,13 +276,24 @@ async def test_reset_to_defaults_and_section_keys(tmp_path) -> None:
         assert setup.focused.id == "tuner"
         await pilot.press("f2")
         assert setup.focused.id == "w_d-start"
+        await pilot.press("f6")  # the Model box's first field: the component
+        assert setup.focused.id == "component"
+        status = setup.query_one("#setup-status", Static)
+        shown: list[str] = []  # every line the status showed (the reset's is brief)
+        update = status.update
+        status.update = lambda content="", **kw: (shown.append(str(content)), update(content, **kw))
         await pilot.press("f5")
         await until(pilot, lambda: isinstance(app.screen, ConfirmScreen), "the question")
         await pilot.press("y")
-        await until(pilot, lambda: setup.query_one("#tuner", Select).value == "gd", "the reset")
+        # said while it resets, and when done; the tuner chosen stays
+        await until(pilot, lambda: "resetting to paper_mpc's defaults …" in shown, "the feedback")
+        start = setup.query_one("#w_d-start", Input)
+        await until(pilot, lambda: start.value == "3.443", "the reset")
         await pilot.pause()
-        assert setup.query_one("#w_d-start", Input).value == "3.443"
-        assert app.session.config.bounds.p0[0] == 3.443 and app.session.config.tuner == "gd"
+        assert setup.query_one("#tuner", Select).value == "ml"
+        assert app.session.config.bounds.p0[0] == 3.443 and app.session.config.tuner == "ml"
+        said = [n.message for n in app._notifications]
+        assert "back at paper_mpc's defaults; tuner ml" in said
 
 
 @pytest.mark.slow

@@ -49,10 +49,9 @@ from lattune_tui.screens.history import HistoryScreen
 from lattune_tui.screens.open import LogTree
 from lattune_tui.screens.results import ResultsScreen
 from lattune_tui.screens.run import RunScreen
-from lattune_tui.screens.setup import SetupScreen
 from lattune_tui.widgets.plot import Plot
 
-from pilot_helpers import choose, odometry_only_bag, type_into
+from pilot_helpers import choose, odometry_only_bag, setup_ready, type_into
 
 ROOT = Path(__file__).resolve().parents[1]
 LOG = Path("sample_logs/test_track.mcap")
@@ -209,7 +208,7 @@ def test_drive_summary_split_log(snap_compare, state) -> None:
 async def to_setup(pilot: Pilot) -> None:
     await drive_loaded(pilot)
     await pilot.press("s")
-    await until(pilot, lambda: isinstance(pilot.app.screen, SetupScreen))
+    await until(pilot, lambda: setup_ready(pilot.app))
 
 
 @SIZES

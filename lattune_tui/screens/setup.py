@@ -16,25 +16,27 @@ from pathlib import Path
 from typing import Any, ClassVar
 
 from textual import on
+from textual._time import get_time  # the clock of a key's time
 from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Grid, Vertical, VerticalScroll
 from textual.screen import Screen
+from textual.widget import Widget
 from textual.widgets import ContentSwitcher, Header, Input, Label, Select, Static
 
 from lattune_core import available_tuners
 from lattune_core.campaign import CampaignDrive, fold_splits
 from lattune_core.components import Component, get_component
-from lattune_core.config import TuningConfig, config_from_dict, load_config, save_config
+from lattune_core.config import TuningConfig, load_config, save_config
 from lattune_core.errors import ConfigError, LattuneError
 from lattune_core.evaluate.compute import parse_dask
 from lattune_core.parameters import Schedule
 from lattune_core.tuners.registry import fit
 from lattune_core.tuning import TunerSpec
 
-from ..cli import switch_component
 from ..format import display_path, plural
-from ..messages import DraftEdited, RunRequest, RunRequested
+from ..messages import DraftEdited, DraftReset, ProposalUndone, RunRequest, RunRequested
+from ..proposal import component_config, defaults
 from ..session import Session
 from ..widgets.field import Field
 from ..widgets.footer import Footer
@@ -87,24 +89,6 @@ def tuner_help(spec: TunerSpec, component: Component, backend: str) -> str:
     if can.reason is not None:
         return f"{spec.summary}. ✗ It cannot run for {component.name}: {can.reason}."
     return spec.summary + (f"; {can.note}" if can.note else "")
-
-
-def component_config(config: TuningConfig, component: str, params: str | None) -> TuningConfig:
-    """``config`` for another component or parameter file, as ``--component`` and ``--params``
-    make it: the new component's weights, bounds, held set, settings and backend, the start
-    values and settings read from ``params``; LattuneError with the CLI's message if not."""
-    data = config.to_dict()
-    if component != config.component:
-        switch_component(data, component)
-        data.pop("backend", None)
-    if params != config.params:
-        data.pop("params", None)
-        data.pop("params_sha256", None)
-        if params is not None:
-            data["params"] = params
-            data.pop(get_component(component).settings_section, None)  # the file holds them
-        data.get("weights", {}).pop("start", None)
-    return config_from_dict(data)
 
 
 def settings_shown(spec: Component) -> bool:
@@ -165,6 +149,17 @@ def _text_row(
     yield Static(help_text, classes="option-help")
 
 
+class SetupBody(Widget):
+    """The set-up screen's boxes (:meth:`SetupScreen.body`), mounted once it is shown."""
+
+    def __init__(self, screen: SetupScreen) -> None:
+        super().__init__(id="setup-body")
+        self.setup = screen
+
+    def compose(self) -> ComposeResult:
+        yield from self.setup.body()
+
+
 class SetupScreen(StyledOnce, Screen[None]):
     """The editable settings of the next tuning run."""
 
@@ -214,19 +209,24 @@ kept: you are told).
         Binding("f6", "section('model')", "Model", group=SECTIONS_KEYS, id="setup.model"),
         Binding("f7", "section('limits')", "Limits", group=SECTIONS_KEYS, id="setup.limits"),
         Binding("f5", "reset", "Defaults", id="setup.reset"),
+        # said in the lines of what the drive proposed, where it applies
+        Binding("ctrl+z", "undo_proposal", "Undo proposal", show=False, id="setup.undo"),
         Binding("escape", "back", "Back", id="setup.back"),
     ]
 
-    # The first start value, focused as the screen opens: Textual's default (the first
-    # focusable widget) would focus the scrolling container first, and restyling its 300
-    # nodes on that focus and again on the blur was a third of the screen's start.
-    AUTO_FOCUS = "#weights-grid Input"
+    # Nothing focused as the screen opens: a key typed while it was being built (seconds)
+    # would land in the first field. The first start value is focused once the screen is
+    # shown (:meth:`_ready`); Textual's default (the first focusable widget) would focus
+    # the scrolling container, and restyling its 300 nodes on that focus and again on the
+    # blur was a third of the screen's start.
+    AUTO_FOCUS = ""
+    FIRST_FIELD = "#weights-grid Input"
 
     SECTIONS: ClassVar[dict[str, str]] = {
         "weights": "#weights-grid Input",
         "tuner": "#tuner",
         "planner": "#planner Input",
-        "model": "#plant",
+        "model": "#component",
         "limits": "#limits Select",
     }
 
@@ -245,15 +245,30 @@ kept: you are told).
         self.tuner_choices: list[tuple[str, str]] = []  # as the tuner list shows them
         self.folds = session.folds
         self.groups = len({d.group for d in self.campaign if d.role == "train"})
+        self.origin = session.origin()  # what the drive proposed and the last log left
+        self.unproposed = session.unproposed
+        self.ready_at: float | None = None  # when it was shown: keys typed before are dropped
 
     def compose(self) -> ComposeResult:
+        """A line saying it is opening; the boxes are built once that line is shown
+        (:meth:`_build`), as they take a second or more."""
+        yield Header()
+        yield Static("opening the set-up …", id="setup-loading")
+        # this footer's keys fill 80 columns; Ctrl+P works here all the same (help says so)
+        yield Footer(show_command_palette=False)
+
+    def body(self) -> ComposeResult:
+        """The set-up's boxes and its status line."""
         config = self.config
         backends = sorted(get_component(config.component).backends)
         if config.backend not in backends:
             backends.append(config.backend)
-        yield Header()
         with VerticalScroll(id="setup"):
             with Vertical(id="setup-main"):
+                origin = Static(self._origin_text(), id="setup-origin")
+                origin.border_title = "Start"
+                origin.display = bool(self.origin)
+                yield origin
                 editor = WeightsEditor(
                     config.bounds,
                     config.held,
@@ -315,11 +330,11 @@ kept: you are told).
                 planner.border_title = "Settings"
                 yield settings_form(config)
         yield Static("", id="setup-status")
-        # this footer's keys fill 80 columns; Ctrl+P works here all the same (help says so)
-        yield Footer(show_command_palette=False)
 
     def help_topic(self) -> str:
         """The screen's help, then every option of the chosen tuner and of the settings."""
+        if self.ready_at is None:
+            return self.HELP
         tuner = str(self.query_one("#tuner", Select).value)
         form = self.query_one("#planner", OptionsForm)
         spec = get_component(self.query_one(ModelForm).component())
@@ -339,7 +354,37 @@ kept: you are told).
 
     def on_mount(self) -> None:
         self.sub_title = f"Set up · {display_path(self.opened or '')}"
+        self.call_after_refresh(self._build)
+
+    async def _build(self) -> None:
+        """The boxes, after the opening line was painted."""
+        await self.mount(SetupBody(self), before=self.query_one(Footer))
+        await self.query_one("#setup-loading").remove()
         self._show_status()
+        self.call_after_refresh(self._ready)
+
+    def _ready(self) -> None:
+        """Shown: the keys work, and the first field takes what is typed from now on (what
+        was typed while the screen was built is not typed: see :class:`Field`)."""
+        self.ready_at = get_time()
+        if self.focused is None:
+            self.set_focus(self.query(self.FIRST_FIELD).first())
+        self.refresh_bindings()
+
+    def _origin_text(self) -> str:
+        """Where the draft comes from, a line each, and the keys that take it back."""
+        if not self.origin:
+            return ""
+        keys = []
+        if self.unproposed is not None:
+            keys.append("Ctrl+Z undoes what the drive proposed")
+        keys.append(f"F5: {(self.base or self.config).component}'s defaults")
+        return "\n".join([*self.origin, "; ".join(keys)])
+
+    def _show_origin(self) -> None:
+        box = self.query_one("#setup-origin", Static)
+        box.update(self._origin_text())
+        box.display = bool(self.origin)
 
     def _forms(self) -> dict[str, OptionsForm]:
         """The settings form and the tuner forms built so far, by config section."""
@@ -559,8 +604,11 @@ kept: you are told).
         self._show_status()
 
     def check_action(self, action: str, parameters: tuple[object, ...]) -> bool | None:
-        """In the Limits box its own keys take the room of Load and Defaults in the footer's
-        80 columns (both work from every other box)."""
+        """While it is being built only Esc works (the others are shown, dimmed). In the
+        Limits box its own keys take the room of Load and Defaults in the footer's 80
+        columns (both work from every other box)."""
+        if self.ready_at is None:
+            return True if action == "back" else None
         if action in LEFT_TO_OTHER_BOXES:
             focused = self.focused
             return not (
@@ -576,6 +624,9 @@ kept: you are told).
         self.post_message(RunRequested())
 
     def action_back(self) -> None:
+        if self.ready_at is None:  # left while being built: nothing was edited
+            self.dismiss()
+            return
         _, problems = self.collect()
         if problems:
             self.notify(
@@ -593,15 +644,49 @@ kept: you are told).
         self.set_focus(found.first() if found else self.query_one(LimitsForm))
 
     def action_reset(self) -> None:
+        """Back to the chosen component's defaults (its parameter file's, where one is read),
+        keeping the tuner, backend and compute: said as it starts, and when done."""
+        request, _ = self.collect()
+        draft = self.config if request is None else request.config
+        name = draft.component
+
         def reset(yes: bool | None) -> None:
-            if yes:
-                self.call_later(self.apply, TuningConfig(backend=self.config.backend))
-                self.notify("every setting is back at its default", title="Set-up")
+            if not yes:
+                return
+            try:
+                config = defaults(draft)
+            except LattuneError as exc:
+                self.notify(str(exc), title="Not reset", severity="error")
+                return
+            self.query_one("#setup-status", Static).update(f"resetting to {name}'s defaults …")
+            self.call_after_refresh(self._reset_to, config)
 
         self.app.push_screen(
-            ConfirmScreen("Reset?", "Put every weight, bound and setting back to its default?"),
+            ConfirmScreen(
+                "Reset?",
+                f"Put every weight, bound, limit and the plant back to {name}'s defaults?",
+            ),
             reset,
         )
+
+    async def _reset_to(self, config: TuningConfig) -> None:
+        self.post_message(DraftReset(config))
+        self.origin, self.unproposed = [], None
+        await self.apply(config)
+        self._show_origin()
+        self.notify(f"back at {config.component}'s defaults; tuner {config.tuner}", title="Set-up")
+
+    async def action_undo_proposal(self) -> None:
+        """The draft as it was before the drive's proposal (said in the Start box)."""
+        if self.unproposed is None:
+            self.notify("the drive proposed nothing to undo", title="Set-up")
+            return
+        config, self.unproposed = self.unproposed, None
+        self.post_message(ProposalUndone())
+        self.origin = []
+        await self.apply(config)
+        self._show_origin()
+        self.notify(f"the set-up as it was, with {config.component}", title="Proposal undone")
 
     def action_save_config(self) -> None:
         request, problems = self.collect()

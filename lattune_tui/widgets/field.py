@@ -12,6 +12,10 @@ applied out of order: Backspaces sent before ``/tmp/x/out/tt.yaml`` deleted its
 last characters instead of the old text. A field runs every binding of its keys
 itself, as they arrive: its own, and those of its screen and the app (F3 then
 Enter, queued together, must open the tuner list, not submit the field F3 left).
+
+A key typed before the field's screen was shown (a screen that keeps when, as
+``ready_at``: the set-up takes seconds to build) is not typed: it was meant for
+the screen before, and ``0.7`` landed in the first start value.
 """
 
 from __future__ import annotations
@@ -35,6 +39,11 @@ class Field(Input):
 
         Textual then calls Input's own handler, which types a printable key.
         """
+        ready_at = getattr(self.screen, "ready_at", 0.0)
+        if ready_at is None or event.time < ready_at:
+            event.stop()
+            event.prevent_default()
+            return
         if event.is_printable:
             return
         active = self.screen.active_bindings.get(event.key)

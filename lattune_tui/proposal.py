@@ -1,0 +1,107 @@
+"""The draft for a newly opened log: what its drives propose (the engine's
+:func:`~lattune_core.components.propose.propose`) applied to the draft, what the draft
+carries from the last log, and the component's defaults that one key goes back to; each
+said in one line the set-up shows.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+
+from lattune_core.components import get_component, settings_to_dict
+from lattune_core.components.propose import Proposal
+from lattune_core.config import TuningConfig, config_from_dict
+from lattune_core.errors import LattuneError
+
+from .cli import switch_component
+from .format import plural
+
+# what the component's defaults keep of the draft: how and where it is tuned, the files of
+# the car and of the node, how bags are imported and J weighed; the rest is the component's
+KEPT_BY_DEFAULTS = (
+    "component", "tuner", "backend", "max_iter", "dask", "params", "params_sha256",
+    "vehicle", "vehicle_sha256", "tuners", "import", "cost", "objective",
+)  # fmt: skip
+
+
+def component_config(config: TuningConfig, component: str, params: str | None) -> TuningConfig:
+    """``config`` for another component or parameter file, as ``--component`` and ``--params``
+    make it: the new component's weights, bounds, held set, settings and backend, the start
+    values and settings read from ``params``; LattuneError with the CLI's message if not."""
+    data = config.to_dict()
+    if component != config.component:
+        switch_component(data, component)
+        data.pop("backend", None)
+    if params != config.params:
+        data.pop("params", None)
+        data.pop("params_sha256", None)
+        if params is not None:
+            data["params"] = params
+            data.pop(get_component(component).settings_section, None)  # the file holds them
+        data.get("weights", {}).pop("start", None)
+    return config_from_dict(data)
+
+
+def defaults(config: TuningConfig) -> TuningConfig:
+    """The component's defaults (its parameter file's start values and settings, where the
+    draft reads one) with the draft's tuner, backend, compute and files kept."""
+    data = {k: v for k, v in config.to_dict().items() if k in KEPT_BY_DEFAULTS}
+    return config_from_dict(data)
+
+
+def apply_proposal(config: TuningConfig, proposal: Proposal) -> tuple[TuningConfig, list[str]]:
+    """``config`` with the proposal's component, parameter file and plant, and one line for
+    each part taken (a file that cannot be read is left out, and said)."""
+    lines: list[str] = []
+    component = proposal.component or config.component
+    if proposal.component is not None:
+        lines.append(f"component {component}: {proposal.component_reason}")
+    params = config.params if component == config.component else None
+    if proposal.params is not None and params is None:
+        try:
+            config = component_config(config, component, str(proposal.params))
+            lines.append(f"params {proposal.params_reason}")
+        except LattuneError as exc:
+            lines.append(f"params {proposal.params.name} not read: {exc}")
+            config = component_config(config, component, None)
+    else:
+        config = component_config(config, component, params)
+    if proposal.plant is not None and proposal.plant != config.plant:
+        config = dataclasses.replace(config, plant=proposal.plant)
+        lines.append(f"plant delay_lag: {proposal.plant_reason}")
+    return config, lines
+
+
+def carried(config: TuningConfig, start: str | None) -> list[str]:
+    """What ``config`` holds from the last log that is not its component's default: the
+    start (``start``: whose tuned weights it is), bounds, plant, knots, settings, limits."""
+    try:
+        base = defaults(config)
+    except LattuneError:  # its files no longer read: the set-up's own fields say so
+        return []
+    b, d = config.bounds, base.bounds
+    lines = []
+    if not np.array_equal(b.p0, d.p0) or config.schedule_start:
+        lines.append(f"start: {start}" if start else "start: the last log's start values")
+    if not (np.array_equal(b.p_min, d.p_min) and np.array_equal(b.p_max, d.p_max)):
+        lines.append("bounds from the last log")
+    if tuple(config.held) != tuple(base.held):
+        lines.append("held weights from the last log")
+    if config.plant != base.plant:
+        lines.append(f"plant {config.plant.model} from the last log")
+    if config.schedule != base.schedule:
+        lines.append("speed knots from the last log")
+    if config.params is None and settings_to_dict(config.planner) != settings_to_dict(base.planner):
+        lines.append(f"{config.spec.name}'s settings from the last log")
+    if config.limits:
+        names = ", ".join(x.name for x in config.limits)
+        lines.append(f"{plural(len(config.limits), 'limit')} from the last log ({names})")
+    return lines
+
+
+def run_name(log: str | Path, number: int) -> str:
+    """How the set-up names a run's tuned weights: ``run 3's tuned weights (test_track.mcap)``."""
+    return f"run {number}'s tuned weights ({Path(log).name})"
