@@ -248,6 +248,7 @@ kept: you are told).
         self.origin = session.origin()  # what the drive proposed and the last log left
         self.unproposed = session.unproposed
         self.ready_at: float | None = None  # when it was shown: keys typed before are dropped
+        self.applying = False  # a config is being shown in the fields (:meth:`apply`)
 
     def compose(self) -> ComposeResult:
         """A line saying it is opening; the boxes are built once that line is shown
@@ -419,6 +420,9 @@ kept: you are told).
             problems.append("model: the weights table is being rebuilt for the component")
         elif model.speeds() != editor.speeds:
             problems.append("model: the weights table is being rebuilt for the new knots")
+        elif settings_shown(base.spec) and not self._settings_built(base):
+            # a Select's change handled while the Settings box swaps its form (F5, Ctrl+Z)
+            problems.append("model: the settings are being rebuilt for the component")
         problems += [f"{where}: {f.problem}" for where, f in self._forms().items() if f.problem]
         limits = self.query_one(LimitsForm)
         problems += limits.problems
@@ -485,6 +489,8 @@ kept: you are told).
 
     def _show_status(self) -> None:
         """Show whether the fields make a run, and tell the app what they make."""
+        if self.applying:
+            return  # said once every box shows the config (:meth:`apply`)
         request, problems = self.collect()
         config, folds = (None, None) if request is None else (request.config, request.folds)
         self.post_message(DraftEdited(config, tuple(problems), folds))
@@ -548,6 +554,8 @@ kept: you are told).
         (names, start values, bounds, held set) and backends; new knots with a start column
         per knot."""
         form = event.form
+        if self.applying:
+            return  # the config applied sets the component, its table and knots itself
         if form.problem is None:
             await self._switch_model(form.component(), form.params())
             self.query_one(LimitsForm).set_component(form.component())
@@ -580,6 +588,11 @@ kept: you are told).
         self._show_backend_help()
         self._show_tuners()
         await self._show_settings(base)
+
+    def _settings_built(self, config: TuningConfig) -> bool:
+        """Whether the Settings box holds one form, of ``config``'s component's settings."""
+        forms = self.query("#planner").results(OptionsForm)
+        return [f.options_type for f in forms] == [type(config.spec.settings())]
 
     async def _show_settings(self, config: TuningConfig) -> None:
         """The Settings box for ``config``'s component: its form (rebuilt for another
@@ -676,12 +689,17 @@ kept: you are told).
         self._show_origin()
         self.notify(f"back at {config.component}'s defaults; tuner {config.tuner}", title="Set-up")
 
-    async def action_undo_proposal(self) -> None:
-        """The draft as it was before the drive's proposal (said in the Start box)."""
+    def action_undo_proposal(self) -> None:
+        """The draft as it was before the drive's proposal (said in the Start box); shown
+        after the key's handling, as a loaded config is (the field that had the key may be
+        rebuilt)."""
         if self.unproposed is None:
             self.notify("the drive proposed nothing to undo", title="Set-up")
             return
-        config, self.unproposed = self.unproposed, None
+        self.call_later(self._undo_proposal, self.unproposed)
+
+    async def _undo_proposal(self, config: TuningConfig) -> None:
+        self.unproposed = None
         self.post_message(ProposalUndone())
         self.origin = []
         await self.apply(config)
@@ -736,7 +754,16 @@ kept: you are told).
         )
 
     async def apply(self, config: TuningConfig) -> None:
-        """Show ``config`` in every field."""
+        """Show ``config`` in every field; the fields' own change handlers wait meanwhile
+        (the boxes are rebuilt in steps, and a half-built one is no draft)."""
+        self.applying = True
+        try:
+            await self._apply(config)
+        finally:
+            self.applying = False
+        self._show_status()
+
+    async def _apply(self, config: TuningConfig) -> None:
         self.config = config
         self.base, self.model_problem = config, None
         form = self.query_one(ModelForm)
@@ -762,4 +789,3 @@ kept: you are told).
             self.notify(f"backend {config.backend!r} is not available here", severity="warning")
         self._show_backend_help()
         self._show_tuners()
-        self._show_status()

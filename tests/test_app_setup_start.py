@@ -1,0 +1,154 @@
+"""Where the set-up starts from, as a user opens logs: what the drive proposes (component,
+its parameter file, the fitted plant), each said in the Start box and undone by Ctrl+Z;
+what the draft carries from the last log (a limit), said there and cleared by F5; and a
+set-up that says it is opening and does not type the keys pressed meanwhile."""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+
+import pytest
+from textual.widgets import Input, Select, Static
+
+from lattune_core.components import get_component
+from lattune_core.io.actuator import kept_fit
+from lattune_core.limits import Limit
+from lattune_tui.app import LattuneApp
+from lattune_tui.history import History
+from lattune_tui.recent import RecentFiles
+from lattune_tui.screens.confirm import ConfirmScreen
+from lattune_tui.screens.drive import DriveScreen
+from lattune_tui.screens.setup import SetupScreen
+
+from conftest import SAMPLES
+from pilot_helpers import SIZE, burst, make_app, open_setup, plain, setup_ready, sync, until
+
+
+def fresh_app(tmp_path: Path, log: Path) -> LattuneApp:
+    """The app as ``lattune-tui LOG`` starts it: no config chosen on the command line."""
+    return LattuneApp(
+        log,
+        start_dir=SAMPLES,
+        recent=RecentFiles(tmp_path / "state"),
+        history=History(tmp_path / "state"),
+    )
+
+
+def start_box(setup: SetupScreen) -> str:
+    box = setup.query_one("#setup-origin", Static)
+    return plain(box) if box.display else ""
+
+
+@sync
+async def test_an_apollo_record_proposes_its_component_and_conf_and_ctrl_z_undoes(
+    tmp_path: Path,
+) -> None:
+    app = fresh_app(tmp_path, SAMPLES / "apollo_lqr.record")
+    async with app.run_test(size=SIZE) as pilot:
+        setup = await open_setup(pilot)
+        said = start_box(setup)
+        assert "component apollo_lqr: the drive is an Apollo record" in said
+        assert "params apollo/control_conf.pb.txt found beside the log" in said
+        assert "Ctrl+Z undoes what the drive proposed" in said
+        assert setup.query_one("#component", Select).value == "apollo_lqr"
+        conf = SAMPLES / "apollo" / "control_conf.pb.txt"
+        assert setup.query_one("#params", Input).value == str(conf)
+        assert app.session.config.params == str(conf)
+
+        await pilot.press("ctrl+z")
+        await until(pilot, lambda: app.session.config.component == "paper_mpc", "the undo")
+        await pilot.pause()
+        assert setup.query_one("#component", Select).value == "paper_mpc"
+        assert setup.query_one("#params", Input).value == ""
+        assert start_box(setup) == ""
+        assert app.session.proposed == ()
+
+
+@pytest.mark.slow
+@sync
+async def test_an_autoware_bag_proposes_autoware_and_the_plant_the_import_fitted(
+    tmp_path: Path, autoware_sample
+) -> None:
+    shared = autoware_sample(15.0)[1].parent
+    bag = shutil.copytree(shared, tmp_path / "logs" / shared.name)
+    app = fresh_app(tmp_path, bag)
+    async with app.run_test(size=SIZE) as pilot:
+        setup = await open_setup(pilot)
+        fit = kept_fit(app.session.drives[0].metadata)
+        assert fit is not None
+        said = start_box(setup)
+        assert "component autoware_mpc: the bag has a steering report and a control command" in said
+        assert (
+            f"plant delay_lag: dead time {fit.delay_s:.2f} s, lag {fit.tau_s:.3f} s identified "
+            f"from the drive (R² {fit.r2:.4f})"
+        ) in said
+        assert setup.query_one("#plant", Select).value == "delay_lag"
+        assert float(setup.query_one("#plant-delay", Input).value) == fit.delay_s
+        assert float(setup.query_one("#plant-tau", Input).value) == fit.tau_s
+        assert app.session.config.plant.delay_s == fit.delay_s
+        spec = get_component("autoware_mpc")
+        assert app.session.config.bounds.names == spec.weight_names
+
+
+@pytest.mark.slow
+@sync
+async def test_the_last_logs_limit_is_said_on_the_next_and_f5_clears_it(
+    tmp_path: Path, planted_path: Path
+) -> None:
+    app = make_app(tmp_path, SAMPLES / "test_track.mcap", tuner="lm")
+    async with app.run_test(size=SIZE) as pilot:
+        setup = await open_setup(pilot)
+        assert start_box(setup) == ""  # the first log: nothing carried
+        await pilot.press("f7", "ctrl+n", *"0.3")
+        await until(pilot, lambda: bool(app.session.config.limits), "the limit kept")
+        (limit,) = app.session.config.limits
+        await pilot.press("escape")
+        app.open_path(planted_path)
+        await until(
+            pilot,
+            lambda: isinstance(app.screen, DriveScreen) and app.session.log == planted_path,
+            "the next log",
+        )
+        setup = await open_setup(pilot)
+        said = start_box(setup)
+        assert f"1 limit from the last log ({limit.name})" in said
+        assert "F5: paper_mpc's defaults" in said
+        assert app.session.config.limits == (Limit(limit.name, 0.3),)
+
+        await pilot.press("f5")
+        await until(pilot, lambda: isinstance(app.screen, ConfirmScreen), "the question")
+        await pilot.press("y")
+        await until(pilot, lambda: not app.session.config.limits, "the reset")
+        await pilot.pause()
+        assert start_box(setup) == ""
+        assert app.session.config.tuner == "lm"  # the tuner chosen stays
+
+
+@sync
+async def test_the_setup_says_it_is_opening_and_keys_typed_meanwhile_are_not_typed(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    shown_first: list[list[str | None]] = []
+    build = SetupScreen._build
+
+    async def building(screen: SetupScreen) -> None:
+        shown_first.append([w.id for w in screen.children])
+        await build(screen)
+
+    monkeypatch.setattr(SetupScreen, "_build", building)
+    app = make_app(tmp_path, SAMPLES / "test_track.mcap")
+    async with app.run_test(size=SIZE) as pilot:
+        await until(pilot, lambda: isinstance(app.screen, DriveScreen), "the drive summary")
+        # `s` then `0.7`, as a user types them before the set-up is on screen
+        await burst(pilot, [("s", "s"), ("0", "0"), ("full_stop", "."), ("7", "7")])
+        await until(pilot, lambda: setup_ready(app), "the set-up")
+        await pilot.pause()
+        setup = app.screen
+        assert shown_first == [[None, "setup-loading", None]]  # header, the line, footer
+        assert not setup.query("#setup-loading")
+        start = setup.query_one("#w_d-start", Input)
+        assert app.focused is start
+        assert start.value == "3.443"
+        await pilot.press("end", "1")  # once shown, keys are typed as ever
+        assert start.value == "3.4431"
