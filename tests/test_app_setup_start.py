@@ -5,6 +5,7 @@ set-up that says it is opening and does not type the keys pressed meanwhile."""
 
 from __future__ import annotations
 
+import dataclasses
 import shutil
 from pathlib import Path
 
@@ -22,7 +23,19 @@ from lattune_tui.screens.drive import DriveScreen
 from lattune_tui.screens.setup import SetupScreen
 
 from conftest import SAMPLES
-from pilot_helpers import SIZE, burst, make_app, open_setup, plain, setup_ready, sync, until
+from pilot_helpers import (
+    SIZE,
+    burst,
+    choose,
+    make_app,
+    open_setup,
+    plain,
+    setup_ready,
+    sync,
+    until,
+)
+
+AUTOWARE_DEFAULTS = SAMPLES / "autoware" / "lateral_controller_defaults.param.yaml"
 
 
 def fresh_app(tmp_path: Path, log: Path) -> LattuneApp:
@@ -72,6 +85,8 @@ async def test_an_autoware_bag_proposes_autoware_and_the_plant_the_import_fitted
 ) -> None:
     shared = autoware_sample(15.0)[1].parent
     bag = shutil.copytree(shared, tmp_path / "logs" / shared.name)
+    params = Path(shutil.copy(AUTOWARE_DEFAULTS, tmp_path / "logs"))
+    settings, values = get_component("autoware_mpc").file_format().read(params)
     app = fresh_app(tmp_path, bag)
     async with app.run_test(size=SIZE) as pilot:
         setup = await open_setup(pilot)
@@ -84,9 +99,22 @@ async def test_an_autoware_bag_proposes_autoware_and_the_plant_the_import_fitted
             f"from the drive (R² {fit.r2:.4f})"
         ) in said
         assert setup.query_one("#plant", Select).value == "delay_lag"
-        assert float(setup.query_one("#plant-delay", Input).value) == fit.delay_s
-        assert float(setup.query_one("#plant-tau", Input).value) == fit.tau_s
-        assert app.session.config.plant.delay_s == fit.delay_s
+        assert float(setup.query_one("#plant-delay", Input).value) == round(fit.delay_s, 3)
+        assert float(setup.query_one("#plant-tau", Input).value) == round(fit.tau_s, 4)
+        assert app.session.config.plant.delay_s == round(fit.delay_s, 3)
+        # Autoware steers by angle: its rate limit in rad/s (the sample vehicle's 5 rad/s)
+        assert plain(setup.query_one("#plant-rate-label", Static)) == "rate limit [rad/s]"
+        rate = float(setup.query_one("#plant-rate", Input).value)
+        wheelbase = app.session.config.planner.wheelbase
+        assert rate == pytest.approx(app.session.config.plant.rate_limit * wheelbase, rel=1e-12)
+        assert plain(setup.query_one("#plant-delay-label", Static)) == "dead time [s]"
+        assert not any(w.display for w in setup.query(".schedule"))  # it cannot be scheduled
+        assert f"params {params.name} found beside the log" in said
+        read = plain(setup.query_one("#params-read", Static))
+        assert read == f"read: {len(values)} weights, {len(dataclasses.fields(settings))} settings"
+        await choose(pilot, "#tuner", "ukf")  # offered marked ✗, refused before any run
+        request, problems = setup.collect()
+        assert request is None and problems[0].startswith("tuner ukf cannot run for autoware_mpc")
         spec = get_component("autoware_mpc")
         assert app.session.config.bounds.names == spec.weight_names
 
@@ -152,3 +180,21 @@ async def test_the_setup_says_it_is_opening_and_keys_typed_meanwhile_are_not_typ
         assert start.value == "3.443"
         await pilot.press("end", "1")  # once shown, keys are typed as ever
         assert start.value == "3.4431"
+
+
+@sync
+async def test_fields_are_shown_where_they_apply_with_their_units(tmp_path: Path) -> None:
+    """The ideal plant has no actuator fields; delay_lag shows them, in s and in the unit
+    the paper planner's rate limit is in (it plans κ); its weights can be scheduled."""
+    app = make_app(tmp_path, SAMPLES / "test_track.mcap")
+    async with app.run_test(size=SIZE) as pilot:
+        setup = await open_setup(pilot)
+        assert setup.query_one("#plant", Select).value == "ideal"
+        actuator = list(setup.query(".actuator"))
+        assert actuator and not any(w.display for w in actuator)
+        assert all(w.display for w in setup.query(".schedule"))
+        await choose(pilot, "#plant", "delay_lag")
+        assert all(w.display for w in actuator)
+        assert plain(setup.query_one("#plant-rate-label", Static)) == "rate limit [1/(m·s)]"
+        assert plain(setup.query_one("#plant-tau-label", Static)) == "lag τ [s]"
+        assert plain(setup.query_one("#params-read", Static)) == "blank: the component's defaults"

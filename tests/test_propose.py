@@ -62,7 +62,7 @@ def test_an_autoware_bag_proposes_its_component_file_and_fitted_plant(autoware_b
     assert proposal.params_reason == "lateral.param.yaml found beside the log"
     plant = proposal.plant
     assert plant is not None and plant.model == "delay_lag"
-    assert (plant.delay_s, plant.tau_s) == (fit.delay_s, fit.tau_s)
+    assert (plant.delay_s, plant.tau_s) == (round(fit.delay_s, 3), round(fit.tau_s, 4))
     assert plant.rate_limit == get_component("autoware_mpc").default_plant.rate_limit
     assert f"(R² {fit.r2:.4f})" in proposal.plant_reason
     assert f"dead time {fit.delay_s:.2f} s" in proposal.plant_reason

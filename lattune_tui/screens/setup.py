@@ -11,6 +11,7 @@ depends on this screen being open.
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, ClassVar
@@ -89,6 +90,21 @@ def tuner_help(spec: TunerSpec, component: Component, backend: str) -> str:
     if can.reason is not None:
         return f"{spec.summary}. ✗ It cannot run for {component.name}: {can.reason}."
     return spec.summary + (f"; {can.note}" if can.note else "")
+
+
+def params_read(config: TuningConfig) -> str:
+    """What ``config``'s parameter file gave: its parameters' start values and the settings
+    (the line under the params field); blank: the component's defaults."""
+    if config.params is None:
+        return "blank: the component's defaults"
+    fmt = config.spec.file_format()
+    if fmt is None:
+        return ""
+    with warnings.catch_warnings():  # what it ignores was said when the config read it
+        warnings.simplefilter("ignore")
+        settings, values = fmt.read(Path(config.params))
+    count = len(dataclasses.fields(settings)) if dataclasses.is_dataclass(settings) else 0
+    return f"read: {plural(len(values), 'weight')}, {plural(count, 'setting')}"
 
 
 def settings_shown(spec: Component) -> bool:
@@ -325,6 +341,7 @@ kept: you are told).
                         config.component, config.plant, config.schedule, config.params, id="model"
                     )
                     form.actuator = config.spec.plant_defaults(config.planner)
+                    form.rate_scale = config.spec.steer_rate_scale(config.planner)
                     yield form
             with Vertical(id="planner-box") as planner:
                 planner.display = settings_shown(config.spec)
@@ -361,6 +378,7 @@ kept: you are told).
         """The boxes, after the opening line was painted."""
         await self.mount(SetupBody(self), before=self.query_one(Footer))
         await self.query_one("#setup-loading").remove()
+        self._show_params_read()
         self._show_status()
         self.call_after_refresh(self._ready)
 
@@ -559,6 +577,7 @@ kept: you are told).
         if form.problem is None:
             await self._switch_model(form.component(), form.params())
             self.query_one(LimitsForm).set_component(form.component())
+            self._show_params_read()
         if form.problem is None and form.speeds() != self.query_one(WeightsEditor).speeds:
             await self.query_one(WeightsEditor).set_speeds(form.speeds())
         self._show_status()
@@ -577,6 +596,7 @@ kept: you are told).
         self.base, self.model_problem = base, None
         form = self.query_one(ModelForm)
         form.actuator = base.spec.plant_defaults(base.planner)
+        form.set_rate_scale(base.spec.steer_rate_scale(base.planner))
         if component != before.name and form.plant() == before.default_plant:
             form.set_plant(base.spec.default_plant)  # the new component's default car
         await self.query_one(WeightsEditor).set_values(
@@ -588,6 +608,17 @@ kept: you are told).
         self._show_backend_help()
         self._show_tuners()
         await self._show_settings(base)
+
+    def _show_params_read(self) -> None:
+        """Under the params field: what its file gave, or why it cannot be read."""
+        form = self.query_one(ModelForm)
+        if self.model_problem is not None:
+            form.set_read(f"✗ {self.model_problem}", error=True)
+        elif self.base is not None:
+            try:
+                form.set_read(params_read(self.base))
+            except (LattuneError, OSError) as exc:  # changed or gone since it was read
+                form.set_read(f"✗ {exc}", error=True)
 
     def _settings_built(self, config: TuningConfig) -> bool:
         """Whether the Settings box holds one form, of ``config``'s component's settings."""
@@ -761,6 +792,7 @@ kept: you are told).
             await self._apply(config)
         finally:
             self.applying = False
+        self._show_params_read()
         self._show_status()
 
     async def _apply(self, config: TuningConfig) -> None:
@@ -768,6 +800,7 @@ kept: you are told).
         self.base, self.model_problem = config, None
         form = self.query_one(ModelForm)
         form.actuator = config.spec.plant_defaults(config.planner)
+        form.set_rate_scale(config.spec.steer_rate_scale(config.planner))
         form.set_values(config.component, config.plant, config.schedule, config.params)
         backend = self.query_one("#backend", Select)
         backend.set_options([(b, b) for b in sorted(get_component(config.component).backends)])

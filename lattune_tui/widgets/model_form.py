@@ -28,14 +28,16 @@ from .toggles import TickBox
 
 HELP = {
     "component": "what is tuned (lattune-tui --list-components)",
-    "params": "the component's own parameter file; blank: its defaults",
+    "params": "blank: the component's defaults",
     "plant": "ideal: its own model; delay_lag: an actuator",
     "delay": "the actuator's dead time T_d",
     "tau": "the actuator's first-order lag",
-    "rate": "max |κ̇| in 1/(m·s); blank: none",
+    "rate": "max |κ̇|; blank: none",
+    "steer rate": "max |δ̇|, the steering rate; blank: none",
     "tune": "tune dead time and lag too",
-    "speeds": "m/s, e.g. 5, 15, 27; blank: constant",
+    "speeds": "e.g. 5, 15, 27; blank: constant",
 }
+KAPPA_RATE_UNIT, STEER_RATE_UNIT = "1/(m·s)", "rad/s"
 
 
 def parse_speeds(text: str) -> tuple[float, ...]:
@@ -85,6 +87,9 @@ class ModelForm(Widget):
         # the car's steering latency (delay_s, tau_s), which an actuator chosen with no dead
         # time or lag typed starts from, as a config's [plant] does (the set-up keeps it)
         self.actuator: Mapping[str, float] = {}
+        # steering rad/s per 1/(m·s) of κ̇ where the component steers by angle (the rate
+        # limit is typed in rad/s), else None (typed as κ̇)
+        self.rate_scale: float | None = get_component(component).steer_rate_scale()
 
     def compose(self) -> ComposeResult:
         plant = self._plant
@@ -98,38 +103,98 @@ class ModelForm(Widget):
             yield Label("params file", classes="form-label")
             yield Field(
                 self._params or "", placeholder="defaults", compact=True,
-                select_on_focus=False, id="params",
+                select_on_focus=False, id="params", classes="wide-field",
             )  # fmt: skip
-            yield Static(HELP["params"], classes="option-help")
+            yield Label("", classes="form-label")
+            yield Static(HELP["params"], id="params-read", classes="option-help wide-field")
             yield Label("plant", classes="form-label")
             yield Select(
                 [(p, p) for p in PLANTS], value=plant.model, allow_blank=False, compact=True,
                 id="plant",
             )  # fmt: skip
             yield Static(HELP["plant"], classes="option-help")
-            for key, label, value in (
-                ("delay", "dead time [s]", plant.delay_s),
-                ("tau", "lag τ [s]", plant.tau_s),
-                ("rate", "rate limit", plant.rate_limit),
+            for key, label, text in (
+                ("delay", "dead time [s]", repr(plant.delay_s)),
+                ("tau", "lag τ [s]", repr(plant.tau_s)),
+                ("rate", f"rate limit [{self._rate_unit()}]", self._rate_text(plant.rate_limit)),
             ):
-                yield Label(label, classes="form-label")
-                text = "" if math.isinf(value) else repr(value)
-                yield Field(text, compact=True, select_on_focus=False, id=f"plant-{key}")
-                yield Static(HELP[key], classes="option-help")
-            yield Label("tune actuator", classes="form-label")
-            yield TickBox(value=bool(plant.tuned), compact=True, id="plant-tuned")
-            yield Static(HELP["tune"], classes="option-help")
-            yield Label("speed knots", classes="form-label")
+                # not markup: "[s]" would be read as a style tag, and the unit vanished
+                yield Label(
+                    label, id=f"plant-{key}-label", classes="form-label actuator", markup=False
+                )
+                yield Field(
+                    text, compact=True, select_on_focus=False, id=f"plant-{key}",
+                    classes="actuator",
+                )  # fmt: skip
+                yield Static(HELP[key], id=f"plant-{key}-help", classes="option-help actuator")
+            yield Label("tune actuator", classes="form-label actuator")
+            yield TickBox(
+                value=bool(plant.tuned), compact=True, id="plant-tuned", classes="actuator"
+            )
+            yield Static(HELP["tune"], classes="option-help actuator")
+            yield Label("speed knots [m/s]", classes="form-label schedule", markup=False)
             speeds = ", ".join(f"{v:g}" for v in self._schedule.speeds)
             yield Field(
                 speeds, placeholder="constant", compact=True, select_on_focus=False,
-                id="speeds",
+                id="speeds", classes="schedule",
             )  # fmt: skip
-            yield Static(HELP["speeds"], classes="option-help")
+            yield Static(HELP["speeds"], classes="option-help schedule")
         yield Static("", id="model-status", classes="form-status")
 
     def on_mount(self) -> None:
+        self._show_fields()
         self._check()
+
+    def _rate_unit(self) -> str:
+        return KAPPA_RATE_UNIT if self.rate_scale is None else STEER_RATE_UNIT
+
+    def _rate_text(self, kappa_rate: float) -> str:
+        """The plant's |κ̇| limit as the field shows it (blank: none)."""
+        if math.isinf(kappa_rate):
+            return ""
+        return repr(kappa_rate if self.rate_scale is None else kappa_rate * self.rate_scale)
+
+    def _show_fields(self) -> None:
+        """Only the fields that apply: the actuator's with an actuator, the knots where the
+        component can be scheduled, the rate limit in the unit it steers by."""
+        actuator = str(self.query_one("#plant", Select).value) != "ideal"
+        for widget in self.query(".actuator"):
+            widget.display = actuator
+        schedules = get_component(self.component()).schedules
+        for widget in self.query(".schedule"):
+            widget.display = schedules
+        self.query_one("#plant-rate-label", Label).update(f"rate limit [{self._rate_unit()}]")
+        help_key = "rate" if self.rate_scale is None else "steer rate"
+        self.query_one("#plant-rate-help", Static).update(HELP[help_key])
+
+    def set_rate_scale(self, scale: float | None) -> None:
+        """The component's steering-rate scale (another component, car or file): the typed
+        limit is kept as the same |κ̇| and shown in the new unit."""
+        if scale == self.rate_scale:
+            return
+        try:
+            limit = self._rate_limit()
+        except ValueError:
+            limit = None  # what was typed is kept, and said to be wrong
+        self.rate_scale = scale
+        if limit is not None:
+            self.query_one("#plant-rate", Input).value = self._rate_text(limit)
+        self._show_fields()
+
+    def set_read(self, text: str, error: bool = False) -> None:
+        """The line under the params field: what was read from it, or why not."""
+        line = self.query_one("#params-read", Static)
+        line.update(text)
+        line.set_class(error, "-error")
+
+    def _rate_limit(self) -> float:
+        """The typed rate limit as the plant's |κ̇| (inf: blank)."""
+        text = self.query_one("#plant-rate", Input).value.strip()
+        try:
+            value = float(text) if text else math.inf
+        except ValueError:
+            raise ValueError(f"rate limit: {text!r} is not a number") from None
+        return value if self.rate_scale is None else value / self.rate_scale
 
     def component(self) -> str:
         return str(self.query_one("#component", Select).value)
@@ -143,11 +208,7 @@ class ModelForm(Widget):
         model = str(self.query_one("#plant", Select).value)
         delay = _seconds(self.query_one("#plant-delay", Input).value, "dead time")
         tau = _seconds(self.query_one("#plant-tau", Input).value, "lag")
-        rate_text = self.query_one("#plant-rate", Input).value.strip()
-        try:
-            rate = float(rate_text) if rate_text else math.inf
-        except ValueError:
-            raise ValueError(f"rate limit: {rate_text!r} is not a number") from None
+        rate = self._rate_limit()
         if model == "ideal":  # the ideal plant has no actuator: its fields are not used
             return Plant()
         tuned = ("delay_s", "tau_s") if self.query_one("#plant-tuned", Checkbox).value else ()
@@ -172,9 +233,9 @@ class ModelForm(Widget):
         self.query_one("#plant", Select).value = plant.model
         self.query_one("#plant-delay", Input).value = repr(plant.delay_s)
         self.query_one("#plant-tau", Input).value = repr(plant.tau_s)
-        rate = "" if math.isinf(plant.rate_limit) else repr(plant.rate_limit)
-        self.query_one("#plant-rate", Input).value = rate
+        self.query_one("#plant-rate", Input).value = self._rate_text(plant.rate_limit)
         self.query_one("#plant-tuned", Checkbox).value = bool(plant.tuned)
+        self._show_fields()
         self._check()
 
     def _check(self) -> None:
@@ -205,6 +266,7 @@ class ModelForm(Widget):
         event.stop()
         if event.select.id == "plant" and event.value == "delay_lag":
             self._offer_actuator()
+        self._show_fields()
         self._check()
         self.post_message(self.Changed(self))
 

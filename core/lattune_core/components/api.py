@@ -193,6 +193,9 @@ class Component:
     gain_schedules: str | None = None  # module:function(settings) -> [GainSchedule]
     channel_weights: str | None = None  # module:function(settings) -> {channel: Q_J weight}
     matches: str | None = None  # module:function(drives) -> why they are its kind, or None
+    # module:function(settings) -> steering rad/s per 1/(m·s) of the plant's κ̇ rate limit,
+    # for a component that steers by angle (its forms say the limit in rad/s); None: as κ̇
+    steer_rate: str | None = None
 
     def __post_init__(self) -> None:
         n = len(self.weight_names)
@@ -345,6 +348,13 @@ class Component:
             return []
         check = resolve(self.envelope, "envelope_warnings")
         return list(check(drives, self.settings() if settings is None else settings))
+
+    def steer_rate_scale(self, settings: Any = None) -> float | None:
+        """Steering rad/s per 1/(m·s) of κ̇, where it steers by angle; None: it plans κ."""
+        if self.steer_rate is None:
+            return None
+        scale = resolve(self.steer_rate, "steer_rate")
+        return float(scale(self.settings() if settings is None else settings))
 
     def match(self, drives: Sequence[Any]) -> str | None:
         """Why recorded ``drives`` are this component's kind (what the recording holds that

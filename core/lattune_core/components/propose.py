@@ -93,7 +93,8 @@ def fitted_plant(component: str, drives: Sequence[DriveLog]) -> tuple[Plant, str
     fit = max(fits, key=lambda f: f.samples)
     default = get_component(component).default_plant
     rate = default.rate_limit if default.model == "delay_lag" else math.inf
-    plant = Plant("delay_lag", fit.delay_s, fit.tau_s, rate)
+    # to the millisecond and 0.1 ms: the fit's grid step is 10 ms, and the fields show it
+    plant = Plant("delay_lag", round(fit.delay_s, 3), round(fit.tau_s, 4), rate)
     reason = (
         f"dead time {fit.delay_s:.2f} s, lag {fit.tau_s:.3f} s identified from the drive "
         f"(R² {fit.r2:.4f})"

@@ -49,6 +49,7 @@ COMPONENT = Component(
     settings=_default_settings,
     checks=f"{_HERE}.checks:checks",
     matches=f"{_HERE}.matching:matches",
+    steer_rate=f"{_HERE}.backend:steer_rate",
     schedules=False,
     # Autoware's sample vehicle (its planning simulator's actuator), not the MPC's own model:
     # the rate limit as |κ̇| = steer_rate_lim / L, which the backend turns back into rad/s

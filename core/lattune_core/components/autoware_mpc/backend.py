@@ -44,6 +44,12 @@ _PLANT_NAMES = {"delay_s": "dead_time", "tau_s": "tau"}
 reference_for: PreparedCache[MpcSettings, PreparedReference] = PreparedCache(prepare_reference)
 
 
+def steer_rate(settings: MpcSettings) -> float:
+    """Steering rad/s per 1/(m·s) of the plant's |κ̇| limit: the wheel base (κ = tan δ / L,
+    taken at small δ as the node's rate limit is)."""
+    return float(settings.wheelbase)
+
+
 def plant_of(sim: Simulation, theta: np.ndarray) -> DelayLagPlant:
     """The actuator and car that θ's run drives (module docstring)."""
     settings: MpcSettings = sim.planner
@@ -52,7 +58,8 @@ def plant_of(sim: Simulation, theta: np.ndarray) -> DelayLagPlant:
         dead_time, tau = settings.input_delay, settings.steer_tau
     else:
         dead_time, tau = plant.delay_s, plant.tau_s
-    rate = plant.rate_limit * settings.wheelbase if math.isfinite(plant.rate_limit) else None
+    limit = plant.rate_limit
+    rate = limit * steer_rate(settings) if math.isfinite(limit) else None
     bias = plant.steer_bias
     return DelayLagPlant(dead_time, tau, settings.wheelbase, settings.steer_lim, rate, bias)
 
