@@ -13,14 +13,17 @@ import pytest
 from textual.widgets import Input, Select, Static
 
 from lattune_core.components import get_component
+from lattune_core.config import TuningConfig
 from lattune_core.io.actuator import kept_fit
 from lattune_core.limits import Limit
+from lattune_core.plants import Plant
 from lattune_tui.app import LattuneApp
 from lattune_tui.history import History
+from lattune_tui.proposal import carried, defaults, run_name
 from lattune_tui.recent import RecentFiles
 from lattune_tui.screens.confirm import ConfirmScreen
 from lattune_tui.screens.drive import DriveScreen
-from lattune_tui.screens.setup import SetupScreen
+from lattune_tui.screens.setup import SetupScreen, backend_choices
 
 from conftest import SAMPLES
 from pilot_helpers import (
@@ -198,3 +201,34 @@ async def test_fields_are_shown_where_they_apply_with_their_units(tmp_path: Path
         assert plain(setup.query_one("#plant-rate-label", Static)) == "rate limit [1/(m·s)]"
         assert plain(setup.query_one("#plant-tau-label", Static)) == "lag τ [s]"
         assert plain(setup.query_one("#params-read", Static)) == "blank: the component's defaults"
+
+
+def test_the_backend_help_names_the_components_own_choices() -> None:
+    for name in ("autoware_mpc", "paper_mpc"):
+        spec = get_component(name)
+        said = backend_choices(spec)
+        assert [part.split(":")[0] for part in said.split("; ")] == sorted(spec.backends)
+        for backend in spec.backends:
+            assert f"{backend}: {spec.backend_help[backend]}" in said
+    assert "casadi" not in backend_choices(get_component("autoware_mpc"))
+
+
+def test_what_the_draft_carries_is_said_part_by_part() -> None:
+    base = TuningConfig()
+    assert carried(base, None) == []
+    bounds = base.bounds
+    moved = dataclasses.replace(
+        base,
+        bounds=dataclasses.replace(bounds, p0=bounds.p0 * 2),
+        plant=Plant("delay_lag", 0.1, 0.2),
+        limits=(Limit("lateral_error_p95", 0.3),),
+    )
+    start = run_name("/logs/test_track.mcap", 3)
+    assert carried(moved, start) == [
+        "start: run 3's tuned weights (test_track.mcap)",
+        "plant delay_lag from the last log",
+        "1 limit from the last log (lateral_error_p95)",
+    ]
+    assert carried(moved, None)[0] == "start: the last log's start values"
+    reset = defaults(dataclasses.replace(moved, tuner="lm"))
+    assert carried(reset, None) == [] and reset.tuner == "lm"

@@ -57,6 +57,13 @@ def backend_help(component: str, backend: str) -> str:
     return get_component(component).backend_help.get(backend, BACKEND_HELP)
 
 
+def backend_choices(spec: Component) -> str:
+    """The component's backends by name, each with what it is: the help's backend line."""
+    return "; ".join(
+        f"{name}: {spec.backend_help.get(name, BACKEND_HELP)}" for name in sorted(spec.backends)
+    )
+
+
 MAX_ITER_HELP = "caps any tuner's iterations; blank: the tuner's own stopping rule"
 COMPUTE_HELP = "blank: here; local:N: N Dask workers here; tcp://host:port or a scheduler file"
 FOLDS_HELP = "K: after the run, tune on K−1 folds of drive groups, validate on the one left out"
@@ -357,7 +364,8 @@ kept: you are told).
         form = self.query_one("#planner", OptionsForm)
         spec = get_component(self.query_one(ModelForm).component())
         return (
-            f"{self.HELP}\n**max iterations**: {MAX_ITER_HELP}; **backend**: {BACKEND_HELP}; "
+            f"{self.HELP}\n**max iterations**: {MAX_ITER_HELP}; "
+            f"**backend**: {backend_choices(spec)}; "
             f"**compute**: {COMPUTE_HELP}; **folds** (campaigns): {FOLDS_HELP}.\n\n"
             f"### {tuner}: {self.tuners[tuner].summary}\n\n"
             f"{option_help(self.tuners[tuner].options)}\n\n"
