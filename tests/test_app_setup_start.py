@@ -71,6 +71,10 @@ async def test_an_apollo_record_proposes_its_component_and_conf_and_ctrl_z_undoe
         conf = SAMPLES / "apollo" / "control_conf.pb.txt"
         assert setup.query_one("#params", Input).value == str(conf)
         assert app.session.config.params == str(conf)
+        # its dynamic bicycle has a dead time and lag, and no rate limit to type
+        await choose(pilot, "#plant", "delay_lag")
+        assert setup.query_one("#plant-delay", Input).display
+        assert not setup.query_one("#plant-rate", Input).display
 
         await pilot.press("ctrl+z")
         await until(pilot, lambda: app.session.config.component == "paper_mpc", "the undo")

@@ -119,14 +119,14 @@ class ModelForm(Widget):
                 ("rate", f"rate limit [{self._rate_unit()}]", self._rate_text(plant.rate_limit)),
             ):
                 # not markup: "[s]" would be read as a style tag, and the unit vanished
+                row = "actuator rate" if key == "rate" else "actuator"
                 yield Label(
-                    label, id=f"plant-{key}-label", classes="form-label actuator", markup=False
+                    label, id=f"plant-{key}-label", classes=f"form-label {row}", markup=False
                 )
                 yield Field(
-                    text, compact=True, select_on_focus=False, id=f"plant-{key}",
-                    classes="actuator",
-                )  # fmt: skip
-                yield Static(HELP[key], id=f"plant-{key}-help", classes="option-help actuator")
+                    text, compact=True, select_on_focus=False, id=f"plant-{key}", classes=row
+                )
+                yield Static(HELP[key], id=f"plant-{key}-help", classes=f"option-help {row}")
             yield Label("tune actuator", classes="form-label actuator")
             yield TickBox(
                 value=bool(plant.tuned), compact=True, id="plant-tuned", classes="actuator"
@@ -160,9 +160,11 @@ class ModelForm(Widget):
         actuator = str(self.query_one("#plant", Select).value) != "ideal"
         for widget in self.query(".actuator"):
             widget.display = actuator
-        schedules = get_component(self.component()).schedules
+        spec = get_component(self.component())
         for widget in self.query(".schedule"):
-            widget.display = schedules
+            widget.display = spec.schedules
+        for widget in self.query(".rate"):
+            widget.display = actuator and spec.rate_limited
         self.query_one("#plant-rate-label", Label).update(f"rate limit [{self._rate_unit()}]")
         help_key = "rate" if self.rate_scale is None else "steer rate"
         self.query_one("#plant-rate-help", Static).update(HELP[help_key])

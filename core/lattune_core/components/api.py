@@ -196,6 +196,7 @@ class Component:
     # module:function(settings) -> steering rad/s per 1/(m·s) of the plant's κ̇ rate limit,
     # for a component that steers by angle (its forms say the limit in rad/s); None: as κ̇
     steer_rate: str | None = None
+    rate_limited: bool = True  # its delay_lag plant may take a rate limit (forms show the field)
 
     def __post_init__(self) -> None:
         n = len(self.weight_names)

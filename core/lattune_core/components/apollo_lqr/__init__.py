@@ -64,6 +64,7 @@ COMPONENT = Component(
     steer_scale=f"{_HERE}.vehicle:steer_scale",
     channel_weights=f"{_HERE}.vehicle:channel_weights",
     matches=f"{_HERE}.matching:matches",
+    rate_limited=False,  # the dynamic bicycle's actuator has no rate limit
     gain_schedules=f"{_HERE}.tuned:gain_schedules",
     backend_help={
         "fast": "the compiled kernel (numba): LQR gains per speed, exact sensitivities",
