@@ -45,7 +45,8 @@ class Session:
     (each export takes its own off), ``export_dir`` is where the last export went.
     ``proposed`` says what the open log's drives changed in the draft (one line each), which
     ``undo_proposal`` takes back to the draft as it was (``unproposed``); ``carried``: the
-    draft came from another log; ``start`` whose tuned weights the draft starts from.
+    draft came from another log (``unmatched``: with a component the open log's drives do
+    not ask for); ``start`` whose tuned weights the draft starts from.
     """
 
     config: TuningConfig = field(default_factory=TuningConfig)
@@ -60,6 +61,7 @@ class Session:
     proposed: tuple[str, ...] = ()
     unproposed: TuningConfig | None = None
     carried: bool = False
+    unmatched: bool = False
     start: str | None = None
 
     @property
@@ -85,6 +87,8 @@ class Session:
             self.carried = self.log is not None
         self.log, self.campaign, self.sha256, self.runs = path, campaign, sha256, runs
         self.proposed, self.unproposed = (), None
+        # a component no drive of this log asks for, kept from the last one: said
+        self.unmatched = proposal is not None and not (proposal.matched or proposal.component)
         if proposal is not None:
             config, lines = apply_proposal(self.config, proposal)
             if lines:
@@ -101,11 +105,14 @@ class Session:
         """The draft is the component's defaults (``config``): nothing carried or proposed."""
         self.config, self.problems = config, ()
         self.proposed, self.unproposed, self.carried, self.start = (), None, False, None
+        self.unmatched = False
 
     def origin(self) -> list[str]:
         """What the set-up says of where the draft comes from: the proposal's lines, then
         what it carries from the last log."""
         lines = list(self.proposed)
+        if self.carried and self.unmatched:
+            lines.append(f"component {self.config.component} from the last log")
         if self.carried:
             lines += carried(self.config, self.start)
         elif self.start is not None:  # a run of this log's: only where the start is from

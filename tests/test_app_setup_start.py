@@ -13,6 +13,7 @@ import pytest
 from textual.widgets import Input, Select, Static
 
 from lattune_core.components import get_component
+from lattune_core.components.propose import Proposal
 from lattune_core.config import TuningConfig
 from lattune_core.io.actuator import kept_fit
 from lattune_core.limits import Limit
@@ -24,6 +25,7 @@ from lattune_tui.recent import RecentFiles
 from lattune_tui.screens.confirm import ConfirmScreen
 from lattune_tui.screens.drive import DriveScreen
 from lattune_tui.screens.setup import SetupScreen, backend_choices
+from lattune_tui.session import Session
 
 from conftest import SAMPLES
 from pilot_helpers import (
@@ -236,3 +238,13 @@ def test_what_the_draft_carries_is_said_part_by_part() -> None:
     assert carried(moved, None)[0] == "start: the last log's start values"
     reset = defaults(dataclasses.replace(moved, tuner="lm"))
     assert carried(reset, None) == [] and reset.tuner == "lm"
+
+
+def test_a_component_the_next_log_does_not_ask_for_is_said_to_be_the_last_logs() -> None:
+    session = Session(config=TuningConfig(component="autoware_mpc"))
+    session.open(Path("first.mcap"), (), None, [])
+    assert session.origin() == []
+    session.open(Path("nav2.mcap"), (), None, [], Proposal())  # no component matches it
+    assert session.origin() == ["component autoware_mpc from the last log"]
+    session.open(Path("more.mcap"), (), None, [], Proposal(matched=True))
+    assert session.origin() == []

@@ -71,8 +71,9 @@ def test_an_autoware_bag_proposes_its_component_file_and_fitted_plant(autoware_b
 def test_the_current_component_is_kept_when_it_matches(test_track) -> None:
     kept = propose([test_track], SAMPLES / "test_track.mcap", "paper_mpc")
     assert (kept.component, kept.params, kept.plant) == (None, None, None)
+    assert kept.matched
     back = propose([test_track], SAMPLES / "test_track.mcap", "autoware_mpc")
-    assert back.component == "paper_mpc" and back.component_reason
+    assert back.component == "paper_mpc" and back.component_reason and not back.matched
 
 
 def test_an_apollo_record_proposes_the_control_conf_in_the_folder_beside_it() -> None:

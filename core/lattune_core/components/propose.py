@@ -29,6 +29,7 @@ class Proposal:
 
     component: str | None = None
     component_reason: str = ""
+    matched: bool = False  # the current component is one whose kind the drives are
     params: Path | None = None
     params_reason: str = ""
     plant: Plant | None = None
@@ -124,6 +125,7 @@ def propose(drives: Sequence[DriveLog], log: Path | None, current: str) -> Propo
     return Proposal(
         component=component,
         component_reason=reason,
+        matched=current in found,
         params=params,
         params_reason="" if params is None else f"{_near(params, log)} found beside the log",
         plant=None if fitted is None else fitted[0],
