@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from lattune_core.components import get_component
+from lattune_core.components import get_component, register, unregister
 from lattune_core.components.propose import fitted_plant, matching, nearby_params, propose
 from lattune_core.io import load
 from lattune_core.io.actuator import kept_fit
@@ -90,3 +90,15 @@ def test_no_file_is_proposed_for_a_component_without_a_format(tmp_path: Path) ->
     (tmp_path / "x.param.yaml").write_text("")
     assert nearby_params("paper_mpc", tmp_path / "log.mcap") is None
     assert nearby_params("autoware_mpc", tmp_path / "log.mcap") is None  # unreadable
+
+
+def test_a_component_that_says_nothing_of_drives_is_kept(test_track) -> None:
+    """A plugin without a match, chosen by hand, is not switched for the paper planner."""
+    plugin = dataclasses.replace(get_component("paper_mpc"), name="quiet_plugin", matches=None)
+    register(plugin)
+    try:
+        kept = propose([test_track], SAMPLES / "test_track.mcap", "quiet_plugin")
+        assert kept.component is None and not kept.matched
+        assert "quiet_plugin" not in dict(matching([test_track]))
+    finally:
+        unregister("quiet_plugin")

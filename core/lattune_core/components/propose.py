@@ -113,11 +113,13 @@ def _near(path: Path, log: Path | None) -> str:
 
 def propose(drives: Sequence[DriveLog], log: Path | None, current: str) -> Proposal:
     """The set-up for ``drives`` opened from ``log``, starting from component ``current``:
-    the one component whose kind they are (``current`` kept when it is one of them, or
-    when none or several others are), its parameter file near the log, and the plant."""
+    the one component whose kind they are (``current`` kept when it is one of them, when
+    none or several others are, or when it says of no drive whether it is its kind: a
+    plugin chosen by hand), its parameter file near the log, and the plant."""
     found = dict(matching(drives))
     component, reason = None, ""
-    if current not in found and len(found) == 1:
+    says = get_component(current).matches is not None
+    if says and current not in found and len(found) == 1:
         component, reason = next(iter(found.items()))
     chosen = component or current
     params = None if log is None else nearby_params(chosen, log)
