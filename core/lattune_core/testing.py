@@ -7,9 +7,10 @@ first one broken raises :class:`BrokenPromise`, an ``AssertionError`` naming it:
 
 - ``found by name``: the registry gives this very record for its name (a Dask worker and
   a saved config find it by name only);
-- ``declared hooks``: its steering scale is a positive number, its actuator's defaults
-  make a ``delay_lag`` plant, and each gain schedule's knots are increasing speeds, each
-  one of its parameters;
+- ``declared hooks``: its steering scale (and steering-rate scale) is a positive number,
+  its actuator's defaults make a ``delay_lag`` plant, its match says of the drive a reason
+  in words or None, and each gain schedule's knots are increasing speeds, each one of its
+  parameters;
 - ``warm-up``: its warm-up (if it has one) runs;
 - ``determinism``: two runs of the same θ give bit-identical traces (``run_many`` too);
 - ``stoppable``: ``run`` (``run_many``, ``sensitivities``) raises ``Stopped`` when
@@ -444,6 +445,12 @@ class _Kit:
             Plant("delay_lag", **defaults)
         except Exception as exc:
             raise self.fail(promise, f"its actuator {defaults} makes no plant: {exc}") from None
+        rate = self.spec.steer_rate_scale(settings)
+        if rate is not None and not (np.isfinite(rate) and rate > 0):
+            raise self.fail(promise, f"its steering rate is {rate!r} rad/s per 1/(m·s) of κ̇")
+        said = self.spec.match([self.drive])
+        if said is not None and (not isinstance(said, str) or not said.strip()):
+            raise self.fail(promise, f"its match says {said!r}: a reason in words, or None")
         for schedule in self.spec.schedules_of(settings):
             speeds = np.asarray(schedule.speeds, float)
             unknown = [p for p in schedule.parameters if p not in self.spec.weight_names]
