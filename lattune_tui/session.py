@@ -22,6 +22,7 @@ import numpy as np
 
 from lattune_core import DriveLog, TuningResult
 from lattune_core.campaign import CampaignDrive
+from lattune_core.components.propose import Proposal
 from lattune_core.config import TuningConfig
 from lattune_core.errors import LattuneError
 from lattune_core.io import ImportSettings
@@ -29,6 +30,7 @@ from lattune_core.io import ImportSettings
 from .history import RunRecord
 from .messages import RunRequest
 from .places import user_folder
+from .proposal import apply_proposal, carried, run_name
 
 
 @dataclass
@@ -43,6 +45,10 @@ class Session:
     ``unexported`` counts the runs of this app session whose result was not exported
     (each export takes its own off), ``export_dir`` is where the last export went and
     ``export_format`` its format.
+    ``proposed`` says what the open log's drives changed in the draft (one line each), which
+    ``undo_proposal`` takes back to the draft as it was (``unproposed``); ``carried``: the
+    draft came from another log (``unmatched``: with a component the open log's drives do
+    not ask for); ``start`` whose tuned weights the draft starts from.
     """
 
     config: TuningConfig = field(default_factory=TuningConfig)
@@ -55,6 +61,11 @@ class Session:
     _unexported: list[TuningResult] = field(default_factory=list)
     export_dir: Path | None = None
     export_format: str = "json"  # the last export's (json, yaml or param), kept across restarts
+    proposed: tuple[str, ...] = ()
+    unproposed: TuningConfig | None = None
+    carried: bool = False
+    unmatched: bool = False
+    start: str | None = None
 
     @property
     def drives(self) -> tuple[DriveLog, ...]:
@@ -67,14 +78,49 @@ class Session:
         campaign: tuple[CampaignDrive, ...],
         sha256: str | None,
         runs: list[RunRecord],
+        proposal: Proposal | None = None,
     ) -> None:
-        """A new log or campaign is open: its drives and stored runs; the draft carries over.
+        """A new log or campaign is open: its drives and stored runs; the draft carries over,
+        with what ``proposal`` proposes for its drives taken (and said, to be undone).
 
         Another log's last export folder does not: its exports go beside it.
         """
         if path != self.log:
             self.export_dir = None
+            self.carried = self.log is not None
         self.log, self.campaign, self.sha256, self.runs = path, campaign, sha256, runs
+        self.proposed, self.unproposed = (), None
+        # a component no drive of this log asks for, kept from the last one: said
+        self.unmatched = proposal is not None and not (proposal.matched or proposal.component)
+        if proposal is not None:
+            config, lines = apply_proposal(self.config, proposal)
+            if lines:
+                self.proposed, self.unproposed = tuple(lines), self.config
+                self.config, self.problems = config, ()
+
+    def undo_proposal(self) -> None:
+        """The draft as it was before the open log's proposal."""
+        if self.unproposed is not None:
+            self.config, self.problems = self.unproposed, ()
+        self.proposed, self.unproposed = (), None
+
+    def reset(self, config: TuningConfig) -> None:
+        """The draft is the component's defaults (``config``): nothing carried or proposed."""
+        self.config, self.problems = config, ()
+        self.proposed, self.unproposed, self.carried, self.start = (), None, False, None
+        self.unmatched = False
+
+    def origin(self) -> list[str]:
+        """What the set-up says of where the draft comes from: the proposal's lines, then
+        what it carries from the last log."""
+        lines = list(self.proposed)
+        if self.carried and self.unmatched:
+            lines.append(f"component {self.config.component} from the last log")
+        if self.carried:
+            lines += carried(self.config, self.start)
+        elif self.start is not None:  # a run of this log's: only where the start is from
+            lines += [x for x in carried(self.config, self.start) if x.startswith("start:")]
+        return lines
 
     @property
     def log_folder(self) -> Path | None:
@@ -193,6 +239,7 @@ class Session:
             starts[name] = tuple(values)
         p0 = np.array([starts[n][0] for n in bounds.names])
         plant_values = {n: tuned[n] for n in plant.tuned if n in tuned}
+        self.start = run_name(record.log, record.number)
         self.config = dataclasses.replace(
             base,
             bounds=dataclasses.replace(bounds, p0=p0),

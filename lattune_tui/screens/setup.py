@@ -11,30 +11,33 @@ depends on this screen being open.
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, ClassVar
 
 from textual import on
+from textual._time import get_time  # the clock of a key's time
 from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Grid, Vertical, VerticalScroll
 from textual.screen import Screen
+from textual.widget import Widget
 from textual.widgets import ContentSwitcher, Header, Input, Label, Select, Static
 
 from lattune_core import available_tuners
 from lattune_core.campaign import CampaignDrive, fold_splits
 from lattune_core.components import Component, get_component
-from lattune_core.config import TuningConfig, config_from_dict, load_config, save_config
+from lattune_core.config import TuningConfig, load_config, save_config
 from lattune_core.errors import ConfigError, LattuneError
 from lattune_core.evaluate.compute import parse_dask
 from lattune_core.parameters import Schedule
 from lattune_core.tuners.registry import fit
 from lattune_core.tuning import TunerSpec
 
-from ..cli import switch_component
 from ..format import display_path, plural
-from ..messages import DraftEdited, RunRequest, RunRequested
+from ..messages import DraftEdited, DraftReset, ProposalUndone, RunRequest, RunRequested
+from ..proposal import component_config, defaults
 from ..session import Session
 from ..widgets.field import Field
 from ..widgets.footer import Footer
@@ -52,6 +55,13 @@ BACKEND_HELP = "the component's implementations, each said beside the choice"
 def backend_help(component: str, backend: str) -> str:
     """What the chosen backend of the component is (the contract's ``backend_help``)."""
     return get_component(component).backend_help.get(backend, BACKEND_HELP)
+
+
+def backend_choices(spec: Component) -> str:
+    """The component's backends by name, each with what it is: the help's backend line."""
+    return "; ".join(
+        f"{name}: {spec.backend_help.get(name, BACKEND_HELP)}" for name in sorted(spec.backends)
+    )
 
 
 MAX_ITER_HELP = "caps any tuner's iterations; blank: the tuner's own stopping rule"
@@ -89,22 +99,19 @@ def tuner_help(spec: TunerSpec, component: Component, backend: str) -> str:
     return spec.summary + (f"; {can.note}" if can.note else "")
 
 
-def component_config(config: TuningConfig, component: str, params: str | None) -> TuningConfig:
-    """``config`` for another component or parameter file, as ``--component`` and ``--params``
-    make it: the new component's weights, bounds, held set, settings and backend, the start
-    values and settings read from ``params``; LattuneError with the CLI's message if not."""
-    data = config.to_dict()
-    if component != config.component:
-        switch_component(data, component)
-        data.pop("backend", None)
-    if params != config.params:
-        data.pop("params", None)
-        data.pop("params_sha256", None)
-        if params is not None:
-            data["params"] = params
-            data.pop(get_component(component).settings_section, None)  # the file holds them
-        data.get("weights", {}).pop("start", None)
-    return config_from_dict(data)
+def params_read(config: TuningConfig) -> str:
+    """What ``config``'s parameter file gave: its parameters' start values and the settings
+    (the line under the params field); blank: the component's defaults."""
+    if config.params is None:
+        return "blank: the component's defaults"
+    fmt = config.spec.file_format()
+    if fmt is None:
+        return ""
+    with warnings.catch_warnings():  # what it ignores was said when the config read it
+        warnings.simplefilter("ignore")
+        settings, values = fmt.read(Path(config.params))
+    count = len(dataclasses.fields(settings)) if dataclasses.is_dataclass(settings) else 0
+    return f"read: {plural(len(values), 'weight')}, {plural(count, 'setting')}"
 
 
 def settings_shown(spec: Component) -> bool:
@@ -165,6 +172,17 @@ def _text_row(
     yield Static(help_text, classes="option-help")
 
 
+class SetupBody(Widget):
+    """The set-up screen's boxes (:meth:`SetupScreen.body`), mounted once it is shown."""
+
+    def __init__(self, screen: SetupScreen) -> None:
+        super().__init__(id="setup-body")
+        self.setup = screen
+
+    def compose(self) -> ComposeResult:
+        yield from self.setup.body()
+
+
 class SetupScreen(StyledOnce, Screen[None]):
     """The editable settings of the next tuning run."""
 
@@ -214,19 +232,24 @@ kept: you are told).
         Binding("f6", "section('model')", "Model", group=SECTIONS_KEYS, id="setup.model"),
         Binding("f7", "section('limits')", "Limits", group=SECTIONS_KEYS, id="setup.limits"),
         Binding("f5", "reset", "Defaults", id="setup.reset"),
+        # said in the lines of what the drive proposed, where it applies
+        Binding("ctrl+z", "undo_proposal", "Undo proposal", show=False, id="setup.undo"),
         Binding("escape", "back", "Back", id="setup.back"),
     ]
 
-    # The first start value, focused as the screen opens: Textual's default (the first
-    # focusable widget) would focus the scrolling container first, and restyling its 300
-    # nodes on that focus and again on the blur was a third of the screen's start.
-    AUTO_FOCUS = "#weights-grid Input"
+    # Nothing focused as the screen opens: a key typed while it was being built (seconds)
+    # would land in the first field. The first start value is focused once the screen is
+    # shown (:meth:`_ready`); Textual's default (the first focusable widget) would focus
+    # the scrolling container, and restyling its 300 nodes on that focus and again on the
+    # blur was a third of the screen's start.
+    AUTO_FOCUS = ""
+    FIRST_FIELD = "#weights-grid Input"
 
     SECTIONS: ClassVar[dict[str, str]] = {
         "weights": "#weights-grid Input",
         "tuner": "#tuner",
         "planner": "#planner Input",
-        "model": "#plant",
+        "model": "#component",
         "limits": "#limits Select",
     }
 
@@ -246,15 +269,31 @@ kept: you are told).
         self.tuner_choices: list[tuple[str, str]] = []  # as the tuner list shows them
         self.folds = session.folds
         self.groups = len({d.group for d in self.campaign if d.role == "train"})
+        self.origin = session.origin()  # what the drive proposed and the last log left
+        self.unproposed = session.unproposed
+        self.ready_at: float | None = None  # when it was shown: keys typed before are dropped
+        self.applying = False  # a config is being shown in the fields (:meth:`apply`)
 
     def compose(self) -> ComposeResult:
+        """A line saying it is opening; the boxes are built once that line is shown
+        (:meth:`_build`), as they take a second or more."""
+        yield Header()
+        yield Static("opening the set-up …", id="setup-loading")
+        # this footer's keys fill 80 columns; Ctrl+P works here all the same (help says so)
+        yield Footer(show_command_palette=False)
+
+    def body(self) -> ComposeResult:
+        """The set-up's boxes and its status line."""
         config = self.config
         backends = sorted(get_component(config.component).backends)
         if config.backend not in backends:
             backends.append(config.backend)
-        yield Header()
         with VerticalScroll(id="setup"):
             with Vertical(id="setup-main"):
+                origin = Static(self._origin_text(), id="setup-origin")
+                origin.border_title = "Start"
+                origin.display = bool(self.origin)
+                yield origin
                 editor = WeightsEditor(
                     config.bounds,
                     config.held,
@@ -310,22 +349,24 @@ kept: you are told).
                         config.component, config.plant, config.schedule, config.params, id="model"
                     )
                     form.actuator = config.spec.plant_defaults(config.planner)
+                    form.rate_scale = config.spec.steer_rate_scale(config.planner)
                     yield form
             with Vertical(id="planner-box") as planner:
                 planner.display = settings_shown(config.spec)
                 planner.border_title = "Settings"
                 yield settings_form(config)
         yield Static("", id="setup-status")
-        # this footer's keys fill 80 columns; Ctrl+P works here all the same (help says so)
-        yield Footer(show_command_palette=False)
 
     def help_topic(self) -> str:
         """The screen's help, then every option of the chosen tuner and of the settings."""
+        if self.ready_at is None:
+            return self.HELP
         tuner = str(self.query_one("#tuner", Select).value)
         form = self.query_one("#planner", OptionsForm)
         spec = get_component(self.query_one(ModelForm).component())
         return (
-            f"{self.HELP}\n**max iterations**: {MAX_ITER_HELP}; **backend**: {BACKEND_HELP}; "
+            f"{self.HELP}\n**max iterations**: {MAX_ITER_HELP}; "
+            f"**backend**: {backend_choices(spec)}; "
             f"**compute**: {COMPUTE_HELP}; **folds** (campaigns): {FOLDS_HELP}.\n\n"
             f"### {tuner}: {self.tuners[tuner].summary}\n\n"
             f"{option_help(self.tuners[tuner].options)}\n\n"
@@ -340,7 +381,38 @@ kept: you are told).
 
     def on_mount(self) -> None:
         self.sub_title = f"Set up · {display_path(self.opened or '')}"
+        self.call_after_refresh(self._build)
+
+    async def _build(self) -> None:
+        """The boxes, after the opening line was painted."""
+        await self.mount(SetupBody(self), before=self.query_one(Footer))
+        await self.query_one("#setup-loading").remove()
+        self._show_params_read()
         self._show_status()
+        self.call_after_refresh(self._ready)
+
+    def _ready(self) -> None:
+        """Shown: the keys work, and the first field takes what is typed from now on (what
+        was typed while the screen was built is not typed: see :class:`Field`)."""
+        self.ready_at = get_time()
+        if self.focused is None:
+            self.set_focus(self.query(self.FIRST_FIELD).first())
+        self.refresh_bindings()
+
+    def _origin_text(self) -> str:
+        """Where the draft comes from, a line each, and the keys that take it back."""
+        if not self.origin:
+            return ""
+        keys = []
+        if self.unproposed is not None:
+            keys.append("Ctrl+Z undoes what the drive proposed")
+        keys.append(f"F5: {(self.base or self.config).component}'s defaults")
+        return "\n".join([*self.origin, "; ".join(keys)])
+
+    def _show_origin(self) -> None:
+        box = self.query_one("#setup-origin", Static)
+        box.update(self._origin_text())
+        box.display = bool(self.origin)
 
     def _forms(self) -> dict[str, OptionsForm]:
         """The settings form and the tuner forms built so far, by config section."""
@@ -375,6 +447,9 @@ kept: you are told).
             problems.append("model: the weights table is being rebuilt for the component")
         elif model.speeds() != editor.speeds:
             problems.append("model: the weights table is being rebuilt for the new knots")
+        elif settings_shown(base.spec) and not self._settings_built(base):
+            # a Select's change handled while the Settings box swaps its form (F5, Ctrl+Z)
+            problems.append("model: the settings are being rebuilt for the component")
         problems += [f"{where}: {f.problem}" for where, f in self._forms().items() if f.problem]
         limits = self.query_one(LimitsForm)
         problems += limits.problems
@@ -441,6 +516,8 @@ kept: you are told).
 
     def _show_status(self) -> None:
         """Show whether the fields make a run, and tell the app what they make."""
+        if self.applying:
+            return  # said once every box shows the config (:meth:`apply`)
         request, problems = self.collect()
         config, folds = (None, None) if request is None else (request.config, request.folds)
         self.post_message(DraftEdited(config, tuple(problems), folds))
@@ -504,9 +581,12 @@ kept: you are told).
         (names, start values, bounds, held set) and backends; new knots with a start column
         per knot."""
         form = event.form
+        if self.applying:
+            return  # the config applied sets the component, its table and knots itself
         if form.problem is None:
             await self._switch_model(form.component(), form.params())
             self.query_one(LimitsForm).set_component(form.component())
+            self._show_params_read()
         if form.problem is None and form.speeds() != self.query_one(WeightsEditor).speeds:
             await self.query_one(WeightsEditor).set_speeds(form.speeds())
         self._show_status()
@@ -525,6 +605,7 @@ kept: you are told).
         self.base, self.model_problem = base, None
         form = self.query_one(ModelForm)
         form.actuator = base.spec.plant_defaults(base.planner)
+        form.set_rate_scale(base.spec.steer_rate_scale(base.planner))
         if component != before.name and form.plant() == before.default_plant:
             form.set_plant(base.spec.default_plant)  # the new component's default car
         await self.query_one(WeightsEditor).set_values(
@@ -536,6 +617,22 @@ kept: you are told).
         self._show_backend_help()
         self._show_tuners()
         await self._show_settings(base)
+
+    def _show_params_read(self) -> None:
+        """Under the params field: what its file gave, or why it cannot be read."""
+        form = self.query_one(ModelForm)
+        if self.model_problem is not None:
+            form.set_read(f"✗ {self.model_problem}", error=True)
+        elif self.base is not None:
+            try:
+                form.set_read(params_read(self.base))
+            except (LattuneError, OSError) as exc:  # changed or gone since it was read
+                form.set_read(f"✗ {exc}", error=True)
+
+    def _settings_built(self, config: TuningConfig) -> bool:
+        """Whether the Settings box holds one form, of ``config``'s component's settings."""
+        forms = self.query("#planner").results(OptionsForm)
+        return [f.options_type for f in forms] == [type(config.spec.settings())]
 
     async def _show_settings(self, config: TuningConfig) -> None:
         """The Settings box for ``config``'s component: its form (rebuilt for another
@@ -560,8 +657,11 @@ kept: you are told).
         self._show_status()
 
     def check_action(self, action: str, parameters: tuple[object, ...]) -> bool | None:
-        """In the Limits box its own keys take the room of Load and Defaults in the footer's
-        80 columns (both work from every other box)."""
+        """While it is being built only Esc works (the others are shown, dimmed). In the
+        Limits box its own keys take the room of Load and Defaults in the footer's 80
+        columns (both work from every other box)."""
+        if self.ready_at is None:
+            return True if action == "back" else None
         if action in LEFT_TO_OTHER_BOXES:
             focused = self.focused
             return not (
@@ -577,6 +677,9 @@ kept: you are told).
         self.post_message(RunRequested())
 
     def action_back(self) -> None:
+        if self.ready_at is None:  # left while being built: nothing was edited
+            self.dismiss()
+            return
         _, problems = self.collect()
         if problems:
             self.notify(
@@ -594,15 +697,54 @@ kept: you are told).
         self.set_focus(found.first() if found else self.query_one(LimitsForm))
 
     def action_reset(self) -> None:
+        """Back to the chosen component's defaults (its parameter file's, where one is read),
+        keeping the tuner, backend and compute: said as it starts, and when done."""
+        request, _ = self.collect()
+        draft = self.config if request is None else request.config
+        name = draft.component
+
         def reset(yes: bool | None) -> None:
-            if yes:
-                self.call_later(self.apply, TuningConfig(backend=self.config.backend))
-                self.notify("every setting is back at its default", title="Set-up")
+            if not yes:
+                return
+            try:
+                config = defaults(draft)
+            except LattuneError as exc:
+                self.notify(str(exc), title="Not reset", severity="error")
+                return
+            self.query_one("#setup-status", Static).update(f"resetting to {name}'s defaults …")
+            self.call_after_refresh(self._reset_to, config)
 
         self.app.push_screen(
-            ConfirmScreen("Reset?", "Put every weight, bound and setting back to its default?"),
+            ConfirmScreen(
+                "Reset?",
+                f"Put every weight, bound, limit and the plant back to {name}'s defaults?",
+            ),
             reset,
         )
+
+    async def _reset_to(self, config: TuningConfig) -> None:
+        self.post_message(DraftReset(config))
+        self.origin, self.unproposed = [], None
+        await self.apply(config)
+        self._show_origin()
+        self.notify(f"back at {config.component}'s defaults; tuner {config.tuner}", title="Set-up")
+
+    def action_undo_proposal(self) -> None:
+        """The draft as it was before the drive's proposal (said in the Start box); shown
+        after the key's handling, as a loaded config is (the field that had the key may be
+        rebuilt)."""
+        if self.unproposed is None:
+            self.notify("the drive proposed nothing to undo", title="Set-up")
+            return
+        self.call_later(self._undo_proposal, self.unproposed)
+
+    async def _undo_proposal(self, config: TuningConfig) -> None:
+        self.unproposed = None
+        self.post_message(ProposalUndone())
+        self.origin = []
+        await self.apply(config)
+        self._show_origin()
+        self.notify(f"the set-up as it was, with {config.component}", title="Proposal undone")
 
     def action_save_config(self) -> None:
         request, problems = self.collect()
@@ -654,11 +796,22 @@ kept: you are told).
         )
 
     async def apply(self, config: TuningConfig) -> None:
-        """Show ``config`` in every field."""
+        """Show ``config`` in every field; the fields' own change handlers wait meanwhile
+        (the boxes are rebuilt in steps, and a half-built one is no draft)."""
+        self.applying = True
+        try:
+            await self._apply(config)
+        finally:
+            self.applying = False
+        self._show_params_read()
+        self._show_status()
+
+    async def _apply(self, config: TuningConfig) -> None:
         self.config = config
         self.base, self.model_problem = config, None
         form = self.query_one(ModelForm)
         form.actuator = config.spec.plant_defaults(config.planner)
+        form.set_rate_scale(config.spec.steer_rate_scale(config.planner))
         form.set_values(config.component, config.plant, config.schedule, config.params)
         backend = self.query_one("#backend", Select)
         backend.set_options([(b, b) for b in sorted(get_component(config.component).backends)])
@@ -680,4 +833,3 @@ kept: you are told).
             self.notify(f"backend {config.backend!r} is not available here", severity="warning")
         self._show_backend_help()
         self._show_tuners()
-        self._show_status()

@@ -1,0 +1,250 @@
+"""Where the set-up starts from, as a user opens logs: what the drive proposes (component,
+its parameter file, the fitted plant), each said in the Start box and undone by Ctrl+Z;
+what the draft carries from the last log (a limit), said there and cleared by F5; and a
+set-up that says it is opening and does not type the keys pressed meanwhile."""
+
+from __future__ import annotations
+
+import dataclasses
+import shutil
+from pathlib import Path
+
+import pytest
+from textual.widgets import Input, Select, Static
+
+from lattune_core.components import get_component
+from lattune_core.components.propose import Proposal
+from lattune_core.config import TuningConfig
+from lattune_core.io.actuator import kept_fit
+from lattune_core.limits import Limit
+from lattune_core.plants import Plant
+from lattune_tui.app import LattuneApp
+from lattune_tui.history import History
+from lattune_tui.proposal import carried, defaults, run_name
+from lattune_tui.recent import RecentFiles
+from lattune_tui.screens.confirm import ConfirmScreen
+from lattune_tui.screens.drive import DriveScreen
+from lattune_tui.screens.setup import SetupScreen, backend_choices
+from lattune_tui.session import Session
+
+from conftest import SAMPLES
+from pilot_helpers import (
+    SIZE,
+    burst,
+    choose,
+    make_app,
+    open_setup,
+    plain,
+    setup_ready,
+    sync,
+    until,
+)
+
+AUTOWARE_DEFAULTS = SAMPLES / "autoware" / "lateral_controller_defaults.param.yaml"
+
+
+def fresh_app(tmp_path: Path, log: Path) -> LattuneApp:
+    """The app as ``lattune-tui LOG`` starts it: no config chosen on the command line."""
+    return LattuneApp(
+        log,
+        start_dir=SAMPLES,
+        recent=RecentFiles(tmp_path / "state"),
+        history=History(tmp_path / "state"),
+    )
+
+
+def start_box(setup: SetupScreen) -> str:
+    box = setup.query_one("#setup-origin", Static)
+    return plain(box) if box.display else ""
+
+
+@sync
+async def test_an_apollo_record_proposes_its_component_and_conf_and_ctrl_z_undoes(
+    tmp_path: Path,
+) -> None:
+    app = fresh_app(tmp_path, SAMPLES / "apollo_lqr.record")
+    async with app.run_test(size=SIZE) as pilot:
+        setup = await open_setup(pilot)
+        said = start_box(setup)
+        assert "component apollo_lqr: the drive is an Apollo record" in said
+        assert "params apollo/control_conf.pb.txt found beside the log" in said
+        assert "Ctrl+Z undoes what the drive proposed" in said
+        assert setup.query_one("#component", Select).value == "apollo_lqr"
+        conf = SAMPLES / "apollo" / "control_conf.pb.txt"
+        assert setup.query_one("#params", Input).value == str(conf)
+        assert app.session.config.params == str(conf)
+        # its dynamic bicycle has a dead time and lag, and no rate limit to type
+        await choose(pilot, "#plant", "delay_lag")
+        assert setup.query_one("#plant-delay", Input).display
+        assert not setup.query_one("#plant-rate", Input).display
+
+        await pilot.press("ctrl+z")
+        await until(pilot, lambda: app.session.config.component == "paper_mpc", "the undo")
+        await pilot.pause()
+        assert setup.query_one("#component", Select).value == "paper_mpc"
+        assert setup.query_one("#params", Input).value == ""
+        assert start_box(setup) == ""
+        assert app.session.proposed == ()
+
+
+@pytest.mark.slow
+@sync
+async def test_an_autoware_bag_proposes_autoware_and_the_plant_the_import_fitted(
+    tmp_path: Path, autoware_sample
+) -> None:
+    shared = autoware_sample(15.0)[1].parent
+    bag = shutil.copytree(shared, tmp_path / "logs" / shared.name)
+    params = Path(shutil.copy(AUTOWARE_DEFAULTS, tmp_path / "logs"))
+    settings, values = get_component("autoware_mpc").file_format().read(params)
+    app = fresh_app(tmp_path, bag)
+    async with app.run_test(size=SIZE) as pilot:
+        setup = await open_setup(pilot)
+        fit = kept_fit(app.session.drives[0].metadata)
+        assert fit is not None
+        said = start_box(setup)
+        assert "component autoware_mpc: the bag has a steering report and a control command" in said
+        assert (
+            f"plant delay_lag: dead time {fit.delay_s:.2f} s, lag {fit.tau_s:.3f} s identified "
+            f"from the drive (R² {fit.r2:.4f})"
+        ) in said
+        assert setup.query_one("#plant", Select).value == "delay_lag"
+        assert float(setup.query_one("#plant-delay", Input).value) == round(fit.delay_s, 3)
+        assert float(setup.query_one("#plant-tau", Input).value) == round(fit.tau_s, 4)
+        assert app.session.config.plant.delay_s == round(fit.delay_s, 3)
+        # Autoware steers by angle: its rate limit in rad/s (the sample vehicle's 5 rad/s)
+        assert plain(setup.query_one("#plant-rate-label", Static)) == "rate limit [rad/s]"
+        rate = float(setup.query_one("#plant-rate", Input).value)
+        wheelbase = app.session.config.planner.wheelbase
+        assert rate == pytest.approx(app.session.config.plant.rate_limit * wheelbase, rel=1e-12)
+        assert plain(setup.query_one("#plant-delay-label", Static)) == "dead time [s]"
+        assert not any(w.display for w in setup.query(".schedule"))  # it cannot be scheduled
+        assert f"params {params.name} found beside the log" in said
+        read = plain(setup.query_one("#params-read", Static))
+        assert read == f"read: {len(values)} weights, {len(dataclasses.fields(settings))} settings"
+        await choose(pilot, "#tuner", "ukf")  # offered marked ✗, refused before any run
+        request, problems = setup.collect()
+        assert request is None and problems[0].startswith("tuner ukf cannot run for autoware_mpc")
+        spec = get_component("autoware_mpc")
+        assert app.session.config.bounds.names == spec.weight_names
+
+
+@pytest.mark.slow
+@sync
+async def test_the_last_logs_limit_is_said_on_the_next_and_f5_clears_it(
+    tmp_path: Path, planted_path: Path
+) -> None:
+    app = make_app(tmp_path, SAMPLES / "test_track.mcap", tuner="lm")
+    async with app.run_test(size=SIZE) as pilot:
+        setup = await open_setup(pilot)
+        assert start_box(setup) == ""  # the first log: nothing carried
+        await pilot.press("f7", "ctrl+n", *"0.3")
+        await until(pilot, lambda: bool(app.session.config.limits), "the limit kept")
+        (limit,) = app.session.config.limits
+        await pilot.press("escape")
+        app.open_path(planted_path)
+        await until(
+            pilot,
+            lambda: isinstance(app.screen, DriveScreen) and app.session.log == planted_path,
+            "the next log",
+        )
+        setup = await open_setup(pilot)
+        said = start_box(setup)
+        assert f"1 limit from the last log ({limit.name})" in said
+        assert "F5: paper_mpc's defaults" in said
+        assert app.session.config.limits == (Limit(limit.name, 0.3),)
+
+        await pilot.press("f5")
+        await until(pilot, lambda: isinstance(app.screen, ConfirmScreen), "the question")
+        await pilot.press("y")
+        await until(pilot, lambda: not app.session.config.limits, "the reset")
+        await pilot.pause()
+        assert start_box(setup) == ""
+        assert app.session.config.tuner == "lm"  # the tuner chosen stays
+
+
+@sync
+async def test_the_setup_says_it_is_opening_and_keys_typed_meanwhile_are_not_typed(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    shown_first: list[list[str | None]] = []
+    build = SetupScreen._build
+
+    async def building(screen: SetupScreen) -> None:
+        shown_first.append([w.id for w in screen.children])
+        await build(screen)
+
+    monkeypatch.setattr(SetupScreen, "_build", building)
+    app = make_app(tmp_path, SAMPLES / "test_track.mcap")
+    async with app.run_test(size=SIZE) as pilot:
+        await until(pilot, lambda: isinstance(app.screen, DriveScreen), "the drive summary")
+        # `s` then `0.7`, as a user types them before the set-up is on screen
+        await burst(pilot, [("s", "s"), ("0", "0"), ("full_stop", "."), ("7", "7")])
+        await until(pilot, lambda: setup_ready(app), "the set-up")
+        await pilot.pause()
+        setup = app.screen
+        assert shown_first == [[None, "setup-loading", None]]  # header, the line, footer
+        assert not setup.query("#setup-loading")
+        start = setup.query_one("#w_d-start", Input)
+        assert app.focused is start
+        assert start.value == "3.443"
+        await pilot.press("end", "1")  # once shown, keys are typed as ever
+        assert start.value == "3.4431"
+
+
+@sync
+async def test_fields_are_shown_where_they_apply_with_their_units(tmp_path: Path) -> None:
+    """The ideal plant has no actuator fields; delay_lag shows them, in s and in the unit
+    the paper planner's rate limit is in (it plans κ); its weights can be scheduled."""
+    app = make_app(tmp_path, SAMPLES / "test_track.mcap")
+    async with app.run_test(size=SIZE) as pilot:
+        setup = await open_setup(pilot)
+        assert setup.query_one("#plant", Select).value == "ideal"
+        actuator = list(setup.query(".actuator"))
+        assert actuator and not any(w.display for w in actuator)
+        assert all(w.display for w in setup.query(".schedule"))
+        await choose(pilot, "#plant", "delay_lag")
+        assert all(w.display for w in actuator)
+        assert plain(setup.query_one("#plant-rate-label", Static)) == "rate limit [1/(m·s)]"
+        assert plain(setup.query_one("#plant-tau-label", Static)) == "lag τ [s]"
+        assert plain(setup.query_one("#params-read", Static)) == "blank: the component's defaults"
+
+
+def test_the_backend_help_names_the_components_own_choices() -> None:
+    for name in ("autoware_mpc", "paper_mpc"):
+        spec = get_component(name)
+        said = backend_choices(spec)
+        assert [part.split(":")[0] for part in said.split("; ")] == sorted(spec.backends)
+        for backend in spec.backends:
+            assert f"{backend}: {spec.backend_help[backend]}" in said
+    assert "casadi" not in backend_choices(get_component("autoware_mpc"))
+
+
+def test_what_the_draft_carries_is_said_part_by_part() -> None:
+    base = TuningConfig()
+    assert carried(base, None) == []
+    bounds = base.bounds
+    moved = dataclasses.replace(
+        base,
+        bounds=dataclasses.replace(bounds, p0=bounds.p0 * 2),
+        plant=Plant("delay_lag", 0.1, 0.2),
+        limits=(Limit("lateral_error_p95", 0.3),),
+    )
+    start = run_name("/logs/test_track.mcap", 3)
+    assert carried(moved, start) == [
+        "start: run 3's tuned weights (test_track.mcap)",
+        "plant delay_lag from the last log",
+        "1 limit from the last log (lateral_error_p95)",
+    ]
+    assert carried(moved, None)[0] == "start: the last log's start values"
+    reset = defaults(dataclasses.replace(moved, tuner="lm"))
+    assert carried(reset, None) == [] and reset.tuner == "lm"
+
+
+def test_a_component_the_next_log_does_not_ask_for_is_said_to_be_the_last_logs() -> None:
+    session = Session(config=TuningConfig(component="autoware_mpc"))
+    session.open(Path("first.mcap"), (), None, [])
+    assert session.origin() == []
+    session.open(Path("nav2.mcap"), (), None, [], Proposal())  # no component matches it
+    assert session.origin() == ["component autoware_mpc from the last log"]
+    session.open(Path("more.mcap"), (), None, [], Proposal(matched=True))
+    assert session.origin() == []
