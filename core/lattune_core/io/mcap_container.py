@@ -318,6 +318,9 @@ class Scan:
         self.unterminated = False  # the data section is complete but the footer is missing
         self.decompressed = 0
         self.sha256: str | None = None  # of the file's bytes as this scan read them
+        # a rosbag2 folder's files by name with the sha256 of each as read; the folder's
+        # own sha256 is that of their "name:sha256" lines, in metadata.yaml's order
+        self.files_sha256: dict[str, str] = {}
         self._sinks = sinks
         self._route: dict[int, Sink] = {}
 
@@ -728,6 +731,7 @@ def scan_log(
         scan = scan_file(part, sinks, limits, progress=report)
         _merge(whole, scan, os.path.basename(part))
         digest.update(f"{os.path.basename(part)}:{scan.sha256}\n".encode())
+        whole.files_sha256[os.path.basename(part)] = scan.sha256 or ""
         done += size
     whole.sha256 = digest.hexdigest()
     return whole
