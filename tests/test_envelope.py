@@ -141,3 +141,112 @@ def test_the_app_says_on_the_drive_summary_where_the_drive_leaves_the_envelope(
 
     notes = asyncio.run(run())
     assert "⚠" in notes and "the recorded κ goes beyond the planner's bound of" in notes
+
+
+# Beyond the envelope on the compiled backend: the paper planner's bounds on the city drive's
+# first corners, where 69 of its 70 steps need softened state bounds.
+PAPER = PlannerSettings()
+
+
+@pytest.fixture(scope="module")
+def corners(city_drive):
+    from lattune_core.repair import segment
+
+    return segment(city_drive, 90, 160, ())
+
+
+def _soft_objective(qp, u: np.ndarray) -> tuple[float, float]:
+    """½UᵀHU + gᵀU + ρ(εᵀε + 1ᵀε) with each ε_c the least slack U needs (ρ as the
+    reference's), and the size of its terms (what its rounding is relative to)."""
+    ax = qp.gmat @ u
+    viol = np.maximum(qp.lb_a - ax, ax - qp.ub_a).reshape(-1, 4).max(axis=0)
+    eps = np.maximum(viol, 0.0)
+    rho = PAPER.soft_penalty * float(np.max(P0))
+    terms = np.array([0.5 * u @ qp.h @ u, qp.g @ u, rho * (eps @ eps + eps.sum())])
+    return float(terms.sum()), float(np.abs(terms).sum())
+
+
+def test_each_softened_qp_is_the_references_and_so_is_its_derivative(corners) -> None:
+    """The compiled softened QP against ``Planner.solve_softened`` (quadprog) at every softened
+    step: the objective never higher, equal to 1e-9 of its terms' size, and U to 1e-8 of |U|
+    (most to 1e-9) except where quadprog stopped short of the optimum (its objective the
+    higher): the Hessian's condition number of ~1e12 lets two backward-stable solvers
+    differ by up to ~1e-4 of |U| along its weakest directions for an objective change of
+    ~1e-12 of its terms. u₀'s derivative against central differences of the compiled
+    solve, at every other one."""
+    from lattune_core.components.paper_mpc import fast
+    from lattune_core.components.paper_mpc.planner import condense, reference_planner
+
+    run = fast.run(corners, PAPER, P0)
+    assert run.softened.size >= 60
+    planner = reference_planner(PAPER)
+    tight, exact, central = 0, [], []
+    for i, k in enumerate(run.softened):
+        x, ref = run.states[k], corners.reference_at(k)
+        v, s = float(corners.v[k]), float(corners.s[k])
+        qp = condense(x, v, s, ref, P0, PAPER)
+        quadprog = planner.solve_softened(qp, P0, "test").u
+        mine = fast.solve_softened_qp(x, v, s, ref, P0, PAPER)
+        assert mine.status == "optimal"
+        assert np.all((qp.lb <= mine.u) & (mine.u <= qp.ub)) and np.all(mine.eps >= 0.0)
+        (f_mine, size), (f_ref, _) = _soft_objective(qp, mine.u), _soft_objective(qp, quadprog)
+        assert f_mine <= f_ref + 1e-11 * size and f_ref - f_mine <= 1e-9 * size
+        off = np.abs(mine.u - quadprog).max() / np.abs(quadprog).max()
+        assert off <= 1e-8 or f_mine < f_ref
+        tight += off <= 1e-9
+        if i % 2:
+            continue  # u₀'s derivative at every other softened step
+        hx, hp = 1e-6, 1e-4  # in x₀, and in log p (w_d … w_κ̇)
+        du = [
+            fast.solve_softened_qp(x + hx * e, v, s, ref, P0, PAPER).u[0]
+            - fast.solve_softened_qp(x - hx * e, v, s, ref, P0, PAPER).u[0]
+            for e in np.eye(4)
+        ]
+        du += [
+            (hx / hp)
+            * (
+                fast.solve_softened_qp(x, v, s, ref, P0 * np.exp(hp * e), PAPER).u[0]
+                - fast.solve_softened_qp(x, v, s, ref, P0 * np.exp(-hp * e), PAPER).u[0]
+            )
+            for e in np.eye(5)[:4]
+        ]
+        central.append(np.array(du) / (2 * hx))
+        exact.append(np.concatenate([mine.du_dx0, mine.du_dp[:4] * P0[:4]]))
+    assert tight >= 0.9 * run.softened.size
+    exact_a, central_a = np.array(exact), np.array(central)
+    scale = np.abs(exact_a).max(axis=0)
+    # beyond the bounds u₀ hangs on the active rows: its slope in p is ~1e-7 of that in x₀,
+    # which differences of U (accurate to ~1e-12 of it) resolve to a few 1e-4; w_u's
+    # (~1e-13) they cannot, and J's gradient checks it (the next test)
+    assert np.all(np.abs(exact_a[:, :4] - central_a[:, :4]) <= 1e-5 * scale[:4])
+    assert np.all(np.abs(exact_a[:, 4:] - central_a[:, 4:]) <= 2e-3 * scale[4:])
+    assert np.count_nonzero(exact_a[:, 4:]) > 0
+
+
+def test_beyond_the_envelope_the_run_cost_and_gradient_are_the_references(corners) -> None:
+    """The compiled loop solves the softened QPs itself: the same softened steps, states and
+    J as the CasADi reference, the sensitivities' run bit-for-bit the plain run, and the
+    exact gradient equal to central differences (step 1e-3 in log p: the softened QPs are
+    not refined, so J is smooth only to ~1e-10 there)."""
+    from lattune_core.components.paper_mpc import CHANNELS, Q_J, fast
+    from lattune_core.cost import tracking_cost
+
+    ref = closed_loop(corners, PAPER, P0, backend="casadi")
+    run = closed_loop(corners, PAPER, P0, backend="fast")
+    assert run.ok and run.softened.size >= 60
+    np.testing.assert_array_equal(run.softened, ref.softened)
+    assert np.abs(run.states - ref.states).max() <= 1e-6
+    assert abs(run.cost - ref.cost) <= 1e-6 * ref.cost
+    trace, sens = fast.run_with_sensitivities(corners, PAPER, P0)
+    np.testing.assert_array_equal(trace.states, run.states)
+    err = (trace.states - corners.measured_states()) * Q_J
+    exact = 2.0 * np.einsum("tc,tcj->j", err, sens) * P0
+
+    def cost(p: np.ndarray) -> float:
+        return tracking_cost(fast.run(corners, PAPER, p).states, corners, CHANNELS)
+
+    h = 1e-3
+    central = np.array(
+        [(cost(P0 * np.exp(h * e)) - cost(P0 * np.exp(-h * e))) / (2 * h) for e in np.eye(5)]
+    )
+    assert np.all(np.abs(exact - central) <= 1e-4 * np.linalg.norm(exact))

@@ -3,14 +3,16 @@
 Each sample's QP is condensed in v-scaled form and solved by a warm-started dual
 active-set method in compiled code (see :mod:`.kernels`); a whole run, and the
 forward sensitivities S = dx/dp through it, are one compiled call. Where that
-solver finds a QP infeasible or cannot certify its answer, that one step is
-taken by the reference planner instead (straight to its softened QP when the
-compiled solver proved infeasibility), so the softened-bound fallback and its
-report in ``Trace.softened`` are exactly the reference's.
+solver proves a QP infeasible (beyond the planner's envelope), the reference's
+softened QP (same rows, same slack penalty) is solved in the compiled loop too,
+and reported in ``Trace.softened`` as the reference reports it. Where either
+solver cannot certify its answer, that one step is taken by the reference
+planner instead (its softened QP straight away when infeasibility was proved).
 
 Public: :func:`run` and :func:`step` (the backend), :func:`run_many` (many weight
-sets in one pass), :func:`run_with_sensitivities` (the trace and dx/dp) and
-:func:`solve_qp` (one QP, with its active set and multipliers).
+sets in one pass), :func:`run_with_sensitivities` (the trace and dx/dp),
+:func:`solve_qp` (one QP, with its active set and multipliers) and
+:func:`solve_softened_qp` (one softened QP).
 """
 
 from __future__ import annotations
@@ -44,12 +46,14 @@ from .fallback import step_derivative
 __all__ = [
     "BACKEND",
     "FastPlan",
+    "SoftPlan",
     "drive_data",
     "run",
     "run_many",
     "run_many_with_sensitivities",
     "run_with_sensitivities",
     "solve_qp",
+    "solve_softened_qp",
     "step",
 ]
 
@@ -87,6 +91,7 @@ def constants(settings: PlannerSettings) -> kernels.Consts:
                 settings.u_max,
                 settings.ts,
                 corridor(settings),
+                settings.soft_penalty,
             ],
             dtype=float,
         ),
@@ -274,7 +279,7 @@ class _Runs:
         self.softened = np.zeros((m, n - 1), dtype=bool)
         self.failure: list[str | None] = [None] * m
         self.kstart = np.zeros(m, dtype=np.int64)
-        self.warm = np.zeros((m, horizon), dtype=np.int64)
+        self.warm = np.zeros((m, horizon + kernels.N_SLACKS), dtype=np.int64)
         self.nwarm = np.zeros(m, dtype=np.int64)
         self.status = np.zeros(m, dtype=np.int64)
 
@@ -300,9 +305,11 @@ class _Runs:
             self.wcols,
             self.consts,
             kernels.make_work(self.settings.horizon),
+            kernels.make_work(self.settings.horizon + kernels.N_SLACKS),
             self.warm[chunk],
             self.nwarm[chunk],
             self.status[chunk],
+            self.softened[chunk],
             _NO_PLANT if self.plant is None else self.plant.arrays,
             self.dus[chunk],
             self.actual[chunk],
@@ -547,7 +554,7 @@ def step(
     warm_by_size = _STEP_WARM.setdefault(drive, {})
     if (settings, m) not in warm_by_size:
         warm_by_size[settings, m] = (
-            np.zeros((m, horizon), dtype=np.int64),
+            np.zeros((m, horizon + kernels.N_SLACKS), dtype=np.int64),
             np.zeros(m, dtype=np.int64),
         )
     warm, nwarm = warm_by_size[settings, m]
@@ -571,9 +578,11 @@ def step(
         np.arange(5, dtype=np.int64),
         constants(settings),
         kernels.make_work(horizon),
+        kernels.make_work(horizon + kernels.N_SLACKS),
         warm,
         nwarm,
         status,
+        np.zeros((m, 1), dtype=bool),
         _NO_PLANT,
         np.empty((m, 1, 1)),
         np.empty((m, 1, 2)),
@@ -663,6 +672,53 @@ def solve_qp(
             mult.append(uact[i] / cnu[ci - 2 * horizon])
     u, xp = w.fv[kernels.U, :horizon].copy(), w.sx[kernels.XP].copy()
     return FastPlan(u, xp, tuple(active), np.array(mult), "optimal")
+
+
+@dataclass(frozen=True)
+class SoftPlan:
+    """One softened QP's solution: U, the slacks ε (per state component), ∂u₀/∂x₀, ∂u₀/∂p."""
+
+    u: np.ndarray
+    eps: np.ndarray
+    du_dx0: np.ndarray
+    du_dp: np.ndarray
+    status: str
+
+
+def solve_softened_qp(
+    x0: np.ndarray,
+    v: float,
+    s: float,
+    reference: ReferencePath,
+    weights: np.ndarray,
+    settings: PlannerSettings,
+) -> SoftPlan:
+    """The softened QP of ``Planner.solve_softened`` from x₀ with the compiled solver (cold
+    start), with u₀'s derivative."""
+    horizon = settings.horizon
+    z, r = horizon_reference(reference, s, v, settings)
+    ws = kernels.make_work(horizon + kernels.N_SLACKS)
+    w, c = kernels.make_work(horizon), constants(settings)
+    weights = np.asarray(weights, dtype=float)
+    status, m = kernels.plan_soft(
+        np.asarray(x0, dtype=float),
+        float(v),
+        np.ascontiguousarray(z),
+        r.reshape(horizon, 4),
+        weights,
+        c,
+        w,
+        ws,
+        np.zeros(horizon + kernels.N_SLACKS, dtype=np.int64),
+        0,
+    )
+    y = ws.fv[kernels.U, : horizon + kernels.N_SLACKS].copy()
+    if status != kernels.OPTIMAL:
+        nan = np.full(9, np.nan)
+        return SoftPlan(y * np.nan, nan[:4], nan[:4], nan[4:], _STATUS[int(status)])
+    kernels.derivative_soft(m, horizon, float(v), r.reshape(horizon, 4), weights, c, ws)
+    du = ws.fv[kernels.DERIV, :9].copy()
+    return SoftPlan(y[:horizon], y[horizon:], du[:4], du[4:], "optimal")
 
 
 def _run_many_in_this_thread(

@@ -60,6 +60,7 @@ from numba.extending import intrinsic
 
 OPTIMAL, INFEASIBLE, NUMERICAL = 0, 1, 2
 DIVERGED = 3  # the step was taken and left the corridor |d| ≤ Consts.bounds[11]: the run ends
+N_SLACKS = 4  # the softened QP's slacks, one per state component
 
 _DEP_FACTOR = 1e-10  # a unit normal with less left after projection is dependent
 _DEP_ADD = 1e-9  # the dual method does not add a normal with less than this left
@@ -86,7 +87,7 @@ LANE_U = _LU  # read by tests
 Consts = namedtuple("Consts", "toeplitz mats bounds")
 Consts.__doc__ = """Per-settings data: ``toeplitz`` (3×4×N) holds Γ̄'s Toeplitz columns and the
 positive and negative parts of its cumulative row sums, ``mats`` (4×N×N) M_c, and
-``bounds`` x_min (4), x_max (4), u_min, u_max, Ts, the corridor on |d|."""
+``bounds`` x_min (4), x_max (4), u_min, u_max, Ts, the corridor on |d|, soft_penalty."""
 
 PlantArrays = namedtuple("PlantArrays", "kind f g src const rate df dg dconst")
 PlantArrays.__doc__ = """The plant for the compiled loop: ``kind`` 0 ideal (the other fields empty),
@@ -522,10 +523,18 @@ def _toeplitz_apply(gb: np.ndarray, s: float, u: np.ndarray, n: int, out: np.nda
 
 @njit(cache=True)
 def condense(
-    x0: np.ndarray, v: float, zh: np.ndarray, rh: np.ndarray, wts: np.ndarray, c: Consts, w: Work
+    x0: np.ndarray,
+    v: float,
+    zh: np.ndarray,
+    rh: np.ndarray,
+    wts: np.ndarray,
+    c: Consts,
+    w: Work,
+    soft: bool,
 ) -> int:
     """Build the scaled QP and its candidate state rows in w; returns their number, or −1
-    when a state row cannot be met by any input in the box (the QP is infeasible)."""
+    when a state row cannot be met by any input in the box (the QP is infeasible) unless
+    ``soft`` (the rows for the softened QP, which a slack can always meet)."""
     n = zh.shape[0]
     g, free, ca, mats, gb = w.fm[_G], w.sx[_FREE], w.ca, c.mats, c.toeplitz[0]
     dsc, q, cb, ctol, cnu, cid = (
@@ -583,7 +592,7 @@ def condense(
                 pos, neg = neg, pos
             hi = free[i, k] + s * (uhi * pos + ulo * neg)
             lo = free[i, k] + s * (ulo * pos + uhi * neg)
-            if lo > xhi[k] or hi < xlo[k]:
+            if (lo > xhi[k] or hi < xlo[k]) and not soft:
                 return -1
             for side in range(2):
                 sign = 1.0 if side == 0 else -1.0
@@ -698,7 +707,7 @@ def plan(
     ``derivative``).
     """
     n = zh.shape[0]
-    nc = condense(x0, v, zh, rh, wts, c, w)
+    nc = condense(x0, v, zh, rh, wts, c, w, False)
     if nc < 0:
         return INFEASIBLE, 0
     cmap, cid, act = w.iv[_CMAP], w.iv[_CID], w.iv[_ACT]
@@ -733,6 +742,132 @@ def plan(
     _refine(m, n - (m - mg), mg, n, v, rh, wts, c, w)
     u, xp = w.fv[_U], w.sx[_XP]
     xp[:] = w.sx[_FREE]
+    sc = (v * v, v, 1.0, 1.0)
+    for k in range(4):
+        _toeplitz_apply(c.toeplitz[0, k], sc[k], u, n, xp[:, k])
+    return OPTIMAL, m
+
+
+@njit(cache=True)
+def _soften(nc: int, n: int, rho: float, w: Work, ws: Work) -> None:
+    """The softened QP in ws from the hard one in w (``Planner.solve_softened``'s problem).
+
+    Variables y = [x, ε̃]: the scaled inputs and one slack per state component, scaled
+    like them, ε = σ ε̃ with σ = 1/√(2ρ), so the Hessian is diag(G, I) and the gradient
+    [q, ρσ]; each candidate row aᵀx ≥ b gains σ on its component's slack (a lower and
+    an upper bound both read Γ_r U + ε_c ≥ ·) and is normalised again; ε̃ ≥ 0, no bound
+    above. The rows are the hard QP's candidates, the reference's selection.
+    """
+    nv = n + N_SLACKS
+    sigma = 1.0 / np.sqrt(2.0 * rho)
+    g, gs = w.fm[_G], ws.fm[_G]
+    gs[:nv, :nv] = 0.0
+    for i in range(n):
+        for j in range(n):
+            gs[i, j] = g[i, j]
+    for r in (_Q, _DSC, _LBT, _UBT, _BTOL):
+        for j in range(n):
+            ws.fv[r, j] = w.fv[r, j]
+    for k in range(N_SLACKS):
+        gs[n + k, n + k] = 1.0
+        ws.fv[_Q, n + k] = rho * sigma
+        ws.fv[_DSC, n + k] = sigma
+        ws.fv[_LBT, n + k] = 0.0
+        ws.fv[_UBT, n + k] = np.inf
+        ws.fv[_BTOL, n + k] = _FEAS / sigma
+    for r in range(nc):
+        nu, gid = w.fv[_CNU, r], w.iv[_CID, r]
+        comp = (gid - (2 if gid < 6 * n else 6) * n) % 4
+        nu2 = np.sqrt(nu * nu + sigma * sigma)
+        f = nu / nu2
+        for j in range(n):
+            ws.ca[r, j] = w.ca[r, j] * f
+        for k in range(N_SLACKS):
+            ws.ca[r, n + k] = 0.0
+        ws.ca[r, n + comp] = sigma / nu2
+        ws.fv[_CB, r] = w.fv[_CB, r] * f
+        ws.fv[_CTOL, r] = w.fv[_CTOL, r] * f
+        ws.fv[_CNU, r] = nu2
+        ws.iv[_CID, r] = gid
+    for i in range(n):
+        for k in range(4):
+            ws.sx[_FREE, i, k] = w.sx[_FREE, i, k]
+
+
+@njit(cache=True)
+def plan_soft(
+    x0: np.ndarray,
+    v: float,
+    zh: np.ndarray,
+    rh: np.ndarray,
+    wts: np.ndarray,
+    c: Consts,
+    w: Work,
+    ws: Work,
+    warm: np.ndarray,
+    nwarm: int,
+) -> tuple[int, int]:
+    """Solve the softened QP from x₀ (where the hard one is infeasible) in ws, sized for
+    N + 4 variables; returns (status, size of the new working set) like :func:`plan`.
+
+    ρ = soft_penalty · max p, as the reference's. The same dual method, warm-started
+    from warm[:nwarm] (global ids as in :func:`plan`, 10N + c for ε_c ≥ 0), on the
+    problem of :func:`_soften`; on OPTIMAL, U holds the inputs then the slacks ε, XP
+    the predicted states, and the factorisation is that of the final working set
+    (for :func:`derivative_soft`). No refinement: U is as accurate as the reference's
+    quadprog answer, about cond(H)·ε.
+    """
+    n = zh.shape[0]
+    nv = n + N_SLACKS
+    nc = condense(x0, v, zh, rh, wts, c, w, True)
+    rho = wts[0]
+    for r in range(1, 5):
+        rho = max(rho, wts[r])
+    _soften(nc, n, c.bounds[12] * rho, w, ws)
+    cmap, cid, act, taken = ws.iv[_CMAP], ws.iv[_CID], ws.iv[_ACT], ws.iv[_FIXED]
+    for k in range(nc):
+        cmap[cid[k]] = k
+    taken[:nv] = 0
+    m = np.int64(0)
+    for i in range(nwarm):
+        gid = warm[i]
+        var, local = -1, -1
+        if 0 <= gid < 2 * n:
+            var = gid % n
+            local = gid if gid < n else nv + var
+        elif 10 * n <= gid < 10 * n + N_SLACKS:
+            var = local = n + gid - 10 * n
+        elif 2 * n <= gid < 10 * n and cmap[gid] >= 0 and m < nv:
+            act[m] = 2 * nv + cmap[gid]
+            cmap[gid] = -1
+            m += 1
+        if var >= 0 and taken[var] == 0 and m < nv:
+            taken[var] = 1
+            act[m] = local
+            m += 1
+    for k in range(nc):
+        cmap[cid[k]] = -1
+    status, m = dual_active_set(nc, m, nv, ws)
+    if status != OPTIMAL:
+        return status, 0
+    x, dsc, fixed, u = ws.fv[_X], ws.fv[_DSC], ws.iv[_FIXED], ws.fv[_U]
+    for i in range(m):
+        ci = act[i]
+        if ci < nv:
+            warm[i] = ci if ci < n else 10 * n + ci - n
+        elif ci < 2 * nv:
+            warm[i] = n + ci - nv
+        else:
+            warm[i] = cid[ci - 2 * nv]
+    ulo, uhi = c.bounds[8], c.bounds[9]
+    for j in range(n):
+        u[j] = dsc[j] * x[j] if fixed[j] == 0 else (ulo if fixed[j] > 0 else uhi)
+    for k in range(N_SLACKS):
+        u[n + k] = dsc[n + k] * x[n + k] if fixed[n + k] == 0 else 0.0
+    xp = ws.sx[_XP]
+    for i in range(n):
+        for k in range(4):
+            xp[i, k] = ws.sx[_FREE, i, k]
     sc = (v * v, v, 1.0, 1.0)
     for k in range(4):
         _toeplitz_apply(c.toeplitz[0, k], sc[k], u, n, xp[:, k])
@@ -1161,21 +1296,39 @@ def derivative(
     m: int, n: int, v: float, rh: np.ndarray, wts: np.ndarray, c: Consts, w: Work
 ) -> None:
     """DERIV = [du₀/dx₀, du₀/dp] on the factorised final working set (one adjoint solve)."""
+    _derivative(m, n, n, v, rh, wts, c, w)
+
+
+@njit(cache=True)
+def derivative_soft(
+    m: int, n: int, v: float, rh: np.ndarray, wts: np.ndarray, c: Consts, ws: Work
+) -> None:
+    """DERIV of :func:`plan_soft`'s u₀: as :func:`derivative`, on the N + 4 variables, and
+    ρ = soft_penalty · max p adds du₀/dρ = −ŷ_εᵀ(2ε + 1) to the largest weight's entry."""
+    _derivative(m, n, n + N_SLACKS, v, rh, wts, c, ws)
+
+
+@njit(cache=True)
+def _derivative(
+    m: int, n: int, nv: int, v: float, rh: np.ndarray, wts: np.ndarray, c: Consts, w: Work
+) -> None:
+    """DERIV on the factorised final working set of a QP in nv variables, the N inputs
+    first (nv > N: the softened QP's slacks after them)."""
     deriv, fixed, act = w.fv[_DERIV], w.iv[_FIXED], w.iv[_ACT]
     deriv[:] = 0.0
     if fixed[0] != 0:
         return  # u₀ sits on its bound: locally constant
     nf, mg = np.int64(0), np.int64(0)
-    for j in range(n):
+    for j in range(nv):
         if fixed[j] == 0:
             nf += 1
     for i in range(m):
-        if act[i] >= 2 * n:
+        if act[i] >= 2 * nv:
             mg += 1
     qd, y, dsc, u = w.fv[_QD], w.fv[_Z], w.fv[_DSC], w.fv[_U]
     qd[:] = 0.0
     qd[0] = -1.0
-    _solve(nf, mg, n, qd, w.fv[_ZERO], w.fv[_ZERO], y, w)
+    _solve(nf, mg, nv, qd, w.fv[_ZERO], w.fv[_ZERO], y, w)
     d0 = dsc[0]
     yhat = w.fv[_R]  # scratch: ŷ = D₀ D y
     for j in range(n):
@@ -1195,13 +1348,22 @@ def derivative(
     for j in range(n):
         acc += yhat[j] * u[j]
     deriv[8] = -2.0 * acc
+    if nv > n:  # ρ's share: ∂(H, g)/∂ρ on the slacks is (2I, 1), and ρ moves with max p
+        acc = 0.0
+        for k in range(nv - n):
+            acc -= d0 * dsc[n + k] * y[n + k] * (2.0 * u[n + k] + 1.0)
+        top = 0
+        for r in range(1, 5):
+            if wts[r] > wts[top]:
+                top = r
+        deriv[4 + top] += c.bounds[12] * acc
     # du₀/dx₀ = Σₙ wₙᵀ Aⁿ⁺¹ with wₙ = −2 Q (Γŷ)ₙ + Σ_{active rows at n} σ μ̂ e_c
     for i in range(n):
         for k in range(4):
             gy[i, k] *= -2.0 * wts[k]
     gen, cid, cnu, ug = w.iv[_GEN], w.iv[_CID], w.fv[_CNU], w.fv[_UG]
     for kk in range(mg):
-        row = act[gen[kk]] - 2 * n
+        row = act[gen[kk]] - 2 * nv
         lower = cid[row] < 6 * n
         rid = cid[row] - (2 if lower else 6) * n
         gy[rid // 4, rid % 4] += (1.0 if lower else -1.0) * d0 * ug[kk] / cnu[row]
@@ -1396,9 +1558,11 @@ def closed_loops(
     wcols: np.ndarray,
     c: Consts,
     w: Work,
+    ws: Work,
     warm: np.ndarray,
     nwarm: np.ndarray,
     status: np.ndarray,
+    softened: np.ndarray,
     plant: PlantArrays,
     dus: np.ndarray,
     actual: np.ndarray,
@@ -1410,9 +1574,11 @@ def closed_loops(
     ``fac`` (m×n×5×K, or m×1×5×K) their derivatives by θ (see ``components.parameters``).
     The sensitivities carry the weight entries ``wcols`` of θ (a tuning's free ones, in
     order), then every tuned plant parameter: each column is the full Jacobian's.
-    A run stops at the first sample whose QP is not solved OPTIMAL: kstart[i] is
-    left there and status[i] tells why (the caller takes that step with the
-    reference planner and calls again); finished runs get kstart[i] = n − 1. A
+    Where the hard QP is infeasible, the softened one is solved (:func:`plan_soft`, in
+    ``ws``, sized for N + 4 variables) and softened[i, k] set; warm (m × (N + 4)) holds
+    either's working set. A run stops at the first sample whose QP is not solved
+    OPTIMAL: kstart[i] is left there and status[i] tells why (the caller takes that
+    step with the reference planner and calls again); finished runs get kstart[i] = n − 1. A
     run whose step leaves the corridor stops after it with status DIVERGED.
     Sensitivities S = dx/dθ (m×n×4×P) follow S⁺ = A S + B dU₀/dθ on the ideal plant,
     and the plant's own map on ``delay_lag`` (``plant.kind`` 1): there ``states`` are
@@ -1463,6 +1629,7 @@ def closed_loops(
                         src, sj = one, 0
                     free = _settle(src, v[k], zh[k], rh[k], c, w.fv[_X])
                 m = _accept(src, horizon, sj, c, warm[i]) if free else -1
+                soft = False
                 if m >= 0:  # no state bound active: solved on the input bounds
                     nwarm[i] = m
                     u0 = src[_at(src, 0, _LU, sj)]
@@ -1470,16 +1637,23 @@ def closed_loops(
                     free = False
                     st, m = plan(states[i, k], v[k], zh[k], rh[k], wts[i, ks], c, w, warm[i],
                                  nwarm[i])  # fmt: skip
+                    if st == INFEASIBLE:  # beyond the envelope: the softened QP, compiled too
+                        soft = True
+                        st, m = plan_soft(states[i, k], v[k], zh[k], rh[k], wts[i, ks], c, w,
+                                          ws, warm[i], nwarm[i])  # fmt: skip
+                        if st != OPTIMAL:  # the reference's softened QP, and its last resort
+                            st = INFEASIBLE
                     nwarm[i] = m
                     if st != OPTIMAL:
                         status[i] = st
                         nwarm[i] = 0
                         running[j] = False
                         continue
-                    u0 = w.fv[_U, 0]
-                if not _take_step(i, k, ks, u0, free, m, src, sj, sc, states, inputs, sens,
-                                  want_sens, v, dt, rh, zs, wts, fac, wcols, c, w, plant, dus,
-                                  actual, sens_actual):  # fmt: skip
+                    u0 = (ws if soft else w).fv[_U, 0]
+                    softened[i, k] = soft
+                if not _take_step(i, k, ks, u0, free, soft, m, src, sj, sc, states, inputs,
+                                  sens, want_sens, v, dt, rh, zs, wts, fac, wcols, c, w, ws,
+                                  plant, dus, actual, sens_actual):  # fmt: skip
                     status[i] = DIVERGED
                     running[j] = False
                 kstart[i] = k + 1
@@ -1494,6 +1668,7 @@ def _take_step(
     ks: int,
     u0: float,
     free: bool,
+    soft: bool,
     m: int,
     ln: np.ndarray,
     j: int,
@@ -1511,14 +1686,15 @@ def _take_step(
     wcols: np.ndarray,
     c: Consts,
     w: Work,
+    ws: Work,
     plant: PlantArrays,
     dus: np.ndarray,
     actual: np.ndarray,
     sens_actual: np.ndarray,
 ) -> bool:
     """Set i's step k with input u₀ (from lane j of ``ln`` if ``free``, else from the
-    condensed solve on working set m in ``w``): the plant, and the sensitivities if
-    wanted. False when the step leaves the corridor."""
+    condensed solve on working set m in ``w``, or in ``ws`` if ``soft``): the plant,
+    and the sensitivities if wanted. False when the step leaves the corridor."""
     horizon = rh.shape[1]
     a, b, e, nxt, dv = w.rm[0], sc[0], sc[1], sc[2], sc[4, : sens.shape[3]]
     x = states[i, k]
@@ -1526,9 +1702,11 @@ def _take_step(
     if want_sens:
         if free:
             riccati_derivative(horizon, v[k], rh[k], c, w, ln, j)
+        elif soft:
+            derivative_soft(m, horizon, v[k], rh[k], wts[i, ks], c, ws)
         else:
             derivative(m, horizon, v[k], rh[k], wts[i, ks], c, w)
-        _input_sensitivity(w.fv[_DERIV], sens[i, k], fac[i, ks], wcols, dv)
+        _input_sensitivity((ws if soft else w).fv[_DERIV], sens[i, k], fac[i, ks], wcols, dv)
     _step_matrices(v[k], dt[k], a, b, e)
     if plant.kind == 1:
         limited = _plant_step(i, k, x, dt[k], v[k], zs[k], states, inputs, actual, plant, nxt)
