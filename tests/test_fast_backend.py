@@ -237,7 +237,7 @@ def test_short_horizons_match_the_reference(planted: DriveLog, horizon: int) -> 
 def test_short_horizon_kernels_stay_in_bounds_under_numba_boundscheck(
     tmp_path, pytestconfig: pytest.Config
 ) -> None:
-    """The short-horizon tests again, compiled with bounds checks.
+    """The short-horizon tests and the softened start again, compiled with bounds checks.
 
     In a cache of their own, so the checked code is never reused elsewhere (numba's
     cache index does not record NUMBA_BOUNDSCHECK). That cache lives in pytest's cache
@@ -250,11 +250,11 @@ def test_short_horizon_kernels_stay_in_bounds_under_numba_boundscheck(
     env = {**os.environ, "NUMBA_BOUNDSCHECK": "1", "NUMBA_CACHE_DIR": str(numba_cache)}
     proc = subprocess.run(
         [sys.executable, "-m", "pytest", "-q", "-p", "no:cacheprovider", __file__,
-         "-k", "test_short_horizons_match_the_reference"],
+         "-k", "test_short_horizons_match_the_reference or test_an_infeasible_start_is_softened"],
         capture_output=True, text=True, env=env, timeout=600,
     )  # fmt: skip
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
-    assert "2 passed" in proc.stdout
+    assert "3 passed" in proc.stdout
 
 
 def test_session_gradient_and_jacobian_are_exact_and_count_one_run(log: DriveLog) -> None:
@@ -369,29 +369,17 @@ def test_only_the_free_tangents_are_carried_and_each_is_the_full_jacobians(
 
 
 @pytest.mark.slow
-def test_a_population_in_lockstep_is_bit_for_bit_its_lone_runs(
-    test_track: DriveLog, monkeypatch: pytest.MonkeyPatch
-) -> None:
+def test_a_population_in_lockstep_is_bit_for_bit_its_lone_runs(test_track: DriveLog) -> None:
     """More weight sets than one lockstep group holds (a full group and a partial one).
     Behind 0.03 s of dead time the held inputs change on about a fifth of the steps, so
     sets continue alone from a copy of their lane; behind 0.1 s and the tight bounds,
-    sets leave the compiled loop for the reference planner at different samples, wait
-    for each other and diverge at different points. Each set's run, sensitivities and
-    failure are those of its lone run."""
-    from collections import Counter
-
+    sets need softened QPs at different samples (solved alone, in the compiled loop)
+    and diverge at different points. Each set's run, sensitivities and failure are
+    those of its lone run."""
     from lattune_core.components.paper_mpc.fast import kernels
     from lattune_core.plants import Plant
     from lattune_core.sim import Simulation
 
-    taken: list[int] = []
-    reference_step = fast._Runs.reference_step
-
-    def counted(runs: object, i: int) -> None:
-        taken.append(i)
-        reference_step(runs, i)
-
-    monkeypatch.setattr(fast._Runs, "reference_step", counted)
     rng = np.random.default_rng(7)
     cases = [
         (test_track, Simulation(DEFAULT, Plant("delay_lag", 0.03, 0.02)), 0.5),
@@ -400,11 +388,10 @@ def test_a_population_in_lockstep_is_bit_for_bit_its_lone_runs(
     ]  # fmt: skip
     for drive, sim, spread in cases:
         sets = P0 * np.exp(rng.normal(0.0, spread, (kernels.LANES + 2, 5)))
-        taken.clear()
         together = fast.run_many_with_sensitivities(drive, sim, sets)
-        per_set = Counter(taken)
         if sim.planner == ACTIVE:
-            assert len(per_set) == len(sets) and len(set(per_set.values())) > 1
+            softened = [trace.softened.size for trace, _ in together]
+            assert min(softened) > 0 and len(set(softened)) > 1
         for w, (trace, sens) in zip(sets, together, strict=True):
             alone, alone_sens = fast.run_with_sensitivities(drive, sim, w)
             np.testing.assert_array_equal(trace.states, alone.states)
