@@ -39,6 +39,12 @@ that cannot bind for any input in the box are dropped (θ's ±1000 rad, and most
 others); a row that cannot be met for any input proves the QP infeasible. All
 constraints are written aᵢᵀx ≥ bᵢ with ‖aᵢ‖ = 1.
 
+Beyond the envelope. Where the hard QP is infeasible, the reference's softened
+QP (one slack per state component, ρ = soft_penalty · max p) is solved by the
+same dual method in N + 4 variables (:func:`plan_soft`), the slacks scaled like
+the inputs so that its Hessian is diag(G, I); u₀'s derivative likewise
+(:func:`derivative_soft`).
+
 Derivative. On the final working set, u₀ is differentiated through the KKT
 system with one adjoint solve, H ŷ = e₀ + Σ μ̂ᵢ cᵢ, cᵢᵀŷ = 0: then
 du₀ = −ŷᵀ(∂H U + ∂g) − Σ μ̂ᵢ ∂βᵢ, which is −2 (Γ_c ŷ)ᵀ(X_c − R_c) for the four
