@@ -267,9 +267,9 @@ def city_drive() -> DriveLog:
 
 def bench_beyond(quick: bool) -> dict[str, Any]:
     """The paper planner's steps beyond its envelope: on the city drive at the paper's bounds
-    most QPs are infeasible, and each such step is taken by the reference's softened QP
-    (quadprog) after the compiled solver's proof; against the same drive within
-    CITY_PLANNER's bounds, where every step is the compiled solver's. Timed in turn."""
+    most QPs are infeasible, and each such step is the compiled solver's proof and then
+    its softened QP; against the same drive within CITY_PLANNER's bounds, where no QP is
+    softened. Timed in turn."""
     from lattune_core.components.paper_mpc import fast
 
     drive = city_drive()
