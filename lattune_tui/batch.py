@@ -21,6 +21,7 @@ import sys
 import textwrap
 import threading
 import time
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,7 +33,7 @@ from rich.measure import Measurement
 from rich.table import Table
 from rich.text import Text
 
-from lattune_core import TuningProblem
+from lattune_core import DriveLog, TuningProblem
 from lattune_core.campaign import (
     CampaignDrive,
     costed,
@@ -45,8 +46,9 @@ from lattune_core.campaign import (
     run_campaign,
 )
 from lattune_core.components import get_component
+from lattune_core.components.propose import matching
 from lattune_core.config import TuningConfig
-from lattune_core.errors import LattuneError
+from lattune_core.errors import LattuneError, LattuneWarning
 from lattune_core.evaluate.compute import ClusterLost, dask_evaluator
 from lattune_core.evaluate.evaluator import Evaluator, make_evaluator
 from lattune_core.export import result_document, write_document, write_result
@@ -317,13 +319,15 @@ def run_batch(
     use_intact: bool = False,
     output_format: str = "table",
     strict_envelope: bool = False,
+    chosen_by: Path | None = None,
 ) -> int:
     """Tune ``config.tuner`` on the campaign of ``logs`` (at most ``config.max_iter``
     iterations; or only score ``evaluate``) and write ``out``; returns the exit code.
 
     ``output_format`` ``"json"`` prints the result document on stdout instead of tables.
     A drive beyond the planner's bounds is warned about (``strict_envelope``: refused)
-    before any tuning.
+    before any tuning, as is a component chosen by its parameter file (``chosen_by``) for
+    drives of another component's kind.
     """
     if out is not None:
         check_output_path(out, force, config.component)
@@ -333,6 +337,8 @@ def run_batch(
         bounds = config.parameter_bounds()
         weights = read_weights(evaluate, bounds, config.component) if evaluate else None
         train, held_out = _load(logs, validate or [], config, use_intact)
+        if chosen_by is not None:
+            _say_kind(chosen_by, config.component, [d.drive for d in train + held_out])
         problem = config.problem(tuple(d.drive for d in train))
         options = config.options_for(config.tuner)
         outside = config.spec.envelope_warnings([d.drive for d in train + held_out], config.planner)
@@ -357,6 +363,21 @@ def run_batch(
         except ClusterLost as exc:
             stderr_console().print(f"lattune-tui: {exc}; nothing was written", markup=False)
             return EXIT_FAILURE
+
+
+def _say_kind(params: Path, component: str, drives: Sequence[DriveLog]) -> None:
+    """One warning line when ``params`` chose ``component`` for drives that are another
+    component's kind (a lattune-layout log and an Autoware file: J is Autoware's MPC's on
+    the paper planner's drive, which nothing else would say)."""
+    kinds = dict(matching(drives))
+    if kinds and component not in kinds:
+        other, why = next(iter(kinds.items()))
+        warnings.warn(
+            f"--params {params} is {component}'s parameter file, so {component} is tuned, but "
+            f"{why}, {other}'s kind: --component {other} tunes {other}",
+            LattuneWarning,
+            stacklevel=2,
+        )
 
 
 def _evaluator(config: TuningConfig, name: str) -> Evaluator:

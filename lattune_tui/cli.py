@@ -116,12 +116,12 @@ def _config(
         if component is None:
             if owner is None:
                 raise BatchError(f"--params {params}: no component reads such a file")
-            if owner != data["component"]:  # said: the cost is another component's
+            if path is not None and owner != data["component"]:  # the config file's choice
                 from lattune_core.errors import LattuneWarning
 
                 warnings.warn(
                     f"--params {params} is {owner}'s parameter file: tuning {owner}, not "
-                    f"{data['component']}",
+                    f"{data['component']} as {path} says",
                     LattuneWarning,
                     stacklevel=2,
                 )
@@ -442,6 +442,7 @@ def command(
                 use_intact=use_intact,
                 output_format=output_format,
                 strict_envelope=strict_envelope,
+                chosen_by=params if component is None else None,
             )
         )
     if validate or folds is not None or evaluate is not None or starts:

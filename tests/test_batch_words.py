@@ -149,7 +149,8 @@ def test_a_missing_diagnosis_says_why(test_track, test_track_lm) -> None:
 
 
 def test_params_of_another_component_is_said_or_refused(tmp_path: Path, test_track_path) -> None:
-    """On a lattune-layout log --params chooses autoware_mpc: a warning line says so."""
+    """On a lattune-layout log --params chooses autoware_mpc: a warning line says so, on
+    the component's own kind of drive nothing does."""
     out = tmp_path / "r.json"
     proc = lattune(
         "--batch", str(test_track_path), "--params", str(AUTOWARE_PARAMS),
@@ -157,9 +158,17 @@ def test_params_of_another_component_is_said_or_refused(tmp_path: Path, test_tra
     )  # fmt: skip
     assert proc.returncode == 0, proc.stderr
     assert (
-        f"lattune-tui: warning: --params {AUTOWARE_PARAMS} is autoware_mpc's parameter file: "
-        "tuning autoware_mpc, not paper_mpc"
+        f"lattune-tui: warning: --params {AUTOWARE_PARAMS} is autoware_mpc's parameter file, "
+        "so autoware_mpc is tuned, but the drive is in lattune's own layout, paper_mpc's kind: "
+        "--component paper_mpc tunes paper_mpc"
     ) in proc.stderr.splitlines()
+    # on an Autoware bag the file's component is the drive's own: nothing to say
+    proc = lattune(
+        "--batch", str(SAMPLES / "autoware_mpc"), "--params", str(AUTOWARE_PARAMS),
+        "--evaluate", str(AUTOWARE_PARAMS), "--out", str(out), "--force",
+    )  # fmt: skip
+    assert proc.returncode == 0, proc.stderr
+    assert "warning: --params" not in proc.stderr
     with pytest.raises(
         BatchError, match="autoware_mpc's parameter file, which --component paper_mpc"
     ):
