@@ -5,11 +5,13 @@ export is the next one's, across a restart too."""
 
 from __future__ import annotations
 
+import io
 import shutil
 from pathlib import Path
 
 import numpy as np
 import pytest
+from rich.console import Console
 from textual.widgets import Input, Static
 
 from lattune_core import DriveLog, TuningResult
@@ -52,6 +54,14 @@ def tuned_by_hand(component: str, drive: DriveLog) -> TuningResult:
     )
 
 
+def screen_lines(app) -> list[str]:
+    """The screen as the terminal shows it, line by line."""
+    width, height = app.size
+    console = Console(width=width, height=height, file=io.StringIO(), record=True)
+    console.print(app.screen._compositor.render_update(full=True))
+    return console.export_text().splitlines()
+
+
 @pytest.mark.parametrize(
     ("component", "shipped"),
     [
@@ -69,6 +79,9 @@ async def test_with_no_params_file_the_components_shipped_file_is_the_template(
     app = make_app(tmp_path)
     async with app.run_test(size=SIZE) as pilot:
         await app.push_screen(ExportScreen(result, [planted], config, directory=tmp_path))
+        suffix = get_component(component).file_format().suffixes[0]
+        row = next(line for line in screen_lines(app) if "JSON result" in line)
+        assert f"its own {suffix}" in row  # the three formats whole on one row at 80 columns
         await pilot.press("ctrl+t", "ctrl+t")  # JSON, YAML, its own file
         screen = app.screen
         assert screen.query_one("#format-param").value

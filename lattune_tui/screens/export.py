@@ -146,9 +146,11 @@ without writing.
         yield Header()
         with Vertical(id="export-form") as form:
             form.border_title = "Export"
+            # short labels: the three stay whole on one row at 80 columns (with "its own
+            # .param.yaml" the longer ones cut the last); the help says what each writes
             with RadioSet(id="format", compact=True):
-                yield TickRadio("JSON result (as --batch)", value=True, id="format-json")
-                yield TickRadio("ROS 2 parameters YAML", id="format-yaml")
+                yield TickRadio("JSON result", value=True, id="format-json")
+                yield TickRadio("ROS 2 YAML", id="format-yaml")
                 if self.own is not None:
                     yield TickRadio(f"its own {self.own.suffixes[0]}", id="format-param")
             with Horizontal(classes="form-row"):
