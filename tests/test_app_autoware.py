@@ -160,15 +160,14 @@ async def test_the_app_opened_with_params_starts_from_the_file(tmp_path: Path, b
         assert (form.component(), form.params()) == ("autoware_mpc", str(params))
         editor = setup.query_one(WeightsEditor)
         assert editor.bounds().p0[SPEC.weight_names.index("lat_error")] == 0.5
-        await choose(pilot, "#component", "paper_mpc")  # the paper planner has no params file
-        await pilot.pause()
-        assert setup.collect()[1] == [
-            "model: params file: is autoware_mpc's; choose that component"
-        ]
-        await type_text(pilot, "#params", "")
+        # the paper planner reads no such file: it is put aside, not left as an error
+        await choose(pilot, "#component", "paper_mpc")
         await until(pilot, lambda: setup.collect()[0] is not None, "the paper planner again")
+        assert (form.params(), setup.collect()[1]) == (None, [])
         assert editor.names == get_component("paper_mpc").weight_names
         assert setup.query_one("#planner-box").display
+        await choose(pilot, "#component", "autoware_mpc")  # and back: the file is put back
+        await until(pilot, lambda: form.params() == str(params), "the file back")
 
 
 @pytest.mark.slow

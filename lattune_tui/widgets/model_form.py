@@ -87,6 +87,7 @@ class ModelForm(Widget):
         # the car's steering latency (delay_s, tau_s), which an actuator chosen with no dead
         # time or lag typed starts from, as a config's [plant] does (the set-up keeps it)
         self.actuator: Mapping[str, float] = {}
+        self._set_aside: dict[str, str] = {}  # params files by component, while another is chosen
         # steering rad/s per 1/(m·s) of κ̇ where the component steers by angle (the rate
         # limit is typed in rad/s), else None (typed as κ̇)
         self.rate_scale: float | None = get_component(component).steer_rate_scale()
@@ -268,9 +269,24 @@ class ModelForm(Widget):
         event.stop()
         if event.select.id == "plant" and event.value == "delay_lag":
             self._offer_actuator()
+        if event.select.id == "component":
+            self._follow_component(str(event.value))
         self._show_fields()
         self._check()
         self.post_message(self.Changed(self))
+
+    def _follow_component(self, component: str) -> None:
+        """The params file put aside when the chosen component reads no such file (another
+        component's file is not an error to fix by hand), and the new component's own file
+        put back if one was set aside before: choosing a component and back loses nothing."""
+        field = self.query_one("#params", Input)
+        current = field.value.strip()
+        if current and not get_component(component).takes_file(current):
+            for owner in for_file(current):
+                self._set_aside[owner] = current
+            field.value = self._set_aside.get(component, "")
+        elif not current and component in self._set_aside:
+            field.value = self._set_aside[component]
 
     def _offer_actuator(self) -> None:
         """The car's dead time and lag in their fields where none is typed (both 0)."""
