@@ -248,3 +248,19 @@ def test_a_component_the_next_log_does_not_ask_for_is_said_to_be_the_last_logs()
     assert session.origin() == ["component autoware_mpc from the last log"]
     session.open(Path("more.mcap"), (), None, [], Proposal(matched=True))
     assert session.origin() == []
+
+
+@sync
+async def test_the_set_up_header_names_the_file_alone_where_its_path_would_be_cut(
+    tmp_path, test_track_path
+) -> None:
+    """At 80 columns a log deep in folders was 'Set up · /work/…/nav2_twin/nav2_twin…' (seen
+    in tmux): the header gives its name whole instead, as the run and results screens do."""
+    deep = tmp_path / "recorded" / "2026-12-25" / "test-track-laptop" / "drives"
+    deep.mkdir(parents=True)
+    log = deep / "test_track.mcap"
+    log.write_bytes(test_track_path.read_bytes())
+    app = make_app(tmp_path, log)
+    async with app.run_test(size=SIZE) as pilot:
+        setup = await open_setup(pilot)
+        assert setup.sub_title == "Set up · test_track.mcap"

@@ -30,7 +30,7 @@ from lattune_core.errors import DriveLogError
 from lattune_core.io import ImportSettings, LogInfo, inspect, load
 from lattune_core.io.import_settings import ROLE_TYPES
 
-from ..format import display_path
+from ..format import display_path, titled_path
 from ..messages import DriveLoaded, DriveLoadFailed
 from ..terms import in_app_terms
 from ..widgets.field import Field
@@ -146,7 +146,7 @@ drive summary follows, with max |d|, so a wrong reference shows before tuning.
         yield Footer()
 
     def on_mount(self) -> None:
-        self.sub_title = display_path(self.path)
+        self.sub_title = titled_path(self.path, self.app.size.width)
         self.query_one("#bag-topics", DataTable).add_columns(*TOPIC_COLUMNS)
         self.query_one("#bag-progress").display = False
         self.show_status(f"reading the topics of {display_path(self.path)} …")

@@ -31,7 +31,7 @@ from lattune_core import ClosedLoopRun, closed_loop
 from lattune_core.closed_loop import Stopped
 from lattune_core.explain.kpis import kpi_report
 
-from ..format import change, display_path, duration, number
+from ..format import change, duration, number, titled_path
 from ..history import RunRecord
 from ..kpi_table import kpi_table
 from ..messages import RunsReplayed, StartFrom
@@ -195,7 +195,8 @@ stopping it too.
 
     def on_mount(self) -> None:
         a, b = self.records
-        self.sub_title = f"Compare · {display_path(self.log_path or '')}"
+        head = "Compare · "
+        self.sub_title = head + titled_path(self.log_path or "", self.app.size.width, head)
         held = tuple(a.config.get("held", ()))
         columns = {"start": a.initial_weights, label(a): a.weights, label(b): b.weights}
         if b.initial_weights != a.initial_weights:

@@ -15,7 +15,7 @@ from textual.markup import escape
 from textual.screen import Screen
 from textual.widgets import DataTable, Header, Static
 
-from ..format import display_path, duration, number
+from ..format import duration, number, titled_path
 from ..history import RunRecord
 from ..messages import StartFrom
 from ..session import Session
@@ -76,7 +76,9 @@ its tuned weights as the start, its bounds, held weights and tuner. Escape goes 
         yield Footer()
 
     def on_mount(self) -> None:
-        self.sub_title = f"History · {display_path(self.session.log or '')}"
+        head = "History · "
+        log = self.session.log or ""
+        self.sub_title = head + titled_path(log, self.app.size.width, head)
         table = self.query_one(DataTable)
         table.add_column("", width=1)  # the mark
         for label in (

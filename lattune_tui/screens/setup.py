@@ -35,7 +35,7 @@ from lattune_core.parameters import Schedule
 from lattune_core.tuners.registry import fit
 from lattune_core.tuning import TunerSpec
 
-from ..format import display_path, plural
+from ..format import display_path, plural, titled_path
 from ..messages import DraftEdited, DraftReset, ProposalUndone, RunRequest, RunRequested
 from ..proposal import component_config, defaults
 from ..session import Session
@@ -380,7 +380,8 @@ kept: you are told).
         return OptionsForm(spec.options, self.config.options_for(name), id=f"tuner-{name}")
 
     def on_mount(self) -> None:
-        self.sub_title = f"Set up · {display_path(self.opened or '')}"
+        head = "Set up · "
+        self.sub_title = head + titled_path(self.opened or "", self.app.size.width, head)
         self.call_after_refresh(self._build)
 
     async def _build(self) -> None:
