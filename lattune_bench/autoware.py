@@ -2,7 +2,8 @@
 
 Autoware's file as shipped (``qp_solver_type: "osqp"``, the steering limit and rate rows):
 µs per control step (N = 50, ctrl_period 0.03 s) of the compiled Riccati kernel, with and
-without the sensitivities of the default free weights, beside its ``unconstraint_fast``
+without the sensitivities of the default free weights (and of all 18, as the backend
+carried them before it took only a tuning's free columns), beside its ``unconstraint_fast``
 run, and of the NumPy reference with both QP solvers; then a 1 h drive's preparation,
 run and Levenberg–Marquardt tune of the default free weights from Autoware's defaults
 (lattune's ``lm`` through the registered component, the fast backend's exact Jacobian).
@@ -128,6 +129,12 @@ def bench_autoware(quick: bool) -> dict[str, Any]:
     runs = _times(lambda: kernel_sensitivities(medium, inputs, DEFAULTS, free), repeats)
     out["kernel_sensitivities_us_per_step"] = 1e6 * statistics.median(runs) / steps
     out["kernel_sensitivities_us_per_step_best"] = 1e6 * min(runs) / steps
+    # every weight's tangent, held ones too: what the backend carried before it took only
+    # a tuning's free columns
+    every = list(PARAMETER_NAMES)
+    runs = _times(lambda: kernel_sensitivities(medium, inputs, DEFAULTS, every), repeats)
+    out["kernel_sensitivities_all_us_per_step"] = 1e6 * statistics.median(runs) / steps
+    out["kernel_sensitivities_all_us_per_step_best"] = 1e6 * min(runs) / steps
     out["sensitivity_weights"] = free
     short_steps = len(kernel_inputs(short, SETTINGS, plant).ref.dt)
     for solver in ("unconstraint_fast", "osqp"):
@@ -162,6 +169,13 @@ def report_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
          f"({a['kernel_sensitivities_us_per_step_best']:.1f}) / "
          f"{a['kernel_unconstrained_us_per_step']:.1f} "
          f"({a['kernel_unconstrained_us_per_step_best']:.1f})"),
+        (f"Autoware MPC kernel with sensitivities: µs per control step, the "
+         f"{len(a['sensitivity_weights'])} free weights' tangents / all "
+         f"{len(PARAMETER_NAMES)}, median (best)",
+         f"{a['kernel_sensitivities_us_per_step']:.1f} "
+         f"({a['kernel_sensitivities_us_per_step_best']:.1f}) / "
+         f"{a['kernel_sensitivities_all_us_per_step']:.1f} "
+         f"({a['kernel_sensitivities_all_us_per_step_best']:.1f})"),
         ("Autoware MPC NumPy reference: µs per control step, unconstraint_fast / osqp",
          f"{a['reference_unconstraint_fast_us_per_step']:.0f} / "
          f"{a['reference_osqp_us_per_step']:.0f}"),
