@@ -51,16 +51,16 @@ def component_lines() -> list[str]:
             for name in spec.backends
         )
         lines.append(f"    backends: {backends}")
-        fmt = spec.file_format()
-        if fmt is not None:
-            lines.append(f"    parameter file: {fmt.description}")
-        vehicle = spec.vehicle_format()
-        if vehicle is not None:
-            lines.append(f"    vehicle file: {vehicle.description}, --vehicle FILE")
         try:
+            fmt = spec.file_format()
+            if fmt is not None:
+                lines.append(f"    parameter file: {fmt.description}")
+            vehicle = spec.vehicle_format()
+            if vehicle is not None:
+                lines.append(f"    vehicle file: {vehicle.description}, --vehicle FILE")
             caps = spec.capabilities()
-        except Exception as exc:  # a backend that does not import: said, not fatal
-            lines.append(f"    its default backend cannot load: {type(exc).__name__}: {exc}")
+        except Exception as exc:  # a file format or backend that does not import: said, not fatal
+            lines.append(f"    cannot load all of it here: {type(exc).__name__}: {exc}")
             continue
         offered = [
             ("exact sensitivities" if caps.sensitivities else "finite differences"),

@@ -133,3 +133,39 @@ def test_lattune_tui_runs_from_the_wheel_in_a_clean_venv(root_wheel, tmp_path) -
         cwd=tmp_path,
     )
     assert all(Path(line).is_relative_to(venv) for line in where.stdout.split())
+
+
+WITHOUT_PROTOBUF = """
+import sys
+sys.modules["google"] = sys.modules["google.protobuf"] = None  # no apollo extra installed
+from lattune_tui.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def test_without_the_apollo_extra_the_other_components_work_and_apollo_says_why(
+    tmp_path,
+) -> None:
+    """The README's install has no protobuf (Apollo's extra): --list-components and an
+    Autoware --params run crashed on importing Apollo's file format, asked of every
+    component; now Apollo's listing says what is missing and Autoware's run is untouched."""
+    params = ROOT / "sample_logs" / "autoware" / "lateral_controller_defaults.param.yaml"
+
+    def lattune(*args: str) -> subprocess.CompletedProcess[str]:
+        return subprocess.run(
+            [sys.executable, "-c", WITHOUT_PROTOBUF, *args], capture_output=True, text=True,
+            cwd=tmp_path, timeout=300,
+        )  # fmt: skip
+
+    listed = lattune("--list-components")
+    assert listed.returncode == 0 and "Traceback" not in listed.stderr, listed.stderr
+    assert (
+        "apollo_lqr's parameter file cannot be read here: google.protobuf, an optional "
+        "package of apollo_lqr's, is not installed"
+    ) in listed.stdout
+    assert "parameter file: Autoware's lateral controller parameters" in listed.stdout
+    scored = lattune(
+        "--batch", str(ROOT / "sample_logs" / "autoware_mpc"), "--params", str(params),
+        "--evaluate", str(params), "--out", str(tmp_path / "e.json"),
+    )  # fmt: skip
+    assert scored.returncode == 0 and "Traceback" not in scored.stderr, scored.stderr

@@ -274,8 +274,17 @@ class Component:
         return None if self.step_model is None else resolve(self.step_model, "MODEL")
 
     def file_format(self) -> ParameterFile | None:
-        """Its parameter file's format, or None."""
-        return None if self.parameter_file is None else resolve(self.parameter_file, "FORMAT")
+        """Its parameter file's format, or None; ConfigError when the module that reads it
+        needs a package not installed (Apollo's protobuf, an optional extra)."""
+        if self.parameter_file is None:
+            return None
+        try:
+            return resolve(self.parameter_file, "FORMAT")
+        except ImportError as exc:
+            raise ConfigError(
+                f"{self.name}'s parameter file cannot be read here: {exc.name or exc}, an "
+                f"optional package of {self.name}'s, is not installed"
+            ) from None
 
     def channels_for(self, settings: Any = None) -> tuple[CostChannel, ...]:
         """Its cost channels with the weights ``settings`` give them (its ``channel_weights``:
@@ -291,8 +300,17 @@ class Component:
         )
 
     def vehicle_format(self) -> VehicleFile | None:
-        """Its vehicle file's format, or None (it takes none)."""
-        return None if self.vehicle_file is None else resolve(self.vehicle_file, "FORMAT")
+        """Its vehicle file's format, or None (it takes none); ConfigError as
+        :meth:`file_format`'s when the module that reads it cannot load here."""
+        if self.vehicle_file is None:
+            return None
+        try:
+            return resolve(self.vehicle_file, "FORMAT")
+        except ImportError as exc:
+            raise ConfigError(
+                f"{self.name}'s vehicle file cannot be read here: {exc.name or exc}, an "
+                f"optional package of {self.name}'s, is not installed"
+            ) from None
 
     def plant_defaults(self, settings: Any = None) -> dict[str, float]:
         """The ``delay_lag`` plant's actuator for this car: the dead time and lag where the
@@ -321,8 +339,13 @@ class Component:
         return list(schedules(self.settings() if settings is None else settings))
 
     def takes_file(self, path: str | Path) -> bool:
-        """Whether ``path`` is named like its parameter file."""
-        fmt = self.file_format()
+        """Whether ``path`` is named like its parameter file (never, when its format's
+        module cannot load here: asking for every component, as ``--params`` does, must not
+        fail on one whose optional packages are not installed)."""
+        try:
+            fmt = self.file_format()
+        except ConfigError:
+            return False
         return fmt is not None and str(path).endswith(tuple(fmt.suffixes))
 
     def settings_from_dict(self, values: Mapping[str, Any], where: str) -> Any:
