@@ -284,3 +284,12 @@ def test_every_tuners_options_are_explained_in_the_set_ups_help() -> None:
             assert option.help, f"{name}.{option.name} has no help"
             values = f" ({' / '.join(option.choices)})" if option.choices else ""
             assert f"- **{option.name}**{values}: {option.help}" in text
+
+
+def test_a_tuners_yes_or_no_finding_reads_in_words() -> None:
+    """lm's finding of which path it took read 'normal_equations: False' (seen in tmux on
+    the Stanley plugin's result, whose gradients are numerical)."""
+    assert detail_lines({"normal_equations": False, "nfev": 3}) == [
+        "steps from the normal equations (JᵀJ, Jᵀr): no",
+        "residual evaluations: 3",
+    ]

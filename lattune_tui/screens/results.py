@@ -148,7 +148,11 @@ def folds_text(folds: Mapping[str, Any]) -> str:
 # the limits and the KPI objective are the summary's and the KPI pane's.
 IN_WORDS = ("identifiability", "explain_s", "std_weights", "limits", "objective")
 # SciPy's counts under the names they have beside the closed-loop runs of the summary
-WORDS = {"nfev": "residual evaluations", "njev": "Jacobians"}
+WORDS = {
+    "nfev": "residual evaluations",
+    "njev": "Jacobians",
+    "normal_equations": "steps from the normal equations (JᵀJ, Jᵀr)",
+}
 
 
 def detail_lines(extra: Mapping[str, Any], prefix: str = "") -> list[str]:
@@ -158,7 +162,9 @@ def detail_lines(extra: Mapping[str, Any], prefix: str = "") -> list[str]:
         if key in IN_WORDS:
             continue
         name = f"{prefix}{WORDS.get(key, key)}"
-        if isinstance(value, bool | str):
+        if isinstance(value, bool):
+            lines.append(f"{name}: {'yes' if value else 'no'}")
+        elif isinstance(value, str):
             lines.append(f"{name}: {value}")
         elif isinstance(value, int | float):
             if value != 0:  # "0 failed evaluations" and the like say nothing
