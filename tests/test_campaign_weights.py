@@ -27,6 +27,15 @@ def campaign_cost(manifest: Path, weighting: str = "samples") -> float:
     return sum(cost(d.drive) for d in costed(drives, CostScales(weighting=weighting), CHANNELS))
 
 
+def every(drive, k: int):
+    """Every ``k``-th sample of ``drive``: the same drive at a ``k`` times lower rate."""
+    step = slice(None, None, k)
+    return drive_from_arrays(
+        drive.t[step], drive.s[step], drive.v[step], drive.d[step], drive.theta[step],
+        drive.kappa[step], drive.references[0],
+    )  # fmt: skip
+
+
 def test_a_weight_counts_a_drive_as_often_as_listing_it(tmp_path: Path, planted_path) -> None:
     (tmp_path / "a.mcap").write_bytes(planted_path.read_bytes())
     single = cost(load(planted_path)[0])
@@ -47,11 +56,7 @@ def test_a_weight_counts_a_drive_as_often_as_listing_it(tmp_path: Path, planted_
 def test_time_weighting_counts_a_drive_by_its_duration(tmp_path: Path, planted) -> None:
     """The planted drive at its 10 Hz and every fifth sample of it (2 Hz): by samples the
     first counts five times as much, by time equally."""
-    every = slice(None, None, 5)
-    sparse = drive_from_arrays(
-        planted.t[every], planted.s[every], planted.v[every], planted.d[every],
-        planted.theta[every], planted.kappa[every], planted.references[0],
-    )  # fmt: skip
+    sparse = every(planted, 5)
     write_drive_log(tmp_path / "dense.mcap", planted)
     write_drive_log(tmp_path / "sparse.mcap", sparse)
     manifest = tmp_path / "m.csv"
@@ -76,11 +81,7 @@ def test_the_app_counts_j_as_batch_does(tmp_path: Path, planted) -> None:
     from lattune_tui.batch import _load
     from lattune_tui.messages import RunRequest
 
-    every = slice(None, None, 2)  # 5 Hz beside 10 Hz: the time weighting tells them apart
-    sparse = drive_from_arrays(
-        planted.t[every], planted.s[every], planted.v[every], planted.d[every],
-        planted.theta[every], planted.kappa[every], planted.references[0],
-    )  # fmt: skip
+    sparse = every(planted, 2)  # 5 Hz beside 10 Hz: the time weighting tells them apart
     write_drive_log(tmp_path / "dense.mcap", planted)
     write_drive_log(tmp_path / "sparse.mcap", sparse)
     manifest = tmp_path / "m.csv"

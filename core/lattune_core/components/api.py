@@ -276,15 +276,7 @@ class Component:
     def file_format(self) -> ParameterFile | None:
         """Its parameter file's format, or None; ConfigError when the module that reads it
         needs a package not installed (Apollo's protobuf, an optional extra)."""
-        if self.parameter_file is None:
-            return None
-        try:
-            return resolve(self.parameter_file, "FORMAT")
-        except ImportError as exc:
-            raise ConfigError(
-                f"{self.name}'s parameter file cannot be read here: {exc.name or exc}, an "
-                f"optional package of {self.name}'s, is not installed"
-            ) from None
+        return self._file_reader(self.parameter_file, "parameter file")
 
     def channels_for(self, settings: Any = None) -> tuple[CostChannel, ...]:
         """Its cost channels with the weights ``settings`` give them (its ``channel_weights``:
@@ -302,14 +294,19 @@ class Component:
     def vehicle_format(self) -> VehicleFile | None:
         """Its vehicle file's format, or None (it takes none); ConfigError as
         :meth:`file_format`'s when the module that reads it cannot load here."""
-        if self.vehicle_file is None:
+        return self._file_reader(self.vehicle_file, "vehicle file")
+
+    def _file_reader(self, target: str | None, what: str) -> Any:
+        """The FORMAT that ``target`` names, or None; a ConfigError naming the package that
+        its module needs where that is not installed."""
+        if target is None:
             return None
         try:
-            return resolve(self.vehicle_file, "FORMAT")
+            return resolve(target, "FORMAT")
         except ImportError as exc:
             raise ConfigError(
-                f"{self.name}'s vehicle file cannot be read here: {exc.name or exc}, an "
-                f"optional package of {self.name}'s, is not installed"
+                f"{self.name}'s {what} cannot be read here: {exc.name or exc}, an optional "
+                f"package of {self.name}'s, is not installed"
             ) from None
 
     def plant_defaults(self, settings: Any = None) -> dict[str, float]:
