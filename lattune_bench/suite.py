@@ -249,7 +249,7 @@ CITY_PLANNER = PlannerSettings(
 
 def city_drive() -> DriveLog:
     """90° corners of 7 m radius at 8 m/s (κ = 0.14 1/m, as KITTI 00's corners), recorded
-    from CITY_PLANNER: beyond the paper planner's envelope (tests/test_envelope.py's drive)."""
+    from CITY_PLANNER: beyond the paper planner's envelope (tests/test_envelope.py's drive too)."""
     from lattune_bench.samples import clothoid_road
 
     pieces = [(60.0, 0.0)]
@@ -262,6 +262,8 @@ def city_drive() -> DriveLog:
     theta_r, kappa_r, _ = road.sample(s)
     seed = drive_from_arrays(t, s, v, np.zeros_like(t), theta_r, kappa_r, road)
     recorded = closed_loop(seed, CITY_PLANNER, P0, backend="fast")
+    if recorded.failure is not None:
+        raise RuntimeError(f"the city drive: {recorded.failure}")
     return drive_from_arrays(t, s, v, *recorded.states[:, :3].T, road)
 
 

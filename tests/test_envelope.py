@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 from lattune_bench.samples import clothoid_road
+from lattune_bench.suite import CITY_PLANNER
+from lattune_bench.suite import city_drive as bench_city_drive
 from lattune_core import TuningProblem, tune
 from lattune_core.closed_loop import closed_loop
 from lattune_core.components.paper_mpc.checks import corridor
@@ -16,28 +20,13 @@ from lattune_core.io import drive_from_arrays, write_drive_log
 from cli_process import lattune
 from conftest import fastest_backend
 
-# A planner free to turn as tight as a car can: what a city drive's recorded motion needs.
-CITY_PLANNER = PlannerSettings(
-    x_min=(-2.0, -1000.0, -0.5, -2.0), x_max=(2.0, 1000.0, 0.5, 2.0), u_min=-5.0, u_max=5.0
-)
-
 
 @pytest.fixture(scope="module")
 def city_drive():
     """90° corners of 7 m radius at 8 m/s (κ = 0.14 1/m, as KITTI 00's corners), recorded
-    from a planner with a car's bounds; the paper's planner bounds κ at 0.04 1/m."""
-    pieces = [(60.0, 0.0)]
-    for turn in (1, -1, 1, 1, -1):
-        pieces += [(4.0, turn / 7.0), (7.0, turn / 7.0), (4.0, 0.0), (40.0, 0.0)]
-    road = clothoid_road(pieces)
-    t = np.arange(0.0, 40.0, 0.1)
-    v = np.full_like(t, 8.0)
-    s = 2.0 + 8.0 * t
-    theta_r, kappa_r, _ = road.sample(s)
-    seed = drive_from_arrays(t, s, v, np.zeros_like(t), theta_r, kappa_r, road)
-    recorded = closed_loop(seed, CITY_PLANNER, P0, backend=fastest_backend())
-    assert recorded.failure is None
-    return drive_from_arrays(t, s, v, *recorded.states[:, :3].T, road, source="city.mcap")
+    from a planner with a car's bounds (the bench's drive); the paper's planner bounds κ
+    at 0.04 1/m."""
+    return dataclasses.replace(bench_city_drive(), source="city.mcap")
 
 
 def test_the_warning_names_the_time_the_recorded_kappa_and_the_bound(city_drive) -> None:
