@@ -506,19 +506,22 @@ def recorded_drive(
     driver: PreviewDriver | None = None,
     weights: np.ndarray = PLANTED_WEIGHTS,
     noise: SensorNoise = RECORDING_NOISE,
+    speeds: tuple[float, tuple[tuple[float, float, float], ...]] | None = None,
 ) -> RecordedDrive:
     """A drive along the road of ``reference`` (:func:`laid_out`), recorded with ``noise``.
 
     The driver is ``driver`` (a human-like preview driver), or else the planner with
-    ``weights`` re-planning at ``FINE_HZ``; from 1 m left of the road, 20 m/s slowing
-    to 15 and back. The motion and its recording error are at ``FINE_HZ``; the twin
+    ``weights`` re-planning at ``FINE_HZ``; from 1 m left of the road, at ``speeds``
+    (:func:`~lattune_bench.samples.speed_profile`'s v₀ and ramps; by default 20 m/s slowing
+    to 15 and back). The motion and its recording error are at ``FINE_HZ``; the twin
     is every ``FINE_HZ / TWIN_HZ``-th recorded state.
     """
     rng = np.random.default_rng(seed)
     geometry = laid_out(reference)
     exact = drive_reference(geometry)
     t = np.arange(round(duration_s * FINE_HZ) + 1) / FINE_HZ
-    v = speed_profile(t, 20.0, ((duration_s * 0.3, 6.0, 15.0), (duration_s * 0.6, 8.0, 20.0)))
+    v0, ramps = speeds or (20.0, ((duration_s * 0.3, 6.0, 15.0), (duration_s * 0.6, 8.0, 20.0)))
+    v = speed_profile(t, v0, ramps)
     s = 2.0 + np.concatenate([[0.0], np.cumsum(np.diff(t) * (v[1:] + v[:-1]) / 2)])
     if driver is not None:
         states = driver.drive(exact, t, s, v, rng)

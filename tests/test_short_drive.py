@@ -38,14 +38,15 @@ LANE_M = 3.5
 DRIVER = PreviewDriver(start_offset=-LANE_M, merge_time=4.0)
 
 
-def short_drive(road_end: float) -> RecordedDrive:
-    """The lane change relative to the lane it leaves, the road cut at ``road_end`` m."""
+def short_drive(road_end: float, speeds=None) -> RecordedDrive:
+    """The lane change relative to the lane it leaves, the road cut at ``road_end`` m (at
+    ``speeds``, :func:`~lattune_bench.samples_ros2.recorded_drive`'s)."""
     road = clothoid_road([(400.0, 0.0)])
     keep = road.s < road_end
     road = ReferencePath(
         np.append(road.s[keep], road_end), np.zeros(keep.sum() + 1), np.zeros(keep.sum() + 1)
     )
-    ahead = recorded_drive(road, duration_s=DURATION_S, driver=DRIVER)
+    ahead = recorded_drive(road, duration_s=DURATION_S, driver=DRIVER, speeds=speeds)
     g = ahead.geometry  # the new lane; the reference is the lane LANE_M to its right
     lane = PathGeometry(
         g.origin,
@@ -69,9 +70,9 @@ def drive() -> RecordedDrive:
     return short_drive(np.ceil(10 * short_drive(400.0).twin.s[-1]) / 10)
 
 
-@pytest.fixture(scope="module")
-def imported(drive: RecordedDrive, tmp_path_factory: pytest.TempPathFactory) -> dict[str, DriveLog]:
-    out = tmp_path_factory.mktemp("short")
+def both_formats(drive: RecordedDrive, out) -> dict[str, DriveLog]:
+    """The drive as a lattune-layout log and as an Autoware bag (clean 30 Hz odometry,
+    trajectory snapshots a metre apart), each loaded."""
     write_drive_log(out / "short.mcap", drive.twin)
     t_ns, x, y, yaw, v, yaw_rate = drive.poses(TWIN_HZ)
     recording = SimulatedDrive(
@@ -82,6 +83,11 @@ def imported(drive: RecordedDrive, tmp_path_factory: pytest.TempPathFactory) -> 
     bags = load(bag)
     assert len(bags) == 1
     return {"layout": layout, "bag": bags[0]}
+
+
+@pytest.fixture(scope="module")
+def imported(drive: RecordedDrive, tmp_path_factory: pytest.TempPathFactory) -> dict[str, DriveLog]:
+    return both_formats(drive, tmp_path_factory.mktemp("short"))
 
 
 def test_the_reference_ends_at_the_last_sample_within_the_horizon(
@@ -118,3 +124,22 @@ def test_both_formats_give_the_same_run(imported: dict[str, DriveLog]) -> None:
     np.testing.assert_allclose(
         runs["bag"].states[:, 0], runs["layout"].states[:, 0], rtol=0, atol=1e-6
     )
+
+
+def test_a_crawl_past_the_trajectorys_last_point_keeps_its_samples(tmp_path) -> None:
+    """A driver slowing from 3 to 1.5 m/s to where the road ends: the snapshots' points, a
+    metre apart, stop up to a metre short of it, and the last pose (7 cm past the stitched
+    path's last point, its points 25 cm apart) was left out. Within the path's point spacing
+    the reference goes on straight, as the planner extends it: every sample is kept and J
+    agrees with the layout's."""
+    speeds = (3.0, ((2.0, 5.0, 1.5),))
+    road_end = np.ceil(10 * short_drive(400.0, speeds).twin.s[-1]) / 10
+    logs = both_formats(short_drive(road_end, speeds), tmp_path)
+    bag, layout = logs["bag"], logs["layout"]
+    assert bag.n_samples == layout.n_samples == 84
+    assert bag.references[0].s[-1] >= bag.s[-1] > road_end - 0.2
+    (note,) = [note for note in bag.notes if "extended straight" in note]
+    assert "1 pose(s) lie up to 0.07 m" in note
+    assert not any(" lie past the end" in note for note in bag.notes)
+    runs = {name: closed_loop(log, SETTINGS, P0, backend="fast") for name, log in logs.items()}
+    assert runs["bag"].cost == pytest.approx(runs["layout"].cost, rel=1e-6)

@@ -220,6 +220,29 @@ def path_geometry(
     return PathGeometry((ox, oy), s, gx, gy, theta, kappa, fit)
 
 
+def extended(path: PathGeometry, length: float) -> PathGeometry:
+    """``path`` going on straight along its end tangent for ``length`` m (whole ``STEP_M`` steps).
+
+    A recorded reference samples the road every few metres, so its last point can fall up to
+    one spacing short of where the driver went; the planner extends the reference straight
+    past its end, and so does this (θ_r held, κ_r = 0: the spline's natural end is straight).
+    """
+    steps = int(np.ceil(length / STEP_M - 1e-9))
+    if steps <= 0:
+        return path
+    along = STEP_M * np.arange(1, steps + 1)
+    heading = float(path.theta[-1])
+    return PathGeometry(
+        path.origin,
+        np.concatenate([path.s, path.s[-1] + along]),
+        np.concatenate([path.x, path.x[-1] + along * np.cos(heading)]),
+        np.concatenate([path.y, path.y[-1] + along * np.sin(heading)]),
+        np.concatenate([path.theta, np.full(steps, heading)]),
+        np.concatenate([path.kappa, np.zeros(steps)]),
+        path.fit,
+    )
+
+
 ROAD_MAX_KAPPA = 0.2  # 1/m: a radius of 5 m, a hairpin's inside
 ROAD_MAX_KAPPA_RATE = 0.05  # 1/m²: into R 7 m within 3 m, quicker than any road's clothoid
 UNSMOOTH_SHARE = 0.1  # of a path beyond the curvature limit: no road, but a tangle

@@ -53,6 +53,8 @@ from ..projection import (
     GeometryError,
     PathGeometry,
     Projection,
+    distinct_points,
+    extended,
     geometry_notes,
     path_geometry,
     project,
@@ -620,6 +622,9 @@ def _drive(
     notes.append(f"{source}: reference: {geometry.fit.note()}")
     notes += [f"{source}: reference: {note}" for note in shape]
     projection = project(geometry, x, y, yaw)
+    geometry, projection = _extended_to_the_last_poses(
+        source, geometry, projection, reference_points, t_ns, (x, y, yaw), notes
+    )
     distance = np.abs(projection.d)
     far = float(np.median(distance))
     if far > settings.max_distance:
@@ -682,6 +687,44 @@ def _drive(
         "time_base": time_base,
         "farthest": farthest,
     }
+
+
+def _extended_to_the_last_poses(
+    source: str,
+    geometry: PathGeometry,
+    projection: Projection,
+    points: np.ndarray,
+    t_ns: np.ndarray,
+    poses: tuple[np.ndarray, np.ndarray, np.ndarray],
+    notes: list[str],
+) -> tuple[PathGeometry, Projection]:
+    """The reference extended straight to the poses past its last point by less than the
+    spacing of its points (their median chord), and the poses projected on it again.
+
+    The reference's points sample the road that far apart, so its last point can fall up
+    to one spacing short of where the driver went (trajectory snapshots a metre apart end
+    where the road does, and a car crawling to its stop passes that point): the lattune
+    layout keeps those samples, so the import does too, on the straight extension the
+    planner drives past the end. Poses farther past it are left out, as before.
+    """
+    ahead = np.flatnonzero(projection.beyond == 1)
+    if ahead.size == 0:
+        return geometry, projection
+    px, py = distinct_points(points[:, 0], points[:, 1])
+    chord = float(np.median(np.hypot(np.diff(px), np.diff(py))))
+    past = projection.s[ahead] - geometry.length
+    near = ahead[past <= chord]
+    if near.size == 0:
+        return geometry, projection
+    reach = float(past[past <= chord].max())
+    longer = extended(geometry, reach)
+    first, last = (t_ns[near[[0, -1]]] - t_ns[0]) / 1e9
+    notes.append(
+        f"{source}: {near.size} pose(s) lie up to {reach:.2f} m past the reference's last "
+        f"point, t = {first:.3f}…{last:.3f} s, within the {chord:.2f} m its points are "
+        "apart: the reference is extended straight to them, as the planner extends it"
+    )
+    return longer, project(longer, *poses)
 
 
 def _distances(
