@@ -87,6 +87,29 @@ def test_a_weight_no_checked_change_keeps_within_1_percent_is_pinned(paper) -> N
     assert " to 3.44 " not in w_d
 
 
+def test_an_undetermined_weight_the_runs_pin_is_determined_after_all(paper) -> None:
+    """The identifiability report finds a flat direction (w_d with w_kappa), but every run
+    along it raises J by more than 1 %: the runs overrule the linearisation, as they do
+    for a "determined" weight whose range is the bounds (it said "not determined …:
+    pinned to …", both at once)."""
+    p = paper.bounds.p0.copy()
+    k = int(paper.free_mask.sum())
+    names = [n for n, f in zip(paper.names, paper.free_mask, strict=True) if f]
+    null = {n: (1.0 if n in ("w_d", "w_kappa") else 0.0) for n in names}
+    ident = {**report(paper, 1e-6), "rank": k - 1, "not_identifiable": ["w_d", "w_kappa"]}
+    ident["null_directions"] = [null]
+
+    def sharp(sets: np.ndarray) -> np.ndarray:
+        return np.where((sets == p).all(axis=1), J, 2 * J)
+
+    diagnosis = diagnose(paper, p, 2 * J, J, ident, sharp)
+    (w_d,) = [e for e in diagnosis.explanations if e.startswith("w_d is ")]
+    assert w_d.startswith("w_d is determined by this drive after all: pinned to 3.44: ")
+    assert "(with w_kappa moving along) in which J does not change." in w_d
+    assert "not determined" not in w_d
+    assert diagnosis.details["weights"]["w_d"]["determined"] is True
+
+
 @pytest.fixture(scope="module")
 def autoware(test_track) -> TuningProblem:
     return TuningProblem(test_track, component="autoware_mpc")

@@ -217,6 +217,11 @@ class _Span:
     at_upper: bool  # high is its upper bound
     smallest: float  # the smallest relative change checked (×/÷ 1 + smallest)
 
+    @property
+    def pinned(self) -> bool:
+        """No checked change keeps J within 1 %: the range is a point at the printed digits."""
+        return _fmt_pair(self.low, self.high) is None
+
     def words(self) -> str:
         """ "anything from a to b fits …", each end said as the bound it is, with the digits
         that tell the ends apart; "pinned to …" when none do."""
@@ -250,11 +255,19 @@ def _span(w: _Free, i: int, reach: np.ndarray, smallest: np.ndarray) -> _Span:
 
 def _range_sentence(w: _Free, i: int, span: _Span, drives: str) -> str:
     """What the checked range says of weight i: a range that reaches both bounds is no
-    range, whatever the quadratic said, so such a weight is not determined."""
+    range, whatever the quadratic said, so such a weight is not determined; and one the
+    quadratic calls undetermined is determined where the runs along its null direction
+    already raise J by 1 % at the smallest change checked."""
     name = w.names[i]
     others = [w.names[j] for j in range(len(w.names)) if j != i and abs(w.dirs[i, j]) > 1e-3]
     fits = span.words()
     whole = span.at_lower and span.at_upper
+    if name in w.undetermined and span.pinned:
+        along = f" (with {', '.join(others)} moving along)" if others else ""
+        return (
+            f"{name} is determined by {drives} after all: {fits}, although the linearised "
+            f"closed loop finds a direction{along} in which J does not change."
+        )
     if name in w.undetermined or (w.determined[i] and whole):
         if name in w.undetermined:
             along = f", with {', '.join(others)} moving along" if others else ""
@@ -465,6 +478,8 @@ def diagnose(
             per_weight[name]["fits_whole_range"] = whole
             if whole and per_weight[name]["determined"]:
                 per_weight[name]["determined"] = False  # the checks overrule the quadratic
+            elif name in w.undetermined and span.pinned:
+                per_weight[name]["determined"] = True  # both ways
             per_weight[name]["cost_rise_10pct"] = float(rise[i])
             explanations.append(_range_sentence(w, i, span, drives))
         order = [i for i in np.argsort(-rise) if np.isfinite(rise[i])]
