@@ -27,7 +27,6 @@ from lattune_core.components.apollo_lqr.pbtxt import (
 from lattune_core.errors import ConfigError, DriveLogError
 from lattune_core.io.apollo.channels import is_cyber_record, record_files
 from lattune_core.io.apollo.proto.modules.common_msgs.chassis_msgs import chassis_pb2
-from lattune_core.io.apollo.record import INSTALL_HINT
 from lattune_core.io.apollo.record_writer import (
     START_NS,
     chassis_message,
@@ -38,6 +37,8 @@ from lattune_core.io.apollo.record_writer import (
 )
 from lattune_core.io.import_settings import ImportSettings
 from lattune_core.io.load import inspect, load
+
+from conftest import ROOT
 
 Chassis = chassis_pb2.Chassis
 RATE_HZ = 100.0  # Apollo's localization and chassis rate, and its controller's
@@ -360,7 +361,7 @@ def test_cyber_record_missing_is_one_clear_message(record: Path, tmp_path: Path)
     lines = done.stderr.strip().splitlines()
     assert lines == [
         f"lattune-tui: {record}: an Apollo cyber record; reading it needs the cyber_record "
-        f"package, which is not installed: {INSTALL_HINT}"
+        f"package, which is not installed: pip install -e '{ROOT}[apollo]'"
     ]
     assert _listing(tmp_path) == before  # nothing written
 

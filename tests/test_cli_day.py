@@ -39,7 +39,7 @@ def test_dask_without_the_extra_is_one_line_with_the_install_hint(tmp_path) -> N
     assert proc.returncode == 2, proc.stderr
     assert "Traceback" not in proc.stderr
     (line,) = [x for x in proc.stderr.splitlines() if x.startswith("lattune-tui:")]
-    assert "Dask is not installed" in line and "pip install 'lattune-core[dask]'" in line
+    assert "Dask is not installed" in line and f"pip install -e '{ROOT}[dask]'" in line
     assert not out.exists()
 
 

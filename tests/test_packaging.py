@@ -160,9 +160,9 @@ def test_without_the_apollo_extra_the_other_components_work_and_apollo_says_why(
     listed = lattune("--list-components")
     assert listed.returncode == 0 and "Traceback" not in listed.stderr, listed.stderr
     assert (
-        "apollo_lqr's parameter file cannot be read here: google.protobuf, an optional "
-        "package of apollo_lqr's, is not installed"
-    ) in listed.stdout
+        "apollo_lqr's parameter file cannot be read here: it needs the module "
+        f"google.protobuf, which is not installed: pip install -e '{ROOT}[apollo]'"
+    ) in " ".join(listed.stdout.split())
     assert "parameter file: Autoware's lateral controller parameters" in listed.stdout
     scored = lattune(
         "--batch", str(ROOT / "sample_logs" / "autoware_mpc"), "--params", str(params),

@@ -50,6 +50,7 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 from ..errors import ConfigError
+from ..extras import install_hint
 from ..plants import IDEAL, Plant
 
 REQUIRED_SERIES = ("d", "theta", "kappa")
@@ -304,9 +305,12 @@ class Component:
         try:
             return resolve(target, "FORMAT")
         except ImportError as exc:
+            missing = exc.name or str(exc)
+            hint = install_hint(target, missing)
             raise ConfigError(
-                f"{self.name}'s {what} cannot be read here: {exc.name or exc}, an optional "
-                f"package of {self.name}'s, is not installed"
+                f"{self.name}'s {what} cannot be read here: it needs the module {missing}, "
+                "which is not installed"
+                + (f": {hint}" if hint else f" (an optional package of {self.name}'s)")
             ) from None
 
     def plant_defaults(self, settings: Any = None) -> dict[str, float]:

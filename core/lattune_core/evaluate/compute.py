@@ -18,13 +18,15 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Literal
 
 from ..errors import ConfigError, LattuneError
+from ..extras import install_hint
 
 if TYPE_CHECKING:
     from .evaluator import Evaluator
 
 SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")
 DASK_PACKAGES = ("dask", "distributed")
-INSTALL_HINT = "install the Dask extra where lattune runs: pip install 'lattune-core[dask]'"
+# Where no installed distribution says which extra brings it (a copy of the code on its own).
+INSTALL_HINT = "pip install 'dask>=2024.8' 'distributed>=2024.8'"
 PROBE_S = 2.0  # a scheduler's host that answers at all answers a TCP connect in far less
 _ADDRESS = re.compile(r"^(?P<scheme>[a-z]+)://(?P<host>\[[^\]]+\]|[^:/\[\]]+):(?P<port>\d+)/?$")
 
@@ -87,9 +89,10 @@ def dask_evaluator(address: str) -> Evaluator:
     except ModuleNotFoundError as exc:
         if (exc.name or "").partition(".")[0] not in DASK_PACKAGES:
             raise
+        hint = install_hint(__name__, exc.name or "distributed") or INSTALL_HINT
         raise ClusterUnreachable(
-            f"--dask {address}: Dask is not installed here (no module {exc.name!r}); "
-            + INSTALL_HINT
+            f"--dask {address}: Dask is not installed here (no module {exc.name!r}); install "
+            f"the Dask extra where lattune runs: {hint}"
         ) from None
     refused = _refused(target)
     if refused:

@@ -90,6 +90,7 @@ import numpy as np
 
 from ...drive import DriveLog
 from ...errors import ConfigError, LattuneWarning
+from ...extras import install_hint
 from .filtering import MIN_SPEED, TrajectoryFilteringParam
 from .node import NodeSettings, SteeringOffsetEstimator, stoppable
 from .params import LateralControllerSettings
@@ -777,9 +778,9 @@ def _osqp():
     try:
         import osqp
     except ImportError:
+        hint = install_hint(__name__, "osqp") or "pip install 'osqp>=1.0'"
         raise ConfigError(
-            "qp_solver_type osqp needs the osqp package: pip install 'lattune-core[autoware]' "
-            "(or choose unconstraint_fast)"
+            f"qp_solver_type osqp needs the osqp package: {hint} (or choose unconstraint_fast)"
         ) from None
     return osqp
 

@@ -48,6 +48,7 @@ import numpy as np
 
 from ...drive import DriveLog
 from ...errors import DriveLogError
+from ...extras import install_hint
 from ...repair import enough_to_tune, split_drive
 from ..import_settings import ImportSettings
 from ..mcap_container import file_sha256, shown
@@ -77,7 +78,8 @@ PART_GAP_S = 10.0
 RELATIVE_NEAR_M = 10.0
 MAP_FAR_M = 1000.0
 _PATH_POINT, _XY = attrgetter("path_point"), attrgetter("x", "y")  # a trajectory point's x, y
-INSTALL_HINT = "pip install 'lattune[apollo]' (or: pip install cyber_record 'protobuf>=5.29,<6')"
+# Where no installed distribution says which extra brings it (a copy of the code on its own).
+INSTALL_HINT = "pip install cyber_record 'protobuf>=5.29,<6'"
 
 
 @dataclass(frozen=True)
@@ -100,9 +102,10 @@ def _open(source: str, path: str) -> _Part:
     try:
         from cyber_record.record import Record
     except ImportError:
+        hint = install_hint(__name__, "cyber_record") or INSTALL_HINT
         raise DriveLogError(
             f"{source}: an Apollo cyber record; reading it needs the cyber_record package, "
-            f"which is not installed: {INSTALL_HINT}"
+            f"which is not installed: {hint}"
         ) from None
     where = source if path == source else f"{source}: {os.path.basename(path)}"
     try:
