@@ -175,7 +175,7 @@ async def test_stop_mid_run_keeps_the_best_weights(tmp_path, monkeypatch) -> Non
 @sync
 async def test_a_bad_file_shows_the_loaders_message_in_place(tmp_path, planted_path) -> None:
     """The message as the loader wrote it: brackets in it are text, not markup (the hint
-    for Apollo records, ``pip install 'lattune[apollo]'``, lost its extra that way)."""
+    for Apollo records, ``pip install -e '…[apollo]'``, lost its extra that way)."""
     bad = tmp_path / "broken[apollo].mcap"
     bad.write_bytes(b"this is not an MCAP file")
     with pytest.raises(Exception) as raised:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import sys
 
 import numpy as np
@@ -38,6 +39,8 @@ from lattune_core.components.autoware_mpc.port import (
 from lattune_core.errors import ConfigError
 from lattune_core.io import drive_from_arrays
 from lattune_core.reference import ReferencePath
+
+from conftest import ROOT
 
 SOLVERS = ("unconstraint_fast", "osqp")
 
@@ -175,7 +178,8 @@ def test_osqp_keeps_the_steering_rate_limit_and_unconstraint_fast_does_not(param
 
 def test_asking_for_osqp_without_the_package_says_how_to_install_it(monkeypatch, params) -> None:
     monkeypatch.setitem(sys.modules, "osqp", None)  # what an environment without it imports
-    with pytest.raises(ConfigError, match=r"pip install 'lattune-core\[autoware\]'"):
+    hint = f"pip install -e '{ROOT}[autoware]' (or choose unconstraint_fast)"
+    with pytest.raises(ConfigError, match=re.escape(hint)):
         AutowareMpc(MpcSettings.from_params(params), weights_from_params(params), 0.0)
 
 

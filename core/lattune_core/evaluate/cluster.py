@@ -168,7 +168,7 @@ class DaskCompute:
         except (ImportError, AttributeError, ConfigError) as exc:
             raise ClusterUnreachable(
                 f"--dask {self.target.address}: the workers cannot run lattune "
-                f"({_one_line(exc)}); install lattune-core[dask] and the component's "
+                f"({_one_line(exc)}); install lattune's Dask extra and the component's "
                 "package where they run"
             ) from None
 
