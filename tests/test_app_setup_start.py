@@ -264,3 +264,25 @@ async def test_the_set_up_header_names_the_file_alone_where_its_path_would_be_cu
     async with app.run_test(size=SIZE) as pilot:
         setup = await open_setup(pilot)
         assert setup.sub_title == "Set up · test_track.mcap"
+
+
+@sync
+async def test_a_nav2_bag_after_an_autoware_set_up_proposes_the_paper_planner(
+    tmp_path: Path,
+) -> None:
+    """The Nav2 bag (a planner's path and the poses that followed it) once kept the last
+    log's component, said as 'component autoware_mpc from the last log'."""
+    app = make_app(tmp_path, SAMPLES / "test_track.mcap", component="autoware_mpc")
+    async with app.run_test(size=SIZE) as pilot:
+        await until(pilot, lambda: isinstance(app.screen, DriveScreen), "the first log")
+        app.open_path(SAMPLES / "nav2_twin")
+        await until(pilot, lambda: app.session.log == SAMPLES / "nav2_twin", "the Nav2 bag")
+        setup = await open_setup(pilot)
+        said = start_box(setup)
+        assert (
+            "component paper_mpc: the bag has a planner's path and the poses that followed "
+            "it, no steering report or control command"
+        ) in said
+        assert "component autoware_mpc from the last log" not in said
+        assert setup.query_one("#component", Select).value == "paper_mpc"
+        assert app.session.config.component == "paper_mpc"

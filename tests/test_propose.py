@@ -42,6 +42,36 @@ def test_each_recording_matches_its_own_component_only(test_track, autoware_bag:
     assert reason == "the bag has a steering report and a control command"
 
 
+NAV2 = SAMPLES / "nav2_twin"
+
+
+def test_a_nav2_bag_is_the_paper_planners_and_no_other_kind_is(
+    test_track, autoware_bag: Path
+) -> None:
+    """A planner's Path and the poses that followed it, without steering report or control
+    command: the paper planner plans such paths. It takes no Autoware bag nor Apollo record,
+    and a Path bag with a steering report (a car another controller steered) is left alone."""
+    (nav2,) = load(NAV2)
+    assert nav2.metadata["import_reference"].startswith("/plan (nav_msgs/msg/Path, ")
+    reason = (
+        "the bag has a planner's path and the poses that followed it, "
+        "no steering report or control command"
+    )
+    assert matching([nav2]) == [("paper_mpc", reason)]
+    assert [name for name, _ in matching([import_drive(autoware_bag)])] == ["autoware_mpc"]
+    assert [name for name, _ in matching(load(SAMPLES / "apollo_lqr.record"))] == ["apollo_lqr"]
+    steered = dataclasses.replace(nav2, steer=nav2.kappa * 2.7)
+    assert matching([steered]) == []
+    commanded = {**nav2.metadata, "import_actuator_fit": "{}"}
+    assert matching([dataclasses.replace(nav2, metadata=commanded)]) == []
+    # a campaign of both of the planner's kinds says both reasons, once each
+    both = get_component("paper_mpc").match([test_track, nav2, nav2])
+    assert both == f"the drive is in lattune's own layout; {reason}"
+    proposal = propose([nav2], NAV2, "autoware_mpc")
+    assert (proposal.component, proposal.component_reason) == ("paper_mpc", reason)
+    assert not proposal.matched and proposal.params is None and proposal.plant is None
+
+
 def test_a_drive_without_a_control_command_is_not_autowares(autoware_bag: Path) -> None:
     drive = import_drive(autoware_bag)
     meta = {k: v for k, v in drive.metadata.items() if k != "import_actuator_fit"}
