@@ -215,3 +215,27 @@ async def test_an_autoware_bags_topics_are_whole_at_80_columns(
         shown = "\n".join(table.render_line(y).text for y in range(table.size.height))
         assert all(t in shown and k in shown for t, k, _ in AUTOWARE_TOPICS), shown
         assert ("topic / type" in shown) is stacked and table.row_count == 4
+
+
+def test_a_topics_label_is_sized_to_its_room_and_never_cut() -> None:
+    """Whole where it fits; with the type's message name alone where not (the topics table
+    gives the type whole); wrapped, nothing lost, where even that is too wide."""
+    import io
+
+    from rich.console import Console
+
+    from lattune_tui.screens.bag import TopicLabel
+
+    label = TopicLabel(*AUTOWARE_TOPICS[1][:2], 151)
+    whole = "/planning/scenario_planning/trajectory  (autoware_planning_msgs/msg/Trajectory, 151)"
+    short = "/planning/scenario_planning/trajectory  (Trajectory, 151)"
+    assert str(label) == whole
+    shown = {}
+    for width in (len(whole), len(whole) - 1, len(short), 30):
+        console = Console(width=width, file=io.StringIO(), record=True)
+        console.print(label)
+        shown[width] = console.export_text().splitlines()
+    assert shown[len(whole)] == [whole]
+    assert shown[len(whole) - 1] == shown[len(short)] == [short]
+    assert len(shown[30]) > 1
+    assert "".join(shown[30]).replace(" ", "") == short.replace(" ", "")  # folded, kept

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import shutil
 import threading
 import time
 from collections.abc import Awaitable, Callable
@@ -622,6 +623,36 @@ def test_campaign_results_per_drive(snap_compare, state, campaign_dir, size) -> 
         await settle(pilot)
 
     app = app_for(state, log=campaign_dir / "manifest.csv")
+    assert snap_compare(app, terminal_size=size, run_before=run_before)
+
+
+@SIZES
+def test_bag_of_autoware(snap_compare, tmp_path, monkeypatch, size) -> None:
+    """The shipped Autoware bag's topics and roles: each role's topic whole in its list,
+    the type cut to its message name where the whole label does not fit (80 columns: it
+    was cut at the list's edge, ``(autoware_planning_msgs/msg/Traj``)."""
+    from lattune_tui.screens.bag import BagScreen
+
+    monkeypatch.chdir(tmp_path)
+    bag = shutil.copytree(ROOT / "sample_logs" / "autoware_mpc", tmp_path / "autoware_mpc")
+
+    async def run_before(pilot: Pilot) -> None:
+        await until(pilot, lambda: getattr(pilot.app.screen, "info", None) is not None)
+        await settle(pilot)
+        screen = pilot.app.screen
+        assert isinstance(screen, BagScreen)
+        shown = {}
+        for role, kind in (("pose", "Odometry"), ("reference", "Trajectory"),
+                           ("steering", "SteeringReport")):  # fmt: skip
+            label = screen.query_one(f"#bag-{role}").query_one("#label")
+            shown[role] = [label.render_line(y).text.strip() for y in range(label.size.height)]
+            topic = screen.info.roles[role]
+            count = next(t.count for t in screen.info.topics if t.topic == topic)
+            whole = next(t.type for t in screen.info.topics if t.topic == topic)
+            assert shown[role][0] in (f"{topic}  ({whole}, {count})", f"{topic}  ({kind}, {count})")
+        assert ("autoware_planning_msgs" in shown["reference"][0]) is (size[0] > 80), shown
+
+    app = app_for(tmp_path / "state", log=bag / "autoware_mpc.mcap", start_dir=Path("."))
     assert snap_compare(app, terminal_size=size, run_before=run_before)
 
 

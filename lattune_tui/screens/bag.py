@@ -15,6 +15,8 @@ from pathlib import Path
 from typing import ClassVar
 
 from rich.cells import cell_len
+from rich.console import Console, ConsoleOptions, RenderResult
+from rich.measure import Measurement
 from rich.text import Text
 from textual import work
 from textual.app import ComposeResult
@@ -67,11 +69,42 @@ def in_screen_terms(problem: str) -> str:
     return in_app_terms(problem)
 
 
-def role_options(info: LogInfo, role: str) -> list[tuple[str, str]]:
+@dataclass(frozen=True)
+class TopicLabel:
+    """A topic as a role's list shows it, sized to the room it is drawn in.
+
+    ``/odom  (nav_msgs/msg/Odometry, 301)`` where that fits; else with the type's message
+    name alone, ``(Trajectory, 151)``, which the topics table above gives whole; else that,
+    wrapped under the topic. The whole label was cut at the list's right edge at 80
+    columns (``/planning/scenario_planning/trajectory  (autoware_planning_msgs/msg/Traj``).
+    """
+
+    topic: str
+    kind: str
+    count: int
+
+    def variants(self) -> tuple[str, str]:
+        """The whole label and the one with the message name alone."""
+        name = self.kind.rpartition("/")[2]
+        return f"{self.topic}  ({self.kind}, {self.count})", f"{self.topic}  ({name}, {self.count})"
+
+    def __str__(self) -> str:
+        return self.variants()[0]
+
+    def __rich_console__(self, console: Console, options: ConsoleOptions) -> RenderResult:
+        whole, short = self.variants()
+        yield Text(whole if cell_len(whole) <= options.max_width else short)
+
+    def __rich_measure__(self, console: Console, options: ConsoleOptions) -> Measurement:
+        whole, short = self.variants()
+        return Measurement(min(cell_len(short), options.max_width), cell_len(whole))
+
+
+def role_options(info: LogInfo, role: str) -> list[tuple[TopicLabel, str]]:
     """(label, topic) of the topics whose type suits ``role``, preferred types first."""
     ranks = ROLE_TYPES[role]
     fitting = sorted((t for t in info.topics if t.type in ranks), key=lambda t: ranks[t.type])
-    return [(f"{t.topic}  ({t.type}, {t.count})", t.topic) for t in fitting]
+    return [(TopicLabel(t.topic, t.type, t.count), t.topic) for t in fitting]
 
 
 class BagScreen(StyledOnce, Screen[None]):
@@ -84,11 +117,12 @@ class BagScreen(StyledOnce, Screen[None]):
         info: LogInfo | None
         error: str | None
 
-    # one row per field, so at 80×24 the topics, every field and a refusal fit at once
+    # a row per field (a topic's label is sized to fit: TopicLabel), so at 80×24 the
+    # topics, every field and a refusal fit at once
     DEFAULT_CSS = """
     BagScreen #bag-topics { height: auto; max-height: 11; border: round $primary; }
     BagScreen #bag-roles {
-        grid-size: 2; grid-columns: 15 1fr; grid-rows: 1; grid-gutter: 0 1;
+        grid-size: 2; grid-columns: 15 1fr; grid-rows: auto; grid-gutter: 0 1;
         height: auto; margin: 1 1;
     }
     BagScreen #bag-roles .form-label { width: 15; }
