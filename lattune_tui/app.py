@@ -279,8 +279,8 @@ class LattuneApp(App[None]):
     def on_draft_edited(self, message: DraftEdited) -> None:
         self.session.edit(message.config, message.problems, message.folds)
 
-    def on_proposal_undone(self, _: ProposalUndone) -> None:
-        self.session.undo_proposal()
+    def on_proposal_undone(self, message: ProposalUndone) -> None:
+        self.session.undo_proposal(message.part)
 
     def on_draft_reset(self, message: DraftReset) -> None:
         self.session.reset(message.config)

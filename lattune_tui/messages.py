@@ -146,7 +146,10 @@ class DraftEdited(Message):
 
 @dataclass
 class ProposalUndone(Message):
-    """The set-up took back what the open log's drives proposed: the draft before it."""
+    """The set-up took back one part (``part``: component, params or plant) of what the open
+    log's drives proposed."""
+
+    part: str
 
 
 @dataclass

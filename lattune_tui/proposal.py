@@ -7,6 +7,7 @@ said in one line the set-up shows.
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Collection
 from pathlib import Path
 
 import numpy as np
@@ -15,6 +16,7 @@ from lattune_core.components import get_component, settings_to_dict
 from lattune_core.components.propose import Proposal
 from lattune_core.config import TuningConfig, config_from_dict
 from lattune_core.errors import LattuneError
+from lattune_core.plants import Plant
 
 from .cli import switch_component
 from .format import plural
@@ -52,26 +54,59 @@ def defaults(config: TuningConfig) -> TuningConfig:
     return config_from_dict(data)
 
 
-def apply_proposal(config: TuningConfig, proposal: Proposal) -> tuple[TuningConfig, list[str]]:
-    """``config`` with the proposal's component, parameter file and plant, and one line for
-    each part taken (a file that cannot be read is left out, and said)."""
-    lines: list[str] = []
-    component = proposal.component or config.component
-    if proposal.component is not None:
-        lines.append(f"component {component}: {proposal.component_reason}")
-    params = config.params if component == config.component else None
-    if proposal.params is not None and params is None:
+# the parts of a proposal, in the Start box's order: Ctrl+Z undoes the last one in force
+PARTS = ("component", "params", "plant")
+
+
+def plant_words(plant: Plant) -> str:
+    """The plant in force, as an undone line says it: ``delay_lag, dead time 0.24 s, lag
+    0.27 s`` (a component's default delay_lag may differ from the drive's by its values)."""
+    if plant.model != "delay_lag":
+        return plant.model
+    return f"delay_lag, dead time {plant.delay_s:g} s, lag {plant.tau_s:g} s"
+
+
+def apply_proposal(
+    config: TuningConfig, proposal: Proposal, undone: Collection[str] = ()
+) -> tuple[TuningConfig, list[tuple[str, str]]]:
+    """``config`` with the proposal's component, parameter file and plant but the parts in
+    ``undone``, and a (part, line) for each part proposed: what it put in force, or that it
+    was undone and what is in force instead. The file is the proposed component's: it goes
+    with the component. A file that cannot be read is left out, and said."""
+    lines: list[tuple[str, str]] = []
+    proposed = proposal.component
+    taken = proposed is not None and "component" not in undone
+    component = proposed if taken and proposed else config.component
+    if proposed is not None:
+        said = f": {proposal.component_reason}" if taken else f" undone: {component} in force"
+        lines.append(("component", f"component {proposed}{said}"))
+    file, chosen = proposal.params, proposed or config.component
+    if chosen == config.component and config.params is not None:
+        file = None  # the draft reads its own file of that component: nothing proposed
+    params = config.params if component == config.component else None  # in force without it
+    now = Path(params).name if params else f"{component}'s defaults"
+    line, read = "", False
+    if file is not None and component != chosen:
+        line = f"params {file.name} undone with the component: {now} in force"
+    elif file is not None and "params" in undone:
+        line = f"params {file.name} undone: {now} in force"
+    elif file is not None:
         try:
-            config = component_config(config, component, str(proposal.params))
-            lines.append(f"params {proposal.params_reason}")
+            config, read = component_config(config, component, str(file)), True
+            line = f"params {proposal.params_reason}"
         except LattuneError as exc:
-            lines.append(f"params {proposal.params.name} not read: {exc}")
-            config = component_config(config, component, None)
-    else:
+            line = f"params {file.name} not read: {exc}"
+    if not read:
         config = component_config(config, component, params)
+    if line:
+        lines.append(("params", line))
     if proposal.plant is not None and proposal.plant != config.plant:
-        config = dataclasses.replace(config, plant=proposal.plant)
-        lines.append(f"plant delay_lag: {proposal.plant_reason}")
+        if "plant" in undone:
+            line = f"plant delay_lag from the drive undone: {plant_words(config.plant)} in force"
+        else:
+            config = dataclasses.replace(config, plant=proposal.plant)
+            line = f"plant delay_lag: {proposal.plant_reason}"
+        lines.append(("plant", line))
     return config, lines
 
 

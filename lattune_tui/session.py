@@ -45,10 +45,11 @@ class Session:
     ``unexported`` counts the runs of this app session whose result was not exported
     (each export takes its own off), ``export_dir`` is where the last export went and
     ``export_format`` its format.
-    ``proposed`` says what the open log's drives changed in the draft (one line each), which
-    ``undo_proposal`` takes back to the draft as it was (``unproposed``); ``carried``: the
-    draft came from another log (``unmatched``: with a component the open log's drives do
-    not ask for); ``start`` whose tuned weights the draft starts from.
+    ``proposed`` says what the open log's drives (their ``proposal``) changed in the draft, a
+    (part, line) each, which ``undo_proposal`` takes back one part at a time (``undone``),
+    the draft made again from the draft as it was (``unproposed``) with the parts left;
+    ``carried``: the draft came from another log (``unmatched``: with a component the open
+    log's drives do not ask for); ``start`` whose tuned weights the draft starts from.
     """
 
     config: TuningConfig = field(default_factory=TuningConfig)
@@ -61,8 +62,10 @@ class Session:
     _unexported: list[TuningResult] = field(default_factory=list)
     export_dir: Path | None = None
     export_format: str = "json"  # the last export's (json, yaml or param), kept across restarts
-    proposed: tuple[str, ...] = ()
+    proposed: tuple[tuple[str, str], ...] = ()
+    proposal: Proposal | None = None
     unproposed: TuningConfig | None = None
+    undone: frozenset[str] = frozenset()
     carried: bool = False
     unmatched: bool = False
     start: str | None = None
@@ -89,31 +92,35 @@ class Session:
             self.export_dir = None
             self.carried = self.log is not None
         self.log, self.campaign, self.sha256, self.runs = path, campaign, sha256, runs
-        self.proposed, self.unproposed = (), None
+        self.proposed, self.proposal, self.unproposed, self.undone = (), None, None, frozenset()
         # a component no drive of this log asks for, kept from the last one: said
         self.unmatched = proposal is not None and not (proposal.matched or proposal.component)
         if proposal is not None:
             config, lines = apply_proposal(self.config, proposal)
             if lines:
-                self.proposed, self.unproposed = tuple(lines), self.config
+                self.proposed, self.proposal, self.unproposed = tuple(lines), proposal, self.config
                 self.config, self.problems = config, ()
 
-    def undo_proposal(self) -> None:
-        """The draft as it was before the open log's proposal."""
-        if self.unproposed is not None:
-            self.config, self.problems = self.unproposed, ()
-        self.proposed, self.unproposed = (), None
+    def undo_proposal(self, part: str) -> None:
+        """The draft with ``part`` of the open log's proposal undone, made again from the
+        draft as it was before it (edits made since are not kept, as with a loaded config)."""
+        if self.proposal is None or self.unproposed is None:
+            return
+        self.undone |= {part}
+        config, lines = apply_proposal(self.unproposed, self.proposal, self.undone)
+        self.config, self.problems, self.proposed = config, (), tuple(lines)
 
     def reset(self, config: TuningConfig) -> None:
         """The draft is the component's defaults (``config``): nothing carried or proposed."""
         self.config, self.problems = config, ()
-        self.proposed, self.unproposed, self.carried, self.start = (), None, False, None
+        self.proposed, self.proposal, self.unproposed, self.undone = (), None, None, frozenset()
+        self.carried, self.start = False, None
         self.unmatched = False
 
     def origin(self) -> list[str]:
         """What the set-up says of where the draft comes from: the proposal's lines, then
         what it carries from the last log."""
-        lines = list(self.proposed)
+        lines = [line for _, line in self.proposed]
         if self.carried and self.unmatched:
             lines.append(f"component {self.config.component} from the last log")
         if self.carried:

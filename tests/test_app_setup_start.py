@@ -1,5 +1,6 @@
 """Where the set-up starts from, as a user opens logs: what the drive proposes (component,
-its parameter file, the fitted plant), each said in the Start box and undone by Ctrl+Z;
+its parameter file, the fitted plant), each said in the Start box
+and undone there line by line (Ctrl+Z, a click);
 what the draft carries from the last log (a limit), said there and cleared by F5; and a
 set-up that says it is opening and does not type the keys pressed meanwhile."""
 
@@ -24,7 +25,7 @@ from lattune_tui.proposal import carried, defaults, run_name
 from lattune_tui.recent import RecentFiles
 from lattune_tui.screens.confirm import ConfirmScreen
 from lattune_tui.screens.drive import DriveScreen
-from lattune_tui.screens.setup import SetupScreen, backend_choices
+from lattune_tui.screens.setup import ProposalLine, SetupScreen, backend_choices
 from lattune_tui.session import Session
 
 from conftest import SAMPLES
@@ -32,6 +33,7 @@ from pilot_helpers import (
     SIZE,
     burst,
     choose,
+    footer_actions,
     make_app,
     open_setup,
     plain,
@@ -54,21 +56,24 @@ def fresh_app(tmp_path: Path, log: Path) -> LattuneApp:
 
 
 def start_box(setup: SetupScreen) -> str:
-    box = setup.query_one("#setup-origin", Static)
-    return plain(box) if box.display else ""
+    box = setup.query_one("#setup-origin")
+    return " ".join(plain(line) for line in box.query(Static)) if box.display else ""
 
 
 @sync
-async def test_an_apollo_record_proposes_its_component_and_conf_and_ctrl_z_undoes(
+async def test_an_apollo_record_proposes_its_component_and_conf_each_undone_on_its_own(
     tmp_path: Path,
 ) -> None:
+    """Ctrl+Z undoes the last line still in force, a click the line clicked; each line
+    then says it was undone and what is in force. Ctrl+Z undid the whole proposal."""
     app = fresh_app(tmp_path, SAMPLES / "apollo_lqr.record")
     async with app.run_test(size=SIZE) as pilot:
         setup = await open_setup(pilot)
+        keys = footer_actions(pilot)
         said = start_box(setup)
         assert "component apollo_lqr: the drive is an Apollo record" in said
         assert "params apollo/control_conf.pb.txt found beside the log" in said
-        assert "Ctrl+Z undoes what the drive proposed" in said
+        assert "Ctrl+Z undoes the last line, a click any line" in said
         assert setup.query_one("#component", Select).value == "apollo_lqr"
         conf = SAMPLES / "apollo" / "control_conf.pb.txt"
         assert setup.query_one("#params", Input).value == str(conf)
@@ -78,13 +83,35 @@ async def test_an_apollo_record_proposes_its_component_and_conf_and_ctrl_z_undoe
         assert setup.query_one("#plant-delay", Input).display
         assert not setup.query_one("#plant-rate", Input).display
 
-        await pilot.press("ctrl+z")
+        await pilot.press("ctrl+z")  # the last line first: the control conf
+        await until(pilot, lambda: app.session.config.params is None, "the file undone")
+        await pilot.pause()
+        said = start_box(setup)
+        assert "component apollo_lqr: the drive is an Apollo record" in said
+        assert "params control_conf.pb.txt undone: apollo_lqr's defaults in force" in said
+        assert setup.query_one("#component", Select).value == "apollo_lqr"
+        assert setup.query_one("#params", Input).value == ""
+        assert app.session.config.component == "apollo_lqr"
+
+        setup.query_one(ProposalLine).scroll_visible(animate=False)  # the plant scrolled on
+        await pilot.pause()
+        await pilot.click(ProposalLine)  # the first line: the component
         await until(pilot, lambda: app.session.config.component == "paper_mpc", "the undo")
         await pilot.pause()
         assert setup.query_one("#component", Select).value == "paper_mpc"
-        assert setup.query_one("#params", Input).value == ""
-        assert start_box(setup) == ""
-        assert app.session.proposed == ()
+        said = start_box(setup)
+        assert "component apollo_lqr undone: paper_mpc in force" in said
+        assert "Ctrl+Z" not in said and "F5: paper_mpc's defaults" in said
+        assert [part for part, _ in app.session.proposed] == ["component", "params"]
+        assert app.session.undone == {"component", "params"}
+        assert footer_actions(pilot) == keys  # the footer's keys stay as they were
+        await pilot.press("ctrl+z")  # nothing left: said, nothing changed
+        await until(
+            pilot,
+            lambda: any("nothing left to undo" in n.message for n in app._notifications),
+            "the notice",
+        )
+        assert app.session.config.component == "paper_mpc"
 
 
 @pytest.mark.slow
@@ -286,3 +313,46 @@ async def test_a_nav2_bag_after_an_autoware_set_up_proposes_the_paper_planner(
         assert "component autoware_mpc from the last log" not in said
         assert setup.query_one("#component", Select).value == "paper_mpc"
         assert app.session.config.component == "paper_mpc"
+
+
+@pytest.mark.filterwarnings("ignore::lattune_core.components.autoware_mpc.port.IgnoredKeyWarning")
+def test_each_line_of_a_proposal_is_undone_on_its_own_and_says_what_is_in_force() -> None:
+    """Autoware's component, file and fitted plant proposed over the paper planner's draft:
+    the plant undone keeps the file and component; the component undone takes its file with
+    it; each undone line says what is in force instead."""
+    fitted = Plant("delay_lag", 0.24, 0.268, 1.79)
+    proposal = Proposal(
+        component="autoware_mpc",
+        component_reason="the bag has a steering report and a control command",
+        params=AUTOWARE_DEFAULTS,
+        params_reason=f"{AUTOWARE_DEFAULTS.name} found beside the log",
+        plant=fitted,
+        plant_reason="dead time 0.24 s, lag 0.268 s identified from the drive (R² 0.9998)",
+    )
+    session = Session(config=TuningConfig(tuner="lm"))
+    session.open(Path("bag"), (), None, [], proposal)
+    assert [part for part, _ in session.proposed] == ["component", "params", "plant"]
+    assert session.config.plant == fitted and session.config.params == str(AUTOWARE_DEFAULTS)
+    default = get_component("autoware_mpc").default_plant
+    session.undo_proposal("plant")
+    assert session.config.component == "autoware_mpc"
+    assert session.config.params == str(AUTOWARE_DEFAULTS) and session.config.plant == default
+    assert session.origin()[2] == (
+        f"plant delay_lag from the drive undone: delay_lag, dead time {default.delay_s:g} s, "
+        f"lag {default.tau_s:g} s in force"
+    )
+    session.undo_proposal("component")
+    assert session.config.to_dict() == TuningConfig(tuner="lm").to_dict()  # as it was
+    assert session.origin() == [
+        "component autoware_mpc undone: paper_mpc in force",
+        f"params {AUTOWARE_DEFAULTS.name} undone with the component: paper_mpc's defaults in force",
+        "plant delay_lag from the drive undone: ideal in force",
+    ]
+    again = Session(config=TuningConfig())
+    again.open(Path("bag"), (), None, [], proposal)
+    again.undo_proposal("params")  # the component stays, at its own defaults
+    assert again.config.component == "autoware_mpc" and again.config.params is None
+    assert again.config.plant == fitted
+    assert again.origin()[1] == (
+        f"params {AUTOWARE_DEFAULTS.name} undone: autoware_mpc's defaults in force"
+    )

@@ -13,6 +13,7 @@ from __future__ import annotations
 import dataclasses
 import warnings
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
 
@@ -21,6 +22,7 @@ from textual._time import get_time  # the clock of a key's time
 from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Grid, Vertical, VerticalScroll
+from textual.message import Message
 from textual.screen import Screen
 from textual.widget import Widget
 from textual.widgets import ContentSwitcher, Header, Input, Label, Select, Static
@@ -37,7 +39,7 @@ from lattune_core.tuning import TunerSpec
 
 from ..format import display_path, plural, titled_path
 from ..messages import DraftEdited, DraftReset, ProposalUndone, RunRequest, RunRequested
-from ..proposal import component_config, defaults
+from ..proposal import apply_proposal, component_config, defaults
 from ..session import Session
 from ..widgets.field import Field
 from ..widgets.footer import Footer
@@ -172,6 +174,22 @@ def _text_row(
     yield Static(help_text, classes="option-help")
 
 
+class ProposalLine(Static):
+    """A line of what the drive proposed, in the Start box: a click on it undoes it."""
+
+    @dataclass
+    class Clicked(Message):
+        part: str  # component, params or plant
+
+    def __init__(self, part: str, line: str, *, undone: bool) -> None:
+        super().__init__(line, markup=False, classes="proposal-line")
+        self.part = part
+        self.set_class(undone, "-undone")
+
+    def on_click(self) -> None:
+        self.post_message(self.Clicked(self.part))
+
+
 class SetupBody(Widget):
     """The set-up screen's boxes (:meth:`SetupScreen.body`), mounted once it is shown."""
 
@@ -189,6 +207,10 @@ class SetupScreen(StyledOnce, Screen[None]):
     HELP = """\
 Everything a tuning run needs besides the drive.
 
+- **Start**: what the drive proposed (its component, the parameter file beside it, the
+  plant the import identified), a line each, and what the draft carries from the last
+  log. **Ctrl+Z** undoes the last proposed line still in force, a click any line; an
+  undone line says what is in force instead (the component takes its file with it).
 - **Weights**: start value and bounds of each weight; *hold* keeps a weight at its start
   (the planner ignores a common scale of all five, so holding one pins the scale).
 - **Tuner**: the method and its own settings; **max iterations** caps any tuner;
@@ -269,8 +291,10 @@ kept: you are told).
         self.tuner_choices: list[tuple[str, str]] = []  # as the tuner list shows them
         self.folds = session.folds
         self.groups = len({d.group for d in self.campaign if d.role == "train"})
-        self.origin = session.origin()  # what the drive proposed and the last log left
-        self.unproposed = session.unproposed
+        # what the drive proposed, a (part, line) each, and what the last log left
+        self.proposal, self.unproposed = session.proposal, session.unproposed
+        self.proposed, self.undone = list(session.proposed), session.undone
+        self.origin = session.origin()[len(self.proposed) :]
         self.ready_at: float | None = None  # when it was shown: keys typed before are dropped
         self.applying = False  # a config is being shown in the fields (:meth:`apply`)
 
@@ -290,10 +314,10 @@ kept: you are told).
             backends.append(config.backend)
         with VerticalScroll(id="setup"):
             with Vertical(id="setup-main"):
-                origin = Static(self._origin_text(), id="setup-origin")
-                origin.border_title = "Start"
-                origin.display = bool(self.origin)
-                yield origin
+                with Vertical(id="setup-origin") as origin:
+                    origin.border_title = "Start"
+                    origin.display = bool(self.proposed or self.origin)
+                    yield from self._origin_lines()
                 editor = WeightsEditor(
                     config.bounds,
                     config.held,
@@ -400,20 +424,30 @@ kept: you are told).
             self.set_focus(self.query(self.FIRST_FIELD).first())
         self.refresh_bindings()
 
-    def _origin_text(self) -> str:
-        """Where the draft comes from, a line each, and the keys that take it back."""
-        if not self.origin:
-            return ""
-        keys = []
-        if self.unproposed is not None:
-            keys.append("Ctrl+Z undoes what the drive proposed")
-        keys.append(f"F5: {(self.base or self.config).component}'s defaults")
-        return "\n".join([*self.origin, "; ".join(keys)])
+    def _in_force(self) -> list[str]:
+        """The parts of the drive's proposal not undone, in the Start box's order."""
+        return [part for part, line in self.proposed if part not in self.undone]
 
-    def _show_origin(self) -> None:
-        box = self.query_one("#setup-origin", Static)
-        box.update(self._origin_text())
-        box.display = bool(self.origin)
+    def _origin_lines(self) -> list[Static]:
+        """Where the draft comes from, a line each (the drive's proposal first, a click on
+        one undoes it), and the keys that take it back."""
+        if not (self.proposed or self.origin):
+            return []
+        keys = []
+        if self._in_force():
+            keys.append("Ctrl+Z undoes the last line, a click any line")
+        keys.append(f"F5: {(self.base or self.config).component}'s defaults")
+        lines: list[Static] = [
+            ProposalLine(part, line, undone=part in self.undone) for part, line in self.proposed
+        ]
+        lines += [Static(line, markup=False) for line in self.origin]
+        return [*lines, Static("; ".join(keys), markup=False, classes="origin-keys")]
+
+    async def _show_origin(self) -> None:
+        box = self.query_one("#setup-origin")
+        await box.remove_children()
+        await box.mount_all(self._origin_lines())
+        box.display = bool(self.proposed or self.origin)
 
     def _forms(self) -> dict[str, OptionsForm]:
         """The settings form and the tuner forms built so far, by config section."""
@@ -725,27 +759,40 @@ kept: you are told).
 
     async def _reset_to(self, config: TuningConfig) -> None:
         self.post_message(DraftReset(config))
-        self.origin, self.unproposed = [], None
+        self.origin, self.proposed, self.proposal, self.unproposed = [], [], None, None
         await self.apply(config)
-        self._show_origin()
+        await self._show_origin()
         self.notify(f"back at {config.component}'s defaults; tuner {config.tuner}", title="Set-up")
 
     def action_undo_proposal(self) -> None:
-        """The draft as it was before the drive's proposal (said in the Start box); shown
-        after the key's handling, as a loaded config is (the field that had the key may be
-        rebuilt)."""
-        if self.unproposed is None:
-            self.notify("the drive proposed nothing to undo", title="Set-up")
+        """The last line of the drive's proposal still in force undone (said in the Start
+        box); shown after the key's handling, as a loaded config is (the field that had the
+        key may be rebuilt)."""
+        left = self._in_force()
+        if not left:
+            self.notify("the drive proposed nothing left to undo", title="Set-up")
             return
-        self.call_later(self._undo_proposal, self.unproposed)
+        self.call_later(self._undo_proposal, left[-1])
 
-    async def _undo_proposal(self, config: TuningConfig) -> None:
-        self.unproposed = None
-        self.post_message(ProposalUndone())
-        self.origin = []
+    def on_proposal_line_clicked(self, message: ProposalLine.Clicked) -> None:
+        if message.part in self.undone:
+            self.notify("that line is undone already", title="Set-up")
+            return
+        self.call_later(self._undo_proposal, message.part)
+
+    async def _undo_proposal(self, part: str) -> None:
+        """The draft made again from the one before the proposal, ``part`` undone too
+        (:func:`.proposal.apply_proposal`, as the session makes it)."""
+        if self.proposal is None or self.unproposed is None:
+            return
+        self.undone = self.undone | {part}
+        config, lines = apply_proposal(self.unproposed, self.proposal, self.undone)
+        self.proposed = lines
+        self.post_message(ProposalUndone(part))
         await self.apply(config)
-        self._show_origin()
-        self.notify(f"the set-up as it was, with {config.component}", title="Proposal undone")
+        await self._show_origin()
+        said = dict(lines)[part]
+        self.notify(said, title="Proposal undone")
 
     def action_save_config(self) -> None:
         request, problems = self.collect()
