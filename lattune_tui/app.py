@@ -46,6 +46,7 @@ from .messages import (
     BagChosen,
     CampaignChosen,
     CampaignLoaded,
+    CampaignRegrouped,
     DraftEdited,
     DraftReset,
     DriveLoaded,
@@ -261,6 +262,15 @@ class LattuneApp(App[None]):
                 title="Set-up",
                 severity="warning",
             )
+
+    def on_campaign_regrouped(self, message: CampaignRegrouped) -> None:
+        """Roles or groups changed on the drive summary: the session's campaign, the runs
+        kept under its key, which the summary counts, and J at the draft's start weights."""
+        sha256 = campaign_key(message.campaign)
+        runs = self.history.load(sha256) if sha256 else []
+        self.session.regroup(message.campaign, sha256, runs)
+        if isinstance(self.screen, DriveScreen):
+            self.screen.regrouped(len(runs), self.session.config)
 
     def on_bag_chosen(self, message: BagChosen) -> None:
         self._open_screen().show_status("")

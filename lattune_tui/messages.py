@@ -50,6 +50,13 @@ class CampaignChosen(Message):
 
 
 @dataclass
+class CampaignRegrouped(Message):
+    """The open campaign's drives with the roles and groups the user changed after it opened."""
+
+    campaign: tuple[CampaignDrive, ...]
+
+
+@dataclass
 class CampaignLoaded(Message):
     """Every log of a campaign was read: its drives (segments) with their group and role.
 

@@ -101,6 +101,13 @@ class Session:
                 self.proposed, self.proposal, self.unproposed = tuple(lines), proposal, self.config
                 self.config, self.problems = config, ()
 
+    def regroup(
+        self, campaign: tuple[CampaignDrive, ...], sha256: str | None, runs: list[RunRecord]
+    ) -> None:
+        """The open campaign's drives with other roles or groups: its runs are those kept
+        under its new key (:func:`campaign_key` counts the roles)."""
+        self.campaign, self.sha256, self.runs = campaign, sha256, runs
+
     def undo_proposal(self, part: str) -> None:
         """The draft with ``part`` of the open log's proposal undone, made again from the
         draft as it was before it (edits made since are not kept, as with a loaded config)."""

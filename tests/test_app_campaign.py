@@ -132,6 +132,58 @@ async def test_marked_logs_are_given_roles_and_groups_before_they_open(tmp_path,
         assert "needs a training log" in plain(app.screen.query_one("#campaign-status", Static))
 
 
+@sync
+async def test_roles_and_groups_change_after_the_campaign_opened(tmp_path, roads) -> None:
+    """From the drive summary's table: v makes a log validate, g names its group. The session
+    holds the change (its runs are those kept under the new key) and J at the start weights
+    is said as ``--batch`` counts it for the same roles; the last training log stays."""
+    from lattune_core.campaign import LogEntry
+    from lattune_tui.batch import _load
+    from lattune_tui.format import number
+
+    app = make_app(tmp_path, start_dir=roads)
+    async with app.run_test(size=SIZE) as pilot:
+        await mark_and_open(pilot, ROADS)
+        drive = await drive_screen(pilot, 3)
+        opened_key = app.session.sha256
+        assert {"Role", "Group"} <= footer_actions(pilot)
+        change = drive.query_one("#campaign-change", Static)
+        await pilot.press("down", "down", "v")  # road3 validates
+        await until(pilot, lambda: "on the validation drive" in plain(change), "J said")
+        assert [r[5] for r in table_rows(drive)] == ["train", "train", "validation"]
+        assert [d.role for d in app.session.campaign] == ["train", "train", "validation"]
+        config = app.session.config
+        train, validation = _load([roads / n for n in ROADS[:2]], [roads / ROADS[2]], config, False)
+        j_train, j_validation = (
+            sum(
+                r.cost
+                for r in config.problem(tuple(d.drive for d in part)).evaluate(config.bounds.p0)
+            )
+            for part in (train, validation)
+        )
+        assert plain(change) == (
+            "road3.mcap: validation (scored after the run), its own group; J at the start "
+            f"weights: {number(j_train, 4)} on the 2 training drives, "
+            f"{number(j_validation, 4)} on the validation drive"
+        )
+        entries = [LogEntry(roads / n) for n in ROADS[:2]] + [
+            LogEntry(roads / ROADS[2], role="validation")
+        ]
+        reopened = load_campaign(entries, load)
+        assert app.session.sha256 == campaign_key(reopened) != opened_key
+        assert "1 for validation" in plain(drive.query_one("#campaign-summary", Static))
+
+        await pilot.press("up", "up", "g")
+        await type_into(pilot, "#drive-group", "days")
+        await pilot.press("enter")
+        await until(pilot, lambda: app.session.campaign[0].group == "days", "the group")
+        assert [r[6] for r in table_rows(drive)] == ["days", "", ""]
+        assert plain(change).startswith("road1.mcap: train (tuned on), group days")
+        await pilot.press("v", "down", "v")  # road1 validates; road2 is the last training log
+        await until(pilot, lambda: "needs a training log" in plain(change), "the refusal")
+        assert [d.role for d in app.session.campaign] == ["validation", "train", "validation"]
+
+
 @pytest.mark.slow
 @sync
 async def test_a_manifest_campaign_is_tuned_on_its_training_drives_and_validated(

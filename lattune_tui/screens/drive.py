@@ -18,19 +18,26 @@ from typing import Any, ClassVar
 import numpy as np
 from rich.table import Table
 from rich.text import Text
+from textual import on, work
 from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Container, Horizontal, VerticalScroll
 from textual.screen import Screen
-from textual.widgets import DataTable, Header, Static
+from textual.widgets import DataTable, Header, Input, Label, Static
+from textual.worker import get_current_worker
 
 from lattune_core import DriveLog
 from lattune_core.campaign import CampaignDrive
 from lattune_core.components import DEFAULT_COMPONENT, get_component
+from lattune_core.config import TuningConfig
+from lattune_core.errors import LattuneError
 
 from ..format import Wrapped, display_path, number, plural, titled_path
+from ..messages import CampaignRegrouped
 from ..metadata import KeyValues
+from ..roles import OTHER_ROLE, change_words, changed, start_cost
 from ..series import drive_series
+from ..widgets.field import Field
 from ..widgets.footer import Footer
 from ..widgets.plot import Plot
 from .styled_once import StyledOnce
@@ -150,7 +157,10 @@ cut, and the plots break where a stretch was left out. A run tunes on all of the
 
 A *campaign* (several logs) is a table of its drives: duration, samples, speed
 range, max |d|, its role (*train*: tuned on; *validation*: only scored after the
-run) and its group; the plots show the drive under the cursor (arrow keys).
+run) and its group; the plots show the drive under the cursor (arrow keys). **v**
+makes the highlighted drive's log a validation log or a training one again, **g** names
+its group (type it, Enter; blank: its own): said below the table with J at the start
+weights on the training and validation drives, as the next run counts them.
 
 Press **s** (or Enter) to set up the tuning run, **h** for the runs kept for this
 log, **o** (or Escape) to open another log.
@@ -160,7 +170,9 @@ log, **o** (or Escape) to open another log.
         Binding("s,enter", "app.setup", "Set up", id="drive.setup"),
         Binding("h", "app.history", "History", id="drive.history"),
         Binding("o", "app.browse", "Open log", id="drive.open"),
-        Binding("escape", "app.browse", "Back", show=False, id="drive.back"),
+        Binding("v", "toggle_role", "Role", tooltip="train or validation", id="drive.role"),
+        Binding("g", "edit_group", "Group", id="drive.group"),
+        Binding("escape", "back", "Back", show=False, id="drive.back"),
     ]
 
     def __init__(
@@ -172,6 +184,7 @@ log, **o** (or Escape) to open another log.
     ) -> None:
         super().__init__()
         self.campaign = tuple(campaign)
+        self.change = ""  # what the last change of a role or group made of its log
         # where the recording goes beyond what the component's bounds allow (in the notes)
         self.outside = get_component(component).envelope_warnings(
             [d.drive for d in self.campaign], planner
@@ -185,6 +198,10 @@ log, **o** (or Escape) to open another log.
         if self.many:
             yield Static(id="campaign-summary")
             yield DataTable(cursor_type="row", zebra_stripes=True, id="drives")
+            with Horizontal(classes="form-row", id="drive-group-row"):
+                yield Label("group", classes="form-label")
+                yield Field("", compact=True, placeholder="its own", id="drive-group")
+            yield Static(id="campaign-change", markup=False)
         with Horizontal(id="drive-top"):
             summary = Static(id="summary")
             summary.border_title = "Drive"
@@ -207,14 +224,31 @@ log, **o** (or Escape) to open another log.
 
     def _show_campaign(self) -> None:
         self.query_one("#drive-top").display = False
+        self.query_one("#drive-group-row").display = False
+        self.query_one("#campaign-change").display = False
         self.sub_title = f"Campaign · {plural(len(self.campaign), 'drive')}"
+        self._summary_line()
+        table = self.query_one("#drives", DataTable)
+        for name in DRIVE_COLUMNS:
+            table.add_column(Text(name, justify="left" if name in TEXT_COLUMNS else "right"))
+        self._fill()
+        notes = drive_notes(self.drives, named=True) + [f"⚠ {w}" for w in self.outside]
+        self.query_one("#drive-notes-text", Static).update("\n".join(f"• {n}" for n in notes))
+        self.query_one("#drive-notes").display = bool(notes)
+        table.focus()
+        self._plot(0)
+
+    def _summary_line(self) -> None:
         line = campaign_summary(self.campaign)
         if self.kept_runs:
             line += f" · {plural(self.kept_runs, 'run')} kept (h shows them)"
         self.query_one("#campaign-summary", Static).update(line)
+
+    def _fill(self) -> None:
+        """The table's rows, the cursor kept where it was."""
         table = self.query_one("#drives", DataTable)
-        for name in DRIVE_COLUMNS:
-            table.add_column(Text(name, justify="left" if name in TEXT_COLUMNS else "right"))
+        cursor = table.cursor_row
+        table.clear()
         for row in drive_rows(self.campaign):
             table.add_row(
                 *(
@@ -222,11 +256,84 @@ log, **o** (or Escape) to open another log.
                     for n, c in zip(DRIVE_COLUMNS, row, strict=True)
                 )
             )
-        notes = drive_notes(self.drives, named=True) + [f"⚠ {w}" for w in self.outside]
-        self.query_one("#drive-notes-text", Static).update("\n".join(f"• {n}" for n in notes))
-        self.query_one("#drive-notes").display = bool(notes)
-        table.focus()
-        self._plot(0)
+        table.move_cursor(row=cursor)
+
+    def regrouped(self, runs: int, config: TuningConfig) -> None:
+        """The session holds the changed campaign: ``runs`` kept under its key (its roles
+        are part of it), J at the start weights of the draft ``config`` computed next."""
+        self.kept_runs = runs
+        self._summary_line()
+        self._said(f"{self.change}; J at the start weights …")
+        self._cost(self.campaign, config, self.change)
+
+    def check_action(self, action: str, parameters: tuple[object, ...]) -> bool | None:
+        """Roles and groups are a campaign's, changed from its table (not while a group
+        is typed)."""
+        if action in ("toggle_role", "edit_group"):
+            return self.many and not self.query_one("#drive-group-row").display
+        return True
+
+    def action_toggle_role(self) -> None:
+        index = self.query_one("#drives", DataTable).cursor_row
+        role = OTHER_ROLE[self.campaign[index].role]
+        campaign = changed(self.campaign, index, role=role)
+        if not any(d.role == "train" for d in campaign):
+            self._said("a campaign needs a training log: this is its last", error=True)
+            return
+        self._regroup(campaign, index)
+
+    def action_edit_group(self) -> None:
+        drive = self.campaign[self.query_one("#drives", DataTable).cursor_row]
+        field = self.query_one("#drive-group", Input)
+        field.value = "" if drive.group == drive.path else drive.group
+        self.query_one("#drive-group-row").display = True
+        field.focus()
+        self.refresh_bindings()
+        self._said(f"Enter: the group of {Path(drive.path).name} (blank: its own); Escape: keep it")
+
+    @on(Input.Submitted, "#drive-group")
+    def _group_given(self, event: Input.Submitted) -> None:
+        event.stop()
+        index = self.query_one("#drives", DataTable).cursor_row
+        self._close_group()
+        self._regroup(changed(self.campaign, index, group=event.value.strip()), index)
+
+    def _close_group(self) -> None:
+        self.query_one("#drive-group-row").display = False
+        self.query_one("#drives", DataTable).focus()
+        self.refresh_bindings()
+
+    def action_back(self) -> None:
+        """Escape drops the group being typed; else back to the file browser."""
+        if self.many and self.query_one("#drive-group-row").display:
+            self._close_group()
+            self._said("")
+            return
+        self.app.action_browse()
+
+    def _regroup(self, campaign: tuple[CampaignDrive, ...], index: int) -> None:
+        """The campaign with a listing's new role or group: the table's, the session's
+        (the app's, which calls :meth:`regrouped`), said with J as the next run counts it."""
+        self.campaign, self.change = campaign, change_words(campaign, index)
+        self._summary_line()
+        self._fill()
+        self._said(self.change)
+        self.post_message(CampaignRegrouped(campaign))
+
+    @work(thread=True, exclusive=True, exit_on_error=False, group="drive-cost")
+    def _cost(self, campaign: tuple[CampaignDrive, ...], config: TuningConfig, said: str) -> None:
+        try:
+            cost = start_cost(campaign, config)
+        except LattuneError as exc:  # a drive the draft cannot run: said, nothing lost
+            cost = f"J not computed: {exc}"
+        if not get_current_worker().is_cancelled:
+            self.app.call_from_thread(self._said, f"{said}; {cost}")
+
+    def _said(self, text: str, *, error: bool = False) -> None:
+        change = self.query_one("#campaign-change", Static)
+        change.update(text)
+        change.set_class(error, "-error")
+        change.display = bool(text)
 
     def on_data_table_row_highlighted(self, event: DataTable.RowHighlighted) -> None:
         self._plot(event.cursor_row)
