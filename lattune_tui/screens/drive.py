@@ -30,7 +30,6 @@ from lattune_core import DriveLog
 from lattune_core.campaign import CampaignDrive
 from lattune_core.components import DEFAULT_COMPONENT, get_component
 from lattune_core.config import TuningConfig
-from lattune_core.errors import LattuneError
 
 from ..format import Wrapped, display_path, number, plural, titled_path
 from ..messages import CampaignRegrouped
@@ -324,7 +323,7 @@ log, **o** (or Escape) to open another log.
     def _cost(self, campaign: tuple[CampaignDrive, ...], config: TuningConfig, said: str) -> None:
         try:
             cost = start_cost(campaign, config)
-        except LattuneError as exc:  # a drive the draft cannot run: said, nothing lost
+        except Exception as exc:  # a drive the draft cannot run: said, the change kept
             cost = f"J not computed: {exc}"
         if not get_current_worker().is_cancelled:
             self.app.call_from_thread(self._said, f"{said}; {cost}")
