@@ -73,7 +73,7 @@ async def test_an_apollo_record_proposes_its_component_and_conf_each_undone_on_i
         said = start_box(setup)
         assert "component apollo_lqr: the drive is an Apollo record" in said
         assert "params apollo/control_conf.pb.txt found beside the log" in said
-        assert "Ctrl+Z undoes the last line, a click any line" in said
+        assert "Ctrl+Z undoes the last line; a click or Enter on a line undoes it" in said
         assert setup.query_one("#component", Select).value == "apollo_lqr"
         conf = SAMPLES / "apollo" / "control_conf.pb.txt"
         assert setup.query_one("#params", Input).value == str(conf)
@@ -313,6 +313,14 @@ async def test_a_nav2_bag_after_an_autoware_set_up_proposes_the_paper_planner(
         assert "component autoware_mpc from the last log" not in said
         assert setup.query_one("#component", Select).value == "paper_mpc"
         assert app.session.config.component == "paper_mpc"
+        await pilot.press("shift+tab")  # from the first weight to the line above it
+        assert isinstance(app.focused, ProposalLine) and app.focused.part == "component"
+        await pilot.press("enter")  # undone: the last log's component is in force again
+        await until(pilot, lambda: app.session.config.component == "autoware_mpc", "the undo")
+        await pilot.pause()
+        assert "component paper_mpc undone: autoware_mpc in force" in start_box(setup)
+        assert setup.query_one("#component", Select).value == "autoware_mpc"
+        assert isinstance(app.focused, ProposalLine)
 
 
 @pytest.mark.filterwarnings("ignore::lattune_core.components.autoware_mpc.port.IgnoredKeyWarning")

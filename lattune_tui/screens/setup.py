@@ -174,11 +174,16 @@ def _text_row(
     yield Static(help_text, classes="option-help")
 
 
-class ProposalLine(Static):
-    """A line of what the drive proposed, in the Start box: a click on it undoes it."""
+class ProposalLine(Static, can_focus=True):
+    """A line of what the drive proposed, in the Start box: a click on it, or Enter with
+    the focus on it (Shift+Tab from the first weight), undoes it."""
+
+    BINDINGS: ClassVar[list[BindingType]] = [
+        Binding("enter", "undo", "Undo line", show=False, id="setup.undo_line"),
+    ]
 
     @dataclass
-    class Clicked(Message):
+    class Chosen(Message):
         part: str  # component, params or plant
 
     def __init__(self, part: str, line: str, *, undone: bool) -> None:
@@ -187,7 +192,10 @@ class ProposalLine(Static):
         self.set_class(undone, "-undone")
 
     def on_click(self) -> None:
-        self.post_message(self.Clicked(self.part))
+        self.action_undo()
+
+    def action_undo(self) -> None:
+        self.post_message(self.Chosen(self.part))
 
 
 class SetupBody(Widget):
@@ -209,8 +217,9 @@ Everything a tuning run needs besides the drive.
 
 - **Start**: what the drive proposed (its component, the parameter file beside it, the
   plant the import identified), a line each, and what the draft carries from the last
-  log. **Ctrl+Z** undoes the last proposed line still in force, a click any line; an
-  undone line says what is in force instead (the component takes its file with it).
+  log. **Ctrl+Z** undoes the last proposed line still in force, a click on a line (or
+  Enter on it, Shift+Tab from the first weight) that line; an undone line says what is
+  in force instead (the component takes its file with it).
 - **Weights**: start value and bounds of each weight; *hold* keeps a weight at its start
   (the planner ignores a common scale of all five, so holding one pins the scale).
 - **Tuner**: the method and its own settings; **max iterations** caps any tuner;
@@ -435,7 +444,7 @@ kept: you are told).
             return []
         keys = []
         if self._in_force():
-            keys.append("Ctrl+Z undoes the last line, a click any line")
+            keys.append("Ctrl+Z undoes the last line; a click or Enter on a line undoes it")
         keys.append(f"F5: {(self.base or self.config).component}'s defaults")
         lines: list[Static] = [
             ProposalLine(part, line, undone=part in self.undone) for part, line in self.proposed
@@ -774,7 +783,7 @@ kept: you are told).
             return
         self.call_later(self._undo_proposal, left[-1])
 
-    def on_proposal_line_clicked(self, message: ProposalLine.Clicked) -> None:
+    def on_proposal_line_chosen(self, message: ProposalLine.Chosen) -> None:
         if message.part in self.undone:
             self.notify("that line is undone already", title="Set-up")
             return
@@ -789,8 +798,11 @@ kept: you are told).
         config, lines = apply_proposal(self.unproposed, self.proposal, self.undone)
         self.proposed = lines
         self.post_message(ProposalUndone(part))
+        keyed = isinstance(self.focused, ProposalLine)  # Enter on it: the focus stays there
         await self.apply(config)
         await self._show_origin()
+        if keyed:
+            self.set_focus(next(w for w in self.query(ProposalLine) if w.part == part))
         said = dict(lines)[part]
         self.notify(said, title="Proposal undone")
 
