@@ -23,11 +23,11 @@ from lattune_core.campaign import LogEntry
 
 from ..format import display_path, plural
 from ..messages import CampaignChosen
+from ..roles import OTHER_ROLE
 from ..widgets.field import Field
 from ..widgets.footer import Footer
 from .styled_once import StyledOnce
 
-OTHER_ROLE = {"train": "validation", "validation": "train"}
 OPENS = "Enter opens the campaign; v: train or validation, g: the group of the log."
 
 
