@@ -50,6 +50,13 @@ class CampaignChosen(Message):
 
 
 @dataclass
+class CampaignRegrouped(Message):
+    """The open campaign's drives with the roles and groups the user changed after it opened."""
+
+    campaign: tuple[CampaignDrive, ...]
+
+
+@dataclass
 class CampaignLoaded(Message):
     """Every log of a campaign was read: its drives (segments) with their group and role.
 
@@ -146,7 +153,10 @@ class DraftEdited(Message):
 
 @dataclass
 class ProposalUndone(Message):
-    """The set-up took back what the open log's drives proposed: the draft before it."""
+    """The set-up took back one part (``part``: component, params or plant) of what the open
+    log's drives proposed."""
+
+    part: str
 
 
 @dataclass
