@@ -56,6 +56,37 @@ def defaults(config: TuningConfig) -> TuningConfig:
 
 # the parts of a proposal, in the Start box's order: Ctrl+Z undoes the last one in force
 PARTS = ("component", "params", "plant")
+# what an undone component or file keeps of the draft's edits since the proposal: how it is
+# tuned, where, within which limits, how bags are imported (and J's channels weighed, where
+# the component stays: they are its channels); the weights, bounds, held set, settings and
+# backend are the other component's or file's
+KEPT_BY_UNDO = ("tuner", "max_iter", "dask", "tuners", "import", "objective", "limits")
+
+
+def undo_part(
+    unproposed: TuningConfig,
+    proposal: Proposal,
+    undone: Collection[str],
+    part: str,
+    current: TuningConfig | None,
+) -> tuple[TuningConfig, list[tuple[str, str]]]:
+    """The draft with ``part`` taken back as well (``undone`` holds it): remade from the draft
+    before the proposal (``unproposed``, :func:`apply_proposal`), with what was edited since
+    in ``current`` (the draft as it is; None where it does not make a config) kept: all of it
+    but the plant where the plant is taken back, and :data:`KEPT_BY_UNDO` where the
+    component or its file is. A tuner chosen after the proposal survives the undo."""
+    remade, lines = apply_proposal(unproposed, proposal, undone)
+    if current is None:
+        return remade, lines
+    if part == "plant":
+        return dataclasses.replace(current, plant=remade.plant), lines
+    data, edited = remade.to_dict(), current.to_dict()
+    same = remade.component == current.component
+    for key in KEPT_BY_UNDO + (("cost",) if same else ()):
+        data.pop(key, None)
+        if key in edited:
+            data[key] = edited[key]
+    return config_from_dict(data), lines
 
 
 def plant_words(plant: Plant) -> str:

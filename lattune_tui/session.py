@@ -30,7 +30,7 @@ from lattune_core.io import ImportSettings
 from .history import RunRecord
 from .messages import RunRequest
 from .places import user_folder
-from .proposal import apply_proposal, carried, run_name
+from .proposal import apply_proposal, carried, run_name, undo_part
 
 
 @dataclass
@@ -110,11 +110,11 @@ class Session:
 
     def undo_proposal(self, part: str) -> None:
         """The draft with ``part`` of the open log's proposal undone, made again from the
-        draft as it was before it (edits made since are not kept, as with a loaded config)."""
+        draft as it was before it, the edits made since kept (:func:`.proposal.undo_part`)."""
         if self.proposal is None or self.unproposed is None:
             return
         self.undone |= {part}
-        config, lines = apply_proposal(self.unproposed, self.proposal, self.undone)
+        config, lines = undo_part(self.unproposed, self.proposal, self.undone, part, self.config)
         self.config, self.problems, self.proposed = config, (), tuple(lines)
 
     def reset(self, config: TuningConfig) -> None:

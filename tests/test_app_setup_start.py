@@ -364,3 +364,28 @@ def test_each_line_of_a_proposal_is_undone_on_its_own_and_says_what_is_in_force(
     assert again.origin()[1] == (
         f"params {AUTOWARE_DEFAULTS.name} undone: autoware_mpc's defaults in force"
     )
+
+
+@pytest.mark.filterwarnings("ignore::lattune_core.components.autoware_mpc.port.IgnoredKeyWarning")
+def test_an_undone_line_keeps_the_edits_made_since_the_proposal() -> None:
+    """A tuner and its iterations chosen after Autoware's proposal survive undoing the plant
+    and then the component: the draft was remade from the one before the proposal, and the
+    user's lm with 7 iterations went back to gd without a word."""
+    proposal = Proposal(
+        component="autoware_mpc",
+        component_reason="the bag has a steering report and a control command",
+        params=AUTOWARE_DEFAULTS,
+        params_reason=f"{AUTOWARE_DEFAULTS.name} found beside the log",
+        plant=Plant("delay_lag", 0.24, 0.268, 1.79),
+        plant_reason="dead time 0.24 s, lag 0.268 s identified from the drive (R² 0.9998)",
+    )
+    session = Session(config=TuningConfig())
+    session.open(Path("bag"), (), None, [], proposal)
+    edited = dataclasses.replace(session.config, tuner="lm", max_iter=7)
+    session.edit(edited, ())
+    session.undo_proposal("plant")
+    assert (session.config.tuner, session.config.max_iter) == ("lm", 7)
+    assert session.config.bounds == edited.bounds and session.config.params == edited.params
+    session.undo_proposal("component")
+    assert session.config.component == "paper_mpc"
+    assert (session.config.tuner, session.config.max_iter) == ("lm", 7)

@@ -39,7 +39,7 @@ from lattune_core.tuning import TunerSpec
 
 from ..format import display_path, plural, titled_path
 from ..messages import DraftEdited, DraftReset, ProposalUndone, RunRequest, RunRequested
-from ..proposal import apply_proposal, component_config, defaults
+from ..proposal import component_config, defaults, undo_part
 from ..session import Session
 from ..widgets.field import Field
 from ..widgets.footer import Footer
@@ -790,12 +790,14 @@ kept: you are told).
         self.call_later(self._undo_proposal, message.part)
 
     async def _undo_proposal(self, part: str) -> None:
-        """The draft made again from the one before the proposal, ``part`` undone too
-        (:func:`.proposal.apply_proposal`, as the session makes it)."""
+        """The draft made again from the one before the proposal, ``part`` undone too, the
+        edits made since kept (:func:`.proposal.undo_part`, as the session makes it)."""
         if self.proposal is None or self.unproposed is None:
             return
         self.undone = self.undone | {part}
-        config, lines = apply_proposal(self.unproposed, self.proposal, self.undone)
+        request, _ = self.collect()
+        current = request.config if request is not None else None
+        config, lines = undo_part(self.unproposed, self.proposal, self.undone, part, current)
         self.proposed = lines
         self.post_message(ProposalUndone(part))
         keyed = isinstance(self.focused, ProposalLine)  # Enter on it: the focus stays there
