@@ -167,3 +167,20 @@ def test_what_autowares_mpc_refuses(drive) -> None:
         Simulation(PlannerSettings(horizon=5), component="autoware_mpc")
     with pytest.raises(ConfigError, match="unknown backend 'casadi' for autoware_mpc"):
         TuningProblem(drive, component="autoware_mpc", backend="casadi")
+
+
+def test_a_result_says_the_plants_rate_limit_in_the_steerings_unit(drive) -> None:
+    """Autoware steers by angle: the plant's |κ̇| limit is also said in rad/s of steering
+    (the wheel base's factor, as the set-up shows it), in the result and the export's
+    header, where it read '|κ̇| ≤ 1.79211 1/(m·s)', a unit its engineer never sets."""
+    from lattune_core.export import yaml_comments
+
+    plant = Plant("delay_lag", delay_s=0.24, tau_s=0.27, rate_limit=1.8)
+    problem = TuningProblem(drive, component="autoware_mpc", plant=plant)
+    result = tune(problem, method="gd", max_iter=1, explain=False)
+    record = result.simulation["plant"]
+    scale = SPEC.steer_rate_scale(problem.settings)
+    assert scale == pytest.approx(problem.settings.wheelbase) and scale > 1
+    assert record["steer_rate_limit"] == pytest.approx(1.8 * scale, rel=1e-12)
+    (line,) = [x for x in yaml_comments(result, [drive]) if x.startswith("re-simulated")]
+    assert line.endswith(f"lag 0.27 s, steering rate ≤ {1.8 * scale:g} rad/s")

@@ -193,9 +193,14 @@ def yaml_comments(
     plant = dict(result.simulation.get("plant", {"model": "ideal"}))
     if plant.get("model", "ideal") != "ideal":  # the weights were tuned behind this actuator
         bias = plant.get("steer_bias", 0.0)
+        steer = plant.get("steer_rate_limit")
+        rate = (
+            f"steering rate ≤ {steer:g} rad/s" if steer is not None
+            else f"rate limit |κ̇| ≤ {plant['rate_limit']:g} 1/(m·s)"
+        )  # fmt: skip
         lines.append(
             f"re-simulated behind a {plant['model']} plant: dead time {plant['delay_s']:g} s,"
-            f" lag {plant['tau_s']:g} s, rate limit |κ̇| ≤ {plant['rate_limit']:g} 1/(m·s)"
+            f" lag {plant['tau_s']:g} s, {rate}"
             + (f", steering report off by {bias:g} rad" if bias else "")
         )
     lines += kpi_comments(sections or {})

@@ -960,13 +960,24 @@ def _tune(
         simulation={
             "component": problem.component,
             # the actuator the weights were tuned behind: a tuned T_d or τ at its result
-            "plant": problem.simulation.plant_for(weights).describe(),
+            "plant": _plant_record(problem, weights),
             "schedule": problem.schedule.describe(),
         },
     )
     if not explain or "cluster_lost" in extra:  # a lost cluster: nothing to explain it on
         return result
     return _explained(result, problem, session.stop, evaluator)
+
+
+def _plant_record(problem: TuningProblem, weights: np.ndarray) -> dict[str, object]:
+    """The plant as tuned behind, and for a component that steers by angle its rate limit
+    in the steering's rad/s too (``steer_rate_limit``): the plant limits |κ̇| in 1/(m·s),
+    which is not the unit its engineer sets the node's limit in."""
+    record = problem.simulation.plant_for(weights).describe()
+    scale = get_component(problem.component).steer_rate_scale(problem.settings)
+    if "rate_limit" in record and scale is not None:
+        record["steer_rate_limit"] = float(record["rate_limit"]) * scale
+    return record
 
 
 def numerical_note(evaluator: Evaluator, jacobians: int | None = None) -> str:
