@@ -40,7 +40,7 @@ from lattune_tui.screens.run import RunScreen
 from lattune_tui.screens.styled_once import StyledOnce
 from lattune_tui.widgets.plot import Plot
 
-from conftest import fastest_backend
+from conftest import SAMPLES, fastest_backend
 from pilot_helpers import (
     SIZE,
     choose,
@@ -194,6 +194,29 @@ async def test_a_bad_file_shows_the_loaders_message_in_place(tmp_path, planted_p
         await pilot.press(*str(planted_path), "enter")
         await until(pilot, lambda: isinstance(app.screen, DriveScreen), "the good file")
         assert not status.display
+
+
+@sync
+async def test_a_typed_bag_folder_opens_as_the_bag_another_folder_shows_in_the_tree(
+    tmp_path,
+) -> None:
+    """A rosbag2 folder is one log, as on the command line: typing sample_logs/nav2_twin
+    re-rooted the tree at it (one .mcap inside) instead of opening the bag."""
+    app = make_app(tmp_path, None)
+    async with app.run_test(size=SIZE) as pilot:
+        screen = app.screen
+        assert isinstance(screen, OpenScreen)
+        tree = screen.query_one("#tree", LogTree)
+        screen.query_one("#path", Input).focus()
+        await pilot.press(*str(SAMPLES / "autoware"), "enter")  # a node's files, no bag
+        await pilot.pause()
+        assert Path(tree.path) == (SAMPLES / "autoware").resolve()
+        assert isinstance(app.screen, OpenScreen)
+        screen.query_one("#path", Input).value = ""
+        screen.query_one("#path", Input).focus()
+        await pilot.press(*str(SAMPLES / "nav2_twin"), "enter")
+        await until(pilot, lambda: isinstance(app.screen, DriveScreen), "the bag's drive")
+        assert Path(app.session.log).resolve() == (SAMPLES / "nav2_twin").resolve()
 
 
 @pytest.mark.slow

@@ -29,6 +29,7 @@ from textual.widgets.option_list import Option
 from textual.widgets.tree import TreeNode
 
 from lattune_core.campaign import MANIFEST_SUFFIXES
+from lattune_core.io.mcap_container import BAG_METADATA
 
 from ..format import display_path, plural
 from ..messages import CampaignChosen, LogChosen
@@ -234,7 +235,8 @@ Pick a drive log (`.mcap`) to tune on, or several as a campaign.
   with a `path` column; optional `group` and `role` = `train` / `validation`) opens the
   campaign it names.
 - **Recent**: the logs you opened before, most recent first.
-- **Path**: type a file path (or a folder, to show it in the tree) and press Enter.
+- **Path**: type a file path (a rosbag2 folder, with its `metadata.yaml`, opens as the bag;
+  another folder is shown in the tree) and press Enter.
 
 A file that is not a usable drive log shows the loader's reason below; nothing is lost.
 A file that is damaged in places can still be tuned on without them: **Ctrl+O**
@@ -339,7 +341,7 @@ drive summary notes what was left out.
         if not text:
             return
         path = Path(text).expanduser()
-        if path.is_dir():
+        if path.is_dir() and not (path / BAG_METADATA).is_file():  # a bag's folder is one log
             tree = self.query_one("#tree", LogTree)
             tree.path = path.resolve()
             tree.border_title = tree_title(tree.path)
