@@ -43,7 +43,11 @@ Beyond the envelope. Where the hard QP is infeasible, the reference's softened
 QP (one slack per state component, ρ = soft_penalty · max p) is solved by the
 same dual method in N + 4 variables (:func:`plan_soft`), the slacks scaled like
 the inputs so that its Hessian is diag(G, I); u₀'s derivative likewise
-(:func:`derivative_soft`).
+(:func:`derivative_soft`). A step after a softened one is most likely beyond the
+envelope still: it skips the Riccati path's settling, solves the softened QP first
+and takes its multipliers as a Farkas certificate that the hard QP is infeasible
+(:func:`plan_beyond`), so proving it costs no hard solve; where they prove nothing
+the hard QP decides, as before.
 
 Derivative. On the final working set, u₀ is differentiated through the KKT
 system with one adjoint solve, H ŷ = e₀ + Σ μ̂ᵢ cᵢ, cᵢᵀŷ = 0: then
@@ -881,6 +885,77 @@ def plan_soft(
 
 
 @njit(cache=True)
+def _proves_infeasible(m: int, n: int, ws: Work) -> bool:
+    """Whether the softened QP's final multipliers are a Farkas certificate for the hard QP.
+
+    Every state row of the softened QP reads f_r(aᵣᵀx) + σ_r ε_c ≥ f_r bᵣ with f_r > 0, so
+    its input part is the hard row scaled. Any y ≥ 0 on them gives Σ yᵣ aᵣᵀx ≥ Σ yᵣ bᵣ for
+    every x meeting the hard rows; if even the box's best x has Σ yᵣ aᵣᵀx below that, no
+    x does. Taken with the hard solver's tolerances against the certificate (rows short
+    by up to 10 ctol, inputs outside the box by up to 10 btol, as its final check allows),
+    a proof means the hard QP's dual method could not have returned OPTIMAL. Beyond the
+    envelope ρ dominates the multipliers (y ≈ ρ times a Farkas ray), so the softened
+    solution's own y is the certificate there.
+    """
+    nv = n + N_SLACKS
+    act, uact, ca = ws.iv[_ACT], ws.fv[_UACT], ws.ca
+    cb, ctol = ws.fv[_CB], ws.fv[_CTOL]
+    lbt, ubt, btol = ws.fv[_LBT], ws.fv[_UBT], ws.fv[_BTOL]
+    yv = ws.fv[_T]
+    yv[:n] = 0.0
+    need, size = 0.0, 0.0
+    for i in range(m):
+        ci = act[i]
+        if ci < 2 * nv or uact[i] <= 0.0:
+            continue
+        row = ci - 2 * nv
+        y = uact[i]
+        for j in range(n):
+            yv[j] += y * ca[row, j]
+        need += y * (cb[row] - 10.0 * ctol[row])
+        size += y * abs(cb[row])
+    best = 0.0
+    for j in range(n):
+        lo, hi = lbt[j] - 10.0 * btol[j], ubt[j] + 10.0 * btol[j]
+        best += max(yv[j] * lo, yv[j] * hi)
+        size += abs(yv[j]) * max(abs(lo), abs(hi))
+    return need - best > 1e-12 * size
+
+
+@njit(cache=True)
+def plan_beyond(
+    x0: np.ndarray,
+    v: float,
+    zh: np.ndarray,
+    rh: np.ndarray,
+    wts: np.ndarray,
+    c: Consts,
+    w: Work,
+    ws: Work,
+    warm: np.ndarray,
+    nwarm: int,
+) -> tuple[int, int, bool]:
+    """The step's QP where the last step was beyond the envelope: (status, working set
+    size, softened), the same answer as :func:`plan` and then :func:`plan_soft`.
+
+    The softened QP first, warm from the last softened working set: where its
+    multipliers prove the hard QP infeasible (:func:`_proves_infeasible`) that is the
+    answer, with no hard solve. Otherwise the hard QP decides, warm from the softened
+    working set: its optimum if it has one (the softened QP's ε = 0, or ρ below its
+    multipliers), else the softened answer already in ws.
+    """
+    st, m = plan_soft(x0, v, zh, rh, wts, c, w, ws, warm, nwarm)
+    if st == OPTIMAL and _proves_infeasible(m, zh.shape[0], ws):
+        return OPTIMAL, m, True
+    hard, mh = plan(x0, v, zh, rh, wts, c, w, warm, m if st == OPTIMAL else nwarm)
+    if hard == OPTIMAL:
+        return OPTIMAL, mh, False
+    if hard == INFEASIBLE:
+        return (OPTIMAL, m, True) if st == OPTIMAL else (INFEASIBLE, 0, True)
+    return hard, 0, False
+
+
+@njit(cache=True)
 def make_lanes(n: int) -> np.ndarray:
     """Scratch of the Riccati path for LANES weight sets of an N-stage horizon (see _LG)."""
     return np.zeros((n * _NQ + _NS) * LANES)
@@ -1581,8 +1656,9 @@ def closed_loops(
     The sensitivities carry the weight entries ``wcols`` of θ (a tuning's free ones, in
     order), then every tuned plant parameter: each column is the full Jacobian's.
     Where the hard QP is infeasible, the softened one is solved (:func:`plan_soft`, in
-    ``ws``, sized for N + 4 variables) and softened[i, k] set; warm (m × (N + 4)) holds
-    either's working set. A run stops at the first sample whose QP is not solved
+    ``ws``, sized for N + 4 variables) and softened[i, k] set; after a softened step the
+    softened QP comes first (:func:`plan_beyond`). warm (m × (N + 4)) holds either's
+    working set. A run stops at the first sample whose QP is not solved
     OPTIMAL: kstart[i] is left there and status[i] tells why (the caller takes that
     step with the reference planner and calls again); finished runs get kstart[i] = n − 1. A
     run whose step leaves the corridor stops after it with status DIVERGED.
@@ -1629,7 +1705,8 @@ def closed_loops(
                     continue
                 src, sj = ln, j
                 free = _exchange(ln, horizon, j, c.bounds[8], c.bounds[9]) == 0
-                if not free:
+                beyond = k > 0 and softened[i, k - 1]  # most likely beyond it still
+                if not free and not beyond:
                     if nl > 1:
                         _copy_lane(ln, j, one)
                         src, sj = one, 0
@@ -1641,14 +1718,19 @@ def closed_loops(
                     u0 = src[_at(src, 0, _LU, sj)]
                 else:
                     free = False
-                    st, m = plan(states[i, k], v[k], zh[k], rh[k], wts[i, ks], c, w, warm[i],
-                                 nwarm[i])  # fmt: skip
-                    if st == INFEASIBLE:  # beyond the envelope: the softened QP, compiled too
-                        soft = True
-                        st, m = plan_soft(states[i, k], v[k], zh[k], rh[k], wts[i, ks], c, w,
-                                          ws, warm[i], nwarm[i])  # fmt: skip
-                        if st != OPTIMAL:  # the reference's softened QP, and its last resort
-                            st = INFEASIBLE
+                    if beyond:
+                        st, m, soft = plan_beyond(states[i, k], v[k], zh[k], rh[k],
+                                                  wts[i, ks], c, w, ws, warm[i],
+                                                  nwarm[i])  # fmt: skip
+                    else:
+                        st, m = plan(states[i, k], v[k], zh[k], rh[k], wts[i, ks], c, w,
+                                     warm[i], nwarm[i])  # fmt: skip
+                        if st == INFEASIBLE:  # beyond the envelope: the softened QP
+                            soft = True
+                            st, m = plan_soft(states[i, k], v[k], zh[k], rh[k], wts[i, ks],
+                                              c, w, ws, warm[i], nwarm[i])  # fmt: skip
+                            if st != OPTIMAL:  # the reference's softened QP, its last resort
+                                st = INFEASIBLE
                     nwarm[i] = m
                     if st != OPTIMAL:
                         status[i] = st
