@@ -110,17 +110,20 @@ vectors ``fv``, int vectors ``iv`` (rows named by the constants below), candidat
 row normals ``ca`` (8N×N), N×4 state-shaped ``sx`` (free response, predicted X,
 double-double scratch) and 4×4 ``rm`` (a step's A)."""
 
-# fm: scaled Hessian G, Householder vectors, R, QᵀG_FF Q, Cholesky factor of ZᵀG Z
+# fm: scaled Hessian G, Householder vectors, R, QᵀG_FF Q or Z (_factor's scratch), Cholesky
+# factor of ZᵀG Z
 _G, _VR, _RR, _GT, _LO = range(5)
 # fv: scaled gradient q, D, candidate rows' b, tolerance, ν; scaled input bounds and their
 # tolerance; working-set multipliers; iterate, step, step multipliers, step gradient; U;
 # derivative; fixed inputs' values; Householder β; scratch; last solve's multipliers;
-# zeros; refinement: row residuals (by candidate) and stationarity residual
+# zeros; refinement: row residuals (by candidate) and stationarity residual; _solve's
+# gradient and reduced step
 (_Q, _DSC, _CB, _CTOL, _CNU, _LBT, _UBT, _BTOL, _UACT, _X, _Z, _R, _QD, _U, _DERIV,
- _XFIX, _BETA, _T, _XI, _UG, _UB, _ZERO, _RHO, _RES) = range(24)  # fmt: skip
+ _XFIX, _BETA, _T, _XI, _UG, _UB, _ZERO, _RHO, _RES, _GR, _DZ) = range(26)  # fmt: skip
 # iv: candidates' global ids, global id → candidate, working set, fixed inputs (±1),
-# free inputs F, general rows' positions in the working set, candidate in working set
-_CID, _CMAP, _ACT, _FIXED, _FIDX, _GEN, _INACT = range(7)
+# free inputs F, general rows' positions in the working set, candidate in working set; the
+# last factorisation's free inputs and factorised rows (for _factor's reuse)
+_CID, _CMAP, _ACT, _FIXED, _FIDX, _GEN, _INACT, _PFID, _PGEN = range(9)
 # sx: free response, predicted X, X − R in double-double (hi, lo), double-double scratch
 _FREE, _XP, _XDH, _XDL, _ACH, _ACL = range(6)
 ACT, DSC, CNU, UACT, U, XP = _ACT, _DSC, _CNU, _UACT, _U, _XP  # read by solve_qp
@@ -129,11 +132,12 @@ DERIV = _DERIV  # read by tests
 
 def make_work(n: int) -> Work:
     """Scratch for an N-input QP (at most 8N candidate state rows, 9 derivative entries)."""
-    iv = np.zeros((7, 10 * n), dtype=np.int64)
+    iv = np.zeros((9, 10 * n), dtype=np.int64)
     iv[_CMAP] = -1
+    iv[_PFID] = -1
     return Work(
         fm=np.zeros((5, n, n)),
-        fv=np.zeros((24, max(8 * n, 9))),  # 8N candidate rows; DERIV has 9 entries
+        fv=np.zeros((26, max(8 * n, 9))),  # 8N candidate rows; DERIV has 9 entries
         iv=iv,
         ca=np.zeros((8 * n, n)),
         sx=np.zeros((6, n, 4)),
@@ -221,11 +225,17 @@ def _factor(m: int, n: int, w: Work) -> tuple[int, int, int]:
     """Factorise the working set act[:m]; returns (status, nf, mg).
 
     status −1: ok; k ≥ 0: act[k] is a general row dependent on the others; −2:
-    the reduced Hessian is not positive definite.
+    the reduced Hessian is not positive definite. The QR keeps the leading columns
+    of the last factorisation that are still its own (the same free inputs, the same
+    leading rows): the dual method's usual change, adding a row, costs one column.
+    The reduced Hessian ZᵀG_FF Z is formed from Z itself where few directions are
+    left (beyond the envelope most working sets are vertices), else by reflecting G.
     """
     act, fixed, fidx, gen = w.iv[_ACT], w.iv[_FIXED], w.iv[_FIDX], w.iv[_GEN]
-    vr, rr, gt, beta, ca = w.fm[_VR], w.fm[_RR], w.fm[_GT], w.fv[_BETA], w.ca
+    vr, rr, beta, ca = w.fm[_VR], w.fm[_RR], w.fv[_BETA], w.ca
     lbt, ubt, xfix = w.fv[_LBT], w.fv[_UBT], w.fv[_XFIX]
+    pfid, pgen = w.iv[_PFID], w.iv[_PGEN]
+    last = pfid.shape[0] - 1  # the last factorisation's nf and number of valid columns
     fixed[:] = 0
     mg = np.int64(0)  # counters start non-literal: a literal 0 would make numba compile
     for i in range(m):  # every callee a second time for it
@@ -245,18 +255,39 @@ def _factor(m: int, n: int, w: Work) -> tuple[int, int, int]:
             fidx[nf] = j
             nf += 1
     if mg > nf:
+        pfid[last] = -1
         return gen[nf], nf, mg
-    # Householder QR of C_Fᵀ: the active row normals restricted to the free inputs.
-    for k in range(mg):
-        row = act[gen[k]] - 2 * n
+    keep = np.int64(0)
+    if pfid[last] == nf:
+        same = True
         for i in range(nf):
-            vr[i, k] = ca[row, fidx[i]]
-    for k in range(mg):
+            if pfid[i] != fidx[i]:
+                same = False
+                break
+        if same:
+            top = min(mg, pgen[last])
+            while keep < top and pgen[keep] == act[gen[keep]]:
+                keep += 1
+    pfid[last] = nf
+    for i in range(nf):
+        pfid[i] = fidx[i]
+    # Householder QR of C_Fᵀ: the active row normals restricted to the free inputs.
+    for col in range(keep, mg):
+        pgen[col] = act[gen[col]]
+        row = act[gen[col]] - 2 * n
+        for i in range(nf):
+            vr[i, col] = ca[row, fidx[i]]
+        for k in range(keep):
+            _reflect(vr, beta, k, nf, vr[:, col])
+            rr[k, col] = vr[k, col]
+            vr[k, col] = 0.0
+    for k in range(keep, mg):
         norm = 0.0
         for i in range(k, nf):
             norm += vr[i, k] * vr[i, k]
         norm = np.sqrt(norm)
         if norm <= _DEP_FACTOR:
+            pgen[last] = k
             return gen[k], nf, mg
         alpha = -norm if vr[k, k] >= 0.0 else norm
         rr[k, k] = alpha
@@ -266,16 +297,39 @@ def _factor(m: int, n: int, w: Work) -> tuple[int, int, int]:
             _reflect(vr, beta, k, nf, vr[:, col])
             rr[k, col] = vr[k, col]
             vr[k, col] = 0.0
-    g = w.fm[_G]
-    for i in range(nf):
-        for j in range(nf):
-            gt[i, j] = g[fidx[i], fidx[j]]
-    for k in range(mg):
-        for j in range(nf):
-            _reflect(vr, beta, k, nf, gt[:, j])
+    pgen[last] = mg
+    g, gt, lo, nz = w.fm[_G], w.fm[_GT], w.fm[_LO], nf - mg
+    if nz * (2 * mg + nf) < 2 * mg * nf:  # Z's columns (rows of gt), then ZᵀG_FF Z into lo
+        tmp = w.fv[_GR]
+        for a in range(nz):
+            for i in range(nf):
+                gt[a, i] = 0.0
+            gt[a, mg + a] = 1.0
+            for k in range(mg - 1, -1, -1):
+                _reflect(vr, beta, k, nf, gt[a])
+        for a in range(nz):
+            for i in range(nf):
+                s = 0.0
+                for ll in range(nf):
+                    s += g[fidx[i], fidx[ll]] * gt[a, ll]
+                tmp[i] = s
+            for bb in range(a, nz):
+                s = 0.0
+                for i in range(nf):
+                    s += gt[bb, i] * tmp[i]
+                lo[bb, a] = s
+        ok = _cholesky(lo, 0, nz, lo)
+    else:  # QᵀG_FF Q, reflected from both sides; its trailing block is ZᵀG_FF Z
         for i in range(nf):
-            _reflect(vr, beta, k, nf, gt[i, :])
-    if not _cholesky(gt, mg, nf - mg, w.fm[_LO]):
+            for j in range(nf):
+                gt[i, j] = g[fidx[i], fidx[j]]
+        for k in range(mg):
+            for j in range(nf):
+                _reflect(vr, beta, k, nf, gt[:, j])
+            for i in range(nf):
+                _reflect(vr, beta, k, nf, gt[i, :])
+        ok = _cholesky(gt, mg, nz, lo)
+    if not ok:
         return -2, nf, mg
     return -1, nf, mg
 
@@ -288,65 +342,92 @@ def _solve(
 
     min ½xᵀGx + qᵀx with the working set held as equalities: active rows k at
     aₖᵀx = b[k] (b indexed by candidate row), fixed inputs at xb. Multipliers make
-    Gx + q = Σ uᵢaᵢ. Returns ‖Zᵀq_F‖, zero when q_F is a combination of the
-    active normals.
+    Gx + q = Σ uᵢaᵢ. The point y = Y R⁻ᵀ(b − C_B x_B) meets the active rows, the
+    reduced Hessian moves it along Z, and R u = Yᵀ(G x + q): Q only by its reflections.
+    Returns ‖Zᵀ(G_FF y + q_F + G_FB x_B)‖, zero when that gradient is a combination of
+    the active normals (for the dual method's step, b = 0 and y = 0: ‖Zᵀq_F‖).
     """
     act, fixed, fidx, gen = w.iv[_ACT], w.iv[_FIXED], w.iv[_FIDX], w.iv[_GEN]
-    g, vr, rr, gt, lo = w.fm[_G], w.fm[_VR], w.fm[_RR], w.fm[_GT], w.fm[_LO]
+    g, vr, rr, lo = w.fm[_G], w.fm[_VR], w.fm[_RR], w.fm[_LO]
     t, xi, ug, ub, beta = w.fv[_T], w.fv[_XI], w.fv[_UG], w.fv[_UB], w.fv[_BETA]
-    ca = w.ca
+    gr, dz, ca, nz = w.fv[_GR], w.fv[_DZ], w.ca, nf - mg
     for ii in range(nf):
         j = fidx[ii]
         s = q[j]
-        for i in range(n):
-            if fixed[i] != 0:
-                s += g[j, i] * xb[i]
+        if nf < n:
+            for i in range(n):
+                if fixed[i] != 0:
+                    s += g[j, i] * xb[i]
         t[ii] = s
-    for k in range(mg):
-        _reflect(vr, beta, k, nf, t)
-    znorm = 0.0
-    for i in range(mg, nf):
-        znorm += t[i] * t[i]
-    for k in range(mg):  # Rᵀ y = b − C_B x_B
+    for k in range(mg):  # Rᵀ ξ = b − C_B x_B, then y = Q [ξ; 0]
         row = act[gen[k]] - 2 * n
         s = b[row]
-        for i in range(n):
-            if fixed[i] != 0:
-                s -= ca[row, i] * xb[i]
+        if nf < n:
+            for i in range(n):
+                if fixed[i] != 0:
+                    s -= ca[row, i] * xb[i]
         for ll in range(k):
             s -= rr[ll, k] * xi[ll]
         xi[k] = s / rr[k, k]
     for i in range(mg, nf):
-        s = t[i]
-        for ll in range(mg):
-            s += gt[i, ll] * xi[ll]
-        xi[i] = -s
-    _cholesky_solve(lo, nf - mg, xi, mg)
-    for k in range(mg):  # R u = (QᵀGQ ξ + Qᵀq)[:mg]
-        s = t[k]
-        for i in range(nf):
-            s += gt[k, i] * xi[i]
-        ug[k] = s
+        xi[i] = 0.0
     for k in range(mg - 1, -1, -1):
-        s = ug[k]
+        _reflect(vr, beta, k, nf, xi)
+    _gradient(nf, fidx, g, xi, t, gr, mg > 0)
+    for i in range(nf):
+        dz[i] = gr[i]
+    for k in range(mg):
+        _reflect(vr, beta, k, nf, dz)
+    znorm = 0.0
+    for i in range(mg, nf):
+        znorm += dz[i] * dz[i]
+    if nz > 0:  # x = y + Z ξ_Z with (ZᵀGZ) ξ_Z = −Zᵀ(G y + t)
+        _cholesky_solve(lo, nz, dz, mg)
+        for i in range(mg):
+            dz[i] = 0.0
+        for i in range(mg, nf):
+            dz[i] = -dz[i]
+        for k in range(mg - 1, -1, -1):
+            _reflect(vr, beta, k, nf, dz)
+        for i in range(nf):
+            xi[i] += dz[i]
+        _gradient(nf, fidx, g, xi, t, gr, True)
+        for i in range(nf):
+            dz[i] = gr[i]
+        for k in range(mg):
+            _reflect(vr, beta, k, nf, dz)
+    for k in range(mg - 1, -1, -1):  # R u = Yᵀ(G x + t)
+        s = dz[k]
         for ll in range(k + 1, mg):
             s -= rr[k, ll] * ug[ll]
         ug[k] = s / rr[k, k]
-    for k in range(mg - 1, -1, -1):
-        _reflect(vr, beta, k, nf, xi)
     for i in range(n):
         x[i] = 0.0 if fixed[i] == 0 else xb[i]
     for ii in range(nf):
         x[fidx[ii]] = xi[ii]
-    for j in range(n):
-        if fixed[j] != 0:
-            s = q[j]
-            for i in range(n):
-                s += g[j, i] * x[i]
-            for k in range(mg):
-                s -= ug[k] * ca[act[gen[k]] - 2 * n, j]
-            ub[j] = fixed[j] * s
+    if nf < n:
+        for j in range(n):
+            if fixed[j] != 0:
+                s = q[j]
+                for i in range(n):
+                    s += g[j, i] * x[i]
+                for k in range(mg):
+                    s -= ug[k] * ca[act[gen[k]] - 2 * n, j]
+                ub[j] = fixed[j] * s
     return np.sqrt(znorm)
+
+
+@njit(cache=True)
+def _gradient(nf: int, fidx: np.ndarray, g: np.ndarray, y: np.ndarray, t: np.ndarray,
+              out: np.ndarray, nonzero: bool) -> None:  # fmt: skip
+    """out = G_FF y + t over the free inputs (out = t where y is known to be zero)."""
+    for i in range(nf):
+        s = t[i]
+        if nonzero:
+            gi = fidx[i]
+            for ll in range(nf):
+                s += g[gi, fidx[ll]] * y[ll]
+        out[i] = s
 
 
 @njit(cache=True)
@@ -449,6 +530,7 @@ def dual_active_set(nc: int, m: int, n: int, w: Work) -> tuple[int, int]:
     q, uact, x, z, r, qd = w.fv[_Q], w.fv[_UACT], w.fv[_X], w.fv[_Z], w.fv[_R], w.fv[_QD]
     ug, ub, ca, cb, xfix, zero = w.fv[_UG], w.fv[_UB], w.ca, w.fv[_CB], w.fv[_XFIX], w.fv[_ZERO]
     inact[:nc] = 0
+    w.iv[_PFID, w.iv.shape[1] - 1] = -1  # new rows: nothing of the last QR is theirs
     for i in range(m):
         if act[i] >= 2 * n:
             inact[act[i] - 2 * n] = 1
