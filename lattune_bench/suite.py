@@ -282,6 +282,8 @@ def bench_beyond(quick: bool) -> dict[str, Any]:
         "beyond": lambda: fast.run(drive, paper, P0),
         "beyond_sensitivities": lambda: fast.run_with_sensitivities(drive, paper, P0),
     }
+    for fn in fns.values():  # compiled and drive data made, untimed: the inside run's first
+        fn()  # call made its drive data, and its figure 34 µs per step for 3
     softened = fast.run(drive, paper, P0).softened.size
     medians = interleaved_medians(fns, 2 if quick else 5)
     inside, beyond = medians["inside"], medians["beyond"]

@@ -212,6 +212,53 @@ def test_each_softened_qp_is_the_references_and_so_is_its_derivative(corners) ->
     assert np.count_nonzero(exact_a[:, 4:]) > 0
 
 
+def test_the_softened_multipliers_prove_infeasible_only_what_the_hard_solver_cannot_solve(
+    city_drive, corners
+) -> None:
+    """After a softened step the compiled loop takes the softened QP's multipliers as proof
+    that the hard QP is infeasible, in place of the hard solve. Along the corners' run,
+    each softened QP warm from the last (as the loop has it), they prove it at every
+    softened step that follows a softened one, and the hard dual method finds no optimum
+    there either. Where the hard QP is feasible with a state bound active (the city
+    drive's steps before its corners and a few after), a softened QP whose slacks cost
+    next to nothing (soft_penalty 1e-6) leaves its bounds (ε > 0) and proves nothing."""
+    from lattune_core.components.paper_mpc import fast
+    from lattune_core.components.paper_mpc.fast import kernels
+
+    n = PAPER.horizon
+    w, ws = kernels.make_work(n), kernels.make_work(n + kernels.N_SLACKS)
+
+    def along(drive, run, soft_settings):
+        """(k, proved, hard status, the hard QP held a state row, max ε) at each step."""
+        data, consts = fast.drive_data(drive, PAPER), fast.constants(PAPER)
+        soft_consts = fast.constants(soft_settings)
+        warm, nwarm, out = np.zeros(n + kernels.N_SLACKS, dtype=np.int64), 0, []
+        for k in range(drive.n_samples - 1):
+            qp = (run.states[k], data.v[k], data.zh[k], data.rh[k], P0)
+            held = np.zeros(n, dtype=np.int64)
+            hard, m = kernels.plan(*qp, consts, w, held, 0)
+            status, nwarm = kernels.plan_soft(*qp, soft_consts, w, ws, warm, nwarm)
+            assert status == kernels.OPTIMAL
+            eps = ws.fv[kernels.U, n : n + kernels.N_SLACKS].max()
+            proved = kernels.proves_infeasible(nwarm, n, ws)
+            out.append((k, proved, hard, bool(np.any(held[:m] >= 2 * n)), eps))
+        return out
+
+    run = fast.run(corners, PAPER, P0)
+    steps = along(corners, run, PAPER)
+    softened = set(run.softened.tolist())
+    after = [s for s in steps if s[0] in softened and s[0] - 1 in softened]
+    assert len(after) >= 60 and all(proved for _, proved, *_ in after)
+    assert all(hard != kernels.OPTIMAL for _, proved, hard, *_ in steps if proved)
+    cheap = dataclasses.replace(PAPER, soft_penalty=1e-6)
+    feasible = [
+        s for s in along(city_drive, fast.run(city_drive, PAPER, P0), cheap)
+        if s[2] == kernels.OPTIMAL and s[3]
+    ]  # fmt: skip
+    assert len(feasible) >= 20 and all(eps > 1e-3 for *_, eps in feasible)
+    assert not any(proved for _, proved, *_ in feasible)
+
+
 def test_beyond_the_envelope_the_run_cost_and_gradient_are_the_references(corners) -> None:
     """The compiled loop solves the softened QPs itself: the same softened steps, states and
     J as the CasADi reference, the sensitivities' run bit-for-bit the plain run, and the

@@ -967,7 +967,7 @@ def plan_soft(
 
 
 @njit(cache=True)
-def _proves_infeasible(m: int, n: int, ws: Work) -> bool:
+def proves_infeasible(m: int, n: int, ws: Work) -> bool:
     """Whether the softened QP's final multipliers are a Farkas certificate for the hard QP.
 
     Every state row of the softened QP reads f_r(aᵣᵀx) + σ_r ε_c ≥ f_r bᵣ with f_r > 0, so
@@ -1021,13 +1021,13 @@ def plan_beyond(
     size, softened), the same answer as :func:`plan` and then :func:`plan_soft`.
 
     The softened QP first, warm from the last softened working set: where its
-    multipliers prove the hard QP infeasible (:func:`_proves_infeasible`) that is the
+    multipliers prove the hard QP infeasible (:func:`proves_infeasible`) that is the
     answer, with no hard solve. Otherwise the hard QP decides, warm from the softened
     working set: its optimum if it has one (the softened QP's ε = 0, or ρ below its
     multipliers), else the softened answer already in ws.
     """
     st, m = plan_soft(x0, v, zh, rh, wts, c, w, ws, warm, nwarm)
-    if st == OPTIMAL and _proves_infeasible(m, zh.shape[0], ws):
+    if st == OPTIMAL and proves_infeasible(m, zh.shape[0], ws):
         return OPTIMAL, m, True
     hard, mh = plan(x0, v, zh, rh, wts, c, w, warm, m if st == OPTIMAL else nwarm)
     if hard == OPTIMAL:
