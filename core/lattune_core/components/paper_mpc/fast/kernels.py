@@ -25,11 +25,12 @@ pass, one set per SIMD lane (:func:`closed_loops`).
 
 The condensed QP is solved in the reference's Jacobi-scaled variables x = U/D,
 D = diag(H)^(-1/2), by the Goldfarb–Idnani dual active-set method, warm-started
-from the previous sample's working set. Each working set is factorised afresh
-(N is small): box constraints fix their input, the active state rows go through
-a Householder QR of their normals (null-space method) and the reduced Hessian
-ZᵀGZ through Cholesky, which stays accurate although H has a condition number of
-about 1e12. The final working set is re-solved exactly (like the reference's
+from the previous sample's working set. Each working set is factorised (N is
+small; the QR keeps the columns of the last factorisation that are still valid):
+box constraints fix their input, the active state rows go through a Householder
+QR of their normals (null-space method) and the reduced Hessian ZᵀGZ through
+Cholesky, which stays accurate although H has a condition number of about 1e12.
+The final working set is re-solved exactly (like the reference's
 ``polish_on_active_set``), its KKT conditions are checked before the answer is
 used, and one step of iterative refinement with the KKT residual formed in
 double-double (exact FMA products) makes U accurate to about ε|U| rather than
