@@ -12,6 +12,7 @@ has gaps or standstills, and, only when the user asks, without its damaged parts
 
 from __future__ import annotations
 
+import contextlib
 import threading
 from collections.abc import Iterable
 from datetime import UTC, datetime
@@ -39,6 +40,7 @@ from lattune_core.config import TuningConfig
 from lattune_core.errors import DamagedLogError, DriveLogError, LattuneError
 from lattune_core.io import load
 from lattune_core.io.load import sniff
+from lattune_core.io.warmup import warm_import
 
 from .format import display_path, plural
 from .history import History, RunRecord
@@ -130,9 +132,13 @@ class LattuneApp(App[None]):
 
     @work(thread=True, exit_on_error=False, group="compile")
     def _compile_planner(self) -> None:
-        """The default component's compilation (~30 s after installing, under 1 s from numba's
-        cache), done at start; another component compiles in its first run."""
+        """The import's kernels (2 s after installing), then the default component's (~30 s,
+        under 1 s from numba's cache), done at start; another component compiles in its
+        first run. The import's first: numba compiles one function at a time, and a bag
+        opened behind the planner's compilation waited for all of it (57 s to its drive)."""
         try:
+            with contextlib.suppress(Exception):  # a failure shows in the import that needs it
+                warm_import()
             warm_component(DEFAULT_COMPONENT)
         finally:  # a failure shows up, with its reason, in the run that needs the planner
             self.planner_ready.set()
