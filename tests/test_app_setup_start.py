@@ -389,3 +389,41 @@ def test_an_undone_line_keeps_the_edits_made_since_the_proposal() -> None:
     session.undo_proposal("component")
     assert session.config.component == "paper_mpc"
     assert (session.config.tuner, session.config.max_iter) == ("lm", 7)
+
+
+@pytest.fixture
+def unreadable_files():
+    """A component like the paper planner whose parameter file's reader needs a package
+    that is not installed, as apollo_lqr's needs protobuf in the README's install."""
+    from lattune_core.components import registry
+
+    spec = dataclasses.replace(
+        get_component("paper_mpc"),
+        name="needs_extra",
+        parameter_file="lattune_optional_package_not_installed.reader:FORMAT",
+    )
+    registry.register(spec)
+    yield spec
+    registry.unregister(spec.name)
+
+
+@sync
+async def test_a_component_whose_files_cannot_be_read_here_is_refused_not_a_crash(
+    tmp_path: Path, unreadable_files
+) -> None:
+    """Choosing apollo_lqr in the set-up of the README's install (no protobuf) crashed the
+    app with a traceback: its Settings box asked for the file format. Now the set-up
+    says what is missing, and the other components stay choosable."""
+    app = make_app(tmp_path, SAMPLES / "test_track.mcap")
+    async with app.run_test(size=SIZE) as pilot:
+        await until(pilot, lambda: isinstance(app.screen, DriveScreen), "the log")
+        setup = await open_setup(pilot)
+        setup.query_one("#component", Select).value = "needs_extra"
+        status = setup.query_one("#setup-status", Static)
+        await until(pilot, lambda: "✗" in str(status.render()), "the refusal")
+        said = " ".join(str(status.render()).split())
+        assert "needs_extra's parameter file cannot be read here: it needs the module " in said
+        assert "lattune_optional_package_not_installed, which is not installed" in said
+        assert app.is_running
+        setup.query_one("#component", Select).value = "paper_mpc"
+        await until(pilot, lambda: "✓ ready" in str(status.render()), "paper_mpc again")

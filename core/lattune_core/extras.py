@@ -48,15 +48,29 @@ def _where(found: list[Distribution]) -> tuple[str, str, bool]:
 def install_hint(module: str, missing: str) -> str | None:
     """``pip install '…[EXTRA]'`` where the distribution that ships ``module`` (a dotted
     name of lattune's or a plugin's) declares the package of ``missing`` (the module the
-    import error names) under an extra; None where none does."""
+    import error names) under an extra; None where none does.
+
+    Where no requirement is named like a part of the module (protobuf's namespace
+    ``google`` missing as a whole), the extra named like a part of ``module`` is the one:
+    ``…components.apollo_lqr.param_file`` needs the ``apollo`` extra.
+    """
     parts = {_normal(part) for part in missing.split(".")}
-    top = module.partition(":")[0].partition(".")[0]
-    for name in dict.fromkeys(packages_distributions().get(top, [])):
+    path = module.partition(":")[0]
+    named = {_normal(part) for part in re.split(r"[._]", path)}
+    for name in dict.fromkeys(packages_distributions().get(path.partition(".")[0], [])):
         found = list(distributions(name=name))
+        extras: dict[str, bool] = {}
         for line in (found[0].requires if found else None) or []:
             package, extra = _NAME.match(line), _EXTRA.search(line)
-            if package and extra and _normal(package.group()) in parts:
-                where, after, editable = _where(found)
-                flag = "-e " if editable else ""
-                return f"pip install {flag}'{where}[{extra.group(1)}]{after}'"
+            if package and extra:
+                extras[extra.group(1)] = extras.get(extra.group(1), False) or (
+                    _normal(package.group()) in parts
+                )
+        chosen = [e for e, brings in extras.items() if brings] or [
+            e for e in extras if _normal(e) in named
+        ]
+        if chosen:
+            where, after, editable = _where(found)
+            flag = "-e " if editable else ""
+            return f"pip install {flag}'{where}[{chosen[0]}]{after}'"
     return None

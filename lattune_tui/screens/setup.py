@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
 
+from rich.text import Text
 from textual import on
 from textual._time import get_time  # the clock of a key's time
 from textual.app import ComposeResult
@@ -569,7 +570,7 @@ kept: you are told).
         status.set_class(bool(problems), "-error")
         if request is None:
             more = f" (and {len(problems) - 1} more)" if len(problems) > 1 else ""
-            status.update(f"✗ {problems[0]}{more}")
+            status.update(Text(f"✗ {problems[0]}{more}"))  # a message: [apollo] is text
         else:
             config = request.config
             free = int(request.problem().free_mask.sum())
@@ -643,6 +644,8 @@ kept: you are told).
         before = (self.base or self.config).spec
         try:
             base = component_config(self.base or self.config, component, params)
+            base.spec.file_format()  # its files' reader: an optional package not installed
+            base.spec.vehicle_format()
         except LattuneError as exc:
             self.base, self.model_problem = None, str(exc)
             return

@@ -12,6 +12,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 
+from rich.text import Text
 from textual.app import ComposeResult
 from textual.containers import Grid
 from textual.message import Message
@@ -187,7 +188,7 @@ class ModelForm(Widget):
     def set_read(self, text: str, error: bool = False) -> None:
         """The line under the params field: what was read from it, or why not."""
         line = self.query_one("#params-read", Static)
-        line.update(text)
+        line.update(Text(text))  # a message: a path or hint may hold [brackets]
         line.set_class(error, "-error")
 
     def _rate_limit(self) -> float:
