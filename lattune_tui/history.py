@@ -68,6 +68,11 @@ class RunRecord:
     # weights, each once
     names: tuple[str, ...] = ()
 
+    @property
+    def component(self) -> str:
+        """The component the run tuned (records from before components: the paper's)."""
+        return str(self.config.get("component", DEFAULT_COMPONENT))
+
     @classmethod
     def of(
         cls,

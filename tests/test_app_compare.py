@@ -7,7 +7,7 @@ import dataclasses
 
 import numpy as np
 import pytest
-from textual.widgets import Static
+from textual.widgets import DataTable, Static
 
 from lattune_core.config import TuningConfig
 from lattune_core.limits import Limit
@@ -108,3 +108,32 @@ async def test_compare_lists_the_differences_and_b_is_started_from_whole(
         assert config.bounds.p0.tolist() == list(b.weights)
         assert "w_kappa_dot" in config.held and config.plant.model == "delay_lag"
         assert any("bounds and held weights, tuner lm" in note for note in notes), notes
+
+
+@sync
+async def test_the_history_of_several_components_says_which_each_run_tuned(
+    tmp_path, planted, planted_path, two_runs
+) -> None:
+    """A day of several components on one log listed its runs with nothing saying which
+    component each tuned (seen in tmux: a Stanley run between paper planner runs). With
+    more than one, a component column (the start's year moves to the details line, so the
+    table keeps to 80 columns); the details line names it always."""
+    paper, _ = two_runs
+    aw = TuningConfig(component="autoware_mpc", tuner="gd")
+    autoware = kept(3, aw, aw.bounds.p0, planted)
+    history = History(tmp_path / "state")
+    for record in (paper, autoware):
+        history.add(record)
+    app = make_app(tmp_path, planted_path)
+    async with app.run_test(size=SIZE) as pilot:
+        await until(pilot, lambda: len(app.session.runs) == 2, "the kept runs")
+        await pilot.press("h")
+        await until(pilot, lambda: isinstance(app.screen, HistoryScreen), "the history")
+        table = app.screen.query_one(DataTable)
+        labels = [str(column.label) for column in table.columns.values()]
+        assert labels[:3] == ["#", "UTC", "component"]
+        assert [table.get_row_at(i)[2] for i in range(2)] == ["autoware_mpc", "paper_mpc"]
+        assert table.get_row_at(0)[:2] == [" 3", "12-25 06:03"]
+        assert table.virtual_size.width <= SIZE[0] - 2  # inside its border at 80 columns
+        said = plain(app.screen.query_one("#history-details", Static))
+        assert said.startswith("#3 autoware_mpc · gd · 2026-12-25 06:03 · done")

@@ -31,6 +31,11 @@ def when(record: RunRecord) -> str:
     return record.started[:16].replace("T", " ")
 
 
+def numbered(record: RunRecord, marked: list[int]) -> str:
+    """The run's number, marked (``●``) for a comparison: one column for both."""
+    return f"{MARK if record.number in marked else ' '}{record.number}"
+
+
 def percent(change: float) -> str:
     return "-" if change != change else f"{100 * change:+.1f}%"
 
@@ -80,29 +85,33 @@ its tuned weights as the start, its bounds, held weights and tuner. Escape goes 
         log = self.session.log or ""
         self.sub_title = head + titled_path(log, self.app.size.width, head)
         table = self.query_one(DataTable)
-        table.add_column("", width=1)  # the mark
+        # runs of several components (a day's): which one each tuned, the date's year
+        # left to the details line so that the table keeps to 80 columns
+        mixed = len({record.component for record in self.records}) > 1
+        stopped = any(record.interrupted for record in self.records)
         for label in (
-            "#",
-            "started (UTC)",
+            "#",  # and the mark, before the number
+            "UTC" if mixed else "started (UTC)",
+            *(("component",) if mixed else ()),
             "tuner",
             "J start → tuned",
             "change",
             "it.",
             "time",
-            "",
+            *(("",) if stopped else ()),
         ):
             table.add_column(label)
         for record in self.records:
             table.add_row(
-                "",
-                str(record.number),
-                when(record),
+                numbered(record, self.marked),
+                when(record)[5:] if mixed else when(record),
+                *((record.component,) if mixed else ()),
                 record.tuner,
                 f"{number(record.cost_initial)} → {number(record.cost_final)}",
                 percent(record.change),
                 str(record.iterations),
                 duration(record.wall_s),
-                "stopped" if record.interrupted else "",
+                *(("stopped" if record.interrupted else "",) if stopped else ()),
                 key=str(record.number),
             )
         if not self.records:
@@ -132,7 +141,8 @@ its tuned weights as the start, its bounds, held weights and tuner. Escape goes 
             f"{name} {number(w)}" for name, w in zip(record.names, record.weights, strict=True)
         )
         lines = [
-            f"[b]#{record.number} {record.tuner}[/b] · {escape(record.message)}",
+            f"[b]#{record.number} {record.component} · {record.tuner}[/b] · {when(record)} · "
+            f"{escape(record.message)}",
             f"tuned: {weights}",
             *(f"[$text-warning]⚠ {escape(w)}[/]" for w in record.warnings),
         ]
@@ -157,8 +167,8 @@ its tuned weights as the start, its bounds, held weights and tuner. Escape goes 
             self.marked = [*self.marked, record.number][-2:]
         table = self.query_one(DataTable)
         for other in self.records:
-            mark = MARK if other.number in self.marked else ""
-            table.update_cell(str(other.number), table.ordered_columns[0].key, mark)
+            cell = numbered(other, self.marked)
+            table.update_cell(str(other.number), table.ordered_columns[0].key, cell)
         self._show_details()
 
     def pair(self) -> tuple[RunRecord, RunRecord] | None:
