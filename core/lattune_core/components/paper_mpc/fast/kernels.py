@@ -605,6 +605,218 @@ def dual_active_set(nc: int, m: int, n: int, w: Work) -> tuple[int, int]:
 
 
 @njit(cache=True)
+def _normal(ci: int, n: int, w: Work, jt: np.ndarray, d: np.ndarray) -> float:
+    """d = Jᵀaᵢ for constraint i (jt holds Jᵀ; a bound's normal ±eⱼ reads one column);
+    returns bᵢ."""
+    if ci < 2 * n:
+        j, sign = (ci, 1.0) if ci < n else (ci - n, -1.0)
+        for k in range(n):
+            d[k] = sign * jt[k, j]
+        return w.fv[_LBT, j] if ci < n else -w.fv[_UBT, j]
+    row = ci - 2 * n
+    for k in range(n):
+        s = 0.0
+        for i in range(n):
+            s += w.ca[row, i] * jt[k, i]
+        d[k] = s
+    return w.fv[_CB, row]
+
+
+@njit(cache=True)
+def _add_column(m: int, n: int, d: np.ndarray, jt: np.ndarray, rr: np.ndarray) -> None:
+    """Rotate d[m:] into d[m] (the same Givens rotations on J's columns, rows of jt = Jᵀ);
+    R's new column."""
+    for k in range(n - 1, m, -1):
+        a, b = d[k - 1], d[k]
+        if b == 0.0:
+            continue
+        h = np.sqrt(a * a + b * b)
+        c, s = a / h, b / h
+        d[k - 1], d[k] = h, 0.0
+        for i in range(n):
+            x, y = jt[k - 1, i], jt[k, i]
+            jt[k - 1, i] = c * x + s * y
+            jt[k, i] = c * y - s * x
+    for i in range(m + 1):
+        rr[i, m] = d[i]
+
+
+@njit(cache=True)
+def _drop_column(col: int, m: int, n: int, jt: np.ndarray, rr: np.ndarray) -> None:
+    """R without column col, made triangular again by Givens rotations (also on J's columns)."""
+    for j in range(col, m - 1):
+        for i in range(j + 2):
+            rr[i, j] = rr[i, j + 1]
+    for k in range(col, m - 1):
+        a, b = rr[k, k], rr[k + 1, k]
+        h = np.sqrt(a * a + b * b)
+        c, s = a / h, b / h
+        rr[k, k], rr[k + 1, k] = h, 0.0
+        for j in range(k + 1, m - 1):
+            x, y = rr[k, j], rr[k + 1, j]
+            rr[k, j] = c * x + s * y
+            rr[k + 1, j] = c * y - s * x
+        for i in range(n):
+            x, y = jt[k, i], jt[k + 1, i]
+            jt[k, i] = c * x + s * y
+            jt[k + 1, i] = c * y - s * x
+
+
+@njit(cache=True)
+def _mark(ci: int, n: int, on: bool, w: Work) -> None:
+    """Constraint i enters (on) or leaves the working set: FIXED for a bound, INACT for a row."""
+    if ci < 2 * n:
+        w.iv[_FIXED, ci % n] = (1 if ci < n else -1) if on else 0
+    else:
+        w.iv[_INACT, ci - 2 * n] = 1 if on else 0
+
+
+@njit(cache=True)
+def _gi_working_set(nc: int, m: int, n: int, w: Work) -> int:
+    """The dual method's working set by Goldfarb–Idnani's own factorisation, from act[:m];
+    returns its size (act, UACT hold it) for :func:`dual_active_set` to finish.
+
+    With G = LLᵀ it keeps J = L⁻ᵀQ and R, JᵀC_A = [R; 0] for the active normals C_A (input
+    bounds as rows ±eⱼ), so that a constraint's step is z = J₂J₂ᵀa, r = R⁻¹J₁ᵀa and each
+    working-set change is a few Givens rotations, O(n²), where the null-space method
+    refactorises whenever the free inputs change. J carries cond(G)·ε where the null-space
+    factorisation does not, so this only proposes the working set: the dual method takes
+    it as its warm start, solves it exactly and continues from it if it is not optimal.
+    """
+    g, lo, jt, rr = w.fm[_G], w.fm[_LO], w.fm[_GT], w.fm[_RR]
+    act, uact, inact, fixed, warm = w.iv[_ACT], w.fv[_UACT], w.iv[_INACT], w.iv[_FIXED], w.iv[_GEN]
+    q, x, z, r, d, v1 = w.fv[_Q], w.fv[_X], w.fv[_Z], w.fv[_R], w.fv[_T], w.fv[_XI]
+    perm, tmp = w.iv[_FIDX], w.fm[_VR]
+    fixed[:n] = 0
+    inact[:nc] = 0
+    nw = np.int64(0)
+    for i in range(m):  # the warm start's bounds first, their inputs first in perm
+        ci = act[i]
+        if ci < 2 * n and fixed[ci % n] == 0:
+            fixed[ci % n] = 1
+            perm[nw] = ci % n
+            warm[nw] = ci
+            nw += 1
+    k = nw
+    for j in range(n):
+        if fixed[j] == 0:
+            perm[k] = j
+            k += 1
+    fixed[:n] = 0
+    for i in range(m):
+        if act[i] >= 2 * n:
+            warm[nw] = act[i]
+            nw += 1
+    # J = P M⁻¹ with PᵀGP = MᵀM, M lower triangular: the Cholesky factor L̂ of G in reversed
+    # order τ(b) = perm[n−1−b] gives Jᵀ's row n−1−i at input τ(b) as (L̂⁻¹)ᵢ_b. Jᵀ's column
+    # for the input perm[a] is then zero below row a, so the warm start's bounds enter R
+    # as they are, with no rotation.
+    for a in range(n):
+        for b in range(n):
+            tmp[a, b] = g[perm[n - 1 - a], perm[n - 1 - b]]
+    if not _cholesky(tmp, 0, n, lo):
+        return m
+    for i in range(n):  # L̂⁻¹ row by row into tmp, scattered into Jᵀ
+        for col in range(i + 1):
+            s = 1.0 if i == col else 0.0
+            for kk in range(col, i):
+                s -= lo[i, kk] * tmp[kk, col]
+            tmp[i, col] = s / lo[i, i]
+        for col in range(n):
+            jt[n - 1 - i, perm[n - 1 - col]] = tmp[i, col] if col <= i else 0.0
+    m = 0
+    for i in range(nw):  # the warm start's independent normals
+        ci = warm[i]
+        _normal(ci, n, w, jt, d)
+        s = 0.0
+        for kk in range(m, n):
+            s += d[kk] * d[kk]
+        if np.sqrt(s) <= _DEP_ADD:
+            continue
+        _add_column(m, n, d, jt, rr)
+        act[m] = ci
+        _mark(ci, n, True, w)
+        m += 1
+    while True:  # x and u on the working set; drop negative multipliers
+        for i in range(m):  # v₁ = R⁻ᵀ b
+            s = _normal(act[i], n, w, jt, d)
+            for k in range(i):
+                s -= rr[k, i] * v1[k]
+            v1[i] = s / rr[i, i]
+        for k in range(n):  # d = Jᵀq
+            s = 0.0
+            for i in range(n):
+                s += jt[k, i] * q[i]
+            d[k] = s
+        for i in range(m - 1, -1, -1):  # u = R⁻¹(v₁ + J₁ᵀq)
+            s = v1[i] + d[i]
+            for k in range(i + 1, m):
+                s -= rr[i, k] * uact[k]
+            uact[i] = s / rr[i, i]
+        x[:n] = 0.0  # x = J₁v₁ − J₂J₂ᵀq
+        for k in range(n):
+            f = v1[k] if k < m else -d[k]
+            for i in range(n):
+                x[i] += f * jt[k, i]
+        drop = _negative(m, uact, _NEG)
+        if drop < 0:
+            break
+        _drop_column(drop, m, n, jt, rr)
+        _mark(act[drop], n, False, w)
+        m = _remove(drop, m, n, act, uact, inact)
+    budget = 10 * (2 * n + nc) + 20
+    while budget > 0:
+        p = _most_violated(nc, n, 1.0, w)
+        if p < 0:
+            return m
+        up = 0.0
+        while budget > 0:
+            budget -= 1
+            _normal(p, n, w, jt, d)
+            zn = 0.0
+            for k in range(m, n):
+                zn += d[k] * d[k]
+            z[:n] = 0.0  # z = J₂d₂
+            for k in range(m, n):
+                for i in range(n):
+                    z[i] += d[k] * jt[k, i]
+            for i in range(m - 1, -1, -1):  # r = R⁻¹d₁: the multipliers fall by t·r
+                s = d[i]
+                for k in range(i + 1, m):
+                    s -= rr[i, k] * r[k]
+                r[i] = s / rr[i, i]
+            t1, drop = np.inf, -1
+            for i in range(m):
+                if r[i] > 0.0 and uact[i] / r[i] < t1:
+                    t1, drop = uact[i] / r[i], i
+            full = False
+            if np.sqrt(zn) <= _DEP_ADD:
+                if drop < 0:
+                    return m  # infeasible, for the dual method to prove
+                step = t1
+            else:
+                t2 = -_slack(p, x, n, w) / zn
+                full = t2 <= t1
+                step = t2 if full else t1
+                for i in range(n):
+                    x[i] += step * z[i]
+            for i in range(m):
+                uact[i] -= step * r[i]
+            up += step
+            if full:
+                _add_column(m, n, d, jt, rr)
+                act[m] = p
+                uact[m] = up
+                _mark(p, n, True, w)
+                m += 1
+                break
+            _drop_column(drop, m, n, jt, rr)
+            _mark(act[drop], n, False, w)
+            m = _remove(drop, m, n, act, uact, inact)
+    return m
+
+
+@njit(cache=True)
 def _toeplitz_apply(gb: np.ndarray, s: float, u: np.ndarray, n: int, out: np.ndarray) -> None:
     """out += s Γ̄_c u for one state c (gb its Toeplitz column, out its column of X)."""
     for i in range(n):
@@ -940,6 +1152,7 @@ def plan_soft(
             m += 1
     for k in range(nc):
         cmap[cid[k]] = -1
+    m = _gi_working_set(nc, m, nv, ws)
     status, m = dual_active_set(nc, m, nv, ws)
     if status != OPTIMAL:
         return status, 0
