@@ -550,13 +550,16 @@ def dual_active_set(nc: int, m: int, n: int, w: Work) -> tuple[int, int]:
             break
         m = _remove(drop, m, n, act, uact, inact)
     budget = 10 * (2 * n + nc) + 20
+    exact = True  # X and UACT are still the warm start's exact solve
     while budget > 0:
         p = _most_violated(nc, n, 1.0, w)
         if p < 0:
-            _solve(nf, mg, n, q, cb, xfix, x, w)  # exact on the final working set
-            _gather(m, n, act, ug, ub, uact)
+            if not exact:
+                _solve(nf, mg, n, q, cb, xfix, x, w)  # exact on the final working set
+                _gather(m, n, act, ug, ub, uact)
             certain = _negative(m, uact, _KKT_DUAL) < 0 and _most_violated(nc, n, 10.0, w) < 0
             return (OPTIMAL if certain else NUMERICAL), m
+        exact = False
         up = 0.0
         while budget > 0:
             budget -= 1
@@ -605,21 +608,29 @@ def dual_active_set(nc: int, m: int, n: int, w: Work) -> tuple[int, int]:
 
 
 @njit(cache=True)
-def _normal(ci: int, n: int, w: Work, jt: np.ndarray, d: np.ndarray) -> float:
-    """d = Jᵀaᵢ for constraint i (jt holds Jᵀ; a bound's normal ±eⱼ reads one column);
-    returns bᵢ."""
+def _rhs(ci: int, n: int, w: Work) -> float:
+    """bᵢ of constraint i, aᵢᵀx ≥ bᵢ (a bound's normal is ±eⱼ)."""
+    if ci < n:
+        return w.fv[_LBT, ci]
+    if ci < 2 * n:
+        return -w.fv[_UBT, ci - n]
+    return w.fv[_CB, ci - 2 * n]
+
+
+@njit(cache=True)
+def _normal(ci: int, n: int, w: Work, jt: np.ndarray, d: np.ndarray) -> None:
+    """d = Jᵀaᵢ for constraint i (jt holds Jᵀ; a bound's normal ±eⱼ reads one column)."""
     if ci < 2 * n:
         j, sign = (ci, 1.0) if ci < n else (ci - n, -1.0)
         for k in range(n):
             d[k] = sign * jt[k, j]
-        return w.fv[_LBT, j] if ci < n else -w.fv[_UBT, j]
+        return
     row = ci - 2 * n
     for k in range(n):
         s = 0.0
         for i in range(n):
             s += w.ca[row, i] * jt[k, i]
         d[k] = s
-    return w.fv[_CB, row]
 
 
 @njit(cache=True)
@@ -739,7 +750,7 @@ def _gi_working_set(nc: int, m: int, n: int, w: Work) -> int:
         m += 1
     while True:  # x and u on the working set; drop negative multipliers
         for i in range(m):  # v₁ = R⁻ᵀ b
-            s = _normal(act[i], n, w, jt, d)
+            s = _rhs(act[i], n, w)
             for k in range(i):
                 s -= rr[k, i] * v1[k]
             v1[i] = s / rr[i, i]
