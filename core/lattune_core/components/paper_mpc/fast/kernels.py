@@ -559,10 +559,12 @@ def dual_active_set(nc: int, m: int, n: int, w: Work) -> tuple[int, int]:
     while budget > 0:
         p = _most_violated(nc, n, 1.0, w)
         if p < 0:
+            certain = True  # the scan above was of this X: nothing beyond 10 tolerances
             if not exact:
                 _solve(nf, mg, n, q, cb, xfix, x, w)  # exact on the final working set
                 _gather(m, n, act, ug, ub, uact)
-            certain = _negative(m, uact, _KKT_DUAL) < 0 and _most_violated(nc, n, 10.0, w) < 0
+                certain = _most_violated(nc, n, 10.0, w) < 0
+            certain = certain and _negative(m, uact, _KKT_DUAL) < 0
             return (OPTIMAL if certain else NUMERICAL), m
         exact = False
         up = 0.0
