@@ -44,12 +44,12 @@ Beyond the envelope. Where the hard QP is infeasible, the reference's softened
 QP (one slack per state component, ρ = soft_penalty · max p) is solved by the
 same dual method in N + 4 variables (:func:`plan_soft`), the slacks scaled like
 the inputs so that its Hessian is diag(G, I); u₀'s derivative likewise
-(:func:`derivative_soft`). Its working sets are vertices or nearly, and each
-change of one input bound would refactorise the null-space QR, so its working set
-is searched first with Goldfarb–Idnani's own factorisation (J and R updated by
-Givens rotations, O(n²) a change: :func:`_gi_working_set`), and the dual method
+(:func:`derivative_soft`). There the working sets are vertices or nearly, and each
+change of one input bound would refactorise the null-space QR, so both QPs' working
+sets are searched first with Goldfarb–Idnani's own factorisation (J and R updated
+by Givens rotations, O(n²) a change: :func:`_gi_working_set`), and the dual method
 above starts from it, which verifies and polishes it (and goes on where it is not
-optimal). A step after a softened one is most likely beyond the
+optimal, or proves the QP infeasible). A step after a softened one is most likely beyond the
 envelope still: it skips the Riccati path's settling, solves the softened QP first
 and takes its multipliers as a Farkas certificate that the hard QP is infeasible
 (:func:`plan_beyond`), so proving it costs no hard solve; where they prove nothing
@@ -1054,6 +1054,7 @@ def plan(
             m += 1
     for k in range(nc):
         cmap[cid[k]] = -1
+    m = _gi_working_set(nc, m, n, w)
     status, m = dual_active_set(nc, m, n, w)
     if status != OPTIMAL:
         return status, 0
