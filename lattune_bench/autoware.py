@@ -160,7 +160,8 @@ def bench_autoware(quick: bool) -> dict[str, Any]:
 def report_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
     a = r["autoware"]
     tune = a["long_tune"]
-    hours = a["long_drive_s"] / 3600.0
+    seconds = a["long_drive_s"]  # 1 h, or 10 min with --quick
+    length = f"{seconds / 3600:g} h" if seconds >= 3600 else f"{seconds / 60:g} min"
     return [
         (f"Autoware MPC kernel (N = {a['horizon']}, osqp): µs per control step, run / with "
          f"{len(a['sensitivity_weights'])} sensitivities / unconstraint_fast's run, median (best)",
@@ -179,10 +180,10 @@ def report_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
         ("Autoware MPC NumPy reference: µs per control step, unconstraint_fast / osqp",
          f"{a['reference_unconstraint_fast_us_per_step']:.0f} / "
          f"{a['reference_osqp_us_per_step']:.0f}"),
-        (f"Autoware MPC, {hours:g} h drive: prepare, run, run with sensitivities",
+        (f"Autoware MPC, {length} drive: prepare, run, run with sensitivities",
          f"{a['long_prepare_s']:.1f} s, {a['long_run_s']:.1f} s, "
          f"{a['long_sensitivities_s']:.1f} s"),
-        (f"Autoware MPC, {hours:g} h drive: lm tune of the default free weights from the "
+        (f"Autoware MPC, {length} drive: lm tune of the default free weights from the "
          "defaults (cost start → tuned, planted)",
          f"{tune['tune_s']:.0f} s, {tune['nfev']} runs, {tune['njev']} Jacobians: "
          f"{tune['cost_start']:.4g} → "

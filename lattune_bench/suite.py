@@ -786,6 +786,10 @@ def report_rows(r: dict[str, Any]) -> list[tuple[str, str]]:
         rows += lm_rows(r)
     if "startup" in r:
         rows += startup_rows(r)
+    if "autoware" in r:
+        from lattune_bench.autoware import report_rows as autoware_rows
+
+        rows += autoware_rows(r)
     if "kpis" in r:
         from lattune_bench.kpis import report_rows as kpi_rows
 
