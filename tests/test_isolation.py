@@ -67,7 +67,14 @@ HEAVY = ("casadi", "numba", "rosbags", "mcap", "scipy", "cma", "filterpy", "llvm
 def test_importing_the_engine_loads_no_solver_compiler_or_log_reader() -> None:
     """``import lattune_core`` and the config (which holds the bag import's settings) load
     none of CasADi, numba, the readers or the tuners' libraries: each loads on first use."""
-    for code in ("import lattune_core", "import lattune_core.config", "import lattune_core.io"):
+    for code in (
+        "import lattune_core",
+        "import lattune_core.config",
+        "import lattune_core.io",
+        # --batch imports the proposal (for its component check): the actuator fit's
+        # scipy.signal was 1.2 s of its start-up, with no fit to run
+        "import lattune_core.components.propose",
+    ):
         loaded = top_level(loaded_modules(code)) & set(HEAVY)
         assert not loaded, (code, loaded)
     # the registry lists every tuner, with its options, without loading their libraries

@@ -17,8 +17,6 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import minimize_scalar
-from scipy.signal import lfilter, lfiltic
 
 MAX_DELAY_S = 1.0
 TAU_RANGE_S = (1e-3, 5.0)
@@ -43,6 +41,8 @@ class ActuatorFit:
 
 def _lagged(command: np.ndarray, start: float, tau_s: float, step_s: float) -> np.ndarray:
     """δ[k+1] = a δ[k] + (1 − a) u[k] from δ[0] = ``start``: the exact discrete lag."""
+    from scipy.signal import lfilter, lfiltic  # 1.2 s to import: only where a fit runs
+
     a = math.exp(-step_s / tau_s)
     b, den = [1.0 - a], [1.0, -a]  # out[k] = a out[k−1] + (1 − a) u[k] = δ[k+1]
     out, _ = lfilter(b, den, command, zi=lfiltic(b, den, y=[start]))
@@ -60,6 +60,8 @@ def fit_delay_lag(
 ) -> ActuatorFit | None:
     """Dead time and lag from command to report (times in s on one clock), or None when the
     two do not overlap by more than the longest dead time or the report does not move."""
+    from scipy.optimize import minimize_scalar  # here: the set-up and --batch import this
+
     command_t, command = np.asarray(command_t, float), np.asarray(command, float)
     report_t, report = np.asarray(report_t, float), np.asarray(report, float)
     t0 = max(report_t[0], command_t[0] + max_delay_s)
