@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 from textual.widgets import DataTable, Input, Static, TabbedContent
 
+import lattune_tui.screens.drive as drive_module
 from lattune_bench.samples import build_planted_campaign
 from lattune_core.campaign import expand_logs, load_campaign
 from lattune_core.io import load, write_drive_log
@@ -133,7 +134,9 @@ async def test_marked_logs_are_given_roles_and_groups_before_they_open(tmp_path,
 
 
 @sync
-async def test_roles_and_groups_change_after_the_campaign_opened(tmp_path, roads) -> None:
+async def test_roles_and_groups_change_after_the_campaign_opened(
+    tmp_path, roads, monkeypatch
+) -> None:
     """From the drive summary's table: v makes a log validate, g names its group. The session
     holds the change (its runs are those kept under the new key) and J at the start weights
     is said as ``--batch`` counts it for the same roles; the last training log stays."""
@@ -173,12 +176,17 @@ async def test_roles_and_groups_change_after_the_campaign_opened(tmp_path, roads
         assert app.session.sha256 == campaign_key(reopened) != opened_key
         assert "1 for validation" in plain(drive.query_one("#campaign-summary", Static))
 
+        costed = []  # a group changes only the folds: its J is the one just said
+        monkeypatch.setattr(drive_module, "start_cost", lambda *a: costed.append(a) or "?")
         await pilot.press("up", "up", "g")
         await type_into(pilot, "#drive-group", "days")
         await pilot.press("enter")
         await until(pilot, lambda: app.session.campaign[0].group == "days", "the group")
         assert [r[6] for r in table_rows(drive)] == ["days", "", ""]
+        await until(pilot, lambda: "J at the start weights:" in plain(change), "J again")
         assert plain(change).startswith("road1.mcap: train (tuned on), group days")
+        assert plain(change).endswith(f"{number(j_validation, 4)} on the validation drive")
+        assert not costed
         await pilot.press("v", "down", "v")  # road1 validates; road2 is the last training log
         await until(pilot, lambda: "needs a training log" in plain(change), "the refusal")
         assert [d.role for d in app.session.campaign] == ["validation", "train", "validation"]

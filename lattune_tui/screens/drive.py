@@ -184,6 +184,9 @@ log, **o** (or Escape) to open another log.
         super().__init__()
         self.campaign = tuple(campaign)
         self.change = ""  # what the last change of a role or group made of its log
+        # J at the start weights as last said, with the roles and draft it was for: a
+        # group changes only the folds, so its change says that J again
+        self.costed: tuple[tuple[str, ...], dict, str] | None = None
         # where the recording goes beyond what the component's bounds allow (in the notes)
         self.outside = get_component(component).envelope_warnings(
             [d.drive for d in self.campaign], planner
@@ -262,6 +265,10 @@ log, **o** (or Escape) to open another log.
         are part of it), J at the start weights of the draft ``config`` computed next."""
         self.kept_runs = runs
         self._summary_line()
+        roles, draft = tuple(d.role for d in self.campaign), config.to_dict()
+        if self.costed is not None and self.costed[:2] == (roles, draft):
+            self._said(f"{self.change}; {self.costed[2]}")
+            return
         self._said(f"{self.change}; J at the start weights …")
         self._cost(self.campaign, config, self.change)
 
@@ -325,6 +332,8 @@ log, **o** (or Escape) to open another log.
             cost = start_cost(campaign, config)
         except Exception as exc:  # a drive the draft cannot run: said, the change kept
             cost = f"J not computed: {exc}"
+        else:
+            self.costed = (tuple(d.role for d in campaign), config.to_dict(), cost)
         if not get_current_worker().is_cancelled:
             self.app.call_from_thread(self._said, f"{said}; {cost}")
 
