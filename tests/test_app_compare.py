@@ -48,6 +48,22 @@ def kept(number: int, config: TuningConfig, weights: np.ndarray, drive) -> RunRe
     )
 
 
+def app_with_history(tmp_path, log, records):
+    """The app on ``log`` with ``records`` kept in its history."""
+    history = History(tmp_path / "state")
+    for record in records:
+        history.add(record)
+    return make_app(tmp_path, log)
+
+
+async def open_history(pilot, runs: int) -> None:
+    """Once the log's ``runs`` kept runs are read, ``h``: the history screen."""
+    app = pilot.app
+    await until(pilot, lambda: len(app.session.runs) == runs, "the kept runs")
+    await pilot.press("h")
+    await until(pilot, lambda: isinstance(app.screen, HistoryScreen), "the history")
+
+
 @pytest.fixture(scope="module")
 def two_runs(planted) -> tuple[RunRecord, RunRecord]:
     """Run 1: the defaults with gd. Run 2: w_d's upper bound 1000, lm, a delay_lag plant,
@@ -75,14 +91,9 @@ async def test_compare_lists_the_differences_and_b_is_started_from_whole(
     tmp_path, planted_path, two_runs
 ) -> None:
     _, b = two_runs
-    history = History(tmp_path / "state")
-    for record in two_runs:
-        history.add(record)
-    app = make_app(tmp_path, planted_path)
+    app = app_with_history(tmp_path, planted_path, two_runs)
     async with app.run_test(size=SIZE) as pilot:
-        await until(pilot, lambda: len(app.session.runs) == 2, "the kept runs")
-        await pilot.press("h")
-        await until(pilot, lambda: isinstance(app.screen, HistoryScreen), "the history")
+        await open_history(pilot, len(two_runs))
         await pilot.press("space", "down", "c")  # run 2 (newest first) against run 1
         await until(pilot, lambda: isinstance(app.screen, CompareScreen), "the comparison")
         said = plain(app.screen.query_one("#compare-differences", Static))
@@ -121,14 +132,9 @@ async def test_the_history_of_several_components_says_which_each_run_tuned(
     paper, _ = two_runs
     aw = TuningConfig(component="autoware_mpc", tuner="gd")
     autoware = kept(3, aw, aw.bounds.p0, planted)
-    history = History(tmp_path / "state")
-    for record in (paper, autoware):
-        history.add(record)
-    app = make_app(tmp_path, planted_path)
+    app = app_with_history(tmp_path, planted_path, (paper, autoware))
     async with app.run_test(size=SIZE) as pilot:
-        await until(pilot, lambda: len(app.session.runs) == 2, "the kept runs")
-        await pilot.press("h")
-        await until(pilot, lambda: isinstance(app.screen, HistoryScreen), "the history")
+        await open_history(pilot, 2)
         table = app.screen.query_one(DataTable)
         labels = [str(column.label) for column in table.columns.values()]
         assert labels[:3] == ["#", "UTC", "component"]
