@@ -47,13 +47,18 @@ the inputs so that its Hessian is diag(G, I); u₀'s derivative likewise
 (:func:`derivative_soft`). There the working sets are vertices or nearly, and each
 change of one input bound would refactorise the null-space QR, so both QPs' working
 sets are searched first with Goldfarb–Idnani's own factorisation (J and R updated
-by Givens rotations, O(n²) a change: :func:`_gi_working_set`), and the dual method
-above starts from it, which verifies and polishes it (and goes on where it is not
-optimal, or proves the QP infeasible). A step after a softened one is most likely beyond the
-envelope still: it skips the Riccati path's settling, solves the softened QP first
-and takes its multipliers as a Farkas certificate that the hard QP is infeasible
-(:func:`plan_beyond`), so proving it costs no hard solve; where they prove nothing
-the hard QP decides, as before.
+by Givens rotations, O(n²) a change: :func:`_gi_working_set`). The hard QP's dual method
+above starts from that set, which verifies and polishes it (and goes on where it is not
+optimal, or proves the QP infeasible). The softened QP, which is not refined, takes the
+search's answer after one step of iterative refinement on the search's own factorisation
+where the KKT conditions then hold (:func:`_gi_polish`; no refactorisation, and U within
+~1e-14 of the null-space method's solve on the city drive's corners, 1e-8 along G's
+weakest directions; u₀'s derivative on the same factorisation), else the dual method's.
+A step after a softened one is most likely beyond the envelope still: it skips the
+Riccati path (no pass where every set in the lanes is beyond it, no settling), solves
+the softened QP first and takes its multipliers as a Farkas certificate that the hard
+QP is infeasible (:func:`plan_beyond`), so proving it costs no hard solve; where they
+prove nothing the hard QP decides, as before.
 
 Derivative. On the final working set, u₀ is differentiated through the KKT
 system with one adjoint solve, H ŷ = e₀ + Σ μ̂ᵢ cᵢ, cᵢᵀŷ = 0: then
@@ -129,7 +134,9 @@ _G, _VR, _RR, _GT, _LO = range(5)
 # iv: candidates' global ids, global id → candidate, working set, fixed inputs (±1),
 # free inputs F, general rows' positions in the working set, candidate in working set; the
 # last factorisation's free inputs and factorised rows (for _factor's reuse)
-_CID, _CMAP, _ACT, _FIXED, _FIDX, _GEN, _INACT, _PFID, _PGEN = range(9)
+_CID, _CMAP, _ACT, _FIXED, _FIDX, _GEN, _INACT, _PFID, _PGEN, _STATE = range(10)
+_BY_SEARCH = 0  # _STATE's entry: the final working set is the search's, polished on its
+# factorisation (the derivative then reads that one), not the null-space method's
 # sx: free response, predicted X, X − R in double-double (hi, lo), double-double scratch
 _FREE, _XP, _XDH, _XDL, _ACH, _ACL = range(6)
 ACT, DSC, CNU, UACT, U, XP = _ACT, _DSC, _CNU, _UACT, _U, _XP  # read by solve_qp
@@ -138,7 +145,7 @@ DERIV = _DERIV  # read by tests
 
 def make_work(n: int) -> Work:
     """Scratch for an N-input QP (at most 8N candidate state rows, 9 derivative entries)."""
-    iv = np.zeros((9, 10 * n), dtype=np.int64)
+    iv = np.zeros((10, 10 * n), dtype=np.int64)
     iv[_CMAP] = -1
     iv[_PFID] = -1
     return Work(
@@ -690,9 +697,10 @@ def _mark(ci: int, n: int, on: bool, w: Work) -> None:
 
 
 @njit(cache=True)
-def _gi_working_set(nc: int, m: int, n: int, w: Work) -> int:
+def _gi_working_set(nc: int, m: int, n: int, w: Work) -> tuple[int, bool]:
     """The dual method's working set by Goldfarb–Idnani's own factorisation, from act[:m];
-    returns its size (act, UACT hold it) for :func:`dual_active_set` to finish.
+    returns its size (act, UACT hold it) and whether the search ended at an optimum of its
+    own arithmetic (for :func:`_gi_polish`), else for :func:`dual_active_set` to finish.
 
     With G = LLᵀ it keeps J = L⁻ᵀQ and R, JᵀC_A = [R; 0] for the active normals C_A (input
     bounds as rows ±eⱼ), so that a constraint's step is z = J₂J₂ᵀa, r = R⁻¹J₁ᵀa and each
@@ -733,7 +741,7 @@ def _gi_working_set(nc: int, m: int, n: int, w: Work) -> int:
         for b in range(n):
             tmp[a, b] = g[perm[n - 1 - a], perm[n - 1 - b]]
     if not _cholesky(tmp, 0, n, lo):
-        return m
+        return m, False
     for i in range(n):  # L̂⁻¹ row by row into tmp, scattered into Jᵀ
         for col in range(i + 1):
             s = 1.0 if i == col else 0.0
@@ -786,7 +794,7 @@ def _gi_working_set(nc: int, m: int, n: int, w: Work) -> int:
     while budget > 0:
         p = _most_violated(nc, n, 1.0, w)
         if p < 0:
-            return m
+            return m, True
         up = 0.0
         while budget > 0:
             budget -= 1
@@ -810,7 +818,7 @@ def _gi_working_set(nc: int, m: int, n: int, w: Work) -> int:
             full = False
             if np.sqrt(zn) <= _DEP_ADD:
                 if drop < 0:
-                    return m  # infeasible, for the dual method to prove
+                    return m, False  # infeasible, for the dual method to prove
                 step = t1
             else:
                 t2 = -_slack(p, x, n, w) / zn
@@ -831,7 +839,97 @@ def _gi_working_set(nc: int, m: int, n: int, w: Work) -> int:
             _drop_column(drop, m, n, jt, rr)
             _mark(act[drop], n, False, w)
             m = _remove(drop, m, n, act, uact, inact)
-    return m
+    return m, False
+
+
+@njit(cache=True)
+def _gi_polish(nc: int, m: int, n: int, w: Work) -> bool:
+    """One step of iterative refinement of x and UACT on the search's final working set,
+    through its own factorisation; True when the KKT conditions then hold (the dual
+    method's final check: no row short by 10 tolerances, no multiplier below −_KKT_DUAL).
+
+    With JᵀC_A = [R; 0] and JᵀGJ = I, the residuals r_s = C_A u − Gx − q and r_p = b − C_Aᵀx
+    give Δx = J₁R⁻ᵀr_p + J₂J₂ᵀr_s and Δu = R⁻¹(R⁻ᵀr_p − J₁ᵀr_s). The search's x and u are
+    updated step by step, so they drift from the working set's solution; one step brings
+    them back to it.
+    """
+    g, jt, rr, ca = w.fm[_G], w.fm[_GT], w.fm[_RR], w.ca
+    act, uact, q, x = w.iv[_ACT], w.fv[_UACT], w.fv[_Q], w.fv[_X]
+    rs, rp, d = w.fv[_RES], w.fv[_RHO], w.fv[_T]
+    for j in range(n):
+        s = -q[j]
+        for i in range(n):
+            s -= g[j, i] * x[i]
+        rs[j] = s
+    for i in range(m):
+        ci = act[i]
+        if ci < n:
+            rs[ci] += uact[i]
+            rp[i] = w.fv[_LBT, ci] - x[ci]
+        elif ci < 2 * n:
+            rs[ci - n] -= uact[i]
+            rp[i] = x[ci - n] - w.fv[_UBT, ci - n]
+        else:
+            row = ci - 2 * n
+            s = w.fv[_CB, row]
+            for j in range(n):
+                rs[j] += uact[i] * ca[row, j]
+                s -= ca[row, j] * x[j]
+            rp[i] = s
+    for k in range(n):  # d = Jᵀr_s
+        s = 0.0
+        for i in range(n):
+            s += jt[k, i] * rs[i]
+        d[k] = s
+    for i in range(m):  # r_p ← R⁻ᵀr_p
+        s = rp[i]
+        for k in range(i):
+            s -= rr[k, i] * rp[k]
+        rp[i] = s / rr[i, i]
+    for k in range(n):  # x += J₁R⁻ᵀr_p + J₂d₂
+        f = rp[k] if k < m else d[k]
+        for i in range(n):
+            x[i] += f * jt[k, i]
+    for i in range(m - 1, -1, -1):  # Δu = R⁻¹(R⁻ᵀr_p − d₁), into d
+        s = rp[i] - d[i]
+        for k in range(i + 1, m):
+            s -= rr[i, k] * d[k]
+        d[i] = s / rr[i, i]
+    for i in range(m):
+        uact[i] += d[i]
+    return _most_violated(nc, n, 10.0, w) < 0 and _negative(m, uact, _KKT_DUAL) < 0
+
+
+@njit(cache=True)
+def _gi_step(m: int, n: int, w: Work, qd: np.ndarray, y: np.ndarray) -> None:
+    """:func:`_solve`'s step (b = 0, no fixed values) on the search's factorisation: y =
+    −J₂J₂ᵀqd, zero on the fixed inputs, and the general rows' multipliers R⁻¹J₁ᵀqd into
+    UG in the working set's order, their positions in GEN."""
+    jt, rr, act, fixed = w.fm[_GT], w.fm[_RR], w.iv[_ACT], w.iv[_FIXED]
+    d, u, ug, gen = w.fv[_T], w.fv[_XI], w.fv[_UG], w.iv[_GEN]
+    for k in range(n):
+        s = 0.0
+        for i in range(n):
+            s += jt[k, i] * qd[i]
+        d[k] = s
+    y[:n] = 0.0
+    for k in range(m, n):
+        for i in range(n):
+            y[i] -= d[k] * jt[k, i]
+    for j in range(n):
+        if fixed[j] != 0:
+            y[j] = 0.0
+    mg = 0
+    for i in range(m - 1, -1, -1):
+        s = d[i]
+        for k in range(i + 1, m):
+            s -= rr[i, k] * u[k]
+        u[i] = s / rr[i, i]
+    for i in range(m):
+        if act[i] >= 2 * n:
+            gen[mg] = i
+            ug[mg] = u[i]
+            mg += 1
 
 
 @njit(cache=True)
@@ -1054,7 +1152,7 @@ def plan(
             m += 1
     for k in range(nc):
         cmap[cid[k]] = -1
-    m = _gi_working_set(nc, m, n, w)
+    m, _ = _gi_working_set(nc, m, n, w)
     status, m = dual_active_set(nc, m, n, w)
     if status != OPTIMAL:
         return status, 0
@@ -1171,8 +1269,12 @@ def plan_soft(
             m += 1
     for k in range(nc):
         cmap[cid[k]] = -1
-    m = _gi_working_set(nc, m, nv, ws)
-    status, m = dual_active_set(nc, m, nv, ws)
+    m, optimal = _gi_working_set(nc, m, nv, ws)
+    ws.iv[_STATE, _BY_SEARCH] = optimal and _gi_polish(nc, m, nv, ws)
+    if ws.iv[_STATE, _BY_SEARCH]:
+        status = OPTIMAL
+    else:
+        status, m = dual_active_set(nc, m, nv, ws)
     if status != OPTIMAL:
         return status, 0
     x, dsc, fixed, u = ws.fv[_X], ws.fv[_DSC], ws.iv[_FIXED], ws.fv[_U]
@@ -1724,7 +1826,10 @@ def _derivative(
     qd, y, dsc, u = w.fv[_QD], w.fv[_Z], w.fv[_DSC], w.fv[_U]
     qd[:] = 0.0
     qd[0] = -1.0
-    _solve(nf, mg, nv, qd, w.fv[_ZERO], w.fv[_ZERO], y, w)
+    if w.iv[_STATE, _BY_SEARCH]:
+        _gi_step(m, nv, w, qd, y)
+    else:
+        _solve(nf, mg, nv, qd, w.fv[_ZERO], w.fv[_ZERO], y, w)
     d0 = dsc[0]
     yhat = w.fv[_R]  # scratch: ŷ = D₀ D y
     for j in range(n):
@@ -2009,18 +2114,23 @@ def closed_loops(
             if k == n_steps:
                 break
             ks = k if scheduled else 0
+            riccati_needed = False  # by a set whose last step was within the envelope
             for j in range(nl):
                 i = g + j
                 if running[j] and kstart[i] == k:
                     _load_lane(ln, horizon, j, states[i, k], wts[i, ks], warm[i], nwarm[i])
-            _lanes_pass(nl, ln, v[k], zh[k], rh[k], c)
+                    riccati_needed |= not (k > 0 and softened[i, k - 1])
+            if riccati_needed:
+                _lanes_pass(nl, ln, v[k], zh[k], rh[k], c)
             for j in range(nl):
                 i = g + j
                 if not (running[j] and kstart[i] == k):
                     continue
                 src, sj = ln, j
-                free = _exchange(ln, horizon, j, c.bounds[8], c.bounds[9]) == 0
-                beyond = k > 0 and softened[i, k - 1]  # most likely beyond it still
+                # after a softened step most likely beyond it still: no Riccati path, so
+                # that a set's step is the same whether a companion needed the pass or not
+                beyond = k > 0 and softened[i, k - 1]
+                free = not beyond and _exchange(ln, horizon, j, c.bounds[8], c.bounds[9]) == 0
                 if not free and not beyond:
                     if nl > 1:
                         _copy_lane(ln, j, one)
