@@ -622,13 +622,14 @@ def dual_active_set(nc: int, m: int, n: int, w: Work) -> tuple[int, int]:
 
 
 @njit(cache=True)
-def _rhs(ci: int, n: int, w: Work) -> float:
-    """bᵢ of constraint i, aᵢᵀx ≥ bᵢ (a bound's normal is ±eⱼ)."""
+def _rhs(ci: int, n: int, lbt: np.ndarray, ubt: np.ndarray, cb: np.ndarray) -> float:
+    """bᵢ of constraint i, aᵢᵀx ≥ bᵢ (a bound's normal is ±eⱼ). Called per row of a
+    working set: reading Work's rows here, in a branch, costs ~50 ns a call."""
     if ci < n:
-        return w.fv[_LBT, ci]
+        return lbt[ci]
     if ci < 2 * n:
-        return -w.fv[_UBT, ci - n]
-    return w.fv[_CB, ci - 2 * n]
+        return -ubt[ci - n]
+    return cb[ci - 2 * n]
 
 
 @njit(cache=True)
@@ -713,6 +714,7 @@ def _gi_working_set(nc: int, m: int, n: int, w: Work) -> tuple[int, bool]:
     act, uact, inact, fixed, warm = w.iv[_ACT], w.fv[_UACT], w.iv[_INACT], w.iv[_FIXED], w.iv[_GEN]
     q, x, z, r, d, v1 = w.fv[_Q], w.fv[_X], w.fv[_Z], w.fv[_R], w.fv[_T], w.fv[_XI]
     perm, tmp = w.iv[_FIDX], w.fm[_VR]
+    lbt, ubt, cb = w.fv[_LBT], w.fv[_UBT], w.fv[_CB]
     fixed[:n] = 0
     inact[:nc] = 0
     nw = np.int64(0)
@@ -765,7 +767,7 @@ def _gi_working_set(nc: int, m: int, n: int, w: Work) -> tuple[int, bool]:
         m += 1
     while True:  # x and u on the working set; drop negative multipliers
         for i in range(m):  # v₁ = R⁻ᵀ b
-            s = _rhs(act[i], n, w)
+            s = _rhs(act[i], n, lbt, ubt, cb)
             for k in range(i):
                 s -= rr[k, i] * v1[k]
             v1[i] = s / rr[i, i]
