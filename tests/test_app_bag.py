@@ -136,6 +136,23 @@ async def test_ambiguous_roles_are_shown_and_a_choice_imports(bags: dict[str, Pa
 
 
 @run
+async def test_a_roles_list_finds_a_topic_as_it_is_typed(bags: dict[str, Path]) -> None:
+    """Open the pose list and type part of a topic: the cursor goes to it and Enter takes it
+    (the labels are sized to fit, and the list's search read none of them)."""
+    app = Host(bags["two"])
+    async with app.run_test(size=(80, 24)) as pilot:
+        screen = app.screen
+        await settle(pilot, app, lambda: screen.info is not None)
+        pose = screen.query_one("#bag-pose", Select)
+        pose.focus()
+        await pilot.press("enter")
+        await settle(pilot, app, lambda: pose.expanded)
+        await pilot.press("e", "k", "f", "enter")
+        await settle(pilot, app, lambda: not pose.expanded)
+        assert pose.value == "/odom_ekf"
+
+
+@run
 async def test_a_bad_rate_is_refused_in_place(bags: dict[str, Path]) -> None:
     app = Host(bags["nav2"])
     async with app.run_test(size=(100, 40)) as pilot:
@@ -233,7 +250,7 @@ def test_a_topics_label_is_sized_to_its_room_and_never_cut() -> None:
     shown = {}
     for width in (len(whole), len(whole) - 1, len(short), 30):
         console = Console(width=width, file=io.StringIO(), record=True)
-        console.print(label)
+        console.print(label.visualize())
         shown[width] = console.export_text().splitlines()
     assert shown[len(whole)] == [whole]
     assert shown[len(whole) - 1] == shown[len(short)] == [short]

@@ -70,34 +70,44 @@ def in_screen_terms(problem: str) -> str:
 
 
 @dataclass(frozen=True)
-class TopicLabel:
+class FittedLabel:
+    """A label drawn whole where it fits, else in its short form (wrapped if even that
+    is too wide)."""
+
+    whole: str
+    short: str
+
+    def __rich_console__(self, console: Console, options: ConsoleOptions) -> RenderResult:
+        yield Text(self.whole if cell_len(self.whole) <= options.max_width else self.short)
+
+    def __rich_measure__(self, console: Console, options: ConsoleOptions) -> Measurement:
+        return Measurement(min(cell_len(self.short), options.max_width), cell_len(self.whole))
+
+
+class TopicLabel(str):
     """A topic as a role's list shows it, sized to the room it is drawn in.
 
     ``/odom  (nav_msgs/msg/Odometry, 301)`` where that fits; else with the type's message
     name alone, ``(Trajectory, 151)``, which the topics table above gives whole; else that,
     wrapped under the topic. The whole label was cut at the list's right edge at 80
     columns (``/planning/scenario_planning/trajectory  (autoware_planning_msgs/msg/Traj``).
+    A string (the whole label), so that the list's type-to-search finds it; Textual draws
+    it through :meth:`visualize`.
     """
 
     topic: str
     kind: str
     count: int
 
-    def variants(self) -> tuple[str, str]:
-        """The whole label and the one with the message name alone."""
+    def __new__(cls, topic: str, kind: str, count: int) -> TopicLabel:
+        label = super().__new__(cls, f"{topic}  ({kind}, {count})")
+        label.topic, label.kind, label.count = topic, kind, count
+        return label
+
+    def visualize(self) -> FittedLabel:
+        """The label fitted to its room (Textual's protocol for a prompt's drawing)."""
         name = self.kind.rpartition("/")[2]
-        return f"{self.topic}  ({self.kind}, {self.count})", f"{self.topic}  ({name}, {self.count})"
-
-    def __str__(self) -> str:
-        return self.variants()[0]
-
-    def __rich_console__(self, console: Console, options: ConsoleOptions) -> RenderResult:
-        whole, short = self.variants()
-        yield Text(whole if cell_len(whole) <= options.max_width else short)
-
-    def __rich_measure__(self, console: Console, options: ConsoleOptions) -> Measurement:
-        whole, short = self.variants()
-        return Measurement(min(cell_len(short), options.max_width), cell_len(whole))
+        return FittedLabel(str(self), f"{self.topic}  ({name}, {self.count})")
 
 
 def role_options(info: LogInfo, role: str) -> list[tuple[TopicLabel, str]]:
