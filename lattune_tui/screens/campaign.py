@@ -15,17 +15,17 @@ from typing import ClassVar
 from textual import on
 from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
-from textual.containers import Horizontal, Vertical
+from textual.containers import Vertical
 from textual.screen import Screen
-from textual.widgets import DataTable, Header, Input, Label, Static
+from textual.widgets import DataTable, Header, Static
 
 from lattune_core.campaign import LogEntry
 
 from ..format import display_path, plural
 from ..messages import CampaignChosen
 from ..roles import OTHER_ROLE
-from ..widgets.field import Field
 from ..widgets.footer import Footer
+from ..widgets.group_field import GroupField, asking
 from .styled_once import StyledOnce
 
 OPENS = "Enter opens the campaign; v: train or validation, g: the group of the log."
@@ -71,9 +71,7 @@ in a file.
         with Vertical(id="campaign-form") as form:
             form.border_title = f"Campaign of {plural(len(self.rows), 'log')}"
             yield DataTable(id="campaign-table", cursor_type="row", zebra_stripes=True)
-            with Horizontal(classes="form-row", id="group-row"):
-                yield Label("group", classes="form-label")
-                yield Field("", compact=True, placeholder="its own", id="campaign-group")
+            yield GroupField("campaign-group")
             yield Static("", id="campaign-status", markup=False)
         yield Footer()
 
@@ -82,7 +80,6 @@ in a file.
         table = self.query_one(DataTable)
         table.add_columns("log", "role", "group")
         self._fill()
-        self.query_one("#group-row").display = False
         table.focus()
         self._status(OPENS)
 
@@ -101,7 +98,7 @@ in a file.
 
     def check_action(self, action: str, parameters: tuple[object, ...]) -> bool | None:
         if action in ("toggle_role", "edit_group"):  # the table's keys, not the group field's
-            return not self.query_one("#group-row").display
+            return not self.query_one(GroupField).is_open
         return True
 
     def action_toggle_role(self) -> None:
@@ -112,20 +109,16 @@ in a file.
 
     def action_edit_group(self) -> None:
         row = self.rows[self.query_one(DataTable).cursor_row]
-        field = self.query_one("#campaign-group", Input)
-        field.value = row.group
-        self.query_one("#group-row").display = True
-        field.focus()
+        self.query_one(GroupField).ask(row.group)
         self.refresh_bindings()
-        self._status(f"Enter: the group of {row.path.name} (blank: its own); Escape: keep it.")
+        self._status(asking(row.path.name))
 
-    @on(Input.Submitted, "#campaign-group")
-    def _group_given(self, event: Input.Submitted) -> None:
+    @on(GroupField.Given)
+    def _group_given(self, event: GroupField.Given) -> None:
         event.stop()
         table = self.query_one(DataTable)
         index = table.cursor_row
-        self.rows[index] = replace(self.rows[index], group=event.value.strip())
-        self.query_one("#group-row").display = False
+        self.rows[index] = replace(self.rows[index], group=event.group)
         self._fill()
         table.focus()
         self.refresh_bindings()
@@ -143,8 +136,8 @@ in a file.
 
     def action_back(self) -> None:
         """Back to the tree: the group being typed is dropped, the marks are kept."""
-        if self.query_one("#group-row").display:
-            self.query_one("#group-row").display = False
+        if self.query_one(GroupField).is_open:
+            self.query_one(GroupField).close()
             self.query_one(DataTable).focus()
             self.refresh_bindings()
             self._status(OPENS)

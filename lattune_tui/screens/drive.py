@@ -23,7 +23,7 @@ from textual.app import ComposeResult
 from textual.binding import Binding, BindingType
 from textual.containers import Container, Horizontal, VerticalScroll
 from textual.screen import Screen
-from textual.widgets import DataTable, Header, Input, Label, Static
+from textual.widgets import DataTable, Header, Static
 from textual.worker import get_current_worker
 
 from lattune_core import DriveLog
@@ -36,8 +36,8 @@ from ..messages import CampaignRegrouped
 from ..metadata import KeyValues
 from ..roles import OTHER_ROLE, change_words, changed, start_cost
 from ..series import drive_series
-from ..widgets.field import Field
 from ..widgets.footer import Footer
+from ..widgets.group_field import GroupField, asking
 from ..widgets.plot import Plot
 from .styled_once import StyledOnce
 
@@ -200,9 +200,7 @@ log, **o** (or Escape) to open another log.
         if self.many:
             yield Static(id="campaign-summary")
             yield DataTable(cursor_type="row", zebra_stripes=True, id="drives")
-            with Horizontal(classes="form-row", id="drive-group-row"):
-                yield Label("group", classes="form-label")
-                yield Field("", compact=True, placeholder="its own", id="drive-group")
+            yield GroupField("drive-group")
             yield Static(id="campaign-change", markup=False)
         with Horizontal(id="drive-top"):
             summary = Static(id="summary")
@@ -226,7 +224,6 @@ log, **o** (or Escape) to open another log.
 
     def _show_campaign(self) -> None:
         self.query_one("#drive-top").display = False
-        self.query_one("#drive-group-row").display = False
         self.query_one("#campaign-change").display = False
         self.sub_title = f"Campaign · {plural(len(self.campaign), 'drive')}"
         self._summary_line()
@@ -276,7 +273,7 @@ log, **o** (or Escape) to open another log.
         """Roles and groups are a campaign's, changed from its table (not while a group
         is typed)."""
         if action in ("toggle_role", "edit_group"):
-            return self.many and not self.query_one("#drive-group-row").display
+            return self.many and not self.query_one(GroupField).is_open
         return True
 
     def action_toggle_role(self) -> None:
@@ -290,28 +287,25 @@ log, **o** (or Escape) to open another log.
 
     def action_edit_group(self) -> None:
         drive = self.campaign[self.query_one("#drives", DataTable).cursor_row]
-        field = self.query_one("#drive-group", Input)
-        field.value = "" if drive.group == drive.path else drive.group
-        self.query_one("#drive-group-row").display = True
-        field.focus()
+        self.query_one(GroupField).ask("" if drive.group == drive.path else drive.group)
         self.refresh_bindings()
-        self._said(f"Enter: the group of {Path(drive.path).name} (blank: its own); Escape: keep it")
+        self._said(asking(Path(drive.path).name))
 
-    @on(Input.Submitted, "#drive-group")
-    def _group_given(self, event: Input.Submitted) -> None:
+    @on(GroupField.Given)
+    def _group_given(self, event: GroupField.Given) -> None:
         event.stop()
         index = self.query_one("#drives", DataTable).cursor_row
         self._close_group()
-        self._regroup(changed(self.campaign, index, group=event.value.strip()), index)
+        self._regroup(changed(self.campaign, index, group=event.group), index)
 
     def _close_group(self) -> None:
-        self.query_one("#drive-group-row").display = False
+        self.query_one(GroupField).close()
         self.query_one("#drives", DataTable).focus()
         self.refresh_bindings()
 
     def action_back(self) -> None:
         """Escape drops the group being typed; else back to the file browser."""
-        if self.many and self.query_one("#drive-group-row").display:
+        if self.many and self.query_one(GroupField).is_open:
             self._close_group()
             self._said("")
             return
