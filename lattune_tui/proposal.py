@@ -141,9 +141,12 @@ def apply_proposal(
     return config, lines
 
 
-def carried(config: TuningConfig, start: str | None) -> list[str]:
+def carried(config: TuningConfig, start: str | None, proposed: Collection[str] = ()) -> list[str]:
     """What ``config`` holds from the last log that is not its component's default: the
-    start (``start``: whose tuned weights it is), bounds, plant, knots, settings, limits."""
+    start (``start``: whose tuned weights it is), bounds, plant, knots, settings, limits.
+    A part the drive's proposal speaks of (``proposed``: its lines' parts) is not said
+    again: its line says what is in force (a plant identified from the drive was also said
+    to be the last log's)."""
     try:
         base = defaults(config)
     except LattuneError:  # its files no longer read: the set-up's own fields say so
@@ -156,7 +159,7 @@ def carried(config: TuningConfig, start: str | None) -> list[str]:
         lines.append("bounds from the last log")
     if tuple(config.held) != tuple(base.held):
         lines.append("held weights from the last log")
-    if config.plant != base.plant:
+    if config.plant != base.plant and "plant" not in proposed:
         lines.append(f"plant {config.plant.model} from the last log")
     if config.schedule != base.schedule:
         lines.append("speed knots from the last log")

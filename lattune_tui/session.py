@@ -131,7 +131,7 @@ class Session:
         if self.carried and self.unmatched:
             lines.append(f"component {self.config.component} from the last log")
         if self.carried:
-            lines += carried(self.config, self.start)
+            lines += carried(self.config, self.start, {part for part, _ in self.proposed})
         elif self.start is not None:  # a run of this log's: only where the start is from
             lines += [x for x in carried(self.config, self.start) if x.startswith("start:")]
         return lines

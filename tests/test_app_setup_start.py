@@ -277,6 +277,23 @@ def test_a_component_the_next_log_does_not_ask_for_is_said_to_be_the_last_logs()
     assert session.origin() == []
 
 
+def test_a_plant_identified_from_the_drive_is_not_also_said_to_be_the_last_logs() -> None:
+    """The last log's draft ran a delay_lag plant; the next bag's actuator fit proposes its
+    own. The set-up said both 'plant delay_lag: … identified from the drive' and 'plant
+    delay_lag from the last log' (seen in tmux): only the proposal's line, which says what
+    is in force, whether taken or undone."""
+    session = Session(config=TuningConfig(plant=Plant("delay_lag", 0.1, 0.2)))
+    session.open(Path("first.mcap"), (), None, [])
+    assert session.origin() == []
+    fit = Proposal(matched=True, plant=Plant("delay_lag", 0.24, 0.268), plant_reason="identified")
+    session.open(Path("bag.mcap"), (), None, [], fit)
+    assert session.origin() == ["plant delay_lag: identified"]
+    session.undo_proposal("plant")
+    assert session.origin() == [
+        "plant delay_lag from the drive undone: delay_lag, dead time 0.1 s, lag 0.2 s in force"
+    ]
+
+
 @sync
 async def test_the_set_up_header_names_the_file_alone_where_its_path_would_be_cut(
     tmp_path, test_track_path
