@@ -27,6 +27,7 @@ from lattune_tui.screens.confirm import ConfirmScreen
 from lattune_tui.screens.drive import DriveScreen
 from lattune_tui.screens.setup import ProposalLine, SetupScreen, backend_choices
 from lattune_tui.session import Session
+from lattune_tui.widgets.model_form import ModelForm
 
 from conftest import SAMPLES
 from pilot_helpers import (
@@ -139,10 +140,12 @@ async def test_an_autoware_bag_proposes_autoware_and_the_plant_the_import_fitted
         assert float(setup.query_one("#plant-tau", Input).value) == round(fit.tau_s, 4)
         assert app.session.config.plant.delay_s == round(fit.delay_s, 3)
         # Autoware steers by angle: its rate limit in rad/s (the sample vehicle's 5 rad/s)
-        assert plain(setup.query_one("#plant-rate-label", Static)) == "rate limit [rad/s]"
-        rate = float(setup.query_one("#plant-rate", Input).value)
+        assert plain(setup.query_one("#plant-rate-label", Static)) == "rate [rad/s]"
+        shown = setup.query_one("#plant-rate", Input).value
         wheelbase = app.session.config.planner.wheelbase
-        assert rate == pytest.approx(app.session.config.plant.rate_limit * wheelbase, rel=1e-12)
+        exact = app.session.config.plant.rate_limit
+        assert shown == f"{exact * wheelbase:.6g}"  # 6 digits, not the float's 17
+        assert setup.query_one(ModelForm).plant().rate_limit == exact  # untouched: exact
         assert plain(setup.query_one("#plant-delay-label", Static)) == "dead time [s]"
         assert not any(w.display for w in setup.query(".schedule"))  # it cannot be scheduled
         assert f"params {params.name} found beside the log" in said
@@ -231,7 +234,9 @@ async def test_fields_are_shown_where_they_apply_with_their_units(tmp_path: Path
         assert all(w.display for w in setup.query(".schedule"))
         await choose(pilot, "#plant", "delay_lag")
         assert all(w.display for w in actuator)
-        assert plain(setup.query_one("#plant-rate-label", Static)) == "rate limit [1/(m·s)]"
+        label = setup.query_one("#plant-rate-label", Static)
+        assert plain(label) == "rate [1/(m·s)]"
+        assert label.size.width >= len(plain(label))  # the unit in view, not wrapped away
         assert plain(setup.query_one("#plant-tau-label", Static)) == "lag τ [s]"
         assert plain(setup.query_one("#params-read", Static)) == "blank: the component's defaults"
 

@@ -33,8 +33,8 @@ HELP = {
     "plant": "ideal: its own model; delay_lag: an actuator",
     "delay": "the actuator's dead time T_d",
     "tau": "the actuator's first-order lag",
-    "rate": "max |κ̇|; blank: none",
-    "steer rate": "max |δ̇|, the steering rate; blank: none",
+    "rate": "the rate limit, max |κ̇|; blank: none",
+    "steer rate": "the rate limit, max |δ̇| of the steering; blank: none",
     "tune": "tune dead time and lag too",
     "speeds": "e.g. 5, 15, 27; blank: constant",
 }
@@ -92,6 +92,10 @@ class ModelForm(Widget):
         # steering rad/s per 1/(m·s) of κ̇ where the component steers by angle (the rate
         # limit is typed in rad/s), else None (typed as κ̇)
         self.rate_scale: float | None = get_component(component).steer_rate_scale()
+        # the rate limit as last shown (6 digits) and the |κ̇| it stands for: untouched, the
+        # field means that exact value (an Autoware file's 0.7 rad/s is 1.7921146953405018
+        # 1/(m·s) on the paper planner, which the field showed whole)
+        self._rate_shown: tuple[str, float] = ("", math.inf)
 
     def compose(self) -> ComposeResult:
         plant = self._plant
@@ -118,7 +122,7 @@ class ModelForm(Widget):
             for key, label, text in (
                 ("delay", "dead time [s]", repr(plant.delay_s)),
                 ("tau", "lag τ [s]", repr(plant.tau_s)),
-                ("rate", f"rate limit [{self._rate_unit()}]", self._rate_text(plant.rate_limit)),
+                ("rate", self._rate_label(), self._rate_text(plant.rate_limit)),
             ):
                 # not markup: "[s]" would be read as a style tag, and the unit vanished
                 row = "actuator rate" if key == "rate" else "actuator"
@@ -150,11 +154,18 @@ class ModelForm(Widget):
     def _rate_unit(self) -> str:
         return KAPPA_RATE_UNIT if self.rate_scale is None else STEER_RATE_UNIT
 
+    def _rate_label(self) -> str:
+        """``rate [1/(m·s)]``: within the labels' 18 columns, unit and all."""
+        return f"rate [{self._rate_unit()}]"
+
     def _rate_text(self, kappa_rate: float) -> str:
-        """The plant's |κ̇| limit as the field shows it (blank: none)."""
+        """The plant's |κ̇| limit as the field shows it, in 6 digits (blank: none)."""
         if math.isinf(kappa_rate):
-            return ""
-        return repr(kappa_rate if self.rate_scale is None else kappa_rate * self.rate_scale)
+            text = ""
+        else:
+            text = f"{kappa_rate if self.rate_scale is None else kappa_rate * self.rate_scale:.6g}"
+        self._rate_shown = (text, kappa_rate)
+        return text
 
     def _show_fields(self) -> None:
         """Only the fields that apply: the actuator's with an actuator, the knots where the
@@ -167,7 +178,7 @@ class ModelForm(Widget):
             widget.display = spec.schedules
         for widget in self.query(".rate"):
             widget.display = actuator and spec.rate_limited
-        self.query_one("#plant-rate-label", Label).update(f"rate limit [{self._rate_unit()}]")
+        self.query_one("#plant-rate-label", Label).update(self._rate_label())
         help_key = "rate" if self.rate_scale is None else "steer rate"
         self.query_one("#plant-rate-help", Static).update(HELP[help_key])
 
@@ -192,8 +203,11 @@ class ModelForm(Widget):
         line.set_class(error, "-error")
 
     def _rate_limit(self) -> float:
-        """The typed rate limit as the plant's |κ̇| (inf: blank)."""
+        """The typed rate limit as the plant's |κ̇| (inf: blank); the exact value shown
+        where the field is as it was shown."""
         text = self.query_one("#plant-rate", Input).value.strip()
+        if text == self._rate_shown[0]:
+            return self._rate_shown[1]
         try:
             value = float(text) if text else math.inf
         except ValueError:
