@@ -238,6 +238,12 @@ async def test_fields_are_shown_where_they_apply_with_their_units(tmp_path: Path
         assert plain(label) == "rate [1/(m·s)]"
         assert label.size.width >= len(plain(label))  # the unit in view, not wrapped away
         assert plain(setup.query_one("#plant-tau-label", Static)) == "lag τ [s]"
+        # the paper planner reads no parameter file: no params field (it was shown, and a
+        # file typed there was refused); Autoware's shows it
+        params = list(setup.query(".params"))
+        assert params and not any(w.display for w in params)
+        await choose(pilot, "#component", "autoware_mpc")
+        assert all(w.display for w in params)
         assert plain(setup.query_one("#params-read", Static)) == "blank: the component's defaults"
 
 

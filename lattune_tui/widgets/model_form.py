@@ -106,13 +106,13 @@ class ModelForm(Widget):
                 compact=True, id="component",
             )  # fmt: skip
             yield Static(HELP["component"], classes="option-help")
-            yield Label("params file", classes="form-label")
+            yield Label("params file", classes="form-label params")
             yield Field(
                 self._params or "", placeholder="defaults", compact=True,
-                select_on_focus=False, id="params", classes="wide-field",
+                select_on_focus=False, id="params", classes="wide-field params",
             )  # fmt: skip
-            yield Label("", classes="form-label")
-            yield Static(HELP["params"], id="params-read", classes="option-help wide-field")
+            yield Label("", classes="form-label params")
+            yield Static(HELP["params"], id="params-read", classes="option-help wide-field params")
             yield Label("plant", classes="form-label")
             yield Select(
                 [(p, p) for p in PLANTS], value=plant.model, allow_blank=False, compact=True,
@@ -169,13 +169,16 @@ class ModelForm(Widget):
 
     def _show_fields(self) -> None:
         """Only the fields that apply: the actuator's with an actuator, the knots where the
-        component can be scheduled, the rate limit in the unit it steers by."""
+        component can be scheduled, the params file where it reads one, the rate limit in
+        the unit it steers by."""
         actuator = str(self.query_one("#plant", Select).value) != "ideal"
         for widget in self.query(".actuator"):
             widget.display = actuator
         spec = get_component(self.component())
         for widget in self.query(".schedule"):
             widget.display = spec.schedules
+        for widget in self.query(".params"):  # a component that reads no file has none
+            widget.display = spec.parameter_file is not None
         for widget in self.query(".rate"):
             widget.display = actuator and spec.rate_limited
         self.query_one("#plant-rate-label", Label).update(self._rate_label())
@@ -218,7 +221,9 @@ class ModelForm(Widget):
         return str(self.query_one("#component", Select).value)
 
     def params(self) -> str | None:
-        """The Autoware parameter file typed (None: blank)."""
+        """The component's parameter file typed (None: blank, or it reads none)."""
+        if get_component(self.component()).parameter_file is None:
+            return None
         return self.query_one("#params", Input).value.strip() or None
 
     def plant(self) -> Plant:
