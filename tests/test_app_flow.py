@@ -219,6 +219,34 @@ async def test_a_typed_bag_folder_opens_as_the_bag_another_folder_shows_in_the_t
         assert Path(app.session.log).resolve() == (SAMPLES / "nav2_twin").resolve()
 
 
+@sync
+async def test_an_apollo_record_is_in_the_tree_and_opens_from_it(tmp_path) -> None:
+    """The tree listed .mcap files alone: an Apollo record, which lattune-tui RECORD and
+    --batch open, could not be found or marked in it, nor a folder of a split recording's
+    parts. Both are listed now; the record marks and opens."""
+    drives = tmp_path / "drives"
+    (drives / "split").mkdir(parents=True)
+    shutil.copyfile(SAMPLES / "apollo_lqr.record", drives / "apollo_lqr.record")
+    shutil.copyfile(SAMPLES / "apollo_lqr.record", drives / "split" / "drive.record.00000")
+    (drives / "notes.txt").write_text("not a log")
+    app = make_app(tmp_path, None, start_dir=drives)
+    async with app.run_test(size=SIZE) as pilot:
+        tree = app.screen.query_one("#tree", LogTree)
+        await until(pilot, lambda: len(tree.root.children) == 2, "the tree's entries")
+        assert sorted(Path(n.data.path).name for n in tree.root.children) == [
+            "apollo_lqr.record",
+            "split",
+        ]
+        record = next(n for n in tree.root.children if not n.allow_expand)
+        tree.focus()
+        tree.move_cursor(record)
+        await pilot.press("m")
+        assert tree.marked == [drives / "apollo_lqr.record"]
+        await pilot.press("enter")
+        await until(pilot, lambda: isinstance(app.screen, DriveScreen), "the record's drive")
+        assert Path(app.session.log).name == "apollo_lqr.record"
+
+
 @pytest.mark.slow
 @sync
 async def test_a_log_with_a_gap_is_tuned_on_both_segments(tmp_path, monkeypatch, bad_logs):

@@ -165,7 +165,7 @@ async def drive_loaded(pilot: Pilot) -> None:
 def test_open(snap_compare, state, size) -> None:
     async def run_before(pilot: Pilot) -> None:
         tree = pilot.app.screen.query_one(LogTree)
-        await until(pilot, lambda: len(tree.root.children) == 4)  # two logs, two bags
+        await until(pilot, lambda: len(tree.root.children) == 5)  # two logs, two bags, a record
         await settle(pilot)
 
     assert snap_compare(app_for(state, log=None), terminal_size=size, run_before=run_before)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -32,6 +33,7 @@ from lattune_core.evaluate.evaluator import SerialEvaluator
 from lattune_core.io import write_drive_log
 
 from cli_process import lattune
+from conftest import SAMPLES
 
 SETTINGS = PlannerSettings()
 
@@ -131,6 +133,19 @@ def test_a_manifest_names_logs_with_groups_and_roles(tmp_path: Path, planted_pat
         ("planted.mcap", "car2", "validation"),
     ]
     assert [e.path.name for e in expand_logs([tmp_path])] == ["a.mcap"]
+
+
+def test_a_folders_logs_include_its_apollo_recording(tmp_path: Path, planted_path: Path) -> None:
+    """A folder of logs opened as a campaign took its .mcap files alone: the parts of an
+    Apollo recording beside them are one more log, the folder itself (as load reads it)."""
+    (tmp_path / "a.mcap").write_bytes(planted_path.read_bytes())
+    shutil.copyfile(SAMPLES / "apollo_lqr.record", tmp_path / "drive.record.00000")
+    assert [e.path for e in expand_logs([tmp_path])] == [tmp_path / "a.mcap", tmp_path]
+    (tmp_path / "a.mcap").unlink()
+    assert [e.path for e in expand_logs([tmp_path])] == [tmp_path]
+    (tmp_path / "drive.record.00000").unlink()
+    with pytest.raises(ConfigError, match="holds no drive log"):
+        expand_logs([tmp_path])
 
 
 def test_evaluate_gives_the_per_drive_costs_of_a_tuning_run(tmp_path: Path, campaign) -> None:

@@ -44,6 +44,7 @@ from .drive import DriveLog
 from .errors import ConfigError
 from .evaluate.evaluator import RUNS, Evaluation, Evaluator
 from .explain.kpis import KpiReport, drive_reports, worst_drives
+from .io.apollo.channels import record_files
 from .io.mcap_container import bag_folder_files
 from .sim import ClosedLoopRun, Simulation
 
@@ -132,15 +133,21 @@ def folder_manifest(path: Path) -> Path | None:
 
 
 def expand_logs(paths: Sequence[Path], role: Role = "train") -> list[LogEntry]:
-    """Logs from files, directories (every ``.mcap`` in it, sorted) and manifests."""
+    """Logs from files, directories (every ``.mcap`` in it, sorted, and its Apollo record
+    parts as one recording, as :func:`~lattune_core.io.load` reads such a folder) and
+    manifests."""
     out: list[LogEntry] = []
     for path in paths:
         if bag_folder_files(path) is not None:  # a rosbag2 folder: one bag, however split
             out.append(LogEntry(path, None, role))
         elif path.is_dir():
-            found = sorted(path.glob("*.mcap"))
+            found = sorted(p for p in path.glob("*.mcap") if p.is_file())
+            if record_files(path) is not None:
+                found.append(path)
             if not found:
-                raise ConfigError(f"{path}: the directory holds no .mcap log")
+                raise ConfigError(
+                    f"{path}: the directory holds no drive log (.mcap, Apollo .record)"
+                )
             out += [LogEntry(p, None, role) for p in found]
         elif path.suffix.lower() in MANIFEST_SUFFIXES:
             out += read_manifest(path, role)

@@ -1,4 +1,5 @@
-"""Choose a drive log: a directory tree of .mcap files, the recently opened ones, or a typed path.
+"""Choose a drive log: a directory tree of logs (.mcap, Apollo .record), the recently opened ones,
+or a typed path.
 
 Several logs open at once as a campaign: mark files in the tree (**m**) and open
 the marked ones (**c**), open every log of a folder (**d**), or open a manifest
@@ -29,6 +30,7 @@ from textual.widgets.option_list import Option
 from textual.widgets.tree import TreeNode
 
 from lattune_core.campaign import MANIFEST_SUFFIXES
+from lattune_core.io.load import is_log_name
 from lattune_core.io.mcap_container import BAG_METADATA
 
 from ..format import display_path, plural
@@ -48,7 +50,6 @@ def tree_title(root: Path) -> str:
 USE_INTACT = Binding("ctrl+o", "use_intact", "Use intact parts", id="open.use_intact")
 
 
-LOG_SUFFIX = ".mcap"
 MANIFEST_PEEK = 4096  # bytes of a .toml/.csv read to tell a manifest from another file
 SEARCH_DEPTH = 3  # folders below a folder that are looked into for a log
 SEARCH_ENTRIES = 5000  # entries looked at per folder before it is shown anyway
@@ -74,7 +75,7 @@ def holds_logs(directory: Path, depth: int = SEARCH_DEPTH) -> bool:
                             continue
                         if entry.is_dir():
                             below.append(Path(entry.path))
-                        elif entry.name.lower().endswith(LOG_SUFFIX):
+                        elif is_log_name(entry.name):
                             return True
             except OSError:
                 continue
@@ -105,7 +106,7 @@ def shown(path: Path) -> bool:
         return False
     if path.is_dir():
         return holds_logs(path)
-    return path.suffix.lower() == LOG_SUFFIX or is_manifest(path)
+    return is_log_name(path.name) or is_manifest(path)
 
 
 class LogTree(DirectoryTree):
@@ -154,8 +155,8 @@ class LogTree(DirectoryTree):
         if node is None or node.data is None or node.allow_expand:
             return
         path = Path(node.data.path)
-        if path.suffix.lower() != LOG_SUFFIX:
-            self.notify("only drive logs (.mcap) can be marked", severity="warning")
+        if not is_log_name(path.name):
+            self.notify("only drive logs (.mcap, Apollo .record) can be marked", severity="warning")
             return
         if path in self.marked:
             self.marked.remove(path)
@@ -225,7 +226,8 @@ class OpenScreen(StyledOnce, Screen[None]):
     """The first screen: where the drive log comes from."""
 
     HELP = """\
-Pick a drive log (`.mcap`) to tune on, or several as a campaign.
+Pick a drive log (`.mcap`: lattune's layout or a ROS 2 bag; an Apollo `.record`) to tune
+on, or several as a campaign.
 
 - **Tree**: arrow keys move, Enter opens a file or a folder, Backspace goes up a folder,
   **r** reads the folders again (a folder opened again is read again too).
@@ -268,7 +270,7 @@ drive summary notes what was left out.
             recent.border_title = "Recent"
             yield recent
         yield Field(
-            placeholder="or type a path to a .mcap file or a manifest and press Enter",
+            placeholder="or type a path to a log or a manifest and press Enter",
             compact=True,
             id="path",
         )

@@ -11,6 +11,7 @@ folder of its parts) is imported by :mod:`.apollo.record` the same way.
 from __future__ import annotations
 
 import os
+import re
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Literal
@@ -55,6 +56,16 @@ class LogInfo:
     roles: Mapping[str, str | None] = field(default_factory=dict)
     problems: tuple[str, ...] = ()
     counted: Literal["summary", "read"] = "read"
+
+
+_LOG_NAME = re.compile(r".+\.(mcap|record(\.\d+)?)", re.IGNORECASE)
+
+
+def is_log_name(name: str) -> bool:
+    """Whether a file named ``name`` is a drive log by its name: MCAP (lattune's layout or
+    a ROS 2 bag) or an Apollo cyber record (``….record``, or a part of a split recording,
+    ``….record.00000``). For listing folders; :func:`load` reads the file to tell."""
+    return _LOG_NAME.fullmatch(name) is not None
 
 
 def sniff(path: str | os.PathLike[str]) -> Literal["lattune", "ros2"]:
