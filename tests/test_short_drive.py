@@ -126,6 +126,48 @@ def test_both_formats_give_the_same_run(imported: dict[str, DriveLog]) -> None:
     )
 
 
+def converted_bag(drive: RecordedDrive, out, jitter: float, seed: int) -> DriveLog:
+    """The drive as a converter writes NGSIM's trajectories into an Autoware bag: 10 Hz poses
+    with ``jitter`` m of lateral noise (NGSIM's positions scatter by centimetres), the heading
+    of each from the position differences to the next and the yaw rate from the differences of
+    those headings, the trajectory snapshots on the road; loaded."""
+    twin = drive.twin
+    d = twin.d + jitter * np.random.default_rng(seed).standard_normal(twin.n_samples)
+    psi = np.arctan2(np.diff(d), np.diff(twin.s))
+    psi = np.append(psi, psi[-1])  # relative to the straight road
+    yaw_rate = np.append(np.diff(psi) / np.diff(twin.t), 0.0)
+    poses = dataclasses.replace(
+        twin,
+        d=d,
+        theta=twin.references[0].sample(twin.s)[0] + psi,
+        kappa=yaw_rate / twin.v,  # written as the odometry's yaw rate v κ
+    )
+    t_ns = twin.start_time_ns + np.rint(twin.t * 1e9).astype(np.int64)
+    recording = SimulatedDrive(drive.points(1.0), drive.geometry, poses, t_ns, *(np.empty(0),) * 5)
+    (bag,) = load(write_autoware_bag(out / "converted", recording, odometry_hz=10.0, noise=None))
+    assert abs(poses.kappa[0]) > SETTINGS.x_max[2]  # the first yaw rate's κ: beyond the bound
+    return bag
+
+
+def test_a_yaw_rate_differenced_from_jittery_positions_starts_the_run_on_the_road(
+    drive: RecordedDrive, imported: dict[str, DriveLog], tmp_path
+) -> None:
+    """NGSIM's positions in a bag: 3 cm of jitter differenced twice puts the first sample's yaw
+    rate / speed at 0.057 1/m, past the planner's curvature bound, and the run it starts went
+    off the road at sample 9 (−7 m), where the lattune layout's drive runs (a real NGSIM
+    driver: sample 73, −7.4 m, against J 11 in the layout). The noisy readings are taken
+    through their smoothing spline: the run stays on the road and J is the layout's to 1 %."""
+    bag = converted_bag(drive, tmp_path, jitter=0.03, seed=3)
+    run = closed_loop(bag, SETTINGS, P0, backend="fast")
+    assert run.failure is None
+    layout = closed_loop(imported["layout"], SETTINGS, P0, backend="fast")
+    assert run.cost == pytest.approx(layout.cost, rel=0.01)
+    assert abs(bag.kappa[0]) < SETTINGS.x_max[2]
+    (note,) = [note for note in bag.notes if "yaw rate / speed is noisy" in note]
+    assert "where the re-simulation starts, +0.05" in note
+    assert not any("yaw rate / speed is noisy" in note for note in imported["bag"].notes)
+
+
 def test_a_crawl_past_the_trajectorys_last_point_keeps_its_samples(tmp_path) -> None:
     """A driver slowing from 3 to 1.5 m/s to where the road ends: the snapshots' points, a
     metre apart, stop up to a metre short of it, and the last pose (7 cm past the stitched

@@ -61,7 +61,7 @@ from ..projection import (
 )
 from ..validate import MAX_ABS_KAPPA, build_drive
 from .decode import _collector_paused, _Decoder
-from .kinematics import _curvature_from_yaw_rate, pose_kinematics, resample
+from .kinematics import _curvature_from_yaw_rate, pose_kinematics, resample, smoothed_curvature
 from .roles import Roles, _check_roles, _chosen, _hint_topics, bag_topics, detect_roles
 from .stitch import Stitcher
 
@@ -564,7 +564,8 @@ def _drive(
     t_ns = t_ns[keep]
     x, y, yaw, v, w = (column[keep] for column in columns)
     raw_rate = (len(t_ns) - 1) / ((t_ns[-1] - t_ns[0]) / 1e9) if t_ns[-1] > t_ns[0] else 0.0
-    if np.isnan(v).all():
+    twist = not np.isnan(v).all()
+    if not twist:
         motion = pose_kinematics(t_ns, x, y, yaw, settings.rate_hz)
         inner = motion.centred
         edge = len(t_ns) - len(t_ns[inner])
@@ -671,12 +672,15 @@ def _drive(
             f"pose noise, or reversing), by up to {float((held - s).max()) * 1000:.1f} mm, first "
             f"at t={(t_ns[inside][k] - t_ns[0]) / 1e9:.3f} s: held at its farthest so far"
         )
+    kappa = kappa[inside]
+    if twist and settings.curvature == "yaw_rate":
+        kappa = _smoothed(source, t_ns[inside], kappa, notes)
     columns = {
         "s": held,
         "v": v[inside],
         "d": projection.d[inside],
         "theta": projection.theta[inside],
-        "kappa": kappa[inside],
+        "kappa": kappa,
     }
     return {
         "log_ns": t_ns[inside],
@@ -687,6 +691,22 @@ def _drive(
         "time_base": time_base,
         "farthest": farthest,
     }
+
+
+def _smoothed(source: str, t_ns: np.ndarray, kappa: np.ndarray, notes: list[str]) -> np.ndarray:
+    """The samples' κ from a noisy recorded yaw rate, through its smoothing spline (noted);
+    a clean one's as recorded."""
+    fit = smoothed_curvature((t_ns - t_ns[0]) / 1e9, kappa)
+    if fit is None:
+        return kappa
+    notes.append(
+        f"{source}: curvature: the yaw rate / speed is noisy, {fit.noise:.2g} 1/m rms about a "
+        f"cubic smoothing spline in time through its {len(kappa)} samples (λ by generalised "
+        "cross-validation, as the reference's geometry): κ is taken from the spline; the "
+        f"first sample's, where the re-simulation starts, {kappa[0]:+.4g} → "
+        f"{fit.kappa[0]:+.4g} 1/m"
+    )
+    return fit.kappa
 
 
 def _extended_to_the_last_poses(

@@ -24,6 +24,49 @@ def resample(t_ns: np.ndarray, rate_hz: float) -> np.ndarray:
     return np.unique(nearer)
 
 
+@dataclass(frozen=True)
+class SmoothedCurvature:
+    """The curvature readings through a smoothing spline: the curve, and the readings' scatter."""
+
+    kappa: np.ndarray  # 1/m, the spline at the samples
+    noise: float  # 1/m, rms of the readings about it
+
+
+SMOOTHING_MIN_SAMPLES = 5  # the smoothing spline needs five; fewer keep their readings
+# 1/m: readings scattered less than this about their smoothing spline are a clean yaw rate
+# (an EKF's: the sample Autoware bag's GNSS/INS noise is 1.5e-5), kept as recorded; the
+# spline's ends would move such a start by more than its noise (3e-6 at a clean twin's
+# first sample, ten times its scatter). At 20 m/s, 1e-4 1/m is 0.04 m/s² of lateral
+# acceleration.
+KAPPA_NOISE_FLOOR = 1e-4
+
+
+def smoothed_curvature(t: np.ndarray, kappa: np.ndarray) -> SmoothedCurvature | None:
+    """κ readings (a recorded yaw rate over speed, one per sample) through a cubic smoothing
+    spline in time, λ by generalised cross-validation, as the reference's geometry is fitted.
+
+    Each reading is one pose's yaw rate over its speed. A twist differenced from noisy poses
+    (NGSIM's positions converted to Odometry, heading and yaw rate by differences of their
+    cm-level jitter) makes that ±0.05 1/m of noise at 8 m/s, and the re-simulation starts
+    from the first sample's κ: a start beyond the planner's curvature bound that its bounded
+    curvature rate cannot unwind within its corridor, so the run oscillates out of it. The
+    spline smooths the readings as far as their noise asks. None with fewer than
+    :data:`SMOOTHING_MIN_SAMPLES` samples, where the criterion cannot be evaluated, or where
+    the readings lie within :data:`KAPPA_NOISE_FLOOR` of the curve (a clean yaw rate).
+    """
+    if len(t) < SMOOTHING_MIN_SAMPLES:
+        return None
+    from ..gcv import NaturalBasis  # numba: loaded with the reference's first spline
+
+    try:
+        basis = NaturalBasis(t)
+        curve = basis.spline(kappa, basis.gcv_lambda(kappa))(t)
+    except ValueError:
+        return None
+    noise = float(np.sqrt(np.mean((kappa - curve) ** 2)))
+    return SmoothedCurvature(curve, noise) if noise > KAPPA_NOISE_FLOOR else None
+
+
 def _curvature_from_yaw_rate(v: np.ndarray, w: np.ndarray, min_speed: float) -> np.ndarray:
     """ω / v where the vehicle moves at least ``min_speed``; interpolated across the rest."""
     moving = v >= min_speed
