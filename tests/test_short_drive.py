@@ -185,3 +185,20 @@ def test_a_crawl_past_the_trajectorys_last_point_keeps_its_samples(tmp_path) -> 
     assert not any(" lie past the end" in note for note in bag.notes)
     runs = {name: closed_loop(log, SETTINGS, P0, backend="fast") for name, log in logs.items()}
     assert runs["bag"].cost == pytest.approx(runs["layout"].cost, rel=1e-6)
+
+
+def test_a_crawl_stitched_denser_than_its_snapshots_keeps_its_last_sample(tmp_path) -> None:
+    """At 1.5 m/s throughout (real NGSIM drivers crawl so in a queue), each 10 Hz snapshot is
+    cut where the ego is, so the stitched path is a point every 15 cm; the last snapshot's
+    points are still a metre apart and stop up to a metre short of the road's end. The last
+    pose, 0.2 m past the stitched path's end, was left out by the path's own 0.15 m spacing:
+    the snapshots' spacing counts, and the bag keeps the layout's 84 samples and its J."""
+    speeds = (1.5, ())
+    road_end = np.ceil(10 * short_drive(400.0, speeds).twin.s[-1]) / 10
+    logs = both_formats(short_drive(road_end, speeds), tmp_path)
+    bag, layout = logs["bag"], logs["layout"]
+    assert bag.n_samples == layout.n_samples == 84
+    (note,) = [note for note in bag.notes if "extended straight" in note]
+    assert "within the 1.00 m its points are apart" in note
+    runs = {name: closed_loop(log, SETTINGS, P0, backend="fast") for name, log in logs.items()}
+    assert runs["bag"].cost == pytest.approx(runs["layout"].cost, rel=1e-6)

@@ -609,7 +609,14 @@ def import_drives(
     for k, run in enumerate(runs):
         try:
             assembled = _drive(
-                source, settings, run, steering, reference, "the planning's", [*notes, *cut_notes]
+                source,
+                settings,
+                run,
+                steering,
+                reference,
+                "the planning's",
+                [*notes, *cut_notes],
+                planning.stitcher.spacing(),
             )
         except DriveLogError as bad:
             if len(runs) == 1:

@@ -430,7 +430,10 @@ def import_drive(
         reference_points = read_reference_csv(settings.reference_csv)
         reference_frame = "the CSV file's (unnamed)"
         reference_name = settings.reference_csv
-    drive = _drive(source, settings, poses, steering, reference_points, reference_frame, notes)
+    spacing = references.stitcher.spacing() if references is not None else None
+    drive = _drive(
+        source, settings, poses, steering, reference_points, reference_frame, notes, spacing
+    )
     metadata = {
         "imported_from": source,
         "imported_sha256": scan.sha256 or "",
@@ -531,8 +534,10 @@ def _drive(
     reference_points: np.ndarray,
     reference_frame: str,
     notes: list[str],
+    spacing: float | None = None,
 ) -> dict[str, Any]:
-    """The drive's columns, reference and notes from the decoded messages."""
+    """The drive's columns, reference and notes from the decoded messages; ``spacing`` the
+    reference's own point spacing where stitching hides it (:meth:`.Stitcher.spacing`)."""
     if len(poses) < 2:
         raise DriveLogError(
             f"{source}: pose topic has {len(poses)} message(s); a drive needs at least 2"
@@ -624,7 +629,7 @@ def _drive(
     notes += [f"{source}: reference: {note}" for note in shape]
     projection = project(geometry, x, y, yaw)
     geometry, projection = _extended_to_the_last_poses(
-        source, geometry, projection, reference_points, t_ns, (x, y, yaw), notes
+        source, geometry, projection, reference_points, spacing, t_ns, (x, y, yaw), notes
     )
     distance = np.abs(projection.d)
     far = float(np.median(distance))
@@ -714,24 +719,30 @@ def _extended_to_the_last_poses(
     geometry: PathGeometry,
     projection: Projection,
     points: np.ndarray,
+    spacing: float | None,
     t_ns: np.ndarray,
     poses: tuple[np.ndarray, np.ndarray, np.ndarray],
     notes: list[str],
 ) -> tuple[PathGeometry, Projection]:
     """The reference extended straight to the poses past its last point by less than the
-    spacing of its points (their median chord), and the poses projected on it again.
+    spacing of its points (their median chord, or the snapshots' own ``spacing`` where that
+    is wider), and the poses projected on it again.
 
     The reference's points sample the road that far apart, so its last point can fall up
     to one spacing short of where the driver went (trajectory snapshots a metre apart end
     where the road does, and a car crawling to its stop passes that point): the lattune
     layout keeps those samples, so the import does too, on the straight extension the
-    planner drives past the end. Poses farther past it are left out, as before.
+    planner drives past the end. Stitched snapshots of a crawl are as dense as the ego
+    moves (15 cm apart at 1.5 m/s), their last point still up to a metre short, so the
+    snapshots' spacing counts. Poses farther past it are left out, as before.
     """
     ahead = np.flatnonzero(projection.beyond == 1)
     if ahead.size == 0:
         return geometry, projection
     px, py = distinct_points(points[:, 0], points[:, 1])
     chord = float(np.median(np.hypot(np.diff(px), np.diff(py))))
+    if spacing is not None:
+        chord = max(chord, spacing)
     past = projection.s[ahead] - geometry.length
     near = ahead[past <= chord]
     if near.size == 0:

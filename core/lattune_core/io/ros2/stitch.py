@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..projection import START_TOLERANCE_M
+from ..projection import DUPLICATE_M, START_TOLERANCE_M
 
 
 class Stitcher:
@@ -70,6 +70,20 @@ class Stitcher:
         """The point nearest ``at`` in the first stretch of ``points`` nearly as near as the
         nearest (:func:`.nearest.first_nearest`)."""
         return self._nearest(points, float(at[0]), float(at[1]), START_TOLERANCE_M)
+
+    def spacing(self) -> float | None:
+        """The median chord (m) between the latest snapshot's points: how far apart the planner
+        samples its path (None with fewer than two distinct points).
+
+        The stitched path does not show it: each snapshot is cut where the ego is, so a slow
+        ego's path is a point a snapshot, as dense as the ego moves (15 cm at 1.5 m/s and
+        10 Hz), while the last snapshot still stops up to this spacing short of the road's end.
+        """
+        if self._current is None:
+            return None
+        steps = np.hypot(*np.diff(self._current, axis=0).T)
+        steps = steps[steps > DUPLICATE_M]
+        return float(np.median(steps)) if steps.size else None
 
     def path(self) -> np.ndarray:
         """The stitched map points (n×2)."""
