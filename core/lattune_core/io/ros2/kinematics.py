@@ -33,12 +33,13 @@ class SmoothedCurvature:
 
 
 SMOOTHING_MIN_SAMPLES = 5  # the smoothing spline needs five; fewer keep their readings
-# 1/m: readings scattered less than this about their smoothing spline are a clean yaw rate
-# (an EKF's: the sample Autoware bag's GNSS/INS noise is 1.5e-5), kept as recorded; the
-# spline's ends would move such a start by more than its noise (3e-6 at a clean twin's
-# first sample, ten times its scatter). At 20 m/s, 1e-4 1/m is 0.04 m/s² of lateral
-# acceleration.
-KAPPA_NOISE_FLOOR = 1e-4
+# 1/m: readings scattered less than this about their smoothing spline are a yaw rate as a
+# production stack records it (an EKF's: the sample Autoware bag's is 1.5e-5; lattune's
+# test track gives its κ 1e-4 of white sensor noise), kept as recorded, so that such a bag
+# and its lattune-layout twin stay the same drive; the spline's ends would move a clean start
+# by more than its noise (3e-6 at a clean twin's first sample, ten times its scatter). The
+# NGSIM conversions that diverged scatter by 0.0025-0.3 1/m.
+KAPPA_NOISE_FLOOR = 1e-3
 
 
 def smoothed_curvature(t: np.ndarray, kappa: np.ndarray) -> SmoothedCurvature | None:
