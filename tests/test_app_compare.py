@@ -121,6 +121,23 @@ async def test_compare_lists_the_differences_and_b_is_started_from_whole(
         assert any("bounds and held weights, tuner lm" in note for note in notes), notes
 
 
+def test_runs_of_two_components_differ_in_their_own_settings_in_one_line(planted) -> None:
+    """A paper planner run against a Stanley run listed each of the planner's settings and
+    bounds against 'none' (20 lines at 80×24, seen in tmux); so would Autoware's: the
+    component's own keys are one line."""
+    from lattune_tui.screens.compare import differences
+
+    paper = TuningConfig(backend=fastest_backend(), tuner="gd")
+    autoware = TuningConfig(component="autoware_mpc", backend="fast", tuner="lm")
+    a = kept(1, paper, paper.bounds.p0, planted)
+    b = kept(2, autoware, autoware.bounds.p0, planted)
+    said = differences(a, b)
+    assert said[:2] == ["component: paper_mpc → autoware_mpc", "tuner: gd → lm"], said
+    assert "held, bounds and settings: paper_mpc's → autoware_mpc's own" in said[-1]
+    assert not any("→ none" in line or "none →" in line for line in said), said
+    assert len(said) <= 6, said
+
+
 @sync
 async def test_the_history_of_several_components_says_which_each_run_tuned(
     tmp_path, planted, planted_path, two_runs

@@ -109,17 +109,32 @@ def _value(value: Any) -> str:
 def differences(a: RunRecord, b: RunRecord) -> list[str]:
     """What the two runs were set up with differently, one line each, a's then b's: bounds,
     held weights, tuner and the options of the tuners they used, plant, limits, the
-    component's settings, schedule, cost and objective; ``none`` where one has no such key."""
+    component's settings, schedule, cost and objective; ``none`` where one has no such key.
+
+    Runs of two components compare only the keys both have (plant, tuner, limits): each
+    one's own settings, parameters' bounds, held parameters and cost channels are one
+    line, not each key of one against ``none`` of the other.
+    """
     used = {a.tuner, b.tuner}
     first, second = (dict(_flat(dict(r.config))) for r in (a, b))
-    lines = []
+    others = a.component != b.component
+    lines, own = [], False
     for key in dict.fromkeys([*first, *second]):
         name = _setting(key)
         if name is None or first.get(key) == second.get(key):
             continue
         if key.startswith("tuners.") and key.split(".")[1] not in used:
             continue  # another tuner's options: not what either run tuned with
+        shared = key.startswith("plant.")  # the car's, whichever component drives it
+        if others and not shared and (key not in first or key not in second or key == "held"):
+            own = True
+            continue
         lines.append(f"{name}: {_value(first.get(key))} → {_value(second.get(key))}")
+    if own:
+        lines.append(
+            f"parameters, held, bounds and settings: {a.component}'s → {b.component}'s "
+            "own (the weights table gives the parameters)"
+        )
     return lines
 
 
