@@ -134,8 +134,9 @@ def test_runs_of_two_components_differ_in_their_own_settings_in_one_line(planted
     said = differences(a, b)
     assert said[:2] == ["component: paper_mpc → autoware_mpc", "tuner: gd → lm"], said
     assert "held, bounds and settings: paper_mpc's → autoware_mpc's own" in said[-1]
-    assert not any("→ none" in line or "none →" in line for line in said), said
-    assert len(said) <= 6, said
+    unshared = [x for x in said if ("none" in x) and not x.startswith("plant ")]
+    assert not unshared, said  # the plant's rate limit is the car's: compared as before
+    assert "plant rate_limit: none → 1.792" in said and len(said) == 7, said
 
 
 @sync
