@@ -93,8 +93,8 @@ class ModelForm(Widget):
         # limit is typed in rad/s), else None (typed as κ̇)
         self.rate_scale: float | None = get_component(component).steer_rate_scale()
         # the rate limit as last shown (6 digits) and the |κ̇| it stands for: untouched, the
-        # field means that exact value (an Autoware file's 0.7 rad/s is 1.7921146953405018
-        # 1/(m·s) on the paper planner, which the field showed whole)
+        # field means that exact value (Autoware's 5 rad/s on its 2.79 m wheelbase is
+        # 1.7921146953405018 1/(m·s) on the paper planner, which the field showed whole)
         self._rate_shown: tuple[str, float] = ("", math.inf)
 
     def compose(self) -> ComposeResult:
