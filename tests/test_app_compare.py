@@ -128,15 +128,21 @@ def test_runs_of_two_components_differ_in_their_own_settings_in_one_line(planted
     from lattune_tui.screens.compare import differences
 
     paper = TuningConfig(backend=fastest_backend(), tuner="gd")
-    autoware = TuningConfig(component="autoware_mpc", backend="fast", tuner="lm")
+    autoware = TuningConfig(
+        component="autoware_mpc",
+        backend="fast",
+        tuner="lm",
+        limits=(Limit("lateral_error_rms", 0.3),),
+    )
     a = kept(1, paper, paper.bounds.p0, planted)
     b = kept(2, autoware, autoware.bounds.p0, planted)
     said = differences(a, b)
     assert said[:2] == ["component: paper_mpc → autoware_mpc", "tuner: gd → lm"], said
     assert "held, bounds and settings: paper_mpc's → autoware_mpc's own" in said[-1]
-    unshared = [x for x in said if ("none" in x) and not x.startswith("plant ")]
-    assert not unshared, said  # the plant's rate limit is the car's: compared as before
-    assert "plant rate_limit: none → 1.792" in said and len(said) == 7, said
+    unshared = [x for x in said if "none" in x and not x.startswith(("plant ", "limit "))]
+    assert not unshared, said  # the car's plant and the KPI limits: compared as before
+    assert "plant rate_limit: none → 1.792" in said, said
+    assert "limit on lateral_error_rms: none → 0.3" in said and len(said) == 8, said
 
 
 @sync

@@ -125,7 +125,8 @@ def differences(a: RunRecord, b: RunRecord) -> list[str]:
             continue
         if key.startswith("tuners.") and key.split(".")[1] not in used:
             continue  # another tuner's options: not what either run tuned with
-        shared = key.startswith("plant.")  # the car's, whichever component drives it
+        # the car's plant, the KPI limits and the tuners' options, whichever component
+        shared = key.split(".")[0] in ("plant", "limits", "tuners")
         if others and not shared and (key not in first or key not in second or key == "held"):
             own = True
             continue
