@@ -135,17 +135,16 @@ def test_a_manifest_names_logs_with_groups_and_roles(tmp_path: Path, planted_pat
     assert [e.path.name for e in expand_logs([tmp_path])] == ["a.mcap"]
 
 
-def test_a_folders_logs_include_its_apollo_recording(tmp_path: Path, planted_path: Path) -> None:
-    """A folder of logs opened as a campaign took its .mcap files alone: the parts of an
-    Apollo recording beside them are one more log, the folder itself (as load reads it)."""
+def test_a_folders_campaign_is_its_mcap_logs_without_its_apollo_record(
+    tmp_path: Path, planted_path: Path
+) -> None:
+    """The file browser lists Apollo records, but a folder opened as a campaign is still its
+    .mcap logs: sample_logs holds a record beside them, and taking it as one more drive
+    made `lattune-tui sample_logs` refuse the whole campaign on a base install (seen in
+    tmux) and changed what --batch sample_logs tunes on."""
     (tmp_path / "a.mcap").write_bytes(planted_path.read_bytes())
-    shutil.copyfile(SAMPLES / "apollo_lqr.record", tmp_path / "drive.record.00000")
-    assert [e.path for e in expand_logs([tmp_path])] == [tmp_path / "a.mcap", tmp_path]
-    (tmp_path / "a.mcap").unlink()
-    assert [e.path for e in expand_logs([tmp_path])] == [tmp_path]
-    (tmp_path / "drive.record.00000").unlink()
-    with pytest.raises(ConfigError, match="holds no drive log"):
-        expand_logs([tmp_path])
+    shutil.copyfile(SAMPLES / "apollo_lqr.record", tmp_path / "drive.record")
+    assert [e.path for e in expand_logs([tmp_path])] == [tmp_path / "a.mcap"]
 
 
 def test_evaluate_gives_the_per_drive_costs_of_a_tuning_run(tmp_path: Path, campaign) -> None:

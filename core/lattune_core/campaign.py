@@ -44,7 +44,6 @@ from .drive import DriveLog
 from .errors import ConfigError
 from .evaluate.evaluator import RUNS, Evaluation, Evaluator
 from .explain.kpis import KpiReport, drive_reports, worst_drives
-from .io.apollo.channels import record_files
 from .io.mcap_container import bag_folder_files
 from .sim import ClosedLoopRun, Simulation
 
@@ -133,21 +132,19 @@ def folder_manifest(path: Path) -> Path | None:
 
 
 def expand_logs(paths: Sequence[Path], role: Role = "train") -> list[LogEntry]:
-    """Logs from files, directories (every ``.mcap`` in it, sorted, and its Apollo record
-    parts as one recording, as :func:`~lattune_core.io.load` reads such a folder) and
-    manifests."""
+    """Logs from files, directories (every ``.mcap`` in it, sorted) and manifests.
+
+    A folder's Apollo records are not among its logs: ``sample_logs`` holds one beside
+    its MCAP logs, and a campaign of that folder took it as one more drive (refused where
+    the Apollo extra is not installed); a record is opened or marked on its own."""
     out: list[LogEntry] = []
     for path in paths:
         if bag_folder_files(path) is not None:  # a rosbag2 folder: one bag, however split
             out.append(LogEntry(path, None, role))
         elif path.is_dir():
-            found = sorted(p for p in path.glob("*.mcap") if p.is_file())
-            if record_files(path) is not None:
-                found.append(path)
+            found = sorted(path.glob("*.mcap"))
             if not found:
-                raise ConfigError(
-                    f"{path}: the directory holds no drive log (.mcap, Apollo .record)"
-                )
+                raise ConfigError(f"{path}: the directory holds no .mcap log")
             out += [LogEntry(p, None, role) for p in found]
         elif path.suffix.lower() in MANIFEST_SUFFIXES:
             out += read_manifest(path, role)
