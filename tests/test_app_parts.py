@@ -143,6 +143,37 @@ def test_ticks_are_round_and_labelled_alike(lo, hi, count, labels) -> None:
     assert tick_labels(nice_ticks(lo, hi, count)) == labels
 
 
+def test_a_chart_two_rows_high_labels_each_tick_on_a_row_of_its_own() -> None:
+    """At 80×24 an Apollo record's κ chart is two rows high; its ticks -0.05, 0 and 0.05
+    drew -0.05 and 0.00 on one row, read as "-0.00" (seen in tmux). Every label is whole."""
+    import asyncio
+
+    from textual.app import App, ComposeResult
+
+    from lattune_tui.widgets.plot import Plot, Series
+
+    t = np.linspace(0.0, 32.0, 321)
+    kappa = 0.063 * np.sin(t / 3.0)
+
+    class Host(App[None]):
+        def compose(self) -> ComposeResult:
+            yield Plot("κ [1/m]", x_unit="s", id="plot")
+
+    async def shown(height: int) -> list[str]:
+        app = Host()
+        async with app.run_test(size=(40, height)) as pilot:
+            app.query_one(Plot).set_series([Series("recorded", t, kappa)])
+            await pilot.pause()
+            lines = app.query_one(Plot).render().plain.splitlines()
+        return [line.split("┤")[0].strip() for line in lines if "┤" in line]
+
+    whole = {"-0.05", "0.00", "0.05", "-0.050", "-0.025", "0.000", "0.025", "0.050"}
+    for height in (6, 8, 12):
+        labels = asyncio.run(shown(height))
+        assert labels and set(labels) <= whole, (height, labels)
+    assert len(asyncio.run(shown(6))) == 2
+
+
 def test_ticks_of_a_nearly_flat_series_stay_distinct() -> None:
     labels = tick_labels(nice_ticks(0.3, 0.30001, 3))
     assert len(set(labels)) == len(labels)

@@ -95,6 +95,14 @@ def log_ticks(lo: float, hi: float, count: int) -> list[float]:
     return nice_ticks(lo, hi, count)
 
 
+def thinned(ticks: list[float], rows: int) -> list[float]:
+    """Every k-th tick, so that no two share one of the chart's ``rows``: in a chart two rows
+    high, κ's -0.05, 0 and 0.05 drew -0.05 and 0.00 over each other as "-0.00"."""
+    if len(ticks) <= max(rows, 1):
+        return ticks
+    return ticks[:: math.ceil(len(ticks) / max(rows, 1))]
+
+
 def tick_labels(ticks: Sequence[float]) -> list[str]:
     """Labels with as many decimals as the spacing needs, the same for all ticks."""
     if len(ticks) < 2:
@@ -224,17 +232,18 @@ class Plot(Widget):
         y_hi = max(float(y.max()) for _, _, y in data)
         x_ticks = nice_ticks(x_lo, x_hi, max(2, width // 12))
         y_count = max(2, min(5, (height - 3) // 2))
+        rows = height - 4  # plot_size's height less the frame's two lines and the x labels
         x_labels = tick_labels(x_ticks)
         if x_labels and self.x_unit:
             x_labels[-1] += f" {self.x_unit}"
         figure.ruler("x").ticks(x_ticks, x_labels)
         if self.log_y:
-            y_ticks = log_ticks(10.0**y_lo, 10.0**y_hi, y_count)
+            y_ticks = thinned(log_ticks(10.0**y_lo, 10.0**y_hi, y_count), rows)
             figure.ruler("y").ticks(
                 [math.log10(t) for t in y_ticks], [number(t, 3) for t in y_ticks]
             )
         else:
-            y_ticks = nice_ticks(y_lo, y_hi, y_count)
+            y_ticks = thinned(nice_ticks(y_lo, y_hi, y_count), rows)
             figure.ruler("y").ticks(y_ticks, tick_labels(y_ticks))
         chart = Text.from_ansi(figure.build().string(colorless=self.app.no_color).rstrip("\n"))
         chart.no_wrap = True
