@@ -23,7 +23,7 @@ from lattune_tui.screens.path_prompt import PathPrompt
 from lattune_tui.screens.results import ResultsScreen
 
 from conftest import ROOT, SAMPLES
-from pilot_helpers import SIZE, make_app, open_setup, run_to_results, sync, until
+from pilot_helpers import SIZE, burst, make_app, open_setup, run_to_results, sync, until
 
 
 def tuned_by_hand(component: str, drive: DriveLog) -> TuningResult:
@@ -85,6 +85,11 @@ async def test_with_no_params_file_the_components_shipped_file_is_the_template(
         await pilot.press("ctrl+t", "ctrl+t")  # JSON, YAML, its own file
         screen = app.screen
         assert screen.query_one("#format-param").value
+        # the one format pressed: after two quick presses JSON stayed pressed too (tmux)
+        assert not screen.query_one("#format-json").value
+        assert not screen.query_one("#format-yaml").value
+        row = next(line for line in screen_lines(app) if "JSON result" in line)
+        assert row.count("(•)") == 1, row
         preview = str(screen.query_one("#preview", Static).render())
         assert f"started from {shipped}" in preview and "--params" not in preview
         path = Path(screen.query_one("#export-path", Input).value)
@@ -93,6 +98,29 @@ async def test_with_no_params_file_the_components_shipped_file_is_the_template(
     settings, values = get_component(component).file_format().read(tmp_path / path.name)
     assert settings == get_component(component).settings()  # the rest is the defaults
     assert values == {n: result.parameters[n] for n in values}  # with the tuned values in
+
+
+@sync
+async def test_the_last_format_is_the_one_pressed_and_stays_alone(tmp_path) -> None:
+    """Opened from the results in the last export's format (Apollo's own file), the row
+    showed JSON pressed too, "(•) JSON result  ( ) ROS 2 YAML  (•) its own .pb.txt" (seen in
+    tmux): the offered format was pressed at mount, before the RadioSet's own mount."""
+    app = make_app(tmp_path, SAMPLES / "apollo_lqr.record", component="apollo_lqr", max_iter=1)
+    async with app.run_test(size=SIZE) as pilot:
+        await open_setup(pilot)
+        await run_to_results(pilot)
+        app.session.export_format = "param"
+        app.screen.export_format = "param"
+        await pilot.press("e")
+        await until(pilot, lambda: isinstance(app.screen, ExportScreen), "the export")
+        screen = app.screen
+        for pressed in ("param", "yaml", "json"):  # ctrl+t twice at once, as typed
+            await pilot.pause()
+            values = {f: screen.query_one(f"#format-{f}").value for f in screen.formats}
+            assert values == {f: f == pressed for f in screen.formats}, (pressed, values)
+            row = next(line for line in screen_lines(app) if "JSON result" in line)
+            assert row.count("(•)") == 1, row
+            await burst(pilot, [("ctrl+t", None), ("ctrl+t", None)])
 
 
 @sync

@@ -141,6 +141,9 @@ without writing.
         self.formats = tuple(self.suffixes)
         # the path offered, until the user edits it
         self._proposed = self._default(self.suffixes.get(fmt, FORMATS["json"]))
+        # each format's preview (and YAML's per node), made once: a parameter file's, with
+        # its KPI lines, took 0.13 s, on every key typed into the path
+        self._previews: dict[tuple[str, str], str] = {}
 
     def compose(self) -> ComposeResult:
         yield Header()
@@ -148,11 +151,15 @@ without writing.
             form.border_title = "Export"
             # short labels: the three stay whole on one row at 80 columns (with "its own
             # .param.yaml" the longer ones cut the last); the help says what each writes
+            # composed with the offered format pressed: pressed at mount instead, before the
+            # RadioSet's own mount, two stayed pressed ("(•) JSON … (•) its own .pb.txt")
+            first = export_format(Path(self._proposed).expanduser(), self.result.component)
             with RadioSet(id="format", compact=True):
-                yield TickRadio("JSON result", value=True, id="format-json")
-                yield TickRadio("ROS 2 YAML", id="format-yaml")
+                yield TickRadio("JSON result", value=first == "json", id="format-json")
+                yield TickRadio("ROS 2 YAML", value=first == "yaml", id="format-yaml")
                 if self.own is not None:
-                    yield TickRadio(f"its own {self.own.suffixes[0]}", id="format-param")
+                    label = f"its own {self.own.suffixes[0]}"
+                    yield TickRadio(label, value=first == "param", id="format-param")
             with Horizontal(classes="form-row"):
                 yield Label("path", classes="form-label")
                 yield Field(
@@ -210,7 +217,10 @@ without writing.
         with self.prevent(RadioSet.Changed):
             self.query_one(f"#format-{chosen}", RadioButton).value = True
         self.query_one("#node-row").display = chosen == "yaml"
-        self.query_one("#preview", Static).update(self._preview())
+        key = (chosen, self._node() if chosen == "yaml" else "")
+        if key not in self._previews:  # the path's name changes nothing written
+            self._previews[key] = self._preview()
+        self.query_one("#preview", Static).update(self._previews[key])
 
     @on(Input.Changed)
     def _edited(self) -> None:
