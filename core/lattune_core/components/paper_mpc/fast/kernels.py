@@ -1686,6 +1686,15 @@ def _settle(
 
 
 @njit(cache=True)
+def _holds_state_row(warm: np.ndarray, nwarm: int, n: int) -> bool:
+    """Whether the working set warm[:nwarm] (global ids) holds a state bound."""
+    for i in range(nwarm):
+        if 2 * n <= warm[i] < 10 * n:
+            return True
+    return False
+
+
+@njit(cache=True)
 def _accept(ln: np.ndarray, n: int, j: int, c: Consts, warm: np.ndarray) -> int:
     """Lane j's solution on the input bounds, if every predicted state lies within its
     bounds: the held set into warm and its size; −1 if a state bound is violated."""
@@ -2133,7 +2142,9 @@ def closed_loops(
                 # that a set's step is the same whether a companion needed the pass or not
                 beyond = k > 0 and softened[i, k - 1]
                 free = not beyond and _exchange(ln, horizon, j, c.bounds[8], c.bounds[9]) == 0
-                if not free and not beyond:
+                # a state bound in the last working set most likely binds again, and the
+                # Riccati path cannot hold it: settling its inputs first would be wasted
+                if not free and not beyond and not _holds_state_row(warm[i], nwarm[i], horizon):
                     if nl > 1:
                         _copy_lane(ln, j, one)
                         src, sj = one, 0
