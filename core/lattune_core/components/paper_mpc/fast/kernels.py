@@ -808,11 +808,13 @@ def _gi_working_set(nc: int, m: int, n: int, w: Work) -> tuple[int, bool]:
             for k in range(m, n):
                 for i in range(n):
                     z[i] += d[k] * jt[k, i]
-            for i in range(m - 1, -1, -1):  # r = R⁻¹d₁: the multipliers fall by t·r
-                s = d[i]
-                for k in range(i + 1, m):
-                    s -= rr[i, k] * r[k]
-                r[i] = s / rr[i, i]
+            for i in range(m):  # r = R⁻¹d₁, by columns: independent updates, not one sum's
+                r[i] = d[i]  # chain (the multipliers fall by t·r)
+            for i in range(m - 1, -1, -1):
+                ri = r[i] / rr[i, i]
+                r[i] = ri
+                for k in range(i):
+                    r[k] -= rr[k, i] * ri
             t1, drop = np.inf, -1
             for i in range(m):
                 if r[i] > 0.0 and uact[i] / r[i] < t1:
