@@ -1690,10 +1690,8 @@ def _settle(
 @njit(cache=True)
 def _holds_state_row(warm: np.ndarray, nwarm: int, n: int) -> bool:
     """Whether the working set warm[:nwarm] (global ids) holds a state bound."""
-    for i in range(nwarm):
-        if 2 * n <= warm[i] < 10 * n:
-            return True
-    return False
+    ids = warm[:nwarm]
+    return bool(np.any((ids >= 2 * n) & (ids < 10 * n)))
 
 
 @njit(cache=True)
