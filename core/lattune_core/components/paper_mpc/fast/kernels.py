@@ -19,7 +19,9 @@ its KKT conditions hold and no state bound is active; that is about 5 k flops a
 pass, accurate without refinement,
 and 2 µs a step on the test track against 15.7 µs for the condensed solve. The
 rest (a state bound active, or no optimum in the passes allowed) go to the
-condensed dual method below, warm-started from the same working set. Up to
+condensed dual method below, warm-started from the same working set; a step after one
+with a state bound active goes there after the first pass, without settling the held
+inputs in more (:func:`_holds_state_row`). Up to
 LANES weight sets advance in lockstep and share each sample's first Riccati
 pass, one set per SIMD lane (:func:`closed_loops`).
 
