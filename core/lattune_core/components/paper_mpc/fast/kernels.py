@@ -700,10 +700,13 @@ def _mark(ci: int, n: int, on: bool, w: Work) -> None:
 
 
 @njit(cache=True)
-def _gi_working_set(nc: int, m: int, n: int, w: Work) -> tuple[int, bool]:
+def _gi_working_set(nc: int, m: int, n: int, nin: int, w: Work) -> tuple[int, bool]:
     """The dual method's working set by Goldfarb–Idnani's own factorisation, from act[:m];
     returns its size (act, UACT hold it) and whether the search ended at an optimum of its
     own arithmetic (for :func:`_gi_polish`), else for :func:`dual_active_set` to finish.
+    Variables from nin on (the softened QP's slacks) are G's unit rows, coupled to none:
+    the Cholesky factor and its inverse are formed over the first nin alone, which gives
+    the same numbers bit for bit (the terms left out are exact zeros) in (nin/n)³ the time.
 
     With G = LLᵀ it keeps J = L⁻ᵀQ and R, JᵀC_A = [R; 0] for the active normals C_A (input
     bounds as rows ±eⱼ), so that a constraint's step is z = J₂J₂ᵀa, r = R⁻¹J₁ᵀa and each
@@ -741,19 +744,36 @@ def _gi_working_set(nc: int, m: int, n: int, w: Work) -> tuple[int, bool]:
     # order τ(b) = perm[n−1−b] gives Jᵀ's row n−1−i at input τ(b) as (L̂⁻¹)ᵢ_b. Jᵀ's column
     # for the input perm[a] is then zero below row a, so the warm start's bounds enter R
     # as they are, with no rotation.
-    for a in range(n):
-        for b in range(n):
-            tmp[a, b] = g[perm[n - 1 - a], perm[n - 1 - b]]
-    if not _cholesky(tmp, 0, n, lo):
+    a = 0
+    for i in range(n):  # the coupled block of G in that order
+        if perm[n - 1 - i] < nin:
+            b = 0
+            for col in range(n):
+                if perm[n - 1 - col] < nin:
+                    tmp[a, b] = g[perm[n - 1 - i], perm[n - 1 - col]]
+                    b += 1
+            a += 1
+    if not _cholesky(tmp, 0, a, lo):
         return m, False
-    for i in range(n):  # L̂⁻¹ row by row into tmp, scattered into Jᵀ
+    for i in range(a):  # its L̂⁻¹ row by row into tmp
         for col in range(i + 1):
             s = 1.0 if i == col else 0.0
             for kk in range(col, i):
                 s -= lo[i, kk] * tmp[kk, col]
             tmp[i, col] = s / lo[i, i]
-        for col in range(n):
-            jt[n - 1 - i, perm[n - 1 - col]] = tmp[i, col] if col <= i else 0.0
+    jt[:n, :n] = 0.0
+    a = 0
+    for i in range(n):  # scattered into Jᵀ; a decoupled variable's row is its own
+        ji = perm[n - 1 - i]
+        if ji >= nin:
+            jt[n - 1 - i, ji] = 1.0 / np.sqrt(g[ji, ji])
+            continue
+        b = 0
+        for col in range(i + 1):
+            if perm[n - 1 - col] < nin:
+                jt[n - 1 - i, perm[n - 1 - col]] = tmp[a, b]
+                b += 1
+        a += 1
     m = 0
     for i in range(nw):  # the warm start's independent normals
         ci = warm[i]
@@ -1158,7 +1178,7 @@ def plan(
             m += 1
     for k in range(nc):
         cmap[cid[k]] = -1
-    m, _ = _gi_working_set(nc, m, n, w)
+    m, _ = _gi_working_set(nc, m, n, n, w)
     status, m = dual_active_set(nc, m, n, w)
     if status != OPTIMAL:
         return status, 0
@@ -1275,7 +1295,7 @@ def plan_soft(
             m += 1
     for k in range(nc):
         cmap[cid[k]] = -1
-    m, optimal = _gi_working_set(nc, m, nv, ws)
+    m, optimal = _gi_working_set(nc, m, nv, n, ws)
     ws.iv[_STATE, _BY_SEARCH] = optimal and _gi_polish(nc, m, nv, ws)
     if ws.iv[_STATE, _BY_SEARCH]:
         status = OPTIMAL
