@@ -135,8 +135,9 @@ _G, _VR, _RR, _GT, _LO = range(5)
  _XFIX, _BETA, _T, _XI, _UG, _UB, _ZERO, _RHO, _RES, _GR, _DZ) = range(26)  # fmt: skip
 # iv: candidates' global ids, global id → candidate, working set, fixed inputs (±1),
 # free inputs F, general rows' positions in the working set, candidate in working set; the
-# last factorisation's free inputs and factorised rows (for _factor's reuse)
-_CID, _CMAP, _ACT, _FIXED, _FIDX, _GEN, _INACT, _PFID, _PGEN, _STATE = range(10)
+# last factorisation's free inputs and factorised rows (for _factor's reuse); each candidate
+# row's nonzeros: its leading inputs (the stages up to its own) and its slack (−1: none)
+_CID, _CMAP, _ACT, _FIXED, _FIDX, _GEN, _INACT, _PFID, _PGEN, _STATE, _CLEN, _CSLK = range(12)
 _BY_SEARCH = 0  # _STATE's entry: the final working set is the search's, polished on its
 # factorisation (the derivative then reads that one), not the null-space method's
 # sx: free response, predicted X, X − R in double-double (hi, lo), double-double scratch
@@ -147,7 +148,7 @@ DERIV = _DERIV  # read by tests
 
 def make_work(n: int) -> Work:
     """Scratch for an N-input QP (at most 8N candidate state rows, 9 derivative entries)."""
-    iv = np.zeros((10, 10 * n), dtype=np.int64)
+    iv = np.zeros((12, 10 * n), dtype=np.int64)
     iv[_CMAP] = -1
     iv[_PFID] = -1
     return Work(
@@ -467,8 +468,11 @@ def _slack(ci: int, x: np.ndarray, n: int, w: Work) -> float:
         return w.fv[_UBT, ci - n] - x[ci - n]
     row = ci - 2 * n
     s = -w.fv[_CB, row]
-    for j in range(n):
+    for j in range(w.iv[_CLEN, row]):  # the row's nonzeros, as in _most_violated
         s += w.ca[row, j] * x[j]
+    sl = w.iv[_CSLK, row]
+    if sl >= 0:
+        s += w.ca[row, sl] * x[sl]
     return s
 
 
@@ -477,7 +481,7 @@ def _most_violated(nc: int, n: int, factor: float, w: Work) -> int:
     """The constraint with the most negative slack beyond factor × its tolerance, or −1."""
     x, lbt, ubt, btol = w.fv[_X], w.fv[_LBT], w.fv[_UBT], w.fv[_BTOL]
     cb, ctol, ca = w.fv[_CB], w.fv[_CTOL], w.ca
-    fixed, inact = w.iv[_FIXED], w.iv[_INACT]
+    fixed, inact, clen, cslk = w.iv[_FIXED], w.iv[_INACT], w.iv[_CLEN], w.iv[_CSLK]
     p, worst = -1, 0.0
     for j in range(n):
         if fixed[j] == 0:
@@ -488,10 +492,12 @@ def _most_violated(nc: int, n: int, factor: float, w: Work) -> int:
             if s < -factor * btol[j] and s < worst:
                 p, worst = n + j, s
     for k in range(nc):
-        if inact[k] == 0:
-            s = -cb[k]
-            for j in range(n):
+        if inact[k] == 0:  # aᵀx over the row's nonzeros, its leading inputs and its slack:
+            s = -cb[k]  # the same sum in the same order as over all of a (the terms left
+            for j in range(clen[k]):  # out are exact zeros), in about half the work
                 s += ca[k, j] * x[j]
+            if cslk[k] >= 0:
+                s += ca[k, cslk[k]] * x[cslk[k]]
             if s < -factor * ctol[k] and s < worst:
                 p, worst = 2 * n + k, s
     return p
@@ -642,11 +648,14 @@ def _normal(ci: int, n: int, w: Work, jt: np.ndarray, d: np.ndarray) -> None:
         for k in range(n):
             d[k] = sign * jt[k, j]
         return
-    row = ci - 2 * n
+    row = ci - 2 * n  # over the row's nonzeros, as in _most_violated
+    ln, sl = w.iv[_CLEN, row], w.iv[_CSLK, row]
     for k in range(n):
         s = 0.0
-        for i in range(n):
+        for i in range(ln):
             s += w.ca[row, i] * jt[k, i]
+        if sl >= 0:
+            s += w.ca[row, sl] * jt[k, sl]
         d[k] = s
 
 
@@ -1060,6 +1069,8 @@ def condense(
                 ctol[nc] = _FEAS * (1.0 + abs(bound)) / nu
                 cnu[nc] = nu
                 cid[nc] = (2 if side == 0 else 6) * n + 4 * i + k
+                w.iv[_CLEN, nc] = i + 1
+                w.iv[_CSLK, nc] = -1
                 nc += 1
     return nc
 
@@ -1233,6 +1244,8 @@ def _soften(nc: int, n: int, rho: float, w: Work, ws: Work) -> None:
         for k in range(N_SLACKS):
             ws.ca[r, n + k] = 0.0
         ws.ca[r, n + comp] = sigma / nu2
+        ws.iv[_CLEN, r] = w.iv[_CLEN, r]
+        ws.iv[_CSLK, r] = n + comp
         ws.fv[_CB, r] = w.fv[_CB, r] * f
         ws.fv[_CTOL, r] = w.fv[_CTOL, r] * f
         ws.fv[_CNU, r] = nu2
