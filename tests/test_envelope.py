@@ -237,7 +237,7 @@ def test_the_softened_multipliers_prove_infeasible_only_what_the_hard_solver_can
             qp = (run.states[k], data.v[k], data.zh[k], data.rh[k], P0)
             held = np.zeros(n, dtype=np.int64)
             hard, m = kernels.plan(*qp, consts, w, held, 0)
-            status, nwarm = kernels.plan_soft(*qp, soft_consts, w, ws, warm, nwarm)
+            status, nwarm = kernels.plan_soft(*qp, soft_consts, ws, warm, nwarm)
             assert status == kernels.OPTIMAL
             eps = ws.fv[kernels.U, n : n + kernels.N_SLACKS].max()
             proved = kernels.proves_infeasible(nwarm, n, ws)

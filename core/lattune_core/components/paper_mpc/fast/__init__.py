@@ -697,8 +697,7 @@ def solve_softened_qp(
     start), with u₀'s derivative."""
     horizon = settings.horizon
     z, r = horizon_reference(reference, s, v, settings)
-    ws = kernels.make_work(horizon + kernels.N_SLACKS)
-    w, c = kernels.make_work(horizon), constants(settings)
+    ws, c = kernels.make_work(horizon + kernels.N_SLACKS), constants(settings)
     weights = np.asarray(weights, dtype=float)
     status, m = kernels.plan_soft(
         np.asarray(x0, dtype=float),
@@ -707,7 +706,6 @@ def solve_softened_qp(
         r.reshape(horizon, 4),
         weights,
         c,
-        w,
         ws,
         np.zeros(horizon + kernels.N_SLACKS, dtype=np.int64),
         0,

@@ -1208,8 +1208,9 @@ def plan(
 
 
 @njit(cache=True)
-def _soften(nc: int, n: int, rho: float, w: Work, ws: Work) -> None:
-    """The softened QP in ws from the hard one in w (``Planner.solve_softened``'s problem).
+def _soften(nc: int, n: int, rho: float, ws: Work) -> None:
+    """The softened QP in ws from the hard one :func:`condense` built there, in place
+    (``Planner.solve_softened``'s problem).
 
     Variables y = [x, ε̃]: the scaled inputs and one slack per state component, scaled
     like them, ε = σ ε̃ with σ = 1/√(2ρ), so the Hessian is diag(G, I) and the gradient
@@ -1219,14 +1220,9 @@ def _soften(nc: int, n: int, rho: float, w: Work, ws: Work) -> None:
     """
     nv = n + N_SLACKS
     sigma = 1.0 / np.sqrt(2.0 * rho)
-    g, gs = w.fm[_G], ws.fm[_G]
-    gs[:nv, :nv] = 0.0
-    for i in range(n):
-        for j in range(n):
-            gs[i, j] = g[i, j]
-    for r in (_Q, _DSC, _LBT, _UBT, _BTOL):
-        for j in range(n):
-            ws.fv[r, j] = w.fv[r, j]
+    gs = ws.fm[_G]
+    gs[n:nv, :nv] = 0.0
+    gs[:n, n:nv] = 0.0
     for k in range(N_SLACKS):
         gs[n + k, n + k] = 1.0
         ws.fv[_Q, n + k] = rho * sigma
@@ -1235,24 +1231,19 @@ def _soften(nc: int, n: int, rho: float, w: Work, ws: Work) -> None:
         ws.fv[_UBT, n + k] = np.inf
         ws.fv[_BTOL, n + k] = _FEAS / sigma
     for r in range(nc):
-        nu, gid = w.fv[_CNU, r], w.iv[_CID, r]
+        nu, gid = ws.fv[_CNU, r], ws.iv[_CID, r]
         comp = (gid - (2 if gid < 6 * n else 6) * n) % 4
         nu2 = np.sqrt(nu * nu + sigma * sigma)
         f = nu / nu2
         for j in range(n):
-            ws.ca[r, j] = w.ca[r, j] * f
+            ws.ca[r, j] *= f
         for k in range(N_SLACKS):
             ws.ca[r, n + k] = 0.0
         ws.ca[r, n + comp] = sigma / nu2
-        ws.iv[_CLEN, r] = w.iv[_CLEN, r]
         ws.iv[_CSLK, r] = n + comp
-        ws.fv[_CB, r] = w.fv[_CB, r] * f
-        ws.fv[_CTOL, r] = w.fv[_CTOL, r] * f
+        ws.fv[_CB, r] *= f
+        ws.fv[_CTOL, r] *= f
         ws.fv[_CNU, r] = nu2
-        ws.iv[_CID, r] = gid
-    for i in range(n):
-        for k in range(4):
-            ws.sx[_FREE, i, k] = w.sx[_FREE, i, k]
 
 
 @njit(cache=True)
@@ -1263,7 +1254,6 @@ def plan_soft(
     rh: np.ndarray,
     wts: np.ndarray,
     c: Consts,
-    w: Work,
     ws: Work,
     warm: np.ndarray,
     nwarm: int,
@@ -1280,11 +1270,11 @@ def plan_soft(
     """
     n = zh.shape[0]
     nv = n + N_SLACKS
-    nc = condense(x0, v, zh, rh, wts, c, w, True)
+    nc = condense(x0, v, zh, rh, wts, c, ws, True)  # the hard QP's rows, in ws
     rho = wts[0]
     for r in range(1, 5):
         rho = max(rho, wts[r])
-    _soften(nc, n, c.bounds[12] * rho, w, ws)
+    _soften(nc, n, c.bounds[12] * rho, ws)
     cmap, cid, act, taken = ws.iv[_CMAP], ws.iv[_CID], ws.iv[_ACT], ws.iv[_FIXED]
     for k in range(nc):
         cmap[cid[k]] = k
@@ -1400,7 +1390,7 @@ def plan_beyond(
     working set: its optimum if it has one (the softened QP's ε = 0, or ρ below its
     multipliers), else the softened answer already in ws.
     """
-    st, m = plan_soft(x0, v, zh, rh, wts, c, w, ws, warm, nwarm)
+    st, m = plan_soft(x0, v, zh, rh, wts, c, ws, warm, nwarm)
     if st == OPTIMAL and proves_infeasible(m, zh.shape[0], ws):
         return OPTIMAL, m, True
     hard, mh = plan(x0, v, zh, rh, wts, c, w, warm, m if st == OPTIMAL else nwarm)
@@ -2201,7 +2191,7 @@ def closed_loops(
                         if st == INFEASIBLE:  # beyond the envelope: the softened QP
                             soft = True
                             st, m = plan_soft(states[i, k], v[k], zh[k], rh[k], wts[i, ks],
-                                              c, w, ws, warm[i], nwarm[i])  # fmt: skip
+                                              c, ws, warm[i], nwarm[i])  # fmt: skip
                             if st != OPTIMAL:  # the reference's softened QP, its last resort
                                 st = INFEASIBLE
                     nwarm[i] = m
