@@ -20,8 +20,8 @@ pass, accurate without refinement,
 and 2 µs a step on the test track against 15.7 µs for the condensed solve. The
 rest (a state bound active, or no optimum in the passes allowed) go to the
 condensed dual method below, warm-started from the same working set; a step after one
-with a state bound active goes there after the first pass, without settling the held
-inputs in more (:func:`_holds_state_row`). Up to
+with a state bound active goes there after the first pass, without more passes to settle
+the held inputs (:func:`_holds_state_row`). Up to
 LANES weight sets advance in lockstep and share each sample's first Riccati
 pass, one set per SIMD lane (:func:`closed_loops`).
 
