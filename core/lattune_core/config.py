@@ -149,11 +149,6 @@ class TuningConfig:
         """The options dataclass of ``method``: defaults overridden by this config."""
         return make_options(method, self.tuner_options.get(method, {}))
 
-    def with_options(self, method: str, **changes: Any) -> TuningConfig:
-        merged = {**self.tuner_options.get(method, {}), **changes}
-        make_options(method, merged)
-        return dataclasses.replace(self, tuner_options={**self.tuner_options, method: merged})
-
     def to_dict(self) -> dict[str, Any]:
         """Every setting, the tuners' defaults included, as plain TOML/JSON values."""
         spec = get_component(self.component)

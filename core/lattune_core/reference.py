@@ -38,6 +38,3 @@ class ReferencePath:
         slope = np.where(beyond, 0.0, slope)
         theta = np.where(beyond, self.theta[-1], theta)
         return theta, kappa, slope
-
-    def runs_past_end(self, s_query: float) -> bool:
-        return bool(s_query > self.s[-1])
