@@ -245,7 +245,7 @@ def test_short_horizon_kernels_stay_in_bounds_under_numba_boundscheck(
     minute of the suite on each run, and numba recompiles them whenever kernels.py
     (which holds all the compiled code) changes, so reusing them checks the same code.
     """
-    cache = pytestconfig.cache
+    cache = getattr(pytestconfig, "cache", None)  # None under -p no:cacheprovider
     numba_cache = cache.mkdir("numba-boundscheck") if cache is not None else tmp_path
     env = {**os.environ, "NUMBA_BOUNDSCHECK": "1", "NUMBA_CACHE_DIR": str(numba_cache)}
     proc = subprocess.run(
