@@ -410,6 +410,23 @@ def test_workers_keep_their_drives_and_find_their_data_by_content(local_cluster,
     evaluator.close()
 
 
+def test_a_busy_worker_keeps_its_shards_tasks(local_cluster, campaign) -> None:
+    """A shard's task waits for the worker holding its drives rather than run on an idle
+    one, which would fetch a copy and prepare its data again (seconds for a shard)."""
+    evaluator = _dask(local_cluster)
+    evaluator.prepare(campaign, SETTINGS, "fast")
+    client = evaluator.client
+    where = {f.key: set(client.who_has([f])[f.key]) for f in evaluator._shards}
+    assert all(len(workers) == 1 for workers in where.values())
+    busy = next(iter(where[evaluator._shards[0].key]))
+    sleeping = client.submit(time.sleep, 1.0, workers=[busy], pure=False)
+    time.sleep(0.2)  # the sleep is running when the evaluation's tasks arrive
+    evaluator.evaluate(P0)
+    sleeping.result()
+    assert {f.key: set(client.who_has([f])[f.key]) for f in evaluator._shards} == where
+    evaluator.close()
+
+
 def _shards_hit_their_cache(dask_worker) -> list[bool]:
     """On a worker: does a pickled copy of each held drive find the data prepared for it?"""
     import pickle

@@ -365,6 +365,7 @@ class DaskEvaluator(Evaluator):
         self.prepare_s = 0.0  # the last prepare(): scattering the drives and their set-up
         self.task_s = 0.0  # the last evaluation: seconds its tasks ran on the workers, summed
         self._shards: list[Future] = []
+        self._holders: list[list[str]] = []  # the workers holding each shard
 
     def prepare(
         self, drives: Sequence[DriveLog], sim: Simulation | Any, backend: str | None
@@ -380,16 +381,35 @@ class DaskEvaluator(Evaluator):
         )
         self._release_shards()
         start = time.perf_counter()
-        self._shards = [self._scatter(j) for j in range(len(self.edges) - 1)]
+        count = len(self.edges) - 1
+        self._holders = [[] for _ in range(count)]
+        self._shards = [self._scatter(j) for j in range(count)]
         # the per-drive data, on the workers that hold the drives, before the first iteration
-        self.client.gather(self.client.map(prepare_shard, self._shards, pure=False))
+        self.client.gather(
+            [
+                self.client.submit(prepare_shard, self._shards[j], pure=False, **self._pinned(j))
+                for j in range(count)
+            ]
+        )
         self.prepare_s = time.perf_counter() - start
         self._key = key
 
     def _scatter(self, j: int) -> Future:
         lo, hi = self.edges[j], self.edges[j + 1]
         shard = _Shard(self.drives[lo:hi], self.sim, self.backend.name)
-        return self.client.scatter(shard, hash=False)
+        future = self.client.scatter(shard, hash=False)
+        self._holders[j] = sorted(self.client.who_has([future])[future.key])
+        return future
+
+    def _pinned(self, j: int) -> dict[str, Any]:
+        """Where shard j's tasks may run: only on the workers holding its drives.
+
+        Its per-drive data are prepared there (seconds for a shard); Dask balances by
+        the shard's bytes alone, so an idle worker would otherwise fetch a copy and
+        prepare it again (a 7.6 s evaluation in place of 0.3 s on the bench's fleet).
+        A holder that dies takes the shard with it: it is scattered again elsewhere.
+        """
+        return {"workers": self._holders[j], "allow_other_workers": False}
 
     def _submit(self, j: int, weights: np.ndarray, want: Want) -> Future:
         return self.client.submit(
@@ -399,6 +419,7 @@ class DaskEvaluator(Evaluator):
             want,
             self.stop_event,
             key=f"lattune-shard-{j}-{uuid.uuid4().hex}",
+            **self._pinned(j),
         )
 
     def _evaluate(
@@ -430,6 +451,7 @@ class DaskEvaluator(Evaluator):
                 args,
                 self.stop_event,
                 key=f"lattune-run-on-{j}-{uuid.uuid4().hex}",
+                **self._pinned(j),
             )
 
         return self._gather([j], submit, should_stop)[j]
